@@ -1,0 +1,844 @@
+"""The model DSL: declare symbols and equations, validate, freeze.
+
+A :class:`Model` collects parameters, states, algebraic variables, inputs,
+delays, equations and outputs written as CasADi SX expressions. Nothing is
+computed while a model is written; :meth:`Model.system` validates the whole
+model (before any numerics) and freezes it into a :class:`System`, the
+vector form every other module works on.
+
+Reusable components are written once as functions of a :class:`Component`
+(a namespaced view of a model, ``m.component("gg")``), so that a model with a
+gas generator and a chamber has ``gg.p`` and ``cc.p``.
+"""
+
+from __future__ import annotations
+
+import difflib
+import hashlib
+import importlib.util
+import inspect
+import math
+import re
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+
+import casadi as ca
+import numpy as np
+
+from .errors import (
+    DelayError,
+    ModelError,
+    ModelFileError,
+    StructuralSingularityError,
+    UnbalancedModelError,
+    UndeclaredSymbolError,
+)
+
+__all__ = ["Model", "Component", "System", "Delay", "load_model", "bundled_models"]
+
+_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
+
+_KINDS = ("parameter", "state", "algebraic", "input", "delay", "output")
+
+
+@dataclass
+class _Var:
+    kind: str
+    name: str
+    sym: Any
+    value: float
+    unit: Optional[str] = None
+    doc: Optional[str] = None
+
+
+@dataclass(frozen=True)
+class Delay:
+    """One delay link y(t) = expr(t − tau) of a model.
+
+    Attributes
+    ----------
+    name : str
+        The delay's name (its symbol's name).
+    tau : float
+        The delay in seconds, evaluated with the model's parameter values.
+    expr : casadi.SX
+        The delayed expression (of states, algebraic variables, inputs).
+    symbol : casadi.SX
+        The symbol that stands for ``expr(t - tau)`` in the equations.
+    tau_expr : casadi.SX
+        The delay as an expression of parameters (a constant for a number).
+    """
+
+    name: str
+    tau: float
+    expr: Any
+    symbol: Any
+    tau_expr: Any
+
+
+def _as_sx(value, what: str):
+    if isinstance(value, ca.SX):
+        sx = value
+    elif isinstance(value, (ca.MX, ca.DM)) and not isinstance(value, ca.DM):
+        raise ModelError(f"{what}: MX expressions are not supported; write it with the model's SX symbols")
+    else:
+        try:
+            sx = ca.SX(value)
+        except Exception as exc:  # noqa: BLE001 - turn anything into our error
+            raise ModelError(f"{what}: cannot use {value!r} as an expression ({exc})") from None
+    if sx.numel() != 1:
+        raise ModelError(f"{what}: expected a scalar expression, got shape {sx.shape}")
+    return sx
+
+
+def _finite(value, what: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ModelError(f"{what}: expected a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ModelError(f"{what} is {v}; give a finite number")
+    return v
+
+
+class _Declarations:
+    """The declaration methods shared by :class:`Model` and :class:`Component`."""
+
+    def _full(self, name: str) -> str:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def _model(self) -> "Model":  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def parameter(self, name: str, value: float, *, unit: Optional[str] = None, doc: Optional[str] = None):
+        """Declare a parameter with a value (overridable later); returns its symbol.
+
+        Examples
+        --------
+        >>> m = Model("demo")
+        >>> k = m.parameter("k", 2.0, unit="1/s")
+        """
+        return self._model()._declare("parameter", self._full(name), value, unit, doc)
+
+    def state(self, name: str, start: float = 0.0, *, unit: Optional[str] = None, doc: Optional[str] = None):
+        """Declare a differential state with its start value; returns its symbol."""
+        return self._model()._declare("state", self._full(name), start, unit, doc)
+
+    def algebraic(self, name: str, start: float = 0.0, *, unit: Optional[str] = None, doc: Optional[str] = None):
+        """Declare an algebraic variable (``start`` is the initial guess); returns its symbol."""
+        return self._model()._declare("algebraic", self._full(name), start, unit, doc)
+
+    def input(self, name: str, value: float = 0.0, *, unit: Optional[str] = None, doc: Optional[str] = None):
+        """Declare an input with its steady value; returns its symbol."""
+        return self._model()._declare("input", self._full(name), value, unit, doc)
+
+    def delay(self, expr, tau, *, name: Optional[str] = None, doc: Optional[str] = None):
+        """Declare ``expr(t - tau)``; returns the symbol that stands for it.
+
+        Parameters
+        ----------
+        expr : casadi.SX
+            Any expression of states, algebraic variables, inputs (and other
+            delays' symbols).
+        tau : float or casadi.SX
+            The delay in seconds: a positive number, or an expression of
+            parameters only.
+        name : str, optional
+            The delay's name (default ``delayN``).
+
+        Examples
+        --------
+        >>> m = Model("demo")
+        >>> x = m.state("x", start=1.0)
+        >>> xd = m.delay(x, 0.5, name="d1")
+        >>> m.ode(x, -xd)
+        """
+        m = self._model()
+        if name is None:
+            name = f"delay{len(m._delays) + 1}"
+        return m._declare_delay(self._full(name), expr, tau, doc)
+
+    def ode(self, x, rhs):
+        """Set dx/dt = rhs for the state symbol ``x`` (exactly once per state)."""
+        return self._model()._ode(x, rhs)
+
+    def alg(self, residual, *, name: Optional[str] = None):
+        """Add the algebraic equation 0 = residual (optionally named)."""
+        m = self._model()
+        if name is None:
+            name = f"alg{len(m._algs) + 1}"
+        return m._alg(self._full(name), residual)
+
+    def output(self, name: str, expr, *, unit: Optional[str] = None, doc: Optional[str] = None):
+        """Declare an output y = expr; returns the expression."""
+        return self._model()._output(self._full(name), expr, unit, doc)
+
+    def limit(self, var, lo: Optional[float] = None, hi: Optional[float] = None):
+        """Clamp a state to [lo, hi] right after each integration step (a mechanical stop)."""
+        return self._model()._limit(var, lo, hi)
+
+    def component(self, name: str) -> "Component":
+        """A namespaced view: names declared through it are prefixed ``name.``.
+
+        Examples
+        --------
+        >>> m = Model("engine")
+        >>> def chamber(c, V):
+        ...     p = c.state("p", start=1.0)
+        ...     c.ode(p, (1.0 - p) / V)
+        ...     return p
+        >>> gg_p = chamber(m.component("gg"), 0.1)
+        >>> cc_p = chamber(m.component("cc"), 0.2)
+        >>> m.states
+        ['gg.p', 'cc.p']
+        """
+        return Component(self._model(), self._full(name))
+
+    def __getitem__(self, name: str):
+        """The symbol (or output expression) declared under ``name`` (relative to a component)."""
+        return self._model()._lookup(self._full(name))
+
+
+class Component(_Declarations):
+    """A namespaced view of a :class:`Model` for reusable sub-models.
+
+    Every name declared through a component is prefixed with its path and a
+    dot; components nest (``m.component("ox").component("line")`` declares
+    ``ox.line.*``). A component function takes a component and returns the
+    symbols the rest of the model connects to.
+    """
+
+    def __init__(self, model: "Model", prefix: str):
+        if not isinstance(prefix, str) or not _NAME.match(prefix):
+            raise ModelError(f"component name {prefix!r} is not a valid name (letters, digits, '_', dots)")
+        self._m = model
+        self.prefix = prefix
+
+    def _full(self, name: str) -> str:
+        return f"{self.prefix}.{name}" if isinstance(name, str) else name
+
+    def _model(self) -> "Model":
+        return self._m
+
+    def __repr__(self):
+        return f"<Component {self.prefix!r} of model {self._m.name!r}>"
+
+
+class Model(_Declarations):
+    """A dynamic model written symbolically.
+
+    Parameters
+    ----------
+    name : str
+        The model's name (used for generated C code, reports, caches).
+
+    Examples
+    --------
+    >>> import lpre_sym as ls
+    >>> m = ls.Model("lag")
+    >>> T = m.parameter("T", 0.1)
+    >>> x = m.state("x", start=1.0)
+    >>> u = m.input("u", 0.0)
+    >>> m.ode(x, (u - m.delay(x, 0.02, name="d")) / T)
+    >>> m.output("y", 2 * x)
+    >>> m.states, m.inputs, [d.name for d in m.delays]
+    (['x'], ['u'], ['d'])
+    """
+
+    def __init__(self, name: str):
+        if not isinstance(name, str) or not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", name):
+            raise ModelError(f"model name {name!r} must be an identifier (letters, digits, '_'), "
+                             "since it names generated C code")
+        self.name = name
+        self._vars: Dict[str, _Var] = {}
+        self._by_hash: Dict[int, str] = {}
+        self._odes: Dict[str, Any] = {}
+        self._algs: List[Tuple[str, Any]] = []
+        self._outputs: Dict[str, Any] = {}
+        self._delays: List[dict] = []
+        self._limits: Dict[str, Tuple[float, float]] = {}
+        self._version = 0
+        self._frozen: Optional[Tuple[int, "System"]] = None
+        self.meta: Dict[str, Any] = {}
+
+    # -- declaration internals --------------------------------------------
+    def _full(self, name: str) -> str:
+        return name
+
+    def _model(self) -> "Model":
+        return self
+
+    def _touch(self):
+        self._version += 1
+        self._frozen = None
+
+    def _check_name(self, kind: str, name: str):
+        if not isinstance(name, str) or not _NAME.match(name):
+            raise ModelError(f"{kind} name {name!r} is not a valid name: use letters, digits and '_', "
+                             "with dots only between component names")
+        if name in self._vars or name in self._outputs:
+            other = self._vars[name].kind if name in self._vars else "output"
+            raise ModelError(f"duplicate name {name!r}: already declared as a {other} in model "
+                             f"{self.name!r}; choose another name or use a component")
+        if any(n == name for n, _ in self._algs):
+            raise ModelError(f"duplicate name {name!r}: already names an algebraic equation")
+
+    def _declare(self, kind, name, value, unit, doc):
+        self._check_name(kind, name)
+        label = {"state": "start value", "algebraic": "start value (initial guess)",
+                 "parameter": "value", "input": "value"}[kind]
+        v = _finite(value, f"{kind} {name!r}: {label}")
+        sym = ca.SX.sym(name)
+        self._vars[name] = _Var(kind, name, sym, v, unit, doc)
+        self._by_hash[sym.element_hash()] = name
+        self._touch()
+        return sym
+
+    def _symbols_of(self, expr, what: str, allowed: Sequence[str], error=ModelError) -> List[str]:
+        """Names of the symbols of ``expr``; each must be declared here and of an allowed kind."""
+        names = []
+        for s in ca.symvar(expr):
+            name = self._by_hash.get(s.element_hash())
+            if name is None:
+                raise UndeclaredSymbolError(
+                    f"{what} uses the symbol {s.name()!r}, which model {self.name!r} did not declare "
+                    "(a symbol from another model, or a plain casadi.SX.sym); declare it with "
+                    "parameter/state/algebraic/input/delay")
+            kind = self._vars[name].kind
+            if kind not in allowed:
+                raise error(f"{what} may not depend on the {kind} {name!r} "
+                                 f"(allowed: {', '.join(allowed)})")
+            names.append(name)
+        return names
+
+    def _declare_delay(self, name, expr, tau, doc):
+        self._check_name("delay", name)
+        expr = _as_sx(expr, f"delay {name!r}: delayed expression")
+        self._symbols_of(expr, f"delay {name!r}: delayed expression",
+                         ("state", "algebraic", "input", "parameter", "delay"))
+        if isinstance(tau, (ca.SX, ca.MX)):
+            tau_sx = _as_sx(tau, f"delay {name!r}: tau")
+            self._symbols_of(tau_sx, f"delay {name!r}: tau", ("parameter",), DelayError)
+            if not tau_sx.is_constant():
+                tau_value = self._eval_params(tau_sx)
+            else:
+                tau_value = float(ca.DM(tau_sx))
+        else:
+            try:
+                tau_value = float(tau)
+            except (TypeError, ValueError):
+                raise DelayError(f"delay {name!r}: tau must be a number or an expression of parameters, "
+                                 f"got {tau!r}") from None
+            tau_sx = ca.SX(tau_value)
+        self._check_tau(name, tau_value)
+        sym = ca.SX.sym(name)
+        self._vars[name] = _Var("delay", name, sym, float("nan"), None, doc)
+        self._by_hash[sym.element_hash()] = name
+        self._delays.append(dict(name=name, sym=sym, expr=expr, tau=tau_sx))
+        self._touch()
+        return sym
+
+    @staticmethod
+    def _check_tau(name, tau_value):
+        if not math.isfinite(tau_value):
+            raise DelayError(f"delay {name!r}: tau is {tau_value}; give a positive finite delay in seconds")
+        if tau_value <= 0:
+            raise DelayError(f"delay {name!r}: tau = {tau_value} s must be positive "
+                             "(for no delay, use the expression itself)")
+
+    def _eval_params(self, expr) -> float:
+        syms = [v.sym for v in self._vars.values() if v.kind == "parameter"]
+        vals = [v.value for v in self._vars.values() if v.kind == "parameter"]
+        if not syms:
+            return float(ca.DM(ca.evalf(expr)))
+        fn = ca.Function("tau", [ca.vertcat(*syms)], [expr])
+        return float(fn(vals))
+
+    def _var_of(self, x, kinds, what):
+        if isinstance(x, str):
+            name = x
+            if name not in self._vars:
+                raise ModelError(f"{what}: {name!r} is not declared in model {self.name!r}"
+                                 + _suggest(name, self._vars))
+        else:
+            xs = _as_sx(x, what)
+            if not xs.is_symbolic():
+                raise ModelError(f"{what}: expected a declared symbol, got the expression {xs}")
+            name = self._by_hash.get(xs.element_hash())
+            if name is None:
+                raise UndeclaredSymbolError(f"{what}: the symbol {xs.name()!r} was not declared in "
+                                            f"model {self.name!r}")
+        kind = self._vars[name].kind
+        if kind not in kinds:
+            raise ModelError(f"{what}: {name!r} is a {kind}, expected a {' or '.join(kinds)}")
+        return name
+
+    def _ode(self, x, rhs):
+        name = self._var_of(x, ("state",), "ode")
+        if name in self._odes:
+            raise ModelError(f"state {name!r} has two ODEs; give each state exactly one m.ode(...)")
+        rhs = _as_sx(rhs, f"ODE of state {name!r}")
+        self._symbols_of(rhs, f"ODE of state {name!r}", ("state", "algebraic", "input", "parameter", "delay"))
+        self._odes[name] = rhs
+        self._touch()
+
+    def _alg(self, name, residual):
+        if not isinstance(name, str) or not _NAME.match(name):
+            raise ModelError(f"algebraic equation name {name!r} is not a valid name")
+        if name in self._vars or name in self._outputs or any(n == name for n, _ in self._algs):
+            raise ModelError(f"duplicate name {name!r} for an algebraic equation; choose another name")
+        residual = _as_sx(residual, f"algebraic equation {name!r}")
+        self._symbols_of(residual, f"algebraic equation {name!r}",
+                         ("state", "algebraic", "input", "parameter", "delay"))
+        self._algs.append((name, residual))
+        self._touch()
+
+    def _output(self, name, expr, unit, doc):
+        self._check_name("output", name)
+        expr = _as_sx(expr, f"output {name!r}")
+        self._symbols_of(expr, f"output {name!r}", ("state", "algebraic", "input", "parameter", "delay"))
+        self._outputs[name] = expr
+        self._output_meta = getattr(self, "_output_meta", {})
+        self._output_meta[name] = (unit, doc)
+        self._touch()
+        return expr
+
+    def _limit(self, var, lo, hi):
+        name = self._var_of(var, ("state",), "limit")
+        lo_v = -math.inf if lo is None else float(lo)
+        hi_v = math.inf if hi is None else float(hi)
+        if math.isnan(lo_v) or math.isnan(hi_v) or lo_v > hi_v:
+            raise ModelError(f"limit on state {name!r}: need lo <= hi, got lo={lo}, hi={hi}")
+        start = self._vars[name].value
+        if not lo_v <= start <= hi_v:
+            raise ModelError(f"limit on state {name!r}: its start value {start} lies outside [{lo_v}, {hi_v}]")
+        self._limits[name] = (lo_v, hi_v)
+        self._touch()
+
+    def _lookup(self, name):
+        if name in self._vars:
+            return self._vars[name].sym
+        if name in self._outputs:
+            return self._outputs[name]
+        raise KeyError(f"{name!r} is not declared in model {self.name!r}" + _suggest(name, self._vars))
+
+    # -- views ----------------------------------------------------------------
+    def _names(self, kind):
+        return [n for n, v in self._vars.items() if v.kind == kind]
+
+    @property
+    def states(self) -> List[str]:
+        """State names in declaration order."""
+        return self._names("state")
+
+    @property
+    def algebraics(self) -> List[str]:
+        """Algebraic variable names in declaration order."""
+        return self._names("algebraic")
+
+    @property
+    def inputs(self) -> List[str]:
+        """Input names in declaration order."""
+        return self._names("input")
+
+    @property
+    def outputs(self) -> List[str]:
+        """Output names in declaration order."""
+        return list(self._outputs)
+
+    @property
+    def parameters(self) -> Dict[str, float]:
+        """Parameter values by name (a copy)."""
+        return {n: v.value for n, v in self._vars.items() if v.kind == "parameter"}
+
+    @property
+    def start(self) -> Dict[str, float]:
+        """Start values of states and algebraic variables, and input values, by name."""
+        return {n: v.value for n, v in self._vars.items() if v.kind in ("state", "algebraic", "input")}
+
+    @property
+    def limits(self) -> Dict[str, Tuple[float, float]]:
+        """Physical limits (lo, hi) by state name."""
+        return dict(self._limits)
+
+    @property
+    def equations(self) -> List[str]:
+        """Algebraic equation names in declaration order."""
+        return [n for n, _ in self._algs]
+
+    @property
+    def delays(self) -> List[Delay]:
+        """The delays in declaration order, each with ``.name``, ``.tau`` (s), ``.expr``."""
+        out = []
+        for d in self._delays:
+            tau = float(ca.DM(d["tau"])) if d["tau"].is_constant() else self._eval_params(d["tau"])
+            out.append(Delay(d["name"], tau, d["expr"], d["sym"], d["tau"]))
+        return out
+
+    def info(self, name: str) -> dict:
+        """Kind, value/start, unit and doc of a declared name."""
+        if name in self._vars:
+            v = self._vars[name]
+            return dict(kind=v.kind, name=name, value=v.value, unit=v.unit, doc=v.doc)
+        if name in self._outputs:
+            unit, doc = self._output_meta.get(name, (None, None))
+            return dict(kind="output", name=name, value=None, unit=unit, doc=doc)
+        raise KeyError(f"{name!r} is not declared in model {self.name!r}" + _suggest(name, self._vars))
+
+    def __contains__(self, name):
+        return name in self._vars or name in self._outputs
+
+    def __repr__(self):
+        return (f"<Model {self.name!r}: {len(self.states)} states, {len(self.algebraics)} algebraic, "
+                f"{len(self.inputs)} inputs, {len(self.parameters)} parameters, {len(self._delays)} delays, "
+                f"{len(self._outputs)} outputs>")
+
+    # -- copies -----------------------------------------------------------------
+    def copy(self, name: Optional[str] = None) -> "Model":
+        """An independent copy sharing the (immutable) symbols and expressions."""
+        m = Model.__new__(Model)
+        m.name = self.name if name is None else name
+        m._vars = {n: _Var(v.kind, v.name, v.sym, v.value, v.unit, v.doc) for n, v in self._vars.items()}
+        m._by_hash = dict(self._by_hash)
+        m._odes = dict(self._odes)
+        m._algs = list(self._algs)
+        m._outputs = dict(self._outputs)
+        m._output_meta = dict(getattr(self, "_output_meta", {}))
+        m._delays = [dict(d) for d in self._delays]
+        m._limits = dict(self._limits)
+        m._version = 0
+        m._frozen = None
+        m.meta = dict(self.meta)
+        if name is not None and not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", name):
+            raise ModelError(f"model name {name!r} must be an identifier")
+        return m
+
+    def with_parameters(self, **values) -> "Model":
+        """A copy with some parameter values changed.
+
+        Examples
+        --------
+        >>> m = Model("m"); k = m.parameter("k", 1.0)
+        >>> m.with_parameters(k=3.0).parameters
+        {'k': 3.0}
+        """
+        m = self.copy()
+        m.set_values(**values)
+        return m
+
+    def with_start(self, **values) -> "Model":
+        """A copy with some start values (states, algebraic guesses) or input values changed."""
+        m = self.copy()
+        m.set_values(**values)
+        return m
+
+    def set_values(self, **values) -> "Model":
+        """Change parameter values, start values or input values in place; returns the model."""
+        for name, value in values.items():
+            if name not in self._vars or self._vars[name].kind == "delay":
+                raise ModelError(f"{name!r} is not a parameter, state, algebraic variable or input of model "
+                                 f"{self.name!r}" + _suggest(name, [n for n, v in self._vars.items()
+                                                                    if v.kind != "delay"]))
+            v = self._vars[name]
+            v.value = _finite(value, f"{v.kind} {name!r}")
+        self._touch()
+        for d in self.delays:  # re-check delays that depend on parameters
+            self._check_tau(d.name, d.tau)
+        return self
+
+    # -- validation and freezing -----------------------------------------------
+    def check(self) -> "Model":
+        """Validate the whole model; raise a :class:`ModelError` naming what is wrong.
+
+        Checks: every state has exactly one ODE; as many algebraic equations as
+        algebraic variables; the algebraic block ∂g/∂z is structurally
+        nonsingular (index 1), by a maximum matching on its sparsity; every
+        delay is positive and finite.
+        """
+        self.system()
+        return self
+
+    def system(self) -> "System":
+        """Validate and freeze into a :class:`System` (cached until the model changes)."""
+        if self._frozen is not None and self._frozen[0] == self._version:
+            return self._frozen[1]
+        missing = [n for n in self.states if n not in self._odes]
+        if missing:
+            raise UnbalancedModelError(
+                f"model {self.name!r}: state{'s' if len(missing) > 1 else ''} "
+                f"{', '.join(repr(n) for n in missing)} ha{'ve' if len(missing) > 1 else 's'} no ODE; "
+                "add m.ode(state, rhs) for each")
+        nz, ng = len(self.algebraics), len(self._algs)
+        if nz != ng:
+            raise UnbalancedModelError(
+                f"model {self.name!r} must have the same number of algebraic equations (you have {ng}: "
+                f"{', '.join(n for n, _ in self._algs) or 'none'}) and algebraic variables (you have {nz}: "
+                f"{', '.join(self.algebraics) or 'none'})")
+        for d in self.delays:
+            self._check_tau(d.name, d.tau)
+        sys_ = System._build(self)
+        _check_structure(sys_)
+        self._frozen = (self._version, sys_)
+        return sys_
+
+
+def _suggest(name, pool) -> str:
+    close = difflib.get_close_matches(str(name), list(pool), n=3)
+    return f"; did you mean {', '.join(repr(c) for c in close)}?" if close else ""
+
+
+def _vec(syms):
+    return ca.vertcat(*syms) if syms else ca.SX(0, 1)
+
+
+@dataclass(frozen=True)
+class System:
+    """A validated model in vector form (internal representation).
+
+    The equations are
+
+        dx/dt = f(x, z, u, p, d),   0 = g(x, z, u, p, d),   y = h(x, z, u, p, d),
+        d_k(t) = e_k(x, z, u, p, d)(t − tau_k(p)),
+
+    with ``d`` the delay symbols (e_k may use only earlier delays).
+    """
+
+    name: str
+    x: Any
+    z: Any
+    u: Any
+    p: Any
+    d: Any
+    f: Any
+    g: Any
+    y: Any
+    e: Any
+    tau: Any
+    x_names: Tuple[str, ...]
+    z_names: Tuple[str, ...]
+    u_names: Tuple[str, ...]
+    p_names: Tuple[str, ...]
+    d_names: Tuple[str, ...]
+    y_names: Tuple[str, ...]
+    g_names: Tuple[str, ...]
+    x0: np.ndarray
+    z0: np.ndarray
+    u0: np.ndarray
+    p0: np.ndarray
+    tau0: np.ndarray
+    limits: Tuple[Tuple[int, float, float], ...]
+    units: Dict[str, Optional[str]] = field(default_factory=dict)
+
+    @staticmethod
+    def _build(m: Model) -> "System":
+        V = m._vars
+        xs = m.states
+        zs = m.algebraics
+        us = m.inputs
+        ps = [n for n, v in V.items() if v.kind == "parameter"]
+        ds = [d["name"] for d in m._delays]
+        p = _vec([V[n].sym for n in ps])
+        tau = _vec([d["tau"] for d in m._delays])
+        p0 = np.array([V[n].value for n in ps], dtype=float)
+        if ds:
+            tau0 = np.array(ca.Function("tau", [p], [tau])(p0)).ravel() if ps else np.array(ca.DM(tau)).ravel()
+        else:
+            tau0 = np.zeros(0)
+        idx = {n: i for i, n in enumerate(xs)}
+        return System(
+            name=m.name,
+            x=_vec([V[n].sym for n in xs]), z=_vec([V[n].sym for n in zs]),
+            u=_vec([V[n].sym for n in us]), p=p, d=_vec([V[n].sym for n in ds]),
+            f=_vec([m._odes[n] for n in xs]), g=_vec([r for _, r in m._algs]),
+            y=_vec(list(m._outputs.values())), e=_vec([d["expr"] for d in m._delays]), tau=tau,
+            x_names=tuple(xs), z_names=tuple(zs), u_names=tuple(us), p_names=tuple(ps),
+            d_names=tuple(ds), y_names=tuple(m._outputs), g_names=tuple(n for n, _ in m._algs),
+            x0=np.array([V[n].value for n in xs], dtype=float),
+            z0=np.array([V[n].value for n in zs], dtype=float),
+            u0=np.array([V[n].value for n in us], dtype=float),
+            p0=p0, tau0=tau0,
+            limits=tuple((idx[n], lo, hi) for n, (lo, hi) in m._limits.items()),
+            units={n: v.unit for n, v in V.items()},
+        )
+
+    # sizes
+    @property
+    def nx(self): return len(self.x_names)
+    @property
+    def nz(self): return len(self.z_names)
+    @property
+    def nu(self): return len(self.u_names)
+    @property
+    def np_(self): return len(self.p_names)
+    @property
+    def nd(self): return len(self.d_names)
+    @property
+    def ny(self): return len(self.y_names)
+
+    def function(self, name: str = "F") -> ca.Function:
+        """``F(x, z, u, p, d) -> (f, g, y, e)`` as a CasADi Function."""
+        return ca.Function(name, [self.x, self.z, self.u, self.p, self.d], [self.f, self.g, self.y, self.e],
+                           ["x", "z", "u", "p", "d"], ["f", "g", "y", "e"])
+
+    def undelayed(self):
+        """(f, g, y) with every delay symbol replaced by its expression (the steady-state identity)."""
+        exprs = [self.f, self.g, self.y]
+        if self.nd:
+            # e_k may use earlier delays only: substitute in declaration order.
+            e_sub = []
+            for k in range(self.nd):
+                ek = self.e[k]
+                if e_sub:
+                    ek = ca.substitute(ek, self.d[:k], ca.vertcat(*e_sub))
+                e_sub.append(ek)
+            es = ca.vertcat(*e_sub)
+            exprs = [ca.substitute(ex, self.d, es) for ex in exprs]
+        return tuple(exprs)
+
+    def index(self, name: str) -> Tuple[str, int]:
+        """(kind, position) of a name among x, z, u, p, d, y."""
+        for kind, names in (("x", self.x_names), ("z", self.z_names), ("u", self.u_names),
+                            ("p", self.p_names), ("d", self.d_names), ("y", self.y_names)):
+            if name in names:
+                return kind, names.index(name)
+        pool = self.x_names + self.z_names + self.u_names + self.p_names + self.y_names
+        raise KeyError(f"{name!r} is not a variable of model {self.name!r}" + _suggest(name, pool))
+
+    def fingerprint(self, *extra) -> str:
+        """A hash of the equations, names and values (for caches of generated code)."""
+        h = hashlib.sha256()
+        fn = ca.Function("fp", [self.x, self.z, self.u, self.p, self.d], [self.f, self.g, self.y, self.e, ])
+        h.update(fn.serialize().encode())
+        h.update(ca.Function("fp_tau", [self.p], [self.tau]).serialize().encode())
+        for arr in (self.x0, self.z0, self.u0, self.p0):
+            h.update(np.ascontiguousarray(arr, dtype=float).tobytes())
+        h.update(repr((self.name, self.x_names, self.z_names, self.u_names, self.p_names, self.d_names,
+                       self.y_names, self.limits, extra)).encode())
+        return h.hexdigest()
+
+
+def _check_structure(s: System):
+    """Index-1 check: a perfect matching between algebraic equations and variables."""
+    if s.nz == 0:
+        return
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import maximum_bipartite_matching
+
+    sp = ca.jacobian_sparsity(s.g, s.z) if hasattr(ca, "jacobian_sparsity") else ca.jacobian(s.g, s.z).sparsity()
+    rows, cols = sp.get_triplet()
+    mat = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(s.nz, s.nz))
+    match = maximum_bipartite_matching(mat, perm_type="column")  # match[eq] = var or -1
+    if np.all(match >= 0):
+        return
+    eqs = [s.g_names[i] for i in np.flatnonzero(match < 0)]
+    used = set(int(j) for j in match if j >= 0)
+    var = [s.z_names[j] for j in range(s.nz) if j not in used]
+    raise StructuralSingularityError(
+        f"model {s.name!r}: the algebraic block is structurally singular (index above 1): "
+        f"no equation determines {', '.join(repr(v) for v in var)}; equation(s) "
+        f"{', '.join(repr(e) for e in eqs)} do not involve the remaining algebraic variables. "
+        "Make each algebraic variable appear in its own equation, or turn a variable into a state")
+
+
+# -- model files ------------------------------------------------------------------
+
+def _models_dirs() -> List[Path]:
+    here = Path(__file__).resolve().parent
+    dirs = [here.parent / "models", here / "models", Path.cwd() / "models"]
+    out = []
+    for d in dirs:
+        if d.is_dir() and d not in out:
+            out.append(d)
+    return out
+
+
+def bundled_models() -> List[str]:
+    """Names of the bundled models (files under ``models/`` that define ``build``)."""
+    names = set()
+    for d in _models_dirs():
+        for f in d.glob("*.py"):
+            if not f.name.startswith("_"):
+                names.add(f.stem)
+    return sorted(names)
+
+
+def load_model(path_or_name, **params) -> Model:
+    """Build a model from a model file, or a bundled model by name.
+
+    A model file is a Python file defining ``build(**params) -> Model``.
+    Keyword arguments that ``build`` accepts are passed to it; any others
+    must be parameter names of the built model and override their values.
+
+    Parameters
+    ----------
+    path_or_name : str or pathlib.Path
+        ``"models/lpre_engine.py"``, or a bundled name such as ``"lpre_engine"``.
+    **params
+        Arguments of ``build`` and/or parameter values.
+
+    Examples
+    --------
+    >>> import lpre_sym as ls
+    >>> m = ls.load_model("gte_turbofan", regime="idle")   # doctest: +SKIP
+    """
+    spec = str(path_or_name)
+    p = Path(spec)
+    if p.suffix == ".py" or p.exists() or "/" in spec or "\\" in spec:
+        if not p.is_file():
+            raise ModelFileError(f"model file {spec!r} not found; give a path to a Python file defining "
+                                 f"build(**params), or one of the bundled models: {', '.join(bundled_models())}")
+        path = p
+    else:
+        path = None
+        for d in _models_dirs():
+            if (d / f"{spec}.py").is_file():
+                path = d / f"{spec}.py"
+                break
+        if path is None:
+            raise ModelFileError(f"no bundled model named {spec!r}; bundled models: "
+                                 f"{', '.join(bundled_models()) or 'none found'}" + _suggest(spec, bundled_models()))
+    mod_name = f"lpre_sym_model_{path.stem}_{hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:8]}"
+    try:
+        source = path.read_text()
+        code = compile(source, str(path), "exec")
+    except SyntaxError as exc:
+        raise ModelFileError(f"model file {str(path)!r} has a syntax error at line {exc.lineno}: {exc.msg}") from None
+    except OSError as exc:
+        raise ModelFileError(f"model file {str(path)!r} cannot be read: {exc.strerror}") from None
+    module = type(sys)(mod_name)
+    module.__file__ = str(path)
+    try:
+        exec(code, module.__dict__)
+    except Exception as exc:  # noqa: BLE001 - a user's file may raise anything
+        if isinstance(exc, (ModelError,)):
+            raise
+        raise ModelFileError(f"model file {str(path)!r} failed while loading: {type(exc).__name__}: {exc}") from exc
+    build = module.__dict__.get("build")
+    if not callable(build):
+        raise ModelFileError(f"model file {str(path)!r} defines no build(**params) function returning a Model")
+    try:
+        sig = inspect.signature(build)
+        takes_kwargs = any(q.kind == q.VAR_KEYWORD for q in sig.parameters.values())
+        accepted = {n for n, q in sig.parameters.items() if q.kind in (q.POSITIONAL_OR_KEYWORD, q.KEYWORD_ONLY)}
+    except (TypeError, ValueError):
+        takes_kwargs, accepted = True, set()
+    if takes_kwargs:
+        to_build, rest = dict(params), {}
+    else:
+        to_build = {k: v for k, v in params.items() if k in accepted}
+        rest = {k: v for k, v in params.items() if k not in accepted}
+    try:
+        model = build(**to_build)
+    except (ModelError,) as exc:
+        raise
+    except TypeError as exc:
+        raise ModelFileError(f"model file {str(path)!r}: build() rejected the arguments "
+                             f"{sorted(to_build)}: {exc}") from exc
+    if not isinstance(model, Model):
+        raise ModelFileError(f"model file {str(path)!r}: build() returned {type(model).__name__}, not an lpre_sym Model")
+    if rest:
+        model = model.with_parameters(**rest)
+    model.meta.setdefault("source", str(path))
+    return model
