@@ -1,0 +1,473 @@
+"""Linearisation, linear models, modes and frequency responses.
+
+Two linear forms of a model at an operating point:
+
+* :class:`LinearModel` — ``dx = A x + B u, y = C x + D u`` of a model with
+  no delays, the algebraic variables eliminated by the index-1 Schur
+  complement (``linearize``).
+* :class:`DelayedLinearization` — the linearised delay system kept exact:
+  with w = [δx; δz; δd] its characteristic matrix is
+
+      M(s) = [[sI − f_x, −f_z, −f_d],
+              [−g_x,     −g_z, −g_d],
+              [−E(s)e_x, −E(s)e_z, I − E(s)e_d]],   E(s) = diag(e^{−sτ_k}),
+
+  whose determinant vanishes exactly at the roots of the delay system (the
+  delay rows only define δd, so the determinant equals that of the reduced
+  det(sE − J₀ − Σ J_k e^{−sτ_k})). Delays of algebraic variables, of
+  inputs and of other delays need nothing special in this form.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import List, Optional, Sequence, Union
+
+import casadi as ca
+import numpy as np
+
+from .errors import DelayError, ModelError, ConvergenceError
+from .model import Model, System, _suggest
+from .steady import OperatingPoint, steady_state
+
+__all__ = ["linearize", "LinearModel", "Mode", "modes", "freqresp", "delayed_linearization",
+           "DelayedLinearization"]
+
+
+@dataclass(frozen=True)
+class Mode:
+    """A mode λ = −δ f + j 2π f: frequency f (Hz) and logarithmic decrement δ.
+
+    For a real root (f = 0) the decrement is +inf if it decays, −inf if it grows.
+    """
+
+    eigenvalue: complex
+    freq: float
+    decrement: float
+
+    @property
+    def damping_ratio(self) -> float:
+        lam = self.eigenvalue
+        return float(-lam.real / abs(lam)) if lam != 0 else 0.0
+
+    @property
+    def stable(self) -> bool:
+        return self.eigenvalue.real < 0
+
+    def __repr__(self):
+        return f"Mode(f={self.freq:.4g} Hz, δ={self.decrement:.4g}, λ={self.eigenvalue:.6g})"
+
+
+def modes(lin_or_eigs, f_max: float = 50.0, *, oscillatory: bool = False) -> List[Mode]:
+    """The modes with 0 ≤ f ≤ f_max, sorted by frequency.
+
+    Parameters
+    ----------
+    lin_or_eigs : LinearModel or array_like of complex
+        A linear model (its eigenvalues are used) or eigenvalues.
+    f_max : float
+        Upper frequency in Hz.
+    oscillatory : bool
+        Leave out real roots (f = 0).
+
+    Examples
+    --------
+    >>> [m.freq for m in modes([-1 + 2j * np.pi * 10, -1 - 2j * np.pi * 10, -3.0], 50)]
+    [0.0, 10.0]
+    """
+    if hasattr(lin_or_eigs, "eigenvalues"):
+        eigs = lin_or_eigs.eigenvalues()
+    else:
+        eigs = np.asarray(lin_or_eigs, dtype=complex).ravel()
+    if f_max is None or not np.isfinite(f_max) or f_max < 0:
+        raise ValueError(f"f_max must be a non-negative finite frequency in Hz, got {f_max}")
+    out = []
+    scale = max(1.0, float(np.max(np.abs(eigs)))) if eigs.size else 1.0
+    for lam in eigs:
+        lam = complex(lam)
+        im = lam.imag
+        if abs(im) <= 1e-12 * scale:
+            im = 0.0
+            lam = complex(lam.real, 0.0)
+        if im < 0:
+            continue
+        f = im / (2 * np.pi)
+        if f > f_max:
+            continue
+        if f == 0:
+            if oscillatory:
+                continue
+            dec = np.inf if lam.real < 0 else (-np.inf if lam.real > 0 else 0.0)
+        else:
+            dec = -lam.real / f
+        out.append(Mode(lam, float(f), float(dec)))
+    out.sort(key=lambda mo: (mo.freq, mo.eigenvalue.real))
+    return out
+
+
+def _as_op(model_system: System, op, inputs=None) -> OperatingPoint:
+    s = model_system
+    if op is None:
+        return steady_state(s, inputs=inputs)
+    if isinstance(op, OperatingPoint):
+        if op.system is s or (op.system.x_names == s.x_names and op.system.z_names == s.z_names
+                              and op.system.u_names == s.u_names):
+            return op
+        # an operating point of a related model (e.g. before approximation): take values by name
+        op = op.as_dict()
+    if isinstance(op, dict):
+        vals = dict(op)
+
+        def pick(names, default):
+            arr = default.copy()
+            for i, n in enumerate(names):
+                if n in vals:
+                    arr[i] = float(vals[n])
+            return arr
+        x = pick(s.x_names, s.x0)
+        z = pick(s.z_names, s.z0)
+        u = pick(s.u_names, s.u0)
+        p = pick(s.p_names, s.p0)
+        # approximant states missing from the dict: their equilibrium for the given point
+        missing = [n for n in s.x_names if n not in vals]
+        if missing:
+            guess = {n: x[i] for i, n in enumerate(s.x_names) if n in vals}
+            guess.update({n: z[i] for i, n in enumerate(s.z_names) if n in vals})
+            return steady_state(s, inputs={n: u[i] for i, n in enumerate(s.u_names)}, guess=guess)
+        fe = ca.Function("e", [s.x, s.z, s.u, s.p, s.d], [s.e, s.y])
+        d = np.zeros(s.nd)
+        for k in range(s.nd):
+            d[k] = np.array(fe(x, z, u, p, d)[0]).ravel()[k]
+        y = np.array(fe(x, z, u, p, d)[1]).ravel()
+        return OperatingPoint(x, z, u, p, d, y, s)
+    raise ModelError(f"op must be an OperatingPoint, a dict of values by name or None, got {type(op).__name__}")
+
+
+def _jac_function(s: System):
+    cache = s.__dict__.setdefault("_lin_cache", {})
+    if "J" not in cache:
+        args = [s.x, s.z, s.u, s.p, s.d]
+        outs = []
+        for ex in (s.f, s.g, s.y, s.e):
+            for v in (s.x, s.z, s.u, s.d):
+                outs.append(ca.jacobian(ex, v))
+        cache["J"] = ca.Function("lin_jacobians", args, outs)
+    return cache["J"]
+
+
+def _blocks(s: System, op: OperatingPoint):
+    vals = _jac_function(s)(op.x, op.z, op.u, op.p, op.d)
+    mats = [np.array(ca.DM(v)) for v in vals]
+    keys = [f"{a}{b}" for a in "fghe" for b in "xzud"]
+    B = dict(zip(keys, mats))
+    shapes = {"f": s.nx, "g": s.nz, "h": s.ny, "e": s.nd}
+    cols = {"x": s.nx, "z": s.nz, "u": s.nu, "d": s.nd}
+    for k in keys:
+        B[k] = B[k].reshape(shapes[k[0]], cols[k[1]])
+    for k, v in B.items():
+        if not np.all(np.isfinite(v)):
+            raise ConvergenceError(f"the Jacobian block d{k[0]}/d{k[1]} of model {s.name!r} is not finite at the "
+                                   "operating point; check the model's equations there")
+    return B
+
+
+def _eliminate(s: System, B):
+    gz = B["gz"]
+    if s.nz:
+        try:
+            cond = np.linalg.cond(gz)
+        except np.linalg.LinAlgError:
+            cond = np.inf
+        if not np.isfinite(cond) or cond > 1e14:
+            raise ModelError(f"model {s.name!r}: the algebraic Jacobian dg/dz is singular at the operating point "
+                             f"(condition {cond:.1e}); the DAE is not index 1 there — check equations "
+                             f"{', '.join(s.g_names)}")
+        K_x = np.linalg.solve(gz, B["gx"])
+        K_u = np.linalg.solve(gz, B["gu"])
+        A = B["fx"] - B["fz"] @ K_x
+        Bm = B["fu"] - B["fz"] @ K_u
+        C = B["hx"] - B["hz"] @ K_x
+        D = B["hu"] - B["hz"] @ K_u
+    else:
+        A, Bm, C, D = B["fx"], B["fu"], B["hx"], B["hu"]
+    return A, Bm, C, D
+
+
+@dataclass
+class LinearModel:
+    """``dx = A x + B u, y = C x + D u`` (deviations from an operating point).
+
+    Attributes
+    ----------
+    A, B, C, D : numpy.ndarray
+    states, inputs, outputs : list of str
+        Names in matrix order.
+    op : OperatingPoint
+        Where the model was linearised.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    states: List[str]
+    inputs: List[str]
+    outputs: List[str]
+    op: Optional[OperatingPoint] = None
+    name: str = ""
+
+    def eigenvalues(self) -> np.ndarray:
+        """Eigenvalues of A, sorted by descending real part."""
+        if self.A.size == 0:
+            return np.zeros(0, dtype=complex)
+        ev = np.linalg.eigvals(self.A).astype(complex)
+        return ev[np.lexsort((-ev.imag, -ev.real))]
+
+    poles = eigenvalues
+
+    def modes(self, f_max: float = 50.0, **kw) -> List[Mode]:
+        """The modes with 0 ≤ f ≤ f_max (see :func:`modes`)."""
+        return modes(self.eigenvalues(), f_max, **kw)
+
+    @property
+    def is_stable(self) -> bool:
+        ev = self.eigenvalues()
+        return bool(np.all(ev.real < 0))
+
+    def _io(self, input, output):
+        try:
+            i = self.inputs.index(input) if isinstance(input, str) else int(input)
+        except ValueError:
+            raise ModelError(f"{input!r} is not an input of the linear model (inputs: {', '.join(self.inputs)})"
+                             + _suggest(input, self.inputs)) from None
+        try:
+            o = self.outputs.index(output) if isinstance(output, str) else int(output)
+        except ValueError:
+            pool = self.outputs + self.states
+            if output in self.states:
+                return i, ("x", self.states.index(output))
+            raise ModelError(f"{output!r} is not an output or state of the linear model"
+                             + _suggest(output, pool)) from None
+        return i, ("y", o)
+
+    def freqresp(self, freqs_hz, input=0, output=0) -> np.ndarray:
+        """Complex W(j 2π f) from one input to one output (or state), batched over f."""
+        f = np.atleast_1d(np.asarray(freqs_hz, dtype=float))
+        i, (kind, o) = self._io(input, output)
+        s = 2j * np.pi * f
+        n = self.A.shape[0]
+        M = s[:, None, None] * np.eye(n)[None] - self.A[None]
+        rhs = np.broadcast_to(self.B[:, i].astype(complex), (len(f), n))[..., None]
+        xs = np.linalg.solve(M, rhs)[..., 0]
+        if kind == "x":
+            return xs[:, o]
+        return xs @ self.C[o] + self.D[o, i]
+
+    def to_control(self):
+        """A ``control.StateSpace`` (python-control must be installed)."""
+        try:
+            import control
+        except ImportError:  # pragma: no cover
+            raise ImportError("python-control is needed: pip install 'lpre_sym[control]'") from None
+        return control.ss(self.A, self.B, self.C, self.D, states=self.states, inputs=self.inputs,
+                          outputs=self.outputs)
+
+    def to_scipy(self):
+        """A ``scipy.signal.StateSpace``."""
+        from scipy.signal import StateSpace
+        return StateSpace(self.A, self.B, self.C, self.D)
+
+    def __repr__(self):
+        return (f"<LinearModel {self.name!r}: {len(self.states)} states, {len(self.inputs)} inputs, "
+                f"{len(self.outputs)} outputs>")
+
+
+def linearize(model, op=None, *, inputs=None) -> LinearModel:
+    """Linearise a delay-free model at an operating point.
+
+    Parameters
+    ----------
+    model : Model
+        A model without delays (use :func:`lpre_sym.approximate` first).
+    op : OperatingPoint or dict, optional
+        Default: ``steady_state(model)``.
+    inputs : dict, optional
+        Input values for the default steady state.
+
+    Returns
+    -------
+    LinearModel
+
+    Examples
+    --------
+    >>> import lpre_sym as ls
+    >>> m = ls.Model("m"); x = m.state("x", 1.0); u = m.input("u", 0.0)
+    >>> m.ode(x, -2 * x + u); m.output("y", x)
+    >>> ls.linearize(m).A
+    array([[-2.]])
+    """
+    s = model.system() if isinstance(model, Model) else model
+    if s.nd:
+        raise DelayError(f"model {s.name!r} still has {s.nd} delay(s) ({', '.join(s.d_names)}): approximate "
+                         "them first with ls.approximate(model, 'pade:4') (or 'auto'), or use "
+                         "ls.exact_spectrum / ls.freqresp for the exact delay system")
+    op = _as_op(s, op, inputs)
+    B = _blocks(s, op)
+    A, Bm, C, D = _eliminate(s, B)
+    return LinearModel(A, Bm, C, D, list(s.x_names), list(s.u_names), list(s.y_names), op, s.name)
+
+
+@dataclass
+class DelayedLinearization:
+    """The linearised delay system at an operating point, delays kept exact.
+
+    See the module docstring for the characteristic matrix M(s). Attributes
+    hold the Jacobian blocks (``blocks["fx"]`` …), the delays ``taus`` and
+    the names.
+    """
+
+    blocks: dict
+    taus: np.ndarray
+    system: System
+    op: OperatingPoint
+
+    @property
+    def size(self) -> int:
+        s = self.system
+        return s.nx + s.nz + s.nd
+
+    def char_matrix(self, lam) -> np.ndarray:
+        """M(λ), batched: shape (..., n, n) for an array of λ."""
+        s, B = self.system, self.blocks
+        lam = np.asarray(lam, dtype=complex)
+        shp = lam.shape
+        lam = lam.ravel()
+        nx, nz, nd = s.nx, s.nz, s.nd
+        n = nx + nz + nd
+        M = np.zeros((lam.size, n, n), dtype=complex)
+        # rows of f
+        M[:, :nx, :nx] = lam[:, None, None] * np.eye(nx) - B["fx"]
+        M[:, :nx, nx:nx + nz] = -B["fz"]
+        M[:, :nx, nx + nz:] = -B["fd"]
+        M[:, nx:nx + nz, :nx] = -B["gx"]
+        M[:, nx:nx + nz, nx:nx + nz] = -B["gz"]
+        M[:, nx:nx + nz, nx + nz:] = -B["gd"]
+        if nd:
+            E = np.exp(-lam[:, None] * self.taus[None, :])  # (N, nd)
+            M[:, nx + nz:, :nx] = -E[:, :, None] * B["ex"][None]
+            M[:, nx + nz:, nx:nx + nz] = -E[:, :, None] * B["ez"][None]
+            M[:, nx + nz:, nx + nz:] = np.eye(nd)[None] - E[:, :, None] * B["ed"][None]
+        return M.reshape(shp + (n, n))
+
+    def char_matrix_derivative(self, lam) -> np.ndarray:
+        """dM/dλ, batched like :meth:`char_matrix`."""
+        s, B = self.system, self.blocks
+        lam = np.asarray(lam, dtype=complex)
+        shp = lam.shape
+        lam = lam.ravel()
+        nx, nz, nd = s.nx, s.nz, s.nd
+        n = nx + nz + nd
+        dM = np.zeros((lam.size, n, n), dtype=complex)
+        dM[:, :nx, :nx] = np.eye(nx)
+        if nd:
+            dE = -self.taus[None, :] * np.exp(-lam[:, None] * self.taus[None, :])
+            dM[:, nx + nz:, :nx] = -dE[:, :, None] * B["ex"][None]
+            dM[:, nx + nz:, nx:nx + nz] = -dE[:, :, None] * B["ez"][None]
+            dM[:, nx + nz:, nx + nz:] = -dE[:, :, None] * B["ed"][None]
+        return dM.reshape(shp + (n, n))
+
+    def input_matrix(self, lam) -> np.ndarray:
+        """The right-hand side columns for the inputs, batched: (..., n, nu)."""
+        s, B = self.system, self.blocks
+        lam = np.asarray(lam, dtype=complex)
+        shp = lam.shape
+        lam = lam.ravel()
+        cols = [np.broadcast_to(B["fu"], (lam.size,) + B["fu"].shape),
+                np.broadcast_to(B["gu"], (lam.size,) + B["gu"].shape)]
+        if s.nd:
+            E = np.exp(-lam[:, None] * self.taus[None, :])
+            cols.append(E[:, :, None] * B["eu"][None])
+        R = np.concatenate(cols, axis=1).astype(complex)
+        return R.reshape(shp + R.shape[1:])
+
+    def transfer(self, lam, input, output) -> np.ndarray:
+        """W(λ) from an input to an output (or state / algebraic variable), batched over λ."""
+        s, B = self.system, self.blocks
+        if input not in s.u_names:
+            raise ModelError(f"{input!r} is not an input of model {s.name!r} (inputs: {', '.join(s.u_names)})"
+                             + _suggest(input, s.u_names))
+        i = s.u_names.index(input)
+        lam = np.atleast_1d(np.asarray(lam, dtype=complex))
+        M = self.char_matrix(lam)
+        R = self.input_matrix(lam)[..., i:i + 1]
+        w = np.linalg.solve(M, R)[..., 0]
+        nx, nz = s.nx, s.nz
+        if output in s.y_names:
+            o = s.y_names.index(output)
+            row = np.concatenate([B["hx"][o], B["hz"][o], B["hd"][o]])
+            return w @ row + B["hu"][o, i]
+        if output in s.x_names:
+            return w[:, s.x_names.index(output)]
+        if output in s.z_names:
+            return w[:, nx + s.z_names.index(output)]
+        pool = s.y_names + s.x_names + s.z_names
+        raise ModelError(f"{output!r} is not an output, state or algebraic variable of model {s.name!r}"
+                         + _suggest(output, pool))
+
+
+def delayed_linearization(model, op=None, *, inputs=None) -> DelayedLinearization:
+    """Linearise a model keeping its delays exact (see :class:`DelayedLinearization`).
+
+    Examples
+    --------
+    >>> import lpre_sym as ls
+    >>> m = ls.Model("m"); x = m.state("x", 0.0)
+    >>> m.ode(x, -m.delay(x, 1.0, name="d"))
+    >>> dl = delayed_linearization(m)
+    >>> abs(np.linalg.det(dl.char_matrix(0.0)) - 1.0) < 1e-12   # λ + e^{-λ} at 0
+    True
+    """
+    s = model.system() if isinstance(model, Model) else model
+    op = _as_op(s, op, inputs)
+    B = _blocks(s, op)
+    taus = s.tau0.copy()
+    if s.np_ and s.nd:
+        taus = np.array(ca.Function("tau", [s.p], [s.tau])(op.p)).ravel()
+    return DelayedLinearization(B, taus, s, op)
+
+
+def freqresp(model, input: str, output: str, freqs_hz, approx=None, *, op=None) -> np.ndarray:
+    """Frequency response W(j 2π f) from ``input`` to ``output``.
+
+    Parameters
+    ----------
+    model : Model
+    input, output : str
+        Names of an input and of an output (or state / algebraic variable).
+    freqs_hz : array_like
+        Frequencies in Hz.
+    approx : str or dict, optional
+        None: the exact delays (e^{−jωτ} terms); otherwise a scheme for
+        :func:`lpre_sym.approximate` and the response of that model.
+    op : OperatingPoint, optional
+
+    Examples
+    --------
+    >>> import lpre_sym as ls
+    >>> m = ls.Model("m"); x = m.state("x"); u = m.input("u")
+    >>> m.ode(x, -x + m.delay(u, 0.1, name="d")); m.output("y", x)
+    >>> W = ls.freqresp(m, "u", "y", [0.0, 1.0])
+    >>> abs(W[0] - 1.0) < 1e-12
+    True
+    """
+    f = np.atleast_1d(np.asarray(freqs_hz, dtype=float))
+    if not np.all(np.isfinite(f)):
+        raise ValueError("freqs_hz must be finite")
+    if approx is not None:
+        from .transform import approximate
+        ma = approximate(model, approx)
+        s = ma.system()
+        if input not in s.u_names:
+            raise ModelError(f"{input!r} is not an input of model {s.name!r}" + _suggest(input, s.u_names))
+        return delayed_linearization(ma, op).transfer(2j * np.pi * f, input, output)
+    return delayed_linearization(model, op).transfer(2j * np.pi * f, input, output)
