@@ -1,0 +1,1325 @@
+"""Explicit Runge–Kutta methods as data; stability and accuracy regions; step advice.
+
+This module implements paper 2 (Nei, CIAM 2022: "Features of modelling GTE
+controllers on digital computers"), see ``spec/DIGEST.md``:
+
+* the integration methods of the paper's table (Euler, RK2 = modified Euler,
+  its trapezoid variant Heun, classic RK4, Kutta–Merson) as validated
+  :class:`ButcherTableau` objects in the registry :data:`METHODS`;
+* **one** generic explicit stepper, :func:`explicit_step`, that works on numpy
+  arrays and on CasADi ``SX``/``MX`` expressions alike (the simulation and
+  code-generation modules use it);
+* the stability function ``R(z)``, the *distorted* eigenvalue
+  ``h·λ_D = ln R(hλ)``, and the paper's stability and accuracy regions in the
+  ``hλ`` plane (optionally the equal-cost plane ``hλ/N_f``);
+* :func:`step_advice`: the largest stable and accurate fixed step for a set of
+  Jacobian eigenvalues, :func:`stiffness` and :func:`rounding_limit`.
+
+Conventions
+-----------
+``z`` always denotes ``hλ`` (or ``hλ/w`` in a cost-normalised plane, where the
+method is evaluated at ``z = w·u``).  The regions are symmetric about the real
+axis because every tableau has real coefficients.
+
+Accuracy criteria (paper 2, "Accuracy region"), with ``w = ln R(z) = hλ_D``:
+
+* *real* ``z`` (``Im z == 0`` exactly): time constant ``T = -1/λ`` against the
+  distorted ``T_D = -1/Re λ_D``; accurate iff ``|T_D/T - 1| <= tol`` **and**
+  ``R(z) > 0`` (a sign-alternating discrete solution is never accurate);
+* *complex* ``z``: natural frequency ``|λ_D|`` within ``tol`` (relative) of
+  ``|λ|`` and damping ratio ``ζ_D = -Re λ_D/|λ_D|`` within ``damping_tol``
+  (absolute) of ``ζ = -Re λ/|λ|``.
+
+``z = 0`` is accurate and (marginally) stable.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass, field
+from typing import Any, Callable, NamedTuple, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .errors import SpecError
+
+__all__ = [
+    "ButcherTableau",
+    "METHODS",
+    "method",
+    "method_names",
+    "explicit_step",
+    "StepResult",
+    "stability_region",
+    "accuracy_region",
+    "boundary_along_ray",
+    "intervals_along_ray",
+    "StepAdvice",
+    "StepCheck",
+    "step_advice",
+    "stiffness",
+    "rounding_limit",
+    "methods_table",
+    "ORDER_CONDITIONS",
+    "ROUNDING_ERROR",
+]
+
+_EPS = np.finfo(float).eps
+
+#: Relative rounding error δ the paper uses for single and double precision.
+ROUNDING_ERROR = {"single": 1e-6, "double": 1e-15}
+
+
+# --------------------------------------------------------------------------
+# order conditions (rooted trees up to order 4)
+# --------------------------------------------------------------------------
+
+def _oc(order, label, fun, value):
+    return (order, label, fun, value)
+
+
+#: The order conditions for all rooted trees up to order 4, as
+#: ``(order, label, f(A, b, c) -> float, exact value)``.
+ORDER_CONDITIONS = (
+    _oc(1, "b·1 = 1", lambda A, b, c: b.sum(), 1.0),
+    _oc(2, "b·c = 1/2", lambda A, b, c: b @ c, 1.0 / 2.0),
+    _oc(3, "b·c² = 1/3", lambda A, b, c: b @ c**2, 1.0 / 3.0),
+    _oc(3, "b·Ac = 1/6", lambda A, b, c: b @ (A @ c), 1.0 / 6.0),
+    _oc(4, "b·c³ = 1/4", lambda A, b, c: b @ c**3, 1.0 / 4.0),
+    _oc(4, "b·(c∘Ac) = 1/8", lambda A, b, c: b @ (c * (A @ c)), 1.0 / 8.0),
+    _oc(4, "b·Ac² = 1/12", lambda A, b, c: b @ (A @ c**2), 1.0 / 12.0),
+    _oc(4, "b·A²c = 1/24", lambda A, b, c: b @ (A @ (A @ c)), 1.0 / 24.0),
+)
+_MAX_CHECKED_ORDER = 4
+_COND_TOL = 1e-12
+
+
+def _frozen_array(values, what, name, ndim):
+    try:
+        arr = np.array(values, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise SpecError(f"tableau {name!r}: `{what}` must be numeric ({exc})") from None
+    if arr.ndim != ndim:
+        raise SpecError(
+            f"tableau {name!r}: `{what}` must be {ndim}-dimensional; got shape {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise SpecError(f"tableau {name!r}: all entries of `{what}` must be finite")
+    arr.setflags(write=False)
+    return arr
+
+
+# --------------------------------------------------------------------------
+# the tableau type
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class ButcherTableau:
+    """An explicit Runge–Kutta method as data, validated when built.
+
+    Parameters
+    ----------
+    name : str
+        Registry name (lower case by convention).
+    A : array_like, shape (s, s)
+        Stage coefficients; must be strictly lower triangular (explicit).
+    b : array_like, shape (s,)
+        Weights of the advancing solution.
+    c : array_like, shape (s,), optional
+        Nodes; default ``A @ 1``.  When given, the row sums of ``A`` must equal it.
+    order : int, optional
+        Stated order.  Default: the achieved order (derived from the order
+        conditions, at most 4).  A stated order above the achieved one, or
+        above 4 (not verifiable here), is rejected.
+    b_hat : array_like, shape (s,), optional
+        Weights of an embedded lower-order solution.
+    error_weights : array_like, shape (s,), optional
+        ``e`` with local error estimate ``E = h·Σ e_i F_i`` (``e = b - b_hat``).
+        Either of ``b_hat`` / ``error_weights`` determines the other; both
+        given must agree.
+    description : str
+        One line for tables and plots.
+    cost_weight : float, optional
+        The paper's cost weight for the equal-cost comparison; default the
+        number of stages ``N_f``.
+    operations, memory : str
+        The paper's table entries (operation count ``N_y``, memory) as quoted.
+    label : str
+        Display name for plots and tables; default ``name``.
+
+    Raises
+    ------
+    SpecError
+        If the tableau is malformed: shapes, non-finite entries, row sums of
+        ``A`` not equal to ``c``, entries on or above the diagonal, the order
+        conditions of the stated order violated, or an inconsistent embedded
+        estimate.  The message names the tableau and the failing condition.
+
+    Examples
+    --------
+    >>> from lpre_sym.methods import ButcherTableau
+    >>> mid = ButcherTableau("mid", A=[[0, 0], [0.5, 0]], b=[0, 1])
+    >>> mid.order, mid.stages, mid.stability_polynomial.tolist()
+    (2, 2, [1.0, 1.0, 0.5])
+    """
+
+    name: str
+    A: Any
+    b: Any
+    c: Any = None
+    order: Optional[int] = None
+    b_hat: Any = None
+    error_weights: Any = None
+    description: str = ""
+    cost_weight: Optional[float] = None
+    operations: str = ""
+    memory: str = ""
+    label: str = ""
+    _poly: Any = field(default=None, init=False, repr=False)
+    _roots: Any = field(default=None, init=False, repr=False)
+    _achieved: int = field(default=0, init=False, repr=False)
+
+    # ---- validation -----------------------------------------------------
+    def __post_init__(self):
+        name = self.name
+        if not isinstance(name, str) or not name:
+            raise SpecError("a tableau needs a non-empty string `name`")
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        b = _frozen_array(self.b, "b", name, 1)
+        s = b.size
+        if s == 0:
+            raise SpecError(f"tableau {name!r}: `b` is empty; a method needs at least one stage")
+        A = _frozen_array(self.A, "A", name, 2)
+        if A.shape != (s, s):
+            raise SpecError(
+                f"tableau {name!r}: `A` has the wrong shape; expected {(s, s)} "
+                f"(from len(b) = {s}) instead of {A.shape}"
+            )
+        upper = np.triu(A)
+        if np.any(upper != 0.0):
+            i, j = map(int, np.argwhere(upper != 0.0)[0])
+            raise SpecError(
+                f"tableau {name!r} is not explicit: A[{i}][{j}] = {A[i, j]:g} lies on or above "
+                "the diagonal (only explicit methods, strictly lower-triangular A, are supported)"
+            )
+        rows = A.sum(axis=1)
+        if self.c is None:
+            c = rows.copy()
+            c.setflags(write=False)
+        else:
+            c = _frozen_array(self.c, "c", name, 1)
+            if c.size != s:
+                raise SpecError(
+                    f"tableau {name!r}: `c` has {c.size} entries; expected {s} (len(b))"
+                )
+            bad = np.flatnonzero(np.abs(rows - c) > _COND_TOL * max(1.0, np.abs(c).max()))
+            if bad.size:
+                i = int(bad[0])
+                raise SpecError(
+                    f"tableau {name!r}: row sum of A in row {i} is {rows[i]:.15g} but "
+                    f"c[{i}] = {c[i]:.15g}; every row of A must sum to its node c"
+                )
+        set_("A", A)
+        set_("b", b)
+        set_("c", c)
+
+        achieved = 0
+        first_fail = None
+        for p in range(1, _MAX_CHECKED_ORDER + 1):
+            fails = [
+                (label, float(f(A, b, c)), v)
+                for (o, label, f, v) in ORDER_CONDITIONS
+                if o == p and abs(f(A, b, c) - v) > _COND_TOL * max(1.0, np.abs(b).sum())
+            ]
+            if fails:
+                first_fail = (p, fails[0])
+                break
+            achieved = p
+        set_("_achieved", achieved)
+        if achieved < 1:
+            (_, (label, got, want)) = first_fail
+            raise SpecError(
+                f"tableau {name!r} is not consistent: {label} fails (b·1 = {got:.15g})"
+            )
+        order = self.order
+        if order is None:
+            order = achieved
+        else:
+            if isinstance(order, bool) or not isinstance(order, numbers.Integral) or order < 1:
+                raise SpecError(f"tableau {name!r}: `order` must be a positive integer; got {order!r}")
+            order = int(order)
+            if order > _MAX_CHECKED_ORDER:
+                raise SpecError(
+                    f"tableau {name!r}: stated order {order} cannot be verified "
+                    f"(order conditions are checked up to order {_MAX_CHECKED_ORDER})"
+                )
+            if order > achieved:
+                (p, (label, got, want)) = first_fail
+                raise SpecError(
+                    f"tableau {name!r}: stated order {order} but the order-{p} condition "
+                    f"{label} fails (got {got:.15g}, expected {want:.15g}); achieved order "
+                    f"is {achieved}"
+                )
+        set_("order", order)
+
+        b_hat, err = self.b_hat, self.error_weights
+        if b_hat is not None:
+            b_hat = _frozen_array(b_hat, "b_hat", name, 1)
+            if b_hat.size != s:
+                raise SpecError(f"tableau {name!r}: `b_hat` has {b_hat.size} entries; expected {s}")
+        if err is not None:
+            err = _frozen_array(err, "error_weights", name, 1)
+            if err.size != s:
+                raise SpecError(
+                    f"tableau {name!r}: `error_weights` has {err.size} entries; expected {s}"
+                )
+        if b_hat is not None and err is not None:
+            if np.any(np.abs((b - b_hat) - err) > _COND_TOL):
+                raise SpecError(
+                    f"tableau {name!r}: `error_weights` must equal b - b_hat; "
+                    f"got {err.tolist()} against {(b - b_hat).tolist()}"
+                )
+        elif b_hat is not None:
+            err = b - b_hat
+            err.setflags(write=False)
+        elif err is not None:
+            b_hat = b - err
+            b_hat.setflags(write=False)
+        if err is not None and abs(err.sum()) > _COND_TOL:
+            raise SpecError(
+                f"tableau {name!r}: the error weights must sum to 0 (the embedded solution "
+                f"must be consistent); they sum to {err.sum():.3g}"
+            )
+        set_("b_hat", b_hat)
+        set_("error_weights", err)
+
+        cw = self.cost_weight
+        if cw is None:
+            cw = float(s)
+        else:
+            try:
+                cw = float(cw)
+            except (TypeError, ValueError):
+                raise SpecError(f"tableau {name!r}: `cost_weight` must be a number; got {cw!r}") from None
+            if not (math.isfinite(cw) and cw > 0):
+                raise SpecError(f"tableau {name!r}: `cost_weight` must be positive and finite; got {cw!r}")
+        set_("cost_weight", cw)
+        if not self.label:
+            set_("label", name)
+
+        # stability polynomial: R(z) = 1 + Σ_k (b^T A^{k-1} 1) z^k
+        coeffs = [1.0]
+        v = np.ones(s)
+        for _ in range(s):
+            coeffs.append(float(b @ v))
+            v = A @ v
+        coeffs = np.array(coeffs)
+        while coeffs.size > 2 and coeffs[-1] == 0.0:
+            coeffs = coeffs[:-1]
+        coeffs.setflags(write=False)
+        set_("_poly", coeffs)
+        roots = np.roots(coeffs[::-1]).astype(complex)
+        roots.setflags(write=False)
+        set_("_roots", roots)
+
+    # ---- derived properties ---------------------------------------------
+    @property
+    def stages(self) -> int:
+        """Number of right-hand-side evaluations per step, ``N_f``."""
+        return int(self.b.size)
+
+    @property
+    def achieved_order(self) -> int:
+        """The order the coefficients satisfy (checked up to 4)."""
+        return self._achieved
+
+    @property
+    def has_error_estimate(self) -> bool:
+        """True iff the tableau carries an embedded error estimate."""
+        return self.error_weights is not None
+
+    @property
+    def stability_polynomial(self) -> np.ndarray:
+        """Ascending coefficients of ``R(z)``: ``[1, b·1, b·A1, b·A²1, …]``.
+
+        Trailing exact zeros are dropped (the degree is at most ``N_f``).
+        """
+        return self._poly
+
+    @property
+    def stability_zeros(self) -> np.ndarray:
+        """The zeros of ``R(z)`` (complex)."""
+        return self._roots
+
+    def order_residuals(self):
+        """Residuals of the order conditions up to order 4.
+
+        Returns
+        -------
+        list of (order, label, value, expected)
+
+        Examples
+        --------
+        >>> from lpre_sym.methods import method
+        >>> [round(v, 12) for (_, _, v, _) in method("rk4").order_residuals()][:2]
+        [1.0, 0.5]
+        """
+        return [(o, label, float(f(self.A, self.b, self.c)), v)
+                for (o, label, f, v) in ORDER_CONDITIONS]
+
+    def cost(self, weight="stages") -> float:
+        """Normalisation weight for equal-cost comparisons (paper 2, Fig. 3).
+
+        Parameters
+        ----------
+        weight : {"stages", "paper"} or float
+            ``"stages"``: the plain ``N_f``; ``"paper"``: the paper's cost
+            weight including the method's own overhead (1 Euler, 2 RK2/Heun,
+            5 RK4, 6 Merson); a positive float is returned as given.
+
+        Examples
+        --------
+        >>> from lpre_sym.methods import method
+        >>> method("rk4").cost(), method("rk4").cost("paper")
+        (4.0, 5.0)
+        """
+        return _weight(self, weight)
+
+    # ---- stability function and distortion ------------------------------
+    def stability(self, z):
+        """The stability function ``R(z)``, vectorised over (complex) arrays.
+
+        Examples
+        --------
+        >>> from lpre_sym.methods import method
+        >>> complex(method("euler").stability(-2.0 + 0j))
+        (-1+0j)
+        """
+        return np.polynomial.polynomial.polyval(np.asarray(z), self._poly)
+
+    def _stability_excess(self, z):
+        """``|R(z)|² - 1`` as ``Σ_n p_n(θ) |z|^n`` with ``z = |z| e^{iθ}``.
+
+        ``p_n(θ) = Σ_{j+k=n} a_j a_k cos((j-k)θ)``; the cancellations between
+        equal powers of ``|z|`` happen in the coefficients, where rounding-level
+        values are set to zero.  So the sign near the origin is right: Euler
+        and RK2 on the imaginary axis are unstable for every ``h > 0``, RK4 is
+        stable there up to ``2√2``.
+        """
+        z = np.asarray(z, dtype=complex)
+        r = np.abs(z)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            d = np.where(r > 0, z / np.where(r > 0, r, 1.0), 1.0)
+        a = self._poly
+        deg = a.size - 1
+        # Re(d^m) for m = 0..deg, built by repeated multiplication (exact for ±1, ±i)
+        powers = [np.ones_like(d)]
+        for _ in range(deg):
+            powers.append(powers[-1] * d)
+        cosm = [p.real for p in powers]
+        total = np.zeros(r.shape)
+        for n in range(1, 2 * deg + 1):
+            pn = np.zeros(r.shape)
+            scale = 0.0
+            for j in range(max(0, n - deg), min(n, deg) + 1):
+                k = n - j
+                pn = pn + (a[j] * a[k]) * cosm[abs(j - k)]
+                scale += abs(a[j] * a[k])
+            pn = np.where(np.abs(pn) <= 16.0 * _EPS * scale, 0.0, pn)
+            total = total + pn * r**n
+        return total
+
+    def stable(self, z):
+        """Boolean mask ``|R(z)| <= 1`` (the closed stability region).
+
+        ``|R|² - 1`` is evaluated as a polynomial in ``|z|`` whose coefficients
+        depend on the direction of ``z`` (see the source), so that points near
+        the origin are classified correctly: Euler and RK2 on the imaginary
+        axis are unstable for every ``h > 0``.
+
+        Examples
+        --------
+        >>> from lpre_sym.methods import method
+        >>> bool(method("euler").stable(-2.0)), bool(method("euler").stable(0.5j))
+        (True, False)
+        """
+        return self._stability_excess(z) <= 0.0
+
+    def distorted(self, hlam):
+        """The distorted eigenvalue times h: ``h·λ_D = ln R(hλ)``.
+
+        The branch of the logarithm is the one continuous along the ray from
+        0 to ``hλ`` (``ln R(0) = 0``): with ``R(z) = Π_k (1 - z/r_k)`` over its
+        zeros ``r_k``, ``ln R(z) = Σ_k Log(1 - z/r_k)`` with principal logs,
+        which is exactly that continuous branch because each ``1 - t z/r_k``
+        moves on a straight line from 1.  When the ray passes exactly through
+        a zero of ``R`` (e.g. Euler on the real axis beyond -1) the branch is
+        taken as the limit from the upper half-plane for zeros on the negative
+        real axis: each such zero contributes ``+iπ``; so Euler at ``hλ = -2``
+        gives ``iπ`` (the paper's eq. (15)).  At a zero of ``R`` itself the
+        real part is ``-inf``.
+
+        Parameters
+        ----------
+        hlam : complex or array_like
+
+        Returns
+        -------
+        complex or ndarray of complex
+
+        Examples
+        --------
+        >>> from lpre_sym.methods import method
+        >>> w = method("euler").distorted(-2.0)
+        >>> abs(w.real) < 1e-15, round(w.imag, 12)
+        (True, 3.14159265359)
+        """
+        z = np.asarray(hlam, dtype=complex)
+        out = np.zeros(z.shape, dtype=complex)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for r in self._roots:
+                u = -z / r
+                a, bb = u.real, u.imag + 0.0  # +0.0 turns -0.0 into +0.0: limit from above
+                re = 0.5 * np.log1p(2.0 * a + a * a + bb * bb)
+                im = np.arctan2(bb, 1.0 + a)
+                out = out + (re + 1j * im)
+        if out.ndim == 0:
+            return complex(out)
+        return out
+
+    def accuracy_margin(self, z, tol=0.10, damping_tol=0.01):
+        """Normalised distortion: ``<= 1`` inside the accuracy region.
+
+        Real ``z``: ``|T_D/T - 1| / tol`` (``inf`` where ``R(z) <= 0``);
+        complex ``z``: ``max(|ω_D/ω - 1| / tol, |ζ_D - ζ| / damping_tol)``.
+        A smooth function for contour plots; see the module docstring.
+
+        Examples
+        --------
+        >>> from lpre_sym.methods import method
+        >>> float(method("euler").accuracy_margin(-0.1)) < 1 < float(method("euler").accuracy_margin(-0.3))
+        True
+        """
+        tol, damping_tol = _check_tols(tol, damping_tol)
+        z = np.asarray(z, dtype=complex)
+        w = np.asarray(self.distorted(z), dtype=complex)
+        out = np.full(z.shape, np.inf)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            absz = np.abs(z)
+            absw = np.abs(w)
+            # complex points
+            e1 = np.abs(absw / absz - 1.0) / tol
+            e2 = np.abs((-w.real / absw) - (-z.real / absz)) / damping_tol
+            cplx = np.maximum(e1, e2)
+            # real points
+            R = self.stability(z.real)
+            ratio = z.real / w.real
+            real = np.where(R > 0, np.abs(ratio - 1.0) / tol, np.inf)
+        isreal = z.imag == 0
+        out = np.where(isreal, real, cplx)
+        out = np.where(np.isfinite(out), out, np.inf)
+        out = np.where(absz == 0, 0.0, out)
+        if out.ndim == 0:
+            return float(out)
+        return out
+
+    def accurate(self, z, tol=0.10, damping_tol=0.01):
+        """Boolean mask of the accuracy region (paper 2's criteria).
+
+        Examples
+        --------
+        >>> from lpre_sym.methods import method
+        >>> bool(method("euler").accurate(-0.15)), bool(method("euler").accurate(-0.25))
+        (True, False)
+        """
+        return np.asarray(self.accuracy_margin(z, tol, damping_tol)) <= 1.0
+
+    def __repr__(self):
+        emb = ", embedded error estimate" if self.has_error_estimate else ""
+        return (f"ButcherTableau({self.name!r}, order={self.order}, stages={self.stages}, "
+                f"cost_weight={self.cost_weight:g}{emb})")
+
+
+# --------------------------------------------------------------------------
+# the registry
+# --------------------------------------------------------------------------
+
+def _build_registry():
+    t = 1.0 / 3.0
+    tabs = [
+        ButcherTableau(
+            "euler", A=[[0.0]], b=[1.0], order=1, cost_weight=1,
+            description="explicit Euler: y+ = y + h f(y, t)",
+            operations="2", memory="2n", label="Euler",
+        ),
+        ButcherTableau(
+            "rk2", A=[[0, 0], [0.5, 0]], b=[0, 1], order=2, cost_weight=2,
+            description="RK2, modified Euler (explicit midpoint): F2 = f(y + h F1/2, t + h/2)",
+            operations="5…6", memory="(2+3)n", label="RK2",
+        ),
+        ButcherTableau(
+            "heun", A=[[0, 0], [1, 0]], b=[0.5, 0.5], order=2, cost_weight=2,
+            description="RK2, trapezoid variant (Heun): F2 = f(y + h F1, t + h)",
+            operations="5…6", memory="(2+3)n", label="Heun",
+        ),
+        ButcherTableau(
+            "rk4",
+            A=[[0, 0, 0, 0], [0.5, 0, 0, 0], [0, 0.5, 0, 0], [0, 0, 1, 0]],
+            b=[1 / 6, 1 / 3, 1 / 3, 1 / 6], order=4, cost_weight=5,
+            description="classic RK4: y+ = y + h (F1 + 2F2 + 2F3 + F4)/6",
+            operations="15…30", memory="(3+7)n", label="RK4",
+        ),
+        ButcherTableau(
+            "merson",
+            A=[[0, 0, 0, 0, 0],
+               [t, 0, 0, 0, 0],
+               [1 / 6, 1 / 6, 0, 0, 0],
+               [1 / 8, 0, 3 / 8, 0, 0],
+               [1 / 2, 0, -3 / 2, 2, 0]],
+            b=[1 / 6, 0, 0, 2 / 3, 1 / 6],
+            c=[0, t, t, 0.5, 1],
+            error_weights=[2 / 30, 0, -9 / 30, 8 / 30, -1 / 30],
+            order=4, cost_weight=6,
+            description="Kutta–Merson, 5 stages, error estimate E = h(2F1 - 9F3 + 8F4 - F5)/30",
+            operations="18…42", memory="(4+7)n", label="Merson",
+        ),
+    ]
+    return {tab.name: tab for tab in tabs}
+
+
+#: The registry of methods by name (``euler``, ``rk2``, ``heun``, ``rk4``, ``merson``).
+METHODS = _build_registry()
+_PAPER_ROWS = ("euler", "rk2", "rk4", "merson")
+
+
+def method_names():
+    """The registered method names, in registry order.
+
+    Examples
+    --------
+    >>> from lpre_sym.methods import method_names
+    >>> method_names()
+    ('euler', 'rk2', 'heun', 'rk4', 'merson')
+    """
+    return tuple(METHODS)
+
+
+def method(name):
+    """Return a registered method (case-insensitive), or pass a tableau through.
+
+    Parameters
+    ----------
+    name : str or ButcherTableau
+
+    Raises
+    ------
+    SpecError
+        Unknown name; the message repeats it and lists the valid names.
+
+    Examples
+    --------
+    >>> import lpre_sym.methods as lm
+    >>> lm.method("RK4").stages
+    4
+    """
+    if isinstance(name, ButcherTableau):
+        return name
+    if not isinstance(name, str):
+        raise SpecError(
+            f"method must be a name or a ButcherTableau; got {type(name).__name__} "
+            f"(valid names: {', '.join(METHODS)})"
+        )
+    key = name.strip().lower()
+    try:
+        return METHODS[key]
+    except KeyError:
+        raise SpecError(
+            f"unknown integration method {name!r}; valid names: {', '.join(METHODS)}"
+        ) from None
+
+
+_lookup = method
+
+
+# --------------------------------------------------------------------------
+# option checks
+# --------------------------------------------------------------------------
+
+def _positive(value, what):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise SpecError(f"`{what}` must be a number; got {value!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise SpecError(f"`{what}` must be positive and finite; got {value!r}")
+    return v
+
+
+def _check_tols(tol, damping_tol):
+    return _positive(tol, "tol"), _positive(damping_tol, "damping_tol")
+
+
+def _weight(tab, normalize):
+    """Cost weight w of the plane hλ/w; None -> 1."""
+    if normalize is None:
+        return 1.0
+    if isinstance(normalize, str):
+        key = normalize.lower()
+        if key == "stages":
+            return float(tab.stages)
+        if key == "paper":
+            return float(tab.cost_weight)
+        raise SpecError(
+            f"unknown normalisation {normalize!r}; use None, 'stages', 'paper' or a positive number"
+        )
+    if isinstance(normalize, bool):
+        raise SpecError(
+            f"unknown normalisation {normalize!r}; use None, 'stages', 'paper' or a positive number"
+        )
+    return _positive(normalize, "normalize")
+
+
+def _check_kind(kind):
+    if kind not in ("stability", "accuracy"):
+        raise SpecError(f"unknown region kind {kind!r}; use 'stability' or 'accuracy'")
+    return kind
+
+
+# --------------------------------------------------------------------------
+# the one explicit stepper
+# --------------------------------------------------------------------------
+
+class StepResult(NamedTuple):
+    """What :func:`explicit_step` returns with ``return_stages=True``."""
+
+    x_next: Any
+    stages: Tuple[Any, ...]
+    error: Any  # h·Σ e_i F_i, or None without an embedded estimate
+
+
+def explicit_step(tableau, rhs: Callable, t, x, h, *, return_stages=False):
+    """One step of an explicit Runge–Kutta method, numerically or symbolically.
+
+    Only arithmetic is used (``+``, ``*`` with Python floats), so ``x``, ``t``
+    and ``h`` may be numpy arrays/floats or CasADi ``SX``/``MX`` expressions;
+    zero tableau entries are skipped, which keeps symbolic graphs small.
+
+    Parameters
+    ----------
+    tableau : ButcherTableau or str
+    rhs : callable
+        ``rhs(t, x)`` returning ``dx/dt`` of the same shape/type as ``x``.
+    t, x, h
+        Time, state and step.
+    return_stages : bool, keyword-only
+        Also return the stage derivatives ``F_i`` and, for tableaux with an
+        embedded estimate (Merson), the local error estimate
+        ``E = h·Σ e_i F_i`` (``None`` otherwise).
+
+    Returns
+    -------
+    x_next, or StepResult(x_next, stages, error)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from lpre_sym.methods import explicit_step
+    >>> float(explicit_step("euler", lambda t, x: -x, 0.0, np.array(1.0), 0.1))
+    0.9
+    >>> import casadi as ca
+    >>> x = ca.SX.sym("x")
+    >>> x1 = explicit_step("rk2", lambda t, x: -x, 0, x, 0.5)   # SX expression
+    >>> float(ca.Function("f", [x], [x1])(1.0))                  # R(-0.5)
+    0.625
+    """
+    tab = method(tableau)
+    if isinstance(x, (list, tuple)):
+        x = np.asarray(x, dtype=float)
+    A, b, c = tab.A, tab.b, tab.c
+    stages = []
+    for i in range(tab.stages):
+        xi = x
+        for j in range(i):
+            aij = float(A[i, j])
+            if aij != 0.0:
+                xi = xi + (aij * h) * stages[j]
+        ci = float(c[i])
+        ti = t if ci == 0.0 else t + ci * h
+        stages.append(rhs(ti, xi))
+    x_next = x + h * _combine(b, stages)
+    if not return_stages:
+        return x_next
+    err = None
+    if tab.error_weights is not None:
+        err = h * _combine(tab.error_weights, stages)
+    return StepResult(x_next, tuple(stages), err)
+
+
+def _combine(weights, stages):
+    acc = None
+    for wi, fi in zip(weights, stages):
+        wi = float(wi)
+        if wi == 0.0:
+            continue
+        term = fi if wi == 1.0 else wi * fi
+        acc = term if acc is None else acc + term
+    return 0.0 * stages[0] if acc is None else acc
+
+
+# --------------------------------------------------------------------------
+# regions on grids
+# --------------------------------------------------------------------------
+
+def _grid(re, im):
+    re = np.asarray(re, dtype=float)
+    im = np.asarray(im, dtype=float)
+    if re.ndim == 1 and im.ndim == 1:
+        RE, IM = np.meshgrid(re, im)
+    else:
+        RE, IM = np.broadcast_arrays(re, im)
+    return RE + 1j * IM
+
+
+def stability_region(method, re, im, *, normalize=None):
+    """Boolean grid of the stability region ``|R(z)| <= 1``.
+
+    Parameters
+    ----------
+    method : str or ButcherTableau
+    re, im : array_like
+        1-D axes (a ``(len(im), len(re))`` meshgrid is built, rows = imaginary
+        part, as ``matplotlib.contour`` expects) or broadcastable arrays of
+        points.
+    normalize : None, "stages", "paper" or float, keyword-only
+        Interpret the plane as ``hλ/w`` (``w = N_f``, the paper's cost weight,
+        or the float): the method is evaluated at ``z = w·(re + i·im)``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from lpre_sym.methods import stability_region
+    >>> m = stability_region("euler", np.array([-1.5, 0.5]), np.array([0.0]))
+    >>> m.tolist()
+    [[True, False]]
+    """
+    tab = _lookup(method)
+    w = _weight(tab, normalize)
+    return tab.stable(w * _grid(re, im))
+
+
+def accuracy_region(method, re, im, tol=0.10, damping_tol=0.01, *, normalize=None):
+    """Boolean grid of the accuracy region (paper 2's criteria).
+
+    Real points (``im == 0``): ``|T_D/T - 1| <= tol`` and ``R > 0``; complex
+    points: natural frequency within ``tol`` (relative) and damping ratio
+    within ``damping_tol`` (absolute).  Grid and ``normalize`` as in
+    :func:`stability_region`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from lpre_sym.methods import accuracy_region
+    >>> accuracy_region("euler", np.array([-0.3, -0.1]), np.array([0.0])).tolist()
+    [[False, True]]
+    """
+    tab = _lookup(method)
+    w = _weight(tab, normalize)
+    return tab.accurate(w * _grid(re, im), tol, damping_tol)
+
+
+# --------------------------------------------------------------------------
+# rays
+# --------------------------------------------------------------------------
+
+def _default_rmax(tab):
+    """A radius beyond which |R(z)| > 1 (Cauchy bound for R(z) = e^{iφ})."""
+    a = np.abs(tab.stability_polynomial)
+    lead = a[-1]
+    lower = a[:-1].copy()
+    lower[0] += 1.0
+    return float(1.0 + lower.max() / lead)
+
+
+def _direction(direction):
+    try:
+        d = complex(direction)
+    except (TypeError, ValueError):
+        raise SpecError(f"`direction` must be a complex number; got {direction!r}") from None
+    if not (math.isfinite(d.real) and math.isfinite(d.imag)) or d == 0:
+        raise SpecError(f"`direction` must be a finite non-zero complex number; got {direction!r}")
+    if d.imag == 0:
+        return complex(math.copysign(1.0, d.real), 0.0)
+    if d.real == 0:
+        return complex(0.0, math.copysign(1.0, d.imag))
+    return d / abs(d)
+
+
+def _inside_fun(tab, kind, tol, damping_tol, w, d):
+    if kind == "stability":
+        return lambda r: tab.stable(w * r * d)
+    return lambda r: tab.accurate(w * r * d, tol, damping_tol)
+
+
+def _scan(tab, d, kind, tol, damping_tol, w, r_max, n_scan):
+    kind = _check_kind(kind)
+    tol, damping_tol = _check_tols(tol, damping_tol)
+    if r_max is None:
+        r_max = _default_rmax(tab) / w
+    else:
+        r_max = _positive(r_max, "r_max")
+    n = int(n_scan)
+    if n < 16:
+        raise SpecError(f"`n_scan` must be at least 16; got {n_scan!r}")
+    r = np.union1d(np.geomspace(r_max * 1e-15, r_max, n), np.linspace(0.0, r_max, n)[1:])
+    inside = _inside_fun(tab, kind, tol, damping_tol, w, d)
+    mask = np.asarray(inside(r), dtype=bool)
+    return r, mask, inside
+
+
+def _bisect(inside, lo, hi, lo_in):
+    """Boundary between lo (inside == lo_in) and hi (inside != lo_in)."""
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi or (hi - lo) <= 4 * _EPS * hi:
+            break
+        if bool(inside(np.array([mid]))[0]) == lo_in:
+            lo = mid
+        else:
+            hi = mid
+    return lo if lo_in else hi
+
+
+def boundary_along_ray(method, direction, kind="stability", *, tol=0.10, damping_tol=0.01,
+                       normalize=None, r_max=None, n_scan=2000):
+    """First ``|z|`` along the ray ``z = r·direction`` where the region is left.
+
+    A fine scan (geometric near 0 plus uniform, ``2·n_scan`` points up to
+    ``r_max``) finds the first point outside; bisection refines it to rounding.
+
+    Parameters
+    ----------
+    method : str or ButcherTableau
+    direction : complex
+        Direction of the ray (only its argument matters), e.g. ``-1`` for the
+        negative real axis or ``λ`` itself.
+    kind : {"stability", "accuracy"}
+    tol, damping_tol : float, keyword-only
+        Accuracy criteria (``kind="accuracy"``).
+    normalize : None, "stages", "paper" or float, keyword-only
+        Return ``|hλ|/w`` in the cost-normalised plane.
+    r_max : float, optional
+        Scan limit (in the returned units); default a bound beyond which
+        ``|R| > 1``.
+    n_scan : int
+
+    Returns
+    -------
+    float
+        The boundary radius.  ``0.0`` when the ray leaves the region at once,
+        i.e. no segment ``(0, r)`` of it is inside: this is the case for the
+        stability region along directions with ``Re > 0`` (for small ``h``,
+        ``|R(hλ)| ≈ e^{h Re λ} > 1``) and for Euler/RK2 on the imaginary axis,
+        even when the region (RK4, Merson) contains points of that ray farther
+        out — use :func:`intervals_along_ray` for those.  ``inf`` if the ray is
+        still inside at ``r_max``.
+
+    Examples
+    --------
+    >>> from lpre_sym.methods import boundary_along_ray
+    >>> round(boundary_along_ray("euler", -1), 12), round(boundary_along_ray("rk4", 1j), 6)
+    (2.0, 2.828427)
+    >>> boundary_along_ray("euler", 1j)
+    0.0
+    """
+    tab = _lookup(method)
+    w = _weight(tab, normalize)
+    d = _direction(direction)
+    r, mask, inside = _scan(tab, d, kind, tol, damping_tol, w, r_max, n_scan)
+    if not mask[0]:
+        return 0.0
+    out = np.flatnonzero(~mask)
+    if out.size == 0:
+        return math.inf
+    k = int(out[0])
+    return float(_bisect(inside, r[k - 1], r[k], True))
+
+
+def intervals_along_ray(method, direction, kind="stability", *, tol=0.10, damping_tol=0.01,
+                        normalize=None, r_max=None, n_scan=2000):
+    """All intervals ``[r_lo, r_hi]`` of the ray ``z = r·direction`` inside a region.
+
+    Same scan and units as :func:`boundary_along_ray`; each transition is
+    refined by bisection.  An interval starting at the origin has
+    ``r_lo = 0.0``; an interval still open at ``r_max`` ends with ``inf``.
+
+    Examples
+    --------
+    >>> from lpre_sym.methods import intervals_along_ray
+    >>> [(round(a, 3), round(b, 3)) for a, b in intervals_along_ray("rk4", 0.1 + 2.5j)]
+    [(1.499, 2.722)]
+    >>> intervals_along_ray("euler", 0.1 + 2.5j)
+    []
+    """
+    tab = _lookup(method)
+    w = _weight(tab, normalize)
+    d = _direction(direction)
+    r, mask, inside = _scan(tab, d, kind, tol, damping_tol, w, r_max, n_scan)
+    edges = np.flatnonzero(mask[1:] != mask[:-1])
+    intervals = []
+    start = 0.0 if mask[0] else None
+    for k in edges:
+        k = int(k)
+        if mask[k]:  # leaving
+            intervals.append((start, float(_bisect(inside, r[k], r[k + 1], True))))
+            start = None
+        else:  # entering
+            start = float(_bisect(inside, r[k], r[k + 1], False))
+    if start is not None:
+        intervals.append((start, math.inf))
+    return intervals
+
+
+# --------------------------------------------------------------------------
+# eigenvalues, step advice
+# --------------------------------------------------------------------------
+
+def _eigs(eigenvalues, what="eigenvalues"):
+    try:
+        lam = np.asarray(eigenvalues, dtype=complex).ravel()
+    except (TypeError, ValueError):
+        raise SpecError(f"`{what}` must be an array of (complex) numbers") from None
+    if not np.all(np.isfinite(lam)):
+        bad = lam[~np.isfinite(lam)][0]
+        raise SpecError(f"all `{what}` must be finite; got {bad}")
+    return lam
+
+
+def _dedup_pairs(lam, rtol=1e-9):
+    """Map to the closed upper half-plane and drop (near-)duplicates."""
+    up = np.where(lam.imag < 0, lam.conj(), lam)
+    up = up[np.lexsort((up.imag, up.real))]
+    keep = []
+    for v in up:
+        if keep and abs(v - keep[-1]) <= rtol * max(abs(v), abs(keep[-1])):
+            continue
+        keep.append(complex(v))
+    return keep
+
+
+def stiffness(eigenvalues, *, atol=0.0):
+    """Stiffness ratio ``ρ = max|λ| / min|λ|`` ignoring zero eigenvalues.
+
+    Parameters
+    ----------
+    eigenvalues : array_like
+    atol : float, keyword-only
+        Eigenvalues with ``|λ| <= atol`` count as zero (default: exact zeros).
+
+    Examples
+    --------
+    >>> from lpre_sym.methods import stiffness
+    >>> round(stiffness([-17, -0.9, 0.0]), 3)
+    18.889
+    """
+    lam = _eigs(eigenvalues)
+    mag = np.abs(lam)
+    mag = mag[mag > float(atol)]
+    if mag.size == 0:
+        raise SpecError("stiffness needs at least one non-zero eigenvalue")
+    return float(mag.max() / mag.min())
+
+
+def _fmt_eig(v):
+    if v.imag == 0:
+        return f"{v.real:.6g}"
+    return f"{v.real:.6g}±{abs(v.imag):.6g}j"
+
+
+def _fmt_h(h):
+    return "inf" if math.isinf(h) else f"{h:.4g}"
+
+
+@dataclass(frozen=True)
+class StepCheck:
+    """Where the ``hλ_j`` of a given step fall (see :meth:`StepAdvice.check`)."""
+
+    h: float
+    outside_stability: Tuple[complex, ...]  # stable eigenvalues made unstable by the method
+    hidden_unstable: Tuple[complex, ...]    # unstable eigenvalues that look stable at this h
+    inaccurate: Tuple[complex, ...]
+
+    @property
+    def ok(self) -> bool:
+        """True iff nothing is outside, hidden or inaccurate."""
+        return not (self.outside_stability or self.hidden_unstable or self.inaccurate)
+
+
+@dataclass(frozen=True)
+class StepAdvice:
+    """Largest fixed steps for a set of eigenvalues; see :func:`step_advice`.
+
+    Attributes
+    ----------
+    method : ButcherTableau
+    h_stable : float
+        Largest h with every ``hλ`` (``Re λ <= 0``) in the stability region
+        (``inf`` if no such eigenvalue).
+    h_accurate : float
+        Largest h with every ``hλ`` in the accuracy region (unstable
+        eigenvalues included: their growth rate should be right too).
+    limiting, limiting_stable : complex or None
+        The eigenvalues that set ``h_accurate`` and ``h_stable``.
+    table : tuple of (eigenvalue, h_stable_j, h_accurate_j)
+        One row per eigenvalue (conjugate pairs once, ``Im >= 0``), fastest
+        first; ``h_stable_j`` is ``nan`` for unstable eigenvalues.
+    unstable : tuple of complex
+        Eigenvalues with ``Re λ > 0``.
+    unstable_covered : tuple of (eigenvalue, intervals)
+        The unstable eigenvalues the method's stability region covers for some
+        h, with the h-intervals ``[(h_lo, h_hi), …]`` where ``|R(hλ)| <= 1``
+        (the numerical solution would hide the instability).
+    notes : tuple of str
+    weight : float
+        Normalisation weight; with ``normalize`` all h values are divided by
+        it (step per unit cost).
+    """
+
+    method: ButcherTableau
+    h_stable: float
+    h_accurate: float
+    limiting: Optional[complex]
+    limiting_stable: Optional[complex]
+    table: Tuple[Tuple[complex, float, float], ...]
+    unstable: Tuple[complex, ...]
+    unstable_covered: Tuple[Tuple[complex, Tuple[Tuple[float, float], ...]], ...]
+    tol: float
+    damping_tol: float
+    normalize: Any = None
+    weight: float = 1.0
+    notes: Tuple[str, ...] = ()
+
+    @property
+    def h_recommended(self) -> float:
+        """``min(h_stable, h_accurate)``."""
+        return min(self.h_stable, self.h_accurate)
+
+    def check(self, h) -> StepCheck:
+        """Classify the eigenvalues for a chosen step ``h`` (same units as the advice).
+
+        Examples
+        --------
+        >>> from lpre_sym.methods import step_advice
+        >>> step_advice([-17.0]).check(0.2).outside_stability
+        (-17.0,)
+        """
+        h = _positive(h, "h")
+        tab, w = self.method, self.weight
+        lam = np.array([row[0] for row in self.table], dtype=complex)
+        if lam.size == 0:
+            return StepCheck(h, (), (), ())
+        z = h * w * lam
+        st = np.asarray(tab.stable(z))
+        acc = np.asarray(tab.accurate(z, self.tol, self.damping_tol))
+        unst = lam.real > 0
+        pick = lambda m: tuple(_py(v) for v in lam[m])  # noqa: E731
+        return StepCheck(h, pick(~unst & ~st), pick(unst & st), pick(~acc))
+
+    def __str__(self):
+        tab = self.method
+        unit = "" if self.weight == 1.0 else f" (h/{self.weight:g}: step per unit cost)"
+        lines = [
+            f"step advice: {tab.label} (order {tab.order}, N_f = {tab.stages}){unit}; "
+            f"accuracy: {100 * self.tol:g} % time constant / natural frequency, "
+            f"±{self.damping_tol:g} damping ratio",
+            f"  {'eigenvalue':>24}  {'|λ|':>10}  {'h_stable':>10}  {'h_accurate':>10}",
+        ]
+        for lam, hs, ha in self.table:
+            mark = []
+            if self.limiting_stable is not None and lam == self.limiting_stable:
+                mark.append("sets h_stable")
+            if self.limiting is not None and lam == self.limiting:
+                mark.append("sets h_accurate")
+            if lam.real > 0:
+                mark.append("UNSTABLE")
+            hs_s = "-" if math.isnan(hs) else _fmt_h(hs)
+            lines.append(f"  {_fmt_eig(lam):>24}  {abs(lam):10.4g}  {hs_s:>10}  {_fmt_h(ha):>10}"
+                         + (f"  <- {', '.join(mark)}" if mark else ""))
+        lines.append(f"h_stable   = {_fmt_h(self.h_stable)}"
+                     + (f"  (set by {_fmt_eig(self.limiting_stable)})" if self.limiting_stable is not None else ""))
+        lines.append(f"h_accurate = {_fmt_h(self.h_accurate)}"
+                     + (f"  (set by {_fmt_eig(self.limiting)})" if self.limiting is not None else ""))
+        if self.unstable:
+            lines.append("unstable eigenvalues (Re > 0, not limiting h_stable): "
+                         + ", ".join(_fmt_eig(v) for v in self.unstable))
+            for lam, iv in self.unstable_covered:
+                spans = ", ".join(f"{_fmt_h(a)} <= h <= {_fmt_h(b)}" for a, b in iv)
+                lines.append(f"  WARNING: {_fmt_eig(lam)} looks stable with {tab.label} for {spans}")
+        for note in self.notes:
+            lines.append(f"note: {note}")
+        return "\n".join(lines)
+
+
+def _py(v):
+    v = complex(v)
+    return v.real if v.imag == 0 else v
+
+
+def step_advice(eigenvalues, method="euler", tol=0.10, damping_tol=0.01, *, normalize=None,
+                ignore_zero=True, n_scan=2000):
+    """Largest stable and accurate fixed steps for the eigenvalues ``λ_j``.
+
+    For each eigenvalue the boundaries of the method's stability and accuracy
+    regions along the ray of ``λ_j`` give ``h_j = |z|_boundary / |λ_j|``; the
+    advice is the minimum over eigenvalues (paper 2, Fig. 4).
+
+    Parameters
+    ----------
+    eigenvalues : array_like of complex
+        Jacobian eigenvalues; conjugate pairs are counted once.
+    method : str or ButcherTableau
+    tol : float
+        Relative tolerance on time constants (real λ) and natural frequencies.
+    damping_tol : float
+        Absolute tolerance on the damping ratio (complex λ).
+    normalize : None, "stages", "paper" or float, keyword-only
+        Report h divided by the cost weight (the equal-cost plane ``hλ/N_f``).
+    ignore_zero : bool, keyword-only
+        Skip exact zero eigenvalues (integrators) with a note; with ``False``
+        they are listed with ``h = inf`` (``hλ = 0`` never limits h).
+    n_scan : int, keyword-only
+        Resolution of the ray scans.
+
+    Returns
+    -------
+    StepAdvice
+        ``h_stable`` ignores unstable eigenvalues (``Re λ > 0``): they are
+        physically unstable, and are listed in ``unstable``; those the region
+        covers for some h (RK4, Merson reach into the right half-plane) are in
+        ``unstable_covered`` with the h-intervals.  An eigenvalue with
+        ``Re λ == 0`` (undamped) counts as stable and gives ``h_stable_j = 0``
+        for Euler and RK2, which amplify every undamped oscillation.
+
+    Examples
+    --------
+    >>> from lpre_sym.methods import step_advice
+    >>> adv = step_advice([-17.0, -0.9], method="euler")
+    >>> round(adv.h_accurate, 4), adv.limiting, round(adv.h_stable, 4)
+    (0.0114, -17.0, 0.1176)
+    """
+    tab = _lookup(method)
+    tol, damping_tol = _check_tols(tol, damping_tol)
+    w = _weight(tab, normalize)
+    lam = _eigs(eigenvalues)
+    notes = []
+    zero = lam == 0
+    if ignore_zero and zero.any():
+        notes.append(f"{int(zero.sum())} zero eigenvalue(s) ignored")
+        lam = lam[~zero]
+    uniq = _dedup_pairs(lam)
+    uniq.sort(key=lambda v: (-abs(v), v.real))
+    rows, unstable, covered = [], [], []
+    kw = dict(tol=tol, damping_tol=damping_tol, normalize=normalize, n_scan=n_scan)
+    for v in uniq:
+        mag = abs(v)
+        if mag == 0:
+            rows.append((_py(v), math.inf, math.inf))
+            continue
+        r_acc = boundary_along_ray(tab, v, "accuracy", **kw)
+        ha = r_acc / mag
+        if v.real > 0:
+            hs = math.nan
+            unstable.append(_py(v))
+            iv = intervals_along_ray(tab, v, "stability", **kw)
+            if iv:
+                covered.append((_py(v), tuple((a / mag, b / mag) for a, b in iv)))
+        else:
+            hs = boundary_along_ray(tab, v, "stability", **kw) / mag
+        rows.append((_py(v), hs, ha))
+
+    def argmin(col, allow):
+        best, who = math.inf, None
+        for row in rows:
+            if allow(row) and row[col] < best:
+                best, who = row[col], row[0]
+        return best, who
+
+    h_stable, lim_s = argmin(1, lambda row: not math.isnan(row[1]))
+    h_acc, lim_a = argmin(2, lambda row: True)
+    if unstable:
+        notes.append(f"{len(unstable)} unstable eigenvalue(s) (Re > 0) do not limit h_stable")
+    if not rows:
+        notes.append("no eigenvalues to limit the step")
+    return StepAdvice(
+        method=tab, h_stable=float(h_stable), h_accurate=float(h_acc), limiting=lim_a,
+        limiting_stable=lim_s, table=tuple(rows), unstable=tuple(unstable),
+        unstable_covered=tuple(covered), tol=tol, damping_tol=damping_tol,
+        normalize=normalize, weight=w, notes=tuple(notes),
+    )
+
+
+def rounding_limit(method, direction=-1, precision="single", *, tol=0.10, damping_tol=0.01):
+    """Largest admissible stiffness ``ρ* = |hλ|_accuracy boundary / δ``.
+
+    ``|hλ_j|`` of the slowest root must stay above the relative rounding
+    error δ, and the fastest one inside the accuracy region, so the stiffness
+    ratio must satisfy ``ρ <= ρ*`` (paper 2, "Rounding limit").
+
+    Parameters
+    ----------
+    method : str or ButcherTableau
+    direction : complex
+        Direction of the limiting root in the ``hλ`` plane (default: real, -1).
+    precision : {"single", "double"} or float
+        δ = 1e-6, 1e-15 (the paper's values), or δ itself.
+
+    Examples
+    --------
+    >>> from lpre_sym.methods import rounding_limit
+    >>> f"{rounding_limit('euler'):.2e}", f"{rounding_limit('euler', 1j):.1e}"
+    ('1.93e+05', '2.0e+04')
+    """
+    if isinstance(precision, str):
+        try:
+            delta = ROUNDING_ERROR[precision.lower()]
+        except KeyError:
+            raise SpecError(
+                f"unknown precision {precision!r}; use 'single', 'double' or a positive float"
+            ) from None
+    else:
+        delta = _positive(precision, "precision")
+    r = boundary_along_ray(method, direction, "accuracy", tol=tol, damping_tol=damping_tol)
+    return float(r / delta)
+
+
+def methods_table(names=None):
+    """Rows reproducing paper 2's table of integration methods.
+
+    Parameters
+    ----------
+    names : sequence of str, optional
+        Default: the paper's rows ``euler, rk2, rk4, merson`` (``heun`` is the
+        trapezoid variant of the RK2 row).
+
+    Returns
+    -------
+    list of dict
+        Keys ``name, label, order, stages (N_f), operations (N_y, as quoted),
+        memory (as quoted), cost_weight, description``.
+
+    Examples
+    --------
+    >>> from lpre_sym.methods import methods_table
+    >>> [(r["name"], r["order"], r["stages"], r["operations"]) for r in methods_table()][-1]
+    ('merson', 4, 5, '18…42')
+    """
+    names = _PAPER_ROWS if names is None else names
+    rows = []
+    for n in names:
+        tab = method(n)
+        rows.append({
+            "name": tab.name, "label": tab.label, "order": tab.order, "stages": tab.stages,
+            "operations": tab.operations, "memory": tab.memory,
+            "cost_weight": tab.cost_weight, "description": tab.description,
+        })
+    return rows
