@@ -1,0 +1,295 @@
+"""Figures.  A flat module of functions; matplotlib is imported lazily.
+
+Every function computes with the numerical modules first and draws second,
+returns the :class:`matplotlib.figure.Figure`, and never writes files itself:
+use :func:`savefig_atomic` for that (all figure writers do).
+
+Without a display (Linux, no ``DISPLAY``/``WAYLAND_DISPLAY``, no
+``MPLBACKEND``) the non-interactive ``Agg`` backend is selected before
+``pyplot`` is first imported.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import sys
+
+import numpy as np
+
+__all__ = ["plot_regions", "savefig_atomic"]
+
+
+# --------------------------------------------------------------------------
+# helpers shared by every plot function
+# --------------------------------------------------------------------------
+
+def _pyplot():
+    """Import pyplot, choosing Agg first when there is no display."""
+    if "matplotlib.pyplot" not in sys.modules:
+        import matplotlib
+
+        headless = (
+            sys.platform.startswith("linux")
+            and not os.environ.get("DISPLAY")
+            and not os.environ.get("WAYLAND_DISPLAY")
+            and not os.environ.get("MPLBACKEND")
+        )
+        if headless:
+            matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _axes(ax, n, figsize):
+    """Return (fig, [axes]) with ``n`` axes: new ones, or the ones given."""
+    if ax is None:
+        plt = _pyplot()
+        fig, axes = plt.subplots(1, n, figsize=figsize, squeeze=False)
+        return fig, list(axes[0])
+    axes = list(ax) if isinstance(ax, (list, tuple, np.ndarray)) else [ax]
+    axes = [a for a in np.ravel(np.array(axes, dtype=object))]
+    if len(axes) != n:
+        from .errors import SpecError
+
+        raise SpecError(f"`ax` must hold {n} axes for this plot; got {len(axes)}")
+    return axes[0].figure, axes
+
+
+# --------------------------------------------------------------------------
+# paper 2, Figs. 2–3: stability and accuracy regions
+# --------------------------------------------------------------------------
+
+_STYLES = ("-", "--", "-.", ":")
+
+
+def _extent(tabs, kinds, weights, tol, damping_tol):
+    from .methods import boundary_along_ray
+
+    left = right = 0.0
+    for tab, w in zip(tabs, weights):
+        for kind in kinds:
+            for ang in np.linspace(0.0, np.pi, 25):
+                r = boundary_along_ray(tab, complex(np.cos(ang), np.sin(ang)), kind,
+                                       tol=tol, damping_tol=damping_tol, normalize=w,
+                                       n_scan=400)
+                if not np.isfinite(r):
+                    continue
+                if ang >= np.pi / 2:
+                    left = max(left, r)
+                else:
+                    right = max(right, r * np.cos(ang))
+    left = left if left > 0 else 1.0
+    right = max(0.35 * left, 1.15 * right)
+    return (-1.15 * left, right), (-1.15 * left, 1.15 * left)
+
+
+def plot_regions(methods=("euler", "rk2", "rk4", "merson"), kind="stability", normalize=None,
+                 eigenvalues=None, h=None, ax=None, *, tol=0.10, damping_tol=0.01,
+                 re=None, im=None, resolution=301, title=None, legend=True, figsize=None):
+    """Stability and/or accuracy regions in the ``hλ`` plane (paper 2, Figs. 2–3).
+
+    Parameters
+    ----------
+    methods : sequence of str or ButcherTableau
+    kind : {"stability", "accuracy", "both"}
+        ``"both"`` draws two panels side by side.
+    normalize : None, "stages", "paper" or float
+        Draw in the equal-cost plane ``hλ/w`` (Fig. 3): ``w = N_f``, the
+        paper's cost weight, or the float.
+    eigenvalues : array_like, optional
+        Eigenvalues ``λ_j`` of a model; ``h·λ_j`` (divided by each method's
+        weight when normalised, so one marker set per method then) is overlaid.
+    h : float or sequence of float
+        Step(s) for the overlay; required with ``eigenvalues``.
+    ax : Axes or sequence of two Axes, optional
+        Draw into existing axes (two for ``kind="both"``).
+    tol, damping_tol : float, keyword-only
+        Accuracy criteria (see :mod:`lpre_sym.methods`).
+    re, im : (float, float), keyword-only
+        Axis ranges; default from the regions' extent.
+    resolution : int, keyword-only
+        Grid points per axis.
+    title, legend, figsize : keyword-only
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Examples
+    --------
+    >>> from lpre_sym.plots import plot_regions
+    >>> fig = plot_regions(["euler", "rk4"], kind="both", eigenvalues=[-17, -0.9], h=0.01,
+    ...                    resolution=61)
+    >>> len(fig.axes)
+    2
+    """
+    from .errors import SpecError
+    from .methods import _weight, method
+
+    if kind not in ("stability", "accuracy", "both"):
+        raise SpecError(f"unknown region kind {kind!r}; use 'stability', 'accuracy' or 'both'")
+    if isinstance(methods, str):
+        methods = (methods,)
+    tabs = [method(m) for m in methods]
+    if not tabs:
+        raise SpecError("`methods` is empty; name at least one method")
+    weights = [_weight(t, normalize) for t in tabs]
+    kinds = ("stability", "accuracy") if kind == "both" else (kind,)
+    lam = None
+    hs = ()
+    if eigenvalues is not None:
+        from .methods import _eigs
+
+        lam = _eigs(eigenvalues)
+        if h is None:
+            raise SpecError("`h` is needed to overlay the eigenvalues (h·λ_j)")
+        hs = tuple(np.atleast_1d(np.asarray(h, dtype=float)).ravel())
+        for hv in hs:
+            if not (np.isfinite(hv) and hv > 0):
+                raise SpecError(f"`h` must be positive and finite; got {hv!r}")
+    elif h is not None:
+        raise SpecError("`h` is only used with `eigenvalues`")
+    resolution = int(resolution)
+    if resolution < 11:
+        raise SpecError(f"`resolution` must be at least 11; got {resolution}")
+
+    fig, axes = _axes(ax, len(kinds), figsize or (6.0 * len(kinds), 5.0))
+    plane = "hλ" if normalize is None else (
+        "hλ/N_f" if normalize == "stages" else "hλ/w")
+    for axk, knd in zip(axes, kinds):
+        xr, yr = (re, im) if (re is not None and im is not None) else _extent(
+            tabs, (knd,), weights, tol, damping_tol)
+        if re is not None:
+            xr = re
+        if im is not None:
+            yr = im
+        x = np.linspace(xr[0], xr[1], resolution)
+        y = np.linspace(yr[0], yr[1], resolution)
+        X, Y = np.meshgrid(x, y)
+        U = X + 1j * Y
+        handles = []
+        for i, (tab, w) in enumerate(zip(tabs, weights)):
+            color = f"C{i % 10}"
+            z = w * U
+            if knd == "stability":
+                F = np.abs(tab.stability(z))
+            else:
+                F = np.minimum(tab.accuracy_margin(z, tol, damping_tol), 1e6)
+            label = tab.label if w == 1.0 else f"{tab.label} (÷{w:g})"
+            axk.contourf(X, Y, F, levels=[0.0, 1.0], colors=[color], alpha=0.08)
+            axk.contour(X, Y, F, levels=[1.0], colors=[color],
+                        linestyles=_STYLES[i % len(_STYLES)], linewidths=1.5)
+            from matplotlib.lines import Line2D
+
+            handles.append(Line2D([], [], color=color, ls=_STYLES[i % len(_STYLES)], label=label))
+        if lam is not None:
+            markers = "oxs^vd+*"
+            per_method = [(tabs[0], weights[0])] if normalize is None else list(zip(tabs, weights))
+            for k, hv in enumerate(hs):
+                for i, (tab, w) in enumerate(per_method):
+                    pts = hv * lam / w
+                    lbl = f"h·λ_j, h = {hv:g}" + ("" if normalize is None else f" ({tab.label})")
+                    hnd = axk.plot(pts.real, pts.imag, ls="none", marker=markers[k % len(markers)],
+                                   color="k" if normalize is None else f"C{i % 10}",
+                                   label=lbl, zorder=5)[0]
+                    handles.append(hnd)
+        axk.axhline(0.0, color="0.6", lw=0.6)
+        axk.axvline(0.0, color="0.6", lw=0.6)
+        axk.set_xlim(xr)
+        axk.set_ylim(yr)
+        axk.set_aspect("equal", adjustable="box")
+        axk.set_xlabel(f"Re {plane}")
+        axk.set_ylabel(f"Im {plane}")
+        if knd == "stability":
+            axk.set_title("stability region |R| ≤ 1")
+        else:
+            axk.set_title(f"accuracy region ({100 * tol:g} %, ±{damping_tol:g} in ζ)")
+        if legend:
+            axk.legend(handles=handles, loc="best", fontsize="small")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+# --------------------------------------------------------------------------
+# writing
+# --------------------------------------------------------------------------
+
+def savefig_atomic(fig, path, *, overwrite=False, **savefig_kwargs):
+    """Write a figure atomically: to a temporary file beside ``path``, then rename.
+
+    A reader never sees a half-written file, and an existing file is not
+    replaced unless ``overwrite=True`` (then it is replaced atomically with
+    ``os.replace``; without it ``os.link`` publishes the file only if the name
+    is still free).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : str or os.PathLike
+        Target; the format follows its suffix unless ``format=`` is given.
+    overwrite : bool, keyword-only
+    **savefig_kwargs
+        Passed to ``Figure.savefig`` (``dpi``, ``bbox_inches``, ``format`` …).
+
+    Returns
+    -------
+    str
+        The path written.
+
+    Raises
+    ------
+    FileExistsError
+        ``path`` exists and ``overwrite`` is false.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> from lpre_sym.plots import plot_regions, savefig_atomic
+    >>> fig = plot_regions(["euler"], resolution=41)
+    >>> d = tempfile.mkdtemp()
+    >>> os.path.basename(savefig_atomic(fig, os.path.join(d, "regions.png")))
+    'regions.png'
+    """
+    path = os.fspath(path)
+    directory = os.path.dirname(os.path.abspath(path))
+    base = os.path.basename(path)
+    if not base:
+        raise IsADirectoryError(f"{path!r} names a directory, not a file")
+    if not overwrite and os.path.lexists(path):
+        raise FileExistsError(f"{path!r} exists; pass overwrite=True to replace it")
+    fmt = savefig_kwargs.pop("format", None)
+    if fmt is None:
+        suffix = os.path.splitext(base)[1]
+        if suffix:
+            fmt = suffix[1:].lower()
+        else:
+            import matplotlib
+
+            fmt = matplotlib.rcParams["savefig.format"]
+    tmp = os.path.join(directory, f".{base}.{secrets.token_hex(4)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fig.savefig(fh, format=fmt, **savefig_kwargs)
+        if overwrite:
+            os.replace(tmp, path)
+        else:
+            try:
+                os.link(tmp, path)
+            except FileExistsError:
+                raise FileExistsError(f"{path!r} exists; pass overwrite=True to replace it") from None
+            except OSError:  # no hard links on this file system
+                if os.path.lexists(path):
+                    raise FileExistsError(f"{path!r} exists; pass overwrite=True to replace it") from None
+                os.replace(tmp, path)
+            finally:
+                if os.path.lexists(tmp):
+                    os.unlink(tmp)
+    except BaseException:
+        if os.path.lexists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
