@@ -824,11 +824,7 @@ def load_model(path_or_name, **params) -> Model:
         accepted = {n for n, q in sig.parameters.items() if q.kind in (q.POSITIONAL_OR_KEYWORD, q.KEYWORD_ONLY)}
     except (TypeError, ValueError):
         takes_kwargs, accepted = True, set()
-    if takes_kwargs:
-        to_build, rest = dict(params), {}
-    else:
-        to_build = {k: v for k, v in params.items() if k in accepted}
-        rest = {k: v for k, v in params.items() if k not in accepted}
+    to_build = dict(params) if takes_kwargs else {k: v for k, v in params.items() if k in accepted}
     try:
         model = build(**to_build)
     except (ModelError,) as exc:
@@ -838,7 +834,16 @@ def load_model(path_or_name, **params) -> Model:
                              f"{sorted(to_build)}: {exc}") from exc
     if not isinstance(model, Model):
         raise ModelFileError(f"model file {str(path)!r}: build() returned {type(model).__name__}, not an lpre_sym Model")
-    if rest:
-        model = model.with_parameters(**rest)
+    # values for model parameters are applied whatever build() did with them, so that
+    # build(**params) files which ignore their keywords still honour an override
+    extra = {k: v for k, v in params.items() if k not in accepted}
+    unknown = [k for k in extra if k not in model.parameters]
+    if unknown:
+        raise ModelError(f"model file {str(path)!r}: {', '.join(map(repr, unknown))} is neither an argument of "
+                         f"build() nor a parameter of model {model.name!r}"
+                         + _suggest(unknown[0], list(model.parameters) + sorted(accepted)))
+    changed = {k: v for k, v in extra.items() if model.parameters[k] != float(v)}
+    if changed:
+        model = model.with_parameters(**changed)
     model.meta.setdefault("source", str(path))
     return model

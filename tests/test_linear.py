@@ -1,0 +1,168 @@
+"""Graph-level replacement, steady state and linearisation against hand-derived references."""
+
+import warnings
+
+import casadi as ca
+import numpy as np
+import pytest
+import sympy as sp
+
+import lpre_sym as ls
+from lpre_sym.errors import ConvergenceError, DelayError, ModelError, UnstableApproximantWarning
+from lpre_sym.linear import delayed_linearization
+from lpre_sym.transform import approximate
+
+
+def test_steady_state_closed_form():
+    m = ls.Model("cubic")
+    x = m.state("x", 0.3)
+    u = m.input("u", 2.0)
+    m.ode(x, u - x ** 3)
+    op = ls.steady_state(m)
+    assert op["x"] == pytest.approx(2 ** (1 / 3), rel=1e-14)
+    assert ls.steady_state(m, inputs={"u": 8.0})["x"] == pytest.approx(2.0, rel=1e-14)
+
+
+def test_steady_state_failure_names_equations():
+    m = ls.Model("nosol")
+    x = m.state("x", 1.0)
+    z = m.algebraic("z", 1.0)
+    m.ode(x, x ** 2 + 1.0)      # no real root
+    m.alg(z - x, name="zdef")
+    with pytest.raises(ConvergenceError) as info:
+        ls.steady_state(m, max_iter=30)
+    msg = str(info.value)
+    assert "ODE of x" in msg and "residual" in msg and "start values" in msg
+
+
+def test_dae_linearisation_hand_reduced():
+    # x1' = -x1 + z, x2' = x1 - 2 x2 + u, 0 = z - 3 x2 + z^3/10  (reduced by hand with sympy)
+    m = ls.Model("dae")
+    x1 = m.state("x1", 0.0)
+    x2 = m.state("x2", 0.0)
+    z = m.algebraic("z", 0.0)
+    u = m.input("u", 0.5)
+    m.ode(x1, -x1 + z)
+    m.ode(x2, x1 - 2 * x2 + u)
+    m.alg(z - 3 * x2 + z ** 3 / 10, name="zeq")
+    m.output("y", z + x1)
+    op = ls.steady_state(m)
+    lin = ls.linearize(m, op)
+    X1, X2, Z, U = sp.symbols("x1 x2 z u")
+    g = Z - 3 * X2 + Z ** 3 / 10
+    dz_dx2 = -sp.diff(g, X2) / sp.diff(g, Z)
+    subs = {Z: op["z"], X2: op["x2"]}
+    k = float(dz_dx2.subs(subs))
+    A_ref = np.array([[-1.0, k], [1.0, -2.0]])
+    np.testing.assert_allclose(lin.A, A_ref, rtol=1e-13, atol=1e-14)
+    np.testing.assert_allclose(lin.B, [[0.0], [1.0]], atol=1e-15)
+    np.testing.assert_allclose(lin.C, [[1.0, k]], rtol=1e-13)
+    np.testing.assert_allclose(lin.D, [[0.0]], atol=1e-15)
+    assert lin.states == ["x1", "x2"] and lin.inputs == ["u"] and lin.outputs == ["y"]
+    ev = lin.eigenvalues()
+    np.testing.assert_allclose(np.sort_complex(ev), np.sort_complex(np.linalg.eigvals(A_ref)), rtol=1e-12)
+    # conversions for users of peer libraries
+    sys_sc = lin.to_scipy()
+    np.testing.assert_allclose(sys_sc.A, lin.A)
+    ct = lin.to_control()
+    np.testing.assert_allclose(np.sort_complex(ct.poles()), np.sort_complex(ev), rtol=1e-12)
+
+
+def test_linearize_refuses_delays():
+    m = ls.Model("dl")
+    x = m.state("x", 0.0)
+    m.ode(x, -m.delay(x, 0.5, name="lag"))
+    with pytest.raises(DelayError, match="'lag'|lag.*approximate"):
+        ls.linearize(m)
+
+
+def delayed_scalar(a=-1.0, b=-0.5, tau=0.3):
+    m = ls.Model("scalar")
+    x = m.state("x", 0.0)
+    u = m.input("u", 0.0)
+    m.ode(x, a * x + b * m.delay(x, tau, name="d") + u)
+    m.output("y", x)
+    return m
+
+
+def test_approximate_graph_replacement_pade1_by_hand():
+    a, b, tau = -1.0, -0.5, 0.3
+    m = delayed_scalar(a, b, tau)
+    mo = approximate(m, "pade:1")
+    assert m.delays and not mo.delays          # the original is untouched
+    assert mo.states == ["x", "d.x1"]
+    lin = ls.linearize(mo)
+    # characteristic polynomial by hand: (s - a)(1 + s tau/2) - b (1 - s tau/2)
+    s = sp.symbols("s")
+    poly = sp.Poly(sp.expand((s - a) * (1 + s * tau / 2) - b * (1 - s * tau / 2)), s)
+    ref = np.roots([float(c) for c in poly.all_coeffs()])
+    np.testing.assert_allclose(np.sort_complex(lin.eigenvalues()), np.sort_complex(ref), rtol=1e-12)
+    assert mo.meta["approximation"] == {"d": "pade:1"}
+
+
+def test_approximate_per_delay_dict_and_errors():
+    m = ls.Model("two")
+    x = m.state("x", 1.0)
+    z = m.algebraic("z", 0.0)
+    u = m.input("u", 0.3)
+    d1 = m.delay(x, 0.01, name="d1")
+    d2 = m.delay(z, 0.02, name="d2")          # delay of an algebraic variable
+    d3 = m.delay(u + d1, 0.005, name="d3")     # delay of an input and of another delay
+    m.ode(x, -x + 0.5 * d2 + d3)
+    m.alg(z - 0.3 * x, name="zdef")
+    mo = approximate(m, {"d1": "pade:2", "*": "chain:2*pade:1"})
+    assert [n for n in mo.states if n.startswith("d")] == ["d1.x1", "d1.x2", "d2.x1", "d2.x2", "d3.x1", "d3.x2"]
+    # the approximant states start consistent with a constant past: the start is a steady state
+    op = ls.steady_state(m)
+    opo = ls.steady_state(mo)
+    assert opo["x"] == pytest.approx(op["x"], rel=1e-12)
+    with pytest.raises(DelayError, match="'dd'"):
+        approximate(m, {"dd": "pade:2", "*": "pade:1"})
+    with pytest.raises(DelayError, match="'d2'"):
+        approximate(m, {"d1": "pade:2", "d3": "pade:2"})
+    with pytest.raises(ValueError, match="nosuch:2"):
+        approximate(m, "nosuch:2")
+
+
+def test_unstable_approximant_warns():
+    m = delayed_scalar()
+    with pytest.warns(UnstableApproximantWarning, match="'d'"):
+        approximate(m, "taylor0:6")
+
+
+def test_auto_scheme_picks_within_tolerance():
+    m = delayed_scalar(tau=0.032)
+    mo = approximate(m, "auto", f_max=50.0, phase_tol=10.0)
+    spec = mo.meta["approximation"]["d"]
+    from lpre_sym.approximants import approximant
+    dA, dphi = approximant(spec).errors(2 * np.pi * 50.0 * 0.032)
+    assert dphi <= 10.0
+
+
+def test_exact_char_matrix_and_freqresp():
+    a, b, tau = -1.0, -0.5, 0.3
+    m = delayed_scalar(a, b, tau)
+    dl = delayed_linearization(m)
+    lam = np.array([0.3 + 2j, -1 + 0.5j])
+    det = np.linalg.det(dl.char_matrix(lam))
+    np.testing.assert_allclose(det, lam - a - b * np.exp(-lam * tau), rtol=1e-13)
+    f = np.array([0.0, 0.5, 1.0])
+    W = ls.freqresp(m, "u", "y", f)
+    s = 2j * np.pi * f
+    np.testing.assert_allclose(W, 1 / (s - a - b * np.exp(-s * tau)), rtol=1e-13)
+    # approximated responses converge to the exact one
+    err = [np.max(np.abs(ls.freqresp(m, "u", "y", f, approx=f"pade:{n}") - W)) for n in (1, 2, 3, 5)]
+    assert err[0] > err[1] > err[2] > err[3] and err[3] < 1e-6, err
+    with pytest.raises(ModelError, match="'v'"):
+        ls.freqresp(m, "v", "y", f)
+
+
+def test_modes_definition():
+    f, delta = 12.0, 1.7
+    lam = -delta * f + 2j * np.pi * f
+    ms = ls.modes([lam, lam.conjugate(), -5.0, 2.0 + 2j * np.pi * 60], f_max=50)
+    osc = [mo for mo in ms if mo.freq > 0]
+    assert len(osc) == 1 and osc[0].freq == pytest.approx(f) and osc[0].decrement == pytest.approx(delta)
+    real = [mo for mo in ms if mo.freq == 0]
+    assert real[0].decrement == np.inf
+    assert ls.modes([lam, -5.0], 50, oscillatory=True)[0].freq == pytest.approx(f)
