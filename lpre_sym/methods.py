@@ -399,7 +399,7 @@ class ButcherTableau:
         return np.polynomial.polynomial.polyval(np.asarray(z), self._poly)
 
     def _stability_excess(self, z):
-        """``|R(z)|² - 1`` as ``Σ_n p_n(θ) |z|^n`` with ``z = |z| e^{iθ}``.
+        """``(|R(z)|² - 1, Σ_n |p_n| |z|^n)``: the first as ``Σ_n p_n(θ) |z|^n``, ``z = |z| e^{iθ}``.
 
         ``p_n(θ) = Σ_{j+k=n} a_j a_k cos((j-k)θ)``; the cancellations between
         equal powers of ``|z|`` happen in the coefficients, where rounding-level
@@ -419,6 +419,7 @@ class ButcherTableau:
             powers.append(powers[-1] * d)
         cosm = [p.real for p in powers]
         total = np.zeros(r.shape)
+        size = np.zeros(r.shape)
         for n in range(1, 2 * deg + 1):
             pn = np.zeros(r.shape)
             scale = 0.0
@@ -428,7 +429,8 @@ class ButcherTableau:
                 scale += abs(a[j] * a[k])
             pn = np.where(np.abs(pn) <= 16.0 * _EPS * scale, 0.0, pn)
             total = total + pn * r**n
-        return total
+            size = size + np.abs(pn) * r**n
+        return total, size
 
     def stable(self, z):
         """Boolean mask ``|R(z)| <= 1`` (the closed stability region).
@@ -444,7 +446,8 @@ class ButcherTableau:
         >>> bool(method("euler").stable(-2.0)), bool(method("euler").stable(0.5j))
         (True, False)
         """
-        return self._stability_excess(z) <= 0.0
+        excess, size = self._stability_excess(z)
+        return excess <= 16.0 * _EPS * size  # points on the boundary count as inside
 
     def distorted(self, hlam):
         """The distorted eigenvalue times h: ``h·λ_D = ln R(hλ)``.
