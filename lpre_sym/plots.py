@@ -17,7 +17,7 @@ import sys
 
 import numpy as np
 
-__all__ = ["plot_regions", "savefig_atomic"]
+__all__ = ["plot_regions", "savefig_atomic", "plot_delta_f", "plot_freqresp"]
 
 
 # --------------------------------------------------------------------------
@@ -65,24 +65,25 @@ _STYLES = ("-", "--", "-.", ":")
 
 
 def _extent(tabs, kinds, weights, tol, damping_tol):
+    """Axis ranges from the regions' reach into the left half-plane.
+
+    The accuracy region also extends along the positive real axis (growth
+    rates of unstable roots are reproduced too); like the paper's figures the
+    default view shows the left half-plane and a strip to the right.
+    """
     from .methods import boundary_along_ray
 
-    left = right = 0.0
+    left = 0.0
     for tab, w in zip(tabs, weights):
         for kind in kinds:
-            for ang in np.linspace(0.0, np.pi, 25):
+            for ang in np.linspace(np.pi / 2, np.pi, 13):
                 r = boundary_along_ray(tab, complex(np.cos(ang), np.sin(ang)), kind,
                                        tol=tol, damping_tol=damping_tol, normalize=w,
                                        n_scan=400)
-                if not np.isfinite(r):
-                    continue
-                if ang >= np.pi / 2:
+                if np.isfinite(r):
                     left = max(left, r)
-                else:
-                    right = max(right, r * np.cos(ang))
     left = left if left > 0 else 1.0
-    right = max(0.35 * left, 1.15 * right)
-    return (-1.15 * left, right), (-1.15 * left, 1.15 * left)
+    return (-1.15 * left, 0.35 * left), (-1.15 * left, 1.15 * left)
 
 
 def plot_regions(methods=("euler", "rk2", "rk4", "merson"), kind="stability", normalize=None,
@@ -293,3 +294,99 @@ def savefig_atomic(fig, path, *, overwrite=False, **savefig_kwargs):
             os.unlink(tmp)
         raise
     return path
+
+
+# --------------------------------------------------------------------------
+# paper 1, Figs. 5–9: the δ–f diagram and frequency responses
+# --------------------------------------------------------------------------
+
+_MARKERS = ("o", "s", "^", "v", "D", "P", "X", "*", "<", ">")
+
+
+def plot_delta_f(series, f_max=50.0, *, ax=None, exact=None, figsize=(7.0, 4.5), title=None):
+    """The δ–f diagram of paper 1 (Figs. 8–9): decrement against frequency.
+
+    Parameters
+    ----------
+    series : dict
+        Label -> eigenvalues (array of complex) or list of :class:`lpre_sym.Mode`.
+    f_max : float
+        Frequency limit, Hz; only modes with 0 < f <= f_max are drawn.
+    exact : array of complex, optional
+        The exact spectrum, drawn as large open circles for reference.
+    ax : matplotlib Axes, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> fig = plot_delta_f({"pade:2": np.array([-20 + 2j * np.pi * 12])}, 50.0)
+    """
+    from .linear import modes as _modes
+
+    fig, (a,) = _axes(ax, 1, figsize)
+
+    def pts(v):
+        ms = v if (len(v) and hasattr(v[0], "decrement")) else _modes(np.asarray(v), f_max, oscillatory=True)
+        ms = [m for m in ms if m.freq > 0]
+        return np.array([m.freq for m in ms]), np.array([m.decrement for m in ms])
+
+    if exact is not None:
+        f, d = pts(exact)
+        a.plot(f, d, "o", ms=11, mfc="none", mec="k", mew=1.4, label="exact")
+    for i, (label, v) in enumerate(series.items()):
+        f, d = pts(v)
+        a.plot(f, d, _MARKERS[i % len(_MARKERS)], ms=5, label=str(label))
+    a.axhline(0.0, color="0.3", lw=0.8)
+    a.set_xlim(0, f_max)
+    a.set_xlabel("frequency f, Hz")
+    a.set_ylabel("logarithmic decrement δ = −Re λ / f")
+    a.grid(True, alpha=0.3)
+    a.legend(fontsize=8, ncol=2)
+    if title:
+        a.set_title(title)
+    return fig
+
+
+def plot_freqresp(freqs_hz, responses, *, ax=None, figsize=(7.0, 6.0), title=None):
+    """Amplitude and phase of W(j 2π f) for several treatments of the delays (paper 1, Figs. 5–7).
+
+    Parameters
+    ----------
+    freqs_hz : array_like
+    responses : dict
+        Label -> complex array over ``freqs_hz``; a label ``"exact"`` is drawn in black.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> f = np.linspace(0, 50, 11)
+    >>> fig = plot_freqresp(f, {"exact": np.exp(-2j * np.pi * f * 0.01)})
+    """
+    f = np.asarray(freqs_hz, dtype=float)
+    if ax is None:
+        plt = _pyplot()
+        fig, axes = plt.subplots(2, 1, figsize=figsize, sharex=True)
+    else:
+        fig, axes = _axes(ax, 2, figsize)
+    for label, W in responses.items():
+        W = np.asarray(W, dtype=complex)
+        style = dict(color="k", lw=2.0) if label == "exact" else dict(lw=1.0)
+        axes[0].plot(f, np.abs(W), label=str(label), **style)
+        axes[1].plot(f, np.degrees(np.unwrap(np.angle(W))), label=str(label), **style)
+    axes[0].set_ylabel("|W|")
+    axes[1].set_ylabel("arg W, deg")
+    axes[1].set_xlabel("frequency f, Hz")
+    for a in axes:
+        a.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=8, ncol=2)
+    if title:
+        axes[0].set_title(title)
+    return fig

@@ -1,0 +1,181 @@
+"""The main study (``make demo``): LPRE low-frequency stability, exact and approximated.
+
+Runs on the bundled ``lpre_engine`` model: the exact spectrum of the delay
+system in 0 … f_max, the modes for the automatically chosen approximants
+and for a few fixed ones, the δ–f diagram, W(jω) = δp_c/δP₁ against the
+exact response, and a JSON report, all under ``--out`` (default ``out/``).
+
+Files are written atomically; a file in the output directory that this
+study did not write (it keeps a manifest, ``.lpre_sym-generated``) is
+never replaced.
+
+Usage: ``python -m lpre_sym.demo [--out DIR] [--f-max HZ] [--model NAME]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import secrets
+import sys
+import time
+
+import numpy as np
+
+SCHEMES = ("auto", "taylor0:1", "pade:1", "pade:2", "chain:4*pade:1", "pade:4")
+MANIFEST = ".lpre_sym-generated"
+
+
+class _Out:
+    """Writes files into a directory without ever replacing a file it did not write."""
+
+    def __init__(self, directory):
+        self.dir = os.path.abspath(directory)
+        os.makedirs(self.dir, exist_ok=True)
+        self.manifest = os.path.join(self.dir, MANIFEST)
+        self.owned = set()
+        if os.path.exists(self.manifest):
+            with open(self.manifest) as fh:
+                self.owned = {ln.strip() for ln in fh if ln.strip()}
+
+    def path(self, name):
+        p = os.path.join(self.dir, name)
+        if os.path.exists(p) and name not in self.owned:
+            raise FileExistsError(f"{p} exists and was not written by lpre_sym; move it away or choose "
+                                  "another --out directory")
+        return p
+
+    def commit(self, name, writer):
+        target = self.path(name)
+        tmp = os.path.join(self.dir, f".{name}.{secrets.token_hex(4)}.tmp")
+        try:
+            writer(tmp)
+            os.replace(tmp, target)
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+        self.owned.add(name)
+        with open(self.manifest + ".tmp", "w") as fh:
+            fh.write("\n".join(sorted(self.owned)) + "\n")
+        os.replace(self.manifest + ".tmp", self.manifest)
+        return target
+
+
+def run(out="out", f_max=50.0, model="lpre_engine", schemes=SCHEMES, quiet=False):
+    """Run the study; returns the report dict (also written to ``out/report.json``)."""
+    import lpre_sym as ls
+    from .plots import plot_delta_f, plot_freqresp
+
+    say = (lambda *a: None) if quiet else print
+    t0 = time.perf_counter()
+    m = ls.load_model(model)
+    say(f"model {m.name}: {len(m.states)} states, {len(m.algebraics)} algebraic, {len(m.delays)} delays "
+        f"({', '.join(f'{d.name}={d.tau:g} s' for d in m.delays)})")
+    op = ls.steady_state(m)
+    exact = ls.exact_spectrum(m, f_max=f_max, op=op)
+    exact_modes = ls.modes(exact, f_max, oscillatory=True)
+
+    results = {}
+    for spec in schemes:
+        ma = ls.approximate(m, spec, f_max=f_max)
+        lin = ls.linearize(ma)
+        results[spec] = dict(model=ma, eig=lin.eigenvalues(), approx=ma.meta["approximation"],
+                             nstates=len(ma.states))
+
+    def match(modes_a, modes_ref):
+        """For each reference mode, the nearest approximated mode (by eigenvalue)."""
+        rows = []
+        for r in modes_ref:
+            if not modes_a:
+                rows.append(None)
+                continue
+            best = min(modes_a, key=lambda mo: abs(mo.eigenvalue - r.eigenvalue))
+            rows.append(best)
+        return rows
+
+    say(f"\nexact spectrum of the delay system, 0…{f_max:g} Hz: {len(exact_modes)} oscillatory modes")
+    header = f"  {'mode':>4} {'exact f, Hz':>11} {'δ':>8}"
+    for spec in schemes:
+        header += f" | {spec[:14]:>14} f     δ"
+    say(header)
+    approx_modes = {spec: ls.modes(r["eig"], f_max, oscillatory=True) for spec, r in results.items()}
+    matched = {spec: match(approx_modes[spec], exact_modes) for spec in schemes}
+    for i, em in enumerate(exact_modes):
+        line = f"  {i + 1:>4} {em.freq:>11.3f} {em.decrement:>8.3f}"
+        for spec in schemes:
+            mm = matched[spec][i]
+            line += f" | {mm.freq:>9.3f} {mm.decrement:>7.3f}" if mm else f" | {'—':>17}"
+        say(line)
+    say("\nstates added per scheme: " + ", ".join(f"{s}: {r['nstates'] - len(m.states)}" for s, r in results.items()))
+    say("automatic choice per delay: " + ", ".join(f"{k}={v}" for k, v in results["auto"]["approx"].items())
+        if "auto" in results else "")
+
+    inp, outp = (m.inputs[0], m.outputs[0])
+    if "P1" in m.inputs:
+        inp = "P1"
+    if "p_c" in m.outputs:
+        outp = "p_c"
+    freqs = np.linspace(0.0, f_max, 201)
+    W = {"exact": ls.freqresp(m, inp, outp, freqs, op=op)}
+    for spec in schemes:
+        W[spec] = ls.freqresp(results[spec]["model"], inp, outp, freqs)
+    ref = np.abs(W["exact"])
+    err_table = {spec: float(np.max(np.abs(W[spec] - W["exact"])) / float(np.max(ref))) for spec in schemes}
+    say(f"\nW(jω) = δ{outp}/δ{inp}: largest error over 0…{f_max:g} Hz relative to max|W|")
+    for spec, e in err_table.items():
+        say(f"  {spec:<16} {100 * e:7.2f} %")
+
+    o = _Out(out)
+    fig = plot_delta_f({s: r["eig"] for s, r in results.items()}, f_max, exact=exact,
+                       title=f"{m.name}: δ–f diagram, exact vs approximated delays")
+    o.commit("delta_f.png", lambda p: fig.savefig(p, format="png", dpi=120, bbox_inches="tight"))
+    fig2 = plot_freqresp(freqs, W, title=f"{m.name}: W(jω) = δ{outp}/δ{inp}")
+    o.commit("freqresp.png", lambda p: fig2.savefig(p, format="png", dpi=120, bbox_inches="tight"))
+
+    def cz(z):
+        return {"re": float(z.real), "im": float(z.imag)}
+
+    report = {
+        "generated_by": "lpre_sym demo",
+        "model": m.name, "f_max_hz": f_max,
+        "delays": [{"name": d.name, "tau_s": d.tau} for d in m.delays],
+        "exact": {"modes": [{"freq_hz": mo.freq, "decrement": mo.decrement, "eigenvalue": cz(mo.eigenvalue)}
+                            for mo in exact_modes],
+                  "roots_in_box": [cz(z) for z in exact]},
+        "schemes": {spec: {"approximation": r["approx"], "states": r["nstates"],
+                           "modes": [{"freq_hz": mo.freq, "decrement": mo.decrement} for mo in approx_modes[spec]],
+                           "matched_to_exact": [None if mm is None else {"freq_hz": mm.freq, "decrement": mm.decrement}
+                                                for mm in matched[spec]],
+                           "freqresp_max_rel_error": err_table[spec]}
+                    for spec, r in results.items()},
+        "figures": ["delta_f.png", "freqresp.png"],
+        "seconds": time.perf_counter() - t0,
+    }
+
+    def wj(p):
+        with open(p, "w") as fh:
+            json.dump(report, fh, indent=2)
+    o.commit("report.json", wj)
+    say(f"\nwrote {os.path.join(o.dir, 'delta_f.png')}, freqresp.png, report.json "
+        f"in {report['seconds']:.1f} s")
+    return report
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m lpre_sym.demo", description=__doc__.splitlines()[0])
+    p.add_argument("--out", default="out")
+    p.add_argument("--f-max", type=float, default=50.0)
+    p.add_argument("--model", default="lpre_engine")
+    args = p.parse_args(argv)
+    try:
+        run(args.out, args.f_max, args.model)
+    except Exception as exc:  # noqa: BLE001
+        from .cli import _exit_code
+        print(f"demo: error: {exc}", file=sys.stderr)
+        return _exit_code(exc)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
