@@ -881,15 +881,22 @@ def _scan(tab, d, kind, tol, damping_tol, w, r_max, n_scan):
 
 
 def _bisect(inside, lo, hi, lo_in):
-    """Boundary between lo (inside == lo_in) and hi (inside != lo_in)."""
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if mid <= lo or mid >= hi or (hi - lo) <= 4 * _EPS * hi:
+    """Boundary between lo (inside == lo_in) and hi (inside != lo_in).
+
+    Vectorised multisection: 64 interior points per round, so a handful of
+    rounds reaches rounding level.
+    """
+    for _ in range(40):
+        if hi - lo <= 4 * _EPS * hi:
             break
-        if bool(inside(np.array([mid]))[0]) == lo_in:
-            lo = mid
-        else:
-            hi = mid
+        r = np.linspace(lo, hi, 66)[1:-1]
+        m = np.asarray(inside(r), dtype=bool) != lo_in
+        k = int(np.argmax(m)) if m.any() else r.size
+        new_lo = r[k - 1] if k > 0 else lo
+        new_hi = r[k] if k < r.size else hi
+        if new_lo == lo and new_hi == hi:
+            break
+        lo, hi = new_lo, new_hi
     return lo if lo_in else hi
 
 

@@ -381,3 +381,15 @@ def test_plot_regions_overlay(tmp_path):
         plt.close(fig)
     with pytest.raises(SpecError, match="h"):
         plot_regions(eigenvalues=eig)
+
+
+def test_tableau_is_frozen_data():
+    import dataclasses
+
+    m = method("rk4")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        m.order = 3
+    with pytest.raises(ValueError):
+        m.A[1, 0] = 0.3  # read-only arrays
+    copy = dataclasses.replace(m, name="rk4-copy")
+    np.testing.assert_array_equal(copy.stability_polynomial, m.stability_polynomial)
