@@ -1,0 +1,925 @@
+"""Transients: fixed-step runs in the CasADi graph, Merson with step control, CVODES/IDAS.
+
+:func:`simulate` is the public entry point (``spec/API.md``, "Transients").
+Fixed-step methods iterate the step of :func:`lpre_sym.stepper.build_stepper`
+with ``mapaccum`` (in chunks for long runs with long delay registers), so no
+Python code runs per step. ``"merson-adaptive"`` runs Merson's method with its
+standard error estimate and step control, one compiled CasADi call per step.
+``"cvodes"`` / ``"idas"`` go through ``casadi.integrator`` on the output grid.
+
+Before a fixed-step run the undelayed model is linearised at the start point
+(algebraic variables eliminated) and a :class:`~lpre_sym.errors.StepSizeWarning`
+names every eigenvalue whose ``hλ`` lies outside the method's stability
+region, and every unstable eigenvalue the region covers (it would look
+stable), with the largest stable step (paper 2).
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import warnings
+from dataclasses import dataclass, field
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
+
+import casadi as ca
+import numpy as np
+
+from .errors import (
+    CompilerError,
+    ConvergenceError,
+    DelayError,
+    InputSamplingWarning,
+    LpreWarning,
+    ModelError,
+    SimulationError,
+    SpecError,
+    StepSizeWarning,
+)
+from .methods import METHODS, method as _method, step_advice
+from .model import Model, System, _suggest
+from .stepper import Stepper, build_stepper, consistent_z, lag_partition
+
+__all__ = ["simulate", "SimulationResult", "inflation_check", "InflationReport", "FIXED_METHODS",
+           "ADAPTIVE_METHODS", "INTEGRATORS"]
+
+FIXED_METHODS = tuple(METHODS)
+ADAPTIVE_METHODS = ("merson-adaptive",)
+INTEGRATORS = ("cvodes", "idas")
+
+# doubles of delay register carried per mapaccum chunk (hist is an accumulated output)
+_CHUNK_DOUBLES = 4_000_000
+
+
+# ---------------------------------------------------------------------------
+# result
+# ---------------------------------------------------------------------------
+
+@dataclass
+class SimulationResult:
+    """A computed transient.
+
+    Attributes
+    ----------
+    t : numpy.ndarray
+        Output times.
+    values : dict
+        name -> numpy array over ``t``, for states, algebraic variables,
+        outputs and inputs; also ``res[name]``.
+    names : dict
+        ``{"states": [...], "algebraics": [...], "outputs": [...], "inputs": [...]}``.
+    cost : dict
+        ``steps`` (accepted), ``rhs_evals``, ``rejected``.
+    method : str
+    h : float or None
+        The fixed step (the first step for adaptive methods, None for integrators).
+    notes : list of str
+        What the run did that the caller should know (sampled inputs, …).
+    status : numpy.ndarray or None
+        Per-step status of a fixed-step run (0 clean, 1 Newton not converged).
+    """
+
+    t: np.ndarray
+    values: Dict[str, np.ndarray]
+    names: Dict[str, List[str]]
+    cost: Dict[str, int]
+    method: str
+    h: Optional[float]
+    notes: List[str] = field(default_factory=list)
+    status: Optional[np.ndarray] = None
+    model: str = ""
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.values[name]
+        except KeyError:
+            raise KeyError(f"{name!r} is not a variable of this result" + _suggest(name, self.values)) from None
+
+    def __contains__(self, name):
+        return name in self.values
+
+    def keys(self):
+        return self.values.keys()
+
+    def to_dict(self) -> dict:
+        """Plain lists and numbers (JSON-ready)."""
+        return {"model": self.model, "method": self.method, "h": self.h, "t": self.t.tolist(),
+                "values": {k: np.asarray(v).tolist() for k, v in self.values.items()},
+                "names": {k: list(v) for k, v in self.names.items()}, "cost": dict(self.cost),
+                "notes": list(self.notes)}
+
+    def __repr__(self):
+        return (f"<SimulationResult {self.model!r} {self.method}: {len(self.t)} points, "
+                f"t = {self.t[0]:g} … {self.t[-1]:g}, {self.cost.get('steps', 0)} steps>")
+
+
+# ---------------------------------------------------------------------------
+# inputs
+# ---------------------------------------------------------------------------
+
+@dataclass
+class _Input:
+    name: str
+    const: Optional[float] = None
+    traced: Any = None       # SX expression of the time symbol
+    sampled: Optional[Callable] = None
+    fn: Any = None
+
+
+def _trace(fun, tsym):
+    """Call fun with a CasADi symbol; return an SX scalar or None when it cannot be traced."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            out = fun(tsym)
+    except Exception:  # noqa: BLE001 - any failure means "not traceable"
+        return None
+    if isinstance(out, (ca.SX, ca.DM)):
+        out = ca.SX(out)
+        return out if out.numel() == 1 else None
+    if isinstance(out, np.ndarray) and out.dtype == object and out.size == 1:
+        item = out.ravel()[0]
+        return ca.SX(item) if isinstance(item, ca.SX) else None
+    try:
+        v = float(out)
+    except (TypeError, ValueError):
+        return None
+    # math.sin(SX) silently gives nan: only a finite constant counts as traced
+    return ca.SX(v) if math.isfinite(v) else None
+
+
+def _parse_inputs(s: System, inputs, start_u):
+    tsym = ca.SX.sym("t")
+    items = dict(inputs or {})
+    unknown = [n for n in items if n not in s.u_names]
+    if unknown:
+        raise ModelError(f"inputs: {', '.join(repr(n) for n in unknown)} "
+                         f"{'is' if len(unknown) == 1 else 'are'} not input(s) of model {s.name!r} "
+                         f"(inputs: {', '.join(s.u_names) or 'none'})" + _suggest(unknown[0], s.u_names))
+    out = []
+    for i, n in enumerate(s.u_names):
+        v = items.get(n, start_u[i])
+        if callable(v):
+            ex = _trace(v, tsym)
+            if ex is not None and ex.is_constant():
+                out.append(_Input(n, const=_finite(float(ca.DM(ex)), f"input {n!r}")))
+            elif ex is not None:
+                fn = ca.Function(f"u_{i}", [tsym], [ex])
+                out.append(_Input(n, traced=ex, fn=fn))
+            else:
+                out.append(_Input(n, sampled=v))
+        else:
+            out.append(_Input(n, const=_finite(v, f"input {n!r}")))
+    return out, tsym
+
+
+def _finite(v, what):
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        raise ModelError(f"{what}: expected a number or a callable of t, got {v!r}") from None
+    if not math.isfinite(f):
+        raise ModelError(f"{what} is {f}; give a finite value")
+    return f
+
+
+def _sample(inp: _Input, times: np.ndarray) -> np.ndarray:
+    if inp.const is not None:
+        return np.full(times.shape, inp.const)
+    if inp.fn is not None:
+        return np.array(inp.fn.map(times.size)(times.reshape(1, -1))).reshape(times.shape)
+    f = inp.sampled
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            vals = np.asarray(f(times), float)
+        if vals.shape != times.shape:
+            raise ValueError
+    except Exception:  # noqa: BLE001 - a scalar-only callable: evaluate point by point
+        vals = np.array([float(f(float(ti))) for ti in times.ravel()]).reshape(times.shape)
+    if not np.all(np.isfinite(vals)):
+        i = int(np.flatnonzero(~np.isfinite(vals.ravel()))[0])
+        raise ModelError(f"input {inp.name!r} is {vals.ravel()[i]} at t = {times.ravel()[i]:g}; "
+                         "give a finite input")
+    return vals
+
+
+def _u_function(s: System, ins: List[_Input], tsym, t0, t_end, dt):
+    """u(t) as a CasADi Function for adaptive methods and integrators; sampled callables interpolated."""
+    sampled = [i for i in ins if i.sampled is not None]
+    if not sampled:
+        ex = ca.vertcat(*[ca.SX(i.const) if i.const is not None else i.traced for i in ins]) if ins else ca.SX(0, 1)
+        return ca.Function("u_of_t", [tsym], [ex]), False
+    grid = np.linspace(t0, t_end, max(2, int(math.ceil((t_end - t0) / dt)) + 1))
+    tm = ca.MX.sym("t")
+    parts = []
+    for i in ins:
+        if i.sampled is not None:
+            vals = _sample(i, grid)
+            interp = ca.interpolant(f"u_{i.name}", "linear", [grid], vals)
+            parts.append(interp(tm))
+        elif i.const is not None:
+            parts.append(ca.MX(i.const))
+        else:
+            parts.append(i.fn(tm))
+    return ca.Function("u_of_t", [tm], [ca.vertcat(*parts)]), True
+
+
+# ---------------------------------------------------------------------------
+# start point and checks
+# ---------------------------------------------------------------------------
+
+def _start(s: System, start):
+    x0, z0, u0 = s.x0.copy(), s.z0.copy(), s.u0.copy()
+    if start is None:
+        return x0, z0, u0
+    if hasattr(start, "x") and hasattr(start, "z") and hasattr(start, "system"):
+        vals = start.as_dict() if hasattr(start, "as_dict") else dict(start.values)
+    elif isinstance(start, Mapping):
+        vals = dict(start)
+        pool = s.x_names + s.z_names + s.u_names
+        bad = [n for n in vals if n not in pool]
+        if bad:
+            raise ModelError(f"start: {', '.join(repr(b) for b in bad)} not a state, algebraic variable or input "
+                             f"of model {s.name!r}" + _suggest(bad[0], pool))
+    else:
+        raise ModelError(f"start must be a dict of values by name or an OperatingPoint, got {type(start).__name__}")
+    for names, arr in ((s.x_names, x0), (s.z_names, z0), (s.u_names, u0)):
+        for i, n in enumerate(names):
+            if n in vals:
+                arr[i] = _finite(vals[n], f"start value of {n!r}")
+    return x0, z0, u0
+
+
+def _jacobian_eigs(s: System, x0, z0, u0, p):
+    """Eigenvalues of the undelayed model linearised at the start point, z eliminated."""
+    f, g, _ = s.undelayed()
+    F = ca.Function("lin", [s.x, s.z, s.u, s.p],
+                    [ca.jacobian(f, s.x), ca.jacobian(f, s.z), ca.jacobian(g, s.x), ca.jacobian(g, s.z)])
+    fx, fz, gx, gz = [np.array(v).reshape(r, c) for v, (r, c) in
+                      zip(F(x0, z0, u0, p), ((s.nx, s.nx), (s.nx, s.nz), (s.nz, s.nx), (s.nz, s.nz)))]
+    A = fx - fz @ np.linalg.solve(gz, gx) if s.nz else fx
+    if not np.all(np.isfinite(A)):
+        return None
+    return np.linalg.eigvals(A) if s.nx else np.zeros(0, complex)
+
+
+def _fmt(lam):
+    lam = complex(lam)
+    return f"{lam.real:.4g}" if lam.imag == 0 else f"{lam.real:.4g}{lam.imag:+.4g}j"
+
+
+def _step_check(s, method_name, h, x0, z0, u0, p, notes):
+    try:
+        eigs = _jacobian_eigs(s, x0, z0, u0, p)
+    except np.linalg.LinAlgError:
+        notes.append("step check skipped: the algebraic Jacobian is singular at the start point")
+        return
+    if eigs is None or eigs.size == 0:
+        return
+    adv = step_advice(eigs, method=method_name)
+    chk = adv.check(h)
+    msgs = []
+    if chk.outside_stability:
+        msgs.append(f"h = {h:g}: h·λ of eigenvalue(s) {', '.join(_fmt(v) for v in chk.outside_stability)} lies "
+                    f"outside the stability region of {adv.method.label}: the transient will show a numerical "
+                    f"instability that looks physical; the largest stable step is h = {adv.h_stable:.4g}")
+    if chk.hidden_unstable:
+        msgs.append(f"h = {h:g}: the unstable eigenvalue(s) {', '.join(_fmt(v) for v in chk.hidden_unstable)} "
+                    f"fall inside the stability region of {adv.method.label}: the physically unstable system will "
+                    "look stable; use a smaller step or a method whose region does not reach into the right "
+                    f"half-plane (largest stable step for the stable eigenvalues h = {adv.h_stable:.4g})")
+    for m in msgs:
+        notes.append(m)
+        warnings.warn(f"model {s.name!r}: {m}", StepSizeWarning, stacklevel=3)
+
+
+# ---------------------------------------------------------------------------
+# the public function
+# ---------------------------------------------------------------------------
+
+def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, step_lag=(), substeps=None,
+             t_out=None, start=None, past=None, t0=0.0, jit=False, rtol=1e-6, atol=1e-8, warn=True,
+             newton_iters=4, newton_tol=1e-8, max_steps=1_000_000, h_min=None) -> SimulationResult:
+    """Simulate a transient.
+
+    Parameters
+    ----------
+    model : Model
+    t_end : float
+        End time (s).
+    method : str, keyword-only
+        ``"euler"``, ``"rk2"``, ``"heun"``, ``"rk4"``, ``"merson"`` (fixed step),
+        ``"merson-adaptive"`` (Merson with error control), ``"cvodes"`` (ODEs),
+        ``"idas"`` (DAEs and ODEs).
+    h : float, keyword-only
+        The fixed step; the first step of ``"merson-adaptive"``; the default
+        output spacing of the integrators.
+    inputs : dict, keyword-only
+        ``name -> number or callable(t)``. A callable is traced with a CasADi
+        symbol when it accepts one (``np.sin``, ``lambda t: 1 + 0.1*ca.sin(t)``)
+        so that integrators see the exact input; otherwise it is sampled
+        (at the stage times for fixed-step methods, on a grid of spacing
+        ``h/10`` linearly interpolated otherwise) with an
+        :class:`~lpre_sym.errors.InputSamplingWarning` and a note.
+    delays : None or approximant spec, keyword-only
+        None: exact delays (history registers; fixed-step methods only).
+        A spec (``"pade:4"``, a dict by delay name): the model is first passed
+        through :func:`lpre_sym.transform.approximate`.
+    step_lag : sequence of str or dict, keyword-only
+        Algebraic variables that take the previous step's value (paper 2's
+        step-lagging), fixed-step methods only.
+    substeps : dict, keyword-only
+        ``{prefix: k}`` multirate integration (fixed-step methods only).
+    t_out : array_like, keyword-only
+        Output times (within [t0, t_end]); default: every step of a fixed-step
+        run, the accepted steps of ``"merson-adaptive"``, a grid of spacing
+        ``h`` for the integrators. Fixed-step values are linearly
+        interpolated onto ``t_out`` (noted).
+    start : dict or OperatingPoint, keyword-only
+        Start values by name (states, algebraic guesses, inputs' held values).
+    past : callable or dict, keyword-only
+        The past of the delayed expressions (see
+        :meth:`lpre_sym.stepper.Stepper.initial_history`); default constant.
+    t0 : float, keyword-only
+    jit : bool, keyword-only
+        Compile the step to C (:func:`lpre_sym.codegen.jit_stepper`).
+    rtol, atol : float, keyword-only
+        Tolerances of ``"merson-adaptive"`` and the integrators.
+    warn : bool, keyword-only
+        Run the step-size check before a fixed-step run.
+    newton_iters, newton_tol : keyword-only
+        The unrolled Newton iterations for the algebraic variables.
+    max_steps : int, keyword-only
+        Step budget of ``"merson-adaptive"``.
+    h_min : float, keyword-only
+        Smallest step of ``"merson-adaptive"`` (default ``1e-12·max(1, |t_end|)``).
+
+    Returns
+    -------
+    SimulationResult
+
+    Raises
+    ------
+    SimulationError
+        A value became NaN/Inf (the message gives time, step and the first
+        variable; ``.result`` holds the transient up to there), the adaptive
+        step collapsed, or an integrator failed.
+    DelayError
+        Exact delays with an adaptive method or an integrator (pass ``delays=SPEC``).
+    ModelError, SpecError
+        Unknown input names, bad options.
+
+    Examples
+    --------
+    >>> import lpre_sym as ls
+    >>> from lpre_sym.simulate import simulate
+    >>> m = ls.Model("lag"); x = m.state("x", 0.0); u = m.input("u", 1.0)
+    >>> m.ode(x, (u - x) / 0.1)
+    >>> res = simulate(m, 1.0, method="rk4", h=1e-3)
+    >>> round(float(res["x"][-1]), 6) == round(1 - math.exp(-10), 6)
+    True
+    """
+    if not isinstance(model, Model):
+        raise ModelError(f"simulate expects an lpre_sym Model, got {type(model).__name__}")
+    mname = str(method).strip().lower() if isinstance(method, str) else method
+    if not isinstance(mname, str) or mname not in FIXED_METHODS + ADAPTIVE_METHODS + INTEGRATORS:
+        raise SpecError(f"unknown simulation method {method!r}; valid: "
+                        f"{', '.join(FIXED_METHODS + ADAPTIVE_METHODS + INTEGRATORS)}")
+    t0 = _finite(t0, "t0")
+    t_end = _finite(t_end, "t_end")
+    if not t_end > t0:
+        raise SpecError(f"`t_end` must be after t0 = {t0:g}; got {t_end:g}")
+    h = float(h)
+    if not (math.isfinite(h) and h > 0):
+        raise SpecError(f"`h` must be positive and finite; got {h!r}")
+    notes: List[str] = []
+    if delays is not None:
+        from .transform import approximate
+
+        if model.delays:
+            model = approximate(model, delays)
+            notes.append(f"delays replaced by approximants: {model.meta.get('approximation', delays)}")
+        else:
+            notes.append("delays= ignored: the model has no delays")
+    s = model.system()
+    if mname not in FIXED_METHODS:
+        if s.nd:
+            raise DelayError(f"model {s.name!r} has delays ({', '.join(s.d_names)}): method {mname!r} does not "
+                             "support exact delays; pass delays=SPEC (e.g. delays='pade:4') to simulate an "
+                             "approximated model, or use a fixed-step method")
+        if step_lag or substeps:
+            raise SpecError(f"step_lag and substeps are fixed-step features; method {mname!r} does not take them")
+    if mname == "cvodes" and s.nz:
+        raise SpecError(f"model {s.name!r} has algebraic variables ({', '.join(s.z_names)}): CVODES integrates "
+                        "ODEs only; use method='idas'")
+    x0, z0, u_start = _start(s, start)
+    ins, tsym = _parse_inputs(s, inputs, u_start)
+    u0 = np.array([_sample(i, np.array([t0]))[0] for i in ins]) if ins else np.zeros(0)
+    p = s.p0.copy()
+    if t_out is not None:
+        t_out = np.asarray(t_out, float).ravel()
+        if t_out.size == 0 or not np.all(np.isfinite(t_out)) or np.any(np.diff(t_out) <= 0):
+            raise SpecError("`t_out` must be a non-empty increasing array of finite times")
+        if t_out[0] < t0 - 1e-12 or t_out[-1] > t_end + 1e-9 * max(1, abs(t_end)):
+            raise SpecError(f"`t_out` must lie within [t0, t_end] = [{t0:g}, {t_end:g}]")
+    names = {"states": list(s.x_names), "algebraics": list(s.z_names), "outputs": list(s.y_names),
+             "inputs": list(s.u_names)}
+    sampled = [i.name for i in ins if i.sampled is not None]
+    if mname in FIXED_METHODS:
+        if sampled:
+            msg = (f"input(s) {', '.join(sampled)} could not be traced with a CasADi symbol: sampled at the "
+                   "stage times of each step")
+            notes.append(msg)
+            warnings.warn(msg, InputSamplingWarning, stacklevel=2)
+        return _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, substeps, past, jit,
+                      warn, newton_iters, newton_tol, notes, names)
+    ufun, interp = _u_function(s, ins, tsym, t0, t_end, h / 10)
+    if interp:
+        msg = (f"input(s) {', '.join(sampled)} could not be traced with a CasADi symbol: sampled every "
+               f"{h / 10:g} s and linearly interpolated")
+        notes.append(msg)
+        warnings.warn(msg, InputSamplingWarning, stacklevel=2)
+    z0 = consistent_z(s, x0, z0, u0, p)
+    if mname == "merson-adaptive":
+        return _adaptive(s, h, ufun, x0, z0, p, t0, t_end, t_out, rtol, atol, newton_iters, newton_tol,
+                         max_steps, h_min, notes, names)
+    return _integrator(s, mname, h, ufun, x0, z0, p, t0, t_end, t_out, rtol, atol, notes, names)
+
+
+# ---------------------------------------------------------------------------
+# fixed step
+# ---------------------------------------------------------------------------
+
+def _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, substeps, past, jit, warn,
+           newton_iters, newton_tol, notes, names):
+    n_steps = int(math.ceil((t_end - t0) / h - 1e-9))
+    if abs(n_steps * h - (t_end - t0)) > 1e-9 * max(1.0, abs(t_end)):
+        notes.append(f"t_end - t0 = {t_end - t0:g} is not a multiple of h = {h:g}: the run ends at "
+                     f"t = {t0 + n_steps * h:.12g}")
+    varying = any(i.const is None for i in ins)
+    stepper = build_stepper(s, mname, h, delays="exact", step_lag=step_lag, substeps=substeps,
+                            newton_iters=newton_iters, newton_tol=newton_tol,
+                            input_mode="stages" if varying else "hold")
+    notes.extend(stepper.notes)
+    # consistent start: algebraic variables solved with the delays' values at t0
+    hist_tmp = stepper.initial_history(x0, z0, u0, p, past, t0=t0)
+    d0 = stepper.delays_at(hist_tmp, t0)
+    z0 = consistent_z(s, x0, z0, u0, p, d0)
+    if warn:
+        _step_check(s, mname, h, x0, z0, u0, p, notes)
+    hist0 = stepper.initial_history(x0, z0, u0, p, past, t0=t0)
+    tk = t0 + h * np.arange(n_steps)
+    ncol = stepper.n_ucols
+    # U: rows = nu*ncol (column-major of the nu x ncol matrix), columns = steps
+    if s.nu:
+        times = tk[None, :] + h * stepper.u_times[:, None]           # ncol x N
+        U = np.zeros((ncol, s.nu, n_steps))
+        for i, inp in enumerate(ins):
+            U[:, i, :] = _sample(inp, times)
+        U = U.reshape(ncol * s.nu, n_steps)
+    else:
+        U = np.zeros((0, n_steps))
+    y0 = _outputs_at(s, x0, z0, u0, p, d0)
+    if jit:
+        X, Z, Y, status = _run_jit(stepper, x0, hist0, U, p, t0, tk, notes)
+    else:
+        X, Z, Y, status = _run_mapaccum(stepper, x0, hist0, U, p, tk)
+    t = np.concatenate([[t0], t0 + h * np.arange(1, n_steps + 1)])
+    X = np.hstack([x0[:, None], X])
+    Z = np.hstack([z0[:, None], Z])
+    Y = np.hstack([y0[:, None], Y])
+    uvals = np.zeros((s.nu, n_steps + 1))
+    if s.nu:
+        uvals = np.vstack([_sample(inp, t) for inp in ins])
+    cost = {"steps": n_steps, "rhs_evals": n_steps * stepper.rhs_evals_per_step, "rejected": 0}
+
+    def build(upto):
+        vals = {}
+        for names_, arr in ((s.x_names, X), (s.z_names, Z), (s.y_names, Y), (s.u_names, uvals)):
+            for i, n in enumerate(names_):
+                vals[n] = arr[i, :upto]
+        return vals
+
+    bad = np.flatnonzero(status >= 2)
+    if bad.size:
+        k = int(bad[0])  # step k produced point k+1
+        col = k + 1
+        culprit = "?"
+        for names_, arr in ((s.x_names, X), (s.z_names, Z), (s.y_names, Y)):
+            nf = [n for i, n in enumerate(names_) if not np.isfinite(arr[i, col])]
+            if nf:
+                culprit = nf[0]
+                break
+        part = SimulationResult(t[:col], build(col), names, {**cost, "steps": k}, mname, h, notes, status[:k],
+                                s.name)
+        raise SimulationError(
+            f"model {s.name!r}: the transient became non-finite at t = {t[col]:.6g} (step {k + 1} of {n_steps}, "
+            f"method {mname}, h = {h:g}): {culprit!r} is {_val(culprit, s, X, Z, Y, col)}. "
+            "Check the step against the stability limit (lpre_sym.methods.step_advice) and the model's domain; "
+            "the result up to there is in the exception's .result", part)
+    nb = int(np.count_nonzero(status == 1))
+    if nb:
+        first = float(t[int(np.flatnonzero(status == 1)[0]) + 1])
+        msg = (f"the {newton_iters} Newton iterations for the algebraic variables did not converge in {nb} step(s) "
+               f"(first at t = {first:.6g}); raise newton_iters or reduce h")
+        notes.append(msg)
+        warnings.warn(f"model {s.name!r}: {msg}", LpreWarning, stacklevel=3)
+    vals = build(n_steps + 1)
+    if t_out is not None:
+        vals = {n: np.interp(t_out, t, v) for n, v in vals.items()}
+        on_grid = np.allclose((t_out - t0) / h, np.round((t_out - t0) / h), atol=1e-9)
+        if not on_grid:
+            notes.append("t_out is off the step grid: values linearly interpolated between steps")
+        t = t_out
+    return SimulationResult(t, vals, names, cost, mname, h, notes, status, s.name)
+
+
+def _val(name, s, X, Z, Y, col):
+    for names_, arr in ((s.x_names, X), (s.z_names, Z), (s.y_names, Y)):
+        if name in names_:
+            return arr[names_.index(name), col]
+    return float("nan")
+
+
+def _outputs_at(s, x, z, u, p, d):
+    if s.ny == 0:
+        return np.zeros(0)
+    F = ca.Function("y0", [s.x, s.z, s.u, s.p, s.d], [s.y])
+    return np.array(F(x, z, u, p, d)).ravel()
+
+
+def _chunk_fun(stepper: Stepper, n):
+    cache = stepper.__dict__.setdefault("_chunks", {})
+    if n not in cache:
+        acc = stepper.step.mapaccum("steps", n, 2)
+        cache[n] = acc
+    return cache[n]
+
+
+def _mat(v, rows, cols):
+    """A CasADi result as a (rows, cols) array, also when rows == 0."""
+    a = np.array(v, dtype=float)
+    return np.zeros((0, cols)) if rows == 0 else a.reshape(rows, cols)
+
+
+def _run_mapaccum(stepper: Stepper, x0, hist0, U, p, tk):
+    n = tk.size
+    chunk = n if stepper.nhist * n <= _CHUNK_DOUBLES else max(1, _CHUNK_DOUBLES // max(1, stepper.nhist))
+    Xs, Zs, Ys, Ss = [], [], [], []
+    x, hist = x0, hist0
+    for a in range(0, n, chunk):
+        b = min(n, a + chunk)
+        m = b - a
+        F = _chunk_fun(stepper, chunk)
+        Uc, tc = U[:, a:b], tk[a:b]
+        if m < chunk:  # pad the last chunk; the extra steps are discarded
+            Uc = np.hstack([Uc, np.repeat(Uc[:, -1:] if Uc.shape[1] else np.zeros((U.shape[0], 1)), chunk - m, 1)])
+            tc = np.concatenate([tc, tc[-1] + stepper.h * np.arange(1, chunk - m + 1)])
+        with np.errstate(all="ignore"):
+            Xc, Hc, Zc, Sc, Yc = F(x, hist, Uc, p, tc.reshape(1, -1))
+        Xc, Hc = np.array(Xc)[:, :m], np.array(Hc)
+        Sc = np.array(Sc).ravel()[:m]
+        Xs.append(Xc.reshape(stepper.nx, m))
+        Zs.append(_mat(Zc, stepper.nz, chunk)[:, :m])
+        Ys.append(_mat(Yc, stepper.ny, chunk)[:, :m])
+        Ss.append(Sc)
+        x = Xs[-1][:, -1] if stepper.nx else x
+        hist = _mat(Hc, stepper.nhist, chunk)[:, m - 1] if stepper.nhist else hist
+        if np.any(Sc >= 2):
+            break
+    X = np.hstack(Xs)
+    Z = np.hstack(Zs)
+    Y = np.hstack(Ys)
+    S = np.concatenate(Ss)
+    if S.size < n:  # stopped early on a non-finite value: pad with NaN
+        pad = n - S.size
+        X = np.hstack([X, np.full((stepper.nx, pad), np.nan)])
+        Z = np.hstack([Z, np.full((stepper.nz, pad), np.nan)])
+        Y = np.hstack([Y, np.full((stepper.ny, pad), np.nan)])
+        S = np.concatenate([S, np.full(pad, 2.0)])
+    return X, Z, Y, S
+
+
+def _run_jit(stepper, x0, hist0, U, p, t0, tk, notes):
+    try:
+        from .codegen import jit_stepper
+    except ImportError as exc:
+        raise CompilerError(f"jit=True needs lpre_sym.codegen.jit_stepper, which is not available ({exc}); "
+                            "run with jit=False") from None
+    compiled = jit_stepper(stepper)
+    X, Z, status = compiled.simulate(x0, hist0, U.T, p, t0)
+    X = np.asarray(X, float).reshape(-1, stepper.nx).T
+    Z = np.asarray(Z, float).reshape(-1, stepper.nz).T if stepper.nz else np.zeros((0, tk.size))
+    status = np.asarray(status, float).ravel()
+    s = stepper.system
+    # outputs from the compiled states; outputs that use delay values cannot be rebuilt from x, z alone
+    uses_d = [bool(ca.depends_on(s.y[i], s.d)) for i in range(s.ny)] if s.nd else [False] * s.ny
+    Y = np.full((s.ny, tk.size), np.nan)
+    if s.ny:
+        ucols = U.reshape(stepper.n_ucols, s.nu, -1)[-1] if s.nu else np.zeros((0, tk.size))
+        F = ca.Function("y", [s.x, s.z, s.u, s.p, s.d], [s.y]).map(tk.size)
+        Yv = np.array(F(X, Z, ucols, p, np.zeros((s.nd, tk.size)))).reshape(s.ny, -1)
+        for i in range(s.ny):
+            if not uses_d[i]:
+                Y[i] = Yv[i]
+    if any(uses_d):
+        notes.append("jit: outputs that use delay values are not returned (NaN): "
+                     + ", ".join(n for n, d in zip(s.y_names, uses_d) if d))
+    notes.append("jit: compiled step (lpre_sym.codegen)")
+    return X, Z, Y, status
+
+
+# ---------------------------------------------------------------------------
+# Merson with step control
+# ---------------------------------------------------------------------------
+
+def _adaptive(s, h, ufun, x0, z0, p, t0, t_end, t_out, rtol, atol, newton_iters, newton_tol, max_steps, h_min,
+              notes, names):
+    from .methods import explicit_step
+
+    tab = _method("merson")
+    from .stepper import _Builder
+
+    B = _Builder(s, tab, 1.0, order=4, tau=np.zeros(0), breaks=[], newton_iters=newton_iters,
+                 newton_tol=newton_tol, lag=(list(range(s.nz)), list(range(s.nz)), [], []))
+    X = ca.MX.sym("x", s.nx)
+    Zp = ca.MX.sym("z", s.nz)
+    P = ca.MX.sym("p", s.np_)
+    T = ca.MX.sym("t")
+    Hm = ca.MX.sym("h")
+    # SX core: stage inputs as arguments, wrapped in MX so that interpolated inputs work too
+    xs, zs, ps, ts, hs = (ca.SX.sym("x", s.nx), ca.SX.sym("z", s.nz), ca.SX.sym("p", s.np_), ca.SX.sym("t"),
+                          ca.SX.sym("h"))
+    cs = [float(c) for c in tab.c] + [1.0]
+    Us = ca.SX.sym("u", s.nu, len(cs))
+    zrun = [zs]
+    calls = [0]
+    empty = ca.SX(0, 1)
+
+    def rhs(t_i, x_i):
+        i = calls[0]
+        calls[0] += 1
+        z = B.solve_z(x_i, zrun[0], zs, Us[:, i], ps, empty)
+        zrun[0] = z
+        return B.Ff(x_i, z, Us[:, i], ps, empty)
+
+    res = explicit_step(tab, rhs, ts, xs, hs, return_stages=True)
+    x_new = res.x_next
+    zn = B.solve_z(x_new, zrun[0], zs, Us[:, -1], ps, empty, final=True)
+    flags = ca.SX(0)
+    for fl in B.flags:
+        flags = ca.fmax(flags, fl)
+    core = ca.Function("merson_core", [xs, zs, Us, ps, ts, hs], [x_new, res.error, zn, flags])
+    Ustack = ca.horzcat(*[ufun(T + c * Hm) for c in cs]) if s.nu else ca.MX(0, len(cs))
+    step = ca.Function("merson_step", [X, Zp, P, T, Hm], core(X, Zp, Ustack, P, T, Hm))
+    Fy = ca.Function("y", [s.x, s.z, s.u, s.p, s.d], [s.y])
+
+    if h_min is None:
+        h_min = 1e-12 * max(1.0, abs(t_end))
+    targets = list(t_out) if t_out is not None else []
+    ts_out, xs_out, zs_out = [t0], [x0.copy()], [z0.copy()]
+    t, x, z, hc = t0, x0.copy(), z0.copy(), h
+    steps = rejected = 0
+    newton_bad = 0
+    ti = 0
+    while targets and ti < len(targets) and targets[ti] <= t0 + 1e-15:
+        ti += 1
+    while t < t_end - 1e-13 * max(1.0, abs(t_end)):
+        h_try = min(hc, t_end - t)
+        if targets and ti < len(targets):
+            h_try = min(h_try, targets[ti] - t)
+        xn, err, zn, fl = step(x, z, p, t, h_try)
+        xn = np.array(xn).ravel()
+        errv = np.array(err).ravel()
+        scale = atol + rtol * np.maximum(np.abs(x), np.abs(xn))
+        en = float(np.max(np.abs(errv) / scale)) if s.nx else 0.0
+        if not np.isfinite(en) or not np.all(np.isfinite(xn)):
+            en = np.inf
+        if en <= 1.0:
+            steps += 1
+            t = t + h_try
+            x, z = xn, np.array(zn).ravel()
+            newton_bad += int(float(fl) > 0)
+            if targets:
+                if ti < len(targets) and abs(t - targets[ti]) <= 1e-12 * max(1.0, abs(t)):
+                    ts_out.append(t); xs_out.append(x); zs_out.append(z)
+                    ti += 1
+            else:
+                ts_out.append(t); xs_out.append(x); zs_out.append(z)
+            fac = 5.0 if en == 0 else min(5.0, max(0.2, 0.9 * en ** (-0.2)))
+            hc = h_try * fac if h_try >= hc * (1 - 1e-12) or fac < 1 else hc
+        else:
+            rejected += 1
+            fac = 0.2 if not np.isfinite(en) else max(0.1, 0.9 * en ** (-0.2))
+            hc = h_try * fac
+        if steps + rejected >= max_steps or hc < h_min:
+            why = (f"the step collapsed to h = {hc:.3g} < h_min = {h_min:.3g}" if hc < h_min
+                   else f"the step budget max_steps = {max_steps} was used up")
+            part = _adaptive_result(s, Fy, ts_out, xs_out, zs_out, ufun, p, steps, rejected, h, notes, names)
+            raise SimulationError(
+                f"model {s.name!r}, merson-adaptive: {why} at t = {t:.6g} after {steps} accepted and {rejected} "
+                "rejected steps: the model is stiff for an explicit method (its fast roots need no accuracy, but "
+                "the error control resolves them); use a fixed-step method with a stable h, or 'cvodes'/'idas'",
+                part)
+    if newton_bad:
+        notes.append(f"Newton iterations for the algebraic variables did not converge in {newton_bad} step(s)")
+    return _adaptive_result(s, Fy, ts_out, xs_out, zs_out, ufun, p, steps, rejected, h, notes, names)
+
+
+def _adaptive_result(s, Fy, ts, xs, zs, ufun, p, steps, rejected, h, notes, names):
+    t = np.array(ts)
+    X = np.array(xs).reshape(len(ts), s.nx).T
+    Z = np.array(zs).reshape(len(ts), s.nz).T
+    U = np.array(ufun.map(len(ts))(t.reshape(1, -1))).reshape(s.nu, -1)
+    Y = np.array(Fy.map(len(ts))(X, Z, U, p, np.zeros((0, len(ts))))).reshape(s.ny, -1)
+    vals = {}
+    for names_, arr in ((s.x_names, X), (s.z_names, Z), (s.y_names, Y), (s.u_names, U)):
+        for i, n in enumerate(names_):
+            vals[n] = arr[i]
+    cost = {"steps": steps, "rhs_evals": 5 * (steps + rejected), "rejected": rejected}
+    return SimulationResult(t, vals, names, cost, "merson-adaptive", h, notes, None, s.name)
+
+
+# ---------------------------------------------------------------------------
+# CasADi integrators
+# ---------------------------------------------------------------------------
+
+def _integrator(s, mname, h, ufun, x0, z0, p, t0, t_end, t_out, rtol, atol, notes, names):
+    if t_out is None:
+        n = int(math.ceil((t_end - t0) / h - 1e-9))
+        grid = t0 + h * np.arange(n + 1)
+        grid[-1] = min(grid[-1], t_end) if n else t_end
+    else:
+        grid = t_out
+    X = ca.MX.sym("x", s.nx)
+    Z = ca.MX.sym("z", s.nz)
+    P = ca.MX.sym("p", s.np_)
+    T = ca.MX.sym("t")
+    u = ufun(T) if s.nu else ca.MX(0, 1)
+    Ff = ca.Function("f", [s.x, s.z, s.u, s.p], [s.f, s.g])
+    f, g = Ff(X, Z, u, P)
+    dae = {"x": X, "p": P, "t": T, "ode": f}
+    if s.nz:
+        dae.update(z=Z, alg=g)
+    out_grid = grid[grid > t0 + 1e-14 * max(1.0, abs(t0))]
+    opts = {"reltol": float(rtol), "abstol": float(atol)}
+    try:
+        I = ca.integrator("I", mname, dae, float(t0), out_grid.tolist(), opts)
+        with np.errstate(all="ignore"):
+            sol = I(x0=x0, z0=z0, p=p)
+    except RuntimeError as exc:
+        msg = str(exc).strip().splitlines()
+        last = msg[-1] if msg else "failed"
+        raise SimulationError(f"model {s.name!r}: {mname} failed between t = {t0:g} and {t_end:g} ({last}); "
+                              "check the model's domain, or try a fixed-step method to see where it goes bad") from None
+    Xo = np.array(sol["xf"]).reshape(s.nx, -1)
+    Zo = np.array(sol["zf"]).reshape(s.nz, -1) if s.nz else np.zeros((0, out_grid.size))
+    if out_grid.size < grid.size:
+        Xo = np.hstack([x0[:, None], Xo])
+        Zo = np.hstack([z0[:, None], Zo])
+    st = I.stats()
+    cost = {"steps": int(st.get("nsteps", 0) or 0), "rhs_evals": int(st.get("nfevals", 0) or 0),
+            "rejected": int(st.get("netfails", 0) or 0)}
+    Fy = ca.Function("y", [s.x, s.z, s.u, s.p, s.d], [s.y])
+    U = np.array(ufun.map(grid.size)(grid.reshape(1, -1))).reshape(s.nu, -1)
+    Y = np.array(Fy.map(grid.size)(Xo, Zo, U, p, np.zeros((0, grid.size)))).reshape(s.ny, -1)
+    vals = {}
+    for names_, arr in ((s.x_names, Xo), (s.z_names, Zo), (s.y_names, Y), (s.u_names, U)):
+        for i, n in enumerate(names_):
+            vals[n] = arr[i]
+    if not all(np.all(np.isfinite(v)) for v in vals.values()):
+        raise SimulationError(f"model {s.name!r}: {mname} returned non-finite values", None)
+    return SimulationResult(grid, vals, names, cost, mname, None, notes, None, s.name)
+
+
+# ---------------------------------------------------------------------------
+# inflation check (paper 2)
+# ---------------------------------------------------------------------------
+
+@dataclass
+class InflationReport:
+    """Result of :func:`inflation_check`.
+
+    Attributes
+    ----------
+    differences : dict
+        name -> largest absolute difference of the low-pass filtered transients.
+    relative : dict
+        name -> that difference over the variable's range in the reference run.
+    worst : str
+        The variable with the largest relative difference.
+    max_relative : float
+    ok : bool
+        ``max_relative <= tol``.
+    base, reference : SimulationResult
+        The run as given, and the control run (h and inflated factors divided).
+    factor, f_cut, tol : float
+    """
+
+    differences: Dict[str, float]
+    relative: Dict[str, float]
+    worst: str
+    max_relative: float
+    ok: bool
+    base: SimulationResult
+    reference: SimulationResult
+    factor: float
+    f_cut: float
+    tol: float
+
+    def __str__(self):
+        return (f"inflation check (step and inflated factors / {self.factor:g}, low-pass {self.f_cut:g} Hz): "
+                f"largest relative difference {100 * self.max_relative:.3g} % in {self.worst!r} -> "
+                f"{'OK' if self.ok else 'SIGNIFICANT'} (tolerance {100 * self.tol:g} %)")
+
+
+def _lowpass(t, v, f_cut):
+    from scipy.signal import butter, sosfiltfilt
+
+    fs = 1.0 / (t[1] - t[0])
+    if f_cut >= 0.45 * fs or v.size < 16:
+        return v
+    sos = butter(2, f_cut / (0.5 * fs), output="sos")
+    return sosfiltfilt(sos, v)
+
+
+def inflation_check(build, t_end, *, factor=5, inflated=(), params=None, f_cut=50.0, tol=0.05, names=None,
+                    method="euler", h=1e-3, **sim_kw) -> InflationReport:
+    """Paper 2's check of artificially inflated small factors.
+
+    Reruns the transient with the step and the inflated parameters (spool
+    mass, compressibility volume, …) both divided by ``factor``, and reports
+    the largest difference of the low-frequency content (both runs low-pass
+    filtered at ``f_cut`` on the base grid).
+
+    Parameters
+    ----------
+    build : callable or Model
+        ``build(**params) -> Model``, or a model (its parameters are changed
+        with ``with_parameters``).
+    t_end : float
+    factor : float, keyword-only
+        The reduction ratio (the paper: 5 … 10).
+    inflated : sequence of str, keyword-only
+        Names of the inflated parameters.
+    params : dict, keyword-only
+        Parameter values (or build arguments) of the base run.
+    f_cut : float, keyword-only
+        Cut-off of the low-frequency content (Hz).
+    tol : float, keyword-only
+        Relative difference (to each variable's range) under which the
+        inflation is judged harmless.
+    names : sequence of str, keyword-only
+        Variables compared (default: states and outputs).
+    method, h, **sim_kw
+        Passed to :func:`simulate`.
+
+    Examples
+    --------
+    >>> from lpre_sym.model import Model
+    >>> def build(m_s=1e-3):
+    ...     m = Model("spool"); x = m.state("x", 0.0); v = m.state("v", 0.0); k = m.parameter("m_s", m_s)
+    ...     m.ode(x, v); m.ode(v, (1 - x - 2 * v) / k); return m
+    >>> rep = inflation_check(build, 2.0, factor=5, inflated=["m_s"], params={"m_s": 0.01}, h=1e-3, f_cut=5.0)
+    >>> rep.ok
+    True
+    """
+    params = dict(params or {})
+    factor = float(factor)
+    if not factor > 1:
+        raise SpecError(f"factor must be above 1; got {factor}")
+
+    def make(pv):
+        if isinstance(build, Model):
+            return build.with_parameters(**pv) if pv else build
+        if callable(build):
+            return build(**pv)
+        raise ModelError(f"build must be a Model or a callable returning one, got {type(build).__name__}")
+
+    base_model = make(params)
+    known = base_model.parameters
+    bad = [n for n in inflated if n not in known and n not in params]
+    if bad:
+        raise ModelError(f"inflated: {', '.join(repr(b) for b in bad)} not parameter(s) of model "
+                         f"{base_model.name!r}" + _suggest(bad[0], known))
+    ref_params = dict(params)
+    for n in inflated:
+        ref_params[n] = float(params.get(n, known.get(n))) / factor
+    ref_model = make(ref_params)
+    base = simulate(base_model, t_end, method=method, h=h, **sim_kw)
+    ref = simulate(ref_model, t_end, method=method, h=h / factor, **sim_kw)
+    if names is None:
+        names = base.names["states"] + base.names["outputs"]
+        names = [n for n in names if n in ref.values]
+    t = base.t
+    diffs, rel = {}, {}
+    for n in names:
+        a = _lowpass(t, base[n], f_cut)
+        b = _lowpass(t, np.interp(t, ref.t, ref[n]), f_cut)
+        dmax = float(np.max(np.abs(a - b)))
+        span = float(np.ptp(b)) or max(float(np.max(np.abs(b))), 1e-300)
+        diffs[n], rel[n] = dmax, dmax / span
+    worst = max(rel, key=rel.get) if rel else ""
+    mr = rel.get(worst, 0.0)
+    return InflationReport(diffs, rel, worst, mr, mr <= tol, base, ref, factor, float(f_cut), float(tol))

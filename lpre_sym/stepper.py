@@ -1,0 +1,807 @@
+"""One fixed-step step of a model as a pure-SX CasADi Function.
+
+:func:`build_stepper` is the single place where a model's time step is put
+together; :func:`lpre_sym.simulate.simulate` iterates it with ``mapaccum``
+and the C generator compiles it. One step follows paper 2's organisation
+(``spec/DIGEST.md``, "Recommended organisation of one time step"):
+
+1. integrate all states over the step with the explicit Runge–Kutta method
+   (:func:`lpre_sym.methods.explicit_step`), solving the algebraic
+   equations at every stage by a fixed number of Newton iterations unrolled
+   in the graph ("computational decoupling": no rootfinder node, so the step
+   can be code-generated);
+2. clamp the integrated states against their physical limits;
+3. evaluate the algebraic variables at the new states;
+4. (the derivatives are those of the next step's first stage.)
+
+The ``step`` Function
+---------------------
+``step(x, hist, u, p, t) -> (x_next, hist_next, z_next, status, y_next)``
+
+``x`` (nx)
+    States at ``t``.
+``hist`` (nhist)
+    The memory carried from step to step, laid out as described by
+    :attr:`Stepper.hist_slices`: ``"t_start"`` (1 entry, only with delays;
+    the time the run started, used to locate the breaking points of the
+    delay solution), ``"z"`` (nz entries, only for DAEs: the algebraic
+    variables at ``t``, start of the Newton iterations and the value the
+    step-lagged variables take), then one shift register per delay ``k``
+    holding its expression ``e_k`` at ``t, t-h, …, t-(L_k-1)h`` (most recent
+    first). Empty for an ODE without delays.
+``u`` (nu × len(u_times))
+    Inputs. With ``input_mode="hold"`` (default, what C code uses) one
+    column: the inputs at ``t``, held over the step (zero-order hold). With
+    ``input_mode="stages"`` one column per entry of :attr:`Stepper.u_times`:
+    the inputs at ``t + u_times[i]·h`` (every stage time, then ``t + h``),
+    which keeps the method's order for time-varying inputs.
+``p`` (np), ``t`` (1)
+    Parameters and the time at the step's start.
+``status``
+    0 when the step is clean; 1 when a Newton solve of the algebraic
+    variables ended with an increment above ``newton_tol·(1 + |z|)``; 2 when
+    a state, algebraic variable or output of the new point is NaN or Inf.
+``y_next``
+    The outputs at ``t + h`` (an addition to the minimal interface).
+
+Exact delays
+------------
+The value of delay ``k`` at a stage time ``t + c h`` is ``e_k(t + c h − τ_k)``,
+interpolated from the shift register by a Lagrange polynomial of degree
+equal to the method's order (weights are constants, since h and τ are
+fixed when the step is built: a parameter-dependent τ is evaluated at the
+model's parameter values, or at ``tau=`` values). Stencils are centred on
+the target when possible; when the target lies within a step or two of the
+present (τ < a few h), the stencil uses the latest known points and
+*extrapolates* explicitly. Extrapolation keeps the formal order on smooth
+solutions but has larger error constants, and for τ < h the coupling through
+the delay is explicit (it may lose the stability of the undelayed method).
+The solution of a delay equation with a constant past has breaking points:
+a jump of the first derivative at the start and of the second at
+``t_start + τ_k``. When those fall on the step grid (τ_k a multiple of h),
+stencils that would straddle them are replaced by one-sided stencils (chosen
+in the graph from ``t``), so the method keeps its order up to 4; when τ_k is
+not a multiple of h the breaking points fall inside steps and the global
+order is limited to about 3 (2 for stencils straddling the start).
+
+Examples
+--------
+>>> from lpre_sym.model import Model
+>>> from lpre_sym.stepper import build_stepper
+>>> m = Model("lag"); x = m.state("x", 1.0); m.ode(x, -x)
+>>> st = build_stepper(m, "euler", 0.1)
+>>> float(st.step(1.0, [], 0, [], 0.0)[0])
+0.9
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+import casadi as ca
+import numpy as np
+
+from .errors import DelayError, ModelError, SpecError
+from .methods import explicit_step, method as _method
+from .model import Model, System, _suggest
+
+__all__ = ["Stepper", "build_stepper", "lag_partition", "consistent_z"]
+
+_INF = float("inf")
+
+
+def _system(model_or_system) -> System:
+    if isinstance(model_or_system, Model):
+        return model_or_system.system()
+    if isinstance(model_or_system, System):
+        return model_or_system
+    raise ModelError(f"expected an lpre_sym Model or System, got {type(model_or_system).__name__}")
+
+
+def _undelayed_e(s: System):
+    """e_k with earlier delay symbols replaced by their expressions (the constant-past identity)."""
+    e_sub = []
+    for k in range(s.nd):
+        ek = s.e[k]
+        if e_sub:
+            ek = ca.substitute(ek, s.d[:k], ca.vertcat(*e_sub))
+        e_sub.append(ek)
+    return ca.vertcat(*e_sub) if e_sub else ca.SX(0, 1)
+
+
+# ---------------------------------------------------------------------------
+# step lagging: which equations update which algebraic variables
+# ---------------------------------------------------------------------------
+
+def _perfect(sp: np.ndarray) -> bool:
+    if sp.shape[0] != sp.shape[1]:
+        return False
+    if sp.shape[0] == 0:
+        return True
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import maximum_bipartite_matching
+
+    match = maximum_bipartite_matching(csr_matrix(sp.astype(float)), perm_type="column")
+    return bool(np.all(match >= 0))
+
+
+def lag_partition(system, step_lag) -> Tuple[List[int], List[int], List[int], List[int]]:
+    """Split the algebraic block for step-lagging.
+
+    Returns ``(ia, ea, ib, eb)``: the indices of the solved algebraic
+    variables ``ia`` and the equations ``ea`` that determine them (with the
+    lagged variables at their previous-step value), and of the lagged
+    variables ``ib`` and the equations ``eb`` that update them at the end of
+    the step (with ``ia`` fixed). ``step_lag`` is a sequence of names (the
+    updating equations are then chosen automatically: a structurally
+    nonsingular split, preferring the equations declared last) or a dict
+    ``{variable: equation}``.
+
+    Examples
+    --------
+    >>> from lpre_sym.model import Model
+    >>> m = Model("s"); X = m.state("X", 1.0); p1 = m.algebraic("p1", 1); p2 = m.algebraic("p2", 1)
+    >>> m.ode(X, -X + p1); m.alg(p1 - p2 - X, name="force"); m.alg(p1 + p2**2 - 3, name="flow")
+    >>> lag_partition(m.system(), ["p2"])
+    ([0], [0], [1], [1])
+    """
+    s = _system(system)
+    if isinstance(step_lag, str):
+        step_lag = [step_lag]
+    explicit = dict(step_lag) if isinstance(step_lag, dict) else None
+    names = list(step_lag)
+    bad = [n for n in names if n not in s.z_names]
+    if bad:
+        pool = s.z_names
+        raise ModelError(f"step_lag: {', '.join(repr(b) for b in bad)} "
+                         f"{'is' if len(bad) == 1 else 'are'} not algebraic variable(s) of model {s.name!r} "
+                         f"(algebraic variables: {', '.join(pool) or 'none'})" + _suggest(bad[0], pool))
+    ib = [s.z_names.index(n) for n in names]
+    if len(set(ib)) != len(ib):
+        raise ModelError("step_lag: a variable is listed twice")
+    ia = [i for i in range(s.nz) if i not in ib]
+    if not ib:
+        return list(range(s.nz)), list(range(s.nz)), [], []
+    sp = np.array(ca.DM(ca.jacobian(s.g, s.z).sparsity(), 1)) != 0
+    if explicit is not None:
+        eqs = []
+        for n in names:
+            e = explicit[n]
+            if e not in s.g_names:
+                raise ModelError(f"step_lag: equation {e!r} for {n!r} is not an algebraic equation of model "
+                                 f"{s.name!r} (equations: {', '.join(s.g_names)})" + _suggest(e, s.g_names))
+            eqs.append(s.g_names.index(e))
+        ea = [j for j in range(s.nz) if j not in eqs]
+        if not (_perfect(sp[np.ix_(ea, ia)]) and _perfect(sp[np.ix_(eqs, ib)])):
+            raise ModelError(f"step_lag {explicit}: with these equations the split algebraic blocks are "
+                             "structurally singular; pick equations that involve the variables they update")
+        return ia, ea, ib, eqs
+    count = 0
+    for eb in itertools.combinations(range(s.nz - 1, -1, -1), len(ib)):
+        count += 1
+        if count > 20000:
+            break
+        ea = [j for j in range(s.nz) if j not in eb]
+        if _perfect(sp[np.ix_(ea, ia)]) and _perfect(sp[np.ix_(list(eb), ib)]):
+            return ia, ea, ib, sorted(eb)
+    raise ModelError(f"step_lag {names}: no split of the algebraic equations of model {s.name!r} leaves both "
+                     "blocks solvable; give step_lag as a dict {variable: equation}")
+
+
+# ---------------------------------------------------------------------------
+# the Stepper
+# ---------------------------------------------------------------------------
+
+@dataclass
+class Stepper:
+    """A fixed-step step of a model; see the module docstring for ``step``.
+
+    Attributes
+    ----------
+    step : casadi.Function
+        ``step(x, hist, u, p, t) -> (x_next, hist_next, z_next, status, y_next)``, pure SX.
+    method : ButcherTableau
+    h : float
+    nx, nz, nu, np, nd, ny, nhist : int
+    hist_slices : dict
+        ``name -> slice`` of ``hist``: ``"t_start"``, ``"z"``, and each delay's name.
+    hist_len : dict
+        Shift-register length ``L_k`` per delay name.
+    tau : numpy.ndarray
+        The delays used (seconds).
+    u_times : numpy.ndarray
+        Fractions of h at which the columns of ``u`` are taken.
+    input_mode : str
+    x_names, z_names, u_names, p_names, d_names, y_names : tuple of str
+    rhs_evals_per_step : int
+        Right-hand-side evaluations per step (stages × (1 + Σ substeps)).
+    step_lag : tuple of str
+    lag_equations : tuple of str
+        The equations that update the lagged variables.
+    substeps : dict
+        ``prefix -> k`` (multirate groups).
+    system : System
+    """
+
+    step: Any
+    method: Any
+    h: float
+    system: System
+    nhist: int
+    hist_slices: Dict[str, slice]
+    hist_len: Dict[str, int]
+    tau: np.ndarray
+    u_times: np.ndarray
+    input_mode: str
+    rhs_evals_per_step: int
+    step_lag: Tuple[str, ...] = ()
+    lag_equations: Tuple[str, ...] = ()
+    substeps: Dict[str, int] = field(default_factory=dict)
+    newton_iters: int = 4
+    newton_tol: float = 1e-8
+    notes: Tuple[str, ...] = ()
+    _eu: Any = None
+    _d0: Any = None
+
+    # sizes and names --------------------------------------------------------
+    nx = property(lambda self: self.system.nx)
+    nz = property(lambda self: self.system.nz)
+    nu = property(lambda self: self.system.nu)
+    np = property(lambda self: self.system.np_)
+    nd = property(lambda self: self.system.nd)
+    ny = property(lambda self: self.system.ny)
+    x_names = property(lambda self: self.system.x_names)
+    z_names = property(lambda self: self.system.z_names)
+    u_names = property(lambda self: self.system.u_names)
+    p_names = property(lambda self: self.system.p_names)
+    d_names = property(lambda self: self.system.d_names)
+    y_names = property(lambda self: self.system.y_names)
+
+    @property
+    def n_ucols(self) -> int:
+        """Number of input columns the step takes."""
+        return len(self.u_times)
+
+    def initial_history(self, x0, z0, u0, p, past=None, *, t0: float = 0.0) -> np.ndarray:
+        """The ``hist`` vector at the start of a run.
+
+        Parameters
+        ----------
+        x0, z0, u0, p : array_like
+            Start states, (consistent) algebraic variables, inputs and parameters.
+        past : callable or dict, optional
+            The past for the delays. None: constant at the start values.
+            A callable ``past(t)`` returning a dict of values by name (states,
+            algebraic variables, inputs) or an array of the states; or a dict
+            ``name -> number or callable(t)``. Names not given keep their start
+            value. In the past, delays inside delayed expressions take their
+            undelayed value.
+        t0 : float, keyword-only
+            The start time.
+
+        Examples
+        --------
+        >>> from lpre_sym.model import Model
+        >>> m = Model("d"); x = m.state("x", 1.0); m.ode(x, -m.delay(x, 0.2, name="d1"))
+        >>> st = build_stepper(m, "euler", 0.1)
+        >>> st.initial_history([1.0], [], [], [], past=lambda t: {"x": 1 + t}).round(3).tolist()
+        [0.0, 1.0, 0.9, 0.8]
+        """
+        s = self.system
+        x0 = np.asarray(x0, float).ravel()
+        z0 = np.asarray(z0, float).ravel()
+        u0 = np.asarray(u0, float).ravel()
+        p = np.asarray(p, float).ravel()
+        hist = np.zeros(self.nhist)
+        if "t_start" in self.hist_slices:
+            hist[self.hist_slices["t_start"]] = t0
+        if "z" in self.hist_slices:
+            hist[self.hist_slices["z"]] = z0
+        if s.nd == 0:
+            return hist
+        if self._eu is None:
+            self._eu = ca.Function("e_undelayed", [s.x, s.z, s.u, s.p], [_undelayed_e(s)])
+            self._e = ca.Function("e", [s.x, s.z, s.u, s.p, s.d], [s.e])
+        eu, fe = self._eu, self._e
+
+        def values_at(t):
+            if past is None:
+                return x0, z0, u0
+            x, z, u = x0.copy(), z0.copy(), u0.copy()
+            got = past(t) if callable(past) else {n: (v(t) if callable(v) else v) for n, v in past.items()}
+            if not isinstance(got, dict):
+                arr = np.asarray(got, float).ravel()
+                if arr.size != s.nx:
+                    raise ModelError(f"past(t) returned {arr.size} values; expected the {s.nx} states "
+                                     f"{', '.join(s.x_names)} or a dict by name")
+                return arr, z, u
+            for n, v in got.items():
+                for names, arr in ((s.x_names, x), (s.z_names, z), (s.u_names, u)):
+                    if n in names:
+                        arr[names.index(n)] = float(v)
+                        break
+                else:
+                    pool = s.x_names + s.z_names + s.u_names
+                    raise ModelError(f"past: {n!r} is not a state, algebraic variable or input of model "
+                                     f"{s.name!r}" + _suggest(n, pool))
+            return x, z, u
+
+        L = max(self.hist_len.values())
+        past_e = np.zeros((L, s.nd))
+        for i in range(1, L):
+            xi, zi, ui = values_at(t0 - i * self.h)
+            past_e[i] = np.array(eu(xi, zi, ui, p)).ravel()
+        # the present point: start values, delays from the past at t0 - tau_k
+        d0 = np.zeros(s.nd)
+        for k in range(s.nd):
+            xi, zi, ui = values_at(t0 - self.tau[k])
+            d0[k] = np.array(eu(xi, zi, ui, p)).ravel()[k]
+        past_e[0] = np.array(fe(x0, z0, u0, p, d0)).ravel()
+        if not np.all(np.isfinite(past_e)):
+            raise DelayError(f"model {s.name!r}: a delayed expression is not finite in the given past")
+        for k, name in enumerate(s.d_names):
+            hist[self.hist_slices[name]] = past_e[: self.hist_len[name], k]
+        return hist
+
+    def delays_at(self, hist, t) -> np.ndarray:
+        """The delay values ``d(t)`` a step starting at ``t`` with memory ``hist`` uses at its first stage."""
+        if self.nd == 0:
+            return np.zeros(0)
+        return np.array(self._d0(hist, t)).ravel()
+
+    def __repr__(self):
+        return (f"<Stepper {self.system.name!r}: {self.method.name}, h={self.h:g}, nx={self.nx}, nz={self.nz}, "
+                f"nu={self.nu}, nhist={self.nhist}>")
+
+
+# ---------------------------------------------------------------------------
+# the builder
+# ---------------------------------------------------------------------------
+
+def _lagrange_weights(s: float, pts: Sequence[int]) -> np.ndarray:
+    pts = list(pts)
+    for m, j in enumerate(pts):
+        if abs(s - j) < 1e-12:
+            w = np.zeros(len(pts))
+            w[m] = 1.0
+            return w
+    w = np.ones(len(pts))
+    for m, jm in enumerate(pts):
+        for l_, jl in enumerate(pts):
+            if l_ != m:
+                w[m] *= (s - jl) / (jm - jl)
+    return w
+
+
+def _stencil(s: float, q: int, jmax: int) -> List[int]:
+    """Points (relative step indices <= jmax) of a degree-q Lagrange stencil for target s."""
+    if abs(s - round(s)) < 1e-12 and round(s) <= jmax:
+        return [int(round(s))]
+    lo = math.floor(s) - q // 2
+    lo = min(lo, jmax - q)
+    return list(range(lo, lo + q + 1))
+
+
+class _Builder:
+    def __init__(self, s: System, tab, h, *, order, tau, breaks, newton_iters, newton_tol, lag):
+        self.s, self.tab, self.h = s, tab, h
+        self.q = order
+        self.tau = tau
+        self.breaks = breaks
+        self.iters, self.tol = newton_iters, newton_tol
+        args = [s.x, s.z, s.u, s.p, s.d]
+        self.Ff = ca.Function("f", args, [s.f])
+        self.Fy = ca.Function("y", args, [s.y])
+        self.Fe = ca.Function("e", args, [s.e])
+        self.Fg = ca.Function("g", args, [s.g])
+        self.lag = lag  # (ia, ea, ib, eb)
+        self.blocks = []
+        ia, ea, ib, eb = lag
+        for vi, ei in ((ia, ea), (ib, eb)):
+            if vi:
+                gsub = s.g[ei]
+                J = ca.jacobian(gsub, s.z[vi])
+                self.blocks.append(ca.Function("newton_blk", args, [gsub, J]))
+            else:
+                self.blocks.append(None)
+        self.needed_lo = {k: 0 for k in range(s.nd)}  # most negative point used per delay
+        self.flags = []
+        self.u_times_used = set()
+
+    # -- algebraic variables --------------------------------------------------
+    def _newton(self, blk, vi, x, z, u, p, d):
+        if blk is None:
+            return z
+        for _ in range(self.iters):
+            r, J = blk(x, z, u, p, d)
+            dz = r / J if len(vi) == 1 else ca.solve(J, r)
+            zv = z[vi] - dz
+            z = ca.vertcat(*[zv[vi.index(i)] if i in vi else z[i] for i in range(self.s.nz)])
+        self.flags.append(ca.mmax(ca.fabs(dz) - self.tol * (1 + ca.fabs(zv))) > 0)
+        return z
+
+    def solve_z(self, x, z_guess, z_prev, u, p, d, final=False):
+        """Stage solve: lagged variables at z_prev, the rest by Newton; at the step's end the
+        lagged ones are then updated from their own equations (Gauss–Seidel, the paper's practice)."""
+        if self.s.nz == 0:
+            return z_guess
+        ia, ea, ib, eb = self.lag
+        if ib:
+            z = ca.vertcat(*[z_prev[i] if i in ib else z_guess[i] for i in range(self.s.nz)])
+        else:
+            z = z_guess
+        z = self._newton(self.blocks[0], ia, x, z, u, p, d)
+        if final and ib:
+            z = self._newton(self.blocks[1], ib, x, z, u, p, d)
+        return z
+
+    # -- delays ---------------------------------------------------------------------
+    def _interp_points(self, k, pts, s_rel, bufs, extra):
+        w = _lagrange_weights(s_rel, pts)
+        val = 0
+        for wi, j in zip(w, pts):
+            if wi == 0.0:
+                continue
+            v = extra[k] if j == 1 else bufs[k][-j]
+            self.needed_lo[k] = min(self.needed_lo[k], j)
+            val = val + (v if wi == 1.0 else float(wi) * v)
+        return val
+
+    def delay_value(self, k, c, bufs, nstep, jmax=0, extra=None):
+        """e_k at t + c h - tau_k from the shift register (relative target s = c - tau/h)."""
+        s_rel = c - self.tau[k] / self.h
+        pts = _stencil(s_rel, self.q, jmax)
+        val = self._interp_points(k, pts, s_rel, bufs, extra)
+        if len(pts) == 1:
+            return val
+        for b in self.breaks:
+            for b_rel in range(pts[0] + 1, pts[-1]):
+                if s_rel >= b_rel:
+                    alt = list(range(b_rel, min(b_rel + self.q, jmax) + 1))
+                else:
+                    alt = list(range(b_rel - self.q, b_rel + 1))
+                if alt == pts:
+                    continue
+                alt_val = self._interp_points(k, alt, s_rel, bufs, extra)
+                # this stencil applies at the step whose index is b - b_rel
+                val = ca.if_else(ca.fabs(nstep - (b - b_rel)) < 0.5, alt_val, val)
+        return val
+
+    def delays_at(self, c, bufs, nstep):
+        return ca.vertcat(*[self.delay_value(k, c, bufs, nstep) for k in range(self.s.nd)]) \
+            if self.s.nd else ca.SX(0, 1)
+
+
+def build_stepper(model_or_system, method="rk4", h=1e-3, *, delays="exact", step_lag=(), substeps=None,
+                  newton_iters: int = 4, newton_tol: float = 1e-8, input_mode: str = "hold",
+                  tau=None, name: Optional[str] = None) -> Stepper:
+    """Build one fixed step of a model as a pure-SX CasADi Function.
+
+    Parameters
+    ----------
+    model_or_system : Model or System
+    method : str or ButcherTableau
+        ``"euler"``, ``"rk2"``, ``"heun"``, ``"rk4"``, ``"merson"`` or a tableau.
+    h : float
+        The step (s).
+    delays : "exact" or None, keyword-only
+        ``"exact"``: delays from shift registers (see the module docstring).
+        None: the model must have no delays.
+    step_lag : sequence of str or dict, keyword-only
+        Algebraic variables that take the previous step's value during the
+        step (paper 2's step-lagging); see :func:`lag_partition`.
+    substeps : dict, keyword-only
+        ``{prefix: k}``: states whose names start with ``prefix`` are
+        integrated with ``h/k`` (k inner steps) while the other states are
+        held at their values at the step's start; the other states take one
+        step of h with these held at theirs (multirate).
+    newton_iters, newton_tol : keyword-only
+        Newton iterations per algebraic solve (unrolled in the graph), and the
+        tolerance on the last increment behind ``status == 1``.
+    input_mode : "hold" or "stages", keyword-only
+        Layout of ``u``: see the module docstring.
+    tau : array_like, keyword-only
+        Delay values (s) overriding those at the model's parameter values.
+    name : str, keyword-only
+        Name of the CasADi Function (default ``"<model>_step"``).
+
+    Returns
+    -------
+    Stepper
+
+    Raises
+    ------
+    DelayError
+        The model has delays and ``delays`` is None, or a τ is not positive.
+    SpecError
+        Unknown method, bad h, bad options.
+
+    Examples
+    --------
+    >>> from lpre_sym.model import Model
+    >>> m = Model("osc"); x = m.state("x", 1.0); v = m.state("v", 0.0)
+    >>> m.ode(x, v); m.ode(v, -x)
+    >>> st = build_stepper(m, "rk4", 0.01)
+    >>> st.step.name_in(), st.nhist
+    (['x', 'hist', 'u', 'p', 't'], 0)
+    """
+    s = _system(model_or_system)
+    tab = _method(method)
+    try:
+        h = float(h)
+    except (TypeError, ValueError):
+        raise SpecError(f"`h` must be a positive number; got {h!r}") from None
+    if not (math.isfinite(h) and h > 0):
+        raise SpecError(f"`h` must be positive and finite; got {h!r}")
+    if input_mode not in ("hold", "stages"):
+        raise SpecError(f"input_mode must be 'hold' or 'stages'; got {input_mode!r}")
+    if delays not in ("exact", None):
+        raise SpecError(f"delays must be 'exact' or None for a stepper; got {delays!r} (to use an approximant, "
+                        "pass the model through lpre_sym.transform.approximate first)")
+    if s.nd and delays is None:
+        raise DelayError(f"model {s.name!r} has delays ({', '.join(s.d_names)}) but delays=None; use "
+                         "delays='exact' or approximate them first (lpre_sym.transform.approximate)")
+    newton_iters = int(newton_iters)
+    if newton_iters < 1:
+        raise SpecError(f"newton_iters must be at least 1; got {newton_iters}")
+    tau_v = np.asarray(s.tau0 if tau is None else tau, float).ravel()
+    if tau_v.size != s.nd:
+        raise DelayError(f"tau: expected {s.nd} values (delays {', '.join(s.d_names)}), got {tau_v.size}")
+    for k in range(s.nd):
+        if not (math.isfinite(tau_v[k]) and tau_v[k] > 0):
+            raise DelayError(f"delay {s.d_names[k]!r}: tau = {tau_v[k]} must be positive and finite")
+
+    # multirate groups
+    groups: List[Tuple[str, int, List[int]]] = []
+    taken = set()
+    for prefix, k in (substeps or {}).items():
+        if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or k < 1:
+            raise SpecError(f"substeps[{prefix!r}] must be a positive integer; got {k!r}")
+        idx = [i for i, n in enumerate(s.x_names) if n.startswith(prefix) and i not in taken]
+        if not idx:
+            raise ModelError(f"substeps: no state of model {s.name!r} starts with {prefix!r} "
+                             f"(states: {', '.join(s.x_names)})")
+        taken.update(idx)
+        groups.append((prefix, int(k), idx))
+    slow = [i for i in range(s.nx) if i not in taken]
+
+    lag = lag_partition(s, step_lag) if step_lag else (list(range(s.nz)), list(range(s.nz)), [], [])
+    lag_names = tuple(s.z_names[i] for i in lag[2])
+    lag_eqs = tuple(s.g_names[i] for i in lag[3])
+
+    # breaking points of the delay solution on the grid (step indices)
+    breaks = [0] if s.nd else []
+    for k in range(s.nd):
+        r = tau_v[k] / h
+        if abs(r - round(r)) < 1e-9 * max(1.0, r) and round(r) not in breaks:
+            breaks.append(int(round(r)))
+
+    B = _Builder(s, tab, h, order=max(1, int(tab.order)), tau=tau_v, breaks=breaks,
+                 newton_iters=newton_iters, newton_tol=float(newton_tol), lag=lag)
+
+    # the stage times (fractions of h) at which the right-hand side is evaluated
+    c = [float(ci) for ci in tab.c]
+    stage_times = set(c) if slow else set()
+    for _, k, _ in groups:
+        for j in range(k):
+            stage_times.update((j + ci) / k for ci in c)
+    if input_mode == "hold":
+        u_times = np.array([0.0])
+    else:
+        u_times = np.array(sorted(stage_times | {0.0, 1.0}))
+    ncol = len(u_times)
+
+    # buffer lengths: a first pass with generous registers to find the points used
+    X = ca.SX.sym("x", s.nx)
+    U = ca.SX.sym("u", s.nu, ncol)
+    P = ca.SX.sym("p", s.np_)
+    T = ca.SX.sym("t")
+
+    def ucol(cf):
+        if input_mode == "hold":
+            return U[:, 0]
+        j = int(np.argmin(np.abs(u_times - cf)))
+        return U[:, j]
+
+    def assemble(L):
+        """The step's expressions for registers of lengths L (dict k -> L_k)."""
+        nh = (1 if s.nd else 0) + s.nz + sum(L.values())
+        Hs = ca.SX.sym("hist", nh)
+        off = 0
+        slices = {}
+        if s.nd:
+            slices["t_start"] = slice(0, 1)
+            off = 1
+        if s.nz:
+            slices["z"] = slice(off, off + s.nz)
+            off += s.nz
+        bufs = []
+        for k, dn in enumerate(s.d_names):
+            slices[dn] = slice(off, off + L[k])
+            bufs.append(Hs[off:off + L[k]])
+            off += L[k]
+        B.flags = []
+        nstep = (T - Hs[0]) / h if s.nd else 0
+        z_prev = Hs[slices["z"]] if s.nz else ca.SX(0, 1)
+        zrun = [z_prev]
+
+        def make_rhs(cscale, coffset, group_idx, x_hold):
+            """rhs for explicit_step: stage i is the i-th call (explicit_step calls in stage order)."""
+            calls = [0]
+
+            def rhs(t_i, x_i):
+                i = calls[0]
+                calls[0] += 1
+                cf = coffset + cscale * c[i]
+                xf = x_hold
+                if group_idx is not None:
+                    xf = ca.vertcat(*[x_i[group_idx.index(j)] if j in group_idx else x_hold[j]
+                                      for j in range(s.nx)])
+                d = B.delays_at(cf, bufs, nstep)
+                u_i = ucol(cf)
+                z = B.solve_z(xf, zrun[0], z_prev, u_i, P, d)
+                zrun[0] = z
+                fval = B.Ff(xf, z, u_i, P, d)
+                return fval[group_idx] if group_idx is not None else fval
+            return rhs, calls
+
+        x_new = [None] * s.nx
+        if slow:
+            rhs, calls = make_rhs(1.0, 0.0, slow, X)
+            xs = explicit_step(tab, rhs, T, X[slow], h)
+            if calls[0] != tab.stages:  # pragma: no cover - guards the stage-order assumption
+                raise RuntimeError("explicit_step did not evaluate the stages in order")
+            for a, j in enumerate(slow):
+                x_new[j] = xs[a]
+        for prefix, k, idx in groups:
+            xg = X[idx]
+            hk = h / k
+            for jsub in range(k):
+                rhs, calls = make_rhs(1.0 / k, jsub / k, idx, X)
+                xg = explicit_step(tab, rhs, T + jsub * hk, xg, hk)
+                xg = _clamp(xg, [(idx.index(i), lo, hi) for i, lo, hi in s.limits if i in idx])
+            for a, j in enumerate(idx):
+                x_new[j] = xg[a]
+        x_next = ca.vertcat(*x_new) if s.nx else ca.SX(0, 1)
+        x_next = _clamp(x_next, s.limits)
+        # end of step: delays at t + h (stencils may use the new point), algebraics, outputs
+        u_end = ucol(1.0)
+        d_end = []
+        e_pre = []
+        for k in range(s.nd):
+            dk_partial = ca.vertcat(*(d_end + [ca.SX(0)] * (s.nd - k)))
+            e_pre.append(B.Fe(x_next, zrun[0], u_end, P, dk_partial)[k])
+            d_end.append(B.delay_value(k, 1.0, bufs, nstep, jmax=1, extra=e_pre))
+        d_end = ca.vertcat(*d_end) if s.nd else ca.SX(0, 1)
+        z_next = B.solve_z(x_next, zrun[0], z_prev, u_end, P, d_end, final=True)
+        y_next = B.Fy(x_next, z_next, u_end, P, d_end)
+        e_next = B.Fe(x_next, z_next, u_end, P, d_end)
+        parts = []
+        if s.nd:
+            parts.append(Hs[0])
+        if s.nz:
+            parts.append(z_next)
+        for k in range(s.nd):
+            parts.append(e_next[k])
+            if L[k] > 1:
+                parts.append(bufs[k][: L[k] - 1])
+        hist_next = ca.vertcat(*parts) if parts else ca.SX(0, 1)
+        newton_bad = ca.SX(0)
+        for fl in B.flags:
+            newton_bad = ca.fmax(newton_bad, fl)
+        allv = ca.vertcat(x_next, z_next, y_next)
+        n_all = allv.numel()
+        finite = (ca.sum1(ca.fabs(allv) < _INF) >= n_all) if n_all else ca.SX(1)
+        status = ca.if_else(finite, newton_bad, 2)
+        d0 = B.delays_at(0.0, bufs, nstep)
+        return Hs, slices, nh, [x_next, hist_next, z_next, status, y_next], d0
+
+    if s.nd:
+        L0 = {k: int(math.ceil(tau_v[k] / h)) + 3 * B.q + 4 for k in range(s.nd)}
+        assemble(L0)
+        L = {k: max(1, -B.needed_lo[k] + 1) for k in range(s.nd)}
+        B.needed_lo = {k: 0 for k in range(s.nd)}
+    else:
+        L = {}
+    Hs, slices, nh, outs, d0 = assemble(L)
+    if s.nd:
+        used = {k: -B.needed_lo[k] + 1 for k in range(s.nd)}
+        if any(used[k] > L[k] for k in L):  # pragma: no cover - the first pass bounds the second
+            raise RuntimeError("delay register sizing failed")
+    fname = name or f"{s.name}_step"
+    step = ca.Function(fname, [X, Hs, U, P, T], outs, ["x", "hist", "u", "p", "t"],
+                       ["x_next", "hist_next", "z_next", "status", "y_next"])
+    nst = tab.stages * ((1 if slow else 0) + sum(k for _, k, _ in groups))
+    notes = []
+    if s.nd:
+        off = [s.d_names[k] for k in range(s.nd) if tau_v[k] / h % 1 > 1e-9 and 1 - tau_v[k] / h % 1 > 1e-9]
+        if off:
+            notes.append(f"delay(s) {', '.join(off)} are not multiples of h: breaking points fall inside steps, "
+                         "which limits the global order to about 3")
+        short = [s.d_names[k] for k in range(s.nd) if tau_v[k] < (B.q // 2 + 1) * h]
+        if short:
+            notes.append(f"delay(s) {', '.join(short)} span less than the interpolation stencil: their values "
+                         "are extrapolated from past points (explicit coupling)")
+    st = Stepper(step=step, method=tab, h=h, system=s, nhist=nh, hist_slices=slices,
+                 hist_len={s.d_names[k]: L[k] for k in range(s.nd)}, tau=tau_v, u_times=u_times,
+                 input_mode=input_mode, rhs_evals_per_step=nst, step_lag=lag_names, lag_equations=lag_eqs,
+                 substeps={p: k for p, k, _ in groups}, newton_iters=newton_iters,
+                 newton_tol=float(newton_tol), notes=tuple(notes))
+    if s.nd:
+        st._d0 = ca.Function("d0", [Hs, T], [d0])
+    return st
+
+
+def _clamp(x, limits):
+    if not limits:
+        return x
+    parts = [x[i] for i in range(x.numel())]
+    for i, lo, hi in limits:
+        v = parts[i]
+        if math.isfinite(lo):
+            v = ca.fmax(v, lo)
+        if math.isfinite(hi):
+            v = ca.fmin(v, hi)
+        parts[i] = v
+    return ca.vertcat(*parts)
+
+
+def consistent_z(system, x, z_guess, u, p, d=None, *, tol=1e-10, max_iter=50) -> np.ndarray:
+    """Solve g(x, z, u, p, d) = 0 for z numerically (Newton with step halving).
+
+    Raises
+    ------
+    ConvergenceError
+        Naming the worst equation.
+
+    Examples
+    --------
+    >>> from lpre_sym.model import Model
+    >>> m = Model("a"); x = m.state("x", 2.0); z = m.algebraic("z", 1.0)
+    >>> m.ode(x, -z); m.alg(z**2 - x)
+    >>> consistent_z(m.system(), [2.0], [1.0], [], []).round(6).tolist()
+    [1.414214]
+    """
+    from .errors import ConvergenceError
+
+    s = _system(system)
+    z = np.asarray(z_guess, float).ravel().copy()
+    if s.nz == 0:
+        return z
+    d = np.zeros(s.nd) if d is None else np.asarray(d, float).ravel()
+    cache = s.__dict__.setdefault("_stepper_cache", {})
+    if "G" not in cache:
+        cache["G"] = ca.Function("gz", [s.x, s.z, s.u, s.p, s.d], [s.g, ca.jacobian(s.g, s.z)])
+    G = cache["G"]
+
+    def ev(zz):
+        r, J = G(x, zz, u, p, d)
+        return np.array(r).ravel(), np.array(J)
+
+    r, J = ev(z)
+    for _ in range(max_iter):
+        if np.all(np.isfinite(r)) and np.max(np.abs(r)) <= tol * (1 + np.max(np.abs(z))):
+            break
+        try:
+            dz = np.linalg.solve(J, -r)
+        except np.linalg.LinAlgError:
+            dz = np.linalg.lstsq(J, -r, rcond=None)[0]
+        lam, n0 = 1.0, np.linalg.norm(r)
+        while lam > 1e-6:
+            r2, J2 = ev(z + lam * dz)
+            if np.all(np.isfinite(r2)) and np.linalg.norm(r2) < n0 * (1 - 1e-4 * lam) + 1e-300:
+                break
+            lam *= 0.5
+        z = z + lam * dz
+        r, J = r2, J2
+        if np.max(np.abs(lam * dz)) <= 1e-14 * (1 + np.max(np.abs(z))):
+            break
+    if not np.all(np.isfinite(r)) or np.max(np.abs(r)) > 1e-6 * (1 + np.max(np.abs(z))):
+        i = int(np.nanargmax(np.where(np.isfinite(r), np.abs(r), np.inf)))
+        raise ConvergenceError(f"model {s.name!r}: the algebraic equations have no solution near the start values "
+                               f"(worst: equation {s.g_names[i]!r}, residual {r[i]:.3e}); give better start "
+                               "values of the algebraic variables")
+    return z
