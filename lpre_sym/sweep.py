@@ -1,0 +1,1108 @@
+"""Stability maps: steady state, linearisation and eigenvalues over many points.
+
+:func:`sweep` evaluates a model at every point of a parameter grid (or an
+explicit list of points) without a Python loop per point:
+
+1. the delays are replaced once, symbolically (:func:`lpre_sym.approximate`),
+   so a delay given as a parameter expression stays a parameter;
+2. one CasADi Function gives the steady-state residual [f; g] and its
+   Jacobian as functions of (w = [x; z], u, p); ``Function.map(N, "thread")``
+   evaluates it over a chunk of points, and a damped Newton iteration runs on
+   all the chunk's points at once (per-point convergence masks and damping,
+   batched ``numpy.linalg.solve``). Points that fail from the model's start
+   values are retried from the solution of their nearest solved neighbour;
+3. the Jacobian at the solution holds the blocks f_x, f_z, g_x, g_z: the
+   index-1 elimination A = f_x − f_z g_z⁻¹ g_x and the eigenvalues are batched
+   numpy on stacked (N, n, n) arrays.
+
+Chunks of points are independent tasks, so ``executor=`` can spread them over
+a ``concurrent.futures`` executor or a ``dask.distributed.Client``; the CasADi
+Functions travel as ``Function.serialize()`` strings (SX expressions do not
+pickle), the model itself is never shipped. A chunk's result does not depend
+on where it runs, so a distributed sweep equals the local one.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import io
+import json
+import math
+import os
+import re
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
+
+import casadi as ca
+import numpy as np
+
+from .errors import ConvergenceError, DelayError, ModelError, SpecError, SpectrumError
+from .model import Model, _suggest
+
+__all__ = ["sweep", "SweepResult", "sweep_cli_args", "DEFAULT_CHUNK_SIZE"]
+
+#: Points per task. Fixed (not derived from the machine) so that a sweep's
+#: result does not depend on where it runs: the neighbour warm start stays
+#: within a chunk.
+DEFAULT_CHUNK_SIZE = 1024
+
+_MAX_ITER = 100
+_COND_MAX = 1e14
+
+# failure codes of a point (SweepResult.status)
+_OK, _NONFINITE_START, _NEWTON_FAILED, _NOT_CONVERGED, _SINGULAR_GZ, _NONFINITE_JAC, _EXACT_FAILED = range(7)
+_REASONS = {
+    _OK: "ok",
+    _NONFINITE_START: "the equations are not finite at the start values",
+    _NEWTON_FAILED: "the Newton step or line search failed (singular Jacobian or non-finite residual)",
+    _NOT_CONVERGED: "Newton did not reach the residual tolerance",
+    _SINGULAR_GZ: "the algebraic Jacobian dg/dz is singular at the steady state (not index 1 there)",
+    _NONFINITE_JAC: "the Jacobian is not finite at the steady state",
+    _EXACT_FAILED: "the exact spectrum could not be computed",
+}
+
+
+# -- the picklable numerical kernel ------------------------------------------------
+
+class _Kernel:
+    """Everything a chunk needs, without the model: CasADi Functions and arrays.
+
+    Pickles as ``Function.serialize()`` strings; the mapped Functions are
+    rebuilt lazily in the process that evaluates them.
+    """
+
+    def __init__(self, F: ca.Function, *, nx: int, nz: int, w0, u0, p0, cols, tol: float,
+                 max_iter: int, linear: bool, n_threads: int):
+        self.F = F
+        self.nx, self.nz = nx, nz
+        self.w0 = np.asarray(w0, dtype=float)
+        self.u0 = np.asarray(u0, dtype=float)
+        self.p0 = np.asarray(p0, dtype=float)
+        self.cols = list(cols)  # per point column: ("p" | "u", index)
+        self.tol = float(tol)
+        self.max_iter = int(max_iter)
+        self.linear = bool(linear)
+        self.n_threads = int(n_threads)
+        self._maps: Dict[Tuple[int, int], ca.Function] = {}
+
+    def __getstate__(self):
+        state = {k: v for k, v in self.__dict__.items() if k not in ("F", "_maps")}
+        state["F_serialized"] = self.F.serialize()
+        return state
+
+    def __setstate__(self, state):
+        state = dict(state)
+        self.F = ca.Function.deserialize(state.pop("F_serialized"))
+        self.__dict__.update(state)
+        self._maps = {}
+
+    def single_threaded(self) -> "_Kernel":
+        k = copy.copy(self)
+        k.n_threads = 1
+        k._maps = {}
+        return k
+
+    @property
+    def n(self) -> int:
+        return self.nx + self.nz
+
+    def full_inputs(self, Q: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """(U, P) rows for points Q (npoints, ncols)."""
+        N = Q.shape[0]
+        U = np.tile(self.u0, (N, 1))
+        P = np.tile(self.p0, (N, 1))
+        for j, (kind, i) in enumerate(self.cols):
+            (U if kind == "u" else P)[:, i] = Q[:, j]
+        return U, P
+
+    def evaluate(self, W, U, P):
+        """Residuals (N, n) and Jacobians (N, n, n) at N points, one mapped call.
+
+        Zero-copy through ``Function.buffer()``: a mapped argument (n, N) in
+        CasADi's column-major order is the C-order (N, n) numpy array.
+        """
+        N, n = W.shape
+        key = (N, self.n_threads)
+        fm = self._maps.get(key)
+        if fm is None:
+            fm = self.F.map(N, "thread", self.n_threads) if self.n_threads > 1 and N > 1 else self.F.map(N)
+            self._maps[key] = fm
+        args = [np.ascontiguousarray(a, dtype=float) for a in (W, U, P)]
+        R = np.empty((N, n))
+        J = np.empty((N, n, n))
+        buf, run = fm.buffer()
+        for i, a in enumerate(args):
+            buf.set_arg(i, memoryview(a))
+        buf.set_res(0, memoryview(R))
+        buf.set_res(1, memoryview(J))
+        run()
+        return R, J.transpose(0, 2, 1)  # column-major blocks: J[k] holds J_k transposed
+
+
+def _scaled(R, J, W):
+    """Scale-free residuals: each against the size of the terms of its equation."""
+    scale = np.einsum("kij,kj->ki", np.abs(J), np.abs(W)) + np.abs(R)
+    return np.abs(R) / np.where(scale > 0, scale, 1.0)
+
+
+def _batched_solve(J, rhs):
+    try:
+        return np.linalg.solve(J, rhs[..., None])[..., 0]
+    except np.linalg.LinAlgError:  # some matrix singular: least squares for all of them
+        return np.einsum("kij,kj->ki", np.linalg.pinv(J), rhs)
+
+
+def _newton(k: _Kernel, W, U, P):
+    """Damped Newton on every row at once (the logic of steady.steady_state, batched)."""
+    N, n = W.shape
+    W = W.copy()
+    status = np.full(N, _OK)
+    iters = np.zeros(N, dtype=int)
+    R, J = k.evaluate(W, U, P)
+    finite = np.isfinite(R).all(1) & np.isfinite(J).all((1, 2))
+    status[~finite] = _NONFINITE_START
+    done = ~finite | (np.max(_scaled(R, J, W), axis=1, initial=0.0) <= k.tol)
+    for it in range(1, k.max_iter + 1):
+        act = np.flatnonzero(~done)
+        if act.size == 0:
+            break
+        iters[act] = it
+        Wa, Ra, Ja = W[act], R[act], J[act]
+        dw = _batched_solve(Ja, -Ra)
+        bad = ~np.isfinite(dw).all(1)
+        status[act[bad]] = _NEWTON_FAILED
+        done[act[bad]] = True
+        keep = ~bad
+        act, Wa, Ra, Ja, dw = act[keep], Wa[keep], Ra[keep], Ja[keep], dw[keep]
+        norm0 = np.linalg.norm(_scaled(Ra, Ja, Wa), axis=1)
+        lam = np.ones(act.size)
+        pending = np.ones(act.size, dtype=bool)
+        while pending.any():
+            idx = np.flatnonzero(pending)
+            Wt = Wa[idx] + lam[idx, None] * dw[idx]
+            Rt, Jt = k.evaluate(Wt, U[act[idx]], P[act[idx]])
+            ok = np.isfinite(Rt).all(1) & np.isfinite(Jt).all((1, 2))
+            with np.errstate(invalid="ignore"):
+                normt = np.linalg.norm(_scaled(Rt, Jt, Wt), axis=1)
+            acc = ok & ((normt <= (1 - 1e-4 * lam[idx]) * norm0[idx]) | (lam[idx] < 1e-3))
+            rows = act[idx[acc]]
+            W[rows], R[rows], J[rows] = Wt[acc], Rt[acc], Jt[acc]
+            step = lam[idx[acc], None] * dw[idx[acc]]
+            small = np.all(np.abs(step) <= 1e-12 * (np.abs(Wt[acc]) + 1e-12), axis=1)
+            res_ok = np.max(_scaled(Rt[acc], Jt[acc], Wt[acc]), axis=1, initial=0.0) <= k.tol
+            done[rows[small | res_ok]] = True
+            pending[idx[acc]] = False
+            rej = idx[~acc]
+            lam[rej] *= 0.5
+            give_up = rej[lam[rej] < 1e-6]
+            status[act[give_up]] = _NEWTON_FAILED
+            done[act[give_up]] = True
+            pending[give_up] = False
+    worst = np.max(_scaled(R, J, W), axis=1, initial=0.0)
+    worst = np.where(np.isfinite(worst), worst, np.inf)
+    status[(status == _OK) & (worst > max(k.tol, 1e-8))] = _NOT_CONVERGED
+    return W, R, J, status, worst, iters
+
+
+def _nearest(Qn, solved, targets):
+    """Index (into rows of Qn) of the nearest solved row for each target row."""
+    S = Qn[solved]
+    best = np.empty(targets.size, dtype=int)
+    for lo in range(0, targets.size, 512):  # bounded memory, vectorised per block
+        T = Qn[targets[lo:lo + 512]]
+        d = ((T[:, None, :] - S[None, :, :]) ** 2).sum(-1)
+        best[lo:lo + 512] = solved[np.argmin(d, axis=1)]
+    return best
+
+
+def _sort_rows(ev):
+    order = np.lexsort((-ev.imag, -ev.real), axis=-1)
+    return np.take_along_axis(ev, order, axis=-1)
+
+
+def _run_chunk(k: _Kernel, Q: np.ndarray, scale: np.ndarray, W0: Optional[np.ndarray] = None) -> dict:
+    """Steady states, state matrices' eigenvalues and status for the points Q of one chunk."""
+    Q = np.asarray(Q, dtype=float)
+    N = Q.shape[0]
+    U, P = k.full_inputs(Q)
+    W = np.tile(k.w0, (N, 1)) if W0 is None else np.array(W0, dtype=float)
+    W, R, J, status, worst, iters = _newton(k, W, U, P)
+    # retry failures from the nearest solved point, while that helps
+    Qn = Q / scale
+    for _ in range(8):
+        failed = np.flatnonzero(status != _OK)
+        solved = np.flatnonzero(status == _OK)
+        if failed.size == 0 or solved.size == 0:
+            break
+        src = _nearest(Qn, solved, failed)
+        W2, R2, J2, st2, wo2, it2 = _newton(k, W[src], U[failed], P[failed])
+        fixed = st2 == _OK
+        if not fixed.any():
+            break
+        rows = failed[fixed]
+        W[rows], R[rows], J[rows], status[rows] = W2[fixed], R2[fixed], J2[fixed], _OK
+        worst[rows], iters[rows] = wo2[fixed], iters[rows] + it2[fixed]
+    nx, nz = k.nx, k.nz
+    eig = np.full((N, nx), np.nan + 1j * np.nan)
+    ok = np.flatnonzero(status == _OK)
+    if k.linear and ok.size and nx:
+        Jo = J[ok]
+        finite = np.isfinite(Jo).all((1, 2))
+        status[ok[~finite]] = _NONFINITE_JAC
+        ok, Jo = ok[finite], Jo[finite]
+        A = Jo[:, :nx, :nx]
+        if nz and ok.size:
+            gz = Jo[:, nx:, nx:]
+            with np.errstate(all="ignore"):
+                cond = np.linalg.cond(gz)
+            sing = ~(np.isfinite(cond) & (cond <= _COND_MAX))
+            status[ok[sing]] = _SINGULAR_GZ
+            ok, Jo, gz = ok[~sing], Jo[~sing], gz[~sing]
+            A = Jo[:, :nx, :nx] - Jo[:, :nx, nx:] @ np.linalg.solve(gz, Jo[:, nx:, :nx])
+        if ok.size:
+            eig[ok] = _sort_rows(np.linalg.eigvals(A).astype(complex))
+    elif k.linear and nx == 0:
+        eig = np.zeros((N, 0), dtype=complex)
+    return dict(W=W, status=status, residual=worst, iterations=iters, eigenvalues=eig)
+
+
+# -- inputs: grids, points, names ---------------------------------------------------
+
+def _as_values(name, vals) -> np.ndarray:
+    try:
+        arr = np.atleast_1d(np.asarray(vals, dtype=float))
+    except (TypeError, ValueError):
+        raise ModelError(f"sweep: the values of {name!r} must be numbers, got {vals!r}") from None
+    if arr.ndim != 1:
+        raise ModelError(f"sweep: the values of {name!r} must be a 1-D sequence, got shape {arr.shape}")
+    if arr.size == 0:
+        raise ModelError(f"sweep: no values given for {name!r}; give at least one")
+    if not np.all(np.isfinite(arr)):
+        bad = arr[~np.isfinite(arr)][0]
+        raise ModelError(f"sweep: the values of {name!r} include {bad}; give finite numbers")
+    return arr
+
+
+def _parse_points(grid, points, names):
+    """(names, Q (npoints, ncols), axes or None)."""
+    if grid is not None and points is not None:
+        raise TypeError("sweep: give either a grid (all combinations) or points= (an explicit list), not both")
+    if grid is None and points is None:
+        raise TypeError("sweep: give a grid {name: values} or points=")
+    if grid is not None:
+        if names is not None:
+            raise TypeError("sweep: names= goes with points= given as an array; a grid names its own axes")
+        if not isinstance(grid, Mapping) or not grid:
+            raise ModelError(f"sweep: the grid must be a non-empty dict {{parameter name: values}}, got {grid!r}")
+        names = [str(n) for n in grid]
+        axes = {n: _as_values(n, v) for n, v in zip(names, grid.values())}
+        mesh = np.meshgrid(*axes.values(), indexing="ij")  # first key varies slowest
+        Q = np.stack([m.ravel() for m in mesh], axis=1)
+        return names, Q, axes
+    if isinstance(points, Mapping):  # paired columns (e.g. Monte-Carlo samples)
+        if names is not None:
+            raise TypeError("sweep: points= given as a dict names its own columns; leave out names=")
+        names = [str(n) for n in points]
+        cols = [_as_values(n, v) for n, v in zip(names, points.values())]
+        lens = {len(c) for c in cols}
+        if len(lens) != 1:
+            raise ModelError("sweep: the columns of points= must have equal lengths, got "
+                             + ", ".join(f"{n}: {len(c)}" for n, c in zip(names, cols)))
+        return names, np.stack(cols, axis=1), None
+    if isinstance(points, (list, tuple)) and points and all(isinstance(p, Mapping) for p in points):
+        if names is not None:
+            raise TypeError("sweep: points= given as dicts names its own columns; leave out names=")
+        names = [str(n) for n in points[0]]
+        for i, p in enumerate(points):
+            if set(p) != set(names):
+                raise ModelError(f"sweep: point {i} sets {sorted(p)}, but point 0 sets {sorted(names)}; "
+                                 "every point must set the same parameters")
+        Q = np.array([[float(p[n]) for n in names] for p in points], dtype=float)
+    else:
+        if names is None:
+            raise TypeError("sweep: points= given as an array needs names= (one per column)")
+        names = [str(n) for n in ([names] if isinstance(names, str) else names)]
+        try:
+            Q = np.asarray(points, dtype=float)
+        except (TypeError, ValueError):
+            raise ModelError("sweep: points= must be an (npoints, nparams) array of numbers") from None
+        if Q.ndim == 1 and len(names) == 1:
+            Q = Q[:, None]
+        if Q.ndim != 2 or Q.shape[1] != len(names):
+            raise ModelError(f"sweep: points= has shape {Q.shape}; expected (npoints, {len(names)}) for the "
+                             f"names {names}")
+    if Q.shape[0] == 0:
+        raise ModelError("sweep: points= is empty; give at least one point")
+    if not np.all(np.isfinite(Q)):
+        i, j = np.argwhere(~np.isfinite(Q))[0]
+        raise ModelError(f"sweep: point {i} has {names[j]} = {Q[i, j]}; give finite numbers")
+    return names, Q, None
+
+
+def _columns(model: Model, names):
+    s = model.system()
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ModelError(f"sweep: {', '.join(map(repr, dup))} appear(s) twice among the swept names")
+    unknown = [n for n in names if n not in s.p_names and n not in s.u_names]
+    if unknown:
+        pool = list(s.p_names) + list(s.u_names)
+        raise ModelError(
+            f"sweep: {', '.join(map(repr, unknown))} {'is' if len(unknown) == 1 else 'are'} not a parameter or "
+            f"input of model {s.name!r} (parameters: {', '.join(s.p_names) or 'none'}; inputs: "
+            f"{', '.join(s.u_names) or 'none'})" + _suggest(unknown[0], pool))
+    return [("p", s.p_names.index(n)) if n in s.p_names else ("u", s.u_names.index(n)) for n in names]
+
+
+def _check_taus(model: Model, names, cols, Q):
+    """Every delay must stay positive at every point (checked before any numerics)."""
+    s = model.system()
+    if not s.nd or not any(kind == "p" for kind, _ in cols):
+        return
+    ftau = ca.Function("tau", [s.p], [s.tau])
+    P = np.tile(s.p0, (Q.shape[0], 1))
+    for j, (kind, i) in enumerate(cols):
+        if kind == "p":
+            P[:, i] = Q[:, j]
+    taus = np.asarray(ftau.map(Q.shape[0])(P.T)).reshape(s.nd, -1).T
+    bad = ~(np.isfinite(taus) & (taus > 0))
+    if bad.any():
+        i, kd = np.argwhere(bad)[0]
+        where = ", ".join(f"{n}={Q[i, j]:g}" for j, n in enumerate(names))
+        raise DelayError(f"sweep: delay {s.d_names[kd]!r} has tau = {taus[i, kd]:g} s at point {i} ({where}); "
+                         f"{int(bad.any(1).sum())} point(s) give a non-positive or non-finite delay — keep the "
+                         "swept parameters where every delay is positive")
+
+
+def _build_kernel(system, cols, *, tol, max_iter, linear, inputs, n_threads):
+    from .steady import _input_vector
+
+    f, g, _ = system.undelayed()
+    w = ca.vertcat(system.x, system.z)
+    r = ca.vertcat(f, g)
+    F = ca.Function("sweep_newton", [w, system.u, system.p], [ca.densify(r), ca.densify(ca.jacobian(r, w))])
+    u0 = _input_vector(system, inputs)
+    return _Kernel(F, nx=system.nx, nz=system.nz, w0=np.concatenate([system.x0, system.z0]), u0=u0,
+                   p0=system.p0, cols=cols, tol=tol, max_iter=max_iter, linear=linear, n_threads=n_threads)
+
+
+# -- executors and progress ---------------------------------------------------------
+
+def _is_dask_client(ex) -> bool:
+    mod = type(ex).__module__ or ""
+    return mod.split(".")[0] == "distributed" and hasattr(ex, "scatter") and hasattr(ex, "gather")
+
+
+def _progress_bar(progress, total, *, long: bool, desc: str):
+    show = bool(progress) if progress is not None else (long and hasattr(sys.stderr, "isatty")
+                                                         and sys.stderr.isatty())
+    if not show:
+        return None
+    try:
+        from tqdm.auto import tqdm
+    except ImportError:  # pragma: no cover - tqdm is an optional extra
+        if progress:
+            raise ImportError("progress=True needs tqdm: pip install 'lpre_sym[progress]'") from None
+        return None
+    return tqdm(total=total, desc=desc, unit="pt", file=sys.stderr, leave=False)
+
+
+def _dispatch(kernel, chunks, scale, executor, bar):
+    if executor is None:
+        out = []
+        for c in chunks:
+            out.append(_run_chunk(kernel, c, scale))
+            if bar is not None:
+                bar.update(len(c))
+        return out
+    remote = kernel.single_threaded()  # the executor provides the parallelism
+    if _is_dask_client(executor):
+        from distributed import as_completed as dask_completed
+        kf = executor.scatter(remote, broadcast=True)
+        futs = [executor.submit(_run_chunk, kf, c, scale, pure=False) for c in chunks]
+        sizes = {f.key: len(c) for f, c in zip(futs, chunks)}
+        if bar is not None:
+            for f in dask_completed(futs):
+                bar.update(sizes[f.key])
+        return executor.gather(futs)
+    if not hasattr(executor, "submit"):
+        raise TypeError(f"executor= must be a concurrent.futures executor or a dask.distributed.Client, "
+                        f"got {type(executor).__name__}")
+    from concurrent.futures import as_completed
+    futs = [executor.submit(_run_chunk, remote, c, scale) for c in chunks]
+    if bar is not None:
+        sizes = {id(f): len(c) for f, c in zip(futs, chunks)}
+        for f in as_completed(futs):
+            bar.update(sizes[id(f)])
+    return [f.result() for f in futs]
+
+
+# -- the result ---------------------------------------------------------------------
+
+def _band_metrics(eig: np.ndarray, f_max: float):
+    """(margin, least-damped eigenvalue) per row: the smallest decrement over the modes in the band."""
+    N = eig.shape[0]
+    if eig.shape[1] == 0:
+        return np.full(N, np.nan), np.full(N, np.nan + 1j * np.nan)
+    finite = np.isfinite(eig)
+    mag = np.where(finite, np.abs(eig), 0.0)
+    scale = np.maximum(1.0, mag.max(axis=1, keepdims=True))
+    im = np.where(np.abs(eig.imag) <= 1e-12 * scale, 0.0, eig.imag)
+    re = eig.real
+    freq = im / (2 * np.pi)
+    inband = finite & (im >= 0) & (freq <= f_max)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dec = np.where(freq > 0, -re / np.where(freq > 0, freq, 1.0),
+                       np.where(re < 0, np.inf, np.where(re > 0, -np.inf, 0.0)))
+    dec = np.where(inband, dec, np.nan)
+    has = inband.any(axis=1)
+    # the least-damped mode: smallest decrement; ties (e.g. several inf) go to the rightmost root
+    key = np.where(inband, dec, np.inf)
+    key_tie = np.where(inband, -re, np.inf)
+    order = np.lexsort((key_tie, key), axis=-1)[:, 0]
+    rows = np.arange(N)
+    margin = np.where(has, dec[rows, order], np.nan)
+    least = np.where(has, eig[rows, order], np.nan + 1j * np.nan)
+    return margin, least
+
+
+@dataclass
+class SweepResult:
+    """A stability map: per point, the steady state, the eigenvalues and their summary.
+
+    Attributes
+    ----------
+    names : list of str
+        The swept parameters (or inputs), in column order.
+    points : numpy.ndarray
+        (npoints, nparams) values. For a grid, every combination, the first
+        key varying slowest (``points.reshape(*shape, nparams)`` is the grid).
+    eigenvalues : numpy.ndarray
+        (npoints, nstates) complex, each row sorted by descending real part
+        (then descending imaginary part); NaN rows at failed points. With
+        ``exact=True`` and no ``approx``, the exact roots (upper half-plane,
+        in the window) padded with NaN.
+    stable : numpy.ndarray
+        (npoints,) bool: converged and every eigenvalue with Re λ < 0.
+    converged : numpy.ndarray
+        (npoints,) bool: the steady state, linearisation (and exact spectrum)
+        succeeded there.
+    status : numpy.ndarray
+        (npoints,) int failure code, 0 where converged (:meth:`reason`).
+    rightmost : numpy.ndarray
+        The largest real part per point (s⁻¹).
+    margin : numpy.ndarray
+        The decrement δ = −Re λ / f of the least-damped mode within
+        0 ≤ f ≤ f_max per point (−inf for a growing real root, +inf when the
+        band holds only decaying real roots, NaN if it holds no root).
+    least_damped : numpy.ndarray
+        That mode's eigenvalue per point (complex, NaN where none).
+    steady : numpy.ndarray
+        (npoints, nx + nz) steady states, columns ``steady_names``.
+    residual, iterations : numpy.ndarray
+        Final scaled residual and Newton iterations per point.
+    exact_eigenvalues : numpy.ndarray or None
+        With ``exact=True``: (npoints, kmax) complex exact roots per point,
+        padded with NaN (:meth:`exact_roots` gives row i without padding).
+    axes : dict or None
+        For a grid: the values of each axis, by name.
+    """
+
+    names: List[str]
+    points: np.ndarray
+    eigenvalues: np.ndarray
+    converged: np.ndarray
+    status: np.ndarray
+    steady: np.ndarray
+    steady_names: List[str]
+    states: List[str]
+    residual: np.ndarray
+    iterations: np.ndarray
+    f_max: float
+    approx: Any = None
+    axes: Optional[Dict[str, np.ndarray]] = None
+    exact_eigenvalues: Optional[np.ndarray] = None
+    model_name: str = ""
+    _evaluator: Any = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self):
+        ev = self.eigenvalues
+        with np.errstate(invalid="ignore"):
+            re = np.where(np.isfinite(ev), ev.real, -np.inf)
+            self.rightmost = np.where(self.converged, re.max(axis=1, initial=-np.inf), np.nan)
+            if ev.shape[1] == 0:
+                self.rightmost = np.where(self.converged, -np.inf, np.nan)
+        self.stable = self.converged & (np.nan_to_num(self.rightmost, nan=np.inf) < 0)
+        self.margin, self.least_damped = _band_metrics(ev, self.f_max)
+        self.margin = np.where(self.converged, self.margin, np.nan)
+
+    # -- views ------------------------------------------------------------------
+    @property
+    def npoints(self) -> int:
+        return self.points.shape[0]
+
+    @property
+    def shape(self) -> Optional[Tuple[int, ...]]:
+        """The grid's shape (len of each axis, in key order), or None for points=."""
+        return None if self.axes is None else tuple(len(v) for v in self.axes.values())
+
+    def __len__(self):
+        return self.npoints
+
+    def reason(self, i: int) -> str:
+        """Why point ``i`` failed ('ok' if it did not)."""
+        return _REASONS[int(self.status[i])]
+
+    def point(self, i: int) -> Dict[str, float]:
+        """Point ``i`` as {name: value}."""
+        return {n: float(v) for n, v in zip(self.names, self.points[i])}
+
+    def modes(self, i: int, f_max: Optional[float] = None):
+        """The modes of point ``i`` with 0 ≤ f ≤ f_max (default: the sweep's f_max), as
+        :class:`lpre_sym.linear.Mode` objects sorted by frequency."""
+        from .linear import modes
+        ev = self.eigenvalues[i]
+        return modes(ev[np.isfinite(ev)], self.f_max if f_max is None else f_max)
+
+    def exact_roots(self, i: int) -> np.ndarray:
+        """The exact roots of point ``i`` (``exact=True`` only), without padding."""
+        if self.exact_eigenvalues is None:
+            raise ValueError("this sweep was run without exact=True; rerun with exact=True for exact roots")
+        ev = self.exact_eigenvalues[i]
+        return ev[np.isfinite(ev)]
+
+    def grid(self, values) -> np.ndarray:
+        """Per-point ``values`` reshaped to the grid (axes in key order)."""
+        if self.axes is None:
+            raise ValueError("this sweep was run on points=, not a grid; it has no grid shape")
+        values = np.asarray(values)
+        return values.reshape(self.shape + values.shape[1:])
+
+    # -- the stability boundary --------------------------------------------------------
+    def _plane(self, param_x, param_y):
+        if self.axes is None:
+            raise ModelError("boundary: needs a sweep over a grid of two parameters, not points=")
+        for p in (param_x, param_y):
+            if p not in self.axes:
+                raise ModelError(f"boundary: {p!r} is not an axis of this sweep (axes: "
+                                 f"{', '.join(self.axes)})" + _suggest(p, self.axes))
+        if param_x == param_y:
+            raise ModelError("boundary: param_x and param_y must differ")
+        others = [n for n in self.axes if n not in (param_x, param_y) and len(self.axes[n]) > 1]
+        if others:
+            raise ModelError(f"boundary: the grid also varies {', '.join(map(repr, others))}; sweep two "
+                             "parameters (the others fixed) for a boundary in their plane")
+        names = list(self.axes)
+        ix, iy = names.index(param_x), names.index(param_y)
+        shape = self.shape
+        idx = np.arange(self.npoints).reshape(shape)
+        sel = [slice(None) if k in (ix, iy) else 0 for k in range(len(shape))]
+        idx = idx[tuple(sel)]
+        if ix > iy:
+            idx = idx.T
+        return idx, ix, iy  # idx[i, j]: point with axes[param_x][i], axes[param_y][j]
+
+    def boundary(self, param_x: str, param_y: str, *, xtol: float = 1e-9, max_bisect: int = 60) -> np.ndarray:
+        """The points where the rightmost root crosses the imaginary axis, in the (x, y) plane.
+
+        For every pair of grid neighbours (along either axis) whose stability
+        differs, the segment between them is bisected: each step is a steady
+        state and the eigenvalues at the midpoint, all segments at once. The
+        bracket shrinks to ``xtol`` times the segment's length.
+
+        Parameters
+        ----------
+        param_x, param_y : str
+            Two axes of the grid (the others must have one value).
+        xtol : float, keyword-only
+            Relative size of the final bracket.
+        max_bisect : int, keyword-only
+            Bisection steps at most.
+
+        Returns
+        -------
+        numpy.ndarray
+            (M, 2) crossing points (x, y), one per grid edge that changes
+            stability (edges along x first, then along y; each in grid order).
+            Edges whose midpoint steady state fails are left out.
+
+        Examples
+        --------
+        >>> import lpre_sym as ls
+        >>> m = ls.Model("m"); a = m.parameter("a", -1.0); b = m.parameter("b", 0.0)
+        >>> x = m.state("x"); m.ode(x, a * x + b)
+        >>> sw = sweep(m, {"a": [-1.0, 0.5], "b": [0.0, 1.0]})
+        >>> bd = sw.boundary("a", "b")       # a = 0 crosses, at b = 0 and b = 1
+        >>> np.allclose(bd, [[0.0, 0.0], [0.0, 1.0]], atol=1e-8)
+        True
+        """
+        idx, ix, iy = self._plane(param_x, param_y)
+        if self._evaluator is None:
+            raise ValueError("this result has no model attached (loaded from a file?); rerun sweep() to refine")
+        st, cv = self.stable, self.converged
+        pairs = []
+        for axis in (0, 1):
+            a = idx[:-1, :] if axis == 0 else idx[:, :-1]
+            b = idx[1:, :] if axis == 0 else idx[:, 1:]
+            a, b = a.ravel(), b.ravel()
+            ch = cv[a] & cv[b] & (st[a] != st[b])
+            pairs.extend(zip(a[ch], b[ch]))
+        cx, cy = self.names.index(param_x), self.names.index(param_y)
+        if not pairs:
+            return np.zeros((0, 2))
+        ia = np.array([p[0] for p in pairs])
+        ib = np.array([p[1] for p in pairs])
+        lo = self.points[ia].copy()  # the stable end
+        hi = self.points[ib].copy()
+        swap = ~st[ia]
+        lo[swap], hi[swap] = self.points[ib[swap]], self.points[ia[swap]]
+        W_lo = np.where(swap[:, None], self.steady[ib], self.steady[ia])
+        W_hi = np.where(swap[:, None], self.steady[ia], self.steady[ib])
+        alive = np.ones(len(pairs), dtype=bool)
+        length0 = np.linalg.norm(hi - lo, axis=1)
+        for _ in range(max_bisect):
+            length = np.linalg.norm(hi - lo, axis=1)
+            todo = np.flatnonzero(alive & (length > xtol * length0))
+            if todo.size == 0:
+                break
+            mid = 0.5 * (lo[todo] + hi[todo])
+            stable_mid, conv_mid, W_mid = self._evaluator(mid, W_lo[todo])
+            alive[todo[~conv_mid]] = False
+            s_ = todo[conv_mid & stable_mid]
+            u_ = todo[conv_mid & ~stable_mid]
+            lo[s_], W_lo[s_] = mid[conv_mid & stable_mid], W_mid[conv_mid & stable_mid]
+            hi[u_], W_hi[u_] = mid[conv_mid & ~stable_mid], W_mid[conv_mid & ~stable_mid]
+        out = 0.5 * (lo + hi)[alive]
+        return out[:, [cx, cy]]
+
+    # -- figures and files ------------------------------------------------------------
+    def plot(self, ax=None, *, param_x: Optional[str] = None, param_y: Optional[str] = None, boundary: bool = True,
+             levels: Optional[Sequence[float]] = None, path=None, overwrite: bool = False):
+        """The map as a figure: stable / unstable regions, decrement contours, the boundary.
+
+        For a 2-parameter grid: the regions shaded, contours of the decrement
+        of the least-damped mode (:attr:`margin`), and the refined boundary
+        (:meth:`boundary`). For one parameter: the rightmost real part and the
+        margin against it. For points=: a scatter of the first two columns.
+
+        Parameters
+        ----------
+        ax : matplotlib.axes.Axes, optional
+        param_x, param_y : str, keyword-only
+            The plane's axes (default: the two axes with more than one value).
+        boundary : bool, keyword-only
+            Refine and draw the boundary.
+        levels : sequence of float, keyword-only
+            Decrement contour levels.
+        path : str, keyword-only
+            Also write the figure there (atomically).
+
+        Returns
+        -------
+        matplotlib.axes.Axes
+        """
+        import matplotlib
+        if ax is None:
+            import matplotlib.pyplot as plt
+            fig, ax = plt.subplots(figsize=(6, 4.5))
+        fig = ax.figure
+        from matplotlib.colors import ListedColormap
+        cmap = ListedColormap(["#f4c7c3", "#cfe8cf"])
+        varying = [n for n in (self.axes or {}) if len(self.axes[n]) > 1]
+        if self.axes is not None and (len(varying) >= 2 or (param_x and param_y)):
+            px = param_x or varying[0]
+            py = param_y or varying[1]
+            idx, _, _ = self._plane(px, py)
+            X, Y = self.axes[px], self.axes[py]
+            ax.pcolormesh(X, Y, self.stable[idx].T.astype(float), cmap=cmap, vmin=0, vmax=1, shading="nearest")
+            marg = self.margin[idx].T
+            fin = np.isfinite(marg)
+            if fin.sum() >= 4 and np.ptp(marg[fin]) > 0:
+                lv = levels if levels is not None else np.unique(np.quantile(marg[fin], np.linspace(0.05, 0.95, 8)))
+                cs = ax.contour(X, Y, np.where(fin, marg, np.nan), levels=lv, colors="0.3", linewidths=0.7)
+                ax.clabel(cs, fontsize=7, fmt="%.3g")
+            if boundary and self._evaluator is not None:
+                bd = self.boundary(px, py)
+                if bd.size:
+                    ax.plot(bd[:, 0], bd[:, 1], "k.", ms=3, label="boundary (Re λ = 0)")
+                    ax.legend(loc="best", fontsize=8)
+            ax.set_xlabel(px)
+            ax.set_ylabel(py)
+            ax.set_title(f"{self.model_name}: stable (green) / unstable (red), contours: decrement δ")
+        elif self.axes is not None and len(varying) == 1:
+            px = varying[0]
+            j = self.names.index(px)
+            ax.plot(self.points[:, j], self.rightmost, "k-", label="max Re λ (1/s)")
+            ax.axhline(0, color="0.5", lw=0.7)
+            unst = ~self.stable
+            ax.fill_between(self.points[:, j], 0, 1, where=unst, color="#f4c7c3",
+                            transform=ax.get_xaxis_transform(), label="unstable")
+            ax.set_xlabel(px)
+            ax.legend(loc="best", fontsize=8)
+        else:
+            x = self.points[:, 0]
+            y = self.points[:, 1] if self.points.shape[1] > 1 else self.rightmost
+            ax.scatter(x, y, c=self.stable.astype(float), cmap=cmap, vmin=0, vmax=1, s=8, edgecolors="none")
+            ax.set_xlabel(self.names[0])
+            ax.set_ylabel(self.names[1] if self.points.shape[1] > 1 else "max Re λ (1/s)")
+        if path is not None:
+            try:
+                from .plots import savefig_atomic
+            except ImportError:  # pragma: no cover - plots is part of the package
+                savefig_atomic = None
+            if savefig_atomic is not None:
+                savefig_atomic(fig, path, overwrite=overwrite)
+            else:  # pragma: no cover
+                _atomic_write(path, lambda f: fig.savefig(f, format=Path(path).suffix[1:]), binary=True)
+        return ax
+
+    def as_dict(self) -> Dict[str, Any]:
+        """Plain arrays by name (what :meth:`save` writes)."""
+        d = dict(names=np.array(self.names), points=self.points, eigenvalues=self.eigenvalues,
+                 stable=self.stable, converged=self.converged, status=self.status, rightmost=self.rightmost,
+                 margin=self.margin, least_damped=self.least_damped, steady=self.steady,
+                 steady_names=np.array(self.steady_names), states=np.array(self.states),
+                 residual=self.residual, iterations=self.iterations, f_max=np.array(self.f_max))
+        if self.axes is not None:
+            for n, v in self.axes.items():
+                d[f"axis:{n}"] = v
+        if self.exact_eigenvalues is not None:
+            d["exact_eigenvalues"] = self.exact_eigenvalues
+        return d
+
+    def save(self, path, *, format: Optional[str] = None) -> str:
+        """Write the map to ``.npz``, ``.csv`` or ``.json`` (by suffix), atomically.
+
+        CSV: one row per point — the swept values, converged, stable,
+        rightmost, margin, then ``re_k``/``im_k`` of each eigenvalue. JSON: the
+        arrays of :meth:`as_dict` as lists, complex numbers as [re, im], NaN
+        and inf as null and "inf"/"-inf". An existing file is replaced.
+
+        Returns
+        -------
+        str
+            The path written.
+
+        Examples
+        --------
+        >>> sw.save("map.npz")   # doctest: +SKIP
+        """
+        path = str(path)
+        fmt = (format or Path(path).suffix.lstrip(".")).lower()
+        if fmt == "npz":
+            d = self.as_dict()
+            _atomic_write(path, lambda f: np.savez(f, **d), binary=True)
+        elif fmt == "csv":
+            buf = io.StringIO()
+            w = csv.writer(buf)
+            ncol = self.eigenvalues.shape[1]
+            w.writerow(list(self.names) + ["converged", "stable", "rightmost", "margin"]
+                       + [f"{p}_{k + 1}" for k in range(ncol) for p in ("re", "im")])
+            for i in range(self.npoints):
+                ev = self.eigenvalues[i]
+                w.writerow([repr(float(v)) for v in self.points[i]]
+                           + [int(self.converged[i]), int(self.stable[i]), repr(float(self.rightmost[i])),
+                              repr(float(self.margin[i]))]
+                           + [repr(float(x)) for e in ev for x in (e.real, e.imag)])
+            _atomic_write(path, lambda f: f.write(buf.getvalue()), binary=False)
+        elif fmt == "json":
+            text = json.dumps({k: _jsonable(v) for k, v in self.as_dict().items()}, allow_nan=False)
+            _atomic_write(path, lambda f: f.write(text), binary=False)
+        else:
+            raise SpecError(f"cannot save a sweep as {fmt!r} ({path!r}): use a path ending in .npz, .csv or .json "
+                            "(or format='npz' | 'csv' | 'json')")
+        return path
+
+    def __repr__(self):
+        return (f"<SweepResult {self.model_name!r}: {self.npoints} points over {', '.join(self.names)}; "
+                f"{int(self.stable.sum())} stable, {int((~self.converged).sum())} failed>")
+
+
+def _jsonable(v):
+    a = np.asarray(v)
+
+    def num(x):
+        x = float(x)
+        if math.isnan(x):
+            return None
+        if math.isinf(x):
+            return "inf" if x > 0 else "-inf"
+        return x
+
+    if a.dtype.kind == "c":
+        return np.vectorize(lambda z: [num(z.real), num(z.imag)], otypes=[object])(a).tolist()
+    if a.dtype.kind in "fi":
+        return np.vectorize(num, otypes=[object])(a).tolist() if a.ndim else num(a)
+    if a.dtype.kind == "b":
+        return a.tolist()
+    return a.tolist()
+
+
+def _atomic_write(path, write, *, binary: bool):
+    path = os.fspath(path)
+    d = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=Path(path).suffix)
+    try:
+        with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": ""})) as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+# -- the public functions -----------------------------------------------------------
+
+def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *, points=None, names=None,
+          approx=None, f_max: float = 50.0, exact: bool = False, executor=None, chunk_size: Optional[int] = None,
+          progress: Optional[bool] = None, inputs: Optional[Mapping[str, float]] = None, tol: float = 1e-10,
+          max_iter: int = _MAX_ITER, on_error: str = "raise", n_threads: Optional[int] = None,
+          exact_options: Optional[Mapping[str, Any]] = None) -> SweepResult:
+    """Steady state, linearisation and eigenvalues at every point of a parameter grid.
+
+    Parameters
+    ----------
+    model : Model
+    grid : dict, optional
+        ``{name: values}`` of parameters (or inputs): every combination is a
+        point, the first key varying slowest (C order, like
+        ``numpy.meshgrid(..., indexing="ij")``).
+    points : array or list of dict or dict, keyword-only
+        Instead of a grid: an (npoints, nparams) array with ``names=``, a list
+        of ``{name: value}``, or ``{name: column}`` of equal lengths (paired,
+        e.g. Monte-Carlo samples).
+    approx : str or dict, keyword-only
+        A scheme for :func:`lpre_sym.approximate`; required if the model has
+        delays (unless ``exact=True``). A delay whose tau is a parameter
+        expression stays symbolic, so the delay itself can be swept.
+    f_max : float, keyword-only
+        Band (Hz) of :attr:`SweepResult.margin` and of the exact spectrum.
+    exact : bool, keyword-only
+        Also compute the exact spectrum of the delay system per point
+        (:func:`lpre_sym.spectrum.exact_spectrum`, in this process, one point
+        at a time), into ``exact_eigenvalues``; without ``approx`` the exact
+        roots are the eigenvalues.
+    executor : concurrent.futures.Executor or dask.distributed.Client, keyword-only
+        Runs the chunks (default: here, CasADi ``map`` threads over the cores).
+    chunk_size : int, keyword-only
+        Points per task (default :data:`DEFAULT_CHUNK_SIZE`). Results depend
+        on it only through the neighbour warm start of failed points.
+    progress : bool, keyword-only
+        A tqdm bar: True always, False never, None when stderr is a terminal
+        and the sweep has more than two chunks (or is exact).
+    inputs : dict, keyword-only
+        Input values held at every point (unless swept).
+    tol : float, keyword-only
+        Scaled residual tolerance of the steady state.
+    max_iter : int, keyword-only
+        Newton iterations per point.
+    on_error : {"raise", "mask"}, keyword-only
+        Points where the steady state (or linearisation) fails raise
+        :class:`ConvergenceError` listing them; ``"mask"`` returns them with
+        ``converged`` False, ``stable`` False and NaN eigenvalues instead.
+    n_threads : int, keyword-only
+        CasADi map threads for local runs (default: the machine's cores).
+    exact_options : dict, keyword-only
+        Passed to ``exact_spectrum`` (e.g. ``re_min``).
+
+    Returns
+    -------
+    SweepResult
+
+    Raises
+    ------
+    ModelError
+        Unknown or repeated names, empty or non-finite values.
+    DelayError
+        Delays and neither ``approx`` nor ``exact``; a delay that becomes
+        non-positive at some point.
+    ConvergenceError
+        Failed points (unless ``on_error="mask"``).
+
+    Examples
+    --------
+    >>> import lpre_sym as ls
+    >>> m = ls.Model("m"); k = m.parameter("k", 1.0); T = m.parameter("T", 0.5)
+    >>> x = m.state("x", 0.0)
+    >>> m.ode(x, -k * m.delay(x, T, name="d"))
+    >>> sw = sweep(m, {"k": [0.5, 1.0, 4.0], "T": [0.1, 0.5]}, approx="pade:4")
+    >>> sw.points.shape, sw.eigenvalues.shape
+    ((6, 2), (6, 5))
+    >>> sw.stable.tolist()     # k T < pi/2 is stable
+    [True, True, True, True, True, False]
+    """
+    if not isinstance(model, Model):
+        raise TypeError(f"sweep: model must be an lpre_sym Model, got {type(model).__name__}")
+    if on_error not in ("raise", "mask"):
+        raise ValueError(f"sweep: on_error must be 'raise' or 'mask', got {on_error!r}")
+    if f_max is None or not np.isfinite(f_max) or f_max < 0:
+        raise ValueError(f"sweep: f_max must be a non-negative finite frequency in Hz, got {f_max}")
+    if chunk_size is not None and (int(chunk_size) != chunk_size or chunk_size < 1):
+        raise ValueError(f"sweep: chunk_size must be a positive integer, got {chunk_size!r}")
+    model.check()
+    names, Q, axes = _parse_points(grid, points, names)
+    cols = _columns(model, names)
+    s0 = model.system()
+    if s0.nd and approx is None and not exact:
+        raise DelayError(f"sweep: model {s0.name!r} has {s0.nd} delay(s) ({', '.join(s0.d_names)}): pass "
+                         "approx='pade:4' (or another scheme) to map the approximated model, or exact=True for "
+                         "the exact spectrum")
+    _check_taus(model, names, cols, Q)
+    if approx is not None and s0.nd:
+        from .transform import approximate
+        work = approximate(model, approx, f_max=f_max)
+        if work.system().nd:
+            raise DelayError(f"sweep: the scheme {approx!r} keeps delay(s) {', '.join(work.system().d_names)} "
+                             "exact; approximate every delay (or use exact=True without approx)")
+    else:
+        work = model
+    sw = work.system()
+    linear = approx is not None or s0.nd == 0
+    threads = int(n_threads) if n_threads is not None else (os.cpu_count() or 1)
+    kernel = _build_kernel(sw, cols, tol=tol, max_iter=max_iter, linear=linear, inputs=inputs, n_threads=threads)
+    cs = int(chunk_size or DEFAULT_CHUNK_SIZE)
+    chunks = [Q[i:i + cs] for i in range(0, Q.shape[0], cs)]
+    span = np.ptp(Q, axis=0)
+    scale = np.where(span > 0, span, np.maximum(np.abs(Q).max(axis=0), 1.0))
+    bar = _progress_bar(progress, Q.shape[0], long=len(chunks) > 2 or exact, desc=f"sweep {s0.name}")
+    try:
+        parts = _dispatch(kernel, chunks, scale, executor, bar)
+        res = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+        exact_eigs = None
+        if exact:
+            exact_eigs, ex_ok = _exact_spectra(model, names, cols, Q, res, sw, s0, kernel, f_max,
+                                               exact_options or {}, bar)
+            res["status"][(res["status"] == _OK) & ~ex_ok] = _EXACT_FAILED
+    finally:
+        if bar is not None:
+            bar.close()
+    status = res["status"]
+    if not linear:
+        res["eigenvalues"] = exact_eigs
+    converged = status == _OK
+    if on_error == "raise" and not converged.all():
+        bad = np.flatnonzero(~converged)
+        lines = "; ".join(f"point {i} ({', '.join(f'{n}={Q[i, j]:g}' for j, n in enumerate(names))}): "
+                          f"{_REASONS[int(status[i])]}" for i in bad[:5])
+        more = f" (and {bad.size - 5} more)" if bad.size > 5 else ""
+        raise ConvergenceError(f"sweep of model {s0.name!r}: {bad.size} of {Q.shape[0]} point(s) failed — {lines}"
+                               f"{more}. Pass on_error='mask' to get them as NaN rows with converged=False, or give "
+                               "start values closer to the operating points")
+    eig = res["eigenvalues"].copy()
+    eig[~converged] = np.nan + 1j * np.nan
+    if exact_eigs is not None:
+        exact_eigs = exact_eigs.copy()
+        exact_eigs[~converged] = np.nan + 1j * np.nan
+
+    def evaluator(Qm, W0):
+        r = _run_chunk(kernel, Qm, scale, W0)
+        ok = r["status"] == _OK
+        if linear:
+            ev = r["eigenvalues"]
+        else:
+            ev, eok = _exact_spectra(model, names, cols, Qm, r, sw, s0, kernel, f_max, exact_options or {}, None)
+            ok &= eok
+        with np.errstate(invalid="ignore"):
+            st = ok & np.all(np.where(np.isfinite(ev), ev.real, -np.inf) < 0, axis=1)
+        return st, ok, r["W"]
+
+    return SweepResult(
+        names=list(names), points=Q, eigenvalues=eig, converged=converged, status=status, steady=res["W"],
+        steady_names=list(sw.x_names) + list(sw.z_names), states=list(sw.x_names), residual=res["residual"],
+        iterations=res["iterations"], f_max=float(f_max), approx=approx, axes=axes, exact_eigenvalues=exact_eigs,
+        model_name=s0.name, _evaluator=evaluator)
+
+
+def _exact_spectra(model, names, cols, Q, res, sw, s0, kernel, f_max, options, bar):
+    """Exact roots per converged point (one exact_spectrum call per point), padded with NaN."""
+    try:
+        from .spectrum import exact_spectrum
+    except ImportError:
+        raise SpectrumError("exact=True needs lpre_sym.spectrum.exact_spectrum, which this installation lacks; "
+                            "use approx= for an approximated map") from None
+    U, P = kernel.full_inputs(Q)
+    wn = list(sw.x_names) + list(sw.z_names)
+    rows: List[np.ndarray] = []
+    ok = np.zeros(Q.shape[0], dtype=bool)
+    for i in range(Q.shape[0]):
+        if res["status"][i] != _OK:
+            rows.append(np.zeros(0, dtype=complex))
+            continue
+        params = {n: float(P[i, k]) for k, n in enumerate(s0.p_names)}
+        mi = model.with_parameters(**params)
+        op = {n: float(v) for n, v in zip(wn, res["W"][i])}
+        op.update(params)
+        op.update({n: float(U[i, k]) for k, n in enumerate(s0.u_names)})
+        try:
+            roots = np.asarray(exact_spectrum(mi, f_max=f_max, op=op, **options), dtype=complex).ravel()
+            ok[i] = True
+        except SpectrumError:
+            roots = np.zeros(0, dtype=complex)
+        rows.append(_sort_rows(roots[None, :])[0] if roots.size else roots)
+        if bar is not None:
+            bar.update(0)
+    width = max((r.size for r in rows), default=0)
+    out = np.full((Q.shape[0], width), np.nan + 1j * np.nan)
+    for i, r in enumerate(rows):
+        out[i, :r.size] = r
+    return out, ok
+
+
+_SPEC = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_.]*)\s*=\s*(.+?)\s*$")
+
+
+def sweep_cli_args(specs: Sequence[str]) -> Dict[str, np.ndarray]:
+    """A grid from command-line specs ``NAME=START:STOP:N`` (or ``NAME=V1,V2,...``).
+
+    ``START:STOP:N`` is ``numpy.linspace(START, STOP, N)`` (both ends
+    included); a comma list gives the values themselves; a single number is a
+    one-value axis.
+
+    Raises
+    ------
+    SpecError
+        A malformed spec (the message repeats it and shows the forms), or a
+        name given twice.
+
+    Examples
+    --------
+    >>> g = sweep_cli_args(["k=0:1:3", "tau=0.1,0.2"])
+    >>> {n: v.tolist() for n, v in g.items()}
+    {'k': [0.0, 0.5, 1.0], 'tau': [0.1, 0.2]}
+    """
+    if isinstance(specs, str):
+        specs = [specs]
+    forms = "NAME=START:STOP:N (N evenly spaced values, ends included), NAME=V1,V2,... or NAME=VALUE"
+    grid: Dict[str, np.ndarray] = {}
+    for spec in specs:
+        m = _SPEC.match(str(spec))
+        if not m:
+            raise SpecError(f"--param {spec!r}: expected {forms}")
+        name, rhs = m.group(1), m.group(2)
+        if name in grid:
+            raise SpecError(f"--param {spec!r}: {name!r} is given twice")
+        try:
+            if ":" in rhs:
+                parts = rhs.split(":")
+                if len(parts) != 3:
+                    raise ValueError
+                start, stop = float(parts[0]), float(parts[1])
+                n = int(parts[2])
+                if str(n) != parts[2].strip() or n < 1:
+                    raise SpecError(f"--param {spec!r}: N must be a positive integer, got {parts[2]!r}")
+                vals = np.linspace(start, stop, n)
+            else:
+                vals = np.array([float(v) for v in rhs.split(",")])
+        except ValueError:
+            raise SpecError(f"--param {spec!r}: cannot read the values {rhs!r}; expected {forms}") from None
+        if not np.all(np.isfinite(vals)):
+            raise SpecError(f"--param {spec!r}: the values must be finite")
+        grid[name] = vals
+    if not grid:
+        raise SpecError(f"no --param given; give at least one as {forms}")
+    return grid
