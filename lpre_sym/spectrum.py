@@ -1,0 +1,681 @@
+"""The exact spectrum of the linearised delay system.
+
+The roots λ of the delay system are the zeros of det M(λ), M the augmented
+characteristic matrix of :class:`lpre_sym.linear.DelayedLinearization` in
+w = [δx; δz; δd] (ODEs, index-1 DAEs, delays of algebraic variables, of
+inputs and of other delays alike). :func:`exact_spectrum` finds *all* of them
+in a box of the complex plane in three steps:
+
+1. **Seeds.** The eigenvalues of the linear system with every delay replaced
+   by a chain of Padé P_{6,6} links (realised link by link, so it stays well
+   conditioned), the number of links per delay chosen from |λ|τ over the box
+   so that every link sees |λτ/k| ≤ 3, where P_{6,6} matches e^{−z} to
+   about 1e-7.
+2. **Refinement.** Batched Newton on log det M: λ ← λ − 1/tr(M⁻¹ M′), to a
+   relative step of ``tol``; converged roots are folded to Im λ ≥ 0, roots
+   within rounding of the real axis made exactly real, duplicates merged.
+3. **Certificate.** The number of roots in the symmetric box
+   re_min ≤ Re λ ≤ re_max, |Im λ| ≤ ω_max is counted by the argument
+   principle; det M(λ̄) = conj det M(λ) makes the winding along the lower
+   half the mirror of the upper half, so only the upper half path is
+   sampled, adaptively (a segment is halved while the phase of det M changes
+   by more than π/4 along it), with batched ``numpy.linalg.slogdet``. The box
+   edges are nudged away from roots. If fewer roots were found than
+   counted, the search is repeated with finer chains, multiplicities and a
+   grid of Newton starts; if the counts still differ, :class:`SpectrumError`.
+
+The delay rows of M are scaled by min(1, e^{Re λ τ_k}) before any
+factorisation: a positive factor, so zeros and the phase of det are
+unchanged, while e^{−λτ} never overflows far in the left half-plane.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, Optional
+
+import numpy as np
+
+from .errors import ModelError, SpecError, SpectrumError
+from .linear import delayed_linearization, DelayedLinearization
+
+__all__ = ["exact_spectrum", "characteristic_function", "re_bound"]
+
+_LINK = 6          # Padé degree of one seed link
+_RHO = 3.0         # largest |λτ/k| a seed link has to cover
+_PHASE_STEP = np.pi / 4
+_SEED_BUDGET = 240  # most approximant states in the seed eigenproblem
+
+
+# ---------------------------------------------------------------------------
+# the characteristic matrix, scaled and batched
+# ---------------------------------------------------------------------------
+
+class _CharMatrix:
+    """M(λ) and M′(λ) with the delay rows scaled by min(1, e^{Re λ τ_k})."""
+
+    def __init__(self, dl: DelayedLinearization):
+        s, B = dl.system, dl.blocks
+        self.nx, self.nz, self.nd = s.nx, s.nz, s.nd
+        nx, nz, nd = self.nx, self.nz, self.nd
+        n = nx + nz + nd
+        self.n = n
+        self.taus = np.asarray(dl.taus, dtype=float)
+        C0 = np.zeros((n, n))
+        C0[:nx, :nx] = -B["fx"]
+        C0[:nx, nx:nx + nz] = -B["fz"]
+        C0[:nx, nx + nz:] = -B["fd"]
+        C0[nx:nx + nz, :nx] = -B["gx"]
+        C0[nx:nx + nz, nx:nx + nz] = -B["gz"]
+        C0[nx:nx + nz, nx + nz:] = -B["gd"]
+        self.C0 = C0
+        self.P = np.zeros(n)
+        self.P[:nx] = 1.0
+        self.Ed = np.concatenate([B["ex"], B["ez"], B["ed"]], axis=1) if nd else np.zeros((0, n))
+        self.Id = np.zeros((nd, n))
+        self.Id[:, nx + nz:] = np.eye(nd)
+
+    def _delay_factors(self, lam):
+        # scaled identity factor s_k and scaled exponential s_k e^{-λτ_k}
+        if not self.nd:
+            return None, None
+        x = -lam[:, None] * self.taus[None, :]            # −λτ
+        re = x.real
+        s = np.exp(np.minimum(0.0, -re))                    # min(1, e^{Re λ τ})
+        ex = np.exp(np.minimum(re, 0.0) + 1j * x.imag)      # s · e^{−λτ}
+        return s, ex
+
+    def matrix(self, lam, *, derivative=False):
+        lam = np.asarray(lam, dtype=complex).ravel()
+        n, nx, nz, nd = self.n, self.nx, self.nz, self.nd
+        M = np.empty((lam.size, n, n), dtype=complex)
+        M[:] = self.C0
+        idx = np.arange(nx)
+        M[:, idx, idx] += lam[:, None]
+        dM = None
+        if derivative:
+            dM = np.zeros((lam.size, n, n), dtype=complex)
+            dM[:, idx, idx] = 1.0
+        if nd:
+            s, ex = self._delay_factors(lam)
+            r = slice(nx + nz, n)
+            M[:, r, :] = s[:, :, None] * self.Id[None] - ex[:, :, None] * self.Ed[None]
+            if derivative:
+                dM[:, r, :] = (self.taus[None, :] * ex)[:, :, None] * self.Ed[None]
+        return M, dM
+
+    def slogdet(self, lam):
+        """sign and log|det| of the scaled M, batched (chunked to bound memory)."""
+        lam = np.asarray(lam, dtype=complex).ravel()
+        sign = np.empty(lam.size, dtype=complex)
+        logabs = np.empty(lam.size)
+        chunk = max(1, int(4e6 // max(1, self.n * self.n)))
+        for i in range(0, lam.size, chunk):
+            M, _ = self.matrix(lam[i:i + chunk])
+            sg, la = np.linalg.slogdet(M)
+            sign[i:i + chunk], logabs[i:i + chunk] = sg, la
+        return sign, logabs
+
+    def log_scale(self, lam):
+        """log of the positive factor the scaling multiplied det M by."""
+        lam = np.asarray(lam, dtype=complex).ravel()
+        if not self.nd:
+            return np.zeros(lam.size)
+        return np.sum(np.minimum(0.0, lam.real[:, None] * self.taus[None, :]), axis=1)
+
+
+# ---------------------------------------------------------------------------
+# a-priori bound on Re λ, and the seeds
+# ---------------------------------------------------------------------------
+
+def _reduced(dl: DelayedLinearization):
+    """A0, Fd, Ex, Ed of the reduced form λx = A0 x + Fd d, d = E(λ)(Ex x + Ed d)."""
+    s, B = dl.system, dl.blocks
+    if s.nz:
+        try:
+            cond = np.linalg.cond(B["gz"])
+        except np.linalg.LinAlgError:  # pragma: no cover
+            cond = np.inf
+        if not np.isfinite(cond) or cond > 1e14:
+            raise ModelError(f"model {s.name!r}: the algebraic Jacobian dg/dz is singular at the operating point "
+                             f"(condition {cond:.1e}); the DAE is not index 1 there — check equations "
+                             f"{', '.join(s.g_names)}")
+        Kx = np.linalg.solve(B["gz"], B["gx"])
+        Kd = np.linalg.solve(B["gz"], B["gd"])
+        A0 = B["fx"] - B["fz"] @ Kx
+        Fd = B["fd"] - B["fz"] @ Kd
+        Ex = B["ex"] - B["ez"] @ Kx
+        Ed = B["ed"] - B["ez"] @ Kd
+    else:
+        A0, Fd, Ex, Ed = B["fx"], B["fd"], B["ex"], B["ed"]
+    return A0, Fd, Ex, Ed
+
+
+def re_bound(dl: DelayedLinearization) -> float:
+    """An upper bound on Re λ of every root of the delay system.
+
+    With the algebraic variables eliminated, a root satisfies
+    λx = A0 x + F d, d = E(λ)(Ex x + Ed d), ‖E(λ)‖ ≤ q = e^{−σ τ_min} when
+    Re λ ≥ σ ≥ 0. Take σ = max(0, ln(2‖Ed‖)/τ_min), so that q‖Ed‖ ≤ 1/2; then
+    ‖d‖ ≤ 2q‖Ex‖‖x‖ and |λ| ≤ R = ‖A0‖ + 2q‖F‖‖Ex‖ (2-norms). Every root
+    has Re λ < σ or |λ| ≤ R, so Re λ ≤ max(σ, R). For a retarded ODE system
+    (Ed = 0) this is ‖J0‖ + Σ‖J_k‖-like; a neutral part (Ed ≠ 0, the
+    difference equation d = E Ed d) only moves σ.
+
+    Examples
+    --------
+    >>> import lpre_sym as ls
+    >>> m = ls.Model("m"); x = m.state("x")
+    >>> m.ode(x, -x + 0.5 * m.delay(x, 1.0, name="d"))
+    >>> round(re_bound(delayed_linearization(m)), 12)
+    1.5
+    """
+    A0, Fd, Ex, Ed = _reduced(dl)
+    nA = np.linalg.norm(A0, 2) if A0.size else 0.0
+    if not dl.system.nd:
+        return float(nA)
+    nF = np.linalg.norm(Fd, 2) if Fd.size else 0.0
+    nEx = np.linalg.norm(Ex, 2) if Ex.size else 0.0
+    nEd = np.linalg.norm(Ed, 2) if Ed.size else 0.0
+    tmin = float(np.min(dl.taus))
+    sigma = max(0.0, math.log(2.0 * nEd) / tmin) if nEd > 0 else 0.0
+    q = math.exp(-sigma * tmin)
+    if nEd * q > 0.5:  # only when ‖Ed‖ ≤ 1/2 and σ = 0
+        q = 1.0
+    R = nA + nF * q * nEx / (1.0 - min(nEd * q, 0.5))
+    return float(max(sigma, R))
+
+
+def _seed_eigenvalues(dl: DelayedLinearization, zmax: np.ndarray, rho: float) -> np.ndarray:
+    """Eigenvalues of the linear system with delay k replaced by a chain of
+    Padé links, ceil(zmax_k/rho) of them (block-sparse descriptor form)."""
+    from .approximants import approximant
+    import scipy.linalg as sla
+
+    s, B = dl.system, dl.blocks
+    nx, nz, nd = s.nx, s.nz, s.nd
+    links = np.maximum(1, np.ceil(np.asarray(zmax, dtype=float) / rho)).astype(int)
+    if links.size and links.sum() * _LINK > _SEED_BUDGET:
+        # too large a box for one eigenproblem: cover what fits, the count finds the rest
+        links = np.maximum(1, np.floor(links * (_SEED_BUDGET / _LINK) / links.sum())).astype(int)
+    reals = []
+    for k in range(nd):
+        spec = f"chain:{links[k]}*pade:{_LINK}" if links[k] > 1 else f"pade:{_LINK}"
+        reals.append([np.asarray(v, dtype=float) for v in approximant(spec).realization()])
+    nxi = [r[0].shape[0] for r in reals]
+    Nxi = int(sum(nxi))
+    ns, ny = nx + Nxi, nz + nd
+    A = np.zeros((ns + ny, ns + ny))
+    Emass = np.zeros(ns + ny)
+    Emass[:nx] = 1.0
+    cx, cxi, cz, cd = 0, nx, ns, ns + nz   # column offsets
+    A[:nx, cx:cx + nx] = B["fx"]
+    A[:nx, cz:cz + nz] = B["fz"]
+    A[:nx, cd:cd + nd] = B["fd"]
+    A[ns:ns + nz, cx:cx + nx] = B["gx"]
+    A[ns:ns + nz, cz:cz + nz] = B["gz"]
+    A[ns:ns + nz, cd:cd + nd] = B["gd"]
+    off = nx
+    for k, (Ak, Bk, Ck, Dk) in enumerate(reals):
+        nk = Ak.shape[0]
+        rows = slice(off, off + nk)
+        # tau_k dξ/dt = A ξ + B r_k,  d_k = C ξ + D r_k,  r_k = ex x + ez z + ed d
+        A[rows, off:off + nk] = Ak
+        A[rows, cx:cx + nx] = Bk @ B["ex"][k:k + 1]
+        A[rows, cz:cz + nz] = Bk @ B["ez"][k:k + 1]
+        A[rows, cd:cd + nd] = Bk @ B["ed"][k:k + 1]
+        Emass[rows] = dl.taus[k]
+        rd = ns + nz + k
+        A[rd, off:off + nk] = Ck.ravel()
+        A[rd, cx:cx + nx] = Dk[0, 0] * B["ex"][k]
+        A[rd, cz:cz + nz] = Dk[0, 0] * B["ez"][k]
+        A[rd, cd:cd + nd] = Dk[0, 0] * B["ed"][k]
+        A[rd, cd + k] -= 1.0
+        off += nk
+    if ny:
+        Gy = A[ns:, ns:]
+        cond = np.linalg.cond(Gy)
+        if np.isfinite(cond) and cond < 1e12:
+            K = np.linalg.solve(Gy, A[ns:, :ns])
+            Ar = (A[:ns, :ns] - A[:ns, ns:] @ K) / Emass[:ns, None]
+            return np.linalg.eigvals(Ar) if ns else np.zeros(0, complex)
+        w = sla.eig(A, np.diag(Emass), right=False)
+        return w[np.isfinite(w)]
+    return np.linalg.eigvals(A / Emass[:, None]) if ns else np.zeros(0, complex)
+
+
+# ---------------------------------------------------------------------------
+# Newton, deduplication, multiplicity
+# ---------------------------------------------------------------------------
+
+def _newton(cm: _CharMatrix, lam0, box, tol: float, maxit: int = 60):
+    """Batched Newton on log det M from the starts lam0; returns converged roots."""
+    lam = np.asarray(lam0, dtype=complex).ravel().copy()
+    if lam.size == 0:
+        return lam
+    re_lo, re_hi, w = box
+    diam = math.hypot(re_hi - re_lo, 2 * w)
+    max_step = 0.25 * diam
+    active = np.ones(lam.size, bool)
+    done = np.zeros(lam.size, bool)
+    for _ in range(maxit):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        M, dM = cm.matrix(lam[idx], derivative=True)
+        tr = np.empty(idx.size, dtype=complex)
+        try:
+            tr[:] = np.trace(np.linalg.solve(M, dM), axis1=1, axis2=2)
+        except np.linalg.LinAlgError:
+            for j in range(idx.size):
+                try:
+                    tr[j] = np.trace(np.linalg.solve(M[j], dM[j]))
+                except np.linalg.LinAlgError:
+                    tr[j] = np.inf      # exactly singular: λ is a root
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = 1.0 / tr
+        step[~np.isfinite(step)] = 0.0
+        big = np.abs(step) > max_step
+        step[big] *= max_step / np.abs(step[big])
+        lam[idx] -= step
+        scale = np.maximum(1.0, np.abs(lam[idx]))
+        conv = np.abs(step) <= tol * scale
+        lost = ((lam[idx].real < re_lo - diam) | (lam[idx].real > re_hi + diam)
+                | (np.abs(lam[idx].imag) > w + diam) | ~np.isfinite(lam[idx]))
+        done[idx[conv & ~lost]] = True
+        active[idx[conv | lost]] = False
+    out = lam[done]
+    return np.where(out.imag < 0, out.conj(), out)
+
+
+def _snap_real(cm, roots, box, tol):
+    """Make roots within rounding of the real axis exactly real (Newton in real arithmetic)."""
+    near = np.abs(roots.imag) <= 1e-6 * np.maximum(1.0, np.abs(roots))
+    if not np.any(near):
+        return roots
+    r = _newton(cm, roots[near].real.astype(complex), box, tol)
+    out = list(roots[~near])
+    for z in roots[near]:
+        if r.size:
+            j = int(np.argmin(np.abs(r - z)))
+            if abs(r[j].imag) == 0.0 and abs(r[j] - z) <= 1e-5 * max(1.0, abs(z)):
+                out.append(complex(r[j].real, 0.0))
+                continue
+        out.append(z)
+    return np.array(out, dtype=complex)
+
+
+def _dedupe(roots, rtol=1e-8):
+    if roots.size == 0:
+        return roots
+    roots = roots[np.lexsort((roots.real, roots.imag))]
+    keep = []
+    for z in roots:
+        if any(abs(z - k) <= rtol * max(1.0, abs(z)) for k in keep[-50:]):
+            continue
+        keep.append(z)
+    # a second pass over everything (the sort order is not a metric order)
+    arr = np.array(keep, dtype=complex)
+    if arr.size > 1:
+        d = np.abs(arr[:, None] - arr[None, :])
+        tolm = rtol * np.maximum(1.0, np.abs(arr))[:, None]
+        dup = np.triu(d <= tolm, 1).any(axis=0)
+        arr = arr[~dup]
+    return arr
+
+
+def _winding(cm: _CharMatrix, pts: np.ndarray, closed: bool, max_points: int):
+    """Total phase change of det M along the polyline pts, refined adaptively.
+
+    Returns (phase change, points used, ok); ok False when a segment could
+    not be resolved (a root on the path) or the point budget ran out.
+    """
+    pts = np.asarray(pts, dtype=complex)
+    if closed:
+        pts = np.append(pts, pts[0])
+    sign, _ = cm.slogdet(pts)
+    scale = max(1.0, float(np.max(np.abs(pts))))
+    verified = None
+    for _ in range(60):
+        d = np.angle(sign[1:] / sign[:-1])
+        bad = np.flatnonzero(np.abs(d) > _PHASE_STEP)
+        if bad.size == 0:
+            total = float(np.sum(d))
+            if verified is not None and abs(total - verified) < 1.0:
+                return total, pts.size, True
+            # halve every segment once more: a cluster of roots hugging the path
+            # could hide a 2π jump inside one segment
+            verified = total
+            bad = np.arange(pts.size - 1)
+        seglen = np.abs(pts[bad + 1] - pts[bad])
+        if np.any(seglen < 1e-11 * scale) or pts.size + bad.size > max_points:
+            return float(np.sum(d)), pts.size, False
+        mids = 0.5 * (pts[bad] + pts[bad + 1])
+        sm, _ = cm.slogdet(mids)
+        pts = np.insert(pts, bad + 1, mids)
+        sign = np.insert(sign, bad + 1, sm)
+    return float(np.sum(np.angle(sign[1:] / sign[:-1]))), pts.size, False
+
+
+def _count_box(cm: _CharMatrix, re_lo, re_hi, w, h0, max_points):
+    """Roots (with multiplicity) in re_lo < Re < re_hi, |Im| < w, by the
+    argument principle on the upper half of the boundary (mirror symmetry)."""
+    def edge(a, b):
+        n = max(8, int(math.ceil(abs(b - a) / h0)))
+        return np.linspace(a, b, n + 1)[:-1]
+    pts = np.concatenate([edge(complex(re_hi, 0), complex(re_hi, w)),
+                          edge(complex(re_hi, w), complex(re_lo, w)),
+                          edge(complex(re_lo, w), complex(re_lo, 0)),
+                          [complex(re_lo, 0)]])
+    dphi, used, ok = _winding(cm, pts, False, max_points)
+    return dphi / np.pi, used, ok
+
+
+def _multiplicity(cm: _CharMatrix, roots, max_points):
+    """Winding number of det M on a small circle around each root."""
+    if roots.size == 0:
+        return np.zeros(0, int)
+    allr = np.concatenate([roots, roots.conj()])
+    mult = np.ones(roots.size, int)
+    for i, z in enumerate(roots):
+        others = np.abs(allr - z)
+        others = others[others > 0]
+        r = 1e-4 * max(1.0, abs(z))
+        if others.size:
+            r = min(r, 0.3 * float(np.min(others)))
+        if z.imag != 0:
+            r = min(r, 0.5 * abs(z.imag))
+        pts = z + r * np.exp(2j * np.pi * np.arange(32) / 32)
+        dphi, _, ok = _winding(cm, pts, True, max_points)
+        if ok:
+            mult[i] = max(1, int(round(dphi / (2 * np.pi))))
+    return mult
+
+
+# ---------------------------------------------------------------------------
+# public functions
+# ---------------------------------------------------------------------------
+
+def _check_float(value, name, *, allow_none=False):
+    if value is None and allow_none:
+        return None
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise SpecError(f"`{name}` must be a real number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise SpecError(f"`{name}` must be finite, got {value!r}")
+    return v
+
+
+def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: float = -500.0,
+                   re_max: Optional[float] = None, tol: float = 1e-12, seeds=None,
+                   return_info: bool = False, max_points: int = 200_000):
+    """All characteristic roots of the exact (unapproximated) delay system in a box.
+
+    Finds every root λ of det M(λ) = 0 — equivalently of
+    det(λE − J₀ − Σ_k J_k e^{−λτ_k}) for the model linearised at ``op`` —
+    with ``0 ≤ Im λ ≤ 2π f_max`` and ``re_min ≤ Re λ ≤ re_max``, and
+    certifies that none is missing by the argument principle (see the module
+    docstring for the method).
+
+    Parameters
+    ----------
+    model : Model or System
+        With or without delays (without: the eigenvalues in the box); ODEs
+        or index-1 DAEs.
+    f_max : float
+        Upper frequency in Hz (> 0).
+    op : OperatingPoint or dict, optional
+        Default: ``steady_state(model)``.
+    re_min : float
+        Left edge of the real-part window, s⁻¹ (default −500).
+    re_max : float, optional
+        Right edge. Default: the a-priori bound of :func:`re_bound` (no root
+        lies to its right) plus a margin, so no root is left out on the
+        right.
+    tol : float
+        Newton stops at a relative step ``|Δλ| ≤ tol·max(1, |λ|)``.
+    seeds : array_like of complex, optional
+        Newton starts to use *instead of* the automatic seeding (and with no
+        retries); the completeness certificate still applies, so too few
+        seeds raise :class:`SpectrumError`. Meant for tests and for users
+        who know where the roots are.
+    return_info : bool
+        Also return a dict: ``count`` (argument-principle count in the
+        symmetric box), ``found`` (roots found there, conjugates and
+        multiplicities included), ``box`` (re_lo, re_hi, ω of the counting
+        box), ``contour_points``, ``seeds`` (number of Newton starts),
+        ``attempts``, ``residuals`` (σ_min/σ_max of M at each returned root).
+    max_points : int
+        Budget of contour points per count.
+
+    Returns
+    -------
+    numpy.ndarray of complex
+        The roots, sorted by imaginary part then real part; real roots have
+        an imaginary part of exactly 0; a multiple root is repeated.
+
+    Raises
+    ------
+    SpectrumError
+        When the roots found and the argument-principle count differ after
+        every retry (the message gives both counts).
+    SpecError
+        For a bad ``f_max``, ``re_min``, ``re_max`` or ``tol``.
+
+    Examples
+    --------
+    >>> import lpre_sym as ls
+    >>> m = ls.Model("m"); x = m.state("x")
+    >>> m.ode(x, -m.delay(x, 1.0, name="d"))        # λ + e^{−λ} = 0
+    >>> lam = exact_spectrum(m, f_max=1.0, re_min=-5.0)
+    >>> lam[0].round(6)
+    (-0.318132+1.337236j)
+    """
+    f_max = _check_float(f_max, "f_max")
+    if f_max <= 0:
+        raise SpecError(f"`f_max` must be a positive frequency in Hz, got {f_max!r}")
+    re_min = _check_float(re_min, "re_min")
+    re_max = _check_float(re_max, "re_max", allow_none=True)
+    if re_max is not None and re_max <= re_min:
+        raise SpecError(f"`re_max` ({re_max}) must be larger than `re_min` ({re_min})")
+    tol = _check_float(tol, "tol")
+    if not (0 < tol < 1e-3):
+        raise SpecError(f"`tol` must be in (0, 1e-3), got {tol!r}")
+    if seeds is not None:
+        try:
+            seeds = np.asarray(seeds, dtype=complex).ravel()
+        except (TypeError, ValueError):
+            raise SpecError("`seeds` must be an array of complex numbers") from None
+        if not np.all(np.isfinite(seeds)):
+            raise SpecError("`seeds` must be finite")
+
+    dl = model if isinstance(model, DelayedLinearization) else delayed_linearization(model, op)
+    cm = _CharMatrix(dl)
+    w_max = 2 * np.pi * f_max
+    bound = re_bound(dl)
+    re_hi_user = re_max if re_max is not None else bound + max(1.0, 0.05 * abs(bound))
+    if re_hi_user <= re_min:
+        # every root lies left of re_min: an empty box, still counted
+        re_hi_user = re_min + 1.0
+    size = math.hypot(re_hi_user - re_min, w_max)
+    tau_sum = float(np.sum(dl.taus)) if dl.system.nd else 0.0
+    h0 = min(size / 64, 0.5 / tau_sum if tau_sum > 0 else size / 64)
+    margin = 1e-3 * size
+    # the counting box (re_lo, re_hi, ω), slightly larger than the requested one
+    box = [re_min - margin, re_hi_user + margin, w_max + margin]
+    st = _Search(cm, box, size, h0, tol, max_points)
+
+    if seeds is not None:
+        st.newton(seeds)
+    else:
+        zr = math.hypot(max(-box[0], min(box[1], max(-box[0], box[2]))), box[2])
+        st.newton(_seed_eigenvalues(dl, dl.taus * zr, _RHO))
+    count = st.count_all()
+    if st.n_found(count) < count and seeds is None:
+        st.subdivide(count, tau_sum)
+        count = st.count_all()
+    n_found = st.n_found(count)
+    if n_found != count:
+        raise SpectrumError(
+            f"exact_spectrum of model {dl.system.name!r}: the argument principle counts {count} roots in "
+            f"the box {box[0]:.6g} < Re λ < {box[1]:.6g}, |Im λ| < {box[2]:.6g} (conjugates included) but "
+            f"{n_found} were found from {st.n_seeds} Newton starts; the spectrum is not returned incomplete — "
+            "try a smaller box (re_min closer to 0, lower f_max)" + ("" if seeds is None else
+                                                                      " or give more seeds"))
+    inside, mult = st.inside()
+    roots = np.repeat(inside, mult)
+    hi = re_max if re_max is not None else np.inf
+    sel = (roots.imag >= 0) & (roots.imag <= w_max) & (roots.real >= re_min) & (roots.real <= hi)
+    roots = roots[sel]
+    roots = roots[np.lexsort((roots.real, roots.imag))]
+    if not return_info:
+        return roots
+    if roots.size:
+        M, _ = cm.matrix(roots)
+        sv = np.linalg.svd(M, compute_uv=False)
+        resid = sv[:, -1] / sv[:, 0]
+    else:
+        resid = np.zeros(0)
+    info = dict(count=count, found=n_found, box=tuple(box), contour_points=st.points, seeds=st.n_seeds,
+                counts=st.n_counts, residuals=resid, re_bound=bound)
+    return roots, info
+
+
+class _Search:
+    """The state of one search: known roots, the counting box, statistics."""
+
+    def __init__(self, cm, box, size, h0, tol, max_points):
+        self.cm, self.box, self.size, self.h0, self.tol = cm, box, size, h0, tol
+        self.max_points = max_points
+        self.roots = np.zeros(0, complex)
+        self.mult = None
+        self.n_seeds = 0
+        self.points = 0
+        self.n_counts = 0
+
+    def newton(self, starts):
+        box, size = self.box, self.size
+        st = np.asarray(starts, dtype=complex).ravel()
+        st = st[np.isfinite(st)]
+        st = st[(st.real > box[0] - 0.5 * size) & (st.real < box[1] + 0.5 * size)
+                & (np.abs(st.imag) < box[2] + 0.5 * size)]
+        self.n_seeds += st.size
+        new = _newton(self.cm, st, box, self.tol)
+        if new.size:
+            new = _snap_real(self.cm, new, box, self.tol)
+            self.roots = _dedupe(np.concatenate([self.roots, new]))
+            self.mult = None
+
+    def _clear(self, value, axis, outward):
+        """Move an edge value away from the known roots (outward = +1 / −1)."""
+        gap = 1e-4 * self.size
+        r = self.roots.real if axis == "re" else self.roots.imag
+        for _ in range(50):
+            if not np.any(np.abs(r - value) < gap):
+                break
+            value += outward * 10 * gap
+        return value
+
+    def count(self, re_lo, re_hi, w):
+        """Argument-principle count in the symmetric box; nudges the edges
+        outward (returned) when a root sits on the contour."""
+        for attempt in range(6):
+            re_lo = self._clear(re_lo, "re", -1)
+            re_hi = self._clear(re_hi, "re", +1)
+            w = self._clear(w, "im", +1)
+            c, used, ok = _count_box(self.cm, re_lo, re_hi, w, self.h0, self.max_points)
+            self.points += used
+            self.n_counts += 1
+            if ok:
+                return int(round(c)), re_lo, re_hi, w
+            re_lo -= 0.0123 * self.size * (attempt + 1) * 0.1
+            re_hi += 0.0071 * self.size * (attempt + 1) * 0.1
+            w += 0.0093 * self.size * (attempt + 1) * 0.1
+        raise SpectrumError(f"the argument-principle count of the roots could not be resolved with "
+                            f"{self.max_points} contour points (a root on the contour or a very large box); "
+                            "change re_min/f_max slightly or raise max_points")
+
+    def count_all(self):
+        c, self.box[0], self.box[1], self.box[2] = self.count(*self.box)
+        return c
+
+    def _in(self, lo, hi, w):
+        r = self.roots
+        return (r.real > lo) & (r.real < hi) & (r.imag < w)
+
+    def inside(self):
+        sel = self._in(*self.box)
+        r = self.roots[sel]
+        m = self.mult[sel] if self.mult is not None else np.ones(r.size, int)
+        return r, m
+
+    def n_found(self, count=None, lo=None, hi=None, w=None):
+        lo = self.box[0] if lo is None else lo
+        hi = self.box[1] if hi is None else hi
+        w = self.box[2] if w is None else w
+        sel = self._in(lo, hi, w)
+        weights = np.where(self.roots.imag > 0, 2, 1)
+        mult = self.mult if self.mult is not None else np.ones(self.roots.size, int)
+        n = int(np.sum((weights * mult)[sel]))
+        if count is not None and n < count and self.mult is None and self.roots.size:
+            # a multiple root counts more than once: find multiplicities
+            self.mult = _multiplicity(self.cm, self.roots, self.max_points)
+            n = int(np.sum((weights * self.mult)[sel]))
+        return n
+
+    def subdivide(self, count, tau_sum, depth=7):
+        """Strips in Re with a deficit of roots get a grid of Newton starts
+        and are halved, until every strip's count is matched."""
+        box = self.box
+        strips = [(box[0], box[1])]
+        for level in range(depth):
+            todo = []
+            for lo, hi in strips:
+                c, lo2, hi2, _ = self.count(lo, hi, box[2])
+                if self.n_found(c, lo2, hi2, box[2]) < c:
+                    todo.append((lo, hi, c))
+            if not todo:
+                return
+            strips = []
+            for lo, hi, c in todo:
+                nre = 6 + 2 * level
+                nim = max(8, 3 * c, int(math.ceil(box[2] * tau_sum / 2)) + 4) * (level + 1)
+                gr = np.linspace(lo, hi, nre + 2)[1:-1]
+                gi = np.linspace(0.0, box[2], nim)
+                self.newton((gr[:, None] + 1j * gi[None, :]).ravel())
+                mid = self._clear(0.5 * (lo + hi), "re", 1)
+                strips += [(lo, mid), (mid, hi)]
+
+
+def characteristic_function(model, op=None) -> Callable:
+    """The characteristic function λ ↦ det M(λ) of the linearised delay system.
+
+    det M(λ) = det(λE − J₀ − Σ_k J_k e^{−λτ_k}) up to the constant factor
+    det(−∂g/∂z) of the algebraic block — for an ODE model it is the monic
+    characteristic quasi-polynomial; its zeros are the roots
+    :func:`exact_spectrum` returns. Vectorised over arrays of λ; computed
+    through a batched LU (``slogdet``), so it does not overflow in the
+    intermediate steps.
+
+    Examples
+    --------
+    >>> import lpre_sym as ls
+    >>> m = ls.Model("m"); x = m.state("x")
+    >>> m.ode(x, -2 * x + 3 * m.delay(x, 0.5, name="d"))
+    >>> F = characteristic_function(m)
+    >>> bool(abs(F(1j) - (1j + 2 - 3 * np.exp(-0.5j))) < 1e-12)
+    True
+    """
+    dl = model if isinstance(model, DelayedLinearization) else delayed_linearization(model, op)
+    cm = _CharMatrix(dl)
+
+    def det(lam):
+        lam_arr = np.asarray(lam, dtype=complex)
+        sign, logabs = cm.slogdet(lam_arr)
+        val = sign * np.exp(logabs - cm.log_scale(lam_arr))
+        return val.reshape(lam_arr.shape) if lam_arr.ndim else complex(val[0])
+
+    det.linearization = dl
+    return det
