@@ -84,11 +84,18 @@ def _input_vector(s: System, inputs: Optional[Mapping[str, float]]) -> np.ndarra
         if name not in s.u_names:
             raise ModelError(f"{name!r} is not an input of model {s.name!r} (inputs: "
                              f"{', '.join(s.u_names) or 'none'})" + _suggest(name, s.u_names))
-        v = float(val)
-        if not np.isfinite(v):
-            raise ModelError(f"input {name!r}: value {v} is not finite")
-        u[s.u_names.index(name)] = v
+        u[s.u_names.index(name)] = _value(val, f"input {name!r}")
     return u
+
+
+def _value(val, what: str) -> float:
+    try:
+        v = float(val)
+    except (TypeError, ValueError):
+        raise ModelError(f"{what}: expected a number, got {val!r}") from None
+    if not np.isfinite(v):
+        raise ModelError(f"{what}: value {v} is not finite; give a finite number")
+    return v
 
 
 def _functions(s: System):
@@ -143,7 +150,7 @@ def steady_state(model, *, inputs: Optional[Mapping[str, float]] = None, guess: 
         if name not in names:
             raise ModelError(f"guess for {name!r}: not a state or algebraic variable of model {s.name!r}"
                              + _suggest(name, names))
-        w[names.index(name)] = float(val)
+        w[names.index(name)] = _value(val, f"guess for {name!r}")
     n = len(w)
     if n == 0:
         y = np.array(c["F"](w, u, s.p0)[2]).ravel()
