@@ -26,7 +26,7 @@ from typing import List, Optional, Sequence, Union
 import casadi as ca
 import numpy as np
 
-from .errors import DelayError, ModelError, ConvergenceError
+from .errors import DelayError, ModelError, ConvergenceError, SpecError
 from .model import Model, System, _suggest
 from .steady import OperatingPoint, steady_state
 
@@ -80,7 +80,10 @@ def modes(lin_or_eigs, f_max: float = 50.0, *, oscillatory: bool = False) -> Lis
     else:
         eigs = np.asarray(lin_or_eigs, dtype=complex).ravel()
     if f_max is None or not np.isfinite(f_max) or f_max < 0:
-        raise ValueError(f"f_max must be a non-negative finite frequency in Hz, got {f_max}")
+        raise SpecError(f"f_max must be a non-negative finite frequency in Hz, got {f_max}")
+    if not np.all(np.isfinite(eigs)):
+        raise SpecError(f"modes: an eigenvalue is not finite ({eigs[~np.isfinite(eigs)][0]}); "
+                        "check the linear model's matrices")
     out = []
     scale = max(1.0, float(np.max(np.abs(eigs)))) if eigs.size else 1.0
     for lam in eigs:
@@ -462,7 +465,7 @@ def freqresp(model, input: str, output: str, freqs_hz, approx=None, *, op=None) 
     """
     f = np.atleast_1d(np.asarray(freqs_hz, dtype=float))
     if not np.all(np.isfinite(f)):
-        raise ValueError("freqs_hz must be finite")
+        raise SpecError(f"freqs_hz must be finite, got {f[~np.isfinite(f)][0]}")
     if approx is not None:
         from .transform import approximate
         ma = approximate(model, approx)
