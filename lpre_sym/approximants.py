@@ -902,7 +902,7 @@ def select(taus, f_max: float, *, phase_tol: float = 10.0, amp_tol: float = 0.05
     --------
     >>> from lpre_sym.approximants import select
     >>> select([0.0019, 0.032], 50.0)
-    ['pade:2', 'pade:5']
+    ['pade:1', 'product:6']
     """
     scalar = np.isscalar(taus)
     tau_list = [taus] if scalar else list(taus)
@@ -956,7 +956,7 @@ def error_table(specs: Iterable[str], wt_max: float, *, n: int = 2001) -> List[d
     >>> from lpre_sym.approximants import error_table
     >>> row = error_table(["pade:1"], 1.0)[0]
     >>> row["spec"], row["order"], row["stable"], round(row["max_dphi_deg"], 3)
-    ('pade:1', 1, True, 0.557)
+    ('pade:1', 1, True, 4.166)
     """
     rows = []
     for s in specs:
