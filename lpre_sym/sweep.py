@@ -1092,12 +1092,16 @@ def sweep_cli_args(specs: Sequence[str]) -> Dict[str, np.ndarray]:
                 if len(parts) != 3:
                     raise ValueError
                 start, stop = float(parts[0]), float(parts[1])
-                n = int(parts[2])
-                if str(n) != parts[2].strip() or n < 1:
+                if not re.match(r"^\s*[0-9]+\s*$", parts[2]) or int(parts[2]) < 1:
                     raise SpecError(f"--param {spec!r}: N must be a positive integer, got {parts[2]!r}")
+                n = int(parts[2])
+                if not (math.isfinite(start) and math.isfinite(stop)):
+                    raise SpecError(f"--param {spec!r}: the values must be finite")
                 vals = np.linspace(start, stop, n)
             else:
                 vals = np.array([float(v) for v in rhs.split(",")])
+        except SpecError:
+            raise
         except ValueError:
             raise SpecError(f"--param {spec!r}: cannot read the values {rhs!r}; expected {forms}") from None
         if not np.all(np.isfinite(vals)):
