@@ -1002,14 +1002,22 @@ def _cache_key(t: _Target, cc: List[str], flags: Sequence[str]) -> str:
     return hsh.hexdigest()[:32]
 
 
+# libraries loaded by this process, by path: the dynamic loader would hand back the mapped library
+# for a path it has loaded even if the file was replaced since, so a reload proves nothing
+_LOADED: Dict[str, ctypes.CDLL] = {}
+
+
 def _load(path: Path, t: _Target) -> Optional[ctypes.CDLL]:
+    if str(path) in _LOADED:
+        return _LOADED[str(path)]
     try:
         lib = ctypes.CDLL(str(path))
         getattr(lib, f"{t.name}_work_size")
         getattr(lib, f"{t.name}_instance_run")
-        return lib
     except (OSError, AttributeError):
         return None
+    _LOADED[str(path)] = lib
+    return lib
 
 
 def jit_stepper(stepper_or_model, *, method: str = "rk4", h: float = 1e-3, delays=None,
