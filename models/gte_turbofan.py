@@ -64,7 +64,6 @@ from __future__ import annotations
 import math
 from typing import Dict
 
-import numpy as np
 
 from lpre_sym.errors import ModelError
 from lpre_sym.model import Component, Model, _suggest

@@ -1,0 +1,419 @@
+"""Turbopump-fed LPRE, oxidizer-rich staged combustion: low-frequency model (paper 1).
+
+A representative engine (not a specific one): LOX/kerosene, all the
+oxidizer and a little fuel burn in an oxidizer-rich gas generator (GG); its
+gas drives the turbopump (TPU) turbine, flows through the gas duct to the
+combustion chamber and burns there with the main fuel. The model is written
+with reusable components and contains the five delays of paper 1:
+
+=========  ==========  =======================================================
+delay      tau (s)     where and why
+=========  ==========  =======================================================
+gg.tau_f   0.0049      GG: conversion lag of the fuel (tau' in eqs (1)-(2))
+gg.tau_o   0.011       GG: conversion lag of the oxidizer (tau in eqs (1)-(2));
+                       the large excess of liquid oxygen evaporates slowly
+duct.tau   0.032       gas duct: transport of the gas composition (mixture
+                       ratio) from the GG, through turbine and duct, to the
+                       chamber's gas injector
+cc.tau_g   0.0019      chamber: combustion lag of the oxidizer-rich gas
+cc.tau_f   0.0023      chamber: combustion lag of the liquid fuel
+=========  ==========  =======================================================
+
+State variables (13) and algebraic variables (3)::
+
+    ox.suc.G   oxidizer suction-line flow        (feed pressure P1 -> pump inlet)
+    ox.pin     oxidizer pump inlet pressure      (cavitation compliance)
+    ox.dis.G   oxidizer pump/discharge-line flow (pump -> GG injector)
+    fu.suc.G, fu.pin                             the same for the fuel pump
+    fu.dis.G   main fuel flow, pump -> cooling jacket
+    fu.jk.p    cooling-jacket pressure           (liquid compressibility)
+    fu.inj.G   main fuel flow, jacket -> chamber injector
+    fu.gg.G    GG fuel flow through the kick stage
+    tpu.w      TPU rotor speed
+    gg.p       GG pressure                       eq (1)
+    gg.k, gg.RT  GG mixture ratio and gas "work capacity" RT(k)   eq (2)
+    gg.GT      turbine (GG outflow) gas flow     eq (3)
+    duct.p     gas-duct pressure (turbine exit)
+    cc.p       chamber pressure, with RT_c(k_c) of the chamber mixture ratio
+
+Input ``P1``: the oxidizer feed pressure (MPa); output ``p_c`` (MPa), so that
+W(jw) = dp_c/dP1 as in paper 1. Units: MPa, kg/s, rad/s, MJ/kg (for RT),
+m^3; line inertances l/A in 1/m.
+
+How the values were obtained: a consistent nominal steady state is chosen
+(``NOMINAL``: flows, pressures, speed, temperatures typical of a 15 MPa
+LOX/kerosene staged-combustion engine of ~1.2 MN thrust); every loss
+coefficient, pump and turbine coefficient, throat area and the turbine
+efficiency is then *derived* from it by :func:`derive`, so that the nominal
+point is an exact steady state whatever the dynamic values are. The dynamic
+values (volumes, line inertances, cavitation compliances, rotor inertia,
+the RT(k) slopes, the pump-curve shape h0) are representative magnitudes,
+then adjusted inside physical ranges (a differential-evolution search over
+the linearised spectrum, rounded afterwards) so that the spectrum shows what
+paper 1 shows. With ``pade:4`` (equal to the exact spectrum to < 0.1 %) the
+oscillatory modes in 0-50 Hz are, at nominal:
+
+* 11.9 Hz, decrement 1.9 — the oxidizer feed system (suction line and
+  cavitation compliance) coupled with the GG through its conversion lags;
+  ``taylor0:1`` moves it to 14.3 Hz, decrement 1.0 (the stability margin
+  halved — the paper's 12 -> 14.5 Hz, 1.7 -> 0.9), ``pade:1`` to 12.7 Hz,
+  decrement 2.5;
+* 14.7 Hz, decrement 2.0, and 24.6 Hz, decrement 5.4 (heavily damped);
+* 46.0 Hz, decrement 0.29 — the least damped, GG-dominated (it follows V_g
+  and the GG oxidizer lag 0.011 s).
+
+All roots are in the left half-plane (largest real part -13 1/s).
+
+Example
+-------
+>>> from lpre_sym.model import load_model
+>>> m = load_model("lpre_engine")
+>>> sorted(round(d.tau, 4) for d in m.delays)
+[0.0019, 0.0023, 0.0049, 0.011, 0.032]
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Dict
+
+import casadi as ca
+
+from lpre_sym.errors import ModelError
+from lpre_sym.model import Component, Model, _suggest
+
+# -- the nominal steady state (chosen) ---------------------------------------------
+NOMINAL = dict(
+    P1=0.50,        # MPa, oxidizer feed pressure at the suction-line entry
+    P_f=0.45,       # MPa, fuel feed pressure
+    G_o=300.0,      # kg/s, oxidizer (all of it through the GG)
+    G_fg=6.0,       # kg/s, GG fuel (GG mixture ratio 50: ~700 K oxidizer-rich gas)
+    G_fc=109.0,     # kg/s, main fuel (engine mixture ratio 300/115 = 2.61)
+    p_io=0.40,      # MPa, oxidizer pump inlet (0.1 MPa suction-line loss)
+    p_if=0.35,      # MPa, fuel pump inlet
+    p_g=28.0,       # MPa, GG pressure
+    dp_oi=3.0,      # MPa, GG oxidizer injector drop
+    dp_ol=1.0,      # MPa, oxidizer discharge-line loss
+    dp_fl=1.0,      # MPa, main fuel line loss pump -> jacket
+    dp_jk=1.5,      # MPa, cooling-jacket loss
+    dp_fi=2.5,      # MPa, chamber fuel injector drop
+    dp_gl=0.5,      # MPa, GG fuel line loss
+    dp_gi=3.0,      # MPa, GG fuel injector drop
+    p_d=19.0,       # MPa, gas duct (turbine pressure ratio 1.47)
+    p_c=15.0,       # MPa, chamber
+    w=1800.0,       # rad/s, TPU speed (17 200 rpm)
+    RT_g=0.19,      # MJ/kg, GG gas R*T (~700 K, R ~ 270 J/kg/K)
+    RT_c=1.25,      # MJ/kg, chamber products R*T (~3600 K)
+    kap_g=1.33,     # adiabatic index, oxidizer-rich gas
+    kap_c=1.20,     # adiabatic index, chamber products
+    eta_o=0.75,     # oxidizer pump efficiency
+    eta_f=0.70,     # fuel pump efficiency (main and kick stage)
+    rho_o=1140.0,   # kg/m^3, LOX
+    rho_f=820.0,    # kg/m^3, kerosene
+    h0=1.164,       # pump shut-off head / nominal head (head-flow curve shape)
+)
+
+
+def _psi(pi, kap):
+    """Flow function of a subcritical nozzle (turbine) at pressure ratio pi = p_in/p_out."""
+    return ca.sqrt(2 * kap / (kap - 1) * (pi ** (-2 / kap) - pi ** (-(kap + 1) / kap)))
+
+
+def derive(nominal: Dict[str, float] = NOMINAL) -> Dict[str, float]:
+    """Loss, pump, turbine and nozzle coefficients that make ``nominal`` a steady state.
+
+    Examples
+    --------
+    >>> d = derive()
+    >>> round(d["xi_oi"] * 300.0 ** 2, 6)          # GG oxidizer injector drop, MPa
+    3.0
+    """
+    n = dict(NOMINAL, **nominal)
+    G_o, G_fg, G_fc = n["G_o"], n["G_fg"], n["G_fc"]
+    G_f = G_fg + G_fc
+    d = {}
+    d["xi_os"] = (n["P1"] - n["p_io"]) / G_o ** 2
+    d["xi_fs"] = (n["P_f"] - n["p_if"]) / G_f ** 2
+    d["xi_ol"] = n["dp_ol"] / G_o ** 2
+    d["xi_oi"] = n["dp_oi"] / G_o ** 2
+    d["xi_fl"] = n["dp_fl"] / G_fc ** 2
+    d["xi_jk"] = n["dp_jk"] / G_fc ** 2
+    d["xi_fi"] = n["dp_fi"] / G_fc ** 2
+    d["xi_gl"] = n["dp_gl"] / G_fg ** 2
+    d["xi_gi"] = n["dp_gi"] / G_fg ** 2
+    # pump rises dp = dp_n * (h0 (w/w_n)^2 - (h0 - 1) (G/G_n)^2), nominal rises from the balances
+    dp_o = n["p_g"] + n["dp_oi"] + n["dp_ol"] - n["p_io"]
+    p_jk = n["p_c"] + n["dp_fi"] + n["dp_jk"]
+    dp_f = p_jk + n["dp_fl"] - n["p_if"]
+    dp_k = n["p_g"] + n["dp_gi"] + n["dp_gl"] - (n["p_if"] + dp_f)
+    d.update(dp_on=dp_o, dp_fn=dp_f, dp_kn=dp_k, G_on=G_o, G_fn=G_f, G_kn=G_fg, w_n=n["w"], h0=n["h0"])
+    d.update(eta_o=n["eta_o"], eta_f=n["eta_f"], rho_o=n["rho_o"], rho_f=n["rho_f"])
+    # GG: RT(k) around k_n; turbine flow coefficient from eq (3) at nominal
+    kap_g, pi = n["kap_g"], n["p_g"] / n["p_d"]
+    G_T = G_o + G_fg
+    d["k_gn"] = G_o / G_fg
+    d["RT_gn"] = n["RT_g"]
+    d["kap_g"] = kap_g
+    d["A_T"] = G_T * math.sqrt(n["RT_g"]) / (n["p_g"] * float(_psi(pi, kap_g)))
+    # turbine efficiency from the power balance  N_T = sum of pump powers
+    N_p = (G_o * dp_o / (n["rho_o"] * n["eta_o"]) + G_f * dp_f / (n["rho_f"] * n["eta_f"])
+           + G_fg * dp_k / (n["rho_f"] * n["eta_f"]))                        # MW (MPa * m^3/s)
+    L_is = kap_g / (kap_g - 1) * n["RT_g"] * (1 - pi ** (-(kap_g - 1) / kap_g))   # MJ/kg
+    d["eta_T"] = N_p / (G_T * L_is)
+    # gas duct: gas after the turbine, gas injector
+    RT_d = n["RT_g"] * (1 - d["eta_T"] * (1 - pi ** (-(kap_g - 1) / kap_g)))
+    d["K_gi"] = G_T / math.sqrt(n["p_d"] * (n["p_d"] - n["p_c"]) / RT_d)
+    # chamber: RT_c(k_c) around the engine mixture ratio, nozzle throat from p_c
+    d["k_cn"] = G_o / G_f
+    d["RT_cn"] = n["RT_c"]
+    d["kap_c"] = kap_c = n["kap_c"]
+    gam = math.sqrt(kap_c) * (2 / (kap_c + 1)) ** ((kap_c + 1) / (2 * (kap_c - 1)))
+    d["A_t"] = (G_o + G_f) * math.sqrt(n["RT_c"]) / (n["p_c"] * gam)    # m^2 (with MPa, MJ/kg)
+    d["Gam_c"] = gam
+    return d
+
+
+_DERIVED = derive()
+
+# -- dynamic (representative) values and the delays ------------------------------------
+_DYNAMIC = dict(
+    L_os=(83.0, "1/m", "oxidizer suction line l/A: 4.2 m, 0.05 m^2"),
+    C_o=(1.24e-3, "m^3/MPa", "oxidizer pump cavitation compliance (cavity volume per inlet pressure)"),
+    L_od=(131.0, "1/m", "oxidizer pump + discharge line to the GG, l/A: 2.6 m, 0.02 m^2"),
+    L_fs=(64.0, "1/m", "fuel suction line l/A: 3.2 m, 0.05 m^2"),
+    C_f=(0.23e-3, "m^3/MPa", "fuel pump cavitation compliance"),
+    L_fd=(235.0, "1/m", "fuel pump + line to the cooling jacket, l/A: 2.35 m, 0.01 m^2"),
+    C_jk=(3.0e-5, "m^3/MPa", "cooling jacket: 0.04 m^3 of kerosene, bulk modulus 1300 MPa"),
+    L_fi=(300.0, "1/m", "jacket outlet manifold + injector l/A"),
+    L_fg=(4200.0, "1/m", "GG fuel line through the kick stage, l/A: 2.5 m, 0.0006 m^2"),
+    J=(0.27, "kg m^2", "TPU rotor polar moment of inertia"),
+    V_g=(0.030, "m^3", "GG volume"),
+    V_d=(0.040, "m^3", "turbine exit manifold + gas duct volume"),
+    V_c=(0.105, "m^3", "combustion chamber volume up to the throat"),
+    nu_g=(1.94, "1", "GG: RT ~ ((1 + k_n)/(1 + k))^nu_g (oxidizer excess cools the gas)"),
+    eps_c=(0.27, "1", "chamber: d ln RT_c / d ln k_c below stoichiometric (LOX/kerosene)"),
+    tau_go=(0.011, "s", "GG oxidizer conversion lag (paper 1: tau = 0.011)"),
+    tau_gf=(0.0049, "s", "GG fuel conversion lag (paper 1: tau' = 0.0049)"),
+    tau_d=(0.032, "s", "gas-duct transport lag of the gas composition (paper 1: 0.032)"),
+    tau_cg=(0.0019, "s", "chamber combustion lag of the oxidizer-rich gas (paper 1: 0.0019)"),
+    tau_cf=(0.0023, "s", "chamber combustion lag of the liquid fuel (paper 1: 0.0023)"),
+)
+
+_DERIVED_DOC = "derived from the nominal steady state (NOMINAL) by derive()"
+
+
+# -- components ------------------------------------------------------------------------
+# Each component declares its states in its constructor and writes its equations in
+# connect(): the engine's elements feed each other in loops, so every state must exist
+# before the first equation is written.
+
+class Line:
+    """Incompressible liquid line (or pump + line): L dG/dt = p_in - p_out - xi G|G|, MPa and kg/s."""
+
+    def __init__(self, c: Component, *, L, xi, G0, doc=None):
+        self.c, self.L, self.xi = c, L, xi
+        self.G = c.state("G", start=G0, unit="kg/s", doc=doc)
+
+    def connect(self, p_in, p_out):
+        self.c.ode(self.G, 1e6 * (p_in - p_out - self.xi * self.G * ca.fabs(self.G)) / self.L)
+
+
+class CavitatingInlet:
+    """Pump inlet with cavitation compliance C = -dV_cav/dp: rho C dp/dt = G_in - G_out."""
+
+    def __init__(self, c: Component, *, C, rho, p0):
+        self.c, self.C, self.rho = c, C, rho
+        self.p = c.state("pin", start=p0, unit="MPa", doc="pump inlet pressure")
+
+    def connect(self, G_in, G_out):
+        self.c.ode(self.p, (G_in - G_out) / (self.rho * self.C))
+
+
+class LiquidVolume:
+    """Liquid volume of compliance C = V/E (m^3/MPa): rho C dp/dt = G_in - G_out."""
+
+    def __init__(self, c: Component, *, C, rho, p0, doc=None):
+        self.c, self.C, self.rho = c, C, rho
+        self.p = c.state("p", start=p0, unit="MPa", doc=doc)
+
+    def connect(self, G_in, G_out):
+        self.c.ode(self.p, (G_in - G_out) / (self.rho * self.C))
+
+
+class GasVolume:
+    """Gas volume with a given work capacity RT: dp/dt = kap RT / V (G_in - G_out)."""
+
+    def __init__(self, c: Component, *, kap, V, p0, doc=None):
+        self.c, self.kap, self.V = c, kap, V
+        self.p = c.state("p", start=p0, unit="MPa", doc=doc)
+
+    def connect(self, G_in, G_out, RT):
+        self.c.ode(self.p, self.kap * RT / self.V * (G_in - G_out))
+
+
+class Rotor:
+    """TPU rotor: J dw/dt = sum of torques (N m)."""
+
+    def __init__(self, c: Component, *, J, w0):
+        self.c, self.J = c, J
+        self.w = c.state("w", start=w0, unit="rad/s", doc="TPU rotor speed")
+
+    def connect(self, torque):
+        self.c.ode(self.w, torque / self.J)
+
+
+class GasGenerator:
+    """Gas generator, paper 1's eqs (1)-(3), with the conversion lags of both components.
+
+    (1)  dp/dt = kap RT / V [G_o(t - tau) + G_f(t - tau') - G_T]
+    (2)  RT = RT(k*),  k* = G_o(t - tau) / G_f(t - tau')   (its linearisation is paper 1's (2))
+    (3)  G_T = G_T(p, RT, p_out)                           (the turbine, see :func:`turbine_flow`)
+    """
+
+    def __init__(self, c: Component, *, P, p0, k0, RT0, GT0):
+        self.c, self.P = c, P
+        self.p = c.state("p", start=p0, unit="MPa", doc="GG pressure")
+        self.k = c.algebraic("k", start=k0, unit="1", doc="GG mixture ratio of the gas formed (delayed flows)")
+        self.RT = c.algebraic("RT", start=RT0, unit="MJ/kg", doc="GG gas work capacity R*T, eq (2)")
+        self.GT = c.algebraic("GT", start=GT0, unit="kg/s", doc="GG outflow through the turbine, eq (3)")
+
+    def connect(self, G_o, G_f, G_T_expr):
+        c, P = self.c, self.P
+        G_od = c.delay(G_o, P["tau_go"], name="tau_o", doc="oxidizer converted in the GG: G_o(t - tau)")
+        G_fd = c.delay(G_f, P["tau_gf"], name="tau_f", doc="fuel converted in the GG: G_f(t - tau')")
+        c.alg(self.k * G_fd - G_od, name="mixture")
+        c.alg(self.RT - P["RT_gn"] * ((1 + P["k_gn"]) / (1 + self.k)) ** P["nu_g"], name="RT_of_k")
+        c.alg(self.GT - G_T_expr, name="outflow")
+        c.ode(self.p, P["kap_g"] * self.RT / P["V_g"] * (G_od + G_fd - self.GT))
+        return G_od, G_fd
+
+
+def pump_rise(w, G, *, dp_n, G_n, w_n, h0):
+    """Pressure rise of a centrifugal pump (similarity laws), MPa."""
+    return dp_n * (h0 * (w / w_n) ** 2 - (h0 - 1) * (G / G_n) ** 2)
+
+
+def pump_torque(w, G, dp, *, rho, eta):
+    """Shaft torque of a pump, N m (MPa m^3/s = MW)."""
+    return 1e6 * G * dp / (rho * eta * w)
+
+
+def turbine_flow(p_in, p_out, RT, *, A_T, kap):
+    """Subcritical turbine nozzle flow, kg/s (paper 1's eq (3) before linearisation)."""
+    return A_T * p_in / ca.sqrt(RT) * _psi(p_in / p_out, kap)
+
+
+def turbine_work(p_in, p_out, RT, *, kap, eta_T):
+    """Specific work of the turbine (MJ/kg) and R*T of the gas leaving it."""
+    x = 1 - (p_in / p_out) ** (-(kap - 1) / kap)
+    return eta_T * kap / (kap - 1) * RT * x, RT * (1 - eta_T * x)
+
+
+# -- the engine ----------------------------------------------------------------------------
+
+def _check_params(params, known):
+    unknown = [k for k in params if k not in known]
+    if unknown:
+        raise ModelError(f"model 'lpre_engine': unknown parameter{'s' if len(unknown) > 1 else ''} "
+                         f"{', '.join(repr(k) for k in unknown)}" + "".join(_suggest(k, known) for k in unknown)
+                         + f"; valid parameters: {', '.join(sorted(known))}")
+
+
+def build(**params) -> Model:
+    """The LPRE low-frequency model; keyword arguments override parameter values.
+
+    Parameters
+    ----------
+    **params
+        New values of any parameter (``m.parameters`` lists them); unknown
+        names raise :class:`~lpre_sym.errors.ModelError`.
+
+    Examples
+    --------
+    >>> m = build(V_g=0.05)
+    >>> m.inputs, m.outputs[:1]
+    (['P1'], ['p_c'])
+    """
+    known = dict(_DERIVED, P_f=NOMINAL["P_f"], **{k: v[0] for k, v in _DYNAMIC.items()})
+    _check_params(params, known)
+    n, d = NOMINAL, _DERIVED
+    m = Model("lpre_engine")
+    P = {}
+    for k, v in d.items():
+        P[k] = m.parameter(k, params.get(k, v), doc=_DERIVED_DOC)
+    for k, (v, unit, doc) in _DYNAMIC.items():
+        P[k] = m.parameter(k, params.get(k, v), unit=unit, doc=doc)
+    P["P_f"] = m.parameter("P_f", params.get("P_f", n["P_f"]), unit="MPa", doc="fuel feed pressure (tank)")
+    P1 = m.input("P1", n["P1"], unit="MPa", doc="oxidizer feed pressure at the suction-line entry")
+
+    ox, fu = m.component("ox"), m.component("fu")
+    G_f_n = n["G_fg"] + n["G_fc"]
+    p_jk0 = n["p_c"] + n["dp_fi"] + n["dp_jk"]
+    RT_d0 = turbine_work(n["p_g"], n["p_d"], n["RT_g"], kap=d["kap_g"], eta_T=d["eta_T"])[1]
+
+    # -- declare every element (and its states)
+    tpu = Rotor(m.component("tpu"), J=P["J"], w0=n["w"])
+    ox_suc = Line(ox.component("suc"), L=P["L_os"], xi=P["xi_os"], G0=n["G_o"], doc="oxidizer suction-line flow")
+    ox_in = CavitatingInlet(ox, C=P["C_o"], rho=P["rho_o"], p0=n["p_io"])
+    ox_dis = Line(ox.component("dis"), L=P["L_od"], xi=P["xi_ol"] + P["xi_oi"], G0=n["G_o"],
+                  doc="oxidizer flow through the pump, discharge line and GG injector")
+    fu_suc = Line(fu.component("suc"), L=P["L_fs"], xi=P["xi_fs"], G0=G_f_n, doc="fuel suction-line flow")
+    fu_in = CavitatingInlet(fu, C=P["C_f"], rho=P["rho_f"], p0=n["p_if"])
+    fu_dis = Line(fu.component("dis"), L=P["L_fd"], xi=P["xi_fl"], G0=n["G_fc"], doc="main fuel, pump -> jacket")
+    jacket = LiquidVolume(fu.component("jk"), C=P["C_jk"], rho=P["rho_f"], p0=p_jk0, doc="cooling-jacket pressure")
+    fu_inj = Line(fu.component("inj"), L=P["L_fi"], xi=P["xi_jk"] + P["xi_fi"], G0=n["G_fc"],
+                  doc="main fuel, jacket -> chamber injector")
+    fu_gg = Line(fu.component("gg"), L=P["L_fg"], xi=P["xi_gl"] + P["xi_gi"], G0=n["G_fg"],
+                 doc="GG fuel through the kick stage and the GG injector")
+    gg = GasGenerator(m.component("gg"), P=P, p0=n["p_g"], k0=d["k_gn"], RT0=d["RT_gn"], GT0=n["G_o"] + n["G_fg"])
+    duct = GasVolume(m.component("duct"), kap=P["kap_g"], V=P["V_d"], p0=n["p_d"], doc="gas-duct pressure")
+    cc = GasVolume(m.component("cc"), kap=P["kap_c"], V=P["V_c"], p0=n["p_c"], doc="chamber pressure")
+    w = tpu.w
+
+    # -- pumps
+    G_fp = fu_dis.G + fu_gg.G
+    dp_o = pump_rise(w, ox_dis.G, dp_n=P["dp_on"], G_n=P["G_on"], w_n=P["w_n"], h0=P["h0"])
+    dp_f = pump_rise(w, G_fp, dp_n=P["dp_fn"], G_n=P["G_fn"], w_n=P["w_n"], h0=P["h0"])
+    dp_k = pump_rise(w, fu_gg.G, dp_n=P["dp_kn"], G_n=P["G_kn"], w_n=P["w_n"], h0=P["h0"])
+
+    # -- turbine and gas duct
+    G_T = turbine_flow(gg.p, duct.p, gg.RT, A_T=P["A_T"], kap=P["kap_g"])
+    L_T, RT_d = turbine_work(gg.p, duct.p, gg.RT, kap=P["kap_g"], eta_T=P["eta_T"])
+    G_gi = P["K_gi"] * ca.sqrt(duct.p * (duct.p - cc.p) / RT_d)      # gas injector into the chamber
+    k_arr = m.component("duct").delay(gg.k, P["tau_d"], name="tau",
+                                      doc="mixture ratio of the gas reaching the chamber: k(t - tau_d)")
+
+    # -- chamber: burning rates lag the injected flows; RT_c from the chamber mixture ratio
+    ccc = m.component("cc")
+    G_gb = ccc.delay(G_gi, P["tau_cg"], name="tau_g", doc="oxidizer-rich gas burnt: G_gi(t - tau_g)")
+    G_fb = ccc.delay(fu_inj.G, P["tau_cf"], name="tau_f", doc="liquid fuel burnt: G_f(t - tau_f)")
+    ox_b = G_gb * k_arr / (1 + k_arr)
+    k_c = ox_b / (G_gb - ox_b + G_fb)
+    RT_c = P["RT_cn"] * (k_c / P["k_cn"]) ** P["eps_c"]
+    G_noz = P["A_t"] * P["Gam_c"] * cc.p / ca.sqrt(RT_c)
+
+    # -- equations
+    ox_suc.connect(P1, ox_in.p)
+    ox_in.connect(ox_suc.G, ox_dis.G)
+    ox_dis.connect(ox_in.p + dp_o, gg.p)
+    fu_suc.connect(P["P_f"], fu_in.p)
+    fu_in.connect(fu_suc.G, G_fp)
+    fu_dis.connect(fu_in.p + dp_f, jacket.p)
+    jacket.connect(fu_dis.G, fu_inj.G)
+    fu_inj.connect(jacket.p, cc.p)
+    fu_gg.connect(fu_in.p + dp_f + dp_k, gg.p)
+    gg.connect(ox_dis.G, fu_gg.G, G_T)
+    tpu.connect(1e6 * gg.GT * L_T / w
+                - pump_torque(w, ox_dis.G, dp_o, rho=P["rho_o"], eta=P["eta_o"])
+                - pump_torque(w, G_fp, dp_f, rho=P["rho_f"], eta=P["eta_f"])
+                - pump_torque(w, fu_gg.G, dp_k, rho=P["rho_f"], eta=P["eta_f"]))
+    duct.connect(gg.GT, G_gi, RT_d)
+    cc.connect(G_gb + G_fb, G_noz, RT_c)
+
+    m.output("p_c", cc.p, unit="MPa", doc="chamber pressure")
+    m.output("p_g", gg.p, unit="MPa", doc="GG pressure")
+    m.output("w", w, unit="rad/s", doc="TPU speed")
+    m.output("k_c", k_c, unit="1", doc="chamber mixture ratio (burning)")
+    m.output("G_noz", G_noz, unit="kg/s", doc="nozzle flow")
+    m.meta["nominal"] = dict(NOMINAL)
+    return m
