@@ -390,6 +390,39 @@ def _build_kernel(system, cols, *, tol, max_iter, linear, inputs, n_threads):
                    p0=system.p0, cols=cols, tol=tol, max_iter=max_iter, linear=linear, n_threads=n_threads)
 
 
+def _cached_kernel(model, s0, approx, f_max, cols, *, tol, max_iter, linear, inputs, n_threads):
+    """The kernel and the approximated system, cached on the frozen system (until the model changes)."""
+    if isinstance(approx, Mapping):
+        akey = tuple(sorted((str(k), str(v)) for k, v in approx.items()))
+    else:
+        akey = approx
+    auto = "auto" in repr(akey)  # "auto" picks approximants by f_max
+    key = (akey, float(f_max) if auto else None, tuple(cols), float(tol), int(max_iter), linear,
+           tuple(sorted((inputs or {}).items())), n_threads)
+    cache = s0.__dict__.setdefault("_sweep_cache", {})
+    try:
+        hit = cache.get(key)
+    except TypeError:  # unhashable input values: no caching
+        key, hit = None, None
+    if hit is not None:
+        return hit
+    if approx is not None and s0.nd:
+        from .transform import approximate
+        work = approximate(model, approx, f_max=f_max)
+        if work.system().nd:
+            raise DelayError(f"sweep: the scheme {approx!r} keeps delay(s) {', '.join(work.system().d_names)} "
+                             "exact; approximate every delay (or use exact=True without approx)")
+    else:
+        work = model
+    sw = work.system()
+    kernel = _build_kernel(sw, cols, tol=tol, max_iter=max_iter, linear=linear, inputs=inputs, n_threads=n_threads)
+    if key is not None:
+        if len(cache) > 16:
+            cache.clear()
+        cache[key] = (kernel, sw)
+    return kernel, sw
+
+
 # -- executors and progress ---------------------------------------------------------
 
 def _is_dask_client(ex) -> bool:
@@ -953,18 +986,10 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
                          "approx='pade:4' (or another scheme) to map the approximated model, or exact=True for "
                          "the exact spectrum")
     _check_taus(model, names, cols, Q)
-    if approx is not None and s0.nd:
-        from .transform import approximate
-        work = approximate(model, approx, f_max=f_max)
-        if work.system().nd:
-            raise DelayError(f"sweep: the scheme {approx!r} keeps delay(s) {', '.join(work.system().d_names)} "
-                             "exact; approximate every delay (or use exact=True without approx)")
-    else:
-        work = model
-    sw = work.system()
     linear = approx is not None or s0.nd == 0
     threads = int(n_threads) if n_threads is not None else (os.cpu_count() or 1)
-    kernel = _build_kernel(sw, cols, tol=tol, max_iter=max_iter, linear=linear, inputs=inputs, n_threads=threads)
+    kernel, sw = _cached_kernel(model, s0, approx, f_max, cols, tol=tol, max_iter=max_iter, linear=linear,
+                                inputs=inputs, n_threads=threads)
     cs = int(chunk_size or DEFAULT_CHUNK_SIZE)
     chunks = [Q[i:i + cs] for i in range(0, Q.shape[0], cs)]
     span = np.ptp(Q, axis=0)
