@@ -520,7 +520,9 @@ class SweepResult:
         ``exact=True`` and no ``approx``, the exact roots (upper half-plane,
         in the window) padded with NaN.
     stable : numpy.ndarray
-        (npoints,) bool: converged and every eigenvalue with Re λ < 0.
+        (npoints,) bool: converged and every eigenvalue with Re λ < 0 (for
+        an exact-only sweep: every exact root found in the window, which
+        ``exact_spectrum`` certifies complete to the right of ``re_min``).
     converged : numpy.ndarray
         (npoints,) bool: the steady state, linearisation (and exact spectrum)
         succeeded there.
@@ -994,7 +996,8 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
     chunks = [Q[i:i + cs] for i in range(0, Q.shape[0], cs)]
     span = np.ptp(Q, axis=0)
     scale = np.where(span > 0, span, np.maximum(np.abs(Q).max(axis=0), 1.0))
-    bar = _progress_bar(progress, Q.shape[0], long=len(chunks) > 2 or exact, desc=f"sweep {s0.name}")
+    bar = _progress_bar(progress, Q.shape[0] * (2 if exact else 1), long=len(chunks) > 2 or exact,
+                        desc=f"sweep {s0.name}")
     try:
         parts = _dispatch(kernel, chunks, scale, executor, bar)
         res = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
@@ -1070,7 +1073,7 @@ def _exact_spectra(model, names, cols, Q, res, sw, s0, kernel, f_max, options, b
             roots = np.zeros(0, dtype=complex)
         rows.append(_sort_rows(roots[None, :])[0] if roots.size else roots)
         if bar is not None:
-            bar.update(0)
+            bar.update(1)
     width = max((r.size for r in rows), default=0)
     out = np.full((Q.shape[0], width), np.nan + 1j * np.nan)
     for i, r in enumerate(rows):

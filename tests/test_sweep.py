@@ -271,6 +271,14 @@ def test_save_npz_csv_json_and_plot(tmp_path):
     ax = sw.plot(path=str(tmp_path / "map.png"))
     assert ax.get_xlabel() == "a" and ax.get_ylabel() == "b"
     assert (tmp_path / "map.png").stat().st_size > 1000
+    line = sweep(m, {"a": np.linspace(-2, 1.5, 6), "b": [0.5]}, approx="pade:2").plot()
+    assert line.get_xlabel() == "a"
+    cloud = sweep(m, points={"a": [-1.0, 0.5], "b": [0.2, 0.1]}, approx="pade:2").plot()
+    assert cloud.get_ylabel() == "b"
+    with pytest.raises(ModelError, match="not points="):
+        sweep(m, points={"a": [-1.0, 0.5], "b": [0.2, 0.1]}, approx="pade:2").boundary("a", "b")
+    with pytest.raises(ModelError, match="'c' is not an axis"):
+        sw.boundary("a", "c")
 
 
 def test_progress_bar_when_asked(capsys):
