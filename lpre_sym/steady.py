@@ -160,42 +160,70 @@ def steady_state(model, *, inputs: Optional[Mapping[str, float]] = None, guess: 
         r, J, _ = c["F"](w, u, s.p0)
         return np.array(r).ravel(), np.array(J)
 
+    # the size of each unknown: its value, else its start value, else 1 (a variable whose
+    # steady value is exactly 0, e.g. a velocity, must not make its equation unscalable)
+    w_start = w.copy()
+
+    def row_scale(J, w):
+        size = np.maximum(np.abs(w), np.abs(w_start))
+        size = np.where(size > 0, size, 1.0)
+        scale = np.abs(J) @ size
+        return np.where(scale > 0, scale, 1.0)
+
     def scaled(r, J, w):
-        scale = np.abs(J) @ np.abs(w) + np.abs(r)
-        scale = np.where(scale > 0, scale, 1.0)
-        return np.abs(r) / scale
+        return np.abs(r) / row_scale(J, w)
 
     r, J = evaluate(w)
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
         bad = [c["names"][i] for i in np.flatnonzero(~np.isfinite(r))] or ["the Jacobian"]
         raise ConvergenceError(f"steady state of {s.name!r}: the equations are not finite at the start values "
                                f"({', '.join(bad[:5])}); give start values where the model can be evaluated")
+    merit_scale = row_scale(J, w)   # fixed weights for the line search
+
+    def merit(r):
+        return np.linalg.norm(r / merit_scale)
+
     it = 0
+    ok = True
     for it in range(1, max_iter + 1):
+        if np.max(scaled(r, J, w)) <= tol:
+            it -= 1
+            break
         try:
             dw = np.linalg.solve(J, -r)
         except np.linalg.LinAlgError:
             dw = np.linalg.lstsq(J, -r, rcond=None)[0]
         if not np.all(np.isfinite(dw)):
             break
-        # damped Newton: halve the step until the residual norm decreases
-        norm0 = np.linalg.norm(scaled(r, J, w))
+        # damped Newton: halve the step until the weighted residual decreases
+        m0 = merit(r)
         lam = 1.0
         while True:
             w_try = w + lam * dw
             r_try, J_try = evaluate(w_try)
-            ok = np.all(np.isfinite(r_try)) and np.all(np.isfinite(J_try))
-            if ok and (np.linalg.norm(scaled(r_try, J_try, w_try)) <= (1 - 1e-4 * lam) * norm0 or lam < 1e-3):
+            ok = bool(np.all(np.isfinite(r_try)) and np.all(np.isfinite(J_try)))
+            if ok and (merit(r_try) <= (1 - 1e-4 * lam) * m0 or lam < 1e-4):
                 break
             lam *= 0.5
-            if lam < 1e-6:
+            if lam < 1e-8:
                 break
         if not ok:
             break
         w, r, J = w_try, r_try, J_try
-        step_small = np.all(np.abs(lam * dw) <= 1e-12 * (np.abs(w) + 1e-12))
-        if np.max(scaled(r, J, w)) <= tol or step_small:
+        if np.all(np.abs(lam * dw) <= 1e-14 * (np.abs(w) + 1e-300)):
             break
+    # polish: Newton converges quadratically, so a step or two more reaches rounding level
+    for _ in range(2):
+        if not ok or not np.max(scaled(r, J, w)) <= tol:
+            break
+        try:
+            w_try = w + np.linalg.solve(J, -r)
+        except np.linalg.LinAlgError:
+            break
+        r_try, J_try = evaluate(w_try)
+        if not (np.all(np.isfinite(r_try)) and merit(r_try) < merit(r)):
+            break
+        w, r, J = w_try, r_try, J_try
     res = scaled(r, J, w)
     worst = float(np.max(res))
     if not np.isfinite(worst) or worst > max(tol, 1e-8):

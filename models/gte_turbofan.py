@@ -35,17 +35,21 @@ repeats it and the tests check the resulting eigenvalues):
 * Chosen physically: idle HP speed n_H = 0.70 and LP speed n_L = 0.35; HP
   self-regulation a = 2.0 1/s at max and 1.0 1/s at idle (rotor time
   constants 0.5 s and 1 s); turbine torque exponent q_t = 1 (power ~ fuel at
-  fixed gas state); at max the third root of the HP loop at -4 1/s and the
+  fixed gas state); at max the third root of the HP loop at -2 1/s and the
   LP root at -2.5 1/s.
 * From the targets: matching the cubic's coefficients at max with
-  (s + 4)(s^2 + 20.4 s + 214.29) — the roots -10.2 +- 10.5i and -4 — gives
-  c, g_max and T_i in closed form (a + c = 24.4, a c + g = 295.89,
-  g/T_i = 857.16). At idle, requiring the root -17 makes the cubic linear in
+  (s + 2)(s^2 + 20.4 s + 214.29) — the roots -10.2 +- 10.5i and -2 — gives
+  c, g_max and T_i in closed form (a + c = 22.4, a c + g = 255.09,
+  g/T_i = 428.58). At idle, requiring the root -17 makes the cubic linear in
   g_idle; the ratio g_idle/g_max then fixes the metering-window exponent m_w.
   q_c follows from a_idle/a_max = 0.7^(q_c-1). The LP exponents follow from
   its roots -2.5 (max) and -0.9 (idle) and n_L(idle) = 0.35.
-* Result: max regime -10.2 +- 10.5i, -4.0, -2.5; idle regime -17.0,
-  -3.2 +- 3.4i, -0.9 (stiffness 17/0.9 = 18.9, the paper's "about 20").
+* Result: max regime -10.2 +- 10.5i, -2.0, -2.5; idle regime -17.0,
+  -2.2 +- 1.55i, -0.9 (stiffness 17/0.9 = 18.9, the paper's "about 20").
+  The third root at max (-2) is chosen so that at idle the pair stays slow
+  (|λ| = 2.7): with Euler, the real root -17 then limits the accurate step
+  (h = 0.0114 s, the paper's 0.01 s) as in Fig. 4; with a third root at -4
+  the idle pair would be -3.2 +- 3.4i and its damping error would limit h.
 
 Mechanical stops of the servo piston (``limit``) keep y in [0.2, 1.1]; the
 governor has no acceleration schedule, so an idle -> max acceleration is
@@ -71,7 +75,7 @@ from lpre_sym.model import Component, Model, _suggest
 REGIMES = {"max": 1.0, "idle": 0.70}
 
 # Targets of paper 2's Fig. 4 and the physically chosen values (see the docstring).
-TARGETS = dict(pair_max=complex(-10.2, 10.5), third_max=-4.0, lp_max=-2.5, fast_idle=-17.0, lp_idle=-0.9)
+TARGETS = dict(pair_max=complex(-10.2, 10.5), third_max=-2.0, lp_max=-2.5, fast_idle=-17.0, lp_idle=-0.9)
 CHOICES = dict(n_idle=0.70, nl_idle=0.35, a_max=2.0, a_idle=1.0, q_t=1.0, k_n=1.0)
 
 
@@ -84,7 +88,7 @@ def calibrate(targets: Dict[str, complex] = TARGETS, choices: Dict[str, float] =
     --------
     >>> p = calibrate()
     >>> round(p["T_i"], 4)
-    0.2929
+    0.5
     """
     t, ch = dict(TARGETS, **targets), dict(CHOICES, **choices)
     lam, r3 = complex(t["pair_max"]), float(t["third_max"])
@@ -130,7 +134,7 @@ _DOC = {
     "K_s": ("1/s", "servo piston velocity per unit pilot-valve opening; from the max cubic's g"),
     "k_n": ("1", "centrifugal sensor gain (normalises the pilot-valve opening): 1"),
     "k_i": ("1", "isodrome feedback gain; from c = 1/T_i + k_i K_s of the max cubic"),
-    "T_i": ("s", "isodrome time constant; from g/T_i = 857.16 of the max cubic"),
+    "T_i": ("s", "isodrome time constant; from g/T_i = 428.58 of the max cubic"),
     "m_w": ("1", "metering window profile exponent, G = y^m_w; from the idle root -17"),
 }
 

@@ -52,7 +52,7 @@ def test_turbofan_fig4_max_regime():
     assert abs(pair - complex(-10.2, 10.5)) <= 0.05 * abs(complex(-10.2, 10.5))
     assert np.all(ev.real < 0)
     others = np.sort(ev[np.abs(ev.imag) < 1e-9].real)
-    assert others == pytest.approx([-4.0, -2.5], rel=0.05)       # documented in the module
+    assert others == pytest.approx([-2.5, -2.0], rel=0.05)       # documented in the module
 
 
 def test_turbofan_fig4_idle_regime():
