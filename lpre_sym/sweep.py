@@ -575,6 +575,14 @@ class SweepResult:
         self.margin, self.least_damped = _band_metrics(ev, self.f_max)
         self.margin = np.where(self.converged, self.margin, np.nan)
 
+    def __getstate__(self):
+        # the boundary refiner holds the model (CasADi SX does not pickle): a pickled result drops it
+        return {k: v for k, v in self.__dict__.items() if k != "_evaluator"}
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._evaluator = None
+
     # -- views ------------------------------------------------------------------
     @property
     def npoints(self) -> int:

@@ -263,6 +263,11 @@ def test_save_npz_csv_json_and_plot(tmp_path):
     d = json.loads((tmp_path / "map.json").read_text())
     assert d["names"] == ["a", "b"] and d["stable"] == sw.stable.tolist()
     assert d["eigenvalues"][0][0] == pytest.approx([sw.eigenvalues[0, 0].real, sw.eigenvalues[0, 0].imag])
+    import pickle
+    back = pickle.loads(pickle.dumps(sw))
+    np.testing.assert_array_equal(back.eigenvalues, sw.eigenvalues)
+    with pytest.raises(ValueError, match="no model attached"):
+        back.boundary("a", "b")
     with pytest.raises(SpecError, match=r"\.npz, \.csv or \.json"):
         sw.save(tmp_path / "map.xlsx")
     assert sorted(f.name for f in tmp_path.iterdir()) == ["map.csv", "map.json", "map.npz"]  # no temp files left
