@@ -85,7 +85,9 @@ class _CharMatrix:
         ex = np.exp(np.minimum(re, 0.0) + 1j * x.imag)      # s · e^{−λτ}
         return s, ex
 
-    def matrix(self, lam, *, derivative=False):
+    def matrix(self, lam, *, derivative=False, with_log=False):
+        """The scaled M (and M′): rows and columns multiplied by positive
+        factors; with ``with_log`` also log of the factor det M was multiplied by."""
         lam = np.asarray(lam, dtype=complex).ravel()
         n, nx, nz, nd = self.n, self.nx, self.nz, self.nd
         M = np.empty((lam.size, n, n), dtype=complex)
@@ -102,26 +104,38 @@ class _CharMatrix:
             M[:, r, :] = s[:, :, None] * self.Id[None] - ex[:, :, None] * self.Ed[None]
             if derivative:
                 dM[:, r, :] = (self.taus[None, :] * ex)[:, :, None] * self.Ed[None]
+        # equilibrate rows and columns (positive factors: zeros, phase of det
+        # and tr(M⁻¹M′) unchanged); ω² next to 1 and e^{±λτ} next to 1 would
+        # otherwise cost the LU most of its digits
+        logf = np.zeros(lam.size)
+        if nd:
+            logf += np.sum(np.log(s), axis=1)
+        for _ in range(2):
+            rs = np.max(np.abs(M), axis=2, keepdims=True)
+            rs[rs == 0] = 1.0
+            M /= rs
+            cs = np.max(np.abs(M), axis=1, keepdims=True)
+            cs[cs == 0] = 1.0
+            M /= cs
+            logf -= np.sum(np.log(rs[:, :, 0]), axis=1) + np.sum(np.log(cs[:, 0, :]), axis=1)
+            if derivative:
+                dM /= rs
+                dM /= cs
+        if with_log:
+            return M, dM, logf
         return M, dM
 
     def slogdet(self, lam):
-        """sign and log|det| of the scaled M, batched (chunked to bound memory)."""
+        """sign and log|det M| (true magnitude), batched (chunked to bound memory)."""
         lam = np.asarray(lam, dtype=complex).ravel()
         sign = np.empty(lam.size, dtype=complex)
         logabs = np.empty(lam.size)
         chunk = max(1, int(4e6 // max(1, self.n * self.n)))
         for i in range(0, lam.size, chunk):
-            M, _ = self.matrix(lam[i:i + chunk])
+            M, _, logf = self.matrix(lam[i:i + chunk], with_log=True)
             sg, la = np.linalg.slogdet(M)
-            sign[i:i + chunk], logabs[i:i + chunk] = sg, la
+            sign[i:i + chunk], logabs[i:i + chunk] = sg, la - logf
         return sign, logabs
-
-    def log_scale(self, lam):
-        """log of the positive factor the scaling multiplied det M by."""
-        lam = np.asarray(lam, dtype=complex).ravel()
-        if not self.nd:
-            return np.zeros(lam.size)
-        return np.sum(np.minimum(0.0, lam.real[:, None] * self.taus[None, :]), axis=1)
 
 
 # ---------------------------------------------------------------------------
@@ -171,19 +185,35 @@ def re_bound(dl: DelayedLinearization) -> float:
     1.5
     """
     A0, Fd, Ex, Ed = _reduced(dl)
-    nA = np.linalg.norm(A0, 2) if A0.size else 0.0
     if not dl.system.nd:
-        return float(nA)
+        Fd, Ex, Ed = np.zeros((A0.shape[0], 0)), np.zeros((0, A0.shape[0])), np.zeros((0, 0))
+    taus = np.asarray(dl.taus, dtype=float)
+    best = _norm_bound(A0, Fd, Ex, Ed, taus)
+    if A0.size:
+        # the bound holds in any coordinates: also try diagonally balanced ones
+        # (x = Tx y, d = Td e), which turn e.g. [[0, 1], [-ω², 0]] into norm ω
+        from scipy.linalg import matrix_balance
+        nx = A0.shape[0]
+        big = np.block([[A0, Fd], [Ex, Ed]])
+        _, (scale, _perm) = matrix_balance(big, permute=False, separate=True)
+        t = np.asarray(scale, dtype=float)
+        tx, td = t[:nx], t[nx:]
+        best = min(best, _norm_bound(A0 * tx[None, :] / tx[:, None], Fd * td[None, :] / tx[:, None],
+                                     Ex * tx[None, :] / td[:, None], Ed * td[None, :] / td[:, None], taus))
+    return float(best)
+
+
+def _norm_bound(A0, Fd, Ex, Ed, taus) -> float:
+    nA = np.linalg.norm(A0, 2) if A0.size else 0.0
+    if not Ed.shape[0]:
+        return nA
     nF = np.linalg.norm(Fd, 2) if Fd.size else 0.0
     nEx = np.linalg.norm(Ex, 2) if Ex.size else 0.0
     nEd = np.linalg.norm(Ed, 2) if Ed.size else 0.0
-    tmin = float(np.min(dl.taus))
+    tmin = float(np.min(taus))
     sigma = max(0.0, math.log(2.0 * nEd) / tmin) if nEd > 0 else 0.0
-    q = math.exp(-sigma * tmin)
-    if nEd * q > 0.5:  # only when ‖Ed‖ ≤ 1/2 and σ = 0
-        q = 1.0
-    R = nA + nF * q * nEx / (1.0 - min(nEd * q, 0.5))
-    return float(max(sigma, R))
+    q = math.exp(-sigma * tmin)             # ‖E(λ)‖ ≤ q for Re λ ≥ σ, and q‖Ed‖ ≤ 1/2
+    return max(sigma, nA + nF * q * nEx / (1.0 - q * nEd))
 
 
 def _seed_eigenvalues(dl: DelayedLinearization, zmax: np.ndarray, rho: float) -> np.ndarray:
@@ -258,6 +288,7 @@ def _newton(cm: _CharMatrix, lam0, box, tol: float, maxit: int = 60):
     max_step = 0.25 * diam
     active = np.ones(lam.size, bool)
     done = np.zeros(lam.size, bool)
+    last = np.full(lam.size, np.inf)
     for _ in range(maxit):
         idx = np.flatnonzero(active)
         if idx.size == 0:
@@ -278,12 +309,15 @@ def _newton(cm: _CharMatrix, lam0, box, tol: float, maxit: int = 60):
         big = np.abs(step) > max_step
         step[big] *= max_step / np.abs(step[big])
         lam[idx] -= step
+        last[idx] = np.abs(step)
         scale = np.maximum(1.0, np.abs(lam[idx]))
         conv = np.abs(step) <= tol * scale
         lost = ((lam[idx].real < re_lo - diam) | (lam[idx].real > re_hi + diam)
                 | (np.abs(lam[idx].imag) > w + diam) | ~np.isfinite(lam[idx]))
         done[idx[conv & ~lost]] = True
         active[idx[conv | lost]] = False
+    # rounding can make Newton stagnate just above tol at an ill-conditioned root
+    done |= active & (last <= 1e3 * tol * np.maximum(1.0, np.abs(lam)))
     out = lam[done]
     return np.where(out.imag < 0, out.conj(), out)
 
@@ -360,13 +394,20 @@ def _winding(cm: _CharMatrix, pts: np.ndarray, closed: bool, max_points: int):
 def _count_box(cm: _CharMatrix, re_lo, re_hi, w, h0, max_points):
     """Roots (with multiplicity) in re_lo < Re < re_hi, |Im| < w, by the
     argument principle on the upper half of the boundary (mirror symmetry)."""
-    def edge(a, b):
-        n = max(8, int(math.ceil(abs(b - a) / h0)))
+    def edge(a, b, h):
+        n = max(8, int(math.ceil(abs(b - a) / h)))
         return np.linspace(a, b, n + 1)[:-1]
-    pts = np.concatenate([edge(complex(re_hi, 0), complex(re_hi, w)),
-                          edge(complex(re_hi, w), complex(re_lo, w)),
-                          edge(complex(re_lo, w), complex(re_lo, 0)),
-                          [complex(re_lo, 0)]])
+    # where Re λ > 0 the delay terms are damped and det M behaves like a
+    # polynomial, whose phase moves with 1/|λ|: geometric spacing there
+    x_lin = min(re_hi, max(0.0, re_lo) + 2 * w)
+    top = [edge(complex(x_lin, w), complex(re_lo, w), h0)]
+    if re_hi > x_lin:
+        n_geo = int(math.ceil(math.log(re_hi / max(x_lin, w)) / math.log(1.03))) + 2
+        xs = np.geomspace(re_hi, max(x_lin, w), n_geo)
+        xs = np.clip(xs - max(x_lin, w) + x_lin, x_lin, re_hi)
+        top.insert(0, xs[:-1] + 1j * w)
+    pts = np.concatenate([edge(complex(re_hi, 0), complex(re_hi, w), h0 if re_hi < 0 else max(h0, w / 64))]
+                         + top + [edge(complex(re_lo, w), complex(re_lo, 0), h0), [complex(re_lo, 0)]])
     dphi, used, ok = _winding(cm, pts, False, max_points)
     return dphi / np.pi, used, ok
 
@@ -674,7 +715,7 @@ def characteristic_function(model, op=None) -> Callable:
     def det(lam):
         lam_arr = np.asarray(lam, dtype=complex)
         sign, logabs = cm.slogdet(lam_arr)
-        val = sign * np.exp(logabs - cm.log_scale(lam_arr))
+        val = sign * np.exp(logabs)
         return val.reshape(lam_arr.shape) if lam_arr.ndim else complex(val[0])
 
     det.linearization = dl
