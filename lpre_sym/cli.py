@@ -174,7 +174,7 @@ def cmd_simulate(args):
     h = _finite_float(str(args.h), "--h", positive=True)
     inputs = _params(args.input) if args.input else None
     res = simulate(m, t_end, method=args.method, h=h, inputs=inputs, delays=args.approx)
-    names = args.show or list(res.names)
+    names = args.show or list(res.values)  # res.names groups them by kind
     if args.json:
         _print_json({"model": m.name, "method": args.method, "h": h, "t": res.t,
                      "values": {n: res[n] for n in names}, "cost": dict(res.cost)})
