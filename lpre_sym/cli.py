@@ -226,7 +226,8 @@ def cmd_codegen(args):
     from .codegen import codegen
     m = _load(args)
     h = _finite_float(str(args.h), "--h", positive=True)
-    files = codegen(m, args.out, method=args.method, h=h, delays=args.approx)
+    # documented default for a model with delays: exact delays as ring buffers
+    files = codegen(m, args.out, method=args.method, h=h, delays=args.approx or ("exact" if m.delays else None))
     for k, v in files.items():
         print(f"{k:>8}: {v}")
     return 0
