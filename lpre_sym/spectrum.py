@@ -511,7 +511,7 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: float = -500.
     >>> m = ls.Model("m"); x = m.state("x")
     >>> m.ode(x, -m.delay(x, 1.0, name="d"))        # λ + e^{−λ} = 0
     >>> lam = exact_spectrum(m, f_max=1.0, re_min=-5.0)
-    >>> lam[0].round(6)
+    >>> complex(lam[0].round(6))
     (-0.318132+1.337236j)
     """
     f_max = _check_float(f_max, "f_max")
