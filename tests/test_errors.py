@@ -421,8 +421,6 @@ def test_fixed_step_outside_stability_region_warns():
         sim.simulate(m, 0.05, method="euler", h=0.01)  # h·λ = -1: inside
 
 
-@pytest.mark.xfail(strict=True, raises=ls.CompilerError,
-                   reason="codegen: CompilerError 'unexpected CasADi code layout' with casadi 3.8.2")
 def test_codegen_never_overwrites_a_foreign_file(tmp_path):
     cg = _mod("codegen")
     (tmp_path / "lag.c").write_text("/* my own file */\n")
