@@ -944,9 +944,9 @@ class JitStepper:
             raise ValueError("too many steps for one call (at most 2**31 - 1)")
         first = U[0, : self.nu] if n and self.nu else self.u0
         inst, _, p = self._instance(x0, hist0, first, p, t0)
-        X = np.full((n, self.nx), np.nan)
-        Z = np.full((n, self.nz), np.nan)
-        Y = np.full((n, self.ny), np.nan)
+        X = np.empty((n, self.nx))
+        Z = np.empty((n, self.nz))
+        Y = np.empty((n, self.ny))
         status = np.zeros(max(n, 1), dtype=np.intc)
         done = ctypes.c_int(0)
         rc = self._c["instance_run"](inst, self._ptr(U), ncols, self._ptr(p), n, self._ptr(X), self._ptr(Z),
@@ -955,8 +955,10 @@ class JitStepper:
         if rc == 3:
             raise ValueError("the compiled stepper rejected its arguments")
         status = status[:n].astype(float)
-        if done.value < n:
+        if done.value < n:  # stopped at a non-finite step
             status[done.value:] = 2.0
+            for A in (X, Z, Y):
+                A[done.value:] = np.nan
         return (X, Z, Y, status) if outputs else (X, Z, status)
 
     def step(self, x, hist, u, p, t=0.0):
