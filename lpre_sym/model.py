@@ -29,6 +29,7 @@ import numpy as np
 
 from .errors import (
     DelayError,
+    LpreError,
     ModelError,
     ModelFileError,
     StructuralSingularityError,
@@ -827,11 +828,13 @@ def load_model(path_or_name, **params) -> Model:
     to_build = dict(params) if takes_kwargs else {k: v for k, v in params.items() if k in accepted}
     try:
         model = build(**to_build)
-    except (ModelError,) as exc:
+    except LpreError:
         raise
     except TypeError as exc:
         raise ModelFileError(f"model file {str(path)!r}: build() rejected the arguments "
                              f"{sorted(to_build)}: {exc}") from exc
+    except Exception as exc:  # noqa: BLE001 - an error in the user's build() is theirs, not ours
+        raise ModelFileError(f"model file {str(path)!r}: build() failed: {type(exc).__name__}: {exc}") from exc
     if not isinstance(model, Model):
         raise ModelFileError(f"model file {str(path)!r}: build() returned {type(model).__name__}, not an lpre_sym Model")
     # values for model parameters are applied whatever build() did with them, so that
