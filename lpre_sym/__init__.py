@@ -35,11 +35,11 @@ _LAZY = {
     "StepAdvice": "methods", "stiffness": "methods", "rounding_limit": "methods",
     "stability_region": "methods", "accuracy_region": "methods", "explicit_step": "methods",
     "methods_table": "methods",
-    "exact_spectrum": "spectrum",
+    "exact_spectrum": "spectrum", "characteristic_function": "spectrum",
     "simulate": "simulate", "SimulationResult": "simulate", "inflation_check": "simulate",
     "build_stepper": "stepper", "Stepper": "stepper",
-    "codegen": "codegen", "jit_stepper": "codegen",
-    "sweep": "sweep", "SweepResult": "sweep",
+    "codegen": "codegen", "jit_stepper": "codegen", "JitStepper": "codegen",
+    "sweep": "sweep", "SweepResult": "sweep", "sweep_cli_args": "sweep",
     "plot_regions": "plots", "plot_delta_f": "plots", "plot_freqresp": "plots", "savefig_atomic": "plots",
 }
 

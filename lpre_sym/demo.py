@@ -84,14 +84,14 @@ def run(out="out", f_max=50.0, model="lpre_engine", schemes=SCHEMES, quiet=False
                              nstates=len(ma.states))
 
     def match(modes_a, modes_ref):
-        """For each reference mode, the nearest approximated mode (by eigenvalue)."""
-        rows = []
-        for r in modes_ref:
-            if not modes_a:
-                rows.append(None)
-                continue
-            best = min(modes_a, key=lambda mo: abs(mo.eigenvalue - r.eigenvalue))
-            rows.append(best)
+        """Pair each reference mode with a distinct approximated mode, nearest pairs first."""
+        pairs = sorted(((abs(a.eigenvalue - r.eigenvalue), i, j) for i, r in enumerate(modes_ref)
+                        for j, a in enumerate(modes_a)))
+        rows, used = [None] * len(modes_ref), set()
+        for dist, i, j in pairs:
+            if rows[i] is None and j not in used:
+                rows[i] = modes_a[j]
+                used.add(j)
         return rows
 
     say(f"\nexact spectrum of the delay system, 0…{f_max:g} Hz: {len(exact_modes)} oscillatory modes")

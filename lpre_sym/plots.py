@@ -303,7 +303,7 @@ def savefig_atomic(fig, path, *, overwrite=False, **savefig_kwargs):
 _MARKERS = ("o", "s", "^", "v", "D", "P", "X", "*", "<", ">")
 
 
-def plot_delta_f(series, f_max=50.0, *, ax=None, exact=None, figsize=(7.0, 4.5), title=None):
+def plot_delta_f(series, f_max=50.0, *, ax=None, exact=None, figsize=(7.0, 4.5), title=None, delta_max=None):
     """The δ–f diagram of paper 1 (Figs. 8–9): decrement against frequency.
 
     Parameters
@@ -314,6 +314,8 @@ def plot_delta_f(series, f_max=50.0, *, ax=None, exact=None, figsize=(7.0, 4.5),
         Frequency limit, Hz; only modes with 0 < f <= f_max are drawn.
     exact : array of complex, optional
         The exact spectrum, drawn as large open circles for reference.
+    delta_max : float, optional
+        Upper limit of the decrement axis (default: twice the largest exact decrement).
     ax : matplotlib Axes, optional
 
     Returns
@@ -342,6 +344,11 @@ def plot_delta_f(series, f_max=50.0, *, ax=None, exact=None, figsize=(7.0, 4.5),
         a.plot(f, d, _MARKERS[i % len(_MARKERS)], ms=5, label=str(label))
     a.axhline(0.0, color="0.3", lw=0.8)
     a.set_xlim(0, f_max)
+    if delta_max is None and exact is not None:
+        d_ex = pts(exact)[1]
+        delta_max = max(5.0, 2.0 * float(np.max(d_ex))) if d_ex.size else None
+    if delta_max is not None:  # heavily damped roots of crude approximants would squash the plot
+        a.set_ylim(top=delta_max)
     a.set_xlabel("frequency f, Hz")
     a.set_ylabel("logarithmic decrement δ = −Re λ / f")
     a.grid(True, alpha=0.3)
