@@ -181,7 +181,8 @@ def steady_state(model, *, inputs: Optional[Mapping[str, float]] = None, guess: 
     merit_scale = row_scale(J, w)   # fixed weights for the line search
 
     def merit(r):
-        return np.linalg.norm(r / merit_scale)
+        with np.errstate(over="ignore"):  # a huge trial residual is just rejected (inf), not a warning
+            return np.linalg.norm(r / merit_scale)
 
     it = 0
     ok = True
@@ -231,7 +232,7 @@ def steady_state(model, *, inputs: Optional[Mapping[str, float]] = None, guess: 
         detail = ", ".join(f"{c['names'][i]} (scaled residual {res[i]:.2e})" for i in order)
         raise ConvergenceError(
             f"steady state of model {s.name!r} not found after {it} Newton iterations: largest scaled residual "
-            f"{worst:.3e}, residual norm {np.linalg.norm(r):.3e}; worst: {detail}. Give start values closer to "
+            f"{worst:.3e}, largest residual {np.max(np.abs(r)):.3e}; worst: {detail}. Give start values closer to "
             "the operating point (start= of the states and algebraic variables, or guess=)")
     nx = s.nx
     x, z = w[:nx], w[nx:]
