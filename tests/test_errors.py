@@ -367,7 +367,7 @@ def test_user_error(build, exc, base, words):
 def test_convergence_error_gives_the_residual_as_a_number():
     with pytest.raises(ConvergenceError) as info:
         no_steady_state()
-    nums = [float(v) for v in re.findall(r"residual(?: norm)? ([0-9.]+e[+-]\d+)", str(info.value))]
+    nums = [float(v) for v in re.findall(r"(?:scaled residual|largest residual) ([0-9.]+e[+-]\d+)", str(info.value))]
     assert nums and all(v > 1e-3 for v in nums)
 
 
