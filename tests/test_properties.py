@@ -400,8 +400,10 @@ def test_random_nonlinear_models_solve_or_raise_our_error(case):
     m = _build_nonlinear(n, terms, start, alg)
     RUN["nonlinear"] += 1
     try:
-        op = ls.steady_state(m)
-        lin = ls.linearize(m, op)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)  # numpy overflow noise is a leak too
+            op = ls.steady_state(m)
+            lin = ls.linearize(m, op)
     except LpreError as exc:
         RUN["nonlinear_lpre_error"] += 1
         assert str(exc)
