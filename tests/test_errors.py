@@ -236,6 +236,14 @@ def missing_model_file():
     ls.load_model("/nonexistent/dir/engine_model.py")
 
 
+def build_raises():
+    import tempfile
+    from pathlib import Path
+    f = Path(tempfile.mkdtemp()) / "broken_build.py"
+    f.write_text("def build(**params):\n    return {}['no_such_key']\n")
+    ls.load_model(str(f))
+
+
 def unknown_bundled_model():
     ls.load_model("gte_turbofn")
 
@@ -336,6 +344,7 @@ ERRORS = [
     ("NaN eigenvalue, modes", modes_nonfinite_eigenvalue, SpecError, ValueError, ["eigenvalue", "nan"]),
     ("linearize with delays", linearize_with_delays, DelayError, ValueError, ["dly", "approximate"]),
     ("missing model file", missing_model_file, ModelFileError, ValueError, ["engine_model.py", "not found"]),
+    ("build() raises", build_raises, ModelFileError, ValueError, ["broken_build.py", "KeyError", "no_such_key"]),
     ("unknown bundled model", unknown_bundled_model, ModelFileError, ValueError, ["gte_turbofn", "gte_turbofan"]),
     ("exact_spectrum negative f_max", exact_spectrum_bad_fmax, SpecError, ValueError, ["f_max", "-1"]),
     ("exact_spectrum infinite re_min", exact_spectrum_nonfinite_remin, SpecError, ValueError, ["re_min", "inf"]),
