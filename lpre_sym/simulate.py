@@ -251,8 +251,9 @@ def _start(s: System, start):
     return x0, z0, u0
 
 
-def _jacobian_eigs(s: System, x0, z0, u0, p):
-    """Eigenvalues of the undelayed model linearised at the start point, z eliminated."""
+def _jacobian_eigs(s: System, x0, z0, u0, p, idx=None):
+    """Eigenvalues of the undelayed model linearised at the start point, z eliminated
+    (of the diagonal block of states ``idx`` when given)."""
     f, g, _ = s.undelayed()
     F = ca.Function("lin", [s.x, s.z, s.u, s.p],
                     [ca.jacobian(f, s.x), ca.jacobian(f, s.z), ca.jacobian(g, s.x), ca.jacobian(g, s.z)])
@@ -261,7 +262,9 @@ def _jacobian_eigs(s: System, x0, z0, u0, p):
     A = fx - fz @ np.linalg.solve(gz, gx) if s.nz else fx
     if not np.all(np.isfinite(A)):
         return None
-    return np.linalg.eigvals(A) if s.nx else np.zeros(0, complex)
+    if idx is not None:
+        A = A[np.ix_(idx, idx)]
+    return np.linalg.eigvals(A) if A.size else np.zeros(0, complex)
 
 
 def _fmt(lam):
@@ -269,9 +272,25 @@ def _fmt(lam):
     return f"{lam.real:.4g}" if lam.imag == 0 else f"{lam.real:.4g}{lam.imag:+.4g}j"
 
 
-def _step_check(s, method_name, h, x0, z0, u0, p, notes):
+def _step_check(s, method_name, h, x0, z0, u0, p, notes, substeps=None):
+    if substeps:
+        # multirate: each group's diagonal block against its own step, the rest against h
+        taken = []
+        for prefix, k in substeps.items():
+            idx = [i for i, n in enumerate(s.x_names) if n.startswith(prefix) and i not in taken]
+            taken += idx
+            _step_check_block(s, method_name, h / k, x0, z0, u0, p, notes, idx, f" (states {prefix}*, h/{k})")
+        rest = [i for i in range(s.nx) if i not in taken]
+        if rest:
+            _step_check_block(s, method_name, h, x0, z0, u0, p, notes, rest, " (the other states)")
+        notes.append("multirate step check: diagonal blocks of the Jacobian only")
+        return
+    _step_check_block(s, method_name, h, x0, z0, u0, p, notes, None, "")
+
+
+def _step_check_block(s, method_name, h, x0, z0, u0, p, notes, idx, where):
     try:
-        eigs = _jacobian_eigs(s, x0, z0, u0, p)
+        eigs = _jacobian_eigs(s, x0, z0, u0, p, idx)
     except np.linalg.LinAlgError:
         notes.append("step check skipped: the algebraic Jacobian is singular at the start point")
         return
@@ -290,8 +309,8 @@ def _step_check(s, method_name, h, x0, z0, u0, p, notes):
                     "look stable; use a smaller step or a method whose region does not reach into the right "
                     f"half-plane (largest stable step for the stable eigenvalues h = {adv.h_stable:.4g})")
     for m in msgs:
-        notes.append(m)
-        warnings.warn(f"model {s.name!r}: {m}", StepSizeWarning, stacklevel=3)
+        notes.append(m + where)
+        warnings.warn(f"model {s.name!r}{where}: {m}", StepSizeWarning, stacklevel=5)
 
 
 # ---------------------------------------------------------------------------
@@ -467,7 +486,7 @@ def _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, s
     d0 = stepper.delays_at(hist_tmp, t0)
     z0 = consistent_z(s, x0, z0, u0, p, d0)
     if warn:
-        _step_check(s, mname, h, x0, z0, u0, p, notes)
+        _step_check(s, mname, h, x0, z0, u0, p, notes, substeps)
     hist0 = stepper.initial_history(x0, z0, u0, p, past, t0=t0)
     tk = t0 + h * np.arange(n_steps)
     ncol = stepper.n_ucols
@@ -576,8 +595,11 @@ def _run_mapaccum(stepper: Stepper, x0, hist0, U, p, tk):
         if m < chunk:  # pad the last chunk; the extra steps are discarded
             Uc = np.hstack([Uc, np.repeat(Uc[:, -1:] if Uc.shape[1] else np.zeros((U.shape[0], 1)), chunk - m, 1)])
             tc = np.concatenate([tc, tc[-1] + stepper.h * np.arange(1, chunk - m + 1)])
+        # rows j*nu + i of Uc -> the nu x ncol matrix of each step, steps side by side
+        Um = (Uc.reshape(stepper.n_ucols, stepper.nu, chunk).transpose(1, 2, 0).reshape(stepper.nu, -1)
+              if stepper.nu else np.zeros((0, chunk * stepper.n_ucols)))
         with np.errstate(all="ignore"):
-            Xc, Hc, Zc, Sc, Yc = F(x, hist, Uc, p, tc.reshape(1, -1))
+            Xc, Hc, Zc, Sc, Yc = F(x, hist, Um, p, tc.reshape(1, -1))
         Xc, Hc = np.array(Xc)[:, :m], np.array(Hc)
         Sc = np.array(Sc).ravel()[:m]
         Xs.append(Xc.reshape(stepper.nx, m))
@@ -731,8 +753,8 @@ def _adaptive_result(s, Fy, ts, xs, zs, ufun, p, steps, rejected, h, notes, name
     t = np.array(ts)
     X = np.array(xs).reshape(len(ts), s.nx).T
     Z = np.array(zs).reshape(len(ts), s.nz).T
-    U = np.array(ufun.map(len(ts))(t.reshape(1, -1))).reshape(s.nu, -1)
-    Y = np.array(Fy.map(len(ts))(X, Z, U, p, np.zeros((0, len(ts))))).reshape(s.ny, -1)
+    U = _mat(ufun.map(len(ts))(t.reshape(1, -1)), s.nu, len(ts))
+    Y = _mat(Fy.map(len(ts))(X, Z, U, p, np.zeros((0, len(ts)))), s.ny, len(ts))
     vals = {}
     for names_, arr in ((s.x_names, X), (s.z_names, Z), (s.y_names, Y), (s.u_names, U)):
         for i, n in enumerate(names_):
@@ -773,8 +795,8 @@ def _integrator(s, mname, h, ufun, x0, z0, p, t0, t_end, t_out, rtol, atol, note
         last = msg[-1] if msg else "failed"
         raise SimulationError(f"model {s.name!r}: {mname} failed between t = {t0:g} and {t_end:g} ({last}); "
                               "check the model's domain, or try a fixed-step method to see where it goes bad") from None
-    Xo = np.array(sol["xf"]).reshape(s.nx, -1)
-    Zo = np.array(sol["zf"]).reshape(s.nz, -1) if s.nz else np.zeros((0, out_grid.size))
+    Xo = _mat(sol["xf"], s.nx, out_grid.size)
+    Zo = _mat(sol["zf"], s.nz, out_grid.size)
     if out_grid.size < grid.size:
         Xo = np.hstack([x0[:, None], Xo])
         Zo = np.hstack([z0[:, None], Zo])
@@ -782,8 +804,8 @@ def _integrator(s, mname, h, ufun, x0, z0, p, t0, t_end, t_out, rtol, atol, note
     cost = {"steps": int(st.get("nsteps", 0) or 0), "rhs_evals": int(st.get("nfevals", 0) or 0),
             "rejected": int(st.get("netfails", 0) or 0)}
     Fy = ca.Function("y", [s.x, s.z, s.u, s.p, s.d], [s.y])
-    U = np.array(ufun.map(grid.size)(grid.reshape(1, -1))).reshape(s.nu, -1)
-    Y = np.array(Fy.map(grid.size)(Xo, Zo, U, p, np.zeros((0, grid.size)))).reshape(s.ny, -1)
+    U = _mat(ufun.map(grid.size)(grid.reshape(1, -1)), s.nu, grid.size)
+    Y = _mat(Fy.map(grid.size)(Xo, Zo, U, p, np.zeros((0, grid.size))), s.ny, grid.size)
     vals = {}
     for names_, arr in ((s.x_names, Xo), (s.z_names, Zo), (s.y_names, Y), (s.u_names, U)):
         for i, n in enumerate(names_):

@@ -60,9 +60,11 @@ The solution of a delay equation with a constant past has breaking points:
 a jump of the first derivative at the start and of the second at
 ``t_start + τ_k``. When those fall on the step grid (τ_k a multiple of h),
 stencils that would straddle them are replaced by one-sided stencils (chosen
-in the graph from ``t``), so the method keeps its order up to 4; when τ_k is
-not a multiple of h the breaking points fall inside steps and the global
-order is limited to about 3 (2 for stencils straddling the start).
+in the graph from ``t``), so the method keeps its order up to 4. When τ_k is
+not a multiple of h, ``t_start + τ_k`` falls inside a step whose right-hand
+side has a kink there, and the global order drops to 2 (measured: RK4 on
+x' = -x/2 - x(t-0.7) converges with order 2 for h = 1/12 … 1/96); choose h
+dividing the delays for higher accuracy.
 
 Examples
 --------
@@ -720,7 +722,7 @@ def build_stepper(model_or_system, method="rk4", h=1e-3, *, delays="exact", step
         off = [s.d_names[k] for k in range(s.nd) if tau_v[k] / h % 1 > 1e-9 and 1 - tau_v[k] / h % 1 > 1e-9]
         if off:
             notes.append(f"delay(s) {', '.join(off)} are not multiples of h: breaking points fall inside steps, "
-                         "which limits the global order to about 3")
+                         "which limits the global order to 2; choose h dividing the delays")
         short = [s.d_names[k] for k in range(s.nd) if tau_v[k] < (B.q // 2 + 1) * h]
         if short:
             notes.append(f"delay(s) {', '.join(short)} span less than the interpolation stencil: their values "

@@ -1,0 +1,121 @@
+"""The fixed-step step builder: structure, Newton status, step-lag split, registers."""
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from lpre_sym.errors import DelayError, ModelError, SpecError
+from lpre_sym.model import Model
+from lpre_sym.stepper import build_stepper, consistent_z, lag_partition
+
+
+def _lag_model():
+    m = Model("lag")
+    x = m.state("x", 1.0)
+    m.ode(x, -2.0 * x)
+    return m
+
+
+def test_one_step_matches_stability_polynomial():
+    # x' = λx: one step multiplies by R(hλ); RK4's R is the degree-4 Taylor polynomial
+    h, lam = 0.1, -2.0
+    st = build_stepper(_lag_model(), "rk4", h)
+    z = h * lam
+    x1 = float(st.step(1.0, [], 0, [], 0.0)[0])
+    assert x1 == pytest.approx(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24, rel=1e-14)
+    assert st.nhist == 0 and st.rhs_evals_per_step == 4
+
+
+def test_step_is_pure_sx_without_rootfinder():
+    m = Model("dae")
+    x = m.state("x", 4.0)
+    z = m.algebraic("z", 1.5)
+    m.ode(x, -z)
+    m.alg(z**2 - x)
+    st = build_stepper(m, "rk2", 0.01)
+    assert st.step.is_a("SXFunction")
+    assert st.hist_slices == {"z": slice(0, 1)}
+    # z_next solves z^2 = x_next (Newton from the previous z)
+    x1, h1, z1, status, _ = st.step(4.0, [2.0], 0, [], 0.0)
+    assert float(z1) == pytest.approx(math.sqrt(float(x1)), rel=1e-12)
+    assert float(h1) == pytest.approx(float(z1))
+    assert float(status) == 0
+
+
+def test_status_flags_newton_failure_and_nonfinite():
+    m = Model("bad")
+    x = m.state("x", 1.0)
+    z = m.algebraic("z", 1.0)
+    m.ode(x, -x)
+    m.alg(ca.atan(z) - 0.0 * x - 1.4)   # Newton on atan from far away diverges / crawls
+    st = build_stepper(m, "euler", 0.1, newton_iters=1)
+    assert float(st.step(1.0, [30.0], 0, [], 0.0)[3]) >= 1
+    m2 = Model("blow")
+    y = m2.state("y", 1.0)
+    m2.ode(y, 1.0 / (y - 1.0))
+    st2 = build_stepper(m2, "euler", 0.1)
+    assert float(st2.step(1.0, [], 0, [], 0.0)[3]) == 2
+
+
+def test_limits_clamp_after_each_step():
+    m = Model("stop")
+    x = m.state("x", 0.0)
+    m.ode(x, 10.0)
+    m.limit(x, lo=-1.0, hi=0.5)
+    st = build_stepper(m, "euler", 0.1)
+    assert float(st.step(0.0, [], 0, [], 0.0)[0]) == 0.5
+
+
+def test_lag_partition_prefers_the_split_that_keeps_blocks_solvable():
+    m = Model("s")
+    X = m.state("X", 1.0)
+    p1 = m.algebraic("p1", 1.0)
+    p2 = m.algebraic("p2", 1.0)
+    m.ode(X, -X)
+    m.alg(p1 - p2 - X, name="force")
+    m.alg(p1**2 - 2.0, name="flow")   # involves p1 only: p2 must be updated by "force"
+    ia, ea, ib, eb = lag_partition(m.system(), ["p2"])
+    assert (ia, ea, ib, eb) == ([0], [1], [1], [0])
+    with pytest.raises(ModelError, match="p3"):
+        lag_partition(m.system(), ["p3"])
+    with pytest.raises(ModelError, match="structurally singular"):
+        lag_partition(m.system(), {"p2": "flow"})
+
+
+def test_delay_register_sizes_and_initial_history():
+    m = Model("d")
+    x = m.state("x", 2.0)
+    m.ode(x, -m.delay(x, 0.25, name="d1"))
+    st = build_stepper(m, "rk4", 0.1)
+    # RK4: degree-4 stencils around t - 2.5h (stages) and t + h - 2.5h (end of step)
+    L = st.hist_len["d1"]
+    assert L >= 5
+    hist = st.initial_history([2.0], [], [], [], past=lambda t: {"x": 2.0 + t}, t0=0.0)
+    assert hist[0] == 0.0                                    # t_start
+    np.testing.assert_allclose(hist[1:], 2.0 - 0.1 * np.arange(L))
+    # linear past: the interpolated delay at t0 is exact (degree >= 1)
+    assert st.delays_at(hist, 0.0)[0] == pytest.approx(2.0 - 0.25, abs=1e-13)
+
+
+def test_errors_before_numerics():
+    m = Model("d")
+    x = m.state("x", 1.0)
+    m.ode(x, -m.delay(x, 0.2, name="d1"))
+    with pytest.raises(DelayError, match="d1"):
+        build_stepper(m, "euler", 0.1, delays=None)
+    with pytest.raises(SpecError, match="nope"):
+        build_stepper(m, "nope", 0.1)
+    with pytest.raises(SpecError):
+        build_stepper(m, "euler", -1.0)
+    with pytest.raises(ModelError, match="zz"):
+        build_stepper(m, "euler", 0.1, substeps={"zz": 2})
+
+
+def test_consistent_z():
+    m = Model("a")
+    x = m.state("x", 2.0)
+    z = m.algebraic("z", 1.0)
+    m.ode(x, -z)
+    m.alg(z**3 - x)
+    assert consistent_z(m.system(), [8.0], [1.0], [], [])[0] == pytest.approx(2.0, rel=1e-12)
