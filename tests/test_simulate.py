@@ -82,8 +82,9 @@ def _method_of_steps(a, b, tau, T):
                                                             (s, start, t)))
         if start + tau >= T:
             return float(sol.subs(t, T))
-        f = sp.Lambda(t, sol)
-        prev = (lambda q, f=f, st=start, pp=prev: sp.Piecewise((f(q), q >= st), (pp(q), True)))
+        # on the next interval s - tau runs over exactly this one: no Piecewise needed
+        f = sp.Lambda(t, sp.expand(sol))
+        prev = (lambda q, f=f: f(q))
         x0 = sol.subs(t, start + tau)
         start = start + tau
 
