@@ -568,12 +568,27 @@ def _outputs_at(s, x, z, u, p, d):
     return np.array(F(x, z, u, p, d)).ravel()
 
 
-def _chunk_fun(stepper: Stepper, n):
+def _chunked_fun(stepper: Stepper, n_in: int, n_out: int):
+    """mapaccum of mapaccum: n_in steps inside (only the last memory kept), n_out chunks outside.
+
+    One mapaccum over N steps costs O(N) graph construction (seconds for 1e5 steps); two levels
+    cost O(n_in + n_out), and the delay registers are stored once per chunk only.
+    """
     cache = stepper.__dict__.setdefault("_chunks", {})
-    if n not in cache:
-        acc = stepper.step.mapaccum("steps", n, 2)
-        cache[n] = acc
-    return cache[n]
+    key = (n_in, n_out)
+    if key not in cache:
+        inner = stepper.step.mapaccum("steps", n_in, 2)
+        x = ca.MX.sym("x", stepper.nx)
+        hist = ca.MX.sym("hist", stepper.nhist)
+        U = ca.MX.sym("u", stepper.nu, stepper.n_ucols * n_in)
+        p = ca.MX.sym("p", stepper.np)
+        t = ca.MX.sym("t", 1, n_in)
+        X, H, Z, S, Y = inner(x, hist, U, p, t)
+        xl = X[:, -1] if stepper.nx else ca.MX(0, 1)
+        hl = H[:, -1] if stepper.nhist else ca.MX(0, 1)
+        G = ca.Function("chunk", [x, hist, U, p, t], [xl, hl, X, Z, S, Y])
+        cache[key] = G.mapaccum("run", n_out, 2) if n_out > 1 else G
+    return cache[key]
 
 
 def _mat(v, rows, cols):
@@ -584,42 +599,26 @@ def _mat(v, rows, cols):
 
 def _run_mapaccum(stepper: Stepper, x0, hist0, U, p, tk):
     n = tk.size
-    chunk = n if stepper.nhist * n <= _CHUNK_DOUBLES else max(1, _CHUNK_DOUBLES // max(1, stepper.nhist))
-    Xs, Zs, Ys, Ss = [], [], [], []
-    x, hist = x0, hist0
-    for a in range(0, n, chunk):
-        b = min(n, a + chunk)
-        m = b - a
-        F = _chunk_fun(stepper, chunk)
-        Uc, tc = U[:, a:b], tk[a:b]
-        if m < chunk:  # pad the last chunk; the extra steps are discarded
-            Uc = np.hstack([Uc, np.repeat(Uc[:, -1:] if Uc.shape[1] else np.zeros((U.shape[0], 1)), chunk - m, 1)])
-            tc = np.concatenate([tc, tc[-1] + stepper.h * np.arange(1, chunk - m + 1)])
-        # rows j*nu + i of Uc -> the nu x ncol matrix of each step, steps side by side
-        Um = (Uc.reshape(stepper.n_ucols, stepper.nu, chunk).transpose(1, 2, 0).reshape(stepper.nu, -1)
-              if stepper.nu else np.zeros((0, chunk * stepper.n_ucols)))
-        with np.errstate(all="ignore"):
-            Xc, Hc, Zc, Sc, Yc = F(x, hist, Um, p, tc.reshape(1, -1))
-        Xc, Hc = np.array(Xc)[:, :m], np.array(Hc)
-        Sc = np.array(Sc).ravel()[:m]
-        Xs.append(Xc.reshape(stepper.nx, m))
-        Zs.append(_mat(Zc, stepper.nz, chunk)[:, :m])
-        Ys.append(_mat(Yc, stepper.ny, chunk)[:, :m])
-        Ss.append(Sc)
-        x = Xs[-1][:, -1] if stepper.nx else x
-        hist = _mat(Hc, stepper.nhist, chunk)[:, m - 1] if stepper.nhist else hist
-        if np.any(Sc >= 2):
-            break
-    X = np.hstack(Xs)
-    Z = np.hstack(Zs)
-    Y = np.hstack(Ys)
-    S = np.concatenate(Ss)
-    if S.size < n:  # stopped early on a non-finite value: pad with NaN
-        pad = n - S.size
-        X = np.hstack([X, np.full((stepper.nx, pad), np.nan)])
-        Z = np.hstack([Z, np.full((stepper.nz, pad), np.nan)])
-        Y = np.hstack([Y, np.full((stepper.ny, pad), np.nan)])
-        S = np.concatenate([S, np.full(pad, 2.0)])
+    n_in = max(1, min(n, 1000, _CHUNK_DOUBLES // max(1, stepper.nhist)))
+    n_out = int(math.ceil(n / n_in))
+    total = n_in * n_out
+    if total > n:  # pad; the extra steps are discarded
+        pad = total - n
+        U = np.hstack([U, np.repeat(U[:, -1:], pad, 1)]) if U.shape[0] else np.zeros((0, total))
+        tk = np.concatenate([tk, tk[-1] + stepper.h * np.arange(1, pad + 1)])
+    F = _chunked_fun(stepper, n_in, n_out)
+    # rows j*nu + i of U -> the nu x ncol matrix of each step, steps side by side
+    Um = (U.reshape(stepper.n_ucols, stepper.nu, total).transpose(1, 2, 0).reshape(stepper.nu, -1)
+          if stepper.nu else np.zeros((0, total * stepper.n_ucols)))
+    with np.errstate(all="ignore"):
+        _, _, X, Z, S, Y = F(x0, hist0, Um, p, tk.reshape(1, -1))
+    X = _mat(X, stepper.nx, total)[:, :n]
+    Z = _mat(Z, stepper.nz, total)[:, :n]
+    Y = _mat(Y, stepper.ny, total)[:, :n]
+    S = np.array(S, dtype=float).ravel()[:n]
+    bad = np.flatnonzero(S >= 2)
+    if bad.size:  # past the first non-finite step nothing is meaningful
+        S[bad[0]:] = 2.0
     return X, Z, Y, S
 
 
