@@ -568,58 +568,67 @@ def _outputs_at(s, x, z, u, p, d):
     return np.array(F(x, z, u, p, d)).ravel()
 
 
-def _chunked_fun(stepper: Stepper, n_in: int, n_out: int):
-    """mapaccum of mapaccum: n_in steps inside (only the last memory kept), n_out chunks outside.
-
-    One mapaccum over N steps costs O(N) graph construction (seconds for 1e5 steps); two levels
-    cost O(n_in + n_out), and the delay registers are stored once per chunk only.
-    """
+def _chunk_fun(stepper: Stepper, n_in: int):
+    """The step iterated n_in times (mapaccum). Building one mapaccum costs O(N) and nesting them
+    is slower still, so long runs call this chunk repeatedly (a Python loop over chunks, not steps)."""
     cache = stepper.__dict__.setdefault("_chunks", {})
-    key = (n_in, n_out)
-    if key not in cache:
-        inner = stepper.step.mapaccum("steps", n_in, 2)
-        x = ca.MX.sym("x", stepper.nx)
-        hist = ca.MX.sym("hist", stepper.nhist)
-        U = ca.MX.sym("u", stepper.nu, stepper.n_ucols * n_in)
-        p = ca.MX.sym("p", stepper.np)
-        t = ca.MX.sym("t", 1, n_in)
-        X, H, Z, S, Y = inner(x, hist, U, p, t)
-        xl = X[:, -1] if stepper.nx else ca.MX(0, 1)
-        hl = H[:, -1] if stepper.nhist else ca.MX(0, 1)
-        G = ca.Function("chunk", [x, hist, U, p, t], [xl, hl, X, Z, S, Y])
-        cache[key] = G.mapaccum("run", n_out, 2) if n_out > 1 else G
-    return cache[key]
+    if n_in not in cache:
+        cache[n_in] = stepper.step.mapaccum("steps", n_in, 2)
+    return cache[n_in]
 
 
 def _mat(v, rows, cols):
     """A CasADi result as a (rows, cols) array, also when rows == 0."""
-    a = np.array(v, dtype=float)
-    return np.zeros((0, cols)) if rows == 0 else a.reshape(rows, cols)
+    if rows == 0:
+        return np.zeros((0, cols))
+    a = v.full() if isinstance(v, ca.DM) else np.array(v, dtype=float)   # .full() is the fast copy
+    return a.reshape(rows, cols, order="F") if a.shape != (rows, cols) else a
+
+
+_CHUNK_STEPS = 2000
 
 
 def _run_mapaccum(stepper: Stepper, x0, hist0, U, p, tk):
     n = tk.size
-    n_in = max(1, min(n, 1000, _CHUNK_DOUBLES // max(1, stepper.nhist)))
+    n_in = max(1, min(n, _CHUNK_STEPS, _CHUNK_DOUBLES // max(1, stepper.nhist)))
     n_out = int(math.ceil(n / n_in))
     total = n_in * n_out
-    if total > n:  # pad; the extra steps are discarded
+    if total > n:  # pad the last chunk; the extra steps are discarded
         pad = total - n
         U = np.hstack([U, np.repeat(U[:, -1:], pad, 1)]) if U.shape[0] else np.zeros((0, total))
         tk = np.concatenate([tk, tk[-1] + stepper.h * np.arange(1, pad + 1)])
-    F = _chunked_fun(stepper, n_in, n_out)
+    F = _chunk_fun(stepper, n_in)
     # rows j*nu + i of U -> the nu x ncol matrix of each step, steps side by side
     Um = (U.reshape(stepper.n_ucols, stepper.nu, total).transpose(1, 2, 0).reshape(stepper.nu, -1)
           if stepper.nu else np.zeros((0, total * stepper.n_ucols)))
-    with np.errstate(all="ignore"):
-        _, _, X, Z, S, Y = F(x0, hist0, Um, p, tk.reshape(1, -1))
-    X = _mat(X, stepper.nx, total)[:, :n]
-    Z = _mat(Z, stepper.nz, total)[:, :n]
-    Y = _mat(Y, stepper.ny, total)[:, :n]
-    S = np.array(S, dtype=float).ravel()[:n]
+    nc = stepper.n_ucols * n_in
+    Xs, Zs, Ys, Ss = [], [], [], []
+    x, hist = x0, hist0
+    for c in range(n_out):
+        with np.errstate(all="ignore"):
+            Xc, Hc, Zc, Sc, Yc = F(x, hist, Um[:, c * nc:(c + 1) * nc], p,
+                                   tk[c * n_in:(c + 1) * n_in].reshape(1, -1))
+        Xs.append(_mat(Xc, stepper.nx, n_in))
+        Zs.append(_mat(Zc, stepper.nz, n_in))
+        Ys.append(_mat(Yc, stepper.ny, n_in))
+        Ss.append(np.array(Sc, dtype=float).ravel())
+        x = Xs[-1][:, -1] if stepper.nx else x
+        hist = _mat(Hc, stepper.nhist, n_in)[:, -1] if stepper.nhist else hist
+        if np.any(Ss[-1] >= 2):
+            break
+    done = len(Ss) * n_in
+    X, Z, Y, S = np.hstack(Xs), np.hstack(Zs), np.hstack(Ys), np.concatenate(Ss)
+    if done < total:  # stopped at a non-finite value
+        pad = total - done
+        X = np.hstack([X, np.full((stepper.nx, pad), np.nan)])
+        Z = np.hstack([Z, np.full((stepper.nz, pad), np.nan)])
+        Y = np.hstack([Y, np.full((stepper.ny, pad), np.nan)])
+        S = np.concatenate([S, np.full(pad, 2.0)])
+    S = S[:n]
     bad = np.flatnonzero(S >= 2)
     if bad.size:  # past the first non-finite step nothing is meaningful
         S[bad[0]:] = 2.0
-    return X, Z, Y, S
+    return X[:, :n], Z[:, :n], Y[:, :n], S
 
 
 def _run_jit(stepper, x0, hist0, U, p, t0, tk, notes):

@@ -146,7 +146,7 @@ def test_long_runs_are_chunked_identically(monkeypatch):
     x = m.state("x", 1.0)
     m.ode(x, -m.delay(x, 0.3, name="d"))
     whole = simulate(m, 2.0, method="rk4", h=0.01)
-    monkeypatch.setattr(simmod, "_CHUNK_DOUBLES", 7 * 40)   # registers of ~35 values: chunks of a few steps
+    monkeypatch.setattr(simmod, "_CHUNK_STEPS", 7)   # chunks of 7 steps, the last one padded
     chunked = simulate(m, 2.0, method="rk4", h=0.01)
     np.testing.assert_array_equal(whole["x"], chunked["x"])
 
