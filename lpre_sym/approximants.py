@@ -919,7 +919,7 @@ def select(taus, f_max: float, *, phase_tol: float = 10.0, amp_tol: float = 0.05
         if not (isinstance(tau, (int, float, np.floating, np.integer)) and np.isfinite(tau) and tau > 0):
             raise DelayError(f"delay tau must be a finite positive number of seconds, got {tau!r}")
         wt_max = 2.0 * math.pi * f_max * float(tau)
-        best = None
+        best, best_err = None, math.inf
         best_phase = math.inf
         best_amp = math.inf
         for a in stable:
@@ -929,7 +929,7 @@ def select(taus, f_max: float, *, phase_tol: float = 10.0, amp_tol: float = 0.05
             best_phase = min(best_phase, dphi)
             best_amp = min(best_amp, dA)
             if dA <= amp_tol and dphi <= phase_tol:
-                if best is None or dphi < best_err:
+                if dphi < best_err:
                     best, best_err = a, dphi
         if best is None:
             raise SpecError(

@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 from typing import Dict, List, Optional
 
@@ -91,7 +90,7 @@ def _print_json(obj):
 # -- approximants ---------------------------------------------------------------
 
 def cmd_approximants(args):
-    from .approximants import DEFAULT_CANDIDATES, error_table, select
+    from .approximants import error_table, select
     specs = args.spec or ["taylor0:1", "taylor0:2", "taylor0:3", "taylor0:4", "taylor:1", "taylor:2", "taylor:3",
                           "taylor:4", "pade:1", "pade:2", "pade:3", "pade:4", "product0:2", "product0:3",
                           "product0:4", "product:2", "product:3", "product:4", "chain:2*pade:1",

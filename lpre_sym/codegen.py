@@ -33,7 +33,7 @@ import subprocess
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import casadi as ca
 import numpy as np
@@ -138,7 +138,7 @@ def _target_from_stepper(st, name: Optional[str] = None) -> _Target:
         if "z" in sl:
             for a, i in enumerate(range(*sl["z"].indices(st.nhist))):
                 parts[i] = s.z[a]
-        e_und = ca.substitute(s.e, s.d, _undelayed_e(s)) if s.nd else ca.SX(0, 1)
+        e_und = s.undelayed_e()
         for k, dn in enumerate(s.d_names):
             for i in range(*sl[dn].indices(st.nhist)):
                 parts[i] = e_und[k]
@@ -158,17 +158,6 @@ def _target_from_stepper(st, name: Optional[str] = None) -> _Target:
                    z0=np.asarray(s.z0, float), u0=np.asarray(s.u0, float), p0=np.asarray(s.p0, float),
                    nucol=nucol, delays=delays, limits=tuple(s.limits), notes=tuple(getattr(st, "notes", ())),
                    fingerprint=s.fingerprint())
-
-
-def _undelayed_e(s):
-    """e_k with earlier delays replaced by their expressions (a constant past)."""
-    e_sub = []
-    for k in range(s.nd):
-        ek = s.e[k]
-        if e_sub:
-            ek = ca.substitute(ek, s.d[:k], ca.vertcat(*e_sub))
-        e_sub.append(ek)
-    return ca.vertcat(*e_sub) if e_sub else ca.SX(0, 1)
 
 
 # ---------------------------------------------------------------------------

@@ -20,8 +20,8 @@ Two linear forms of a model at an operating point:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import List, Optional, Sequence, Union
+from dataclasses import dataclass
+from typing import List, Optional
 
 import casadi as ca
 import numpy as np
@@ -31,7 +31,7 @@ from .model import Model, System, _suggest
 from .steady import OperatingPoint, steady_state
 
 __all__ = ["linearize", "LinearModel", "Mode", "modes", "freqresp", "delayed_linearization",
-           "DelayedLinearization"]
+           "DelayedLinearization", "check_index1"]
 
 
 @dataclass(frozen=True)
@@ -137,11 +137,8 @@ def _as_op(model_system: System, op, inputs=None) -> OperatingPoint:
             guess = {n: x[i] for i, n in enumerate(s.x_names) if n in vals}
             guess.update({n: z[i] for i, n in enumerate(s.z_names) if n in vals})
             return steady_state(s, inputs={n: u[i] for i, n in enumerate(s.u_names)}, guess=guess)
-        fe = ca.Function("e", [s.x, s.z, s.u, s.p, s.d], [s.e, s.y])
-        d = np.zeros(s.nd)
-        for k in range(s.nd):
-            d[k] = np.array(fe(x, z, u, p, d)[0]).ravel()[k]
-        y = np.array(fe(x, z, u, p, d)[1]).ravel()
+        d = s.delay_values(x, z, u, p)
+        y = np.array(ca.Function("y", [s.x, s.z, s.u, s.p, s.d], [s.y])(x, z, u, p, d)).ravel()
         return OperatingPoint(x, z, u, p, d, y, s)
     raise ModelError(f"op must be an OperatingPoint, a dict of values by name or None, got {type(op).__name__}")
 
@@ -174,17 +171,22 @@ def _blocks(s: System, op: OperatingPoint):
     return B
 
 
+def check_index1(s: System, gz: np.ndarray) -> None:
+    """Raise if the algebraic Jacobian dg/dz is numerically singular (the DAE is not index 1 there)."""
+    try:
+        cond = np.linalg.cond(gz)
+    except np.linalg.LinAlgError:
+        cond = np.inf
+    if not np.isfinite(cond) or cond > 1e14:
+        raise ModelError(f"model {s.name!r}: the algebraic Jacobian dg/dz is singular at the operating point "
+                         f"(condition {cond:.1e}); the DAE is not index 1 there — check equations "
+                         f"{', '.join(s.g_names)}")
+
+
 def _eliminate(s: System, B):
     gz = B["gz"]
     if s.nz:
-        try:
-            cond = np.linalg.cond(gz)
-        except np.linalg.LinAlgError:
-            cond = np.inf
-        if not np.isfinite(cond) or cond > 1e14:
-            raise ModelError(f"model {s.name!r}: the algebraic Jacobian dg/dz is singular at the operating point "
-                             f"(condition {cond:.1e}); the DAE is not index 1 there — check equations "
-                             f"{', '.join(s.g_names)}")
+        check_index1(s, gz)
         K_x = np.linalg.solve(gz, B["gx"])
         K_u = np.linalg.solve(gz, B["gu"])
         A = B["fx"] - B["fz"] @ K_x
@@ -356,15 +358,19 @@ class DelayedLinearization:
         M[:, nx:nx + nz, nx:nx + nz] = -B["gz"]
         M[:, nx:nx + nz, nx + nz:] = -B["gd"]
         if nd:
-            E = np.exp(-lam[:, None] * self.taus[None, :])  # (N, nd)
-            M[:, nx + nz:, :nx] = -E[:, :, None] * B["ex"][None]
-            M[:, nx + nz:, nx:nx + nz] = -E[:, :, None] * B["ez"][None]
-            M[:, nx + nz:, nx + nz:] = np.eye(nd)[None] - E[:, :, None] * B["ed"][None]
+            self._delay_rows(M, np.exp(-lam[:, None] * self.taus[None, :]))
+            M[:, nx + nz:, nx + nz:] += np.eye(nd)[None]
         return M.reshape(shp + (n, n))
+
+    def _delay_rows(self, M, F):
+        """Fill the delay rows of M with −F_k·[e_x, e_z, e_d] (F: (N, nd) factors per delay)."""
+        s, B = self.system, self.blocks
+        r = s.nx + s.nz
+        M[:, r:, :] = -F[:, :, None] * np.concatenate([B["ex"], B["ez"], B["ed"]], axis=1)[None]
 
     def char_matrix_derivative(self, lam) -> np.ndarray:
         """dM/dλ, batched like :meth:`char_matrix`."""
-        s, B = self.system, self.blocks
+        s = self.system
         lam = np.asarray(lam, dtype=complex)
         shp = lam.shape
         lam = lam.ravel()
@@ -373,10 +379,7 @@ class DelayedLinearization:
         dM = np.zeros((lam.size, n, n), dtype=complex)
         dM[:, :nx, :nx] = np.eye(nx)
         if nd:
-            dE = -self.taus[None, :] * np.exp(-lam[:, None] * self.taus[None, :])
-            dM[:, nx + nz:, :nx] = -dE[:, :, None] * B["ex"][None]
-            dM[:, nx + nz:, nx:nx + nz] = -dE[:, :, None] * B["ez"][None]
-            dM[:, nx + nz:, nx + nz:] = -dE[:, :, None] * B["ed"][None]
+            self._delay_rows(dM, -self.taus[None, :] * np.exp(-lam[:, None] * self.taus[None, :]))
         return dM.reshape(shp + (n, n))
 
     def input_matrix(self, lam) -> np.ndarray:
@@ -404,7 +407,7 @@ class DelayedLinearization:
         M = self.char_matrix(lam)
         R = self.input_matrix(lam)[..., i:i + 1]
         w = np.linalg.solve(M, R)[..., 0]
-        nx, nz = s.nx, s.nz
+        nx = s.nx
         if output in s.y_names:
             o = s.y_names.index(output)
             row = np.concatenate([B["hx"][o], B["hz"][o], B["hd"][o]])

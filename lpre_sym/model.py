@@ -15,14 +15,13 @@ from __future__ import annotations
 
 import difflib
 import hashlib
-import importlib.util
 import inspect
 import math
 import re
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import casadi as ca
 import numpy as np
@@ -683,20 +682,40 @@ class System:
         return ca.Function(name, [self.x, self.z, self.u, self.p, self.d], [self.f, self.g, self.y, self.e],
                            ["x", "z", "u", "p", "d"], ["f", "g", "y", "e"])
 
-    def undelayed(self):
-        """(f, g, y) with every delay symbol replaced by its expression (the steady-state identity)."""
-        exprs = [self.f, self.g, self.y]
-        if self.nd:
-            # e_k may use earlier delays only: substitute in declaration order.
+    def _cached(self, key, build):
+        # a frozen dataclass still has a __dict__: derived expressions are built once per System
+        cache = self.__dict__.setdefault("_derived", {})
+        if key not in cache:
+            cache[key] = build()
+        return cache[key]
+
+    def undelayed_e(self):
+        """The delayed expressions with earlier delays replaced by theirs: the value of each
+        delay under a constant past, as an expression of (x, z, u, p)."""
+        def build():
             e_sub = []
-            for k in range(self.nd):
+            for k in range(self.nd):  # e_k may use earlier delays only
                 ek = self.e[k]
                 if e_sub:
                     ek = ca.substitute(ek, self.d[:k], ca.vertcat(*e_sub))
                 e_sub.append(ek)
-            es = ca.vertcat(*e_sub)
-            exprs = [ca.substitute(ex, self.d, es) for ex in exprs]
-        return tuple(exprs)
+            return ca.vertcat(*e_sub) if e_sub else ca.SX(0, 1)
+        return self._cached("undelayed_e", build)
+
+    def delay_values(self, x, z, u, p) -> np.ndarray:
+        """Numeric value of every delay under a constant past at (x, z, u, p)."""
+        fn = self._cached("delay_values", lambda: ca.Function(
+            "delay_values", [self.x, self.z, self.u, self.p], [self.undelayed_e()]))
+        return np.array(fn(x, z, u, p)).ravel() if self.nd else np.zeros(0)
+
+    def undelayed(self):
+        """(f, g, y) with every delay symbol replaced by its expression (the steady-state identity)."""
+        def build():
+            exprs = [self.f, self.g, self.y]
+            if self.nd:
+                exprs = [ca.substitute(ex, self.d, self.undelayed_e()) for ex in exprs]
+            return tuple(exprs)
+        return self._cached("undelayed", build)
 
     def index(self, name: str) -> Tuple[str, int]:
         """(kind, position) of a name among x, z, u, p, d, y."""

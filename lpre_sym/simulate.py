@@ -16,18 +16,16 @@ stable), with the largest stable step (paper 2).
 
 from __future__ import annotations
 
-import inspect
 import math
 import warnings
 from dataclasses import dataclass, field
-from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Mapping, Optional
 
 import casadi as ca
 import numpy as np
 
 from .errors import (
     CompilerError,
-    ConvergenceError,
     DelayError,
     InputSamplingWarning,
     LpreWarning,
@@ -38,7 +36,7 @@ from .errors import (
 )
 from .methods import METHODS, method as _method, step_advice
 from .model import Model, System, _suggest
-from .stepper import Stepper, build_stepper, consistent_z, lag_partition
+from .stepper import Stepper, build_stepper, consistent_z
 
 __all__ = ["simulate", "SimulationResult", "inflation_check", "InflationReport", "FIXED_METHODS",
            "ADAPTIVE_METHODS", "INTEGRATORS"]

@@ -36,8 +36,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .errors import ModelError, SpecError, SpectrumError
-from .linear import delayed_linearization, DelayedLinearization
+from .errors import SpecError, SpectrumError
+from .linear import check_index1, delayed_linearization, DelayedLinearization
 
 __all__ = ["exact_spectrum", "characteristic_function", "re_bound"]
 
@@ -146,14 +146,7 @@ def _reduced(dl: DelayedLinearization):
     """A0, Fd, Ex, Ed of the reduced form λx = A0 x + Fd d, d = E(λ)(Ex x + Ed d)."""
     s, B = dl.system, dl.blocks
     if s.nz:
-        try:
-            cond = np.linalg.cond(B["gz"])
-        except np.linalg.LinAlgError:  # pragma: no cover
-            cond = np.inf
-        if not np.isfinite(cond) or cond > 1e14:
-            raise ModelError(f"model {s.name!r}: the algebraic Jacobian dg/dz is singular at the operating point "
-                             f"(condition {cond:.1e}); the DAE is not index 1 there — check equations "
-                             f"{', '.join(s.g_names)}")
+        check_index1(s, B["gz"])
         Kx = np.linalg.solve(B["gz"], B["gx"])
         Kd = np.linalg.solve(B["gz"], B["gd"])
         A0 = B["fx"] - B["fz"] @ Kx
@@ -238,7 +231,7 @@ def _seed_eigenvalues(dl: DelayedLinearization, zmax: np.ndarray, rho: float) ->
     A = np.zeros((ns + ny, ns + ny))
     Emass = np.zeros(ns + ny)
     Emass[:nx] = 1.0
-    cx, cxi, cz, cd = 0, nx, ns, ns + nz   # column offsets
+    cx, cz, cd = 0, ns, ns + nz   # column offsets
     A[:nx, cx:cx + nx] = B["fx"]
     A[:nx, cz:cz + nz] = B["fz"]
     A[:nx, cd:cd + nd] = B["fd"]

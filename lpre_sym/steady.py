@@ -108,7 +108,6 @@ def _functions(s: System):
         J = ca.jacobian(r, w)
         cache["F"] = ca.Function("ss_res", [w, s.u, s.p], [r, J, y])
         cache["names"] = [f"ODE of {n}" for n in s.x_names] + [f"equation {n}" for n in s.g_names]
-        cache["E"] = ca.Function("ss_e", [s.x, s.z, s.u, s.p, s.d], [s.e])
     return cache
 
 
@@ -236,8 +235,6 @@ def steady_state(model, *, inputs: Optional[Mapping[str, float]] = None, guess: 
             "the operating point (start= of the states and algebraic variables, or guess=)")
     nx = s.nx
     x, z = w[:nx], w[nx:]
-    d = np.zeros(s.nd)
-    for k in range(s.nd):  # constant history: each delay equals its expression
-        d[k] = np.array(c["E"](x, z, u, s.p0, d)).ravel()[k]
+    d = s.delay_values(x, z, u, s.p0)  # constant history: each delay equals its expression
     y = np.array(c["F"](w, u, s.p0)[2]).ravel()
     return OperatingPoint(x.copy(), z.copy(), u.copy(), s.p0.copy(), d, y, s, residual=worst, iterations=it)

@@ -103,17 +103,6 @@ def _system(model_or_system) -> System:
     raise ModelError(f"expected an lpre_sym Model or System, got {type(model_or_system).__name__}")
 
 
-def _undelayed_e(s: System):
-    """e_k with earlier delay symbols replaced by their expressions (the constant-past identity)."""
-    e_sub = []
-    for k in range(s.nd):
-        ek = s.e[k]
-        if e_sub:
-            ek = ca.substitute(ek, s.d[:k], ca.vertcat(*e_sub))
-        e_sub.append(ek)
-    return ca.vertcat(*e_sub) if e_sub else ca.SX(0, 1)
-
-
 # ---------------------------------------------------------------------------
 # step lagging: which equations update which algebraic variables
 # ---------------------------------------------------------------------------
@@ -305,7 +294,7 @@ class Stepper:
         if s.nd == 0:
             return hist
         if self._eu is None:
-            self._eu = ca.Function("e_undelayed", [s.x, s.z, s.u, s.p], [_undelayed_e(s)])
+            self._eu = ca.Function("e_undelayed", [s.x, s.z, s.u, s.p], [s.undelayed_e()])
             self._e = ca.Function("e", [s.x, s.z, s.u, s.p, s.d], [s.e])
         eu, fe = self._eu, self._e
 

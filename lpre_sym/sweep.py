@@ -748,10 +748,9 @@ class SweepResult:
         -------
         matplotlib.axes.Axes
         """
-        import matplotlib
+        from .plots import _pyplot, savefig_atomic
         if ax is None:
-            import matplotlib.pyplot as plt
-            fig, ax = plt.subplots(figsize=(6, 4.5))
+            fig, ax = _pyplot().subplots(figsize=(6, 4.5))
         fig = ax.figure
         from matplotlib.colors import ListedColormap
         cmap = ListedColormap(["#f4c7c3", "#cfe8cf"])
@@ -793,14 +792,7 @@ class SweepResult:
             ax.set_xlabel(self.names[0])
             ax.set_ylabel(self.names[1] if self.points.shape[1] > 1 else "max Re λ (1/s)")
         if path is not None:
-            try:
-                from .plots import savefig_atomic
-            except ImportError:  # pragma: no cover - plots is part of the package
-                savefig_atomic = None
-            if savefig_atomic is not None:
-                savefig_atomic(fig, path, overwrite=overwrite)
-            else:  # pragma: no cover
-                _atomic_write(path, lambda f: fig.savefig(f, format=Path(path).suffix[1:]), binary=True)
+            savefig_atomic(fig, path, overwrite=overwrite)
         return ax
 
     def as_dict(self) -> Dict[str, Any]:

@@ -185,14 +185,7 @@ def _start_values(s) -> np.ndarray:
     """Values of each delayed expression at the start point with a constant past."""
     if s.nd == 0:
         return np.zeros(0)
-    vals = []
-    fe = ca.Function("e", [s.x, s.z, s.u, s.p, s.d], [s.e])
-    d = np.zeros(s.nd)
-    # e_k depends on earlier delays only: resolve in order
-    for k in range(s.nd):
-        ek = np.array(fe(s.x0, s.z0, s.u0, s.p0, d)).ravel()
-        d[k] = ek[k]
-    vals = d
+    vals = s.delay_values(s.x0, s.z0, s.u0, s.p0)
     if not np.all(np.isfinite(vals)):
         bad = [s.d_names[i] for i in np.flatnonzero(~np.isfinite(vals))]
         raise DelayError(f"the delayed expression of {', '.join(map(repr, bad))} is not finite at the start "

@@ -349,7 +349,6 @@ def build(**params) -> Model:
     ox, fu = m.component("ox"), m.component("fu")
     G_f_n = n["G_fg"] + n["G_fc"]
     p_jk0 = n["p_c"] + n["dp_fi"] + n["dp_jk"]
-    RT_d0 = turbine_work(n["p_g"], n["p_d"], n["RT_g"], kap=d["kap_g"], eta_T=d["eta_T"])[1]
 
     # -- declare every element (and its states)
     tpu = Rotor(m.component("tpu"), J=P["J"], w0=n["w"])
