@@ -218,26 +218,26 @@ class Line:
         self.c.ode(self.G, 1e6 * (p_in - p_out - self.xi * self.G * ca.fabs(self.G)) / self.L)
 
 
-class CavitatingInlet:
-    """Pump inlet with cavitation compliance C = -dV_cav/dp: rho C dp/dt = G_in - G_out."""
-
-    def __init__(self, c: Component, *, C, rho, p0):
-        self.c, self.C, self.rho = c, C, rho
-        self.p = c.state("pin", start=p0, unit="MPa", doc="pump inlet pressure")
-
-    def connect(self, G_in, G_out):
-        self.c.ode(self.p, (G_in - G_out) / (self.rho * self.C))
-
-
 class LiquidVolume:
     """Liquid volume of compliance C = V/E (m^3/MPa): rho C dp/dt = G_in - G_out."""
 
+    state_name = "p"
+
     def __init__(self, c: Component, *, C, rho, p0, doc=None):
         self.c, self.C, self.rho = c, C, rho
-        self.p = c.state("p", start=p0, unit="MPa", doc=doc)
+        self.p = c.state(self.state_name, start=p0, unit="MPa", doc=doc)
 
     def connect(self, G_in, G_out):
         self.c.ode(self.p, (G_in - G_out) / (self.rho * self.C))
+
+
+class CavitatingInlet(LiquidVolume):
+    """Pump inlet with cavitation compliance C = -dV_cav/dp: the same balance as a liquid volume."""
+
+    state_name = "pin"
+
+    def __init__(self, c: Component, *, C, rho, p0):
+        super().__init__(c, C=C, rho=rho, p0=p0, doc="pump inlet pressure")
 
 
 class GasVolume:
