@@ -144,15 +144,9 @@ def _as_op(model_system: System, op, inputs=None) -> OperatingPoint:
 
 
 def _jac_function(s: System):
-    cache = s.__dict__.setdefault("_lin_cache", {})
-    if "J" not in cache:
-        args = [s.x, s.z, s.u, s.p, s.d]
-        outs = []
-        for ex in (s.f, s.g, s.y, s.e):
-            for v in (s.x, s.z, s.u, s.d):
-                outs.append(ca.jacobian(ex, v))
-        cache["J"] = ca.Function("lin_jacobians", args, outs)
-    return cache["J"]
+    return s.cached("jacobian_blocks", lambda: ca.Function(
+        "lin_jacobians", [s.x, s.z, s.u, s.p, s.d],
+        [ca.jacobian(ex, v) for ex in (s.f, s.g, s.y, s.e) for v in (s.x, s.z, s.u, s.d)]))
 
 
 def _blocks(s: System, op: OperatingPoint):

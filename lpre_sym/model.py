@@ -682,8 +682,9 @@ class System:
         return ca.Function(name, [self.x, self.z, self.u, self.p, self.d], [self.f, self.g, self.y, self.e],
                            ["x", "z", "u", "p", "d"], ["f", "g", "y", "e"])
 
-    def _cached(self, key, build):
-        # a frozen dataclass still has a __dict__: derived expressions are built once per System
+    def cached(self, key, build):
+        """``build()`` once per System and key: derived expressions and CasADi Functions are
+        memoised on the frozen system (a frozen dataclass still has a ``__dict__``)."""
         cache = self.__dict__.setdefault("_derived", {})
         if key not in cache:
             cache[key] = build()
@@ -700,11 +701,11 @@ class System:
                     ek = ca.substitute(ek, self.d[:k], ca.vertcat(*e_sub))
                 e_sub.append(ek)
             return ca.vertcat(*e_sub) if e_sub else ca.SX(0, 1)
-        return self._cached("undelayed_e", build)
+        return self.cached("undelayed_e", build)
 
     def delay_values(self, x, z, u, p) -> np.ndarray:
         """Numeric value of every delay under a constant past at (x, z, u, p)."""
-        fn = self._cached("delay_values", lambda: ca.Function(
+        fn = self.cached("delay_values", lambda: ca.Function(
             "delay_values", [self.x, self.z, self.u, self.p], [self.undelayed_e()]))
         return np.array(fn(x, z, u, p)).ravel() if self.nd else np.zeros(0)
 
@@ -715,7 +716,7 @@ class System:
             if self.nd:
                 exprs = [ca.substitute(ex, self.d, self.undelayed_e()) for ex in exprs]
             return tuple(exprs)
-        return self._cached("undelayed", build)
+        return self.cached("undelayed", build)
 
     def index(self, name: str) -> Tuple[str, int]:
         """(kind, position) of a name among x, z, u, p, d, y."""

@@ -99,16 +99,14 @@ def _value(val, what: str) -> float:
 
 
 def _functions(s: System):
-    """Cached CasADi functions of the undelayed residual for a frozen system."""
-    cache = s.__dict__.setdefault("_steady_cache", {})
-    if "F" not in cache:
+    """CasADi functions of the undelayed residual, built once per frozen system."""
+    def build():
         f, g, y = s.undelayed()
         w = ca.vertcat(s.x, s.z)
         r = ca.vertcat(f, g)
-        J = ca.jacobian(r, w)
-        cache["F"] = ca.Function("ss_res", [w, s.u, s.p], [r, J, y])
-        cache["names"] = [f"ODE of {n}" for n in s.x_names] + [f"equation {n}" for n in s.g_names]
-    return cache
+        return {"F": ca.Function("ss_res", [w, s.u, s.p], [r, ca.jacobian(r, w), y]),
+                "names": [f"ODE of {n}" for n in s.x_names] + [f"equation {n}" for n in s.g_names]}
+    return s.cached("steady", build)
 
 
 def steady_state(model, *, inputs: Optional[Mapping[str, float]] = None, guess: Optional[Mapping[str, float]] = None,

@@ -763,10 +763,7 @@ def consistent_z(system, x, z_guess, u, p, d=None, *, tol=1e-10, max_iter=50) ->
     if s.nz == 0:
         return z
     d = np.zeros(s.nd) if d is None else np.asarray(d, float).ravel()
-    cache = s.__dict__.setdefault("_stepper_cache", {})
-    if "G" not in cache:
-        cache["G"] = ca.Function("gz", [s.x, s.z, s.u, s.p, s.d], [s.g, ca.jacobian(s.g, s.z)])
-    G = cache["G"]
+    G = s.cached("g_and_gz", lambda: ca.Function("gz", [s.x, s.z, s.u, s.p, s.d], [s.g, ca.jacobian(s.g, s.z)]))
 
     def ev(zz):
         r, J = G(x, zz, u, p, d)
