@@ -587,11 +587,21 @@ def _build_registry():
             description="Kutta–Merson, 5 stages, error estimate E = h(2F1 - 9F3 + 8F4 - F5)/30",
             operations="18…42", memory="(4+7)n", label="Merson",
         ),
+        ButcherTableau(
+            "bs32",
+            A=[[0, 0, 0, 0], [0.5, 0, 0, 0], [0, 0.75, 0, 0], [2 / 9, 1 / 3, 4 / 9, 0]],
+            b=[2 / 9, 1 / 3, 4 / 9, 0],
+            b_hat=[7 / 24, 1 / 4, 1 / 3, 1 / 8],
+            order=3,
+            description="Bogacki–Shampine 3(2), FSAL (F4 = f at the new point); error from the embedded "
+                        "2nd-order solution; continuous extension: cubic Hermite on (y, F1, y+, F4)",
+            label="BS3(2)",
+        ),
     ]
     return {tab.name: tab for tab in tabs}
 
 
-#: The registry of methods by name (``euler``, ``rk2``, ``heun``, ``rk4``, ``merson``).
+#: The registry of methods by name (``euler``, ``rk2``, ``heun``, ``rk4``, ``merson``, ``bs32``).
 METHODS = _build_registry()
 _PAPER_ROWS = ("euler", "rk2", "rk4", "merson")
 
@@ -603,7 +613,7 @@ def method_names():
     --------
     >>> from lpre_sym.methods import method_names
     >>> method_names()
-    ('euler', 'rk2', 'heun', 'rk4', 'merson')
+    ('euler', 'rk2', 'heun', 'rk4', 'merson', 'bs32')
     """
     return tuple(METHODS)
 

@@ -42,7 +42,7 @@ __all__ = ["simulate", "SimulationResult", "inflation_check", "InflationReport",
            "ADAPTIVE_METHODS", "INTEGRATORS"]
 
 FIXED_METHODS = tuple(METHODS)
-ADAPTIVE_METHODS = ("merson-adaptive",)
+ADAPTIVE_METHODS = ("merson-adaptive", "bs32-adaptive")
 INTEGRATORS = ("cvodes", "idas")
 
 # doubles of delay register carried per mapaccum chunk (hist is an accumulated output)
@@ -317,7 +317,7 @@ def _step_check_block(s, method_name, h, x0, z0, u0, p, notes, idx, where):
 
 def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, step_lag=(), substeps=None,
              t_out=None, start=None, past=None, t0=0.0, jit=False, rtol=1e-6, atol=1e-8, warn=True,
-             newton_iters=4, newton_tol=1e-8, max_steps=1_000_000, h_min=None) -> SimulationResult:
+             newton_iters=4, newton_tol=1e-8, max_steps=1_000_000, h_min=None, f_max=None) -> SimulationResult:
     """Simulate a transient.
 
     Parameters
@@ -327,7 +327,8 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         End time (s).
     method : str, keyword-only
         ``"euler"``, ``"rk2"``, ``"heun"``, ``"rk4"``, ``"merson"`` (fixed step),
-        ``"merson-adaptive"`` (Merson with error control), ``"cvodes"`` (ODEs),
+        ``"merson-adaptive"`` (Merson with error control), ``"bs32-adaptive"``
+        (Bogacki–Shampine 3(2) with error control), ``"cvodes"`` (ODEs),
         ``"idas"`` (DAEs and ODEs).
     h : float, keyword-only
         The fixed step; the first step of ``"merson-adaptive"``; the default
@@ -340,9 +341,15 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         ``h/10`` linearly interpolated otherwise) with an
         :class:`~lpre_sym.errors.InputSamplingWarning` and a note.
     delays : None or approximant spec, keyword-only
-        None: exact delays (history registers; fixed-step methods only).
-        A spec (``"pade:4"``, a dict by delay name): the model is first passed
-        through :func:`lpre_sym.transform.approximate`.
+        None: exact delays, simulated as a delay differential equation
+        (:mod:`lpre_sym.dde`: a numeric Hermite history, steps landing on the
+        breaking points, so the method keeps its order with τ off the step
+        grid) by every fixed-step method and by the adaptive methods.
+        A spec (``"pade:4"``, ``"auto"``, a dict by delay name): the model is
+        first passed through :func:`lpre_sym.transform.approximate`.
+    f_max : float, keyword-only
+        The band (Hz) of ``delays="auto"`` (passed to ``approximate``;
+        default that of ``approximate``).
     step_lag : sequence of str or dict, keyword-only
         Algebraic variables that take the previous step's value (paper 2's
         step-lagging), fixed-step methods only.
@@ -362,7 +369,7 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
     jit : bool, keyword-only
         Compile the step to C (:func:`lpre_sym.codegen.jit_stepper`).
     rtol, atol : float, keyword-only
-        Tolerances of ``"merson-adaptive"`` and the integrators.
+        Tolerances of the adaptive methods and the integrators.
     warn : bool, keyword-only
         Run the step-size check before a fixed-step run.
     newton_iters, newton_tol : keyword-only
@@ -383,7 +390,7 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         variable; ``.result`` holds the transient up to there), the adaptive
         step collapsed, or an integrator failed.
     DelayError
-        Exact delays with an adaptive method or an integrator (pass ``delays=SPEC``).
+        Exact delays with an integrator (use an adaptive method, or pass ``delays=SPEC``).
     ModelError, SpecError
         Unknown input names, bad options.
 
@@ -415,15 +422,16 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         from .transform import approximate
 
         if model.delays:
-            model = approximate(model, delays)
+            model = approximate(model, delays, **({} if f_max is None else {"f_max": f_max}))
             notes.append(f"delays replaced by approximants: {model.meta.get('approximation', delays)}")
         else:
             notes.append("delays= ignored: the model has no delays")
     s = model.system()
     if mname not in FIXED_METHODS:
-        if s.nd:
+        if s.nd and mname in INTEGRATORS:
             raise DelayError(f"model {s.name!r} has delays ({', '.join(s.d_names)}): method {mname!r} does not "
-                             "support exact delays; pass delays=SPEC (e.g. delays='pade:4') to simulate an "
+                             "support exact delays; use method='merson-adaptive' or 'bs32-adaptive' (exact delays "
+                             "with error control), pass delays=SPEC (e.g. delays='pade:4') to simulate an "
                              "approximated model, or use a fixed-step method")
         if step_lag or substeps:
             raise SpecError(f"step_lag and substeps are fixed-step features; method {mname!r} does not take them")
@@ -457,6 +465,11 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
                f"{h / 10:g} s and linearly interpolated")
         notes.append(msg)
         warnings.warn(msg, InputSamplingWarning, stacklevel=2)
+    if mname in ADAPTIVE_METHODS and (s.nd or mname != "merson-adaptive"):
+        from .dde import run_adaptive
+
+        return run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol, past, newton_iters,
+                            newton_tol, max_steps, h_min, notes, names)
     z0 = consistent_z(s, x0, z0, u0, p)
     if mname == "merson-adaptive":
         return _adaptive(s, h, ufun, x0, z0, p, t0, t_end, t_out, rtol, atol, newton_iters, newton_tol,
@@ -475,6 +488,11 @@ def _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, s
         notes.append(f"t_end - t0 = {t_end - t0:g} is not a multiple of h = {h:g}: the run ends at "
                      f"t = {t0 + n_steps * h:.12g}")
     varying = any(i.const is None for i in ins)
+    if s.nd and not substeps and h <= float(np.min(s.tau0)) * (1 + 1e-12):
+        from .dde import simulate_fixed
+
+        return simulate_fixed(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, past, warn,
+                              newton_iters, newton_tol, notes, names, jit=jit)
     stepper = build_stepper(s, mname, h, delays="exact", step_lag=step_lag, substeps=substeps,
                             newton_iters=newton_iters, newton_tol=newton_tol,
                             input_mode="stages" if varying else "hold")

@@ -90,7 +90,7 @@ from .errors import DelayError, ModelError, SpecError
 from .methods import explicit_step, method as _method
 from .model import Model, System, _suggest
 
-__all__ = ["Stepper", "build_stepper", "lag_partition", "consistent_z"]
+__all__ = ["Stepper", "build_stepper", "lag_partition", "consistent_z", "DDEStep", "build_dde_step"]
 
 _INF = float("inf")
 
@@ -298,27 +298,7 @@ class Stepper:
             self._e = ca.Function("e", [s.x, s.z, s.u, s.p, s.d], [s.e])
         eu, fe = self._eu, self._e
 
-        def values_at(t):
-            if past is None:
-                return x0, z0, u0
-            x, z, u = x0.copy(), z0.copy(), u0.copy()
-            got = past(t) if callable(past) else {n: (v(t) if callable(v) else v) for n, v in past.items()}
-            if not isinstance(got, dict):
-                arr = np.asarray(got, float).ravel()
-                if arr.size != s.nx:
-                    raise ModelError(f"past(t) returned {arr.size} values; expected the {s.nx} states "
-                                     f"{', '.join(s.x_names)} or a dict by name")
-                return arr, z, u
-            for n, v in got.items():
-                for names, arr in ((s.x_names, x), (s.z_names, z), (s.u_names, u)):
-                    if n in names:
-                        arr[names.index(n)] = float(v)
-                        break
-                else:
-                    pool = s.x_names + s.z_names + s.u_names
-                    raise ModelError(f"past: {n!r} is not a state, algebraic variable or input of model "
-                                     f"{s.name!r}" + _suggest(n, pool))
-            return x, z, u
+        values_at = _past_reader(s, x0, z0, u0, past)
 
         L = max(self.hist_len.values())
         past_e = np.zeros((L, s.nd))
@@ -346,6 +326,33 @@ class Stepper:
     def __repr__(self):
         return (f"<Stepper {self.system.name!r}: {self.method.name}, h={self.h:g}, nx={self.nx}, nz={self.nz}, "
                 f"nu={self.nu}, nhist={self.nhist}>")
+
+
+def _past_reader(s: System, x0, z0, u0, past):
+    """``values_at(t) -> (x, z, u)`` of a past given as None, a callable or a dict (see
+    :meth:`Stepper.initial_history`); names not given keep their start value."""
+    def values_at(t):
+        if past is None:
+            return x0, z0, u0
+        x, z, u = x0.copy(), z0.copy(), u0.copy()
+        got = past(t) if callable(past) else {n: (v(t) if callable(v) else v) for n, v in past.items()}
+        if not isinstance(got, dict):
+            arr = np.asarray(got, float).ravel()
+            if arr.size != s.nx:
+                raise ModelError(f"past(t) returned {arr.size} values; expected the {s.nx} states "
+                                 f"{', '.join(s.x_names)} or a dict by name")
+            return arr, z, u
+        for n, v in got.items():
+            for names, arr in ((s.x_names, x), (s.z_names, z), (s.u_names, u)):
+                if n in names:
+                    arr[names.index(n)] = float(v)
+                    break
+            else:
+                pool = s.x_names + s.z_names + s.u_names
+                raise ModelError(f"past: {n!r} is not a state, algebraic variable or input of model "
+                                 f"{s.name!r}" + _suggest(n, pool))
+        return x, z, u
+    return values_at
 
 
 # ---------------------------------------------------------------------------
@@ -793,3 +800,163 @@ def consistent_z(system, x, z_guess, u, p, d=None, *, tol=1e-10, max_iter=50) ->
                                f"(worst: equation {s.g_names[i]!r}, residual {r[i]:.3e}); give better start "
                                "values of the algebraic variables")
     return z
+
+
+# ---------------------------------------------------------------------------
+# a step with the delayed values as inputs (numeric history, variable h)
+# ---------------------------------------------------------------------------
+
+@dataclass
+class DDEStep:
+    """One step of a delay model with the delayed values as inputs, and variable h.
+
+    The history lives outside the graph (:class:`lpre_sym.dde.DenseHistory`);
+    the graph does not grow with τ/h.
+
+    ``step(x, z, d, ddot, u, udot, p, t, h) -> (x_next, z_next, e_next, edot_next, err, status, y_next)``
+
+    ``d`` (nd × ncol), ``u`` (nu × ncol)
+        Delays and inputs at ``t + c_j h`` for the columns ``c`` (the stage
+        nodes, then 1 for the step's end).
+    ``ddot`` (nd), ``udot`` (nu)
+        Time derivatives of the delays and inputs at ``t + h``.
+    ``e_next``, ``edot_next`` (nd)
+        The delayed expressions and their time derivatives at ``t + h`` (the
+        data of the cubic Hermite history).
+    ``err`` (nx)
+        The embedded error estimate (zeros for a tableau without one).
+    ``status``
+        As for :class:`Stepper` (0 clean, 1 Newton not converged, 2 non-finite).
+
+    Attributes
+    ----------
+    step, edot : casadi.Function
+        ``edot(x, z, u, p, d, udot, ddot) -> (e, edot)`` at one point.
+    method : ButcherTableau
+    c : numpy.ndarray
+        Column nodes (fractions of h).
+    system : System
+    rhs_evals_per_step : int
+        Stages + 1 (the end-point derivative of the Hermite history).
+    """
+
+    step: Any
+    edot: Any
+    method: Any
+    c: np.ndarray
+    system: System
+    rhs_evals_per_step: int
+    step_lag: Tuple[str, ...] = ()
+    lag_equations: Tuple[str, ...] = ()
+
+    @property
+    def ncol(self) -> int:
+        return len(self.c)
+
+
+def _edot_function(s: System) -> ca.Function:
+    """(x, z, u, p, d, udot, ddot) -> (e, de/dt) along the solution (z' from the differentiated g = 0)."""
+    udot = ca.SX.sym("udot", s.nu)
+    ddot = ca.SX.sym("ddot", s.nd)
+    f = s.f
+    ed = ca.mtimes(ca.jacobian(s.e, s.x), f)
+    if s.nu:
+        ed += ca.mtimes(ca.jacobian(s.e, s.u), udot)
+    if s.nd:
+        ed += ca.mtimes(ca.jacobian(s.e, s.d), ddot)
+    ez = ca.jacobian(s.e, s.z) if s.nz else None
+    if s.nz and ez.nnz():
+        rz = ca.mtimes(ca.jacobian(s.g, s.x), f)
+        if s.nu:
+            rz += ca.mtimes(ca.jacobian(s.g, s.u), udot)
+        if s.nd:
+            rz += ca.mtimes(ca.jacobian(s.g, s.d), ddot)
+        zdot = -ca.solve(ca.jacobian(s.g, s.z), rz)
+        ed += ca.mtimes(ez, zdot)
+    return ca.Function("edot", [s.x, s.z, s.u, s.p, s.d, udot, ddot], [s.e, ed],
+                       ["x", "z", "u", "p", "d", "udot", "ddot"], ["e", "edot"])
+
+
+def build_dde_step(model_or_system, method="rk4", *, step_lag=(), newton_iters: int = 4,
+                   newton_tol: float = 1e-8, name: Optional[str] = None) -> DDEStep:
+    """Build one step of a delay model that takes the delayed values as inputs.
+
+    Used by :func:`lpre_sym.simulate.simulate` for exact delays (fixed-step
+    and adaptive methods): the history is a numeric cubic Hermite store read
+    outside the graph, so the graph's size does not depend on τ/h, and the
+    step size ``h`` is an input (steps are split at breaking points).
+
+    Parameters
+    ----------
+    model_or_system : Model or System
+    method : str or ButcherTableau
+    step_lag, newton_iters, newton_tol, name : keyword-only
+        As for :func:`build_stepper`.
+
+    Returns
+    -------
+    DDEStep
+
+    Examples
+    --------
+    >>> from lpre_sym.model import Model
+    >>> m = Model("d"); x = m.state("x", 1.0); m.ode(x, -m.delay(x, 1.0, name="d1"))
+    >>> ds = build_dde_step(m, "euler")
+    >>> import numpy as np
+    >>> out = ds.step(1.0, [], np.array([[1.0, 1.0]]), [0.0], [], [], [], 0.0, 0.1)
+    >>> float(out[0]), float(out[2]), float(out[3])   # x, e and de/dt at t + h
+    (0.9, 0.9, -1.0)
+    """
+    s = _system(model_or_system)
+    tab = _method(method)
+    newton_iters = int(newton_iters)
+    if newton_iters < 1:
+        raise SpecError(f"newton_iters must be at least 1; got {newton_iters}")
+    lag = lag_partition(s, step_lag) if step_lag else (list(range(s.nz)), list(range(s.nz)), [], [])
+    B = _Builder(s, tab, 1.0, order=max(1, int(tab.order)), tau=np.zeros(s.nd), breaks=[],
+                 newton_iters=newton_iters, newton_tol=float(newton_tol), lag=lag)
+    cols = [float(ci) for ci in tab.c] + [1.0]
+    nc = len(cols)
+    X = ca.SX.sym("x", s.nx)
+    Zp = ca.SX.sym("z", s.nz)
+    D = ca.SX.sym("d", s.nd, nc)
+    Dd = ca.SX.sym("ddot", s.nd)
+    U = ca.SX.sym("u", s.nu, nc)
+    Ud = ca.SX.sym("udot", s.nu)
+    P = ca.SX.sym("p", s.np_)
+    T = ca.SX.sym("t")
+    H = ca.SX.sym("h")
+    zrun = [Zp]
+    calls = [0]
+
+    def rhs(t_i, x_i):
+        i = calls[0]
+        calls[0] += 1
+        z = B.solve_z(x_i, zrun[0], Zp, U[:, i], P, D[:, i])
+        zrun[0] = z
+        return B.Ff(x_i, z, U[:, i], P, D[:, i])
+
+    res = explicit_step(tab, rhs, T, X, H, return_stages=True)
+    if calls[0] != tab.stages:  # pragma: no cover - guards the stage-order assumption
+        raise RuntimeError("explicit_step did not evaluate the stages in order")
+    x_next = _clamp(res.x_next, s.limits)
+    z_next = B.solve_z(x_next, zrun[0], Zp, U[:, -1], P, D[:, -1], final=True)
+    Fed = s.cached("dde_edot", lambda: _edot_function(s))
+    e_next, ed_next = Fed(x_next, z_next, U[:, -1], P, D[:, -1], Ud, Dd)
+    y_next = B.Fy(x_next, z_next, U[:, -1], P, D[:, -1])
+    err = res.error if res.error is not None else ca.SX.zeros(s.nx)
+    newton_bad = ca.SX(0)
+    for fl in B.flags:
+        newton_bad = ca.fmax(newton_bad, fl)
+    allv = ca.vertcat(x_next, z_next, y_next, ed_next)
+    n_all = allv.numel()
+    finite = (ca.sum1(ca.fabs(allv) < _INF) >= n_all) if n_all else ca.SX(1)
+    status = ca.if_else(finite, newton_bad, 2)
+    fname = name or f"{s.name}_dde_step"
+    step = ca.Function(fname, [X, Zp, D, Dd, U, Ud, P, T, H],
+                       [x_next, z_next, e_next, ed_next, err, status, y_next],
+                       ["x", "z", "d", "ddot", "u", "udot", "p", "t", "h"],
+                       ["x_next", "z_next", "e_next", "edot_next", "err", "status", "y_next"])
+    return DDEStep(step=step, edot=Fed, method=tab, c=np.array(cols), system=s,
+                   rhs_evals_per_step=tab.stages + 1,
+                   step_lag=tuple(s.z_names[i] for i in lag[2]), lag_equations=tuple(s.g_names[i] for i in lag[3]))

@@ -94,23 +94,26 @@ def test_exact_delay_orders_against_method_of_steps():
     m = Model("dde")
     x = m.state("x", 1.0)
     m.ode(x, -m.delay(x, 1.0, name="d"))
-    for meth, order in (("euler", 1), ("rk2", 2), ("rk4", 4)):
+    for meth, order in (("euler", 1), ("rk2", 2)):
         errs = [abs(simulate(m, 3.0, method=meth, h=1 / n)["x"][-1] - exact) for n in (10, 20, 40)]
         assert _orders(errs) == pytest.approx([order, order], abs=0.12), meth
+    # the solution is a cubic on each [k, k+1]: RK4 over the cubic Hermite history is exact
+    for n in (10, 20, 40):
+        assert abs(simulate(m, 3.0, method="rk4", h=1 / n)["x"][-1] - exact) < 1e-14
 
 
 def test_exact_delay_not_a_multiple_of_h():
-    # τ = 0.7 with h = 1/12 … (τ/h = 8.4, 16.8, …): documented order 2 for RK2 and RK4
+    # τ = 0.7 with h = 1/12 … (τ/h = 8.4, 16.8, …): steps split at the breaking points keep the orders
     exact = _method_of_steps(sp.Rational(-1, 2), -1, sp.Rational(7, 10), 2)
     m = Model("dde2")
     x = m.state("x", 1.0)
     m.ode(x, -0.5 * x - m.delay(x, 0.7, name="d"))
-    for meth in ("rk2", "rk4"):
+    for meth, order in (("rk2", 1.8), ("rk4", 3.5)):
         errs = [abs(simulate(m, 2.0, method=meth, h=h)["x"][-1] - exact) for h in (1 / 12, 1 / 24, 1 / 48)]
-        assert np.all(_orders(errs) > 1.8), meth
+        assert np.all(_orders(errs) > order), meth
         assert errs[-1] < 1e-4
     res = simulate(m, 2.0, method="rk4", h=1 / 12)
-    assert any("not multiples of h" in n for n in res.notes)
+    assert any("split at breaking points" in n for n in res.notes)
 
 
 def test_delay_shorter_than_step_extrapolates():

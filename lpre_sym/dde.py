@@ -1,0 +1,710 @@
+"""Exact delays as delay differential equations: breaking points, a dense numeric history, the runs.
+
+:func:`lpre_sym.simulate.simulate` sends a model with exact delays here (fixed
+step methods with ``h`` no longer than the shortest delay, and the adaptive
+methods). The organisation is the method of steps:
+
+* the step is a CasADi Function (:func:`lpre_sym.stepper.build_dde_step`)
+  that takes the delayed values at its stage times as *inputs* and returns
+  the delayed expressions ``e_k`` and their time derivatives at its end;
+* the history is a numeric store of ``(t, e, de/dt)`` (:class:`DenseHistory`),
+  read by cubic Hermite interpolation in batched numpy. Its size is the
+  points within the longest delay, not graph symbols, so τ/h = 10⁶ costs
+  memory only; a history that does not fit in memory is refused before the
+  run (:func:`check_memory`);
+* the solution of a delay equation is non-smooth at the breaking points
+  ``t0 + Σ k_i τ_i`` (:func:`breaking_points`). Steps land on them: a fixed
+  step that contains one is split there, and the adaptive step is cut to
+  reach it. With that, and the Hermite history (error O(h⁴)), RK4 keeps
+  order 4 with τ off the step grid;
+* fixed-step runs advance in chunks of the steps whose delayed values are all
+  known (those within the shortest delay of the chunk's start): one
+  ``mapaccum`` call per chunk, so there is no Python per step. Adaptive runs
+  take one compiled call per step (step control needs the error first).
+
+Examples
+--------
+>>> from lpre_sym.dde import breaking_points
+>>> breaking_points([1.0, 1.5], 0.0, 3.2, levels=2).tolist()
+[1.0, 1.5, 2.0, 2.5, 3.0]
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Callable, List, Optional
+
+import casadi as ca
+import numpy as np
+
+from .errors import DelayError, ModelError, SimulationError
+
+__all__ = ["breaking_points", "DenseHistory", "check_memory", "history_points"]
+
+# a breaking point closer than this fraction of h to a grid point is taken as on it
+_SNAP = 1e-6
+# steps per mapaccum chunk (at most; the shortest delay bounds it too)
+_CHUNK_STEPS = 2000
+
+
+def breaking_points(tau, t0: float, t_end: float, levels: int) -> np.ndarray:
+    """The discontinuity times ``t0 + Σ k_i τ_i`` with ``1 <= Σ k_i <= levels`` inside ``(t0, t_end)``.
+
+    A constant (or any) past generally joins the solution with a jump of the
+    first derivative at ``t0``; the delays propagate it, one derivative
+    higher per level. ``levels = order + 1`` covers every jump a method of
+    that order can see.
+
+    Parameters
+    ----------
+    tau : array_like
+        The delays (s), positive.
+    t0, t_end : float
+    levels : int
+
+    Returns
+    -------
+    numpy.ndarray
+        Sorted, without duplicates (relative 1e-12).
+
+    Examples
+    --------
+    >>> breaking_points([0.7], 0.0, 3.0, levels=5).round(6).tolist()
+    [0.7, 1.4, 2.1, 2.8]
+    """
+    tau = np.unique(np.asarray(tau, float).ravel())
+    if tau.size and not np.all(tau > 0):
+        raise DelayError(f"breaking points need positive delays; got {tau.tolist()}")
+    span = float(t_end) - float(t0)
+    pts = np.zeros(1)
+    found = []
+    for _ in range(int(levels)):
+        if tau.size == 0:
+            break
+        nxt = _unique((pts[:, None] + tau[None, :]).ravel())
+        nxt = nxt[nxt < span * (1 - 1e-12)]
+        if nxt.size == 0:
+            break
+        found.append(nxt)
+        pts = nxt
+    out = _unique(np.concatenate(found)) if found else np.zeros(0)
+    return float(t0) + out
+
+
+def _unique(v: np.ndarray) -> np.ndarray:
+    v = np.sort(v)
+    if v.size < 2:
+        return v
+    keep = np.concatenate([[True], np.diff(v) > 1e-12 * np.maximum(1.0, np.abs(v[1:]))])
+    return v[keep]
+
+
+# ---------------------------------------------------------------------------
+# memory
+# ---------------------------------------------------------------------------
+
+def _memory_budget() -> float:
+    """Bytes a run may take: half the available physical memory (2 GiB when unknown)."""
+    try:
+        return 0.5 * os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        return 2.0 ** 31
+
+
+def history_points(tau_max: float, h: float, span: float) -> int:
+    """Points the history holds at most: those within the longest delay (or the run) at step h."""
+    return int(math.ceil(min(float(tau_max), float(span)) / float(h))) + 2
+
+
+def check_memory(model_name: str, nd: int, tau_max: float, h: float, span: float, *, n_out: int = 0,
+                 per_out: int = 0) -> int:
+    """Refuse, before a run, a history (or output) that cannot fit in memory.
+
+    Returns the number of history points.
+
+    Raises
+    ------
+    SimulationError
+        The history within the longest delay (``(1 + 2 nd)`` doubles per point,
+        doubled for the sliding store) or the output would exceed half the
+        available memory; the message gives the sizes and what to change.
+
+    Examples
+    --------
+    >>> check_memory("m", 1, 1000.0, 1e-3, 10.0)
+    10002
+    """
+    pts = history_points(tau_max, h, span)
+    need = 2.0 * 8.0 * (1 + 2 * nd) * pts
+    out = 8.0 * n_out * per_out
+    budget = _memory_budget()
+    if need + out > budget:
+        raise SimulationError(
+            f"model {model_name!r}: exact delays with τ_max = {tau_max:g} s at h = {h:g} need a history of "
+            f"{pts:.3g} points ({need / 2**30:.3g} GiB){f' and an output of {out / 2**30:.3g} GiB' if out else ''}, "
+            f"more than the {budget / 2**30:.3g} GiB available: use a larger h, or approximate the long delays "
+            "(delays='auto' with f_max, or a dict by delay name)")
+    return pts
+
+
+# ---------------------------------------------------------------------------
+# the history
+# ---------------------------------------------------------------------------
+
+class DenseHistory:
+    """The delayed expressions' history: ``(t, e, de/dt)`` read by cubic Hermite interpolation.
+
+    Points are appended in time order; points older than ``window`` before
+    the newest are dropped when the store is compacted (a sliding buffer of
+    fixed capacity, contiguous so that lookups are one ``searchsorted``).
+    Targets before ``t0`` are read from ``past(times) -> (e, de/dt)``.
+
+    Parameters
+    ----------
+    nd : int
+    t0 : float
+    past : callable
+        ``past(times) -> (E, dE)``, arrays (nd, len(times)).
+    capacity : int
+        Points kept at most (grown when a run needs more, adaptive steps).
+    window : float
+        Time span that must stay readable behind the newest point.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> H = DenseHistory(1, 0.0, lambda t: (np.zeros((1, t.size)), np.zeros((1, t.size))), 8, 10.0)
+    >>> tt = np.linspace(0, 1, 5); H.append(tt, np.sin(tt)[:, None], np.cos(tt)[:, None])
+    >>> v, dv = H(np.array([0.3, -1.0]), np.array([0, 0]))
+    >>> round(float(v[0]), 5), float(v[1])
+    (0.29552, 0.0)
+    """
+
+    def __init__(self, nd: int, t0: float, past: Callable, capacity: int, window: float):
+        cap = max(4, int(capacity))
+        self.nd, self.t0, self.past, self.window = nd, float(t0), past, float(window)
+        self.T = np.empty(cap)
+        self.E = np.empty((cap, nd))
+        self.dE = np.empty((cap, nd))
+        self.lo = 0
+        self.n = 0
+
+    def __len__(self):
+        return self.n - self.lo
+
+    @property
+    def t_last(self) -> float:
+        return float(self.T[self.n - 1])
+
+    def append(self, T, E, dE):
+        """Add points ``T`` (m,) with values ``E`` and derivatives ``dE`` (m, nd)."""
+        m = len(T)
+        if self.n + m > self.T.size:
+            self._compact(m)
+        self.T[self.n:self.n + m] = T
+        self.E[self.n:self.n + m] = E
+        self.dE[self.n:self.n + m] = dE
+        self.n += m
+
+    def append1(self, t, e, de):
+        """Add one point."""
+        if self.n + 1 > self.T.size:
+            self._compact(1)
+        self.T[self.n] = t
+        self.E[self.n] = e
+        self.dE[self.n] = de
+        self.n += 1
+
+    def _compact(self, m):
+        if self.n > self.lo:
+            newest = self.T[self.n - 1]
+            keep = int(np.searchsorted(self.T[self.lo:self.n], newest - self.window, "right")) - 1 + self.lo
+            keep = max(self.lo, keep)
+        else:
+            keep = self.lo
+        live = self.n - keep
+        if live + m > self.T.size:  # grow (adaptive steps smaller than planned)
+            cap = max(2 * self.T.size, live + m)
+            for name in ("T", "E", "dE"):
+                old = getattr(self, name)
+                new = np.empty((cap,) + old.shape[1:])
+                new[:live] = old[keep:self.n]
+                setattr(self, name, new)
+        else:
+            self.T[:live] = self.T[keep:self.n]
+            self.E[:live] = self.E[keep:self.n]
+            self.dE[:live] = self.dE[keep:self.n]
+        self.lo, self.n = 0, live
+
+    def few(self, tq, k):
+        """:meth:`__call__` for a handful of targets (one adaptive step): plain Python is faster there."""
+        import bisect
+
+        if min(tq) < self.t0 or self.n - self.lo < 2:
+            return self(np.asarray(tq, float), np.asarray(k))
+        T, E, dE, lo, n = self.T, self.E, self.dE, self.lo, self.n
+        Tl = T[lo:n]
+        v, dv = [], []
+        for tt, kk in zip(tq, k):
+            i = min(max(int(np.searchsorted(Tl, tt, "right")) - 1, 0), n - lo - 2) + lo
+            ta, tb = T[i], T[i + 1]
+            hh = tb - ta
+            s = (tt - ta) / hh
+            y0, y1, d0, d1 = E[i, kk], E[i + 1, kk], dE[i, kk] * hh, dE[i + 1, kk] * hh
+            s2 = s * s
+            s3 = s2 * s
+            v.append((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * d0 + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * d1)
+            dv.append(((6 * s2 - 6 * s) * (y0 - y1) + (3 * s2 - 4 * s + 1) * d0 + (3 * s2 - 2 * s) * d1) / hh)
+        return np.array(v), np.array(dv)
+
+    def __call__(self, tq: np.ndarray, k: np.ndarray):
+        """Values and derivatives of ``e_k`` at times ``tq`` (flat arrays of equal length)."""
+        v = np.empty(tq.size)
+        dv = np.empty(tq.size)
+        pastm = tq < self.t0
+        if np.any(pastm):
+            Ep, dEp = self.past(tq[pastm])
+            kk = k[pastm]
+            cols = np.arange(kk.size)
+            v[pastm] = Ep[kk, cols]
+            dv[pastm] = dEp[kk, cols]
+        now = ~pastm
+        if not np.any(now):
+            return v, dv
+        tn, kn = tq[now], k[now]
+        T = self.T[self.lo:self.n]
+        if T.size == 1:
+            v[now] = self.E[self.lo, kn]
+            dv[now] = self.dE[self.lo, kn]
+            return v, dv
+        i = np.clip(np.searchsorted(T, tn, "right") - 1, 0, T.size - 2)
+        t_a, t_b = T[i], T[i + 1]
+        hh = t_b - t_a
+        s = (tn - t_a) / hh
+        j = i + self.lo
+        y0, y1 = self.E[j, kn], self.E[j + 1, kn]
+        d0, d1 = self.dE[j, kn] * hh, self.dE[j + 1, kn] * hh
+        s2 = s * s
+        s3 = s2 * s
+        v[now] = (2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * d0 + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * d1
+        dv[now] = ((6 * s2 - 6 * s) * (y0 - y1) + (3 * s2 - 4 * s + 1) * d0 + (3 * s2 - 2 * s) * d1) / hh
+        return v, dv
+
+
+def past_function(s, x0, z0, u0, p, past) -> Callable:
+    """``past_e(times) -> (E, dE)``: the delayed expressions in the past (t < t0), and their slope.
+
+    None: constant at the start values. Otherwise a past as for
+    :meth:`lpre_sym.stepper.Stepper.initial_history` (delays inside delayed
+    expressions take their undelayed value there); slopes by central
+    differences.
+    """
+    e0 = s.delay_values(x0, z0, u0, p)
+    if past is None:
+        def const(times):
+            m = np.size(times)
+            return np.repeat(e0[:, None], m, 1), np.zeros((s.nd, m))
+        return const
+    from .stepper import _past_reader
+
+    values_at = _past_reader(s, np.asarray(x0, float), np.asarray(z0, float), np.asarray(u0, float), past)
+    eu = s.cached("dde_eu", lambda: ca.Function("e_undelayed", [s.x, s.z, s.u, s.p], [s.undelayed_e()]))
+
+    def at(times):
+        pts = [values_at(float(t)) for t in times]
+        X = np.array([q[0] for q in pts]).T.reshape(s.nx, -1)
+        Z = np.array([q[1] for q in pts]).T.reshape(s.nz, -1)
+        U = np.array([q[2] for q in pts]).T.reshape(s.nu, -1)
+        E = np.array(eu.map(len(times))(X, Z, U, p)).reshape(s.nd, -1)
+        return E
+
+    def fun(times):
+        times = np.asarray(times, float).ravel()
+        dt = 1e-6 * np.maximum(1.0, np.abs(times))
+        E = at(times)
+        dE = (at(times + dt) - at(times - dt)) / (2 * dt)
+        if not (np.all(np.isfinite(E)) and np.all(np.isfinite(dE))):
+            raise DelayError(f"model {s.name!r}: a delayed expression is not finite in the given past")
+        return E, dE
+    return fun
+
+
+# ---------------------------------------------------------------------------
+# shared pieces of the runs
+# ---------------------------------------------------------------------------
+
+def _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau):
+    """Consistent z0 and the history's first point (e, de/dt at t0+)."""
+    from .stepper import consistent_z
+
+    kk = np.arange(s.nd)
+    d0, dd0 = H(t0 - tau, kk)
+    z0 = consistent_z(s, x0, z0, u0, p, d0)
+    e0, ed0 = ds.edot(x0, z0, u0, p, d0, udot0, dd0)
+    e0, ed0 = np.array(e0).ravel(), np.array(ed0).ravel()
+    if not (np.all(np.isfinite(e0)) and np.all(np.isfinite(ed0))):
+        raise SimulationError(f"model {s.name!r}: the delayed expressions are not finite at the start point")
+    H.append(np.array([t0]), e0[None, :], ed0[None, :])
+    return z0, d0
+
+
+def fixed_grid(t0: float, h: float, n_steps: int, breaks: np.ndarray):
+    """The uniform grid with the breaking points inserted; returns (grid, index of each uniform point)."""
+    uni = t0 + h * np.arange(n_steps + 1)
+    if breaks.size:
+        j = np.clip(np.searchsorted(uni, breaks), 1, n_steps)
+        near = np.minimum(np.abs(uni[j] - breaks), np.abs(uni[j - 1] - breaks))
+        extra = breaks[near > _SNAP * h]
+    else:
+        extra = np.zeros(0)
+    if extra.size == 0:
+        return uni, np.arange(n_steps + 1)
+    grid = np.concatenate([uni, extra])
+    order = np.argsort(grid, kind="stable")
+    grid = grid[order]
+    pos = np.empty(order.size, int)
+    pos[order] = np.arange(order.size)
+    return grid, pos[: n_steps + 1]
+
+
+def _dde_step(s, mname, step_lag, newton_iters, newton_tol):
+    from .stepper import build_dde_step
+
+    key = ("dde_step", str(mname), repr(step_lag), int(newton_iters), float(newton_tol))
+    return s.cached(key, lambda: build_dde_step(s, mname, step_lag=step_lag, newton_iters=newton_iters,
+                                                newton_tol=newton_tol))
+
+
+def compiled(F: ca.Function, model_name: str) -> ca.Function:
+    """``F`` as C: CasADi's code generation, the system compiler, loaded with ``casadi.external``.
+
+    Cached in the JIT cache directory (:func:`lpre_sym.codegen.cache_dir`) under
+    ``<model>-dde-<hash>.so``, the hash of the Function and the compiler.
+
+    Raises
+    ------
+    CompilerError
+        No working C compiler, or the generated code did not compile.
+    """
+    import hashlib
+    import re
+    import tempfile
+
+    from .codegen import _compile, _compiler_identity, c_compiler, cache_dir
+    from .errors import CompilerError
+
+    cc = c_compiler()
+    flags = ["-O2", "-shared", "-fPIC"]
+    key = hashlib.sha256("\0".join([ca.__version__, F.serialize(), _compiler_identity(tuple(cc)), " ".join(cc),
+                                     " ".join(flags)]).encode()).hexdigest()[:24]
+    base = re.sub(r"[^A-Za-z0-9_.-]", "_", model_name) or "model"
+    d = cache_dir()
+    so = d / f"{base}-dde-{key}.so"
+    if not so.exists():
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=d) as tmp:
+                src = f"dde_{key}.c"
+                cg = ca.CodeGenerator(src)
+                cg.add(F)
+                cg.generate(tmp + os.sep)
+                _compile(cc, [src], "out.so", flags, tmp)
+                os.replace(os.path.join(tmp, "out.so"), so)
+        except OSError as exc:
+            raise CompilerError(f"the JIT cache {d} is not writable ({exc.strerror}); set LPRE_SYM_CACHE to a "
+                                "writable directory, or run with jit=False") from None
+    return ca.external(F.name(), str(so))
+
+
+def _udot(sample_u, times, nu):
+    """Input slopes by central differences (the inputs are callables of t)."""
+    dt = 1e-6 * np.maximum(1.0, np.abs(times))
+    return (sample_u(times + dt) - sample_u(times - dt)) / (2 * dt) if nu else np.zeros((0,) + times.shape)
+
+
+# ---------------------------------------------------------------------------
+# fixed step
+# ---------------------------------------------------------------------------
+
+def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, step_lag, newton_iters,
+              newton_tol, jit=False):
+    """A fixed-step run with exact delays over a numeric history (see the module docstring).
+
+    ``sample_u(times) -> (nu, *times.shape)``. Returns ``(X, Z, Y, status, z0, d0, steps, rhs_evals)`` on
+    the uniform grid ``t0 + k h`` (k = 1 … n_steps; status per uniform step, the worst of its parts).
+    """
+    from .methods import method as _method
+
+    tab = _method(mname)
+    tau = np.asarray(s.tau0, float)
+    tau_min, tau_max = float(tau.min()), float(tau.max())
+    span = n_steps * h
+    npts = check_memory(s.name, s.nd, tau_max, h, span, n_out=n_steps + 1, per_out=s.nx + s.nz + s.ny + s.nu)
+    ds = _dde_step(s, mname, step_lag, newton_iters, newton_tol)
+    breaks = breaking_points(tau, t0, t0 + span, int(tab.order) + 1)
+    grid, ipos = fixed_grid(t0, h, n_steps, breaks)
+    ts, hs = grid[:-1], np.diff(grid)
+    N, c, nc = hs.size, ds.c, ds.ncol
+    # chunks: the steps whose delayed values are all known at the chunk's start
+    starts = []
+    i = 0
+    while i < N:
+        j = int(np.searchsorted(grid, grid[i] + tau_min + 1e-9 * h, "right")) - 1
+        j = min(max(j, i + 1), N, i + _CHUNK_STEPS)
+        starts.append((i, j))
+        i = j
+    M = max(j - i for i, j in starts)
+    F = s.cached(("dde_chunk", id(ds), M, bool(jit)),
+                 lambda: compiled(ds.step.mapaccum("steps", M, 2), s.name) if jit else ds.step.mapaccum("steps", M, 2))
+    H = DenseHistory(s.nd, t0, past_function(s, x0, z0, u0, p, past), 2 * (npts + breaks.size) + M + 4,
+                     tau_max + 2 * h)
+    if s.nu:
+        Uall = sample_u(ts[None, :] + hs[None, :] * c[:, None])          # nu x nc x N
+        Udall = _udot(sample_u, grid[1:], s.nu) if varying else np.zeros((s.nu, N))
+    udot0 = _udot(sample_u, np.array([t0]), s.nu)[:, 0] if (s.nu and varying) else np.zeros(s.nu)
+    z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau)
+    kk = np.broadcast_to(np.arange(s.nd)[:, None, None], (s.nd, M, nc))
+    X = np.full((s.nx, N), np.nan)
+    Z = np.full((s.nz, N), np.nan)
+    Y = np.full((s.ny, N), np.nan)
+    S = np.full(N, 2.0)
+    x, z = x0, z0
+    for i, j in starts:
+        n = j - i
+        st = np.arange(i, i + M).clip(max=j - 1)                          # padded with the last step
+        tq = ts[st][None, :, None] + hs[st][None, :, None] * c[None, None, :] - tau[:, None, None]
+        v, dv = H(tq.ravel(), kk.ravel())
+        hpad = hs[st].copy()
+        hpad[n:] = 0.0                                                    # padding steps do nothing
+        if s.nu:
+            Uc = Uall[:, :, st].transpose(0, 2, 1).reshape(s.nu, M * nc)
+            Udc = Udall[:, st]
+        else:
+            Uc, Udc = np.zeros((0, M * nc)), np.zeros((0, M))
+        with np.errstate(all="ignore"):
+            Xc, Zc, Ec, Edc, _, Sc, Yc = F(x, z, v.reshape(s.nd, M * nc), dv.reshape(s.nd, M, nc)[:, :, -1],
+                                           Uc, Udc, p, ts[st].reshape(1, -1), hpad.reshape(1, -1))
+        Xc, Zc, Yc = _mat(Xc, s.nx, M), _mat(Zc, s.nz, M), _mat(Yc, s.ny, M)
+        Sc = np.array(Sc, float).ravel()
+        X[:, i:j], Z[:, i:j], Y[:, i:j], S[i:j] = Xc[:, :n], Zc[:, :n], Yc[:, :n], Sc[:n]
+        if np.any(Sc[:n] >= 2):
+            break
+        H.append(grid[i + 1:j + 1], _mat(Ec, s.nd, M)[:, :n].T, _mat(Edc, s.nd, M)[:, :n].T)
+        x = Xc[:, n - 1]
+        z = Zc[:, n - 1] if s.nz else z
+    cols = ipos[1:] - 1
+    status = np.maximum.reduceat(S, ipos[:-1]) if N else S
+    bad = np.flatnonzero(status >= 2)
+    if bad.size:
+        status[bad[0]:] = 2.0
+    return X[:, cols], Z[:, cols], Y[:, cols], status, z0, d0, N, N * ds.rhs_evals_per_step
+
+
+def _mat(v, rows, cols):
+    if rows == 0:
+        return np.zeros((0, cols))
+    a = v.full() if isinstance(v, ca.DM) else np.array(v, dtype=float)
+    return a.reshape(rows, cols, order="F") if a.shape != (rows, cols) else a
+
+
+# ---------------------------------------------------------------------------
+# adaptive
+# ---------------------------------------------------------------------------
+
+def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol, past, newton_iters,
+                 newton_tol, max_steps, h_min, notes, names):
+    """An embedded pair with step control over the Hermite history; steps land on breaking points
+    and are at most the shortest delay (every delayed value is then known). One compiled call per step."""
+    from .methods import method as _method
+
+    tab = _method(mname.replace("-adaptive", ""))
+    ds = _dde_step(s, tab.name, (), newton_iters, newton_tol)
+    c, nc = ds.c, ds.ncol
+    est_order = int(tab.order) if tab.name == "merson" else int(tab.order) - 1
+    expo = 1.0 / (est_order + 1)
+    # the step with the inputs inside, all results in one vector (fewer conversions per step);
+    # SX unless an input is interpolated (MX)
+    SYM = ca.SX if ufun.is_a("SXFunction") else ca.MX
+    xm, zm = SYM.sym("x", s.nx), SYM.sym("z", s.nz)
+    Dm, Ddm = SYM.sym("d", s.nd, nc), SYM.sym("ddot", s.nd)
+    pm, tm, hm = SYM.sym("p", s.np_), SYM.sym("t"), SYM.sym("h")
+    if s.nu:
+        Um = ca.horzcat(*[ufun(tm + float(ci) * hm) for ci in c])
+        te = SYM.sym("te")
+        Udf = ca.Function("udot", [te], [ca.jacobian(ufun(te), te)])
+        Udm = Udf(tm + hm)
+        udot0 = np.array(Udf(t0)).ravel()
+    else:
+        Um, Udm, udot0 = SYM(0, nc), SYM(0, 1), np.zeros(0)
+    xn_, zn_, en_, edn_, err_, fl_, _ = ds.step(xm, zm, Dm, Ddm, Um, Udm, pm, tm, hm)
+    step = ca.Function("dde_adaptive", [xm, zm, Dm, Ddm, pm, tm, hm], [ca.vertcat(xn_, zn_, en_, edn_, err_, fl_)])
+    nx, nz = s.nx, s.nz
+    tau = np.asarray(s.tau0, float)
+    nd = s.nd
+    tau_min = float(tau.min()) if nd else math.inf
+    tau_max = float(tau.max()) if nd else 0.0
+    breaks = breaking_points(tau, t0, t_end, int(tab.order) + 1) if nd else np.zeros(0)
+    H = DenseHistory(nd, t0, past_function(s, x0, z0, u0, p, past), 1024, tau_max + 2 * h)
+    z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau)
+    kk = np.repeat(np.arange(nd), nc)
+    if h_min is None:
+        h_min = 1e-12 * max(1.0, abs(t_end))
+    targets = list(t_out) if t_out is not None else []
+    ts_out, xs_out, zs_out, d_out = [t0], [x0.copy()], [z0.copy()], [d0]
+    t, x, z, hc = t0, x0.copy(), z0.copy(), h
+    steps = rejected = newton_bad = ti = bi = 0
+    eps = 1e-13 * max(1.0, abs(t_end))
+    while targets and ti < len(targets) and targets[ti] <= t0 + 1e-15:
+        ti += 1
+    while t < t_end - eps:
+        h_try, land = min(hc, t_end - t), t_end
+        if targets and ti < len(targets) and targets[ti] - t <= h_try:
+            h_try, land = targets[ti] - t, targets[ti]
+        while bi < breaks.size and breaks[bi] <= t + eps:
+            bi += 1
+        if bi < breaks.size and breaks[bi] - t <= h_try:
+            h_try, land = breaks[bi] - t, breaks[bi]
+        if h_try > tau_min:
+            h_try, land = tau_min, None
+        if nd:
+            v, dv = H.few((t + h_try * c[None, :] - tau[:, None]).ravel(), kk)
+            D, Dd = v.reshape(nd, nc), dv.reshape(nd, nc)[:, -1]
+        else:
+            D, Dd = np.zeros((0, nc)), np.zeros(0)
+        out = step(x, z, D, Dd, p, t, h_try).full().ravel()
+        xn, zn = out[:nx], out[nx:nx + nz]
+        en, edn = out[nx + nz:nx + nz + nd], out[nx + nz + nd:nx + nz + 2 * nd]
+        errv, fl = out[nx + nz + 2 * nd:-1], out[-1]
+        scale = atol + rtol * np.maximum(np.abs(x), np.abs(xn))
+        e_norm = float(np.max(np.abs(errv) / scale)) if s.nx else 0.0
+        if not np.isfinite(e_norm) or not np.all(np.isfinite(xn)) or fl >= 2:
+            e_norm = np.inf
+        if e_norm <= 1.0:
+            steps += 1
+            t_new = land if (land is not None and abs(t + h_try - land) <= 1e-12 * max(1.0, abs(land))) \
+                else t + h_try
+            t, x, z = t_new, xn, zn
+            newton_bad += int(fl > 0)
+            if nd:
+                H.append1(t, en, edn)
+            if targets:
+                if ti < len(targets) and abs(t - targets[ti]) <= 1e-12 * max(1.0, abs(t)):
+                    ts_out.append(t); xs_out.append(x); zs_out.append(z); d_out.append(D[:, -1])
+                    ti += 1
+            else:
+                ts_out.append(t); xs_out.append(x); zs_out.append(z); d_out.append(D[:, -1])
+            fac = 5.0 if e_norm == 0 else min(5.0, max(0.2, 0.9 * e_norm ** (-expo)))
+            hc = h_try * fac if h_try >= hc * (1 - 1e-12) or fac < 1 else hc
+        else:
+            rejected += 1
+            fac = 0.2 if not np.isfinite(e_norm) else max(0.1, 0.9 * e_norm ** (-expo))
+            hc = h_try * fac
+        if steps + rejected >= max_steps or hc < h_min:
+            why = (f"the step collapsed to h = {hc:.3g} < h_min = {h_min:.3g}" if hc < h_min
+                   else f"the step budget max_steps = {max_steps} was used up")
+            part = _adaptive_result(s, mname, ts_out, xs_out, zs_out, d_out, ufun, p, steps, rejected,
+                                    ds.rhs_evals_per_step, h, notes, names)
+            raise SimulationError(
+                f"model {s.name!r}, {mname}: {why} at t = {t:.6g} after {steps} accepted and {rejected} "
+                "rejected steps: the model is stiff for an explicit method, or non-smooth; use a fixed-step "
+                "method with a stable h", part)
+    if newton_bad:
+        notes.append(f"Newton iterations for the algebraic variables did not converge in {newton_bad} step(s)")
+    if nd:
+        notes.append(f"exact delays: method of steps over a cubic Hermite history, steps landing on "
+                     f"{breaks.size} breaking point(s), at most the shortest delay {tau_min:g} s")
+    return _adaptive_result(s, mname, ts_out, xs_out, zs_out, d_out, ufun, p, steps, rejected,
+                            ds.rhs_evals_per_step, h, notes, names)
+
+
+def _adaptive_result(s, mname, ts, xs, zs, ds_, ufun, p, steps, rejected, per_step, h, notes, names):
+    from .simulate import SimulationResult
+
+    n = len(ts)
+    t = np.array(ts)
+    X = np.array(xs).reshape(n, s.nx).T
+    Z = np.array(zs).reshape(n, s.nz).T
+    U = _mat(ufun.map(n)(t.reshape(1, -1)), s.nu, n)
+    Dv = np.array(ds_).reshape(n, s.nd).T
+    Fy = ca.Function("y", [s.x, s.z, s.u, s.p, s.d], [s.y])
+    Y = _mat(Fy.map(n)(X, Z, U, p, Dv), s.ny, n)
+    vals = {}
+    for names_, arr in ((s.x_names, X), (s.z_names, Z), (s.y_names, Y), (s.u_names, U)):
+        for i, nm in enumerate(names_):
+            vals[nm] = arr[i]
+    cost = {"steps": steps, "rhs_evals": per_step * (steps + rejected), "rejected": rejected}
+    return SimulationResult(t, vals, names, cost, mname, h, notes, None, s.name)
+
+
+def simulate_fixed(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, past, warn, newton_iters,
+                   newton_tol, notes, names, jit=False):
+    """:func:`lpre_sym.simulate.simulate` for a fixed-step method with exact delays (h ≤ min τ)."""
+    import warnings
+
+    from .errors import LpreWarning
+    from .simulate import SimulationResult, _outputs_at, _sample, _step_check, _val
+
+    n_steps = int(math.ceil((t_end - t0) / h - 1e-9))
+    if abs(n_steps * h - (t_end - t0)) > 1e-9 * max(1.0, abs(t_end)):
+        notes.append(f"t_end - t0 = {t_end - t0:g} is not a multiple of h = {h:g}: the run ends at "
+                     f"t = {t0 + n_steps * h:.12g}")
+    varying = any(i.const is None for i in ins)
+
+    def sample_u(times):
+        return np.stack([_sample(inp, times) for inp in ins]) if ins else np.zeros((0,) + np.shape(times))
+
+    X, Z, Y, status, z0, d0, nst, nrhs = run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying,
+                                                   past, step_lag, newton_iters, newton_tol, jit)
+    if jit:
+        notes.append("jit: the DDE step compiled to C (CasADi code generation)")
+    if warn:
+        _step_check(s, mname, h, x0, z0, u0, p, notes, None)
+    if nst > n_steps:
+        notes.append(f"exact delays: {nst - n_steps} step(s) split at breaking points of the delay solution")
+    t = t0 + h * np.arange(n_steps + 1)
+    y0 = _outputs_at(s, x0, z0, u0, p, d0)
+    X = np.hstack([x0[:, None], X])
+    Z = np.hstack([z0[:, None], Z])
+    Y = np.hstack([y0[:, None], Y])
+    uvals = np.vstack([_sample(inp, t) for inp in ins]) if s.nu else np.zeros((0, n_steps + 1))
+    cost = {"steps": nst, "rhs_evals": nrhs, "rejected": 0}
+
+    def build(upto):
+        vals = {}
+        for names_, arr in ((s.x_names, X), (s.z_names, Z), (s.y_names, Y), (s.u_names, uvals)):
+            for i, nm in enumerate(names_):
+                vals[nm] = arr[i, :upto]
+        return vals
+
+    bad = np.flatnonzero(status >= 2)
+    if bad.size:
+        k = int(bad[0])
+        col = k + 1
+        culprit = "?"
+        for names_, arr in ((s.x_names, X), (s.z_names, Z), (s.y_names, Y)):
+            nf = [nm for i, nm in enumerate(names_) if not np.isfinite(arr[i, col])]
+            if nf:
+                culprit = nf[0]
+                break
+        part = SimulationResult(t[:col], build(col), names, {**cost, "steps": k}, mname, h, notes, status[:k],
+                                s.name)
+        raise SimulationError(
+            f"model {s.name!r}: the transient became non-finite at t = {t[col]:.6g} (step {k + 1} of {n_steps}, "
+            f"method {mname}, h = {h:g}): {culprit!r} is {_val(culprit, s, X, Z, Y, col)}. "
+            "Check the step against the stability limit (lpre_sym.methods.step_advice) and the model's domain; "
+            "the result up to there is in the exception's .result", part)
+    nb = int(np.count_nonzero(status == 1))
+    if nb:
+        first = float(t[int(np.flatnonzero(status == 1)[0]) + 1])
+        msg = (f"the {newton_iters} Newton iterations for the algebraic variables did not converge in {nb} step(s) "
+               f"(first at t = {first:.6g}); raise newton_iters or reduce h")
+        notes.append(msg)
+        warnings.warn(f"model {s.name!r}: {msg}", LpreWarning, stacklevel=4)
+    vals = build(n_steps + 1)
+    if t_out is not None:
+        vals = {nm: np.interp(t_out, t, v) for nm, v in vals.items()}
+        if not np.allclose((t_out - t0) / h, np.round((t_out - t0) / h), atol=1e-9):
+            notes.append("t_out is off the step grid: values linearly interpolated between steps")
+        t = t_out
+    return SimulationResult(t, vals, names, cost, mname, h, notes, status, s.name)
