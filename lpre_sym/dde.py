@@ -40,7 +40,7 @@ import numpy as np
 
 from .errors import DelayError, ModelError, SimulationError
 
-__all__ = ["breaking_points", "DenseHistory", "check_memory", "history_points"]
+__all__ = ["breaking_points", "effective_delays", "DenseHistory", "check_memory", "history_points"]
 
 # a breaking point closer than this fraction of h to a grid point is taken as on it
 _SNAP = 1e-6
@@ -90,6 +90,21 @@ def breaking_points(tau, t0: float, t_end: float, levels: int) -> np.ndarray:
         pts = nxt
     out = _unique(np.concatenate(found)) if found else np.zeros(0)
     return float(t0) + out
+
+
+def effective_delays(s, tau) -> np.ndarray:
+    """The delays through which a jump reaches the states in one pass: each τ_k, and for a delayed
+    expression that uses another delay's value, the sums along that chain (a jump travels through
+    ``e_k`` unchanged in order, so the chain acts as one delay for the breaking points)."""
+    tau = np.asarray(tau, float)
+    eff: List[set] = []
+    for k in range(s.nd):
+        mine = {float(tau[k])}
+        for j in range(k):
+            if ca.depends_on(s.e[k], s.d[j]):
+                mine |= {float(tau[k]) + t for t in eff[j]}
+        eff.append(mine)
+    return np.array(sorted(set().union(*eff))) if eff else np.zeros(0)
 
 
 def _unique(v: np.ndarray) -> np.ndarray:
@@ -186,7 +201,8 @@ class DenseHistory:
         self.nd, self.t0, self.past, self.window = nd, float(t0), past, float(window)
         self.T = np.empty(cap)
         self.E = np.empty((cap, nd))
-        self.dE = np.empty((cap, nd))
+        self.dE = np.empty((cap, nd))    # slope from the left at each point
+        self.dEr = np.empty((cap, nd))   # slope from the right (differs at a kink of e itself)
         self.lo = 0
         self.n = 0
 
@@ -197,23 +213,26 @@ class DenseHistory:
     def t_last(self) -> float:
         return float(self.T[self.n - 1])
 
-    def append(self, T, E, dE):
-        """Add points ``T`` (m,) with values ``E`` and derivatives ``dE`` (m, nd)."""
+    def append(self, T, E, dE, dEr=None):
+        """Add points ``T`` (m,) with values ``E`` and slopes ``dE`` (left), ``dEr`` (right; default dE),
+        arrays (m, nd)."""
         m = len(T)
         if self.n + m > self.T.size:
             self._compact(m)
         self.T[self.n:self.n + m] = T
         self.E[self.n:self.n + m] = E
         self.dE[self.n:self.n + m] = dE
+        self.dEr[self.n:self.n + m] = dE if dEr is None else dEr
         self.n += m
 
-    def append1(self, t, e, de):
+    def append1(self, t, e, de, der):
         """Add one point."""
         if self.n + 1 > self.T.size:
             self._compact(1)
         self.T[self.n] = t
         self.E[self.n] = e
         self.dE[self.n] = de
+        self.dEr[self.n] = der
         self.n += 1
 
     def _compact(self, m):
@@ -226,7 +245,7 @@ class DenseHistory:
         live = self.n - keep
         if live + m > self.T.size:  # grow (adaptive steps smaller than planned)
             cap = max(2 * self.T.size, live + m)
-            for name in ("T", "E", "dE"):
+            for name in ("T", "E", "dE", "dEr"):
                 old = getattr(self, name)
                 new = np.empty((cap,) + old.shape[1:])
                 new[:live] = old[keep:self.n]
@@ -235,34 +254,19 @@ class DenseHistory:
             self.T[:live] = self.T[keep:self.n]
             self.E[:live] = self.E[keep:self.n]
             self.dE[:live] = self.dE[keep:self.n]
+            self.dEr[:live] = self.dEr[keep:self.n]
         self.lo, self.n = 0, live
 
-    def few(self, tq, k):
-        """:meth:`__call__` for a handful of targets (one adaptive step): plain Python is faster there."""
-        import bisect
-
-        if min(tq) < self.t0 or self.n - self.lo < 2:
-            return self(np.asarray(tq, float), np.asarray(k))
-        T, E, dE, lo, n = self.T, self.E, self.dE, self.lo, self.n
-        Tl = T[lo:n]
-        v, dv = [], []
-        for tt, kk in zip(tq, k):
-            i = min(max(int(np.searchsorted(Tl, tt, "right")) - 1, 0), n - lo - 2) + lo
-            ta, tb = T[i], T[i + 1]
-            hh = tb - ta
-            s = (tt - ta) / hh
-            y0, y1, d0, d1 = E[i, kk], E[i + 1, kk], dE[i, kk] * hh, dE[i + 1, kk] * hh
-            s2 = s * s
-            s3 = s2 * s
-            v.append((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * d0 + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * d1)
-            dv.append(((6 * s2 - 6 * s) * (y0 - y1) + (3 * s2 - 4 * s + 1) * d0 + (3 * s2 - 2 * s) * d1) / hh)
-        return np.array(v), np.array(dv)
-
-    def __call__(self, tq: np.ndarray, k: np.ndarray):
-        """Values and derivatives of ``e_k`` at times ``tq`` (flat arrays of equal length)."""
+    def __call__(self, tq: np.ndarray, k: np.ndarray, side: str = "right"):
+        """Values and derivatives of ``e_k`` at times ``tq`` (flat arrays of equal length); at a stored
+        point, ``side`` says which limit of the slope (the piece after it, or before it)."""
+        T = self.T[self.lo:self.n]
+        right = side == "right"
+        if T.size >= 2 and (tq.min() >= self.t0 if right else tq.min() > self.t0):
+            return self._hermite(T, tq, k, side)
         v = np.empty(tq.size)
         dv = np.empty(tq.size)
-        pastm = tq < self.t0
+        pastm = tq < self.t0 if right else tq <= self.t0
         if np.any(pastm):
             Ep, dEp = self.past(tq[pastm])
             kk = k[pastm]
@@ -273,23 +277,25 @@ class DenseHistory:
         if not np.any(now):
             return v, dv
         tn, kn = tq[now], k[now]
-        T = self.T[self.lo:self.n]
         if T.size == 1:
             v[now] = self.E[self.lo, kn]
-            dv[now] = self.dE[self.lo, kn]
+            dv[now] = self.dEr[self.lo, kn]
             return v, dv
-        i = np.clip(np.searchsorted(T, tn, "right") - 1, 0, T.size - 2)
+        v[now], dv[now] = self._hermite(T, tn, kn, side)
+        return v, dv
+
+    def _hermite(self, T, tn, kn, side="right"):
+        i = np.clip(np.searchsorted(T, tn, side) - 1, 0, T.size - 2)
         t_a, t_b = T[i], T[i + 1]
         hh = t_b - t_a
         s = (tn - t_a) / hh
         j = i + self.lo
         y0, y1 = self.E[j, kn], self.E[j + 1, kn]
-        d0, d1 = self.dE[j, kn] * hh, self.dE[j + 1, kn] * hh
+        d0, d1 = self.dEr[j, kn] * hh, self.dE[j + 1, kn] * hh
         s2 = s * s
         s3 = s2 * s
-        v[now] = (2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * d0 + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * d1
-        dv[now] = ((6 * s2 - 6 * s) * (y0 - y1) + (3 * s2 - 4 * s + 1) * d0 + (3 * s2 - 2 * s) * d1) / hh
-        return v, dv
+        return ((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * d0 + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * d1,
+                ((6 * s2 - 6 * s) * (y0 - y1) + (3 * s2 - 4 * s + 1) * d0 + (3 * s2 - 2 * s) * d1) / hh)
 
 
 def past_function(s, x0, z0, u0, p, past) -> Callable:
@@ -313,9 +319,7 @@ def past_function(s, x0, z0, u0, p, past) -> Callable:
 
     def at(times):
         pts = [values_at(float(t)) for t in times]
-        X = np.array([q[0] for q in pts]).T.reshape(s.nx, -1)
-        Z = np.array([q[1] for q in pts]).T.reshape(s.nz, -1)
-        U = np.array([q[2] for q in pts]).T.reshape(s.nu, -1)
+        X, Z, U = (np.stack([np.asarray(q[i], float) for q in pts], axis=1) for i in range(3))
         E = np.array(eu.map(len(times))(X, Z, U, p)).reshape(s.nd, -1)
         return E
 
@@ -334,15 +338,25 @@ def past_function(s, x0, z0, u0, p, past) -> Callable:
 # shared pieces of the runs
 # ---------------------------------------------------------------------------
 
-def _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau):
-    """Consistent z0 and the history's first point (e, de/dt at t0+)."""
+def _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past):
+    """Consistent z0 and the history's first point (e, de/dt at t0+). The past of the algebraic
+    variables defaults to their start values, which depend on the delays' values: a short fixed point."""
     from .stepper import consistent_z
 
     kk = np.arange(s.nd)
+    for _ in range(8):
+        H.past = past_function(s, x0, z0, u0, p, past)
+        d0, dd0 = H(t0 - tau, kk)
+        z_new = consistent_z(s, x0, z0, u0, p, d0)
+        done = s.nz == 0 or np.max(np.abs(z_new - z0)) <= 1e-12 * (1 + np.max(np.abs(z_new)))
+        z0 = z_new
+        if done:
+            break
+    H.past = past_function(s, x0, z0, u0, p, past)
     d0, dd0 = H(t0 - tau, kk)
-    z0 = consistent_z(s, x0, z0, u0, p, d0)
+    dd0 = np.column_stack([dd0, dd0])
     e0, ed0 = ds.edot(x0, z0, u0, p, d0, udot0, dd0)
-    e0, ed0 = np.array(e0).ravel(), np.array(ed0).ravel()
+    e0, ed0 = np.array(e0).ravel(), np.array(ed0).reshape(s.nd, 2)[:, 1]
     if not (np.all(np.isfinite(e0)) and np.all(np.isfinite(ed0))):
         raise SimulationError(f"model {s.name!r}: the delayed expressions are not finite at the start point")
     H.append(np.array([t0]), e0[None, :], ed0[None, :])
@@ -442,7 +456,7 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
     span = n_steps * h
     npts = check_memory(s.name, s.nd, tau_max, h, span, n_out=n_steps + 1, per_out=s.nx + s.nz + s.ny + s.nu)
     ds = _dde_step(s, mname, step_lag, newton_iters, newton_tol)
-    breaks = breaking_points(tau, t0, t0 + span, int(tab.order) + 1)
+    breaks = breaking_points(effective_delays(s, tau), t0, t0 + span, int(tab.order) + 1)
     grid, ipos = fixed_grid(t0, h, n_steps, breaks)
     ts, hs = grid[:-1], np.diff(grid)
     N, c, nc = hs.size, ds.c, ds.ncol
@@ -457,13 +471,12 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
     M = max(j - i for i, j in starts)
     F = s.cached(("dde_chunk", id(ds), M, bool(jit)),
                  lambda: compiled(ds.step.mapaccum("steps", M, 2), s.name) if jit else ds.step.mapaccum("steps", M, 2))
-    H = DenseHistory(s.nd, t0, past_function(s, x0, z0, u0, p, past), 2 * (npts + breaks.size) + M + 4,
-                     tau_max + 2 * h)
+    H = DenseHistory(s.nd, t0, None, 2 * (npts + breaks.size) + M + 4, tau_max + 2 * h)
     if s.nu:
         Uall = sample_u(ts[None, :] + hs[None, :] * c[:, None])          # nu x nc x N
         Udall = _udot(sample_u, grid[1:], s.nu) if varying else np.zeros((s.nu, N))
     udot0 = _udot(sample_u, np.array([t0]), s.nu)[:, 0] if (s.nu and varying) else np.zeros(s.nu)
-    z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau)
+    z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
     kk = np.broadcast_to(np.arange(s.nd)[:, None, None], (s.nd, M, nc))
     X = np.full((s.nx, N), np.nan)
     Z = np.full((s.nz, N), np.nan)
@@ -475,6 +488,8 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
         st = np.arange(i, i + M).clip(max=j - 1)                          # padded with the last step
         tq = ts[st][None, :, None] + hs[st][None, :, None] * c[None, None, :] - tau[:, None, None]
         v, dv = H(tq.ravel(), kk.ravel())
+        dl = H(tq[:, :, -1].ravel(), kk[:, :, -1].ravel(), "left")[1]     # slopes at the steps' ends, from before
+        ddot = np.stack([dl.reshape(s.nd, M), dv.reshape(s.nd, M, nc)[:, :, -1]], axis=2).reshape(s.nd, 2 * M)
         hpad = hs[st].copy()
         hpad[n:] = 0.0                                                    # padding steps do nothing
         if s.nu:
@@ -483,14 +498,15 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
         else:
             Uc, Udc = np.zeros((0, M * nc)), np.zeros((0, M))
         with np.errstate(all="ignore"):
-            Xc, Zc, Ec, Edc, _, Sc, Yc = F(x, z, v.reshape(s.nd, M * nc), dv.reshape(s.nd, M, nc)[:, :, -1],
+            Xc, Zc, Ec, Edc, _, Sc, Yc = F(x, z, v.reshape(s.nd, M * nc), ddot,
                                            Uc, Udc, p, ts[st].reshape(1, -1), hpad.reshape(1, -1))
         Xc, Zc, Yc = _mat(Xc, s.nx, M), _mat(Zc, s.nz, M), _mat(Yc, s.ny, M)
         Sc = np.array(Sc, float).ravel()
         X[:, i:j], Z[:, i:j], Y[:, i:j], S[i:j] = Xc[:, :n], Zc[:, :n], Yc[:, :n], Sc[:n]
         if np.any(Sc[:n] >= 2):
             break
-        H.append(grid[i + 1:j + 1], _mat(Ec, s.nd, M)[:, :n].T, _mat(Edc, s.nd, M)[:, :n].T)
+        Edc = _mat(Edc, s.nd, 2 * M).reshape(s.nd, M, 2)
+        H.append(grid[i + 1:j + 1], _mat(Ec, s.nd, M)[:, :n].T, Edc[:, :n, 0].T, Edc[:, :n, 1].T)
         x = Xc[:, n - 1]
         z = Zc[:, n - 1] if s.nz else z
     cols = ipos[1:] - 1
@@ -527,7 +543,7 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     # SX unless an input is interpolated (MX)
     SYM = ca.SX if ufun.is_a("SXFunction") else ca.MX
     xm, zm = SYM.sym("x", s.nx), SYM.sym("z", s.nz)
-    Dm, Ddm = SYM.sym("d", s.nd, nc), SYM.sym("ddot", s.nd)
+    Dm, Ddm = SYM.sym("d", s.nd, nc), SYM.sym("ddot", s.nd, 2)
     pm, tm, hm = SYM.sym("p", s.np_), SYM.sym("t"), SYM.sym("h")
     if s.nu:
         Um = ca.horzcat(*[ufun(tm + float(ci) * hm) for ci in c])
@@ -538,15 +554,17 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     else:
         Um, Udm, udot0 = SYM(0, nc), SYM(0, 1), np.zeros(0)
     xn_, zn_, en_, edn_, err_, fl_, _ = ds.step(xm, zm, Dm, Ddm, Um, Udm, pm, tm, hm)
-    step = ca.Function("dde_adaptive", [xm, zm, Dm, Ddm, pm, tm, hm], [ca.vertcat(xn_, zn_, en_, edn_, err_, fl_)])
+    # one packed input [x; z; d (by column); ddot; p; t; h]: a single numpy -> DM conversion per step
+    w = ca.vertcat(xm, zm, ca.vec(Dm), ca.vec(Ddm), pm, tm, hm)
+    step = ca.Function("dde_adaptive", [w], [ca.vertcat(xn_, zn_, en_, ca.vec(edn_), err_, fl_)])
     nx, nz = s.nx, s.nz
     tau = np.asarray(s.tau0, float)
     nd = s.nd
     tau_min = float(tau.min()) if nd else math.inf
     tau_max = float(tau.max()) if nd else 0.0
-    breaks = breaking_points(tau, t0, t_end, int(tab.order) + 1) if nd else np.zeros(0)
-    H = DenseHistory(nd, t0, past_function(s, x0, z0, u0, p, past), 1024, tau_max + 2 * h)
-    z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau)
+    breaks = breaking_points(effective_delays(s, tau), t0, t_end, int(tab.order) + 1) if nd else np.zeros(0)
+    H = DenseHistory(nd, t0, None, 1024, tau_max + 2 * h)
+    z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
     kk = np.repeat(np.arange(nd), nc)
     if h_min is None:
         h_min = 1e-12 * max(1.0, abs(t_end))
@@ -568,14 +586,17 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
         if h_try > tau_min:
             h_try, land = tau_min, None
         if nd:
-            v, dv = H.few((t + h_try * c[None, :] - tau[:, None]).ravel(), kk)
-            D, Dd = v.reshape(nd, nc), dv.reshape(nd, nc)[:, -1]
+            tq = (t + h_try * c[None, :] - tau[:, None]).ravel()
+            v, dv = H(tq, kk)
+            dl = H(tq[nc - 1::nc], kk[nc - 1::nc], "left")[1]
+            D, Dd = v.reshape(nd, nc), np.concatenate([dl, dv[nc - 1::nc]])
         else:
             D, Dd = np.zeros((0, nc)), np.zeros(0)
-        out = step(x, z, D, Dd, p, t, h_try).full().ravel()
+        out = step(ca.DM(np.concatenate([x, z, D.ravel(order="F"), Dd, p, (t, h_try)]))).full().ravel()
         xn, zn = out[:nx], out[nx:nx + nz]
-        en, edn = out[nx + nz:nx + nz + nd], out[nx + nz + nd:nx + nz + 2 * nd]
-        errv, fl = out[nx + nz + 2 * nd:-1], out[-1]
+        en, edl, edr = out[nx + nz:nx + nz + nd], out[nx + nz + nd:nx + nz + 2 * nd], \
+            out[nx + nz + 2 * nd:nx + nz + 3 * nd]
+        errv, fl = out[nx + nz + 3 * nd:-1], out[-1]
         scale = atol + rtol * np.maximum(np.abs(x), np.abs(xn))
         e_norm = float(np.max(np.abs(errv) / scale)) if s.nx else 0.0
         if not np.isfinite(e_norm) or not np.all(np.isfinite(xn)) or fl >= 2:
@@ -587,7 +608,7 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
             t, x, z = t_new, xn, zn
             newton_bad += int(fl > 0)
             if nd:
-                H.append1(t, en, edn)
+                H.append1(t, en, edl, edr)
             if targets:
                 if ti < len(targets) and abs(t - targets[ti]) <= 1e-12 * max(1.0, abs(t)):
                     ts_out.append(t); xs_out.append(x); zs_out.append(z); d_out.append(D[:, -1])

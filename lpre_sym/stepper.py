@@ -818,11 +818,12 @@ class DDEStep:
     ``d`` (nd × ncol), ``u`` (nu × ncol)
         Delays and inputs at ``t + c_j h`` for the columns ``c`` (the stage
         nodes, then 1 for the step's end).
-    ``ddot`` (nd), ``udot`` (nu)
-        Time derivatives of the delays and inputs at ``t + h``.
-    ``e_next``, ``edot_next`` (nd)
-        The delayed expressions and their time derivatives at ``t + h`` (the
-        data of the cubic Hermite history).
+    ``ddot`` (nd × 2), ``udot`` (nu)
+        Time derivatives of the delays (left and right limits) and of the
+        inputs at ``t + h``.
+    ``e_next`` (nd), ``edot_next`` (nd × 2)
+        The delayed expressions and their time derivatives (left and right
+        limits) at ``t + h``: the data of the cubic Hermite history.
     ``err`` (nx)
         The embedded error estimate (zeros for a tableau without one).
     ``status``
@@ -855,13 +856,18 @@ class DDEStep:
 
 
 def _edot_function(s: System) -> ca.Function:
-    """(x, z, u, p, d, udot, ddot) -> (e, de/dt) along the solution (z' from the differentiated g = 0)."""
+    """(x, z, u, p, d, udot, ddot) -> (e, de/dt) along the solution (z' from the differentiated g = 0).
+
+    ``ddot`` has two columns, the left and right limits of the delays' slopes (they differ at a
+    breaking point of a delay used inside a delayed expression); ``edot`` has the two matching columns."""
     udot = ca.SX.sym("udot", s.nu)
-    ddot = ca.SX.sym("ddot", s.nd)
+    ddot = ca.SX.sym("ddot", s.nd, 2)
     f = s.f
-    ed = ca.mtimes(ca.jacobian(s.e, s.x), f)
+    two = ca.DM.ones(1, 2)
+    ed0 = ca.mtimes(ca.jacobian(s.e, s.x), f)
     if s.nu:
-        ed += ca.mtimes(ca.jacobian(s.e, s.u), udot)
+        ed0 += ca.mtimes(ca.jacobian(s.e, s.u), udot)
+    ed = ca.mtimes(ed0, two)
     if s.nd:
         ed += ca.mtimes(ca.jacobian(s.e, s.d), ddot)
     ez = ca.jacobian(s.e, s.z) if s.nz else None
@@ -869,6 +875,7 @@ def _edot_function(s: System) -> ca.Function:
         rz = ca.mtimes(ca.jacobian(s.g, s.x), f)
         if s.nu:
             rz += ca.mtimes(ca.jacobian(s.g, s.u), udot)
+        rz = ca.mtimes(rz, two)
         if s.nd:
             rz += ca.mtimes(ca.jacobian(s.g, s.d), ddot)
         zdot = -ca.solve(ca.jacobian(s.g, s.z), rz)
@@ -903,9 +910,9 @@ def build_dde_step(model_or_system, method="rk4", *, step_lag=(), newton_iters: 
     >>> m = Model("d"); x = m.state("x", 1.0); m.ode(x, -m.delay(x, 1.0, name="d1"))
     >>> ds = build_dde_step(m, "euler")
     >>> import numpy as np
-    >>> out = ds.step(1.0, [], np.array([[1.0, 1.0]]), [0.0], [], [], [], 0.0, 0.1)
-    >>> float(out[0]), float(out[2]), float(out[3])   # x, e and de/dt at t + h
-    (0.9, 0.9, -1.0)
+    >>> out = ds.step(1.0, [], np.array([[1.0, 1.0]]), np.zeros((1, 2)), [], [], [], 0.0, 0.1)
+    >>> float(out[0]), float(out[2]), np.array(out[3]).tolist()   # x, e and de/dt (left, right) at t + h
+    (0.9, 0.9, [[-1.0, -1.0]])
     """
     s = _system(model_or_system)
     tab = _method(method)
@@ -920,7 +927,7 @@ def build_dde_step(model_or_system, method="rk4", *, step_lag=(), newton_iters: 
     X = ca.SX.sym("x", s.nx)
     Zp = ca.SX.sym("z", s.nz)
     D = ca.SX.sym("d", s.nd, nc)
-    Dd = ca.SX.sym("ddot", s.nd)
+    Dd = ca.SX.sym("ddot", s.nd, 2)
     U = ca.SX.sym("u", s.nu, nc)
     Ud = ca.SX.sym("udot", s.nu)
     P = ca.SX.sym("p", s.np_)
@@ -948,7 +955,7 @@ def build_dde_step(model_or_system, method="rk4", *, step_lag=(), newton_iters: 
     newton_bad = ca.SX(0)
     for fl in B.flags:
         newton_bad = ca.fmax(newton_bad, fl)
-    allv = ca.vertcat(x_next, z_next, y_next, ed_next)
+    allv = ca.vertcat(x_next, z_next, y_next, ca.vec(ed_next))
     n_all = allv.numel()
     finite = (ca.sum1(ca.fabs(allv) < _INF) >= n_all) if n_all else ca.SX(1)
     status = ca.if_else(finite, newton_bad, 2)

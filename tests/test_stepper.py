@@ -119,3 +119,38 @@ def test_consistent_z():
     m.ode(x, -z)
     m.alg(z**3 - x)
     assert consistent_z(m.system(), [8.0], [1.0], [], [])[0] == pytest.approx(2.0, rel=1e-12)
+
+
+def test_dde_step_takes_the_delayed_values_as_inputs():
+    # x' = -x + d, d = (x + z)(t - tau), z^3 + z = x: one RK4 step with d = cos at the stage times
+    import numpy as np
+    from lpre_sym.methods import explicit_step
+    from lpre_sym.stepper import build_dde_step
+
+    m = Model("dde_dae")
+    x = m.state("x", 1.0)
+    z = m.algebraic("z", 0.5)
+    m.ode(x, -x + m.delay(x + z, 5.0, name="d"))
+    m.alg(z**3 + z - x)
+    ds = build_dde_step(m, "rk4", newton_iters=8)
+    assert ds.step.is_a("SXFunction") and list(ds.c) == [0.0, 0.5, 0.5, 1.0, 1.0]
+    t, h, x0 = 0.3, 0.1, 1.2
+    D = np.cos(t + h * ds.c)[None, :]
+    ddot = np.full((1, 2), -math.sin(t + h))
+    xn, zn, en, edn, err, status, _ = ds.step(x0, 0.8, D, ddot, [], [], [], t, h)
+    want = explicit_step("rk4", lambda tt, xx: -xx + math.cos(tt), t, np.array(x0), h)
+    assert float(xn) == pytest.approx(float(want), rel=1e-14)
+    zz = float(zn)
+    assert zz**3 + zz == pytest.approx(float(xn), abs=1e-12)
+    # e = x + z and de/dt = x' (1 + dz/dx), dz/dx = 1 / (3 z^2 + 1)
+    assert float(en) == pytest.approx(float(xn) + zz, rel=1e-13)
+    xdot = -float(xn) + math.cos(t + h)
+    np.testing.assert_allclose(np.array(edn).ravel(), xdot * (1 + 1 / (3 * zz**2 + 1)), rtol=1e-10)
+    assert float(status) == 0 and np.array(err).size == 1 and float(err) == 0.0
+    # the graph does not depend on tau
+    m2 = Model("dde_dae2")
+    x2 = m2.state("x", 1.0)
+    z2 = m2.algebraic("z", 0.5)
+    m2.ode(x2, -x2 + m2.delay(x2 + z2, 5e6, name="d"))
+    m2.alg(z2**3 + z2 - x2)
+    assert build_dde_step(m2, "rk4", newton_iters=8).step.n_instructions() == ds.step.n_instructions()
