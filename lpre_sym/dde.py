@@ -390,8 +390,8 @@ def _dde_step(s, mname, step_lag, newton_iters, newton_tol):
                                                 newton_tol=newton_tol))
 
 
-def compiled(F: ca.Function, model_name: str) -> ca.Function:
-    """``F`` as C: CasADi's code generation, the system compiler, loaded with ``casadi.external``.
+def compiled(F: ca.Function, model_name: str) -> "CFunction":
+    """``F`` as C: CasADi's code generation and the system compiler, called through ctypes.
 
     Cached in the JIT cache directory (:func:`lpre_sym.codegen.cache_dir`) under
     ``<model>-dde-<hash>.so``, the hash of the Function and the compiler.
@@ -428,7 +428,60 @@ def compiled(F: ca.Function, model_name: str) -> ca.Function:
         except OSError as exc:
             raise CompilerError(f"the JIT cache {d} is not writable ({exc.strerror}); set LPRE_SYM_CACHE to a "
                                 "writable directory, or run with jit=False") from None
-    return ca.external(F.name(), str(so))
+    return CFunction(F, str(so))
+
+
+class CFunction:
+    """A code-generated CasADi Function called with pointers to numpy arrays (dense arguments).
+
+    CasADi's own call converts every double between numpy and DM (about 0.1 µs each), which dominates a
+    compiled step; here the arguments are passed in place and the results written into numpy arrays.
+    Calling returns the results as arrays of the Function's output shapes.
+    """
+
+    def __init__(self, F: ca.Function, path: str):
+        import ctypes
+
+        self.F, self.path = F, path
+        self.lib = ctypes.CDLL(path)
+        name = F.name()
+        self.fn = getattr(self.lib, name)
+        work = getattr(self.lib, f"{name}_work")
+        ll = ctypes.c_longlong
+        n = [ll(), ll(), ll(), ll()]
+        work(*[ctypes.byref(v) for v in n])
+        self.n_arg, self.n_res = max(n[0].value, F.n_in()), max(n[1].value, F.n_out())
+        self.iw = np.zeros(max(1, n[2].value), dtype=np.int64)
+        self.w = np.zeros(max(1, n[3].value))
+        P = ctypes.POINTER(ctypes.c_double)
+        self.fn.argtypes = [ctypes.POINTER(P), ctypes.POINTER(P), ctypes.POINTER(ll), P, ctypes.c_int]
+        self.fn.restype = ctypes.c_int
+        self._P, self._ct = P, ctypes
+        self.shapes_in = [(F.size1_in(i), F.size2_in(i)) for i in range(F.n_in())]
+        self.shapes_out = [(F.size1_out(i), F.size2_out(i)) for i in range(F.n_out())]
+        for i in range(F.n_in()):
+            if not F.sparsity_in(i).is_dense():  # pragma: no cover - our Functions are dense
+                raise TypeError("CFunction needs dense inputs")
+
+    def __call__(self, *args):
+        ct, P = self._ct, self._P
+        keep = []
+        argv = (P * self.n_arg)()
+        for i, (a, (r, c)) in enumerate(zip(args, self.shapes_in)):
+            a = np.asarray(a, dtype=float)
+            a = np.asfortranarray(a.reshape(r, c, order="F") if a.size == r * c and a.shape != (r, c) else a)
+            if a.shape != (r, c):
+                raise ValueError(f"argument {i}: shape {a.shape}, expected {(r, c)}")
+            keep.append(a)
+            argv[i] = a.ctypes.data_as(P) if a.size else None
+        outs = [np.empty((c, r)) for r, c in self.shapes_out]  # C order (c, r) = column-major (r, c)
+        resv = (P * self.n_res)()
+        for i, o in enumerate(outs):
+            resv[i] = o.ctypes.data_as(P) if o.size else None
+        rc = self.fn(argv, resv, self.iw.ctypes.data_as(ct.POINTER(ct.c_longlong)), self.w.ctypes.data_as(P), 0)
+        if rc:  # pragma: no cover - generated code returns 0
+            raise RuntimeError(f"the compiled function {self.F.name()} returned {rc}")
+        return [o.T for o in outs]
 
 
 def _udot(sample_u, times, nu):
@@ -469,44 +522,42 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
         starts.append((i, j))
         i = j
     M = max(j - i for i, j in starts)
-    F = s.cached(("dde_chunk", id(ds), M, bool(jit)),
-                 lambda: compiled(ds.step.mapaccum("steps", M, 2), s.name) if jit else ds.step.mapaccum("steps", M, 2))
+    F = s.cached(("dde_chunk", id(ds), M, bool(jit)), lambda: _chunk_function(ds, M, jit))
     H = DenseHistory(s.nd, t0, None, 2 * (npts + breaks.size) + M + 4, tau_max + 2 * h)
-    if s.nu:
-        Uall = sample_u(ts[None, :] + hs[None, :] * c[:, None])          # nu x nc x N
-        Udall = _udot(sample_u, grid[1:], s.nu) if varying else np.zeros((s.nu, N))
-    udot0 = _udot(sample_u, np.array([t0]), s.nu)[:, 0] if (s.nu and varying) else np.zeros(s.nu)
+    nd, nu = s.nd, s.nu
+    if nu:
+        Uall = sample_u(ts[None, :] + hs[None, :] * c[:, None]).transpose(2, 1, 0).reshape(N, nc * nu)
+        Udall = _udot(sample_u, grid[1:], nu).T if varying else np.zeros((N, nu))
+    else:
+        Uall, Udall = np.zeros((N, 0)), np.zeros((N, 0))
+    udot0 = _udot(sample_u, np.array([t0]), nu)[:, 0] if (nu and varying) else np.zeros(nu)
     z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
-    kk = np.broadcast_to(np.arange(s.nd)[:, None, None], (s.nd, M, nc))
+    kk = np.broadcast_to(np.arange(nd)[None, None, :], (M, nc, nd)).ravel()
+    kend = np.broadcast_to(np.arange(nd)[None, :], (M, nd)).ravel()
     X = np.full((s.nx, N), np.nan)
     Z = np.full((s.nz, N), np.nan)
     Y = np.full((s.ny, N), np.nan)
     S = np.full(N, 2.0)
     x, z = x0, z0
+    o_e, o_st = nd, 3 * nd                       # rows of the packed output: e, edot (left, right), status, y
     for i, j in starts:
         n = j - i
         st = np.arange(i, i + M).clip(max=j - 1)                          # padded with the last step
-        tq = ts[st][None, :, None] + hs[st][None, :, None] * c[None, None, :] - tau[:, None, None]
-        v, dv = H(tq.ravel(), kk.ravel())
-        dl = H(tq[:, :, -1].ravel(), kk[:, :, -1].ravel(), "left")[1]     # slopes at the steps' ends, from before
-        ddot = np.stack([dl.reshape(s.nd, M), dv.reshape(s.nd, M, nc)[:, :, -1]], axis=2).reshape(s.nd, 2 * M)
+        tq = ts[st][:, None, None] + hs[st][:, None, None] * c[None, :, None] - tau[None, None, :]
+        v, dv = H(tq.ravel(), kk)                                        # (M, nc, nd) flattened
+        dl = H(tq[:, -1, :].ravel(), kend, "left")[1]                    # slopes at the steps' ends, from before
         hpad = hs[st].copy()
         hpad[n:] = 0.0                                                    # padding steps do nothing
-        if s.nu:
-            Uc = Uall[:, :, st].transpose(0, 2, 1).reshape(s.nu, M * nc)
-            Udc = Udall[:, st]
-        else:
-            Uc, Udc = np.zeros((0, M * nc)), np.zeros((0, M))
+        W = np.hstack([v.reshape(M, nc * nd), dl.reshape(M, nd), dv.reshape(M, nc, nd)[:, -1, :],
+                       Uall[st], Udall[st], ts[st][:, None], hpad[:, None]])
         with np.errstate(all="ignore"):
-            Xc, Zc, Ec, Edc, _, Sc, Yc = F(x, z, v.reshape(s.nd, M * nc), ddot,
-                                           Uc, Udc, p, ts[st].reshape(1, -1), hpad.reshape(1, -1))
-        Xc, Zc, Yc = _mat(Xc, s.nx, M), _mat(Zc, s.nz, M), _mat(Yc, s.ny, M)
-        Sc = np.array(Sc, float).ravel()
-        X[:, i:j], Z[:, i:j], Y[:, i:j], S[i:j] = Xc[:, :n], Zc[:, :n], Yc[:, :n], Sc[:n]
+            Xc, Zc, Oc = F(x, z, W.T, p)
+        Xc, Zc, Oc = _mat(Xc, s.nx, M), _mat(Zc, s.nz, M), _mat(Oc, 3 * nd + 1 + s.ny, M)
+        Sc = Oc[o_st]
+        X[:, i:j], Z[:, i:j], Y[:, i:j], S[i:j] = Xc[:, :n], Zc[:, :n], Oc[o_st + 1:, :n], Sc[:n]
         if np.any(Sc[:n] >= 2):
             break
-        Edc = _mat(Edc, s.nd, 2 * M).reshape(s.nd, M, 2)
-        H.append(grid[i + 1:j + 1], _mat(Ec, s.nd, M)[:, :n].T, Edc[:, :n, 0].T, Edc[:, :n, 1].T)
+        H.append(grid[i + 1:j + 1], Oc[:o_e, :n].T, Oc[o_e:o_e + nd, :n].T, Oc[o_e + nd:o_st, :n].T)
         x = Xc[:, n - 1]
         z = Zc[:, n - 1] if s.nz else z
     cols = ipos[1:] - 1
@@ -515,6 +566,24 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
     if bad.size:
         status[bad[0]:] = 2.0
     return X[:, cols], Z[:, cols], Y[:, cols], status, z0, d0, N, N * ds.rhs_evals_per_step
+
+
+def _chunk_function(ds, M: int, jit: bool) -> ca.Function:
+    """The step with one packed column of per-step data, iterated M times (mapaccum).
+
+    ``w = [vec(d); vec(ddot); vec(u); udot; t; h]`` per step, outputs ``[e; vec(edot); status; y]``:
+    three arguments per chunk instead of nine (the numpy -> CasADi conversions are the overhead)."""
+    s, nc = ds.system, ds.ncol
+    nd, nu = s.nd, s.nu
+    sizes = [nd * nc, 2 * nd, nu * nc, nu, 1, 1]
+    w = ca.SX.sym("w", sum(sizes))
+    parts = ca.vertsplit(w, list(np.cumsum([0] + sizes)))
+    D, Dd, U = ca.reshape(parts[0], nd, nc), ca.reshape(parts[1], nd, 2), ca.reshape(parts[2], nu, nc)
+    x, z, p = ca.SX.sym("x", s.nx), ca.SX.sym("z", s.nz), ca.SX.sym("p", s.np_)
+    xn, zn, e, ed, _, status, y = ds.step(x, z, D, Dd, U, parts[3], p, parts[4], parts[5])
+    one = ca.Function("dde_packed", [x, z, w, p], [xn, zn, ca.vertcat(e, ca.vec(ed), status, y)])
+    F = one.mapaccum("steps", M, 2)
+    return compiled(F, s.name) if jit else F
 
 
 def _mat(v, rows, cols):

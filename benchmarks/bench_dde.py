@@ -1,0 +1,243 @@
+"""Exact-delay transients against JiTCDDE: Mackey–Glass and a 20-state line with 3 delays.
+
+JiTCDDE (an optional dependency of the benchmarks: ``pip install 'lpre_sym[bench]'``) is a dedicated DDE
+solver: it generates C from symbolic right-hand sides, compiles it, and integrates with Bogacki–Shampine
+3(2) over a cubic Hermite history. We run it at atol = rtol = 1e-8, starting on the discontinuities of the
+constant past smoothed by ``adjust_diff``; both solvers' errors are measured against the method of steps
+with scipy's DOP853 at rtol = 1e-12 on the output grid. lpre_sym runs RK4 with exact delays at the largest
+step h = τ_min / (7.3 · 2^k) whose error is equal to or below JiTCDDE's (τ never on the step grid), compiled
+(``jit=True``) and not.
+
+Printed: end-to-end times (model, code generation, compilation and the run, from an empty JIT cache) and
+the per-run times once compiled, with the ratios JiTCDDE / lpre_sym. Without JiTCDDE the peer is the
+method-of-steps reference itself (solve_ivp interval by interval) at the loosest tolerance of a ladder whose
+error is still at or below ours. Not a test: run it by hand,
+
+    .venv/bin/python -m benchmarks dde
+"""
+import math
+import os
+import tempfile
+import time
+import warnings
+
+import casadi as ca
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from lpre_sym.model import Model
+from lpre_sym.simulate import simulate
+
+# ---------------------------------------------------------------------------
+# the problems
+# ---------------------------------------------------------------------------
+
+MG = dict(beta=0.2, gamma=0.1, n=10, tau=17.0, x0=0.5, t_end=300.0, dt_out=1.0)
+LINE = dict(n=20, taus=(0.25, 0.37, 1.1), at=(7, 14), T=0.1, T0=0.3, k=0.8, t_end=40.0, dt_out=0.1)
+
+
+def mg_model():
+    m = Model("mackey_glass")
+    x = m.state("x", MG["x0"])
+    xd = m.delay(x, MG["tau"], name="d")
+    m.ode(x, MG["beta"] * xd / (1 + xd ** MG["n"]) - MG["gamma"] * x)
+    return m
+
+
+def mg_rhs(t, y, past):
+    xd = past(t - MG["tau"])[0]
+    return np.array([MG["beta"] * xd / (1 + xd ** MG["n"]) - MG["gamma"] * y[0]])
+
+
+def mg_jitc(y, t):
+    xd = y(0, t - MG["tau"])
+    return [MG["beta"] * xd / (1 + xd ** MG["n"]) - MG["gamma"] * y(0)]
+
+
+def line_model():
+    """A feed line of 20 lags; two segments see their upstream neighbour delayed, the head a delayed
+    saturating feedback from the end."""
+    n, (t1, t2, t3), (i1, i2) = LINE["n"], LINE["taus"], LINE["at"]
+    m = Model("line20")
+    xs = [m.state(f"x{i}", 0.0) for i in range(n)]
+    m.ode(xs[0], (1 - xs[0] - LINE["k"] * ca.tanh(m.delay(xs[-1], t3, name="fb"))) / LINE["T0"])
+    for i in range(1, n):
+        up = m.delay(xs[i - 1], t1 if i == i1 else t2, name=f"d{i}") if i in (i1, i2) else xs[i - 1]
+        m.ode(xs[i], (up - xs[i]) / LINE["T"])
+    return m
+
+
+def line_rhs(t, y, past):
+    n, (t1, t2, t3), (i1, i2) = LINE["n"], LINE["taus"], LINE["at"]
+    up = np.concatenate([[0.0], y[:-1]])
+    up[i1] = past(t - t1)[i1 - 1]
+    up[i2] = past(t - t2)[i2 - 1]
+    out = (up - y) / LINE["T"]
+    out[0] = (1 - y[0] - LINE["k"] * np.tanh(past(t - t3)[n - 1])) / LINE["T0"]
+    return out
+
+
+def line_jitc(y, t):
+    import symengine
+
+    n, (t1, t2, t3), (i1, i2) = LINE["n"], LINE["taus"], LINE["at"]
+    f = [(1 - y(0) - LINE["k"] * symengine.tanh(y(n - 1, t - t3))) / LINE["T0"]]
+    for i in range(1, n):
+        up = y(i - 1, t - (t1 if i == i1 else t2)) if i in (i1, i2) else y(i - 1)
+        f.append((up - y(i)) / LINE["T"])
+    return f
+
+
+PROBLEMS = {
+    "Mackey–Glass (1 state, τ = 17)": (mg_model, mg_rhs, mg_jitc, [MG["tau"]], [MG["x0"]], MG),
+    "line (20 states, 3 delays)": (line_model, line_rhs, line_jitc, list(LINE["taus"]), [0.0] * LINE["n"], LINE),
+}
+
+
+# ---------------------------------------------------------------------------
+# the method-of-steps reference (and fallback peer)
+# ---------------------------------------------------------------------------
+
+def method_of_steps(rhs, taus, x0, t_end, t_eval, rtol=1e-12, levels=6):
+    """solve_ivp (DOP853) interval by interval between the breaking points, no interval longer than
+    the shortest delay; the dense output of the finished intervals is the history."""
+    taus = np.asarray(taus, float)
+    pts, front = {0.0}, {0.0}
+    for _ in range(levels):
+        front = {a + b for a in front for b in taus if a + b < t_end}
+        pts |= front
+    cuts = [0.0]
+    for k in sorted(pts | {t_end})[1:]:
+        while k - cuts[-1] > taus.min():
+            cuts.append(cuts[-1] + taus.min())
+        if k - cuts[-1] > 1e-12:
+            cuts.append(k)
+    sols, starts = [], []
+    x = np.asarray(x0, float)
+    cur = [x]
+
+    def past(t):
+        if t < 0 or not sols:
+            return np.asarray(x0, float) if t <= 0 or not sols else cur[0]
+        i = int(np.searchsorted(starts, t, "right")) - 1
+        a, b, so = sols[i]
+        return so.sol(t) if t <= b else cur[0]
+
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        so = solve_ivp(lambda t, y: rhs(t, y, past), (a, b), x, method="DOP853", rtol=rtol, atol=rtol * 1e-2,
+                       dense_output=True)
+        sols.append((a, b, so))
+        starts.append(a)
+        x = so.y[:, -1]
+        cur[0] = x
+    return np.array([past(t) for t in t_eval]).T
+
+
+# ---------------------------------------------------------------------------
+# runs
+# ---------------------------------------------------------------------------
+
+def ours(build, t_end, h, t_eval, jit):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        m = build()
+        t0 = time.perf_counter()
+        res = simulate(m, t_end, method="rk4", h=h, t_out=t_eval, jit=jit, warn=False)
+        first = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        simulate(m, t_end, method="rk4", h=h, t_out=t_eval, jit=jit, warn=False)
+        again = time.perf_counter() - t0
+    return np.vstack([res[n] for n in res.names["states"]]), first, again, res.cost["steps"]
+
+
+def jitc(f_of, n, x0, t_eval, tol):
+    from jitcdde import jitcdde, t, y
+
+    t0 = time.perf_counter()
+    dde = jitcdde(f_of(y, t), n=n, verbose=False)
+    dde.compile_C(verbose=False)
+
+    def run():
+        dde.purge_past()
+        dde.constant_past(x0, time=0.0)
+        dde.set_integration_parameters(atol=tol, rtol=tol)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            dde.adjust_diff()
+        return np.array([dde.integrate(T) for T in t_eval[1:]]).T
+
+    out = run()
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    run()
+    again = time.perf_counter() - t0
+    return np.hstack([np.asarray(x0, float)[:, None], out]), first, again
+
+
+def main():
+    try:
+        import jitcdde  # noqa: F401
+        have_jitc = True
+    except ImportError:
+        have_jitc = False
+        print("JiTCDDE is not installed (pip install 'lpre_sym[bench]'): the peer is the method-of-steps "
+              "reference (solve_ivp) at equal accuracy")
+    for title, (build, rhs, f_jitc, taus, x0, P) in PROBLEMS.items():
+        print(f"\n--- {title}, t = 0 … {P['t_end']:g} s ---")
+        t_eval = np.arange(0.0, P["t_end"] + 1e-9, P["dt_out"])
+        t0 = time.perf_counter()
+        ref = method_of_steps(rhs, taus, x0, P["t_end"], t_eval)
+        print(f"reference (method of steps, DOP853 rtol 1e-12): {time.perf_counter() - t0:.2f} s")
+        if have_jitc:
+            Yj, tj_first, tj_again = jitc(f_jitc, len(x0), x0, t_eval, 1e-8)
+            err_peer = float(np.max(np.abs(Yj - ref)))
+            print(f"JiTCDDE atol = rtol = 1e-8: error {err_peer:.2e}; end to end (symbols, C, compile, run) "
+                  f"{tj_first:.2f} s, run once compiled {tj_again * 1e3:.1f} ms")
+        # our step: the largest h = tau_min / (7.3 2^k) at or below the peer's error
+        target = err_peer if have_jitc else 1e-6
+        h = None
+        for k in range(12):
+            hk = min(taus) / 7.3 / 2 ** k
+            Y, *_ = ours(build, P["t_end"], hk, t_eval, False)
+            err = float(np.max(np.abs(Y - ref)))
+            if err <= target:
+                h, err_ours = hk, err
+                break
+        if h is None:
+            print("lpre_sym RK4 did not reach the peer's error within 12 halvings")
+            continue
+        with tempfile.TemporaryDirectory() as cache:
+            old = os.environ.get("LPRE_SYM_CACHE")
+            os.environ["LPRE_SYM_CACHE"] = cache          # an empty JIT cache: compilation is timed
+            try:
+                Yc, tc_first, tc_again, steps = ours(build, P["t_end"], h, t_eval, True)
+            finally:
+                if old is None:
+                    os.environ.pop("LPRE_SYM_CACHE")
+                else:
+                    os.environ["LPRE_SYM_CACHE"] = old
+        _, tp_first, tp_again, _ = ours(build, P["t_end"], h, t_eval, False)
+        print(f"lpre_sym RK4 h = τ_min/{min(taus) / h:.4g} ({steps} steps): error {err_ours:.2e}; "
+              f"jit: end to end {tc_first:.2f} s, run once compiled {tc_again * 1e3:.1f} ms; "
+              f"no jit: end to end {tp_first:.2f} s, run again {tp_again * 1e3:.1f} ms")
+        if have_jitc:
+            print(f"ratio JiTCDDE / lpre_sym RK4 jit: end to end {tj_first / tc_first:.2f}x, "
+                  f"per run once compiled {tj_again / tc_again:.2f}x")
+            print(f"ratio JiTCDDE / lpre_sym RK4 without compilation: end to end {tj_first / tp_first:.2f}x, "
+                  f"per run {tj_again / tp_again:.2f}x")
+        else:
+            chosen = None
+            for rtol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10):
+                t0 = time.perf_counter()
+                Ym = method_of_steps(rhs, taus, x0, P["t_end"], t_eval, rtol=rtol)
+                dt = time.perf_counter() - t0
+                if float(np.max(np.abs(Ym - ref))) <= err_ours:
+                    chosen = (rtol, dt)
+                    break
+            if chosen:
+                print(f"ratio method of steps (solve_ivp DOP853, rtol {chosen[0]:.0e}) / lpre_sym RK4 jit: "
+                      f"{chosen[1] / tc_first:.2f}x end to end, {chosen[1] / tc_again:.2f}x per run")
+
+
+if __name__ == "__main__":
+    main()
