@@ -285,7 +285,8 @@ def build_parser() -> argparse.ArgumentParser:
     model_args(si)
     si.add_argument("--t-end", required=True, help="s")
     si.add_argument("--h", default="1e-3", help="step, s (default 1e-3)")
-    si.add_argument("--method", default="euler", help="euler, rk2, heun, rk4, merson, merson-adaptive, cvodes, idas")
+    si.add_argument("--method", default="euler",
+                    help="euler, rk2, heun, rk4, merson, bs32, merson-adaptive, bs32-adaptive, cvodes, idas")
     si.add_argument("--approx", help="simulate the approximated model (default: exact delays)")
     si.add_argument("--input", action="append", metavar="NAME=VALUE", help="input held at VALUE (repeatable)")
     si.add_argument("--show", action="append", metavar="NAME", help="columns to print")

@@ -598,7 +598,7 @@ def _mat(v, rows, cols):
 # ---------------------------------------------------------------------------
 
 def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol, past, newton_iters,
-                 newton_tol, max_steps, h_min, notes, names):
+                 newton_tol, max_steps, h_min, notes, names, jit=False):
     """An embedded pair with step control over the Hermite history; steps land on breaking points
     and are at most the shortest delay (every delayed value is then known). One compiled call per step."""
     from .methods import method as _method
@@ -626,6 +626,15 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     # one packed input [x; z; d (by column); ddot; p; t; h]: a single numpy -> DM conversion per step
     w = ca.vertcat(xm, zm, ca.vec(Dm), ca.vec(Ddm), pm, tm, hm)
     step = ca.Function("dde_adaptive", [w], [ca.vertcat(xn_, zn_, en_, ca.vec(edn_), err_, fl_)])
+    if jit:
+        cstep = compiled(step, s.name)
+        notes.append("jit: the adaptive step compiled to C (CasADi code generation)")
+
+        def call(v):
+            return cstep(v)[0].ravel()
+    else:
+        def call(v):
+            return step(ca.DM(v)).full().ravel()
     nx, nz = s.nx, s.nz
     tau = np.asarray(s.tau0, float)
     nd = s.nd
@@ -661,7 +670,7 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
             D, Dd = v.reshape(nd, nc), np.concatenate([dl, dv[nc - 1::nc]])
         else:
             D, Dd = np.zeros((0, nc)), np.zeros(0)
-        out = step(ca.DM(np.concatenate([x, z, D.ravel(order="F"), Dd, p, (t, h_try)]))).full().ravel()
+        out = call(np.concatenate([x, z, D.ravel(order="F"), Dd, p, (t, h_try)]))
         xn, zn = out[:nx], out[nx:nx + nz]
         en, edl, edr = out[nx + nz:nx + nz + nd], out[nx + nz + nd:nx + nz + 2 * nd], \
             out[nx + nz + 2 * nd:nx + nz + 3 * nd]

@@ -6,6 +6,10 @@ with ``mapaccum`` (in chunks for long runs with long delay registers), so no
 Python code runs per step. ``"merson-adaptive"`` runs Merson's method with its
 standard error estimate and step control, one compiled CasADi call per step.
 ``"cvodes"`` / ``"idas"`` go through ``casadi.integrator`` on the output grid.
+Exact delays are simulated as delay differential equations (:mod:`lpre_sym.dde`:
+a numeric Hermite history, steps landing on the breaking points) by the
+fixed-step methods (when h is at most the shortest delay) and by
+``"merson-adaptive"`` / ``"bs32-adaptive"``.
 
 Before a fixed-step run the undelayed model is linearised at the start point
 (algebraic variables eliminated) and a :class:`~lpre_sym.errors.StepSizeWarning`
@@ -469,7 +473,7 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         from .dde import run_adaptive
 
         return run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol, past, newton_iters,
-                            newton_tol, max_steps, h_min, notes, names)
+                            newton_tol, max_steps, h_min, notes, names, jit=jit)
     z0 = consistent_z(s, x0, z0, u0, p)
     if mname == "merson-adaptive":
         return _adaptive(s, h, ufun, x0, z0, p, t0, t_end, t_out, rtol, atol, newton_iters, newton_tol,

@@ -66,6 +66,13 @@ side has a kink there, and the global order drops to 2 (measured: RK4 on
 x' = -x/2 - x(t-0.7) converges with order 2 for h = 1/12 … 1/96); choose h
 dividing the delays for higher accuracy.
 
+This shift-register step is the one the C generator compiles (fixed h, the
+history inside the step). :func:`lpre_sym.simulate.simulate` uses it only when
+a delay is shorter than h (or with ``substeps``); otherwise it runs
+:func:`build_dde_step` over a numeric history (:mod:`lpre_sym.dde`): the graph
+does not grow with τ/h, the steps are split at the breaking points, and the
+method keeps its order with τ off the grid.
+
 Examples
 --------
 >>> from lpre_sym.model import Model

@@ -320,3 +320,22 @@ def test_delays_auto_with_f_max_on_a_17_second_delay():
 def test_integrators_refuse_exact_delays_and_say_what_to_use():
     with pytest.raises(DelayError, match="merson-adaptive"):
         simulate(logistic(), 1.0, method="cvodes")
+
+
+def test_jit_runs_the_same_dde_steps(tmp_path, monkeypatch):
+    from lpre_sym.codegen import c_compiler
+    from lpre_sym.errors import CompilerError
+
+    try:
+        c_compiler()
+    except CompilerError:
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path))
+    for meth, kw in (("rk4", dict(h=0.3)), ("merson-adaptive", dict(h=0.1, rtol=1e-8, atol=1e-10))):
+        a = simulate(linear3(), 4.0, method=meth, **kw)
+        b = simulate(linear3(), 4.0, method=meth, jit=True, **kw)
+        np.testing.assert_allclose(b.t, a.t, rtol=0, atol=1e-14)
+        for n in a.names["states"]:
+            np.testing.assert_allclose(b[n], a[n], rtol=1e-12, atol=1e-14)
+        assert any("jit" in n for n in b.notes)
+    assert list(tmp_path.glob("linear3-dde-*.so"))
