@@ -6,7 +6,7 @@ solver: it generates C from symbolic right-hand sides, compiles it, and integrat
 constant past smoothed by ``adjust_diff``; both solvers' errors are measured against the method of steps
 with scipy's DOP853 at rtol = 1e-12 on the output grid. lpre_sym runs RK4 with exact delays at the largest
 step h = τ_min / (7.3 · 2^k) whose error is equal to or below JiTCDDE's (τ never on the step grid), compiled
-(``jit=True``) and not.
+(``jit=True``) and not, and ``merson-adaptive`` at the loosest rtol (of a ladder) as accurate.
 
 Printed: end-to-end times (model, code generation, compilation and the run, from an empty JIT cache) and
 the per-run times once compiled, with the ratios JiTCDDE / lpre_sym. Without JiTCDDE the peer is the
@@ -32,7 +32,7 @@ from lpre_sym.simulate import simulate
 # the problems
 # ---------------------------------------------------------------------------
 
-MG = dict(beta=0.2, gamma=0.1, n=10, tau=17.0, x0=0.5, t_end=300.0, dt_out=1.0)
+MG = dict(beta=0.2, gamma=0.1, n=10, tau=17.0, x0=0.5, t_end=100.0, dt_out=0.5)
 LINE = dict(n=20, taus=(0.25, 0.37, 1.1), at=(7, 14), T=0.1, T0=0.3, k=0.8, t_end=40.0, dt_out=0.1)
 
 
@@ -137,17 +137,31 @@ def method_of_steps(rhs, taus, x0, t_end, t_eval, rtol=1e-12, levels=6):
 # runs
 # ---------------------------------------------------------------------------
 
-def ours(build, t_end, h, t_eval, jit):
+def ours(build, t_end, h, t_eval, jit, method="rk4", **kw):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         m = build()
         t0 = time.perf_counter()
-        res = simulate(m, t_end, method="rk4", h=h, t_out=t_eval, jit=jit, warn=False)
+        res = simulate(m, t_end, method=method, h=h, t_out=t_eval, jit=jit, warn=False, **kw)
         first = time.perf_counter() - t0
         t0 = time.perf_counter()
-        simulate(m, t_end, method="rk4", h=h, t_out=t_eval, jit=jit, warn=False)
+        simulate(m, t_end, method=method, h=h, t_out=t_eval, jit=jit, warn=False, **kw)
         again = time.perf_counter() - t0
     return np.vstack([res[n] for n in res.names["states"]]), first, again, res.cost["steps"]
+
+
+def fresh_cache(fun):
+    """fun() with an empty JIT cache, so that compilation is part of the time."""
+    with tempfile.TemporaryDirectory() as cache:
+        old = os.environ.get("LPRE_SYM_CACHE")
+        os.environ["LPRE_SYM_CACHE"] = cache
+        try:
+            return fun()
+        finally:
+            if old is None:
+                os.environ.pop("LPRE_SYM_CACHE")
+            else:
+                os.environ["LPRE_SYM_CACHE"] = old
 
 
 def jitc(f_of, n, x0, t_eval, tol):
@@ -206,25 +220,34 @@ def main():
         if h is None:
             print("lpre_sym RK4 did not reach the peer's error within 12 halvings")
             continue
-        with tempfile.TemporaryDirectory() as cache:
-            old = os.environ.get("LPRE_SYM_CACHE")
-            os.environ["LPRE_SYM_CACHE"] = cache          # an empty JIT cache: compilation is timed
-            try:
-                Yc, tc_first, tc_again, steps = ours(build, P["t_end"], h, t_eval, True)
-            finally:
-                if old is None:
-                    os.environ.pop("LPRE_SYM_CACHE")
-                else:
-                    os.environ["LPRE_SYM_CACHE"] = old
+        Yc, tc_first, tc_again, steps = fresh_cache(lambda: ours(build, P["t_end"], h, t_eval, True))
         _, tp_first, tp_again, _ = ours(build, P["t_end"], h, t_eval, False)
         print(f"lpre_sym RK4 h = τ_min/{min(taus) / h:.4g} ({steps} steps): error {err_ours:.2e}; "
               f"jit: end to end {tc_first:.2f} s, run once compiled {tc_again * 1e3:.1f} ms; "
               f"no jit: end to end {tp_first:.2f} s, run again {tp_again * 1e3:.1f} ms")
+        # merson-adaptive with exact delays, compiled: the loosest rtol of a ladder at or below the peer's error
+        adaptive = None
+        for rtol in (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11):
+            Ya, *_ = ours(build, P["t_end"], 0.01, t_eval, False, method="merson-adaptive", rtol=rtol,
+                          atol=rtol * 1e-2)
+            if float(np.max(np.abs(Ya - ref))) <= target:
+                adaptive = (rtol, float(np.max(np.abs(Ya - ref))))
+                break
+        if adaptive:
+            rtol = adaptive[0]
+            _, ta_first, ta_again, a_steps = fresh_cache(lambda: ours(
+                build, P["t_end"], 0.01, t_eval, True, method="merson-adaptive", rtol=rtol, atol=rtol * 1e-2))
+            print(f"lpre_sym merson-adaptive rtol = {rtol:.0e} ({a_steps} steps): error {adaptive[1]:.2e}; jit: end "
+                  f"to end {ta_first:.2f} s, run once compiled {ta_again * 1e3:.1f} ms "
+                  f"({ta_again / a_steps * 1e6:.0f} µs per step, a Python loop over steps)")
         if have_jitc:
             print(f"ratio JiTCDDE / lpre_sym RK4 jit: end to end {tj_first / tc_first:.2f}x, "
                   f"per run once compiled {tj_again / tc_again:.2f}x")
             print(f"ratio JiTCDDE / lpre_sym RK4 without compilation: end to end {tj_first / tp_first:.2f}x, "
                   f"per run {tj_again / tp_again:.2f}x")
+            if adaptive:
+                print(f"ratio JiTCDDE / lpre_sym merson-adaptive jit: end to end {tj_first / ta_first:.2f}x, "
+                      f"per run once compiled {tj_again / ta_again:.2f}x")
         else:
             chosen = None
             for rtol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10):
