@@ -532,6 +532,13 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
         Uall, Udall = np.zeros((N, 0)), np.zeros((N, 0))
     udot0 = _udot(sample_u, np.array([t0]), nu)[:, 0] if (nu and varying) else np.zeros(nu)
     z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
+    if jit and past is None:  # the whole loop in C
+        drv = s.cached(("dde_driver", id(ds)), lambda: _Driver(_packed_step(ds), s.name))
+        Xd, Zd, Od, _ = _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, s.delay_values(x0, z0, u0, p), x0, z0,
+                                    H.E[H.lo], H.dEr[H.lo], t0)
+        S = Od[3 * nd].copy()
+        S[~np.isfinite(S)] = 2.0
+        return _finish(Xd, Zd, Od[3 * nd + 1:], S, ipos, z0, d0, N, ds)
     kk = np.broadcast_to(np.arange(nd)[None, None, :], (M, nc, nd)).ravel()
     kend = np.broadcast_to(np.arange(nd)[None, :], (M, nd)).ravel()
     X = np.full((s.nx, N), np.nan)
@@ -560,6 +567,11 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
         H.append(grid[i + 1:j + 1], Oc[:o_e, :n].T, Oc[o_e:o_e + nd, :n].T, Oc[o_e + nd:o_st, :n].T)
         x = Xc[:, n - 1]
         z = Zc[:, n - 1] if s.nz else z
+    return _finish(X, Z, Y, S, ipos, z0, d0, N, ds)
+
+
+def _finish(X, Z, Y, S, ipos, z0, d0, N, ds):
+    """The split steps' results on the uniform grid; status per uniform step, the worst of its parts."""
     cols = ipos[1:] - 1
     status = np.maximum.reduceat(S, ipos[:-1]) if N else S
     bad = np.flatnonzero(status >= 2)
@@ -568,11 +580,9 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
     return X[:, cols], Z[:, cols], Y[:, cols], status, z0, d0, N, N * ds.rhs_evals_per_step
 
 
-def _chunk_function(ds, M: int, jit: bool) -> ca.Function:
-    """The step with one packed column of per-step data, iterated M times (mapaccum).
-
-    ``w = [vec(d); vec(ddot); vec(u); udot; t; h]`` per step, outputs ``[e; vec(edot); status; y]``:
-    three arguments per chunk instead of nine (the numpy -> CasADi conversions are the overhead)."""
+def _packed_step(ds) -> ca.Function:
+    """The step with one packed column of per-step data: ``(x, z, w, p) -> (x_next, z_next, out)``,
+    ``w = [vec(d); vec(ddot); vec(u); udot; t; h]``, ``out = [e; vec(edot); status; y]``."""
     s, nc = ds.system, ds.ncol
     nd, nu = s.nd, s.nu
     sizes = [nd * nc, 2 * nd, nu * nc, nu, 1, 1]
@@ -581,9 +591,14 @@ def _chunk_function(ds, M: int, jit: bool) -> ca.Function:
     D, Dd, U = ca.reshape(parts[0], nd, nc), ca.reshape(parts[1], nd, 2), ca.reshape(parts[2], nu, nc)
     x, z, p = ca.SX.sym("x", s.nx), ca.SX.sym("z", s.nz), ca.SX.sym("p", s.np_)
     xn, zn, e, ed, _, status, y = ds.step(x, z, D, Dd, U, parts[3], p, parts[4], parts[5])
-    one = ca.Function("dde_packed", [x, z, w, p], [xn, zn, ca.vertcat(e, ca.vec(ed), status, y)])
-    F = one.mapaccum("steps", M, 2)
-    return compiled(F, s.name) if jit else F
+    return ca.Function("dde_packed", [x, z, w, p], [xn, zn, ca.vertcat(e, ca.vec(ed), status, y)])
+
+
+def _chunk_function(ds, M: int, jit: bool):
+    """The packed step iterated M times (mapaccum): three arguments per chunk instead of nine (the
+    numpy -> CasADi conversions are the overhead)."""
+    F = _packed_step(ds).mapaccum("steps", M, 2)
+    return compiled(F, ds.system.name) if jit else F
 
 
 def _mat(v, rows, cols):
@@ -744,10 +759,7 @@ def simulate_fixed(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, 
     from .errors import LpreWarning
     from .simulate import SimulationResult, _outputs_at, _sample, _step_check, _val
 
-    n_steps = int(math.ceil((t_end - t0) / h - 1e-9))
-    if abs(n_steps * h - (t_end - t0)) > 1e-9 * max(1.0, abs(t_end)):
-        notes.append(f"t_end - t0 = {t_end - t0:g} is not a multiple of h = {h:g}: the run ends at "
-                     f"t = {t0 + n_steps * h:.12g}")
+    n_steps = int(math.ceil((t_end - t0) / h - 1e-9))   # (the caller notes a t_end off the grid)
     varying = any(i.const is None for i in ins)
 
     def sample_u(times):
@@ -807,3 +819,145 @@ def simulate_fixed(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, 
             notes.append("t_out is off the step grid: values linearly interpolated between steps")
         t = t_out
     return SimulationResult(t, vals, names, cost, mname, h, notes, status, s.name)
+
+
+# ---------------------------------------------------------------------------
+# jit: the whole fixed-step loop in C (constant past)
+# ---------------------------------------------------------------------------
+
+_DRIVER = r"""
+/* lpre_sym DDE driver: the fixed-step loop with the cubic Hermite history, around dde_packed. */
+static void lpre_herm(const double *T, const double *E, const double *Dl, const double *Dr, int nd, long long i,
+                      int k, double tq, double *v, double *dv) {
+  double ta = T[i], hh = T[i + 1] - ta, s = (tq - ta) / hh, s2 = s * s, s3 = s2 * s;
+  double y0 = E[i * nd + k], y1 = E[(i + 1) * nd + k], d0 = Dr[i * nd + k] * hh, d1 = Dl[(i + 1) * nd + k] * hh;
+  *v = (2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * d0 + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * d1;
+  *dv = ((6 * s2 - 6 * s) * (y0 - y1) + (3 * s2 - 4 * s + 1) * d0 + (3 * s2 - 2 * s) * d1) / hh;
+}
+
+CASADI_SYMBOL_EXPORT long long lpre_dde_run(long long N, int nx, int nz, int nd, int nu, int nc, int ny,
+    const double *ts, const double *hs, const double *UU, const double *p, const double *tau, const double *c,
+    const double *epast, double *x, double *z, double *HT, double *HE, double *HDl, double *HDr,
+    double *X, double *Z, double *O, casadi_int *iw, casadi_real *wk, double *wv, long long *ptr) {
+  long long n = 1, i, *q;
+  int j, k, nw = nd * nc + 2 * nd + nu * nc + nu + 2, no = 3 * nd + 1 + ny, nuu = nu * nc + nu;
+  double t0 = HT[0], t, h, tq, v, dv;
+  const casadi_real *arg[4];
+  casadi_real *res[3];
+  for (i = 0; i < N; ++i) {
+    t = ts[i];
+    h = hs[i];
+    for (j = 0; j < nc; ++j) {
+      for (k = 0; k < nd; ++k) {
+        tq = t + c[j] * h - tau[k];
+        if (tq < t0) { v = epast[k]; dv = 0.0; }
+        else if (n == 1) { v = HE[k]; dv = HDr[k]; }
+        else {
+          q = &ptr[k * (nc + 1) + j];
+          while (*q < n - 2 && HT[*q + 1] <= tq) ++*q;
+          lpre_herm(HT, HE, HDl, HDr, nd, *q, k, tq, &v, &dv);
+        }
+        wv[j * nd + k] = v;
+        if (j == nc - 1) wv[nd * nc + nd + k] = dv;
+      }
+    }
+    for (k = 0; k < nd; ++k) {               /* the slope at the step's end, from before */
+      tq = t + h - tau[k];
+      if (tq <= t0) dv = 0.0;
+      else if (n == 1) dv = HDr[k];
+      else {
+        q = &ptr[k * (nc + 1) + nc];
+        while (*q < n - 2 && HT[*q + 1] < tq) ++*q;
+        lpre_herm(HT, HE, HDl, HDr, nd, *q, k, tq, &v, &dv);
+      }
+      wv[nd * nc + k] = dv;
+    }
+    for (j = 0; j < nuu; ++j) wv[nd * nc + 2 * nd + j] = UU[i * nuu + j];
+    wv[nw - 2] = t;
+    wv[nw - 1] = h;
+    arg[0] = x; arg[1] = z; arg[2] = wv; arg[3] = p;
+    res[0] = X + i * nx; res[1] = Z + i * nz; res[2] = O + i * no;
+    if (dde_packed(arg, res, iw, wk, 0)) return -1;
+    for (j = 0; j < nx; ++j) x[j] = X[i * nx + j];
+    for (j = 0; j < nz; ++j) z[j] = Z[i * nz + j];
+    HT[n] = t + h;
+    for (k = 0; k < nd; ++k) {
+      HE[n * nd + k] = O[i * no + k];
+      HDl[n * nd + k] = O[i * no + nd + k];
+      HDr[n * nd + k] = O[i * no + 2 * nd + k];
+    }
+    ++n;
+    if (!(O[i * no + 3 * nd] < 2.0)) return i + 1;   /* non-finite: stop */
+  }
+  return N;
+}
+"""
+
+
+class _Driver:
+    """The compiled fixed-step loop: the packed step (CasADi code generation) and :data:`_DRIVER`."""
+
+    def __init__(self, one: ca.Function, model_name: str):
+        import ctypes
+        import hashlib
+        import re
+        import tempfile
+
+        from .codegen import _compile, _compiler_identity, c_compiler, cache_dir
+        from .errors import CompilerError
+
+        cc = c_compiler()
+        flags = ["-O2", "-shared", "-fPIC"]
+        key = hashlib.sha256("\0".join([ca.__version__, one.serialize(), _DRIVER, _compiler_identity(tuple(cc)),
+                                         " ".join(cc), " ".join(flags)]).encode()).hexdigest()[:24]
+        base = re.sub(r"[^A-Za-z0-9_.-]", "_", model_name) or "model"
+        d = cache_dir()
+        so = d / f"{base}-dde-{key}.so"
+        if not so.exists():
+            try:
+                d.mkdir(parents=True, exist_ok=True)
+                with tempfile.TemporaryDirectory(dir=d) as tmp:
+                    src = f"dde_{key}.c"
+                    cg = ca.CodeGenerator(src)
+                    cg.add(one)
+                    cg.generate(tmp + os.sep)
+                    with open(os.path.join(tmp, src), "a") as fh:
+                        fh.write(_DRIVER)
+                    _compile(cc, [src], "out.so", flags, tmp)
+                    os.replace(os.path.join(tmp, "out.so"), so)
+            except OSError as exc:
+                raise CompilerError(f"the JIT cache {d} is not writable ({exc.strerror}); set LPRE_SYM_CACHE to "
+                                    "a writable directory, or run with jit=False") from None
+        self.lib = ctypes.CDLL(str(so))
+        self.run = self.lib.lpre_dde_run
+        self.run.restype = ctypes.c_longlong
+        self.iw = np.zeros(max(1, one.sz_iw()), dtype=np.int64)
+        self.wk = np.zeros(max(1, one.sz_w()))
+        self.path = str(so)
+
+
+def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0):
+    """Run the compiled loop; returns (X, Z, O) as (rows, N) arrays (O: e, edot left/right, status, y)."""
+    import ctypes
+
+    s = ds.system
+    N, nc = hs.size, ds.ncol
+    nd, nu, ny = s.nd, s.nu, s.ny
+    no = 3 * nd + 1 + ny
+    f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
+    UU = f64(np.hstack([Uall, Udall]) if nu else np.zeros((N, 0)))
+    HT = np.empty(N + 1)
+    HE, HDl, HDr = np.empty((N + 1, nd)), np.empty((N + 1, nd)), np.empty((N + 1, nd))
+    HT[0], HE[0], HDl[0], HDr[0] = t0, e0, ed0, ed0
+    X, Z, O = np.full((N, s.nx), np.nan), np.full((N, s.nz), np.nan), np.full((N, no), np.nan)
+    x, z = f64(x0).copy(), f64(z0).copy()
+    wv = np.zeros(nd * nc + 2 * nd + nu * nc + nu + 2)
+    ptr = np.zeros(nd * (nc + 1), dtype=np.int64)
+    arrays = [f64(ts), f64(hs), UU, f64(p), f64(tau), f64(ds.c), f64(epast), x, z, HT, HE, HDl, HDr, X, Z, O]
+    ptrs = [a.ctypes.data_as(ctypes.c_void_p) for a in arrays]
+    done = drv.run(ctypes.c_longlong(N), s.nx, s.nz, nd, nu, nc, ny, *ptrs,
+                   drv.iw.ctypes.data_as(ctypes.c_void_p), drv.wk.ctypes.data_as(ctypes.c_void_p),
+                   wv.ctypes.data_as(ctypes.c_void_p), ptr.ctypes.data_as(ctypes.c_void_p))
+    if done < 0:  # pragma: no cover - generated code returns 0
+        raise RuntimeError("the compiled DDE step failed")
+    return X.T, Z.T, O.T, int(done)

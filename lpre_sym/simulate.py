@@ -497,6 +497,10 @@ def _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, s
 
         return simulate_fixed(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, past, warn,
                               newton_iters, newton_tol, notes, names, jit=jit)
+    if s.nd and not substeps:
+        notes.append(f"h = {h:g} is longer than the shortest delay ({float(np.min(s.tau0)):g} s): shift-register "
+                     "history with extrapolated stencils; with h at most the shortest delay the run is a delay "
+                     "differential equation that keeps the method's order")
     stepper = build_stepper(s, mname, h, delays="exact", step_lag=step_lag, substeps=substeps,
                             newton_iters=newton_iters, newton_tol=newton_tol,
                             input_mode="stages" if varying else "hold")

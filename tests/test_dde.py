@@ -339,3 +339,14 @@ def test_jit_runs_the_same_dde_steps(tmp_path, monkeypatch):
             np.testing.assert_allclose(b[n], a[n], rtol=1e-12, atol=1e-14)
         assert any("jit" in n for n in b.notes)
     assert list(tmp_path.glob("linear3-dde-*.so"))
+    # a callable past (the compiled chunks with the numpy history) and a blow-up (the C loop stops)
+    past = {"x0": lambda t: math.cos(t)}
+    a = simulate(linear3(), 3.0, method="rk4", h=0.2, past=past)
+    b = simulate(linear3(), 3.0, method="rk4", h=0.2, past=past, jit=True)
+    np.testing.assert_allclose(b["x0"], a["x0"], rtol=1e-12, atol=1e-14)
+    m = Model("blow")
+    x = m.state("x", 1.0)
+    m.ode(x, m.delay(x, 0.5, name="d") ** 3)
+    with pytest.raises(SimulationError, match="non-finite") as info:
+        simulate(m, 5.0, method="rk4", h=0.05, jit=True)
+    assert 4.0 < info.value.result.t[-1] < 5.0
