@@ -2,10 +2,10 @@
 
 JiTCDDE (an optional dependency of the benchmarks: ``pip install 'lpre_sym[bench]'``) is a dedicated DDE
 solver: it generates C from symbolic right-hand sides, compiles it, and integrates with Bogacki–Shampine
-3(2) over a cubic Hermite history. We run it at atol = rtol = 1e-8, starting on the discontinuities of the
-constant past smoothed by ``adjust_diff``; both solvers' errors are measured against the method of steps
-with scipy's DOP853 at rtol = 1e-12 on the output grid. lpre_sym runs RK4 with exact delays at the largest
-step h = τ_min / (7.3 · 2^k) whose error is equal to or below JiTCDDE's (τ never on the step grid), compiled
+3(2) over a cubic Hermite history. We run it at atol = rtol = 1e-5 and 1e-8, with the constant past
+smoothed by ``adjust_diff``; both solvers' errors are measured against the method of steps with scipy's
+DOP853 at rtol = 1e-12 on the output grid. lpre_sym runs RK4 with exact delays at the largest step
+h = τ_min / (7.3 · 2^k) whose error is equal to or below JiTCDDE's (τ never on the step grid), compiled
 (``jit=True``) and not, and ``merson-adaptive`` at the loosest rtol (of a ladder) as accurate.
 
 Printed: end-to-end times (model, code generation, compilation and the run, from an empty JIT cache) and
@@ -87,6 +87,8 @@ def line_jitc(y, t):
         f.append((up - y(i)) / LINE["T"])
     return f
 
+
+TOLS = (1e-5, 1e-8)       # JiTCDDE's atol = rtol: an engineering accuracy, and a tight one
 
 PROBLEMS = {
     "Mackey–Glass (1 state, τ = 17)": (mg_model, mg_rhs, mg_jitc, [MG["tau"]], [MG["x0"]], MG),
@@ -188,6 +190,67 @@ def jitc(f_of, n, x0, t_eval, tol):
     return np.hstack([np.asarray(x0, float)[:, None], out]), first, again
 
 
+def compare(build, rhs, f_jitc, taus, x0, P, t_eval, ref, tol, have_jitc):
+    """One problem at one JiTCDDE tolerance (or, without JiTCDDE, one target error)."""
+    if have_jitc:
+        Yj, tj_first, tj_again = jitc(f_jitc, len(x0), x0, t_eval, tol)
+        target = float(np.max(np.abs(Yj - ref)))
+        print(f"JiTCDDE atol = rtol = {tol:.0e}: error {target:.2e}; end to end (symbols, C, compile, run) "
+              f"{tj_first:.2f} s, run once compiled {tj_again * 1e3:.1f} ms")
+    else:
+        target = tol
+        print(f"target error {target:.0e}")
+    # RK4: the largest h = tau_min / (7.3 2^k) at or below the peer's error
+    h = None
+    for k in range(14):
+        hk = min(taus) / 7.3 / 2 ** k
+        Y, *_ = ours(build, P["t_end"], hk, t_eval, False)
+        err = float(np.max(np.abs(Y - ref)))
+        if err <= target:
+            h, err_ours = hk, err
+            break
+    if h is None:
+        print("lpre_sym RK4 did not reach the peer's error within 14 halvings")
+        return
+    _, tc_first, tc_again, steps = fresh_cache(lambda: ours(build, P["t_end"], h, t_eval, True))
+    _, tp_first, tp_again, _ = ours(build, P["t_end"], h, t_eval, False)
+    print(f"lpre_sym RK4 h = τ_min/{min(taus) / h:.4g} ({steps} steps): error {err_ours:.2e}; "
+          f"jit: end to end {tc_first:.2f} s, run once compiled {tc_again * 1e3:.1f} ms; "
+          f"no jit: end to end {tp_first:.2f} s, run again {tp_again * 1e3:.1f} ms")
+    # merson-adaptive with exact delays, compiled: the loosest rtol of a ladder at or below the peer's error
+    adaptive = None
+    for rtol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11):
+        Ya, *_ = ours(build, P["t_end"], 0.01, t_eval, False, method="merson-adaptive", rtol=rtol,
+                      atol=rtol * 1e-2)
+        if float(np.max(np.abs(Ya - ref))) <= target:
+            adaptive = (rtol, float(np.max(np.abs(Ya - ref))))
+            break
+    if adaptive:
+        rtol = adaptive[0]
+        _, ta_first, ta_again, a_steps = fresh_cache(lambda: ours(
+            build, P["t_end"], 0.01, t_eval, True, method="merson-adaptive", rtol=rtol, atol=rtol * 1e-2))
+        print(f"lpre_sym merson-adaptive rtol = {rtol:.0e} ({a_steps} steps): error {adaptive[1]:.2e}; jit: end "
+              f"to end {ta_first:.2f} s, run once compiled {ta_again * 1e3:.1f} ms "
+              f"({ta_again / a_steps * 1e6:.0f} µs per step, a Python loop over steps)")
+    if have_jitc:
+        print(f"ratio JiTCDDE / lpre_sym RK4 jit: end to end {tj_first / tc_first:.2f}x, "
+              f"per run once compiled {tj_again / tc_again:.2f}x")
+        print(f"ratio JiTCDDE / lpre_sym RK4 without compilation: end to end {tj_first / tp_first:.2f}x, "
+              f"per run {tj_again / tp_again:.2f}x")
+        if adaptive:
+            print(f"ratio JiTCDDE / lpre_sym merson-adaptive jit: end to end {tj_first / ta_first:.2f}x, "
+                  f"per run once compiled {tj_again / ta_again:.2f}x")
+    else:
+        for rt in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10):
+            t0 = time.perf_counter()
+            Ym = method_of_steps(rhs, taus, x0, P["t_end"], t_eval, rtol=rt)
+            dt = time.perf_counter() - t0
+            if float(np.max(np.abs(Ym - ref))) <= err_ours:
+                print(f"ratio method of steps (solve_ivp DOP853, rtol {rt:.0e}) / lpre_sym RK4 jit: "
+                      f"{dt / tc_first:.2f}x end to end, {dt / tc_again:.2f}x per run")
+                break
+
+
 def main():
     try:
         import jitcdde  # noqa: F401
@@ -202,64 +265,9 @@ def main():
         t0 = time.perf_counter()
         ref = method_of_steps(rhs, taus, x0, P["t_end"], t_eval)
         print(f"reference (method of steps, DOP853 rtol 1e-12): {time.perf_counter() - t0:.2f} s")
-        if have_jitc:
-            Yj, tj_first, tj_again = jitc(f_jitc, len(x0), x0, t_eval, 1e-8)
-            err_peer = float(np.max(np.abs(Yj - ref)))
-            print(f"JiTCDDE atol = rtol = 1e-8: error {err_peer:.2e}; end to end (symbols, C, compile, run) "
-                  f"{tj_first:.2f} s, run once compiled {tj_again * 1e3:.1f} ms")
-        # our step: the largest h = tau_min / (7.3 2^k) at or below the peer's error
-        target = err_peer if have_jitc else 1e-6
-        h = None
-        for k in range(12):
-            hk = min(taus) / 7.3 / 2 ** k
-            Y, *_ = ours(build, P["t_end"], hk, t_eval, False)
-            err = float(np.max(np.abs(Y - ref)))
-            if err <= target:
-                h, err_ours = hk, err
-                break
-        if h is None:
-            print("lpre_sym RK4 did not reach the peer's error within 12 halvings")
-            continue
-        Yc, tc_first, tc_again, steps = fresh_cache(lambda: ours(build, P["t_end"], h, t_eval, True))
-        _, tp_first, tp_again, _ = ours(build, P["t_end"], h, t_eval, False)
-        print(f"lpre_sym RK4 h = τ_min/{min(taus) / h:.4g} ({steps} steps): error {err_ours:.2e}; "
-              f"jit: end to end {tc_first:.2f} s, run once compiled {tc_again * 1e3:.1f} ms; "
-              f"no jit: end to end {tp_first:.2f} s, run again {tp_again * 1e3:.1f} ms")
-        # merson-adaptive with exact delays, compiled: the loosest rtol of a ladder at or below the peer's error
-        adaptive = None
-        for rtol in (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11):
-            Ya, *_ = ours(build, P["t_end"], 0.01, t_eval, False, method="merson-adaptive", rtol=rtol,
-                          atol=rtol * 1e-2)
-            if float(np.max(np.abs(Ya - ref))) <= target:
-                adaptive = (rtol, float(np.max(np.abs(Ya - ref))))
-                break
-        if adaptive:
-            rtol = adaptive[0]
-            _, ta_first, ta_again, a_steps = fresh_cache(lambda: ours(
-                build, P["t_end"], 0.01, t_eval, True, method="merson-adaptive", rtol=rtol, atol=rtol * 1e-2))
-            print(f"lpre_sym merson-adaptive rtol = {rtol:.0e} ({a_steps} steps): error {adaptive[1]:.2e}; jit: end "
-                  f"to end {ta_first:.2f} s, run once compiled {ta_again * 1e3:.1f} ms "
-                  f"({ta_again / a_steps * 1e6:.0f} µs per step, a Python loop over steps)")
-        if have_jitc:
-            print(f"ratio JiTCDDE / lpre_sym RK4 jit: end to end {tj_first / tc_first:.2f}x, "
-                  f"per run once compiled {tj_again / tc_again:.2f}x")
-            print(f"ratio JiTCDDE / lpre_sym RK4 without compilation: end to end {tj_first / tp_first:.2f}x, "
-                  f"per run {tj_again / tp_again:.2f}x")
-            if adaptive:
-                print(f"ratio JiTCDDE / lpre_sym merson-adaptive jit: end to end {tj_first / ta_first:.2f}x, "
-                      f"per run once compiled {tj_again / ta_again:.2f}x")
-        else:
-            chosen = None
-            for rtol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10):
-                t0 = time.perf_counter()
-                Ym = method_of_steps(rhs, taus, x0, P["t_end"], t_eval, rtol=rtol)
-                dt = time.perf_counter() - t0
-                if float(np.max(np.abs(Ym - ref))) <= err_ours:
-                    chosen = (rtol, dt)
-                    break
-            if chosen:
-                print(f"ratio method of steps (solve_ivp DOP853, rtol {chosen[0]:.0e}) / lpre_sym RK4 jit: "
-                      f"{chosen[1] / tc_first:.2f}x end to end, {chosen[1] / tc_again:.2f}x per run")
+        for tol in TOLS:
+            print(f"[{'JiTCDDE tolerance' if have_jitc else 'target'} {tol:.0e}]")
+            compare(build, rhs, f_jitc, taus, x0, P, t_eval, ref, tol, have_jitc)
 
 
 if __name__ == "__main__":

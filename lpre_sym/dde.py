@@ -507,7 +507,8 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
     tau = np.asarray(s.tau0, float)
     tau_min, tau_max = float(tau.min()), float(tau.max())
     span = n_steps * h
-    npts = check_memory(s.name, s.nd, tau_max, h, span, n_out=n_steps + 1, per_out=s.nx + s.nz + s.ny + s.nu)
+    npts = check_memory(s.name, s.nd, tau_max, h, span, n_out=n_steps + 1,
+                        per_out=2 * (s.nx + s.nz + s.ny) + s.nu + 2 + 6 * s.nd)   # results + the C loop's history
     ds = _dde_step(s, mname, step_lag, newton_iters, newton_tol)
     breaks = breaking_points(effective_delays(s, tau), t0, t0 + span, int(tab.order) + 1)
     grid, ipos = fixed_grid(t0, h, n_steps, breaks)
