@@ -285,7 +285,7 @@ class DenseHistory:
         return v, dv
 
     def _hermite(self, T, tn, kn, side="right"):
-        i = np.clip(np.searchsorted(T, tn, side) - 1, 0, T.size - 2)
+        i = np.minimum(np.maximum(np.searchsorted(T, tn, side) - 1, 0), T.size - 2)   # (np.clip is slow)
         t_a, t_b = T[i], T[i + 1]
         hh = t_b - t_a
         s = (tn - t_a) / hh
