@@ -152,6 +152,15 @@ def test_orders_off_the_grid(name):
     assert any("split at breaking points" in n for n in res.notes)
 
 
+def test_bs32_fixed_step_is_third_order_with_delays():
+    X = reference("linear3")
+    errs = []
+    for k in range(3):
+        res = simulate(linear3(), 8.0, method="bs32", h=TAU3[0] / 7.3 / 2 ** k, warn=False)
+        errs.append(_max_error(res, X, stride=2 ** k))
+    assert np.all(np.log2(np.array(errs[:-1]) / np.array(errs[1:])) >= 2.7), errs
+
+
 def test_breaking_points_enumerate_the_sums():
     taus = [1.0, math.sqrt(2.0)]
     got = breaking_points(taus, 0.5, 4.5, levels=3)
