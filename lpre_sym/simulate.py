@@ -335,7 +335,7 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         (Bogacki–Shampine 3(2) with error control), ``"cvodes"`` (ODEs),
         ``"idas"`` (DAEs and ODEs).
     h : float, keyword-only
-        The fixed step; the first step of ``"merson-adaptive"``; the default
+        The fixed step; the first step of the adaptive methods; the default
         output spacing of the integrators.
     inputs : dict, keyword-only
         ``name -> number or callable(t)``. A callable is traced with a CasADi
@@ -371,7 +371,10 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         :meth:`lpre_sym.stepper.Stepper.initial_history`); default constant.
     t0 : float, keyword-only
     jit : bool, keyword-only
-        Compile the step to C (:func:`lpre_sym.codegen.jit_stepper`).
+        Compile the step to C (:func:`lpre_sym.codegen.jit_stepper`); with
+        exact delays, the delay step and, for a constant past, the whole
+        fixed-step loop with its history (:mod:`lpre_sym.dde`), or the
+        adaptive step.
     rtol, atol : float, keyword-only
         Tolerances of the adaptive methods and the integrators.
     warn : bool, keyword-only
