@@ -34,7 +34,7 @@ from .errors import (
     SpecError,
     StepSizeWarning,
 )
-from .methods import METHODS, method as _method, step_advice
+from .methods import METHODS, ButcherTableau, method as _method, step_advice
 from .model import Model, System, _suggest
 from .stepper import Stepper, build_stepper, consistent_z
 
@@ -449,6 +449,9 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
                    "stage times of each step")
             notes.append(msg)
             warnings.warn(msg, InputSamplingWarning, stacklevel=2)
+        if not isinstance(_method(mname), ButcherTableau):
+            return _multistep(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, substeps, jit, warn,
+                              newton_iters, newton_tol, notes, names)
         return _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, substeps, past, jit,
                       warn, newton_iters, newton_tol, notes, names)
     ufun, interp = _u_function(s, ins, tsym, t0, t_end, h / 10)
@@ -656,6 +659,25 @@ def _run_jit(stepper, x0, hist0, U, p, t0, tk, notes):
                      + ", ".join(n for n, d in zip(s.y_names, uses_d) if d))
     notes.append("jit: compiled step (lpre_sym.codegen)")
     return X, Z, Y, status
+
+
+def _multistep(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, substeps, jit, warn, newton_iters,
+               newton_tol, notes, names):
+    """Linear multistep methods (lpre_sym.multistep): delay-free models, no jit yet."""
+    from .multistep import simulate_multistep
+
+    if step_lag or substeps:
+        raise SpecError(f"step_lag and substeps are Runge–Kutta features; the multistep method {mname!r} "
+                        "does not take them")
+    if jit:
+        raise SpecError(f"jit=True is not available for the multistep method {mname!r} yet; run with "
+                        "jit=False (the run is one CasADi mapaccum per 2000 steps)")
+    z0 = consistent_z(s, x0, z0, u0, p) if not s.nd else z0
+    if warn and not s.nd:
+        _step_check(s, mname, h, x0, z0, u0, p, notes)
+    return simulate_multistep(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, newton_iters=newton_iters,
+                              newton_tol=newton_tol, notes=notes, names=names, sample=_sample,
+                              result_type=SimulationResult)
 
 
 # ---------------------------------------------------------------------------

@@ -15,7 +15,7 @@ import sympy as sp
 
 from lpre_sym.errors import SpecError
 from lpre_sym.methods import (
-    METHODS, ButcherTableau, accuracy_region, boundary_along_ray, explicit_step,
+    METHODS, ButcherTableau, runge_kutta_names, accuracy_region, boundary_along_ray, explicit_step,
     intervals_along_ray, method, methods_table, rounding_limit, stability_region,
     step_advice, stiffness,
 )
@@ -267,7 +267,7 @@ def test_symbolic_step_and_merson_estimate():
     h = ca.SX.sym("h")
     t = ca.SX.sym("t")
     x0 = np.array([0.4, -1.1])
-    for name in METHODS:
+    for name in runge_kutta_names():
         sym = explicit_step(name, rhs, t, x, h)
         f = ca.Function("f", [t, x, h], [sym])
         num = explicit_step(name, rhs, 0.3, x0, 0.05)
