@@ -34,7 +34,7 @@ _LAZY = {
     "method": "methods", "ButcherTableau": "methods", "METHODS": "methods", "step_advice": "methods",
     "StepAdvice": "methods", "stiffness": "methods", "rounding_limit": "methods",
     "stability_region": "methods", "accuracy_region": "methods", "explicit_step": "methods",
-    "methods_table": "methods",
+    "methods_table": "methods", "LinearMultistep": "methods", "multistep_stepper": "multistep",
     "exact_spectrum": "spectrum", "characteristic_function": "spectrum",
     "simulate": "simulate", "SimulationResult": "simulate", "inflation_check": "simulate",
     "build_stepper": "stepper", "Stepper": "stepper",

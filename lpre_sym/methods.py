@@ -1618,6 +1618,20 @@ class LinearMultistep:
         np.put_along_axis(keep, i[..., None], False, axis=-1)
         return r[keep].reshape(z.shape + (self.steps - 1,))
 
+    def spectral_radius(self, z):
+        """``max_i |ζ_i(z)|`` (a level set of 1 is the boundary of the stability region).
+
+        Examples
+        --------
+        >>> from lpre_sym.methods import method
+        >>> round(float(method("ab2").spectral_radius(-2.0)), 6)   # 1 + √2
+        2.414214
+        """
+        r = self.roots(z)
+        with np.errstate(invalid="ignore"):
+            out = np.max(np.abs(r), axis=-1)
+        return float(out) if np.ndim(out) == 0 else out
+
     def stable(self, z):
         """Root condition: every ``|ζ_i(z)| <= 1``, those on the unit circle simple.
 

@@ -175,7 +175,7 @@ def plot_regions(methods=("euler", "rk2", "rk4", "merson"), kind="stability", no
             color = f"C{i % 10}"
             z = w * U
             if knd == "stability":
-                F = np.abs(tab.stability(z))
+                F = tab.spectral_radius(z) if hasattr(tab, "spectral_radius") else np.abs(tab.stability(z))
             else:
                 F = np.minimum(tab.accuracy_margin(z, tol, damping_tol), 1e6)
             label = tab.label if w == 1.0 else f"{tab.label} (÷{w:g})"

@@ -326,7 +326,9 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
     t_end : float
         End time (s).
     method : str, keyword-only
-        ``"euler"``, ``"rk2"``, ``"heun"``, ``"rk4"``, ``"merson"`` (fixed step),
+        ``"euler"``, ``"rk2"``, ``"heun"``, ``"rk4"``, ``"merson"``, ``"rk2-pc"`` (fixed step),
+        the multistep methods ``"ab2"``, ``"ab3"``, ``"ab4"``, ``"implicit-euler"``,
+        ``"trapezoid"``, ``"bdf2"`` (fixed step, delay-free models; see :mod:`lpre_sym.multistep`),
         ``"merson-adaptive"`` (Merson with error control), ``"cvodes"`` (ODEs),
         ``"idas"`` (DAEs and ODEs).
     h : float, keyword-only

@@ -521,6 +521,10 @@ def build_stepper(model_or_system, method="rk4", h=1e-3, *, delays="exact", step
     """
     s = _system(model_or_system)
     tab = _method(method)
+    if not hasattr(tab, "A"):  # a linear multistep method: its own stepper, no C code yet
+        raise SpecError(f"{tab.name!r} is a multistep method: lpre_sym.simulate runs it "
+                        "(lpre_sym.multistep); C code and jit take the Runge–Kutta methods "
+                        "(euler, rk2, heun, rk4, merson, rk2-pc)")
     try:
         h = float(h)
     except (TypeError, ValueError):

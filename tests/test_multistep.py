@@ -9,6 +9,7 @@ import pytest
 import scipy.linalg as sl
 
 import lpre_sym as ls
+from lpre_sym.codegen import codegen
 from lpre_sym.simulate import simulate
 from lpre_sym.errors import DelayError, SimulationError, SpecError, StepSizeWarning
 from lpre_sym.methods import (LinearMultistep, boundary_along_ray, intervals_along_ray, method,
@@ -228,7 +229,7 @@ def test_restart_after_a_limit_switch():
     assert r.cost["rhs_evals"] == (r.cost["steps"] - 6) + 6 * 4
 
 
-def test_bad_uses_are_refused_clearly():
+def test_bad_uses_are_refused_clearly(tmp_path):
     m = ls.Model("d")
     x = m.state("x", 1.0)
     m.ode(x, -m.delay(x, 0.1, name="lag"))
@@ -241,5 +242,8 @@ def test_bad_uses_are_refused_clearly():
     m2.ode(y, -y)
     with pytest.raises(SpecError, match="jit"):
         simulate(m2, 1.0, method="bdf2", h=0.01, jit=True)
+    with pytest.raises(SpecError, match="multistep"):
+        codegen(m2, str(tmp_path), method="ab2", h=0.01)
+    assert not list(tmp_path.iterdir())
     with pytest.raises(SpecError, match="multistep"):
         ls.methods.explicit_step("ab2", lambda t, x: -x, 0.0, np.array(1.0), 0.1)
