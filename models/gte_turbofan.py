@@ -69,6 +69,7 @@ import math
 from typing import Dict
 
 
+from lpre_sym.elements import IsodromicGovernor, Spool
 from lpre_sym.errors import ModelError
 from lpre_sym.model import Component, Model, _suggest
 
@@ -151,24 +152,10 @@ def steady(params: Dict[str, float], n_dem: float) -> Dict[str, float]:
     return dict(n_H=n_dem, n_L=G ** (p["r"] / p["q_l"]), y=G ** (1.0 / p["m_w"]), zeta=0.0, G=G)
 
 
-# -- components ---------------------------------------------------------------------
-
-class Spool:
-    """A rotor of a component: its speed state now, its torque balance once the fuel flow exists.
-
-    The governor needs the HP speed and the rotors need the governor's fuel
-    flow, so a spool declares its state first and its ODE in :meth:`drive`.
-    """
-
-    def __init__(self, c: Component, start: float, doc: str):
-        self.c = c
-        self.n = c.state("n", start=start, unit="1", doc=doc)
-
-    def drive(self, torque_excess, T):
-        """Set T n' = torque_excess (relative torques)."""
-        self.c.ode(self.n, torque_excess / T)
-        return self.n
-
+# -- elements ---------------------------------------------------------------------
+# The rotors and the governor are lpre_sym.elements' Spool and IsodromicGovernor: the governor
+# needs the HP speed and the rotors need the governor's fuel flow, so each declares its states
+# first and its equations afterwards.
 
 def hp_spool(c: Component, *, start):
     """HP spool; drive with ``G * n**(-q_t) - n**q_c`` (turbine minus compressor torque)."""
@@ -181,17 +168,12 @@ def lp_spool(c: Component, *, start):
 
 
 def isodromic_governor(c: Component, n, n_dem, *, K_s, k_n, k_i, T_i, m_w, y0, y_lim=(0.2, 1.1)):
-    """Centrifugal sensor + pilot valve + servo piston with isodromic feedback.
+    """:class:`lpre_sym.elements.IsodromicGovernor` with the profiled metering window G = y^m_w.
 
     Returns (fuel flow expression, servo position symbol, pilot-valve opening expression).
     """
-    y = c.state("y", start=y0, unit="1", doc="metering-needle servo piston position (1 = max regime)")
-    zeta = c.state("zeta", start=0.0, unit="1", doc="isodromic feedback (pilot-valve units)")
-    sig = k_n * (n_dem ** 2 - n ** 2) / 2 - zeta
-    c.ode(y, K_s * sig)
-    c.ode(zeta, k_i * K_s * sig - zeta / T_i)
-    c.limit(y, *y_lim)
-    return y ** m_w, y, sig
+    gov = IsodromicGovernor(c, n, n_dem, K_s=K_s, k_n=k_n, k_i=k_i, T_i=T_i, y0=y0, y_lim=y_lim)
+    return gov.y ** m_w, gov.y, gov.sigma
 
 
 def turbofan(m, n_dem, P, ss, gov_signal=None):

@@ -79,8 +79,11 @@ from typing import Dict
 
 import casadi as ca
 
+from lpre_sym.elements import (CavitatingInlet, CombustionChamber, GasGenerator, GasVolume, Inflow, Line,
+                               LiquidVolume, Rotor, nozzle_gamma, pump_rise, pump_torque,
+                               subsonic_flow_function, turbine_flow, turbine_work)
 from lpre_sym.errors import ModelError
-from lpre_sym.model import Component, Model, _suggest
+from lpre_sym.model import Model, _suggest
 
 # -- the nominal steady state (chosen) ---------------------------------------------
 NOMINAL = dict(
@@ -112,11 +115,6 @@ NOMINAL = dict(
     rho_f=820.0,    # kg/m^3, kerosene
     h0=1.164,       # pump shut-off head / nominal head (head-flow curve shape)
 )
-
-
-def _psi(pi, kap):
-    """Flow function of a subcritical nozzle (turbine) at pressure ratio pi = p_in/p_out."""
-    return ca.sqrt(2 * kap / (kap - 1) * (pi ** (-2 / kap) - pi ** (-(kap + 1) / kap)))
 
 
 def derive(nominal: Dict[str, float] = NOMINAL) -> Dict[str, float]:
@@ -154,7 +152,7 @@ def derive(nominal: Dict[str, float] = NOMINAL) -> Dict[str, float]:
     d["k_gn"] = G_o / G_fg
     d["RT_gn"] = n["RT_g"]
     d["kap_g"] = kap_g
-    d["A_T"] = G_T * math.sqrt(n["RT_g"]) / (n["p_g"] * float(_psi(pi, kap_g)))
+    d["A_T"] = G_T * math.sqrt(n["RT_g"]) / (n["p_g"] * float(subsonic_flow_function(pi, kap_g)))
     # turbine efficiency from the power balance  N_T = sum of pump powers
     N_p = (G_o * dp_o / (n["rho_o"] * n["eta_o"]) + G_f * dp_f / (n["rho_f"] * n["eta_f"])
            + G_fg * dp_k / (n["rho_f"] * n["eta_f"]))                        # MW (MPa * m^3/s)
@@ -167,7 +165,7 @@ def derive(nominal: Dict[str, float] = NOMINAL) -> Dict[str, float]:
     d["k_cn"] = G_o / G_f
     d["RT_cn"] = n["RT_c"]
     d["kap_c"] = kap_c = n["kap_c"]
-    gam = math.sqrt(kap_c) * (2 / (kap_c + 1)) ** ((kap_c + 1) / (2 * (kap_c - 1)))
+    gam = nozzle_gamma(kap_c)
     d["A_t"] = (G_o + G_f) * math.sqrt(n["RT_c"]) / (n["p_c"] * gam)    # m^2 (with MPa, MJ/kg)
     d["Gam_c"] = gam
     return d
@@ -202,112 +200,10 @@ _DYNAMIC = dict(
 _DERIVED_DOC = "derived from the nominal steady state (NOMINAL) by derive()"
 
 
-# -- components ------------------------------------------------------------------------
-# Each component declares its states in its constructor and writes its equations in
-# connect(): the engine's elements feed each other in loops, so every state must exist
-# before the first equation is written.
-
-class Line:
-    """Incompressible liquid line (or pump + line): L dG/dt = p_in - p_out - xi G|G|, MPa and kg/s."""
-
-    def __init__(self, c: Component, *, L, xi, G0, doc=None):
-        self.c, self.L, self.xi = c, L, xi
-        self.G = c.state("G", start=G0, unit="kg/s", doc=doc)
-
-    def connect(self, p_in, p_out):
-        self.c.ode(self.G, 1e6 * (p_in - p_out - self.xi * self.G * ca.fabs(self.G)) / self.L)
-
-
-class LiquidVolume:
-    """Liquid volume of compliance C = V/E (m^3/MPa): rho C dp/dt = G_in - G_out."""
-
-    state_name = "p"
-
-    def __init__(self, c: Component, *, C, rho, p0, doc=None):
-        self.c, self.C, self.rho = c, C, rho
-        self.p = c.state(self.state_name, start=p0, unit="MPa", doc=doc)
-
-    def connect(self, G_in, G_out):
-        self.c.ode(self.p, (G_in - G_out) / (self.rho * self.C))
-
-
-class CavitatingInlet(LiquidVolume):
-    """Pump inlet with cavitation compliance C = -dV_cav/dp: the same balance as a liquid volume."""
-
-    state_name = "pin"
-
-    def __init__(self, c: Component, *, C, rho, p0):
-        super().__init__(c, C=C, rho=rho, p0=p0, doc="pump inlet pressure")
-
-
-class GasVolume:
-    """Gas volume with a given work capacity RT: dp/dt = kap RT / V (G_in - G_out)."""
-
-    def __init__(self, c: Component, *, kap, V, p0, doc=None):
-        self.c, self.kap, self.V = c, kap, V
-        self.p = c.state("p", start=p0, unit="MPa", doc=doc)
-
-    def connect(self, G_in, G_out, RT):
-        self.c.ode(self.p, self.kap * RT / self.V * (G_in - G_out))
-
-
-class Rotor:
-    """TPU rotor: J dw/dt = sum of torques (N m)."""
-
-    def __init__(self, c: Component, *, J, w0):
-        self.c, self.J = c, J
-        self.w = c.state("w", start=w0, unit="rad/s", doc="TPU rotor speed")
-
-    def connect(self, torque):
-        self.c.ode(self.w, torque / self.J)
-
-
-class GasGenerator:
-    """Gas generator, paper 1's eqs (1)-(3), with the conversion lags of both components.
-
-    (1)  dp/dt = kap RT / V [G_o(t - tau) + G_f(t - tau') - G_T]
-    (2)  RT = RT(k*),  k* = G_o(t - tau) / G_f(t - tau')   (its linearisation is paper 1's (2))
-    (3)  G_T = G_T(p, RT, p_out)                           (the turbine, see :func:`turbine_flow`)
-    """
-
-    def __init__(self, c: Component, *, P, p0, k0, RT0, GT0):
-        self.c, self.P = c, P
-        self.p = c.state("p", start=p0, unit="MPa", doc="GG pressure")
-        self.k = c.algebraic("k", start=k0, unit="1", doc="GG mixture ratio of the gas formed (delayed flows)")
-        self.RT = c.algebraic("RT", start=RT0, unit="MJ/kg", doc="GG gas work capacity R*T, eq (2)")
-        self.GT = c.algebraic("GT", start=GT0, unit="kg/s", doc="GG outflow through the turbine, eq (3)")
-
-    def connect(self, G_o, G_f, G_T_expr):
-        c, P = self.c, self.P
-        G_od = c.delay(G_o, P["tau_go"], name="tau_o", doc="oxidizer converted in the GG: G_o(t - tau)")
-        G_fd = c.delay(G_f, P["tau_gf"], name="tau_f", doc="fuel converted in the GG: G_f(t - tau')")
-        c.alg(self.k * G_fd - G_od, name="mixture")
-        c.alg(self.RT - P["RT_gn"] * ((1 + P["k_gn"]) / (1 + self.k)) ** P["nu_g"], name="RT_of_k")
-        c.alg(self.GT - G_T_expr, name="outflow")
-        c.ode(self.p, P["kap_g"] * self.RT / P["V_g"] * (G_od + G_fd - self.GT))
-        return G_od, G_fd
-
-
-def pump_rise(w, G, *, dp_n, G_n, w_n, h0):
-    """Pressure rise of a centrifugal pump (similarity laws), MPa."""
-    return dp_n * (h0 * (w / w_n) ** 2 - (h0 - 1) * (G / G_n) ** 2)
-
-
-def pump_torque(w, G, dp, *, rho, eta):
-    """Shaft torque of a pump, N m (MPa m^3/s = MW)."""
-    return 1e6 * G * dp / (rho * eta * w)
-
-
-def turbine_flow(p_in, p_out, RT, *, A_T, kap):
-    """Subcritical turbine nozzle flow, kg/s (paper 1's eq (3) before linearisation)."""
-    return A_T * p_in / ca.sqrt(RT) * _psi(p_in / p_out, kap)
-
-
-def turbine_work(p_in, p_out, RT, *, kap, eta_T):
-    """Specific work of the turbine (MJ/kg) and R*T of the gas leaving it."""
-    x = 1 - (p_in / p_out) ** (-(kap - 1) / kap)
-    return eta_T * kap / (kap - 1) * RT * x, RT * (1 - eta_T * x)
-
+# -- elements ----------------------------------------------------------------------------
+# The elements (lines, volumes, the gas generator of paper 1's eqs (1)-(3), the chamber, pumps,
+# turbine, rotor) are those of lpre_sym.elements: each declares its variables when it is created
+# and writes its equations in connect(), since the engine's elements feed each other in loops.
 
 # -- the engine ----------------------------------------------------------------------------
 
@@ -364,9 +260,12 @@ def build(**params) -> Model:
                   doc="main fuel, jacket -> chamber injector")
     fu_gg = Line(fu.component("gg"), L=P["L_fg"], xi=P["xi_gl"] + P["xi_gi"], G0=n["G_fg"],
                  doc="GG fuel through the kick stage and the GG injector")
-    gg = GasGenerator(m.component("gg"), P=P, p0=n["p_g"], k0=d["k_gn"], RT0=d["RT_gn"], GT0=n["G_o"] + n["G_fg"])
+    gg = GasGenerator(m.component("gg"), p0=n["p_g"], k0=d["k_gn"], RT0=d["RT_gn"], GT0=n["G_o"] + n["G_fg"],
+                      kap=P["kap_g"], V=P["V_g"], RT_n=P["RT_gn"], k_n=P["k_gn"], nu=P["nu_g"],
+                      tau_o=P["tau_go"], tau_f=P["tau_gf"])
     duct = GasVolume(m.component("duct"), kap=P["kap_g"], V=P["V_d"], p0=n["p_d"], doc="gas-duct pressure")
-    cc = GasVolume(m.component("cc"), kap=P["kap_c"], V=P["V_c"], p0=n["p_c"], doc="chamber pressure")
+    cc = CombustionChamber(m.component("cc"), kap=P["kap_c"], V=P["V_c"], p0=n["p_c"], RT_n=P["RT_cn"],
+                           k_n=P["k_cn"], eps=P["eps_c"], A_t=P["A_t"], gamma=P["Gam_c"])
     w = tpu.w
 
     # -- pumps
@@ -383,13 +282,8 @@ def build(**params) -> Model:
                                       doc="mixture ratio of the gas reaching the chamber: k(t - tau_d)")
 
     # -- chamber: burning rates lag the injected flows; RT_c from the chamber mixture ratio
-    ccc = m.component("cc")
-    G_gb = ccc.delay(G_gi, P["tau_cg"], name="tau_g", doc="oxidizer-rich gas burnt: G_gi(t - tau_g)")
-    G_fb = ccc.delay(fu_inj.G, P["tau_cf"], name="tau_f", doc="liquid fuel burnt: G_f(t - tau_f)")
-    ox_b = G_gb * k_arr / (1 + k_arr)
-    k_c = ox_b / (G_gb - ox_b + G_fb)
-    RT_c = P["RT_cn"] * (k_c / P["k_cn"]) ** P["eps_c"]
-    G_noz = P["A_t"] * P["Gam_c"] * cc.p / ca.sqrt(RT_c)
+    cc.connect(Inflow(G_gi, k_arr / (1 + k_arr), P["tau_cg"], "tau_g", "oxidizer-rich gas burnt: G_gi(t - tau_g)"),
+               Inflow(fu_inj.G, 0.0, P["tau_cf"], "tau_f", "liquid fuel burnt: G_f(t - tau_f)"))
 
     # -- equations
     ox_suc.connect(P1, ox_in.p)
@@ -407,12 +301,11 @@ def build(**params) -> Model:
                 - pump_torque(w, G_fp, dp_f, rho=P["rho_f"], eta=P["eta_f"])
                 - pump_torque(w, fu_gg.G, dp_k, rho=P["rho_f"], eta=P["eta_f"]))
     duct.connect(gg.GT, G_gi, RT_d)
-    cc.connect(G_gb + G_fb, G_noz, RT_c)
 
     m.output("p_c", cc.p, unit="MPa", doc="chamber pressure")
     m.output("p_g", gg.p, unit="MPa", doc="GG pressure")
     m.output("w", w, unit="rad/s", doc="TPU speed")
-    m.output("k_c", k_c, unit="1", doc="chamber mixture ratio (burning)")
-    m.output("G_noz", G_noz, unit="kg/s", doc="nozzle flow")
+    m.output("k_c", cc.k_c, unit="1", doc="chamber mixture ratio (burning)")
+    m.output("G_noz", cc.G_noz, unit="kg/s", doc="nozzle flow")
     m.meta["nominal"] = dict(NOMINAL)
     return m

@@ -63,6 +63,7 @@ from pathlib import Path
 
 import casadi as ca
 
+from lpre_sym.elements import Cavity, SpoolPiston, orifice_coefficient, orifice_flow, ssqrt  # noqa: F401
 from lpre_sym.errors import ModelError
 from lpre_sym.model import Model, _suggest
 
@@ -86,11 +87,6 @@ PARAMS = dict(
     dp_eps=(1.0e-3, "MPa", "regularisation of the signed square root near dp = 0"),
 )
 P_S0 = 2.0  # MPa, nominal command pressure from the governor
-
-
-def ssqrt(x, eps):
-    """Smooth signed square root: sign(x) sqrt|x| for |x| >> eps, slope 1/sqrt(eps) at 0."""
-    return x / (x ** 2 + eps ** 2) ** 0.25
 
 
 def static_solution(p_s: float = P_S0, **params):
@@ -125,25 +121,23 @@ def selector(c, p_s, *, variant: str = "A", inflation: float = 1.0, values=None)
     infl = c.parameter("inflation", inflation, unit="1",
                        doc="multiplier of the small dynamic factors (spool mass, cavity volumes)")
     st = static_solution(float(_value(p_s, P_S0)), **vals)
-    kf = [P["mu"] * P[f] * ca.sqrt(2 / P["rho"]) for f in ("f1", "f2", "f3")]
+    kf = [orifice_coefficient(P["mu"], P[f], P["rho"]) for f in ("f1", "f2", "f3")]
     eps = P["dp_eps"] * 1e6
 
     def flows(p1, p2):
-        return (kf[0] * ssqrt((p_s - p1) * 1e6, eps), kf[1] * ssqrt((p1 - p2) * 1e6, eps),
-                kf[2] * ssqrt((p2 - P["p_dr"]) * 1e6, eps))
+        return (orifice_flow((p_s - p1) * 1e6, k=kf[0], eps=eps), orifice_flow((p1 - p2) * 1e6, k=kf[1], eps=eps),
+                orifice_flow((p2 - P["p_dr"]) * 1e6, k=kf[2], eps=eps))
 
     doc_x = "spool position from the spring's free position"
     if variant == "A":
-        X = c.state("X", start=st["X"], unit="mm", doc=doc_x)
-        v = c.state("v", start=0.0, unit="m/s", doc="spool velocity")
-        p1 = c.state("p1", start=st["p1"], unit="MPa", doc="cavity 1 pressure")
-        p2 = c.state("p2", start=st["p2"], unit="MPa", doc="cavity 2 pressure")
+        spool = SpoolPiston(c, "X", x0=st["X"], x_unit="mm", x_scale=1e-3, doc=doc_x)
+        cav1 = Cavity(c, "p1", p0=st["p1"], doc="cavity 1 pressure")
+        cav2 = Cavity(c, "p2", p0=st["p2"], doc="cavity 2 pressure")
+        X, v, p1, p2 = spool.x, spool.v, cav1.p, cav2.p
         Q1, Q2, Q3 = flows(p1, p2)
-        Xm = X * 1e-3
-        c.ode(X, 1e3 * v)
-        c.ode(v, (P["F3"] * (p1 - p2) * 1e6 - P["C_pr"] * Xm - P["b_v"] * v) / (infl * P["m_s"]))
-        c.ode(p1, P["E"] / (infl * (P["V1"] + P["F3"] * Xm)) * (Q1 - Q2 - P["F3"] * v) * 1e-6)
-        c.ode(p2, P["E"] / (infl * (P["V2"] - P["F3"] * Xm)) * (Q2 - Q3 + P["F3"] * v) * 1e-6)
+        spool.connect(p1 - p2, F=P["F3"], C_spring=P["C_pr"], mass=P["m_s"], b=P["b_v"], inflation=infl)
+        cav1.connect(Q1 - Q2, E=P["E"], V0=P["V1"], F=P["F3"], x=X, v=v, sign=+1, x_scale=1e-3, inflation=infl)
+        cav2.connect(Q2 - Q3, E=P["E"], V0=P["V2"], F=P["F3"], x=X, v=v, sign=-1, x_scale=1e-3, inflation=infl)
     elif variant == "B":
         X = c.state("X", start=st["X"], unit="mm", doc=doc_x)
         p1 = c.algebraic("p1", start=st["p1"], unit="MPa", doc="cavity 1 pressure")
