@@ -202,3 +202,38 @@ def test_bundled_models_unchanged(case):
         assert a.size == b.size
         for r in a:
             assert np.min(np.abs(b - r)) <= 1e-8 * abs(r)
+
+
+# ---------------------------------------------------------------------------
+# the model built only from the library
+# ---------------------------------------------------------------------------
+
+def test_pressure_fed_engine_steady_state_is_its_nominal_point():
+    m = ls.load_model("pressure_fed")
+    nom = m.meta["nominal"]
+    op = ls.steady_state(m)
+    for name, key in [("cc.p", "p_c"), ("ox.man.p", "p_mo"), ("fu.man.p", "p_mf"), ("ox.inj.G", "G_o"),
+                      ("fu.inj.G", "G_f"), ("ox.line.G_in", "G_o"), ("ox.line.G_out", "G_o"),
+                      ("fu.line.G", "G_f")]:
+        assert float(op[name]) == pytest.approx(nom[key], rel=1e-10), name
+    assert float(op["k_c"]) == pytest.approx(nom["G_o"] / nom["G_f"], rel=1e-10)
+    assert [d.name for d in m.delays] == ["ox.line.fwd", "ox.line.bwd", "cc.tau_o", "cc.tau_f"]
+    with pytest.raises(ls.ModelError, match="unknown parameter"):
+        ls.load_model("pressure_fed", tau_oo=0.1)
+
+
+def test_pressure_fed_engine_spectrum():
+    m = ls.load_model("pressure_fed")
+    roots = ls.exact_spectrum(m, f_max=300.0, re_min=-3000.0)
+    assert roots.size >= 4 and np.all(roots.real < 0)
+    # the feed line's difference operator (the neutral part): the reflection factor 1 - 2 xi G / Z, by hand
+    p = m.parameters
+    nom = m.meta["nominal"]
+    Z = 1e-6 * 1100.0 / 2.0e-3
+    rho = abs(1 - 2 * p["xi_ol"] * nom["G_o"] / Z)
+    assert 0.85 < rho < 1.0
+    # pade:4 of every delay reproduces the least damped exact mode to 1 % in frequency
+    weakest = min(ls.modes(roots, 300.0, oscillatory=True), key=lambda mo: mo.decrement)
+    approx = ls.modes(ls.linearize(ls.approximate(m, "pade:4")).eigenvalues(), 300.0, oscillatory=True)
+    near = min(approx, key=lambda mo: abs(mo.eigenvalue - weakest.eigenvalue))
+    assert near.freq == pytest.approx(weakest.freq, rel=0.01)
