@@ -19,6 +19,7 @@ from .errors import (LpreError, ModelError, UnbalancedModelError, StructuralSing
                      UndeclaredSymbolError, DelayError, SpecError, ModelFileError, ConvergenceError,
                      SimulationError, SpectrumError, CompilerError, LpreWarning, UnstableApproximantWarning,
                      StepSizeWarning, InputSamplingWarning)
+from .errors import MissingDependencyError  # noqa: F401
 from .model import Model, Component, System, Delay, load_model, bundled_models  # noqa: F401
 from .steady import steady_state, OperatingPoint  # noqa: F401
 from .linear import (linearize, LinearModel, Mode, modes, freqresp,  # noqa: F401
@@ -41,6 +42,9 @@ _LAZY = {
     "codegen": "codegen", "jit_stepper": "codegen", "JitStepper": "codegen",
     "sweep": "sweep", "SweepResult": "sweep", "sweep_cli_args": "sweep",
     "plot_regions": "plots", "plot_delta_f": "plots", "plot_freqresp": "plots", "savefig_atomic": "plots",
+    "plot_bode": "plots", "plot_nyquist": "plots", "plot_transient": "plots", "plot_sweep": "plots",
+    "FrequencyResponse": "plots", "frequency_response": "plots",
+    "margins": "margins", "Margins": "margins",
 }
 
 
@@ -61,6 +65,7 @@ __all__ = sorted([
     "LpreError", "ModelError", "UnbalancedModelError", "StructuralSingularityError", "UndeclaredSymbolError",
     "DelayError", "SpecError", "ModelFileError", "ConvergenceError", "SimulationError", "SpectrumError",
     "CompilerError", "LpreWarning", "UnstableApproximantWarning", "StepSizeWarning", "InputSamplingWarning",
+    "MissingDependencyError",
     "Model", "Component", "System", "Delay", "load_model", "bundled_models",
     "steady_state", "OperatingPoint", "linearize", "LinearModel", "Mode", "modes", "freqresp",
     "delayed_linearization", "DelayedLinearization", "approximate",

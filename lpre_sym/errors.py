@@ -21,6 +21,7 @@ class                          built-in base               raised when
 ``SimulationError``            ``RuntimeError``            a transient produced NaN / Inf
 ``SpectrumError``              ``RuntimeError``            the exact spectrum could not be certified
 ``CompilerError``              ``RuntimeError``            no C compiler, or compilation failed
+``MissingDependencyError``     ``ImportError``             an optional package (pandas, xarray) is absent
 =============================  ==========================  =========================================
 
 Warnings: ``LpreWarning`` (base, ``UserWarning``), ``UnstableApproximantWarning``,
@@ -34,6 +35,7 @@ __all__ = [
     "UndeclaredSymbolError", "DelayError", "SpecError", "ModelFileError",
     "ConvergenceError", "SimulationError", "SpectrumError", "CompilerError",
     "LpreWarning", "UnstableApproximantWarning", "StepSizeWarning", "InputSamplingWarning",
+    "MissingDependencyError",
 ]
 
 
@@ -104,3 +106,24 @@ class StepSizeWarning(LpreWarning):
 
 class InputSamplingWarning(LpreWarning):
     """A time-dependent input could not be traced symbolically and is sampled."""
+
+
+class MissingDependencyError(LpreError, ImportError):
+    """An optional package a feature needs is not installed; the message says what to install."""
+
+
+def require(module: str, extra: str, feature: str):
+    """Import an optional package or raise :class:`MissingDependencyError` with the install hint.
+
+    Examples
+    --------
+    >>> require("math", "none", "a test").pi > 3
+    True
+    """
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        raise MissingDependencyError(f"{feature} needs {module}, which is not installed: "
+                                     f"pip install 'lpre_sym[{extra}]' (or pip install {module})") from None

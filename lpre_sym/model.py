@@ -583,6 +583,97 @@ class Model(_Declarations):
         self._frozen = (self._version, sys_)
         return sys_
 
+    def describe(self) -> "Description":
+        """A readable listing: every variable with its value, unit and description, and the equations.
+
+        Returns
+        -------
+        Description
+            A ``str`` (print it) that also renders as a table in notebooks.
+
+        Examples
+        --------
+        >>> m = Model("lag")
+        >>> T = m.parameter("T", 0.1, unit="s", doc="time constant")
+        >>> x = m.state("x", start=1.0, unit="m")
+        >>> u = m.input("u", 0.0, unit="m")
+        >>> m.ode(x, (u - m.delay(x, 0.02, name="d")) / T)
+        >>> _ = m.output("y", 2 * x, unit="m")
+        >>> print(m.describe())
+        model lag: 1 state, 0 algebraic, 1 input, 1 parameter, 1 delay, 1 output
+        parameters
+          T = 0.1  [s]  time constant
+        states (start values)
+          x = 1  [m]
+        inputs (held values)
+          u = 0  [m]
+        delays
+          d = x(t - 0.02 s)
+        equations
+          d(x)/dt = ((u-d)/T)
+        outputs
+          y = (2.*x)  [m]
+        """
+        def n(count, word):
+            return f"{count} {word}{'' if count == 1 else 's'}"
+
+        lines = [f"model {self.name}: {n(len(self.states), 'state')}, {len(self.algebraics)} algebraic, "
+                 f"{n(len(self.inputs), 'input')}, {n(len(self.parameters), 'parameter')}, "
+                 f"{n(len(self._delays), 'delay')}, {n(len(self._outputs), 'output')}"]
+        rows = []
+
+        def section(title, items):
+            if items:
+                lines.append(title)
+                width = max(len(i[0]) for i in items)
+                for name, val, unit, doc in items:
+                    tail = (f"  [{unit}]" if unit else "") + (f"  {doc}" if doc else "")
+                    lines.append(f"  {name:<{width}} = {val}{tail}")
+                    rows.append((title.split(" ")[0], name, val, unit or "", doc or ""))
+
+        V = self._vars
+        for kind, title in (("parameter", "parameters"), ("state", "states (start values)"),
+                            ("algebraic", "algebraic variables (start guesses)"), ("input", "inputs (held values)")):
+            section(title, [(k, f"{v.value:g}", v.unit, v.doc) for k, v in V.items() if v.kind == kind])
+        section("delays", [(d.name, f"{d.expr}(t - {d.tau:g} s)" if d.tau_expr.is_constant()
+                            else f"{d.expr}(t - {d.tau_expr}), {d.tau_expr} = {d.tau:g} s", None, V[d.name].doc)
+                           for d in self.delays])
+        eqs = [f"d({k})/dt = {r}" for k, r in self._odes.items()]
+        eqs += [f"0 = {r}   ({k})" for k, r in self._algs]
+        if eqs:
+            lines.append("equations")
+            lines.extend(f"  {e}" for e in eqs)
+        meta = getattr(self, "_output_meta", {})
+        section("outputs", [(k, str(e), *meta.get(k, (None, None))) for k, e in self._outputs.items()])
+        if self._limits:
+            lines.append("limits")
+            lines.extend(f"  {k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in self._limits.items())
+        return Description("\n".join(lines), rows=rows, equations=eqs)
+
+
+class Description(str):
+    """The text of :meth:`Model.describe`; prints as itself and renders as tables in notebooks."""
+
+    def __new__(cls, text, *, rows=(), equations=()):
+        obj = super().__new__(cls, text)
+        obj.rows = list(rows)
+        obj.equations = list(equations)
+        return obj
+
+    def __repr__(self):
+        return str(self)
+
+    def _repr_html_(self) -> str:
+        import html
+
+        head = html.escape(self.splitlines()[0]) if self else ""
+        body = "".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(n)}</td><td>{html.escape(v)}</td>"
+                       f"<td>{html.escape(u)}</td><td>{html.escape(d)}</td></tr>" for k, n, v, u, d in self.rows)
+        eqs = "".join(f"<li><code>{html.escape(e)}</code></li>" for e in self.equations)
+        return (f"<div><b>{head}</b><table><thead><tr><th>kind</th><th>name</th><th>value</th><th>unit</th>"
+                f"<th>description</th></tr></thead><tbody>{body}</tbody></table>"
+                f"<p>equations</p><ul>{eqs}</ul></div>")
+
 
 def _suggest(name, pool) -> str:
     close = difflib.get_close_matches(str(name), list(pool), n=3)

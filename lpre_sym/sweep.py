@@ -563,6 +563,7 @@ class SweepResult:
     exact_eigenvalues: Optional[np.ndarray] = None
     model_name: str = ""
     _evaluator: Any = field(default=None, repr=False, compare=False)
+    units: Dict[str, Optional[str]] = field(default_factory=dict)
 
     def __post_init__(self):
         ev = self.eigenvalues
@@ -727,72 +728,18 @@ class SweepResult:
              levels: Optional[Sequence[float]] = None, path=None, overwrite: bool = False):
         """The map as a figure: stable / unstable regions, decrement contours, the boundary.
 
-        For a 2-parameter grid: the regions shaded, contours of the decrement
-        of the least-damped mode (:attr:`margin`), and the refined boundary
-        (:meth:`boundary`). For one parameter: the rightmost real part and the
-        margin against it. For points=: a scatter of the first two columns.
-
-        Parameters
-        ----------
-        ax : matplotlib.axes.Axes, optional
-        param_x, param_y : str, keyword-only
-            The plane's axes (default: the two axes with more than one value).
-        boundary : bool, keyword-only
-            Refine and draw the boundary.
-        levels : sequence of float, keyword-only
-            Decrement contour levels.
-        path : str, keyword-only
-            Also write the figure there (atomically).
+        See :func:`lpre_sym.plots.plot_sweep` (which draws it); ``path`` also
+        writes the figure there (atomically, replacing a file only with
+        ``overwrite=True``).
 
         Returns
         -------
         matplotlib.axes.Axes
         """
-        from .plots import _pyplot, savefig_atomic
-        if ax is None:
-            fig, ax = _pyplot().subplots(figsize=(6, 4.5))
-        fig = ax.figure
-        from matplotlib.colors import ListedColormap
-        cmap = ListedColormap(["#f4c7c3", "#cfe8cf"])
-        varying = [n for n in (self.axes or {}) if len(self.axes[n]) > 1]
-        if self.axes is not None and (len(varying) >= 2 or (param_x and param_y)):
-            px = param_x or varying[0]
-            py = param_y or varying[1]
-            idx, _, _ = self._plane(px, py)
-            X, Y = self.axes[px], self.axes[py]
-            ax.pcolormesh(X, Y, self.stable[idx].T.astype(float), cmap=cmap, vmin=0, vmax=1, shading="nearest")
-            marg = self.margin[idx].T
-            fin = np.isfinite(marg)
-            if fin.sum() >= 4 and np.ptp(marg[fin]) > 0:
-                lv = levels if levels is not None else np.unique(np.quantile(marg[fin], np.linspace(0.05, 0.95, 8)))
-                cs = ax.contour(X, Y, np.where(fin, marg, np.nan), levels=lv, colors="0.3", linewidths=0.7)
-                ax.clabel(cs, fontsize=7, fmt="%.3g")
-            if boundary and self._evaluator is not None:
-                bd = self.boundary(px, py)
-                if bd.size:
-                    ax.plot(bd[:, 0], bd[:, 1], "k.", ms=3, label="boundary (Re λ = 0)")
-                    ax.legend(loc="best", fontsize=8)
-            ax.set_xlabel(px)
-            ax.set_ylabel(py)
-            ax.set_title(f"{self.model_name}: stable (green) / unstable (red), contours: decrement δ")
-        elif self.axes is not None and len(varying) == 1:
-            px = varying[0]
-            j = self.names.index(px)
-            ax.plot(self.points[:, j], self.rightmost, "k-", label="max Re λ (1/s)")
-            ax.axhline(0, color="0.5", lw=0.7)
-            unst = ~self.stable
-            ax.fill_between(self.points[:, j], 0, 1, where=unst, color="#f4c7c3",
-                            transform=ax.get_xaxis_transform(), label="unstable")
-            ax.set_xlabel(px)
-            ax.legend(loc="best", fontsize=8)
-        else:
-            x = self.points[:, 0]
-            y = self.points[:, 1] if self.points.shape[1] > 1 else self.rightmost
-            ax.scatter(x, y, c=self.stable.astype(float), cmap=cmap, vmin=0, vmax=1, s=8, edgecolors="none")
-            ax.set_xlabel(self.names[0])
-            ax.set_ylabel(self.names[1] if self.points.shape[1] > 1 else "max Re λ (1/s)")
+        from .plots import plot_sweep, savefig_atomic
+        ax = plot_sweep(self, ax=ax, param_x=param_x, param_y=param_y, boundary=boundary, levels=levels)
         if path is not None:
-            savefig_atomic(fig, path, overwrite=overwrite)
+            savefig_atomic(ax.figure, path, overwrite=overwrite)
         return ax
 
     def as_dict(self) -> Dict[str, Any]:
@@ -807,6 +754,9 @@ class SweepResult:
                 d[f"axis:{n}"] = v
         if self.exact_eigenvalues is not None:
             d["exact_eigenvalues"] = self.exact_eigenvalues
+        d["model_name"] = np.array(self.model_name)
+        d["approx"] = np.array(json.dumps(self.approx, default=str))
+        d["units"] = np.array(json.dumps(self.units))
         return d
 
     def save(self, path, *, format: Optional[str] = None) -> str:
@@ -856,6 +806,174 @@ class SweepResult:
         return (f"<SweepResult {self.model_name!r}: {self.npoints} points over {', '.join(self.names)}; "
                 f"{int(self.stable.sum())} stable, {int((~self.converged).sum())} failed>")
 
+    # -- labelled arrays, files, notebooks ------------------------------------------------
+    def to_xarray(self):
+        """The map as an :class:`xarray.Dataset`, one coordinate per swept parameter.
+
+        For a grid the dimensions are the swept names (the grid's axes, in key
+        order) and every per-point quantity is reshaped onto them; for
+        ``points=`` the dimension is ``point`` and each swept name is a
+        coordinate along it. Data variables: ``stable``, ``converged``,
+        ``status``, ``rightmost``, ``margin``, ``least_damped``, ``residual``,
+        ``iterations``, ``eigenvalues`` (with a ``mode`` dimension), ``steady``
+        (with a ``variable`` dimension named by :attr:`steady_names`) and, with
+        ``exact=True``, ``exact_eigenvalues`` (dimension ``exact_mode``).
+        Units of the swept parameters are in each coordinate's ``attrs``.
+
+        Raises
+        ------
+        MissingDependencyError
+            xarray is not installed (``pip install 'lpre_sym[xarray]'``).
+
+        Examples
+        --------
+        >>> import lpre_sym as ls
+        >>> m = ls.Model("m"); a = m.parameter("a", -1.0, unit="1/s"); b = m.parameter("b", 0.0)
+        >>> x = m.state("x"); m.ode(x, a * x + b)
+        >>> ds = sweep(m, {"a": [-1.0, 0.5], "b": [0.0, 1.0, 2.0]}).to_xarray()
+        >>> dict(ds.sizes), ds["a"].attrs["units"]
+        ({'a': 2, 'b': 3, 'mode': 1, 'variable': 1}, '1/s')
+        >>> ds["stable"].sel(a=-1.0).values.tolist()
+        [True, True, True]
+        """
+        from .errors import require
+
+        xr = require("xarray", "xarray", "SweepResult.to_xarray()")
+        if self.axes is not None:
+            dims = list(self.axes)
+            coords = {n: (n, np.asarray(self.axes[n], dtype=float)) for n in dims}
+
+            def shaped(v):
+                return self.grid(v)
+        else:
+            dims = ["point"]
+            coords = {"point": ("point", np.arange(self.npoints))}
+            coords.update({n: ("point", self.points[:, j]) for j, n in enumerate(self.names)})
+
+            def shaped(v):
+                return np.asarray(v)
+        data = {k: (dims, shaped(getattr(self, k))) for k in
+                ("stable", "converged", "status", "rightmost", "margin", "least_damped", "residual", "iterations")}
+        data["eigenvalues"] = (dims + ["mode"], shaped(self.eigenvalues))
+        data["steady"] = (dims + ["variable"], shaped(self.steady))
+        coords["mode"] = ("mode", np.arange(self.eigenvalues.shape[1]))
+        coords["variable"] = ("variable", np.array(self.steady_names, dtype=str))
+        if self.exact_eigenvalues is not None:
+            data["exact_eigenvalues"] = (dims + ["exact_mode"], shaped(self.exact_eigenvalues))
+        ds = xr.Dataset(data, coords=coords,
+                        attrs={"model": self.model_name, "f_max_hz": self.f_max,
+                               "approx": json.dumps(self.approx, default=str)})
+        for n in self.names:
+            if self.units.get(n):
+                ds[n].attrs["units"] = self.units[n]
+        ds["rightmost"].attrs["units"] = "1/s"
+        ds["margin"].attrs["long_name"] = "decrement of the least-damped mode in the band"
+        ds["status"].attrs["meaning"] = "; ".join(f"{k}: {v}" for k, v in _REASONS.items())
+        return ds
+
+    @classmethod
+    def load(cls, path) -> "SweepResult":
+        """Read a map written by :meth:`save` (``.npz`` or ``.json``).
+
+        The loaded result has every array :meth:`save` wrote (the derived
+        ``stable``, ``margin`` … are recomputed from them and equal the saved
+        ones) but no model attached, so :meth:`boundary` needs a new
+        :func:`sweep`. A ``.csv`` holds only the summary columns and cannot be
+        loaded back.
+
+        Raises
+        ------
+        SpecError
+            An unknown suffix, a CSV file, or a file that is not a saved sweep.
+
+        Examples
+        --------
+        >>> import os, tempfile
+        >>> import lpre_sym as ls
+        >>> m = ls.Model("m"); a = m.parameter("a", -1.0); x = m.state("x"); m.ode(x, a * x)
+        >>> sw = sweep(m, {"a": [-1.0, 0.5]})
+        >>> path = sw.save(os.path.join(tempfile.mkdtemp(), "map.json"))
+        >>> SweepResult.load(path).stable.tolist()
+        [True, False]
+        """
+        path = os.fspath(path)
+        fmt = Path(path).suffix.lstrip(".").lower()
+        if fmt == "csv":
+            raise SpecError(f"{path!r}: a CSV sweep holds only the summary columns and cannot be loaded back; "
+                            "save as .npz or .json to load it again")
+        if fmt not in ("npz", "json"):
+            raise SpecError(f"cannot load a sweep from {path!r}: use a .npz or .json file written by save()")
+        try:
+            if fmt == "npz":
+                with np.load(path, allow_pickle=False) as f:
+                    d = {k: f[k] for k in f.files}
+            else:
+                with open(path) as fh:
+                    d = json.load(fh)
+        except (OSError, ValueError) as exc:
+            if isinstance(exc, FileNotFoundError):
+                raise
+            raise SpecError(f"{path!r} is not a saved sweep ({type(exc).__name__}: {exc})") from None
+        need = ("names", "points", "eigenvalues", "converged", "status", "steady", "steady_names", "states",
+                "residual", "iterations", "f_max")
+        missing = [k for k in need if k not in d]
+        if missing:
+            raise SpecError(f"{path!r} is not a saved sweep: it lacks {', '.join(missing)}")
+        names = [str(v) for v in np.atleast_1d(np.asarray(d["names"]))] if len(d["names"]) else []
+        N = int(np.asarray(d["converged"]).shape[0])
+
+        def real(k, dtype=float):
+            return np.array(d[k], dtype=dtype) if fmt == "npz" else np.array(_unjson(d[k]), dtype=dtype)
+
+        def cplx(k, ndim):
+            if fmt == "npz":
+                return np.array(d[k], dtype=complex)
+            a = np.array(_unjson(d[k]), dtype=float)
+            if a.ndim == ndim:  # no columns at all
+                return np.zeros(a.shape, dtype=complex)
+            return a[..., 0] + 1j * a[..., 1]
+
+        def text(k, default=""):
+            if k not in d:
+                return default
+            v = d[k]
+            return str(v.item() if hasattr(v, "item") else v)
+
+        def names_of(k):
+            v = d[k]
+            return [str(x) for x in (v.tolist() if hasattr(v, "tolist") else v)]
+
+        points = real("points").reshape(N, len(names))
+        eig = cplx("eigenvalues", 2).reshape(N, -1)
+        steady = real("steady").reshape(N, len(names_of("steady_names")))
+        axes = None
+        if all(f"axis:{n}" in d for n in names) and names:
+            axes = {n: np.atleast_1d(real(f"axis:{n}")) for n in names}
+        exact = cplx("exact_eigenvalues", 2).reshape(N, -1) if "exact_eigenvalues" in d else None
+        approx = json.loads(text("approx", "null"))
+        units = json.loads(text("units", "{}"))
+        return cls(names=names, points=points, eigenvalues=eig, converged=real("converged", bool).reshape(N),
+                   status=real("status", int).reshape(N), steady=steady, steady_names=names_of("steady_names"),
+                   states=names_of("states"), residual=real("residual").reshape(N),
+                   iterations=real("iterations", int).reshape(N), f_max=float(real("f_max")), approx=approx,
+                   axes=axes, exact_eigenvalues=exact, model_name=text("model_name"), units=units)
+
+    def _repr_html_(self) -> str:
+        import html
+
+        rows = []
+        for j, n in enumerate(self.names):
+            col = self.points[:, j]
+            u = self.units.get(n) or ""
+            rows.append(f"<tr><td>{html.escape(n)}</td><td>{html.escape(u)}</td><td>{col.min():.6g}</td>"
+                        f"<td>{col.max():.6g}</td><td>{len(np.unique(col))}</td></tr>")
+        shape = "points" if self.axes is None else "grid " + " × ".join(str(k) for k in self.shape)
+        return (f"<div><b>SweepResult</b> {html.escape(self.model_name)}: {self.npoints} points ({shape}), "
+                f"{int(self.stable.sum())} stable, {int((~self.stable & self.converged).sum())} unstable, "
+                f"{int((~self.converged).sum())} failed; band 0…{self.f_max:g} Hz, approximation "
+                f"{html.escape(str(self.approx))}<table><thead><tr><th>parameter</th><th>unit</th><th>min</th>"
+                f"<th>max</th><th>values</th></tr></thead><tbody>{''.join(rows)}</tbody></table></div>")
+
 
 def _jsonable(v):
     a = np.asarray(v)
@@ -875,6 +993,17 @@ def _jsonable(v):
     if a.dtype.kind == "b":
         return a.tolist()
     return a.tolist()
+
+
+def _unjson(v):
+    """Undo :func:`_jsonable` for numbers: null -> nan, "inf"/"-inf" -> ±inf (nested lists)."""
+    if isinstance(v, list):
+        return [_unjson(x) for x in v]
+    if v is None:
+        return math.nan
+    if isinstance(v, str) and v in ("inf", "-inf"):
+        return math.inf if v == "inf" else -math.inf
+    return v
 
 
 def _atomic_write(path, write, *, binary: bool):
@@ -1138,3 +1267,22 @@ def sweep_cli_args(specs: Sequence[str]) -> Dict[str, np.ndarray]:
     if not grid:
         raise SpecError(f"no --param given; give at least one as {forms}")
     return grid
+
+
+def _with_units(run):
+    import functools
+
+    @functools.wraps(run)
+    def sweep(model, *args, **kwargs):
+        res = run(model, *args, **kwargs)
+        for n in res.names:
+            try:
+                res.units[n] = model.info(n).get("unit")
+            except (KeyError, AttributeError):
+                res.units[n] = None
+        return res
+
+    return sweep
+
+
+sweep = _with_units(sweep)
