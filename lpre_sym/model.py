@@ -636,7 +636,7 @@ class Model(_Declarations):
                             ("algebraic", "algebraic variables (start guesses)"), ("input", "inputs (held values)")):
             section(title, [(k, f"{v.value:g}", v.unit, v.doc) for k, v in V.items() if v.kind == kind])
         section("delays", [(d.name, f"{d.expr}(t - {d.tau:g} s)" if d.tau_expr.is_constant()
-                            else f"{d.expr}(t - {d.tau_expr}), {d.tau_expr} = {d.tau:g} s", None, V[d.name].doc)
+                            else f"{d.expr}(t - {d.tau:g} s), delay = {d.tau_expr}", None, V[d.name].doc)
                            for d in self.delays])
         eqs = [f"d({k})/dt = {r}" for k, r in self._odes.items()]
         eqs += [f"0 = {r}   ({k})" for k, r in self._algs]

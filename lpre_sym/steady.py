@@ -77,6 +77,21 @@ class OperatingPoint:
         more = "" if len(self.values) <= 8 else ", …"
         return f"<OperatingPoint of {self.system.name!r}: {items}{more}>"
 
+    def _repr_html_(self) -> str:
+        import html
+
+        s = self.system
+        units = getattr(s, "units", {}) or {}
+        rows = []
+        for kind, names in (("state", s.x_names), ("algebraic", s.z_names), ("input", s.u_names),
+                            ("output", s.y_names), ("delay", s.d_names), ("parameter", s.p_names)):
+            for n in names:
+                rows.append(f"<tr><td>{html.escape(n)}</td><td>{kind}</td><td>{self.values[n]:.10g}</td>"
+                            f"<td>{html.escape(units.get(n) or '')}</td></tr>")
+        return (f"<div><b>OperatingPoint</b> of {html.escape(s.name)} (residual {self.residual:.2g}, "
+                f"{self.iterations} iterations)<table><thead><tr><th>name</th><th>kind</th><th>value</th>"
+                f"<th>unit</th></tr></thead><tbody>{''.join(rows)}</tbody></table></div>")
+
 
 def _input_vector(s: System, inputs: Optional[Mapping[str, float]]) -> np.ndarray:
     u = s.u0.copy()
