@@ -3,17 +3,34 @@
 Subcommands: ``approximants``, ``modes``, ``simulate``, ``regions``,
 ``codegen``, ``sweep``. Those that work on a model take a model file (a
 Python file defining ``build(**params) -> Model``) or a bundled model's
-name. Errors print one line on stderr naming the culprit (``--debug`` shows
-the traceback).
+name; ``--param NAME=VALUE`` passes any build argument or parameter value
+(numbers stay numbers, anything else is a string: ``--param regime=idle``).
+Errors print one line on stderr naming the culprit (``--debug`` shows
+the traceback); warnings print one line each, without a source location.
 
 Exit codes
 ----------
-0  success
-1  internal error (a bug: please report it with --debug output)
-2  bad command line (unknown option, missing argument)
-3  bad model or input (model file, spec, parameter, value)
-4  numerical failure (no steady state, transient blew up, spectrum not certified)
-5  C compiler or file-system error (nothing was overwritten)
+0    success
+1    internal error (a bug: please report it with --debug output)
+2    bad command line (unknown option, missing argument, bad or non-finite number, empty --out)
+3    bad model or input (model file, spec, parameter, value)
+4    numerical failure (no steady state, transient blew up, unstable step, spectrum not certified)
+5    C compiler error
+6    file error: the output exists and was not written by this command (use --force), or cannot be written
+7    an optional package is missing (the message says what to install)
+130  interrupted (Ctrl-C)
+
+JSON output (``--json``) is strict: NaN is written as null, ±infinity as the
+strings "inf" and "-inf", complex numbers as {"re": ..., "im": ...}.
+
+The default step of ``simulate`` with a fixed-step method (no ``--h``) is the
+largest 1-2-5 number not above 1e-3 s and not above the step advice's
+``h_accurate`` (paper 2's accuracy region, 10 %) for the eigenvalues of the
+model linearised at the start point (the delays held at their start values);
+a run that would need more than 10⁷ steps stops and asks for ``--h`` or
+another method. A given ``--h`` that puts some ``hλ`` outside the method's
+stability region (or hides an unstable eigenvalue inside it) stops with exit
+code 4 unless ``--allow-unstable`` is given.
 """
 
 from __future__ import annotations
@@ -21,24 +38,40 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import re
+import secrets
 import sys
+import warnings
 from typing import Dict, List, Optional
 
 import numpy as np
 
-from .errors import CompilerError, ConvergenceError, LpreError, SimulationError, SpectrumError
+from .errors import (CompilerError, ConvergenceError, LpreError, MissingDependencyError, ModelError,
+                     SimulationError, SpectrumError)
 
 EXIT_CODES = """exit codes:
-  0  success
-  1  internal error (a bug: rerun with --debug and report it)
-  2  bad command line (unknown option, missing argument)
-  3  bad model or input (model file, approximant spec, parameter, value)
-  4  numerical failure (no steady state, transient blew up, spectrum not certified)
-  5  C compiler or file-system error (nothing the user wrote is overwritten)"""
+  0    success
+  1    internal error (a bug: rerun with --debug and report it)
+  2    bad command line (unknown option, missing argument, bad or non-finite number, empty --out)
+  3    bad model or input (model file, approximant spec, parameter, value)
+  4    numerical failure (no steady state, transient blew up, unstable step, spectrum not certified)
+  5    C compiler error
+  6    file error: the output exists and this command did not write it (use --force), or it cannot be written
+  7    an optional package is missing (the message says what to install)
+  130  interrupted (Ctrl-C)
+
+JSON output is strict: NaN is null, ±infinity the strings "inf" / "-inf", complex numbers {"re": .., "im": ..}."""
+
+_MAX_DEFAULT_STEPS = 10_000_000
 
 
 class UsageError(LpreError, ValueError):
     """A bad command line."""
+
+
+class StepChoiceError(LpreError, RuntimeError):
+    """The fixed step asked for (or the default one) would give a numerically wrong transient."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -60,31 +93,150 @@ def _finite_float(text: str, what: str, *, positive: bool = False, nonneg: bool 
     return v
 
 
-def _params(items: Optional[List[str]]) -> Dict[str, float]:
+def _num(what: str, **kw):
+    """An argparse ``type`` for a finite number (a bad one is a command-line error, exit 2)."""
+    def conv(text):
+        try:
+            return _finite_float(text, what, **kw)
+        except UsageError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    conv.__name__ = what
+    return conv
+
+
+def _out_path(text: str) -> str:
+    if not str(text).strip():
+        raise argparse.ArgumentTypeError("--out: empty path; give a file name (or directory for codegen)")
+    return text
+
+
+_INT = re.compile(r"^[+-]?[0-9]+$")
+
+
+def _value(text: str, what: str):
+    """A build argument from the command line: an int, a finite float, or else the string itself."""
+    t = text.strip()
+    if _INT.match(t):
+        return int(t)
+    try:
+        v = float(t)
+    except ValueError:
+        if not t:
+            raise UsageError(f"{what}: empty value; give NAME=VALUE") from None
+        return t  # a string argument (regime=idle, variant=C)
+    if not math.isfinite(v):
+        raise UsageError(f"{what}: {text!r} is not finite; give a finite number")
+    return v
+
+
+def _params(items: Optional[List[str]], *, numbers_only: bool = False, flag: str = "--param") -> Dict[str, object]:
     out = {}
     for it in items or []:
         if "=" not in it:
-            raise UsageError(f"--param {it!r}: expected NAME=VALUE")
+            raise UsageError(f"{flag} {it!r}: expected NAME=VALUE")
         name, val = it.split("=", 1)
         name = name.strip()
         if not name:
-            raise UsageError(f"--param {it!r}: empty parameter name")
-        out[name] = _finite_float(val, f"--param {name}")
+            raise UsageError(f"{flag} {it!r}: empty name")
+        if name in out:
+            raise UsageError(f"{flag} {it!r}: {name!r} is given twice")
+        out[name] = (_finite_float(val, f"{flag} {name}") if numbers_only else _value(val, f"{flag} {name}"))
     return out
 
 
-def _load(args):
+def _load_params(spec, params):
     from .model import load_model
-    return load_model(args.model, **_params(getattr(args, "param", None)))
+    try:
+        return load_model(spec, **params)
+    except LpreError:
+        raise
+    except (TypeError, ValueError) as exc:  # a string given for a numeric model parameter
+        text = [f"{k}={v}" for k, v in params.items() if isinstance(v, str)]
+        if text:
+            raise ModelError(f"--param {text[0]}: the model takes a number there ({exc})") from None
+        raise
+
+
+def _load(args):
+    return _load_params(args.model, _params(getattr(args, "param", None)))
 
 
 def _c(z: complex) -> dict:
     return {"re": float(np.real(z)), "im": float(np.imag(z))}
 
 
+def _strict(obj):
+    """JSON-ready data without NaN/Infinity (null and "inf"/"-inf" instead)."""
+    if isinstance(obj, dict):
+        return {str(k): _strict(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_strict(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _strict(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        x = float(obj)
+        if math.isnan(x):
+            return None
+        if math.isinf(x):
+            return "inf" if x > 0 else "-inf"
+        return x
+    if isinstance(obj, (complex, np.complexfloating)):
+        return {"re": _strict(obj.real), "im": _strict(obj.imag)}
+    if obj is None or isinstance(obj, str):
+        return obj
+    if hasattr(obj, "tolist"):
+        return _strict(obj.tolist())
+    return str(obj)
+
+
+def _json_text(obj) -> str:
+    return json.dumps(_strict(obj), indent=2, allow_nan=False) + "\n"
+
+
 def _print_json(obj):
-    json.dump(obj, sys.stdout, indent=2, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o))
-    sys.stdout.write("\n")
+    sys.stdout.write(_json_text(obj))
+
+
+def _publish(path: str, write, *, force: bool, binary: bool = False) -> str:
+    """Write a file atomically; an existing file is replaced only with ``force``."""
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        raise IsADirectoryError(f"--out {path!r} is a directory; give a file name")
+    if not force and os.path.lexists(path):
+        raise FileExistsError(f"{path!r} exists and this command did not write it; pass --force to replace it")
+    directory = os.path.dirname(os.path.abspath(path))
+    tmp = os.path.join(directory, f".{os.path.basename(path)}.{secrets.token_hex(4)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": ""})) as fh:
+            write(fh)
+        if force:
+            os.replace(tmp, path)
+        else:
+            try:
+                os.link(tmp, path)
+            except FileExistsError:
+                raise FileExistsError(f"{path!r} exists and this command did not write it; pass --force to "
+                                      "replace it") from None
+            except OSError:  # no hard links here
+                if os.path.lexists(path):
+                    raise FileExistsError(f"{path!r} exists; pass --force to replace it") from None
+                os.replace(tmp, path)
+    finally:
+        if os.path.lexists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+_FIGURES = ("png", "pdf", "svg")
+
+
+def _suffix(path: str) -> str:
+    return os.path.splitext(path)[1].lstrip(".").lower()
 
 
 # -- approximants ---------------------------------------------------------------
@@ -166,28 +318,196 @@ def cmd_modes(args):
 
 # -- simulate -------------------------------------------------------------------
 
+_STEP = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_.]*)\s*=\s*([^@]+?)\s*@\s*(.+?)\s*$")
+
+
+def _steps(items, t_end):
+    """``--step NAME=VALUE@T`` (repeatable) -> {name: [(T, VALUE), ...]} sorted by time."""
+    out: Dict[str, list] = {}
+    for it in items or []:
+        mt = _STEP.match(it)
+        if not mt:
+            raise UsageError(f"--step {it!r}: expected NAME=VALUE@T (the input NAME jumps to VALUE at time T, s)")
+        name = mt.group(1)
+        v = _finite_float(mt.group(2), f"--step {name}: VALUE")
+        t = _finite_float(mt.group(3), f"--step {name}: T", nonneg=True)
+        if t > t_end:
+            raise UsageError(f"--step {it!r}: T = {t:g} s is after --t-end {t_end:g}")
+        out.setdefault(name, []).append((t, v))
+    for name, lst in out.items():
+        lst.sort()
+        times = [t for t, _ in lst]
+        if len(set(times)) != len(times):
+            raise UsageError(f"--step: two steps of {name!r} at the same time")
+    return out
+
+
+def _step_input(v0, steps):
+    """u(t) = v0 until the first step time, then each step's value (traceable with CasADi)."""
+    import casadi as ca
+
+    def u(t):
+        out = v0
+        for t_k, v_k in steps:
+            out = ca.if_else(t >= t_k, v_k, out) if isinstance(t, (ca.SX, ca.MX)) else (
+                np.where(np.asarray(t) >= t_k, v_k, out))
+        return out
+    return u
+
+
+def _nice_floor(h: float) -> float:
+    """The largest 1, 2 or 5 × 10^k not above h."""
+    e = math.floor(math.log10(h))
+    for m in (5.0, 2.0, 1.0):
+        if m * 10.0 ** e <= h * (1 + 1e-12):
+            return m * 10.0 ** e
+    return 10.0 ** (e - 1) * 5.0
+
+
+def _fmt_eig(lam) -> str:
+    lam = complex(lam)
+    return f"{lam.real:.4g}" if lam.imag == 0 else f"{lam.real:.4g}{lam.imag:+.4g}j"
+
+
+def _choose_step(model, method, h_given, start, inputs0, t_end, allow_unstable):
+    """(h, how) for a fixed-step method: the step advice at the start point (see the module docstring)."""
+    from .methods import step_advice
+    from .simulate import _jacobian_eigs, _start
+
+    s = model.system()
+    try:
+        x0, z0, u0 = _start(s, start)
+        for n, v in inputs0.items():
+            if n in s.u_names:
+                u0[s.u_names.index(n)] = v
+        eigs = _jacobian_eigs(s, x0, z0, u0, s.p0)
+    except np.linalg.LinAlgError:
+        eigs = None
+    if eigs is None or eigs.size == 0:
+        if h_given is None:
+            return 1e-3, "default: no eigenvalues at the start point to advise on"
+        return h_given, "given"
+    adv = step_advice(eigs, method=method)
+    if h_given is None:
+        cap = adv.h_accurate if math.isfinite(adv.h_accurate) and adv.h_accurate > 0 else 1e-3
+        h = _nice_floor(min(1e-3, cap))
+        chk = adv.check(h)
+        if chk.outside_stability or chk.hidden_unstable:
+            h = _nice_floor(min(h, adv.h_stable)) if math.isfinite(adv.h_stable) and adv.h_stable > 0 else h
+        n = t_end / h
+        if n > _MAX_DEFAULT_STEPS:
+            raise StepChoiceError(
+                f"the step advice for {method} asks for h <= {adv.h_accurate:.3g} s (eigenvalue "
+                f"{_fmt_eig(adv.limiting)}), {n:.3g} steps up to --t-end {t_end:g}; give --h explicitly, or use a "
+                "higher-order method (--method rk4) or an integrator (--method idas)")
+        return h, (f"from the step advice: h_accurate = {adv.h_accurate:.3g} s, h_stable = {adv.h_stable:.3g} s "
+                   f"for {method}")
+    chk = adv.check(h_given)
+    problems = []
+    if chk.outside_stability:
+        problems.append(f"h·λ of {', '.join(_fmt_eig(v) for v in chk.outside_stability)} lies outside the "
+                        f"stability region of {method} (largest stable step {adv.h_stable:.3g} s)")
+    if chk.hidden_unstable:
+        problems.append(f"the unstable eigenvalue(s) {', '.join(_fmt_eig(v) for v in chk.hidden_unstable)} "
+                        f"fall inside the stability region of {method}: the run would look stable")
+    if problems and not allow_unstable:
+        hint = (f"give --h {_nice_floor(adv.h_stable):g} or less, " if chk.outside_stability
+                and math.isfinite(adv.h_stable) and adv.h_stable > 0 else "give a smaller --h, ")
+        raise StepChoiceError(f"--h {h_given:g} gives a numerically wrong transient: {'; '.join(problems)}; "
+                              f"{hint}omit --h to take the step advice, or pass --allow-unstable to run anyway")
+    return h_given, "given" + (" (unstable, --allow-unstable)" if problems else "")
+
+
+def _csv_text(res, names) -> str:
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["t"] + list(names))
+    cols = [np.asarray(res[n], dtype=float) for n in names]
+    for i, t in enumerate(res.t):
+        w.writerow([repr(float(t))] + [repr(float(c[i])) for c in cols])
+    return buf.getvalue()
+
+
 def cmd_simulate(args):
-    from .simulate import simulate
+    from .simulate import ADAPTIVE_METHODS, FIXED_METHODS, INTEGRATORS, simulate
+    from .errors import SpecError
     m = _load(args)
-    t_end = _finite_float(str(args.t_end), "--t-end", positive=True)
-    h = _finite_float(str(args.h), "--h", positive=True)
-    inputs = _params(args.input) if args.input else None
-    res = simulate(m, t_end, method=args.method, h=h, inputs=inputs, delays=args.approx)
-    names = args.show or list(res.values)  # res.names groups them by kind
+    t_end = args.t_end
+    mname = str(args.method).strip().lower()
+    valid = FIXED_METHODS + ADAPTIVE_METHODS + INTEGRATORS
+    if mname not in valid:
+        raise SpecError(f"unknown simulation method {args.method!r}; valid: {', '.join(valid)}")
+    held = _params(args.input, numbers_only=True, flag="--input")
+    steps = _steps(args.step, t_end)
+    bad = [n for n in list(held) + list(steps) if n not in m.inputs]
+    if bad:
+        from .model import _suggest
+        raise ModelError(f"{bad[0]!r} is not an input of model {m.name!r} (inputs: {', '.join(m.inputs) or 'none'})"
+                         + _suggest(bad[0], m.inputs))
+    mo = m
+    if args.approx and m.delays:
+        from .transform import approximate
+        mo = approximate(m, args.approx)
+    v0 = {n: held.get(n, m.start[n]) for n in m.inputs}
+    start = None
+    if args.from_steady:
+        from .steady import steady_state
+        start = steady_state(mo, inputs=v0)
+    inputs = dict(held)
+    for n, lst in steps.items():
+        inputs[n] = _step_input(v0[n], lst)
+    if mname in FIXED_METHODS:
+        h, how = _choose_step(mo, mname, args.h, start, v0, t_end, args.allow_unstable)
+    else:
+        h, how = (args.h if args.h is not None else 1e-3), "given" if args.h is not None else "default"
+    out = args.out
+    if out is not None and _suffix(out) not in ("csv", "json") + _FIGURES:
+        raise UsageError(f"--out {out!r}: write .csv, .json or a figure (.png, .pdf, .svg)")
+    with warnings.catch_warnings():
+        if args.allow_unstable:
+            from .errors import StepSizeWarning
+            warnings.simplefilter("ignore", category=StepSizeWarning)
+        res = simulate(mo, t_end, method=mname, h=h, inputs=inputs or None, start=start)
+    names = args.show or res._columns()
+    bad = [n for n in names if n not in res.values]
+    if bad:
+        from .model import _suggest
+        raise ModelError(f"--show {bad[0]!r}: not a variable of model {m.name!r}" + _suggest(bad[0], res.values))
+    if out is not None:
+        sfx = _suffix(out)
+        if sfx == "csv":
+            text = _csv_text(res, names)
+            _publish(out, lambda f: f.write(text), force=args.force)
+        elif sfx == "json":
+            text = _json_text({"model": m.name, "method": mname, "h": h, "t": res.t,
+                               "values": {n: res[n] for n in names}, "units": {n: res.units.get(n) for n in names}})
+            _publish(out, lambda f: f.write(text), force=args.force)
+        else:
+            from .plots import savefig_atomic
+            fig = res.plot([n for n in names if n in res.values][:12])
+            savefig_atomic(fig, out, overwrite=args.force, bbox_inches="tight")
     if args.json:
-        _print_json({"model": m.name, "method": args.method, "h": h, "t": res.t,
-                     "values": {n: res[n] for n in names}, "cost": dict(res.cost)})
+        _print_json({"model": m.name, "method": mname, "h": h, "h_choice": how, "t": res.t,
+                     "values": {n: res[n] for n in names}, "units": {n: res.units.get(n) for n in names},
+                     "cost": dict(res.cost), "notes": list(res.notes)})
         return 0
     n = len(res.t)
     idx = sorted(set(np.linspace(0, n - 1, min(n, args.rows)).astype(int)))
     cols = names[:8]
-    print(f"model {m.name}: {args.method}, h = {h:g} s, {res.cost.get('steps')} steps, "
+    print(f"model {m.name}: {mname}, h = {h:g} s ({how}), {res.cost.get('steps')} steps, "
           f"{res.cost.get('rhs_evals')} right-hand-side evaluations")
+    units = res.units
     print("  " + f"{'t':>10}" + "".join(f"{c[-12:]:>14}" for c in cols))
+    print("  " + f"{'[s]':>10}" + "".join(f"{('[' + units[c] + ']') if units.get(c) else '':>14}" for c in cols))
     for i in idx:
         print("  " + f"{res.t[i]:>10.5g}" + "".join(f"{res[c][i]:>14.6g}" for c in cols))
     if len(names) > len(cols):
-        print(f"  ({len(names) - len(cols)} more columns: use --json or --show NAME)")
+        print(f"  ({len(names) - len(cols)} more columns: use --json, --out FILE.csv or --show NAME)")
+    if out is not None:
+        print(f"wrote {out}")
     return 0
 
 
@@ -206,11 +526,16 @@ def cmd_regions(args):
         adv = step_advice(eigs, method=meth.name, tol=args.tol, damping_tol=args.damping_tol)
         print(adv)
         print(f"stiffness ρ = {stiffness(eigs):.4g}")
-    h = _finite_float(str(args.h), "--h", positive=True) if args.h is not None else None
+    h = args.h
+    if h is not None and eigs is None:
+        raise UsageError("--h: the hλ overlay needs a MODEL (its eigenvalues)")
     if args.out:
         from .plots import plot_regions, savefig_atomic
-        fig = plot_regions(kind="both", eigenvalues=eigs, h=h)
-        savefig_atomic(fig, args.out, overwrite=args.force)
+        if eigs is not None and h is None:
+            h = _nice_floor(adv.h_stable) if math.isfinite(adv.h_stable) and adv.h_stable > 0 else None
+        fig = plot_regions(kind="both", eigenvalues=eigs if h is not None else None, h=h, highlight=meth.name,
+                           tol=args.tol, damping_tol=args.damping_tol)
+        savefig_atomic(fig, args.out, overwrite=args.force, bbox_inches="tight")
         print(f"wrote {args.out}")
     elif not args.model:
         from .methods import methods_table
@@ -235,15 +560,44 @@ def cmd_codegen(args):
 # -- sweep -----------------------------------------------------------------------
 
 def cmd_sweep(args):
-    from .sweep import sweep, sweep_cli_args
-    from .model import load_model
-    m = load_model(args.model, **_params(args.set))
+    from .sweep import _jsonable, sweep, sweep_cli_args
+    m = _load_params(args.model, _params(args.set, flag="--set"))
     grid = sweep_cli_args(args.param or [])
-    sw = sweep(m, grid, approx=args.approx or ("auto" if m.delays else None), f_max=args.f_max)
-    print(sw)
-    if args.out:
-        sw.save(args.out)
-        print(f"wrote {args.out}")
+    out = args.out
+    if out is not None:
+        sfx = _suffix(out)
+        if sfx not in ("npz", "csv", "json") + _FIGURES:
+            raise UsageError(f"--out {out!r}: write .npz, .csv, .json or a figure (.png, .pdf, .svg)")
+        if os.path.isdir(out):
+            raise IsADirectoryError(f"--out {out!r} is a directory; give a file name")
+        if os.path.lexists(out) and not args.force:
+            raise FileExistsError(f"{out!r} exists and this command did not write it; pass --force to replace it")
+    sw = sweep(m, grid, approx=args.approx or ("auto" if m.delays else None), f_max=args.f_max,
+               on_error=args.on_error)
+    if out is not None:
+        if _suffix(out) in _FIGURES:
+            sw.plot(path=out, overwrite=args.force)
+        else:
+            sw.save(out)
+    if args.json:
+        _print_json({k: _jsonable(v) for k, v in sw.as_dict().items()})
+        return 0
+    units = sw.units
+    print(f"model {sw.model_name}: {sw.npoints} points over {', '.join(sw.names)}; {int(sw.stable.sum())} stable, "
+          f"{int((sw.converged & ~sw.stable).sum())} unstable, {int((~sw.converged).sum())} failed "
+          f"(band 0…{sw.f_max:g} Hz, {sw.approx or 'no delays'})")
+    heads = [n + (f" [{units[n]}]" if units.get(n) else "") for n in sw.names]
+    print("  " + "".join(f"{h[-14:]:>15}" for h in heads) + f"{'stable':>8}{'max Re λ':>12}{'δ least':>10}  status")
+    idx = np.arange(sw.npoints)
+    if sw.npoints > args.rows:
+        idx = np.unique(np.linspace(0, sw.npoints - 1, args.rows).astype(int))
+    for i in idx:
+        print("  " + "".join(f"{v:>15.6g}" for v in sw.points[i]) + f"{('yes' if sw.stable[i] else 'no'):>8}"
+              f"{sw.rightmost[i]:>12.5g}{sw.margin[i]:>10.4g}  {sw.reason(i)}")
+    if len(idx) < sw.npoints:
+        print(f"  ({sw.npoints - len(idx)} more rows: use --json or --out FILE.csv)")
+    if out is not None:
+        print(f"wrote {out}")
     return 0
 
 
@@ -257,77 +611,131 @@ def build_parser() -> argparse.ArgumentParser:
     a = sub.add_parser("approximants", help="error table of the delay approximants (paper 1's comparison)")
     a.add_argument("--wt-max", type=str, help="(ωτ)max for one table")
     a.add_argument("--tau", action="append", help="a delay in s (repeatable); with --f-max")
-    a.add_argument("--f-max", default="50", help="Hz (default 50)")
+    a.add_argument("--f-max", default=50.0, type=_num("--f-max", positive=True), help="Hz (default 50)")
     a.add_argument("--spec", action="append", help="approximant spec (repeatable)")
-    a.add_argument("--phase-tol", type=float, default=10.0, help="degrees, for the choice per delay")
-    a.add_argument("--amp-tol", type=float, default=0.05)
+    a.add_argument("--phase-tol", type=_num("--phase-tol", positive=True), default=10.0,
+                   help="degrees, for the choice per delay")
+    a.add_argument("--amp-tol", type=_num("--amp-tol", positive=True), default=0.05)
     a.add_argument("--json", action="store_true")
     a.set_defaults(func=cmd_approximants)
 
     def model_args(q, param=True):
         q.add_argument("model", help="model file (build(**params) -> Model) or bundled model name")
         if param:
-            q.add_argument("--param", action="append", metavar="NAME=VALUE", help="parameter value (repeatable)")
+            q.add_argument("--param", action="append", metavar="NAME=VALUE",
+                           help="build argument or parameter value, number or string (repeatable)")
 
     mo = sub.add_parser("modes", help="modes (frequency, decrement) up to f_max")
     model_args(mo)
     g = mo.add_mutually_exclusive_group()
     g.add_argument("--approx", help="approximant scheme (default: auto)")
     g.add_argument("--exact", action="store_true", help="the exact spectrum of the delay system")
-    mo.add_argument("--f-max", default="50", help="Hz (default 50)")
-    mo.add_argument("--phase-tol", type=float, default=10.0, help="degrees, for --approx auto")
-    mo.add_argument("--re-min", type=float, default=-500.0, help="left edge of the exact-spectrum box, 1/s")
+    mo.add_argument("--f-max", default=50.0, type=_num("--f-max", positive=True), help="Hz (default 50)")
+    mo.add_argument("--phase-tol", type=_num("--phase-tol", positive=True), default=10.0,
+                    help="degrees, for --approx auto")
+    mo.add_argument("--re-min", type=_num("--re-min"), default=-500.0,
+                    help="left edge of the exact-spectrum box, 1/s")
     mo.add_argument("--real", action="store_true", help="list real roots too")
     mo.add_argument("--json", action="store_true")
     mo.set_defaults(func=cmd_modes)
 
     si = sub.add_parser("simulate", help="a transient")
     model_args(si)
-    si.add_argument("--t-end", required=True, help="s")
-    si.add_argument("--h", default="1e-3", help="step, s (default 1e-3)")
+    si.add_argument("--t-end", required=True, type=_num("--t-end", positive=True), help="s")
+    si.add_argument("--h", type=_num("--h", positive=True),
+                    help="step, s (default: from the step advice for fixed-step methods, see --help of lpre-sym)")
     si.add_argument("--method", default="euler", help="euler, rk2, heun, rk4, merson, merson-adaptive, cvodes, idas")
     si.add_argument("--approx", help="simulate the approximated model (default: exact delays)")
     si.add_argument("--input", action="append", metavar="NAME=VALUE", help="input held at VALUE (repeatable)")
-    si.add_argument("--show", action="append", metavar="NAME", help="columns to print")
+    si.add_argument("--step", action="append", metavar="NAME=VALUE@T",
+                    help="input NAME jumps to VALUE at time T, s (repeatable)")
+    si.add_argument("--from-steady", action="store_true", help="start from the steady state at the initial inputs")
+    si.add_argument("--allow-unstable", action="store_true", help="run even when --h is outside the stability region")
+    si.add_argument("--show", action="append", metavar="NAME", help="columns to print / write")
     si.add_argument("--rows", type=int, default=11)
+    si.add_argument("--out", type=_out_path, help="write the transient: FILE.csv, FILE.json or a figure FILE.png")
+    si.add_argument("--force", action="store_true", help="replace an existing --out file")
     si.add_argument("--json", action="store_true")
     si.set_defaults(func=cmd_simulate)
 
     r = sub.add_parser("regions", help="stability/accuracy regions and step advice")
     r.add_argument("model", nargs="?", help="model file or bundled name (optional)")
     r.add_argument("--param", action="append", metavar="NAME=VALUE")
-    r.add_argument("--method", default="euler")
-    r.add_argument("--h", help="step for the hλ overlay, s")
+    r.add_argument("--method", default="euler", help="the method to advise on (highlighted in the figure)")
+    r.add_argument("--h", type=_num("--h", positive=True), help="step for the hλ overlay, s")
     r.add_argument("--approx", help="approximant scheme for a model with delays (default auto)")
-    r.add_argument("--tol", type=float, default=0.10)
-    r.add_argument("--damping-tol", type=float, default=0.01)
-    r.add_argument("--out", help="figure file (png, pdf, svg)")
+    r.add_argument("--tol", type=_num("--tol", positive=True), default=0.10)
+    r.add_argument("--damping-tol", type=_num("--damping-tol", positive=True), default=0.01)
+    r.add_argument("--out", type=_out_path, help="figure file (png, pdf, svg)")
     r.add_argument("--force", action="store_true", help="replace an existing figure")
     r.set_defaults(func=cmd_regions)
 
     c = sub.add_parser("codegen", help="self-contained C code")
     model_args(c)
-    c.add_argument("--out", required=True, help="directory")
+    c.add_argument("--out", required=True, type=_out_path, help="directory")
     c.add_argument("--approx", help="approximant scheme (default: exact delays as ring buffers)")
     c.add_argument("--method", default="rk4")
-    c.add_argument("--h", default="1e-3")
+    c.add_argument("--h", default=1e-3, type=_num("--h", positive=True))
     c.set_defaults(func=cmd_codegen)
 
     sw = sub.add_parser("sweep", help="stability map over parameters")
     sw.add_argument("model")
     sw.add_argument("--param", action="append", metavar="NAME=START:STOP:N", help="grid axis (repeatable)")
-    sw.add_argument("--set", action="append", metavar="NAME=VALUE", help="fixed parameter value")
+    sw.add_argument("--set", action="append", metavar="NAME=VALUE", help="fixed build argument or parameter value")
     sw.add_argument("--approx")
-    sw.add_argument("--f-max", type=float, default=50.0)
-    sw.add_argument("--out", help="npz, csv or json")
+    sw.add_argument("--f-max", type=_num("--f-max", positive=True), default=50.0)
+    sw.add_argument("--on-error", choices=("raise", "mask"), default="raise",
+                    help="failed points: stop (raise) or keep them as failed rows (mask)")
+    sw.add_argument("--rows", type=int, default=20, help="rows of the printed table")
+    sw.add_argument("--out", type=_out_path, help="npz, csv, json, or a figure (png, pdf, svg)")
+    sw.add_argument("--force", action="store_true", help="replace an existing --out file")
+    sw.add_argument("--json", action="store_true")
     sw.set_defaults(func=cmd_sweep)
     return p
+
+
+# library hints in Python syntax, as the command line spells them
+_HINTS = [
+    (re.compile(r"\boverwrite=True\b"), "--force"),
+    (re.compile(r"\bexact=True\b"), "--exact"),
+    (re.compile(r"\bon_error='(\w+)'"), r"--on-error \1"),
+    (re.compile(r"\bmethod='([\w-]+)'"), r"--method \1"),
+    (re.compile(r"\b(?:delays|approx)='([^']+)'"), r"--approx \1"),
+    (re.compile(r"\b(?:delays|approx)=SPEC\b"), "--approx SPEC"),
+    (re.compile(r"\bls\.approximate\(model, '([^']+)'\)"), r"--approx \1"),
+    (re.compile(r"`(f_max|phase_tol|re_min|t_end|h)`"), lambda mt: "--" + mt.group(1).replace("_", "-")),
+]
+
+
+def cli_hint(message: str) -> str:
+    """A library message with its Python-syntax hints rewritten as command-line options.
+
+    Examples
+    --------
+    >>> cli_hint("'a.png' exists; pass overwrite=True to replace it")
+    "'a.png' exists; pass --force to replace it"
+    >>> cli_hint("CVODES integrates ODEs only; use method='idas'")
+    'CVODES integrates ODEs only; use --method idas'
+    """
+    for rx, rep in _HINTS:
+        message = rx.sub(rep, message)
+    return message
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"lpre-sym: warning: {cli_hint(_one_line(message))}", file=sys.stderr)
 
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     debug = "--debug" in argv
     parser = build_parser()
+    saved = warnings.showwarning
+    warnings.showwarning = _show_warning
     try:
         args = parser.parse_args(argv)
         if not getattr(args, "command", None):
@@ -345,18 +753,26 @@ def main(argv=None) -> int:
             traceback.print_exc()
         code = _exit_code(exc)
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if isinstance(exc, OSError) and not isinstance(exc, LpreError) and exc.strerror and exc.filename:
+            msg = f"{exc.filename!r}: {exc.strerror}" if msg.startswith("[Errno") else msg
         if code == 1:
             msg = f"internal error ({type(exc).__name__}: {msg}); rerun with --debug and report it"
-        print(f"lpre-sym: error: {msg}", file=sys.stderr)
+        print(f"lpre-sym: error: {cli_hint(msg)}", file=sys.stderr)
         return code
+    finally:
+        warnings.showwarning = saved
 
 
 def _exit_code(exc) -> int:
     if isinstance(exc, UsageError):
         return 2
-    if isinstance(exc, (CompilerError, OSError)):
+    if isinstance(exc, MissingDependencyError):
+        return 7
+    if isinstance(exc, CompilerError) and not isinstance(exc, OSError):
         return 5
-    if isinstance(exc, (ConvergenceError, SimulationError, SpectrumError)):
+    if isinstance(exc, OSError):
+        return 6
+    if isinstance(exc, (ConvergenceError, SimulationError, SpectrumError, StepChoiceError)):
         return 4
     if isinstance(exc, (LpreError, ValueError, KeyError)):
         return 3

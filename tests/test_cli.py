@@ -56,6 +56,31 @@ FILES = {
             return m
         """),
     "raises.py": "def build(**params):\n    return 1 / 0\n",
+    "variants.py": textwrap.dedent("""
+        import lpre_sym as ls
+        def build(variant="A", **params):
+            m = ls.Model("var_" + variant)
+            k = m.parameter("k", {"A": 1.0, "B": 4.0}[variant], unit="1/s")
+            x = m.state("x", 1.0, unit="m")
+            m.ode(x, -k * x)
+            return m
+        """),
+    "fold.py": textwrap.dedent("""
+        import lpre_sym as ls
+        def build(**params):
+            m = ls.Model("fold")
+            c = m.parameter("c", -1.0)
+            x = m.state("x", -1.0)
+            m.ode(x, x ** 2 + c)      # steady x = -sqrt(-c) for c <= 0, none for c > 0
+            return m
+        """),
+    "slow.py": textwrap.dedent("""
+        import os, time
+        import lpre_sym as ls
+        def build(**params):
+            open(os.path.join(os.path.dirname(__file__), "slow.started"), "w").close()
+            time.sleep(60)
+        """),
 }
 
 
@@ -82,7 +107,29 @@ def _cases(d):
         "not a number": (["modes", g, "--f-max", "fifty"], 2, ["--f-max", "fifty"]),
         "negative f_max": (["approximants", "--f-max", "-5"], 2, ["--f-max", "positive"]),
         "no steady state": (["modes", str(d / "nosteady.py")], 4, ["nosteady", "residual", "xn"]),
-        "foreign file": (["codegen", g, "--out", str(d / "foreign")], 5, ["good.c"]),
+        "foreign file": (["codegen", g, "--out", str(d / "foreign")], 6, ["good.c"]),
+        "f-max nan": (["modes", g, "--f-max", "nan"], 2, ["--f-max", "nan"]),
+        "phase-tol nan": (["modes", g, "--phase-tol", "nan"], 2, ["--phase-tol", "nan"]),
+        "re-min inf": (["modes", g, "--exact", "--re-min=-inf"], 2, ["--re-min", "inf"]),
+        "sweep f-max nan": (["sweep", g, "--param", "k=1:2:2", "--f-max", "nan"], 2, ["--f-max"]),
+        "string for a number": (["modes", g, "--param", "k=abc"], 3, ["k=abc", "number"]),
+        "empty --out simulate": (["simulate", g, "--t-end", "0.01", "--out", ""], 2, ["--out", "empty"]),
+        "empty --out codegen": (["codegen", g, "--out", ""], 2, ["--out", "empty"]),
+        "empty --out sweep": (["sweep", g, "--param", "k=1:2:2", "--out", ""], 2, ["--out", "empty"]),
+        "simulate --out exists": (["simulate", g, "--t-end", "0.01", "--h", "1e-3", "--out", str(d / "user.csv")], 6,
+                                  ["user.csv", "--force"]),
+        "sweep --out exists": (["sweep", g, "--param", "k=1:2:2", "--approx", "pade:2", "--out",
+                                str(d / "user.json")], 6, ["user.json", "--force"]),
+        "regions --out exists": (["regions", "--out", str(d / "user.png")], 6, ["user.png", "--force"]),
+        "simulate --out suffix": (["simulate", g, "--t-end", "0.01", "--out", str(d / "x.xlsx")], 2, ["xlsx"]),
+        "bad --step": (["simulate", g, "--t-end", "0.01", "--step", "u=1"], 2, ["--step", "NAME=VALUE@T"]),
+        "late --step": (["simulate", g, "--t-end", "0.01", "--step", "u=1@0.5"], 2, ["--step", "after"]),
+        "--step not an input": (["simulate", g, "--t-end", "0.01", "--step", "x=1@0.001"], 3, ["'x'", "input"]),
+        "unstable --h": (["simulate", "selector", "--t-end", "0.05", "--h", "1e-3"], 4,
+                         ["--h 0.001", "stability region", "--allow-unstable"]),
+        "hint in CLI syntax": (["simulate", g, "--t-end", "0.01", "--method", "cvodes"], 3,
+                               ["--approx", "pade:4"]),
+        "sweep failed points": (["sweep", str(d / "fold.py"), "--param", "c=-1:1:2"], 4, ["--on-error mask"]),
     }
 
 
@@ -102,6 +149,29 @@ def _good_runs(d):
         "codegen": ["codegen", g, "--out", str(d / "gen"), "--h", "1e-3"],
         "sweep": ["sweep", g, "--param", "k=1:3:3", "--approx", "pade:2", "--out", str(d / "sweep.json")],
         "debug": ["--debug", "modes", str(d / "missing_engine.py")],
+        "regime idle": ["modes", "gte_turbofan", "--param", "regime=idle", "--json"],
+        "variant C": ["modes", "selector", "--param", "variant=C", "--param", "inflation=2", "--json"],
+        "string build arg": ["modes", str(d / "variants.py"), "--param", "variant=B", "--real", "--json"],
+        "selector default": ["simulate", "selector", "--t-end", "0.05", "--show", "X", "--json"],
+        "selector allow": ["simulate", "selector", "--t-end", "0.01", "--h", "1e-4", "--allow-unstable", "--show", "X",
+                           "--json"],
+        "out csv": ["simulate", g, "--t-end", "0.05", "--h", "1e-3", "--method", "rk4", "--out", str(d / "run.csv")],
+        "out json": ["simulate", g, "--t-end", "0.05", "--h", "1e-3", "--method", "rk4", "--out", str(d / "run.json")],
+        "out png": ["simulate", g, "--t-end", "0.05", "--h", "1e-3", "--out", str(d / "run.png")],
+        "out force": ["simulate", g, "--t-end", "0.05", "--h", "1e-3", "--out", str(d / "mine.csv"), "--force"],
+        "step": ["simulate", g, "--t-end", "0.06", "--h", "1e-3", "--method", "rk4", "--from-steady",
+                 "--step", "u=1.5@0.02", "--json"],
+        "steady": ["simulate", g, "--t-end", "0.03", "--h", "1e-3", "--method", "rk4", "--from-steady", "--input",
+                   "u=3", "--json"],
+        "sweep png": ["sweep", g, "--param", "k=1:3:3", "--param", "u=0:1:2", "--approx", "pade:2", "--out",
+                      str(d / "sweep.png")],
+        "sweep npz": ["sweep", g, "--param", "k=1:3:3", "--approx", "pade:2", "--out", str(d / "sweep.npz")],
+        "sweep csv": ["sweep", g, "--param", "k=1:3:3", "--approx", "pade:2", "--out", str(d / "sweep.csv")],
+        "sweep table": ["sweep", str(d / "fold.py"), "--param", "c=-1:1:2", "--on-error", "mask", "--out",
+                        str(d / "mask.json")],
+        "modes real json": ["modes", g, "--approx", "pade:2", "--real", "--json"],
+        "regions out": ["regions", g, "--method", "rk4", "--approx", "pade:2", "--out", str(d / "regions.png")],
+        "warning": ["modes", g, "--approx", "taylor0:9"],
     }
 
 
@@ -119,6 +189,8 @@ def runs(tmp_path_factory):
         (d / name).write_text(text)
     (d / "foreign").mkdir()
     (d / "foreign" / "good.c").write_text("/* the user's own good.c */\n")
+    for name in ("user.csv", "user.json", "user.png", "mine.csv"):
+        (d / name).write_text("the user's own file\n")
     jobs = {("bad", k): v[0] for k, v in _cases(d).items()}
     jobs.update({("good", k): v for k, v in _good_runs(d).items()})
     with ThreadPoolExecutor(max_workers=2) as pool:
@@ -153,7 +225,7 @@ def test_bad_input_exits_with_one_line(runs, case):
 
 def test_foreign_file_left_untouched(runs):
     d, res = runs
-    assert res[("bad", "foreign file")][0] == 5
+    assert res[("bad", "foreign file")][0] == 6
     assert (d / "foreign" / "good.c").read_text() == "/* the user's own good.c */\n"
     assert not (d / "foreign" / "good.h").exists()
 
@@ -263,3 +335,184 @@ def test_sweep(runs):
     assert "3 points" in out and (d / "sweep.json").is_file()
     data = json.loads((d / "sweep.json").read_text())
     assert "k" in json.dumps(data)
+
+
+def _strict_json(text):
+    def bad(c):
+        raise ValueError(f"not strict JSON: {c}")
+    return json.loads(text, parse_constant=bad)
+
+
+def test_help_lists_every_exit_code_including_ctrl_c(runs):
+    _, res = runs
+    code, out, err = res[("good", "help")]
+    for c in ("0", "1", "2", "3", "4", "5", "6", "7", "130"):
+        assert any(ln.strip().startswith(c + " ") for ln in out.splitlines()), c
+    assert "Ctrl-C" in out and "strict" in out
+
+
+def test_nan_options_share_one_exit_code(runs):
+    _, res = runs
+    codes = {res[("bad", k)][0] for k in ("f-max nan", "phase-tol nan", "re-min inf", "sweep f-max nan",
+                                           "NaN parameter", "infinite step")}
+    assert codes == {2}
+
+
+def test_string_build_arguments(runs):
+    """--param regime=idle / variant=C reach build(); the results are those of load_model(...)."""
+    import lpre_sym as ls
+    _, res = runs
+    for key, kw in (("regime idle", {"regime": "idle"}), ("variant C", {"variant": "C", "inflation": 2})):
+        code, out, err = res[("good", key)]
+        assert code == 0, err
+        got = _eigs(_strict_json(out))
+        m = ls.load_model(*(["gte_turbofan"] if "regime" in key else ["selector"]), **kw)
+        ref = ls.linearize(m).eigenvalues() if not m.delays else None
+        if ref is not None:
+            assert got.size == ref.size and np.allclose(np.sort_complex(got), np.sort_complex(ref), rtol=1e-9)
+    idle = _eigs(_strict_json(res[("good", "regime idle")][1]))
+    mx = ls.linearize(ls.load_model("gte_turbofan")).eigenvalues()
+    assert idle.size == mx.size and not np.allclose(np.sort_complex(idle), np.sort_complex(mx))
+    code, out, err = res[("good", "string build arg")]
+    assert code == 0, err
+    data = _strict_json(out)
+    assert data["model"] == "var_B" and np.allclose(_eigs(data), [-4.0])
+
+
+def test_default_step_follows_the_advice(runs):
+    """selector (Euler) without --h: h from the step advice, a bounded transient (not -1.4e11)."""
+    import lpre_sym as ls
+    from lpre_sym.simulate import _jacobian_eigs
+    _, res = runs
+    code, out, err = res[("good", "selector default")]
+    assert code == 0, err
+    data = _strict_json(out)
+    s = ls.load_model("selector").system()
+    adv = ls.step_advice(_jacobian_eigs(s, s.x0, s.z0, s.u0, s.p0), method="euler")
+    h = data["h"]
+    assert h <= adv.h_accurate and h > adv.h_accurate / 5  # the largest 1-2-5 step below it
+    assert "step advice" in data["h_choice"]
+    X = np.array(data["values"]["X"])
+    assert np.all(np.isfinite(X)) and np.ptp(X) < 1e-2 * max(1.0, abs(X[0]))
+    assert data["units"]["X"] == "mm"
+    code, out, err = res[("bad", "unstable --h")]
+    assert "2e-05" in err  # the largest 1-2-5 step below h_stable = 3.97e-5 s
+    code, out, err = res[("good", "selector allow")]
+    assert code == 0, err
+    assert _strict_json(out)["h"] == 1e-4
+
+
+def test_simulate_out_csv_json_png(runs):
+    import csv
+    d, res = runs
+    for key in ("out csv", "out json", "out png"):
+        code, out, err = res[("good", key)]
+        assert code == 0, err
+        assert not err.strip(), err
+    rows = list(csv.reader((d / "run.csv").open()))
+    assert rows[0] == ["t", "x", "y", "u"]
+    t = np.array([float(r[0]) for r in rows[1:]])
+    x = np.array([float(r[1]) for r in rows[1:]])
+    assert t.size == 51 and np.allclose(x, 0.5 + 0.5 * np.exp(-2 * t), atol=1e-9)
+    data = _strict_json((d / "run.json").read_text())
+    assert np.allclose(data["values"]["x"], x, rtol=0, atol=1e-15)
+    assert (d / "run.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    code, out, err = res[("good", "out force")]
+    assert code == 0, err
+    assert (d / "mine.csv").read_text().startswith("t,x,y,u")
+    for name in ("user.csv", "user.json", "user.png"):
+        assert (d / name).read_text() == "the user's own file\n"
+
+
+def test_step_from_steady_is_the_closed_form(runs):
+    """x' = -2x + 0.5 x(t - 0.05) + u from its steady state x_s = u/1.5, u: 0.5 -> 1.5 at t = 0.02.
+
+    Until t = 0.07 the delayed term is still x_s, so x = x_inf + (x_s - x_inf) e^{-2 (t - 0.02)},
+    x_inf = (0.5 x_s + 1.5) / 2.
+    """
+    _, res = runs
+    code, out, err = res[("good", "step")]
+    assert code == 0, err
+    data = _strict_json(out)
+    t, x, u = (np.array(data["t"]), np.array(data["values"]["x"]), np.array(data["values"]["u"]))
+    xs = 0.5 / 1.5
+    before = t < 0.02 - 1e-12
+    assert np.allclose(x[before], xs, rtol=0, atol=1e-12)
+    assert np.allclose(u[before], 0.5) and np.allclose(u[t >= 0.02], 1.5)
+    xinf = (0.5 * xs + 1.5) / 2
+    after = t >= 0.02
+    ref = xinf + (xs - xinf) * np.exp(-2 * (t[after] - 0.02))
+    assert np.max(np.abs(x[after] - ref)) < 2e-4  # one RK4 step straddles the jump: O(h Δu)
+    code, out, err = res[("good", "steady")]
+    assert code == 0, err
+    data = _strict_json(out)
+    assert np.allclose(data["values"]["x"], 3.0 / 1.5, rtol=0, atol=1e-12)
+
+
+def test_sweep_outputs_and_masked_failures(runs):
+    from lpre_sym.sweep import SweepResult
+    d, res = runs
+    for key in ("sweep png", "sweep npz", "sweep csv"):
+        code, out, err = res[("good", key)]
+        assert code == 0, err
+        assert "model good: 3 points" in out or "6 points" in out
+    assert (d / "sweep.png").read_bytes()[:4] == b"\x89PNG"
+    sw = SweepResult.load(d / "sweep.npz")
+    assert sw.names == ["k"] and np.allclose(sw.points[:, 0], [1, 2, 3])
+    # x' = -k x + 0.5 x(t - tau) + u: stable for every k >= 1 > 0.5
+    assert sw.stable.all()
+    assert (d / "sweep.csv").read_text().splitlines()[0].startswith("k,converged,stable")
+    code, out, err = res[("good", "sweep table")]
+    assert code == 0, err
+    assert "1 stable, 0 unstable, 1 failed" in out
+    data = _strict_json((d / "mask.json").read_text())
+    assert data["converged"] == [True, False] and data["stable"] == [True, False]
+    assert data["rightmost"][1] is None  # NaN is null
+
+
+def test_strict_json_and_one_line_warnings(runs):
+    d, res = runs
+    code, out, err = res[("good", "modes real json")]
+    assert code == 0, err
+    _strict_json(out)
+    assert "Infinity" not in out and "NaN" not in out
+    code, out, err = res[("good", "warning")]
+    assert code == 0, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert lines and all(ln.startswith("lpre-sym: warning: ") for ln in lines), err
+    assert ".py:" not in err and "warnings.warn" not in err
+    code, out, err = res[("bad", "hint in CLI syntax")]
+    assert "delays=" not in err and "--approx SPEC" in err
+    code, out, err = res[("good", "regions out")]
+    assert code == 0, err
+    assert (d / "regions.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_ctrl_c_exits_130(tmp_path):
+    import signal
+    import time
+    for name, text in FILES.items():
+        (tmp_path / name).write_text(text)
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    p = subprocess.Popen([sys.executable, "-m", "lpre_sym", "modes", str(tmp_path / "slow.py")], cwd=tmp_path,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        t0 = time.time()
+        while not (tmp_path / "slow.started").exists():
+            assert time.time() - t0 < 120 and p.poll() is None
+            time.sleep(0.05)
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 130 and err.strip() == "lpre-sym: interrupted"
+
+
+def test_cli_hint_rewrites_python_syntax():
+    from lpre_sym.cli import cli_hint
+    assert cli_hint("x exists; pass overwrite=True to replace it") == "x exists; pass --force to replace it"
+    assert cli_hint("use method='idas'") == "use --method idas"
+    assert cli_hint("pass delays=SPEC (e.g. delays='pade:4')") == "pass --approx SPEC (e.g. --approx pade:4)"
+    assert cli_hint("Pass on_error='mask' to get them") == "Pass --on-error mask to get them"
+    assert cli_hint("`f_max` must be finite") == "--f-max must be finite"
