@@ -46,7 +46,8 @@ def test_bode_log_frequency_db_and_degrees():
 
 def test_bode_with_margins_and_a_list_of_responses():
     m = _heater()
-    mg = ls.margins(m, "q", "Tout")
+    from lpre_sym.margins import margins
+    mg = margins(m, "q", "Tout")
     r1 = plots.frequency_response(m, "q", "Tout", f_min=0.01, f_max=50.0)
     r2 = plots.frequency_response(m, "q", "T", f_min=0.01, f_max=50.0)
     fig = plots.plot_bode([r1, r2], margins=mg)
