@@ -94,7 +94,8 @@ class Margins:
         return (f"<b>Margins</b> {self.model} {self.input} → {self.output}<table>"
                 f"<tr><td>gain margin</td><td>{self.gain_margin:.6g} ({self.gain_margin_db:.4g} dB)</td>"
                 f"<td>at {self.phase_crossover:.6g} Hz</td></tr>"
-                f"<tr><td>phase margin</td><td>{self.phase_margin:.6g}°</td><td>at {self.gain_crossover:.6g} Hz</td></tr>"
+                f"<tr><td>phase margin</td><td>{self.phase_margin:.6g}°</td>"
+                f"<td>at {self.gain_crossover:.6g} Hz</td></tr>"
                 f"<tr><td>delay margin</td><td>{self.delay_margin:.6g} s</td><td></td></tr>"
                 f"<tr><td>stability margin</td><td>{self.stability_margin:.6g}</td><td></td></tr></table>")
 
@@ -246,4 +247,5 @@ def margins(model, u: str, y: str, op=None, *, f_min: Optional[float] = None, f_
     return Margins(gain_margin=gm, phase_margin=pm, gain_crossover=fc, phase_crossover=f180, delay_margin=dm,
                    stability_margin=sm, gain_crossovers=wc / (2 * np.pi), phase_margins=pms,
                    phase_crossovers=w180 / (2 * np.pi), gain_margins=gms,
-                   band=(w_lo / (2 * np.pi), w_hi / (2 * np.pi)), input=u, output=y, model=s.name, notes=notes)
+                   band=(float(w_lo / (2 * np.pi)), float(w_hi / (2 * np.pi))), input=u, output=y, model=s.name,
+                   notes=notes)

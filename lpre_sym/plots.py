@@ -509,7 +509,8 @@ def plot_transient(result, names=None, *, ax=None, figsize=None, title=None):
         if len(group) > 1:
             a.legend(fontsize=8, loc="best")
     axes[-1].set_xlabel("t [s]")
-    axes[0].set_title(title or f"{result.model}: {result.method}" + ("" if result.h is None else f", h = {result.h:g} s"))
+    step = "" if result.h is None else f", h = {result.h:g} s"
+    axes[0].set_title(title or f"{result.model}: {result.method}{step}")
     return fig
 
 
