@@ -165,16 +165,19 @@ def plot_regions(methods=("euler", "rk2", "rk4", "merson"), kind="stability", no
     if resolution < 11:
         raise SpecError(f"`resolution` must be at least 11; got {resolution}")
 
-    fig, axes = _axes(ax, len(kinds), figsize or (6.0 * len(kinds), 5.0))
-    plane = "hλ" if normalize is None else (
-        "hλ/N_f" if normalize == "stages" else "hλ/w")
-    for axk, knd in zip(axes, kinds):
+    ranges = []
+    for knd in kinds:
         xr, yr = (re, im) if (re is not None and im is not None) else _extent(
             tabs, (knd,), weights, tol, damping_tol)
-        if re is not None:
-            xr = re
-        if im is not None:
-            yr = im
+        ranges.append((re if re is not None else xr, im if im is not None else yr))
+    if figsize is None:  # equal-aspect panels: size the figure to them, no empty bands between
+        h_in = 4.6
+        widths = [h_in * (xr[1] - xr[0]) / (yr[1] - yr[0]) for xr, yr in ranges]
+        figsize = (sum(min(max(w, 2.5), 9.0) for w in widths) + 1.0 * len(kinds), h_in + 0.9)
+    fig, axes = _axes(ax, len(kinds), figsize)
+    plane = "hλ" if normalize is None else (
+        "hλ/N_f" if normalize == "stages" else "hλ/w")
+    for axk, knd, (xr, yr) in zip(axes, kinds, ranges):
         x = np.linspace(xr[0], xr[1], resolution)
         y = np.linspace(yr[0], yr[1], resolution)
         X, Y = np.meshgrid(x, y)

@@ -140,3 +140,12 @@ def test_regions_highlight_the_chosen_method():
     handles = ax.get_legend().legend_handles
     widths = {t.get_text(): h.get_linewidth() for t, h in zip(ax.get_legend().get_texts(), handles)}
     assert max(widths.values()) == 3.0 and widths[[lbl for lbl in labels if lbl.endswith("(chosen)")][0]] == 3.0
+
+
+def test_regions_panels_fill_the_figure():
+    """Equal-aspect panels: the figure is sized to them, no wide empty band between the two."""
+    fig = plots.plot_regions(["euler", "rk4"], kind="both", resolution=41)
+    fig.canvas.draw()
+    boxes = [a.get_position() for a in fig.axes]
+    assert sum(b.width for b in boxes) > 0.7
+    assert boxes[1].x0 - boxes[0].x1 < 0.15
