@@ -65,6 +65,14 @@ JSON output is strict: NaN is null, ±infinity the strings "inf" / "-inf", compl
 
 _MAX_DEFAULT_STEPS = 10_000_000
 
+_SIMULATE_STEP = """A transient of MODEL from its start values (or --from-steady), inputs held (--input) or stepped (--step).
+
+The step of a fixed-step method: without --h, the largest 1-2-5 number not above 1e-3 s and not above
+the step advice's h_accurate (paper 2's accuracy region, 10 %) for the eigenvalues of the model linearised
+at the start point (delays held at their start values); a run that would need more than 1e7 steps stops
+and asks for --h or another method. A given --h that puts some h·λ outside the method's stability region
+(or hides an unstable eigenvalue inside it) stops with exit code 4 unless --allow-unstable is given."""
+
 
 class UsageError(LpreError, ValueError):
     """A bad command line."""
@@ -639,11 +647,12 @@ def build_parser() -> argparse.ArgumentParser:
     mo.add_argument("--json", action="store_true")
     mo.set_defaults(func=cmd_modes)
 
-    si = sub.add_parser("simulate", help="a transient")
+    si = sub.add_parser("simulate", help="a transient", formatter_class=argparse.RawDescriptionHelpFormatter,
+                        description=_SIMULATE_STEP)
     model_args(si)
     si.add_argument("--t-end", required=True, type=_num("--t-end", positive=True), help="s")
     si.add_argument("--h", type=_num("--h", positive=True),
-                    help="step, s (default: from the step advice for fixed-step methods, see --help of lpre-sym)")
+                    help="step, s (default: from the step advice for fixed-step methods, see above)")
     si.add_argument("--method", default="euler", help="euler, rk2, heun, rk4, merson, merson-adaptive, cvodes, idas")
     si.add_argument("--approx", help="simulate the approximated model (default: exact delays)")
     si.add_argument("--input", action="append", metavar="NAME=VALUE", help="input held at VALUE (repeatable)")
