@@ -100,3 +100,23 @@ def test_bad_arguments():
         margins(m, "e", "y", f_max=float("nan"))
     with pytest.raises(TypeError):
         margins(m, "e", "y", bogus=1)
+
+
+def test_integrator_with_delay_and_an_algebraic_loop_variable():
+    """L(s) = k e^{-s tau} / s through an algebraic variable: w_c = k, PM = 90° - k tau (deg),
+    phase crossover pi/2 + w tau = pi, GM = w_180 / k."""
+    k, tau = 3.0, 0.2
+    m = ls.Model("integrator")
+    x = m.state("x")
+    z = m.algebraic("z")
+    e = m.input("e")
+    m.alg(z - k * m.delay(e, tau, name="d"), name="gain")
+    m.ode(x, z)
+    m.output("y", x)
+    mg = margins(m, "e", "y", f_min=1e-3, f_max=100.0)
+    assert mg.gain_crossover == pytest.approx(k / (2 * math.pi), rel=1e-10)
+    assert mg.phase_margin == pytest.approx(90.0 - math.degrees(k * tau), abs=1e-8)
+    w180 = math.pi / (2 * tau)
+    assert mg.phase_crossover == pytest.approx(w180 / (2 * math.pi), rel=1e-10)
+    assert mg.gain_margin == pytest.approx(w180 / k, rel=1e-9)
+    assert mg.delay_margin == pytest.approx(math.radians(90.0 - math.degrees(k * tau)) / k, rel=1e-8)
