@@ -148,20 +148,49 @@ def cmd_modes(args):
         eigs = linearize(mo).eigenvalues()
         label = (", ".join(f"{k}: {v}" for k, v in mo.meta.get("approximation", {}).items())
                  if spec else "no delays")
-    ms = modes(eigs, f_max, oscillatory=not args.real)
+    exact, re_chk = (None, None) if args.exact else _exact_for_check(m, mo, f_max)
+    ms = modes(eigs, f_max, oscillatory=not args.real, exact=exact, re_min=re_chk)
     if args.json:
         _print_json({"model": m.name, "treatment": label, "f_max": f_max,
-                     "modes": [{"freq_hz": mo_.freq, "decrement": mo_.decrement, "eigenvalue": _c(mo_.eigenvalue)}
-                               for mo_ in ms],
+                     "modes": [_mode_json(mo_) for mo_ in ms],
                      "eigenvalues": [_c(e) for e in eigs]})
         return 0
     print(f"model {m.name}: modes in 0…{f_max:g} Hz ({label})")
-    print(f"  {'f, Hz':>9} {'δ':>9} {'Re λ':>11} {'Im λ':>11}")
-    for mo_ in ms:
-        print(f"  {mo_.freq:>9.3f} {mo_.decrement:>9.4f} {mo_.eigenvalue.real:>11.4f} {mo_.eigenvalue.imag:>11.4f}")
+    if exact is not None:
+        print(f"  checked against the exact roots in 0…{1.1 * f_max:g} Hz, Re λ ≥ {re_chk:g} 1/s: "
+              f"a mode matches an exact root within {ms.match_tol:.0%} (relative distance in λ); "
+              "reproduced = |Δf| ≤ 1 %, |Δδ| ≤ max(0.05, 3 %)")
+        print(ms)
+    else:
+        print(f"  {'f, Hz':>9} {'δ':>9} {'Re λ':>11} {'Im λ':>11}")
+        for mo_ in ms:
+            print(f"  {mo_.freq:>9.3f} {mo_.decrement:>9.4f} {mo_.eigenvalue.real:>11.4f} "
+                  f"{mo_.eigenvalue.imag:>11.4f}")
     unstable = [e for e in eigs if e.real > 0]
     print(f"  {'stable' if not unstable else f'UNSTABLE: {len(unstable)} root(s) with Re λ > 0'}")
     return 0
+
+
+def _exact_for_check(m, mo, f_max):
+    """The exact roots to check an approximated model's modes against (None without delays)."""
+    if not m.delays:
+        return None, None
+    rep = mo.meta.get("auto_report")
+    if rep is not None:
+        return rep.exact, 1.1 * rep.re_min
+    from .spectrum import exact_spectrum
+    re_chk = -11.0 * f_max
+    return exact_spectrum(m, f_max=1.1 * f_max, re_min=re_chk), re_chk
+
+
+def _mode_json(mo_):
+    d = {"freq_hz": mo_.freq, "decrement": mo_.decrement, "eigenvalue": _c(mo_.eigenvalue)}
+    if mo_.multiplicity > 1:
+        d["multiplicity"] = mo_.multiplicity
+    if mo_.match is not None or mo_.artefact is not None:
+        d["match"] = None if mo_.match is None else _c(mo_.match)
+        d["artefact"] = mo_.artefact
+    return d
 
 
 # -- simulate -------------------------------------------------------------------

@@ -73,7 +73,10 @@ def run(out="out", f_max=50.0, model="lpre_engine", schemes=SCHEMES, quiet=False
     say(f"model {m.name}: {len(m.states)} states, {len(m.algebraics)} algebraic, {len(m.delays)} delays "
         f"({', '.join(f'{d.name}={d.tau:g} s' for d in m.delays)})")
     op = ls.steady_state(m)
-    exact = ls.exact_spectrum(m, f_max=f_max, op=op)
+    # the exact roots of a slightly larger window, so that band-edge modes find theirs
+    re_min = -10.0 * f_max
+    exact_ext = np.asarray(ls.exact_spectrum(m, f_max=1.1 * f_max, op=op, re_min=1.1 * re_min))
+    exact = exact_ext[(exact_ext.imag <= 2 * np.pi * f_max) & (exact_ext.real >= re_min)]
     exact_modes = ls.modes(exact, f_max, oscillatory=True)
 
     results = {}
@@ -84,22 +87,17 @@ def run(out="out", f_max=50.0, model="lpre_engine", schemes=SCHEMES, quiet=False
                              nstates=len(ma.states))
 
     def match(modes_a, modes_ref):
-        """Pair each reference mode with a distinct approximated mode, nearest pairs first."""
-        pairs = sorted(((abs(a.eigenvalue - r.eigenvalue), i, j) for i, r in enumerate(modes_ref)
-                        for j, a in enumerate(modes_a)))
-        rows, used = [None] * len(modes_ref), set()
-        for dist, i, j in pairs:
-            if rows[i] is None and j not in used:
-                rows[i] = modes_a[j]
-                used.add(j)
-        return rows
+        """For each exact mode, the approximated mode whose ``.match`` it is (or None)."""
+        by_root = {mo.match: mo for mo in modes_a if mo.match is not None}
+        return [by_root.get(r.eigenvalue) for r in modes_ref]
 
     say(f"\nexact spectrum of the delay system, 0…{f_max:g} Hz: {len(exact_modes)} oscillatory modes")
     header = f"  {'mode':>4} {'exact f, Hz':>11} {'δ':>8}"
     for spec in schemes:
         header += f" | {spec[:14]:>14} f     δ"
     say(header)
-    approx_modes = {spec: ls.modes(r["eig"], f_max, oscillatory=True) for spec, r in results.items()}
+    approx_modes = {spec: ls.modes(r["eig"], f_max, oscillatory=True, exact=exact_ext, re_min=1.1 * re_min)
+                    for spec, r in results.items()}
     matched = {spec: match(approx_modes[spec], exact_modes) for spec in schemes}
     for i, em in enumerate(exact_modes):
         line = f"  {i + 1:>4} {em.freq:>11.3f} {em.decrement:>8.3f}"
@@ -107,6 +105,10 @@ def run(out="out", f_max=50.0, model="lpre_engine", schemes=SCHEMES, quiet=False
             mm = matched[spec][i]
             line += f" | {mm.freq:>9.3f} {mm.decrement:>7.3f}" if mm else f" | {'—':>17}"
         say(line)
+    say(f"artefacts (modes with Re λ ≥ {re_min:g} 1/s and no exact root within "
+        f"{100 * ls.linear.MATCH_TOL:g} %): "
+        + ", ".join(f"{s}: {sum(mo.eigenvalue.real >= re_min for mo in approx_modes[s].artefacts)}"
+                    for s in schemes))
     say("\nstates added per scheme: " + ", ".join(f"{s}: {r['nstates'] - len(m.states)}" for s, r in results.items()))
     say("automatic choice per delay: " + ", ".join(f"{k}={v}" for k, v in results["auto"]["approx"].items())
         if "auto" in results else "")
@@ -144,7 +146,8 @@ def run(out="out", f_max=50.0, model="lpre_engine", schemes=SCHEMES, quiet=False
                             for mo in exact_modes],
                   "roots_in_box": [cz(z) for z in exact]},
         "schemes": {spec: {"approximation": r["approx"], "states": r["nstates"],
-                           "modes": [{"freq_hz": mo.freq, "decrement": mo.decrement} for mo in approx_modes[spec]],
+                           "modes": [{"freq_hz": mo.freq, "decrement": mo.decrement, "artefact": mo.artefact}
+                                     for mo in approx_modes[spec]],
                            "matched_to_exact": [None if mm is None else {"freq_hz": mm.freq, "decrement": mm.decrement}
                                                 for mm in matched[spec]],
                            "freqresp_max_rel_error": err_table[spec]}

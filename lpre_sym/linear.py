@@ -124,6 +124,10 @@ class Mode:
 #: |λ − μ| ≤ MATCH_TOL · |μ| (relative distance in λ).
 MATCH_TOL = 0.1
 
+#: Accuracy that makes a matched mode "reproduced" in the table of :func:`modes` (and the
+#: default of ``approximate(m, "auto")``): |Δf| ≤ FREQ_TOL·f and |Δδ| ≤ max(DECREMENT_TOL, DECREMENT_RTOL·δ).
+FREQ_TOL, DECREMENT_TOL, DECREMENT_RTOL = 0.01, 0.05, 0.03
+
 #: A cluster of k ≥ 2 computed eigenvalues within |c|·(CLUSTER_EPS)^(1/k) of
 #: their mean c, and isolated (no other eigenvalue within 3 times that
 #: spread), is one defective eigenvalue c of multiplicity k split by rounding
@@ -216,6 +220,9 @@ class ModeTable(list):
         return [mo for mo in self if mo.match is not None]
 
     def __str__(self):
+        """One row per mode; with exact roots: the match, the errors and a status — "reproduced"
+        (|Δf| ≤ 1 %, |Δδ| ≤ max(0.05, 3 %)), "matched, inaccurate", "ARTEFACT" (no exact root within
+        the matching distance) or "outside the exact window"."""
         checked = self.exact is not None
         head = f"  {'f, Hz':>9} {'δ':>9} {'Re λ':>11} {'Im λ':>11}"
         if checked:
@@ -227,8 +234,12 @@ class ModeTable(list):
             if checked:
                 if mo.match is not None:
                     de = mo.decrement_error
+                    ok = (mo.match_freq == mo.freq == 0) or (
+                        mo.match_freq > 0 and abs(mo.freq_error) <= FREQ_TOL
+                        and abs(de) <= max(DECREMENT_TOL, DECREMENT_RTOL * abs(mo.match_decrement)))
                     ln += (f"  {mo.match_freq:>9.3f} {mo.match_decrement:>9.4f} "
-                           f"{100 * mo.freq_error:>7.2f} {de:>8.4f}  confirmed")
+                           f"{100 * mo.freq_error:>7.2f} {de:>8.4f}  "
+                           + ("reproduced" if ok else "matched, inaccurate"))
                 elif mo.artefact:
                     ln += f"  {'—':>9} {'—':>9} {'':>7} {'':>8}  ARTEFACT (no exact root within {self.match_tol:.0%})"
                 else:
@@ -237,7 +248,7 @@ class ModeTable(list):
                 ln += f"  (×{mo.multiplicity})"
             lines.append(ln)
         if checked and self.missed:
-            lines.append("  exact roots not reproduced: " + ", ".join(
+            lines.append("  exact roots without a match: " + ", ".join(
                 f"{mo.freq:.3f} Hz δ {mo.decrement:.4g}" for mo in self.missed))
         return "\n".join(lines)
 

@@ -317,7 +317,7 @@ def _step_check_block(s, method_name, h, x0, z0, u0, p, notes, idx, where):
 
 def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, step_lag=(), substeps=None,
              t_out=None, start=None, past=None, t0=0.0, jit=False, rtol=1e-6, atol=1e-8, warn=True,
-             newton_iters=4, newton_tol=1e-8, max_steps=1_000_000, h_min=None) -> SimulationResult:
+             newton_iters=4, newton_tol=1e-8, max_steps=1_000_000, h_min=None, f_max=50.0) -> SimulationResult:
     """Simulate a transient.
 
     Parameters
@@ -371,6 +371,9 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         Step budget of ``"merson-adaptive"``.
     h_min : float, keyword-only
         Smallest step of ``"merson-adaptive"`` (default ``1e-12·max(1, |t_end|)``).
+    f_max : float, keyword-only
+        With ``delays="auto"``: the band (Hz) whose modes the approximants
+        must reproduce (see :func:`lpre_sym.approximate`).
 
     Returns
     -------
@@ -415,7 +418,7 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         from .transform import approximate
 
         if model.delays:
-            model = approximate(model, delays)
+            model = approximate(model, delays, f_max=f_max)
             notes.append(f"delays replaced by approximants: {model.meta.get('approximation', delays)}")
         else:
             notes.append("delays= ignored: the model has no delays")

@@ -166,3 +166,99 @@ def test_modes_definition():
     real = [mo for mo in ms if mo.freq == 0]
     assert real[0].decrement == np.inf
     assert ls.modes([lam, -5.0], 50, oscillatory=True)[0].freq == pytest.approx(f)
+
+
+# -- modes checked against exact roots ---------------------------------------------------
+
+def _lam(f, delta):
+    return -delta * f + 2j * np.pi * f
+
+
+def test_modes_match_exact_roots_one_to_one():
+    exact = np.array([_lam(8.0, 1.5), _lam(21.0, 0.4), _lam(33.0, 3.0), -12.0, _lam(60.0, 1.0)])
+    exact = np.concatenate([exact, exact.conj()])
+    good = _lam(8.0 * 1.002, 1.5 - 0.01)          # 0.2 % in f
+    near21 = _lam(21.0 * 0.99, 0.43)              # the nearest to 21 Hz ...
+    rival21 = _lam(21.0 * 1.06, 0.8)              # ... and a second, farther one: one-to-one leaves it unmatched
+    spurious = _lam(14.0, 9.0)                    # 14 Hz: no exact root within 10 %
+    far = _lam(2.1, 404.0)                        # pade:1's heavily damped mode: far from everything
+    eigs = np.array([good, near21, rival21, spurious, far, -12.3])
+    eigs = np.concatenate([eigs, eigs[:5].conj()])
+    ms = ls.modes(eigs, 50.0, exact=exact)
+    by_f = {round(mo.freq, 1): mo for mo in ms}
+    assert by_f[8.0].match == pytest.approx(exact[0]) and not by_f[8.0].artefact
+    assert by_f[8.0].freq_error == pytest.approx(0.002, rel=1e-9)
+    assert by_f[8.0].decrement_error == pytest.approx(-0.01, rel=1e-9)
+    assert by_f[20.8].match == pytest.approx(exact[1])
+    assert by_f[22.3].match is None and by_f[22.3].artefact
+    assert by_f[14.0].artefact and by_f[2.1].artefact
+    assert by_f[0.0].match == pytest.approx(-12.0) and by_f[0.0].decrement == np.inf
+    # the exact 33 Hz mode is not reproduced; 60 Hz is above f_max and not reported
+    assert [round(mo.freq, 3) for mo in ms.missed] == [33.0]
+    # the rival is within the distance, but the root is taken by the nearer mode
+    assert abs(rival21 - exact[1]) / abs(exact[1]) < ls.linear.MATCH_TOL
+    # the distance is relative in λ, |λ − μ| ≤ match_tol·|μ|: the 14 Hz mode reaches the free 33 Hz root
+    mu = _lam(10.0, 1.0)
+    lam = mu + 0.15 * abs(mu)
+    assert ls.modes([lam], 50.0, exact=[mu])[0].artefact
+    assert ls.modes([lam], 50.0, exact=[mu], match_tol=0.151)[0].match == mu
+    table = str(ms)
+    assert "ARTEFACT" in table and "reproduced" in table and "33.000 Hz" in table
+
+
+def test_modes_outside_the_exact_window_are_not_judged():
+    exact = [_lam(10.0, 1.0)]
+    ms = ls.modes([_lam(10.0, 1.0) * 1.001, _lam(5.0, 120.0)], 50.0, exact=exact, re_min=-500.0)
+    assert ms[0].artefact is None and ms[0].match is None        # Re = -600 < re_min: unchecked
+    assert ms[1].artefact is False
+    with pytest.raises(ls.SpecError, match="match_tol"):
+        ls.modes(exact, 50.0, exact=exact, match_tol=0.0)
+
+
+@pytest.mark.parametrize("k", [2, 3, 4, 6, 8])
+def test_split_defective_eigenvalue_is_one_real_mode(k):
+    """A Jordan block in random orthogonal coordinates: LAPACK returns k eigenvalues spread by ~ε^(1/k)."""
+    rng = np.random.default_rng(k)
+    J = -4000.0 * np.eye(k) + np.diag(np.full(k - 1, 8000.0), -1)
+    Q, _ = np.linalg.qr(rng.standard_normal((k, k)))
+    ev = np.linalg.eigvals(Q @ J @ Q.T)
+    pair = _lam(3.0, 0.5)
+    eigs = np.concatenate([ev, [pair, pair.conjugate(), -7.0]])
+    ms = ls.modes(eigs, 50.0)
+    assert [mo.freq for mo in ms if mo.freq > 0] == [pytest.approx(3.0)]
+    (big,) = [mo for mo in ms if mo.multiplicity > 1]
+    assert big.multiplicity == k and big.freq == 0.0 and big.eigenvalue == pytest.approx(-4000.0, rel=1e-3)
+    assert ls.modes(eigs, 50.0, oscillatory=True)[0].freq == pytest.approx(3.0)
+
+
+def test_a_genuine_lightly_split_pair_stays_oscillatory():
+    """The same size of imaginary part as a split 4-fold root, but a single isolated pair: a real mode of it."""
+    lam = -4000.0 + 0.78j
+    ms = ls.modes([lam, lam.conjugate(), -10.0], 1.0, oscillatory=True)
+    assert len(ms) == 1 and ms[0].freq == pytest.approx(0.78 / (2 * np.pi)) and ms[0].multiplicity == 1
+
+
+@pytest.mark.parametrize("g", [1e-12, 1e-10])
+def test_chain_pade1_repeated_poles_are_not_oscillatory(g):
+    """x' = -10x + u + g·x(t-τ), w' = -3w + x(t-τ): the 4 poles -8/τ of chain:4*pade:1 barely couple.
+
+    LAPACK returns them as two complex pairs (f ≈ 0.1 Hz, δ ≈ 3e4 for g = 1e-12, the artefact of the
+    issue); they are one real root of multiplicity 4.
+    """
+    m = ls.Model("weak")
+    x = m.state("x", 0.1)
+    u = m.input("u", 1.0)
+    d = m.delay(x, 0.002, name="d")
+    m.ode(x, -10 * x + u + g * d)
+    w = m.state("w", 0.0)
+    m.ode(w, -3 * w + d)
+    m.output("y", w)
+    lin = ls.linearize(approximate(m, "chain:4*pade:1"))
+    ev = lin.eigenvalues()
+    near = ev[np.abs(ev + 4000.0) < 50.0]
+    assert near.size == 4 and np.max(np.abs(near.imag)) > 0.1      # what LAPACK gives
+    ms = ls.modes(lin, 50.0)
+    assert all(mo.freq == 0 for mo in ms)
+    (quad,) = [mo for mo in ms if mo.multiplicity == 4]
+    assert quad.eigenvalue.real == pytest.approx(-4000.0, rel=1e-6)
+    assert ls.modes(lin, 50.0, oscillatory=True) == []
