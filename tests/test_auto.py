@@ -1,0 +1,210 @@
+"""``approximate(m, "auto", f_max=...)`` chosen by the modes, checked against exact roots computed here.
+
+The references: Lambert W for the scalar delay system, ``exact_spectrum`` (argument-principle box
+search of the true delay system) for the others, and the approximated model's own CasADi
+linearisation — never the search's internal numbers.
+"""
+
+import json
+import os
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.special import lambertw
+
+import lpre_sym as ls
+from lpre_sym.errors import SpecError, SpectrumError
+from lpre_sym.transform import approximate
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _fd(lam):
+    f = lam.imag / (2 * np.pi)
+    return f, -lam.real / f
+
+
+def check_band(model, ma, exact, f_max, re_min, *, ftol=0.01, dabs=0.05, drel=0.03, near=0.1):
+    """Every exact oscillatory root of the band has an eigenvalue of ``ma`` within the tolerances, and
+    every oscillatory eigenvalue of ``ma`` in the band lies within ``near``·|μ| of an exact root."""
+    ev = ls.linearize(ma).eigenvalues()
+    ev = ev[ev.imag > 1e-9 * np.abs(ev)]
+    band = lambda z: (z.imag > 0) & (z.imag <= 2 * np.pi * f_max) & (z.real >= re_min)  # noqa: E731
+    ex_band = exact[band(exact) & (exact.imag > 1e-9 * np.abs(exact))]
+    assert ex_band.size, "the test needs exact oscillatory roots in the band"
+    for mu in ex_band:
+        fm, dm = _fd(mu)
+        f, d = _fd(ev)
+        ok = (np.abs(f - fm) <= ftol * fm) & (np.abs(d - dm) <= max(dabs, drel * abs(dm)))
+        assert ok.any(), f"exact root {fm:.4g} Hz δ {dm:.4g} not reproduced"
+    for lam in ev[band(ev)]:
+        dist = np.min(np.abs(exact - lam) / np.abs(exact))
+        assert dist <= near, f"spurious mode {_fd(lam)[0]:.4g} Hz δ {_fd(lam)[1]:.4g} ({dist:.2g} from any root)"
+    return ex_band
+
+
+@pytest.fixture(scope="module")
+def engine():
+    return ls.load_model("lpre_engine")
+
+
+def test_auto_on_lpre_engine_reproduces_the_five_exact_modes(engine):
+    exact = np.asarray(ls.exact_spectrum(engine, f_max=55.0, re_min=-550.0))
+    ma, rep = approximate(engine, "auto", f_max=50.0, return_report=True)
+    ex_band = check_band(engine, ma, exact, 50.0, -500.0)
+    fd = sorted(_fd(mu) for mu in ex_band)
+    assert len(fd) == 5
+    # the two modes the phase rule's choice missed or invented around (issue #10)
+    assert any(abs(f - 20.69) < 0.05 and abs(d - 7.62) < 0.05 for f, d in fd)
+    assert any(abs(f - 48.25) < 0.05 and abs(d - 2.48) < 0.05 for f, d in fd)
+    added = len(ma.states) - len(engine.states)
+    assert added == rep.states_added and added <= 24
+    assert rep.ok and rep.specs == ma.meta["approximation"] and ma.meta["auto_report"] is rep
+    assert len(rep.modes) == 5 and all(mo.match is not None for mo in rep.modes)
+    assert rep.worst_freq_error <= 0.01 and rep.worst_decrement_error <= 0.05 * 2.5
+    # the phase rule's start failed, and the search went on from it
+    assert rep.steps[0][0] == rep.start and rep.steps[0][2] != "ok" and rep.steps[-1][2] == "ok"
+    assert "20.7" in str(rep) or "20.71" in str(rep)
+
+
+@pytest.mark.parametrize("f_max", [30.0, 60.0])
+def test_auto_on_a_scalar_delay_system_against_lambert_w(f_max):
+    a, b, tau = -1.0, -30.0, 0.05
+    m = ls.Model("scalar")
+    x = m.state("x", 0.0)
+    u = m.input("u", 0.0)
+    m.ode(x, a * x + b * m.delay(x, tau, name="d") + u)
+    m.output("y", x)
+    k = np.arange(-12, 13)
+    exact = a + lambertw(b * tau * np.exp(-a * tau), k) / tau
+    ma = approximate(m, "auto", f_max=f_max)
+    n = len(check_band(m, ma, exact, f_max, -10 * f_max))
+    assert n == {30.0: 2, 60.0: 3}[f_max]
+
+
+def _two_delays():
+    m = ls.Model("two")
+    p = m.state("p", 0.0)
+    q = m.state("q", 0.0)
+    u = m.input("u", 0.0)
+    m.ode(p, -2 * p + 40 * q - 25 * m.delay(q, 0.02, name="dq") + u)
+    m.ode(q, -30 * p - q - 8 * m.delay(p, 0.007, name="dp"))
+    m.output("y", p)
+    return m
+
+
+def test_auto_on_a_two_delay_system_at_another_band():
+    m = _two_delays()
+    exact = np.asarray(ls.exact_spectrum(m, f_max=22.0, re_min=-220.0))
+    ma, rep = approximate(m, "auto", f_max=20.0, return_report=True)
+    check_band(m, ma, exact, 20.0, -200.0)
+    assert rep.re_min == -200.0 and rep.f_max == 20.0
+    # the per-delay phase rule alone leaves a spurious mode in this band
+    assert "spurious" in rep.steps[0][2]
+
+
+def test_auto_tolerances_and_budget(engine):
+    base = approximate(engine, "auto", f_max=50.0, return_report=True)[1]
+    tight = approximate(engine, "auto", f_max=50.0, freq_tol=0.002, return_report=True)[1]
+    assert tight.states_added >= base.states_added and tight.worst_freq_error <= 0.002
+    with pytest.raises(SpecError, match="max_states = 12"):
+        approximate(engine, "auto", f_max=50.0, max_states=12)
+    with pytest.raises(SpecError, match="freq_tol"):
+        approximate(engine, "auto", f_max=50.0, freq_tol=0.0)
+    with pytest.raises(SpecError, match="re_min"):
+        approximate(engine, "auto", f_max=50.0, re_min=10.0)
+    with pytest.raises(SpecError, match="'duct.tau'"):
+        approximate(engine, {"duct.tau": "exact", "*": "auto"}, f_max=50.0)
+    with pytest.raises(TypeError):
+        approximate(engine, "auto", f_maximum=50.0)
+
+
+def test_auto_without_an_exact_spectrum_raises_ours(monkeypatch):
+    import lpre_sym.spectrum as spectrum
+
+    def fail(*a, **k):
+        raise SpectrumError("the contour count did not converge")
+    monkeypatch.setattr(spectrum, "exact_spectrum", fail)
+    with pytest.raises(SpectrumError, match="fixed scheme"):
+        approximate(_two_delays(), "auto", f_max=20.0)
+
+
+def test_the_search_matrix_is_the_approximated_models_linearisation(engine):
+    from lpre_sym.approximants import approximant
+    from lpre_sym.linear import _blocks
+    from lpre_sym.transform import _approx_state_matrix
+    specs = {"duct.tau": "pade:5", "cc.tau_g": "pade:1", "cc.tau_f": "chain:2*pade:1", "gg.tau_o": "product:3",
+             "gg.tau_f": "pade:2"}
+    s = engine.system()
+    op = ls.steady_state(engine)
+    reals = [approximant(specs[n]).realization() for n in s.d_names]
+    A = _approx_state_matrix(_blocks(s, op), s.tau0, reals)
+    got = np.sort_complex(np.linalg.eigvals(A))
+    ref = np.sort_complex(ls.linearize(approximate(engine, specs)).eigenvalues())
+    np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-9 * np.max(np.abs(ref)))
+
+
+def test_simulate_and_sweep_pass_f_max_through():
+    a, b, tau = -1.0, -30.0, 0.05
+    m = ls.Model("scalar")
+    k = m.parameter("k", 1.0)
+    x = m.state("x", 0.0)
+    u = m.input("u", 0.0)
+    m.ode(x, a * k * x + b * m.delay(x, tau, name="d") + u)
+    m.output("y", x)
+    for f_max, spec in ((30.0, "pade:6"), (60.0, "pade:11")):
+        assert approximate(m, "auto", f_max=f_max).meta["approximation"] == {"d": spec}
+        res = ls.simulate(m, 0.01, method="rk4", h=1e-4, delays="auto", f_max=f_max)
+        assert any(spec in note for note in res.notes)
+    sw = ls.sweep(m, {"k": [1.0, 1.5]}, approx="auto", f_max=60.0)
+    assert sw.eigenvalues.shape == (2, 12)
+
+
+# -- the CLI column ---------------------------------------------------------------------
+
+def _run(argv):
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    r = subprocess.run([sys.executable, "-m", "lpre_sym", *argv], cwd=ROOT, capture_output=True, text=True,
+                       timeout=300, env=env)
+    return r.returncode, r.stdout, r.stderr
+
+
+@pytest.fixture(scope="module")
+def cli_runs():
+    jobs = {"pade4": ["modes", "lpre_engine", "--approx", "pade:4"],
+            "pade4 json": ["modes", "lpre_engine", "--approx", "pade:4", "--json"],
+            "auto": ["modes", "lpre_engine"]}
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        futs = {k: pool.submit(_run, v) for k, v in jobs.items()}
+        return {k: f.result() for k, f in futs.items()}
+
+
+def test_cli_modes_column_says_which_modes_are_artefacts(cli_runs, engine):
+    exact = np.asarray(ls.exact_spectrum(engine, f_max=55.0, re_min=-550.0))
+    code, out, err = cli_runs["pade4"]
+    assert code == 0, err
+    rows = {}
+    for ln in out.splitlines():
+        parts = ln.split()
+        try:
+            rows[round(float(parts[0]), 1)] = ln
+        except (ValueError, IndexError):
+            continue
+    ev = ls.linearize(approximate(engine, "pade:4")).eigenvalues()
+    for lam in ev[(ev.imag > 0) & (ev.imag <= 2 * np.pi * 50) & (ev.real >= -550)]:
+        f = round(lam.imag / (2 * np.pi), 1)
+        near = np.min(np.abs(exact - lam) / np.abs(exact)) <= 0.1
+        assert ("ARTEFACT" in rows[f]) != near, rows[f]
+    assert "ARTEFACT" in rows[24.6] and "reproduced" in rows[11.9]
+    assert "without a match" in out and "20.688" in out and "48.247" in out
+    code, out, err = cli_runs["pade4 json"]
+    data = json.loads(out)
+    flags = {round(mo["freq_hz"], 1): mo["artefact"] for mo in data["modes"]}
+    assert flags[24.6] is True and flags[46.0] is False
+    code, out, err = cli_runs["auto"]
+    assert code == 0, err
+    assert "ARTEFACT" not in out and out.count("reproduced") >= 5 + 1   # five rows and the legend
