@@ -62,6 +62,61 @@ class _Out:
         return target
 
 
+def _fmt_errors(exact_modes, tables, nstates, f_max, re_min):
+    """The text of :func:`mode_errors` from the exact modes and each scheme's checked ModeTable."""
+    from .linear import MATCH_TOL
+    lines = [f"exact modes of the delay system, 0…{f_max:g} Hz, Re λ ≥ {re_min:g} 1/s:",
+             "   " + "  ".join(f"{mo.freq:.3f} Hz δ {mo.decrement:.4g}" for mo in exact_modes),
+             f"each approximant's mode matching each exact root: Δf in %, Δδ (— : none within "
+             f"{100 * MATCH_TOL:g} %)",
+             f"  {'scheme':<15} {'states':>6}" + "".join(f"{f'{mo.freq:.1f} Hz':>15}" for mo in exact_modes)]
+    for spec, table in tables.items():
+        by_root = {mo.match: mo for mo in table if mo.match is not None}
+        row = f"  {spec:<15} {nstates[spec]:>6}"
+        for em in exact_modes:
+            mo = by_root.get(em.eigenvalue)
+            row += f"{'—':>15}" if mo is None else f"{100 * mo.freq_error:>+8.2f} {mo.decrement_error:>+6.3f}"
+        lines.append(row)
+    lines.append("artefacts: oscillatory modes in the band with no exact root within "
+                 f"{100 * MATCH_TOL:g} %")
+    for spec, table in tables.items():
+        arts = [mo for mo in table.artefacts if mo.freq <= f_max and mo.eigenvalue.real >= re_min]
+        lines.append(f"  {spec:<15} " + (", ".join(f"{mo.freq:.2f} Hz δ {mo.decrement:.3g}" for mo in arts)
+                                         or "none"))
+    return "\n".join(lines)
+
+
+def mode_errors(model="lpre_engine", f_max=50.0, schemes=SCHEMES):
+    """The exact modes in 0…f_max and each approximant's errors on them, as text.
+
+    Every mode of an approximated model is paired with an exact root by
+    :func:`lpre_sym.modes` (``exact=``, relative distance in λ at most
+    ``MATCH_TOL``); the table gives Δf (%) and Δδ of the pair per exact mode,
+    and lists the approximated modes in the window that pair with none.
+
+    Examples
+    --------
+    >>> print(mode_errors("lpre_engine", 50.0, ["pade:2"]))  # doctest: +ELLIPSIS
+    exact modes of the delay system, 0…50 Hz, Re λ ≥ -500 1/s:
+    ...
+      pade:2              10    +0.02 -0.000   +0.03 -0.004              —    -0.02 +0.010              —
+    ...
+    """
+    import lpre_sym as ls
+    m = ls.load_model(model) if isinstance(model, str) else model
+    op = ls.steady_state(m)
+    re_min = -10.0 * f_max
+    exact_ext = np.asarray(ls.exact_spectrum(m, f_max=1.1 * f_max, op=op, re_min=1.1 * re_min))
+    exact = exact_ext[(exact_ext.imag <= 2 * np.pi * f_max) & (exact_ext.real >= re_min)]
+    exact_modes = ls.modes(exact, f_max, oscillatory=True)
+    tables, nstates = {}, {}
+    for spec in schemes:
+        ma = ls.approximate(m, spec, f_max=f_max)
+        tables[spec] = ls.modes(ls.linearize(ma), f_max, oscillatory=True, exact=exact_ext, re_min=1.1 * re_min)
+        nstates[spec] = len(ma.states) - len(m.states)
+    return _fmt_errors(exact_modes, tables, nstates, f_max, re_min)
+
+
 def run(out="out", f_max=50.0, model="lpre_engine", schemes=SCHEMES, quiet=False):
     """Run the study; returns the report dict (also written to ``out/report.json``)."""
     import lpre_sym as ls
@@ -105,10 +160,8 @@ def run(out="out", f_max=50.0, model="lpre_engine", schemes=SCHEMES, quiet=False
             mm = matched[spec][i]
             line += f" | {mm.freq:>9.3f} {mm.decrement:>7.3f}" if mm else f" | {'—':>17}"
         say(line)
-    say(f"artefacts (modes with Re λ ≥ {re_min:g} 1/s and no exact root within "
-        f"{100 * ls.linear.MATCH_TOL:g} %): "
-        + ", ".join(f"{s}: {sum(mo.eigenvalue.real >= re_min for mo in approx_modes[s].artefacts)}"
-                    for s in schemes))
+    say("\n" + _fmt_errors(exact_modes, approx_modes, {s: r["nstates"] - len(m.states) for s, r in results.items()},
+                           f_max, re_min))
     say("\nstates added per scheme: " + ", ".join(f"{s}: {r['nstates'] - len(m.states)}" for s, r in results.items()))
     say("automatic choice per delay: " + ", ".join(f"{k}={v}" for k, v in results["auto"]["approx"].items())
         if "auto" in results else "")

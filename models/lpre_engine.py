@@ -50,19 +50,41 @@ values (volumes, line inertances, cavitation compliances, rotor inertia,
 the RT(k) slopes, the pump-curve shape h0) are representative magnitudes,
 then adjusted inside physical ranges (a differential-evolution search over
 the linearised spectrum, rounded afterwards) so that the spectrum shows what
-paper 1 shows. With ``pade:4`` (equal to the exact spectrum to < 0.1 %) the
-oscillatory modes in 0-50 Hz are, at nominal:
+paper 1 shows.
 
-* 11.9 Hz, decrement 1.9 — the oxidizer feed system (suction line and
-  cavitation compliance) coupled with the GG through its conversion lags;
-  ``taylor0:1`` moves it to 14.3 Hz, decrement 1.0 (the stability margin
-  halved — the paper's 12 -> 14.5 Hz, 1.7 -> 0.9), ``pade:1`` to 12.7 Hz,
-  decrement 2.5;
-* 14.7 Hz, decrement 2.0, and 24.6 Hz, decrement 5.4 (heavily damped);
-* 46.0 Hz, decrement 0.29 — the least damped, GG-dominated (it follows V_g
-  and the GG oxidizer lag 0.011 s).
+The modes at nominal, as printed by
+``lpre_sym.demo.mode_errors("lpre_engine", 50.0)`` (also part of
+``python -m lpre_sym.demo``; ``tests/test_auto.py`` regenerates this text and
+checks it): the exact roots of the delay system (``exact_spectrum``), then,
+for each approximant, the errors of its mode that matches each exact root
+(``ls.modes(..., exact=roots)``) and the oscillatory modes it adds that match
+no exact root::
 
-All roots are in the left half-plane (largest real part -13 1/s).
+    exact modes of the delay system, 0…50 Hz, Re λ ≥ -500 1/s:
+       11.946 Hz δ 1.904  14.705 Hz δ 1.959  20.688 Hz δ 7.618  46.011 Hz δ 0.2866  48.247 Hz δ 2.483
+    each approximant's mode matching each exact root: Δf in %, Δδ (— : none within 10 %)
+      scheme          states        11.9 Hz        14.7 Hz        20.7 Hz        46.0 Hz        48.2 Hz
+      auto                16   +0.01 -0.000   -0.01 +0.001   +0.13 -0.013   +0.04 +0.002   -0.57 +0.015
+      taylor0:1            5              —              —              —   +0.06 +0.122              —
+      pade:1               5              —              —              —   -0.18 +0.057              —
+      pade:2              10   +0.01 -0.000   +0.03 -0.004              —   -0.02 +0.010              —
+      chain:4*pade:1      20   +0.31 +0.011   -0.53 +0.013              —   +0.03 +0.005              —
+      pade:4              20   +0.00 -0.000   +0.00 +0.000              —   -0.00 -0.002              —
+    artefacts: oscillatory modes in the band with no exact root within 10 %
+      auto            none
+      taylor0:1       8.25 Hz δ 4, 14.32 Hz δ 1.01, 43.78 Hz δ 3.73
+      pade:1          12.66 Hz δ 2.52, 13.26 Hz δ 1.75
+      pade:2          9.03 Hz δ 10.4, 31.50 Hz δ 13.1
+      chain:4*pade:1  14.05 Hz δ 12.3, 24.18 Hz δ 16
+      pade:4          12.18 Hz δ 16.9, 24.63 Hz δ 5.38
+
+The dynamic values were tuned for paper 1's picture: a low mode of the
+oxidizer feed system (suction line and cavitation compliance) coupled with
+the GG through its conversion lags, and a lightly damped GG mode that
+follows V_g and the GG oxidizer lag. ``"auto"`` chooses the approximants by
+these modes (see :func:`lpre_sym.approximate`); a fixed approximant of the
+same order for every delay can miss exact modes and add modes the engine
+does not have, as the table shows.
 
 Example
 -------

@@ -208,3 +208,30 @@ def test_cli_modes_column_says_which_modes_are_artefacts(cli_runs, engine):
     code, out, err = cli_runs["auto"]
     assert code == 0, err
     assert "ARTEFACT" not in out and out.count("reproduced") >= 5 + 1   # five rows and the legend
+
+
+# -- the numbers the docs print -----------------------------------------------------------
+
+def _lines(text):
+    return [ln.strip() for ln in text.splitlines() if ln.strip()]
+
+
+def _contains(doc, block):
+    d, b = _lines(doc), _lines(block)
+    return any(d[i:i + len(b)] == b for i in range(len(d) - len(b) + 1))
+
+
+@pytest.fixture(scope="module")
+def measured():
+    from lpre_sym.demo import mode_errors
+    return mode_errors("lpre_engine", 50.0)
+
+
+def test_lpre_engine_docstring_prints_the_measured_modes(measured):
+    import models.lpre_engine as eng
+    assert _contains(eng.__doc__, measured), "regenerate the table with lpre_sym.demo.mode_errors()"
+
+
+def test_readme_prints_the_measured_modes(measured):
+    assert _contains((ROOT / "README.md").read_text(), measured), \
+        "regenerate the README's table with lpre_sym.demo.mode_errors()"
