@@ -99,8 +99,9 @@ def mode_errors(model="lpre_engine", f_max=50.0, schemes=SCHEMES):
     >>> print(mode_errors("lpre_engine", 50.0, ["pade:2"]))  # doctest: +ELLIPSIS
     exact modes of the delay system, 0…50 Hz, Re λ ≥ -500 1/s:
     ...
-      pade:2              10    +0.02 -0.000   +0.03 -0.004              —    -0.02 +0.010              —
-    ...
+      pade:2              10   +0.01 -0.000   +0.03 -0.004              —   -0.02 +0.010              —
+    artefacts: oscillatory modes in the band with no exact root within 10 %
+      pade:2          9.03 Hz δ 10.4, 31.50 Hz δ 13.1
     """
     import lpre_sym as ls
     m = ls.load_model(model) if isinstance(model, str) else model
