@@ -149,6 +149,10 @@ def test_the_search_matrix_is_the_approximated_models_linearisation(engine):
 
 
 def test_simulate_and_sweep_pass_f_max_through():
+    # the functions, not ls.simulate / ls.sweep: once a test imported the submodule lpre_sym.simulate,
+    # the package attribute is that module
+    from lpre_sym.simulate import simulate
+    from lpre_sym.sweep import sweep
     a, b, tau = -1.0, -30.0, 0.05
     m = ls.Model("scalar")
     k = m.parameter("k", 1.0)
@@ -158,9 +162,9 @@ def test_simulate_and_sweep_pass_f_max_through():
     m.output("y", x)
     for f_max, spec in ((30.0, "pade:6"), (60.0, "pade:11")):
         assert approximate(m, "auto", f_max=f_max).meta["approximation"] == {"d": spec}
-        res = ls.simulate(m, 0.01, method="rk4", h=1e-4, delays="auto", f_max=f_max)
+        res = simulate(m, 0.01, method="rk4", h=1e-4, delays="auto", f_max=f_max)
         assert any(spec in note for note in res.notes)
-    sw = ls.sweep(m, {"k": [1.0, 1.5]}, approx="auto", f_max=60.0)
+    sw = sweep(m, {"k": [1.0, 1.5]}, approx="auto", f_max=60.0)
     assert sw.eigenvalues.shape == (2, 12)
 
 
