@@ -28,14 +28,15 @@ Scheme = Union[str, Mapping[str, str]]
 
 
 def resolve_scheme(model: Model, scheme: Scheme, *, f_max: float = 50.0, phase_tol: float = 10.0,
-                   amp_tol: float = 0.05, candidates: Optional[Sequence[str]] = None,
-                   **auto_options) -> Dict[str, str]:
+                   amp_tol: float = 0.05, candidates: Optional[Sequence[str]] = None, freq_tol: float = 0.01,
+                   decrement_tol: float = 0.05, decrement_rtol: float = 0.03, re_min: Optional[float] = None,
+                   max_states: Optional[int] = None, op=None) -> Dict[str, str]:
     """The approximant spec chosen for each delay of ``model``, by delay name.
 
     ``scheme`` is one spec for every delay, ``"auto"`` (chosen by the modes,
-    see :func:`approximate`), or a dict by delay name with ``"*"`` for the
-    rest; a value ``"exact"`` keeps that delay. ``auto_options`` are those
-    of :func:`approximate` for ``"auto"``.
+    see :func:`approximate`, whose options the other keywords are), or a
+    dict by delay name with ``"*"`` for the rest; a value ``"exact"`` keeps
+    that delay.
 
     Examples
     --------
@@ -46,7 +47,8 @@ def resolve_scheme(model: Model, scheme: Scheme, *, f_max: float = 50.0, phase_t
     {'d1': 'pade:2'}
     """
     return _resolve(model, scheme, f_max=f_max, phase_tol=phase_tol, amp_tol=amp_tol, candidates=candidates,
-                    **auto_options)[0]
+                    freq_tol=freq_tol, decrement_tol=decrement_tol, decrement_rtol=decrement_rtol, re_min=re_min,
+                    max_states=max_states, op=op)[0]
 
 
 def _resolve(model: Model, scheme: Scheme, *, f_max, phase_tol, amp_tol, candidates, **auto_options):
@@ -285,6 +287,11 @@ class AutoReport:
     missed : list of Mode
         Exact oscillatory roots in the band that no mode reproduces (empty
         on success).
+    feedforward : list of Mode
+        Band modes that are poles of an approximant on its own: a delay
+        outside every loop (of an input, of an output) keeps its
+        approximant's poles whatever the order; they are artefacts, listed
+        here and not counted as failures.
     worst_freq_error, worst_decrement_error : float
         The largest |Δf|/f and |Δδ| over the band's matched modes.
     steps : list of (dict, int, str)
@@ -311,6 +318,9 @@ class AutoReport:
                  "  " + ", ".join(f"{k}: {v}" for k, v in self.specs.items()),
                  f"  worst |Δf| = {100 * self.worst_freq_error:.3g} %, worst |Δδ| = {self.worst_decrement_error:.3g}",
                  str(self.modes)]
+        if self.feedforward:
+            lines.append("  poles of approximants outside every loop (artefacts, no order removes them): "
+                         + ", ".join(f"{mo.freq:.4g} Hz δ {mo.decrement:.4g}" for mo in self.feedforward))
         if self.failures:
             lines.append("  FAILED: " + "; ".join(self.failures))
         return "\n".join(lines)
@@ -319,7 +329,7 @@ class AutoReport:
         """Recompute the table from the returned model's own linearisation."""
         from .linear import linearize
         eig = linearize(model, op=self.op).eigenvalues()
-        self.__dict__.update(_assess(eig, self.exact, self.f_max, self.re_min, self.tolerances))
+        self.__dict__.update(_assess(eig, self.exact, self.f_max, self.re_min, self.tolerances, self.link))
         if self.failures:
             raise SpecError(f"approximate(..., 'auto'): the built model does not reproduce the modes the search "
                             f"accepted ({'; '.join(self.failures)}); please report this")
@@ -378,18 +388,35 @@ def _approx_state_matrix(B, taus, reals):
     return np.vstack([top, bot])
 
 
-def _assess(eig, exact, f_max, re_min, tol):
-    """Match the oscillatory modes of ``eig`` in the band against the exact roots; list what fails."""
+def _link_poles(specs, names, taus):
+    """The poles of every approximant on its own, s = z/τ."""
+    from .approximants import approximant
+    return np.concatenate([np.asarray(approximant(specs[n]).poles, dtype=complex) / taus[k]
+                           for k, n in enumerate(names)] or [np.zeros(0, complex)])
+
+
+def _assess(eig, exact, f_max, re_min, tol, link):
+    """Match the oscillatory modes of ``eig`` in the band against the exact roots; list what fails.
+
+    A mode that is a pole of an approximant on its own (to 1e-6) belongs to a link outside every loop
+    (a delayed input, a delayed output): no order removes it, so it is reported, not failed.
+    """
     from .linear import modes
     table = modes(eig, 1.1 * f_max, oscillatory=True, exact=exact, re_min=1.1 * re_min)
 
     def in_band(mo):
         return 0 < mo.freq <= f_max and mo.eigenvalue.real >= re_min
 
+    def of_link(lam):
+        return link.size and np.min(np.abs(link - lam)) <= 1e-6 * abs(lam)
+
     band = [mo for mo in table if in_band(mo)]
-    failures, errs = [], {}
+    failures, feedforward = [], []
     worst_f = worst_d = 0.0
     for mo in band:
+        if mo.match is None and of_link(mo.eigenvalue):
+            feedforward.append(mo)
+            continue
         if mo.match is None:
             failures.append(f"spurious mode {mo.freq:.4g} Hz δ {mo.decrement:.4g}")
             continue
@@ -411,7 +438,7 @@ def _assess(eig, exact, f_max, re_min, tol):
     table_band = type(table)(band, f_max=f_max, exact=table.exact, missed=missed, match_tol=table.match_tol,
                              re_min=re_min)
     return dict(modes=table_band, missed=missed, failures=failures, worst_freq_error=worst_f,
-                worst_decrement_error=worst_d)
+                worst_decrement_error=worst_d, feedforward=feedforward)
 
 
 def _exact_error(mu, eig, tol):
@@ -503,7 +530,7 @@ def _auto_by_modes(model, fixed, auto_names, *, f_max, phase_tol, amp_tol, candi
     sp = specs_of(level)
     eig = eig_of(sp)
     while True:
-        res = _assess(eig, exact, f_max, re_min, tol)
+        res = _assess(eig, exact, f_max, re_min, tol, _link_poles(sp, names, taus))
         steps.append((dict(sp), n_states(sp), "; ".join(res["failures"]) or "ok"))
         if not res["failures"]:
             break
@@ -517,7 +544,8 @@ def _auto_by_modes(model, fixed, auto_names, *, f_max, phase_tol, amp_tol, candi
                 + "; ".join(res["failures"]) + ". Raise max_states, relax freq_tol/decrement_tol, "
                 "or give larger candidates")
         # the worst failing mode: a spurious one (the least damped), else the exact root farthest from reproduced
-        spurious = [mo for mo in res["modes"] if mo.match is None or mo.match_freq == 0]
+        spurious = [mo for mo in res["modes"] if (mo.match is None or mo.match_freq == 0)
+                    and mo not in res["feedforward"]]
         exact_band = [mu for mu in exact if 0 < mu.imag <= 2 * np.pi * f_max and mu.real >= re_min]
         trials = {n: eig_of(specs_of({**level, n: level[n] + 1})) for n in movable}
         if spurious:
@@ -531,12 +559,14 @@ def _auto_by_modes(model, fixed, auto_names, *, f_max, phase_tol, amp_tol, candi
         if gain[pick] <= 1e-9:
             # the worst mode does not move: take the step that leaves the fewest failures
             def score(n):
-                r = _assess(trials[n], exact, f_max, re_min, tol)
+                r = _assess(trials[n], exact, f_max, re_min, tol,
+                            _link_poles(specs_of({**level, n: level[n] + 1}), names, taus))
                 return (len(r["failures"]), r["worst_freq_error"] / tol["freq_tol"])
             pick = min(movable, key=score)
         level[pick] += 1
         sp = specs_of(level)
         eig = trials[pick]
     rep = AutoReport(specs=sp, start={n: start[n] for n in names}, states_added=n_states(sp), f_max=f_max,
-                     re_min=re_min, tolerances=tol, exact=exact, steps=steps, op=op, **res)
+                     re_min=re_min, tolerances=tol, exact=exact, steps=steps, op=op,
+                     link=_link_poles(sp, names, taus), **res)
     return rep

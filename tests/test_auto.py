@@ -107,6 +107,31 @@ def test_auto_on_a_two_delay_system_at_another_band():
     assert "spurious" in rep.steps[0][2]
 
 
+def test_auto_with_a_delayed_input_reports_its_poles_and_does_not_fail():
+    """A delay outside every loop keeps its approximant's poles in the spectrum whatever the order."""
+    a, b, tau = -1.0, -30.0, 0.05
+    m = ls.Model("inp")
+    x = m.state("x", 0.0)
+    u = m.input("u", 0.0)
+    m.ode(x, a * x + b * m.delay(x, tau, name="d") + m.delay(u, 0.02, name="du"))
+    m.output("y", x)
+    ma, rep = approximate(m, "auto", f_max=30.0, return_report=True)
+    exact = a + lambertw(b * tau * np.exp(-a * tau), np.arange(-12, 13)) / tau
+    ev = ls.linearize(ma).eigenvalues()
+    from lpre_sym.approximants import approximant
+    link = np.asarray(approximant(rep.specs["du"]).poles) / 0.02
+    in_band = [p for p in link if 0 < p.imag <= 2 * np.pi * 30 and p.real >= -300]
+    assert rep.ok and in_band and len(rep.feedforward) == len(in_band)
+    for p in in_band:          # the link's own poles are eigenvalues of the approximated model ...
+        assert np.min(np.abs(ev - p)) < 1e-8 * abs(p)
+    assert all(mo.artefact for mo in rep.feedforward)    # ... and artefacts, not modes of the system
+    # the exact modes are reproduced (the spurious check is off: the link's poles are the only extra ones)
+    assert len(check_band(m, ma, exact, 30.0, -300.0, near=np.inf)) == 2
+    others = [lam for lam in ev if 0 < lam.imag <= 2 * np.pi * 30 and lam.real >= -300
+              and np.min(np.abs(link - lam)) > 1e-6 * abs(lam)]
+    assert all(np.min(np.abs(exact - lam) / np.abs(exact)) <= 0.1 for lam in others)
+
+
 def test_auto_tolerances_and_budget(engine):
     base = approximate(engine, "auto", f_max=50.0, return_report=True)[1]
     tight = approximate(engine, "auto", f_max=50.0, freq_tol=0.002, return_report=True)[1]
