@@ -170,8 +170,10 @@ def approximate(model: Model, scheme: Scheme = "pade:4", *, f_max: float = 50.0,
     >>> ls.approximate(m, "pade:2").states
     ['x', 'd1.x1', 'd1.x2']
     >>> ma, rep = ls.approximate(m, "auto", f_max=200.0, return_report=True)
-    >>> rep.specs == ma.meta["approximation"] and len(rep.modes) == len(rep.missed) + len(rep.modes)
-    True
+    >>> rep.start, rep.specs          # the phase rule's pade:8 leaves a spurious mode at 162 Hz
+    ({'d1': 'pade:8'}, {'d1': 'pade:10'})
+    >>> [(round(mo.freq, 1), round(mo.match_freq, 1)) for mo in rep.modes]   # λτ = W₁(−τ): 112.7 Hz
+    [(112.7, 112.7)]
     """
     from .approximants import approximant
 
