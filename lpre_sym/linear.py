@@ -241,7 +241,8 @@ class ModeTable(list):
                            f"{100 * mo.freq_error:>7.2f} {de:>8.4f}  "
                            + ("reproduced" if ok else "matched, inaccurate"))
                 elif mo.artefact:
-                    ln += f"  {'—':>9} {'—':>9} {'':>7} {'':>8}  ARTEFACT (no exact root within {self.match_tol:.0%})"
+                    ln += (f"  {'—':>9} {'—':>9} {'':>7} {'':>8}  "
+                           f"ARTEFACT (no exact root within {self.match_tol:.0%})")
                 else:
                     ln += f"  {'—':>9} {'—':>9} {'':>7} {'':>8}  outside the exact window"
             if mo.multiplicity > 1:

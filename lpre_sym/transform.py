@@ -318,7 +318,8 @@ class AutoReport:
                  f"(|Δf| ≤ {100 * t['freq_tol']:g} %, |Δδ| ≤ max({t['decrement_tol']:g}, "
                  f"{100 * t['decrement_rtol']:g} %)): {self.states_added} states added",
                  "  " + ", ".join(f"{k}: {v}" for k, v in self.specs.items()),
-                 f"  worst |Δf| = {100 * self.worst_freq_error:.3g} %, worst |Δδ| = {self.worst_decrement_error:.3g}",
+                 f"  worst |Δf| = {100 * self.worst_freq_error:.3g} %, "
+                 f"worst |Δδ| = {self.worst_decrement_error:.3g}",
                  str(self.modes)]
         if self.feedforward:
             lines.append("  poles of approximants outside every loop (artefacts, no order removes them): "
@@ -482,6 +483,8 @@ def _auto_by_modes(model, fixed, auto_names, *, f_max, phase_tol, amp_tol, candi
     tol = dict(freq_tol=float(freq_tol), decrement_tol=float(decrement_tol), decrement_rtol=float(decrement_rtol))
     cands = tuple(candidates) if candidates is not None else _default_auto_candidates()
 
+    for c in cands + tuple(v for v in fixed.values() if v != "auto"):
+        approximant(c)  # a bad spec is refused before any numerics
     s = model.system()
     op = _as_op(s, op)
     delays = model.delays
@@ -495,22 +498,19 @@ def _auto_by_modes(model, fixed, auto_names, *, f_max, phase_tol, amp_tol, candi
     taus = s.tau0.copy()
     if s.np_ and s.nd:
         taus = np.array(ca.Function("tau", [s.p], [s.tau])(op.p)).ravel()
-    for name in fixed:
-        if fixed[name] != "auto":
-            approximant(fixed[name])  # validate before numerics
 
     # the start: the per-delay phase rule; then one ladder of orders per auto delay
     ladders = {}
     start = dict(fixed)
-    for d in delays:
+    for k, d in enumerate(delays):
         if d.name not in auto_names:
             continue
         try:
-            first = select([d.tau], f_max, phase_tol=phase_tol, amp_tol=amp_tol, candidates=cands)[0]
-        except SpecError:
+            first = select([taus[k]], f_max, phase_tol=phase_tol, amp_tol=amp_tol, candidates=cands)[0]
+        except SpecError:   # no candidate meets the phase rule: start from the cheapest
             first = min((approximant(c) for c in cands if approximant(c).is_stable), key=lambda a: a.order).spec
         start[d.name] = first
-        ladders[d.name] = _ladder(d.tau, f_max, first, cands)
+        ladders[d.name] = _ladder(taus[k], f_max, first, cands)
     level = {n: 0 for n in ladders}
     names = [d.name for d in delays]
 
@@ -541,7 +541,7 @@ def _auto_by_modes(model, fixed, auto_names, *, f_max, phase_tol, amp_tol, candi
         if not movable:
             raise SpecError(
                 f"approximate(model {model.name!r}, 'auto'): no choice within max_states = {max_states} "
-                f"reproduces the exact modes in 0…{f_max:g} Hz; the best reached is "
+                f"reproduces the exact modes in 0…{f_max:g} Hz; the last tried is "
                 + ", ".join(f"{k}={v}" for k, v in sp.items()) + f" ({n_states(sp)} states), where: "
                 + "; ".join(res["failures"]) + ". Raise max_states, relax freq_tol/decrement_tol, "
                 "or give larger candidates")
