@@ -148,7 +148,7 @@ def cmd_modes(args):
         eigs = linearize(mo).eigenvalues()
         label = (", ".join(f"{k}: {v}" for k, v in mo.meta.get("approximation", {}).items())
                  if spec else "no delays")
-    exact, re_chk = (None, None) if args.exact else _exact_for_check(m, mo, f_max)
+    exact, re_chk, why = (None, None, None) if args.exact else _exact_for_check(m, mo, f_max)
     ms = modes(eigs, f_max, oscillatory=not args.real, exact=exact, re_min=re_chk)
     if args.json:
         _print_json({"model": m.name, "treatment": label, "f_max": f_max,
@@ -162,6 +162,8 @@ def cmd_modes(args):
               "reproduced = |Δf| ≤ 1 %, |Δδ| ≤ max(0.05, 3 %)")
         print(ms)
     else:
+        if why:
+            print(f"  not checked against the exact roots: {why}")
         print(f"  {'f, Hz':>9} {'δ':>9} {'Re λ':>11} {'Im λ':>11}")
         for mo_ in ms:
             print(f"  {mo_.freq:>9.3f} {mo_.decrement:>9.4f} {mo_.eigenvalue.real:>11.4f} "
@@ -172,15 +174,19 @@ def cmd_modes(args):
 
 
 def _exact_for_check(m, mo, f_max):
-    """The exact roots to check an approximated model's modes against (None without delays)."""
+    """(exact roots, their window's left edge, why not) to check an approximated model's modes against."""
     if not m.delays:
-        return None, None
+        return None, None, None
     rep = mo.meta.get("auto_report")
     if rep is not None:
-        return rep.exact, 1.1 * rep.re_min
+        return rep.exact, 1.1 * rep.re_min, None
+    from .errors import SpectrumError
     from .spectrum import exact_spectrum
     re_chk = -11.0 * f_max
-    return exact_spectrum(m, f_max=1.1 * f_max, re_min=re_chk), re_chk
+    try:
+        return exact_spectrum(m, f_max=1.1 * f_max, re_min=re_chk), re_chk, None
+    except SpectrumError as exc:
+        return None, None, str(exc)
 
 
 def _mode_json(mo_):

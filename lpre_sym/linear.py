@@ -238,7 +238,7 @@ class ModeTable(list):
                         mo.match_freq > 0 and abs(mo.freq_error) <= FREQ_TOL
                         and abs(de) <= max(DECREMENT_TOL, DECREMENT_RTOL * abs(mo.match_decrement)))
                     ln += (f"  {mo.match_freq:>9.3f} {mo.match_decrement:>9.4f} "
-                           f"{100 * mo.freq_error:>7.2f} {de:>8.4f}  "
+                           f"{100 * mo.freq_error:>7.2f} {(f'{de:.4f}' if np.isfinite(de) else '—'):>8}  "
                            + ("reproduced" if ok else "matched, inaccurate"))
                 elif mo.artefact:
                     ln += (f"  {'—':>9} {'—':>9} {'':>7} {'':>8}  "
