@@ -264,3 +264,18 @@ def test_lpre_engine_docstring_prints_the_measured_modes(measured):
 def test_readme_prints_the_measured_modes(measured):
     assert _contains((ROOT / "README.md").read_text(), measured), \
         "regenerate the README's table with lpre_sym.demo.mode_errors()"
+
+
+def test_demo_table_pairs_only_near_roots(measured, engine):
+    """pade:1's heavily damped 2.1 Hz mode is not paired with the exact 20.7 Hz mode (issue #10)."""
+    errors, artefacts = measured.split("\nartefacts:")
+    rows = {ln.split()[0]: ln for ln in errors.splitlines() if ln.startswith("  ") and "Hz" not in ln}
+    cells = lambda spec: rows[spec].split()[2:]  # noqa: E731
+    assert "—" in cells("pade:1")
+    ev = ls.linearize(approximate(engine, "pade:1")).eigenvalues()
+    far = ev[(ev.imag > 0) & (ev.imag < 2 * np.pi * 5)]
+    assert far.size and np.all(far.real < -500)     # the δ ≈ 400 mode exists, and is left unpaired
+    assert "—" not in cells("auto") and len(cells("auto")) == 10
+    assert rows["auto"].split()[1] == str(approximate(engine, "auto", return_report=True)[1].states_added)
+    arts = {ln.split()[0]: ln.split(None, 1)[1] for ln in artefacts.splitlines()[1:]}
+    assert arts["auto"] == "none" and "24.63 Hz" in arts["pade:4"]
