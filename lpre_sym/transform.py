@@ -150,8 +150,10 @@ def approximate(model: Model, scheme: Scheme = "pade:4", *, f_max: float = 50.0,
     reproduces — it raises by one state the order of the delay whose
     increase moves the worst failing mode most (the error of an exact root
     reduced most, a spurious mode displaced farthest), the cheapest
-    candidate of that order by phase error. The report gives the choice,
-    the residual errors and the steps taken.
+    candidate of that order by phase error. The search is greedy: each
+    step adds one state, so the result is cheap but not proven the cheapest
+    possible. The report gives the choice, the residual errors and the
+    steps taken. Modes are compared at one operating point (``op``).
 
     Raises
     ------
