@@ -14,6 +14,7 @@ equilibrium of the link for the start value of e_k (a constant past).
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Dict, Mapping, Optional, Sequence, Union
 
 import casadi as ca
@@ -269,6 +270,7 @@ def _start_values(s) -> np.ndarray:
 
 # -- "auto": approximants chosen by the modes ------------------------------------------
 
+@dataclass(repr=False, eq=False)
 class AutoReport:
     """What ``approximate(m, "auto", ...)`` chose and how well it reproduces the exact modes.
 
@@ -298,12 +300,32 @@ class AutoReport:
         here and not counted as failures.
     worst_freq_error, worst_decrement_error : float
         The largest |Δf|/f and |Δδ| over the band's matched modes.
+    failures : list of str
+        What still fails (empty on success; ``ok`` is ``not failures``).
     steps : list of (dict, int, str)
         The specs tried in order, their added states and what failed.
+    op : OperatingPoint
+        Where the modes were compared.
+    link : numpy.ndarray
+        The poles of the chosen approximants on their own (s = z/τ).
     """
 
-    def __init__(self, **kw):
-        self.__dict__.update(kw)
+    specs: Dict[str, str]
+    start: Dict[str, str]
+    states_added: int
+    f_max: float
+    re_min: float
+    tolerances: Dict[str, float]
+    exact: np.ndarray
+    modes: list
+    missed: list
+    feedforward: list
+    failures: list
+    worst_freq_error: float
+    worst_decrement_error: float
+    steps: list
+    op: object = field(default=None, repr=False)
+    link: np.ndarray = field(default=None, repr=False)
 
     @property
     def ok(self) -> bool:
@@ -334,7 +356,8 @@ class AutoReport:
         """Recompute the table from the returned model's own linearisation."""
         from .linear import linearize
         eig = linearize(model, op=self.op).eigenvalues()
-        self.__dict__.update(_assess(eig, self.exact, self.f_max, self.re_min, self.tolerances, self.link))
+        for k, v in _assess(eig, self.exact, self.f_max, self.re_min, self.tolerances, self.link).items():
+            setattr(self, k, v)
         if self.failures:
             raise SpecError(f"approximate(..., 'auto'): the built model does not reproduce the modes the search "
                             f"accepted ({'; '.join(self.failures)}); please report this")
