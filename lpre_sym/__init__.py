@@ -45,6 +45,7 @@ _LAZY = {
     "plot_bode": "plots", "plot_nyquist": "plots", "plot_transient": "plots", "plot_sweep": "plots",
     "FrequencyResponse": "plots", "frequency_response": "plots",
     "margins": "margins", "Margins": "margins",
+    "ModeTable": "linear", "AutoReport": "transform",
 }
 
 
