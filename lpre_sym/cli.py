@@ -247,6 +247,17 @@ def cmd_sweep(args):
     return 0
 
 
+# -- fmu -------------------------------------------------------------------------
+
+def cmd_fmu(args):
+    from .fmu import fmu_cli
+    m = _load(args)
+    h = _finite_float(str(args.h), "--h", positive=True)
+    out = fmu_cli(m, args.out, kind=args.kind, approx=args.approx, method=args.method, h=h, force=args.force)
+    print(f"wrote {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="lpre-sym", description="Low-frequency dynamics of propulsion systems (lpre_sym).",
                 epilog=EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -321,6 +332,16 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--f-max", type=float, default=50.0)
     sw.add_argument("--out", help="npz, csv or json")
     sw.set_defaults(func=cmd_sweep)
+
+    fm = sub.add_parser("fmu", help="an FMI 2.0 FMU (co-simulation or model exchange)")
+    model_args(fm)
+    fm.add_argument("--out", required=True, help="the .fmu file")
+    fm.add_argument("--kind", default="cs", help="cs (co-simulation, default) or me (model exchange)")
+    fm.add_argument("--approx", help="approximant scheme or auto (default: exact delays; required for --kind me)")
+    fm.add_argument("--method", default="rk4", help="fixed-step method of a co-simulation FMU")
+    fm.add_argument("--h", default="1e-3", help="fixed step, s")
+    fm.add_argument("--force", action="store_true", help="replace an existing file lpre_sym did not write")
+    fm.set_defaults(func=cmd_fmu)
     return p
 
 

@@ -1,0 +1,521 @@
+"""FMI 2.0 export: co-simulation FMUs with exact delays, and model-exchange FMUs.
+
+:func:`fmu` writes a Functional Mock-up Unit (FMI 2.0, a zip) of one model:
+``modelDescription.xml``, the C sources under ``sources/`` and a binary for
+this platform under ``binaries/`` (compiled with the system C compiler).
+
+- **Co-simulation** (``kind="cs"``): the FMU steps the model with the fixed-step
+  method and step ``h`` of :func:`lpre_sym.codegen.codegen`'s C (its instance API),
+  so exact delays are ring buffers, DAEs are solved by its Newton at every stage
+  and the physical limits apply. ``fmi2DoStep`` accepts any communication step
+  that is a whole number of ``h`` (to 1e-6 of a step) and refuses any other with
+  ``fmi2Error`` and a logged message: the FMU never takes a shorter step, so its
+  results are those of :func:`lpre_sym.simulate` with the same method and ``h``.
+  Inputs are held over each communication step; the outputs are those at the end
+  of the last step (no direct feedthrough). ``fmi2GetFMUstate`` /
+  ``fmi2SetFMUstate`` and serialization copy the instance (ring buffers included).
+- **Model exchange** (``kind="me"``): CasADi's C of the right-hand side; for a
+  DAE the algebraic variables are solved inside the FMU by Newton's method
+  (warm-started from their last values) whenever states, inputs or parameters
+  change. Delays must be approximated (``delays=SPEC`` or ``"auto"``). Limits are
+  not applied (as with :func:`lpre_sym.simulate`'s integrators).
+
+Parameters are settable before ``fmi2ExitInitializationMode`` (variability
+``fixed``), except those that set an exact delay in a co-simulation FMU (its
+ring buffer is sized at export): setting one to another value is refused.
+Every instance owns all its memory, so several run side by side.
+
+An existing file is replaced only if it is an FMU this package wrote
+(``generationTool="lpre_sym ..."`` in its ``modelDescription.xml``) or with
+``overwrite=True``; the FMU is written to a temporary file and moved into place.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import uuid
+import zipfile
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence, Tuple
+from xml.sax.saxutils import escape, quoteattr
+
+import casadi as ca
+import numpy as np
+
+from .errors import CompilerError, DelayError, LpreError, ModelError, SpecError
+
+__all__ = ["fmu", "fmu_cli", "FmuOverwriteError", "GENERATION_TOOL"]
+
+#: ``generationTool`` of every FMU written here: only such files are replaced without ``overwrite=True``.
+GENERATION_TOOL = "lpre_sym"
+
+_KINDS = ("cs", "me")
+_HERE = Path(__file__).resolve().parent / "_fmi2"
+_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+_TIMEOUT = 300.0  # s, for one compile
+
+
+class FmuOverwriteError(LpreError, FileExistsError):
+    """The output file exists and is not an FMU written by lpre_sym (pass overwrite=True to replace it)."""
+
+
+# ---------------------------------------------------------------------------
+# checks and preparation
+# ---------------------------------------------------------------------------
+
+def _platform() -> Tuple[str, str]:
+    bits = "64" if sys.maxsize > 2 ** 32 else "32"
+    if sys.platform.startswith("linux"):
+        return "linux" + bits, ".so"
+    if sys.platform == "darwin":
+        return "darwin" + bits, ".dylib"
+    raise CompilerError(f"FMU binaries are built here for Linux and macOS only, not {sys.platform!r}; "
+                        "the sources under sources/ can be compiled by the importing tool")
+
+
+def _is_ours(path: Path) -> bool:
+    try:
+        with zipfile.ZipFile(path) as z:
+            head = z.read("modelDescription.xml")[:4096].decode("utf-8", "replace")
+    except (OSError, KeyError, zipfile.BadZipFile):
+        return False
+    return re.search(r'generationTool="' + re.escape(GENERATION_TOOL) + r'[ "]', head) is not None
+
+
+def _check_target(path: Path, overwrite: bool):
+    if path.is_dir():
+        raise FmuOverwriteError(f"{str(path)!r} is a directory; give the FMU's file name (e.g. model.fmu)")
+    if path.exists() and not overwrite and not _is_ours(path):
+        raise FmuOverwriteError(
+            f"refusing to overwrite {str(path)!r}: it exists and is not an FMU written by lpre_sym; "
+            "move it away, choose another file, or pass overwrite=True (--force)")
+    if not path.parent.is_dir():
+        raise FmuOverwriteError(f"the directory of {str(path)!r} does not exist; create it first")
+
+
+def _prepare_model(model, kind, delays, f_max):
+    """The model to export (delays approximated as asked) and whether exact delays remain."""
+    from .model import Model
+    from .transform import approximate
+    if not isinstance(model, Model):
+        raise ModelError(f"fmu expects an lpre_sym Model, got {type(model).__name__}; "
+                         "load a model file or a bundled model with ls.load_model first")
+    if isinstance(delays, str) and delays.strip().lower() == "exact":
+        delays = None
+        if kind == "me":
+            raise DelayError("delays='exact' is for co-simulation FMUs (kind='cs'); a model-exchange FMU "
+                             "needs approximated delays: pass delays=SPEC (e.g. 'pade:4') or 'auto'")
+    if delays is not None and not isinstance(delays, (str, dict)):
+        raise SpecError(f"delays must be None, 'exact', an approximant spec, 'auto' or a dict by delay name; "
+                        f"got {delays!r}")
+    if model.delays and delays is not None:
+        model = approximate(model, delays, f_max=f_max)
+    if kind == "me" and model.delays:
+        raise DelayError(
+            f"model {model.name!r} has exact delays ({', '.join(repr(d.name) for d in model.delays)}): a "
+            "model-exchange FMU needs them approximated; pass delays=SPEC (e.g. delays='pade:4', or 'auto'), "
+            "or export a co-simulation FMU (kind='cs'), which keeps them exact")
+    return model, bool(model.delays)
+
+
+# ---------------------------------------------------------------------------
+# structure: dependencies from the Jacobian sparsity
+# ---------------------------------------------------------------------------
+
+def _z_dependencies(g, z, known) -> List[set]:
+    """For each algebraic variable, the entries of ``known`` it may depend on through 0 = g(z, known).
+
+    Structural and conservative: the variables and equations connected in the incidence graph of
+    dg/dz are solved together, so each depends on every known any of those equations uses.
+    """
+    nz = int(z.numel())
+    if nz == 0:
+        return []
+    Gz = ca.jacobian_sparsity(g, z)
+    Gk = ca.jacobian_sparsity(g, known)
+    parent = list(range(2 * nz))  # 0..nz-1 equations, nz.. variables
+
+    def find(a):
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for j, i in zip(Gz.row(), Gz.get_col()):
+        parent[find(j)] = find(nz + i)
+    deps: Dict[int, set] = {}
+    for j, k in zip(Gk.row(), Gk.get_col()):
+        deps.setdefault(find(j), set()).add(k)
+    return [deps.get(find(nz + i), set()) for i in range(nz)]
+
+
+def _dependencies(expr, z, known, zdeps) -> List[List[int]]:
+    """Per row of ``expr``, the sorted indices of ``known`` it depends on (directly or through z)."""
+    n = int(expr.numel())
+    out = [set() for _ in range(n)]
+    if n == 0:
+        return []
+    if int(known.numel()):
+        S = ca.jacobian_sparsity(expr, known)
+        for r, k in zip(S.row(), S.get_col()):
+            out[r].add(k)
+    if zdeps:
+        S = ca.jacobian_sparsity(expr, z)
+        for r, i in zip(S.row(), S.get_col()):
+            out[r] |= zdeps[i]
+    return [sorted(s) for s in out]
+
+
+# ---------------------------------------------------------------------------
+# the files
+# ---------------------------------------------------------------------------
+
+def _cnum(v: float) -> str:
+    r = repr(float(v))
+    return r if ("." in r or "e" in r or "n" in r) else r + ".0"
+
+
+def _cstr(s: str) -> str:
+    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _casadi_file(funs: Sequence[ca.Function], fname: str) -> Tuple[str, Dict[str, int]]:
+    cg = ca.CodeGenerator(fname, {"with_header": False, "main": False, "mex": False, "cpp": False,
+                                  "casadi_real": "double", "casadi_int": "int", "with_export": False,
+                                  "verbose": False})
+    for f in funs:
+        cg.add(f)
+    sizes = {"arg": max(int(f.sz_arg()) for f in funs), "res": max(int(f.sz_res()) for f in funs),
+             "iw": max(int(f.sz_iw()) for f in funs + [ca.Function("one", [], [])]) or 1,
+             "w": max(int(f.sz_w()) for f in funs) or 1}
+    return f"/* {fname} -- generated by lpre_sym fmu (CasADi {ca.__version__}); do not edit. */\n" + cg.dump(), sizes
+
+
+def _variables(model, s, kind):
+    """(name, group, index, unit, doc) in value-reference order: x, z, u, p, y (and der(x) for ME)."""
+    def meta(n):
+        try:
+            info = model.info(n)
+        except KeyError:
+            return None, None
+        return info.get("unit"), info.get("doc")
+
+    rows = []
+    for grp, names in (("x", s.x_names), ("z", s.z_names), ("u", s.u_names), ("p", s.p_names), ("y", s.y_names)):
+        for i, n in enumerate(names):
+            rows.append((n, grp, i) + meta(n))
+    if kind == "me":
+        for i, n in enumerate(s.x_names):
+            unit, _ = meta(n)
+            rows.append((f"der({n})", "dx", i, f"{unit}/s" if unit else None, f"time derivative of {n}"))
+    return rows
+
+
+def _model_description(model, s, kind, rows, *, guid, method, h, mid, description, deps, fixed_p, sources):
+    units = sorted({r[3] for r in rows if r[3]})
+    out = ['<?xml version="1.0" encoding="UTF-8"?>']
+    import lpre_sym
+    out.append(f'<fmiModelDescription fmiVersion="2.0" modelName={quoteattr(s.name)} guid="{guid}" '
+               f'description={quoteattr(description)} '
+               f'generationTool="{GENERATION_TOOL} {lpre_sym.__version__}" '
+               f'variableNamingConvention="flat" numberOfEventIndicators="0">')
+    src = "".join(f'      <File name="{escape(f)}"/>\n' for f in sources)
+    if kind == "cs":
+        out.append(f'  <CoSimulation modelIdentifier="{mid}" canHandleVariableCommunicationStepSize="true" '
+                   'canGetAndSetFMUstate="true" canSerializeFMUstate="true" '
+                   'providesDirectionalDerivative="false">')
+    else:
+        out.append(f'  <ModelExchange modelIdentifier="{mid}" completedIntegratorStepNotNeeded="true" '
+                   'canGetAndSetFMUstate="true" canSerializeFMUstate="true" '
+                   'providesDirectionalDerivative="false">')
+    out.append("    <SourceFiles>\n" + src + "    </SourceFiles>")
+    out.append("  </CoSimulation>" if kind == "cs" else "  </ModelExchange>")
+    if units:
+        out.append("  <UnitDefinitions>")
+        out.extend(f"    <Unit name={quoteattr(u)}/>" for u in units)
+        out.append("  </UnitDefinitions>")
+    out.append('  <LogCategories>\n    <Category name="logEvents"/>\n    <Category name="logStatusWarning"/>\n'
+               '    <Category name="logStatusError"/>\n  </LogCategories>')
+    out.append(f'  <DefaultExperiment startTime="0.0" stepSize="{_cnum(h)}"/>')
+    out.append("  <ModelVariables>")
+    start = {"x": s.x0, "u": s.u0, "p": s.p0}
+    for vr, (n, grp, i, unit, doc) in enumerate(rows):
+        if grp == "x":
+            attrs, st = 'causality="local" variability="continuous" initial="exact"', start["x"][i]
+        elif grp == "z":
+            attrs, st = 'causality="local" variability="continuous" initial="calculated"', None
+        elif grp == "u":
+            attrs, st = 'causality="input" variability="continuous"', start["u"][i]
+        elif grp == "p":
+            attrs, st = 'causality="parameter" variability="fixed" initial="exact"', start["p"][i]
+            if i in fixed_p:
+                doc = ((doc + "; ") if doc else "") + "sets an exact delay: fixed at export"
+        elif grp == "y":
+            attrs, st = 'causality="output" variability="continuous" initial="calculated"', None
+        else:
+            attrs, st = 'causality="local" variability="continuous" initial="calculated"', None
+        d = f" description={quoteattr(doc)}" if doc else ""
+        real = []
+        if grp == "dx":
+            real.append(f'derivative="{i + 1}"')
+        if unit:
+            real.append(f"unit={quoteattr(unit)}")
+        if st is not None:
+            real.append(f'start="{_cnum(st)}"')
+        out.append(f'    <!-- {vr + 1} --><ScalarVariable name={quoteattr(n)} valueReference="{vr}" {attrs}{d}>'
+                   f'<Real {" ".join(real)}/></ScalarVariable>'.replace("<Real />", "<Real/>"))
+    out.append("  </ModelVariables>")
+    out.append("  <ModelStructure>")
+    for tag in ("Outputs", "Derivatives", "InitialUnknowns"):
+        items = deps.get(tag, [])
+        if not items:
+            continue
+        out.append(f"    <{tag}>")
+        for idx, dep in items:
+            out.append(f'      <Unknown index="{idx}" dependencies="{" ".join(map(str, dep))}"/>')
+        out.append(f"    </{tag}>")
+    out.append("  </ModelStructure>")
+    out.append("</fmiModelDescription>")
+    return "\n".join(out) + "\n"
+
+
+def _config_header(s, kind, rows, *, guid, h, method, description, fixed_p, sizes):
+    nv = len(rows)
+    start = []
+    for n, grp, i, _, _ in rows:
+        start.append({"x": s.x0, "z": s.z0, "u": s.u0, "p": s.p0}.get(grp, np.zeros(max(s.nx, s.ny)))[i])
+    pf = [int(i in fixed_p) for i in range(s.np_)]
+    lines = [
+        "/* lpre_fmu_config.h -- generated by lpre_sym fmu; do not edit. */",
+        f"#define LF_CS {int(kind == 'cs')}",
+        f"#define LF_NX {s.nx}", f"#define LF_NZ {s.nz}", f"#define LF_NU {s.nu}", f"#define LF_NP {s.np_}",
+        f"#define LF_NY {s.ny}",
+        "#define LF_OX 0", "#define LF_OZ (LF_OX + LF_NX)", "#define LF_OU (LF_OZ + LF_NZ)",
+        "#define LF_OP (LF_OU + LF_NU)", "#define LF_OY (LF_OP + LF_NP)", "#define LF_ODX (LF_OY + LF_NY)",
+        f"#define LF_NV {nv}",
+        f"#define LF_GUID \"{guid}\"",
+        f"#define LF_H {_cnum(h)}",
+        f"#define LF_METHOD {_cstr(method)}",
+        f"#define LF_DESCRIPTION {_cstr(description)}",
+        "#define LF_ZITER 50",
+        f"#define LF_SZ_ARG {max(sizes['arg'], 4)}", f"#define LF_SZ_RES {max(sizes['res'], 2)}",
+        f"#define LF_SZ_IW {max(sizes['iw'], 1)}", f"#define LF_SZ_W {max(sizes['w'], 1)}",
+        "static const double lf_start[] = {" + (", ".join(_cnum(v) for v in start) or "0.0") + "};",
+        "static const char *const lf_names[] = {" + ", ".join([_cstr(r[0]) for r in rows] + ["0"]) + "};",
+        "static const int lf_p_fixed[] = {" + (", ".join(map(str, pf)) or "0") + "};",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _compile(cc: List[str], src: Path, files: Sequence[str], out: Path):
+    cmd = list(cc) + ["-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-I", str(src)] + \
+        [str(src / f) for f in files] + ["-o", str(out), "-lm"]
+    try:
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=_TIMEOUT)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise CompilerError(f"could not run the C compiler {cc[0]!r}: {exc}") from None
+    if r.returncode != 0:
+        first = next((ln for ln in r.stderr.splitlines() if "error" in ln), r.stderr.strip()[:300])
+        raise CompilerError(f"compiling the FMU failed ({' '.join(cmd[:2])} ...): {first}")
+
+
+# ---------------------------------------------------------------------------
+# the public entry
+# ---------------------------------------------------------------------------
+
+def fmu(model, path, *, kind: str = "cs", method: str = "rk4", h: float = 1e-3, delays=None,
+        f_max: float = 50.0, name: Optional[str] = None, newton_iters: int = 4,
+        overwrite: bool = False) -> str:
+    """Write an FMI 2.0 FMU of a model (co-simulation or model exchange).
+
+    Parameters
+    ----------
+    model : Model
+        The model; its variable names, units and docs label the FMU's variables.
+    path : str or path
+        The ``.fmu`` file to write.
+    kind : {"cs", "me"}, keyword-only
+        ``"cs"``: co-simulation, stepping with ``method`` and ``h`` (exact delays
+        as ring buffers). ``"me"``: model exchange (the importer integrates).
+    method : str, keyword-only
+        The fixed-step method of a co-simulation FMU (``"euler"``, ``"rk2"``,
+        ``"rk4"``, ``"merson"``); unused by ``"me"``.
+    h : float, keyword-only
+        The fixed step of a co-simulation FMU (``fmi2DoStep`` takes whole
+        multiples of it); the default output interval of either kind.
+    delays : None, "exact", str or dict, keyword-only
+        None: keep the model's delays exact (co-simulation only). An approximant
+        spec (``"pade:4"``), ``"auto"`` (chosen for the band ``f_max``) or a dict
+        by delay name: approximate them first. Required for ``"me"`` when the
+        model has delays.
+    f_max : float, keyword-only
+        The band of ``delays="auto"``, Hz.
+    name : str, keyword-only
+        The model identifier (C prefix and binary name; default the model's name).
+    newton_iters : int, keyword-only
+        Fixed Newton iterations per stage of a co-simulation FMU (DAEs).
+    overwrite : bool, keyword-only
+        Replace an existing file that lpre_sym did not write.
+
+    Returns
+    -------
+    str
+        The path written.
+
+    Raises
+    ------
+    SpecError
+        An unknown ``kind``, a bad ``h`` or method.
+    DelayError
+        A model-exchange FMU of a model with exact delays and no ``delays=`` spec.
+    FmuOverwriteError
+        ``path`` exists and is not an FMU written by lpre_sym.
+    CompilerError
+        No C compiler, or the sources failed to compile.
+
+    Examples
+    --------
+    >>> import lpre_sym as ls, tempfile, os, zipfile
+    >>> m = ls.Model("lag"); x = m.state("x", 0.0); u = m.input("u", 1.0); m.ode(x, u - x)
+    >>> m.output("y", 2 * x)
+    >>> out = ls.fmu(m, os.path.join(tempfile.mkdtemp(), "lag.fmu"), kind="cs", h=0.01)
+    >>> sorted(n for n in zipfile.ZipFile(out).namelist() if not n.startswith("sources/"))
+    ['binaries/linux64/lag.so', 'modelDescription.xml']
+    """
+    from .codegen import c_compiler, codegen
+    if not isinstance(kind, str) or kind.strip().lower() not in _KINDS:
+        raise SpecError(f"kind must be 'cs' (co-simulation) or 'me' (model exchange); got {kind!r}")
+    kind = kind.strip().lower()
+    try:
+        h = float(h)
+    except (TypeError, ValueError):
+        raise SpecError(f"h must be a positive number of seconds; got {h!r}") from None
+    if not (np.isfinite(h) and h > 0):
+        raise SpecError(f"h must be positive and finite; got {h!r}")
+    path = Path(os.fspath(path))
+    _check_target(path, overwrite)
+    m, exact = _prepare_model(model, kind, delays, f_max)
+    mid = name or m.name
+    if not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", mid):
+        raise ModelError(f"the model identifier {mid!r} must be a C identifier (letters, digits, '_'); "
+                         "pass name=... to choose one")
+    s = m.system()
+    plat, ext = _platform()
+    cc = c_compiler()
+    if kind == "me" and s.limits:
+        import warnings
+        from .errors import LpreWarning
+        warnings.warn(f"model {m.name!r} has limits on {', '.join(s.x_names[i] for i, _, _ in s.limits)}: a "
+                      "model-exchange FMU does not apply them (the importer's integrator owns the states)",
+                      LpreWarning, stacklevel=2)
+
+    # dependencies (FMI indices are 1-based positions in ModelVariables = value reference + 1)
+    rows = _variables(m, s, kind)
+    vr_of = {(grp, i): vr for vr, (_, grp, i, _, _) in enumerate(rows)}
+    f_u, g_u, y_u = s.undelayed()
+    k_run = ca.vertcat(s.x, s.u)
+    k_init = ca.vertcat(s.x, s.u, s.p)
+    idx_run = [vr_of[("x", i)] + 1 for i in range(s.nx)] + [vr_of[("u", i)] + 1 for i in range(s.nu)]
+    idx_init = idx_run + [vr_of[("p", i)] + 1 for i in range(s.np_)]
+    zd_init = _z_dependencies(g_u, s.z, k_init)
+    y_init = _dependencies(y_u, s.z, k_init, zd_init)
+    deps: Dict[str, list] = {}
+    if kind == "cs":
+        # outputs are sampled at the communication points: no direct feedthrough
+        deps["Outputs"] = [(vr_of[("y", i)] + 1, []) for i in range(s.ny)]
+        deps["InitialUnknowns"] = [(vr_of[("y", i)] + 1, [idx_init[k] for k in y_init[i]]) for i in range(s.ny)]
+    else:
+        zd_run = _z_dependencies(s.g, s.z, k_run)
+        y_run = _dependencies(s.y, s.z, k_run, zd_run)
+        f_run = _dependencies(s.f, s.z, k_run, zd_run)
+        f_init = _dependencies(s.f, s.z, k_init, zd_init)
+        deps["Outputs"] = [(vr_of[("y", i)] + 1, [idx_run[k] for k in y_run[i]]) for i in range(s.ny)]
+        deps["Derivatives"] = [(vr_of[("dx", i)] + 1, [idx_run[k] for k in f_run[i]]) for i in range(s.nx)]
+        deps["InitialUnknowns"] = sorted(
+            [(vr_of[("y", i)] + 1, [idx_init[k] for k in y_init[i]]) for i in range(s.ny)]
+            + [(vr_of[("dx", i)] + 1, [idx_init[k] for k in f_init[i]]) for i in range(s.nx)])
+    # parameters that set an exact delay cannot change after export (the ring buffers are sized by them)
+    fixed_p = set()
+    if exact and s.np_:
+        fixed_p = set(ca.jacobian_sparsity(s.tau, s.p).get_col())
+
+    work = Path(tempfile.mkdtemp(prefix=".lpre_fmu_", dir=str(path.parent)))
+    try:
+        src = work / "sources"
+        src.mkdir()
+        # the numerics
+        if kind == "cs":
+            codegen(m, src, method=method, h=h, delays="exact" if exact else None, name=mid,
+                    newton_iters=newton_iters, overwrite=True)
+            (src / "example_main.c").unlink(missing_ok=True)
+            funs = [ca.Function(f"{mid}_fx_yinit", [s.x, s.z, s.u, s.p], [y_u], ["x", "z", "u", "p"], ["y"])]
+            desc = (f"{m.name}: lpre_sym co-simulation FMU, fixed-step {method}, h = {h!r} s"
+                    + (f", exact delays {', '.join(s.d_names)} as ring buffers" if exact else ""))
+        else:
+            funs = [ca.Function(f"{mid}_fx_ode", [s.x, s.z, s.u, s.p], [s.f, s.y], ["x", "z", "u", "p"], ["f", "y"])]
+            if s.nz:
+                J = ca.jacobian(s.g, s.z)
+                dz = ca.solve(J, s.g) if s.nz > 1 else s.g / J
+                z_new = s.z - dz
+                err = ca.mmax(ca.fabs(dz) - 1e-11 * (1 + ca.fabs(z_new)))
+                funs.append(ca.Function(f"{mid}_fx_newton", [s.x, s.z, s.u, s.p], [z_new, err],
+                                        ["x", "z", "u", "p"], ["z_new", "err"]))
+            desc = f"{m.name}: lpre_sym model-exchange FMU"
+        approx = m.meta.get("approximation")
+        if approx:
+            desc += "; delays approximated: " + ", ".join(f"{k} = {v}" for k, v in approx.items())
+        fx_text, sizes = _casadi_file(funs, f"{mid}_fx.c")
+        (src / f"{mid}_fx.c").write_text(fx_text)
+        for hname in _HEADERS:
+            shutil.copyfile(_HERE / hname, src / hname)
+        shutil.copyfile(_HERE / "LICENSE.txt", src / "LICENSE_fmi2.txt")
+        wrapper = (_HERE / "fmu_wrapper.c").read_text().replace("@M@", mid).replace("@U@", mid.upper())
+        (src / f"fmu_{mid}.c").write_text(wrapper)
+        c_files = ([f"{mid}.c"] if kind == "cs" else []) + [f"{mid}_fx.c", f"fmu_{mid}.c"]
+        # the GUID: a hash of everything generated
+        hsh = hashlib.sha256()
+        for f in sorted(p.name for p in src.iterdir()):
+            hsh.update(f.encode() + b"\0" + (src / f).read_bytes())
+        hsh.update(repr((kind, method, h, sorted(fixed_p))).encode())
+        guid = "{" + str(uuid.UUID(bytes=hsh.digest()[:16])) + "}"
+        (src / "lpre_fmu_config.h").write_text(_config_header(s, kind, rows, guid=guid, h=h, method=method,
+                                                                description=desc, fixed_p=fixed_p, sizes=sizes))
+        md = _model_description(m, s, kind, rows, guid=guid, method=method, h=h, mid=mid, description=desc,
+                                deps=deps, fixed_p=fixed_p, sources=c_files)
+        binary = work / f"{mid}{ext}"
+        _compile(cc, src, c_files, binary)
+        # the zip, written beside the target and moved into place
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=str(path.parent))
+        os.close(fd)
+        try:
+            with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+                z.writestr("modelDescription.xml", md)
+                z.write(binary, f"binaries/{plat}/{mid}{ext}")
+                for f in sorted(p.name for p in src.iterdir()):
+                    z.write(src / f, f"sources/{f}")
+            _check_target(path, overwrite)  # again: the file may have appeared meanwhile
+            os.replace(tmp, path)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+            raise
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return str(path)
+
+
+def fmu_cli(model, out, *, kind="cs", approx=None, method="rk4", h=1e-3, force=False) -> str:
+    """What ``lpre-sym fmu MODEL --out FILE [--kind cs|me] [--approx SPEC] [--method M] [--h H] [--force]`` does.
+
+    ``approx`` None keeps exact delays in a co-simulation FMU; a model-exchange FMU of a model with
+    delays needs ``--approx`` (``auto`` chooses for 50 Hz).
+    """
+    return fmu(model, out, kind=kind, method=method, h=h, delays=approx, overwrite=force)

@@ -1,0 +1,297 @@
+"""FMI 2.0 export: FMPy validates every FMU and runs it; the results are lpre_sym's own transients.
+
+References: ``ls.simulate`` with the same fixed-step method and h (co-simulation: the FMU runs the
+same C, so to 1e-9 relative), CasADi's CVODES/IDAS (model exchange run by FMPy's own CVode, to 1e-5),
+and hand-derived incidence for the ModelStructure dependencies.
+"""
+
+import zipfile
+
+import numpy as np
+import pytest
+
+import lpre_sym as ls
+from lpre_sym.errors import DelayError, SpecError
+
+fmpy = pytest.importorskip("fmpy")
+import fmpy.validation  # noqa: E402
+from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE  # noqa: E402
+from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE  # noqa: E402
+
+H = 1e-3
+
+
+def loop_model(k=2.0, name="loop"):
+    """dx/dt = -k x(t - tau) + u: an exact delay in a loop (tau = 10.5 h, not a multiple), a lower limit."""
+    m = ls.Model(name)
+    kk = m.parameter("k", k, unit="1/s", doc="loop gain")
+    tau = m.parameter("tau", 0.0105, unit="s", doc="loop delay")
+    x = m.state("x", 1.0, unit="m", doc="position")
+    u = m.input("u", 0.5, unit="m/s")
+    d = m.delay(x, tau, name="d1")
+    m.ode(x, -kk * d + u)
+    m.limit(x, lo=0.4)
+    m.output("y", x + d, unit="m")
+    return m
+
+
+def dae_model(name="dae"):
+    m = ls.Model(name)
+    k = m.parameter("k", 2.0)
+    x = m.state("x", 1.0)
+    u = m.input("u", 0.5)
+    z = m.algebraic("z", 0.0)
+    d = m.delay(x, 0.0105, name="d1")
+    m.ode(x, -k * d + u - 0.1 * z)
+    m.alg(z ** 3 + z - x)
+    m.output("y", x + d + z)
+    return m
+
+
+def _run(path, t_end, step, names, **kw):
+    return fmpy.simulate_fmu(path, stop_time=t_end, output_interval=step, output=names, **kw)
+
+
+def _assert_close(r, ref, names, rtol, stride=1):
+    for n in names:
+        want = np.asarray(ref[n])[::stride]
+        got = np.asarray(r[n])
+        assert got.shape == want.shape, n
+        scale = np.max(np.abs(want))
+        np.testing.assert_allclose(got, want, rtol=rtol, atol=rtol * 1e-3 * scale, err_msg=n)
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory):
+    d = tmp_path_factory.mktemp("fmu")
+    return {
+        "loop": ls.fmu(loop_model(), d / "loop.fmu", kind="cs", method="rk4", h=H),
+        "dae": ls.fmu(dae_model(), d / "dae.fmu", kind="cs", method="rk4", h=H),
+        "loop_me": ls.fmu(_ode_delay(), d / "odeme.fmu", kind="me", delays="pade:4"),
+        "dae_me": ls.fmu(dae_model("dae_me"), d / "daeme.fmu", kind="me", delays="pade:2"),
+    }
+
+
+def _ode_delay():
+    m = ls.Model("odeme")
+    k = m.parameter("k", 2.0)
+    x = m.state("x", 1.0)
+    u = m.input("u", 0.5)
+    d = m.delay(x, 0.3, name="d1")
+    m.ode(x, -k * d + u)
+    m.output("y", x + d)
+    return m
+
+
+def test_every_fmu_validates(fmus):
+    for p in fmus.values():
+        assert fmpy.validation.validate_fmu(p) == []
+        md = fmpy.read_model_description(p)
+        assert md.generationTool.startswith("lpre_sym")
+        with zipfile.ZipFile(p) as z:
+            names = z.namelist()
+        assert any(n.startswith("binaries/linux64/") for n in names)
+        assert "sources/fmi2Functions.h" in names
+
+
+def test_cs_delay_loop_equals_simulate(fmus):
+    m = loop_model()
+    r = _run(fmus["loop"], 1.0, 5 * H, ["x", "y"])
+    ref = ls.simulate(m, 1.0, method="rk4", h=H)
+    _assert_close(r, ref, ["x", "y"], 1e-9, stride=5)
+    assert ref["x"].min() == pytest.approx(0.4)  # the limit is active: the FMU applies it too
+    md = fmpy.read_model_description(fmus["loop"])
+    v = {s.name: s for s in md.modelVariables}
+    assert v["x"].unit == "m" and v["k"].description == "loop gain" and v["k"].causality == "parameter"
+    assert v["u"].causality == "input" and v["y"].causality == "output" and float(v["u"].start) == 0.5
+
+
+def test_cs_input_start_value(fmus):
+    m = loop_model()
+    r = _run(fmus["loop"], 0.3, H, ["x", "y"], start_values={"u": 0.8, "x": 0.9})
+    ref = ls.simulate(m, 0.3, method="rk4", h=H, inputs={"u": 0.8}, start={"x": 0.9})
+    _assert_close(r, ref, ["x", "y"], 1e-9)
+
+
+def test_cs_dae_equals_simulate(fmus):
+    r = _run(fmus["dae"], 0.5, 2 * H, ["x", "z", "y"])
+    ref = ls.simulate(dae_model(), 0.5, method="rk4", h=H)
+    _assert_close(r, ref, ["x", "z", "y"], 1e-9, stride=2)
+
+
+def test_cs_lpre_engine_five_delays(tmp_path):
+    m = ls.load_model("lpre_engine")
+    assert len(m.delays) == 5
+    h = 1e-4
+    p = ls.fmu(m, tmp_path / "eng.fmu", kind="cs", method="rk4", h=h)
+    assert fmpy.validation.validate_fmu(p) == []
+    P1 = m.info("P1")["value"]
+    names = m.outputs + m.states[:4]
+    r = _run(p, 0.05, 10 * h, names, start_values={"P1": 1.05 * P1})
+    ref = ls.simulate(m, 0.05, method="rk4", h=h, inputs={"P1": 1.05 * P1})
+    _assert_close(r, ref, names, 1e-9, stride=10)
+    assert np.ptp(ref["p_c"]) > 1e-3 * abs(ref["p_c"][0])  # a real transient, not a steady state
+    md = fmpy.read_model_description(p)
+    fixed = [s.name for s in md.modelVariables if s.description and "exact delay" in s.description]
+    assert len(fixed) >= 1
+
+
+def test_me_cvode_equals_cvodes(fmus):
+    r = _run(fmus["loop_me"], 3.0, 1e-2, ["x", "y"], relative_tolerance=1e-9)
+    ref = ls.simulate(_ode_delay(), 3.0, method="cvodes", h=1e-2, delays="pade:4", rtol=1e-10, atol=1e-12)
+    _assert_close(r, ref, ["x", "y"], 1e-5)
+
+
+def test_me_dae_equals_idas(fmus):
+    r = _run(fmus["dae_me"], 1.0, 1e-2, ["x", "z", "y"], relative_tolerance=1e-9)
+    ref = ls.simulate(dae_model(), 1.0, method="idas", h=1e-2, delays="pade:2", rtol=1e-10, atol=1e-12)
+    _assert_close(r, ref, ["x", "z", "y"], 1e-5)
+
+
+def test_me_model_structure_from_sparsity(tmp_path):
+    m = ls.Model("chain")
+    x1 = m.state("x1", 1.0)
+    x2 = m.state("x2", 0.0)
+    u = m.input("u", 1.0)
+    c = m.parameter("c", 3.0)
+    z = m.algebraic("z", 0.0)
+    m.ode(x1, -x1 + u)
+    m.ode(x2, x1 - c * x2)
+    m.alg(z ** 3 + z - x2)
+    m.output("y", z)
+    m.output("w", u)
+    p = ls.fmu(m, tmp_path / "chain.fmu", kind="me")
+    assert fmpy.validation.validate_fmu(p) == []
+    md = fmpy.read_model_description(p)
+    names = lambda deps: sorted(v.name for v in deps)  # noqa: E731
+    outs = {u_.variable.name: names(u_.dependencies) for u_ in md.outputs}
+    ders = {u_.variable.name: names(u_.dependencies) for u_ in md.derivatives}
+    init = {u_.variable.name: names(u_.dependencies) for u_ in md.initialUnknowns}
+    assert outs == {"y": ["x2"], "w": ["u"]}
+    assert ders == {"der(x1)": ["u", "x1"], "der(x2)": ["x1", "x2"]}
+    assert init["der(x2)"] == ["c", "x1", "x2"] and init["y"] == ["x2"]
+
+
+def _callbacks(log):
+    def logger(env, name, status, category, message):
+        log.append((status, message.decode()))
+
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(logger)
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
+    return cb
+
+
+def _slave(path, tmp_path, label, log=None):
+    md = fmpy.read_model_description(path)
+    unz = fmpy.extract(path, unzipdir=str(tmp_path / label))
+    s = FMU2Slave(guid=md.guid, unzipDirectory=unz, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName=label)
+    s.instantiate(callbacks=_callbacks(log if log is not None else []))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    return s, vr
+
+
+def test_two_instances_alternately(fmus, tmp_path):
+    n = 300
+    a, vr = _slave(fmus["loop"], tmp_path, "a")
+    b, _ = _slave(fmus["loop"], tmp_path, "b")
+    for s, k in ((a, 2.0), (b, 3.0)):
+        s.setupExperiment(startTime=0.0)
+        s.setReal([vr["k"]], [k])
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+    xa, xb = [], []
+    for i in range(n):
+        a.doStep(i * H, H)
+        b.doStep(i * H, H)
+        xa.append(a.getReal([vr["x"]])[0])
+        xb.append(b.getReal([vr["x"]])[0])
+    ra = ls.simulate(loop_model(k=2.0), n * H, method="rk4", h=H)["x"][1:]
+    rb = ls.simulate(loop_model(k=3.0), n * H, method="rk4", h=H)["x"][1:]
+    np.testing.assert_allclose(xa, ra, rtol=1e-9)
+    np.testing.assert_allclose(xb, rb, rtol=1e-9)
+    assert np.max(np.abs(ra - rb)) > 1e-2
+    # FMU state: a copy of the instance, ring buffers included; reset: back to the start
+    st = a.getFMUstate()
+    a.doStep(n * H, 50 * H)
+    x1 = a.getReal([vr["x"]])[0]
+    a.setFMUstate(st)
+    a.doStep(n * H, 50 * H)
+    assert a.getReal([vr["x"]])[0] == x1
+    blob = a.serializeFMUstate(st)
+    st2 = a.deSerializeFMUstate(blob)
+    a.setFMUstate(st2)
+    a.doStep(n * H, 50 * H)
+    assert a.getReal([vr["x"]])[0] == x1
+    a.freeFMUstate(st)
+    a.freeFMUstate(st2)
+    a.reset()
+    a.setupExperiment(startTime=0.0)
+    a.enterInitializationMode()
+    a.exitInitializationMode()
+    a.doStep(0.0, 10 * H)
+    ref = ls.simulate(loop_model(), 10 * H, method="rk4", h=H)["x"][-1]  # default k again
+    assert a.getReal([vr["x"]])[0] == pytest.approx(ref, rel=1e-12)
+    for s in (a, b):
+        s.terminate()
+        s.freeInstance()
+
+
+def test_bad_steps_and_parameters_are_refused(fmus, tmp_path):
+    log = []
+    s, vr = _slave(fmus["loop"], tmp_path, "c", log)
+    s.setupExperiment(startTime=0.0)
+    with pytest.raises(Exception, match="fmi2SetReal"):
+        s.setReal([vr["tau"]], [0.02])  # sets the exact delay: its ring buffer was sized at export
+    assert "ring buffer" in log[-1][1] and "tau" in log[-1][1]
+    s.setReal([vr["tau"]], [0.0105])  # its own value is accepted
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    with pytest.raises(Exception, match="fmi2DoStep"):
+        s.doStep(0.0, 1.5 * H)
+    assert "not a multiple" in log[-1][1]
+    with pytest.raises(Exception, match="fmi2SetReal"):
+        s.setReal([vr["k"]], [5.0])  # parameters only before initialisation
+    s.setReal([vr["u"]], [0.7])  # inputs between steps
+    s.doStep(0.0, 2 * H)
+    assert np.isfinite(s.getReal([vr["x"]])[0])
+    s.terminate()
+    s.freeInstance()
+
+
+def test_bad_arguments_raise_our_errors(tmp_path):
+    with pytest.raises(SpecError, match="kind"):
+        ls.fmu(loop_model(), tmp_path / "a.fmu", kind="xx")
+    with pytest.raises(DelayError, match="delays=SPEC"):
+        ls.fmu(loop_model(), tmp_path / "a.fmu", kind="me")
+    with pytest.raises(TypeError):
+        ls.fmu(loop_model(), tmp_path / "a.fmu", kidn="cs")
+    with pytest.raises(SpecError, match="h"):
+        ls.fmu(loop_model(), tmp_path / "a.fmu", h=-1.0)
+    assert not (tmp_path / "a.fmu").exists()
+
+
+def test_never_replaces_a_foreign_file(tmp_path, capsys):
+    from lpre_sym.cli import main
+    from lpre_sym.fmu import FmuOverwriteError
+    mf = tmp_path / "lag.py"
+    mf.write_text("import lpre_sym as ls\n\n\ndef build(tau=0.5):\n    m = ls.Model('lag')\n"
+                  "    x = m.state('x', 0.0)\n    u = m.input('u', 1.0)\n    m.ode(x, (u - x) / tau)\n"
+                  "    m.output('y', x)\n    return m\n")
+    out = tmp_path / "lag.fmu"
+    out.write_text("my notes\n")
+    assert main(["fmu", str(mf), "--out", str(out)]) == 5
+    assert "refusing to overwrite" in capsys.readouterr().err
+    assert out.read_text() == "my notes\n"
+    with pytest.raises(FmuOverwriteError):
+        ls.fmu(ls.load_model(str(mf)), out)
+    assert main(["fmu", str(mf), "--out", str(out), "--force", "--param", "tau=0.25", "--h", "0.01"]) == 0
+    assert fmpy.validation.validate_fmu(str(out)) == []
+    # our own FMU is replaced without --force
+    assert main(["fmu", str(mf), "--out", str(out), "--kind", "me"]) == 0
+    assert fmpy.read_model_description(str(out)).modelExchange is not None
+    r = _run(str(out), 1.0, 0.01, ["y"], relative_tolerance=1e-10)
+    np.testing.assert_allclose(r["y"], 1 - np.exp(-r["time"] / 0.5), rtol=1e-6, atol=1e-9)
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temporaries left
