@@ -383,7 +383,7 @@ def fmu(model, path, *, kind: str = "cs", method: str = "rk4", h: float = 1e-3, 
     --------
     >>> import lpre_sym as ls, tempfile, os, zipfile
     >>> m = ls.Model("lag"); x = m.state("x", 0.0); u = m.input("u", 1.0); m.ode(x, u - x)
-    >>> m.output("y", 2 * x)
+    >>> y = m.output("y", 2 * x)
     >>> out = ls.fmu(m, os.path.join(tempfile.mkdtemp(), "lag.fmu"), kind="cs", h=0.01)
     >>> sorted(n for n in zipfile.ZipFile(out).namelist() if not n.startswith("sources/"))
     ['binaries/linux64/lag.so', 'modelDescription.xml']
