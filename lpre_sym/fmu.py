@@ -382,9 +382,10 @@ def fmu(model, path, *, kind: str = "cs", method: str = "rk4", h: float = 1e-3, 
     Examples
     --------
     >>> import lpre_sym as ls, tempfile, os, zipfile
+    >>> from lpre_sym.fmu import fmu
     >>> m = ls.Model("lag"); x = m.state("x", 0.0); u = m.input("u", 1.0); m.ode(x, u - x)
     >>> y = m.output("y", 2 * x)
-    >>> out = ls.fmu(m, os.path.join(tempfile.mkdtemp(), "lag.fmu"), kind="cs", h=0.01)
+    >>> out = fmu(m, os.path.join(tempfile.mkdtemp(), "lag.fmu"), kind="cs", h=0.01)
     >>> sorted(n for n in zipfile.ZipFile(out).namelist() if not n.startswith("sources/"))
     ['binaries/linux64/lag.so', 'modelDescription.xml']
     """
