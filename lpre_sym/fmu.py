@@ -95,8 +95,6 @@ def _check_target(path: Path, overwrite: bool):
         raise FmuOverwriteError(
             f"refusing to overwrite {str(path)!r}: it exists and is not an FMU written by lpre_sym; "
             "move it away, choose another file, or pass overwrite=True (--force)")
-    if not path.parent.is_dir():
-        raise FmuOverwriteError(f"the directory of {str(path)!r} does not exist; create it first")
 
 
 def _prepare_model(model, kind, delays, f_max):
@@ -119,8 +117,8 @@ def _prepare_model(model, kind, delays, f_max):
     if kind == "me" and model.delays:
         raise DelayError(
             f"model {model.name!r} has exact delays ({', '.join(repr(d.name) for d in model.delays)}): a "
-            "model-exchange FMU needs them approximated; pass delays=SPEC (e.g. delays='pade:4', or 'auto'), "
-            "or export a co-simulation FMU (kind='cs'), which keeps them exact")
+            "model-exchange FMU needs them approximated; pass delays=SPEC (e.g. delays='pade:4', or 'auto'; "
+            "--approx SPEC on the command line), or export a co-simulation FMU (kind='cs'), which keeps them exact")
     return model, bool(model.delays)
 
 
@@ -401,6 +399,7 @@ def fmu(model, path, *, kind: str = "cs", method: str = "rk4", h: float = 1e-3, 
         raise SpecError(f"h must be positive and finite; got {h!r}")
     path = Path(os.fspath(path))
     _check_target(path, overwrite)
+    path.parent.mkdir(parents=True, exist_ok=True)
     m, exact = _prepare_model(model, kind, delays, f_max)
     mid = name or m.name
     if not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", mid):

@@ -295,3 +295,29 @@ def test_never_replaces_a_foreign_file(tmp_path, capsys):
     r = _run(str(out), 1.0, 0.01, ["y"], relative_tolerance=1e-10)
     np.testing.assert_allclose(r["y"], 1 - np.exp(-r["time"] / 0.5), rtol=1e-6, atol=1e-9)
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temporaries left
+
+
+def test_inputs_set_between_steps_are_held_over_each_step(fmus, tmp_path):
+    m = loop_model()
+    st = ls.build_stepper(m, "rk4", H)  # the reference: lpre_sym's step graph with a zero-order-hold input
+    s = m.system()
+    n = 200
+    uk = 0.5 + 0.3 * np.sin(np.arange(n) / 7.0)
+    x, hist = s.x0, st.initial_history(s.x0, s.z0, [uk[0]], s.p0)
+    want = []
+    for k in range(n):
+        x, hist, _, _, y = st.step(x, hist, uk[k], s.p0, k * H)
+        want.append((float(x[0]), float(y[0])))
+    a, vr = _slave(fmus["loop"], tmp_path, "d")
+    a.setupExperiment(startTime=0.0)
+    a.setReal([vr["u"]], [uk[0]])
+    a.enterInitializationMode()
+    a.exitInitializationMode()
+    got = []
+    for k in range(n):
+        a.setReal([vr["u"]], [uk[k]])
+        a.doStep(k * H, H)
+        got.append(tuple(a.getReal([vr["x"], vr["y"]])))
+    np.testing.assert_allclose(got, want, rtol=1e-9)
+    a.terminate()
+    a.freeInstance()

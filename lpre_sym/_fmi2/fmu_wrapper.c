@@ -357,7 +357,7 @@ FMI2_Export fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference 
       lf_log(c, fmi2Error, "logStatusError", "fmi2SetReal: the value of %s is not finite", lf_names[r]);
       return fmi2Error;
     }
-    if (r >= LF_OU && r < LF_OU + LF_NU) {
+    if ((int)r >= LF_OU && (int)r < LF_OU + LF_NU) {
       if (c->s.phase == LF_TERMINATED || c->s.phase == LF_ERROR) {
         lf_log(c, fmi2Error, "logStatusError", "fmi2SetReal: input %s cannot be set after fmi2Terminate or an error",
                lf_names[r]);
@@ -365,14 +365,14 @@ FMI2_Export fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference 
       }
       continue;
     }
-    if ((r >= LF_OX && r < LF_OX + LF_NX) || (r >= LF_OP && r < LF_OP + LF_NP)) {
+    if (((int)r >= LF_OX && (int)r < LF_OX + LF_NX) || ((int)r >= LF_OP && (int)r < LF_OP + LF_NP)) {
       if (!before) {
         lf_log(c, fmi2Error, "logStatusError",
                "fmi2SetReal: %s can be set only before fmi2ExitInitializationMode (it is a start value or a "
                "fixed parameter; call fmi2Reset first)", lf_names[r]);
         return fmi2Error;
       }
-      if (r >= LF_OP && lf_p_fixed[r - LF_OP] && value[i] != lf_start[r]) {
+      if ((int)r >= LF_OP && lf_p_fixed[r - LF_OP] && value[i] != lf_start[r]) {
         lf_log(c, fmi2Error, "logStatusError",
                "fmi2SetReal: parameter %s sets an exact delay, whose ring buffer was sized at export; "
                "export the FMU again with this parameter's value (lpre-sym fmu --param %s=VALUE)",
@@ -643,7 +643,7 @@ FMI2_Export fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicat
                                   fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
   lf_comp *c = (lf_comp *)comp;
   fmi2Status st = lf_cs_only(c, "fmi2DoStep");
-  (void)noSetFMUStatePriorToCurrentPoint;
+  (void)noSetFMUStatePriorToCurrentPoint; (void)currentCommunicationPoint; (void)communicationStepSize;
   if (st != fmi2OK) return st;
 #if LF_CS
   {
@@ -657,10 +657,10 @@ FMI2_Export fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicat
              "not in step mode (call fmi2ExitInitializationMode first)");
       return fmi2Error;
     }
-    if (!(communicationStepSize >= 0.0) || fabs(ratio - (double)n) > 1e-6 * (ratio > 1.0 ? ratio : 1.0)) {
+    if (!(communicationStepSize >= 0.0) || fabs(ratio - (double)n) > 1e-6 + 1e-12 * ratio) {
       lf_log(c, fmi2Error, "logStatusError",
              "fmi2DoStep: the communication step %.17g s is not a multiple of the FMU's fixed step h = %.17g s "
-             "(%s, exported with h); use a multiple of h, or export again with a step that divides it",
+             "(method %s); use a multiple of h, or export again with a step that divides it",
              communicationStepSize, LF_H, LF_METHOD);
       return fmi2Error;
     }
