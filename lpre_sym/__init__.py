@@ -41,7 +41,7 @@ _LAZY = {
     "codegen": "codegen", "jit_stepper": "codegen", "JitStepper": "codegen",
     "sweep": "sweep", "SweepResult": "sweep", "sweep_cli_args": "sweep",
     "plot_regions": "plots", "plot_delta_f": "plots", "plot_freqresp": "plots", "savefig_atomic": "plots",
-    "fmu": "fmu", "FmuOverwriteError": "fmu",
+    "fmu": "fmu",
 }
 
 

@@ -12,6 +12,8 @@ import pytest
 
 import lpre_sym as ls
 from lpre_sym.errors import DelayError, SpecError
+from lpre_sym.fmu import FmuOverwriteError, fmu as write_fmu
+from lpre_sym.simulate import simulate
 
 fmpy = pytest.importorskip("fmpy")
 import fmpy.validation  # noqa: E402
@@ -65,10 +67,10 @@ def _assert_close(r, ref, names, rtol, stride=1):
 def fmus(tmp_path_factory):
     d = tmp_path_factory.mktemp("fmu")
     return {
-        "loop": ls.fmu(loop_model(), d / "loop.fmu", kind="cs", method="rk4", h=H),
-        "dae": ls.fmu(dae_model(), d / "dae.fmu", kind="cs", method="rk4", h=H),
-        "loop_me": ls.fmu(_ode_delay(), d / "odeme.fmu", kind="me", delays="pade:4"),
-        "dae_me": ls.fmu(dae_model("dae_me"), d / "daeme.fmu", kind="me", delays="pade:2"),
+        "loop": write_fmu(loop_model(), d / "loop.fmu", kind="cs", method="rk4", h=H),
+        "dae": write_fmu(dae_model(), d / "dae.fmu", kind="cs", method="rk4", h=H),
+        "loop_me": write_fmu(_ode_delay(), d / "odeme.fmu", kind="me", delays="pade:4"),
+        "dae_me": write_fmu(dae_model("dae_me"), d / "daeme.fmu", kind="me", delays="pade:2"),
     }
 
 
@@ -97,7 +99,7 @@ def test_every_fmu_validates(fmus):
 def test_cs_delay_loop_equals_simulate(fmus):
     m = loop_model()
     r = _run(fmus["loop"], 1.0, 5 * H, ["x", "y"])
-    ref = ls.simulate(m, 1.0, method="rk4", h=H)
+    ref = simulate(m, 1.0, method="rk4", h=H)
     _assert_close(r, ref, ["x", "y"], 1e-9, stride=5)
     assert ref["x"].min() == pytest.approx(0.4)  # the limit is active: the FMU applies it too
     md = fmpy.read_model_description(fmus["loop"])
@@ -109,13 +111,13 @@ def test_cs_delay_loop_equals_simulate(fmus):
 def test_cs_input_start_value(fmus):
     m = loop_model()
     r = _run(fmus["loop"], 0.3, H, ["x", "y"], start_values={"u": 0.8, "x": 0.9})
-    ref = ls.simulate(m, 0.3, method="rk4", h=H, inputs={"u": 0.8}, start={"x": 0.9})
+    ref = simulate(m, 0.3, method="rk4", h=H, inputs={"u": 0.8}, start={"x": 0.9})
     _assert_close(r, ref, ["x", "y"], 1e-9)
 
 
 def test_cs_dae_equals_simulate(fmus):
     r = _run(fmus["dae"], 0.5, 2 * H, ["x", "z", "y"])
-    ref = ls.simulate(dae_model(), 0.5, method="rk4", h=H)
+    ref = simulate(dae_model(), 0.5, method="rk4", h=H)
     _assert_close(r, ref, ["x", "z", "y"], 1e-9, stride=2)
 
 
@@ -123,12 +125,12 @@ def test_cs_lpre_engine_five_delays(tmp_path):
     m = ls.load_model("lpre_engine")
     assert len(m.delays) == 5
     h = 1e-4
-    p = ls.fmu(m, tmp_path / "eng.fmu", kind="cs", method="rk4", h=h)
+    p = write_fmu(m, tmp_path / "eng.fmu", kind="cs", method="rk4", h=h)
     assert fmpy.validation.validate_fmu(p) == []
     P1 = m.info("P1")["value"]
     names = m.outputs + m.states[:4]
     r = _run(p, 0.05, 10 * h, names, start_values={"P1": 1.05 * P1})
-    ref = ls.simulate(m, 0.05, method="rk4", h=h, inputs={"P1": 1.05 * P1})
+    ref = simulate(m, 0.05, method="rk4", h=h, inputs={"P1": 1.05 * P1})
     _assert_close(r, ref, names, 1e-9, stride=10)
     assert np.ptp(ref["p_c"]) > 1e-3 * abs(ref["p_c"][0])  # a real transient, not a steady state
     md = fmpy.read_model_description(p)
@@ -138,13 +140,13 @@ def test_cs_lpre_engine_five_delays(tmp_path):
 
 def test_me_cvode_equals_cvodes(fmus):
     r = _run(fmus["loop_me"], 3.0, 1e-2, ["x", "y"], relative_tolerance=1e-9)
-    ref = ls.simulate(_ode_delay(), 3.0, method="cvodes", h=1e-2, delays="pade:4", rtol=1e-10, atol=1e-12)
+    ref = simulate(_ode_delay(), 3.0, method="cvodes", h=1e-2, delays="pade:4", rtol=1e-10, atol=1e-12)
     _assert_close(r, ref, ["x", "y"], 1e-5)
 
 
 def test_me_dae_equals_idas(fmus):
     r = _run(fmus["dae_me"], 1.0, 1e-2, ["x", "z", "y"], relative_tolerance=1e-9)
-    ref = ls.simulate(dae_model(), 1.0, method="idas", h=1e-2, delays="pade:2", rtol=1e-10, atol=1e-12)
+    ref = simulate(dae_model(), 1.0, method="idas", h=1e-2, delays="pade:2", rtol=1e-10, atol=1e-12)
     _assert_close(r, ref, ["x", "z", "y"], 1e-5)
 
 
@@ -160,7 +162,7 @@ def test_me_model_structure_from_sparsity(tmp_path):
     m.alg(z ** 3 + z - x2)
     m.output("y", z)
     m.output("w", u)
-    p = ls.fmu(m, tmp_path / "chain.fmu", kind="me")
+    p = write_fmu(m, tmp_path / "chain.fmu", kind="me")
     assert fmpy.validation.validate_fmu(p) == []
     md = fmpy.read_model_description(p)
     names = lambda deps: sorted(v.name for v in deps)  # noqa: E731
@@ -208,8 +210,8 @@ def test_two_instances_alternately(fmus, tmp_path):
         b.doStep(i * H, H)
         xa.append(a.getReal([vr["x"]])[0])
         xb.append(b.getReal([vr["x"]])[0])
-    ra = ls.simulate(loop_model(k=2.0), n * H, method="rk4", h=H)["x"][1:]
-    rb = ls.simulate(loop_model(k=3.0), n * H, method="rk4", h=H)["x"][1:]
+    ra = simulate(loop_model(k=2.0), n * H, method="rk4", h=H)["x"][1:]
+    rb = simulate(loop_model(k=3.0), n * H, method="rk4", h=H)["x"][1:]
     np.testing.assert_allclose(xa, ra, rtol=1e-9)
     np.testing.assert_allclose(xb, rb, rtol=1e-9)
     assert np.max(np.abs(ra - rb)) > 1e-2
@@ -232,7 +234,7 @@ def test_two_instances_alternately(fmus, tmp_path):
     a.enterInitializationMode()
     a.exitInitializationMode()
     a.doStep(0.0, 10 * H)
-    ref = ls.simulate(loop_model(), 10 * H, method="rk4", h=H)["x"][-1]  # default k again
+    ref = simulate(loop_model(), 10 * H, method="rk4", h=H)["x"][-1]  # default k again
     assert a.getReal([vr["x"]])[0] == pytest.approx(ref, rel=1e-12)
     for s in (a, b):
         s.terminate()
@@ -263,19 +265,18 @@ def test_bad_steps_and_parameters_are_refused(fmus, tmp_path):
 
 def test_bad_arguments_raise_our_errors(tmp_path):
     with pytest.raises(SpecError, match="kind"):
-        ls.fmu(loop_model(), tmp_path / "a.fmu", kind="xx")
+        write_fmu(loop_model(), tmp_path / "a.fmu", kind="xx")
     with pytest.raises(DelayError, match="delays=SPEC"):
-        ls.fmu(loop_model(), tmp_path / "a.fmu", kind="me")
+        write_fmu(loop_model(), tmp_path / "a.fmu", kind="me")
     with pytest.raises(TypeError):
-        ls.fmu(loop_model(), tmp_path / "a.fmu", kidn="cs")
+        write_fmu(loop_model(), tmp_path / "a.fmu", kidn="cs")
     with pytest.raises(SpecError, match="h"):
-        ls.fmu(loop_model(), tmp_path / "a.fmu", h=-1.0)
+        write_fmu(loop_model(), tmp_path / "a.fmu", h=-1.0)
     assert not (tmp_path / "a.fmu").exists()
 
 
 def test_never_replaces_a_foreign_file(tmp_path, capsys):
     from lpre_sym.cli import main
-    from lpre_sym.fmu import FmuOverwriteError
     mf = tmp_path / "lag.py"
     mf.write_text("import lpre_sym as ls\n\n\ndef build(tau=0.5):\n    m = ls.Model('lag')\n"
                   "    x = m.state('x', 0.0)\n    u = m.input('u', 1.0)\n    m.ode(x, (u - x) / tau)\n"
@@ -286,7 +287,7 @@ def test_never_replaces_a_foreign_file(tmp_path, capsys):
     assert "refusing to overwrite" in capsys.readouterr().err
     assert out.read_text() == "my notes\n"
     with pytest.raises(FmuOverwriteError):
-        ls.fmu(ls.load_model(str(mf)), out)
+        write_fmu(ls.load_model(str(mf)), out)
     assert main(["fmu", str(mf), "--out", str(out), "--force", "--param", "tau=0.25", "--h", "0.01"]) == 0
     assert fmpy.validation.validate_fmu(str(out)) == []
     # our own FMU is replaced without --force

@@ -228,13 +228,19 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
   }
 #if LF_CS
   {  /* the stepper's variable order must be the description's */
-    int i;
-    for (i = 0; i < LF_NX; ++i) if (strcmp(@M@_state_names[i], lf_names[LF_OX + i])) break;
-    if (i < LF_NX) {
-      lf_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: state %d of the C code is %s, not %s",
-             i, @M@_state_names[i], lf_names[LF_OX + i]);
-      return NULL;
-    }
+    const char *const *lists[5];
+    int offs[5], lens[5], g, i;
+    lists[0] = @M@_state_names; lists[1] = @M@_algebraic_names; lists[2] = @M@_input_names;
+    lists[3] = @M@_parameter_names; lists[4] = @M@_output_names;
+    offs[0] = LF_OX; offs[1] = LF_OZ; offs[2] = LF_OU; offs[3] = LF_OP; offs[4] = LF_OY;
+    lens[0] = LF_NX; lens[1] = LF_NZ; lens[2] = LF_NU; lens[3] = LF_NP; lens[4] = LF_NY;
+    for (g = 0; g < 5; ++g)
+      for (i = 0; i < lens[g]; ++i)
+        if (strcmp(lists[g][i], lf_names[offs[g] + i])) {
+          lf_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: variable %d of the C code is %s, not %s",
+                 offs[g] + i, lists[g][i], lf_names[offs[g] + i]);
+          return NULL;
+        }
   }
 #endif
   c = (lf_comp *)(tmp.cb.allocateMemory ? tmp.cb.allocateMemory(1, sizeof(lf_comp)) : calloc(1, sizeof(lf_comp)));
