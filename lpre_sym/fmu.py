@@ -451,9 +451,12 @@ def fmu(model, path, *, kind: str = "cs", method: str = "rk4", h: float = 1e-3, 
         src.mkdir()
         # the numerics
         if kind == "cs":
-            codegen(m, src, method=method, h=h, delays="exact" if exact else None, name=mid,
-                    newton_iters=newton_iters, overwrite=True)
-            (src / "example_main.c").unlink(missing_ok=True)
+            written = codegen(m, src, method=method, h=h, delays="exact" if exact else None, name=mid,
+                              newton_iters=newton_iters, overwrite=True)
+            example = written.pop("example", None)  # a main() of its own: not part of the FMU
+            if example:
+                Path(example).unlink(missing_ok=True)
+            model_c = sorted(Path(v).name for v in written.values() if str(v).endswith(".c"))
             funs = [ca.Function(f"{mid}_fx_yinit", [s.x, s.z, s.u, s.p], [y_u], ["x", "z", "u", "p"], ["y"])]
             desc = (f"{m.name}: lpre_sym co-simulation FMU, fixed-step {method}, h = {h!r} s"
                     + (f", exact delays {', '.join(s.d_names)} as ring buffers" if exact else ""))
@@ -477,7 +480,7 @@ def fmu(model, path, *, kind: str = "cs", method: str = "rk4", h: float = 1e-3, 
         shutil.copyfile(_HERE / "LICENSE.txt", src / "LICENSE_fmi2.txt")
         wrapper = (_HERE / "fmu_wrapper.c").read_text().replace("@M@", mid).replace("@U@", mid.upper())
         (src / f"fmu_{mid}.c").write_text(wrapper)
-        c_files = ([f"{mid}.c"] if kind == "cs" else []) + [f"{mid}_fx.c", f"fmu_{mid}.c"]
+        c_files = (model_c if kind == "cs" else []) + [f"{mid}_fx.c", f"fmu_{mid}.c"]
         # the GUID: a hash of everything generated
         hsh = hashlib.sha256()
         for f in sorted(p.name for p in src.iterdir()):

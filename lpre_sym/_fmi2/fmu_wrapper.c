@@ -35,7 +35,8 @@ int @M@_fx_newton(const double **arg, double **res, int *iw, double *w, int mem)
 typedef char lf_check_nx[(@U@_NX == LF_NX) ? 1 : -1];
 typedef char lf_check_nz[(@U@_NZ == LF_NZ) ? 1 : -1];
 typedef char lf_check_nu[(@U@_NU == LF_NU) ? 1 : -1];
-typedef char lf_check_np[(@U@_NP == LF_NP) ? 1 : -1];
+/* the C code's parameters are matched by name: it may take fewer (e.g. freeze those that set a delay) */
+#define LF_CNP @U@_NP
 typedef char lf_check_ny[(@U@_NY == LF_NY) ? 1 : -1];
 #define LF_NUCOL @U@_NUCOL
 #endif
@@ -62,6 +63,10 @@ typedef struct {
   fmi2CallbackFunctions cb;
   char name[256];
   int logging;
+  int p_fixed[LF_DIM(LF_NP)];  /* 1: the value is fixed at export (it sets an exact delay, or the C code has it frozen) */
+#if LF_CS
+  int pmap[LF_DIM(LF_CNP)];    /* parameter j of the C code is FMU parameter pmap[j] */
+#endif
 } lf_comp;
 
 #define LF_MAGIC 0x6c707265u  /* "lpre": the head of a serialized state */
@@ -171,12 +176,19 @@ static fmi2Status lf_eval(lf_comp *c, const char *fn) {
 
 /* ---- co-simulation: start the stepper (constant past), outputs at the start ---- */
 #if LF_CS
+static void lf_cs_params(const lf_comp *c, double *pc) {
+  int j;
+  for (j = 0; j < LF_CNP; ++j) pc[j] = c->s.v[LF_OP + c->pmap[j]];
+}
+
 static fmi2Status lf_cs_start(lf_comp *c, const char *fn) {
   lf_state *s = &c->s;
   const double *in[4];
-  double *out[1];
-  int rc = @M@_init(&s->inst, s->v + LF_OX, s->v + LF_OU, s->v + LF_OP, s->t_start);
-  if (rc == @U@_ARGS || rc == @U@_NONFINITE) {
+  double *out[1], pc[LF_DIM(LF_CNP)];
+  int rc;
+  lf_cs_params(c, pc);
+  rc = @M@_init(&s->inst, s->v + LF_OX, s->v + LF_OU, pc, s->t_start);
+  if (rc != @U@_OK && rc != @U@_NEWTON) {
     lf_log(c, fmi2Error, "logStatusError", "%s: cannot start the model: %s", fn, @M@_strerror(rc));
     return fmi2Error;
   }
@@ -228,13 +240,24 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
   }
 #if LF_CS
   {  /* the stepper's variable order must be the description's */
-    const char *const *lists[5];
-    int offs[5], lens[5], g, i;
+    const char *const *lists[4];
+    int offs[4], lens[4], g, i, j;
     lists[0] = @M@_state_names; lists[1] = @M@_algebraic_names; lists[2] = @M@_input_names;
-    lists[3] = @M@_parameter_names; lists[4] = @M@_output_names;
-    offs[0] = LF_OX; offs[1] = LF_OZ; offs[2] = LF_OU; offs[3] = LF_OP; offs[4] = LF_OY;
-    lens[0] = LF_NX; lens[1] = LF_NZ; lens[2] = LF_NU; lens[3] = LF_NP; lens[4] = LF_NY;
-    for (g = 0; g < 5; ++g)
+    lists[3] = @M@_output_names;
+    offs[0] = LF_OX; offs[1] = LF_OZ; offs[2] = LF_OU; offs[3] = LF_OY;
+    lens[0] = LF_NX; lens[1] = LF_NZ; lens[2] = LF_NU; lens[3] = LF_NY;
+    for (i = 0; i < LF_NP; ++i) tmp.p_fixed[i] = 1;
+    for (j = 0; j < LF_CNP; ++j) {
+      for (i = 0; i < LF_NP; ++i) if (!strcmp(@M@_parameter_names[j], lf_names[LF_OP + i])) break;
+      if (i == LF_NP) {
+        lf_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: the C code's parameter %s is not in the "
+               "description", @M@_parameter_names[j]);
+        return NULL;
+      }
+      tmp.pmap[j] = i;
+      tmp.p_fixed[i] = 0;
+    }
+    for (g = 0; g < 4; ++g)
       for (i = 0; i < lens[g]; ++i)
         if (strcmp(lists[g][i], lf_names[offs[g] + i])) {
           lf_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: variable %d of the C code is %s, not %s",
@@ -247,6 +270,10 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
   if (!c) {
     lf_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: out of memory");
     return NULL;
+  }
+  {
+    int i;
+    for (i = 0; i < LF_NP; ++i) tmp.p_fixed[i] |= lf_p_fixed[i];
   }
   *c = tmp;
   c->logging = loggingOn ? 1 : 0;
@@ -378,7 +405,7 @@ FMI2_Export fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference 
                "fixed parameter; call fmi2Reset first)", lf_names[r]);
         return fmi2Error;
       }
-      if ((int)r >= LF_OP && lf_p_fixed[r - LF_OP] && value[i] != lf_start[r]) {
+      if ((int)r >= LF_OP && c->p_fixed[r - LF_OP] && value[i] != lf_start[r]) {
         lf_log(c, fmi2Error, "logStatusError",
                "fmi2SetReal: parameter %s sets an exact delay, whose ring buffer was sized at export; "
                "export the FMU again with this parameter's value (lpre-sym fmu --param %s=VALUE)",
@@ -657,6 +684,7 @@ FMI2_Export fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicat
     double ratio = communicationStepSize / LF_H, tol = 1e-9 * (fabs(s->t) > 1.0 ? fabs(s->t) : 1.0);
     long n = (long)floor(ratio + 0.5), k;
     int i, j, rc, worst = @U@_OK;
+    double pc[LF_DIM(LF_CNP)];
     if (s->phase != LF_STEPMODE) {
       lf_log(c, fmi2Error, "logStatusError", "fmi2DoStep: %s", s->phase == LF_ERROR ?
              "the FMU is in an error state (fmi2Reset or fmi2SetFMUstate to go on)" :
@@ -678,16 +706,17 @@ FMI2_Export fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicat
     }
     for (j = 0; j < LF_NUCOL; ++j)
       for (i = 0; i < LF_NU; ++i) s->ucol[j * LF_NU + i] = s->v[LF_OU + i];
+    lf_cs_params(c, pc);
     for (k = 0; k < n; ++k) {
-      rc = @M@_instance_step(&s->inst, s->ucol, s->v + LF_OP, NULL);
-      if (rc > worst) worst = rc;
-      if (rc == @U@_NONFINITE || rc == @U@_ARGS) break;
+      rc = @M@_instance_step(&s->inst, s->ucol, pc, NULL);
+      if (rc != @U@_OK && (worst == @U@_OK || worst == @U@_NEWTON)) worst = rc;
+      if (rc != @U@_OK && rc != @U@_NEWTON) break;
     }
     memcpy(s->v + LF_OX, s->inst.x, sizeof(double) * LF_NX);
     memcpy(s->v + LF_OZ, s->inst.z, sizeof(double) * LF_NZ);
     if (n > 0) memcpy(s->v + LF_OY, s->inst.y, sizeof(double) * LF_NY);
     s->t = s->inst.t;
-    if (worst == @U@_NONFINITE || worst == @U@_ARGS) {
+    if (worst != @U@_OK && worst != @U@_NEWTON) {
       s->phase = LF_ERROR;
       lf_log(c, fmi2Error, "logStatusError", "fmi2DoStep: %s (at t = %.17g s)", @M@_strerror(worst), s->t);
       return fmi2Error;
