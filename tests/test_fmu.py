@@ -74,9 +74,9 @@ def fmus(tmp_path_factory):
     }
 
 
-def _ode_delay():
+def _ode_delay(k=2.0):
     m = ls.Model("odeme")
-    k = m.parameter("k", 2.0)
+    k = m.parameter("k", k)
     x = m.state("x", 1.0)
     u = m.input("u", 0.5)
     d = m.delay(x, 0.3, name="d1")
@@ -142,6 +142,11 @@ def test_me_cvode_equals_cvodes(fmus):
     r = _run(fmus["loop_me"], 3.0, 1e-2, ["x", "y"], relative_tolerance=1e-9)
     ref = simulate(_ode_delay(), 3.0, method="cvodes", h=1e-2, delays="pade:4", rtol=1e-10, atol=1e-12)
     _assert_close(r, ref, ["x", "y"], 1e-5)
+    # a parameter set before initialisation is used by the derivatives
+    r = _run(fmus["loop_me"], 3.0, 1e-2, ["x", "y"], relative_tolerance=1e-9, start_values={"k": 3.0})
+    ref3 = simulate(_ode_delay(k=3.0), 3.0, method="cvodes", h=1e-2, delays="pade:4", rtol=1e-10, atol=1e-12)
+    _assert_close(r, ref3, ["x", "y"], 1e-5)
+    assert np.max(np.abs(ref3["x"] - ref["x"])) > 1e-2
 
 
 def test_me_dae_equals_idas(fmus):
