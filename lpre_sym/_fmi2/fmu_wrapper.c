@@ -14,69 +14,69 @@
 
 #include "fmi2Functions.h"
 #include "lpre_fmu_config.h"
-#if LF_CS
+#if LPREFMU_CS
 #include "@M@.h"
 #endif
 
-#define LF_DIM(n) ((n) > 0 ? (n) : 1)
+#define LPREFMU_DIM(n) ((n) > 0 ? (n) : 1)
 
 /* CasADi-generated helpers in @M@_fx.c */
-typedef int (*lf_cfun)(const double **arg, double **res, int *iw, double *w, int mem);
+typedef int (*lprefmu_cfun)(const double **arg, double **res, int *iw, double *w, int mem);
 int @M@_fx_yinit(const double **arg, double **res, int *iw, double *w, int mem);
-#if !LF_CS
+#if !LPREFMU_CS
 int @M@_fx_ode(const double **arg, double **res, int *iw, double *w, int mem);
-#if LF_NZ > 0
+#if LPREFMU_NZ > 0
 int @M@_fx_newton(const double **arg, double **res, int *iw, double *w, int mem);
 #endif
 #endif
 
-#if LF_CS
+#if LPREFMU_CS
 /* the stepper's sizes must be those of the description (a mismatch is a bug: fail to compile) */
-typedef char lf_check_nx[(@U@_NX == LF_NX) ? 1 : -1];
-typedef char lf_check_nz[(@U@_NZ == LF_NZ) ? 1 : -1];
-typedef char lf_check_nu[(@U@_NU == LF_NU) ? 1 : -1];
+typedef char lprefmu_check_nx[(@U@_NX == LPREFMU_NX) ? 1 : -1];
+typedef char lprefmu_check_nz[(@U@_NZ == LPREFMU_NZ) ? 1 : -1];
+typedef char lprefmu_check_nu[(@U@_NU == LPREFMU_NU) ? 1 : -1];
 /* the C code's parameters are matched by name: it may take fewer (e.g. freeze those that set a delay) */
-#define LF_CNP @U@_NP
-typedef char lf_check_ny[(@U@_NY == LF_NY) ? 1 : -1];
-#define LF_NUCOL @U@_NUCOL
+#define LPREFMU_CNP @U@_NP
+typedef char lprefmu_check_ny[(@U@_NY == LPREFMU_NY) ? 1 : -1];
+#define LPREFMU_NUCOL @U@_NUCOL
 #endif
 
-enum { LF_INSTANTIATED = 1, LF_INITMODE = 2, LF_STEPMODE = 3, LF_EVENTMODE = 4, LF_CONTMODE = 5,
-       LF_TERMINATED = 6, LF_ERROR = 7 };
+enum { LPREFMU_INSTANTIATED = 1, LPREFMU_INITMODE = 2, LPREFMU_STEPMODE = 3, LPREFMU_EVENTMODE = 4, LPREFMU_CONTMODE = 5,
+       LPREFMU_TERMINATED = 6, LPREFMU_ERROR = 7 };
 
 /* Everything that changes during a simulation (an FMU state is a copy of it). */
 typedef struct {
-  double v[LF_DIM(LF_NV)];  /* every variable, indexed by value reference */
+  double v[LPREFMU_DIM(LPREFMU_NV)];  /* every variable, indexed by value reference */
   double t;                 /* time of v */
   double t_start;
   int phase;
   int dirty;                /* model exchange: z, y and the derivatives need evaluating */
   int newton_failed;        /* the last algebraic solve did not converge */
-#if LF_CS
+#if LPREFMU_CS
   @M@_instance inst;
-  double ucol[LF_DIM(LF_NU * LF_NUCOL)];
+  double ucol[LPREFMU_DIM(LPREFMU_NU * LPREFMU_NUCOL)];
 #endif
-} lf_state;
+} lprefmu_state;
 
 typedef struct {
-  lf_state s;
+  lprefmu_state s;
   fmi2CallbackFunctions cb;
   char name[256];
   int logging;
-  int p_fixed[LF_DIM(LF_NP)];  /* 1: the value is fixed at export (it sets an exact delay, or the C code has it frozen) */
-#if LF_CS
-  int pmap[LF_DIM(LF_CNP)];    /* parameter j of the C code is FMU parameter pmap[j] */
+  int p_fixed[LPREFMU_DIM(LPREFMU_NP)];  /* 1: the value is fixed at export (it sets an exact delay, or the C code has it frozen) */
+#if LPREFMU_CS
+  int pmap[LPREFMU_DIM(LPREFMU_CNP)];    /* parameter j of the C code is FMU parameter pmap[j] */
 #endif
-} lf_comp;
+} lprefmu_comp;
 
-#define LF_MAGIC 0x6c707265u  /* "lpre": the head of a serialized state */
+#define LPREFMU_MAGIC 0x6c707265u  /* "lpre": the head of a serialized state */
 typedef struct {
   unsigned magic;
   unsigned size;
   char guid[64];
-} lf_ser_head;
+} lprefmu_ser_head;
 
-static void lf_log(lf_comp *c, fmi2Status status, const char *category, const char *fmt, ...) {
+static void lprefmu_log(lprefmu_comp *c, fmi2Status status, const char *category, const char *fmt, ...) {
   char msg[1024], esc[2048];
   size_t i, j;
   va_list ap;
@@ -94,51 +94,51 @@ static void lf_log(lf_comp *c, fmi2Status status, const char *category, const ch
   c->cb.logger(c->cb.componentEnvironment, c->name, status, category, esc);
 }
 
-static fmi2Status lf_fail(lf_comp *c, const char *fn, const char *fmt, const char *what) {
-  lf_log(c, fmi2Error, "logStatusError", fmt, fn, what);
+static fmi2Status lprefmu_fail(lprefmu_comp *c, const char *fn, const char *fmt, const char *what) {
+  lprefmu_log(c, fmi2Error, "logStatusError", fmt, fn, what);
   return fmi2Error;
 }
 
-static void lf_call(lf_cfun f, const double **in, int n_in, double **out, int n_out) {
-  const double *arg[LF_SZ_ARG];
-  double *res[LF_SZ_RES];
-  int iw[LF_SZ_IW];
-  double w[LF_SZ_W];
+static void lprefmu_call(lprefmu_cfun f, const double **in, int n_in, double **out, int n_out) {
+  const double *arg[LPREFMU_SZ_ARG];
+  double *res[LPREFMU_SZ_RES];
+  int iw[LPREFMU_SZ_IW];
+  double w[LPREFMU_SZ_W];
   int i;
-  for (i = 0; i < LF_SZ_ARG; ++i) arg[i] = i < n_in ? in[i] : 0;
-  for (i = 0; i < LF_SZ_RES; ++i) res[i] = i < n_out ? out[i] : 0;
+  for (i = 0; i < LPREFMU_SZ_ARG; ++i) arg[i] = i < n_in ? in[i] : 0;
+  for (i = 0; i < LPREFMU_SZ_RES; ++i) res[i] = i < n_out ? out[i] : 0;
   f(arg, res, iw, w, 0);
 }
 
-static void lf_reset(lf_state *s) {
+static void lprefmu_reset(lprefmu_state *s) {
   memset(s, 0, sizeof *s);
-  memcpy(s->v, lf_start, sizeof(double) * LF_DIM(LF_NV));
-  s->phase = LF_INSTANTIATED;
+  memcpy(s->v, lprefmu_start, sizeof(double) * LPREFMU_DIM(LPREFMU_NV));
+  s->phase = LPREFMU_INSTANTIATED;
   s->dirty = 1;
 }
 
-static int lf_finite(const double *v, int n) {
+static int lprefmu_finite(const double *v, int n) {
   int i;
   for (i = 0; i < n; ++i) if (!isfinite(v[i])) return 0;
   return 1;
 }
 
 /* ---- model exchange: z by Newton, then the derivatives and outputs ---- */
-#if !LF_CS
-static int lf_solve_z(lf_state *s) {
-#if LF_NZ > 0
+#if !LPREFMU_CS
+static int lprefmu_solve_z(lprefmu_state *s) {
+#if LPREFMU_NZ > 0
   int attempt, it;
   for (attempt = 0; attempt < 2; ++attempt) {
-    double znew[LF_NZ], err = 1.0;
+    double znew[LPREFMU_NZ], err = 1.0;
     const double *in[4];
     double *out[2];
-    if (attempt == 1) memcpy(s->v + LF_OZ, lf_start + LF_OZ, sizeof znew);  /* retry from the start guess */
-    in[0] = s->v + LF_OX; in[1] = s->v + LF_OZ; in[2] = s->v + LF_OU; in[3] = s->v + LF_OP;
+    if (attempt == 1) memcpy(s->v + LPREFMU_OZ, lprefmu_start + LPREFMU_OZ, sizeof znew);  /* retry from the start guess */
+    in[0] = s->v + LPREFMU_OX; in[1] = s->v + LPREFMU_OZ; in[2] = s->v + LPREFMU_OU; in[3] = s->v + LPREFMU_OP;
     out[0] = znew; out[1] = &err;
-    for (it = 0; it < LF_ZITER; ++it) {
-      lf_call(@M@_fx_newton, in, 4, out, 2);
-      if (!lf_finite(znew, LF_NZ)) break;
-      memcpy(s->v + LF_OZ, znew, sizeof znew);
+    for (it = 0; it < LPREFMU_ZITER; ++it) {
+      lprefmu_call(@M@_fx_newton, in, 4, out, 2);
+      if (!lprefmu_finite(znew, LPREFMU_NZ)) break;
+      memcpy(s->v + LPREFMU_OZ, znew, sizeof znew);
       if (err <= 0.0) return 1;
     }
   }
@@ -149,24 +149,24 @@ static int lf_solve_z(lf_state *s) {
 #endif
 }
 
-static fmi2Status lf_eval(lf_comp *c, const char *fn) {
-  lf_state *s = &c->s;
+static fmi2Status lprefmu_eval(lprefmu_comp *c, const char *fn) {
+  lprefmu_state *s = &c->s;
   const double *in[4];
   double *out[2];
   if (!s->dirty) return fmi2OK;
-  s->newton_failed = !lf_solve_z(s);
-  in[0] = s->v + LF_OX; in[1] = s->v + LF_OZ; in[2] = s->v + LF_OU; in[3] = s->v + LF_OP;
-  out[0] = s->v + LF_ODX; out[1] = s->v + LF_OY;
-  lf_call(@M@_fx_ode, in, 4, out, 2);
+  s->newton_failed = !lprefmu_solve_z(s);
+  in[0] = s->v + LPREFMU_OX; in[1] = s->v + LPREFMU_OZ; in[2] = s->v + LPREFMU_OU; in[3] = s->v + LPREFMU_OP;
+  out[0] = s->v + LPREFMU_ODX; out[1] = s->v + LPREFMU_OY;
+  lprefmu_call(@M@_fx_ode, in, 4, out, 2);
   s->dirty = 0;
   if (s->newton_failed) {
-    lf_log(c, fmi2Error, "logStatusError",
+    lprefmu_log(c, fmi2Error, "logStatusError",
            "%s: the algebraic variables could not be solved at t = %.17g (Newton did not converge)", fn, s->t);
     s->dirty = 1;
     return fmi2Error;
   }
-  if (!lf_finite(s->v, LF_NV)) {
-    lf_log(c, fmi2Error, "logStatusError", "%s: a variable is NaN or infinite at t = %.17g", fn, s->t);
+  if (!lprefmu_finite(s->v, LPREFMU_NV)) {
+    lprefmu_log(c, fmi2Error, "logStatusError", "%s: a variable is NaN or infinite at t = %.17g", fn, s->t);
     s->dirty = 1;
     return fmi2Error;
   }
@@ -175,30 +175,30 @@ static fmi2Status lf_eval(lf_comp *c, const char *fn) {
 #endif
 
 /* ---- co-simulation: start the stepper (constant past), outputs at the start ---- */
-#if LF_CS
-static void lf_cs_params(const lf_comp *c, double *pc) {
+#if LPREFMU_CS
+static void lprefmu_cs_params(const lprefmu_comp *c, double *pc) {
   int j;
-  for (j = 0; j < LF_CNP; ++j) pc[j] = c->s.v[LF_OP + c->pmap[j]];
+  for (j = 0; j < LPREFMU_CNP; ++j) pc[j] = c->s.v[LPREFMU_OP + c->pmap[j]];
 }
 
-static fmi2Status lf_cs_start(lf_comp *c, const char *fn) {
-  lf_state *s = &c->s;
+static fmi2Status lprefmu_cs_start(lprefmu_comp *c, const char *fn) {
+  lprefmu_state *s = &c->s;
   const double *in[4];
-  double *out[1], pc[LF_DIM(LF_CNP)];
+  double *out[1], pc[LPREFMU_DIM(LPREFMU_CNP)];
   int rc;
-  lf_cs_params(c, pc);
-  rc = @M@_init(&s->inst, s->v + LF_OX, s->v + LF_OU, pc, s->t_start);
+  lprefmu_cs_params(c, pc);
+  rc = @M@_init(&s->inst, s->v + LPREFMU_OX, s->v + LPREFMU_OU, pc, s->t_start);
   if (rc != @U@_OK && rc != @U@_NEWTON) {
-    lf_log(c, fmi2Error, "logStatusError", "%s: cannot start the model: %s", fn, @M@_strerror(rc));
+    lprefmu_log(c, fmi2Error, "logStatusError", "%s: cannot start the model: %s", fn, @M@_strerror(rc));
     return fmi2Error;
   }
-  memcpy(s->v + LF_OZ, s->inst.z, sizeof(double) * LF_NZ);
-  in[0] = s->v + LF_OX; in[1] = s->v + LF_OZ; in[2] = s->v + LF_OU; in[3] = s->v + LF_OP;
-  out[0] = s->v + LF_OY;
-  lf_call(@M@_fx_yinit, in, 4, out, 1);
+  memcpy(s->v + LPREFMU_OZ, s->inst.z, sizeof(double) * LPREFMU_NZ);
+  in[0] = s->v + LPREFMU_OX; in[1] = s->v + LPREFMU_OZ; in[2] = s->v + LPREFMU_OU; in[3] = s->v + LPREFMU_OP;
+  out[0] = s->v + LPREFMU_OY;
+  lprefmu_call(@M@_fx_yinit, in, 4, out, 1);
   s->t = s->t_start;
   if (rc == @U@_NEWTON) {
-    lf_log(c, fmi2Warning, "logStatusWarning", "%s: %s (at the start)", fn, @M@_strerror(rc));
+    lprefmu_log(c, fmi2Warning, "logStatusWarning", "%s: %s (at the start)", fn, @M@_strerror(rc));
     return fmi2Warning;
   }
   return fmi2OK;
@@ -212,7 +212,7 @@ FMI2_Export const char *fmi2GetVersion(void) { return fmi2Version; }
 
 FMI2_Export fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t nCategories,
                                            const fmi2String categories[]) {
-  lf_comp *c = (lf_comp *)comp;
+  lprefmu_comp *c = (lprefmu_comp *)comp;
   (void)nCategories; (void)categories;
   if (!c) return fmi2Error;
   c->logging = loggingOn ? 1 : 0;
@@ -223,34 +223,34 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
                                           fmi2String fmuResourceLocation,
                                           const fmi2CallbackFunctions *functions, fmi2Boolean visible,
                                           fmi2Boolean loggingOn) {
-  lf_comp tmp, *c;
+  lprefmu_comp tmp, *c;
   (void)fmuResourceLocation; (void)visible;
   memset(&tmp, 0, sizeof tmp);
   if (functions) tmp.cb = *functions;
   snprintf(tmp.name, sizeof tmp.name, "%s", instanceName ? instanceName : "?");
-  if (fmuType != (LF_CS ? fmi2CoSimulation : fmi2ModelExchange)) {
-    lf_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: this FMU supports only %s",
-           LF_CS ? "co-simulation" : "model exchange");
+  if (fmuType != (LPREFMU_CS ? fmi2CoSimulation : fmi2ModelExchange)) {
+    lprefmu_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: this FMU supports only %s",
+           LPREFMU_CS ? "co-simulation" : "model exchange");
     return NULL;
   }
-  if (!fmuGUID || strcmp(fmuGUID, LF_GUID) != 0) {
-    lf_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: GUID %s does not match the FMU's %s",
-           fmuGUID ? fmuGUID : "(null)", LF_GUID);
+  if (!fmuGUID || strcmp(fmuGUID, LPREFMU_GUID) != 0) {
+    lprefmu_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: GUID %s does not match the FMU's %s",
+           fmuGUID ? fmuGUID : "(null)", LPREFMU_GUID);
     return NULL;
   }
-#if LF_CS
+#if LPREFMU_CS
   {  /* the stepper's variable order must be the description's */
     const char *const *lists[4];
     int offs[4], lens[4], g, i, j;
     lists[0] = @M@_state_names; lists[1] = @M@_algebraic_names; lists[2] = @M@_input_names;
     lists[3] = @M@_output_names;
-    offs[0] = LF_OX; offs[1] = LF_OZ; offs[2] = LF_OU; offs[3] = LF_OY;
-    lens[0] = LF_NX; lens[1] = LF_NZ; lens[2] = LF_NU; lens[3] = LF_NY;
-    for (i = 0; i < LF_NP; ++i) tmp.p_fixed[i] = 1;
-    for (j = 0; j < LF_CNP; ++j) {
-      for (i = 0; i < LF_NP; ++i) if (!strcmp(@M@_parameter_names[j], lf_names[LF_OP + i])) break;
-      if (i == LF_NP) {
-        lf_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: the C code's parameter %s is not in the "
+    offs[0] = LPREFMU_OX; offs[1] = LPREFMU_OZ; offs[2] = LPREFMU_OU; offs[3] = LPREFMU_OY;
+    lens[0] = LPREFMU_NX; lens[1] = LPREFMU_NZ; lens[2] = LPREFMU_NU; lens[3] = LPREFMU_NY;
+    for (i = 0; i < LPREFMU_NP; ++i) tmp.p_fixed[i] = 1;
+    for (j = 0; j < LPREFMU_CNP; ++j) {
+      for (i = 0; i < LPREFMU_NP; ++i) if (!strcmp(@M@_parameter_names[j], lprefmu_names[LPREFMU_OP + i])) break;
+      if (i == LPREFMU_NP) {
+        lprefmu_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: the C code's parameter %s is not in the "
                "description", @M@_parameter_names[j]);
         return NULL;
       }
@@ -259,31 +259,31 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
     }
     for (g = 0; g < 4; ++g)
       for (i = 0; i < lens[g]; ++i)
-        if (strcmp(lists[g][i], lf_names[offs[g] + i])) {
-          lf_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: variable %d of the C code is %s, not %s",
-                 offs[g] + i, lists[g][i], lf_names[offs[g] + i]);
+        if (strcmp(lists[g][i], lprefmu_names[offs[g] + i])) {
+          lprefmu_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: variable %d of the C code is %s, not %s",
+                 offs[g] + i, lists[g][i], lprefmu_names[offs[g] + i]);
           return NULL;
         }
   }
 #endif
-  c = (lf_comp *)(tmp.cb.allocateMemory ? tmp.cb.allocateMemory(1, sizeof(lf_comp)) : calloc(1, sizeof(lf_comp)));
+  c = (lprefmu_comp *)(tmp.cb.allocateMemory ? tmp.cb.allocateMemory(1, sizeof(lprefmu_comp)) : calloc(1, sizeof(lprefmu_comp)));
   if (!c) {
-    lf_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: out of memory");
+    lprefmu_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: out of memory");
     return NULL;
   }
   {
     int i;
-    for (i = 0; i < LF_NP; ++i) tmp.p_fixed[i] |= lf_p_fixed[i];
+    for (i = 0; i < LPREFMU_NP; ++i) tmp.p_fixed[i] |= lprefmu_p_fixed[i];
   }
   *c = tmp;
   c->logging = loggingOn ? 1 : 0;
-  lf_reset(&c->s);
-  lf_log(c, fmi2OK, "logEvents", "fmi2Instantiate: %s", LF_DESCRIPTION);
+  lprefmu_reset(&c->s);
+  lprefmu_log(c, fmi2OK, "logEvents", "fmi2Instantiate: %s", LPREFMU_DESCRIPTION);
   return c;
 }
 
 FMI2_Export void fmi2FreeInstance(fmi2Component comp) {
-  lf_comp *c = (lf_comp *)comp;
+  lprefmu_comp *c = (lprefmu_comp *)comp;
   if (!c) return;
   if (c->cb.freeMemory) c->cb.freeMemory(c);
   else free(c);
@@ -291,81 +291,81 @@ FMI2_Export void fmi2FreeInstance(fmi2Component comp) {
 
 FMI2_Export fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined, fmi2Real tolerance,
                                            fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
-  lf_comp *c = (lf_comp *)comp;
+  lprefmu_comp *c = (lprefmu_comp *)comp;
   (void)toleranceDefined; (void)tolerance; (void)stopTimeDefined; (void)stopTime;
   if (!c) return fmi2Error;
-  if (c->s.phase != LF_INSTANTIATED)
-    return lf_fail(c, "fmi2SetupExperiment", "%s: %s", "only allowed after fmi2Instantiate or fmi2Reset");
-  if (!isfinite(startTime)) return lf_fail(c, "fmi2SetupExperiment", "%s: %s", "the start time is not finite");
+  if (c->s.phase != LPREFMU_INSTANTIATED)
+    return lprefmu_fail(c, "fmi2SetupExperiment", "%s: %s", "only allowed after fmi2Instantiate or fmi2Reset");
+  if (!isfinite(startTime)) return lprefmu_fail(c, "fmi2SetupExperiment", "%s: %s", "the start time is not finite");
   c->s.t_start = startTime;
   c->s.t = startTime;
   return fmi2OK;
 }
 
 FMI2_Export fmi2Status fmi2EnterInitializationMode(fmi2Component comp) {
-  lf_comp *c = (lf_comp *)comp;
+  lprefmu_comp *c = (lprefmu_comp *)comp;
   if (!c) return fmi2Error;
-  if (c->s.phase != LF_INSTANTIATED)
-    return lf_fail(c, "fmi2EnterInitializationMode", "%s: %s", "only allowed after fmi2Instantiate or fmi2Reset");
-  c->s.phase = LF_INITMODE;
+  if (c->s.phase != LPREFMU_INSTANTIATED)
+    return lprefmu_fail(c, "fmi2EnterInitializationMode", "%s: %s", "only allowed after fmi2Instantiate or fmi2Reset");
+  c->s.phase = LPREFMU_INITMODE;
   c->s.dirty = 1;
   return fmi2OK;
 }
 
 FMI2_Export fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
-  lf_comp *c = (lf_comp *)comp;
+  lprefmu_comp *c = (lprefmu_comp *)comp;
   fmi2Status st;
   if (!c) return fmi2Error;
-  if (c->s.phase != LF_INITMODE)
-    return lf_fail(c, "fmi2ExitInitializationMode", "%s: %s", "not in initialization mode");
-#if LF_CS
-  st = lf_cs_start(c, "fmi2ExitInitializationMode");
-  c->s.phase = st == fmi2Error ? LF_ERROR : LF_STEPMODE;
+  if (c->s.phase != LPREFMU_INITMODE)
+    return lprefmu_fail(c, "fmi2ExitInitializationMode", "%s: %s", "not in initialization mode");
+#if LPREFMU_CS
+  st = lprefmu_cs_start(c, "fmi2ExitInitializationMode");
+  c->s.phase = st == fmi2Error ? LPREFMU_ERROR : LPREFMU_STEPMODE;
 #else
   c->s.dirty = 1;
-  st = lf_eval(c, "fmi2ExitInitializationMode");
-  c->s.phase = st == fmi2Error ? LF_ERROR : LF_EVENTMODE;
+  st = lprefmu_eval(c, "fmi2ExitInitializationMode");
+  c->s.phase = st == fmi2Error ? LPREFMU_ERROR : LPREFMU_EVENTMODE;
 #endif
   return st;
 }
 
 FMI2_Export fmi2Status fmi2Terminate(fmi2Component comp) {
-  lf_comp *c = (lf_comp *)comp;
+  lprefmu_comp *c = (lprefmu_comp *)comp;
   if (!c) return fmi2Error;
-  c->s.phase = LF_TERMINATED;
+  c->s.phase = LPREFMU_TERMINATED;
   return fmi2OK;
 }
 
 FMI2_Export fmi2Status fmi2Reset(fmi2Component comp) {
-  lf_comp *c = (lf_comp *)comp;
+  lprefmu_comp *c = (lprefmu_comp *)comp;
   if (!c) return fmi2Error;
-  lf_reset(&c->s);
+  lprefmu_reset(&c->s);
   return fmi2OK;
 }
 
 FMI2_Export fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                    fmi2Real value[]) {
-  lf_comp *c = (lf_comp *)comp;
+  lprefmu_comp *c = (lprefmu_comp *)comp;
   size_t i;
   if (!c) return fmi2Error;
-  if (nvr > 0 && (!vr || !value)) return lf_fail(c, "fmi2GetReal", "%s: %s", "NULL argument");
+  if (nvr > 0 && (!vr || !value)) return lprefmu_fail(c, "fmi2GetReal", "%s: %s", "NULL argument");
   for (i = 0; i < nvr; ++i)
-    if (vr[i] >= (fmi2ValueReference)LF_NV) {
-      lf_log(c, fmi2Error, "logStatusError", "fmi2GetReal: no variable has value reference %u", (unsigned)vr[i]);
+    if (vr[i] >= (fmi2ValueReference)LPREFMU_NV) {
+      lprefmu_log(c, fmi2Error, "logStatusError", "fmi2GetReal: no variable has value reference %u", (unsigned)vr[i]);
       return fmi2Error;
     }
-  if (c->s.phase == LF_INITMODE) {
+  if (c->s.phase == LPREFMU_INITMODE) {
     /* initial unknowns: computed from the current start values, parameters and inputs */
-#if LF_CS
-    if (lf_cs_start(c, "fmi2GetReal") == fmi2Error) return fmi2Error;
+#if LPREFMU_CS
+    if (lprefmu_cs_start(c, "fmi2GetReal") == fmi2Error) return fmi2Error;
 #else
     c->s.dirty = 1;
-    if (lf_eval(c, "fmi2GetReal") == fmi2Error) return fmi2Error;
+    if (lprefmu_eval(c, "fmi2GetReal") == fmi2Error) return fmi2Error;
 #endif
   }
-#if !LF_CS
-  else if (c->s.phase == LF_EVENTMODE || c->s.phase == LF_CONTMODE) {
-    if (lf_eval(c, "fmi2GetReal") == fmi2Error) return fmi2Error;
+#if !LPREFMU_CS
+  else if (c->s.phase == LPREFMU_EVENTMODE || c->s.phase == LPREFMU_CONTMODE) {
+    if (lprefmu_eval(c, "fmi2GetReal") == fmi2Error) return fmi2Error;
   }
 #endif
   for (i = 0; i < nvr; ++i) value[i] = c->s.v[vr[i]];
@@ -374,48 +374,48 @@ FMI2_Export fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference 
 
 FMI2_Export fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                    const fmi2Real value[]) {
-  lf_comp *c = (lf_comp *)comp;
+  lprefmu_comp *c = (lprefmu_comp *)comp;
   size_t i;
   int before = 0;
   if (!c) return fmi2Error;
-  if (nvr > 0 && (!vr || !value)) return lf_fail(c, "fmi2SetReal", "%s: %s", "NULL argument");
-  before = c->s.phase == LF_INSTANTIATED || c->s.phase == LF_INITMODE;
+  if (nvr > 0 && (!vr || !value)) return lprefmu_fail(c, "fmi2SetReal", "%s: %s", "NULL argument");
+  before = c->s.phase == LPREFMU_INSTANTIATED || c->s.phase == LPREFMU_INITMODE;
   for (i = 0; i < nvr; ++i) {
     unsigned r = (unsigned)vr[i];
-    if (r >= (unsigned)LF_NV) {
-      lf_log(c, fmi2Error, "logStatusError", "fmi2SetReal: no variable has value reference %u", r);
+    if (r >= (unsigned)LPREFMU_NV) {
+      lprefmu_log(c, fmi2Error, "logStatusError", "fmi2SetReal: no variable has value reference %u", r);
       return fmi2Error;
     }
     if (!isfinite(value[i])) {
-      lf_log(c, fmi2Error, "logStatusError", "fmi2SetReal: the value of %s is not finite", lf_names[r]);
+      lprefmu_log(c, fmi2Error, "logStatusError", "fmi2SetReal: the value of %s is not finite", lprefmu_names[r]);
       return fmi2Error;
     }
-    if ((int)r >= LF_OU && (int)r < LF_OU + LF_NU) {
-      if (c->s.phase == LF_TERMINATED || c->s.phase == LF_ERROR) {
-        lf_log(c, fmi2Error, "logStatusError", "fmi2SetReal: input %s cannot be set after fmi2Terminate or an error",
-               lf_names[r]);
+    if ((int)r >= LPREFMU_OU && (int)r < LPREFMU_OU + LPREFMU_NU) {
+      if (c->s.phase == LPREFMU_TERMINATED || c->s.phase == LPREFMU_ERROR) {
+        lprefmu_log(c, fmi2Error, "logStatusError", "fmi2SetReal: input %s cannot be set after fmi2Terminate or an error",
+               lprefmu_names[r]);
         return fmi2Error;
       }
       continue;
     }
-    if (((int)r >= LF_OX && (int)r < LF_OX + LF_NX) || ((int)r >= LF_OP && (int)r < LF_OP + LF_NP)) {
+    if (((int)r >= LPREFMU_OX && (int)r < LPREFMU_OX + LPREFMU_NX) || ((int)r >= LPREFMU_OP && (int)r < LPREFMU_OP + LPREFMU_NP)) {
       if (!before) {
-        lf_log(c, fmi2Error, "logStatusError",
+        lprefmu_log(c, fmi2Error, "logStatusError",
                "fmi2SetReal: %s can be set only before fmi2ExitInitializationMode (it is a start value or a "
-               "fixed parameter; call fmi2Reset first)", lf_names[r]);
+               "fixed parameter; call fmi2Reset first)", lprefmu_names[r]);
         return fmi2Error;
       }
-      if ((int)r >= LF_OP && c->p_fixed[r - LF_OP] && value[i] != lf_start[r]) {
-        lf_log(c, fmi2Error, "logStatusError",
+      if ((int)r >= LPREFMU_OP && c->p_fixed[r - LPREFMU_OP] && value[i] != lprefmu_start[r]) {
+        lprefmu_log(c, fmi2Error, "logStatusError",
                "fmi2SetReal: parameter %s sets an exact delay, whose ring buffer was sized at export; "
                "export the FMU again with this parameter's value (lpre-sym fmu --param %s=VALUE)",
-               lf_names[r], lf_names[r]);
+               lprefmu_names[r], lprefmu_names[r]);
         return fmi2Error;
       }
       continue;
     }
-    lf_log(c, fmi2Error, "logStatusError", "fmi2SetReal: %s is computed by the FMU and cannot be set",
-           lf_names[r]);
+    lprefmu_log(c, fmi2Error, "logStatusError", "fmi2SetReal: %s is computed by the FMU and cannot be set",
+           lprefmu_names[r]);
     return fmi2Error;
   }
   for (i = 0; i < nvr; ++i) c->s.v[vr[i]] = value[i];
@@ -423,42 +423,42 @@ FMI2_Export fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference 
   return fmi2OK;
 }
 
-static fmi2Status lf_none(lf_comp *c, const char *fn, size_t nvr) {
+static fmi2Status lprefmu_none(lprefmu_comp *c, const char *fn, size_t nvr) {
   if (!c) return fmi2Error;
   if (nvr == 0) return fmi2OK;
-  lf_log(c, fmi2Error, "logStatusError", "%s: this FMU has no variables of this type", fn);
+  lprefmu_log(c, fmi2Error, "logStatusError", "%s: this FMU has no variables of this type", fn);
   return fmi2Error;
 }
 
 FMI2_Export fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
-  (void)vr; (void)value; return lf_none((lf_comp *)comp, "fmi2GetInteger", nvr);
+  (void)vr; (void)value; return lprefmu_none((lprefmu_comp *)comp, "fmi2GetInteger", nvr);
 }
 FMI2_Export fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
-  (void)vr; (void)value; return lf_none((lf_comp *)comp, "fmi2GetBoolean", nvr);
+  (void)vr; (void)value; return lprefmu_none((lprefmu_comp *)comp, "fmi2GetBoolean", nvr);
 }
 FMI2_Export fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
-  (void)vr; (void)value; return lf_none((lf_comp *)comp, "fmi2GetString", nvr);
+  (void)vr; (void)value; return lprefmu_none((lprefmu_comp *)comp, "fmi2GetString", nvr);
 }
 FMI2_Export fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
-  (void)vr; (void)value; return lf_none((lf_comp *)comp, "fmi2SetInteger", nvr);
+  (void)vr; (void)value; return lprefmu_none((lprefmu_comp *)comp, "fmi2SetInteger", nvr);
 }
 FMI2_Export fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
-  (void)vr; (void)value; return lf_none((lf_comp *)comp, "fmi2SetBoolean", nvr);
+  (void)vr; (void)value; return lprefmu_none((lprefmu_comp *)comp, "fmi2SetBoolean", nvr);
 }
 FMI2_Export fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]) {
-  (void)vr; (void)value; return lf_none((lf_comp *)comp, "fmi2SetString", nvr);
+  (void)vr; (void)value; return lprefmu_none((lprefmu_comp *)comp, "fmi2SetString", nvr);
 }
 
-/* ---- FMU state: a copy of lf_state (plain data: the ring buffers are arrays inside it) ---- */
+/* ---- FMU state: a copy of lprefmu_state (plain data: the ring buffers are arrays inside it) ---- */
 
 FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
-  lf_comp *c = (lf_comp *)comp;
-  lf_state *copy;
+  lprefmu_comp *c = (lprefmu_comp *)comp;
+  lprefmu_state *copy;
   if (!c || !FMUstate) return fmi2Error;
-  copy = (lf_state *)*FMUstate;
+  copy = (lprefmu_state *)*FMUstate;
   if (!copy) {
-    copy = (lf_state *)(c->cb.allocateMemory ? c->cb.allocateMemory(1, sizeof(lf_state)) : calloc(1, sizeof(lf_state)));
-    if (!copy) return lf_fail(c, "fmi2GetFMUstate", "%s: %s", "out of memory");
+    copy = (lprefmu_state *)(c->cb.allocateMemory ? c->cb.allocateMemory(1, sizeof(lprefmu_state)) : calloc(1, sizeof(lprefmu_state)));
+    if (!copy) return lprefmu_fail(c, "fmi2GetFMUstate", "%s: %s", "out of memory");
   }
   *copy = c->s;
   *FMUstate = copy;
@@ -466,14 +466,14 @@ FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstat
 }
 
 FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate) {
-  lf_comp *c = (lf_comp *)comp;
+  lprefmu_comp *c = (lprefmu_comp *)comp;
   if (!c || !FMUstate) return fmi2Error;
-  c->s = *(const lf_state *)FMUstate;
+  c->s = *(const lprefmu_state *)FMUstate;
   return fmi2OK;
 }
 
 FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
-  lf_comp *c = (lf_comp *)comp;
+  lprefmu_comp *c = (lprefmu_comp *)comp;
   if (!c || !FMUstate) return fmi2Error;
   if (*FMUstate) {
     if (c->cb.freeMemory) c->cb.freeMemory(*FMUstate);
@@ -486,39 +486,39 @@ FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *FMUsta
 FMI2_Export fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate, size_t *size) {
   (void)FMUstate;
   if (!comp || !size) return fmi2Error;
-  *size = sizeof(lf_ser_head) + sizeof(lf_state);
+  *size = sizeof(lprefmu_ser_head) + sizeof(lprefmu_state);
   return fmi2OK;
 }
 
 FMI2_Export fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate, fmi2Byte serializedState[],
                                              size_t size) {
-  lf_comp *c = (lf_comp *)comp;
-  lf_ser_head head;
+  lprefmu_comp *c = (lprefmu_comp *)comp;
+  lprefmu_ser_head head;
   if (!c || !FMUstate || !serializedState) return fmi2Error;
-  if (size < sizeof head + sizeof(lf_state))
-    return lf_fail(c, "fmi2SerializeFMUstate", "%s: %s", "the buffer is too small");
+  if (size < sizeof head + sizeof(lprefmu_state))
+    return lprefmu_fail(c, "fmi2SerializeFMUstate", "%s: %s", "the buffer is too small");
   memset(&head, 0, sizeof head);
-  head.magic = LF_MAGIC;
-  head.size = (unsigned)sizeof(lf_state);
-  snprintf(head.guid, sizeof head.guid, "%s", LF_GUID);
+  head.magic = LPREFMU_MAGIC;
+  head.size = (unsigned)sizeof(lprefmu_state);
+  snprintf(head.guid, sizeof head.guid, "%s", LPREFMU_GUID);
   memcpy(serializedState, &head, sizeof head);
-  memcpy(serializedState + sizeof head, FMUstate, sizeof(lf_state));
+  memcpy(serializedState + sizeof head, FMUstate, sizeof(lprefmu_state));
   return fmi2OK;
 }
 
 FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serializedState[], size_t size,
                                                fmi2FMUstate *FMUstate) {
-  lf_comp *c = (lf_comp *)comp;
-  lf_ser_head head;
+  lprefmu_comp *c = (lprefmu_comp *)comp;
+  lprefmu_ser_head head;
   fmi2FMUstate st = NULL;
   if (!c || !serializedState || !FMUstate) return fmi2Error;
-  if (size != sizeof head + sizeof(lf_state))
-    return lf_fail(c, "fmi2DeSerializeFMUstate", "%s: %s", "the serialized state has the wrong size");
+  if (size != sizeof head + sizeof(lprefmu_state))
+    return lprefmu_fail(c, "fmi2DeSerializeFMUstate", "%s: %s", "the serialized state has the wrong size");
   memcpy(&head, serializedState, sizeof head);
-  if (head.magic != LF_MAGIC || head.size != sizeof(lf_state) || strncmp(head.guid, LF_GUID, sizeof head.guid))
-    return lf_fail(c, "fmi2DeSerializeFMUstate", "%s: %s", "the serialized state is not one of this FMU");
+  if (head.magic != LPREFMU_MAGIC || head.size != sizeof(lprefmu_state) || strncmp(head.guid, LPREFMU_GUID, sizeof head.guid))
+    return lprefmu_fail(c, "fmi2DeSerializeFMUstate", "%s: %s", "the serialized state is not one of this FMU");
   if (fmi2GetFMUstate(comp, &st) != fmi2OK) return fmi2Error;
-  memcpy(st, serializedState + sizeof head, sizeof(lf_state));
+  memcpy(st, serializedState + sizeof head, sizeof(lprefmu_state));
   *FMUstate = st;
   return fmi2OK;
 }
@@ -527,15 +527,15 @@ FMI2_Export fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fm
                                                     size_t nUnknown, const fmi2ValueReference vKnown_ref[],
                                                     size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
   (void)vUnknown_ref; (void)nUnknown; (void)vKnown_ref; (void)nKnown; (void)dvKnown; (void)dvUnknown;
-  return lf_fail((lf_comp *)comp, "fmi2GetDirectionalDerivative", "%s: %s",
+  return lprefmu_fail((lprefmu_comp *)comp, "fmi2GetDirectionalDerivative", "%s: %s",
                  "not provided (providesDirectionalDerivative is false)");
 }
 
 /* ---------------------------------------------------------------- model exchange */
 
-static fmi2Status lf_me_only(lf_comp *c, const char *fn) {
-#if LF_CS
-  return lf_fail(c, fn, "%s: %s", "this is a co-simulation FMU");
+static fmi2Status lprefmu_me_only(lprefmu_comp *c, const char *fn) {
+#if LPREFMU_CS
+  return lprefmu_fail(c, fn, "%s: %s", "this is a co-simulation FMU");
 #else
   if (!c) return fmi2Error;
   (void)fn;
@@ -544,15 +544,15 @@ static fmi2Status lf_me_only(lf_comp *c, const char *fn) {
 }
 
 FMI2_Export fmi2Status fmi2EnterEventMode(fmi2Component comp) {
-  lf_comp *c = (lf_comp *)comp;
-  fmi2Status st = lf_me_only(c, "fmi2EnterEventMode");
-  if (st == fmi2OK) c->s.phase = LF_EVENTMODE;
+  lprefmu_comp *c = (lprefmu_comp *)comp;
+  fmi2Status st = lprefmu_me_only(c, "fmi2EnterEventMode");
+  if (st == fmi2OK) c->s.phase = LPREFMU_EVENTMODE;
   return st;
 }
 
 FMI2_Export fmi2Status fmi2NewDiscreteStates(fmi2Component comp, fmi2EventInfo *info) {
-  lf_comp *c = (lf_comp *)comp;
-  fmi2Status st = lf_me_only(c, "fmi2NewDiscreteStates");
+  lprefmu_comp *c = (lprefmu_comp *)comp;
+  fmi2Status st = lprefmu_me_only(c, "fmi2NewDiscreteStates");
   if (st != fmi2OK) return st;
   if (!info) return fmi2Error;
   info->newDiscreteStatesNeeded = fmi2False;
@@ -565,16 +565,16 @@ FMI2_Export fmi2Status fmi2NewDiscreteStates(fmi2Component comp, fmi2EventInfo *
 }
 
 FMI2_Export fmi2Status fmi2EnterContinuousTimeMode(fmi2Component comp) {
-  lf_comp *c = (lf_comp *)comp;
-  fmi2Status st = lf_me_only(c, "fmi2EnterContinuousTimeMode");
-  if (st == fmi2OK) c->s.phase = LF_CONTMODE;
+  lprefmu_comp *c = (lprefmu_comp *)comp;
+  fmi2Status st = lprefmu_me_only(c, "fmi2EnterContinuousTimeMode");
+  if (st == fmi2OK) c->s.phase = LPREFMU_CONTMODE;
   return st;
 }
 
 FMI2_Export fmi2Status fmi2CompletedIntegratorStep(fmi2Component comp, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
                                                    fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
-  lf_comp *c = (lf_comp *)comp;
-  fmi2Status st = lf_me_only(c, "fmi2CompletedIntegratorStep");
+  lprefmu_comp *c = (lprefmu_comp *)comp;
+  fmi2Status st = lprefmu_me_only(c, "fmi2CompletedIntegratorStep");
   (void)noSetFMUStatePriorToCurrentPoint;
   if (st != fmi2OK) return st;
   if (enterEventMode) *enterEventMode = fmi2False;
@@ -583,146 +583,146 @@ FMI2_Export fmi2Status fmi2CompletedIntegratorStep(fmi2Component comp, fmi2Boole
 }
 
 FMI2_Export fmi2Status fmi2SetTime(fmi2Component comp, fmi2Real time) {
-  lf_comp *c = (lf_comp *)comp;
-  fmi2Status st = lf_me_only(c, "fmi2SetTime");
+  lprefmu_comp *c = (lprefmu_comp *)comp;
+  fmi2Status st = lprefmu_me_only(c, "fmi2SetTime");
   if (st != fmi2OK) return st;
   c->s.t = time;  /* the model is autonomous apart from its inputs */
   return fmi2OK;
 }
 
 FMI2_Export fmi2Status fmi2SetContinuousStates(fmi2Component comp, const fmi2Real x[], size_t nx) {
-  lf_comp *c = (lf_comp *)comp;
-  fmi2Status st = lf_me_only(c, "fmi2SetContinuousStates");
+  lprefmu_comp *c = (lprefmu_comp *)comp;
+  fmi2Status st = lprefmu_me_only(c, "fmi2SetContinuousStates");
   if (st != fmi2OK) return st;
-  if (nx != (size_t)LF_NX || (nx > 0 && !x))
-    return lf_fail(c, "fmi2SetContinuousStates", "%s: %s", "wrong number of states");
-  if (nx) memcpy(c->s.v + LF_OX, x, sizeof(double) * nx);
+  if (nx != (size_t)LPREFMU_NX || (nx > 0 && !x))
+    return lprefmu_fail(c, "fmi2SetContinuousStates", "%s: %s", "wrong number of states");
+  if (nx) memcpy(c->s.v + LPREFMU_OX, x, sizeof(double) * nx);
   c->s.dirty = 1;
   return fmi2OK;
 }
 
 FMI2_Export fmi2Status fmi2GetDerivatives(fmi2Component comp, fmi2Real derivatives[], size_t nx) {
-  lf_comp *c = (lf_comp *)comp;
-  fmi2Status st = lf_me_only(c, "fmi2GetDerivatives");
+  lprefmu_comp *c = (lprefmu_comp *)comp;
+  fmi2Status st = lprefmu_me_only(c, "fmi2GetDerivatives");
   if (st != fmi2OK) return st;
-  if (nx != (size_t)LF_NX || (nx > 0 && !derivatives))
-    return lf_fail(c, "fmi2GetDerivatives", "%s: %s", "wrong number of states");
-#if !LF_CS
-  if (lf_eval(c, "fmi2GetDerivatives") == fmi2Error) return fmi2Error;
-  if (nx) memcpy(derivatives, c->s.v + LF_ODX, sizeof(double) * nx);
+  if (nx != (size_t)LPREFMU_NX || (nx > 0 && !derivatives))
+    return lprefmu_fail(c, "fmi2GetDerivatives", "%s: %s", "wrong number of states");
+#if !LPREFMU_CS
+  if (lprefmu_eval(c, "fmi2GetDerivatives") == fmi2Error) return fmi2Error;
+  if (nx) memcpy(derivatives, c->s.v + LPREFMU_ODX, sizeof(double) * nx);
 #endif
   return fmi2OK;
 }
 
 FMI2_Export fmi2Status fmi2GetEventIndicators(fmi2Component comp, fmi2Real eventIndicators[], size_t ni) {
-  lf_comp *c = (lf_comp *)comp;
-  fmi2Status st = lf_me_only(c, "fmi2GetEventIndicators");
+  lprefmu_comp *c = (lprefmu_comp *)comp;
+  fmi2Status st = lprefmu_me_only(c, "fmi2GetEventIndicators");
   (void)eventIndicators;
   if (st != fmi2OK) return st;
-  if (ni != 0) return lf_fail(c, "fmi2GetEventIndicators", "%s: %s", "this FMU has no event indicators");
+  if (ni != 0) return lprefmu_fail(c, "fmi2GetEventIndicators", "%s: %s", "this FMU has no event indicators");
   return fmi2OK;
 }
 
 FMI2_Export fmi2Status fmi2GetContinuousStates(fmi2Component comp, fmi2Real x[], size_t nx) {
-  lf_comp *c = (lf_comp *)comp;
-  fmi2Status st = lf_me_only(c, "fmi2GetContinuousStates");
+  lprefmu_comp *c = (lprefmu_comp *)comp;
+  fmi2Status st = lprefmu_me_only(c, "fmi2GetContinuousStates");
   if (st != fmi2OK) return st;
-  if (nx != (size_t)LF_NX || (nx > 0 && !x))
-    return lf_fail(c, "fmi2GetContinuousStates", "%s: %s", "wrong number of states");
-  if (nx) memcpy(x, c->s.v + LF_OX, sizeof(double) * nx);
+  if (nx != (size_t)LPREFMU_NX || (nx > 0 && !x))
+    return lprefmu_fail(c, "fmi2GetContinuousStates", "%s: %s", "wrong number of states");
+  if (nx) memcpy(x, c->s.v + LPREFMU_OX, sizeof(double) * nx);
   return fmi2OK;
 }
 
 FMI2_Export fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component comp, fmi2Real x_nominal[], size_t nx) {
-  lf_comp *c = (lf_comp *)comp;
-  fmi2Status st = lf_me_only(c, "fmi2GetNominalsOfContinuousStates");
+  lprefmu_comp *c = (lprefmu_comp *)comp;
+  fmi2Status st = lprefmu_me_only(c, "fmi2GetNominalsOfContinuousStates");
   size_t i;
   if (st != fmi2OK) return st;
-  if (nx != (size_t)LF_NX || (nx > 0 && !x_nominal))
-    return lf_fail(c, "fmi2GetNominalsOfContinuousStates", "%s: %s", "wrong number of states");
+  if (nx != (size_t)LPREFMU_NX || (nx > 0 && !x_nominal))
+    return lprefmu_fail(c, "fmi2GetNominalsOfContinuousStates", "%s: %s", "wrong number of states");
   for (i = 0; i < nx; ++i) x_nominal[i] = 1.0;
   return fmi2OK;
 }
 
 /* ---------------------------------------------------------------- co-simulation */
 
-static fmi2Status lf_cs_only(lf_comp *c, const char *fn) {
-#if LF_CS
+static fmi2Status lprefmu_cs_only(lprefmu_comp *c, const char *fn) {
+#if LPREFMU_CS
   if (!c) return fmi2Error;
   (void)fn;
   return fmi2OK;
 #else
-  return lf_fail(c, fn, "%s: %s", "this is a model-exchange FMU");
+  return lprefmu_fail(c, fn, "%s: %s", "this is a model-exchange FMU");
 #endif
 }
 
 FMI2_Export fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                                    const fmi2Integer order[], const fmi2Real value[]) {
   (void)vr; (void)order; (void)value;
-  if (nvr == 0) return lf_cs_only((lf_comp *)comp, "fmi2SetRealInputDerivatives");
-  return lf_fail((lf_comp *)comp, "fmi2SetRealInputDerivatives", "%s: %s",
+  if (nvr == 0) return lprefmu_cs_only((lprefmu_comp *)comp, "fmi2SetRealInputDerivatives");
+  return lprefmu_fail((lprefmu_comp *)comp, "fmi2SetRealInputDerivatives", "%s: %s",
                  "inputs are held over each step (canInterpolateInputs is false)");
 }
 
 FMI2_Export fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                                     const fmi2Integer order[], fmi2Real value[]) {
   (void)vr; (void)order; (void)value;
-  if (nvr == 0) return lf_cs_only((lf_comp *)comp, "fmi2GetRealOutputDerivatives");
-  return lf_fail((lf_comp *)comp, "fmi2GetRealOutputDerivatives", "%s: %s",
+  if (nvr == 0) return lprefmu_cs_only((lprefmu_comp *)comp, "fmi2GetRealOutputDerivatives");
+  return lprefmu_fail((lprefmu_comp *)comp, "fmi2GetRealOutputDerivatives", "%s: %s",
                  "not provided (maxOutputDerivativeOrder is 0)");
 }
 
 FMI2_Export fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
                                   fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
-  lf_comp *c = (lf_comp *)comp;
-  fmi2Status st = lf_cs_only(c, "fmi2DoStep");
+  lprefmu_comp *c = (lprefmu_comp *)comp;
+  fmi2Status st = lprefmu_cs_only(c, "fmi2DoStep");
   (void)noSetFMUStatePriorToCurrentPoint; (void)currentCommunicationPoint; (void)communicationStepSize;
   if (st != fmi2OK) return st;
-#if LF_CS
+#if LPREFMU_CS
   {
-    lf_state *s = &c->s;
-    double ratio = communicationStepSize / LF_H, tol = 1e-9 * (fabs(s->t) > 1.0 ? fabs(s->t) : 1.0);
+    lprefmu_state *s = &c->s;
+    double ratio = communicationStepSize / LPREFMU_H, tol = 1e-9 * (fabs(s->t) > 1.0 ? fabs(s->t) : 1.0);
     long n = (long)floor(ratio + 0.5), k;
     int i, j, rc, worst = @U@_OK;
-    double pc[LF_DIM(LF_CNP)];
-    if (s->phase != LF_STEPMODE) {
-      lf_log(c, fmi2Error, "logStatusError", "fmi2DoStep: %s", s->phase == LF_ERROR ?
+    double pc[LPREFMU_DIM(LPREFMU_CNP)];
+    if (s->phase != LPREFMU_STEPMODE) {
+      lprefmu_log(c, fmi2Error, "logStatusError", "fmi2DoStep: %s", s->phase == LPREFMU_ERROR ?
              "the FMU is in an error state (fmi2Reset or fmi2SetFMUstate to go on)" :
              "not in step mode (call fmi2ExitInitializationMode first)");
       return fmi2Error;
     }
     if (!(communicationStepSize >= 0.0) || fabs(ratio - (double)n) > 1e-6 + 1e-12 * ratio) {
-      lf_log(c, fmi2Error, "logStatusError",
+      lprefmu_log(c, fmi2Error, "logStatusError",
              "fmi2DoStep: the communication step %.17g s is not a multiple of the FMU's fixed step h = %.17g s "
              "(method %s); use a multiple of h, or export again with a step that divides it",
-             communicationStepSize, LF_H, LF_METHOD);
+             communicationStepSize, LPREFMU_H, LPREFMU_METHOD);
       return fmi2Error;
     }
-    if (fabs(currentCommunicationPoint - s->t) > tol + 1e-6 * LF_H) {
-      lf_log(c, fmi2Error, "logStatusError",
+    if (fabs(currentCommunicationPoint - s->t) > tol + 1e-6 * LPREFMU_H) {
+      lprefmu_log(c, fmi2Error, "logStatusError",
              "fmi2DoStep: the communication point %.17g s is not the FMU's time %.17g s", currentCommunicationPoint,
              s->t);
       return fmi2Error;
     }
-    for (j = 0; j < LF_NUCOL; ++j)
-      for (i = 0; i < LF_NU; ++i) s->ucol[j * LF_NU + i] = s->v[LF_OU + i];
-    lf_cs_params(c, pc);
+    for (j = 0; j < LPREFMU_NUCOL; ++j)
+      for (i = 0; i < LPREFMU_NU; ++i) s->ucol[j * LPREFMU_NU + i] = s->v[LPREFMU_OU + i];
+    lprefmu_cs_params(c, pc);
     for (k = 0; k < n; ++k) {
       rc = @M@_instance_step(&s->inst, s->ucol, pc, NULL);
       if (rc != @U@_OK && (worst == @U@_OK || worst == @U@_NEWTON)) worst = rc;
       if (rc != @U@_OK && rc != @U@_NEWTON) break;
     }
-    memcpy(s->v + LF_OX, s->inst.x, sizeof(double) * LF_NX);
-    memcpy(s->v + LF_OZ, s->inst.z, sizeof(double) * LF_NZ);
-    if (n > 0) memcpy(s->v + LF_OY, s->inst.y, sizeof(double) * LF_NY);
+    memcpy(s->v + LPREFMU_OX, s->inst.x, sizeof(double) * LPREFMU_NX);
+    memcpy(s->v + LPREFMU_OZ, s->inst.z, sizeof(double) * LPREFMU_NZ);
+    if (n > 0) memcpy(s->v + LPREFMU_OY, s->inst.y, sizeof(double) * LPREFMU_NY);
     s->t = s->inst.t;
     if (worst != @U@_OK && worst != @U@_NEWTON) {
-      s->phase = LF_ERROR;
-      lf_log(c, fmi2Error, "logStatusError", "fmi2DoStep: %s (at t = %.17g s)", @M@_strerror(worst), s->t);
+      s->phase = LPREFMU_ERROR;
+      lprefmu_log(c, fmi2Error, "logStatusError", "fmi2DoStep: %s (at t = %.17g s)", @M@_strerror(worst), s->t);
       return fmi2Error;
     }
     if (worst == @U@_NEWTON) {
-      lf_log(c, fmi2Warning, "logStatusWarning", "fmi2DoStep: %s (in the step from t = %.17g s)",
+      lprefmu_log(c, fmi2Warning, "logStatusWarning", "fmi2DoStep: %s (in the step from t = %.17g s)",
              @M@_strerror(worst), currentCommunicationPoint);
       return fmi2Warning;
     }
@@ -732,16 +732,16 @@ FMI2_Export fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicat
 }
 
 FMI2_Export fmi2Status fmi2CancelStep(fmi2Component comp) {
-  return lf_fail((lf_comp *)comp, "fmi2CancelStep", "%s: %s", "fmi2DoStep is synchronous: nothing to cancel");
+  return lprefmu_fail((lprefmu_comp *)comp, "fmi2CancelStep", "%s: %s", "fmi2DoStep is synchronous: nothing to cancel");
 }
 
 FMI2_Export fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Status *value) {
   (void)s; (void)value;
-  return lf_fail((lf_comp *)comp, "fmi2GetStatus", "%s: %s", "fmi2DoStep is synchronous: no pending status");
+  return lprefmu_fail((lprefmu_comp *)comp, "fmi2GetStatus", "%s: %s", "fmi2DoStep is synchronous: no pending status");
 }
 
 FMI2_Export fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real *value) {
-  lf_comp *c = (lf_comp *)comp;
+  lprefmu_comp *c = (lprefmu_comp *)comp;
   if (!c || !value) return fmi2Error;
   if (s == fmi2LastSuccessfulTime) {
     *value = c->s.t;
@@ -756,7 +756,7 @@ FMI2_Export fmi2Status fmi2GetIntegerStatus(fmi2Component comp, const fmi2Status
 }
 
 FMI2_Export fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Boolean *value) {
-  lf_comp *c = (lf_comp *)comp;
+  lprefmu_comp *c = (lprefmu_comp *)comp;
   if (!c || !value) return fmi2Error;
   if (s == fmi2Terminated) {
     *value = fmi2False;
