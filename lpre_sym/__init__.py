@@ -46,6 +46,7 @@ _LAZY = {
     "FrequencyResponse": "plots", "frequency_response": "plots",
     "margins": "margins", "Margins": "margins",
     "ModeTable": "linear", "AutoReport": "transform",
+    "fmu": "fmu",
 }
 
 
