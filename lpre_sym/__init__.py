@@ -19,6 +19,7 @@ from .errors import (LpreError, ModelError, UnbalancedModelError, StructuralSing
                      UndeclaredSymbolError, DelayError, SpecError, ModelFileError, ConvergenceError,
                      SimulationError, SpectrumError, CompilerError, LpreWarning, UnstableApproximantWarning,
                      StepSizeWarning, InputSamplingWarning)
+from .errors import MissingDependencyError  # noqa: F401
 from .model import Model, Component, System, Delay, load_model, bundled_models  # noqa: F401
 from .steady import steady_state, OperatingPoint  # noqa: F401
 from .linear import (linearize, LinearModel, Mode, modes, freqresp,  # noqa: F401
@@ -34,13 +35,18 @@ _LAZY = {
     "method": "methods", "ButcherTableau": "methods", "METHODS": "methods", "step_advice": "methods",
     "StepAdvice": "methods", "stiffness": "methods", "rounding_limit": "methods",
     "stability_region": "methods", "accuracy_region": "methods", "explicit_step": "methods",
-    "methods_table": "methods",
+    "methods_table": "methods", "LinearMultistep": "methods", "multistep_stepper": "multistep",
     "exact_spectrum": "spectrum", "characteristic_function": "spectrum",
     "simulate": "simulate", "SimulationResult": "simulate", "inflation_check": "simulate",
     "build_stepper": "stepper", "Stepper": "stepper",
     "codegen": "codegen", "jit_stepper": "codegen", "JitStepper": "codegen",
     "sweep": "sweep", "SweepResult": "sweep", "sweep_cli_args": "sweep",
     "plot_regions": "plots", "plot_delta_f": "plots", "plot_freqresp": "plots", "savefig_atomic": "plots",
+    "plot_bode": "plots", "plot_nyquist": "plots", "plot_transient": "plots", "plot_sweep": "plots",
+    "FrequencyResponse": "plots", "frequency_response": "plots",
+    "margins": "margins", "Margins": "margins",
+    "ModeTable": "linear", "AutoReport": "transform",
+    "fmu": "fmu",
 }
 
 
@@ -61,6 +67,7 @@ __all__ = sorted([
     "LpreError", "ModelError", "UnbalancedModelError", "StructuralSingularityError", "UndeclaredSymbolError",
     "DelayError", "SpecError", "ModelFileError", "ConvergenceError", "SimulationError", "SpectrumError",
     "CompilerError", "LpreWarning", "UnstableApproximantWarning", "StepSizeWarning", "InputSamplingWarning",
+    "MissingDependencyError",
     "Model", "Component", "System", "Delay", "load_model", "bundled_models",
     "steady_state", "OperatingPoint", "linearize", "LinearModel", "Mode", "modes", "freqresp",
     "delayed_linearization", "DelayedLinearization", "approximate",
