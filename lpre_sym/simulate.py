@@ -391,7 +391,8 @@ def _step_check_block(s, method_name, h, x0, z0, u0, p, notes, idx, where):
 
 def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, step_lag=(), substeps=None,
              t_out=None, start=None, past=None, t0=0.0, jit=False, rtol=1e-6, atol=1e-8, warn=True,
-             newton_iters=4, newton_tol=1e-8, max_steps=1_000_000, h_min=None, f_max=50.0) -> SimulationResult:
+             newton_iters=4, newton_tol=1e-8, max_steps=1_000_000, h_min=None, f_max=50.0,
+             delay_history="dense") -> SimulationResult:
     """Simulate a transient.
 
     Parameters
@@ -457,6 +458,12 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
     f_max : float, keyword-only
         With ``delays="auto"``: the band (Hz) whose modes the approximants
         must reproduce (see :func:`lpre_sym.approximate`).
+    delay_history : "dense" or "register", keyword-only
+        Exact delays in a fixed-step run: ``"dense"`` (default) the delay
+        differential equation of :mod:`lpre_sym.dde`; ``"register"`` the
+        shift registers inside the step that the C code and FMUs compile
+        (:func:`lpre_sym.stepper.build_stepper`), to compare with them; it
+        loses order when a delay is not a multiple of h.
 
     Returns
     -------
@@ -485,6 +492,8 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
     """
     if not isinstance(model, Model):
         raise ModelError(f"simulate expects an lpre_sym Model, got {type(model).__name__}")
+    if delay_history not in ("dense", "register"):
+        raise SpecError(f"delay_history must be 'dense' or 'register'; got {delay_history!r}")
     mname = str(method).strip().lower() if isinstance(method, str) else method
     if not isinstance(mname, str) or mname not in FIXED_METHODS + ADAPTIVE_METHODS + INTEGRATORS:
         raise SpecError(f"unknown simulation method {method!r}; valid: "
@@ -540,7 +549,7 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
             return _multistep(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, substeps, jit, warn,
                               newton_iters, newton_tol, notes, names)
         return _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, substeps, past, jit,
-                      warn, newton_iters, newton_tol, notes, names)
+                      warn, newton_iters, newton_tol, notes, names, delay_history)
     ufun, interp = _u_function(s, ins, tsym, t0, t_end, h / 10)
     if interp:
         msg = (f"input(s) {', '.join(sampled)} could not be traced with a CasADi symbol: sampled every "
@@ -564,18 +573,19 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
 # ---------------------------------------------------------------------------
 
 def _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, substeps, past, jit, warn,
-           newton_iters, newton_tol, notes, names):
+           newton_iters, newton_tol, notes, names, delay_history="dense"):
     n_steps = int(math.ceil((t_end - t0) / h - 1e-9))
     if abs(n_steps * h - (t_end - t0)) > 1e-9 * max(1.0, abs(t_end)):
         notes.append(f"t_end - t0 = {t_end - t0:g} is not a multiple of h = {h:g}: the run ends at "
                      f"t = {t0 + n_steps * h:.12g}")
     varying = any(i.const is None for i in ins)
-    if s.nd and not substeps and h <= float(np.min(s.tau0)) * (1 + 1e-12):
+    dense = delay_history == "dense"
+    if s.nd and dense and not substeps and h <= float(np.min(s.tau0)) * (1 + 1e-12):
         from .dde import simulate_fixed
 
         return simulate_fixed(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, past, warn,
                               newton_iters, newton_tol, notes, names, jit=jit)
-    if s.nd and not substeps:
+    if s.nd and dense and not substeps:
         notes.append(f"h = {h:g} is longer than the shortest delay ({float(np.min(s.tau0)):g} s): shift-register "
                      "history with extrapolated stencils; with h at most the shortest delay the run is a delay "
                      "differential equation that keeps the method's order")
