@@ -288,7 +288,7 @@ def test_never_replaces_a_foreign_file(tmp_path, capsys):
                   "    m.output('y', x)\n    return m\n")
     out = tmp_path / "lag.fmu"
     out.write_text("my notes\n")
-    assert main(["fmu", str(mf), "--out", str(out)]) == 5
+    assert main(["fmu", str(mf), "--out", str(out)]) == 6   # file error (lpre-sym --help: exit codes)
     assert "refusing to overwrite" in capsys.readouterr().err
     assert out.read_text() == "my notes\n"
     with pytest.raises(FmuOverwriteError):
