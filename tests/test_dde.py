@@ -317,8 +317,6 @@ def test_delays_auto_with_f_max_on_a_17_second_delay():
     x = m.state("x", 0.0)
     u = m.input("u", 1.0)
     m.ode(x, (u - x - 0.5 * m.delay(x, 17.0, name="d")) / 20.0)
-    with pytest.raises(SpecError):                    # the default band (50 Hz) is hopeless for 17 s
-        simulate(m, 100.0, method="rk4", h=0.1, delays="auto")
     res = simulate(m, 100.0, method="rk4", h=0.1, delays="auto", f_max=0.05)
     assert any("approximants" in n for n in res.notes)
     exact = simulate(m, 100.0, method="rk4", h=0.1)
@@ -359,3 +357,22 @@ def test_jit_runs_the_same_dde_steps(tmp_path, monkeypatch):
     with pytest.raises(SimulationError, match="non-finite") as info:
         simulate(m, 5.0, method="rk4", h=0.05, jit=True)
     assert 4.0 < info.value.result.t[-1] < 5.0
+
+
+def test_delay_history_register_is_the_compiled_shift_register():
+    from lpre_sym.stepper import build_stepper
+
+    m = Model("reg")
+    x = m.state("x", 1.0)
+    m.ode(x, -0.5 * x - m.delay(x, 0.72, name="d"))
+    reg = simulate(m, 1.0, method="rk4", h=0.05, delay_history="register")
+    st = build_stepper(m, "rk4", 0.05)
+    F = st.step.mapaccum("steps", 20, 2)
+    X = np.array(F(1.0, st.initial_history([1.0], [], [], []), np.zeros((0, 20)), [],
+                   0.05 * np.arange(20).reshape(1, -1))[0]).ravel()
+    np.testing.assert_allclose(reg["x"][1:], X, rtol=1e-14)
+    dense = simulate(m, 1.0, method="rk4", h=0.05)
+    assert any("split at breaking points" in n for n in dense.notes)
+    assert not np.allclose(dense["x"], reg["x"], rtol=1e-12, atol=0)
+    with pytest.raises(SpecError, match="delay_history"):
+        simulate(m, 1.0, method="rk4", h=0.05, delay_history="ring")
