@@ -9,7 +9,7 @@ h = τ_min / (7.3 · 2^k) whose error is equal to or below JiTCDDE's (τ never o
 (``jit=True``) and not, and ``merson-adaptive`` at the loosest rtol (of a ladder) as accurate.
 
 Printed: end-to-end times (model, code generation, compilation and the run, from an empty JIT cache) and
-the per-run times once compiled, with the ratios JiTCDDE / lpre_sym. Without JiTCDDE the peer is the
+the per-run times once compiled (best of 3), with the ratios JiTCDDE / lpre_sym. Without JiTCDDE the peer is the
 method-of-steps reference itself (solve_ivp interval by interval) at the loosest tolerance of a ladder whose
 error is still at or below ours. Not a test: run it by hand,
 
@@ -89,6 +89,7 @@ def line_jitc(y, t):
 
 
 TOLS = (1e-5, 1e-8)       # JiTCDDE's atol = rtol: an engineering accuracy, and a tight one
+REPEAT = 3                # per-run times: the best of this many runs once compiled
 
 PROBLEMS = {
     "Mackey–Glass (1 state, τ = 17)": (mg_model, mg_rhs, mg_jitc, [MG["tau"]], [MG["x0"]], MG),
@@ -146,9 +147,11 @@ def ours(build, t_end, h, t_eval, jit, method="rk4", **kw):
         t0 = time.perf_counter()
         res = simulate(m, t_end, method=method, h=h, t_out=t_eval, jit=jit, warn=False, **kw)
         first = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        simulate(m, t_end, method=method, h=h, t_out=t_eval, jit=jit, warn=False, **kw)
-        again = time.perf_counter() - t0
+        again = math.inf
+        for _ in range(REPEAT):
+            t0 = time.perf_counter()
+            simulate(m, t_end, method=method, h=h, t_out=t_eval, jit=jit, warn=False, **kw)
+            again = min(again, time.perf_counter() - t0)
     return np.vstack([res[n] for n in res.names["states"]]), first, again, res.cost["steps"]
 
 
@@ -184,9 +187,11 @@ def jitc(f_of, n, x0, t_eval, tol):
 
     out = run()
     first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    run()
-    again = time.perf_counter() - t0
+    again = math.inf
+    for _ in range(REPEAT):
+        t0 = time.perf_counter()
+        run()
+        again = min(again, time.perf_counter() - t0)
     return np.hstack([np.asarray(x0, float)[:, None], out]), first, again
 
 
