@@ -245,6 +245,11 @@ class DenseHistory:
         live = self.n - keep
         if live + m > self.T.size:  # grow (adaptive steps smaller than planned)
             cap = max(2 * self.T.size, live + m)
+            if 8.0 * cap * (1 + 3 * self.nd) > _memory_budget():
+                raise SimulationError(
+                    f"the delay history needs {cap:.3g} points within {self.window:g} s, more than the memory "
+                    "available: the steps are too small for the delays; use a larger h_min or rtol, or "
+                    "approximate the long delays (delays='auto' with f_max)")
             for name in ("T", "E", "dE", "dEr"):
                 old = getattr(self, name)
                 new = np.empty((cap,) + old.shape[1:])

@@ -376,3 +376,11 @@ def test_delay_history_register_is_the_compiled_shift_register():
     assert not np.allclose(dense["x"], reg["x"], rtol=1e-12, atol=0)
     with pytest.raises(SpecError, match="delay_history"):
         simulate(m, 1.0, method="rk4", h=0.05, delay_history="ring")
+
+
+def test_an_adaptive_history_beyond_memory_is_refused(monkeypatch):
+    import lpre_sym.dde as dde
+
+    monkeypatch.setattr(dde, "_memory_budget", lambda: 8.0 * 1500 * 4)   # 1500 points of one delay
+    with pytest.raises(SimulationError, match="delay history needs"):
+        simulate(logistic(), 3.0, method="bs32-adaptive", h=0.01, rtol=1e-12, atol=1e-14)
