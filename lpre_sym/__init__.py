@@ -36,6 +36,7 @@ _LAZY = {
     "stability_region": "methods", "accuracy_region": "methods", "explicit_step": "methods",
     "methods_table": "methods",
     "exact_spectrum": "spectrum", "characteristic_function": "spectrum",
+    "stability": "certificate", "StabilityCertificate": "certificate",
     "simulate": "simulate", "SimulationResult": "simulate", "inflation_check": "simulate",
     "build_stepper": "stepper", "Stepper": "stepper",
     "codegen": "codegen", "jit_stepper": "codegen", "JitStepper": "codegen",

@@ -138,9 +138,11 @@ def cmd_modes(args):
     from .transform import approximate
     m = _load(args)
     f_max = _finite_float(str(args.f_max), "--f-max", positive=True)
+    window = None
     if args.exact:
         from .spectrum import exact_spectrum
-        eigs = exact_spectrum(m, f_max=f_max, re_min=args.re_min)
+        eigs, info = exact_spectrum(m, f_max=f_max, re_min=args.re_min, return_info=True)
+        window = info["window"]
         label = "exact"
     else:
         spec = args.approx or ("auto" if m.delays else None)
@@ -149,18 +151,33 @@ def cmd_modes(args):
         label = (", ".join(f"{k}: {v}" for k, v in mo.meta.get("approximation", {}).items())
                  if spec else "no delays")
     ms = modes(eigs, f_max, oscillatory=not args.real)
+    # the verdict is on the exact system and the whole half-plane Re λ >= 0, certified (not the band)
+    from .certificate import stability
+    try:
+        cert, why = stability(m), None
+    except SpectrumError as exc:
+        cert, why = None, str(exc)
     if args.json:
-        _print_json({"model": m.name, "treatment": label, "f_max": f_max,
+        verdict = ({"certified": False, "reason": why} if cert is None else
+                   {"certified": True, "stable": cert.stable, "kind": cert.kind, "margin": cert.margin,
+                    "bound": cert.bound, "count": cert.count, "roots": [_c(z) for z in cert.roots],
+                    "complete": cert.complete, "text": str(cert)})
+        _print_json({"model": m.name, "treatment": label, "f_max": f_max, "window": window,
                      "modes": [{"freq_hz": mo_.freq, "decrement": mo_.decrement, "eigenvalue": _c(mo_.eigenvalue)}
                                for mo_ in ms],
-                     "eigenvalues": [_c(e) for e in eigs]})
-        return 0
+                     "eigenvalues": [_c(e) for e in eigs], "stability": verdict})
+        return 0 if cert is not None else 4
     print(f"model {m.name}: modes in 0…{f_max:g} Hz ({label})")
+    if window is not None:
+        print(f"  window searched: {window['re_min']:.6g} <= Re λ <= {window['re_max']:.6g} 1/s, "
+              f"0 <= f <= {f_max:g} Hz (every root there, certified complete)")
     print(f"  {'f, Hz':>9} {'δ':>9} {'Re λ':>11} {'Im λ':>11}")
     for mo_ in ms:
         print(f"  {mo_.freq:>9.3f} {mo_.decrement:>9.4f} {mo_.eigenvalue.real:>11.4f} {mo_.eigenvalue.imag:>11.4f}")
-    unstable = [e for e in eigs if e.real > 0]
-    print(f"  {'stable' if not unstable else f'UNSTABLE: {len(unstable)} root(s) with Re λ > 0'}")
+    if cert is None:
+        print(f"  stability of the exact system: not certified — {why}")
+        return 4
+    print("  exact system, whole half-plane: " + str(cert).replace("\n", "\n  "))
     return 0
 
 
@@ -276,7 +293,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--exact", action="store_true", help="the exact spectrum of the delay system")
     mo.add_argument("--f-max", default="50", help="Hz (default 50)")
     mo.add_argument("--phase-tol", type=float, default=10.0, help="degrees, for --approx auto")
-    mo.add_argument("--re-min", type=float, default=-500.0, help="left edge of the exact-spectrum box, 1/s")
+    mo.add_argument("--re-min", type=float, default=None,
+                    help="left edge of the exact-spectrum window, 1/s, negative (default -10*f_max)")
     mo.add_argument("--real", action="store_true", help="list real roots too")
     mo.add_argument("--json", action="store_true")
     mo.set_defaults(func=cmd_modes)

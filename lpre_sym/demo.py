@@ -75,6 +75,7 @@ def run(out="out", f_max=50.0, model="lpre_engine", schemes=SCHEMES, quiet=False
     op = ls.steady_state(m)
     exact = ls.exact_spectrum(m, f_max=f_max, op=op)
     exact_modes = ls.modes(exact, f_max, oscillatory=True)
+    cert = ls.stability(m, op=op)      # the verdict: whole half-plane, certified
 
     results = {}
     for spec in schemes:
@@ -94,6 +95,7 @@ def run(out="out", f_max=50.0, model="lpre_engine", schemes=SCHEMES, quiet=False
                 used.add(j)
         return rows
 
+    say(f"verdict (exact delay system, whole half-plane Re λ >= 0): {cert}")
     say(f"\nexact spectrum of the delay system, 0…{f_max:g} Hz: {len(exact_modes)} oscillatory modes")
     header = f"  {'mode':>4} {'exact f, Hz':>11} {'δ':>8}"
     for spec in schemes:
@@ -149,6 +151,8 @@ def run(out="out", f_max=50.0, model="lpre_engine", schemes=SCHEMES, quiet=False
                                                 for mm in matched[spec]],
                            "freqresp_max_rel_error": err_table[spec]}
                     for spec, r in results.items()},
+        "stability": {"stable": cert.stable, "text": str(cert), "bound": cert.bound, "count": cert.count,
+                      "kind": cert.kind, "roots": [cz(z) for z in cert.roots]},
         "figures": ["delta_f.png", "freqresp.png"],
         "seconds": time.perf_counter() - t0,
     }

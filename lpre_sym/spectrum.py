@@ -209,6 +209,355 @@ def _norm_bound(A0, Fd, Ex, Ed, taus) -> float:
     return max(sigma, nA + nF * q * nEx / (1.0 - q * nEd))
 
 
+# ---------------------------------------------------------------------------
+# the reduced characteristic function: what is counted and refined
+# ---------------------------------------------------------------------------
+
+def _acyclic(pattern: np.ndarray) -> bool:
+    """True when the directed graph of a boolean square matrix has no cycle
+    (the matrix is nilpotent for any values on its pattern)."""
+    n = pattern.shape[0]
+    if n == 0 or not pattern.any():
+        return True
+    p = pattern.astype(np.int64)
+    q = p.copy()
+    for _ in range(n):
+        q = np.minimum(q @ p, 1)
+        if not q.any():
+            return True
+    return False
+
+
+def _expand(F, Ex, Ed, taus, max_terms=64):
+    """The retarded form Σ_p e^{−λθ_p} A_p of F (I − E Ed)^{−1} E Ex for an
+    acyclic Ed: the finite sum over chains of delays (a delay of a delay ...),
+    terms of equal total delay θ merged. None when there are too many."""
+    nd = taus.size
+    terms = {}
+    frontier = []
+    for k in range(nd):
+        G = np.zeros((nd, nd))
+        G[k, k] = 1.0
+        frontier.append((float(taus[k]), G))
+    for _ in range(nd + 1):
+        nxt = []
+        for th, G in frontier:
+            key = round(th, 12)
+            terms[key] = terms.get(key, 0.0) + G
+            if len(terms) > max_terms:
+                return None
+            H = Ed @ G                       # one more delay in front of the chain
+            for k in np.flatnonzero(np.any(H != 0, axis=1)):
+                Gk = np.zeros((nd, nd))
+                Gk[k] = H[k]
+                nxt.append((th + float(taus[k]), Gk))
+        if not nxt:
+            break
+        frontier = nxt
+    thetas, mats = [], []
+    for th in sorted(terms):
+        A = F @ terms[th] @ Ex
+        if np.any(A != 0):
+            thetas.append(th)
+            mats.append(A)
+    nx = F.shape[0]
+    return np.array(thetas, dtype=float), (np.array(mats) if mats else np.zeros((0, nx, nx)))
+
+
+class _Det:
+    """det of the reduced characteristic matrix, evaluated so that it
+    survives the whole complex plane (batched over λ).
+
+    With the algebraic variables eliminated (index 1, a constant Schur
+    complement), the roots are the zeros of
+
+        Δ(λ) = det [[λI − A0, −F], [−E(λ)Ex, I − E(λ)Ed]]
+             = det(λI − A0) · det(I − E(λ)(Ed + Ex (λI − A0)^{−1} F)),
+
+    E(λ) = diag(e^{−λτ_k}); for a retarded system (no cycle of delayed
+    algebraic variables: Ed acyclic) also Δ(λ) = det(λI − A0 − Σ_p e^{−λθ_p} A_p),
+    θ_p the delays and the sums of chained delays. Two evaluations, chosen per
+    point, both equal to Δ up to a positive factor (so the phase is Δ's):
+
+    * **delay form** (the second line): n_x·n_d² per point from one
+      eigen-decomposition A0 = VΛV^{−1}, rows of I − E(...) scaled by
+      min(1, e^{Re λ τ_k}). Used where it is accurate: one delay, or every
+      scaled factor min(1, e^{Re λ τ_k}) above 10^{−10/(n_d−1)} (far in the
+      left half-plane several delays behind one variable make it cancel).
+    * **state form**: the n_x×n_x matrix λI − A0 − Σ_p e^{−λθ_p} A_p, row i
+      scaled by e^{−max(0, −Re λ)·T_i} (T_i the longest θ in that row), so no
+      term overflows and e^{−λθ} terms are never cancelled against each other
+      in a factorisation; for a neutral system the (x, d) matrix above with
+      scaled delay rows.
+    """
+
+    def __init__(self, dl: DelayedLinearization):
+        s = dl.system
+        self.name = s.name
+        A0, F, Ex, Ed = _reduced(dl)
+        nx, nd = s.nx, s.nd
+        if not nd:
+            F, Ex, Ed = np.zeros((nx, 0)), np.zeros((0, nx)), np.zeros((0, 0))
+        self.taus = np.asarray(dl.taus, dtype=float) if nd else np.zeros(0)
+        if Ed.size:
+            Ed = np.where(np.abs(Ed) <= 1e-14 * max(1.0, float(np.max(np.abs(Ed)))), 0.0, Ed)
+        self.A0, self.F, self.Ex, self.Ed = A0, F, Ex, Ed
+        self.nx, self.nd = nx, nd
+        self.neutral = not _acyclic(Ed != 0)
+        self.terms = None if self.neutral else _expand(F, Ex, Ed, self.taus)
+        if self.terms is not None:
+            th, Ap = self.terms
+            reach = np.zeros(nx)
+            for t, A in zip(th, Ap):
+                reach = np.where(np.any(A != 0, axis=1), np.maximum(reach, t), reach)
+            self.reach = reach
+        self.b_ok, self.v_cond = True, 1.0
+        if nx:
+            lamA, V = np.linalg.eig(A0)
+            cond = np.linalg.cond(V)
+            self.b_ok = bool(np.isfinite(cond) and cond < 1e8)
+            self.v_cond = float(cond)
+            if self.b_ok:
+                Vi = np.linalg.inv(V)
+                self.lamA, self.P, self.Q = lamA, Ex @ V, Vi @ F
+        else:
+            self.lamA, self.P, self.Q = np.zeros(0, complex), np.zeros((nd, 0)), np.zeros((0, nd))
+        self.s_th = 10.0 ** (-10.0 / (nd - 1)) if nd > 1 else 0.0
+        # the delay form's rounding grows with cond(V): then polish roots in the state form
+        self.polish = self.b_ok and self.v_cond > 1e4
+        self.n = nx + (nd if self.neutral or self.terms is None else 0)
+
+    # -- which form where ------------------------------------------------------
+    def _use_b(self, lam):
+        if not self.b_ok:
+            return np.zeros(lam.size, bool)
+        ok = np.ones(lam.size, bool)
+        if self.lamA.size:
+            # at an eigenvalue of A0 the delay form is 0·∞: the state form there
+            gap = np.min(np.abs(lam[:, None] - self.lamA[None, :]), axis=1)
+            ok &= gap > 1e-6 * np.maximum(1.0, np.abs(lam))
+        if self.nd > 1:
+            smin = np.exp(np.min(np.minimum(0.0, lam.real[:, None] * self.taus[None, :]), axis=1))
+            ok &= smin >= self.s_th
+        return ok
+
+    def _factors(self, lam):
+        x = -lam[:, None] * self.taus[None, :]
+        s = np.exp(np.minimum(0.0, -x.real))                 # min(1, e^{Re λ τ})
+        ex = np.exp(np.minimum(x.real, 0.0) + 1j * x.imag)   # s · e^{−λτ}
+        return s, ex
+
+    # -- the delay form ----------------------------------------------------------
+    def _b(self, lam, derivative):
+        d = lam[:, None] - self.lamA[None, :]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = 1.0 / d
+            logabs = np.sum(np.log(np.abs(d)), axis=1)
+        phase = np.sum(np.angle(d), axis=1)
+        dlog = np.sum(r, axis=1) if derivative else None
+        if self.nd:
+            s, ex = self._factors(lam)
+            K = self.Ed[None] + np.einsum("ki,ni,ij->nkj", self.P, r, self.Q)
+            G = s[:, :, None] * np.eye(self.nd)[None] - ex[:, :, None] * K
+            sg, la = np.linalg.slogdet(G)
+            logabs = logabs + la - np.sum(np.log(s), axis=1)
+            phase = phase + np.angle(sg)
+            if derivative:
+                dG = (self.taus[None, :] * ex)[:, :, None] * K \
+                    + ex[:, :, None] * np.einsum("ki,ni,ij->nkj", self.P, r * r, self.Q)
+                dlog = dlog + _trace_solve(G, dG)
+        return np.exp(1j * phase), logabs, dlog
+
+    # -- the state form ------------------------------------------------------------
+    def _a_matrix(self, lam, derivative, magnitude=False):
+        nx, nd = self.nx, self.nd
+        ab = np.abs if magnitude else (lambda v: v)
+        sg = 1.0 if magnitude else -1.0          # the magnitude matrix adds what M subtracts
+        N = lam.size
+        idx = np.arange(nx)
+        if self.terms is not None:
+            th, Ap = self.terms
+            sig = np.maximum(0.0, -lam.real)
+            lf = -sig[:, None] * self.reach[None, :]                  # log row factors (N, nx)
+            fr = np.exp(lf)
+            M = (sg * fr[:, :, None] * ab(self.A0)[None]).astype(complex)
+            M[:, idx, idx] += fr * ab(lam[:, None])
+            dM = None
+            if derivative:
+                dM = np.zeros((N, nx, nx), complex)
+                dM[:, idx, idx] = fr
+            if th.size:
+                # e^{−λθ_p} times row i's factor: never above 1 in modulus
+                ez = np.exp(-lam[:, None, None] * th[None, :, None] + lf[:, None, :])   # (N, P, nx)
+                M += sg * np.einsum("npi,pij->nij", ab(ez), ab(Ap))
+                if derivative:
+                    dM += np.einsum("npi,pij->nij", ez * th[None, :, None], Ap)
+            return M, dM, -np.sum(lf, axis=1)
+        # neutral (or too many chained delays): the (x, d) matrix with scaled delay rows
+        n = nx + nd
+        M = np.zeros((N, n, n), complex)
+        M[:, :nx, :nx] = sg * ab(self.A0)
+        M[:, idx, idx] += ab(lam[:, None])
+        M[:, :nx, nx:] = sg * ab(self.F)
+        s, ex = self._factors(lam)
+        M[:, nx:, :nx] = sg * ab(ex[:, :, None] * self.Ex[None])
+        M[:, nx:, nx:] = s[:, :, None] * np.eye(nd)[None] + sg * ab(ex[:, :, None] * self.Ed[None])
+        dM = None
+        if derivative:
+            dM = np.zeros((N, n, n), complex)
+            dM[:, idx, idx] = 1.0
+            te = (self.taus[None, :] * ex)[:, :, None]
+            dM[:, nx:, :nx] = te * self.Ex[None]
+            dM[:, nx:, nx:] = te * self.Ed[None]
+        return M, dM, -np.sum(np.log(s), axis=1)
+
+    def _a(self, lam, derivative):
+        M, dM, logf = self._a_matrix(lam, derivative)
+        if M.shape[1] == 0:
+            return np.ones(lam.size, complex), np.zeros(lam.size), (np.zeros(lam.size, complex)
+                                                                     if derivative else None)
+        # equilibrate (positive factors: the phase and tr(M⁻¹M′) are unchanged)
+        for _ in range(2):
+            rs = np.max(np.abs(M), axis=2, keepdims=True)
+            rs[rs == 0] = 1.0
+            M /= rs
+            cs = np.max(np.abs(M), axis=1, keepdims=True)
+            cs[cs == 0] = 1.0
+            M /= cs
+            logf = logf + np.sum(np.log(rs[:, :, 0]), axis=1) + np.sum(np.log(cs[:, 0, :]), axis=1)
+            if derivative:
+                dM /= rs
+                dM /= cs
+        sg, la = np.linalg.slogdet(M)
+        return sg, la + logf, (_trace_solve(M, dM) if derivative else None)
+
+    # -- batched public face -------------------------------------------------------
+    def _eval(self, lam, derivative, form=None):
+        lam = np.asarray(lam, dtype=complex).ravel()
+        sign = np.full(lam.size, np.nan, complex)
+        logabs = np.full(lam.size, np.nan)
+        dlog = np.full(lam.size, np.nan, complex)
+        fin = np.isfinite(lam)
+        useb = self._use_b(lam) if form is None else np.full(lam.size, form == "B" and self.b_ok)
+        useb &= fin
+        chunk = max(1, int(2e6 // max(1, self.n * self.n + self.nx * max(1, self.nd) ** 2)))
+        for which, fn in ((useb, self._b), (~useb & fin, self._a)):
+            ids = np.flatnonzero(which)
+            for i in range(0, ids.size, chunk):
+                j = ids[i:i + chunk]
+                sg, la, dl_ = fn(lam[j], derivative)
+                sign[j], logabs[j] = sg, la
+                if derivative:
+                    dlog[j] = dl_
+        return sign, logabs, dlog
+
+    def residuals(self, roots):
+        """σ_min of the state-form matrix at each root relative to the size of
+        its terms (σ_max of the matrix of |λ| + |A0| + Σ|e^{−λθ_p} A_p|)."""
+        roots = np.asarray(roots, dtype=complex).ravel()
+        if roots.size == 0 or self.n == 0:
+            return np.zeros(roots.size)
+        M, _, _ = self._a_matrix(roots, False)
+        T = self._a_matrix(roots, False, magnitude=True)[0]
+        for _ in range(2):
+            rs = np.max(T, axis=2, keepdims=True)
+            rs[rs == 0] = 1.0
+            M /= rs
+            T /= rs
+            cs = np.max(T, axis=1, keepdims=True)
+            cs[cs == 0] = 1.0
+            M /= cs
+            T /= cs
+        return np.linalg.svd(M, compute_uv=False)[:, -1] / np.linalg.svd(T, compute_uv=False)[:, 0]
+
+    def slogdet(self, lam):
+        """Phase factor and log|Δ| (up to a constant), batched."""
+        sign, logabs, _ = self._eval(lam, False)
+        return sign, logabs
+
+    def dlog(self, lam, form=None):
+        """d/dλ log Δ(λ), batched (inf where Δ vanishes exactly)."""
+        return self._eval(lam, True, form)[2]
+
+
+def _trace_solve(M, dM):
+    """tr(M⁻¹ dM) per batch entry; inf where M is exactly singular."""
+    try:
+        return np.trace(np.linalg.solve(M, dM), axis1=1, axis2=2)
+    except np.linalg.LinAlgError:
+        out = np.empty(M.shape[0], complex)
+        for j in range(M.shape[0]):
+            try:
+                out[j] = np.trace(np.linalg.solve(M[j], dM[j]))
+            except np.linalg.LinAlgError:
+                out[j] = np.inf
+        return out
+
+
+def _spectral_radius(P: np.ndarray) -> float:
+    """ρ of a nonnegative matrix, rounded up (so the bounds built on it hold)."""
+    if P.size == 0:
+        return 0.0
+    rho = float(np.max(np.abs(np.linalg.eigvals(P))))
+    return rho + 1e-10 * float(np.max(np.sum(P, axis=1))) + 1e-300
+
+
+def _region(cm: "_Det", mu: float, *, shifts: bool = True) -> dict:
+    """A finite region holding every root with Re λ ≥ −mu (see
+    :func:`lpre_sym.certificate.stability` for the derivation).
+
+    Returns a dict: ``ok`` (False when the neutral part has
+    ρ(e^{μτ}|Ed|) ≥ 1 and nothing finite can be said), ``rho_neutral``,
+    ``c``, ``R`` (every root with Re λ ≥ −mu has |λ − c| ≤ R), ``re_lo``,
+    ``re_hi``, ``w`` (the rectangle re_lo ≤ Re λ ≤ re_hi, |Im λ| ≤ w holding
+    that part of the disc), ``bound`` (the largest |λ| in it) and ``empty``
+    (the disc does not reach Re λ = −mu: no root there at all).
+    """
+    nx, nd = cm.nx, cm.nd
+    Q = np.exp(mu * cm.taus) if nd else np.zeros(0)
+    rho_n = 0.0
+    if cm.terms is not None:
+        th, Ap = cm.terms
+        S = np.einsum("p,pij->ij", np.exp(mu * th), np.abs(Ap)) if th.size else np.zeros((nx, nx))
+    else:
+        QE = Q[:, None] * np.abs(cm.Ed)
+        rho_n = _spectral_radius(QE)
+        if rho_n >= 1.0:
+            return dict(ok=False, rho_neutral=rho_n)
+        N = np.maximum(np.linalg.solve(np.eye(nd) - QE, np.diag(Q)), 0.0)   # Σ (Q|Ed|)^j Q ≥ 0
+        S = np.abs(cm.F) @ N @ np.abs(cm.Ex)
+    if nd and not cm.neutral:
+        rho_n = 0.0
+    A = cm.A0
+    R0 = _spectral_radius(np.abs(A) + S)
+    eps = 1e-7 * max(1.0, abs(mu), R0)
+    re_lo = -mu - eps
+
+    def rect(c, R):
+        re_hi = c + R
+        if re_hi <= re_lo:
+            return None
+        w = R if c >= re_lo else math.sqrt(max(0.0, R * R - (re_lo - c) ** 2))
+        return re_hi, w
+
+    best = None
+    cands = [0.0]
+    if shifts and nx:
+        cands += [-q * max(R0, 1e-300) for q in (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0, 2.0)]
+    for c in cands:
+        R = R0 if c == 0.0 else _spectral_radius(np.abs(A - c * np.eye(nx)) + S)
+        r = rect(c, R)
+        if r is None:
+            return dict(ok=True, empty=True, rho_neutral=rho_n, c=c, R=R, re_lo=re_lo, re_hi=c + R, w=0.0,
+                        bound=0.0, eps=eps)
+        cost = (r[0] - re_lo) + 2 * r[1]
+        if best is None or cost < best[0]:
+            best = (cost, c, R, r)
+    _, c, R, (re_hi, w) = best
+    return dict(ok=True, empty=False, rho_neutral=rho_n, c=c, R=R, re_lo=re_lo, re_hi=re_hi, w=w,
+                bound=math.hypot(max(abs(re_lo), abs(re_hi)), w), eps=eps)
+
+
 def _seed_eigenvalues(dl: DelayedLinearization, zmax: np.ndarray, rho: float) -> np.ndarray:
     """Eigenvalues of the linear system with delay k replaced by a chain of
     Padé links, ceil(zmax_k/rho) of them (block-sparse descriptor form)."""
@@ -271,7 +620,7 @@ def _seed_eigenvalues(dl: DelayedLinearization, zmax: np.ndarray, rho: float) ->
 # Newton, deduplication, multiplicity
 # ---------------------------------------------------------------------------
 
-def _newton(cm: _CharMatrix, lam0, box, tol: float, maxit: int = 60):
+def _newton(cm, lam0, box, tol: float, maxit: int = 60, form=None):
     """Batched Newton on log det M from the starts lam0; returns converged roots."""
     lam = np.asarray(lam0, dtype=complex).ravel().copy()
     if lam.size == 0:
@@ -286,16 +635,7 @@ def _newton(cm: _CharMatrix, lam0, box, tol: float, maxit: int = 60):
         idx = np.flatnonzero(active)
         if idx.size == 0:
             break
-        M, dM = cm.matrix(lam[idx], derivative=True)
-        tr = np.empty(idx.size, dtype=complex)
-        try:
-            tr[:] = np.trace(np.linalg.solve(M, dM), axis1=1, axis2=2)
-        except np.linalg.LinAlgError:
-            for j in range(idx.size):
-                try:
-                    tr[j] = np.trace(np.linalg.solve(M[j], dM[j]))
-                except np.linalg.LinAlgError:
-                    tr[j] = np.inf      # exactly singular: λ is a root
+        tr = cm.dlog(lam[idx], form)
         with np.errstate(divide="ignore", invalid="ignore"):
             step = 1.0 / tr
         step[~np.isfinite(step)] = 0.0
@@ -320,16 +660,22 @@ def _snap_real(cm, roots, box, tol):
     near = np.abs(roots.imag) <= 1e-6 * np.maximum(1.0, np.abs(roots))
     if not np.any(near):
         return roots
-    r = _newton(cm, roots[near].real.astype(complex), box, tol)
-    out = list(roots[~near])
-    for z in roots[near]:
-        if r.size:
-            j = int(np.argmin(np.abs(r - z)))
-            if abs(r[j].imag) == 0.0 and abs(r[j] - z) <= 1e-5 * max(1.0, abs(z)):
-                out.append(complex(r[j].real, 0.0))
-                continue
-        out.append(z)
-    return np.array(out, dtype=complex)
+    r = roots[near].real.copy()
+    ok = np.zeros(r.size, bool)
+    for _ in range(40):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = (1.0 / cm.dlog(r.astype(complex))).real     # real on the real axis, up to rounding
+        step[~np.isfinite(step)] = 0.0
+        r = r - np.where(ok, 0.0, step)
+        ok |= np.abs(step) <= tol * np.maximum(1.0, np.abs(r))
+        if ok.all():
+            break
+    ok &= np.abs(r - roots[near]) <= 1e-5 * np.maximum(1.0, np.abs(roots[near]))
+    out = roots.copy()
+    snapped = out[near]
+    snapped[ok] = r[ok] + 0j
+    out[near] = snapped
+    return out
 
 
 def _dedupe(roots, rtol=1e-8):
@@ -351,11 +697,12 @@ def _dedupe(roots, rtol=1e-8):
     return arr
 
 
-def _winding(cm: _CharMatrix, pts: np.ndarray, closed: bool, max_points: int):
+def _winding(cm, pts: np.ndarray, closed: bool, max_points: int):
     """Total phase change of det M along the polyline pts, refined adaptively.
 
-    Returns (phase change, points used, ok); ok False when a segment could
-    not be resolved (a root on the path) or the point budget ran out.
+    Returns (phase change, points used, ok, where); ok False when a segment
+    could not be resolved (a root on the path) or the point budget ran out,
+    ``where`` then the point of the path where it failed.
     """
     pts = np.asarray(pts, dtype=complex)
     if closed:
@@ -364,29 +711,34 @@ def _winding(cm: _CharMatrix, pts: np.ndarray, closed: bool, max_points: int):
     scale = max(1.0, float(np.max(np.abs(pts))))
     verified = None
     for _ in range(60):
-        d = np.angle(sign[1:] / sign[:-1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            d = np.angle(sign[1:] / sign[:-1])
+        d[~np.isfinite(d)] = np.pi          # det exactly 0 or not finite: refine there
         bad = np.flatnonzero(np.abs(d) > _PHASE_STEP)
         if bad.size == 0:
             total = float(np.sum(d))
             if verified is not None and abs(total - verified) < 1.0:
-                return total, pts.size, True
+                return total, pts.size, True, None
             # halve every segment once more: a cluster of roots hugging the path
             # could hide a 2π jump inside one segment
             verified = total
             bad = np.arange(pts.size - 1)
         seglen = np.abs(pts[bad + 1] - pts[bad])
-        if np.any(seglen < 1e-11 * scale) or pts.size + bad.size > max_points:
-            return float(np.sum(d)), pts.size, False
+        tiny = seglen < 1e-11 * scale
+        if np.any(tiny) or pts.size + bad.size > max_points:
+            j = bad[int(np.argmax(tiny))] if np.any(tiny) else bad[0]
+            return float(np.sum(d)), pts.size, False, complex(pts[j])
         mids = 0.5 * (pts[bad] + pts[bad + 1])
         sm, _ = cm.slogdet(mids)
         pts = np.insert(pts, bad + 1, mids)
         sign = np.insert(sign, bad + 1, sm)
-    return float(np.sum(np.angle(sign[1:] / sign[:-1]))), pts.size, False
+    return float(np.sum(np.angle(sign[1:] / sign[:-1]))), pts.size, False, complex(pts[0])
 
 
-def _count_box(cm: _CharMatrix, re_lo, re_hi, w, h0, max_points):
+def _count_box(cm, re_lo, re_hi, w, h0, max_points):
     """Roots (with multiplicity) in re_lo < Re < re_hi, |Im| < w, by the
-    argument principle on the upper half of the boundary (mirror symmetry)."""
+    argument principle on the upper half of the boundary (mirror symmetry).
+    Returns (count, points, ok, where): ``where`` names the failed edge."""
     def edge(a, b, h):
         n = max(8, int(math.ceil(abs(b - a) / h)))
         return np.linspace(a, b, n + 1)[:-1]
@@ -401,11 +753,19 @@ def _count_box(cm: _CharMatrix, re_lo, re_hi, w, h0, max_points):
         top.insert(0, xs[:-1] + 1j * w)
     pts = np.concatenate([edge(complex(re_hi, 0), complex(re_hi, w), h0 if re_hi < 0 else max(h0, w / 64))]
                          + top + [edge(complex(re_lo, w), complex(re_lo, 0), h0), [complex(re_lo, 0)]])
-    dphi, used, ok = _winding(cm, pts, False, max_points)
-    return dphi / np.pi, used, ok
+    dphi, used, ok, where = _winding(cm, pts, False, max_points)
+    if where is not None:
+        scale = max(1.0, abs(re_lo), abs(re_hi), w)
+        if abs(where.real - re_lo) <= 1e-9 * scale:
+            where = f"the left edge Re λ = {re_lo:.6g} (at Im λ ≈ {where.imag:.6g})"
+        elif abs(where.real - re_hi) <= 1e-9 * scale:
+            where = f"the right edge Re λ = {re_hi:.6g} (at Im λ ≈ {where.imag:.6g})"
+        else:
+            where = f"the top edge Im λ = {w:.6g} (at Re λ ≈ {where.real:.6g})"
+    return dphi / np.pi, used, ok, where
 
 
-def _multiplicity(cm: _CharMatrix, roots, max_points):
+def _multiplicity(cm, roots, max_points):
     """Winding number of det M on a small circle around each root."""
     if roots.size == 0:
         return np.zeros(0, int)
@@ -420,7 +780,7 @@ def _multiplicity(cm: _CharMatrix, roots, max_points):
         if z.imag != 0:
             r = min(r, 0.5 * abs(z.imag))
         pts = z + r * np.exp(2j * np.pi * np.arange(32) / 32)
-        dphi, _, ok = _winding(cm, pts, True, max_points)
+        dphi, _, ok, _ = _winding(cm, pts, True, max_points)
         if ok:
             mult[i] = max(1, int(round(dphi / (2 * np.pi))))
     return mult
@@ -442,7 +802,7 @@ def _check_float(value, name, *, allow_none=False):
     return v
 
 
-def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: float = -500.0,
+def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[float] = None,
                    re_max: Optional[float] = None, tol: float = 1e-12, seeds=None,
                    return_info: bool = False, max_points: int = 200_000):
     """All characteristic roots of the exact (unapproximated) delay system in a box.
@@ -462,8 +822,10 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: float = -500.
         Upper frequency in Hz (> 0).
     op : OperatingPoint or dict, optional
         Default: ``steady_state(model)``.
-    re_min : float
-        Left edge of the real-part window, s⁻¹ (default −500).
+    re_min : float, optional
+        Left edge of the real-part window, s⁻¹, negative. Default
+        ``−10·f_max``: every mode in 0..f_max with a logarithmic decrement up
+        to 10 (Re λ = −δ f ≥ −10 f) is inside.
     re_max : float, optional
         Right edge. Default: the a-priori bound of :func:`re_bound` (no root
         lies to its right) plus a margin, so no root is left out on the
@@ -510,7 +872,11 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: float = -500.
     f_max = _check_float(f_max, "f_max")
     if f_max <= 0:
         raise SpecError(f"`f_max` must be a positive frequency in Hz, got {f_max!r}")
-    re_min = _check_float(re_min, "re_min")
+    re_min = -10.0 * f_max if re_min is None else _check_float(re_min, "re_min")
+    if re_min >= 0:
+        raise SpecError(f"`re_min` must be negative (the left edge of the window, s^-1), got {re_min!r}; "
+                        "the roots with Re λ >= 0 are all found by the default window — for a verdict on the "
+                        "whole half-plane use ls.stability(model)")
     re_max = _check_float(re_max, "re_max", allow_none=True)
     if re_max is not None and re_max <= re_min:
         raise SpecError(f"`re_max` ({re_max}) must be larger than `re_min` ({re_min})")
@@ -526,9 +892,13 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: float = -500.
             raise SpecError("`seeds` must be finite")
 
     dl = model if isinstance(model, DelayedLinearization) else delayed_linearization(model, op)
-    cm = _CharMatrix(dl)
+    cm = _Det(dl)
     w_max = 2 * np.pi * f_max
     bound = re_bound(dl)
+    rb = _region(cm, 0.0, shifts=False)
+    if rb["ok"]:
+        # no root has Re λ ≥ 0 outside the disc |λ − c| ≤ R
+        bound = min(bound, 0.0 if rb["empty"] else max(0.0, rb["re_hi"]))
     re_hi_user = re_max if re_max is not None else bound + max(1.0, 0.05 * abs(bound))
     if re_hi_user <= re_min:
         # every root lies left of re_min: an empty box, still counted
@@ -566,14 +936,10 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: float = -500.
     roots = roots[np.lexsort((roots.real, roots.imag))]
     if not return_info:
         return roots
-    if roots.size:
-        M, _ = cm.matrix(roots)
-        sv = np.linalg.svd(M, compute_uv=False)
-        resid = sv[:, -1] / sv[:, 0]
-    else:
-        resid = np.zeros(0)
     info = dict(count=count, found=n_found, box=tuple(box), contour_points=st.points, seeds=st.n_seeds,
-                counts=st.n_counts, residuals=resid, re_bound=bound)
+                counts=st.n_counts, residuals=cm.residuals(roots), re_bound=bound,
+                window=dict(re_min=re_min, re_max=re_hi_user if re_max is None else re_max,
+                            im_min=0.0, im_max=w_max, f_max=f_max))
     return roots, info
 
 
@@ -590,13 +956,18 @@ class _Search:
         self.n_counts = 0
 
     def newton(self, starts):
-        box, size = self.box, self.size
+        box = self.box
+        # seeds far outside the box only find roots outside it
+        L = 0.25 * max(1.0, box[2], abs(box[0]))
         st = np.asarray(starts, dtype=complex).ravel()
         st = st[np.isfinite(st)]
-        st = st[(st.real > box[0] - 0.5 * size) & (st.real < box[1] + 0.5 * size)
-                & (np.abs(st.imag) < box[2] + 0.5 * size)]
+        st = st[(st.real > box[0] - L) & (st.real < box[1] + L) & (np.abs(st.imag) < box[2] + L)]
         self.n_seeds += st.size
         new = _newton(self.cm, st, box, self.tol)
+        if new.size and getattr(self.cm, "polish", False):
+            pol = _newton(self.cm, new, box, self.tol, maxit=4, form="A")
+            if pol.size == new.size:
+                new = pol
         if new.size:
             new = _snap_real(self.cm, new, box, self.tol)
             self.roots = _dedupe(np.concatenate([self.roots, new]))
@@ -615,11 +986,12 @@ class _Search:
     def count(self, re_lo, re_hi, w):
         """Argument-principle count in the symmetric box; nudges the edges
         outward (returned) when a root sits on the contour."""
+        where = None
         for attempt in range(6):
             re_lo = self._clear(re_lo, "re", -1)
             re_hi = self._clear(re_hi, "re", +1)
             w = self._clear(w, "im", +1)
-            c, used, ok = _count_box(self.cm, re_lo, re_hi, w, self.h0, self.max_points)
+            c, used, ok, where = _count_box(self.cm, re_lo, re_hi, w, self.h0, self.max_points)
             self.points += used
             self.n_counts += 1
             if ok:
@@ -627,9 +999,14 @@ class _Search:
             re_lo -= 0.0123 * self.size * (attempt + 1) * 0.1
             re_hi += 0.0071 * self.size * (attempt + 1) * 0.1
             w += 0.0093 * self.size * (attempt + 1) * 0.1
-        raise SpectrumError(f"the argument-principle count of the roots could not be resolved with "
-                            f"{self.max_points} contour points (a root on the contour or a very large box); "
-                            "change re_min/f_max slightly or raise max_points")
+        hint = {"left": "move the left edge (re_min) by a few per cent",
+                "right": "give re_max (every root lies left of it) a different value",
+                "top": "change f_max by a few per cent"}
+        key = where.split()[1] if where else "left"
+        raise SpectrumError(f"model {getattr(self.cm, 'name', '?')!r}: the argument-principle count could not be "
+                            f"resolved on {where}: the phase of det M could not be followed there after six "
+                            f"shifts of the edges (a root on that edge, or a cluster of roots very near it); "
+                            f"{hint.get(key, hint['left'])}")
 
     def count_all(self):
         c, self.box[0], self.box[1], self.box[2] = self.count(*self.box)

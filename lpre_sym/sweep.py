@@ -520,9 +520,10 @@ class SweepResult:
         ``exact=True`` and no ``approx``, the exact roots (upper half-plane,
         in the window) padded with NaN.
     stable : numpy.ndarray
-        (npoints,) bool: converged and every eigenvalue with Re λ < 0 (for
-        an exact-only sweep: every exact root found in the window, which
-        ``exact_spectrum`` certifies complete to the right of ``re_min``).
+        (npoints,) bool: converged and every eigenvalue with Re λ < 0; with
+        ``exact=True`` the certified verdict of :func:`lpre_sym.stability`
+        per point (no root of the exact system in the whole half-plane
+        Re λ ≥ 0, not only in the window).
     converged : numpy.ndarray
         (npoints,) bool: the steady state, linearisation (and exact spectrum)
         succeeded there.
@@ -563,6 +564,7 @@ class SweepResult:
     exact_eigenvalues: Optional[np.ndarray] = None
     model_name: str = ""
     _evaluator: Any = field(default=None, repr=False, compare=False)
+    exact_stable: Optional[np.ndarray] = None
 
     def __post_init__(self):
         ev = self.eigenvalues
@@ -572,6 +574,9 @@ class SweepResult:
             if ev.shape[1] == 0:
                 self.rightmost = np.where(self.converged, -np.inf, np.nan)
         self.stable = self.converged & (np.nan_to_num(self.rightmost, nan=np.inf) < 0)
+        if self.exact_stable is not None:
+            # exact=True: the certified verdict on the whole half-plane (lpre_sym.stability), not the window
+            self.stable = self.converged & np.asarray(self.exact_stable, dtype=bool)
         self.margin, self.least_damped = _band_metrics(ev, self.f_max)
         self.margin = np.where(self.converged, self.margin, np.nan)
 
@@ -1001,10 +1006,10 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
     try:
         parts = _dispatch(kernel, chunks, scale, executor, bar)
         res = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
-        exact_eigs = None
+        exact_eigs = ex_stable = None
         if exact:
-            exact_eigs, ex_ok = _exact_spectra(model, names, cols, Q, res, sw, s0, kernel, f_max,
-                                               exact_options or {}, bar)
+            exact_eigs, ex_ok, ex_stable = _exact_spectra(model, names, cols, Q, res, sw, s0, kernel, f_max,
+                                                          exact_options or {}, bar)
             res["status"][(res["status"] == _OK) & ~ex_ok] = _EXACT_FAILED
     finally:
         if bar is not None:
@@ -1032,24 +1037,33 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
         ok = r["status"] == _OK
         if linear:
             ev = r["eigenvalues"]
+            if exact:
+                _, eok, est = _exact_spectra(model, names, cols, Qm, r, sw, s0, kernel, f_max, exact_options or {},
+                                             None)
+                ok &= eok
         else:
-            ev, eok = _exact_spectra(model, names, cols, Qm, r, sw, s0, kernel, f_max, exact_options or {}, None)
+            ev, eok, est = _exact_spectra(model, names, cols, Qm, r, sw, s0, kernel, f_max, exact_options or {},
+                                          None)
             ok &= eok
         with np.errstate(invalid="ignore"):
             st = ok & np.all(np.where(np.isfinite(ev), ev.real, -np.inf) < 0, axis=1)
+        if exact:
+            st = ok & est
         return st, ok, r["W"]
 
     return SweepResult(
         names=list(names), points=Q, eigenvalues=eig, converged=converged, status=status, steady=res["W"],
         steady_names=list(sw.x_names) + list(sw.z_names), states=list(sw.x_names), residual=res["residual"],
         iterations=res["iterations"], f_max=float(f_max), approx=approx, axes=axes, exact_eigenvalues=exact_eigs,
-        model_name=s0.name, _evaluator=evaluator)
+        model_name=s0.name, _evaluator=evaluator, exact_stable=ex_stable)
 
 
 def _exact_spectra(model, names, cols, Q, res, sw, s0, kernel, f_max, options, bar):
-    """Exact roots per converged point (one exact_spectrum call per point), padded with NaN."""
+    """Exact roots per converged point (one exact_spectrum call per point), padded with NaN, and
+    the certified verdict per point (lpre_sym.stability)."""
     try:
         from .spectrum import exact_spectrum
+        from .certificate import stability
     except ImportError:
         raise SpectrumError("exact=True needs lpre_sym.spectrum.exact_spectrum, which this installation lacks; "
                             "use approx= for an approximated map") from None
@@ -1057,6 +1071,7 @@ def _exact_spectra(model, names, cols, Q, res, sw, s0, kernel, f_max, options, b
     wn = list(sw.x_names) + list(sw.z_names)
     rows: List[np.ndarray] = []
     ok = np.zeros(Q.shape[0], dtype=bool)
+    stable = np.zeros(Q.shape[0], dtype=bool)
     for i in range(Q.shape[0]):
         if res["status"][i] != _OK:
             rows.append(np.zeros(0, dtype=complex))
@@ -1068,6 +1083,7 @@ def _exact_spectra(model, names, cols, Q, res, sw, s0, kernel, f_max, options, b
         op.update({n: float(U[i, k]) for k, n in enumerate(s0.u_names)})
         try:
             roots = np.asarray(exact_spectrum(mi, f_max=f_max, op=op, **options), dtype=complex).ravel()
+            stable[i] = stability(mi, op=op).stable
             ok[i] = True
         except SpectrumError:
             roots = np.zeros(0, dtype=complex)
@@ -1078,7 +1094,7 @@ def _exact_spectra(model, names, cols, Q, res, sw, s0, kernel, f_max, options, b
     out = np.full((Q.shape[0], width), np.nan + 1j * np.nan)
     for i, r in enumerate(rows):
         out[i, :r.size] = r
-    return out, ok
+    return out, ok, stable
 
 
 _SPEC = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_.]*)\s*=\s*(.+?)\s*$")

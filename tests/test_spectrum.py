@@ -198,7 +198,8 @@ def test_crippled_seeds_raise_with_both_counts():
 
 @pytest.mark.parametrize("kw, name", [
     (dict(f_max=0.0), "f_max"), (dict(f_max=-1.0), "f_max"), (dict(f_max=np.nan), "f_max"),
-    (dict(f_max="x"), "f_max"), (dict(re_min=np.inf), "re_min"), (dict(re_min=None), "re_min"),
+    (dict(f_max="x"), "f_max"), (dict(re_min=np.inf), "re_min"), (dict(re_min=0.0), "re_min"),
+    (dict(re_min=0.5), "re_min"), (dict(re_min="a"), "re_min"),
     (dict(re_min=-1.0, re_max=-2.0), "re_max"), (dict(tol=0.0), "tol"),
 ])
 def test_bad_arguments(kw, name):
