@@ -1,16 +1,19 @@
-"""Exact spectrum against one eigen-analysis of the Padé-approximated model.
+"""Exact spectrum and stability certificate against one eigen-analysis of the Padé-approximated model.
 
-A 20-state model with 5 delays (paper 1's τ = 4.9, 11, 32, 1.9, 2.3 ms):
-ten damped second-order sections between 3 and 48 Hz, coupled in a ring,
-with the delays in the couplings. Times
+Three ratios, each measured in this run:
 
-* ``exact_spectrum(m, 50 Hz)`` — all roots of the true delay system in
-  0 ≤ f ≤ 50 Hz, Re λ ≥ −500 s⁻¹, certified complete;
-* ``approximate(m, "pade:4")`` + ``linearize`` + ``eigenvalues()`` — the
-  paper's method with every delay as P_{4,4};
+1. A 20-state model with 5 delays (paper 1's τ = 4.9, 11, 32, 1.9, 2.3 ms):
+   ten damped second-order sections between 3 and 48 Hz, coupled in a ring,
+   with the delays in the couplings. ``exact_spectrum(m, 50 Hz)`` (all roots
+   in 0 ≤ f ≤ 50 Hz, Re λ ≥ −500 s⁻¹, certified complete) against
+   ``approximate(m, "pade:4")`` + ``linearize`` + ``eigenvalues()`` (aim ≤ 50×).
+2. A hydraulic line of 100 segments (200 states: a flow and a pressure per
+   segment) whose inlet pressure feeds back the outlet pressure through one
+   delay: the same comparison (aim ≤ 20×).
+3. ``stability(lpre_engine)`` — the certified verdict on the whole half-plane
+   Re λ ≥ 0 — against ``exact_spectrum(lpre_engine, f_max=50)`` (aim ≤ 10×).
 
-and prints the ratio (aim: at most 50×) and how far the Padé eigenvalues are
-from the exact roots. Run: ``.venv/bin/python benchmarks/bench_spectrum.py``.
+Run: ``.venv/bin/python benchmarks/bench_spectrum.py`` (or ``python -m benchmarks spectrum``).
 """
 
 import time
@@ -48,6 +51,25 @@ def build(n_sections=10):
     return m
 
 
+def build_line(n=100, tau=0.01):
+    """A liquid line of n segments (inertance L, compliance C, resistance r per
+    segment), closed by an orifice of impedance 5 (a mismatch, so it rings);
+    the inlet pressure is P + 0.3 p_out(t - tau)."""
+    m = ls.Model("line100")
+    P = m.input("P", 1.0)
+    L = C = 2e-4
+    r, Z, g = 20 * L, 5.0, 0.3
+    p = [m.state(f"p{i}", 0.0) for i in range(n)]
+    G = [m.state(f"G{i}", 0.0) for i in range(n)]
+    p_in = P + g * m.delay(p[-1], tau, name="fb")
+    for i in range(n):
+        up = p_in if i == 0 else p[i - 1]
+        m.ode(G[i], (up - p[i] - r * G[i]) / L)
+        out = p[i] / Z if i == n - 1 else G[i + 1]
+        m.ode(p[i], (G[i] - out) / C)
+    return m
+
+
 def best_of(fn, repeat):
     best, out = np.inf, None
     for _ in range(repeat):
@@ -57,10 +79,7 @@ def best_of(fn, repeat):
     return best, out
 
 
-def main(repeat=5):
-    m = build()
-    assert len(m.states) == 20 and len(m.delays) == 5
-
+def _versus(m, repeat):
     def pade():
         return linearize(approximate(m, "pade:4")).eigenvalues()
 
@@ -70,15 +89,38 @@ def main(repeat=5):
     pade(), exact()      # warm-up: imports, sympy coefficients, CasADi graphs
     t_pade, ev = best_of(pade, repeat)
     t_exact, (roots, info) = best_of(exact, repeat)
-    print(f"model: {len(m.states)} states, {len(m.delays)} delays, box 0..50 Hz, Re >= -500 1/s")
-    print(f"pade:4 eigen-analysis : {t_pade * 1e3:8.1f} ms ({ev.size} eigenvalues)")
-    print(f"exact_spectrum        : {t_exact * 1e3:8.1f} ms ({roots.size} roots; count {info['count']} "
+    w = info["window"]
+    print(f"model {m.name}: {len(m.states)} states, {len(m.delays)} delay(s), window 0..50 Hz, "
+          f"{w['re_min']:g} <= Re λ <= {w['re_max']:.4g} 1/s")
+    print(f"  pade:4 eigen-analysis : {t_pade * 1e3:8.1f} ms ({ev.size} eigenvalues)")
+    print(f"  exact_spectrum        : {t_exact * 1e3:8.1f} ms ({roots.size} roots; count {info['count']} "
           f"certified with {info['contour_points']} contour points, {info['seeds']} Newton starts)")
-    print(f"ratio exact / pade:4  : {t_exact / t_pade:8.1f}x   (aim <= 50x)")
     dist = [np.min(np.abs(ev - r)) for r in roots]
-    worst = int(np.argmax(dist))
-    print(f"pade:4 eigenvalues vs exact roots: max distance {dist[worst]:.3g} 1/s at "
-          f"f = {roots[worst].imag / 2 / np.pi:.2f} Hz")
+    if dist:
+        worst = int(np.argmax(dist))
+        print(f"  pade:4 eigenvalues vs exact roots: max distance {dist[worst]:.3g} 1/s at "
+              f"f = {roots[worst].imag / 2 / np.pi:.2f} Hz")
+    return t_exact / t_pade
+
+
+def main(repeat=5):
+    m = build()
+    assert len(m.states) == 20 and len(m.delays) == 5
+    r20 = _versus(m, repeat)
+    line = build_line()
+    assert len(line.states) == 200 and len(line.delays) == 1
+    rline = _versus(line, max(2, repeat // 2))
+
+    eng = ls.load_model("lpre_engine")
+    op = ls.steady_state(eng)
+    ls.stability(eng, op=op), exact_spectrum(eng, 50.0, op=op)
+    t_ex, _ = best_of(lambda: exact_spectrum(eng, 50.0, op=op), repeat)
+    t_st, cert = best_of(lambda: ls.stability(eng, op=op), repeat)
+    print(f"model lpre_engine: stability {t_st * 1e3:.1f} ms, exact_spectrum(f_max=50) {t_ex * 1e3:.1f} ms")
+    print(f"  {cert}")
+    print(f"ratio exact / pade:4, 20 states, 5 delays      : {r20:8.1f}x   (aim <= 50x)")
+    print(f"ratio exact / pade:4, 200-state line, 1 delay  : {rline:8.1f}x   (aim <= 20x)")
+    print(f"ratio stability / exact_spectrum, lpre_engine  : {t_st / t_ex:8.1f}x   (aim <= 10x)")
 
 
 if __name__ == "__main__":

@@ -63,7 +63,7 @@ import numpy as np
 
 from .errors import SpectrumError
 from .linear import DelayedLinearization, delayed_linearization
-from .spectrum import (_Det, _RHO, _Search, _check_float, _region, _seed_eigenvalues, re_bound)
+from .spectrum import (_Det, _Search, _check_float, _region, _seeds, re_bound)
 
 __all__ = ["stability", "StabilityCertificate"]
 
@@ -231,8 +231,7 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
     st = _Search(cm, box, size, h0, tol, max_points)
     count = st.count_all()
     if count:
-        zr = math.hypot(max(abs(box[0]), abs(box[1])), box[2])
-        st.newton(_seed_eigenvalues(dl, np.asarray(dl.taus, dtype=float) * zr, _RHO))
+        st.newton(_seeds(dl, cm, box))
         if st.n_found(count) < count:
             st.subdivide(count, tau_sum)
             count = st.count_all()
@@ -269,8 +268,7 @@ def _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge):
     tau_sum = float(np.sum(cm.taus))
     h0 = min(size / 64, 0.5 / tau_sum)
     st = _Search(cm, box, size, h0, tol, max_points)
-    zr = math.hypot(max(abs(re_lo), abs(re_hi)), w)
-    st.newton(_seed_eigenvalues(dl, dl.taus * zr, _RHO))
+    st.newton(_seeds(dl, cm, box))
     try:
         count = st.count_all()
         if st.n_found(count) < count:

@@ -314,12 +314,16 @@ class _Det:
         self.b_ok, self.v_cond = True, 1.0
         if nx:
             lamA, V = np.linalg.eig(A0)
-            cond = np.linalg.cond(V)
-            self.b_ok = bool(np.isfinite(cond) and cond < 1e8)
-            self.v_cond = float(cond)
-            if self.b_ok:
+            try:
                 Vi = np.linalg.inv(V)
-                self.lamA, self.P, self.Q = lamA, Ex @ V, Vi @ F
+                cond = float(np.linalg.norm(V, 1) * np.linalg.norm(Vi, 1))
+            except np.linalg.LinAlgError:
+                Vi, cond = None, np.inf
+            self.b_ok = bool(np.isfinite(cond) and cond < 1e8)
+            self.v_cond = cond
+            self.lamA = lamA
+            if self.b_ok:
+                self.P, self.Q = Ex @ V, Vi @ F
         else:
             self.lamA, self.P, self.Q = np.zeros(0, complex), np.zeros((nd, 0)), np.zeros((0, nd))
         self.s_th = 10.0 ** (-10.0 / (nd - 1)) if nd > 1 else 0.0
@@ -417,11 +421,11 @@ class _Det:
             return np.ones(lam.size, complex), np.zeros(lam.size), (np.zeros(lam.size, complex)
                                                                      if derivative else None)
         # equilibrate (positive factors: the phase and tr(M⁻¹M′) are unchanged)
-        for _ in range(2):
-            rs = np.max(np.abs(M), axis=2, keepdims=True)
+        for _ in range(1 if M.shape[1] <= 8 else 2):
+            rs = np.max(np.abs(M.real) + np.abs(M.imag), axis=2, keepdims=True)
             rs[rs == 0] = 1.0
             M /= rs
-            cs = np.max(np.abs(M), axis=1, keepdims=True)
+            cs = np.max(np.abs(M.real) + np.abs(M.imag), axis=1, keepdims=True)
             cs[cs == 0] = 1.0
             M /= cs
             logf = logf + np.sum(np.log(rs[:, :, 0]), axis=1) + np.sum(np.log(cs[:, 0, :]), axis=1)
@@ -468,7 +472,24 @@ class _Det:
             cs[cs == 0] = 1.0
             M /= cs
             T /= cs
-        return np.linalg.svd(M, compute_uv=False)[:, -1] / np.linalg.svd(T, compute_uv=False)[:, 0]
+        if M.shape[1] <= 60:
+            return np.linalg.svd(M, compute_uv=False)[:, -1] / np.linalg.svd(T, compute_uv=False)[:, 0]
+        # large: σ_min by inverse iteration, σ_max(T) by power iteration
+        import scipy.linalg as sla
+        out = np.empty(roots.size)
+        for i in range(roots.size):
+            lu = sla.lu_factor(M[i])
+            v = np.ones(M.shape[1], complex)
+            for _ in range(8):
+                v = sla.lu_solve(lu, sla.lu_solve(lu, v, trans=2))
+                v /= np.linalg.norm(v)
+            smin = np.linalg.norm(M[i] @ v)
+            u = np.ones(M.shape[1])
+            for _ in range(30):
+                u = T[i].real.T @ (T[i].real @ u)
+                u /= np.linalg.norm(u)
+            out[i] = smin / np.linalg.norm(T[i].real @ u)
+        return out
 
     def slogdet(self, lam):
         """Phase factor and log|Δ| (up to a constant), batched."""
@@ -495,11 +516,29 @@ def _trace_solve(M, dM):
 
 
 def _spectral_radius(P: np.ndarray) -> float:
-    """ρ of a nonnegative matrix, rounded up (so the bounds built on it hold)."""
-    if P.size == 0:
+    """An upper bound on ρ of a nonnegative matrix (so the bounds built on it hold).
+
+    Small matrices: the eigenvalues, rounded up. Large ones: the
+    Collatz–Wielandt bound ρ(P) ≤ max_i (Pv)_i / v_i, valid for every
+    positive v, with v from power iteration on P + αI (aperiodic; its Perron
+    root is ρ(P) + α).
+    """
+    n = P.shape[0]
+    if n == 0:
         return 0.0
-    rho = float(np.max(np.abs(np.linalg.eigvals(P))))
-    return rho + 1e-10 * float(np.max(np.sum(P, axis=1))) + 1e-300
+    if n <= 60:
+        rho = float(np.max(np.abs(np.linalg.eigvals(P))))
+        return rho + 1e-10 * float(np.max(np.sum(P, axis=1))) + 1e-300
+    alpha = float(np.mean(np.sum(P, axis=1))) + 1e-300
+    v = np.ones(n)
+    best = np.inf
+    for it in range(300):
+        w = P @ v
+        if it % 10 == 9 or it == 299:
+            best = min(best, float(np.max(w / v)))
+        w += alpha * v
+        v = w / np.max(w) + 1e-12
+    return best * (1 + 1e-12) + 1e-300
 
 
 def _region(cm: "_Det", mu: float, *, shifts: bool = True) -> dict:
@@ -556,6 +595,30 @@ def _region(cm: "_Det", mu: float, *, shifts: bool = True) -> dict:
     _, c, R, (re_hi, w) = best
     return dict(ok=True, empty=False, rho_neutral=rho_n, c=c, R=R, re_lo=re_lo, re_hi=re_hi, w=w,
                 bound=math.hypot(max(abs(re_lo), abs(re_hi)), w), eps=eps)
+
+
+def _seeds(dl: DelayedLinearization, cm: "_Det", box) -> np.ndarray:
+    """Newton starts for the box (re_lo, re_hi, ω).
+
+    Small systems: the eigenvalues of the Padé-chain approximation
+    (:func:`_seed_eigenvalues`). Large ones (n_x > 40, where that eigenproblem
+    would cost several eigen-analyses of the model) whose delay form is
+    available (each evaluation O(n_x n_d²)): the eigenvalues of A0 near the
+    box and a grid over it; the count finds what they miss.
+    """
+    if cm.b_ok and cm.nx > 40:
+        L = 0.25 * max(1.0, box[2], abs(box[0]))
+        lam = cm.lamA[(cm.lamA.real > box[0] - L) & (cm.lamA.real < box[1] + L) & (np.abs(cm.lamA.imag) < box[2] + L)]
+        lam = np.where(lam.imag < 0, lam.conj(), lam)
+        lam = lam + 1e-4 * (1.0 + np.abs(lam)) * (1 + 1j)      # off the poles of the delay form
+        tau_sum = float(np.sum(cm.taus)) if cm.nd else 0.0
+        nim = max(8, int(math.ceil(box[2] * tau_sum / 2)) + 4)
+        hi = min(box[1], max(box[0] + 1.0, 0.0))
+        gr = np.linspace(box[0], hi, 10)[1:-1]
+        gi = np.linspace(0.0, box[2], nim)
+        return np.concatenate([lam, (gr[:, None] + 1j * gi[None, :]).ravel()])
+    zr = math.hypot(max(-box[0], min(box[1], max(-box[0], box[2]))), box[2])
+    return _seed_eigenvalues(dl, np.asarray(dl.taus, dtype=float) * zr, _RHO)
 
 
 def _seed_eigenvalues(dl: DelayedLinearization, zmax: np.ndarray, rho: float) -> np.ndarray:
@@ -700,6 +763,12 @@ def _dedupe(roots, rtol=1e-8):
 def _winding(cm, pts: np.ndarray, closed: bool, max_points: int):
     """Total phase change of det M along the polyline pts, refined adaptively.
 
+    A segment is halved while the phase of det M changes by more than π/4
+    along it, or while |d log det M/dλ| at one of its ends times its length
+    exceeds π/2 — a root near the segment (or a cluster of them) makes the
+    logarithmic derivative large at both ends, so a whole turn of the phase
+    cannot hide between two samples.
+
     Returns (phase change, points used, ok, where); ok False when a segment
     could not be resolved (a root on the path) or the point budget ran out,
     ``where`` then the point of the path where it failed.
@@ -707,31 +776,32 @@ def _winding(cm, pts: np.ndarray, closed: bool, max_points: int):
     pts = np.asarray(pts, dtype=complex)
     if closed:
         pts = np.append(pts, pts[0])
-    sign, _ = cm.slogdet(pts)
+
+    def evaluate(z):
+        sg, _, dl_ = cm._eval(z, True)
+        g = np.abs(dl_)
+        g[~np.isfinite(g)] = np.inf
+        return sg, g
+
+    sign, dlg = evaluate(pts)
     scale = max(1.0, float(np.max(np.abs(pts))))
-    verified = None
     for _ in range(60):
         with np.errstate(divide="ignore", invalid="ignore"):
             d = np.angle(sign[1:] / sign[:-1])
         d[~np.isfinite(d)] = np.pi          # det exactly 0 or not finite: refine there
-        bad = np.flatnonzero(np.abs(d) > _PHASE_STEP)
+        seglen = np.abs(pts[1:] - pts[:-1])
+        bad = np.flatnonzero((np.abs(d) > _PHASE_STEP) | (np.maximum(dlg[1:], dlg[:-1]) * seglen > np.pi / 2))
         if bad.size == 0:
-            total = float(np.sum(d))
-            if verified is not None and abs(total - verified) < 1.0:
-                return total, pts.size, True, None
-            # halve every segment once more: a cluster of roots hugging the path
-            # could hide a 2π jump inside one segment
-            verified = total
-            bad = np.arange(pts.size - 1)
-        seglen = np.abs(pts[bad + 1] - pts[bad])
-        tiny = seglen < 1e-11 * scale
+            return float(np.sum(d)), pts.size, True, None
+        tiny = seglen[bad] < 1e-11 * scale
         if np.any(tiny) or pts.size + bad.size > max_points:
             j = bad[int(np.argmax(tiny))] if np.any(tiny) else bad[0]
             return float(np.sum(d)), pts.size, False, complex(pts[j])
         mids = 0.5 * (pts[bad] + pts[bad + 1])
-        sm, _ = cm.slogdet(mids)
+        sm, gm = evaluate(mids)
         pts = np.insert(pts, bad + 1, mids)
         sign = np.insert(sign, bad + 1, sm)
+        dlg = np.insert(dlg, bad + 1, gm)
     return float(np.sum(np.angle(sign[1:] / sign[:-1]))), pts.size, False, complex(pts[0])
 
 
@@ -914,8 +984,7 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
     if seeds is not None:
         st.newton(seeds)
     else:
-        zr = math.hypot(max(-box[0], min(box[1], max(-box[0], box[2]))), box[2])
-        st.newton(_seed_eigenvalues(dl, dl.taus * zr, _RHO))
+        st.newton(_seeds(dl, cm, box))
     count = st.count_all()
     if st.n_found(count) < count and seeds is None:
         st.subdivide(count, tau_sum)
@@ -955,7 +1024,7 @@ class _Search:
         self.points = 0
         self.n_counts = 0
 
-    def newton(self, starts):
+    def newton(self, starts, maxit=60):
         box = self.box
         # seeds far outside the box only find roots outside it
         L = 0.25 * max(1.0, box[2], abs(box[0]))
@@ -963,7 +1032,7 @@ class _Search:
         st = st[np.isfinite(st)]
         st = st[(st.real > box[0] - L) & (st.real < box[1] + L) & (np.abs(st.imag) < box[2] + L)]
         self.n_seeds += st.size
-        new = _newton(self.cm, st, box, self.tol)
+        new = _newton(self.cm, st, box, self.tol, maxit=maxit)
         if new.size and getattr(self.cm, "polish", False):
             pol = _newton(self.cm, new, box, self.tol, maxit=4, form="A")
             if pol.size == new.size:
@@ -1036,28 +1105,33 @@ class _Search:
             n = int(np.sum((weights * self.mult)[sel]))
         return n
 
-    def subdivide(self, count, tau_sum, depth=7):
-        """Strips in Re with a deficit of roots get a grid of Newton starts
-        and are halved, until every strip's count is matched."""
+    def subdivide(self, count, tau_sum, depth=16):
+        """Strips in Re with a deficit of roots are halved (counted again);
+        once narrow — a few 1/τ_max wide — they get a grid of Newton starts,
+        denser at each pass, until every strip's count is matched."""
         box = self.box
-        strips = [(box[0], box[1])]
+        taus = np.asarray(getattr(self.cm, "taus", np.zeros(0)), dtype=float)
+        wg = 3.0 / float(np.max(taus)) if taus.size else np.inf
+        strips = [(box[0], box[1], 0)]
         for level in range(depth):
             todo = []
-            for lo, hi in strips:
+            for lo, hi, g in strips:
                 c, lo2, hi2, _ = self.count(lo, hi, box[2])
                 if self.n_found(c, lo2, hi2, box[2]) < c:
-                    todo.append((lo, hi, c))
+                    todo.append((lo, hi, g, c))
             if not todo:
                 return
             strips = []
-            for lo, hi, c in todo:
-                nre = 6 + 2 * level
-                nim = max(8, 3 * c, int(math.ceil(box[2] * tau_sum / 2)) + 4) * (level + 1)
-                gr = np.linspace(lo, hi, nre + 2)[1:-1]
-                gi = np.linspace(0.0, box[2], nim)
-                self.newton((gr[:, None] + 1j * gi[None, :]).ravel())
+            for lo, hi, g, c in todo:
+                nre = 6 + 2 * g
+                if hi - lo <= nre * wg or level >= depth - 4 or len(todo) > 8:
+                    nim = max(8, 3 * c, int(math.ceil(box[2] * tau_sum / 2)) + 4) * (g + 1)
+                    gr = np.linspace(lo, hi, nre + 2)[1:-1]
+                    gi = np.linspace(0.0, box[2], nim)
+                    self.newton((gr[:, None] + 1j * gi[None, :]).ravel(), maxit=30)
+                    g += 1
                 mid = self._clear(0.5 * (lo + hi), "re", 1)
-                strips += [(lo, mid), (mid, hi)]
+                strips += [(lo, mid, g), (mid, hi, g)]
 
 
 def characteristic_function(model, op=None) -> Callable:
