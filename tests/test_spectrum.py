@@ -235,3 +235,72 @@ def test_double_root_is_repeated():
     got = exact_spectrum(scalar_model(a, -np.exp(-2.0), tau), 3.0, re_min=-50.0)
     near = got[np.abs(got - (a - 1 / tau)) < 1e-6]
     assert near.size == 2
+
+
+# -- the default window and the left edge ------------------------------------------------
+
+def test_default_window_follows_the_band():
+    # a mode at 40 Hz with decrement 8 (Re λ = -320) is inside the default window at f_max = 50,
+    # left out by re_min = -100; the window searched comes back in the info
+    m = ls.Model("osc")
+    x1, x2 = m.state("x1", 0.0), m.state("x2", 0.0)
+    u = m.input("u", 0.0)
+    w, sig = 2 * np.pi * 40.0, -8.0 * 40.0
+    m.ode(x1, x2)
+    m.ode(x2, -(sig ** 2 + w ** 2) * x1 + 2 * sig * x2 + m.delay(u, 0.01, name="du"))
+    got, info = exact_spectrum(m, 50.0, return_info=True)
+    assert info["window"]["re_min"] == -500.0 and info["window"]["im_max"] == pytest.approx(2 * np.pi * 50)
+    np.testing.assert_allclose(got, [complex(sig, w)], rtol=1e-12)
+    assert exact_spectrum(m, 50.0, re_min=-100.0).size == 0
+    assert exact_spectrum(m, 20.0, re_min=-400.0).size == 0        # 40 Hz is above the band
+
+
+def _scaled_count(q_scaled, re_lo, re_hi, w, n_per_unit):
+    """brute_force_count for a function already multiplied by a nonvanishing entire factor."""
+    return brute_force_count(q_scaled, re_lo, re_hi, w, n_per_unit=n_per_unit, n_min=4000)
+
+
+def test_one_variable_behind_two_delays_default_window():
+    # x' = -x - 2 x(t-1) - 1.5 x(t-√2): at Re λ = -500 the determinant is e^-700 of its terms
+    r2 = np.sqrt(2.0)
+    m = ls.Model("two")
+    x = m.state("x", 0.0)
+    m.ode(x, -x - 2.0 * m.delay(x, 1.0, name="d1") - 1.5 * m.delay(x, r2, name="d2"))
+    got, info = exact_spectrum(m, 50.0, return_info=True)
+    win = info["window"]
+
+    def qs(lam):   # q(λ) e^{√2 λ}: the same zeros, no overflow
+        return (lam + 1) * np.exp(r2 * lam) + 2.0 * np.exp((r2 - 1) * lam) + 1.5
+
+    n_ref = _scaled_count(qs, win["re_min"], win["re_max"], win["im_max"], 40)
+    assert int(np.sum(np.where(got.imag > 0, 2, 1))) == n_ref > 100
+    scale = np.abs(got) + 1 + 2 * np.exp(-got.real) + 1.5 * np.exp(-r2 * got.real)
+    q = got + 1 + 2 * np.exp(-got) + 1.5 * np.exp(-r2 * got)
+    assert np.max(np.abs(q) / scale) < 1e-12
+
+
+def test_five_states_three_delays_default_window():
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(5, 5)) - 2 * np.eye(5)
+    c1 = np.array([0.8, -0.5, 0.3, 0.2, -0.6])
+    c2 = np.array([0.1, 0.4, -0.7, 0.3, 0.2])
+    c3 = np.array([-0.3, 0.2, 0.5, -0.4, 0.6])
+    m = ls.Model("five")
+    xs = [m.state(f"x{i}", 0.0) for i in range(5)]
+    d1, d2, d3 = m.delay(xs[0], 0.7, name="a"), m.delay(xs[0], 1.3, name="b"), m.delay(xs[2], 0.45, name="c")
+    for i in range(5):
+        m.ode(xs[i], sum(A[i, j] * xs[j] for j in range(5)) + c1[i] * d1 + c2[i] * d2 + c3[i] * d3)
+    got, info = exact_spectrum(m, 50.0, return_info=True)
+    win = info["window"]
+
+    def dets(lam):   # columns 0 and 2 multiplied by e^{1.3 λ}, e^{0.45 λ}: the same zeros, no overflow
+        lam = np.asarray(lam)
+        M = lam[:, None, None] * np.eye(5) - A
+        M[:, :, 0] = M[:, :, 0] * np.exp(1.3 * lam)[:, None] - c1 * np.exp(0.6 * lam)[:, None] - c2
+        M[:, :, 2] = M[:, :, 2] * np.exp(0.45 * lam)[:, None] - c3
+        return np.linalg.det(M)
+
+    n_ref = _scaled_count(dets, win["re_min"], win["re_max"], win["im_max"], 30)
+    assert int(np.sum(np.where(got.imag > 0, 2, 1))) == n_ref > 100
+    assert np.any(got.real > 0)                           # one unstable real root
+    assert np.all(info["residuals"] < 1e-12)
