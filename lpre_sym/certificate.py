@@ -43,7 +43,7 @@ margin) |E(λ)| ≤ Q = diag(e^{μτ_k}) entrywise.
 
 The count
 ---------
-The rectangle's boundary (left edge at Re λ = −μ − ε, ε = 1e-7·max(1, μ, R))
+The rectangle's boundary (left edge at Re λ = −μ − ε, ε = 1e-9·max(1, |μ|))
 is followed adaptively by the argument principle on det of the reduced
 characteristic matrix (see :mod:`lpre_sym.spectrum`); the count is the
 number of roots with Re λ > −μ − ε, conjugates and multiplicities included.
@@ -258,7 +258,7 @@ def _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge):
     rho = reg["rho_neutral"]
     tau_min = float(np.min(cm.taus))
     tau_max = float(np.max(cm.taus))
-    eps = 1e-7 * max(1.0, abs(margin))
+    eps = 1e-9 * max(1.0, abs(margin))
     re_lo = -margin - eps
     re_hi = max(re_bound(dl), re_lo + 1.0)
     re_hi = re_hi + max(1.0, 0.05 * abs(re_hi))

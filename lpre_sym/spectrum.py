@@ -4,29 +4,43 @@ The roots λ of the delay system are the zeros of det M(λ), M the augmented
 characteristic matrix of :class:`lpre_sym.linear.DelayedLinearization` in
 w = [δx; δz; δd] (ODEs, index-1 DAEs, delays of algebraic variables, of
 inputs and of other delays alike). :func:`exact_spectrum` finds *all* of them
-in a box of the complex plane in three steps:
+in a window of the complex plane in three steps:
 
 1. **Seeds.** The eigenvalues of the linear system with every delay replaced
    by a chain of Padé P_{6,6} links (realised link by link, so it stays well
    conditioned), the number of links per delay chosen from |λ|τ over the box
    so that every link sees |λτ/k| ≤ 3, where P_{6,6} matches e^{−z} to
-   about 1e-7.
-2. **Refinement.** Batched Newton on log det M: λ ← λ − 1/tr(M⁻¹ M′), to a
+   about 1e-7. For more than 40 states, where that eigenproblem would cost
+   several eigen-analyses of the model, the eigenvalues of the delay-free
+   part A0 near the window and a grid of starts instead.
+2. **Refinement.** Batched Newton on log Δ: λ ← λ − 1/(d log Δ/dλ), to a
    relative step of ``tol``; converged roots are folded to Im λ ≥ 0, roots
    within rounding of the real axis made exactly real, duplicates merged.
 3. **Certificate.** The number of roots in the symmetric box
    re_min ≤ Re λ ≤ re_max, |Im λ| ≤ ω_max is counted by the argument
-   principle; det M(λ̄) = conj det M(λ) makes the winding along the lower
-   half the mirror of the upper half, so only the upper half path is
-   sampled, adaptively (a segment is halved while the phase of det M changes
-   by more than π/4 along it), with batched ``numpy.linalg.slogdet``. The box
+   principle; Δ(λ̄) = conj Δ(λ) makes the winding along the lower half the
+   mirror of the upper half, so only the upper half path is sampled,
+   adaptively (a segment is halved while the phase of Δ changes by more
+   than π/4 along it or |d log Δ/dλ| times its length exceeds π/2). The box
    edges are nudged away from roots. If fewer roots were found than
-   counted, the search is repeated with finer chains, multiplicities and a
-   grid of Newton starts; if the counts still differ, :class:`SpectrumError`.
+   counted, strips of the box with a deficit are halved and counted again,
+   and narrow ones get grids of Newton starts; if the counts still differ,
+   :class:`SpectrumError`.
 
-The delay rows of M are scaled by min(1, e^{Re λ τ_k}) before any
-factorisation: a positive factor, so zeros and the phase of det are
-unchanged, while e^{−λτ} never overflows far in the left half-plane.
+Δ is the determinant of the *reduced* characteristic matrix (algebraic
+variables eliminated by the constant index-1 Schur complement), evaluated by
+:class:`_Det` in one of two forms chosen per point so that neither overflow
+nor cancellation can corrupt its phase: the delay form det(λI − A0)·
+det(I − E(λ)(Ed + Ex(λI − A0)⁻¹F)) through one eigen-decomposition of A0
+(O(n_x n_d²) per point), and the state form det(λI − A0 − Σ_p e^{−λθ_p}A_p)
+with rows scaled by e^{−max(0, −Re λ)·T_i} — the one that stays exact far in
+the left half-plane, where several delays behind one variable make the
+augmented matrix cancel to e^{−700} of its entries.
+
+The default window follows the band: ``re_min = −10·f_max`` holds every mode
+in 0..f_max with a logarithmic decrement up to 10, and the window searched
+is returned in ``info["window"]``. For the verdict on the whole half-plane
+see :func:`lpre_sym.certificate.stability`.
 """
 
 from __future__ import annotations
@@ -48,98 +62,7 @@ _SEED_BUDGET = 240  # most approximant states in the seed eigenproblem
 
 
 # ---------------------------------------------------------------------------
-# the characteristic matrix, scaled and batched
-# ---------------------------------------------------------------------------
-
-class _CharMatrix:
-    """M(λ) and M′(λ) with the delay rows scaled by min(1, e^{Re λ τ_k})."""
-
-    def __init__(self, dl: DelayedLinearization):
-        s, B = dl.system, dl.blocks
-        self.nx, self.nz, self.nd = s.nx, s.nz, s.nd
-        nx, nz, nd = self.nx, self.nz, self.nd
-        n = nx + nz + nd
-        self.n = n
-        self.taus = np.asarray(dl.taus, dtype=float)
-        C0 = np.zeros((n, n))
-        C0[:nx, :nx] = -B["fx"]
-        C0[:nx, nx:nx + nz] = -B["fz"]
-        C0[:nx, nx + nz:] = -B["fd"]
-        C0[nx:nx + nz, :nx] = -B["gx"]
-        C0[nx:nx + nz, nx:nx + nz] = -B["gz"]
-        C0[nx:nx + nz, nx + nz:] = -B["gd"]
-        self.C0 = C0
-        self.P = np.zeros(n)
-        self.P[:nx] = 1.0
-        self.Ed = np.concatenate([B["ex"], B["ez"], B["ed"]], axis=1) if nd else np.zeros((0, n))
-        self.Id = np.zeros((nd, n))
-        self.Id[:, nx + nz:] = np.eye(nd)
-
-    def _delay_factors(self, lam):
-        # scaled identity factor s_k and scaled exponential s_k e^{-λτ_k}
-        if not self.nd:
-            return None, None
-        x = -lam[:, None] * self.taus[None, :]            # −λτ
-        re = x.real
-        s = np.exp(np.minimum(0.0, -re))                    # min(1, e^{Re λ τ})
-        ex = np.exp(np.minimum(re, 0.0) + 1j * x.imag)      # s · e^{−λτ}
-        return s, ex
-
-    def matrix(self, lam, *, derivative=False, with_log=False):
-        """The scaled M (and M′): rows and columns multiplied by positive
-        factors; with ``with_log`` also log of the factor det M was multiplied by."""
-        lam = np.asarray(lam, dtype=complex).ravel()
-        n, nx, nz, nd = self.n, self.nx, self.nz, self.nd
-        M = np.empty((lam.size, n, n), dtype=complex)
-        M[:] = self.C0
-        idx = np.arange(nx)
-        M[:, idx, idx] += lam[:, None]
-        dM = None
-        if derivative:
-            dM = np.zeros((lam.size, n, n), dtype=complex)
-            dM[:, idx, idx] = 1.0
-        if nd:
-            s, ex = self._delay_factors(lam)
-            r = slice(nx + nz, n)
-            M[:, r, :] = s[:, :, None] * self.Id[None] - ex[:, :, None] * self.Ed[None]
-            if derivative:
-                dM[:, r, :] = (self.taus[None, :] * ex)[:, :, None] * self.Ed[None]
-        # equilibrate rows and columns (positive factors: zeros, phase of det
-        # and tr(M⁻¹M′) unchanged); ω² next to 1 and e^{±λτ} next to 1 would
-        # otherwise cost the LU most of its digits
-        logf = np.zeros(lam.size)
-        if nd:
-            logf += np.sum(np.log(s), axis=1)
-        for _ in range(2):
-            rs = np.max(np.abs(M), axis=2, keepdims=True)
-            rs[rs == 0] = 1.0
-            M /= rs
-            cs = np.max(np.abs(M), axis=1, keepdims=True)
-            cs[cs == 0] = 1.0
-            M /= cs
-            logf -= np.sum(np.log(rs[:, :, 0]), axis=1) + np.sum(np.log(cs[:, 0, :]), axis=1)
-            if derivative:
-                dM /= rs
-                dM /= cs
-        if with_log:
-            return M, dM, logf
-        return M, dM
-
-    def slogdet(self, lam):
-        """sign and log|det M| (true magnitude), batched (chunked to bound memory)."""
-        lam = np.asarray(lam, dtype=complex).ravel()
-        sign = np.empty(lam.size, dtype=complex)
-        logabs = np.empty(lam.size)
-        chunk = max(1, int(4e6 // max(1, self.n * self.n)))
-        for i in range(0, lam.size, chunk):
-            M, _, logf = self.matrix(lam[i:i + chunk], with_log=True)
-            sg, la = np.linalg.slogdet(M)
-            sign[i:i + chunk], logabs[i:i + chunk] = sg, la - logf
-        return sign, logabs
-
-
-# ---------------------------------------------------------------------------
-# a-priori bound on Re λ, and the seeds
+# the reduced form, a-priori bounds
 # ---------------------------------------------------------------------------
 
 def _reduced(dl: DelayedLinearization):
@@ -314,16 +237,17 @@ class _Det:
         self.b_ok, self.v_cond = True, 1.0
         if nx:
             lamA, V = np.linalg.eig(A0)
-            try:
-                Vi = np.linalg.inv(V)
-                cond = float(np.linalg.norm(V, 1) * np.linalg.norm(Vi, 1))
-            except np.linalg.LinAlgError:
-                Vi, cond = None, np.inf
+            import scipy.linalg as sla
+            from scipy.linalg.lapack import zgecon
+            V = V.astype(complex)
+            lu, piv = sla.lu_factor(V, check_finite=False)
+            rcond, _ = zgecon(lu, float(np.linalg.norm(V, 1)), norm="1")
+            cond = 1.0 / rcond if rcond > 0 else np.inf          # LAPACK's 1-norm condition estimate
             self.b_ok = bool(np.isfinite(cond) and cond < 1e8)
-            self.v_cond = cond
+            self.v_cond = float(cond)
             self.lamA = lamA
             if self.b_ok:
-                self.P, self.Q = Ex @ V, Vi @ F
+                self.P, self.Q = Ex @ V, sla.lu_solve((lu, piv), F.astype(complex), check_finite=False)
         else:
             self.lamA, self.P, self.Q = np.zeros(0, complex), np.zeros((nd, 0)), np.zeros((0, nd))
         self.s_th = 10.0 ** (-10.0 / (nd - 1)) if nd > 1 else 0.0
@@ -569,7 +493,7 @@ def _region(cm: "_Det", mu: float, *, shifts: bool = True) -> dict:
         rho_n = 0.0
     A = cm.A0
     R0 = _spectral_radius(np.abs(A) + S)
-    eps = 1e-7 * max(1.0, abs(mu), R0)
+    eps = 1e-9 * max(1.0, abs(mu))
     re_lo = -mu - eps
 
     def rect(c, R):
@@ -811,7 +735,16 @@ def _count_box(cm, re_lo, re_hi, w, h0, max_points):
     Returns (count, points, ok, where): ``where`` names the failed edge."""
     def edge(a, b, h):
         n = max(8, int(math.ceil(abs(b - a) / h)))
-        return np.linspace(a, b, n + 1)[:-1]
+        if n <= 2000:
+            return np.linspace(a, b, n + 1)[:-1]
+        # a long edge: far from the origin the spacing grows with |λ| (2 %); the
+        # logarithmic-derivative test of _winding refines wherever that is too coarse
+        L, u = abs(b - a), (b - a) / abs(b - a)
+        s, out = 0.0, []
+        while s < L:
+            out.append(a + u * s)
+            s += max(h, 0.02 * abs(a + u * s))
+        return np.array(out)
     # where Re λ > 0 the delay terms are damped and det M behaves like a
     # polynomial, whose phase moves with 1/|λ|: geometric spacing there
     x_lin = min(re_hi, max(0.0, re_lo) + 2 * w)
@@ -908,11 +841,14 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
         seeds raise :class:`SpectrumError`. Meant for tests and for users
         who know where the roots are.
     return_info : bool
-        Also return a dict: ``count`` (argument-principle count in the
-        symmetric box), ``found`` (roots found there, conjugates and
-        multiplicities included), ``box`` (re_lo, re_hi, ω of the counting
-        box), ``contour_points``, ``seeds`` (number of Newton starts),
-        ``attempts``, ``residuals`` (σ_min/σ_max of M at each returned root).
+        Also return a dict: ``window`` (the window searched: ``re_min``,
+        ``re_max``, ``im_min``, ``im_max`` in s⁻¹ and rad/s, ``f_max``),
+        ``count`` (argument-principle count in the symmetric box), ``found``
+        (roots found there, conjugates and multiplicities included), ``box``
+        (re_lo, re_hi, ω of the counting box), ``contour_points``, ``seeds``
+        (number of Newton starts), ``counts``, ``residuals`` (σ_min of the
+        reduced characteristic matrix at each returned root relative to the
+        size of its terms), ``re_bound``.
     max_points : int
         Budget of contour points per count.
 
@@ -926,9 +862,12 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
     ------
     SpectrumError
         When the roots found and the argument-principle count differ after
-        every retry (the message gives both counts).
+        every retry (the message gives both counts), or when the phase of Δ
+        cannot be followed along an edge of the box (the message names the
+        edge and what to change).
     SpecError
-        For a bad ``f_max``, ``re_min``, ``re_max`` or ``tol``.
+        For a bad ``f_max``, ``re_min`` (it must be negative), ``re_max``
+        (it must exceed ``re_min``) or ``tol``.
 
     Examples
     --------
@@ -964,11 +903,14 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
     dl = model if isinstance(model, DelayedLinearization) else delayed_linearization(model, op)
     cm = _Det(dl)
     w_max = 2 * np.pi * f_max
-    bound = re_bound(dl)
     rb = _region(cm, 0.0, shifts=False)
     if rb["ok"]:
-        # no root has Re λ ≥ 0 outside the disc |λ − c| ≤ R
-        bound = min(bound, 0.0 if rb["empty"] else max(0.0, rb["re_hi"]))
+        # no root has Re λ ≥ 0 outside the disc |λ| ≤ R
+        bound = 0.0 if rb["empty"] else max(0.0, rb["re_hi"])
+        if cm.nx <= 60:
+            bound = min(bound, re_bound(dl))
+    else:
+        bound = re_bound(dl)
     re_hi_user = re_max if re_max is not None else bound + max(1.0, 0.05 * abs(bound))
     if re_hi_user <= re_min:
         # every root lies left of re_min: an empty box, still counted
@@ -995,8 +937,8 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
             f"exact_spectrum of model {dl.system.name!r}: the argument principle counts {count} roots in "
             f"the box {box[0]:.6g} < Re λ < {box[1]:.6g}, |Im λ| < {box[2]:.6g} (conjugates included) but "
             f"{n_found} were found from {st.n_seeds} Newton starts; the spectrum is not returned incomplete — "
-            "try a smaller box (re_min closer to 0, lower f_max)" + ("" if seeds is None else
-                                                                      " or give more seeds"))
+            + ("give seeds near the missing roots, or a window with re_min closer to 0" if seeds is None
+               else "give more seeds"))
     inside, mult = st.inside()
     roots = np.repeat(inside, mult)
     hi = re_max if re_max is not None else np.inf
@@ -1141,8 +1083,8 @@ def characteristic_function(model, op=None) -> Callable:
     det(−∂g/∂z) of the algebraic block — for an ODE model it is the monic
     characteristic quasi-polynomial; its zeros are the roots
     :func:`exact_spectrum` returns. Vectorised over arrays of λ; computed
-    through a batched LU (``slogdet``), so it does not overflow in the
-    intermediate steps.
+    from the reduced matrix in the form that stays exact at the point (see
+    the module docstring), so it does not overflow in the intermediate steps.
 
     Examples
     --------
@@ -1154,12 +1096,14 @@ def characteristic_function(model, op=None) -> Callable:
     True
     """
     dl = model if isinstance(model, DelayedLinearization) else delayed_linearization(model, op)
-    cm = _CharMatrix(dl)
+    cm = _Det(dl)
+    gz = dl.blocks["gz"]
+    const = float(np.linalg.det(-gz)) if dl.system.nz else 1.0     # det M = det(−g_z)·Δ
 
     def det(lam):
         lam_arr = np.asarray(lam, dtype=complex)
         sign, logabs = cm.slogdet(lam_arr)
-        val = sign * np.exp(logabs)
+        val = const * sign * np.exp(logabs)
         return val.reshape(lam_arr.shape) if lam_arr.ndim else complex(val[0])
 
     det.linearization = dl
