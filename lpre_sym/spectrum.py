@@ -305,22 +305,36 @@ class _Det:
         idx = np.arange(nx)
         if self.terms is not None:
             th, Ap = self.terms
-            sig = np.maximum(0.0, -lam.real)
-            lf = -sig[:, None] * self.reach[None, :]                  # log row factors (N, nx)
-            fr = np.exp(lf)
-            M = (sg * fr[:, :, None] * ab(self.A0)[None]).astype(complex)
-            M[:, idx, idx] += fr * ab(lam[:, None])
+            # log-domain equilibration: E_ij estimates log|M_ij| term by term (never
+            # overflowing), row and column factors r_i, c_j with E_ij − r_i − c_j ≤ 0
+            # are taken out before any exponential is formed
+            poly = -self.A0[None].astype(complex).repeat(N, axis=0)
+            poly[:, idx, idx] += lam[:, None]
+            with np.errstate(divide="ignore"):
+                E = np.log(np.abs(poly))
+                logAp = np.log(np.abs(Ap))
+            lr = -lam.real[:, None] * th[None, :]                      # log|e^{−λθ_p}|  (N, P)
+            for p in range(th.size):
+                E = np.maximum(E, lr[:, p, None, None] + logAp[p][None])
+            E[~np.isfinite(E)] = -np.inf
+            r = np.max(E, axis=2)
+            r[~np.isfinite(r)] = 0.0
+            c = np.max(E - r[:, :, None], axis=1)
+            c[~np.isfinite(c)] = 0.0
+            rc = -(r[:, :, None] + c[:, None, :])                      # log factor of entry (i, j)
+            f = np.exp(rc)
+            M = (ab(poly) * f if magnitude else poly * f).astype(complex)
             dM = None
             if derivative:
                 dM = np.zeros((N, nx, nx), complex)
-                dM[:, idx, idx] = fr
-            if th.size:
-                # e^{−λθ_p} times row i's factor: never above 1 in modulus
-                ez = np.exp(-lam[:, None, None] * th[None, :, None] + lf[:, None, :])   # (N, P, nx)
-                M += sg * np.einsum("npi,pij->nij", ab(ez), ab(Ap))
+                dM[:, idx, idx] = f[:, idx, idx]
+            for p in range(th.size):
+                xz = -lam[:, None, None] * th[p] + rc                 # |e^{xz} A_p| ≤ 1 entrywise
+                ez = np.exp(np.minimum(xz.real, 700.0) + 1j * xz.imag)  # clipped only where A_p = 0
+                M += sg * ab(ez) * ab(Ap[p])[None]
                 if derivative:
-                    dM += np.einsum("npi,pij->nij", ez * th[None, :, None], Ap)
-            return M, dM, -np.sum(lf, axis=1)
+                    dM += th[p] * ez * Ap[p][None]
+            return M, dM, np.sum(r, axis=1) + np.sum(c, axis=1)
         # neutral (or too many chained delays): the (x, d) matrix with scaled delay rows
         n = nx + nd
         M = np.zeros((N, n, n), complex)
