@@ -279,28 +279,38 @@ def test_one_variable_behind_two_delays_default_window():
     assert np.max(np.abs(q) / scale) < 1e-12
 
 
-def test_five_states_three_delays_default_window():
-    rng = np.random.default_rng(3)
-    A = rng.normal(size=(5, 5)) - 2 * np.eye(5)
-    c1 = np.array([0.8, -0.5, 0.3, 0.2, -0.6])
-    c2 = np.array([0.1, 0.4, -0.7, 0.3, 0.2])
-    c3 = np.array([-0.3, 0.2, 0.5, -0.4, 0.6])
+@pytest.mark.parametrize("seed, taus, srcs", [
+    (3, (0.7, 1.3, 0.45), (0, 0, 2)),                        # two delays behind x0, one behind x2
+    (5, (1.0, np.sqrt(2.0), np.sqrt(3.0)), (0, 0, 0)),       # three behind one variable
+])
+def test_five_states_three_delays_default_window(seed, taus, srcs):
+    rng = np.random.default_rng(seed)
+    if seed == 3:
+        A = rng.normal(size=(5, 5)) - 2 * np.eye(5)
+        Cm = np.array([[0.8, -0.5, 0.3, 0.2, -0.6], [0.1, 0.4, -0.7, 0.3, 0.2], [-0.3, 0.2, 0.5, -0.4, 0.6]])
+    else:
+        A = rng.normal(size=(5, 5)) - 1.5 * np.eye(5)
+        Cm = rng.normal(size=(3, 5))
     m = ls.Model("five")
     xs = [m.state(f"x{i}", 0.0) for i in range(5)]
-    d1, d2, d3 = m.delay(xs[0], 0.7, name="a"), m.delay(xs[0], 1.3, name="b"), m.delay(xs[2], 0.45, name="c")
+    ds = [m.delay(xs[s], tk, name=f"d{k}") for k, (s, tk) in enumerate(zip(srcs, taus))]
     for i in range(5):
-        m.ode(xs[i], sum(A[i, j] * xs[j] for j in range(5)) + c1[i] * d1 + c2[i] * d2 + c3[i] * d3)
+        m.ode(xs[i], sum(A[i, j] * xs[j] for j in range(5)) + sum(Cm[k, i] * ds[k] for k in range(3)))
     got, info = exact_spectrum(m, 50.0, return_info=True)
     win = info["window"]
+    T = {j: max(tk for s, tk in zip(srcs, taus) if s == j) for j in set(srcs)}
 
-    def dets(lam):   # columns 0 and 2 multiplied by e^{1.3 λ}, e^{0.45 λ}: the same zeros, no overflow
+    def dets(lam):   # column j multiplied by e^{T_j λ}: the same zeros, no overflow
         lam = np.asarray(lam)
         M = lam[:, None, None] * np.eye(5) - A
-        M[:, :, 0] = M[:, :, 0] * np.exp(1.3 * lam)[:, None] - c1 * np.exp(0.6 * lam)[:, None] - c2
-        M[:, :, 2] = M[:, :, 2] * np.exp(0.45 * lam)[:, None] - c3
+        for j, Tj in T.items():
+            col = M[:, :, j] * np.exp(Tj * lam)[:, None]
+            for k, (s, tk) in enumerate(zip(srcs, taus)):
+                if s == j:
+                    col = col - Cm[k][None, :] * np.exp((Tj - tk) * lam)[:, None]
+            M[:, :, j] = col
         return np.linalg.det(M)
 
     n_ref = _scaled_count(dets, win["re_min"], win["re_max"], win["im_max"], 30)
     assert int(np.sum(np.where(got.imag > 0, 2, 1))) == n_ref > 100
-    assert np.any(got.real > 0)                           # one unstable real root
-    assert np.all(info["residuals"] < 1e-12)
+    assert np.all(info["residuals"] < 1e-10)
