@@ -7,6 +7,7 @@ The public surface (``../shared/spec/API.md``)::
     ls.approximant("pade:4")             # delay approximants (paper 1)
     ls.approximate(m, "auto")            # graph-level delay replacement
     ls.steady_state(m); ls.linearize(m); ls.modes(...); ls.exact_spectrum(m); ls.freqresp(...)
+    ls.stability(m)                      # certified verdict on the whole half-plane Re λ >= -margin
     ls.method("rk4"); ls.step_advice(...); ls.stiffness(...)      # paper 2
     ls.simulate(m, t_end, method="euler", h=1e-3)
     ls.codegen(m, "out_dir")
