@@ -275,3 +275,19 @@ def test_cli_modes_prints_the_half_plane_verdict(tmp_path):
     code, out, err = _run(["modes", "osc.py", "--approx", "pade:2"], tmp_path)
     assert code == 0, err
     assert "UNSTABLE: 2 roots" in out
+
+
+@pytest.mark.parametrize("k", [0.5, 2.0])
+def test_dae_with_a_delayed_algebraic_variable_against_lambert_w(k):
+    # x' = -x + z(t - τ), 0 = z - k x:  λ = -1 + k e^{-λτ} (retarded: no algebraic loop through the delay)
+    tau = 0.1
+    m = ls.Model("dae")
+    x = m.state("x", 0.0)
+    z = m.algebraic("z", 0.0)
+    m.ode(x, -x + m.delay(z, tau, name="dz"))
+    m.alg(z - k * x, name="zdef")
+    cert = ls.stability(m)
+    lam = lambert_roots(-1.0, k, tau)
+    ref = lam[lam.real >= 0]
+    assert cert.kind == "retarded" and cert.stable == (ref.size == 0)
+    same_roots(cert.roots, ref, 1e-9)
