@@ -134,6 +134,7 @@ def run(out="out", f_max=50.0, model="lpre_engine", schemes=SCHEMES, quiet=False
     exact_ext = np.asarray(ls.exact_spectrum(m, f_max=1.1 * f_max, op=op, re_min=1.1 * re_min))
     exact = exact_ext[(exact_ext.imag <= 2 * np.pi * f_max) & (exact_ext.real >= re_min)]
     exact_modes = ls.modes(exact, f_max, oscillatory=True)
+    cert = ls.stability(m, op=op)      # the verdict: whole half-plane, certified
 
     results = {}
     for spec in schemes:
@@ -147,6 +148,7 @@ def run(out="out", f_max=50.0, model="lpre_engine", schemes=SCHEMES, quiet=False
         by_root = {mo.match: mo for mo in modes_a if mo.match is not None}
         return [by_root.get(r.eigenvalue) for r in modes_ref]
 
+    say(f"verdict (exact delay system, whole half-plane Re λ >= 0): {cert}")
     say(f"\nexact spectrum of the delay system, 0…{f_max:g} Hz: {len(exact_modes)} oscillatory modes")
     header = f"  {'mode':>4} {'exact f, Hz':>11} {'δ':>8}"
     for spec in schemes:
@@ -206,6 +208,8 @@ def run(out="out", f_max=50.0, model="lpre_engine", schemes=SCHEMES, quiet=False
                                                 for mm in matched[spec]],
                            "freqresp_max_rel_error": err_table[spec]}
                     for spec, r in results.items()},
+        "stability": {"stable": cert.stable, "text": str(cert), "bound": cert.bound, "count": cert.count,
+                      "kind": cert.kind, "roots": [cz(z) for z in cert.roots]},
         "figures": ["delta_f.png", "freqresp.png"],
         "seconds": time.perf_counter() - t0,
     }
