@@ -268,7 +268,7 @@ def test_cli_modes_prints_the_half_plane_verdict(tmp_path):
     assert "UNSTABLE: 2 roots with Re λ ≥ 0" in out and "2664" in out
     assert "\n  stable" not in out
     code, out, err = _run(["modes", "osc.py", "--exact", "--re-min", "0.5"], tmp_path)
-    assert code == 3 and "re_min" in err and "stable" not in out
+    assert code == 3 and "re-min" in err and "stable" not in out
     code, out, err = _run(["modes", "osc.py", "--exact"], tmp_path)
     assert code == 0, err
     assert "UNSTABLE: 2 roots with Re λ ≥ 0" in out and "0.17" in out
