@@ -29,11 +29,14 @@ Warnings: ``LpreWarning`` (base, ``UserWarning``), ``UnstableApproximantWarning`
 
 from __future__ import annotations
 
+import difflib
+
 __all__ = [
     "LpreError", "ModelError", "UnbalancedModelError", "StructuralSingularityError",
     "UndeclaredSymbolError", "DelayError", "SpecError", "ModelFileError",
     "ConvergenceError", "SimulationError", "SpectrumError", "CompilerError",
     "LpreWarning", "UnstableApproximantWarning", "StepSizeWarning", "InputSamplingWarning",
+    "suggest",
 ]
 
 
@@ -104,3 +107,19 @@ class StepSizeWarning(LpreWarning):
 
 class InputSamplingWarning(LpreWarning):
     """A time-dependent input could not be traced symbolically and is sampled."""
+
+
+def suggest(name, pool) -> str:
+    """``"; did you mean 'a', 'b'?"`` for the names of ``pool`` close to ``name`` (else "").
+
+    The tail every "unknown name" message of lpre_sym ends with.
+
+    Examples
+    --------
+    >>> suggest("presure", ["pressure", "flow"])
+    "; did you mean 'pressure'?"
+    >>> suggest("xyz", ["pressure"])
+    ''
+    """
+    close = difflib.get_close_matches(str(name), [str(p) for p in pool], n=3)
+    return f"; did you mean {', '.join(repr(c) for c in close)}?" if close else ""

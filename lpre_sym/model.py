@@ -13,7 +13,6 @@ gas generator and a chamber has ``gg.p`` and ``cc.p``.
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import inspect
 import math
@@ -34,6 +33,7 @@ from .errors import (
     StructuralSingularityError,
     UnbalancedModelError,
     UndeclaredSymbolError,
+    suggest,
 )
 
 __all__ = ["Model", "Component", "System", "Delay", "load_model", "bundled_models"]
@@ -242,7 +242,7 @@ class Model(_Declarations):
     >>> x = m.state("x", start=1.0)
     >>> u = m.input("u", 0.0)
     >>> m.ode(x, (u - m.delay(x, 0.02, name="d")) / T)
-    >>> m.output("y", 2 * x)
+    >>> y = m.output("y", 2 * x)
     >>> m.states, m.inputs, [d.name for d in m.delays]
     (['x'], ['u'], ['d'])
     """
@@ -584,9 +584,7 @@ class Model(_Declarations):
         return sys_
 
 
-def _suggest(name, pool) -> str:
-    close = difflib.get_close_matches(str(name), list(pool), n=3)
-    return f"; did you mean {', '.join(repr(c) for c in close)}?" if close else ""
+_suggest = suggest  # the old private name, still imported by models and modules
 
 
 def _vec(syms):

@@ -27,7 +27,7 @@ import casadi as ca
 import numpy as np
 import pytest
 import sympy
-from hypothesis import HealthCheck, assume, given, note, settings
+from hypothesis import HealthCheck, Phase, assume, given, note, settings
 from hypothesis import strategies as st
 
 import lpre_sym as ls
@@ -393,9 +393,20 @@ def _build_nonlinear(n, terms, start, alg):
     return m
 
 
-@settings(max_examples=50, **SETTINGS)
-@given(nonlinear_models())
-def test_random_nonlinear_models_solve_or_raise_our_error(case):
+def _reference_root(n, terms, start):
+    """A root from the same start by MINPACK's hybrid method (scipy), or None: the judge of "solvable"."""
+    from scipy.optimize import root
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore")
+        sol = root(lambda x: _rhs_numpy(n, terms, x), np.array(start, dtype=float), method="hybr")
+        f = _rhs_numpy(n, terms, sol.x)
+    if sol.success and np.all(np.isfinite(f)) and np.max(np.abs(f)) <= 1e-9 * (1 + np.abs(sol.x).max() ** 2):
+        return sol.x
+    return None
+
+
+def _solve_one(case):
+    """Solve one random model: the operating point, or None after one of our errors (anything else fails)."""
     n, terms, start, alg = case
     m = _build_nonlinear(n, terms, start, alg)
     RUN["nonlinear"] += 1
@@ -407,7 +418,7 @@ def test_random_nonlinear_models_solve_or_raise_our_error(case):
     except LpreError as exc:
         RUN["nonlinear_lpre_error"] += 1
         assert str(exc)
-        return
+        return None
     except Exception as exc:  # noqa: BLE001 - anything else is the bug this test looks for
         pytest.fail(f"{type(exc).__module__}.{type(exc).__name__} escaped: {exc}")
     RUN["nonlinear_solved"] += 1
@@ -422,3 +433,21 @@ def test_random_nonlinear_models_solve_or_raise_our_error(case):
     assert np.allclose(lin.A, J, rtol=1e-5, atol=1e-6 * (1 + np.abs(J).max()))
     if alg:
         assert abs(op["z"] - x[0]) <= 1e-8 * (1 + abs(x[0]))
+    return op
+
+
+@settings(max_examples=5, phases=[Phase.explicit, Phase.reuse, Phase.generate], **SETTINGS)  # no shrinking
+@given(st.lists(nonlinear_models(), min_size=10, max_size=10))
+def test_random_nonlinear_models_solve_or_raise_our_error(cases):
+    # each model: solved correctly, or one of our errors; and of the models that scipy's hybrid
+    # method solves from the same start ("solvable"), we must solve most
+    solvable = solved = 0
+    for case in cases:
+        op = _solve_one(case)
+        if _reference_root(*case[:3]) is not None:
+            solvable += 1
+            solved += op is not None
+    RUN["nonlinear_solvable"] += solvable
+    RUN["nonlinear_solvable_solved"] += solved
+    note(f"solved {solved} of {solvable} solvable models")
+    assert solvable - solved <= max(1, solvable // 4), f"solved only {solved} of {solvable} models that scipy solves"
