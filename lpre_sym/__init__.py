@@ -1,6 +1,6 @@
 """lpre_sym: low-frequency dynamics of propulsion systems on CasADi.
 
-The public surface (``../shared/spec/API.md``)::
+The public surface::
 
     import lpre_sym as ls
     m = ls.Model("name")                 # the DSL
@@ -13,7 +13,10 @@ The public surface (``../shared/spec/API.md``)::
     ls.sweep(m, {"k": ks})
 """
 
+import sys as _sys
+import types as _types
 from importlib import import_module as _import_module
+from pathlib import Path as _Path
 
 from .errors import (LpreError, ModelError, UnbalancedModelError, StructuralSingularityError,  # noqa: F401
                      UndeclaredSymbolError, DelayError, SpecError, ModelFileError, ConvergenceError,
@@ -44,11 +47,46 @@ _LAZY = {
 }
 
 
+class _CallableModule(_types.ModuleType):
+    """A submodule named like its main function (``sweep``, ``simulate``, ``codegen``).
+
+    Python's import system binds a loaded submodule as an attribute of its
+    package, which would replace the function ``ls.sweep`` by the module
+    ``lpre_sym.sweep``. Such a module is made callable instead: calling it
+    calls the function of its name, ``inspect.signature`` and ``help`` see
+    that function (``__wrapped__``), and ``import lpre_sym.sweep as sw`` is
+    still the module.
+    """
+
+    def __call__(self, *args, **kwargs):
+        return getattr(self, self.__name__.rpartition(".")[2])(*args, **kwargs)
+
+    @property
+    def __wrapped__(self):
+        return getattr(self, self.__name__.rpartition(".")[2])
+
+
+def _callable_module(module):
+    if type(module) is _types.ModuleType:
+        module.__class__ = _CallableModule
+    return module
+
+
+class _Package(_types.ModuleType):
+    """This package: a submodule bound under a public function's name becomes callable."""
+
+    def __setattr__(self, name, value):
+        if name in _SHADOWED and isinstance(value, _types.ModuleType):
+            value = _callable_module(value)
+        super().__setattr__(name, value)
+
+
 def __getattr__(name):
     mod = _LAZY.get(name)
     if mod is None:
         raise AttributeError(f"module 'lpre_sym' has no attribute {name!r}")
-    value = getattr(_import_module(f".{mod}", __name__), name)
+    module = _import_module(f".{mod}", __name__)
+    value = _callable_module(module) if name in _SHADOWED else getattr(module, name)
     globals()[name] = value
     return value
 
@@ -65,3 +103,10 @@ __all__ = sorted([
     "steady_state", "OperatingPoint", "linearize", "LinearModel", "Mode", "modes", "freqresp",
     "delayed_linearization", "DelayedLinearization", "approximate",
 ] + list(_LAZY))
+
+# public names that are also submodules (the function and the module share the name)
+_SHADOWED = frozenset(n for n in __all__ if (_Path(__file__).parent / f"{n}.py").exists())
+for _n in _SHADOWED:  # a submodule loaded before this point (e.g. by a plug-in) is fixed up too
+    if f"{__name__}.{_n}" in _sys.modules and isinstance(globals().get(_n), _types.ModuleType):
+        _callable_module(globals()[_n])
+_sys.modules[__name__].__class__ = _Package

@@ -483,8 +483,8 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
             stall[rows] = np.where(mnew[a] > 0.99 * m0[a], stall[rows] + 1, 0)
             sc_rows = scaled_of(R[rows], J.take(rows), W[rows], floor[rows])
             conv = np.max(sc_rows, axis=1, initial=0.0) <= tol
-            step = np.where(probe[a, None], 0.0, lam[a, None] * dw[a])
-            small = np.all(np.abs(step) <= 1e-14 * _size(W[rows], floor[rows]), axis=1)
+            step = lam[a, None] * dw[a]
+            small = ~probe[a] & np.all(np.abs(step) <= 1e-14 * _size(W[rows], floor[rows]), axis=1)
             done[rows[conv | small]] = True
             st_ = stall[rows] >= _STALL
             status[rows[st_ & ~conv]] = NOT_CONVERGED

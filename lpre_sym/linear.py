@@ -23,11 +23,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import List, Optional
 
-import casadi as ca
 import numpy as np
+import scipy.sparse as sp
 
-from .errors import DelayError, ModelError, ConvergenceError, SpecError
-from .model import Model, System, _suggest
+from ._numerics import COND_MAX, index1_condition, kernels, newton_dense_or_sparse, schur, transfer_matrix
+from .errors import DelayError, ModelError, ConvergenceError, SpecError, suggest
+from .model import Model, System
 from .steady import OperatingPoint, steady_state
 
 __all__ = ["linearize", "LinearModel", "Mode", "modes", "freqresp", "delayed_linearization",
@@ -138,58 +139,58 @@ def _as_op(model_system: System, op, inputs=None) -> OperatingPoint:
             guess.update({n: z[i] for i, n in enumerate(s.z_names) if n in vals})
             return steady_state(s, inputs={n: u[i] for i, n in enumerate(s.u_names)}, guess=guess)
         d = s.delay_values(x, z, u, p)
-        y = np.array(ca.Function("y", [s.x, s.z, s.u, s.p, s.d], [s.y])(x, z, u, p, d)).ravel()
+        y = np.asarray(kernels(s).outputs(x, z, u, p, d).full()).ravel()
         return OperatingPoint(x, z, u, p, d, y, s)
     raise ModelError(f"op must be an OperatingPoint, a dict of values by name or None, got {type(op).__name__}")
 
 
-def _jac_function(s: System):
-    return s.cached("jacobian_blocks", lambda: ca.Function(
-        "lin_jacobians", [s.x, s.z, s.u, s.p, s.d],
-        [ca.jacobian(ex, v) for ex in (s.f, s.g, s.y, s.e) for v in (s.x, s.z, s.u, s.d)]))
-
-
-def _blocks(s: System, op: OperatingPoint):
-    vals = _jac_function(s)(op.x, op.z, op.u, op.p, op.d)
-    mats = [np.array(ca.DM(v)) for v in vals]
-    keys = [f"{a}{b}" for a in "fghe" for b in "xzud"]
-    B = dict(zip(keys, mats))
-    shapes = {"f": s.nx, "g": s.nz, "h": s.ny, "e": s.nd}
-    cols = {"x": s.nx, "z": s.nz, "u": s.nu, "d": s.nd}
-    for k in keys:
-        B[k] = B[k].reshape(shapes[k[0]], cols[k[1]])
+def _blocks(s: System, op: OperatingPoint, *, sparse: bool = False):
+    """The Jacobian blocks ``B["fx"]``, ``B["gz"]``, … at ``op`` (dense arrays, or scipy CSC)."""
+    B = kernels(s).block_values(op.x, op.z, op.u, op.p, op.d, sparse=sparse)
     for k, v in B.items():
-        if not np.all(np.isfinite(v)):
+        if not np.all(np.isfinite(v.data if sp.issparse(v) else v)):
             raise ConvergenceError(f"the Jacobian block d{k[0]}/d{k[1]} of model {s.name!r} is not finite at the "
                                    "operating point; check the model's equations there")
     return B
 
 
-def check_index1(s: System, gz: np.ndarray) -> None:
+def check_index1(s: System, gz) -> None:
     """Raise if the algebraic Jacobian dg/dz is numerically singular (the DAE is not index 1 there)."""
-    try:
-        cond = np.linalg.cond(gz)
-    except np.linalg.LinAlgError:
-        cond = np.inf
-    if not np.isfinite(cond) or cond > 1e14:
+    cond = float(index1_condition(gz))
+    if not np.isfinite(cond) or cond > COND_MAX:
         raise ModelError(f"model {s.name!r}: the algebraic Jacobian dg/dz is singular at the operating point "
                          f"(condition {cond:.1e}); the DAE is not index 1 there — check equations "
                          f"{', '.join(s.g_names)}")
 
 
 def _eliminate(s: System, B):
-    gz = B["gz"]
-    if s.nz:
-        check_index1(s, gz)
-        K_x = np.linalg.solve(gz, B["gx"])
-        K_u = np.linalg.solve(gz, B["gu"])
-        A = B["fx"] - B["fz"] @ K_x
-        Bm = B["fu"] - B["fz"] @ K_u
-        C = B["hx"] - B["hz"] @ K_x
-        D = B["hu"] - B["hz"] @ K_u
+    """(A, B, C, D): the core's index-1 elimination of z from the blocks (dense or sparse)."""
+    nx, nu = s.nx, s.nu
+    if sp.issparse(B["fx"]):
+        P = sp.bmat([[B["fx"], B["fu"]], [B["hx"], B["hu"]]], format="csc")
+        Q = sp.vstack([B["fz"], B["hz"]], format="csc")
+        R = sp.hstack([B["gx"], B["gu"]], format="csc")
     else:
-        A, Bm, C, D = B["fx"], B["fu"], B["hx"], B["hu"]
-    return A, Bm, C, D
+        P = np.block([[B["fx"], B["fu"]], [B["hx"], B["hu"]]])
+        Q = np.vstack([B["fz"], B["hz"]])
+        R = np.hstack([B["gx"], B["gu"]])
+    if s.nz:
+        check_index1(s, B["gz"])
+    X, _ = schur(P, Q, R, B["gz"])
+    X = np.asarray(X)
+    return X[:nx, :nx], X[:nx, nx:nx + nu], X[nx:, :nx], X[nx:, nx:nx + nu]
+
+
+def _names(arg, what: str):
+    """(names as a list, True if a single name was given)."""
+    if arg is None:
+        return None, False
+    if isinstance(arg, (str, int, np.integer)):
+        return [arg], True
+    try:
+        return list(arg), False
+    except TypeError:
+        raise ModelError(f"{what} must be a name, an index or a list of them, got {arg!r}") from None
 
 
 @dataclass
@@ -233,34 +234,60 @@ class LinearModel:
         ev = self.eigenvalues()
         return bool(np.all(ev.real < 0))
 
-    def _io(self, input, output):
+    def _in_index(self, input) -> int:
         try:
-            i = self.inputs.index(input) if isinstance(input, str) else int(input)
+            return self.inputs.index(input) if isinstance(input, str) else int(input)
         except ValueError:
             raise ModelError(f"{input!r} is not an input of the linear model (inputs: {', '.join(self.inputs)})"
-                             + _suggest(input, self.inputs)) from None
-        try:
-            o = self.outputs.index(output) if isinstance(output, str) else int(output)
-        except ValueError:
-            pool = self.outputs + self.states
-            if output in self.states:
-                return i, ("x", self.states.index(output))
-            raise ModelError(f"{output!r} is not an output or state of the linear model"
-                             + _suggest(output, pool)) from None
-        return i, ("y", o)
+                             + suggest(input, self.inputs)) from None
+
+    def _out_row(self, output):
+        """(C row, D row) of an output (or state) name or output index."""
+        if not isinstance(output, str):
+            o = int(output)
+            return self.C[o], self.D[o]
+        if output in self.outputs:
+            o = self.outputs.index(output)
+            return self.C[o], self.D[o]
+        if output in self.states:
+            return np.eye(len(self.states))[self.states.index(output)], np.zeros(len(self.inputs))
+        raise ModelError(f"{output!r} is not an output or state of the linear model"
+                         + suggest(output, self.outputs + self.states))
+
+    def response(self, lam, inputs=None, outputs=None) -> np.ndarray:
+        """W(λ) = C (λI − A)⁻¹ B + D as the full matrix, batched: shape (…, ny, nu).
+
+        ``inputs``/``outputs`` (lists of names or indices; outputs may be
+        states) select rows and columns; default all inputs and outputs.
+        """
+        lam = np.asarray(lam, dtype=complex)
+        shp = lam.shape
+        lam = lam.ravel()
+        ins = list(range(len(self.inputs))) if inputs is None else [self._in_index(i) for i in inputs]
+        outs = list(range(len(self.outputs))) if outputs is None else list(outputs)
+        rows = [self._out_row(o) for o in outs]
+        n = self.A.shape[0]
+        C = np.array([r[0] for r in rows]).reshape(len(rows), n)
+        D = np.array([r[1] for r in rows]).reshape(len(rows), len(self.inputs))[:, ins]
+        M = lam[:, None, None] * np.eye(n)[None] - self.A[None]
+        W = transfer_matrix(M, self.B[:, ins][None], C, D)
+        return W.reshape(shp + W.shape[1:])
 
     def freqresp(self, freqs_hz, input=0, output=0) -> np.ndarray:
-        """Complex W(j 2π f) from one input to one output (or state), batched over f."""
+        """W(j 2π f), batched over f.
+
+        One input and one output (name or index; the output may be a state)
+        give the SISO response, shape (N,); lists of them give the MIMO
+        response, shape (n_outputs, n_inputs, N), of which a SISO response is
+        a slice (python-control's layout).
+        """
         f = np.atleast_1d(np.asarray(freqs_hz, dtype=float))
-        i, (kind, o) = self._io(input, output)
-        s = 2j * np.pi * f
-        n = self.A.shape[0]
-        M = s[:, None, None] * np.eye(n)[None] - self.A[None]
-        rhs = np.broadcast_to(self.B[:, i].astype(complex), (len(f), n))[..., None]
-        xs = np.linalg.solve(M, rhs)[..., 0]
-        if kind == "x":
-            return xs[:, o]
-        return xs @ self.C[o] + self.D[o, i]
+        ins, one_in = _names(input, "input")
+        outs, one_out = _names(output, "output")
+        W = self.response(2j * np.pi * f, ins, outs)          # (N, ny, nu)
+        if one_in and one_out:
+            return W[:, 0, 0]
+        return np.moveaxis(W, 0, -1)
 
     def to_control(self):
         """A ``control.StateSpace`` (python-control must be installed)."""
@@ -301,7 +328,7 @@ def linearize(model, op=None, *, inputs=None) -> LinearModel:
     --------
     >>> import lpre_sym as ls
     >>> m = ls.Model("m"); x = m.state("x", 1.0); u = m.input("u", 0.0)
-    >>> m.ode(x, -2 * x + u); m.output("y", x)
+    >>> m.ode(x, -2 * x + u); y = m.output("y", x)
     >>> ls.linearize(m).A
     array([[-2.]])
     """
@@ -311,7 +338,7 @@ def linearize(model, op=None, *, inputs=None) -> LinearModel:
                          "them first with ls.approximate(model, 'pade:4') (or 'auto'), or use "
                          "ls.exact_spectrum / ls.freqresp for the exact delay system")
     op = _as_op(s, op, inputs)
-    B = _blocks(s, op)
+    B = _blocks(s, op, sparse=newton_dense_or_sparse(s.nx + s.nz))
     A, Bm, C, D = _eliminate(s, B)
     return LinearModel(A, Bm, C, D, list(s.x_names), list(s.u_names), list(s.y_names), op, s.name)
 
@@ -390,29 +417,50 @@ class DelayedLinearization:
         R = np.concatenate(cols, axis=1).astype(complex)
         return R.reshape(shp + R.shape[1:])
 
-    def transfer(self, lam, input, output) -> np.ndarray:
-        """W(λ) from an input to an output (or state / algebraic variable), batched over λ."""
-        s, B = self.system, self.blocks
+    def _in_index(self, input) -> int:
+        s = self.system
         if input not in s.u_names:
             raise ModelError(f"{input!r} is not an input of model {s.name!r} (inputs: {', '.join(s.u_names)})"
-                             + _suggest(input, s.u_names))
-        i = s.u_names.index(input)
-        lam = np.atleast_1d(np.asarray(lam, dtype=complex))
-        M = self.char_matrix(lam)
-        R = self.input_matrix(lam)[..., i:i + 1]
-        w = np.linalg.solve(M, R)[..., 0]
-        nx = s.nx
+                             + suggest(input, s.u_names))
+        return s.u_names.index(input)
+
+    def _out_row(self, output):
+        """(row over w = [δx; δz; δd], row over the inputs) of an output, state or algebraic variable."""
+        s, B = self.system, self.blocks
+        n, nu = self.size, s.nu
         if output in s.y_names:
             o = s.y_names.index(output)
-            row = np.concatenate([B["hx"][o], B["hz"][o], B["hd"][o]])
-            return w @ row + B["hu"][o, i]
+            return np.concatenate([B["hx"][o], B["hz"][o], B["hd"][o]]), B["hu"][o]
         if output in s.x_names:
-            return w[:, s.x_names.index(output)]
+            return np.eye(n)[s.x_names.index(output)], np.zeros(nu)
         if output in s.z_names:
-            return w[:, nx + s.z_names.index(output)]
+            return np.eye(n)[s.nx + s.z_names.index(output)], np.zeros(nu)
         pool = s.y_names + s.x_names + s.z_names
         raise ModelError(f"{output!r} is not an output, state or algebraic variable of model {s.name!r}"
-                         + _suggest(output, pool))
+                         + suggest(output, pool))
+
+    def response(self, lam, inputs=None, outputs=None) -> np.ndarray:
+        """W(λ) = C M(λ)⁻¹ R(λ) + D as the full matrix, batched: shape (…, ny, nu).
+
+        ``inputs``/``outputs`` are lists of names (outputs may be states or
+        algebraic variables); default all inputs and outputs.
+        """
+        s = self.system
+        lam = np.asarray(lam, dtype=complex)
+        shp = lam.shape
+        lam = lam.ravel()
+        ins = list(range(s.nu)) if inputs is None else [self._in_index(i) for i in inputs]
+        outs = list(s.y_names) if outputs is None else list(outputs)
+        rows = [self._out_row(o) for o in outs]
+        C = np.array([r[0] for r in rows]).reshape(len(rows), self.size)
+        D = np.array([r[1] for r in rows]).reshape(len(rows), s.nu)[:, ins]
+        W = transfer_matrix(self.char_matrix(lam), self.input_matrix(lam)[..., ins], C, D)
+        return W.reshape(shp + W.shape[1:])
+
+    def transfer(self, lam, input, output) -> np.ndarray:
+        """W(λ) from an input to an output (or state / algebraic variable), batched over λ."""
+        lam = np.atleast_1d(np.asarray(lam, dtype=complex))
+        return self.response(lam, [input], [output])[..., 0, 0]
 
 
 def delayed_linearization(model, op=None, *, inputs=None) -> DelayedLinearization:
@@ -424,7 +472,7 @@ def delayed_linearization(model, op=None, *, inputs=None) -> DelayedLinearizatio
     >>> m = ls.Model("m"); x = m.state("x", 0.0)
     >>> m.ode(x, -m.delay(x, 1.0, name="d"))
     >>> dl = delayed_linearization(m)
-    >>> abs(np.linalg.det(dl.char_matrix(0.0)) - 1.0) < 1e-12   # λ + e^{-λ} at 0
+    >>> bool(abs(np.linalg.det(dl.char_matrix(0.0)) - 1.0) < 1e-12)   # λ + e^{-λ} at 0
     True
     """
     s = model.system() if isinstance(model, Model) else model
@@ -432,18 +480,21 @@ def delayed_linearization(model, op=None, *, inputs=None) -> DelayedLinearizatio
     B = _blocks(s, op)
     taus = s.tau0.copy()
     if s.np_ and s.nd:
-        taus = np.array(ca.Function("tau", [s.p], [s.tau])(op.p)).ravel()
+        taus = np.asarray(kernels(s).taus(op.p).full()).ravel()
     return DelayedLinearization(B, taus, s, op)
 
 
-def freqresp(model, input: str, output: str, freqs_hz, approx=None, *, op=None) -> np.ndarray:
+def freqresp(model, input, output, freqs_hz, approx=None, *, op=None) -> np.ndarray:
     """Frequency response W(j 2π f) from ``input`` to ``output``.
 
     Parameters
     ----------
     model : Model
-    input, output : str
-        Names of an input and of an output (or state / algebraic variable).
+    input, output : str or list of str
+        Names of inputs and of outputs (or states / algebraic variables).
+        One of each gives the SISO response, shape (N,); a list for either
+        gives the MIMO response, shape (n_outputs, n_inputs, N) — one solve
+        per frequency for all inputs, SISO responses its slices.
     freqs_hz : array_like
         Frequencies in Hz.
     approx : str or dict, optional
@@ -455,19 +506,26 @@ def freqresp(model, input: str, output: str, freqs_hz, approx=None, *, op=None) 
     --------
     >>> import lpre_sym as ls
     >>> m = ls.Model("m"); x = m.state("x"); u = m.input("u")
-    >>> m.ode(x, -x + m.delay(u, 0.1, name="d")); m.output("y", x)
+    >>> m.ode(x, -x + m.delay(u, 0.1, name="d")); y = m.output("y", x)
     >>> W = ls.freqresp(m, "u", "y", [0.0, 1.0])
-    >>> abs(W[0] - 1.0) < 1e-12
+    >>> bool(abs(W[0] - 1.0) < 1e-12)
     True
+    >>> ls.freqresp(m, ["u"], ["y", "x"], [0.0, 1.0]).shape    # (outputs, inputs, frequencies)
+    (2, 1, 2)
     """
     f = np.atleast_1d(np.asarray(freqs_hz, dtype=float))
     if not np.all(np.isfinite(f)):
         raise SpecError(f"freqs_hz must be finite, got {f[~np.isfinite(f)][0]}")
+    ins, one_in = _names(input, "input")
+    outs, one_out = _names(output, "output")
     if approx is not None:
         from .transform import approximate
-        ma = approximate(model, approx)
-        s = ma.system()
-        if input not in s.u_names:
-            raise ModelError(f"{input!r} is not an input of model {s.name!r}" + _suggest(input, s.u_names))
-        return delayed_linearization(ma, op).transfer(2j * np.pi * f, input, output)
-    return delayed_linearization(model, op).transfer(2j * np.pi * f, input, output)
+        model = approximate(model, approx)
+        s = model.system()
+        for i in ins:
+            if i not in s.u_names:
+                raise ModelError(f"{i!r} is not an input of model {s.name!r}" + suggest(i, s.u_names))
+    W = delayed_linearization(model, op).response(2j * np.pi * f, ins, outs)     # (N, ny, nu)
+    if one_in and one_out:
+        return W[:, 0, 0]
+    return np.moveaxis(W, 0, -1)

@@ -134,8 +134,8 @@ def steady_state(model, *, inputs: Optional[Mapping[str, float]] = None, guess: 
     >>> import lpre_sym as ls
     >>> m = ls.Model("m"); x = m.state("x", 0.0); u = m.input("u", 2.0)
     >>> m.ode(x, u - x**3)
-    >>> round(ls.steady_state(m)["x"], 12)
-    1.25992104989
+    >>> round(ls.steady_state(m)["x"], 12)      # 2 ** (1/3), from x = 0 where the Jacobian vanishes
+    1.259921049895
     """
     tol = check_tolerance(tol, "tol", "steady_state")
     max_iter = check_budget(max_iter, "max_iter", "steady_state")

@@ -7,13 +7,14 @@ explicit list of points) without a Python loop per point:
    so a delay given as a parameter expression stays a parameter;
 2. one CasADi Function gives the steady-state residual [f; g] and its
    Jacobian as functions of (w = [x; z], u, p); ``Function.map(N, "thread")``
-   evaluates it over a chunk of points, and a damped Newton iteration runs on
-   all the chunk's points at once (per-point convergence masks and damping,
-   batched ``numpy.linalg.solve``). Points that fail from the model's start
-   values are retried from the solution of their nearest solved neighbour;
+   evaluates it over a chunk of points, and the damped Newton iteration of
+   the numerical core (``_numerics.newton``, the one ``steady_state`` runs
+   with N = 1) runs on all the chunk's points at once. Points that fail from
+   the model's start values are retried from the solution of their nearest
+   solved neighbour;
 3. the Jacobian at the solution holds the blocks f_x, f_z, g_x, g_z: the
-   index-1 elimination A = f_x − f_z g_z⁻¹ g_x and the eigenvalues are batched
-   numpy on stacked (N, n, n) arrays.
+   core's index-1 elimination A = f_x − f_z g_z⁻¹ g_x (``_numerics.schur``)
+   and the eigenvalues are batched numpy on stacked (N, n, n) arrays.
 
 Chunks of points are independent tasks, so ``executor=`` can spread them over
 a ``concurrent.futures`` executor or a ``dask.distributed.Client``; the CasADi
@@ -32,7 +33,6 @@ import math
 import os
 import re
 import sys
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
@@ -40,8 +40,11 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 import casadi as ca
 import numpy as np
 
-from .errors import ConvergenceError, DelayError, ModelError, SpecError, SpectrumError
-from .model import Model, _suggest
+from ._io import atomic_write
+from ._numerics import (NEWTON_FAILED, NONFINITE_START, NOT_CONVERGED, OK, ResidualKernel, band_metrics,
+                        check_budget, check_tolerance, kernels, newton, schur)
+from .errors import ConvergenceError, DelayError, ModelError, SpecError, SpectrumError, suggest
+from .model import Model
 
 __all__ = ["sweep", "SweepResult", "sweep_cli_args", "DEFAULT_CHUNK_SIZE"]
 
@@ -51,10 +54,10 @@ __all__ = ["sweep", "SweepResult", "sweep_cli_args", "DEFAULT_CHUNK_SIZE"]
 DEFAULT_CHUNK_SIZE = 1024
 
 _MAX_ITER = 100
-_COND_MAX = 1e14
 
-# failure codes of a point (SweepResult.status)
-_OK, _NONFINITE_START, _NEWTON_FAILED, _NOT_CONVERGED, _SINGULAR_GZ, _NONFINITE_JAC, _EXACT_FAILED = range(7)
+# failure codes of a point (SweepResult.status): the core Newton's, then the linearisation's
+_OK, _NONFINITE_START, _NEWTON_FAILED, _NOT_CONVERGED = OK, NONFINITE_START, NEWTON_FAILED, NOT_CONVERGED
+_SINGULAR_GZ, _NONFINITE_JAC, _EXACT_FAILED = 4, 5, 6
 _REASONS = {
     _OK: "ok",
     _NONFINITE_START: "the equations are not finite at the start values",
@@ -68,17 +71,16 @@ _REASONS = {
 
 # -- the picklable numerical kernel ------------------------------------------------
 
-class _Kernel:
-    """Everything a chunk needs, without the model: CasADi Functions and arrays.
+class _Kernel(ResidualKernel):
+    """Everything a chunk needs, without the model: the core's residual kernel and arrays.
 
-    Pickles as ``Function.serialize()`` strings; the mapped Functions are
-    rebuilt lazily in the process that evaluates them.
+    Pickles as ``Function.serialize()`` strings (:class:`lpre_sym._numerics.ResidualKernel`);
+    the mapped Functions are rebuilt lazily in the process that evaluates them.
     """
 
     def __init__(self, F: ca.Function, *, nx: int, nz: int, w0, u0, p0, cols, tol: float,
                  max_iter: int, linear: bool, n_threads: int):
-        self.F = F
-        self.nx, self.nz = nx, nz
+        super().__init__(F, nx, nz, n_threads)
         self.w0 = np.asarray(w0, dtype=float)
         self.u0 = np.asarray(u0, dtype=float)
         self.p0 = np.asarray(p0, dtype=float)
@@ -86,29 +88,12 @@ class _Kernel:
         self.tol = float(tol)
         self.max_iter = int(max_iter)
         self.linear = bool(linear)
-        self.n_threads = int(n_threads)
-        self._maps: Dict[Tuple[int, int], ca.Function] = {}
-
-    def __getstate__(self):
-        state = {k: v for k, v in self.__dict__.items() if k not in ("F", "_maps")}
-        state["F_serialized"] = self.F.serialize()
-        return state
-
-    def __setstate__(self, state):
-        state = dict(state)
-        self.F = ca.Function.deserialize(state.pop("F_serialized"))
-        self.__dict__.update(state)
-        self._maps = {}
 
     def single_threaded(self) -> "_Kernel":
         k = copy.copy(self)
         k.n_threads = 1
         k._maps = {}
         return k
-
-    @property
-    def n(self) -> int:
-        return self.nx + self.nz
 
     def full_inputs(self, Q: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """(U, P) rows for points Q (npoints, ncols)."""
@@ -119,93 +104,15 @@ class _Kernel:
             (U if kind == "u" else P)[:, i] = Q[:, j]
         return U, P
 
-    def evaluate(self, W, U, P):
-        """Residuals (N, n) and Jacobians (N, n, n) at N points, one mapped call.
-
-        Zero-copy through ``Function.buffer()``: a mapped argument (n, N) in
-        CasADi's column-major order is the C-order (N, n) numpy array.
-        """
-        N, n = W.shape
-        key = (N, self.n_threads)
-        fm = self._maps.get(key)
-        if fm is None:
-            fm = self.F.map(N, "thread", self.n_threads) if self.n_threads > 1 and N > 1 else self.F.map(N)
-            self._maps[key] = fm
-        args = [np.ascontiguousarray(a, dtype=float) for a in (W, U, P)]
-        R = np.empty((N, n))
-        J = np.empty((N, n, n))
-        buf, run = fm.buffer()
-        for i, a in enumerate(args):
-            buf.set_arg(i, memoryview(a))
-        buf.set_res(0, memoryview(R))
-        buf.set_res(1, memoryview(J))
-        run()
-        return R, J.transpose(0, 2, 1)  # column-major blocks: J[k] holds J_k transposed
-
-
-def _scaled(R, J, W):
-    """Scale-free residuals: each against the size of the terms of its equation."""
-    scale = np.einsum("kij,kj->ki", np.abs(J), np.abs(W)) + np.abs(R)
-    return np.abs(R) / np.where(scale > 0, scale, 1.0)
-
-
-def _batched_solve(J, rhs):
-    try:
-        return np.linalg.solve(J, rhs[..., None])[..., 0]
-    except np.linalg.LinAlgError:  # some matrix singular: least squares for all of them
-        return np.einsum("kij,kj->ki", np.linalg.pinv(J), rhs)
-
 
 def _newton(k: _Kernel, W, U, P):
-    """Damped Newton on every row at once (the logic of steady.steady_state, batched)."""
-    N, n = W.shape
-    W = W.copy()
-    status = np.full(N, _OK)
-    iters = np.zeros(N, dtype=int)
-    R, J = k.evaluate(W, U, P)
-    finite = np.isfinite(R).all(1) & np.isfinite(J).all((1, 2))
-    status[~finite] = _NONFINITE_START
-    done = ~finite | (np.max(_scaled(R, J, W), axis=1, initial=0.0) <= k.tol)
-    for it in range(1, k.max_iter + 1):
-        act = np.flatnonzero(~done)
-        if act.size == 0:
-            break
-        iters[act] = it
-        Wa, Ra, Ja = W[act], R[act], J[act]
-        dw = _batched_solve(Ja, -Ra)
-        bad = ~np.isfinite(dw).all(1)
-        status[act[bad]] = _NEWTON_FAILED
-        done[act[bad]] = True
-        keep = ~bad
-        act, Wa, Ra, Ja, dw = act[keep], Wa[keep], Ra[keep], Ja[keep], dw[keep]
-        norm0 = np.linalg.norm(_scaled(Ra, Ja, Wa), axis=1)
-        lam = np.ones(act.size)
-        pending = np.ones(act.size, dtype=bool)
-        while pending.any():
-            idx = np.flatnonzero(pending)
-            Wt = Wa[idx] + lam[idx, None] * dw[idx]
-            Rt, Jt = k.evaluate(Wt, U[act[idx]], P[act[idx]])
-            ok = np.isfinite(Rt).all(1) & np.isfinite(Jt).all((1, 2))
-            with np.errstate(invalid="ignore"):
-                normt = np.linalg.norm(_scaled(Rt, Jt, Wt), axis=1)
-            acc = ok & ((normt <= (1 - 1e-4 * lam[idx]) * norm0[idx]) | (lam[idx] < 1e-3))
-            rows = act[idx[acc]]
-            W[rows], R[rows], J[rows] = Wt[acc], Rt[acc], Jt[acc]
-            step = lam[idx[acc], None] * dw[idx[acc]]
-            small = np.all(np.abs(step) <= 1e-12 * (np.abs(Wt[acc]) + 1e-12), axis=1)
-            res_ok = np.max(_scaled(Rt[acc], Jt[acc], Wt[acc]), axis=1, initial=0.0) <= k.tol
-            done[rows[small | res_ok]] = True
-            pending[idx[acc]] = False
-            rej = idx[~acc]
-            lam[rej] *= 0.5
-            give_up = rej[lam[rej] < 1e-6]
-            status[act[give_up]] = _NEWTON_FAILED
-            done[act[give_up]] = True
-            pending[give_up] = False
-    worst = np.max(_scaled(R, J, W), axis=1, initial=0.0)
-    worst = np.where(np.isfinite(worst), worst, np.inf)
-    status[(status == _OK) & (worst > max(k.tol, 1e-8))] = _NOT_CONVERGED
-    return W, R, J, status, worst, iters
+    """The core's damped Newton (:func:`lpre_sym._numerics.newton`) on every row at once; the
+    size floor of each unknown comes from the model's start values, as in steady_state."""
+    floor = np.where(k.w0 != 0, np.abs(k.w0), 1.0)
+    res = newton(lambda Wk, rows: k.evaluate(Wk, U[rows], P[rows]), W, tol=k.tol, max_iter=k.max_iter,
+                 floor=floor)
+    worst_eq = np.argmax(np.nan_to_num(res.scaled, nan=np.inf), axis=1) if W.shape[1] else np.zeros(len(W), int)
+    return res.W, res.R, res.J, res.status, res.worst, res.iterations, worst_eq
 
 
 def _nearest(Qn, solved, targets):
@@ -230,7 +137,7 @@ def _run_chunk(k: _Kernel, Q: np.ndarray, scale: np.ndarray, W0: Optional[np.nda
     N = Q.shape[0]
     U, P = k.full_inputs(Q)
     W = np.tile(k.w0, (N, 1)) if W0 is None else np.array(W0, dtype=float)
-    W, R, J, status, worst, iters = _newton(k, W, U, P)
+    W, R, J, status, worst, iters, worst_eq = _newton(k, W, U, P)
     # retry failures from the nearest solved point, while that helps
     Qn = Q / scale
     for _ in range(8):
@@ -239,7 +146,7 @@ def _run_chunk(k: _Kernel, Q: np.ndarray, scale: np.ndarray, W0: Optional[np.nda
         if failed.size == 0 or solved.size == 0:
             break
         src = _nearest(Qn, solved, failed)
-        W2, R2, J2, st2, wo2, it2 = _newton(k, W[src], U[failed], P[failed])
+        W2, R2, J2, st2, wo2, it2, _ = _newton(k, W[src], U[failed], P[failed])
         fixed = st2 == _OK
         if not fixed.any():
             break
@@ -254,20 +161,14 @@ def _run_chunk(k: _Kernel, Q: np.ndarray, scale: np.ndarray, W0: Optional[np.nda
         finite = np.isfinite(Jo).all((1, 2))
         status[ok[~finite]] = _NONFINITE_JAC
         ok, Jo = ok[finite], Jo[finite]
-        A = Jo[:, :nx, :nx]
-        if nz and ok.size:
-            gz = Jo[:, nx:, nx:]
-            with np.errstate(all="ignore"):
-                cond = np.linalg.cond(gz)
-            sing = ~(np.isfinite(cond) & (cond <= _COND_MAX))
-            status[ok[sing]] = _SINGULAR_GZ
-            ok, Jo, gz = ok[~sing], Jo[~sing], gz[~sing]
-            A = Jo[:, :nx, :nx] - Jo[:, :nx, nx:] @ np.linalg.solve(gz, Jo[:, nx:, :nx])
+        A, regular = schur(Jo[:, :nx, :nx], Jo[:, :nx, nx:], Jo[:, nx:, :nx], Jo[:, nx:, nx:])
+        status[ok[~regular]] = _SINGULAR_GZ
+        ok, A = ok[regular], A[regular]
         if ok.size:
             eig[ok] = _sort_rows(np.linalg.eigvals(A).astype(complex))
     elif k.linear and nx == 0:
         eig = np.zeros((N, 0), dtype=complex)
-    return dict(W=W, status=status, residual=worst, iterations=iters, eigenvalues=eig)
+    return dict(W=W, status=status, residual=worst, iterations=iters, eigenvalues=eig, worst_eq=worst_eq)
 
 
 # -- inputs: grids, points, names ---------------------------------------------------
@@ -354,7 +255,7 @@ def _columns(model: Model, names):
         raise ModelError(
             f"sweep: {', '.join(map(repr, unknown))} {'is' if len(unknown) == 1 else 'are'} not a parameter or "
             f"input of model {s.name!r} (parameters: {', '.join(s.p_names) or 'none'}; inputs: "
-            f"{', '.join(s.u_names) or 'none'})" + _suggest(unknown[0], pool))
+            f"{', '.join(s.u_names) or 'none'})" + suggest(unknown[0], pool))
     return [("p", s.p_names.index(n)) if n in s.p_names else ("u", s.u_names.index(n)) for n in names]
 
 
@@ -363,7 +264,7 @@ def _check_taus(model: Model, names, cols, Q):
     s = model.system()
     if not s.nd or not any(kind == "p" for kind, _ in cols):
         return
-    ftau = ca.Function("tau", [s.p], [s.tau])
+    ftau = kernels(s).taus
     P = np.tile(s.p0, (Q.shape[0], 1))
     for j, (kind, i) in enumerate(cols):
         if kind == "p":
@@ -381,10 +282,7 @@ def _check_taus(model: Model, names, cols, Q):
 def _build_kernel(system, cols, *, tol, max_iter, linear, inputs, n_threads):
     from .steady import _input_vector
 
-    f, g, _ = system.undelayed()
-    w = ca.vertcat(system.x, system.z)
-    r = ca.vertcat(f, g)
-    F = ca.Function("sweep_newton", [w, system.u, system.p], [ca.densify(r), ca.densify(ca.jacobian(r, w))])
+    F = kernels(system).steady_dense
     u0 = _input_vector(system, inputs)
     return _Kernel(F, nx=system.nx, nz=system.nz, w0=np.concatenate([system.x0, system.z0]), u0=u0,
                    p0=system.p0, cols=cols, tol=tol, max_iter=max_iter, linear=linear, n_threads=n_threads)
@@ -476,31 +374,7 @@ def _dispatch(kernel, chunks, scale, executor, bar):
 
 # -- the result ---------------------------------------------------------------------
 
-def _band_metrics(eig: np.ndarray, f_max: float):
-    """(margin, least-damped eigenvalue) per row: the smallest decrement over the modes in the band."""
-    N = eig.shape[0]
-    if eig.shape[1] == 0:
-        return np.full(N, np.nan), np.full(N, np.nan + 1j * np.nan)
-    finite = np.isfinite(eig)
-    mag = np.where(finite, np.abs(eig), 0.0)
-    scale = np.maximum(1.0, mag.max(axis=1, keepdims=True))
-    im = np.where(np.abs(eig.imag) <= 1e-12 * scale, 0.0, eig.imag)
-    re = eig.real
-    freq = im / (2 * np.pi)
-    inband = finite & (im >= 0) & (freq <= f_max)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        dec = np.where(freq > 0, -re / np.where(freq > 0, freq, 1.0),
-                       np.where(re < 0, np.inf, np.where(re > 0, -np.inf, 0.0)))
-    dec = np.where(inband, dec, np.nan)
-    has = inband.any(axis=1)
-    # the least-damped mode: smallest decrement; ties (e.g. several inf) go to the rightmost root
-    key = np.where(inband, dec, np.inf)
-    key_tie = np.where(inband, -re, np.inf)
-    order = np.lexsort((key_tie, key), axis=-1)[:, 0]
-    rows = np.arange(N)
-    margin = np.where(has, dec[rows, order], np.nan)
-    least = np.where(has, eig[rows, order], np.nan + 1j * np.nan)
-    return margin, least
+_band_metrics = band_metrics  # the core's: the smallest decrement over the modes in the band, per row
 
 
 @dataclass
@@ -632,7 +506,7 @@ class SweepResult:
         for p in (param_x, param_y):
             if p not in self.axes:
                 raise ModelError(f"boundary: {p!r} is not an axis of this sweep (axes: "
-                                 f"{', '.join(self.axes)})" + _suggest(p, self.axes))
+                                 f"{', '.join(self.axes)})" + suggest(p, self.axes))
         if param_x == param_y:
             raise ModelError("boundary: param_x and param_y must differ")
         others = [n for n in self.axes if n not in (param_x, param_y) and len(self.axes[n]) > 1]
@@ -877,18 +751,7 @@ def _jsonable(v):
     return a.tolist()
 
 
-def _atomic_write(path, write, *, binary: bool):
-    path = os.fspath(path)
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=Path(path).suffix)
-    try:
-        with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": ""})) as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+_atomic_write = atomic_write
 
 
 # -- the public functions -----------------------------------------------------------
@@ -979,6 +842,8 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
         raise ValueError(f"sweep: f_max must be a non-negative finite frequency in Hz, got {f_max}")
     if chunk_size is not None and (int(chunk_size) != chunk_size or chunk_size < 1):
         raise ValueError(f"sweep: chunk_size must be a positive integer, got {chunk_size!r}")
+    tol = check_tolerance(tol, "tol", "sweep")
+    max_iter = check_budget(max_iter, "max_iter", "sweep")
     model.check()
     names, Q, axes = _parse_points(grid, points, names)
     cols = _columns(model, names)
@@ -1016,7 +881,7 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
     if on_error == "raise" and not converged.all():
         bad = np.flatnonzero(~converged)
         lines = "; ".join(f"point {i} ({', '.join(f'{n}={Q[i, j]:g}' for j, n in enumerate(names))}): "
-                          f"{_REASONS[int(status[i])]}" for i in bad[:5])
+                          f"{_REASONS[int(status[i])]}{_worst(sw, res, i)}" for i in bad[:5])
         more = f" (and {bad.size - 5} more)" if bad.size > 5 else ""
         raise ConvergenceError(f"sweep of model {s0.name!r}: {bad.size} of {Q.shape[0]} point(s) failed — {lines}"
                                f"{more}. Pass on_error='mask' to get them as NaN rows with converged=False, or give "
@@ -1044,6 +909,14 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
         steady_names=list(sw.x_names) + list(sw.z_names), states=list(sw.x_names), residual=res["residual"],
         iterations=res["iterations"], f_max=float(f_max), approx=approx, axes=axes, exact_eigenvalues=exact_eigs,
         model_name=s0.name, _evaluator=evaluator)
+
+
+def _worst(sw, res, i) -> str:
+    """' (worst: ODE of x, scaled residual …)' for a point where Newton failed, else ''."""
+    if int(res["status"][i]) not in (_NEWTON_FAILED, _NOT_CONVERGED) or not (sw.nx + sw.nz):
+        return ""
+    return (f" (worst: {kernels(sw).equations[int(res['worst_eq'][i])]}, largest scaled residual "
+            f"{res['residual'][i]:.2e})")
 
 
 def _exact_spectra(model, names, cols, Q, res, sw, s0, kernel, f_max, options, bar):
