@@ -49,9 +49,9 @@ OK, NONFINITE_START, NEWTON_FAILED, NOT_CONVERGED = 0, 1, 2, 3
 
 _DENSE_MAX = 200       # unknowns up to which the N = 1 solve is dense (LU of a small matrix beats splu)
 _BACKTRACK = 10        # step halvings per iteration (λ ≥ 2⁻¹⁰)
-_STALL = 10            # iterations without a 1 % decrease of the merit before a point is given up
+_STALL = 6             # iterations without a 1 % decrease of the worst scaled residual: given up
 _NEWTON, _LM, _PROBE = 0, 1, 2
-_ESCAPES = 3          # nonmonotone jumps out of a local minimum of the merit, per point
+_ESCAPES = 2          # nonmonotone jumps out of a local minimum of the merit, per point
 _ACCEPT = 1e-8         # a stopped iteration still counts as converged below max(tol, this)
 
 
@@ -345,9 +345,10 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
         Converged when every scaled residual |r_i| / Σ_j |J_ij| size_j is at
         most tol.
     max_iter : int
-        Newton iterations per point. Each tries at most 2¹⁰ step lengths,
-        and a point is given up after 10 iterations without a 1 % decrease,
-        so a failing point costs about what a converging one does.
+        Newton iterations per point. Each tries at most 11 step lengths,
+        and a point is given up after 6 iterations in which its largest
+        scaled residual did not beat its best by 1 %, so a failing point
+        costs about what a converging one does.
     floor : (N, n) or (n,) array, optional
         The absolute floor of each unknown's size: size_j = max(|w_j|,
         floor_j). Default: |w0_j|, or 1 where w0_j = 0 — so a variable whose
@@ -387,8 +388,10 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
     sc = scaled_of(R, J, W, floor)
     done = ~finite | (np.max(sc, axis=1, initial=0.0) <= tol)
     mode = np.zeros(N, dtype=int)       # the step to try next: _NEWTON, _LM or _PROBE
-    stall = np.zeros(N, dtype=int)
+    stall = np.zeros(N, dtype=int)      # iterations since the best scaled residual last improved by 1 %
+    best = np.where(np.isfinite(sc).all(1), np.max(sc, axis=1, initial=0.0), np.inf)
     escapes = np.zeros(N, dtype=int)
+    rescues = np.zeros(N, dtype=int)
     for _ in range(max_iter):
         act = np.flatnonzero(~done)
         if act.size == 0:
@@ -461,9 +464,20 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
             dn = Ja.take(esc).newton(Ra[esc])
             esc, dn = esc[np.isfinite(dn).all(1)], dn[np.isfinite(dn).all(1)]
         if esc.size:
-            Wt = Wa[esc] + dn
-            Rt, Jt = ev(Wt, act[esc])
-            ok = np.isfinite(Rt).all(1) & Jt.finite()
+            # near a fold the Newton step's sign flips across the singular set: try both signs
+            # and keep the lower merit
+            Wp, Wm = Wa[esc] + dn, Wa[esc] - dn
+            Rp, Jp = ev(Wp, act[esc])
+            Rm, Jm = ev(Wm, act[esc])
+            with np.errstate(all="ignore"):
+                mp = np.where(np.isfinite(Rp).all(1) & Jp.finite(), np.linalg.norm(Rp / rs[esc], axis=1), np.inf)
+                mm = np.where(np.isfinite(Rm).all(1) & Jm.finite(), np.linalg.norm(Rm / rs[esc], axis=1), np.inf)
+            minus = mm < mp
+            Wt = np.where(minus[:, None], Wm, Wp)
+            Rt = np.where(minus[:, None], Rm, Rp)
+            Jt = Jp
+            Jt.put(minus, Jm.take(minus))
+            ok = np.isfinite(np.minimum(mp, mm))
             esc, Wt, Rt, Jt = esc[ok], Wt[ok], Rt[ok], Jt.take(ok)
             rows = act[esc]
             W[rows], R[rows] = Wt, Rt
@@ -471,7 +485,7 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
             escapes[rows] += 1
             iters[rows] += 1
             mode[rows] = _NEWTON
-            stall[rows] = 0
+            stall[rows] += 1
         give_up = act[np.setdiff1d(stuck, esc)]
         status[give_up] = NEWTON_FAILED
         done[give_up] = True
@@ -480,15 +494,24 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
             rows = act[a]
             iters[rows] += 1
             mode[rows] = _NEWTON
-            stall[rows] = np.where(mnew[a] > 0.99 * m0[a], stall[rows] + 1, 0)
             sc_rows = scaled_of(R[rows], J.take(rows), W[rows], floor[rows])
-            conv = np.max(sc_rows, axis=1, initial=0.0) <= tol
+            worst_rows = np.max(sc_rows, axis=1, initial=0.0)
+            conv = worst_rows <= tol
+            # progress is the largest scaled residual (comparable across iterates) beating its best
+            better = worst_rows < 0.99 * best[rows]
+            stall[rows] = np.where(better, 0, stall[rows] + 1)
+            best[rows] = np.minimum(best[rows], worst_rows)
             step = lam[a, None] * dw[a]
             small = ~probe[a] & np.all(np.abs(step) <= 1e-14 * _size(W[rows], floor[rows]), axis=1)
             done[rows[conv | small]] = True
-            st_ = stall[rows] >= _STALL
-            status[rows[st_ & ~conv]] = NOT_CONVERGED
-            done[rows[st_]] = True
+            # stalled: try the probe (and, failing that, an escape) a few times, then give up
+            st_ = (stall[rows] >= _STALL) & ~conv
+            retry = st_ & (rescues[rows] < _ESCAPES)
+            mode[rows[retry]] = _PROBE
+            rescues[rows[retry]] += 1
+            stall[rows[retry]] = 0
+            status[rows[st_ & ~retry]] = NOT_CONVERGED
+            done[rows[st_ & ~retry]] = True
     # polish: Newton converges quadratically, so a step or two more reaches rounding level
     for _ in range(2):
         sc = scaled_of(R, J, W, floor)

@@ -166,3 +166,52 @@ def test_modes_definition():
     real = [mo for mo in ms if mo.freq == 0]
     assert real[0].decrement == np.inf
     assert ls.modes([lam, -5.0], 50, oscillatory=True)[0].freq == pytest.approx(f)
+
+
+def _two_by_two(tau=None):
+    """x1' = −a x1 + u1 (u1 delayed by tau if given), x2' = c x1 − b x2 + u2; y1 = x1, y2 = x2 + d u1."""
+    a, b, c, d = 2.0, 5.0, 3.0, 0.5
+    m = ls.Model("mimo")
+    x1, x2 = m.state("x1"), m.state("x2")
+    u1, u2 = m.input("u1"), m.input("u2")
+    m.ode(x1, -a * x1 + (m.delay(u1, tau, name="d1") if tau else u1))
+    m.ode(x2, c * x1 - b * x2 + u2)
+    m.output("y1", x1)
+    m.output("y2", x2 + d * u1)
+    f = np.array([0.0, 0.3, 1.0, 7.0])
+    s = 2j * np.pi * f
+    e = np.exp(-s * tau) if tau else np.ones_like(s)
+    W = np.array([[e / (s + a), 0 * s], [c * e / ((s + a) * (s + b)) + d, 1 / (s + b)]])  # by hand
+    return m, f, W
+
+
+def test_mimo_freqresp_is_the_hand_computed_matrix():
+    m, f, W_ref = _two_by_two()
+    lin = ls.linearize(m)
+    W = lin.freqresp(f, ["u1", "u2"], ["y1", "y2"])
+    assert W.shape == (2, 2, f.size)
+    np.testing.assert_allclose(W, W_ref, rtol=1e-13, atol=1e-15)
+    W2 = ls.freqresp(m, ["u1", "u2"], ["y1", "y2"], f)
+    np.testing.assert_allclose(W2, W_ref, rtol=1e-13, atol=1e-15)
+    for i, u in enumerate(["u1", "u2"]):  # SISO is a slice
+        for o, y in enumerate(["y1", "y2"]):
+            np.testing.assert_allclose(ls.freqresp(m, u, y, f), W2[o, i], rtol=0, atol=0)
+            np.testing.assert_allclose(lin.freqresp(f, u, y), W[o, i], rtol=0, atol=0)
+    # the response protocol: the full matrix at any s, batched, (…, ny, nu)
+    s = np.array([[1.0 + 2j, -0.5j]])
+    R = lin.response(s)
+    assert R.shape == (1, 2, 2, 2)
+    np.testing.assert_allclose(R[0, 0, 1, 0], 3 / ((s[0, 0] + 2) * (s[0, 0] + 5)) + 0.5, rtol=1e-13)
+    # states as outputs
+    np.testing.assert_allclose(lin.freqresp(f, "u2", "x2"), 1 / (2j * np.pi * f + 5.0), rtol=1e-13)
+
+
+def test_mimo_freqresp_of_the_exact_delay_system():
+    m, f, W_ref = _two_by_two(tau=0.05)
+    W = ls.freqresp(m, ["u1", "u2"], ["y1", "y2"], f)
+    np.testing.assert_allclose(W, W_ref, rtol=1e-13, atol=1e-15)
+    dl = ls.delayed_linearization(m)
+    np.testing.assert_allclose(dl.response(2j * np.pi * f)[:, 1, 0], W_ref[1, 0], rtol=1e-13)
+    np.testing.assert_allclose(dl.transfer(2j * np.pi * f, "u1", "y2"), W_ref[1, 0], rtol=1e-13)
+    with pytest.raises(ModelError, match="did you mean 'y1'"):
+        ls.freqresp(m, ["u1"], ["y1", "yy1"], f)
