@@ -312,16 +312,20 @@ def test_every_public_name_resolves_in_process():
             assert inspect.signature(obj) == inspect.signature(fn)
 
 
-_LAYERS = {  # a module may import only modules of a lower or equal layer
-    "errors": 0, "model": 1, "_numerics": 2, "_io": 2, "approximants": 2, "methods": 2,
-    "steady": 3, "linear": 4, "transform": 4, "stepper": 4,
-}
+_LAYERS = [  # the README's layout: a module may import only modules of lower lines
+    ["errors"], ["model"], ["_numerics", "_io"], ["approximants", "methods"], ["transform", "steady", "stepper"],
+    ["linear", "codegen"], ["spectrum", "plots", "simulate"], ["sweep"], ["cli"], ["demo"], ["__main__"],
+]
 
 
-def test_core_modules_import_nothing_above_them():
-    for mod in ("errors", "model", "_numerics", "_io", "steady", "linear"):
+def test_no_module_imports_one_above_it():
+    level = {m: i for i, row in enumerate(_LAYERS) for m in row}
+    # a module not in the table yet (a new feature) is not checked until it is placed there
+    files = sorted(p.stem for p in (ROOT / "lpre_sym").glob("*.py") if p.stem in level)
+    assert len(files) == sum(map(len, _LAYERS))
+    for mod in files:
         tree = ast.parse((ROOT / "lpre_sym" / f"{mod}.py").read_text())
         for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom) and node.level == 1:
-                target = (node.module or "").split(".")[0]
-                assert target in _LAYERS and _LAYERS[target] <= _LAYERS[mod], (mod, target)
+            if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
+                target = node.module.split(".")[0]
+                assert level.get(target, -1) < level[mod], f"{mod} imports {target}, which is not below it"
