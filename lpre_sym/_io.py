@@ -25,7 +25,8 @@ def default_mode() -> int:
     return 0o666 & ~mask
 
 
-def atomic_write(path, write: Union[Callable, str, bytes], *, binary: bool = False) -> str:
+def atomic_write(path, write: Union[Callable, str, bytes], *, binary: bool = False, overwrite: bool = True,
+                 to_path: bool = False) -> str:
     """Write ``path`` atomically and return it (as str).
 
     Parameters
@@ -33,9 +34,21 @@ def atomic_write(path, write: Union[Callable, str, bytes], *, binary: bool = Fal
     path : str or os.PathLike
     write : callable, str or bytes
         ``write(f)`` gets the open temporary file (text with ``newline=""``,
-        or binary); a str or bytes is written as it is.
+        or binary); with ``to_path=True``, ``write(tmp_path)`` gets the
+        temporary file's path instead (e.g. ``fig.savefig``). A str or bytes
+        is written as it is.
     binary : bool, keyword-only
         Open the temporary file in binary mode (implied by bytes).
+    overwrite : bool, keyword-only
+        Replace an existing ``path`` (atomically, ``os.replace``). False:
+        publish with ``os.link``, which fails if the name was taken meanwhile.
+    to_path : bool, keyword-only
+        See ``write``.
+
+    Raises
+    ------
+    FileExistsError
+        ``path`` exists and ``overwrite`` is false.
 
     Examples
     --------
@@ -51,21 +64,38 @@ def atomic_write(path, write: Union[Callable, str, bytes], *, binary: bool = Fal
     if isinstance(write, bytes):
         binary = True
     d = os.path.dirname(os.path.abspath(path))
+    if not os.path.basename(path):
+        raise IsADirectoryError(f"{path!r} names a directory, not a file")
+    if not overwrite and os.path.lexists(path):
+        raise FileExistsError(f"{path!r} exists; pass overwrite=True to replace it")
     try:
         mode = stat.S_IMODE(os.stat(path).st_mode)
     except OSError:
         mode = default_mode()
     fd, tmp = tempfile.mkstemp(dir=d, prefix=f".{Path(path).name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": ""})) as f:
-            if isinstance(write, (str, bytes)):
-                f.write(write)
-            else:
-                write(f)
+        if to_path:
+            os.close(fd)
+            write(tmp)
+        else:
+            with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": ""})) as f:
+                if isinstance(write, (str, bytes)):
+                    f.write(write)
+                else:
+                    write(f)
         os.chmod(tmp, mode)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
+        if overwrite:
+            os.replace(tmp, path)
+        else:
+            try:
+                os.link(tmp, path)
+            except FileExistsError:
+                raise FileExistsError(f"{path!r} exists; pass overwrite=True to replace it") from None
+            except OSError:  # no hard links on this file system
+                if os.path.lexists(path):
+                    raise FileExistsError(f"{path!r} exists; pass overwrite=True to replace it") from None
+                os.replace(tmp, path)
+    finally:
+        if os.path.lexists(tmp):
             os.unlink(tmp)
-        raise
     return path

@@ -39,7 +39,7 @@ from .errors import ModelError
 
 __all__ = ["kernels", "Kernels", "ResidualKernel", "newton", "NewtonResult", "failure_report", "schur",
            "index1_condition", "decrements", "band_metrics", "transfer_matrix", "check_tolerance",
-           "check_budget", "OK", "NONFINITE_START", "NEWTON_FAILED", "NOT_CONVERGED", "COND_MAX"]
+           "check_budget", "consistent_z", "OK", "NONFINITE_START", "NEWTON_FAILED", "NOT_CONVERGED", "COND_MAX"]
 
 #: Above this condition number dg/dz counts as singular (the DAE is not index 1 there).
 COND_MAX = 1e14
@@ -177,6 +177,21 @@ class Kernels:
     def taus(self) -> ca.Function:
         """p -> tau."""
         return ca.Function("tau", [self.system.p], [self.system.tau])
+
+    @cached_property
+    def algebraic(self) -> ca.Function:
+        """(x, z, u, p, d) -> (g, dg/dz) with the delays as arguments (consistent algebraic values)."""
+        s = self.system
+        return ca.Function("g_gz", [s.x, s.z, s.u, s.p, s.d], [s.g, ca.jacobian(s.g, s.z)])
+
+    def state_matrix(self, x, z, u, p):
+        """(A, ok): the undelayed model's state matrix f_x − f_z g_z⁻¹ g_x at one point (ok False where
+        dg/dz is singular, A then NaN)."""
+        s = self.system
+        nx = s.nx
+        _, J, _ = self.steady_sparse(np.concatenate([np.ravel(x), np.ravel(z)]), u, p)
+        J = J.toarray()
+        return schur(J[:nx, :nx], J[:nx, nx:], J[nx:, :nx], J[nx:, nx:])
 
     def mapped(self, name: str, N: int) -> ca.Function:
         """``getattr(self, name).map(N)``, built once."""
@@ -672,3 +687,42 @@ def transfer_matrix(M, Rin, C, D) -> np.ndarray:
         return np.broadcast_to(D, (N,) + D.shape).copy()
     X = np.linalg.solve(M, np.broadcast_to(Rin, (N, n, nu)))
     return np.einsum("on,knu->kou", C, X) + D[None]
+
+
+# -- consistent algebraic values -------------------------------------------------------------
+
+def consistent_z(s, x, z_guess, u, p, d=None, *, tol: float = 1e-10, max_iter: int = 50) -> np.ndarray:
+    """Solve g(x, z, u, p, d) = 0 for z with :func:`newton` (the delays ``d`` given, default 0).
+
+    Raises
+    ------
+    ConvergenceError
+        Naming the worst equations.
+
+    Examples
+    --------
+    >>> from lpre_sym.model import Model
+    >>> m = Model("a"); x = m.state("x", 2.0); z = m.algebraic("z", 1.0)
+    >>> m.ode(x, -z); m.alg(z**2 - x)
+    >>> consistent_z(m.system(), [2.0], [1.0], [], []).round(6).tolist()
+    [1.414214]
+    """
+    from .errors import ConvergenceError
+    z = np.asarray(z_guess, dtype=float).ravel().copy()
+    if s.nz == 0:
+        return z
+    d = np.zeros(s.nd) if d is None else np.asarray(d, dtype=float).ravel()
+    G = kernels(s).algebraic
+
+    def evaluate(Z, rows):
+        out = [G(x, zk, u, p, d) for zk in Z]
+        return (np.stack([np.asarray(r.full()).ravel() for r, _ in out]),
+                np.stack([np.asarray(J.full()) for _, J in out]))
+
+    res = newton(evaluate, z[None], tol=tol, max_iter=max_iter)
+    if res.status[0] != OK:
+        names = [f"equation {n!r}" for n in s.g_names]
+        raise ConvergenceError(f"model {s.name!r}: the algebraic equations have no solution near the start values "
+                               f"(worst: {failure_report(names, res.scaled[0], res.R[0], k=2)}); give better start "
+                               "values of the algebraic variables")
+    return res.W[0]

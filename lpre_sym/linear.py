@@ -364,24 +364,45 @@ class DelayedLinearization:
 
     def char_matrix(self, lam) -> np.ndarray:
         """M(λ), batched: shape (..., n, n) for an array of λ."""
-        s, B = self.system, self.blocks
+        s = self.system
         lam = np.asarray(lam, dtype=complex)
         shp = lam.shape
         lam = lam.ravel()
         nx, nz, nd = s.nx, s.nz, s.nd
         n = nx + nz + nd
-        M = np.zeros((lam.size, n, n), dtype=complex)
-        # rows of f
-        M[:, :nx, :nx] = lam[:, None, None] * np.eye(nx) - B["fx"]
-        M[:, :nx, nx:nx + nz] = -B["fz"]
-        M[:, :nx, nx + nz:] = -B["fd"]
-        M[:, nx:nx + nz, :nx] = -B["gx"]
-        M[:, nx:nx + nz, nx:nx + nz] = -B["gz"]
-        M[:, nx:nx + nz, nx + nz:] = -B["gd"]
+        C0, _ = self.static_part()
+        M = np.empty((lam.size, n, n), dtype=complex)
+        M[:] = C0
+        idx = np.arange(nx)
+        M[:, idx, idx] += lam[:, None]
         if nd:
             self._delay_rows(M, np.exp(-lam[:, None] * self.taus[None, :]))
             M[:, nx + nz:, nx + nz:] += np.eye(nd)[None]
         return M.reshape(shp + (n, n))
+
+    def static_part(self):
+        """(C0, E): M(λ) = C0 + λ·[I_x] + delay rows I − E(λ)·E, with C0 = −[[f_x f_z f_d], [g_x g_z g_d], 0]
+        and E = [e_x e_z e_d] (one assembly for :meth:`char_matrix` and the exact spectrum)."""
+        cache = self.__dict__.get("_static")
+        if cache is None:
+            s, B = self.system, self.blocks
+            nx, nz, nd = s.nx, s.nz, s.nd
+            C0 = np.zeros((nx + nz + nd,) * 2)
+            C0[:nx + nz] = -np.block([[B["fx"], B["fz"], B["fd"]], [B["gx"], B["gz"], B["gd"]]])
+            E = np.concatenate([B["ex"], B["ez"], B["ed"]], axis=1) if nd else np.zeros((0, nx + nz + nd))
+            cache = self.__dict__["_static"] = (C0, E)
+        return cache
+
+    def reduced(self):
+        """(A0, Fd, Ex, Ed) of the reduced form λx = A0 x + Fd d, d = E(λ)(Ex x + Ed d): the algebraic
+        variables eliminated by the core's index-1 elimination."""
+        s, B = self.system, self.blocks
+        nx = s.nx
+        if s.nz:
+            check_index1(s, B["gz"])
+        X, _ = schur(np.block([[B["fx"], B["fd"]], [B["ex"], B["ed"]]]), np.vstack([B["fz"], B["ez"]]),
+                     np.hstack([B["gx"], B["gd"]]), B["gz"])
+        return X[:nx, :nx], X[:nx, nx:], X[nx:, :nx], X[nx:, nx:]
 
     def _delay_rows(self, M, F):
         """Fill the delay rows of M with −F_k·[e_x, e_z, e_d] (F: (N, nd) factors per delay)."""

@@ -329,3 +329,61 @@ def test_no_module_imports_one_above_it():
             if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
                 target = node.module.split(".")[0]
                 assert level.get(target, -1) < level[mod], f"{mod} imports {target}, which is not below it"
+
+
+# -- the core pieces the modules above switch to give what their own copies give ----------------
+
+def _dae_with_delay():
+    m = ls.Model("dd")
+    x1, x2 = m.state("x1", 1.0), m.state("x2", 0.5)
+    z = m.algebraic("z", 0.3)
+    u = m.input("u", 0.2)
+    d = m.delay(x1 + z, 0.05, name="lag")
+    m.ode(x1, -2 * x1 + z + 0.5 * d + u)
+    m.ode(x2, x1 - x2 - 0.3 * d)
+    m.alg(z + 0.2 * z ** 3 - x2 - 0.1 * d, name="zeq")
+    m.output("y", x2 + z)
+    return m
+
+
+def test_reduced_form_and_static_part_match_the_spectrum_module():
+    spectrum = pytest.importorskip("lpre_sym.spectrum")
+    dl = ls.delayed_linearization(_dae_with_delay())
+    for mine, theirs in zip(dl.reduced(), spectrum._reduced(dl)):
+        np.testing.assert_allclose(mine, theirs, rtol=1e-13, atol=1e-15)
+    cm = spectrum._CharMatrix(dl)
+    C0, E = dl.static_part()
+    np.testing.assert_array_equal(C0, cm.C0)
+    np.testing.assert_array_equal(E, cm.Ed)
+
+
+def test_state_matrix_and_consistent_z_match_simulate_and_stepper():
+    simulate = pytest.importorskip("lpre_sym.simulate")
+    stepper = pytest.importorskip("lpre_sym.stepper")
+    m = _dae_with_delay()
+    s = m.system()
+    x, z, u, p = s.x0, s.z0, s.u0, s.p0
+    A, ok = core.kernels(s).state_matrix(x, z, u, p)
+    assert ok
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(A)),
+                               np.sort_complex(simulate._jacobian_eigs(s, x, z, u, p)), rtol=1e-12)
+    d = np.array([0.7])
+    np.testing.assert_allclose(core.consistent_z(s, x, z, u, p, d), stepper.consistent_z(s, x, z, u, p, d),
+                               rtol=1e-13)
+    with pytest.raises(ConvergenceError, match="zeq"):
+        mm = ls.Model("nosol")
+        xx = mm.state("x", 1.0)
+        zz = mm.algebraic("z", 1.0)
+        mm.ode(xx, -xx)
+        mm.alg(zz ** 2 + xx, name="zeq")
+        core.consistent_z(mm.system(), [1.0], [1.0], [], [])
+
+
+def test_atomic_write_no_clobber_and_path_writers(tmp_path):
+    p = tmp_path / "fig.txt"
+    atomic_write(p, lambda path: Path(path).write_text("one"), to_path=True, overwrite=False)
+    assert p.read_text() == "one"
+    with pytest.raises(FileExistsError, match="overwrite=True"):
+        atomic_write(p, "two", overwrite=False)
+    atomic_write(p, "two")
+    assert p.read_text() == "two" and [q.name for q in tmp_path.iterdir()] == ["fig.txt"]
