@@ -345,7 +345,8 @@ def _row_scale(J, W, floor):
     return np.where(np.isfinite(rs) & (rs > 0), rs, 1.0)
 
 
-def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, sparse: bool = False) -> NewtonResult:
+def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, sparse: bool = False,
+           polish: bool = True) -> NewtonResult:
     """The damped Newton iteration on N independent systems r(w) = 0 at once.
 
     Parameters
@@ -368,6 +369,12 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
         The absolute floor of each unknown's size: size_j = max(|w_j|,
         floor_j). Default: |w0_j|, or 1 where w0_j = 0 — so a variable whose
         solution is exactly 0 keeps a meaningful scale.
+    sparse : bool
+        The Jacobians are scipy.sparse matrices (N = 1 on a large model).
+    polish : bool
+        After convergence, up to two more Newton steps while they lower the
+        residual (to rounding level; a sweep that only needs the tolerance
+        leaves them out).
 
     Notes
     -----
@@ -528,7 +535,7 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
             status[rows[st_ & ~retry]] = NOT_CONVERGED
             done[rows[st_ & ~retry]] = True
     # polish: Newton converges quadratically, so a step or two more reaches rounding level
-    for _ in range(2):
+    for _ in range(2 if polish else 0):
         sc = scaled_of(R, J, W, floor)
         cand = np.flatnonzero((status == OK) & (np.max(sc, axis=1, initial=0.0) <= tol))
         if cand.size == 0:

@@ -110,7 +110,7 @@ def _newton(k: _Kernel, W, U, P):
     size floor of each unknown comes from the model's start values, as in steady_state."""
     floor = np.where(k.w0 != 0, np.abs(k.w0), 1.0)
     res = newton(lambda Wk, rows: k.evaluate(Wk, U[rows], P[rows]), W, tol=k.tol, max_iter=k.max_iter,
-                 floor=floor)
+                 floor=floor, polish=False)
     worst_eq = np.argmax(np.nan_to_num(res.scaled, nan=np.inf), axis=1) if W.shape[1] else np.zeros(len(W), int)
     return res.W, res.R, res.J, res.status, res.worst, res.iterations, worst_eq
 
