@@ -297,7 +297,7 @@ def _cached_kernel(model, s0, approx, f_max, cols, *, tol, max_iter, linear, inp
     auto = "auto" in repr(akey)  # "auto" picks approximants by f_max
     key = (akey, float(f_max) if auto else None, tuple(cols), float(tol), int(max_iter), linear,
            tuple(sorted((inputs or {}).items())), n_threads)
-    cache = s0.__dict__.setdefault("_sweep_cache", {})
+    cache = s0.cached("sweep.kernels", dict)  # the one memo of a frozen system
     try:
         hit = cache.get(key)
     except TypeError:  # unhashable input values: no caching
