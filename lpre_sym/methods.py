@@ -1175,6 +1175,60 @@ def _py(v):
     return v.real if v.imag == 0 else v
 
 
+def _directions(lam):
+    """Unit directions of the rays of ``lam`` (exactly ±1, ±1j on the axes, as :func:`_direction`)."""
+    lam = np.asarray(lam, dtype=complex)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        gen = lam / np.abs(lam)
+    return np.where(lam.imag == 0, np.copysign(1.0, lam.real) + 0j,
+                    np.where(lam.real == 0, 1j * np.copysign(1.0, lam.imag), gen))
+
+
+_ROWS_PER_BLOCK = 64  # rays scanned at once (bounds the scan's memory: rows x 2 n_scan points)
+
+
+def _boundaries(tab, dirs, kind, tol, damping_tol, w, n_scan):
+    """:func:`boundary_along_ray` for many rays at once: the same scan and multisection, vectorised
+    over the rays (one numpy evaluation per scan block and per multisection round)."""
+    dirs = np.asarray(dirs, dtype=complex).ravel()
+    out = np.zeros(dirs.size)
+    if dirs.size == 0:
+        return out
+    r, _, _ = _scan(tab, complex(dirs[0]), kind, tol, damping_tol, w, None, n_scan)
+    test = tab.stable if kind == "stability" else (lambda z: tab.accurate(z, tol, damping_tol))
+    frac = np.arange(1, 65, dtype=float)
+    for b0 in range(0, dirs.size, _ROWS_PER_BLOCK):
+        d = dirs[b0:b0 + _ROWS_PER_BLOCK]
+        mask = np.asarray(test(w * r[None, :] * d[:, None]), dtype=bool)
+        res = np.zeros(d.size)
+        first_out = np.where((~mask).any(axis=1), np.argmax(~mask, axis=1), -1)
+        res[first_out < 0] = math.inf
+        todo = np.flatnonzero(mask[:, 0] & (first_out > 0))
+        if todo.size:
+            k = first_out[todo]
+            lo, hi, dd = r[k - 1].copy(), r[k].copy(), d[todo]
+            active = np.ones(todo.size, dtype=bool)
+            for _ in range(40):
+                active &= ~(hi - lo <= 4 * _EPS * hi)
+                if not active.any():
+                    break
+                a = np.flatnonzero(active)
+                step = (hi[a] - lo[a]) / 65.0
+                pts = lo[a, None] + frac[None, :] * step[:, None]
+                m = ~np.asarray(test(w * pts * dd[a, None]), dtype=bool)
+                anym = m.any(axis=1)
+                kk = np.where(anym, np.argmax(m, axis=1), pts.shape[1])
+                rows = np.arange(a.size)
+                new_lo = np.where(kk > 0, pts[rows, np.maximum(kk - 1, 0)], lo[a])
+                new_hi = np.where(kk < pts.shape[1], pts[rows, np.minimum(kk, pts.shape[1] - 1)], hi[a])
+                same = (new_lo == lo[a]) & (new_hi == hi[a])
+                lo[a], hi[a] = new_lo, new_hi
+                active[a[same]] = False
+            res[todo] = lo
+        out[b0:b0 + d.size] = res
+    return out
+
+
 def step_advice(eigenvalues, method="euler", tol=0.10, damping_tol=0.01, *, normalize=None,
                 ignore_zero=True, n_scan=2000):
     """Largest stable and accurate fixed steps for the eigenvalues ``λ_j``.
@@ -1230,21 +1284,29 @@ def step_advice(eigenvalues, method="euler", tol=0.10, damping_tol=0.01, *, norm
     uniq.sort(key=lambda v: (-abs(v), v.real))
     rows, unstable, covered = [], [], []
     kw = dict(tol=tol, damping_tol=damping_tol, normalize=normalize, n_scan=n_scan)
-    for v in uniq:
-        mag = abs(v)
+    lam_u = np.array(uniq, dtype=complex)
+    mags = np.abs(lam_u)
+    nz_ = mags > 0
+    dirs = _directions(lam_u[nz_])
+    r_acc = np.full(lam_u.size, math.inf)
+    r_acc[nz_] = _boundaries(tab, dirs, "accuracy", tol, damping_tol, w, n_scan)
+    stab = nz_ & (lam_u.real <= 0)
+    r_st = np.full(lam_u.size, math.nan)
+    r_st[stab] = _boundaries(tab, _directions(lam_u[stab]), "stability", tol, damping_tol, w, n_scan)
+    for j, v in enumerate(uniq):
+        mag = float(mags[j])
         if mag == 0:
             rows.append((_py(v), math.inf, math.inf))
             continue
-        r_acc = boundary_along_ray(tab, v, "accuracy", **kw)
-        ha = r_acc / mag
+        ha = float(r_acc[j]) / mag
         if v.real > 0:
             hs = math.nan
             unstable.append(_py(v))
-            iv = intervals_along_ray(tab, v, "stability", **kw)
+            iv = intervals_along_ray(tab, v, "stability", **kw)  # few: only the unstable eigenvalues
             if iv:
                 covered.append((_py(v), tuple((a / mag, b / mag) for a, b in iv)))
         else:
-            hs = boundary_along_ray(tab, v, "stability", **kw) / mag
+            hs = float(r_st[j]) / mag
         rows.append((_py(v), hs, ha))
 
     def argmin(col, allow):

@@ -640,6 +640,7 @@ def build_stepper(model_or_system, method="rk4", h=1e-3, *, delays="exact", step
             return rhs, calls
 
         x_new = [None] * s.nx
+        raw = []
         if slow:
             rhs, calls = make_rhs(1.0, 0.0, slow, X)
             xs = explicit_step(tab, rhs, T, X[slow], h)
@@ -653,10 +654,12 @@ def build_stepper(model_or_system, method="rk4", h=1e-3, *, delays="exact", step
             for jsub in range(k):
                 rhs, calls = make_rhs(1.0 / k, jsub / k, idx, X)
                 xg = explicit_step(tab, rhs, T + jsub * hk, xg, hk)
+                raw.append(xg)  # checked before the limits: fmax/fmin would hide a NaN
                 xg = _clamp(xg, [(idx.index(i), lo, hi) for i, lo, hi in s.limits if i in idx])
             for a, j in enumerate(idx):
                 x_new[j] = xg[a]
         x_next = ca.vertcat(*x_new) if s.nx else ca.SX(0, 1)
+        raw.append(x_next)
         x_next = _clamp(x_next, s.limits)
         # end of step: delays at t + h (stencils may use the new point), algebraics, outputs
         u_end = ucol(1.0)
@@ -683,7 +686,7 @@ def build_stepper(model_or_system, method="rk4", h=1e-3, *, delays="exact", step
         newton_bad = ca.SX(0)
         for fl in B.flags:
             newton_bad = ca.fmax(newton_bad, fl)
-        allv = ca.vertcat(x_next, z_next, y_next)
+        allv = ca.vertcat(*raw, z_next, y_next)
         n_all = allv.numel()
         finite = (ca.sum1(ca.fabs(allv) < _INF) >= n_all) if n_all else ca.SX(1)
         status = ca.if_else(finite, newton_bad, 2)

@@ -217,7 +217,8 @@ def test_header_documents_the_interface(built):
     assert f"#define LAG_NHIST {st.nhist}" in h
     assert "int lag_step(const double *x, const double *u, const double *p, double *x_next);" in h
     assert "int lag_simulate(const double *x0, const double *u, const double *p, int n_steps, double *x_out);" in h
-    assert "cc -std=c99 -O2 -o lag_example example_main.c lag.c -lm" in h
+    assert "cc -std=c99 -O2 -fno-math-errno -o lag_example example_main.c lag.c -lm" in h
+    assert "-ffast-math" not in h.replace("do not use -ffast-math", "")
     for dn, L in st.hist_len.items():
         assert f"{dn}: tau = " in h and f"-> {L} samples" in h
     assert "CONSTANT PAST" in h and "ring buffers" in h
