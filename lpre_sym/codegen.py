@@ -1246,7 +1246,7 @@ class JitStepper:
                 A[done.value:] = np.nan
         return (X, Z, Y, status) if outputs else (X, Z, status)
 
-    def run_sampled(self, x0, hist0, p, t0, n_steps, keep=None, u=None, u_block=None, chunk=65536):
+    def run_sampled(self, x0, hist0, p, t0, n_steps, keep=None, u=None, u_block=None, chunk=65536, out=None):
         """Run ``n_steps`` steps and store only the steps ``keep`` (all when None), in C.
 
         Parameters
@@ -1263,6 +1263,8 @@ class JitStepper:
             inputs, generated chunk by chunk so that their memory stays bounded).
         chunk : int
             Steps per C call when ``u_block`` is given.
+        out : tuple of ndarray, optional
+            ``(X, Z, Y, status)`` to write into (C-contiguous float64 / intc arrays of the shapes below).
 
         Returns
         -------
@@ -1271,8 +1273,8 @@ class JitStepper:
             The largest code of the steps since the previous stored row.
         n_done : int
             Steps done (fewer than n_steps: stopped at a non-finite step).
-        last : tuple of ndarray
-            ``(x, z, y)`` of the instance after the last step done (the failing step's values).
+        last : tuple of ndarray or None
+            ``(x, z, y)`` of the failing step (the run stopped at a non-finite value), else None.
         """
         n_steps = int(n_steps)
         ncols = self.nu * self.nucol
@@ -1291,15 +1293,20 @@ class JitStepper:
             first = np.asarray(u_block(0, 1), float).reshape(1, ncols)[0, : self.nu] if n_steps and ncols \
                 else self.u0
         inst, _, pp = self._instance(x0, hist0, first, p, t0)
-        X = np.empty((n_keep, self.nx))
-        Z = np.empty((n_keep, self.nz))
-        Y = np.empty((n_keep, self.ny))
-        S = np.zeros(max(n_keep, 1), dtype=np.intc)
+        if out is None:
+            out = (np.empty((n_keep, self.nx)), np.empty((n_keep, self.nz)), np.empty((n_keep, self.ny)),
+                   np.zeros(n_keep, dtype=np.intc))
+        X, Z, Y, S = out
+        for A, n_c, dt in ((X, self.nx, np.float64), (Z, self.nz, np.float64), (Y, self.ny, np.float64)):
+            if A.shape != (n_keep, n_c) or A.dtype != dt or not A.flags.c_contiguous:
+                raise ValueError(f"out: expected C-contiguous float64 arrays of shape ({n_keep}, {n_c})")
+        if S.shape != (n_keep,) or S.dtype != np.intc or not S.flags.c_contiguous:
+            raise ValueError(f"out: expected a C-contiguous intc status array of shape ({n_keep},)")
         run = self._c["instance_run_sampled"]
         llp = ctypes.POINTER(ctypes.c_longlong)
         done = ctypes.c_longlong(0)
         total = 0
-        row = 0
+        failed = False
         spans = [(0, n_steps)] if u_block is None else [(a, min(a + int(chunk), n_steps))
                                                           for a in range(0, n_steps, int(chunk))]
         for a, b in spans:
@@ -1323,13 +1330,10 @@ class JitStepper:
             if rc == 3:
                 raise ValueError("the compiled stepper rejected its arguments")
             total += int(done.value)
-            row = r0 + nk
-            if done.value < b - a:
+            if rc == 2:
+                failed = True
                 break
-        del row
-        S = S[:n_keep]
-        last = self._state(inst)
-        return X, Z, Y, S, total, last
+        return X, Z, Y, S, total, (self._state(inst) if failed else None)
 
     def _state(self, inst):
         """(x, z, y) of an instance (the struct's first three arrays)."""

@@ -252,9 +252,11 @@ def _start(s: System, start):
 def _jacobian_eigs(s: System, x0, z0, u0, p, idx=None):
     """Eigenvalues of the undelayed model linearised at the start point, z eliminated
     (of the diagonal block of states ``idx`` when given)."""
-    f, g, _ = s.undelayed()
-    F = ca.Function("lin", [s.x, s.z, s.u, s.p],
-                    [ca.jacobian(f, s.x), ca.jacobian(f, s.z), ca.jacobian(g, s.x), ca.jacobian(g, s.z)])
+    def build():
+        f, g, _ = s.undelayed()
+        return ca.Function("lin", [s.x, s.z, s.u, s.p],
+                           [ca.jacobian(f, s.x), ca.jacobian(f, s.z), ca.jacobian(g, s.x), ca.jacobian(g, s.z)])
+    F = s.cached("step_check_jacobians", build)
     fx, fz, gx, gz = [np.array(v).reshape(r, c) for v, (r, c) in
                       zip(F(x0, z0, u0, p), ((s.nx, s.nx), (s.nx, s.nz), (s.nz, s.nx), (s.nz, s.nz)))]
     A = fx - fz @ np.linalg.solve(gz, gx) if s.nz else fx
@@ -270,30 +272,51 @@ def _fmt(lam):
     return f"{lam.real:.4g}" if lam.imag == 0 else f"{lam.real:.4g}{lam.imag:+.4g}j"
 
 
-def _step_check(s, method_name, h, x0, z0, u0, p, notes, substeps=None):
+def _step_check(s, method_name, h, x0, z0, u0, p, notes, substeps=None, *, stacklevel=4):
+    """Warn (StepSizeWarning) and note the eigenvalues a fixed step h treats wrongly (paper 2).
+
+    The messages are memoised per (model, method, h, start point, substeps): a repeated run with
+    nothing changed costs a dictionary lookup."""
+    key = (method_name, float(h), *(np.asarray(v, float).tobytes() for v in (x0, z0, u0, p)),
+           repr(sorted((substeps or {}).items())))
+    msgs = _memo(s, "step_check", key, lambda: _step_messages(s, method_name, h, x0, z0, u0, p, substeps))
+    for note, warning in msgs:
+        notes.append(note)
+        if warning is not None:
+            warnings.warn(warning, StepSizeWarning, stacklevel=stacklevel)
+
+
+def _step_messages(s, method_name, h, x0, z0, u0, p, substeps):
+    out = []
     if substeps:
         # multirate: each group's diagonal block against its own step, the rest against h
         taken = []
         for prefix, k in substeps.items():
             idx = [i for i, n in enumerate(s.x_names) if n.startswith(prefix) and i not in taken]
             taken += idx
-            _step_check_block(s, method_name, h / k, x0, z0, u0, p, notes, idx, f" (states {prefix}*, h/{k})")
+            out += _step_check_block(s, method_name, h / k, x0, z0, u0, p, idx, f" (states {prefix}*, h/{k})")
         rest = [i for i in range(s.nx) if i not in taken]
         if rest:
-            _step_check_block(s, method_name, h, x0, z0, u0, p, notes, rest, " (the other states)")
-        notes.append("multirate step check: diagonal blocks of the Jacobian only")
-        return
-    _step_check_block(s, method_name, h, x0, z0, u0, p, notes, None, "")
+            out += _step_check_block(s, method_name, h, x0, z0, u0, p, rest, " (the other states)")
+        out.append(("multirate step check: diagonal blocks of the Jacobian only", None))
+        return tuple(out)
+    return tuple(_step_check_block(s, method_name, h, x0, z0, u0, p, None, ""))
 
 
-def _step_check_block(s, method_name, h, x0, z0, u0, p, notes, idx, where):
+def _step_check_block(s, method_name, h, x0, z0, u0, p, idx, where):
     try:
         eigs = _jacobian_eigs(s, x0, z0, u0, p, idx)
     except np.linalg.LinAlgError:
-        notes.append("step check skipped: the algebraic Jacobian is singular at the start point")
-        return
+        return [("step check skipped: the algebraic Jacobian is singular at the start point", None)]
     if eigs is None or eigs.size == 0:
-        return
+        return []
+    # the classification at this h is one vectorised evaluation; the advice (largest stable step,
+    # a scan per eigenvalue) only when there is something to report
+    tab = _method(method_name)
+    inside = np.asarray(tab.stable(h * eigs), dtype=bool)
+    unstable = eigs.real > 0
+    if not np.any(~unstable & ~inside) and not np.any(unstable & inside):
+        return []
     adv = step_advice(eigs, method=method_name)
     chk = adv.check(h)
     msgs = []
@@ -306,9 +329,7 @@ def _step_check_block(s, method_name, h, x0, z0, u0, p, notes, idx, where):
                     f"fall inside the stability region of {adv.method.label}: the physically unstable system will "
                     "look stable; use a smaller step or a method whose region does not reach into the right "
                     f"half-plane (largest stable step for the stable eigenvalues h = {adv.h_stable:.4g})")
-    for m in msgs:
-        notes.append(m + where)
-        warnings.warn(f"model {s.name!r}{where}: {m}", StepSizeWarning, stacklevel=5)
+    return [(m + where, f"model {s.name!r}{where}: {m}") for m in msgs]
 
 
 # ---------------------------------------------------------------------------
@@ -468,6 +489,41 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
 # fixed step
 # ---------------------------------------------------------------------------
 
+def _memo(s: System, table: str, key, build, size: int = 8):
+    """``build()`` memoised on the System under ``key`` (the last ``size`` keys of ``table`` kept):
+    steppers, step checks and compiled libraries are derived from (model, method, h, options) only."""
+    from collections import OrderedDict
+
+    cache = s.cached(("lru", table), OrderedDict)
+    if key in cache:
+        cache.move_to_end(key)
+        return cache[key]
+    val = build()
+    cache[key] = val
+    while len(cache) > size:
+        cache.popitem(last=False)
+    return val
+
+
+def _cached_stepper(s, mname, h, *, step_lag, substeps, newton_iters, newton_tol, input_mode):
+    key = (mname, float(h), repr(step_lag), repr(sorted((substeps or {}).items())), int(newton_iters),
+           float(newton_tol), input_mode)
+    return _memo(s, "stepper", key, lambda: build_stepper(
+        s, mname, h, delays="exact", step_lag=step_lag, substeps=substeps, newton_iters=newton_iters,
+        newton_tol=newton_tol, input_mode=input_mode))
+
+
+def _stored_points(n_steps, t0, h, t_out):
+    """The grid points (0..n_steps) a run must keep: all (None), or those around each of ``t_out``."""
+    if t_out is None:
+        return None
+    pos = (np.asarray(t_out, float) - t0) / h
+    lo = np.clip(np.floor(pos + 1e-9), 0, n_steps).astype(np.int64)
+    on = np.abs(pos - lo) <= 1e-9
+    hi = np.minimum(lo + 1, n_steps)
+    return np.unique(np.concatenate([lo, hi[~on]]))
+
+
 def _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, substeps, past, jit, warn,
            newton_iters, newton_tol, notes, names):
     n_steps = int(math.ceil((t_end - t0) / h - 1e-9))
@@ -475,9 +531,9 @@ def _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, s
         notes.append(f"t_end - t0 = {t_end - t0:g} is not a multiple of h = {h:g}: the run ends at "
                      f"t = {t0 + n_steps * h:.12g}")
     varying = any(i.const is None for i in ins)
-    stepper = build_stepper(s, mname, h, delays="exact", step_lag=step_lag, substeps=substeps,
-                            newton_iters=newton_iters, newton_tol=newton_tol,
-                            input_mode="stages" if varying else "hold")
+    stepper = _cached_stepper(s, mname, h, step_lag=step_lag, substeps=substeps,
+                              newton_iters=newton_iters, newton_tol=newton_tol,
+                              input_mode="stages" if varying else "hold")
     notes.extend(stepper.notes)
     # consistent start: algebraic variables solved with the delays' values at t0
     hist_tmp = stepper.initial_history(x0, z0, u0, p, past, t0=t0)
@@ -486,65 +542,86 @@ def _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, s
     if warn:
         _step_check(s, mname, h, x0, z0, u0, p, notes, substeps)
     hist0 = stepper.initial_history(x0, z0, u0, p, past, t0=t0)
-    tk = t0 + h * np.arange(n_steps)
     ncol = stepper.n_ucols
-    # U: rows = nu*ncol (column-major of the nu x ncol matrix), columns = steps
-    if s.nu:
-        times = tk[None, :] + h * stepper.u_times[:, None]           # ncol x N
-        U = np.zeros((ncol, s.nu, n_steps))
+
+    def u_block(a, b):
+        """Inputs of steps a..b-1: one row per step, column j*nu + i the input i at stage time j."""
+        times = t0 + h * np.arange(a, b)[None, :] + h * stepper.u_times[:, None]   # ncol x (b - a)
+        blk = np.zeros((b - a, ncol, s.nu))
         for i, inp in enumerate(ins):
-            U[:, i, :] = _sample(inp, times)
-        U = U.reshape(ncol * s.nu, n_steps)
-    else:
-        U = np.zeros((0, n_steps))
-    y0 = _outputs_at(s, x0, z0, u0, p, d0)
+            blk[:, :, i] = _sample(inp, times).T
+        return blk.reshape(b - a, ncol * s.nu)
+
+    # the stored points: every step, or only those t_out needs (decimation while running)
+    pts = _stored_points(n_steps, t0, h, t_out)
+    n_pts = n_steps + 1 if pts is None else pts.size
+    X = np.empty((n_pts, s.nx))
+    Z = np.empty((n_pts, s.nz))
+    Y = np.empty((n_pts, s.ny))
+    S = np.zeros(n_pts, dtype=np.intc)
+    first = 1 if pts is None or pts[0] == 0 else 0   # row of the first point a step produces
+    if first:
+        X[0], Z[0], Y[0] = x0, z0, _outputs_at(s, x0, z0, u0, p, d0)
+    keep = None if pts is None else pts[first:] - 1
+    out = (X[first:], Z[first:], Y[first:], S[first:])
+    uc = u0 if not varying else None
+    ub = u_block if varying else None
     if jit:
-        X, Z, Y, status = _run_jit(stepper, x0, hist0, U, p, t0, tk, notes)
+        done, last = _run_jit(stepper, x0, hist0, p, t0, n_steps, keep, uc, ub, out, notes)
     else:
-        X, Z, Y, status = _run_mapaccum(stepper, x0, hist0, U, p, tk)
-    t = np.concatenate([[t0], t0 + h * np.arange(1, n_steps + 1)])
-    X = np.hstack([x0[:, None], X])
-    Z = np.hstack([z0[:, None], Z])
-    Y = np.hstack([y0[:, None], Y])
-    uvals = np.zeros((s.nu, n_steps + 1))
-    if s.nu:
-        uvals = np.vstack([_sample(inp, t) for inp in ins])
+        done, last = _run_mapaccum(stepper, x0, hist0, p, t0, n_steps, keep, uc, ub, out)
+    t_pts = t0 + h * (np.arange(n_steps + 1) if pts is None else pts)
     cost = {"steps": n_steps, "rhs_evals": n_steps * stepper.rhs_evals_per_step, "rejected": 0}
 
     def build(upto):
         vals = {}
-        for names_, arr in ((s.x_names, X), (s.z_names, Z), (s.y_names, Y), (s.u_names, uvals)):
+        for names_, arr in ((s.x_names, X), (s.z_names, Z), (s.y_names, Y)):
             for i, n in enumerate(names_):
-                vals[n] = arr[i, :upto]
+                vals[n] = arr[:upto, i]
+        for i, inp in enumerate(ins):
+            vals[s.u_names[i]] = _sample(inp, t_pts[:upto])
         return vals
 
-    bad = np.flatnonzero(status >= 2)
-    if bad.size:
-        k = int(bad[0])  # step k produced point k+1
+    if last is not None:
+        k = done - 1  # step k produced point k+1
         col = k + 1
-        culprit = "?"
-        for names_, arr in ((s.x_names, X), (s.z_names, Z), (s.y_names, Y)):
-            nf = [n for i, n in enumerate(names_) if not np.isfinite(arr[i, col])]
+        culprit, value = "a state before its physical limits", float("nan")
+        for names_, arr in zip((s.x_names, s.z_names, s.y_names), last):
+            nf = [(n, arr[i]) for i, n in enumerate(names_) if not np.isfinite(arr[i])]
             if nf:
-                culprit = nf[0]
+                culprit, value = repr(nf[0][0]), nf[0][1]
                 break
-        part = SimulationResult(t[:col], build(col), names, {**cost, "steps": k}, mname, h, notes, status[:k],
-                                s.name)
+        upto = col if pts is None else int(np.searchsorted(pts, col))
+        st_part = S[1:upto].astype(float) if pts is None else S[:upto].astype(float)
+        part = SimulationResult(t_pts[:upto], build(upto), names, {**cost, "steps": k}, mname, h, notes,
+                                st_part, s.name)
         raise SimulationError(
-            f"model {s.name!r}: the transient became non-finite at t = {t[col]:.6g} (step {k + 1} of {n_steps}, "
-            f"method {mname}, h = {h:g}): {culprit!r} is {_val(culprit, s, X, Z, Y, col)}. "
+            f"model {s.name!r}: the transient became non-finite at t = {t0 + col * h:.6g} (step {k + 1} of "
+            f"{n_steps}, method {mname}, h = {h:g}): {culprit} is {value}. "
             "Check the step against the stability limit (lpre_sym.methods.step_advice) and the model's domain; "
             "the result up to there is in the exception's .result", part)
+    if pts is None:
+        status = S[1:].astype(float)
+    else:
+        # per output time: the largest code of the steps since the previous output time
+        pos = (t_out - t0) / h
+        ceil_pt = np.minimum(np.ceil(pos - 1e-9), n_steps).astype(np.int64)
+        c = np.searchsorted(pts, ceil_pt)
+        cs = np.concatenate([[0], np.cumsum(S >= 1)])
+        prev = np.concatenate([[-1], c[:-1]])
+        status = (cs[c + 1] - cs[prev + 1] > 0).astype(float)
     nb = int(np.count_nonzero(status == 1))
     if nb:
-        first = float(t[int(np.flatnonzero(status == 1)[0]) + 1])
-        msg = (f"the {newton_iters} Newton iterations for the algebraic variables did not converge in {nb} step(s) "
-               f"(first at t = {first:.6g}); raise newton_iters or reduce h")
+        first_t = float((t_pts[1:] if pts is None else t_out)[int(np.flatnonzero(status == 1)[0])])
+        where = "step(s)" if pts is None else "output interval(s)"
+        msg = (f"the {newton_iters} Newton iterations for the algebraic variables did not converge in {nb} {where} "
+               f"(first at t = {first_t:.6g}); raise newton_iters or reduce h")
         notes.append(msg)
         warnings.warn(f"model {s.name!r}: {msg}", LpreWarning, stacklevel=3)
-    vals = build(n_steps + 1)
+    vals = build(n_pts)
+    t = t_pts
     if t_out is not None:
-        vals = {n: np.interp(t_out, t, v) for n, v in vals.items()}
+        vals = {n: np.interp(t_out, t_pts, v) for n, v in vals.items()}
         on_grid = np.allclose((t_out - t0) / h, np.round((t_out - t0) / h), atol=1e-9)
         if not on_grid:
             notes.append("t_out is off the step grid: values linearly interpolated between steps")
@@ -552,17 +629,10 @@ def _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, s
     return SimulationResult(t, vals, names, cost, mname, h, notes, status, s.name)
 
 
-def _val(name, s, X, Z, Y, col):
-    for names_, arr in ((s.x_names, X), (s.z_names, Z), (s.y_names, Y)):
-        if name in names_:
-            return arr[names_.index(name), col]
-    return float("nan")
-
-
 def _outputs_at(s, x, z, u, p, d):
     if s.ny == 0:
         return np.zeros(0)
-    F = ca.Function("y0", [s.x, s.z, s.u, s.p, s.d], [s.y])
+    F = s.cached("outputs_fn", lambda: ca.Function("y0", [s.x, s.z, s.u, s.p, s.d], [s.y]))
     return np.array(F(x, z, u, p, d)).ravel()
 
 
@@ -586,76 +656,81 @@ def _mat(v, rows, cols):
 _CHUNK_STEPS = 2000
 
 
-def _run_mapaccum(stepper: Stepper, x0, hist0, U, p, tk):
-    n = tk.size
+def _store(keep, a, stop, src, dst, S, So):
+    """Copy the kept steps among a..a+stop-1 of one chunk (src: (n, n_in) arrays) into dst rows;
+    So[row] gets the largest code of the steps since the previous kept one."""
+    if keep is None:
+        for A, D in zip(src, dst):
+            D[a:a + stop] = A[:, :stop].T
+        So[a:a + stop] = S[:stop]
+        return
+    lo, hi = np.searchsorted(keep, [a, a + stop])
+    sel = keep[lo:hi] - a
+    for A, D in zip(src, dst):
+        D[lo:hi] = A[:, sel].T
+    seg = np.searchsorted(keep, np.arange(a, a + stop))
+    ok = seg < keep.size
+    np.maximum.at(So, seg[ok], S[:stop][ok].astype(So.dtype))
+
+
+def _run_mapaccum(stepper: Stepper, x0, hist0, p, t0, n, keep, u_const, u_block, out):
+    """Step with CasADi's mapaccum in chunks, storing only ``keep`` (see ``_fixed``); returns
+    (steps done, (x, z, y) of the failing step or None)."""
     n_in = max(1, min(n, _CHUNK_STEPS, _CHUNK_DOUBLES // max(1, stepper.nhist)))
-    n_out = int(math.ceil(n / n_in))
-    total = n_in * n_out
-    if total > n:  # pad the last chunk; the extra steps are discarded
-        pad = total - n
-        U = np.hstack([U, np.repeat(U[:, -1:], pad, 1)]) if U.shape[0] else np.zeros((0, total))
-        tk = np.concatenate([tk, tk[-1] + stepper.h * np.arange(1, pad + 1)])
     F = _chunk_fun(stepper, n_in)
-    # rows j*nu + i of U -> the nu x ncol matrix of each step, steps side by side
-    Um = (U.reshape(stepper.n_ucols, stepper.nu, total).transpose(1, 2, 0).reshape(stepper.nu, -1)
-          if stepper.nu else np.zeros((0, total * stepper.n_ucols)))
-    nc = stepper.n_ucols * n_in
-    Xs, Zs, Ys, Ss = [], [], [], []
+    nu, ncol = stepper.nu, stepper.n_ucols
+    Xo, Zo, Yo, So = out
     x, hist = x0, hist0
-    for c in range(n_out):
+    for a in range(0, n, n_in):
+        m = min(n_in, n - a)
+        if u_block is None:
+            Um = np.repeat(np.asarray(u_const, float).reshape(nu, 1), n_in, 1) if nu else np.zeros((0, n_in))
+        else:
+            blk = u_block(a, a + m)
+            if m < n_in:  # pad the last chunk; the extra steps are discarded
+                blk = np.vstack([blk, np.repeat(blk[-1:], n_in - m, 0)])
+            # the nu x ncol matrix of each step, steps side by side
+            Um = blk.reshape(n_in, ncol, nu).transpose(2, 0, 1).reshape(nu, n_in * ncol)
+        tk = t0 + stepper.h * np.arange(a, a + n_in)
         with np.errstate(all="ignore"):
-            Xc, Hc, Zc, Sc, Yc = F(x, hist, Um[:, c * nc:(c + 1) * nc], p,
-                                   tk[c * n_in:(c + 1) * n_in].reshape(1, -1))
-        Xs.append(_mat(Xc, stepper.nx, n_in))
-        Zs.append(_mat(Zc, stepper.nz, n_in))
-        Ys.append(_mat(Yc, stepper.ny, n_in))
-        Ss.append(np.array(Sc, dtype=float).ravel())
-        x = Xs[-1][:, -1] if stepper.nx else x
-        hist = _mat(Hc, stepper.nhist, n_in)[:, -1] if stepper.nhist else hist
-        if np.any(Ss[-1] >= 2):
-            break
-    done = len(Ss) * n_in
-    X, Z, Y, S = np.hstack(Xs), np.hstack(Zs), np.hstack(Ys), np.concatenate(Ss)
-    if done < total:  # stopped at a non-finite value
-        pad = total - done
-        X = np.hstack([X, np.full((stepper.nx, pad), np.nan)])
-        Z = np.hstack([Z, np.full((stepper.nz, pad), np.nan)])
-        Y = np.hstack([Y, np.full((stepper.ny, pad), np.nan)])
-        S = np.concatenate([S, np.full(pad, 2.0)])
-    S = S[:n]
-    bad = np.flatnonzero(S >= 2)
-    if bad.size:  # past the first non-finite step nothing is meaningful
-        S[bad[0]:] = 2.0
-    return X[:, :n], Z[:, :n], Y[:, :n], S
+            Xc, Hc, Zc, Sc, Yc = F(x, hist, Um, p, tk.reshape(1, -1))
+        Xm, Zm, Ym = _mat(Xc, stepper.nx, n_in), _mat(Zc, stepper.nz, n_in), _mat(Yc, stepper.ny, n_in)
+        Sm = np.array(Sc, dtype=float).ravel()[:m]
+        bad = np.flatnonzero(Sm >= 2)
+        stop = int(bad[0]) + 1 if bad.size else m
+        _store(keep, a, stop, (Xm, Zm, Ym), (Xo, Zo, Yo), Sm, So)
+        if bad.size:
+            j = stop - 1
+            return a + stop, (Xm[:, j], Zm[:, j], Ym[:, j])
+        x = Xm[:, m - 1] if stepper.nx else x
+        hist = _mat(Hc, stepper.nhist, n_in)[:, m - 1] if stepper.nhist else hist
+    return n, None
 
 
-def _run_jit(stepper, x0, hist0, U, p, t0, tk, notes):
-    try:
-        from .codegen import jit_stepper
-    except ImportError as exc:
-        raise CompilerError(f"jit=True needs lpre_sym.codegen.jit_stepper, which is not available ({exc}); "
-                            "run with jit=False") from None
-    compiled = jit_stepper(stepper)
-    X, Z, status = compiled.simulate(x0, hist0, U.T, p, t0)
-    X = np.asarray(X, float).reshape(-1, stepper.nx).T
-    Z = np.asarray(Z, float).reshape(-1, stepper.nz).T if stepper.nz else np.zeros((0, tk.size))
-    status = np.asarray(status, float).ravel()
-    s = stepper.system
-    # outputs from the compiled states; outputs that use delay values cannot be rebuilt from x, z alone
-    uses_d = [bool(ca.depends_on(s.y[i], s.d)) for i in range(s.ny)] if s.nd else [False] * s.ny
-    Y = np.full((s.ny, tk.size), np.nan)
-    if s.ny:
-        ucols = U.reshape(stepper.n_ucols, s.nu, -1)[-1] if s.nu else np.zeros((0, tk.size))
-        F = ca.Function("y", [s.x, s.z, s.u, s.p, s.d], [s.y]).map(tk.size)
-        Yv = np.array(F(X, Z, ucols, p, np.zeros((s.nd, tk.size)))).reshape(s.ny, -1)
-        for i in range(s.ny):
-            if not uses_d[i]:
-                Y[i] = Yv[i]
-    if any(uses_d):
-        notes.append("jit: outputs that use delay values are not returned (NaN): "
-                     + ", ".join(n for n, d in zip(s.y_names, uses_d) if d))
+def _jit_for(stepper):
+    """The compiled library of a stepper, built (or loaded from the disk cache) once per stepper."""
+    js = stepper.__dict__.get("_jit")
+    if js is None:
+        try:
+            from .codegen import jit_stepper
+        except ImportError as exc:
+            raise CompilerError(f"jit=True needs lpre_sym.codegen.jit_stepper, which is not available ({exc}); "
+                                "run with jit=False") from None
+        js = stepper.__dict__["_jit"] = jit_stepper(stepper)
+    return js
+
+
+def _run_jit(stepper, x0, hist0, p, t0, n, keep, u_const, u_block, out, notes):
+    compiled = _jit_for(stepper)
+    p = np.asarray(p, float)
+    for name, val in compiled.frozen.items():
+        if p[list(stepper.p_names).index(name)] != val:
+            raise SpecError(f"parameter {name!r} sets a delay time and is frozen in the compiled step at {val}; "
+                            "run with jit=False to change it")
+    _, _, _, _, done, last = compiled.run_sampled(x0, hist0, p[compiled.p_index], t0, n, keep, u=u_const,
+                                                  u_block=u_block, out=out)
     notes.append("jit: compiled step (lpre_sym.codegen)")
-    return X, Z, Y, status
+    return done, last
 
 
 # ---------------------------------------------------------------------------
