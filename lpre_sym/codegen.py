@@ -572,7 +572,8 @@ def _emit(t: _Target) -> Tuple[str, str, str]:
                          for b, f in zip([f_z, f_h0], [t.zsolve, t.hist0]) if b] + [0]))
     api_frame = 8 * (max(t.nx, 1) + max(t.nu * nucol, 1)) + 256 + (0 if heap_inst else inst_bytes)
     stack_bytes = api_frame + max(kern.frame + 8 * max(t.nx, 1) + 256, init_frame)
-    codes = "".join(f" *   {k} {U}_{v.split(':')[0]}:{v.split(':', 1)[1]}\n" for k, v in STATUS_CODES.items())
+    codes = "".join(f" *   {k} {U}_{v.split(':')[0]}:{v.split(':', 1)[1].replace('NAME_', N + '_')}\n"
+                    for k, v in STATUS_CODES.items())
 
     # ------------------------------------------------------------------ header
     H = []
@@ -735,7 +736,7 @@ def _emit(t: _Target) -> Tuple[str, str, str]:
       f"#define {U}_ZITER 50\n\n")
     w(f"size_t {N}_work_size(void) {{ return sizeof({N}_instance); }}\n\n"
       f"const char *{N}_strerror(int code) {{\n  switch (code) {{\n"
-      + "".join(f"    case {k}: return {_cstr(v)};\n" for k, v in STATUS_CODES.items()) +
+      + "".join(f"    case {k}: return {_cstr(v.replace('NAME_', N + '_'))};\n" for k, v in STATUS_CODES.items()) +
       f"    default: return \"unknown return code\";\n  }}\n}}\n\n")
     # a CasADi call at start-up (not in the step loop)
     if init_funs:
@@ -1008,6 +1009,12 @@ def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=No
     CodegenOverwriteError
         An output file exists and was not written by codegen.
 
+    Warns
+    -----
+    StepSizeWarning
+        The same step check as :func:`lpre_sym.simulate.simulate`, at the model's default start:
+        an eigenvalue whose ``hλ`` lies outside the method's stability region (also noted in the header).
+
     Examples
     --------
     >>> import lpre_sym as ls, tempfile
@@ -1016,8 +1023,27 @@ def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=No
     >>> sorted(files)                                                  # doctest: +SKIP
     ['c', 'example', 'h']
     """
-    t, _ = _prepare(model, method=method, h=h, delays=delays, newton_iters=newton_iters, name=name)
+    t, st = _prepare(model, method=method, h=h, delays=delays, newton_iters=newton_iters, name=name)
+    _generation_step_check(t, st)
     return _write(t, directory, overwrite=overwrite)
+
+
+def _generation_step_check(t: _Target, st):
+    """simulate's step check at the model's defaults: warns (StepSizeWarning) and notes it in the header."""
+    from .simulate import _step_check
+    from .stepper import consistent_z
+
+    s = st.system
+    x0, z0, u0, p = s.x0, s.z0, s.u0, s.p0
+    notes: List[str] = []
+    try:
+        d0 = st.delays_at(st.initial_history(x0, z0, u0, p), 0.0)
+        z0 = consistent_z(s, x0, z0, u0, p, d0)
+    except LpreError as exc:
+        t.notes = t.notes + (f"step check skipped: no consistent start at the defaults ({exc})",)
+        return
+    _step_check(s, st.method.name, st.h, x0, z0, u0, p, notes, st.substeps or None, stacklevel=4)
+    t.notes = t.notes + tuple(f"step check at the defaults: {n}" for n in notes)
 
 
 def _write(t: _Target, directory, *, overwrite: bool) -> Dict[str, str]:

@@ -371,3 +371,264 @@ def test_two_processes_build_the_same_model_at_once(tmp_path):
     assert lines[0] == lines[1] and lines[0][2] == "0"
     cache = tmp_path / "cache"
     assert [p.name for p in cache.iterdir()] == [Path(lines[0][0]).name]  # no temporary leftovers
+
+
+# ---------------------------------------------------------------------------- issue 12: speed and faults
+
+def _sim_pair(m, t_end, **kw):
+    """simulate through CasADi's mapaccum and through the compiled C, same options."""
+    from lpre_sym.simulate import simulate
+    a = simulate(m, t_end, warn=False, **kw)
+    b = simulate(m, t_end, warn=False, jit=True, **kw)
+    return a, b
+
+
+def _agree(a, b, tol=1e-12):
+    assert np.array_equal(a.t, b.t)
+    assert set(a.values) == set(b.values)
+    for n in a.values:
+        ref, got = a[n], b[n]
+        assert np.all(np.isfinite(got)), n
+        scale = np.maximum(np.abs(ref), 1e-3)
+        assert np.max(np.abs(got - ref) / scale) < tol, (n, np.max(np.abs(got - ref) / scale))
+
+
+def engine_model():
+    from models.lpre_engine import build
+    return build()
+
+
+@pytest.mark.parametrize("make,kw", [
+    (ode_model, dict(method="rk4", h=1e-2)),                      # limits, an output
+    (dae_model, dict(method="rk2", h=5e-3)),                      # Newton at every stage
+    (delay_model, dict(method="rk4", h=1e-3)),                    # exact delays, a delay-dependent output
+    (delay_dae_model, dict(method="rk4", h=1e-3)),                # delays, DAE, limits
+    (engine_model, dict(method="rk4", h=2e-4)),                   # k_c, G_noz use delay values
+], ids=["ode", "dae", "delays", "delay_dae", "lpre_engine"])
+def test_compiled_states_and_outputs_equal_the_python_path(make, kw, tmp_path, monkeypatch):
+    monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path))
+    if make is engine_model:   # from the steady state: a throttle step moves every output
+        kw = dict(kw, inputs={"P1": 0.6})
+    a, b = _sim_pair(make(), 0.4 if make is not engine_model else 0.02, **kw)
+    _agree(a, b)
+    assert not any("NaN" in n for n in b.notes)
+    for n in b.names["outputs"]:
+        assert np.ptp(a[n]) > 0, n   # the outputs move: the comparison means something
+
+
+def test_compiled_time_varying_inputs_equal_the_python_path(tmp_path, monkeypatch):
+    monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path))
+    a, b = _sim_pair(dae_model(), 0.5, method="rk4", h=5e-3, inputs={"u": lambda t: 0.5 + 0.3 * ca.sin(9 * t)})
+    _agree(a, b)
+
+
+@pytest.mark.parametrize("jit", [False, True])
+def test_decimated_run_equals_the_full_run_interpolated(jit, tmp_path, monkeypatch):
+    from lpre_sym.simulate import simulate
+    monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path))
+    m = delay_model()
+    full = simulate(m, 0.5, method="rk4", h=1e-3, jit=jit, warn=False)
+    t_out = np.concatenate([[0.0, 0.0105], np.linspace(0.02, 0.49, 25), [0.49995, 0.5]])
+    dec = simulate(m, 0.5, method="rk4", h=1e-3, jit=jit, warn=False, t_out=t_out)
+    assert np.array_equal(dec.t, t_out) and dec.status.shape == t_out.shape
+    for n in full.values:
+        np.testing.assert_allclose(dec[n], np.interp(t_out, full.t, full[n]), rtol=1e-13, atol=1e-15)
+
+
+def nan_limited_model():
+    m = Model("nanlim")
+    x = m.state("x", 0.5)
+    m.ode(x, ca.sqrt(x - 1.0))   # sqrt of a negative number at once
+    m.limit(x, 0.0, 1.0)         # fmax/fmin would turn the NaN into a bound
+    return m
+
+
+def nan_limited_delay_model():
+    m = Model("nanlimd")
+    x = m.state("x", 0.5)
+    m.ode(x, ca.sqrt(m.delay(x, 0.002, name="d") - 1.0))
+    m.limit(x, 0.0, 1.0)
+    return m
+
+
+@pytest.mark.parametrize("make", [nan_limited_model, nan_limited_delay_model], ids=["loops", "graph"])
+def test_nan_behind_a_limit_is_an_error_not_a_bound(make, tmp_path, monkeypatch):
+    from lpre_sym.errors import SimulationError
+    from lpre_sym.simulate import simulate
+    monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path))
+    m = make()
+    for jit in (False, True):
+        with pytest.raises(SimulationError, match="non-finite at t = 0.001 .step 1 of"):
+            simulate(m, 0.01, method="rk4", h=1e-3, jit=jit, warn=False)
+    files = codegen(m, tmp_path / "c", method="rk4", h=1e-3, delays="exact" if m.delays else None)
+    _compile(STRICT + ["-fPIC", "-shared", "-o", "libn.so", files["c"], "-lm"], tmp_path / "c")
+    case = dict(lib=ctypes.CDLL(str(tmp_path / "c" / "libn.so")), name=m.name)
+    _, rc = c_simulate(case, [0.5], [], [], 5)
+    assert rc == 2
+
+
+def _su_frames(su_text):
+    """function -> bytes from gcc -fstack-usage output; an unbounded dynamic frame fails the bound."""
+    frames = {}
+    for line in su_text.strip().splitlines():
+        loc, size, kind = line.split("\t")
+        assert kind in ("static", "dynamic,bounded"), line
+        frames[loc.rsplit(":", 1)[-1]] = int(size)
+    return frames
+
+
+def chain_model(n_osc=200):
+    m = Model("chain")
+    xs = [m.state(f"x{i}", 0.1 * np.cos(i)) for i in range(n_osc)]
+    vs = [m.state(f"v{i}", 0.0) for i in range(n_osc)]
+    for i in range(n_osc):
+        left = xs[i - 1] if i else 0.0
+        right = xs[i + 1] if i < n_osc - 1 else 0.0
+        m.ode(xs[i], vs[i])
+        m.ode(vs[i], -0.02 * vs[i] - (1 + i / n_osc) * xs[i] - 4 * xs[i] ** 3 + 6 * (left - 2 * xs[i] + right))
+    m.output("e", sum(x * x for x in xs))
+    return m
+
+
+@pytest.mark.parametrize("key", ["ode", "dae", "exact", "exact_dae", "chain400"])
+@pytest.mark.parametrize("opt", ["-O0", "-O2"])
+def test_stack_bound_is_an_upper_bound_of_gcc_stack_usage(key, opt, built, tmp_path):
+    import re
+    if key == "chain400":
+        m, opts = chain_model(), dict(method="rk4", h=1e-3)
+        files = codegen(m, tmp_path, **opts)
+        name, d = "chain", tmp_path
+    else:
+        files, name, d = built[key]["files"], built[key]["name"], built[key]["dir"]
+    out = tmp_path / "su"
+    out.mkdir()
+    _compile(STRICT + [opt, "-fno-math-errno", "-fstack-usage", "-c", files["c"], "-o", str(out / "m.o")], d)
+    fr = _su_frames((out / "m.su").read_text())
+    f = lambda n: fr.get(f"{name}_{n}", 0)  # noqa: E731 - an inlined function has no frame of its own
+    bodies = max([v for k, v in fr.items() if "_cs_casadi_f" in k] + [0])
+    run = f("advance") + bodies
+    init = f("init") + f("call") + bodies
+    chains = [f("step") + max(init, f("instance_step") + run), f("simulate") + max(init, f("instance_run") + run),
+              f("instance_run") + run, f("instance_run_sampled") + run, init]
+    bound = int(re.search(rf"#define {name.upper()}_STACK_BYTES (\d+)", Path(files["h"]).read_text()).group(1))
+    assert max(chains) <= bound, (fr, bound)
+    assert bound < 4 * max(chains) + 8192   # and not a meaningless bound
+
+
+def test_large_instance_is_not_put_on_the_stack(tmp_path):
+    m = Model("longlag")
+    x = m.state("x", 1.0)
+    m.ode(x, -m.delay(x, 0.8, name="d"))
+    files = codegen(m, tmp_path, method="rk4", h=1e-4, delays="exact")
+    h, c = Path(files["h"]).read_text(), Path(files["c"]).read_text()
+    assert "malloc" in c and "LONGLAG_NOMEM" in h
+    _compile(STRICT + ["-fPIC", "-shared", "-o", "libl.so", files["c"], "-lm"], tmp_path)
+    case = dict(lib=ctypes.CDLL(str(tmp_path / "libl.so")), name="longlag")
+    X, rc = c_simulate(case, [1.0], [], [], 20)
+    assert rc == 0 and np.all(X[:, 0] < 1.0) and np.all(np.diff(X[:, 0]) < 0)
+
+
+def test_step_counter_is_64_bit(built):
+    h = Path(built["ode"]["files"]["h"]).read_text()
+    assert "long long steps;" in h and "long long n_steps" in h
+
+
+def test_codegen_runs_the_step_check_of_simulate(tmp_path):
+    from lpre_sym.errors import StepSizeWarning
+    with pytest.warns(StepSizeWarning, match="outside the stability region"):
+        files = codegen(engine_model(), tmp_path, method="rk4", h=0.1, delays="exact")
+    assert "step check at the defaults" in Path(files["h"]).read_text()
+
+
+def test_a_model_named_example_main_does_not_overwrite_its_c_file(tmp_path):
+    from lpre_sym.errors import ModelError
+    m = Model("example_main")
+    x = m.state("x", 1.0)
+    m.ode(x, -x)
+    with pytest.raises(ModelError, match="example_main"):
+        codegen(m, tmp_path, h=0.1)
+    assert not any(tmp_path.iterdir())
+    files = codegen(m, tmp_path, h=0.1, name="decay")
+    assert len(set(files.values())) == 3
+
+
+def test_delay_parameters_are_frozen_and_said_so(tmp_path, monkeypatch):
+    monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path))
+    m = Model("ptau")
+    tau = m.parameter("tau", 0.01)
+    k = m.parameter("k", 2.0)
+    x = m.state("x", 1.0)
+    m.ode(x, -k * m.delay(x, tau, name="d"))
+    files = codegen(m, tmp_path / "c", method="rk4", h=1e-3, delays="exact")
+    h, c = Path(files["h"]).read_text(), Path(files["c"]).read_text()
+    assert "#define PTAU_NP 1" in h and "Frozen parameters" in h and "tau = 0.01" in h
+    assert 'const char *const ptau_parameter_names[] = {"k", NULL};' in c
+    js = jit_stepper(m, method="rk4", h=1e-3, delays="exact")
+    assert js.np == 1 and js.frozen == {"tau": 0.01}
+    a, b = _sim_pair(m, 0.1, method="rk4", h=1e-3)
+    _agree(a, b)
+
+
+def test_generated_c_compiles_warning_free_at_o3_native_and_with_clang(built, tmp_path):
+    import shutil
+    for key in ("ode", "exact_dae"):
+        files = built[key]["files"]
+        _compile(STRICT + ["-O3", "-march=native", "-fno-math-errno", "-c", files["c"], "-o", str(tmp_path / "a.o")],
+                 built[key]["dir"])
+        if shutil.which("clang"):
+            r = subprocess.run(["clang"] + STRICT + ["-O2", "-c", files["c"], "-o", str(tmp_path / "b.o")],
+                               capture_output=True, text=True, timeout=120)
+            assert r.returncode == 0 and r.stderr == "", r.stderr
+
+
+_MEMORY_SCRIPT = r"""
+import resource, sys, numpy as np
+sys.path.insert(0, sys.argv[1])
+from lpre_sym.model import Model
+from lpre_sym.simulate import simulate
+n_osc, jit, n_steps, n_out = int(sys.argv[2]), sys.argv[3] == "1", int(sys.argv[4]), int(sys.argv[5])
+m = Model("mem")
+xs = [m.state(f"x{i}", np.cos(i)) for i in range(n_osc)]
+vs = [m.state(f"v{i}", 0.0) for i in range(n_osc)]
+for i in range(n_osc):
+    m.ode(xs[i], vs[i])
+    m.ode(vs[i], -0.1 * vs[i] - (1 + i) * xs[i] - xs[i] ** 3)
+m.output("e", xs[0] ** 2 + vs[0] ** 2)
+h = 1e-4
+t_end = n_steps * h
+t_out = None if n_out == 0 else np.linspace(0.0, t_end, n_out)
+simulate(m, 100 * h, method="rk4", h=h, jit=jit, warn=False,
+         t_out=None if n_out == 0 else np.linspace(0.0, 100 * h, 11))     # warm-up: build, compile, load
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+res = simulate(m, t_end, method="rk4", h=h, jit=jit, warn=False, t_out=t_out)
+after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+size = res.t.nbytes + res.status.nbytes + sum(v.nbytes for v in res.values.values())
+if n_out == 0:   # the value arrays are views of one block per kind
+    size = res.t.nbytes + res.status.nbytes + 8 * res.t.size * len(res.values)
+print(after - before, size, len(res.t))
+"""
+
+
+@pytest.mark.parametrize("n_osc,jit,n_steps", [(20, True, 1_000_000), (2, False, 1_000_000)],
+                         ids=["jit", "mapaccum"])
+def test_decimated_long_run_keeps_memory_bounded(n_osc, jit, n_steps, tmp_path):
+    env = dict(os.environ, LPRE_SYM_CACHE=str(tmp_path))
+    root = str(Path(__file__).resolve().parents[1])
+    r = subprocess.run([sys.executable, "-c", _MEMORY_SCRIPT, root, str(n_osc), "1" if jit else "0", str(n_steps),
+                        "1001"], capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr
+    grown, size, npts = (int(v) for v in r.stdout.split())
+    assert npts == 1001
+    # every step stored would be 8 * (2 n_osc + 2) * 10^6 bytes (>= 48 MB); the decimated run adds < 100 MB
+    assert grown < 100e6, grown
+
+
+def test_full_run_peak_memory_is_close_to_its_result(tmp_path):
+    env = dict(os.environ, LPRE_SYM_CACHE=str(tmp_path))
+    root = str(Path(__file__).resolve().parents[1])
+    r = subprocess.run([sys.executable, "-c", _MEMORY_SCRIPT, root, "20", "1", "200000", "0"],
+                       capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr
+    grown, size, npts = (int(v) for v in r.stdout.split())
+    assert npts == 200001 and size > 60e6
+    assert grown <= 1.6 * size, (grown, size)
