@@ -8,7 +8,12 @@ explicit method. RK4 with h = 1e-4 s is stable (h|λ| <= 2.2 < 2.785).
 SciPy runs at the tightest of a ladder of tolerances whose error is still equal
 to or worse than ours (it is not asked for more accuracy than we deliver);
 both errors are measured against LSODA at rtol = 1e-12 on 1001 output points.
-Prints the times and their ratio. Not a test: run it by hand,
+Prints the times and their ratio. Then the cost of the step check
+(``warn=True``): ``step_advice`` over 40 / 200 / 800 eigenvalues, vectorised,
+against the per-eigenvalue ray scans it replaced (``boundary_along_ray`` once
+per eigenvalue and region, measured in the same run), and a repeated 100-step
+call of the 40-state model (stepper, step check and compiled library cached)
+against ``solve_ivp`` on the same span. Not a test: run it by hand,
 
     .venv/bin/python benchmarks/bench_simulate.py
 """
@@ -95,5 +100,52 @@ def main():
     print(f"ratio scipy / lpre_sym = {dt / t_ours:.1f}x (aim: 20x without compilation)")
 
 
+def step_check_costs():
+    from lpre_sym.methods import boundary_along_ray, step_advice
+
+    rng = np.random.default_rng(1)
+    print("\nstep advice (RK4), vectorised over the eigenvalues vs one ray scan per eigenvalue and region:")
+    for n in (40, 200, 800):
+        half = n // 2
+        lam = np.concatenate([-rng.uniform(1.0, 2e4, n - half),
+                              -rng.uniform(0.1, 50, half // 2) + 1j * rng.uniform(1, 500, half // 2)])
+        lam = np.concatenate([lam, lam[n - half:].conj()])
+        t0 = time.perf_counter()
+        adv = step_advice(lam, method="rk4")
+        t_vec = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for v, _, _ in adv.table:
+            boundary_along_ray("rk4", v, "accuracy")
+            boundary_along_ray("rk4", v, "stability")
+        t_loop = time.perf_counter() - t0
+        print(f"  {n:4d} eigenvalues ({len(adv.table)} rays): {t_vec:.3f} s vs {t_loop:.3f} s per ray: "
+              f"{t_loop / t_vec:.1f}x faster")
+    m = build()
+    y0 = np.zeros(2 * N_OSC + N_ACT)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for jit in (False, True):
+            t0 = time.perf_counter()
+            simulate(m, 100 * H, method="rk4", h=H, jit=jit)
+            first = time.perf_counter() - t0
+            reps = []
+            for _ in range(10):
+                t0 = time.perf_counter()
+                simulate(m, 100 * H, method="rk4", h=H, jit=jit)
+                reps.append(time.perf_counter() - t0)
+            t_ivp = min(_timed(lambda: solve_ivp(rhs, (0, 100 * H), y0, method="RK45", rtol=1e-6, atol=1e-9))
+                        for _ in range(10))
+            print(f"100-step call, 40 states, warn=True, jit={jit}: first {first:.3f} s (build"
+                  f"{', compile' if jit else ''}), then {1e3 * min(reps):.2f} ms vs solve_ivp RK45 "
+                  f"{1e3 * t_ivp:.2f} ms: {t_ivp / min(reps):.1f}x faster (aim > 1)")
+
+
+def _timed(fun):
+    t0 = time.perf_counter()
+    fun()
+    return time.perf_counter() - t0
+
+
 if __name__ == "__main__":
     main()
+    step_check_costs()

@@ -632,3 +632,23 @@ def test_full_run_peak_memory_is_close_to_its_result(tmp_path):
     grown, size, npts = (int(v) for v in r.stdout.split())
     assert npts == 200001 and size > 60e6
     assert grown <= 1.6 * size, (grown, size)
+
+
+def test_compiled_multirate_and_step_lag_equal_the_python_path(tmp_path, monkeypatch):
+    """The graph emitter (multirate groups, step-lagged algebraic variables) against mapaccum."""
+    from lpre_sym.stepper import lag_partition  # noqa: F401 - the feature under test
+    monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path))
+    m = Model("two")
+    X = m.state("X", 1.0)
+    f = m.state("fast_a", 0.0)
+    p1 = m.algebraic("p1", 1.0)
+    p2 = m.algebraic("p2", 1.0)
+    m.ode(X, -X + 0.5 * p1 + f)
+    m.ode(f, (X - f) / 1e-3)
+    m.alg(p1 - p2 - X, name="force")
+    m.alg(p1 + p2 ** 2 - 3, name="flow")
+    m.limit(X, 0.0, 1.1)   # reached: without it X rises to 1.2
+    m.output("q", p1 * f)
+    a, b = _sim_pair(m, 0.2, method="rk4", h=2e-3, substeps={"fast_": 4}, step_lag=["p2"])
+    _agree(a, b)
+    assert a["X"].max() == 1.1   # the limit acts

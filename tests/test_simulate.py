@@ -371,3 +371,53 @@ def test_result_to_dict_and_names():
     assert d["names"]["states"] == ["x"] and d["names"]["algebraics"] == ["z"]
     assert len(d["t"]) == 3 and set(d["values"]) == {"x", "z", "y"}
     assert res.method == "euler" and res.h == 0.05
+
+
+# ---------------------------------------------------------------------------
+# caching, vectorised step advice (issue 12)
+# ---------------------------------------------------------------------------
+
+def test_step_advice_vectorised_equals_one_ray_scan_per_eigenvalue():
+    from lpre_sym.methods import boundary_along_ray, step_advice
+    rng = np.random.default_rng(3)
+    lam = np.concatenate([-rng.uniform(0.1, 1e4, 12), -rng.uniform(0.1, 100, 12) + 1j * rng.uniform(-1e3, 1e3, 12),
+                          [2j, -3j, -7.0, 0.5, 3 + 40j, 0.0]])   # axes, unstable, zero
+    for meth in ("euler", "rk2", "rk4", "merson"):
+        adv = step_advice(lam, method=meth)
+        for v, hs, ha in adv.table:
+            v = complex(v)
+            assert ha == pytest.approx(boundary_along_ray(meth, v, "accuracy") / abs(v), rel=1e-13, abs=0)
+            if v.real <= 0:
+                assert hs == pytest.approx(boundary_along_ray(meth, v, "stability") / abs(v), rel=1e-13, abs=0)
+    # the closed forms on the real axis: Euler |1 + z| <= 1 up to z = -2, RK4 up to 2.785...
+    assert step_advice([-10.0], method="euler").h_stable == pytest.approx(0.2, rel=1e-14)
+    assert step_advice([-1.0, -0.5j], method="rk4").table[0][1] == pytest.approx(2.785293563405282, rel=1e-12)
+
+
+def test_repeated_runs_reuse_the_stepper_and_the_step_check(monkeypatch):
+    m = Model("fast")
+    x = m.state("x", 1.0)
+    m.ode(x, -100.0 * x)
+    calls = {"eigs": 0, "build": 0}
+    real_eigs, real_build = simmod._jacobian_eigs, simmod.build_stepper
+
+    def eigs(*a, **k):
+        calls["eigs"] += 1
+        return real_eigs(*a, **k)
+
+    def build(*a, **k):
+        calls["build"] += 1
+        return real_build(*a, **k)
+    monkeypatch.setattr(simmod, "_jacobian_eigs", eigs)
+    monkeypatch.setattr(simmod, "build_stepper", build)
+    runs = []
+    for _ in range(3):
+        with pytest.warns(StepSizeWarning, match="-100"):   # the warning is repeated from the memo
+            runs.append(simulate(m, 0.3, method="euler", h=0.03))
+    assert calls == {"eigs": 1, "build": 1}
+    np.testing.assert_array_equal(runs[0]["x"], runs[2]["x"])
+    simulate(m, 0.3, method="euler", h=0.01)                    # another h: built and checked again
+    assert calls == {"eigs": 2, "build": 2}
+    m.parameter("k", 1.0)                                       # a changed model: a new System, new memo
+    simulate(m, 0.3, method="euler", h=0.01)
+    assert calls == {"eigs": 3, "build": 3}
