@@ -18,6 +18,10 @@ oscillators in a chain, 1-2 Hz) with one output (the chain's energy), over
   still no smaller than RK4's (the peers are never asked for more accuracy),
   all returning the same 101 output times.
 
+Times are the best CPU time of this process (``time.process_time``) over
+repeated calls, so that other processes on a loaded machine do not enter the
+ratios.
+
 Run: ``.venv/bin/python benchmarks/bench_codegen.py [--steps N]``
 """
 
@@ -113,12 +117,14 @@ AIMS = {"-O2": {"gcc": 1.2, "clang": 1.5}, "-O3 -march=native": {"gcc": 1.5, "cl
 
 
 def best_of(fun, repeat):
+    """Best CPU time of this process over ``repeat`` calls (robust to other processes on a loaded machine;
+    every path timed here runs in one thread)."""
     best = np.inf
     out = None
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         out = fun()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.process_time() - t0)
     return best, out
 
 
