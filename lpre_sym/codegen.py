@@ -7,6 +7,14 @@ and ``<math.h>``: CasADi's generated code of the model's fixed-step stepper
 the fixed-iteration Newton of the algebraic equations, the physical limits and
 the exact-delay history, wrapped in a small C API.
 
+Two emitters write the step. Without exact delays, multirate groups or
+step-lagging, the Runge–Kutta stages, the physical limits, the finiteness check
+and the Newton iterations of a DAE are plain C loops around CasADi's generated
+right-hand side (and Newton step, and outputs), with common subexpressions
+merged (``cse``); otherwise CasADi's code of the stepper's whole step graph is
+called directly. Either way a NaN or Inf of a state is reported (code
+NONFINITE) before the limits are applied, which would clamp it to a bound.
+
 Exact delays are ring buffers in C: the stepper's history is a shift register
 (each step drops the oldest sample of each delay and appends a new one); the
 generator recognises that structure in the graph and replaces the shifting by

@@ -74,7 +74,8 @@ class SimulationResult:
     notes : list of str
         What the run did that the caller should know (sampled inputs, …).
     status : numpy.ndarray or None
-        Per-step status of a fixed-step run (0 clean, 1 Newton not converged).
+        Per-step status of a fixed-step run (0 clean, 1 Newton not converged);
+        with ``t_out``, per output time the largest code since the previous one.
     """
 
     t: np.ndarray
@@ -373,7 +374,10 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         Output times (within [t0, t_end]); default: every step of a fixed-step
         run, the accepted steps of ``"merson-adaptive"``, a grid of spacing
         ``h`` for the integrators. Fixed-step values are linearly
-        interpolated onto ``t_out`` (noted).
+        interpolated onto ``t_out`` (noted); a fixed-step run stores only the
+        steps next to the output times while it runs (its memory does not
+        grow with the number of steps), and ``status`` then holds, per output
+        time, the largest code of the steps since the previous one.
     start : dict or OperatingPoint, keyword-only
         Start values by name (states, algebraic guesses, inputs' held values).
     past : callable or dict, keyword-only
@@ -381,7 +385,11 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         :meth:`lpre_sym.stepper.Stepper.initial_history`); default constant.
     t0 : float, keyword-only
     jit : bool, keyword-only
-        Compile the step to C (:func:`lpre_sym.codegen.jit_stepper`).
+        Compile the step to C (:func:`lpre_sym.codegen.jit_stepper`); states,
+        algebraic variables and outputs (delay-dependent ones included) come
+        from the compiled loop. The stepper, the step check and the compiled
+        library are memoised per model, method, h and options, so a repeated
+        call costs little more than the C loop.
     rtol, atol : float, keyword-only
         Tolerances of ``"merson-adaptive"`` and the integrators.
     warn : bool, keyword-only
