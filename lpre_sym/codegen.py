@@ -40,6 +40,7 @@ import shlex
 import shutil
 import subprocess
 import tempfile
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
@@ -47,7 +48,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import casadi as ca
 import numpy as np
 
-from .errors import CompilerError, DelayError, LpreError, ModelError
+from .errors import CompilerError, DelayError, LpreError, ModelError, SpecError, StepSizeWarning
 
 __all__ = ["codegen", "codegen_cli", "jit_stepper", "JitStepper", "MARKER", "STATUS_CODES",
            "cache_dir", "c_compiler"]
@@ -69,6 +70,7 @@ _CODEGEN_VERSION = "2"  # bump when the generated C changes, to invalidate JIT c
 # and the agreement with the Python path to rounding need IEEE semantics
 _JIT_FLAGS = ("-std=c99", "-O2", "-fno-math-errno", "-fPIC", "-shared")
 _CC_LINE_FLAGS = "-std=c99 -O2 -fno-math-errno"
+_FLOAT_NEWTON_TOL = 1e-5   # about 100 float ulps: the convergence test of single-precision builds
 _HEAP_INSTANCE_BYTES = 4096  # NAME_step / NAME_simulate allocate a larger instance instead of stacking it
 _TIMEOUT = 300.0  # s, for one compile
 
@@ -104,6 +106,7 @@ class _Target:
     stepper: Any = None                              # the Stepper (the loop emitter reads its tableau)
     frozen: Tuple[Tuple[str, float], ...] = ()       # parameters fixed at generation (they set delay times)
     p_index: Tuple[int, ...] = ()                    # positions of p_names in the model's parameter vector
+    real: str = "double"                             # the C floating type of every value ("float": single)
     nhist: int = field(init=False)
 
     def __post_init__(self):
@@ -345,6 +348,23 @@ def _cnum(v: float) -> str:
 def _array(ctype: str, name: str, items: Sequence[str], pad: str) -> str:
     body = ", ".join(items) if items else pad
     return f"{ctype} {name}[] = {{{body}}};\n"
+
+
+_C_TOKENS = re.compile(r'(/\*.*?\*/|"(?:\\.|[^"\\])*"|//[^\n]*)', re.S)
+_C_FLOAT_LITERAL = re.compile(r"(?<![\w.])((?:\d+\.\d*|\.\d+)(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+)(?![\w.])")
+
+
+def _single(text: str) -> str:
+    """The generated C in single precision: every ``double`` a ``float``, every floating literal an
+    ``f`` literal (no silent promotion to double), ``<tgmath.h>`` so that sqrt, pow, sin, fmax, ...
+    take their float versions, ``HUGE_VALF``. Comments and string literals are left alone."""
+    parts = _C_TOKENS.split(text)
+    for i in range(0, len(parts), 2):
+        seg = re.sub(r"\bdouble\b", "float", parts[i])
+        seg = _C_FLOAT_LITERAL.sub(r"\1f", seg)
+        seg = re.sub(r"\bHUGE_VAL\b", "HUGE_VALF", seg)
+        parts[i] = seg.replace("#include <math.h>", "#include <tgmath.h>")
+    return "".join(parts)
 
 
 def _loop_eligible(t: _Target) -> bool:
@@ -590,6 +610,8 @@ def _emit(t: _Target) -> Tuple[str, str, str]:
       f" *\n"
       f" * Model {N}: fixed-step {t.method}, h = {t.h!r} s; {t.nx} states, {t.nz} algebraic variables,\n"
       f" * {t.nu} inputs, {t.np_} parameters, {t.ny} outputs. Self-contained C99: only the C library and <math.h>.\n"
+      + (" * SINGLE PRECISION: every value is a C float (IEEE binary32), float literals, <tgmath.h>.\n"
+         if t.real == "float" else "") +
       f" * Each step: the {t.method} stages (algebraic variables by a fixed number of Newton iterations at\n"
       f" * every stage), then the physical limits, then the algebraic variables and outputs at the new state.\n"
       f" *\n"
@@ -893,6 +915,8 @@ def _emit(t: _Target) -> Tuple[str, str, str]:
           f"    if (k % every == 0 || k == n) {{\n"
           f"      printf(\"%.17g\", inst.t);\n      for (i = 0; i < {U}_NX; ++i) printf(\" %.17g\", x[i]);\n"
           f"      printf(\"\\n\");\n    }}\n  }}\n  return 0;\n}}\n")
+    if t.real == "float":
+        source, header, ex = _single(source), _single(header), _single(ex)
     return source, header, ex
 
 
@@ -938,12 +962,16 @@ class CodegenOverwriteError(LpreError, FileExistsError):
 # the public entry points
 # ---------------------------------------------------------------------------
 
-def _prepare(model, *, method, h, delays, newton_iters, name=None):
+def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double"):
     """(target, stepper) from a Model, System or Stepper, approximating or keeping delays as asked."""
     from .model import Model, System
     from .stepper import Stepper, build_stepper
+    if real not in ("double", "float"):
+        raise SpecError(f"real must be 'double' or 'float' (single precision); got {real!r}")
     if isinstance(model, Stepper):
-        return _target_from_stepper(model, name), model
+        t = _target_from_stepper(model, name)
+        t.real = real
+        return t, model
     if not isinstance(model, (Model, System)):
         raise TypeError(f"expected an lpre_sym Model, System or Stepper, got {type(model).__name__}")
     d_names = [d.name for d in model.delays] if isinstance(model, Model) else list(model.d_names)
@@ -966,8 +994,13 @@ def _prepare(model, *, method, h, delays, newton_iters, name=None):
         mode = None
     else:
         raise DelayError(f"delays must be None, 'exact', an approximant spec or a dict by delay name; got {delays!r}")
-    st = build_stepper(model, method, h, delays=mode, newton_iters=newton_iters)
+    # single precision cannot resolve the default Newton tolerance (1e-8 < float epsilon 1.2e-7)
+    tol = {} if real == "double" else {"newton_tol": _FLOAT_NEWTON_TOL}
+    st = build_stepper(model, method, h, delays=mode, newton_iters=newton_iters, **tol)
     t = _target_from_stepper(st, name)
+    t.real = real
+    if real == "float" and st.nz:
+        notes.append(f"single precision: Newton tolerance {_FLOAT_NEWTON_TOL:g} (relative increment)")
     t.notes = tuple(notes) + t.notes
     if not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", t.name):
         raise ModelError(f"name {t.name!r} must be a C identifier (letters, digits, '_') to name the C code")
@@ -975,7 +1008,7 @@ def _prepare(model, *, method, h, delays, newton_iters, name=None):
 
 
 def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=None, name: Optional[str] = None,
-            newton_iters: int = 4, overwrite: bool = True) -> Dict[str, str]:
+            newton_iters: int = 4, overwrite: bool = True, real: str = "double") -> Dict[str, str]:
     """Write self-contained C code of a model's fixed-step stepper.
 
     Writes ``NAME.c``, ``NAME.h`` and ``example_main.c`` into ``directory``
@@ -1006,6 +1039,12 @@ def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=No
     overwrite : bool, keyword-only
         Replace files written earlier by codegen (those with the marker
         comment). A file without the marker is never overwritten.
+    real : {"double", "float"}, keyword-only
+        The C type of every value. ``"float"``: single precision for chips with
+        a single-precision FPU (float literals, ``<tgmath.h>`` so that the
+        float versions of the math functions are called); the header then
+        states paper 2's rounding limit ρ* of the method for δ = 1e-6 and the
+        model's stiffness at its defaults.
 
     Returns
     -------
@@ -1031,7 +1070,7 @@ def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=No
     >>> sorted(files)                                                  # doctest: +SKIP
     ['c', 'example', 'h']
     """
-    t, st = _prepare(model, method=method, h=h, delays=delays, newton_iters=newton_iters, name=name)
+    t, st = _prepare(model, method=method, h=h, delays=delays, newton_iters=newton_iters, name=name, real=real)
     _generation_step_check(t, st)
     return _write(t, directory, overwrite=overwrite)
 
@@ -1052,6 +1091,18 @@ def _generation_step_check(t: _Target, st):
         return
     _step_check(s, st.method.name, st.h, x0, z0, u0, p, notes, st.substeps or None, stacklevel=4)
     t.notes = t.notes + tuple(f"step check at the defaults: {n}" for n in notes)
+    if t.real == "float":
+        from .methods import step_advice
+        from .simulate import _jacobian_eigs
+        try:
+            eigs = _jacobian_eigs(s, x0, z0, u0, p)
+        except np.linalg.LinAlgError:
+            eigs = None
+        if eigs is not None and eigs.size:
+            r = step_advice(eigs, method=st.method.name).rounding(st.h, "single")
+            t.notes = t.notes + (f"single precision: {r}",)
+            if not r.ok:
+                warnings.warn(f"model {s.name!r}, real='float': {r}", StepSizeWarning, stacklevel=3)
 
 
 def _write(t: _Target, directory, *, overwrite: bool) -> Dict[str, str]:
@@ -1172,13 +1223,16 @@ class JitStepper:
         self.x0, self.z0, self.u0, self.p0 = target.x0, target.z0, target.u0, target.p0
         self.p_index = np.asarray(target.p_index, dtype=int)
         self.frozen = dict(target.frozen)
+        self.real = target.real
+        self._dtype = np.float32 if target.real == "float" else np.float64
+        self._ctype = ctypes.c_float if target.real == "float" else ctypes.c_double
         N = target.name
-        dp = ctypes.POINTER(ctypes.c_double)
+        dp = ctypes.POINTER(self._ctype)
         ip = ctypes.POINTER(ctypes.c_int)
         vp = ctypes.c_void_p
         sig = {
             "work_size": ([], ctypes.c_size_t),
-            "init": ([vp, dp, dp, dp, ctypes.c_double], ctypes.c_int),
+            "init": ([vp, dp, dp, dp, self._ctype], ctypes.c_int),
             "set_history": ([vp, dp], ctypes.c_int),
             "get_history": ([vp, dp], ctypes.c_int),
             "instance_run": ([vp, dp, ctypes.c_int, dp, ctypes.c_int, dp, dp, dp, ip, ip], ctypes.c_int),
@@ -1195,20 +1249,20 @@ class JitStepper:
             self._c[key] = f
         self._size = int(self._c["work_size"]())
 
-    @staticmethod
-    def _vec(v, n, what):
-        a = np.ascontiguousarray(np.asarray(v, dtype=float).ravel())
+    def _vec(self, v, n, what):
+        a = np.ascontiguousarray(np.asarray(v, dtype=self._dtype).ravel())
         if a.size != n:
             raise ValueError(f"{what}: expected {n} values, got {a.size}")
         return a
 
-    @staticmethod
-    def _ptr(a):
+    def _ptr(self, a):
         if a is None:
             return None
         if a.size == 0:  # an empty vector: any valid pointer (C has no zero-length arrays)
-            return ctypes.cast((ctypes.c_double * 1)(), ctypes.POINTER(ctypes.c_double))
-        return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+            return ctypes.cast((self._ctype * 1)(), ctypes.POINTER(self._ctype))
+        if a.dtype != self._dtype:
+            raise TypeError(f"expected a {self.real} array, got {a.dtype}")
+        return a.ctypes.data_as(ctypes.POINTER(self._ctype))
 
     def _instance(self, x0, hist0, u0, p, t0):
         inst = ctypes.create_string_buffer(self._size)
@@ -1224,7 +1278,7 @@ class JitStepper:
         """The history of a constant past at ``x0``, ``u0``, ``p`` (defaults: the model's), as ``NAME_init`` makes it."""
         inst, _, _ = self._instance(self.x0 if x0 is None else x0, None, self.u0 if u0 is None else u0,
                                     self.p0 if p is None else p, t0)
-        out = np.zeros(self.nhist)
+        out = np.zeros(self.nhist, dtype=self._dtype)
         self._c["get_history"](inst, self._ptr(out))
         return out
 
@@ -1256,16 +1310,16 @@ class JitStepper:
             (their values are NaN).
         """
         ncols = self.nu * self.nucol
-        U = np.asarray(U, dtype=float)
+        U = np.asarray(U, dtype=self._dtype)
         n = int(U.shape[0]) if U.ndim else 0
         U = np.ascontiguousarray(U.reshape(n, ncols))
         if n >= 2 ** 31:
             raise ValueError("too many steps for one call (at most 2**31 - 1)")
         first = U[0, : self.nu] if n and self.nu else self.u0
         inst, _, p = self._instance(x0, hist0, first, p, t0)
-        X = np.empty((n, self.nx))
-        Z = np.empty((n, self.nz))
-        Y = np.empty((n, self.ny))
+        X = np.empty((n, self.nx), dtype=self._dtype)
+        Z = np.empty((n, self.nz), dtype=self._dtype)
+        Y = np.empty((n, self.ny), dtype=self._dtype)
         status = np.zeros(max(n, 1), dtype=np.intc)
         done = ctypes.c_int(0)
         rc = self._c["instance_run"](inst, self._ptr(U), ncols, self._ptr(p), n, self._ptr(X), self._ptr(Z),
@@ -1321,19 +1375,20 @@ class JitStepper:
                 raise ValueError("keep must be increasing step indices within [0, n_steps)")
         first = None
         if u_block is None:
-            uu = self._vec(self.u0 if u is None else u, ncols, "u") if ncols else np.zeros(0)
+            uu = self._vec(self.u0 if u is None else u, ncols, "u") if ncols else np.zeros(0, self._dtype)
             first = uu[: self.nu]
         else:
             first = np.asarray(u_block(0, 1), float).reshape(1, ncols)[0, : self.nu] if n_steps and ncols \
                 else self.u0
         inst, _, pp = self._instance(x0, hist0, first, p, t0)
         if out is None:
-            out = (np.empty((n_keep, self.nx)), np.empty((n_keep, self.nz)), np.empty((n_keep, self.ny)),
+            dt = self._dtype
+            out = (np.empty((n_keep, self.nx), dt), np.empty((n_keep, self.nz), dt), np.empty((n_keep, self.ny), dt),
                    np.zeros(n_keep, dtype=np.intc))
         X, Z, Y, S = out
-        for A, n_c, dt in ((X, self.nx, np.float64), (Z, self.nz, np.float64), (Y, self.ny, np.float64)):
-            if A.shape != (n_keep, n_c) or A.dtype != dt or not A.flags.c_contiguous:
-                raise ValueError(f"out: expected C-contiguous float64 arrays of shape ({n_keep}, {n_c})")
+        for A, n_c in ((X, self.nx), (Z, self.nz), (Y, self.ny)):
+            if A.shape != (n_keep, n_c) or A.dtype != self._dtype or not A.flags.c_contiguous:
+                raise ValueError(f"out: expected C-contiguous {self.real} arrays of shape ({n_keep}, {n_c})")
         if S.shape != (n_keep,) or S.dtype != np.intc or not S.flags.c_contiguous:
             raise ValueError(f"out: expected a C-contiguous intc status array of shape ({n_keep},)")
         run = self._c["instance_run_sampled"]
@@ -1352,9 +1407,9 @@ class JitStepper:
             if u_block is None:
                 ublk, stride = uu, 0
             else:
-                ublk = np.ascontiguousarray(np.asarray(u_block(a, b), float).reshape(b - a, ncols))
+                ublk = np.ascontiguousarray(np.asarray(u_block(a, b), self._dtype).reshape(b - a, ncols))
                 stride = ncols
-            off = lambda A: (A[r0:].ctypes.data_as(ctypes.POINTER(ctypes.c_double))  # noqa: E731
+            off = lambda A: (A[r0:].ctypes.data_as(ctypes.POINTER(self._ctype))  # noqa: E731
                              if A.shape[1] and nk else None)
             rc = run(inst, self._ptr(ublk), stride, self._ptr(pp), b - a,
                      ka.ctypes.data_as(llp) if ka is not None and ka.size else
@@ -1372,7 +1427,7 @@ class JitStepper:
     def _state(self, inst):
         """(x, z, y) of an instance (the struct's first three arrays)."""
         dims = [max(n, 1) for n in (self.nx, self.nz, self.ny)]
-        raw = np.frombuffer(inst, dtype=np.float64, count=sum(dims))
+        raw = np.frombuffer(inst, dtype=self._dtype, count=sum(dims))
         o1, o2 = dims[0], dims[0] + dims[1]
         return raw[: self.nx].copy(), raw[o1:o1 + self.nz].copy(), raw[o2:o2 + self.ny].copy()
 
@@ -1382,22 +1437,22 @@ class JitStepper:
         X, Z, Y, st = self.simulate(x, hist, u.reshape(1, -1), p, t, outputs=True)
         # the history after the step: rerun with the instance kept
         inst, _, pp = self._instance(x, hist, u[: self.nu], p, t)
-        xn = np.zeros(self.nx)
+        xn = np.zeros(self.nx, self._dtype)
         self._c["instance_run"](inst, self._ptr(u), 0, self._ptr(pp), 1, self._ptr(xn), None, None, None, None)
-        hn = np.zeros(self.nhist)
+        hn = np.zeros(self.nhist, self._dtype)
         self._c["get_history"](inst, self._ptr(hn))
         return X[0], hn, Z[0], int(st[0]), Y[0]
 
     def c_step(self, x, u, p):
         """``NAME_step`` itself (constant past): ``(x_next, return code)``."""
-        xn = np.zeros(self.nx)
+        xn = np.zeros(self.nx, self._dtype)
         rc = self._c["step"](self._ptr(self._vec(x, self.nx, "x")), self._ptr(self._vec(u, self.nu, "u")),
                              self._ptr(self._vec(p, self.np, "p")), self._ptr(xn))
         return xn, int(rc)
 
     def c_simulate(self, x0, u, p, n_steps):
         """``NAME_simulate`` itself (u held, constant past at x0): ``(x_out (n_steps, nx), return code)``."""
-        out = np.full((int(n_steps), self.nx), np.nan)
+        out = np.full((int(n_steps), self.nx), np.nan, dtype=self._dtype)
         rc = self._c["simulate"](self._ptr(self._vec(x0, self.nx, "x0")), self._ptr(self._vec(u, self.nu, "u")),
                                  self._ptr(self._vec(p, self.np, "p")), int(n_steps), self._ptr(out))
         return out, int(rc)
@@ -1408,7 +1463,7 @@ class JitStepper:
 
 def _cache_key(t: _Target, cc: List[str], flags: Sequence[str]) -> str:
     hsh = hashlib.sha256()
-    for part in (_CODEGEN_VERSION, ca.__version__, t.fingerprint, t.name, t.method, repr(t.h),
+    for part in (_CODEGEN_VERSION, ca.__version__, t.fingerprint, t.name, t.method, repr(t.h), t.real,
                  t.fn.serialize(), *(f.serialize() if f is not None else "" for f in (t.zsolve, t.hist0)),
                  repr((t.x_names, t.z_names, t.u_names, t.p_names, t.delays, t.limits)),
                  _compiler_identity(tuple(cc)), " ".join(cc), " ".join(flags)):
@@ -1439,7 +1494,7 @@ def _load(path: Path, t: _Target) -> Optional[ctypes.CDLL]:
 
 def jit_stepper(stepper_or_model, *, method: str = "rk4", h: float = 1e-3, delays=None,
                 newton_iters: int = 4, name: Optional[str] = None, cache: Optional[os.PathLike] = None,
-                flags: Sequence[str] = _JIT_FLAGS) -> JitStepper:
+                flags: Sequence[str] = _JIT_FLAGS, real: str = "double") -> JitStepper:
     """Generate, compile and load a model's stepper as a shared library (``simulate(..., jit=True)``).
 
     The library is cached in :func:`cache_dir` (or ``cache``) under a hash of
@@ -1456,7 +1511,10 @@ def jit_stepper(stepper_or_model, *, method: str = "rk4", h: float = 1e-3, delay
     cache : path, keyword-only
         Cache directory (default :func:`cache_dir`).
     flags : sequence of str, keyword-only
-        Compiler flags (default ``-std=c99 -O2 -fPIC -shared``).
+        Compiler flags (default ``-std=c99 -O2 -fno-math-errno -fPIC -shared``).
+    real : {"double", "float"}, keyword-only
+        The C type (see :func:`codegen`); with ``"float"`` the arrays passed
+        and returned are ``float32``.
 
     Returns
     -------
@@ -1476,7 +1534,7 @@ def jit_stepper(stepper_or_model, *, method: str = "rk4", h: float = 1e-3, delay
     >>> X, Z, st = js.simulate([1.0], [], np.zeros((100, 0)), [], 0.0)   # doctest: +SKIP
     """
     t, stepper = _prepare(stepper_or_model, method=method, h=h, delays=delays, newton_iters=newton_iters,
-                          name=name)
+                          name=name, real=real)
     cc = c_compiler()
     flags = tuple(flags)
     key = _cache_key(t, cc, flags)

@@ -1135,6 +1135,39 @@ class StepAdvice:
         pick = lambda m: tuple(_py(v) for v in lam[m])  # noqa: E731
         return StepCheck(h, pick(~unst & ~st), pick(unst & st), pick(~acc))
 
+    def rounding(self, h, precision="single") -> "RoundingCheck":
+        """Paper 2's rounding limit at a chosen step: is the stiffness within ``ρ*``, and does the
+        slowest root's ``|hλ|`` stay above the rounding error δ?
+
+        ``ρ*`` is :func:`rounding_limit` along the direction of the fastest
+        eigenvalue; ``ρ`` the ratio of the largest to the smallest ``|λ|``
+        (zero eigenvalues ignored).
+
+        Examples
+        --------
+        >>> from lpre_sym.methods import step_advice
+        >>> r = step_advice([-2e4, -0.01], method="euler").rounding(1e-5, "single")
+        >>> r.ok, r.h_lambda_min < r.delta
+        (False, True)
+        """
+        h = _positive(h, "h")
+        lam = np.array([row[0] for row in self.table], dtype=complex)
+        lam = lam[np.abs(lam) > 0]
+        if isinstance(precision, str):
+            if precision.lower() not in ROUNDING_ERROR:
+                raise SpecError(f"unknown precision {precision!r}; use 'single', 'double' or a positive float")
+            delta = ROUNDING_ERROR[precision.lower()]
+        else:
+            delta = _positive(precision, "precision")
+        if lam.size == 0:
+            return RoundingCheck(h, delta, 1.0, math.inf, math.inf, True)
+        mags = np.abs(lam)
+        fast = complex(lam[int(np.argmax(mags))])
+        rho_star = rounding_limit(self.method, fast, delta, tol=self.tol, damping_tol=self.damping_tol)
+        rho = float(mags.max() / mags.min())
+        hmin = float(h * self.weight * mags.min())
+        return RoundingCheck(h, delta, rho, float(rho_star), hmin, bool(rho <= rho_star and hmin >= delta))
+
     def __str__(self):
         tab = self.method
         unit = "" if self.weight == 1.0 else f" (h/{self.weight:g}: step per unit cost)"
@@ -1168,6 +1201,25 @@ class StepAdvice:
         for note in self.notes:
             lines.append(f"note: {note}")
         return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class RoundingCheck:
+    """Result of :meth:`StepAdvice.rounding` (paper 2, "Rounding limit")."""
+
+    h: float
+    delta: float          # relative rounding error δ
+    rho: float            # stiffness ratio max|λ| / min|λ|
+    rho_star: float       # rounding limit ρ* of the method along the fastest root
+    h_lambda_min: float   # |hλ| of the slowest root
+    ok: bool              # rho <= rho_star and h_lambda_min >= delta
+
+    def __str__(self):
+        verdict = "OK" if self.ok else "VIOLATED"
+        return (f"rounding limit (δ = {self.delta:g}): stiffness ρ = {self.rho:.3g}, ρ* = {self.rho_star:.3g}; "
+                f"slowest root |hλ| = {self.h_lambda_min:.3g} at h = {self.h:g} -> {verdict}"
+                + ("" if self.ok else " (the slowest root's change per step drowns in rounding, or the roots "
+                   "span more than the precision resolves)"))
 
 
 def _py(v):

@@ -652,3 +652,41 @@ def test_compiled_multirate_and_step_lag_equal_the_python_path(tmp_path, monkeyp
     a, b = _sim_pair(m, 0.2, method="rk4", h=2e-3, substeps={"fast_": 4}, step_lag=["p2"])
     _agree(a, b)
     assert a["X"].max() == 1.1   # the limit acts
+
+
+@pytest.mark.parametrize("key", ["ode", "dae", "exact", "exact_dae"])
+def test_single_precision_build_against_the_double_build(key, tmp_path, monkeypatch):
+    import re
+    monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path))
+    make, opts = CASES[key]
+    m = make()
+    files = codegen(m, tmp_path / "c", real="float", **opts)
+    c, h = Path(files["c"]).read_text(), Path(files["h"]).read_text()
+    # no double left in the code (comments aside); -Wdouble-promotion: no silent promotion either
+    code = re.sub(r"/\*.*?\*/", "", c, flags=re.S)
+    assert not re.search(r"\bdouble\b", code) and "SINGLE PRECISION" in h and "rounding limit" in h
+    _compile(STRICT + ["-O2", "-Wdouble-promotion", "-c", files["c"], "-o", str(tmp_path / "f.o")], tmp_path / "c")
+    jf = jit_stepper(m, real="float", **opts)
+    jd = jit_stepper(m, **opts)
+    n = 400
+    hist = jd.initial_history()
+    Xd, _, Yd, sd = jd.simulate(jd.x0, hist, np.tile(jd.u0, (n, 1)), jd.p0, 0.0, outputs=True)
+    Xf, _, Yf, sf = jf.simulate(jf.x0, hist, np.tile(jf.u0, (n, 1)), jf.p0, 0.0, outputs=True)
+    assert Xf.dtype == np.float32 and np.all(sd == 0) and np.all(sf == 0)
+    err = np.max(np.abs(Xf - Xd)) / np.max(np.abs(Xd))
+    eps = float(np.finfo(np.float32).eps)
+    # within the single-precision error (n steps of rounding at most), and really single (not double)
+    assert 1e3 * np.finfo(float).eps < err < n * eps, err
+    if jd.ny:
+        assert np.max(np.abs(Yf - Yd)) / np.max(np.abs(Yd)) < n * eps
+
+
+def test_rounding_limit_reported_for_the_chosen_step():
+    from lpre_sym.methods import rounding_limit, step_advice
+    adv = step_advice([-1e4, -2.0], method="rk4")
+    r = adv.rounding(1e-4, "single")
+    assert r.rho == pytest.approx(5e3) and r.rho_star == pytest.approx(rounding_limit("rk4", -1, "single"))
+    assert r.h_lambda_min == pytest.approx(2e-4) and r.ok
+    tiny = adv.rounding(1e-7, "single")      # the slow root moves by 2e-7 per step: below δ = 1e-6
+    assert not tiny.ok and "VIOLATED" in str(tiny)
+    assert not step_advice([-1e12, -1.0], method="rk4").rounding(1e-12, "single").ok   # ρ above ρ*
