@@ -110,14 +110,14 @@ def step_check_costs():
         lam = np.concatenate([-rng.uniform(1.0, 2e4, n - half),
                               -rng.uniform(0.1, 50, half // 2) + 1j * rng.uniform(1, 500, half // 2)])
         lam = np.concatenate([lam, lam[n - half:].conj()])
-        t0 = time.perf_counter()
+        t0 = time.process_time()    # CPU time: robust to other processes on the machine
         adv = step_advice(lam, method="rk4")
-        t_vec = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        t_vec = time.process_time() - t0
+        t0 = time.process_time()
         for v, _, _ in adv.table:
             boundary_along_ray("rk4", v, "accuracy")
             boundary_along_ray("rk4", v, "stability")
-        t_loop = time.perf_counter() - t0
+        t_loop = time.process_time() - t0
         print(f"  {n:4d} eigenvalues ({len(adv.table)} rays): {t_vec:.3f} s vs {t_loop:.3f} s per ray: "
               f"{t_loop / t_vec:.1f}x faster")
     m = build()

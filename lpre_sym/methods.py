@@ -1236,7 +1236,8 @@ def _directions(lam):
                     np.where(lam.real == 0, 1j * np.copysign(1.0, lam.imag), gen))
 
 
-_ROWS_PER_BLOCK = 64  # rays scanned at once (bounds the scan's memory: rows x 2 n_scan points)
+_ROWS_PER_BLOCK = 64  # rays scanned at once (bounds the scan's memory: rows x _SCAN_BLOCK points)
+_SCAN_BLOCK = 256     # scan points per evaluation
 
 
 def _boundaries(tab, dirs, kind, tol, damping_tol, w, n_scan):
@@ -1251,11 +1252,22 @@ def _boundaries(tab, dirs, kind, tol, damping_tol, w, n_scan):
     frac = np.arange(1, 65, dtype=float)
     for b0 in range(0, dirs.size, _ROWS_PER_BLOCK):
         d = dirs[b0:b0 + _ROWS_PER_BLOCK]
-        mask = np.asarray(test(w * r[None, :] * d[:, None]), dtype=bool)
         res = np.zeros(d.size)
-        first_out = np.where((~mask).any(axis=1), np.argmax(~mask, axis=1), -1)
+        # the scan in blocks of increasing r, each only for the rays still inside: the first exit is
+        # the same as that of the whole scan, and most rays leave halfway (the grid reaches far out)
+        first_out = np.full(d.size, -1)
+        live = np.arange(d.size)
+        for c0 in range(0, r.size, _SCAN_BLOCK):
+            if live.size == 0:
+                break
+            rb = r[c0:c0 + _SCAN_BLOCK]
+            out_b = ~np.asarray(test(w * rb[None, :] * d[live, None]), dtype=bool)
+            hit = out_b.any(axis=1)
+            first_out[live[hit]] = c0 + np.argmax(out_b[hit], axis=1)
+            live = live[~hit]
+        mask0 = first_out != 0
         res[first_out < 0] = math.inf
-        todo = np.flatnonzero(mask[:, 0] & (first_out > 0))
+        todo = np.flatnonzero(mask0 & (first_out > 0))
         if todo.size:
             k = first_out[todo]
             lo, hi, dd = r[k - 1].copy(), r[k].copy(), d[todo]
