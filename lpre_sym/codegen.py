@@ -65,7 +65,7 @@ STATUS_CODES = {
     4: "NOMEM: NAME_step / NAME_simulate could not allocate their instance (large delay history)",
 }
 
-_CODEGEN_VERSION = "2"  # bump when the generated C changes, to invalidate JIT caches
+_CODEGEN_VERSION = "3"  # bump when the generated C changes, to invalidate JIT caches
 # -fno-math-errno lets sqrt/pow be inlined (no errno side effect); never -ffast-math: the NaN checks
 # and the agreement with the Python path to rounding need IEEE semantics
 _JIT_FLAGS = ("-std=c99", "-O2", "-fno-math-errno", "-fPIC", "-shared")
@@ -460,7 +460,7 @@ def _loop_kernel(t: _Target) -> _Kernel:
 
     def newton(xname, ucol):
         a(f"  arg[0] = {xname}; arg[2] = u + {U}_NU * {ucol}; res[0] = zn; res[1] = &ez;\n"
-          f"  for (it = 0; it < {int(st.newton_iters)}; ++it) {{\n  {call(f_nwt).strip()}\n"
+          f"  for (it = 0; it < {int(st.newton_iters)}; ++it) {{\n    {call(f_nwt).strip()}\n"
           f"    for (i = 0; i < {U}_NZ; ++i) z[i] = zn[i];\n  }}\n"
           f"  if (ez > 0.0) newton_bad = 1;\n")
 

@@ -636,7 +636,6 @@ def test_full_run_peak_memory_is_close_to_its_result(tmp_path):
 
 def test_compiled_multirate_and_step_lag_equal_the_python_path(tmp_path, monkeypatch):
     """The graph emitter (multirate groups, step-lagged algebraic variables) against mapaccum."""
-    from lpre_sym.stepper import lag_partition  # noqa: F401 - the feature under test
     monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path))
     m = Model("two")
     X = m.state("X", 1.0)
