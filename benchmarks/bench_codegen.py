@@ -18,7 +18,7 @@ oscillators in a chain, 1-2 Hz) with one output (the chain's energy), over
   still no smaller than RK4's (the peers are never asked for more accuracy),
   all returning the same 101 output times.
 
-Times are the best CPU time of this process (``time.process_time``) over
+Times are the best CPU time of the calling thread (``time.thread_time``) over
 repeated calls, so that other processes on a loaded machine do not enter the
 ratios.
 
@@ -117,14 +117,14 @@ AIMS = {"-O2": {"gcc": 1.2, "clang": 1.5}, "-O3 -march=native": {"gcc": 1.5, "cl
 
 
 def best_of(fun, repeat):
-    """Best CPU time of this process over ``repeat`` calls (robust to other processes on a loaded machine;
-    every path timed here runs in one thread)."""
+    """Best CPU time of the calling thread over ``repeat`` calls (robust to other processes on a loaded
+    machine and to spinning BLAS threads; every path timed here runs in this thread)."""
     best = np.inf
     out = None
     for _ in range(repeat):
-        t0 = time.process_time()
+        t0 = time.thread_time()
         out = fun()
-        best = min(best, time.process_time() - t0)
+        best = min(best, time.thread_time() - t0)
     return best, out
 
 

@@ -8,8 +8,8 @@ explicit method. RK4 with h = 1e-4 s is stable (h|λ| <= 2.2 < 2.785).
 SciPy runs at the tightest of a ladder of tolerances whose error is still equal
 to or worse than ours (it is not asked for more accuracy than we deliver);
 both errors are measured against LSODA at rtol = 1e-12 on 1001 output points.
-Prints the times (CPU time of this process, robust to other processes on the
-machine) and their ratio. Then the cost of the step check
+Prints the times (CPU time of the calling thread, robust to other processes on
+the machine and to idle BLAS threads) and their ratio. Then the cost of the step check
 (``warn=True``): ``step_advice`` over 40 / 200 / 800 eigenvalues, vectorised,
 against the per-eigenvalue ray scans it replaced (``boundary_along_ray`` once
 per eigenvalue and region, measured in the same run), and a repeated 100-step
@@ -64,18 +64,18 @@ def main():
     m = build()
     y0 = np.zeros(2 * N_OSC + N_ACT)
     t_eval = np.linspace(0, T_END, 1001)
-    t0 = time.process_time()
+    t0 = time.thread_time()
     ref = solve_ivp(rhs, (0, T_END), y0, method="LSODA", rtol=1e-12, atol=1e-14, t_eval=t_eval)
-    print(f"reference LSODA: {time.process_time() - t0:.2f} s")
+    print(f"reference LSODA: {time.thread_time() - t0:.2f} s")
     names = [f"x{i}" for i in range(N_OSC)] + [f"v{i}" for i in range(N_OSC)] + [f"a{j}" for j in range(N_ACT)]
 
     times = []
     for _ in range(2):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            t0 = time.process_time()
+            t0 = time.thread_time()
             res = simulate(m, T_END, method="rk4", h=H, t_out=t_eval)
-            times.append(time.process_time() - t0)
+            times.append(time.thread_time() - t0)
     t_ours = min(times)
     ours = np.vstack([res[n] for n in names])
     err_ours = np.max(np.abs(ours - ref.y))
@@ -84,9 +84,9 @@ def main():
 
     chosen = None
     for rtol in (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10):
-        t0 = time.process_time()
+        t0 = time.thread_time()
         sol = solve_ivp(rhs, (0, T_END), y0, method="RK45", rtol=rtol, atol=rtol * 1e-3, t_eval=t_eval)
-        dt = time.process_time() - t0
+        dt = time.thread_time() - t0
         err = np.max(np.abs(sol.y - ref.y))
         print(f"  scipy RK45 rtol={rtol:.0e}: {sol.nfev} rhs evals, {dt:.3f} s, max error {err:.2e}")
         if err >= err_ours:
@@ -111,14 +111,14 @@ def step_check_costs():
         lam = np.concatenate([-rng.uniform(1.0, 2e4, n - half),
                               -rng.uniform(0.1, 50, half // 2) + 1j * rng.uniform(1, 500, half // 2)])
         lam = np.concatenate([lam, lam[n - half:].conj()])
-        t0 = time.process_time()    # CPU time: robust to other processes on the machine
+        t0 = time.thread_time()    # CPU time of this thread: robust to the machine's load
         adv = step_advice(lam, method="rk4")
-        t_vec = time.process_time() - t0
-        t0 = time.process_time()
+        t_vec = time.thread_time() - t0
+        t0 = time.thread_time()
         for v, _, _ in adv.table:
             boundary_along_ray("rk4", v, "accuracy")
             boundary_along_ray("rk4", v, "stability")
-        t_loop = time.process_time() - t0
+        t_loop = time.thread_time() - t0
         print(f"  {n:4d} eigenvalues ({len(adv.table)} rays): {t_vec:.3f} s vs {t_loop:.3f} s per ray: "
               f"{t_loop / t_vec:.1f}x faster")
     m = build()
@@ -126,25 +126,25 @@ def step_check_costs():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for jit in (False, True):
-            t0 = time.process_time()
+            t0 = time.perf_counter()    # wall time: the compiler runs in a child process
             simulate(m, 100 * H, method="rk4", h=H, jit=jit)
-            first = time.process_time() - t0
+            first = time.perf_counter() - t0
             reps = []
             for _ in range(10):
-                t0 = time.process_time()
+                t0 = time.thread_time()
                 simulate(m, 100 * H, method="rk4", h=H, jit=jit)
-                reps.append(time.process_time() - t0)
+                reps.append(time.thread_time() - t0)
             t_ivp = min(_timed(lambda: solve_ivp(rhs, (0, 100 * H), y0, method="RK45", rtol=1e-6, atol=1e-9))
                         for _ in range(10))
-            print(f"100-step call, 40 states, warn=True, jit={jit}: first {first:.3f} s (build"
+            print(f"100-step call, 40 states, warn=True, jit={jit}: first {first:.3f} s wall (build"
                   f"{', compile' if jit else ''}), then {1e3 * min(reps):.2f} ms vs solve_ivp RK45 "
                   f"{1e3 * t_ivp:.2f} ms: {t_ivp / min(reps):.1f}x faster (aim > 1)")
 
 
 def _timed(fun):
-    t0 = time.process_time()
+    t0 = time.thread_time()
     fun()
-    return time.process_time() - t0
+    return time.thread_time() - t0
 
 
 if __name__ == "__main__":
