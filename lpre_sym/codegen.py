@@ -1207,7 +1207,13 @@ class JitStepper:
     name, method, h, nx, nz, nu, np, ny, nhist, nucol
         As in the generated header (``nucol`` input columns per step).
     x0, z0, u0, p0 : numpy.ndarray
-        The model's default values.
+        The model's default values (``p0`` without the frozen parameters).
+    p_index : numpy.ndarray of int
+        Positions of the library's parameters in the model's parameter vector.
+    frozen : dict
+        Parameters fixed at generation because they set delay times (name -> value).
+    real : str
+        ``"double"`` or ``"float"`` (then every array passed and returned is ``float32``).
     stepper
         The :class:`lpre_sym.stepper.Stepper` it was generated from.
     """
