@@ -490,7 +490,7 @@ def chain_model(n_osc=200):
     return m
 
 
-@pytest.mark.parametrize("key", ["ode", "dae", "exact", "exact_dae", "chain400"])
+@pytest.mark.parametrize("key", ["ode", "dae", "exact", "exact_dae", "chain400", "lpre_engine"])
 @pytest.mark.parametrize("opt", ["-O0", "-O2"])
 def test_stack_bound_is_an_upper_bound_of_gcc_stack_usage(key, opt, built, tmp_path):
     import re
@@ -498,6 +498,9 @@ def test_stack_bound_is_an_upper_bound_of_gcc_stack_usage(key, opt, built, tmp_p
         m, opts = chain_model(), dict(method="rk4", h=1e-3)
         files = codegen(m, tmp_path, **opts)
         name, d = "chain", tmp_path
+    elif key == "lpre_engine":   # the whole-step graph of a DAE with five exact delays
+        files = codegen(engine_model(), tmp_path, method="rk4", h=2e-4, delays="exact")
+        name, d = "lpre_engine", tmp_path
     else:
         files, name, d = built[key]["files"], built[key]["name"], built[key]["dir"]
     out = tmp_path / "su"
