@@ -1159,6 +1159,39 @@ class StepAdvice:
         pick = lambda m: tuple(_py(v) for v in lam[m])  # noqa: E731
         return StepCheck(h, pick(~unst & ~st), pick(unst & st), pick(~acc))
 
+    def rounding(self, h, precision="single") -> "RoundingCheck":
+        """Paper 2's rounding limit at a chosen step: is the stiffness within ``ρ*``, and does the
+        slowest root's ``|hλ|`` stay above the rounding error δ?
+
+        ``ρ*`` is :func:`rounding_limit` along the direction of the fastest
+        eigenvalue; ``ρ`` the ratio of the largest to the smallest ``|λ|``
+        (zero eigenvalues ignored).
+
+        Examples
+        --------
+        >>> from lpre_sym.methods import step_advice
+        >>> r = step_advice([-2e4, -0.01], method="euler").rounding(1e-5, "single")
+        >>> r.ok, r.h_lambda_min < r.delta
+        (False, True)
+        """
+        h = _positive(h, "h")
+        lam = np.array([row[0] for row in self.table], dtype=complex)
+        lam = lam[np.abs(lam) > 0]
+        if isinstance(precision, str):
+            if precision.lower() not in ROUNDING_ERROR:
+                raise SpecError(f"unknown precision {precision!r}; use 'single', 'double' or a positive float")
+            delta = ROUNDING_ERROR[precision.lower()]
+        else:
+            delta = _positive(precision, "precision")
+        if lam.size == 0:
+            return RoundingCheck(h, delta, 1.0, math.inf, math.inf, True)
+        mags = np.abs(lam)
+        fast = complex(lam[int(np.argmax(mags))])
+        rho_star = rounding_limit(self.method, fast, delta, tol=self.tol, damping_tol=self.damping_tol)
+        rho = float(mags.max() / mags.min())
+        hmin = float(h * self.weight * mags.min())
+        return RoundingCheck(h, delta, rho, float(rho_star), hmin, bool(rho <= rho_star and hmin >= delta))
+
     def __str__(self):
         tab = self.method
         unit = "" if self.weight == 1.0 else f" (h/{self.weight:g}: step per unit cost)"
@@ -1194,9 +1227,94 @@ class StepAdvice:
         return "\n".join(lines)
 
 
+@dataclass(frozen=True)
+class RoundingCheck:
+    """Result of :meth:`StepAdvice.rounding` (paper 2, "Rounding limit")."""
+
+    h: float
+    delta: float          # relative rounding error δ
+    rho: float            # stiffness ratio max|λ| / min|λ|
+    rho_star: float       # rounding limit ρ* of the method along the fastest root
+    h_lambda_min: float   # |hλ| of the slowest root
+    ok: bool              # rho <= rho_star and h_lambda_min >= delta
+
+    def __str__(self):
+        verdict = "OK" if self.ok else "VIOLATED"
+        return (f"rounding limit (δ = {self.delta:g}): stiffness ρ = {self.rho:.3g}, ρ* = {self.rho_star:.3g}; "
+                f"slowest root |hλ| = {self.h_lambda_min:.3g} at h = {self.h:g} -> {verdict}"
+                + ("" if self.ok else " (the slowest root's change per step drowns in rounding, or the roots "
+                   "span more than the precision resolves)"))
+
+
 def _py(v):
     v = complex(v)
     return v.real if v.imag == 0 else v
+
+
+def _directions(lam):
+    """Unit directions of the rays of ``lam`` (exactly ±1, ±1j on the axes, as :func:`_direction`)."""
+    lam = np.asarray(lam, dtype=complex)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        gen = lam / np.abs(lam)
+    return np.where(lam.imag == 0, np.copysign(1.0, lam.real) + 0j,
+                    np.where(lam.real == 0, 1j * np.copysign(1.0, lam.imag), gen))
+
+
+_ROWS_PER_BLOCK = 64  # rays scanned at once (bounds the scan's memory: rows x _SCAN_BLOCK points)
+_SCAN_BLOCK = 256     # scan points per evaluation
+
+
+def _boundaries(tab, dirs, kind, tol, damping_tol, w, n_scan):
+    """:func:`boundary_along_ray` for many rays at once: the same scan and multisection, vectorised
+    over the rays (one numpy evaluation per scan block and per multisection round)."""
+    dirs = np.asarray(dirs, dtype=complex).ravel()
+    out = np.zeros(dirs.size)
+    if dirs.size == 0:
+        return out
+    r, _, _ = _scan(tab, complex(dirs[0]), kind, tol, damping_tol, w, None, n_scan)
+    test = tab.stable if kind == "stability" else (lambda z: tab.accurate(z, tol, damping_tol))
+    frac = np.arange(1, 65, dtype=float)
+    for b0 in range(0, dirs.size, _ROWS_PER_BLOCK):
+        d = dirs[b0:b0 + _ROWS_PER_BLOCK]
+        res = np.zeros(d.size)
+        # the scan in blocks of increasing r, each only for the rays still inside: the first exit is
+        # the same as that of the whole scan, and most rays leave halfway (the grid reaches far out)
+        first_out = np.full(d.size, -1)
+        live = np.arange(d.size)
+        for c0 in range(0, r.size, _SCAN_BLOCK):
+            if live.size == 0:
+                break
+            rb = r[c0:c0 + _SCAN_BLOCK]
+            out_b = ~np.asarray(test(w * rb[None, :] * d[live, None]), dtype=bool)
+            hit = out_b.any(axis=1)
+            first_out[live[hit]] = c0 + np.argmax(out_b[hit], axis=1)
+            live = live[~hit]
+        mask0 = first_out != 0
+        res[first_out < 0] = math.inf
+        todo = np.flatnonzero(mask0 & (first_out > 0))
+        if todo.size:
+            k = first_out[todo]
+            lo, hi, dd = r[k - 1].copy(), r[k].copy(), d[todo]
+            active = np.ones(todo.size, dtype=bool)
+            for _ in range(40):
+                active &= ~(hi - lo <= 4 * _EPS * hi)
+                if not active.any():
+                    break
+                a = np.flatnonzero(active)
+                step = (hi[a] - lo[a]) / 65.0
+                pts = lo[a, None] + frac[None, :] * step[:, None]
+                m = ~np.asarray(test(w * pts * dd[a, None]), dtype=bool)
+                anym = m.any(axis=1)
+                kk = np.where(anym, np.argmax(m, axis=1), pts.shape[1])
+                rows = np.arange(a.size)
+                new_lo = np.where(kk > 0, pts[rows, np.maximum(kk - 1, 0)], lo[a])
+                new_hi = np.where(kk < pts.shape[1], pts[rows, np.minimum(kk, pts.shape[1] - 1)], hi[a])
+                same = (new_lo == lo[a]) & (new_hi == hi[a])
+                lo[a], hi[a] = new_lo, new_hi
+                active[a[same]] = False
+            res[todo] = lo
+        out[b0:b0 + d.size] = res
+    return out
 
 
 def step_advice(eigenvalues, method="euler", tol=0.10, damping_tol=0.01, *, normalize=None,
@@ -1254,21 +1372,29 @@ def step_advice(eigenvalues, method="euler", tol=0.10, damping_tol=0.01, *, norm
     uniq.sort(key=lambda v: (-abs(v), v.real))
     rows, unstable, covered = [], [], []
     kw = dict(tol=tol, damping_tol=damping_tol, normalize=normalize, n_scan=n_scan)
-    for v in uniq:
-        mag = abs(v)
+    lam_u = np.array(uniq, dtype=complex)
+    mags = np.abs(lam_u)
+    nz_ = mags > 0
+    dirs = _directions(lam_u[nz_])
+    r_acc = np.full(lam_u.size, math.inf)
+    r_acc[nz_] = _boundaries(tab, dirs, "accuracy", tol, damping_tol, w, n_scan)
+    stab = nz_ & (lam_u.real <= 0)
+    r_st = np.full(lam_u.size, math.nan)
+    r_st[stab] = _boundaries(tab, _directions(lam_u[stab]), "stability", tol, damping_tol, w, n_scan)
+    for j, v in enumerate(uniq):
+        mag = float(mags[j])
         if mag == 0:
             rows.append((_py(v), math.inf, math.inf))
             continue
-        r_acc = boundary_along_ray(tab, v, "accuracy", **kw)
-        ha = r_acc / mag
+        ha = float(r_acc[j]) / mag
         if v.real > 0:
             hs = math.nan
             unstable.append(_py(v))
-            iv = intervals_along_ray(tab, v, "stability", **kw)
+            iv = intervals_along_ray(tab, v, "stability", **kw)  # few: only the unstable eigenvalues
             if iv:
                 covered.append((_py(v), tuple((a / mag, b / mag) for a, b in iv)))
         else:
-            hs = boundary_along_ray(tab, v, "stability", **kw) / mag
+            hs = float(r_st[j]) / mag
         rows.append((_py(v), hs, ha))
 
     def argmin(col, allow):
