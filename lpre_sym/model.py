@@ -766,17 +766,27 @@ def _check_structure(s: System):
 # -- model files ------------------------------------------------------------------
 
 def _models_dirs() -> List[Path]:
+    # lpre_sym/models/ in an installed wheel; models/ beside the package in the source tree (editable installs).
+    # Never the current directory: a bare name must not run whatever ./models/NAME.py happens to be there.
     here = Path(__file__).resolve().parent
-    dirs = [here.parent / "models", here / "models", Path.cwd() / "models"]
-    out = []
-    for d in dirs:
-        if d.is_dir() and d not in out:
-            out.append(d)
-    return out
+    dirs = [here / "models"]
+    if (here.parent / "pyproject.toml").is_file():
+        dirs.append(here.parent / "models")
+    return [d for d in dirs if d.is_dir()]
 
 
 def bundled_models() -> List[str]:
-    """Names of the bundled models (files under ``models/`` that define ``build``)."""
+    """Names of the bundled models, those :func:`load_model` takes by bare name.
+
+    They ship inside the package (``lpre_sym/models/``; ``models/`` at the
+    top of the source tree).
+
+    Examples
+    --------
+    >>> import lpre_sym as ls
+    >>> ls.bundled_models()
+    ['gte_turbofan', 'lpre_engine', 'selector']
+    """
     names = set()
     for d in _models_dirs():
         for f in d.glob("*.py"):
@@ -789,8 +799,14 @@ def load_model(path_or_name, **params) -> Model:
     """Build a model from a model file, or a bundled model by name.
 
     A model file is a Python file defining ``build(**params) -> Model``.
-    Keyword arguments that ``build`` accepts are passed to it; any others
-    must be parameter names of the built model and override their values.
+    Loading it **runs its code** with your permissions, like ``import``:
+    load only files you trust. Keyword arguments that ``build`` accepts are
+    passed to it; any others must be parameter names of the built model and
+    override their values.
+
+    A bare name (no ``.py`` suffix, no path separator) names a bundled model
+    (:func:`bundled_models`) and nothing else: it is never looked up in the
+    current directory. Anything else is a path to a file (``"./mine.py"``).
 
     Parameters
     ----------
@@ -802,11 +818,13 @@ def load_model(path_or_name, **params) -> Model:
     Examples
     --------
     >>> import lpre_sym as ls
-    >>> m = ls.load_model("gte_turbofan", regime="idle")   # doctest: +SKIP
+    >>> m = ls.load_model("gte_turbofan", regime="idle")
+    >>> m.name
+    'gte_turbofan'
     """
     spec = str(path_or_name)
     p = Path(spec)
-    if p.suffix == ".py" or p.exists() or "/" in spec or "\\" in spec:
+    if isinstance(path_or_name, Path) or p.suffix == ".py" or "/" in spec or "\\" in spec:
         if not p.is_file():
             raise ModelFileError(f"model file {spec!r} not found; give a path to a Python file defining "
                                  f"build(**params), or one of the bundled models: {', '.join(bundled_models())}")
@@ -819,7 +837,8 @@ def load_model(path_or_name, **params) -> Model:
                 break
         if path is None:
             raise ModelFileError(f"no bundled model named {spec!r}; bundled models: "
-                                 f"{', '.join(bundled_models()) or 'none found'}" + _suggest(spec, bundled_models()))
+                                 f"{', '.join(bundled_models()) or 'none found'} (a model file is named by its "
+                                 f"path, e.g. './{spec}.py')" + _suggest(spec, bundled_models()))
     mod_name = f"lpre_sym_model_{path.stem}_{hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:8]}"
     try:
         source = path.read_text()
