@@ -28,7 +28,9 @@ Accuracy criteria (paper 2, "Accuracy region"), with ``w = ln R(z) = hλ_D``:
   ``R(z) > 0`` (a sign-alternating discrete solution is never accurate);
 * *complex* ``z``: natural frequency ``|λ_D|`` within ``tol`` (relative) of
   ``|λ|`` and damping ratio ``ζ_D = -Re λ_D/|λ_D|`` within ``damping_tol``
-  (absolute) of ``ζ = -Re λ/|λ|``.
+  (absolute) of ``ζ = -Re λ/|λ|``, **and** ``λ_D`` on the same side of the
+  real axis as ``λ`` (a discrete mode that turns the other way has the right
+  frequency in each component but the phase between components reversed).
 
 ``z = 0`` is accurate and (marginally) stable.
 """
@@ -514,7 +516,7 @@ class ButcherTableau:
             # complex points
             e1 = np.abs(absw / absz - 1.0) / tol
             e2 = np.abs((-w.real / absw) - (-z.real / absz)) / damping_tol
-            cplx = np.maximum(e1, e2)
+            cplx = np.where(w.imag * z.imag > 0, np.maximum(e1, e2), np.inf)
             # real points
             R = self.stability(z.real)
             ratio = z.real / w.real

@@ -393,3 +393,21 @@ def test_tableau_is_frozen_data():
         m.A[1, 0] = 0.3  # read-only arrays
     copy = dataclasses.replace(m, name="rk4-copy")
     np.testing.assert_array_equal(copy.stability_polynomial, m.stability_polynomial)
+
+
+def test_accuracy_region_rejects_a_discrete_mode_that_turns_the_wrong_way():
+    # RK2 at hλ = -1.254+0.823j: |λ_D| and ζ_D match |λ| and ζ to 0.1 %, but R(hλ) turns clockwise, so the
+    # discrete solution of the real oscillator with eigenvalues hλ, conj(hλ) is wrong; the reference is expm
+    from scipy.linalg import expm
+
+    for z, accurate in [(-1.254 + 0.823j, False), (-0.1 + 0.2j, True)]:
+        A = np.array([[z.real, -z.imag], [z.imag, z.real]])
+        M = np.eye(2) + A + A @ A / 2          # RK2's one-step map for x' = A x, h = 1
+        E = expm(A)
+        x = y = np.array([1.0, 0.0])
+        err = 0.0
+        for _ in range(int(np.ceil(2 * np.pi / z.imag))):   # one period
+            x, y = M @ x, E @ y
+            err = max(err, np.linalg.norm(x - y) / np.linalg.norm(y))
+        assert (err < 0.1) == accurate, (z, err)
+        assert bool(method("rk2").accurate(z)) == accurate
