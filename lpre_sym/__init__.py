@@ -1,6 +1,6 @@
 """lpre_sym: low-frequency dynamics of propulsion systems on CasADi.
 
-The public surface (``../shared/spec/API.md``)::
+The public surface (documented in ``docs/api.rst``, the API reference)::
 
     import lpre_sym as ls
     m = ls.Model("name")                 # the DSL

@@ -1,7 +1,7 @@
 """Explicit Runge–Kutta methods as data; stability and accuracy regions; step advice.
 
 This module implements paper 2 (Nei, CIAM 2022: "Features of modelling GTE
-controllers on digital computers"), see ``spec/DIGEST.md``:
+controllers on digital computers"; docs: "The source papers"):
 
 * the integration methods of the paper's table (Euler, RK2 = modified Euler,
   its trapezoid variant Heun, classic RK4, Kutta–Merson) as validated

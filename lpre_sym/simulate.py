@@ -1,6 +1,6 @@
 """Transients: fixed-step runs in the CasADi graph, Merson with step control, CVODES/IDAS.
 
-:func:`simulate` is the public entry point (``spec/API.md``, "Transients").
+:func:`simulate` is the public entry point (docs: "Transients and step choice").
 Fixed-step methods iterate the step of :func:`lpre_sym.stepper.build_stepper`
 with ``mapaccum`` (in chunks for long runs with long delay registers), so no
 Python code runs per step. ``"merson-adaptive"`` runs Merson's method with its

@@ -3,7 +3,7 @@
 :func:`build_stepper` is the single place where a model's time step is put
 together; :func:`lpre_sym.simulate.simulate` iterates it with ``mapaccum``
 and the C generator compiles it. One step follows paper 2's organisation
-(``spec/DIGEST.md``, "Recommended organisation of one time step"):
+(A. V. Nei, CIAM, 2022, "Recommended organisation of one time step"):
 
 1. integrate all states over the step with the explicit Runge–Kutta method
    (:func:`lpre_sym.methods.explicit_step`), solving the algebraic

@@ -3,7 +3,7 @@
 References come from outside the code under test: closed-form stability
 polynomials, sympy's exact arithmetic on a tableau typed in here, numpy's
 polynomial roots, closed-form ODE solutions, and the numbers of paper 2
-(spec/DIGEST.md).
+(A. V. Nei, CIAM, 2022).
 """
 
 import math

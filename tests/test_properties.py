@@ -177,7 +177,7 @@ def test_valid_spec_agrees_with_its_derivation(case):
         assert abs(g - np.polyval(num[::-1], 1j * w) / np.polyval(den[::-1], 1j * w)) < 1e-8
 
 
-# an independent acceptor of the grammar of spec/API.md (with the documented limits)
+# an independent acceptor of the spec grammar of lpre_sym.approximant (with the documented limits)
 MAX_DEGREE, MAX_ORDER = approximants.MAX_DEGREE, approximants.MAX_ORDER
 
 

@@ -1,0 +1,94 @@
+"""The documentation site: its examples run, it builds with warnings as errors, and it documents every public name.
+
+``make docs`` builds the same pages into docs/_build/html.
+"""
+
+import doctest
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import lpre_sym as ls
+
+ROOT = Path(__file__).resolve().parent.parent
+DOCS = ROOT / "docs"
+PAGES = sorted(DOCS.glob("*.rst"))
+FLAGS = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
+
+
+def test_every_page_is_in_the_table_of_contents():
+    index = (DOCS / "index.rst").read_text()
+    listed = set(re.findall(r"^\s{3}(\w+)\s*$", index, flags=re.M))
+    assert {p.stem for p in PAGES} - {"index"} == listed
+
+
+@pytest.mark.parametrize("page", PAGES, ids=[p.stem for p in PAGES])
+def test_page_examples(page, monkeypatch, tmp_path):
+    # every number on a page is printed by one of its examples
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    failures, _ = doctest.testfile(str(page), module_relative=False, optionflags=FLAGS, verbose=False,
+                                   report=True, encoding="utf-8")
+    assert failures == 0, f"{page.name}: {failures} example(s) failed (see the output above)"
+
+
+def test_pages_with_numbers_have_examples():
+    for page in PAGES:
+        if page.stem in ("index", "api", "cli", "papers"):
+            continue
+        assert ">>> " in page.read_text(), f"{page.name} has no runnable example"
+
+
+@pytest.fixture(scope="module")
+def html(tmp_path_factory):
+    pytest.importorskip("sphinx")
+    pytest.importorskip("numpydoc")
+    out = tmp_path_factory.mktemp("html")
+    env = dict(os.environ, MPLBACKEND="Agg")
+    r = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-b", "html", "-q",
+                        "-d", str(out / ".doctrees"), str(DOCS), str(out)],
+                       capture_output=True, text=True, timeout=300, cwd=ROOT, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert not r.stderr.strip(), r.stderr
+    return out
+
+
+def test_sphinx_build_has_no_warnings_and_documents_every_public_name(html):
+    api = (html / "api.html").read_text()
+    missing = [n for n in ls.__all__ if f'id="lpre_sym.{n}"' not in api]
+    assert not missing, f"not in the API reference: {missing}"
+    for page in PAGES:
+        assert (html / f"{page.stem}.html").is_file()
+    papers = (html / "papers.html").read_text()
+    for words in ("Accounting for delays in LPRE low-frequency stability analysis by the matrix spectrum",
+                  "Institute of Technical Mechanics", "Dnipro", "2017",
+                  "A. V. Nei", "Features of modelling gas-turbine-engine controllers on digital", "CIAM",
+                  "Moscow", "2022"):
+        assert words in papers.replace("\n", " "), words
+
+
+def test_cli_page_shows_the_live_help(html):
+    from lpre_sym.cli import build_parser
+
+    page = (html / "cli.html").read_text()
+    for action in build_parser()._actions:
+        for name in getattr(action, "choices", None) or ():
+            assert f"usage: lpre-sym {name}" in page, name
+
+
+def test_nothing_refers_outside_the_repository():
+    pattern = re.compile(r"\.\./" + "shared" + r"|" + "shared/" + "spec" + r"|\bspec/(API|DIGEST|DESIGN)\.md")
+    roots = [ROOT / "lpre_sym", ROOT / "models", ROOT / "docs", ROOT / "notebooks", ROOT / "tests",
+             ROOT / "benchmarks"]
+    files = [ROOT / "README.md", ROOT / "pyproject.toml", ROOT / "Makefile"]
+    for r in roots:
+        files += [f for f in r.rglob("*") if f.is_file() and f.suffix in (".py", ".rst", ".md", ".ipynb", ".txt")
+                  and "_build" not in f.parts]
+    bad = [f"{f.relative_to(ROOT)}:{i}" for f in files
+           for i, line in enumerate(f.read_text(encoding="utf-8", errors="replace").splitlines(), 1)
+           if pattern.search(line)]
+    assert not bad, f"references to files outside the repository: {bad}"
