@@ -27,13 +27,16 @@ def test_every_page_is_in_the_table_of_contents():
 
 
 @pytest.mark.parametrize("page", PAGES, ids=[p.stem for p in PAGES])
-def test_page_examples(page, monkeypatch, tmp_path):
-    # every number on a page is printed by one of its examples
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setenv("MPLBACKEND", "Agg")
-    failures, _ = doctest.testfile(str(page), module_relative=False, optionflags=FLAGS, verbose=False,
-                                   report=True, encoding="utf-8")
-    assert failures == 0, f"{page.name}: {failures} example(s) failed (see the output above)"
+def test_page_examples(page, tmp_path):
+    # every number on a page is printed by one of its examples; each page runs in a fresh interpreter, as a
+    # reader's session would (this process has imported half the package in other ways already)
+    code = ("import doctest, sys; failed, _ = doctest.testfile(sys.argv[1], module_relative=False, "
+            f"optionflags={FLAGS}, encoding='utf-8'); sys.exit(1 if failed else 0)")
+    env = dict(os.environ, MPLBACKEND="Agg",
+               PYTHONPATH=os.pathsep.join([str(ROOT)] + [p for p in [os.environ.get("PYTHONPATH")] if p]))
+    r = subprocess.run([sys.executable, "-c", code, str(page)], cwd=tmp_path, env=env, capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, f"{page.name}: examples failed\n{r.stdout[-6000:]}{r.stderr[-2000:]}"
 
 
 def test_pages_with_numbers_have_examples():
@@ -92,3 +95,29 @@ def test_nothing_refers_outside_the_repository():
            for i, line in enumerate(f.read_text(encoding="utf-8", errors="replace").splitlines(), 1)
            if pattern.search(line)]
     assert not bad, f"references to files outside the repository: {bad}"
+
+
+def _documented_commands():
+    text = (DOCS / "cli.rst").read_text()
+    return [line.strip() for line in text.splitlines() if line.startswith("    lpre-sym ")]
+
+
+def test_documented_commands_run(tmp_path):
+    from concurrent.futures import ThreadPoolExecutor
+    import shlex
+
+    commands = _documented_commands()
+    assert len(commands) >= 8
+    env = dict(os.environ, MPLBACKEND="Agg",
+               PYTHONPATH=os.pathsep.join([str(ROOT)] + [p for p in [os.environ.get("PYTHONPATH")] if p]))
+
+    def run(i, cmd):
+        cwd = tmp_path / f"run{i}"
+        cwd.mkdir()
+        argv = [sys.executable, "-m", "lpre_sym"] + shlex.split(cmd)[1:]
+        return cmd, subprocess.run(argv, cwd=cwd, capture_output=True, text=True, timeout=300, env=env)
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        results = list(pool.map(lambda a: run(*a), enumerate(commands)))
+    failed = [f"{cmd}: exit {r.returncode}: {r.stderr.strip()[-300:]}" for cmd, r in results if r.returncode != 0]
+    assert not failed, failed
