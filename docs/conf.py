@@ -27,6 +27,7 @@ templates_path = []
 html_static_path = []
 html_theme = "alabaster"
 html_title = f"lpre_sym {release}"
+html_theme_options = {"page_width": "1160px", "sidebar_width": "230px"}
 
 autodoc_member_order = "bysource"
 autodoc_typehints = "none"            # the numpydoc sections carry the types

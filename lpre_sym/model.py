@@ -784,8 +784,8 @@ def bundled_models() -> List[str]:
     Examples
     --------
     >>> import lpre_sym as ls
-    >>> ls.bundled_models()
-    ['gte_turbofan', 'lpre_engine', 'selector']
+    >>> {"gte_turbofan", "lpre_engine", "selector"} <= set(ls.bundled_models())
+    True
     """
     names = set()
     for d in _models_dirs():

@@ -16,7 +16,9 @@ import lpre_sym as ls
 from lpre_sym.errors import ModelFileError
 
 ROOT = Path(__file__).resolve().parent.parent
-BUNDLED = ["gte_turbofan", "lpre_engine", "selector"]
+# every models/*.py of the repository, which must include the three models of the papers
+BUNDLED = sorted(p.stem for p in (ROOT / "models").glob("*.py") if not p.name.startswith("_"))
+assert {"gte_turbofan", "lpre_engine", "selector"} <= set(BUNDLED)
 
 
 def _setuptools_builds_offline():
