@@ -23,12 +23,14 @@ SECTIONS = [
     ("lpre_sym.stability", "Stability certificates"),
     ("lpre_sym.margins", "Gain and phase margins"),
     ("lpre_sym.methods", "Integration methods and step advice"),
+    ("lpre_sym.multistep", "Linear multistep methods"),
     ("lpre_sym.stepper", "Steppers"),
     ("lpre_sym.simulate", "Transients"),
     ("lpre_sym.codegen", "C code"),
     ("lpre_sym.fmi", "FMI export"),
     ("lpre_sym.sweep", "Sweeps"),
     ("lpre_sym.plots", "Figures"),
+    ("lpre_sym.elements", "The element library"),
     ("lpre_sym.errors", "Errors and warnings"),
 ]
 
@@ -54,7 +56,8 @@ def _directive(name, obj):
     if inspect.isclass(obj) and issubclass(obj, BaseException):
         return [f".. autoexception:: {target}", "   :show-inheritance:"]
     if inspect.isclass(obj):
-        return [f".. autoclass:: {target}", "   :members:", "   :show-inheritance:"]
+        # members inherited from the package's own (private) bases too, e.g. Model's declarations
+        return [f".. autoclass:: {target}", "   :members:", "   :inherited-members: object, tuple, list, dict, Exception"]
     if callable(obj):
         return [f".. autofunction:: {target}"]
     return [f".. autodata:: {target}", "   :no-value:"]
