@@ -6,6 +6,7 @@ the live ``--help`` text of the ``lpre-sym`` command or of one of its subcommand
 """
 
 import inspect
+import re
 from collections import defaultdict
 
 from docutils import nodes
@@ -27,7 +28,7 @@ SECTIONS = [
     ("lpre_sym.stepper", "Steppers"),
     ("lpre_sym.simulate", "Transients"),
     ("lpre_sym.codegen", "C code"),
-    ("lpre_sym.fmi", "FMI export"),
+    ("lpre_sym.fmu", "FMI export"),
     ("lpre_sym.sweep", "Sweeps"),
     ("lpre_sym.plots", "Figures"),
     ("lpre_sym.elements", "The element library"),
@@ -115,7 +116,40 @@ class LpreCliHelp(SphinxDirective):
         return [block]
 
 
+_BACKTICKS = re.compile(r"(``.*?``|`[^`]*`)")
+
+
+def _escape_bars(text):
+    """``|x|`` means an absolute value in a docstring, never an RST substitution: escape the bars."""
+    parts = _BACKTICKS.split(text)
+    return "".join(part if i % 2 else re.sub(r"(?<!\\)\|", r"\\|", part) for i, part in enumerate(parts))
+
+
+def escape_abs_bars(app, what, name, obj, options, lines):
+    """autodoc-process-docstring: escape ``|`` in prose, leaving literal and doctest blocks as they are."""
+    literal_indent = None      # indentation of the paragraph that opened a literal block (``::``)
+    in_doctest = False
+    for i, line in enumerate(lines):
+        stripped = line.strip()
+        indent = len(line) - len(line.lstrip())
+        if not stripped:
+            in_doctest = False
+            continue
+        if literal_indent is not None:
+            if indent > literal_indent:
+                continue
+            literal_indent = None
+        if stripped.startswith(">>>") or in_doctest:
+            in_doctest = True
+            continue
+        if stripped.endswith("::"):
+            literal_indent = indent
+        if "|" in line:
+            lines[i] = _escape_bars(line)
+
+
 def setup(app):
+    app.connect("autodoc-process-docstring", escape_abs_bars, priority=900)   # after numpydoc's rewrite
     app.add_directive("lpre-api", LpreApi)
     app.add_directive("lpre-cli-help", LpreCliHelp)
     return {"parallel_read_safe": True, "parallel_write_safe": True, "version": "1"}
