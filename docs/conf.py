@@ -22,6 +22,7 @@ extensions = [
 ]
 
 root_doc = "index"
+highlight_language = "none"          # plain :: blocks are shell lines or C prototypes; Python is marked
 exclude_patterns = ["_build", "Thumbs.db", ".DS_Store"]
 templates_path = []
 html_static_path = []

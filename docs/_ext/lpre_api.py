@@ -84,27 +84,18 @@ class LpreApi(SphinxDirective):
 
 
 class LpreCliHelp(SphinxDirective):
-    """``.. lpre-cli-help:: [COMMAND]``: the live ``--help`` text of ``lpre-sym`` (or of one subcommand)."""
+    """``.. lpre-cli-help:: [COMMAND | *]``: the live ``--help`` text of ``lpre-sym``, of one subcommand, or
+    (``*``) of every subcommand, each under its own heading — new subcommands appear by themselves."""
 
     optional_arguments = 1
     has_content = False
 
-    def run(self):
-        import argparse
+    def _help(self, parser):
         import os
 
-        from lpre_sym.cli import build_parser
-
         old = os.environ.get("COLUMNS")
-        os.environ["COLUMNS"] = "100"
+        os.environ["COLUMNS"] = "88"
         try:
-            parser = build_parser()
-            if self.arguments:
-                subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
-                name = self.arguments[0]
-                if not subs or name not in subs[0].choices:
-                    raise self.error(f"lpre-sym has no subcommand {name!r}")
-                parser = subs[0].choices[name]
             text = parser.format_help().rstrip()
         finally:
             if old is None:
@@ -113,7 +104,30 @@ class LpreCliHelp(SphinxDirective):
                 os.environ["COLUMNS"] = old
         block = nodes.literal_block(text, text)
         block["language"] = "text"
-        return [block]
+        return block
+
+    def run(self):
+        import argparse
+
+        from lpre_sym.cli import build_parser
+
+        parser = build_parser()
+        subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        commands = dict(subs[0].choices) if subs else {}
+        if not self.arguments:
+            return [self._help(parser)]
+        name = self.arguments[0]
+        if name != "*":
+            if name not in commands:
+                raise self.error(f"lpre-sym has no subcommand {name!r}")
+            return [self._help(commands[name])]
+        out = []
+        for cmd, sub in commands.items():
+            section = nodes.section(ids=[f"cli-{cmd}"], names=[f"lpre-sym {cmd}"])
+            section += nodes.title(text=f"lpre-sym {cmd}")
+            section += self._help(sub)
+            out.append(section)
+        return out
 
 
 _BACKTICKS = re.compile(r"(``.*?``|`[^`]*`)")
