@@ -313,22 +313,36 @@ def test_every_public_name_resolves_in_process():
 
 
 _LAYERS = [  # the README's layout: a module may import only modules of lower lines
-    ["errors"], ["model"], ["_numerics", "_io"], ["approximants", "methods"], ["transform", "steady", "stepper"],
-    ["linear", "codegen"], ["spectrum", "plots", "simulate"], ["sweep"], ["cli"], ["demo"], ["__main__"],
+    ["errors"], ["model"], ["_numerics", "_io"], ["approximants", "methods", "elements"],
+    ["transform", "steady", "stepper", "multistep"], ["linear", "codegen"], ["spectrum", "plots", "margins"],
+    ["simulate", "certificate", "fmu"], ["sweep"], ["cli"], ["demo"], ["__main__"],
 ]
+
+# Calls up the layers that are made on purpose, inside a function (never at module level), each with
+# its reason; anything else going up is a layering error.
+_UPWARD_CALLS = {
+    ("transform", "linear"): "approximate(m, 'auto') checks the approximated modes",
+    ("transform", "spectrum"): "... against the exact spectrum",
+    ("codegen", "simulate"): "codegen runs simulate's step check on the step it writes",
+}
 
 
 def test_no_module_imports_one_above_it():
     level = {m: i for i, row in enumerate(_LAYERS) for m in row}
-    # a module not in the table yet (a new feature) is not checked until it is placed there
-    files = sorted(p.stem for p in (ROOT / "lpre_sym").glob("*.py") if p.stem in level)
+    files = sorted(p.stem for p in (ROOT / "lpre_sym").glob("*.py") if p.stem != "__init__")
+    missing = [f for f in files if f not in level]
+    assert not missing, f"place the new module(s) {missing} in _LAYERS (and the README's layout)"
     assert len(files) == sum(map(len, _LAYERS))
     for mod in files:
         tree = ast.parse((ROOT / "lpre_sym" / f"{mod}.py").read_text())
+        top = {id(n) for n in tree.body}
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
                 target = node.module.split(".")[0]
-                assert level.get(target, -1) < level[mod], f"{mod} imports {target}, which is not below it"
+                if level.get(target, -1) < level[mod]:
+                    continue
+                assert (mod, target) in _UPWARD_CALLS, f"{mod} imports {target}, which is not below it"
+                assert id(node) not in top, f"{mod} imports {target} at module level: only inside a function"
 
 
 # -- the core pieces the modules above switch to give what their own copies give ----------------
