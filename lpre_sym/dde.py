@@ -362,7 +362,7 @@ def _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past):
     dd0 = np.column_stack([dd0, dd0])
     e0, ed0 = ds.edot(x0, z0, u0, p, d0, udot0, dd0)
     e0, ed0 = np.array(e0).ravel(), np.array(ed0).reshape(s.nd, 2)[:, 1]
-    if not (np.all(np.isfinite(e0)) and np.all(np.isfinite(ed0))):
+    if not np.all(np.isfinite(e0)):  # (a non-finite slope shows up as a non-finite first step)
         raise SimulationError(f"model {s.name!r}: the delayed expressions are not finite at the start point")
     H.append(np.array([t0]), e0[None, :], ed0[None, :])
     return z0, d0
@@ -763,7 +763,7 @@ def simulate_fixed(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, 
     import warnings
 
     from .errors import LpreWarning
-    from .simulate import SimulationResult, _outputs_at, _sample, _step_check, _val
+    from .simulate import SimulationResult, _outputs_at, _sample, _step_check
 
     n_steps = int(math.ceil((t_end - t0) / h - 1e-9))   # (the caller notes a t_end off the grid)
     varying = any(i.const is None for i in ins)
@@ -798,17 +798,17 @@ def simulate_fixed(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, 
     if bad.size:
         k = int(bad[0])
         col = k + 1
-        culprit = "?"
+        culprit, value = "?", float("nan")
         for names_, arr in ((s.x_names, X), (s.z_names, Z), (s.y_names, Y)):
-            nf = [nm for i, nm in enumerate(names_) if not np.isfinite(arr[i, col])]
+            nf = [i for i in range(len(names_)) if not np.isfinite(arr[i, col])]
             if nf:
-                culprit = nf[0]
+                culprit, value = names_[nf[0]], arr[nf[0], col]
                 break
         part = SimulationResult(t[:col], build(col), names, {**cost, "steps": k}, mname, h, notes, status[:k],
                                 s.name)
         raise SimulationError(
             f"model {s.name!r}: the transient became non-finite at t = {t[col]:.6g} (step {k + 1} of {n_steps}, "
-            f"method {mname}, h = {h:g}): {culprit!r} is {_val(culprit, s, X, Z, Y, col)}. "
+            f"method {mname}, h = {h:g}): {culprit!r} is {value}. "
             "Check the step against the stability limit (lpre_sym.methods.step_advice) and the model's domain; "
             "the result up to there is in the exception's .result", part)
     nb = int(np.count_nonzero(status == 1))
@@ -821,6 +821,15 @@ def simulate_fixed(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, 
     vals = build(n_steps + 1)
     if t_out is not None:
         vals = {nm: np.interp(t_out, t, v) for nm, v in vals.items()}
+        # per output time, the largest code of the steps since the previous one
+        hi = np.clip(np.ceil((t_out - t0) / h - 1e-9), 0, n_steps).astype(int)
+        lo = np.concatenate([[0], hi[:-1]])
+        if status.size:
+            idx = np.minimum(np.concatenate([lo, hi[-1:]]), status.size - 1)
+            worst = np.maximum.reduceat(status, idx)[:-1]
+            status = np.where(hi > lo, worst, 0.0)
+        else:
+            status = np.zeros(t_out.size)
         if not np.allclose((t_out - t0) / h, np.round((t_out - t0) / h), atol=1e-9):
             notes.append("t_out is off the step grid: values linearly interpolated between steps")
         t = t_out
