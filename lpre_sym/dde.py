@@ -33,12 +33,12 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Callable, List, Optional
+from typing import Callable, List
 
 import casadi as ca
 import numpy as np
 
-from .errors import DelayError, ModelError, SimulationError
+from .errors import DelayError, SimulationError
 
 __all__ = ["breaking_points", "effective_delays", "DenseHistory", "check_memory", "history_points"]
 
