@@ -51,7 +51,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from .errors import SpecError, SpectrumError
-from .linear import check_index1, delayed_linearization, DelayedLinearization
+from .linear import delayed_linearization, DelayedLinearization
 
 __all__ = ["exact_spectrum", "characteristic_function", "re_bound"]
 
@@ -64,22 +64,6 @@ _SEED_BUDGET = 240  # most approximant states in the seed eigenproblem
 # ---------------------------------------------------------------------------
 # the reduced form, a-priori bounds
 # ---------------------------------------------------------------------------
-
-def _reduced(dl: DelayedLinearization):
-    """A0, Fd, Ex, Ed of the reduced form λx = A0 x + Fd d, d = E(λ)(Ex x + Ed d)."""
-    s, B = dl.system, dl.blocks
-    if s.nz:
-        check_index1(s, B["gz"])
-        Kx = np.linalg.solve(B["gz"], B["gx"])
-        Kd = np.linalg.solve(B["gz"], B["gd"])
-        A0 = B["fx"] - B["fz"] @ Kx
-        Fd = B["fd"] - B["fz"] @ Kd
-        Ex = B["ex"] - B["ez"] @ Kx
-        Ed = B["ed"] - B["ez"] @ Kd
-    else:
-        A0, Fd, Ex, Ed = B["fx"], B["fd"], B["ex"], B["ed"]
-    return A0, Fd, Ex, Ed
-
 
 def re_bound(dl: DelayedLinearization) -> float:
     """An upper bound on Re λ of every root of the delay system.
@@ -100,7 +84,7 @@ def re_bound(dl: DelayedLinearization) -> float:
     >>> round(re_bound(delayed_linearization(m)), 12)
     1.5
     """
-    A0, Fd, Ex, Ed = _reduced(dl)
+    A0, Fd, Ex, Ed = dl.reduced()
     if not dl.system.nd:
         Fd, Ex, Ed = np.zeros((A0.shape[0], 0)), np.zeros((0, A0.shape[0])), np.zeros((0, 0))
     taus = np.asarray(dl.taus, dtype=float)
@@ -217,7 +201,7 @@ class _Det:
     def __init__(self, dl: DelayedLinearization):
         s = dl.system
         self.name = s.name
-        A0, F, Ex, Ed = _reduced(dl)
+        A0, F, Ex, Ed = dl.reduced()
         nx, nd = s.nx, s.nd
         if not nd:
             F, Ex, Ed = np.zeros((nx, 0)), np.zeros((0, nx)), np.zeros((0, 0))

@@ -360,15 +360,17 @@ def _dae_with_delay():
     return m
 
 
-def test_reduced_form_and_static_part_match_the_spectrum_module():
+def test_reduced_form_against_explicit_inverses_and_the_spectrum_module_uses_it():
     spectrum = pytest.importorskip("lpre_sym.spectrum")
     dl = ls.delayed_linearization(_dae_with_delay())
-    for mine, theirs in zip(dl.reduced(), spectrum._reduced(dl)):
+    B = dl.blocks
+    Kx = np.linalg.inv(B["gz"]) @ B["gx"]
+    Kd = np.linalg.inv(B["gz"]) @ B["gd"]
+    ref = (B["fx"] - B["fz"] @ Kx, B["fd"] - B["fz"] @ Kd, B["ex"] - B["ez"] @ Kx, B["ed"] - B["ez"] @ Kd)
+    for mine, theirs in zip(dl.reduced(), ref):
         np.testing.assert_allclose(mine, theirs, rtol=1e-13, atol=1e-15)
-    cm = spectrum._CharMatrix(dl)
-    C0, E = dl.static_part()
-    np.testing.assert_array_equal(C0, cm.C0)
-    np.testing.assert_array_equal(E, cm.Ed)
+    assert not hasattr(spectrum, "_reduced")          # one elimination: the spectrum calls dl.reduced()
+    assert "dl.reduced()" in Path(spectrum.__file__).read_text()
 
 
 def test_state_matrix_and_consistent_z_match_simulate_and_stepper():

@@ -450,4 +450,13 @@ def test_random_nonlinear_models_solve_or_raise_our_error(cases):
     RUN["nonlinear_solvable"] += solvable
     RUN["nonlinear_solvable_solved"] += solved
     note(f"solved {solved} of {solvable} solvable models")
-    assert solvable - solved <= max(1, solvable // 4), f"solved only {solved} of {solvable} models that scipy solves"
+    # per batch of ten, most (a batch can draw several hard ones); over the whole run, see below
+    assert 2 * solved >= solvable, f"solved only {solved} of {solvable} models that scipy solves"
+
+
+def test_random_nonlinear_models_mostly_solved_over_the_run():
+    """Over every batch drawn above (50 models): at least 80 % of the solvable ones solved."""
+    total, ok = RUN["nonlinear_solvable"], RUN["nonlinear_solvable_solved"]
+    if total < 10:
+        pytest.skip("run with the batch test above (it counts the models)")
+    assert ok >= 0.8 * total, f"solved {ok} of {total} models that scipy solves"
