@@ -17,11 +17,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import secrets
 import sys
 import time
 
 import numpy as np
+
+from ._io import atomic_write
 
 SCHEMES = ("auto", "taylor0:1", "pade:1", "pade:2", "chain:4*pade:1", "pade:4")
 MANIFEST = ".lpre_sym-generated"
@@ -48,17 +49,9 @@ class _Out:
 
     def commit(self, name, writer):
         target = self.path(name)
-        tmp = os.path.join(self.dir, f".{name}.{secrets.token_hex(4)}.tmp")
-        try:
-            writer(tmp)
-            os.replace(tmp, target)
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
+        atomic_write(target, writer, to_path=True)
         self.owned.add(name)
-        with open(self.manifest + ".tmp", "w") as fh:
-            fh.write("\n".join(sorted(self.owned)) + "\n")
-        os.replace(self.manifest + ".tmp", self.manifest)
+        atomic_write(self.manifest, "\n".join(sorted(self.owned)) + "\n")
         return target
 
 

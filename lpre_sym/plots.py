@@ -12,7 +12,6 @@ Without a display (Linux, no ``DISPLAY``/``WAYLAND_DISPLAY``, no
 from __future__ import annotations
 
 import os
-import secrets
 import sys
 
 import numpy as np
@@ -270,46 +269,20 @@ def savefig_atomic(fig, path, *, overwrite=False, **savefig_kwargs):
     >>> os.path.basename(savefig_atomic(fig, os.path.join(d, "regions.png")))
     'regions.png'
     """
+    from ._io import atomic_write
+
     path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    base = os.path.basename(path)
-    if not base:
-        raise IsADirectoryError(f"{path!r} names a directory, not a file")
-    if not overwrite and os.path.lexists(path):
-        raise FileExistsError(f"{path!r} exists; pass overwrite=True to replace it")
     fmt = savefig_kwargs.pop("format", None)
     if fmt is None:
-        suffix = os.path.splitext(base)[1]
+        suffix = os.path.splitext(os.path.basename(path))[1]
         if suffix:
             fmt = suffix[1:].lower()
         else:
             import matplotlib
 
             fmt = matplotlib.rcParams["savefig.format"]
-    tmp = os.path.join(directory, f".{base}.{secrets.token_hex(4)}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format=fmt, **savefig_kwargs)
-        if overwrite:
-            os.replace(tmp, path)
-        else:
-            try:
-                os.link(tmp, path)
-            except FileExistsError:
-                raise FileExistsError(f"{path!r} exists; pass overwrite=True to replace it") from None
-            except OSError:  # no hard links on this file system
-                if os.path.lexists(path):
-                    raise FileExistsError(f"{path!r} exists; pass overwrite=True to replace it") from None
-                os.replace(tmp, path)
-            finally:
-                if os.path.lexists(tmp):
-                    os.unlink(tmp)
-    except BaseException:
-        if os.path.lexists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, **savefig_kwargs), binary=True,
+                        overwrite=overwrite)
 
 
 # --------------------------------------------------------------------------
