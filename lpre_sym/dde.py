@@ -38,6 +38,7 @@ from typing import Callable, List
 import casadi as ca
 import numpy as np
 
+from ._numerics import kernels
 from .errors import DelayError, SimulationError
 
 __all__ = ["breaking_points", "effective_delays", "DenseHistory", "check_memory", "history_points"]
@@ -747,7 +748,7 @@ def _adaptive_result(s, mname, ts, xs, zs, ds_, ufun, p, steps, rejected, per_st
     Z = np.array(zs).reshape(n, s.nz).T
     U = _mat(ufun.map(n)(t.reshape(1, -1)), s.nu, n)
     Dv = np.array(ds_).reshape(n, s.nd).T
-    Fy = ca.Function("y", [s.x, s.z, s.u, s.p, s.d], [s.y])
+    Fy = kernels(s).outputs
     Y = _mat(Fy.map(n)(X, Z, U, p, Dv), s.ny, n)
     vals = {}
     for names_, arr in ((s.x_names, X), (s.z_names, Z), (s.y_names, Y), (s.u_names, U)):

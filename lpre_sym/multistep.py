@@ -35,6 +35,7 @@ from typing import List
 import casadi as ca
 import numpy as np
 
+from ._numerics import kernels
 from .errors import DelayError, LpreWarning, SimulationError, SpecError
 from .methods import ButcherTableau, LinearMultistep, method as _method
 
@@ -73,7 +74,10 @@ class MultistepStepper:
         s, lmm, h = self.system, self.method, self.h
         k, nx, nz, nu = lmm.steps, s.nx, s.nz, s.nu
         Ff = ca.Function("f", [s.x, s.z, s.u, s.p], [s.f])
-        Fy = ca.Function("y", [s.x, s.z, s.u, s.p], [s.y])
+        Fy_core = kernels(s).outputs            # (x, z, u, p, d): no delays here, d is empty
+
+        def Fy(x, z, u, p_):
+            return Fy_core(x, z, u, p_, ca.MX(0, 1))
         G = ca.Function("g", [s.x, s.z, s.u, s.p], [s.g, ca.jacobian(s.g, s.z)]) if nz else None
         flags: List = []
 
@@ -184,7 +188,7 @@ class MultistepStepper:
         outs = sw(idx, a, U, p)
         self.step = ca.Function("multistep", [a, U, p], outs, ["a", "u", "p"],
                                 ["a_next", "z_next", "y_next", "status", "starter"])
-        self._y = ca.Function("y0", [s.x, s.z, s.u, s.p], [s.y])
+        self._y = lambda x, z, u, p_: kernels(s).outputs(x, z, u, p_, np.zeros(0))
 
     def initial(self, x0, z0):
         """The augmented state at the start: only the current point is valid (c = 1)."""

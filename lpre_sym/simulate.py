@@ -28,6 +28,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional
 import casadi as ca
 import numpy as np
 
+from ._numerics import kernels
 from .errors import (
     CompilerError,
     DelayError,
@@ -325,16 +326,12 @@ def _start(s: System, start):
 
 
 def _jacobian_eigs(s: System, x0, z0, u0, p, idx=None):
-    """Eigenvalues of the undelayed model linearised at the start point, z eliminated
-    (of the diagonal block of states ``idx`` when given)."""
-    def build():
-        f, g, _ = s.undelayed()
-        return ca.Function("lin", [s.x, s.z, s.u, s.p],
-                           [ca.jacobian(f, s.x), ca.jacobian(f, s.z), ca.jacobian(g, s.x), ca.jacobian(g, s.z)])
-    F = s.cached("step_check_jacobians", build)
-    fx, fz, gx, gz = [np.array(v).reshape(r, c) for v, (r, c) in
-                      zip(F(x0, z0, u0, p), ((s.nx, s.nx), (s.nx, s.nz), (s.nz, s.nx), (s.nz, s.nz)))]
-    A = fx - fz @ np.linalg.solve(gz, gx) if s.nz else fx
+    """Eigenvalues of the undelayed model linearised at the start point, z eliminated by the core
+    (of the diagonal block of states ``idx`` when given); None where the matrix is not finite,
+    LinAlgError where dg/dz is singular."""
+    A, ok = kernels(s).state_matrix(x0, z0, u0, p)
+    if not ok:
+        raise np.linalg.LinAlgError(f"model {s.name!r}: the algebraic Jacobian is singular at the start point")
     if not np.all(np.isfinite(A)):
         return None
     if idx is not None:
@@ -754,8 +751,7 @@ def _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, s
 def _outputs_at(s, x, z, u, p, d):
     if s.ny == 0:
         return np.zeros(0)
-    F = s.cached("outputs_fn", lambda: ca.Function("y0", [s.x, s.z, s.u, s.p, s.d], [s.y]))
-    return np.array(F(x, z, u, p, d)).ravel()
+    return np.array(kernels(s).outputs(x, z, u, p, d)).ravel()
 
 
 def _chunk_fun(stepper: Stepper, n_in: int):
@@ -917,7 +913,7 @@ def _adaptive(s, h, ufun, x0, z0, p, t0, t_end, t_out, rtol, atol, newton_iters,
     core = ca.Function("merson_core", [xs, zs, Us, ps, ts, hs], [x_new, res.error, zn, flags])
     Ustack = ca.horzcat(*[ufun(T + c * Hm) for c in cs]) if s.nu else ca.MX(0, len(cs))
     step = ca.Function("merson_step", [X, Zp, P, T, Hm], core(X, Zp, Ustack, P, T, Hm))
-    Fy = ca.Function("y", [s.x, s.z, s.u, s.p, s.d], [s.y])
+    Fy = kernels(s).outputs
 
     if h_min is None:
         h_min = 1e-12 * max(1.0, abs(t_end))
@@ -1025,7 +1021,7 @@ def _integrator(s, mname, h, ufun, x0, z0, p, t0, t_end, t_out, rtol, atol, note
     st = I.stats()
     cost = {"steps": int(st.get("nsteps", 0) or 0), "rhs_evals": int(st.get("nfevals", 0) or 0),
             "rejected": int(st.get("netfails", 0) or 0)}
-    Fy = ca.Function("y", [s.x, s.z, s.u, s.p, s.d], [s.y])
+    Fy = kernels(s).outputs
     U = _mat(ufun.map(grid.size)(grid.reshape(1, -1)), s.nu, grid.size)
     Y = _mat(Fy.map(grid.size)(Xo, Zo, U, p, np.zeros((0, grid.size))), s.ny, grid.size)
     vals = {}

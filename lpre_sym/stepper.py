@@ -762,7 +762,7 @@ def _clamp(x, limits):
 
 
 def consistent_z(system, x, z_guess, u, p, d=None, *, tol=1e-10, max_iter=50) -> np.ndarray:
-    """Solve g(x, z, u, p, d) = 0 for z numerically (Newton with step halving).
+    """Solve g(x, z, u, p, d) = 0 for z: the core's Newton (:func:`lpre_sym._numerics.consistent_z`).
 
     Raises
     ------
@@ -777,43 +777,9 @@ def consistent_z(system, x, z_guess, u, p, d=None, *, tol=1e-10, max_iter=50) ->
     >>> consistent_z(m.system(), [2.0], [1.0], [], []).round(6).tolist()
     [1.414214]
     """
-    from .errors import ConvergenceError
+    from ._numerics import consistent_z as core_consistent_z
 
-    s = _system(system)
-    z = np.asarray(z_guess, float).ravel().copy()
-    if s.nz == 0:
-        return z
-    d = np.zeros(s.nd) if d is None else np.asarray(d, float).ravel()
-    G = s.cached("g_and_gz", lambda: ca.Function("gz", [s.x, s.z, s.u, s.p, s.d], [s.g, ca.jacobian(s.g, s.z)]))
-
-    def ev(zz):
-        r, J = G(x, zz, u, p, d)
-        return np.array(r).ravel(), np.array(J)
-
-    r, J = ev(z)
-    for _ in range(max_iter):
-        if np.all(np.isfinite(r)) and np.max(np.abs(r)) <= tol * (1 + np.max(np.abs(z))):
-            break
-        try:
-            dz = np.linalg.solve(J, -r)
-        except np.linalg.LinAlgError:
-            dz = np.linalg.lstsq(J, -r, rcond=None)[0]
-        lam, n0 = 1.0, np.linalg.norm(r)
-        while lam > 1e-6:
-            r2, J2 = ev(z + lam * dz)
-            if np.all(np.isfinite(r2)) and np.linalg.norm(r2) < n0 * (1 - 1e-4 * lam) + 1e-300:
-                break
-            lam *= 0.5
-        z = z + lam * dz
-        r, J = r2, J2
-        if np.max(np.abs(lam * dz)) <= 1e-14 * (1 + np.max(np.abs(z))):
-            break
-    if not np.all(np.isfinite(r)) or np.max(np.abs(r)) > 1e-6 * (1 + np.max(np.abs(z))):
-        i = int(np.nanargmax(np.where(np.isfinite(r), np.abs(r), np.inf)))
-        raise ConvergenceError(f"model {s.name!r}: the algebraic equations have no solution near the start values "
-                               f"(worst: equation {s.g_names[i]!r}, residual {r[i]:.3e}); give better start "
-                               "values of the algebraic variables")
-    return z
+    return core_consistent_z(_system(system), x, z_guess, u, p, d, tol=tol, max_iter=max_iter)
 
 
 # ---------------------------------------------------------------------------
