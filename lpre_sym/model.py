@@ -35,10 +35,41 @@ from .errors import (
     UndeclaredSymbolError,
     suggest,
 )
+from .errors import _as_real, _shown, check_real
 
 __all__ = ["Model", "Component", "System", "Delay", "load_model", "bundled_models"]
 
-_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
+# fullmatch, not match with "$": "$" also matches before a final newline
+_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+#: Longest name accepted (a model's name becomes file names, which the OS limits to 255 bytes).
+MAX_NAME = 200
+
+
+def _bad_name(name) -> Optional[str]:
+    """Why ``name`` is not a valid (dotted) variable name, or None."""
+    if not isinstance(name, str):
+        return f"it is of type {type(name).__name__}, not a string"
+    if len(name) > MAX_NAME:
+        return f"it has {len(name)} characters (at most {MAX_NAME})"
+    if not _NAME.fullmatch(name):
+        return "use letters, digits and '_', with dots only between component names"
+    return None
+
+
+def _check_model_name(name) -> str:
+    """A model name names generated C code and files: an identifier CasADi accepts as a Function name."""
+    shown = repr(name) if not isinstance(name, str) or len(name) <= 60 else repr(name[:40]) + "..."
+    if not isinstance(name, str):
+        raise ModelError(f"model name {shown} must be a string, got {type(name).__name__}")
+    if len(name) > MAX_NAME:
+        raise ModelError(f"model name {shown} has {len(name)} characters; use at most {MAX_NAME} "
+                         "(it names generated files)")
+    if not _IDENT.fullmatch(name) or not ca.Function.check_name(name):
+        raise ModelError(f"model name {shown} must be an identifier (letters, digits, '_') that starts with a "
+                         "letter and has no '__', since it names generated C code and CasADi Functions")
+    return name
 
 _KINDS = ("parameter", "state", "algebraic", "input", "delay", "output")
 
@@ -93,11 +124,14 @@ def _as_sx(value, what: str):
     return sx
 
 
+def _short(name) -> str:
+    return repr(name) if not isinstance(name, str) or len(name) <= 60 else repr(name[:40]) + "..."
+
+
 def _finite(value, what: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ModelError(f"{what}: expected a number, got {value!r}") from None
+    v = float(value) if isinstance(value, bool) else _as_real(value)  # a 0/1 flag is a number here
+    if v is None:
+        raise ModelError(f"{what}: expected a number, got {_shown(value)}")
     if not math.isfinite(v):
         raise ModelError(f"{what} is {v}; give a finite number")
     return v
@@ -211,8 +245,9 @@ class Component(_Declarations):
     """
 
     def __init__(self, model: "Model", prefix: str):
-        if not isinstance(prefix, str) or not _NAME.match(prefix):
-            raise ModelError(f"component name {prefix!r} is not a valid name (letters, digits, '_', dots)")
+        why = _bad_name(prefix)
+        if why:
+            raise ModelError(f"component name {_short(prefix)} is not a valid name: {why}")
         self._m = model
         self.prefix = prefix
 
@@ -248,10 +283,7 @@ class Model(_Declarations):
     """
 
     def __init__(self, name: str):
-        if not isinstance(name, str) or not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", name):
-            raise ModelError(f"model name {name!r} must be an identifier (letters, digits, '_'), "
-                             "since it names generated C code")
-        self.name = name
+        self.name = _check_model_name(name)
         self._vars: Dict[str, _Var] = {}
         self._by_hash: Dict[int, str] = {}
         self._odes: Dict[str, Any] = {}
@@ -275,9 +307,9 @@ class Model(_Declarations):
         self._frozen = None
 
     def _check_name(self, kind: str, name: str):
-        if not isinstance(name, str) or not _NAME.match(name):
-            raise ModelError(f"{kind} name {name!r} is not a valid name: use letters, digits and '_', "
-                             "with dots only between component names")
+        why = _bad_name(name)
+        if why:
+            raise ModelError(f"{kind} name {_short(name)} is not a valid name: {why}")
         if name in self._vars or name in self._outputs:
             other = self._vars[name].kind if name in self._vars else "output"
             raise ModelError(f"duplicate name {name!r}: already declared as a {other} in model "
@@ -385,8 +417,9 @@ class Model(_Declarations):
         self._touch()
 
     def _alg(self, name, residual):
-        if not isinstance(name, str) or not _NAME.match(name):
-            raise ModelError(f"algebraic equation name {name!r} is not a valid name")
+        why = _bad_name(name)
+        if why:
+            raise ModelError(f"algebraic equation name {_short(name)} is not a valid name: {why}")
         if name in self._vars or name in self._outputs or any(n == name for n, _ in self._algs):
             raise ModelError(f"duplicate name {name!r} for an algebraic equation; choose another name")
         residual = _as_sx(residual, f"algebraic equation {name!r}")
@@ -407,8 +440,10 @@ class Model(_Declarations):
 
     def _limit(self, var, lo, hi):
         name = self._var_of(var, ("state",), "limit")
-        lo_v = -math.inf if lo is None else float(lo)
-        hi_v = math.inf if hi is None else float(hi)
+        lo_v = -math.inf if lo is None else check_real(lo, "lo", f"limit on state {name!r}", finite=False,
+                                                       error=ModelError)
+        hi_v = math.inf if hi is None else check_real(hi, "hi", f"limit on state {name!r}", finite=False,
+                                                      error=ModelError)
         if math.isnan(lo_v) or math.isnan(hi_v) or lo_v > hi_v:
             raise ModelError(f"limit on state {name!r}: need lo <= hi, got lo={lo}, hi={hi}")
         start = self._vars[name].value
@@ -511,8 +546,8 @@ class Model(_Declarations):
         m._version = 0
         m._frozen = None
         m.meta = dict(self.meta)
-        if name is not None and not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", name):
-            raise ModelError(f"model name {name!r} must be an identifier")
+        if name is not None:
+            _check_model_name(name)
         return m
 
     def with_parameters(self, **values) -> "Model":
@@ -884,6 +919,11 @@ def bundled_models() -> List[str]:
     return sorted(names)
 
 
+def _exit_arg(exc: SystemExit) -> str:
+    code = exc.code
+    return "" if code is None else _shown(code) if not isinstance(code, str) else repr(code[:200])
+
+
 def load_model(path_or_name, **params) -> Model:
     """Build a model from a model file, or a bundled model by name.
 
@@ -911,9 +951,19 @@ def load_model(path_or_name, **params) -> Model:
     >>> m.name
     'gte_turbofan'
     """
-    spec = str(path_or_name)
+    import os
+
+    if not isinstance(path_or_name, (str, os.PathLike)):
+        raise ModelFileError(f"load_model: expected a model file's path or a bundled model's name (a str or "
+                             f"pathlib.Path), got {type(path_or_name).__name__} {_shown(path_or_name)}")
+    spec = os.fspath(path_or_name)
+    if isinstance(spec, bytes):
+        spec = os.fsdecode(spec)
     p = Path(spec)
-    if isinstance(path_or_name, Path) or p.suffix == ".py" or "/" in spec or "\\" in spec:
+    if isinstance(path_or_name, os.PathLike) or p.suffix == ".py" or "/" in spec or "\\" in spec:
+        if p.is_dir():
+            raise ModelFileError(f"model file {spec!r} is a directory; give the path of a Python file "
+                                 "defining build(**params)")
         if not p.is_file():
             raise ModelFileError(f"model file {spec!r} not found; give a path to a Python file defining "
                                  f"build(**params), or one of the bundled models: {', '.join(bundled_models())}")
@@ -930,23 +980,46 @@ def load_model(path_or_name, **params) -> Model:
                                  f"path, e.g. './{spec}.py')" + _suggest(spec, bundled_models()))
     mod_name = f"lpre_sym_model_{path.stem}_{hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:8]}"
     try:
-        source = path.read_text()
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ModelFileError(f"model file {str(path)!r} cannot be read: {exc.strerror}") from None
+    try:
+        if b"\x00" in raw:
+            raise UnicodeDecodeError("utf-8", raw, raw.index(b"\x00"), raw.index(b"\x00") + 1, "a NUL byte")
+        import io
+        import tokenize
+
+        encoding, _ = tokenize.detect_encoding(io.BytesIO(raw).readline)
+        source = raw.decode(encoding)
+    except (UnicodeDecodeError, SyntaxError, LookupError) as exc:
+        where = f" (byte {exc.start})" if isinstance(exc, UnicodeDecodeError) else ""
+        raise ModelFileError(f"model file {str(path)!r} is not a text Python file{where}; give the path of a "
+                             "Python source file defining build(**params)") from None
+    try:
         code = compile(source, str(path), "exec")
     except SyntaxError as exc:
         raise ModelFileError(f"model file {str(path)!r} has a syntax error at line {exc.lineno}: {exc.msg}") from None
-    except OSError as exc:
-        raise ModelFileError(f"model file {str(path)!r} cannot be read: {exc.strerror}") from None
+    except ValueError as exc:  # e.g. NUL characters on older Pythons
+        raise ModelFileError(f"model file {str(path)!r} is not a valid Python file: {exc}") from None
     module = type(sys)(mod_name)
     module.__file__ = str(path)
     try:
         exec(code, module.__dict__)
+    except SystemExit as exc:
+        raise ModelFileError(f"model file {str(path)!r} called sys.exit({_exit_arg(exc)}) while loading; a model "
+                             "file defines build(**params) and must not exit") from None
     except Exception as exc:  # noqa: BLE001 - a user's file may raise anything
         if isinstance(exc, (ModelError,)):
             raise
         raise ModelFileError(f"model file {str(path)!r} failed while loading: {type(exc).__name__}: {exc}") from exc
-    build = module.__dict__.get("build")
+    if "build" not in module.__dict__:
+        empty = " (the file is empty)" if not source.strip() else ""
+        raise ModelFileError(f"model file {str(path)!r} defines no build(**params) function returning a "
+                             f"Model{empty}")
+    build = module.__dict__["build"]
     if not callable(build):
-        raise ModelFileError(f"model file {str(path)!r} defines no build(**params) function returning a Model")
+        raise ModelFileError(f"model file {str(path)!r}: build is a {type(build).__name__}, not a function; "
+                             "define build(**params) returning a Model")
     try:
         sig = inspect.signature(build)
         takes_kwargs = any(q.kind == q.VAR_KEYWORD for q in sig.parameters.values())
@@ -956,6 +1029,9 @@ def load_model(path_or_name, **params) -> Model:
     to_build = dict(params) if takes_kwargs else {k: v for k, v in params.items() if k in accepted}
     try:
         model = build(**to_build)
+    except SystemExit as exc:
+        raise ModelFileError(f"model file {str(path)!r}: build() called sys.exit({_exit_arg(exc)}); a model file's "
+                             "build(**params) must return a Model, not exit") from None
     except LpreError:
         raise
     except TypeError as exc:
@@ -973,7 +1049,8 @@ def load_model(path_or_name, **params) -> Model:
         raise ModelError(f"model file {str(path)!r}: {', '.join(map(repr, unknown))} is neither an argument of "
                          f"build() nor a parameter of model {model.name!r}"
                          + _suggest(unknown[0], list(model.parameters) + sorted(accepted)))
-    changed = {k: v for k, v in extra.items() if model.parameters[k] != float(v)}
+    values = {k: _finite(v, f"model file {str(path)!r}: parameter {k!r}") for k, v in extra.items()}
+    changed = {k: v for k, v in values.items() if model.parameters[k] != v}
     if changed:
         model = model.with_parameters(**changed)
     model.meta.setdefault("source", str(path))
