@@ -44,6 +44,7 @@ import numpy as np
 import sympy
 
 from .errors import DelayError, SpecError, UnstableApproximantWarning
+from .errors import check_real
 
 __all__ = [
     "Approximant",
@@ -684,7 +685,11 @@ class Approximant:
         >>> np.allclose(w, np.exp(-1j * np.array([0.0, 1.0])), atol=1e-6)
         True
         """
-        return self(1j * np.asarray(wt, dtype=float))
+        try:
+            wt = np.asarray(wt, dtype=float)
+        except (TypeError, ValueError):
+            raise SpecError(f"response: `wt` must be a real number or array (ω·τ); got {wt!r}") from None
+        return self(1j * wt)
 
     def _phase(self, wt) -> np.ndarray:
         """Continuous (unwrapped) arg W(j wt), radians.
@@ -740,8 +745,7 @@ class Approximant:
         >>> round(dA, 4), round(dphi, 2)
         (0.2929, 12.3)
         """
-        if not (np.isfinite(wt_max) and wt_max >= 0):
-            raise SpecError(f"`wt_max` must be finite and >= 0, got {wt_max!r}")
+        wt_max = check_real(wt_max, "wt_max", "errors", nonneg=True)
         wt = np.linspace(0.0, float(wt_max), int(n))
         return (float(np.max(np.abs(self.amplitude_error(wt)))),
                 float(np.max(np.abs(self.phase_error(wt)))))

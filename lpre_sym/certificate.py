@@ -62,6 +62,7 @@ from typing import Optional
 import numpy as np
 
 from .errors import SpectrumError
+from .errors import check_int
 from .linear import DelayedLinearization, delayed_linearization
 from .spectrum import (_Det, _Search, _check_float, _region, _seeds, re_bound)
 
@@ -197,8 +198,7 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
     tol = _check_float(tol, "tol")
     if not (0 < tol < 1e-3):
         raise SpecError(f"`tol` must be in (0, 1e-3), got {tol!r}")
-    if int(max_points) < 1000:
-        raise SpecError(f"`max_points` must be at least 1000, got {max_points!r}")
+    max_points = check_int(max_points, "max_points", "stability", minimum=1000)
     dl = model if isinstance(model, DelayedLinearization) else delayed_linearization(model, op)
     cm = _Det(dl)
     name = dl.system.name

@@ -156,6 +156,12 @@ def _load_params(spec, params):
     from .model import load_model
     try:
         return load_model(spec, **params)
+    except ModelError as exc:  # a string given for a numeric model parameter: name the option
+        text = [k for k, v in params.items() if isinstance(v, str) and f"parameter {k!r}" in str(exc)]
+        if text:
+            raise ModelError(f"--param {text[0]}={params[text[0]]}: the model takes a number there "
+                             f"({exc})") from None
+        raise
     except LpreError:
         raise
     except (TypeError, ValueError) as exc:  # a string given for a numeric model parameter
@@ -205,8 +211,27 @@ def _json_text(obj) -> str:
     return json.dumps(_strict(obj), indent=2, allow_nan=False) + "\n"
 
 
+# With --json, stdout carries the JSON document only: main() points sys.stdout at stderr while the
+# command (and the model file's code) runs, and keeps the real stdout here for _print_json.
+_JSON_OUT: list = []
+
+
 def _print_json(obj):
-    sys.stdout.write(_json_text(obj))
+    (_JSON_OUT[-1] if _JSON_OUT else sys.stdout).write(_json_text(obj))
+
+
+def _run(args) -> int:
+    """Run the subcommand; with --json anything the model code prints goes to stderr."""
+    if not getattr(args, "json", False):
+        return int(args.func(args) or 0)
+    import contextlib
+
+    _JSON_OUT.append(sys.stdout)
+    try:
+        with contextlib.redirect_stdout(sys.stderr):
+            return int(args.func(args) or 0)
+    finally:
+        _JSON_OUT.pop()
 
 
 def _publish(path: str, write, *, force: bool, binary: bool = False) -> str:
@@ -819,13 +844,18 @@ def main(argv=None) -> int:
     saved = warnings.showwarning
     warnings.showwarning = _show_warning
     try:
-        args = parser.parse_args(argv)
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as exc:  # --help / --version
+            return int(exc.code or 0) if not isinstance(exc.code, str) else 2
         if not getattr(args, "command", None):
             parser.print_help()
             return 2
-        return int(args.func(args) or 0)
-    except SystemExit as exc:  # --help / --version
-        return int(exc.code or 0)
+        try:
+            return _run(args)
+        except SystemExit as exc:  # model code that exits while it runs: an error, never a silent 0
+            raise ModelError(f"the model's code called sys.exit({'' if exc.code is None else repr(exc.code)}) "
+                             "while the command ran; a model must not exit") from None
     except BaseException as exc:  # noqa: BLE001 - the command line never shows a traceback
         if isinstance(exc, KeyboardInterrupt):
             print("lpre-sym: interrupted", file=sys.stderr)

@@ -49,6 +49,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import CompilerError, DelayError, LpreError, ModelError, SpecError, StepSizeWarning
+from .errors import ArgumentTypeError, check_int, check_real
 
 __all__ = ["codegen", "codegen_cli", "jit_stepper", "JitStepper", "MARKER", "STATUS_CODES",
            "cache_dir", "c_compiler"]
@@ -973,7 +974,7 @@ def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double"
         t.real = real
         return t, model
     if not isinstance(model, (Model, System)):
-        raise TypeError(f"expected an lpre_sym Model, System or Stepper, got {type(model).__name__}")
+        raise ArgumentTypeError(f"expected an lpre_sym Model, System or Stepper, got {type(model).__name__}")
     d_names = [d.name for d in model.delays] if isinstance(model, Model) else list(model.d_names)
     notes = []
     if isinstance(delays, dict) or (isinstance(delays, str) and delays.strip().lower() != "exact"):
@@ -1070,9 +1071,22 @@ def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=No
     >>> sorted(files)                                                  # doctest: +SKIP
     ['c', 'example', 'h']
     """
+    _check_args("codegen", directory, "directory", h, newton_iters, name)
     t, st = _prepare(model, method=method, h=h, delays=delays, newton_iters=newton_iters, name=name, real=real)
     _generation_step_check(t, st)
     return _write(t, directory, overwrite=overwrite)
+
+
+def _check_args(who, path, path_name, h, newton_iters, name):
+    """The argument checks of codegen and fmu, before any work."""
+    from .model import _check_model_name
+
+    if not isinstance(path, (str, os.PathLike)) or not os.fspath(path):
+        raise ArgumentTypeError(f"{who}: `{path_name}` must be a path (str or pathlib.Path); got {path!r}")
+    check_real(h, "h", who, positive=True)
+    check_int(newton_iters, "newton_iters", who, minimum=0)
+    if name is not None:
+        _check_model_name(name)
 
 
 def _generation_step_check(t: _Target, st):

@@ -17,6 +17,7 @@ class                          built-in base               raised when
 ``DelayError``                 ``ModelError``              a bad delay, or delays where none allowed
 ``SpecError``                  ``ValueError``              an unknown approximant / method spec
 ``ModelFileError``             ``ValueError``              a model file cannot be loaded
+``ArgumentTypeError``          ``SpecError``, ``TypeError`` an argument of the wrong kind
 ``ConvergenceError``           ``RuntimeError``            a rootfinder / Newton iteration failed
 ``SimulationError``            ``RuntimeError``            a transient produced NaN / Inf
 ``SpectrumError``              ``RuntimeError``            the exact spectrum could not be certified
@@ -34,7 +35,7 @@ import difflib
 
 __all__ = [
     "LpreError", "ModelError", "UnbalancedModelError", "StructuralSingularityError",
-    "UndeclaredSymbolError", "DelayError", "SpecError", "ModelFileError",
+    "UndeclaredSymbolError", "DelayError", "SpecError", "ModelFileError", "ArgumentTypeError",
     "ConvergenceError", "SimulationError", "SpectrumError", "CompilerError",
     "LpreWarning", "UnstableApproximantWarning", "StepSizeWarning", "InputSamplingWarning",
     "MissingDependencyError",
@@ -72,6 +73,10 @@ class SpecError(LpreError, ValueError):
 
 class ModelFileError(LpreError, ValueError):
     """A model file is missing, broken, or defines no ``build()``."""
+
+
+class ArgumentTypeError(SpecError, TypeError):
+    """An argument of the wrong kind (a model expected, grid and points both given): also a ``TypeError``."""
 
 
 class ConvergenceError(LpreError, RuntimeError):

@@ -387,7 +387,10 @@ def fmu(model, path, *, kind: str = "cs", method: str = "rk4", h: float = 1e-3, 
     >>> sorted(n for n in zipfile.ZipFile(out).namelist() if not n.startswith("sources/"))
     ['binaries/linux64/lag.so', 'modelDescription.xml']
     """
-    from .codegen import c_compiler, codegen
+    from .codegen import _check_args, c_compiler, codegen
+    _check_args("fmu", path, "path", h, newton_iters, name)
+    from .errors import check_real
+    check_real(f_max, "f_max", "fmu", positive=True)
     if not isinstance(kind, str) or kind.strip().lower() not in _KINDS:
         raise SpecError(f"kind must be 'cs' (co-simulation) or 'me' (model exchange); got {kind!r}")
     kind = kind.strip().lower()
@@ -402,7 +405,7 @@ def fmu(model, path, *, kind: str = "cs", method: str = "rk4", h: float = 1e-3, 
     path.parent.mkdir(parents=True, exist_ok=True)
     m, exact = _prepare_model(model, kind, delays, f_max)
     mid = name or m.name
-    if not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", mid):
+    if not re.match(r"^[A-Za-z_][A-Za-z0-9_]*\Z", mid):
         raise ModelError(f"the model identifier {mid!r} must be a C identifier (letters, digits, '_'); "
                          "pass name=... to choose one")
     if mid.lower() in _RESERVED:

@@ -30,6 +30,9 @@ from ._numerics import COND_MAX, index1_condition, kernels, newton_dense_or_spar
 from .errors import DelayError, ModelError, ConvergenceError, SpecError, suggest
 from .model import Model, System
 from .steady import OperatingPoint, steady_state
+from .errors import _as_real, _shown, check_real
+from .model import as_system
+from .steady import _value
 
 __all__ = ["linearize", "LinearModel", "Mode", "ModeTable", "modes", "freqresp", "delayed_linearization",
            "DelayedLinearization", "check_index1"]
@@ -307,16 +310,19 @@ def modes(lin_or_eigs, f_max: float = 50.0, *, oscillatory: bool = False, exact=
     if hasattr(lin_or_eigs, "eigenvalues"):
         eigs = lin_or_eigs.eigenvalues()
     else:
-        eigs = np.asarray(lin_or_eigs, dtype=complex).ravel()
-    if f_max is None or not np.isfinite(f_max) or f_max < 0:
-        raise SpecError(f"f_max must be a non-negative finite frequency in Hz, got {f_max}")
+        try:
+            eigs = np.asarray(lin_or_eigs, dtype=complex).ravel()
+        except (TypeError, ValueError):
+            raise SpecError(f"modes: `lin_or_eigs` must be a LinearModel or an array of eigenvalues; got "
+                            f"{_shown(lin_or_eigs)}") from None
+    if _as_real(f_max) is None or not np.isfinite(f_max) or f_max < 0:
+        raise SpecError(f"modes: `f_max` must be a non-negative finite frequency in Hz, got {_shown(f_max)}")
     if not np.all(np.isfinite(eigs)):
         raise SpecError(f"modes: an eigenvalue is not finite ({eigs[~np.isfinite(eigs)][0]}); "
                         "check the linear model's matrices")
     if not (isinstance(match_tol, (int, float, np.floating)) and np.isfinite(match_tol) and match_tol > 0):
         raise SpecError(f"modes: `match_tol` must be a positive relative distance, got {match_tol!r}")
-    if re_min is not None and not np.isfinite(re_min):
-        raise SpecError(f"modes: `re_min` must be finite, got {re_min!r}")
+    re_min = check_real(re_min, "re_min", "modes", allow_none=True)
     scale = max(1.0, float(np.max(np.abs(eigs)))) if eigs.size else 1.0
     vals, mult = _merge_defective(_upper(eigs, scale))
     out = []
@@ -399,7 +405,7 @@ def _as_op(model_system: System, op, inputs=None) -> OperatingPoint:
             arr = default.copy()
             for i, n in enumerate(names):
                 if n in vals:
-                    arr[i] = float(vals[n])
+                    arr[i] = _value(vals[n], f"op[{n!r}]")
             return arr
         x = pick(s.x_names, s.x0)
         z = pick(s.z_names, s.z0)
@@ -605,7 +611,7 @@ def linearize(model, op=None, *, inputs=None) -> LinearModel:
     >>> ls.linearize(m).A
     array([[-2.]])
     """
-    s = model.system() if isinstance(model, Model) else model
+    s = as_system(model, "linearize")
     if s.nd:
         raise DelayError(f"model {s.name!r} still has {s.nd} delay(s) ({', '.join(s.d_names)}): approximate "
                          "them first with ls.approximate(model, 'pade:4') (or 'auto'), or use "
@@ -769,7 +775,7 @@ def delayed_linearization(model, op=None, *, inputs=None) -> DelayedLinearizatio
     >>> bool(abs(np.linalg.det(dl.char_matrix(0.0)) - 1.0) < 1e-12)   # λ + e^{-λ} at 0
     True
     """
-    s = model.system() if isinstance(model, Model) else model
+    s = as_system(model, "delayed_linearization")
     op = _as_op(s, op, inputs)
     B = _blocks(s, op)
     taus = s.tau0.copy()
@@ -807,7 +813,10 @@ def freqresp(model, input, output, freqs_hz, approx=None, *, op=None) -> np.ndar
     >>> ls.freqresp(m, ["u"], ["y", "x"], [0.0, 1.0]).shape    # (outputs, inputs, frequencies)
     (2, 1, 2)
     """
-    f = np.atleast_1d(np.asarray(freqs_hz, dtype=float))
+    try:
+        f = np.atleast_1d(np.asarray(freqs_hz, dtype=float))
+    except (TypeError, ValueError):
+        raise SpecError(f"freqresp: `freqs_hz` must be an array of frequencies in Hz; got {_shown(freqs_hz)}") from None
     if not np.all(np.isfinite(f)):
         raise SpecError(f"freqs_hz must be finite, got {f[~np.isfinite(f)][0]}")
     ins, one_in = _names(input, "input")

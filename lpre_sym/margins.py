@@ -29,6 +29,7 @@ from typing import Optional
 import numpy as np
 
 from .errors import ModelError, SpecError
+from .errors import check_int, check_real
 
 __all__ = ["margins", "Margins"]
 
@@ -164,12 +165,10 @@ def margins(model, u: str, y: str, op=None, *, f_min: Optional[float] = None, f_
 
     if not isinstance(model, Model):
         raise ModelError(f"margins expects an lpre_sym Model, got {type(model).__name__}")
-    for what, v in (("f_min", f_min), ("f_max", f_max)):
-        if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-            raise SpecError(f"margins: `{what}` must be a positive finite frequency in Hz; got {v!r}")
-    ppd = int(points_per_decade)
-    if ppd < 10:
-        raise SpecError(f"margins: `points_per_decade` must be at least 10; got {points_per_decade!r}")
+    f_min = check_real(f_min, "f_min", "margins", positive=True, allow_none=True)
+    f_max = check_real(f_max, "f_max", "margins", positive=True, allow_none=True)
+    ppd = check_int(points_per_decade, "points_per_decade", "margins", minimum=10)
+    xtol = check_real(xtol, "xtol", "margins", positive=True)
     s = model.system()
     if u not in s.u_names:
         from .model import _suggest

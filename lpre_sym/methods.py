@@ -45,6 +45,7 @@ from typing import Any, Callable, NamedTuple, Optional, Tuple
 import numpy as np
 
 from .errors import SpecError
+from .errors import check_int
 
 __all__ = [
     "ButcherTableau",
@@ -897,9 +898,7 @@ def _scan(tab, d, kind, tol, damping_tol, w, r_max, n_scan):
         r_max = _default_rmax(tab) / w
     else:
         r_max = _positive(r_max, "r_max")
-    n = int(n_scan)
-    if n < 16:
-        raise SpecError(f"`n_scan` must be at least 16; got {n_scan!r}")
+    n = check_int(n_scan, "n_scan", minimum=16)
     r = np.union1d(np.geomspace(r_max * 1e-15, r_max, n), np.linspace(0.0, r_max, n)[1:])
     inside = _inside_fun(tab, kind, tol, damping_tol, w, d)
     mask = np.asarray(inside(r), dtype=bool)

@@ -117,8 +117,9 @@ def _as_sx(value, what: str):
     else:
         try:
             sx = ca.SX(value)
-        except Exception as exc:  # noqa: BLE001 - turn anything into our error
-            raise ModelError(f"{what}: cannot use {value!r} as an expression ({exc})") from None
+        except Exception:  # noqa: BLE001 - turn anything into our error
+            raise ModelError(f"{what}: expected a CasADi expression of the model's symbols or a number, "
+                             f"got {_shown(value)}") from None
     if sx.numel() != 1:
         raise ModelError(f"{what}: expected a scalar expression, got shape {sx.shape}")
     return sx
@@ -1018,7 +1019,7 @@ def load_model(path_or_name, **params) -> Model:
                              f"Model{empty}")
     build = module.__dict__["build"]
     if not callable(build):
-        raise ModelFileError(f"model file {str(path)!r}: build is a {type(build).__name__}, not a function; "
+        raise ModelFileError(f"model file {str(path)!r}: build = {_shown(build)} is not a function; "
                              "define build(**params) returning a Model")
     try:
         sig = inspect.signature(build)
@@ -1055,3 +1056,20 @@ def load_model(path_or_name, **params) -> Model:
         model = model.with_parameters(**changed)
     model.meta.setdefault("source", str(path))
     return model
+
+
+def as_system(model, who: str) -> System:
+    """The frozen :class:`System` of a Model (validated) or a System; else a :class:`ModelError` naming ``who``.
+
+    Examples
+    --------
+    >>> as_system(None, "steady_state")
+    Traceback (most recent call last):
+    ...
+    lpre_sym.errors.ModelError: steady_state: `model` must be an lpre_sym Model, got NoneType None
+    """
+    if isinstance(model, Model):
+        return model.system()
+    if isinstance(model, System):
+        return model
+    raise ModelError(f"{who}: `model` must be an lpre_sym Model, got {type(model).__name__} {_shown(model)}")

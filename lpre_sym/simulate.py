@@ -34,6 +34,7 @@ from .errors import (
     SpecError,
     StepSizeWarning,
 )
+from .errors import check_int, check_mapping, check_real
 from .methods import METHODS, ButcherTableau, method as _method, step_advice
 from .model import Model, System, _suggest
 from .stepper import Stepper, build_stepper, consistent_z
@@ -316,7 +317,7 @@ def _start(s: System, start):
     for names, arr in ((s.x_names, x0), (s.z_names, z0), (s.u_names, u0)):
         for i, n in enumerate(names):
             if n in vals:
-                arr[i] = _finite(vals[n], f"start value of {n!r}")
+                arr[i] = check_real(vals[n], f"start[{n!r}]", "simulate", error=ModelError)
     return x0, z0, u0
 
 
@@ -507,13 +508,22 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
     if not isinstance(mname, str) or mname not in FIXED_METHODS + ADAPTIVE_METHODS + INTEGRATORS:
         raise SpecError(f"unknown simulation method {method!r}; valid: "
                         f"{', '.join(FIXED_METHODS + ADAPTIVE_METHODS + INTEGRATORS)}")
-    t0 = _finite(t0, "t0")
-    t_end = _finite(t_end, "t_end")
+    who = "simulate"
+    t0 = check_real(t0, "t0", who)
+    t_end = check_real(t_end, "t_end", who)
     if not t_end > t0:
         raise SpecError(f"`t_end` must be after t0 = {t0:g}; got {t_end:g}")
-    h = float(h)
-    if not (math.isfinite(h) and h > 0):
-        raise SpecError(f"`h` must be positive and finite; got {h!r}")
+    h = check_real(h, "h", who, positive=True)
+    rtol, atol = check_real(rtol, "rtol", who, positive=True), check_real(atol, "atol", who, nonneg=True)
+    newton_iters = check_int(newton_iters, "newton_iters", who, minimum=0)
+    newton_tol = check_real(newton_tol, "newton_tol", who, positive=True)
+    max_steps = check_int(max_steps, "max_steps", who)
+    h_min = check_real(h_min, "h_min", who, positive=True, allow_none=True)
+    f_max = check_real(f_max, "f_max", who, positive=True)
+    for flag, val in (("jit", jit), ("warn", warn)):
+        if not isinstance(val, (bool, np.bool_)):
+            raise SpecError(f"{who}: `{flag}` must be True or False; got {val!r}")
+    inputs = check_mapping(inputs, "inputs", who, error=ModelError) or None
     notes: List[str] = []
     if delays is not None:
         from .transform import approximate
@@ -539,7 +549,10 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
     u0 = np.array([_sample(i, np.array([t0]))[0] for i in ins]) if ins else np.zeros(0)
     p = s.p0.copy()
     if t_out is not None:
-        t_out = np.asarray(t_out, float).ravel()
+        try:
+            t_out = np.asarray(t_out, float).ravel()
+        except (TypeError, ValueError):
+            raise SpecError(f"{who}: `t_out` must be an array of times; got {t_out!r}") from None
         if t_out.size == 0 or not np.all(np.isfinite(t_out)) or np.any(np.diff(t_out) <= 0):
             raise SpecError("`t_out` must be a non-empty increasing array of finite times")
         if t_out[0] < t0 - 1e-12 or t_out[-1] > t_end + 1e-9 * max(1, abs(t_end)):

@@ -51,6 +51,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from .errors import SpecError, SpectrumError
+from .errors import check_int, check_real
 from .linear import check_index1, delayed_linearization, DelayedLinearization
 
 __all__ = ["exact_spectrum", "characteristic_function", "re_bound"]
@@ -808,15 +809,7 @@ def _multiplicity(cm, roots, max_points):
 # ---------------------------------------------------------------------------
 
 def _check_float(value, name, *, allow_none=False):
-    if value is None and allow_none:
-        return None
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise SpecError(f"`{name}` must be a real number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise SpecError(f"`{name}` must be finite, got {value!r}")
-    return v
+    return check_real(value, name, allow_none=allow_none)
 
 
 def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[float] = None,
@@ -906,6 +899,7 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
     tol = _check_float(tol, "tol")
     if not (0 < tol < 1e-3):
         raise SpecError(f"`tol` must be in (0, 1e-3), got {tol!r}")
+    max_points = check_int(max_points, "max_points", "exact_spectrum", minimum=1000)
     if seeds is not None:
         try:
             seeds = np.asarray(seeds, dtype=complex).ravel()

@@ -19,6 +19,8 @@ from ._numerics import (NONFINITE_START, OK, check_budget, check_tolerance, fail
                         newton_dense_or_sparse)
 from .errors import ConvergenceError, ModelError, suggest
 from .model import Model, System
+from .errors import _as_real, _shown, check_mapping
+from .model import as_system
 
 __all__ = ["steady_state", "OperatingPoint"]
 
@@ -97,7 +99,7 @@ class OperatingPoint:
 
 def _input_vector(s: System, inputs: Optional[Mapping[str, float]]) -> np.ndarray:
     u = s.u0.copy()
-    for name, val in (inputs or {}).items():
+    for name, val in check_mapping(inputs, "inputs", error=ModelError).items():
         if name not in s.u_names:
             raise ModelError(f"{name!r} is not an input of model {s.name!r} (inputs: "
                              f"{', '.join(s.u_names) or 'none'})" + suggest(name, s.u_names))
@@ -106,10 +108,9 @@ def _input_vector(s: System, inputs: Optional[Mapping[str, float]]) -> np.ndarra
 
 
 def _value(val, what: str) -> float:
-    try:
-        v = float(val)
-    except (TypeError, ValueError):
-        raise ModelError(f"{what}: expected a number, got {val!r}") from None
+    v = _as_real(val)
+    if v is None:
+        raise ModelError(f"{what}: expected a number, got {_shown(val)}")
     if not np.isfinite(v):
         raise ModelError(f"{what}: value {v} is not finite; give a finite number")
     return v
@@ -154,12 +155,12 @@ def steady_state(model, *, inputs: Optional[Mapping[str, float]] = None, guess: 
     """
     tol = check_tolerance(tol, "tol", "steady_state")
     max_iter = check_budget(max_iter, "max_iter", "steady_state")
-    s = model.system() if isinstance(model, Model) else model
+    s = as_system(model, "steady_state")
     k = kernels(s)
     u = _input_vector(s, inputs)
     w = np.concatenate([s.x0, s.z0])
     names = list(s.x_names) + list(s.z_names)
-    for name, val in (guess or {}).items():
+    for name, val in check_mapping(guess, "guess", "steady_state", error=ModelError).items():
         if name not in names:
             raise ModelError(f"guess for {name!r}: not a state or algebraic variable of model {s.name!r}"
                              + suggest(name, names))

@@ -44,6 +44,7 @@ from ._io import atomic_write
 from ._numerics import (NEWTON_FAILED, NONFINITE_START, NOT_CONVERGED, OK, ResidualKernel, band_metrics,
                         check_budget, check_tolerance, kernels, newton, schur)
 from .errors import ConvergenceError, DelayError, ModelError, SpecError, SpectrumError, suggest
+from .errors import ArgumentTypeError, check_int, check_real
 from .model import Model
 
 __all__ = ["sweep", "SweepResult", "sweep_cli_args", "DEFAULT_CHUNK_SIZE"]
@@ -191,12 +192,12 @@ def _as_values(name, vals) -> np.ndarray:
 def _parse_points(grid, points, names):
     """(names, Q (npoints, ncols), axes or None)."""
     if grid is not None and points is not None:
-        raise TypeError("sweep: give either a grid (all combinations) or points= (an explicit list), not both")
+        raise ArgumentTypeError("sweep: give either a grid (all combinations) or points= (an explicit list), not both")
     if grid is None and points is None:
-        raise TypeError("sweep: give a grid {name: values} or points=")
+        raise ArgumentTypeError("sweep: give a grid {name: values} or points=")
     if grid is not None:
         if names is not None:
-            raise TypeError("sweep: names= goes with points= given as an array; a grid names its own axes")
+            raise ArgumentTypeError("sweep: names= goes with points= given as an array; a grid names its own axes")
         if not isinstance(grid, Mapping) or not grid:
             raise ModelError(f"sweep: the grid must be a non-empty dict {{parameter name: values}}, got {grid!r}")
         names = [str(n) for n in grid]
@@ -206,7 +207,7 @@ def _parse_points(grid, points, names):
         return names, Q, axes
     if isinstance(points, Mapping):  # paired columns (e.g. Monte-Carlo samples)
         if names is not None:
-            raise TypeError("sweep: points= given as a dict names its own columns; leave out names=")
+            raise ArgumentTypeError("sweep: points= given as a dict names its own columns; leave out names=")
         names = [str(n) for n in points]
         cols = [_as_values(n, v) for n, v in zip(names, points.values())]
         lens = {len(c) for c in cols}
@@ -216,7 +217,7 @@ def _parse_points(grid, points, names):
         return names, np.stack(cols, axis=1), None
     if isinstance(points, (list, tuple)) and points and all(isinstance(p, Mapping) for p in points):
         if names is not None:
-            raise TypeError("sweep: points= given as dicts names its own columns; leave out names=")
+            raise ArgumentTypeError("sweep: points= given as dicts names its own columns; leave out names=")
         names = [str(n) for n in points[0]]
         for i, p in enumerate(points):
             if set(p) != set(names):
@@ -225,7 +226,7 @@ def _parse_points(grid, points, names):
         Q = np.array([[float(p[n]) for n in names] for p in points], dtype=float)
     else:
         if names is None:
-            raise TypeError("sweep: points= given as an array needs names= (one per column)")
+            raise ArgumentTypeError("sweep: points= given as an array needs names= (one per column)")
         names = [str(n) for n in ([names] if isinstance(names, str) else names)]
         try:
             Q = np.asarray(points, dtype=float)
@@ -969,13 +970,14 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
     [True, True, True, True, True, False]
     """
     if not isinstance(model, Model):
-        raise TypeError(f"sweep: model must be an lpre_sym Model, got {type(model).__name__}")
+        raise ArgumentTypeError(f"sweep: model must be an lpre_sym Model, got {type(model).__name__}")
     if on_error not in ("raise", "mask"):
-        raise ValueError(f"sweep: on_error must be 'raise' or 'mask', got {on_error!r}")
-    if f_max is None or not np.isfinite(f_max) or f_max < 0:
-        raise ValueError(f"sweep: f_max must be a non-negative finite frequency in Hz, got {f_max}")
-    if chunk_size is not None and (int(chunk_size) != chunk_size or chunk_size < 1):
-        raise ValueError(f"sweep: chunk_size must be a positive integer, got {chunk_size!r}")
+        raise SpecError(f"sweep: `on_error` must be 'raise' or 'mask', got {on_error!r}")
+    f_max = check_real(f_max, "f_max", "sweep", nonneg=True)
+    chunk_size = check_int(chunk_size, "chunk_size", "sweep", allow_none=True)
+    n_threads = check_int(n_threads, "n_threads", "sweep", allow_none=True)
+    if progress is not None and not isinstance(progress, (bool, np.bool_)):
+        raise SpecError(f"sweep: `progress` must be True, False or None; got {progress!r}")
     tol = check_tolerance(tol, "tol", "sweep")
     max_iter = check_budget(max_iter, "max_iter", "sweep")
     model.check()

@@ -21,6 +21,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import DelayError, SpecError
+from .errors import ModelError, check_real
 from .model import Model, _suggest
 
 __all__ = ["approximate", "resolve_scheme", "AutoReport"]
@@ -180,6 +181,11 @@ def approximate(model: Model, scheme: Scheme = "pade:4", *, f_max: float = 50.0,
     """
     from .approximants import approximant
 
+    if not isinstance(model, Model):
+        raise ModelError(f"approximate: `model` must be an lpre_sym Model, got {type(model).__name__}")
+    f_max = check_real(f_max, "f_max", "approximate", positive=True)
+    phase_tol = check_real(phase_tol, "phase_tol", "approximate", positive=True)
+    amp_tol = check_real(amp_tol, "amp_tol", "approximate", positive=True)
     model.check()
     specs, report = _resolve(model, scheme, f_max=f_max, phase_tol=phase_tol, amp_tol=amp_tol,
                              candidates=candidates, freq_tol=freq_tol, decrement_tol=decrement_tol,
