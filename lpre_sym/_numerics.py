@@ -24,8 +24,6 @@ One floor above ``model.py`` and below everything else (``steady``,
 
 from __future__ import annotations
 
-import math
-import numbers
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Callable, Dict, Sequence, Tuple
@@ -36,6 +34,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .errors import ModelError
+from .errors import check_int, check_real
 
 __all__ = ["kernels", "Kernels", "ResidualKernel", "newton", "NewtonResult", "failure_report", "schur",
            "index1_condition", "decrements", "band_metrics", "transfer_matrix", "check_tolerance",
@@ -59,24 +58,12 @@ _ACCEPT = 1e-8         # a stopped iteration still counts as converged below max
 
 def check_tolerance(value, name: str, who: str) -> float:
     """``value`` as a finite positive float, else a :class:`ModelError` naming ``name``."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ModelError(f"{who}: {name} must be a positive finite number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v) or v <= 0:
-        raise ModelError(f"{who}: {name} must be a positive finite number, got {v}; e.g. {name}=1e-10")
-    return v
+    return check_real(value, name, who, positive=True, error=ModelError)
 
 
 def check_budget(value, name: str, who: str) -> int:
     """``value`` as a positive int, else a :class:`ModelError` naming ``name``."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        if isinstance(value, numbers.Real) and math.isfinite(float(value)) and float(value) == int(value):
-            value = int(value)
-        else:
-            raise ModelError(f"{who}: {name} must be a positive integer, got {value!r}")
-    if value < 1:
-        raise ModelError(f"{who}: {name} must be a positive integer, got {value}")
-    return int(value)
+    return check_int(value, name, who, minimum=1, error=ModelError)
 
 
 # -- the kernels of a frozen system --------------------------------------------------------

@@ -28,7 +28,7 @@ import scipy.sparse as sp
 
 from ._numerics import COND_MAX, index1_condition, kernels, newton_dense_or_sparse, schur, transfer_matrix
 from .errors import DelayError, ModelError, ConvergenceError, SpecError, suggest
-from .model import Model, System
+from .model import System
 from .steady import OperatingPoint, steady_state
 from .errors import _as_real, _shown, check_real
 from .model import as_system

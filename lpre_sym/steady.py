@@ -18,7 +18,7 @@ import numpy as np
 from ._numerics import (NONFINITE_START, OK, check_budget, check_tolerance, failure_report, kernels, newton,
                         newton_dense_or_sparse)
 from .errors import ConvergenceError, ModelError, suggest
-from .model import Model, System
+from .model import System
 from .errors import _as_real, _shown, check_mapping
 from .model import as_system
 

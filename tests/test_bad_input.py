@@ -18,7 +18,6 @@ import json
 import math
 import os
 import pathlib
-import sys
 import traceback
 import warnings
 
