@@ -17,7 +17,7 @@ class                          built-in base               raised when
 ``DelayError``                 ``ModelError``              a bad delay, or delays where none allowed
 ``SpecError``                  ``ValueError``              an unknown approximant / method spec
 ``ModelFileError``             ``ValueError``              a model file cannot be loaded
-``ArgumentTypeError``          ``SpecError``, ``TypeError`` an argument of the wrong kind
+``ArgumentTypeError``          ``SpecError``, TypeError    an argument of the wrong kind
 ``ConvergenceError``           ``RuntimeError``            a rootfinder / Newton iteration failed
 ``SimulationError``            ``RuntimeError``            a transient produced NaN / Inf
 ``SpectrumError``              ``RuntimeError``            the exact spectrum could not be certified
