@@ -282,6 +282,8 @@ def check_mapping(value, name: str, who: str = "", *, error=None) -> dict:
 
     if value is None:
         return {}
+    if not isinstance(value, Mapping) and hasattr(value, "keys") and hasattr(value, "__getitem__"):
+        return {k: value[k] for k in value.keys()}  # mapping-like (an OperatingPoint)
     if not isinstance(value, Mapping):
         where = f"{who}: `{name}`" if who else f"`{name}`"
         raise (SpecError if error is None else error)(f"{where} must be a dict {{name: value}}; got {_shown(value)}")

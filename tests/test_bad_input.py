@@ -467,6 +467,16 @@ CLI = [
     ("cli --f-max -1", ["modes", P("printing.py"), "--f-max", "-1"], 2, ["--f-max"]),
     ("cli --input v=1", ["simulate", P("printing.py"), "--t-end", "1", "--input", "v=1"], 3, ["'v'"]),
     ("cli --approx abc", ["modes", "lpre_engine", "--approx", "abc"], 3, ["'abc'"]),
+    ("cli sweep --param k=a:b:3", ["sweep", P("printing.py"), "--param", "k=a:b:3"], 3, ["'k=a:b:3'"]),
+    ("cli sweep --param unknown", ["sweep", P("printing.py"), "--param", "kk=1:2:2"], 3, ["'kk'"]),
+    ("cli codegen --h abc", ["codegen", P("printing.py"), "--out", "OUT", "--h", "abc"], 2, ["--h", "'abc'"]),
+    ("cli fmu --kind xx", ["fmu", P("printing.py"), "--out", "OUT", "--kind", "xx"], 3, ["kind", "'xx'"]),
+    ("cli cvodes with delays", ["simulate", "lpre_engine", "--t-end", "1", "--h", "1e-3", "--method", "cvodes"], 3,
+     ["'lpre_engine'", "--approx"]),
+    ("cli --step T not a number", ["simulate", P("printing.py"), "--t-end", "1", "--step", "u=1@x"], 2,
+     ["--step"]),
+    ("cli --param empty value", ["modes", P("printing.py"), "--param", "k="], 2, ["--param k"]),
+    ("cli regions --tol abc", ["regions", P("printing.py"), "--tol", "abc"], 2, ["--tol"]),
 ]
 
 
