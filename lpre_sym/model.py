@@ -945,6 +945,17 @@ def load_model(path_or_name, **params) -> Model:
     **params
         Arguments of ``build`` and/or parameter values.
 
+    Raises
+    ------
+    ModelFileError
+        The file is missing, a directory, unreadable, not text, has a syntax
+        error, raises or calls ``sys.exit`` while it loads or in ``build()``,
+        or defines no callable ``build`` returning a Model (the message names
+        the file). ``KeyboardInterrupt`` propagates.
+    ModelError
+        A keyword is neither a ``build`` argument nor a parameter, or a
+        parameter value is not a number.
+
     Examples
     --------
     >>> import lpre_sym as ls

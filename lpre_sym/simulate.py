@@ -34,7 +34,7 @@ from .errors import (
     SpecError,
     StepSizeWarning,
 )
-from .errors import check_int, check_mapping, check_real
+from .errors import _as_real, _shown, check_int, check_mapping, check_real
 from .methods import METHODS, ButcherTableau, method as _method, step_advice
 from .model import Model, System, _suggest
 from .stepper import Stepper, build_stepper, consistent_z
@@ -244,10 +244,9 @@ def _parse_inputs(s: System, inputs, start_u):
 
 
 def _finite(v, what):
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        raise ModelError(f"{what}: expected a number or a callable of t, got {v!r}") from None
+    f = _as_real(v)
+    if f is None:
+        raise ModelError(f"{what}: expected a number or a callable of t, got {_shown(v)}")
     if not math.isfinite(f):
         raise ModelError(f"{what} is {f}; give a finite value")
     return f
