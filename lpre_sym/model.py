@@ -35,10 +35,41 @@ from .errors import (
     UndeclaredSymbolError,
     suggest,
 )
+from .errors import _as_real, _shown, check_real
 
 __all__ = ["Model", "Component", "System", "Delay", "load_model", "bundled_models"]
 
-_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
+# fullmatch, not match with "$": "$" also matches before a final newline
+_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+#: Longest name accepted (a model's name becomes file names, which the OS limits to 255 bytes).
+MAX_NAME = 200
+
+
+def _bad_name(name) -> Optional[str]:
+    """Why ``name`` is not a valid (dotted) variable name, or None."""
+    if not isinstance(name, str):
+        return f"it is of type {type(name).__name__}, not a string"
+    if len(name) > MAX_NAME:
+        return f"it has {len(name)} characters (at most {MAX_NAME})"
+    if not _NAME.fullmatch(name):
+        return "use letters, digits and '_', with dots only between component names"
+    return None
+
+
+def _check_model_name(name) -> str:
+    """A model name names generated C code and files: an identifier CasADi accepts as a Function name."""
+    shown = repr(name) if not isinstance(name, str) or len(name) <= 60 else repr(name[:40]) + "..."
+    if not isinstance(name, str):
+        raise ModelError(f"model name {shown} must be a string, got {type(name).__name__}")
+    if len(name) > MAX_NAME:
+        raise ModelError(f"model name {shown} has {len(name)} characters; use at most {MAX_NAME} "
+                         "(it names generated files)")
+    if not _IDENT.fullmatch(name) or not ca.Function.check_name(name):
+        raise ModelError(f"model name {shown} must be an identifier (letters, digits, '_') that starts with a "
+                         "letter and has no '__', since it names generated C code and CasADi Functions")
+    return name
 
 _KINDS = ("parameter", "state", "algebraic", "input", "delay", "output")
 
@@ -86,18 +117,22 @@ def _as_sx(value, what: str):
     else:
         try:
             sx = ca.SX(value)
-        except Exception as exc:  # noqa: BLE001 - turn anything into our error
-            raise ModelError(f"{what}: cannot use {value!r} as an expression ({exc})") from None
+        except Exception:  # noqa: BLE001 - turn anything into our error
+            raise ModelError(f"{what}: expected a CasADi expression of the model's symbols or a number, "
+                             f"got {_shown(value)}") from None
     if sx.numel() != 1:
         raise ModelError(f"{what}: expected a scalar expression, got shape {sx.shape}")
     return sx
 
 
+def _short(name) -> str:
+    return repr(name) if not isinstance(name, str) or len(name) <= 60 else repr(name[:40]) + "..."
+
+
 def _finite(value, what: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ModelError(f"{what}: expected a number, got {value!r}") from None
+    v = float(value) if isinstance(value, bool) else _as_real(value)  # a 0/1 flag is a number here
+    if v is None:
+        raise ModelError(f"{what}: expected a number, got {_shown(value)}")
     if not math.isfinite(v):
         raise ModelError(f"{what} is {v}; give a finite number")
     return v
@@ -211,8 +246,9 @@ class Component(_Declarations):
     """
 
     def __init__(self, model: "Model", prefix: str):
-        if not isinstance(prefix, str) or not _NAME.match(prefix):
-            raise ModelError(f"component name {prefix!r} is not a valid name (letters, digits, '_', dots)")
+        why = _bad_name(prefix)
+        if why:
+            raise ModelError(f"component name {_short(prefix)} is not a valid name: {why}")
         self._m = model
         self.prefix = prefix
 
@@ -248,10 +284,7 @@ class Model(_Declarations):
     """
 
     def __init__(self, name: str):
-        if not isinstance(name, str) or not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", name):
-            raise ModelError(f"model name {name!r} must be an identifier (letters, digits, '_'), "
-                             "since it names generated C code")
-        self.name = name
+        self.name = _check_model_name(name)
         self._vars: Dict[str, _Var] = {}
         self._by_hash: Dict[int, str] = {}
         self._odes: Dict[str, Any] = {}
@@ -275,9 +308,9 @@ class Model(_Declarations):
         self._frozen = None
 
     def _check_name(self, kind: str, name: str):
-        if not isinstance(name, str) or not _NAME.match(name):
-            raise ModelError(f"{kind} name {name!r} is not a valid name: use letters, digits and '_', "
-                             "with dots only between component names")
+        why = _bad_name(name)
+        if why:
+            raise ModelError(f"{kind} name {_short(name)} is not a valid name: {why}")
         if name in self._vars or name in self._outputs:
             other = self._vars[name].kind if name in self._vars else "output"
             raise ModelError(f"duplicate name {name!r}: already declared as a {other} in model "
@@ -385,8 +418,9 @@ class Model(_Declarations):
         self._touch()
 
     def _alg(self, name, residual):
-        if not isinstance(name, str) or not _NAME.match(name):
-            raise ModelError(f"algebraic equation name {name!r} is not a valid name")
+        why = _bad_name(name)
+        if why:
+            raise ModelError(f"algebraic equation name {_short(name)} is not a valid name: {why}")
         if name in self._vars or name in self._outputs or any(n == name for n, _ in self._algs):
             raise ModelError(f"duplicate name {name!r} for an algebraic equation; choose another name")
         residual = _as_sx(residual, f"algebraic equation {name!r}")
@@ -407,8 +441,10 @@ class Model(_Declarations):
 
     def _limit(self, var, lo, hi):
         name = self._var_of(var, ("state",), "limit")
-        lo_v = -math.inf if lo is None else float(lo)
-        hi_v = math.inf if hi is None else float(hi)
+        lo_v = -math.inf if lo is None else check_real(lo, "lo", f"limit on state {name!r}", finite=False,
+                                                       error=ModelError)
+        hi_v = math.inf if hi is None else check_real(hi, "hi", f"limit on state {name!r}", finite=False,
+                                                      error=ModelError)
         if math.isnan(lo_v) or math.isnan(hi_v) or lo_v > hi_v:
             raise ModelError(f"limit on state {name!r}: need lo <= hi, got lo={lo}, hi={hi}")
         start = self._vars[name].value
@@ -511,8 +547,8 @@ class Model(_Declarations):
         m._version = 0
         m._frozen = None
         m.meta = dict(self.meta)
-        if name is not None and not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", name):
-            raise ModelError(f"model name {name!r} must be an identifier")
+        if name is not None:
+            _check_model_name(name)
         return m
 
     def with_parameters(self, **values) -> "Model":
@@ -884,6 +920,11 @@ def bundled_models() -> List[str]:
     return sorted(names)
 
 
+def _exit_arg(exc: SystemExit) -> str:
+    code = exc.code
+    return "" if code is None else _shown(code) if not isinstance(code, str) else repr(code[:200])
+
+
 def load_model(path_or_name, **params) -> Model:
     """Build a model from a model file, or a bundled model by name.
 
@@ -904,6 +945,17 @@ def load_model(path_or_name, **params) -> Model:
     **params
         Arguments of ``build`` and/or parameter values.
 
+    Raises
+    ------
+    ModelFileError
+        The file is missing, a directory, unreadable, not text, has a syntax
+        error, raises or calls ``sys.exit`` while it loads or in ``build()``,
+        or defines no callable ``build`` returning a Model (the message names
+        the file). ``KeyboardInterrupt`` propagates.
+    ModelError
+        A keyword is neither a ``build`` argument nor a parameter, or a
+        parameter value is not a number.
+
     Examples
     --------
     >>> import lpre_sym as ls
@@ -911,9 +963,19 @@ def load_model(path_or_name, **params) -> Model:
     >>> m.name
     'gte_turbofan'
     """
-    spec = str(path_or_name)
+    import os
+
+    if not isinstance(path_or_name, (str, os.PathLike)):
+        raise ModelFileError(f"load_model: expected a model file's path or a bundled model's name (a str or "
+                             f"pathlib.Path), got {type(path_or_name).__name__} {_shown(path_or_name)}")
+    spec = os.fspath(path_or_name)
+    if isinstance(spec, bytes):
+        spec = os.fsdecode(spec)
     p = Path(spec)
-    if isinstance(path_or_name, Path) or p.suffix == ".py" or "/" in spec or "\\" in spec:
+    if isinstance(path_or_name, os.PathLike) or p.suffix == ".py" or "/" in spec or "\\" in spec:
+        if p.is_dir():
+            raise ModelFileError(f"model file {spec!r} is a directory; give the path of a Python file "
+                                 "defining build(**params)")
         if not p.is_file():
             raise ModelFileError(f"model file {spec!r} not found; give a path to a Python file defining "
                                  f"build(**params), or one of the bundled models: {', '.join(bundled_models())}")
@@ -930,23 +992,46 @@ def load_model(path_or_name, **params) -> Model:
                                  f"path, e.g. './{spec}.py')" + _suggest(spec, bundled_models()))
     mod_name = f"lpre_sym_model_{path.stem}_{hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:8]}"
     try:
-        source = path.read_text()
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ModelFileError(f"model file {str(path)!r} cannot be read: {exc.strerror}") from None
+    try:
+        if b"\x00" in raw:
+            raise UnicodeDecodeError("utf-8", raw, raw.index(b"\x00"), raw.index(b"\x00") + 1, "a NUL byte")
+        import io
+        import tokenize
+
+        encoding, _ = tokenize.detect_encoding(io.BytesIO(raw).readline)
+        source = raw.decode(encoding)
+    except (UnicodeDecodeError, SyntaxError, LookupError) as exc:
+        where = f" (byte {exc.start})" if isinstance(exc, UnicodeDecodeError) else ""
+        raise ModelFileError(f"model file {str(path)!r} is not a text Python file{where}; give the path of a "
+                             "Python source file defining build(**params)") from None
+    try:
         code = compile(source, str(path), "exec")
     except SyntaxError as exc:
         raise ModelFileError(f"model file {str(path)!r} has a syntax error at line {exc.lineno}: {exc.msg}") from None
-    except OSError as exc:
-        raise ModelFileError(f"model file {str(path)!r} cannot be read: {exc.strerror}") from None
+    except ValueError as exc:  # e.g. NUL characters on older Pythons
+        raise ModelFileError(f"model file {str(path)!r} is not a valid Python file: {exc}") from None
     module = type(sys)(mod_name)
     module.__file__ = str(path)
     try:
         exec(code, module.__dict__)
+    except SystemExit as exc:
+        raise ModelFileError(f"model file {str(path)!r} called sys.exit({_exit_arg(exc)}) while loading; a model "
+                             "file defines build(**params) and must not exit") from None
     except Exception as exc:  # noqa: BLE001 - a user's file may raise anything
         if isinstance(exc, (ModelError,)):
             raise
         raise ModelFileError(f"model file {str(path)!r} failed while loading: {type(exc).__name__}: {exc}") from exc
-    build = module.__dict__.get("build")
+    if "build" not in module.__dict__:
+        empty = " (the file is empty)" if not source.strip() else ""
+        raise ModelFileError(f"model file {str(path)!r} defines no build(**params) function returning a "
+                             f"Model{empty}")
+    build = module.__dict__["build"]
     if not callable(build):
-        raise ModelFileError(f"model file {str(path)!r} defines no build(**params) function returning a Model")
+        raise ModelFileError(f"model file {str(path)!r}: build = {_shown(build)} is not a function; "
+                             "define build(**params) returning a Model")
     try:
         sig = inspect.signature(build)
         takes_kwargs = any(q.kind == q.VAR_KEYWORD for q in sig.parameters.values())
@@ -956,6 +1041,9 @@ def load_model(path_or_name, **params) -> Model:
     to_build = dict(params) if takes_kwargs else {k: v for k, v in params.items() if k in accepted}
     try:
         model = build(**to_build)
+    except SystemExit as exc:
+        raise ModelFileError(f"model file {str(path)!r}: build() called sys.exit({_exit_arg(exc)}); a model file's "
+                             "build(**params) must return a Model, not exit") from None
     except LpreError:
         raise
     except TypeError as exc:
@@ -973,8 +1061,26 @@ def load_model(path_or_name, **params) -> Model:
         raise ModelError(f"model file {str(path)!r}: {', '.join(map(repr, unknown))} is neither an argument of "
                          f"build() nor a parameter of model {model.name!r}"
                          + _suggest(unknown[0], list(model.parameters) + sorted(accepted)))
-    changed = {k: v for k, v in extra.items() if model.parameters[k] != float(v)}
+    values = {k: _finite(v, f"model file {str(path)!r}: parameter {k!r}") for k, v in extra.items()}
+    changed = {k: v for k, v in values.items() if model.parameters[k] != v}
     if changed:
         model = model.with_parameters(**changed)
     model.meta.setdefault("source", str(path))
     return model
+
+
+def as_system(model, who: str) -> System:
+    """The frozen :class:`System` of a Model (validated) or a System; else a :class:`ModelError` naming ``who``.
+
+    Examples
+    --------
+    >>> as_system(None, "steady_state")
+    Traceback (most recent call last):
+    ...
+    lpre_sym.errors.ModelError: steady_state: `model` must be an lpre_sym Model, got NoneType None
+    """
+    if isinstance(model, Model):
+        return model.system()
+    if isinstance(model, System):
+        return model
+    raise ModelError(f"{who}: `model` must be an lpre_sym Model, got {type(model).__name__} {_shown(model)}")
