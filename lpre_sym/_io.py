@@ -13,9 +13,9 @@ import os
 import stat
 import tempfile
 from pathlib import Path
-from typing import Callable, Union
+from typing import Callable, List, Optional, Tuple, Union
 
-__all__ = ["atomic_write", "default_mode"]
+__all__ = ["atomic_write", "atomic_write_set", "default_mode"]
 
 
 def default_mode() -> int:
@@ -99,3 +99,98 @@ def atomic_write(path, write: Union[Callable, str, bytes], *, binary: bool = Fal
         if os.path.lexists(tmp):
             os.unlink(tmp)
     return path
+
+
+def atomic_write_set(files, *, write_temp: Optional[Callable] = None) -> List[str]:
+    """Write several files as one set: all or none of them is replaced.
+
+    Every content goes to a temporary file beside its target first; only when
+    all are written are they renamed into place. If a rename fails half-way,
+    the targets already replaced get their previous content back (kept as
+    hard links meanwhile) and new ones are removed, so the set on disk is
+    either the old one or the new one, never a mix. Modes as in
+    :func:`atomic_write`.
+
+    Parameters
+    ----------
+    files : mapping of path to str or bytes
+    write_temp : callable, keyword-only
+        ``write_temp(target, tmp, content)`` writes one temporary (default:
+        text with ``newline=""`` or bytes); a hook for tests of failures.
+
+    Returns
+    -------
+    list of str
+        The paths, in the order given.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> d = tempfile.mkdtemp()
+    >>> ps = atomic_write_set({os.path.join(d, "a.h"): "A\\n", os.path.join(d, "a.c"): "C\\n"})
+    >>> [open(p).read() for p in ps]
+    ['A\\n', 'C\\n']
+    >>> sorted(os.listdir(d))
+    ['a.c', 'a.h']
+    """
+    items = [(os.fspath(p), c) for p, c in dict(files).items()]
+    write_temp = write_temp or _write_temp
+    temps: List[Tuple[str, str]] = []
+    backups: List[Tuple[str, Optional[str]]] = []
+    try:
+        for path, content in items:
+            if not os.path.basename(path):
+                raise IsADirectoryError(f"{path!r} names a directory, not a file")
+            try:
+                mode = stat.S_IMODE(os.stat(path).st_mode)
+            except OSError:
+                mode = default_mode()
+            fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)),
+                                       prefix=f".{Path(path).name}.", suffix=".tmp")
+            os.close(fd)
+            temps.append((path, tmp))
+            write_temp(path, tmp, content)
+            os.chmod(tmp, mode)
+        for path, tmp in temps:  # keep the old content reachable until every rename succeeded
+            bak = None
+            if os.path.lexists(path):
+                bak = tmp + ".old"
+                try:
+                    os.link(path, bak)
+                except OSError:  # no hard links here: no rollback for this one
+                    bak = None
+            backups.append((path, bak))
+        done: List[str] = []
+        try:
+            for path, tmp in temps:
+                os.replace(tmp, path)
+                done.append(path)
+        except BaseException:
+            for path, bak in backups:
+                if path not in done:
+                    continue
+                try:
+                    if bak is not None:
+                        os.replace(bak, path)
+                    else:
+                        os.unlink(path)
+                except OSError:
+                    pass
+            raise
+    finally:
+        for _, tmp in temps:
+            if os.path.lexists(tmp):
+                os.unlink(tmp)
+        for _, bak in backups:
+            if bak is not None and os.path.lexists(bak):
+                os.unlink(bak)
+    return [p for p, _ in items]
+
+
+def _write_temp(path: str, tmp: str, content) -> None:
+    if isinstance(content, bytes):
+        with open(tmp, "wb") as f:
+            f.write(content)
+    else:
+        with open(tmp, "w", newline="") as f:
+            f.write(content)

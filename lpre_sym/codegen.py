@@ -31,8 +31,10 @@ jit=True)``.
 from __future__ import annotations
 
 import ctypes
+import errno
 import functools
 import hashlib
+import json
 import math
 import os
 import re
@@ -40,6 +42,7 @@ import shlex
 import shutil
 import subprocess
 import tempfile
+import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,6 +51,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import casadi as ca
 import numpy as np
 
+from ._io import atomic_write, atomic_write_set
 from .errors import CompilerError, DelayError, LpreError, ModelError, SpecError, StepSizeWarning
 
 __all__ = ["codegen", "codegen_cli", "jit_stepper", "JitStepper", "MARKER", "STATUS_CODES",
@@ -941,21 +945,79 @@ def _check_writable(path: Path, overwrite: bool):
 
 
 def _write_atomic(path: Path, text: str):
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=str(path.parent))
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    # the mode a plain open() gives (umask), not mkstemp's 0600
+    atomic_write(path, text)
+
+
+#: The C standard library's headers (C89 to C23): a NAME.h of one of these names shadows the system
+#: header under ``-I.`` (compared case-insensitively, for case-insensitive file systems).
+_C_HEADERS = frozenset("""
+    assert complex ctype errno fenv float inttypes iso646 limits locale math setjmp signal stdalign stdarg
+    stdatomic stdbit stdbool stdckdint stddef stdint stdio stdlib stdnoreturn string tgmath threads time
+    uchar wchar wctype""".split())
+#: File names Windows reserves for devices (NAME.c cannot be created there).
+_DEVICE_NAMES = frozenset("con prn aux nul".split() + [f"{d}{i}" for d in ("com", "lpt") for i in range(1, 10)])
+
+
+def _check_identifier(name: str):
+    # fullmatch: "$" would let a trailing newline through
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name):
+        raise ModelError(f"name {name!r} must be a C identifier (letters, digits, '_', not starting with a "
+                         "digit) to name the C code; pass name='...' to codegen")
+
+
+def _check_c_name(name: str):
+    """Refuse a NAME whose files or identifiers would collide with the C library or C's reserved names."""
+    _check_identifier(name)
+    if name.lower() in _C_HEADERS:
+        raise ModelError(f"name {name!r} would generate {name}.h, which shadows the C standard header "
+                         f"<{name.lower()}.h> when compiling with -I.; pass name='{name}_model' (or another "
+                         "name) to codegen")
+    if name.lower() in _DEVICE_NAMES:
+        raise ModelError(f"name {name!r} is a device name on Windows, where {name}.c cannot be created; pass "
+                         f"name='{name}_model' (or another name) to codegen")
+    if name.startswith("_"):
+        raise ModelError(f"name {name!r} starts with '_': C reserves such identifiers at file scope for the "
+                         f"compiler and its library; pass name='{name.lstrip('_') or 'model'}' to codegen")
+
+
+def _stamp(N: str, header: str, source: str) -> Tuple[str, str]:
+    """Tie NAME.h and NAME.c of one run together: a mixed pair fails to compile with an #error."""
+    U = N.upper()
+    sid = hashlib.sha256((header + "\0" + source).encode()).hexdigest()[:8]
+    guard = f"#define {U}_H_INCLUDED\n"
+    inc = f'#include "{N}.h"\n'
+    if guard not in header or inc not in source:
+        return header, source
+    header = header.replace(guard, guard + f"\n/* identifies this run of codegen: {N}.c checks it */\n"
+                                           f"#define {U}_CODEGEN_ID 0x{sid}UL\n", 1)
+    source = source.replace(inc, inc + f"#if !defined({U}_CODEGEN_ID) || {U}_CODEGEN_ID != 0x{sid}UL\n"
+                                       f"#error \"{N}.h and {N}.c come from different runs of lpre_sym codegen: "
+                                       f"regenerate both\"\n#endif\n", 1)
+    return header, source
 
 
 class CodegenOverwriteError(LpreError, FileExistsError):
     """An output file exists and was not written by lpre_sym codegen (or overwrite=False)."""
+
+
+class CodegenWriteError(LpreError, OSError):
+    """The generated files could not be written (full disk, read-only directory); none was changed."""
+
+
+def _os_reason(exc: OSError) -> str:
+    """``strerror: file`` of an OSError, without the ``[Errno n]`` prefix."""
+    why = exc.strerror or str(exc) or type(exc).__name__
+    return f"{why}: {exc.filename}" if exc.filename else why
+
+
+def _os_advice(exc: OSError, otherwise: str) -> str:
+    """What to do about a failed write, by its errno."""
+    if exc.errno == errno.ENOSPC or exc.errno == getattr(errno, "EDQUOT", -1):
+        return "the disk (or quota) is full: free some space, or " + otherwise
+    if exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+        return "the directory is not writable (permissions, or a read-only file system): " + otherwise
+    return otherwise
 
 
 # ---------------------------------------------------------------------------
@@ -971,6 +1033,7 @@ def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double"
     if isinstance(model, Stepper):
         t = _target_from_stepper(model, name)
         t.real = real
+        _check_identifier(t.name)
         return t, model
     if not isinstance(model, (Model, System)):
         raise TypeError(f"expected an lpre_sym Model, System or Stepper, got {type(model).__name__}")
@@ -1002,8 +1065,7 @@ def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double"
     if real == "float" and st.nz:
         notes.append(f"single precision: Newton tolerance {_FLOAT_NEWTON_TOL:g} (relative increment)")
     t.notes = tuple(notes) + t.notes
-    if not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", t.name):
-        raise ModelError(f"name {t.name!r} must be a C identifier (letters, digits, '_') to name the C code")
+    _check_identifier(t.name)
     return t, st
 
 
@@ -1105,15 +1167,30 @@ def _generation_step_check(t: _Target, st):
                 warnings.warn(f"model {s.name!r}, real='float': {r}", StepSizeWarning, stacklevel=3)
 
 
-def _write(t: _Target, directory, *, overwrite: bool) -> Dict[str, str]:
+def _write(t: _Target, directory, *, overwrite: bool, _write_temp=None) -> Dict[str, str]:
+    _check_c_name(t.name)
     out = Path(directory)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        err = CodegenWriteError(f"cannot create the output directory {str(out)!r} ({_os_reason(exc)}); "
+                                f"{_os_advice(exc, 'choose another output directory')}")
+        err.errno = exc.errno
+        raise err from None
     paths = {"c": out / f"{t.name}.c", "h": out / f"{t.name}.h", "example": out / "example_main.c"}
     for p in paths.values():
         _check_writable(p, overwrite)
     c_text, h_text, ex_text = _emit(t)
-    for key, text in (("h", h_text), ("c", c_text), ("example", ex_text)):
-        _write_atomic(paths[key], text)
+    h_text, c_text = _stamp(t.name, h_text, c_text)
+    # all or nothing: every file goes to a temporary first, the renames only when all are written
+    try:
+        atomic_write_set({paths["h"]: h_text, paths["c"]: c_text, paths["example"]: ex_text},
+                         write_temp=_write_temp)
+    except OSError as exc:
+        err = CodegenWriteError(f"cannot write the generated C into {str(out)!r} ({_os_reason(exc)}); "
+                                f"{_os_advice(exc, 'choose another output directory')}; no file was changed")
+        err.errno = exc.errno
+        raise err from None
     return {k: str(v) for k, v in paths.items()}
 
 
@@ -1170,8 +1247,12 @@ def c_compiler() -> List[str]:
     """
     env = os.environ.get("CC")
     if env is not None and env.strip():
-        cmd = shlex.split(env)
-        exe = shutil.which(cmd[0])
+        try:
+            cmd = shlex.split(env)
+        except ValueError as exc:
+            raise CompilerError(f"CC={env!r} cannot be split like a shell command line ({exc}); fix its "
+                                "quoting, e.g. CC='gcc' or CC='\"/path with spaces/gcc\" -m64'") from None
+        exe = shutil.which(cmd[0]) if cmd else None
         if exe is None:
             raise CompilerError(f"C compiler CC={env!r} not found; {_INSTALL_HINT}")
         return [exe] + cmd[1:]
@@ -1192,6 +1273,8 @@ def _compile(cc: List[str], sources: Sequence[str], output: str, flags: Sequence
     except subprocess.TimeoutExpired:
         raise CompilerError(f"compiling {', '.join(sources)} took longer than {_TIMEOUT:.0f} s; "
                             "try a smaller model or a lower optimisation level") from None
+    except OSError as exc:
+        raise CompilerError(f"C compiler {cc[0]!r} cannot be run ({_os_reason(exc)}); {_INSTALL_HINT}") from None
     if r.returncode != 0:
         msg = (r.stderr or r.stdout).strip()
         raise CompilerError(f"compiling the generated C failed ({' '.join(cmd)}):\n{msg[:4000]}")
@@ -1484,10 +1567,43 @@ def _cache_key(t: _Target, cc: List[str], flags: Sequence[str]) -> str:
 # for a path it has loaded even if the file was replaced since, so a reload proves nothing
 _LOADED: Dict[str, ctypes.CDLL] = {}
 
+_STALE_BUILD_S = 600.0  # a build directory this old is left by a killed run (a compile times out at 300 s)
+_BUILD_DIR = re.compile(r"^\.build-\w+?-(?:(?P<pid>\d+)-(?P<host>[0-9a-f]{8})-)?[a-z0-9_]+$")
+
+
+def _sidecar(lib: Path) -> Path:
+    """The record of a cached library: its size and sha256, written after it at build time."""
+    return lib.with_name(lib.name + ".json")
+
+
+def _digest(path) -> Tuple[int, str]:
+    h, n = hashlib.sha256(), 0
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+            n += len(chunk)
+    return n, h.hexdigest()
+
+
+def _verified(lib: Path) -> bool:
+    """True if ``lib`` has the size and sha256 its record gives (a truncated or damaged library would
+    crash the process that maps it, with SIGBUS or SIGSEGV, so it must never reach the loader)."""
+    try:
+        rec = json.loads(_sidecar(lib).read_text())
+        size, sha = int(rec["size"]), str(rec["sha256"])
+        if size <= 0 or os.stat(lib).st_size != size:
+            return False
+        return _digest(lib) == (size, sha)
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+
 
 def _load(path: Path, t: _Target) -> Optional[ctypes.CDLL]:
+    """The cached library at ``path`` if its record vouches for it, else None (then it is rebuilt)."""
     if str(path) in _LOADED:
         return _LOADED[str(path)]
+    if not _verified(path):
+        return None
     try:
         lib = ctypes.CDLL(str(path))
         getattr(lib, f"{t.name}_work_size")
@@ -1498,6 +1614,61 @@ def _load(path: Path, t: _Target) -> Optional[ctypes.CDLL]:
     return lib
 
 
+@functools.lru_cache(maxsize=1)
+def _host_tag() -> str:
+    import socket
+    return hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
+
+
+def _pid_gone(pid: int) -> bool:
+    if os.name != "posix" or pid == os.getpid():  # (os.kill(pid, 0) would terminate it on Windows)
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except OSError:  # e.g. EPERM: alive, another user's
+        return False
+    return False
+
+
+def _clean_stale(root: Path) -> int:
+    """Remove the build directories (and record temporaries) of killed runs; returns how many.
+
+    A build directory is named ``.build-NAME-PID-HOST-XXXX``: it is stale when its process is gone
+    (same host) or when it is older than :data:`_STALE_BUILD_S` (any host, e.g. a shared cache).
+    """
+    now = time.time()
+    removed = 0
+    try:
+        entries = list(os.scandir(root))
+    except OSError:
+        return 0
+    for e in entries:
+        try:
+            age = now - e.stat(follow_symlinks=False).st_mtime
+            if e.name.startswith(".build-") and e.is_dir(follow_symlinks=False):
+                m = _BUILD_DIR.match(e.name)
+                if m is None:
+                    continue
+                dead = m["pid"] is not None and m["host"] == _host_tag() and _pid_gone(int(m["pid"]))
+                if dead or age > _STALE_BUILD_S:
+                    shutil.rmtree(e.path, ignore_errors=True)
+                    removed += 1
+            elif (e.name.startswith(".") and ".so.json." in e.name and e.name.endswith(".tmp")
+                  and age > _STALE_BUILD_S and e.is_file(follow_symlinks=False)):
+                os.unlink(e.path)
+                removed += 1
+        except OSError:  # gone meanwhile (another process cleaned it), or a read-only cache
+            continue
+    return removed
+
+
+def _cache_error(exc: OSError, root: Path, doing: str) -> CompilerError:
+    return CompilerError(f"cannot {doing} the JIT cache directory {str(root)!r} ({_os_reason(exc)}); "
+                         + _os_advice(exc, "set LPRE_SYM_CACHE to a writable directory with free space"))
+
+
 def jit_stepper(stepper_or_model, *, method: str = "rk4", h: float = 1e-3, delays=None,
                 newton_iters: int = 4, name: Optional[str] = None, cache: Optional[os.PathLike] = None,
                 flags: Sequence[str] = _JIT_FLAGS, real: str = "double") -> JitStepper:
@@ -1505,9 +1676,13 @@ def jit_stepper(stepper_or_model, *, method: str = "rk4", h: float = 1e-3, delay
 
     The library is cached in :func:`cache_dir` (or ``cache``) under a hash of
     the stepper graph, names, default values, method, step and the compiler
-    with its flags; a cached library that fails to load is rebuilt. Two
-    processes building the same model at once both succeed (each compiles to
-    a temporary name and renames it into place).
+    with its flags, beside a record of its size and sha256 written when it
+    was built (``NAME-KEY.so.json``). A cached library is loaded only if it
+    matches its record: a truncated, damaged or unrecorded file is rebuilt,
+    never loaded (loading it could crash the process). Two processes
+    building the same model at once both succeed (each compiles in a build
+    directory of its own and renames the result into place); the build
+    directories of killed runs are removed by the next build.
 
     Parameters
     ----------
@@ -1530,7 +1705,10 @@ def jit_stepper(stepper_or_model, *, method: str = "rk4", h: float = 1e-3, delay
     Raises
     ------
     CompilerError
-        No C compiler (the message says how to install one), or compilation failed.
+        No C compiler (the message says how to install one), a ``CC`` that
+        cannot be parsed, runs no compiler or writes no library, compilation
+        failed, or the cache directory cannot be written (full disk,
+        read-only: the message says to set ``LPRE_SYM_CACHE``).
 
     Examples
     --------
@@ -1548,26 +1726,57 @@ def jit_stepper(stepper_or_model, *, method: str = "rk4", h: float = 1e-3, delay
     try:
         root.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise CompilerError(f"cannot create the JIT cache directory {str(root)!r} ({exc.strerror}); "
-                            "set LPRE_SYM_CACHE to a writable directory") from None
+        raise _cache_error(exc, root, "create") from None
     lib_path = root / f"{t.name}-{key}.so"
-    if lib_path.exists():
-        lib = _load(lib_path, t)
-        if lib is not None:
-            return JitStepper(t, str(lib_path), lib, stepper)
-    work = tempfile.mkdtemp(prefix=f".build-{t.name}-", dir=str(root))
+    lib = _load(lib_path, t)
+    if lib is not None:
+        return JitStepper(t, str(lib_path), lib, stepper)
+    # a miss (absent, or not vouched for by its record): build it; emit first, so that the build
+    # directory only lives while the files are written and compiled
+    c_text, h_text, _ = _emit(t)
+    _clean_stale(root)
     try:
-        c_text, h_text, _ = _emit(t)
-        Path(work, f"{t.name}.c").write_text(c_text)
-        Path(work, f"{t.name}.h").write_text(h_text)
+        work = tempfile.mkdtemp(prefix=f".build-{t.name}-{os.getpid()}-{_host_tag()}-", dir=str(root))
+    except OSError as exc:
+        raise _cache_error(exc, root, "create a build directory in") from None
+    try:
+        try:
+            Path(work, f"{t.name}.c").write_text(c_text)
+            Path(work, f"{t.name}.h").write_text(h_text)
+        except OSError as exc:
+            raise _cache_error(exc, root, "write the generated C into") from None
         tmp_lib = os.path.join(work, f"{t.name}.so")
-        _compile(cc, [f"{t.name}.c"], tmp_lib, flags, work)
-        # a fresh name for this build: a stale, unloadable file at lib_path may be mapped by nobody
-        os.replace(tmp_lib, lib_path)
+        try:
+            _compile(cc, [f"{t.name}.c"], tmp_lib, flags, work)
+        except CompilerError as exc:
+            if "No space left on device" in str(exc):
+                raise CompilerError(f"{exc}\nthe disk of the JIT cache directory {str(root)!r} is full: free some "
+                                    "space, or set LPRE_SYM_CACHE to a directory with free space") from None
+            raise
+        try:
+            size, sha = _digest(tmp_lib)
+        except FileNotFoundError:
+            size, sha = 0, ""
+        except OSError as exc:
+            raise _cache_error(exc, root, "read the compiled library in") from None
+        if size == 0:
+            raise CompilerError(f"the C compiler {' '.join(cc)!r} reported success but wrote no library "
+                                f"(-o {tmp_lib}); point CC at a C compiler that accepts -shared -fPIC -o FILE")
+        try:
+            lib = ctypes.CDLL(tmp_lib)
+            getattr(lib, f"{t.name}_work_size")
+            getattr(lib, f"{t.name}_instance_run")
+        except (OSError, AttributeError) as exc:
+            raise CompilerError(f"the library the C compiler {' '.join(cc)!r} wrote cannot be loaded ({exc}); "
+                                "point CC at a C compiler for this platform") from None
+        # publish: the library under its final name in one rename (a process that has mapped a
+        # previous file keeps it intact), then the record that lets later runs trust the file
+        try:
+            os.replace(tmp_lib, lib_path)
+            atomic_write(_sidecar(lib_path), json.dumps({"size": size, "sha256": sha}) + "\n")
+        except OSError as exc:
+            raise _cache_error(exc, root, "store the compiled library in") from None
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    lib = _load(lib_path, t)
-    if lib is None:
-        raise CompilerError(f"the compiled library {str(lib_path)!r} cannot be loaded; remove the cache "
-                            f"directory {str(root)!r} and retry")
+    _LOADED[str(lib_path)] = lib
     return JitStepper(t, str(lib_path), lib, stepper)

@@ -345,7 +345,7 @@ def test_corrupt_cache_entry_is_rebuilt(tmp_path, monkeypatch):
     assert js2.path == str(bad) and bad.read_bytes()[:4] == b"\x7fELF"
     X2, _, _ = js2.simulate(js.x0, [], np.tile(js.u0, (5, 1)), js.p0)
     np.testing.assert_array_equal(X1, X2)
-    assert [p.name for p in other.iterdir()] == [bad.name]
+    assert sorted(p.name for p in other.iterdir()) == [bad.name, bad.name + ".json"]  # library, its record
 
 
 _RACE = textwrap.dedent("""\
@@ -370,7 +370,8 @@ def test_two_processes_build_the_same_model_at_once(tmp_path):
     lines = [o[0].split() for o in outs]
     assert lines[0] == lines[1] and lines[0][2] == "0"
     cache = tmp_path / "cache"
-    assert [p.name for p in cache.iterdir()] == [Path(lines[0][0]).name]  # no temporary leftovers
+    lib = Path(lines[0][0]).name
+    assert sorted(p.name for p in cache.iterdir()) == [lib, lib + ".json"]  # no temporary leftovers
 
 
 # ---------------------------------------------------------------------------- issue 12: speed and faults
