@@ -959,11 +959,12 @@ _C_HEADERS = frozenset("""
 _DEVICE_NAMES = frozenset("con prn aux nul".split() + [f"{d}{i}" for d in ("com", "lpt") for i in range(1, 10)])
 
 
-def _check_identifier(name: str):
-    # fullmatch: "$" would let a trailing newline through
-    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name):
-        raise ModelError(f"name {name!r} must be a C identifier (letters, digits, '_', not starting with a "
-                         "digit) to name the C code; pass name='...' to codegen")
+def _check_identifier(name):
+    # C identifiers that CasADi also accepts for the names derived from them (NAME_step, NAME_cs_):
+    # a letter first, no "__", no trailing "_"; fullmatch, since "$" would let a trailing newline through
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z](?:_?[A-Za-z0-9])*", name):
+        raise ModelError(f"name {name!r} cannot name the C code: use letters, digits and single underscores, "
+                         "starting with a letter and not ending with '_'; pass name='...' to codegen")
 
 
 def _check_c_name(name: str):
@@ -976,9 +977,6 @@ def _check_c_name(name: str):
     if name.lower() in _DEVICE_NAMES:
         raise ModelError(f"name {name!r} is a device name on Windows, where {name}.c cannot be created; pass "
                          f"name='{name}_model' (or another name) to codegen")
-    if name.startswith("_"):
-        raise ModelError(f"name {name!r} starts with '_': C reserves such identifiers at file scope for the "
-                         f"compiler and its library; pass name='{name.lstrip('_') or 'model'}' to codegen")
 
 
 def _stamp(N: str, header: str, source: str) -> Tuple[str, str]:
@@ -1031,12 +1029,15 @@ def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double"
     if real not in ("double", "float"):
         raise SpecError(f"real must be 'double' or 'float' (single precision); got {real!r}")
     if isinstance(model, Stepper):
+        if name is not None:
+            _check_identifier(name)
         t = _target_from_stepper(model, name)
         t.real = real
         _check_identifier(t.name)
         return t, model
     if not isinstance(model, (Model, System)):
         raise TypeError(f"expected an lpre_sym Model, System or Stepper, got {type(model).__name__}")
+    _check_identifier(model.name if name is None else name)
     d_names = [d.name for d in model.delays] if isinstance(model, Model) else list(model.d_names)
     notes = []
     if isinstance(delays, dict) or (isinstance(delays, str) and delays.strip().lower() != "exact"):
@@ -1167,7 +1168,7 @@ def _generation_step_check(t: _Target, st):
                 warnings.warn(f"model {s.name!r}, real='float': {r}", StepSizeWarning, stacklevel=3)
 
 
-def _write(t: _Target, directory, *, overwrite: bool, _write_temp=None) -> Dict[str, str]:
+def _write(t: _Target, directory, *, overwrite: bool) -> Dict[str, str]:
     _check_c_name(t.name)
     out = Path(directory)
     try:
@@ -1184,8 +1185,7 @@ def _write(t: _Target, directory, *, overwrite: bool, _write_temp=None) -> Dict[
     h_text, c_text = _stamp(t.name, h_text, c_text)
     # all or nothing: every file goes to a temporary first, the renames only when all are written
     try:
-        atomic_write_set({paths["h"]: h_text, paths["c"]: c_text, paths["example"]: ex_text},
-                         write_temp=_write_temp)
+        atomic_write_set({paths["h"]: h_text, paths["c"]: c_text, paths["example"]: ex_text})
     except OSError as exc:
         err = CodegenWriteError(f"cannot write the generated C into {str(out)!r} ({_os_reason(exc)}); "
                                 f"{_os_advice(exc, 'choose another output directory')}; no file was changed")
