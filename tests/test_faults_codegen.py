@@ -559,3 +559,42 @@ def test_models_without_states_generate_strict_c(make, tmp_path):
     assert X.shape == (4, 0) and np.all(status == 0)
     if m.name == "cubic":
         np.testing.assert_allclose(Z[:, 0], _real_cubic_root(2.0), rtol=1e-9)
+
+
+# ---------------------------------------------------------------------------- the same faults from the command line
+
+_MODEL_FILE = textwrap.dedent("""\
+    import lpre_sym as ls
+    def build():
+        m = ls.Model({name!r})
+        x = m.state("x", 1.0)
+        m.ode(x, -x)
+        return m
+    """)
+
+
+@pytest.mark.parametrize("name, out, code, words", [
+    ("math", "gen", 3, ["'math'", "name="]),           # shadows <math.h>: a bad model (exit 3)
+    ("decay", "afile/gen", 6, ["afile", "cannot"]),     # output below a regular file: a file error (exit 6)
+])
+def test_cli_codegen_faults_are_one_line_with_the_documented_exit_code(name, out, code, words, tmp_path, capsys):
+    from lpre_sym.cli import main
+    (tmp_path / "m.py").write_text(_MODEL_FILE.format(name=name))
+    (tmp_path / "afile").write_text("x")
+    rc = main(["codegen", str(tmp_path / "m.py"), "--out", str(tmp_path / out), "--h", "0.01"])
+    err = capsys.readouterr().err
+    assert rc == code, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    for w in words:
+        assert w in err, (w, err)
+
+
+def test_regeneration_into_a_read_only_directory_keeps_the_old_set(tmpfs):
+    fs = tmpfs("256k")
+    first = codegen(osc("rogen", 2), fs.path, h=0.01)
+    before = {k: Path(v).read_bytes() for k, v in first.items()}
+    fs.remount("ro")
+    with pytest.raises(CodegenWriteError) as ei:
+        codegen(osc("rogen", 5), fs.path, h=0.01)
+    _clean(ei.value, str(fs.path), "not writable", "no file was changed")
+    assert {k: Path(v).read_bytes() for k, v in first.items()} == before
