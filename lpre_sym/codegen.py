@@ -24,8 +24,10 @@ register is kept as a double buffer instead (the header says which).
 
 :func:`jit_stepper` generates, compiles with the system C compiler and loads
 that module with :mod:`ctypes`, caching the shared library by a hash of the
-stepper graph, names, defaults and compiler; it backs ``simulate(...,
-jit=True)``.
+stepper graph, names, defaults and compiler (and loading a cached library
+only if it matches the size and sha256 recorded when it was built); it backs
+``simulate(..., jit=True)``. :func:`codegen` writes its files as one set
+(all or none replaced).
 """
 
 from __future__ import annotations
