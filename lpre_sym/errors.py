@@ -23,6 +23,7 @@ class                          built-in base               raised when
 ``SpectrumError``              ``RuntimeError``            the exact spectrum could not be certified
 ``CompilerError``              ``RuntimeError``            no C compiler, or compilation failed
 ``MissingDependencyError``     ``ImportError``             an optional package (pandas, xarray) is absent
+``ExecutorError``              ``RuntimeError``            an executor lost work (``.partial`` keeps the rest)
 =============================  ==========================  =========================================
 
 Warnings: ``LpreWarning`` (base, ``UserWarning``), ``UnstableApproximantWarning``,
@@ -38,7 +39,7 @@ __all__ = [
     "UndeclaredSymbolError", "DelayError", "SpecError", "ModelFileError", "ArgumentTypeError",
     "ConvergenceError", "SimulationError", "SpectrumError", "CompilerError",
     "LpreWarning", "UnstableApproximantWarning", "StepSizeWarning", "InputSamplingWarning",
-    "MissingDependencyError",
+    "MissingDependencyError", "ExecutorError",
     "suggest", "check_real", "check_int", "check_mapping",
 ]
 
@@ -89,6 +90,15 @@ class SimulationError(LpreError, RuntimeError):
     def __init__(self, message, result=None):
         super().__init__(message)
         self.result = result
+
+
+class ExecutorError(LpreError, RuntimeError):
+    """An executor (a process pool, a Dask cluster) failed on some tasks; ``partial`` holds the
+    result of the tasks that completed, the lost ones masked."""
+
+    def __init__(self, message, partial=None):
+        super().__init__(message)
+        self.partial = partial
 
 
 class SpectrumError(LpreError, RuntimeError):

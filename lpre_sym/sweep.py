@@ -43,7 +43,7 @@ import numpy as np
 from ._io import atomic_write
 from ._numerics import (NEWTON_FAILED, NONFINITE_START, NOT_CONVERGED, OK, ResidualKernel, band_metrics,
                         check_budget, check_tolerance, kernels, newton, schur)
-from .errors import ConvergenceError, DelayError, ModelError, SpecError, SpectrumError, suggest
+from .errors import ConvergenceError, DelayError, ExecutorError, ModelError, SpecError, SpectrumError, suggest
 from .errors import ArgumentTypeError, check_int, check_real
 from .model import Model
 
@@ -58,7 +58,7 @@ _MAX_ITER = 100
 
 # failure codes of a point (SweepResult.status): the core Newton's, then the linearisation's
 _OK, _NONFINITE_START, _NEWTON_FAILED, _NOT_CONVERGED = OK, NONFINITE_START, NEWTON_FAILED, NOT_CONVERGED
-_SINGULAR_GZ, _NONFINITE_JAC, _EXACT_FAILED = 4, 5, 6
+_SINGULAR_GZ, _NONFINITE_JAC, _EXACT_FAILED, _EXECUTOR_FAILED = 4, 5, 6, 7
 _REASONS = {
     _OK: "ok",
     _NONFINITE_START: "the equations are not finite at the start values",
@@ -67,6 +67,7 @@ _REASONS = {
     _SINGULAR_GZ: "the algebraic Jacobian dg/dz is singular at the steady state (not index 1 there)",
     _NONFINITE_JAC: "the Jacobian is not finite at the steady state",
     _EXACT_FAILED: "the exact spectrum could not be computed",
+    _EXECUTOR_FAILED: "the executor failed on this point's chunk (a worker died or the task was lost)",
 }
 
 
@@ -343,34 +344,84 @@ def _progress_bar(progress, total, *, long: bool, desc: str):
     return tqdm(total=total, desc=desc, unit="pt", file=sys.stderr, leave=False)
 
 
+def _lost(exc: BaseException) -> str:
+    """One line for an executor's failure: its type and first line."""
+    text = (str(exc).strip().splitlines() or [""])[0]
+    text = text if len(text) <= 160 else text[:157] + "..."
+    return f"{type(exc).__name__}" + (f": {text}" if text else "")
+
+
+def _collect(futs, result):
+    """Each future's value, or None and the failure (a dead worker, a lost or cancelled task)."""
+    out, errors = [], {}
+    for i, f in enumerate(futs):
+        try:
+            out.append(result(f))
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except BaseException as exc:  # the executor's own, whatever its library: kept as data
+            out.append(None)
+            errors[i] = _lost(exc)
+    return out, errors
+
+
 def _dispatch(kernel, chunks, scale, executor, bar):
+    """The chunks' results, None for a chunk the executor lost, and {chunk index: why}."""
     if executor is None:
         out = []
         for c in chunks:
             out.append(_run_chunk(kernel, c, scale))
             if bar is not None:
                 bar.update(len(c))
-        return out
+        return out, {}
     remote = kernel.single_threaded()  # the executor provides the parallelism
     if _is_dask_client(executor):
         from distributed import as_completed as dask_completed
-        kf = executor.scatter(remote, broadcast=True)
-        futs = [executor.submit(_run_chunk, kf, c, scale, pure=False) for c in chunks]
-        sizes = {f.key: len(c) for f, c in zip(futs, chunks)}
-        if bar is not None:
-            for f in dask_completed(futs):
-                bar.update(sizes[f.key])
-        return executor.gather(futs)
+        try:
+            kf = executor.scatter(remote, broadcast=True)
+            futs = [executor.submit(_run_chunk, kf, c, scale, pure=False) for c in chunks]
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except BaseException as exc:  # no worker to take the tasks
+            return [None] * len(chunks), {i: _lost(exc) for i in range(len(chunks))}
+        # each result is fetched as soon as it is ready: a worker that dies later takes nothing with it
+        where = {f.key: i for i, f in enumerate(futs)}
+        out, errors = [None] * len(futs), {}
+        for f in dask_completed(futs):
+            i = where[f.key]
+            got, err = _collect([f], lambda g: g.result())
+            out[i] = got[0]
+            if err:
+                errors[i] = err[0]
+            if bar is not None:
+                bar.update(len(chunks[i]))
+        return out, errors
     if not hasattr(executor, "submit"):
         raise TypeError(f"executor= must be a concurrent.futures executor or a dask.distributed.Client, "
                         f"got {type(executor).__name__}")
     from concurrent.futures import as_completed
-    futs = [executor.submit(_run_chunk, remote, c, scale) for c in chunks]
+    futs, refused = [], {}
+    for i, c in enumerate(chunks):
+        try:
+            futs.append(executor.submit(_run_chunk, remote, c, scale))
+        except RuntimeError as exc:  # a broken or shut-down pool refuses new tasks
+            refused = {j: _lost(exc) for j in range(i, len(chunks))}
+            break
     if bar is not None:
         sizes = {id(f): len(c) for f, c in zip(futs, chunks)}
         for f in as_completed(futs):
             bar.update(sizes[id(f)])
-    return [f.result() for f in futs]
+    out, errors = _collect(futs, lambda f: f.result())
+    errors.update(refused)
+    return out + [None] * len(refused), errors
+
+
+def _lost_chunk(kernel, n: int) -> dict:
+    """A chunk's result for n points the executor lost: NaN rows, status 'executor failed'."""
+    nw = kernel.nx + kernel.nz
+    return dict(W=np.full((n, nw), np.nan), status=np.full(n, _EXECUTOR_FAILED, dtype=int),
+                residual=np.full(n, np.nan), iterations=np.zeros(n, dtype=int),
+                eigenvalues=np.full((n, kernel.nx), np.nan + 1j * np.nan), worst_eq=np.zeros(n, dtype=int))
 
 
 # -- the result ---------------------------------------------------------------------
@@ -421,6 +472,8 @@ class SweepResult:
         padded with NaN (:meth:`exact_roots` gives row i without padding).
     axes : dict or None
         For a grid: the values of each axis, by name.
+    notes : list of str
+        What the run should tell the caller (chunks an executor lost).
     """
 
     names: List[str]
@@ -441,6 +494,7 @@ class SweepResult:
     _evaluator: Any = field(default=None, repr=False, compare=False)
     units: Dict[str, Optional[str]] = field(default_factory=dict)
     exact_stable: Optional[np.ndarray] = None
+    notes: List[str] = field(default_factory=list)
 
     def __post_init__(self):
         ev = self.eigenvalues
@@ -922,6 +976,14 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
         roots are the eigenvalues.
     executor : concurrent.futures.Executor or dask.distributed.Client, keyword-only
         Runs the chunks (default: here, CasADi ``map`` threads over the cores).
+        If it fails on some chunks (a killed worker, a broken pool, a lost
+        task), the chunks it completed are kept: their points are in the
+        result as computed, the lost ones have status 7 ("executor failed",
+        :meth:`SweepResult.reason`), ``converged`` False and NaN eigenvalues,
+        and ``notes`` says which chunks were lost and why. With
+        ``on_error="raise"`` that result comes as ``ExecutorError.partial``;
+        with ``"mask"`` it is returned. The executor's own exception is never
+        raised.
     chunk_size : int, keyword-only
         Points per task (default :data:`DEFAULT_CHUNK_SIZE`). Results depend
         on it only through the neighbour warm start of failed points.
@@ -956,6 +1018,9 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
         non-positive at some point.
     ConvergenceError
         Failed points (unless ``on_error="mask"``).
+    ExecutorError
+        The executor lost chunks (unless ``on_error="mask"``); ``.partial``
+        holds the result of the others.
 
     Examples
     --------
@@ -1000,7 +1065,8 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
     bar = _progress_bar(progress, Q.shape[0] * (2 if exact else 1), long=len(chunks) > 2 or exact,
                         desc=f"sweep {s0.name}")
     try:
-        parts = _dispatch(kernel, chunks, scale, executor, bar)
+        parts, lost = _dispatch(kernel, chunks, scale, executor, bar)
+        parts = [p if p is not None else _lost_chunk(kernel, len(c)) for p, c in zip(parts, chunks)]
         res = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
         exact_eigs = ex_stable = None
         if exact:
@@ -1014,7 +1080,7 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
     if not linear:
         res["eigenvalues"] = exact_eigs
     converged = status == _OK
-    if on_error == "raise" and not converged.all():
+    if on_error == "raise" and not converged.all() and not lost:
         bad = np.flatnonzero(~converged)
         lines = "; ".join(f"point {i} ({', '.join(f'{n}={Q[i, j]:g}' for j, n in enumerate(names))}): "
                           f"{_REASONS[int(status[i])]}{_worst(sw, res, i)}" for i in bad[:5])
@@ -1047,11 +1113,30 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
             st = ok & est
         return st, ok, r["W"]
 
-    return SweepResult(
+    out = SweepResult(
         names=list(names), points=Q, eigenvalues=eig, converged=converged, status=status, steady=res["W"],
         steady_names=list(sw.x_names) + list(sw.z_names), states=list(sw.x_names), residual=res["residual"],
         iterations=res["iterations"], f_max=float(f_max), approx=approx, axes=axes, exact_eigenvalues=exact_eigs,
         model_name=s0.name, _evaluator=evaluator, exact_stable=ex_stable)
+    if lost:
+        out.notes = _executor_note(lost, chunks, cs)
+        if on_error == "raise":
+            raise ExecutorError(f"sweep of model {s0.name!r}: {out.notes[0]}. ExecutorError.partial holds the "
+                                f"result with those points masked (status {_EXECUTOR_FAILED}, converged False, NaN "
+                                "eigenvalues); rerun them (partial.points[partial.status == "
+                                f"{_EXECUTOR_FAILED}]) on a working executor, or pass on_error='mask' to get the "
+                                "masked result returned", out)
+    return out
+
+
+def _executor_note(lost, chunks, cs) -> List[str]:
+    """'the executor failed on k of n chunk(s) (m points: …)' and the first failures, per chunk."""
+    npts = sum(len(chunks[i]) for i in lost)
+    first = sorted(lost)[:3]
+    where = "; ".join(f"points {i * cs}–{i * cs + len(chunks[i]) - 1}: {lost[i]}" for i in first)
+    more = f"; and {len(lost) - 3} more chunk(s)" if len(lost) > 3 else ""
+    return [f"the executor failed on {len(lost)} of {len(chunks)} chunk(s) ({npts} point(s) lost — {where}{more}); "
+            f"the {len(chunks) - len(lost)} other chunk(s) are kept"]
 
 
 def _worst(sw, res, i) -> str:

@@ -102,3 +102,122 @@ def test_cli_integrator_failure_prints_one_line(tmp_path, method):
     assert len(lines) == 1, r.stderr
     assert lines[0].startswith("lpre-sym: error:") and f"{method} failed at t = 0.99" in lines[0]
     assert "Traceback" not in r.stderr
+
+
+# -- item 10: executors that fail keep the computed chunks ------------------------------
+
+from lpre_sym import sweep as sweep_mod  # noqa: E402
+from lpre_sym.errors import ExecutorError  # noqa: E402
+
+_real_run_chunk = sweep_mod._run_chunk
+KILL_FROM = 5.0  # a chunk holding a point k >= KILL_FROM kills the worker process running it
+
+
+def _killing_chunk(k, Q, scale, W0=None):
+    """The sweep's chunk function, but the worker dies (SIGKILL-like: no cleanup) on marked chunks."""
+    if np.any(np.asarray(Q)[:, 0] >= KILL_FROM):
+        time.sleep(0.5)  # the chunks before have been handed back
+        os._exit(1)
+    return _real_run_chunk(k, Q, scale, W0)
+
+
+def relax():
+    """x' = k (1 - x): steady state x = 1, eigenvalue -k exactly."""
+    m = ls.Model("relax")
+    k = m.parameter("k", 1.0)
+    x = m.state("x", 0.5)
+    m.ode(x, k * (1.0 - x))
+    return m
+
+
+KS = np.arange(1.0, 9.0)  # chunk_size 2: chunks [1 2] [3 4] [5 6] [7 8], the last two kill their worker
+
+
+def _check_partial(sw, why, *, strict=True):
+    """The killing chunks are masked, the computed ones kept with x = 1, λ = -k. A Dask scheduler may
+    have queued a healthy chunk on a worker that then died (not ``strict``): it is lost, not wrong."""
+    killer = KS >= KILL_FROM
+    kept = sw.status == 0
+    assert sw.npoints == KS.size
+    assert (sw.status[killer] == 7).all(), (sw.status, sw.notes)
+    assert (kept | (sw.status == 7)).all(), (sw.status, sw.notes)
+    assert kept.sum() >= (4 if strict else 2), (sw.status, sw.notes)
+    np.testing.assert_allclose(sw.eigenvalues[kept, 0], -KS[kept], rtol=1e-12)
+    np.testing.assert_allclose(sw.steady[kept, 0], 1.0, rtol=1e-12)
+    assert sw.converged[kept].all() and sw.stable[kept].all()
+    assert not sw.converged[~kept].any() and not sw.stable[~kept].any()
+    assert np.isnan(sw.eigenvalues[~kept]).all() and np.isnan(sw.steady[~kept]).all()
+    assert "executor failed" in sw.reason(int(np.flatnonzero(~kept)[0]))
+    lost = (KS.size - kept.sum()) // 2
+    assert sw.notes and f"{lost} of 4 chunk(s)" in sw.notes[0] and why in sw.notes[0]
+
+
+@pytest.fixture
+def killing(monkeypatch):
+    monkeypatch.setattr(sweep_mod, "_run_chunk", _killing_chunk)
+
+
+def _pool():
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    # fork: the workers see this module (and the patched chunk function) without re-importing it
+    return ProcessPoolExecutor(max_workers=2, mp_context=mp.get_context("fork"))
+
+
+def test_process_pool_killed_worker_raises_with_partial(killing):
+    with _pool() as ex:
+        with pytest.raises(ExecutorError) as ei:
+            ls.sweep(relax(), {"k": KS}, executor=ex, chunk_size=2)
+    _clean(ei.value, "relax", "BrokenProcessPool", "ExecutorError.partial", "on_error='mask'")
+    assert isinstance(ei.value, RuntimeError)
+    _check_partial(ei.value.partial, "BrokenProcessPool")
+
+
+def test_process_pool_killed_worker_masked(killing):
+    with _pool() as ex:
+        sw = ls.sweep(relax(), {"k": KS}, executor=ex, chunk_size=2, on_error="mask")
+    _check_partial(sw, "BrokenProcessPool")
+    # a broken pool refuses new work: the next sweep loses every chunk, cleanly
+    with pytest.raises(ExecutorError) as ei:
+        ls.sweep(relax(), {"k": KS}, executor=ex, chunk_size=2)
+    _clean(ei.value, "4 of 4 chunk(s)")
+    assert (ei.value.partial.status == 7).all()
+
+
+def test_process_pool_healthy_equals_local():
+    local = ls.sweep(relax(), {"k": KS}, chunk_size=2)
+    with _pool() as ex:
+        sw = ls.sweep(relax(), {"k": KS}, executor=ex, chunk_size=2)
+    assert sw.notes == [] and sw.converged.all()
+    np.testing.assert_array_equal(sw.eigenvalues, local.eigenvalues)
+
+
+@pytest.fixture(scope="module")
+def dask_client():
+    distributed = pytest.importorskip("distributed", reason="dask.distributed is not installed")
+    import dask
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0, "distributed.worker.daemon": False}):
+        try:
+            cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                               dashboard_address=None, silence_logs=50)
+        except Exception as exc:  # pragma: no cover - depends on the machine
+            pytest.skip(f"a dask LocalCluster cannot start here: {exc}")
+        client = distributed.Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close()
+            cluster.close()
+
+
+def test_dask_killed_workers(dask_client, monkeypatch):
+    monkeypatch.setattr(sweep_mod, "_run_chunk", _killing_chunk)
+    t0 = time.perf_counter()
+    with pytest.raises(ExecutorError) as ei:
+        ls.sweep(relax(), {"k": KS}, executor=dask_client, chunk_size=2)
+    _clean(ei.value, "relax", "ExecutorError.partial")
+    _check_partial(ei.value.partial, "KilledWorker", strict=False)
+    dask_client.wait_for_workers(2, timeout=30)  # the nannies restart the killed workers
+    sw = ls.sweep(relax(), {"k": KS}, executor=dask_client, chunk_size=2, on_error="mask")
+    _check_partial(sw, "KilledWorker", strict=False)
+    assert time.perf_counter() - t0 < 60
