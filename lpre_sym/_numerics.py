@@ -26,7 +26,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Callable, Dict, Sequence, Tuple
+from typing import Callable, Dict, Optional, Sequence, Tuple
 
 import casadi as ca
 import numpy as np
@@ -321,6 +321,7 @@ class NewtonResult:
     worst: np.ndarray      # (N,) largest scaled residual (inf where not finite)
     scaled: np.ndarray     # (N, n) scaled residuals
     iterations: np.ndarray  # (N,) accepted Newton steps
+    evaluations: Optional[np.ndarray] = None  # (N,) residual/Jacobian evaluations spent on each point
 
 
 def _size(W, floor):
@@ -333,7 +334,7 @@ def _row_scale(J, W, floor):
 
 
 def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, sparse: bool = False,
-           polish: bool = True) -> NewtonResult:
+           polish: bool = True, max_evals: Optional[int] = None) -> NewtonResult:
     """The damped Newton iteration on N independent systems r(w) = 0 at once.
 
     Parameters
@@ -362,6 +363,12 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
         After convergence, up to two more Newton steps while they lower the
         residual (to rounding level; a sweep that only needs the tolerance
         leaves them out).
+    max_evals : int, optional
+        A point still iterating after ``max(max_evals, 3 × e)`` evaluations
+        (line-search tries included), e the most any point of this call
+        needed to converge, is given up (NOT_CONVERGED): a batch of failing
+        points then costs a few times what converging ones do (a sweep sets
+        it from the cost of the model's nominal point). Default: no cap.
 
     Notes
     -----
@@ -387,6 +394,7 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
     R, J = ev(W, rows_all)
     status = np.full(N, OK)
     iters = np.zeros(N, dtype=int)
+    evals = np.ones(N, dtype=int)
     finite = np.isfinite(R).all(1) & J.finite()
     status[~finite] = NONFINITE_START
 
@@ -405,6 +413,8 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
         act = np.flatnonzero(~done)
         if act.size == 0:
             break
+        if max_evals is not None:
+            cap = max(int(max_evals), 3 * int(evals[done & (status == OK)].max(initial=0)))
         Wa, Ra, Ja, fa = W[act], R[act], J.take(act), floor[act]
         size = _size(Wa, fa)
         rs = _row_scale(Ja, Wa, fa)
@@ -439,6 +449,9 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
                 break
             Wt = Wa[idx] + lam[idx, None] * dw[idx]
             Rt, Jt = ev(Wt, act[idx])
+            evals[act[idx]] += 1
+            if max_evals is not None:
+                pending[idx[evals[act[idx]] >= cap]] = False  # the cap ends the line search too
             ok = np.isfinite(Rt).all(1) & Jt.finite()
             with np.errstate(all="ignore"):
                 mt = np.linalg.norm(Rt / rs[idx], axis=1)
@@ -478,6 +491,7 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
             Wp, Wm = Wa[esc] + dn, Wa[esc] - dn
             Rp, Jp = ev(Wp, act[esc])
             Rm, Jm = ev(Wm, act[esc])
+            evals[act[esc]] += 2
             with np.errstate(all="ignore"):
                 mp = np.where(np.isfinite(Rp).all(1) & Jp.finite(), np.linalg.norm(Rp / rs[esc], axis=1), np.inf)
                 mm = np.where(np.isfinite(Rm).all(1) & Jm.finite(), np.linalg.norm(Rm / rs[esc], axis=1), np.inf)
@@ -521,6 +535,10 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
             stall[rows[retry]] = 0
             status[rows[st_ & ~retry]] = NOT_CONVERGED
             done[rows[st_ & ~retry]] = True
+        if max_evals is not None:
+            over = np.flatnonzero(~done & (evals >= cap))
+            status[over] = NOT_CONVERGED
+            done[over] = True
     # polish: Newton converges quadratically, so a step or two more reaches rounding level
     for _ in range(2 if polish else 0):
         sc = scaled_of(R, J, W, floor)
@@ -536,6 +554,7 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
         rs = _row_scale(J.take(cand), W[cand], floor[cand])
         Wt = W[cand] + dw
         Rt, Jt = ev(Wt, cand)
+        evals[cand] += 1
         with np.errstate(all="ignore"):
             better = (np.isfinite(Rt).all(1) & Jt.finite()
                       & (np.linalg.norm(Rt / rs, axis=1) < np.linalg.norm(R[cand] / rs, axis=1)))
@@ -548,7 +567,7 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
     sc = np.where(np.isfinite(sc), sc, np.inf)
     worst = np.max(sc, axis=1, initial=0.0)
     status[(status == OK) & (worst > max(tol, _ACCEPT))] = NOT_CONVERGED
-    return NewtonResult(W, R, J.J if isinstance(J, _Dense) else J.mats, status, worst, sc, iters)
+    return NewtonResult(W, R, J.J if isinstance(J, _Dense) else J.mats, status, worst, sc, iters, evals)
 
 
 def newton_dense_or_sparse(n: int) -> bool:

@@ -55,6 +55,7 @@ __all__ = ["sweep", "SweepResult", "sweep_cli_args", "DEFAULT_CHUNK_SIZE"]
 DEFAULT_CHUNK_SIZE = 1024
 
 _MAX_ITER = 100
+_MIN_EVALS = 16  # the floor of the per-point evaluation cap: more than an iteration with a full line search
 
 # failure codes of a point (SweepResult.status): the core Newton's, then the linearisation's
 _OK, _NONFINITE_START, _NEWTON_FAILED, _NOT_CONVERGED = OK, NONFINITE_START, NEWTON_FAILED, NOT_CONVERGED
@@ -90,6 +91,16 @@ class _Kernel(ResidualKernel):
         self.tol = float(tol)
         self.max_iter = int(max_iter)
         self.linear = bool(linear)
+        self.max_evals = self._nominal_cost()
+
+    def _nominal_cost(self) -> Optional[int]:
+        """The Newton evaluation cap per point: 3 × what the model's nominal point (its start
+        values, default parameters and inputs) needs to converge, at least _MIN_EVALS
+        evaluations; None (no cap) if the nominal point does not converge."""
+        floor = np.where(self.w0 != 0, np.abs(self.w0), 1.0)
+        res = newton(lambda Wk, rows: self.evaluate(Wk, self.u0[None], self.p0[None]), self.w0[None],
+                     tol=self.tol, max_iter=self.max_iter, floor=floor, polish=False)
+        return max(3 * int(res.evaluations[0]), _MIN_EVALS) if res.status[0] == _OK else None
 
     def single_threaded(self) -> "_Kernel":
         k = copy.copy(self)
@@ -112,7 +123,7 @@ def _newton(k: _Kernel, W, U, P):
     size floor of each unknown comes from the model's start values, as in steady_state."""
     floor = np.where(k.w0 != 0, np.abs(k.w0), 1.0)
     res = newton(lambda Wk, rows: k.evaluate(Wk, U[rows], P[rows]), W, tol=k.tol, max_iter=k.max_iter,
-                 floor=floor, polish=False)
+                 floor=floor, polish=False, max_evals=getattr(k, "max_evals", None))
     worst_eq = np.argmax(np.nan_to_num(res.scaled, nan=np.inf), axis=1) if W.shape[1] else np.zeros(len(W), int)
     return res.W, res.R, res.J, res.status, res.worst, res.iterations, worst_eq
 

@@ -221,3 +221,65 @@ def test_dask_killed_workers(dask_client, monkeypatch):
     sw = ls.sweep(relax(), {"k": KS}, executor=dask_client, chunk_size=2, on_error="mask")
     _check_partial(sw, "KilledWorker", strict=False)
     assert time.perf_counter() - t0 < 60
+
+
+# -- item 5: a failing sweep point costs a few times a succeeding one ---------------------
+
+def fold():
+    """x' = c - x²: x = √c for c > 0, no steady state for c < 0 (Newton must fail there)."""
+    m = ls.Model("fold")
+    c = m.parameter("c", 1.0)
+    x = m.state("x", 2.0)
+    m.ode(x, c - x ** 2)
+    return m
+
+
+def test_failing_points_cost_a_few_times_succeeding_ones(monkeypatch):
+    import tracemalloc
+    from lpre_sym import _numerics
+    m = fold()
+    ls.sweep(m, {"c": [1.0, 2.0]}, n_threads=1)  # builds (and caches) the kernel and its evaluation cap
+    rows = []
+    real = _numerics.ResidualKernel.evaluate
+
+    def counted(self, W, U, P):
+        rows.append(W.shape[0])
+        return real(self, W, U, P)
+
+    monkeypatch.setattr(_numerics.ResidualKernel, "evaluate", counted)
+    N = 3000
+    cost = {}
+    for name, cs in (("ok", np.linspace(0.5, 2.0, N)), ("fail", np.linspace(-2.0, -0.5, N))):
+        rows.clear()
+        tracemalloc.start()
+        sw = ls.sweep(m, {"c": cs}, on_error="mask", n_threads=1)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        cost[name] = (sum(rows) / N, sw.iterations.mean(), peak, sw)
+    ok, fail = cost["ok"][3], cost["fail"][3]
+    np.testing.assert_allclose(ok.steady[:, 0], np.sqrt(ok.points[:, 0]), rtol=1e-8)
+    assert ok.converged.all() and not fail.converged.any()
+    assert set(np.unique(fail.status)) <= {2, 3} and np.isnan(fail.eigenvalues).all()
+    evals_ok, evals_fail = cost["ok"][0], cost["fail"][0]
+    print(f"evaluations per point: ok {evals_ok:.2f}, failing {evals_fail:.2f}; iterations: ok {cost['ok'][1]:.2f}, "
+          f"failing {cost['fail'][1]:.2f}; peak MB: ok {cost['ok'][2] / 1e6:.2f}, failing {cost['fail'][2] / 1e6:.2f}")
+    # before the cap a failing point took 117 evaluations (25x a succeeding one's ~4.7) and 40x the time
+    assert evals_fail <= 3.5 * evals_ok and evals_fail <= 24, (evals_ok, evals_fail)
+    assert cost["fail"][1] <= 3 * cost["ok"][1], (cost["ok"][1], cost["fail"][1])
+    # memory: the result's arrays and the chunk's working set, nothing per point on failure
+    assert cost["fail"][2] <= 1.5 * cost["ok"][2] + 1e5, (cost["ok"][2], cost["fail"][2])
+    # the message of on_error="raise" lists five points, not all of them
+    with pytest.raises(ls.ConvergenceError) as ei:
+        ls.sweep(m, {"c": np.linspace(-2.0, -0.5, N)}, n_threads=1)
+    _clean(ei.value, "fold", f"{N} of {N} point(s) failed", f"and {N - 5} more")
+    assert len(str(ei.value)) < 2000
+
+
+def test_evaluation_cap_keeps_hard_points_of_a_mixed_batch():
+    """Points near the fold (c -> 0+, slow Newton from x = 2) still converge next to failing ones."""
+    m = fold()
+    cs = np.concatenate([np.linspace(-1.0, -1e-3, 50), np.geomspace(1e-6, 4.0, 200)])
+    sw = ls.sweep(m, {"c": cs}, on_error="mask", n_threads=1)
+    pos = cs > 0
+    assert sw.converged[pos].all() and not sw.converged[~pos].any()
+    np.testing.assert_allclose(sw.steady[pos, 0], np.sqrt(cs[pos]), rtol=1e-6)
