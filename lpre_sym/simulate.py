@@ -1102,6 +1102,8 @@ def _integrator(s, mname, h, ufun, x0, z0, p, t0, t_end, t_out, rtol, atol, note
     part = None
     for _ in range(20):
         upto = min(upto, grid.size - 1)
+        if upto <= 0:
+            break
         pts2, I2, sol2, exc2, said2 = run(upto)
         if exc2 is None:
             cand = result(upto, pts2, I2, sol2)

@@ -1049,6 +1049,9 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
         raise ArgumentTypeError(f"sweep: model must be an lpre_sym Model, got {type(model).__name__}")
     if on_error not in ("raise", "mask"):
         raise SpecError(f"sweep: `on_error` must be 'raise' or 'mask', got {on_error!r}")
+    if executor is not None and not (_is_dask_client(executor) or callable(getattr(executor, "submit", None))):
+        raise ArgumentTypeError(f"sweep: `executor` must be a concurrent.futures executor or a dask.distributed.Client "
+                                f"(an object with submit()), got {type(executor).__name__}")
     f_max = check_real(f_max, "f_max", "sweep", nonneg=True)
     chunk_size = check_int(chunk_size, "chunk_size", "sweep", allow_none=True)
     n_threads = check_int(n_threads, "n_threads", "sweep", allow_none=True)

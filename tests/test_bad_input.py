@@ -386,7 +386,18 @@ API = [
     ("check_real bool", lambda: check_real(True, "h", positive=True), SpecError, ["`h`", "True"]),
     ("check_int 2.5", lambda: check_int(2.5, "n"), SpecError, ["`n`", "2.5"]),
     ("check_int 3.0", lambda: check_int(3.0, "n"), WORKS, []),
+    # sweep executors (issue 17, item 10)
+    ("sweep executor=3", lambda: ls.sweep(M0, {"T": [0.1]}, executor=3), ArgumentTypeError, ["`executor`", "int"]),
+    ("sweep executor shut down", lambda: ls.sweep(M0, {"T": [0.1]}, executor=_shut_pool()), ls.ExecutorError,
+     ["1 of 1 chunk(s)", "shutdown", "partial"]),
 ]
+
+
+def _shut_pool():
+    from concurrent.futures import ThreadPoolExecutor
+    ex = ThreadPoolExecutor(1)
+    ex.shutdown()
+    return ex
 
 
 def _call(row, d):

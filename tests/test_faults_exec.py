@@ -283,3 +283,17 @@ def test_evaluation_cap_keeps_hard_points_of_a_mixed_batch():
     pos = cs > 0
     assert sw.converged[pos].all() and not sw.converged[~pos].any()
     np.testing.assert_allclose(sw.steady[pos, 0], np.sqrt(cs[pos]), rtol=1e-6)
+
+
+def test_integrator_failure_with_t_out():
+    """Output times given: the transient keeps those before the blow-up; none before it, none kept."""
+    t_out = np.array([0.0, 0.25, 0.5, 0.75, 0.9, 1.2, 1.5])
+    with pytest.raises(SimulationError) as ei:
+        ls.simulate(blow_ode(), 1.5, method="cvodes", t_out=t_out)
+    res = ei.value.result
+    np.testing.assert_allclose(res.t, t_out[:5])
+    np.testing.assert_allclose(res["x"], 1.0 / (1.0 - t_out[:5]), rtol=1e-3)
+    with pytest.raises(SimulationError) as ei:
+        ls.simulate(blow_ode(), 1.5, method="cvodes", t_out=np.array([1.2, 1.5]))
+    _clean(ei.value, "cvodes", "nothing could be kept")
+    assert ei.value.result is None
