@@ -1151,7 +1151,10 @@ def _check_args(who, path, path_name, h, newton_iters, name):
     check_real(h, "h", who, positive=True)
     check_int(newton_iters, "newton_iters", who, minimum=0)
     if name is not None:
-        _check_model_name(name)
+        try:
+            _check_model_name(name)
+        except ModelError as exc:
+            raise ModelError(f"{who}: {exc}; pass another name='...'") from None
 
 
 def _generation_step_check(t: _Target, st):
