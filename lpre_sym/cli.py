@@ -40,7 +40,6 @@ import json
 import math
 import os
 import re
-import secrets
 import sys
 import warnings
 from typing import Dict, List, Optional
@@ -241,28 +240,13 @@ def _publish(path: str, write, *, force: bool, binary: bool = False) -> str:
         raise IsADirectoryError(f"--out {path!r} is a directory; give a file name")
     if not force and os.path.lexists(path):
         raise FileExistsError(f"{path!r} exists and this command did not write it; pass --force to replace it")
-    directory = os.path.dirname(os.path.abspath(path))
-    tmp = os.path.join(directory, f".{os.path.basename(path)}.{secrets.token_hex(4)}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    from ._io import atomic_write
+
     try:
-        with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": ""})) as fh:
-            write(fh)
-        if force:
-            os.replace(tmp, path)
-        else:
-            try:
-                os.link(tmp, path)
-            except FileExistsError:
-                raise FileExistsError(f"{path!r} exists and this command did not write it; pass --force to "
-                                      "replace it") from None
-            except OSError:  # no hard links here
-                if os.path.lexists(path):
-                    raise FileExistsError(f"{path!r} exists; pass --force to replace it") from None
-                os.replace(tmp, path)
-    finally:
-        if os.path.lexists(tmp):
-            os.unlink(tmp)
-    return path
+        return atomic_write(path, write, binary=binary, overwrite=force)
+    except FileExistsError:
+        raise FileExistsError(f"{path!r} exists and this command did not write it; pass --force to "
+                              "replace it") from None
 
 
 _FIGURES = ("png", "pdf", "svg")

@@ -48,6 +48,7 @@ from xml.sax.saxutils import escape, quoteattr
 import casadi as ca
 import numpy as np
 
+from ._io import atomic_write
 from .errors import CompilerError, DelayError, LpreError, ModelError, SpecError
 
 __all__ = ["fmu", "fmu_cli", "FmuOverwriteError", "GENERATION_TOOL"]
@@ -500,22 +501,16 @@ def fmu(model, path, *, kind: str = "cs", method: str = "rk4", h: float = 1e-3, 
         binary = work / f"{mid}{ext}"
         _compile(cc, src, c_files, binary)
         # the zip, written beside the target and moved into place
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=str(path.parent))
-        os.close(fd)
-        try:
+
+        def write_zip(tmp):
             with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
                 z.writestr("modelDescription.xml", md)
                 z.write(binary, f"binaries/{plat}/{mid}{ext}")
                 for f in sorted(p.name for p in src.iterdir()):
                     z.write(src / f, f"sources/{f}")
             _check_target(path, overwrite)  # again: the file may have appeared meanwhile
-            os.replace(tmp, path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
+
+        atomic_write(path, write_zip, to_path=True)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return str(path)
