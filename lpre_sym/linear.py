@@ -223,6 +223,39 @@ class ModeTable(list):
         """The modes that reproduce an exact root."""
         return [mo for mo in self if mo.match is not None]
 
+    def to_pandas(self):
+        """A pandas DataFrame, one row per mode: ``freq`` (Hz), ``decrement``, ``re``, ``im`` (1/s),
+        ``multiplicity``, and with exact roots ``match_freq``, ``match_decrement``, ``freq_error``,
+        ``decrement_error``, ``artefact``.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> lam = -1.0 + 2j * np.pi * 10.0
+        >>> df = modes([lam, np.conj(lam), -3.0], 50.0).to_pandas()
+        >>> df[["freq", "decrement"]].round(3).values.tolist()
+        [[0.0, inf], [10.0, 0.1]]
+        """
+        from .errors import require
+
+        pd = require("pandas", "pandas", "ModeTable.to_pandas")
+        rows = []
+        for mo in self:
+            row = {"freq": mo.freq, "decrement": mo.decrement, "re": mo.eigenvalue.real,
+                   "im": mo.eigenvalue.imag, "multiplicity": mo.multiplicity}
+            if self.exact is not None:
+                matched = mo.match is not None
+                row.update(match_freq=mo.match_freq if matched else np.nan,
+                           match_decrement=mo.match_decrement if matched else np.nan,
+                           freq_error=mo.freq_error if matched else np.nan,
+                           decrement_error=mo.decrement_error if matched else np.nan,
+                           artefact=mo.artefact)
+            rows.append(row)
+        df = pd.DataFrame(rows)
+        df.attrs["units"] = {"freq": "Hz", "re": "1/s", "im": "1/s", "decrement": "1"}
+        df.attrs["f_max"] = self.f_max
+        return df
+
     def __str__(self):
         """One row per mode; with exact roots: the match, the errors and a status — "reproduced"
         (|Δf| ≤ 1 %, |Δδ| ≤ max(0.05, 3 %)), "matched, inaccurate", "ARTEFACT" (no exact root within

@@ -486,16 +486,33 @@ class SweepResult:
         return {n: float(v) for n, v in zip(self.names, self.points[i])}
 
     def modes(self, i: int, f_max: Optional[float] = None):
-        """The modes of point ``i`` with 0 ≤ f ≤ f_max (default: the sweep's f_max), as
-        :class:`lpre_sym.linear.Mode` objects sorted by frequency."""
+        """The modes of point ``i`` with 0 ≤ f ≤ f_max (default: the sweep's f_max): a
+        :class:`lpre_sym.linear.ModeTable` sorted by frequency. With ``exact=True`` the modes of
+        the approximated model are checked against the point's exact roots: each has ``.match``
+        and ``.artefact``, and the table lists the exact roots it misses."""
         from .linear import modes
         ev = self.eigenvalues[i]
-        return modes(ev[np.isfinite(ev)], self.f_max if f_max is None else f_max)
+        fm = self.f_max if f_max is None else f_max
+        if self.exact_eigenvalues is None:
+            return modes(ev[np.isfinite(ev)], fm)
+        return modes(ev[np.isfinite(ev)], fm, exact=self.exact_roots(i), re_min=-10.0 * self.f_max)
+
+    @property
+    def artefacts(self) -> np.ndarray:
+        """With ``exact=True``: per point, the number of the approximated model's oscillatory modes in
+        0..f_max that no exact root reproduces (artefacts of the approximation); −1 where the point
+        did not converge. None without exact roots."""
+        if self.exact_eigenvalues is None:
+            return None
+        out = np.full(self.npoints, -1, dtype=int)
+        for i in np.flatnonzero(self.converged):
+            out[i] = sum(1 for mo in self.modes(int(i)) if mo.artefact and mo.freq > 0)
+        return out
 
     def exact_roots(self, i: int) -> np.ndarray:
         """The exact roots of point ``i`` (``exact=True`` only), without padding."""
         if self.exact_eigenvalues is None:
-            raise ValueError("this sweep was run without exact=True; rerun with exact=True for exact roots")
+            raise SpecError("this sweep was run without exact=True; rerun with exact=True for exact roots")
         ev = self.exact_eigenvalues[i]
         return ev[np.isfinite(ev)]
 

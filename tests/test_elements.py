@@ -232,6 +232,10 @@ def test_pressure_fed_engine_spectrum():
     Z = 1e-6 * 1100.0 / 2.0e-3
     rho = abs(1 - 2 * p["xi_ol"] * nom["G_o"] / Z)
     assert 0.85 < rho < 1.0
+    # the whole half-plane, certified: a neutral certificate (the line's delayed algebraic loop)
+    cert = ls.stability(m)
+    assert cert.stable and cert.kind == "neutral" and cert.count == 0
+    assert f"{rho:.4f}" in str(cert)          # the certificate's ρ of the difference operator is the hand value
     # pade:4 of every delay reproduces the least damped exact mode to 1 % in frequency
     weakest = min(ls.modes(roots, 300.0, oscillatory=True), key=lambda mo: mo.decrement)
     approx = ls.modes(ls.linearize(ls.approximate(m, "pade:4")).eigenvalues(), 300.0, oscillatory=True)

@@ -165,3 +165,18 @@ def test_repr_html_of_results():
     html = op._repr_html_()
     assert "<table>" in html and "<td>m/s</td>" in html and "<td>state</td>" in html
     assert math.isclose(op["x"], 1.0)
+
+
+def test_mode_table_to_pandas_with_and_without_exact_roots():
+    import numpy as np
+    lam = -2.0 + 2j * np.pi * 12.0
+    exact = [lam * (1 + 1e-3), -5.0]
+    table = ls.modes([lam, np.conj(lam), -5.0, -40.0 + 2j * np.pi * 30.0], 50.0, exact=exact)
+    df = table.to_pandas()
+    assert list(df["freq"].round(6)) == [0.0, 12.0, 30.0]
+    row = df[df["freq"].round(6) == 12.0].iloc[0]
+    assert row["match_freq"] == pytest.approx(table[1].match_freq) and not row["artefact"]
+    assert bool(df[df["freq"].round(6) == 30.0].iloc[0]["artefact"])
+    assert df.attrs["units"]["freq"] == "Hz"
+    plain = ls.modes([lam, np.conj(lam)], 50.0).to_pandas()
+    assert "artefact" not in plain.columns and plain["decrement"].iloc[0] == pytest.approx(2.0 / 12.0)

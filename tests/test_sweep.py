@@ -323,3 +323,24 @@ def test_cli_args():
             sweep_cli_args([bad])
     with pytest.raises(SpecError, match="twice"):
         sweep_cli_args(["k=1", "k=2"])
+
+
+def test_exact_sweep_reports_confirmed_modes_and_artefacts():
+    # x'' + 4 x' + k x = -150 x(t - 0.03): its pade:4 model has, besides the (growing) 3.3 Hz mode,
+    # a heavily damped 12 Hz mode that no exact root has
+    m = ls.Model("dosc")
+    x = m.state("x", 0.0)
+    v = m.state("v", 0.0)
+    k = m.parameter("k", 400.0)
+    m.ode(x, v)
+    m.ode(v, -k * x - 4.0 * v - 150.0 * m.delay(x, 0.03, name="lag"))
+    sw = sweep(m, {"k": [300.0, 400.0]}, approx="pade:4", f_max=20.0, exact=True)
+    assert sw.artefacts.tolist() == [1, 1]
+    for i in range(2):
+        table = sw.modes(i)
+        (low,) = [mo for mo in table.confirmed if mo.freq > 0]
+        assert np.min(np.abs(sw.exact_roots(i) - low.match)) == 0 and low.decrement < 0   # growing
+        (art,) = [mo for mo in table.artefacts if mo.freq > 0]
+        assert 10 < art.freq < 15 and np.min(np.abs(sw.exact_roots(i) - art.eigenvalue)) > 0.1 * abs(art.eigenvalue)
+    plain = sweep(m, {"k": [300.0]}, approx="pade:4", f_max=20.0)
+    assert plain.artefacts is None and plain.modes(0).exact is None
