@@ -64,7 +64,7 @@ import numpy as np
 from .errors import SpectrumError
 from .errors import check_int
 from .linear import DelayedLinearization, delayed_linearization
-from .spectrum import (_Det, _Search, _check_float, _region, _seeds, re_bound)
+from .spectrum import (_Det, _Search, _check_box_budget, _check_float, _region, _seeds, re_bound)
 
 __all__ = ["stability", "StabilityCertificate"]
 
@@ -200,6 +200,16 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
         raise SpecError(f"`tol` must be in (0, 1e-3), got {tol!r}")
     max_points = check_int(max_points, "max_points", "stability", minimum=1000)
     dl = model if isinstance(model, DelayedLinearization) else delayed_linearization(model, op)
+    if dl.system.nx == 0 and (dl.system.nz == 0 or dl.system.nd == 0):
+        # no state and no delayed algebraic loop: det M(λ) does not depend on λ (index 1: the algebraic
+        # block is regular), so there is no root at all
+        return StabilityCertificate(True, np.zeros(0, complex), 0.0, 0, margin, "retarded",
+                                    "the model has no states (and no delayed algebraic loop): its characteristic function "
+                                    "does not depend on "
+                                    "λ, so it has no root anywhere", True, dl.system.name,
+                                    dict(rho_neutral=0.0, center=0.0, radius=0.0, box=None, contour_points=0,
+                                         seeds=0))
+    _check_box_budget(dl, "stability", 0.0, 0.0, max_points, "")   # the dense matrices' memory
     cm = _Det(dl)
     name = dl.system.name
     kind = "neutral" if cm.neutral else "retarded"

@@ -645,9 +645,10 @@ def cmd_codegen(args):
 # -- sweep -----------------------------------------------------------------------
 
 def cmd_sweep(args):
-    from .sweep import _jsonable, sweep, sweep_cli_args
+    from .sweep import MAX_POINTS, _jsonable, sweep, sweep_cli_args
+    max_points = MAX_POINTS if args.max_points is None else args.max_points
+    grid = sweep_cli_args(args.param or [], max_points=max_points)   # a grid too large: refused before loading
     m = _load_params(args.model, _params(args.set, flag="--set"))
-    grid = sweep_cli_args(args.param or [])
     out = args.out
     if out is not None:
         sfx = _suffix(out)
@@ -658,7 +659,7 @@ def cmd_sweep(args):
         if os.path.lexists(out) and not args.force:
             raise FileExistsError(f"{out!r} exists and this command did not write it; pass --force to replace it")
     sw = sweep(m, grid, approx=args.approx or ("auto" if m.delays else None), f_max=args.f_max,
-               on_error=args.on_error)
+               on_error=args.on_error, max_points=max_points)
     if out is not None:
         if _suffix(out) in _FIGURES:
             sw.plot(path=out, overwrite=args.force)
@@ -785,6 +786,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--on-error", choices=("raise", "mask"), default="raise",
                     help="failed points: stop (raise) or keep them as failed rows (mask)")
     sw.add_argument("--rows", type=int, default=20, help="rows of the printed table")
+    sw.add_argument("--max-points", type=int, default=None, help="most grid points (default 10^7)")
     sw.add_argument("--out", type=_out_path, help="npz, csv, json, or a figure (png, pdf, svg)")
     sw.add_argument("--force", action="store_true", help="replace an existing --out file")
     sw.add_argument("--json", action="store_true")

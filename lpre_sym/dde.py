@@ -39,7 +39,7 @@ import casadi as ca
 import numpy as np
 
 from ._numerics import kernels
-from .errors import DelayError, SimulationError
+from .errors import DelayError, SimulationError, memory_budget as _memory_budget
 
 __all__ = ["breaking_points", "effective_delays", "DenseHistory", "check_memory", "history_points"]
 
@@ -119,14 +119,6 @@ def _unique(v: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------
 # memory
 # ---------------------------------------------------------------------------
-
-def _memory_budget() -> float:
-    """Bytes a run may take: half the available physical memory (2 GiB when unknown)."""
-    try:
-        return 0.5 * os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
-        return 2.0 ** 31
-
 
 def history_points(tau_max: float, h: float, span: float) -> int:
     """Points the history holds at most: those within the longest delay (or the run) at step h."""

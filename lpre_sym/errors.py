@@ -288,3 +288,45 @@ def check_mapping(value, name: str, who: str = "", *, error=None) -> dict:
         where = f"{who}: `{name}`" if who else f"`{name}`"
         raise (SpecError if error is None else error)(f"{where} must be a dict {{name: value}}; got {_shown(value)}")
     return dict(value)
+
+
+def memory_budget() -> float:
+    """Bytes one computation may take: half the available physical memory (2 GiB when unknown).
+
+    The one memory probe of every size guard (simulation output, delay
+    history, spectrum search).
+
+    Examples
+    --------
+    >>> memory_budget() > 0
+    True
+    """
+    import os
+
+    try:
+        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        return 2.0 ** 31
+    try:  # MemAvailable counts reclaimable caches, which SC_AVPHYS_PAGES leaves out
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    avail = max(avail, int(line.split()[1]) * 1024)
+                    break
+    except (OSError, ValueError, IndexError):  # pragma: no cover - no /proc
+        pass
+    return 0.5 * float(avail)
+
+
+def size_text(nbytes: float) -> str:
+    """A byte count for a message: ``'3.2 GiB'``, ``'512 MiB'``.
+
+    Examples
+    --------
+    >>> size_text(3 * 2**30)
+    '3 GiB'
+    """
+    for unit, scale in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if nbytes >= scale:
+            return f"{nbytes / scale:.3g} {unit}"
+    return f"{nbytes:.0f} B"

@@ -388,14 +388,47 @@ def _match(ms: List[Mode], ref: np.ndarray, tol: float, re_min):
     return out, used
 
 
+def _check_foreign_op(s: System, op: OperatingPoint) -> None:
+    """Refuse a steady state computed for another model.
+
+    A point of another :class:`System` is taken by name only when it is a
+    point of the same equations' parameters and inputs: the same parameter
+    names with the same values (a model with other parameter values is a
+    different point, even with the same names), the same input names, the
+    same algebraic variables, and states of which one set contains the other
+    (an approximated model adds approximant states, solved for here).
+    """
+    o = op.system
+    why = None
+    if set(o.p_names) != set(s.p_names):
+        why = "other parameters"
+    elif set(o.u_names) != set(s.u_names):
+        why = "other inputs"
+    elif set(o.z_names) != set(s.z_names):
+        why = "other algebraic variables"
+    elif not (set(o.x_names) <= set(s.x_names) or set(s.x_names) <= set(o.x_names)):
+        why = "other states"
+    else:
+        mine = dict(zip(s.p_names, np.asarray(s.p0, dtype=float)))
+        diff = [n for n, v in zip(o.p_names, np.asarray(op.p, dtype=float))
+                if not (v == mine[n] or abs(v - mine[n]) <= 1e-12 * max(abs(v), abs(mine[n])))]
+        if diff:
+            why = "other parameter values (" + ", ".join(
+                f"{n} = {op.values[n]:.6g} there, {mine[n]:.6g} here" for n in diff[:4]) + ")"
+    if why:
+        raise ModelError(f"op is a steady state of model {o.name!r}, which has {why} than model {s.name!r}: "
+                         f"its values would be used for the wrong model; compute steady_state({s.name}) "
+                         "(or pass op as a dict of values by name)")
+
+
 def _as_op(model_system: System, op, inputs=None) -> OperatingPoint:
     s = model_system
     if op is None:
         return steady_state(s, inputs=inputs)
     if isinstance(op, OperatingPoint):
-        if op.system is s or (op.system.x_names == s.x_names and op.system.z_names == s.z_names
-                              and op.system.u_names == s.u_names):
+        if op.system is s:
             return op
+        _check_foreign_op(s, op)
         # an operating point of a related model (e.g. before approximation): take values by name
         op = op.as_dict()
     if isinstance(op, dict):

@@ -574,6 +574,12 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
             raise SpecError("`t_out` must be a non-empty increasing array of finite times")
         if t_out[0] < t0 - 1e-12 or t_out[-1] > t_end + 1e-9 * max(1, abs(t_end)):
             raise SpecError(f"`t_out` must lie within [t0, t_end] = [{t0:g}, {t_end:g}]")
+    if mname in FIXED_METHODS:
+        # the exact-delay path sizes its history and output itself (dde.check_memory)
+        exact_delays = bool(s.nd and delay_history == "dense" and not substeps
+                            and h <= float(np.min(s.tau0)) * (1 + 1e-12)
+                            and isinstance(_method(mname), ButcherTableau))
+        _check_run_size(s, mname, h, t0, t_end, t_out, exact_delays)
     names = {"states": list(s.x_names), "algebraics": list(s.z_names), "outputs": list(s.y_names),
              "inputs": list(s.u_names)}
     sampled = [i.name for i in ins if i.sampled is not None]
@@ -632,6 +638,36 @@ def _cached_stepper(s, mname, h, *, step_lag, substeps, newton_iters, newton_tol
     return _memo(s, "stepper", key, lambda: build_stepper(
         s, mname, h, delays="exact", step_lag=step_lag, substeps=substeps, newton_iters=newton_iters,
         newton_tol=newton_tol, input_mode=input_mode))
+
+
+MAX_STEPS = 10**9   # most steps of one fixed-step run
+
+
+def _check_run_size(s, mname, h, t0, t_end, t_out, exact_delays=False):
+    """Refuse, before any work, a fixed-step run with no step, too many steps, or an output that
+    cannot fit in memory (the points stored times the values per point, 8 bytes each)."""
+    from .errors import memory_budget, size_text
+
+    span = t_end - t0
+    steps = math.ceil(span / h - 1e-9) if math.isfinite(span / h) else math.inf
+    if steps < 1:
+        raise SpecError(f"simulate: t_end - t0 = {span:g} s is below one step h = {h:g} s (it gives no step): "
+                        "use a smaller h or a later t_end")
+    if exact_delays and math.isfinite(steps):
+        return
+    if steps > MAX_STEPS:
+        raise SpecError(f"simulate: t_end - t0 = {span:g} s at h = {h:g} s is {steps:.3g} steps, more than the "
+                        f"limit of {MAX_STEPS:.0e} for method {mname!r}: use a larger h, a shorter run, or an "
+                        "adaptive method (method='merson-adaptive')")
+    stored = steps + 1 if t_out is None else min(steps + 1, 2 * len(t_out))
+    nbytes = 8.0 * stored * (s.nx + s.nz + s.ny + 1)
+    budget = memory_budget()
+    if nbytes > budget:
+        raise SimulationError(
+            f"simulate: model {s.name!r} over {steps:.3g} steps stores {stored:.3g} points of "
+            f"{s.nx + s.nz + s.ny} values ({size_text(nbytes)}), more than the {size_text(budget)} available: "
+            "pass t_out= with fewer output times (only the points around them are kept), "
+            "a larger h, or a shorter run")
 
 
 def _stored_points(n_steps, t0, h, t_out):

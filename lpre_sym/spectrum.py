@@ -792,6 +792,41 @@ def _multiplicity(cm, roots, max_points):
 # public functions
 # ---------------------------------------------------------------------------
 
+_POINTS_PER_ROOT = 16   # contour points the phase of Δ needs per root it winds around (at least)
+
+
+def _check_box_budget(dl, who, w, re_lo, max_points, hint):
+    """Refuse, before any evaluation, a box whose roots cannot be counted within ``max_points``.
+
+    A retarded chain of delay τ has one root per 2π/τ of Im λ, so the box
+    |Im λ| ≤ w holds about ``w Στ / π`` chain roots; the argument principle
+    needs several contour points per root. The dense matrices of the search
+    are sized against :func:`lpre_sym.errors.memory_budget` as well.
+    """
+    name = dl.system.name
+    if not (math.isfinite(w) and math.isfinite(re_lo) and math.isfinite(math.hypot(w, re_lo))):
+        raise SpecError(f"{who} of model {name!r}: the box |Im λ| ≤ {w:g} rad/s, Re λ ≥ {re_lo:g} s^-1 "
+                        "is not finite in floating point: give a finite f_max and re_min of at most about 1e300")
+    from .errors import memory_budget, size_text
+
+    sy = dl.system
+    # the dense arrays of the search: eig of A0 with its eigenvectors and their LU (complex), and the
+    # seed eigenproblem with its approximant states (real, with a copy)
+    nbytes = 16.0 * 4 * sy.nx ** 2 + 8.0 * 3 * (sy.nx + sy.nz + sy.nd + _SEED_BUDGET * (sy.nd > 0)) ** 2
+    budget = memory_budget()
+    if nbytes > budget:
+        raise SpecError(f"{who} of model {name!r}: {sy.nx} states, {sy.nz} algebraic variables and {sy.nd} "
+                        f"delays need dense matrices of about {size_text(nbytes)}, more than the "
+                        f"{size_text(budget)} available: reduce the model (fewer states or delays)")
+    tau_sum = float(np.sum(dl.taus)) if sy.nd else 0.0
+    roots = w * tau_sum / math.pi
+    need = _POINTS_PER_ROOT * roots
+    if need > max_points:
+        raise SpecError(f"{who} of model {name!r}: the box |Im λ| ≤ {w:.4g} rad/s ({w / (2 * math.pi):.4g} Hz) "
+                        f"with delays summing to {tau_sum:.4g} s holds about {roots:.3g} roots, whose count needs "
+                        f"about {need:.3g} contour points, more than max_points = {max_points}: {hint}")
+
+
 def _check_float(value, name, *, allow_none=False):
     return check_real(value, name, allow_none=allow_none)
 
@@ -893,8 +928,10 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
             raise SpecError("`seeds` must be finite")
 
     dl = model if isinstance(model, DelayedLinearization) else delayed_linearization(model, op)
-    cm = _Det(dl)
     w_max = 2 * np.pi * f_max
+    _check_box_budget(dl, "exact_spectrum", w_max, re_min, max_points,
+                      "lower f_max, or raise max_points")
+    cm = _Det(dl)
     rb = _region(cm, 0.0, shifts=False)
     if rb["ok"]:
         # no root has Re λ ≥ 0 outside the disc |λ| ≤ R

@@ -55,6 +55,14 @@ __all__ = ["sweep", "SweepResult", "sweep_cli_args", "DEFAULT_CHUNK_SIZE"]
 DEFAULT_CHUNK_SIZE = 1024
 
 _MAX_ITER = 100
+MAX_POINTS = 10**7   # default most points of one sweep (max_points=, --max-points)
+
+
+def _check_points(n, max_points, what, option):
+    """Refuse, before any allocation, more than ``max_points`` points."""
+    if n > max_points:
+        raise SpecError(f"sweep: {what} has {n:.4g} points, more than max_points = {max_points:.4g}: use fewer "
+                        f"values per axis, or raise the limit with {option}")
 
 # failure codes of a point (SweepResult.status): the core Newton's, then the linearisation's
 _OK, _NONFINITE_START, _NEWTON_FAILED, _NOT_CONVERGED = OK, NONFINITE_START, NEWTON_FAILED, NOT_CONVERGED
@@ -189,7 +197,7 @@ def _as_values(name, vals) -> np.ndarray:
     return arr
 
 
-def _parse_points(grid, points, names):
+def _parse_points(grid, points, names, max_points=MAX_POINTS):
     """(names, Q (npoints, ncols), axes or None)."""
     if grid is not None and points is not None:
         raise ArgumentTypeError("sweep: give either a grid (all combinations) or points= (an explicit list), not both")
@@ -202,6 +210,8 @@ def _parse_points(grid, points, names):
             raise ModelError(f"sweep: the grid must be a non-empty dict {{parameter name: values}}, got {grid!r}")
         names = [str(n) for n in grid]
         axes = {n: _as_values(n, v) for n, v in zip(names, grid.values())}
+        _check_points(math.prod(a.size for a in axes.values()), max_points,
+                      "the grid " + " x ".join(f"{n} ({a.size})" for n, a in axes.items()), "max_points=")
         mesh = np.meshgrid(*axes.values(), indexing="ij")  # first key varies slowest
         Q = np.stack([m.ravel() for m in mesh], axis=1)
         return names, Q, axes
@@ -895,7 +905,7 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
           approx=None, f_max: float = 50.0, exact: bool = False, executor=None, chunk_size: Optional[int] = None,
           progress: Optional[bool] = None, inputs: Optional[Mapping[str, float]] = None, tol: float = 1e-10,
           max_iter: int = _MAX_ITER, on_error: str = "raise", n_threads: Optional[int] = None,
-          exact_options: Optional[Mapping[str, Any]] = None) -> SweepResult:
+          exact_options: Optional[Mapping[str, Any]] = None, max_points: int = MAX_POINTS) -> SweepResult:
     """Steady state, linearisation and eigenvalues at every point of a parameter grid.
 
     Parameters
@@ -942,6 +952,9 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
         CasADi map threads for local runs (default: the machine's cores).
     exact_options : dict, keyword-only
         Passed to ``exact_spectrum`` (e.g. ``re_min``).
+    max_points : int, keyword-only
+        Most points of the sweep (default ``MAX_POINTS``, 10⁷): a larger grid
+        is refused before anything is allocated.
 
     Returns
     -------
@@ -981,7 +994,9 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
     tol = check_tolerance(tol, "tol", "sweep")
     max_iter = check_budget(max_iter, "max_iter", "sweep")
     model.check()
-    names, Q, axes = _parse_points(grid, points, names)
+    max_points = check_int(max_points, "max_points", "sweep")
+    names, Q, axes = _parse_points(grid, points, names, max_points)
+    _check_points(Q.shape[0], max_points, "points=", "max_points=")
     cols = _columns(model, names)
     s0 = model.system()
     if s0.nd and approx is None and not exact:
@@ -1104,7 +1119,7 @@ def _exact_spectra(model, names, cols, Q, res, sw, s0, kernel, f_max, options, b
 _SPEC = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_.]*)\s*=\s*(.+?)\s*$")
 
 
-def sweep_cli_args(specs: Sequence[str]) -> Dict[str, np.ndarray]:
+def sweep_cli_args(specs: Sequence[str], *, max_points: int = MAX_POINTS) -> Dict[str, np.ndarray]:
     """A grid from command-line specs ``NAME=START:STOP:N`` (or ``NAME=V1,V2,...``).
 
     ``START:STOP:N`` is ``numpy.linspace(START, STOP, N)`` (both ends
@@ -1114,8 +1129,9 @@ def sweep_cli_args(specs: Sequence[str]) -> Dict[str, np.ndarray]:
     Raises
     ------
     SpecError
-        A malformed spec (the message repeats it and shows the forms), or a
-        name given twice.
+        A malformed spec (the message repeats it and shows the forms), a
+        name given twice, or a grid of more than ``max_points`` points
+        (refused before the values are made).
 
     Examples
     --------
@@ -1127,6 +1143,7 @@ def sweep_cli_args(specs: Sequence[str]) -> Dict[str, np.ndarray]:
         specs = [specs]
     forms = "NAME=START:STOP:N (N evenly spaced values, ends included), NAME=V1,V2,... or NAME=VALUE"
     grid: Dict[str, np.ndarray] = {}
+    total = 1
     for spec in specs:
         m = _SPEC.match(str(spec))
         if not m:
@@ -1143,6 +1160,9 @@ def sweep_cli_args(specs: Sequence[str]) -> Dict[str, np.ndarray]:
                 if not re.match(r"^\s*[0-9]+\s*$", parts[2]) or int(parts[2]) < 1:
                     raise SpecError(f"--param {spec!r}: N must be a positive integer, got {parts[2]!r}")
                 n = int(parts[2])
+                total *= n
+                _check_points(total, max_points, "the grid of --param " + " ".join(map(repr, specs)),
+                              "--max-points")
                 if not (math.isfinite(start) and math.isfinite(stop)):
                     raise SpecError(f"--param {spec!r}: the values must be finite")
                 vals = np.linspace(start, stop, n)

@@ -386,6 +386,22 @@ API = [
     ("check_real bool", lambda: check_real(True, "h", positive=True), SpecError, ["`h`", "True"]),
     ("check_int 2.5", lambda: check_int(2.5, "n"), SpecError, ["`n`", "2.5"]),
     ("check_int 3.0", lambda: check_int(3.0, "n"), WORKS, []),
+    # sizes, foreign operating points, empty models (test_faults_size.py has the timing)
+    ("simulate t_end below one step", lambda: ls.simulate(M0, 1e-13, h=1e-3), SpecError, ["t_end - t0", "h ="]),
+    ("simulate h=1e-300", lambda: ls.simulate(M0, 1.0, h=1e-300), SpecError, ["1e+300 steps", "larger h"]),
+    ("exact f_max=1e7 re_min=-1e7", lambda: ls.exact_spectrum(M, f_max=1e7, re_min=-1e7), SpecError,
+     ["f_max", "max_points"]),
+    ("exact f_max=1e300", lambda: ls.exact_spectrum(M, f_max=1e300), SpecError, ["f_max", "max_points"]),
+    ("exact f_max=1e308 no delay", lambda: ls.exact_spectrum(M0, f_max=1e308), SpecError, ["f_max", "finite"]),
+    ("exact op of another model", lambda: ls.exact_spectrum(M, op=ls.steady_state(M.copy("other").with_parameters(
+        T=0.2))), ModelError, ["'other'", "'lag'", "steady_state(lag)"]),
+    ("stability op of another model", lambda: ls.stability(M, op=ls.steady_state(M.copy("other").with_parameters(
+        T=0.2))), ModelError, ["'other'", "steady_state(lag)"]),
+    ("exact op of the same model", lambda: ls.exact_spectrum(M, op=ls.steady_state(M)), WORKS, []),
+    ("sweep grid 1e8 points", lambda: ls.sweep(M0, {"T": np.linspace(0.1, 1, 10**4), "T2": np.ones(10**4)}),
+     SpecError, ["1e+08 points", "max_points"]),
+    ("exact_spectrum empty model", lambda: ls.exact_spectrum(ls.Model("void")), WORKS, []),
+    ("stability empty model", lambda: ls.stability(ls.Model("void")), WORKS, []),
 ]
 
 
@@ -480,6 +496,9 @@ CLI = [
      ["--step"]),
     ("cli --param empty value", ["modes", P("printing.py"), "--param", "k="], 2, ["--param k"]),
     ("cli regions --tol abc", ["regions", P("printing.py"), "--tol", "abc"], 2, ["--tol"]),
+    ("cli --h 1e-300", ["simulate", P("printing.py"), "--t-end", "1", "--h", "1e-300"], 3, ["1e+300 steps"]),
+    ("cli sweep grid 1e9 points", ["sweep", P("printing.py"), "--param", "k=0:1:1000000000"], 3,
+     ["1e+09 points", "--max-points"]),
 ]
 
 
