@@ -893,7 +893,14 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
         edge and what to change).
     SpecError
         For a bad ``f_max``, ``re_min`` (it must be negative), ``re_max``
-        (it must exceed ``re_min``) or ``tol``.
+        (it must exceed ``re_min``) or ``tol``; before any evaluation, for a
+        box whose roots (about ``2 f_max Στ`` chain roots) need more than
+        ``max_points`` contour points, or dense matrices beyond the memory
+        available (the message gives the size).
+    ModelError
+        For an ``op`` computed for another model (other parameters or
+        parameter values, inputs or variables): compute
+        ``steady_state(model)``.
 
     Examples
     --------
