@@ -223,6 +223,39 @@ class ModeTable(list):
         """The modes that reproduce an exact root."""
         return [mo for mo in self if mo.match is not None]
 
+    def to_pandas(self):
+        """A pandas DataFrame, one row per mode: ``freq`` (Hz), ``decrement``, ``re``, ``im`` (1/s),
+        ``multiplicity``, and with exact roots ``match_freq``, ``match_decrement``, ``freq_error``,
+        ``decrement_error``, ``artefact``.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> lam = -1.0 + 2j * np.pi * 10.0
+        >>> df = modes([lam, np.conj(lam), -3.0], 50.0).to_pandas()
+        >>> df[["freq", "decrement"]].round(3).values.tolist()
+        [[0.0, inf], [10.0, 0.1]]
+        """
+        from .errors import require
+
+        pd = require("pandas", "pandas", "ModeTable.to_pandas")
+        rows = []
+        for mo in self:
+            row = {"freq": mo.freq, "decrement": mo.decrement, "re": mo.eigenvalue.real,
+                   "im": mo.eigenvalue.imag, "multiplicity": mo.multiplicity}
+            if self.exact is not None:
+                matched = mo.match is not None
+                row.update(match_freq=mo.match_freq if matched else np.nan,
+                           match_decrement=mo.match_decrement if matched else np.nan,
+                           freq_error=mo.freq_error if matched else np.nan,
+                           decrement_error=mo.decrement_error if matched else np.nan,
+                           artefact=mo.artefact)
+            rows.append(row)
+        df = pd.DataFrame(rows)
+        df.attrs["units"] = {"freq": "Hz", "re": "1/s", "im": "1/s", "decrement": "1"}
+        df.attrs["f_max"] = self.f_max
+        return df
+
     def __str__(self):
         """One row per mode; with exact roots: the match, the errors and a status — "reproduced"
         (|Δf| ≤ 1 %, |Δδ| ≤ max(0.05, 3 %)), "matched, inaccurate", "ARTEFACT" (no exact root within
@@ -388,14 +421,47 @@ def _match(ms: List[Mode], ref: np.ndarray, tol: float, re_min):
     return out, used
 
 
+def _check_foreign_op(s: System, op: OperatingPoint) -> None:
+    """Refuse a steady state computed for another model.
+
+    A point of another :class:`System` is taken by name only when it is a
+    point of the same equations' parameters and inputs: the same parameter
+    names with the same values (a model with other parameter values is a
+    different point, even with the same names), the same input names, the
+    same algebraic variables, and states of which one set contains the other
+    (an approximated model adds approximant states, solved for here).
+    """
+    o = op.system
+    why = None
+    if set(o.p_names) != set(s.p_names):
+        why = "other parameters"
+    elif set(o.u_names) != set(s.u_names):
+        why = "other inputs"
+    elif set(o.z_names) != set(s.z_names):
+        why = "other algebraic variables"
+    elif not (set(o.x_names) <= set(s.x_names) or set(s.x_names) <= set(o.x_names)):
+        why = "other states"
+    else:
+        mine = dict(zip(s.p_names, np.asarray(s.p0, dtype=float)))
+        diff = [n for n, v in zip(o.p_names, np.asarray(op.p, dtype=float))
+                if not (v == mine[n] or abs(v - mine[n]) <= 1e-12 * max(abs(v), abs(mine[n])))]
+        if diff:
+            why = "other parameter values (" + ", ".join(
+                f"{n} = {op.values[n]:.6g} there, {mine[n]:.6g} here" for n in diff[:4]) + ")"
+    if why:
+        raise ModelError(f"op is a steady state of model {o.name!r}, which has {why} than model {s.name!r}: "
+                         f"its values would be used for the wrong model; compute steady_state({s.name}) "
+                         "(or pass op as a dict of values by name)")
+
+
 def _as_op(model_system: System, op, inputs=None) -> OperatingPoint:
     s = model_system
     if op is None:
         return steady_state(s, inputs=inputs)
     if isinstance(op, OperatingPoint):
-        if op.system is s or (op.system.x_names == s.x_names and op.system.z_names == s.z_names
-                              and op.system.u_names == s.u_names):
+        if op.system is s:
             return op
+        _check_foreign_op(s, op)
         # an operating point of a related model (e.g. before approximation): take values by name
         op = op.as_dict()
     if isinstance(op, dict):
