@@ -567,3 +567,8 @@ def test_counts():
     print(f"\nbad-input table: {n_api + n_cli} rows ({n_api} API, {n_cli} CLI): "
           f"{errors} give a clean lpre_sym error, {works} work")
     assert n_api + n_cli >= 80
+    # the README's reliability section quotes these counts: they must be the table's
+    readme = (pathlib.Path(__file__).resolve().parent.parent / "README.md").read_text()
+    assert (f"{n_api + n_cli} rows ({n_api} API, {n_cli} CLI), of which {errors} must raise" in
+            " ".join(readme.split())), "update the counts in README.md's Reliability section"
+    assert f"and {works} are valid edge inputs" in " ".join(readme.split())
