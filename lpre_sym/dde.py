@@ -781,11 +781,7 @@ def simulate_fixed(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, 
     cost = {"steps": nst, "rhs_evals": nrhs, "rejected": 0}
 
     def build(upto):
-        vals = {}
-        for names_, arr in ((s.x_names, X), (s.z_names, Z), (s.y_names, Y), (s.u_names, uvals)):
-            for i, nm in enumerate(names_):
-                vals[nm] = arr[i, :upto]
-        return vals
+        return s.by_name(X, Z, Y, uvals, upto)
 
     bad = np.flatnonzero(status >= 2)
     if bad.size:

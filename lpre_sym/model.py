@@ -843,6 +843,15 @@ class System:
             return tuple(exprs)
         return self.cached("undelayed", build)
 
+    def by_name(self, X, Z, Y, U, upto=None) -> Dict[str, np.ndarray]:
+        """name -> trajectory from the (n, N) arrays of states, algebraic variables, outputs and
+        inputs (rows in declaration order), the first ``upto`` columns."""
+        out = {}
+        for names, arr in ((self.x_names, X), (self.z_names, Z), (self.y_names, Y), (self.u_names, U)):
+            for i, n in enumerate(names):
+                out[n] = arr[i, :upto]
+        return out
+
     def index(self, name: str) -> Tuple[str, int]:
         """(kind, position) of a name among x, z, u, p, d, y."""
         for kind, names in (("x", self.x_names), ("z", self.z_names), ("u", self.u_names),

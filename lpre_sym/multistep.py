@@ -329,11 +329,7 @@ def simulate_multistep(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, *, new
                  + (f" ({restarts} start(s): the first, then after a stop was reached or left)" if restarts > 1 else ""))
 
     def build(upto):
-        vals = {}
-        for names_, arr in ((s.x_names, X), (s.z_names, Zs), (s.y_names, Ys), (s.u_names, uvals)):
-            for i, n in enumerate(names_):
-                vals[n] = arr[i, :upto]
-        return vals
+        return s.by_name(X, Zs, Ys, uvals, upto)
 
     bad = np.flatnonzero(status >= 2)
     if bad.size:
