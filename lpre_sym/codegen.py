@@ -48,7 +48,7 @@ import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import casadi as ca
 import numpy as np
@@ -1617,16 +1617,17 @@ def _verified(lib: Path) -> bool:
         return False
 
 
-def _load(path: Path, t: _Target) -> Optional[ctypes.CDLL]:
-    """The cached library at ``path`` if its record vouches for it, else None (then it is rebuilt)."""
+def _load(path: Path, symbols: Sequence[str]) -> Optional[ctypes.CDLL]:
+    """The cached library at ``path`` if its record vouches for it (and it has ``symbols``), else None
+    (then it is rebuilt)."""
     if str(path) in _LOADED:
         return _LOADED[str(path)]
     if not _verified(path):
         return None
     try:
         lib = ctypes.CDLL(str(path))
-        getattr(lib, f"{t.name}_work_size")
-        getattr(lib, f"{t.name}_instance_run")
+        for sym in symbols:
+            getattr(lib, sym)
     except (OSError, AttributeError):
         return None
     _LOADED[str(path)] = lib
@@ -1688,6 +1689,80 @@ def _cache_error(exc: OSError, root: Path, doing: str) -> CompilerError:
                          + _os_advice(exc, "set LPRE_SYM_CACHE to a writable directory with free space"))
 
 
+def cached_library(name: str, key: str, write_sources: Callable, symbols: Sequence[str], *,
+                   cc: Optional[List[str]] = None, flags: Sequence[str] = _JIT_FLAGS,
+                   cache: Optional[os.PathLike] = None) -> Tuple[str, ctypes.CDLL]:
+    """A compiled library from the JIT cache, verified before loading, or built and recorded.
+
+    ``NAME-KEY.so`` is loaded only if its record (size and sha256, written after it at build time)
+    matches and it has ``symbols``; otherwise ``write_sources(work)`` writes the C files into a fresh
+    build directory and returns their names, they are compiled, the result is checked (not empty,
+    loads, has ``symbols``) and renamed into place, then its record is written. Build directories of
+    killed runs are removed on a miss. Every failure is a :class:`CompilerError` saying what to do.
+    Used by :func:`jit_stepper` and by the compiled DDE steps (:mod:`lpre_sym.dde`).
+
+    Returns
+    -------
+    (path, ctypes.CDLL)
+    """
+    cc = list(cc) if cc is not None else c_compiler()
+    root = Path(cache) if cache is not None else cache_dir()
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _cache_error(exc, root, "create") from None
+    lib_path = root / f"{name}-{key}.so"
+    lib = _load(lib_path, symbols)
+    if lib is not None:
+        return str(lib_path), lib
+    _clean_stale(root)
+    try:
+        tag = re.sub(r"\W", "_", name)  # the build directory's name must match _BUILD_DIR to be cleaned
+        work = tempfile.mkdtemp(prefix=f".build-{tag}-{os.getpid()}-{_host_tag()}-", dir=str(root))
+    except OSError as exc:
+        raise _cache_error(exc, root, "create a build directory in") from None
+    try:
+        try:
+            sources = write_sources(work)
+        except OSError as exc:
+            raise _cache_error(exc, root, "write the generated C into") from None
+        tmp_lib = os.path.join(work, f"{name}.so")
+        try:
+            _compile(cc, sources, tmp_lib, flags, work)
+        except CompilerError as exc:
+            if "No space left on device" in str(exc):
+                raise CompilerError(f"{exc}\nthe disk of the JIT cache directory {str(root)!r} is full: free some "
+                                    "space, or set LPRE_SYM_CACHE to a directory with free space") from None
+            raise
+        try:
+            size, sha = _digest(tmp_lib)
+        except FileNotFoundError:
+            size, sha = 0, ""
+        except OSError as exc:
+            raise _cache_error(exc, root, "read the compiled library in") from None
+        if size == 0:
+            raise CompilerError(f"the C compiler {' '.join(cc)!r} reported success but wrote no library "
+                                f"(-o {tmp_lib}); point CC at a C compiler that accepts -shared -fPIC -o FILE")
+        try:
+            lib = ctypes.CDLL(tmp_lib)
+            for sym in symbols:
+                getattr(lib, sym)
+        except (OSError, AttributeError) as exc:
+            raise CompilerError(f"the library the C compiler {' '.join(cc)!r} wrote cannot be loaded ({exc}); "
+                                "point CC at a C compiler for this platform") from None
+        # publish: the library under its final name in one rename (a process that has mapped a
+        # previous file keeps it intact), then the record that lets later runs trust the file
+        try:
+            os.replace(tmp_lib, lib_path)
+            atomic_write(_sidecar(lib_path), json.dumps({"size": size, "sha256": sha}) + "\n")
+        except OSError as exc:
+            raise _cache_error(exc, root, "store the compiled library in") from None
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    _LOADED[str(lib_path)] = lib
+    return str(lib_path), lib
+
+
 def jit_stepper(stepper_or_model, *, method: str = "rk4", h: float = 1e-3, delays=None,
                 newton_iters: int = 4, name: Optional[str] = None, cache: Optional[os.PathLike] = None,
                 flags: Sequence[str] = _JIT_FLAGS, real: str = "double") -> JitStepper:
@@ -1741,61 +1816,13 @@ def jit_stepper(stepper_or_model, *, method: str = "rk4", h: float = 1e-3, delay
     cc = c_compiler()
     flags = tuple(flags)
     key = _cache_key(t, cc, flags)
-    root = Path(cache) if cache is not None else cache_dir()
-    try:
-        root.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise _cache_error(exc, root, "create") from None
-    lib_path = root / f"{t.name}-{key}.so"
-    lib = _load(lib_path, t)
-    if lib is not None:
-        return JitStepper(t, str(lib_path), lib, stepper)
-    # a miss (absent, or not vouched for by its record): build it; emit first, so that the build
-    # directory only lives while the files are written and compiled
-    c_text, h_text, _ = _emit(t)
-    _clean_stale(root)
-    try:
-        work = tempfile.mkdtemp(prefix=f".build-{t.name}-{os.getpid()}-{_host_tag()}-", dir=str(root))
-    except OSError as exc:
-        raise _cache_error(exc, root, "create a build directory in") from None
-    try:
-        try:
-            Path(work, f"{t.name}.c").write_text(c_text)
-            Path(work, f"{t.name}.h").write_text(h_text)
-        except OSError as exc:
-            raise _cache_error(exc, root, "write the generated C into") from None
-        tmp_lib = os.path.join(work, f"{t.name}.so")
-        try:
-            _compile(cc, [f"{t.name}.c"], tmp_lib, flags, work)
-        except CompilerError as exc:
-            if "No space left on device" in str(exc):
-                raise CompilerError(f"{exc}\nthe disk of the JIT cache directory {str(root)!r} is full: free some "
-                                    "space, or set LPRE_SYM_CACHE to a directory with free space") from None
-            raise
-        try:
-            size, sha = _digest(tmp_lib)
-        except FileNotFoundError:
-            size, sha = 0, ""
-        except OSError as exc:
-            raise _cache_error(exc, root, "read the compiled library in") from None
-        if size == 0:
-            raise CompilerError(f"the C compiler {' '.join(cc)!r} reported success but wrote no library "
-                                f"(-o {tmp_lib}); point CC at a C compiler that accepts -shared -fPIC -o FILE")
-        try:
-            lib = ctypes.CDLL(tmp_lib)
-            getattr(lib, f"{t.name}_work_size")
-            getattr(lib, f"{t.name}_instance_run")
-        except (OSError, AttributeError) as exc:
-            raise CompilerError(f"the library the C compiler {' '.join(cc)!r} wrote cannot be loaded ({exc}); "
-                                "point CC at a C compiler for this platform") from None
-        # publish: the library under its final name in one rename (a process that has mapped a
-        # previous file keeps it intact), then the record that lets later runs trust the file
-        try:
-            os.replace(tmp_lib, lib_path)
-            atomic_write(_sidecar(lib_path), json.dumps({"size": size, "sha256": sha}) + "\n")
-        except OSError as exc:
-            raise _cache_error(exc, root, "store the compiled library in") from None
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
-    _LOADED[str(lib_path)] = lib
-    return JitStepper(t, str(lib_path), lib, stepper)
+
+    def write_sources(work):
+        c_text, h_text, _ = _emit(t)
+        Path(work, f"{t.name}.c").write_text(c_text)
+        Path(work, f"{t.name}.h").write_text(h_text)
+        return [f"{t.name}.c"]
+
+    lib_path, lib = cached_library(t.name, key, write_sources, (f"{t.name}_work_size", f"{t.name}_instance_run"),
+                                   cc=cc, flags=flags, cache=cache)
+    return JitStepper(t, lib_path, lib, stepper)

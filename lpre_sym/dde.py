@@ -392,7 +392,8 @@ def compiled(F: ca.Function, model_name: str) -> "CFunction":
     """``F`` as C: CasADi's code generation and the system compiler, called through ctypes.
 
     Cached in the JIT cache directory (:func:`lpre_sym.codegen.cache_dir`) under
-    ``<model>-dde-<hash>.so``, the hash of the Function and the compiler.
+    ``<model>-dde-<hash>.so``, the hash of the Function and the compiler, through
+    :func:`lpre_sym.codegen.cached_library` (verified by its record before it is loaded).
 
     Raises
     ------
@@ -401,32 +402,24 @@ def compiled(F: ca.Function, model_name: str) -> "CFunction":
     """
     import hashlib
     import re
-    import tempfile
 
-    from .codegen import _compile, _compiler_identity, c_compiler, cache_dir
-    from .errors import CompilerError
+    from .codegen import _compiler_identity, c_compiler, cached_library
 
     cc = c_compiler()
     flags = ["-O2", "-shared", "-fPIC"]
     key = hashlib.sha256("\0".join([ca.__version__, F.serialize(), _compiler_identity(tuple(cc)), " ".join(cc),
                                      " ".join(flags)]).encode()).hexdigest()[:24]
-    base = re.sub(r"[^A-Za-z0-9_.-]", "_", model_name) or "model"
-    d = cache_dir()
-    so = d / f"{base}-dde-{key}.so"
-    if not so.exists():
-        try:
-            d.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=d) as tmp:
-                src = f"dde_{key}.c"
-                cg = ca.CodeGenerator(src)
-                cg.add(F)
-                cg.generate(tmp + os.sep)
-                _compile(cc, [src], "out.so", flags, tmp)
-                os.replace(os.path.join(tmp, "out.so"), so)
-        except OSError as exc:
-            raise CompilerError(f"the JIT cache {d} is not writable ({exc.strerror}); set LPRE_SYM_CACHE to a "
-                                "writable directory, or run with jit=False") from None
-    return CFunction(F, str(so))
+    base = re.sub(r"[^A-Za-z0-9_]", "_", model_name) or "model"
+
+    def write_sources(work):
+        src = f"dde_{key}.c"
+        cg = ca.CodeGenerator(src)
+        cg.add(F)
+        cg.generate(work + os.sep)
+        return [src]
+
+    path, _ = cached_library(f"{base}-dde", key, write_sources, (F.name(),), cc=cc, flags=flags)
+    return CFunction(F, path)
 
 
 class CFunction:
@@ -905,39 +898,30 @@ class _Driver:
         import ctypes
         import hashlib
         import re
-        import tempfile
 
-        from .codegen import _compile, _compiler_identity, c_compiler, cache_dir
-        from .errors import CompilerError
+        from .codegen import _compiler_identity, c_compiler, cached_library
 
         cc = c_compiler()
         flags = ["-O2", "-shared", "-fPIC"]
         key = hashlib.sha256("\0".join([ca.__version__, one.serialize(), _DRIVER, _compiler_identity(tuple(cc)),
                                          " ".join(cc), " ".join(flags)]).encode()).hexdigest()[:24]
-        base = re.sub(r"[^A-Za-z0-9_.-]", "_", model_name) or "model"
-        d = cache_dir()
-        so = d / f"{base}-dde-{key}.so"
-        if not so.exists():
-            try:
-                d.mkdir(parents=True, exist_ok=True)
-                with tempfile.TemporaryDirectory(dir=d) as tmp:
-                    src = f"dde_{key}.c"
-                    cg = ca.CodeGenerator(src)
-                    cg.add(one)
-                    cg.generate(tmp + os.sep)
-                    with open(os.path.join(tmp, src), "a") as fh:
-                        fh.write(_DRIVER)
-                    _compile(cc, [src], "out.so", flags, tmp)
-                    os.replace(os.path.join(tmp, "out.so"), so)
-            except OSError as exc:
-                raise CompilerError(f"the JIT cache {d} is not writable ({exc.strerror}); set LPRE_SYM_CACHE to "
-                                    "a writable directory, or run with jit=False") from None
-        self.lib = ctypes.CDLL(str(so))
+        base = re.sub(r"[^A-Za-z0-9_]", "_", model_name) or "model"
+
+        def write_sources(work):
+            src = f"dde_{key}.c"
+            cg = ca.CodeGenerator(src)
+            cg.add(one)
+            cg.generate(work + os.sep)
+            with open(os.path.join(work, src), "a") as fh:
+                fh.write(_DRIVER)
+            return [src]
+
+        so, self.lib = cached_library(f"{base}-dde", key, write_sources, ("lpre_dde_run",), cc=cc, flags=flags)
         self.run = self.lib.lpre_dde_run
         self.run.restype = ctypes.c_longlong
         self.iw = np.zeros(max(1, one.sz_iw()), dtype=np.int64)
         self.wk = np.zeros(max(1, one.sz_w()))
-        self.path = str(so)
+        self.path = so
 
 
 def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0):

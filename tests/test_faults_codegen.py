@@ -598,3 +598,24 @@ def test_regeneration_into_a_read_only_directory_keeps_the_old_set(tmpfs):
         codegen(osc("rogen", 5), fs.path, h=0.01)
     _clean(ei.value, str(fs.path), "not writable", "no file was changed")
     assert {k: Path(v).read_bytes() for k, v in first.items()} == before
+
+
+def test_a_damaged_dde_library_in_the_cache_is_rebuilt_not_loaded(tmp_path):
+    """The compiled DDE steps go through the same verified cache as jit_stepper."""
+    code = (
+        "import lpre_sym as ls\n"
+        "from lpre_sym.simulate import simulate\n"
+        "m = ls.Model('ddelag'); x = m.state('x', 1.0); m.ode(x, -m.delay(x, 0.05, name='lag'))\n"
+        "r = simulate(m, 0.3, method='rk4', h=0.01, jit=True, warn=False)\n"
+        "print(repr(float(r['x'][-1])))\n")
+    env = dict(os.environ, LPRE_SYM_CACHE=str(tmp_path))
+    first = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert first.returncode == 0, first.stderr
+    libs = sorted(tmp_path.glob("ddelag-dde-*.so"))
+    assert libs and all(Path(str(p) + ".json").exists() for p in libs)
+    for p in libs:                                   # truncate every DDE library to half
+        data = p.read_bytes()
+        p.write_bytes(data[: len(data) // 2])
+    second = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert second.returncode == 0, second.stderr     # a crash (SIGBUS) would be a negative return code
+    assert second.stdout == first.stdout
