@@ -56,6 +56,7 @@ import numpy as np
 from ._io import atomic_write, atomic_write_set
 from .errors import CompilerError, DelayError, LpreError, ModelError, SpecError, StepSizeWarning
 from .errors import ArgumentTypeError, check_int, check_real
+from .methods import LinearMultistep, method as _method
 
 __all__ = ["codegen", "codegen_cli", "jit_stepper", "JitStepper", "MARKER", "STATUS_CODES",
            "cache_dir", "c_compiler"]
@@ -135,7 +136,7 @@ def _target_from_stepper(st, name: Optional[str] = None) -> _Target:
     if fn.n_in() != 5 or fn.n_out() < 4:
         raise TypeError(f"the step Function must be step(x, hist, u, p, t) -> (x_next, hist_next, z_next, "
                         f"status, ...); got {fn.n_in()} inputs and {fn.n_out()} outputs")
-    if not fn.is_a("SXFunction"):
+    if not fn.is_a("SXFunction") and not _is_multistep(st):
         raise TypeError("the step Function must be a pure SX Function (no rootfinder or MX nodes) "
                         "to generate self-contained C")
     if fn.n_out() == 4:  # no outputs y
@@ -165,6 +166,14 @@ def _target_from_stepper(st, name: Optional[str] = None) -> _Target:
         if "z" in sl:
             for a, i in enumerate(range(*sl["z"].indices(st.nhist))):
                 parts[i] = s.z[a]
+        # a multistep history: only the start point valid (the starter takes the first steps)
+        if "x_past" in sl:
+            for a, i in enumerate(range(*sl["x_past"].indices(st.nhist))):
+                parts[i] = s.x[a % s.nx]
+        for key, v in (("f_past", 0.0), ("count", 1.0), ("starter_steps", 0.0), ("starts", 0.0)):
+            if key in sl:
+                for i in range(*sl[key].indices(st.nhist)):
+                    parts[i] = ca.SX(v)
         e_und = s.undelayed_e()
         for k, dn in enumerate(s.d_names):
             for i in range(*sl[dn].indices(st.nhist)):
@@ -397,6 +406,8 @@ class _Kernel:
     frame: int                 # stack bound of NAME_advance and what it calls, bytes
     storage: str
     kind: str
+    fields: str = ""           # extra members of the instance struct (the kernel's scratch memory)
+    fields_bytes: int = 0
 
 
 def _work_decl(funs, U):
@@ -523,6 +534,235 @@ def _loop_kernel(t: _Target) -> _Kernel:
                    storage="", kind=f"C loops over the {ns} {t.method} stages around CasADi's right-hand side")
 
 
+def _is_multistep(st) -> bool:
+    """A :class:`lpre_sym.multistep.MultistepStepper` (its method a linear multistep method)."""
+    return isinstance(getattr(st, "method", None), LinearMultistep)
+
+
+def _multistep_kernel(t: _Target) -> _Kernel:
+    """A linear multistep step in C: the starter's stages or the multistep formula, chosen per step.
+
+    The same arithmetic, in the same order, as :mod:`lpre_sym.multistep`'s step: the derivative at the
+    current point (0 for a state resting at a stop), the starter while fewer than k points are valid,
+    else the formula (explicit, or Newton iterations with a dense LU for an implicit method), the
+    finiteness check, the limits (reaching a stop restarts the history), the history shifted by one.
+    """
+    N, U = t.name, t.name.upper()
+    st = t.stepper
+    s = st.system
+    lmm, tab = st.method, st.starter
+    k, h, nx, nz = int(lmm.steps), float(t.h), t.nx, t.nz
+    sl = st.hist_slices
+    o_x, o_f, o_z = sl["x_past"].start, sl["f_past"].start, sl["z"].start
+    o_c, o_ns, o_nst = sl["count"].start, sl["starter_steps"].start, sl["starts"].start
+    col = (lambda cf: 0) if t.nucol == 1 else (lambda cf: {0.0: 0, 0.5: 1, 1.0: 2}[float(cf)])
+    args = [s.x, s.z, s.u, s.p]
+    funs = [ca.Function("rhs", args, [s.f], ["x", "z", "u", "p"], ["f"])]
+    if nz:
+        J = ca.jacobian(s.g, s.z)
+        dz = s.g / J if nz == 1 else ca.solve(J, s.g)
+        zn = s.z - dz
+        err = ca.mmax(ca.fabs(dz) - float(st.newton_tol) * (1 + ca.fabs(zn)))
+        funs.append(ca.Function("newton", args, [zn, err], ["x", "z", "u", "p"], ["z_new", "err"]))
+    if t.ny:
+        funs.append(ca.Function("out", args, [s.y], ["x", "z", "u", "p"], ["y"]))
+    nw = nx + nz
+    if lmm.implicit:
+        from .multistep import _newton_residual
+        R = _newton_residual(s, float(lmm.beta[k]) * h)
+        w_, kn_, u_, p_ = R.sx_in()
+        r_, J_ = R.call([w_, kn_, u_, p_])
+        funs.append(ca.Function("implicit", [w_, kn_, u_, p_], [r_, ca.densify(J_)], ["w", "known", "u", "p"],
+                                ["r", "J"]))
+    extra = [f for f in (t.zsolve, t.hist0) if f is not None]
+    code, names = _casadi_code(funs + extra, f"{N}_cs_")
+    it_names = iter(names)
+    f_rhs = next(it_names)
+    f_nwt = next(it_names) if nz else None
+    f_out = next(it_names) if t.ny else None
+    f_imp = next(it_names) if lmm.implicit else None
+    roles = {}
+    if t.zsolve is not None:
+        roles["zsolve"] = next(it_names)
+    if t.hist0 is not None:
+        roles["hist0"] = next(it_names)
+    decl, iw, w, wbytes = _work_decl(funs, U)
+    call = lambda f: f"  {f}(arg, res, {iw}, {w}, 0);\n"  # noqa: E731
+    nxd = f"{U}_DIM({U}_NX)"
+    L = []
+    a = L.append
+    if lmm.implicit:
+        a(f"/* A w = b in place, A column-major n x n (LU with partial pivoting; a zero pivot gives a\n"
+          f" * non-finite w, which the step reports) */\n"
+          f"static void {N}_lu_solve(int n, double *A, double *b) {{\n"
+          f"  int i, j, c;\n"
+          f"  for (c = 0; c < n; ++c) {{\n"
+          f"    int piv = c;\n    double big = fabs(A[c + c * n]), tmp;\n"
+          f"    for (i = c + 1; i < n; ++i) if (fabs(A[i + c * n]) > big) {{ big = fabs(A[i + c * n]); piv = i; }}\n"
+          f"    if (piv != c) {{\n"
+          f"      for (j = 0; j < n; ++j) {{ tmp = A[c + j * n]; A[c + j * n] = A[piv + j * n]; A[piv + j * n] = tmp; }}\n"
+          f"      tmp = b[c]; b[c] = b[piv]; b[piv] = tmp;\n    }}\n"
+          f"    for (i = c + 1; i < n; ++i) {{\n"
+          f"      double l = A[i + c * n] / A[c + c * n];\n"
+          f"      if (l == 0.0) continue;\n"
+          f"      for (j = c + 1; j < n; ++j) A[i + j * n] -= l * A[c + j * n];\n"
+          f"      b[i] -= l * b[c];\n    }}\n  }}\n"
+          f"  for (c = n - 1; c >= 0; --c) {{\n"
+          f"    double v = b[c];\n    for (j = c + 1; j < n; ++j) v -= A[c + j * n] * b[j];\n"
+          f"    b[c] = v / A[c + c * n];\n  }}\n}}\n\n")
+    a(f"static int {N}_advance({N}_instance *inst, const double *u, const double *p, double *x_next) {{\n"
+      f"  const double *x = inst->x;\n  double *hist = inst->hist;\n"
+      f"  double fn[{nxd}];\n")
+    ns = int(tab.stages)
+    for i in range(1, ns):
+        a(f"  double k{i}[{nxd}];\n")
+    if ns > 1:
+        a(f"  double xs[{nxd}];\n")
+    if nz:
+        a(f"  double z[{U}_DIM({U}_NZ)], zn[{U}_DIM({U}_NZ)], ez = 0.0;\n")
+    a(f"  const casadi_real *arg[4];\n  casadi_real *res[2];\n{decl}"
+      f"  int i, it, bad = 0, newton_bad = 0, departing = 0, arrived = 0, start;\n  double c;\n")
+    a("  (void)it;\n")
+    if nz:
+        a(f"  for (i = 0; i < {U}_NZ; ++i) z[i] = hist[{o_z} + i];\n")
+    a("  arg[1] = " + ("z" if nz else "0") + ";\n  arg[3] = p;\n")
+
+    def newton(xname, ucol):
+        a(f"    arg[0] = {xname}; arg[1] = z; arg[2] = u + {U}_NU * {ucol}; res[0] = zn; res[1] = &ez;\n"
+          f"    for (it = 0; it < {int(st.newton_iters)}; ++it) {{\n      {call(f_nwt).strip()}\n"
+          f"      for (i = 0; i < {U}_NZ; ++i) z[i] = zn[i];\n    }}\n"
+          f"    if (ez > 0.0) newton_bad = 1;\n")
+
+    # the derivative at the current point; 0 for a state resting at a stop, a departure restarts
+    a(f"  arg[0] = x; arg[2] = u; res[0] = fn;\n" + call(f_rhs))
+    for i, lo, hi in t.limits:
+        a(f"  {{  /* {t.x_names[i]} */\n    int rest = 0;\n    double v = fn[{i}];\n")
+        if math.isfinite(lo):
+            a(f"    if (x[{i}] <= {_cnum(lo)}) {{ if (v <= 0.0) rest = 1; if (v > 0.0) departing = 1; }}\n")
+        if math.isfinite(hi):
+            a(f"    if (x[{i}] >= {_cnum(hi)}) {{ if (v >= 0.0) rest = 1; if (v < 0.0) departing = 1; }}\n")
+        a(f"    if (rest) fn[{i}] = 0.0;\n  }}\n")
+    a(f"  c = departing ? 1.0 : hist[{o_c}];\n  start = c < {_cnum(k - 0.5)};\n")
+    # the starter
+    A, b, cs = np.asarray(tab.A, float), np.asarray(tab.b, float), np.asarray(tab.c, float)
+    a("  if (start) {  /* the starter: " + tab.name + " */\n")
+    kname = lambda j: "fn" if j == 0 else f"k{j}"  # noqa: E731
+    for i in range(1, ns):
+        terms = "".join(f" + {_cnum(float(A[i, j]) * h)} * {kname(j)}[i]" for j in range(i) if float(A[i, j]) != 0.0)
+        a(f"    for (i = 0; i < {U}_NX; ++i) xs[i] = x[i]{terms};\n")
+        if nz:
+            newton("xs", col(cs[i]))
+        a(f"    arg[0] = xs; arg[2] = u + {U}_NU * {col(cs[i])}; res[0] = k{i};\n  " + call(f_rhs))
+    terms = "".join(f" + {_cnum(float(b[j]) * h)} * {kname(j)}[i]" for j in range(ns) if float(b[j]) != 0.0)
+    a(f"    for (i = 0; i < {U}_NX; ++i) x_next[i] = x[i]{terms};\n")
+    if nz:
+        newton("x_next", col(1.0))
+    a("  } else {  /* the multistep formula: " + lmm.name + " */\n")
+    al, be = lmm.alpha, lmm.beta
+    xs_ = ["x" if j == k - 1 else None for j in range(k)]
+
+    def past(kind, j):   # x_{n-k+1+j} / f_{n-k+1+j}, j < k - 1: slot k - 2 - j of the history
+        slot = k - 2 - j
+        base = o_x if kind == "x" else o_f
+        return f"hist[{base + slot * nx} + i]"
+    expr = "0.0"
+    for j in range(k):
+        xj = "x[i]" if j == k - 1 else past("x", j)
+        fj = "fn[i]" if j == k - 1 else past("f", j)
+        if al[j] != 0.0:
+            expr = f"{expr} - {_cnum(float(al[j]))} * {xj}"
+        if be[j] != 0.0:
+            expr = f"{expr} + {_cnum(float(be[j]) * h)} * {fj}"
+    del xs_
+    if lmm.implicit:
+        a(f"    double *w = inst->ms_w, *r = inst->ms_r, *J = inst->ms_J, *kn = inst->ms_kn;\n"
+          f"    for (i = 0; i < {U}_NX; ++i) kn[i] = {expr};\n"
+          f"    for (i = 0; i < {U}_NX; ++i) w[i] = x[i] + {_cnum(h)} * fn[i];  /* Euler predictor */\n"
+          + (f"    for (i = 0; i < {U}_NZ; ++i) w[{U}_NX + i] = z[i];\n" if nz else "") +
+          f"    arg[0] = w; arg[1] = kn; arg[2] = u + {U}_NU * {col(1.0)}; res[0] = r; res[1] = J;\n"
+          f"    for (it = 0; it < {int(st.newton_iters)}; ++it) {{\n"
+          f"      {call(f_imp).strip()}\n"
+          f"      {N}_lu_solve({nw}, J, r);\n"
+          f"      for (i = 0; i < {nw}; ++i) w[i] -= r[i];\n    }}\n"
+          f"    for (i = 0; i < {nw}; ++i) if (fabs(r[i]) - {_cnum(float(st.newton_tol))} * (1.0 + fabs(w[i])) > 0.0)"
+          f" newton_bad = 1;\n"
+          f"    for (i = 0; i < {U}_NX; ++i) x_next[i] = w[i];\n"
+          + (f"    for (i = 0; i < {U}_NZ; ++i) z[i] = w[{U}_NX + i];\n" if nz else "") +
+          f"    arg[1] = " + ("z" if nz else "0") + ";\n")
+    else:
+        a(f"    for (i = 0; i < {U}_NX; ++i) x_next[i] = {expr};\n")
+        if nz:
+            newton("x_next", col(1.0))
+    a("  }\n")
+    uend = col(1.0)
+    # finiteness before the limits (the Python step checks x, z and y at the unclamped point)
+    a(f"  for (i = 0; i < {U}_NX; ++i) bad |= !isfinite(x_next[i]);\n")
+    if nz:
+        a(f"  for (i = 0; i < {U}_NZ; ++i) bad |= !isfinite(z[i]);\n")
+    if t.ny:
+        a(f"  arg[0] = x_next; arg[1] = {'z' if nz else '0'}; arg[2] = u + {U}_NU * {uend}; res[0] = inst->y;\n"
+          + call(f_out) + f"  for (i = 0; i < {U}_NY; ++i) bad |= !isfinite(inst->y[i]);\n")
+    a(f"  if (bad) {{  /* before the limits: fmax/fmin would turn a NaN into a bound */\n"
+      f"    for (i = 0; i < {U}_NX; ++i) inst->x[i] = x_next[i];\n"
+      + (f"    for (i = 0; i < {U}_NZ; ++i) inst->z[i] = z[i];\n" if nz else "") +
+      f"    inst->steps += 1;\n    inst->t = inst->t0 + (double)inst->steps * {U}_H;\n"
+      f"    return {U}_NONFINITE;\n  }}\n")
+    for i, lo, hi in t.limits:
+        v = f"x_next[{i}]"
+        if math.isfinite(lo):
+            a(f"  if ({v} < {_cnum(lo)} && x[{i}] > {_cnum(lo)}) arrived = 1;\n  {v} = fmax({v}, {_cnum(lo)});\n")
+        if math.isfinite(hi):
+            a(f"  if ({v} > {_cnum(hi)} && x[{i}] < {_cnum(hi)}) arrived = 1;\n  {v} = fmin({v}, {_cnum(hi)});\n")
+    if t.limits and t.ny:
+        a(f"  arg[0] = x_next; res[0] = inst->y;\n" + call(f_out))
+    # the history, shifted by one step: x_{n-1} <- x_n, f_{n-1} <- f_n, ...
+    if k > 1:
+        a(f"  for (i = {(k - 1) * nx} - 1; i >= {nx}; --i) {{\n"
+          f"    hist[{o_x} + i] = hist[{o_x} + i - {nx}];\n    hist[{o_f} + i] = hist[{o_f} + i - {nx}];\n  }}\n"
+          f"  for (i = 0; i < {U}_NX; ++i) {{\n    hist[{o_x} + i] = x[i];\n    hist[{o_f} + i] = fn[i];\n  }}\n")
+    if nz:
+        a(f"  for (i = 0; i < {U}_NZ; ++i) inst->z[i] = hist[{o_z} + i] = z[i];\n")
+    a(f"  hist[{o_c}] = arrived ? 1.0 : fmin(c + 1.0, {_cnum(float(k))});\n"
+      f"  if (start) {{\n    hist[{o_ns}] += 1.0;\n    if (c < 1.5) hist[{o_nst}] += 1.0;\n  }}\n"
+      f"  for (i = 0; i < {U}_NX; ++i) inst->x[i] = x_next[i];\n"
+      f"  inst->steps += 1;\n  inst->t = inst->t0 + (double)inst->steps * {U}_H;\n"
+      f"  return newton_bad ? {U}_NEWTON : {U}_OK;\n}}\n\n")
+    fields, fbytes = "", 0
+    if lmm.implicit:
+        fields = (f"  double ms_w[{nw}], ms_r[{nw}], ms_kn[{U}_DIM({U}_NX)];  /* Newton of the implicit step */\n"
+                  f"  double ms_J[{nw * nw}];\n")
+        fbytes = 8 * (2 * nw + max(nx, 1) + nw * nw)
+    frame = (8 * (max(nx, 1) * (ns + 1) + 3 * max(nz, 1) + 2) + 64 + wbytes + 256
+             + max(8 * _body_scalars(code, f) + 256 for f in names[:len(funs)]) + (256 if lmm.implicit else 0))
+    kind = (f"the {lmm.label} formula and its {tab.name} starter as C loops around CasADi's right-hand side"
+            + (" (Newton iterations with a dense LU for the implicit step)" if lmm.implicit else ""))
+    return _Kernel(code=code, advance="".join(L), bodies=roles, ring=None, hist_next=False, frame=frame,
+                   storage="", kind=kind, fields=fields, fields_bytes=fbytes)
+
+
+def _multistep_header(t: _Target) -> str:
+    """The header's account of a multistep step: the formula, the starter, the history layout."""
+    st = t.stepper
+    lmm, k, sl = st.method, int(st.method.steps), st.hist_slices
+    terms = " + ".join(f"({float(v)!r}) x_{{n{j - k + 1:+d}}}".replace("n+0", "n") for j, v in enumerate(lmm.alpha)
+                       if v != 0.0)
+    fterms = " + ".join(f"({float(v)!r}) f_{{n{j - k + 1:+d}}}".replace("n+0", "n") for j, v in enumerate(lmm.beta)
+                        if v != 0.0)
+    rng = lambda key: f"[{sl[key].start}, {sl[key].stop})"  # noqa: E731
+    return (f" * Each step: the linear {k}-step method {lmm.label} (order {lmm.order}),\n"
+            f" *   {terms} = h ({fterms}),\n"
+            + (f" * solved for x_{{n+1}} by {st.newton_iters} Newton iterations (dense LU) from the Euler predictor;\n"
+               if lmm.implicit else "") +
+            f" * while fewer than {k} points are valid the starter {st.starter.name} takes the step (the first\n"
+            f" * {k - 1} step(s) after {t.name}_init, and again after a state reaches or leaves a stop, where its\n"
+            f" * derivative in the history is 0). Then the physical limits, the algebraic variables and outputs.\n"
+            f" * History (hist, {t.nhist} doubles): x_{{n-1}}..x_{{n-{k - 1}}} at {rng('x_past')}, f_{{n-1}}.. at "
+            f"{rng('f_past')},\n"
+            f" * z_n at {rng('z')}, valid points at {sl['count'].start}, starter steps at {sl['starter_steps'].start}, "
+            f"starts at {sl['starts'].start}.\n"
+            f" * {t.name}_step takes one starter step (it keeps no history); use the instance API for the method.\n")
+
+
 def _graph_kernel(t: _Target) -> _Kernel:
     """The stepper's whole step graph (exact delays, multirate, step-lagging), called directly."""
     N, U = t.name, t.name.upper()
@@ -585,7 +825,10 @@ def _emit(t: _Target) -> Tuple[str, str, str]:
     if N == "example_main":
         raise ModelError("a model named 'example_main' would overwrite its own C file with the example "
                          "program example_main.c; pass name='...' to codegen")
-    kern = _loop_kernel(t) if _loop_eligible(t) else _graph_kernel(t)
+    if _is_multistep(t.stepper):
+        kern = _multistep_kernel(t)
+    else:
+        kern = _loop_kernel(t) if _loop_eligible(t) else _graph_kernel(t)
     ring = kern.ring
     code = kern.code
     f_z = kern.bodies.get("zsolve")
@@ -600,7 +843,7 @@ def _emit(t: _Target) -> Tuple[str, str, str]:
     # stack: the deepest call chain (NAME_step -> NAME_init / NAME_instance_step -> NAME_advance -> a body);
     # each frame is bounded by its arrays and scalars plus a fixed allowance for spills and saved registers
     inst_bytes = (8 * (max(t.nx, 1) + max(t.nz, 1) + max(t.ny, 1) + max(nhist, 1) * (2 if kern.hist_next else 1)
-                       + 3) + 4 * max(nblk, 1) + 16)
+                       + 3) + 4 * max(nblk, 1) + 16 + kern.fields_bytes)
     heap_inst = inst_bytes > _HEAP_INSTANCE_BYTES
     init_frame = (8 * (max(t.nz, 1) + 12) + 256
                   + max([8 * _body_scalars(code, b) + 256 + 8 * int(f.sz_w()) + 4 * int(f.sz_iw())
@@ -618,9 +861,10 @@ def _emit(t: _Target) -> Tuple[str, str, str]:
       f" * Model {N}: fixed-step {t.method}, h = {t.h!r} s; {t.nx} states, {t.nz} algebraic variables,\n"
       f" * {t.nu} inputs, {t.np_} parameters, {t.ny} outputs. Self-contained C99: only the C library and <math.h>.\n"
       + (" * SINGLE PRECISION: every value is a C float (IEEE binary32), float literals, <tgmath.h>.\n"
-         if t.real == "float" else "") +
-      f" * Each step: the {t.method} stages (algebraic variables by a fixed number of Newton iterations at\n"
-      f" * every stage), then the physical limits, then the algebraic variables and outputs at the new state.\n"
+         if t.real == "float" else "")
+      + (_multistep_header(t) if _is_multistep(t.stepper) else
+         f" * Each step: the {t.method} stages (algebraic variables by a fixed number of Newton iterations at\n"
+         f" * every stage), then the physical limits, then the algebraic variables and outputs at the new state.\n") +
       f" *\n"
       f" * Step code: {kern.kind}.\n"
       f" * Compile:  cc {_CC_LINE_FLAGS} -o {N}_example example_main.c {N}.c -lm\n"
@@ -703,6 +947,7 @@ def _emit(t: _Target) -> Tuple[str, str, str]:
       f"  double hist[{U}_DIM({U}_NHIST)];  /* history, {'ring buffers' if ring else 'shift register'} */\n")
     if kern.hist_next:
         w(f"  double hist_next[{U}_DIM({U}_NHIST)];\n")
+    w(kern.fields)
     w(f"  int head[{U}_DIM({nblk})];  /* ring heads (the most recent sample) */\n"
       f"  double t;  /* time of x, s */\n"
       f"  double t0;  /* start time, s */\n"
@@ -1063,7 +1308,16 @@ def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double"
         raise DelayError(f"delays must be None, 'exact', an approximant spec or a dict by delay name; got {delays!r}")
     # single precision cannot resolve the default Newton tolerance (1e-8 < float epsilon 1.2e-7)
     tol = {} if real == "double" else {"newton_tol": _FLOAT_NEWTON_TOL}
-    st = build_stepper(model, method, h, delays=mode, newton_iters=newton_iters, **tol)
+    if isinstance(_method(method), LinearMultistep):
+        from .multistep import multistep_stepper
+
+        if mode is not None:
+            raise DelayError(f"model {model.name!r} has delays ({', '.join(d_names)}): the multistep method "
+                             f"{_method(method).name!r} runs delay-free models only; pass delays=SPEC (e.g. "
+                             "delays='pade:4') or use a Runge–Kutta method, which keeps exact delays")
+        st = multistep_stepper(model, method, h, newton_iters=newton_iters, **tol)
+    else:
+        st = build_stepper(model, method, h, delays=mode, newton_iters=newton_iters, **tol)
     t = _target_from_stepper(st, name)
     t.real = real
     if real == "float" and st.nz:
@@ -1442,7 +1696,8 @@ class JitStepper:
                 A[done.value:] = np.nan
         return (X, Z, Y, status) if outputs else (X, Z, status)
 
-    def run_sampled(self, x0, hist0, p, t0, n_steps, keep=None, u=None, u_block=None, chunk=65536, out=None):
+    def run_sampled(self, x0, hist0, p, t0, n_steps, keep=None, u=None, u_block=None, chunk=65536, out=None,
+                    history_out=None):
         """Run ``n_steps`` steps and store only the steps ``keep`` (all when None), in C.
 
         Parameters
@@ -1461,6 +1716,9 @@ class JitStepper:
             Steps per C call when ``u_block`` is given.
         out : tuple of ndarray, optional
             ``(X, Z, Y, status)`` to write into (C-contiguous float64 / intc arrays of the shapes below).
+        history_out : ndarray (nhist,), optional
+            Receives the history after the last step done (``NAME_get_history``), e.g. the counters of a
+            multistep method.
 
         Returns
         -------
@@ -1530,6 +1788,12 @@ class JitStepper:
             if rc == 2:
                 failed = True
                 break
+        if history_out is not None:
+            if history_out.shape != (self.nhist,) or not history_out.flags.c_contiguous:
+                raise ValueError(f"history_out: expected a C-contiguous array of shape ({self.nhist},)")
+            hn = np.zeros(self.nhist, self._dtype)
+            self._c["get_history"](inst, self._ptr(hn))
+            history_out[:] = hn
         return X, Z, Y, S, total, (self._state(inst) if failed else None)
 
     def _state(self, inst):

@@ -591,8 +591,8 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
             notes.append(msg)
             warnings.warn(msg, InputSamplingWarning, stacklevel=2)
         if not isinstance(_method(mname), ButcherTableau):
-            return _multistep(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, substeps, jit, warn,
-                              newton_iters, newton_tol, notes, names)
+            return _multistep(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, substeps, past,
+                              jit, warn, newton_iters, newton_tol, notes, names)
         return _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, substeps, past, jit,
                       warn, newton_iters, newton_tol, notes, names, delay_history)
     ufun, interp = _u_function(s, ins, tsym, t0, t_end, h / 10)
@@ -636,6 +636,11 @@ def _memo(s: System, table: str, key, build, size: int = 8):
 def _cached_stepper(s, mname, h, *, step_lag, substeps, newton_iters, newton_tol, input_mode):
     key = (mname, float(h), repr(step_lag), repr(sorted((substeps or {}).items())), int(newton_iters),
            float(newton_tol), input_mode)
+    if not isinstance(_method(mname), ButcherTableau):
+        from .multistep import multistep_stepper
+
+        return _memo(s, "stepper", key, lambda: multistep_stepper(
+            s, mname, h, newton_iters=newton_iters, newton_tol=newton_tol, input_mode=input_mode))
     return _memo(s, "stepper", key, lambda: build_stepper(
         s, mname, h, delays="exact", step_lag=step_lag, substeps=substeps, newton_iters=newton_iters,
         newton_tol=newton_tol, input_mode=input_mode))
@@ -735,11 +740,15 @@ def _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, s
     uc = u0 if not varying else None
     ub = u_block if varying else None
     if jit:
-        done, last = _run_jit(stepper, x0, hist0, p, t0, n_steps, keep, uc, ub, out, notes)
+        done, last, hist_end = _run_jit(stepper, x0, hist0, p, t0, n_steps, keep, uc, ub, out, notes)
     else:
-        done, last = _run_mapaccum(stepper, x0, hist0, p, t0, n_steps, keep, uc, ub, out)
+        done, last, hist_end = _run_mapaccum(stepper, x0, hist0, p, t0, n_steps, keep, uc, ub, out)
     t_pts = t0 + h * (np.arange(n_steps + 1) if pts is None else pts)
-    cost = {"steps": n_steps, "rhs_evals": n_steps * stepper.rhs_evals_per_step, "rejected": 0}
+    if hasattr(stepper, "run_cost"):  # a multistep method: its starter steps are counted in the history
+        cost = stepper.run_cost(done, hist_end)
+        notes.extend(stepper.run_notes(hist_end))
+    else:
+        cost = {"steps": n_steps, "rhs_evals": n_steps * stepper.rhs_evals_per_step, "rejected": 0}
 
     def build(upto):
         vals = {}
@@ -782,7 +791,9 @@ def _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, s
     if nb:
         first_t = float((t_pts[1:] if pts is None else t_out)[int(np.flatnonzero(status == 1)[0])])
         where = "step(s)" if pts is None else "output interval(s)"
-        msg = (f"the {newton_iters} Newton iterations for the algebraic variables did not converge in {nb} {where} "
+        what = (f"of {stepper.method.label} (its step equations and algebraic variables)"
+                if getattr(stepper.method, "implicit", False) else "for the algebraic variables")
+        msg = (f"the {newton_iters} Newton iterations {what} did not converge in {nb} {where} "
                f"(first at t = {first_t:.6g}); raise newton_iters or reduce h")
         notes.append(msg)
         warnings.warn(f"model {s.name!r}: {msg}", LpreWarning, stacklevel=3)
@@ -842,7 +853,7 @@ def _store(keep, a, stop, src, dst, S, So):
 
 def _run_mapaccum(stepper: Stepper, x0, hist0, p, t0, n, keep, u_const, u_block, out):
     """Step with CasADi's mapaccum in chunks, storing only ``keep`` (see ``_fixed``); returns
-    (steps done, (x, z, y) of the failing step or None)."""
+    (steps done, (x, z, y) of the failing step or None, the history after the last step done)."""
     n_in = max(1, min(n, _CHUNK_STEPS, _CHUNK_DOUBLES // max(1, stepper.nhist)))
     F = _chunk_fun(stepper, n_in)
     nu, ncol = stepper.nu, stepper.n_ucols
@@ -866,12 +877,13 @@ def _run_mapaccum(stepper: Stepper, x0, hist0, p, t0, n, keep, u_const, u_block,
         bad = np.flatnonzero(Sm >= 2)
         stop = int(bad[0]) + 1 if bad.size else m
         _store(keep, a, stop, (Xm, Zm, Ym), (Xo, Zo, Yo), Sm, So)
+        Hm = _mat(Hc, stepper.nhist, n_in)
         if bad.size:
             j = stop - 1
-            return a + stop, (Xm[:, j], Zm[:, j], Ym[:, j])
+            return a + stop, (Xm[:, j], Zm[:, j], Ym[:, j]), Hm[:, j]
         x = Xm[:, m - 1] if stepper.nx else x
-        hist = _mat(Hc, stepper.nhist, n_in)[:, m - 1] if stepper.nhist else hist
-    return n, None
+        hist = Hm[:, m - 1] if stepper.nhist else hist
+    return n, None, np.asarray(hist, float).ravel()
 
 
 def _jit_for(stepper):
@@ -894,29 +906,28 @@ def _run_jit(stepper, x0, hist0, p, t0, n, keep, u_const, u_block, out, notes):
         if p[list(stepper.p_names).index(name)] != val:
             raise SpecError(f"parameter {name!r} sets a delay time and is frozen in the compiled step at {val}; "
                             "run with jit=False to change it")
+    hist_end = np.zeros(compiled.nhist)
     _, _, _, _, done, last = compiled.run_sampled(x0, hist0, p[compiled.p_index], t0, n, keep, u=u_const,
-                                                  u_block=u_block, out=out)
+                                                  u_block=u_block, out=out, history_out=hist_end)
     notes.append("jit: compiled step (lpre_sym.codegen)")
-    return done, last
+    return done, last, hist_end
 
 
-def _multistep(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, substeps, jit, warn, newton_iters,
-               newton_tol, notes, names):
-    """Linear multistep methods (lpre_sym.multistep): delay-free models, no jit yet."""
-    from .multistep import simulate_multistep
-
+def _multistep(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, substeps, past, jit, warn,
+               newton_iters, newton_tol, notes, names):
+    """Linear multistep methods (lpre_sym.multistep): delay-free models, the fixed-step run of ``_fixed``."""
     if step_lag or substeps:
         raise SpecError(f"step_lag and substeps are Runge–Kutta features; the multistep method {mname!r} "
                         "does not take them")
-    if jit:
-        raise SpecError(f"jit=True is not available for the multistep method {mname!r} yet; run with "
-                        "jit=False (the run is one CasADi mapaccum per 2000 steps)")
-    z0 = consistent_z(s, x0, z0, u0, p) if not s.nd else z0
-    if warn and not s.nd:
-        _step_check(s, mname, h, x0, z0, u0, p, notes)
-    return simulate_multistep(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, newton_iters=newton_iters,
-                              newton_tol=newton_tol, notes=notes, names=names, sample=_sample,
-                              result_type=SimulationResult)
+    if s.nd:
+        raise DelayError(f"model {s.name!r} has delays ({', '.join(s.d_names)}): the multistep method "
+                         f"{mname!r} runs delay-free models only; pass delays=SPEC (e.g. delays='pade:4') "
+                         "or use a Runge–Kutta method, which keeps exact delays")
+    if past is not None:
+        raise SpecError(f"`past` sets the history of delays; the multistep method {mname!r} runs delay-free "
+                        "models and starts with its starter")
+    return _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, (), None, None, jit, warn,
+                  newton_iters, newton_tol, notes, names)
 
 
 # ---------------------------------------------------------------------------

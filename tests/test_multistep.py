@@ -240,10 +240,13 @@ def test_bad_uses_are_refused_clearly(tmp_path):
     m2 = ls.Model("p")
     y = m2.state("y", 1.0)
     m2.ode(y, -y)
-    with pytest.raises(SpecError, match="jit"):
-        simulate(m2, 1.0, method="bdf2", h=0.01, jit=True)
-    with pytest.raises(SpecError, match="multistep"):
-        codegen(m2, str(tmp_path), method="ab2", h=0.01)
+    # exact delays stay refused in C too, before anything is written
+    with pytest.raises(DelayError, match="delays=SPEC"):
+        codegen(m, str(tmp_path), method="ab2", h=0.01, delays="exact")
     assert not list(tmp_path.iterdir())
+    with pytest.raises(SpecError, match="past"):
+        simulate(m2, 1.0, method="bdf2", h=0.01, past={"y": 1.0})
+    with pytest.raises(SpecError, match="substeps"):
+        simulate(m2, 1.0, method="ab2", h=0.01, substeps={"y": 2})
     with pytest.raises(SpecError, match="multistep"):
         ls.methods.explicit_step("ab2", lambda t, x: -x, 0.0, np.array(1.0), 0.1)

@@ -314,7 +314,7 @@ def test_every_public_name_resolves_in_process():
 
 _LAYERS = [  # the README's layout: a module may import only modules of lower lines
     ["errors"], ["model"], ["_numerics", "_io"], ["approximants", "methods", "elements"],
-    ["transform", "steady", "stepper", "multistep"], ["linear", "codegen"], ["spectrum", "plots", "margins", "dde"],
+    ["transform", "steady", "stepper"], ["multistep"], ["linear", "codegen"], ["spectrum", "plots", "margins", "dde"],
     ["simulate", "certificate", "fmu"], ["sweep"], ["cli"], ["demo"], ["__main__"],
 ]
 
