@@ -558,7 +558,8 @@ def _multistep_kernel(t: _Target) -> _Kernel:
     col = (lambda cf: 0) if t.nucol == 1 else (lambda cf: {0.0: 0, 0.5: 1, 1.0: 2}[float(cf)])
     args = [s.x, s.z, s.u, s.p]
     funs = [ca.Function("rhs", args, [s.f], ["x", "z", "u", "p"], ["f"])]
-    if nz:
+    z_newton = bool(nz) and (k > 1 or not lmm.implicit)   # an implicit one-step formula solves z with x
+    if z_newton:
         J = ca.jacobian(s.g, s.z)
         dz = s.g / J if nz == 1 else ca.solve(J, s.g)
         zn = s.z - dz
@@ -578,7 +579,7 @@ def _multistep_kernel(t: _Target) -> _Kernel:
     code, names = _casadi_code(funs + extra, f"{N}_cs_")
     it_names = iter(names)
     f_rhs = next(it_names)
-    f_nwt = next(it_names) if nz else None
+    f_nwt = next(it_names) if z_newton else None
     f_out = next(it_names) if t.ny else None
     f_imp = next(it_names) if lmm.implicit else None
     roles = {}
@@ -614,12 +615,13 @@ def _multistep_kernel(t: _Target) -> _Kernel:
       f"  const double *x = inst->x;\n  double *hist = inst->hist;\n"
       f"  double fn[{nxd}];\n")
     ns = int(tab.stages)
-    for i in range(1, ns):
-        a(f"  double k{i}[{nxd}];\n")
-    if ns > 1:
-        a(f"  double xs[{nxd}];\n")
+    if k > 1:
+        for i in range(1, ns):
+            a(f"  double k{i}[{nxd}];\n")
+        if ns > 1:
+            a(f"  double xs[{nxd}];\n")
     if nz:
-        a(f"  double z[{U}_DIM({U}_NZ)], zn[{U}_DIM({U}_NZ)], ez = 0.0;\n")
+        a(f"  double z[{U}_DIM({U}_NZ)];\n" + (f"  double zn[{U}_DIM({U}_NZ)], ez = 0.0;\n" if z_newton else ""))
     a(f"  const casadi_real *arg[4];\n  casadi_real *res[2];\n{decl}"
       f"  int i, it, bad = 0, newton_bad = 0, departing = 0, arrived = 0, start;\n  double c;\n")
     a("  (void)it;\n")
@@ -645,19 +647,23 @@ def _multistep_kernel(t: _Target) -> _Kernel:
     a(f"  c = departing ? 1.0 : hist[{o_c}];\n  start = c < {_cnum(k - 0.5)};\n")
     # the starter
     A, b, cs = np.asarray(tab.A, float), np.asarray(tab.b, float), np.asarray(tab.c, float)
-    a("  if (start) {  /* the starter: " + tab.name + " */\n")
+    if k > 1:
+        a("  if (start) {  /* the starter: " + tab.name + " */\n")
     kname = lambda j: "fn" if j == 0 else f"k{j}"  # noqa: E731
-    for i in range(1, ns):
+    for i in range(1, ns if k > 1 else 1):
         terms = "".join(f" + {_cnum(float(A[i, j]) * h)} * {kname(j)}[i]" for j in range(i) if float(A[i, j]) != 0.0)
         a(f"    for (i = 0; i < {U}_NX; ++i) xs[i] = x[i]{terms};\n")
         if nz:
             newton("xs", col(cs[i]))
         a(f"    arg[0] = xs; arg[2] = u + {U}_NU * {col(cs[i])}; res[0] = k{i};\n  " + call(f_rhs))
-    terms = "".join(f" + {_cnum(float(b[j]) * h)} * {kname(j)}[i]" for j in range(ns) if float(b[j]) != 0.0)
-    a(f"    for (i = 0; i < {U}_NX; ++i) x_next[i] = x[i]{terms};\n")
-    if nz:
-        newton("x_next", col(1.0))
-    a("  } else {  /* the multistep formula: " + lmm.name + " */\n")
+    if k > 1:
+        terms = "".join(f" + {_cnum(float(b[j]) * h)} * {kname(j)}[i]" for j in range(ns) if float(b[j]) != 0.0)
+        a(f"    for (i = 0; i < {U}_NX; ++i) x_next[i] = x[i]{terms};\n")
+        if nz:
+            newton("x_next", col(1.0))
+        a("  } else {  /* the multistep formula: " + lmm.name + " */\n")
+    else:
+        a("  {  /* the one-step formula: " + lmm.name + " (no starter) */\n")
     al, be = lmm.alpha, lmm.beta
     xs_ = ["x" if j == k - 1 else None for j in range(k)]
 
@@ -734,8 +740,9 @@ def _multistep_kernel(t: _Target) -> _Kernel:
         fbytes = 8 * (2 * nw + max(nx, 1) + nw * nw)
     frame = (8 * (max(nx, 1) * (ns + 1) + 3 * max(nz, 1) + 2) + 64 + wbytes + 256
              + max(8 * _body_scalars(code, f) + 256 for f in names[:len(funs)]) + (256 if lmm.implicit else 0))
-    kind = (f"the {lmm.label} formula and its {tab.name} starter as C loops around CasADi's right-hand side"
-            + (" (Newton iterations with a dense LU for the implicit step)" if lmm.implicit else ""))
+    kind = (f"the {lmm.label} formula" + (f" and its {tab.name} starter" if k > 1 else "")
+            + " as C loops around CasADi's right-hand side"
+            + ("\n * (Newton iterations with a dense LU for the implicit step)" if lmm.implicit else ""))
     return _Kernel(code=code, advance="".join(L), bodies=roles, ring=None, hist_next=False, frame=frame,
                    storage="", kind=kind, fields=fields, fields_bytes=fbytes)
 
@@ -744,23 +751,29 @@ def _multistep_header(t: _Target) -> str:
     """The header's account of a multistep step: the formula, the starter, the history layout."""
     st = t.stepper
     lmm, k, sl = st.method, int(st.method.steps), st.hist_slices
-    terms = " + ".join(f"({float(v)!r}) x_{{n{j - k + 1:+d}}}".replace("n+0", "n") for j, v in enumerate(lmm.alpha)
-                       if v != 0.0)
-    fterms = " + ".join(f"({float(v)!r}) f_{{n{j - k + 1:+d}}}".replace("n+0", "n") for j, v in enumerate(lmm.beta)
-                        if v != 0.0)
+
+    def combo(coef, v):
+        idx = lambda j: "n" + (f"{j - k + 1:+d}" if j != k - 1 else "")  # noqa: E731
+        return " + ".join(f"({c}) {v}_{{{idx(j)}}}" for j, c in enumerate(coef) if c != 0)
     rng = lambda key: f"[{sl[key].start}, {sl[key].stop})"  # noqa: E731
-    return (f" * Each step: the linear {k}-step method {lmm.label} (order {lmm.order}),\n"
-            f" *   {terms} = h ({fterms}),\n"
+    text = (f" * Each step: the linear {k}-step method {lmm.label} (order {lmm.order}),\n"
+            f" *   {combo(lmm.exact_alpha, 'x')} = h ({combo(lmm.exact_beta, 'f')}),\n"
             + (f" * solved for x_{{n+1}} by {st.newton_iters} Newton iterations (dense LU) from the Euler predictor;\n"
-               if lmm.implicit else "") +
-            f" * while fewer than {k} points are valid the starter {st.starter.name} takes the step (the first\n"
-            f" * {k - 1} step(s) after {t.name}_init, and again after a state reaches or leaves a stop, where its\n"
-            f" * derivative in the history is 0). Then the physical limits, the algebraic variables and outputs.\n"
-            f" * History (hist, {t.nhist} doubles): x_{{n-1}}..x_{{n-{k - 1}}} at {rng('x_past')}, f_{{n-1}}.. at "
-            f"{rng('f_past')},\n"
-            f" * z_n at {rng('z')}, valid points at {sl['count'].start}, starter steps at {sl['starter_steps'].start}, "
-            f"starts at {sl['starts'].start}.\n"
-            f" * {t.name}_step takes one starter step (it keeps no history); use the instance API for the method.\n")
+               if lmm.implicit else ""))
+    if k == 1:
+        return text + (f" * then the physical limits, the algebraic variables and outputs. A one-step formula needs\n"
+                       f" * no past points and no starter; {t.name}_step takes one step of it.\n"
+                       f" * History (hist, {t.nhist} doubles): z_n at {rng('z')}, then the valid-point count and the\n"
+                       f" * starter counters (always 1, 0, 0: no starter).\n")
+    return text + (
+        f" * while fewer than {k} points are valid the starter {st.starter.name} takes the step (the first\n"
+        f" * {k - 1} step(s) after {t.name}_init, and again after a state reaches or leaves a stop, where its\n"
+        f" * derivative in the history is 0). Then the physical limits, the algebraic variables and outputs.\n"
+        f" * History (hist, {t.nhist} doubles): x_{{n-1}}..x_{{n-{k - 1}}} at {rng('x_past')}, "
+        f"f_{{n-1}}..f_{{n-{k - 1}}} at {rng('f_past')},\n"
+        f" * z_n at {rng('z')}, valid points at {sl['count'].start}, starter steps at {sl['starter_steps'].start}, "
+        f"starts at {sl['starts'].start}.\n"
+        f" * {t.name}_step takes one starter step (it keeps no history); use the instance API for the method.\n")
 
 
 def _graph_kernel(t: _Target) -> _Kernel:

@@ -250,3 +250,281 @@ def test_bad_uses_are_refused_clearly(tmp_path):
         simulate(m2, 1.0, method="ab2", h=0.01, substeps={"y": 2})
     with pytest.raises(SpecError, match="multistep"):
         ls.methods.explicit_step("ab2", lambda t, x: -x, 0.0, np.array(1.0), 0.1)
+
+
+# ---------------------------------------------------------------------------- C code and jit
+
+import ctypes  # noqa: E402
+import re  # noqa: E402
+import shutil  # noqa: E402
+import subprocess  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import casadi as ca  # noqa: E402
+import sympy as sp  # noqa: E402
+
+from lpre_sym.codegen import jit_stepper  # noqa: E402
+from lpre_sym.errors import LpreWarning  # noqa: E402
+from lpre_sym.multistep import multistep_stepper  # noqa: E402
+
+CC = shutil.which("gcc")
+STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+needs_cc = pytest.mark.skipif(CC is None, reason="gcc not installed")
+DP = ctypes.POINTER(ctypes.c_double)
+
+
+def _gcc(args, cwd):
+    r = subprocess.run([CC] + args, cwd=cwd, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    return r
+
+
+def _limited_ode():
+    """A driven oscillator with an output and a stop that is reached and left."""
+    m = ls.Model("osc_stop")
+    x, v = m.state("x", 0.0), m.state("v", 1.0)
+    u = m.input("u", 0.2)
+    m.ode(x, v)
+    m.ode(v, -4.0 * x - 0.3 * v + u + 0.1 * x ** 3)
+    m.limit(x, hi=0.35)
+    m.output("e", x * x + v * v)
+    return m
+
+
+def _limited_dae():
+    m = ls.Model("valve_stop")
+    k = m.parameter("k", 3.0)
+    x, y = m.state("x", 1.0), m.state("y", 0.2)
+    q, r = m.algebraic("q", 0.5), m.algebraic("r", 0.1)
+    u = m.input("u", 0.5)
+    m.ode(x, -k * q + u)
+    m.ode(y, q - y + r)
+    m.alg(q ** 3 + q - x, name="flow")
+    m.alg(r - ca.sin(q) * y, name="aux")
+    m.limit(y, hi=0.25)
+    m.output("o", x + y)
+    return m
+
+
+class _CLib:
+    """A multistep model's generated C, compiled strictly, driven through its instance API."""
+
+    def __init__(self, m, method, h, tmp, **kw):
+        self.files = codegen(m, tmp, method=method, h=h, **kw)
+        self.name = Path(self.files["c"]).stem
+        _gcc(STRICT + ["-O2", "-fno-math-errno", "-fPIC", "-shared", "-o", "lib.so", self.files["c"], "-lm"], tmp)
+        self.lib = ctypes.CDLL(str(Path(tmp) / "lib.so"))
+        self.header = Path(self.files["h"]).read_text()
+        self.nhist = int(re.search(r"_NHIST (\d+)", self.header).group(1))
+        f = lambda n: getattr(self.lib, f"{self.name}_{n}")  # noqa: E731
+        f("work_size").restype = ctypes.c_size_t
+        self.init, self.run, self.get_history = f("init"), f("instance_run"), f("get_history")
+        self.step_fn = f("step")
+        self.size = int(f("work_size")())
+
+    def simulate(self, x0, U, p):
+        """Rows of U one step each: (X, Z, Y, status, hist after the last step)."""
+        s = self.system
+        inst = ctypes.create_string_buffer(self.size)
+        x0, p_ = (np.ascontiguousarray(v, float) for v in (x0, p))
+        U = np.ascontiguousarray(U, float)
+        n = U.shape[0]
+        X, Z, Y = (np.zeros((n, max(k, 1))) for k in (s.nx, s.nz, s.ny))
+        S = np.zeros(n, dtype=np.intc)
+        pp = lambda a: a.ctypes.data_as(DP) if a.size else ctypes.cast((ctypes.c_double * 1)(), DP)  # noqa: E731
+        assert self.init(inst, pp(x0), pp(U[0]), pp(p_), ctypes.c_double(0.0)) == 0
+        self.run(inst, pp(U), s.nu, pp(p_), n, pp(X), pp(Z), pp(Y), S.ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
+                 None)
+        hist = np.zeros(self.nhist)
+        self.get_history(inst, pp(hist))
+        return X[:, :s.nx], Z[:, :s.nz], Y[:, :s.ny], S, hist
+
+
+def _python_run(st, x0, z0, U, p):
+    """The MultistepStepper's CasADi Function stepped by mapaccum (the reference the C must equal)."""
+    n = U.shape[0]
+    hist = st.initial_history(x0, z0, U[0], p)
+    F = st.step.mapaccum("steps", n, 2)
+    X, H, Z, S, Y = F(x0, hist, U.T, p, st.h * np.arange(n).reshape(1, -1))
+    s = st.system
+    m2 = lambda v, r: np.array(v).reshape(r, n, order="F").T if r else np.zeros((n, 0))  # noqa: E731
+    return m2(X, s.nx), m2(Z, s.nz), m2(Y, s.ny), np.array(S).ravel(), np.array(H)[:, -1]
+
+
+@needs_cc
+@pytest.mark.parametrize("make", [_limited_ode, _limited_dae], ids=["ode", "dae"])
+@pytest.mark.parametrize("name", LMM)
+def test_generated_c_equals_the_python_step(name, make, tmp_path):
+    m = make()
+    h, n = 0.02, 300
+    lib = _CLib(m, name, h, tmp_path)
+    s = m.system()
+    lib.system = s
+    st = multistep_stepper(m, name, h)
+    t = h * np.arange(n)
+    U = (s.u0[None, :] + 0.8 * np.sin(2.0 * t)[:, None]) if s.nu else np.zeros((n, 0))
+    z0 = ls.stepper.consistent_z(s, s.x0, s.z0, U[0], s.p0)
+    Xc, Zc, Yc, Sc, Hc = lib.simulate(s.x0, U, s.p0)
+    Xp, Zp, Yp, Sp, Hp = _python_run(st, s.x0, z0, U, s.p0)
+    for c, py in ((Xc, Xp), (Zc, Zp), (Yc, Yp)):
+        assert np.max(np.abs(c - py) / (1 + np.abs(py)), initial=0.0) < 1e-12
+    assert np.array_equal(Sc, Sp.astype(int))
+    assert np.allclose(Hc, Hp, rtol=1e-12, atol=1e-12)
+    sl = st.hist_slices
+    starts = Hp[sl["starts"]][0]
+    assert starts >= (2 if st.steps > 1 else 0)   # the stop was reached: the history restarted
+    assert Hc[sl["starter_steps"]][0] == Hp[sl["starter_steps"]][0]
+    assert np.any(Xp[:, 0 if make is _limited_ode else 1] == (0.35 if make is _limited_ode else 0.25))
+    # the header says what the step is
+    assert ls.method(name).label in lib.header
+    assert ("starter rk4" in lib.header) == (st.steps > 1)
+
+
+def _lmm_closed_form(name, A, x0, h, n):
+    """States after each of n steps of method `name` on x' = A x, in exact rational arithmetic:
+    RK4 steps (R(hA) = I + hA + (hA)²/2 + (hA)³/6 + (hA)⁴/24) while fewer than k points are valid,
+    then Σ α_j x_{n+j} = h Σ β_j A x_{n+j} solved for x_{n+k}."""
+    lm = ls.method(name)
+    k = lm.steps
+    Ah = sp.Matrix(A).applyfunc(sp.Rational) * sp.Rational(h)
+    I = sp.eye(Ah.shape[0])
+    R4 = I + Ah + Ah ** 2 / 2 + Ah ** 3 / 6 + Ah ** 4 / 24
+    al = [sp.Rational(v.numerator, v.denominator) for v in lm.exact_alpha]
+    be = [sp.Rational(v.numerator, v.denominator) for v in lm.exact_beta]
+    lhs_inv = (al[k] * I - be[k] * Ah).inv()
+    xs = [sp.Matrix([sp.Rational(v) for v in x0])]
+    for i in range(n):
+        if len(xs) < k:
+            xs.append(R4 * xs[-1])
+        else:
+            rhs = sp.zeros(Ah.shape[0], 1)
+            for j in range(k):
+                rhs += -al[j] * xs[-k + j] + be[j] * Ah * xs[-k + j]
+            xs.append(lhs_inv * rhs)
+    return np.array([[float(v) for v in x] for x in xs[1:]])
+
+
+@needs_cc
+@pytest.mark.parametrize("name", LMM)
+def test_generated_c_is_the_method_on_a_linear_system(name, tmp_path):
+    # h and the coefficients exactly representable: the reference is exact
+    m = ls.Model("lin2")
+    x, v = m.state("x", 1.0), m.state("v", 0.0)
+    m.ode(x, v)
+    m.ode(v, -4.0 * x - 0.5 * v)
+    A = [[0, 1], [-4, sp.Rational(-1, 2)]]
+    h, n = 0.0625, 60
+    lib = _CLib(m, name, h, tmp_path, newton_iters=2)
+    lib.system = m.system()
+    X, _, _, S, _ = lib.simulate([1.0, 0.0], np.zeros((n, 0)), np.zeros(0))
+    ref = _lmm_closed_form(name, A, [1, 0], h, n)
+    assert np.max(np.abs(X - ref)) < 1e-13
+    assert not S.any()
+    # NAME_step keeps no history: one starter (RK4) step from x, or one step of a one-step formula
+    xn = np.zeros(2)
+    x0 = np.array([1.0, 0.0])
+    assert lib.step_fn(x0.ctypes.data_as(DP), None, None, xn.ctypes.data_as(DP)) == 0
+    assert np.max(np.abs(xn - ref[0])) < 1e-15
+    assert ("one starter step" in lib.header) == (ls.method(name).steps > 1)
+
+
+@needs_cc
+@pytest.mark.parametrize("name", LMM)
+def test_simulate_jit_equals_the_python_path(name, tmp_path, monkeypatch):
+    monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path / "cache"))
+    m = _limited_dae()
+    kw = dict(method=name, h=0.01, warn=False)
+    for inputs in (None, {"u": lambda t: 0.5 + 0.3 * np.sin(3 * t)}):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ls.errors.InputSamplingWarning)
+            a = simulate(m, 2.0, inputs=inputs, **kw)
+            b = simulate(m, 2.0, inputs=inputs, jit=True, **kw)
+            c = simulate(m, 2.0, inputs=inputs, jit=True, t_out=np.linspace(0.1, 1.95, 7), **kw)
+        assert "jit: compiled step (lpre_sym.codegen)" in b.notes
+        for v in ("x", "y", "q", "r", "o"):
+            assert np.max(np.abs(a[v] - b[v]) / (1 + np.abs(a[v]))) < 1e-12
+            assert np.allclose(c[v], np.interp(c.t, a.t, a[v]), rtol=1e-12, atol=1e-12)
+        assert a.cost == b.cost and a.cost["steps"] == 200
+        assert [n for n in a.notes if "starter" in n] == [n for n in b.notes if "starter" in n]
+
+
+@needs_cc
+def test_restart_cost_is_counted_in_the_compiled_run(tmp_path, monkeypatch):
+    monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path / "cache"))
+    m = ls.Model("stop")
+    x = m.state("x", 0.0)
+    u = m.input("u", 1.0)
+    m.ode(x, u - x)
+    m.limit(x, hi=0.3)
+    inputs = {"u": lambda t: 1.0 if t < 1.5 else 0.0}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = simulate(m, 3.0, method="ab3", h=0.01, inputs=inputs, jit=True)
+    assert r.cost["starter_steps"] == 3 * 2 and "3 start(s)" in " ".join(r.notes)
+    assert r.cost["rhs_evals"] == (r.cost["steps"] - 6) + 6 * 4
+
+
+@needs_cc
+@pytest.mark.parametrize("jit", [False, True])
+def test_blow_up_is_an_error_with_the_result_so_far(jit, tmp_path, monkeypatch):
+    monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path / "cache"))
+    m = ls.Model("blow")
+    x = m.state("x", 1.0)
+    m.ode(x, x * x)          # x = 1/(1 - t): infinite at t = 1
+    with pytest.raises(SimulationError, match="non-finite") as ei:
+        simulate(m, 3.0, method="ab2", h=0.05, warn=False, jit=jit)
+    part = ei.value.result
+    assert part is not None and np.all(np.isfinite(part["x"])) and 1.0 < part.t[-1] < 3.0
+    ref = None
+    with pytest.raises(SimulationError) as e2:
+        simulate(m, 3.0, method="ab2", h=0.05, warn=False, jit=not jit)
+    ref = e2.value.result
+    assert np.array_equal(part.t, ref.t) and np.allclose(part["x"], ref["x"], rtol=1e-12)
+
+
+@needs_cc
+def test_unconverged_newton_is_flagged_alike_in_c(tmp_path, monkeypatch):
+    monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path / "cache"))
+    m = ls.Model("cubic")
+    x = m.state("x", 2.0)
+    m.ode(x, -10.0 * x ** 3)
+    runs = []
+    for jit in (False, True):
+        with pytest.warns(LpreWarning, match="Newton iterations of implicit Euler|Newton iterations of"):
+            runs.append(simulate(m, 0.5, method="implicit-euler", h=0.05, newton_iters=1, warn=False, jit=jit))
+    a, b = runs
+    assert np.any(a.status == 1) and np.array_equal(a.status, b.status)
+    assert np.allclose(a["x"], b["x"], rtol=1e-12)
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["ab4", "bdf2"])
+@pytest.mark.parametrize("opt", ["-O0", "-O2"])
+def test_stack_bound_holds_for_the_multistep_step(name, opt, tmp_path):
+    m = _limited_dae() if name == "bdf2" else _limited_ode()
+    files = codegen(m, tmp_path, method=name, h=0.01)
+    nm = Path(files["c"]).stem
+    _gcc(STRICT + [opt, "-fno-math-errno", "-fstack-usage", "-c", files["c"], "-o", "m.o"], tmp_path)
+    fr = {}
+    for line in (tmp_path / "m.su").read_text().strip().splitlines():
+        loc, size, kind = line.split("\t")
+        assert kind in ("static", "dynamic,bounded"), line
+        fr[loc.rsplit(":", 1)[-1]] = int(size)
+    f = lambda n: fr.get(f"{nm}_{n}", 0)  # noqa: E731
+    bodies = max([v for k, v in fr.items() if "_cs_casadi_f" in k] + [0])
+    run = f("advance") + f("lu_solve") + bodies
+    init = f("init") + f("call") + bodies
+    chains = [f("step") + max(init, f("instance_step") + run), f("simulate") + max(init, f("instance_run") + run),
+              f("instance_run_sampled") + run, init]
+    bound = int(re.search(rf"#define {nm.upper()}_STACK_BYTES (\d+)", Path(files["h"]).read_text()).group(1))
+    assert max(chains) <= bound < 4 * max(chains) + 8192, (fr, bound)
+
+
+@needs_cc
+def test_multistep_c_compiles_with_clang_and_at_o3(tmp_path):
+    files = codegen(_limited_dae(), tmp_path, method="trapezoid", h=0.01)
+    _gcc(STRICT + ["-O3", "-march=native", "-c", files["c"], "-o", "a.o"], tmp_path)
+    if shutil.which("clang"):
+        r = subprocess.run(["clang"] + STRICT + ["-O2", "-c", files["c"], "-o", str(tmp_path / "b.o")],
+                           capture_output=True, text=True)
+        assert r.returncode == 0 and r.stderr == "", r.stderr
