@@ -7,7 +7,11 @@ and ``<math.h>``: CasADi's generated code of the model's fixed-step stepper
 the fixed-iteration Newton of the algebraic equations, the physical limits and
 the exact-delay history, wrapped in a small C API.
 
-Two emitters write the step. Without exact delays, multirate groups or
+Three emitters write the step. A linear multistep method (:mod:`lpre_sym.multistep`) is
+C code of its own: per step either the starter's stages or the multistep
+formula (an implicit one by Newton iterations with a dense LU), with the
+past points, past derivatives and the starter's counters in the history.
+For the Runge–Kutta methods: without exact delays, multirate groups or
 step-lagging, the Runge–Kutta stages, the physical limits, the finiteness check
 and the Newton iterations of a DAE are plain C loops around CasADi's generated
 right-hand side (and Newton step, and outputs), with common subexpressions
@@ -1358,7 +1362,10 @@ def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=No
     directory : str or path
         Output directory.
     method : str, keyword-only
-        A fixed-step method (``"euler"``, ``"rk2"``, ``"rk4"``, ``"merson"``).
+        A fixed-step method: ``"euler"``, ``"rk2"``, ``"heun"``, ``"rk4"``, ``"merson"``, ``"rk2-pc"``,
+        or a multistep method of paper 2 (``"ab2"``, ``"ab3"``, ``"ab4"``, ``"implicit-euler"``,
+        ``"trapezoid"``, ``"bdf2"``; delay-free or approximated models), whose instance keeps the
+        past points and its RK4 starter's restarts (:mod:`lpre_sym.multistep`).
     h : float, keyword-only
         The step, s.
     delays : None, "exact", str or dict, keyword-only

@@ -423,7 +423,8 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
     method : str, keyword-only
         ``"euler"``, ``"rk2"``, ``"heun"``, ``"rk4"``, ``"merson"``, ``"rk2-pc"`` (fixed step),
         the multistep methods ``"ab2"``, ``"ab3"``, ``"ab4"``, ``"implicit-euler"``,
-        ``"trapezoid"``, ``"bdf2"`` (fixed step, delay-free models; see :mod:`lpre_sym.multistep`),
+        ``"trapezoid"``, ``"bdf2"`` (fixed step, delay-free models, ``jit=True`` too; see
+        :mod:`lpre_sym.multistep`),
         ``"bs32"`` (fixed step), ``"merson-adaptive"`` (Merson with error control), ``"bs32-adaptive"``
         (Bogacki–Shampine 3(2) with error control), ``"cvodes"`` (ODEs),
         ``"idas"`` (DAEs and ODEs).
