@@ -15,8 +15,9 @@ import tempfile
 from pathlib import Path
 from typing import Callable, List, Optional, Tuple, Union
 
-__all__ = ["atomic_write", "atomic_write_set", "default_mode"]
+from .errors import OutputExistsError
 
+__all__ = ["atomic_write", "atomic_write_set", "default_mode"]
 
 def default_mode() -> int:
     """0o666 without the bits of the process's umask (what ``open(path, "w")`` creates)."""
@@ -47,8 +48,8 @@ def atomic_write(path, write: Union[Callable, str, bytes], *, binary: bool = Fal
 
     Raises
     ------
-    FileExistsError
-        ``path`` exists and ``overwrite`` is false.
+    OutputExistsError
+        ``path`` exists and ``overwrite`` is false (also a ``FileExistsError``).
 
     Examples
     --------
@@ -67,7 +68,7 @@ def atomic_write(path, write: Union[Callable, str, bytes], *, binary: bool = Fal
     if not os.path.basename(path):
         raise IsADirectoryError(f"{path!r} names a directory, not a file")
     if not overwrite and os.path.lexists(path):
-        raise FileExistsError(f"{path!r} exists; pass overwrite=True to replace it")
+        raise OutputExistsError(f"{path!r} exists; pass overwrite=True to replace it")
     try:
         mode = stat.S_IMODE(os.stat(path).st_mode)
     except OSError:
@@ -90,10 +91,10 @@ def atomic_write(path, write: Union[Callable, str, bytes], *, binary: bool = Fal
             try:
                 os.link(tmp, path)
             except FileExistsError:
-                raise FileExistsError(f"{path!r} exists; pass overwrite=True to replace it") from None
+                raise OutputExistsError(f"{path!r} exists; pass overwrite=True to replace it") from None
             except OSError:  # no hard links on this file system
                 if os.path.lexists(path):
-                    raise FileExistsError(f"{path!r} exists; pass overwrite=True to replace it") from None
+                    raise OutputExistsError(f"{path!r} exists; pass overwrite=True to replace it") from None
                 os.replace(tmp, path)
     finally:
         if os.path.lexists(tmp):

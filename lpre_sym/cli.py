@@ -648,7 +648,7 @@ def cmd_sweep(args):
         if _suffix(out) in _FIGURES:
             sw.plot(path=out, overwrite=args.force)
         else:
-            sw.save(out)
+            sw.save(out, overwrite=args.force)
     if args.json:
         _print_json({k: _jsonable(v) for k, v in sw.as_dict().items()})
         return 0

@@ -58,7 +58,7 @@ import casadi as ca
 import numpy as np
 
 from ._io import atomic_write, atomic_write_set
-from .errors import CompilerError, DelayError, LpreError, ModelError, SpecError, StepSizeWarning
+from .errors import CompilerError, DelayError, LpreError, ModelError, OutputExistsError, SpecError, StepSizeWarning
 from .errors import ArgumentTypeError, check_int, check_real
 from .methods import LinearMultistep, method as _method
 
@@ -1260,7 +1260,7 @@ def _stamp(N: str, header: str, source: str) -> Tuple[str, str]:
     return header, source
 
 
-class CodegenOverwriteError(LpreError, FileExistsError):
+class CodegenOverwriteError(OutputExistsError):
     """An output file exists and was not written by lpre_sym codegen (or overwrite=False)."""
 
 
@@ -1634,7 +1634,7 @@ class JitStepper:
     def _vec(self, v, n, what):
         a = np.ascontiguousarray(np.asarray(v, dtype=self._dtype).ravel())
         if a.size != n:
-            raise ValueError(f"{what}: expected {n} values, got {a.size}")
+            raise SpecError(f"model {self.name!r} (compiled): `{what}` needs {n} values, got {a.size}")
         return a
 
     def _ptr(self, a):
@@ -1643,7 +1643,7 @@ class JitStepper:
         if a.size == 0:  # an empty vector: any valid pointer (C has no zero-length arrays)
             return ctypes.cast((self._ctype * 1)(), ctypes.POINTER(self._ctype))
         if a.dtype != self._dtype:
-            raise TypeError(f"expected a {self.real} array, got {a.dtype}")
+            raise ArgumentTypeError(f"expected a {self.real} array, got {a.dtype}")
         return a.ctypes.data_as(ctypes.POINTER(self._ctype))
 
     def _instance(self, x0, hist0, u0, p, t0):
@@ -1696,7 +1696,7 @@ class JitStepper:
         n = int(U.shape[0]) if U.ndim else 0
         U = np.ascontiguousarray(U.reshape(n, ncols))
         if n >= 2 ** 31:
-            raise ValueError("too many steps for one call (at most 2**31 - 1)")
+            raise SpecError("too many steps for one call (at most 2**31 - 1)")
         first = U[0, : self.nu] if n and self.nu else self.u0
         inst, _, p = self._instance(x0, hist0, first, p, t0)
         X = np.empty((n, self.nx), dtype=self._dtype)
@@ -1708,7 +1708,7 @@ class JitStepper:
                                      self._ptr(Y), status.ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
                                      ctypes.byref(done))
         if rc == 3:
-            raise ValueError("the compiled stepper rejected its arguments")
+            raise SpecError("the compiled stepper rejected its arguments")
         status = status[:n].astype(float)
         if done.value < n:  # stopped at a non-finite step
             status[done.value:] = 2.0
@@ -1758,7 +1758,7 @@ class JitStepper:
             keep_a = np.ascontiguousarray(np.asarray(keep, dtype=np.int64).ravel())
             n_keep = keep_a.size
             if n_keep and (np.any(np.diff(keep_a) <= 0) or keep_a[0] < 0 or keep_a[-1] >= n_steps):
-                raise ValueError("keep must be increasing step indices within [0, n_steps)")
+                raise SpecError("keep must be increasing step indices within [0, n_steps)")
         first = None
         if u_block is None:
             uu = self._vec(self.u0 if u is None else u, ncols, "u") if ncols else np.zeros(0, self._dtype)
@@ -1774,9 +1774,9 @@ class JitStepper:
         X, Z, Y, S = out
         for A, n_c in ((X, self.nx), (Z, self.nz), (Y, self.ny)):
             if A.shape != (n_keep, n_c) or A.dtype != self._dtype or not A.flags.c_contiguous:
-                raise ValueError(f"out: expected C-contiguous {self.real} arrays of shape ({n_keep}, {n_c})")
+                raise SpecError(f"out: expected C-contiguous {self.real} arrays of shape ({n_keep}, {n_c})")
         if S.shape != (n_keep,) or S.dtype != np.intc or not S.flags.c_contiguous:
-            raise ValueError(f"out: expected a C-contiguous intc status array of shape ({n_keep},)")
+            raise SpecError(f"out: expected a C-contiguous intc status array of shape ({n_keep},)")
         run = self._c["instance_run_sampled"]
         llp = ctypes.POINTER(ctypes.c_longlong)
         done = ctypes.c_longlong(0)
@@ -1803,14 +1803,14 @@ class JitStepper:
                      nk, off(X), off(Z), off(Y),
                      S[r0:].ctypes.data_as(ctypes.POINTER(ctypes.c_int)) if nk else None, ctypes.byref(done))
             if rc == 3:
-                raise ValueError("the compiled stepper rejected its arguments")
+                raise SpecError("the compiled stepper rejected its arguments")
             total += int(done.value)
             if rc == 2:
                 failed = True
                 break
         if history_out is not None:
             if history_out.shape != (self.nhist,) or not history_out.flags.c_contiguous:
-                raise ValueError(f"history_out: expected a C-contiguous array of shape ({self.nhist},)")
+                raise SpecError(f"history_out: expected a C-contiguous array of shape ({self.nhist},)")
             hn = np.zeros(self.nhist, self._dtype)
             self._c["get_history"](inst, self._ptr(hn))
             history_out[:] = hn

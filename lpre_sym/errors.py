@@ -24,6 +24,7 @@ class                          built-in base               raised when
 ``CompilerError``              ``RuntimeError``            no C compiler, or compilation failed
 ``MissingDependencyError``     ``ImportError``             an optional package (pandas, xarray) is absent
 ``ExecutorError``              ``RuntimeError``            an executor lost work (``.partial`` keeps the rest)
+``OutputExistsError``          ``FileExistsError``         a file to write exists (``overwrite=True``)
 =============================  ==========================  =========================================
 
 Warnings: ``LpreWarning`` (base, ``UserWarning``), ``UnstableApproximantWarning``,
@@ -39,7 +40,7 @@ __all__ = [
     "UndeclaredSymbolError", "DelayError", "SpecError", "ModelFileError", "ArgumentTypeError",
     "ConvergenceError", "SimulationError", "SpectrumError", "CompilerError",
     "LpreWarning", "UnstableApproximantWarning", "StepSizeWarning", "InputSamplingWarning",
-    "MissingDependencyError", "ExecutorError",
+    "MissingDependencyError", "ExecutorError", "OutputExistsError",
     "suggest", "check_real", "check_int", "check_mapping",
 ]
 
@@ -78,6 +79,10 @@ class ModelFileError(LpreError, ValueError):
 
 class ArgumentTypeError(SpecError, TypeError):
     """An argument of the wrong kind (a model expected, grid and points both given): also a ``TypeError``."""
+
+
+class OutputExistsError(LpreError, FileExistsError):
+    """A file to be written exists and was not to be replaced (pass ``overwrite=True`` to replace it)."""
 
 
 class ConvergenceError(LpreError, RuntimeError):

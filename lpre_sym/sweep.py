@@ -41,6 +41,7 @@ import casadi as ca
 import numpy as np
 
 from ._io import atomic_write
+from .errors import OutputExistsError
 from ._numerics import (NEWTON_FAILED, NONFINITE_START, NOT_CONVERGED, OK, ResidualKernel, band_metrics,
                         check_budget, check_tolerance, kernels, newton, schur)
 from .errors import ConvergenceError, DelayError, ExecutorError, ModelError, SpecError, SpectrumError, suggest
@@ -732,18 +733,24 @@ class SweepResult:
         d["units"] = np.array(json.dumps(self.units))
         return d
 
-    def save(self, path, *, format: Optional[str] = None) -> str:
+    def save(self, path, *, format: Optional[str] = None, overwrite: bool = False) -> str:
         """Write the map to ``.npz``, ``.csv`` or ``.json`` (by suffix), atomically.
 
         CSV: one row per point — the swept values, converged, stable,
         rightmost, margin, then ``re_k``/``im_k`` of each eigenvalue. JSON: the
         arrays of :meth:`as_dict` as lists, complex numbers as [re, im], NaN
-        and inf as null and "inf"/"-inf". An existing file is replaced.
+        and inf as null and "inf"/"-inf". An existing file is kept unless
+        ``overwrite=True`` (then it is replaced atomically).
 
         Returns
         -------
         str
             The path written.
+
+        Raises
+        ------
+        OutputExistsError
+            ``path`` exists and ``overwrite`` is false (also a ``FileExistsError``).
 
         Examples
         --------
@@ -751,9 +758,12 @@ class SweepResult:
         """
         path = str(path)
         fmt = (format or Path(path).suffix.lstrip(".")).lower()
+        if not overwrite and os.path.lexists(path):   # before the work of formatting
+            raise OutputExistsError(f"SweepResult.save: {path!r} exists; pass overwrite=True to replace it, "
+                                    "or choose another path")
         if fmt == "npz":
             d = self.as_dict()
-            _atomic_write(path, lambda f: np.savez(f, **d), binary=True)
+            _atomic_write(path, lambda f: np.savez(f, **d), binary=True, overwrite=overwrite)
         elif fmt == "csv":
             buf = io.StringIO()
             w = csv.writer(buf)
@@ -766,10 +776,10 @@ class SweepResult:
                            + [int(self.converged[i]), int(self.stable[i]), repr(float(self.rightmost[i])),
                               repr(float(self.margin[i]))]
                            + [repr(float(x)) for e in ev for x in (e.real, e.imag)])
-            _atomic_write(path, lambda f: f.write(buf.getvalue()), binary=False)
+            _atomic_write(path, lambda f: f.write(buf.getvalue()), binary=False, overwrite=overwrite)
         elif fmt == "json":
             text = json.dumps({k: _jsonable(v) for k, v in self.as_dict().items()}, allow_nan=False)
-            _atomic_write(path, lambda f: f.write(text), binary=False)
+            _atomic_write(path, lambda f: f.write(text), binary=False, overwrite=overwrite)
         else:
             raise SpecError(f"cannot save a sweep as {fmt!r} ({path!r}): use a path ending in .npz, .csv or .json "
                             "(or format='npz' | 'csv' | 'json')")

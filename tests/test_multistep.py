@@ -528,3 +528,16 @@ def test_multistep_c_compiles_with_clang_and_at_o3(tmp_path):
         r = subprocess.run(["clang"] + STRICT + ["-O2", "-c", files["c"], "-o", str(tmp_path / "b.o")],
                            capture_output=True, text=True)
         assert r.returncode == 0 and r.stderr == "", r.stderr
+
+
+@needs_cc
+def test_compiled_stepper_names_a_wrong_sized_argument(tmp_path, monkeypatch):
+    monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path / "cache"))
+    js = jit_stepper(multistep_stepper(_limited_ode(), "ab2", 0.01))
+    hist0 = js.initial_history()
+    with pytest.raises(SpecError, match="`x0` needs 2 values, got 3"):
+        js.simulate([0.0, 1.0, 2.0], hist0, np.zeros((5, 1)), [])
+    with pytest.raises(SpecError, match="`hist0` needs"):
+        js.simulate([0.0, 1.0], hist0[:-1], np.zeros((5, 1)), [])
+    X, Z, st = js.simulate([0.0, 1.0], hist0, np.full((5, 1), 0.2), [])
+    assert X.shape == (5, 2) and not st.any()

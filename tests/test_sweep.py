@@ -271,6 +271,17 @@ def test_save_npz_csv_json_and_plot(tmp_path):
     with pytest.raises(SpecError, match=r"\.npz, \.csv or \.json"):
         sw.save(tmp_path / "map.xlsx")
     assert sorted(f.name for f in tmp_path.iterdir()) == ["map.csv", "map.json", "map.npz"]  # no temp files left
+    # a file that exists is the user's: kept unless overwrite=True
+    (tmp_path / "mine.csv").write_text("my notes\n")
+    with pytest.raises(ls.OutputExistsError, match="overwrite=True") as ei:
+        sw.save(tmp_path / "mine.csv")
+    assert isinstance(ei.value, FileExistsError) and (tmp_path / "mine.csv").read_text() == "my notes\n"
+    before = (tmp_path / "map.npz").read_bytes()
+    with pytest.raises(ls.OutputExistsError):
+        sw.save(tmp_path / "map.npz")
+    assert (tmp_path / "map.npz").read_bytes() == before
+    sw.save(tmp_path / "mine.csv", overwrite=True)
+    assert (tmp_path / "mine.csv").read_text().startswith("a,b,converged")
     import matplotlib
     matplotlib.use("Agg")
     ax = sw.plot(path=str(tmp_path / "map.png"))
