@@ -727,7 +727,8 @@ def build_parser() -> argparse.ArgumentParser:
     si.add_argument("--h", type=_num("--h", positive=True),
                     help="step, s (default: from the step advice for fixed-step methods, see above)")
     si.add_argument("--method", default="euler",
-                    help="euler, rk2, heun, rk4, merson, bs32, merson-adaptive, bs32-adaptive, cvodes, idas")
+                    help="euler, rk2, heun, rk4, merson, bs32, rk2-pc, the multistep ab2, ab3, ab4, implicit-euler, "
+                         "trapezoid, bdf2 (delay-free or --approx), merson-adaptive, bs32-adaptive, cvodes, idas")
     si.add_argument("--approx", help="simulate the approximated model (default: exact delays)")
     si.add_argument("--input", action="append", metavar="NAME=VALUE", help="input held at VALUE (repeatable)")
     si.add_argument("--step", action="append", metavar="NAME=VALUE@T",
@@ -757,7 +758,9 @@ def build_parser() -> argparse.ArgumentParser:
     model_args(c)
     c.add_argument("--out", required=True, type=_out_path, help="directory")
     c.add_argument("--approx", help="approximant scheme (default: exact delays as ring buffers)")
-    c.add_argument("--method", default="rk4")
+    c.add_argument("--method", default="rk4",
+                   help="fixed-step method: euler, rk2, heun, rk4, merson, rk2-pc, or the multistep ab2, ab3, ab4, "
+                        "implicit-euler, trapezoid, bdf2 (delay-free or --approx)")
     c.add_argument("--h", default=1e-3, type=_num("--h", positive=True))
     c.set_defaults(func=cmd_codegen)
 

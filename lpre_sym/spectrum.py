@@ -273,7 +273,8 @@ class _Det:
             K = self.Ed[None] + np.einsum("ki,ni,ij->nkj", self.P, r, self.Q)
             G = s[:, :, None] * np.eye(self.nd)[None] - ex[:, :, None] * K
             sg, la = np.linalg.slogdet(G)
-            logabs = logabs + la - np.sum(np.log(s), axis=1)
+            # log s = min(0, Re λ τ) exactly: s itself underflows to 0 far in the left half-plane
+            logabs = logabs + la - np.sum(np.minimum(0.0, lam.real[:, None] * self.taus[None, :]), axis=1)
             phase = phase + np.angle(sg)
             if derivative:
                 dG = (self.taus[None, :] * ex)[:, :, None] * K \

@@ -314,3 +314,22 @@ def test_five_states_three_delays_default_window(seed, taus, srcs):
     n_ref = _scaled_count(dets, win["re_min"], win["re_max"], win["im_max"], 30)
     assert int(np.sum(np.where(got.imag > 0, 2, 1))) == n_ref > 100
     assert np.all(info["residuals"] < 1e-10)
+
+
+def test_long_delay_far_left_edge_against_lambert_w_without_numpy_warnings():
+    # x' = -x - 0.5 x(t - 17): λ = -1 + W_k(-0.5·17·e^17)/17; the window's left edge (Re λ = -550)
+    # gives e^{Re λ τ} = e^{-9350}, which underflows: the log of the scale is taken exactly
+    import warnings
+    from scipy.special import lambertw
+
+    m = ls.Model("long")
+    x = m.state("x", 0.0)
+    m.ode(x, -x - 0.5 * m.delay(x, 17.0, name="d"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        roots = np.asarray(ls.exact_spectrum(m, f_max=55.0))
+    ref = np.array([-1 + lambertw(-0.5 * 17 * np.exp(17.0), k) / 17 for k in range(-1200, 1201)])
+    ref = ref[(ref.imag >= 0) & (ref.imag <= 2 * np.pi * 55.0) & (ref.real >= -550.0)]
+    up = roots[roots.imag >= 0]
+    assert len(up) == len(ref) > 900
+    assert max(np.min(np.abs(up - z)) / abs(z) for z in ref) < 1e-12
