@@ -781,7 +781,9 @@ def build_parser() -> argparse.ArgumentParser:
     fm.add_argument("--out", required=True, help="the .fmu file")
     fm.add_argument("--kind", default="cs", help="cs (co-simulation, default) or me (model exchange)")
     fm.add_argument("--approx", help="approximant scheme or auto (default: exact delays; required for --kind me)")
-    fm.add_argument("--method", default="rk4", help="fixed-step method of a co-simulation FMU")
+    fm.add_argument("--method", default=None,
+                    help="fixed-step method of a co-simulation FMU (default rk4): a Runge-Kutta method or a "
+                         "linear multistep one (ab2, ab3, ab4, implicit-euler, trapezoid, bdf2); not used by --kind me")
     fm.add_argument("--h", default="1e-3", help="fixed step, s")
     fm.add_argument("--force", action="store_true", help="replace an existing file lpre_sym did not write")
     fm.set_defaults(func=cmd_fmu)

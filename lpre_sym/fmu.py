@@ -11,14 +11,22 @@ this platform under ``binaries/`` (compiled with the system C compiler).
   that is a whole number of ``h`` (to 1e-6 of a step) and refuses any other with
   ``fmi2Error`` and a logged message: the FMU never takes a shorter step, so its
   results are those of :func:`lpre_sym.simulate` with the same method and ``h``.
+  A linear multistep method (``"ab2"``, ``"ab3"``, ``"ab4"``, ``"implicit-euler"``,
+  ``"trapezoid"``, ``"bdf2"``; delay-free models only) keeps its past points and
+  derivatives in the instance; its starter takes the first steps after
+  ``fmi2ExitInitializationMode`` (and after ``fmi2Reset``) and every restart at a
+  stop (:mod:`lpre_sym.multistep`), step for step as in :func:`lpre_sym.simulate`.
   Inputs are held over each communication step; the outputs are those at the end
   of the last step (no direct feedthrough). ``fmi2GetFMUstate`` /
-  ``fmi2SetFMUstate`` and serialization copy the instance (ring buffers included).
+  ``fmi2SetFMUstate`` and serialization copy the instance (ring buffers and
+  multistep history included).
 - **Model exchange** (``kind="me"``): CasADi's C of the right-hand side; for a
   DAE the algebraic variables are solved inside the FMU by Newton's method
   (warm-started from their last values) whenever states, inputs or parameters
   change. Delays must be approximated (``delays=SPEC`` or ``"auto"``). Limits are
-  not applied (as with :func:`lpre_sym.simulate`'s integrators).
+  not applied (as with :func:`lpre_sym.simulate`'s integrators). The importer's
+  integrator integrates: a ``method`` given for it is checked and warned about
+  (``LpreWarning``), and the FMU names no method.
 
 Parameters are settable before ``fmi2ExitInitializationMode`` (variability
 ``fixed``), except those that set an exact delay in a co-simulation FMU (its
@@ -98,6 +106,12 @@ def _check_target(path: Path, overwrite: bool):
         raise FmuOverwriteError(
             f"refusing to overwrite {str(path)!r}: it exists and is not an FMU written by lpre_sym; "
             "move it away, choose another file, or pass overwrite=True (--force)")
+
+
+def _fixed_step_method(method):
+    """The registered fixed-step method (Runge–Kutta or linear multistep) named by ``method``."""
+    from .methods import method as lookup
+    return lookup(method)  # SpecError naming the valid ones (integrators such as 'cvodes' are not among them)
 
 
 def _prepare_model(model, kind, delays, f_max):
@@ -328,7 +342,7 @@ def _compile(cc: List[str], src: Path, files: Sequence[str], out: Path):
 # the public entry
 # ---------------------------------------------------------------------------
 
-def fmu(model, path, *, kind: str = "cs", method: str = "rk4", h: float = 1e-3, delays=None,
+def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float = 1e-3, delays=None,
         f_max: float = 50.0, name: Optional[str] = None, newton_iters: int = 4,
         overwrite: bool = False) -> str:
     """Write an FMI 2.0 FMU of a model (co-simulation or model exchange).
@@ -343,8 +357,13 @@ def fmu(model, path, *, kind: str = "cs", method: str = "rk4", h: float = 1e-3, 
         ``"cs"``: co-simulation, stepping with ``method`` and ``h`` (exact delays
         as ring buffers). ``"me"``: model exchange (the importer integrates).
     method : str, keyword-only
-        The fixed-step method of a co-simulation FMU (``"euler"``, ``"rk2"``,
-        ``"rk4"``, ``"merson"``); unused by ``"me"``.
+        The fixed-step method of a co-simulation FMU (default ``"rk4"``): a
+        Runge–Kutta method (``"euler"``, ``"rk2"``, ``"heun"``, ``"rk4"``,
+        ``"merson"``, ...) or a linear multistep method (``"ab2"``, ``"ab3"``,
+        ``"ab4"``, ``"implicit-euler"``, ``"trapezoid"``, ``"bdf2"``; these need a
+        delay-free model or ``delays=SPEC``, and their starter takes the first
+        steps and every restart at a stop). Not used by ``"me"`` (the importer's
+        integrator integrates): giving one there warns.
     h : float, keyword-only
         The fixed step of a co-simulation FMU (``fmi2DoStep`` takes whole
         multiples of it); the default output interval of either kind.
@@ -367,12 +386,18 @@ def fmu(model, path, *, kind: str = "cs", method: str = "rk4", h: float = 1e-3, 
     str
         The path written.
 
+    Warns
+    -----
+    LpreWarning
+        ``kind="me"`` with a ``method`` (not used), or with limits (not applied).
+
     Raises
     ------
     SpecError
         An unknown ``kind``, a bad ``h`` or method.
     DelayError
-        A model-exchange FMU of a model with exact delays and no ``delays=`` spec.
+        A model-exchange FMU of a model with exact delays and no ``delays=`` spec,
+        or a multistep method for a model with exact delays.
     FmuOverwriteError
         ``path`` exists and is not an FMU written by lpre_sym.
     CompilerError
@@ -389,12 +414,14 @@ def fmu(model, path, *, kind: str = "cs", method: str = "rk4", h: float = 1e-3, 
     ['binaries/linux64/lag.so', 'modelDescription.xml']
     """
     from .codegen import _check_args, c_compiler, codegen
+    from .methods import LinearMultistep
     _check_args("fmu", path, "path", h, newton_iters, name)
     from .errors import check_real
     check_real(f_max, "f_max", "fmu", positive=True)
     if not isinstance(kind, str) or kind.strip().lower() not in _KINDS:
         raise SpecError(f"kind must be 'cs' (co-simulation) or 'me' (model exchange); got {kind!r}")
     kind = kind.strip().lower()
+    meth = _fixed_step_method("rk4" if method is None else method)
     try:
         h = float(h)
     except (TypeError, ValueError):
@@ -405,6 +432,11 @@ def fmu(model, path, *, kind: str = "cs", method: str = "rk4", h: float = 1e-3, 
     _check_target(path, overwrite)
     path.parent.mkdir(parents=True, exist_ok=True)
     m, exact = _prepare_model(model, kind, delays, f_max)
+    if kind == "cs" and exact and isinstance(meth, LinearMultistep):
+        raise DelayError(f"model {m.name!r} has exact delays ({', '.join(repr(d.name) for d in m.delays)}): the "
+                         f"multistep method {meth.name!r} runs delay-free models only; pass delays=SPEC (e.g. "
+                         "delays='pade:4') to approximate them, or use a Runge–Kutta method (method='rk4'), "
+                         "which keeps them exact as ring buffers")
     mid = name or m.name
     if not re.match(r"^[A-Za-z_][A-Za-z0-9_]*\Z", mid):
         raise ModelError(f"the model identifier {mid!r} must be a C identifier (letters, digits, '_'); "
@@ -415,6 +447,11 @@ def fmu(model, path, *, kind: str = "cs", method: str = "rk4", h: float = 1e-3, 
     s = m.system()
     plat, ext = _platform()
     cc = c_compiler()
+    if kind == "me" and method is not None:
+        import warnings
+        from .errors import LpreWarning
+        warnings.warn(f"method={method!r} is not used by a model-exchange FMU (the importer's integrator "
+                      "integrates it); export kind='cs' to step with it", LpreWarning, stacklevel=2)
     if kind == "me" and s.limits:
         import warnings
         from .errors import LpreWarning
@@ -458,14 +495,17 @@ def fmu(model, path, *, kind: str = "cs", method: str = "rk4", h: float = 1e-3, 
         src.mkdir()
         # the numerics
         if kind == "cs":
-            written = codegen(m, src, method=method, h=h, delays="exact" if exact else None, name=mid,
+            written = codegen(m, src, method=meth, h=h, delays="exact" if exact else None, name=mid,
                               newton_iters=newton_iters, overwrite=True)
             example = written.pop("example", None)  # a main() of its own: not part of the FMU
             if example:
                 Path(example).unlink(missing_ok=True)
             model_c = sorted(Path(v).name for v in written.values() if str(v).endswith(".c"))
             funs = [ca.Function(f"{mid}_fx_yinit", [s.x, s.z, s.u, s.p], [y_u], ["x", "z", "u", "p"], ["y"])]
-            desc = (f"{m.name}: lpre_sym co-simulation FMU, fixed-step {method}, h = {h!r} s"
+            desc = (f"{m.name}: lpre_sym co-simulation FMU, fixed-step {meth.name}, h = {h!r} s"
+                    + (f" (linear {int(meth.steps)}-step; starter {meth.starter} at the start and at each "
+                       "restart at a stop, as in lpre_sym.simulate)"
+                       if isinstance(meth, LinearMultistep) and int(meth.steps) > 1 else "")
                     + (f", exact delays {', '.join(s.d_names)} as ring buffers" if exact else ""))
         else:
             funs = [ca.Function(f"{mid}_fx_ode", [s.x, s.z, s.u, s.p], [s.f, s.y], ["x", "z", "u", "p"], ["f", "y"])]
@@ -476,7 +516,7 @@ def fmu(model, path, *, kind: str = "cs", method: str = "rk4", h: float = 1e-3, 
                 err = ca.mmax(ca.fabs(dz) - 1e-11 * (1 + ca.fabs(z_new)))
                 funs.append(ca.Function(f"{mid}_fx_newton", [s.x, s.z, s.u, s.p], [z_new, err],
                                         ["x", "z", "u", "p"], ["z_new", "err"]))
-            desc = f"{m.name}: lpre_sym model-exchange FMU"
+            desc = f"{m.name}: lpre_sym model-exchange FMU (the importer integrates)"
         approx = m.meta.get("approximation")
         if approx:
             desc += "; delays approximated: " + ", ".join(f"{k} = {v}" for k, v in approx.items())
@@ -492,11 +532,12 @@ def fmu(model, path, *, kind: str = "cs", method: str = "rk4", h: float = 1e-3, 
         hsh = hashlib.sha256()
         for f in sorted(p.name for p in src.iterdir()):
             hsh.update(f.encode() + b"\0" + (src / f).read_bytes())
-        hsh.update(repr((kind, method, h, sorted(fixed_p))).encode())
+        mname = meth.name if kind == "cs" else "none (model exchange)"
+        hsh.update(repr((kind, mname, h, sorted(fixed_p))).encode())
         guid = "{" + str(uuid.UUID(bytes=hsh.digest()[:16])) + "}"
-        (src / "lpre_fmu_config.h").write_text(_config_header(s, kind, rows, guid=guid, h=h, method=method,
+        (src / "lpre_fmu_config.h").write_text(_config_header(s, kind, rows, guid=guid, h=h, method=mname,
                                                                 description=desc, fixed_p=fixed_p, sizes=sizes))
-        md = _model_description(m, s, kind, rows, guid=guid, method=method, h=h, mid=mid, description=desc,
+        md = _model_description(m, s, kind, rows, guid=guid, method=mname, h=h, mid=mid, description=desc,
                                 deps=deps, fixed_p=fixed_p, sources=c_files)
         binary = work / f"{mid}{ext}"
         _compile(cc, src, c_files, binary)
@@ -516,10 +557,11 @@ def fmu(model, path, *, kind: str = "cs", method: str = "rk4", h: float = 1e-3, 
     return str(path)
 
 
-def fmu_cli(model, out, *, kind="cs", approx=None, method="rk4", h=1e-3, force=False) -> str:
+def fmu_cli(model, out, *, kind="cs", approx=None, method=None, h=1e-3, force=False) -> str:
     """What ``lpre-sym fmu MODEL --out FILE [--kind cs|me] [--approx SPEC] [--method M] [--h H] [--force]`` does.
 
     ``approx`` None keeps exact delays in a co-simulation FMU; a model-exchange FMU of a model with
-    delays needs ``--approx`` (``auto`` chooses for 50 Hz).
+    delays needs ``--approx`` (``auto`` chooses for 50 Hz). ``method`` None: ``rk4`` for a
+    co-simulation FMU; a model-exchange FMU uses none (giving one warns).
     """
     return fmu(model, out, kind=kind, method=method, h=h, delays=approx, overwrite=force)

@@ -328,3 +328,182 @@ def test_inputs_set_between_steps_are_held_over_each_step(fmus, tmp_path):
     np.testing.assert_allclose(got, want, rtol=1e-9)
     a.terminate()
     a.freeInstance()
+
+
+# ---------------------------------------------------------------------------
+# linear multistep methods in co-simulation FMUs (paper 2: the starter at every start and stop)
+# ---------------------------------------------------------------------------
+
+LMM = ("ab3", "bdf2", "trapezoid")
+
+
+def stop_model(name="stop", k=2.0):
+    """A DAE with a lower stop on x that the transient reaches (u = 0.1) and leaves again (u = 1)."""
+    m = ls.Model(name)
+    k = m.parameter("k", k)
+    x = m.state("x", 1.0, unit="m")
+    v = m.state("v", 0.0, unit="m/s")
+    u = m.input("u", 0.1, unit="m")
+    z = m.algebraic("z", 0.0)
+    m.ode(x, v - 0.1 * z)
+    m.ode(v, -k * (x - u) - 0.5 * v)
+    m.alg(z ** 3 + z - x)
+    m.limit(x, lo=0.4)
+    m.output("y", x + z)
+    return m
+
+
+@pytest.fixture(scope="module")
+def lmm_fmus(tmp_path_factory):
+    d = tmp_path_factory.mktemp("fmu_lmm")
+    out = {M: write_fmu(stop_model(), d / f"{M}.fmu", kind="cs", method=M, h=H, name=f"stop_{M}")
+           for M in LMM}
+    out["ab2_pade"] = write_fmu(loop_model(name="loop_ab2"), d / "ab2.fmu", kind="cs", method="ab2", h=H,
+                                delays="pade:2")
+    return out
+
+
+def _lmm_slave(path, tmp_path, label, u=0.1, start=None):
+    s, vr = _slave(path, tmp_path, label)
+    s.setupExperiment(startTime=0.0)
+    s.setReal([vr["u"]] + [vr[n] for n in (start or {})], [u] + list((start or {}).values()))
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    return s, vr
+
+
+def _steps(s, vr, t0, n, names=("x", "v", "z", "y")):
+    rows = []
+    for i in range(n):
+        s.doStep(t0 + i * H, H)
+        rows.append(s.getReal([vr[nm] for nm in names]))
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("M", LMM)
+def test_cs_multistep_validates_and_equals_simulate(lmm_fmus, M):
+    p = lmm_fmus[M]
+    assert fmpy.validation.validate_fmu(p) == []
+    md = fmpy.read_model_description(p)
+    assert f"fixed-step {M}" in md.description and float(md.defaultExperiment.stepSize) == H
+    assert ("starter rk4" in md.description) == (ls.method(M).steps > 1)
+    names = ["x", "v", "z", "y"]
+    r = _run(p, 1.5, 5 * H, names, start_values={"u": 0.2, "k": 2.5})
+    ref = simulate(stop_model(k=2.5), 1.5, method=M, h=H, inputs={"u": 0.2})
+    _assert_close(r, ref, names, 1e-9, stride=5)
+    assert ref["x"].min() == pytest.approx(0.4) and ref["x"][-1] == pytest.approx(0.4)  # the stop is reached
+    if ls.method(M).steps > 1:  # the starter restarted there (a one-step method needs no history)
+        assert "2 start(s)" in " ".join(ref.notes)
+        assert ref.cost["starter_steps"] == 2 * (ls.method(M).steps - 1)
+
+
+def test_cs_multistep_with_approximated_delays(lmm_fmus):
+    r = _run(lmm_fmus["ab2_pade"], 1.0, 10 * H, ["x", "y"])
+    ref = simulate(loop_model(), 1.0, method="ab2", h=H, delays="pade:2")
+    _assert_close(r, ref, ["x", "y"], 1e-9, stride=10)
+    assert ref["x"].min() == pytest.approx(0.4)
+
+
+@pytest.mark.parametrize("M", ["ab3", "bdf2"])
+def test_cs_multistep_inputs_between_steps_and_leaving_the_stop(lmm_fmus, tmp_path, M):
+    from lpre_sym.multistep import multistep_stepper
+    from lpre_sym.stepper import consistent_z
+    m = stop_model()
+    st = multistep_stepper(m, M, H)  # the reference: lpre_sym's step graph, input held over each step
+    s = m.system()
+    n = 2000
+    uk = np.where(np.arange(n) < 1000, 0.1, 1.0) + 0.05 * np.sin(np.arange(n) / 13.0)
+    z0 = consistent_z(s, s.x0, s.z0, [uk[0]], s.p0)  # as the FMU starts
+    x, hist = s.x0, st.initial_history(s.x0, z0, [uk[0]], s.p0)
+    want = []
+    for k in range(n):
+        x, hist, z, _, y = st.step(x, hist, uk[k], s.p0, k * H)
+        want.append([float(x[0]), float(x[1]), float(z[0]), float(y[0])])
+    want = np.array(want)
+    starts = float(hist[st.hist_slices["starts"]][0])
+    # the stop is reached, rests and is left; ab3 restarts at both switches, bdf2 (implicit) at the first
+    assert want[:, 0].min() == pytest.approx(0.4) and want[-1, 0] > 0.41
+    assert starts == (3 if M == "ab3" else 2)
+    a, vr = _slave(lmm_fmus[M], tmp_path, f"in_{M}")
+    a.setupExperiment(startTime=0.0)
+    a.setReal([vr["u"]], [uk[0]])
+    a.enterInitializationMode()
+    a.exitInitializationMode()
+    got = []
+    for k in range(n):
+        a.setReal([vr["u"]], [uk[k]])
+        a.doStep(k * H, H)
+        got.append(a.getReal([vr["x"], vr["v"], vr["z"], vr["y"]]))
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+    a.terminate()
+    a.freeInstance()
+
+
+@pytest.mark.parametrize("M", ["ab3", "bdf2"])
+@pytest.mark.parametrize("n1", [1, 905])  # inside the first start; just before the stop (the restart)
+def test_cs_multistep_fmu_state_and_reset(lmm_fmus, tmp_path, M, n1):
+    n2 = 20
+    a, vr = _lmm_slave(lmm_fmus[M], tmp_path, f"a_{M}_{n1}")
+    a.doStep(0.0, n1 * H)
+    st = a.getFMUstate()
+    blob = a.serializeFMUstate(st)
+    ya = _steps(a, vr, n1 * H, n2)
+    a.setFMUstate(st)
+    assert np.array_equal(_steps(a, vr, n1 * H, n2), ya)
+    # another instance with a history of its own (other input, other points) takes the whole saved one
+    b, _ = _lmm_slave(lmm_fmus[M], tmp_path, f"b_{M}_{n1}", u=0.7)
+    yb_own = _steps(b, vr, 0.0, 300)
+    b.setFMUstate(b.deSerializeFMUstate(blob))
+    assert np.array_equal(_steps(b, vr, n1 * H, n2), ya)
+    ref = simulate(stop_model(), (n1 + n2) * H, method=M, h=H)
+    want = np.column_stack([ref[nm][n1 + 1:] for nm in ("x", "v", "z", "y")])
+    np.testing.assert_allclose(ya, want, rtol=1e-9, atol=1e-12)
+    assert np.max(np.abs(yb_own[-1] - ya[0])) > 1e-2  # b's own history was another one
+    # fmi2Reset: the starter again, as in a fresh instance
+    a.reset()
+    a.setupExperiment(startTime=0.0)
+    a.setReal([vr["u"]], [0.1])
+    a.enterInitializationMode()
+    a.exitInitializationMode()
+    c, _ = _lmm_slave(lmm_fmus[M], tmp_path, f"c_{M}_{n1}")
+    ra, rc = _steps(a, vr, 0.0, 10), _steps(c, vr, 0.0, 10)
+    assert np.array_equal(ra, rc)
+    want = np.column_stack([ref[nm][1:11] for nm in ("x", "v", "z", "y")])
+    np.testing.assert_allclose(ra, want, rtol=1e-9, atol=1e-12)
+    a.freeFMUstate(st)
+    for s in (a, b, c):
+        s.terminate()
+        s.freeInstance()
+
+
+def test_multistep_method_choices_are_checked(tmp_path):
+    from lpre_sym.errors import LpreWarning
+    with pytest.raises(DelayError, match="delays=SPEC.*exact as ring buffers"):  # approximate, or Runge-Kutta
+        write_fmu(loop_model(), tmp_path / "a.fmu", kind="cs", method="ab3")
+    with pytest.raises(SpecError, match="valid names"):
+        write_fmu(stop_model(), tmp_path / "a.fmu", kind="me", method="bdf3")
+    assert not (tmp_path / "a.fmu").exists()
+    # model exchange: the importer integrates; a method given is not used, says so and is not claimed
+    with pytest.warns(LpreWarning, match="not used by a model-exchange FMU"):
+        p = write_fmu(dae_model("dae_me2"), tmp_path / "me.fmu", kind="me", method="bdf2", delays="pade:2")
+    with zipfile.ZipFile(p) as z:
+        assert "bdf2" not in z.read("modelDescription.xml").decode()
+        assert "bdf2" not in z.read("sources/lpre_fmu_config.h").decode()
+    assert fmpy.validation.validate_fmu(p) == []
+
+
+def test_cli_fmu_with_a_multistep_method(tmp_path, capsys):
+    from lpre_sym.cli import main
+    mf = tmp_path / "lag.py"
+    mf.write_text("import lpre_sym as ls\n\n\ndef build(tau=0.5):\n    m = ls.Model('lag')\n"
+                  "    x = m.state('x', 0.0)\n    u = m.input('u', 1.0)\n    m.ode(x, (u - x) / tau)\n"
+                  "    m.output('y', x)\n    return m\n")
+    out = tmp_path / "lag.fmu"
+    assert main(["fmu", str(mf), "--out", str(out), "--method", "bdf2", "--h", "0.01"]) == 0
+    assert "bdf2" in fmpy.read_model_description(str(out)).description
+    r = _run(str(out), 1.0, 0.05, ["y"])
+    ref = simulate(ls.load_model(str(mf)), 1.0, method="bdf2", h=0.01)
+    _assert_close(r, ref, ["y"], 1e-9, stride=5)
+    capsys.readouterr()
+    assert main(["fmu", str(mf), "--out", str(out), "--kind", "me", "--method", "bdf2"]) == 0
+    assert "--method bdf2 is not used by a model-exchange FMU" in capsys.readouterr().err
