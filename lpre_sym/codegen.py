@@ -725,6 +725,14 @@ def _multistep_kernel(t: _Target) -> _Kernel:
             a(f"  if ({v} > {_cnum(hi)} && x[{i}] < {_cnum(hi)}) arrived = 1;\n  {v} = fmin({v}, {_cnum(hi)});\n")
     if t.limits and t.ny:
         a(f"  arg[0] = x_next; res[0] = inst->y;\n" + call(f_out))
+    if k > 1 and t.limits:   # leaving a stop in a step of the formula restarts the history too
+        conds = []
+        for i, lo, hi in t.limits:
+            if math.isfinite(lo):
+                conds.append(f"(x[{i}] <= {_cnum(lo)} && x_next[{i}] > {_cnum(lo)})")
+            if math.isfinite(hi):
+                conds.append(f"(x[{i}] >= {_cnum(hi)} && x_next[{i}] < {_cnum(hi)})")
+        a(f"  if (!start && ({' || '.join(conds)})) arrived = 1;\n")
     # the history, shifted by one step: x_{n-1} <- x_n, f_{n-1} <- f_n, ...
     if k > 1:
         a(f"  for (i = {(k - 1) * nx} - 1; i >= {nx}; --i) {{\n"

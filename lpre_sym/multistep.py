@@ -21,7 +21,9 @@ starter (RK4 by default, the method's
 that reaches a stop sets ``c = 1``; while it rests there its derivative in
 the history is 0 (the trajectory does not move); the step in which it leaves
 the stop (a kink of the solution) is the starter's, and the history restarts
-from there.  The two branches are separate Functions chosen per step by
+from there; an implicit formula, whose derivative is taken at the new point,
+can leave the stop in a step of its own, and then the history restarts from
+the point after it.  The two branches are separate Functions chosen per step by
 ``casadi.Function.conditional``, so a starter step costs its own
 right-hand-side evaluations and an Adams step one; the generated C branches
 the same way (:mod:`lpre_sym.codegen`).
@@ -224,10 +226,13 @@ def _build(s, lmm: LinearMultistep, starter: ButcherTableau, h: float, newton_it
         for f in fl:
             bad = ca.fmax(bad, f)
         status = ca.if_else(finite, bad, 2)
-        # limits after the finiteness check; reaching a stop restarts the history
+        # limits after the finiteness check; reaching a stop restarts the history, and so does leaving
+        # one inside a step of the formula (an implicit formula can, from the derivative at the new point)
         x_cl, arrived = _clamp(x_new, xn, s.limits)
         if x_cl is not x_new:
             y_new = Fy(x_cl, z_new, u1, p)
+        if not is_start:
+            arrived = ca.logic_or(arrived, _left(xn, x_cl, s.limits))
         c_new = ca.if_else(arrived, 1, ca.fmin(c + 1, k))
         counters = [n_st + 1, n_starts + (c < 1.5)] if is_start else [n_st, n_starts]
         parts = X[:k - 1] + ([fn] + Fp[:k - 2] if k > 1 else []) + [z_new, c_new] + counters
@@ -276,6 +281,17 @@ def _at_stops(xn, fn, limits):
             departing = ca.logic_or(departing, ca.logic_and(xn[i] >= hi, parts[i] < 0))
         parts[i] = ca.if_else(rest, 0, parts[i])
     return ca.vertcat(*parts), departing
+
+
+def _left(x_old, x_new, limits):
+    """Whether a state that was at a stop is off it after the step."""
+    out = ca.MX(0)
+    for i, lo, hi in limits:
+        if math.isfinite(lo):
+            out = ca.logic_or(out, ca.logic_and(x_old[i] <= lo, x_new[i] > lo))
+        if math.isfinite(hi):
+            out = ca.logic_or(out, ca.logic_and(x_old[i] >= hi, x_new[i] < hi))
+    return out
 
 
 def _clamp(x_new, x_old, limits):

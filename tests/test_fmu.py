@@ -421,9 +421,10 @@ def test_cs_multistep_inputs_between_steps_and_leaving_the_stop(lmm_fmus, tmp_pa
         want.append([float(x[0]), float(x[1]), float(z[0]), float(y[0])])
     want = np.array(want)
     starts = float(hist[st.hist_slices["starts"]][0])
-    # the stop is reached, rests and is left; ab3 restarts at both switches, bdf2 (implicit) at the first
+    # the stop is reached, rests and is left: the history restarts at both switches (ab3 by the starter's
+    # departure step, bdf2 after the step of its implicit formula that leaves the stop)
     assert want[:, 0].min() == pytest.approx(0.4) and want[-1, 0] > 0.41
-    assert starts == (3 if M == "ab3" else 2)
+    assert starts == 3
     a, vr = _slave(lmm_fmus[M], tmp_path, f"in_{M}")
     a.setupExperiment(startTime=0.0)
     a.setReal([vr["u"]], [uk[0]])

@@ -541,3 +541,27 @@ def test_compiled_stepper_names_a_wrong_sized_argument(tmp_path, monkeypatch):
         js.simulate([0.0, 1.0], hist0[:-1], np.zeros((5, 1)), [])
     X, Z, st = js.simulate([0.0, 1.0], hist0, np.full((5, 1), 0.2), [])
     assert X.shape == (5, 2) and not st.any()
+
+
+@pytest.mark.parametrize("jit", [False, pytest.param(True, marks=needs_cc)])
+def test_implicit_formula_leaving_a_stop_restarts_the_history(jit, tmp_path, monkeypatch):
+    # BDF2 takes the derivative at the new point, so its own formula leaves the stop (at x_n the state
+    # still rests); the points before belong to the stop, so the history restarts after that step
+    monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path / "cache"))
+    m = ls.Model("stop")
+    x = m.state("x", 0.0)
+    u = m.input("u", 1.0)
+    m.ode(x, u - x)
+    m.limit(x, hi=0.3)
+    inputs = {"u": lambda t: 1.0 if t < 1.5 else 0.0}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = simulate(m, 3.0, method="bdf2", h=0.01, inputs=inputs, jit=jit)
+        ref = simulate(m, 3.0, method="rk4", h=0.01, inputs=inputs)
+    assert "3 start(s)" in " ".join(r.notes) and r.cost["starter_steps"] == 3
+    k_leave = int(np.argmax((r.t > 1.0) & (r["x"] < 0.3 - 1e-12)))
+    assert r["x"][k_leave - 1] == pytest.approx(0.3) and r["x"][k_leave] < 0.3
+    # exact solution after the drop at 1.5: 0.3 e^{-(t - 1.5)}; BDF2 is second order
+    late = r.t > 1.6
+    assert np.max(np.abs(r["x"][late] - 0.3 * np.exp(-(r.t[late] - 1.5)))) < 2e-3
+    assert np.max(np.abs(r["x"] - ref["x"])) < 2e-3
