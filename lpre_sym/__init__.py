@@ -26,7 +26,7 @@ from .errors import (LpreError, ModelError, UnbalancedModelError, StructuralSing
 from .errors import MissingDependencyError  # noqa: F401
 from .errors import ArgumentTypeError  # noqa: F401
 from .errors import ExecutorError  # noqa: F401
-from .errors import OutputExistsError  # noqa: F401
+from .errors import OutputExistsError, UnknownNameError  # noqa: F401
 from .model import Model, Component, System, Delay, load_model, bundled_models  # noqa: F401
 from .steady import steady_state, OperatingPoint  # noqa: F401
 from .linear import (linearize, LinearModel, Mode, modes, freqresp,  # noqa: F401
@@ -111,7 +111,7 @@ __all__ = sorted([
     "DelayError", "SpecError", "ModelFileError", "ConvergenceError", "SimulationError", "SpectrumError",
     "CompilerError", "LpreWarning", "UnstableApproximantWarning", "StepSizeWarning", "InputSamplingWarning",
     "MissingDependencyError", "ArgumentTypeError", "ExecutorError", "OutputExistsError",
-    "Model", "Component", "System", "Delay", "load_model", "bundled_models",
+    "UnknownNameError", "Model", "Component", "System", "Delay", "load_model", "bundled_models",
     "steady_state", "OperatingPoint", "linearize", "LinearModel", "Mode", "modes", "freqresp",
     "delayed_linearization", "DelayedLinearization", "approximate",
 ] + list(_LAZY))

@@ -46,7 +46,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from .errors import (CompilerError, ConvergenceError, LpreError, MissingDependencyError, ModelError,
+from .errors import (OutputExistsError, CompilerError, ConvergenceError, LpreError, MissingDependencyError, ModelError,
                      SimulationError, SpectrumError)
 
 EXIT_CODES = """exit codes:
@@ -239,13 +239,13 @@ def _publish(path: str, write, *, force: bool, binary: bool = False) -> str:
     if os.path.isdir(path):
         raise IsADirectoryError(f"--out {path!r} is a directory; give a file name")
     if not force and os.path.lexists(path):
-        raise FileExistsError(f"{path!r} exists and this command did not write it; pass --force to replace it")
+        raise OutputExistsError(f"{path!r} exists and this command did not write it; pass --force to replace it")
     from ._io import atomic_write
 
     try:
         return atomic_write(path, write, binary=binary, overwrite=force)
     except FileExistsError:
-        raise FileExistsError(f"{path!r} exists and this command did not write it; pass --force to "
+        raise OutputExistsError(f"{path!r} exists and this command did not write it; pass --force to "
                               "replace it") from None
 
 
@@ -641,7 +641,7 @@ def cmd_sweep(args):
         if os.path.isdir(out):
             raise IsADirectoryError(f"--out {out!r} is a directory; give a file name")
         if os.path.lexists(out) and not args.force:
-            raise FileExistsError(f"{out!r} exists and this command did not write it; pass --force to replace it")
+            raise OutputExistsError(f"{out!r} exists and this command did not write it; pass --force to replace it")
     sw = sweep(m, grid, approx=args.approx or ("auto" if m.delays else None), f_max=args.f_max,
                on_error=args.on_error, max_points=max_points)
     if out is not None:

@@ -136,12 +136,12 @@ def _target_from_stepper(st, name: Optional[str] = None) -> _Target:
     fn = getattr(st, "step", None)
     s = getattr(st, "system", None)
     if not isinstance(fn, ca.Function) or s is None:
-        raise TypeError(f"expected an lpre_sym Model, System or Stepper, got {type(st).__name__}")
+        raise ArgumentTypeError(f"expected an lpre_sym Model, System or Stepper, got {type(st).__name__}")
     if fn.n_in() != 5 or fn.n_out() < 4:
-        raise TypeError(f"the step Function must be step(x, hist, u, p, t) -> (x_next, hist_next, z_next, "
+        raise ArgumentTypeError(f"the step Function must be step(x, hist, u, p, t) -> (x_next, hist_next, z_next, "
                         f"status, ...); got {fn.n_in()} inputs and {fn.n_out()} outputs")
     if not fn.is_a("SXFunction") and not _is_multistep(st):
-        raise TypeError("the step Function must be a pure SX Function (no rootfinder or MX nodes) "
+        raise ArgumentTypeError("the step Function must be a pure SX Function (no rootfinder or MX nodes) "
                         "to generate self-contained C")
     if fn.n_out() == 4:  # no outputs y
         xs = fn.sx_in()
@@ -183,7 +183,7 @@ def _target_from_stepper(st, name: Optional[str] = None) -> _Target:
             for i in range(*sl[dn].indices(st.nhist)):
                 parts[i] = e_und[k]
         if any(v is None for v in parts):
-            raise TypeError("the stepper's hist_slices do not cover its history; cannot generate C for it")
+            raise ArgumentTypeError("the stepper's hist_slices do not cover its history; cannot generate C for it")
         hist0 = ca.Function("hist0", [s.x, s.z, s.u, s.p, t0], [ca.vertcat(*parts)],
                             ["x", "z", "u", "p", "t0"], ["hist"])
     lengths = getattr(st, "hist_len", {}) or {}

@@ -23,6 +23,7 @@ import time
 import numpy as np
 
 from ._io import atomic_write
+from .errors import OutputExistsError
 
 SCHEMES = ("auto", "taylor0:1", "pade:1", "pade:2", "chain:4*pade:1", "pade:4")
 MANIFEST = ".lpre_sym-generated"
@@ -43,7 +44,7 @@ class _Out:
     def path(self, name):
         p = os.path.join(self.dir, name)
         if os.path.exists(p) and name not in self.owned:
-            raise FileExistsError(f"{p} exists and was not written by lpre_sym; move it away or choose "
+            raise OutputExistsError(f"{p} exists and was not written by lpre_sym; move it away or choose "
                                   "another --out directory")
         return p
 

@@ -25,6 +25,7 @@ class                          built-in base               raised when
 ``MissingDependencyError``     ``ImportError``             an optional package (pandas, xarray) is absent
 ``ExecutorError``              ``RuntimeError``            an executor lost work (``.partial`` keeps the rest)
 ``OutputExistsError``          ``FileExistsError``         a file to write exists (``overwrite=True``)
+``UnknownNameError``           ``KeyError``                a name that is not a variable (with "did you mean")
 =============================  ==========================  =========================================
 
 Warnings: ``LpreWarning`` (base, ``UserWarning``), ``UnstableApproximantWarning``,
@@ -40,7 +41,7 @@ __all__ = [
     "UndeclaredSymbolError", "DelayError", "SpecError", "ModelFileError", "ArgumentTypeError",
     "ConvergenceError", "SimulationError", "SpectrumError", "CompilerError",
     "LpreWarning", "UnstableApproximantWarning", "StepSizeWarning", "InputSamplingWarning",
-    "MissingDependencyError", "ExecutorError", "OutputExistsError",
+    "MissingDependencyError", "ExecutorError", "OutputExistsError", "UnknownNameError",
     "suggest", "check_real", "check_int", "check_mapping",
 ]
 
@@ -83,6 +84,13 @@ class ArgumentTypeError(SpecError, TypeError):
 
 class OutputExistsError(LpreError, FileExistsError):
     """A file to be written exists and was not to be replaced (pass ``overwrite=True`` to replace it)."""
+
+
+class UnknownNameError(LpreError, KeyError):
+    """A name that is not a variable of the model or result (also a ``KeyError``, as for a mapping)."""
+
+    def __str__(self):   # the message itself, not KeyError's quoted repr of it
+        return str(self.args[0]) if self.args else ""
 
 
 class ConvergenceError(LpreError, RuntimeError):

@@ -35,7 +35,7 @@ from .errors import (
     UndeclaredSymbolError,
     suggest,
 )
-from .errors import _as_real, _shown, check_real
+from .errors import UnknownNameError, _as_real, _shown, check_real
 
 __all__ = ["Model", "Component", "System", "Delay", "load_model", "bundled_models"]
 
@@ -458,7 +458,7 @@ class Model(_Declarations):
             return self._vars[name].sym
         if name in self._outputs:
             return self._outputs[name]
-        raise KeyError(f"{name!r} is not declared in model {self.name!r}" + _suggest(name, self._vars))
+        raise UnknownNameError(f"{name!r} is not declared in model {self.name!r}" + _suggest(name, self._vars))
 
     # -- views ----------------------------------------------------------------
     def _names(self, kind):
@@ -521,7 +521,7 @@ class Model(_Declarations):
         if name in self._outputs:
             unit, doc = self._output_meta.get(name, (None, None))
             return dict(kind="output", name=name, value=None, unit=unit, doc=doc)
-        raise KeyError(f"{name!r} is not declared in model {self.name!r}" + _suggest(name, self._vars))
+        raise UnknownNameError(f"{name!r} is not declared in model {self.name!r}" + _suggest(name, self._vars))
 
     def __contains__(self, name):
         return name in self._vars or name in self._outputs
@@ -859,7 +859,7 @@ class System:
             if name in names:
                 return kind, names.index(name)
         pool = self.x_names + self.z_names + self.u_names + self.p_names + self.y_names
-        raise KeyError(f"{name!r} is not a variable of model {self.name!r}" + _suggest(name, pool))
+        raise UnknownNameError(f"{name!r} is not a variable of model {self.name!r}" + _suggest(name, pool))
 
     def fingerprint(self, *extra) -> str:
         """A hash of the equations, names and values (for caches of generated code)."""

@@ -40,7 +40,7 @@ from .errors import (
     SpecError,
     StepSizeWarning,
 )
-from .errors import _as_real, _shown, check_int, check_mapping, check_real
+from .errors import UnknownNameError, _as_real, _shown, check_int, check_mapping, check_real
 from .methods import METHODS, ButcherTableau, method as _method, step_advice
 from .model import Model, System, _suggest
 from .stepper import Stepper, build_stepper, consistent_z
@@ -100,7 +100,7 @@ class SimulationResult:
         try:
             return self.values[name]
         except KeyError:
-            raise KeyError(f"{name!r} is not a variable of this result" + _suggest(name, self.values)) from None
+            raise UnknownNameError(f"{name!r} is not a variable of this result" + _suggest(name, self.values)) from None
 
     def __contains__(self, name):
         return name in self.values

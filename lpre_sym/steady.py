@@ -17,7 +17,7 @@ import numpy as np
 
 from ._numerics import (NONFINITE_START, OK, check_budget, check_tolerance, failure_report, kernels, newton,
                         newton_dense_or_sparse)
-from .errors import ConvergenceError, ModelError, suggest
+from .errors import ConvergenceError, ModelError, UnknownNameError, suggest
 from .model import System
 from .errors import _as_real, _shown, check_mapping
 from .model import as_system
@@ -64,7 +64,7 @@ class OperatingPoint:
         try:
             return self.values[name]
         except KeyError:
-            raise KeyError(f"{name!r} is not a variable of model {self.system.name!r}"
+            raise UnknownNameError(f"{name!r} is not a variable of model {self.system.name!r}"
                            + suggest(name, self.values)) from None
 
     def __contains__(self, name):

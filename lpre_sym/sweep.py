@@ -420,7 +420,7 @@ def _dispatch(kernel, chunks, scale, executor, bar):
                 bar.update(len(chunks[i]))
         return out, errors
     if not hasattr(executor, "submit"):
-        raise TypeError(f"executor= must be a concurrent.futures executor or a dask.distributed.Client, "
+        raise ArgumentTypeError(f"executor= must be a concurrent.futures executor or a dask.distributed.Client, "
                         f"got {type(executor).__name__}")
     from concurrent.futures import as_completed
     futs, refused = [], {}
@@ -596,7 +596,7 @@ class SweepResult:
     def grid(self, values) -> np.ndarray:
         """Per-point ``values`` reshaped to the grid (axes in key order)."""
         if self.axes is None:
-            raise ValueError("this sweep was run on points=, not a grid; it has no grid shape")
+            raise SpecError("this sweep was run on points=, not a grid; it has no grid shape")
         values = np.asarray(values)
         return values.reshape(self.shape + values.shape[1:])
 
@@ -660,7 +660,7 @@ class SweepResult:
         """
         idx, ix, iy = self._plane(param_x, param_y)
         if self._evaluator is None:
-            raise ValueError("this result has no model attached (loaded from a file?); rerun sweep() to refine")
+            raise SpecError("this result has no model attached (loaded from a file?); rerun sweep() to refine")
         st, cv = self.stable, self.converged
         pairs = []
         for axis in (0, 1):

@@ -338,7 +338,7 @@ ERRORS = [
     ("unknown guess name", unknown_guess, ModelError, ValueError, ["xx", "did you mean 'x'"]),
     ("unknown output, freqresp", unknown_output_freqresp, ModelError, ValueError, ["yy", "did you mean 'y'"]),
     ("unknown input, freqresp", unknown_input_freqresp, ModelError, ValueError, ["uu"]),
-    ("unknown name in a result", unknown_result_name, KeyError, KeyError, ["xq"]),
+    ("unknown name in a result", unknown_result_name, ls.UnknownNameError, KeyError, ["xq"]),
     ("NaN frequency", nonfinite_freqs, SpecError, ValueError, ["freqs_hz", "finite"]),
     ("NaN f_max, modes", modes_nonfinite_fmax, SpecError, ValueError, ["f_max", "nan"]),
     ("NaN eigenvalue, modes", modes_nonfinite_eigenvalue, SpecError, ValueError, ["eigenvalue", "nan"]),
@@ -365,8 +365,7 @@ def test_user_error(build, exc, base, words):
         build()
     err = info.value
     assert isinstance(err, base)
-    if base is not KeyError:
-        assert isinstance(err, LpreError), f"{type(err).__name__} is not an LpreError"
+    assert isinstance(err, LpreError), f"{type(err).__name__} is not an LpreError"
     msg = str(err)
     for w in words:
         assert w in msg, f"{w!r} not in message: {msg}"
@@ -529,3 +528,16 @@ def test_forwarded_keywords_are_rejected(tmp_path):
         return lag().with_parameters(**params)
     with pytest.raises(TypeError, match="bogus_option"):
         _mod("simulate").inflation_check(build, 0.01, inflated=["k"], bogus_option=1)
+
+
+def test_unknown_names_are_lpre_errors_and_key_errors_with_a_plain_message():
+    m = ls.Model("lag")
+    x = m.state("x", 1.0)
+    m.ode(x, -x)
+    res = _mod("simulate").simulate(m, 0.01, h=1e-3)
+    op = ls.steady_state(m)
+    for lookup in (lambda: res["xx"], lambda: op["xx"], lambda: m.system().index("xx")):
+        with pytest.raises(ls.UnknownNameError) as info:
+            lookup()
+        assert isinstance(info.value, KeyError) and isinstance(info.value, LpreError)
+        assert str(info.value).startswith("'xx' is not") and "did you mean 'x'" in str(info.value)
