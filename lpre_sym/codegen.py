@@ -543,6 +543,33 @@ def _is_multistep(st) -> bool:
     return isinstance(getattr(st, "method", None), LinearMultistep)
 
 
+def _lu_solve_c(fname: str) -> str:
+    """C of ``static void FNAME(int n, double *A, double *b)``: A w = b in place by LU with partial pivoting.
+
+    Shared by the implicit multistep kernel and the model-exchange FMU (:mod:`lpre_sym.fmu`).
+    """
+    return (
+        f"/* A w = b in place, A column-major n x n (LU with partial pivoting; a zero pivot gives a\n"
+        f" * non-finite w, which the caller reports) */\n"
+        f"static void {fname}(int n, double *A, double *b) {{\n"
+        f"  int i, j, c;\n"
+        f"  for (c = 0; c < n; ++c) {{\n"
+        f"    int piv = c;\n    double big = fabs(A[c + c * n]), tmp;\n"
+        f"    for (i = c + 1; i < n; ++i) if (fabs(A[i + c * n]) > big) {{ big = fabs(A[i + c * n]); piv = i; }}\n"
+        f"    if (piv != c) {{\n"
+        f"      for (j = 0; j < n; ++j) {{ tmp = A[c + j * n]; A[c + j * n] = A[piv + j * n]; A[piv + j * n] = tmp; }}\n"
+        f"      tmp = b[c]; b[c] = b[piv]; b[piv] = tmp;\n    }}\n"
+        f"    for (i = c + 1; i < n; ++i) {{\n"
+        f"      double l = A[i + c * n] / A[c + c * n];\n"
+        f"      if (l == 0.0) continue;\n"
+        f"      for (j = c + 1; j < n; ++j) A[i + j * n] -= l * A[c + j * n];\n"
+        f"      b[i] -= l * b[c];\n    }}\n  }}\n"
+        f"  for (c = n - 1; c >= 0; --c) {{\n"
+        f"    double v = b[c];\n    for (j = c + 1; j < n; ++j) v -= A[c + j * n] * b[j];\n"
+        f"    b[c] = v / A[c + c * n];\n  }}\n}}\n\n"
+    )
+
+
 def _multistep_kernel(t: _Target) -> _Kernel:
     """A linear multistep step in C: the starter's stages or the multistep formula, chosen per step.
 
@@ -597,24 +624,7 @@ def _multistep_kernel(t: _Target) -> _Kernel:
     L = []
     a = L.append
     if lmm.implicit:
-        a(f"/* A w = b in place, A column-major n x n (LU with partial pivoting; a zero pivot gives a\n"
-          f" * non-finite w, which the step reports) */\n"
-          f"static void {N}_lu_solve(int n, double *A, double *b) {{\n"
-          f"  int i, j, c;\n"
-          f"  for (c = 0; c < n; ++c) {{\n"
-          f"    int piv = c;\n    double big = fabs(A[c + c * n]), tmp;\n"
-          f"    for (i = c + 1; i < n; ++i) if (fabs(A[i + c * n]) > big) {{ big = fabs(A[i + c * n]); piv = i; }}\n"
-          f"    if (piv != c) {{\n"
-          f"      for (j = 0; j < n; ++j) {{ tmp = A[c + j * n]; A[c + j * n] = A[piv + j * n]; A[piv + j * n] = tmp; }}\n"
-          f"      tmp = b[c]; b[c] = b[piv]; b[piv] = tmp;\n    }}\n"
-          f"    for (i = c + 1; i < n; ++i) {{\n"
-          f"      double l = A[i + c * n] / A[c + c * n];\n"
-          f"      if (l == 0.0) continue;\n"
-          f"      for (j = c + 1; j < n; ++j) A[i + j * n] -= l * A[c + j * n];\n"
-          f"      b[i] -= l * b[c];\n    }}\n  }}\n"
-          f"  for (c = n - 1; c >= 0; --c) {{\n"
-          f"    double v = b[c];\n    for (j = c + 1; j < n; ++j) v -= A[c + j * n] * b[j];\n"
-          f"    b[c] = v / A[c + c * n];\n  }}\n}}\n\n")
+        a(_lu_solve_c(f"{N}_lu_solve"))
     a(f"static int {N}_advance({N}_instance *inst, const double *u, const double *p, double *x_next) {{\n"
       f"  const double *x = inst->x;\n  double *hist = inst->hist;\n"
       f"  double fn[{nxd}];\n")

@@ -508,3 +508,85 @@ def test_cli_fmu_with_a_multistep_method(tmp_path, capsys):
     capsys.readouterr()
     assert main(["fmu", str(mf), "--out", str(out), "--kind", "me", "--method", "bdf2"]) == 0
     assert "--method bdf2 is not used by a model-exchange FMU" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------
+# model exchange: the numeric Newton (CasADi's g and dg/dz, the LU in the wrapper)
+# ---------------------------------------------------------------------------
+
+def ring_model(n=30, name=None, c=0.1):
+    """A DAE whose n algebraic variables are one coupled nonlinear block (a ring: each equation
+    couples z_i with both neighbours), driven by the states; x2 feels the block through z_{n-1}."""
+    m = ls.Model(name or f"ring{n}")
+    x1 = m.state("x1", 1.0)
+    x2 = m.state("x2", 0.0)
+    u = m.input("u", 0.5)
+    c = m.parameter("c", c)
+    z = [m.algebraic(f"z{i}", 0.0) for i in range(n)]
+    for i in range(n):
+        m.alg(z[i] ** 3 + 3 * z[i] - 0.5 * z[i - 1] - 0.5 * z[(i + 1) % n] - x1 * (1 + 0.01 * i) - c * x2,
+              name=f"ring{i}")
+    m.ode(x1, -x1 + u - 0.2 * z[n // 2])
+    m.ode(x2, x1 - x2 - c * z[-1] ** 2)
+    m.output("y", z[0] + z[n // 2])
+    return m
+
+
+def _fx_size(path, mid):
+    with zipfile.ZipFile(path) as z:
+        return z.getinfo(f"sources/{mid}_fx.c").file_size
+
+
+def test_me_coupled_algebraic_block_equals_idas(tmp_path):
+    m = ring_model(30)
+    p = write_fmu(m, tmp_path / "ring30.fmu", kind="me")
+    assert fmpy.validation.validate_fmu(p) == []
+    names = ["x1", "x2", "z0", "z17", "z29", "y"]
+    r = _run(p, 2.0, 1e-2, names, relative_tolerance=1e-9, start_values={"u": 1.5, "c": 0.3})
+    ref = simulate(ring_model(30, c=0.3), 2.0, method="idas", h=1e-2, inputs={"u": 1.5}, rtol=1e-10, atol=1e-12)
+    _assert_close(r, ref, names, 1e-5)
+    assert np.ptp(ref["z17"]) > 0.1 and np.ptp(ref["x2"]) > 0.1  # a real transient of the whole block
+    # the generated C grows with the Jacobian's nonzeros, not as the symbolic solve's O(nz^3)
+    # (the CasADi ca.solve Newton it replaces: 33580 -> 201928 bytes for nz = 10 -> 30)
+    p10 = write_fmu(ring_model(10), tmp_path / "ring10.fmu", kind="me")
+    assert _fx_size(p, "ring30") < 3.5 * _fx_size(p10, "ring10")
+
+
+def _model(path, tmp_path, label, log=None):
+    from fmpy.fmi2 import FMU2Model
+    md = fmpy.read_model_description(path)
+    unz = fmpy.extract(path, unzipdir=str(tmp_path / label))
+    s = FMU2Model(guid=md.guid, unzipDirectory=unz, modelIdentifier=md.modelExchange.modelIdentifier,
+                  instanceName=label)
+    s.instantiate(callbacks=_callbacks(log if log is not None else []))
+    return s, {v.name: v.valueReference for v in md.modelVariables}, md
+
+
+def test_me_newton_failure_names_the_equation(tmp_path):
+    m = ls.Model("nosol")
+    x = m.state("x", 1.0)
+    u = m.input("u", -1.0)
+    z = m.algebraic("z", 0.5)
+    w = m.algebraic("w", 0.0)
+    m.ode(x, u * x - z)
+    m.alg(w - x, name="copy")
+    m.alg(z ** 2 - w, name="root")   # z = sqrt(x): no real root once x < 0
+    p = write_fmu(m, tmp_path / "nosol.fmu", kind="me")
+    log = []
+    s, vr, _ = _model(p, tmp_path, "nosol", log)
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    assert s.getReal([vr["z"]])[0] == pytest.approx(1.0, rel=1e-12)
+    s.enterContinuousTimeMode()
+    import ctypes
+    s.setContinuousStates((ctypes.c_double * 1)(-0.25), 1)
+    with pytest.raises(Exception, match="fmi2GetDerivatives"):
+        s.getDerivatives((ctypes.c_double * 1)(), 1)
+    msg = log[-1][1]
+    assert "did not converge" in msg and "|root|" in msg and "equation 2 of 2" in msg, msg
+    # recoverable: a point with a root is solved again
+    s.setContinuousStates((ctypes.c_double * 1)(4.0), 1)
+    assert s.getReal([vr["z"]])[0] == pytest.approx(2.0, rel=1e-12)
+    s.terminate()
+    s.freeInstance()

@@ -4,7 +4,9 @@
  * names, start values) is in lpre_fmu_config.h; the numerics are in the lpre_sym-generated
  * C of the model: for co-simulation the fixed-step stepper of lpre_sym codegen (@M@.h: its
  * instance API keeps the exact-delay ring buffers), for model exchange CasADi's C of the
- * right-hand side (@M@_fx.c). Every function works on its own instance: no global mutable state.
+ * right-hand side (@M@_fx.c): f, y, the residual g of a DAE with its Jacobian dg/dz (the algebraic
+ * variables are solved here by Newton's method with a dense LU), and their forward-mode derivatives
+ * for fmi2GetDirectionalDerivative. Every function works on its own instance: no global mutable state.
  */
 #include <math.h>
 #include <stdarg.h>
@@ -26,8 +28,9 @@ int @M@_fx_yinit(const double **arg, double **res, int *iw, double *w, int mem);
 #if !LPREFMU_CS
 int @M@_fx_ode(const double **arg, double **res, int *iw, double *w, int mem);
 #if LPREFMU_NZ > 0
-int @M@_fx_newton(const double **arg, double **res, int *iw, double *w, int mem);
+int @M@_fx_alg(const double **arg, double **res, int *iw, double *w, int mem);
 #endif
+int @M@_fx_fwd(const double **arg, double **res, int *iw, double *w, int mem);
 #endif
 
 #if LPREFMU_CS
@@ -66,6 +69,13 @@ typedef struct {
   int p_fixed[LPREFMU_DIM(LPREFMU_NP)];  /* 1: the value is fixed at export (it sets an exact delay, or the C code has it frozen) */
 #if LPREFMU_CS
   int pmap[LPREFMU_DIM(LPREFMU_CNP)];    /* parameter j of the C code is FMU parameter pmap[j] */
+#else
+  double zJ[LPREFMU_DIM(LPREFMU_NZ * LPREFMU_NZ)];  /* dg/dz dense column-major, overwritten by its LU */
+  double zJnz[LPREFMU_DIM(LPREFMU_JNNZ)];           /* its nonzeros as CasADi writes them */
+  double zg[LPREFMU_DIM(LPREFMU_NZ)];               /* g, overwritten by the Newton step */
+  int z_worst;                                      /* the failed solve: the equation of largest |g| */
+  double z_res;                                     /* ... and that |g| */
+  int z_singular;                                   /* ... and whether a step was not finite */
 #endif
 } lprefmu_comp;
 
@@ -125,26 +135,58 @@ static int lprefmu_finite(const double *v, int n) {
 
 /* ---- model exchange: z by Newton, then the derivatives and outputs ---- */
 #if !LPREFMU_CS
-static int lprefmu_solve_z(lprefmu_state *s) {
 #if LPREFMU_NZ > 0
-  int attempt, it;
+@LU_SOLVE@
+/* g and dg/dz at the instance's z (into c->zg, c->zJ); 0 if either is not finite */
+static int lprefmu_alg(lprefmu_comp *c) {
+  lprefmu_state *s = &c->s;
+  int j, k;
+  const double *in[4];
+  double *out[2];
+  in[0] = s->v + LPREFMU_OX; in[1] = s->v + LPREFMU_OZ; in[2] = s->v + LPREFMU_OU; in[3] = s->v + LPREFMU_OP;
+  out[0] = c->zg; out[1] = c->zJnz;
+  lprefmu_call(@M@_fx_alg, in, 4, out, 2);
+  memset(c->zJ, 0, sizeof c->zJ);
+  for (j = 0; j < LPREFMU_NZ; ++j)
+    for (k = lprefmu_jcol[j]; k < lprefmu_jcol[j + 1]; ++k) c->zJ[lprefmu_jrow[k] + j * LPREFMU_NZ] = c->zJnz[k];
+  return lprefmu_finite(c->zg, LPREFMU_NZ) && lprefmu_finite(c->zJ, LPREFMU_NZ * LPREFMU_NZ);
+}
+#endif
+
+/* 0 = g(x, z, u, p) for z: Newton's method, warm-started from the last z, then once more from the start
+ * guess; converged when every step |dz_i| <= ZTOL (1 + |z_i|). On failure c->z_* name the worst equation. */
+static int lprefmu_solve_z(lprefmu_comp *c) {
+#if LPREFMU_NZ > 0
+  lprefmu_state *s = &c->s;
+  double *z = s->v + LPREFMU_OZ;
+  int attempt, it, i;
+  c->z_singular = 0;
   for (attempt = 0; attempt < 2; ++attempt) {
-    double znew[LPREFMU_NZ], err = 1.0;
-    const double *in[4];
-    double *out[2];
-    if (attempt == 1) memcpy(s->v + LPREFMU_OZ, lprefmu_start + LPREFMU_OZ, sizeof znew);  /* retry from the start guess */
-    in[0] = s->v + LPREFMU_OX; in[1] = s->v + LPREFMU_OZ; in[2] = s->v + LPREFMU_OU; in[3] = s->v + LPREFMU_OP;
-    out[0] = znew; out[1] = &err;
+    if (attempt == 1) memcpy(z, lprefmu_start + LPREFMU_OZ, sizeof(double) * LPREFMU_NZ);  /* retry from the start guess */
     for (it = 0; it < LPREFMU_ZITER; ++it) {
-      lprefmu_call(@M@_fx_newton, in, 4, out, 2);
-      if (!lprefmu_finite(znew, LPREFMU_NZ)) break;
-      memcpy(s->v + LPREFMU_OZ, znew, sizeof znew);
+      double znew[LPREFMU_NZ], err = -1.0;
+      if (!lprefmu_alg(c)) break;
+      lprefmu_lu_solve(LPREFMU_NZ, c->zJ, c->zg);  /* zg: the step dz */
+      if (!lprefmu_finite(c->zg, LPREFMU_NZ)) { c->z_singular = 1; break; }
+      for (i = 0; i < LPREFMU_NZ; ++i) {
+        double e;
+        znew[i] = z[i] - c->zg[i];
+        e = fabs(c->zg[i]) - LPREFMU_ZTOL * (1.0 + fabs(znew[i]));
+        if (e > err) err = e;
+      }
+      memcpy(z, znew, sizeof znew);
       if (err <= 0.0) return 1;
     }
   }
+  /* the equation of largest residual at the last iterate, for the message */
+  c->z_worst = 0;
+  c->z_res = NAN;
+  lprefmu_alg(c);
+  for (i = 0; i < LPREFMU_NZ; ++i)
+    if (!(fabs(c->zg[i]) <= c->z_res)) { c->z_res = fabs(c->zg[i]); c->z_worst = i; if (isnan(c->z_res)) break; }
   return 0;
 #else
-  (void)s;
+  (void)c;
   return 1;
 #endif
 }
@@ -154,14 +196,19 @@ static fmi2Status lprefmu_eval(lprefmu_comp *c, const char *fn) {
   const double *in[4];
   double *out[2];
   if (!s->dirty) return fmi2OK;
-  s->newton_failed = !lprefmu_solve_z(s);
+  s->newton_failed = !lprefmu_solve_z(c);
   in[0] = s->v + LPREFMU_OX; in[1] = s->v + LPREFMU_OZ; in[2] = s->v + LPREFMU_OU; in[3] = s->v + LPREFMU_OP;
   out[0] = s->v + LPREFMU_ODX; out[1] = s->v + LPREFMU_OY;
   lprefmu_call(@M@_fx_ode, in, 4, out, 2);
   s->dirty = 0;
   if (s->newton_failed) {
+#if LPREFMU_NZ > 0
     lprefmu_log(c, fmi2Error, "logStatusError",
-           "%s: the algebraic variables could not be solved at t = %.17g (Newton did not converge)", fn, s->t);
+           "%s: the algebraic variables could not be solved at t = %.17g (Newton did not converge%s in %d "
+           "iterations from the last values and from the start values); the largest residual is |%s| = %.3g "
+           "(equation %d of %d)", fn, s->t, c->z_singular ? ": singular Jacobian dg/dz" : "", LPREFMU_ZITER,
+           lprefmu_g_names[c->z_worst], c->z_res, c->z_worst + 1, LPREFMU_NZ);
+#endif
     s->dirty = 1;
     return fmi2Error;
   }
@@ -171,6 +218,31 @@ static fmi2Status lprefmu_eval(lprefmu_comp *c, const char *fn) {
     return fmi2Error;
   }
   return fmi2OK;
+}
+
+/* d(every variable) along a direction of (x, u, p), with dz = -(dg/dz)^-1 (dg/dx dx + dg/du du + dg/dp dp)
+ * at the current point (implicit function theorem), then df and dy by forward-mode AD */
+static fmi2Status lprefmu_directional(lprefmu_comp *c, const double *seed, double *dv) {
+  lprefmu_state *s = &c->s;
+  const double *in[8];
+  double *out[3], dg[LPREFMU_DIM(LPREFMU_NZ)];
+  int i;
+  memcpy(dv, seed, sizeof(double) * LPREFMU_NV);
+  in[0] = s->v + LPREFMU_OX; in[1] = s->v + LPREFMU_OZ; in[2] = s->v + LPREFMU_OU; in[3] = s->v + LPREFMU_OP;
+  in[4] = dv + LPREFMU_OX; in[5] = dv + LPREFMU_OZ; in[6] = dv + LPREFMU_OU; in[7] = dv + LPREFMU_OP;
+#if LPREFMU_NZ > 0
+  for (i = 0; i < LPREFMU_NZ; ++i) dv[LPREFMU_OZ + i] = 0.0;
+  out[0] = dg; out[1] = 0; out[2] = 0;
+  lprefmu_call(@M@_fx_fwd, in, 8, out, 3);
+  if (!lprefmu_alg(c) || !lprefmu_finite(dg, LPREFMU_NZ)) return fmi2Error;
+  lprefmu_lu_solve(LPREFMU_NZ, c->zJ, dg);
+  for (i = 0; i < LPREFMU_NZ; ++i) dv[LPREFMU_OZ + i] = -dg[i];
+#else
+  (void)dg; (void)i;
+#endif
+  out[0] = 0; out[1] = dv + LPREFMU_ODX; out[2] = dv + LPREFMU_OY;
+  lprefmu_call(@M@_fx_fwd, in, 8, out, 3);
+  return lprefmu_finite(dv, LPREFMU_NV) ? fmi2OK : fmi2Error;
 }
 #endif
 
@@ -526,9 +598,61 @@ FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byt
 FMI2_Export fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueReference vUnknown_ref[],
                                                     size_t nUnknown, const fmi2ValueReference vKnown_ref[],
                                                     size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
+#if LPREFMU_CS
   (void)vUnknown_ref; (void)nUnknown; (void)vKnown_ref; (void)nKnown; (void)dvKnown; (void)dvUnknown;
   return lprefmu_fail((lprefmu_comp *)comp, "fmi2GetDirectionalDerivative", "%s: %s",
-                 "not provided (providesDirectionalDerivative is false)");
+                 "not provided by a co-simulation FMU (providesDirectionalDerivative is false)");
+#else
+  /* dvUnknown = (d unknowns / d knowns) dvKnown: knowns are states, inputs or parameters; unknowns any
+   * variable (derivatives, outputs and algebraic variables through the implicit function theorem) */
+  lprefmu_comp *c = (lprefmu_comp *)comp;
+  double seed[LPREFMU_DIM(LPREFMU_NV)], dv[LPREFMU_DIM(LPREFMU_NV)];
+  size_t i;
+  if (!c) return fmi2Error;
+  if ((nUnknown > 0 && (!vUnknown_ref || !dvUnknown)) || (nKnown > 0 && (!vKnown_ref || !dvKnown)))
+    return lprefmu_fail(c, "fmi2GetDirectionalDerivative", "%s: %s", "NULL argument");
+  if (c->s.phase != LPREFMU_INITMODE && c->s.phase != LPREFMU_EVENTMODE && c->s.phase != LPREFMU_CONTMODE &&
+      c->s.phase != LPREFMU_TERMINATED)
+    return lprefmu_fail(c, "fmi2GetDirectionalDerivative", "%s: %s",
+                        "only in initialization, event or continuous-time mode (or after fmi2Terminate)");
+  memset(seed, 0, sizeof seed);
+  for (i = 0; i < nKnown; ++i) {
+    unsigned r = (unsigned)vKnown_ref[i];
+    int ok = ((int)r >= LPREFMU_OX && (int)r < LPREFMU_OX + LPREFMU_NX) ||
+             ((int)r >= LPREFMU_OU && (int)r < LPREFMU_OU + LPREFMU_NU) ||
+             ((int)r >= LPREFMU_OP && (int)r < LPREFMU_OP + LPREFMU_NP);
+    if (r >= (unsigned)LPREFMU_NV) {
+      lprefmu_log(c, fmi2Error, "logStatusError", "fmi2GetDirectionalDerivative: no variable has value reference %u", r);
+      return fmi2Error;
+    }
+    if (!ok) {
+      lprefmu_log(c, fmi2Error, "logStatusError", "fmi2GetDirectionalDerivative: the known %s is not a state, input "
+             "or parameter (the derivatives are taken with respect to those)", lprefmu_names[r]);
+      return fmi2Error;
+    }
+    if (!isfinite(dvKnown[i])) {
+      lprefmu_log(c, fmi2Error, "logStatusError", "fmi2GetDirectionalDerivative: the seed of %s is not finite",
+             lprefmu_names[r]);
+      return fmi2Error;
+    }
+    seed[r] += dvKnown[i];
+  }
+  for (i = 0; i < nUnknown; ++i)
+    if (vUnknown_ref[i] >= (fmi2ValueReference)LPREFMU_NV) {
+      lprefmu_log(c, fmi2Error, "logStatusError", "fmi2GetDirectionalDerivative: no variable has value reference %u",
+             (unsigned)vUnknown_ref[i]);
+      return fmi2Error;
+    }
+  if (c->s.phase == LPREFMU_INITMODE) c->s.dirty = 1;  /* from the current start values, as fmi2GetReal */
+  if (lprefmu_eval(c, "fmi2GetDirectionalDerivative") == fmi2Error) return fmi2Error;
+  if (lprefmu_directional(c, seed, dv) != fmi2OK) {
+    lprefmu_log(c, fmi2Error, "logStatusError", "fmi2GetDirectionalDerivative: the derivative is not finite at "
+           "t = %.17g (singular dg/dz?)", c->s.t);
+    return fmi2Error;
+  }
+  for (i = 0; i < nUnknown; ++i) dvUnknown[i] = dv[vUnknown_ref[i]];
+  return fmi2OK;
+#endif
 }
 
 /* ---------------------------------------------------------------- model exchange */
