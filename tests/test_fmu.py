@@ -590,3 +590,128 @@ def test_me_newton_failure_names_the_equation(tmp_path):
     assert s.getReal([vr["z"]])[0] == pytest.approx(2.0, rel=1e-12)
     s.terminate()
     s.freeInstance()
+
+
+# ---------------------------------------------------------------------------
+# model exchange: fmi2GetDirectionalDerivative
+# ---------------------------------------------------------------------------
+
+def _casadi_jacobian(s, x, z, u, p):
+    """d(der(x), y, z)/d(x, u, p) of a System at a consistent point, from CasADi's symbolic Jacobians of
+    f, g, y with z eliminated by the implicit function theorem (numpy's solve): independent of the C."""
+    import casadi as ca
+    k = ca.vertcat(s.x, s.u, s.p)
+    args = [s.x, s.z, s.u, s.p]
+    F = ca.Function("ref_jacobians", args, [ca.jacobian(e, v) for e in (s.f, s.y, s.g) for v in (k, s.z)])
+    shapes = [(int(e.numel()), int(v.numel())) for e in (s.f, s.y, s.g) for v in (k, s.z)]
+    fk, fz, yk, yz, gk, gz = (np.asarray(a, float).reshape(sh) for a, sh in zip(F(x, z, u, p), shapes))
+    dz = -np.linalg.solve(gz, gk) if s.nz else np.zeros((0, k.numel()))
+    return np.vstack([fk + fz @ dz, yk + yz @ dz, dz])
+
+
+def _dd_setup(path, tmp_path, label):
+    s, vr, md = _model(path, tmp_path, label)
+    assert md.modelExchange.providesDirectionalDerivative
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    return s, vr
+
+
+@pytest.mark.parametrize("which", ["ode", "dae", "ring"])
+def test_me_directional_derivatives(fmus, tmp_path, which):
+    import ctypes
+    if which == "ode":
+        m, p, delays = _ode_delay(), fmus["loop_me"], "pade:4"
+    elif which == "dae":
+        m, p, delays = dae_model(), fmus["dae_me"], "pade:2"
+    else:
+        m, delays = ring_model(8), None
+        p = write_fmu(m, tmp_path / "ring8.fmu", kind="me")
+    fm, vr = _dd_setup(p, tmp_path, which)
+    s = (ls.transform.approximate(m, delays) if delays else m).system()
+    J0 = _casadi_jacobian(s, *(fm.getReal([vr[n] for n in ns]) for ns in (s.x_names, s.z_names, s.u_names,
+                                                                           s.p_names)))
+    unknowns = [vr[f"der({n})"] for n in s.x_names] + [vr[n] for n in s.y_names + s.z_names]
+    knowns = [vr[n] for n in s.x_names + s.u_names + s.p_names]
+    scale = np.maximum(1.0, np.abs(J0))
+
+    def fmu_jac():
+        return np.column_stack([fm.getDirectionalDerivative(unknowns, [kv], [1.0]) for kv in knowns])
+
+    def fd_jac(set_value):
+        cols = []
+        for kv in knowns:
+            v0 = fm.getReal([kv])[0]
+            d = 1e-6 * (1 + abs(v0))
+            set_value(kv, v0 + d)
+            hi = np.array(fm.getReal(unknowns))
+            set_value(kv, v0 - d)
+            lo = np.array(fm.getReal(unknowns))
+            set_value(kv, v0)
+            cols.append((hi - lo) / (2 * d))
+        return np.column_stack(cols)
+
+    # initialization mode: every known is set by fmi2SetReal
+    J = fmu_jac()
+    np.testing.assert_allclose(J, J0, rtol=1e-10, atol=1e-12 * scale.max())
+    np.testing.assert_allclose(J, fd_jac(lambda kv, v: fm.setReal([kv], [v])), rtol=1e-6, atol=1e-7 * scale.max())
+    assert np.count_nonzero(np.abs(J) > 1e-8) > len(knowns)
+    if s.nz:
+        assert np.max(np.abs(J[s.nx + s.ny:, :s.nx])) > 1e-2  # the algebraic block does depend on the states
+    # one seed over all knowns at once: the Jacobian times it (a linear map)
+    seed = np.linspace(-1.0, 2.0, len(knowns))
+    np.testing.assert_allclose(fm.getDirectionalDerivative(unknowns, knowns, list(seed)), J @ seed,
+                               rtol=1e-12, atol=1e-13 * np.abs(J).sum())
+    # continuous-time mode at another point: states by fmi2SetContinuousStates, inputs by fmi2SetReal
+    fm.exitInitializationMode()
+    fm.enterContinuousTimeMode()
+    x = np.array(fm.getReal([vr[n] for n in s.x_names])) * 0.9 + 0.05
+    arr = (ctypes.c_double * s.nx)(*x)
+    fm.setContinuousStates(arr, s.nx)
+    fm.setReal([vr[n] for n in s.u_names], [0.8] * s.nu)
+
+    def set_cont(kv, v):
+        if kv < s.nx:  # states come first in value-reference order
+            arr[kv] = v
+            fm.setContinuousStates(arr, s.nx)
+        else:
+            fm.setReal([kv], [v])
+
+    knowns = knowns[:s.nx + s.nu]   # parameters are fixed after initialisation
+    J = fmu_jac()
+    zc = fm.getReal([vr[n] for n in s.z_names])
+    J1 = _casadi_jacobian(s, x, zc, np.full(s.nu, 0.8), s.p0)
+    np.testing.assert_allclose(J, J1[:, :s.nx + s.nu], rtol=1e-10, atol=1e-12 * scale.max())
+    np.testing.assert_allclose(J, fd_jac(set_cont), rtol=1e-6, atol=1e-7 * scale.max())
+    fm.terminate()
+    fm.freeInstance()
+
+
+def test_directional_derivative_bad_calls(fmus, tmp_path):
+    log = []
+    fm, vr, _ = _model(fmus["dae_me"], tmp_path, "dd_bad", log)
+    with pytest.raises(Exception, match="fmi2GetDirectionalDerivative"):
+        fm.getDirectionalDerivative([vr["der(x)"]], [vr["x"]], [1.0])  # before initialization mode
+    assert "initialization" in log[-1][1]
+    fm.setupExperiment(startTime=0.0)
+    fm.enterInitializationMode()
+    with pytest.raises(Exception, match="fmi2GetDirectionalDerivative"):
+        fm.getDirectionalDerivative([vr["der(x)"]], [vr["y"]], [1.0])  # an output is not a known
+    assert "the known y is not a state, input or parameter" in log[-1][1]
+    with pytest.raises(Exception, match="fmi2GetDirectionalDerivative"):
+        fm.getDirectionalDerivative([10 ** 6], [vr["x"]], [1.0])
+    assert "no variable has value reference 1000000" in log[-1][1]
+    fm.terminate()
+    fm.freeInstance()
+    # co-simulation: not provided, and says so
+    md = fmpy.read_model_description(fmus["dae"])
+    assert not md.coSimulation.providesDirectionalDerivative
+    log = []
+    cs, vr = _slave(fmus["dae"], tmp_path, "dd_cs", log)
+    cs.setupExperiment(startTime=0.0)
+    cs.enterInitializationMode()
+    with pytest.raises(Exception, match="fmi2GetDirectionalDerivative"):
+        cs.getDirectionalDerivative([vr["y"]], [vr["u"]], [1.0])
+    assert "not provided by a co-simulation FMU" in log[-1][1]
+    cs.terminate()
+    cs.freeInstance()
