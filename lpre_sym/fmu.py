@@ -22,11 +22,29 @@ this platform under ``binaries/`` (compiled with the system C compiler).
   multistep history included).
 - **Model exchange** (``kind="me"``): CasADi's C of the right-hand side; for a
   DAE the algebraic variables are solved inside the FMU by Newton's method
-  (warm-started from their last values) whenever states, inputs or parameters
-  change. Delays must be approximated (``delays=SPEC`` or ``"auto"``). Limits are
+  (warm-started from their last values, then from their start values; at most
+  50 iterations each, converged when every step is below 1e-11 (1 + |z|))
+  whenever states, inputs or parameters change. CasADi's C gives the residual g
+  and the nonzeros of dg/dz, the wrapper solves each step by a dense LU with
+  partial pivoting (the one of :mod:`lpre_sym.codegen`'s implicit multistep
+  methods), so the sources grow with the Jacobian's nonzeros. A failed solve is
+  ``fmi2Error`` with a logged message naming the equation of largest residual.
+  ``fmi2GetDirectionalDerivative`` is provided: the derivatives of any variable
+  (state derivatives, outputs, algebraic variables) with respect to states,
+  inputs and parameters, from CasADi's forward-mode AD, the algebraic variables
+  eliminated by the implicit function theorem (dz = -g_z^-1 (g_x dx + g_u du +
+  g_p dp), with the same LU), in initialization, event and continuous-time mode.
+  Delays must be approximated (``delays=SPEC`` or ``"auto"``). Limits are
   not applied (as with :func:`lpre_sym.simulate`'s integrators). The importer's
   integrator integrates: a ``method`` given for it is checked and warned about
   (``LpreWarning``), and the FMU names no method.
+
+A co-simulation FMU does not provide directional derivatives
+(``providesDirectionalDerivative="false"``): its outputs have no direct
+feedthrough, so the derivatives FMI 2.0 defines for co-simulation (outputs with
+respect to inputs at a communication point) are zero, and those of a step's
+result would need the sensitivities of the fixed-step integration, which the
+FMU does not generate.
 
 Parameters are settable before ``fmi2ExitInitializationMode`` (variability
 ``fixed``), except those that set an exact delay in a co-simulation FMU (its
@@ -391,7 +409,9 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
         The ``.fmu`` file to write.
     kind : {"cs", "me"}, keyword-only
         ``"cs"``: co-simulation, stepping with ``method`` and ``h`` (exact delays
-        as ring buffers). ``"me"``: model exchange (the importer integrates).
+        as ring buffers). ``"me"``: model exchange (the importer integrates; a
+        DAE's algebraic variables by a numeric Newton inside the FMU;
+        ``fmi2GetDirectionalDerivative`` provided).
     method : str, keyword-only
         The fixed-step method of a co-simulation FMU (default ``"rk4"``): a
         Runge–Kutta method (``"euler"``, ``"rk2"``, ``"heun"``, ``"rk4"``,
@@ -448,6 +468,9 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
     >>> out = fmu(m, os.path.join(tempfile.mkdtemp(), "lag.fmu"), kind="cs", h=0.01)
     >>> sorted(n for n in zipfile.ZipFile(out).namelist() if not n.startswith("sources/"))
     ['binaries/linux64/lag.so', 'modelDescription.xml']
+    >>> me = fmu(m, os.path.join(tempfile.mkdtemp(), "lag_me.fmu"), kind="me")
+    >>> 'providesDirectionalDerivative="true"' in zipfile.ZipFile(me).read("modelDescription.xml").decode()
+    True
     """
     from .codegen import _check_args, _lu_solve_c, c_compiler, codegen
     from .methods import LinearMultistep

@@ -1,0 +1,82 @@
+"""Model-exchange FMU of a DAE: the numeric Newton against the symbolic solve it replaced.
+
+A ring of ``nz`` coupled nonlinear algebraic equations driven by two states
+(the ring of ``tests/test_fmu.py``). The FMU's C now holds CasADi's code
+of g and the nonzeros of dg/dz, and the wrapper solves each Newton step with a
+dense LU; the peer, measured in the same run, is the Newton step with
+CasADi's symbolic ``ca.solve`` expanded in C (what ``lpre_sym.fmu`` generated
+before), whose code grows much faster than the Jacobian's nonzeros.
+
+Printed for each nz: the bytes of the CasADi C (``sources/NAME_fx.c`` of the
+FMU, and the peer's Newton function alone), the time to write the whole FMU
+(CasADi, compile, zip) and the time to generate and compile the peer's
+function with the same compiler and flags, and their ratios. Not a test: run
+it by hand,
+
+    .venv/bin/python -m benchmarks fmu
+"""
+import subprocess
+import tempfile
+import time
+import zipfile
+from pathlib import Path
+
+import casadi as ca
+
+import lpre_sym as ls
+from lpre_sym.codegen import c_compiler
+from lpre_sym.fmu import _casadi_file, fmu
+
+
+def ring_model(n):
+    """The ring of tests/test_fmu.py: n coupled nonlinear algebraic equations driven by two states."""
+    m = ls.Model(f"ring{n}")
+    x1 = m.state("x1", 1.0)
+    x2 = m.state("x2", 0.0)
+    u = m.input("u", 0.5)
+    c = m.parameter("c", 0.1)
+    z = [m.algebraic(f"z{i}", 0.0) for i in range(n)]
+    for i in range(n):
+        m.alg(z[i] ** 3 + 3 * z[i] - 0.5 * z[i - 1] - 0.5 * z[(i + 1) % n] - x1 * (1 + 0.01 * i) - c * x2,
+              name=f"ring{i}")
+    m.ode(x1, -x1 + u - 0.2 * z[n // 2])
+    m.ode(x2, x1 - x2 - c * z[-1] ** 2)
+    m.output("y", z[0] + z[n // 2])
+    return m
+
+
+def symbolic_newton(s, mid):
+    """The Newton step with CasADi's symbolic solve, as lpre_sym.fmu generated it before."""
+    J = ca.jacobian(s.g, s.z)
+    dz = ca.solve(J, s.g)
+    z_new = s.z - dz
+    err = ca.mmax(ca.fabs(dz) - 1e-11 * (1 + ca.fabs(z_new)))
+    return ca.Function(f"{mid}_fx_newton", [s.x, s.z, s.u, s.p], [z_new, err], ["x", "z", "u", "p"],
+                       ["z_new", "err"])
+
+
+def main():
+    cc = c_compiler()
+    print(f"{'nz':>4} {'FMU _fx.c':>10} {'peer':>10} {'size ratio':>10} {'FMU build':>10} {'peer build':>10} "
+          f"{'time ratio':>10}")
+    with tempfile.TemporaryDirectory() as d:
+        d = Path(d)
+        for nz in (10, 30, 60):
+            m = ring_model(nz)
+            t0 = time.perf_counter()
+            p = fmu(m, d / f"ring{nz}.fmu", kind="me")
+            t_fmu = time.perf_counter() - t0
+            with zipfile.ZipFile(p) as z:
+                size = z.getinfo(f"sources/ring{nz}_fx.c").file_size
+            t0 = time.perf_counter()
+            text, _ = _casadi_file([symbolic_newton(m.system(), f"ring{nz}")], f"peer{nz}.c")
+            (d / f"peer{nz}.c").write_text(text)
+            subprocess.run(list(cc) + ["-std=c99", "-O2", "-fPIC", "-shared", str(d / f"peer{nz}.c"), "-o",
+                                       str(d / f"peer{nz}.so"), "-lm"], check=True, capture_output=True)
+            t_peer = time.perf_counter() - t0
+            print(f"{nz:>4} {size:>10} {len(text):>10} {len(text) / size:>10.1f} {t_fmu:>9.2f}s {t_peer:>9.2f}s "
+                  f"{t_peer / t_fmu:>10.1f}")
+
+
+if __name__ == "__main__":
+    main()
