@@ -715,3 +715,27 @@ def test_directional_derivative_bad_calls(fmus, tmp_path):
     assert "not provided by a co-simulation FMU" in log[-1][1]
     cs.terminate()
     cs.freeInstance()
+
+
+def test_me_dae_whose_jacobian_needs_pivoting_equals_idas(tmp_path):
+    """dg/dz has zeros on its diagonal (each equation is solved for the other variable): the LU pivots."""
+    m = ls.Model("swap")
+    x = m.state("x", 0.5)
+    u = m.input("u", 1.0)
+    a = m.algebraic("a", 0.0)
+    b = m.algebraic("b", 0.0)
+    c = m.algebraic("c", 0.0)
+    m.alg(b - x, name="gives_b")
+    m.alg(c ** 3 + c - a - b, name="gives_c")
+    m.alg(a + 0.5 * b ** 2 - u, name="gives_a")
+    m.ode(x, u - x - 0.3 * c)
+    m.output("y", a + c)
+    import casadi as ca
+    s = m.system()
+    S = ca.jacobian(s.g, s.z).sparsity()
+    assert not S.has_nz(0, 0) and not S.has_nz(2, 2)  # LU without row exchanges would divide by zero
+    p = write_fmu(m, tmp_path / "swap.fmu", kind="me")
+    names = ["x", "a", "b", "c", "y"]
+    r = _run(p, 2.0, 1e-2, names, relative_tolerance=1e-9)
+    ref = simulate(m, 2.0, method="idas", h=1e-2, rtol=1e-10, atol=1e-12)
+    _assert_close(r, ref, names, 1e-5)
