@@ -739,3 +739,25 @@ def test_me_dae_whose_jacobian_needs_pivoting_equals_idas(tmp_path):
     r = _run(p, 2.0, 1e-2, names, relative_tolerance=1e-9)
     ref = simulate(m, 2.0, method="idas", h=1e-2, rtol=1e-10, atol=1e-12)
     _assert_close(r, ref, names, 1e-5)
+
+
+def test_wrapper_and_model_c_compile_warning_free(fmus, tmp_path):
+    # the FMU's own C (the wrapper and, for co-simulation, codegen's model code) under the strictest flags;
+    # CasADi's raw functions (NAME_fx.c) are compiled as CasADi writes them and are not checked here
+    import shutil
+    import subprocess
+    import zipfile
+
+    cc = shutil.which("gcc")
+    if cc is None:
+        pytest.skip("gcc not installed")
+    for key, path in fmus.items():
+        d = tmp_path / key
+        zipfile.ZipFile(path).extractall(d)
+        src = d / "sources"
+        own = [f for f in src.glob("*.c") if not f.name.endswith("_fx.c")]
+        assert own, key
+        for f in own:
+            r = subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-c", str(f),
+                                "-I", str(src), "-o", str(d / (f.stem + ".o"))], capture_output=True, text=True)
+            assert r.returncode == 0 and r.stderr == "", (key, f.name, r.stderr[:2000])

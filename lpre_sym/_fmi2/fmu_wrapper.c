@@ -127,14 +127,14 @@ static void lprefmu_reset(lprefmu_state *s) {
   s->dirty = 1;
 }
 
+/* ---- model exchange: z by Newton, then the derivatives and outputs ---- */
+#if !LPREFMU_CS
 static int lprefmu_finite(const double *v, int n) {
   int i;
   for (i = 0; i < n; ++i) if (!isfinite(v[i])) return 0;
   return 1;
 }
 
-/* ---- model exchange: z by Newton, then the derivatives and outputs ---- */
-#if !LPREFMU_CS
 #if LPREFMU_NZ > 0
 @LU_SOLVE@
 /* g and dg/dz at the instance's z (into c->zg, c->zJ); 0 if either is not finite */
@@ -256,7 +256,7 @@ static void lprefmu_cs_params(const lprefmu_comp *c, double *pc) {
 static fmi2Status lprefmu_cs_start(lprefmu_comp *c, const char *fn) {
   lprefmu_state *s = &c->s;
   const double *in[4];
-  double *out[1], pc[LPREFMU_DIM(LPREFMU_CNP)];
+  double *out[1], pc[LPREFMU_DIM(LPREFMU_CNP)] = {0.0};
   int rc;
   lprefmu_cs_params(c, pc);
   rc = @M@_init(&s->inst, s->v + LPREFMU_OX, s->v + LPREFMU_OU, pc, s->t_start);
@@ -808,7 +808,7 @@ FMI2_Export fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicat
     double ratio = communicationStepSize / LPREFMU_H, tol = 1e-9 * (fabs(s->t) > 1.0 ? fabs(s->t) : 1.0);
     long n = (long)floor(ratio + 0.5), k;
     int i, j, rc, worst = @U@_OK;
-    double pc[LPREFMU_DIM(LPREFMU_CNP)];
+    double pc[LPREFMU_DIM(LPREFMU_CNP)] = {0.0};
     if (s->phase != LPREFMU_STEPMODE) {
       lprefmu_log(c, fmi2Error, "logStatusError", "fmi2DoStep: %s", s->phase == LPREFMU_ERROR ?
              "the FMU is in an error state (fmi2Reset or fmi2SetFMUstate to go on)" :
