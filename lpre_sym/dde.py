@@ -615,30 +615,13 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     c, nc = ds.c, ds.ncol
     est_order = int(tab.order) if tab.name == "merson" else int(tab.order) - 1
     expo = 1.0 / (est_order + 1)
-    # the step with the inputs inside, all results in one vector (fewer conversions per step);
-    # SX unless an input is interpolated (MX)
-    SYM = ca.SX if ufun.is_a("SXFunction") else ca.MX
-    xm, zm = SYM.sym("x", s.nx), SYM.sym("z", s.nz)
-    Dm, Ddm = SYM.sym("d", s.nd, nc), SYM.sym("ddot", s.nd, 2)
-    pm, tm, hm = SYM.sym("p", s.np_), SYM.sym("t"), SYM.sym("h")
-    if s.nu:
-        Um = ca.horzcat(*[ufun(tm + float(ci) * hm) for ci in c])
-        te = SYM.sym("te")
-        Udf = ca.Function("udot", [te], [ca.jacobian(ufun(te), te)])
-        Udm = Udf(tm + hm)
-        udot0 = np.array(Udf(t0)).ravel()
-    else:
-        Um, Udm, udot0 = SYM(0, nc), SYM(0, 1), np.zeros(0)
-    xn_, zn_, en_, edn_, err_, fl_, _ = ds.step(xm, zm, Dm, Ddm, Um, Udm, pm, tm, hm)
-    # one packed input [x; z; d (by column); ddot; p; t; h]: a single numpy -> DM conversion per step
-    w = ca.vertcat(xm, zm, ca.vec(Dm), ca.vec(Ddm), pm, tm, hm)
-    step = ca.Function("dde_adaptive", [w], [ca.vertcat(xn_, zn_, en_, ca.vec(edn_), err_, fl_)])
+    step, Udf, ukey = _adaptive_step(s, ds, ufun)
+    udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
     if jit:
-        cstep = compiled(step, s.name)
-        notes.append("jit: the adaptive step compiled to C (CasADi code generation)")
-
-        def call(v):
-            return cstep(v)[0].ravel()
+        drv = s.cached(("dde_adapt_driver", id(ds), ukey),
+                       lambda: _Driver(step, s.name, _ADAPT_DRIVER, "lpre_dde_adapt"))
+        notes.append("jit: the adaptive loop (step control, landing, the Hermite history, the output) in C "
+                     "around the CasADi-generated step")
     else:
         def call(v):
             return step(ca.DM(v)).full().ravel()
@@ -660,6 +643,10 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     eps = 1e-13 * max(1.0, abs(t_end))
     while targets and ti < len(targets) and targets[ti] <= t0 + 1e-15:
         ti += 1
+    if jit:
+        return _run_adaptive_driver(drv, s, ds, mname, H, x0, z0, d0, u0, p, t0, t_end, h, hc, eps, targets, ti,
+                                    breaks, tau, rtol, atol, tau_min, h_min, expo, max_steps, past, ufun, notes,
+                                    names)
     while t < t_end - eps:
         h_try, land = min(hc, t_end - t), t_end
         if targets and ti < len(targets) and targets[ti] - t <= h_try:
@@ -707,21 +694,59 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
             fac = 0.2 if not np.isfinite(e_norm) else max(0.1, 0.9 * e_norm ** (-expo))
             hc = h_try * fac
         if steps + rejected >= max_steps or hc < h_min:
-            why = (f"the step collapsed to h = {hc:.3g} < h_min = {h_min:.3g}" if hc < h_min
-                   else f"the step budget max_steps = {max_steps} was used up")
             part = _adaptive_result(s, mname, ts_out, xs_out, zs_out, d_out, ufun, p, steps, rejected,
                                     ds.rhs_evals_per_step, h, notes, names)
-            raise SimulationError(
-                f"model {s.name!r}, {mname}: {why} at t = {t:.6g} after {steps} accepted and {rejected} "
-                "rejected steps: the model is stiff for an explicit method, or non-smooth; use a fixed-step "
-                "method with a stable h", part)
+            raise _adaptive_failure(s, mname, _why(hc, h_min, max_steps), t, steps, rejected, part)
+    _adaptive_notes(notes, newton_bad, nd, breaks, tau_min)
+    return _adaptive_result(s, mname, ts_out, xs_out, zs_out, d_out, ufun, p, steps, rejected,
+                            ds.rhs_evals_per_step, h, notes, names)
+
+
+def _adaptive_notes(notes, newton_bad, nd, breaks, tau_min):
     if newton_bad:
         notes.append(f"Newton iterations for the algebraic variables did not converge in {newton_bad} step(s)")
     if nd:
         notes.append(f"exact delays: method of steps over a cubic Hermite history, steps landing on "
                      f"{breaks.size} breaking point(s), at most the shortest delay {tau_min:g} s")
-    return _adaptive_result(s, mname, ts_out, xs_out, zs_out, d_out, ufun, p, steps, rejected,
-                            ds.rhs_evals_per_step, h, notes, names)
+
+
+def _adaptive_failure(s, mname, why, t, steps, rejected, part):
+    return SimulationError(
+        f"model {s.name!r}, {mname}: {why} at t = {t:.6g} after {steps} accepted and {rejected} "
+        "rejected steps: the model is stiff for an explicit method, or non-smooth; use a fixed-step "
+        "method with a stable h", part)
+
+
+def _why(hc, h_min, max_steps):
+    return (f"the step collapsed to h = {hc:.3g} < h_min = {h_min:.3g}" if hc < h_min
+            else f"the step budget max_steps = {max_steps} was used up")
+
+
+def _adaptive_step(s, ds, ufun):
+    """The adaptive step with the inputs inside, all results in one vector (fewer conversions per step):
+    ``(w = [x; z; vec(d); vec(ddot); p; t; h]) -> [x_next; z_next; e; vec(edot); err; status]``, and the
+    inputs' slope ``udot(t)``; SX unless an input is interpolated (MX). Cached per step and input."""
+    import hashlib
+
+    ukey = hashlib.sha256(ufun.serialize().encode()).hexdigest() if s.nu else None
+
+    def build():
+        nc = ds.ncol
+        SYM = ca.SX if ufun.is_a("SXFunction") else ca.MX
+        xm, zm = SYM.sym("x", s.nx), SYM.sym("z", s.nz)
+        Dm, Ddm = SYM.sym("d", s.nd, nc), SYM.sym("ddot", s.nd, 2)
+        pm, tm, hm = SYM.sym("p", s.np_), SYM.sym("t"), SYM.sym("h")
+        if s.nu:
+            Um = ca.horzcat(*[ufun(tm + float(ci) * hm) for ci in ds.c])
+            te = SYM.sym("te")
+            Udf = ca.Function("udot", [te], [ca.jacobian(ufun(te), te)])
+            Udm = Udf(tm + hm)
+        else:
+            Um, Udm, Udf = SYM(0, nc), SYM(0, 1), None
+        xn_, zn_, en_, edn_, err_, fl_, _ = ds.step(xm, zm, Dm, Ddm, Um, Udm, pm, tm, hm)
+        w = ca.vertcat(xm, zm, ca.vec(Dm), ca.vec(Ddm), pm, tm, hm)
+        return ca.Function("dde_adaptive", [w], [ca.vertcat(xn_, zn_, en_, ca.vec(edn_), err_, fl_)]), Udf
+    return s.cached(("dde_adaptive_step", id(ds), ukey), build) + (ukey,)
 
 
 def _adaptive_result(s, mname, ts, xs, zs, ds_, ufun, p, steps, rejected, per_step, h, notes, names):
@@ -894,7 +919,7 @@ CASADI_SYMBOL_EXPORT long long lpre_dde_run(long long N, int nx, int nz, int nd,
 class _Driver:
     """The compiled fixed-step loop: the packed step (CasADi code generation) and :data:`_DRIVER`."""
 
-    def __init__(self, one: ca.Function, model_name: str):
+    def __init__(self, one: ca.Function, model_name: str, source: str = _DRIVER, symbol: str = "lpre_dde_run"):
         import ctypes
         import hashlib
         import re
@@ -903,7 +928,7 @@ class _Driver:
 
         cc = c_compiler()
         flags = ["-O2", "-shared", "-fPIC"]
-        key = hashlib.sha256("\0".join([ca.__version__, one.serialize(), _DRIVER, _compiler_identity(tuple(cc)),
+        key = hashlib.sha256("\0".join([ca.__version__, one.serialize(), source, _compiler_identity(tuple(cc)),
                                          " ".join(cc), " ".join(flags)]).encode()).hexdigest()[:24]
         base = re.sub(r"[^A-Za-z0-9_]", "_", model_name) or "model"
 
@@ -913,12 +938,13 @@ class _Driver:
             cg.add(one)
             cg.generate(work + os.sep)
             with open(os.path.join(work, src), "a") as fh:
-                fh.write(_DRIVER)
+                fh.write(source)
             return [src]
 
-        so, self.lib = cached_library(f"{base}-dde", key, write_sources, ("lpre_dde_run",), cc=cc, flags=flags)
-        self.run = self.lib.lpre_dde_run
-        self.run.restype = ctypes.c_longlong
+        so, self.lib = cached_library(f"{base}-dde", key, write_sources, (symbol,), cc=cc, flags=flags)
+        self.run = getattr(self.lib, symbol)
+        self.run.restype = ctypes.c_longlong if symbol == "lpre_dde_run" else ctypes.c_int
+        self.sz_arg, self.sz_res = max(1, one.sz_arg()), max(1, one.sz_res())
         self.iw = np.zeros(max(1, one.sz_iw()), dtype=np.int64)
         self.wk = np.zeros(max(1, one.sz_w()))
         self.path = so
@@ -949,3 +975,239 @@ def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0
     if done < 0:  # pragma: no cover - generated code returns 0
         raise RuntimeError("the compiled DDE step failed")
     return X.T, Z.T, O.T, int(done)
+
+
+# ---------------------------------------------------------------------------
+# jit: the whole adaptive loop in C
+# ---------------------------------------------------------------------------
+
+_ADAPT_DRIVER = r"""
+#include <string.h>
+/* lpre_sym DDE adaptive driver: run_adaptive's loop (step control, landing, the sliding Hermite history,
+   the output) around dde_adaptive. Resumable: it returns to Python when the output or the history needs
+   more room (1, 2), when the run failed (3), and when it is done (0). */
+typedef int (*lpre_past_cb)(double t, double *e, double *de);
+
+static void lpre_herm2(const double *T, const double *E, const double *Dl, const double *Dr, int nd, long long i,
+                       int k, double tq, double *v, double *dv) {
+  double ta = T[i], hh = T[i + 1] - ta, s = (tq - ta) / hh, s2 = s * s, s3 = s2 * s;
+  double y0 = E[i * nd + k], y1 = E[(i + 1) * nd + k], d0 = Dr[i * nd + k] * hh, d1 = Dl[(i + 1) * nd + k] * hh;
+  *v = (2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * d0 + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * d1;
+  *dv = ((6 * s2 - 6 * s) * (y0 - y1) + (3 * s2 - 4 * s + 1) * d0 + (3 * s2 - 2 * s) * d1) / hh;
+}
+
+/* the number of T[0..n) at or before tq (right) or before it (left): numpy's searchsorted */
+static long long lpre_count(const double *T, long long n, double tq, int right) {
+  long long lo = 0, hi = n, mid;
+  while (lo < hi) {
+    mid = lo + (hi - lo) / 2;
+    if (right ? T[mid] <= tq : T[mid] < tq) lo = mid + 1; else hi = mid;
+  }
+  return lo;
+}
+
+static int lpre_look(const double *HT, const double *HE, const double *HDl, const double *HDr, long long n,
+                     int nd, int k, double tq, double t0, int right, const double *epast, lpre_past_cb past,
+                     double *pe, double *pde, double *v, double *dv) {
+  long long i;
+  if (right ? tq < t0 : tq <= t0) {
+    if (past) {
+      if (past(tq, pe, pde)) return 1;
+      *v = pe[k]; *dv = pde[k];
+    } else { *v = epast[k]; *dv = 0.0; }
+  } else if (n == 1) { *v = HE[k]; *dv = HDr[k]; }
+  else {
+    i = lpre_count(HT, n, tq, right) - 1;
+    if (i < 0) i = 0;
+    if (i > n - 2) i = n - 2;
+    lpre_herm2(HT, HE, HDl, HDr, nd, i, k, tq, v, dv);
+  }
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm, double *st, long long *ist,
+    double *x, double *z, const double *p, const double *tau, const double *c, const double *epast,
+    const double *tgt, const double *brk, double *HT, double *HE, double *HDl, double *HDr,
+    double *OT, double *OX, double *OZ, double *OD, casadi_int *iw, casadi_real *wk, double *wv, double *ov,
+    double *pe, const casadi_real **arg, casadi_real **res, lpre_past_cb past) {
+  int nx = (int)dims[0], nz = (int)dims[1], nd = (int)dims[2], np = (int)dims[3], nc = (int)dims[4];
+  long long max_steps = dims[5], nt = dims[6], nb = dims[7], hcap = dims[8], ocap = dims[9];
+  double t0 = prm[0], t_end = prm[1], eps = prm[2], rtol = prm[3], atol = prm[4], tau_min = prm[5];
+  double h_min = prm[6], expo = prm[7], window = prm[8];
+  double t = st[0], hc = st[1], h_try, land, tq, v, dv, e_norm, r, sc, a, fac, tn, fl;
+  long long steps = ist[0], rejected = ist[1], newton_bad = ist[2], ti = ist[3], bi = ist[4], nh = ist[5];
+  long long nout = ist[6], keep, live;
+  int j, k, i, has_land, bad, rc = 0, iD = nx + nz, iDd = nx + nz + nd * nc, ip = iDd + 2 * nd;
+  const double *xn, *zn, *en, *edl, *edr, *errv;
+  xn = ov; zn = ov + nx; en = zn + nz; edl = en + nd; edr = edl + nd; errv = edr + nd;
+  while (t < t_end - eps) {
+    if (nout >= ocap) { rc = 1; break; }
+    if (nd && nh + 1 > hcap) {             /* compact: drop the points older than the window */
+      keep = lpre_count(HT, nh, HT[nh - 1] - window, 1) - 1;
+      if (keep < 0) keep = 0;
+      live = nh - keep;
+      if (live + 1 > hcap) { rc = 2; break; }
+      memmove(HT, HT + keep, (size_t)live * sizeof(double));
+      memmove(HE, HE + keep * nd, (size_t)(live * nd) * sizeof(double));
+      memmove(HDl, HDl + keep * nd, (size_t)(live * nd) * sizeof(double));
+      memmove(HDr, HDr + keep * nd, (size_t)(live * nd) * sizeof(double));
+      nh = live;
+    }
+    h_try = hc < t_end - t ? hc : t_end - t;
+    land = t_end;
+    has_land = 1;
+    if (nt && ti < nt && tgt[ti] - t <= h_try) { h_try = tgt[ti] - t; land = tgt[ti]; }
+    while (bi < nb && brk[bi] <= t + eps) ++bi;
+    if (bi < nb && brk[bi] - t <= h_try) { h_try = brk[bi] - t; land = brk[bi]; }
+    if (h_try > tau_min) { h_try = tau_min; has_land = 0; }
+    for (k = 0; k < nd; ++k) {
+      for (j = 0; j < nc; ++j) {
+        tq = t + h_try * c[j] - tau[k];
+        if (lpre_look(HT, HE, HDl, HDr, nh, nd, k, tq, t0, 1, epast, past, pe, pe + nd, &v, &dv)) {
+          rc = -2; goto done;
+        }
+        wv[iD + j * nd + k] = v;
+        if (j == nc - 1) {
+          wv[iDd + nd + k] = dv;
+          if (lpre_look(HT, HE, HDl, HDr, nh, nd, k, tq, t0, 0, epast, past, pe, pe + nd, &v, &dv)) {
+            rc = -2; goto done;
+          }
+          wv[iDd + k] = dv;
+        }
+      }
+    }
+    for (i = 0; i < nx; ++i) wv[i] = x[i];
+    for (i = 0; i < nz; ++i) wv[nx + i] = z[i];
+    for (i = 0; i < np; ++i) wv[ip + i] = p[i];
+    wv[ip + np] = t;
+    wv[ip + np + 1] = h_try;
+    arg[0] = wv;
+    res[0] = ov;
+    if (dde_adaptive(arg, res, iw, wk, 0)) { rc = -1; break; }
+    fl = errv[nx];
+    e_norm = 0.0;
+    bad = 0;
+    for (i = 0; i < nx; ++i) {
+      a = fabs(x[i]) > fabs(xn[i]) ? fabs(x[i]) : fabs(xn[i]);
+      sc = atol + rtol * a;
+      r = fabs(errv[i]) / sc;
+      if (r != r || xn[i] != xn[i] || x[i] != x[i]) bad = 1;
+      else if (r > e_norm) e_norm = r;
+      if (!isfinite(xn[i])) bad = 1;
+    }
+    if (bad || !isfinite(e_norm) || fl >= 2) e_norm = INFINITY;
+    if (e_norm <= 1.0) {
+      ++steps;
+      tn = t + h_try;
+      if (has_land && fabs(t + h_try - land) <= 1e-12 * (fabs(land) > 1.0 ? fabs(land) : 1.0)) tn = land;
+      t = tn;
+      for (i = 0; i < nx; ++i) x[i] = xn[i];
+      for (i = 0; i < nz; ++i) z[i] = zn[i];
+      if (fl > 0) ++newton_bad;
+      if (nd) {
+        HT[nh] = t;
+        for (k = 0; k < nd; ++k) {
+          HE[nh * nd + k] = en[k]; HDl[nh * nd + k] = edl[k]; HDr[nh * nd + k] = edr[k];
+        }
+        ++nh;
+      }
+      if (!nt || (ti < nt && fabs(t - tgt[ti]) <= 1e-12 * (fabs(t) > 1.0 ? fabs(t) : 1.0))) {
+        OT[nout] = t;
+        for (i = 0; i < nx; ++i) OX[nout * nx + i] = x[i];
+        for (i = 0; i < nz; ++i) OZ[nout * nz + i] = z[i];
+        for (k = 0; k < nd; ++k) OD[nout * nd + k] = wv[iD + (nc - 1) * nd + k];
+        ++nout;
+        if (nt) ++ti;
+      }
+      if (e_norm == 0.0) fac = 5.0;
+      else {
+        fac = 0.9 * pow(e_norm, -expo);
+        fac = fac > 0.2 ? fac : 0.2;
+        fac = fac < 5.0 ? fac : 5.0;
+      }
+      if (h_try >= hc * (1 - 1e-12) || fac < 1) hc = h_try * fac;
+    } else {
+      ++rejected;
+      if (isinf(e_norm)) fac = 0.2;
+      else {
+        fac = 0.9 * pow(e_norm, -expo);
+        fac = fac > 0.1 ? fac : 0.1;
+      }
+      hc = h_try * fac;
+    }
+    if (steps + rejected >= max_steps || hc < h_min) { rc = 3; break; }
+  }
+done:
+  st[0] = t; st[1] = hc;
+  ist[0] = steps; ist[1] = rejected; ist[2] = newton_bad; ist[3] = ti; ist[4] = bi; ist[5] = nh; ist[6] = nout;
+  return rc;
+}
+"""
+
+
+def _run_adaptive_driver(drv, s, ds, mname, H, x0, z0, d0, u0, p, t0, t_end, h, hc, eps, targets, ti, breaks, tau,
+                         rtol, atol, tau_min, h_min, expo, max_steps, past, ufun, notes, names):
+    """run_adaptive's loop as one call of :data:`_ADAPT_DRIVER` (resumed when the output or the history
+    needs more room); the same steps, history (``H``'s arrays, compacted in C) and results."""
+    import ctypes
+
+    nx, nz, nd, nc = s.nx, s.nz, s.nd, ds.ncol
+    f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
+    vp = ctypes.c_void_p
+    tgt, brk = f64(targets if targets else np.zeros(0)), f64(breaks)
+    x, z = f64(x0).copy(), f64(z0).copy()
+    cap = len(targets) + 1 if targets else min(int(max_steps) + 1, 4096)
+    OT, OX, OZ, OD = np.empty(cap), np.empty((cap, nx)), np.empty((cap, nz)), np.empty((cap, nd))
+    OT[0], OX[0], OZ[0], OD[0] = t0, x, z, d0
+    prm = f64([t0, t_end, eps, rtol, atol, tau_min, h_min, expo, H.window])
+    st = f64([t0, hc])
+    ist = np.array([0, 0, 0, ti, 0, H.n, 1], dtype=np.int64)
+    nw = nx + nz + nd * nc + 2 * nd + s.np_ + 2
+    wv, ov = np.zeros(nw), np.zeros(nx + nz + 3 * nd + nx + 1)
+    pe = np.zeros(2 * max(nd, 1))
+    argv, resv = (vp * drv.sz_arg)(), (vp * drv.sz_res)()
+    epast = f64(s.delay_values(x0, z0, u0, p)) if nd else np.zeros(0)
+    cb, failed = None, []
+    if past is not None and nd:
+        CB = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_double, ctypes.POINTER(ctypes.c_double),
+                              ctypes.POINTER(ctypes.c_double))
+
+        def read_past(tq, e, de):
+            try:
+                E, dE = H.past(np.array([tq]))
+                for k in range(nd):
+                    e[k], de[k] = float(E[k, 0]), float(dE[k, 0])
+                return 0
+            except Exception as exc:  # raised again below (ctypes would print and drop it)
+                failed.append(exc)
+                return 1
+        cb = CB(read_past)
+    while True:
+        if H.lo:  # pragma: no cover - DenseHistory keeps lo = 0
+            raise RuntimeError("the DDE history is not compact")
+        dims = np.array([nx, nz, nd, s.np_, nc, max_steps, len(targets), brk.size, H.T.size, OT.size],
+                        dtype=np.int64)
+        arrays = [dims, prm, st, ist, x, z, f64(p), f64(tau), f64(ds.c), epast, tgt, brk, H.T, H.E, H.dE, H.dEr,
+                  OT, OX, OZ, OD, drv.iw, drv.wk, wv, ov, pe]
+        rc = drv.run(*[a.ctypes.data_as(vp) for a in arrays], argv, resv, cb)
+        H.n = int(ist[5])
+        if rc == 1:                              # more room for the output
+            n = OT.size
+            OT, OX, OZ, OD = (np.concatenate([a, np.empty_like(a)]) for a in (OT, OX, OZ, OD))
+            assert OT.size == 2 * n
+        elif rc == 2:                            # the history grows (or the memory error of DenseHistory)
+            H._compact(1)
+        else:
+            break
+    if rc == -2:
+        raise failed[0]
+    if rc == -1:  # pragma: no cover - generated code returns 0
+        raise RuntimeError("the compiled DDE step failed")
+    steps, rejected, newton_bad, nout = int(ist[0]), int(ist[1]), int(ist[2]), int(ist[6])
+    res = (s, mname, OT[:nout], OX[:nout], OZ[:nout], OD[:nout], ufun, p, steps, rejected, ds.rhs_evals_per_step,
+           h, notes, names)
+    if rc == 3:
+        raise _adaptive_failure(s, mname, _why(float(st[1]), h_min, max_steps), float(st[0]), steps, rejected,
+                                _adaptive_result(*res))
+    _adaptive_notes(notes, newton_bad, nd, breaks, tau_min)
+    return _adaptive_result(*res)
