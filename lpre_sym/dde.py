@@ -985,9 +985,8 @@ _ADAPT_DRIVER = r"""
 #include <string.h>
 /* lpre_sym DDE adaptive driver: run_adaptive's loop (step control, landing, the sliding Hermite history,
    the output) around dde_adaptive. Resumable: it returns to Python when the output or the history needs
-   more room (1, 2), when the run failed (3), and when it is done (0). */
-typedef int (*lpre_past_cb)(double t, double *e, double *de);
-
+   more room (1, 2), when the run failed (3), for the values of a callable past (4), and when it is done
+   (0). */
 static void lpre_herm2(const double *T, const double *E, const double *Dl, const double *Dr, int nd, long long i,
                        int k, double tq, double *v, double *dv) {
   double ta = T[i], hh = T[i + 1] - ta, s = (tq - ta) / hh, s2 = s * s, s3 = s2 * s;
@@ -1006,30 +1005,36 @@ static long long lpre_count(const double *T, long long n, double tq, int right) 
   return lo;
 }
 
-static int lpre_look(const double *HT, const double *HE, const double *HDl, const double *HDr, long long n,
-                     int nd, int k, double tq, double t0, int right, const double *epast, lpre_past_cb past,
-                     double *pe, double *pde, double *v, double *dv) {
-  long long i;
-  if (right ? tq < t0 : tq <= t0) {
-    if (past) {
-      if (past(tq, pe, pde)) return 1;
-      *v = pe[k]; *dv = pde[k];
-    } else { *v = epast[k]; *dv = 0.0; }
-  } else if (n == 1) { *v = HE[k]; *dv = HDr[k]; }
+/* the history of the delayed expressions (DenseHistory.__call__). A callable past (past = 1) is read by
+   Python: a first pass collects the step's times in the past (collect = 1), the run returns to Python,
+   which evaluates them in one call, and the step is taken again, reading them back in the same order. */
+typedef struct {
+  const double *HT, *HE, *HDl, *HDr, *epast, *qv, *qdv;
+  double t0, *qt, *qk;
+  long long n, nq;
+  int nd, past, collect;
+} lpre_hist;
+
+static void lpre_look(lpre_hist *H, int k, double tq, int right, double *v, double *dv) {
+  long long i, n = H->n;
+  if (right ? tq < H->t0 : tq <= H->t0) {
+    if (!H->past) { *v = H->epast[k]; *dv = 0.0; }
+    else if (H->collect) { H->qt[H->nq] = tq; H->qk[H->nq] = k; ++H->nq; *v = 0.0; *dv = 0.0; }
+    else { *v = H->qv[H->nq]; *dv = H->qdv[H->nq]; ++H->nq; }
+  } else if (n == 1) { *v = H->HE[k]; *dv = H->HDr[k]; }
   else {
-    i = lpre_count(HT, n, tq, right) - 1;
+    i = lpre_count(H->HT, n, tq, right) - 1;
     if (i < 0) i = 0;
     if (i > n - 2) i = n - 2;
-    lpre_herm2(HT, HE, HDl, HDr, nd, i, k, tq, v, dv);
+    lpre_herm2(H->HT, H->HE, H->HDl, H->HDr, H->nd, i, k, tq, v, dv);
   }
-  return 0;
 }
 
 CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm, double *st, long long *ist,
     double *x, double *z, const double *p, const double *tau, const double *c, const double *epast,
     const double *tgt, const double *brk, double *HT, double *HE, double *HDl, double *HDr,
     double *OT, double *OX, double *OZ, double *OD, casadi_int *iw, casadi_real *wk, double *wv, double *ov,
-    double *pe, const casadi_real **arg, casadi_real **res, lpre_past_cb past) {
+    double *qt, double *qk, const double *qv, const double *qdv, const casadi_real **arg, casadi_real **res) {
   int nx = (int)dims[0], nz = (int)dims[1], nd = (int)dims[2], np = (int)dims[3], nc = (int)dims[4];
   long long max_steps = dims[5], nt = dims[6], nb = dims[7], hcap = dims[8], ocap = dims[9];
   double t0 = prm[0], t_end = prm[1], eps = prm[2], rtol = prm[3], atol = prm[4], tau_min = prm[5];
@@ -1039,6 +1044,9 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
   long long nout = ist[6], keep, live;
   int j, k, i, has_land, bad, rc = 0, iD = nx + nz, iDd = nx + nz + nd * nc, ip = iDd + 2 * nd;
   const double *xn, *zn, *en, *edl, *edr, *errv;
+  lpre_hist Hs;
+  Hs.HT = HT; Hs.HE = HE; Hs.HDl = HDl; Hs.HDr = HDr; Hs.epast = epast; Hs.qv = qv; Hs.qdv = qdv;
+  Hs.t0 = t0; Hs.qt = qt; Hs.qk = qk; Hs.nd = nd; Hs.past = (int)dims[10];
   xn = ov; zn = ov + nx; en = zn + nz; edl = en + nd; edr = edl + nd; errv = edr + nd;
   while (t < t_end - eps) {
     if (nout >= ocap) { rc = 1; break; }
@@ -1060,22 +1068,23 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
     while (bi < nb && brk[bi] <= t + eps) ++bi;
     if (bi < nb && brk[bi] - t <= h_try) { h_try = brk[bi] - t; land = brk[bi]; }
     if (h_try > tau_min) { h_try = tau_min; has_land = 0; }
+    Hs.n = nh;
+    Hs.nq = 0;
+    Hs.collect = Hs.past && !ist[7];
     for (k = 0; k < nd; ++k) {
       for (j = 0; j < nc; ++j) {
         tq = t + h_try * c[j] - tau[k];
-        if (lpre_look(HT, HE, HDl, HDr, nh, nd, k, tq, t0, 1, epast, past, pe, pe + nd, &v, &dv)) {
-          rc = -2; goto done;
-        }
+        lpre_look(&Hs, k, tq, 1, &v, &dv);
         wv[iD + j * nd + k] = v;
         if (j == nc - 1) {
           wv[iDd + nd + k] = dv;
-          if (lpre_look(HT, HE, HDl, HDr, nh, nd, k, tq, t0, 0, epast, past, pe, pe + nd, &v, &dv)) {
-            rc = -2; goto done;
-          }
+          lpre_look(&Hs, k, tq, 0, &v, &dv);
           wv[iDd + k] = dv;
         }
       }
     }
+    if (Hs.collect && Hs.nq) { ist[8] = Hs.nq; rc = 4; break; }   /* Python reads the past; then again */
+    ist[7] = 0;
     for (i = 0; i < nx; ++i) wv[i] = x[i];
     for (i = 0; i < nz; ++i) wv[nx + i] = z[i];
     for (i = 0; i < np; ++i) wv[ip + i] = p[i];
@@ -1137,7 +1146,6 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
     }
     if (steps + rejected >= max_steps || hc < h_min) { rc = 3; break; }
   }
-done:
   st[0] = t; st[1] = hc;
   ist[0] = steps; ist[1] = rejected; ist[2] = newton_bad; ist[3] = ti; ist[4] = bi; ist[5] = nh; ist[6] = nout;
   return rc;
@@ -1147,8 +1155,9 @@ done:
 
 def _run_adaptive_driver(drv, s, ds, mname, H, x0, z0, d0, u0, p, t0, t_end, h, hc, eps, targets, ti, breaks, tau,
                          rtol, atol, tau_min, h_min, expo, max_steps, past, ufun, notes, names):
-    """run_adaptive's loop as one call of :data:`_ADAPT_DRIVER` (resumed when the output or the history
-    needs more room); the same steps, history (``H``'s arrays, compacted in C) and results."""
+    """run_adaptive's loop in :data:`_ADAPT_DRIVER`: the same steps, history (``H``'s arrays, compacted in C)
+    and results. The C loop returns here only when the output or the history needs more room (rare), and for
+    each step that reads a callable past (its values in one vectorised call, as the Python loop does)."""
     import ctypes
 
     nx, nz, nd, nc = s.nx, s.nz, s.nd, ds.ncol
@@ -1161,46 +1170,35 @@ def _run_adaptive_driver(drv, s, ds, mname, H, x0, z0, d0, u0, p, t0, t_end, h, 
     OT[0], OX[0], OZ[0], OD[0] = t0, x, z, d0
     prm = f64([t0, t_end, eps, rtol, atol, tau_min, h_min, expo, H.window])
     st = f64([t0, hc])
-    ist = np.array([0, 0, 0, ti, 0, H.n, 1], dtype=np.int64)
     nw = nx + nz + nd * nc + 2 * nd + s.np_ + 2
     wv, ov = np.zeros(nw), np.zeros(nx + nz + 3 * nd + nx + 1)
-    pe = np.zeros(2 * max(nd, 1))
+    nq = max(1, nd * (nc + 1))                   # the past's values a step reads at most
+    qt, qk, qv, qdv = np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq)
     argv, resv = (vp * drv.sz_arg)(), (vp * drv.sz_res)()
     epast = f64(s.delay_values(x0, z0, u0, p)) if nd else np.zeros(0)
-    cb, failed = None, []
-    if past is not None and nd:
-        CB = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_double, ctypes.POINTER(ctypes.c_double),
-                              ctypes.POINTER(ctypes.c_double))
-
-        def read_past(tq, e, de):
-            try:
-                E, dE = H.past(np.array([tq]))
-                for k in range(nd):
-                    e[k], de[k] = float(E[k, 0]), float(dE[k, 0])
-                return 0
-            except Exception as exc:  # raised again below (ctypes would print and drop it)
-                failed.append(exc)
-                return 1
-        cb = CB(read_past)
+    ist = np.array([0, 0, 0, ti, 0, H.n, 1, 0, 0], dtype=np.int64)
+    callable_past = int(past is not None and nd > 0)
     while True:
         if H.lo:  # pragma: no cover - DenseHistory keeps lo = 0
             raise RuntimeError("the DDE history is not compact")
-        dims = np.array([nx, nz, nd, s.np_, nc, max_steps, len(targets), brk.size, H.T.size, OT.size],
+        dims = np.array([nx, nz, nd, s.np_, nc, max_steps, len(targets), brk.size, H.T.size, OT.size, callable_past],
                         dtype=np.int64)
         arrays = [dims, prm, st, ist, x, z, f64(p), f64(tau), f64(ds.c), epast, tgt, brk, H.T, H.E, H.dE, H.dEr,
-                  OT, OX, OZ, OD, drv.iw, drv.wk, wv, ov, pe]
-        rc = drv.run(*[a.ctypes.data_as(vp) for a in arrays], argv, resv, cb)
+                  OT, OX, OZ, OD, drv.iw, drv.wk, wv, ov, qt, qk, qv, qdv]
+        rc = drv.run(*[a.ctypes.data_as(vp) for a in arrays], argv, resv)
         H.n = int(ist[5])
         if rc == 1:                              # more room for the output
-            n = OT.size
             OT, OX, OZ, OD = (np.concatenate([a, np.empty_like(a)]) for a in (OT, OX, OZ, OD))
-            assert OT.size == 2 * n
         elif rc == 2:                            # the history grows (or the memory error of DenseHistory)
             H._compact(1)
+        elif rc == 4:                            # the step's times in a callable past, in one call
+            m = int(ist[8])
+            E, dE = H.past(qt[:m])
+            cols, kq = np.arange(m), qk[:m].astype(int)
+            qv[:m], qdv[:m] = E[kq, cols], dE[kq, cols]
+            ist[7] = 1
         else:
             break
-    if rc == -2:
-        raise failed[0]
     if rc == -1:  # pragma: no cover - generated code returns 0
         raise RuntimeError("the compiled DDE step failed")
     steps, rejected, newton_bad, nout = int(ist[0]), int(ist[1]), int(ist[2]), int(ist[6])

@@ -384,3 +384,152 @@ def test_an_adaptive_history_beyond_memory_is_refused(monkeypatch):
     monkeypatch.setattr(dde, "_memory_budget", lambda: 8.0 * 1500 * 4)   # 1500 points of one delay
     with pytest.raises(SimulationError, match="delay history needs"):
         simulate(logistic(), 3.0, method="bs32-adaptive", h=0.01, rtol=1e-12, atol=1e-14)
+
+
+# ---------------------------------------------------------------------------
+# jit=True: the whole adaptive loop in C, the same steps as the Python loop
+# ---------------------------------------------------------------------------
+
+def _need_cc():
+    from lpre_sym.codegen import c_compiler
+    from lpre_sym.errors import CompilerError
+
+    try:
+        c_compiler()
+    except CompilerError:
+        pytest.skip("no C compiler")
+
+
+def _same_run(a, b):
+    """The compiled loop took the Python loop's steps: counts equal, times to 1e-12, values to 1e-10."""
+    assert b.cost == a.cost
+    np.testing.assert_allclose(b.t, a.t, rtol=0, atol=1e-12)
+    for n in a.names["states"] + a.names["algebraics"] + a.names["outputs"]:
+        np.testing.assert_allclose(b[n], a[n], rtol=1e-10, atol=1e-300)
+
+
+def dae_nested():
+    """x' = -d1 + 0.5 d2 + u(t), z^3 + z = x, d1 = (x + z)(t - 0.6) (a delayed algebraic variable),
+    d2 = (x + 0.5 d1)(t - 0.35)."""
+    m = Model("dae_nested")
+    x = m.state("x", 1.0)
+    z = m.algebraic("z", 0.6)
+    u = m.input("u", 0.0)
+    d1 = m.delay(x + z, 0.6, name="d1")
+    d2 = m.delay(x + 0.5 * d1, 0.35, name="d2")
+    m.ode(x, -d1 + 0.5 * d2 + u)
+    m.alg(z ** 3 + z - x)
+    m.output("yd", d1 + z)
+    return m
+
+
+JIT_CASES = {
+    "mackey_glass": (mackey_glass, 60.0, {}),
+    "linear3": (linear3, 6.0, {}),
+    "dae_input": (dae_nested, 2.5, {"inputs": {"u": lambda t: ca.sin(3 * t)}}),
+    # an input that cannot be traced: sampled and interpolated (an MX step, compiled with its table)
+    "dae_sampled_input": (dae_nested, 2.5, {"inputs": {"u": lambda t: math.sin(3 * float(t))}}),
+    "t_out": (linear3, 6.0, {"t_out": np.linspace(0.0, 6.0, 13)}),
+    "past": (linear3, 4.0, {"past": {"x0": lambda t: math.cos(t), "x2": lambda t: 0.3 + 0.1 * t}}),
+}
+
+
+@pytest.mark.parametrize("method", ["merson-adaptive", "bs32-adaptive"])
+@pytest.mark.parametrize("case", list(JIT_CASES))
+def test_jit_adaptive_loop_in_c_takes_the_python_loops_steps(case, method, tmp_path, monkeypatch):
+    _need_cc()
+    monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path))
+    build, T, kw = JIT_CASES[case]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a = simulate(build(), T, method=method, h=0.1, rtol=1e-8, atol=1e-10, **kw)
+        b = simulate(build(), T, method=method, h=0.1, rtol=1e-8, atol=1e-10, jit=True, **kw)
+    _same_run(a, b)
+    assert any("adaptive loop" in n and "in C" in n for n in b.notes)
+    assert not any("adaptive loop" in n for n in a.notes)
+    assert list(tmp_path.glob(f"{build().name}-dde-*.so"))
+    if "t_out" in kw:
+        np.testing.assert_allclose(b.t, kw["t_out"], rtol=0, atol=1e-12)
+
+
+def test_jit_adaptive_history_compacts_and_grows_in_c():
+    # more steps than the 1024 history points: compacted in C; at rtol 1e-12 the window (1.3 s) holds
+    # more than 1024 points, so the store grows (a return to Python) and the run resumes
+    _need_cc()
+    for rtol, n in ((1e-9, 1500), (1e-12, 5000)):
+        kw = dict(method="bs32-adaptive", h=0.01, rtol=rtol, atol=rtol * 1e-2)
+        a = simulate(logistic(), 10.0, **kw)
+        b = simulate(logistic(), 10.0, jit=True, **kw)
+        _same_run(a, b)
+        assert b.cost["steps"] > n
+        assert _max_error(b, reference("logistic"), stride=7) < 100 * rtol
+
+
+def test_jit_adaptive_history_beyond_memory_is_refused(monkeypatch):
+    _need_cc()
+    import lpre_sym.dde as dde
+
+    monkeypatch.setattr(dde, "_memory_budget", lambda: 8.0 * 1500 * 4)   # 1500 points of one delay
+    with pytest.raises(SimulationError, match="delay history needs"):
+        simulate(logistic(), 3.0, method="bs32-adaptive", h=0.01, rtol=1e-12, atol=1e-14, jit=True)
+
+
+@pytest.mark.parametrize("kw, why", [(dict(), "collapsed to h"), (dict(max_steps=50), "max_steps = 50")])
+def test_jit_adaptive_failures_give_the_same_error_and_partial_result(kw, why):
+    _need_cc()
+    m = Model("blow")
+    x = m.state("x", 1.0)
+    m.ode(x, m.delay(x, 0.5, name="d") ** 3)          # blows up near t = 4.6
+    errs = []
+    for jit in (False, True):
+        with pytest.raises(SimulationError, match=why) as info:
+            with np.errstate(all="ignore"):
+                simulate(m, 5.0, method="merson-adaptive", h=0.05, jit=jit, **kw)
+        errs.append(info.value)
+    assert str(errs[1]) == str(errs[0])
+    _same_run(errs[0].result, errs[1].result)
+    assert errs[1].result.t[-1] < 5.0
+
+
+def test_jit_adaptive_newton_flags_are_counted_like_the_python_loop():
+    _need_cc()
+    m = dae_nested()
+    kw = dict(method="merson-adaptive", h=0.1, rtol=1e-8, atol=1e-10, newton_iters=1,
+              inputs={"u": lambda t: ca.sin(3 * t)})
+    a = simulate(m, 2.5, **kw)
+    b = simulate(m, 2.5, jit=True, **kw)
+    _same_run(a, b)
+    flag = [n for n in a.notes if "Newton" in n]
+    assert flag and flag == [n for n in b.notes if "Newton" in n]
+
+
+@pytest.mark.parametrize("method", ["merson-adaptive", "bs32-adaptive"])
+def test_jit_adaptive_against_the_method_of_steps(method):
+    _need_cc()
+    for name, T in (("mackey_glass", 40.0), ("linear3", 5.0)):
+        res = simulate(CASES[name][0](), T, method=method, h=0.1, rtol=1e-9, atol=1e-12, jit=True)
+        assert _max_error(res, reference(name)) < 1e-6, name
+        bp = breaking_points(CASES[name][2], 0.0, T, 4)
+        assert np.all(np.min(np.abs(res.t[:, None] - bp[None, :]), axis=0) < 1e-12)   # lands on them
+        assert np.all(np.diff(res.t) <= min(CASES[name][2]) * (1 + 1e-12))            # steps <= tau_min
+    # a callable past, against the method of steps started from it
+    m = Model("past")
+    x = m.state("x", 1.0)
+    m.ode(x, -0.5 * x - m.delay(x, 0.7, name="d"))
+    X = method_of_steps(lambda t, y, d: np.array([-0.5 * y[0] - d[0][0]]), [0.7], lambda t: [math.cos(t)],
+                        [1.0], 3.0)
+    res = simulate(m, 2.0, method=method, h=0.05, rtol=1e-10, atol=1e-12, past=lambda t: {"x": math.cos(t)},
+                   jit=True)
+    assert np.max(np.abs(res["x"] - [X(t)[0] for t in res.t])) < 1e-7
+
+
+def test_jit_adaptive_past_errors_pass_through_the_c_loop():
+    _need_cc()
+    from lpre_sym.errors import DelayError
+
+    m = Model("pastbad")
+    x = m.state("x", 1.0)
+    m.ode(x, -m.delay(x, 0.7, name="d"))
+    with pytest.raises(DelayError, match="not finite in the given past"):
+        simulate(m, 2.0, method="bs32-adaptive", h=0.05, past=lambda t: {"x": math.nan if t < -0.3 else 1.0},
+                 jit=True)
