@@ -350,8 +350,9 @@ def _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past):
         z0 = z_new
         if done:
             break
-    H.past = past_function(s, x0, z0, u0, p, past)
-    d0, dd0 = H(t0 - tau, kk)
+    if s.nz:  # (without algebraic variables the past above is already the final one)
+        H.past = past_function(s, x0, z0, u0, p, past)
+        d0, dd0 = H(t0 - tau, kk)
     dd0 = np.column_stack([dd0, dd0])
     e0, ed0 = ds.edot(x0, z0, u0, p, d0, udot0, dd0)
     e0, ed0 = np.array(e0).ravel(), np.array(ed0).reshape(s.nd, 2)[:, 1]
@@ -615,22 +616,26 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     c, nc = ds.c, ds.ncol
     est_order = int(tab.order) if tab.name == "merson" else int(tab.order) - 1
     expo = 1.0 / (est_order + 1)
-    step, Udf, ukey = _adaptive_step(s, ds, ufun)
-    udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
     if jit:
+        step, Udf, first, ukey = _adaptive_step(s, ds, ufun, record=True)
         drv = s.cached(("dde_adapt_driver", id(ds), ukey),
                        lambda: _Driver(step, s.name, _ADAPT_DRIVER, "lpre_dde_adapt"))
         notes.append("jit: the adaptive loop (step control, landing, the Hermite history, the output) in C "
                      "around the CasADi-generated step")
     else:
+        step, Udf, ukey = _adaptive_step(s, ds, ufun)
+
         def call(v):
             return step(ca.DM(v)).full().ravel()
+    udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
     nx, nz = s.nx, s.nz
     tau = np.asarray(s.tau0, float)
     nd = s.nd
     tau_min = float(tau.min()) if nd else math.inf
     tau_max = float(tau.max()) if nd else 0.0
-    breaks = breaking_points(effective_delays(s, tau), t0, t_end, int(tab.order) + 1) if nd else np.zeros(0)
+    lv = int(tab.order) + 1
+    breaks = s.cached(("dde_breaks", tuple(tau.tolist()), float(t0), float(t_end), lv), lambda: breaking_points(
+        effective_delays(s, tau), t0, t_end, lv)) if nd else np.zeros(0)
     H = DenseHistory(nd, t0, None, 1024, tau_max + 2 * h)
     z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
     kk = np.repeat(np.arange(nd), nc)
@@ -644,8 +649,8 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     while targets and ti < len(targets) and targets[ti] <= t0 + 1e-15:
         ti += 1
     if jit:
-        return _run_adaptive_driver(drv, s, ds, mname, H, x0, z0, d0, u0, p, t0, t_end, h, hc, eps, targets, ti,
-                                    breaks, tau, rtol, atol, tau_min, h_min, expo, max_steps, past, ufun, notes,
+        return _run_adaptive_driver(drv, first, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, hc, eps, targets,
+                                    ti, breaks, tau, rtol, atol, tau_min, h_min, expo, max_steps, past, notes,
                                     names)
     while t < t_end - eps:
         h_try, land = min(hc, t_end - t), t_end
@@ -722,13 +727,38 @@ def _why(hc, h_min, max_steps):
             else f"the step budget max_steps = {max_steps} was used up")
 
 
-def _adaptive_step(s, ds, ufun):
+def _adaptive_step(s, ds, ufun, record=False):
     """The adaptive step with the inputs inside, all results in one vector (fewer conversions per step):
     ``(w = [x; z; vec(d); vec(ddot); p; t; h]) -> [x_next; z_next; e; vec(edot); err; status]``, and the
-    inputs' slope ``udot(t)``; SX unless an input is interpolated (MX). Cached per step and input."""
+    inputs' slope ``udot(t)``; SX unless an input is interpolated (MX). Cached per step and input.
+    ``record``: for the C loop, ``w`` with the time the step's end is recorded at (the landing point it
+    snaps to) appended and the outputs and inputs there appended to the results (``[...; y; u]``), as
+    :func:`_adaptive_result` computes them; a third Function ``(t, x, z, p, d) -> [y; u]`` for the first point."""
     import hashlib
 
     ukey = hashlib.sha256(ufun.serialize().encode()).hexdigest() if s.nu else None
+
+    def build_record():
+        step, Udf = s.cached(("dde_adaptive_step", id(ds), ukey), build)
+        nc = ds.ncol
+        SYM = ca.SX if ufun.is_a("SXFunction") else ca.MX
+        nw = step.size1_in(0)
+        w = SYM.sym("w", nw + 1)               # [the step's w; the time the step's end is recorded at]
+        iD = s.nx + s.nz
+        D = ca.reshape(w[iD:iD + s.nd * nc], s.nd, nc)
+        ip = iD + s.nd * nc + 2 * s.nd
+        u_end = ufun(w[nw]) if s.nu else SYM(0, 1)
+        out = step(w[:nw])
+        xn, zn = out[:s.nx], out[s.nx:s.nx + s.nz]
+        Fy = kernels(s).outputs
+        y_end = Fy(xn, zn, u_end, w[ip:ip + s.np_], D[:, nc - 1]) if s.ny else SYM(0, 1)
+        rec = ca.Function("dde_adaptive", [w], [ca.vertcat(out, y_end, u_end)])
+        tm, xm, zm = SYM.sym("t"), SYM.sym("x", s.nx), SYM.sym("z", s.nz)
+        pm, dm = SYM.sym("p", s.np_), SYM.sym("d", s.nd)
+        um = ufun(tm) if s.nu else SYM(0, 1)
+        ym = Fy(xm, zm, um, pm, dm) if s.ny else SYM(0, 1)
+        first = ca.Function("dde_first", [tm, xm, zm, pm, dm], [ca.vertcat(ym, um)])
+        return rec, Udf, first
 
     def build():
         nc = ds.ncol
@@ -746,6 +776,8 @@ def _adaptive_step(s, ds, ufun):
         xn_, zn_, en_, edn_, err_, fl_, _ = ds.step(xm, zm, Dm, Ddm, Um, Udm, pm, tm, hm)
         w = ca.vertcat(xm, zm, ca.vec(Dm), ca.vec(Ddm), pm, tm, hm)
         return ca.Function("dde_adaptive", [w], [ca.vertcat(xn_, zn_, en_, ca.vec(edn_), err_, fl_)]), Udf
+    if record:
+        return s.cached(("dde_adaptive_record", id(ds), ukey), build_record) + (ukey,)
     return s.cached(("dde_adaptive_step", id(ds), ukey), build) + (ukey,)
 
 
@@ -945,6 +977,8 @@ class _Driver:
         self.run = getattr(self.lib, symbol)
         self.run.restype = ctypes.c_longlong if symbol == "lpre_dde_run" else ctypes.c_int
         self.sz_arg, self.sz_res = max(1, one.sz_arg()), max(1, one.sz_res())
+        if symbol == "lpre_dde_adapt":  # every argument a pointer (numpy's .ctypes.data, an int)
+            self.run.argtypes = [ctypes.c_void_p] * 30
         self.iw = np.zeros(max(1, one.sz_iw()), dtype=np.int64)
         self.wk = np.zeros(max(1, one.sz_w()))
         self.path = so
@@ -1033,7 +1067,7 @@ static void lpre_look(lpre_hist *H, int k, double tq, int right, double *v, doub
 CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm, double *st, long long *ist,
     double *x, double *z, const double *p, const double *tau, const double *c, const double *epast,
     const double *tgt, const double *brk, double *HT, double *HE, double *HDl, double *HDr,
-    double *OT, double *OX, double *OZ, double *OD, casadi_int *iw, casadi_real *wk, double *wv, double *ov,
+    double *OT, double *OX, double *OZ, double *OYU, casadi_int *iw, casadi_real *wk, double *wv, double *ov,
     double *qt, double *qk, const double *qv, const double *qdv, const casadi_real **arg, casadi_real **res) {
   int nx = (int)dims[0], nz = (int)dims[1], nd = (int)dims[2], np = (int)dims[3], nc = (int)dims[4];
   long long max_steps = dims[5], nt = dims[6], nb = dims[7], hcap = dims[8], ocap = dims[9];
@@ -1047,7 +1081,9 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
   lpre_hist Hs;
   Hs.HT = HT; Hs.HE = HE; Hs.HDl = HDl; Hs.HDr = HDr; Hs.epast = epast; Hs.qv = qv; Hs.qdv = qdv;
   Hs.t0 = t0; Hs.qt = qt; Hs.qk = qk; Hs.nd = nd; Hs.past = (int)dims[10];
-  xn = ov; zn = ov + nx; en = zn + nz; edl = en + nd; edr = edl + nd; errv = edr + nd;
+  int nyu = (int)dims[11];
+  const double *yu;
+  xn = ov; zn = ov + nx; en = zn + nz; edl = en + nd; edr = edl + nd; errv = edr + nd; yu = errv + nx + 1;
   while (t < t_end - eps) {
     if (nout >= ocap) { rc = 1; break; }
     if (nd && nh + 1 > hcap) {             /* compact: drop the points older than the window */
@@ -1090,6 +1126,9 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
     for (i = 0; i < np; ++i) wv[ip + i] = p[i];
     wv[ip + np] = t;
     wv[ip + np + 1] = h_try;
+    tn = t + h_try;                         /* where the step's end is recorded if accepted */
+    if (has_land && fabs(t + h_try - land) <= 1e-12 * (fabs(land) > 1.0 ? fabs(land) : 1.0)) tn = land;
+    wv[ip + np + 2] = tn;
     arg[0] = wv;
     res[0] = ov;
     if (dde_adaptive(arg, res, iw, wk, 0)) { rc = -1; break; }
@@ -1107,8 +1146,6 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
     if (bad || !isfinite(e_norm) || fl >= 2) e_norm = INFINITY;
     if (e_norm <= 1.0) {
       ++steps;
-      tn = t + h_try;
-      if (has_land && fabs(t + h_try - land) <= 1e-12 * (fabs(land) > 1.0 ? fabs(land) : 1.0)) tn = land;
       t = tn;
       for (i = 0; i < nx; ++i) x[i] = xn[i];
       for (i = 0; i < nz; ++i) z[i] = zn[i];
@@ -1124,7 +1161,7 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
         OT[nout] = t;
         for (i = 0; i < nx; ++i) OX[nout * nx + i] = x[i];
         for (i = 0; i < nz; ++i) OZ[nout * nz + i] = z[i];
-        for (k = 0; k < nd; ++k) OD[nout * nd + k] = wv[iD + (nc - 1) * nd + k];
+        for (i = 0; i < nyu; ++i) OYU[nout * nyu + i] = yu[i];
         ++nout;
         if (nt) ++ti;
       }
@@ -1153,8 +1190,8 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
 """
 
 
-def _run_adaptive_driver(drv, s, ds, mname, H, x0, z0, d0, u0, p, t0, t_end, h, hc, eps, targets, ti, breaks, tau,
-                         rtol, atol, tau_min, h_min, expo, max_steps, past, ufun, notes, names):
+def _run_adaptive_driver(drv, first, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, hc, eps, targets, ti, breaks,
+                         tau, rtol, atol, tau_min, h_min, expo, max_steps, past, notes, names):
     """run_adaptive's loop in :data:`_ADAPT_DRIVER`: the same steps, history (``H``'s arrays, compacted in C)
     and results. The C loop returns here only when the output or the history needs more room (rare), and for
     each step that reads a callable past (its values in one vectorised call, as the Python loop does)."""
@@ -1166,29 +1203,31 @@ def _run_adaptive_driver(drv, s, ds, mname, H, x0, z0, d0, u0, p, t0, t_end, h, 
     tgt, brk = f64(targets if targets else np.zeros(0)), f64(breaks)
     x, z = f64(x0).copy(), f64(z0).copy()
     cap = len(targets) + 1 if targets else min(int(max_steps) + 1, 4096)
-    OT, OX, OZ, OD = np.empty(cap), np.empty((cap, nx)), np.empty((cap, nz)), np.empty((cap, nd))
-    OT[0], OX[0], OZ[0], OD[0] = t0, x, z, d0
+    ny, nu = s.ny, s.nu
+    OT, OX, OZ, OYU = np.empty(cap), np.empty((cap, nx)), np.empty((cap, nz)), np.empty((cap, ny + nu))
+    OT[0], OX[0], OZ[0] = t0, x, z
+    OYU[0] = np.array(first(t0, x, z, p, d0)).ravel() if ny + nu else 0.0
     prm = f64([t0, t_end, eps, rtol, atol, tau_min, h_min, expo, H.window])
     st = f64([t0, hc])
-    nw = nx + nz + nd * nc + 2 * nd + s.np_ + 2
-    wv, ov = np.zeros(nw), np.zeros(nx + nz + 3 * nd + nx + 1)
+    nw = nx + nz + nd * nc + 2 * nd + s.np_ + 3
+    wv, ov = np.zeros(nw), np.zeros(nx + nz + 3 * nd + nx + 1 + ny + nu)
     nq = max(1, nd * (nc + 1))                   # the past's values a step reads at most
     qt, qk, qv, qdv = np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq)
     argv, resv = (vp * drv.sz_arg)(), (vp * drv.sz_res)()
-    epast = f64(s.delay_values(x0, z0, u0, p)) if nd else np.zeros(0)
+    epast = f64(H.past(np.array([t0 - 1.0]))[0][:, 0]) if nd and past is None else np.zeros(nd)
     ist = np.array([0, 0, 0, ti, 0, H.n, 1, 0, 0], dtype=np.int64)
     callable_past = int(past is not None and nd > 0)
     while True:
         if H.lo:  # pragma: no cover - DenseHistory keeps lo = 0
             raise RuntimeError("the DDE history is not compact")
-        dims = np.array([nx, nz, nd, s.np_, nc, max_steps, len(targets), brk.size, H.T.size, OT.size, callable_past],
-                        dtype=np.int64)
+        dims = np.array([nx, nz, nd, s.np_, nc, max_steps, len(targets), brk.size, H.T.size, OT.size, callable_past,
+                         ny + nu], dtype=np.int64)
         arrays = [dims, prm, st, ist, x, z, f64(p), f64(tau), f64(ds.c), epast, tgt, brk, H.T, H.E, H.dE, H.dEr,
-                  OT, OX, OZ, OD, drv.iw, drv.wk, wv, ov, qt, qk, qv, qdv]
-        rc = drv.run(*[a.ctypes.data_as(vp) for a in arrays], argv, resv)
+                  OT, OX, OZ, OYU, drv.iw, drv.wk, wv, ov, qt, qk, qv, qdv]
+        rc = drv.run(*[a.ctypes.data for a in arrays], argv, resv)
         H.n = int(ist[5])
         if rc == 1:                              # more room for the output
-            OT, OX, OZ, OD = (np.concatenate([a, np.empty_like(a)]) for a in (OT, OX, OZ, OD))
+            OT, OX, OZ, OYU = (np.concatenate([a, np.empty_like(a)]) for a in (OT, OX, OZ, OYU))
         elif rc == 2:                            # the history grows (or the memory error of DenseHistory)
             H._compact(1)
         elif rc == 4:                            # the step's times in a callable past, in one call
@@ -1201,11 +1240,19 @@ def _run_adaptive_driver(drv, s, ds, mname, H, x0, z0, d0, u0, p, t0, t_end, h, 
             break
     if rc == -1:  # pragma: no cover - generated code returns 0
         raise RuntimeError("the compiled DDE step failed")
+    from .simulate import SimulationResult
+
     steps, rejected, newton_bad, nout = int(ist[0]), int(ist[1]), int(ist[2]), int(ist[6])
-    res = (s, mname, OT[:nout], OX[:nout], OZ[:nout], OD[:nout], ufun, p, steps, rejected, ds.rhs_evals_per_step,
-           h, notes, names)
+    vals = {}
+    for names_, arr in ((s.x_names, OX), (s.z_names, OZ), (s.y_names, OYU[:, :ny]), (s.u_names, OYU[:, ny:])):
+        for i, nm in enumerate(names_):
+            vals[nm] = arr[:nout, i].copy()
+    cost = {"steps": steps, "rhs_evals": ds.rhs_evals_per_step * (steps + rejected), "rejected": rejected}
+
+    def result():
+        return SimulationResult(OT[:nout].copy(), vals, names, cost, mname, h, notes, None, s.name)
     if rc == 3:
         raise _adaptive_failure(s, mname, _why(float(st[1]), h_min, max_steps), float(st[0]), steps, rejected,
-                                _adaptive_result(*res))
+                                result())
     _adaptive_notes(notes, newton_bad, nd, breaks, tau_min)
-    return _adaptive_result(*res)
+    return result()

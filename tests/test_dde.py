@@ -404,8 +404,8 @@ def _same_run(a, b):
     """The compiled loop took the Python loop's steps: counts equal, times to 1e-12, values to 1e-10."""
     assert b.cost == a.cost
     np.testing.assert_allclose(b.t, a.t, rtol=0, atol=1e-12)
-    for n in a.names["states"] + a.names["algebraics"] + a.names["outputs"]:
-        np.testing.assert_allclose(b[n], a[n], rtol=1e-10, atol=1e-300)
+    for n in a.names["states"] + a.names["algebraics"] + a.names["outputs"] + a.names["inputs"]:
+        np.testing.assert_allclose(b[n], a[n], rtol=1e-10, atol=1e-300, err_msg=n)
 
 
 def dae_nested():
