@@ -6,7 +6,8 @@ solver: it generates C from symbolic right-hand sides, compiles it, and integrat
 smoothed by ``adjust_diff``; both solvers' errors are measured against the method of steps with scipy's
 DOP853 at rtol = 1e-12 on the output grid. lpre_sym runs RK4 with exact delays at the largest step
 h = τ_min / (7.3 · 2^k) whose error is equal to or below JiTCDDE's (τ never on the step grid), compiled
-(``jit=True``) and not, and ``merson-adaptive`` at the loosest rtol (of a ladder) as accurate.
+(``jit=True``) and not, and ``merson-adaptive`` and ``bs32-adaptive`` (JiTCDDE's pair) at the loosest rtol (of a
+ladder) as accurate, compiled (the whole adaptive loop in C) and not.
 
 Printed: end-to-end times (model, code generation, compilation and the run, from an empty JIT cache) and
 the per-run times once compiled (best of 3), with the ratios JiTCDDE / lpre_sym. Without JiTCDDE the peer is the
@@ -90,6 +91,7 @@ def line_jitc(y, t):
 
 TOLS = (1e-5, 1e-8)       # JiTCDDE's atol = rtol: an engineering accuracy, and a tight one
 REPEAT = 3                # per-run times: the best of this many runs once compiled
+ADAPTIVE = ("merson-adaptive", "bs32-adaptive")   # with exact delays; jit=True runs the whole loop in C
 
 PROBLEMS = {
     "Mackey–Glass (1 state, τ = 17)": (mg_model, mg_rhs, mg_jitc, [MG["tau"]], [MG["x0"]], MG),
@@ -222,28 +224,33 @@ def compare(build, rhs, f_jitc, taus, x0, P, t_eval, ref, tol, have_jitc):
     print(f"lpre_sym RK4 h = τ_min/{min(taus) / h:.4g} ({steps} steps): error {err_ours:.2e}; "
           f"jit: end to end {tc_first:.2f} s, run once compiled {tc_again * 1e3:.1f} ms; "
           f"no jit: end to end {tp_first:.2f} s, run again {tp_again * 1e3:.1f} ms")
-    # merson-adaptive with exact delays, compiled: the loosest rtol of a ladder at or below the peer's error
-    adaptive = None
-    for rtol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11):
-        Ya, *_ = ours(build, P["t_end"], 0.01, t_eval, False, method="merson-adaptive", rtol=rtol,
-                      atol=rtol * 1e-2)
-        if float(np.max(np.abs(Ya - ref))) <= target:
-            adaptive = (rtol, float(np.max(np.abs(Ya - ref))))
-            break
-    if adaptive:
-        rtol = adaptive[0]
-        _, ta_first, ta_again, a_steps = fresh_cache(lambda: ours(
-            build, P["t_end"], 0.01, t_eval, True, method="merson-adaptive", rtol=rtol, atol=rtol * 1e-2))
-        print(f"lpre_sym merson-adaptive rtol = {rtol:.0e} ({a_steps} steps): error {adaptive[1]:.2e}; jit: end "
-              f"to end {ta_first:.2f} s, run once compiled {ta_again * 1e3:.1f} ms "
-              f"({ta_again / a_steps * 1e6:.0f} µs per step, a Python loop over steps)")
+    # the adaptive methods with exact delays, compiled (the whole loop in C): the loosest rtol of a ladder at
+    # or below the peer's error (found with jit=True, which takes the same steps as jit=False)
+    adaptive = {}
+    for meth in ADAPTIVE:
+        for rtol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11):
+            Ya, *_ = ours(build, P["t_end"], 0.01, t_eval, True, method=meth, rtol=rtol, atol=rtol * 1e-2)
+            err_a = float(np.max(np.abs(Ya - ref)))
+            if err_a <= target:
+                break
+        else:
+            print(f"lpre_sym {meth} did not reach the peer's error down to rtol = 1e-11")
+            continue
+        kw = dict(method=meth, rtol=rtol, atol=rtol * 1e-2)
+        _, ta_first, ta_again, a_steps = fresh_cache(lambda: ours(build, P["t_end"], 0.01, t_eval, True, **kw))
+        _, _, tn_again, _ = ours(build, P["t_end"], 0.01, t_eval, False, **kw)
+        adaptive[meth] = (ta_first, ta_again)
+        print(f"lpre_sym {meth} rtol = {rtol:.0e} ({a_steps} steps): error {err_a:.2e}; jit (the loop in C): end "
+              f"to end {ta_first:.2f} s, run once compiled {ta_again * 1e3:.2f} ms "
+              f"({ta_again / a_steps * 1e6:.2f} µs per step, set-up included); no jit (a Python loop over steps): "
+              f"run {tn_again * 1e3:.1f} ms ({tn_again / ta_again:.0f}x the compiled run)")
     if have_jitc:
         print(f"ratio JiTCDDE / lpre_sym RK4 jit: end to end {tj_first / tc_first:.2f}x, "
               f"per run once compiled {tj_again / tc_again:.2f}x")
         print(f"ratio JiTCDDE / lpre_sym RK4 without compilation: end to end {tj_first / tp_first:.2f}x, "
               f"per run {tj_again / tp_again:.2f}x")
-        if adaptive:
-            print(f"ratio JiTCDDE / lpre_sym merson-adaptive jit: end to end {tj_first / ta_first:.2f}x, "
+        for meth, (ta_first, ta_again) in adaptive.items():
+            print(f"ratio JiTCDDE / lpre_sym {meth} jit: end to end {tj_first / ta_first:.2f}x, "
                   f"per run once compiled {tj_again / ta_again:.2f}x")
     else:
         for rt in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10):

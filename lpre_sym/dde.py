@@ -20,7 +20,9 @@ methods). The organisation is the method of steps:
 * fixed-step runs advance in chunks of the steps whose delayed values are all
   known (those within the shortest delay of the chunk's start): one
   ``mapaccum`` call per chunk, so there is no Python per step. Adaptive runs
-  take one compiled call per step (step control needs the error first).
+  take one CasADi call per step in a Python loop (step control needs the
+  error first), the reference; with ``jit=True`` that whole loop is C around
+  the generated step (:data:`_ADAPT_DRIVER`), taking the same steps.
 
 Examples
 --------
@@ -608,7 +610,8 @@ def _mat(v, rows, cols):
 def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol, past, newton_iters,
                  newton_tol, max_steps, h_min, notes, names, jit=False):
     """An embedded pair with step control over the Hermite history; steps land on breaking points
-    and are at most the shortest delay (every delayed value is then known). One compiled call per step."""
+    and are at most the shortest delay (every delayed value is then known). ``jit=False``: one CasADi call
+    per step in a Python loop; ``jit=True``: the same loop in C (:func:`_run_adaptive_driver`)."""
     from .methods import method as _method
 
     tab = _method(mname.replace("-adaptive", ""))
@@ -618,8 +621,8 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     expo = 1.0 / (est_order + 1)
     if jit:
         step, Udf, first, ukey = _adaptive_step(s, ds, ufun, record=True)
-        drv = s.cached(("dde_adapt_driver", id(ds), ukey),
-                       lambda: _Driver(step, s.name, _ADAPT_DRIVER, "lpre_dde_adapt"))
+        drv = _cached_few(s, "dde_adapt_driver", (id(ds), ukey),
+                          lambda: _Driver(step, s.name, _ADAPT_DRIVER, "lpre_dde_adapt"))
         notes.append("jit: the adaptive loop (step control, landing, the Hermite history, the output) in C "
                      "around the CasADi-generated step")
     else:
@@ -634,7 +637,7 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     tau_min = float(tau.min()) if nd else math.inf
     tau_max = float(tau.max()) if nd else 0.0
     lv = int(tab.order) + 1
-    breaks = s.cached(("dde_breaks", tuple(tau.tolist()), float(t0), float(t_end), lv), lambda: breaking_points(
+    breaks = _cached_few(s, "dde_breaks", (tuple(tau.tolist()), float(t0), float(t_end), lv), lambda: breaking_points(
         effective_delays(s, tau), t0, t_end, lv)) if nd else np.zeros(0)
     H = DenseHistory(nd, t0, None, 1024, tau_max + 2 * h)
     z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
@@ -739,7 +742,7 @@ def _adaptive_step(s, ds, ufun, record=False):
     ukey = hashlib.sha256(ufun.serialize().encode()).hexdigest() if s.nu else None
 
     def build_record():
-        step, Udf = s.cached(("dde_adaptive_step", id(ds), ukey), build)
+        step, Udf = _cached_few(s, "dde_adaptive_step", (id(ds), ukey), build)
         nc = ds.ncol
         SYM = ca.SX if ufun.is_a("SXFunction") else ca.MX
         nw = step.size1_in(0)
@@ -777,8 +780,18 @@ def _adaptive_step(s, ds, ufun, record=False):
         w = ca.vertcat(xm, zm, ca.vec(Dm), ca.vec(Ddm), pm, tm, hm)
         return ca.Function("dde_adaptive", [w], [ca.vertcat(xn_, zn_, en_, ca.vec(edn_), err_, fl_)]), Udf
     if record:
-        return s.cached(("dde_adaptive_record", id(ds), ukey), build_record) + (ukey,)
-    return s.cached(("dde_adaptive_step", id(ds), ukey), build) + (ukey,)
+        return _cached_few(s, "dde_adaptive_record", (id(ds), ukey), build_record) + (ukey,)
+    return _cached_few(s, "dde_adaptive_step", (id(ds), ukey), build) + (ukey,)
+
+
+def _cached_few(s, name, key, build, keep=8):
+    """``build()`` memoised on the system for the last ``keep`` keys (inputs and spans vary between runs)."""
+    box = s.cached(name, dict)
+    if key not in box:
+        if len(box) >= keep:
+            box.pop(next(iter(box)))
+        box[key] = build()
+    return box[key]
 
 
 def _adaptive_result(s, mname, ts, xs, zs, ds_, ufun, p, steps, rejected, per_step, h, notes, names):

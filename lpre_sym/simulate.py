@@ -472,7 +472,9 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         call costs little more than the C loop.
         With exact delays (h at most the shortest delay): the delay step and,
         for a constant past, the whole fixed-step loop with its Hermite
-        history (:mod:`lpre_sym.dde`), or the adaptive step.
+        history (:mod:`lpre_sym.dde`); with the adaptive methods the whole
+        loop (step control, landing on ``t_out`` and breaking points, the
+        history, the output) in C, taking the same steps as ``jit=False``.
     rtol, atol : float, keyword-only
         Tolerances of the adaptive methods and the integrators.
     warn : bool, keyword-only

@@ -533,3 +533,22 @@ def test_jit_adaptive_past_errors_pass_through_the_c_loop():
     with pytest.raises(DelayError, match="not finite in the given past"):
         simulate(m, 2.0, method="bs32-adaptive", h=0.05, past=lambda t: {"x": math.nan if t < -0.3 else 1.0},
                  jit=True)
+
+
+def test_jit_bs32_adaptive_without_delays_runs_the_c_loop_too():
+    # bs32-adaptive takes this path for delay-free models as well: the loop without a history
+    _need_cc()
+    m = Model("vdp")
+    x = m.state("x", 2.0)
+    v = m.state("v", 0.0)
+    m.ode(x, v)
+    m.ode(v, (1 - x ** 2) * v - x)
+    m.output("e", x ** 2 + v ** 2)
+    kw = dict(method="bs32-adaptive", h=0.01, rtol=1e-9, atol=1e-11, t_out=np.linspace(0, 6, 31))
+    a = simulate(m, 6.0, **kw)
+    b = simulate(m, 6.0, jit=True, **kw)
+    _same_run(a, b)
+    ref = solve_ivp(lambda t, y: [y[1], (1 - y[0] ** 2) * y[1] - y[0]], (0, 6), [2.0, 0.0], method="DOP853",
+                    rtol=1e-12, atol=1e-13, t_eval=kw["t_out"])
+    np.testing.assert_allclose(b["x"], ref.y[0], atol=1e-7)
+    np.testing.assert_allclose(b["e"], ref.y[0] ** 2 + ref.y[1] ** 2, atol=1e-6)
