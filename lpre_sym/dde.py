@@ -620,9 +620,9 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     est_order = int(tab.order) if tab.name == "merson" else int(tab.order) - 1
     expo = 1.0 / (est_order + 1)
     if jit:
-        step, Udf, first, ukey = _adaptive_step(s, ds, ufun, record=True)
+        step, Udf, first, start, ukey = _adaptive_step(s, ds, ufun, record=True)
         drv = _cached_few(s, "dde_adapt_driver", (id(ds), ukey),
-                          lambda: _Driver(step, s.name, _ADAPT_DRIVER, "lpre_dde_adapt"))
+                          lambda: _Driver(step, s.name, _ADAPT_DRIVER, "lpre_dde_adapt", extra=(start,)))
         notes.append("jit: the adaptive loop (step control, landing, the Hermite history, the output) in C "
                      "around the CasADi-generated step")
     else:
@@ -630,7 +630,6 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
 
         def call(v):
             return step(ca.DM(v)).full().ravel()
-    udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
     nx, nz = s.nx, s.nz
     tau = np.asarray(s.tau0, float)
     nd = s.nd
@@ -640,7 +639,12 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     breaks = _cached_few(s, "dde_breaks", (tuple(tau.tolist()), float(t0), float(t_end), lv), lambda: breaking_points(
         effective_delays(s, tau), t0, t_end, lv)) if nd else np.zeros(0)
     H = DenseHistory(nd, t0, None, 1024, tau_max + 2 * h)
-    z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
+    yu0 = None
+    if jit and past is None and not s.nz:   # the start point in one compiled call
+        z0, d0, yu0 = _compiled_start(drv, s, H, x0, z0, u0, p, t0)
+    else:
+        udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
+        z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
     kk = np.repeat(np.arange(nd), nc)
     if h_min is None:
         h_min = 1e-12 * max(1.0, abs(t_end))
@@ -652,7 +656,9 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     while targets and ti < len(targets) and targets[ti] <= t0 + 1e-15:
         ti += 1
     if jit:
-        return _run_adaptive_driver(drv, first, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, hc, eps, targets,
+        if yu0 is None:
+            yu0 = np.array(first(t0, x0, z0, p, d0)).ravel() if s.ny + s.nu else np.zeros(0)
+        return _run_adaptive_driver(drv, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, hc, eps, targets,
                                     ti, breaks, tau, rtol, atol, tau_min, h_min, expo, max_steps, past, notes,
                                     names)
     while t < t_end - eps:
@@ -761,7 +767,15 @@ def _adaptive_step(s, ds, ufun, record=False):
         um = ufun(tm) if s.nu else SYM(0, 1)
         ym = Fy(xm, zm, um, pm, dm) if s.ny else SYM(0, 1)
         first = ca.Function("dde_first", [tm, xm, zm, pm, dm], [ca.vertcat(ym, um)])
-        return rec, Udf, first
+        # the start point for a constant past without algebraic variables (_start_point's values)
+        u0m = SYM.sym("u0", s.nu)
+        eu = ca.Function("e_past", [s.x, s.z, s.u, s.p], [s.undelayed_e()])(xm, zm, u0m, pm)
+        udm = Udf(tm) if s.nu else SYM(0, 1)
+        e0, ed0 = ds.edot(xm, zm, u0m, pm, eu, udm, SYM.zeros(s.nd, 2))
+        y0 = Fy(xm, zm, um, pm, eu) if s.ny else SYM(0, 1)
+        start = ca.Function("dde_start", [ca.vertcat(tm, xm, zm, u0m, pm)],
+                            [ca.vertcat(eu, e0, ed0[:, 1] if s.nd else SYM(0, 1), y0, um)])
+        return rec, Udf, first, start
 
     def build():
         nc = ds.ncol
@@ -964,7 +978,8 @@ CASADI_SYMBOL_EXPORT long long lpre_dde_run(long long N, int nx, int nz, int nd,
 class _Driver:
     """The compiled fixed-step loop: the packed step (CasADi code generation) and :data:`_DRIVER`."""
 
-    def __init__(self, one: ca.Function, model_name: str, source: str = _DRIVER, symbol: str = "lpre_dde_run"):
+    def __init__(self, one: ca.Function, model_name: str, source: str = _DRIVER, symbol: str = "lpre_dde_run",
+                 extra=()):
         import ctypes
         import hashlib
         import re
@@ -973,14 +988,17 @@ class _Driver:
 
         cc = c_compiler()
         flags = ["-O2", "-shared", "-fPIC"]
-        key = hashlib.sha256("\0".join([ca.__version__, one.serialize(), source, _compiler_identity(tuple(cc)),
-                                         " ".join(cc), " ".join(flags)]).encode()).hexdigest()[:24]
+        funs = [one, *extra]
+        key = hashlib.sha256("\0".join([ca.__version__, *[F.serialize() for F in funs], source,
+                                         _compiler_identity(tuple(cc)), " ".join(cc), " ".join(flags)]
+                                        ).encode()).hexdigest()[:24]
         base = re.sub(r"[^A-Za-z0-9_]", "_", model_name) or "model"
 
         def write_sources(work):
             src = f"dde_{key}.c"
             cg = ca.CodeGenerator(src)
-            cg.add(one)
+            for F in funs:
+                cg.add(F)
             cg.generate(work + os.sep)
             with open(os.path.join(work, src), "a") as fh:
                 fh.write(source)
@@ -989,11 +1007,15 @@ class _Driver:
         so, self.lib = cached_library(f"{base}-dde", key, write_sources, (symbol,), cc=cc, flags=flags)
         self.run = getattr(self.lib, symbol)
         self.run.restype = ctypes.c_longlong if symbol == "lpre_dde_run" else ctypes.c_int
-        self.sz_arg, self.sz_res = max(1, one.sz_arg()), max(1, one.sz_res())
+        self.sz_arg = max(1, *[F.sz_arg() for F in funs])
+        self.sz_res = max(1, *[F.sz_res() for F in funs])
         if symbol == "lpre_dde_adapt":  # every argument a pointer (numpy's .ctypes.data, an int)
-            self.run.argtypes = [ctypes.c_void_p] * 30
-        self.iw = np.zeros(max(1, one.sz_iw()), dtype=np.int64)
-        self.wk = np.zeros(max(1, one.sz_w()))
+            self.run.argtypes = [ctypes.c_void_p] * 31
+            self.start = self.lib.lpre_dde_start
+            self.start.argtypes = [ctypes.c_void_p] * 6
+            self.start.restype = ctypes.c_int
+        self.iw = np.zeros(max(1, *[F.sz_iw() for F in funs]), dtype=np.int64)
+        self.wk = np.zeros(max(1, *[F.sz_w() for F in funs]))
         self.path = so
 
 
@@ -1062,26 +1084,41 @@ typedef struct {
   int nd, past, collect;
 } lpre_hist;
 
-static void lpre_look(lpre_hist *H, int k, double tq, int right, double *v, double *dv) {
-  long long i, n = H->n;
+/* *cur: where this (delay, column) read last time, a hint (the reads move forward with the steps) */
+static void lpre_look(lpre_hist *H, int k, double tq, int right, long long *cur, double *v, double *dv) {
+  long long i = *cur, n = H->n;
+  const double *T = H->HT;
   if (right ? tq < H->t0 : tq <= H->t0) {
     if (!H->past) { *v = H->epast[k]; *dv = 0.0; }
     else if (H->collect) { H->qt[H->nq] = tq; H->qk[H->nq] = k; ++H->nq; *v = 0.0; *dv = 0.0; }
     else { *v = H->qv[H->nq]; *dv = H->qdv[H->nq]; ++H->nq; }
   } else if (n == 1) { *v = H->HE[k]; *dv = H->HDr[k]; }
   else {
-    i = lpre_count(H->HT, n, tq, right) - 1;
+    /* the last point at or before tq (right) or before it (left), -1 if none: numpy's searchsorted - 1 */
+    if (i >= 0 && i < n && (right ? T[i] <= tq : T[i] < tq)) {
+      while (i + 1 < n && (right ? T[i + 1] <= tq : T[i + 1] < tq)) ++i;
+    } else i = lpre_count(T, n, tq, right) - 1;
+    *cur = i;
     if (i < 0) i = 0;
     if (i > n - 2) i = n - 2;
     lpre_herm2(H->HT, H->HE, H->HDl, H->HDr, H->nd, i, k, tq, v, dv);
   }
 }
 
+/* the start point (constant past, no algebraic variables): [t0; x; z; u; p] -> [e_past; e; de/dt; y; u(t0)] */
+CASADI_SYMBOL_EXPORT int lpre_dde_start(const double *in, double *out, casadi_int *iw, casadi_real *wk,
+                                        const casadi_real **arg, casadi_real **res) {
+  arg[0] = in;
+  res[0] = out;
+  return dde_start(arg, res, iw, wk, 0);
+}
+
 CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm, double *st, long long *ist,
     double *x, double *z, const double *p, const double *tau, const double *c, const double *epast,
     const double *tgt, const double *brk, double *HT, double *HE, double *HDl, double *HDr,
     double *OT, double *OX, double *OZ, double *OYU, casadi_int *iw, casadi_real *wk, double *wv, double *ov,
-    double *qt, double *qk, const double *qv, const double *qdv, const casadi_real **arg, casadi_real **res) {
+    double *qt, double *qk, const double *qv, const double *qdv, long long *cur, const casadi_real **arg,
+    casadi_real **res) {
   int nx = (int)dims[0], nz = (int)dims[1], nd = (int)dims[2], np = (int)dims[3], nc = (int)dims[4];
   long long max_steps = dims[5], nt = dims[6], nb = dims[7], hcap = dims[8], ocap = dims[9];
   double t0 = prm[0], t_end = prm[1], eps = prm[2], rtol = prm[3], atol = prm[4], tau_min = prm[5];
@@ -1109,6 +1146,7 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
       memmove(HDl, HDl + keep * nd, (size_t)(live * nd) * sizeof(double));
       memmove(HDr, HDr + keep * nd, (size_t)(live * nd) * sizeof(double));
       nh = live;
+      for (i = 0; i < nd * (nc + 1); ++i) cur[i] -= keep;
     }
     h_try = hc < t_end - t ? hc : t_end - t;
     land = t_end;
@@ -1123,11 +1161,11 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
     for (k = 0; k < nd; ++k) {
       for (j = 0; j < nc; ++j) {
         tq = t + h_try * c[j] - tau[k];
-        lpre_look(&Hs, k, tq, 1, &v, &dv);
+        lpre_look(&Hs, k, tq, 1, cur + k * (nc + 1) + j, &v, &dv);
         wv[iD + j * nd + k] = v;
         if (j == nc - 1) {
           wv[iDd + nd + k] = dv;
-          lpre_look(&Hs, k, tq, 0, &v, &dv);
+          lpre_look(&Hs, k, tq, 0, cur + k * (nc + 1) + nc, &v, &dv);
           wv[iDd + k] = dv;
         }
       }
@@ -1203,7 +1241,25 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
 """
 
 
-def _run_adaptive_driver(drv, first, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, hc, eps, targets, ti, breaks,
+def _compiled_start(drv, s, H, x0, z0, u0, p, t0):
+    """:func:`_start_point` for a constant past without algebraic variables, and the first output row, in
+    one call of the compiled library: ``(z0, d0, [y0; u0])``."""
+    import ctypes
+
+    nd, ny, nu = s.nd, s.ny, s.nu
+    w0 = np.concatenate([[t0], x0, z0, u0, p]).astype(float)
+    out = np.empty(3 * nd + ny + nu)
+    argv, resv = (ctypes.c_void_p * drv.sz_arg)(), (ctypes.c_void_p * drv.sz_res)()
+    if drv.start(w0.ctypes.data, out.ctypes.data, drv.iw.ctypes.data, drv.wk.ctypes.data, argv, resv):
+        raise RuntimeError("the compiled DDE start failed")  # pragma: no cover - generated code returns 0
+    eu, e0, ed0 = out[:nd], out[nd:2 * nd], out[2 * nd:3 * nd]
+    if not np.all(np.isfinite(e0)):
+        raise SimulationError(f"model {s.name!r}: the delayed expressions are not finite at the start point")
+    H.append(np.array([t0]), e0[None, :], ed0[None, :])
+    return np.array(z0, float), eu.copy(), out[3 * nd:]
+
+
+def _run_adaptive_driver(drv, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, hc, eps, targets, ti, breaks,
                          tau, rtol, atol, tau_min, h_min, expo, max_steps, past, notes, names):
     """run_adaptive's loop in :data:`_ADAPT_DRIVER`: the same steps, history (``H``'s arrays, compacted in C)
     and results. The C loop returns here only when the output or the history needs more room (rare), and for
@@ -1219,7 +1275,7 @@ def _run_adaptive_driver(drv, first, s, ds, mname, H, x0, z0, d0, p, t0, t_end, 
     ny, nu = s.ny, s.nu
     OT, OX, OZ, OYU = np.empty(cap), np.empty((cap, nx)), np.empty((cap, nz)), np.empty((cap, ny + nu))
     OT[0], OX[0], OZ[0] = t0, x, z
-    OYU[0] = np.array(first(t0, x, z, p, d0)).ravel() if ny + nu else 0.0
+    OYU[0] = yu0
     prm = f64([t0, t_end, eps, rtol, atol, tau_min, h_min, expo, H.window])
     st = f64([t0, hc])
     nw = nx + nz + nd * nc + 2 * nd + s.np_ + 3
@@ -1227,22 +1283,24 @@ def _run_adaptive_driver(drv, first, s, ds, mname, H, x0, z0, d0, p, t0, t_end, 
     nq = max(1, nd * (nc + 1))                   # the past's values a step reads at most
     qt, qk, qv, qdv = np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq)
     argv, resv = (vp * drv.sz_arg)(), (vp * drv.sz_res)()
-    epast = f64(H.past(np.array([t0 - 1.0]))[0][:, 0]) if nd and past is None else np.zeros(nd)
+    epast = f64(d0) if past is None else np.zeros(nd)      # a constant past: the delays' start values
     ist = np.array([0, 0, 0, ti, 0, H.n, 1, 0, 0], dtype=np.int64)
     callable_past = int(past is not None and nd > 0)
+    cur = np.zeros(max(1, nd * (nc + 1)), dtype=np.int64)    # the history reads' hints (C)
     while True:
         if H.lo:  # pragma: no cover - DenseHistory keeps lo = 0
             raise RuntimeError("the DDE history is not compact")
         dims = np.array([nx, nz, nd, s.np_, nc, max_steps, len(targets), brk.size, H.T.size, OT.size, callable_past,
                          ny + nu], dtype=np.int64)
         arrays = [dims, prm, st, ist, x, z, f64(p), f64(tau), f64(ds.c), epast, tgt, brk, H.T, H.E, H.dE, H.dEr,
-                  OT, OX, OZ, OYU, drv.iw, drv.wk, wv, ov, qt, qk, qv, qdv]
+                  OT, OX, OZ, OYU, drv.iw, drv.wk, wv, ov, qt, qk, qv, qdv, cur]
         rc = drv.run(*[a.ctypes.data for a in arrays], argv, resv)
         H.n = int(ist[5])
         if rc == 1:                              # more room for the output
             OT, OX, OZ, OYU = (np.concatenate([a, np.empty_like(a)]) for a in (OT, OX, OZ, OYU))
         elif rc == 2:                            # the history grows (or the memory error of DenseHistory)
             H._compact(1)
+            cur[:] = -1                          # (the hints start again with a search)
         elif rc == 4:                            # the step's times in a callable past, in one call
             m = int(ist[8])
             E, dE = H.past(qt[:m])

@@ -423,8 +423,20 @@ def dae_nested():
     return m
 
 
+def forced():
+    """x' = -x + u(t) - 0.5 x(t - 0.4) + 0.2 (u x)(t - 0.7), y = x u: an ODE with a time-varying input inside
+    a delayed expression and an output (the compiled start point: no algebraic variables)."""
+    m = Model("forced")
+    x = m.state("x", 1.0)
+    u = m.input("u", 0.0)
+    m.ode(x, -x + u - 0.5 * m.delay(x, 0.4, name="d") + 0.2 * m.delay(u * x, 0.7, name="du"))
+    m.output("y", x * u)
+    return m
+
+
 JIT_CASES = {
     "mackey_glass": (mackey_glass, 60.0, {}),
+    "forced": (forced, 3.0, {"inputs": {"u": lambda t: 0.5 + ca.cos(2 * t)}}),
     "linear3": (linear3, 6.0, {}),
     "dae_input": (dae_nested, 2.5, {"inputs": {"u": lambda t: ca.sin(3 * t)}}),
     # an input that cannot be traced: sampled and interpolated (an MX step, compiled with its table)
@@ -552,3 +564,13 @@ def test_jit_bs32_adaptive_without_delays_runs_the_c_loop_too():
                     rtol=1e-12, atol=1e-13, t_eval=kw["t_out"])
     np.testing.assert_allclose(b["x"], ref.y[0], atol=1e-7)
     np.testing.assert_allclose(b["e"], ref.y[0] ** 2 + ref.y[1] ** 2, atol=1e-6)
+
+
+def test_jit_adaptive_start_that_is_not_finite_is_refused_like_the_python_loop():
+    _need_cc()
+    m = Model("badstart")
+    x = m.state("x", -1.0)
+    m.ode(x, -m.delay(ca.sqrt(x), 0.5, name="d"))
+    for jit in (False, True):
+        with pytest.raises(SimulationError, match="not finite at the start point"):
+            simulate(m, 1.0, method="bs32-adaptive", h=0.1, jit=jit)
