@@ -7,12 +7,12 @@ smoothed by ``adjust_diff``; both solvers' errors are measured against the metho
 DOP853 at rtol = 1e-12 on the output grid. lpre_sym runs RK4 with exact delays at the largest step
 h = τ_min / (7.3 · 2^k) whose error is equal to or below JiTCDDE's (τ never on the step grid), compiled
 (``jit=True``) and not, and ``merson-adaptive`` and ``bs32-adaptive`` (JiTCDDE's pair) at the loosest rtol (of a
-ladder) as accurate, compiled (the whole adaptive loop in C) and not.
+half-decade ladder, atol = rtol / 100) as accurate, compiled (the whole adaptive loop in C) and not.
 
 Printed: end-to-end times (model, code generation, compilation and the run, from an empty JIT cache) and
-the per-run times once compiled (best of 3), with the ratios JiTCDDE / lpre_sym. Without JiTCDDE the peer is the
-method-of-steps reference itself (solve_ivp interval by interval) at the loosest tolerance of a ladder whose
-error is still at or below ours. Not a test: run it by hand,
+the per-run times once compiled (the best of at least 5 runs and of 0.5 s of runs), with the ratios
+JiTCDDE / lpre_sym. Without JiTCDDE the peer is the method-of-steps reference itself (solve_ivp interval by
+interval) at the loosest tolerance of a ladder whose error is still at or below ours. Not a test: run it by hand,
 
     .venv/bin/python -m benchmarks dde
 """
@@ -90,8 +90,10 @@ def line_jitc(y, t):
 
 
 TOLS = (1e-5, 1e-8)       # JiTCDDE's atol = rtol: an engineering accuracy, and a tight one
-REPEAT = 3                # per-run times: the best of this many runs once compiled
+REPEAT = 5                # per-run times: the best of at least this many runs once compiled,
+RUN_SECONDS = 0.5         # and of as many as fit in this time
 ADAPTIVE = ("merson-adaptive", "bs32-adaptive")   # with exact delays; jit=True runs the whole loop in C
+RTOLS = tuple(10.0 ** (-k / 2) for k in range(8, 23))   # their ladder, half decades 1e-4 … 1e-11 (atol = rtol/100)
 
 PROBLEMS = {
     "Mackey–Glass (1 state, τ = 17)": (mg_model, mg_rhs, mg_jitc, [MG["tau"]], [MG["x0"]], MG),
@@ -149,12 +151,21 @@ def ours(build, t_end, h, t_eval, jit, method="rk4", **kw):
         t0 = time.perf_counter()
         res = simulate(m, t_end, method=method, h=h, t_out=t_eval, jit=jit, warn=False, **kw)
         first = time.perf_counter() - t0
-        again = math.inf
-        for _ in range(REPEAT):
-            t0 = time.perf_counter()
-            simulate(m, t_end, method=method, h=h, t_out=t_eval, jit=jit, warn=False, **kw)
-            again = min(again, time.perf_counter() - t0)
+        again = best(lambda: simulate(m, t_end, method=method, h=h, t_out=t_eval, jit=jit, warn=False, **kw))
     return np.vstack([res[n] for n in res.names["states"]]), first, again, res.cost["steps"]
+
+
+def best(run):
+    """The shortest of at least REPEAT runs, repeated until RUN_SECONDS have passed (sub-millisecond runs on a
+    shared machine need many samples; the same rule for both solvers)."""
+    t_all = time.perf_counter()
+    again, n = math.inf, 0
+    while n < REPEAT or (time.perf_counter() - t_all < RUN_SECONDS and n < 500):
+        t0 = time.perf_counter()
+        run()
+        again = min(again, time.perf_counter() - t0)
+        n += 1
+    return again
 
 
 def fresh_cache(fun):
@@ -189,11 +200,7 @@ def jitc(f_of, n, x0, t_eval, tol):
 
     out = run()
     first = time.perf_counter() - t0
-    again = math.inf
-    for _ in range(REPEAT):
-        t0 = time.perf_counter()
-        run()
-        again = min(again, time.perf_counter() - t0)
+    again = best(run)
     return np.hstack([np.asarray(x0, float)[:, None], out]), first, again
 
 
@@ -228,19 +235,19 @@ def compare(build, rhs, f_jitc, taus, x0, P, t_eval, ref, tol, have_jitc):
     # or below the peer's error (found with jit=True, which takes the same steps as jit=False)
     adaptive = {}
     for meth in ADAPTIVE:
-        for rtol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11):
+        for rtol in RTOLS:
             Ya, *_ = ours(build, P["t_end"], 0.01, t_eval, True, method=meth, rtol=rtol, atol=rtol * 1e-2)
             err_a = float(np.max(np.abs(Ya - ref)))
             if err_a <= target:
                 break
         else:
-            print(f"lpre_sym {meth} did not reach the peer's error down to rtol = 1e-11")
+            print(f"lpre_sym {meth} did not reach the peer's error down to rtol = {RTOLS[-1]:.0e}")
             continue
         kw = dict(method=meth, rtol=rtol, atol=rtol * 1e-2)
         _, ta_first, ta_again, a_steps = fresh_cache(lambda: ours(build, P["t_end"], 0.01, t_eval, True, **kw))
         _, _, tn_again, _ = ours(build, P["t_end"], 0.01, t_eval, False, **kw)
         adaptive[meth] = (ta_first, ta_again)
-        print(f"lpre_sym {meth} rtol = {rtol:.0e} ({a_steps} steps): error {err_a:.2e}; jit (the loop in C): end "
+        print(f"lpre_sym {meth} rtol = {rtol:.1e} ({a_steps} steps): error {err_a:.2e}; jit (the loop in C): end "
               f"to end {ta_first:.2f} s, run once compiled {ta_again * 1e3:.2f} ms "
               f"({ta_again / a_steps * 1e6:.2f} µs per step, set-up included); no jit (a Python loop over steps): "
               f"run {tn_again * 1e3:.1f} ms ({tn_again / ta_again:.0f}x the compiled run)")
