@@ -1014,6 +1014,8 @@ class _Driver:
             self.start = self.lib.lpre_dde_start
             self.start.argtypes = [ctypes.c_void_p] * 6
             self.start.restype = ctypes.c_int
+            self.argv = (ctypes.c_void_p * self.sz_arg)()   # the generated functions' argument tables
+            self.resv = (ctypes.c_void_p * self.sz_res)()
         self.iw = np.zeros(max(1, *[F.sz_iw() for F in funs]), dtype=np.int64)
         self.wk = np.zeros(max(1, *[F.sz_w() for F in funs]))
         self.path = so
@@ -1050,12 +1052,14 @@ def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0
 # jit: the whole adaptive loop in C
 # ---------------------------------------------------------------------------
 
+_ADAPT_CHUNK = 1 << 18   # steps (accepted or not) per call of the C loop: Python sees Ctrl-C between calls
+
 _ADAPT_DRIVER = r"""
 #include <string.h>
 /* lpre_sym DDE adaptive driver: run_adaptive's loop (step control, landing, the sliding Hermite history,
    the output) around dde_adaptive. Resumable: it returns to Python when the output or the history needs
-   more room (1, 2), when the run failed (3), for the values of a callable past (4), and when it is done
-   (0). */
+   more room (1, 2), when the run failed (3), for the values of a callable past (4), after a chunk of steps
+   (5: Python sees an interrupt between calls), and when it is done (0). */
 static void lpre_herm2(const double *T, const double *E, const double *Dl, const double *Dr, int nd, long long i,
                        int k, double tq, double *v, double *dv) {
   double ta = T[i], hh = T[i + 1] - ta, s = (tq - ta) / hh, s2 = s * s, s3 = s2 * s;
@@ -1125,7 +1129,7 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
   double h_min = prm[6], expo = prm[7], window = prm[8];
   double t = st[0], hc = st[1], h_try, land, tq, v, dv, e_norm, r, sc, a, fac, tn, fl;
   long long steps = ist[0], rejected = ist[1], newton_bad = ist[2], ti = ist[3], bi = ist[4], nh = ist[5];
-  long long nout = ist[6], keep, live;
+  long long nout = ist[6], keep, live, chunk = dims[12], iters = 0;
   int j, k, i, has_land, bad, rc = 0, iD = nx + nz, iDd = nx + nz + nd * nc, ip = iDd + 2 * nd;
   const double *xn, *zn, *en, *edl, *edr, *errv;
   lpre_hist Hs;
@@ -1135,6 +1139,7 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
   const double *yu;
   xn = ov; zn = ov + nx; en = zn + nz; edl = en + nd; edr = edl + nd; errv = edr + nd; yu = errv + nx + 1;
   while (t < t_end - eps) {
+    if (++iters > chunk) { rc = 5; break; }
     if (nout >= ocap) { rc = 1; break; }
     if (nd && nh + 1 > hcap) {             /* compact: drop the points older than the window */
       keep = lpre_count(HT, nh, HT[nh - 1] - window, 1) - 1;
@@ -1249,8 +1254,8 @@ def _compiled_start(drv, s, H, x0, z0, u0, p, t0):
     nd, ny, nu = s.nd, s.ny, s.nu
     w0 = np.concatenate([[t0], x0, z0, u0, p]).astype(float)
     out = np.empty(3 * nd + ny + nu)
-    argv, resv = (ctypes.c_void_p * drv.sz_arg)(), (ctypes.c_void_p * drv.sz_res)()
-    if drv.start(w0.ctypes.data, out.ctypes.data, drv.iw.ctypes.data, drv.wk.ctypes.data, argv, resv):
+    if drv.start(w0.ctypes.data, out.ctypes.data, drv.iw.ctypes.data, drv.wk.ctypes.data,
+                 ctypes.addressof(drv.argv), ctypes.addressof(drv.resv)):
         raise RuntimeError("the compiled DDE start failed")  # pragma: no cover - generated code returns 0
     eu, e0, ed0 = out[:nd], out[nd:2 * nd], out[2 * nd:3 * nd]
     if not np.all(np.isfinite(e0)):
@@ -1268,7 +1273,6 @@ def _run_adaptive_driver(drv, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h,
 
     nx, nz, nd, nc = s.nx, s.nz, s.nd, ds.ncol
     f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
-    vp = ctypes.c_void_p
     tgt, brk = f64(targets if targets else np.zeros(0)), f64(breaks)
     x, z = f64(x0).copy(), f64(z0).copy()
     cap = len(targets) + 1 if targets else min(int(max_steps) + 1, 4096)
@@ -1282,32 +1286,36 @@ def _run_adaptive_driver(drv, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h,
     wv, ov = np.zeros(nw), np.zeros(nx + nz + 3 * nd + nx + 1 + ny + nu)
     nq = max(1, nd * (nc + 1))                   # the past's values a step reads at most
     qt, qk, qv, qdv = np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq)
-    argv, resv = (vp * drv.sz_arg)(), (vp * drv.sz_res)()
     epast = f64(d0) if past is None else np.zeros(nd)      # a constant past: the delays' start values
     ist = np.array([0, 0, 0, ti, 0, H.n, 1, 0, 0], dtype=np.int64)
     callable_past = int(past is not None and nd > 0)
     cur = np.zeros(max(1, nd * (nc + 1)), dtype=np.int64)    # the history reads' hints (C)
+    dims = np.array([nx, nz, nd, s.np_, nc, max_steps, len(targets), brk.size, H.T.size, OT.size, callable_past,
+                     ny + nu, _ADAPT_CHUNK], dtype=np.int64)
+    arrays = [dims, prm, st, ist, x, z, f64(p), f64(tau), f64(ds.c), epast, tgt, brk, H.T, H.E, H.dE, H.dEr,
+              OT, OX, OZ, OYU, drv.iw, drv.wk, wv, ov, qt, qk, qv, qdv, cur]
+    ptrs = [a.ctypes.data for a in arrays] + [ctypes.addressof(drv.argv), ctypes.addressof(drv.resv)]
     while True:
-        if H.lo:  # pragma: no cover - DenseHistory keeps lo = 0
-            raise RuntimeError("the DDE history is not compact")
-        dims = np.array([nx, nz, nd, s.np_, nc, max_steps, len(targets), brk.size, H.T.size, OT.size, callable_past,
-                         ny + nu], dtype=np.int64)
-        arrays = [dims, prm, st, ist, x, z, f64(p), f64(tau), f64(ds.c), epast, tgt, brk, H.T, H.E, H.dE, H.dEr,
-                  OT, OX, OZ, OYU, drv.iw, drv.wk, wv, ov, qt, qk, qv, qdv, cur]
-        rc = drv.run(*[a.ctypes.data for a in arrays], argv, resv)
+        rc = drv.run(*ptrs)
         H.n = int(ist[5])
         if rc == 1:                              # more room for the output
             OT, OX, OZ, OYU = (np.concatenate([a, np.empty_like(a)]) for a in (OT, OX, OZ, OYU))
+            dims[9] = OT.size
+            ptrs[16:20] = [a.ctypes.data for a in (OT, OX, OZ, OYU)]
         elif rc == 2:                            # the history grows (or the memory error of DenseHistory)
             H._compact(1)
+            if H.lo:  # pragma: no cover - DenseHistory keeps lo = 0
+                raise RuntimeError("the DDE history is not compact")
             cur[:] = -1                          # (the hints start again with a search)
+            dims[8] = H.T.size
+            ptrs[12:16] = [a.ctypes.data for a in (H.T, H.E, H.dE, H.dEr)]
         elif rc == 4:                            # the step's times in a callable past, in one call
             m = int(ist[8])
             E, dE = H.past(qt[:m])
             cols, kq = np.arange(m), qk[:m].astype(int)
             qv[:m], qdv[:m] = E[kq, cols], dE[kq, cols]
             ist[7] = 1
-        else:
+        elif rc != 5:                            # 5: a chunk of steps done (Python may see a KeyboardInterrupt)
             break
     if rc == -1:  # pragma: no cover - generated code returns 0
         raise RuntimeError("the compiled DDE step failed")

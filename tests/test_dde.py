@@ -464,10 +464,12 @@ def test_jit_adaptive_loop_in_c_takes_the_python_loops_steps(case, method, tmp_p
         np.testing.assert_allclose(b.t, kw["t_out"], rtol=0, atol=1e-12)
 
 
-def test_jit_adaptive_history_compacts_and_grows_in_c():
+def test_jit_adaptive_history_compacts_and_grows_in_c(monkeypatch):
     # more steps than the 1024 history points: compacted in C; at rtol 1e-12 the window (1.3 s) holds
     # more than 1024 points, so the store grows (a return to Python) and the run resumes
     _need_cc()
+    import lpre_sym.dde as dde
+
     for rtol, n in ((1e-9, 1500), (1e-12, 5000)):
         kw = dict(method="bs32-adaptive", h=0.01, rtol=rtol, atol=rtol * 1e-2)
         a = simulate(logistic(), 10.0, **kw)
@@ -475,6 +477,9 @@ def test_jit_adaptive_history_compacts_and_grows_in_c():
         _same_run(a, b)
         assert b.cost["steps"] > n
         assert _max_error(b, reference("logistic"), stride=7) < 100 * rtol
+    # the C loop returns every _ADAPT_CHUNK steps (so that Ctrl-C is seen) and resumes where it stopped
+    monkeypatch.setattr(dde, "_ADAPT_CHUNK", 37)
+    _same_run(a, simulate(logistic(), 10.0, jit=True, **kw))
 
 
 def test_jit_adaptive_history_beyond_memory_is_refused(monkeypatch):
