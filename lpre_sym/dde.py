@@ -472,7 +472,8 @@ class CFunction:
         resv = (P * self.n_res)()
         for i, o in enumerate(outs):
             resv[i] = o.ctypes.data_as(P) if o.size else None
-        rc = self.fn(argv, resv, self.iw.ctypes.data_as(ct.POINTER(ct.c_longlong)), self.w.ctypes.data_as(P), 0)
+        iw, w = np.zeros_like(self.iw), np.zeros_like(self.w)   # per call: calls in threads overlap
+        rc = self.fn(argv, resv, iw.ctypes.data_as(ct.POINTER(ct.c_longlong)), w.ctypes.data_as(P), 0)
         if rc:  # pragma: no cover - generated code returns 0
             raise RuntimeError(f"the compiled function {self.F.name()} returned {rc}")
         return [o.T for o in outs]
@@ -640,8 +641,10 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
         effective_delays(s, tau), t0, t_end, lv)) if nd else np.zeros(0)
     H = DenseHistory(nd, t0, None, 1024, tau_max + 2 * h)
     yu0 = None
+    if jit:
+        work, keep = drv.workspace()
     if jit and past is None and not s.nz:   # the start point in one compiled call
-        z0, d0, yu0 = _compiled_start(drv, s, H, x0, z0, u0, p, t0)
+        z0, d0, yu0 = _compiled_start(drv, work, s, H, x0, z0, u0, p, t0)
     else:
         udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
         z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
@@ -658,7 +661,7 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     if jit:
         if yu0 is None:
             yu0 = np.array(first(t0, x0, z0, p, d0)).ravel() if s.ny + s.nu else np.zeros(0)
-        return _run_adaptive_driver(drv, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, hc, eps, targets,
+        return _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, hc, eps, targets,
                                     ti, breaks, tau, rtol, atol, tau_min, h_min, expo, max_steps, past, notes,
                                     names)
     while t < t_end - eps:
@@ -1014,11 +1017,19 @@ class _Driver:
             self.start = self.lib.lpre_dde_start
             self.start.argtypes = [ctypes.c_void_p] * 6
             self.start.restype = ctypes.c_int
-            self.argv = (ctypes.c_void_p * self.sz_arg)()   # the generated functions' argument tables
-            self.resv = (ctypes.c_void_p * self.sz_res)()
         self.iw = np.zeros(max(1, *[F.sz_iw() for F in funs]), dtype=np.int64)
         self.wk = np.zeros(max(1, *[F.sz_w() for F in funs]))
         self.path = so
+
+    def workspace(self):
+        """Fresh work arrays and argument tables for one run (ctypes releases the GIL during the C call, so
+        runs in threads must not share them): ``(iw, w, arg, res)`` as addresses, and the objects to keep."""
+        import ctypes
+
+        iw, wk = np.zeros_like(self.iw), np.zeros_like(self.wk)
+        argv, resv = (ctypes.c_void_p * self.sz_arg)(), (ctypes.c_void_p * self.sz_res)()
+        return (iw.ctypes.data, wk.ctypes.data, ctypes.addressof(argv), ctypes.addressof(resv)), \
+            (iw, wk, argv, resv)
 
 
 def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0):
@@ -1038,10 +1049,11 @@ def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0
     x, z = f64(x0).copy(), f64(z0).copy()
     wv = np.zeros(nd * nc + 2 * nd + nu * nc + nu + 2)
     ptr = np.zeros(nd * (nc + 1), dtype=np.int64)
+    iw, wk = np.zeros_like(drv.iw), np.zeros_like(drv.wk)   # per run: runs in threads overlap
     arrays = [f64(ts), f64(hs), UU, f64(p), f64(tau), f64(ds.c), f64(epast), x, z, HT, HE, HDl, HDr, X, Z, O]
     ptrs = [a.ctypes.data_as(ctypes.c_void_p) for a in arrays]
     done = drv.run(ctypes.c_longlong(N), s.nx, s.nz, nd, nu, nc, ny, *ptrs,
-                   drv.iw.ctypes.data_as(ctypes.c_void_p), drv.wk.ctypes.data_as(ctypes.c_void_p),
+                   iw.ctypes.data_as(ctypes.c_void_p), wk.ctypes.data_as(ctypes.c_void_p),
                    wv.ctypes.data_as(ctypes.c_void_p), ptr.ctypes.data_as(ctypes.c_void_p))
     if done < 0:  # pragma: no cover - generated code returns 0
         raise RuntimeError("the compiled DDE step failed")
@@ -1246,16 +1258,13 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
 """
 
 
-def _compiled_start(drv, s, H, x0, z0, u0, p, t0):
+def _compiled_start(drv, work, s, H, x0, z0, u0, p, t0):
     """:func:`_start_point` for a constant past without algebraic variables, and the first output row, in
     one call of the compiled library: ``(z0, d0, [y0; u0])``."""
-    import ctypes
-
     nd, ny, nu = s.nd, s.ny, s.nu
     w0 = np.concatenate([[t0], x0, z0, u0, p]).astype(float)
     out = np.empty(3 * nd + ny + nu)
-    if drv.start(w0.ctypes.data, out.ctypes.data, drv.iw.ctypes.data, drv.wk.ctypes.data,
-                 ctypes.addressof(drv.argv), ctypes.addressof(drv.resv)):
+    if drv.start(w0.ctypes.data, out.ctypes.data, *work):
         raise RuntimeError("the compiled DDE start failed")  # pragma: no cover - generated code returns 0
     eu, e0, ed0 = out[:nd], out[nd:2 * nd], out[2 * nd:3 * nd]
     if not np.all(np.isfinite(e0)):
@@ -1264,13 +1273,11 @@ def _compiled_start(drv, s, H, x0, z0, u0, p, t0):
     return np.array(z0, float), eu.copy(), out[3 * nd:]
 
 
-def _run_adaptive_driver(drv, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, hc, eps, targets, ti, breaks,
+def _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, hc, eps, targets, ti, breaks,
                          tau, rtol, atol, tau_min, h_min, expo, max_steps, past, notes, names):
     """run_adaptive's loop in :data:`_ADAPT_DRIVER`: the same steps, history (``H``'s arrays, compacted in C)
     and results. The C loop returns here only when the output or the history needs more room (rare), and for
     each step that reads a callable past (its values in one vectorised call, as the Python loop does)."""
-    import ctypes
-
     nx, nz, nd, nc = s.nx, s.nz, s.nd, ds.ncol
     f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
     tgt, brk = f64(targets if targets else np.zeros(0)), f64(breaks)
@@ -1293,8 +1300,9 @@ def _run_adaptive_driver(drv, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h,
     dims = np.array([nx, nz, nd, s.np_, nc, max_steps, len(targets), brk.size, H.T.size, OT.size, callable_past,
                      ny + nu, _ADAPT_CHUNK], dtype=np.int64)
     arrays = [dims, prm, st, ist, x, z, f64(p), f64(tau), f64(ds.c), epast, tgt, brk, H.T, H.E, H.dE, H.dEr,
-              OT, OX, OZ, OYU, drv.iw, drv.wk, wv, ov, qt, qk, qv, qdv, cur]
-    ptrs = [a.ctypes.data for a in arrays] + [ctypes.addressof(drv.argv), ctypes.addressof(drv.resv)]
+              OT, OX, OZ, OYU]
+    tail = [wv, ov, qt, qk, qv, qdv, cur]
+    ptrs = [a.ctypes.data for a in arrays] + list(work[:2]) + [a.ctypes.data for a in tail] + list(work[2:])
     while True:
         rc = drv.run(*ptrs)
         H.n = int(ist[5])

@@ -579,3 +579,18 @@ def test_jit_adaptive_start_that_is_not_finite_is_refused_like_the_python_loop()
     for jit in (False, True):
         with pytest.raises(SimulationError, match="not finite at the start point"):
             simulate(m, 1.0, method="bs32-adaptive", h=0.1, jit=jit)
+
+
+def test_jit_adaptive_runs_in_threads_do_not_share_work_arrays():
+    # ctypes releases the GIL during the C loop: runs of one model in threads overlap (with shared argument
+    # tables they crash)
+    _need_cc()
+    from concurrent.futures import ThreadPoolExecutor
+
+    m = linear3()
+    kw = [dict(method="bs32-adaptive", h=0.1, rtol=r, atol=r * 1e-2, jit=True) for r in (1e-6, 1e-9, 1e-7, 1e-10)]
+    serial = [simulate(m, 6.0, **k) for k in kw]
+    with ThreadPoolExecutor(4) as pool:
+        par = list(pool.map(lambda k: simulate(m, 6.0, **k), kw * 3))
+    for i, r in enumerate(par):
+        _same_run(serial[i % 4], r)
