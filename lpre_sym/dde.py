@@ -1282,7 +1282,7 @@ def _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_e
     f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
     tgt, brk = f64(targets if targets else np.zeros(0)), f64(breaks)
     x, z = f64(x0).copy(), f64(z0).copy()
-    cap = len(targets) + 1 if targets else min(int(max_steps) + 1, 4096)
+    cap = len(targets) + 1 if targets else min(max(int(max_steps), 1) + 1, 4096)
     ny, nu = s.ny, s.nu
     OT, OX, OZ, OYU = np.empty(cap), np.empty((cap, nx)), np.empty((cap, nz)), np.empty((cap, ny + nu))
     OT[0], OX[0], OZ[0] = t0, x, z

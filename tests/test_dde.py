@@ -491,7 +491,9 @@ def test_jit_adaptive_history_beyond_memory_is_refused(monkeypatch):
         simulate(logistic(), 3.0, method="bs32-adaptive", h=0.01, rtol=1e-12, atol=1e-14, jit=True)
 
 
-@pytest.mark.parametrize("kw, why", [(dict(), "collapsed to h"), (dict(max_steps=50), "max_steps = 50")])
+@pytest.mark.parametrize("kw, why", [(dict(), "collapsed to h"), (dict(max_steps=50), "max_steps = 50"),
+                                     (dict(max_steps=1), "max_steps = 1 "),
+                                     (dict(max_steps=40, t_out=np.linspace(0, 5, 11)), "max_steps = 40")])
 def test_jit_adaptive_failures_give_the_same_error_and_partial_result(kw, why):
     _need_cc()
     m = Model("blow")
