@@ -979,7 +979,8 @@ CASADI_SYMBOL_EXPORT long long lpre_dde_run(long long N, int nx, int nz, int nd,
 
 
 class _Driver:
-    """The compiled fixed-step loop: the packed step (CasADi code generation) and :data:`_DRIVER`."""
+    """A compiled loop: the step (CasADi code generation, with ``extra`` Functions) and a hand-written driver,
+    :data:`_DRIVER` (the fixed-step loop, ``lpre_dde_run``) or :data:`_ADAPT_DRIVER` (``lpre_dde_adapt``)."""
 
     def __init__(self, one: ca.Function, model_name: str, source: str = _DRIVER, symbol: str = "lpre_dde_run",
                  extra=()):
@@ -1143,12 +1144,11 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
   long long steps = ist[0], rejected = ist[1], newton_bad = ist[2], ti = ist[3], bi = ist[4], nh = ist[5];
   long long nout = ist[6], keep, live, chunk = dims[12], iters = 0;
   int j, k, i, has_land, bad, rc = 0, iD = nx + nz, iDd = nx + nz + nd * nc, ip = iDd + 2 * nd;
-  const double *xn, *zn, *en, *edl, *edr, *errv;
+  int nyu = (int)dims[11];
+  const double *xn, *zn, *en, *edl, *edr, *errv, *yu;
   lpre_hist Hs;
   Hs.HT = HT; Hs.HE = HE; Hs.HDl = HDl; Hs.HDr = HDr; Hs.epast = epast; Hs.qv = qv; Hs.qdv = qdv;
   Hs.t0 = t0; Hs.qt = qt; Hs.qk = qk; Hs.nd = nd; Hs.past = (int)dims[10];
-  int nyu = (int)dims[11];
-  const double *yu;
   xn = ov; zn = ov + nx; en = zn + nz; edl = en + nd; edr = edl + nd; errv = edr + nd; yu = errv + nx + 1;
   while (t < t_end - eps) {
     if (++iters > chunk) { rc = 5; break; }
