@@ -20,7 +20,9 @@ methods). The organisation is the method of steps:
 * fixed-step runs advance in chunks of the steps whose delayed values are all
   known (those within the shortest delay of the chunk's start): one
   ``mapaccum`` call per chunk, so there is no Python per step. Adaptive runs
-  take one compiled call per step (step control needs the error first).
+  take one CasADi call per step in a Python loop (step control needs the
+  error first), the reference; with ``jit=True`` that whole loop is C around
+  the generated step (:data:`_ADAPT_DRIVER`), taking the same steps.
 
 Examples
 --------
@@ -350,8 +352,9 @@ def _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past):
         z0 = z_new
         if done:
             break
-    H.past = past_function(s, x0, z0, u0, p, past)
-    d0, dd0 = H(t0 - tau, kk)
+    if s.nz:  # (without algebraic variables the past above is already the final one)
+        H.past = past_function(s, x0, z0, u0, p, past)
+        d0, dd0 = H(t0 - tau, kk)
     dd0 = np.column_stack([dd0, dd0])
     e0, ed0 = ds.edot(x0, z0, u0, p, d0, udot0, dd0)
     e0, ed0 = np.array(e0).ravel(), np.array(ed0).reshape(s.nd, 2)[:, 1]
@@ -469,7 +472,8 @@ class CFunction:
         resv = (P * self.n_res)()
         for i, o in enumerate(outs):
             resv[i] = o.ctypes.data_as(P) if o.size else None
-        rc = self.fn(argv, resv, self.iw.ctypes.data_as(ct.POINTER(ct.c_longlong)), self.w.ctypes.data_as(P), 0)
+        iw, w = np.zeros_like(self.iw), np.zeros_like(self.w)   # per call: calls in threads overlap
+        rc = self.fn(argv, resv, iw.ctypes.data_as(ct.POINTER(ct.c_longlong)), w.ctypes.data_as(P), 0)
         if rc:  # pragma: no cover - generated code returns 0
             raise RuntimeError(f"the compiled function {self.F.name()} returned {rc}")
         return [o.T for o in outs]
@@ -607,7 +611,8 @@ def _mat(v, rows, cols):
 def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol, past, newton_iters,
                  newton_tol, max_steps, h_min, notes, names, jit=False):
     """An embedded pair with step control over the Hermite history; steps land on breaking points
-    and are at most the shortest delay (every delayed value is then known). One compiled call per step."""
+    and are at most the shortest delay (every delayed value is then known). ``jit=False``: one CasADi call
+    per step in a Python loop; ``jit=True``: the same loop in C (:func:`_run_adaptive_driver`)."""
     from .methods import method as _method
 
     tab = _method(mname.replace("-adaptive", ""))
@@ -615,31 +620,15 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     c, nc = ds.c, ds.ncol
     est_order = int(tab.order) if tab.name == "merson" else int(tab.order) - 1
     expo = 1.0 / (est_order + 1)
-    # the step with the inputs inside, all results in one vector (fewer conversions per step);
-    # SX unless an input is interpolated (MX)
-    SYM = ca.SX if ufun.is_a("SXFunction") else ca.MX
-    xm, zm = SYM.sym("x", s.nx), SYM.sym("z", s.nz)
-    Dm, Ddm = SYM.sym("d", s.nd, nc), SYM.sym("ddot", s.nd, 2)
-    pm, tm, hm = SYM.sym("p", s.np_), SYM.sym("t"), SYM.sym("h")
-    if s.nu:
-        Um = ca.horzcat(*[ufun(tm + float(ci) * hm) for ci in c])
-        te = SYM.sym("te")
-        Udf = ca.Function("udot", [te], [ca.jacobian(ufun(te), te)])
-        Udm = Udf(tm + hm)
-        udot0 = np.array(Udf(t0)).ravel()
-    else:
-        Um, Udm, udot0 = SYM(0, nc), SYM(0, 1), np.zeros(0)
-    xn_, zn_, en_, edn_, err_, fl_, _ = ds.step(xm, zm, Dm, Ddm, Um, Udm, pm, tm, hm)
-    # one packed input [x; z; d (by column); ddot; p; t; h]: a single numpy -> DM conversion per step
-    w = ca.vertcat(xm, zm, ca.vec(Dm), ca.vec(Ddm), pm, tm, hm)
-    step = ca.Function("dde_adaptive", [w], [ca.vertcat(xn_, zn_, en_, ca.vec(edn_), err_, fl_)])
     if jit:
-        cstep = compiled(step, s.name)
-        notes.append("jit: the adaptive step compiled to C (CasADi code generation)")
-
-        def call(v):
-            return cstep(v)[0].ravel()
+        step, Udf, first, start, ukey = _adaptive_step(s, ds, ufun, record=True)
+        drv = _cached_few(s, "dde_adapt_driver", (id(ds), ukey),
+                          lambda: _Driver(step, s.name, _ADAPT_DRIVER, "lpre_dde_adapt", extra=(start,)))
+        notes.append("jit: the adaptive loop (step control, landing, the Hermite history, the output) in C "
+                     "around the CasADi-generated step")
     else:
+        step, Udf, ukey = _adaptive_step(s, ds, ufun)
+
         def call(v):
             return step(ca.DM(v)).full().ravel()
     nx, nz = s.nx, s.nz
@@ -647,9 +636,18 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     nd = s.nd
     tau_min = float(tau.min()) if nd else math.inf
     tau_max = float(tau.max()) if nd else 0.0
-    breaks = breaking_points(effective_delays(s, tau), t0, t_end, int(tab.order) + 1) if nd else np.zeros(0)
+    lv = int(tab.order) + 1
+    breaks = _cached_few(s, "dde_breaks", (tuple(tau.tolist()), float(t0), float(t_end), lv), lambda: breaking_points(
+        effective_delays(s, tau), t0, t_end, lv)) if nd else np.zeros(0)
     H = DenseHistory(nd, t0, None, 1024, tau_max + 2 * h)
-    z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
+    yu0 = None
+    if jit:
+        work, keep = drv.workspace()
+    if jit and past is None and not s.nz:   # the start point in one compiled call
+        z0, d0, yu0 = _compiled_start(drv, work, s, H, x0, z0, u0, p, t0)
+    else:
+        udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
+        z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
     kk = np.repeat(np.arange(nd), nc)
     if h_min is None:
         h_min = 1e-12 * max(1.0, abs(t_end))
@@ -660,6 +658,12 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     eps = 1e-13 * max(1.0, abs(t_end))
     while targets and ti < len(targets) and targets[ti] <= t0 + 1e-15:
         ti += 1
+    if jit:
+        if yu0 is None:
+            yu0 = np.array(first(t0, x0, z0, p, d0)).ravel() if s.ny + s.nu else np.zeros(0)
+        return _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, hc, eps, targets,
+                                    ti, breaks, tau, rtol, atol, tau_min, h_min, expo, max_steps, past, notes,
+                                    names)
     while t < t_end - eps:
         h_try, land = min(hc, t_end - t), t_end
         if targets and ti < len(targets) and targets[ti] - t <= h_try:
@@ -707,21 +711,104 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
             fac = 0.2 if not np.isfinite(e_norm) else max(0.1, 0.9 * e_norm ** (-expo))
             hc = h_try * fac
         if steps + rejected >= max_steps or hc < h_min:
-            why = (f"the step collapsed to h = {hc:.3g} < h_min = {h_min:.3g}" if hc < h_min
-                   else f"the step budget max_steps = {max_steps} was used up")
             part = _adaptive_result(s, mname, ts_out, xs_out, zs_out, d_out, ufun, p, steps, rejected,
                                     ds.rhs_evals_per_step, h, notes, names)
-            raise SimulationError(
-                f"model {s.name!r}, {mname}: {why} at t = {t:.6g} after {steps} accepted and {rejected} "
-                "rejected steps: the model is stiff for an explicit method, or non-smooth; use a fixed-step "
-                "method with a stable h", part)
+            raise _adaptive_failure(s, mname, _why(hc, h_min, max_steps), t, steps, rejected, part)
+    _adaptive_notes(notes, newton_bad, nd, breaks, tau_min)
+    return _adaptive_result(s, mname, ts_out, xs_out, zs_out, d_out, ufun, p, steps, rejected,
+                            ds.rhs_evals_per_step, h, notes, names)
+
+
+def _adaptive_notes(notes, newton_bad, nd, breaks, tau_min):
     if newton_bad:
         notes.append(f"Newton iterations for the algebraic variables did not converge in {newton_bad} step(s)")
     if nd:
         notes.append(f"exact delays: method of steps over a cubic Hermite history, steps landing on "
                      f"{breaks.size} breaking point(s), at most the shortest delay {tau_min:g} s")
-    return _adaptive_result(s, mname, ts_out, xs_out, zs_out, d_out, ufun, p, steps, rejected,
-                            ds.rhs_evals_per_step, h, notes, names)
+
+
+def _adaptive_failure(s, mname, why, t, steps, rejected, part):
+    return SimulationError(
+        f"model {s.name!r}, {mname}: {why} at t = {t:.6g} after {steps} accepted and {rejected} "
+        "rejected steps: the model is stiff for an explicit method, or non-smooth; use a fixed-step "
+        "method with a stable h", part)
+
+
+def _why(hc, h_min, max_steps):
+    return (f"the step collapsed to h = {hc:.3g} < h_min = {h_min:.3g}" if hc < h_min
+            else f"the step budget max_steps = {max_steps} was used up")
+
+
+def _adaptive_step(s, ds, ufun, record=False):
+    """The adaptive step with the inputs inside, all results in one vector (fewer conversions per step):
+    ``(w = [x; z; vec(d); vec(ddot); p; t; h]) -> [x_next; z_next; e; vec(edot); err; status]``, and the
+    inputs' slope ``udot(t)``; SX unless an input is interpolated (MX). Cached per step and input.
+    ``record``: for the C loop, ``w`` with the time the step's end is recorded at (the landing point it
+    snaps to) appended and the outputs and inputs there appended to the results (``[...; y; u]``), as
+    :func:`_adaptive_result` computes them; a third Function ``(t, x, z, p, d) -> [y; u]`` for the first point."""
+    import hashlib
+
+    ukey = hashlib.sha256(ufun.serialize().encode()).hexdigest() if s.nu else None
+
+    def build_record():
+        step, Udf = _cached_few(s, "dde_adaptive_step", (id(ds), ukey), build)
+        nc = ds.ncol
+        SYM = ca.SX if ufun.is_a("SXFunction") else ca.MX
+        nw = step.size1_in(0)
+        w = SYM.sym("w", nw + 1)               # [the step's w; the time the step's end is recorded at]
+        iD = s.nx + s.nz
+        D = ca.reshape(w[iD:iD + s.nd * nc], s.nd, nc)
+        ip = iD + s.nd * nc + 2 * s.nd
+        u_end = ufun(w[nw]) if s.nu else SYM(0, 1)
+        out = step(w[:nw])
+        xn, zn = out[:s.nx], out[s.nx:s.nx + s.nz]
+        Fy = kernels(s).outputs
+        y_end = Fy(xn, zn, u_end, w[ip:ip + s.np_], D[:, nc - 1]) if s.ny else SYM(0, 1)
+        rec = ca.Function("dde_adaptive", [w], [ca.vertcat(out, y_end, u_end)])
+        tm, xm, zm = SYM.sym("t"), SYM.sym("x", s.nx), SYM.sym("z", s.nz)
+        pm, dm = SYM.sym("p", s.np_), SYM.sym("d", s.nd)
+        um = ufun(tm) if s.nu else SYM(0, 1)
+        ym = Fy(xm, zm, um, pm, dm) if s.ny else SYM(0, 1)
+        first = ca.Function("dde_first", [tm, xm, zm, pm, dm], [ca.vertcat(ym, um)])
+        # the start point for a constant past without algebraic variables (_start_point's values)
+        u0m = SYM.sym("u0", s.nu)
+        eu = ca.Function("e_past", [s.x, s.z, s.u, s.p], [s.undelayed_e()])(xm, zm, u0m, pm)
+        udm = Udf(tm) if s.nu else SYM(0, 1)
+        e0, ed0 = ds.edot(xm, zm, u0m, pm, eu, udm, SYM.zeros(s.nd, 2))
+        y0 = Fy(xm, zm, um, pm, eu) if s.ny else SYM(0, 1)
+        start = ca.Function("dde_start", [ca.vertcat(tm, xm, zm, u0m, pm)],
+                            [ca.vertcat(eu, e0, ed0[:, 1] if s.nd else SYM(0, 1), y0, um)])
+        return rec, Udf, first, start
+
+    def build():
+        nc = ds.ncol
+        SYM = ca.SX if ufun.is_a("SXFunction") else ca.MX
+        xm, zm = SYM.sym("x", s.nx), SYM.sym("z", s.nz)
+        Dm, Ddm = SYM.sym("d", s.nd, nc), SYM.sym("ddot", s.nd, 2)
+        pm, tm, hm = SYM.sym("p", s.np_), SYM.sym("t"), SYM.sym("h")
+        if s.nu:
+            Um = ca.horzcat(*[ufun(tm + float(ci) * hm) for ci in ds.c])
+            te = SYM.sym("te")
+            Udf = ca.Function("udot", [te], [ca.jacobian(ufun(te), te)])
+            Udm = Udf(tm + hm)
+        else:
+            Um, Udm, Udf = SYM(0, nc), SYM(0, 1), None
+        xn_, zn_, en_, edn_, err_, fl_, _ = ds.step(xm, zm, Dm, Ddm, Um, Udm, pm, tm, hm)
+        w = ca.vertcat(xm, zm, ca.vec(Dm), ca.vec(Ddm), pm, tm, hm)
+        return ca.Function("dde_adaptive", [w], [ca.vertcat(xn_, zn_, en_, ca.vec(edn_), err_, fl_)]), Udf
+    if record:
+        return _cached_few(s, "dde_adaptive_record", (id(ds), ukey), build_record) + (ukey,)
+    return _cached_few(s, "dde_adaptive_step", (id(ds), ukey), build) + (ukey,)
+
+
+def _cached_few(s, name, key, build, keep=8):
+    """``build()`` memoised on the system for the last ``keep`` keys (inputs and spans vary between runs)."""
+    box = s.cached(name, dict)
+    if key not in box:
+        if len(box) >= keep:
+            box.pop(next(iter(box)))
+        box[key] = build()
+    return box[key]
 
 
 def _adaptive_result(s, mname, ts, xs, zs, ds_, ufun, p, steps, rejected, per_step, h, notes, names):
@@ -892,9 +979,11 @@ CASADI_SYMBOL_EXPORT long long lpre_dde_run(long long N, int nx, int nz, int nd,
 
 
 class _Driver:
-    """The compiled fixed-step loop: the packed step (CasADi code generation) and :data:`_DRIVER`."""
+    """A compiled loop: the step (CasADi code generation, with ``extra`` Functions) and a hand-written driver,
+    :data:`_DRIVER` (the fixed-step loop, ``lpre_dde_run``) or :data:`_ADAPT_DRIVER` (``lpre_dde_adapt``)."""
 
-    def __init__(self, one: ca.Function, model_name: str):
+    def __init__(self, one: ca.Function, model_name: str, source: str = _DRIVER, symbol: str = "lpre_dde_run",
+                 extra=()):
         import ctypes
         import hashlib
         import re
@@ -903,25 +992,45 @@ class _Driver:
 
         cc = c_compiler()
         flags = ["-O2", "-shared", "-fPIC"]
-        key = hashlib.sha256("\0".join([ca.__version__, one.serialize(), _DRIVER, _compiler_identity(tuple(cc)),
-                                         " ".join(cc), " ".join(flags)]).encode()).hexdigest()[:24]
+        funs = [one, *extra]
+        key = hashlib.sha256("\0".join([ca.__version__, *[F.serialize() for F in funs], source,
+                                         _compiler_identity(tuple(cc)), " ".join(cc), " ".join(flags)]
+                                        ).encode()).hexdigest()[:24]
         base = re.sub(r"[^A-Za-z0-9_]", "_", model_name) or "model"
 
         def write_sources(work):
             src = f"dde_{key}.c"
             cg = ca.CodeGenerator(src)
-            cg.add(one)
+            for F in funs:
+                cg.add(F)
             cg.generate(work + os.sep)
             with open(os.path.join(work, src), "a") as fh:
-                fh.write(_DRIVER)
+                fh.write(source)
             return [src]
 
-        so, self.lib = cached_library(f"{base}-dde", key, write_sources, ("lpre_dde_run",), cc=cc, flags=flags)
-        self.run = self.lib.lpre_dde_run
-        self.run.restype = ctypes.c_longlong
-        self.iw = np.zeros(max(1, one.sz_iw()), dtype=np.int64)
-        self.wk = np.zeros(max(1, one.sz_w()))
+        so, self.lib = cached_library(f"{base}-dde", key, write_sources, (symbol,), cc=cc, flags=flags)
+        self.run = getattr(self.lib, symbol)
+        self.run.restype = ctypes.c_longlong if symbol == "lpre_dde_run" else ctypes.c_int
+        self.sz_arg = max(1, *[F.sz_arg() for F in funs])
+        self.sz_res = max(1, *[F.sz_res() for F in funs])
+        if symbol == "lpre_dde_adapt":  # every argument a pointer (numpy's .ctypes.data, an int)
+            self.run.argtypes = [ctypes.c_void_p] * 31
+            self.start = self.lib.lpre_dde_start
+            self.start.argtypes = [ctypes.c_void_p] * 6
+            self.start.restype = ctypes.c_int
+        self.iw = np.zeros(max(1, *[F.sz_iw() for F in funs]), dtype=np.int64)
+        self.wk = np.zeros(max(1, *[F.sz_w() for F in funs]))
         self.path = so
+
+    def workspace(self):
+        """Fresh work arrays and argument tables for one run (ctypes releases the GIL during the C call, so
+        runs in threads must not share them): ``(iw, w, arg, res)`` as addresses, and the objects to keep."""
+        import ctypes
+
+        iw, wk = np.zeros_like(self.iw), np.zeros_like(self.wk)
+        argv, resv = (ctypes.c_void_p * self.sz_arg)(), (ctypes.c_void_p * self.sz_res)()
+        return (iw.ctypes.data, wk.ctypes.data, ctypes.addressof(argv), ctypes.addressof(resv)), \
+            (iw, wk, argv, resv)
 
 
 def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0):
@@ -941,11 +1050,296 @@ def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0
     x, z = f64(x0).copy(), f64(z0).copy()
     wv = np.zeros(nd * nc + 2 * nd + nu * nc + nu + 2)
     ptr = np.zeros(nd * (nc + 1), dtype=np.int64)
+    iw, wk = np.zeros_like(drv.iw), np.zeros_like(drv.wk)   # per run: runs in threads overlap
     arrays = [f64(ts), f64(hs), UU, f64(p), f64(tau), f64(ds.c), f64(epast), x, z, HT, HE, HDl, HDr, X, Z, O]
     ptrs = [a.ctypes.data_as(ctypes.c_void_p) for a in arrays]
     done = drv.run(ctypes.c_longlong(N), s.nx, s.nz, nd, nu, nc, ny, *ptrs,
-                   drv.iw.ctypes.data_as(ctypes.c_void_p), drv.wk.ctypes.data_as(ctypes.c_void_p),
+                   iw.ctypes.data_as(ctypes.c_void_p), wk.ctypes.data_as(ctypes.c_void_p),
                    wv.ctypes.data_as(ctypes.c_void_p), ptr.ctypes.data_as(ctypes.c_void_p))
     if done < 0:  # pragma: no cover - generated code returns 0
         raise RuntimeError("the compiled DDE step failed")
     return X.T, Z.T, O.T, int(done)
+
+
+# ---------------------------------------------------------------------------
+# jit: the whole adaptive loop in C
+# ---------------------------------------------------------------------------
+
+_ADAPT_CHUNK = 1 << 18   # steps (accepted or not) per call of the C loop: Python sees Ctrl-C between calls
+
+_ADAPT_DRIVER = r"""
+#include <string.h>
+/* lpre_sym DDE adaptive driver: run_adaptive's loop (step control, landing, the sliding Hermite history,
+   the output) around dde_adaptive. Resumable: it returns to Python when the output or the history needs
+   more room (1, 2), when the run failed (3), for the values of a callable past (4), after a chunk of steps
+   (5: Python sees an interrupt between calls), and when it is done (0). */
+static void lpre_herm2(const double *T, const double *E, const double *Dl, const double *Dr, int nd, long long i,
+                       int k, double tq, double *v, double *dv) {
+  double ta = T[i], hh = T[i + 1] - ta, s = (tq - ta) / hh, s2 = s * s, s3 = s2 * s;
+  double y0 = E[i * nd + k], y1 = E[(i + 1) * nd + k], d0 = Dr[i * nd + k] * hh, d1 = Dl[(i + 1) * nd + k] * hh;
+  *v = (2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * d0 + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * d1;
+  *dv = ((6 * s2 - 6 * s) * (y0 - y1) + (3 * s2 - 4 * s + 1) * d0 + (3 * s2 - 2 * s) * d1) / hh;
+}
+
+/* the number of T[0..n) at or before tq (right) or before it (left): numpy's searchsorted */
+static long long lpre_count(const double *T, long long n, double tq, int right) {
+  long long lo = 0, hi = n, mid;
+  while (lo < hi) {
+    mid = lo + (hi - lo) / 2;
+    if (right ? T[mid] <= tq : T[mid] < tq) lo = mid + 1; else hi = mid;
+  }
+  return lo;
+}
+
+/* the history of the delayed expressions (DenseHistory.__call__). A callable past (past = 1) is read by
+   Python: a first pass collects the step's times in the past (collect = 1), the run returns to Python,
+   which evaluates them in one call, and the step is taken again, reading them back in the same order. */
+typedef struct {
+  const double *HT, *HE, *HDl, *HDr, *epast, *qv, *qdv;
+  double t0, *qt, *qk;
+  long long n, nq;
+  int nd, past, collect;
+} lpre_hist;
+
+/* *cur: where this (delay, column) read last time, a hint (the reads move forward with the steps) */
+static void lpre_look(lpre_hist *H, int k, double tq, int right, long long *cur, double *v, double *dv) {
+  long long i = *cur, n = H->n;
+  const double *T = H->HT;
+  if (right ? tq < H->t0 : tq <= H->t0) {
+    if (!H->past) { *v = H->epast[k]; *dv = 0.0; }
+    else if (H->collect) { H->qt[H->nq] = tq; H->qk[H->nq] = k; ++H->nq; *v = 0.0; *dv = 0.0; }
+    else { *v = H->qv[H->nq]; *dv = H->qdv[H->nq]; ++H->nq; }
+  } else if (n == 1) { *v = H->HE[k]; *dv = H->HDr[k]; }
+  else {
+    /* the last point at or before tq (right) or before it (left), -1 if none: numpy's searchsorted - 1 */
+    if (i >= 0 && i < n && (right ? T[i] <= tq : T[i] < tq)) {
+      while (i + 1 < n && (right ? T[i + 1] <= tq : T[i + 1] < tq)) ++i;
+    } else i = lpre_count(T, n, tq, right) - 1;
+    *cur = i;
+    if (i < 0) i = 0;
+    if (i > n - 2) i = n - 2;
+    lpre_herm2(H->HT, H->HE, H->HDl, H->HDr, H->nd, i, k, tq, v, dv);
+  }
+}
+
+/* the start point (constant past, no algebraic variables): [t0; x; z; u; p] -> [e_past; e; de/dt; y; u(t0)] */
+CASADI_SYMBOL_EXPORT int lpre_dde_start(const double *in, double *out, casadi_int *iw, casadi_real *wk,
+                                        const casadi_real **arg, casadi_real **res) {
+  arg[0] = in;
+  res[0] = out;
+  return dde_start(arg, res, iw, wk, 0);
+}
+
+CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm, double *st, long long *ist,
+    double *x, double *z, const double *p, const double *tau, const double *c, const double *epast,
+    const double *tgt, const double *brk, double *HT, double *HE, double *HDl, double *HDr,
+    double *OT, double *OX, double *OZ, double *OYU, casadi_int *iw, casadi_real *wk, double *wv, double *ov,
+    double *qt, double *qk, const double *qv, const double *qdv, long long *cur, const casadi_real **arg,
+    casadi_real **res) {
+  int nx = (int)dims[0], nz = (int)dims[1], nd = (int)dims[2], np = (int)dims[3], nc = (int)dims[4];
+  long long max_steps = dims[5], nt = dims[6], nb = dims[7], hcap = dims[8], ocap = dims[9];
+  double t0 = prm[0], t_end = prm[1], eps = prm[2], rtol = prm[3], atol = prm[4], tau_min = prm[5];
+  double h_min = prm[6], expo = prm[7], window = prm[8];
+  double t = st[0], hc = st[1], h_try, land, tq, v, dv, e_norm, r, sc, a, fac, tn, fl;
+  long long steps = ist[0], rejected = ist[1], newton_bad = ist[2], ti = ist[3], bi = ist[4], nh = ist[5];
+  long long nout = ist[6], keep, live, chunk = dims[12], iters = 0;
+  int j, k, i, has_land, bad, rc = 0, iD = nx + nz, iDd = nx + nz + nd * nc, ip = iDd + 2 * nd;
+  int nyu = (int)dims[11];
+  const double *xn, *zn, *en, *edl, *edr, *errv, *yu;
+  lpre_hist Hs;
+  Hs.HT = HT; Hs.HE = HE; Hs.HDl = HDl; Hs.HDr = HDr; Hs.epast = epast; Hs.qv = qv; Hs.qdv = qdv;
+  Hs.t0 = t0; Hs.qt = qt; Hs.qk = qk; Hs.nd = nd; Hs.past = (int)dims[10];
+  xn = ov; zn = ov + nx; en = zn + nz; edl = en + nd; edr = edl + nd; errv = edr + nd; yu = errv + nx + 1;
+  while (t < t_end - eps) {
+    if (++iters > chunk) { rc = 5; break; }
+    if (nout >= ocap) { rc = 1; break; }
+    if (nd && nh + 1 > hcap) {             /* compact: drop the points older than the window */
+      keep = lpre_count(HT, nh, HT[nh - 1] - window, 1) - 1;
+      if (keep < 0) keep = 0;
+      live = nh - keep;
+      if (live + 1 > hcap) { rc = 2; break; }
+      memmove(HT, HT + keep, (size_t)live * sizeof(double));
+      memmove(HE, HE + keep * nd, (size_t)(live * nd) * sizeof(double));
+      memmove(HDl, HDl + keep * nd, (size_t)(live * nd) * sizeof(double));
+      memmove(HDr, HDr + keep * nd, (size_t)(live * nd) * sizeof(double));
+      nh = live;
+      for (i = 0; i < nd * (nc + 1); ++i) cur[i] -= keep;
+    }
+    h_try = hc < t_end - t ? hc : t_end - t;
+    land = t_end;
+    has_land = 1;
+    if (nt && ti < nt && tgt[ti] - t <= h_try) { h_try = tgt[ti] - t; land = tgt[ti]; }
+    while (bi < nb && brk[bi] <= t + eps) ++bi;
+    if (bi < nb && brk[bi] - t <= h_try) { h_try = brk[bi] - t; land = brk[bi]; }
+    if (h_try > tau_min) { h_try = tau_min; has_land = 0; }
+    Hs.n = nh;
+    Hs.nq = 0;
+    Hs.collect = Hs.past && !ist[7];
+    for (k = 0; k < nd; ++k) {
+      for (j = 0; j < nc; ++j) {
+        tq = t + h_try * c[j] - tau[k];
+        lpre_look(&Hs, k, tq, 1, cur + k * (nc + 1) + j, &v, &dv);
+        wv[iD + j * nd + k] = v;
+        if (j == nc - 1) {
+          wv[iDd + nd + k] = dv;
+          lpre_look(&Hs, k, tq, 0, cur + k * (nc + 1) + nc, &v, &dv);
+          wv[iDd + k] = dv;
+        }
+      }
+    }
+    if (Hs.collect && Hs.nq) { ist[8] = Hs.nq; rc = 4; break; }   /* Python reads the past; then again */
+    ist[7] = 0;
+    for (i = 0; i < nx; ++i) wv[i] = x[i];
+    for (i = 0; i < nz; ++i) wv[nx + i] = z[i];
+    for (i = 0; i < np; ++i) wv[ip + i] = p[i];
+    wv[ip + np] = t;
+    wv[ip + np + 1] = h_try;
+    tn = t + h_try;                         /* where the step's end is recorded if accepted */
+    if (has_land && fabs(t + h_try - land) <= 1e-12 * (fabs(land) > 1.0 ? fabs(land) : 1.0)) tn = land;
+    wv[ip + np + 2] = tn;
+    arg[0] = wv;
+    res[0] = ov;
+    if (dde_adaptive(arg, res, iw, wk, 0)) { rc = -1; break; }
+    fl = errv[nx];
+    e_norm = 0.0;
+    bad = 0;
+    for (i = 0; i < nx; ++i) {
+      a = fabs(x[i]) > fabs(xn[i]) ? fabs(x[i]) : fabs(xn[i]);
+      sc = atol + rtol * a;
+      r = fabs(errv[i]) / sc;
+      if (r != r || xn[i] != xn[i] || x[i] != x[i]) bad = 1;
+      else if (r > e_norm) e_norm = r;
+      if (!isfinite(xn[i])) bad = 1;
+    }
+    if (bad || !isfinite(e_norm) || fl >= 2) e_norm = INFINITY;
+    if (e_norm <= 1.0) {
+      ++steps;
+      t = tn;
+      for (i = 0; i < nx; ++i) x[i] = xn[i];
+      for (i = 0; i < nz; ++i) z[i] = zn[i];
+      if (fl > 0) ++newton_bad;
+      if (nd) {
+        HT[nh] = t;
+        for (k = 0; k < nd; ++k) {
+          HE[nh * nd + k] = en[k]; HDl[nh * nd + k] = edl[k]; HDr[nh * nd + k] = edr[k];
+        }
+        ++nh;
+      }
+      if (!nt || (ti < nt && fabs(t - tgt[ti]) <= 1e-12 * (fabs(t) > 1.0 ? fabs(t) : 1.0))) {
+        OT[nout] = t;
+        for (i = 0; i < nx; ++i) OX[nout * nx + i] = x[i];
+        for (i = 0; i < nz; ++i) OZ[nout * nz + i] = z[i];
+        for (i = 0; i < nyu; ++i) OYU[nout * nyu + i] = yu[i];
+        ++nout;
+        if (nt) ++ti;
+      }
+      if (e_norm == 0.0) fac = 5.0;
+      else {
+        fac = 0.9 * pow(e_norm, -expo);
+        fac = fac > 0.2 ? fac : 0.2;
+        fac = fac < 5.0 ? fac : 5.0;
+      }
+      if (h_try >= hc * (1 - 1e-12) || fac < 1) hc = h_try * fac;
+    } else {
+      ++rejected;
+      if (isinf(e_norm)) fac = 0.2;
+      else {
+        fac = 0.9 * pow(e_norm, -expo);
+        fac = fac > 0.1 ? fac : 0.1;
+      }
+      hc = h_try * fac;
+    }
+    if (steps + rejected >= max_steps || hc < h_min) { rc = 3; break; }
+  }
+  st[0] = t; st[1] = hc;
+  ist[0] = steps; ist[1] = rejected; ist[2] = newton_bad; ist[3] = ti; ist[4] = bi; ist[5] = nh; ist[6] = nout;
+  return rc;
+}
+"""
+
+
+def _compiled_start(drv, work, s, H, x0, z0, u0, p, t0):
+    """:func:`_start_point` for a constant past without algebraic variables, and the first output row, in
+    one call of the compiled library: ``(z0, d0, [y0; u0])``."""
+    nd, ny, nu = s.nd, s.ny, s.nu
+    w0 = np.concatenate([[t0], x0, z0, u0, p]).astype(float)
+    out = np.empty(3 * nd + ny + nu)
+    if drv.start(w0.ctypes.data, out.ctypes.data, *work):
+        raise RuntimeError("the compiled DDE start failed")  # pragma: no cover - generated code returns 0
+    eu, e0, ed0 = out[:nd], out[nd:2 * nd], out[2 * nd:3 * nd]
+    if not np.all(np.isfinite(e0)):
+        raise SimulationError(f"model {s.name!r}: the delayed expressions are not finite at the start point")
+    H.append(np.array([t0]), e0[None, :], ed0[None, :])
+    return np.array(z0, float), eu.copy(), out[3 * nd:]
+
+
+def _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, hc, eps, targets, ti, breaks,
+                         tau, rtol, atol, tau_min, h_min, expo, max_steps, past, notes, names):
+    """run_adaptive's loop in :data:`_ADAPT_DRIVER`: the same steps, history (``H``'s arrays, compacted in C)
+    and results. The C loop returns here only when the output or the history needs more room (rare), and for
+    each step that reads a callable past (its values in one vectorised call, as the Python loop does)."""
+    nx, nz, nd, nc = s.nx, s.nz, s.nd, ds.ncol
+    f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
+    tgt, brk = f64(targets if targets else np.zeros(0)), f64(breaks)
+    x, z = f64(x0).copy(), f64(z0).copy()
+    cap = len(targets) + 1 if targets else min(max(int(max_steps), 1) + 1, 4096)
+    ny, nu = s.ny, s.nu
+    OT, OX, OZ, OYU = np.empty(cap), np.empty((cap, nx)), np.empty((cap, nz)), np.empty((cap, ny + nu))
+    OT[0], OX[0], OZ[0] = t0, x, z
+    OYU[0] = yu0
+    prm = f64([t0, t_end, eps, rtol, atol, tau_min, h_min, expo, H.window])
+    st = f64([t0, hc])
+    nw = nx + nz + nd * nc + 2 * nd + s.np_ + 3
+    wv, ov = np.zeros(nw), np.zeros(nx + nz + 3 * nd + nx + 1 + ny + nu)
+    nq = max(1, nd * (nc + 1))                   # the past's values a step reads at most
+    qt, qk, qv, qdv = np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq)
+    epast = f64(d0) if past is None else np.zeros(nd)      # a constant past: the delays' start values
+    ist = np.array([0, 0, 0, ti, 0, H.n, 1, 0, 0], dtype=np.int64)
+    callable_past = int(past is not None and nd > 0)
+    cur = np.zeros(max(1, nd * (nc + 1)), dtype=np.int64)    # the history reads' hints (C)
+    dims = np.array([nx, nz, nd, s.np_, nc, max_steps, len(targets), brk.size, H.T.size, OT.size, callable_past,
+                     ny + nu, _ADAPT_CHUNK], dtype=np.int64)
+    arrays = [dims, prm, st, ist, x, z, f64(p), f64(tau), f64(ds.c), epast, tgt, brk, H.T, H.E, H.dE, H.dEr,
+              OT, OX, OZ, OYU]
+    tail = [wv, ov, qt, qk, qv, qdv, cur]
+    ptrs = [a.ctypes.data for a in arrays] + list(work[:2]) + [a.ctypes.data for a in tail] + list(work[2:])
+    while True:
+        rc = drv.run(*ptrs)
+        H.n = int(ist[5])
+        if rc == 1:                              # more room for the output
+            OT, OX, OZ, OYU = (np.concatenate([a, np.empty_like(a)]) for a in (OT, OX, OZ, OYU))
+            dims[9] = OT.size
+            ptrs[16:20] = [a.ctypes.data for a in (OT, OX, OZ, OYU)]
+        elif rc == 2:                            # the history grows (or the memory error of DenseHistory)
+            H._compact(1)
+            if H.lo:  # pragma: no cover - DenseHistory keeps lo = 0
+                raise RuntimeError("the DDE history is not compact")
+            cur[:] = -1                          # (the hints start again with a search)
+            dims[8] = H.T.size
+            ptrs[12:16] = [a.ctypes.data for a in (H.T, H.E, H.dE, H.dEr)]
+        elif rc == 4:                            # the step's times in a callable past, in one call
+            m = int(ist[8])
+            E, dE = H.past(qt[:m])
+            cols, kq = np.arange(m), qk[:m].astype(int)
+            qv[:m], qdv[:m] = E[kq, cols], dE[kq, cols]
+            ist[7] = 1
+        elif rc != 5:                            # 5: a chunk of steps done (Python may see a KeyboardInterrupt)
+            break
+    if rc == -1:  # pragma: no cover - generated code returns 0
+        raise RuntimeError("the compiled DDE step failed")
+    from .simulate import SimulationResult
+
+    steps, rejected, newton_bad, nout = int(ist[0]), int(ist[1]), int(ist[2]), int(ist[6])
+    vals = {}
+    for names_, arr in ((s.x_names, OX), (s.z_names, OZ), (s.y_names, OYU[:, :ny]), (s.u_names, OYU[:, ny:])):
+        for i, nm in enumerate(names_):
+            vals[nm] = arr[:nout, i].copy()
+    cost = {"steps": steps, "rhs_evals": ds.rhs_evals_per_step * (steps + rejected), "rejected": rejected}
+
+    def result():
+        return SimulationResult(OT[:nout].copy(), vals, names, cost, mname, h, notes, None, s.name)
+    if rc == 3:
+        raise _adaptive_failure(s, mname, _why(float(st[1]), h_min, max_steps), float(st[0]), steps, rejected,
+                                result())
+    _adaptive_notes(notes, newton_bad, nd, breaks, tau_min)
+    return result()
