@@ -409,7 +409,7 @@ def compiled(F: ca.Function, model_name: str) -> "CFunction":
     from .codegen import _compiler_identity, c_compiler, cached_library
 
     cc = c_compiler()
-    flags = ["-O2", "-shared", "-fPIC"]
+    flags = ["-O2", "-ffp-contract=off", "-shared", "-fPIC"]   # no fused multiply-adds: the same rounding as numpy
     key = hashlib.sha256("\0".join([ca.__version__, F.serialize(), _compiler_identity(tuple(cc)), " ".join(cc),
                                      " ".join(flags)]).encode()).hexdigest()[:24]
     base = re.sub(r"[^A-Za-z0-9_]", "_", model_name) or "model"
@@ -991,7 +991,7 @@ class _Driver:
         from .codegen import _compiler_identity, c_compiler, cached_library
 
         cc = c_compiler()
-        flags = ["-O2", "-shared", "-fPIC"]
+        flags = ["-O2", "-ffp-contract=off", "-shared", "-fPIC"]   # no fused multiply-adds: the same rounding as numpy
         funs = [one, *extra]
         key = hashlib.sha256("\0".join([ca.__version__, *[F.serialize() for F in funs], source,
                                          _compiler_identity(tuple(cc)), " ".join(cc), " ".join(flags)]
