@@ -19,6 +19,7 @@ from .errors import OutputExistsError
 
 __all__ = ["atomic_write", "atomic_write_set", "default_mode"]
 
+
 def default_mode() -> int:
     """0o666 without the bits of the process's umask (what ``open(path, "w")`` creates)."""
     mask = os.umask(0)

@@ -170,14 +170,8 @@ def _target_from_stepper(st, name: Optional[str] = None) -> _Target:
         if "z" in sl:
             for a, i in enumerate(range(*sl["z"].indices(st.nhist))):
                 parts[i] = s.z[a]
-        # a multistep history: only the start point valid (the starter takes the first steps)
-        if "x_past" in sl:
-            for a, i in enumerate(range(*sl["x_past"].indices(st.nhist))):
-                parts[i] = s.x[a % s.nx]
-        for key, v in (("f_past", 0.0), ("count", 1.0), ("starter_steps", 0.0), ("starts", 0.0)):
-            if key in sl:
-                for i in range(*sl[key].indices(st.nhist)):
-                    parts[i] = ca.SX(v)
+        if _is_multistep(st):
+            parts = list(ca.vertsplit(st.start_history(s.x, s.z)))
         e_und = s.undelayed_e()
         for k, dn in enumerate(s.d_names):
             for i in range(*sl[dn].indices(st.nhist)):
@@ -428,6 +422,26 @@ def _work_decl(funs, U):
     return decl, iw, w, 8 * sz_w + 4 * sz_iw
 
 
+def _z_newton_function(s, newton_tol: float) -> ca.Function:
+    """One Newton iteration of the algebraic variables, ``(x, z, u, p) -> (z_new, err)`` (err > 0: the
+    increment is above ``newton_tol`` relative), as the loop kernels call it."""
+    J = ca.jacobian(s.g, s.z)
+    dz = s.g / J if s.nz == 1 else ca.solve(J, s.g)
+    zn = s.z - dz
+    err = ca.mmax(ca.fabs(dz) - float(newton_tol) * (1 + ca.fabs(zn)))
+    return ca.Function("newton", [s.x, s.z, s.u, s.p], [zn, err], ["x", "z", "u", "p"], ["z_new", "err"])
+
+
+def _c_nonfinite_exit(U: str, nz: int) -> str:
+    """The C that stores a non-finite step (before the limits: fmax/fmin would turn a NaN into a bound)
+    and returns NONFINITE."""
+    return (f"  if (bad) {{  /* before the limits: fmax/fmin would turn a NaN into a bound */\n"
+            f"    for (i = 0; i < {U}_NX; ++i) inst->x[i] = x_next[i];\n"
+            + (f"    for (i = 0; i < {U}_NZ; ++i) inst->z[i] = z[i];\n" if nz else "") +
+            f"    inst->steps += 1;\n    inst->t = inst->t0 + (double)inst->steps * {U}_H;\n"
+            f"    return {U}_NONFINITE;\n  }}\n")
+
+
 def _loop_kernel(t: _Target) -> _Kernel:
     """RK stages, limits, finiteness check as C loops around CasADi's right-hand side (and Newton step)."""
     N, U = t.name, t.name.upper()
@@ -442,12 +456,7 @@ def _loop_kernel(t: _Target) -> _Kernel:
     args = [s.x, s.z, s.u, s.p]
     funs = [ca.Function("rhs", args, [s.f], ["x", "z", "u", "p"], ["f"])]
     if t.nz:
-        r = s.g
-        J = ca.jacobian(s.g, s.z)
-        dz = r / J if t.nz == 1 else ca.solve(J, r)
-        zn = s.z - dz
-        err = ca.mmax(ca.fabs(dz) - float(st.newton_tol) * (1 + ca.fabs(zn)))
-        funs.append(ca.Function("newton", args, [zn, err], ["x", "z", "u", "p"], ["z_new", "err"]))
+        funs.append(_z_newton_function(s, st.newton_tol))
     if t.ny:
         funs.append(ca.Function("out", args, [s.y], ["x", "z", "u", "p"], ["y"]))
     extra = [f for f in (t.zsolve, t.hist0) if f is not None]
@@ -508,10 +517,7 @@ def _loop_kernel(t: _Target) -> _Kernel:
     a(f"  for (i = 0; i < {U}_NX; ++i) {{\n"
       f"    x_next[i] = x[i] + {_cnum(h)} * ({' + '.join(comb) if comb else '0.0'});\n"
       f"    bad |= !isfinite(x_next[i]);\n  }}\n")
-    a(f"  if (bad) {{  /* before the limits: fmax/fmin would turn a NaN into a bound */\n"
-      f"    for (i = 0; i < {U}_NX; ++i) inst->x[i] = x_next[i];\n"
-      f"    inst->steps += 1;\n    inst->t = inst->t0 + (double)inst->steps * {U}_H;\n"
-      f"    return {U}_NONFINITE;\n  }}\n")
+    a(_c_nonfinite_exit(U, 0))
     for i, lo, hi in t.limits:
         v = f"x_next[{i}]"
         if math.isfinite(lo):
@@ -591,11 +597,7 @@ def _multistep_kernel(t: _Target) -> _Kernel:
     funs = [ca.Function("rhs", args, [s.f], ["x", "z", "u", "p"], ["f"])]
     z_newton = bool(nz) and (k > 1 or not lmm.implicit)   # an implicit one-step formula solves z with x
     if z_newton:
-        J = ca.jacobian(s.g, s.z)
-        dz = s.g / J if nz == 1 else ca.solve(J, s.g)
-        zn = s.z - dz
-        err = ca.mmax(ca.fabs(dz) - float(st.newton_tol) * (1 + ca.fabs(zn)))
-        funs.append(ca.Function("newton", args, [zn, err], ["x", "z", "u", "p"], ["z_new", "err"]))
+        funs.append(_z_newton_function(s, st.newton_tol))
     if t.ny:
         funs.append(ca.Function("out", args, [s.y], ["x", "z", "u", "p"], ["y"]))
     nw = nx + nz
@@ -679,7 +681,6 @@ def _multistep_kernel(t: _Target) -> _Kernel:
     else:
         a("  {  /* the one-step formula: " + lmm.name + " (no starter) */\n")
     al, be = lmm.alpha, lmm.beta
-    xs_ = ["x" if j == k - 1 else None for j in range(k)]
 
     def past(kind, j):   # x_{n-k+1+j} / f_{n-k+1+j}, j < k - 1: slot k - 2 - j of the history
         slot = k - 2 - j
@@ -693,7 +694,6 @@ def _multistep_kernel(t: _Target) -> _Kernel:
             expr = f"{expr} - {_cnum(float(al[j]))} * {xj}"
         if be[j] != 0.0:
             expr = f"{expr} + {_cnum(float(be[j]) * h)} * {fj}"
-    del xs_
     if lmm.implicit:
         a(f"    double *w = inst->ms_w, *r = inst->ms_r, *J = inst->ms_J, *kn = inst->ms_kn;\n"
           f"    for (i = 0; i < {U}_NX; ++i) kn[i] = {expr};\n"
@@ -722,11 +722,7 @@ def _multistep_kernel(t: _Target) -> _Kernel:
     if t.ny:
         a(f"  arg[0] = x_next; arg[1] = {'z' if nz else '0'}; arg[2] = u + {U}_NU * {uend}; res[0] = inst->y;\n"
           + call(f_out) + f"  for (i = 0; i < {U}_NY; ++i) bad |= !isfinite(inst->y[i]);\n")
-    a(f"  if (bad) {{  /* before the limits: fmax/fmin would turn a NaN into a bound */\n"
-      f"    for (i = 0; i < {U}_NX; ++i) inst->x[i] = x_next[i];\n"
-      + (f"    for (i = 0; i < {U}_NZ; ++i) inst->z[i] = z[i];\n" if nz else "") +
-      f"    inst->steps += 1;\n    inst->t = inst->t0 + (double)inst->steps * {U}_H;\n"
-      f"    return {U}_NONFINITE;\n  }}\n")
+    a(_c_nonfinite_exit(U, nz))
     for i, lo, hi in t.limits:
         v = f"x_next[{i}]"
         if math.isfinite(lo):
@@ -1343,13 +1339,9 @@ def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double"
         raise DelayError(f"delays must be None, 'exact', an approximant spec or a dict by delay name; got {delays!r}")
     # single precision cannot resolve the default Newton tolerance (1e-8 < float epsilon 1.2e-7)
     tol = {} if real == "double" else {"newton_tol": _FLOAT_NEWTON_TOL}
-    if isinstance(_method(method), LinearMultistep):
+    if isinstance(_method(method), LinearMultistep):   # exact delays: multistep_stepper refuses them
         from .multistep import multistep_stepper
 
-        if mode is not None:
-            raise DelayError(f"model {model.name!r} has delays ({', '.join(d_names)}): the multistep method "
-                             f"{_method(method).name!r} runs delay-free models only; pass delays=SPEC (e.g. "
-                             "delays='pade:4') or use a Runge–Kutta method, which keeps exact delays")
         st = multistep_stepper(model, method, h, newton_iters=newton_iters, **tol)
     else:
         st = build_stepper(model, method, h, delays=mode, newton_iters=newton_iters, **tol)

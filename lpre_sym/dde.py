@@ -909,8 +909,8 @@ def simulate_fixed(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, 
 # jit: the whole fixed-step loop in C (constant past)
 # ---------------------------------------------------------------------------
 
-_DRIVER = r"""
-/* lpre_sym DDE driver: the fixed-step loop with the cubic Hermite history, around dde_packed. */
+# the cubic Hermite interpolant of the history (value and slope at tq in [T[i], T[i+1]]), as DenseHistory reads it
+_HERMITE_C = r"""
 static void lpre_herm(const double *T, const double *E, const double *Dl, const double *Dr, int nd, long long i,
                       int k, double tq, double *v, double *dv) {
   double ta = T[i], hh = T[i + 1] - ta, s = (tq - ta) / hh, s2 = s * s, s3 = s2 * s;
@@ -918,6 +918,10 @@ static void lpre_herm(const double *T, const double *E, const double *Dl, const 
   *v = (2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * d0 + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * d1;
   *dv = ((6 * s2 - 6 * s) * (y0 - y1) + (3 * s2 - 4 * s + 1) * d0 + (3 * s2 - 2 * s) * d1) / hh;
 }
+"""
+
+_DRIVER = _HERMITE_C + r"""
+/* lpre_sym DDE driver: the fixed-step loop with the cubic Hermite history, around dde_packed. */
 
 CASADI_SYMBOL_EXPORT long long lpre_dde_run(long long N, int nx, int nz, int nd, int nu, int nc, int ny,
     const double *ts, const double *hs, const double *UU, const double *p, const double *tau, const double *c,
@@ -1067,19 +1071,11 @@ def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0
 
 _ADAPT_CHUNK = 1 << 18   # steps (accepted or not) per call of the C loop: Python sees Ctrl-C between calls
 
-_ADAPT_DRIVER = r"""
-#include <string.h>
+_ADAPT_DRIVER = "#include <string.h>\n" + _HERMITE_C + r"""
 /* lpre_sym DDE adaptive driver: run_adaptive's loop (step control, landing, the sliding Hermite history,
    the output) around dde_adaptive. Resumable: it returns to Python when the output or the history needs
    more room (1, 2), when the run failed (3), for the values of a callable past (4), after a chunk of steps
    (5: Python sees an interrupt between calls), and when it is done (0). */
-static void lpre_herm2(const double *T, const double *E, const double *Dl, const double *Dr, int nd, long long i,
-                       int k, double tq, double *v, double *dv) {
-  double ta = T[i], hh = T[i + 1] - ta, s = (tq - ta) / hh, s2 = s * s, s3 = s2 * s;
-  double y0 = E[i * nd + k], y1 = E[(i + 1) * nd + k], d0 = Dr[i * nd + k] * hh, d1 = Dl[(i + 1) * nd + k] * hh;
-  *v = (2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * d0 + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * d1;
-  *dv = ((6 * s2 - 6 * s) * (y0 - y1) + (3 * s2 - 4 * s + 1) * d0 + (3 * s2 - 2 * s) * d1) / hh;
-}
 
 /* the number of T[0..n) at or before tq (right) or before it (left): numpy's searchsorted */
 static long long lpre_count(const double *T, long long n, double tq, int right) {
@@ -1118,7 +1114,7 @@ static void lpre_look(lpre_hist *H, int k, double tq, int right, long long *cur,
     *cur = i;
     if (i < 0) i = 0;
     if (i > n - 2) i = n - 2;
-    lpre_herm2(H->HT, H->HE, H->HDl, H->HDr, H->nd, i, k, tq, v, dv);
+    lpre_herm(H->HT, H->HE, H->HDl, H->HDr, H->nd, i, k, tq, v, dv);
   }
 }
 

@@ -100,13 +100,16 @@ class MultistepStepper(Stepper):
             raise SpecError(f"the multistep method {self.method.name!r} starts with its starter "
                             f"({self.starter.name}) from the start point: `past` is for delays, which a "
                             "multistep run does not keep")
-        s, k = self.system, self.steps
-        x0 = np.asarray(x0, float).ravel()
-        hist = np.zeros(self.nhist)
-        hist[self.hist_slices["x_past"]] = np.tile(x0, k - 1)
-        hist[self.hist_slices["z"]] = np.asarray(z0, float).ravel()[: s.nz]
-        hist[self.hist_slices["count"]] = 1.0
-        return hist
+        return np.array(self.start_history(x0, z0), float).ravel()
+
+    def start_history(self, x, z):
+        """The start history of :meth:`initial_history` for numbers or CasADi symbols ``x``, ``z``
+        (the generated C's ``NAME_init`` uses the same expression)."""
+        def col(v):
+            return v if isinstance(v, (ca.SX, ca.MX)) else ca.DM(np.asarray(v, float).reshape(-1, 1))
+        k, s = self.steps, self.system
+        x, z = col(x), col(z)[: s.nz]
+        return ca.vertcat(*([x] * (k - 1)), ca.DM.zeros((k - 1) * s.nx), z, ca.DM([1.0, 0.0, 0.0]))
 
     def run_cost(self, n_steps: int, hist_last) -> Dict[str, int]:
         """Steps, right-hand-side evaluations and starter steps of a run from its last history."""
@@ -312,6 +315,13 @@ def _clamp(x_new, x_old, limits):
     return ca.vertcat(*parts), arrived
 
 
+def delays_refused(s, method_name: str) -> DelayError:
+    """The error for a model with exact delays given to a multistep method (simulate, codegen, FMUs)."""
+    return DelayError(f"model {s.name!r} has delays ({', '.join(s.d_names)}): the multistep method "
+                      f"{method_name!r} runs delay-free models only; pass delays=SPEC (e.g. delays='pade:4') "
+                      "or use a Runge–Kutta method, which keeps exact delays")
+
+
 def multistep_stepper(system, method, h, *, newton_iters=4, newton_tol=1e-8,
                       input_mode: str = "hold") -> MultistepStepper:
     """Build the step of a linear multistep method (see the module docstring).
@@ -351,9 +361,7 @@ def multistep_stepper(system, method, h, *, newton_iters=4, newton_tol=1e-8,
                         "Runge–Kutta steps")
     h = check_real(h, "h", "multistep_stepper", positive=True)
     if s.nd:
-        raise DelayError(f"model {s.name!r} has delays ({', '.join(s.d_names)}): the multistep method "
-                         f"{lmm.name!r} runs delay-free models only; pass delays=SPEC (e.g. delays='pade:4') "
-                         "or use a Runge–Kutta method, which keeps exact delays")
+        raise delays_refused(s, lmm.name)
     starter = _method(lmm.starter)
     if not isinstance(starter, ButcherTableau) or not set(float(c) for c in starter.c) <= {0.0, 0.5, 1.0}:
         raise SpecError(f"the starter {lmm.starter!r} of {lmm.name!r} must be an explicit Runge–Kutta method "

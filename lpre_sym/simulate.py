@@ -747,11 +747,8 @@ def _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, s
     else:
         done, last, hist_end = _run_mapaccum(stepper, x0, hist0, p, t0, n_steps, keep, uc, ub, out)
     t_pts = t0 + h * (np.arange(n_steps + 1) if pts is None else pts)
-    if hasattr(stepper, "run_cost"):  # a multistep method: its starter steps are counted in the history
-        cost = stepper.run_cost(done, hist_end)
-        notes.extend(stepper.run_notes(hist_end))
-    else:
-        cost = {"steps": n_steps, "rhs_evals": n_steps * stepper.rhs_evals_per_step, "rejected": 0}
+    cost = stepper.run_cost(done, hist_end)   # a multistep stepper counts its starter steps in the history
+    notes.extend(stepper.run_notes(hist_end))
 
     def build(upto):
         vals = {}
@@ -922,10 +919,10 @@ def _multistep(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_la
     if step_lag or substeps:
         raise SpecError(f"step_lag and substeps are Runge–Kutta features; the multistep method {mname!r} "
                         "does not take them")
-    if s.nd:
-        raise DelayError(f"model {s.name!r} has delays ({', '.join(s.d_names)}): the multistep method "
-                         f"{mname!r} runs delay-free models only; pass delays=SPEC (e.g. delays='pade:4') "
-                         "or use a Runge–Kutta method, which keeps exact delays")
+    if s.nd:   # before _fixed, which would take a model with delays to the DDE path
+        from .multistep import delays_refused
+
+        raise delays_refused(s, mname)
     if past is not None:
         raise SpecError(f"`past` sets the history of delays; the multistep method {mname!r} runs delay-free "
                         "models and starts with its starter")

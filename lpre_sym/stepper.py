@@ -324,6 +324,15 @@ class Stepper:
             hist[self.hist_slices[name]] = past_e[: self.hist_len[name], k]
         return hist
 
+    def run_cost(self, n_steps: int, hist_last=None) -> Dict[str, int]:
+        """Steps, right-hand-side evaluations and rejected steps of a run of ``n_steps`` steps (a
+        multistep stepper also reads its starter's counters from the last history)."""
+        return {"steps": int(n_steps), "rhs_evals": int(n_steps) * self.rhs_evals_per_step, "rejected": 0}
+
+    def run_notes(self, hist_last=None) -> List[str]:
+        """Notes a run adds from its last history (none for a Runge–Kutta step)."""
+        return []
+
     def delays_at(self, hist, t) -> np.ndarray:
         """The delay values ``d(t)`` a step starting at ``t`` with memory ``hist`` uses at its first stage."""
         if self.nd == 0:

@@ -41,10 +41,10 @@ import casadi as ca
 import numpy as np
 
 from ._io import atomic_write
-from .errors import OutputExistsError
 from ._numerics import (NEWTON_FAILED, NONFINITE_START, NOT_CONVERGED, OK, ResidualKernel, band_metrics,
                         check_budget, check_tolerance, kernels, newton, schur)
-from .errors import ConvergenceError, DelayError, ExecutorError, ModelError, SpecError, SpectrumError, suggest
+from .errors import (ConvergenceError, DelayError, ExecutorError, ModelError, OutputExistsError, SpecError,
+                     SpectrumError, suggest)
 from .errors import ArgumentTypeError, check_int, check_real
 from .model import Model
 

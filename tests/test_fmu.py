@@ -201,6 +201,23 @@ def _slave(path, tmp_path, label, log=None):
     return s, vr
 
 
+def _step_with_inputs(path, tmp_path, label, uk, names):
+    """Steps of h with input u = uk[k] set before step k: the values of `names` after each step."""
+    a, vr = _slave(path, tmp_path, label)
+    a.setupExperiment(startTime=0.0)
+    a.setReal([vr["u"]], [uk[0]])
+    a.enterInitializationMode()
+    a.exitInitializationMode()
+    got = []
+    for k in range(len(uk)):
+        a.setReal([vr["u"]], [uk[k]])
+        a.doStep(k * H, H)
+        got.append(a.getReal([vr[n] for n in names]))
+    a.terminate()
+    a.freeInstance()
+    return got
+
+
 def test_two_instances_alternately(fmus, tmp_path):
     n = 300
     a, vr = _slave(fmus["loop"], tmp_path, "a")
@@ -315,19 +332,8 @@ def test_inputs_set_between_steps_are_held_over_each_step(fmus, tmp_path):
     for k in range(n):
         x, hist, _, _, y = st.step(x, hist, uk[k], s.p0, k * H)
         want.append((float(x[0]), float(y[0])))
-    a, vr = _slave(fmus["loop"], tmp_path, "d")
-    a.setupExperiment(startTime=0.0)
-    a.setReal([vr["u"]], [uk[0]])
-    a.enterInitializationMode()
-    a.exitInitializationMode()
-    got = []
-    for k in range(n):
-        a.setReal([vr["u"]], [uk[k]])
-        a.doStep(k * H, H)
-        got.append(tuple(a.getReal([vr["x"], vr["y"]])))
+    got = _step_with_inputs(fmus["loop"], tmp_path, "d", uk, ["x", "y"])
     np.testing.assert_allclose(got, want, rtol=1e-9)
-    a.terminate()
-    a.freeInstance()
 
 
 # ---------------------------------------------------------------------------
@@ -425,19 +431,8 @@ def test_cs_multistep_inputs_between_steps_and_leaving_the_stop(lmm_fmus, tmp_pa
     # departure step, bdf2 after the step of its implicit formula that leaves the stop)
     assert want[:, 0].min() == pytest.approx(0.4) and want[-1, 0] > 0.41
     assert starts == 3
-    a, vr = _slave(lmm_fmus[M], tmp_path, f"in_{M}")
-    a.setupExperiment(startTime=0.0)
-    a.setReal([vr["u"]], [uk[0]])
-    a.enterInitializationMode()
-    a.exitInitializationMode()
-    got = []
-    for k in range(n):
-        a.setReal([vr["u"]], [uk[k]])
-        a.doStep(k * H, H)
-        got.append(a.getReal([vr["x"], vr["v"], vr["z"], vr["y"]]))
+    got = _step_with_inputs(lmm_fmus[M], tmp_path, f"in_{M}", uk, ["x", "v", "z", "y"])
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
-    a.terminate()
-    a.freeInstance()
 
 
 @pytest.mark.parametrize("M", ["ab3", "bdf2"])

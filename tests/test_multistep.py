@@ -211,14 +211,20 @@ def test_implicit_method_hides_a_physically_unstable_root():
     assert ls.method("implicit-euler").stable(2.5)
 
 
-def test_restart_after_a_limit_switch():
-    # x' = u - x with x <= 0.3: the stop is reached (restart), the state rests there, and after u
-    # drops it leaves the stop (the starter takes that step and the next)
+def _stop_model():
+    """x' = u - x with a stop at x = 0.3, which a unit input reaches and a zero input leaves."""
     m = ls.Model("stop")
     x = m.state("x", 0.0)
     u = m.input("u", 1.0)
     m.ode(x, u - x)
     m.limit(x, hi=0.3)
+    return m
+
+
+def test_restart_after_a_limit_switch():
+    # x' = u - x with x <= 0.3: the stop is reached (restart), the state rests there, and after u
+    # drops it leaves the stop (the starter takes that step and the next)
+    m = _stop_model()
     r = simulate(m, 3.0, method="ab3", h=0.01, inputs={"u": lambda t: 1.0 if t < 1.5 else 0.0}, warn=False)
     assert r.cost["starter_steps"] == 3 * 2          # three starts of k - 1 = 2 RK4 steps each
     assert "3 start(s)" in " ".join(r.notes)
@@ -451,11 +457,7 @@ def test_simulate_jit_equals_the_python_path(name, tmp_path, monkeypatch):
 @needs_cc
 def test_restart_cost_is_counted_in_the_compiled_run(tmp_path, monkeypatch):
     monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path / "cache"))
-    m = ls.Model("stop")
-    x = m.state("x", 0.0)
-    u = m.input("u", 1.0)
-    m.ode(x, u - x)
-    m.limit(x, hi=0.3)
+    m = _stop_model()
     inputs = {"u": lambda t: 1.0 if t < 1.5 else 0.0}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -548,11 +550,7 @@ def test_implicit_formula_leaving_a_stop_restarts_the_history(jit, tmp_path, mon
     # BDF2 takes the derivative at the new point, so its own formula leaves the stop (at x_n the state
     # still rests); the points before belong to the stop, so the history restarts after that step
     monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path / "cache"))
-    m = ls.Model("stop")
-    x = m.state("x", 0.0)
-    u = m.input("u", 1.0)
-    m.ode(x, u - x)
-    m.limit(x, hi=0.3)
+    m = _stop_model()
     inputs = {"u": lambda t: 1.0 if t < 1.5 else 0.0}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
