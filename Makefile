@@ -2,7 +2,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test bench docs clean
+.PHONY: demo test explore bench docs clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -21,6 +21,10 @@ demo: $(VENV)/.installed
 
 test: $(VENV)/.installed-test
 	$(BIN)/python -m pytest -q
+
+# the property tests on fresh random cases (make test draws them from a fixed seed)
+explore: $(VENV)/.installed-test
+	LPRE_SYM_EXPLORE=1 $(BIN)/python -m pytest -q -p no:cacheprovider tests/test_properties.py
 
 bench: $(VENV)/.installed-test
 	$(BIN)/python -m benchmarks

@@ -15,10 +15,16 @@ References are written here, independent of the library:
 
 The number of examples each property ran is printed at the end of the
 module (``pytest -s``) and counted in ``RUN``.
+
+The examples are drawn from a fixed seed (``derandomize``), so ``make test``
+and CI run the same cases on every machine and a failure reproduces. ``make
+explore`` (``LPRE_SYM_EXPLORE=1``) draws fresh random cases instead, to look
+for new failures; a case it finds becomes an ``@example`` here.
 """
 
 import functools
 import math
+import os
 import re
 import warnings
 from collections import Counter
@@ -34,7 +40,8 @@ import lpre_sym as ls
 from lpre_sym.errors import LpreError, SpecError
 
 RUN = Counter()
-SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=False)
+EXPLORE = bool(os.environ.get("LPRE_SYM_EXPLORE"))
+SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=not EXPLORE)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -375,8 +382,14 @@ def nonlinear_models(draw):
 def _rhs_numpy(n, terms, x):
     out = []
     for c0, lin, quad, (ce, j, s) in terms:
-        out.append(c0 + sum(lin[k] * x[k] + quad[k] * x[k] ** 2 for k in range(n)) + ce * np.exp(s * x[j]))
+        out.append(c0 + sum(lin[k] * x[k] + quad[k] * x[k] ** 2 for k in range(n)) + _exp_term(ce, s, x[j], np.exp))
     return np.array(out)
+
+
+def _exp_term(ce, s, xj, exp):
+    """c e^{s x_j}, and no term at all when c = 0 (as CasADi folds 0·e^{…}): e^{s x_j} may overflow at a
+    legitimate root where the term is absent."""
+    return ce * exp(s * xj) if ce != 0 else 0.0
 
 
 def _build_nonlinear(n, terms, start, alg):
@@ -388,7 +401,7 @@ def _build_nonlinear(n, terms, start, alg):
         m.alg(z + 0.1 * z ** 3 - xs[0] - 0.1 * xs[0] ** 3, name="zdef")  # z = x0 (monotone), implicitly
     for i, (c0, lin, quad, (ce, j, s)) in enumerate(terms):
         v = [z if (alg and k == 0) else xs[k] for k in range(n)]
-        rhs = c0 + sum(lin[k] * v[k] + quad[k] * v[k] ** 2 for k in range(n)) + ce * ca.exp(s * v[j])
+        rhs = c0 + sum(lin[k] * v[k] + quad[k] * v[k] ** 2 for k in range(n)) + _exp_term(ce, s, v[j], ca.exp)
         m.ode(xs[i], rhs)
     return m
 
@@ -424,8 +437,9 @@ def _solve_one(case):
     RUN["nonlinear_solved"] += 1
     x = np.array([op[f"x{i}"] for i in range(n)])
     f = _rhs_numpy(n, terms, x)
-    scale = 1.0 + np.abs(x).max() ** 2 + sum(abs(t[3][0]) * math.exp(t[3][2] * x[t[3][1]]) for t in terms)
-    assert np.all(np.isfinite(f)) and np.max(np.abs(f)) <= 1e-7 * scale, (x, f)
+    assert np.all(np.isfinite(f)), (x, f)  # so no exponential present overflows below
+    scale = 1.0 + np.abs(x).max() ** 2 + sum(abs(_exp_term(ce, s, x[j], math.exp)) for *_, (ce, j, s) in terms)
+    assert np.max(np.abs(f)) <= 1e-7 * scale, (x, f)
     assert np.all(np.isfinite(lin.A)) and lin.A.shape == (n, n)
     h = 1e-6 * (1 + np.abs(x))
     J = np.column_stack([(_rhs_numpy(n, terms, x + h[k] * np.eye(n)[k]) - _rhs_numpy(n, terms, x - h[k] * np.eye(n)[k]))
@@ -452,6 +466,16 @@ def test_random_nonlinear_models_solve_or_raise_our_error(cases):
     note(f"solved {solved} of {solvable} solvable models")
     # per batch of ten, most (a batch can draw several hard ones); over the whole run, see below
     assert 2 * solved >= solvable, f"solved only {solved} of {solvable} models that scipy solves"
+
+
+def test_nonlinear_root_where_an_absent_exponential_would_overflow():
+    """Found by a random run in CI: the third equation's e^{1.97 x_2} has coefficient 0 and the root has
+    x_2 ≈ 1948, where e^{1.97 x_2} overflows; the model has no such term, and the check must not add it."""
+    case = (3, [(1.78, [-0.02, 0.0, 1.56], [1.12, 0.5, 0.01], (-0.7, 2, 0.01)),
+                (0.39, [-0.28, -2.66, 0.0], [0.03, 0.0, -1.39], (-1.96, 0, 1.89)),
+                (-0.0, [0.0, -0.17, -0.17], [0.0, 0.58, -1.37], (-0.0, 2, 1.97))], [2.0, 0.18, 0.0], False)
+    op = _solve_one(case)
+    assert op is not None and op["x2"] > 1000
 
 
 def test_random_nonlinear_models_mostly_solved_over_the_run():
