@@ -27,8 +27,10 @@ this platform under ``binaries/`` (compiled with the system C compiler).
   whenever states, inputs or parameters change. CasADi's C gives the residual g
   and the nonzeros of dg/dz, the wrapper solves each step by a dense LU with
   partial pivoting (the one of :mod:`lpre_sym.codegen`'s implicit multistep
-  methods), so the sources grow with the Jacobian's nonzeros. A failed solve is
-  ``fmi2Error`` with a logged message naming the equation of largest residual.
+  methods), so the sources grow with the Jacobian's nonzeros. A failed solve (or a
+  NaN/Inf value) is ``fmi2Discard`` with a logged message naming the equation of
+  largest residual: the importer may retry with a shorter step, and the instance
+  stays usable (``fmi2Error`` only in initialization mode).
   ``fmi2GetDirectionalDerivative`` is provided: the derivatives of any variable
   (state derivatives, outputs, algebraic variables) with respect to states,
   inputs and parameters, from CasADi's forward-mode AD, the algebraic variables
@@ -272,7 +274,7 @@ def _model_description(model, s, kind, rows, *, guid, method, h, mid, descriptio
         out.extend(f"    <Unit name={quoteattr(u)}/>" for u in units)
         out.append("  </UnitDefinitions>")
     out.append('  <LogCategories>\n    <Category name="logEvents"/>\n    <Category name="logStatusWarning"/>\n'
-               '    <Category name="logStatusError"/>\n  </LogCategories>')
+               '    <Category name="logStatusDiscard"/>\n    <Category name="logStatusError"/>\n  </LogCategories>')
     out.append(f'  <DefaultExperiment startTime="0.0" stepSize="{_cnum(h)}"/>')
     out.append("  <ModelVariables>")
     start = {"x": s.x0, "u": s.u0, "p": s.p0}

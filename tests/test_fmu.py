@@ -576,13 +576,21 @@ def test_me_newton_failure_names_the_equation(tmp_path):
     s.enterContinuousTimeMode()
     import ctypes
     s.setContinuousStates((ctypes.c_double * 1)(-0.25), 1)
-    with pytest.raises(Exception, match="fmi2GetDerivatives"):
+    from fmpy.fmi1 import FMICallException
+    with pytest.raises(FMICallException, match="fmi2GetDerivatives") as exc:
         s.getDerivatives((ctypes.c_double * 1)(), 1)
-    msg = log[-1][1]
-    assert "did not converge" in msg and "|root|" in msg and "equation 2 of 2" in msg, msg
-    # recoverable: a point with a root is solved again
+    assert exc.value.status == 2             # fmi2Discard: the importer may retry with a smaller step
+    status, msg = log[-1]
+    assert status == 2 and "did not converge" in msg and "|root|" in msg and "equation 2 of 2" in msg, msg
+    with pytest.raises(FMICallException) as exc:                     # the outputs at that point: the same
+        s.getReal([vr["z"]])
+    assert exc.value.status == 2
+    # the instance is still usable: a point with a root is solved again
     s.setContinuousStates((ctypes.c_double * 1)(4.0), 1)
     assert s.getReal([vr["z"]])[0] == pytest.approx(2.0, rel=1e-12)
+    der = (ctypes.c_double * 1)()
+    s.getDerivatives(der, 1)
+    assert der[0] == pytest.approx(-4.0 - 2.0, rel=1e-12)
     s.terminate()
     s.freeInstance()
 

@@ -191,7 +191,12 @@ static int lprefmu_solve_z(lprefmu_comp *c) {
 #endif
 }
 
-static fmi2Status lprefmu_eval(lprefmu_comp *c, const char *fn) {
+/* Evaluate the model at the current point. A failure of the model's own equations (the algebraic Newton
+ * does not converge, a value is NaN or infinite) is fmi2Discard where the importer can retry with a
+ * smaller step (FMI 2.0, 2.1.3: "an iterative solver in the model did not converge"), with the instance
+ * still usable; fmi2Error at initialization (`bad` says which). */
+static fmi2Status lprefmu_eval(lprefmu_comp *c, const char *fn, fmi2Status bad) {
+  const char *cat = bad == fmi2Discard ? "logStatusDiscard" : "logStatusError";
   lprefmu_state *s = &c->s;
   const double *in[4];
   double *out[2];
@@ -203,19 +208,19 @@ static fmi2Status lprefmu_eval(lprefmu_comp *c, const char *fn) {
   s->dirty = 0;
   if (s->newton_failed) {
 #if LPREFMU_NZ > 0
-    lprefmu_log(c, fmi2Error, "logStatusError",
+    lprefmu_log(c, bad, cat,
            "%s: the algebraic variables could not be solved at t = %.17g (Newton did not converge%s in %d "
            "iterations from the last values and from the start values); the largest residual is |%s| = %.3g "
            "(equation %d of %d)", fn, s->t, c->z_singular ? ": singular Jacobian dg/dz" : "", LPREFMU_ZITER,
            lprefmu_g_names[c->z_worst], c->z_res, c->z_worst + 1, LPREFMU_NZ);
 #endif
     s->dirty = 1;
-    return fmi2Error;
+    return bad;
   }
   if (!lprefmu_finite(s->v, LPREFMU_NV)) {
-    lprefmu_log(c, fmi2Error, "logStatusError", "%s: a variable is NaN or infinite at t = %.17g", fn, s->t);
+    lprefmu_log(c, bad, cat, "%s: a variable is NaN or infinite at t = %.17g", fn, s->t);
     s->dirty = 1;
-    return fmi2Error;
+    return bad;
   }
   return fmi2OK;
 }
@@ -395,7 +400,7 @@ FMI2_Export fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
   c->s.phase = st == fmi2Error ? LPREFMU_ERROR : LPREFMU_STEPMODE;
 #else
   c->s.dirty = 1;
-  st = lprefmu_eval(c, "fmi2ExitInitializationMode");
+  st = lprefmu_eval(c, "fmi2ExitInitializationMode", fmi2Error);
   c->s.phase = st == fmi2Error ? LPREFMU_ERROR : LPREFMU_EVENTMODE;
 #endif
   return st;
@@ -432,12 +437,13 @@ FMI2_Export fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference 
     if (lprefmu_cs_start(c, "fmi2GetReal") == fmi2Error) return fmi2Error;
 #else
     c->s.dirty = 1;
-    if (lprefmu_eval(c, "fmi2GetReal") == fmi2Error) return fmi2Error;
+    if (lprefmu_eval(c, "fmi2GetReal", fmi2Error) == fmi2Error) return fmi2Error;
 #endif
   }
 #if !LPREFMU_CS
   else if (c->s.phase == LPREFMU_EVENTMODE || c->s.phase == LPREFMU_CONTMODE) {
-    if (lprefmu_eval(c, "fmi2GetReal") == fmi2Error) return fmi2Error;
+    fmi2Status st = lprefmu_eval(c, "fmi2GetReal", fmi2Discard);
+    if (st != fmi2OK) return st;
   }
 #endif
   for (i = 0; i < nvr; ++i) value[i] = c->s.v[vr[i]];
@@ -644,7 +650,11 @@ FMI2_Export fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fm
       return fmi2Error;
     }
   if (c->s.phase == LPREFMU_INITMODE) c->s.dirty = 1;  /* from the current start values, as fmi2GetReal */
-  if (lprefmu_eval(c, "fmi2GetDirectionalDerivative") == fmi2Error) return fmi2Error;
+  {
+    fmi2Status st = lprefmu_eval(c, "fmi2GetDirectionalDerivative",
+                                 c->s.phase == LPREFMU_INITMODE ? fmi2Error : fmi2Discard);
+    if (st != fmi2OK) return st;
+  }
   if (lprefmu_directional(c, seed, dv) != fmi2OK) {
     lprefmu_log(c, fmi2Error, "logStatusError", "fmi2GetDirectionalDerivative: the derivative is not finite at "
            "t = %.17g (singular dg/dz?)", c->s.t);
@@ -732,7 +742,8 @@ FMI2_Export fmi2Status fmi2GetDerivatives(fmi2Component comp, fmi2Real derivativ
   if (nx != (size_t)LPREFMU_NX || (nx > 0 && !derivatives))
     return lprefmu_fail(c, "fmi2GetDerivatives", "%s: %s", "wrong number of states");
 #if !LPREFMU_CS
-  if (lprefmu_eval(c, "fmi2GetDerivatives") == fmi2Error) return fmi2Error;
+  st = lprefmu_eval(c, "fmi2GetDerivatives", c->s.phase == LPREFMU_INITMODE ? fmi2Error : fmi2Discard);
+  if (st != fmi2OK) return st;
   if (nx) memcpy(derivatives, c->s.v + LPREFMU_ODX, sizeof(double) * nx);
 #endif
   return fmi2OK;
