@@ -745,22 +745,23 @@ def test_me_dae_whose_jacobian_needs_pivoting_equals_idas(tmp_path):
 
 
 def test_wrapper_and_model_c_compile_warning_free(fmus, tmp_path):
-    # the FMU's own C (the wrapper and, for co-simulation, codegen's model code) under the strictest flags;
-    # CasADi's raw functions (NAME_fx.c) are compiled as CasADi writes them and are not checked here
+    # every C file of the FMU (the wrapper, CasADi's functions NAME_fx.c and, for co-simulation, codegen's
+    # model code) under the strictest flags, with gcc and with clang
     import shutil
     import subprocess
     import zipfile
 
-    cc = shutil.which("gcc")
-    if cc is None:
-        pytest.skip("gcc not installed")
+    compilers = [c for c in (shutil.which("gcc"), shutil.which("clang")) if c]
+    if not compilers:
+        pytest.skip("neither gcc nor clang installed")
     for key, path in fmus.items():
         d = tmp_path / key
         zipfile.ZipFile(path).extractall(d)
         src = d / "sources"
-        own = [f for f in src.glob("*.c") if not f.name.endswith("_fx.c")]
-        assert own, key
-        for f in own:
-            r = subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-c", str(f),
-                                "-I", str(src), "-o", str(d / (f.stem + ".o"))], capture_output=True, text=True)
-            assert r.returncode == 0 and r.stderr == "", (key, f.name, r.stderr[:2000])
+        files = sorted(src.glob("*.c"))
+        assert any(f.name.endswith("_fx.c") for f in files) and len(files) >= 2, key
+        for cc in compilers:
+            for f in files:
+                r = subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-c", str(f),
+                                    "-I", str(src), "-o", str(d / (f.stem + ".o"))], capture_output=True, text=True)
+                assert r.returncode == 0 and r.stderr == "", (key, cc, f.name, r.stderr[:2000])
