@@ -13,6 +13,9 @@ One floor above ``model.py`` and below everything else (``steady``,
   scale-free residuals with an absolute floor, Armijo backtracking, a
   Levenberg–Marquardt step (and a null-direction probe) where the Jacobian is
   singular, a bounded budget of evaluations per point, one failure report.
+* :func:`pseudo_transient` — pseudo-transient continuation (linearly implicit
+  Euler in pseudo-time), the fallback of :func:`lpre_sym.steady_state` where
+  Newton's method from the start values fails.
 * :func:`schur` / :func:`index1_condition` — the one index-1 elimination
   ``P − Q S⁻¹ R`` (dense and batched, or scipy.sparse).
 * :func:`decrements` / :func:`band_metrics` — frequencies and logarithmic
@@ -36,7 +39,8 @@ import scipy.sparse.linalg as spla
 from .errors import ModelError
 from .errors import check_int, check_real
 
-__all__ = ["kernels", "Kernels", "ResidualKernel", "newton", "NewtonResult", "failure_report", "schur",
+__all__ = ["kernels", "Kernels", "ResidualKernel", "newton", "NewtonResult", "pseudo_transient", "TransientResult",
+           "failure_report", "schur",
            "index1_condition", "decrements", "band_metrics", "transfer_matrix", "check_tolerance",
            "check_budget", "consistent_z", "OK", "NONFINITE_START", "NEWTON_FAILED", "NOT_CONVERGED", "COND_MAX"]
 
@@ -418,7 +422,8 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
         Wa, Ra, Ja, fa = W[act], R[act], J.take(act), floor[act]
         size = _size(Wa, fa)
         rs = _row_scale(Ja, Wa, fa)
-        m0 = np.linalg.norm(Ra / rs, axis=1)
+        with np.errstate(all="ignore"):     # finite residuals near the overflow limit
+            m0 = np.linalg.norm(Ra / rs, axis=1)
         dw = np.full(Wa.shape, np.nan)
         ma = mode[act]
         sel = ma == _NEWTON
@@ -568,6 +573,103 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
     worst = np.max(sc, axis=1, initial=0.0)
     status[(status == OK) & (worst > max(tol, _ACCEPT))] = NOT_CONVERGED
     return NewtonResult(W, R, J.J if isinstance(J, _Dense) else J.mats, status, worst, sc, iters, evals)
+
+
+@dataclass
+class TransientResult:
+    """What :func:`pseudo_transient` returns (one point)."""
+
+    w: np.ndarray          # the last iterate
+    worst: float           # its largest scaled residual
+    iterations: int        # accepted pseudo-time steps
+    reached: bool          # worst <= the hand-over level
+    pseudo_time: float     # the pseudo-time covered (s)
+
+
+def pseudo_transient(evaluate: Callable, w0, nx: int, *, handover: float = 1e-6, max_iter: int = 2000,
+                     floor=None) -> TransientResult:
+    """Pseudo-transient continuation toward the steady state that the dynamics approach from ``w0``.
+
+    Linearly implicit Euler steps in pseudo-time of x' = f(x, z), 0 = g(x, z):
+    (D/δ − J) Δw = r, with D = diag(1 on the nx state rows, 0 on the algebraic
+    ones) and r = (f, g). The pseudo-time step δ is controlled by the change
+    it makes: a step that moves some unknown by more than its size
+    (max |Δw_i| / size_i > 1) or reaches a non-finite point is refused and δ
+    quartered; an accepted one doubles δ when that change was below 0.1.
+    (The residual-ratio rule δ ← δ·m_old/m_new stalls on lightly damped
+    oscillatory transients, whose residual does not fall monotonically.) As δ
+    grows the step becomes Newton's. It starts at δ₀ = 0.1 / (the largest rate
+    Σ_j |J_ij| size_j / size_i of a state row), so the first steps follow the
+    transient, which a stable operating point attracts even where Newton's
+    method from the same start diverges (C. T. Kelley and D. E. Keyes,
+    "Convergence analysis of pseudo-transient continuation", SIAM J. Numer.
+    Anal. 35, 1998).
+
+    Parameters
+    ----------
+    evaluate : callable
+        ``evaluate(w) -> (r, J)`` with J a scipy.sparse matrix.
+    w0 : (n,) array
+        Start values, states first.
+    nx : int
+        The number of state rows (the rest are algebraic).
+    handover : float
+        Stop once the largest scaled residual |r_i| / Σ_j |J_ij| size_j is
+        below this (the caller finishes with :func:`newton`).
+    max_iter : int
+        Pseudo-time steps allowed.
+    floor : (n,) array, optional
+        Absolute sizes as in :func:`newton` (default: |w0|, 1 where w0 = 0).
+
+    Examples
+    --------
+    >>> import numpy as np, scipy.sparse as sp
+    >>> ev = lambda w: (np.array([1.0 - w[0] ** 3]), sp.csc_matrix([[-3.0 * w[0] ** 2]]))
+    >>> res = pseudo_transient(ev, np.array([0.0]), 1, handover=1e-12)
+    >>> res.reached, round(float(res.w[0]), 9)
+    (True, 1.0)
+    """
+    w = np.array(w0, dtype=float)
+    n = w.size
+    floor = np.where(w != 0, np.abs(w), 1.0) if floor is None else np.asarray(floor, dtype=float)
+    floor = np.where(floor > 0, floor, 1.0)
+    D = sp.diags(np.r_[np.ones(nx), np.zeros(n - nx)]).tocsc()
+
+    def worst_scaled(r, J, w):
+        rs = abs(J) @ np.maximum(np.abs(w), floor)
+        rs = np.where(np.isfinite(rs) & (rs > 0), rs, 1.0)
+        return float(np.max(np.abs(r) / rs, initial=0.0))
+
+    # a transient that runs away meets non-finite values: those steps are refused, not warned about
+    with np.errstate(all="ignore"):
+        r, J = evaluate(w)
+        J = sp.csc_matrix(J)
+        worst = worst_scaled(r, J, w)
+        size = np.maximum(np.abs(w), floor)
+        rate = (abs(J[:nx]) @ size) / size[:nx] if nx else np.zeros(0)
+        rate = rate[np.isfinite(rate)]
+        delta = 0.1 / float(np.max(rate)) if rate.size and np.max(rate) > 0 else 1e-3
+        t, it, tries = 0.0, 0, 0
+        while it < max_iter and tries < 2 * max_iter and worst > handover and np.isfinite(worst) and delta > 1e-300:
+            tries += 1
+            try:
+                dw = spla.splu((D / delta - J).tocsc()).solve(r)
+            except RuntimeError:        # exactly singular (a step too long at a fold): a shorter one
+                dw = np.full(n, np.nan)
+            change = float(np.max(np.abs(dw) / np.maximum(np.abs(w), floor), initial=0.0))
+            ok = bool(np.isfinite(change) and change <= 1.0)
+            if ok:
+                rt, Jt = evaluate(w + dw)
+                Jt = sp.csc_matrix(Jt)
+                ok = bool(np.all(np.isfinite(rt)) and np.all(np.isfinite(Jt.data)))
+            if not ok:
+                delta *= 0.25
+                continue
+            w, r, J, t, it = w + dw, rt, Jt, t + delta, it + 1
+            worst = worst_scaled(r, J, w)
+            if change < 0.1:
+                delta *= 2.0
+    return TransientResult(w, worst, it, bool(worst <= handover), t)
 
 
 def newton_dense_or_sparse(n: int) -> bool:
