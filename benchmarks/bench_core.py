@@ -4,7 +4,9 @@ Each segment has a pressure and a flow state and an algebraic friction drop
 (3 unknowns per segment, banded Jacobian). The targets: 10× the segments
 costs at most 25× the time for ``steady_state`` and 40× for ``linearize``
 (both from a frozen system whose CasADi Functions are not built yet, so the
-Jacobian's construction counts). The peer: scipy's MINPACK ``root`` (hybr)
+Jacobian's construction counts), and at most 15× for building the RK4
+transient step (``stepper.build_stepper``: the symbolic step graph with its
+Newton solve of the friction drops). The peer: scipy's MINPACK ``root`` (hybr)
 on the same residual and dense Jacobian, measured in the same run at the
 small size (it needs minutes at the large one).
 
@@ -20,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import lpre_sym as ls  # noqa: E402
 from lpre_sym._numerics import kernels  # noqa: E402
+from lpre_sym.stepper import build_stepper  # noqa: E402
 
 
 def line(n, *, dp=1e5, C=1e-3, L=1e3, R=2e6):
@@ -62,9 +65,13 @@ def measure(n, repeat=3, peer=True):
     it = iter(zip(systems, ops))
     t_lin = best(lambda: ls.linearize(*next(it)), repeat)
 
+    systems = [fresh() for _ in range(repeat)]
+    it = iter(systems)
+    t_step = best(lambda: build_stepper(next(it), "rk4", 1e-4), repeat)
+
     s = fresh()
     if not peer:
-        return t_ss, t_lin, np.nan, s.nx + s.nz
+        return t_ss, t_lin, np.nan, s.nx + s.nz, t_step
     from scipy.optimize import root
     k = kernels(s)
     w0 = np.concatenate([s.x0, s.z0])
@@ -75,7 +82,7 @@ def measure(n, repeat=3, peer=True):
         return sol
 
     t_peer = best(run_peer, repeat)
-    return t_ss, t_lin, t_peer, s.nx + s.nz
+    return t_ss, t_lin, t_peer, s.nx + s.nz, t_step
 
 
 def main():
@@ -85,6 +92,7 @@ def main():
     print(f"hydraulic line, {small} vs {large} segments ({a[3]} vs {b[3]} unknowns)")
     print(f"  steady_state : {a[0] * 1e3:8.1f} ms -> {b[0] * 1e3:8.1f} ms   ratio {b[0] / a[0]:6.1f}  (target <= 25)")
     print(f"  linearize    : {a[1] * 1e3:8.1f} ms -> {b[1] * 1e3:8.1f} ms   ratio {b[1] / a[1]:6.1f}  (target <= 40)")
+    print(f"  build_stepper: {a[4] * 1e3:8.1f} ms -> {b[4] * 1e3:8.1f} ms   ratio {b[4] / a[4]:6.1f}  (target <= 15)")
     print(f"  peer: scipy.optimize.root (MINPACK hybr, dense Jacobian) at {small} segments {a[2] * 1e3:.1f} ms, "
           f"{a[2] / a[0]:.1f}x the time of steady_state")
 

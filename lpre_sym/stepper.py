@@ -433,7 +433,7 @@ class _Builder:
             r, J = blk(x, z, u, p, d)
             dz = r / J if len(vi) == 1 else ca.solve(J, r)
             zv = z[vi] - dz
-            z = ca.vertcat(*[zv[vi.index(i)] if i in vi else z[i] for i in range(self.s.nz)])
+            z = _with(z, vi, zv)
         self.flags.append(ca.mmax(ca.fabs(dz) - self.tol * (1 + ca.fabs(zv))) > 0)
         return z
 
@@ -444,7 +444,7 @@ class _Builder:
             return z_guess
         ia, ea, ib, eb = self.lag
         if ib:
-            z = ca.vertcat(*[z_prev[i] if i in ib else z_guess[i] for i in range(self.s.nz)])
+            z = _with(z_guess, ib, z_prev[ib])
         else:
             z = z_guess
         z = self._newton(self.blocks[0], ia, x, z, u, p, d)
@@ -487,6 +487,14 @@ class _Builder:
     def delays_at(self, c, bufs, nstep):
         return ca.vertcat(*[self.delay_value(k, c, bufs, nstep) for k in range(self.s.nd)]) \
             if self.s.nd else ca.SX(0, 1)
+
+
+def _with(v, idx, new):
+    """``v`` with the entries ``idx`` replaced by ``new``: one assignment of the graph's elements (a
+    Python loop with ``list.index`` per entry made the build quadratic in the model size)."""
+    out = type(v)(v)
+    out[list(idx)] = new
+    return out
 
 
 def build_stepper(model_or_system, method="rk4", h=1e-3, *, delays="exact", step_lag=(), substeps=None,
@@ -656,8 +664,7 @@ def build_stepper(model_or_system, method="rk4", h=1e-3, *, delays="exact", step
                 cf = coffset + cscale * c[i]
                 xf = x_hold
                 if group_idx is not None:
-                    xf = ca.vertcat(*[x_i[group_idx.index(j)] if j in group_idx else x_hold[j]
-                                      for j in range(s.nx)])
+                    xf = _with(x_hold, group_idx, x_i)
                 d = B.delays_at(cf, bufs, nstep)
                 u_i = ucol(cf)
                 z = B.solve_z(xf, zrun[0], z_prev, u_i, P, d)
@@ -682,7 +689,8 @@ def build_stepper(model_or_system, method="rk4", h=1e-3, *, delays="exact", step
                 rhs, calls = make_rhs(1.0 / k, jsub / k, idx, X)
                 xg = explicit_step(tab, rhs, T + jsub * hk, xg, hk)
                 raw.append(xg)  # checked before the limits: fmax/fmin would hide a NaN
-                xg = _clamp(xg, [(idx.index(i), lo, hi) for i, lo, hi in s.limits if i in idx])
+                pos = {j: a for a, j in enumerate(idx)}
+                xg = _clamp(xg, [(pos[i], lo, hi) for i, lo, hi in s.limits if i in pos])
             for a, j in enumerate(idx):
                 x_new[j] = xg[a]
         x_next = ca.vertcat(*x_new) if s.nx else ca.SX(0, 1)
