@@ -765,3 +765,31 @@ def test_wrapper_and_model_c_compile_warning_free(fmus, tmp_path):
                 r = subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-c", str(f),
                                     "-I", str(src), "-o", str(d / (f.stem + ".o"))], capture_output=True, text=True)
                 assert r.returncode == 0 and r.stderr == "", (key, cc, f.name, r.stderr[:2000])
+
+
+def test_me_singular_algebraic_jacobian(tmp_path):
+    # z^2 = x: dg/dz = 2z is singular at z = 0. At x = 0 the start z = 0 solves g exactly and is kept;
+    # with x = 1 from z = 0 the first Newton step is not finite, and the message says why
+    m = ls.Model("sing")
+    x = m.state("x", 0.0)
+    u = m.input("u", 0.0)
+    z = m.algebraic("z", 0.0)
+    m.ode(x, u - x)
+    m.alg(z ** 2 - x, name="square")
+    p = write_fmu(m, tmp_path / "sing.fmu", kind="me")
+    log = []
+    s, vr, _ = _model(p, tmp_path, "sing", log)
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    assert s.getReal([vr["z"]])[0] == 0.0
+    s.enterContinuousTimeMode()
+    import ctypes
+    from fmpy.fmi1 import FMICallException
+    s.setContinuousStates((ctypes.c_double * 1)(1.0), 1)
+    with pytest.raises(FMICallException) as exc:
+        s.getReal([vr["z"]])
+    assert exc.value.status == 2
+    assert "singular Jacobian dg/dz" in log[-1][1] and "|square|" in log[-1][1], log[-1]
+    s.terminate()
+    s.freeInstance()

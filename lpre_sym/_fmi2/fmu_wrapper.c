@@ -29,6 +29,7 @@ int @M@_fx_yinit(const double **arg, double **res, int *iw, double *w, int mem);
 int @M@_fx_ode(const double **arg, double **res, int *iw, double *w, int mem);
 #if LPREFMU_NZ > 0
 int @M@_fx_alg(const double **arg, double **res, int *iw, double *w, int mem);
+int @M@_fx_zsolve(const double **arg, double **res, int *iw, double *w, int mem);
 #endif
 int @M@_fx_fwd(const double **arg, double **res, int *iw, double *w, int mem);
 #endif
@@ -70,13 +71,14 @@ typedef struct {
 #if LPREFMU_CS
   int pmap[LPREFMU_DIM(LPREFMU_CNP)];    /* parameter j of the C code is FMU parameter pmap[j] */
 #else
-  double zJ[LPREFMU_DIM(LPREFMU_NZ * LPREFMU_NZ)];  /* dg/dz dense column-major, overwritten by its LU */
-  double zJnz[LPREFMU_DIM(LPREFMU_JNNZ)];           /* its nonzeros as CasADi writes them */
-  double zg[LPREFMU_DIM(LPREFMU_NZ)];               /* g, overwritten by the Newton step */
+  double zg[LPREFMU_DIM(LPREFMU_NZ)];               /* g */
+  double zdz[LPREFMU_DIM(LPREFMU_NZ)];              /* the Newton step (dg/dz)^-1 g */
   int z_worst;                                      /* the failed solve: the equation of largest |g| */
   double z_res;                                     /* ... and that |g| */
   int z_singular;                                   /* ... and whether a step was not finite */
 #endif
+  int iw[LPREFMU_SZ_IW];    /* CasADi's work arrays, in the instance (on the heap): a sparse QR's can be large */
+  double w[LPREFMU_SZ_W];
 } lprefmu_comp;
 
 #define LPREFMU_MAGIC 0x6c707265u  /* "lpre": the head of a serialized state */
@@ -109,15 +111,13 @@ static fmi2Status lprefmu_fail(lprefmu_comp *c, const char *fn, const char *fmt,
   return fmi2Error;
 }
 
-static void lprefmu_call(lprefmu_cfun f, const double **in, int n_in, double **out, int n_out) {
+static void lprefmu_call(lprefmu_comp *c, lprefmu_cfun f, const double **in, int n_in, double **out, int n_out) {
   const double *arg[LPREFMU_SZ_ARG];
   double *res[LPREFMU_SZ_RES];
-  int iw[LPREFMU_SZ_IW];
-  double w[LPREFMU_SZ_W];
   int i;
   for (i = 0; i < LPREFMU_SZ_ARG; ++i) arg[i] = i < n_in ? in[i] : 0;
   for (i = 0; i < LPREFMU_SZ_RES; ++i) res[i] = i < n_out ? out[i] : 0;
-  f(arg, res, iw, w, 0);
+  f(arg, res, c->iw, c->w, 0);
 }
 
 static void lprefmu_reset(lprefmu_state *s) {
@@ -136,20 +136,15 @@ static int lprefmu_finite(const double *v, int n) {
 }
 
 #if LPREFMU_NZ > 0
-@LU_SOLVE@
-/* g and dg/dz at the instance's z (into c->zg, c->zJ); 0 if either is not finite */
+/* g and the Newton step at the instance's z (into c->zg, c->zdz); 0 if g is not finite */
 static int lprefmu_alg(lprefmu_comp *c) {
   lprefmu_state *s = &c->s;
-  int j, k;
   const double *in[4];
   double *out[2];
   in[0] = s->v + LPREFMU_OX; in[1] = s->v + LPREFMU_OZ; in[2] = s->v + LPREFMU_OU; in[3] = s->v + LPREFMU_OP;
-  out[0] = c->zg; out[1] = c->zJnz;
-  lprefmu_call(@M@_fx_alg, in, 4, out, 2);
-  memset(c->zJ, 0, sizeof c->zJ);
-  for (j = 0; j < LPREFMU_NZ; ++j)
-    for (k = lprefmu_jcol[j]; k < lprefmu_jcol[j + 1]; ++k) c->zJ[lprefmu_jrow[k] + j * LPREFMU_NZ] = c->zJnz[k];
-  return lprefmu_finite(c->zg, LPREFMU_NZ) && lprefmu_finite(c->zJ, LPREFMU_NZ * LPREFMU_NZ);
+  out[0] = c->zg; out[1] = c->zdz;
+  lprefmu_call(c, @M@_fx_alg, in, 4, out, 2);
+  return lprefmu_finite(c->zg, LPREFMU_NZ);
 }
 #endif
 
@@ -166,12 +161,13 @@ static int lprefmu_solve_z(lprefmu_comp *c) {
     for (it = 0; it < LPREFMU_ZITER; ++it) {
       double znew[LPREFMU_NZ], err = -1.0;
       if (!lprefmu_alg(c)) break;
-      lprefmu_lu_solve(LPREFMU_NZ, c->zJ, c->zg);  /* zg: the step dz */
-      if (!lprefmu_finite(c->zg, LPREFMU_NZ)) { c->z_singular = 1; break; }
+      for (i = 0; i < LPREFMU_NZ && c->zg[i] == 0.0; ++i) {}
+      if (i == LPREFMU_NZ) return 1;                    /* solved exactly (dg/dz may be singular there) */
+      if (!lprefmu_finite(c->zdz, LPREFMU_NZ)) { c->z_singular = 1; break; }  /* singular dg/dz */
       for (i = 0; i < LPREFMU_NZ; ++i) {
         double e;
-        znew[i] = z[i] - c->zg[i];
-        e = fabs(c->zg[i]) - LPREFMU_ZTOL * (1.0 + fabs(znew[i]));
+        znew[i] = z[i] - c->zdz[i];
+        e = fabs(c->zdz[i]) - LPREFMU_ZTOL * (1.0 + fabs(znew[i]));
         if (e > err) err = e;
       }
       memcpy(z, znew, sizeof znew);
@@ -204,7 +200,7 @@ static fmi2Status lprefmu_eval(lprefmu_comp *c, const char *fn, fmi2Status bad) 
   s->newton_failed = !lprefmu_solve_z(c);
   in[0] = s->v + LPREFMU_OX; in[1] = s->v + LPREFMU_OZ; in[2] = s->v + LPREFMU_OU; in[3] = s->v + LPREFMU_OP;
   out[0] = s->v + LPREFMU_ODX; out[1] = s->v + LPREFMU_OY;
-  lprefmu_call(@M@_fx_ode, in, 4, out, 2);
+  lprefmu_call(c, @M@_fx_ode, in, 4, out, 2);
   s->dirty = 0;
   if (s->newton_failed) {
 #if LPREFMU_NZ > 0
@@ -230,7 +226,7 @@ static fmi2Status lprefmu_eval(lprefmu_comp *c, const char *fn, fmi2Status bad) 
 static fmi2Status lprefmu_directional(lprefmu_comp *c, const double *seed, double *dv) {
   lprefmu_state *s = &c->s;
   const double *in[8];
-  double *out[3], dg[LPREFMU_DIM(LPREFMU_NZ)];
+  double *out[3], dg[LPREFMU_DIM(LPREFMU_NZ)], dz[LPREFMU_DIM(LPREFMU_NZ)];
   int i;
   memcpy(dv, seed, sizeof(double) * LPREFMU_NV);
   in[0] = s->v + LPREFMU_OX; in[1] = s->v + LPREFMU_OZ; in[2] = s->v + LPREFMU_OU; in[3] = s->v + LPREFMU_OP;
@@ -238,15 +234,19 @@ static fmi2Status lprefmu_directional(lprefmu_comp *c, const double *seed, doubl
 #if LPREFMU_NZ > 0
   for (i = 0; i < LPREFMU_NZ; ++i) dv[LPREFMU_OZ + i] = 0.0;
   out[0] = dg; out[1] = 0; out[2] = 0;
-  lprefmu_call(@M@_fx_fwd, in, 8, out, 3);
-  if (!lprefmu_alg(c) || !lprefmu_finite(dg, LPREFMU_NZ)) return fmi2Error;
-  lprefmu_lu_solve(LPREFMU_NZ, c->zJ, dg);
-  for (i = 0; i < LPREFMU_NZ; ++i) dv[LPREFMU_OZ + i] = -dg[i];
+  lprefmu_call(c, @M@_fx_fwd, in, 8, out, 3);
+  if (!lprefmu_finite(dg, LPREFMU_NZ)) return fmi2Error;
+  in[4] = dg;                                    /* (dg/dz)^-1 dg by the same sparse QR */
+  out[0] = dz;
+  lprefmu_call(c, @M@_fx_zsolve, in, 5, out, 1);
+  in[4] = dv + LPREFMU_OX;
+  if (!lprefmu_finite(dz, LPREFMU_NZ)) return fmi2Error;
+  for (i = 0; i < LPREFMU_NZ; ++i) dv[LPREFMU_OZ + i] = -dz[i];
 #else
-  (void)dg; (void)i;
+  (void)dg; (void)dz; (void)i;
 #endif
   out[0] = 0; out[1] = dv + LPREFMU_ODX; out[2] = dv + LPREFMU_OY;
-  lprefmu_call(@M@_fx_fwd, in, 8, out, 3);
+  lprefmu_call(c, @M@_fx_fwd, in, 8, out, 3);
   return lprefmu_finite(dv, LPREFMU_NV) ? fmi2OK : fmi2Error;
 }
 #endif
@@ -272,7 +272,7 @@ static fmi2Status lprefmu_cs_start(lprefmu_comp *c, const char *fn) {
   memcpy(s->v + LPREFMU_OZ, s->inst.z, sizeof(double) * LPREFMU_NZ);
   in[0] = s->v + LPREFMU_OX; in[1] = s->v + LPREFMU_OZ; in[2] = s->v + LPREFMU_OU; in[3] = s->v + LPREFMU_OP;
   out[0] = s->v + LPREFMU_OY;
-  lprefmu_call(@M@_fx_yinit, in, 4, out, 1);
+  lprefmu_call(c, @M@_fx_yinit, in, 4, out, 1);
   s->t = s->t_start;
   if (rc == @U@_NEWTON) {
     lprefmu_log(c, fmi2Warning, "logStatusWarning", "%s: %s (at the start)", fn, @M@_strerror(rc));
