@@ -11,11 +11,19 @@ loop u = −y (the usual convention, as in python-control's ``margin``):
 * phase crossovers: L(j2πf) real and negative (arg L = −180° mod 360°); the
   gain margin there is GM = 1 / |L|.
 
-Every crossing in the searched band is found: ``L`` is evaluated on a dense
-logarithmic grid (denser where the delays turn the phase quickly, so that
-the phase moves less than π/8 between neighbours), sign changes of
+The crossings are bracketed on a grid and refined: ``L`` is evaluated on a
+dense logarithmic grid (denser where the delays turn the phase quickly, so
+that the phase moves less than π/8 between neighbours), sign changes of
 log|L| and of Im L bracket the crossings, and :func:`scipy.optimize.brentq`
-refines each one. As in python-control, the reported margins are the
+refines each one. A lightly damped mode makes |L| and arg L change over a
+width |Re λ| around Im λ, which can be far narrower than the grid (a mode
+with ζ = 10⁻³ peaks within 0.2 % of its frequency): the characteristic roots
+near the axis are therefore located first (:func:`lpre_sym.spectrum.exact_spectrum`,
+delays exact) and the grid is refined around each one whose width the grid
+does not resolve, from |Re λ|/8 close to it growing geometrically (5 % per
+point) out to the grid's own spacing. ``notes`` say how many were refined,
+or that the roots could not be located (then a resonance narrower than the
+grid may hide crossings). As in python-control, the reported margins are the
 smallest: the gain margin closest to 1 (smallest |log GM|) and the phase
 margin smallest in magnitude; all crossings stay available.
 """
@@ -117,6 +125,31 @@ def _grid(w_lo, w_hi, per_decade, tau_max):
     return w
 
 
+def _around_roots(w, roots, w_lo, w_hi):
+    """Frequencies to add around each root λ whose resonance (width |Re λ|) the grid w does not resolve."""
+    extra = []
+    for lam in roots:
+        w0, sig = float(abs(lam.imag)), float(abs(lam.real))
+        if not (w_lo < w0 < w_hi):
+            continue
+        i = int(np.clip(np.searchsorted(w, w0), 1, len(w) - 1))
+        spacing = float(w[i] - w[i - 1])
+        if sig >= spacing / 4:      # resolved: at least four points across the resonance
+            continue
+        sig = max(sig, 1e-12 * w0)  # a root on the axis: the spacing of the refinement still finite
+        # offsets 0, σ/8, …, σ, then 5 % further each point, up to the grid's spacing
+        near = sig * np.arange(0, 9) / 8
+        n_geo = int(np.ceil(np.log(max(spacing / sig, 1.0)) / np.log(1.05))) + 1
+        far = sig * 1.05 ** np.arange(1, n_geo + 1)
+        off = np.concatenate([near, far[far <= spacing]])
+        extra.append(w0 + np.concatenate([-off[1:], off]))
+    if not extra:
+        return w, 0
+    add = np.concatenate(extra)
+    add = add[(add > w_lo) & (add < w_hi)]
+    return np.union1d(w, add), len(extra)
+
+
 def margins(model, u: str, y: str, op=None, *, f_min: Optional[float] = None, f_max: Optional[float] = None,
             points_per_decade: int = 200, xtol: float = 1e-13) -> Margins:
     """Gain and phase margins and crossover frequencies of the loop u -> y, delays exact.
@@ -195,6 +228,23 @@ def margins(model, u: str, y: str, op=None, *, f_min: Optional[float] = None, f_
         raise SpecError(f"margins: need f_min < f_max; got {w_lo / (2 * np.pi):g} and {w_hi / (2 * np.pi):g} Hz")
     tau_max = float(taus.max()) if taus.size else 0.0
     w = _grid(w_lo, w_hi, ppd, tau_max)
+    notes = []
+    # the roots whose resonance the grid may not resolve: |Re λ| below a quarter of its spacing there
+    # (the box reaches four times further left, well clear of them)
+    from .errors import LpreError
+    from .spectrum import exact_spectrum
+    try:
+        roots = exact_spectrum(dl, f_max=w_hi / (2 * np.pi), re_min=-float(np.max(np.diff(w))))
+    except LpreError as exc:
+        roots = None
+        notes.append(f"the characteristic roots near the axis could not be located ({type(exc).__name__}: "
+                     f"{str(exc)[:160]}...): a resonance narrower than the grid's spacing (1/{ppd} decade) may "
+                     "hide crossings")
+    if roots is not None:
+        w, n_refined = _around_roots(w, roots, w_lo, w_hi)
+        if n_refined:
+            notes.append(f"the grid was refined around {n_refined} lightly damped root"
+                         f"{'s' if n_refined != 1 else ''} (resonances narrower than its spacing)")
     Lw = L(w)
     if not np.all(np.isfinite(Lw)):
         bad = w[~np.isfinite(Lw)][0] / (2 * np.pi)
@@ -240,7 +290,6 @@ def margins(model, u: str, y: str, op=None, *, f_min: Optional[float] = None, f_
         r = minimize_scalar(lambda v: float(np.abs(L(v)[0] + 1.0)), bounds=(w[j - 1], w[j + 1]), method="bounded",
                             options={"xatol": xtol * w[j]})
         sm = min(sm, float(r.fun))
-    notes = []
     if lw[-1] > 0:
         notes.append(f"|L| > 1 at the top of the band ({w_hi / (2 * np.pi):.4g} Hz): crossovers may lie above it")
     return Margins(gain_margin=gm, phase_margin=pm, gain_crossover=fc, phase_crossover=f180, delay_margin=dm,

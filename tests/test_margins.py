@@ -120,3 +120,63 @@ def test_integrator_with_delay_and_an_algebraic_loop_variable():
     assert mg.phase_crossover == pytest.approx(w180 / (2 * math.pi), rel=1e-10)
     assert mg.gain_margin == pytest.approx(w180 / k, rel=1e-9)
     assert mg.delay_margin == pytest.approx(math.radians(90.0 - math.degrees(k * tau)) / k, rel=1e-8)
+
+
+# -- a lightly damped resonance: crossings inside a peak narrower than the frequency grid ---------------
+
+def _resonant_loop(zeta, peak, w0=10.37, tau=0.0):
+    """L(s) = 0.1/(s + 1) + K e^{−sτ}/(s² + 2ζω0 s + ω0²), K so that the resonance peaks at |L| ≈ peak."""
+    K = peak * 2 * zeta * w0 * w0
+    m = ls.Model("resonant")
+    e = m.input("e")
+    q, x, v = m.state("q"), m.state("x"), m.state("v")
+    drive = m.delay(e, tau, name="lag") if tau else e
+    m.ode(q, -q + 0.1 * e)
+    m.ode(x, v)
+    m.ode(v, -2 * zeta * w0 * v - w0 ** 2 * x + K * drive)
+    m.output("y", x + q)
+
+    def L(w):
+        s = 1j * np.asarray(w, dtype=float)
+        return 0.1 / (s + 1) + K * np.exp(-s * tau) / (s * s + 2 * zeta * w0 * s + w0 * w0)
+    return m, L
+
+
+def _crossings(fun, lo, hi, n=400_001):
+    """Every sign change of fun on a fine uniform grid of [lo, hi], refined by brentq (numpy/scipy only)."""
+    from scipy.optimize import brentq
+    w = np.linspace(lo, hi, n)
+    v = fun(w)
+    idx = np.flatnonzero(np.sign(v[:-1]) * np.sign(v[1:]) < 0)
+    return np.array([brentq(lambda t: float(fun(np.array([t]))[0]), w[i], w[i + 1], xtol=1e-14) for i in idx])
+
+
+@pytest.mark.parametrize("zeta", [1e-3, 1e-4, 1e-5])
+@pytest.mark.parametrize("tau", [0.0, 0.013])
+def test_gain_crossovers_inside_a_narrow_resonance(zeta, tau):
+    m, L = _resonant_loop(zeta, 3.0, tau=tau)
+    w0 = 10.37
+    width = max(20 * zeta * w0, 1e-3)
+    ref = _crossings(lambda w: np.abs(L(w)) - 1.0, w0 - width, w0 + width)
+    assert ref.size == 2                                # the two sides of the peak
+    mg = ls.margins(m, "e", "y")
+    assert np.allclose(mg.gain_crossovers * 2 * np.pi, ref, rtol=1e-10, atol=0)
+    pm_ref = np.remainder(np.degrees(np.angle(L(ref))), 360.0) - 180.0
+    assert np.allclose(mg.phase_margins, pm_ref, atol=1e-6)
+    assert mg.phase_margin == pytest.approx(pm_ref[np.argmin(np.abs(pm_ref))], abs=1e-6)
+    assert any("refined around" in n for n in mg.notes), mg.notes
+
+
+def test_phase_crossovers_inside_a_narrow_resonance():
+    # a delay turns the phase through −180° inside the peak: that crossing is found with its gain margin
+    m, L = _resonant_loop(1e-4, 0.5, tau=0.101)       # ω0τ ≈ 60°: −180° about 0.6 σ above ω0; |L| < 1
+    w0 = 10.37
+    ref = _crossings(lambda w: L(w).imag, w0 - 0.05, w0 + 0.05)
+    ref = ref[L(ref).real < 0]
+    mg = ls.margins(m, "e", "y")
+    found = mg.phase_crossovers * 2 * np.pi
+    near = found[np.abs(found - w0) < 0.05]
+    assert ref.size >= 1 and near.shape == ref.shape and np.allclose(near, ref, rtol=1e-10, atol=0)
+    gm = 1.0 / np.abs(L(ref))
+    assert np.allclose(mg.gain_margins[np.abs(found - w0) < 0.05], gm, rtol=1e-8)
+    assert np.isinf(mg.phase_margin)

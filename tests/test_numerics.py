@@ -314,8 +314,8 @@ def test_every_public_name_resolves_in_process():
 
 _LAYERS = [  # the README's layout: a module may import only modules of lower lines
     ["errors"], ["model"], ["_numerics", "_io"], ["approximants", "methods", "elements"],
-    ["transform", "steady", "stepper"], ["multistep"], ["linear", "codegen"], ["spectrum", "plots", "margins", "dde"],
-    ["simulate", "certificate", "fmu"], ["sweep"], ["cli"], ["demo"], ["__main__"],
+    ["transform", "steady", "stepper"], ["multistep"], ["linear", "codegen"], ["spectrum", "plots", "dde"],
+    ["simulate", "certificate", "margins", "fmu"], ["sweep"], ["cli"], ["demo"], ["__main__"],
 ]
 
 # Calls up the layers that are made on purpose, inside a function (never at module level), each with
