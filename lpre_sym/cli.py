@@ -620,7 +620,8 @@ def cmd_codegen(args):
     m = _load(args)
     h = _finite_float(str(args.h), "--h", positive=True)
     # documented default for a model with delays: exact delays as ring buffers
-    files = codegen(m, args.out, method=args.method, h=h, delays=args.approx or ("exact" if m.delays else None))
+    files = codegen(m, args.out, method=args.method, h=h, delays=args.approx or ("exact" if m.delays else None),
+                    delay_history=args.delay_history)
     for k, v in files.items():
         print(f"{k:>8}: {v}")
     return 0
@@ -677,7 +678,8 @@ def cmd_fmu(args):
     from .fmu import fmu_cli
     m = _load(args)
     h = _finite_float(str(args.h), "--h", positive=True)
-    out = fmu_cli(m, args.out, kind=args.kind, approx=args.approx, method=args.method, h=h, force=args.force)
+    out = fmu_cli(m, args.out, kind=args.kind, approx=args.approx, method=args.method, h=h, force=args.force,
+                  delay_history=args.delay_history)
     print(f"wrote {out}")
     return 0
 
@@ -762,6 +764,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fixed-step method: euler, rk2, heun, rk4, merson, rk2-pc, or the multistep ab2, ab3, ab4, "
                         "implicit-euler, trapezoid, bdf2 (delay-free or --approx)")
     c.add_argument("--h", default=1e-3, type=_num("--h", positive=True))
+    c.add_argument("--delay-history", choices=("register", "dense"), default="register",
+                   help="exact delays: ring buffers of shift registers (register, default), or the method of "
+                        "steps' Hermite history with steps split at breaking points (dense: the method's order "
+                        "kept with tau off the step grid; h at most the shortest delay)")
     c.set_defaults(func=cmd_codegen)
 
     sw = sub.add_parser("sweep", help="stability map over parameters")
@@ -789,6 +795,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "linear multistep one (ab2, ab3, ab4, implicit-euler, trapezoid, bdf2); not used by --kind me")
     fm.add_argument("--h", default="1e-3", help="fixed step, s")
     fm.add_argument("--force", action="store_true", help="replace an existing file lpre_sym did not write")
+    fm.add_argument("--delay-history", choices=("register", "dense"), default="register",
+                    help="exact delays of a co-simulation FMU: register (ring buffers, default) or dense (the "
+                         "method of steps, as codegen --delay-history dense)")
     fm.set_defaults(func=cmd_fmu)
     return p
 

@@ -119,6 +119,7 @@ class _Target:
     frozen: Tuple[Tuple[str, float], ...] = ()       # parameters fixed at generation (they set delay times)
     p_index: Tuple[int, ...] = ()                    # positions of p_names in the model's parameter vector
     real: str = "double"                             # the C floating type of every value ("float": single)
+    dense: Any = None                                # a _DenseHistory: exact delays by the method of steps
     nhist: int = field(init=False)
 
     def __post_init__(self):
@@ -406,6 +407,9 @@ class _Kernel:
     kind: str
     fields: str = ""           # extra members of the instance struct (the kernel's scratch memory)
     fields_bytes: int = 0
+    init: str = ""             # C at the end of NAME_init (after the algebraic start), before its checks
+    init_funs: Tuple = ()      # ((body, Function), ...) the init calls through NAME_call
+    delay_text: str = ""       # the header's paragraph on the exact delays (default: the shift registers')
 
 
 def _work_decl(funs, U):
@@ -850,13 +854,243 @@ def _graph_kernel(t: _Target) -> _Kernel:
                    frame=frame, storage=storage, kind="CasADi's code of the whole step graph")
 
 
+# ---------------------------------------------------------------------------
+# exact delays by the method of steps: a dense (t, e, de/dt) history in C
+# ---------------------------------------------------------------------------
+
+_DENSE_SNAP = 1e-6   # a breaking point this close (in steps) to a grid point is taken as on it (dde._SNAP)
+
+
+@dataclass
+class _DenseHistory:
+    """What the dense-history emitter needs beyond the :class:`_Target`: the step of
+    :func:`lpre_sym.stepper.build_dde_step` packed as :func:`lpre_sym.dde._packed_step`
+    (``(x, z, w, p) -> (x_next, z_next, [e; edot_left; edot_right; status; y])``), the start point,
+    the breaking points after t0 and the ring's size."""
+
+    start: ca.Function         # (x, z, u, p) -> [e_past; e(t0); de/dt(t0+)] of a constant past
+    tau: Tuple[float, ...]     # the delays, s (at the defaults; the parameters that set them are frozen)
+    c: Tuple[float, ...]       # the step's columns: the stage nodes, then 1 (its end)
+    breaks: Tuple[float, ...]  # breaking points t - t0 (sum of at most `levels` delays)
+    levels: int
+    order: int
+    cap: int                   # ring points: the longest delay's, the breaking points in it, and two
+    system: Any = None         # the System (the step check at generation)
+
+    def key(self) -> str:
+        return repr(("dense", self.start.serialize(), self.tau, self.c, self.breaks, self.levels, self.cap))
+
+
+def _dense_target(model, tab, h: float, newton_iters: int, tol: dict, name: Optional[str]) -> _Target:
+    """The :class:`_Target` of ``delay_history="dense"``: the delay step of the method of steps (no
+    shift registers, so its size does not grow with τ/h) and the ring's data. Refuses, naming the delay,
+    a delay that is not positive and finite, and a step longer than the shortest delay."""
+    from .dde import _packed_step, breaking_points, check_memory, effective_delays
+    from .model import Model
+    from .stepper import build_dde_step
+
+    s = model.system() if isinstance(model, Model) else model
+    if isinstance(tab, LinearMultistep):
+        raise DelayError(f"model {s.name!r}: delay_history='dense' steps a Runge–Kutta method; the multistep "
+                         f"method {tab.name!r} runs delay-free models only (pass delays=SPEC to approximate)")
+    tau = np.asarray(s.tau0, float).ravel()
+    for k, dn in enumerate(s.d_names):
+        if not (math.isfinite(tau[k]) and tau[k] > 0):
+            raise DelayError(f"model {s.name!r}: delay {dn!r} has tau = {float(tau[k])!r} s; the dense history needs a "
+                             "positive, finite delay (set the parameters that give it one)")
+    k_min = int(np.argmin(tau))
+    if h > tau[k_min] * (1 + 1e-12):
+        raise DelayError(
+            f"model {s.name!r}: h = {h:g} s is longer than the delay {s.d_names[k_min]!r} (tau = {tau[k_min]:g} s): "
+            "delay_history='dense' needs h at most the shortest delay (each step's delayed values are then in "
+            f"the history); use h <= {tau[k_min]:g}, or delay_history='register' (shift registers, which "
+            "extrapolate)")
+    span = math.inf
+    npts = check_memory(s.name, s.nd, float(tau.max()), h, span)
+    ds = build_dde_step(s, tab, newton_iters=newton_iters, **tol)
+    levels = int(tab.order) + 1
+    brk = breaking_points(effective_delays(s, tau), 0.0, math.inf, levels)
+    step = _packed_step(ds)
+    x, z, u, p = ca.SX.sym("x", s.nx), ca.SX.sym("z", s.nz), ca.SX.sym("u", s.nu), ca.SX.sym("p", s.np_)
+    eu = ca.Function("e_past", [s.x, s.z, s.u, s.p], [s.undelayed_e()])(x, z, u, p)
+    e0, ed0 = ds.edot(x, z, u, p, eu, ca.SX.zeros(s.nu), ca.SX.zeros(s.nd, 2))
+    start = ca.Function("dense_start", [x, z, u, p], [ca.vertcat(eu, e0, ed0[:, 1])], ["x", "z", "u", "p"],
+                        ["e"])
+    # the algebraic start at rest (a constant past: each delay equals its undelayed expression)
+    zsolve = None
+    if s.nz:
+        _, g_und, _ = s.undelayed()
+        J = ca.jacobian(g_und, s.z)
+        dz = ca.solve(J, g_und) if s.nz > 1 else g_und / J
+        z_new = s.z - dz
+        ntol = float(tol.get("newton_tol", 1e-8))
+        err = ca.mmax(ca.fabs(dz) - 1e-3 * ntol * (1 + ca.fabs(z_new)))
+        zsolve = ca.Function("zsolve", [s.x, s.z, s.u, s.p], [z_new, err], ["x", "z", "u", "p"], ["z_new", "err"])
+    frozen_idx = [i for i in range(s.np_) if ca.depends_on(s.tau, s.p[i])]
+    keep = [i for i in range(s.np_) if i not in frozen_idx]
+    p0 = np.asarray(s.p0, float)
+    if frozen_idx:
+        step, start = (_freeze(f, 3, s.np_, keep, p0) for f in (step, start))
+        zsolve = _freeze(zsolve, 3, s.np_, keep, p0) if zsolve is not None else None
+    back = [int(math.ceil(tk / h - 1e-9)) + 2 for tk in tau]
+    dense = _DenseHistory(start=start, tau=tuple(float(v) for v in tau), c=tuple(float(v) for v in ds.c),
+                          breaks=tuple(float(v) for v in brk), levels=levels, order=int(tab.order),
+                          cap=int(npts) + 1 + int(brk.size), system=s)
+    t = _Target(name=str(name or s.name), fn=step, zsolve=zsolve, hist0=None, method=tab.name, h=float(h),
+                x_names=tuple(s.x_names), z_names=tuple(s.z_names), u_names=tuple(s.u_names),
+                p_names=tuple(s.p_names[i] for i in keep), y_names=tuple(s.y_names), x0=np.asarray(s.x0, float),
+                z0=np.asarray(s.z0, float), u0=np.asarray(s.u0, float), p0=p0[keep], nucol=1,
+                delays=tuple((dn, float(tau[k]), back[k]) for k, dn in enumerate(s.d_names)),
+                limits=tuple(s.limits), fingerprint=s.fingerprint(), stepper=None,
+                frozen=tuple((s.p_names[i], float(p0[i])) for i in frozen_idx), p_index=tuple(keep), dense=dense)
+    t.nhist = 0
+    return t
+
+
+def _dense_kernel(t: _Target) -> _Kernel:
+    """The step of the method of steps around CasADi's code of the delay step: each stage time's delayed
+    values from the ring by cubic Hermite interpolation (the C of :mod:`lpre_sym.dde`), one ring point per
+    step, a step split at the breaking points it contains."""
+    from .dde import _COUNT_C, _HERMITE_C
+
+    N, U = t.name, t.name.upper()
+    D = t.dense
+    nd, nc, nu = len(t.delays), len(D.c), t.nu
+    funs = [t.fn, D.start] + ([t.zsolve] if t.zsolve is not None else [])
+    code, names = _casadi_code(funs, f"{N}_cs_")
+    f_step, f_start = names[0], names[1]
+    roles = {"zsolve": names[2]} if t.zsolve is not None else {}
+    decl, iw, w, wbytes = _work_decl([t.fn], U)
+    nw = nd * nc + 2 * nd + nu * nc + nu + 2
+    no = 3 * nd + 1 + t.ny
+    cap = D.cap
+    code = code + _HERMITE_C + _COUNT_C
+    L = []
+    a = L.append
+    a(f"#define {U}_RING {cap}  /* history points kept (each stored twice: the newest RING are contiguous) */\n"
+      f"#define {U}_NBREAK {len(D.breaks)}\n#define {U}_NW {nw}\n#define {U}_NO {no}\n")
+    a(_array("static const double", f"{N}_col", [_cnum(v) for v in D.c], "0.0"))
+    a(_array("static const double", f"{N}_breaks", [_cnum(v) for v in D.breaks], "0.0"))
+    a(f"\n/* e_k and its slope at tq from the ring (lpre_sym.dde.DenseHistory): the constant past before t0,\n"
+      f"   else the Hermite cubic of the points around tq; right: the piece after a stored point, else before */\n"
+      f"static void {N}_read(const {N}_instance *inst, int k, double tq, int right, double *v, double *dv) {{\n"
+      f"  long long n = inst->count < {U}_RING ? inst->count : {U}_RING, base = (inst->count - n) % {U}_RING, i;\n"
+      f"  const double *T = inst->ring_t + base, *E = inst->ring_e + base * {U}_NDELAY;\n"
+      f"  const double *Dl = inst->ring_dl + base * {U}_NDELAY, *Dr = inst->ring_dr + base * {U}_NDELAY;\n"
+      f"  if (right ? tq < inst->t0 : tq <= inst->t0) {{ *v = inst->epast[k]; *dv = 0.0; return; }}\n"
+      f"  if (n == 1) {{ *v = E[k]; *dv = Dr[k]; return; }}\n"
+      f"  i = lpre_count(T, n, tq, right) - 1;\n"
+      f"  if (i < 0) i = 0;\n  if (i > n - 2) i = n - 2;\n"
+      f"  lpre_herm(T, E, Dl, Dr, {U}_NDELAY, i, k, tq, v, dv);\n}}\n\n")
+    a(f"/* append the point (tn, e, de/dt left, right) at m %% RING and m %% RING + RING */\n"
+      .replace("%%", "%") +
+      f"static void {N}_push({N}_instance *inst, double tn, const double *o) {{\n"
+      f"  long long j = inst->count % {U}_RING;\n  int k, r;\n"
+      f"  for (r = 0; r < 2; ++r, j += {U}_RING) {{\n"
+      f"    inst->ring_t[j] = tn;\n"
+      f"    for (k = 0; k < {U}_NDELAY; ++k) {{\n"
+      f"      inst->ring_e[j * {U}_NDELAY + k] = o[k];\n"
+      f"      inst->ring_dl[j * {U}_NDELAY + k] = o[{U}_NDELAY + k];\n"
+      f"      inst->ring_dr[j * {U}_NDELAY + k] = o[2 * {U}_NDELAY + k];\n    }}\n  }}\n"
+      f"  inst->count += 1;\n}}\n\n")
+    a(f"/* one step of the delay equation from (inst->x, inst->z) at t over hh to tn = t + hh (a grid point or a\n"
+      f"   breaking point, recorded exactly); inputs held; returns the step's status (0, 1 Newton, 2 non-finite) */\n"
+      f"static double {N}_part({N}_instance *inst, const double *u, const double *p, double t, double hh,\n"
+      f"                      double tn, double *x_next) {{\n"
+      f"  double wv[{U}_NW], o[{U}_NO], zn[{U}_DIM({U}_NZ)], tq, v, dv;\n"
+      f"  const casadi_real *arg[{max(4, int(t.fn.sz_arg()))}];\n  casadi_real *res[{max(3, int(t.fn.sz_res()))}];\n"
+      f"{decl}  int j, k;\n"
+      f"  for (j = 0; j < {nc}; ++j) {{\n"
+      f"    for (k = 0; k < {U}_NDELAY; ++k) {{\n"
+      f"      tq = t + {N}_col[j] * hh - {N}_delay_tau[k];\n"
+      f"      {N}_read(inst, k, tq, 1, &v, &dv);\n"
+      f"      wv[j * {U}_NDELAY + k] = v;\n"
+      f"      if (j == {nc - 1}) wv[{nd * nc + nd} + k] = dv;\n    }}\n  }}\n"
+      f"  for (k = 0; k < {U}_NDELAY; ++k) {{  /* the slope at the end, from before */\n"
+      f"    {N}_read(inst, k, t + hh - {N}_delay_tau[k], 0, &v, &dv);\n"
+      f"    wv[{nd * nc} + k] = dv;\n  }}\n"
+      f"  for (j = 0; j < {nc * nu}; ++j) wv[{nd * nc + 2 * nd} + j] = u[j % {U}_DIM({U}_NU)];\n"
+      f"  for (j = 0; j < {U}_NU; ++j) wv[{nd * nc + 2 * nd + nu * nc} + j] = 0.0;  /* held: no slope */\n"
+      f"  wv[{U}_NW - 2] = t;\n  wv[{U}_NW - 1] = hh;\n"
+      f"  arg[0] = inst->x; arg[1] = inst->z; arg[2] = wv; arg[3] = p;\n"
+      f"  res[0] = x_next; res[1] = zn; res[2] = o;\n"
+      f"  {f_step}(arg, res, {iw}, {w}, 0);\n"
+      f"  memcpy(inst->z, zn, sizeof(double) * {U}_NZ);\n"
+      f"  memcpy(inst->y, o + 3 * {U}_NDELAY + 1, sizeof(double) * {U}_NY);\n"
+      f"  {N}_push(inst, tn, o);\n"
+      f"  return o[3 * {U}_NDELAY];\n}}\n\n")
+    a(f"static int {N}_advance({N}_instance *inst, const double *u, const double *p, double *x_next) {{\n"
+      f"  double ta = inst->t, tb = inst->t0 + (double)(inst->steps + 1) * {U}_H, b, status, worst = 0.0;\n"
+      f"  for (;;) {{  /* the breaking points inside (ta, tb): a part of the step ends on each */\n"
+      f"    if (inst->next_break >= {U}_NBREAK) break;\n"
+      f"    b = inst->t0 + {N}_breaks[inst->next_break];\n"
+      f"    if (b > tb) break;\n"
+      f"    inst->next_break += 1;\n"
+      f"    if (b - ta <= {_cnum(_DENSE_SNAP)} * {U}_H || tb - b <= {_cnum(_DENSE_SNAP)} * {U}_H) continue;\n"
+      f"    status = {N}_part(inst, u, p, ta, b - ta, b, x_next);\n"
+      f"    if (!(status < 2.0)) {{ worst = 2.0; break; }}\n"
+      f"    if (status > worst) worst = status;\n"
+      f"    memcpy(inst->x, x_next, sizeof(double) * {U}_DIM({U}_NX));\n"
+      f"    ta = b;\n  }}\n"
+      f"  if (worst < 2.0) {{\n"
+      f"    status = {N}_part(inst, u, p, ta, tb - ta, tb, x_next);\n"
+      f"    if (!(status < 2.0)) worst = 2.0;\n    else if (status > worst) worst = status;\n  }}\n"
+      f"  memcpy(inst->x, x_next, sizeof(double) * {U}_DIM({U}_NX));\n"
+      f"  inst->steps += 1;\n  inst->t = tb;\n"
+      f"  if (worst >= 2.0) return {U}_NONFINITE;\n"
+      f"  return worst != 0.0 ? {U}_NEWTON : {U}_OK;\n}}\n\n")
+    init = (f"  {{  /* the dense history: the constant past and its first point (t0, e, de/dt from the right) */\n"
+            f"    double e0[3 * {U}_NDELAY], pt[3 * {U}_NDELAY];\n    int k;\n"
+            f"    in[0] = inst->x; in[1] = inst->z; in[2] = u0; in[3] = p; out[0] = e0;\n"
+            f"    {N}_call({f_start}, in, 4, out, 1);\n"
+            f"    for (k = 0; k < {U}_NDELAY; ++k) {{\n"
+            f"      inst->epast[k] = e0[k];\n      pt[k] = e0[{U}_NDELAY + k];\n"
+            f"      pt[{U}_NDELAY + k] = pt[2 * {U}_NDELAY + k] = e0[2 * {U}_NDELAY + k];\n"
+            f"      if (!isfinite(e0[k]) || !isfinite(e0[{U}_NDELAY + k])) return {U}_NONFINITE;\n    }}\n"
+            f"    {N}_push(inst, t0, pt);\n  }}\n")
+    fields = (f"  double ring_t[{2 * cap}];  /* the dense history (a ring, each point twice): times */\n"
+              f"  double ring_e[{2 * cap * nd}];  /* the delayed expressions there */\n"
+              f"  double ring_dl[{2 * cap * nd}];  /* their slopes from the left */\n"
+              f"  double ring_dr[{2 * cap * nd}];  /* and from the right */\n"
+              f"  double epast[{nd}];  /* the constant past */\n"
+              f"  long long count;  /* points written since {N}_init */\n"
+              f"  int next_break;  /* the next breaking point */\n")
+    fields_bytes = 8 * (2 * cap * (1 + 3 * nd) + nd + 2)
+    frame = (8 * (nw + no + max(t.nz, 1) + 12) + wbytes + 512 + 8 * _body_scalars(code, f_step) + 256)
+    order_word = {1: "first", 2: "second", 3: "third", 4: "fourth"}.get(D.order, f"order-{D.order}")
+    text = (f" * Exact delays: a dense history, the method of steps of lpre_sym.dde (what lpre_sym.simulate runs by\n"
+            f" * default, delay_history='dense'): a ring of {cap} points (t, e, de/dt from the left and from the right)\n"
+            f" * of the delayed expressions, sized at generation for the longest delay (tau/h points, the breaking\n"
+            f" * points within it and two more), read by cubic Hermite interpolation at every stage time t + c h - tau.\n"
+            f" * Each step writes one point. Breaking points t0 + sum k_i tau_i (1 <= sum k_i <= {D.levels}, the\n"
+            f" * {len(D.breaks)} of {N}_breaks): a step that contains one is split there inside {N}_instance_step\n"
+            f" * (two or more parts, each a {t.method} step), as lpre_sym.simulate splits it, so with a constant past\n"
+            f" * {t.method} keeps its {order_word} order with tau off the step grid (measured by step halving in the\n"
+            f" * tests; the shift registers of delay_history='register' give second order there).\n"
+            f" * Inputs are held over each step (their slope is taken as zero). Delays and the points each reads back:\n")
+    for dn, tau, L_ in t.delays:
+        text += f" *   {dn}: tau = {tau!r} s = {tau / t.h:.6g} h -> {L_} points\n"
+    text += (f" * {N}_step and {N}_simulate keep nothing between calls, so they assume a CONSTANT PAST:\n"
+             f" * {N}_simulate starts from a past held at x0 (algebraic variables solved there) with the held\n"
+             f" * input; {N}_step takes one step from x as if x and u had been constant for longer than every\n"
+             f" * delay, so chained {N}_step calls do NOT delay anything. For true delays use the instance API\n"
+             f" * ({N}_init / {N}_instance_step / {N}_instance_run), which keeps the history (copy the instance to\n"
+             f" * save it; {N}_set_history / {N}_get_history move {U}_NHIST = 0 doubles).\n *\n")
+    return _Kernel(code=code, advance="".join(L), bodies=roles, ring=None, hist_next=False, frame=frame,
+                   storage="a dense ring of (t, e, de/dt)", kind=f"the {t.method} delay step of the method of steps "
+                   "(CasADi's code) reading a Hermite history", fields=fields, fields_bytes=fields_bytes,
+                   init=init, init_funs=((f_start, D.start),), delay_text=text)
+
+
 def _emit(t: _Target) -> Tuple[str, str, str]:
     N = t.name
     U = N.upper()
     if N == "example_main":
         raise ModelError("a model named 'example_main' would overwrite its own C file with the example "
                          "program example_main.c; pass name='...' to codegen")
-    if _is_multistep(t.stepper):
+    if t.dense is not None:
+        kern = _dense_kernel(t)
+    elif _is_multistep(t.stepper):
         kern = _multistep_kernel(t)
     else:
         kern = _loop_kernel(t) if _loop_eligible(t) else _graph_kernel(t)
@@ -864,7 +1098,7 @@ def _emit(t: _Target) -> Tuple[str, str, str]:
     code = kern.code
     f_z = kern.bodies.get("zsolve")
     f_h0 = kern.bodies.get("hist0")
-    init_funs = [f for f in (t.zsolve, t.hist0) if f is not None]
+    init_funs = [f for f in (t.zsolve, t.hist0) if f is not None] + [f for _, f in kern.init_funs]
     nblk = len(ring.blocks) if ring else 0
     nnew = sum(1 for b in ring.blocks if b[2]) if ring else 0
     ntap = len(ring.taps) if ring else 0
@@ -878,7 +1112,7 @@ def _emit(t: _Target) -> Tuple[str, str, str]:
     heap_inst = inst_bytes > _HEAP_INSTANCE_BYTES
     init_frame = (8 * (max(t.nz, 1) + 12) + 256
                   + max([8 * _body_scalars(code, b) + 256 + 8 * int(f.sz_w()) + 4 * int(f.sz_iw())
-                         for b, f in zip([f_z, f_h0], [t.zsolve, t.hist0]) if b] + [0]))
+                         for b, f in [(f_z, t.zsolve), (f_h0, t.hist0), *kern.init_funs] if b] + [0]))
     api_frame = 8 * (max(t.nx, 1) + max(t.nu * nucol, 1)) + 256 + (0 if heap_inst else inst_bytes)
     stack_bytes = api_frame + max(kern.frame + 8 * max(t.nx, 1) + 256, init_frame)
     codes = "".join(f" *   {k} {U}_{v.split(':')[0]}:{v.split(':', 1)[1].replace('NAME_', N + '_')}\n"
@@ -903,10 +1137,14 @@ def _emit(t: _Target) -> Tuple[str, str, str]:
       f" *\n"
       f" * Return codes of the int functions (a failing step still writes its result):\n{codes}"
       f" *\n")
-    if t.delays:
+    if t.delays and kern.delay_text:
+        w(kern.delay_text)
+    elif t.delays:
         w(f" * Exact delays: {nhist} history doubles (start time, algebraic variables, then one register per\n"
           f" * delay of its expression at t, t-h, ..., most recent first) stored as {storage}.\n"
-          f" * Register lengths from tau/h plus the interpolation stencil:\n")
+          f" * Register lengths from tau/h plus the interpolation stencil. A delay off the step grid is read by\n"
+          f" * interpolating across the solution's kinks at the breaking points, which costs order (RK4: second\n"
+          f" * order, measured in the tests); codegen(..., delay_history='dense') keeps the method's order.\n")
         for dn, tau, L in t.delays:
             w(f" *   {dn}: tau = {tau!r} s = {tau / t.h:.6g} h -> {L} samples\n")
         w(f" * {N}_step and {N}_simulate keep nothing between calls, so they assume a CONSTANT PAST:\n"
@@ -969,7 +1207,8 @@ def _emit(t: _Target) -> Tuple[str, str, str]:
       f"extern const double {N}_u0[];  /* {U}_NU */\n"
       f"extern const double {N}_p0[];  /* {U}_NP */\n"
       f"extern const double {N}_delay_tau[];  /* {U}_NDELAY delays, s */\n"
-      f"extern const int {N}_delay_length[];  /* {U}_NDELAY register lengths, samples */\n\n"
+      f"extern const int {N}_delay_length[];  /* {U}_NDELAY "
+      f"{'history points each delay reads back' if t.dense else 'register lengths, samples'} */\n\n"
       f"/* One simulation's memory. Read the fields; change them only through the functions. */\n"
       f"typedef struct {N}_instance {{\n"
       f"  double x[{U}_DIM({U}_NX)];  /* state at t */\n"
@@ -1066,7 +1305,7 @@ def _emit(t: _Target) -> Tuple[str, str, str]:
     # init
     w(f"int {N}_init({N}_instance *inst, const double *x0, const double *u0, const double *p, double t0) {{\n"
       f"  int i, rc = {U}_OK;\n")
-    if f_z or f_h0:
+    if f_z or f_h0 or kern.init_funs:
         w(f"  const double *in[5];\n  double *out[2];\n")
     w(f"  if (!inst || !(t0 == t0)) return {U}_ARGS;\n"
       f"  memset(inst, 0, sizeof *inst);\n"
@@ -1086,6 +1325,7 @@ def _emit(t: _Target) -> Tuple[str, str, str]:
     if f_h0:
         w(f"  in[0] = inst->x; in[1] = inst->z; in[2] = u0; in[3] = p; in[4] = &t0; out[0] = inst->hist;\n"
           f"  {N}_call({f_h0}, in, 5, out, 1);\n")
+    w(kern.init)
     w(f"  for (i = 0; i < {U}_NX; ++i) if (!isfinite(inst->x[i])) return {U}_NONFINITE;\n"
       f"  for (i = 0; i < {U}_NZ; ++i) if (!isfinite(inst->z[i])) return {U}_NONFINITE;\n"
       f"  for (i = 0; i < {U}_NHIST; ++i) if (!isfinite(inst->hist[i])) return {U}_NONFINITE;\n"
@@ -1301,12 +1541,19 @@ def _os_advice(exc: OSError, otherwise: str) -> str:
 # the public entry points
 # ---------------------------------------------------------------------------
 
-def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double"):
-    """(target, stepper) from a Model, System or Stepper, approximating or keeping delays as asked."""
+def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double", delay_history="register"):
+    """(target, stepper) from a Model, System or Stepper, approximating or keeping delays as asked
+    (``delay_history="dense"``: the target of :func:`_dense_target` and no stepper)."""
     from .model import Model, System
     from .stepper import Stepper, build_stepper
     if real not in ("double", "float"):
         raise SpecError(f"real must be 'double' or 'float' (single precision); got {real!r}")
+    if delay_history not in ("register", "dense"):
+        raise SpecError(f"delay_history must be 'register' (shift registers) or 'dense' (the method of steps' "
+                        f"Hermite history); got {delay_history!r}")
+    if isinstance(model, Stepper) and delay_history == "dense":
+        raise SpecError("delay_history='dense' builds its own delay step: pass the Model or System, not a Stepper "
+                        "(whose history is a shift register)")
     if isinstance(model, Stepper):
         if name is not None:
             _check_identifier(name)
@@ -1339,6 +1586,12 @@ def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double"
         raise DelayError(f"delays must be None, 'exact', an approximant spec or a dict by delay name; got {delays!r}")
     # single precision cannot resolve the default Newton tolerance (1e-8 < float epsilon 1.2e-7)
     tol = {} if real == "double" else {"newton_tol": _FLOAT_NEWTON_TOL}
+    if delay_history == "dense" and mode == "exact":
+        t = _dense_target(model, _method(method), float(h), newton_iters, tol, name)
+        t.real = real
+        t.notes = tuple(notes)
+        _check_identifier(t.name)
+        return t, None
     if isinstance(_method(method), LinearMultistep):   # exact delays: multistep_stepper refuses them
         from .multistep import multistep_stepper
 
@@ -1355,7 +1608,8 @@ def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double"
 
 
 def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=None, name: Optional[str] = None,
-            newton_iters: int = 4, overwrite: bool = True, real: str = "double") -> Dict[str, str]:
+            newton_iters: int = 4, overwrite: bool = True, real: str = "double",
+            delay_history: str = "register") -> Dict[str, str]:
     """Write self-contained C code of a model's fixed-step stepper.
 
     Writes ``NAME.c``, ``NAME.h`` and ``example_main.c`` into ``directory``
@@ -1395,6 +1649,18 @@ def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=No
         float versions of the math functions are called); the header then
         states paper 2's rounding limit ρ* of the method for δ = 1e-6 and the
         model's stiffness at its defaults.
+    delay_history : {"register", "dense"}, keyword-only
+        The history of exact delays (``delays="exact"``). ``"register"``
+        (default): the stepper's shift registers as ring buffers (any h; with
+        τ off the step grid the interpolated stencil costs order, second order
+        for RK4). ``"dense"``: the method of steps of :mod:`lpre_sym.dde`, as
+        :func:`lpre_sym.simulate` runs it by default: a ring of ``(t, e, de/dt)``
+        sized at generation from τ and h, read by cubic Hermite interpolation
+        at every stage time, each step split at the breaking points it
+        contains, so a Runge–Kutta method keeps its order (constant past,
+        inputs held over each step); needs ``h`` at most the shortest delay,
+        and ``NAME_set_history`` / ``NAME_get_history`` move no values (the
+        history is in the instance). Either way the header says which.
 
     Returns
     -------
@@ -1405,6 +1671,9 @@ def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=No
     ------
     CodegenOverwriteError
         An output file exists and was not written by codegen.
+    DelayError
+        ``delay_history="dense"`` with a step longer than the shortest delay, or
+        a delay that is not positive (the message names it).
 
     Warns
     -----
@@ -1421,7 +1690,8 @@ def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=No
     ['c', 'example', 'h']
     """
     _check_args("codegen", directory, "directory", h, newton_iters, name)
-    t, st = _prepare(model, method=method, h=h, delays=delays, newton_iters=newton_iters, name=name, real=real)
+    t, st = _prepare(model, method=method, h=h, delays=delays, newton_iters=newton_iters, name=name, real=real,
+                     delay_history=delay_history)
     _generation_step_check(t, st)
     return _write(t, directory, overwrite=overwrite)
 
@@ -1446,16 +1716,17 @@ def _generation_step_check(t: _Target, st):
     from .simulate import _step_check
     from .stepper import consistent_z
 
-    s = st.system
+    s = st.system if st is not None else t.dense.system   # (no stepper: the dense history's target)
     x0, z0, u0, p = s.x0, s.z0, s.u0, s.p0
     notes: List[str] = []
     try:
-        d0 = st.delays_at(st.initial_history(x0, z0, u0, p), 0.0)
+        d0 = st.delays_at(st.initial_history(x0, z0, u0, p), 0.0) if st is not None else s.delay_values(x0, z0, u0, p)
         z0 = consistent_z(s, x0, z0, u0, p, d0)
     except LpreError as exc:
         t.notes = t.notes + (f"step check skipped: no consistent start at the defaults ({exc})",)
         return
-    _step_check(s, st.method.name, st.h, x0, z0, u0, p, notes, st.substeps or None, stacklevel=4)
+    _step_check(s, t.method, t.h, x0, z0, u0, p, notes, (st.substeps or None) if st is not None else None,
+                stacklevel=4)
     t.notes = t.notes + tuple(f"step check at the defaults: {n}" for n in notes)
     if t.real == "float":
         from .methods import step_advice
@@ -1465,7 +1736,7 @@ def _generation_step_check(t: _Target, st):
         except np.linalg.LinAlgError:
             eigs = None
         if eigs is not None and eigs.size:
-            r = step_advice(eigs, method=st.method.name).rounding(st.h, "single")
+            r = step_advice(eigs, method=t.method).rounding(t.h, "single")
             t.notes = t.notes + (f"single precision: {r}",)
             if not r.ok:
                 warnings.warn(f"model {s.name!r}, real='float': {r}", StepSizeWarning, stacklevel=3)
@@ -1497,8 +1768,9 @@ def _write(t: _Target, directory, *, overwrite: bool) -> Dict[str, str]:
     return {k: str(v) for k, v in paths.items()}
 
 
-def codegen_cli(model, out, approx=None, method: str = "rk4", h: float = 1e-3) -> Dict[str, str]:
-    """What ``lpre-sym codegen MODEL --out DIR [--approx SPEC] [--method M] [--h H]`` does.
+def codegen_cli(model, out, approx=None, method: str = "rk4", h: float = 1e-3,
+                delay_history: str = "register") -> Dict[str, str]:
+    """What ``lpre-sym codegen MODEL --out DIR [--approx SPEC] [--method M] [--h H] [--delay-history H]`` does.
 
     ``approx`` None keeps exact delays (ring buffers) for a model that has
     delays; otherwise it is the approximant spec. Returns :func:`codegen`'s
@@ -1508,7 +1780,7 @@ def codegen_cli(model, out, approx=None, method: str = "rk4", h: float = 1e-3) -
     delays = approx
     if approx is None and isinstance(model, Model) and model.delays:
         delays = "exact"
-    return codegen(model, out, method=method, h=h, delays=delays)
+    return codegen(model, out, method=method, h=h, delays=delays, delay_history=delay_history)
 
 
 # ---------------------------------------------------------------------------
@@ -1868,6 +2140,7 @@ def _cache_key(t: _Target, cc: List[str], flags: Sequence[str]) -> str:
     for part in (_CODEGEN_VERSION, ca.__version__, t.fingerprint, t.name, t.method, repr(t.h), t.real,
                  t.fn.serialize(), *(f.serialize() if f is not None else "" for f in (t.zsolve, t.hist0)),
                  repr((t.x_names, t.z_names, t.u_names, t.p_names, t.delays, t.limits)),
+                 t.dense.key() if t.dense is not None else "",
                  _compiler_identity(tuple(cc)), " ".join(cc), " ".join(flags)):
         hsh.update(str(part).encode())
         hsh.update(b"\0")
@@ -2059,7 +2332,8 @@ def cached_library(name: str, key: str, write_sources: Callable, symbols: Sequen
 
 def jit_stepper(stepper_or_model, *, method: str = "rk4", h: float = 1e-3, delays=None,
                 newton_iters: int = 4, name: Optional[str] = None, cache: Optional[os.PathLike] = None,
-                flags: Sequence[str] = _JIT_FLAGS, real: str = "double") -> JitStepper:
+                flags: Sequence[str] = _JIT_FLAGS, real: str = "double",
+                delay_history: str = "register") -> JitStepper:
     """Generate, compile and load a model's stepper as a shared library (``simulate(..., jit=True)``).
 
     The library is cached in :func:`cache_dir` (or ``cache``) under a hash of
@@ -2084,6 +2358,10 @@ def jit_stepper(stepper_or_model, *, method: str = "rk4", h: float = 1e-3, delay
     real : {"double", "float"}, keyword-only
         The C type (see :func:`codegen`); with ``"float"`` the arrays passed
         and returned are ``float32``.
+    delay_history : {"register", "dense"}, keyword-only
+        As for :func:`codegen` (``"dense"``: a model, not a stepper; the
+        library's ``stepper`` is None and its history has ``nhist = 0``
+        values, the dense ring living in the instance).
 
     Returns
     -------
@@ -2106,7 +2384,7 @@ def jit_stepper(stepper_or_model, *, method: str = "rk4", h: float = 1e-3, delay
     >>> X, Z, st = js.simulate([1.0], [], np.zeros((100, 0)), [], 0.0)   # doctest: +SKIP
     """
     t, stepper = _prepare(stepper_or_model, method=method, h=h, delays=delays, newton_iters=newton_iters,
-                          name=name, real=real)
+                          name=name, real=real, delay_history=delay_history)
     cc = c_compiler()
     flags = tuple(flags)
     key = _cache_key(t, cc, flags)

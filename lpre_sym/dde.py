@@ -920,6 +920,19 @@ static void lpre_herm(const double *T, const double *E, const double *Dl, const 
 }
 """
 
+# numpy's searchsorted of the history's times (the adaptive driver and codegen's dense history)
+_COUNT_C = r"""
+/* the number of T[0..n) at or before tq (right) or before it (left): numpy's searchsorted */
+static long long lpre_count(const double *T, long long n, double tq, int right) {
+  long long lo = 0, hi = n, mid;
+  while (lo < hi) {
+    mid = lo + (hi - lo) / 2;
+    if (right ? T[mid] <= tq : T[mid] < tq) lo = mid + 1; else hi = mid;
+  }
+  return lo;
+}
+"""
+
 _DRIVER = _HERMITE_C + r"""
 /* lpre_sym DDE driver: the fixed-step loop with the cubic Hermite history, around dde_packed. */
 
@@ -1071,21 +1084,11 @@ def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0
 
 _ADAPT_CHUNK = 1 << 18   # steps (accepted or not) per call of the C loop: Python sees Ctrl-C between calls
 
-_ADAPT_DRIVER = "#include <string.h>\n" + _HERMITE_C + r"""
+_ADAPT_DRIVER = "#include <string.h>\n" + _HERMITE_C + _COUNT_C + r"""
 /* lpre_sym DDE adaptive driver: run_adaptive's loop (step control, landing, the sliding Hermite history,
    the output) around dde_adaptive. Resumable: it returns to Python when the output or the history needs
    more room (1, 2), when the run failed (3), for the values of a callable past (4), after a chunk of steps
    (5: Python sees an interrupt between calls), and when it is done (0). */
-
-/* the number of T[0..n) at or before tq (right) or before it (left): numpy's searchsorted */
-static long long lpre_count(const double *T, long long n, double tq, int right) {
-  long long lo = 0, hi = n, mid;
-  while (lo < hi) {
-    mid = lo + (hi - lo) / 2;
-    if (right ? T[mid] <= tq : T[mid] < tq) lo = mid + 1; else hi = mid;
-  }
-  return lo;
-}
 
 /* the history of the delayed expressions (DenseHistory.__call__). A callable past (past = 1) is read by
    Python: a first pass collects the step's times in the past (collect = 1), the run returns to Python,

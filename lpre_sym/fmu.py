@@ -19,7 +19,12 @@ this platform under ``binaries/`` (compiled with the system C compiler).
   Inputs are held over each communication step; the outputs are those at the end
   of the last step (no direct feedthrough). ``fmi2GetFMUstate`` /
   ``fmi2SetFMUstate`` and serialization copy the instance (ring buffers and
-  multistep history included).
+  multistep history included). With ``delay_history="dense"`` the exact delays
+  are codegen's dense history instead (the method of steps: a ring of
+  ``(t, e, de/dt)`` read by cubic Hermite interpolation, steps split at the
+  breaking points inside ``fmi2DoStep``'s steps, the method's order kept with
+  τ off the step grid), the results those of :func:`lpre_sym.simulate`'s
+  default ``delay_history="dense"``; it needs ``h`` at most the shortest delay.
 - **Model exchange** (``kind="me"``): CasADi's C of the right-hand side; for a
   DAE the algebraic variables are solved inside the FMU by Newton's method
   (warm-started from their last values, then from their start values; at most
@@ -399,7 +404,7 @@ def _me_functions(s, mid: str) -> List[ca.Function]:
 
 def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float = 1e-3, delays=None,
         f_max: float = 50.0, name: Optional[str] = None, newton_iters: int = 4,
-        overwrite: bool = False) -> str:
+        overwrite: bool = False, delay_history: str = "register") -> str:
     """Write an FMI 2.0 FMU of a model (co-simulation or model exchange).
 
     Parameters
@@ -437,6 +442,12 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
         Fixed Newton iterations per stage of a co-simulation FMU (DAEs).
     overwrite : bool, keyword-only
         Replace an existing file that lpre_sym did not write.
+    delay_history : {"register", "dense"}, keyword-only
+        The exact delays' history in a co-simulation FMU, as for
+        :func:`lpre_sym.codegen.codegen`: ``"register"`` (default) ring buffers
+        of the shift registers, ``"dense"`` the method of steps (the order of
+        ``method`` kept with τ off the step grid; h at most the shortest delay).
+        A model-exchange FMU has no delay history (its delays are approximated).
 
     Returns
     -------
@@ -481,6 +492,11 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
     if not isinstance(kind, str) or kind.strip().lower() not in _KINDS:
         raise SpecError(f"kind must be 'cs' (co-simulation) or 'me' (model exchange); got {kind!r}")
     kind = kind.strip().lower()
+    if delay_history not in ("register", "dense"):
+        raise SpecError(f"delay_history must be 'register' or 'dense'; got {delay_history!r}")
+    if kind == "me" and delay_history == "dense":
+        raise SpecError("delay_history='dense' is the exact delays' history of a co-simulation FMU (kind='cs'); "
+                        "a model-exchange FMU needs its delays approximated (delays=SPEC) and has no history")
     meth = _fixed_step_method("rk4" if method is None else method)
     try:
         h = float(h)
@@ -556,7 +572,8 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
         # the numerics
         if kind == "cs":
             written = codegen(m, src, method=meth, h=h, delays="exact" if exact else None, name=mid,
-                              newton_iters=newton_iters, overwrite=True)
+                              newton_iters=newton_iters, overwrite=True,
+                              delay_history=delay_history if exact else "register")
             example = written.pop("example", None)  # a main() of its own: not part of the FMU
             if example:
                 Path(example).unlink(missing_ok=True)
@@ -566,7 +583,9 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
                     + (f" (linear {int(meth.steps)}-step; starter {meth.starter} at the start and at each "
                        "restart at a stop, as in lpre_sym.simulate)"
                        if isinstance(meth, LinearMultistep) and int(meth.steps) > 1 else "")
-                    + (f", exact delays {', '.join(s.d_names)} as ring buffers" if exact else ""))
+                    + (f", exact delays {', '.join(s.d_names)} "
+                       + ("by the method of steps (a dense Hermite history)" if delay_history == "dense"
+                          else "as ring buffers") if exact else ""))
         else:
             funs = _me_functions(s, mid)
             desc = f"{m.name}: lpre_sym model-exchange FMU (the importer integrates)"
@@ -612,11 +631,14 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
     return str(path)
 
 
-def fmu_cli(model, out, *, kind="cs", approx=None, method=None, h=1e-3, force=False) -> str:
-    """What ``lpre-sym fmu MODEL --out FILE [--kind cs|me] [--approx SPEC] [--method M] [--h H] [--force]`` does.
+def fmu_cli(model, out, *, kind="cs", approx=None, method=None, h=1e-3, force=False,
+            delay_history="register") -> str:
+    """What ``lpre-sym fmu MODEL --out FILE [--kind cs|me] [--approx SPEC] [--method M] [--h H] [--force]
+    [--delay-history register|dense]`` does.
 
     ``approx`` None keeps exact delays in a co-simulation FMU; a model-exchange FMU of a model with
     delays needs ``--approx`` (``auto`` chooses for 50 Hz). ``method`` None: ``rk4`` for a
     co-simulation FMU; a model-exchange FMU uses none (giving one warns).
     """
-    return fmu(model, out, kind=kind, method=method, h=h, delays=approx, overwrite=force)
+    return fmu(model, out, kind=kind, method=method, h=h, delays=approx, overwrite=force,
+               delay_history=delay_history)
