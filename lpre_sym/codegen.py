@@ -24,7 +24,18 @@ Exact delays are ring buffers in C: the stepper's history is a shift register
 generator recognises that structure in the graph and replaces the shifting by
 a moving head index, so one step reads only the samples it uses and writes one
 new sample per buffer. A history the generator does not recognise as a shift
-register is kept as a double buffer instead (the header says which).
+register is kept as a double buffer instead (the header says which). With τ
+off the step grid the registers' stencil reaches across the kinks at the
+breaking points, which costs order (RK4: second order).
+
+``delay_history="dense"`` emits the method of steps of :mod:`lpre_sym.dde`
+instead, what :func:`lpre_sym.simulate` runs by default: the delay step of
+:func:`lpre_sym.stepper.build_dde_step` (delayed values at the stage times as
+inputs, so the graph does not grow with τ/h) around a ring of ``(t, e, de/dt)``
+points in the instance, sized at generation from τ and h and read by the cubic
+Hermite C of :mod:`lpre_sym.dde`; each step writes one point and is split at
+the breaking points it contains, so the method keeps its order (constant past,
+inputs held over each step), the results those of ``simulate`` to rounding.
 
 :func:`jit_stepper` generates, compiles with the system C compiler and loads
 that module with :mod:`ctypes`, caching the shared library by a hash of the

@@ -22,7 +22,10 @@ methods). The organisation is the method of steps:
   ``mapaccum`` call per chunk, so there is no Python per step. Adaptive runs
   take one CasADi call per step in a Python loop (step control needs the
   error first), the reference; with ``jit=True`` that whole loop is C around
-  the generated step (:data:`_ADAPT_DRIVER`), taking the same steps.
+  the generated step (:data:`_ADAPT_DRIVER`), taking the same steps;
+* :func:`lpre_sym.codegen.codegen` with ``delay_history="dense"`` emits the
+  fixed-step loop as embeddable C (a ring sized for the longest delay, the
+  same Hermite C, the same steps).
 
 Examples
 --------

@@ -406,6 +406,14 @@ API = [
      SpecError, ["1e+08 points", "max_points"]),
     ("exact_spectrum empty model", lambda: ls.exact_spectrum(ls.Model("void")), WORKS, []),
     ("stability empty model", lambda: ls.stability(ls.Model("void")), WORKS, []),
+    ("codegen delay_history='abc'", lambda: ls.codegen(M, _tmp(), delays="exact", delay_history="abc"), SpecError,
+     ["delay_history", "'abc'"]),
+    ("codegen dense h > tau", lambda: ls.codegen(M, _tmp(), h=0.05, delays="exact", delay_history="dense"),
+     DelayError, ["delay 'd'", "h at most the shortest delay"]),
+    ("fmu dense model exchange", lambda: ls.fmu(M, os.path.join(_tmp(), "x.fmu"), kind="me", delays="pade:2",
+                                                delay_history="dense"), SpecError, ["delay_history", "kind='cs'"]),
+    ("fmu delay_history=1", lambda: ls.fmu(M, os.path.join(_tmp(), "x.fmu"), delay_history=1), SpecError,
+     ["delay_history"]),
 ]
 
 
@@ -510,6 +518,8 @@ CLI = [
     ("cli --h 1e-300", ["simulate", P("printing.py"), "--t-end", "1", "--h", "1e-300"], 3, ["1e+300 steps"]),
     ("cli sweep grid 1e9 points", ["sweep", P("printing.py"), "--param", "k=0:1:1000000000"], 3,
      ["1e+09 points", "--max-points"]),
+    ("cli codegen --delay-history abc", ["codegen", P("printing.py"), "--out", "OUT", "--delay-history", "abc"], 2,
+     ["--delay-history", "'abc'"]),
 ]
 
 

@@ -170,6 +170,20 @@ def test_dae_equals_simulate_dense(tmp_path):
     _close(Y[:, 0], ref["y"][1:], 1e-12)
 
 
+def test_lpre_engine_five_delays_equals_simulate_dense(tmp_path):
+    """The bundled engine: a DAE with five delays, none a multiple of h = 1.5e-4 s, an input step."""
+    m = ls.load_model("lpre_engine")
+    s = m.system()
+    c = CModel(m, tmp_path, method="rk4", h=1.5e-4, delays="exact", delay_history="dense")
+    X, Z, Y, rc = c.run(600, u=[0.6])
+    ref = ls.simulate(m, 0.09, method="rk4", h=1.5e-4, inputs={"P1": 0.6}, warn=False)
+    assert rc == 0 and ref.cost["steps"] > 600 + 100      # over a hundred steps split at breaking points
+    R = np.column_stack([ref[n] for n in s.x_names])[1:]
+    assert np.all(np.ptp(R[:, :2], axis=0) > 1.0)          # a transient, not a steady state
+    _close(X, R, 1e-12)
+    _close(Z, np.column_stack([ref[n] for n in s.z_names])[1:], 1e-12)
+    _close(Y, np.column_stack([ref[n] for n in s.y_names])[1:], 1e-12)
+
 def test_jit_stepper_dense_matches_the_strict_build(tmp_path):
     c = CModel(multi_model(), tmp_path, method="rk4", h=1e-3, delays="exact", delay_history="dense")
     X, _, Y, _ = c.run(60)
@@ -212,6 +226,7 @@ def test_order_four_dense_against_order_two_register(tmp_path):
     registers give second order (the kinks at the breaking points fall between samples)."""
     a, b, tau, t_end = sp.Integer(-1), sp.Integer(-2), sp.Rational(37, 100), sp.Integer(1)
     exact = _exact_scalar(a, b, tau, t_end)
+    assert exact == pytest.approx(-0.13407098978127885, abs=1e-15)   # the value docs/export.rst uses
     hs = [0.1 / 2**k for k in range(5)]
     err = {}
     for hist in ("dense", "register"):
