@@ -886,6 +886,7 @@ class _DenseHistory:
     levels: int
     order: int
     cap: int                   # ring points: the longest delay's, the breaking points in it, and two
+    parts: int = 1             # the most parts one step is split into (t0 = 0): its worst-case cost
     system: Any = None         # the System (the step check at generation)
 
     def key(self) -> str:
@@ -944,9 +945,13 @@ def _dense_target(model, tab, h: float, newton_iters: int, tol: dict, name: Opti
         step, start = (_freeze(f, 3, s.np_, keep, p0) for f in (step, start))
         zsolve = _freeze(zsolve, 3, s.np_, keep, p0) if zsolve is not None else None
     back = [int(math.ceil(tk / h - 1e-9)) + 2 for tk in tau]
+    # the steps the breaking points fall in (t0 = 0), those not on the grid: a step's parts
+    k_of = np.ceil(brk / h - 1e-12) - 1
+    inside = np.minimum(brk - k_of * h, (k_of + 1) * h - brk) > _DENSE_SNAP * h
+    parts = 1 + (int(np.max(np.unique(k_of[inside], return_counts=True)[1])) if np.any(inside) else 0)
     dense = _DenseHistory(start=start, tau=tuple(float(v) for v in tau), c=tuple(float(v) for v in ds.c),
                           breaks=tuple(float(v) for v in brk), levels=levels, order=int(tab.order),
-                          cap=int(npts) + 1 + int(brk.size), system=s)
+                          cap=int(npts) + 1 + int(brk.size), parts=parts, system=s)
     t = _Target(name=str(name or s.name), fn=step, zsolve=zsolve, hist0=None, method=tab.name, h=float(h),
                 x_names=tuple(s.x_names), z_names=tuple(s.z_names), u_names=tuple(s.u_names),
                 p_names=tuple(s.p_names[i] for i in keep), y_names=tuple(s.y_names), x0=np.asarray(s.x0, float),
@@ -979,7 +984,8 @@ def _dense_kernel(t: _Target) -> _Kernel:
     L = []
     a = L.append
     a(f"#define {U}_RING {cap}  /* history points kept (each stored twice: the newest RING are contiguous) */\n"
-      f"#define {U}_NBREAK {len(D.breaks)}\n#define {U}_NW {nw}\n#define {U}_NO {no}\n")
+      f"#define {U}_NBREAK {len(D.breaks)}\n#define {U}_NW {nw}\n#define {U}_NO {no}\n"
+      f"#define {U}_MAX_PARTS {D.parts}  /* the most parts a step is split into (t0 = 0) */\n")
     a(_array("static const double", f"{N}_col", [_cnum(v) for v in D.c], "0.0"))
     a(_array("static const double", f"{N}_breaks", [_cnum(v) for v in D.breaks], "0.0"))
     a(f"\n/* e_k and its slope at tq from the ring (lpre_sym.dde.DenseHistory): the constant past before t0,\n"
@@ -1078,6 +1084,7 @@ def _dense_kernel(t: _Target) -> _Kernel:
             f" * (two or more parts, each a {t.method} step), as lpre_sym.simulate splits it, so with a constant past\n"
             f" * {t.method} keeps its {order_word} order with tau off the step grid (measured by step halving in the\n"
             f" * tests; the shift registers of delay_history='register' give second order there).\n"
+            f" * A step costs at most {D.parts} evaluation(s) of the step (its parts, for t0 = 0).\n"
             f" * Inputs are held over each step (their slope is taken as zero). Delays and the points each reads back:\n")
     for dn, tau, L_ in t.delays:
         text += f" *   {dn}: tau = {tau!r} s = {tau / t.h:.6g} h -> {L_} points\n"
@@ -1671,7 +1678,9 @@ def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=No
         contains, so a Runge–Kutta method keeps its order (constant past,
         inputs held over each step); needs ``h`` at most the shortest delay,
         and ``NAME_set_history`` / ``NAME_get_history`` move no values (the
-        history is in the instance). Either way the header says which.
+        history is in the instance). Either way the header says which; a
+        model without exact delays (none, or all approximated) has no history
+        and the option changes nothing.
 
     Returns
     -------

@@ -44,9 +44,9 @@ class CModel:
         self.header = Path(self.files["h"]).read_text()
         _compile(STRICT + ["-fPIC", "-shared", "-o", "lib.so", self.files["c"], "-lm"], directory)
         self.lib = ctypes.CDLL(str(Path(directory) / "lib.so"))
-        s = model.system()
-        self.nx, self.nz, self.ny, self.nu = s.nx, s.nz, s.ny, s.nu
-        self.p0 = np.asarray(s.p0, float)
+        import re
+        self.nx, self.nz, self.ny, self.nu = (int(re.search(rf"#define {self.name.upper()}_{k} (\d+)", self.header)
+                                                  .group(1)) for k in ("NX", "NZ", "NY", "NU"))
 
     def fn(self, what, args, res=ctypes.c_int):
         f = getattr(self.lib, f"{self.name}_{what}")
@@ -58,6 +58,7 @@ class CModel:
         size = self.fn("work_size", [], ctypes.c_size_t)()
         inst = ctypes.create_string_buffer(size)
         u = np.ascontiguousarray(np.asarray([] if u is None else u, float).reshape(-1))
+        assert u.size in (0, self.nu)
         x0 = None if x0 is None else np.ascontiguousarray(x0, float)
         uu = u if u.size else np.zeros(1)
         rc = self.fn("init", [ctypes.c_void_p, DP, DP, DP, ctypes.c_double])(
@@ -263,6 +264,21 @@ def test_header_says_which_history_and_order(tmp_path):
     assert "one register per" in text and "second" in text and "delay_history='dense'" in text
 
 
+def test_header_worst_case_parts_per_step(tmp_path):
+    """The header's bound of a step's cost: the most parts simulate's grid splits one step into."""
+    import re
+    from lpre_sym.dde import breaking_points, effective_delays, fixed_grid
+
+    h = 1e-3
+    files = codegen(multi_model(), tmp_path, method="rk4", h=h, delays="exact", delay_history="dense")
+    said = int(re.search(r"A step costs at most (\d+) evaluation", Path(files["h"]).read_text()).group(1))
+    s = multi_model().system()
+    n = 400                                          # beyond the last breaking point
+    brk = breaking_points(effective_delays(s, s.tau0), 0.0, n * h, 5)
+    assert brk.max() < (n - 1) * h
+    _, ipos = fixed_grid(0.0, h, n, brk)
+    assert said == int(np.max(np.diff(ipos))) >= 2
+
 @pytest.mark.parametrize("opt", ["-O0", "-O2"])
 def test_stack_bound(tmp_path, opt):
     import re
@@ -355,3 +371,61 @@ def test_cli_codegen_delay_history(tmp_path):
     assert main(["codegen", str(path), "--out", str(tmp_path / "r"), "--h", "0.05"]) == 0
     assert "a dense history" not in (tmp_path / "r" / "dde1.h").read_text()
     assert main(["codegen", str(path), "--out", str(tmp_path / "x"), "--h", "0.5", "--delay-history", "dense"]) != 0
+
+
+def test_cs_fmu_dense_state_copy_and_reset(tmp_path):
+    """fmi2GetFMUstate / SetFMUstate / serialization copy the dense ring; fmi2Reset starts it again."""
+    fmpy = pytest.importorskip("fmpy")
+    from fmpy.fmi2 import FMU2Slave
+    from lpre_sym.fmu import fmu as write_fmu
+
+    h, n = 1e-3, 40
+    p = write_fmu(loop_model(), tmp_path / "loop.fmu", kind="cs", method="rk4", h=h, delay_history="dense")
+    md = fmpy.read_model_description(p)
+    a = FMU2Slave(guid=md.guid, unzipDirectory=fmpy.extract(p, unzipdir=str(tmp_path / "u")),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="a")
+    a.instantiate()
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    a.setupExperiment(startTime=0.0)
+    a.enterInitializationMode()
+    a.exitInitializationMode()
+    a.doStep(0.0, n * h)
+    st = a.getFMUstate()
+    a.doStep(n * h, 50 * h)
+    x1 = a.getReal([vr["x"]])[0]
+    ref = ls.simulate(loop_model(), (n + 50) * h, method="rk4", h=h, warn=False)["x"]
+    _close(x1, ref[-1], 1e-12)
+    a.doStep((n + 50) * h, 7 * h)                    # move on, then back to the saved state
+    a.setFMUstate(st)
+    a.doStep(n * h, 50 * h)
+    assert a.getReal([vr["x"]])[0] == x1
+    st2 = a.deSerializeFMUstate(a.serializeFMUstate(st))
+    a.setFMUstate(st2)
+    a.doStep(n * h, 50 * h)
+    assert a.getReal([vr["x"]])[0] == x1
+    a.freeFMUstate(st)
+    a.freeFMUstate(st2)
+    a.reset()
+    a.setupExperiment(startTime=0.0)
+    a.enterInitializationMode()
+    a.exitInitializationMode()
+    a.doStep(0.0, 30 * h)
+    _close(a.getReal([vr["x"]])[0], ref[30], 1e-12)
+    a.terminate()
+    a.freeInstance()
+
+
+def test_partly_approximated_delays(tmp_path):
+    """A dict of approximants may keep delays exact: those go to the dense history."""
+    from lpre_sym.transform import approximate
+
+    spec = {"d2": "pade:3", "*": "exact"}
+    c = CModel(multi_model(), tmp_path, method="rk4", h=1e-3, delays=spec, delay_history="dense")
+    assert c.nx > 2                                  # the approximant's states
+    assert "d1: tau" in c.header and "d3: tau" in c.header and "d2: tau" not in c.header
+    X, _, Y, rc = c.run(80)
+    ref = ls.simulate(multi_model(), 0.08, method="rk4", h=1e-3, delays=spec, warn=False)
+    assert rc == 0 and ref.cost["steps"] > 80
+    names = approximate(multi_model(), spec).system().x_names
+    _close(X, np.column_stack([ref[n] for n in names])[1:], 1e-12)
+    _close(Y, np.column_stack([ref["y"], ref["q"]])[1:], 1e-12)
