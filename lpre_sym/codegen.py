@@ -988,17 +988,29 @@ def _dense_kernel(t: _Target) -> _Kernel:
       f"#define {U}_MAX_PARTS {D.parts}  /* the most parts a step is split into (t0 = 0) */\n")
     a(_array("static const double", f"{N}_col", [_cnum(v) for v in D.c], "0.0"))
     a(_array("static const double", f"{N}_breaks", [_cnum(v) for v in D.breaks], "0.0"))
-    a(f"\n/* e_k and its slope at tq from the ring (lpre_sym.dde.DenseHistory): the constant past before t0,\n"
-      f"   else the Hermite cubic of the points around tq; right: the piece after a stored point, else before */\n"
-      f"static void {N}_read(const {N}_instance *inst, int k, double tq, int right, double *v, double *dv) {{\n"
-      f"  long long n = inst->count < {U}_RING ? inst->count : {U}_RING, base = (inst->count - n) % {U}_RING, i;\n"
-      f"  const double *T = inst->ring_t + base, *E = inst->ring_e + base * {U}_NDELAY;\n"
-      f"  const double *Dl = inst->ring_dl + base * {U}_NDELAY, *Dr = inst->ring_dr + base * {U}_NDELAY;\n"
+    a(f"\n/* the ring's newest n points, contiguous: logical point lo + i at T[i] */\n"
+      f"typedef struct {{\n  const double *T, *E, *Dl, *Dr;\n  long long n, lo;\n}} {N}_window;\n\n"
+      f"static void {N}_view(const {N}_instance *inst, {N}_window *W) {{\n"
+      f"  long long base;\n"
+      f"  W->n = inst->count < {U}_RING ? inst->count : {U}_RING;\n  W->lo = inst->count - W->n;\n"
+      f"  base = W->lo % {U}_RING;\n"
+      f"  W->T = inst->ring_t + base;\n  W->E = inst->ring_e + base * {U}_NDELAY;\n"
+      f"  W->Dl = inst->ring_dl + base * {U}_NDELAY;\n  W->Dr = inst->ring_dr + base * {U}_NDELAY;\n}}\n\n"
+      f"/* e_k and its slope at tq from the ring (lpre_sym.dde.DenseHistory): the constant past before t0, else the\n"
+      f"   Hermite cubic of the points around tq (right: the piece after a stored point, else the one before).\n"
+      f"   *hint: the point this read found last time (logical); the reads move forward with the steps */\n"
+      f"static void {N}_read(const {N}_instance *inst, const {N}_window *W, int k, double tq, int right,\n"
+      f"                     long long *hint, double *v, double *dv) {{\n"
+      f"  const double *T = W->T;\n  long long n = W->n, i = *hint - W->lo;\n"
       f"  if (right ? tq < inst->t0 : tq <= inst->t0) {{ *v = inst->epast[k]; *dv = 0.0; return; }}\n"
-      f"  if (n == 1) {{ *v = E[k]; *dv = Dr[k]; return; }}\n"
-      f"  i = lpre_count(T, n, tq, right) - 1;\n"
+      f"  if (n == 1) {{ *v = W->E[k]; *dv = W->Dr[k]; return; }}\n"
+      f"  /* the last point at or before tq (right) or before it (left), -1 if none: numpy's searchsorted - 1 */\n"
+      f"  if (i >= 0 && i < n && (right ? T[i] <= tq : T[i] < tq)) {{\n"
+      f"    while (i + 1 < n && (right ? T[i + 1] <= tq : T[i + 1] < tq)) ++i;\n"
+      f"  }} else i = lpre_count(T, n, tq, right) - 1;\n"
+      f"  *hint = W->lo + i;\n"
       f"  if (i < 0) i = 0;\n  if (i > n - 2) i = n - 2;\n"
-      f"  lpre_herm(T, E, Dl, Dr, {U}_NDELAY, i, k, tq, v, dv);\n}}\n\n")
+      f"  lpre_herm(T, W->E, W->Dl, W->Dr, {U}_NDELAY, i, k, tq, v, dv);\n}}\n\n")
     a(f"/* append the point (tn, e, de/dt left, right) at m %% RING and m %% RING + RING */\n"
       .replace("%%", "%") +
       f"static void {N}_push({N}_instance *inst, double tn, const double *o) {{\n"
@@ -1014,17 +1026,18 @@ def _dense_kernel(t: _Target) -> _Kernel:
       f"   breaking point, recorded exactly); inputs held; returns the step's status (0, 1 Newton, 2 non-finite) */\n"
       f"static double {N}_part({N}_instance *inst, const double *u, const double *p, double t, double hh,\n"
       f"                      double tn, double *x_next) {{\n"
-      f"  double wv[{U}_NW], o[{U}_NO], zn[{U}_DIM({U}_NZ)], tq, v, dv;\n"
+      f"  double wv[{U}_NW], o[{U}_NO], zn[{U}_DIM({U}_NZ)], tq, v, dv;\n  {N}_window W;\n"
       f"  const casadi_real *arg[{max(4, int(t.fn.sz_arg()))}];\n  casadi_real *res[{max(3, int(t.fn.sz_res()))}];\n"
       f"{decl}  int j, k;\n"
+      f"  {N}_view(inst, &W);\n"
       f"  for (j = 0; j < {nc}; ++j) {{\n"
       f"    for (k = 0; k < {U}_NDELAY; ++k) {{\n"
       f"      tq = t + {N}_col[j] * hh - {N}_delay_tau[k];\n"
-      f"      {N}_read(inst, k, tq, 1, &v, &dv);\n"
+      f"      {N}_read(inst, &W, k, tq, 1, &inst->hint[k * {nc + 1} + j], &v, &dv);\n"
       f"      wv[j * {U}_NDELAY + k] = v;\n"
       f"      if (j == {nc - 1}) wv[{nd * nc + nd} + k] = dv;\n    }}\n  }}\n"
       f"  for (k = 0; k < {U}_NDELAY; ++k) {{  /* the slope at the end, from before */\n"
-      f"    {N}_read(inst, k, t + hh - {N}_delay_tau[k], 0, &v, &dv);\n"
+      f"    {N}_read(inst, &W, k, t + hh - {N}_delay_tau[k], 0, &inst->hint[k * {nc + 1} + {nc}], &v, &dv);\n"
       f"    wv[{nd * nc} + k] = dv;\n  }}\n"
       f"  for (j = 0; j < {nc * nu}; ++j) wv[{nd * nc + 2 * nd} + j] = u[j % {U}_DIM({U}_NU)];\n"
       f"  for (j = 0; j < {U}_NU; ++j) wv[{nd * nc + 2 * nd + nu * nc} + j] = 0.0;  /* held: no slope */\n"
@@ -1070,10 +1083,11 @@ def _dense_kernel(t: _Target) -> _Kernel:
               f"  double ring_dl[{2 * cap * nd}];  /* their slopes from the left */\n"
               f"  double ring_dr[{2 * cap * nd}];  /* and from the right */\n"
               f"  double epast[{nd}];  /* the constant past */\n"
+              f"  long long hint[{nd * (nc + 1)}];  /* where each (delay, stage) read found its point last */\n"
               f"  long long count;  /* points written since {N}_init */\n"
               f"  int next_break;  /* the next breaking point */\n")
-    fields_bytes = 8 * (2 * cap * (1 + 3 * nd) + nd + 2)
-    frame = (8 * (nw + no + max(t.nz, 1) + 12) + wbytes + 512 + 8 * _body_scalars(code, f_step) + 256)
+    fields_bytes = 8 * (2 * cap * (1 + 3 * nd) + nd + nd * (nc + 1) + 2)
+    frame = (8 * (nw + no + max(t.nz, 1) + 18) + wbytes + 512 + 8 * _body_scalars(code, f_step) + 256)
     order_word = {1: "first", 2: "second", 3: "third", 4: "fourth"}.get(D.order, f"order-{D.order}")
     text = (f" * Exact delays: a dense history, the method of steps of lpre_sym.dde (what lpre_sym.simulate runs by\n"
             f" * default, delay_history='dense'): a ring of {cap} points (t, e, de/dt from the left and from the right)\n"
