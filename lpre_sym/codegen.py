@@ -869,9 +869,6 @@ def _graph_kernel(t: _Target) -> _Kernel:
 # exact delays by the method of steps: a dense (t, e, de/dt) history in C
 # ---------------------------------------------------------------------------
 
-_DENSE_SNAP = 1e-6   # a breaking point this close (in steps) to a grid point is taken as on it (dde._SNAP)
-
-
 @dataclass
 class _DenseHistory:
     """What the dense-history emitter needs beyond the :class:`_Target`: the step of
@@ -897,7 +894,7 @@ def _dense_target(model, tab, h: float, newton_iters: int, tol: dict, name: Opti
     """The :class:`_Target` of ``delay_history="dense"``: the delay step of the method of steps (no
     shift registers, so its size does not grow with τ/h) and the ring's data. Refuses, naming the delay,
     a delay that is not positive and finite, and a step longer than the shortest delay."""
-    from .dde import _packed_step, breaking_points, check_memory, effective_delays
+    from .dde import _SNAP, _packed_step, breaking_points, check_memory, effective_delays
     from .model import Model
     from .stepper import build_dde_step
 
@@ -947,7 +944,7 @@ def _dense_target(model, tab, h: float, newton_iters: int, tol: dict, name: Opti
     back = [int(math.ceil(tk / h - 1e-9)) + 2 for tk in tau]
     # the steps the breaking points fall in (t0 = 0), those not on the grid: a step's parts
     k_of = np.ceil(brk / h - 1e-12) - 1
-    inside = np.minimum(brk - k_of * h, (k_of + 1) * h - brk) > _DENSE_SNAP * h
+    inside = np.minimum(brk - k_of * h, (k_of + 1) * h - brk) > _SNAP * h
     parts = 1 + (int(np.max(np.unique(k_of[inside], return_counts=True)[1])) if np.any(inside) else 0)
     dense = _DenseHistory(start=start, tau=tuple(float(v) for v in tau), c=tuple(float(v) for v in ds.c),
                           breaks=tuple(float(v) for v in brk), levels=levels, order=int(tab.order),
@@ -967,7 +964,7 @@ def _dense_kernel(t: _Target) -> _Kernel:
     """The step of the method of steps around CasADi's code of the delay step: each stage time's delayed
     values from the ring by cubic Hermite interpolation (the C of :mod:`lpre_sym.dde`), one ring point per
     step, a step split at the breaking points it contains."""
-    from .dde import _COUNT_C, _HERMITE_C
+    from .dde import _COUNT_C, _HERMITE_C, _SNAP
 
     N, U = t.name, t.name.upper()
     D = t.dense
@@ -1056,7 +1053,7 @@ def _dense_kernel(t: _Target) -> _Kernel:
       f"    b = inst->t0 + {N}_breaks[inst->next_break];\n"
       f"    if (b > tb) break;\n"
       f"    inst->next_break += 1;\n"
-      f"    if (b - ta <= {_cnum(_DENSE_SNAP)} * {U}_H || tb - b <= {_cnum(_DENSE_SNAP)} * {U}_H) continue;\n"
+      f"    if (b - ta <= {_cnum(_SNAP)} * {U}_H || tb - b <= {_cnum(_SNAP)} * {U}_H) continue;\n"
       f"    status = {N}_part(inst, u, p, ta, b - ta, b, x_next);\n"
       f"    if (!(status < 2.0)) {{ worst = 2.0; break; }}\n"
       f"    if (status > worst) worst = status;\n"

@@ -325,6 +325,7 @@ _UPWARD_CALLS = {
     ("transform", "spectrum"): "... against the exact spectrum",
     ("codegen", "simulate"): "codegen runs simulate's step check on the step it writes",
     ("dde", "simulate"): "the exact-delay runs return simulate's result, with its input sampling and step check",
+    ("codegen", "dde"): "delay_history='dense' emits dde's method of steps (its step, breaking points, Hermite C)",
 }
 
 
