@@ -207,6 +207,18 @@ def test_example_program_runs(tmp_path):
     _close(float(last[1]), ref["x"][-1], 1e-12)
 
 
+def test_single_precision_build(tmp_path):
+    """real="float": the same dense history in C floats; agrees with the double run to float accuracy."""
+    files = codegen(scalar_model(), tmp_path, method="rk4", h=0.05, delays="exact", delay_history="dense",
+                    real="float")
+    assert "SINGLE PRECISION" in Path(files["h"]).read_text()
+    _compile(STRICT + ["-o", "ex", files["example"], files["c"], "-lm"], tmp_path)
+    out = subprocess.run([str(tmp_path / "ex"), "60", "60"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    x = float(out.stdout.strip().splitlines()[-1].split()[1])
+    ref = ls.simulate(scalar_model(), 3.0, method="rk4", h=0.05, warn=False)["x"][-1]
+    assert abs(x - ref) < 1e-5 and x != ref
+
 # ---------------------------------------------------------------------------- order of convergence
 
 def _exact_scalar(a, b, tau, t_end):
