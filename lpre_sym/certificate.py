@@ -64,6 +64,7 @@ import numpy as np
 from .errors import SpectrumError
 from .errors import check_int
 from .linear import DelayedLinearization, delayed_linearization
+from . import spectrum as _spectrum
 from .spectrum import (_Det, _Search, _check_box_budget, _check_float, _region, _seeds, re_bound)
 
 __all__ = ["stability", "StabilityCertificate"]
@@ -143,7 +144,7 @@ class StabilityCertificate:
 
 
 def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
-              max_points: int = 200_000) -> StabilityCertificate:
+              max_points: int = 200_000, validate: bool = True) -> StabilityCertificate:
     """Whether any characteristic root of the exact delay system has Re λ ≥ −margin — certified.
 
     A verdict on the whole half-plane, not on a frequency band: every root
@@ -163,7 +164,12 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
     tol : float
         Newton tolerance for the roots found (relative step).
     max_points : int
-        Budget of contour points per count.
+        Budget of contour points per count (verified segments included).
+    validate : bool
+        Prove every contour segment root-free and its phase change exact
+        (see the module docstring; models with more than 200 unknowns
+        n_x + n_d are not validated either). False: the adaptive-sampling
+        count only, faster; ``details["validated"]`` and the text say so.
 
     Returns
     -------
@@ -199,6 +205,8 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
     if not (0 < tol < 1e-3):
         raise SpecError(f"`tol` must be in (0, 1e-3), got {tol!r}")
     max_points = check_int(max_points, "max_points", "stability", minimum=1000)
+    if not isinstance(validate, (bool, np.bool_)):
+        raise SpecError(f"`validate` must be True or False, got {validate!r}")
     dl = model if isinstance(model, DelayedLinearization) else delayed_linearization(model, op)
     if dl.system.nx == 0 and (dl.system.nz == 0 or dl.system.nd == 0):
         # no state and no delayed algebraic loop: det M(λ) does not depend on λ (index 1: the algebraic
@@ -208,7 +216,7 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
                                     "does not depend on "
                                     "λ, so it has no root anywhere", True, dl.system.name,
                                     dict(rho_neutral=0.0, center=0.0, radius=0.0, box=None, contour_points=0,
-                                         seeds=0))
+                                         seeds=0, validated=True, segments=0))
     _check_box_budget(dl, "stability", 0.0, 0.0, max_points, "")   # the dense matrices' memory
     cm = _Det(dl)
     name = dl.system.name
@@ -217,7 +225,7 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
     edge = f"Re λ ≥ {-margin:g}" if margin else "Re λ ≥ 0"
     tau_sum = float(np.sum(cm.taus)) if cm.nd else 0.0
     if not reg["ok"]:
-        return _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge)
+        return _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge, bool(validate))
     details = dict(rho_neutral=reg["rho_neutral"], center=reg["c"], radius=reg["R"])
     c = reg["c"]
     disc = (f"|λ| ≤ {reg['R']:.6g}" if c == 0 else
@@ -228,7 +236,7 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
     else:
         why = f"every root with {edge} lies in {disc}"
     if reg["empty"]:
-        details.update(box=None, contour_points=0, seeds=0)
+        details.update(box=None, contour_points=0, seeds=0, validated=True, segments=0)
         return StabilityCertificate(True, np.zeros(0, complex), float(abs(reg["c"]) + reg["R"]), 0, margin, kind, why + f", a disc that does not reach {edge}",
                                     True, name, details)
     re_lo = reg["re_lo"]
@@ -238,7 +246,7 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
     box = [re_lo, re_hi, w]
     size = math.hypot(re_hi - re_lo, w)
     h0 = min(size / 64, 0.5 / tau_sum if tau_sum > 0 else size / 64)
-    st = _Search(cm, box, size, h0, tol, max_points)
+    st = _Search(cm, box, size, h0, tol, max_points, validate=bool(validate))
     count = st.count_all()
     if count:
         st.newton(_seeds(dl, cm, box))
@@ -257,13 +265,22 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
     roots = roots[roots.real >= re_lo]
     roots = np.concatenate([roots, roots[roots.imag > 0].conj()])
     roots = roots[np.lexsort((-roots.imag, -roots.real))]
-    details.update(box=tuple(st.box), contour_points=st.points, seeds=st.n_seeds, counted=count)
+    validated = bool(st.vstats is not None and st.vstats["validated"])
+    details.update(box=tuple(st.box), contour_points=st.points, seeds=st.n_seeds, counted=count,
+                   validated=validated, segments=int(st.vstats["segments"]) if st.vstats else 0)
     bound = math.hypot(max(abs(st.box[0]), abs(st.box[1])), st.box[2])
+    if validated:
+        how = (" (validated argument principle on its boundary: every segment proved free of roots and its "
+               "phase change exact, up to a rounding margin)")
+    else:
+        why_not = ("validate=False" if not validate else
+                   f"{cm.nx + cm.nd} unknowns, more than {_spectrum._VALIDATE_MAX_N}")
+        how = f" (argument principle on its boundary by adaptive sampling, not validated: {why_not})"
     return StabilityCertificate(roots.size == 0, roots, float(bound), int(roots.size), margin, kind,
-                                why + " (argument principle on its boundary)", True, name, details)
+                                why + how, True, name, details)
 
 
-def _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge):
+def _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge, validate):
     """ρ(e^{μτ}|Ed|) ≥ 1: look for roots in a box several chain periods high."""
     rho = reg["rho_neutral"]
     tau_min = float(np.min(cm.taus))
@@ -277,7 +294,7 @@ def _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge):
     size = math.hypot(re_hi - re_lo, w)
     tau_sum = float(np.sum(cm.taus))
     h0 = min(size / 64, 0.5 / tau_sum)
-    st = _Search(cm, box, size, h0, tol, max_points)
+    st = _Search(cm, box, size, h0, tol, max_points, validate=validate)
     st.newton(_seeds(dl, cm, box))
     try:
         count = st.count_all()
@@ -304,4 +321,6 @@ def _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge):
     return StabilityCertificate(False, roots, math.inf, int(count if count >= 0 else roots.size), margin,
                                 "neutral", why, False, name,
                                 dict(rho_neutral=rho, box=tuple(st.box), contour_points=st.points,
-                                     seeds=st.n_seeds))
+                                     seeds=st.n_seeds,
+                                     validated=bool(count >= 0 and st.vstats and st.vstats["validated"]),
+                                     segments=int(st.vstats["segments"]) if st.vstats else 0))

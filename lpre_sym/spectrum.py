@@ -684,7 +684,7 @@ def _dedupe(roots, rtol=1e-8):
     return arr
 
 
-def _winding(cm, pts: np.ndarray, closed: bool, max_points: int):
+def _winding(cm, pts: np.ndarray, closed: bool, max_points: int, *, return_path: bool = False):
     """Total phase change of det M along the polyline pts, refined adaptively.
 
     A segment is halved while the phase of det M changes by more than π/4
@@ -695,7 +695,9 @@ def _winding(cm, pts: np.ndarray, closed: bool, max_points: int):
 
     Returns (phase change, points used, ok, where); ok False when a segment
     could not be resolved (a root on the path) or the point budget ran out,
-    ``where`` then the point of the path where it failed.
+    ``where`` then the point of the path where it failed. With
+    ``return_path`` the refined polyline (closed: its first point repeated
+    at the end) is appended to the tuple.
     """
     pts = np.asarray(pts, dtype=complex)
     if closed:
@@ -716,23 +718,30 @@ def _winding(cm, pts: np.ndarray, closed: bool, max_points: int):
         seglen = np.abs(pts[1:] - pts[:-1])
         bad = np.flatnonzero((np.abs(d) > _PHASE_STEP) | (np.maximum(dlg[1:], dlg[:-1]) * seglen > np.pi / 2))
         if bad.size == 0:
-            return float(np.sum(d)), pts.size, True, None
+            return (float(np.sum(d)), pts.size, True, None) + ((pts,) if return_path else ())
         tiny = seglen[bad] < 1e-11 * scale
         if np.any(tiny) or pts.size + bad.size > max_points:
             j = bad[int(np.argmax(tiny))] if np.any(tiny) else bad[0]
-            return float(np.sum(d)), pts.size, False, complex(pts[j])
+            return (float(np.sum(d)), pts.size, False, complex(pts[j])) + ((pts,) if return_path else ())
         mids = 0.5 * (pts[bad] + pts[bad + 1])
         sm, gm = evaluate(mids)
         pts = np.insert(pts, bad + 1, mids)
         sign = np.insert(sign, bad + 1, sm)
         dlg = np.insert(dlg, bad + 1, gm)
-    return float(np.sum(np.angle(sign[1:] / sign[:-1]))), pts.size, False, complex(pts[0])
+    return (float(np.sum(np.angle(sign[1:] / sign[:-1]))), pts.size, False, complex(pts[0])) \
+        + ((pts,) if return_path else ())
 
 
-def _count_box(cm, re_lo, re_hi, w, h0, max_points):
+def _count_box(cm, re_lo, re_hi, w, h0, max_points, validate=None):
     """Roots (with multiplicity) in re_lo < Re < re_hi, |Im| < w, by the
     argument principle on the upper half of the boundary (mirror symmetry).
-    Returns (count, points, ok, where): ``where`` names the failed edge."""
+    Returns (count, points, ok, where): ``where`` names the failed edge.
+
+    ``validate``: a dict of statistics; then (for at most
+    ``_VALIDATE_MAX_N`` unknowns) the polyline of :func:`_winding` is
+    verified segment by segment by :func:`_validated_phase` and the count is
+    the verified phase sum (``ok`` False unless it is within 1e-6 of an
+    integer); ``validate["validated"]`` is set False when it was not done."""
     def edge(a, b, h):
         n = max(8, int(math.ceil(abs(b - a) / h)))
         if n <= 2000:
@@ -756,7 +765,19 @@ def _count_box(cm, re_lo, re_hi, w, h0, max_points):
         top.insert(0, xs[:-1] + 1j * w)
     pts = np.concatenate([edge(complex(re_hi, 0), complex(re_hi, w), h0 if re_hi < 0 else max(h0, w / 64))]
                          + top + [edge(complex(re_lo, w), complex(re_lo, 0), h0), [complex(re_lo, 0)]])
-    dphi, used, ok, where = _winding(cm, pts, False, max_points)
+    check = validate is not None and _validatable(cm)
+    if validate is not None and not check:
+        validate["validated"] = False
+    if check:
+        dphi, used, ok, where, path = _winding(cm, pts, False, max_points, return_path=True)
+        if ok:
+            dphi, segs, ok, where = _validated_phase(cm, path, max(1, max_points - used))
+            validate["segments"] = validate.get("segments", 0) + segs
+            used += segs
+            if ok and abs(dphi / np.pi - round(dphi / np.pi)) > 1e-6:
+                ok, where = False, complex(re_lo, 0.0)
+    else:
+        dphi, used, ok, where = _winding(cm, pts, False, max_points)
     if where is not None:
         scale = max(1.0, abs(re_lo), abs(re_hi), w)
         if abs(where.real - re_lo) <= 1e-9 * scale:
@@ -768,8 +789,10 @@ def _count_box(cm, re_lo, re_hi, w, h0, max_points):
     return dphi / np.pi, used, ok, where
 
 
-def _multiplicity(cm, roots, max_points):
-    """Winding number of det M on a small circle around each root."""
+def _multiplicity(cm, roots, max_points, validate=False):
+    """Winding number of det M on a small circle around each root (with
+    ``validate``, verified by :func:`_validated_phase` where that succeeds;
+    the heuristic winding number otherwise)."""
     if roots.size == 0:
         return np.zeros(0, int)
     allr = np.concatenate([roots, roots.conj()])
@@ -783,10 +806,220 @@ def _multiplicity(cm, roots, max_points):
         if z.imag != 0:
             r = min(r, 0.5 * abs(z.imag))
         pts = z + r * np.exp(2j * np.pi * np.arange(32) / 32)
-        dphi, _, ok, _ = _winding(cm, pts, True, max_points)
+        dphi, _, ok, _, path = _winding(cm, pts, True, max_points, return_path=True)
+        if ok and validate and _validatable(cm):
+            vphi, _, vok, _ = _validated_phase(cm, path, max_points)
+            if vok and abs(vphi / (2 * np.pi) - round(vphi / (2 * np.pi))) <= 1e-6:
+                dphi = vphi
         if ok:
             mult[i] = max(1, int(round(dphi / (2 * np.pi))))
     return mult
+
+
+# ---------------------------------------------------------------------------
+# the validated count: a proof per contour segment
+# ---------------------------------------------------------------------------
+
+_VALIDATE_MAX_N = 200   # n_x + n_d above which counts are not validated (one SVD per segment, O(n³))
+_Q_MAX = 0.5            # a segment is verified when ‖X‖₂ ≤ q ≤ 1/2 on it
+_ROUND_C = 16.0         # rounding margin: σ_min is lowered by _ROUND_C·n·ε·σ_max
+_EPS = float(np.finfo(float).eps)
+
+
+def _validatable(cm) -> bool:
+    """Whether counts on ``cm`` are validated (n_x + n_d ≤ _VALIDATE_MAX_N)."""
+    return cm.nx + cm.nd <= _VALIDATE_MAX_N
+
+
+def _n_scaled(cm, lam, l1, l2):
+    """D1 N(λ) D2 (batched over λ, shape (K, n, n)) for D1 = diag(e^{l1}), D2 = diag(e^{l2}),
+    N(λ) = [[λI − A0, −F], [−E(λ)Ex, I − E(λ)Ed]] the (x, d) characteristic matrix.
+    The delay rows' factor d1_k e^{−λτ_k} is formed in the log domain (no overflow)."""
+    nx, nd = cm.nx, cm.nd
+    n = nx + nd
+    lam = np.asarray(lam, dtype=complex)
+    N = np.zeros((lam.size, n, n), complex)
+    ix = np.arange(nx)
+    N[:, :nx, :nx] = -cm.A0
+    N[:, ix, ix] += lam[:, None]
+    N[:, :nx, nx:] = -cm.F
+    N[:, :nx, :] *= np.exp(l1[:, :nx])[:, :, None]
+    if nd:
+        e = np.exp(l1[:, nx:] - lam[:, None] * cm.taus[None, :])       # d1_k e^{−λτ_k}
+        N[:, nx:, :nx] = -e[:, :, None] * cm.Ex[None]
+        N[:, nx:, nx:] = -e[:, :, None] * cm.Ed[None]
+        kd = nx + np.arange(nd)
+        N[:, kd, kd] += np.exp(l1[:, nx:])
+    N *= np.exp(l2)[:, None, :]
+    return N
+
+
+def _scalings(cm, m):
+    """Log row and column scalings (l1, l2), positive constants chosen at the midpoints m, and
+    D1 N(m) D2: the delay rows by their largest term (e^{−Re m τ_k}·max|[Ex_k, Ed_k]|, or 1), then
+    two passes of row/column equilibration (the factors are kept exactly, as logs)."""
+    nx, nd = cm.nx, cm.nd
+    n = nx + nd
+    K = m.size
+    l1, l2 = np.zeros((K, n)), np.zeros((K, n))
+    if nd:
+        u = np.max(np.abs(np.hstack([cm.Ex, cm.Ed])), axis=1)
+        with np.errstate(divide="ignore"):
+            lu = np.where(u > 0, np.log(np.where(u > 0, u, 1.0)), -np.inf)
+        l1[:, nx:] = -np.maximum(-m.real[:, None] * cm.taus[None, :] + lu[None, :], 0.0)
+    M = _n_scaled(cm, m, l1, l2)
+    a = np.abs(M)
+    R, C = np.ones((K, n)), np.ones((K, n))
+    for _ in range(2):
+        rs = np.max(a, axis=2)
+        rs = np.where((rs > 0) & np.isfinite(rs), rs, 1.0)
+        a /= rs[:, :, None]
+        cs = np.max(a, axis=1)
+        cs = np.where((cs > 0) & np.isfinite(cs), cs, 1.0)
+        a /= cs[:, None, :]
+        R *= rs
+        C *= cs
+    l1 -= np.log(R)
+    l2 -= np.log(C)
+    M /= R[:, :, None]
+    M /= C[:, None, :]
+    return l1, l2, M
+
+
+def _segment_bound(cm, m, r, l1, l2):
+    """Lr ≥ ‖D1 (N(λ) − N(m)) D2‖₂ for every |λ − m| ≤ r (batched), from
+    ‖[A; B]‖₂² ≤ ‖A‖₂² + ‖B‖_F²: the state rows differ by (λ − m)·I (a
+    diagonal, norm r·max_i d1_i d2_i), delay row k by
+    (e^{−λτ_k} − e^{−mτ_k})[Ex_k, Ed_k], |e^{−λτ} − e^{−mτ}| ≤ |e^{−mτ}|(e^{rτ} − 1).
+    Also returns the same parts' bound on the nuclear norm (r Σ_i d1_i d2_i + the rows' norms)."""
+    nx, nd = cm.nx, cm.nd
+    sq = np.zeros(m.size)
+    nuc = np.zeros(m.size)
+    if nx:
+        dd = r[:, None] * np.exp(l1[:, :nx] + l2[:, :nx])
+        sq += np.max(dd, axis=1) ** 2
+        nuc += np.sum(dd, axis=1)
+    if nd:
+        W = np.hstack([cm.Ex, cm.Ed])                                   # (nd, n)
+        u2 = np.einsum("kj,nj->nk", W * W, np.exp(2 * l2))              # ‖[Ex_k, Ed_k] D2‖²
+        with np.errstate(over="ignore", invalid="ignore"):
+            c = np.expm1(r[:, None] * cm.taus[None, :]) * np.exp(l1[:, nx:] - m.real[:, None] * cm.taus[None, :])
+            sq += np.sum(c * c * u2, axis=1)
+            nuc += np.sum(c * np.sqrt(u2), axis=1)
+    with np.errstate(invalid="ignore"):
+        out = np.sqrt(sq) * (1 + 1e-10)
+        nuc = nuc * (1 + 1e-10)
+    return np.where(np.isfinite(out), out, np.inf), np.where(np.isfinite(nuc), nuc, np.inf)
+
+
+def _verify_segments(cm, a, b):
+    """Verify the segments [a_j, b_j] (batched): ok where det N ≠ 0 on the whole
+    segment is proved; there also the exact continuous phase change of det N from a_j to b_j."""
+    n = cm.nx + cm.nd
+    ok = np.zeros(a.size, bool)
+    phase = np.zeros(a.size)
+    qs = np.full(a.size, np.inf)
+    if n == 0:
+        return np.ones(a.size, bool), phase, np.zeros(a.size)
+    chunk = max(1, int(1_000_000 // (n * n)))
+    for i0 in range(0, a.size, chunk):
+        sl = slice(i0, i0 + chunk)
+        aa, bb = a[sl], b[sl]
+        m = 0.5 * (aa + bb)
+        r = 0.5 * np.abs(bb - aa)
+        l1, l2, Mm = _scalings(cm, m)
+        fin = np.all(np.isfinite(Mm), axis=(1, 2))
+        Mm[~fin] = np.eye(n)
+        s = np.linalg.svd(Mm, compute_uv=False)
+        s_lo = s[:, -1] - _ROUND_C * n * _EPS * s[:, 0]
+        Lr, Ln = _segment_bound(cm, m, r, l1, l2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            q = np.where(s_lo > 0, Lr / s_lo, np.inf)
+            p = np.where(s_lo > 0, Ln / s_lo, np.inf)
+        qs[sl] = np.where(fin, q, np.inf)
+        good = fin & (q <= _Q_MAX)
+        idx = np.flatnonzero(good)
+        if idx.size == 0:
+            continue
+        Mg, qg = Mm[idx], q[idx]
+        Ma = _n_scaled(cm, aa[idx], l1[idx], l2[idx])
+        Mb = _n_scaled(cm, bb[idx], l1[idx], l2[idx])
+        # det(D1 N(λ) D2) = det(D1 N(m) D2)·det(I + X(λ)), ‖X‖₂ ≤ q ≤ 1/2 on the segment: N(λ) ≠ 0 there, and
+        # the phase change from m to λ is Σ_j Arg(1 + x_j), x_j the eigenvalues of X(λ). Σ_j |Arg(1 + x_j)| ≤
+        # Σ_j arcsin|x_j| ≤ (arcsin q / q)·Σ_j |x_j| (arcsin convex) ≤ (arcsin q / q)·p, p ≥ ‖X‖_* (Weyl; ‖X‖_* ≤
+        # ‖(D1N(m)D2)⁻¹‖₂ ‖D1ΔN D2‖_*): when twice that is below π (3π/4: a rounding margin), the principal angle
+        # of det N(b)/det N(a) is the phase change along the segment; else _phase_hard
+        ph = np.angle(np.linalg.slogdet(Mb)[0] * np.conj(np.linalg.slogdet(Ma)[0]))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            gain = np.where(qg > 0, np.arcsin(np.minimum(qg, 1.0)) / qg, 1.0)
+        hard = np.flatnonzero(~(2 * gain * p[idx] < 0.75 * np.pi))
+        if hard.size:
+            ph[hard] = _phase_hard(Mg[hard], Ma[hard], Mb[hard], qg[hard])
+        gi = idx[np.isfinite(ph)]
+        ok[i0 + gi] = True
+        phase[i0 + gi] = ph[np.isfinite(ph)]
+    return ok, phase, qs
+
+
+def _phase_hard(Mg, Ma, Mb, qg):
+    """The phase change of det from Ma to Mb through the midpoint matrix Mg,
+    ‖X‖₂ ≤ qg ≤ 1/2 for X = Mg⁻¹(M − Mg), M = Ma, Mb.
+
+    The phase change from the midpoint to M is Im tr log(I + X) = Σ_j Arg(1 + x_j),
+    x_j the eigenvalues of X (|x_j| ≤ qg); it is within Σ|log(1 + x_j) − x_j| ≤
+    Σ|x_j|²/(2(1 − qg)) ≤ ‖X‖_F²/(2(1 − qg)) (Schur's inequality) of Im tr X. When that
+    is below 3π/4 it is the one value ≡ arg det(I + X) (mod 2π) nearest Im tr X; else
+    Σ_j Arg(1 + x_j) from the eigenvalues."""
+    n = Mg.shape[1]
+    sm = np.linalg.slogdet(Mg)[0]
+    ph = np.zeros(Mg.shape[0])
+    for M, sgn in ((Mb, 1.0), (Ma, -1.0)):
+        X = np.linalg.solve(Mg, M - Mg)
+        t = np.trace(X, axis1=1, axis2=2).imag
+        err = np.sum(np.abs(X) ** 2, axis=(1, 2)) / (2 * (1 - qg))
+        p = t + np.angle(np.linalg.slogdet(M)[0] * np.conj(sm) * np.exp(-1j * t))
+        j = np.flatnonzero(~(err < 0.75 * np.pi))
+        if j.size:
+            p[j] = np.sum(np.angle(np.linalg.eigvals(X[j] + np.eye(n))), axis=1)
+        ph += sgn * p
+    return ph
+
+
+def _validated_phase(cm, pts, max_segments):
+    """The continuous phase change of det N along the polyline pts, each
+    segment proved free of zeros (see :func:`lpre_sym.certificate.stability`
+    for the lemma); a segment that cannot be verified is halved, up to
+    ``max_segments`` segments in all.
+
+    Returns (phase, segments, ok, where): ``ok`` False when a segment shrank
+    to rounding size (a root on the path) or the budget ran out, ``where``
+    then a point of the unverified segment.
+    """
+    pts = np.asarray(pts, dtype=complex)
+    a, b = pts[:-1], pts[1:]
+    scale = max(1.0, float(np.max(np.abs(pts)))) if pts.size else 1.0
+    total, done = 0.0, 0
+    while a.size:
+        ok, ph, q = _verify_segments(cm, a, b)
+        total += float(np.sum(ph[ok]))
+        done += int(np.sum(ok))
+        a, b, q = a[~ok], b[~ok], q[~ok]
+        if not a.size:
+            break
+        # q grows about linearly with the length: cut into about 1.2 q/_Q_MAX pieces (2 to 64), so few
+        # pieces fail again
+        with np.errstate(invalid="ignore"):
+            k = np.clip(np.ceil(1.2 * np.nan_to_num(q, nan=np.inf, posinf=1e9) / _Q_MAX), 2, 64).astype(int)
+        tiny = np.abs(b - a) < 1e-12 * scale
+        if np.any(tiny) or done + int(np.sum(k)) > max_segments:
+            j = int(np.argmax(tiny)) if np.any(tiny) else 0
+            return total, done + a.size, False, complex(0.5 * (a[j] + b[j]))
+        seg = np.repeat(np.arange(a.size), k)
+        first = np.repeat(np.cumsum(k) - k, k)
+        t = np.arange(seg.size) - first
+        kk = k[seg]
+        a, b = a[seg] + (b[seg] - a[seg]) * (t / kk), a[seg] + (b[seg] - a[seg]) * ((t + 1) / kk)
+    return total, done, True, None
 
 
 # ---------------------------------------------------------------------------
@@ -994,9 +1227,11 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
 class _Search:
     """The state of one search: known roots, the counting box, statistics."""
 
-    def __init__(self, cm, box, size, h0, tol, max_points):
+    def __init__(self, cm, box, size, h0, tol, max_points, validate=False):
         self.cm, self.box, self.size, self.h0, self.tol = cm, box, size, h0, tol
         self.max_points = max_points
+        # validated counts (see _validated_phase): statistics, "validated" False once a count was not
+        self.vstats = dict(validated=True, segments=0) if validate else None
         self.roots = np.zeros(0, complex)
         self.mult = None
         self.n_seeds = 0
@@ -1039,7 +1274,7 @@ class _Search:
             re_lo = self._clear(re_lo, "re", -1)
             re_hi = self._clear(re_hi, "re", +1)
             w = self._clear(w, "im", +1)
-            c, used, ok, where = _count_box(self.cm, re_lo, re_hi, w, self.h0, self.max_points)
+            c, used, ok, where = _count_box(self.cm, re_lo, re_hi, w, self.h0, self.max_points, self.vstats)
             self.points += used
             self.n_counts += 1
             if ok:
@@ -1080,7 +1315,7 @@ class _Search:
         n = int(np.sum((weights * mult)[sel]))
         if count is not None and n < count and self.mult is None and self.roots.size:
             # a multiple root counts more than once: find multiplicities
-            self.mult = _multiplicity(self.cm, self.roots, self.max_points)
+            self.mult = _multiplicity(self.cm, self.roots, self.max_points, self.vstats is not None)
             n = int(np.sum((weights * self.mult)[sel]))
         return n
 
