@@ -11,7 +11,9 @@ Three ratios, each measured in this run:
    segment) whose inlet pressure feeds back the outlet pressure through one
    delay: the same comparison (aim ≤ 20×).
 3. ``stability(lpre_engine)`` — the certified verdict on the whole half-plane
-   Re λ ≥ 0 — against ``exact_spectrum(lpre_engine, f_max=50)`` (aim ≤ 10×).
+   Re λ ≥ 0 — against ``exact_spectrum(lpre_engine, f_max=50)`` (aim ≤ 10×);
+   also printed: the validated count against the sampled one
+   (``validate=False``), the price of the proof per contour segment.
 
 Run: ``.venv/bin/python benchmarks/bench_spectrum.py`` (or ``python -m benchmarks spectrum``).
 """
@@ -116,7 +118,10 @@ def main(repeat=5):
     ls.stability(eng, op=op), exact_spectrum(eng, 50.0, op=op)
     t_ex, _ = best_of(lambda: exact_spectrum(eng, 50.0, op=op), repeat)
     t_st, cert = best_of(lambda: ls.stability(eng, op=op), repeat)
+    t_nv, _ = best_of(lambda: ls.stability(eng, op=op, validate=False), repeat)
     print(f"model lpre_engine: stability {t_st * 1e3:.1f} ms, exact_spectrum(f_max=50) {t_ex * 1e3:.1f} ms")
+    print(f"  validated count ({cert.details['segments']} segments) {t_st * 1e3:.1f} ms against the sampled "
+          f"count alone (validate=False) {t_nv * 1e3:.1f} ms: {t_st / t_nv:.1f}x")
     print(f"  {cert}")
     print(f"ratio exact / pade:4, 20 states, 5 delays      : {r20:8.1f}x   (aim <= 50x)")
     print(f"ratio exact / pade:4, 200-state line, 1 delay  : {rline:8.1f}x   (aim <= 20x)")

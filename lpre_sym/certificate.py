@@ -44,13 +44,52 @@ margin) |E(λ)| ≤ Q = diag(e^{μτ_k}) entrywise.
 The count
 ---------
 The rectangle's boundary (left edge at Re λ = −μ − ε, ε = 1e-9·max(1, |μ|))
-is followed adaptively by the argument principle on det of the reduced
-characteristic matrix (see :mod:`lpre_sym.spectrum`); the count is the
-number of roots with Re λ > −μ − ε, conjugates and multiplicities included.
-A root within ε left of the line counts as on it (conservative: a marginal
-root makes the verdict "not stable"). A count above zero is matched by
-finding every root (seeds, Newton, the completeness check of
-:func:`lpre_sym.spectrum.exact_spectrum`); a mismatch raises.
+is followed by the argument principle on Δ(λ) = det N(λ),
+
+    N(λ) = [[λI − A0, −F], [−E(λ)Ex, I − E(λ)Ed]],
+
+the (x, d) characteristic matrix above (retarded and neutral systems
+alike); the count is the number of roots with Re λ > −μ − ε, conjugates and
+multiplicities included. A root within ε left of the line counts as on it
+(conservative: a marginal root makes the verdict "not stable").
+
+The count is *validated*: the polyline of the adaptive sampling (see
+:mod:`lpre_sym.spectrum`) is checked segment by segment, and a segment
+that fails is cut and checked again. On a segment with midpoint m and
+half-length r, take constant positive diagonal scalings D1 (rows: delay row
+k by its largest term at m, then equilibration) and D2 (columns); they
+change neither the zeros nor the phase. For |λ − m| ≤ r, with
+|e^{−λτ} − e^{−mτ}| ≤ |e^{−mτ}|(e^{rτ} − 1),
+
+    ‖D1(N(λ) − N(m))D2‖₂² ≤ (r·max_i d1_i d2_i)²
+        + Σ_k ((e^{rτ_k} − 1)·d1_k|e^{−mτ_k}|·‖[Ex_k, Ed_k]D2‖)² = Lr²
+
+(the state rows differ by (λ − m)I, delay row k by a multiple of
+[Ex_k, Ed_k]). If q = Lr/σ_min(D1N(m)D2) ≤ 1/2, then
+X(λ) = (D1N(m)D2)⁻¹D1(N(λ) − N(m))D2 has ‖X‖₂ ≤ q < 1 on the segment: N is
+nonsingular there, and the phase change of Δ from m to λ is Σ_j Arg(1 + x_j),
+x_j the eigenvalues of X(λ), of modulus ≤ q. It is at most
+(arcsin q/q)·‖X‖_* ≤ (arcsin q/q)·Ln/σ_min (Ln the same bound on the nuclear
+norm); when twice that is below 3π/4 the principal angle of Δ(b)/Δ(a) is
+the exact phase change along the segment [a, b]. Otherwise the segment is
+sampled so that the phase moves by less than 3π/4 between samples, from
+|d arg Δ/dλ| ≤ ‖D1N′D2‖_*/((1 − q)σ_min). Counts use the mirror symmetry
+Δ(λ̄) = conj Δ(λ) (real A0, F, Ex, Ed): the lower half of the boundary is
+the mirror of the upper half, root-free with the opposite phase change
+traversed the other way, so the count is the upper half's phase change
+divided by π; it must be within 1e-6 of an integer.
+
+Rounding: σ_min is lowered by 16·n·ε·σ_max (a backward-error bound of the
+SVD and of the matrix entries, n = n_x + n_d) and the bounds are rounded up;
+the certificate is validated up to that rounding margin for the reduced
+matrices as computed — it is not interval arithmetic. Models with more than
+60 unknowns n_x + n_d keep the adaptive count alone (an O(n³) SVD per
+segment, thousands of segments: minutes at n = 100), and their certificate
+says "not validated" (``details["validated"]``).
+
+A count above zero is matched by finding every root (seeds, Newton, the
+completeness check of :func:`lpre_sym.spectrum.exact_spectrum`); a mismatch
+raises.
 """
 
 from __future__ import annotations
@@ -167,7 +206,7 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
         Budget of contour points per count (verified segments included).
     validate : bool
         Prove every contour segment root-free and its phase change exact
-        (see the module docstring; models with more than 200 unknowns
+        (see the module docstring; models with more than 60 unknowns
         n_x + n_d are not validated either). False: the adaptive-sampling
         count only, faster; ``details["validated"]`` and the text say so.
 

@@ -27,6 +27,18 @@ in a window of the complex plane in three steps:
    and narrow ones get grids of Newton starts; if the counts still differ,
    :class:`SpectrumError`.
 
+The sampled count is a heuristic: a cluster of roots near the path between
+two samples can fool it. :func:`lpre_sym.certificate.stability` therefore
+*validates* its counts (:func:`_validated_phase`): on each segment of the
+sampled path, with midpoint m, half-length r and constant positive diagonal
+scalings D1, D2 of the (x, d) characteristic matrix N(λ) (det N = Δ), an
+a-priori bound Lr ≥ ‖D1(N(λ) − N(m))D2‖₂ for |λ − m| ≤ r and
+q = Lr/σ_min(D1N(m)D2) ≤ 1/2 prove N nonsingular on the segment, and bound
+its phase change (Σ Arg(1 + x_j), |x_j| ≤ q the eigenvalues of
+(D1N(m)D2)⁻¹D1(N(λ) − N(m))D2), so the phase change is exact; a segment
+that fails is cut. The derivation and the rounding margin are in
+:mod:`lpre_sym.certificate`.
+
 Δ is the determinant of the *reduced* characteristic matrix (algebraic
 variables eliminated by the constant index-1 Schur complement), evaluated by
 :class:`_Det` in one of two forms chosen per point so that neither overflow
@@ -820,7 +832,7 @@ def _multiplicity(cm, roots, max_points, validate=False):
 # the validated count: a proof per contour segment
 # ---------------------------------------------------------------------------
 
-_VALIDATE_MAX_N = 200   # n_x + n_d above which counts are not validated (one SVD per segment, O(n³))
+_VALIDATE_MAX_N = 60    # n_x + n_d above which counts are not validated (an SVD per segment, O(n³))
 _Q_MAX = 0.5            # a segment is verified when ‖X‖₂ ≤ q ≤ 1/2 on it
 _ROUND_C = 16.0         # rounding margin: σ_min is lowered by _ROUND_C·n·ε·σ_max
 _EPS = float(np.finfo(float).eps)
@@ -836,21 +848,18 @@ def _n_scaled(cm, lam, l1, l2):
     N(λ) = [[λI − A0, −F], [−E(λ)Ex, I − E(λ)Ed]] the (x, d) characteristic matrix.
     The delay rows' factor d1_k e^{−λτ_k} is formed in the log domain (no overflow)."""
     nx, nd = cm.nx, cm.nd
-    n = nx + nd
     lam = np.asarray(lam, dtype=complex)
-    N = np.zeros((lam.size, n, n), complex)
+    c2 = np.exp(l2)
+    N = np.empty((lam.size, nx + nd, nx + nd), complex)
+    r1 = np.exp(l1[:, :nx])
+    N[:, :nx, :] = -np.hstack([cm.A0, cm.F])[None] * (r1[:, :, None] * c2[:, None, :])
     ix = np.arange(nx)
-    N[:, :nx, :nx] = -cm.A0
-    N[:, ix, ix] += lam[:, None]
-    N[:, :nx, nx:] = -cm.F
-    N[:, :nx, :] *= np.exp(l1[:, :nx])[:, :, None]
+    N[:, ix, ix] += lam[:, None] * r1 * c2[:, :nx]
     if nd:
         e = np.exp(l1[:, nx:] - lam[:, None] * cm.taus[None, :])       # d1_k e^{−λτ_k}
-        N[:, nx:, :nx] = -e[:, :, None] * cm.Ex[None]
-        N[:, nx:, nx:] = -e[:, :, None] * cm.Ed[None]
+        N[:, nx:, :] = -e[:, :, None] * (np.hstack([cm.Ex, cm.Ed])[None] * c2[:, None, :])
         kd = nx + np.arange(nd)
-        N[:, kd, kd] += np.exp(l1[:, nx:])
-    N *= np.exp(l2)[:, None, :]
+        N[:, kd, kd] += np.exp(l1[:, nx:]) * c2[:, nx:]
     return N
 
 
@@ -887,109 +896,113 @@ def _scalings(cm, m):
 
 
 def _segment_bound(cm, m, r, l1, l2):
-    """Lr ≥ ‖D1 (N(λ) − N(m)) D2‖₂ for every |λ − m| ≤ r (batched), from
-    ‖[A; B]‖₂² ≤ ‖A‖₂² + ‖B‖_F²: the state rows differ by (λ − m)·I (a
-    diagonal, norm r·max_i d1_i d2_i), delay row k by
-    (e^{−λτ_k} − e^{−mτ_k})[Ex_k, Ed_k], |e^{−λτ} − e^{−mτ}| ≤ |e^{−mτ}|(e^{rτ} − 1).
-    Also returns the same parts' bound on the nuclear norm (r Σ_i d1_i d2_i + the rows' norms)."""
+    """Bounds on the segment |λ − m| ≤ r (batched), for ΔN = D1 (N(λ) − N(m)) D2:
+
+    * Lr ≥ ‖ΔN‖₂, from ‖[A; B]‖₂² ≤ ‖A‖₂² + ‖B‖_F²: the state rows differ
+      by (λ − m)·I (a diagonal: norm ≤ r·max_i d1_i d2_i), delay row k by
+      (e^{−λτ_k} − e^{−mτ_k})[Ex_k, Ed_k], |e^{−λτ} − e^{−mτ}| ≤ |e^{−mτ}|(e^{rτ} − 1);
+    * Ln ≥ ‖ΔN‖_* (nuclear norm), the same parts: r Σ_i d1_i d2_i + Σ_k of the rows' norms;
+    * Dn ≥ ‖D1 N′(λ) D2‖_*: Σ_i d1_i d2_i + Σ_k τ_k e^{rτ_k} d1_k |e^{−mτ_k}| ‖[Ex_k, Ed_k] D2‖.
+    """
     nx, nd = cm.nx, cm.nd
-    sq = np.zeros(m.size)
-    nuc = np.zeros(m.size)
+    sq, nuc, der = np.zeros(m.size), np.zeros(m.size), np.zeros(m.size)
     if nx:
-        dd = r[:, None] * np.exp(l1[:, :nx] + l2[:, :nx])
-        sq += np.max(dd, axis=1) ** 2
-        nuc += np.sum(dd, axis=1)
+        dd = np.exp(l1[:, :nx] + l2[:, :nx])
+        sq += (r * np.max(dd, axis=1)) ** 2
+        nuc += r * np.sum(dd, axis=1)
+        der += np.sum(dd, axis=1)
     if nd:
         W = np.hstack([cm.Ex, cm.Ed])                                   # (nd, n)
-        u2 = np.einsum("kj,nj->nk", W * W, np.exp(2 * l2))              # ‖[Ex_k, Ed_k] D2‖²
+        u = np.sqrt(np.einsum("kj,nj->nk", W * W, np.exp(2 * l2)))     # ‖[Ex_k, Ed_k] D2‖
         with np.errstate(over="ignore", invalid="ignore"):
-            c = np.expm1(r[:, None] * cm.taus[None, :]) * np.exp(l1[:, nx:] - m.real[:, None] * cm.taus[None, :])
-            sq += np.sum(c * c * u2, axis=1)
-            nuc += np.sum(c * np.sqrt(u2), axis=1)
+            rt = r[:, None] * cm.taus[None, :]
+            g = np.exp(l1[:, nx:] - m.real[:, None] * cm.taus[None, :]) * u     # d1_k |e^{−mτ_k}| ‖·‖
+            c = np.expm1(rt) * g
+            sq += np.sum(c * c, axis=1)
+            nuc += np.sum(c, axis=1)
+            der += np.sum(cm.taus[None, :] * np.exp(rt) * g, axis=1)
+    out = []
     with np.errstate(invalid="ignore"):
-        out = np.sqrt(sq) * (1 + 1e-10)
-        nuc = nuc * (1 + 1e-10)
-    return np.where(np.isfinite(out), out, np.inf), np.where(np.isfinite(nuc), nuc, np.inf)
+        for v in (np.sqrt(sq), nuc, der):
+            v = v * (1 + 1e-10)                                          # the rounding of these sums
+            out.append(np.where(np.isfinite(v), v, np.inf))
+    return tuple(out)
 
 
-def _verify_segments(cm, a, b):
-    """Verify the segments [a_j, b_j] (batched): ok where det N ≠ 0 on the whole
-    segment is proved; there also the exact continuous phase change of det N from a_j to b_j."""
+_MAX_PIECES = 16        # most phase samples inside one verified segment (more: the segment is split)
+
+
+def _verify_segments(cm, a, b, l1=None, l2=None):
+    """Verify the segments [a_j, b_j] (batched), with scalings (l1, l2) given or chosen at the midpoints.
+
+    Returns (ok, phase, q, l1, l2): ``ok`` where det N ≠ 0 on the whole
+    segment is proved, ``phase`` there the exact continuous phase change of
+    det N from a_j to b_j, ``q`` the contraction found (inf: none).
+    """
     n = cm.nx + cm.nd
-    ok = np.zeros(a.size, bool)
-    phase = np.zeros(a.size)
-    qs = np.full(a.size, np.inf)
-    if n == 0:
-        return np.ones(a.size, bool), phase, np.zeros(a.size)
-    chunk = max(1, int(1_000_000 // (n * n)))
-    for i0 in range(0, a.size, chunk):
-        sl = slice(i0, i0 + chunk)
-        aa, bb = a[sl], b[sl]
-        m = 0.5 * (aa + bb)
-        r = 0.5 * np.abs(bb - aa)
+    K = a.size
+    m = 0.5 * (a + b)
+    if l1 is None:
         l1, l2, Mm = _scalings(cm, m)
-        fin = np.all(np.isfinite(Mm), axis=(1, 2))
-        Mm[~fin] = np.eye(n)
-        s = np.linalg.svd(Mm, compute_uv=False)
-        s_lo = s[:, -1] - _ROUND_C * n * _EPS * s[:, 0]
-        Lr, Ln = _segment_bound(cm, m, r, l1, l2)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            q = np.where(s_lo > 0, Lr / s_lo, np.inf)
-            p = np.where(s_lo > 0, Ln / s_lo, np.inf)
-        qs[sl] = np.where(fin, q, np.inf)
-        good = fin & (q <= _Q_MAX)
-        idx = np.flatnonzero(good)
-        if idx.size == 0:
-            continue
-        Mg, qg = Mm[idx], q[idx]
-        Ma = _n_scaled(cm, aa[idx], l1[idx], l2[idx])
-        Mb = _n_scaled(cm, bb[idx], l1[idx], l2[idx])
-        # det(D1 N(λ) D2) = det(D1 N(m) D2)·det(I + X(λ)), ‖X‖₂ ≤ q ≤ 1/2 on the segment: N(λ) ≠ 0 there, and
-        # the phase change from m to λ is Σ_j Arg(1 + x_j), x_j the eigenvalues of X(λ). Σ_j |Arg(1 + x_j)| ≤
-        # Σ_j arcsin|x_j| ≤ (arcsin q / q)·Σ_j |x_j| (arcsin convex) ≤ (arcsin q / q)·p, p ≥ ‖X‖_* (Weyl; ‖X‖_* ≤
-        # ‖(D1N(m)D2)⁻¹‖₂ ‖D1ΔN D2‖_*): when twice that is below π (3π/4: a rounding margin), the principal angle
-        # of det N(b)/det N(a) is the phase change along the segment; else _phase_hard
-        ph = np.angle(np.linalg.slogdet(Mb)[0] * np.conj(np.linalg.slogdet(Ma)[0]))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            gain = np.where(qg > 0, np.arcsin(np.minimum(qg, 1.0)) / qg, 1.0)
-        hard = np.flatnonzero(~(2 * gain * p[idx] < 0.75 * np.pi))
-        if hard.size:
-            ph[hard] = _phase_hard(Mg[hard], Ma[hard], Mb[hard], qg[hard])
-        gi = idx[np.isfinite(ph)]
-        ok[i0 + gi] = True
-        phase[i0 + gi] = ph[np.isfinite(ph)]
-    return ok, phase, qs
-
-
-def _phase_hard(Mg, Ma, Mb, qg):
-    """The phase change of det from Ma to Mb through the midpoint matrix Mg,
-    ‖X‖₂ ≤ qg ≤ 1/2 for X = Mg⁻¹(M − Mg), M = Ma, Mb.
-
-    The phase change from the midpoint to M is Im tr log(I + X) = Σ_j Arg(1 + x_j),
-    x_j the eigenvalues of X (|x_j| ≤ qg); it is within Σ|log(1 + x_j) − x_j| ≤
-    Σ|x_j|²/(2(1 − qg)) ≤ ‖X‖_F²/(2(1 − qg)) (Schur's inequality) of Im tr X. When that
-    is below 3π/4 it is the one value ≡ arg det(I + X) (mod 2π) nearest Im tr X; else
-    Σ_j Arg(1 + x_j) from the eigenvalues."""
-    n = Mg.shape[1]
-    sm = np.linalg.slogdet(Mg)[0]
-    ph = np.zeros(Mg.shape[0])
-    for M, sgn in ((Mb, 1.0), (Ma, -1.0)):
-        X = np.linalg.solve(Mg, M - Mg)
-        t = np.trace(X, axis1=1, axis2=2).imag
-        err = np.sum(np.abs(X) ** 2, axis=(1, 2)) / (2 * (1 - qg))
-        p = t + np.angle(np.linalg.slogdet(M)[0] * np.conj(sm) * np.exp(-1j * t))
-        j = np.flatnonzero(~(err < 0.75 * np.pi))
-        if j.size:
-            p[j] = np.sum(np.angle(np.linalg.eigvals(X[j] + np.eye(n))), axis=1)
-        ph += sgn * p
-    return ph
+    else:
+        Mm = _n_scaled(cm, m, l1, l2)
+    ok = np.zeros(K, bool)
+    phase = np.zeros(K)
+    if n == 0:
+        return np.ones(K, bool), phase, np.zeros(K), l1, l2
+    r = 0.5 * np.abs(b - a)
+    fin = np.all(np.isfinite(Mm), axis=(1, 2))
+    Mm[~fin] = np.eye(n)
+    s = np.linalg.svd(Mm, compute_uv=False)
+    s_lo = s[:, -1] - _ROUND_C * n * _EPS * s[:, 0]
+    Lr, Ln, Dn = _segment_bound(cm, m, r, l1, l2)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        pos = fin & (s_lo > 0)
+        q = np.where(pos, Lr / s_lo, np.inf)
+        p = np.where(pos, Ln / s_lo, np.inf)
+        # ‖X‖₂ ≤ q ≤ 1/2 on the segment, X(λ) = (D1N(m)D2)⁻¹ D1(N(λ) − N(m))D2: N(λ) ≠ 0 there, and
+        # the phase change from m to λ is Σ_j Arg(1 + x_j), x_j the eigenvalues of X(λ), so
+        # |it| ≤ Σ_j arcsin|x_j| ≤ (arcsin q / q)·Σ_j|x_j| ≤ (arcsin q / q)·p (arcsin convex; Weyl:
+        # Σ_j|x_j| ≤ ‖X‖_* ≤ ‖(D1N(m)D2)⁻¹‖₂‖ΔN‖_*). Twice that below 3π/4 (π, less a rounding margin):
+        # the principal angle of det N(b)/det N(a) is the phase change. Otherwise the segment is cut
+        # into k pieces on each of which the phase moves less than 3π/4: |d arg det N/dλ| =
+        # |tr((D1N(λ)D2)⁻¹ D1N′(λ)D2)| ≤ ‖D1N′D2‖_* / ((1 − q) σ_min) ≤ Dn / ((1 − q) σ_lo)
+        gain = np.where(q > 0, np.arcsin(np.minimum(q, 1.0)) / np.where(q > 0, q, 1.0), 1.0)
+        easy = 2 * gain * p < 0.75 * np.pi
+        rate = np.where(pos, Dn / ((1 - np.minimum(q, 0.99)) * s_lo), np.inf)
+        k = np.where(easy, 1.0, np.ceil(2 * r * rate / (0.75 * np.pi)))
+    good = fin & (q <= _Q_MAX) & (k <= _MAX_PIECES)
+    idx = np.flatnonzero(good)
+    if idx.size:
+        kk = k[idx].astype(int)
+        first = np.cumsum(kk + 1) - (kk + 1)            # each segment's first sample: k + 1 samples each
+        seg = np.repeat(np.arange(idx.size), kk + 1)
+        t = (np.arange(seg.size) - first[seg]) / kk[seg]
+        gi = idx[seg]
+        lam = a[gi] + (b[gi] - a[gi]) * t
+        # arg det(D1 N D2) = arg det N for any positive D1, D2: a sample shared by two segments (the end
+        # of one, the start of the next) is evaluated once, with the first one's scalings
+        new = np.ones(lam.size, bool)
+        new[first[1:]] = lam[first[1:]] != lam[first[1:] - 1]
+        sg = np.empty(lam.size, complex)
+        sg[new] = np.linalg.slogdet(_n_scaled(cm, lam[new], l1[gi[new]], l2[gi[new]]))[0]
+        src = np.maximum.accumulate(np.where(new, np.arange(lam.size), 0))
+        sg = sg[src]
+        d = np.angle(sg[1:] * np.conj(sg[:-1]))
+        d[first[1:] - 1] = 0.0                          # the step from one segment's end to the next start
+        ph = np.add.reduceat(d, first)
+        fine = np.isfinite(ph)
+        ok[idx[fine]] = True
+        phase[idx[fine]] = ph[fine]
+    return ok, phase, np.where(good | (q > _Q_MAX), q, 2 * _Q_MAX), l1, l2
 
 
 def _validated_phase(cm, pts, max_segments):
     """The continuous phase change of det N along the polyline pts, each
     segment proved free of zeros (see :func:`lpre_sym.certificate.stability`
-    for the lemma); a segment that cannot be verified is halved, up to
-    ``max_segments`` segments in all.
+    for the lemma); a segment that cannot be verified is cut (about in
+    proportion to its contraction bound), its pieces keeping its scalings, up
+    to ``max_segments`` segments in all.
 
     Returns (phase, segments, ok, where): ``ok`` False when a segment shrank
     to rounding size (a root on the path) or the budget ran out, ``where``
@@ -999,26 +1012,30 @@ def _validated_phase(cm, pts, max_segments):
     a, b = pts[:-1], pts[1:]
     scale = max(1.0, float(np.max(np.abs(pts)))) if pts.size else 1.0
     total, done = 0.0, 0
+    l1 = l2 = None
+    chunk = max(1, int(1_000_000 // max(1, (cm.nx + cm.nd) ** 2)))
     while a.size:
-        ok, ph, q = _verify_segments(cm, a, b)
+        res = [_verify_segments(cm, a[i:i + chunk], b[i:i + chunk],
+                                None if l1 is None else l1[i:i + chunk], None if l2 is None else l2[i:i + chunk])
+               for i in range(0, a.size, chunk)]
+        ok, ph, q, l1, l2 = (np.concatenate(v) for v in zip(*res))
         total += float(np.sum(ph[ok]))
         done += int(np.sum(ok))
-        a, b, q = a[~ok], b[~ok], q[~ok]
+        a, b, q, l1, l2 = a[~ok], b[~ok], q[~ok], l1[~ok], l2[~ok]
         if not a.size:
             break
-        # q grows about linearly with the length: cut into about 1.2 q/_Q_MAX pieces (2 to 64), so few
-        # pieces fail again
+        # q grows about linearly with the length: cut into about 1.2 q/_Q_MAX pieces (2 to 64)
         with np.errstate(invalid="ignore"):
-            k = np.clip(np.ceil(1.2 * np.nan_to_num(q, nan=np.inf, posinf=1e9) / _Q_MAX), 2, 64).astype(int)
+            k = np.clip(np.ceil(1.2 * np.nan_to_num(q, nan=1e9, posinf=1e9) / _Q_MAX), 2, 64).astype(int)
         tiny = np.abs(b - a) < 1e-12 * scale
         if np.any(tiny) or done + int(np.sum(k)) > max_segments:
             j = int(np.argmax(tiny)) if np.any(tiny) else 0
             return total, done + a.size, False, complex(0.5 * (a[j] + b[j]))
         seg = np.repeat(np.arange(a.size), k)
-        first = np.repeat(np.cumsum(k) - k, k)
-        t = np.arange(seg.size) - first
+        t = np.arange(seg.size) - np.repeat(np.cumsum(k) - k, k)
         kk = k[seg]
         a, b = a[seg] + (b[seg] - a[seg]) * (t / kk), a[seg] + (b[seg] - a[seg]) * ((t + 1) / kk)
+        l1, l2 = l1[seg], l2[seg]
     return total, done, True, None
 
 

@@ -8,6 +8,7 @@ is right."""
 
 import importlib
 import math
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -62,7 +63,7 @@ def test_lemma_bound_is_above_the_true_norm(seed):
     for scal in ("equilibrated", "random"):
         if scal == "random":
             l1r, l2r = rng.normal(scale=3, size=(K, n)), rng.normal(scale=3, size=(K, n))
-        Lr, Ln = sp._segment_bound(cm, m, r, l1r, l2r)
+        Lr, Ln, Dn = sp._segment_bound(cm, m, r, l1r, l2r)
         worst = 0.0
         for j in range(K):
             D1, D2 = np.diag(np.exp(l1r[j])), np.diag(np.exp(l2r[j]))
@@ -79,6 +80,9 @@ def test_lemma_bound_is_above_the_true_norm(seed):
                 two, nuc = np.linalg.norm(dN, 2), np.linalg.norm(dN, "nuc")
                 assert two <= Lr[j] * (1 + 1e-12), (scal, j, two, Lr[j])
                 assert nuc <= Ln[j] * (1 + 1e-12), (scal, j, nuc, Ln[j])
+                E = np.diag(cm.taus * np.exp(-lam * cm.taus))        # N′(λ) = [[I, 0], [τE Ex, τE Ed]]
+                dN1 = np.block([[np.eye(cm.nx), np.zeros((cm.nx, cm.nd))], [E @ cm.Ex, E @ cm.Ed]])
+                assert np.linalg.norm(D1 @ dN1 @ D2, "nuc") <= Dn[j] * (1 + 1e-12)
                 worst = max(worst, two / Lr[j])
         assert worst > 0.2       # and the bound is not vacuous
 
@@ -90,7 +94,7 @@ def test_verified_segments_are_root_free_and_their_phase_is_exact(seed):
     K = 40
     a = rng.uniform(-3, 3, K) + 1j * rng.uniform(0, 12, K)
     b = a + 10.0 ** rng.uniform(-2.5, -0.5, K) * np.exp(2j * np.pi * rng.uniform(0, 1, K))
-    ok, phase, q = sp._verify_segments(cm, a, b)
+    ok, phase, q, _, _ = sp._verify_segments(cm, a, b)
     assert ok.sum() >= 5
     assert np.all(q[ok] <= 0.5)
     for j in np.flatnonzero(ok)[:12]:
@@ -259,3 +263,12 @@ def test_bundled_lpre_model_certifies_validated():
     cert = ls.stability(eng)
     assert cert.stable and cert.details["validated"] is True and cert.details["segments"] > 0
     assert "validated argument principle" in str(cert)
+
+
+def test_documented_limit_is_the_code_s():
+    import lpre_sym.certificate as cert_mod
+    n = sp._VALIDATE_MAX_N
+    assert f"more than\n{n} unknowns" in cert_mod.__doc__
+    assert f"more than {n} unknowns" in " ".join(ls.stability.__doc__.split())
+    page = (Path(__file__).resolve().parents[1] / "docs" / "spectra.rst").read_text(encoding="utf-8")
+    assert f"more than {n} unknowns" in " ".join(page.split())
