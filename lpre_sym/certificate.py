@@ -139,7 +139,11 @@ class StabilityCertificate:
         True when ``roots`` is every root of the half-plane.
     details : dict
         ``rho_neutral`` (ρ(e^{μτ}|Ed|)), ``center``/``radius`` of the disc,
-        ``box`` (the counted rectangle), ``contour_points``, ``seeds``.
+        ``box`` (the counted rectangle), ``contour_points`` (samples and
+        verified segments), ``seeds``, ``validated`` (True when every count
+        the verdict rests on was validated segment by segment, or none was
+        needed; see the module docstring) and ``segments`` (how many
+        contour segments were verified).
     """
 
     stable: bool

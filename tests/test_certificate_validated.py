@@ -272,3 +272,10 @@ def test_documented_limit_is_the_code_s():
     assert f"more than {n} unknowns" in " ".join(ls.stability.__doc__.split())
     page = (Path(__file__).resolve().parents[1] / "docs" / "spectra.rst").read_text(encoding="utf-8")
     assert f"more than {n} unknowns" in " ".join(page.split())
+
+
+@pytest.mark.parametrize("bad", ["yes", 1, None])
+def test_validate_must_be_a_bool(bad):
+    from lpre_sym.errors import SpecError
+    with pytest.raises(SpecError, match="`validate`"):
+        ls.stability(scalar(-1.0, -0.5, 1.0), validate=bad)
