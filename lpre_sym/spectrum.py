@@ -941,15 +941,15 @@ def _verify_segments(cm, a, b, l1=None, l2=None):
     """
     n = cm.nx + cm.nd
     K = a.size
+    ok = np.zeros(K, bool)
+    phase = np.zeros(K)
+    if n == 0:                          # det N ≡ 1
+        return np.ones(K, bool), phase, np.zeros(K), np.zeros((K, 0)), np.zeros((K, 0))
     m = 0.5 * (a + b)
     if l1 is None:
         l1, l2, Mm = _scalings(cm, m)
     else:
         Mm = _n_scaled(cm, m, l1, l2)
-    ok = np.zeros(K, bool)
-    phase = np.zeros(K)
-    if n == 0:
-        return np.ones(K, bool), phase, np.zeros(K), l1, l2
     r = 0.5 * np.abs(b - a)
     fin = np.all(np.isfinite(Mm), axis=(1, 2))
     Mm[~fin] = np.eye(n)
