@@ -44,13 +44,52 @@ margin) |E(λ)| ≤ Q = diag(e^{μτ_k}) entrywise.
 The count
 ---------
 The rectangle's boundary (left edge at Re λ = −μ − ε, ε = 1e-9·max(1, |μ|))
-is followed adaptively by the argument principle on det of the reduced
-characteristic matrix (see :mod:`lpre_sym.spectrum`); the count is the
-number of roots with Re λ > −μ − ε, conjugates and multiplicities included.
-A root within ε left of the line counts as on it (conservative: a marginal
-root makes the verdict "not stable"). A count above zero is matched by
-finding every root (seeds, Newton, the completeness check of
-:func:`lpre_sym.spectrum.exact_spectrum`); a mismatch raises.
+is followed by the argument principle on Δ(λ) = det N(λ),
+
+    N(λ) = [[λI − A0, −F], [−E(λ)Ex, I − E(λ)Ed]],
+
+the (x, d) characteristic matrix above (retarded and neutral systems
+alike); the count is the number of roots with Re λ > −μ − ε, conjugates and
+multiplicities included. A root within ε left of the line counts as on it
+(conservative: a marginal root makes the verdict "not stable").
+
+The count is *validated*: the polyline of the adaptive sampling (see
+:mod:`lpre_sym.spectrum`) is checked segment by segment, and a segment
+that fails is cut and checked again. On a segment with midpoint m and
+half-length r, take constant positive diagonal scalings D1 (rows: delay row
+k by its largest term at m, then equilibration) and D2 (columns); they
+change neither the zeros nor the phase. For |λ − m| ≤ r, with
+|e^{−λτ} − e^{−mτ}| ≤ |e^{−mτ}|(e^{rτ} − 1),
+
+    ‖D1(N(λ) − N(m))D2‖₂² ≤ (r·max_i d1_i d2_i)²
+        + Σ_k ((e^{rτ_k} − 1)·d1_k|e^{−mτ_k}|·‖[Ex_k, Ed_k]D2‖)² = Lr²
+
+(the state rows differ by (λ − m)I, delay row k by a multiple of
+[Ex_k, Ed_k]). If q = Lr/σ_min(D1N(m)D2) ≤ 1/2, then
+X(λ) = (D1N(m)D2)⁻¹D1(N(λ) − N(m))D2 has ‖X‖₂ ≤ q < 1 on the segment: N is
+nonsingular there, and the phase change of Δ from m to λ is Σ_j Arg(1 + x_j),
+x_j the eigenvalues of X(λ), of modulus ≤ q. It is at most
+(arcsin q/q)·‖X‖_* ≤ (arcsin q/q)·Ln/σ_min (Ln the same bound on the nuclear
+norm); when twice that is below 3π/4 the principal angle of Δ(b)/Δ(a) is
+the exact phase change along the segment [a, b]. Otherwise the segment is
+sampled so that the phase moves by less than 3π/4 between samples, from
+|d arg Δ/dλ| ≤ ‖D1N′D2‖_*/((1 − q)σ_min). Counts use the mirror symmetry
+Δ(λ̄) = conj Δ(λ) (real A0, F, Ex, Ed): the lower half of the boundary is
+the mirror of the upper half, root-free with the opposite phase change
+traversed the other way, so the count is the upper half's phase change
+divided by π; it must be within 1e-6 of an integer.
+
+Rounding: σ_min is lowered by 16·n·ε·σ_max (a backward-error bound of the
+SVD and of the matrix entries, n = n_x + n_d) and the bounds are rounded up;
+the certificate is validated up to that rounding margin for the reduced
+matrices as computed — it is not interval arithmetic. Models with more than
+60 unknowns n_x + n_d keep the adaptive count alone (an O(n³) SVD per
+segment, thousands of segments: minutes at n = 100), and their certificate
+says "not validated" (``details["validated"]``).
+
+A count above zero is matched by finding every root (seeds, Newton, the
+completeness check of :func:`lpre_sym.spectrum.exact_spectrum`); a mismatch
+raises.
 """
 
 from __future__ import annotations
@@ -64,6 +103,7 @@ import numpy as np
 from .errors import SpectrumError
 from .errors import check_int
 from .linear import DelayedLinearization, delayed_linearization
+from . import spectrum as _spectrum
 from .spectrum import (_Det, _Search, _check_box_budget, _check_float, _region, _seeds, re_bound)
 
 __all__ = ["stability", "StabilityCertificate"]
@@ -99,7 +139,11 @@ class StabilityCertificate:
         True when ``roots`` is every root of the half-plane.
     details : dict
         ``rho_neutral`` (ρ(e^{μτ}|Ed|)), ``center``/``radius`` of the disc,
-        ``box`` (the counted rectangle), ``contour_points``, ``seeds``.
+        ``box`` (the counted rectangle), ``contour_points`` (samples and
+        verified segments), ``seeds``, ``validated`` (True when every count
+        the verdict rests on was validated segment by segment, or none was
+        needed; see the module docstring) and ``segments`` (how many
+        contour segments were verified).
     """
 
     stable: bool
@@ -143,7 +187,7 @@ class StabilityCertificate:
 
 
 def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
-              max_points: int = 200_000) -> StabilityCertificate:
+              max_points: int = 200_000, validate: bool = True) -> StabilityCertificate:
     """Whether any characteristic root of the exact delay system has Re λ ≥ −margin — certified.
 
     A verdict on the whole half-plane, not on a frequency band: every root
@@ -163,7 +207,12 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
     tol : float
         Newton tolerance for the roots found (relative step).
     max_points : int
-        Budget of contour points per count.
+        Budget of contour points per count (verified segments included).
+    validate : bool
+        Prove every contour segment root-free and its phase change exact
+        (see the module docstring; models with more than 60 unknowns
+        n_x + n_d are not validated either). False: the adaptive-sampling
+        count only, faster; ``details["validated"]`` and the text say so.
 
     Returns
     -------
@@ -199,6 +248,8 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
     if not (0 < tol < 1e-3):
         raise SpecError(f"`tol` must be in (0, 1e-3), got {tol!r}")
     max_points = check_int(max_points, "max_points", "stability", minimum=1000)
+    if not isinstance(validate, (bool, np.bool_)):
+        raise SpecError(f"`validate` must be True or False, got {validate!r}")
     dl = model if isinstance(model, DelayedLinearization) else delayed_linearization(model, op)
     if dl.system.nx == 0 and (dl.system.nz == 0 or dl.system.nd == 0):
         # no state and no delayed algebraic loop: det M(λ) does not depend on λ (index 1: the algebraic
@@ -208,7 +259,7 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
                                     "does not depend on "
                                     "λ, so it has no root anywhere", True, dl.system.name,
                                     dict(rho_neutral=0.0, center=0.0, radius=0.0, box=None, contour_points=0,
-                                         seeds=0))
+                                         seeds=0, validated=True, segments=0))
     _check_box_budget(dl, "stability", 0.0, 0.0, max_points, "")   # the dense matrices' memory
     cm = _Det(dl)
     name = dl.system.name
@@ -217,7 +268,7 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
     edge = f"Re λ ≥ {-margin:g}" if margin else "Re λ ≥ 0"
     tau_sum = float(np.sum(cm.taus)) if cm.nd else 0.0
     if not reg["ok"]:
-        return _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge)
+        return _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge, bool(validate))
     details = dict(rho_neutral=reg["rho_neutral"], center=reg["c"], radius=reg["R"])
     c = reg["c"]
     disc = (f"|λ| ≤ {reg['R']:.6g}" if c == 0 else
@@ -228,7 +279,7 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
     else:
         why = f"every root with {edge} lies in {disc}"
     if reg["empty"]:
-        details.update(box=None, contour_points=0, seeds=0)
+        details.update(box=None, contour_points=0, seeds=0, validated=True, segments=0)
         return StabilityCertificate(True, np.zeros(0, complex), float(abs(reg["c"]) + reg["R"]), 0, margin, kind, why + f", a disc that does not reach {edge}",
                                     True, name, details)
     re_lo = reg["re_lo"]
@@ -238,7 +289,7 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
     box = [re_lo, re_hi, w]
     size = math.hypot(re_hi - re_lo, w)
     h0 = min(size / 64, 0.5 / tau_sum if tau_sum > 0 else size / 64)
-    st = _Search(cm, box, size, h0, tol, max_points)
+    st = _Search(cm, box, size, h0, tol, max_points, validate=bool(validate))
     count = st.count_all()
     if count:
         st.newton(_seeds(dl, cm, box))
@@ -257,13 +308,22 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
     roots = roots[roots.real >= re_lo]
     roots = np.concatenate([roots, roots[roots.imag > 0].conj()])
     roots = roots[np.lexsort((-roots.imag, -roots.real))]
-    details.update(box=tuple(st.box), contour_points=st.points, seeds=st.n_seeds, counted=count)
+    validated = bool(st.vstats is not None and st.vstats["validated"])
+    details.update(box=tuple(st.box), contour_points=st.points, seeds=st.n_seeds, counted=count,
+                   validated=validated, segments=int(st.vstats["segments"]) if st.vstats else 0)
     bound = math.hypot(max(abs(st.box[0]), abs(st.box[1])), st.box[2])
+    if validated:
+        how = (" (validated argument principle on its boundary: every segment proved free of roots and its "
+               "phase change exact, up to a rounding margin)")
+    else:
+        why_not = ("validate=False" if not validate else
+                   f"{cm.nx + cm.nd} unknowns, more than {_spectrum._VALIDATE_MAX_N}")
+        how = f" (argument principle on its boundary by adaptive sampling, not validated: {why_not})"
     return StabilityCertificate(roots.size == 0, roots, float(bound), int(roots.size), margin, kind,
-                                why + " (argument principle on its boundary)", True, name, details)
+                                why + how, True, name, details)
 
 
-def _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge):
+def _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge, validate):
     """ρ(e^{μτ}|Ed|) ≥ 1: look for roots in a box several chain periods high."""
     rho = reg["rho_neutral"]
     tau_min = float(np.min(cm.taus))
@@ -277,7 +337,7 @@ def _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge):
     size = math.hypot(re_hi - re_lo, w)
     tau_sum = float(np.sum(cm.taus))
     h0 = min(size / 64, 0.5 / tau_sum)
-    st = _Search(cm, box, size, h0, tol, max_points)
+    st = _Search(cm, box, size, h0, tol, max_points, validate=validate)
     st.newton(_seeds(dl, cm, box))
     try:
         count = st.count_all()
@@ -304,4 +364,6 @@ def _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge):
     return StabilityCertificate(False, roots, math.inf, int(count if count >= 0 else roots.size), margin,
                                 "neutral", why, False, name,
                                 dict(rho_neutral=rho, box=tuple(st.box), contour_points=st.points,
-                                     seeds=st.n_seeds))
+                                     seeds=st.n_seeds,
+                                     validated=bool(count >= 0 and st.vstats and st.vstats["validated"]),
+                                     segments=int(st.vstats["segments"]) if st.vstats else 0))

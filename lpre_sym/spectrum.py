@@ -27,6 +27,18 @@ in a window of the complex plane in three steps:
    and narrow ones get grids of Newton starts; if the counts still differ,
    :class:`SpectrumError`.
 
+The sampled count is a heuristic: a cluster of roots near the path between
+two samples can fool it. :func:`lpre_sym.certificate.stability` therefore
+*validates* its counts (:func:`_validated_phase`): on each segment of the
+sampled path, with midpoint m, half-length r and constant positive diagonal
+scalings D1, D2 of the (x, d) characteristic matrix N(λ) (det N = Δ), an
+a-priori bound Lr ≥ ‖D1(N(λ) − N(m))D2‖₂ for |λ − m| ≤ r and
+q = Lr/σ_min(D1N(m)D2) ≤ 1/2 prove N nonsingular on the segment, and bound
+its phase change (Σ Arg(1 + x_j), |x_j| ≤ q the eigenvalues of
+(D1N(m)D2)⁻¹D1(N(λ) − N(m))D2), so the phase change is exact; a segment
+that fails is cut. The derivation and the rounding margin are in
+:mod:`lpre_sym.certificate`.
+
 Δ is the determinant of the *reduced* characteristic matrix (algebraic
 variables eliminated by the constant index-1 Schur complement), evaluated by
 :class:`_Det` in one of two forms chosen per point so that neither overflow
@@ -684,7 +696,7 @@ def _dedupe(roots, rtol=1e-8):
     return arr
 
 
-def _winding(cm, pts: np.ndarray, closed: bool, max_points: int):
+def _winding(cm, pts: np.ndarray, closed: bool, max_points: int, *, return_path: bool = False):
     """Total phase change of det M along the polyline pts, refined adaptively.
 
     A segment is halved while the phase of det M changes by more than π/4
@@ -695,7 +707,9 @@ def _winding(cm, pts: np.ndarray, closed: bool, max_points: int):
 
     Returns (phase change, points used, ok, where); ok False when a segment
     could not be resolved (a root on the path) or the point budget ran out,
-    ``where`` then the point of the path where it failed.
+    ``where`` then the point of the path where it failed. With
+    ``return_path`` the refined polyline (closed: its first point repeated
+    at the end) is appended to the tuple.
     """
     pts = np.asarray(pts, dtype=complex)
     if closed:
@@ -716,23 +730,30 @@ def _winding(cm, pts: np.ndarray, closed: bool, max_points: int):
         seglen = np.abs(pts[1:] - pts[:-1])
         bad = np.flatnonzero((np.abs(d) > _PHASE_STEP) | (np.maximum(dlg[1:], dlg[:-1]) * seglen > np.pi / 2))
         if bad.size == 0:
-            return float(np.sum(d)), pts.size, True, None
+            return (float(np.sum(d)), pts.size, True, None) + ((pts,) if return_path else ())
         tiny = seglen[bad] < 1e-11 * scale
         if np.any(tiny) or pts.size + bad.size > max_points:
             j = bad[int(np.argmax(tiny))] if np.any(tiny) else bad[0]
-            return float(np.sum(d)), pts.size, False, complex(pts[j])
+            return (float(np.sum(d)), pts.size, False, complex(pts[j])) + ((pts,) if return_path else ())
         mids = 0.5 * (pts[bad] + pts[bad + 1])
         sm, gm = evaluate(mids)
         pts = np.insert(pts, bad + 1, mids)
         sign = np.insert(sign, bad + 1, sm)
         dlg = np.insert(dlg, bad + 1, gm)
-    return float(np.sum(np.angle(sign[1:] / sign[:-1]))), pts.size, False, complex(pts[0])
+    return (float(np.sum(np.angle(sign[1:] / sign[:-1]))), pts.size, False, complex(pts[0])) \
+        + ((pts,) if return_path else ())
 
 
-def _count_box(cm, re_lo, re_hi, w, h0, max_points):
+def _count_box(cm, re_lo, re_hi, w, h0, max_points, validate=None):
     """Roots (with multiplicity) in re_lo < Re < re_hi, |Im| < w, by the
     argument principle on the upper half of the boundary (mirror symmetry).
-    Returns (count, points, ok, where): ``where`` names the failed edge."""
+    Returns (count, points, ok, where): ``where`` names the failed edge.
+
+    ``validate``: a dict of statistics; then (for at most
+    ``_VALIDATE_MAX_N`` unknowns) the polyline of :func:`_winding` is
+    verified segment by segment by :func:`_validated_phase` and the count is
+    the verified phase sum (``ok`` False unless it is within 1e-6 of an
+    integer); ``validate["validated"]`` is set False when it was not done."""
     def edge(a, b, h):
         n = max(8, int(math.ceil(abs(b - a) / h)))
         if n <= 2000:
@@ -756,7 +777,19 @@ def _count_box(cm, re_lo, re_hi, w, h0, max_points):
         top.insert(0, xs[:-1] + 1j * w)
     pts = np.concatenate([edge(complex(re_hi, 0), complex(re_hi, w), h0 if re_hi < 0 else max(h0, w / 64))]
                          + top + [edge(complex(re_lo, w), complex(re_lo, 0), h0), [complex(re_lo, 0)]])
-    dphi, used, ok, where = _winding(cm, pts, False, max_points)
+    check = validate is not None and _validatable(cm)
+    if validate is not None and not check:
+        validate["validated"] = False
+    if check:
+        dphi, used, ok, where, path = _winding(cm, pts, False, max_points, return_path=True)
+        if ok:
+            dphi, segs, ok, where = _validated_phase(cm, path, max(1, max_points - used))
+            validate["segments"] = validate.get("segments", 0) + segs
+            used += segs
+            if ok and abs(dphi / np.pi - round(dphi / np.pi)) > 1e-6:
+                ok, where = False, complex(re_lo, 0.0)
+    else:
+        dphi, used, ok, where = _winding(cm, pts, False, max_points)
     if where is not None:
         scale = max(1.0, abs(re_lo), abs(re_hi), w)
         if abs(where.real - re_lo) <= 1e-9 * scale:
@@ -768,8 +801,10 @@ def _count_box(cm, re_lo, re_hi, w, h0, max_points):
     return dphi / np.pi, used, ok, where
 
 
-def _multiplicity(cm, roots, max_points):
-    """Winding number of det M on a small circle around each root."""
+def _multiplicity(cm, roots, max_points, validate=False):
+    """Winding number of det M on a small circle around each root (with
+    ``validate``, verified by :func:`_validated_phase` where that succeeds;
+    the heuristic winding number otherwise)."""
     if roots.size == 0:
         return np.zeros(0, int)
     allr = np.concatenate([roots, roots.conj()])
@@ -783,10 +818,225 @@ def _multiplicity(cm, roots, max_points):
         if z.imag != 0:
             r = min(r, 0.5 * abs(z.imag))
         pts = z + r * np.exp(2j * np.pi * np.arange(32) / 32)
-        dphi, _, ok, _ = _winding(cm, pts, True, max_points)
+        dphi, _, ok, _, path = _winding(cm, pts, True, max_points, return_path=True)
+        if ok and validate and _validatable(cm):
+            vphi, _, vok, _ = _validated_phase(cm, path, max_points)
+            if vok and abs(vphi / (2 * np.pi) - round(vphi / (2 * np.pi))) <= 1e-6:
+                dphi = vphi
         if ok:
             mult[i] = max(1, int(round(dphi / (2 * np.pi))))
     return mult
+
+
+# ---------------------------------------------------------------------------
+# the validated count: a proof per contour segment
+# ---------------------------------------------------------------------------
+
+_VALIDATE_MAX_N = 60    # n_x + n_d above which counts are not validated (an SVD per segment, O(n³))
+_Q_MAX = 0.5            # a segment is verified when ‖X‖₂ ≤ q ≤ 1/2 on it
+_ROUND_C = 16.0         # rounding margin: σ_min is lowered by _ROUND_C·n·ε·σ_max
+_EPS = float(np.finfo(float).eps)
+
+
+def _validatable(cm) -> bool:
+    """Whether counts on ``cm`` are validated (n_x + n_d ≤ _VALIDATE_MAX_N)."""
+    return cm.nx + cm.nd <= _VALIDATE_MAX_N
+
+
+def _n_scaled(cm, lam, l1, l2):
+    """D1 N(λ) D2 (batched over λ, shape (K, n, n)) for D1 = diag(e^{l1}), D2 = diag(e^{l2}),
+    N(λ) = [[λI − A0, −F], [−E(λ)Ex, I − E(λ)Ed]] the (x, d) characteristic matrix.
+    The delay rows' factor d1_k e^{−λτ_k} is formed in the log domain (no overflow)."""
+    nx, nd = cm.nx, cm.nd
+    lam = np.asarray(lam, dtype=complex)
+    c2 = np.exp(l2)
+    N = np.empty((lam.size, nx + nd, nx + nd), complex)
+    r1 = np.exp(l1[:, :nx])
+    N[:, :nx, :] = -np.hstack([cm.A0, cm.F])[None] * (r1[:, :, None] * c2[:, None, :])
+    ix = np.arange(nx)
+    N[:, ix, ix] += lam[:, None] * r1 * c2[:, :nx]
+    if nd:
+        e = np.exp(l1[:, nx:] - lam[:, None] * cm.taus[None, :])       # d1_k e^{−λτ_k}
+        N[:, nx:, :] = -e[:, :, None] * (np.hstack([cm.Ex, cm.Ed])[None] * c2[:, None, :])
+        kd = nx + np.arange(nd)
+        N[:, kd, kd] += np.exp(l1[:, nx:]) * c2[:, nx:]
+    return N
+
+
+def _scalings(cm, m):
+    """Log row and column scalings (l1, l2), positive constants chosen at the midpoints m, and
+    D1 N(m) D2: the delay rows by their largest term (e^{−Re m τ_k}·max|[Ex_k, Ed_k]|, or 1), then
+    two passes of row/column equilibration (the factors are kept exactly, as logs)."""
+    nx, nd = cm.nx, cm.nd
+    n = nx + nd
+    K = m.size
+    l1, l2 = np.zeros((K, n)), np.zeros((K, n))
+    if nd:
+        u = np.max(np.abs(np.hstack([cm.Ex, cm.Ed])), axis=1)
+        with np.errstate(divide="ignore"):
+            lu = np.where(u > 0, np.log(np.where(u > 0, u, 1.0)), -np.inf)
+        l1[:, nx:] = -np.maximum(-m.real[:, None] * cm.taus[None, :] + lu[None, :], 0.0)
+    M = _n_scaled(cm, m, l1, l2)
+    a = np.abs(M)
+    R, C = np.ones((K, n)), np.ones((K, n))
+    for _ in range(2):
+        rs = np.max(a, axis=2)
+        rs = np.where((rs > 0) & np.isfinite(rs), rs, 1.0)
+        a /= rs[:, :, None]
+        cs = np.max(a, axis=1)
+        cs = np.where((cs > 0) & np.isfinite(cs), cs, 1.0)
+        a /= cs[:, None, :]
+        R *= rs
+        C *= cs
+    l1 -= np.log(R)
+    l2 -= np.log(C)
+    M /= R[:, :, None]
+    M /= C[:, None, :]
+    return l1, l2, M
+
+
+def _segment_bound(cm, m, r, l1, l2):
+    """Bounds on the segment |λ − m| ≤ r (batched), for ΔN = D1 (N(λ) − N(m)) D2:
+
+    * Lr ≥ ‖ΔN‖₂, from ‖[A; B]‖₂² ≤ ‖A‖₂² + ‖B‖_F²: the state rows differ
+      by (λ − m)·I (a diagonal: norm ≤ r·max_i d1_i d2_i), delay row k by
+      (e^{−λτ_k} − e^{−mτ_k})[Ex_k, Ed_k], |e^{−λτ} − e^{−mτ}| ≤ |e^{−mτ}|(e^{rτ} − 1);
+    * Ln ≥ ‖ΔN‖_* (nuclear norm), the same parts: r Σ_i d1_i d2_i + Σ_k of the rows' norms;
+    * Dn ≥ ‖D1 N′(λ) D2‖_*: Σ_i d1_i d2_i + Σ_k τ_k e^{rτ_k} d1_k |e^{−mτ_k}| ‖[Ex_k, Ed_k] D2‖.
+    """
+    nx, nd = cm.nx, cm.nd
+    sq, nuc, der = np.zeros(m.size), np.zeros(m.size), np.zeros(m.size)
+    if nx:
+        dd = np.exp(l1[:, :nx] + l2[:, :nx])
+        sq += (r * np.max(dd, axis=1)) ** 2
+        nuc += r * np.sum(dd, axis=1)
+        der += np.sum(dd, axis=1)
+    if nd:
+        W = np.hstack([cm.Ex, cm.Ed])                                   # (nd, n)
+        u = np.sqrt(np.einsum("kj,nj->nk", W * W, np.exp(2 * l2)))     # ‖[Ex_k, Ed_k] D2‖
+        with np.errstate(over="ignore", invalid="ignore"):
+            rt = r[:, None] * cm.taus[None, :]
+            g = np.exp(l1[:, nx:] - m.real[:, None] * cm.taus[None, :]) * u     # d1_k |e^{−mτ_k}| ‖·‖
+            c = np.expm1(rt) * g
+            sq += np.sum(c * c, axis=1)
+            nuc += np.sum(c, axis=1)
+            der += np.sum(cm.taus[None, :] * np.exp(rt) * g, axis=1)
+    out = []
+    with np.errstate(invalid="ignore"):
+        for v in (np.sqrt(sq), nuc, der):
+            v = v * (1 + 1e-10)                                          # the rounding of these sums
+            out.append(np.where(np.isfinite(v), v, np.inf))
+    return tuple(out)
+
+
+_MAX_PIECES = 16        # most phase samples inside one verified segment (more: the segment is split)
+
+
+def _verify_segments(cm, a, b, l1=None, l2=None):
+    """Verify the segments [a_j, b_j] (batched), with scalings (l1, l2) given or chosen at the midpoints.
+
+    Returns (ok, phase, q, l1, l2): ``ok`` where det N ≠ 0 on the whole
+    segment is proved, ``phase`` there the exact continuous phase change of
+    det N from a_j to b_j, ``q`` the contraction found (inf: none).
+    """
+    n = cm.nx + cm.nd
+    K = a.size
+    ok = np.zeros(K, bool)
+    phase = np.zeros(K)
+    if n == 0:                          # det N ≡ 1
+        return np.ones(K, bool), phase, np.zeros(K), np.zeros((K, 0)), np.zeros((K, 0))
+    m = 0.5 * (a + b)
+    if l1 is None:
+        l1, l2, Mm = _scalings(cm, m)
+    else:
+        Mm = _n_scaled(cm, m, l1, l2)
+    r = 0.5 * np.abs(b - a)
+    fin = np.all(np.isfinite(Mm), axis=(1, 2))
+    Mm[~fin] = np.eye(n)
+    s = np.linalg.svd(Mm, compute_uv=False)
+    s_lo = s[:, -1] - _ROUND_C * n * _EPS * s[:, 0]
+    Lr, Ln, Dn = _segment_bound(cm, m, r, l1, l2)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        pos = fin & (s_lo > 0)
+        q = np.where(pos, Lr / s_lo, np.inf)
+        p = np.where(pos, Ln / s_lo, np.inf)
+        # ‖X‖₂ ≤ q ≤ 1/2 on the segment, X(λ) = (D1N(m)D2)⁻¹ D1(N(λ) − N(m))D2: N(λ) ≠ 0 there, and
+        # the phase change from m to λ is Σ_j Arg(1 + x_j), x_j the eigenvalues of X(λ), so
+        # |it| ≤ Σ_j arcsin|x_j| ≤ (arcsin q / q)·Σ_j|x_j| ≤ (arcsin q / q)·p (arcsin convex; Weyl:
+        # Σ_j|x_j| ≤ ‖X‖_* ≤ ‖(D1N(m)D2)⁻¹‖₂‖ΔN‖_*). Twice that below 3π/4 (π, less a rounding margin):
+        # the principal angle of det N(b)/det N(a) is the phase change. Otherwise the segment is cut
+        # into k pieces on each of which the phase moves less than 3π/4: |d arg det N/dλ| =
+        # |tr((D1N(λ)D2)⁻¹ D1N′(λ)D2)| ≤ ‖D1N′D2‖_* / ((1 − q) σ_min) ≤ Dn / ((1 − q) σ_lo)
+        gain = np.where(q > 0, np.arcsin(np.minimum(q, 1.0)) / np.where(q > 0, q, 1.0), 1.0)
+        easy = 2 * gain * p < 0.75 * np.pi
+        rate = np.where(pos, Dn / ((1 - np.minimum(q, 0.99)) * s_lo), np.inf)
+        k = np.where(easy, 1.0, np.ceil(2 * r * rate / (0.75 * np.pi)))
+    good = fin & (q <= _Q_MAX) & (k <= _MAX_PIECES)
+    idx = np.flatnonzero(good)
+    if idx.size:
+        kk = k[idx].astype(int)
+        first = np.cumsum(kk + 1) - (kk + 1)            # each segment's first sample: k + 1 samples each
+        seg = np.repeat(np.arange(idx.size), kk + 1)
+        t = (np.arange(seg.size) - first[seg]) / kk[seg]
+        gi = idx[seg]
+        lam = a[gi] + (b[gi] - a[gi]) * t
+        # arg det(D1 N D2) = arg det N for any positive D1, D2: a sample shared by two segments (the end
+        # of one, the start of the next) is evaluated once, with the first one's scalings
+        new = np.ones(lam.size, bool)
+        new[first[1:]] = lam[first[1:]] != lam[first[1:] - 1]
+        sg = np.empty(lam.size, complex)
+        sg[new] = np.linalg.slogdet(_n_scaled(cm, lam[new], l1[gi[new]], l2[gi[new]]))[0]
+        src = np.maximum.accumulate(np.where(new, np.arange(lam.size), 0))
+        sg = sg[src]
+        d = np.angle(sg[1:] * np.conj(sg[:-1]))
+        d[first[1:] - 1] = 0.0                          # the step from one segment's end to the next start
+        ph = np.add.reduceat(d, first)
+        fine = np.isfinite(ph)
+        ok[idx[fine]] = True
+        phase[idx[fine]] = ph[fine]
+    return ok, phase, np.where(good | (q > _Q_MAX), q, 2 * _Q_MAX), l1, l2
+
+
+def _validated_phase(cm, pts, max_segments):
+    """The continuous phase change of det N along the polyline pts, each
+    segment proved free of zeros (see :func:`lpre_sym.certificate.stability`
+    for the lemma); a segment that cannot be verified is cut (about in
+    proportion to its contraction bound), its pieces keeping its scalings, up
+    to ``max_segments`` segments in all.
+
+    Returns (phase, segments, ok, where): ``ok`` False when a segment shrank
+    to rounding size (a root on the path) or the budget ran out, ``where``
+    then a point of the unverified segment.
+    """
+    pts = np.asarray(pts, dtype=complex)
+    a, b = pts[:-1], pts[1:]
+    scale = max(1.0, float(np.max(np.abs(pts)))) if pts.size else 1.0
+    total, done = 0.0, 0
+    l1 = l2 = None
+    chunk = max(1, int(1_000_000 // max(1, (cm.nx + cm.nd) ** 2)))
+    while a.size:
+        res = [_verify_segments(cm, a[i:i + chunk], b[i:i + chunk],
+                                None if l1 is None else l1[i:i + chunk], None if l2 is None else l2[i:i + chunk])
+               for i in range(0, a.size, chunk)]
+        ok, ph, q, l1, l2 = (np.concatenate(v) for v in zip(*res))
+        total += float(np.sum(ph[ok]))
+        done += int(np.sum(ok))
+        a, b, q, l1, l2 = a[~ok], b[~ok], q[~ok], l1[~ok], l2[~ok]
+        if not a.size:
+            break
+        # q grows about linearly with the length: cut into about 1.2 q/_Q_MAX pieces (2 to 64)
+        with np.errstate(invalid="ignore"):
+            k = np.clip(np.ceil(1.2 * np.nan_to_num(q, nan=1e9, posinf=1e9) / _Q_MAX), 2, 64).astype(int)
+        tiny = np.abs(b - a) < 1e-12 * scale
+        if np.any(tiny) or done + int(np.sum(k)) > max_segments:
+            j = int(np.argmax(tiny)) if np.any(tiny) else 0
+            return total, done + a.size, False, complex(0.5 * (a[j] + b[j]))
+        seg = np.repeat(np.arange(a.size), k)
+        t = np.arange(seg.size) - np.repeat(np.cumsum(k) - k, k)
+        kk = k[seg]
+        a, b = a[seg] + (b[seg] - a[seg]) * (t / kk), a[seg] + (b[seg] - a[seg]) * ((t + 1) / kk)
+        l1, l2 = l1[seg], l2[seg]
+    return total, done, True, None
 
 
 # ---------------------------------------------------------------------------
@@ -994,9 +1244,11 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
 class _Search:
     """The state of one search: known roots, the counting box, statistics."""
 
-    def __init__(self, cm, box, size, h0, tol, max_points):
+    def __init__(self, cm, box, size, h0, tol, max_points, validate=False):
         self.cm, self.box, self.size, self.h0, self.tol = cm, box, size, h0, tol
         self.max_points = max_points
+        # validated counts (see _validated_phase): statistics, "validated" False once a count was not
+        self.vstats = dict(validated=True, segments=0) if validate else None
         self.roots = np.zeros(0, complex)
         self.mult = None
         self.n_seeds = 0
@@ -1039,7 +1291,7 @@ class _Search:
             re_lo = self._clear(re_lo, "re", -1)
             re_hi = self._clear(re_hi, "re", +1)
             w = self._clear(w, "im", +1)
-            c, used, ok, where = _count_box(self.cm, re_lo, re_hi, w, self.h0, self.max_points)
+            c, used, ok, where = _count_box(self.cm, re_lo, re_hi, w, self.h0, self.max_points, self.vstats)
             self.points += used
             self.n_counts += 1
             if ok:
@@ -1080,7 +1332,7 @@ class _Search:
         n = int(np.sum((weights * mult)[sel]))
         if count is not None and n < count and self.mult is None and self.roots.size:
             # a multiple root counts more than once: find multiplicities
-            self.mult = _multiplicity(self.cm, self.roots, self.max_points)
+            self.mult = _multiplicity(self.cm, self.roots, self.max_points, self.vstats is not None)
             n = int(np.sum((weights * self.mult)[sel]))
         return n
 
