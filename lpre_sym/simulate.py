@@ -51,6 +51,7 @@ __all__ = ["simulate", "SimulationResult", "inflation_check", "InflationReport",
 FIXED_METHODS = tuple(METHODS)
 ADAPTIVE_METHODS = ("merson-adaptive", "bs32-adaptive")
 INTEGRATORS = ("cvodes", "idas")
+_ALL_METHODS = FIXED_METHODS + ADAPTIVE_METHODS + INTEGRATORS
 
 # doubles of delay register carried per mapaccum chunk (hist is an accumulated output)
 _CHUNK_DOUBLES = 4_000_000
@@ -200,6 +201,7 @@ class _Input:
     traced: Any = None       # SX expression of the time symbol
     sampled: Optional[Callable] = None
     fn: Any = None
+    key: Any = None          # the traced expression's structure (memo key), None when not memoised
 
 
 def _trace(fun, tsym):
@@ -225,8 +227,10 @@ def _trace(fun, tsym):
 
 
 def _parse_inputs(s: System, inputs, start_u):
-    tsym = ca.SX.sym("t")
-    items = dict(inputs or {})
+    # one time symbol per system, so that a traced input's expression is the same from call to call
+    # and its Function (and maps) can be memoised by that expression (_traced_key)
+    tsym = s.cached("simulate.tsym", lambda: ca.SX.sym("t"))
+    items = dict(inputs) if inputs else {}
     unknown = [n for n in items if n not in s.u_names]
     if unknown:
         raise ModelError(f"inputs: {', '.join(repr(n) for n in unknown)} "
@@ -240,13 +244,48 @@ def _parse_inputs(s: System, inputs, start_u):
             if ex is not None and ex.is_constant():
                 out.append(_Input(n, const=_finite(float(ca.DM(ex)), f"input {n!r}")))
             elif ex is not None:
-                fn = ca.Function(f"u_{i}", [tsym], [ex])
-                out.append(_Input(n, traced=ex, fn=fn))
+                key = _traced_key(ex, tsym)
+                fn = (ca.Function(f"u_{i}", [tsym], [ex]) if key is None else
+                      _memo(s, "input_fn", (i, key), lambda: ca.Function(f"u_{i}", [tsym], [ex]), 32))
+                out.append(_Input(n, traced=ex, fn=fn, key=key))
             else:
                 out.append(_Input(n, sampled=v))
         else:
             out.append(_Input(n, const=_finite(v, f"input {n!r}")))
     return out, tsym
+
+
+def _traced_key(ex, tsym):
+    """The exact structure of a traced input (its serialisation), or None when it depends on another
+    symbol than ``tsym`` (then it is not memoised: CasADi reports the free symbol as before)."""
+    if not all(ca.is_equal(v, tsym) for v in ca.symvar(ex)):
+        return None
+    return ex.serialize()
+
+
+def _mapped(fn, n: int):
+    """``fn.map(n)``, memoised on the Function (a memoised input or output Function is mapped over the
+    same number of points call after call; building a map costs tens of µs)."""
+    maps = fn.__dict__.setdefault("_lpre_maps", {})
+    F = maps.get(n)
+    if F is None:
+        if len(maps) >= 8:
+            maps.pop(next(iter(maps)))
+        F = maps[n] = fn.map(n)
+    return F
+
+
+def _eval_scalar(fn, times: np.ndarray) -> np.ndarray:
+    """A scalar Function of t at every point of ``times``: its memoised map, called on numpy's memory
+    through a buffer of its own (no element-wise conversion to DM, about half the time of a plain call)."""
+    a = np.ascontiguousarray(times, dtype=float).ravel()
+    out = np.empty(a.size)
+    if a.size:
+        buf, run = _mapped(fn, a.size).buffer()
+        buf.set_arg(0, memoryview(a))
+        buf.set_res(0, memoryview(out))
+        run()
+    return out.reshape(np.shape(times))
 
 
 def _finite(v, what):
@@ -262,7 +301,7 @@ def _sample(inp: _Input, times: np.ndarray) -> np.ndarray:
     if inp.const is not None:
         return np.full(times.shape, inp.const)
     if inp.fn is not None:
-        return np.array(inp.fn.map(times.size)(times.reshape(1, -1))).reshape(times.shape)
+        return _eval_scalar(inp.fn, times)
     f = inp.sampled
     try:
         with warnings.catch_warnings():
@@ -283,8 +322,15 @@ def _u_function(s: System, ins: List[_Input], tsym, t0, t_end, dt):
     """u(t) as a CasADi Function for adaptive methods and integrators; sampled callables interpolated."""
     sampled = [i for i in ins if i.sampled is not None]
     if not sampled:
-        ex = ca.vertcat(*[ca.SX(i.const) if i.const is not None else i.traced for i in ins]) if ins else ca.SX(0, 1)
-        return ca.Function("u_of_t", [tsym], [ex]), False
+        def build():
+            ex = ca.vertcat(*[ca.SX(i.const) if i.const is not None else i.traced for i in ins]) if ins \
+                else ca.SX(0, 1)
+            return ca.Function("u_of_t", [tsym], [ex])
+        # memoised by the inputs' structure (constants by value, traced expressions by serialisation)
+        key = tuple(("c", i.const.hex()) if i.const is not None else ("x", i.key) for i in ins)
+        if any(k == ("x", None) for k in key):
+            return build(), False
+        return _memo(s, "input_u_of_t", key, build, 32), False
     grid = np.linspace(t0, t_end, max(2, int(math.ceil((t_end - t0) / dt)) + 1))
     tm = ca.MX.sym("t")
     parts = []
@@ -525,7 +571,7 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
     if delay_history not in ("dense", "register"):
         raise SpecError(f"delay_history must be 'dense' or 'register'; got {delay_history!r}")
     mname = str(method).strip().lower() if isinstance(method, str) else method
-    if not isinstance(mname, str) or mname not in FIXED_METHODS + ADAPTIVE_METHODS + INTEGRATORS:
+    if not isinstance(mname, str) or mname not in _ALL_METHODS:
         raise SpecError(f"unknown simulation method {method!r}; valid: "
                         f"{', '.join(FIXED_METHODS + ADAPTIVE_METHODS + INTEGRATORS)}")
     who = "simulate"
@@ -567,7 +613,8 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
                         "ODEs only; use method='idas'")
     x0, z0, u_start = _start(s, start)
     ins, tsym = _parse_inputs(s, inputs, u_start)
-    u0 = np.array([_sample(i, np.array([t0]))[0] for i in ins]) if ins else np.zeros(0)
+    u0 = np.array([i.const if i.const is not None else _sample(i, np.array([t0]))[0] for i in ins]) if ins \
+        else np.zeros(0)
     p = s.p0.copy()
     if t_out is not None:
         try:
@@ -584,8 +631,7 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
                             and h <= float(np.min(s.tau0)) * (1 + 1e-12)
                             and isinstance(_method(mname), ButcherTableau))
         _check_run_size(s, mname, h, t0, t_end, t_out, exact_delays)
-    names = {"states": list(s.x_names), "algebraics": list(s.z_names), "outputs": list(s.y_names),
-             "inputs": list(s.u_names)}
+    names = {kind: list(ns) for kind, ns in _names(s)}
     sampled = [i.name for i in ins if i.sampled is not None]
     if mname in FIXED_METHODS:
         if sampled:
@@ -614,6 +660,12 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         return _adaptive(s, h, ufun, x0, z0, p, t0, t_end, t_out, rtol, atol, newton_iters, newton_tol,
                          max_steps, h_min, notes, names)
     return _integrator(s, mname, h, ufun, x0, z0, p, t0, t_end, t_out, rtol, atol, notes, names)
+
+
+def _names(s: System):
+    """The result's name lists by kind (each result gets its own copies)."""
+    return s.cached("simulate.names", lambda: (("states", s.x_names), ("algebraics", s.z_names),
+                                               ("outputs", s.y_names), ("inputs", s.u_names)))
 
 
 # ---------------------------------------------------------------------------
@@ -650,6 +702,7 @@ def _cached_stepper(s, mname, h, *, step_lag, substeps, newton_iters, newton_tol
 
 
 MAX_STEPS = 10**9   # most steps of one fixed-step run
+_ALWAYS_FITS = 64 * 1024   # bytes of output below which the memory is not probed (a Python process has more)
 
 
 def _check_run_size(s, mname, h, t0, t_end, t_out, exact_delays=False):
@@ -670,6 +723,8 @@ def _check_run_size(s, mname, h, t0, t_end, t_out, exact_delays=False):
                         "adaptive method (method='merson-adaptive')")
     stored = steps + 1 if t_out is None else min(steps + 1, 2 * len(t_out))
     nbytes = 8.0 * stored * (s.nx + s.nz + s.ny + 1)
+    if nbytes <= _ALWAYS_FITS:   # (the probe reads /proc/meminfo: more than a short run's whole C loop)
+        return
     budget = memory_budget()
     if nbytes > budget:
         raise SimulationError(
@@ -751,10 +806,9 @@ def _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, s
     notes.extend(stepper.run_notes(hist_end))
 
     def build(upto):
-        vals = {}
-        for names_, arr in ((s.x_names, X), (s.z_names, Z), (s.y_names, Y)):
-            for i, n in enumerate(names_):
-                vals[n] = arr[:upto, i]
+        vals = dict(zip(s.x_names, X[:upto].T))
+        vals.update(zip(s.z_names, Z[:upto].T))
+        vals.update(zip(s.y_names, Y[:upto].T))
         for i, inp in enumerate(ins):
             vals[s.u_names[i]] = _sample(inp, t_pts[:upto])
         return vals
