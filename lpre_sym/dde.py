@@ -49,6 +49,8 @@ __all__ = ["breaking_points", "effective_delays", "DenseHistory", "check_memory"
 _SNAP = 1e-6
 # steps per mapaccum chunk (at most; the shortest delay bounds it too)
 _CHUNK_STEPS = 2000
+# bytes of history and output below which the memory is not probed (a Python process has more)
+_ALWAYS_FITS = 64 * 1024
 
 
 def breaking_points(tau, t0: float, t_end: float, levels: int) -> np.ndarray:
@@ -148,6 +150,8 @@ def check_memory(model_name: str, nd: int, tau_max: float, h: float, span: float
     pts = history_points(tau_max, h, span)
     need = 2.0 * 8.0 * (1 + 2 * nd) * pts
     out = 8.0 * n_out * per_out
+    if need + out <= _ALWAYS_FITS:   # (the probe reads /proc/meminfo: more than a short run's C loop)
+        return pts
     budget = _memory_budget()
     if need + out > budget:
         raise SimulationError(
@@ -364,6 +368,22 @@ def _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past):
     return z0, d0
 
 
+def _memo_start(s, ds, H, x0, z0, u0, udot0, p, t0, tau):
+    """:func:`_start_point` for a constant past, memoised by the start values (a repeated run from the same
+    point costs a lookup): fills ``H`` the same way; returns ``(z0, d0, the delays' constant past)``."""
+    f = lambda a: np.asarray(a, float).tobytes()  # noqa: E731
+    key = (id(ds), f(x0), f(z0), f(u0), f(udot0), f(p), float(t0))
+
+    def build():
+        Hs = DenseHistory(s.nd, t0, None, 4, 1.0)
+        zs, ds0 = _start_point(s, ds, Hs, x0, z0, u0, udot0, p, t0, tau, None)
+        return zs, ds0, s.delay_values(x0, zs, u0, p), Hs.past, Hs.T[:1].copy(), Hs.E[:1].copy(), Hs.dE[:1].copy()
+    zs, ds0, epast, past_fn, T, E, dE = _cached_few(s, "dde_start", key, build)
+    H.past = past_fn
+    H.append(T, E, dE)
+    return zs.copy(), ds0.copy(), epast
+
+
 def fixed_grid(t0: float, h: float, n_steps: int, breaks: np.ndarray):
     """The uniform grid with the breaking points inserted; returns (grid, index of each uniform point)."""
     uni = t0 + h * np.arange(n_steps + 1)
@@ -505,19 +525,10 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
     npts = check_memory(s.name, s.nd, tau_max, h, span, n_out=n_steps + 1,
                         per_out=2 * (s.nx + s.nz + s.ny) + s.nu + 2 + 6 * s.nd)   # results + the C loop's history
     ds = _dde_step(s, mname, step_lag, newton_iters, newton_tol)
-    breaks = breaking_points(effective_delays(s, tau), t0, t0 + span, int(tab.order) + 1)
-    grid, ipos = fixed_grid(t0, h, n_steps, breaks)
-    ts, hs = grid[:-1], np.diff(grid)
+    breaks, grid, ipos, ts, hs, starts, M = _cached_few(
+        s, "dde_fixed_plan", (int(tab.order), float(t0), float(h), int(n_steps)),
+        lambda: _fixed_plan(s, tau, int(tab.order), t0, h, n_steps))
     N, c, nc = hs.size, ds.c, ds.ncol
-    # chunks: the steps whose delayed values are all known at the chunk's start
-    starts = []
-    i = 0
-    while i < N:
-        j = int(np.searchsorted(grid, grid[i] + tau_min + 1e-9 * h, "right")) - 1
-        j = min(max(j, i + 1), N, i + _CHUNK_STEPS)
-        starts.append((i, j))
-        i = j
-    M = max(j - i for i, j in starts)
     F = s.cached(("dde_chunk", id(ds), M, bool(jit)), lambda: _chunk_function(ds, M, jit))
     H = DenseHistory(s.nd, t0, None, 2 * (npts + breaks.size) + M + 4, tau_max + 2 * h)
     nd, nu = s.nd, s.nu
@@ -527,10 +538,14 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
     else:
         Uall, Udall = np.zeros((N, 0)), np.zeros((N, 0))
     udot0 = _udot(sample_u, np.array([t0]), nu)[:, 0] if (nu and varying) else np.zeros(nu)
-    z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
+    epast = None
+    if past is None:
+        z0, d0, epast = _memo_start(s, ds, H, x0, z0, u0, udot0, p, t0, tau)
+    else:
+        z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
     if jit and past is None:  # the whole loop in C
         drv = s.cached(("dde_driver", id(ds)), lambda: _Driver(_packed_step(ds), s.name))
-        Xd, Zd, Od, _ = _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, s.delay_values(x0, z0, u0, p), x0, z0,
+        Xd, Zd, Od, _ = _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0,
                                     H.E[H.lo], H.dEr[H.lo], t0)
         S = Od[3 * nd].copy()
         S[~np.isfinite(S)] = 2.0
@@ -564,6 +579,28 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
         x = Xc[:, n - 1]
         z = Zc[:, n - 1] if s.nz else z
     return _finish(X, Z, Y, S, ipos, z0, d0, N, ds)
+
+
+def _fixed_plan(s, tau, order, t0, h, n_steps):
+    """What a fixed-step run's grid depends on (the delays, the method's order, t0, h, the steps), memoised:
+    the breaking points, the grid with them inserted, the uniform points' positions, the step starts and
+    lengths, and the chunks (the steps whose delayed values are all known at the chunk's start)."""
+    tau_min = float(np.min(tau))
+    breaks = breaking_points(effective_delays(s, tau), t0, t0 + n_steps * h, order + 1)
+    grid, ipos = fixed_grid(t0, h, n_steps, breaks)
+    ts, hs = grid[:-1], np.diff(grid)
+    N = hs.size
+    starts = []
+    i = 0
+    while i < N:
+        j = int(np.searchsorted(grid, grid[i] + tau_min + 1e-9 * h, "right")) - 1
+        j = min(max(j, i + 1), N, i + _CHUNK_STEPS)
+        starts.append((i, j))
+        i = j
+    M = max(j - i for i, j in starts)
+    for a in (breaks, grid, ipos, ts, hs):   # shared by the runs that hit the memo
+        a.flags.writeable = False
+    return breaks, grid, ipos, ts, hs, tuple(starts), M
 
 
 def _finish(X, Z, Y, S, ipos, z0, d0, N, ds):
@@ -651,19 +688,21 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     kk = np.repeat(np.arange(nd), nc)
     if h_min is None:
         h_min = 1e-12 * max(1.0, abs(t_end))
+    eps = 1e-13 * max(1.0, abs(t_end))
+    if jit:
+        if yu0 is None:
+            yu0 = np.array(first(t0, x0, z0, p, d0)).ravel() if s.ny + s.nu else np.zeros(0)
+        tgt = np.ascontiguousarray(t_out, dtype=float) if t_out is not None else np.zeros(0)
+        ti = int(np.searchsorted(tgt, t0 + 1e-15, "right"))   # (the output times at t0: the start point)
+        return _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, h, eps, tgt,
+                                    ti, breaks, tau, rtol, atol, tau_min, h_min, expo, max_steps, past, notes,
+                                    names)
     targets = list(t_out) if t_out is not None else []
     ts_out, xs_out, zs_out, d_out = [t0], [x0.copy()], [z0.copy()], [d0]
     t, x, z, hc = t0, x0.copy(), z0.copy(), h
     steps = rejected = newton_bad = ti = bi = 0
-    eps = 1e-13 * max(1.0, abs(t_end))
     while targets and ti < len(targets) and targets[ti] <= t0 + 1e-15:
         ti += 1
-    if jit:
-        if yu0 is None:
-            yu0 = np.array(first(t0, x0, z0, p, d0)).ravel() if s.ny + s.nu else np.zeros(0)
-        return _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, hc, eps, targets,
-                                    ti, breaks, tau, rtol, atol, tau_min, h_min, expo, max_steps, past, notes,
-                                    names)
     while t < t_end - eps:
         h_try, land = min(hc, t_end - t), t_end
         if targets and ti < len(targets) and targets[ti] - t <= h_try:
@@ -748,7 +787,11 @@ def _adaptive_step(s, ds, ufun, record=False):
     :func:`_adaptive_result` computes them; a third Function ``(t, x, z, p, d) -> [y; u]`` for the first point."""
     import hashlib
 
-    ukey = hashlib.sha256(ufun.serialize().encode()).hexdigest() if s.nu else None
+    ukey = None
+    if s.nu:   # (simulate memoises u(t) by the inputs' structure: hashed once per Function)
+        ukey = getattr(ufun, "_lpre_ukey", None)
+        if ukey is None:
+            ukey = ufun._lpre_ukey = hashlib.sha256(ufun.serialize().encode()).hexdigest()
 
     def build_record():
         step, Udf = _cached_few(s, "dde_adaptive_step", (id(ds), ukey), build)
@@ -802,13 +845,11 @@ def _adaptive_step(s, ds, ufun, record=False):
 
 
 def _cached_few(s, name, key, build, keep=8):
-    """``build()`` memoised on the system for the last ``keep`` keys (inputs and spans vary between runs)."""
-    box = s.cached(name, dict)
-    if key not in box:
-        if len(box) >= keep:
-            box.pop(next(iter(box)))
-        box[key] = build()
-    return box[key]
+    """``build()`` memoised on the system for the last ``keep`` keys (inputs and spans vary between runs):
+    the one memo of :mod:`lpre_sym.simulate` (``_memo``), dropped with the system when the model changes."""
+    from .simulate import _memo
+
+    return _memo(s, name, key, build, keep)
 
 
 def _adaptive_result(s, mname, ts, xs, zs, ds_, ufun, p, steps, rejected, per_step, h, notes, names):
@@ -836,7 +877,7 @@ def simulate_fixed(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, 
     import warnings
 
     from .errors import LpreWarning
-    from .simulate import SimulationResult, _outputs_at, _sample, _step_check
+    from .simulate import SimulationResult, _on_grid, _outputs_at, _sample, _step_check
 
     n_steps = int(math.ceil((t_end - t0) / h - 1e-9))   # (the caller notes a t_end off the grid)
     varying = any(i.const is None for i in ins)
@@ -899,7 +940,7 @@ def simulate_fixed(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, 
             status = np.where(hi > lo, worst, 0.0)
         else:
             status = np.zeros(t_out.size)
-        if not np.allclose((t_out - t0) / h, np.round((t_out - t0) / h), atol=1e-9):
+        if not _on_grid(t_out, t0, h):
             notes.append("t_out is off the step grid: values linearly interpolated between steps")
         t = t_out
     return SimulationResult(t, vals, names, cost, mname, h, notes, status, s.name)
@@ -1015,6 +1056,8 @@ class _Driver:
         so, self.lib = cached_library(f"{base}-dde", key, write_sources, (symbol,), cc=cc, flags=flags)
         self.run = getattr(self.lib, symbol)
         self.run.restype = ctypes.c_longlong if symbol == "lpre_dde_run" else ctypes.c_int
+        if symbol == "lpre_dde_run":   # the pointers as numpy's .ctypes.data (an int)
+            self.run.argtypes = [ctypes.c_longlong] + [ctypes.c_int] * 6 + [ctypes.c_void_p] * 20
         self.sz_arg = max(1, *[F.sz_arg() for F in funs])
         self.sz_res = max(1, *[F.sz_res() for F in funs])
         if symbol == "lpre_dde_adapt":  # every argument a pointer (numpy's .ctypes.data, an int)
@@ -1039,8 +1082,6 @@ class _Driver:
 
 def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0):
     """Run the compiled loop; returns (X, Z, O) as (rows, N) arrays (O: e, edot left/right, status, y)."""
-    import ctypes
-
     s = ds.system
     N, nc = hs.size, ds.ncol
     nd, nu, ny = s.nd, s.nu, s.ny
@@ -1056,10 +1097,9 @@ def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0
     ptr = np.zeros(nd * (nc + 1), dtype=np.int64)
     iw, wk = np.zeros_like(drv.iw), np.zeros_like(drv.wk)   # per run: runs in threads overlap
     arrays = [f64(ts), f64(hs), UU, f64(p), f64(tau), f64(ds.c), f64(epast), x, z, HT, HE, HDl, HDr, X, Z, O]
-    ptrs = [a.ctypes.data_as(ctypes.c_void_p) for a in arrays]
-    done = drv.run(ctypes.c_longlong(N), s.nx, s.nz, nd, nu, nc, ny, *ptrs,
-                   iw.ctypes.data_as(ctypes.c_void_p), wk.ctypes.data_as(ctypes.c_void_p),
-                   wv.ctypes.data_as(ctypes.c_void_p), ptr.ctypes.data_as(ctypes.c_void_p))
+    ptrs = [a.ctypes.data for a in arrays]
+    done = drv.run(N, s.nx, s.nz, nd, nu, nc, ny, *ptrs, iw.ctypes.data, wk.ctypes.data, wv.ctypes.data,
+                   ptr.ctypes.data)
     if done < 0:  # pragma: no cover - generated code returns 0
         raise RuntimeError("the compiled DDE step failed")
     return X.T, Z.T, O.T, int(done)
@@ -1276,9 +1316,9 @@ def _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_e
     each step that reads a callable past (its values in one vectorised call, as the Python loop does)."""
     nx, nz, nd, nc = s.nx, s.nz, s.nd, ds.ncol
     f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
-    tgt, brk = f64(targets if targets else np.zeros(0)), f64(breaks)
+    tgt, brk = f64(targets), f64(breaks)    # (targets: the output times, an array)
     x, z = f64(x0).copy(), f64(z0).copy()
-    cap = len(targets) + 1 if targets else min(max(int(max_steps), 1) + 1, 4096)
+    cap = len(tgt) + 1 if len(tgt) else min(max(int(max_steps), 1) + 1, 4096)
     ny, nu = s.ny, s.nu
     OT, OX, OZ, OYU = np.empty(cap), np.empty((cap, nx)), np.empty((cap, nz)), np.empty((cap, ny + nu))
     OT[0], OX[0], OZ[0] = t0, x, z
@@ -1293,7 +1333,7 @@ def _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_e
     ist = np.array([0, 0, 0, ti, 0, H.n, 1, 0, 0], dtype=np.int64)
     callable_past = int(past is not None and nd > 0)
     cur = np.zeros(max(1, nd * (nc + 1)), dtype=np.int64)    # the history reads' hints (C)
-    dims = np.array([nx, nz, nd, s.np_, nc, max_steps, len(targets), brk.size, H.T.size, OT.size, callable_past,
+    dims = np.array([nx, nz, nd, s.np_, nc, max_steps, len(tgt), brk.size, H.T.size, OT.size, callable_past,
                      ny + nu, _ADAPT_CHUNK], dtype=np.int64)
     arrays = [dims, prm, st, ist, x, z, f64(p), f64(tau), f64(ds.c), epast, tgt, brk, H.T, H.E, H.dE, H.dEr,
               OT, OX, OZ, OYU]
@@ -1326,10 +1366,12 @@ def _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_e
     from .simulate import SimulationResult
 
     steps, rejected, newton_bad, nout = int(ist[0]), int(ist[1]), int(ist[2]), int(ist[6])
-    vals = {}
-    for names_, arr in ((s.x_names, OX), (s.z_names, OZ), (s.y_names, OYU[:, :ny]), (s.u_names, OYU[:, ny:])):
-        for i, nm in enumerate(names_):
-            vals[nm] = arr[:nout, i].copy()
+    # one transposed copy per block: each variable a contiguous row of it
+    vals = dict(zip(s.x_names, np.ascontiguousarray(OX[:nout].T)))
+    vals.update(zip(s.z_names, np.ascontiguousarray(OZ[:nout].T)))
+    YU = np.ascontiguousarray(OYU[:nout].T)
+    vals.update(zip(s.y_names, YU[:ny]))
+    vals.update(zip(s.u_names, YU[ny:]))
     cost = {"steps": steps, "rhs_evals": ds.rhs_evals_per_step * (steps + rejected), "rejected": rejected}
 
     def result():

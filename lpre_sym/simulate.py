@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 import re
 import warnings
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Mapping, Optional
 
@@ -672,15 +673,19 @@ def _names(s: System):
 # fixed step
 # ---------------------------------------------------------------------------
 
+_MISSING = object()
+
+
 def _memo(s: System, table: str, key, build, size: int = 8):
     """``build()`` memoised on the System under ``key`` (the last ``size`` keys of ``table`` kept):
-    steppers, step checks and compiled libraries are derived from (model, method, h, options) only."""
-    from collections import OrderedDict
-
+    steppers, step checks and compiled libraries are derived from (model, method, h, options) only.
+    The memo lives on the System, which the model rebuilds when it is edited: an edited model never sees
+    a value built for its old equations or values."""
     cache = s.cached(("lru", table), OrderedDict)
-    if key in cache:
+    val = cache.get(key, _MISSING)
+    if val is not _MISSING:
         cache.move_to_end(key)
-        return cache[key]
+        return val
     val = build()
     cache[key] = val
     while len(cache) > size:
@@ -855,11 +860,19 @@ def _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, s
     t = t_pts
     if t_out is not None:
         vals = {n: np.interp(t_out, t_pts, v) for n, v in vals.items()}
-        on_grid = np.allclose((t_out - t0) / h, np.round((t_out - t0) / h), atol=1e-9)
+        on_grid = _on_grid(t_out, t0, h)
         if not on_grid:
             notes.append("t_out is off the step grid: values linearly interpolated between steps")
         t = t_out
     return SimulationResult(t, vals, names, cost, mname, h, notes, status, s.name)
+
+
+def _on_grid(t_out, t0, h) -> bool:
+    """Every output time on the step grid: ``np.allclose(k, round(k), atol=1e-9)`` for ``k = (t_out - t0) / h``
+    (finite), without allclose's generality (a tenth of its time)."""
+    k = (t_out - t0) / h
+    r = np.round(k)
+    return bool(np.all(np.abs(k - r) <= 1e-9 + 1e-5 * np.abs(r)))
 
 
 def _outputs_at(s, x, z, u, p, d):
