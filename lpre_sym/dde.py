@@ -680,8 +680,8 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     yu0 = None
     if jit:
         work, keep = drv.workspace()
-    if jit and past is None and not s.nz:   # the start point in one compiled call
-        z0, d0, yu0 = _compiled_start(drv, work, s, H, x0, z0, u0, p, t0)
+    if jit and past is None and not s.nz:   # the start point in one compiled call (memoised by its values)
+        z0, d0, yu0 = _compiled_start(drv, work, s, H, x0, z0, u0, p, t0, (id(ds), ukey))
     else:
         udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
         z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
@@ -1294,19 +1294,25 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
 """
 
 
-def _compiled_start(drv, work, s, H, x0, z0, u0, p, t0):
+def _compiled_start(drv, work, s, H, x0, z0, u0, p, t0, key=None):
     """:func:`_start_point` for a constant past without algebraic variables, and the first output row, in
-    one call of the compiled library: ``(z0, d0, [y0; u0])``."""
+    one call of the compiled library: ``(z0, d0, [y0; u0])``. With ``key`` (what the compiled step depends
+    on: the DDE step and the inputs' structure) memoised by the start values."""
     nd, ny, nu = s.nd, s.ny, s.nu
     w0 = np.concatenate([[t0], x0, z0, u0, p]).astype(float)
-    out = np.empty(3 * nd + ny + nu)
-    if drv.start(w0.ctypes.data, out.ctypes.data, *work):
-        raise RuntimeError("the compiled DDE start failed")  # pragma: no cover - generated code returns 0
+
+    def build():
+        out = np.empty(3 * nd + ny + nu)
+        if drv.start(w0.ctypes.data, out.ctypes.data, *work):
+            raise RuntimeError("the compiled DDE start failed")  # pragma: no cover - generated code returns 0
+        if not np.all(np.isfinite(out[nd:2 * nd])):
+            raise SimulationError(f"model {s.name!r}: the delayed expressions are not finite at the start point")
+        out.flags.writeable = False
+        return out
+    out = build() if key is None else _cached_few(s, "dde_compiled_start", (key, w0.tobytes()), build)
     eu, e0, ed0 = out[:nd], out[nd:2 * nd], out[2 * nd:3 * nd]
-    if not np.all(np.isfinite(e0)):
-        raise SimulationError(f"model {s.name!r}: the delayed expressions are not finite at the start point")
     H.append(np.array([t0]), e0[None, :], ed0[None, :])
-    return np.array(z0, float), eu.copy(), out[3 * nd:]
+    return np.array(z0, float), eu.copy(), out[3 * nd:].copy()
 
 
 def _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, hc, eps, targets, ti, breaks,
@@ -1315,30 +1321,40 @@ def _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_e
     and results. The C loop returns here only when the output or the history needs more room (rare), and for
     each step that reads a callable past (its values in one vectorised call, as the Python loop does)."""
     nx, nz, nd, nc = s.nx, s.nz, s.nd, ds.ncol
-    f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
-    tgt, brk = f64(targets), f64(breaks)    # (targets: the output times, an array)
-    x, z = f64(x0).copy(), f64(z0).copy()
-    cap = len(tgt) + 1 if len(tgt) else min(max(int(max_steps), 1) + 1, 4096)
+    cap = len(targets) + 1 if len(targets) else min(max(int(max_steps), 1) + 1, 4096)
     ny, nu = s.ny, s.nu
     OT, OX, OZ, OYU = np.empty(cap), np.empty((cap, nx)), np.empty((cap, nz)), np.empty((cap, ny + nu))
-    OT[0], OX[0], OZ[0] = t0, x, z
+    OT[0], OX[0], OZ[0] = t0, x0, z0
     OYU[0] = yu0
-    prm = f64([t0, t_end, eps, rtol, atol, tau_min, h_min, expo, H.window])
-    st = f64([t0, hc])
     nw = nx + nz + nd * nc + 2 * nd + s.np_ + 3
-    wv, ov = np.zeros(nw), np.zeros(nx + nz + 3 * nd + nx + 1 + ny + nu)
     nq = max(1, nd * (nc + 1))                   # the past's values a step reads at most
-    qt, qk, qv, qdv = np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq)
-    epast = f64(d0) if past is None else np.zeros(nd)      # a constant past: the delays' start values
-    ist = np.array([0, 0, 0, ti, 0, H.n, 1, 0, 0], dtype=np.int64)
-    callable_past = int(past is not None and nd > 0)
-    cur = np.zeros(max(1, nd * (nc + 1)), dtype=np.int64)    # the history reads' hints (C)
-    dims = np.array([nx, nz, nd, s.np_, nc, max_steps, len(tgt), brk.size, H.T.size, OT.size, callable_past,
-                     ny + nu, _ADAPT_CHUNK], dtype=np.int64)
-    arrays = [dims, prm, st, ist, x, z, f64(p), f64(tau), f64(ds.c), epast, tgt, brk, H.T, H.E, H.dE, H.dEr,
-              OT, OX, OZ, OYU]
-    tail = [wv, ov, qt, qk, qv, qdv, cur]
-    ptrs = [a.ctypes.data for a in arrays] + list(work[:2]) + [a.ctypes.data for a in tail] + list(work[2:])
+    # the small arguments as views of one float and one integer block: two pointers to take from numpy
+    # (each .ctypes costs a µs), the others at their offsets
+    fparts = (("prm", 9), ("st", 2), ("x", nx), ("z", nz), ("p", s.np_), ("tau", nd), ("c", nc), ("epast", nd),
+              ("tgt", len(targets)), ("brk", len(breaks)), ("wv", nw), ("ov", nx + nz + 3 * nd + nx + 1 + ny + nu),
+              ("qt", nq), ("qk", nq), ("qv", nq), ("qdv", nq))
+    fb = np.zeros(sum(n for _, n in fparts))
+    F, Fp, o, base = {}, {}, 0, fb.ctypes.data
+    for name, n in fparts:
+        F[name], Fp[name] = fb[o:o + n], base + 8 * o
+        o += n
+    F["prm"][:] = (t0, t_end, eps, rtol, atol, tau_min, h_min, expo, H.window)
+    F["st"][:] = (t0, hc)
+    F["x"][:], F["z"][:], F["p"][:], F["tau"][:], F["c"][:] = x0, z0, p, tau, ds.c
+    if past is None:
+        F["epast"][:] = d0                       # a constant past: the delays' start values
+    F["tgt"][:], F["brk"][:] = targets, breaks   # (targets: the output times, an array)
+    st, qt, qk, qv, qdv = F["st"], F["qt"], F["qk"], F["qv"], F["qdv"]
+    ncur = max(1, nd * (nc + 1))                 # the history reads' hints (C)
+    ib = np.zeros(13 + 9 + ncur, dtype=np.int64)
+    dims, ist, cur = ib[:13], ib[13:22], ib[22:]
+    ibase = ib.ctypes.data
+    dims[:] = (nx, nz, nd, s.np_, nc, max_steps, len(targets), len(breaks), H.T.size, OT.size,
+               int(past is not None and nd > 0), ny + nu, _ADAPT_CHUNK)
+    ist[:] = (0, 0, 0, ti, 0, H.n, 1, 0, 0)
+    ptrs = [ibase, Fp["prm"], Fp["st"], ibase + 8 * 13, Fp["x"], Fp["z"], Fp["p"], Fp["tau"], Fp["c"], Fp["epast"],
+            Fp["tgt"], Fp["brk"]] + [a.ctypes.data for a in (H.T, H.E, H.dE, H.dEr, OT, OX, OZ, OYU)] \
+        + list(work[:2]) + [Fp[n] for n in ("wv", "ov", "qt", "qk", "qv", "qdv")] + [ibase + 8 * 22] + list(work[2:])
     while True:
         rc = drv.run(*ptrs)
         H.n = int(ist[5])
@@ -1367,9 +1383,9 @@ def _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_e
 
     steps, rejected, newton_bad, nout = int(ist[0]), int(ist[1]), int(ist[2]), int(ist[6])
     # one transposed copy per block: each variable a contiguous row of it
-    vals = dict(zip(s.x_names, np.ascontiguousarray(OX[:nout].T)))
-    vals.update(zip(s.z_names, np.ascontiguousarray(OZ[:nout].T)))
-    YU = np.ascontiguousarray(OYU[:nout].T)
+    vals = dict(zip(s.x_names, OX[:nout].T.copy()))
+    vals.update(zip(s.z_names, OZ[:nout].T.copy()))
+    YU = OYU[:nout].T.copy()
     vals.update(zip(s.y_names, YU[:ny]))
     vals.update(zip(s.u_names, YU[ny:]))
     cost = {"steps": steps, "rhs_evals": ds.rhs_evals_per_step * (steps + rejected), "rejected": rejected}

@@ -41,7 +41,7 @@ from .errors import (
     SpecError,
     StepSizeWarning,
 )
-from .errors import UnknownNameError, _as_real, _shown, check_int, check_mapping, check_real
+from .errors import LpreError, UnknownNameError, _as_real, _shown, check_int, check_mapping, check_real
 from .methods import METHODS, ButcherTableau, method as _method, step_advice
 from .model import Model, System, _suggest
 from .stepper import Stepper, build_stepper, consistent_z
@@ -456,6 +456,20 @@ def _step_check_block(s, method_name, h, x0, z0, u0, p, idx, where):
 # the public function
 # ---------------------------------------------------------------------------
 
+def _real(v, name, *, positive=False, nonneg=False, allow_none=False):
+    """:func:`~lpre_sym.errors.check_real` for simulate, a plain finite float let through at once."""
+    if type(v) is float and v - v == 0.0 and (v > 0.0 if positive else v >= 0.0 if nonneg else True):
+        return v
+    return check_real(v, name, "simulate", positive=positive, nonneg=nonneg, allow_none=allow_none)
+
+
+def _int(v, name, minimum):
+    """:func:`~lpre_sym.errors.check_int` for simulate, a plain int let through at once."""
+    if type(v) is int and v >= minimum:
+        return v
+    return check_int(v, name, "simulate", minimum=minimum)
+
+
 def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, step_lag=(), substeps=None,
              t_out=None, start=None, past=None, t0=0.0, jit=False, rtol=1e-6, atol=1e-8, warn=True,
              newton_iters=4, newton_tol=1e-8, max_steps=1_000_000, h_min=None, f_max=50.0,
@@ -576,17 +590,17 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         raise SpecError(f"unknown simulation method {method!r}; valid: "
                         f"{', '.join(FIXED_METHODS + ADAPTIVE_METHODS + INTEGRATORS)}")
     who = "simulate"
-    t0 = check_real(t0, "t0", who)
-    t_end = check_real(t_end, "t_end", who)
+    t0 = _real(t0, "t0")
+    t_end = _real(t_end, "t_end")
     if not t_end > t0:
         raise SpecError(f"`t_end` must be after t0 = {t0:g}; got {t_end:g}")
-    h = check_real(h, "h", who, positive=True)
-    rtol, atol = check_real(rtol, "rtol", who, positive=True), check_real(atol, "atol", who, nonneg=True)
-    newton_iters = check_int(newton_iters, "newton_iters", who, minimum=0)
-    newton_tol = check_real(newton_tol, "newton_tol", who, positive=True)
-    max_steps = check_int(max_steps, "max_steps", who)
-    h_min = check_real(h_min, "h_min", who, positive=True, allow_none=True)
-    f_max = check_real(f_max, "f_max", who, positive=True)
+    h = _real(h, "h", positive=True)
+    rtol, atol = _real(rtol, "rtol", positive=True), _real(atol, "atol", nonneg=True)
+    newton_iters = _int(newton_iters, "newton_iters", 0)
+    newton_tol = _real(newton_tol, "newton_tol", positive=True)
+    max_steps = _int(max_steps, "max_steps", 1)
+    h_min = None if h_min is None else _real(h_min, "h_min", positive=True, allow_none=True)
+    f_max = _real(f_max, "f_max", positive=True)
     for flag, val in (("jit", jit), ("warn", warn)):
         if not isinstance(val, (bool, np.bool_)):
             raise SpecError(f"{who}: `{flag}` must be True or False; got {val!r}")
@@ -622,7 +636,7 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
             t_out = np.asarray(t_out, float).ravel()
         except (TypeError, ValueError):
             raise SpecError(f"{who}: `t_out` must be an array of times; got {t_out!r}") from None
-        if t_out.size == 0 or not np.all(np.isfinite(t_out)) or np.any(np.diff(t_out) <= 0):
+        if t_out.size == 0 or not np.isfinite(t_out).all() or (t_out[1:] <= t_out[:-1]).any():
             raise SpecError("`t_out` must be a non-empty increasing array of finite times")
         if t_out[0] < t0 - 1e-12 or t_out[-1] > t_end + 1e-9 * max(1, abs(t_end)):
             raise SpecError(f"`t_out` must lie within [t0, t_end] = [{t0:g}, {t_end:g}]")
@@ -1378,7 +1392,18 @@ def inflation_check(build, t_end, *, factor=5, inflated=(), params=None, f_cut=5
 # ---------------------------------------------------------------------------
 
 def _model_units(model) -> Dict[str, Optional[str]]:
-    """Unit of every declared name of ``model`` (None where not given)."""
+    """Unit of every declared name of ``model`` (None where not given); a copy of the one memoised on
+    the model's System (rebuilt when the model changes)."""
+    if isinstance(model, Model):
+        try:
+            s = model.system()
+        except LpreError:   # (an unbalanced model's run raised already: its units from the model)
+            return _units_of(model)
+        return dict(s.cached("simulate.units", lambda: _units_of(model)))
+    return {}
+
+
+def _units_of(model) -> Dict[str, Optional[str]]:
     out = {}
     if isinstance(model, Model):
         for n in list(model._vars) + list(model.outputs):
