@@ -246,8 +246,11 @@ def _parse_inputs(s: System, inputs, start_u):
                 out.append(_Input(n, const=_finite(float(ca.DM(ex)), f"input {n!r}")))
             elif ex is not None:
                 key = _traced_key(ex, tsym)
-                fn = (ca.Function(f"u_{i}", [tsym], [ex]) if key is None else
-                      _memo(s, "input_fn", (i, key), lambda: ca.Function(f"u_{i}", [tsym], [ex]), 32))
+                if key is None:
+                    other = sorted({str(v) for v in ca.symvar(ex) if not ca.is_equal(v, tsym)})
+                    raise ModelError(f"input {n!r}: the callable returns an expression of the CasADi symbol(s) "
+                                     f"{', '.join(other)} besides its argument t; give a function of t only")
+                fn = _memo(s, "input_fn", (i, key), lambda: ca.Function(f"u_{i}", [tsym], [ex]), 32)
                 out.append(_Input(n, traced=ex, fn=fn, key=key))
             else:
                 out.append(_Input(n, sampled=v))
@@ -258,7 +261,7 @@ def _parse_inputs(s: System, inputs, start_u):
 
 def _traced_key(ex, tsym):
     """The exact structure of a traced input (its serialisation), or None when it depends on another
-    symbol than ``tsym`` (then it is not memoised: CasADi reports the free symbol as before)."""
+    symbol than ``tsym`` (refused: no Function of t can be made of it)."""
     if not all(ca.is_equal(v, tsym) for v in ca.symvar(ex)):
         return None
     return ex.serialize()
@@ -329,8 +332,6 @@ def _u_function(s: System, ins: List[_Input], tsym, t0, t_end, dt):
             return ca.Function("u_of_t", [tsym], [ex])
         # memoised by the inputs' structure (constants by value, traced expressions by serialisation)
         key = tuple(("c", i.const.hex()) if i.const is not None else ("x", i.key) for i in ins)
-        if any(k == ("x", None) for k in key):
-            return build(), False
         return _memo(s, "input_u_of_t", key, build, 32), False
     grid = np.linspace(t0, t_end, max(2, int(math.ceil((t_end - t0) / dt)) + 1))
     tm = ca.MX.sym("t")
