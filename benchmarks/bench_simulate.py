@@ -14,7 +14,8 @@ the machine and to idle BLAS threads) and their ratio. Then the cost of the step
 against the per-eigenvalue ray scans it replaced (``boundary_along_ray`` once
 per eigenvalue and region, measured in the same run), and a repeated 100-step
 call of the 40-state model (stepper, step check and compiled library cached)
-against ``solve_ivp`` on the same span. Not a test: run it by hand,
+against ``solve_ivp`` on the same span. Last, the Python cost of a short compiled run (2 states, 100 steps,
+held / traced / sampled input) per call against ``solve_ivp`` (``--short``: only these). Not a test: run it by hand,
 
     .venv/bin/python benchmarks/bench_simulate.py
 """
@@ -147,6 +148,73 @@ def _timed(fun):
     return time.thread_time() - t0
 
 
+def osc2():
+    m = Model("osc2")
+    x, v, u = m.state("x", 1.0), m.state("v", 0.0), m.input("u", 1.0)
+    m.ode(x, v)
+    m.ode(v, -4 * x - 0.4 * v + u)
+    return m
+
+
+def per_call(fun, seconds=0.3, at_least=50):
+    """The shortest wall time of one call, over at least ``at_least`` calls and ``seconds`` of calls."""
+    best, n, t_all = np.inf, 0, time.perf_counter()
+    while n < at_least or time.perf_counter() - t_all < seconds:
+        t0 = time.perf_counter()
+        fun()
+        best = min(best, time.perf_counter() - t0)
+        n += 1
+    return best
+
+
+def short_calls():
+    """The Python cost of a short compiled run: a 2-state ODE over 100 RK4 steps with jit=True (the step loop in
+    C), per call once compiled, with its input held, traced (a CasADi expression of t) and sampled (a numpy
+    callable), against solve_ivp RK45 (rtol 1e-6) on the same span; and the share of the call spent in the
+    compiled loop (JitStepper.run_sampled, timed inside the same calls)."""
+    from lpre_sym.codegen import JitStepper
+
+    print("\nshort compiled runs (2 states, 100 RK4 steps, jit=True), per call once compiled, wall time:")
+    m = osc2()
+    cases = (("held input", None, lambda t: 1.0),
+             ("traced input 1 + 0.1 sin t", {"u": lambda t: 1 + 0.1 * ca.sin(t)}, lambda t: 1 + 0.1 * np.sin(t)),
+             ("sampled input (np.interp)", {"u": lambda t: np.interp(t, [0.0, 1.0], [1.0, 2.0])},
+              lambda t: np.interp(t, [0.0, 1.0], [1.0, 2.0])))
+    run_c = JitStepper.run_sampled
+    spent = [0.0]
+
+    def timed_c(self, *a, **k):
+        t0 = time.perf_counter()
+        try:
+            return run_c(self, *a, **k)
+        finally:
+            spent[0] = time.perf_counter() - t0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for label, inputs, u_of in cases:
+            def ours():
+                return simulate(m, 100 * 1e-3, method="rk4", h=1e-3, jit=True, inputs=inputs)
+            ours()
+            JitStepper.run_sampled = timed_c
+            try:
+                t_ours = per_call(ours)
+                c_share = min(spent[0], t_ours)
+            finally:
+                JitStepper.run_sampled = run_c
+
+            def rhs(t, y):
+                return np.array([y[1], -4 * y[0] - 0.4 * y[1] + u_of(t)])
+            t_ivp = per_call(lambda: solve_ivp(rhs, (0.0, 0.1), [1.0, 0.0], method="RK45", rtol=1e-6, atol=1e-9))
+            print(f"  {label}: {1e6 * t_ours:.0f} µs per call (compiled loop {1e6 * c_share:.0f} µs), solve_ivp RK45 "
+                  f"{1e6 * t_ivp:.0f} µs: {t_ivp / t_ours:.1f}x faster")
+
+
 if __name__ == "__main__":
-    main()
-    step_check_costs()
+    import sys
+
+    if "--short" in sys.argv:   # only the short-call rows: python benchmarks/bench_simulate.py --short
+        short_calls()
+    else:
+        main()
+        step_check_costs()
+        short_calls()

@@ -33,6 +33,7 @@ Examples
 
 from __future__ import annotations
 
+import ctypes
 import math
 import os
 from typing import Callable, List
@@ -677,26 +678,28 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     breaks = _cached_few(s, "dde_breaks", (tuple(tau.tolist()), float(t0), float(t_end), lv), lambda: breaking_points(
         effective_delays(s, tau), t0, t_end, lv)) if nd else np.zeros(0)
     H = DenseHistory(nd, t0, None, 1024, tau_max + 2 * h)
-    yu0 = None
-    if jit:
-        work, keep = drv.workspace()
-    if jit and past is None and not s.nz:   # the start point in one compiled call (memoised by its values)
-        z0, d0, yu0 = _compiled_start(drv, work, s, H, x0, z0, u0, p, t0, (id(ds), ukey))
-    else:
-        udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
-        z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
-    kk = np.repeat(np.arange(nd), nc)
     if h_min is None:
         h_min = 1e-12 * max(1.0, abs(t_end))
     eps = 1e-13 * max(1.0, abs(t_end))
     if jit:
-        if yu0 is None:
-            yu0 = np.array(first(t0, x0, z0, p, d0)).ravel() if s.ny + s.nu else np.zeros(0)
-        tgt = np.ascontiguousarray(t_out, dtype=float) if t_out is not None else np.zeros(0)
-        ti = int(np.searchsorted(tgt, t0 + 1e-15, "right"))   # (the output times at t0: the start point)
-        return _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, h, eps, tgt,
-                                    ti, breaks, tau, rtol, atol, tau_min, h_min, expo, max_steps, past, notes,
-                                    names)
+        work, keep = drv.workspace()
+        try:
+            if past is None and not s.nz:   # the start point in one compiled call (memoised by its values)
+                z0, d0, yu0 = _compiled_start(drv, work, s, H, x0, z0, u0, p, t0, (id(ds), ukey))
+            else:
+                udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
+                z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
+                yu0 = np.array(first(t0, x0, z0, p, d0)).ravel() if s.ny + s.nu else np.zeros(0)
+            tgt = np.ascontiguousarray(t_out, dtype=float) if t_out is not None else np.zeros(0)
+            ti = int(np.searchsorted(tgt, t0 + 1e-15, "right"))   # (the output times at t0: the start point)
+            return _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, h, eps,
+                                        tgt, ti, breaks, tau, rtol, atol, tau_min, h_min, expo, max_steps, past,
+                                        notes, names)
+        finally:
+            drv.release(work, keep)
+    udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
+    z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
+    kk = np.repeat(np.arange(nd), nc)
     targets = list(t_out) if t_out is not None else []
     ts_out, xs_out, zs_out, d_out = [t0], [x0.copy()], [z0.copy()], [d0]
     t, x, z, hc = t0, x0.copy(), z0.copy(), h
@@ -1068,16 +1071,35 @@ class _Driver:
         self.iw = np.zeros(max(1, *[F.sz_iw() for F in funs]), dtype=np.int64)
         self.wk = np.zeros(max(1, *[F.sz_w() for F in funs]))
         self.path = so
+        self._spare = []   # workspaces of finished runs (see workspace)
 
     def workspace(self):
-        """Fresh work arrays and argument tables for one run (ctypes releases the GIL during the C call, so
-        runs in threads must not share them): ``(iw, w, arg, res)`` as addresses, and the objects to keep."""
-        import ctypes
-
+        """Work arrays and argument tables for one run: ``(iw, w, arg, res)`` as addresses, and the objects to
+        keep. ctypes releases the GIL during the C call, so runs in threads must not share them: a run takes
+        one from the driver's spares (a list: pop and append are atomic), or new ones, and gives them back
+        with :meth:`release` (a run nested in a callable past finds none spare and gets its own)."""
+        try:
+            return self._spare.pop()
+        except IndexError:
+            pass
         iw, wk = np.zeros_like(self.iw), np.zeros_like(self.wk)
         argv, resv = (ctypes.c_void_p * self.sz_arg)(), (ctypes.c_void_p * self.sz_res)()
-        return (iw.ctypes.data, wk.ctypes.data, ctypes.addressof(argv), ctypes.addressof(resv)), \
+        return (_addr(iw), _addr(wk), ctypes.addressof(argv), ctypes.addressof(resv)), \
             (iw, wk, argv, resv)
+
+    def release(self, work, keep):
+        """Give back a :meth:`workspace` after its run (a few are kept)."""
+        if len(self._spare) < 4:
+            self._spare.append((work, keep))
+
+
+def _addr(a: np.ndarray) -> int:
+    """The address of a C-contiguous array's data, through the buffer protocol (a quarter of the time of
+    ``a.ctypes.data``, which builds a ctypes object per call); empty and read-only arrays through ``.ctypes``."""
+    try:
+        return ctypes.addressof(ctypes.c_char.from_buffer(a))
+    except (ValueError, TypeError, BufferError):
+        return a.ctypes.data
 
 
 def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0):
@@ -1097,9 +1119,8 @@ def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0
     ptr = np.zeros(nd * (nc + 1), dtype=np.int64)
     iw, wk = np.zeros_like(drv.iw), np.zeros_like(drv.wk)   # per run: runs in threads overlap
     arrays = [f64(ts), f64(hs), UU, f64(p), f64(tau), f64(ds.c), f64(epast), x, z, HT, HE, HDl, HDr, X, Z, O]
-    ptrs = [a.ctypes.data for a in arrays]
-    done = drv.run(N, s.nx, s.nz, nd, nu, nc, ny, *ptrs, iw.ctypes.data, wk.ctypes.data, wv.ctypes.data,
-                   ptr.ctypes.data)
+    ptrs = [_addr(a) for a in arrays]
+    done = drv.run(N, s.nx, s.nz, nd, nu, nc, ny, *ptrs, _addr(iw), _addr(wk), _addr(wv), _addr(ptr))
     if done < 0:  # pragma: no cover - generated code returns 0
         raise RuntimeError("the compiled DDE step failed")
     return X.T, Z.T, O.T, int(done)
@@ -1303,7 +1324,7 @@ def _compiled_start(drv, work, s, H, x0, z0, u0, p, t0, key=None):
 
     def build():
         out = np.empty(3 * nd + ny + nu)
-        if drv.start(w0.ctypes.data, out.ctypes.data, *work):
+        if drv.start(_addr(w0), _addr(out), *work):
             raise RuntimeError("the compiled DDE start failed")  # pragma: no cover - generated code returns 0
         if not np.all(np.isfinite(out[nd:2 * nd])):
             raise SimulationError(f"model {s.name!r}: the delayed expressions are not finite at the start point")
@@ -1334,7 +1355,7 @@ def _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_e
               ("tgt", len(targets)), ("brk", len(breaks)), ("wv", nw), ("ov", nx + nz + 3 * nd + nx + 1 + ny + nu),
               ("qt", nq), ("qk", nq), ("qv", nq), ("qdv", nq))
     fb = np.zeros(sum(n for _, n in fparts))
-    F, Fp, o, base = {}, {}, 0, fb.ctypes.data
+    F, Fp, o, base = {}, {}, 0, _addr(fb)
     for name, n in fparts:
         F[name], Fp[name] = fb[o:o + n], base + 8 * o
         o += n
@@ -1348,12 +1369,12 @@ def _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_e
     ncur = max(1, nd * (nc + 1))                 # the history reads' hints (C)
     ib = np.zeros(13 + 9 + ncur, dtype=np.int64)
     dims, ist, cur = ib[:13], ib[13:22], ib[22:]
-    ibase = ib.ctypes.data
+    ibase = _addr(ib)
     dims[:] = (nx, nz, nd, s.np_, nc, max_steps, len(targets), len(breaks), H.T.size, OT.size,
                int(past is not None and nd > 0), ny + nu, _ADAPT_CHUNK)
     ist[:] = (0, 0, 0, ti, 0, H.n, 1, 0, 0)
     ptrs = [ibase, Fp["prm"], Fp["st"], ibase + 8 * 13, Fp["x"], Fp["z"], Fp["p"], Fp["tau"], Fp["c"], Fp["epast"],
-            Fp["tgt"], Fp["brk"]] + [a.ctypes.data for a in (H.T, H.E, H.dE, H.dEr, OT, OX, OZ, OYU)] \
+            Fp["tgt"], Fp["brk"]] + [_addr(a) for a in (H.T, H.E, H.dE, H.dEr, OT, OX, OZ, OYU)] \
         + list(work[:2]) + [Fp[n] for n in ("wv", "ov", "qt", "qk", "qv", "qdv")] + [ibase + 8 * 22] + list(work[2:])
     while True:
         rc = drv.run(*ptrs)
@@ -1361,14 +1382,14 @@ def _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_e
         if rc == 1:                              # more room for the output
             OT, OX, OZ, OYU = (np.concatenate([a, np.empty_like(a)]) for a in (OT, OX, OZ, OYU))
             dims[9] = OT.size
-            ptrs[16:20] = [a.ctypes.data for a in (OT, OX, OZ, OYU)]
+            ptrs[16:20] = [_addr(a) for a in (OT, OX, OZ, OYU)]
         elif rc == 2:                            # the history grows (or the memory error of DenseHistory)
             H._compact(1)
             if H.lo:  # pragma: no cover - DenseHistory keeps lo = 0
                 raise RuntimeError("the DDE history is not compact")
             cur[:] = -1                          # (the hints start again with a search)
             dims[8] = H.T.size
-            ptrs[12:16] = [a.ctypes.data for a in (H.T, H.E, H.dE, H.dEr)]
+            ptrs[12:16] = [_addr(a) for a in (H.T, H.E, H.dE, H.dEr)]
         elif rc == 4:                            # the step's times in a callable past, in one call
             m = int(ist[8])
             E, dE = H.past(qt[:m])

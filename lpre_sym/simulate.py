@@ -228,9 +228,10 @@ def _trace(fun, tsym):
 
 
 def _parse_inputs(s: System, inputs, start_u):
-    # one time symbol per system, so that a traced input's expression is the same from call to call
-    # and its Function (and maps) can be memoised by that expression (_traced_key)
-    tsym = s.cached("simulate.tsym", lambda: ca.SX.sym("t"))
+    # one time symbol per system, so that a traced input's expression is the same from call to call and
+    # its Function (and maps) can be memoised by its serialisation; a name of its own, so that an expression
+    # of another symbol (a user's ca.SX.sym("t")) never serialises like one of it
+    tsym = s.cached("simulate.tsym", lambda: ca.SX.sym(_T_NAME))
     items = dict(inputs) if inputs else {}
     unknown = [n for n in items if n not in s.u_names]
     if unknown:
@@ -245,12 +246,8 @@ def _parse_inputs(s: System, inputs, start_u):
             if ex is not None and ex.is_constant():
                 out.append(_Input(n, const=_finite(float(ca.DM(ex)), f"input {n!r}")))
             elif ex is not None:
-                key = _traced_key(ex, tsym)
-                if key is None:
-                    other = sorted({str(v) for v in ca.symvar(ex) if not ca.is_equal(v, tsym)})
-                    raise ModelError(f"input {n!r}: the callable returns an expression of the CasADi symbol(s) "
-                                     f"{', '.join(other)} besides its argument t; give a function of t only")
-                fn = _memo(s, "input_fn", (i, key), lambda: ca.Function(f"u_{i}", [tsym], [ex]), 32)
+                key = ex.serialize()
+                fn = _memo(s, "input_fn", (i, key), lambda: _input_function(i, n, tsym, ex), 32)
                 out.append(_Input(n, traced=ex, fn=fn, key=key))
             else:
                 out.append(_Input(n, sampled=v))
@@ -259,12 +256,17 @@ def _parse_inputs(s: System, inputs, start_u):
     return out, tsym
 
 
-def _traced_key(ex, tsym):
-    """The exact structure of a traced input (its serialisation), or None when it depends on another
-    symbol than ``tsym`` (refused: no Function of t can be made of it)."""
-    if not all(ca.is_equal(v, tsym) for v in ca.symvar(ex)):
-        return None
-    return ex.serialize()
+_T_NAME = "t@lpre_sym"
+
+
+def _input_function(i, name, tsym, ex):
+    """The traced input ``ex`` as a Function of t; refused, naming them, when it has other symbols."""
+    try:
+        return ca.Function(f"u_{i}", [tsym], [ex])
+    except RuntimeError:
+        other = sorted({str(v) for v in ca.symvar(ex) if not ca.is_equal(v, tsym)})
+        raise ModelError(f"input {name!r}: the callable returns an expression of the CasADi symbol(s) "
+                         f"{', '.join(other)} besides its argument t; give a function of t only") from None
 
 
 def _mapped(fn, n: int):
