@@ -10,8 +10,8 @@ h = τ_min / (7.3 · 2^k) whose error is equal to or below JiTCDDE's (τ never o
 half-decade ladder, atol = rtol / 100) as accurate, compiled (the whole adaptive loop in C) and not.
 
 Printed: end-to-end times (model, code generation, compilation and the run, from an empty JIT cache) and
-the per-run times once compiled (the best of at least 5 runs and of 0.5 s of runs), with the ratios
-JiTCDDE / lpre_sym. Without JiTCDDE the peer is the method-of-steps reference itself (solve_ivp interval by
+the per-run times once compiled (the best of at least 5 runs and of 0.5 s of runs), split into the time in
+the compiled loop and the Python around it (the set-up of a short run), with the ratios JiTCDDE / lpre_sym. Without JiTCDDE the peer is the method-of-steps reference itself (solve_ivp interval by
 interval) at the loosest tolerance of a ladder whose error is still at or below ours. Not a test: run it by hand,
 
     .venv/bin/python -m benchmarks dde
@@ -144,28 +144,73 @@ def method_of_steps(rhs, taus, x0, t_end, t_eval, rtol=1e-12, levels=6):
 # runs
 # ---------------------------------------------------------------------------
 
-def ours(build, t_end, h, t_eval, jit, method="rk4", **kw):
+def ours(build, t_end, h, t_eval, jit, method="rk4", c_loop=None, **kw):
+    """First call (model, code generation, compilation, run) and the best repeated call; with ``c_loop`` (a
+    list) the time the best repeated call spent inside the compiled loop is appended to it."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         m = build()
         t0 = time.perf_counter()
         res = simulate(m, t_end, method=method, h=h, t_out=t_eval, jit=jit, warn=False, **kw)
         first = time.perf_counter() - t0
-        again = best(lambda: simulate(m, t_end, method=method, h=h, t_out=t_eval, jit=jit, warn=False, **kw))
+        probe = _c_loop_clock(m) if c_loop is not None else None
+        again = best(lambda: simulate(m, t_end, method=method, h=h, t_out=t_eval, jit=jit, warn=False, **kw),
+                     probe)
+        if probe is not None:
+            again, in_c = again
+            c_loop.append(in_c)
     return np.vstack([res[n] for n in res.names["states"]]), first, again, res.cost["steps"]
 
 
-def best(run):
+def _c_loop_clock(m):
+    """A clock of the compiled DDE loops (lpre_sym.dde._Driver) memoised on the model's System: each loop's
+    C function wrapped to add its time; ``clock()`` reads and resets the total."""
+    from lpre_sym.dde import _Driver
+
+    spent = [0.0]
+
+    def wrap(drv):
+        run = drv.run
+
+        def timed(*args):
+            t0 = time.perf_counter()
+            try:
+                return run(*args)
+            finally:
+                spent[0] += time.perf_counter() - t0
+        drv.run = timed
+
+    def walk(v):
+        if isinstance(v, _Driver):
+            wrap(v)
+        elif isinstance(v, dict):
+            for w in v.values():
+                walk(w)
+    walk(m.system().__dict__.get("_derived", {}))
+
+    def clock():
+        t, spent[0] = spent[0], 0.0
+        return t
+    return clock
+
+
+def best(run, probe=None):
     """The shortest of at least REPEAT runs, repeated until RUN_SECONDS have passed (sub-millisecond runs on a
-    shared machine need many samples; the same rule for both solvers)."""
+    shared machine need many samples; the same rule for both solvers). With ``probe`` (a clock read and reset
+    after each run): ``(shortest, the probe's reading in that run)``."""
     t_all = time.perf_counter()
-    again, n = math.inf, 0
+    again, at, n = math.inf, 0.0, 0
+    if probe is not None:
+        probe()
     while n < REPEAT or (time.perf_counter() - t_all < RUN_SECONDS and n < 500):
         t0 = time.perf_counter()
         run()
-        again = min(again, time.perf_counter() - t0)
+        dt = time.perf_counter() - t0
+        seen = probe() if probe is not None else 0.0
+        if dt < again:
+            again, at = dt, seen
         n += 1
-    return again
+    return (again, at) if probe is not None else again
 
 
 def fresh_cache(fun):
@@ -226,10 +271,12 @@ def compare(build, rhs, f_jitc, taus, x0, P, t_eval, ref, tol, have_jitc):
     if h is None:
         print("lpre_sym RK4 did not reach the peer's error within 14 halvings")
         return
-    _, tc_first, tc_again, steps = fresh_cache(lambda: ours(build, P["t_end"], h, t_eval, True))
+    in_c = []
+    _, tc_first, tc_again, steps = fresh_cache(lambda: ours(build, P["t_end"], h, t_eval, True, c_loop=in_c))
     _, tp_first, tp_again, _ = ours(build, P["t_end"], h, t_eval, False)
     print(f"lpre_sym RK4 h = τ_min/{min(taus) / h:.4g} ({steps} steps): error {err_ours:.2e}; "
-          f"jit: end to end {tc_first:.2f} s, run once compiled {tc_again * 1e3:.1f} ms; "
+          f"jit: end to end {tc_first:.2f} s, run once compiled {tc_again * 1e3:.3f} ms (of which "
+          f"{in_c[0] * 1e3:.3f} ms in the compiled loop, {(tc_again - in_c[0]) * 1e6:.0f} µs in Python); "
           f"no jit: end to end {tp_first:.2f} s, run again {tp_again * 1e3:.1f} ms")
     # the adaptive methods with exact delays, compiled (the whole loop in C): the loosest rtol of a ladder at
     # or below the peer's error (found with jit=True, which takes the same steps as jit=False)
@@ -244,12 +291,15 @@ def compare(build, rhs, f_jitc, taus, x0, P, t_eval, ref, tol, have_jitc):
             print(f"lpre_sym {meth} did not reach the peer's error down to rtol = {RTOLS[-1]:.0e}")
             continue
         kw = dict(method=meth, rtol=rtol, atol=rtol * 1e-2)
-        _, ta_first, ta_again, a_steps = fresh_cache(lambda: ours(build, P["t_end"], 0.01, t_eval, True, **kw))
+        in_c = []
+        _, ta_first, ta_again, a_steps = fresh_cache(lambda: ours(build, P["t_end"], 0.01, t_eval, True, c_loop=in_c,
+                                                                  **kw))
         _, _, tn_again, _ = ours(build, P["t_end"], 0.01, t_eval, False, **kw)
         adaptive[meth] = (ta_first, ta_again)
         print(f"lpre_sym {meth} rtol = {rtol:.1e} ({a_steps} steps): error {err_a:.2e}; jit (the loop in C): end "
-              f"to end {ta_first:.2f} s, run once compiled {ta_again * 1e3:.2f} ms "
-              f"({ta_again / a_steps * 1e6:.2f} µs per step, set-up included); no jit (a Python loop over steps): "
+              f"to end {ta_first:.2f} s, run once compiled {ta_again * 1e3:.3f} ms "
+              f"({ta_again / a_steps * 1e6:.2f} µs per step, set-up included; of which {in_c[0] * 1e3:.3f} ms in "
+              f"the compiled loop, {(ta_again - in_c[0]) * 1e6:.0f} µs in Python); no jit (a Python loop over steps): "
               f"run {tn_again * 1e3:.1f} ms ({tn_again / ta_again:.0f}x the compiled run)")
     if have_jitc:
         print(f"ratio JiTCDDE / lpre_sym RK4 jit: end to end {tj_first / tc_first:.2f}x, "

@@ -156,7 +156,7 @@ def osc2():
     return m
 
 
-def per_call(fun, seconds=0.3, at_least=50):
+def per_call(fun, seconds=1.0, at_least=200):
     """The shortest wall time of one call, over at least ``at_least`` calls and ``seconds`` of calls."""
     best, n, t_all = np.inf, 0, time.perf_counter()
     while n < at_least or time.perf_counter() - t_all < seconds:
@@ -171,7 +171,8 @@ def short_calls():
     """The Python cost of a short compiled run: a 2-state ODE over 100 RK4 steps with jit=True (the step loop in
     C), per call once compiled, with its input held, traced (a CasADi expression of t) and sampled (a numpy
     callable), against solve_ivp RK45 (rtol 1e-6) on the same span; and the share of the call spent in the
-    compiled loop (JitStepper.run_sampled, timed inside the same calls)."""
+    compiled loop's call (JitStepper.run_sampled, timed inside the same calls; for a time-varying input it
+    includes the input's evaluation, which it asks for)."""
     from lpre_sym.codegen import JitStepper
 
     print("\nshort compiled runs (2 states, 100 RK4 steps, jit=True), per call once compiled, wall time:")
@@ -192,20 +193,27 @@ def short_calls():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for label, inputs, u_of in cases:
+            best = [np.inf, 0.0]
+
             def ours():
-                return simulate(m, 100 * 1e-3, method="rk4", h=1e-3, jit=True, inputs=inputs)
+                t0 = time.perf_counter()
+                simulate(m, 100 * 1e-3, method="rk4", h=1e-3, jit=True, inputs=inputs)
+                dt = time.perf_counter() - t0
+                if dt < best[0]:
+                    best[:] = dt, spent[0]
             ours()
             JitStepper.run_sampled = timed_c
             try:
-                t_ours = per_call(ours)
-                c_share = min(spent[0], t_ours)
+                per_call(ours)
             finally:
                 JitStepper.run_sampled = run_c
+            t_ours, c_share = best
 
             def rhs(t, y):
                 return np.array([y[1], -4 * y[0] - 0.4 * y[1] + u_of(t)])
             t_ivp = per_call(lambda: solve_ivp(rhs, (0.0, 0.1), [1.0, 0.0], method="RK45", rtol=1e-6, atol=1e-9))
-            print(f"  {label}: {1e6 * t_ours:.0f} µs per call (compiled loop {1e6 * c_share:.0f} µs), solve_ivp RK45 "
+            print(f"  {label}: {1e6 * t_ours:.0f} µs per call, of which {1e6 * c_share:.0f} µs in the compiled "
+                  f"loop's call (JitStepper.run_sampled, the inputs it asks for included); solve_ivp RK45 "
                   f"{1e6 * t_ivp:.0f} µs: {t_ivp / t_ours:.1f}x faster")
 
 

@@ -611,7 +611,24 @@ def _finish(X, Z, Y, S, ipos, z0, d0, N, ds):
     bad = np.flatnonzero(status >= 2)
     if bad.size:
         status[bad[0]:] = 2.0
-    return X[:, cols], Z[:, cols], Y[:, cols], status, z0, d0, N, N * ds.rhs_evals_per_step
+    return _columns(X, cols), _columns(Z, cols), _columns(Y, cols), status, z0, d0, N, N * ds.rhs_evals_per_step
+
+
+def _columns(A, cols):
+    """``A[:, cols]``; for the transposed view of a row-major block (the compiled loop's), as a gather of its
+    rows (contiguous copies instead of a strided walk of the whole block)."""
+    if A.ndim == 2 and A.strides[0] < A.strides[1]:
+        return A.T[cols].T
+    return A[:, cols]
+
+
+def _prepend(col, A):
+    """``np.hstack([col[:, None], A])`` into a row-major block (each variable's row contiguous, as the result's
+    arrays and np.interp want them)."""
+    out = np.empty((A.shape[0], A.shape[1] + 1))
+    out[:, 0] = col
+    out[:, 1:] = A
+    return out
 
 
 def _packed_step(ds) -> ca.Function:
@@ -898,9 +915,7 @@ def simulate_fixed(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, 
         notes.append(f"exact delays: {nst - n_steps} step(s) split at breaking points of the delay solution")
     t = t0 + h * np.arange(n_steps + 1)
     y0 = _outputs_at(s, x0, z0, u0, p, d0)
-    X = np.hstack([x0[:, None], X])
-    Z = np.hstack([z0[:, None], Z])
-    Y = np.hstack([y0[:, None], Y])
+    X, Z, Y = _prepend(x0, X), _prepend(z0, Z), _prepend(y0, Y)
     uvals = np.vstack([_sample(inp, t) for inp in ins]) if s.nu else np.zeros((0, n_steps + 1))
     cost = {"steps": nst, "rhs_evals": nrhs, "rejected": 0}
 
@@ -1113,7 +1128,7 @@ def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0
     HT = np.empty(N + 1)
     HE, HDl, HDr = np.empty((N + 1, nd)), np.empty((N + 1, nd)), np.empty((N + 1, nd))
     HT[0], HE[0], HDl[0], HDr[0] = t0, e0, ed0, ed0
-    X, Z, O = np.full((N, s.nx), np.nan), np.full((N, s.nz), np.nan), np.full((N, no), np.nan)
+    X, Z, O = np.empty((N, s.nx)), np.empty((N, s.nz)), np.empty((N, no))   # (rows the loop did not reach: NaN)
     x, z = f64(x0).copy(), f64(z0).copy()
     wv = np.zeros(nd * nc + 2 * nd + nu * nc + nu + 2)
     ptr = np.zeros(nd * (nc + 1), dtype=np.int64)
@@ -1123,6 +1138,8 @@ def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0
     done = drv.run(N, s.nx, s.nz, nd, nu, nc, ny, *ptrs, _addr(iw), _addr(wk), _addr(wv), _addr(ptr))
     if done < 0:  # pragma: no cover - generated code returns 0
         raise RuntimeError("the compiled DDE step failed")
+    for A in (X, Z, O):   # the loop writes every row of the steps it did
+        A[done:] = np.nan
     return X.T, Z.T, O.T, int(done)
 
 
