@@ -687,33 +687,50 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
         def call(v):
             return step(ca.DM(v)).full().ravel()
     nx, nz = s.nx, s.nz
-    tau = np.asarray(s.tau0, float)
+    tau = s.tau0
     nd = s.nd
-    tau_min = float(tau.min()) if nd else math.inf
     tau_max = float(tau.max()) if nd else 0.0
-    lv = int(tab.order) + 1
-    breaks = _cached_few(s, "dde_breaks", (tuple(tau.tolist()), float(t0), float(t_end), lv), lambda: breaking_points(
-        effective_delays(s, tau), t0, t_end, lv)) if nd else np.zeros(0)
     H = DenseHistory(nd, t0, None, 1024, tau_max + 2 * h)
     if h_min is None:
         h_min = 1e-12 * max(1.0, abs(t_end))
     eps = 1e-13 * max(1.0, abs(t_end))
+
+    def delay_parts():
+        tau_a = np.asarray(tau, float)
+        lv = int(tab.order) + 1
+        brk = _cached_few(s, "dde_breaks", (tuple(tau_a.tolist()), float(t0), float(t_end), lv),
+                          lambda: breaking_points(effective_delays(s, tau_a), t0, t_end, lv)) if nd else np.zeros(0)
+        return tau_a, (float(tau_a.min()) if nd else math.inf), brk
     if jit:
         work, keep = drv.workspace()
         try:
-            if past is None and not s.nz:   # the start point in one compiled call (memoised by its values)
-                z0, d0, yu0 = _compiled_start(drv, work, s, H, x0, z0, u0, p, t0, (id(ds), ukey))
+            def frame(Hb):
+                """The run's fixed part from its values (start point, output times, the C loop's arguments)."""
+                tau, tau_min, breaks = delay_parts()
+                if past is None and not s.nz:   # the start point in one compiled call
+                    z_0, d_0, yu0 = _compiled_start(drv, work, s, Hb, x0, z0, u0, p, t0)
+                else:
+                    udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
+                    z_0, d_0 = _start_point(s, ds, Hb, x0, z0, u0, udot0, p, t0, tau, past)
+                    yu0 = np.array(first(t0, x0, z_0, p, d_0)).ravel() if s.ny + s.nu else np.zeros(0)
+                tgt = np.ascontiguousarray(t_out, dtype=float) if t_out is not None else np.zeros(0)
+                ti = int(np.searchsorted(tgt, t0 + 1e-15, "right"))   # (the output times at t0: the start)
+                return _AdaptFrame(s, ds, Hb, yu0, x0, z_0, d_0, p, t0, t_end, h, eps, tgt, ti, breaks, tau, rtol,
+                                   atol, tau_min, h_min, expo, max_steps, past)
+            if past is None and not s.nz:
+                # a constant past: everything but the loop depends on the call's values only (memoised)
+                f = lambda a: np.asarray(a, float).tobytes()  # noqa: E731
+                key = (id(ds), ukey, mname, float(h), float(t0), float(t_end), float(rtol), float(atol),
+                       float(h_min), int(max_steps), f(x0), f(z0), f(u0), f(p),
+                       None if t_out is None else f(t_out))
+                fr = _cached_few(s, "dde_adapt_frame", key, lambda: frame(DenseHistory(nd, t0, None, 4, H.window)))
+                H.append(fr.T0, fr.E0, fr.dE0)
             else:
-                udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
-                z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
-                yu0 = np.array(first(t0, x0, z0, p, d0)).ravel() if s.ny + s.nu else np.zeros(0)
-            tgt = np.ascontiguousarray(t_out, dtype=float) if t_out is not None else np.zeros(0)
-            ti = int(np.searchsorted(tgt, t0 + 1e-15, "right"))   # (the output times at t0: the start point)
-            return _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, h, eps,
-                                        tgt, ti, breaks, tau, rtol, atol, tau_min, h_min, expo, max_steps, past,
-                                        notes, names)
+                fr = frame(H)
+            return _run_adaptive_driver(drv, work, fr, H, s, ds, mname, h, notes, names)
         finally:
             drv.release(work, keep)
+    tau, tau_min, breaks = delay_parts()
     udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
     z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
     kk = np.repeat(np.arange(nd), nc)
@@ -1332,10 +1349,9 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
 """
 
 
-def _compiled_start(drv, work, s, H, x0, z0, u0, p, t0, key=None):
+def _compiled_start(drv, work, s, H, x0, z0, u0, p, t0):
     """:func:`_start_point` for a constant past without algebraic variables, and the first output row, in
-    one call of the compiled library: ``(z0, d0, [y0; u0])``. With ``key`` (what the compiled step depends
-    on: the DDE step and the inputs' structure) memoised by the start values."""
+    one call of the compiled library: ``(z0, d0, [y0; u0])``."""
     nd, ny, nu = s.nd, s.ny, s.nu
     w0 = np.concatenate([[t0], x0, z0, u0, p]).astype(float)
 
@@ -1345,54 +1361,74 @@ def _compiled_start(drv, work, s, H, x0, z0, u0, p, t0, key=None):
             raise RuntimeError("the compiled DDE start failed")  # pragma: no cover - generated code returns 0
         if not np.all(np.isfinite(out[nd:2 * nd])):
             raise SimulationError(f"model {s.name!r}: the delayed expressions are not finite at the start point")
-        out.flags.writeable = False
         return out
-    out = build() if key is None else _cached_few(s, "dde_compiled_start", (key, w0.tobytes()), build)
+    out = build()
     eu, e0, ed0 = out[:nd], out[nd:2 * nd], out[2 * nd:3 * nd]
     H.append(np.array([t0]), e0[None, :], ed0[None, :])
     return np.array(z0, float), eu.copy(), out[3 * nd:].copy()
 
 
-def _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, hc, eps, targets, ti, breaks,
-                         tau, rtol, atol, tau_min, h_min, expo, max_steps, past, notes, names):
+class _AdaptFrame:
+    """The fixed part of a compiled adaptive run, from its values: the C loop's small arguments as two
+    template blocks (floats, integers) and their offsets, the first output row, and what the result needs.
+    Fills ``H`` with the start point; memoised for a constant past (a repeated call copies two blocks)."""
+
+    def __init__(self, s, ds, H, yu0, x0, z0, d0, p, t0, t_end, h, eps, targets, ti, breaks, tau, rtol, atol,
+                 tau_min, h_min, expo, max_steps, past):
+        nx, nz, nd, nc, ny, nu = s.nx, s.nz, s.nd, ds.ncol, s.ny, s.nu
+        self.cap = len(targets) + 1 if len(targets) else min(max(int(max_steps), 1) + 1, 4096)
+        self.t0, self.x0, self.z0, self.yu0 = t0, np.array(x0, float), np.array(z0, float), np.array(yu0, float)
+        self.h_min, self.max_steps, self.breaks, self.tau_min = h_min, max_steps, breaks, tau_min
+        self.T0, self.E0, self.dE0 = H.T[H.n - 1:H.n].copy(), H.E[H.n - 1:H.n].copy(), H.dE[H.n - 1:H.n].copy()
+        nw = nx + nz + nd * nc + 2 * nd + s.np_ + 3
+        nq = max(1, nd * (nc + 1))               # the past's values a step reads at most
+        # the small arguments as views of one float and one integer block: two pointers to take from numpy
+        # (each .ctypes costs a µs), the others at their offsets
+        parts = (("prm", 9), ("st", 2), ("x", nx), ("z", nz), ("p", s.np_), ("tau", nd), ("c", nc), ("epast", nd),
+                 ("tgt", len(targets)), ("brk", len(breaks)), ("wv", nw), ("ov", nx + nz + 3 * nd + nx + 1 + ny + nu),
+                 ("qt", nq), ("qk", nq), ("qv", nq), ("qdv", nq))
+        fb = np.zeros(sum(n for _, n in parts))
+        F, off, o = {}, {}, 0
+        for name, n in parts:
+            F[name], off[name] = fb[o:o + n], 8 * o
+            o += n
+        F["prm"][:] = (t0, t_end, eps, rtol, atol, tau_min, h_min, expo, H.window)
+        F["st"][:] = (t0, h)
+        F["x"][:], F["z"][:], F["p"][:], F["tau"][:], F["c"][:] = x0, z0, p, tau, ds.c
+        if past is None:
+            F["epast"][:] = d0                   # a constant past: the delays' start values
+        F["tgt"][:], F["brk"][:] = targets, breaks
+        ncur = max(1, nd * (nc + 1))             # the history reads' hints (C)
+        ib = np.zeros(13 + 9 + ncur, dtype=np.int64)
+        ib[:13] = (nx, nz, nd, s.np_, nc, max_steps, len(targets), len(breaks), 0, self.cap,
+                   int(past is not None and nd > 0), ny + nu, _ADAPT_CHUNK)   # (8: the history's size, per run)
+        ib[13:22] = (0, 0, 0, ti, 0, 0, 1, 0, 0)                              # (18: its points, per run)
+        self.fb, self.ib = fb, ib
+        self.off = off
+        self.head = [off[n] for n in ("prm", "st")], [off[n] for n in ("x", "z", "p", "tau", "c", "epast", "tgt",
+                                                                       "brk")]
+        self.tail = [off[n] for n in ("wv", "ov", "qt", "qk", "qv", "qdv")]
+        self.q = [(off[n] // 8, nq) for n in ("qt", "qk", "qv", "qdv")]
+
+
+def _run_adaptive_driver(drv, work, fr, H, s, ds, mname, h, notes, names):
     """run_adaptive's loop in :data:`_ADAPT_DRIVER`: the same steps, history (``H``'s arrays, compacted in C)
     and results. The C loop returns here only when the output or the history needs more room (rare), and for
     each step that reads a callable past (its values in one vectorised call, as the Python loop does)."""
-    nx, nz, nd, nc = s.nx, s.nz, s.nd, ds.ncol
-    cap = len(targets) + 1 if len(targets) else min(max(int(max_steps), 1) + 1, 4096)
-    ny, nu = s.ny, s.nu
+    nx, nz, nd, ny, nu = s.nx, s.nz, s.nd, s.ny, s.nu
+    cap = fr.cap
     OT, OX, OZ, OYU = np.empty(cap), np.empty((cap, nx)), np.empty((cap, nz)), np.empty((cap, ny + nu))
-    OT[0], OX[0], OZ[0] = t0, x0, z0
-    OYU[0] = yu0
-    nw = nx + nz + nd * nc + 2 * nd + s.np_ + 3
-    nq = max(1, nd * (nc + 1))                   # the past's values a step reads at most
-    # the small arguments as views of one float and one integer block: two pointers to take from numpy
-    # (each .ctypes costs a µs), the others at their offsets
-    fparts = (("prm", 9), ("st", 2), ("x", nx), ("z", nz), ("p", s.np_), ("tau", nd), ("c", nc), ("epast", nd),
-              ("tgt", len(targets)), ("brk", len(breaks)), ("wv", nw), ("ov", nx + nz + 3 * nd + nx + 1 + ny + nu),
-              ("qt", nq), ("qk", nq), ("qv", nq), ("qdv", nq))
-    fb = np.zeros(sum(n for _, n in fparts))
-    F, Fp, o, base = {}, {}, 0, _addr(fb)
-    for name, n in fparts:
-        F[name], Fp[name] = fb[o:o + n], base + 8 * o
-        o += n
-    F["prm"][:] = (t0, t_end, eps, rtol, atol, tau_min, h_min, expo, H.window)
-    F["st"][:] = (t0, hc)
-    F["x"][:], F["z"][:], F["p"][:], F["tau"][:], F["c"][:] = x0, z0, p, tau, ds.c
-    if past is None:
-        F["epast"][:] = d0                       # a constant past: the delays' start values
-    F["tgt"][:], F["brk"][:] = targets, breaks   # (targets: the output times, an array)
-    st, qt, qk, qv, qdv = F["st"], F["qt"], F["qk"], F["qv"], F["qdv"]
-    ncur = max(1, nd * (nc + 1))                 # the history reads' hints (C)
-    ib = np.zeros(13 + 9 + ncur, dtype=np.int64)
+    OT[0], OX[0], OZ[0] = fr.t0, fr.x0, fr.z0
+    OYU[0] = fr.yu0
+    fb, ib = fr.fb.copy(), fr.ib.copy()          # (the loop writes into them)
+    fbase, ibase = _addr(fb), _addr(ib)
     dims, ist, cur = ib[:13], ib[13:22], ib[22:]
-    ibase = _addr(ib)
-    dims[:] = (nx, nz, nd, s.np_, nc, max_steps, len(targets), len(breaks), H.T.size, OT.size,
-               int(past is not None and nd > 0), ny + nu, _ADAPT_CHUNK)
-    ist[:] = (0, 0, 0, ti, 0, H.n, 1, 0, 0)
-    ptrs = [ibase, Fp["prm"], Fp["st"], ibase + 8 * 13, Fp["x"], Fp["z"], Fp["p"], Fp["tau"], Fp["c"], Fp["epast"],
-            Fp["tgt"], Fp["brk"]] + [_addr(a) for a in (H.T, H.E, H.dE, H.dEr, OT, OX, OZ, OYU)] \
-        + list(work[:2]) + [Fp[n] for n in ("wv", "ov", "qt", "qk", "qv", "qdv")] + [ibase + 8 * 22] + list(work[2:])
+    dims[8], ist[5] = H.T.size, H.n
+    st = fb[fr.off["st"] // 8:fr.off["st"] // 8 + 2]
+    (a_prm, a_st), mid = fr.head
+    ptrs = [ibase, fbase + a_prm, fbase + a_st, ibase + 8 * 13] + [fbase + o for o in mid] \
+        + [_addr(a) for a in (H.T, H.E, H.dE, H.dEr, OT, OX, OZ, OYU)] + list(work[:2]) \
+        + [fbase + o for o in fr.tail] + [ibase + 8 * 22] + list(work[2:])
     while True:
         rc = drv.run(*ptrs)
         H.n = int(ist[5])
@@ -1408,6 +1444,7 @@ def _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_e
             dims[8] = H.T.size
             ptrs[12:16] = [_addr(a) for a in (H.T, H.E, H.dE, H.dEr)]
         elif rc == 4:                            # the step's times in a callable past, in one call
+            qt, qk, qv, qdv = (fb[o:o + n] for o, n in fr.q)
             m = int(ist[8])
             E, dE = H.past(qt[:m])
             cols, kq = np.arange(m), qk[:m].astype(int)
@@ -1431,7 +1468,7 @@ def _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_e
     def result():
         return SimulationResult(OT[:nout].copy(), vals, names, cost, mname, h, notes, None, s.name)
     if rc == 3:
-        raise _adaptive_failure(s, mname, _why(float(st[1]), h_min, max_steps), float(st[0]), steps, rejected,
+        raise _adaptive_failure(s, mname, _why(float(st[1]), fr.h_min, fr.max_steps), float(st[0]), steps, rejected,
                                 result())
-    _adaptive_notes(notes, newton_bad, nd, breaks, tau_min)
+    _adaptive_notes(notes, newton_bad, nd, fr.breaks, fr.tau_min)
     return result()
