@@ -202,7 +202,7 @@ class _Input:
     traced: Any = None       # SX expression of the time symbol
     sampled: Optional[Callable] = None
     fn: Any = None
-    key: Any = None          # the traced expression's structure (memo key), None when not memoised
+    key: Any = None          # the traced expression's serialisation (the memo key of its Function)
 
 
 def _trace(fun, tsym):
@@ -532,8 +532,11 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         Compile the step to C (:func:`lpre_sym.codegen.jit_stepper`); states,
         algebraic variables and outputs (delay-dependent ones included) come
         from the compiled loop. The stepper, the step check and the compiled
-        library are memoised per model, method, h and options, so a repeated
-        call costs little more than the C loop.
+        library are memoised per model, method, h and options, the inputs'
+        Functions by their structure, and the exact-delay runs' plans (breaking
+        points, start point, the C loop's arguments) by the call's values, all
+        on the model's frozen system (an edited model starts afresh), so a
+        repeated call costs little more than the C loop.
         With exact delays (h at most the shortest delay): the delay step and,
         for a constant past, the whole fixed-step loop with its Hermite
         history (:mod:`lpre_sym.dde`); with the adaptive methods the whole
