@@ -229,3 +229,21 @@ def test_a_memoised_map_gives_the_bits_of_a_fresh_one():
             got = sim._eval_scalar(f, times)
             assert got.tobytes() == want.tobytes()
     assert sim._eval_scalar(f, np.zeros(0)).shape == (0,)
+
+
+def test_compiled_delay_runs_in_threads_give_the_serial_bits():
+    """The compiled loops' workspaces are taken from and given back to the driver, and the memoised frames
+    are copied per run: runs of one model in threads do not see each other's arrays."""
+    _need_cc()
+    from concurrent.futures import ThreadPoolExecutor
+
+    m = delayed(k=0.7, tau=0.3)
+    t_out = np.linspace(0.0, 30.0, 101)
+    cases = [dict(method="merson-adaptive", h=0.01, jit=True, t_out=t_out, rtol=1e-12, atol=1e-14),
+             dict(method="bs32-adaptive", h=0.01, jit=True, rtol=1e-10, atol=1e-12),
+             dict(method="rk4", h=0.001, jit=True, t_out=t_out)]   # (long enough for the C loops to overlap)
+    serial = [_bits(simulate(m, 30.0, **kw)) for kw in cases]
+    with ThreadPoolExecutor(4) as pool:
+        got = list(pool.map(lambda i: _bits(simulate(m, 30.0, **cases[i % 3])), range(24)))
+    for i, g in enumerate(got):
+        assert g == serial[i % 3]
