@@ -1128,10 +1128,12 @@ class _Driver:
 def _addr(a: np.ndarray) -> int:
     """The address of a C-contiguous array's data, through the buffer protocol (a quarter of the time of
     ``a.ctypes.data``, which builds a ctypes object per call); empty and read-only arrays through ``.ctypes``."""
-    try:
-        return ctypes.addressof(ctypes.c_char.from_buffer(a))
-    except (ValueError, TypeError, BufferError):
-        return a.ctypes.data
+    if a.size and a.flags.writeable:
+        try:
+            return ctypes.addressof(ctypes.c_char.from_buffer(a))
+        except (ValueError, TypeError, BufferError):   # pragma: no cover - not C-contiguous
+            pass
+    return a.ctypes.data
 
 
 def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0):
