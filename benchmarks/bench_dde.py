@@ -239,9 +239,9 @@ def jitc(f_of, n, x0, t_eval, tol):
         dde.constant_past(x0, time=0.0)
         dde.set_integration_parameters(atol=tol, rtol=tol)
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            dde.adjust_diff()
-        return np.array([dde.integrate(T) for T in t_eval[1:]]).T
+            warnings.simplefilter("ignore")   # (adjust_diff's notes, and integrate's on output times closer
+            dde.adjust_diff()                 # than its last step: hundreds of lines otherwise)
+            return np.array([dde.integrate(T) for T in t_eval[1:]]).T
 
     out = run()
     first = time.perf_counter() - t0
