@@ -36,6 +36,7 @@ Examples
 
 from __future__ import annotations
 
+import ctypes
 import math
 import os
 from typing import Callable, List
@@ -52,6 +53,8 @@ __all__ = ["breaking_points", "effective_delays", "DenseHistory", "check_memory"
 _SNAP = 1e-6
 # steps per mapaccum chunk (at most; the shortest delay bounds it too)
 _CHUNK_STEPS = 2000
+# bytes of history and output below which the memory is not probed (a Python process has more)
+_ALWAYS_FITS = 64 * 1024
 
 
 def breaking_points(tau, t0: float, t_end: float, levels: int) -> np.ndarray:
@@ -151,6 +154,8 @@ def check_memory(model_name: str, nd: int, tau_max: float, h: float, span: float
     pts = history_points(tau_max, h, span)
     need = 2.0 * 8.0 * (1 + 2 * nd) * pts
     out = 8.0 * n_out * per_out
+    if need + out <= _ALWAYS_FITS:   # (the probe reads /proc/meminfo: more than a short run's C loop)
+        return pts
     budget = _memory_budget()
     if need + out > budget:
         raise SimulationError(
@@ -367,6 +372,22 @@ def _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past):
     return z0, d0
 
 
+def _memo_start(s, ds, H, x0, z0, u0, udot0, p, t0, tau):
+    """:func:`_start_point` for a constant past, memoised by the start values (a repeated run from the same
+    point costs a lookup): fills ``H`` the same way; returns ``(z0, d0, the delays' constant past)``."""
+    f = lambda a: np.asarray(a, float).tobytes()  # noqa: E731
+    key = (id(ds), f(x0), f(z0), f(u0), f(udot0), f(p), float(t0))
+
+    def build():
+        Hs = DenseHistory(s.nd, t0, None, 4, 1.0)
+        zs, ds0 = _start_point(s, ds, Hs, x0, z0, u0, udot0, p, t0, tau, None)
+        return zs, ds0, s.delay_values(x0, zs, u0, p), Hs.past, Hs.T[:1].copy(), Hs.E[:1].copy(), Hs.dE[:1].copy()
+    zs, ds0, epast, past_fn, T, E, dE = _cached_few(s, "dde_start", key, build)
+    H.past = past_fn
+    H.append(T, E, dE)
+    return zs.copy(), ds0.copy(), epast
+
+
 def fixed_grid(t0: float, h: float, n_steps: int, breaks: np.ndarray):
     """The uniform grid with the breaking points inserted; returns (grid, index of each uniform point)."""
     uni = t0 + h * np.arange(n_steps + 1)
@@ -508,19 +529,10 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
     npts = check_memory(s.name, s.nd, tau_max, h, span, n_out=n_steps + 1,
                         per_out=2 * (s.nx + s.nz + s.ny) + s.nu + 2 + 6 * s.nd)   # results + the C loop's history
     ds = _dde_step(s, mname, step_lag, newton_iters, newton_tol)
-    breaks = breaking_points(effective_delays(s, tau), t0, t0 + span, int(tab.order) + 1)
-    grid, ipos = fixed_grid(t0, h, n_steps, breaks)
-    ts, hs = grid[:-1], np.diff(grid)
+    breaks, grid, ipos, ts, hs, starts, M = _cached_few(
+        s, "dde_fixed_plan", (int(tab.order), float(t0), float(h), int(n_steps)),
+        lambda: _fixed_plan(s, tau, int(tab.order), t0, h, n_steps))
     N, c, nc = hs.size, ds.c, ds.ncol
-    # chunks: the steps whose delayed values are all known at the chunk's start
-    starts = []
-    i = 0
-    while i < N:
-        j = int(np.searchsorted(grid, grid[i] + tau_min + 1e-9 * h, "right")) - 1
-        j = min(max(j, i + 1), N, i + _CHUNK_STEPS)
-        starts.append((i, j))
-        i = j
-    M = max(j - i for i, j in starts)
     F = s.cached(("dde_chunk", id(ds), M, bool(jit)), lambda: _chunk_function(ds, M, jit))
     H = DenseHistory(s.nd, t0, None, 2 * (npts + breaks.size) + M + 4, tau_max + 2 * h)
     nd, nu = s.nd, s.nu
@@ -530,10 +542,14 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
     else:
         Uall, Udall = np.zeros((N, 0)), np.zeros((N, 0))
     udot0 = _udot(sample_u, np.array([t0]), nu)[:, 0] if (nu and varying) else np.zeros(nu)
-    z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
+    epast = None
+    if past is None:
+        z0, d0, epast = _memo_start(s, ds, H, x0, z0, u0, udot0, p, t0, tau)
+    else:
+        z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
     if jit and past is None:  # the whole loop in C
         drv = s.cached(("dde_driver", id(ds)), lambda: _Driver(_packed_step(ds), s.name))
-        Xd, Zd, Od, _ = _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, s.delay_values(x0, z0, u0, p), x0, z0,
+        Xd, Zd, Od, _ = _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0,
                                     H.E[H.lo], H.dEr[H.lo], t0)
         S = Od[3 * nd].copy()
         S[~np.isfinite(S)] = 2.0
@@ -569,6 +585,28 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
     return _finish(X, Z, Y, S, ipos, z0, d0, N, ds)
 
 
+def _fixed_plan(s, tau, order, t0, h, n_steps):
+    """What a fixed-step run's grid depends on (the delays, the method's order, t0, h, the steps), memoised:
+    the breaking points, the grid with them inserted, the uniform points' positions, the step starts and
+    lengths, and the chunks (the steps whose delayed values are all known at the chunk's start)."""
+    tau_min = float(np.min(tau))
+    breaks = breaking_points(effective_delays(s, tau), t0, t0 + n_steps * h, order + 1)
+    grid, ipos = fixed_grid(t0, h, n_steps, breaks)
+    ts, hs = grid[:-1], np.diff(grid)
+    N = hs.size
+    starts = []
+    i = 0
+    while i < N:
+        j = int(np.searchsorted(grid, grid[i] + tau_min + 1e-9 * h, "right")) - 1
+        j = min(max(j, i + 1), N, i + _CHUNK_STEPS)
+        starts.append((i, j))
+        i = j
+    M = max(j - i for i, j in starts)
+    for a in (breaks, grid, ipos, ts, hs):   # shared by the runs that hit the memo
+        a.flags.writeable = False
+    return breaks, grid, ipos, ts, hs, tuple(starts), M
+
+
 def _finish(X, Z, Y, S, ipos, z0, d0, N, ds):
     """The split steps' results on the uniform grid; status per uniform step, the worst of its parts."""
     cols = ipos[1:] - 1
@@ -576,7 +614,24 @@ def _finish(X, Z, Y, S, ipos, z0, d0, N, ds):
     bad = np.flatnonzero(status >= 2)
     if bad.size:
         status[bad[0]:] = 2.0
-    return X[:, cols], Z[:, cols], Y[:, cols], status, z0, d0, N, N * ds.rhs_evals_per_step
+    return _columns(X, cols), _columns(Z, cols), _columns(Y, cols), status, z0, d0, N, N * ds.rhs_evals_per_step
+
+
+def _columns(A, cols):
+    """``A[:, cols]``; for the transposed view of a row-major block (the compiled loop's), as a gather of its
+    rows (contiguous copies instead of a strided walk of the whole block)."""
+    if A.ndim == 2 and A.strides[0] < A.strides[1]:
+        return A.T[cols].T
+    return A[:, cols]
+
+
+def _prepend(col, A):
+    """``np.hstack([col[:, None], A])`` into a row-major block (each variable's row contiguous, as the result's
+    arrays and np.interp want them)."""
+    out = np.empty((A.shape[0], A.shape[1] + 1))
+    out[:, 0] = col
+    out[:, 1:] = A
+    return out
 
 
 def _packed_step(ds) -> ca.Function:
@@ -635,38 +690,59 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
         def call(v):
             return step(ca.DM(v)).full().ravel()
     nx, nz = s.nx, s.nz
-    tau = np.asarray(s.tau0, float)
+    tau = s.tau0
     nd = s.nd
-    tau_min = float(tau.min()) if nd else math.inf
     tau_max = float(tau.max()) if nd else 0.0
-    lv = int(tab.order) + 1
-    breaks = _cached_few(s, "dde_breaks", (tuple(tau.tolist()), float(t0), float(t_end), lv), lambda: breaking_points(
-        effective_delays(s, tau), t0, t_end, lv)) if nd else np.zeros(0)
     H = DenseHistory(nd, t0, None, 1024, tau_max + 2 * h)
-    yu0 = None
-    if jit:
-        work, keep = drv.workspace()
-    if jit and past is None and not s.nz:   # the start point in one compiled call
-        z0, d0, yu0 = _compiled_start(drv, work, s, H, x0, z0, u0, p, t0)
-    else:
-        udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
-        z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
-    kk = np.repeat(np.arange(nd), nc)
     if h_min is None:
         h_min = 1e-12 * max(1.0, abs(t_end))
+    eps = 1e-13 * max(1.0, abs(t_end))
+
+    def delay_parts():
+        tau_a = np.asarray(tau, float)
+        lv = int(tab.order) + 1
+        brk = _cached_few(s, "dde_breaks", (tuple(tau_a.tolist()), float(t0), float(t_end), lv),
+                          lambda: breaking_points(effective_delays(s, tau_a), t0, t_end, lv)) if nd else np.zeros(0)
+        return tau_a, (float(tau_a.min()) if nd else math.inf), brk
+    if jit:
+        work, keep = drv.workspace()
+        try:
+            def frame(Hb):
+                """The run's fixed part from its values (start point, output times, the C loop's arguments)."""
+                tau, tau_min, breaks = delay_parts()
+                if past is None and not s.nz:   # the start point in one compiled call
+                    z_0, d_0, yu0 = _compiled_start(drv, work, s, Hb, x0, z0, u0, p, t0)
+                else:
+                    udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
+                    z_0, d_0 = _start_point(s, ds, Hb, x0, z0, u0, udot0, p, t0, tau, past)
+                    yu0 = np.array(first(t0, x0, z_0, p, d_0)).ravel() if s.ny + s.nu else np.zeros(0)
+                tgt = np.ascontiguousarray(t_out, dtype=float) if t_out is not None else np.zeros(0)
+                ti = int(np.searchsorted(tgt, t0 + 1e-15, "right"))   # (the output times at t0: the start)
+                return _AdaptFrame(s, ds, Hb, yu0, x0, z_0, d_0, p, t0, t_end, h, eps, tgt, ti, breaks, tau, rtol,
+                                   atol, tau_min, h_min, expo, max_steps, past)
+            if past is None and not s.nz:
+                # a constant past: everything but the loop depends on the call's values only (memoised)
+                f = lambda a: np.asarray(a, float).tobytes()  # noqa: E731
+                key = (id(ds), ukey, mname, float(h), float(t0), float(t_end), float(rtol), float(atol),
+                       float(h_min), int(max_steps), f(x0), f(z0), f(u0), f(p),
+                       None if t_out is None else f(t_out))
+                fr = _cached_few(s, "dde_adapt_frame", key, lambda: frame(DenseHistory(nd, t0, None, 4, H.window)))
+                H.append(fr.T0, fr.E0, fr.dE0)
+            else:
+                fr = frame(H)
+            return _run_adaptive_driver(drv, work, fr, H, s, ds, mname, h, notes, names)
+        finally:
+            drv.release(work, keep)
+    tau, tau_min, breaks = delay_parts()
+    udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
+    z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
+    kk = np.repeat(np.arange(nd), nc)
     targets = list(t_out) if t_out is not None else []
     ts_out, xs_out, zs_out, d_out = [t0], [x0.copy()], [z0.copy()], [d0]
     t, x, z, hc = t0, x0.copy(), z0.copy(), h
     steps = rejected = newton_bad = ti = bi = 0
-    eps = 1e-13 * max(1.0, abs(t_end))
     while targets and ti < len(targets) and targets[ti] <= t0 + 1e-15:
         ti += 1
-    if jit:
-        if yu0 is None:
-            yu0 = np.array(first(t0, x0, z0, p, d0)).ravel() if s.ny + s.nu else np.zeros(0)
-        return _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, hc, eps, targets,
-                                    ti, breaks, tau, rtol, atol, tau_min, h_min, expo, max_steps, past, notes,
-                                    names)
     while t < t_end - eps:
         h_try, land = min(hc, t_end - t), t_end
         if targets and ti < len(targets) and targets[ti] - t <= h_try:
@@ -751,7 +827,11 @@ def _adaptive_step(s, ds, ufun, record=False):
     :func:`_adaptive_result` computes them; a third Function ``(t, x, z, p, d) -> [y; u]`` for the first point."""
     import hashlib
 
-    ukey = hashlib.sha256(ufun.serialize().encode()).hexdigest() if s.nu else None
+    ukey = None
+    if s.nu:   # (simulate memoises u(t) by the inputs' structure: hashed once per Function)
+        ukey = getattr(ufun, "_lpre_ukey", None)
+        if ukey is None:
+            ukey = ufun._lpre_ukey = hashlib.sha256(ufun.serialize().encode()).hexdigest()
 
     def build_record():
         step, Udf = _cached_few(s, "dde_adaptive_step", (id(ds), ukey), build)
@@ -805,13 +885,11 @@ def _adaptive_step(s, ds, ufun, record=False):
 
 
 def _cached_few(s, name, key, build, keep=8):
-    """``build()`` memoised on the system for the last ``keep`` keys (inputs and spans vary between runs)."""
-    box = s.cached(name, dict)
-    if key not in box:
-        if len(box) >= keep:
-            box.pop(next(iter(box)))
-        box[key] = build()
-    return box[key]
+    """``build()`` memoised on the system for the last ``keep`` keys (inputs and spans vary between runs):
+    the one memo of :mod:`lpre_sym.simulate` (``_memo``), dropped with the system when the model changes."""
+    from .simulate import _memo
+
+    return _memo(s, name, key, build, keep)
 
 
 def _adaptive_result(s, mname, ts, xs, zs, ds_, ufun, p, steps, rejected, per_step, h, notes, names):
@@ -839,7 +917,7 @@ def simulate_fixed(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, 
     import warnings
 
     from .errors import LpreWarning
-    from .simulate import SimulationResult, _outputs_at, _sample, _step_check
+    from .simulate import SimulationResult, _on_grid, _outputs_at, _sample, _step_check
 
     n_steps = int(math.ceil((t_end - t0) / h - 1e-9))   # (the caller notes a t_end off the grid)
     varying = any(i.const is None for i in ins)
@@ -857,9 +935,7 @@ def simulate_fixed(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, 
         notes.append(f"exact delays: {nst - n_steps} step(s) split at breaking points of the delay solution")
     t = t0 + h * np.arange(n_steps + 1)
     y0 = _outputs_at(s, x0, z0, u0, p, d0)
-    X = np.hstack([x0[:, None], X])
-    Z = np.hstack([z0[:, None], Z])
-    Y = np.hstack([y0[:, None], Y])
+    X, Z, Y = _prepend(x0, X), _prepend(z0, Z), _prepend(y0, Y)
     uvals = np.vstack([_sample(inp, t) for inp in ins]) if s.nu else np.zeros((0, n_steps + 1))
     cost = {"steps": nst, "rhs_evals": nrhs, "rejected": 0}
 
@@ -902,7 +978,7 @@ def simulate_fixed(s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, 
             status = np.where(hi > lo, worst, 0.0)
         else:
             status = np.zeros(t_out.size)
-        if not np.allclose((t_out - t0) / h, np.round((t_out - t0) / h), atol=1e-9):
+        if not _on_grid(t_out, t0, h):
             notes.append("t_out is off the step grid: values linearly interpolated between steps")
         t = t_out
     return SimulationResult(t, vals, names, cost, mname, h, notes, status, s.name)
@@ -1031,6 +1107,8 @@ class _Driver:
         so, self.lib = cached_library(f"{base}-dde", key, write_sources, (symbol,), cc=cc, flags=flags)
         self.run = getattr(self.lib, symbol)
         self.run.restype = ctypes.c_longlong if symbol == "lpre_dde_run" else ctypes.c_int
+        if symbol == "lpre_dde_run":   # the pointers as numpy's .ctypes.data (an int)
+            self.run.argtypes = [ctypes.c_longlong] + [ctypes.c_int] * 6 + [ctypes.c_void_p] * 20
         self.sz_arg = max(1, *[F.sz_arg() for F in funs])
         self.sz_res = max(1, *[F.sz_res() for F in funs])
         if symbol == "lpre_dde_adapt":  # every argument a pointer (numpy's .ctypes.data, an int)
@@ -1041,22 +1119,41 @@ class _Driver:
         self.iw = np.zeros(max(1, *[F.sz_iw() for F in funs]), dtype=np.int64)
         self.wk = np.zeros(max(1, *[F.sz_w() for F in funs]))
         self.path = so
+        self._spare = []   # workspaces of finished runs (see workspace)
 
     def workspace(self):
-        """Fresh work arrays and argument tables for one run (ctypes releases the GIL during the C call, so
-        runs in threads must not share them): ``(iw, w, arg, res)`` as addresses, and the objects to keep."""
-        import ctypes
-
+        """Work arrays and argument tables for one run: ``(iw, w, arg, res)`` as addresses, and the objects to
+        keep. ctypes releases the GIL during the C call, so runs in threads must not share them: a run takes
+        one from the driver's spares (a list: pop and append are atomic), or new ones, and gives them back
+        with :meth:`release` (a run nested in a callable past finds none spare and gets its own)."""
+        try:
+            return self._spare.pop()
+        except IndexError:
+            pass
         iw, wk = np.zeros_like(self.iw), np.zeros_like(self.wk)
         argv, resv = (ctypes.c_void_p * self.sz_arg)(), (ctypes.c_void_p * self.sz_res)()
-        return (iw.ctypes.data, wk.ctypes.data, ctypes.addressof(argv), ctypes.addressof(resv)), \
+        return (_addr(iw), _addr(wk), ctypes.addressof(argv), ctypes.addressof(resv)), \
             (iw, wk, argv, resv)
+
+    def release(self, work, keep):
+        """Give back a :meth:`workspace` after its run (a few are kept)."""
+        if len(self._spare) < 4:
+            self._spare.append((work, keep))
+
+
+def _addr(a: np.ndarray) -> int:
+    """The address of a C-contiguous array's data, through the buffer protocol (a quarter of the time of
+    ``a.ctypes.data``, which builds a ctypes object per call); empty and read-only arrays through ``.ctypes``."""
+    if a.size and a.flags.writeable:
+        try:
+            return ctypes.addressof(ctypes.c_char.from_buffer(a))
+        except (ValueError, TypeError, BufferError):   # pragma: no cover - not C-contiguous
+            pass
+    return a.ctypes.data
 
 
 def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0):
     """Run the compiled loop; returns (X, Z, O) as (rows, N) arrays (O: e, edot left/right, status, y)."""
-    import ctypes
-
     s = ds.system
     N, nc = hs.size, ds.ncol
     nd, nu, ny = s.nd, s.nu, s.ny
@@ -1066,18 +1163,18 @@ def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0
     HT = np.empty(N + 1)
     HE, HDl, HDr = np.empty((N + 1, nd)), np.empty((N + 1, nd)), np.empty((N + 1, nd))
     HT[0], HE[0], HDl[0], HDr[0] = t0, e0, ed0, ed0
-    X, Z, O = np.full((N, s.nx), np.nan), np.full((N, s.nz), np.nan), np.full((N, no), np.nan)
+    X, Z, O = np.empty((N, s.nx)), np.empty((N, s.nz)), np.empty((N, no))   # (rows the loop did not reach: NaN)
     x, z = f64(x0).copy(), f64(z0).copy()
     wv = np.zeros(nd * nc + 2 * nd + nu * nc + nu + 2)
     ptr = np.zeros(nd * (nc + 1), dtype=np.int64)
     iw, wk = np.zeros_like(drv.iw), np.zeros_like(drv.wk)   # per run: runs in threads overlap
     arrays = [f64(ts), f64(hs), UU, f64(p), f64(tau), f64(ds.c), f64(epast), x, z, HT, HE, HDl, HDr, X, Z, O]
-    ptrs = [a.ctypes.data_as(ctypes.c_void_p) for a in arrays]
-    done = drv.run(ctypes.c_longlong(N), s.nx, s.nz, nd, nu, nc, ny, *ptrs,
-                   iw.ctypes.data_as(ctypes.c_void_p), wk.ctypes.data_as(ctypes.c_void_p),
-                   wv.ctypes.data_as(ctypes.c_void_p), ptr.ctypes.data_as(ctypes.c_void_p))
+    ptrs = [_addr(a) for a in arrays]
+    done = drv.run(N, s.nx, s.nz, nd, nu, nc, ny, *ptrs, _addr(iw), _addr(wk), _addr(wv), _addr(ptr))
     if done < 0:  # pragma: no cover - generated code returns 0
         raise RuntimeError("the compiled DDE step failed")
+    for A in (X, Z, O):   # the loop writes every row of the steps it did
+        A[done:] = np.nan
     return X.T, Z.T, O.T, int(done)
 
 
@@ -1265,61 +1362,97 @@ def _compiled_start(drv, work, s, H, x0, z0, u0, p, t0):
     one call of the compiled library: ``(z0, d0, [y0; u0])``."""
     nd, ny, nu = s.nd, s.ny, s.nu
     w0 = np.concatenate([[t0], x0, z0, u0, p]).astype(float)
-    out = np.empty(3 * nd + ny + nu)
-    if drv.start(w0.ctypes.data, out.ctypes.data, *work):
-        raise RuntimeError("the compiled DDE start failed")  # pragma: no cover - generated code returns 0
+
+    def build():
+        out = np.empty(3 * nd + ny + nu)
+        if drv.start(_addr(w0), _addr(out), *work):
+            raise RuntimeError("the compiled DDE start failed")  # pragma: no cover - generated code returns 0
+        if not np.all(np.isfinite(out[nd:2 * nd])):
+            raise SimulationError(f"model {s.name!r}: the delayed expressions are not finite at the start point")
+        return out
+    out = build()
     eu, e0, ed0 = out[:nd], out[nd:2 * nd], out[2 * nd:3 * nd]
-    if not np.all(np.isfinite(e0)):
-        raise SimulationError(f"model {s.name!r}: the delayed expressions are not finite at the start point")
     H.append(np.array([t0]), e0[None, :], ed0[None, :])
-    return np.array(z0, float), eu.copy(), out[3 * nd:]
+    return np.array(z0, float), eu.copy(), out[3 * nd:].copy()
 
 
-def _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_end, h, hc, eps, targets, ti, breaks,
-                         tau, rtol, atol, tau_min, h_min, expo, max_steps, past, notes, names):
+class _AdaptFrame:
+    """The fixed part of a compiled adaptive run, from its values: the C loop's small arguments as two
+    template blocks (floats, integers) and their offsets, the first output row, and what the result needs.
+    Fills ``H`` with the start point; memoised for a constant past (a repeated call copies two blocks)."""
+
+    def __init__(self, s, ds, H, yu0, x0, z0, d0, p, t0, t_end, h, eps, targets, ti, breaks, tau, rtol, atol,
+                 tau_min, h_min, expo, max_steps, past):
+        nx, nz, nd, nc, ny, nu = s.nx, s.nz, s.nd, ds.ncol, s.ny, s.nu
+        self.cap = len(targets) + 1 if len(targets) else min(max(int(max_steps), 1) + 1, 4096)
+        self.t0, self.x0, self.z0, self.yu0 = t0, np.array(x0, float), np.array(z0, float), np.array(yu0, float)
+        self.h_min, self.max_steps, self.breaks, self.tau_min = h_min, max_steps, breaks, tau_min
+        self.T0, self.E0, self.dE0 = H.T[H.n - 1:H.n].copy(), H.E[H.n - 1:H.n].copy(), H.dE[H.n - 1:H.n].copy()
+        nw = nx + nz + nd * nc + 2 * nd + s.np_ + 3
+        nq = max(1, nd * (nc + 1))               # the past's values a step reads at most
+        # the small arguments as views of one float and one integer block: two pointers to take from numpy
+        # (each .ctypes costs a µs), the others at their offsets
+        parts = (("prm", 9), ("st", 2), ("x", nx), ("z", nz), ("p", s.np_), ("tau", nd), ("c", nc), ("epast", nd),
+                 ("tgt", len(targets)), ("brk", len(breaks)), ("wv", nw), ("ov", nx + nz + 3 * nd + nx + 1 + ny + nu),
+                 ("qt", nq), ("qk", nq), ("qv", nq), ("qdv", nq))
+        fb = np.zeros(sum(n for _, n in parts))
+        F, off, o = {}, {}, 0
+        for name, n in parts:
+            F[name], off[name] = fb[o:o + n], 8 * o
+            o += n
+        F["prm"][:] = (t0, t_end, eps, rtol, atol, tau_min, h_min, expo, H.window)
+        F["st"][:] = (t0, h)
+        F["x"][:], F["z"][:], F["p"][:], F["tau"][:], F["c"][:] = x0, z0, p, tau, ds.c
+        if past is None:
+            F["epast"][:] = d0                   # a constant past: the delays' start values
+        F["tgt"][:], F["brk"][:] = targets, breaks
+        ncur = max(1, nd * (nc + 1))             # the history reads' hints (C)
+        ib = np.zeros(13 + 9 + ncur, dtype=np.int64)
+        ib[:13] = (nx, nz, nd, s.np_, nc, max_steps, len(targets), len(breaks), 0, self.cap,
+                   int(past is not None and nd > 0), ny + nu, _ADAPT_CHUNK)   # (8: the history's size, per run)
+        ib[13:22] = (0, 0, 0, ti, 0, 0, 1, 0, 0)                              # (18: its points, per run)
+        self.fb, self.ib = fb, ib
+        self.off = off
+        self.head = [off[n] for n in ("prm", "st")], [off[n] for n in ("x", "z", "p", "tau", "c", "epast", "tgt",
+                                                                       "brk")]
+        self.tail = [off[n] for n in ("wv", "ov", "qt", "qk", "qv", "qdv")]
+        self.q = [(off[n] // 8, nq) for n in ("qt", "qk", "qv", "qdv")]
+
+
+def _run_adaptive_driver(drv, work, fr, H, s, ds, mname, h, notes, names):
     """run_adaptive's loop in :data:`_ADAPT_DRIVER`: the same steps, history (``H``'s arrays, compacted in C)
     and results. The C loop returns here only when the output or the history needs more room (rare), and for
     each step that reads a callable past (its values in one vectorised call, as the Python loop does)."""
-    nx, nz, nd, nc = s.nx, s.nz, s.nd, ds.ncol
-    f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
-    tgt, brk = f64(targets if targets else np.zeros(0)), f64(breaks)
-    x, z = f64(x0).copy(), f64(z0).copy()
-    cap = len(targets) + 1 if targets else min(max(int(max_steps), 1) + 1, 4096)
-    ny, nu = s.ny, s.nu
+    nx, nz, nd, ny, nu = s.nx, s.nz, s.nd, s.ny, s.nu
+    cap = fr.cap
     OT, OX, OZ, OYU = np.empty(cap), np.empty((cap, nx)), np.empty((cap, nz)), np.empty((cap, ny + nu))
-    OT[0], OX[0], OZ[0] = t0, x, z
-    OYU[0] = yu0
-    prm = f64([t0, t_end, eps, rtol, atol, tau_min, h_min, expo, H.window])
-    st = f64([t0, hc])
-    nw = nx + nz + nd * nc + 2 * nd + s.np_ + 3
-    wv, ov = np.zeros(nw), np.zeros(nx + nz + 3 * nd + nx + 1 + ny + nu)
-    nq = max(1, nd * (nc + 1))                   # the past's values a step reads at most
-    qt, qk, qv, qdv = np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq)
-    epast = f64(d0) if past is None else np.zeros(nd)      # a constant past: the delays' start values
-    ist = np.array([0, 0, 0, ti, 0, H.n, 1, 0, 0], dtype=np.int64)
-    callable_past = int(past is not None and nd > 0)
-    cur = np.zeros(max(1, nd * (nc + 1)), dtype=np.int64)    # the history reads' hints (C)
-    dims = np.array([nx, nz, nd, s.np_, nc, max_steps, len(targets), brk.size, H.T.size, OT.size, callable_past,
-                     ny + nu, _ADAPT_CHUNK], dtype=np.int64)
-    arrays = [dims, prm, st, ist, x, z, f64(p), f64(tau), f64(ds.c), epast, tgt, brk, H.T, H.E, H.dE, H.dEr,
-              OT, OX, OZ, OYU]
-    tail = [wv, ov, qt, qk, qv, qdv, cur]
-    ptrs = [a.ctypes.data for a in arrays] + list(work[:2]) + [a.ctypes.data for a in tail] + list(work[2:])
+    OT[0], OX[0], OZ[0] = fr.t0, fr.x0, fr.z0
+    OYU[0] = fr.yu0
+    fb, ib = fr.fb.copy(), fr.ib.copy()          # (the loop writes into them)
+    fbase, ibase = _addr(fb), _addr(ib)
+    dims, ist, cur = ib[:13], ib[13:22], ib[22:]
+    dims[8], ist[5] = H.T.size, H.n
+    st = fb[fr.off["st"] // 8:fr.off["st"] // 8 + 2]
+    (a_prm, a_st), mid = fr.head
+    ptrs = [ibase, fbase + a_prm, fbase + a_st, ibase + 8 * 13] + [fbase + o for o in mid] \
+        + [_addr(a) for a in (H.T, H.E, H.dE, H.dEr, OT, OX, OZ, OYU)] + list(work[:2]) \
+        + [fbase + o for o in fr.tail] + [ibase + 8 * 22] + list(work[2:])
     while True:
         rc = drv.run(*ptrs)
         H.n = int(ist[5])
         if rc == 1:                              # more room for the output
             OT, OX, OZ, OYU = (np.concatenate([a, np.empty_like(a)]) for a in (OT, OX, OZ, OYU))
             dims[9] = OT.size
-            ptrs[16:20] = [a.ctypes.data for a in (OT, OX, OZ, OYU)]
+            ptrs[16:20] = [_addr(a) for a in (OT, OX, OZ, OYU)]
         elif rc == 2:                            # the history grows (or the memory error of DenseHistory)
             H._compact(1)
             if H.lo:  # pragma: no cover - DenseHistory keeps lo = 0
                 raise RuntimeError("the DDE history is not compact")
             cur[:] = -1                          # (the hints start again with a search)
             dims[8] = H.T.size
-            ptrs[12:16] = [a.ctypes.data for a in (H.T, H.E, H.dE, H.dEr)]
+            ptrs[12:16] = [_addr(a) for a in (H.T, H.E, H.dE, H.dEr)]
         elif rc == 4:                            # the step's times in a callable past, in one call
+            qt, qk, qv, qdv = (fb[o:o + n] for o, n in fr.q)
             m = int(ist[8])
             E, dE = H.past(qt[:m])
             cols, kq = np.arange(m), qk[:m].astype(int)
@@ -1332,16 +1465,18 @@ def _run_adaptive_driver(drv, work, yu0, s, ds, mname, H, x0, z0, d0, p, t0, t_e
     from .simulate import SimulationResult
 
     steps, rejected, newton_bad, nout = int(ist[0]), int(ist[1]), int(ist[2]), int(ist[6])
-    vals = {}
-    for names_, arr in ((s.x_names, OX), (s.z_names, OZ), (s.y_names, OYU[:, :ny]), (s.u_names, OYU[:, ny:])):
-        for i, nm in enumerate(names_):
-            vals[nm] = arr[:nout, i].copy()
+    # one transposed copy per block: each variable a contiguous row of it
+    vals = dict(zip(s.x_names, OX[:nout].T.copy()))
+    vals.update(zip(s.z_names, OZ[:nout].T.copy()))
+    YU = OYU[:nout].T.copy()
+    vals.update(zip(s.y_names, YU[:ny]))
+    vals.update(zip(s.u_names, YU[ny:]))
     cost = {"steps": steps, "rhs_evals": ds.rhs_evals_per_step * (steps + rejected), "rejected": rejected}
 
     def result():
         return SimulationResult(OT[:nout].copy(), vals, names, cost, mname, h, notes, None, s.name)
     if rc == 3:
-        raise _adaptive_failure(s, mname, _why(float(st[1]), h_min, max_steps), float(st[0]), steps, rejected,
+        raise _adaptive_failure(s, mname, _why(float(st[1]), fr.h_min, fr.max_steps), float(st[0]), steps, rejected,
                                 result())
-    _adaptive_notes(notes, newton_bad, nd, breaks, tau_min)
+    _adaptive_notes(notes, newton_bad, nd, fr.breaks, fr.tau_min)
     return result()

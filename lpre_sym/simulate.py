@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 import re
 import warnings
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Mapping, Optional
 
@@ -40,7 +41,7 @@ from .errors import (
     SpecError,
     StepSizeWarning,
 )
-from .errors import UnknownNameError, _as_real, _shown, check_int, check_mapping, check_real
+from .errors import LpreError, UnknownNameError, _as_real, _shown, check_int, check_mapping, check_real
 from .methods import METHODS, ButcherTableau, method as _method, step_advice
 from .model import Model, System, _suggest
 from .stepper import Stepper, build_stepper, consistent_z
@@ -51,6 +52,7 @@ __all__ = ["simulate", "SimulationResult", "inflation_check", "InflationReport",
 FIXED_METHODS = tuple(METHODS)
 ADAPTIVE_METHODS = ("merson-adaptive", "bs32-adaptive")
 INTEGRATORS = ("cvodes", "idas")
+_ALL_METHODS = FIXED_METHODS + ADAPTIVE_METHODS + INTEGRATORS
 
 # doubles of delay register carried per mapaccum chunk (hist is an accumulated output)
 _CHUNK_DOUBLES = 4_000_000
@@ -200,6 +202,7 @@ class _Input:
     traced: Any = None       # SX expression of the time symbol
     sampled: Optional[Callable] = None
     fn: Any = None
+    key: Any = None          # the traced expression's serialisation (the memo key of its Function)
 
 
 def _trace(fun, tsym):
@@ -225,8 +228,11 @@ def _trace(fun, tsym):
 
 
 def _parse_inputs(s: System, inputs, start_u):
-    tsym = ca.SX.sym("t")
-    items = dict(inputs or {})
+    # one time symbol per system, so that a traced input's expression is the same from call to call and
+    # its Function (and maps) can be memoised by its serialisation; a name of its own, so that an expression
+    # of another symbol (a user's ca.SX.sym("t")) never serialises like one of it
+    tsym = s.cached("simulate.tsym", lambda: ca.SX.sym(_T_NAME))
+    items = dict(inputs) if inputs else {}
     unknown = [n for n in items if n not in s.u_names]
     if unknown:
         raise ModelError(f"inputs: {', '.join(repr(n) for n in unknown)} "
@@ -240,13 +246,52 @@ def _parse_inputs(s: System, inputs, start_u):
             if ex is not None and ex.is_constant():
                 out.append(_Input(n, const=_finite(float(ca.DM(ex)), f"input {n!r}")))
             elif ex is not None:
-                fn = ca.Function(f"u_{i}", [tsym], [ex])
-                out.append(_Input(n, traced=ex, fn=fn))
+                key = ex.serialize()
+                fn = _memo(s, "input_fn", (i, key), lambda: _input_function(i, n, tsym, ex), 32)
+                out.append(_Input(n, traced=ex, fn=fn, key=key))
             else:
                 out.append(_Input(n, sampled=v))
         else:
             out.append(_Input(n, const=_finite(v, f"input {n!r}")))
     return out, tsym
+
+
+_T_NAME = "t@lpre_sym"
+
+
+def _input_function(i, name, tsym, ex):
+    """The traced input ``ex`` as a Function of t; refused, naming them, when it has other symbols."""
+    try:
+        return ca.Function(f"u_{i}", [tsym], [ex])
+    except RuntimeError:
+        other = sorted({str(v) for v in ca.symvar(ex) if not ca.is_equal(v, tsym)})
+        raise ModelError(f"input {name!r}: the callable returns an expression of the CasADi symbol(s) "
+                         f"{', '.join(other)} besides its argument t; give a function of t only") from None
+
+
+def _mapped(fn, n: int):
+    """``fn.map(n)``, memoised on the Function (a memoised input or output Function is mapped over the
+    same number of points call after call; building a map costs tens of µs)."""
+    maps = fn.__dict__.setdefault("_lpre_maps", {})
+    F = maps.get(n)
+    if F is None:
+        if len(maps) >= 8:
+            maps.pop(next(iter(maps)))
+        F = maps[n] = fn.map(n)
+    return F
+
+
+def _eval_scalar(fn, times: np.ndarray) -> np.ndarray:
+    """A scalar Function of t at every point of ``times``: its memoised map, called on numpy's memory
+    through a buffer of its own (no element-wise conversion to DM, about half the time of a plain call)."""
+    a = np.ascontiguousarray(times, dtype=float).ravel()
+    out = np.empty(a.size)
+    if a.size:
+        buf, run = _mapped(fn, a.size).buffer()
+        buf.set_arg(0, memoryview(a))
+        buf.set_res(0, memoryview(out))
+        run()
+    return out.reshape(np.shape(times))
 
 
 def _finite(v, what):
@@ -262,7 +307,7 @@ def _sample(inp: _Input, times: np.ndarray) -> np.ndarray:
     if inp.const is not None:
         return np.full(times.shape, inp.const)
     if inp.fn is not None:
-        return np.array(inp.fn.map(times.size)(times.reshape(1, -1))).reshape(times.shape)
+        return _eval_scalar(inp.fn, times)
     f = inp.sampled
     try:
         with warnings.catch_warnings():
@@ -283,8 +328,13 @@ def _u_function(s: System, ins: List[_Input], tsym, t0, t_end, dt):
     """u(t) as a CasADi Function for adaptive methods and integrators; sampled callables interpolated."""
     sampled = [i for i in ins if i.sampled is not None]
     if not sampled:
-        ex = ca.vertcat(*[ca.SX(i.const) if i.const is not None else i.traced for i in ins]) if ins else ca.SX(0, 1)
-        return ca.Function("u_of_t", [tsym], [ex]), False
+        def build():
+            ex = ca.vertcat(*[ca.SX(i.const) if i.const is not None else i.traced for i in ins]) if ins \
+                else ca.SX(0, 1)
+            return ca.Function("u_of_t", [tsym], [ex])
+        # memoised by the inputs' structure (constants by value, traced expressions by serialisation)
+        key = tuple(("c", i.const.hex()) if i.const is not None else ("x", i.key) for i in ins)
+        return _memo(s, "input_u_of_t", key, build, 32), False
     grid = np.linspace(t0, t_end, max(2, int(math.ceil((t_end - t0) / dt)) + 1))
     tm = ca.MX.sym("t")
     parts = []
@@ -409,6 +459,20 @@ def _step_check_block(s, method_name, h, x0, z0, u0, p, idx, where):
 # the public function
 # ---------------------------------------------------------------------------
 
+def _real(v, name, *, positive=False, nonneg=False, allow_none=False):
+    """:func:`~lpre_sym.errors.check_real` for simulate, a plain finite float let through at once."""
+    if type(v) is float and v - v == 0.0 and (v > 0.0 if positive else v >= 0.0 if nonneg else True):
+        return v
+    return check_real(v, name, "simulate", positive=positive, nonneg=nonneg, allow_none=allow_none)
+
+
+def _int(v, name, minimum):
+    """:func:`~lpre_sym.errors.check_int` for simulate, a plain int let through at once."""
+    if type(v) is int and v >= minimum:
+        return v
+    return check_int(v, name, "simulate", minimum=minimum)
+
+
 def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, step_lag=(), substeps=None,
              t_out=None, start=None, past=None, t0=0.0, jit=False, rtol=1e-6, atol=1e-8, warn=True,
              newton_iters=4, newton_tol=1e-8, max_steps=1_000_000, h_min=None, f_max=50.0,
@@ -468,8 +532,11 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         Compile the step to C (:func:`lpre_sym.codegen.jit_stepper`); states,
         algebraic variables and outputs (delay-dependent ones included) come
         from the compiled loop. The stepper, the step check and the compiled
-        library are memoised per model, method, h and options, so a repeated
-        call costs little more than the C loop.
+        library are memoised per model, method, h and options, the inputs'
+        Functions by their structure, and the exact-delay runs' plans (breaking
+        points, start point, the C loop's arguments) by the call's values, all
+        on the model's frozen system (an edited model starts afresh), so a
+        repeated call costs little more than the C loop.
         With exact delays (h at most the shortest delay): the delay step and,
         for a constant past, the whole fixed-step loop with its Hermite
         history (:mod:`lpre_sym.dde`); with the adaptive methods the whole
@@ -525,21 +592,21 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
     if delay_history not in ("dense", "register"):
         raise SpecError(f"delay_history must be 'dense' or 'register'; got {delay_history!r}")
     mname = str(method).strip().lower() if isinstance(method, str) else method
-    if not isinstance(mname, str) or mname not in FIXED_METHODS + ADAPTIVE_METHODS + INTEGRATORS:
+    if not isinstance(mname, str) or mname not in _ALL_METHODS:
         raise SpecError(f"unknown simulation method {method!r}; valid: "
                         f"{', '.join(FIXED_METHODS + ADAPTIVE_METHODS + INTEGRATORS)}")
     who = "simulate"
-    t0 = check_real(t0, "t0", who)
-    t_end = check_real(t_end, "t_end", who)
+    t0 = _real(t0, "t0")
+    t_end = _real(t_end, "t_end")
     if not t_end > t0:
         raise SpecError(f"`t_end` must be after t0 = {t0:g}; got {t_end:g}")
-    h = check_real(h, "h", who, positive=True)
-    rtol, atol = check_real(rtol, "rtol", who, positive=True), check_real(atol, "atol", who, nonneg=True)
-    newton_iters = check_int(newton_iters, "newton_iters", who, minimum=0)
-    newton_tol = check_real(newton_tol, "newton_tol", who, positive=True)
-    max_steps = check_int(max_steps, "max_steps", who)
-    h_min = check_real(h_min, "h_min", who, positive=True, allow_none=True)
-    f_max = check_real(f_max, "f_max", who, positive=True)
+    h = _real(h, "h", positive=True)
+    rtol, atol = _real(rtol, "rtol", positive=True), _real(atol, "atol", nonneg=True)
+    newton_iters = _int(newton_iters, "newton_iters", 0)
+    newton_tol = _real(newton_tol, "newton_tol", positive=True)
+    max_steps = _int(max_steps, "max_steps", 1)
+    h_min = None if h_min is None else _real(h_min, "h_min", positive=True, allow_none=True)
+    f_max = _real(f_max, "f_max", positive=True)
     for flag, val in (("jit", jit), ("warn", warn)):
         if not isinstance(val, (bool, np.bool_)):
             raise SpecError(f"{who}: `{flag}` must be True or False; got {val!r}")
@@ -567,14 +634,15 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
                         "ODEs only; use method='idas'")
     x0, z0, u_start = _start(s, start)
     ins, tsym = _parse_inputs(s, inputs, u_start)
-    u0 = np.array([_sample(i, np.array([t0]))[0] for i in ins]) if ins else np.zeros(0)
+    u0 = np.array([i.const if i.const is not None else _sample(i, np.array([t0]))[0] for i in ins]) if ins \
+        else np.zeros(0)
     p = s.p0.copy()
     if t_out is not None:
         try:
             t_out = np.asarray(t_out, float).ravel()
         except (TypeError, ValueError):
             raise SpecError(f"{who}: `t_out` must be an array of times; got {t_out!r}") from None
-        if t_out.size == 0 or not np.all(np.isfinite(t_out)) or np.any(np.diff(t_out) <= 0):
+        if t_out.size == 0 or not np.isfinite(t_out).all() or (t_out[1:] <= t_out[:-1]).any():
             raise SpecError("`t_out` must be a non-empty increasing array of finite times")
         if t_out[0] < t0 - 1e-12 or t_out[-1] > t_end + 1e-9 * max(1, abs(t_end)):
             raise SpecError(f"`t_out` must lie within [t0, t_end] = [{t0:g}, {t_end:g}]")
@@ -584,8 +652,7 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
                             and h <= float(np.min(s.tau0)) * (1 + 1e-12)
                             and isinstance(_method(mname), ButcherTableau))
         _check_run_size(s, mname, h, t0, t_end, t_out, exact_delays)
-    names = {"states": list(s.x_names), "algebraics": list(s.z_names), "outputs": list(s.y_names),
-             "inputs": list(s.u_names)}
+    names = {kind: list(ns) for kind, ns in _names(s)}
     sampled = [i.name for i in ins if i.sampled is not None]
     if mname in FIXED_METHODS:
         if sampled:
@@ -616,19 +683,29 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
     return _integrator(s, mname, h, ufun, x0, z0, p, t0, t_end, t_out, rtol, atol, notes, names)
 
 
+def _names(s: System):
+    """The result's name lists by kind (each result gets its own copies)."""
+    return s.cached("simulate.names", lambda: (("states", s.x_names), ("algebraics", s.z_names),
+                                               ("outputs", s.y_names), ("inputs", s.u_names)))
+
+
 # ---------------------------------------------------------------------------
 # fixed step
 # ---------------------------------------------------------------------------
 
+_MISSING = object()
+
+
 def _memo(s: System, table: str, key, build, size: int = 8):
     """``build()`` memoised on the System under ``key`` (the last ``size`` keys of ``table`` kept):
-    steppers, step checks and compiled libraries are derived from (model, method, h, options) only."""
-    from collections import OrderedDict
-
+    steppers, step checks and compiled libraries are derived from (model, method, h, options) only.
+    The memo lives on the System, which the model rebuilds when it is edited: an edited model never sees
+    a value built for its old equations or values."""
     cache = s.cached(("lru", table), OrderedDict)
-    if key in cache:
+    val = cache.get(key, _MISSING)
+    if val is not _MISSING:
         cache.move_to_end(key)
-        return cache[key]
+        return val
     val = build()
     cache[key] = val
     while len(cache) > size:
@@ -650,6 +727,7 @@ def _cached_stepper(s, mname, h, *, step_lag, substeps, newton_iters, newton_tol
 
 
 MAX_STEPS = 10**9   # most steps of one fixed-step run
+_ALWAYS_FITS = 64 * 1024   # bytes of output below which the memory is not probed (a Python process has more)
 
 
 def _check_run_size(s, mname, h, t0, t_end, t_out, exact_delays=False):
@@ -670,6 +748,8 @@ def _check_run_size(s, mname, h, t0, t_end, t_out, exact_delays=False):
                         "adaptive method (method='merson-adaptive')")
     stored = steps + 1 if t_out is None else min(steps + 1, 2 * len(t_out))
     nbytes = 8.0 * stored * (s.nx + s.nz + s.ny + 1)
+    if nbytes <= _ALWAYS_FITS:   # (the probe reads /proc/meminfo: more than a short run's whole C loop)
+        return
     budget = memory_budget()
     if nbytes > budget:
         raise SimulationError(
@@ -751,10 +831,9 @@ def _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, s
     notes.extend(stepper.run_notes(hist_end))
 
     def build(upto):
-        vals = {}
-        for names_, arr in ((s.x_names, X), (s.z_names, Z), (s.y_names, Y)):
-            for i, n in enumerate(names_):
-                vals[n] = arr[:upto, i]
+        vals = dict(zip(s.x_names, X[:upto].T))
+        vals.update(zip(s.z_names, Z[:upto].T))
+        vals.update(zip(s.y_names, Y[:upto].T))
         for i, inp in enumerate(ins):
             vals[s.u_names[i]] = _sample(inp, t_pts[:upto])
         return vals
@@ -801,11 +880,19 @@ def _fixed(model, s, mname, h, ins, x0, z0, u0, p, t0, t_end, t_out, step_lag, s
     t = t_pts
     if t_out is not None:
         vals = {n: np.interp(t_out, t_pts, v) for n, v in vals.items()}
-        on_grid = np.allclose((t_out - t0) / h, np.round((t_out - t0) / h), atol=1e-9)
+        on_grid = _on_grid(t_out, t0, h)
         if not on_grid:
             notes.append("t_out is off the step grid: values linearly interpolated between steps")
         t = t_out
     return SimulationResult(t, vals, names, cost, mname, h, notes, status, s.name)
+
+
+def _on_grid(t_out, t0, h) -> bool:
+    """Every output time on the step grid: ``np.allclose(k, round(k), atol=1e-9)`` for ``k = (t_out - t0) / h``
+    (finite), without allclose's generality (a tenth of its time)."""
+    k = (t_out - t0) / h
+    r = np.round(k)
+    return bool(np.all(np.abs(k - r) <= 1e-9 + 1e-5 * np.abs(r)))
 
 
 def _outputs_at(s, x, z, u, p, d):
@@ -1311,7 +1398,18 @@ def inflation_check(build, t_end, *, factor=5, inflated=(), params=None, f_cut=5
 # ---------------------------------------------------------------------------
 
 def _model_units(model) -> Dict[str, Optional[str]]:
-    """Unit of every declared name of ``model`` (None where not given)."""
+    """Unit of every declared name of ``model`` (None where not given); a copy of the one memoised on
+    the model's System (rebuilt when the model changes)."""
+    if isinstance(model, Model):
+        try:
+            s = model.system()
+        except LpreError:   # (an unbalanced model's run raised already: its units from the model)
+            return _units_of(model)
+        return dict(s.cached("simulate.units", lambda: _units_of(model)))
+    return {}
+
+
+def _units_of(model) -> Dict[str, Optional[str]]:
     out = {}
     if isinstance(model, Model):
         for n in list(model._vars) + list(model.outputs):
