@@ -558,9 +558,11 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
     delay_history : "dense" or "register", keyword-only
         Exact delays in a fixed-step run: ``"dense"`` (default) the delay
         differential equation of :mod:`lpre_sym.dde`; ``"register"`` the
-        shift registers inside the step that the C code and FMUs compile
-        (:func:`lpre_sym.stepper.build_stepper`), to compare with them; it
-        loses order when a delay is not a multiple of h.
+        shift registers inside the step (:func:`lpre_sym.stepper.build_stepper`),
+        which the C code and co-simulation FMUs compile by default, to
+        compare with them; it loses order when a delay is not a multiple of
+        h. ``codegen``/``fmu`` with ``delay_history="dense"`` compile the
+        dense one, step for step.
 
     Returns
     -------
