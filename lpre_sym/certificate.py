@@ -79,8 +79,19 @@ the mirror of the upper half, root-free with the opposite phase change
 traversed the other way, so the count is the upper half's phase change
 divided by π; it must be within 1e-6 of an integer.
 
+The same bounds are also taken direction by direction, through an
+approximate inverse Y ≈ (D1N(m)D2)⁻¹ checked by η ≥ ‖I − Y·D1N(m)D2‖ < 1/2
+(then ‖(D1N(m)D2)⁻¹B‖ ≤ ‖YB‖/(1 − η) for any B): the change is (λ − m)·Dx on
+the state rows plus a rank-one term per delay row, so
+‖X‖₂ ≤ (r‖YDx‖_F + Σ_k (e^{rτ_k} − 1)|e^{−mτ_k}|·‖Ye_k‖·‖w_k‖)/(1 − η), w_k the
+scaled row d1_k[Ex_k, Ed_k]D2 (and likewise the nuclear norm and the
+derivative). The smaller of the two is used: where N(m) is ill-conditioned
+in directions the change does not excite (the imaginary axis of a lightly
+damped engine model) it needs several times fewer segments.
+
 Rounding: σ_min is lowered by 16·n·ε·σ_max (a backward-error bound of the
-SVD and of the matrix entries, n = n_x + n_d) and the bounds are rounded up;
+SVD and of the matrix entries, n = n_x + n_d), η and the norms through Y
+by 16·n·ε times the sizes of the products, and the bounds are rounded up;
 the certificate is validated up to that rounding margin for the reduced
 matrices as computed — it is not interval arithmetic. Models with more than
 60 unknowns n_x + n_d keep the adaptive count alone (an O(n³) SVD per

@@ -929,6 +929,63 @@ def _segment_bound(cm, m, r, l1, l2):
     return tuple(out)
 
 
+def _directional_bounds(cm, Mm, m, r, l1, l2):
+    """The bounds of :func:`_segment_bound` taken through an approximate inverse Y ≈ (D1N(m)D2)⁻¹,
+    direction by direction instead of through σ_min (sharper where N(m) is ill-conditioned in
+    directions the change does not excite). With η ≥ ‖I − Y·D1N(m)D2‖₂ < 1 (checked, rounding
+    included), ‖(D1N(m)D2)⁻¹B‖ ≤ ‖YB‖/(1 − η) for any B. ΔN is (λ − m)·Dx (Dx = diag(d1_i d2_i) on the
+    state rows) plus rank-one delay rows φ_k e_k w_kᵀ (w_kᵀ = d1_k [Ex_k, Ed_k]D2,
+    |φ_k| ≤ |e^{−mτ_k}|(e^{rτ_k} − 1)), so
+
+    * q ≥ ‖X‖₂: (r‖YDx‖_F + Σ_k |φ_k| ‖Ye_k‖ ‖w_k‖) / (1 − η);
+    * p ≥ ‖X‖_*: (r √nx ‖YDx‖_F + Σ_k |φ_k| ‖Ye_k‖ ‖w_k‖) / (1 − η);
+    * D ≥ ‖(D1N(m)D2)⁻¹ D1N′(λ)D2‖_*: (√nx ‖YDx‖_F + Σ_k τ_k e^{rτ_k}|e^{−mτ_k}| ‖Ye_k‖ ‖w_k‖) / (1 − η).
+
+    Returns (q, p, D), inf where the inverse fails its check.
+    """
+    nx, nd = cm.nx, cm.nd
+    n = nx + nd
+    K = m.size
+    inf = np.full(K, np.inf)
+    with np.errstate(all="ignore"):
+        try:
+            Y = np.linalg.inv(Mm)
+        except np.linalg.LinAlgError:
+            return inf, inf, inf
+        R = np.einsum("kij,kjl->kil", Y, Mm)
+        R[:, np.arange(n), np.arange(n)] -= 1.0
+        nY = np.sqrt(np.sum(np.abs(Y) ** 2, axis=(1, 2)))
+        nM = np.sqrt(np.sum(np.abs(Mm) ** 2, axis=(1, 2)))
+        # the residual's own rounding: each entry of Y·M within n·ε·Σ|Y||M|
+        eta = np.sqrt(np.sum(np.abs(R) ** 2, axis=(1, 2))) + _ROUND_C * n * _EPS * nY * nM
+        base = np.zeros(K)
+        nuc = np.zeros(K)
+        der = np.zeros(K)
+        if nx:
+            dd = np.exp(l1[:, :nx] + l2[:, :nx])                        # (K, nx)
+            ydx = np.sqrt(np.sum(np.abs(Y[:, :, :nx]) ** 2 * (dd ** 2)[:, None, :], axis=(1, 2)))
+            ydx = ydx + _ROUND_C * n * _EPS * nY * np.max(dd, axis=1)
+            base += r * ydx
+            nuc += r * math.sqrt(nx) * ydx
+            der += math.sqrt(nx) * ydx
+        if nd:
+            W = np.hstack([cm.Ex, cm.Ed])
+            u = np.sqrt(np.einsum("kj,nj->nk", W * W, np.exp(2 * l2)))  # ‖[Ex_k, Ed_k]D2‖
+            g = np.exp(l1[:, nx:] - m.real[:, None] * cm.taus[None, :]) * u   # d1_k |e^{−mτ_k}| ‖·‖
+            ye = np.sqrt(np.sum(np.abs(Y[:, :, nx:]) ** 2, axis=1)) + _ROUND_C * n * _EPS * nY[:, None]
+            rt = r[:, None] * cm.taus[None, :]
+            c = np.expm1(rt) * g * ye
+            base += np.sum(c, axis=1)
+            nuc += np.sum(c, axis=1)
+            der += np.sum(cm.taus[None, :] * np.exp(rt) * g * ye, axis=1)
+        ok = np.isfinite(eta) & (eta < 0.5)
+        out = []
+        for v in (base, nuc, der):
+            v = v * (1 + 1e-10) / (1 - np.where(ok, eta, 0.0))
+            out.append(np.where(ok & np.isfinite(v), v, np.inf))
+    return tuple(out)
+
+
 _MAX_PIECES = 16        # most phase samples inside one verified segment (more: the segment is split)
 
 
@@ -956,10 +1013,12 @@ def _verify_segments(cm, a, b, l1=None, l2=None):
     s = np.linalg.svd(Mm, compute_uv=False)
     s_lo = s[:, -1] - _ROUND_C * n * _EPS * s[:, 0]
     Lr, Ln, Dn = _segment_bound(cm, m, r, l1, l2)
+    qd, pd, dd = _directional_bounds(cm, Mm, m, r, l1, l2)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         pos = fin & (s_lo > 0)
-        q = np.where(pos, Lr / s_lo, np.inf)
-        p = np.where(pos, Ln / s_lo, np.inf)
+        q = np.minimum(np.where(pos, Lr / s_lo, np.inf), np.where(fin, qd, np.inf))
+        p = np.minimum(np.where(pos, Ln / s_lo, np.inf), np.where(fin, pd, np.inf))
+        pos = pos | (fin & np.isfinite(qd))
         # ‖X‖₂ ≤ q ≤ 1/2 on the segment, X(λ) = (D1N(m)D2)⁻¹ D1(N(λ) − N(m))D2: N(λ) ≠ 0 there, and
         # the phase change from m to λ is Σ_j Arg(1 + x_j), x_j the eigenvalues of X(λ), so
         # |it| ≤ Σ_j arcsin|x_j| ≤ (arcsin q / q)·Σ_j|x_j| ≤ (arcsin q / q)·p (arcsin convex; Weyl:
@@ -969,7 +1028,8 @@ def _verify_segments(cm, a, b, l1=None, l2=None):
         # |tr((D1N(λ)D2)⁻¹ D1N′(λ)D2)| ≤ ‖D1N′D2‖_* / ((1 − q) σ_min) ≤ Dn / ((1 − q) σ_lo)
         gain = np.where(q > 0, np.arcsin(np.minimum(q, 1.0)) / np.where(q > 0, q, 1.0), 1.0)
         easy = 2 * gain * p < 0.75 * np.pi
-        rate = np.where(pos, Dn / ((1 - np.minimum(q, 0.99)) * s_lo), np.inf)
+        rate = np.where(pos, np.minimum(np.where(s_lo > 0, Dn / s_lo, np.inf), dd) / (1 - np.minimum(q, 0.99)),
+                        np.inf)
         k = np.where(easy, 1.0, np.ceil(2 * r * rate / (0.75 * np.pi)))
     good = fin & (q <= _Q_MAX) & (k <= _MAX_PIECES)
     idx = np.flatnonzero(good)

@@ -87,6 +87,36 @@ def test_lemma_bound_is_above_the_true_norm(seed):
         assert worst > 0.2       # and the bound is not vacuous
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_directional_bounds_are_above_the_true_norms(seed):
+    # q ≥ ‖X‖₂, p ≥ ‖X‖_*, D ≥ ‖(D1N(m)D2)⁻¹ D1N′(λ)D2‖_* with X = (D1N(m)D2)⁻¹ D1(N(λ) − N(m))D2,
+    # the inverse and the norms from numpy on the matrix written out directly
+    rng = np.random.default_rng(50 + seed)
+    cm = random_system(rng, int(rng.integers(1, 6)), int(rng.integers(0, 5)))
+    K = 12
+    m = rng.uniform(-6, 6, K) + 1j * rng.uniform(0, 30, K)
+    r = 10.0 ** rng.uniform(-3, 0.3, K)
+    l1, l2, Mm = sp._scalings(cm, m)
+    q, p, Dd = sp._directional_bounds(cm, Mm, m, r, l1, l2)
+    assert np.all(np.isfinite(q) | (np.linalg.cond(Mm) > 1e8))
+    worst = 0.0
+    for j in np.flatnonzero(np.isfinite(q)):
+        D1, D2 = np.diag(np.exp(l1[j])), np.diag(np.exp(l2[j]))
+        Nm = D1 @ n_direct(cm.A0, cm.F, cm.Ex, cm.Ed, cm.taus, m[j]) @ D2
+        inv = np.linalg.inv(Nm)
+        u = rng.uniform(0, 1, 60) ** 0.5
+        u[:20] = 1.0
+        for lam in m[j] + r[j] * u * np.exp(2j * np.pi * rng.uniform(0, 1, 60)):
+            X = inv @ (D1 @ n_direct(cm.A0, cm.F, cm.Ex, cm.Ed, cm.taus, lam) @ D2 - Nm)
+            assert np.linalg.norm(X, 2) <= q[j] * (1 + 1e-9), (j, np.linalg.norm(X, 2), q[j])
+            assert np.linalg.norm(X, "nuc") <= p[j] * (1 + 1e-9)
+            E = np.diag(cm.taus * np.exp(-lam * cm.taus))
+            dN1 = np.block([[np.eye(cm.nx), np.zeros((cm.nx, cm.nd))], [E @ cm.Ex, E @ cm.Ed]])
+            assert np.linalg.norm(inv @ D1 @ dN1 @ D2, "nuc") <= Dd[j] * (1 + 1e-9)
+            worst = max(worst, np.linalg.norm(X, 2) / q[j])
+    assert worst > 0.05      # and the bound is not vacuous
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_verified_segments_are_root_free_and_their_phase_is_exact(seed):
     rng = np.random.default_rng(100 + seed)
