@@ -225,10 +225,13 @@ def test_restart_after_a_limit_switch():
     # x' = u - x with x <= 0.3: the stop is reached (restart), the state rests there, and after u
     # drops it leaves the stop (the starter takes that step and the next)
     m = _stop_model()
-    r = simulate(m, 3.0, method="ab3", h=0.01, inputs={"u": lambda t: 1.0 if t < 1.5 else 0.0}, warn=False)
+    step = {"u": lambda t: 1.0 if t < 1.5 else 0.0}      # a Python branch: sampled, not traced
+    with pytest.warns(ls.errors.InputSamplingWarning, match="sampled at the stage times"):
+        r = simulate(m, 3.0, method="ab3", h=0.01, inputs=step, warn=False)
     assert r.cost["starter_steps"] == 3 * 2          # three starts of k - 1 = 2 RK4 steps each
     assert "3 start(s)" in " ".join(r.notes)
-    ref = simulate(m, 3.0, method="rk4", h=0.01, inputs={"u": lambda t: 1.0 if t < 1.5 else 0.0}, warn=False)
+    with pytest.warns(ls.errors.InputSamplingWarning):
+        ref = simulate(m, 3.0, method="rk4", h=0.01, inputs=step, warn=False)
     assert np.max(np.abs(r["x"] - ref["x"])) < 1e-3
     assert np.max(r["x"]) == pytest.approx(0.3)
     # without restarts the stop is never left: cost of the restarts in right-hand-side evaluations
