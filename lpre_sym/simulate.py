@@ -227,6 +227,47 @@ def _trace(fun, tsym):
     return ca.SX(v) if math.isfinite(v) else None
 
 
+def _parameter_vector(s: System, delay_system: System, params, notes):
+    """The model's parameter values with ``params`` (name -> number) in their place.
+
+    A parameter that sets a delay time is refused (``delay_system``: the model before its delays were
+    approximated): the exact-delay histories, the register buffers and the approximants are sized or
+    built from the delay times of the model's own values.
+    """
+    p = s.p0.copy()
+    if not params:
+        return p
+    unknown = [n for n in params if n not in s.p_names]
+    if unknown:
+        raise ModelError(f"params: {', '.join(repr(n) for n in unknown)} "
+                         f"{'is' if len(unknown) == 1 else 'are'} not parameter(s) of model {s.name!r} "
+                         f"(parameters: {', '.join(s.p_names) or 'none'})" + _suggest(unknown[0], s.p_names))
+    sets_delay = {}
+    ds = delay_system
+    if ds.nd and ds.np_:
+        S = ca.jacobian_sparsity(ds.tau, ds.p)
+        for k, j in zip(S.row(), S.get_col()):
+            sets_delay.setdefault(ds.p_names[j], []).append(ds.d_names[k])
+    changed = []
+    for name, val in params.items():
+        v = _as_real(val)
+        if v is None or not math.isfinite(v):
+            raise ModelError(f"params: the value of parameter {name!r} must be a finite number; got {val!r}")
+        i = s.p_names.index(name)
+        if v == p[i]:
+            continue
+        if name in sets_delay:
+            raise DelayError(f"params: parameter {name!r} sets the delay time of "
+                             f"{', '.join(repr(d) for d in sets_delay[name])}, whose history (or approximant) is "
+                             "built for the model's own value; build the model with that value instead (e.g. "
+                             "ls.load_model(..., " + name + "=...) or a new Model)")
+        changed.append(f"{name} = {v:g} (model: {p[i]:g})")
+        p[i] = v
+    if changed:
+        notes.append("parameters: " + ", ".join(changed))
+    return p
+
+
 def _parse_inputs(s: System, inputs, start_u):
     # one time symbol per system, so that a traced input's expression is the same from call to call and
     # its Function (and maps) can be memoised by its serialisation; a name of its own, so that an expression
@@ -476,7 +517,7 @@ def _int(v, name, minimum):
 def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, step_lag=(), substeps=None,
              t_out=None, start=None, past=None, t0=0.0, jit=False, rtol=1e-6, atol=1e-8, warn=True,
              newton_iters=4, newton_tol=1e-8, max_steps=1_000_000, h_min=None, f_max=50.0,
-             delay_history="dense") -> SimulationResult:
+             delay_history="dense", params=None) -> SimulationResult:
     """Simulate a transient.
 
     Parameters
@@ -563,6 +604,13 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         compare with them; it loses order when a delay is not a multiple of
         h. ``codegen``/``fmu`` with ``delay_history="dense"`` compile the
         dense one, step for step.
+    params : dict, keyword-only
+        ``name -> number``: parameter values for this run in place of the
+        model's, without rebuilding it (the step, its compiled library and
+        the step check are the model's, called with these values; the
+        result's ``notes`` list the values changed). A parameter that sets a
+        delay time is refused (``DelayError``): the delay's history or
+        approximant is built for the model's own value.
 
     Returns
     -------
@@ -588,6 +636,14 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
     >>> res = simulate(m, 1.0, method="rk4", h=1e-3)
     >>> round(float(res["x"][-1]), 6) == round(1 - math.exp(-10), 6)
     True
+
+    The same model with another time constant, without rebuilding it:
+
+    >>> m2 = ls.Model("lag2"); x2 = m2.state("x", 0.0); T = m2.parameter("T", 0.1)
+    >>> m2.ode(x2, (1.0 - x2) / T)
+    >>> res = simulate(m2, 1.0, method="rk4", h=1e-3, params={"T": 0.5})
+    >>> round(float(res["x"][-1]), 6) == round(1 - math.exp(-2), 6), res.notes[-1]
+    (True, 'parameters: T = 0.5 (model: 0.1)')
     """
     if not isinstance(model, Model):
         raise ModelError(f"simulate expects an lpre_sym Model, got {type(model).__name__}")
@@ -613,7 +669,9 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         if not isinstance(val, (bool, np.bool_)):
             raise SpecError(f"{who}: `{flag}` must be True or False; got {val!r}")
     inputs = check_mapping(inputs, "inputs", who, error=ModelError) or None
+    params = check_mapping(params, "params", who, error=ModelError) or None
     notes: List[str] = []
+    delay_system = model.system() if params else None
     if delays is not None:
         from .transform import approximate
 
@@ -638,7 +696,7 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
     ins, tsym = _parse_inputs(s, inputs, u_start)
     u0 = np.array([i.const if i.const is not None else _sample(i, np.array([t0]))[0] for i in ins]) if ins \
         else np.zeros(0)
-    p = s.p0.copy()
+    p = _parameter_vector(s, delay_system, params, notes) if params else s.p0.copy()
     if t_out is not None:
         try:
             t_out = np.asarray(t_out, float).ravel()
