@@ -70,7 +70,7 @@ import numpy as np
 
 from ._io import atomic_write, atomic_write_set
 from .errors import CompilerError, DelayError, LpreError, ModelError, OutputExistsError, SpecError, StepSizeWarning
-from .errors import ArgumentTypeError, check_int, check_real
+from .errors import ArgumentTypeError, check_int, check_mapping, check_real
 from .methods import LinearMultistep, method as _method
 
 __all__ = ["codegen", "codegen_cli", "jit_stepper", "JitStepper", "MARKER", "STATUS_CODES",
@@ -86,9 +86,11 @@ STATUS_CODES = {
     2: "NONFINITE: a state (before its limits), algebraic variable or output became NaN or infinite",
     3: "ARGS: bad arguments (a NULL pointer, a negative step count, a NaN start time)",
     4: "NOMEM: NAME_step / NAME_simulate could not allocate their instance (large delay history)",
+    5: "DELAY: a delay time set by the parameters is not finite, shorter than the step h or longer than its "
+       "tau_max (NAME_init; inst->bad_delay names it)",
 }
 
-_CODEGEN_VERSION = "3"  # bump when the generated C changes, to invalidate JIT caches
+_CODEGEN_VERSION = "4"  # bump when the generated C changes, to invalidate JIT caches
 # -fno-math-errno lets sqrt/pow be inlined (no errno side effect); never -ffast-math: the NaN checks
 # and the agreement with the Python path to rounding need IEEE semantics
 _JIT_FLAGS = ("-std=c99", "-O2", "-fno-math-errno", "-fPIC", "-shared")
@@ -885,12 +887,56 @@ class _DenseHistory:
     cap: int                   # ring points: the longest delay's, the breaking points in it, and two
     parts: int = 1             # the most parts one step is split into (t0 = 0): its worst-case cost
     system: Any = None         # the System (the step check at generation)
+    # delays set at run time (codegen's tau_max): their index -> tau_max, the Function p -> tau, the
+    # effective delays' chains (delay indices, as dde.effective_delays sums them) and the table bounds
+    tau_max: Tuple[Tuple[int, float], ...] = ()
+    taufun: Any = None
+    paths: Tuple[Tuple[int, ...], ...] = ()
+    level_cap: Tuple[int, ...] = ()   # the most breaking points of each level
+    nbreak_max: int = 0
 
     def key(self) -> str:
-        return repr(("dense", self.start.serialize(), self.tau, self.c, self.breaks, self.levels, self.cap))
+        return repr(("dense", self.start.serialize(), self.tau, self.c, self.breaks, self.levels, self.cap,
+                     self.tau_max, self.taufun.serialize() if self.taufun is not None else "", self.paths))
 
 
-def _dense_target(model, tab, h: float, newton_iters: int, tol: dict, name: Optional[str]) -> _Target:
+def _tau_runtime(s, tau_max, tau) -> Dict[int, float]:
+    """``codegen``'s ``tau_max`` checked against the System: {delay index: bound}. Refuses an unknown delay
+    name (with "did you mean"), a bound that is not positive and finite or below the delay's default, a
+    delay no parameter sets, and a parameter that sets both a run-time delay and a fixed one."""
+    from .errors import UnknownNameError, suggest
+    spec = check_mapping(tau_max, "tau_max", "codegen")
+    out: Dict[int, float] = {}
+    for dn, v in spec.items():
+        if dn not in s.d_names:
+            raise UnknownNameError(f"codegen: tau_max names {dn!r}, which is not a delay of model {s.name!r} "
+                                   f"(delays: {', '.join(map(repr, s.d_names)) or 'none'})" + suggest(dn, s.d_names))
+        k = s.d_names.index(dn)
+        v = check_real(v, f"tau_max[{dn!r}]", "codegen")
+        if not (math.isfinite(v) and v > 0):
+            raise SpecError(f"codegen: tau_max[{dn!r}] = {v!r} s; give a positive, finite bound of the delay")
+        if v < tau[k]:
+            raise SpecError(f"codegen: tau_max[{dn!r}] = {v!r} s is below the delay's default tau = {tau[k]!r} s; "
+                            "give a bound at least the default")
+        if not any(ca.depends_on(s.tau[k], s.p[i]) for i in range(s.np_)):
+            raise SpecError(f"codegen: tau_max[{dn!r}]: no parameter sets the delay {dn!r} (tau = {tau[k]!r} s is "
+                            "a constant); declare tau with m.parameter(...) to change it at run time")
+        out[k] = v
+    if out:
+        dep = [{i for i in range(s.np_) if ca.depends_on(s.tau[k], s.p[i])} for k in range(s.nd)]
+        fixed = set().union(*[dep[k] for k in range(s.nd) if k not in out])
+        for k in out:
+            both = sorted(dep[k] & fixed)
+            if both:
+                other = [s.d_names[j] for j in range(s.nd) if j not in out and both[0] in dep[j]]
+                raise SpecError(f"codegen: parameter {s.p_names[both[0]]!r} sets the delay {s.d_names[k]!r} "
+                                f"(in tau_max) and the delay {other[0]!r} (not in tau_max, so fixed at generation);"
+                                f" give tau_max for {other[0]!r} too")
+    return out
+
+
+def _dense_target(model, tab, h: float, newton_iters: int, tol: dict, name: Optional[str],
+                  tau_max=None) -> _Target:
     """The :class:`_Target` of ``delay_history="dense"``: the delay step of the method of steps (no
     shift registers, so its size does not grow with τ/h) and the ring's data. Refuses, naming the delay,
     a delay that is not positive and finite, and a step longer than the shortest delay."""
@@ -915,7 +961,9 @@ def _dense_target(model, tab, h: float, newton_iters: int, tol: dict, name: Opti
             f"the history); use h <= {tau[k_min]:g}, or delay_history='register' (shift registers, which "
             "extrapolate)")
     span = math.inf
-    npts = check_memory(s.name, s.nd, float(tau.max()), h, span)
+    rt = _tau_runtime(s, tau_max, tau)
+    tau_hi = np.array([rt.get(k, tau[k]) for k in range(s.nd)])
+    npts = check_memory(s.name, s.nd, float(tau_hi.max()), h, span)
     ds = build_dde_step(s, tab, newton_iters=newton_iters, **tol)
     levels = int(tab.order) + 1
     brk = breaking_points(effective_delays(s, tau), 0.0, math.inf, levels)
@@ -935,20 +983,38 @@ def _dense_target(model, tab, h: float, newton_iters: int, tol: dict, name: Opti
         ntol = float(tol.get("newton_tol", 1e-8))
         err = ca.mmax(ca.fabs(dz) - 1e-3 * ntol * (1 + ca.fabs(z_new)))
         zsolve = ca.Function("zsolve", [s.x, s.z, s.u, s.p], [z_new, err], ["x", "z", "u", "p"], ["z_new", "err"])
-    frozen_idx = [i for i in range(s.np_) if ca.depends_on(s.tau, s.p[i])]
+    fixed_k = [k for k in range(s.nd) if k not in rt]
+    frozen_idx = [i for i in range(s.np_) if any(ca.depends_on(s.tau[k], s.p[i]) for k in fixed_k)]
     keep = [i for i in range(s.np_) if i not in frozen_idx]
     p0 = np.asarray(s.p0, float)
+    taufun = ca.Function("tau_of_p", [p], [ca.Function("tau", [s.p], [s.tau])(p)], ["p"], ["tau"]) if rt else None
     if frozen_idx:
         step, start = (_freeze(f, 3, s.np_, keep, p0) for f in (step, start))
         zsolve = _freeze(zsolve, 3, s.np_, keep, p0) if zsolve is not None else None
-    back = [int(math.ceil(tk / h - 1e-9)) + 2 for tk in tau]
+        taufun = _freeze(taufun, 0, s.np_, keep, p0) if taufun is not None else None
+    back = [int(math.ceil(tk / h - 1e-9)) + 2 for tk in tau_hi]
+    # run-time delays: the chains of dde.effective_delays and the most breaking points per level, when
+    # all the sums of the same number of effective delays are distinct (multisets of `level` of them)
+    paths: List[Tuple[int, ...]] = []
+    level_cap: List[int] = []
+    if rt:
+        chains: List[List[Tuple[int, ...]]] = []
+        for k in range(s.nd):
+            mine = [(k,)] + [(k,) + q for j in range(k) if ca.depends_on(s.e[k], s.d[j]) for q in chains[j]]
+            chains.append(mine)
+        paths = [q for c in chains for q in c]
+        level_cap = [math.comb(len(paths) + lv - 1, lv) for lv in range(1, levels + 1)]
+        brk_rt = int(sum(level_cap))
     # the steps the breaking points fall in (t0 = 0), those not on the grid: a step's parts
     k_of = np.ceil(brk / h - 1e-12) - 1
     inside = np.minimum(brk - k_of * h, (k_of + 1) * h - brk) > _SNAP * h
     parts = 1 + (int(np.max(np.unique(k_of[inside], return_counts=True)[1])) if np.any(inside) else 0)
+    nbrk = brk_rt if rt else int(brk.size)
     dense = _DenseHistory(start=start, tau=tuple(float(v) for v in tau), c=tuple(float(v) for v in ds.c),
                           breaks=tuple(float(v) for v in brk), levels=levels, order=int(tab.order),
-                          cap=int(npts) + 1 + int(brk.size), parts=parts, system=s)
+                          cap=int(npts) + 1 + nbrk, parts=(1 + nbrk) if rt else parts, system=s,
+                          tau_max=tuple(sorted(rt.items())), taufun=taufun, paths=tuple(paths),
+                          level_cap=tuple(level_cap), nbreak_max=nbrk)
     t = _Target(name=str(name or s.name), fn=step, zsolve=zsolve, hist0=None, method=tab.name, h=float(h),
                 x_names=tuple(s.x_names), z_names=tuple(s.z_names), u_names=tuple(s.u_names),
                 p_names=tuple(s.p_names[i] for i in keep), y_names=tuple(s.y_names), x0=np.asarray(s.x0, float),
@@ -960,6 +1026,57 @@ def _dense_target(model, tab, h: float, newton_iters: int, tol: dict, name: Opti
     return t
 
 
+def _break_work(D) -> int:
+    """Doubles of work the C breaking-point table needs: the effective delays, one level's points, the
+    next level's sums before they are merged."""
+    if not D.tau_max:
+        return 0
+    ne = len(D.paths)
+    return ne + max(D.level_cap) + ne * max([1] + list(D.level_cap[:-1]))
+
+
+def _tau_runtime_c(t: _Target) -> str:
+    """The C of run-time delays: which delays the parameters set, their bounds, and the breaking-point
+    table of :func:`lpre_sym.dde.breaking_points` over :func:`lpre_sym.dde.effective_delays` (the same
+    sums in the same order, sorted and merged by the same relative 1e-12 rule, so the same table)."""
+    N, D = t.name, t.dense
+    rt = dict(D.tau_max)
+    nd = len(t.delays)
+    ne = len(D.paths)
+    c = [_array("static const int", f"{N}_tau_runtime", [str(int(k in rt)) for k in range(nd)], "0"),
+         _array("const double", f"{N}_tau_max", [_cnum(rt.get(k, t.delays[k][1])) for k in range(nd)], "0.0"),
+         _array("static const int", f"{N}_level_cap", [str(v) for v in D.level_cap], "0")]
+
+    def chain(q):
+        return f"tau[{q[0]}]" if len(q) == 1 else f"tau[{q[0]}] + ({chain(q[1:])})"
+    effs = "".join(f"  eff[{i}] = {chain(q)};\n" for i, q in enumerate(D.paths))
+    c.append(
+        f"\n/* increasing order (insertion: the tables are short) */\n"
+        f"static void {N}_bsort(double *v, int n) {{\n  int i, j;\n"
+        f"  for (i = 1; i < n; ++i) {{\n    double a = v[i];\n"
+        f"    for (j = i; j > 0 && v[j - 1] > a; --j) v[j] = v[j - 1];\n    v[j] = a;\n  }}\n}}\n\n"
+        f"/* drop each value within tol (relative to max(1, |v|)) of the one before it in the sorted list */\n"
+        f"static int {N}_bmerge(double *v, int n, double tol) {{\n  int i, m = 1;\n  double prev;\n"
+        f"  if (n < 2) return n;\n  prev = v[0];\n"
+        f"  for (i = 1; i < n; ++i) {{\n    double sc = fabs(v[i]) > 1.0 ? fabs(v[i]) : 1.0;\n"
+        f"    if (v[i] - prev > tol * sc) v[m++] = v[i];\n    prev = v[i];\n  }}\n  return m;\n}}\n\n"
+        f"/* the breaking points t - t0 = sum k_i tau_i of the effective delays, 1 <= sum k_i <= {D.levels}, "
+        f"increasing;\n   the count, or -1 if a level has more points than the table was sized for */\n"
+        f"static int {N}_break_table(const double *tau, double *out, double *work) {{\n"
+        f"  double *eff = work, *pts = work + {ne}, *nxt = work + {ne + max(D.level_cap)};\n"
+        f"  int ne, np = 1, nn, nf = 0, i, j, lv;\n"
+        f"{effs}"
+        f"  {N}_bsort(eff, {ne});\n  ne = {N}_bmerge(eff, {ne}, 0.0);\n"
+        f"  pts[0] = 0.0;\n"
+        f"  for (lv = 0; lv < {D.levels}; ++lv) {{\n    nn = 0;\n"
+        f"    for (i = 0; i < np; ++i)\n      for (j = 0; j < ne; ++j) nxt[nn++] = pts[i] + eff[j];\n"
+        f"    {N}_bsort(nxt, nn);\n    nn = {N}_bmerge(nxt, nn, 1e-12);\n"
+        f"    if (nn > {N}_level_cap[lv]) return -1;\n"
+        f"    for (i = 0; i < nn; ++i) {{ out[nf++] = nxt[i]; pts[i] = nxt[i]; }}\n    np = nn;\n  }}\n"
+        f"  {N}_bsort(out, nf);\n  return {N}_bmerge(out, nf, 1e-12);\n}}\n\n")
+    return "".join(c)
+
+
 def _dense_kernel(t: _Target) -> _Kernel:
     """The step of the method of steps around CasADi's code of the delay step: each stage time's delayed
     values from the ring by cubic Hermite interpolation (the C of :mod:`lpre_sym.dde`), one ring point per
@@ -969,10 +1086,15 @@ def _dense_kernel(t: _Target) -> _Kernel:
     N, U = t.name, t.name.upper()
     D = t.dense
     nd, nc, nu = len(t.delays), len(D.c), t.nu
-    funs = [t.fn, D.start] + ([t.zsolve] if t.zsolve is not None else [])
+    rt = bool(D.tau_max)
+    funs = [t.fn, D.start] + ([t.zsolve] if t.zsolve is not None else []) + ([D.taufun] if rt else [])
     code, names = _casadi_code(funs, f"{N}_cs_")
     f_step, f_start = names[0], names[1]
+    f_tau = names[-1] if rt else None
     roles = {"zsolve": names[2]} if t.zsolve is not None else {}
+    # run-time delays: tau and the breaking points live in the instance (set by NAME_init from p)
+    tau_ref = "inst->tau[k]" if rt else f"{N}_delay_tau[k]"
+    brk_ref, nbrk_ref = ("inst->brk", "inst->nbreak") if rt else (f"{N}_breaks", f"{U}_NBREAK")
     decl, iw, w, wbytes = _work_decl([t.fn], U)
     nw = nd * nc + 2 * nd + nu * nc + nu + 2
     no = 3 * nd + 1 + t.ny
@@ -981,10 +1103,14 @@ def _dense_kernel(t: _Target) -> _Kernel:
     L = []
     a = L.append
     a(f"#define {U}_RING {cap}  /* history points kept (each stored twice: the newest RING are contiguous) */\n"
-      f"#define {U}_NBREAK {len(D.breaks)}\n#define {U}_NW {nw}\n#define {U}_NO {no}\n"
-      f"#define {U}_MAX_PARTS {D.parts}  /* the most parts a step is split into (t0 = 0) */\n")
+      f"#define {U}_NBREAK {D.nbreak_max if rt else len(D.breaks)}\n#define {U}_NW {nw}\n#define {U}_NO {no}\n"
+      f"#define {U}_MAX_PARTS {D.parts}  /* the most parts a step is split into ("
+      f"{'any t0 and tau: the bound of the table' if rt else 't0 = 0'}) */\n")
     a(_array("static const double", f"{N}_col", [_cnum(v) for v in D.c], "0.0"))
-    a(_array("static const double", f"{N}_breaks", [_cnum(v) for v in D.breaks], "0.0"))
+    if not rt:
+        a(_array("static const double", f"{N}_breaks", [_cnum(v) for v in D.breaks], "0.0"))
+    else:
+        a(_tau_runtime_c(t))
     a(f"\n/* the ring's newest n points, contiguous: logical point lo + i at T[i] */\n"
       f"typedef struct {{\n  const double *T, *E, *Dl, *Dr;\n  long long n, lo;\n}} {N}_window;\n\n"
       f"static void {N}_view(const {N}_instance *inst, {N}_window *W) {{\n"
@@ -1029,12 +1155,12 @@ def _dense_kernel(t: _Target) -> _Kernel:
       f"  {N}_view(inst, &W);\n"
       f"  for (j = 0; j < {nc}; ++j) {{\n"
       f"    for (k = 0; k < {U}_NDELAY; ++k) {{\n"
-      f"      tq = t + {N}_col[j] * hh - {N}_delay_tau[k];\n"
+      f"      tq = t + {N}_col[j] * hh - {tau_ref};\n"
       f"      {N}_read(inst, &W, k, tq, 1, &inst->hint[k * {nc + 1} + j], &v, &dv);\n"
       f"      wv[j * {U}_NDELAY + k] = v;\n"
       f"      if (j == {nc - 1}) wv[{nd * nc + nd} + k] = dv;\n    }}\n  }}\n"
       f"  for (k = 0; k < {U}_NDELAY; ++k) {{  /* the slope at the end, from before */\n"
-      f"    {N}_read(inst, &W, k, t + hh - {N}_delay_tau[k], 0, &inst->hint[k * {nc + 1} + {nc}], &v, &dv);\n"
+      f"    {N}_read(inst, &W, k, t + hh - {tau_ref}, 0, &inst->hint[k * {nc + 1} + {nc}], &v, &dv);\n"
       f"    wv[{nd * nc} + k] = dv;\n  }}\n"
       f"  for (j = 0; j < {nc * nu}; ++j) wv[{nd * nc + 2 * nd} + j] = u[j % {U}_DIM({U}_NU)];\n"
       f"  for (j = 0; j < {U}_NU; ++j) wv[{nd * nc + 2 * nd + nu * nc} + j] = 0.0;  /* held: no slope */\n"
@@ -1049,8 +1175,8 @@ def _dense_kernel(t: _Target) -> _Kernel:
     a(f"static int {N}_advance({N}_instance *inst, const double *u, const double *p, double *x_next) {{\n"
       f"  double ta = inst->t, tb = inst->t0 + (double)(inst->steps + 1) * {U}_H, b, status, worst = 0.0;\n"
       f"  for (;;) {{  /* the breaking points inside (ta, tb): a part of the step ends on each */\n"
-      f"    if (inst->next_break >= {U}_NBREAK) break;\n"
-      f"    b = inst->t0 + {N}_breaks[inst->next_break];\n"
+      f"    if (inst->next_break >= {nbrk_ref}) break;\n"
+      f"    b = inst->t0 + {brk_ref}[inst->next_break];\n"
       f"    if (b > tb) break;\n"
       f"    inst->next_break += 1;\n"
       f"    if (b - ta <= {_cnum(_SNAP)} * {U}_H || tb - b <= {_cnum(_SNAP)} * {U}_H) continue;\n"
@@ -1066,7 +1192,21 @@ def _dense_kernel(t: _Target) -> _Kernel:
       f"  inst->steps += 1;\n  inst->t = tb;\n"
       f"  if (worst >= 2.0) return {U}_NONFINITE;\n"
       f"  return worst != 0.0 ? {U}_NEWTON : {U}_OK;\n}}\n\n")
-    init = (f"  {{  /* the dense history: the constant past and its first point (t0, e, de/dt from the right) */\n"
+    init = ""
+    if rt:
+        init = (f"  {{  /* the delays set by the parameters (read here only), checked, and their breaking points */\n"
+                f"    double tv[{U}_NDELAY];\n    int k;\n"
+                f"    in[0] = p; out[0] = tv;\n"
+                f"    {N}_call({f_tau}, in, 1, out, 1);\n"
+                f"    inst->bad_delay = -1;\n"
+                f"    for (k = 0; k < {U}_NDELAY; ++k) {{\n"
+                f"      double tk = {N}_tau_runtime[k] ? tv[k] : {N}_delay_tau[k];\n"
+                f"      inst->tau[k] = tk;\n"
+                f"      if (!(isfinite(tk) && tk > 0.0 && tk <= {N}_tau_max[k] && {U}_H <= tk * (1.0 + 1e-12))) {{\n"
+                f"        inst->bad_delay = k;\n        return {U}_DELAY;\n      }}\n    }}\n"
+                f"    inst->nbreak = {N}_break_table(inst->tau, inst->brk, inst->bwork);\n"
+                f"    if (inst->nbreak < 0) {{ inst->bad_delay = 0; return {U}_DELAY; }}\n  }}\n")
+    init += (f"  {{  /* the dense history: the constant past and its first point (t0, e, de/dt from the right) */\n"
             f"    double e0[3 * {U}_NDELAY], pt[3 * {U}_NDELAY];\n    int k;\n"
             f"    in[0] = inst->x; in[1] = inst->z; in[2] = u0; in[3] = p; out[0] = e0;\n"
             f"    {N}_call({f_start}, in, 4, out, 1);\n"
@@ -1083,7 +1223,16 @@ def _dense_kernel(t: _Target) -> _Kernel:
               f"  long long hint[{nd * (nc + 1)}];  /* where each (delay, stage) read found its point last */\n"
               f"  long long count;  /* points written since {N}_init */\n"
               f"  int next_break;  /* the next breaking point */\n")
+    nwork = _break_work(D)
+    if rt:
+        fields += (f"  double tau[{nd}];  /* the delays, s, from the parameters at {N}_init */\n"
+                   f"  double brk[{D.nbreak_max}];  /* their breaking points t - t0, increasing */\n"
+                   f"  double bwork[{nwork}];  /* work of the breaking-point table */\n"
+                   f"  int nbreak;  /* breaking points in brk */\n"
+                   f"  int bad_delay;  /* after {U}_DELAY from {N}_init: the delay out of range (else -1) */\n")
     fields_bytes = 8 * (2 * cap * (1 + 3 * nd) + nd + nd * (nc + 1) + 2)
+    if rt:
+        fields_bytes += 8 * (nd + D.nbreak_max + nwork + 2)
     frame = (8 * (nw + no + max(t.nz, 1) + 18) + wbytes + 512 + 8 * _body_scalars(code, f_step) + 256)
     order_word = {1: "first", 2: "second", 3: "third", 4: "fourth"}.get(D.order, f"order-{D.order}")
     text = (f" * Exact delays: a dense history, the method of steps of lpre_sym.dde (what lpre_sym.simulate runs by\n"
@@ -1091,14 +1240,27 @@ def _dense_kernel(t: _Target) -> _Kernel:
             f" * of the delayed expressions, sized at generation for the longest delay (tau/h points, the breaking\n"
             f" * points within it and two more), read by cubic Hermite interpolation at every stage time t + c h - tau.\n"
             f" * Each step writes one point. Breaking points t0 + sum k_i tau_i (1 <= sum k_i <= {D.levels}, the\n"
-            f" * {len(D.breaks)} of {N}_breaks): a step that contains one is split there inside {N}_instance_step\n"
+            + (f" * at most {U}_NBREAK of inst->brk, computed by {N}_init): a step that contains one is split there\n"
+               f" * inside {N}_instance_step\n" if rt else
+               f" * {len(D.breaks)} of {N}_breaks): a step that contains one is split there inside {N}_instance_step\n") +
             f" * (two or more parts, each a {t.method} step), as lpre_sym.simulate splits it, so with a constant past\n"
             f" * {t.method} keeps its {order_word} order with tau off the step grid (measured by step halving in the\n"
             f" * tests; the shift registers of delay_history='register' give second order there).\n"
-            f" * A step costs at most {D.parts} evaluation(s) of the step (its parts, for t0 = 0).\n"
+            + ("" if rt else f" * A step costs at most {D.parts} evaluation(s) of the step (its parts, for t0 = 0).\n") +
             f" * Inputs are held over each step (their slope is taken as zero). Delays and the points each reads back:\n")
-    for dn, tau, L_ in t.delays:
-        text += f" *   {dn}: tau = {tau!r} s = {tau / t.h:.6g} h -> {L_} points\n"
+    rtd = dict(D.tau_max)
+    for k, (dn, tau, L_) in enumerate(t.delays):
+        text += (f" *   {dn}: tau = {tau!r} s = {tau / t.h:.6g} h -> {L_} points"
+                 + (f" (set by the parameters: tau <= tau_max = {rtd[k]!r} s)\n" if k in rtd else "\n"))
+    if rt:
+        text += (f" * Run-time delays ({U}_TAU_RUNTIME): {N}_init evaluates each delay marked above from its p\n"
+                 f" * (read there only: a later p does not move a delay) and refuses, with {U}_DELAY and the\n"
+                 f" * delay's index in inst->bad_delay, a tau that is not finite, shorter than h or longer than\n"
+                 f" * {N}_tau_max; then it computes the breaking points from those tau ({N}_break_table, the\n"
+                 f" * rule of lpre_sym.dde.breaking_points over the effective delays). Table bound {U}_NBREAK:\n"
+                 f" * every sum of 1..{D.levels} of the {len(D.paths)} effective delays distinct; the ring's {cap}\n"
+                 f" * points hold the longest tau_max, those breaking points and two more. {N}_delay_tau are the\n"
+                 f" * defaults; a step costs at most {U}_MAX_PARTS = {D.parts} evaluations (the table's bound).\n")
     text += (f" * {N}_step and {N}_simulate keep nothing between calls, so they assume a CONSTANT PAST:\n"
              f" * {N}_simulate starts from a past held at x0 (algebraic variables solved there) with the held\n"
              f" * input; {N}_step takes one step from x as if x and u had been constant for longer than every\n"
@@ -1108,7 +1270,8 @@ def _dense_kernel(t: _Target) -> _Kernel:
     return _Kernel(code=code, advance="".join(L), bodies=roles, ring=None, hist_next=False, frame=frame,
                    storage="a dense ring of (t, e, de/dt)", kind=f"the {t.method} delay step of the method of steps "
                    "(CasADi's code) reading a Hermite history", fields=fields, fields_bytes=fields_bytes,
-                   init=init, init_funs=((f_start, D.start),), delay_text=text)
+                   init=init, init_funs=((f_start, D.start),) + (((f_tau, D.taufun),) if rt else ()),
+                   delay_text=text)
 
 
 def _emit(t: _Target) -> Tuple[str, str, str]:
@@ -1190,7 +1353,7 @@ def _emit(t: _Target) -> Tuple[str, str, str]:
         for pn, pv in t.frozen:
             w(f" *   {pn} = {pv!r}\n")
         w(" *\n")
-    elif t.delays:
+    elif t.delays and not (t.dense is not None and t.dense.tau_max):
         w(" * Delay times are constants of the model (no parameter sets them).\n *\n")
     if t.limits:
         w(" * Physical limits (state clamped to [lo, hi] after each step; a NaN is reported, never clamped):\n")
@@ -1237,7 +1400,10 @@ def _emit(t: _Target) -> Tuple[str, str, str]:
       f"extern const double {N}_p0[];  /* {U}_NP */\n"
       f"extern const double {N}_delay_tau[];  /* {U}_NDELAY delays, s */\n"
       f"extern const int {N}_delay_length[];  /* {U}_NDELAY "
-      f"{'history points each delay reads back' if t.dense else 'register lengths, samples'} */\n\n"
+      f"{'history points each delay reads back' if t.dense else 'register lengths, samples'} */\n"
+      + (f"#define {U}_TAU_RUNTIME 1  /* some delays are set by the parameters at {N}_init */\n"
+         f"extern const double {N}_tau_max[];  /* {U}_NDELAY bounds of the delays, s (the ring is sized for them) */\n"
+         if t.dense is not None and t.dense.tau_max else "") + "\n"
       f"/* One simulation's memory. Read the fields; change them only through the functions. */\n"
       f"typedef struct {N}_instance {{\n"
       f"  double x[{U}_DIM({U}_NX)];  /* state at t */\n"
@@ -1570,7 +1736,8 @@ def _os_advice(exc: OSError, otherwise: str) -> str:
 # the public entry points
 # ---------------------------------------------------------------------------
 
-def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double", delay_history="register"):
+def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double", delay_history="register",
+             tau_max=None):
     """(target, stepper) from a Model, System or Stepper, approximating or keeping delays as asked
     (``delay_history="dense"``: the target of :func:`_dense_target` and no stepper)."""
     from .model import Model, System
@@ -1580,6 +1747,9 @@ def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double"
     if delay_history not in ("register", "dense"):
         raise SpecError(f"delay_history must be 'register' (shift registers) or 'dense' (the method of steps' "
                         f"Hermite history); got {delay_history!r}")
+    if tau_max is not None and delay_history != "dense":
+        raise SpecError("tau_max (delays set at run time) needs delay_history='dense' and delays='exact'; "
+                        f"got delay_history={delay_history!r}")
     if isinstance(model, Stepper) and delay_history == "dense":
         raise SpecError("delay_history='dense' builds its own delay step: pass the Model or System, not a Stepper "
                         "(whose history is a shift register)")
@@ -1616,11 +1786,14 @@ def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double"
     # single precision cannot resolve the default Newton tolerance (1e-8 < float epsilon 1.2e-7)
     tol = {} if real == "double" else {"newton_tol": _FLOAT_NEWTON_TOL}
     if delay_history == "dense" and mode == "exact":
-        t = _dense_target(model, _method(method), float(h), newton_iters, tol, name)
+        t = _dense_target(model, _method(method), float(h), newton_iters, tol, name, tau_max)
         t.real = real
         t.notes = tuple(notes)
         _check_identifier(t.name)
         return t, None
+    if tau_max:
+        raise SpecError("tau_max (delays set at run time) needs the exact delays of the dense history "
+                        "(delays='exact', delay_history='dense'); this model has no exact delay left")
     if isinstance(_method(method), LinearMultistep):   # exact delays: multistep_stepper refuses them
         from .multistep import multistep_stepper
 
@@ -1638,7 +1811,7 @@ def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double"
 
 def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=None, name: Optional[str] = None,
             newton_iters: int = 4, overwrite: bool = True, real: str = "double",
-            delay_history: str = "register") -> Dict[str, str]:
+            delay_history: str = "register", tau_max=None) -> Dict[str, str]:
     """Write self-contained C code of a model's fixed-step stepper.
 
     Writes ``NAME.c``, ``NAME.h`` and ``example_main.c`` into ``directory``
@@ -1692,6 +1865,16 @@ def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=No
         history is in the instance). Either way the header says which; a
         model without exact delays (none, or all approximated) has no history
         and the option changes nothing.
+    tau_max : dict, keyword-only
+        ``{delay name: bound, s}`` (``delay_history="dense"`` only): these
+        delays are set at run time from the parameter vector given to
+        ``NAME_init``, so the parameters their τ depend on stay in ``p``
+        instead of being frozen. The ring is sized for the bound, and
+        ``NAME_init`` evaluates each τ, refuses one that is not finite,
+        shorter than ``h`` or longer than its bound (code ``NAME_DELAY``,
+        ``inst->bad_delay`` its index) and computes the breaking points from
+        the τ (the rule of :func:`lpre_sym.dde.breaking_points`). A delay
+        without an entry keeps its value at generation.
 
     Returns
     -------
@@ -1722,7 +1905,7 @@ def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=No
     """
     _check_args("codegen", directory, "directory", h, newton_iters, name)
     t, st = _prepare(model, method=method, h=h, delays=delays, newton_iters=newton_iters, name=name, real=real,
-                     delay_history=delay_history)
+                     delay_history=delay_history, tau_max=tau_max)
     _generation_step_check(t, st)
     return _write(t, directory, overwrite=overwrite)
 

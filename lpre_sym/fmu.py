@@ -259,7 +259,8 @@ def _variables(model, s, kind):
     return rows
 
 
-def _model_description(model, s, kind, rows, *, guid, method, h, mid, description, deps, fixed_p, sources):
+def _model_description(model, s, kind, rows, *, guid, method, h, mid, description, deps, fixed_p, sources,
+                       rt_p=None):
     units = sorted({r[3] for r in rows if r[3]})
     out = ['<?xml version="1.0" encoding="UTF-8"?>']
     import lpre_sym
@@ -298,6 +299,8 @@ def _model_description(model, s, kind, rows, *, guid, method, h, mid, descriptio
             attrs, st = 'causality="parameter" variability="fixed" initial="exact"', start["p"][i]
             if i in fixed_p:
                 doc = ((doc + "; ") if doc else "") + "sets an exact delay: fixed at export"
+            elif rt_p and i in rt_p:
+                doc = ((doc + "; ") if doc else "") + f"sets the delay {rt_p[i]}: read at initialization"
         elif grp == "y":
             attrs, st = 'causality="output" variability="continuous" initial="calculated"', None
         else:
@@ -403,7 +406,7 @@ def _me_functions(s, mid: str) -> List[ca.Function]:
 
 def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float = 1e-3, delays=None,
         f_max: float = 50.0, name: Optional[str] = None, newton_iters: int = 4,
-        overwrite: bool = False, delay_history: str = "register") -> str:
+        overwrite: bool = False, delay_history: str = "register", tau_max=None) -> str:
     """Write an FMI 2.0 FMU of a model (co-simulation or model exchange).
 
     Parameters
@@ -447,6 +450,14 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
         of the shift registers, ``"dense"`` the method of steps (the order of
         ``method`` kept with τ off the step grid; h at most the shortest delay).
         A model-exchange FMU has no delay history (its delays are approximated).
+    tau_max : dict, keyword-only
+        ``{delay name: bound, s}`` with ``delay_history="dense"``: these delays
+        are set at initialization from the parameters (as for
+        :func:`lpre_sym.codegen.codegen`), so the parameters that set them are
+        tunable before ``fmi2ExitInitializationMode`` (FMI 2.0 variability
+        "fixed") instead of fixed at export; a τ that is not finite, shorter
+        than ``h`` or longer than its bound fails the initialization
+        (fmi2Error, the message naming the delay).
 
     Returns
     -------
@@ -493,6 +504,9 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
     kind = kind.strip().lower()
     if delay_history not in ("register", "dense"):
         raise SpecError(f"delay_history must be 'register' or 'dense'; got {delay_history!r}")
+    if tau_max is not None and (kind != "cs" or delay_history != "dense"):
+        raise SpecError("tau_max (delays set at initialization) needs a co-simulation FMU with the dense history "
+                        f"(kind='cs', delay_history='dense'); got kind={kind!r}, delay_history={delay_history!r}")
     if kind == "me" and delay_history == "dense":
         raise SpecError("delay_history='dense' is the exact delays' history of a co-simulation FMU (kind='cs'); "
                         "a model-exchange FMU needs its delays approximated (delays=SPEC) and has no history")
@@ -563,6 +577,18 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
     fixed_p = set()
     if exact and s.np_:
         fixed_p = set(ca.jacobian_sparsity(s.tau, s.p).get_col())
+    rt_p: Dict[int, str] = {}   # parameters that set a delay at initialization: the delays' names
+    if tau_max is not None:
+        from .codegen import _tau_runtime
+        if not exact:
+            raise SpecError("tau_max needs exact delays (delays='exact' or None); this FMU approximates them")
+        rt = _tau_runtime(s, tau_max, np.asarray(s.tau0, float).ravel())
+        fixed_p = {i for i in range(s.np_)
+                   if any(ca.depends_on(s.tau[k], s.p[i]) for k in range(s.nd) if k not in rt)}
+        for i in range(s.np_):
+            names = [s.d_names[k] for k in sorted(rt) if ca.depends_on(s.tau[k], s.p[i])]
+            if names:
+                rt_p[i] = ", ".join(f"{n} (tau_max = {rt[s.d_names.index(n)]!r} s)" for n in names)
 
     work = Path(tempfile.mkdtemp(prefix=".lpre_fmu_", dir=str(path.parent)))
     try:
@@ -572,7 +598,7 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
         if kind == "cs":
             written = codegen(m, src, method=meth, h=h, delays="exact" if exact else None, name=mid,
                               newton_iters=newton_iters, overwrite=True,
-                              delay_history=delay_history if exact else "register")
+                              delay_history=delay_history if exact else "register", tau_max=tau_max)
             example = written.pop("example", None)  # a main() of its own: not part of the FMU
             if example:
                 Path(example).unlink(missing_ok=True)
@@ -604,12 +630,12 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
         for f in sorted(p.name for p in src.iterdir()):
             hsh.update(f.encode() + b"\0" + (src / f).read_bytes())
         mname = meth.name if kind == "cs" else "none (model exchange)"
-        hsh.update(repr((kind, mname, h, sorted(fixed_p))).encode())
+        hsh.update(repr((kind, mname, h, sorted(fixed_p), sorted(rt_p.items()))).encode())
         guid = "{" + str(uuid.UUID(bytes=hsh.digest()[:16])) + "}"
         (src / "lpre_fmu_config.h").write_text(_config_header(s, kind, rows, guid=guid, h=h, method=mname,
                                                                 description=desc, fixed_p=fixed_p, sizes=sizes))
         md = _model_description(m, s, kind, rows, guid=guid, method=mname, h=h, mid=mid, description=desc,
-                                deps=deps, fixed_p=fixed_p, sources=c_files)
+                                deps=deps, fixed_p=fixed_p, sources=c_files, rt_p=rt_p)
         binary = work / f"{mid}{ext}"
         _compile(cc, src, c_files, binary)
         # the zip, written beside the target and moved into place

@@ -265,6 +265,15 @@ static fmi2Status lprefmu_cs_start(lprefmu_comp *c, const char *fn) {
   int rc;
   lprefmu_cs_params(c, pc);
   rc = @M@_init(&s->inst, s->v + LPREFMU_OX, s->v + LPREFMU_OU, pc, s->t_start);
+#ifdef @U@_TAU_RUNTIME
+  if (rc == @U@_DELAY && s->inst.bad_delay >= 0) {
+    int k = s->inst.bad_delay;
+    lprefmu_log(c, fmi2Error, "logStatusError", "%s: the delay %s has tau = %.17g s from the parameters; it must be "
+           "finite, at least the step h = %g s and at most its tau_max = %.17g s (export the FMU again with a "
+           "larger tau_max to go further)", fn, @M@_delay_names[k], s->inst.tau[k], LPREFMU_H, @M@_tau_max[k]);
+    return fmi2Error;
+  }
+#endif
   if (rc != @U@_OK && rc != @U@_NEWTON) {
     lprefmu_log(c, fmi2Error, "logStatusError", "%s: cannot start the model: %s", fn, @M@_strerror(rc));
     return fmi2Error;
