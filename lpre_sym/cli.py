@@ -621,7 +621,7 @@ def cmd_codegen(args):
     h = _finite_float(str(args.h), "--h", positive=True)
     # documented default for a model with delays: exact delays as ring buffers
     files = codegen(m, args.out, method=args.method, h=h, delays=args.approx or ("exact" if m.delays else None),
-                    delay_history=args.delay_history)
+                    delay_history=args.delay_history, tau_max=_tau_max(args))
     for k, v in files.items():
         print(f"{k:>8}: {v}")
     return 0
@@ -674,12 +674,18 @@ def cmd_sweep(args):
 
 # -- fmu -------------------------------------------------------------------------
 
+def _tau_max(args):
+    """--tau-max DELAY=SECONDS (repeatable) as codegen's / fmu's tau_max (None when not given)."""
+    items = getattr(args, "tau_max", None)
+    return _params(items, numbers_only=True, flag="--tau-max") if items else None
+
+
 def cmd_fmu(args):
     from .fmu import fmu_cli
     m = _load(args)
     h = _finite_float(str(args.h), "--h", positive=True)
     out = fmu_cli(m, args.out, kind=args.kind, approx=args.approx, method=args.method, h=h, force=args.force,
-                  delay_history=args.delay_history)
+                  delay_history=args.delay_history, tau_max=_tau_max(args))
     print(f"wrote {out}")
     return 0
 
@@ -768,6 +774,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="exact delays: ring buffers of shift registers (register, default), or the method of "
                         "steps' Hermite history with steps split at breaking points (dense: the method's order "
                         "kept with tau off the step grid; h at most the shortest delay)")
+    c.add_argument("--tau-max", action="append", metavar="DELAY=SECONDS",
+                   help="with --delay-history dense: this delay is set at run time from the parameters given to "
+                        "NAME_init, up to SECONDS (repeatable)")
     c.set_defaults(func=cmd_codegen)
 
     sw = sub.add_parser("sweep", help="stability map over parameters")
@@ -798,6 +807,9 @@ def build_parser() -> argparse.ArgumentParser:
     fm.add_argument("--delay-history", choices=("register", "dense"), default="register",
                     help="exact delays of a co-simulation FMU: register (ring buffers, default) or dense (the "
                          "method of steps, as codegen --delay-history dense)")
+    fm.add_argument("--tau-max", action="append", metavar="DELAY=SECONDS",
+                    help="with --delay-history dense: the parameters setting this delay stay tunable before "
+                         "initialization, up to SECONDS (repeatable)")
     fm.set_defaults(func=cmd_fmu)
     return p
 

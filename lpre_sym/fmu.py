@@ -655,7 +655,7 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
 
 
 def fmu_cli(model, out, *, kind="cs", approx=None, method=None, h=1e-3, force=False,
-            delay_history="register") -> str:
+            delay_history="register", tau_max=None) -> str:
     """What ``lpre-sym fmu MODEL --out FILE [--kind cs|me] [--approx SPEC] [--method M] [--h H] [--force]
     [--delay-history register|dense]`` does.
 
@@ -664,4 +664,4 @@ def fmu_cli(model, out, *, kind="cs", approx=None, method=None, h=1e-3, force=Fa
     co-simulation FMU; a model-exchange FMU uses none (giving one warns).
     """
     return fmu(model, out, kind=kind, method=method, h=h, delays=approx, overwrite=force,
-               delay_history=delay_history)
+               delay_history=delay_history, tau_max=tau_max)

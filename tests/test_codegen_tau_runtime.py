@@ -305,3 +305,35 @@ def test_fmu_bad_tau_max(tmp_path):
     with pytest.raises(UnknownNameError, match="did you mean"):
         ls.fmu(scalar_model(), str(tmp_path / "a.fmu"), kind="cs", h=0.01, delays="exact",
                delay_history="dense", tau_max={"dd": 0.5})
+
+
+# ---------------------------------------------------------------------------- command line
+
+MODEL_FILE = """
+import lpre_sym as ls
+
+def build(**params):
+    m = ls.Model("clitau")
+    t = m.parameter("tau", params.get("tau", 0.37))
+    x = m.state("x", 1.0)
+    m.ode(x, -x - 2.0 * m.delay(x, t, name="d"))
+    return m
+"""
+
+
+def test_cli_tau_max(tmp_path, capsys):
+    from lpre_sym.cli import main
+    (tmp_path / "clitau.py").write_text(MODEL_FILE)
+    model = str(tmp_path / "clitau.py")
+    assert main(["codegen", model, "--out", str(tmp_path / "gen"), "--h", "0.01", "--delay-history", "dense",
+                 "--tau-max", "d=0.5"]) == 0
+    header = (tmp_path / "gen" / "clitau.h").read_text()
+    assert "CLITAU_TAU_RUNTIME" in header and "tau_max = 0.5" in header
+    code = main(["codegen", model, "--out", str(tmp_path / "gen2"), "--h", "0.01", "--delay-history", "dense",
+                 "--tau-max", "dd=0.5"])
+    err = capsys.readouterr().err
+    assert code != 0 and "did you mean 'd'" in err and not (tmp_path / "gen2" / "clitau.h").exists()
+    assert main(["fmu", model, "--out", str(tmp_path / "c.fmu"), "--h", "0.01", "--delay-history", "dense",
+                 "--tau-max", "d=0.5"]) == 0
+    md = zipfile.ZipFile(tmp_path / "c.fmu").read("modelDescription.xml").decode()
+    assert "read at initialization" in md
