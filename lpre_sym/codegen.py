@@ -1750,6 +1750,9 @@ def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double"
     if tau_max is not None and delay_history != "dense":
         raise SpecError("tau_max (delays set at run time) needs delay_history='dense' and delays='exact'; "
                         f"got delay_history={delay_history!r}")
+    if tau_max and real == "float":
+        raise SpecError("tau_max (delays set at run time) needs real='double': the breaking-point table computed "
+                        "in C merges sums within 1e-12, beyond single precision")
     if isinstance(model, Stepper) and delay_history == "dense":
         raise SpecError("delay_history='dense' builds its own delay step: pass the Model or System, not a Stepper "
                         "(whose history is a shift register)")

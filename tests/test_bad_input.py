@@ -414,6 +414,16 @@ API = [
                                                 delay_history="dense"), SpecError, ["delay_history", "kind='cs'"]),
     ("fmu delay_history=1", lambda: ls.fmu(M, os.path.join(_tmp(), "x.fmu"), delay_history=1), SpecError,
      ["delay_history"]),
+    ("codegen tau_max unknown delay", lambda: ls.codegen(M, _tmp(), h=1e-3, delays="exact", delay_history="dense",
+                                                        tau_max={"dd": 1.0}), KeyError, ["'dd'", "did you mean 'd'"]),
+    ("codegen tau_max constant delay", lambda: ls.codegen(M, _tmp(), h=1e-3, delays="exact", delay_history="dense",
+                                                         tau_max={"d": 1.0}), SpecError, ["no parameter sets", "'d'"]),
+    ("codegen tau_max register", lambda: ls.codegen(M, _tmp(), h=1e-3, delays="exact", tau_max={"d": 1.0}),
+     SpecError, ["tau_max", "delay_history='dense'"]),
+    ("codegen tau_max=[1]", lambda: ls.codegen(M, _tmp(), h=1e-3, delays="exact", delay_history="dense",
+                                              tau_max=[1.0]), SpecError, ["`tau_max`", "dict"]),
+    ("fmu tau_max model exchange", lambda: ls.fmu(M, os.path.join(_tmp(), "x.fmu"), kind="me", delays="pade:2",
+                                                  tau_max={"d": 1.0}), SpecError, ["tau_max", "kind='cs'"]),
 ]
 
 

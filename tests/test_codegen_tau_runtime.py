@@ -337,3 +337,39 @@ def test_cli_tau_max(tmp_path, capsys):
                  "--tau-max", "d=0.5"]) == 0
     md = zipfile.ZipFile(tmp_path / "c.fmu").read("modelDescription.xml").decode()
     assert "read at initialization" in md
+
+
+def test_single_precision_refused(tmp_path):
+    with pytest.raises(SpecError, match="real='double'"):
+        codegen(scalar_model(), tmp_path, h=0.01, delays="exact", delay_history="dense", tau_max={"d": 0.5},
+                real="float")
+
+
+@pytest.mark.parametrize("opt", ["-O0", "-O2"])
+def test_stack_bound_with_run_time_delays(tmp_path, opt):
+    """NAME_STACK_BYTES still bounds gcc's -fstack-usage along every call chain (the tau function and the
+    breaking-point table run inside NAME_init)."""
+    import re
+    files = codegen(multi_model(), tmp_path, method="rk4", h=1e-3, delays="exact", delay_history="dense",
+                    tau_max={"d1": 0.02, "d3": 0.03})
+    out = tmp_path / "su"
+    out.mkdir()
+    r = subprocess.run([GCC] + STRICT[:-1] + [opt, "-fstack-usage", "-c", files["c"], "-o", str(out / "m.o")],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    frames = {}
+    for line in (out / "m.su").read_text().strip().splitlines():
+        loc, size, kind = line.split("\t")
+        assert kind in ("static", "dynamic,bounded"), line
+        frames[loc.rsplit(":", 1)[-1]] = int(size)
+    f = lambda n: frames.get(f"mtau_{n}", 0)  # noqa: E731
+    body = max([v for k, v in frames.items() if "_cs_casadi_f" in k] + [0])
+    leaf = max(body, f("read") + frames.get("lpre_count", 0) + frames.get("lpre_herm", 0), f("push"))
+    run = f("advance") + f("part") + leaf
+    table = f("break_table") + max(f("bsort"), f("bmerge"))
+    init = f("init") + max(f("call") + body, table)
+    chains = [f("step") + max(init, f("instance_step") + run), f("simulate") + max(init, f("instance_run") + run),
+              f("instance_run_sampled") + run]
+    bound = int(re.search(r"#define MTAU_STACK_BYTES (\d+)", Path(files["h"]).read_text()).group(1))
+    assert max(chains) <= bound, (frames, bound)
+    assert f("break_table") > 0 or opt != "-O0"        # (inlined into NAME_init at -O2)
