@@ -36,6 +36,10 @@ points in the instance, sized at generation from τ and h and read by the cubic
 Hermite C of :mod:`lpre_sym.dde`; each step writes one point and is split at
 the breaking points it contains, so the method keeps its order (constant past,
 inputs held over each step), the results those of ``simulate`` to rounding.
+With ``tau_max={delay: bound}`` those delays are read from the parameters at
+``NAME_init`` (checked against h and the bound; the ring sized for the bound)
+and their breaking points computed there in C by the rule of
+:func:`lpre_sym.dde.breaking_points`, so one build runs at any such τ.
 
 :func:`jit_stepper` generates, compiles with the system C compiler and loads
 that module with :mod:`ctypes`, caching the shared library by a hash of the

@@ -25,6 +25,9 @@ this platform under ``binaries/`` (compiled with the system C compiler).
   breaking points inside ``fmi2DoStep``'s steps, the method's order kept with
   τ off the step grid), the results those of :func:`lpre_sym.simulate`'s
   default ``delay_history="dense"``; it needs ``h`` at most the shortest delay.
+  With ``tau_max={delay: bound}`` too, the parameters that set those delays
+  are tunable before initialization (the ring sized for the bound, the
+  breaking points computed at ``fmi2ExitInitializationMode``), not fixed.
 - **Model exchange** (``kind="me"``): CasADi's C of the right-hand side; for a
   DAE the algebraic variables are solved inside the FMU by Newton's method
   (warm-started from their last values, then from their start values; at most
@@ -610,7 +613,9 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
                        if isinstance(meth, LinearMultistep) and int(meth.steps) > 1 else "")
                     + (f", exact delays {', '.join(s.d_names)} "
                        + ("by the method of steps (a dense Hermite history)" if delay_history == "dense"
-                          else "as ring buffers") if exact else ""))
+                          else "as ring buffers") if exact else "")
+                    + (", set at initialization from the parameters: " + ", ".join(sorted(set(rt_p.values())))
+                       if rt_p else ""))
         else:
             funs = _me_functions(s, mid)
             desc = f"{m.name}: lpre_sym model-exchange FMU (the importer integrates)"
