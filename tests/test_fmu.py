@@ -270,7 +270,7 @@ def test_bad_steps_and_parameters_are_refused(fmus, tmp_path):
     s.setupExperiment(startTime=0.0)
     with pytest.raises(Exception, match="fmi2SetReal"):
         s.setReal([vr["tau"]], [0.02])  # sets the exact delay: its ring buffer was sized at export
-    assert "ring buffer" in log[-1][1] and "tau" in log[-1][1]
+    assert "history was sized at export" in log[-1][1] and "tau" in log[-1][1] and "--tau-max" in log[-1][1]
     s.setReal([vr["tau"]], [0.0105])  # its own value is accepted
     s.enterInitializationMode()
     s.exitInitializationMode()

@@ -494,9 +494,10 @@ FMI2_Export fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference 
       }
       if ((int)r >= LPREFMU_OP && c->p_fixed[r - LPREFMU_OP] && value[i] != lprefmu_start[r]) {
         lprefmu_log(c, fmi2Error, "logStatusError",
-               "fmi2SetReal: parameter %s sets an exact delay, whose ring buffer was sized at export; "
-               "export the FMU again with this parameter's value (lpre-sym fmu --param %s=VALUE)",
-               lprefmu_names[r], lprefmu_names[r]);
+               "fmi2SetReal: parameter %s sets an exact delay, whose history was sized at export; "
+               "export the FMU again with this parameter's value (lpre-sym fmu --param %s=VALUE), or with "
+               "a dense history whose delays are read at initialization (--delay-history dense "
+               "--tau-max DELAY=SECONDS)", lprefmu_names[r], lprefmu_names[r]);
         return fmi2Error;
       }
       continue;
