@@ -1144,14 +1144,18 @@ def _check_float(value, name, *, allow_none=False):
 
 def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[float] = None,
                    re_max: Optional[float] = None, tol: float = 1e-12, seeds=None,
-                   return_info: bool = False, max_points: int = 200_000):
+                   return_info: bool = False, max_points: int = 200_000, validate: bool = False):
     """All characteristic roots of the exact (unapproximated) delay system in a box.
 
     Finds every root λ of det M(λ) = 0 — equivalently of
     det(λE − J₀ − Σ_k J_k e^{−λτ_k}) for the model linearised at ``op`` —
-    with ``0 ≤ Im λ ≤ 2π f_max`` and ``re_min ≤ Re λ ≤ re_max``, and
-    certifies that none is missing by the argument principle (see the module
-    docstring for the method).
+    with ``0 ≤ Im λ ≤ 2π f_max`` and ``re_min ≤ Re λ ≤ re_max``, and checks
+    that none is missing by the argument principle (see the module
+    docstring for the method): by default the phase of det M is followed by
+    adaptive sampling; with ``validate=True`` every segment of the contour
+    is proved free of roots with its exact phase change, as in
+    :func:`lpre_sym.stability` (whose whole-half-plane verdict is validated
+    by default).
 
     Parameters
     ----------
@@ -1185,9 +1189,16 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
         (re_lo, re_hi, ω of the counting box), ``contour_points``, ``seeds``
         (number of Newton starts), ``counts``, ``residuals`` (σ_min of the
         reduced characteristic matrix at each returned root relative to the
-        size of its terms), ``re_bound``.
+        size of its terms), ``re_bound``, ``validated`` and ``segments``
+        (see ``validate``).
     max_points : int
         Budget of contour points per count.
+    validate : bool
+        Validate each count segment by segment (models of up to 60 unknowns
+        n_x + n_d; ``info["validated"]`` says whether it was done, and
+        ``info["segments"]`` on how many segments). Slower (about 5× on the
+        bundled LPRE model); a count that cannot be validated raises
+        :class:`SpectrumError` as a failed count does.
 
     Returns
     -------
@@ -1268,7 +1279,7 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
     margin = 1e-3 * size
     # the counting box (re_lo, re_hi, ω), slightly larger than the requested one
     box = [re_min - margin, re_hi_user + margin, w_max + margin]
-    st = _Search(cm, box, size, h0, tol, max_points)
+    st = _Search(cm, box, size, h0, tol, max_points, validate=validate)
 
     if seeds is not None:
         st.newton(seeds)
@@ -1296,6 +1307,8 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
         return roots
     info = dict(count=count, found=n_found, box=tuple(box), contour_points=st.points, seeds=st.n_seeds,
                 counts=st.n_counts, residuals=cm.residuals(roots), re_bound=bound,
+                validated=bool(st.vstats is not None and st.vstats["validated"]),
+                segments=int(st.vstats["segments"]) if st.vstats else 0,
                 window=dict(re_min=re_min, re_max=re_hi_user if re_max is None else re_max,
                             im_min=0.0, im_max=w_max, f_max=f_max))
     return roots, info

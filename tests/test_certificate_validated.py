@@ -309,3 +309,14 @@ def test_validate_must_be_a_bool(bad):
     from lpre_sym.errors import SpecError
     with pytest.raises(SpecError, match="`validate`"):
         ls.stability(scalar(-1.0, -0.5, 1.0), validate=bad)
+
+
+def test_exact_spectrum_validates_on_request():
+    # the engine's band: the same roots with the count validated, and info says which count was used
+    m = ls.load_model("lpre_engine")
+    op = ls.steady_state(m)
+    r0, i0 = ls.exact_spectrum(m, 50.0, op=op, return_info=True)
+    r1, i1 = ls.exact_spectrum(m, 50.0, op=op, return_info=True, validate=True)
+    assert (i0["validated"], i0["segments"]) == (False, 0)
+    assert i1["validated"] is True and i1["segments"] > 0 and i1["count"] == i0["count"]
+    assert np.allclose(np.sort_complex(r0), np.sort_complex(r1), rtol=1e-10, atol=1e-10)
