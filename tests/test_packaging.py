@@ -27,9 +27,9 @@ def _setuptools_builds_offline():
         return False
     import setuptools
     major, minor = (int(x) for x in setuptools.__version__.split(".")[:2])
-    if (major, minor) < (64, 0):
+    if (major, minor) < (77, 0):      # pyproject's build requirement (the licence as an SPDX expression)
         return False
-    return (major, minor) >= (70, 1) or importlib.util.find_spec("wheel") is not None
+    return True
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +73,8 @@ def test_wheel_contents(wheel):
     assert "lpre_sym developers" in (meta.get("Author") or "") + (meta.get("Author-email") or "")
     assert meta["Keywords"]
     classifiers = meta.get_all("Classifier")
-    assert "License :: OSI Approved :: BSD License" in classifiers
+    # the licence as an SPDX expression (PEP 639), not a classifier
+    assert meta.get("License-Expression") == "BSD-3-Clause"
     assert "Typing :: Typed" in classifiers
     extras = meta.get_all("Provides-Extra")
     assert {"docs", "notebooks", "test"} <= set(extras)
