@@ -223,16 +223,23 @@ def steady_state(model, *, inputs: Optional[Mapping[str, float]] = None, guess: 
             return tr, None
         return tr, newton(evaluate, tr.w[None, :], tol=tol, max_iter=max_iter, sparse=sparse, floor=floor)
 
+    def not_finite_at_start(r):
+        bad = [k.equations[i] for i in np.flatnonzero(~np.isfinite(r))] or ["the Jacobian"]
+        return ConvergenceError(f"steady state of {s.name!r}: the equations are not finite at the start "
+                                f"values ({', '.join(bad[:5])}); give start values where the model can be "
+                                "evaluated")
+
     used, tr, status, hows = "newton", None, -1, []
-    if method != "transient":
+    if method == "transient":
+        r0, J0, _ = k.steady_sparse(w, u, p)
+        if not (np.all(np.isfinite(r0)) and np.all(np.isfinite(J0.data))):
+            raise not_finite_at_start(r0)
+    else:
         res = newton(evaluate, w[None, :], tol=tol, max_iter=max_iter, sparse=sparse, floor=floor)
         status, it = int(res.status[0]), int(res.iterations[0])
         r = res.R[0]
         if status == NONFINITE_START:
-            bad = [k.equations[i] for i in np.flatnonzero(~np.isfinite(r))] or ["the Jacobian"]
-            raise ConvergenceError(f"steady state of {s.name!r}: the equations are not finite at the start "
-                                   f"values ({', '.join(bad[:5])}); give start values where the model can be "
-                                   "evaluated")
+            raise not_finite_at_start(r)
         hows.append(f"after {it} Newton iterations: largest scaled residual {float(res.worst[0]):.3e}, largest "
                     f"residual {np.max(np.abs(r)):.3e}; worst: {failure_report(k.equations, res.scaled[0], r)}")
     if status != OK and method != "newton":

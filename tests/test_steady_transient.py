@@ -127,3 +127,12 @@ def test_bad_method_is_refused_by_name():
     with pytest.raises(ModelError, match="`method` must be one of") as exc:
         ls.steady_state(m, method="transeint")
     assert "transient" in str(exc.value)
+
+
+@pytest.mark.parametrize("method", ["auto", "newton", "transient"])
+def test_a_start_where_the_model_cannot_be_evaluated_is_named(method):
+    m = ls.Model("logm")
+    x = m.state("x", -1.0)
+    m.ode(x, ca.log(x) - 0.5)                            # log(−1): not finite at the start
+    with pytest.raises(ConvergenceError, match="not finite at the start values"):
+        ls.steady_state(m, method=method)
