@@ -29,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import lpre_sym as ls  # noqa: E402
 from lpre_sym.codegen import jit_stepper  # noqa: E402
+from tests.shared import dde_method_of_steps  # noqa: E402
 
 
 def scalar(tau=0.37):
@@ -40,16 +41,8 @@ def scalar(tau=0.37):
 
 
 def exact(t_end=1):
-    a, b, tau = sp.Integer(-1), sp.Integer(-2), sp.Rational(37, 100)
-    t, s = sp.symbols("t s", real=True)
-    prev, x_at, k = sp.Integer(1), sp.Integer(1), 0
-    while True:
-        lo = k * tau
-        xk = sp.exp(a * (t - lo)) * x_at + sp.integrate(sp.expand(sp.exp(a * (t - s)) * b * prev.subs(t, s - tau)),
-                                                          (s, lo, t))
-        if (k + 1) * tau >= t_end:
-            return float(sp.N(xk.subs(t, t_end), 30))
-        x_at, prev, k = xk.subs(t, (k + 1) * tau), xk, k + 1
+    """x(t_end) of the scalar model with u = 0: the method of steps in sympy."""
+    return dde_method_of_steps(sp.Integer(-1), sp.Integer(-2), sp.Rational(37, 100), sp.Integer(t_end))
 
 
 def per_step(js, n, u=None, repeats=5):

@@ -23,28 +23,15 @@ import time
 import zipfile
 from pathlib import Path
 
+import sys
+
 import casadi as ca
 
-import lpre_sym as ls
-from lpre_sym.codegen import c_compiler
-from lpre_sym.fmu import _casadi_file, fmu
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-
-def ring_model(n):
-    """The ring of tests/test_fmu.py: n coupled nonlinear algebraic equations driven by two states."""
-    m = ls.Model(f"ring{n}")
-    x1 = m.state("x1", 1.0)
-    x2 = m.state("x2", 0.0)
-    u = m.input("u", 0.5)
-    c = m.parameter("c", 0.1)
-    z = [m.algebraic(f"z{i}", 0.0) for i in range(n)]
-    for i in range(n):
-        m.alg(z[i] ** 3 + 3 * z[i] - 0.5 * z[i - 1] - 0.5 * z[(i + 1) % n] - x1 * (1 + 0.01 * i) - c * x2,
-              name=f"ring{i}")
-    m.ode(x1, -x1 + u - 0.2 * z[n // 2])
-    m.ode(x2, x1 - x2 - c * z[-1] ** 2)
-    m.output("y", z[0] + z[n // 2])
-    return m
+from lpre_sym.codegen import c_compiler  # noqa: E402
+from lpre_sym.fmu import _casadi_file, fmu  # noqa: E402
+from tests.shared import ring_model  # noqa: E402  (the ring of tests/test_fmu.py)
 
 
 def symbolic_newton(s, mid):

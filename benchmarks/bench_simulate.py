@@ -19,46 +19,25 @@ held / traced / sampled input) per call against ``solve_ivp`` (``--short``: only
 
     .venv/bin/python benchmarks/bench_simulate.py
 """
+import sys
 import time
 import warnings
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from lpre_sym.model import Model
-from lpre_sym.simulate import simulate
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-N_OSC, N_ACT = 10, 20             # 10 oscillators (20 states) + 20 actuator lags = 40 states
+from lpre_sym.model import Model  # noqa: E402
+from lpre_sym.simulate import simulate  # noqa: E402
+# the 40-state cascade (bench_multistep reads N_OSC, N_ACT, build and rhs from here)
+from tests.shared import N_ACT, N_OSC  # noqa: E402
+from tests.shared import cascade_model as build  # noqa: E402
+from tests.shared import cascade_rhs as rhs  # noqa: E402
+
 T_END, H = 10.0, 1e-4             # 10^5 steps
-W = 2 * np.pi * np.linspace(1.0, 20.0, N_OSC)
-ZETA = np.linspace(0.05, 0.3, N_OSC)
-TA = np.geomspace(4.5e-5, 1e-2, N_ACT)     # actuator time constants (s)
-
-
-def build():
-    m = Model("chain40")
-    u = m.input("u", 1.0)
-    xs = [m.state(f"x{i}", 0.0) for i in range(N_OSC)]
-    vs = [m.state(f"v{i}", 0.0) for i in range(N_OSC)]
-    acts = [m.state(f"a{j}", 0.0) for j in range(N_ACT)]
-    for j in range(N_ACT):   # actuator j follows the oscillator j//2 - 1 (the first follows u)
-        src = u if j < 2 else ca.tanh(3 * xs[j // 2 - 1])
-        m.ode(acts[j], (src - acts[j]) / TA[j])
-    for i in range(N_OSC):
-        drive = 0.5 * (acts[2 * i] + acts[2 * i + 1])
-        m.ode(xs[i], vs[i])
-        m.ode(vs[i], -2 * ZETA[i] * W[i] * vs[i] - W[i] ** 2 * (xs[i] + 0.5 * xs[i] ** 3 - drive))
-    return m
-
-
-def rhs(t, y):
-    x, v, a = y[:N_OSC], y[N_OSC:2 * N_OSC], y[2 * N_OSC:]
-    src = np.empty(N_ACT)
-    src[:2] = 1.0
-    src[2:] = np.tanh(3 * x[np.arange(2, N_ACT) // 2 - 1])
-    drive = 0.5 * (a[0::2] + a[1::2])
-    return np.concatenate([v, -2 * ZETA * W * v - W**2 * (x + 0.5 * x**3 - drive), (src - a) / TA])
 
 
 def main():
@@ -209,9 +188,9 @@ def short_calls():
                 JitStepper.run_sampled = run_c
             t_ours, c_share = best
 
-            def rhs(t, y):
+            def osc2_rhs(t, y):
                 return np.array([y[1], -4 * y[0] - 0.4 * y[1] + u_of(t)])
-            t_ivp = per_call(lambda: solve_ivp(rhs, (0.0, 0.1), [1.0, 0.0], method="RK45", rtol=1e-6, atol=1e-9))
+            t_ivp = per_call(lambda: solve_ivp(osc2_rhs, (0.0, 0.1), [1.0, 0.0], method="RK45", rtol=1e-6, atol=1e-9))
             print(f"  {label}: {1e6 * t_ours:.0f} µs per call, of which {1e6 * c_share:.0f} µs in the compiled "
                   f"loop's call (JitStepper.run_sampled, the inputs it asks for included); solve_ivp RK45 "
                   f"{1e6 * t_ivp:.0f} µs: {t_ivp / t_ours:.1f}x faster")

@@ -206,7 +206,7 @@ def _target_from_stepper(st, name: Optional[str] = None) -> _Target:
     model_name = name or s.name
     # parameters that set a delay time are frozen: the registers are sized and the interpolation
     # weights computed from tau at generation, so a run-time value could not take effect
-    frozen_idx = [i for i in range(s.np_) if s.nd and ca.depends_on(s.tau, s.p[i])]
+    frozen_idx = sorted(set().union(*s.delay_parameters()))
     keep = [i for i in range(s.np_) if i not in frozen_idx]
     p0 = np.asarray(s.p0, float)
     if frozen_idx:
@@ -463,6 +463,21 @@ def _c_nonfinite_exit(U: str, nz: int) -> str:
             f"    return {U}_NONFINITE;\n  }}\n")
 
 
+def _c_limits(limits, arrived: bool = False) -> str:
+    """The C that clamps x_next to the states' limits; with ``arrived``, also sets ``arrived = 1`` when a
+    state reaches a stop in this step (from x)."""
+    out = []
+    for i, lo, hi in limits:
+        v = f"x_next[{i}]"
+        for bound, op, cmp_new, cmp_old in ((lo, "fmax", "<", ">"), (hi, "fmin", ">", "<")):
+            if math.isfinite(bound):
+                b = _cnum(bound)
+                if arrived:
+                    out.append(f"  if ({v} {cmp_new} {b} && x[{i}] {cmp_old} {b}) arrived = 1;\n")
+                out.append(f"  {v} = {op}({v}, {b});\n")
+    return "".join(out)
+
+
 def _loop_kernel(t: _Target) -> _Kernel:
     """RK stages, limits, finiteness check as C loops around CasADi's right-hand side (and Newton step)."""
     N, U = t.name, t.name.upper()
@@ -539,12 +554,7 @@ def _loop_kernel(t: _Target) -> _Kernel:
       f"    x_next[i] = x[i] + {_cnum(h)} * ({' + '.join(comb) if comb else '0.0'});\n"
       f"    bad |= !isfinite(x_next[i]);\n  }}\n")
     a(_c_nonfinite_exit(U, 0))
-    for i, lo, hi in t.limits:
-        v = f"x_next[{i}]"
-        if math.isfinite(lo):
-            a(f"  {v} = fmax({v}, {_cnum(lo)});\n")
-        if math.isfinite(hi):
-            a(f"  {v} = fmin({v}, {_cnum(hi)});\n")
+    a(_c_limits(t.limits))
     uend = col(1.0)
     if t.nz:
         newton("x_next", uend)
@@ -744,12 +754,7 @@ def _multistep_kernel(t: _Target) -> _Kernel:
         a(f"  arg[0] = x_next; arg[1] = {'z' if nz else '0'}; arg[2] = u + {U}_NU * {uend}; res[0] = inst->y;\n"
           + call(f_out) + f"  for (i = 0; i < {U}_NY; ++i) bad |= !isfinite(inst->y[i]);\n")
     a(_c_nonfinite_exit(U, nz))
-    for i, lo, hi in t.limits:
-        v = f"x_next[{i}]"
-        if math.isfinite(lo):
-            a(f"  if ({v} < {_cnum(lo)} && x[{i}] > {_cnum(lo)}) arrived = 1;\n  {v} = fmax({v}, {_cnum(lo)});\n")
-        if math.isfinite(hi):
-            a(f"  if ({v} > {_cnum(hi)} && x[{i}] < {_cnum(hi)}) arrived = 1;\n  {v} = fmin({v}, {_cnum(hi)});\n")
+    a(_c_limits(t.limits, arrived=True))
     if t.limits and t.ny:
         a(f"  arg[0] = x_next; res[0] = inst->y;\n" + call(f_out))
     if k > 1 and t.limits:   # leaving a stop in a step of the formula restarts the history too
@@ -922,12 +927,12 @@ def _tau_runtime(s, tau_max, tau) -> Dict[int, float]:
         if v < tau[k]:
             raise SpecError(f"codegen: tau_max[{dn!r}] = {v!r} s is below the delay's default tau = {tau[k]!r} s; "
                             "give a bound at least the default")
-        if not any(ca.depends_on(s.tau[k], s.p[i]) for i in range(s.np_)):
+        if not s.delay_parameters()[k]:
             raise SpecError(f"codegen: tau_max[{dn!r}]: no parameter sets the delay {dn!r} (tau = {tau[k]!r} s is "
                             "a constant); declare tau with m.parameter(...) to change it at run time")
         out[k] = v
     if out:
-        dep = [{i for i in range(s.np_) if ca.depends_on(s.tau[k], s.p[i])} for k in range(s.nd)]
+        dep = s.delay_parameters()
         fixed = set().union(*[dep[k] for k in range(s.nd) if k not in out])
         for k in out:
             both = sorted(dep[k] & fixed)
@@ -988,7 +993,7 @@ def _dense_target(model, tab, h: float, newton_iters: int, tol: dict, name: Opti
         err = ca.mmax(ca.fabs(dz) - 1e-3 * ntol * (1 + ca.fabs(z_new)))
         zsolve = ca.Function("zsolve", [s.x, s.z, s.u, s.p], [z_new, err], ["x", "z", "u", "p"], ["z_new", "err"])
     fixed_k = [k for k in range(s.nd) if k not in rt]
-    frozen_idx = [i for i in range(s.np_) if any(ca.depends_on(s.tau[k], s.p[i]) for k in fixed_k)]
+    frozen_idx = sorted(set().union(*[s.delay_parameters()[k] for k in fixed_k]))
     keep = [i for i in range(s.np_) if i not in frozen_idx]
     p0 = np.asarray(s.p0, float)
     taufun = ca.Function("tau_of_p", [p], [ca.Function("tau", [s.p], [s.tau])(p)], ["p"], ["tau"]) if rt else None

@@ -579,17 +579,17 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
     # parameters that set an exact delay cannot change after export (the ring buffers are sized by them)
     fixed_p = set()
     if exact and s.np_:
-        fixed_p = set(ca.jacobian_sparsity(s.tau, s.p).get_col())
+        fixed_p = set().union(*s.delay_parameters())
     rt_p: Dict[int, str] = {}   # parameters that set a delay at initialization: the delays' names
     if tau_max is not None:
         from .codegen import _tau_runtime
         if not exact:
             raise SpecError("tau_max needs exact delays (delays='exact' or None); this FMU approximates them")
         rt = _tau_runtime(s, tau_max, np.asarray(s.tau0, float).ravel())
-        fixed_p = {i for i in range(s.np_)
-                   if any(ca.depends_on(s.tau[k], s.p[i]) for k in range(s.nd) if k not in rt)}
+        dep = s.delay_parameters()
+        fixed_p = set().union(*[dep[k] for k in range(s.nd) if k not in rt])
         for i in range(s.np_):
-            names = [s.d_names[k] for k in sorted(rt) if ca.depends_on(s.tau[k], s.p[i])]
+            names = [s.d_names[k] for k in sorted(rt) if i in dep[k]]
             if names:
                 rt_p[i] = ", ".join(f"{n} (tau_max = {rt[s.d_names.index(n)]!r} s)" for n in names)
 

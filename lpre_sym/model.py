@@ -815,6 +815,18 @@ class System:
             cache[key] = build()
         return cache[key]
 
+    def delay_parameters(self):
+        """For each delay k, the indices of the parameters its time τ_k depends on (frozensets,
+        from the structure of τ(p); memoised)."""
+        def build():
+            out = [set() for _ in range(self.nd)]
+            if self.nd and self.np_:
+                S = ca.jacobian_sparsity(self.tau, self.p)
+                for k, i in zip(S.row(), S.get_col()):
+                    out[k].add(int(i))
+            return tuple(frozenset(v) for v in out)
+        return self.cached("delay_parameters", build)
+
     def undelayed_e(self):
         """The delayed expressions with earlier delays replaced by theirs: the value of each
         delay under a constant past, as an expression of (x, z, u, p)."""

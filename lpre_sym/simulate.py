@@ -242,11 +242,10 @@ def _parameter_vector(s: System, delay_system: System, params, notes):
         raise ModelError(f"params: {', '.join(repr(n) for n in unknown)} "
                          f"{'is' if len(unknown) == 1 else 'are'} not parameter(s) of model {s.name!r} "
                          f"(parameters: {', '.join(s.p_names) or 'none'})" + _suggest(unknown[0], s.p_names))
-    sets_delay = {}
     ds = delay_system
-    if ds.nd and ds.np_:
-        S = ca.jacobian_sparsity(ds.tau, ds.p)
-        for k, j in zip(S.row(), S.get_col()):
+    sets_delay = {}
+    for k, idx in enumerate(ds.delay_parameters()):
+        for j in sorted(idx):
             sets_delay.setdefault(ds.p_names[j], []).append(ds.d_names[k])
     changed = []
     for name, val in params.items():

@@ -20,6 +20,7 @@ import lpre_sym as ls
 from lpre_sym.codegen import codegen, jit_stepper
 from lpre_sym.errors import DelayError, SpecError
 from lpre_sym.model import Model
+from tests.shared import dde_method_of_steps
 
 GCC = "gcc"
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2"]
@@ -221,24 +222,11 @@ def test_single_precision_build(tmp_path):
 
 # ---------------------------------------------------------------------------- order of convergence
 
-def _exact_scalar(a, b, tau, t_end):
-    """x(t_end) of x' = a x + b x(t - τ), x = 1 for t <= 0: the method of steps in exact arithmetic."""
-    t, s = sp.symbols("t s", real=True)
-    prev, x_at, k = sp.Integer(1), sp.Integer(1), 0
-    while True:
-        lo = k * tau
-        xk = sp.exp(a * (t - lo)) * x_at + sp.integrate(sp.expand(sp.exp(a * (t - s)) * b * prev.subs(t, s - tau)),
-                                                          (s, lo, t))
-        if (k + 1) * tau >= t_end:
-            return float(sp.N(xk.subs(t, t_end), 30))
-        x_at, prev, k = xk.subs(t, (k + 1) * tau), xk, k + 1
-
-
 def test_order_four_dense_against_order_two_register(tmp_path):
     """τ = 0.37 off every step grid h = 0.1/2^k: the dense history keeps RK4's fourth order, the shift
     registers give second order (the kinks at the breaking points fall between samples)."""
     a, b, tau, t_end = sp.Integer(-1), sp.Integer(-2), sp.Rational(37, 100), sp.Integer(1)
-    exact = _exact_scalar(a, b, tau, t_end)
+    exact = dde_method_of_steps(a, b, tau, t_end)
     assert exact == pytest.approx(-0.13407098978127885, abs=1e-15)   # the value docs/export.rst uses
     hs = [0.1 / 2**k for k in range(5)]
     err = {}

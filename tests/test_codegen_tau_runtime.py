@@ -21,6 +21,7 @@ import lpre_sym as ls
 from lpre_sym.codegen import STATUS_CODES, codegen
 from lpre_sym.errors import SpecError, UnknownNameError
 from lpre_sym.model import Model
+from tests.shared import dde_method_of_steps
 
 GCC = "gcc"
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2"]
@@ -169,22 +170,9 @@ def test_several_delays_chain_and_a_fixed_one(tmp_path):
 
 # ---------------------------------------------------------------------------- order at a changed tau
 
-def _exact_scalar(a, b, tau, t_end):
-    """x(t_end) of x' = a x + b x(t - τ), x = 1 for t <= 0: the method of steps in exact arithmetic."""
-    t, s = sp.symbols("t s", real=True)
-    prev, x_at, k = sp.Integer(1), sp.Integer(1), 0
-    while True:
-        lo = k * tau
-        xk = sp.exp(a * (t - lo)) * x_at + sp.integrate(sp.expand(sp.exp(a * (t - s)) * b * prev.subs(t, s - tau)),
-                                                          (s, lo, t))
-        if (k + 1) * tau >= t_end:
-            return float(sp.N(xk.subs(t, t_end), 30))
-        x_at, prev, k = xk.subs(t, (k + 1) * tau), xk, k + 1
-
-
 def test_order_four_at_a_tau_other_than_the_generated_one(tmp_path):
     """Generated at τ = 0.37, run at τ = 0.29 (off every grid h = 0.1/2^k): RK4's fourth order."""
-    exact = _exact_scalar(sp.Integer(-1), sp.Integer(-2), sp.Rational(29, 100), sp.Integer(1))
+    exact = dde_method_of_steps(sp.Integer(-1), sp.Integer(-2), sp.Rational(29, 100), sp.Integer(1))
     hs = [0.1 / 2**k for k in range(5)]
     err = []
     for i, h in enumerate(hs):
@@ -242,25 +230,8 @@ def test_bad_tau_max_raises_our_errors(tmp_path):
 
 fmpy = pytest.importorskip("fmpy")
 import fmpy.validation  # noqa: E402
-from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE  # noqa: E402
-from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE  # noqa: E402
 
-
-def _slave(path, tmp_path, label, log):
-    def logger(env, name, status, category, message):
-        log.append((status, message.decode()))
-
-    cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(logger)
-    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
-    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
-    md = fmpy.read_model_description(path)
-    unz = fmpy.extract(path, unzipdir=str(tmp_path / label))
-    s = FMU2Slave(guid=md.guid, unzipDirectory=unz, modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName=label)
-    s.instantiate(callbacks=cb)
-    s._cb = cb   # keep the callbacks alive
-    return s, {v.name: v.valueReference for v in md.modelVariables}
+from tests.shared import fmpy_slave as _slave  # noqa: E402
 
 
 def test_fmu_tau_set_before_initialization_equals_simulate(tmp_path):

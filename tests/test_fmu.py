@@ -17,8 +17,10 @@ from lpre_sym.simulate import simulate
 
 fmpy = pytest.importorskip("fmpy")
 import fmpy.validation  # noqa: E402
-from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE  # noqa: E402
-from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE  # noqa: E402
+
+from tests.shared import fmpy_callbacks as _callbacks  # noqa: E402
+from tests.shared import fmpy_slave as _slave  # noqa: E402
+from tests.shared import ring_model  # noqa: E402
 
 H = 1e-3
 
@@ -178,27 +180,6 @@ def test_me_model_structure_from_sparsity(tmp_path):
     assert outs == {"y": ["x2"], "w": ["u"]}
     assert ders == {"der(x1)": ["u", "x1"], "der(x2)": ["x1", "x2"]}
     assert init["der(x2)"] == ["c", "x1", "x2"] and init["y"] == ["x2"]
-
-
-def _callbacks(log):
-    def logger(env, name, status, category, message):
-        log.append((status, message.decode()))
-
-    cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(logger)
-    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
-    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
-    return cb
-
-
-def _slave(path, tmp_path, label, log=None):
-    md = fmpy.read_model_description(path)
-    unz = fmpy.extract(path, unzipdir=str(tmp_path / label))
-    s = FMU2Slave(guid=md.guid, unzipDirectory=unz, modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName=label)
-    s.instantiate(callbacks=_callbacks(log if log is not None else []))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    return s, vr
 
 
 def _step_with_inputs(path, tmp_path, label, uk, names):
@@ -508,24 +489,6 @@ def test_cli_fmu_with_a_multistep_method(tmp_path, capsys):
 # ---------------------------------------------------------------------------
 # model exchange: the numeric Newton (CasADi's g and dg/dz, the LU in the wrapper)
 # ---------------------------------------------------------------------------
-
-def ring_model(n=30, name=None, c=0.1):
-    """A DAE whose n algebraic variables are one coupled nonlinear block (a ring: each equation
-    couples z_i with both neighbours), driven by the states; x2 feels the block through z_{n-1}."""
-    m = ls.Model(name or f"ring{n}")
-    x1 = m.state("x1", 1.0)
-    x2 = m.state("x2", 0.0)
-    u = m.input("u", 0.5)
-    c = m.parameter("c", c)
-    z = [m.algebraic(f"z{i}", 0.0) for i in range(n)]
-    for i in range(n):
-        m.alg(z[i] ** 3 + 3 * z[i] - 0.5 * z[i - 1] - 0.5 * z[(i + 1) % n] - x1 * (1 + 0.01 * i) - c * x2,
-              name=f"ring{i}")
-    m.ode(x1, -x1 + u - 0.2 * z[n // 2])
-    m.ode(x2, x1 - x2 - c * z[-1] ** 2)
-    m.output("y", z[0] + z[n // 2])
-    return m
-
 
 def _fx_size(path, mid):
     with zipfile.ZipFile(path) as z:

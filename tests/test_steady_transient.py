@@ -18,38 +18,7 @@ from scipy.integrate import solve_ivp
 
 import lpre_sym as ls
 from lpre_sym.errors import ConvergenceError, ModelError
-
-N_OSC, N_ACT = 10, 20
-W = 2 * np.pi * np.linspace(1.0, 20.0, N_OSC)
-ZETA = np.linspace(0.05, 0.3, N_OSC)
-TA = np.geomspace(4.5e-5, 1e-2, N_ACT)
-
-
-def _cascade(dae=False):
-    m = ls.Model("cascade")
-    u = m.input("u", 1.0)
-    xs = [m.state(f"x{i}", 0.0) for i in range(N_OSC)]
-    vs = [m.state(f"v{i}", 0.0) for i in range(N_OSC)]
-    acts = [m.state(f"a{j}", 0.0) for j in range(N_ACT)]
-    for j in range(N_ACT):   # lag j follows oscillator j//2 - 1 (the first two follow u)
-        src = u if j < 2 else ca.tanh(3 * xs[j // 2 - 1])
-        m.ode(acts[j], (src - acts[j]) / TA[j])
-    for i in range(N_OSC):
-        drive = 0.5 * (acts[2 * i] + acts[2 * i + 1])
-        if dae:
-            z = m.algebraic(f"z{i}", 0.0)
-            m.alg(z - drive, name=f"drive{i}")
-            drive = z
-        m.ode(xs[i], vs[i])
-        m.ode(vs[i], -2 * ZETA[i] * W[i] * vs[i] - W[i] ** 2 * (xs[i] + 0.5 * xs[i] ** 3 - drive))
-    return m
-
-
-def _cascade_rhs(t, y):
-    x, v, a = y[:N_OSC], y[N_OSC:2 * N_OSC], y[2 * N_OSC:]
-    src = np.r_[1.0, 1.0, np.tanh(3 * x[np.arange(2, N_ACT) // 2 - 1])]
-    drive = 0.5 * (a[0::2] + a[1::2])
-    return np.concatenate([v, -2 * ZETA * W * v - W ** 2 * (x + 0.5 * x ** 3 - drive), (src - a) / TA])
+from tests.shared import N_ACT, N_OSC, cascade_model, cascade_rhs
 
 
 def _cascade_closed_form():
@@ -68,13 +37,13 @@ def _cascade_closed_form():
 
 def test_newton_alone_fails_on_the_cascade_from_zeros():
     with pytest.raises(ConvergenceError, match="Newton iterations") as exc:
-        ls.steady_state(_cascade(), method="newton")
+        ls.steady_state(cascade_model(), method="newton")
     assert "pseudo-transient" not in str(exc.value)
 
 
 @pytest.mark.parametrize("dae", [False, True])
 def test_the_fallback_finds_the_cascade_operating_point(dae):
-    op = ls.steady_state(_cascade(dae))
+    op = ls.steady_state(cascade_model(dae=dae))
     assert op.method == "transient+newton"
     x_ref, a_ref = _cascade_closed_form()
     x = np.array([op[f"x{i}"] for i in range(N_OSC)])
@@ -89,10 +58,10 @@ def test_the_fallback_finds_the_cascade_operating_point(dae):
 
 def test_the_fallback_reaches_where_the_transient_settles():
     # the long transient from the same zeros (SciPy's BDF), independent of lpre_sym
-    sol = solve_ivp(_cascade_rhs, (0.0, 60.0), np.zeros(2 * N_OSC + N_ACT), method="BDF", rtol=1e-10,
+    sol = solve_ivp(cascade_rhs, (0.0, 60.0), np.zeros(2 * N_OSC + N_ACT), method="BDF", rtol=1e-10,
                     atol=1e-12)
     assert sol.success
-    op = ls.steady_state(_cascade())
+    op = ls.steady_state(cascade_model())
     names = [f"x{i}" for i in range(N_OSC)] + [f"v{i}" for i in range(N_OSC)] + [f"a{j}" for j in range(N_ACT)]
     w = np.array([op[n] for n in names])
     assert np.max(np.abs(w - sol.y[:, -1])) <= 1e-6
