@@ -96,7 +96,8 @@ def _versus(m, repeat):
           f"{w['re_min']:g} <= Re λ <= {w['re_max']:.4g} 1/s")
     print(f"  pade:4 eigen-analysis : {t_pade * 1e3:8.1f} ms ({ev.size} eigenvalues)")
     print(f"  exact_spectrum        : {t_exact * 1e3:8.1f} ms ({roots.size} roots; count {info['count']} "
-          f"certified with {info['contour_points']} contour points, {info['seeds']} Newton starts)")
+          f"by the argument principle (sampled) on {info['contour_points']} contour points, "
+          f"{info['seeds']} Newton starts)")
     dist = [np.min(np.abs(ev - r)) for r in roots]
     if dist:
         worst = int(np.argmax(dist))
@@ -119,10 +120,13 @@ def main(repeat=5):
     t_ex, _ = best_of(lambda: exact_spectrum(eng, 50.0, op=op), repeat)
     t_st, cert = best_of(lambda: ls.stability(eng, op=op), repeat)
     t_nv, _ = best_of(lambda: ls.stability(eng, op=op, validate=False), repeat)
+    t_exv, (_, info_v) = best_of(lambda: exact_spectrum(eng, 50.0, op=op, validate=True, return_info=True), repeat)
     print(f"model lpre_engine: stability {t_st * 1e3:.1f} ms, exact_spectrum(f_max=50) {t_ex * 1e3:.1f} ms")
     print(f"  validated count ({cert.details['segments']} segments) {t_st * 1e3:.1f} ms against the sampled "
           f"count alone (validate=False) {t_nv * 1e3:.1f} ms: {t_st / t_nv:.1f}x")
     print(f"  {cert}")
+    print(f"  exact_spectrum(f_max=50, validate=True) ({info_v['segments']} segments) {t_exv * 1e3:.1f} ms against "
+          f"the sampled count {t_ex * 1e3:.1f} ms: {t_exv / t_ex:.1f}x")
     print(f"ratio exact / pade:4, 20 states, 5 delays      : {r20:8.1f}x   (aim <= 50x)")
     print(f"ratio exact / pade:4, 200-state line, 1 delay  : {rline:8.1f}x   (aim <= 20x)")
     print(f"ratio stability / exact_spectrum, lpre_engine  : {t_st / t_ex:8.1f}x   (aim <= 10x)")

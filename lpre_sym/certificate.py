@@ -95,7 +95,7 @@ by 16·n·ε times the sizes of the products, and the bounds are rounded up;
 the certificate is validated up to that rounding margin for the reduced
 matrices as computed — it is not interval arithmetic. Models with more than
 60 unknowns n_x + n_d keep the adaptive count alone (an O(n³) SVD per
-segment, thousands of segments: minutes at n = 100), and their certificate
+segment and thousands of segments: too slow for a default), and their certificate
 says "not validated" (``details["validated"]``).
 
 A count above zero is matched by finding every root (seeds, Newton, the

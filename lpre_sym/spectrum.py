@@ -1196,8 +1196,8 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
     validate : bool
         Validate each count segment by segment (models of up to 60 unknowns
         n_x + n_d; ``info["validated"]`` says whether it was done, and
-        ``info["segments"]`` on how many segments). Slower (about 5× on the
-        bundled LPRE model); a count that cannot be validated raises
+        ``info["segments"]`` on how many segments). Slower (``python -m benchmarks
+        spectrum`` prints the ratio on the bundled LPRE model); a count that cannot be validated raises
         :class:`SpectrumError` as a failed count does.
 
     Returns
@@ -1248,6 +1248,8 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
     if not (0 < tol < 1e-3):
         raise SpecError(f"`tol` must be in (0, 1e-3), got {tol!r}")
     max_points = check_int(max_points, "max_points", "exact_spectrum", minimum=1000)
+    if not isinstance(validate, (bool, np.bool_)):
+        raise SpecError(f"exact_spectrum: `validate` must be True or False, got {validate!r}")
     if seeds is not None:
         try:
             seeds = np.asarray(seeds, dtype=complex).ravel()

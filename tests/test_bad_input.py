@@ -424,6 +424,15 @@ API = [
                                               tau_max=[1.0]), SpecError, ["`tau_max`", "dict"]),
     ("fmu tau_max model exchange", lambda: ls.fmu(M, os.path.join(_tmp(), "x.fmu"), kind="me", delays="pade:2",
                                                   tau_max={"d": 1.0}), SpecError, ["tau_max", "kind='cs'"]),
+    ("exact_spectrum validate='yes'", lambda: ls.exact_spectrum(M, 5.0, validate="yes"), SpecError,
+     ["`validate`", "'yes'"]),
+    ("steady method='nwton'", lambda: ls.steady_state(M, method="nwton"), ModelError, ["`method`", "'newton'"]),
+    ("simulate params unknown", lambda: ls.simulate(M, 0.1, params={"Tx": 1.0}), ModelError,
+     ["'Tx'", "parameters: T"]),
+    ("simulate params nan", lambda: ls.simulate(M, 0.1, params={"T": math.nan}), ModelError,
+     ["'T'", "finite number"]),
+    ("simulate params=[1]", lambda: ls.simulate(M, 0.1, params=[1.0]), ModelError, ["params"]),
+    ("simulate params same value", lambda: ls.simulate(M, 0.1, h=1e-3, params={"T": 0.1}), WORKS, []),
 ]
 
 
