@@ -38,9 +38,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from lpre_sym.codegen import _compile, codegen  # noqa: E402
+from lpre_sym.export.fmu.build import _compile  # noqa: E402
+from lpre_sym import codegen
 from lpre_sym.model import Model  # noqa: E402
-from lpre_sym.simulate import simulate  # noqa: E402
+from lpre_sym import simulate  # noqa: E402
 
 N_OSC = 20
 C_DAMP, BETA, K_COUP = 0.02, 4.0, 6.0

@@ -28,7 +28,7 @@ import sympy as sp
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import lpre_sym as ls  # noqa: E402
-from lpre_sym.codegen import jit_stepper  # noqa: E402
+from lpre_sym import jit_stepper  # noqa: E402
 from tests.shared import dde_method_of_steps  # noqa: E402
 
 

@@ -21,8 +21,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import lpre_sym as ls  # noqa: E402
-from lpre_sym._numerics import kernels  # noqa: E402
-from lpre_sym.stepper import build_stepper  # noqa: E402
+from lpre_sym.core.kernels import kernels  # noqa: E402
+from lpre_sym import build_stepper  # noqa: E402
 
 
 def line(n, *, dp=1e5, C=1e-3, L=1e3, R=2e6):

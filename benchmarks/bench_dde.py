@@ -27,7 +27,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from lpre_sym.model import Model
-from lpre_sym.simulate import simulate
+from lpre_sym import simulate
 
 # ---------------------------------------------------------------------------
 # the problems
@@ -163,9 +163,9 @@ def ours(build, t_end, h, t_eval, jit, method="rk4", c_loop=None, **kw):
 
 
 def _c_loop_clock(m):
-    """A clock of the compiled DDE loops (lpre_sym.dde._Driver) memoised on the model's System: each loop's
+    """A clock of the compiled DDE loops (lpre_sym.integrate.history._Driver) memoised on the model's System: each loop's
     C function wrapped to add its time; ``clock()`` reads and resets the total."""
-    from lpre_sym.dde import _Driver
+    from lpre_sym.integrate.dde_native import _Driver
 
     spent = [0.0]
 

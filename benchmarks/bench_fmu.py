@@ -29,8 +29,9 @@ import casadi as ca
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from lpre_sym.codegen import c_compiler  # noqa: E402
-from lpre_sym.fmu import _casadi_file, fmu  # noqa: E402
+from lpre_sym.core.compiler import c_compiler  # noqa: E402
+from lpre_sym.export.fmu.numerics import _casadi_file  # noqa: E402
+from lpre_sym import fmu
 from tests.shared import ring_model  # noqa: E402  (the ring of tests/test_fmu.py)
 
 

@@ -31,9 +31,9 @@ from scipy.integrate import solve_ivp
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_simulate import N_ACT, N_OSC, build, rhs  # noqa: E402
 
-from lpre_sym.linear import linearize  # noqa: E402
+from lpre_sym import linearize  # noqa: E402
 from lpre_sym.methods import step_advice  # noqa: E402
-from lpre_sym.simulate import simulate  # noqa: E402
+from lpre_sym import simulate  # noqa: E402
 
 T_END = 2.0
 

@@ -31,7 +31,7 @@ from scipy.integrate import solve_ivp
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from lpre_sym.model import Model  # noqa: E402
-from lpre_sym.simulate import simulate  # noqa: E402
+from lpre_sym import simulate  # noqa: E402
 # the 40-state cascade (bench_multistep reads N_OSC, N_ACT, build and rhs from here)
 from tests.shared import N_ACT, N_OSC  # noqa: E402
 from tests.shared import cascade_model as build  # noqa: E402
@@ -152,7 +152,7 @@ def short_calls():
     callable), against solve_ivp RK45 (rtol 1e-6) on the same span; and the share of the call spent in the
     compiled loop's call (JitStepper.run_sampled, timed inside the same calls; for a time-varying input it
     includes the input's evaluation, which it asks for)."""
-    from lpre_sym.codegen import JitStepper
+    from lpre_sym import JitStepper
 
     print("\nshort compiled runs (2 states, 100 RK4 steps, jit=True), per call once compiled, wall time:")
     m = osc2()

@@ -23,9 +23,9 @@ import time
 import numpy as np
 
 import lpre_sym as ls
-from lpre_sym.linear import linearize
-from lpre_sym.spectrum import exact_spectrum
-from lpre_sym.transform import approximate
+from lpre_sym import linearize
+from lpre_sym import exact_spectrum
+from lpre_sym import approximate
 
 TAUS = [0.0049, 0.011, 0.032, 0.0019, 0.0023]
 

@@ -29,9 +29,9 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import lpre_sym as ls  # noqa: E402
-from lpre_sym.linear import linearize  # noqa: E402
-from lpre_sym.sweep import sweep  # noqa: E402
-from lpre_sym.transform import approximate  # noqa: E402
+from lpre_sym import linearize  # noqa: E402
+from lpre_sym import sweep  # noqa: E402
+from lpre_sym import approximate  # noqa: E402
 
 
 def build():

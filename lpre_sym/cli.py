@@ -46,8 +46,8 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from .errors import (OutputExistsError, CompilerError, ConvergenceError, LpreError, MissingDependencyError, ModelError,
-                     SimulationError, SpectrumError)
+from .errors import (CompilerError, ConvergenceError, LpreError, MissingDependencyError, ModelError, OutputExistsError,
+                     SimulationError, SpectrumError, StepChoiceError, StepSizeWarning, UsageError)
 
 EXIT_CODES = """exit codes:
   0    success
@@ -71,14 +71,6 @@ the step advice's h_accurate (paper 2's accuracy region, 10 %) for the eigenvalu
 at the start point (delays held at their start values); a run that would need more than 1e7 steps stops
 and asks for --h or another method. A given --h that puts some h·λ outside the method's stability region
 (or hides an unstable eigenvalue inside it) stops with exit code 4 unless --allow-unstable is given."""
-
-
-class UsageError(LpreError, ValueError):
-    """A bad command line."""
-
-
-class StepChoiceError(LpreError, RuntimeError):
-    """The fixed step asked for (or the default one) would give a numerically wrong transient."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -240,7 +232,7 @@ def _publish(path: str, write, *, force: bool, binary: bool = False) -> str:
         raise IsADirectoryError(f"--out {path!r} is a directory; give a file name")
     if not force and os.path.lexists(path):
         raise OutputExistsError(f"{path!r} exists and this command did not write it; pass --force to replace it")
-    from ._io import atomic_write
+    from .core.io import atomic_write
 
     try:
         return atomic_write(path, write, binary=binary, overwrite=force)
@@ -259,7 +251,7 @@ def _suffix(path: str) -> str:
 # -- approximants ---------------------------------------------------------------
 
 def cmd_approximants(args):
-    from .approximants import error_table, select
+    from .delays.approximants import error_table, select
     specs = args.spec or ["taylor0:1", "taylor0:2", "taylor0:3", "taylor0:4", "taylor:1", "taylor:2", "taylor:3",
                           "taylor:4", "pade:1", "pade:2", "pade:3", "pade:4", "product0:2", "product0:3",
                           "product0:4", "product:2", "product:3", "product:4", "chain:2*pade:1",
@@ -303,13 +295,14 @@ def cmd_approximants(args):
 # -- modes ------------------------------------------------------------------------
 
 def cmd_modes(args):
-    from .linear import linearize, modes
-    from .transform import approximate
+    from .analysis.auto import approximate
+    from .analysis.linear import linearize
+    from .results.modes import modes
     m = _load(args)
     f_max = _finite_float(str(args.f_max), "--f-max", positive=True)
     window = None
     if args.exact:
-        from .spectrum import exact_spectrum
+        from .analysis.spectrum import exact_spectrum
         eigs, info = exact_spectrum(m, f_max=f_max, re_min=args.re_min, return_info=True)
         window = info["window"]
         label = "exact"
@@ -322,7 +315,7 @@ def cmd_modes(args):
     exact, re_chk, why_unchecked = (None, None, None) if args.exact else _exact_for_check(m, mo, f_max)
     ms = modes(eigs, f_max, oscillatory=not args.real, exact=exact, re_min=re_chk)
     # the verdict is on the exact system and the whole half-plane Re λ >= 0, certified (not the band)
-    from .certificate import stability
+    from .analysis.certificate import stability
     try:
         cert, why = stability(m), None
     except SpectrumError as exc:
@@ -366,8 +359,7 @@ def _exact_for_check(m, mo, f_max):
     rep = mo.meta.get("auto_report")
     if rep is not None:
         return rep.exact, 1.1 * rep.re_min, None
-    from .errors import SpectrumError
-    from .spectrum import exact_spectrum
+    from .analysis.spectrum import exact_spectrum
     re_chk = -11.0 * f_max
     try:
         return exact_spectrum(m, f_max=1.1 * f_max, re_min=re_chk), re_chk, None
@@ -440,8 +432,9 @@ def _fmt_eig(lam) -> str:
 
 def _choose_step(model, method, h_given, start, inputs0, t_end, allow_unstable):
     """(h, how) for a fixed-step method: the step advice at the start point (see the module docstring)."""
-    from .methods import step_advice
-    from .simulate import _jacobian_eigs, _start
+    from .integrate.regions import step_advice
+    from .integrate.step_check import _jacobian_eigs
+    from .run.simulate import _start
 
     s = model.system()
     try:
@@ -501,34 +494,32 @@ def _csv_text(res, names) -> str:
 
 
 def cmd_simulate(args):
-    from .simulate import ADAPTIVE_METHODS, FIXED_METHODS, INTEGRATORS, simulate
-    from .errors import SpecError
+    from .integrate.integrators import integrator
+    from .run.simulate import simulate
     m = _load(args)
     t_end = args.t_end
-    mname = str(args.method).strip().lower()
-    valid = FIXED_METHODS + ADAPTIVE_METHODS + INTEGRATORS
-    if mname not in valid:
-        raise SpecError(f"unknown simulation method {args.method!r}; valid: {', '.join(valid)}")
+    integ = integrator(args.method)
+    mname = integ.name
     held = _params(args.input, numbers_only=True, flag="--input")
     steps = _steps(args.step, t_end)
     bad = [n for n in list(held) + list(steps) if n not in m.inputs]
     if bad:
-        from .model import _suggest
+        from .errors import suggest as _suggest
         raise ModelError(f"{bad[0]!r} is not an input of model {m.name!r} (inputs: {', '.join(m.inputs) or 'none'})"
                          + _suggest(bad[0], m.inputs))
     mo = m
     if args.approx and m.delays:
-        from .transform import approximate
+        from .analysis.auto import approximate
         mo = approximate(m, args.approx)
     v0 = {n: held.get(n, m.start[n]) for n in m.inputs}
     start = None
     if args.from_steady:
-        from .steady import steady_state
+        from .analysis.steady import steady_state
         start = steady_state(mo, inputs=v0)
     inputs = dict(held)
     for n, lst in steps.items():
         inputs[n] = _step_input(v0[n], lst)
-    if mname in FIXED_METHODS:
+    if integ.fixed_step:
         h, how = _choose_step(mo, mname, args.h, start, v0, t_end, args.allow_unstable)
     else:
         h, how = (args.h if args.h is not None else 1e-3), "given" if args.h is not None else "default"
@@ -537,13 +528,12 @@ def cmd_simulate(args):
         raise UsageError(f"--out {out!r}: write .csv, .json or a figure (.png, .pdf, .svg)")
     with warnings.catch_warnings():
         if args.allow_unstable:
-            from .errors import StepSizeWarning
             warnings.simplefilter("ignore", category=StepSizeWarning)
         res = simulate(mo, t_end, method=mname, h=h, inputs=inputs or None, start=start)
     names = args.show or res._columns()
     bad = [n for n in names if n not in res.values]
     if bad:
-        from .model import _suggest
+        from .errors import suggest as _suggest
         raise ModelError(f"--show {bad[0]!r}: not a variable of model {m.name!r}" + _suggest(bad[0], res.values))
     if out is not None:
         sfx = _suffix(out)
@@ -583,12 +573,13 @@ def cmd_simulate(args):
 # -- regions ---------------------------------------------------------------------
 
 def cmd_regions(args):
-    from .methods import method, step_advice, stiffness
+    from .integrate.regions import step_advice, stiffness
+    from .integrate.registry import method
     meth = method(args.method)
     eigs = None
     if args.model:
-        from .linear import linearize
-        from .transform import approximate
+        from .analysis.linear import linearize
+        from .analysis.auto import approximate
         m = _load(args)
         mo = approximate(m, args.approx or "auto") if m.delays else m
         eigs = linearize(mo).eigenvalues()
@@ -607,7 +598,7 @@ def cmd_regions(args):
         savefig_atomic(fig, args.out, overwrite=args.force, bbox_inches="tight")
         print(f"wrote {args.out}")
     elif not args.model:
-        from .methods import methods_table
+        from .integrate.regions import methods_table
         for r in methods_table():
             print(f"  {r['name']:<8} order {r['order']}  N_f = {r['stages']}  {r['description']}")
     return 0
@@ -616,7 +607,7 @@ def cmd_regions(args):
 # -- codegen ---------------------------------------------------------------------
 
 def cmd_codegen(args):
-    from .codegen import codegen
+    from .export.c.generate import codegen
     m = _load(args)
     h = _finite_float(str(args.h), "--h", positive=True)
     # documented default for a model with delays: exact delays as ring buffers
@@ -630,7 +621,8 @@ def cmd_codegen(args):
 # -- sweep -----------------------------------------------------------------------
 
 def cmd_sweep(args):
-    from .sweep import MAX_POINTS, _jsonable, sweep, sweep_cli_args
+    from .results.sweep import _jsonable
+    from .run.sweep import MAX_POINTS, sweep, sweep_cli_args
     max_points = MAX_POINTS if args.max_points is None else args.max_points
     grid = sweep_cli_args(args.param or [], max_points=max_points)   # a grid too large: refused before loading
     m = _load_params(args.model, _params(args.set, flag="--set"))
@@ -681,7 +673,7 @@ def _tau_max(args):
 
 
 def cmd_fmu(args):
-    from .fmu import fmu_cli
+    from .export.fmu.build import fmu_cli
     m = _load(args)
     h = _finite_float(str(args.h), "--h", positive=True)
     out = fmu_cli(m, args.out, kind=args.kind, approx=args.approx, method=args.method, h=h, force=args.force,

@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from ._io import atomic_write
+from .core.io import atomic_write
 from .errors import OutputExistsError
 
 SCHEMES = ("auto", "taylor0:1", "pade:1", "pade:2", "chain:4*pade:1", "pade:4")
@@ -58,7 +58,7 @@ class _Out:
 
 def _fmt_errors(exact_modes, tables, nstates, f_max, re_min):
     """The text of :func:`mode_errors` from the exact modes and each scheme's checked ModeTable."""
-    from .linear import MATCH_TOL
+    from .results.modes import MATCH_TOL
     lines = [f"exact modes of the delay system, 0…{f_max:g} Hz, Re λ ≥ {re_min:g} 1/s:",
              "   " + "  ".join(f"{mo.freq:.3f} Hz δ {mo.decrement:.4g}" for mo in exact_modes),
              f"each approximant's mode matching each exact root: Δf in %, Δδ (— : none within "

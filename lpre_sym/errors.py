@@ -26,10 +26,17 @@ class                          built-in base               raised when
 ``ExecutorError``              ``RuntimeError``            an executor lost work (``.partial`` keeps the rest)
 ``OutputExistsError``          ``FileExistsError``         a file to write exists (``overwrite=True``)
 ``UnknownNameError``           ``KeyError``                a name that is not a variable (with "did you mean")
+``CodegenOverwriteError``      ``OutputExistsError``       a C file to write exists and is not ours
+``FmuOverwriteError``          ``OutputExistsError``       an FMU to write exists and is not ours
+``CodegenWriteError``          ``OSError``                 the generated files could not be written
+``UsageError``                 ``ValueError``              a bad ``lpre-sym`` command line
+``StepChoiceError``            ``RuntimeError``            a fixed step that would give a wrong transient
 =============================  ==========================  =========================================
 
 Warnings: ``LpreWarning`` (base, ``UserWarning``), ``UnstableApproximantWarning``,
 ``StepSizeWarning``, ``InputSamplingWarning``.
+
+Nothing else of the package defines an exception or a warning class.
 """
 
 from __future__ import annotations
@@ -42,7 +49,8 @@ __all__ = [
     "ConvergenceError", "SimulationError", "SpectrumError", "CompilerError",
     "LpreWarning", "UnstableApproximantWarning", "StepSizeWarning", "InputSamplingWarning",
     "MissingDependencyError", "ExecutorError", "OutputExistsError", "UnknownNameError",
-    "suggest", "check_real", "check_int", "check_mapping",
+    "UsageError", "StepChoiceError", "CodegenOverwriteError", "CodegenWriteError", "FmuOverwriteError",
+    "suggest", "require", "warn",
 ]
 
 
@@ -84,6 +92,27 @@ class ArgumentTypeError(SpecError, TypeError):
 
 class OutputExistsError(LpreError, FileExistsError):
     """A file to be written exists and was not to be replaced (pass ``overwrite=True`` to replace it)."""
+
+
+class CodegenOverwriteError(OutputExistsError):
+    """An output file of :func:`lpre_sym.codegen` exists and was not written by it (or ``overwrite=False``)."""
+
+
+class FmuOverwriteError(OutputExistsError):
+    """The output file of :func:`lpre_sym.fmu` exists and is not an FMU written by lpre_sym
+    (pass ``overwrite=True`` to replace it)."""
+
+
+class CodegenWriteError(LpreError, OSError):
+    """The generated files could not be written (full disk, read-only directory); none was changed."""
+
+
+class UsageError(LpreError, ValueError):
+    """A bad command line (``lpre-sym``): an unknown option, a malformed value."""
+
+
+class StepChoiceError(LpreError, RuntimeError):
+    """The fixed step asked for (or the default one) would give a numerically wrong transient."""
 
 
 class UnknownNameError(LpreError, KeyError):
@@ -176,180 +205,28 @@ def suggest(name, pool) -> str:
     return f"; did you mean {', '.join(repr(c) for c in close)}?" if close else ""
 
 
-# -- argument checks shared by the public functions ------------------------------------------
+def warn(message: str, category=LpreWarning) -> None:
+    """Issue a warning of the family attributed to the user's line: the first caller outside lpre_sym.
 
-def _shown(value) -> str:
-    """A bad value as a message shows it: a short repr, or what a CasADi expression is."""
-    if (type(value).__module__ or "").startswith("casadi"):
-        text = str(value)
-        text = text if len(text) <= 60 else text[:57] + "..."
-        kind = type(value).__name__
-        try:
-            symbolic = not value.is_constant() if hasattr(value, "is_constant") else kind == "MX"
-            scalar = value.numel() == 1
-        except Exception:  # noqa: BLE001 - a CasADi object of another kind
-            symbolic, scalar = True, False
-        why = ("a symbolic value, where a number is needed" if symbolic else
-               "not a scalar" if not scalar else "a CasADi value")
-        return f"the CasADi {kind} {text!r} ({why})"
-    text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
-
-
-def _as_real(value):
-    """``float(value)`` for a real scalar (Python, numpy, 0-d array, constant CasADi scalar), else None."""
-    if isinstance(value, (bool, str, bytes, complex)) or value is None:
-        return None
-    if (type(value).__module__ or "").startswith("casadi"):
-        try:
-            if value.numel() != 1 or not value.is_constant():
-                return None
-        except AttributeError:  # a DM has no is_constant: every DM is a number
-            if getattr(value, "numel", lambda: 2)() != 1:
-                return None
-        try:
-            return float(value)
-        except Exception:  # noqa: BLE001 - not convertible: reported by the caller
-            return None
-    if getattr(value, "shape", ()) != ():
-        return None
-    if getattr(getattr(value, "dtype", None), "kind", "f") in "cOUSVb":
-        return None
-    try:
-        return float(value)
-    except (TypeError, ValueError, OverflowError):
-        return None
-
-
-def check_real(value, name: str, who: str = "", *, positive: bool = False, nonneg: bool = False,
-               finite: bool = True, allow_none: bool = False, error=None):
-    """``value`` as a float, else an error (``SpecError`` unless ``error=``) naming ``name``.
-
-    The one check of a real-valued argument: the message names the argument
-    (and the function, ``who``), says what is expected and shows what was
-    given — a CasADi symbol is called a symbol, not "nan".
+    Every warning of the package goes through here, so that ``-W error`` and
+    ``warnings.filterwarnings(module=...)`` see the user's file, not ours,
+    however deep in the package it was raised.
 
     Examples
     --------
-    >>> check_real(0.5, "h", positive=True)
-    0.5
-    >>> check_real("abc", "h", "simulate", positive=True)
-    Traceback (most recent call last):
-    ...
-    lpre_sym.errors.SpecError: simulate: `h` must be a positive finite number; got 'abc'
-    """
-    if value is None and allow_none:
-        return None
-    error = SpecError if error is None else error
-    need = ("a positive" if positive else "a non-negative" if nonneg else "a") + (
-        " finite" if finite else "") + (" number" if positive or nonneg else " real number")
-    if allow_none:
-        need += " (or None)"
-    where = f"{who}: `{name}`" if who else f"`{name}`"
-    v = _as_real(value)
-    if v is None:
-        raise error(f"{where} must be {need}; got {_shown(value)}")
-    import math
-
-    if (finite and not math.isfinite(v)) or math.isnan(v) or (positive and not v > 0) or (nonneg and not v >= 0):
-        raise error(f"{where} must be {need}; got {v!r}")
-    return v
-
-
-def check_int(value, name: str, who: str = "", *, minimum: int = 1, allow_none: bool = False, error=None):
-    """``value`` as an int ``>= minimum``, else an error (``SpecError`` unless ``error=``) naming ``name``.
-
-    An integral float (``3.0``) is accepted; ``2.5``, ``nan``, strings and bools are not.
-
-    Examples
-    --------
-    >>> check_int(4.0, "chunk_size")
-    4
-    >>> check_int(2.5, "chunk_size", "sweep")
-    Traceback (most recent call last):
-    ...
-    lpre_sym.errors.SpecError: sweep: `chunk_size` must be an integer >= 1; got 2.5
-    """
-    if value is None and allow_none:
-        return None
-    error = SpecError if error is None else error
-    where = f"{who}: `{name}`" if who else f"`{name}`"
-    need = f"an integer >= {minimum}" + (" (or None)" if allow_none else "")
-    import numbers
-
-    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
-        n = int(value)
-    else:
-        v = _as_real(value)
-        if v is None or not v.is_integer():
-            raise error(f"{where} must be {need}; got {_shown(value)}")
-        n = int(v)
-    if n < minimum:
-        raise error(f"{where} must be {need}; got {n}")
-    return n
-
-
-def check_mapping(value, name: str, who: str = "", *, error=None) -> dict:
-    """``value`` (a mapping, or None for empty) as a dict, else an error naming ``name``.
-
-    Examples
-    --------
-    >>> check_mapping(None, "inputs")
-    {}
-    >>> check_mapping([1.0], "inputs", "simulate")
-    Traceback (most recent call last):
-    ...
-    lpre_sym.errors.SpecError: simulate: `inputs` must be a dict {name: value}; got [1.0]
-    """
-    from collections.abc import Mapping
-
-    if value is None:
-        return {}
-    if not isinstance(value, Mapping) and hasattr(value, "keys") and hasattr(value, "__getitem__"):
-        return {k: value[k] for k in value.keys()}  # mapping-like (an OperatingPoint)
-    if not isinstance(value, Mapping):
-        where = f"{who}: `{name}`" if who else f"`{name}`"
-        raise (SpecError if error is None else error)(f"{where} must be a dict {{name: value}}; got {_shown(value)}")
-    return dict(value)
-
-
-def memory_budget() -> float:
-    """Bytes one computation may take: half the available physical memory (2 GiB when unknown).
-
-    The one memory probe of every size guard (simulation output, delay
-    history, spectrum search).
-
-    Examples
-    --------
-    >>> memory_budget() > 0
-    True
+    >>> import warnings
+    >>> with warnings.catch_warnings(record=True) as caught:
+    ...     warnings.simplefilter("always")
+    ...     warn("a note", StepSizeWarning)
+    >>> caught[0].category.__name__, caught[0].message.args[0]
+    ('StepSizeWarning', 'a note')
     """
     import os
+    import sys
+    import warnings
 
-    try:
-        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
-        return 2.0 ** 31
-    try:  # MemAvailable counts reclaimable caches, which SC_AVPHYS_PAGES leaves out
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    avail = max(avail, int(line.split()[1]) * 1024)
-                    break
-    except (OSError, ValueError, IndexError):  # pragma: no cover - no /proc
-        pass
-    return 0.5 * float(avail)
-
-
-def size_text(nbytes: float) -> str:
-    """A byte count for a message: ``'3.2 GiB'``, ``'512 MiB'``.
-
-    Examples
-    --------
-    >>> size_text(3 * 2**30)
-    '3 GiB'
-    """
-    for unit, scale in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
-        if nbytes >= scale:
-            return f"{nbytes / scale:.3g} {unit}"
-    return f"{nbytes:.0f} B"
+    here = os.path.dirname(os.path.abspath(__file__)) + os.sep
+    level, frame = 2, sys._getframe(1)
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(here):
+        frame, level = frame.f_back, level + 1
+    warnings.warn(message, category, stacklevel=level)

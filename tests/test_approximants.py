@@ -1,4 +1,4 @@
-"""Tests of lpre_sym.approximants against references that are not our code:
+"""Tests of lpre_sym.delays.approximants against references that are not our code:
 the paper's Tables 1-2 (entered here), python-control's pade, sympy series,
 closed-form chain products and numpy root tests."""
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import sympy
 
-from lpre_sym.approximants import (DEFAULT_CANDIDATES, FAMILIES, Approximant, Z,
-                                   approximant, error_table, select)
+from lpre_sym.delays.approximants import DEFAULT_CANDIDATES, FAMILIES, Z
+from lpre_sym import Approximant, approximant, error_table, select
 from lpre_sym.errors import SpecError, UnstableApproximantWarning
 
 z = Z

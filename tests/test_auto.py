@@ -18,7 +18,7 @@ from scipy.special import lambertw
 
 import lpre_sym as ls
 from lpre_sym.errors import SpecError, SpectrumError
-from lpre_sym.transform import approximate
+from lpre_sym import approximate
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -118,7 +118,7 @@ def test_auto_with_a_delayed_input_reports_its_poles_and_does_not_fail():
     ma, rep = approximate(m, "auto", f_max=30.0, return_report=True)
     exact = a + lambertw(b * tau * np.exp(-a * tau), np.arange(-12, 13)) / tau
     ev = ls.linearize(ma).eigenvalues()
-    from lpre_sym.approximants import approximant
+    from lpre_sym import approximant
     link = np.asarray(approximant(rep.specs["du"]).poles) / 0.02
     in_band = [p for p in link if 0 < p.imag <= 2 * np.pi * 30 and p.real >= -300]
     assert rep.ok and in_band and len(rep.feedforward) == len(in_band)
@@ -149,19 +149,19 @@ def test_auto_tolerances_and_budget(engine):
 
 
 def test_auto_without_an_exact_spectrum_raises_ours(monkeypatch):
-    import lpre_sym.spectrum as spectrum
+    import lpre_sym.analysis.auto as auto
 
     def fail(*a, **k):
         raise SpectrumError("the contour count did not converge")
-    monkeypatch.setattr(spectrum, "exact_spectrum", fail)
+    monkeypatch.setattr(auto, "exact_spectrum", fail)
     with pytest.raises(SpectrumError, match="fixed scheme"):
         approximate(_two_delays(), "auto", f_max=20.0)
 
 
 def test_the_search_matrix_is_the_approximated_models_linearisation(engine):
-    from lpre_sym.approximants import approximant
-    from lpre_sym.linear import _blocks
-    from lpre_sym.transform import _approx_state_matrix
+    from lpre_sym import approximant
+    from lpre_sym.analysis.linear import _blocks
+    from lpre_sym.analysis.auto import _approx_state_matrix
     specs = {"duct.tau": "pade:5", "cc.tau_g": "pade:1", "cc.tau_f": "chain:2*pade:1", "gg.tau_o": "product:3",
              "gg.tau_f": "pade:2"}
     s = engine.system()
@@ -176,8 +176,8 @@ def test_the_search_matrix_is_the_approximated_models_linearisation(engine):
 def test_simulate_and_sweep_pass_f_max_through():
     # the functions, not ls.simulate / ls.sweep: once a test imported the submodule lpre_sym.simulate,
     # the package attribute is that module
-    from lpre_sym.simulate import simulate
-    from lpre_sym.sweep import sweep
+    from lpre_sym import simulate
+    from lpre_sym import sweep
     a, b, tau = -1.0, -30.0, 0.05
     m = ls.Model("scalar")
     k = m.parameter("k", 1.0)

@@ -27,8 +27,8 @@ import pytest
 
 import lpre_sym as ls
 from lpre_sym import cli
-from lpre_sym.errors import (ArgumentTypeError, DelayError, LpreError, ModelError, ModelFileError, SpecError,
-                             check_int, check_real)
+from lpre_sym.core.validate import check_int, check_real
+from lpre_sym.errors import ArgumentTypeError, DelayError, LpreError, ModelError, ModelFileError, SpecError
 
 PKG = pathlib.Path(ls.__file__).resolve().parent
 WORKS = None  # expected "error" of a row that must succeed

@@ -18,9 +18,9 @@ from scipy.optimize import brentq
 from scipy.special import lambertw
 
 import lpre_sym as ls
-from lpre_sym.linear import delayed_linearization
+from lpre_sym import delayed_linearization
 
-sp = importlib.import_module("lpre_sym.spectrum")
+sp = importlib.import_module("lpre_sym.analysis.spectrum")
 
 
 # -- the (x, d) characteristic matrix written out directly ------------------------------
@@ -296,7 +296,7 @@ def test_bundled_lpre_model_certifies_validated():
 
 
 def test_documented_limit_is_the_code_s():
-    import lpre_sym.certificate as cert_mod
+    import lpre_sym.analysis.certificate as cert_mod
     n = sp._VALIDATE_MAX_N
     assert f"more than\n{n} unknowns" in cert_mod.__doc__
     assert f"more than {n} unknowns" in " ".join(ls.stability.__doc__.split())

@@ -382,7 +382,7 @@ def test_string_build_arguments(runs):
 def test_default_step_follows_the_advice(runs):
     """selector (Euler) without --h: h from the step advice, a bounded transient (not -1.4e11)."""
     import lpre_sym as ls
-    from lpre_sym.simulate import _jacobian_eigs
+    from lpre_sym.integrate.step_check import _jacobian_eigs
     _, res = runs
     code, out, err = res[("good", "selector default")]
     assert code == 0, err
@@ -450,7 +450,7 @@ def test_step_from_steady_is_the_closed_form(runs):
 
 
 def test_sweep_outputs_and_masked_failures(runs):
-    from lpre_sym.sweep import SweepResult
+    from lpre_sym import SweepResult
     d, res = runs
     for key in ("sweep png", "sweep npz", "sweep csv"):
         code, out, err = res[("good", key)]

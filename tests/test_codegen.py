@@ -17,11 +17,13 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from lpre_sym.codegen import CodegenOverwriteError, MARKER, codegen, jit_stepper
+from lpre_sym import CodegenOverwriteError, codegen, jit_stepper
+from lpre_sym.export.c.target import MARKER
 from lpre_sym.errors import CompilerError, DelayError
 from lpre_sym.model import Model
-from lpre_sym.stepper import build_stepper, consistent_z
-from lpre_sym.transform import approximate
+from lpre_sym import build_stepper
+from lpre_sym.core.kernels import consistent_z
+from lpre_sym import approximate
 
 GCC = "gcc"
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
@@ -321,7 +323,7 @@ def test_missing_compiler_is_a_clear_error(tmp_path, monkeypatch):
 
 
 def test_simulate_jit_equals_the_python_path(tmp_path, monkeypatch):
-    from lpre_sym.simulate import simulate
+    from lpre_sym import simulate
     monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path))
     m = delay_dae_model()
     rp = simulate(m, 0.2, method="rk4", h=1e-3, warn=False)
@@ -352,7 +354,7 @@ _RACE = textwrap.dedent("""\
     import numpy as np, sys
     sys.path.insert(0, {root!r})
     from tests.test_codegen import delay_model
-    from lpre_sym.codegen import jit_stepper
+    from lpre_sym import jit_stepper
     js = jit_stepper(delay_model("race"), h=1e-3, delays="exact")
     X, Z, st = js.simulate(js.x0, js.initial_history(), np.tile(js.u0, (50, 1)), js.p0)
     print(js.path, repr(float(X[-1, 0])), int(st.max()))
@@ -378,7 +380,7 @@ def test_two_processes_build_the_same_model_at_once(tmp_path):
 
 def _sim_pair(m, t_end, **kw):
     """simulate through CasADi's mapaccum and through the compiled C, same options."""
-    from lpre_sym.simulate import simulate
+    from lpre_sym import simulate
     a = simulate(m, t_end, warn=False, **kw)
     b = simulate(m, t_end, warn=False, jit=True, **kw)
     return a, b
@@ -425,7 +427,7 @@ def test_compiled_time_varying_inputs_equal_the_python_path(tmp_path, monkeypatc
 
 @pytest.mark.parametrize("jit", [False, True])
 def test_decimated_run_equals_the_full_run_interpolated(jit, tmp_path, monkeypatch):
-    from lpre_sym.simulate import simulate
+    from lpre_sym import simulate
     monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path))
     m = delay_model()
     full = simulate(m, 0.5, method="rk4", h=1e-3, jit=jit, warn=False)
@@ -455,7 +457,7 @@ def nan_limited_delay_model():
 @pytest.mark.parametrize("make", [nan_limited_model, nan_limited_delay_model], ids=["loops", "graph"])
 def test_nan_behind_a_limit_is_an_error_not_a_bound(make, tmp_path, monkeypatch):
     from lpre_sym.errors import SimulationError
-    from lpre_sym.simulate import simulate
+    from lpre_sym import simulate
     monkeypatch.setenv("LPRE_SYM_CACHE", str(tmp_path))
     m = make()
     for jit in (False, True):
@@ -589,7 +591,7 @@ _MEMORY_SCRIPT = r"""
 import resource, sys, numpy as np
 sys.path.insert(0, sys.argv[1])
 from lpre_sym.model import Model
-from lpre_sym.simulate import simulate
+from lpre_sym import simulate
 n_osc, jit, n_steps, n_out = int(sys.argv[2]), sys.argv[3] == "1", int(sys.argv[4]), int(sys.argv[5])
 m = Model("mem")
 xs = [m.state(f"x{i}", np.cos(i)) for i in range(n_osc)]

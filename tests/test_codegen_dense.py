@@ -17,7 +17,7 @@ import pytest
 import sympy as sp
 
 import lpre_sym as ls
-from lpre_sym.codegen import codegen, jit_stepper
+from lpre_sym import codegen, jit_stepper
 from lpre_sym.errors import DelayError, SpecError
 from lpre_sym.model import Model
 from tests.shared import dde_method_of_steps
@@ -267,7 +267,7 @@ def test_header_says_which_history_and_order(tmp_path):
 def test_header_worst_case_parts_per_step(tmp_path):
     """The header's bound of a step's cost: the most parts simulate's grid splits one step into."""
     import re
-    from lpre_sym.dde import breaking_points, effective_delays, fixed_grid
+    from lpre_sym.integrate.history import breaking_points, effective_delays, fixed_grid
 
     h = 1e-3
     files = codegen(multi_model(), tmp_path, method="rk4", h=h, delays="exact", delay_history="dense")
@@ -316,7 +316,7 @@ def test_bad_input_names_the_delay(tmp_path):
         codegen(scalar_model(), tmp_path, method="rk4", h=0.05, delays="exact", delay_history="hermite")
     with pytest.raises(DelayError, match="multistep"):
         codegen(scalar_model(), tmp_path, method="ab2", h=0.05, delays="exact", delay_history="dense")
-    from lpre_sym.stepper import build_stepper
+    from lpre_sym import build_stepper
     with pytest.raises(SpecError, match="not a Stepper"):
         codegen(build_stepper(scalar_model(), "rk4", 0.05), tmp_path, delay_history="dense")
     assert not list(tmp_path.iterdir())              # nothing written
@@ -341,7 +341,7 @@ def loop_model():
 def test_cs_fmu_dense_validates_and_equals_simulate(tmp_path):
     fmpy = pytest.importorskip("fmpy")
     import fmpy.validation
-    from lpre_sym.fmu import fmu as write_fmu
+    from lpre_sym import fmu as write_fmu
 
     h = 1e-3
     p = write_fmu(loop_model(), tmp_path / "loop.fmu", kind="cs", method="rk4", h=h, delay_history="dense")
@@ -377,7 +377,7 @@ def test_cs_fmu_dense_state_copy_and_reset(tmp_path):
     """fmi2GetFMUstate / SetFMUstate / serialization copy the dense ring; fmi2Reset starts it again."""
     fmpy = pytest.importorskip("fmpy")
     from fmpy.fmi2 import FMU2Slave
-    from lpre_sym.fmu import fmu as write_fmu
+    from lpre_sym import fmu as write_fmu
 
     h, n = 1e-3, 40
     p = write_fmu(loop_model(), tmp_path / "loop.fmu", kind="cs", method="rk4", h=h, delay_history="dense")
@@ -417,7 +417,7 @@ def test_cs_fmu_dense_state_copy_and_reset(tmp_path):
 
 def test_partly_approximated_delays(tmp_path):
     """A dict of approximants may keep delays exact: those go to the dense history."""
-    from lpre_sym.transform import approximate
+    from lpre_sym import approximate
 
     spec = {"d2": "pade:3", "*": "exact"}
     c = CModel(multi_model(), tmp_path, method="rk4", h=1e-3, delays=spec, delay_history="dense")

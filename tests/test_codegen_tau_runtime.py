@@ -18,7 +18,9 @@ import pytest
 import sympy as sp
 
 import lpre_sym as ls
-from lpre_sym.codegen import STATUS_CODES, codegen
+from lpre_sym.integrate.history import breaking_points, effective_delays
+from lpre_sym.export.c.target import STATUS_CODES
+from lpre_sym import codegen
 from lpre_sym.errors import SpecError, UnknownNameError
 from lpre_sym.model import Model
 from tests.shared import dde_method_of_steps
@@ -145,7 +147,7 @@ def test_one_build_runs_at_several_tau_as_simulate(tmp_path):
         assert ref.cost["steps"] > n                 # steps split at the breaking points of this tau
         _close(X[:, 0], ref["x"][1:], 1e-12)
         # the C table is dde.breaking_points of this tau
-        want = ls.dde.breaking_points([tau], 0.0, np.inf, 5)
+        want = breaking_points([tau], 0.0, np.inf, 5)
         np.testing.assert_array_equal(brk, want)
         runs[tau] = X[:, 0]
     assert np.max(np.abs(runs[0.37] - runs[0.21])) > 0.1   # the delay did change
@@ -164,7 +166,7 @@ def test_several_delays_chain_and_a_fixed_one(tmp_path):
         _close(X, np.column_stack([ref["x"], ref["w"]])[1:], 1e-12)
         _close(Y[:, 0], ref["y"][1:], 1e-12)
         s = multi_model(td, t3).system()
-        want = ls.dde.breaking_points(ls.dde.effective_delays(s, np.asarray(s.tau0, float).ravel()), 0.0, np.inf, 5)
+        want = breaking_points(effective_delays(s, np.asarray(s.tau0, float).ravel()), 0.0, np.inf, 5)
         np.testing.assert_array_equal(brk, want)
 
 

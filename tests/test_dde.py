@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from lpre_sym.dde import DenseHistory, breaking_points
+from lpre_sym.integrate.history import DenseHistory, breaking_points
 from lpre_sym.errors import DelayError, SimulationError, SpecError, StepSizeWarning
 from lpre_sym.model import Model
-from lpre_sym.simulate import simulate
+from lpre_sym import simulate
 
 
 def method_of_steps(f, taus, past, x0, t_end, levels=6):
@@ -280,7 +280,7 @@ def test_tau_over_h_of_a_million_is_a_numeric_history():
         m.ode(x, -0.5 * x + 0.3 * m.delay(x, tau, name="d"))
         return m
 
-    from lpre_sym.stepper import build_dde_step
+    from lpre_sym.integrate.dde_step import build_dde_step
     # the step's graph does not depend on tau
     n1 = build_dde_step(build(1.0), "rk2").step.n_instructions()
     n2 = build_dde_step(build(1e6), "rk2").step.n_instructions()
@@ -330,7 +330,7 @@ def test_integrators_refuse_exact_delays_and_say_what_to_use():
 
 
 def test_jit_runs_the_same_dde_steps(tmp_path, monkeypatch):
-    from lpre_sym.codegen import c_compiler
+    from lpre_sym.core.compiler import c_compiler
     from lpre_sym.errors import CompilerError
 
     try:
@@ -360,7 +360,7 @@ def test_jit_runs_the_same_dde_steps(tmp_path, monkeypatch):
 
 
 def test_delay_history_register_is_the_compiled_shift_register():
-    from lpre_sym.stepper import build_stepper
+    from lpre_sym import build_stepper
 
     m = Model("reg")
     x = m.state("x", 1.0)
@@ -379,9 +379,9 @@ def test_delay_history_register_is_the_compiled_shift_register():
 
 
 def test_an_adaptive_history_beyond_memory_is_refused(monkeypatch):
-    import lpre_sym.dde as dde
+    import lpre_sym.core.validate as validate
 
-    monkeypatch.setattr(dde, "_memory_budget", lambda: 8.0 * 1500 * 4)   # 1500 points of one delay
+    monkeypatch.setattr(validate, "memory_budget", lambda: 8.0 * 1500 * 4)   # 1500 points of one delay
     with pytest.raises(SimulationError, match="delay history needs"):
         simulate(logistic(), 3.0, method="bs32-adaptive", h=0.01, rtol=1e-12, atol=1e-14)
 
@@ -391,7 +391,7 @@ def test_an_adaptive_history_beyond_memory_is_refused(monkeypatch):
 # ---------------------------------------------------------------------------
 
 def _need_cc():
-    from lpre_sym.codegen import c_compiler
+    from lpre_sym.core.compiler import c_compiler
     from lpre_sym.errors import CompilerError
 
     try:
@@ -468,7 +468,7 @@ def test_jit_adaptive_history_compacts_and_grows_in_c(monkeypatch):
     # more steps than the 1024 history points: compacted in C; at rtol 1e-12 the window (1.3 s) holds
     # more than 1024 points, so the store grows (a return to Python) and the run resumes
     _need_cc()
-    import lpre_sym.dde as dde
+    import lpre_sym.integrate.dde_native as dde_native
 
     for rtol, n in ((1e-9, 1500), (1e-12, 5000)):
         kw = dict(method="bs32-adaptive", h=0.01, rtol=rtol, atol=rtol * 1e-2)
@@ -478,15 +478,15 @@ def test_jit_adaptive_history_compacts_and_grows_in_c(monkeypatch):
         assert b.cost["steps"] > n
         assert _max_error(b, reference("logistic"), stride=7) < 100 * rtol
     # the C loop returns every _ADAPT_CHUNK steps (so that Ctrl-C is seen) and resumes where it stopped
-    monkeypatch.setattr(dde, "_ADAPT_CHUNK", 37)
+    monkeypatch.setattr(dde_native, "_ADAPT_CHUNK", 37)
     _same_run(a, simulate(logistic(), 10.0, jit=True, **kw))
 
 
 def test_jit_adaptive_history_beyond_memory_is_refused(monkeypatch):
     _need_cc()
-    import lpre_sym.dde as dde
+    import lpre_sym.core.validate as validate
 
-    monkeypatch.setattr(dde, "_memory_budget", lambda: 8.0 * 1500 * 4)   # 1500 points of one delay
+    monkeypatch.setattr(validate, "memory_budget", lambda: 8.0 * 1500 * 4)   # 1500 points of one delay
     with pytest.raises(SimulationError, match="delay history needs"):
         simulate(logistic(), 3.0, method="bs32-adaptive", h=0.01, rtol=1e-12, atol=1e-14, jit=True)
 

@@ -24,7 +24,8 @@ from lpre_sym.errors import (ConvergenceError, DelayError, LpreError, LpreWarnin
 
 
 def _mod(name):
-    return pytest.importorskip(f"lpre_sym.{name}")
+    """Where the functions of the old module ``name`` are: the public package (``plots``: its figures)."""
+    return importlib.import_module("lpre_sym.plots") if name == "plots" else ls
 
 
 def delayed():

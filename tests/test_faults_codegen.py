@@ -22,9 +22,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import lpre_sym._io as lio
-from lpre_sym import codegen as cg
-from lpre_sym.codegen import CodegenWriteError, codegen, jit_stepper
+import lpre_sym.core.io as lio
+import lpre_sym.core.cache as cache_mod
+import lpre_sym.export.c.emit as emit_mod
+import lpre_sym.export.c.generate as generate_mod
+from lpre_sym import CodegenWriteError, codegen, jit_stepper
 from lpre_sym.errors import CompilerError, LpreError, ModelError
 from lpre_sym.model import Model
 
@@ -70,9 +72,11 @@ _DAMAGE = textwrap.dedent("""\
     sys.path.insert(0, {root!r})
     import numpy as np
     from tests.test_faults_codegen import osc, damage
-    from lpre_sym import codegen as cg
+    import lpre_sym as ls
+    import lpre_sym.core.cache as cache_mod
+    from pathlib import Path
     base, cases = sys.argv[1], sys.argv[2:]
-    js = cg.jit_stepper(osc(), h=0.01, cache=os.path.join(base, "pristine"))
+    js = ls.jit_stepper(osc(), h=0.01, cache=os.path.join(base, "pristine"))
     U = np.tile(js.u0, (200, 1))
     ref = js.simulate(js.x0, [], U, js.p0)[0]
     size = os.path.getsize(js.path)
@@ -83,10 +87,10 @@ _DAMAGE = textwrap.dedent("""\
         lib = os.path.join(d, os.path.basename(js.path))
         damage(lib, case)
         print("loading", case, flush=True)  # the last line before a crash names the case
-        j2 = cg.jit_stepper(osc(), h=0.01, cache=d)
+        j2 = ls.jit_stepper(osc(), h=0.01, cache=d)
         X = j2.simulate(j2.x0, [], U, j2.p0)[0]
         out[case] = dict(path=j2.path == lib, same=bool(np.array_equal(X, ref)),
-                         verified=cg._verified(cg.Path(lib)), size=os.path.getsize(lib),
+                         verified=cache_mod._verified(Path(lib)), size=os.path.getsize(lib),
                          files=sorted(os.listdir(d)))
     print(json.dumps(out))
     """)
@@ -147,7 +151,7 @@ def test_an_entry_with_its_record_is_loaded_not_rebuilt(cache):
     rec = json.loads(Path(js.path + ".json").read_text())
     assert rec["size"] == os.path.getsize(js.path) and len(rec["sha256"]) == 64
     stamp = os.stat(js.path).st_mtime_ns
-    cg._LOADED.pop(js.path)           # as a new process would: verify, then load
+    cache_mod._LOADED.pop(js.path)           # as a new process would: verify, then load
     js2 = jit_stepper(osc("rec"), h=0.01)
     assert js2.path == js.path and os.stat(js.path).st_mtime_ns == stamp
 
@@ -287,7 +291,7 @@ def test_a_recorded_entry_loads_from_a_read_only_cache(tmpfs, monkeypatch):
     X = js.simulate(js.x0, [], np.tile(js.u0, (20, 1)), js.p0)[0]
     (fs.path / ".build-rocache-1-00000000-stale").mkdir()   # cleaning must not fail on a read-only cache
     fs.remount("ro")
-    cg._LOADED.pop(js.path)
+    cache_mod._LOADED.pop(js.path)
     js2 = jit_stepper(osc("rocache"), h=0.01)
     assert js2.path == js.path
     np.testing.assert_array_equal(js2.simulate(js.x0, [], np.tile(js.u0, (20, 1)), js.p0)[0], X)
@@ -304,8 +308,8 @@ def test_cache_on_a_full_disk(tmpfs, monkeypatch):
 
 
 def test_cache_with_room_for_the_sources_but_not_the_library(tmpfs, monkeypatch):
-    t, _ = cg._prepare(osc("linkfull", 12), method="rk4", h=0.01, delays=None, newton_iters=4)
-    c, h, _ = cg._emit(t)
+    t, _ = generate_mod._prepare(osc("linkfull", 12), method="rk4", h=0.01, delays=None, newton_iters=4)
+    c, h, _ = emit_mod._emit(t)
     fs = tmpfs(f"{(len(c) + len(h)) // 4096 * 4096 + 8192}")
     monkeypatch.setenv("LPRE_SYM_CACHE", str(fs.path))
     with pytest.raises(CompilerError) as ei:
@@ -318,7 +322,7 @@ def test_cache_with_room_for_the_sources_but_not_the_library(tmpfs, monkeypatch)
 def test_record_not_written_then_next_run_rebuilds(cache, monkeypatch):
     def full(path, *a, **k):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
-    monkeypatch.setattr(cg, "atomic_write", full)
+    monkeypatch.setattr(cache_mod, "atomic_write", full)
     with pytest.raises(CompilerError) as ei:
         jit_stepper(osc("norecord"), h=0.01)
     _clean(ei.value, str(cache), "full", "LPRE_SYM_CACHE")
@@ -326,9 +330,9 @@ def test_record_not_written_then_next_run_rebuilds(cache, monkeypatch):
     assert not lib.with_name(lib.name + ".json").exists()
     monkeypatch.undo()
     monkeypatch.setenv("LPRE_SYM_CACHE", str(cache))
-    cg._LOADED.pop(str(lib), None)
+    cache_mod._LOADED.pop(str(lib), None)
     js = jit_stepper(osc("norecord"), h=0.01)
-    assert js.path == str(lib) and cg._verified(lib)
+    assert js.path == str(lib) and cache_mod._verified(lib)
 
 
 # ---------------------------------------------------------------------------- killed builds
@@ -337,7 +341,7 @@ def test_stale_build_directories_are_removed(cache):
     cache.mkdir()
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
-    host = cg._host_tag()
+    host = cache_mod._host_tag()
     made = {
         f".build-osc-{dead.pid}-{host}-abc_1234": False,          # its process is gone
         ".build-osc-zz9_ab12": False,                               # older format, an hour old
@@ -364,7 +368,7 @@ _SLOW_CC = "#!/bin/sh\ncase \"$*\" in *--version*) exec gcc --version;; esac\nsl
 def test_a_build_killed_mid_way_is_cleaned_by_the_next(cache, tmp_path):
     env = dict(os.environ, CC=_script(tmp_path, "slow-cc", _SLOW_CC), LPRE_SYM_CACHE=str(cache))
     code = (f"import sys; sys.path.insert(0, {ROOT!r})\nfrom tests.test_faults_codegen import osc\n"
-            "from lpre_sym.codegen import jit_stepper\njit_stepper(osc('killed'), h=0.01)\n")
+            "from lpre_sym import jit_stepper\njit_stepper(osc('killed'), h=0.01)\n")
     p = subprocess.Popen([sys.executable, "-c", code], env=env, cwd=ROOT, start_new_session=True,
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -377,7 +381,7 @@ def test_a_build_killed_mid_way_is_cleaned_by_the_next(cache, tmp_path):
         p.wait()
     assert list(cache.glob(".build-killed-*"))
     js = jit_stepper(osc("killed"), h=0.01)
-    assert not list(cache.glob(".build-*")) and cg._verified(Path(js.path))
+    assert not list(cache.glob(".build-*")) and cache_mod._verified(Path(js.path))
 
 
 # ---------------------------------------------------------------------------- item 4: generated files as a set
@@ -490,7 +494,7 @@ def test_the_suggested_name_works(tmp_path):
 
 
 def test_a_header_named_model_still_runs_compiled(cache):
-    from lpre_sym.simulate import simulate
+    from lpre_sym import simulate
     a = simulate(osc("math"), 0.1, h=0.01, warn=False)
     b = simulate(osc("math"), 0.1, h=0.01, warn=False, jit=True)  # the JIT builds without -I.
     np.testing.assert_array_equal(a["x0"], b["x0"])
@@ -534,7 +538,7 @@ def _real_cubic_root(c):
 
 @pytest.mark.parametrize("jit", [False, True])
 def test_models_without_states_simulate(jit, cache):
-    from lpre_sym.simulate import simulate
+    from lpre_sym import simulate
     u = lambda t: 1.0 + t  # noqa: E731
     r = simulate(cubic(), 0.5, h=0.01, inputs={"u": u}, jit=jit, warn=False)
     ref = np.array([_real_cubic_root(2.0 * (1.0 + t)) for t in r.t])   # numpy's roots, not our Newton
@@ -604,7 +608,7 @@ def test_a_damaged_dde_library_in_the_cache_is_rebuilt_not_loaded(tmp_path):
     """The compiled DDE steps go through the same verified cache as jit_stepper."""
     code = (
         "import lpre_sym as ls\n"
-        "from lpre_sym.simulate import simulate\n"
+        "from lpre_sym import simulate\n"
         "m = ls.Model('ddelag'); x = m.state('x', 1.0); m.ode(x, -m.delay(x, 0.05, name='lag'))\n"
         "r = simulate(m, 0.3, method='rk4', h=0.01, jit=True, warn=False)\n"
         "print(repr(float(r['x'][-1])))\n")

@@ -106,7 +106,7 @@ def test_cli_integrator_failure_prints_one_line(tmp_path, method):
 
 # -- item 10: executors that fail keep the computed chunks ------------------------------
 
-from lpre_sym import sweep as sweep_mod  # noqa: E402
+import lpre_sym.run.executors as sweep_mod  # noqa: E402
 from lpre_sym.errors import ExecutorError  # noqa: E402
 
 _real_run_chunk = sweep_mod._run_chunk
@@ -236,7 +236,7 @@ def fold():
 
 def test_failing_points_cost_a_few_times_succeeding_ones(monkeypatch):
     import tracemalloc
-    from lpre_sym import _numerics
+    from lpre_sym.core import kernels as _numerics
     m = fold()
     ls.sweep(m, {"c": [1.0, 2.0]}, n_threads=1)  # builds (and caches) the kernel and its evaluation cap
     rows = []

@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 
 import lpre_sym as ls
+import lpre_sym.core.validate as validate
 import lpre_sym.errors as errors
 from lpre_sym import cli
 from lpre_sym.errors import ModelError, SimulationError, SpecError
-from lpre_sym.sweep import sweep_cli_args
+from lpre_sym import sweep_cli_args
 
 FAST = 5.0   # seconds a refusal may take (it does no work)
 
@@ -118,7 +119,7 @@ def test_too_many_steps_are_refused_before_any_work():
 
 def test_an_output_beyond_memory_is_refused_unless_t_out_makes_it_fit(monkeypatch):
     m = _chain(40)
-    monkeypatch.setattr(errors, "memory_budget", lambda: 8.0 * 42 * 5000)   # 5000 points of 42 values
+    monkeypatch.setattr(validate, "memory_budget", lambda: 8.0 * 42 * 5000)   # 5000 points of 42 values
     msg = _refused(SimulationError, ["1e+04 steps", "40 values", "t_out"], lambda: ls.simulate(m, 10.0, h=1e-3))
     assert "MiB" in msg or "KiB" in msg
     r = ls.simulate(m, 10.0, h=1e-3, method="rk4", t_out=np.linspace(0.0, 10.0, 11))   # 22 points
@@ -126,7 +127,7 @@ def test_an_output_beyond_memory_is_refused_unless_t_out_makes_it_fit(monkeypatc
 
 
 def test_the_memory_probe_is_half_of_what_the_machine_has():
-    b = errors.memory_budget()
+    b = validate.memory_budget()
     try:
         with open("/proc/meminfo") as fh:
             total = next(int(ln.split()[1]) * 1024 for ln in fh if ln.startswith("MemTotal:"))
@@ -166,7 +167,7 @@ def test_the_root_estimate_follows_the_argument_principle_count():
 
 def test_dense_matrices_beyond_memory_are_refused(monkeypatch):
     m = _chain(50)
-    monkeypatch.setattr(errors, "memory_budget", lambda: 1e5)
+    monkeypatch.setattr(validate, "memory_budget", lambda: 1e5)
     _refused(SpecError, ["50 states", "KiB", "reduce the model"], lambda: ls.exact_spectrum(m, f_max=1.0))
     _refused(SpecError, ["50 states"], lambda: ls.stability(m))
 

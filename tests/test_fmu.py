@@ -12,8 +12,8 @@ import pytest
 
 import lpre_sym as ls
 from lpre_sym.errors import DelayError, SpecError
-from lpre_sym.fmu import FmuOverwriteError, fmu as write_fmu
-from lpre_sym.simulate import simulate
+from lpre_sym import FmuOverwriteError, fmu as write_fmu
+from lpre_sym import simulate
 
 fmpy = pytest.importorskip("fmpy")
 import fmpy.validation  # noqa: E402
@@ -393,8 +393,8 @@ def test_cs_multistep_with_approximated_delays(lmm_fmus):
 
 @pytest.mark.parametrize("M", ["ab3", "bdf2"])
 def test_cs_multistep_inputs_between_steps_and_leaving_the_stop(lmm_fmus, tmp_path, M):
-    from lpre_sym.multistep import multistep_stepper
-    from lpre_sym.stepper import consistent_z
+    from lpre_sym import multistep_stepper
+    from lpre_sym.core.kernels import consistent_z
     m = stop_model()
     st = multistep_stepper(m, M, H)  # the reference: lpre_sym's step graph, input held over each step
     s = m.system()
@@ -594,7 +594,7 @@ def test_me_directional_derivatives(fmus, tmp_path, which):
         m, delays = ring_model(8), None
         p = write_fmu(m, tmp_path / "ring8.fmu", kind="me")
     fm, vr = _dd_setup(p, tmp_path, which)
-    s = (ls.transform.approximate(m, delays) if delays else m).system()
+    s = (ls.approximate(m, delays) if delays else m).system()
     J0 = _casadi_jacobian(s, *(fm.getReal([vr[n] for n in ns]) for ns in (s.x_names, s.z_names, s.u_names,
                                                                            s.p_names)))
     unknowns = [vr[f"der({n})"] for n in s.x_names] + [vr[n] for n in s.y_names + s.z_names]

@@ -8,9 +8,10 @@ import pytest
 import sympy as sp
 
 import lpre_sym as ls
+from lpre_sym.results.modes import MATCH_TOL
 from lpre_sym.errors import ConvergenceError, DelayError, ModelError, UnstableApproximantWarning
-from lpre_sym.linear import delayed_linearization
-from lpre_sym.transform import approximate
+from lpre_sym import delayed_linearization
+from lpre_sym import approximate
 
 
 def test_steady_state_closed_form():
@@ -134,7 +135,7 @@ def test_auto_scheme_picks_within_tolerance():
     m = delayed_scalar(tau=0.032)
     mo = approximate(m, "auto", f_max=50.0, phase_tol=10.0)
     spec = mo.meta["approximation"]["d"]
-    from lpre_sym.approximants import approximant
+    from lpre_sym import approximant
     dA, dphi = approximant(spec).errors(2 * np.pi * 50.0 * 0.032)
     assert dphi <= 10.0
 
@@ -196,7 +197,7 @@ def test_modes_match_exact_roots_one_to_one():
     # the exact 33 Hz mode is not reproduced; 60 Hz is above f_max and not reported
     assert [round(mo.freq, 3) for mo in ms.missed] == [33.0]
     # the rival is within the distance, but the root is taken by the nearer mode
-    assert abs(rival21 - exact[1]) / abs(exact[1]) < ls.linear.MATCH_TOL
+    assert abs(rival21 - exact[1]) / abs(exact[1]) < MATCH_TOL
     # the distance is relative in λ, |λ − μ| ≤ match_tol·|μ|: the 14 Hz mode reaches the free 33 Hz root
     mu = _lam(10.0, 1.0)
     lam = mu + 0.15 * abs(mu)

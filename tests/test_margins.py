@@ -7,7 +7,7 @@ import pytest
 from scipy.optimize import brentq
 
 import lpre_sym as ls
-from lpre_sym.margins import margins
+from lpre_sym import margins
 
 
 def _delay_loop(k, tau):

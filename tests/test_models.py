@@ -11,10 +11,10 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from lpre_sym.errors import ModelError
-from lpre_sym.linear import linearize, modes
+from lpre_sym import linearize, modes
 from lpre_sym.model import load_model
-from lpre_sym.steady import steady_state
-from lpre_sym.transform import approximate
+from lpre_sym import steady_state
+from lpre_sym import approximate
 
 
 def _rootfind(m):
@@ -243,7 +243,7 @@ def test_lpre_pade4_agrees_with_exact_roots(lpre, lpre_modes):
     """Every pade:4 mode that matters (decrement < 5) is within 0.1 % of a root of the exact
     characteristic equation det(lam E - J0 - sum J_k exp(-lam tau_k)) = 0; strongly damped
     approximant roots are the Padé links' own and have no exact counterpart."""
-    from lpre_sym.linear import delayed_linearization
+    from lpre_sym import delayed_linearization
     dl = delayed_linearization(lpre)
     _, ms4 = lpre_modes["pade:4"]
     kept = [md for md in ms4 if md.decrement < 5.0]
@@ -256,7 +256,7 @@ def test_lpre_pade4_agrees_with_exact_roots(lpre, lpre_modes):
 
 
 def test_lpre_exact_spectrum_has_the_bands(lpre):
-    from lpre_sym.spectrum import exact_spectrum
+    from lpre_sym import exact_spectrum
     exact = np.asarray(exact_spectrum(lpre, f_max=50.0))
     f = exact.imag / (2 * np.pi)
     assert np.all(exact.real < 0)

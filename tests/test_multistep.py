@@ -9,8 +9,9 @@ import pytest
 import scipy.linalg as sl
 
 import lpre_sym as ls
-from lpre_sym.codegen import codegen
-from lpre_sym.simulate import simulate
+from lpre_sym.core.kernels import consistent_z
+from lpre_sym import codegen
+from lpre_sym import simulate
 from lpre_sym.errors import DelayError, SimulationError, SpecError, StepSizeWarning
 from lpre_sym.methods import (LinearMultistep, boundary_along_ray, intervals_along_ray, method,
                               stability_region, step_advice)
@@ -258,7 +259,7 @@ def test_bad_uses_are_refused_clearly(tmp_path):
     with pytest.raises(SpecError, match="substeps"):
         simulate(m2, 1.0, method="ab2", h=0.01, substeps={"y": 2})
     with pytest.raises(SpecError, match="multistep"):
-        ls.methods.explicit_step("ab2", lambda t, x: -x, 0.0, np.array(1.0), 0.1)
+        ls.explicit_step("ab2", lambda t, x: -x, 0.0, np.array(1.0), 0.1)
 
 
 # ---------------------------------------------------------------------------- C code and jit
@@ -272,9 +273,9 @@ from pathlib import Path  # noqa: E402
 import casadi as ca  # noqa: E402
 import sympy as sp  # noqa: E402
 
-from lpre_sym.codegen import jit_stepper  # noqa: E402
+from lpre_sym import jit_stepper  # noqa: E402
 from lpre_sym.errors import LpreWarning  # noqa: E402
-from lpre_sym.multistep import multistep_stepper  # noqa: E402
+from lpre_sym import multistep_stepper  # noqa: E402
 
 CC = shutil.which("gcc")
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
@@ -372,7 +373,7 @@ def test_generated_c_equals_the_python_step(name, make, tmp_path):
     st = multistep_stepper(m, name, h)
     t = h * np.arange(n)
     U = (s.u0[None, :] + 0.8 * np.sin(2.0 * t)[:, None]) if s.nu else np.zeros((n, 0))
-    z0 = ls.stepper.consistent_z(s, s.x0, s.z0, U[0], s.p0)
+    z0 = consistent_z(s, s.x0, s.z0, U[0], s.p0)
     Xc, Zc, Yc, Sc, Hc = lib.simulate(s.x0, U, s.p0)
     Xp, Zp, Yp, Sp, Hp = _python_run(st, s.x0, z0, U, s.p0)
     for c, py in ((Xc, Xp), (Zc, Zp), (Yc, Yp)):

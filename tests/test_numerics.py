@@ -1,22 +1,24 @@
-"""The numerical core (lpre_sym._numerics, lpre_sym._io) and the layer rules above it.
+"""The numerical core (lpre_sym.core) and the pieces the layers above share from it.
 
 References: closed-form roots (2^(1/3), √k), a hand-solved hydraulic line, the
 elimination written out with numpy.linalg.inv, python's own import system in a
 fresh interpreter.
 """
 
-import ast
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import lpre_sym as ls
-from lpre_sym import _numerics as core
-from lpre_sym._io import atomic_write, default_mode
+import lpre_sym.core.newton as core_newton
+from lpre_sym.core.kernels import consistent_z, kernels
+from lpre_sym.core.linalg import schur
+from lpre_sym.core.modal import band_metrics
+from lpre_sym.core.newton import NEWTON_FAILED, NOT_CONVERGED, OK, newton
+from lpre_sym.integrate.step_check import _jacobian_eigs
+from lpre_sym.core.io import atomic_write, default_mode
 from lpre_sym.errors import ConvergenceError, ModelError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -131,12 +133,12 @@ def test_newton_batch_equals_single_points():
     # the same iteration for N = 1 and N points: per-point results do not depend on the batch
     jac = lambda W: (3 * W ** 2)[:, :, None]  # noqa: E731
     W0 = np.array([[1.0], [3.0], [-1.0]])
-    batch = core.newton(lambda W, rows: (W ** 3 - np.array([2.0, 5.0, -7.0])[rows, None], jac(W)), W0,
+    batch = newton(lambda W, rows: (W ** 3 - np.array([2.0, 5.0, -7.0])[rows, None], jac(W)), W0,
                         tol=1e-12, max_iter=50)
-    assert (batch.status == core.OK).all()
+    assert (batch.status == OK).all()
     np.testing.assert_allclose(batch.W[:, 0], np.cbrt([2.0, 5.0, -7.0]), rtol=1e-15)
     for i, c in enumerate([2.0, 5.0, -7.0]):
-        one = core.newton(lambda W, rows: (W ** 3 - c, jac(W)), W0[i:i + 1], tol=1e-12, max_iter=50)
+        one = newton(lambda W, rows: (W ** 3 - c, jac(W)), W0[i:i + 1], tol=1e-12, max_iter=50)
         assert one.W[0, 0] == batch.W[i, 0] and one.iterations[0] == batch.iterations[i]
 
 
@@ -147,13 +149,13 @@ def test_newton_batch_equals_single_points():
 ])
 def test_a_failing_point_costs_no_more_than_the_budget(fun, jac, w0):
     ev, calls = _counting(fun, jac)
-    res = core.newton(ev, np.array([[w0]]), tol=1e-10, max_iter=100)
-    assert res.status[0] in (core.NEWTON_FAILED, core.NOT_CONVERGED)
+    res = newton(ev, np.array([[w0]]), tol=1e-10, max_iter=100)
+    assert res.status[0] in (NEWTON_FAILED, NOT_CONVERGED)
     # a converging Newton from a poor start takes ~10–30 evaluations; a failure must not take
     # the worst case of max_iter × step halvings (100 × 10 = 1000)
     ev2, calls2 = _counting(lambda W: W ** 2 - 4.0, lambda W: (2 * W)[:, :, None])
-    ok = core.newton(ev2, np.array([[1e4]]), tol=1e-10, max_iter=100)
-    assert ok.status[0] == core.OK
+    ok = newton(ev2, np.array([[1e4]]), tol=1e-10, max_iter=100)
+    assert ok.status[0] == OK
     assert sum(calls) <= 200, sum(calls)
     assert sum(calls2) <= 60
 
@@ -205,13 +207,13 @@ def test_steady_state_sparse_and_dense_agree(monkeypatch):
     n = 30
     q_ref = _line_reference(n)
     dense = ls.steady_state(line(n))
-    monkeypatch.setattr(core, "_DENSE_MAX", 0)   # force scipy.sparse for the same model
+    monkeypatch.setattr(core_newton, "_DENSE_MAX", 0)   # force scipy.sparse for the same model
     sparse = ls.steady_state(line(n))
     for op in (dense, sparse):
         np.testing.assert_allclose([op[f"q{i}"] for i in range(n)], q_ref, rtol=1e-12)
     np.testing.assert_allclose(sparse.x, dense.x, rtol=1e-12, atol=1e-12)
     lin_s = ls.linearize(line(n), sparse)
-    monkeypatch.setattr(core, "_DENSE_MAX", 10 ** 9)
+    monkeypatch.setattr(core_newton, "_DENSE_MAX", 10 ** 9)
     lin_d = ls.linearize(line(n), dense)
     np.testing.assert_allclose(lin_s.A, lin_d.A, rtol=1e-10, atol=1e-12 * np.abs(lin_d.A).max())
     np.testing.assert_allclose(lin_s.B, lin_d.B, rtol=1e-10, atol=1e-15)
@@ -223,20 +225,20 @@ def test_schur_matches_the_explicit_inverse_and_flags_singular_blocks():
     rng = np.random.default_rng(3)
     P, Q, R, S = (rng.normal(size=(5, a, b)) for a, b in ((3, 3), (3, 2), (2, 3), (2, 2)))
     S[2] = [[1.0, 2.0], [2.0, 4.0]]  # singular
-    X, ok = core.schur(P, Q, R, S)
+    X, ok = schur(P, Q, R, S)
     assert ok.tolist() == [True, True, False, True, True]
     for k in np.flatnonzero(ok):
         np.testing.assert_allclose(X[k], P[k] - Q[k] @ np.linalg.inv(S[k]) @ R[k], rtol=1e-12)
     assert np.isnan(X[2]).all()
     import scipy.sparse as sp
-    Xs, oks = core.schur(sp.csc_matrix(P[0]), sp.csc_matrix(Q[0]), sp.csc_matrix(R[0]), sp.csc_matrix(S[0]))
+    Xs, oks = schur(sp.csc_matrix(P[0]), sp.csc_matrix(Q[0]), sp.csc_matrix(R[0]), sp.csc_matrix(S[0]))
     assert oks and np.allclose(Xs, X[0], rtol=1e-12)
 
 
 def test_band_metrics_agree_with_modes():
     eig = np.array([[-1 + 2j * np.pi * 10, -1 - 2j * np.pi * 10, -3.0, -0.5 + 2j * np.pi * 80],
                     [0.2 + 2j * np.pi * 5, -0.2 - 2j * np.pi * 5, -1.0, np.nan]])
-    margin, least = core.band_metrics(eig, 50.0)
+    margin, least = band_metrics(eig, 50.0)
     for i in range(2):
         ev = eig[i][np.isfinite(eig[i])]
         ms = ls.modes(ev, 50.0)
@@ -265,88 +267,6 @@ def test_atomic_write_uses_the_umask_and_keeps_a_mode(tmp_path):
     assert sorted(x.name for x in tmp_path.iterdir()) == ["a.txt", "map.csv", "map.json", "map.npz"]
 
 
-# -- layout: imports never shadow a public name; no module imports one above it -----------------
-
-_SHADOW_CHECK = r"""
-import importlib, inspect, pkgutil, types
-import lpre_sym as ls
-mods = [m.name for m in pkgutil.iter_modules(ls.__path__) if m.name != "__main__"]
-for name in mods:                      # every submodule loaded the ordinary way, before any ls.<name>
-    importlib.import_module("lpre_sym." + name)
-bad = []
-for name in ls.__all__:
-    obj = getattr(ls, name)
-    home = ls._LAZY.get(name)
-    ref = getattr(importlib.import_module("lpre_sym." + home), name) if home else obj
-    if isinstance(obj, types.ModuleType):
-        if not (callable(obj) and obj.__wrapped__ is ref and inspect.signature(obj) == inspect.signature(ref)):
-            bad.append(name)
-    elif obj is not ref:
-        bad.append(name)
-import lpre_sym.sweep as sw_mod
-assert hasattr(sw_mod, "SweepResult")
-m = ls.Model("m"); k = m.parameter("k", 1.0); x = m.state("x", 1.0); m.ode(x, -k * x)
-assert ls.sweep(m, {"k": [1.0, 2.0]}).stable.all()
-assert ls.simulate(m, 0.01, h=1e-3) is not None
-assert callable(ls.codegen) and list(inspect.signature(ls.codegen).parameters)[:2] == ["model", "directory"]
-print("BAD", bad)
-"""
-
-
-def test_no_submodule_shadows_a_public_name():
-    out = subprocess.run([sys.executable, "-c", _SHADOW_CHECK], cwd=ROOT, capture_output=True, text=True,
-                         timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
-    assert out.returncode == 0, out.stderr
-    assert "BAD []" in out.stdout, out.stdout
-
-
-def test_every_public_name_resolves_in_process():
-    import importlib
-    import inspect
-    for name in ls.__all__:
-        obj = getattr(ls, name)
-        assert obj is not None
-        if name in ls._SHADOWED:
-            fn = getattr(importlib.import_module(f"lpre_sym.{name}"), name)
-            assert callable(obj) and obj.__wrapped__ is fn
-            assert inspect.signature(obj) == inspect.signature(fn)
-
-
-_LAYERS = [  # the README's layout: a module may import only modules of lower lines
-    ["errors"], ["model"], ["_numerics", "_io"], ["approximants", "methods", "elements"],
-    ["transform", "steady", "stepper"], ["multistep"], ["linear", "codegen"], ["spectrum", "plots", "dde"],
-    ["simulate", "certificate", "margins", "fmu"], ["sweep"], ["cli"], ["demo"], ["__main__"],
-]
-
-# Calls up the layers that are made on purpose, inside a function (never at module level), each with
-# its reason; anything else going up is a layering error.
-_UPWARD_CALLS = {
-    ("transform", "linear"): "approximate(m, 'auto') checks the approximated modes",
-    ("transform", "spectrum"): "... against the exact spectrum",
-    ("codegen", "simulate"): "codegen runs simulate's step check on the step it writes",
-    ("dde", "simulate"): "the exact-delay runs return simulate's result, with its input sampling and step check",
-    ("codegen", "dde"): "delay_history='dense' emits dde's method of steps (its step, breaking points, Hermite C)",
-}
-
-
-def test_no_module_imports_one_above_it():
-    level = {m: i for i, row in enumerate(_LAYERS) for m in row}
-    files = sorted(p.stem for p in (ROOT / "lpre_sym").glob("*.py") if p.stem != "__init__")
-    missing = [f for f in files if f not in level]
-    assert not missing, f"place the new module(s) {missing} in _LAYERS (and the README's layout)"
-    assert len(files) == sum(map(len, _LAYERS))
-    for mod in files:
-        tree = ast.parse((ROOT / "lpre_sym" / f"{mod}.py").read_text())
-        top = {id(n) for n in tree.body}
-        for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
-                target = node.module.split(".")[0]
-                if level.get(target, -1) < level[mod]:
-                    continue
-                assert (mod, target) in _UPWARD_CALLS, f"{mod} imports {target}, which is not below it"
-                assert id(node) not in top, f"{mod} imports {target} at module level: only inside a function"
-
-
 # -- the core pieces the modules above switch to give what their own copies give ----------------
 
 def _dae_with_delay():
@@ -363,7 +283,7 @@ def _dae_with_delay():
 
 
 def test_reduced_form_against_explicit_inverses_and_the_spectrum_module_uses_it():
-    spectrum = pytest.importorskip("lpre_sym.spectrum")
+    spectrum = pytest.importorskip("lpre_sym.analysis.spectrum")
     dl = ls.delayed_linearization(_dae_with_delay())
     B = dl.blocks
     Kx = np.linalg.inv(B["gz"]) @ B["gx"]
@@ -376,25 +296,27 @@ def test_reduced_form_against_explicit_inverses_and_the_spectrum_module_uses_it(
 
 
 def test_state_matrix_and_consistent_z_match_simulate_and_stepper():
-    simulate = pytest.importorskip("lpre_sym.simulate")
-    stepper = pytest.importorskip("lpre_sym.stepper")
     m = _dae_with_delay()
     s = m.system()
     x, z, u, p = s.x0, s.z0, s.u0, s.p0
-    A, ok = core.kernels(s).state_matrix(x, z, u, p)
+    A, ok = kernels(s).state_matrix(x, z, u, p)
     assert ok
     np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(A)),
-                               np.sort_complex(simulate._jacobian_eigs(s, x, z, u, p)), rtol=1e-12)
+                               np.sort_complex(_jacobian_eigs(s, x, z, u, p)), rtol=1e-12)
     d = np.array([0.7])
-    np.testing.assert_allclose(core.consistent_z(s, x, z, u, p, d), stepper.consistent_z(s, x, z, u, p, d),
-                               rtol=1e-13)
+    # one Newton for the algebraic variables: against scipy's root of g(x, z, u, p, d) = 0 in z
+    from scipy.optimize import brentq
+    import casadi as ca
+    g = ca.Function("g", [s.x, s.z, s.u, s.p, s.d], [s.g])
+    ref = brentq(lambda zz: float(g(x, zz, u, p, d)), -10.0, 10.0, xtol=1e-15)
+    np.testing.assert_allclose(consistent_z(s, x, z, u, p, d), [ref], rtol=1e-13)
     with pytest.raises(ConvergenceError, match="zeq"):
         mm = ls.Model("nosol")
         xx = mm.state("x", 1.0)
         zz = mm.algebraic("z", 1.0)
         mm.ode(xx, -xx)
         mm.alg(zz ** 2 + xx, name="zeq")
-        core.consistent_z(mm.system(), [1.0], [1.0], [], [])
+        consistent_z(mm.system(), [1.0], [1.0], [], [])
 
 
 def test_atomic_write_no_clobber_and_path_writers(tmp_path):

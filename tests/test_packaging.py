@@ -91,7 +91,7 @@ def test_installed_wheel_runs_the_demo_outside_the_repository(wheel, tmp_path):
     (elsewhere / "models").mkdir()
     (elsewhere / "models" / "lpre_engine.py").write_text("raise SystemExit('ran ./models/lpre_engine.py')\n")
     env = dict(os.environ, PYTHONPATH=str(target), LPRE_SYM_CACHE=str(tmp_path / "cache"))
-    probe = ("import json, lpre_sym as ls, lpre_sym.model as lm; m = ls.load_model('lpre_engine'); "
+    probe = ("import json, lpre_sym as ls, lpre_sym.model.loading as lm; m = ls.load_model('lpre_engine'); "
              "print(json.dumps({'file': ls.__file__, 'bundled': ls.bundled_models(), "
              "'dirs': [str(d) for d in lm._models_dirs()], 'delays': [d.tau for d in m.delays]}))")
     r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=300, cwd=elsewhere,

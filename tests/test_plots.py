@@ -11,8 +11,8 @@ import pytest  # noqa: E402
 
 import lpre_sym as ls  # noqa: E402
 from lpre_sym import plots  # noqa: E402
-from lpre_sym.simulate import simulate  # noqa: E402
-from lpre_sym.sweep import sweep  # noqa: E402
+from lpre_sym import simulate  # noqa: E402
+from lpre_sym import sweep  # noqa: E402
 
 
 def _heater():
@@ -26,7 +26,7 @@ def _heater():
 
 def test_bode_log_frequency_db_and_degrees():
     m = _heater()
-    r = plots.frequency_response(m, "q", "Tout", approx=[None, "pade:1", "pade:3"], f_min=0.01, f_max=30.0, n=300)
+    r = ls.frequency_response(m, "q", "Tout", approx=[None, "pade:1", "pade:3"], f_min=0.01, f_max=30.0, n=300)
     fig = plots.plot_bode(r)
     gain, phase = fig.axes[:2]
     assert gain.get_xscale() == "log" and phase.get_xscale() == "log"
@@ -46,10 +46,10 @@ def test_bode_log_frequency_db_and_degrees():
 
 def test_bode_with_margins_and_a_list_of_responses():
     m = _heater()
-    from lpre_sym.margins import margins
+    from lpre_sym import margins
     mg = margins(m, "q", "Tout")
-    r1 = plots.frequency_response(m, "q", "Tout", f_min=0.01, f_max=50.0)
-    r2 = plots.frequency_response(m, "q", "T", f_min=0.01, f_max=50.0)
+    r1 = ls.frequency_response(m, "q", "Tout", f_min=0.01, f_max=50.0)
+    r2 = ls.frequency_response(m, "q", "T", f_min=0.01, f_max=50.0)
     fig = plots.plot_bode([r1, r2], margins=mg)
     gain = fig.axes[0]
     assert len(gain.get_lines()) >= 2
@@ -57,11 +57,11 @@ def test_bode_with_margins_and_a_list_of_responses():
                if len(ln.get_xdata()) == 2)
     assert any("PM" in t.get_text() for t in fig.axes[1].texts)
     with pytest.raises(ls.SpecError, match="positive"):
-        plots.plot_bode(plots.FrequencyResponse([0.0, 1.0], {"exact": [1, 1]}))
+        plots.plot_bode(ls.FrequencyResponse([0.0, 1.0], {"exact": [1, 1]}))
 
 
 def test_nyquist_units_and_critical_point():
-    r = plots.frequency_response(_heater(), "q", "Tout", f_min=0.01, f_max=20.0)
+    r = ls.frequency_response(_heater(), "q", "Tout", f_min=0.01, f_max=20.0)
     fig = r.plot("nyquist")
     (ax,) = fig.axes
     assert ax.get_xlabel() == "Re W [K/W]" and ax.get_ylabel() == "Im W [K/W]"

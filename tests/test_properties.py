@@ -50,7 +50,7 @@ def _report():
     print("\nproperty examples run: " + ", ".join(f"{k}={v}" for k, v in sorted(RUN.items())))
 
 
-approximants = pytest.importorskip("lpre_sym.approximants")
+approximants = pytest.importorskip("lpre_sym.delays.approximants")
 
 Z = sympy.Symbol("z")
 
@@ -237,7 +237,7 @@ def test_any_string_is_a_spec_or_a_spec_error(text):
 # exact spectrum of random linear delay systems
 # ---------------------------------------------------------------------------
 
-spectrum = pytest.importorskip("lpre_sym.spectrum")
+spectrum = pytest.importorskip("lpre_sym.analysis.spectrum")
 
 
 def _delay_model(A0, bs, cs, taus):

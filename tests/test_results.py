@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import lpre_sym as ls
-from lpre_sym.simulate import simulate
-from lpre_sym.sweep import SweepResult, sweep
+from lpre_sym import simulate
+from lpre_sym import SweepResult, sweep
 
 
 def _lag():

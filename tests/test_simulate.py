@@ -1,5 +1,4 @@
 """Transients against references that do not come from our code."""
-import importlib.util
 import math
 import warnings
 
@@ -8,11 +7,14 @@ import numpy as np
 import pytest
 import sympy as sp
 
-import lpre_sym.simulate as simmod
+import lpre_sym.integrate.dde_fixed as dde_fixed_mod
+import lpre_sym.integrate.fixed as fixed_mod
+import lpre_sym.integrate.integrators as integrators_mod
+import lpre_sym.integrate.step_check as step_check_mod
 from lpre_sym.errors import (DelayError, InputSamplingWarning, ModelError, SimulationError, SpecError,
                              StepSizeWarning)
 from lpre_sym.model import Model
-from lpre_sym.simulate import inflation_check, simulate
+from lpre_sym import inflation_check, simulate
 
 
 def _orders(errs):
@@ -130,7 +132,6 @@ def test_delay_shorter_than_step_extrapolates():
 
 
 def test_delays_spec_simulates_the_approximated_model():
-    pytest.importorskip("lpre_sym.transform")
     m = Model("dde")
     x = m.state("x", 1.0)
     m.ode(x, -m.delay(x, 0.5, name="d"))
@@ -145,13 +146,18 @@ def test_delays_spec_simulates_the_approximated_model():
 
 
 def test_long_runs_are_chunked_identically(monkeypatch):
-    m = Model("dde")
-    x = m.state("x", 1.0)
-    m.ode(x, -m.delay(x, 0.3, name="d"))
-    whole = simulate(m, 2.0, method="rk4", h=0.01)
-    monkeypatch.setattr(simmod, "_CHUNK_STEPS", 7)   # chunks of 7 steps, the last one padded
-    chunked = simulate(m, 2.0, method="rk4", h=0.01)
-    np.testing.assert_array_equal(whole["x"], chunked["x"])
+    def build():   # a fresh model each time: the run plans are memoised on the frozen system
+        m = Model("dde")
+        x = m.state("x", 1.0)
+        m.ode(x, -m.delay(x, 0.3, name="d"))
+        return m
+    for delay_history in ("dense", "register"):
+        whole = simulate(build(), 2.0, method="rk4", h=0.01, delay_history=delay_history)
+        with monkeypatch.context() as mp:
+            mp.setattr(fixed_mod, "_CHUNK_STEPS", 7)       # chunks of 7 steps, the last one padded
+            mp.setattr(dde_fixed_mod, "_CHUNK_STEPS", 7)
+            chunked = simulate(build(), 2.0, method="rk4", h=0.01, delay_history=delay_history)
+        np.testing.assert_array_equal(whole["x"], chunked["x"])
 
 
 # ---------------------------------------------------------------------------
@@ -357,11 +363,6 @@ def test_inflation_check_detects_a_harmful_inflation():
 
 
 def test_jit_matches_the_graph():
-    if importlib.util.find_spec("lpre_sym.codegen") is None:
-        pytest.skip("lpre_sym.codegen not available yet")
-    codegen = pytest.importorskip("lpre_sym.codegen")
-    if not hasattr(codegen, "jit_stepper"):
-        pytest.skip("lpre_sym.codegen has no jit_stepper yet")
     m = _dae()
     a = simulate(m, 1.0, method="rk4", h=0.01)
     b = simulate(m, 1.0, method="rk4", h=0.01, jit=True)
@@ -402,7 +403,7 @@ def test_repeated_runs_reuse_the_stepper_and_the_step_check(monkeypatch):
     x = m.state("x", 1.0)
     m.ode(x, -100.0 * x)
     calls = {"eigs": 0, "build": 0}
-    real_eigs, real_build = simmod._jacobian_eigs, simmod.build_stepper
+    real_eigs, real_build = step_check_mod._jacobian_eigs, integrators_mod.build_stepper
 
     def eigs(*a, **k):
         calls["eigs"] += 1
@@ -411,8 +412,8 @@ def test_repeated_runs_reuse_the_stepper_and_the_step_check(monkeypatch):
     def build(*a, **k):
         calls["build"] += 1
         return real_build(*a, **k)
-    monkeypatch.setattr(simmod, "_jacobian_eigs", eigs)
-    monkeypatch.setattr(simmod, "build_stepper", build)
+    monkeypatch.setattr(step_check_mod, "_jacobian_eigs", eigs)
+    monkeypatch.setattr(integrators_mod, "build_stepper", build)
     runs = []
     for _ in range(3):
         with pytest.warns(StepSizeWarning, match="-100"):   # the warning is repeated from the memo

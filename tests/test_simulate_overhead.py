@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 
 import lpre_sym as ls
-from lpre_sym import simulate as sim
+import lpre_sym.integrate.base as base_mod
+import lpre_sym.integrate.inputs as inputs_mod
 from lpre_sym.errors import ModelError, SpecError
-from lpre_sym.simulate import simulate
+from lpre_sym import simulate
 
 T_LAG = 0.1
 
@@ -61,7 +62,7 @@ def delayed_exact(t, k, tau):
 
 
 def _need_cc():
-    from lpre_sym.codegen import c_compiler
+    from lpre_sym.core.compiler import c_compiler
     from lpre_sym.errors import CompilerError
     try:
         c_compiler()
@@ -74,7 +75,8 @@ def _bits(res):
 
 
 def _table(model, name):
-    return model.system().__dict__.get("_derived", {}).get(("lru", name), {})
+    """A memo table of the model's frozen system (lpre_sym.core.memo)."""
+    return model.system().__dict__.get("_lpre_memo", {}).get(name, {})
 
 
 # ---------------------------------------------------------------------------
@@ -216,7 +218,7 @@ def test_on_grid_is_numpys_allclose():
         jitter = rng.choice([0.0, 1e-12, 1e-10, 1e-9, 2e-9, 1e-6, 1e-3], size=k.size) * rng.choice([-1, 1], k.size)
         t_out = t0 + (k + jitter) * h
         k2 = (t_out - t0) / h
-        assert sim._on_grid(t_out, t0, h) == np.allclose(k2, np.round(k2), atol=1e-9)
+        assert base_mod._on_grid(t_out, t0, h) == np.allclose(k2, np.round(k2), atol=1e-9)
 
 
 def test_a_memoised_map_gives_the_bits_of_a_fresh_one():
@@ -226,9 +228,9 @@ def test_a_memoised_map_gives_the_bits_of_a_fresh_one():
         times = np.linspace(-3.0, 3.0, n)
         want = np.array(f.map(n)(times.reshape(1, -1))).ravel()
         for _ in range(2):
-            got = sim._eval_scalar(f, times)
+            got = inputs_mod._eval_scalar(f, times)
             assert got.tobytes() == want.tobytes()
-    assert sim._eval_scalar(f, np.zeros(0)).shape == (0,)
+    assert inputs_mod._eval_scalar(f, np.zeros(0)).shape == (0,)
 
 
 def test_compiled_delay_runs_in_threads_give_the_serial_bits():

@@ -8,9 +8,9 @@ from scipy.special import lambertw
 
 import lpre_sym as ls
 from lpre_sym.errors import LpreError, SpecError, SpectrumError
-from lpre_sym.linear import linearize
-from lpre_sym.spectrum import characteristic_function, exact_spectrum
-from lpre_sym.transform import approximate
+from lpre_sym import linearize
+from lpre_sym import characteristic_function, exact_spectrum
+from lpre_sym import approximate
 
 
 def lambert_w_roots(a, b, tau, branches):
@@ -219,7 +219,7 @@ def test_info_and_sorting():
 
 def test_retry_finds_roots_the_seeds_missed(monkeypatch):
     # without approximant seeds, the strip subdivision with Newton grids must still find them all
-    import lpre_sym.spectrum as spectrum
+    import lpre_sym.analysis.spectrum as spectrum
     monkeypatch.setattr(spectrum, "_seed_eigenvalues", lambda *a, **k: np.zeros(0, complex))
     ref = in_box(lambert_w_roots(-5.0, -50.0, 0.02, range(-80, 81)), 50.0, -500.0)
     got = exact_spectrum(scalar_model(-5.0, -50.0, 0.02), 50.0)

@@ -220,7 +220,7 @@ def test_sweep_exact_stable_is_the_certificate():
     x = m.state("x", 0.0)
     m.ode(x, -x - k * m.delay(x, 1.0e-4, name="d"))
     # k τ < π/2 stable; both roots sets lie far above f_max = 50 Hz
-    from lpre_sym.sweep import sweep     # (ls.sweep can be shadowed by the submodule of that name)
+    from lpre_sym import sweep  # (ls.sweep can be shadowed by the submodule of that name)
     sw = sweep(m, {"k": [1.2e4, 2.0e4]}, exact=True, f_max=50.0)
     assert sw.stable.tolist() == [True, False]
     assert all(np.all(sw.exact_roots(i).real < 0) for i in range(2))   # the band alone says "stable"

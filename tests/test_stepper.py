@@ -7,7 +7,9 @@ import pytest
 
 from lpre_sym.errors import DelayError, ModelError, SpecError
 from lpre_sym.model import Model
-from lpre_sym.stepper import build_stepper, consistent_z, lag_partition
+from lpre_sym import build_stepper
+from lpre_sym.core.kernels import consistent_z
+from lpre_sym.integrate.step_lag import lag_partition
 
 
 def _lag_model():
@@ -125,7 +127,7 @@ def test_dde_step_takes_the_delayed_values_as_inputs():
     # x' = -x + d, d = (x + z)(t - tau), z^3 + z = x: one RK4 step with d = cos at the stage times
     import numpy as np
     from lpre_sym.methods import explicit_step
-    from lpre_sym.stepper import build_dde_step
+    from lpre_sym.integrate.dde_step import build_dde_step
 
     m = Model("dde_dae")
     x = m.state("x", 1.0)

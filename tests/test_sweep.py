@@ -12,8 +12,8 @@ from scipy.optimize import brentq
 
 import lpre_sym as ls
 from lpre_sym.errors import ConvergenceError, DelayError, ModelError, SpecError
-from lpre_sym.sweep import SweepResult, sweep, sweep_cli_args
-from lpre_sym.transform import approximate
+from lpre_sym import SweepResult, sweep, sweep_cli_args
+from lpre_sym import approximate
 
 
 def feed_model():
@@ -306,7 +306,7 @@ def test_progress_bar_when_asked(capsys):
 
 
 def test_exact_spectrum_per_point():
-    spectrum = pytest.importorskip("lpre_sym.spectrum", reason="lpre_sym.spectrum (exact_spectrum) not built yet")
+    spectrum = pytest.importorskip("lpre_sym.analysis.spectrum", reason="lpre_sym.analysis.spectrum (exact_spectrum) not built yet")
     from scipy.special import lambertw
     m = ls.Model("lag")
     k = m.parameter("k", 1.0)

@@ -31,7 +31,7 @@ def case_key(name, kwargs):
 
 def numbers(name, kwargs, u_name, u_step):
     import lpre_sym as ls
-    from lpre_sym.simulate import simulate
+    from lpre_sym import simulate
 
     m = ls.load_model(name, **kwargs)
     mo = ls.approximate(m, "pade:2") if m.delays else m

@@ -1,0 +1,503 @@
+"""The one numeric Newton iteration, batched over N points, and pseudo-transient continuation.
+
+* :func:`newton` — the damped Newton iteration, batched over N points
+  (N = 1 for :func:`lpre_sym.steady_state`, N points for :func:`lpre_sym.sweep`):
+  scale-free residuals with an absolute floor, Armijo backtracking, a
+  Levenberg–Marquardt step (and a null-direction probe) where the Jacobian is
+  singular, a bounded budget of evaluations per point, one failure report.
+* :func:`pseudo_transient` — pseudo-transient continuation (linearly implicit
+  Euler in pseudo-time), the fallback of :func:`lpre_sym.steady_state` where
+  Newton's method from the start values fails.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+__all__ = ["newton", "NewtonResult", "pseudo_transient", "TransientResult", "failure_report",
+           "newton_dense_or_sparse", "OK", "NONFINITE_START", "NEWTON_FAILED", "NOT_CONVERGED"]
+
+# status of a point after newton()
+OK, NONFINITE_START, NEWTON_FAILED, NOT_CONVERGED = 0, 1, 2, 3
+
+_DENSE_MAX = 200       # unknowns up to which the N = 1 solve is dense (LU of a small matrix beats splu)
+_BACKTRACK = 10        # step halvings per iteration (λ ≥ 2⁻¹⁰)
+_STALL = 6             # iterations without a 1 % decrease of the worst scaled residual: given up
+_NEWTON, _LM, _PROBE = 0, 1, 2
+_ESCAPES = 2          # nonmonotone jumps out of a local minimum of the merit, per point
+_ACCEPT = 1e-8         # a stopped iteration still counts as converged below max(tol, this)
+
+
+class _Dense:
+    """A batch of dense Jacobians (k, n, n)."""
+
+    def __init__(self, J):
+        self.J = J
+
+    def take(self, idx):
+        return _Dense(self.J[idx])
+
+    def put(self, idx, other):
+        self.J[idx] = other.J
+
+    def finite(self):
+        return np.isfinite(self.J).all((1, 2))
+
+    def abs_dot(self, size):
+        return np.einsum("kij,kj->ki", np.abs(self.J), size)
+
+    def newton(self, R):
+        """Newton steps, NaN rows where a matrix is singular."""
+        try:
+            with np.errstate(all="ignore"):
+                return np.linalg.solve(self.J, -R[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            out = np.full(R.shape, np.nan)
+            ok = _nonsingular(self.J)
+            if ok.any():
+                out[ok] = np.linalg.solve(self.J[ok], -R[ok][..., None])[..., 0]
+            return out
+
+    def lm(self, R, rs, cs):
+        """Levenberg–Marquardt steps of the scaled system (μ = ‖r̂‖)."""
+        Jh = self.J / rs[:, :, None] * cs[:, None, :]
+        rh = R / rs
+        with np.errstate(all="ignore"):
+            U, S, Vt = np.linalg.svd(Jh)
+            mu = np.linalg.norm(rh, axis=1)[:, None]
+            filt = S / (S ** 2 + mu)
+            d = -np.einsum("kji,kj->ki", Vt, filt * np.einsum("kji,kj->ki", U, rh))
+        return d * cs
+
+    def null(self, rs, cs):
+        """The least singular direction of each scaled Jacobian (unscaled back)."""
+        Jh = self.J / rs[:, :, None] * cs[:, None, :]
+        return np.linalg.svd(Jh)[2][:, -1, :] * cs
+
+
+def _nonsingular(J):
+    with np.errstate(all="ignore"):
+        c = np.linalg.cond(J)
+    return np.isfinite(c) & (c <= 1e16)
+
+
+class _Sparse:
+    """A list of scipy.sparse Jacobians (for N = 1 on a large sparse model)."""
+
+    def __init__(self, mats):
+        self.mats = list(mats)
+
+    def take(self, idx):
+        return _Sparse([self.mats[i] for i in np.arange(len(self.mats))[idx]])
+
+    def put(self, idx, other):
+        for i, m in zip(np.arange(len(self.mats))[idx], other.mats):
+            self.mats[i] = m
+
+    def finite(self):
+        return np.array([bool(np.all(np.isfinite(m.data))) for m in self.mats], dtype=bool)
+
+    def abs_dot(self, size):
+        return np.stack([abs(m) @ sz for m, sz in zip(self.mats, size)]) if self.mats else size.copy()
+
+    def newton(self, R):
+        out = np.full(R.shape, np.nan)
+        for k, m in enumerate(self.mats):
+            try:
+                with np.errstate(all="ignore"):
+                    out[k] = spla.splu(m.tocsc()).solve(-R[k])
+            except RuntimeError:  # exactly singular
+                pass
+        return out
+
+    def lm(self, R, rs, cs):
+        steps = np.zeros(R.shape)
+        for k, m in enumerate(self.mats):
+            Jh = sp.diags(1.0 / rs[k]) @ m @ sp.diags(cs[k])
+            rh = R[k] / rs[k]
+            mu = float(np.linalg.norm(rh))
+            A = (Jh.T @ Jh + mu * sp.identity(m.shape[0])).tocsc()
+            with np.errstate(all="ignore"):
+                steps[k] = spla.spsolve(A, -(Jh.T @ rh)) * cs[k]
+        return steps
+
+    def null(self, rs, cs):
+        # the least singular vector, dense: a rare fallback (a stationary point of the merit)
+        return np.stack([np.linalg.svd((sp.diags(1.0 / rs[k]) @ m @ sp.diags(cs[k])).toarray())[2][-1] * cs[k]
+                         for k, m in enumerate(self.mats)])
+
+
+@dataclass
+class NewtonResult:
+    """What :func:`newton` returns, per point."""
+
+    W: np.ndarray          # (N, n) final iterates
+    R: np.ndarray          # (N, n) residuals there
+    J: object              # the Jacobians there (dense (N, n, n) array or list of sparse)
+    status: np.ndarray     # (N,) OK, NONFINITE_START, NEWTON_FAILED or NOT_CONVERGED
+    worst: np.ndarray      # (N,) largest scaled residual (inf where not finite)
+    scaled: np.ndarray     # (N, n) scaled residuals
+    iterations: np.ndarray  # (N,) accepted Newton steps
+    evaluations: Optional[np.ndarray] = None  # (N,) residual/Jacobian evaluations spent on each point
+
+
+def _size(W, floor):
+    return np.maximum(np.abs(W), floor)
+
+
+def _row_scale(J, W, floor):
+    rs = J.abs_dot(_size(W, floor))
+    return np.where(np.isfinite(rs) & (rs > 0), rs, 1.0)
+
+
+def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, sparse: bool = False,
+           polish: bool = True, max_evals: Optional[int] = None) -> NewtonResult:
+    """The damped Newton iteration on N independent systems r(w) = 0 at once.
+
+    Parameters
+    ----------
+    evaluate : callable
+        ``evaluate(W, rows) -> (R, J)`` for iterates W (k, n) of the points
+        ``rows``: residuals (k, n) and Jacobians, a (k, n, n) array (or, with
+        ``sparse=True``, a list of k scipy.sparse matrices).
+    W0 : (N, n) array
+        Start values.
+    tol : float
+        Converged when every scaled residual |r_i| / Σ_j |J_ij| size_j is at
+        most tol.
+    max_iter : int
+        Newton iterations per point. Each tries at most 11 step lengths,
+        and a point is given up after 6 iterations in which its largest
+        scaled residual did not beat its best by 1 %, so a failing point
+        costs about what a converging one does.
+    floor : (N, n) or (n,) array, optional
+        The absolute floor of each unknown's size: size_j = max(|w_j|,
+        floor_j). Default: |w0_j|, or 1 where w0_j = 0 — so a variable whose
+        solution is exactly 0 keeps a meaningful scale.
+    sparse : bool
+        The Jacobians are scipy.sparse matrices (N = 1 on a large model).
+    polish : bool
+        After convergence, up to two more Newton steps while they lower the
+        residual (to rounding level; a sweep that only needs the tolerance
+        leaves them out).
+    max_evals : int, optional
+        A point still iterating after ``max(max_evals, 3 × e)`` evaluations
+        (line-search tries included), e the most any point of this call
+        needed to converge, is given up (NOT_CONVERGED): a batch of failing
+        points then costs a few times what converging ones do (a sweep sets
+        it from the cost of the model's nominal point). Default: no cap.
+
+    Notes
+    -----
+    The step is Newton's where the Jacobian is regular and its step passes
+    the line search. Otherwise it is the Levenberg–Marquardt step of the
+    scaled system (μ = ‖r̂‖); where that vanishes too (a stationary point
+    of ‖r‖ that is not a root, e.g. x³ = 2 from x = 0), a probe along the
+    Jacobian's least singular direction, both signs, half a size long.
+    """
+    W = np.array(W0, dtype=float)
+    N, n = W.shape
+    if floor is None:
+        floor = np.where(W != 0, np.abs(W), 1.0)
+    floor = np.broadcast_to(np.asarray(floor, dtype=float), (N, n)).copy()
+    floor = np.where(floor > 0, floor, 1.0)
+    wrap = (lambda J: _Sparse(J)) if sparse else (lambda J: _Dense(J))
+
+    def ev(Wk, rows):
+        R, J = evaluate(Wk, rows)
+        return np.asarray(R, dtype=float), wrap(J)
+
+    rows_all = np.arange(N)
+    R, J = ev(W, rows_all)
+    status = np.full(N, OK)
+    iters = np.zeros(N, dtype=int)
+    evals = np.ones(N, dtype=int)
+    finite = np.isfinite(R).all(1) & J.finite()
+    status[~finite] = NONFINITE_START
+
+    def scaled_of(R, J, W, fl):
+        with np.errstate(all="ignore"):
+            return np.abs(R) / _row_scale(J, W, fl)
+
+    sc = scaled_of(R, J, W, floor)
+    done = ~finite | (np.max(sc, axis=1, initial=0.0) <= tol)
+    mode = np.zeros(N, dtype=int)       # the step to try next: _NEWTON, _LM or _PROBE
+    stall = np.zeros(N, dtype=int)      # iterations since the best scaled residual last improved by 1 %
+    best = np.where(np.isfinite(sc).all(1), np.max(sc, axis=1, initial=0.0), np.inf)
+    escapes = np.zeros(N, dtype=int)
+    rescues = np.zeros(N, dtype=int)
+    for _ in range(max_iter):
+        act = np.flatnonzero(~done)
+        if act.size == 0:
+            break
+        if max_evals is not None:
+            cap = max(int(max_evals), 3 * int(evals[done & (status == OK)].max(initial=0)))
+        Wa, Ra, Ja, fa = W[act], R[act], J.take(act), floor[act]
+        size = _size(Wa, fa)
+        rs = _row_scale(Ja, Wa, fa)
+        with np.errstate(all="ignore"):     # finite residuals near the overflow limit
+            m0 = np.linalg.norm(Ra / rs, axis=1)
+        dw = np.full(Wa.shape, np.nan)
+        ma = mode[act]
+        sel = ma == _NEWTON
+        if sel.any():
+            dw[sel] = Ja.take(sel).newton(Ra[sel])
+        ma[(ma == _NEWTON) & ~np.isfinite(dw).all(1)] = _LM     # singular: LM at once
+        sel = ma == _LM
+        if sel.any():
+            st = Ja.take(sel).lm(Ra[sel], rs[sel], size[sel])
+            tiny = ~(np.max(np.abs(st) / size[sel], axis=1) > 1e-10)   # also NaN
+            dw[sel] = st
+            ma[np.flatnonzero(sel)[tiny]] = _PROBE                  # a stationary point of the merit
+        sel = ma == _PROBE
+        if sel.any():
+            dw[sel] = 0.5 * Ja.take(sel).null(rs[sel], size[sel])
+        mode[act] = ma
+        probe = ma == _PROBE
+        # line search on the merit ‖r / rs‖ (row weights of the current iterate): Newton and LM
+        # halve the step; the probe tries both signs, then a 4× longer step
+        lam = np.ones(act.size)
+        flipped = np.zeros(act.size, dtype=bool)
+        pending = np.isfinite(dw).all(1)
+        accepted = np.zeros(act.size, dtype=bool)
+        mnew = np.full(act.size, np.inf)
+        for _try in range(_BACKTRACK + 1):
+            idx = np.flatnonzero(pending)
+            if idx.size == 0:
+                break
+            Wt = Wa[idx] + lam[idx, None] * dw[idx]
+            Rt, Jt = ev(Wt, act[idx])
+            evals[act[idx]] += 1
+            if max_evals is not None:
+                pending[idx[evals[act[idx]] >= cap]] = False  # the cap ends the line search too
+            ok = np.isfinite(Rt).all(1) & Jt.finite()
+            with np.errstate(all="ignore"):
+                mt = np.linalg.norm(Rt / rs[idx], axis=1)
+            acc = ok & (mt <= (1 - 1e-4 * np.minimum(lam[idx], 1.0)) * m0[idx])
+            if acc.any():
+                rows = act[idx[acc]]
+                W[rows], R[rows] = Wt[acc], Rt[acc]
+                J.put(rows, Jt.take(acc))
+                accepted[idx[acc]] = True
+                mnew[idx[acc]] = mt[acc]
+                pending[idx[acc]] = False
+            rej = idx[~acc]
+            pr = rej[probe[rej]]
+            dw[pr] = -dw[pr]
+            grow = pr[flipped[pr]]
+            lam[grow] *= 4.0
+            flipped[pr] = ~flipped[pr]
+            pending[grow[lam[grow] > 4.0 ** 4]] = False
+            halve = rej[~probe[rej]]
+            lam[halve] *= 0.5
+            pending[halve[lam[halve] < 2.0 ** -_BACKTRACK]] = False
+        failed = np.flatnonzero(~accepted)
+        # a failed step: try the next kind at the same iterate (one iteration each) ...
+        nxt = failed[mode[act[failed]] < _PROBE]
+        mode[act[nxt]] += 1
+        # ... and after the probe, a nonmonotone jump along the full Newton step (a local minimum
+        # of the merit that is not a root, the Jacobian singular nearby), at most _ESCAPES times
+        stuck = failed[mode[act[failed]] == _PROBE]
+        stuck = np.setdiff1d(stuck, nxt)
+        esc = stuck[escapes[act[stuck]] < _ESCAPES]
+        if esc.size:
+            dn = Ja.take(esc).newton(Ra[esc])
+            esc, dn = esc[np.isfinite(dn).all(1)], dn[np.isfinite(dn).all(1)]
+        if esc.size:
+            # near a fold the Newton step's sign flips across the singular set: try both signs
+            # and keep the lower merit
+            Wp, Wm = Wa[esc] + dn, Wa[esc] - dn
+            Rp, Jp = ev(Wp, act[esc])
+            Rm, Jm = ev(Wm, act[esc])
+            evals[act[esc]] += 2
+            with np.errstate(all="ignore"):
+                mp = np.where(np.isfinite(Rp).all(1) & Jp.finite(), np.linalg.norm(Rp / rs[esc], axis=1), np.inf)
+                mm = np.where(np.isfinite(Rm).all(1) & Jm.finite(), np.linalg.norm(Rm / rs[esc], axis=1), np.inf)
+            minus = mm < mp
+            Wt = np.where(minus[:, None], Wm, Wp)
+            Rt = np.where(minus[:, None], Rm, Rp)
+            Jt = Jp
+            Jt.put(minus, Jm.take(minus))
+            ok = np.isfinite(np.minimum(mp, mm))
+            esc, Wt, Rt, Jt = esc[ok], Wt[ok], Rt[ok], Jt.take(ok)
+            rows = act[esc]
+            W[rows], R[rows] = Wt, Rt
+            J.put(rows, Jt)
+            escapes[rows] += 1
+            iters[rows] += 1
+            mode[rows] = _NEWTON
+            stall[rows] += 1
+        give_up = act[np.setdiff1d(stuck, esc)]
+        status[give_up] = NEWTON_FAILED
+        done[give_up] = True
+        a = np.flatnonzero(accepted)
+        if a.size:
+            rows = act[a]
+            iters[rows] += 1
+            mode[rows] = _NEWTON
+            sc_rows = scaled_of(R[rows], J.take(rows), W[rows], floor[rows])
+            worst_rows = np.max(sc_rows, axis=1, initial=0.0)
+            conv = worst_rows <= tol
+            # progress is the largest scaled residual (comparable across iterates) beating its best
+            better = worst_rows < 0.99 * best[rows]
+            stall[rows] = np.where(better, 0, stall[rows] + 1)
+            best[rows] = np.minimum(best[rows], worst_rows)
+            step = lam[a, None] * dw[a]
+            small = ~probe[a] & np.all(np.abs(step) <= 1e-14 * _size(W[rows], floor[rows]), axis=1)
+            done[rows[conv | small]] = True
+            # stalled: try the probe (and, failing that, an escape) a few times, then give up
+            st_ = (stall[rows] >= _STALL) & ~conv
+            retry = st_ & (rescues[rows] < _ESCAPES)
+            mode[rows[retry]] = _PROBE
+            rescues[rows[retry]] += 1
+            stall[rows[retry]] = 0
+            status[rows[st_ & ~retry]] = NOT_CONVERGED
+            done[rows[st_ & ~retry]] = True
+        if max_evals is not None:
+            over = np.flatnonzero(~done & (evals >= cap))
+            status[over] = NOT_CONVERGED
+            done[over] = True
+    # polish: Newton converges quadratically, so a step or two more reaches rounding level
+    for _ in range(2 if polish else 0):
+        sc = scaled_of(R, J, W, floor)
+        cand = np.flatnonzero((status == OK) & (np.max(sc, axis=1, initial=0.0) <= tol))
+        if cand.size == 0:
+            break
+        Jc = J.take(cand)
+        dw = Jc.newton(R[cand])
+        fin = np.isfinite(dw).all(1)
+        cand, dw = cand[fin], dw[fin]
+        if cand.size == 0:
+            break
+        rs = _row_scale(J.take(cand), W[cand], floor[cand])
+        Wt = W[cand] + dw
+        Rt, Jt = ev(Wt, cand)
+        evals[cand] += 1
+        with np.errstate(all="ignore"):
+            better = (np.isfinite(Rt).all(1) & Jt.finite()
+                      & (np.linalg.norm(Rt / rs, axis=1) < np.linalg.norm(R[cand] / rs, axis=1)))
+        if not better.any():
+            break
+        rows = cand[better]
+        W[rows], R[rows] = Wt[better], Rt[better]
+        J.put(rows, Jt.take(better))
+    sc = scaled_of(R, J, W, floor)
+    sc = np.where(np.isfinite(sc), sc, np.inf)
+    worst = np.max(sc, axis=1, initial=0.0)
+    status[(status == OK) & (worst > max(tol, _ACCEPT))] = NOT_CONVERGED
+    return NewtonResult(W, R, J.J if isinstance(J, _Dense) else J.mats, status, worst, sc, iters, evals)
+
+
+@dataclass
+class TransientResult:
+    """What :func:`pseudo_transient` returns (one point)."""
+
+    w: np.ndarray          # the last iterate
+    worst: float           # its largest scaled residual
+    iterations: int        # accepted pseudo-time steps
+    reached: bool          # worst <= the hand-over level
+    pseudo_time: float     # the pseudo-time covered (s)
+
+
+def pseudo_transient(evaluate: Callable, w0, nx: int, *, handover: float = 1e-6, max_iter: int = 2000,
+                     floor=None) -> TransientResult:
+    """Pseudo-transient continuation toward the steady state that the dynamics approach from ``w0``.
+
+    Linearly implicit Euler steps in pseudo-time of x' = f(x, z), 0 = g(x, z):
+    (D/δ − J) Δw = r, with D = diag(1 on the nx state rows, 0 on the algebraic
+    ones) and r = (f, g). The pseudo-time step δ is controlled by the change
+    it makes: a step that moves some unknown by more than its size
+    (max |Δw_i| / size_i > 1) or reaches a non-finite point is refused and δ
+    quartered; an accepted one doubles δ when that change was below 0.1.
+    (The residual-ratio rule δ ← δ·m_old/m_new stalls on lightly damped
+    oscillatory transients, whose residual does not fall monotonically.) As δ
+    grows the step becomes Newton's. It starts at δ₀ = 0.1 / (the largest rate
+    Σ_j |J_ij| size_j / size_i of a state row), so the first steps follow the
+    transient, which a stable operating point attracts even where Newton's
+    method from the same start diverges (C. T. Kelley and D. E. Keyes,
+    "Convergence analysis of pseudo-transient continuation", SIAM J. Numer.
+    Anal. 35, 1998).
+
+    Parameters
+    ----------
+    evaluate : callable
+        ``evaluate(w) -> (r, J)`` with J a scipy.sparse matrix.
+    w0 : (n,) array
+        Start values, states first.
+    nx : int
+        The number of state rows (the rest are algebraic).
+    handover : float
+        Stop once the largest scaled residual |r_i| / Σ_j |J_ij| size_j is
+        below this (the caller finishes with :func:`newton`).
+    max_iter : int
+        Pseudo-time steps allowed.
+    floor : (n,) array, optional
+        Absolute sizes as in :func:`newton` (default: |w0|, 1 where w0 = 0).
+
+    Examples
+    --------
+    >>> import numpy as np, scipy.sparse as sp
+    >>> ev = lambda w: (np.array([1.0 - w[0] ** 3]), sp.csc_matrix([[-3.0 * w[0] ** 2]]))
+    >>> res = pseudo_transient(ev, np.array([0.0]), 1, handover=1e-12)
+    >>> res.reached, round(float(res.w[0]), 9)
+    (True, 1.0)
+    """
+    w = np.array(w0, dtype=float)
+    n = w.size
+    floor = np.where(w != 0, np.abs(w), 1.0) if floor is None else np.asarray(floor, dtype=float)
+    floor = np.where(floor > 0, floor, 1.0)
+    D = sp.diags(np.r_[np.ones(nx), np.zeros(n - nx)]).tocsc()
+
+    def worst_scaled(r, J, w):
+        rs = abs(J) @ np.maximum(np.abs(w), floor)
+        rs = np.where(np.isfinite(rs) & (rs > 0), rs, 1.0)
+        return float(np.max(np.abs(r) / rs, initial=0.0))
+
+    # a transient that runs away meets non-finite values: those steps are refused, not warned about
+    with np.errstate(all="ignore"):
+        r, J = evaluate(w)
+        J = sp.csc_matrix(J)
+        worst = worst_scaled(r, J, w)
+        size = np.maximum(np.abs(w), floor)
+        rate = (abs(J[:nx]) @ size) / size[:nx] if nx else np.zeros(0)
+        rate = rate[np.isfinite(rate)]
+        delta = 0.1 / float(np.max(rate)) if rate.size and np.max(rate) > 0 else 1e-3
+        t, it, tries = 0.0, 0, 0
+        while it < max_iter and tries < 2 * max_iter and worst > handover and np.isfinite(worst) and delta > 1e-300:
+            tries += 1
+            try:
+                dw = spla.splu((D / delta - J).tocsc()).solve(r)
+            except RuntimeError:        # exactly singular (a step too long at a fold): a shorter one
+                dw = np.full(n, np.nan)
+            change = float(np.max(np.abs(dw) / np.maximum(np.abs(w), floor), initial=0.0))
+            ok = bool(np.isfinite(change) and change <= 1.0)
+            if ok:
+                rt, Jt = evaluate(w + dw)
+                Jt = sp.csc_matrix(Jt)
+                ok = bool(np.all(np.isfinite(rt)) and np.all(np.isfinite(Jt.data)))
+            if not ok:
+                delta *= 0.25
+                continue
+            w, r, J, t, it = w + dw, rt, Jt, t + delta, it + 1
+            worst = worst_scaled(r, J, w)
+            if change < 0.1:
+                delta *= 2.0
+    return TransientResult(w, worst, it, bool(worst <= handover), t)
+
+
+def newton_dense_or_sparse(n: int) -> bool:
+    """True where a single solve should use scipy.sparse (large models)."""
+    return n > _DENSE_MAX
+
+
+def failure_report(equations: Sequence[str], scaled: np.ndarray, residual: np.ndarray, k: int = 3) -> str:
+    """'equation a (scaled residual 1e-3), …': the ``k`` worst equations of one point."""
+    res = np.nan_to_num(np.asarray(scaled, dtype=float), nan=np.inf)
+    order = np.argsort(-res, kind="stable")[:k]
+    return ", ".join(f"{equations[i]} (scaled residual {res[i]:.2e}, residual {residual[i]:.2e})" for i in order)
+

@@ -1,0 +1,204 @@
+"""Argument checks shared by the public functions: every numeric or mapping argument goes through these.
+
+Each check names the argument (and the function, ``who``), says what is
+expected and shows what was given; a CasADi symbol is called a symbol, not
+``nan``. Errors are :class:`~lpre_sym.errors.SpecError` unless the caller asks
+for another class of the family (``error=``).
+"""
+
+from __future__ import annotations
+
+from ..errors import ModelError, SpecError
+
+__all__ = ["check_real", "check_int", "check_mapping", "check_tolerance", "check_budget", "memory_budget",
+           "size_text"]
+
+
+def _shown(value) -> str:
+    """A bad value as a message shows it: a short repr, or what a CasADi expression is."""
+    if (type(value).__module__ or "").startswith("casadi"):
+        text = str(value)
+        text = text if len(text) <= 60 else text[:57] + "..."
+        kind = type(value).__name__
+        try:
+            symbolic = not value.is_constant() if hasattr(value, "is_constant") else kind == "MX"
+            scalar = value.numel() == 1
+        except Exception:  # noqa: BLE001 - a CasADi object of another kind
+            symbolic, scalar = True, False
+        why = ("a symbolic value, where a number is needed" if symbolic else
+               "not a scalar" if not scalar else "a CasADi value")
+        return f"the CasADi {kind} {text!r} ({why})"
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _as_real(value):
+    """``float(value)`` for a real scalar (Python, numpy, 0-d array, constant CasADi scalar), else None."""
+    if isinstance(value, (bool, str, bytes, complex)) or value is None:
+        return None
+    if (type(value).__module__ or "").startswith("casadi"):
+        try:
+            if value.numel() != 1 or not value.is_constant():
+                return None
+        except AttributeError:  # a DM has no is_constant: every DM is a number
+            if getattr(value, "numel", lambda: 2)() != 1:
+                return None
+        try:
+            return float(value)
+        except Exception:  # noqa: BLE001 - not convertible: reported by the caller
+            return None
+    if getattr(value, "shape", ()) != ():
+        return None
+    if getattr(getattr(value, "dtype", None), "kind", "f") in "cOUSVb":
+        return None
+    try:
+        return float(value)
+    except (TypeError, ValueError, OverflowError):
+        return None
+
+
+def check_real(value, name: str, who: str = "", *, positive: bool = False, nonneg: bool = False,
+               finite: bool = True, allow_none: bool = False, error=None):
+    """``value`` as a float, else an error (``SpecError`` unless ``error=``) naming ``name``.
+
+    The one check of a real-valued argument: the message names the argument
+    (and the function, ``who``), says what is expected and shows what was
+    given — a CasADi symbol is called a symbol, not "nan".
+
+    Examples
+    --------
+    >>> check_real(0.5, "h", positive=True)
+    0.5
+    >>> check_real("abc", "h", "simulate", positive=True)
+    Traceback (most recent call last):
+    ...
+    lpre_sym.errors.SpecError: simulate: `h` must be a positive finite number; got 'abc'
+    """
+    if value is None and allow_none:
+        return None
+    error = SpecError if error is None else error
+    need = ("a positive" if positive else "a non-negative" if nonneg else "a") + (
+        " finite" if finite else "") + (" number" if positive or nonneg else " real number")
+    if allow_none:
+        need += " (or None)"
+    where = f"{who}: `{name}`" if who else f"`{name}`"
+    v = _as_real(value)
+    if v is None:
+        raise error(f"{where} must be {need}; got {_shown(value)}")
+    import math
+
+    if (finite and not math.isfinite(v)) or math.isnan(v) or (positive and not v > 0) or (nonneg and not v >= 0):
+        raise error(f"{where} must be {need}; got {v!r}")
+    return v
+
+
+def check_int(value, name: str, who: str = "", *, minimum: int = 1, allow_none: bool = False, error=None):
+    """``value`` as an int ``>= minimum``, else an error (``SpecError`` unless ``error=``) naming ``name``.
+
+    An integral float (``3.0``) is accepted; ``2.5``, ``nan``, strings and bools are not.
+
+    Examples
+    --------
+    >>> check_int(4.0, "chunk_size")
+    4
+    >>> check_int(2.5, "chunk_size", "sweep")
+    Traceback (most recent call last):
+    ...
+    lpre_sym.errors.SpecError: sweep: `chunk_size` must be an integer >= 1; got 2.5
+    """
+    if value is None and allow_none:
+        return None
+    error = SpecError if error is None else error
+    where = f"{who}: `{name}`" if who else f"`{name}`"
+    need = f"an integer >= {minimum}" + (" (or None)" if allow_none else "")
+    import numbers
+
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        n = int(value)
+    else:
+        v = _as_real(value)
+        if v is None or not v.is_integer():
+            raise error(f"{where} must be {need}; got {_shown(value)}")
+        n = int(v)
+    if n < minimum:
+        raise error(f"{where} must be {need}; got {n}")
+    return n
+
+
+def check_mapping(value, name: str, who: str = "", *, error=None) -> dict:
+    """``value`` (a mapping, or None for empty) as a dict, else an error naming ``name``.
+
+    Examples
+    --------
+    >>> check_mapping(None, "inputs")
+    {}
+    >>> check_mapping([1.0], "inputs", "simulate")
+    Traceback (most recent call last):
+    ...
+    lpre_sym.errors.SpecError: simulate: `inputs` must be a dict {name: value}; got [1.0]
+    """
+    from collections.abc import Mapping
+
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping) and hasattr(value, "keys") and hasattr(value, "__getitem__"):
+        return {k: value[k] for k in value.keys()}  # mapping-like (an OperatingPoint)
+    if not isinstance(value, Mapping):
+        where = f"{who}: `{name}`" if who else f"`{name}`"
+        raise (SpecError if error is None else error)(f"{where} must be a dict {{name: value}}; got {_shown(value)}")
+    return dict(value)
+
+
+
+def check_tolerance(value, name: str, who: str) -> float:
+    """``value`` as a finite positive float, else a :class:`ModelError` naming ``name``."""
+    return check_real(value, name, who, positive=True, error=ModelError)
+
+
+def check_budget(value, name: str, who: str) -> int:
+    """``value`` as a positive int, else a :class:`ModelError` naming ``name``."""
+    return check_int(value, name, who, minimum=1, error=ModelError)
+
+
+
+def memory_budget() -> float:
+    """Bytes one computation may take: half the available physical memory (2 GiB when unknown).
+
+    The one memory probe of every size guard (simulation output, delay
+    history, spectrum search).
+
+    Examples
+    --------
+    >>> memory_budget() > 0
+    True
+    """
+    import os
+
+    try:
+        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        return 2.0 ** 31
+    try:  # MemAvailable counts reclaimable caches, which SC_AVPHYS_PAGES leaves out
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    avail = max(avail, int(line.split()[1]) * 1024)
+                    break
+    except (OSError, ValueError, IndexError):  # pragma: no cover - no /proc
+        pass
+    return 0.5 * float(avail)
+
+
+def size_text(nbytes: float) -> str:
+    """A byte count for a message: ``'3.2 GiB'``, ``'512 MiB'``.
+
+    Examples
+    --------
+    >>> size_text(3 * 2**30)
+    '3 GiB'
+    """
+    for unit, scale in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if nbytes >= scale:
+            return f"{nbytes / scale:.3g} {unit}"
+    return f"{nbytes:.0f} B"
+

@@ -1,0 +1,303 @@
+"""C code for embedding, and compiled (JIT) simulation.
+
+:func:`codegen` writes a self-contained C99 module for one model — ``NAME.c``,
+``NAME.h`` and ``example_main.c`` — that needs only the C standard library
+and ``<math.h>``: CasADi's generated code of the model's fixed-step stepper
+(:mod:`lpre_sym.integrate.explicit`), a pure SX graph holding the integration method,
+the fixed-iteration Newton of the algebraic equations, the physical limits and
+the exact-delay history, wrapped in a small C API.
+
+Three emitters write the step. A linear multistep method (:mod:`lpre_sym.integrate.multistep`) is
+C code of its own: per step either the starter's stages or the multistep
+formula (an implicit one by Newton iterations with a dense LU), with the
+past points, past derivatives and the starter's counters in the history.
+For the Runge–Kutta methods: without exact delays, multirate groups or
+step-lagging, the Runge–Kutta stages, the physical limits, the finiteness check
+and the Newton iterations of a DAE are plain C loops around CasADi's generated
+right-hand side (and Newton step, and outputs), with common subexpressions
+merged (``cse``); otherwise CasADi's code of the stepper's whole step graph is
+called directly. Either way a NaN or Inf of a state is reported (code
+NONFINITE) before the limits are applied, which would clamp it to a bound.
+
+Exact delays are ring buffers in C: the stepper's history is a shift register
+(each step drops the oldest sample of each delay and appends a new one); the
+generator recognises that structure in the graph and replaces the shifting by
+a moving head index, so one step reads only the samples it uses and writes one
+new sample per buffer. A history the generator does not recognise as a shift
+register is kept as a double buffer instead (the header says which). With τ
+off the step grid the registers' stencil reaches across the kinks at the
+breaking points, which costs order (RK4: second order).
+
+``delay_history="dense"`` emits the method of steps of :mod:`lpre_sym.integrate.history`
+instead, what :func:`lpre_sym.simulate` runs by default: the delay step of
+:func:`lpre_sym.integrate.dde_step.build_dde_step` (delayed values at the stage times as
+inputs, so the graph does not grow with τ/h) around a ring of ``(t, e, de/dt)``
+points in the instance, sized at generation from τ and h and read by the cubic
+Hermite C of :mod:`lpre_sym.integrate.history`; each step writes one point and is split at
+the breaking points it contains, so the method keeps its order (constant past,
+inputs held over each step), the results those of ``simulate`` to rounding.
+With ``tau_max={delay: bound}`` those delays are read from the parameters at
+``NAME_init`` (checked against h and the bound; the ring sized for the bound)
+and their breaking points computed there in C by the rule of
+:func:`lpre_sym.integrate.history.breaking_points`, so one build runs at any such τ.
+
+:func:`jit_stepper` generates, compiles with the system C compiler and loads
+that module with :mod:`ctypes`, caching the shared library by a hash of the
+stepper graph, names, defaults and compiler (and loading a cached library
+only if it matches the size and sha256 recorded when it was built); it backs
+``simulate(..., jit=True)``. :func:`codegen` writes its files as one set
+(all or none replaced).
+"""
+from __future__ import annotations
+
+import os
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from ...analysis.auto import approximate
+from ...core.kernels import consistent_z
+from ...core.validate import check_int, check_real
+from ...errors import ArgumentTypeError, DelayError, LpreError, ModelError, SpecError, StepSizeWarning, warn
+from ...integrate.explicit import Stepper, build_stepper
+from ...integrate.linear_multistep import LinearMultistep
+from ...integrate.multistep import multistep_stepper
+from ...integrate.regions import step_advice
+from ...integrate.registry import method as _method
+from ...integrate.step_check import _jacobian_eigs, _step_check
+from ...model import Model, System
+from ...model.dsl import _check_model_name
+from .files import _check_identifier, _write
+from .target import _dense_target, _target_from_stepper, _Target
+
+__all__ = ["codegen"]
+
+_FLOAT_NEWTON_TOL = 1e-5   # about 100 float ulps: the convergence test of single-precision builds
+
+
+def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double", delay_history="register",
+             tau_max=None):
+    """(target, stepper) from a Model, System or Stepper, approximating or keeping delays as asked
+    (``delay_history="dense"``: the target of :func:`_dense_target` and no stepper)."""
+    if real not in ("double", "float"):
+        raise SpecError(f"real must be 'double' or 'float' (single precision); got {real!r}")
+    if delay_history not in ("register", "dense"):
+        raise SpecError(f"delay_history must be 'register' (shift registers) or 'dense' (the method of steps' "
+                        f"Hermite history); got {delay_history!r}")
+    if tau_max is not None and delay_history != "dense":
+        raise SpecError("tau_max (delays set at run time) needs delay_history='dense' and delays='exact'; "
+                        f"got delay_history={delay_history!r}")
+    if tau_max and real == "float":
+        raise SpecError("tau_max (delays set at run time) needs real='double': the breaking-point table computed "
+                        "in C merges sums within 1e-12, beyond single precision")
+    if isinstance(model, Stepper) and delay_history == "dense":
+        raise SpecError("delay_history='dense' builds its own delay step: pass the Model or System, not a Stepper "
+                        "(whose history is a shift register)")
+    if isinstance(model, Stepper):
+        if name is not None:
+            _check_identifier(name)
+        t = _target_from_stepper(model, name)
+        t.real = real
+        _check_identifier(t.name)
+        return t, model
+    if not isinstance(model, (Model, System)):
+        raise ArgumentTypeError(f"expected an lpre_sym Model, System or Stepper, got {type(model).__name__}")
+    _check_identifier(model.name if name is None else name)
+    d_names = [d.name for d in model.delays] if isinstance(model, Model) else list(model.d_names)
+    notes = []
+    if isinstance(delays, dict) or (isinstance(delays, str) and delays.strip().lower() != "exact"):
+        if not isinstance(model, Model):
+            raise DelayError("approximating delays needs the Model, not its System")
+        model = approximate(model, delays)
+        spec = model.meta.get("approximation", {})
+        notes.append("delays approximated: " + ", ".join(f"{k} = {v}" for k, v in spec.items()))
+        mode = "exact" if model.delays else None  # a dict may keep some delays exact
+    elif isinstance(delays, str):
+        mode = "exact"
+    elif delays is None:
+        if d_names:
+            raise DelayError(
+                f"model {model.name!r} has delays {', '.join(map(repr, d_names))}: pass delays='exact' for "
+                "ring buffers in C, or an approximant spec such as delays='pade:4'")
+        mode = None
+    else:
+        raise DelayError(f"delays must be None, 'exact', an approximant spec or a dict by delay name; got {delays!r}")
+    # single precision cannot resolve the default Newton tolerance (1e-8 < float epsilon 1.2e-7)
+    tol = {} if real == "double" else {"newton_tol": _FLOAT_NEWTON_TOL}
+    if delay_history == "dense" and mode == "exact":
+        t = _dense_target(model, _method(method), float(h), newton_iters, tol, name, tau_max)
+        t.real = real
+        t.notes = tuple(notes)
+        _check_identifier(t.name)
+        return t, None
+    if tau_max:
+        raise SpecError("tau_max (delays set at run time) needs the exact delays of the dense history "
+                        "(delays='exact', delay_history='dense'); this model has no exact delay left")
+    if isinstance(_method(method), LinearMultistep):   # exact delays: multistep_stepper refuses them
+
+        st = multistep_stepper(model, method, h, newton_iters=newton_iters, **tol)
+    else:
+        st = build_stepper(model, method, h, delays=mode, newton_iters=newton_iters, **tol)
+    t = _target_from_stepper(st, name)
+    t.real = real
+    if real == "float" and st.nz:
+        notes.append(f"single precision: Newton tolerance {_FLOAT_NEWTON_TOL:g} (relative increment)")
+    t.notes = tuple(notes) + t.notes
+    _check_identifier(t.name)
+    return t, st
+
+
+def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=None, name: Optional[str] = None,
+            newton_iters: int = 4, overwrite: bool = True, real: str = "double",
+            delay_history: str = "register", tau_max=None) -> Dict[str, str]:
+    """Write self-contained C code of a model's fixed-step stepper.
+
+    Writes ``NAME.c``, ``NAME.h`` and ``example_main.c`` into ``directory``
+    (created if needed); NAME is the model's name. The code needs only the C
+    standard library and ``<math.h>`` and compiles with
+    ``gcc -std=c99 -Wall -Wextra -Werror -pedantic``; the header documents the
+    API (``NAME_step``, ``NAME_simulate``, the instance API for exact delays),
+    the sizes, names, default values, return codes and a compile command.
+
+    Parameters
+    ----------
+    model : Model, System or Stepper
+        The model, or a stepper already built (then method, h, delays are its own).
+    directory : str or path
+        Output directory.
+    method : str, keyword-only
+        A fixed-step method: ``"euler"``, ``"rk2"``, ``"heun"``, ``"rk4"``, ``"merson"``, ``"rk2-pc"``,
+        or a multistep method of paper 2 (``"ab2"``, ``"ab3"``, ``"ab4"``, ``"implicit-euler"``,
+        ``"trapezoid"``, ``"bdf2"``; delay-free or approximated models), whose instance keeps the
+        past points and its RK4 starter's restarts (:mod:`lpre_sym.integrate.multistep`).
+    h : float, keyword-only
+        The step, s.
+    delays : None, "exact", str or dict, keyword-only
+        None: the model must be delay-free. ``"exact"``: delays as ring buffers
+        in C, each sized from τ/h. A spec (``"pade:4"``) or a dict by delay
+        name: approximate the delays first (their states become ordinary states).
+    name : str, keyword-only
+        C prefix and file name (default the model's name).
+    newton_iters : int, keyword-only
+        Fixed Newton iterations of the algebraic solve (DAE models).
+    overwrite : bool, keyword-only
+        Replace files written earlier by codegen (those with the marker
+        comment). A file without the marker is never overwritten.
+    real : {"double", "float"}, keyword-only
+        The C type of every value. ``"float"``: single precision for chips with
+        a single-precision FPU (float literals, ``<tgmath.h>`` so that the
+        float versions of the math functions are called); the header then
+        states paper 2's rounding limit ρ* of the method for δ = 1e-6 and the
+        model's stiffness at its defaults.
+    delay_history : {"register", "dense"}, keyword-only
+        The history of exact delays (``delays="exact"``). ``"register"``
+        (default): the stepper's shift registers as ring buffers (any h; with
+        τ off the step grid the interpolated stencil costs order, second order
+        for RK4). ``"dense"``: the method of steps of :mod:`lpre_sym.integrate.history`, as
+        :func:`lpre_sym.simulate` runs it by default: a ring of ``(t, e, de/dt)``
+        sized at generation from τ and h, read by cubic Hermite interpolation
+        at every stage time, each step split at the breaking points it
+        contains, so a Runge–Kutta method keeps its order (constant past,
+        inputs held over each step); needs ``h`` at most the shortest delay,
+        and ``NAME_set_history`` / ``NAME_get_history`` move no values (the
+        history is in the instance). Either way the header says which; a
+        model without exact delays (none, or all approximated) has no history
+        and the option changes nothing.
+    tau_max : dict, keyword-only
+        ``{delay name: bound, s}`` (``delay_history="dense"`` only): these
+        delays are set at run time from the parameter vector given to
+        ``NAME_init``, so the parameters their τ depend on stay in ``p``
+        instead of being frozen. The ring is sized for the bound, and
+        ``NAME_init`` evaluates each τ, refuses one that is not finite,
+        shorter than ``h`` or longer than its bound (code ``NAME_DELAY``,
+        ``inst->bad_delay`` its index) and computes the breaking points from
+        the τ (the rule of :func:`lpre_sym.integrate.history.breaking_points`). A delay
+        without an entry keeps its value at generation.
+
+    Returns
+    -------
+    dict
+        Paths ``{"c": ..., "h": ..., "example": ...}``.
+
+    Raises
+    ------
+    CodegenOverwriteError
+        An output file exists and was not written by codegen.
+    DelayError
+        ``delay_history="dense"`` with a step longer than the shortest delay, or
+        a delay that is not positive (the message names it).
+
+    Warns
+    -----
+    StepSizeWarning
+        The same step check as :func:`lpre_sym.simulate`, at the model's default start:
+        an eigenvalue whose ``hλ`` lies outside the method's stability region (also noted in the header).
+
+    Examples
+    --------
+    >>> import lpre_sym as ls, tempfile
+    >>> m = ls.Model("decay"); x = m.state("x", 1.0); m.ode(x, -x)
+    >>> files = codegen(m, tempfile.mkdtemp(), method="rk4", h=0.01)   # doctest: +SKIP
+    >>> sorted(files)                                                  # doctest: +SKIP
+    ['c', 'example', 'h']
+    """
+    _check_args("codegen", directory, "directory", h, newton_iters, name)
+    t, st = _prepare(model, method=method, h=h, delays=delays, newton_iters=newton_iters, name=name, real=real,
+                     delay_history=delay_history, tau_max=tau_max)
+    _generation_step_check(t, st)
+    return _write(t, directory, overwrite=overwrite)
+
+
+def _check_args(who, path, path_name, h, newton_iters, name):
+    """The argument checks of codegen and fmu, before any work."""
+
+    if not isinstance(path, (str, os.PathLike)) or not os.fspath(path):
+        raise ArgumentTypeError(f"{who}: `{path_name}` must be a path (str or pathlib.Path); got {path!r}")
+    check_real(h, "h", who, positive=True)
+    check_int(newton_iters, "newton_iters", who, minimum=0)
+    if name is not None:
+        try:
+            _check_model_name(name)
+        except ModelError as exc:
+            raise ModelError(f"{who}: {exc}; pass another name='...'") from None
+
+
+def _generation_step_check(t: _Target, st):
+    """simulate's step check at the model's defaults: warns (StepSizeWarning) and notes it in the header."""
+
+    s = st.system if st is not None else t.dense.system   # (no stepper: the dense history's target)
+    x0, z0, u0, p = s.x0, s.z0, s.u0, s.p0
+    notes: List[str] = []
+    try:
+        d0 = st.delays_at(st.initial_history(x0, z0, u0, p), 0.0) if st is not None else s.delay_values(x0, z0, u0, p)
+        z0 = consistent_z(s, x0, z0, u0, p, d0)
+    except LpreError as exc:
+        t.notes = t.notes + (f"step check skipped: no consistent start at the defaults ({exc})",)
+        return
+    _step_check(s, t.method, t.h, x0, z0, u0, p, notes, (st.substeps or None) if st is not None else None)
+    t.notes = t.notes + tuple(f"step check at the defaults: {n}" for n in notes)
+    if t.real == "float":
+        try:
+            eigs = _jacobian_eigs(s, x0, z0, u0, p)
+        except np.linalg.LinAlgError:
+            eigs = None
+        if eigs is not None and eigs.size:
+            r = step_advice(eigs, method=t.method).rounding(t.h, "single")
+            t.notes = t.notes + (f"single precision: {r}",)
+            if not r.ok:
+                warn(f"model {s.name!r}, real='float': {r}", StepSizeWarning)
+
+
+def codegen_cli(model, out, approx=None, method: str = "rk4", h: float = 1e-3,
+                delay_history: str = "register") -> Dict[str, str]:
+    """What ``lpre-sym codegen MODEL --out DIR [--approx SPEC] [--method M] [--h H] [--delay-history H]`` does.
+
+    ``approx`` None keeps exact delays (ring buffers) for a model that has
+    delays; otherwise it is the approximant spec. Returns :func:`codegen`'s
+    dict of paths.
+    """
+    delays = approx
+    if approx is None and isinstance(model, Model) and model.delays:
+        delays = "exact"
+    return codegen(model, out, method=method, h=h, delays=delays, delay_history=delay_history)
+

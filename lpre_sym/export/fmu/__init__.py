@@ -1,0 +1,1 @@
+"""FMI 2.0 export: co-simulation FMUs with exact delays, model-exchange FMUs (with the vendored FMI headers)."""

@@ -1,0 +1,151 @@
+"""CasADi's SUNDIALS integrators, CVODES (ODEs) and IDAS (DAEs), on the output grid.
+
+SUNDIALS and CasADi print their own warnings (hundreds of lines when a run
+fails): the evaluation warnings are switched off, the rest is captured and
+the essential line reported; a failed run keeps the transient up to the
+time it reached.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+import casadi as ca
+import numpy as np
+
+from ..core.kernels import kernels
+from ..errors import SimulationError
+from .base import Transient, _mat
+
+__all__ = []
+
+
+def _quiet(call):
+    """Run ``call()`` with the C-level stderr (SUNDIALS' and CasADi's own printing) captured:
+    (its value or None, the exception or None, the captured text)."""
+    import contextlib
+    import io
+    import os
+    import sys
+    import tempfile
+    # CasADi writes through Python's sys.stdout / sys.stderr, SUNDIALS may write to the C stderr
+    sys.stderr.flush()
+    py_out, py_err = io.StringIO(), io.StringIO()
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        saved = os.dup(2)
+        os.dup2(tmp.fileno(), 2)
+        out = exc = None
+        try:
+            with np.errstate(all="ignore"), contextlib.redirect_stdout(py_out), contextlib.redirect_stderr(py_err):
+                out = call()
+        except RuntimeError as e:
+            exc = e
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        tmp.seek(0)
+        said = tmp.read().decode("utf-8", "replace")
+    return out, exc, py_out.getvalue() + py_err.getvalue() + said
+
+
+_SUNDIALS_T = re.compile(r"\bt\s*=\s*([-+0-9.eE]+)")
+
+
+def _integrator(s, mname, h, ufun, x0, z0, p, t0, t_end, t_out, rtol, atol, notes, names):
+    if t_out is None:
+        n = int(math.ceil((t_end - t0) / h - 1e-9))
+        grid = t0 + h * np.arange(n + 1)
+        grid[-1] = min(grid[-1], t_end) if n else t_end
+    else:
+        grid = t_out
+    X = ca.MX.sym("x", s.nx)
+    Z = ca.MX.sym("z", s.nz)
+    P = ca.MX.sym("p", s.np_)
+    T = ca.MX.sym("t")
+    u = ufun(T) if s.nu else ca.MX(0, 1)
+    Ff = ca.Function("f", [s.x, s.z, s.u, s.p], [s.f, s.g])
+    f, g = Ff(X, Z, u, P)
+    dae = {"x": X, "p": P, "t": T, "ode": f}
+    if s.nz:
+        dae.update(z=Z, alg=g)
+    # SUNDIALS and CasADi print their own warnings (hundreds of lines when a run fails): the
+    # evaluation warnings are switched off, the rest is captured and the essential line reported
+    opts = {"reltol": float(rtol), "abstol": float(atol), "show_eval_warnings": False}
+
+    def run(upto):
+        """Integrate over the output grid points before index ``upto`` of ``grid``."""
+        pts = grid[:upto]
+        pts = pts[pts > t0 + 1e-14 * max(1.0, abs(t0))]
+        if not pts.size:
+            return pts, None, None, None, ""
+        try:
+            I = ca.integrator("I", mname, dae, float(t0), pts.tolist(), opts)
+        except RuntimeError as exc:
+            msg = str(exc).strip().splitlines()
+            raise SimulationError(f"model {s.name!r}: {mname} could not be set up ({msg[-1] if msg else exc}); "
+                                  "check the model's equations") from None
+        sol, exc, said = _quiet(lambda: I(x0=x0, z0=z0, p=p))
+        return pts, I, sol, exc, said
+
+    def result(upto, pts, I, sol):
+        gr = grid[:upto]
+        Xo = _mat(sol["xf"], s.nx, pts.size) if pts.size else np.zeros((s.nx, 0))
+        Zo = _mat(sol["zf"], s.nz, pts.size) if pts.size else np.zeros((s.nz, 0))
+        if pts.size < gr.size:
+            Xo = np.hstack([x0[:, None], Xo])
+            Zo = np.hstack([z0[:, None], Zo])
+        st = I.stats() if I is not None else {}
+        cost = {"steps": int(st.get("nsteps", 0) or 0), "rhs_evals": int(st.get("nfevals", 0) or 0),
+                "rejected": int(st.get("netfails", 0) or 0)}
+        Fy = kernels(s).outputs
+        U = _mat(ufun.map(gr.size)(gr.reshape(1, -1)), s.nu, gr.size)
+        Y = _mat(Fy.map(gr.size)(Xo, Zo, U, p, np.zeros((0, gr.size))), s.ny, gr.size)
+        vals = {}
+        for names_, arr in ((s.x_names, Xo), (s.z_names, Zo), (s.y_names, Y), (s.u_names, U)):
+            for i, n in enumerate(names_):
+                vals[n] = arr[i]
+        return Transient(gr, vals, names, cost, mname, None, notes, None, s.name)
+
+    pts, I, sol, exc, said = run(grid.size)
+    if exc is None:
+        res = result(grid.size, pts, I, sol)
+        if not all(np.all(np.isfinite(v)) for v in res.values.values()):
+            raise SimulationError(f"model {s.name!r}: {mname} returned non-finite values", None)
+        return res
+    # failed: the time SUNDIALS reached (its last "t = ..." line), and the transient up to there by a
+    # second run over the output points before it (a few runs at most, each shorter)
+    lines = [ln.strip() for ln in said.splitlines() if ln.strip()]
+    found = [m for ln in lines for m in _SUNDIALS_T.findall(ln)]
+    why = re.sub(r",\s*,", ",", next((ln for ln in reversed(lines) if "t =" in ln), ""))
+    code = re.search(r'returned "([A-Z_]+)"', str(exc))
+    code = code.group(1) if code else (str(exc).strip().splitlines() or ["failed"])[-1]
+    t_fail = _as_float(found[-1]) if found else None
+    upto = int(np.searchsorted(grid, t_fail, side="left")) if t_fail is not None else grid.size // 2
+    part = None
+    for _ in range(20):
+        upto = min(upto, grid.size - 1)
+        if upto <= 0:
+            break
+        pts2, I2, sol2, exc2, said2 = run(upto)
+        if exc2 is None:
+            cand = result(upto, pts2, I2, sol2)
+            if all(np.all(np.isfinite(v)) for v in cand.values.values()):
+                part = cand
+                break
+        upto //= 2
+    reached = f"t = {t_fail:.6g}" if t_fail is not None else "an unknown time"
+    kept = (f"SimulationError.result holds the transient up to t = {part.t[-1]:.6g}" if part is not None
+            else "nothing could be kept")
+    raise SimulationError(
+        f"model {s.name!r}: {mname} failed at {reached} (between t = {t0:g} and {t_end:g}; {code}"
+        f"{': ' + why if why else ''}); {kept}. The solution may grow without bound there or leave the "
+        "model's domain: check the model, or try a fixed-step method to see where it goes bad", part)
+
+
+def _as_float(text):
+    try:
+        return float(text)
+    except ValueError:
+        return None
+

@@ -1,0 +1,406 @@
+"""The mode table: eigenvalues as modes (frequency, logarithmic decrement), matched to exact roots.
+
+:func:`modes` turns eigenvalues (or a linear model's) into :class:`Mode` s
+with 0 ≤ f ≤ f_max; given the exact roots of the delay system
+(:func:`lpre_sym.exact_spectrum`) it pairs each mode with the root it
+reproduces, flags the artefacts of an approximation and lists the roots
+nothing reproduces. A :class:`ModeTable` prints as a table and converts to
+pandas.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import List, Optional
+
+import numpy as np
+
+from ..core.validate import _as_real, _shown, check_real
+from ..errors import SpecError, require
+
+__all__ = ["Mode", "ModeTable", "modes", "MATCH_TOL", "FREQ_TOL", "DECREMENT_TOL", "DECREMENT_RTOL", "CLUSTER_EPS"]
+
+
+@dataclass(frozen=True)
+class Mode:
+    """A mode λ = −δ f + j 2π f: frequency f (Hz) and logarithmic decrement δ.
+
+    For a real root (f = 0) the decrement is +inf if it decays, −inf if it grows.
+
+    Attributes
+    ----------
+    eigenvalue : complex
+    freq : float
+        Hz, Im λ / 2π.
+    decrement : float
+        −Re λ / f.
+    match : complex or None
+        With ``modes(..., exact=roots)``: the exact root this mode
+        reproduces (see :func:`modes` for the distance), else None.
+    artefact : bool or None
+        With ``exact=``: True when no exact root is within the matching
+        distance (a product of the approximation), False when one is, None
+        when not checked (no ``exact=``, or the mode lies outside the exact
+        window given by ``re_min``).
+    multiplicity : int
+        How many computed eigenvalues this mode stands for (a numerically
+        split defective eigenvalue counts once, with its multiplicity).
+    """
+
+    eigenvalue: complex
+    freq: float
+    decrement: float
+    match: Optional[complex] = None
+    artefact: Optional[bool] = None
+    multiplicity: int = 1
+
+    @property
+    def damping_ratio(self) -> float:
+        lam = self.eigenvalue
+        return float(-lam.real / abs(lam)) if lam != 0 else 0.0
+
+    @property
+    def stable(self) -> bool:
+        return self.eigenvalue.real < 0
+
+    @property
+    def match_freq(self) -> Optional[float]:
+        """Frequency (Hz) of the matched exact root, or None."""
+        return None if self.match is None else abs(self.match.imag) / (2 * np.pi)
+
+    @property
+    def match_decrement(self) -> Optional[float]:
+        """Decrement of the matched exact root (±inf if it is real), or None."""
+        if self.match is None:
+            return None
+        f = abs(self.match.imag) / (2 * np.pi)
+        if f == 0:
+            return np.inf if self.match.real < 0 else (-np.inf if self.match.real > 0 else 0.0)
+        return -self.match.real / f
+
+    @property
+    def freq_error(self) -> Optional[float]:
+        """Relative frequency error (f − f_exact) / f_exact against the match (None without one)."""
+        if self.match is None:
+            return None
+        fe = self.match_freq
+        return (self.freq - fe) / fe if fe > 0 else (0.0 if self.freq == 0 else np.inf)
+
+    @property
+    def decrement_error(self) -> Optional[float]:
+        """Decrement error δ − δ_exact against the match (None without one; nan for real roots)."""
+        if self.match is None:
+            return None
+        de = self.match_decrement
+        if not (np.isfinite(de) and np.isfinite(self.decrement)):
+            return float("nan")
+        return self.decrement - de
+
+    def __repr__(self):
+        s = f"Mode(f={self.freq:.4g} Hz, δ={self.decrement:.4g}, λ={self.eigenvalue:.6g}"
+        if self.multiplicity > 1:
+            s += f", multiplicity {self.multiplicity}"
+        if self.artefact:
+            s += ", artefact"
+        elif self.match is not None:
+            s += f", matches {self.match:.6g}"
+        return s + ")"
+
+
+#: Matching distance of :func:`modes`: a mode reproduces an exact root μ when
+#: |λ − μ| ≤ MATCH_TOL · |μ| (relative distance in λ).
+MATCH_TOL = 0.1
+
+
+#: Accuracy that makes a matched mode "reproduced" in the table of :func:`modes` (and the
+#: default of ``approximate(m, "auto")``): |Δf| ≤ FREQ_TOL·f and |Δδ| ≤ max(DECREMENT_TOL, DECREMENT_RTOL·δ).
+FREQ_TOL, DECREMENT_TOL, DECREMENT_RTOL = 0.01, 0.05, 0.03
+
+
+#: A cluster of k ≥ 2 computed eigenvalues within |c|·(CLUSTER_EPS)^(1/k) of
+#: their mean c, and isolated (no other eigenvalue within 3 times that
+#: spread), is one defective eigenvalue c of multiplicity k split by rounding
+#: (an eigenvalue of multiplicity k is perturbed by ~ε^(1/k)).
+CLUSTER_EPS = 1e6 * np.finfo(float).eps
+
+
+def _merge_defective(eigs: np.ndarray):
+    """Clusters of a numerically split defective eigenvalue -> (values, multiplicities)."""
+    n = eigs.size
+    if n < 2:
+        return eigs.copy(), np.ones(n, dtype=int)
+    scale = float(np.max(np.abs(eigs)))
+    free = np.ones(n, dtype=bool)
+    vals, mult = [], []
+    for i in np.argsort(np.abs(eigs.imag)):
+        if not free[i]:
+            continue
+        idx = np.flatnonzero(free)
+        order = idx[np.argsort(np.abs(eigs[idx] - eigs[i]))]
+        near = order[:32]
+        taken = None
+        K = near.size
+        if K >= 2:
+            grp = eigs[near]
+            ks = np.arange(1, K + 1)
+            c = np.cumsum(grp) / ks                                   # mean of the k nearest
+            dev = np.abs(grp[None, :] - c[:, None])
+            dev[np.triu_indices(K, 1)] = 0.0
+            spread = dev.max(axis=1)
+            ref = np.maximum(np.abs(c), 1e-8 * scale)
+            # the nearest eigenvalue outside the group of k, seen from its mean
+            nxt = np.abs(np.append(grp[1:], eigs[order[K]] if order.size > K else np.inf) - c)
+            ok = (ks >= 2) & (spread <= ref * CLUSTER_EPS ** (1.0 / ks)) & (nxt > 3 * spread)
+            if ok.any():
+                k = int(np.argmax(ok)) + 1
+                taken = (near[:k], complex(c[k - 1]))
+        if taken is None:
+            vals.append(eigs[i])
+            mult.append(1)
+            free[i] = False
+        else:
+            members, c = taken
+            if abs(c.imag) <= 1e-12 * max(abs(c), 1.0) * len(members):
+                c = complex(c.real, 0.0)
+            vals.append(c)
+            mult.append(len(members))
+            free[members] = False
+    return np.asarray(vals, dtype=complex), np.asarray(mult, dtype=int)
+
+
+def _upper(eigs, scale):
+    """Upper half-plane representatives, with imaginary parts below rounding set to 0."""
+    im = np.where(np.abs(eigs.imag) <= 1e-12 * scale, 0.0, eigs.imag)
+    lam = eigs.real + 1j * im
+    return lam
+
+
+class ModeTable(list):
+    """The list of :class:`Mode` returned by :func:`modes`, printable as a table.
+
+    Attributes
+    ----------
+    f_max : float
+    exact : numpy.ndarray or None
+        The exact roots given to :func:`modes`.
+    missed : list of Mode
+        With ``exact=``: the exact roots with 0 ≤ f ≤ f_max (oscillatory
+        only when ``oscillatory=True``) that no mode reproduces; each
+        ``Mode`` is the exact root itself.
+    match_tol : float
+    """
+
+    def __init__(self, items=(), *, f_max=None, exact=None, missed=(), match_tol=MATCH_TOL, re_min=None):
+        super().__init__(items)
+        self.f_max = f_max
+        self.exact = exact
+        self.missed = list(missed)
+        self.match_tol = match_tol
+        self.re_min = re_min
+
+    @property
+    def artefacts(self) -> List[Mode]:
+        """The modes no exact root reproduces."""
+        return [mo for mo in self if mo.artefact]
+
+    @property
+    def confirmed(self) -> List[Mode]:
+        """The modes that reproduce an exact root."""
+        return [mo for mo in self if mo.match is not None]
+
+    def to_pandas(self):
+        """A pandas DataFrame, one row per mode: ``freq`` (Hz), ``decrement``, ``re``, ``im`` (1/s),
+        ``multiplicity``, and with exact roots ``match_freq``, ``match_decrement``, ``freq_error``,
+        ``decrement_error``, ``artefact``.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> lam = -1.0 + 2j * np.pi * 10.0
+        >>> df = modes([lam, np.conj(lam), -3.0], 50.0).to_pandas()
+        >>> df[["freq", "decrement"]].round(3).values.tolist()
+        [[0.0, inf], [10.0, 0.1]]
+        """
+
+        pd = require("pandas", "pandas", "ModeTable.to_pandas")
+        rows = []
+        for mo in self:
+            row = {"freq": mo.freq, "decrement": mo.decrement, "re": mo.eigenvalue.real,
+                   "im": mo.eigenvalue.imag, "multiplicity": mo.multiplicity}
+            if self.exact is not None:
+                matched = mo.match is not None
+                row.update(match_freq=mo.match_freq if matched else np.nan,
+                           match_decrement=mo.match_decrement if matched else np.nan,
+                           freq_error=mo.freq_error if matched else np.nan,
+                           decrement_error=mo.decrement_error if matched else np.nan,
+                           artefact=mo.artefact)
+            rows.append(row)
+        df = pd.DataFrame(rows)
+        df.attrs["units"] = {"freq": "Hz", "re": "1/s", "im": "1/s", "decrement": "1"}
+        df.attrs["f_max"] = self.f_max
+        return df
+
+    def __str__(self):
+        """One row per mode; with exact roots: the match, the errors and a status — "reproduced"
+        (|Δf| ≤ 1 %, |Δδ| ≤ max(0.05, 3 %)), "matched, inaccurate", "ARTEFACT" (no exact root within
+        the matching distance) or "outside the exact window"."""
+        checked = self.exact is not None
+        head = f"  {'f, Hz':>9} {'δ':>9} {'Re λ':>11} {'Im λ':>11}"
+        if checked:
+            head += f"  {'exact f':>9} {'exact δ':>9} {'Δf %':>7} {'Δδ':>8}  status"
+        lines = [head]
+        for mo in self:
+            ln = (f"  {mo.freq:>9.3f} {mo.decrement:>9.4f} {mo.eigenvalue.real:>11.4f} "
+                  f"{mo.eigenvalue.imag:>11.4f}")
+            if checked:
+                if mo.match is not None:
+                    de = mo.decrement_error
+                    ok = (mo.match_freq == mo.freq == 0) or (
+                        mo.match_freq > 0 and abs(mo.freq_error) <= FREQ_TOL
+                        and abs(de) <= max(DECREMENT_TOL, DECREMENT_RTOL * abs(mo.match_decrement)))
+                    ln += (f"  {mo.match_freq:>9.3f} {mo.match_decrement:>9.4f} "
+                           f"{100 * mo.freq_error:>7.2f} {(f'{de:.4f}' if np.isfinite(de) else '—'):>8}  "
+                           + ("reproduced" if ok else "matched, inaccurate"))
+                elif mo.artefact:
+                    ln += (f"  {'—':>9} {'—':>9} {'':>7} {'':>8}  "
+                           f"ARTEFACT (no exact root within {self.match_tol:.0%})")
+                else:
+                    ln += f"  {'—':>9} {'—':>9} {'':>7} {'':>8}  outside the exact window"
+            if mo.multiplicity > 1:
+                ln += f"  (×{mo.multiplicity})"
+            lines.append(ln)
+        if checked and self.missed:
+            lines.append("  exact roots without a match: " + ", ".join(
+                f"{mo.freq:.3f} Hz δ {mo.decrement:.4g}" for mo in self.missed))
+        return "\n".join(lines)
+
+
+def modes(lin_or_eigs, f_max: float = 50.0, *, oscillatory: bool = False, exact=None,
+          match_tol: float = MATCH_TOL, re_min: Optional[float] = None) -> ModeTable:
+    """The modes with 0 ≤ f ≤ f_max, sorted by frequency.
+
+    Oscillatory or real: a cluster of k ≥ 2 eigenvalues that lie within
+    ``|c|·CLUSTER_EPS^(1/k)`` of their mean c (and are isolated from the
+    others) is one defective eigenvalue split by rounding — the repeated
+    real poles of a chain approximant come out of LAPACK with imaginary
+    parts of order ε^(1/k)·|c| — and is reported once, as its mean, with
+    ``multiplicity`` k; a real mean makes it a real mode (f = 0).
+
+    Parameters
+    ----------
+    lin_or_eigs : LinearModel or array_like of complex
+        A linear model (its eigenvalues are used) or eigenvalues.
+    f_max : float
+        Upper frequency in Hz.
+    oscillatory : bool
+        Leave out real roots (f = 0).
+    exact : array_like of complex, optional
+        The exact roots (e.g. :func:`lpre_sym.exact_spectrum`). Each mode
+        then gets ``.match``: modes and exact roots (upper half-plane) are
+        paired one-to-one, nearest pairs first, when the relative distance
+        ``|λ − μ| / |μ|`` is at most ``match_tol``; a mode without a pair
+        is an ``.artefact``. Exact roots in 0..f_max that no mode
+        reproduces are in ``.missed``. Give the exact roots of a slightly
+        larger band than ``f_max`` so that modes at the band edge find
+        theirs.
+    match_tol : float
+        The matching distance, relative to |μ| (default :data:`MATCH_TOL`).
+    re_min : float, optional
+        The left edge of the window the exact roots were searched in: modes
+        with Re λ < re_min are not checked (``artefact`` None).
+
+    Returns
+    -------
+    ModeTable
+        A list of :class:`Mode`; ``str()`` of it is a table.
+
+    Examples
+    --------
+    >>> [m.freq for m in modes([-1 + 2j * np.pi * 10, -1 - 2j * np.pi * 10, -3.0], 50)]
+    [0.0, 10.0]
+    >>> ms = modes([-1 + 2j * np.pi * 10, -40 + 2j * np.pi * 20], 50, exact=[-1.05 + 2j * np.pi * 10.01])
+    >>> [(round(m.freq, 2), m.artefact) for m in ms]
+    [(10.0, False), (20.0, True)]
+    >>> round(100 * ms[0].freq_error, 3), round(ms[0].decrement_error, 4)
+    (-0.1, -0.0049)
+    """
+    if hasattr(lin_or_eigs, "eigenvalues"):
+        eigs = lin_or_eigs.eigenvalues()
+    else:
+        try:
+            eigs = np.asarray(lin_or_eigs, dtype=complex).ravel()
+        except (TypeError, ValueError):
+            raise SpecError(f"modes: `lin_or_eigs` must be a LinearModel or an array of eigenvalues; got "
+                            f"{_shown(lin_or_eigs)}") from None
+    if _as_real(f_max) is None or not np.isfinite(f_max) or f_max < 0:
+        raise SpecError(f"modes: `f_max` must be a non-negative finite frequency in Hz, got {_shown(f_max)}")
+    if not np.all(np.isfinite(eigs)):
+        raise SpecError(f"modes: an eigenvalue is not finite ({eigs[~np.isfinite(eigs)][0]}); "
+                        "check the linear model's matrices")
+    if not (isinstance(match_tol, (int, float, np.floating)) and np.isfinite(match_tol) and match_tol > 0):
+        raise SpecError(f"modes: `match_tol` must be a positive relative distance, got {match_tol!r}")
+    re_min = check_real(re_min, "re_min", "modes", allow_none=True)
+    scale = max(1.0, float(np.max(np.abs(eigs)))) if eigs.size else 1.0
+    vals, mult = _merge_defective(_upper(eigs, scale))
+    out = []
+    for lam, k in zip(vals, mult):
+        lam = complex(lam)
+        if lam.imag < 0:
+            continue
+        f = lam.imag / (2 * np.pi)
+        if f > f_max:
+            continue
+        if f == 0:
+            if oscillatory:
+                continue
+            dec = np.inf if lam.real < 0 else (-np.inf if lam.real > 0 else 0.0)
+        else:
+            dec = -lam.real / f
+        out.append(Mode(lam, float(f), float(dec), multiplicity=int(k)))
+    missed = []
+    ex = None
+    if exact is not None:
+        ex = np.asarray(exact, dtype=complex).ravel()
+        if not np.all(np.isfinite(ex)):
+            raise SpecError("modes: an exact root given in `exact` is not finite")
+        exs = max(1.0, float(np.max(np.abs(ex)))) if ex.size else 1.0
+        ref = _upper(ex, exs)
+        ref = np.unique(np.where(ref.imag < 0, ref.conj(), ref))
+        out, used = _match(out, ref, match_tol, re_min)
+        for j, mu in enumerate(ref):
+            fm = mu.imag / (2 * np.pi)
+            if j in used or fm > f_max or (oscillatory and fm == 0):
+                continue
+            dec = -mu.real / fm if fm > 0 else (np.inf if mu.real < 0 else -np.inf)
+            missed.append(Mode(complex(mu), float(fm), float(dec)))
+    out.sort(key=lambda mo: (mo.freq, mo.eigenvalue.real))
+    missed.sort(key=lambda mo: (mo.freq, mo.eigenvalue.real))
+    return ModeTable(out, f_max=f_max, exact=ex, missed=missed, match_tol=match_tol, re_min=re_min)
+
+
+def _match(ms: List[Mode], ref: np.ndarray, tol: float, re_min):
+    """Pair modes with exact roots one-to-one, nearest first, within the relative distance tol."""
+    lam = np.array([mo.eigenvalue for mo in ms], dtype=complex)
+    checked = np.ones(len(ms), dtype=bool) if re_min is None else lam.real >= re_min
+    pair = {}
+    used = set()
+    if len(ms) and ref.size:
+        d = np.abs(lam[:, None] - ref[None, :]) / np.maximum(np.abs(ref[None, :]), 1e-300)
+        order = np.argsort(d, axis=None)
+        for flat in order:
+            i, j = divmod(int(flat), ref.size)
+            if d[i, j] > tol:
+                break
+            if i in pair or j in used:
+                continue
+            pair[i] = j
+            used.add(j)
+    out = []
+    for i, mo in enumerate(ms):
+        if i in pair:
+            out.append(Mode(mo.eigenvalue, mo.freq, mo.decrement, complex(ref[pair[i]]), False, mo.multiplicity))
+        else:
+            out.append(Mode(mo.eigenvalue, mo.freq, mo.decrement, None,
+                            True if checked[i] else None, mo.multiplicity))
+    return out, used
+

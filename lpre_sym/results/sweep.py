@@ -1,0 +1,590 @@
+"""A stability map: :class:`SweepResult`, per point the steady state, the eigenvalues and their summary.
+
+Saved and loaded as npz, csv or json (:meth:`SweepResult.save`,
+:meth:`SweepResult.load`), converted to xarray, drawn by
+:func:`lpre_sym.plots.plot_sweep`; with the model still attached it refines
+the stability boundary between grid points (:meth:`SweepResult.boundary`).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from ..core.io import atomic_write
+from ..core.modal import band_metrics
+from ..core.newton import NEWTON_FAILED, NONFINITE_START, NOT_CONVERGED, OK
+from ..errors import ModelError, OutputExistsError, SpecError, require, suggest
+from ..plots.figure import savefig_atomic
+from ..plots.sweep import plot_sweep
+from .modes import modes
+
+__all__ = ["SweepResult", "REASONS"]
+
+# failure codes of a point (SweepResult.status): the core Newton's, then the linearisation's
+_OK, _NONFINITE_START, _NEWTON_FAILED, _NOT_CONVERGED = OK, NONFINITE_START, NEWTON_FAILED, NOT_CONVERGED
+
+
+_SINGULAR_GZ, _NONFINITE_JAC, _EXACT_FAILED, _EXECUTOR_FAILED = 4, 5, 6, 7
+
+
+_REASONS = {
+    _OK: "ok",
+    _NONFINITE_START: "the equations are not finite at the start values",
+    _NEWTON_FAILED: "the Newton step or line search failed (singular Jacobian or non-finite residual)",
+    _NOT_CONVERGED: "Newton did not reach the residual tolerance",
+    _SINGULAR_GZ: "the algebraic Jacobian dg/dz is singular at the steady state (not index 1 there)",
+    _NONFINITE_JAC: "the Jacobian is not finite at the steady state",
+    _EXACT_FAILED: "the exact spectrum could not be computed",
+    _EXECUTOR_FAILED: "the executor failed on this point's chunk (a worker died or the task was lost)",
+}
+
+
+_band_metrics = band_metrics  # the core's: the smallest decrement over the modes in the band, per row
+
+
+@dataclass
+class SweepResult:
+    """A stability map: per point, the steady state, the eigenvalues and their summary.
+
+    Attributes
+    ----------
+    names : list of str
+        The swept parameters (or inputs), in column order.
+    points : numpy.ndarray
+        (npoints, nparams) values. For a grid, every combination, the first
+        key varying slowest (``points.reshape(*shape, nparams)`` is the grid).
+    eigenvalues : numpy.ndarray
+        (npoints, nstates) complex, each row sorted by descending real part
+        (then descending imaginary part); NaN rows at failed points. With
+        ``exact=True`` and no ``approx``, the exact roots (upper half-plane,
+        in the window) padded with NaN.
+    stable : numpy.ndarray
+        (npoints,) bool: converged and every eigenvalue with Re λ < 0; with
+        ``exact=True`` the certified verdict of :func:`lpre_sym.stability`
+        per point (no root of the exact system in the whole half-plane
+        Re λ ≥ 0, not only in the window).
+    converged : numpy.ndarray
+        (npoints,) bool: the steady state, linearisation (and exact spectrum)
+        succeeded there.
+    status : numpy.ndarray
+        (npoints,) int failure code, 0 where converged (:meth:`reason`).
+    rightmost : numpy.ndarray
+        The largest real part per point (s⁻¹).
+    margin : numpy.ndarray
+        The decrement δ = −Re λ / f of the least-damped mode within
+        0 ≤ f ≤ f_max per point (−inf for a growing real root, +inf when the
+        band holds only decaying real roots, NaN if it holds no root).
+    least_damped : numpy.ndarray
+        That mode's eigenvalue per point (complex, NaN where none).
+    steady : numpy.ndarray
+        (npoints, nx + nz) steady states, columns ``steady_names``.
+    residual, iterations : numpy.ndarray
+        Final scaled residual and Newton iterations per point.
+    exact_eigenvalues : numpy.ndarray or None
+        With ``exact=True``: (npoints, kmax) complex exact roots per point,
+        padded with NaN (:meth:`exact_roots` gives row i without padding).
+    axes : dict or None
+        For a grid: the values of each axis, by name.
+    notes : list of str
+        What the run should tell the caller (chunks an executor lost).
+    """
+
+    names: List[str]
+    points: np.ndarray
+    eigenvalues: np.ndarray
+    converged: np.ndarray
+    status: np.ndarray
+    steady: np.ndarray
+    steady_names: List[str]
+    states: List[str]
+    residual: np.ndarray
+    iterations: np.ndarray
+    f_max: float
+    approx: Any = None
+    axes: Optional[Dict[str, np.ndarray]] = None
+    exact_eigenvalues: Optional[np.ndarray] = None
+    model_name: str = ""
+    _evaluator: Any = field(default=None, repr=False, compare=False)
+    units: Dict[str, Optional[str]] = field(default_factory=dict)
+    exact_stable: Optional[np.ndarray] = None
+    notes: List[str] = field(default_factory=list)
+
+    def __post_init__(self):
+        ev = self.eigenvalues
+        with np.errstate(invalid="ignore"):
+            re = np.where(np.isfinite(ev), ev.real, -np.inf)
+            self.rightmost = np.where(self.converged, re.max(axis=1, initial=-np.inf), np.nan)
+            if ev.shape[1] == 0:
+                self.rightmost = np.where(self.converged, -np.inf, np.nan)
+        self.stable = self.converged & (np.nan_to_num(self.rightmost, nan=np.inf) < 0)
+        if self.exact_stable is not None:
+            # exact=True: the certified verdict on the whole half-plane (lpre_sym.stability), not the window
+            self.stable = self.converged & np.asarray(self.exact_stable, dtype=bool)
+        self.margin, self.least_damped = _band_metrics(ev, self.f_max)
+        self.margin = np.where(self.converged, self.margin, np.nan)
+
+    def __getstate__(self):
+        # the boundary refiner holds the model (CasADi SX does not pickle): a pickled result drops it
+        return {k: v for k, v in self.__dict__.items() if k != "_evaluator"}
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._evaluator = None
+
+    # -- views ------------------------------------------------------------------
+    @property
+    def npoints(self) -> int:
+        return self.points.shape[0]
+
+    @property
+    def shape(self) -> Optional[Tuple[int, ...]]:
+        """The grid's shape (len of each axis, in key order), or None for points=."""
+        return None if self.axes is None else tuple(len(v) for v in self.axes.values())
+
+    def __len__(self):
+        return self.npoints
+
+    def reason(self, i: int) -> str:
+        """Why point ``i`` failed ('ok' if it did not)."""
+        return _REASONS[int(self.status[i])]
+
+    def point(self, i: int) -> Dict[str, float]:
+        """Point ``i`` as {name: value}."""
+        return {n: float(v) for n, v in zip(self.names, self.points[i])}
+
+    def modes(self, i: int, f_max: Optional[float] = None):
+        """The modes of point ``i`` with 0 ≤ f ≤ f_max (default: the sweep's f_max): a
+        :class:`lpre_sym.ModeTable` sorted by frequency. With ``exact=True`` the modes of
+        the approximated model are checked against the point's exact roots: each has ``.match``
+        and ``.artefact``, and the table lists the exact roots it misses."""
+        ev = self.eigenvalues[i]
+        fm = self.f_max if f_max is None else f_max
+        if self.exact_eigenvalues is None:
+            return modes(ev[np.isfinite(ev)], fm)
+        return modes(ev[np.isfinite(ev)], fm, exact=self.exact_roots(i), re_min=-10.0 * self.f_max)
+
+    @property
+    def artefacts(self) -> np.ndarray:
+        """With ``exact=True``: per point, the number of the approximated model's oscillatory modes in
+        0..f_max that no exact root reproduces (artefacts of the approximation); −1 where the point
+        did not converge. None without exact roots."""
+        if self.exact_eigenvalues is None:
+            return None
+        out = np.full(self.npoints, -1, dtype=int)
+        for i in np.flatnonzero(self.converged):
+            out[i] = sum(1 for mo in self.modes(int(i)) if mo.artefact and mo.freq > 0)
+        return out
+
+    def exact_roots(self, i: int) -> np.ndarray:
+        """The exact roots of point ``i`` (``exact=True`` only), without padding."""
+        if self.exact_eigenvalues is None:
+            raise SpecError("this sweep was run without exact=True; rerun with exact=True for exact roots")
+        ev = self.exact_eigenvalues[i]
+        return ev[np.isfinite(ev)]
+
+    def grid(self, values) -> np.ndarray:
+        """Per-point ``values`` reshaped to the grid (axes in key order)."""
+        if self.axes is None:
+            raise SpecError("this sweep was run on points=, not a grid; it has no grid shape")
+        values = np.asarray(values)
+        return values.reshape(self.shape + values.shape[1:])
+
+    # -- the stability boundary --------------------------------------------------------
+    def _plane(self, param_x, param_y):
+        if self.axes is None:
+            raise ModelError("boundary: needs a sweep over a grid of two parameters, not points=")
+        for p in (param_x, param_y):
+            if p not in self.axes:
+                raise ModelError(f"boundary: {p!r} is not an axis of this sweep (axes: "
+                                 f"{', '.join(self.axes)})" + suggest(p, self.axes))
+        if param_x == param_y:
+            raise ModelError("boundary: param_x and param_y must differ")
+        others = [n for n in self.axes if n not in (param_x, param_y) and len(self.axes[n]) > 1]
+        if others:
+            raise ModelError(f"boundary: the grid also varies {', '.join(map(repr, others))}; sweep two "
+                             "parameters (the others fixed) for a boundary in their plane")
+        names = list(self.axes)
+        ix, iy = names.index(param_x), names.index(param_y)
+        shape = self.shape
+        idx = np.arange(self.npoints).reshape(shape)
+        sel = [slice(None) if k in (ix, iy) else 0 for k in range(len(shape))]
+        idx = idx[tuple(sel)]
+        if ix > iy:
+            idx = idx.T
+        return idx, ix, iy  # idx[i, j]: point with axes[param_x][i], axes[param_y][j]
+
+    def boundary(self, param_x: str, param_y: str, *, xtol: float = 1e-9, max_bisect: int = 60) -> np.ndarray:
+        """The points where the rightmost root crosses the imaginary axis, in the (x, y) plane.
+
+        For every pair of grid neighbours (along either axis) whose stability
+        differs, the segment between them is bisected: each step is a steady
+        state and the eigenvalues at the midpoint, all segments at once. The
+        bracket shrinks to ``xtol`` times the segment's length.
+
+        Parameters
+        ----------
+        param_x, param_y : str
+            Two axes of the grid (the others must have one value).
+        xtol : float, keyword-only
+            Relative size of the final bracket.
+        max_bisect : int, keyword-only
+            Bisection steps at most.
+
+        Returns
+        -------
+        numpy.ndarray
+            (M, 2) crossing points (x, y), one per grid edge that changes
+            stability (edges along x first, then along y; each in grid order).
+            Edges whose midpoint steady state fails are left out.
+
+        Examples
+        --------
+        >>> import lpre_sym as ls
+        >>> m = ls.Model("m"); a = m.parameter("a", -1.0); b = m.parameter("b", 0.0)
+        >>> x = m.state("x"); m.ode(x, a * x + b)
+        >>> sw = ls.sweep(m, {"a": [-1.0, 0.5], "b": [0.0, 1.0]})
+        >>> bd = sw.boundary("a", "b")       # a = 0 crosses, at b = 0 and b = 1
+        >>> np.allclose(bd, [[0.0, 0.0], [0.0, 1.0]], atol=1e-8)
+        True
+        """
+        idx, ix, iy = self._plane(param_x, param_y)
+        if self._evaluator is None:
+            raise SpecError("this result has no model attached (loaded from a file?); rerun sweep() to refine")
+        st, cv = self.stable, self.converged
+        pairs = []
+        for axis in (0, 1):
+            a = idx[:-1, :] if axis == 0 else idx[:, :-1]
+            b = idx[1:, :] if axis == 0 else idx[:, 1:]
+            a, b = a.ravel(), b.ravel()
+            ch = cv[a] & cv[b] & (st[a] != st[b])
+            pairs.extend(zip(a[ch], b[ch]))
+        cx, cy = self.names.index(param_x), self.names.index(param_y)
+        if not pairs:
+            return np.zeros((0, 2))
+        ia = np.array([p[0] for p in pairs])
+        ib = np.array([p[1] for p in pairs])
+        lo = self.points[ia].copy()  # the stable end
+        hi = self.points[ib].copy()
+        swap = ~st[ia]
+        lo[swap], hi[swap] = self.points[ib[swap]], self.points[ia[swap]]
+        W_lo = np.where(swap[:, None], self.steady[ib], self.steady[ia])
+        W_hi = np.where(swap[:, None], self.steady[ia], self.steady[ib])
+        alive = np.ones(len(pairs), dtype=bool)
+        length0 = np.linalg.norm(hi - lo, axis=1)
+        for _ in range(max_bisect):
+            length = np.linalg.norm(hi - lo, axis=1)
+            todo = np.flatnonzero(alive & (length > xtol * length0))
+            if todo.size == 0:
+                break
+            mid = 0.5 * (lo[todo] + hi[todo])
+            stable_mid, conv_mid, W_mid = self._evaluator(mid, W_lo[todo])
+            alive[todo[~conv_mid]] = False
+            s_ = todo[conv_mid & stable_mid]
+            u_ = todo[conv_mid & ~stable_mid]
+            lo[s_], W_lo[s_] = mid[conv_mid & stable_mid], W_mid[conv_mid & stable_mid]
+            hi[u_], W_hi[u_] = mid[conv_mid & ~stable_mid], W_mid[conv_mid & ~stable_mid]
+        out = 0.5 * (lo + hi)[alive]
+        return out[:, [cx, cy]]
+
+    # -- figures and files ------------------------------------------------------------
+    def plot(self, ax=None, *, param_x: Optional[str] = None, param_y: Optional[str] = None, boundary: bool = True,
+             levels: Optional[Sequence[float]] = None, path=None, overwrite: bool = False):
+        """The map as a figure: stable / unstable regions, decrement contours, the boundary.
+
+        See :func:`lpre_sym.plots.plot_sweep` (which draws it); ``path`` also
+        writes the figure there (atomically, replacing a file only with
+        ``overwrite=True``).
+
+        Returns
+        -------
+        matplotlib.axes.Axes
+        """
+        ax = plot_sweep(self, ax=ax, param_x=param_x, param_y=param_y, boundary=boundary, levels=levels)
+        if path is not None:
+            savefig_atomic(ax.figure, path, overwrite=overwrite)
+        return ax
+
+    def as_dict(self) -> Dict[str, Any]:
+        """Plain arrays by name (what :meth:`save` writes)."""
+        d = dict(names=np.array(self.names), points=self.points, eigenvalues=self.eigenvalues,
+                 stable=self.stable, converged=self.converged, status=self.status, rightmost=self.rightmost,
+                 margin=self.margin, least_damped=self.least_damped, steady=self.steady,
+                 steady_names=np.array(self.steady_names), states=np.array(self.states),
+                 residual=self.residual, iterations=self.iterations, f_max=np.array(self.f_max))
+        if self.axes is not None:
+            for n, v in self.axes.items():
+                d[f"axis:{n}"] = v
+        if self.exact_eigenvalues is not None:
+            d["exact_eigenvalues"] = self.exact_eigenvalues
+        d["model_name"] = np.array(self.model_name)
+        d["approx"] = np.array(json.dumps(self.approx, default=str))
+        d["units"] = np.array(json.dumps(self.units))
+        return d
+
+    def save(self, path, *, format: Optional[str] = None, overwrite: bool = False) -> str:
+        """Write the map to ``.npz``, ``.csv`` or ``.json`` (by suffix), atomically.
+
+        CSV: one row per point — the swept values, converged, stable,
+        rightmost, margin, then ``re_k``/``im_k`` of each eigenvalue. JSON: the
+        arrays of :meth:`as_dict` as lists, complex numbers as [re, im], NaN
+        and inf as null and "inf"/"-inf". An existing file is kept unless
+        ``overwrite=True`` (then it is replaced atomically).
+
+        Returns
+        -------
+        str
+            The path written.
+
+        Raises
+        ------
+        OutputExistsError
+            ``path`` exists and ``overwrite`` is false (also a ``FileExistsError``).
+
+        Examples
+        --------
+        >>> sw.save("map.npz")   # doctest: +SKIP
+        """
+        path = str(path)
+        fmt = (format or Path(path).suffix.lstrip(".")).lower()
+        if not overwrite and os.path.lexists(path):   # before the work of formatting
+            raise OutputExistsError(f"SweepResult.save: {path!r} exists; pass overwrite=True to replace it, "
+                                    "or choose another path")
+        if fmt == "npz":
+            d = self.as_dict()
+            _atomic_write(path, lambda f: np.savez(f, **d), binary=True, overwrite=overwrite)
+        elif fmt == "csv":
+            buf = io.StringIO()
+            w = csv.writer(buf)
+            ncol = self.eigenvalues.shape[1]
+            w.writerow(list(self.names) + ["converged", "stable", "rightmost", "margin"]
+                       + [f"{p}_{k + 1}" for k in range(ncol) for p in ("re", "im")])
+            for i in range(self.npoints):
+                ev = self.eigenvalues[i]
+                w.writerow([repr(float(v)) for v in self.points[i]]
+                           + [int(self.converged[i]), int(self.stable[i]), repr(float(self.rightmost[i])),
+                              repr(float(self.margin[i]))]
+                           + [repr(float(x)) for e in ev for x in (e.real, e.imag)])
+            _atomic_write(path, lambda f: f.write(buf.getvalue()), binary=False, overwrite=overwrite)
+        elif fmt == "json":
+            text = json.dumps({k: _jsonable(v) for k, v in self.as_dict().items()}, allow_nan=False)
+            _atomic_write(path, lambda f: f.write(text), binary=False, overwrite=overwrite)
+        else:
+            raise SpecError(f"cannot save a sweep as {fmt!r} ({path!r}): use a path ending in .npz, .csv or .json "
+                            "(or format='npz' | 'csv' | 'json')")
+        return path
+
+    def __repr__(self):
+        return (f"<SweepResult {self.model_name!r}: {self.npoints} points over {', '.join(self.names)}; "
+                f"{int(self.stable.sum())} stable, {int((~self.converged).sum())} failed>")
+
+    # -- labelled arrays, files, notebooks ------------------------------------------------
+    def to_xarray(self):
+        """The map as an :class:`xarray.Dataset`, one coordinate per swept parameter.
+
+        For a grid the dimensions are the swept names (the grid's axes, in key
+        order) and every per-point quantity is reshaped onto them; for
+        ``points=`` the dimension is ``point`` and each swept name is a
+        coordinate along it. Data variables: ``stable``, ``converged``,
+        ``status``, ``rightmost``, ``margin``, ``least_damped``, ``residual``,
+        ``iterations``, ``eigenvalues`` (with a ``mode`` dimension), ``steady``
+        (with a ``variable`` dimension named by :attr:`steady_names`) and, with
+        ``exact=True``, ``exact_eigenvalues`` (dimension ``exact_mode``).
+        Units of the swept parameters are in each coordinate's ``attrs``.
+
+        Raises
+        ------
+        MissingDependencyError
+            xarray is not installed (``pip install 'lpre_sym[xarray]'``).
+
+        Examples
+        --------
+        >>> import lpre_sym as ls
+        >>> m = ls.Model("m"); a = m.parameter("a", -1.0, unit="1/s"); b = m.parameter("b", 0.0)
+        >>> x = m.state("x"); m.ode(x, a * x + b)
+        >>> ds = ls.sweep(m, {"a": [-1.0, 0.5], "b": [0.0, 1.0, 2.0]}).to_xarray()
+        >>> dict(ds.sizes), ds["a"].attrs["units"]
+        ({'a': 2, 'b': 3, 'mode': 1, 'variable': 1}, '1/s')
+        >>> ds["stable"].sel(a=-1.0).values.tolist()
+        [True, True, True]
+        """
+
+        xr = require("xarray", "xarray", "SweepResult.to_xarray()")
+        if self.axes is not None:
+            dims = list(self.axes)
+            coords = {n: (n, np.asarray(self.axes[n], dtype=float)) for n in dims}
+
+            def shaped(v):
+                return self.grid(v)
+        else:
+            dims = ["point"]
+            coords = {"point": ("point", np.arange(self.npoints))}
+            coords.update({n: ("point", self.points[:, j]) for j, n in enumerate(self.names)})
+
+            def shaped(v):
+                return np.asarray(v)
+        data = {k: (dims, shaped(getattr(self, k))) for k in
+                ("stable", "converged", "status", "rightmost", "margin", "least_damped", "residual", "iterations")}
+        data["eigenvalues"] = (dims + ["mode"], shaped(self.eigenvalues))
+        data["steady"] = (dims + ["variable"], shaped(self.steady))
+        coords["mode"] = ("mode", np.arange(self.eigenvalues.shape[1]))
+        coords["variable"] = ("variable", np.array(self.steady_names, dtype=str))
+        if self.exact_eigenvalues is not None:
+            data["exact_eigenvalues"] = (dims + ["exact_mode"], shaped(self.exact_eigenvalues))
+        ds = xr.Dataset(data, coords=coords,
+                        attrs={"model": self.model_name, "f_max_hz": self.f_max,
+                               "approx": json.dumps(self.approx, default=str)})
+        for n in self.names:
+            if self.units.get(n):
+                ds[n].attrs["units"] = self.units[n]
+        ds["rightmost"].attrs["units"] = "1/s"
+        ds["margin"].attrs["long_name"] = "decrement of the least-damped mode in the band"
+        ds["status"].attrs["meaning"] = "; ".join(f"{k}: {v}" for k, v in _REASONS.items())
+        return ds
+
+    @classmethod
+    def load(cls, path) -> "SweepResult":
+        """Read a map written by :meth:`save` (``.npz`` or ``.json``).
+
+        The loaded result has every array :meth:`save` wrote (the derived
+        ``stable``, ``margin`` … are recomputed from them and equal the saved
+        ones) but no model attached, so :meth:`boundary` needs a new
+        :func:`sweep`. A ``.csv`` holds only the summary columns and cannot be
+        loaded back.
+
+        Raises
+        ------
+        SpecError
+            An unknown suffix, a CSV file, or a file that is not a saved sweep.
+
+        Examples
+        --------
+        >>> import os, tempfile
+        >>> import lpre_sym as ls
+        >>> m = ls.Model("m"); a = m.parameter("a", -1.0); x = m.state("x"); m.ode(x, a * x)
+        >>> sw = ls.sweep(m, {"a": [-1.0, 0.5]})
+        >>> path = sw.save(os.path.join(tempfile.mkdtemp(), "map.json"))
+        >>> SweepResult.load(path).stable.tolist()
+        [True, False]
+        """
+        path = os.fspath(path)
+        fmt = Path(path).suffix.lstrip(".").lower()
+        if fmt == "csv":
+            raise SpecError(f"{path!r}: a CSV sweep holds only the summary columns and cannot be loaded back; "
+                            "save as .npz or .json to load it again")
+        if fmt not in ("npz", "json"):
+            raise SpecError(f"cannot load a sweep from {path!r}: use a .npz or .json file written by save()")
+        try:
+            if fmt == "npz":
+                with np.load(path, allow_pickle=False) as f:
+                    d = {k: f[k] for k in f.files}
+            else:
+                with open(path) as fh:
+                    d = json.load(fh)
+        except (OSError, ValueError) as exc:
+            if isinstance(exc, FileNotFoundError):
+                raise
+            raise SpecError(f"{path!r} is not a saved sweep ({type(exc).__name__}: {exc})") from None
+        need = ("names", "points", "eigenvalues", "converged", "status", "steady", "steady_names", "states",
+                "residual", "iterations", "f_max")
+        missing = [k for k in need if k not in d]
+        if missing:
+            raise SpecError(f"{path!r} is not a saved sweep: it lacks {', '.join(missing)}")
+        names = [str(v) for v in np.atleast_1d(np.asarray(d["names"]))] if len(d["names"]) else []
+        N = int(np.asarray(d["converged"]).shape[0])
+
+        def real(k, dtype=float):
+            return np.array(d[k], dtype=dtype) if fmt == "npz" else np.array(_unjson(d[k]), dtype=dtype)
+
+        def cplx(k, ndim):
+            if fmt == "npz":
+                return np.array(d[k], dtype=complex)
+            a = np.array(_unjson(d[k]), dtype=float)
+            if a.ndim == ndim:  # no columns at all
+                return np.zeros(a.shape, dtype=complex)
+            return a[..., 0] + 1j * a[..., 1]
+
+        def text(k, default=""):
+            if k not in d:
+                return default
+            v = d[k]
+            return str(v.item() if hasattr(v, "item") else v)
+
+        def names_of(k):
+            v = d[k]
+            return [str(x) for x in (v.tolist() if hasattr(v, "tolist") else v)]
+
+        points = real("points").reshape(N, len(names))
+        eig = cplx("eigenvalues", 2).reshape(N, -1)
+        steady = real("steady").reshape(N, len(names_of("steady_names")))
+        axes = None
+        if all(f"axis:{n}" in d for n in names) and names:
+            axes = {n: np.atleast_1d(real(f"axis:{n}")) for n in names}
+        exact = cplx("exact_eigenvalues", 2).reshape(N, -1) if "exact_eigenvalues" in d else None
+        approx = json.loads(text("approx", "null"))
+        units = json.loads(text("units", "{}"))
+        return cls(names=names, points=points, eigenvalues=eig, converged=real("converged", bool).reshape(N),
+                   status=real("status", int).reshape(N), steady=steady, steady_names=names_of("steady_names"),
+                   states=names_of("states"), residual=real("residual").reshape(N),
+                   iterations=real("iterations", int).reshape(N), f_max=float(real("f_max")), approx=approx,
+                   axes=axes, exact_eigenvalues=exact, model_name=text("model_name"), units=units)
+
+    def _repr_html_(self) -> str:
+        import html
+
+        rows = []
+        for j, n in enumerate(self.names):
+            col = self.points[:, j]
+            u = self.units.get(n) or ""
+            rows.append(f"<tr><td>{html.escape(n)}</td><td>{html.escape(u)}</td><td>{col.min():.6g}</td>"
+                        f"<td>{col.max():.6g}</td><td>{len(np.unique(col))}</td></tr>")
+        shape = "points" if self.axes is None else "grid " + " × ".join(str(k) for k in self.shape)
+        return (f"<div><b>SweepResult</b> {html.escape(self.model_name)}: {self.npoints} points ({shape}), "
+                f"{int(self.stable.sum())} stable, {int((~self.stable & self.converged).sum())} unstable, "
+                f"{int((~self.converged).sum())} failed; band 0…{self.f_max:g} Hz, approximation "
+                f"{html.escape(str(self.approx))}<table><thead><tr><th>parameter</th><th>unit</th><th>min</th>"
+                f"<th>max</th><th>values</th></tr></thead><tbody>{''.join(rows)}</tbody></table></div>")
+
+
+def _jsonable(v):
+    a = np.asarray(v)
+
+    def num(x):
+        x = float(x)
+        if math.isnan(x):
+            return None
+        if math.isinf(x):
+            return "inf" if x > 0 else "-inf"
+        return x
+
+    if a.dtype.kind == "c":
+        return np.vectorize(lambda z: [num(z.real), num(z.imag)], otypes=[object])(a).tolist()
+    if a.dtype.kind in "fi":
+        return np.vectorize(num, otypes=[object])(a).tolist() if a.ndim else num(a)
+    if a.dtype.kind == "b":
+        return a.tolist()
+    return a.tolist()
+
+
+def _unjson(v):
+    """Undo :func:`_jsonable` for numbers: null -> nan, "inf"/"-inf" -> ±inf (nested lists)."""
+    if isinstance(v, list):
+        return [_unjson(x) for x in v]
+    if v is None:
+        return math.nan
+    if isinstance(v, str) and v in ("inf", "-inf"):
+        return math.inf if v == "inf" else -math.inf
+    return v
+
+
+_atomic_write = atomic_write
+
+REASONS = _REASONS
