@@ -3,7 +3,7 @@
 A 2-state nonlinear model with one delay (its tau a parameter), the delay as
 ``pade:4`` (6 states), on a 40 × 25 grid of (k, tau) = 1000 points:
 
-* ``sweep(m, grid, approx="pade:4")`` — steady states, linearisations and
+* ``sweep(m, grid, delays="pade:4")`` — steady states, linearisations and
   eigenvalues of all points (best of 3, after one warm-up call);
 * a plain Python loop over the same points with the public API
   (``approximate(m.with_parameters(...))`` → ``linearize`` → ``eigenvalues``),
@@ -64,8 +64,8 @@ def main(argv=None):
 
     m = build()
     grid = {"k": np.linspace(0.5, 8.0, 40), "tau": np.linspace(0.02, 0.3, 25)}
-    sweep(m, grid, approx="pade:4")  # warm-up: approximant coefficients, CasADi maps
-    t_sweep, sw = best(lambda: sweep(m, grid, approx="pade:4"))
+    sweep(m, grid, delays="pade:4")  # warm-up: approximant coefficients, CasADi maps
+    t_sweep, sw = best(lambda: sweep(m, grid, delays="pade:4"))
     n = sw.npoints
 
     idx = np.linspace(0, n - 1, min(args.loop_points, n)).astype(int)
@@ -86,7 +86,7 @@ def main(argv=None):
     mats = np.tile(A_loop, (int(np.ceil(n / len(idx))), 1, 1))[:n]
     np.linalg.eigvals(mats)
     t_floor, _ = best(lambda: np.linalg.eigvals(mats), repeat=5)
-    t_sweep = min(t_sweep, best(lambda: sweep(m, grid, approx="pade:4"))[0])  # interleaved: less noise
+    t_sweep = min(t_sweep, best(lambda: sweep(m, grid, delays="pade:4"))[0])  # interleaved: less noise
 
     print(f"model: 2 states + 1 delay as pade:4 = {sw.eigenvalues.shape[1]} states, {n} points, "
           f"{os.cpu_count()} cores")
@@ -108,8 +108,8 @@ def main(argv=None):
         u0 = eng.start[eng.inputs[0]]
         vname = "V_c" if "V_c" in p else next(iter(p))
         egrid = {eng.inputs[0]: u0 * np.linspace(0.8, 1.2, 20), vname: p[vname] * np.linspace(0.7, 1.3, 20)}
-        sweep(eng, egrid, approx="pade:4", on_error="mask")
-        t_eng, esw = best(lambda: sweep(eng, egrid, approx="pade:4", on_error="mask"), repeat=2)
+        sweep(eng, egrid, delays="pade:4", on_error="mask")
+        t_eng, esw = best(lambda: sweep(eng, egrid, delays="pade:4", on_error="mask"), repeat=2)
     except Exception as exc:  # noqa: BLE001
         print(f"LPRE engine: skipped ({type(exc).__name__}: {exc})")
         return

@@ -43,7 +43,7 @@ from .errors import (ArgumentTypeError, CodegenOverwriteError, CodegenWriteError
                      UnstableApproximantWarning, UsageError)
 from .model import Component, Delay, Model, System, bundled_models, load_model  # noqa: F401
 
-__version__ = "0.1.0"
+from .version import __version__  # noqa: F401
 
 #: public name -> the module (under lpre_sym) that defines it; loaded on first use
 _LAZY = {

@@ -48,6 +48,7 @@ import numpy as np
 
 from .errors import (CompilerError, ConvergenceError, LpreError, MissingDependencyError, ModelError, OutputExistsError,
                      SimulationError, SpectrumError, StepChoiceError, StepSizeWarning, UsageError)
+from .version import __version__
 
 EXIT_CODES = """exit codes:
   0    success
@@ -307,7 +308,7 @@ def cmd_modes(args):
         window = info["window"]
         label = "exact"
     else:
-        spec = args.approx or ("auto" if m.delays else None)
+        spec = args.delays or ("auto" if m.delays else None)
         mo = approximate(m, spec, f_max=f_max, phase_tol=args.phase_tol) if spec else m
         eigs = linearize(mo).eigenvalues()
         label = (", ".join(f"{k}: {v}" for k, v in mo.meta.get("approximation", {}).items())
@@ -508,9 +509,9 @@ def cmd_simulate(args):
         raise ModelError(f"{bad[0]!r} is not an input of model {m.name!r} (inputs: {', '.join(m.inputs) or 'none'})"
                          + _suggest(bad[0], m.inputs))
     mo = m
-    if args.approx and m.delays:
+    if args.delays and m.delays:
         from .analysis.auto import approximate
-        mo = approximate(m, args.approx)
+        mo = approximate(m, args.delays)
     v0 = {n: held.get(n, m.start[n]) for n in m.inputs}
     start = None
     if args.from_steady:
@@ -581,7 +582,7 @@ def cmd_regions(args):
         from .analysis.linear import linearize
         from .analysis.auto import approximate
         m = _load(args)
-        mo = approximate(m, args.approx or "auto") if m.delays else m
+        mo = approximate(m, args.delays or "auto") if m.delays else m
         eigs = linearize(mo).eigenvalues()
         adv = step_advice(eigs, method=meth.name, tol=args.tol, damping_tol=args.damping_tol)
         print(adv)
@@ -611,7 +612,7 @@ def cmd_codegen(args):
     m = _load(args)
     h = _finite_float(str(args.h), "--h", positive=True)
     # documented default for a model with delays: exact delays as ring buffers
-    files = codegen(m, args.out, method=args.method, h=h, delays=args.approx or ("exact" if m.delays else None),
+    files = codegen(m, args.out, method=args.method, h=h, delays=args.delays or ("exact" if m.delays else None),
                     delay_history=args.delay_history, tau_max=_tau_max(args))
     for k, v in files.items():
         print(f"{k:>8}: {v}")
@@ -635,7 +636,7 @@ def cmd_sweep(args):
             raise IsADirectoryError(f"--out {out!r} is a directory; give a file name")
         if os.path.lexists(out) and not args.force:
             raise OutputExistsError(f"{out!r} exists and this command did not write it; pass --force to replace it")
-    sw = sweep(m, grid, approx=args.approx or ("auto" if m.delays else None), f_max=args.f_max,
+    sw = sweep(m, grid, delays=args.delays or ("auto" if m.delays else None), f_max=args.f_max,
                on_error=args.on_error, max_points=max_points)
     if out is not None:
         if _suffix(out) in _FIGURES:
@@ -673,22 +674,35 @@ def _tau_max(args):
 
 
 def cmd_fmu(args):
-    from .export.fmu.build import fmu_cli
+    from .export.fmu.build import fmu
     m = _load(args)
     h = _finite_float(str(args.h), "--h", positive=True)
-    out = fmu_cli(m, args.out, kind=args.kind, approx=args.approx, method=args.method, h=h, force=args.force,
-                  delay_history=args.delay_history, tau_max=_tau_max(args))
+    out = fmu(m, args.out, kind=args.kind, delays=args.delays, method=args.method, h=h, overwrite=args.force,
+              delay_history=args.delay_history, tau_max=_tau_max(args))
     print(f"wrote {out}")
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="lpre-sym", description="Low-frequency dynamics of propulsion systems (lpre_sym).",
-                epilog=EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--debug", action="store_true", help="show tracebacks")
-    p.add_argument("--version", action="version", version="lpre_sym " + __import__("lpre_sym").__version__)
-    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+def _delays_option(q, help_text: str):
+    """``--delays SPEC``, the API's ``delays=`` (``--approx``, its earlier spelling, is the same option)."""
+    q.add_argument("--delays", "--approx", dest="delays", metavar="SPEC", help=help_text)
 
+
+def _model_args(q, param=True):
+    q.add_argument("model", help="model file (build(**params) -> Model) or bundled model name")
+    if param:
+        q.add_argument("--param", action="append", metavar="NAME=VALUE",
+                       help="build argument or parameter value, number or string (repeatable)")
+
+
+def _method_help(feature: Optional[str], lead: str) -> str:
+    """A --method help text listing the registry's methods (none are named by hand)."""
+    from .integrate.integrators import integrator_names
+
+    return f"{lead}: {', '.join(integrator_names(feature))}"
+
+
+def _add_approximants(sub):
     a = sub.add_parser("approximants", help="error table of the delay approximants (paper 1's comparison)")
     a.add_argument("--wt-max", type=str, help="(ωτ)max for one table")
     a.add_argument("--tau", action="append", help="a delay in s (repeatable); with --f-max")
@@ -700,36 +714,32 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--json", action="store_true")
     a.set_defaults(func=cmd_approximants)
 
-    def model_args(q, param=True):
-        q.add_argument("model", help="model file (build(**params) -> Model) or bundled model name")
-        if param:
-            q.add_argument("--param", action="append", metavar="NAME=VALUE",
-                           help="build argument or parameter value, number or string (repeatable)")
 
+def _add_modes(sub):
     mo = sub.add_parser("modes", help="modes (frequency, decrement) up to f_max")
-    model_args(mo)
+    _model_args(mo)
     g = mo.add_mutually_exclusive_group()
-    g.add_argument("--approx", help="approximant scheme (default: auto)")
+    g.add_argument("--delays", "--approx", dest="delays", metavar="SPEC", help="approximant scheme (default: auto)")
     g.add_argument("--exact", action="store_true", help="the exact spectrum of the delay system")
     mo.add_argument("--f-max", default=50.0, type=_num("--f-max", positive=True), help="Hz (default 50)")
     mo.add_argument("--phase-tol", type=_num("--phase-tol", positive=True), default=10.0,
-                    help="degrees, for --approx auto")
+                    help="degrees, for --delays auto")
     mo.add_argument("--re-min", type=_num("--re-min"), default=None,
                     help="left edge of the exact-spectrum window, 1/s, negative (default -10*f_max)")
     mo.add_argument("--real", action="store_true", help="list real roots too")
     mo.add_argument("--json", action="store_true")
     mo.set_defaults(func=cmd_modes)
 
+
+def _add_simulate(sub):
     si = sub.add_parser("simulate", help="a transient", formatter_class=argparse.RawDescriptionHelpFormatter,
                         description=_SIMULATE_STEP)
-    model_args(si)
+    _model_args(si)
     si.add_argument("--t-end", required=True, type=_num("--t-end", positive=True), help="s")
     si.add_argument("--h", type=_num("--h", positive=True),
                     help="step, s (default: from the step advice for fixed-step methods, see above)")
-    si.add_argument("--method", default="euler",
-                    help="euler, rk2, heun, rk4, merson, bs32, rk2-pc, the multistep ab2, ab3, ab4, implicit-euler, "
-                         "trapezoid, bdf2 (delay-free or --approx), merson-adaptive, bs32-adaptive, cvodes, idas")
-    si.add_argument("--approx", help="simulate the approximated model (default: exact delays)")
+    si.add_argument("--method", default="euler", help=_method_help(None, "the integration method (default euler)"))
+    _delays_option(si, "simulate the approximated model (default: exact delays)")
     si.add_argument("--input", action="append", metavar="NAME=VALUE", help="input held at VALUE (repeatable)")
     si.add_argument("--step", action="append", metavar="NAME=VALUE@T",
                     help="input NAME jumps to VALUE at time T, s (repeatable)")
@@ -742,40 +752,47 @@ def build_parser() -> argparse.ArgumentParser:
     si.add_argument("--json", action="store_true")
     si.set_defaults(func=cmd_simulate)
 
+
+def _add_regions(sub):
     r = sub.add_parser("regions", help="stability/accuracy regions and step advice")
     r.add_argument("model", nargs="?", help="model file or bundled name (optional)")
     r.add_argument("--param", action="append", metavar="NAME=VALUE")
     r.add_argument("--method", default="euler", help="the method to advise on (highlighted in the figure)")
     r.add_argument("--h", type=_num("--h", positive=True), help="step for the hλ overlay, s")
-    r.add_argument("--approx", help="approximant scheme for a model with delays (default auto)")
+    _delays_option(r, "approximant scheme for a model with delays (default auto)")
     r.add_argument("--tol", type=_num("--tol", positive=True), default=0.10)
     r.add_argument("--damping-tol", type=_num("--damping-tol", positive=True), default=0.01)
     r.add_argument("--out", type=_out_path, help="figure file (png, pdf, svg)")
     r.add_argument("--force", action="store_true", help="replace an existing figure")
     r.set_defaults(func=cmd_regions)
 
+
+def _delay_history_options(q, dense_help: str, tau_help: str):
+    q.add_argument("--delay-history", choices=("register", "dense"), default="register", help=dense_help)
+    q.add_argument("--tau-max", action="append", metavar="DELAY=SECONDS", help=tau_help)
+
+
+def _add_codegen(sub):
     c = sub.add_parser("codegen", help="self-contained C code")
-    model_args(c)
+    _model_args(c)
     c.add_argument("--out", required=True, type=_out_path, help="directory")
-    c.add_argument("--approx", help="approximant scheme (default: exact delays as ring buffers)")
-    c.add_argument("--method", default="rk4",
-                   help="fixed-step method: euler, rk2, heun, rk4, merson, rk2-pc, or the multistep ab2, ab3, ab4, "
-                        "implicit-euler, trapezoid, bdf2 (delay-free or --approx)")
+    _delays_option(c, "approximant scheme (default: exact delays as ring buffers)")
+    c.add_argument("--method", default="rk4", help=_method_help("codegen", "fixed-step method (default rk4)"))
     c.add_argument("--h", default=1e-3, type=_num("--h", positive=True))
-    c.add_argument("--delay-history", choices=("register", "dense"), default="register",
-                   help="exact delays: ring buffers of shift registers (register, default), or the method of "
-                        "steps' Hermite history with steps split at breaking points (dense: the method's order "
-                        "kept with tau off the step grid; h at most the shortest delay)")
-    c.add_argument("--tau-max", action="append", metavar="DELAY=SECONDS",
-                   help="with --delay-history dense: this delay is set at run time from the parameters given to "
-                        "NAME_init, up to SECONDS (repeatable)")
+    _delay_history_options(c, "exact delays: ring buffers of shift registers (register, default), or the method of "
+                              "steps' Hermite history with steps split at breaking points (dense: the method's order "
+                              "kept with tau off the step grid; h at most the shortest delay)",
+                           "with --delay-history dense: this delay is set at run time from the parameters given to "
+                           "NAME_init, up to SECONDS (repeatable)")
     c.set_defaults(func=cmd_codegen)
 
+
+def _add_sweep(sub):
     sw = sub.add_parser("sweep", help="stability map over parameters")
     sw.add_argument("model")
     sw.add_argument("--param", action="append", metavar="NAME=START:STOP:N", help="grid axis (repeatable)")
     sw.add_argument("--set", action="append", metavar="NAME=VALUE", help="fixed build argument or parameter value")
-    sw.add_argument("--approx")
+    _delays_option(sw, "approximant scheme (default: auto for a model with delays)")
     sw.add_argument("--f-max", type=_num("--f-max", positive=True), default=50.0)
     sw.add_argument("--on-error", choices=("raise", "mask"), default="raise",
                     help="failed points: stop (raise) or keep them as failed rows (mask)")
@@ -786,23 +803,41 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--json", action="store_true")
     sw.set_defaults(func=cmd_sweep)
 
+
+def _add_fmu(sub):
     fm = sub.add_parser("fmu", help="an FMI 2.0 FMU (co-simulation or model exchange)")
-    model_args(fm)
+    _model_args(fm)
     fm.add_argument("--out", required=True, help="the .fmu file")
     fm.add_argument("--kind", default="cs", help="cs (co-simulation, default) or me (model exchange)")
-    fm.add_argument("--approx", help="approximant scheme or auto (default: exact delays; required for --kind me)")
+    _delays_option(fm, "approximant scheme or auto (default: exact delays; required for --kind me)")
     fm.add_argument("--method", default=None,
-                    help="fixed-step method of a co-simulation FMU (default rk4): a Runge-Kutta method or a "
-                         "linear multistep one (ab2, ab3, ab4, implicit-euler, trapezoid, bdf2); not used by --kind me")
+                    help=_method_help("codegen", "fixed-step method of a co-simulation FMU (default rk4; not used "
+                                                 "by --kind me)"))
     fm.add_argument("--h", default="1e-3", help="fixed step, s")
     fm.add_argument("--force", action="store_true", help="replace an existing file lpre_sym did not write")
-    fm.add_argument("--delay-history", choices=("register", "dense"), default="register",
-                    help="exact delays of a co-simulation FMU: register (ring buffers, default) or dense (the "
-                         "method of steps, as codegen --delay-history dense)")
-    fm.add_argument("--tau-max", action="append", metavar="DELAY=SECONDS",
-                    help="with --delay-history dense: the parameters setting this delay stay tunable before "
-                         "initialization, up to SECONDS (repeatable)")
+    _delay_history_options(fm, "exact delays of a co-simulation FMU: register (ring buffers, default) or dense (the "
+                               "method of steps, as codegen --delay-history dense)",
+                           "with --delay-history dense: the parameters setting this delay stay tunable before "
+                           "initialization, up to SECONDS (repeatable)")
     fm.set_defaults(func=cmd_fmu)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``lpre-sym`` argument parser: one sub-parser per command (errors are one line, exit 2).
+
+    Examples
+    --------
+    >>> args = build_parser().parse_args(["modes", "lpre_engine", "--delays", "pade:4"])
+    >>> args.command, args.delays
+    ('modes', 'pade:4')
+    """
+    p = _Parser(prog="lpre-sym", description="Low-frequency dynamics of propulsion systems (lpre_sym).",
+                epilog=EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    p.add_argument("--version", action="version", version="lpre_sym " + __version__)
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for add in (_add_approximants, _add_modes, _add_simulate, _add_regions, _add_codegen, _add_sweep, _add_fmu):
+        add(sub)
     return p
 
 
@@ -812,9 +847,9 @@ _HINTS = [
     (re.compile(r"\bexact=True\b"), "--exact"),
     (re.compile(r"\bon_error='(\w+)'"), r"--on-error \1"),
     (re.compile(r"\bmethod='([\w-]+)'"), r"--method \1"),
-    (re.compile(r"\b(?:delays|approx)='([^']+)'"), r"--approx \1"),
-    (re.compile(r"\b(?:delays|approx)=SPEC\b"), "--approx SPEC"),
-    (re.compile(r"\bls\.approximate\(model, '([^']+)'\)"), r"--approx \1"),
+    (re.compile(r"\b(?:delays|approx)='([^']+)'"), r"--delays \1"),
+    (re.compile(r"\b(?:delays|approx)=SPEC\b"), "--delays SPEC"),
+    (re.compile(r"\bls\.approximate\(model, '([^']+)'\)"), r"--delays \1"),
     (re.compile(r"`(f_max|phase_tol|re_min|t_end|h)`"), lambda mt: "--" + mt.group(1).replace("_", "-")),
 ]
 

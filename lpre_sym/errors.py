@@ -34,7 +34,8 @@ class                          built-in base               raised when
 =============================  ==========================  =========================================
 
 Warnings: ``LpreWarning`` (base, ``UserWarning``), ``UnstableApproximantWarning``,
-``StepSizeWarning``, ``InputSamplingWarning``.
+``StepSizeWarning``, ``InputSamplingWarning``, ``LpreDeprecationWarning`` (also a ``FutureWarning``: an
+earlier name of a keyword, shown to users by default).
 
 Nothing else of the package defines an exception or a warning class.
 """
@@ -50,6 +51,7 @@ __all__ = [
     "LpreWarning", "UnstableApproximantWarning", "StepSizeWarning", "InputSamplingWarning",
     "MissingDependencyError", "ExecutorError", "OutputExistsError", "UnknownNameError",
     "UsageError", "StepChoiceError", "CodegenOverwriteError", "CodegenWriteError", "FmuOverwriteError",
+    "LpreDeprecationWarning",
     "suggest", "require", "warn",
 ]
 
@@ -162,6 +164,10 @@ class UnstableApproximantWarning(LpreWarning):
 class StepSizeWarning(LpreWarning):
     """A fixed step puts some h·λ outside the method's stability region, or
     hides an unstable eigenvalue inside it."""
+
+
+class LpreDeprecationWarning(LpreWarning, FutureWarning):
+    """A keyword or option kept under an earlier name (it still works; the message names the new one)."""
 
 
 class InputSamplingWarning(LpreWarning):

@@ -189,7 +189,7 @@ def test_simulate_and_sweep_pass_f_max_through():
         assert approximate(m, "auto", f_max=f_max).meta["approximation"] == {"d": spec}
         res = simulate(m, 0.01, method="rk4", h=1e-4, delays="auto", f_max=f_max)
         assert any(spec in note for note in res.notes)
-    sw = sweep(m, {"k": [1.0, 1.5]}, approx="auto", f_max=60.0)
+    sw = sweep(m, {"k": [1.0, 1.5]}, delays="auto", f_max=60.0)
     assert sw.eigenvalues.shape == (2, 12)
 
 

@@ -20,7 +20,9 @@ from scipy.special import lambertw
 import lpre_sym as ls
 from lpre_sym import delayed_linearization
 
-sp = importlib.import_module("lpre_sym.analysis.spectrum")
+sp = importlib.import_module("lpre_sym.analysis.validated")
+det_mod = importlib.import_module("lpre_sym.analysis.determinant")
+contour_mod = importlib.import_module("lpre_sym.analysis.contour")
 
 
 # -- the (x, d) characteristic matrix written out directly ------------------------------
@@ -261,10 +263,10 @@ def test_cluster_fools_the_heuristic_but_not_the_validated_count():
     assert np.allclose(np.sort_complex(np.linalg.eigvals(A)), np.sort_complex(ref), atol=1e-12)
     truth = int(np.sum((ref.real > re_lo) & (ref.real < re_hi) & (np.abs(ref.imag) < w)))
     assert truth == 8
-    cm = sp._Det(delayed_linearization(matrix_model(A)))
-    heur, _, ok_h, _ = sp._count_box(cm, re_lo, re_hi, w, h0, 200_000)
+    cm = det_mod._Det(delayed_linearization(matrix_model(A)))
+    heur, _, ok_h, _ = contour_mod._count_box(cm, re_lo, re_hi, w, h0, 200_000)
     stats = {}
-    val, _, ok_v, _ = sp._count_box(cm, re_lo, re_hi, w, h0, 200_000, stats)
+    val, _, ok_v, _ = contour_mod._count_box(cm, re_lo, re_hi, w, h0, 200_000, stats)
     # the construction works: the sampled count misses the cluster (this is why counts are validated)
     assert ok_h and round(heur) != truth
     assert ok_v and round(val) == truth and abs(val - truth) < 1e-6

@@ -128,7 +128,7 @@ def _cases(d):
         "unstable --h": (["simulate", "selector", "--t-end", "0.05", "--h", "1e-3"], 4,
                          ["--h 0.001", "stability region", "--allow-unstable"]),
         "hint in CLI syntax": (["simulate", g, "--t-end", "0.01", "--method", "cvodes"], 3,
-                               ["--approx", "pade:4"]),
+                               ["--delays", "pade:4"]),
         "sweep failed points": (["sweep", str(d / "fold.py"), "--param", "c=-1:1:2"], 4, ["--on-error mask"]),
     }
 
@@ -482,7 +482,7 @@ def test_strict_json_and_one_line_warnings(runs):
     assert lines and all(ln.startswith("lpre-sym: warning: ") for ln in lines), err
     assert ".py:" not in err and "warnings.warn" not in err
     code, out, err = res[("bad", "hint in CLI syntax")]
-    assert "delays=" not in err and "--approx SPEC" in err
+    assert "delays=" not in err and "--delays SPEC" in err
     code, out, err = res[("good", "regions out")]
     assert code == 0, err
     assert (d / "regions.png").read_bytes()[:4] == b"\x89PNG"
@@ -513,6 +513,6 @@ def test_cli_hint_rewrites_python_syntax():
     from lpre_sym.cli import cli_hint
     assert cli_hint("x exists; pass overwrite=True to replace it") == "x exists; pass --force to replace it"
     assert cli_hint("use method='idas'") == "use --method idas"
-    assert cli_hint("pass delays=SPEC (e.g. delays='pade:4')") == "pass --approx SPEC (e.g. --approx pade:4)"
+    assert cli_hint("pass delays=SPEC (e.g. delays='pade:4')") == "pass --delays SPEC (e.g. --delays pade:4)"
     assert cli_hint("Pass on_error='mask' to get them") == "Pass --on-error mask to get them"
     assert cli_hint("`f_max` must be finite") == "--f-max must be finite"

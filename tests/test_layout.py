@@ -25,8 +25,8 @@ PKG = ROOT / "lpre_sym"
 
 #: The layers, lowest first (the README's map): a module may import only from its own layer or one below.
 #: Inside a layer, the modules' imports form no cycle.
-LAYERS = ["errors", "core", "model", "delays", "integrate", "plots", "results", "analysis", "export", "run",
-          "methods", "elements", "cli", "demo", "__main__", "__init__"]
+LAYERS = ["version", "errors", "core", "model", "delays", "integrate", "plots", "results", "analysis", "export",
+          "run", "methods", "elements", "__init__", "cli", "demo", "__main__"]
 MAX_STATEMENT_LINES = 100
 MAX_MODULE_LINES = 1000
 
@@ -74,7 +74,9 @@ def _imports(mod: str, path: Path):
             found.append((target.strip(".") or "__init__", node.lineno, id(node) in top))
         elif isinstance(node, ast.Import):
             for a in node.names:
-                if a.name.split(".")[0] == "lpre_sym" and a.name != "lpre_sym":
+                if a.name == "lpre_sym":
+                    found.append(("__init__", node.lineno, id(node) in top))
+                elif a.name.split(".")[0] == "lpre_sym":
                     found.append((a.name[len("lpre_sym."):], node.lineno, id(node) in top))
     return found
 
@@ -97,8 +99,6 @@ def test_no_import_points_upward_not_even_inside_a_function():
     for mod, path in _modules():
         for target, line, _ in _imports(mod, path):
             tgt = _resolve(target, names)
-            if mod == "__init__":
-                continue    # the curated public API names every layer (lazily)
             if _layer(tgt) > _layer(mod):
                 bad.append(f"{path.relative_to(ROOT)}:{line}: {mod} imports {tgt}, a higher layer")
     assert not bad, "\n".join(bad)

@@ -152,7 +152,7 @@ def test_exact_char_matrix_and_freqresp():
     s = 2j * np.pi * f
     np.testing.assert_allclose(W, 1 / (s - a - b * np.exp(-s * tau)), rtol=1e-13)
     # approximated responses converge to the exact one
-    err = [np.max(np.abs(ls.freqresp(m, "u", "y", f, approx=f"pade:{n}") - W)) for n in (1, 2, 3, 5)]
+    err = [np.max(np.abs(ls.freqresp(m, "u", "y", f, delays=f"pade:{n}") - W)) for n in (1, 2, 3, 5)]
     assert err[0] > err[1] > err[2] > err[3] and err[3] < 1e-6, err
     with pytest.raises(ModelError, match="'v'"):
         ls.freqresp(m, "v", "y", f)

@@ -77,7 +77,7 @@ def chamber(start):
 
 def test_sweep_zero_equilibrium_from_a_non_zero_start():
     taus = [0.001, 0.0023, 0.004]
-    sw = ls.sweep(chamber(0.1), {"tau": taus}, approx="pade:4")
+    sw = ls.sweep(chamber(0.1), {"tau": taus}, delays="pade:4")
     assert sw.converged.all()
     assert np.max(np.abs(sw.steady)) <= 1e-12
     for i, t in enumerate(taus):  # the same eigenvalues as one linearisation per point
@@ -283,7 +283,7 @@ def _dae_with_delay():
 
 
 def test_reduced_form_against_explicit_inverses_and_the_spectrum_module_uses_it():
-    spectrum = pytest.importorskip("lpre_sym.analysis.spectrum")
+    spectrum = pytest.importorskip("lpre_sym.analysis.determinant")
     dl = ls.delayed_linearization(_dae_with_delay())
     B = dl.blocks
     Kx = np.linalg.inv(B["gz"]) @ B["gx"]

@@ -26,7 +26,7 @@ def _heater():
 
 def test_bode_log_frequency_db_and_degrees():
     m = _heater()
-    r = ls.frequency_response(m, "q", "Tout", approx=[None, "pade:1", "pade:3"], f_min=0.01, f_max=30.0, n=300)
+    r = ls.frequency_response(m, "q", "Tout", delays=[None, "pade:1", "pade:3"], f_min=0.01, f_max=30.0, n=300)
     fig = plots.plot_bode(r)
     gain, phase = fig.axes[:2]
     assert gain.get_xscale() == "log" and phase.get_xscale() == "log"

@@ -115,7 +115,7 @@ def test_load_keeps_nan_rows_and_approx(tmp_path):
     k = m.parameter("k", 1.0)
     x = m.state("x", 1.0)
     m.ode(x, -k * m.delay(x, 0.5, name="d") + 1.0)
-    sw = sweep(m, {"k": [0.5, 1.0, 4.0]}, approx="pade:2")
+    sw = sweep(m, {"k": [0.5, 1.0, 4.0]}, delays="pade:2")
     for suffix in ("npz", "json"):
         back = SweepResult.load(sw.save(tmp_path / f"m.{suffix}"))
         assert back.approx == "pade:2"

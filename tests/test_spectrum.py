@@ -219,8 +219,8 @@ def test_info_and_sorting():
 
 def test_retry_finds_roots_the_seeds_missed(monkeypatch):
     # without approximant seeds, the strip subdivision with Newton grids must still find them all
-    import lpre_sym.analysis.spectrum as spectrum
-    monkeypatch.setattr(spectrum, "_seed_eigenvalues", lambda *a, **k: np.zeros(0, complex))
+    import lpre_sym.analysis.contour as contour
+    monkeypatch.setattr(contour, "_seed_eigenvalues", lambda *a, **k: np.zeros(0, complex))
     ref = in_box(lambert_w_roots(-5.0, -50.0, 0.02, range(-80, 81)), 50.0, -500.0)
     got = exact_spectrum(scalar_model(-5.0, -50.0, 0.02), 50.0)
     np.testing.assert_allclose(got, ref, atol=1e-10 * np.max(np.abs(ref)))

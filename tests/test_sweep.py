@@ -46,7 +46,7 @@ def scalar_delay_model():
 def test_eigenvalues_equal_per_point_public_api():
     m = feed_model()
     grid = {"k": [1.0, 6.0, 40.0], "tau": [0.01, 0.2, 0.5], "u": [0.5, 1.5]}
-    sw = sweep(m, grid, approx="pade:3")
+    sw = sweep(m, grid, delays="pade:3")
     assert sw.points.shape == (18, 3) and sw.eigenvalues.shape == (18, 5)
     # first key varies slowest
     assert sw.points[:6, 0].tolist() == [1.0] * 6 and sw.points[:2, 2].tolist() == [0.5, 1.5]
@@ -69,10 +69,10 @@ def test_eigenvalues_equal_per_point_public_api():
 
 def test_points_forms_agree_with_grid():
     m = feed_model()
-    g = sweep(m, {"k": [1.0, 3.0], "tau": [0.02, 0.1]}, approx="pade:2")
-    a = sweep(m, points=g.points, names=["k", "tau"], approx="pade:2")
-    d = sweep(m, points=[{"k": k, "tau": t} for k, t in g.points], approx="pade:2")
-    c = sweep(m, points={"k": g.points[:, 0], "tau": g.points[:, 1]}, approx="pade:2")
+    g = sweep(m, {"k": [1.0, 3.0], "tau": [0.02, 0.1]}, delays="pade:2")
+    a = sweep(m, points=g.points, names=["k", "tau"], delays="pade:2")
+    d = sweep(m, points=[{"k": k, "tau": t} for k, t in g.points], delays="pade:2")
+    c = sweep(m, points={"k": g.points[:, 0], "tau": g.points[:, 1]}, delays="pade:2")
     for r in (a, d, c):
         np.testing.assert_array_equal(r.eigenvalues, g.eigenvalues)
         assert r.axes is None and r.names == ["k", "tau"]
@@ -126,7 +126,7 @@ def test_boundary_of_scalar_delay_equation_against_closed_form():
     m = scalar_delay_model()
     A = np.linspace(-3.0, 2.0, 11)
     B = np.linspace(-3.05, 2.95, 13)
-    sw = sweep(m, {"a": A, "b": B}, approx="pade:8")
+    sw = sweep(m, {"a": A, "b": B}, delays="pade:8")
     ref = np.array([_hayes_stable(a, b) for a, b in sw.points])
     far = np.array([_distance_to_analytic_boundary(a, b) > 1e-3 for a, b in sw.points])
     assert far.sum() > 100
@@ -153,7 +153,7 @@ def test_sweeping_a_delay_parameter():
     m.ode(x, -k * m.delay(x, T, name="d"))
     ks = np.array([0.5, 1.0, 2.0, 4.0])
     Ts = np.array([0.1, 0.3, 0.45, 0.7, 1.2])
-    sw = sweep(m, {"k": ks, "T": Ts}, approx="pade:6")
+    sw = sweep(m, {"k": ks, "T": Ts}, delays="pade:6")
     kT = sw.points[:, 0] * sw.points[:, 1]
     np.testing.assert_array_equal(sw.stable, kT < np.pi / 2)
     bd = sw.boundary("k", "T")
@@ -163,12 +163,12 @@ def test_sweeping_a_delay_parameter():
 def test_thread_executor_and_chunks_equal_local():
     m = feed_model()
     grid = {"k": np.linspace(1.0, 6.0, 7), "tau": np.linspace(0.01, 0.2, 6)}
-    local = sweep(m, grid, approx="pade:2", chunk_size=8)
+    local = sweep(m, grid, delays="pade:2", chunk_size=8)
     with ThreadPoolExecutor(max_workers=2) as ex:
-        threaded = sweep(m, grid, approx="pade:2", chunk_size=8, executor=ex)
+        threaded = sweep(m, grid, delays="pade:2", chunk_size=8, executor=ex)
     np.testing.assert_array_equal(threaded.eigenvalues, local.eigenvalues)
     np.testing.assert_array_equal(threaded.steady, local.steady)
-    one = sweep(m, grid, approx="pade:2", n_threads=1)
+    one = sweep(m, grid, delays="pade:2", n_threads=1)
     np.testing.assert_allclose(one.eigenvalues, local.eigenvalues, rtol=1e-12, atol=1e-12)
 
 
@@ -177,12 +177,12 @@ def test_dask_local_cluster_equals_local():
                                                             "(pip install 'lpre_sym[dask]')")
     m = feed_model()
     grid = {"k": np.linspace(1.0, 6.0, 6), "tau": np.linspace(0.01, 0.2, 5)}
-    local = sweep(m, grid, approx="pade:2", chunk_size=7)
+    local = sweep(m, grid, delays="pade:2", chunk_size=7)
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = {"PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))}
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                                   env=env) as cluster, distributed.Client(cluster) as client:
-        remote = sweep(m, grid, approx="pade:2", chunk_size=7, executor=client)
+        remote = sweep(m, grid, delays="pade:2", chunk_size=7, executor=client)
         pids = set(client.run(os.getpid).values())
     assert os.getpid() not in pids and len(pids) == 2
     np.testing.assert_array_equal(remote.eigenvalues, local.eigenvalues)
@@ -193,29 +193,29 @@ def test_dask_local_cluster_equals_local():
 def test_bad_grids_raise_our_errors():
     m = feed_model()
     with pytest.raises(ModelError, match="'kk'.*did you mean 'k'"):
-        sweep(m, {"kk": [1.0]}, approx="pade:2")
+        sweep(m, {"kk": [1.0]}, delays="pade:2")
     with pytest.raises(ModelError, match="'x'"):  # a state is not sweepable
-        sweep(m, {"x": [1.0]}, approx="pade:2")
+        sweep(m, {"x": [1.0]}, delays="pade:2")
     with pytest.raises(ModelError, match="no values given for 'k'"):
-        sweep(m, {"k": []}, approx="pade:2")
+        sweep(m, {"k": []}, delays="pade:2")
     with pytest.raises(ModelError, match="'k' include nan"):
-        sweep(m, {"k": [1.0, np.nan]}, approx="pade:2")
+        sweep(m, {"k": [1.0, np.nan]}, delays="pade:2")
     with pytest.raises(ModelError, match=r"shape \(3, 1\).*\(npoints, 2\)"):
-        sweep(m, points=np.ones((3, 1)), names=["k", "tau"], approx="pade:2")
+        sweep(m, points=np.ones((3, 1)), names=["k", "tau"], delays="pade:2")
     with pytest.raises(ModelError, match="equal lengths"):
-        sweep(m, points={"k": [1.0, 2.0], "tau": [0.1]}, approx="pade:2")
+        sweep(m, points={"k": [1.0, 2.0], "tau": [0.1]}, delays="pade:2")
     with pytest.raises(ModelError, match="same parameters"):
-        sweep(m, points=[{"k": 1.0}, {"tau": 0.1}], approx="pade:2")
+        sweep(m, points=[{"k": 1.0}, {"tau": 0.1}], delays="pade:2")
     with pytest.raises(TypeError, match="not both"):
-        sweep(m, {"k": [1.0]}, points=[[1.0]], names=["k"], approx="pade:2")
-    with pytest.raises(DelayError, match="approx="):
+        sweep(m, {"k": [1.0]}, points=[[1.0]], names=["k"], delays="pade:2")
+    with pytest.raises(DelayError, match="delays="):
         sweep(m, {"k": [1.0]})
     with pytest.raises(DelayError, match="delay 'd' has tau = -0.1"):
-        sweep(m, {"tau": [0.1, -0.1]}, approx="pade:2")
+        sweep(m, {"tau": [0.1, -0.1]}, delays="pade:2")
     with pytest.raises(ModelError, match="not an input"):
-        sweep(m, {"k": [1.0]}, approx="pade:2", inputs={"uu": 1.0})
+        sweep(m, {"k": [1.0]}, delays="pade:2", inputs={"uu": 1.0})
     with pytest.raises(TypeError):
-        sweep(m, {"k": [1.0]}, approx="pade:2", bogus=1)
+        sweep(m, {"k": [1.0]}, delays="pade:2", bogus=1)
 
 
 def test_failed_points_are_reported_or_masked():
@@ -248,7 +248,7 @@ def test_neighbour_warm_start_rescues_points():
 
 def test_save_npz_csv_json_and_plot(tmp_path):
     m = scalar_delay_model()
-    sw = sweep(m, {"a": np.linspace(-2, 1.5, 5), "b": np.linspace(-2, 2, 4)}, approx="pade:4")
+    sw = sweep(m, {"a": np.linspace(-2, 1.5, 5), "b": np.linspace(-2, 2, 4)}, delays="pade:4")
     p = sw.save(tmp_path / "map.npz")
     z = np.load(p)
     np.testing.assert_array_equal(z["eigenvalues"], sw.eigenvalues)
@@ -287,21 +287,21 @@ def test_save_npz_csv_json_and_plot(tmp_path):
     ax = sw.plot(path=str(tmp_path / "map.png"))
     assert ax.get_xlabel() == "a" and ax.get_ylabel() == "b"
     assert (tmp_path / "map.png").stat().st_size > 1000
-    line = sweep(m, {"a": np.linspace(-2, 1.5, 6), "b": [0.5]}, approx="pade:2").plot()
+    line = sweep(m, {"a": np.linspace(-2, 1.5, 6), "b": [0.5]}, delays="pade:2").plot()
     assert line.get_xlabel() == "a"
-    cloud = sweep(m, points={"a": [-1.0, 0.5], "b": [0.2, 0.1]}, approx="pade:2").plot()
+    cloud = sweep(m, points={"a": [-1.0, 0.5], "b": [0.2, 0.1]}, delays="pade:2").plot()
     assert cloud.get_ylabel() == "b"
     with pytest.raises(ModelError, match="not points="):
-        sweep(m, points={"a": [-1.0, 0.5], "b": [0.2, 0.1]}, approx="pade:2").boundary("a", "b")
+        sweep(m, points={"a": [-1.0, 0.5], "b": [0.2, 0.1]}, delays="pade:2").boundary("a", "b")
     with pytest.raises(ModelError, match="'c' is not an axis"):
         sw.boundary("a", "c")
 
 
 def test_progress_bar_when_asked(capsys):
     m = scalar_delay_model()
-    sweep(m, {"a": [-1.0, -0.5], "b": [0.1]}, approx="pade:1", progress=True, chunk_size=1)
+    sweep(m, {"a": [-1.0, -0.5], "b": [0.1]}, delays="pade:1", progress=True, chunk_size=1)
     assert "sweep hayes" in capsys.readouterr().err
-    sweep(m, {"a": [-1.0, -0.5], "b": [0.1]}, approx="pade:1")
+    sweep(m, {"a": [-1.0, -0.5], "b": [0.1]}, delays="pade:1")
     assert capsys.readouterr().err == ""
 
 
@@ -314,7 +314,7 @@ def test_exact_spectrum_per_point():
     x = m.state("x", 0.0)
     m.ode(x, -k * m.delay(x, T, name="d"))
     opts = {"re_min": -30.0}
-    sw = sweep(m, {"k": [1.0, 4.0], "T": [0.1, 0.5]}, approx="pade:4", exact=True, f_max=2.0, exact_options=opts)
+    sw = sweep(m, {"k": [1.0, 4.0], "T": [0.1, 0.5]}, delays="pade:4", exact=True, f_max=2.0, exact_options=opts)
     for i, (kk, TT) in enumerate(sw.points):
         roots = sw.exact_roots(i)
         lam0 = lambertw(-kk * TT, 0) / TT  # the rightmost root of s = -k e^{-s T}
@@ -345,7 +345,7 @@ def test_exact_sweep_reports_confirmed_modes_and_artefacts():
     k = m.parameter("k", 400.0)
     m.ode(x, v)
     m.ode(v, -k * x - 4.0 * v - 150.0 * m.delay(x, 0.03, name="lag"))
-    sw = sweep(m, {"k": [300.0, 400.0]}, approx="pade:4", f_max=20.0, exact=True)
+    sw = sweep(m, {"k": [300.0, 400.0]}, delays="pade:4", f_max=20.0, exact=True)
     assert sw.artefacts.tolist() == [1, 1]
     for i in range(2):
         table = sw.modes(i)
@@ -353,5 +353,5 @@ def test_exact_sweep_reports_confirmed_modes_and_artefacts():
         assert np.min(np.abs(sw.exact_roots(i) - low.match)) == 0 and low.decrement < 0   # growing
         (art,) = [mo for mo in table.artefacts if mo.freq > 0]
         assert 10 < art.freq < 15 and np.min(np.abs(sw.exact_roots(i) - art.eigenvalue)) > 0.1 * abs(art.eigenvalue)
-    plain = sweep(m, {"k": [300.0]}, approx="pade:4", f_max=20.0)
+    plain = sweep(m, {"k": [300.0]}, delays="pade:4", f_max=20.0)
     assert plain.artefacts is None and plain.modes(0).exact is None

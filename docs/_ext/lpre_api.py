@@ -13,43 +13,55 @@ from docutils import nodes
 from docutils.statemachine import StringList
 from sphinx.util.docutils import SphinxDirective
 
-# the order and titles of the sections; modules not listed here follow under their own names
+# the sections, in order: a title and the modules whose public names it documents (a module not listed
+# here gets a section of its own, under its name, at the end)
 SECTIONS = [
-    ("lpre_sym.model", "Models and model files"),
-    ("lpre_sym.approximants", "Delay approximants"),
-    ("lpre_sym.transform", "Replacing delays"),
-    ("lpre_sym.steady", "Operating points"),
-    ("lpre_sym.linear", "Linearisation, modes, frequency response"),
-    ("lpre_sym.spectrum", "The exact spectrum"),
-    ("lpre_sym.stability", "Stability certificates"),
-    ("lpre_sym.margins", "Gain and phase margins"),
-    ("lpre_sym.methods", "Integration methods and step advice"),
-    ("lpre_sym.multistep", "Linear multistep methods"),
-    ("lpre_sym.stepper", "Steppers"),
-    ("lpre_sym.simulate", "Transients"),
-    ("lpre_sym.codegen", "C code"),
-    ("lpre_sym.fmu", "FMI export"),
-    ("lpre_sym.sweep", "Sweeps"),
-    ("lpre_sym.plots", "Figures"),
-    ("lpre_sym.elements", "The element library"),
-    ("lpre_sym.errors", "Errors and warnings"),
+    ("Models and model files", ["lpre_sym.model"]),
+    ("Delay approximants", ["lpre_sym.delays.approximants"]),
+    ("Replacing delays", ["lpre_sym.analysis.auto", "lpre_sym.delays.replace"]),
+    ("Operating points", ["lpre_sym.analysis.steady", "lpre_sym.results.operating_point"]),
+    ("Linearisation and modes", ["lpre_sym.analysis.linear", "lpre_sym.results.modes"]),
+    ("Frequency responses", ["lpre_sym.analysis.response", "lpre_sym.results.response"]),
+    ("The exact spectrum", ["lpre_sym.analysis.spectrum"]),
+    ("Stability certificates", ["lpre_sym.analysis.certificate"]),
+    ("Gain and phase margins", ["lpre_sym.analysis.margins"]),
+    ("Integration methods and step advice", ["lpre_sym.integrate.tableaux", "lpre_sym.integrate.linear_multistep",
+                                             "lpre_sym.integrate.registry", "lpre_sym.integrate.regions",
+                                             "lpre_sym.integrate.integrators"]),
+    ("Steppers", ["lpre_sym.integrate.explicit", "lpre_sym.integrate.multistep"]),
+    ("Transients", ["lpre_sym.run.simulate", "lpre_sym.results.transient", "lpre_sym.run.inflation"]),
+    ("C code", ["lpre_sym.export.c", "lpre_sym.export.jit"]),
+    ("FMI export", ["lpre_sym.export.fmu"]),
+    ("Sweeps", ["lpre_sym.run.sweep", "lpre_sym.results.sweep"]),
+    ("Figures", ["lpre_sym.plots"]),
+    ("Errors and warnings", ["lpre_sym.errors"]),
 ]
 
 
+def _section_of(module: str) -> str:
+    for title, prefixes in SECTIONS:
+        if any(module == p or module.startswith(p + ".") for p in prefixes):
+            return title
+    return module
+
+
 def public_names():
-    """``(module, [(name, object)])`` for every name of ``lpre_sym.__all__``, in section order."""
+    """``(section title, [modules], [(name, object)])`` for every name of ``lpre_sym.__all__``, in section
+    order."""
     import lpre_sym
 
-    groups = defaultdict(list)
+    groups, modules = defaultdict(list), defaultdict(set)
     for name in sorted(lpre_sym.__all__):
         obj = getattr(lpre_sym, name)
         module = getattr(obj, "__module__", None) if (inspect.isclass(obj) or callable(obj)) else None
         if not module or not module.startswith("lpre_sym"):
             module = lpre_sym._LAZY.get(name) if hasattr(lpre_sym, "_LAZY") else None
             module = f"lpre_sym.{module}" if module else "lpre_sym"
-        groups[module].append((name, obj))
-    order = [m for m, _ in SECTIONS if m in groups] + sorted(m for m in groups if m not in dict(SECTIONS))
-    return [(m, groups[m]) for m in order]
+        title = _section_of(module)
+        groups[title].append((name, obj))
+        modules[title].add(module)
+    order = [t for t, _ in SECTIONS if t in groups] + sorted(t for t in groups if t not in dict(SECTIONS))
+    return [(t, sorted(modules[t]), groups[t]) for t in order]
 
 
 def _directive(name, obj):
@@ -68,11 +80,10 @@ class LpreApi(SphinxDirective):
     has_content = False
 
     def run(self):
-        titles = dict(SECTIONS)
         lines = []
-        for module, members in public_names():
-            title = titles.get(module, module)
-            lines += [title, "-" * len(title), "", f"From ``{module}``.", ""]
+        for title, modules, members in public_names():
+            where = ", ".join(f"``{m}``" for m in modules)
+            lines += [title, "-" * len(title), "", f"Defined in {where}.", ""]
             for name, obj in members:
                 lines += _directive(name, obj) + [""]
         container = nodes.section()

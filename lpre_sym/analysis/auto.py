@@ -378,9 +378,8 @@ def _exact_error(mu, eig, tol):
     return float(np.min(e))
 
 
-def _auto_by_modes(model, fixed, auto_names, *, f_max, phase_tol, amp_tol, candidates, freq_tol=0.01,
-                   decrement_tol=0.05, decrement_rtol=0.03, re_min=None, max_states=None, op=None):
-
+def _auto_options(n_auto, f_max, freq_tol, decrement_tol, decrement_rtol, re_min, max_states):
+    """The checked options of the search: (f_max, re_min, max_states, tolerances)."""
     for name, v in (("f_max", f_max), ("freq_tol", freq_tol), ("decrement_tol", decrement_tol),
                     ("decrement_rtol", decrement_rtol)):
         if not (isinstance(v, (int, float, np.floating, np.integer)) and np.isfinite(v) and v > 0):
@@ -393,29 +392,25 @@ def _auto_by_modes(model, fixed, auto_names, *, f_max, phase_tol, amp_tol, candi
                         f"got {re_min!r}")
     re_min = float(re_min)
     if max_states is None:
-        max_states = 40 * len(auto_names)
+        max_states = 40 * n_auto
     if not (isinstance(max_states, (int, np.integer)) and max_states > 0):
         raise SpecError(f"approximate(..., 'auto'): `max_states` must be a positive integer, got {max_states!r}")
     tol = dict(freq_tol=float(freq_tol), decrement_tol=float(decrement_tol), decrement_rtol=float(decrement_rtol))
-    cands = tuple(candidates) if candidates is not None else _default_auto_candidates()
+    return f_max, re_min, max_states, tol
 
-    for c in cands + tuple(v for v in fixed.values() if v != "auto"):
-        approximant(c)  # a bad spec is refused before any numerics
-    s = model.system()
-    op = _as_op(s, op)
-    delays = model.delays
+
+def _exact_roots(model, op, f_max, re_min):
+    """The exact roots the modes are checked against (a little beyond the band)."""
     try:
-        exact = np.asarray(exact_spectrum(model, f_max=1.1 * f_max, op=op, re_min=1.1 * re_min), dtype=complex)
+        return np.asarray(exact_spectrum(model, f_max=1.1 * f_max, op=op, re_min=1.1 * re_min), dtype=complex)
     except SpectrumError as exc:
         raise SpectrumError(f"approximate(model {model.name!r}, 'auto'): the approximants are chosen by checking "
                             f"the modes against the exact spectrum, which could not be computed ({exc}). "
                             "Give a fixed scheme instead (e.g. 'pade:4', or a dict by delay name)") from exc
-    B = _blocks(s, op)
-    taus = s.tau0.copy()
-    if s.np_ and s.nd:
-        taus = np.array(ca.Function("tau", [s.p], [s.tau])(op.p)).ravel()
 
-    # the start: the per-delay phase rule; then one ladder of orders per auto delay
+
+def _start_and_ladders(delays, fixed, auto_names, taus, f_max, phase_tol, amp_tol, cands):
+    """The start: the per-delay phase rule; then one ladder of orders per auto delay."""
     ladders = {}
     start = dict(fixed)
     for k, d in enumerate(delays):
@@ -427,64 +422,104 @@ def _auto_by_modes(model, fixed, auto_names, *, f_max, phase_tol, amp_tol, candi
             first = min((approximant(c) for c in cands if approximant(c).is_stable), key=lambda a: a.order).spec
         start[d.name] = first
         ladders[d.name] = _ladder(taus[k], f_max, first, cands)
-    level = {n: 0 for n in ladders}
-    names = [d.name for d in delays]
+    return start, ladders
 
-    def specs_of(lv):
-        sp = dict(start)
+
+class _Ladders:
+    """The specs at a level of the ladders (one rung per auto delay), and what they build."""
+
+    def __init__(self, start, ladders, names, B, taus):
+        self.start, self.ladders, self.names, self.B, self.taus = start, ladders, names, B, taus
+
+    def specs_of(self, lv):
+        sp = dict(self.start)
         for n, i in lv.items():
-            sp[n] = ladders[n][i]
+            sp[n] = self.ladders[n][i]
         return sp
 
-    def eig_of(sp):
-        reals = [tuple(np.asarray(v, dtype=float) for v in approximant(sp[n]).realization()) for n in names]
-        A = _approx_state_matrix(B, taus, reals)
+    def eig_of(self, sp):
+        reals = [tuple(np.asarray(v, dtype=float) for v in approximant(sp[n]).realization()) for n in self.names]
+        A = _approx_state_matrix(self.B, self.taus, reals)
         return np.linalg.eigvals(A) if A.size else np.zeros(0, complex)
 
-    def n_states(sp):
-        return sum(approximant(sp[n]).order for n in names)
+    def n_states(self, sp):
+        return sum(approximant(sp[n]).order for n in self.names)
+
+    def link(self, sp):
+        return _link_poles(sp, self.names, self.taus)
+
+
+def _next_rung(lad, level, movable, res, exact, eig, f_max, re_min, tol):
+    """The delay to raise one order, and the eigenvalues of every movable delay raised: the one that moves
+    the worst failing mode most — a spurious one (the least damped), else the exact root farthest from
+    reproduced; when that does not move, the step that leaves the fewest failures."""
+    spurious = [mo for mo in res["modes"] if (mo.match is None or mo.match_freq == 0)
+                and mo not in res["feedforward"]]
+    exact_band = [mu for mu in exact if 0 < mu.imag <= 2 * np.pi * f_max and mu.real >= re_min]
+    trials = {n: lad.eig_of(lad.specs_of({**level, n: level[n] + 1})) for n in movable}
+    if spurious:
+        lam = min(spurious, key=lambda mo: mo.decrement).eigenvalue
+        gain = {n: float(np.min(np.abs(ev - lam))) / abs(lam) for n, ev in trials.items()}
+    else:
+        mu = max(exact_band, key=lambda z: _exact_error(z, eig, tol))
+        e0 = _exact_error(mu, eig, tol)
+        gain = {n: e0 - _exact_error(mu, ev, tol) for n, ev in trials.items()}
+    pick = max(movable, key=lambda n: (gain[n], -movable.index(n)))
+    if gain[pick] <= 1e-9:
+        # the worst mode does not move: take the step that leaves the fewest failures
+        def score(n):
+            r = _assess(trials[n], exact, f_max, re_min, tol, lad.link(lad.specs_of({**level, n: level[n] + 1})))
+            return (len(r["failures"]), r["worst_freq_error"] / tol["freq_tol"])
+        pick = min(movable, key=score)
+    return pick, trials
+
+
+def _auto_by_modes(model, fixed, auto_names, *, f_max, phase_tol, amp_tol, candidates, freq_tol=0.01,
+                   decrement_tol=0.05, decrement_rtol=0.03, re_min=None, max_states=None, op=None):
+    """The ``"auto"`` delays' approximants: from the phase rule, one order up at a time (:func:`_next_rung`)
+    until the modes in the band reproduce the exact roots (an :class:`AutoReport`)."""
+    f_max, re_min, max_states, tol = _auto_options(len(auto_names), f_max, freq_tol, decrement_tol, decrement_rtol,
+                                                   re_min, max_states)
+    cands = tuple(candidates) if candidates is not None else _default_auto_candidates()
+
+    for c in cands + tuple(v for v in fixed.values() if v != "auto"):
+        approximant(c)  # a bad spec is refused before any numerics
+    s = model.system()
+    op = _as_op(s, op)
+    delays = model.delays
+    exact = _exact_roots(model, op, f_max, re_min)
+    B = _blocks(s, op)
+    taus = s.tau0.copy()
+    if s.np_ and s.nd:
+        taus = np.array(ca.Function("tau", [s.p], [s.tau])(op.p)).ravel()
+
+    start, ladders = _start_and_ladders(delays, fixed, auto_names, taus, f_max, phase_tol, amp_tol, cands)
+    level = {n: 0 for n in ladders}
+    names = [d.name for d in delays]
+    lad = _Ladders(start, ladders, names, B, taus)
 
     steps = []
-    sp = specs_of(level)
-    eig = eig_of(sp)
+    sp = lad.specs_of(level)
+    eig = lad.eig_of(sp)
     while True:
-        res = _assess(eig, exact, f_max, re_min, tol, _link_poles(sp, names, taus))
-        steps.append((dict(sp), n_states(sp), "; ".join(res["failures"]) or "ok"))
+        res = _assess(eig, exact, f_max, re_min, tol, lad.link(sp))
+        steps.append((dict(sp), lad.n_states(sp), "; ".join(res["failures"]) or "ok"))
         if not res["failures"]:
             break
         movable = [n for n in ladders if level[n] + 1 < len(ladders[n])
-                   and n_states(specs_of({**level, n: level[n] + 1})) <= max_states]
+                   and lad.n_states(lad.specs_of({**level, n: level[n] + 1})) <= max_states]
         if not movable:
             raise SpecError(
                 f"approximate(model {model.name!r}, 'auto'): no choice within max_states = {max_states} "
                 f"reproduces the exact modes in 0…{f_max:g} Hz; the last tried is "
-                + ", ".join(f"{k}={v}" for k, v in sp.items()) + f" ({n_states(sp)} states), where: "
+                + ", ".join(f"{k}={v}" for k, v in sp.items()) + f" ({lad.n_states(sp)} states), where: "
                 + "; ".join(res["failures"]) + ". Raise max_states, relax freq_tol/decrement_tol, "
                 "or give larger candidates")
-        # the worst failing mode: a spurious one (the least damped), else the exact root farthest from reproduced
-        spurious = [mo for mo in res["modes"] if (mo.match is None or mo.match_freq == 0)
-                    and mo not in res["feedforward"]]
-        exact_band = [mu for mu in exact if 0 < mu.imag <= 2 * np.pi * f_max and mu.real >= re_min]
-        trials = {n: eig_of(specs_of({**level, n: level[n] + 1})) for n in movable}
-        if spurious:
-            lam = min(spurious, key=lambda mo: mo.decrement).eigenvalue
-            gain = {n: float(np.min(np.abs(ev - lam))) / abs(lam) for n, ev in trials.items()}
-        else:
-            mu = max(exact_band, key=lambda z: _exact_error(z, eig, tol))
-            e0 = _exact_error(mu, eig, tol)
-            gain = {n: e0 - _exact_error(mu, ev, tol) for n, ev in trials.items()}
-        pick = max(movable, key=lambda n: (gain[n], -movable.index(n)))
-        if gain[pick] <= 1e-9:
-            # the worst mode does not move: take the step that leaves the fewest failures
-            def score(n):
-                r = _assess(trials[n], exact, f_max, re_min, tol,
-                            _link_poles(specs_of({**level, n: level[n] + 1}), names, taus))
-                return (len(r["failures"]), r["worst_freq_error"] / tol["freq_tol"])
-            pick = min(movable, key=score)
+        pick, trials = _next_rung(lad, level, movable, res, exact, eig, f_max, re_min, tol)
         level[pick] += 1
-        sp = specs_of(level)
+        sp = lad.specs_of(level)
         eig = trials[pick]
-    rep = AutoReport(specs=sp, start={n: start[n] for n in names}, states_added=n_states(sp), f_max=f_max,
+    rep = AutoReport(specs=sp, start={n: start[n] for n in names}, states_added=lad.n_states(sp), f_max=f_max,
                      re_min=re_min, tolerances=tol, exact=exact, steps=steps, op=op,
-                     link=_link_poles(sp, names, taus), **res)
+                     link=lad.link(sp), **res)
     return rep

@@ -54,7 +54,7 @@ multiplicities included. A root within ε left of the line counts as on it
 (conservative: a marginal root makes the verdict "not stable").
 
 The count is *validated*: the polyline of the adaptive sampling (see
-:mod:`lpre_sym.analysis.spectrum`) is checked segment by segment, and a segment
+:mod:`lpre_sym.analysis.contour`) is checked segment by segment, and a segment
 that fails is cut and checked again. On a segment with midpoint m and
 half-length r, take constant positive diagonal scalings D1 (rows: delay row
 k by its largest term at m, then equilibration) and D2 (columns); they
@@ -112,9 +112,11 @@ import numpy as np
 
 from ..core.validate import check_int
 from ..errors import SpecError, SpectrumError
-from . import spectrum as _spectrum
+from . import validated as _validated
+from .contour import _check_box_budget, _check_float, _region, _seeds
+from .determinant import _Det, re_bound
 from .linear import DelayedLinearization, delayed_linearization
-from .spectrum import _Det, _Search, _check_box_budget, _check_float, _region, _seeds, re_bound
+from .spectrum import _Search
 
 __all__ = ["stability", "StabilityCertificate"]
 
@@ -326,7 +328,7 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
                "phase change exact, up to a rounding margin)")
     else:
         why_not = ("validate=False" if not validate else
-                   f"{cm.nx + cm.nd} unknowns, more than {_spectrum._VALIDATE_MAX_N}")
+                   f"{cm.nx + cm.nd} unknowns, more than {_validated._VALIDATE_MAX_N}")
         how = f" (argument principle on its boundary by adaptive sampling, not validated: {why_not})"
     return StabilityCertificate(roots.size == 0, roots, float(bound), int(roots.size), margin, kind,
                                 why + how, True, name, details)

@@ -28,6 +28,7 @@ import scipy.sparse as sp
 
 from ..core.kernels import kernels
 from ..core.linalg import COND_MAX, index1_condition, schur, transfer_matrix
+from ..core.memo import memo
 from ..core.newton import newton_dense_or_sparse
 from ..errors import DelayError, ModelError, ConvergenceError, suggest
 from ..model import System, as_system
@@ -346,15 +347,14 @@ class DelayedLinearization:
     def static_part(self):
         """(C0, E): M(λ) = C0 + λ·[I_x] + delay rows I − E(λ)·E, with C0 = −[[f_x f_z f_d], [g_x g_z g_d], 0]
         and E = [e_x e_z e_d] (one assembly for :meth:`char_matrix` and the exact spectrum)."""
-        cache = self.__dict__.get("_static")
-        if cache is None:
+        def build():
             s, B = self.system, self.blocks
             nx, nz, nd = s.nx, s.nz, s.nd
             C0 = np.zeros((nx + nz + nd,) * 2)
             C0[:nx + nz] = -np.block([[B["fx"], B["fz"], B["fd"]], [B["gx"], B["gz"], B["gd"]]])
             E = np.concatenate([B["ex"], B["ez"], B["ed"]], axis=1) if nd else np.zeros((0, nx + nz + nd))
-            cache = self.__dict__["_static"] = (C0, E)
-        return cache
+            return C0, E
+        return memo(self, "static", None, build)
 
     def reduced(self):
         """(A0, Fd, Ex, Ed) of the reduced form λx = A0 x + Fd d, d = E(λ)(Ex x + Ed d): the algebraic
@@ -449,6 +449,20 @@ class DelayedLinearization:
 
 def delayed_linearization(model, op=None, *, inputs=None) -> DelayedLinearization:
     """Linearise a model keeping its delays exact (see :class:`DelayedLinearization`).
+
+    Parameters
+    ----------
+    model : Model or System
+        The model, with or without delays; ODEs or index-1 DAEs.
+    op : OperatingPoint or dict, optional
+        Where to linearise (a dict: values by name). Default: ``steady_state(model, inputs=inputs)``.
+    inputs : dict, optional
+        Input values for the default steady state (used only when ``op`` is None).
+
+    Returns
+    -------
+    DelayedLinearization
+        The Jacobian blocks at ``op`` and the delays at its parameter values.
 
     Examples
     --------

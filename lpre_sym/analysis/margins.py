@@ -39,6 +39,7 @@ import numpy as np
 from ..core.validate import check_int, check_real
 from ..errors import LpreError, ModelError, SpecError, suggest as _suggest
 from ..model import Model
+from .auto import approximate
 from .linear import delayed_linearization
 from .spectrum import exact_spectrum
 
@@ -154,8 +155,8 @@ def _around_roots(w, roots, w_lo, w_hi):
 
 
 def margins(model, u: str, y: str, op=None, *, f_min: Optional[float] = None, f_max: Optional[float] = None,
-            points_per_decade: int = 200, xtol: float = 1e-13) -> Margins:
-    """Gain and phase margins and crossover frequencies of the loop u -> y, delays exact.
+            points_per_decade: int = 200, xtol: float = 1e-13, delays=None) -> Margins:
+    """Gain and phase margins and crossover frequencies of the loop u -> y, delays exact (or approximated).
 
     Parameters
     ----------
@@ -173,6 +174,9 @@ def margins(model, u: str, y: str, op=None, *, f_min: Optional[float] = None, f_
         Density of the logarithmic grid.
     xtol : float, keyword-only
         Relative tolerance of the refined crossover frequencies.
+    delays : str or dict, keyword-only
+        None (default): the loop's delays exact; a scheme for
+        :func:`lpre_sym.approximate`: the margins of the approximated loop.
 
     Returns
     -------
@@ -187,7 +191,7 @@ def margins(model, u: str, y: str, op=None, *, f_min: Optional[float] = None, f_
     >>> import lpre_sym as ls
     >>> m = ls.Model("loop"); x = m.state("x"); e = m.input("e")
     >>> m.ode(x, -x + 2.0 * m.delay(e, 0.1, name="d")); _ = m.output("y", x)
-    >>> mg = margins(m, "e", "y")
+    >>> mg = ls.margins(m, "e", "y")
     >>> wc = math.sqrt(3.0)
     >>> abs(mg.gain_crossover - wc / (2 * math.pi)) < 1e-9
     True
@@ -196,13 +200,14 @@ def margins(model, u: str, y: str, op=None, *, f_min: Optional[float] = None, f_
     """
     from scipy.optimize import brentq, minimize_scalar
 
-
     if not isinstance(model, Model):
         raise ModelError(f"margins expects an lpre_sym Model, got {type(model).__name__}")
     f_min = check_real(f_min, "f_min", "margins", positive=True, allow_none=True)
     f_max = check_real(f_max, "f_max", "margins", positive=True, allow_none=True)
     ppd = check_int(points_per_decade, "points_per_decade", "margins", minimum=10)
     xtol = check_real(xtol, "xtol", "margins", positive=True)
+    if delays is not None and model.delays:
+        model = approximate(model, delays)
     s = model.system()
     if u not in s.u_names:
         raise ModelError(f"margins: {u!r} is not an input of model {s.name!r} (inputs: "

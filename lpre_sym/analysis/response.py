@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.validate import _shown
+from ..core.validate import _shown, renamed
 from ..errors import ModelError, SpecError, suggest
 from ..results.response import FrequencyResponse
 from .auto import approximate
@@ -19,7 +19,7 @@ from .linear import _names, delayed_linearization
 __all__ = ["freqresp", "frequency_response"]
 
 
-def freqresp(model, input, output, freqs_hz, approx=None, *, op=None) -> np.ndarray:
+def freqresp(model, input, output, freqs_hz, delays=None, *, op=None, approx=None) -> np.ndarray:
     """Frequency response W(j 2π f) from ``input`` to ``output``.
 
     Parameters
@@ -32,10 +32,13 @@ def freqresp(model, input, output, freqs_hz, approx=None, *, op=None) -> np.ndar
         per frequency for all inputs, SISO responses its slices.
     freqs_hz : array_like
         Frequencies in Hz.
-    approx : str or dict, optional
+    delays : str or dict, optional
         None: the exact delays (e^{−jωτ} terms); otherwise a scheme for
         :func:`lpre_sym.approximate` and the response of that model.
     op : OperatingPoint, optional
+        Where to linearise (default: the steady state).
+    approx : str or dict, optional
+        The earlier name of ``delays`` (warns).
 
     Examples
     --------
@@ -54,10 +57,11 @@ def freqresp(model, input, output, freqs_hz, approx=None, *, op=None) -> np.ndar
         raise SpecError(f"freqresp: `freqs_hz` must be an array of frequencies in Hz; got {_shown(freqs_hz)}") from None
     if not np.all(np.isfinite(f)):
         raise SpecError(f"freqs_hz must be finite, got {f[~np.isfinite(f)][0]}")
+    delays = renamed(delays, approx, "delays", "approx", "freqresp")
     ins, one_in = _names(input, "input")
     outs, one_out = _names(output, "output")
-    if approx is not None:
-        model = approximate(model, approx)
+    if delays is not None:
+        model = approximate(model, delays)
         s = model.system()
         for i in ins:
             if i not in s.u_names:
@@ -77,8 +81,8 @@ def _model_unit(model, name):
         return None
 
 
-def frequency_response(model, input, output, freqs_hz=None, *, approx=(None,), op=None, f_min=None, f_max=None,
-                       n=400):
+def frequency_response(model, input, output, freqs_hz=None, *, delays=(None,), op=None, f_min=None, f_max=None,
+                       n=400, approx=None):
     """Compute W(j 2π f) for the exact delays and/or approximants (plot it with :func:`plot_bode`).
 
     Parameters
@@ -88,10 +92,17 @@ def frequency_response(model, input, output, freqs_hz=None, *, approx=(None,), o
     freqs_hz : array_like, optional
         Default: ``n`` log-spaced frequencies from ``f_min`` to ``f_max``
         (default 0.1 … 100 Hz).
-    approx : None, str, or sequence of (None or str), keyword-only
+    delays : None, str, or sequence of (None or str), keyword-only
         The treatments: None is the exact delays (label ``"exact"``), a spec
         such as ``"pade:2"`` the approximated model (labelled by the spec).
     op : OperatingPoint, keyword-only
+        Where to linearise (default: the steady state).
+    f_min, f_max : float, keyword-only
+        The band of the default frequencies, Hz (default 0.1 … 100).
+    n : int, keyword-only
+        The number of default frequencies.
+    approx : keyword-only
+        The earlier name of ``delays`` (warns).
 
     Returns
     -------
@@ -102,7 +113,7 @@ def frequency_response(model, input, output, freqs_hz=None, *, approx=(None,), o
     >>> import lpre_sym as ls
     >>> m = ls.Model("m"); x = m.state("x", unit="K"); u = m.input("u", unit="W")
     >>> m.ode(x, -x + m.delay(u, 0.01, name="d")); _ = m.output("y", x, unit="K")
-    >>> r = frequency_response(m, "u", "y", approx=[None, "pade:2"], f_max=10.0)
+    >>> r = frequency_response(m, "u", "y", delays=[None, "pade:2"], f_max=10.0)
     >>> sorted(r.responses), r.unit
     (['exact', 'pade:2'], 'K/W')
     """
@@ -114,13 +125,14 @@ def frequency_response(model, input, output, freqs_hz=None, *, approx=(None,), o
             raise SpecError(f"need 0 < f_min < f_max (finite, Hz); got f_min={f_min!r}, f_max={f_max!r}")
         freqs_hz = np.logspace(np.log10(lo), np.log10(hi), int(n))
     f = np.atleast_1d(np.asarray(freqs_hz, dtype=float))
-    treatments = [approx] if (approx is None or isinstance(approx, (str, dict))) else list(approx)
+    delays = renamed(delays, approx, "delays", "approx", "frequency_response", default=(None,))
+    treatments = [delays] if (delays is None or isinstance(delays, (str, dict))) else list(delays)
     if not treatments:
-        raise SpecError("approx: give at least one treatment (None for the exact delays, or a spec)")
+        raise SpecError("delays: give at least one treatment (None for the exact delays, or a spec)")
     out = {}
     for a in treatments:
         label = "exact" if a is None else (a if isinstance(a, str) else str(a))
-        out[label] = freqresp(model, input, output, f, approx=a, op=op)
+        out[label] = freqresp(model, input, output, f, delays=a, op=op)
     return FrequencyResponse(f, out, input=input, output=output, input_unit=_model_unit(model, input),
                              output_unit=_model_unit(model, output), model=getattr(model, "name", ""))
 

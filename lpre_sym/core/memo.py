@@ -3,13 +3,16 @@
 Every CasADi Function, stepper, map, plan, step check and compiled library
 derived from a model is kept on that model's frozen
 :class:`~lpre_sym.model.System` (in its ``__dict__``; a frozen dataclass still
-has one) through :func:`memo`. A model that is edited freezes into a new
+has one), or on an object memoised there (a stepper's compiled library and
+mapaccum chunks live on the stepper), through :func:`memo`. A model that is edited freezes into a new
 System, so an edited model never sees a value built for its old equations or
 values, and nothing derived outlives the System it came from. Tables that key
 on call values (start points, spans, inputs) keep only their ``keep`` most
 recent entries. (The on-disk cache of compiled libraries,
 :mod:`lpre_sym.core.cache`, is the only store beyond a System, and it verifies
-every file before it is loaded.)
+every file before it is loaded; facts of the process, not of a model, such as
+the C compiler's identity and the exact approximant coefficients of a spec,
+are ``functools`` caches.)
 """
 
 from __future__ import annotations

@@ -8,10 +8,12 @@ for another class of the family (``error=``).
 
 from __future__ import annotations
 
-from ..errors import ModelError, SpecError
+from ..errors import ArgumentTypeError, LpreDeprecationWarning, ModelError, SpecError, warn
 
 __all__ = ["check_real", "check_int", "check_mapping", "check_tolerance", "check_budget", "memory_budget",
-           "size_text"]
+           "size_text", "renamed"]
+
+_UNSET = object()
 
 
 def _shown(value) -> str:
@@ -202,3 +204,31 @@ def size_text(nbytes: float) -> str:
             return f"{nbytes / scale:.3g} {unit}"
     return f"{nbytes:.0f} B"
 
+
+
+def renamed(value, old_value, name: str, old: str, who: str, default=None):
+    """The value of keyword ``name``, also accepted under its earlier name ``old`` (which warns).
+
+    ``old_value`` is what the caller passed as ``old`` (None: not passed).
+    Both given is an :class:`~lpre_sym.errors.ArgumentTypeError`; the old one
+    alone warns with an :class:`~lpre_sym.errors.LpreDeprecationWarning`
+    that names the new keyword.
+
+    Examples
+    --------
+    >>> renamed(None, None, "delays", "approx", "sweep") is None
+    True
+    >>> import warnings
+    >>> with warnings.catch_warnings(record=True) as w:
+    ...     warnings.simplefilter("always")
+    ...     renamed(None, "pade:2", "delays", "approx", "sweep")
+    'pade:2'
+    >>> str(w[0].message)
+    "sweep: `approx=` is the earlier name of `delays=`; write delays='pade:2'"
+    """
+    if old_value is None:
+        return default if value is None else value
+    if value is not None and value is not default:
+        raise ArgumentTypeError(f"{who}: give `{name}=` or its earlier name `{old}=`, not both")
+    warn(f"{who}: `{old}=` is the earlier name of `{name}=`; write {name}={old_value!r}", LpreDeprecationWarning)
+    return old_value

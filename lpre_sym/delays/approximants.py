@@ -949,6 +949,15 @@ def select(taus, f_max: float, *, phase_tol: float = 10.0, amp_tol: float = 0.05
 def error_table(specs: Iterable[str], wt_max: float, *, n: int = 2001) -> List[dict]:
     """Error rows for a list of specs over ``0 <= wt <= wt_max`` (for the CLI).
 
+    Parameters
+    ----------
+    specs : iterable of str
+        Approximant specs (the grammar of :func:`approximant`).
+    wt_max : float
+        The band's upper end, ωτ (radians).
+    n : int, keyword-only
+        Sample points of the band.
+
     Returns
     -------
     list of dict

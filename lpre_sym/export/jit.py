@@ -344,6 +344,16 @@ def jit_stepper(stepper_or_model, *, method: str = "rk4", h: float = 1e-3, delay
     stepper_or_model : Stepper, Model or System
         A stepper from :func:`lpre_sym.build_stepper`, or a model
         (then ``method``, ``h``, ``delays``, ``newton_iters`` build the stepper).
+    method : str, keyword-only
+        A fixed-step method (as for :func:`lpre_sym.codegen`).
+    h : float, keyword-only
+        The step, s.
+    delays : None, "exact", str or dict, keyword-only
+        As for :func:`lpre_sym.codegen`.
+    newton_iters : int, keyword-only
+        Fixed Newton iterations of the algebraic solve (DAE models).
+    name : str, keyword-only
+        C prefix of the library (default the model's name).
     cache : path, keyword-only
         Cache directory (default :func:`cache_dir`).
     flags : sequence of str, keyword-only

@@ -20,6 +20,7 @@ from ..errors import CompilerError, LpreWarning, SimulationError, SpecError, war
 from .base import Run, Transient, _mat, _on_grid, _outputs_at
 from .explicit import Stepper
 from .inputs import _sample
+from .registry import pair_names
 from .step_check import _step_check
 
 __all__ = ["run_stepper", "check_run_size"]
@@ -46,8 +47,8 @@ def check_run_size(s, mname, h, t0, t_end, t_out, exact_delays=False):
         return
     if steps > MAX_STEPS:
         raise SpecError(f"simulate: t_end - t0 = {span:g} s at h = {h:g} s is {steps:.3g} steps, more than the "
-                        f"limit of {MAX_STEPS:.0e} for method {mname!r}: use a larger h, a shorter run, or an "
-                        "adaptive method (method='merson-adaptive')")
+                        f"limit of {MAX_STEPS:.0e} for method {mname!r}: use a larger h, a shorter run, or a "
+                        f"method with error control ({', '.join(pair_names())})")
     stored = steps + 1 if t_out is None else min(steps + 1, 2 * len(t_out))
     nbytes = 8.0 * stored * (s.nx + s.nz + s.ny + 1)
     if nbytes <= _ALWAYS_FITS:   # (the probe reads /proc/meminfo: more than a short run's whole C loop)

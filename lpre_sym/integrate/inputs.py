@@ -101,13 +101,7 @@ def _input_function(i, name, tsym, ex):
 def _mapped(fn, n: int):
     """``fn.map(n)``, memoised on the Function (a memoised input or output Function is mapped over the
     same number of points call after call; building a map costs tens of µs)."""
-    maps = fn.__dict__.setdefault("_lpre_maps", {})
-    F = maps.get(n)
-    if F is None:
-        if len(maps) >= 8:
-            maps.pop(next(iter(maps)))
-        F = maps[n] = fn.map(n)
-    return F
+    return memo(fn, "maps", int(n), lambda: fn.map(n), 8)
 
 
 def _eval_scalar(fn, times: np.ndarray) -> np.ndarray:

@@ -38,7 +38,7 @@ from .fixed import check_run_size, run_stepper
 from .inputs import _u_function
 from .linear_multistep import LinearMultistep
 from .multistep import delays_refused, multistep_stepper
-from .registry import METHODS
+from .registry import ADAPTIVE_SUFFIX, METHODS, pair_names
 from .sundials import _integrator
 from .tableaux import ButcherTableau
 
@@ -253,15 +253,14 @@ class Sundials(Integrator):
 
 
 _FAMILY = {ButcherTableau: RungeKutta, LinearMultistep: Multistep}
-_ADAPTIVE = "-adaptive"
 
 
 def _wrap(name: str) -> Optional[Integrator]:
     if name in METHODS:
         coeffs = METHODS[name]
         return _FAMILY[type(coeffs)](name, coeffs)
-    if name.endswith(_ADAPTIVE):
-        base = METHODS.get(name[: -len(_ADAPTIVE)])
+    if name.endswith(ADAPTIVE_SUFFIX):
+        base = METHODS.get(name[: -len(ADAPTIVE_SUFFIX)])
         if isinstance(base, ButcherTableau) and base.has_error_estimate:
             return EmbeddedPair(name, base, f"{base.label} with error control")
     if name in SUNDIALS:
@@ -278,9 +277,7 @@ def integrator_names(feature: Optional[str] = None) -> Tuple[str, ...]:
     >>> integrator_names("error_control")
     ('merson-adaptive', 'bs32-adaptive', 'cvodes', 'idas')
     """
-    names = list(METHODS)
-    names += [f"{n}{_ADAPTIVE}" for n, m in METHODS.items() if isinstance(m, ButcherTableau) and m.has_error_estimate]
-    names += list(SUNDIALS)
+    names = list(METHODS) + list(pair_names()) + list(SUNDIALS)
     if feature is None:
         return tuple(names)
     if feature not in FEATURES:
@@ -290,6 +287,12 @@ def integrator_names(feature: Optional[str] = None) -> Tuple[str, ...]:
 
 def integrator(name: Any) -> Integrator:
     """The :class:`Integrator` of a method name (case-insensitive), or of a tableau / multistep method.
+
+    Parameters
+    ----------
+    name : str, ButcherTableau, LinearMultistep or Integrator
+        A registered name (:func:`integrator_names`), the coefficients of a
+        method, or an integrator (returned as it is).
 
     Raises
     ------
@@ -309,7 +312,7 @@ def integrator(name: Any) -> Integrator:
         found = _wrap(name.strip().lower())
         if found is not None:
             return found
-    raise SpecError(f"unknown simulation method {name!r}; valid: {', '.join(integrator_names())}")
+    raise SpecError(f"unknown integration method {name!r}; valid names: {', '.join(integrator_names())}")
 
 
 def refuse_exact_delays(integ: Integrator, s) -> None:

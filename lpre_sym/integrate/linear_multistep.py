@@ -60,9 +60,15 @@ class LinearMultistep:
         vanishes for ``q <= order`` and not for ``q = order + 1``.
     cost_weight : float
         The weight of the equal-cost plane (``normalize="paper"``).
+    description : str
+        One line for tables and plots.
+    label : str
+        Display name (default ``name``).
     starter : str
         The one-step method that provides the first ``k − 1`` points (and
         restarts after a limit switches).
+    operations, memory : str
+        Table entries (operation count, memory) as quoted.
 
     Notes
     -----

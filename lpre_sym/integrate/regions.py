@@ -88,6 +88,18 @@ def accuracy_region(method, re, im, tol=0.10, damping_tol=0.01, *, normalize=Non
     within ``damping_tol`` (absolute).  Grid and ``normalize`` as in
     :func:`stability_region`.
 
+    Parameters
+    ----------
+    method : str or ButcherTableau or LinearMultistep
+    re, im : array_like
+        Axes of the grid, or broadcastable arrays of points (as for :func:`stability_region`).
+    tol : float
+        Relative tolerance on time constants (real points) and natural frequencies.
+    damping_tol : float
+        Absolute tolerance on the damping ratio (complex points).
+    normalize : None, "stages", "paper" or float, keyword-only
+        The equal-cost plane ``hλ/w`` (see :func:`stability_region`).
+
     Examples
     --------
     >>> import numpy as np
@@ -671,6 +683,8 @@ def rounding_limit(method, direction=-1, precision="single", *, tol=0.10, dampin
         Direction of the limiting root in the ``hλ`` plane (default: real, -1).
     precision : {"single", "double"} or float
         δ = 1e-6, 1e-15 (the paper's values), or δ itself.
+    tol, damping_tol : float, keyword-only
+        The accuracy criteria whose boundary sets ``|hλ|`` (as for :func:`step_advice`).
 
     Examples
     --------

@@ -17,13 +17,17 @@ from ..errors import SpecError
 from .linear_multistep import LINEAR_MULTISTEP, LinearMultistep
 from .tableaux import RUNGE_KUTTA, ButcherTableau
 
-__all__ = ["METHODS", "method", "method_names", "runge_kutta_names", "register", "PAPER_ROWS"]
+__all__ = ["METHODS", "method", "method_names", "runge_kutta_names", "pair_names", "register", "PAPER_ROWS",
+           "ADAPTIVE_SUFFIX"]
 
 Coefficients = Union[ButcherTableau, LinearMultistep]
 
 #: The registry of methods by name (``euler``, ``rk2``, ``heun``, ``rk4``, ``merson``, ``bs32``, ``rk2-pc``,
 #: then the multistep methods ``ab2`` … ``bdf2``).
 METHODS: Dict[str, Coefficients] = {m.name: m for m in RUNGE_KUTTA + LINEAR_MULTISTEP}
+
+#: The name of a tableau's error-controlled variant is the tableau's name with this suffix.
+ADAPTIVE_SUFFIX = "-adaptive"
 
 #: The rows of paper 2's table of methods.
 PAPER_ROWS = ("euler", "rk2", "rk4", "merson")
@@ -118,3 +122,15 @@ def method(name):
             f"unknown integration method {name!r}; valid names: {', '.join(METHODS)}"
         ) from None
 
+
+
+def pair_names():
+    """The error-controlled methods: ``NAME-adaptive`` for every registered tableau with an embedded estimate.
+
+    Examples
+    --------
+    >>> pair_names()
+    ('merson-adaptive', 'bs32-adaptive')
+    """
+    return tuple(f"{n}{ADAPTIVE_SUFFIX}" for n, m in METHODS.items()
+                 if isinstance(m, ButcherTableau) and m.has_error_estimate)

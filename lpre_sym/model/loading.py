@@ -8,7 +8,10 @@ from __future__ import annotations
 
 import hashlib
 import inspect
+import io
+import os
 import sys
+import tokenize
 from pathlib import Path
 from typing import List
 
@@ -92,8 +95,30 @@ def load_model(path_or_name, **params) -> Model:
     >>> m.name
     'gte_turbofan'
     """
-    import os
+    path = _model_path(path_or_name)
+    module, source = _run_file(path)
+    build, accepted, takes_kwargs = _build_function(path, module, source)
+    to_build = dict(params) if takes_kwargs else {k: v for k, v in params.items() if k in accepted}
+    model = _call_build(path, build, to_build)
+    # values for model parameters are applied whatever build() did with them, so that
+    # build(**params) files which ignore their keywords still honour an override
+    extra = {k: v for k, v in params.items() if k not in accepted}
+    unknown = [k for k in extra if k not in model.parameters]
+    if unknown:
+        raise ModelError(f"model file {str(path)!r}: {', '.join(map(repr, unknown))} is neither an argument of "
+                         f"build() nor a parameter of model {model.name!r}"
+                         + _suggest(unknown[0], list(model.parameters) + sorted(accepted)))
+    values = {k: _finite(v, f"model file {str(path)!r}: parameter {k!r}") for k, v in extra.items()}
+    changed = {k: v for k, v in values.items() if model.parameters[k] != v}
+    if changed:
+        model = model.with_parameters(**changed)
+    model.meta.setdefault("source", str(path))
+    return model
 
+
+def _model_path(path_or_name) -> Path:
+    """The file a path or a bundled model's bare name stands for (a bare name is never looked up in the
+    current directory)."""
     if not isinstance(path_or_name, (str, os.PathLike)):
         raise ModelFileError(f"load_model: expected a model file's path or a bundled model's name (a str or "
                              f"pathlib.Path), got {type(path_or_name).__name__} {_shown(path_or_name)}")
@@ -108,18 +133,17 @@ def load_model(path_or_name, **params) -> Model:
         if not p.is_file():
             raise ModelFileError(f"model file {spec!r} not found; give a path to a Python file defining "
                                  f"build(**params), or one of the bundled models: {', '.join(bundled_models())}")
-        path = p
-    else:
-        path = None
-        for d in _models_dirs():
-            if (d / f"{spec}.py").is_file():
-                path = d / f"{spec}.py"
-                break
-        if path is None:
-            raise ModelFileError(f"no bundled model named {spec!r}; bundled models: "
-                                 f"{', '.join(bundled_models()) or 'none found'} (a model file is named by its "
-                                 f"path, e.g. './{spec}.py')" + _suggest(spec, bundled_models()))
-    mod_name = f"lpre_sym_model_{path.stem}_{hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:8]}"
+        return p
+    for d in _models_dirs():
+        if (d / f"{spec}.py").is_file():
+            return d / f"{spec}.py"
+    raise ModelFileError(f"no bundled model named {spec!r}; bundled models: "
+                         f"{', '.join(bundled_models()) or 'none found'} (a model file is named by its "
+                         f"path, e.g. './{spec}.py')" + _suggest(spec, bundled_models()))
+
+
+def _read_source(path: Path) -> str:
+    """The text of a model file, or the error of a file that cannot be read or is not Python text."""
     try:
         raw = path.read_bytes()
     except OSError as exc:
@@ -127,15 +151,18 @@ def load_model(path_or_name, **params) -> Model:
     try:
         if b"\x00" in raw:
             raise UnicodeDecodeError("utf-8", raw, raw.index(b"\x00"), raw.index(b"\x00") + 1, "a NUL byte")
-        import io
-        import tokenize
-
         encoding, _ = tokenize.detect_encoding(io.BytesIO(raw).readline)
-        source = raw.decode(encoding)
+        return raw.decode(encoding)
     except (UnicodeDecodeError, SyntaxError, LookupError) as exc:
         where = f" (byte {exc.start})" if isinstance(exc, UnicodeDecodeError) else ""
         raise ModelFileError(f"model file {str(path)!r} is not a text Python file{where}; give the path of a "
                              "Python source file defining build(**params)") from None
+
+
+def _run_file(path: Path):
+    """(the module a model file defines, its source): the file compiled and run in a fresh module."""
+    source = _read_source(path)
+    mod_name = f"lpre_sym_model_{path.stem}_{hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:8]}"
     try:
         code = compile(source, str(path), "exec")
     except SyntaxError as exc:
@@ -153,6 +180,11 @@ def load_model(path_or_name, **params) -> Model:
         if isinstance(exc, (ModelError,)):
             raise
         raise ModelFileError(f"model file {str(path)!r} failed while loading: {type(exc).__name__}: {exc}") from exc
+    return module, source
+
+
+def _build_function(path: Path, module, source: str):
+    """(build, the keywords it names, whether it takes **kwargs) of a model file's module."""
     if "build" not in module.__dict__:
         empty = " (the file is empty)" if not source.strip() else ""
         raise ModelFileError(f"model file {str(path)!r} defines no build(**params) function returning a "
@@ -167,7 +199,11 @@ def load_model(path_or_name, **params) -> Model:
         accepted = {n for n, q in sig.parameters.items() if q.kind in (q.POSITIONAL_OR_KEYWORD, q.KEYWORD_ONLY)}
     except (TypeError, ValueError):
         takes_kwargs, accepted = True, set()
-    to_build = dict(params) if takes_kwargs else {k: v for k, v in params.items() if k in accepted}
+    return build, accepted, takes_kwargs
+
+
+def _call_build(path: Path, build, to_build: dict) -> Model:
+    """``build(**to_build)``, its failures as errors naming the file."""
     try:
         model = build(**to_build)
     except SystemExit as exc:
@@ -182,18 +218,4 @@ def load_model(path_or_name, **params) -> Model:
         raise ModelFileError(f"model file {str(path)!r}: build() failed: {type(exc).__name__}: {exc}") from exc
     if not isinstance(model, Model):
         raise ModelFileError(f"model file {str(path)!r}: build() returned {type(model).__name__}, not an lpre_sym Model")
-    # values for model parameters are applied whatever build() did with them, so that
-    # build(**params) files which ignore their keywords still honour an override
-    extra = {k: v for k, v in params.items() if k not in accepted}
-    unknown = [k for k in extra if k not in model.parameters]
-    if unknown:
-        raise ModelError(f"model file {str(path)!r}: {', '.join(map(repr, unknown))} is neither an argument of "
-                         f"build() nor a parameter of model {model.name!r}"
-                         + _suggest(unknown[0], list(model.parameters) + sorted(accepted)))
-    values = {k: _finite(v, f"model file {str(path)!r}: parameter {k!r}") for k, v in extra.items()}
-    changed = {k: v for k, v in values.items() if model.parameters[k] != v}
-    if changed:
-        model = model.with_parameters(**changed)
-    model.meta.setdefault("source", str(path))
     return model
-

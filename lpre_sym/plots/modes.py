@@ -26,6 +26,10 @@ def plot_delta_f(series, f_max=50.0, *, ax=None, exact=None, figsize=(7.0, 4.5),
     delta_max : float, optional
         Upper limit of the decrement axis (default: twice the largest exact decrement).
     ax : matplotlib Axes, optional
+    figsize : (float, float), keyword-only
+        The figure's size in inches when the axes are made here (ignored with ``ax``).
+    title : str, keyword-only
+        The title (default: one derived from the data).
 
     Returns
     -------
@@ -88,6 +92,12 @@ def plot_freqresp(freqs_hz, responses, *, ax=None, figsize=(7.0, 6.0), title=Non
     freqs_hz : array_like
     responses : dict
         Label -> complex array over ``freqs_hz``; a label ``"exact"`` is drawn in black.
+    ax : sequence of two Axes, keyword-only
+        Draw into existing axes (amplitude, phase).
+    figsize : (float, float), keyword-only
+        The figure's size in inches when the axes are made here (ignored with ``ax``).
+    title : str, keyword-only
+        The title (default: one derived from the data).
 
     Returns
     -------

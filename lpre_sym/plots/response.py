@@ -36,6 +36,10 @@ def plot_bode(resp, *, ax=None, figsize=(7.0, 6.0), title=None, margins=None):
     ax : two Axes, keyword-only
     margins : Margins, keyword-only
         Marks the crossovers and margins of :func:`lpre_sym.margins`.
+    figsize : (float, float), keyword-only
+        The figure's size in inches when the axes are made here (ignored with ``ax``).
+    title : str, keyword-only
+        The title (default: one derived from the data).
 
     Returns
     -------
@@ -98,6 +102,12 @@ def plot_nyquist(resp, *, ax=None, figsize=(6.0, 6.0), title=None, mirror=True):
     Parameters
     ----------
     resp : FrequencyResponse or list of FrequencyResponse
+    ax : Axes, keyword-only
+        Draw into existing axes.
+    figsize : (float, float), keyword-only
+        The figure's size in inches when the axes are made here (ignored with ``ax``).
+    title : str, keyword-only
+        The title (default: one derived from the data).
     mirror : bool, keyword-only
         Also draw the negative frequencies (the conjugate), dashed.
 

@@ -28,6 +28,21 @@ def plot_sweep(sw, *, ax=None, param_x=None, param_y=None, boundary=True, levels
     shaded. For ``points=``: a scatter of the first two columns. Axes carry
     the units the model declares.
 
+    Parameters
+    ----------
+    sw : SweepResult
+        The sweep to draw.
+    ax : matplotlib Axes, keyword-only
+        Draw into existing axes (default: a new figure).
+    param_x, param_y : str, keyword-only
+        The swept names on the axes of a map (default: the first two that vary).
+    boundary : bool, keyword-only
+        Refine and draw the stability boundary (needs the result's model).
+    levels : sequence of float, keyword-only
+        Contour levels of the decrement (default: round numbers inside the data).
+    figsize : (float, float), keyword-only
+        The figure's size in inches when the axes are made here.
+
     Returns
     -------
     matplotlib.axes.Axes

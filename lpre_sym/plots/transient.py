@@ -21,6 +21,10 @@ def plot_transient(result, names=None, *, ax=None, figsize=None, title=None):
         Default: the states and outputs.
     ax : Axes or sequence of Axes, keyword-only
         One per unit group.
+    figsize : (float, float), keyword-only
+        The figure's size in inches when the axes are made here (ignored with ``ax``).
+    title : str, keyword-only
+        The title (default: one derived from the data).
 
     Returns
     -------

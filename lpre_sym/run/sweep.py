@@ -34,7 +34,7 @@ import numpy as np
 from ..analysis.certificate import stability
 from ..analysis.spectrum import exact_spectrum
 from ..core.kernels import kernels
-from ..core.validate import check_budget, check_int, check_real, check_tolerance
+from ..core.validate import check_budget, check_int, check_real, check_tolerance, renamed
 from ..errors import ArgumentTypeError, ConvergenceError, DelayError, ExecutorError, ModelError, SpecError, \
     SpectrumError, suggest
 from ..model import Model
@@ -169,10 +169,11 @@ def _check_taus(model: Model, names, cols, Q):
 
 
 def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *, points=None, names=None,
-          approx=None, f_max: float = 50.0, exact: bool = False, executor=None, chunk_size: Optional[int] = None,
+          delays=None, f_max: float = 50.0, exact: bool = False, executor=None, chunk_size: Optional[int] = None,
           progress: Optional[bool] = None, inputs: Optional[Mapping[str, float]] = None, tol: float = 1e-10,
           max_iter: int = _MAX_ITER, on_error: str = "raise", n_threads: Optional[int] = None,
-          exact_options: Optional[Mapping[str, Any]] = None, max_points: int = MAX_POINTS) -> SweepResult:
+          exact_options: Optional[Mapping[str, Any]] = None, max_points: int = MAX_POINTS,
+          approx=None) -> SweepResult:
     """Steady state, linearisation and eigenvalues at every point of a parameter grid.
 
     Parameters
@@ -186,16 +187,20 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
         Instead of a grid: an (npoints, nparams) array with ``names=``, a list
         of ``{name: value}``, or ``{name: column}`` of equal lengths (paired,
         e.g. Monte-Carlo samples).
-    approx : str or dict, keyword-only
+    names : str or sequence of str, keyword-only
+        The columns of ``points=`` given as an array.
+    delays : str or dict, keyword-only
         A scheme for :func:`lpre_sym.approximate`; required if the model has
         delays (unless ``exact=True``). A delay whose tau is a parameter
         expression stays symbolic, so the delay itself can be swept.
+    approx : str or dict, keyword-only
+        The earlier name of ``delays`` (warns).
     f_max : float, keyword-only
         Band (Hz) of :attr:`SweepResult.margin` and of the exact spectrum.
     exact : bool, keyword-only
         Also compute the exact spectrum of the delay system per point
         (:func:`lpre_sym.exact_spectrum`, in this process, one point
-        at a time), into ``exact_eigenvalues``; without ``approx`` the exact
+        at a time), into ``exact_eigenvalues``; without ``delays`` the exact
         roots are the eigenvalues.
     executor : concurrent.futures.Executor or dask.distributed.Client, keyword-only
         Runs the chunks (default: here, CasADi ``map`` threads over the cores).
@@ -240,7 +245,7 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
     ModelError
         Unknown or repeated names, empty or non-finite values.
     DelayError
-        Delays and neither ``approx`` nor ``exact``; a delay that becomes
+        Delays and neither ``delays`` nor ``exact``; a delay that becomes
         non-positive at some point.
     ConvergenceError
         Failed points (unless ``on_error="mask"``).
@@ -254,101 +259,50 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
     >>> m = ls.Model("m"); k = m.parameter("k", 1.0); T = m.parameter("T", 0.5)
     >>> x = m.state("x", 0.0)
     >>> m.ode(x, -k * m.delay(x, T, name="d"))
-    >>> sw = sweep(m, {"k": [0.5, 1.0, 4.0], "T": [0.1, 0.5]}, approx="pade:4")
+    >>> sw = sweep(m, {"k": [0.5, 1.0, 4.0], "T": [0.1, 0.5]}, delays="pade:4")
     >>> sw.points.shape, sw.eigenvalues.shape
     ((6, 2), (6, 5))
     >>> sw.stable.tolist()     # k T < pi/2 is stable
     [True, True, True, True, True, False]
     """
-    if not isinstance(model, Model):
-        raise ArgumentTypeError(f"sweep: model must be an lpre_sym Model, got {type(model).__name__}")
-    if on_error not in ("raise", "mask"):
-        raise SpecError(f"sweep: `on_error` must be 'raise' or 'mask', got {on_error!r}")
-    if executor is not None and not (_is_dask_client(executor) or callable(getattr(executor, "submit", None))):
-        raise ArgumentTypeError(f"sweep: `executor` must be a concurrent.futures executor or a dask.distributed.Client "
-                                f"(an object with submit()), got {type(executor).__name__}")
-    f_max = check_real(f_max, "f_max", "sweep", nonneg=True)
-    chunk_size = check_int(chunk_size, "chunk_size", "sweep", allow_none=True)
-    n_threads = check_int(n_threads, "n_threads", "sweep", allow_none=True)
-    if progress is not None and not isinstance(progress, (bool, np.bool_)):
-        raise SpecError(f"sweep: `progress` must be True, False or None; got {progress!r}")
-    tol = check_tolerance(tol, "tol", "sweep")
-    max_iter = check_budget(max_iter, "max_iter", "sweep")
-    model.check()
-    max_points = check_int(max_points, "max_points", "sweep")
-    names, Q, axes = _parse_points(grid, points, names, max_points)
-    _check_points(Q.shape[0], max_points, "points=", "max_points=")
+    approx = renamed(delays, approx, "delays", "approx", "sweep")
+    opts = _checked_options(model, on_error, executor, f_max, chunk_size, n_threads, progress, tol, max_iter,
+                            max_points)
+    names, Q, axes = _parse_points(grid, points, names, opts["max_points"])
+    _check_points(Q.shape[0], opts["max_points"], "points=", "max_points=")
     cols = _columns(model, names)
     s0 = model.system()
     if s0.nd and approx is None and not exact:
         raise DelayError(f"sweep: model {s0.name!r} has {s0.nd} delay(s) ({', '.join(s0.d_names)}): pass "
-                         "approx='pade:4' (or another scheme) to map the approximated model, or exact=True for "
+                         "delays='pade:4' (or another scheme) to map the approximated model, or exact=True for "
                          "the exact spectrum")
     _check_taus(model, names, cols, Q)
     linear = approx is not None or s0.nd == 0
-    threads = int(n_threads) if n_threads is not None else (os.cpu_count() or 1)
-    kernel, sw = _cached_kernel(model, s0, approx, f_max, cols, tol=tol, max_iter=max_iter, linear=linear,
-                                inputs=inputs, n_threads=threads)
-    cs = int(chunk_size or DEFAULT_CHUNK_SIZE)
+    f_max = opts["f_max"]
+    kernel, sw = _cached_kernel(model, s0, approx, f_max, cols, tol=opts["tol"], max_iter=opts["max_iter"],
+                                linear=linear, inputs=inputs, n_threads=opts["threads"])
+    cs = int(opts["chunk_size"] or DEFAULT_CHUNK_SIZE)
     chunks = [Q[i:i + cs] for i in range(0, Q.shape[0], cs)]
     span = np.ptp(Q, axis=0)
     scale = np.where(span > 0, span, np.maximum(np.abs(Q).max(axis=0), 1.0))
-    bar = _progress_bar(progress, Q.shape[0] * (2 if exact else 1), long=len(chunks) > 2 or exact,
-                        desc=f"sweep {s0.name}")
-    try:
-        parts, lost = _dispatch(kernel, chunks, scale, executor, bar)
-        parts = [p if p is not None else _lost_chunk(kernel, len(c)) for p, c in zip(parts, chunks)]
-        res = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
-        exact_eigs = ex_stable = None
-        if exact:
-            exact_eigs, ex_ok, ex_stable = _exact_spectra(model, names, cols, Q, res, sw, s0, kernel, f_max,
-                                                          exact_options or {}, bar)
-            res["status"][(res["status"] == _OK) & ~ex_ok] = _EXACT_FAILED
-    finally:
-        if bar is not None:
-            bar.close()
+    job = _Job(model, names, cols, Q, sw, s0, kernel, f_max, dict(exact_options or {}), scale, linear, bool(exact))
+    res, exact_eigs, ex_stable, lost = _compute(job, chunks, executor, progress)
     status = res["status"]
     if not linear:
         res["eigenvalues"] = exact_eigs
     converged = status == _OK
     if on_error == "raise" and not converged.all() and not lost:
-        bad = np.flatnonzero(~converged)
-        lines = "; ".join(f"point {i} ({', '.join(f'{n}={Q[i, j]:g}' for j, n in enumerate(names))}): "
-                          f"{_REASONS[int(status[i])]}{_worst(sw, res, i)}" for i in bad[:5])
-        more = f" (and {bad.size - 5} more)" if bad.size > 5 else ""
-        raise ConvergenceError(f"sweep of model {s0.name!r}: {bad.size} of {Q.shape[0]} point(s) failed — {lines}"
-                               f"{more}. Pass on_error='mask' to get them as NaN rows with converged=False, or give "
-                               "start values closer to the operating points")
+        raise _failed_points(job, res, converged)
     eig = res["eigenvalues"].copy()
     eig[~converged] = np.nan + 1j * np.nan
     if exact_eigs is not None:
         exact_eigs = exact_eigs.copy()
         exact_eigs[~converged] = np.nan + 1j * np.nan
-
-    def evaluator(Qm, W0):
-        r = _run_chunk(kernel, Qm, scale, W0)
-        ok = r["status"] == _OK
-        if linear:
-            ev = r["eigenvalues"]
-            if exact:
-                _, eok, est = _exact_spectra(model, names, cols, Qm, r, sw, s0, kernel, f_max, exact_options or {},
-                                             None)
-                ok &= eok
-        else:
-            ev, eok, est = _exact_spectra(model, names, cols, Qm, r, sw, s0, kernel, f_max, exact_options or {},
-                                          None)
-            ok &= eok
-        with np.errstate(invalid="ignore"):
-            st = ok & np.all(np.where(np.isfinite(ev), ev.real, -np.inf) < 0, axis=1)
-        if exact:
-            st = ok & est
-        return st, ok, r["W"]
-
     out = SweepResult(
         names=list(names), points=Q, eigenvalues=eig, converged=converged, status=status, steady=res["W"],
         steady_names=list(sw.x_names) + list(sw.z_names), states=list(sw.x_names), residual=res["residual"],
         iterations=res["iterations"], f_max=float(f_max), approx=approx, axes=axes, exact_eigenvalues=exact_eigs,
-        model_name=s0.name, _evaluator=evaluator, exact_stable=ex_stable)
+        model_name=s0.name, _evaluator=job.evaluate, exact_stable=ex_stable)
     if lost:
         out.notes = _executor_note(lost, chunks, cs)
         if on_error == "raise":
@@ -358,6 +312,90 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
                                 f"{_EXECUTOR_FAILED}]) on a working executor, or pass on_error='mask' to get the "
                                 "masked result returned", out)
     return out
+
+
+def _checked_options(model, on_error, executor, f_max, chunk_size, n_threads, progress, tol, max_iter, max_points):
+    """sweep's options, checked before any work (each error names the argument)."""
+    if not isinstance(model, Model):
+        raise ArgumentTypeError(f"sweep: model must be an lpre_sym Model, got {type(model).__name__}")
+    if on_error not in ("raise", "mask"):
+        raise SpecError(f"sweep: `on_error` must be 'raise' or 'mask', got {on_error!r}")
+    if executor is not None and not (_is_dask_client(executor) or callable(getattr(executor, "submit", None))):
+        raise ArgumentTypeError(f"sweep: `executor` must be a concurrent.futures executor or a dask.distributed.Client "
+                                f"(an object with submit()), got {type(executor).__name__}")
+    out = dict(f_max=check_real(f_max, "f_max", "sweep", nonneg=True),
+               chunk_size=check_int(chunk_size, "chunk_size", "sweep", allow_none=True))
+    n_threads = check_int(n_threads, "n_threads", "sweep", allow_none=True)
+    if progress is not None and not isinstance(progress, (bool, np.bool_)):
+        raise SpecError(f"sweep: `progress` must be True, False or None; got {progress!r}")
+    out.update(tol=check_tolerance(tol, "tol", "sweep"), max_iter=check_budget(max_iter, "max_iter", "sweep"))
+    model.check()
+    out["max_points"] = check_int(max_points, "max_points", "sweep")
+    out["threads"] = int(n_threads) if n_threads is not None else (os.cpu_count() or 1)
+    return out
+
+
+class _Job:
+    """What a sweep computes at its points, and at points between them (the boundary refinement)."""
+
+    def __init__(self, model, names, cols, Q, sw, s0, kernel, f_max, exact_options, scale, linear, exact):
+        self.model, self.names, self.cols, self.Q, self.sw, self.s0 = model, names, cols, Q, sw, s0
+        self.kernel, self.f_max, self.exact_options = kernel, f_max, exact_options
+        self.scale, self.linear, self.exact = scale, linear, exact
+
+    def exact_spectra(self, Qm, r, bar):
+        """:func:`_exact_spectra` of the points ``Qm`` with their chunk result ``r``."""
+        return _exact_spectra(self.model, self.names, self.cols, Qm, r, self.sw, self.s0, self.kernel, self.f_max,
+                              self.exact_options, bar)
+
+    def evaluate(self, Qm, W0):
+        """(stable, converged, steady states) at the points ``Qm``, warm-started from ``W0``."""
+        r = _run_chunk(self.kernel, Qm, self.scale, W0)
+        ok = r["status"] == _OK
+        if self.linear:
+            ev = r["eigenvalues"]
+            if self.exact:
+                _, eok, est = self.exact_spectra(Qm, r, None)
+                ok &= eok
+        else:
+            ev, eok, est = self.exact_spectra(Qm, r, None)
+            ok &= eok
+        with np.errstate(invalid="ignore"):
+            st = ok & np.all(np.where(np.isfinite(ev), ev.real, -np.inf) < 0, axis=1)
+        if self.exact:
+            st = ok & est
+        return st, ok, r["W"]
+
+
+def _compute(job: _Job, chunks, executor, progress):
+    """(the chunks' results joined, exact roots, certified verdicts, lost chunks): the sweep's work."""
+    Q = job.Q
+    bar = _progress_bar(progress, Q.shape[0] * (2 if job.exact else 1), long=len(chunks) > 2 or job.exact,
+                        desc=f"sweep {job.s0.name}")
+    try:
+        parts, lost = _dispatch(job.kernel, chunks, job.scale, executor, bar)
+        parts = [p if p is not None else _lost_chunk(job.kernel, len(c)) for p, c in zip(parts, chunks)]
+        res = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+        exact_eigs = ex_stable = None
+        if job.exact:
+            exact_eigs, ex_ok, ex_stable = job.exact_spectra(Q, res, bar)
+            res["status"][(res["status"] == _OK) & ~ex_ok] = _EXACT_FAILED
+    finally:
+        if bar is not None:
+            bar.close()
+    return res, exact_eigs, ex_stable, lost
+
+
+def _failed_points(job: _Job, res, converged) -> ConvergenceError:
+    """The error that lists the points whose steady state (or linearisation) failed."""
+    Q, names, status = job.Q, job.names, res["status"]
+    bad = np.flatnonzero(~converged)
+    lines = "; ".join(f"point {i} ({', '.join(f'{n}={Q[i, j]:g}' for j, n in enumerate(names))}): "
+                      f"{_REASONS[int(status[i])]}{_worst(job.sw, res, i)}" for i in bad[:5])
+    more = f" (and {bad.size - 5} more)" if bad.size > 5 else ""
+    return ConvergenceError(f"sweep of model {job.s0.name!r}: {bad.size} of {Q.shape[0]} point(s) failed — {lines}"
+                            f"{more}. Pass on_error='mask' to get them as NaN rows with converged=False, or give "
+                            "start values closer to the operating points")
 
 
 def _executor_note(lost, chunks, cs) -> List[str]:

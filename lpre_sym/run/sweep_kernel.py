@@ -20,6 +20,7 @@ from ..analysis.auto import approximate
 from ..analysis.steady import _input_vector
 from ..core.kernels import ResidualKernel, kernels
 from ..core.linalg import schur
+from ..core.memo import memo
 from ..core.newton import newton
 from ..errors import DelayError
 from ..results.sweep import _EXECUTOR_FAILED, _NONFINITE_JAC, _OK, _SINGULAR_GZ
@@ -121,7 +122,7 @@ def _run_chunk(k: _Kernel, Q: np.ndarray, scale: np.ndarray, W0: Optional[np.nda
         rows = failed[fixed]
         W[rows], R[rows], J[rows], status[rows] = W2[fixed], R2[fixed], J2[fixed], _OK
         worst[rows], iters[rows] = wo2[fixed], iters[rows] + it2[fixed]
-    nx, nz = k.nx, k.nz
+    nx = k.nx
     eig = np.full((N, nx), np.nan + 1j * np.nan)
     ok = np.flatnonzero(status == _OK)
     if k.linear and ok.size and nx:
@@ -156,13 +157,18 @@ def _cached_kernel(model, s0, approx, f_max, cols, *, tol, max_iter, linear, inp
     auto = "auto" in repr(akey)  # "auto" picks approximants by f_max
     key = (akey, float(f_max) if auto else None, tuple(cols), float(tol), int(max_iter), linear,
            tuple(sorted((inputs or {}).items())), n_threads)
-    cache = s0.cached("sweep.kernels", dict)  # the one memo of a frozen system
     try:
-        hit = cache.get(key)
-    except TypeError:  # unhashable input values: no caching
-        key, hit = None, None
-    if hit is not None:
-        return hit
+        hash(key)
+    except TypeError:  # unhashable input values: no memo
+        return _new_kernel(model, s0, approx, f_max, cols, tol=tol, max_iter=max_iter, linear=linear,
+                           inputs=inputs, n_threads=n_threads)
+    return memo(s0, "sweep.kernels", key, lambda: _new_kernel(
+        model, s0, approx, f_max, cols, tol=tol, max_iter=max_iter, linear=linear, inputs=inputs,
+        n_threads=n_threads), 16)
+
+
+def _new_kernel(model, s0, approx, f_max, cols, *, tol, max_iter, linear, inputs, n_threads):
+    """(the kernel, the approximated system) of a sweep."""
     if approx is not None and s0.nd:
         work = approximate(model, approx, f_max=f_max)
         if work.system().nd:
@@ -172,10 +178,6 @@ def _cached_kernel(model, s0, approx, f_max, cols, *, tol, max_iter, linear, inp
         work = model
     sw = work.system()
     kernel = _build_kernel(sw, cols, tol=tol, max_iter=max_iter, linear=linear, inputs=inputs, n_threads=n_threads)
-    if key is not None:
-        if len(cache) > 16:
-            cache.clear()
-        cache[key] = (kernel, sw)
     return kernel, sw
 
 

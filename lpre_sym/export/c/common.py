@@ -98,3 +98,19 @@ def _lu_solve_c(fname: str) -> str:
         f"    b[c] = v / A[c + c * n];\n  }}\n}}\n\n"
     )
 
+
+
+def _c_newton(U: str, f_newton: str, iw: str, w: str, iters: int, xname: str, ucol: int, *,
+              indent: str = "  ", set_z_arg: bool = False) -> str:
+    """The C of the unrolled Newton iterations of the algebraic variables at the state ``xname``: ``iters``
+    calls of the Newton body ``f_newton`` (work arrays ``iw``, ``w``) with the inputs of column ``ucol``,
+    each copying zn into z, then ``newton_bad = 1`` if the last increment was above the tolerance; every
+    line starts with ``indent``, and with ``set_z_arg`` the first also points arg[1] at z."""
+    p = indent
+    z_arg = " arg[1] = z;" if set_z_arg else ""
+    return (f"{p}arg[0] = {xname};{z_arg} arg[2] = u + {U}_NU * {ucol}; res[0] = zn; res[1] = &ez;\n"
+            f"{p}for (it = 0; it < {int(iters)}; ++it) {{\n"
+            f"{p}  {f_newton}(arg, res, {iw}, {w}, 0);\n"
+            f"{p}  for (i = 0; i < {U}_NZ; ++i) z[i] = zn[i];\n"
+            f"{p}}}\n"
+            f"{p}if (ez > 0.0) newton_bad = 1;\n")

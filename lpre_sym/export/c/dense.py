@@ -71,122 +71,149 @@ def _tau_runtime_c(t: _Target) -> str:
     return "".join(c)
 
 
-def _dense_kernel(t: _Target) -> _Kernel:
-    """The step of the method of steps around CasADi's code of the delay step: each stage time's delayed
-    values from the ring by cubic Hermite interpolation (the C of :mod:`lpre_sym.integrate.history`), one ring point per
-    step, a step split at the breaking points it contains."""
+def _packed_in(t: _Target) -> int:
+    """Doubles of the delay step's packed input: the delayed values at the stage times, the slopes at the
+    end from before and after, the inputs at the stage times and their slopes, t and the step."""
+    nd, nc = len(t.delays), len(t.dense.c)
+    return nd * nc + 2 * nd + t.nu * nc + t.nu + 2
 
-    N, U = t.name, t.name.upper()
-    D = t.dense
-    nd, nc, nu = len(t.delays), len(D.c), t.nu
+
+def _packed_out(t: _Target) -> int:
+    """Doubles of the delay step's packed output: the new point (e, de/dt left, right), the status, y."""
+    return 3 * len(t.delays) + 1 + t.ny
+
+
+def _dense_tables(t: _Target) -> str:
+    """The C of the dense history's constants: the ring's size, the breaking-point bound, the sizes of the
+    step's packed input and output, the most parts of a step, the collocation points and the breaking
+    points (or, with run-time delays, the tables of :func:`_tau_runtime_c`)."""
+    N, U, D = t.name, t.name.upper(), t.dense
     rt = bool(D.tau_max)
-    funs = [t.fn, D.start] + ([t.zsolve] if t.zsolve is not None else []) + ([D.taufun] if rt else [])
-    code, names = _casadi_code(funs, f"{N}_cs_")
-    f_step, f_start = names[0], names[1]
-    f_tau = names[-1] if rt else None
-    roles = {"zsolve": names[2]} if t.zsolve is not None else {}
-    # run-time delays: tau and the breaking points live in the instance (set by NAME_init from p)
-    tau_ref = "inst->tau[k]" if rt else f"{N}_delay_tau[k]"
-    brk_ref, nbrk_ref = ("inst->brk", "inst->nbreak") if rt else (f"{N}_breaks", f"{U}_NBREAK")
-    decl, iw, w, wbytes = _work_decl([t.fn], U)
-    nw = nd * nc + 2 * nd + nu * nc + nu + 2
-    no = 3 * nd + 1 + t.ny
-    cap = D.cap
-    code = code + _HERMITE_C + _COUNT_C
-    L = []
-    a = L.append
-    a(f"#define {U}_RING {cap}  /* history points kept (each stored twice: the newest RING are contiguous) */\n"
-      f"#define {U}_NBREAK {D.nbreak_max if rt else len(D.breaks)}\n#define {U}_NW {nw}\n#define {U}_NO {no}\n"
-      f"#define {U}_MAX_PARTS {D.parts}  /* the most parts a step is split into ("
-      f"{'any t0 and tau: the bound of the table' if rt else 't0 = 0'}) */\n")
-    a(_array("static const double", f"{N}_col", [_cnum(v) for v in D.c], "0.0"))
+    c = [f"#define {U}_RING {D.cap}  /* history points kept (each stored twice: the newest RING are contiguous) */\n"
+         f"#define {U}_NBREAK {D.nbreak_max if rt else len(D.breaks)}\n#define {U}_NW {_packed_in(t)}\n"
+         f"#define {U}_NO {_packed_out(t)}\n"
+         f"#define {U}_MAX_PARTS {D.parts}  /* the most parts a step is split into ("
+         f"{'any t0 and tau: the bound of the table' if rt else 't0 = 0'}) */\n",
+         _array("static const double", f"{N}_col", [_cnum(v) for v in D.c], "0.0")]
     if not rt:
-        a(_array("static const double", f"{N}_breaks", [_cnum(v) for v in D.breaks], "0.0"))
+        c.append(_array("static const double", f"{N}_breaks", [_cnum(v) for v in D.breaks], "0.0"))
     else:
-        a(_tau_runtime_c(t))
-    a(f"\n/* the ring's newest n points, contiguous: logical point lo + i at T[i] */\n"
-      f"typedef struct {{\n  const double *T, *E, *Dl, *Dr;\n  long long n, lo;\n}} {N}_window;\n\n"
-      f"static void {N}_view(const {N}_instance *inst, {N}_window *W) {{\n"
-      f"  long long base;\n"
-      f"  W->n = inst->count < {U}_RING ? inst->count : {U}_RING;\n  W->lo = inst->count - W->n;\n"
-      f"  base = W->lo % {U}_RING;\n"
-      f"  W->T = inst->ring_t + base;\n  W->E = inst->ring_e + base * {U}_NDELAY;\n"
-      f"  W->Dl = inst->ring_dl + base * {U}_NDELAY;\n  W->Dr = inst->ring_dr + base * {U}_NDELAY;\n}}\n\n"
-      f"/* e_k and its slope at tq from the ring (lpre_sym.dde.DenseHistory): the constant past before t0, else the\n"
-      f"   Hermite cubic of the points around tq (right: the piece after a stored point, else the one before).\n"
-      f"   *hint: the point this read found last time (logical); the reads move forward with the steps */\n"
-      f"static void {N}_read(const {N}_instance *inst, const {N}_window *W, int k, double tq, int right,\n"
-      f"                     long long *hint, double *v, double *dv) {{\n"
-      f"  const double *T = W->T;\n  long long n = W->n, i = *hint - W->lo;\n"
-      f"  if (right ? tq < inst->t0 : tq <= inst->t0) {{ *v = inst->epast[k]; *dv = 0.0; return; }}\n"
-      f"  if (n == 1) {{ *v = W->E[k]; *dv = W->Dr[k]; return; }}\n"
-      f"  /* the last point at or before tq (right) or before it (left), -1 if none: numpy's searchsorted - 1 */\n"
-      f"  if (i >= 0 && i < n && (right ? T[i] <= tq : T[i] < tq)) {{\n"
-      f"    while (i + 1 < n && (right ? T[i + 1] <= tq : T[i + 1] < tq)) ++i;\n"
-      f"  }} else i = lpre_count(T, n, tq, right) - 1;\n"
-      f"  *hint = W->lo + i;\n"
-      f"  if (i < 0) i = 0;\n  if (i > n - 2) i = n - 2;\n"
-      f"  lpre_herm(T, W->E, W->Dl, W->Dr, {U}_NDELAY, i, k, tq, v, dv);\n}}\n\n")
-    a(f"/* append the point (tn, e, de/dt left, right) at m %% RING and m %% RING + RING */\n"
-      .replace("%%", "%") +
-      f"static void {N}_push({N}_instance *inst, double tn, const double *o) {{\n"
-      f"  long long j = inst->count % {U}_RING;\n  int k, r;\n"
-      f"  for (r = 0; r < 2; ++r, j += {U}_RING) {{\n"
-      f"    inst->ring_t[j] = tn;\n"
-      f"    for (k = 0; k < {U}_NDELAY; ++k) {{\n"
-      f"      inst->ring_e[j * {U}_NDELAY + k] = o[k];\n"
-      f"      inst->ring_dl[j * {U}_NDELAY + k] = o[{U}_NDELAY + k];\n"
-      f"      inst->ring_dr[j * {U}_NDELAY + k] = o[2 * {U}_NDELAY + k];\n    }}\n  }}\n"
-      f"  inst->count += 1;\n}}\n\n")
-    a(f"/* one step of the delay equation from (inst->x, inst->z) at t over hh to tn = t + hh (a grid point or a\n"
-      f"   breaking point, recorded exactly); inputs held; returns the step's status (0, 1 Newton, 2 non-finite) */\n"
-      f"static double {N}_part({N}_instance *inst, const double *u, const double *p, double t, double hh,\n"
-      f"                      double tn, double *x_next) {{\n"
-      f"  double wv[{U}_NW], o[{U}_NO], zn[{U}_DIM({U}_NZ)], tq, v, dv;\n  {N}_window W;\n"
-      f"  const casadi_real *arg[{max(4, int(t.fn.sz_arg()))}];\n  casadi_real *res[{max(3, int(t.fn.sz_res()))}];\n"
-      f"{decl}  int j, k;\n"
-      f"  {N}_view(inst, &W);\n"
-      f"  for (j = 0; j < {nc}; ++j) {{\n"
-      f"    for (k = 0; k < {U}_NDELAY; ++k) {{\n"
-      f"      tq = t + {N}_col[j] * hh - {tau_ref};\n"
-      f"      {N}_read(inst, &W, k, tq, 1, &inst->hint[k * {nc + 1} + j], &v, &dv);\n"
-      f"      wv[j * {U}_NDELAY + k] = v;\n"
-      f"      if (j == {nc - 1}) wv[{nd * nc + nd} + k] = dv;\n    }}\n  }}\n"
-      f"  for (k = 0; k < {U}_NDELAY; ++k) {{  /* the slope at the end, from before */\n"
-      f"    {N}_read(inst, &W, k, t + hh - {tau_ref}, 0, &inst->hint[k * {nc + 1} + {nc}], &v, &dv);\n"
-      f"    wv[{nd * nc} + k] = dv;\n  }}\n"
-      f"  for (j = 0; j < {nc * nu}; ++j) wv[{nd * nc + 2 * nd} + j] = u[j % {U}_DIM({U}_NU)];\n"
-      f"  for (j = 0; j < {U}_NU; ++j) wv[{nd * nc + 2 * nd + nu * nc} + j] = 0.0;  /* held: no slope */\n"
-      f"  wv[{U}_NW - 2] = t;\n  wv[{U}_NW - 1] = hh;\n"
-      f"  arg[0] = inst->x; arg[1] = inst->z; arg[2] = wv; arg[3] = p;\n"
-      f"  res[0] = x_next; res[1] = zn; res[2] = o;\n"
-      f"  {f_step}(arg, res, {iw}, {w}, 0);\n"
-      f"  memcpy(inst->z, zn, sizeof(double) * {U}_NZ);\n"
-      f"  memcpy(inst->y, o + 3 * {U}_NDELAY + 1, sizeof(double) * {U}_NY);\n"
-      f"  {N}_push(inst, tn, o);\n"
-      f"  return o[3 * {U}_NDELAY];\n}}\n\n")
-    a(f"static int {N}_advance({N}_instance *inst, const double *u, const double *p, double *x_next) {{\n"
-      f"  double ta = inst->t, tb = inst->t0 + (double)(inst->steps + 1) * {U}_H, b, status, worst = 0.0;\n"
-      f"  for (;;) {{  /* the breaking points inside (ta, tb): a part of the step ends on each */\n"
-      f"    if (inst->next_break >= {nbrk_ref}) break;\n"
-      f"    b = inst->t0 + {brk_ref}[inst->next_break];\n"
-      f"    if (b > tb) break;\n"
-      f"    inst->next_break += 1;\n"
-      f"    if (b - ta <= {_cnum(_SNAP)} * {U}_H || tb - b <= {_cnum(_SNAP)} * {U}_H) continue;\n"
-      f"    status = {N}_part(inst, u, p, ta, b - ta, b, x_next);\n"
-      f"    if (!(status < 2.0)) {{ worst = 2.0; break; }}\n"
-      f"    if (status > worst) worst = status;\n"
-      f"    memcpy(inst->x, x_next, sizeof(double) * {U}_DIM({U}_NX));\n"
-      f"    ta = b;\n  }}\n"
-      f"  if (worst < 2.0) {{\n"
-      f"    status = {N}_part(inst, u, p, ta, tb - ta, tb, x_next);\n"
-      f"    if (!(status < 2.0)) worst = 2.0;\n    else if (status > worst) worst = status;\n  }}\n"
-      f"  memcpy(inst->x, x_next, sizeof(double) * {U}_DIM({U}_NX));\n"
-      f"  inst->steps += 1;\n  inst->t = tb;\n"
-      f"  if (worst >= 2.0) return {U}_NONFINITE;\n"
-      f"  return worst != 0.0 ? {U}_NEWTON : {U}_OK;\n}}\n\n")
+        c.append(_tau_runtime_c(t))
+    return "".join(c)
+
+
+def _dense_ring_c(N: str, U: str) -> str:
+    """The C of the ring's access: the window of its newest points (NAME_window, NAME_view), the read of
+    a delayed value and its slope by cubic Hermite interpolation (NAME_read) and the append of a point
+    (NAME_push)."""
+    return (
+        f"\n/* the ring's newest n points, contiguous: logical point lo + i at T[i] */\n"
+        f"typedef struct {{\n  const double *T, *E, *Dl, *Dr;\n  long long n, lo;\n}} {N}_window;\n\n"
+        f"static void {N}_view(const {N}_instance *inst, {N}_window *W) {{\n"
+        f"  long long base;\n"
+        f"  W->n = inst->count < {U}_RING ? inst->count : {U}_RING;\n  W->lo = inst->count - W->n;\n"
+        f"  base = W->lo % {U}_RING;\n"
+        f"  W->T = inst->ring_t + base;\n  W->E = inst->ring_e + base * {U}_NDELAY;\n"
+        f"  W->Dl = inst->ring_dl + base * {U}_NDELAY;\n  W->Dr = inst->ring_dr + base * {U}_NDELAY;\n}}\n\n"
+        f"/* e_k and its slope at tq from the ring (lpre_sym.dde.DenseHistory): the constant past before t0, else the\n"
+        f"   Hermite cubic of the points around tq (right: the piece after a stored point, else the one before).\n"
+        f"   *hint: the point this read found last time (logical); the reads move forward with the steps */\n"
+        f"static void {N}_read(const {N}_instance *inst, const {N}_window *W, int k, double tq, int right,\n"
+        f"                     long long *hint, double *v, double *dv) {{\n"
+        f"  const double *T = W->T;\n  long long n = W->n, i = *hint - W->lo;\n"
+        f"  if (right ? tq < inst->t0 : tq <= inst->t0) {{ *v = inst->epast[k]; *dv = 0.0; return; }}\n"
+        f"  if (n == 1) {{ *v = W->E[k]; *dv = W->Dr[k]; return; }}\n"
+        f"  /* the last point at or before tq (right) or before it (left), -1 if none: numpy's searchsorted - 1 */\n"
+        f"  if (i >= 0 && i < n && (right ? T[i] <= tq : T[i] < tq)) {{\n"
+        f"    while (i + 1 < n && (right ? T[i + 1] <= tq : T[i + 1] < tq)) ++i;\n"
+        f"  }} else i = lpre_count(T, n, tq, right) - 1;\n"
+        f"  *hint = W->lo + i;\n"
+        f"  if (i < 0) i = 0;\n  if (i > n - 2) i = n - 2;\n"
+        f"  lpre_herm(T, W->E, W->Dl, W->Dr, {U}_NDELAY, i, k, tq, v, dv);\n}}\n\n"
+        f"/* append the point (tn, e, de/dt left, right) at m % RING and m % RING + RING */\n"
+        f"static void {N}_push({N}_instance *inst, double tn, const double *o) {{\n"
+        f"  long long j = inst->count % {U}_RING;\n  int k, r;\n"
+        f"  for (r = 0; r < 2; ++r, j += {U}_RING) {{\n"
+        f"    inst->ring_t[j] = tn;\n"
+        f"    for (k = 0; k < {U}_NDELAY; ++k) {{\n"
+        f"      inst->ring_e[j * {U}_NDELAY + k] = o[k];\n"
+        f"      inst->ring_dl[j * {U}_NDELAY + k] = o[{U}_NDELAY + k];\n"
+        f"      inst->ring_dr[j * {U}_NDELAY + k] = o[2 * {U}_NDELAY + k];\n    }}\n  }}\n"
+        f"  inst->count += 1;\n}}\n\n")
+
+
+def _dense_part_c(t: _Target, f_step: str) -> str:
+    """The C of NAME_part: one step of the delay equation over a part of the step, its delayed values read
+    from the ring at the stage times (the delays from the instance with run-time delays), CasADi's step
+    body called, the new point pushed."""
+    N, U, D = t.name, t.name.upper(), t.dense
+    nd, nc, nu = len(t.delays), len(D.c), t.nu
+    tau_ref = "inst->tau[k]" if D.tau_max else f"{N}_delay_tau[k]"
+    decl, iw, w, _ = _work_decl([t.fn], U)
+    return (
+        f"/* one step of the delay equation from (inst->x, inst->z) at t over hh to tn = t + hh (a grid point or a\n"
+        f"   breaking point, recorded exactly); inputs held; returns the step's status (0, 1 Newton, 2 non-finite) */\n"
+        f"static double {N}_part({N}_instance *inst, const double *u, const double *p, double t, double hh,\n"
+        f"                      double tn, double *x_next) {{\n"
+        f"  double wv[{U}_NW], o[{U}_NO], zn[{U}_DIM({U}_NZ)], tq, v, dv;\n  {N}_window W;\n"
+        f"  const casadi_real *arg[{max(4, int(t.fn.sz_arg()))}];\n  casadi_real *res[{max(3, int(t.fn.sz_res()))}];\n"
+        f"{decl}  int j, k;\n"
+        f"  {N}_view(inst, &W);\n"
+        f"  for (j = 0; j < {nc}; ++j) {{\n"
+        f"    for (k = 0; k < {U}_NDELAY; ++k) {{\n"
+        f"      tq = t + {N}_col[j] * hh - {tau_ref};\n"
+        f"      {N}_read(inst, &W, k, tq, 1, &inst->hint[k * {nc + 1} + j], &v, &dv);\n"
+        f"      wv[j * {U}_NDELAY + k] = v;\n"
+        f"      if (j == {nc - 1}) wv[{nd * nc + nd} + k] = dv;\n    }}\n  }}\n"
+        f"  for (k = 0; k < {U}_NDELAY; ++k) {{  /* the slope at the end, from before */\n"
+        f"    {N}_read(inst, &W, k, t + hh - {tau_ref}, 0, &inst->hint[k * {nc + 1} + {nc}], &v, &dv);\n"
+        f"    wv[{nd * nc} + k] = dv;\n  }}\n"
+        f"  for (j = 0; j < {nc * nu}; ++j) wv[{nd * nc + 2 * nd} + j] = u[j % {U}_DIM({U}_NU)];\n"
+        f"  for (j = 0; j < {U}_NU; ++j) wv[{nd * nc + 2 * nd + nu * nc} + j] = 0.0;  /* held: no slope */\n"
+        f"  wv[{U}_NW - 2] = t;\n  wv[{U}_NW - 1] = hh;\n"
+        f"  arg[0] = inst->x; arg[1] = inst->z; arg[2] = wv; arg[3] = p;\n"
+        f"  res[0] = x_next; res[1] = zn; res[2] = o;\n"
+        f"  {f_step}(arg, res, {iw}, {w}, 0);\n"
+        f"  memcpy(inst->z, zn, sizeof(double) * {U}_NZ);\n"
+        f"  memcpy(inst->y, o + 3 * {U}_NDELAY + 1, sizeof(double) * {U}_NY);\n"
+        f"  {N}_push(inst, tn, o);\n"
+        f"  return o[3 * {U}_NDELAY];\n}}\n\n")
+
+
+def _dense_advance_c(t: _Target) -> str:
+    """The C of NAME_advance: the step split at the breaking points inside it (those within a snap of its
+    ends skipped), one NAME_part per part, the worst status returned."""
+    N, U = t.name, t.name.upper()
+    brk_ref, nbrk_ref = ("inst->brk", "inst->nbreak") if t.dense.tau_max else (f"{N}_breaks", f"{U}_NBREAK")
+    return (
+        f"static int {N}_advance({N}_instance *inst, const double *u, const double *p, double *x_next) {{\n"
+        f"  double ta = inst->t, tb = inst->t0 + (double)(inst->steps + 1) * {U}_H, b, status, worst = 0.0;\n"
+        f"  for (;;) {{  /* the breaking points inside (ta, tb): a part of the step ends on each */\n"
+        f"    if (inst->next_break >= {nbrk_ref}) break;\n"
+        f"    b = inst->t0 + {brk_ref}[inst->next_break];\n"
+        f"    if (b > tb) break;\n"
+        f"    inst->next_break += 1;\n"
+        f"    if (b - ta <= {_cnum(_SNAP)} * {U}_H || tb - b <= {_cnum(_SNAP)} * {U}_H) continue;\n"
+        f"    status = {N}_part(inst, u, p, ta, b - ta, b, x_next);\n"
+        f"    if (!(status < 2.0)) {{ worst = 2.0; break; }}\n"
+        f"    if (status > worst) worst = status;\n"
+        f"    memcpy(inst->x, x_next, sizeof(double) * {U}_DIM({U}_NX));\n"
+        f"    ta = b;\n  }}\n"
+        f"  if (worst < 2.0) {{\n"
+        f"    status = {N}_part(inst, u, p, ta, tb - ta, tb, x_next);\n"
+        f"    if (!(status < 2.0)) worst = 2.0;\n    else if (status > worst) worst = status;\n  }}\n"
+        f"  memcpy(inst->x, x_next, sizeof(double) * {U}_DIM({U}_NX));\n"
+        f"  inst->steps += 1;\n  inst->t = tb;\n"
+        f"  if (worst >= 2.0) return {U}_NONFINITE;\n"
+        f"  return worst != 0.0 ? {U}_NEWTON : {U}_OK;\n}}\n\n")
+
+
+def _dense_init_c(t: _Target, f_start: str, f_tau) -> str:
+    """The C at the end of NAME_init: with run-time delays, the delays from p (body ``f_tau``), checked,
+    and their breaking-point table; then the constant past and the ring's first point (body ``f_start``)."""
+    N, U = t.name, t.name.upper()
     init = ""
-    if rt:
+    if t.dense.tau_max:
         init = (f"  {{  /* the delays set by the parameters (read here only), checked, and their breaking points */\n"
                 f"    double tv[{U}_NDELAY];\n    int k;\n"
                 f"    in[0] = p; out[0] = tv;\n"
@@ -199,15 +226,24 @@ def _dense_kernel(t: _Target) -> _Kernel:
                 f"        inst->bad_delay = k;\n        return {U}_DELAY;\n      }}\n    }}\n"
                 f"    inst->nbreak = {N}_break_table(inst->tau, inst->brk, inst->bwork);\n"
                 f"    if (inst->nbreak < 0) {{ inst->bad_delay = 0; return {U}_DELAY; }}\n  }}\n")
-    init += (f"  {{  /* the dense history: the constant past and its first point (t0, e, de/dt from the right) */\n"
-            f"    double e0[3 * {U}_NDELAY], pt[3 * {U}_NDELAY];\n    int k;\n"
-            f"    in[0] = inst->x; in[1] = inst->z; in[2] = u0; in[3] = p; out[0] = e0;\n"
-            f"    {N}_call({f_start}, in, 4, out, 1);\n"
-            f"    for (k = 0; k < {U}_NDELAY; ++k) {{\n"
-            f"      inst->epast[k] = e0[k];\n      pt[k] = e0[{U}_NDELAY + k];\n"
-            f"      pt[{U}_NDELAY + k] = pt[2 * {U}_NDELAY + k] = e0[2 * {U}_NDELAY + k];\n"
-            f"      if (!isfinite(e0[k]) || !isfinite(e0[{U}_NDELAY + k])) return {U}_NONFINITE;\n    }}\n"
-            f"    {N}_push(inst, t0, pt);\n  }}\n")
+    return init + (
+        f"  {{  /* the dense history: the constant past and its first point (t0, e, de/dt from the right) */\n"
+        f"    double e0[3 * {U}_NDELAY], pt[3 * {U}_NDELAY];\n    int k;\n"
+        f"    in[0] = inst->x; in[1] = inst->z; in[2] = u0; in[3] = p; out[0] = e0;\n"
+        f"    {N}_call({f_start}, in, 4, out, 1);\n"
+        f"    for (k = 0; k < {U}_NDELAY; ++k) {{\n"
+        f"      inst->epast[k] = e0[k];\n      pt[k] = e0[{U}_NDELAY + k];\n"
+        f"      pt[{U}_NDELAY + k] = pt[2 * {U}_NDELAY + k] = e0[2 * {U}_NDELAY + k];\n"
+        f"      if (!isfinite(e0[k]) || !isfinite(e0[{U}_NDELAY + k])) return {U}_NONFINITE;\n    }}\n"
+        f"    {N}_push(inst, t0, pt);\n  }}\n")
+
+
+def _dense_fields(t: _Target):
+    """The C of the instance's members of the dense history (the ring, the constant past, the read hints,
+    the count, the next breaking point; with run-time delays the delays and their breaking points), and
+    their bytes."""
+    N, U, D = t.name, t.name.upper(), t.dense
+    nd, nc, cap = len(t.delays), len(D.c), D.cap
     fields = (f"  double ring_t[{2 * cap}];  /* the dense history (a ring, each point twice): times */\n"
               f"  double ring_e[{2 * cap * nd}];  /* the delayed expressions there */\n"
               f"  double ring_dl[{2 * cap * nd}];  /* their slopes from the left */\n"
@@ -216,17 +252,24 @@ def _dense_kernel(t: _Target) -> _Kernel:
               f"  long long hint[{nd * (nc + 1)}];  /* where each (delay, stage) read found its point last */\n"
               f"  long long count;  /* points written since {N}_init */\n"
               f"  int next_break;  /* the next breaking point */\n")
-    nwork = _break_work(D)
-    if rt:
+    fields_bytes = 8 * (2 * cap * (1 + 3 * nd) + nd + nd * (nc + 1) + 2)
+    if D.tau_max:
+        nwork = _break_work(D)
         fields += (f"  double tau[{nd}];  /* the delays, s, from the parameters at {N}_init */\n"
                    f"  double brk[{D.nbreak_max}];  /* their breaking points t - t0, increasing */\n"
                    f"  double bwork[{nwork}];  /* work of the breaking-point table */\n"
                    f"  int nbreak;  /* breaking points in brk */\n"
                    f"  int bad_delay;  /* after {U}_DELAY from {N}_init: the delay out of range (else -1) */\n")
-    fields_bytes = 8 * (2 * cap * (1 + 3 * nd) + nd + nd * (nc + 1) + 2)
-    if rt:
         fields_bytes += 8 * (nd + D.nbreak_max + nwork + 2)
-    frame = (8 * (nw + no + max(t.nz, 1) + 18) + wbytes + 512 + 8 * _body_scalars(code, f_step) + 256)
+    return fields, fields_bytes
+
+
+def _dense_header_text(t: _Target) -> str:
+    """The header's paragraph on the exact delays of the dense history: the ring, the breaking points and
+    the split steps, the order kept, each delay and the points it reads back, the run-time delays, and
+    the constant past of NAME_step and NAME_simulate."""
+    N, U, D = t.name, t.name.upper(), t.dense
+    rt, cap = bool(D.tau_max), D.cap
     order_word = {1: "first", 2: "second", 3: "third", 4: "fourth"}.get(D.order, f"order-{D.order}")
     text = (f" * Exact delays: a dense history, the method of steps of lpre_sym.dde (what lpre_sym.simulate runs by\n"
             f" * default, delay_history='dense'): a ring of {cap} points (t, e, de/dt from the left and from the right)\n"
@@ -254,15 +297,35 @@ def _dense_kernel(t: _Target) -> _Kernel:
                  f" * every sum of 1..{D.levels} of the {len(D.paths)} effective delays distinct; the ring's {cap}\n"
                  f" * points hold the longest tau_max, those breaking points and two more. {N}_delay_tau are the\n"
                  f" * defaults; a step costs at most {U}_MAX_PARTS = {D.parts} evaluations (the table's bound).\n")
-    text += (f" * {N}_step and {N}_simulate keep nothing between calls, so they assume a CONSTANT PAST:\n"
-             f" * {N}_simulate starts from a past held at x0 (algebraic variables solved there) with the held\n"
-             f" * input; {N}_step takes one step from x as if x and u had been constant for longer than every\n"
-             f" * delay, so chained {N}_step calls do NOT delay anything. For true delays use the instance API\n"
-             f" * ({N}_init / {N}_instance_step / {N}_instance_run), which keeps the history (copy the instance to\n"
-             f" * save it; {N}_set_history / {N}_get_history move {U}_NHIST = 0 doubles).\n *\n")
-    return _Kernel(code=code, advance="".join(L), bodies=roles, ring=None, hist_next=False, frame=frame,
+    return text + (
+        f" * {N}_step and {N}_simulate keep nothing between calls, so they assume a CONSTANT PAST:\n"
+        f" * {N}_simulate starts from a past held at x0 (algebraic variables solved there) with the held\n"
+        f" * input; {N}_step takes one step from x as if x and u had been constant for longer than every\n"
+        f" * delay, so chained {N}_step calls do NOT delay anything. For true delays use the instance API\n"
+        f" * ({N}_init / {N}_instance_step / {N}_instance_run), which keeps the history (copy the instance to\n"
+        f" * save it; {N}_set_history / {N}_get_history move {U}_NHIST = 0 doubles).\n *\n")
+
+
+def _dense_kernel(t: _Target) -> _Kernel:
+    """The step of the method of steps around CasADi's code of the delay step: each stage time's delayed
+    values from the ring by cubic Hermite interpolation (the C of :mod:`lpre_sym.integrate.history`), one ring point per
+    step, a step split at the breaking points it contains."""
+    N, U, D = t.name, t.name.upper(), t.dense
+    rt = bool(D.tau_max)
+    funs = [t.fn, D.start] + ([t.zsolve] if t.zsolve is not None else []) + ([D.taufun] if rt else [])
+    code, names = _casadi_code(funs, f"{N}_cs_")
+    f_step, f_start = names[0], names[1]
+    f_tau = names[-1] if rt else None
+    roles = {"zsolve": names[2]} if t.zsolve is not None else {}
+    code = code + _HERMITE_C + _COUNT_C
+    advance = _dense_tables(t) + _dense_ring_c(N, U) + _dense_part_c(t, f_step) + _dense_advance_c(t)
+    fields, fields_bytes = _dense_fields(t)
+    wbytes = _work_decl([t.fn], U)[3]
+    frame = (8 * (_packed_in(t) + _packed_out(t) + max(t.nz, 1) + 18) + wbytes + 512
+             + 8 * _body_scalars(code, f_step) + 256)
+    return _Kernel(code=code, advance=advance, bodies=roles, ring=None, hist_next=False, frame=frame,
                    storage="a dense ring of (t, e, de/dt)", kind=f"the {t.method} delay step of the method of steps "
                    "(CasADi's code) reading a Hermite history", fields=fields, fields_bytes=fields_bytes,
-                   init=init, init_funs=((f_start, D.start),) + (((f_tau, D.taufun),) if rt else ()),
-                   delay_text=text)
-
+                   init=_dense_init_c(t, f_start, f_tau),
+                   init_funs=((f_start, D.start),) + (((f_tau, D.taufun),) if rt else ()),
+                   delay_text=_dense_header_text(t))

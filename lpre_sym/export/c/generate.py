@@ -59,13 +59,11 @@ from ...analysis.auto import approximate
 from ...core.kernels import consistent_z
 from ...core.validate import check_int, check_real
 from ...errors import ArgumentTypeError, DelayError, LpreError, ModelError, SpecError, StepSizeWarning, warn
-from ...integrate.explicit import Stepper, build_stepper
-from ...integrate.linear_multistep import LinearMultistep
-from ...integrate.multistep import multistep_stepper
+from ...integrate.explicit import Stepper
+from ...integrate.integrators import integrator
 from ...integrate.regions import step_advice
-from ...integrate.registry import method as _method
 from ...integrate.step_check import _jacobian_eigs, _step_check
-from ...model import Model, System
+from ...model import Model, System, as_system
 from ...model.dsl import _check_model_name
 from .files import _check_identifier, _write
 from .target import _dense_target, _target_from_stepper, _Target
@@ -79,6 +77,43 @@ def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double"
              tau_max=None):
     """(target, stepper) from a Model, System or Stepper, approximating or keeping delays as asked
     (``delay_history="dense"``: the target of :func:`_dense_target` and no stepper)."""
+    _check_options(model, real, delay_history, tau_max)
+    if isinstance(model, Stepper):
+        if name is not None:
+            _check_identifier(name)
+        t = _target_from_stepper(model, name)
+        t.real = real
+        _check_identifier(t.name)
+        return t, model
+    if not isinstance(model, (Model, System)):
+        raise ArgumentTypeError(f"expected an lpre_sym Model, System or Stepper, got {type(model).__name__}")
+    _check_identifier(model.name if name is None else name)
+    integ = integrator(method)
+    integ.require("codegen", "codegen")
+    model, mode, notes = _resolved_delays(model, delays)
+    # single precision cannot resolve the default Newton tolerance (1e-8 < float epsilon 1.2e-7)
+    tol = {} if real == "double" else {"newton_tol": _FLOAT_NEWTON_TOL}
+    if delay_history == "dense" and mode == "exact":
+        t = _dense_target(model, integ.coefficients, float(h), newton_iters, tol, name, tau_max)
+        t.real = real
+        t.notes = tuple(notes)
+        _check_identifier(t.name)
+        return t, None
+    if tau_max:
+        raise SpecError("tau_max (delays set at run time) needs the exact delays of the dense history "
+                        "(delays='exact', delay_history='dense'); this model has no exact delay left")
+    st = integ.stepper(as_system(model, "codegen"), h, newton_iters=newton_iters, **tol)
+    t = _target_from_stepper(st, name)
+    t.real = real
+    if real == "float" and st.nz:
+        notes.append(f"single precision: Newton tolerance {_FLOAT_NEWTON_TOL:g} (relative increment)")
+    t.notes = tuple(notes) + t.notes
+    _check_identifier(t.name)
+    return t, st
+
+
+def _check_options(model, real, delay_history, tau_max):
+    """The options of codegen that do not depend on the model, checked before any work."""
     if real not in ("double", "float"):
         raise SpecError(f"real must be 'double' or 'float' (single precision); got {real!r}")
     if delay_history not in ("register", "dense"):
@@ -93,58 +128,28 @@ def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double"
     if isinstance(model, Stepper) and delay_history == "dense":
         raise SpecError("delay_history='dense' builds its own delay step: pass the Model or System, not a Stepper "
                         "(whose history is a shift register)")
-    if isinstance(model, Stepper):
-        if name is not None:
-            _check_identifier(name)
-        t = _target_from_stepper(model, name)
-        t.real = real
-        _check_identifier(t.name)
-        return t, model
-    if not isinstance(model, (Model, System)):
-        raise ArgumentTypeError(f"expected an lpre_sym Model, System or Stepper, got {type(model).__name__}")
-    _check_identifier(model.name if name is None else name)
+
+
+def _resolved_delays(model, delays):
+    """(the model to generate, "exact" or None for its delays, notes): the delays approximated as asked."""
     d_names = [d.name for d in model.delays] if isinstance(model, Model) else list(model.d_names)
-    notes = []
+    notes: List[str] = []
     if isinstance(delays, dict) or (isinstance(delays, str) and delays.strip().lower() != "exact"):
         if not isinstance(model, Model):
             raise DelayError("approximating delays needs the Model, not its System")
         model = approximate(model, delays)
         spec = model.meta.get("approximation", {})
         notes.append("delays approximated: " + ", ".join(f"{k} = {v}" for k, v in spec.items()))
-        mode = "exact" if model.delays else None  # a dict may keep some delays exact
-    elif isinstance(delays, str):
-        mode = "exact"
-    elif delays is None:
+        return model, ("exact" if model.delays else None), notes   # a dict may keep some delays exact
+    if isinstance(delays, str):
+        return model, "exact", notes
+    if delays is None:
         if d_names:
             raise DelayError(
                 f"model {model.name!r} has delays {', '.join(map(repr, d_names))}: pass delays='exact' for "
                 "ring buffers in C, or an approximant spec such as delays='pade:4'")
-        mode = None
-    else:
-        raise DelayError(f"delays must be None, 'exact', an approximant spec or a dict by delay name; got {delays!r}")
-    # single precision cannot resolve the default Newton tolerance (1e-8 < float epsilon 1.2e-7)
-    tol = {} if real == "double" else {"newton_tol": _FLOAT_NEWTON_TOL}
-    if delay_history == "dense" and mode == "exact":
-        t = _dense_target(model, _method(method), float(h), newton_iters, tol, name, tau_max)
-        t.real = real
-        t.notes = tuple(notes)
-        _check_identifier(t.name)
-        return t, None
-    if tau_max:
-        raise SpecError("tau_max (delays set at run time) needs the exact delays of the dense history "
-                        "(delays='exact', delay_history='dense'); this model has no exact delay left")
-    if isinstance(_method(method), LinearMultistep):   # exact delays: multistep_stepper refuses them
-
-        st = multistep_stepper(model, method, h, newton_iters=newton_iters, **tol)
-    else:
-        st = build_stepper(model, method, h, delays=mode, newton_iters=newton_iters, **tol)
-    t = _target_from_stepper(st, name)
-    t.real = real
-    if real == "float" and st.nz:
-        notes.append(f"single precision: Newton tolerance {_FLOAT_NEWTON_TOL:g} (relative increment)")
-    t.notes = tuple(notes) + t.notes
-    _check_identifier(t.name)
-    return t, st
+        return model, None, notes
+    raise DelayError(f"delays must be None, 'exact', an approximant spec or a dict by delay name; got {delays!r}")
 
 
 def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=None, name: Optional[str] = None,
@@ -286,18 +291,3 @@ def _generation_step_check(t: _Target, st):
             t.notes = t.notes + (f"single precision: {r}",)
             if not r.ok:
                 warn(f"model {s.name!r}, real='float': {r}", StepSizeWarning)
-
-
-def codegen_cli(model, out, approx=None, method: str = "rk4", h: float = 1e-3,
-                delay_history: str = "register") -> Dict[str, str]:
-    """What ``lpre-sym codegen MODEL --out DIR [--approx SPEC] [--method M] [--h H] [--delay-history H]`` does.
-
-    ``approx`` None keeps exact delays (ring buffers) for a model that has
-    delays; otherwise it is the approximant spec. Returns :func:`codegen`'s
-    dict of paths.
-    """
-    delays = approx
-    if approx is None and isinstance(model, Model) and model.delays:
-        delays = "exact"
-    return codegen(model, out, method=method, h=h, delays=delays, delay_history=delay_history)
-

@@ -16,7 +16,7 @@ import casadi as ca
 import numpy as np
 
 from .casadi_code import _body_scalars, _casadi_code, _cnum, _work_decl
-from .common import _c_limits, _c_nonfinite_exit, _Kernel, _z_newton_function
+from .common import _c_limits, _c_newton, _c_nonfinite_exit, _Kernel, _z_newton_function
 from .target import _Target
 
 __all__ = []
@@ -109,7 +109,7 @@ def _loop_kernel(t: _Target) -> _Kernel:
     extra = [f for f in (t.zsolve, t.hist0) if f is not None]
     code, names = _casadi_code(funs + extra, f"{N}_cs_")
     f_rhs = names[0]
-    f_nwt = names[1] if t.nz else None
+    f_nwt = names[1] if t.nz else ""
     f_out = names[1 + (1 if t.nz else 0)] if t.ny else None
     roles = {}
     rest = names[len(funs):]
@@ -119,7 +119,7 @@ def _loop_kernel(t: _Target) -> _Kernel:
         roles["hist0"] = rest.pop(0)
     decl, iw, w, wbytes = _work_decl(funs, U)
     call = lambda f: f"  {f}(arg, res, {iw}, {w}, 0);\n"  # noqa: E731
-    L = []
+    L: List[str] = []
     a = L.append
     nxd = f"{U}_DIM({U}_NX)"
     a(f"static int {N}_advance({N}_instance *inst, const double *u, const double *p, double *x_next) {{\n"
@@ -136,12 +136,6 @@ def _loop_kernel(t: _Target) -> _Kernel:
         a(f"  for (i = 0; i < {U}_NZ; ++i) z[i] = inst->hist[i];\n")
     a("  arg[1] = " + ("z" if t.nz else "0") + ";\n  arg[3] = p;\n")
 
-    def newton(xname, ucol):
-        a(f"  arg[0] = {xname}; arg[2] = u + {U}_NU * {ucol}; res[0] = zn; res[1] = &ez;\n"
-          f"  for (it = 0; it < {int(st.newton_iters)}; ++it) {{\n    {call(f_nwt).strip()}\n"
-          f"    for (i = 0; i < {U}_NZ; ++i) z[i] = zn[i];\n  }}\n"
-          f"  if (ez > 0.0) newton_bad = 1;\n")
-
     for i in range(ns):
         terms = [(float(A[i, j]) * h, j) for j in range(i) if float(A[i, j]) != 0.0]
         a(f"  /* stage {i}: t + {float(c[i])!r} h */\n")
@@ -153,7 +147,7 @@ def _loop_kernel(t: _Target) -> _Kernel:
             xname = "x"
         ucol = col(float(c[i]))
         if t.nz:
-            newton(xname, ucol)
+            a(_c_newton(U, f_nwt, iw, w, st.newton_iters, xname, ucol))
         a(f"  arg[0] = {xname}; arg[2] = u + {U}_NU * {ucol}; res[0] = k{i};\n" + call(f_rhs))
     comb = []
     for j in range(ns):
@@ -168,7 +162,7 @@ def _loop_kernel(t: _Target) -> _Kernel:
     a(_c_limits(t.limits))
     uend = col(1.0)
     if t.nz:
-        newton("x_next", uend)
+        a(_c_newton(U, f_nwt, iw, w, st.newton_iters, "x_next", uend))
     if t.ny:
         a(f"  arg[0] = x_next; arg[2] = u + {U}_NU * {uend}; res[0] = inst->y;\n" + call(f_out))
     if t.nz:
@@ -203,7 +197,7 @@ def _graph_kernel(t: _Target) -> _Kernel:
     decl, iw, w, wbytes = _work_decl([step_fn], U)
     nnew = sum(1 for bl in ring.blocks if bl[2]) if ring else 0
     ntap = len(ring.taps) if ring else 0
-    L = []
+    L: List[str] = []
     a = L.append
     a(f"static int {N}_advance({N}_instance *inst, const double *u, const double *p, double *x_next) {{\n"
       f"  double status = 0.0, t = inst->t;\n"

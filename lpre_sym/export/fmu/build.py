@@ -88,13 +88,12 @@ from ...core.compiler import c_compiler
 from ...core.io import atomic_write
 from ...core.validate import check_real
 from ...errors import CompilerError, DelayError, FmuOverwriteError, LpreWarning, ModelError, SpecError, warn
-from ...integrate.linear_multistep import LinearMultistep
-from ...integrate.registry import method as _lookup_method
+from ...integrate.integrators import integrator, integrator_names
 from ...model import Model
 from ..c.generate import _check_args, codegen
 from ..c.target import _tau_runtime
-from .description import GENERATION_TOOL, _dependencies, _model_description, _variables, _z_dependencies, \
-    _config_header
+from .description import GENERATION_TOOL, _config_header, _fmu_description_text, _model_description, \
+    _model_structure, _variables
 from .numerics import _casadi_file, _me_functions
 
 __all__ = ["fmu"]
@@ -135,11 +134,6 @@ def _check_target(path: Path, overwrite: bool):
             "move it away, choose another file, or pass overwrite=True (--force)")
 
 
-def _fixed_step_method(method):
-    """The registered fixed-step method (Runge–Kutta or linear multistep) named by ``method``."""
-    return _lookup_method(method)  # SpecError naming the valid ones (integrators such as 'cvodes' are not among them)
-
-
 def _prepare_model(model, kind, delays, f_max):
     """The model to export (delays approximated as asked) and whether exact delays remain."""
     if not isinstance(model, Model):
@@ -159,7 +153,7 @@ def _prepare_model(model, kind, delays, f_max):
         raise DelayError(
             f"model {model.name!r} has exact delays ({', '.join(repr(d.name) for d in model.delays)}): a "
             "model-exchange FMU needs them approximated; pass delays=SPEC (e.g. delays='pade:4', or 'auto'; "
-            "--approx SPEC on the command line), or export a co-simulation FMU (kind='cs'), which keeps them exact")
+            "--delays SPEC on the command line), or export a co-simulation FMU (kind='cs'), which keeps them exact")
     return model, bool(model.delays)
 
 
@@ -173,6 +167,124 @@ def _compile(cc: List[str], src: Path, files: Sequence[str], out: Path):
     if r.returncode != 0:
         first = next((ln for ln in r.stderr.splitlines() if "error" in ln), r.stderr.strip()[:300])
         raise CompilerError(f"compiling the FMU failed ({' '.join(cmd[:2])} ...): {first}")
+
+
+def _checked_options(path, kind, method, h, f_max, newton_iters, name, delay_history, tau_max):
+    """``fmu``'s options checked (a SpecError naming the first bad one): the kind normalised, the fixed-step
+    method looked up (``"rk4"`` if None), ``h`` as a positive float; returns (kind, method, h)."""
+    _check_args("fmu", path, "path", h, newton_iters, name)
+    check_real(f_max, "f_max", "fmu", positive=True)
+    if not isinstance(kind, str) or kind.strip().lower() not in _KINDS:
+        raise SpecError(f"kind must be 'cs' (co-simulation) or 'me' (model exchange); got {kind!r}")
+    kind = kind.strip().lower()
+    if delay_history not in ("register", "dense"):
+        raise SpecError(f"delay_history must be 'register' or 'dense'; got {delay_history!r}")
+    if tau_max is not None and (kind != "cs" or delay_history != "dense"):
+        raise SpecError("tau_max (delays set at initialization) needs a co-simulation FMU with the dense history "
+                        f"(kind='cs', delay_history='dense'); got kind={kind!r}, delay_history={delay_history!r}")
+    if kind == "me" and delay_history == "dense":
+        raise SpecError("delay_history='dense' is the exact delays' history of a co-simulation FMU (kind='cs'); "
+                        "a model-exchange FMU needs its delays approximated (delays=SPEC) and has no history")
+    integ = integrator("rk4" if method is None else method)
+    if kind == "cs":
+        integ.require("codegen", "fmu(kind='cs')")
+    meth = integ.coefficients
+    try:
+        h = float(h)
+    except (TypeError, ValueError):
+        raise SpecError(f"h must be a positive number of seconds; got {h!r}") from None
+    if not (np.isfinite(h) and h > 0):
+        raise SpecError(f"h must be positive and finite; got {h!r}")
+    return kind, meth, h
+
+
+def _model_identifier(mid: str) -> str:
+    """``mid`` if it can be the FMU's model identifier (a C identifier the wrapper's files do not use)."""
+    if not re.match(r"^[A-Za-z_][A-Za-z0-9_]*\Z", mid):
+        raise ModelError(f"the model identifier {mid!r} must be a C identifier (letters, digits, '_'); "
+                         "pass name=... to choose one")
+    if mid.lower() in _RESERVED:
+        raise ModelError(f"the model identifier {mid!r} is used by the FMU's own files; pass name=... to choose "
+                         "another")
+    return mid
+
+
+def _warn_unused_by_model_exchange(m, s, method):
+    """Warn of what a model-exchange FMU does not use: a ``method``, the model's limits."""
+    if method is not None:
+        warn(f"method={method!r} is not used by a model-exchange FMU (the importer's integrator "
+             "integrates it); export kind='cs' to step with it", LpreWarning)
+    if s.limits:
+        warn(f"model {m.name!r} has limits on {', '.join(s.x_names[i] for i, _, _ in s.limits)}: a "
+             "model-exchange FMU does not apply them (the importer's integrator owns the states)", LpreWarning)
+
+
+def _delay_parameters(s, exact: bool, tau_max) -> Tuple[set, Dict[int, str]]:
+    """The parameters that set an exact delay, fixed at export (the ring buffers are sized by them), and
+    those that set a delay at initialization (``tau_max``), each with the delays' names and bounds."""
+    fixed_p = set()
+    if exact and s.np_:
+        fixed_p = set().union(*s.delay_parameters())
+    rt_p: Dict[int, str] = {}
+    if tau_max is not None:
+        if not exact:
+            raise SpecError("tau_max needs exact delays (delays='exact' or None); this FMU approximates them")
+        rt = _tau_runtime(s, tau_max, np.asarray(s.tau0, float).ravel())
+        dep = s.delay_parameters()
+        fixed_p = set().union(*[dep[k] for k in range(s.nd) if k not in rt])
+        for i in range(s.np_):
+            names = [s.d_names[k] for k in sorted(rt) if i in dep[k]]
+            if names:
+                rt_p[i] = ", ".join(f"{n} (tau_max = {rt[s.d_names.index(n)]!r} s)" for n in names)
+    return fixed_p, rt_p
+
+
+def _cs_model_sources(m, src: Path, meth, h, exact, mid, newton_iters, delay_history, tau_max) -> List[str]:
+    """The numerics of a co-simulation FMU: codegen's C of the model written into ``src`` (without its
+    example program, which has a main() of its own); returns the names of its .c files."""
+    written = codegen(m, src, method=meth, h=h, delays="exact" if exact else None, name=mid,
+                      newton_iters=newton_iters, overwrite=True,
+                      delay_history=delay_history if exact else "register", tau_max=tau_max)
+    example = written.pop("example", None)
+    if example:
+        Path(example).unlink(missing_ok=True)
+    return sorted(Path(v).name for v in written.values() if str(v).endswith(".c"))
+
+
+def _write_wrapper_sources(src: Path, mid: str, funs) -> Dict[str, int]:
+    """CasADi's C of ``funs`` (MID_fx.c), the FMI headers and their license, and the wrapper (fmu_MID.c)
+    written into ``src``; returns the sizes of the CasADi calls' arrays."""
+    fx_text, sizes = _casadi_file(funs, f"{mid}_fx.c")
+    (src / f"{mid}_fx.c").write_text(fx_text)
+    for hname in _HEADERS:
+        shutil.copyfile(_HERE / hname, src / hname)
+    shutil.copyfile(_HERE / "LICENSE.txt", src / "LICENSE_fmi2.txt")
+    wrapper = (_HERE / "fmu_wrapper.c").read_text().replace("@M@", mid).replace("@U@", mid.upper())
+    (src / f"fmu_{mid}.c").write_text(wrapper)
+    return sizes
+
+
+def _guid(src: Path, config) -> str:
+    """The FMU's GUID: a hash of every file in ``src`` (by name) and of ``config``."""
+    hsh = hashlib.sha256()
+    for f in sorted(p.name for p in src.iterdir()):
+        hsh.update(f.encode() + b"\0" + (src / f).read_bytes())
+    hsh.update(repr(config).encode())
+    return "{" + str(uuid.UUID(bytes=hsh.digest()[:16])) + "}"
+
+
+def _write_zip(path: Path, overwrite: bool, md: str, binary: Path, binary_name: str, src: Path):
+    """The FMU's zip (the model description, the binary as ``binary_name``, the files of ``src`` under
+    sources/) written beside ``path`` and moved into place."""
+    def write(tmp):
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("modelDescription.xml", md)
+            z.write(binary, binary_name)
+            for f in sorted(p.name for p in src.iterdir()):
+                z.write(src / f, f"sources/{f}")
+        _check_target(path, overwrite)  # again: the file may have appeared meanwhile
+
+    atomic_write(path, write, to_path=True)
 
 
 def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float = 1e-3, delays=None,
@@ -265,154 +377,48 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
     >>> 'providesDirectionalDerivative="true"' in zipfile.ZipFile(me).read("modelDescription.xml").decode()
     True
     """
-    _check_args("fmu", path, "path", h, newton_iters, name)
-    check_real(f_max, "f_max", "fmu", positive=True)
-    if not isinstance(kind, str) or kind.strip().lower() not in _KINDS:
-        raise SpecError(f"kind must be 'cs' (co-simulation) or 'me' (model exchange); got {kind!r}")
-    kind = kind.strip().lower()
-    if delay_history not in ("register", "dense"):
-        raise SpecError(f"delay_history must be 'register' or 'dense'; got {delay_history!r}")
-    if tau_max is not None and (kind != "cs" or delay_history != "dense"):
-        raise SpecError("tau_max (delays set at initialization) needs a co-simulation FMU with the dense history "
-                        f"(kind='cs', delay_history='dense'); got kind={kind!r}, delay_history={delay_history!r}")
-    if kind == "me" and delay_history == "dense":
-        raise SpecError("delay_history='dense' is the exact delays' history of a co-simulation FMU (kind='cs'); "
-                        "a model-exchange FMU needs its delays approximated (delays=SPEC) and has no history")
-    meth = _fixed_step_method("rk4" if method is None else method)
-    try:
-        h = float(h)
-    except (TypeError, ValueError):
-        raise SpecError(f"h must be a positive number of seconds; got {h!r}") from None
-    if not (np.isfinite(h) and h > 0):
-        raise SpecError(f"h must be positive and finite; got {h!r}")
+    kind, meth, h = _checked_options(path, kind, method, h, f_max, newton_iters, name, delay_history, tau_max)
     path = Path(os.fspath(path))
     _check_target(path, overwrite)
     path.parent.mkdir(parents=True, exist_ok=True)
     m, exact = _prepare_model(model, kind, delays, f_max)
-    if kind == "cs" and exact and isinstance(meth, LinearMultistep):
+    if kind == "cs" and exact and not integrator(meth).supports("exact_delays"):
         raise DelayError(f"model {m.name!r} has exact delays ({', '.join(repr(d.name) for d in m.delays)}): the "
-                         f"multistep method {meth.name!r} runs delay-free models only; pass delays=SPEC (e.g. "
-                         "delays='pade:4') to approximate them, or use a Runge–Kutta method (method='rk4'), "
-                         "which keeps them exact as ring buffers")
-    mid = name or m.name
-    if not re.match(r"^[A-Za-z_][A-Za-z0-9_]*\Z", mid):
-        raise ModelError(f"the model identifier {mid!r} must be a C identifier (letters, digits, '_'); "
-                         "pass name=... to choose one")
-    if mid.lower() in _RESERVED:
-        raise ModelError(f"the model identifier {mid!r} is used by the FMU's own files; pass name=... to choose "
-                         "another")
+                         f"method {meth.name!r} does not keep exact delays; pass delays=SPEC (e.g. "
+                         "delays='pade:4') to approximate them, or use a method that keeps them exact as ring "
+                         f"buffers ({', '.join(n for n in integrator_names('exact_delays') if n in integrator_names('codegen'))})")
+    mid = _model_identifier(name or m.name)
     s = m.system()
     plat, ext = _platform()
     cc = c_compiler()
-    if kind == "me" and method is not None:
-        warn(f"method={method!r} is not used by a model-exchange FMU (the importer's integrator "
-             "integrates it); export kind='cs' to step with it", LpreWarning)
-    if kind == "me" and s.limits:
-        warn(f"model {m.name!r} has limits on {', '.join(s.x_names[i] for i, _, _ in s.limits)}: a "
-             "model-exchange FMU does not apply them (the importer's integrator owns the states)", LpreWarning)
-
-    # dependencies (FMI indices are 1-based positions in ModelVariables = value reference + 1)
+    if kind == "me":
+        _warn_unused_by_model_exchange(m, s, method)
     rows = _variables(m, s, kind)
-    vr_of = {(grp, i): vr for vr, (_, grp, i, _, _) in enumerate(rows)}
-    f_u, g_u, y_u = s.undelayed()
-    k_run = ca.vertcat(s.x, s.u)
-    k_init = ca.vertcat(s.x, s.u, s.p)
-    idx_run = [vr_of[("x", i)] + 1 for i in range(s.nx)] + [vr_of[("u", i)] + 1 for i in range(s.nu)]
-    idx_init = idx_run + [vr_of[("p", i)] + 1 for i in range(s.np_)]
-    zd_init = _z_dependencies(g_u, s.z, k_init)
-    y_init = _dependencies(y_u, s.z, k_init, zd_init)
-    deps: Dict[str, list] = {}
-    if kind == "cs":
-        # outputs are sampled at the communication points: no direct feedthrough
-        deps["Outputs"] = [(vr_of[("y", i)] + 1, []) for i in range(s.ny)]
-        deps["InitialUnknowns"] = [(vr_of[("y", i)] + 1, [idx_init[k] for k in y_init[i]]) for i in range(s.ny)]
-    else:
-        zd_run = _z_dependencies(s.g, s.z, k_run)
-        y_run = _dependencies(s.y, s.z, k_run, zd_run)
-        f_run = _dependencies(s.f, s.z, k_run, zd_run)
-        f_init = _dependencies(s.f, s.z, k_init, zd_init)
-        deps["Outputs"] = [(vr_of[("y", i)] + 1, [idx_run[k] for k in y_run[i]]) for i in range(s.ny)]
-        deps["Derivatives"] = [(vr_of[("dx", i)] + 1, [idx_run[k] for k in f_run[i]]) for i in range(s.nx)]
-        deps["InitialUnknowns"] = sorted(
-            [(vr_of[("y", i)] + 1, [idx_init[k] for k in y_init[i]]) for i in range(s.ny)]
-            + [(vr_of[("dx", i)] + 1, [idx_init[k] for k in f_init[i]]) for i in range(s.nx)])
-    # parameters that set an exact delay cannot change after export (the ring buffers are sized by them)
-    fixed_p = set()
-    if exact and s.np_:
-        fixed_p = set().union(*s.delay_parameters())
-    rt_p: Dict[int, str] = {}   # parameters that set a delay at initialization: the delays' names
-    if tau_max is not None:
-        if not exact:
-            raise SpecError("tau_max needs exact delays (delays='exact' or None); this FMU approximates them")
-        rt = _tau_runtime(s, tau_max, np.asarray(s.tau0, float).ravel())
-        dep = s.delay_parameters()
-        fixed_p = set().union(*[dep[k] for k in range(s.nd) if k not in rt])
-        for i in range(s.np_):
-            names = [s.d_names[k] for k in sorted(rt) if i in dep[k]]
-            if names:
-                rt_p[i] = ", ".join(f"{n} (tau_max = {rt[s.d_names.index(n)]!r} s)" for n in names)
+    deps = _model_structure(s, kind, rows)
+    fixed_p, rt_p = _delay_parameters(s, exact, tau_max)
 
     work = Path(tempfile.mkdtemp(prefix=".lpre_fmu_", dir=str(path.parent)))
     try:
         src = work / "sources"
         src.mkdir()
-        # the numerics
         if kind == "cs":
-            written = codegen(m, src, method=meth, h=h, delays="exact" if exact else None, name=mid,
-                              newton_iters=newton_iters, overwrite=True,
-                              delay_history=delay_history if exact else "register", tau_max=tau_max)
-            example = written.pop("example", None)  # a main() of its own: not part of the FMU
-            if example:
-                Path(example).unlink(missing_ok=True)
-            model_c = sorted(Path(v).name for v in written.values() if str(v).endswith(".c"))
+            model_c = _cs_model_sources(m, src, meth, h, exact, mid, newton_iters, delay_history, tau_max)
+            y_u = s.undelayed()[2]   # the outputs at initialization, under a constant past
             funs = [ca.Function(f"{mid}_fx_yinit", [s.x, s.z, s.u, s.p], [y_u], ["x", "z", "u", "p"], ["y"])]
-            desc = (f"{m.name}: lpre_sym co-simulation FMU, fixed-step {meth.name}, h = {h!r} s"
-                    + (f" (linear {int(meth.steps)}-step; starter {meth.starter} at the start and at each "
-                       "restart at a stop, as in lpre_sym.simulate)"
-                       if isinstance(meth, LinearMultistep) and int(meth.steps) > 1 else "")
-                    + (f", exact delays {', '.join(s.d_names)} "
-                       + ("by the method of steps (a dense Hermite history)" if delay_history == "dense"
-                          else "as ring buffers") if exact else "")
-                    + (", set at initialization from the parameters: " + ", ".join(sorted(set(rt_p.values())))
-                       if rt_p else ""))
         else:
-            funs = _me_functions(s, mid)
-            desc = f"{m.name}: lpre_sym model-exchange FMU (the importer integrates)"
-        approx = m.meta.get("approximation")
-        if approx:
-            desc += "; delays approximated: " + ", ".join(f"{k} = {v}" for k, v in approx.items())
-        fx_text, sizes = _casadi_file(funs, f"{mid}_fx.c")
-        (src / f"{mid}_fx.c").write_text(fx_text)
-        for hname in _HEADERS:
-            shutil.copyfile(_HERE / hname, src / hname)
-        shutil.copyfile(_HERE / "LICENSE.txt", src / "LICENSE_fmi2.txt")
-        wrapper = (_HERE / "fmu_wrapper.c").read_text().replace("@M@", mid).replace("@U@", mid.upper())
-        (src / f"fmu_{mid}.c").write_text(wrapper)
-        c_files = (model_c if kind == "cs" else []) + [f"{mid}_fx.c", f"fmu_{mid}.c"]
-        # the GUID: a hash of everything generated
-        hsh = hashlib.sha256()
-        for f in sorted(p.name for p in src.iterdir()):
-            hsh.update(f.encode() + b"\0" + (src / f).read_bytes())
+            model_c, funs = [], _me_functions(s, mid)
+        desc = _fmu_description_text(m, s, kind, meth, h, exact, delay_history, rt_p)
+        sizes = _write_wrapper_sources(src, mid, funs)
+        c_files = model_c + [f"{mid}_fx.c", f"fmu_{mid}.c"]
         mname = meth.name if kind == "cs" else "none (model exchange)"
-        hsh.update(repr((kind, mname, h, sorted(fixed_p), sorted(rt_p.items()))).encode())
-        guid = "{" + str(uuid.UUID(bytes=hsh.digest()[:16])) + "}"
+        guid = _guid(src, (kind, mname, h, sorted(fixed_p), sorted(rt_p.items())))
         (src / "lpre_fmu_config.h").write_text(_config_header(s, kind, rows, guid=guid, h=h, method=mname,
                                                                 description=desc, fixed_p=fixed_p, sizes=sizes))
         md = _model_description(m, s, kind, rows, guid=guid, method=mname, h=h, mid=mid, description=desc,
                                 deps=deps, fixed_p=fixed_p, sources=c_files, rt_p=rt_p)
         binary = work / f"{mid}{ext}"
         _compile(cc, src, c_files, binary)
-        # the zip, written beside the target and moved into place
-
-        def write_zip(tmp):
-            with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-                z.writestr("modelDescription.xml", md)
-                z.write(binary, f"binaries/{plat}/{mid}{ext}")
-                for f in sorted(p.name for p in src.iterdir()):
-                    z.write(src / f, f"sources/{f}")
-            _check_target(path, overwrite)  # again: the file may have appeared meanwhile
-
-        atomic_write(path, write_zip, to_path=True)
+        _write_zip(path, overwrite, md, binary, f"binaries/{plat}/{mid}{ext}", src)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return str(path)

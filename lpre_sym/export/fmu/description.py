@@ -15,6 +15,8 @@ from xml.sax.saxutils import escape, quoteattr
 import casadi as ca
 import numpy as np
 
+from ...integrate.linear_multistep import LinearMultistep
+from ...version import __version__
 from ..c.casadi_code import _cnum, _cstr
 
 __all__ = ["GENERATION_TOOL"]
@@ -67,6 +69,57 @@ def _dependencies(expr, z, known, zdeps) -> List[List[int]]:
     return [sorted(s) for s in out]
 
 
+def _model_structure(s, kind, rows) -> Dict[str, list]:
+    """The FMI 2.0 ModelStructure: per tag (Outputs, Derivatives, InitialUnknowns) the unknowns' indices
+    (1-based positions in ModelVariables = value reference + 1) and those of the knowns they depend on,
+    the initial unknowns' under a constant past (the delays undelayed)."""
+    vr_of = {(grp, i): vr for vr, (_, grp, i, _, _) in enumerate(rows)}
+    _, g_u, y_u = s.undelayed()
+    k_run = ca.vertcat(s.x, s.u)
+    k_init = ca.vertcat(s.x, s.u, s.p)
+    idx_run = [vr_of[("x", i)] + 1 for i in range(s.nx)] + [vr_of[("u", i)] + 1 for i in range(s.nu)]
+    idx_init = idx_run + [vr_of[("p", i)] + 1 for i in range(s.np_)]
+    zd_init = _z_dependencies(g_u, s.z, k_init)
+    y_init = _dependencies(y_u, s.z, k_init, zd_init)
+    deps: Dict[str, list] = {}
+    if kind == "cs":
+        # outputs are sampled at the communication points: no direct feedthrough
+        deps["Outputs"] = [(vr_of[("y", i)] + 1, []) for i in range(s.ny)]
+        deps["InitialUnknowns"] = [(vr_of[("y", i)] + 1, [idx_init[k] for k in y_init[i]]) for i in range(s.ny)]
+        return deps
+    zd_run = _z_dependencies(s.g, s.z, k_run)
+    y_run = _dependencies(s.y, s.z, k_run, zd_run)
+    f_run = _dependencies(s.f, s.z, k_run, zd_run)
+    f_init = _dependencies(s.f, s.z, k_init, zd_init)
+    deps["Outputs"] = [(vr_of[("y", i)] + 1, [idx_run[k] for k in y_run[i]]) for i in range(s.ny)]
+    deps["Derivatives"] = [(vr_of[("dx", i)] + 1, [idx_run[k] for k in f_run[i]]) for i in range(s.nx)]
+    deps["InitialUnknowns"] = sorted(
+        [(vr_of[("y", i)] + 1, [idx_init[k] for k in y_init[i]]) for i in range(s.ny)]
+        + [(vr_of[("dx", i)] + 1, [idx_init[k] for k in f_init[i]]) for i in range(s.nx)])
+    return deps
+
+
+def _fmu_description_text(m, s, kind, meth, h, exact, delay_history, rt_p) -> str:
+    """The FMU's description (modelDescription.xml and LPREFMU_DESCRIPTION): its kind, the method and step,
+    the exact delays and how they are kept, the delays set at initialization, the approximated delays."""
+    if kind == "cs":
+        desc = (f"{m.name}: lpre_sym co-simulation FMU, fixed-step {meth.name}, h = {h!r} s"
+                + (f" (linear {int(meth.steps)}-step; starter {meth.starter} at the start and at each "
+                   "restart at a stop, as in lpre_sym.simulate)"
+                   if isinstance(meth, LinearMultistep) and int(meth.steps) > 1 else "")
+                + (f", exact delays {', '.join(s.d_names)} "
+                   + ("by the method of steps (a dense Hermite history)" if delay_history == "dense"
+                      else "as ring buffers") if exact else "")
+                + (", set at initialization from the parameters: " + ", ".join(sorted(set(rt_p.values())))
+                   if rt_p else ""))
+    else:
+        desc = f"{m.name}: lpre_sym model-exchange FMU (the importer integrates)"
+    approx = m.meta.get("approximation")
+    if approx:
+        desc += "; delays approximated: " + ", ".join(f"{k} = {v}" for k, v in approx.items())
+    return desc
+
+
 def _variables(model, s, kind):
     """(name, group, index, unit, doc) in value-reference order: x, z, u, p, y (and der(x) for ME)."""
     def meta(n):
@@ -91,10 +144,9 @@ def _model_description(model, s, kind, rows, *, guid, method, h, mid, descriptio
                        rt_p=None):
     units = sorted({r[3] for r in rows if r[3]})
     out = ['<?xml version="1.0" encoding="UTF-8"?>']
-    import lpre_sym
     out.append(f'<fmiModelDescription fmiVersion="2.0" modelName={quoteattr(s.name)} guid="{guid}" '
                f'description={quoteattr(description)} '
-               f'generationTool="{GENERATION_TOOL} {lpre_sym.__version__}" '
+               f'generationTool="{GENERATION_TOOL} {__version__}" '
                f'variableNamingConvention="flat" numberOfEventIndicators="0">')
     src = "".join(f'      <File name="{escape(f)}"/>\n' for f in sources)
     if kind == "cs":
