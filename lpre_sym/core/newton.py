@@ -13,7 +13,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Optional, Sequence
+from typing import Callable, Optional, Sequence, Union
 
 import numpy as np
 import scipy.sparse as sp
@@ -200,197 +200,309 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
     of ‖r‖ that is not a root, e.g. x³ = 2 from x = 0), a probe along the
     Jacobian's least singular direction, both signs, half a size long.
     """
+    b = _start(evaluate, W0, tol, floor, sparse)
+    for _ in range(max_iter):
+        act = np.flatnonzero(~b.done)
+        if act.size == 0:
+            break
+        cap = None
+        if max_evals is not None:
+            cap = max(int(max_evals), 3 * int(b.evals[b.done & (b.status == OK)].max(initial=0)))
+        it = _active(b, act)
+        dw, probe = _steps(it, b.mode)
+        accepted, lam = _line_search(b, it, dw, probe, cap)
+        _after_failed_steps(b, it, accepted)
+        _after_accepted_steps(b, it, accepted, lam, dw, probe, tol)
+        if cap is not None:
+            over = np.flatnonzero(~b.done & (b.evals >= cap))
+            b.status[over] = NOT_CONVERGED
+            b.done[over] = True
+    if polish:
+        _polish(b, tol)
+    return _result(b, tol)
+
+
+@dataclass
+class _Batch:
+    """The state of :func:`newton` over all N points; the arrays are updated in place."""
+
+    evaluate: Callable
+    sparse: bool
+    W: np.ndarray          # (N, n) iterates
+    floor: np.ndarray      # (N, n) absolute floors of the unknowns' sizes
+    R: np.ndarray          # (N, n) residuals at W
+    J: Union[_Dense, _Sparse]  # the Jacobians at W
+    status: np.ndarray
+    iters: np.ndarray      # accepted steps (escapes included)
+    evals: np.ndarray      # residual/Jacobian evaluations
+    done: np.ndarray
+    mode: np.ndarray       # the step to try next: _NEWTON, _LM or _PROBE
+    stall: np.ndarray      # iterations since the best scaled residual last improved by 1 %
+    best: np.ndarray       # the best largest scaled residual so far
+    escapes: np.ndarray    # nonmonotone jumps taken
+    rescues: np.ndarray    # probes forced after a stall
+
+    def ev(self, Wk, rows):
+        """``(R, J)`` at the iterates ``Wk`` of the points ``rows``."""
+        return _evaluated(self.evaluate, self.sparse, Wk, rows)
+
+
+def _evaluated(evaluate, sparse, Wk, rows):
+    """``evaluate(Wk, rows)`` as a residual array and wrapped Jacobians (:class:`_Dense` or :class:`_Sparse`)."""
+    R, J = evaluate(Wk, rows)
+    return np.asarray(R, dtype=float), (_Sparse(J) if sparse else _Dense(J))
+
+
+def _scaled(R, J, W, fl):
+    """The scaled residuals |r_i| / Σ_j |J_ij| size_j."""
+    with np.errstate(all="ignore"):
+        return np.abs(R) / _row_scale(J, W, fl)
+
+
+def _start(evaluate, W0, tol, floor, sparse) -> _Batch:
+    """The state at the start values: floors, the first evaluation, the points done already (converged or
+    not finite, NONFINITE_START)."""
     W = np.array(W0, dtype=float)
     N, n = W.shape
     if floor is None:
         floor = np.where(W != 0, np.abs(W), 1.0)
     floor = np.broadcast_to(np.asarray(floor, dtype=float), (N, n)).copy()
     floor = np.where(floor > 0, floor, 1.0)
-    wrap = (lambda J: _Sparse(J)) if sparse else (lambda J: _Dense(J))
-
-    def ev(Wk, rows):
-        R, J = evaluate(Wk, rows)
-        return np.asarray(R, dtype=float), wrap(J)
-
-    rows_all = np.arange(N)
-    R, J = ev(W, rows_all)
+    R, J = _evaluated(evaluate, sparse, W, np.arange(N))
     status = np.full(N, OK)
-    iters = np.zeros(N, dtype=int)
-    evals = np.ones(N, dtype=int)
     finite = np.isfinite(R).all(1) & J.finite()
     status[~finite] = NONFINITE_START
-
-    def scaled_of(R, J, W, fl):
-        with np.errstate(all="ignore"):
-            return np.abs(R) / _row_scale(J, W, fl)
-
-    sc = scaled_of(R, J, W, floor)
+    sc = _scaled(R, J, W, floor)
     done = ~finite | (np.max(sc, axis=1, initial=0.0) <= tol)
-    mode = np.zeros(N, dtype=int)       # the step to try next: _NEWTON, _LM or _PROBE
-    stall = np.zeros(N, dtype=int)      # iterations since the best scaled residual last improved by 1 %
     best = np.where(np.isfinite(sc).all(1), np.max(sc, axis=1, initial=0.0), np.inf)
-    escapes = np.zeros(N, dtype=int)
-    rescues = np.zeros(N, dtype=int)
-    for _ in range(max_iter):
-        act = np.flatnonzero(~done)
-        if act.size == 0:
+    zeros = lambda: np.zeros(N, dtype=int)  # noqa: E731
+    return _Batch(evaluate, sparse, W, floor, R, J, status, iters=zeros(), evals=np.ones(N, dtype=int), done=done,
+                  mode=zeros(), stall=zeros(), best=best, escapes=zeros(), rescues=zeros())
+
+
+@dataclass
+class _Active:
+    """The points still iterating (``act``) at the start of an iteration: copies of their iterates,
+    residuals and Jacobians, sizes, row scales and merits ‖r / rs‖."""
+
+    act: np.ndarray
+    W: np.ndarray
+    R: np.ndarray
+    J: Union[_Dense, _Sparse]
+    size: np.ndarray
+    rs: np.ndarray
+    m0: np.ndarray
+
+
+def _active(b: _Batch, act) -> _Active:
+    """The :class:`_Active` view of the points ``act``."""
+    Wa, Ra, Ja, fa = b.W[act], b.R[act], b.J.take(act), b.floor[act]
+    size = _size(Wa, fa)
+    rs = _row_scale(Ja, Wa, fa)
+    with np.errstate(all="ignore"):     # finite residuals near the overflow limit
+        m0 = np.linalg.norm(Ra / rs, axis=1)
+    return _Active(act, Wa, Ra, Ja, size, rs, m0)
+
+
+def _steps(it: _Active, mode):
+    """The step of each active point by the kind its ``mode`` says (updated: a singular Newton step falls
+    to LM, a vanishing LM step to the probe, in the same iteration); NaN rows where there is none. Returns
+    ``(dw, probe)``, ``probe`` where the step is the probe's."""
+    dw = np.full(it.W.shape, np.nan)
+    ma = mode[it.act]
+    _newton_steps(it, ma, dw)
+    _lm_steps(it, ma, dw)
+    _probe_steps(it, ma, dw)
+    mode[it.act] = ma
+    return dw, ma == _PROBE
+
+
+def _newton_steps(it: _Active, ma, dw):
+    """Newton's steps into ``dw`` where ``ma`` is _NEWTON; singular ones switch to _LM."""
+    sel = ma == _NEWTON
+    if sel.any():
+        dw[sel] = it.J.take(sel).newton(it.R[sel])
+    ma[(ma == _NEWTON) & ~np.isfinite(dw).all(1)] = _LM     # singular: LM at once
+
+
+def _lm_steps(it: _Active, ma, dw):
+    """Levenberg–Marquardt steps into ``dw`` where ``ma`` is _LM; vanishing ones switch to _PROBE."""
+    sel = ma == _LM
+    if sel.any():
+        st = it.J.take(sel).lm(it.R[sel], it.rs[sel], it.size[sel])
+        tiny = ~(np.max(np.abs(st) / it.size[sel], axis=1) > 1e-10)   # also NaN
+        dw[sel] = st
+        ma[np.flatnonzero(sel)[tiny]] = _PROBE                  # a stationary point of the merit
+
+
+def _probe_steps(it: _Active, ma, dw):
+    """Probes along the least singular direction, half a size long, into ``dw`` where ``ma`` is _PROBE."""
+    sel = ma == _PROBE
+    if sel.any():
+        dw[sel] = 0.5 * it.J.take(sel).null(it.rs[sel], it.size[sel])
+
+
+def _line_search(b: _Batch, it: _Active, dw, probe, cap):
+    """The line search on the merit ‖r / rs‖ (row weights of the current iterate); accepted points are
+    moved in ``b``. Returns ``(accepted, lam)``; ``dw`` holds the probes' final signs."""
+    act = it.act
+    lam = np.ones(act.size)
+    flipped = np.zeros(act.size, dtype=bool)
+    pending = np.isfinite(dw).all(1)
+    accepted = np.zeros(act.size, dtype=bool)
+    for _try in range(_BACKTRACK + 1):
+        idx = np.flatnonzero(pending)
+        if idx.size == 0:
             break
-        if max_evals is not None:
-            cap = max(int(max_evals), 3 * int(evals[done & (status == OK)].max(initial=0)))
-        Wa, Ra, Ja, fa = W[act], R[act], J.take(act), floor[act]
-        size = _size(Wa, fa)
-        rs = _row_scale(Ja, Wa, fa)
-        with np.errstate(all="ignore"):     # finite residuals near the overflow limit
-            m0 = np.linalg.norm(Ra / rs, axis=1)
-        dw = np.full(Wa.shape, np.nan)
-        ma = mode[act]
-        sel = ma == _NEWTON
-        if sel.any():
-            dw[sel] = Ja.take(sel).newton(Ra[sel])
-        ma[(ma == _NEWTON) & ~np.isfinite(dw).all(1)] = _LM     # singular: LM at once
-        sel = ma == _LM
-        if sel.any():
-            st = Ja.take(sel).lm(Ra[sel], rs[sel], size[sel])
-            tiny = ~(np.max(np.abs(st) / size[sel], axis=1) > 1e-10)   # also NaN
-            dw[sel] = st
-            ma[np.flatnonzero(sel)[tiny]] = _PROBE                  # a stationary point of the merit
-        sel = ma == _PROBE
-        if sel.any():
-            dw[sel] = 0.5 * Ja.take(sel).null(rs[sel], size[sel])
-        mode[act] = ma
-        probe = ma == _PROBE
-        # line search on the merit ‖r / rs‖ (row weights of the current iterate): Newton and LM
-        # halve the step; the probe tries both signs, then a 4× longer step
-        lam = np.ones(act.size)
-        flipped = np.zeros(act.size, dtype=bool)
-        pending = np.isfinite(dw).all(1)
-        accepted = np.zeros(act.size, dtype=bool)
-        mnew = np.full(act.size, np.inf)
-        for _try in range(_BACKTRACK + 1):
-            idx = np.flatnonzero(pending)
-            if idx.size == 0:
-                break
-            Wt = Wa[idx] + lam[idx, None] * dw[idx]
-            Rt, Jt = ev(Wt, act[idx])
-            evals[act[idx]] += 1
-            if max_evals is not None:
-                pending[idx[evals[act[idx]] >= cap]] = False  # the cap ends the line search too
-            ok = np.isfinite(Rt).all(1) & Jt.finite()
-            with np.errstate(all="ignore"):
-                mt = np.linalg.norm(Rt / rs[idx], axis=1)
-            acc = ok & (mt <= (1 - 1e-4 * np.minimum(lam[idx], 1.0)) * m0[idx])
-            if acc.any():
-                rows = act[idx[acc]]
-                W[rows], R[rows] = Wt[acc], Rt[acc]
-                J.put(rows, Jt.take(acc))
-                accepted[idx[acc]] = True
-                mnew[idx[acc]] = mt[acc]
-                pending[idx[acc]] = False
-            rej = idx[~acc]
-            pr = rej[probe[rej]]
-            dw[pr] = -dw[pr]
-            grow = pr[flipped[pr]]
-            lam[grow] *= 4.0
-            flipped[pr] = ~flipped[pr]
-            pending[grow[lam[grow] > 4.0 ** 4]] = False
-            halve = rej[~probe[rej]]
-            lam[halve] *= 0.5
-            pending[halve[lam[halve] < 2.0 ** -_BACKTRACK]] = False
-        failed = np.flatnonzero(~accepted)
-        # a failed step: try the next kind at the same iterate (one iteration each) ...
-        nxt = failed[mode[act[failed]] < _PROBE]
-        mode[act[nxt]] += 1
-        # ... and after the probe, a nonmonotone jump along the full Newton step (a local minimum
-        # of the merit that is not a root, the Jacobian singular nearby), at most _ESCAPES times
-        stuck = failed[mode[act[failed]] == _PROBE]
-        stuck = np.setdiff1d(stuck, nxt)
-        esc = stuck[escapes[act[stuck]] < _ESCAPES]
-        if esc.size:
-            dn = Ja.take(esc).newton(Ra[esc])
-            esc, dn = esc[np.isfinite(dn).all(1)], dn[np.isfinite(dn).all(1)]
-        if esc.size:
-            # near a fold the Newton step's sign flips across the singular set: try both signs
-            # and keep the lower merit
-            Wp, Wm = Wa[esc] + dn, Wa[esc] - dn
-            Rp, Jp = ev(Wp, act[esc])
-            Rm, Jm = ev(Wm, act[esc])
-            evals[act[esc]] += 2
-            with np.errstate(all="ignore"):
-                mp = np.where(np.isfinite(Rp).all(1) & Jp.finite(), np.linalg.norm(Rp / rs[esc], axis=1), np.inf)
-                mm = np.where(np.isfinite(Rm).all(1) & Jm.finite(), np.linalg.norm(Rm / rs[esc], axis=1), np.inf)
-            minus = mm < mp
-            Wt = np.where(minus[:, None], Wm, Wp)
-            Rt = np.where(minus[:, None], Rm, Rp)
-            Jt = Jp
-            Jt.put(minus, Jm.take(minus))
-            ok = np.isfinite(np.minimum(mp, mm))
-            esc, Wt, Rt, Jt = esc[ok], Wt[ok], Rt[ok], Jt.take(ok)
-            rows = act[esc]
-            W[rows], R[rows] = Wt, Rt
-            J.put(rows, Jt)
-            escapes[rows] += 1
-            iters[rows] += 1
-            mode[rows] = _NEWTON
-            stall[rows] += 1
-        give_up = act[np.setdiff1d(stuck, esc)]
-        status[give_up] = NEWTON_FAILED
-        done[give_up] = True
-        a = np.flatnonzero(accepted)
-        if a.size:
-            rows = act[a]
-            iters[rows] += 1
-            mode[rows] = _NEWTON
-            sc_rows = scaled_of(R[rows], J.take(rows), W[rows], floor[rows])
-            worst_rows = np.max(sc_rows, axis=1, initial=0.0)
-            conv = worst_rows <= tol
-            # progress is the largest scaled residual (comparable across iterates) beating its best
-            better = worst_rows < 0.99 * best[rows]
-            stall[rows] = np.where(better, 0, stall[rows] + 1)
-            best[rows] = np.minimum(best[rows], worst_rows)
-            step = lam[a, None] * dw[a]
-            small = ~probe[a] & np.all(np.abs(step) <= 1e-14 * _size(W[rows], floor[rows]), axis=1)
-            done[rows[conv | small]] = True
-            # stalled: try the probe (and, failing that, an escape) a few times, then give up
-            st_ = (stall[rows] >= _STALL) & ~conv
-            retry = st_ & (rescues[rows] < _ESCAPES)
-            mode[rows[retry]] = _PROBE
-            rescues[rows[retry]] += 1
-            stall[rows[retry]] = 0
-            status[rows[st_ & ~retry]] = NOT_CONVERGED
-            done[rows[st_ & ~retry]] = True
-        if max_evals is not None:
-            over = np.flatnonzero(~done & (evals >= cap))
-            status[over] = NOT_CONVERGED
-            done[over] = True
-    # polish: Newton converges quadratically, so a step or two more reaches rounding level
-    for _ in range(2 if polish else 0):
-        sc = scaled_of(R, J, W, floor)
-        cand = np.flatnonzero((status == OK) & (np.max(sc, axis=1, initial=0.0) <= tol))
+        Wt = it.W[idx] + lam[idx, None] * dw[idx]
+        Rt, Jt = b.ev(Wt, act[idx])
+        b.evals[act[idx]] += 1
+        if cap is not None:
+            pending[idx[b.evals[act[idx]] >= cap]] = False  # the cap ends the line search too
+        ok = np.isfinite(Rt).all(1) & Jt.finite()
+        with np.errstate(all="ignore"):
+            mt = np.linalg.norm(Rt / it.rs[idx], axis=1)
+        acc = ok & (mt <= (1 - 1e-4 * np.minimum(lam[idx], 1.0)) * it.m0[idx])
+        if acc.any():
+            rows = act[idx[acc]]
+            b.W[rows], b.R[rows] = Wt[acc], Rt[acc]
+            b.J.put(rows, Jt.take(acc))
+            accepted[idx[acc]] = True
+            pending[idx[acc]] = False
+        _next_tries(idx[~acc], probe, dw, lam, flipped, pending)
+    return accepted, lam
+
+
+def _next_tries(rej, probe, dw, lam, flipped, pending):
+    """After rejected tries ``rej``: Newton and LM halve the step; the probe tries the other sign, then both
+    signs 4× longer; ``pending`` ends where the step is out of range."""
+    pr = rej[probe[rej]]
+    dw[pr] = -dw[pr]
+    grow = pr[flipped[pr]]
+    lam[grow] *= 4.0
+    flipped[pr] = ~flipped[pr]
+    pending[grow[lam[grow] > 4.0 ** 4]] = False
+    halve = rej[~probe[rej]]
+    lam[halve] *= 0.5
+    pending[halve[lam[halve] < 2.0 ** -_BACKTRACK]] = False
+
+
+def _after_failed_steps(b: _Batch, it: _Active, accepted):
+    """Where the line search failed: the next step kind at the same iterate (one iteration each), after the
+    probe an escape (:func:`_escape`), and without one the point is given up (NEWTON_FAILED)."""
+    act = it.act
+    failed = np.flatnonzero(~accepted)
+    nxt = failed[b.mode[act[failed]] < _PROBE]
+    b.mode[act[nxt]] += 1
+    stuck = failed[b.mode[act[failed]] == _PROBE]
+    stuck = np.setdiff1d(stuck, nxt)
+    esc = _escape(b, it, stuck[b.escapes[act[stuck]] < _ESCAPES])
+    give_up = act[np.setdiff1d(stuck, esc)]
+    b.status[give_up] = NEWTON_FAILED
+    b.done[give_up] = True
+
+
+def _escape(b: _Batch, it: _Active, esc):
+    """A nonmonotone jump along the full Newton step, the sign of lower merit, from the active points ``esc``
+    (a local minimum of the merit that is not a root, the Jacobian singular nearby); returns those that
+    jumped (a finite Newton step and a finite point)."""
+    if esc.size:
+        dn = it.J.take(esc).newton(it.R[esc])
+        esc, dn = esc[np.isfinite(dn).all(1)], dn[np.isfinite(dn).all(1)]
+    if not esc.size:
+        return esc
+    act, rs = it.act, it.rs
+    # near a fold the Newton step's sign flips across the singular set: try both signs
+    # and keep the lower merit
+    Wp, Wm = it.W[esc] + dn, it.W[esc] - dn
+    Rp, Jp = b.ev(Wp, act[esc])
+    Rm, Jm = b.ev(Wm, act[esc])
+    b.evals[act[esc]] += 2
+    with np.errstate(all="ignore"):
+        mp = np.where(np.isfinite(Rp).all(1) & Jp.finite(), np.linalg.norm(Rp / rs[esc], axis=1), np.inf)
+        mm = np.where(np.isfinite(Rm).all(1) & Jm.finite(), np.linalg.norm(Rm / rs[esc], axis=1), np.inf)
+    minus = mm < mp
+    Wt = np.where(minus[:, None], Wm, Wp)
+    Rt = np.where(minus[:, None], Rm, Rp)
+    Jt = Jp
+    Jt.put(minus, Jm.take(minus))
+    ok = np.isfinite(np.minimum(mp, mm))
+    esc, Wt, Rt, Jt = esc[ok], Wt[ok], Rt[ok], Jt.take(ok)
+    rows = act[esc]
+    b.W[rows], b.R[rows] = Wt, Rt
+    b.J.put(rows, Jt)
+    b.escapes[rows] += 1
+    b.iters[rows] += 1
+    b.mode[rows] = _NEWTON
+    b.stall[rows] += 1
+    return esc
+
+
+def _after_accepted_steps(b: _Batch, it: _Active, accepted, lam, dw, probe, tol):
+    """Where the line search accepted a step: back to Newton, convergence, progress and stalls (a stalled
+    point tries the probe a few times, then is given up, NOT_CONVERGED)."""
+    a = np.flatnonzero(accepted)
+    if not a.size:
+        return
+    rows = it.act[a]
+    b.iters[rows] += 1
+    b.mode[rows] = _NEWTON
+    sc_rows = _scaled(b.R[rows], b.J.take(rows), b.W[rows], b.floor[rows])
+    worst_rows = np.max(sc_rows, axis=1, initial=0.0)
+    conv = worst_rows <= tol
+    # progress is the largest scaled residual (comparable across iterates) beating its best
+    better = worst_rows < 0.99 * b.best[rows]
+    b.stall[rows] = np.where(better, 0, b.stall[rows] + 1)
+    b.best[rows] = np.minimum(b.best[rows], worst_rows)
+    step = lam[a, None] * dw[a]
+    small = ~probe[a] & np.all(np.abs(step) <= 1e-14 * _size(b.W[rows], b.floor[rows]), axis=1)
+    b.done[rows[conv | small]] = True
+    # stalled: try the probe (and, failing that, an escape) a few times, then give up
+    st_ = (b.stall[rows] >= _STALL) & ~conv
+    retry = st_ & (b.rescues[rows] < _ESCAPES)
+    b.mode[rows[retry]] = _PROBE
+    b.rescues[rows[retry]] += 1
+    b.stall[rows[retry]] = 0
+    b.status[rows[st_ & ~retry]] = NOT_CONVERGED
+    b.done[rows[st_ & ~retry]] = True
+
+
+def _polish(b: _Batch, tol):
+    """Up to two more Newton steps on the converged points while they lower the merit (Newton converges
+    quadratically, so a step or two more reaches rounding level)."""
+    for _ in range(2):
+        sc = _scaled(b.R, b.J, b.W, b.floor)
+        cand = np.flatnonzero((b.status == OK) & (np.max(sc, axis=1, initial=0.0) <= tol))
         if cand.size == 0:
             break
-        Jc = J.take(cand)
-        dw = Jc.newton(R[cand])
+        Jc = b.J.take(cand)
+        dw = Jc.newton(b.R[cand])
         fin = np.isfinite(dw).all(1)
         cand, dw = cand[fin], dw[fin]
         if cand.size == 0:
             break
-        rs = _row_scale(J.take(cand), W[cand], floor[cand])
-        Wt = W[cand] + dw
-        Rt, Jt = ev(Wt, cand)
-        evals[cand] += 1
+        rs = _row_scale(b.J.take(cand), b.W[cand], b.floor[cand])
+        Wt = b.W[cand] + dw
+        Rt, Jt = b.ev(Wt, cand)
+        b.evals[cand] += 1
         with np.errstate(all="ignore"):
             better = (np.isfinite(Rt).all(1) & Jt.finite()
-                      & (np.linalg.norm(Rt / rs, axis=1) < np.linalg.norm(R[cand] / rs, axis=1)))
+                      & (np.linalg.norm(Rt / rs, axis=1) < np.linalg.norm(b.R[cand] / rs, axis=1)))
         if not better.any():
             break
         rows = cand[better]
-        W[rows], R[rows] = Wt[better], Rt[better]
-        J.put(rows, Jt.take(better))
-    sc = scaled_of(R, J, W, floor)
+        b.W[rows], b.R[rows] = Wt[better], Rt[better]
+        b.J.put(rows, Jt.take(better))
+
+
+def _result(b: _Batch, tol) -> NewtonResult:
+    """The result; a point stopped above max(tol, _ACCEPT) is NOT_CONVERGED."""
+    sc = _scaled(b.R, b.J, b.W, b.floor)
     sc = np.where(np.isfinite(sc), sc, np.inf)
     worst = np.max(sc, axis=1, initial=0.0)
-    status[(status == OK) & (worst > max(tol, _ACCEPT))] = NOT_CONVERGED
-    return NewtonResult(W, R, J.J if isinstance(J, _Dense) else J.mats, status, worst, sc, iters, evals)
+    b.status[(b.status == OK) & (worst > max(tol, _ACCEPT))] = NOT_CONVERGED
+    return NewtonResult(b.W, b.R, b.J.J if isinstance(b.J, _Dense) else b.J.mats, b.status, worst, sc, b.iters,
+                        b.evals)
 
 
 @dataclass

@@ -12,6 +12,8 @@ taking the same steps.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import List
 
 import casadi as ca
 import numpy as np
@@ -39,123 +41,199 @@ def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol,
     est_order = int(tab.order) if tab.name == "merson" else int(tab.order) - 1
     expo = 1.0 / (est_order + 1)
     if jit:
-        step, Udf, first, start, ukey = _adaptive_step(s, ds, ufun, record=True)
-        drv = _cached_few(s, "dde_adapt_driver", (id(ds), ukey),
-                          lambda: _Driver(step, s.name, _ADAPT_DRIVER, "lpre_dde_adapt", extra=(start,)))
-        notes.append("jit: the adaptive loop (step control, landing, the Hermite history, the output) in C "
-                     "around the CasADi-generated step")
-    else:
-        step, Udf, ukey = _adaptive_step(s, ds, ufun)
+        return _run_adaptive_jit(s, ds, tab, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol, past,
+                                 max_steps, h_min, expo, notes, names)
+    step, Udf, ukey = _adaptive_step(s, ds, ufun)
 
-        def call(v):
-            return step(ca.DM(v)).full().ravel()
-    nx, nz = s.nx, s.nz
-    tau = s.tau0
-    nd = s.nd
-    tau_max = float(tau.max()) if nd else 0.0
-    H = DenseHistory(nd, t0, None, 1024, tau_max + 2 * h)
-    if h_min is None:
-        h_min = 1e-12 * max(1.0, abs(t_end))
-    eps = 1e-13 * max(1.0, abs(t_end))
-
-    def delay_parts():
-        tau_a = np.asarray(tau, float)
-        lv = int(tab.order) + 1
-        brk = _cached_few(s, "dde_breaks", (tuple(tau_a.tolist()), float(t0), float(t_end), lv),
-                          lambda: breaking_points(effective_delays(s, tau_a), t0, t_end, lv)) if nd else np.zeros(0)
-        return tau_a, (float(tau_a.min()) if nd else math.inf), brk
-    if jit:
-        work, keep = drv.workspace()
-        try:
-            def frame(Hb):
-                """The run's fixed part from its values (start point, output times, the C loop's arguments)."""
-                tau, tau_min, breaks = delay_parts()
-                if past is None and not s.nz:   # the start point in one compiled call
-                    z_0, d_0, yu0 = _compiled_start(drv, work, s, Hb, x0, z0, u0, p, t0)
-                else:
-                    udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
-                    z_0, d_0 = _start_point(s, ds, Hb, x0, z0, u0, udot0, p, t0, tau, past)
-                    yu0 = np.array(first(t0, x0, z_0, p, d_0)).ravel() if s.ny + s.nu else np.zeros(0)
-                tgt = np.ascontiguousarray(t_out, dtype=float) if t_out is not None else np.zeros(0)
-                ti = int(np.searchsorted(tgt, t0 + 1e-15, "right"))   # (the output times at t0: the start)
-                return _AdaptFrame(s, ds, Hb, yu0, x0, z_0, d_0, p, t0, t_end, h, eps, tgt, ti, breaks, tau, rtol,
-                                   atol, tau_min, h_min, expo, max_steps, past)
-            if past is None and not s.nz:
-                # a constant past: everything but the loop depends on the call's values only (memoised)
-                f = lambda a: np.asarray(a, float).tobytes()  # noqa: E731
-                key = (id(ds), ukey, mname, float(h), float(t0), float(t_end), float(rtol), float(atol),
-                       float(h_min), int(max_steps), f(x0), f(z0), f(u0), f(p),
-                       None if t_out is None else f(t_out))
-                fr = _cached_few(s, "dde_adapt_frame", key, lambda: frame(DenseHistory(nd, t0, None, 4, H.window)))
-                H.append(fr.T0, fr.E0, fr.dE0)
-            else:
-                fr = frame(H)
-            return _run_adaptive_driver(drv, work, fr, H, s, ds, mname, h, notes, names)
-        finally:
-            drv.release(work, keep)
-    tau, tau_min, breaks = delay_parts()
+    def call(v):
+        return step(ca.DM(v)).full().ravel()
+    nx, nz, nd = s.nx, s.nz, s.nd
+    H = _new_history(s, t0, h)
+    h_min, eps = _step_floors(h_min, t_end)
+    tau, tau_min, breaks = _delay_parts(s, tab, t0, t_end)
     udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
     z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
     kk = np.repeat(np.arange(nd), nc)
     targets = list(t_out) if t_out is not None else []
-    ts_out, xs_out, zs_out, d_out = [t0], [x0.copy()], [z0.copy()], [d0]
-    t, x, z, hc = t0, x0.copy(), z0.copy(), h
-    steps = rejected = newton_bad = ti = bi = 0
-    while targets and ti < len(targets) and targets[ti] <= t0 + 1e-15:
-        ti += 1
-    while t < t_end - eps:
-        h_try, land = min(hc, t_end - t), t_end
-        if targets and ti < len(targets) and targets[ti] - t <= h_try:
-            h_try, land = targets[ti] - t, targets[ti]
-        while bi < breaks.size and breaks[bi] <= t + eps:
-            bi += 1
-        if bi < breaks.size and breaks[bi] - t <= h_try:
-            h_try, land = breaks[bi] - t, breaks[bi]
-        if h_try > tau_min:
-            h_try, land = tau_min, None
-        if nd:
-            tq = (t + h_try * c[None, :] - tau[:, None]).ravel()
-            v, dv = H(tq, kk)
-            dl = H(tq[nc - 1::nc], kk[nc - 1::nc], "left")[1]
-            D, Dd = v.reshape(nd, nc), np.concatenate([dl, dv[nc - 1::nc]])
-        else:
-            D, Dd = np.zeros((0, nc)), np.zeros(0)
-        out = call(np.concatenate([x, z, D.ravel(order="F"), Dd, p, (t, h_try)]))
+    run = _LoopState(t0, x0.copy(), z0.copy(), h, [t0], [x0.copy()], [z0.copy()], [d0])
+    while targets and run.ti < len(targets) and targets[run.ti] <= t0 + 1e-15:
+        run.ti += 1
+    while run.t < t_end - eps:
+        h_try, land = _landing(run, t_end, targets, breaks, eps, tau_min)
+        D, Dd = _delays_over_step(H, run.t, h_try, c, tau, kk, nd, nc)
+        out = call(np.concatenate([run.x, run.z, D.ravel(order="F"), Dd, p, (run.t, h_try)]))
         xn, zn = out[:nx], out[nx:nx + nz]
         en, edl, edr = out[nx + nz:nx + nz + nd], out[nx + nz + nd:nx + nz + 2 * nd], \
             out[nx + nz + 2 * nd:nx + nz + 3 * nd]
         errv, fl = out[nx + nz + 3 * nd:-1], out[-1]
-        scale = atol + rtol * np.maximum(np.abs(x), np.abs(xn))
-        e_norm = float(np.max(np.abs(errv) / scale)) if s.nx else 0.0
-        if not np.isfinite(e_norm) or not np.all(np.isfinite(xn)) or fl >= 2:
-            e_norm = np.inf
+        e_norm = _error_norm(errv, run.x, xn, fl, rtol, atol, nx)
         if e_norm <= 1.0:
-            steps += 1
-            t_new = land if (land is not None and abs(t + h_try - land) <= 1e-12 * max(1.0, abs(land))) \
-                else t + h_try
-            t, x, z = t_new, xn, zn
-            newton_bad += int(fl > 0)
+            _advance(run, h_try, land, xn, zn, fl)
             if nd:
-                H.append1(t, en, edl, edr)
-            if targets:
-                if ti < len(targets) and abs(t - targets[ti]) <= 1e-12 * max(1.0, abs(t)):
-                    ts_out.append(t); xs_out.append(x); zs_out.append(z); d_out.append(D[:, -1])
-                    ti += 1
-            else:
-                ts_out.append(t); xs_out.append(x); zs_out.append(z); d_out.append(D[:, -1])
-            fac = 5.0 if e_norm == 0 else min(5.0, max(0.2, 0.9 * e_norm ** (-expo)))
-            hc = h_try * fac if h_try >= hc * (1 - 1e-12) or fac < 1 else hc
+                H.append1(run.t, en, edl, edr)
+            _record(run, targets, D)
         else:
-            rejected += 1
-            fac = 0.2 if not np.isfinite(e_norm) else max(0.1, 0.9 * e_norm ** (-expo))
-            hc = h_try * fac
-        if steps + rejected >= max_steps or hc < h_min:
-            part = _adaptive_result(s, mname, ts_out, xs_out, zs_out, d_out, ufun, p, steps, rejected,
+            run.rejected += 1
+        run.hc = _new_step_size(e_norm, h_try, run.hc, expo)
+        if run.steps + run.rejected >= max_steps or run.hc < h_min:
+            part = _adaptive_result(s, mname, run.ts, run.xs, run.zs, run.ds, ufun, p, run.steps, run.rejected,
                                     ds.rhs_evals_per_step, h, notes, names)
-            raise _adaptive_failure(s, mname, _why(hc, h_min, max_steps), t, steps, rejected, part)
-    _adaptive_notes(notes, newton_bad, nd, breaks, tau_min)
-    return _adaptive_result(s, mname, ts_out, xs_out, zs_out, d_out, ufun, p, steps, rejected,
+            raise _adaptive_failure(s, mname, _why(run.hc, h_min, max_steps), run.t, run.steps, run.rejected, part)
+    _adaptive_notes(notes, run.newton_bad, nd, breaks, tau_min)
+    return _adaptive_result(s, mname, run.ts, run.xs, run.zs, run.ds, ufun, p, run.steps, run.rejected,
                             ds.rhs_evals_per_step, h, notes, names)
+
+
+@dataclass
+class _LoopState:
+    """The Python loop's state: the current point, the step to try, the recorded points and the counters."""
+
+    t: float
+    x: np.ndarray
+    z: np.ndarray
+    hc: float                  # the step the controller proposes
+    ts: List[float]
+    xs: List[np.ndarray]
+    zs: List[np.ndarray]
+    ds: List[np.ndarray]       # the delays at the recorded points
+    steps: int = 0
+    rejected: int = 0
+    newton_bad: int = 0        # accepted steps whose Newton solve did not converge
+    ti: int = 0                # the next output time
+    bi: int = 0                # the next breaking point
+
+
+def _new_history(s, t0, h):
+    """An empty Hermite history for a run from ``t0`` with steps up to about ``h``."""
+    tau_max = float(s.tau0.max()) if s.nd else 0.0
+    return DenseHistory(s.nd, t0, None, 1024, tau_max + 2 * h)
+
+
+def _step_floors(h_min, t_end):
+    """``(h_min, eps)``: the smallest step allowed (default relative to ``t_end``) and the time tolerance."""
+    if h_min is None:
+        h_min = 1e-12 * max(1.0, abs(t_end))
+    return h_min, 1e-13 * max(1.0, abs(t_end))
+
+
+def _delay_parts(s, tab, t0, t_end):
+    """``(tau, shortest tau or inf, breaking points in (t0, t_end])`` of the run (the breaking points cached)."""
+    nd = s.nd
+    tau_a = np.asarray(s.tau0, float)
+    lv = int(tab.order) + 1
+    brk = _cached_few(s, "dde_breaks", (tuple(tau_a.tolist()), float(t0), float(t_end), lv),
+                      lambda: breaking_points(effective_delays(s, tau_a), t0, t_end, lv)) if nd else np.zeros(0)
+    return tau_a, (float(tau_a.min()) if nd else math.inf), brk
+
+
+def _landing(run: _LoopState, t_end, targets, breaks, eps, tau_min):
+    """``(h_try, land)``: the proposed step shortened to land on ``t_end``, the next output time or breaking
+    point (``land``, the time the step's end snaps to), and at most the shortest delay (``land`` None).
+    Advances ``run.bi`` past the breaking points already reached."""
+    t = run.t
+    h_try, land = min(run.hc, t_end - t), t_end
+    if targets and run.ti < len(targets) and targets[run.ti] - t <= h_try:
+        h_try, land = targets[run.ti] - t, targets[run.ti]
+    while run.bi < breaks.size and breaks[run.bi] <= t + eps:
+        run.bi += 1
+    if run.bi < breaks.size and breaks[run.bi] - t <= h_try:
+        h_try, land = breaks[run.bi] - t, breaks[run.bi]
+    if h_try > tau_min:
+        h_try, land = tau_min, None
+    return h_try, land
+
+
+def _delays_over_step(H, t, h_try, c, tau, kk, nd, nc):
+    """``(D, Dd)``: the delays at the step's stage times (nd, nc) and their slopes at its end, from the left
+    and from the right (read from the history ``H``)."""
+    if not nd:
+        return np.zeros((0, nc)), np.zeros(0)
+    tq = (t + h_try * c[None, :] - tau[:, None]).ravel()
+    v, dv = H(tq, kk)
+    dl = H(tq[nc - 1::nc], kk[nc - 1::nc], "left")[1]
+    return v.reshape(nd, nc), np.concatenate([dl, dv[nc - 1::nc]])
+
+
+def _advance(run: _LoopState, h_try, land, xn, zn, fl):
+    """Move ``run`` to the end of an accepted step, ``(xn, zn)``; its time snaps to ``land`` within rounding."""
+    run.steps += 1
+    t = run.t
+    run.t = land if (land is not None and abs(t + h_try - land) <= 1e-12 * max(1.0, abs(land))) else t + h_try
+    run.x, run.z = xn, zn
+    run.newton_bad += int(fl > 0)
+
+
+def _record(run: _LoopState, targets, D):
+    """Record the point reached, with the delays at the step's end (last column of ``D``): at the next output
+    time only when there are output times, else every point."""
+    t = run.t
+    if targets:
+        if not (run.ti < len(targets) and abs(t - targets[run.ti]) <= 1e-12 * max(1.0, abs(t))):
+            return
+        run.ti += 1
+    run.ts.append(t); run.xs.append(run.x); run.zs.append(run.z); run.ds.append(D[:, -1])
+
+
+def _error_norm(errv, x, xn, fl, rtol, atol, nx):
+    """The step's error norm, max |err| / (atol + rtol·max(|x|, |x_next|)); inf where the new point is not
+    finite or the step's status is 2 (a step accepted when this is at most 1)."""
+    scale = atol + rtol * np.maximum(np.abs(x), np.abs(xn))
+    e_norm = float(np.max(np.abs(errv) / scale)) if nx else 0.0
+    if not np.isfinite(e_norm) or not np.all(np.isfinite(xn)) or fl >= 2:
+        e_norm = np.inf
+    return e_norm
+
+
+def _new_step_size(e_norm, h_try, hc, expo):
+    """The next proposed step after a step of ``h_try`` with error norm ``e_norm`` (accepted when <= 1): grown
+    at most 5× (only when the step was not shortened by a landing, or shrinking), cut at least to a tenth."""
+    if e_norm <= 1.0:
+        fac = 5.0 if e_norm == 0 else min(5.0, max(0.2, 0.9 * e_norm ** (-expo)))
+        return h_try * fac if h_try >= hc * (1 - 1e-12) or fac < 1 else hc
+    fac = 0.2 if not np.isfinite(e_norm) else max(0.1, 0.9 * e_norm ** (-expo))
+    return h_try * fac
+
+
+def _run_adaptive_jit(s, ds, tab, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol, past, max_steps,
+                      h_min, expo, notes, names):
+    """:func:`run_adaptive`'s loop in C (:func:`_run_adaptive_driver`) with the start point and fixed part of
+    the run (:class:`_AdaptFrame`) computed here, memoised for a constant past."""
+    step, Udf, first, start, ukey = _adaptive_step(s, ds, ufun, record=True)
+    drv = _cached_few(s, "dde_adapt_driver", (id(ds), ukey),
+                      lambda: _Driver(step, s.name, _ADAPT_DRIVER, "lpre_dde_adapt", extra=(start,)))
+    notes.append("jit: the adaptive loop (step control, landing, the Hermite history, the output) in C "
+                 "around the CasADi-generated step")
+    nd = s.nd
+    H = _new_history(s, t0, h)
+    h_min, eps = _step_floors(h_min, t_end)
+    work, keep = drv.workspace()
+    try:
+        def frame(Hb):
+            """The run's fixed part from its values (start point, output times, the C loop's arguments)."""
+            tau, tau_min, breaks = _delay_parts(s, tab, t0, t_end)
+            if past is None and not s.nz:   # the start point in one compiled call
+                z_0, d_0, yu0 = _compiled_start(drv, work, s, Hb, x0, z0, u0, p, t0)
+            else:
+                udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
+                z_0, d_0 = _start_point(s, ds, Hb, x0, z0, u0, udot0, p, t0, tau, past)
+                yu0 = np.array(first(t0, x0, z_0, p, d_0)).ravel() if s.ny + s.nu else np.zeros(0)
+            tgt = np.ascontiguousarray(t_out, dtype=float) if t_out is not None else np.zeros(0)
+            ti = int(np.searchsorted(tgt, t0 + 1e-15, "right"))   # (the output times at t0: the start)
+            return _AdaptFrame(s, ds, Hb, yu0, x0, z_0, d_0, p, t0, t_end, h, eps, tgt, ti, breaks, tau, rtol,
+                               atol, tau_min, h_min, expo, max_steps, past)
+        if past is None and not s.nz:
+            # a constant past: everything but the loop depends on the call's values only (memoised)
+            f = lambda a: np.asarray(a, float).tobytes()  # noqa: E731
+            key = (id(ds), ukey, mname, float(h), float(t0), float(t_end), float(rtol), float(atol),
+                   float(h_min), int(max_steps), f(x0), f(z0), f(u0), f(p),
+                   None if t_out is None else f(t_out))
+            fr = _cached_few(s, "dde_adapt_frame", key, lambda: frame(DenseHistory(nd, t0, None, 4, H.window)))
+            H.append(fr.T0, fr.E0, fr.dE0)
+        else:
+            fr = frame(H)
+        return _run_adaptive_driver(drv, work, fr, H, s, ds, mname, h, notes, names)
+    finally:
+        drv.release(work, keep)
 
 
 def _adaptive_step(s, ds, ufun, record=False):

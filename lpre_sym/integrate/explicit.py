@@ -454,6 +454,283 @@ def _with(v, idx, new):
     return out
 
 
+def _checked_options(s: System, method, h, delays, input_mode, newton_iters, tau):
+    """The checked options of :func:`build_stepper`: ``(tableau, h, newton_iters, tau)``.
+
+    Raises
+    ------
+    SpecError
+        A multistep method, a bad h, input mode, delays option or Newton iteration count.
+    DelayError
+        Delays with ``delays=None``, or τ of the wrong size or not positive.
+    """
+    tab = _method(method)
+    if not hasattr(tab, "A"):  # a linear multistep method: its own stepper, no C code yet
+        raise SpecError(f"{tab.name!r} is a multistep method: lpre_sym.simulate runs it "
+                        "(lpre_sym.integrate.multistep); C code and jit take the Runge–Kutta methods "
+                        "(euler, rk2, heun, rk4, merson, rk2-pc)")
+    try:
+        h = float(h)
+    except (TypeError, ValueError):
+        raise SpecError(f"`h` must be a positive number; got {h!r}") from None
+    if not (math.isfinite(h) and h > 0):
+        raise SpecError(f"`h` must be positive and finite; got {h!r}")
+    if input_mode not in ("hold", "stages"):
+        raise SpecError(f"input_mode must be 'hold' or 'stages'; got {input_mode!r}")
+    if delays not in ("exact", None):
+        raise SpecError(f"delays must be 'exact' or None for a stepper; got {delays!r} (to use an approximant, "
+                        "pass the model through lpre_sym.approximate first)")
+    if s.nd and delays is None:
+        raise DelayError(f"model {s.name!r} has delays ({', '.join(s.d_names)}) but delays=None; use "
+                         "delays='exact' or approximate them first (lpre_sym.approximate)")
+    newton_iters = int(newton_iters)
+    if newton_iters < 1:
+        raise SpecError(f"newton_iters must be at least 1; got {newton_iters}")
+    tau_v = np.asarray(s.tau0 if tau is None else tau, float).ravel()
+    if tau_v.size != s.nd:
+        raise DelayError(f"tau: expected {s.nd} values (delays {', '.join(s.d_names)}), got {tau_v.size}")
+    for k in range(s.nd):
+        if not (math.isfinite(tau_v[k]) and tau_v[k] > 0):
+            raise DelayError(f"delay {s.d_names[k]!r}: tau = {tau_v[k]} must be positive and finite")
+    return tab, h, newton_iters, tau_v
+
+
+def _multirate_groups(s: System, substeps):
+    """``(groups, slow)``: ``(prefix, k, state indices)`` per multirate group, and the other states.
+
+    Raises
+    ------
+    SpecError
+        A substep count that is not a positive integer.
+    ModelError
+        A prefix that names no (not yet grouped) state.
+    """
+    groups: List[Tuple[str, int, List[int]]] = []
+    taken = set()
+    for prefix, k in (substeps or {}).items():
+        if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or k < 1:
+            raise SpecError(f"substeps[{prefix!r}] must be a positive integer; got {k!r}")
+        idx = [i for i, n in enumerate(s.x_names) if n.startswith(prefix) and i not in taken]
+        if not idx:
+            raise ModelError(f"substeps: no state of model {s.name!r} starts with {prefix!r} "
+                             f"(states: {', '.join(s.x_names)})")
+        taken.update(idx)
+        groups.append((prefix, int(k), idx))
+    slow = [i for i in range(s.nx) if i not in taken]
+    return groups, slow
+
+
+def _grid_breaks(s: System, tau_v, h: float) -> List[int]:
+    """The breaking points of the delay solution that fall on the step grid (step indices from the start)."""
+    breaks = [0] if s.nd else []
+    for k in range(s.nd):
+        r = tau_v[k] / h
+        if abs(r - round(r)) < 1e-9 * max(1.0, r) and round(r) not in breaks:
+            breaks.append(int(round(r)))
+    return breaks
+
+
+def _input_times(c: List[float], slow, groups, input_mode: str) -> np.ndarray:
+    """The fractions of h at which the columns of ``u`` are taken: the stage times (and 0, 1) with
+    ``"stages"``, the step's start with ``"hold"``."""
+    stage_times = set(c) if slow else set()
+    for _, k, _ in groups:
+        for j in range(k):
+            stage_times.update((j + ci) / k for ci in c)
+    if input_mode == "hold":
+        return np.array([0.0])
+    return np.array(sorted(stage_times | {0.0, 1.0}))
+
+
+def _delay_notes(s: System, tau_v, h: float, q: int) -> List[str]:
+    """Notes on delays off the step grid and on delays shorter than the interpolation stencil."""
+    notes = []
+    if s.nd:
+        off = [s.d_names[k] for k in range(s.nd) if tau_v[k] / h % 1 > 1e-9 and 1 - tau_v[k] / h % 1 > 1e-9]
+        if off:
+            notes.append(f"delay(s) {', '.join(off)} are not multiples of h: breaking points fall inside steps, "
+                         "which limits the global order to 2; choose h dividing the delays")
+        short = [s.d_names[k] for k in range(s.nd) if tau_v[k] < (q // 2 + 1) * h]
+        if short:
+            notes.append(f"delay(s) {', '.join(short)} span less than the interpolation stencil: their values "
+                         "are extrapolated from past points (explicit coupling)")
+    return notes
+
+
+class _StepAssembly:
+    """The step's expressions over the symbols ``x, u, p, t``, for delay registers of given lengths.
+
+    :meth:`assemble` may run more than once (the first pass, with generous registers, finds the points
+    the stencils use); each pass makes its own ``hist`` symbol.
+    """
+
+    def __init__(self, s: System, tab, h: float, builder: _Builder, slow, groups, u_times, input_mode: str):
+        self.s, self.tab, self.h, self.B = s, tab, h, builder
+        self.slow, self.groups = slow, groups
+        self.u_times, self.input_mode = u_times, input_mode
+        self.c = [float(ci) for ci in tab.c]
+        # the current pass's registers, step index since the start and algebraic variables (set by assemble)
+        self.bufs: List[Any] = []
+        self.nstep: Any = 0
+        self.z_prev: Any = None
+        self.z_run: Any = None
+        self.X = ca.SX.sym("x", s.nx)
+        self.U = ca.SX.sym("u", s.nu, len(u_times))
+        self.P = ca.SX.sym("p", s.np_)
+        self.T = ca.SX.sym("t")
+
+    def ucol(self, cf):
+        """The column of ``u`` for the stage time ``cf`` (fraction of h)."""
+        if self.input_mode == "hold":
+            return self.U[:, 0]
+        j = int(np.argmin(np.abs(self.u_times - cf)))
+        return self.U[:, j]
+
+    def assemble(self, L):
+        """``(hist, slices, nhist, [x_next, hist_next, z_next, status, y_next], d0)`` for registers of
+        lengths ``L`` (dict k -> L_k)."""
+        s, B = self.s, self.B
+        Hs, slices, nh, bufs = self._history(L)
+        B.flags = []
+        self.bufs = bufs
+        self.nstep = (self.T - Hs[0]) / self.h if s.nd else 0
+        self.z_prev = Hs[slices["z"]] if s.nz else ca.SX(0, 1)
+        self.z_run = self.z_prev
+        x_next, raw = self._integrate()
+        z_next, y_next, e_next = self._end_point(x_next)
+        hist_next = self._next_history(Hs, z_next, e_next, L)
+        status = self._status(raw, z_next, y_next)
+        d0 = B.delays_at(0.0, bufs, self.nstep)
+        return Hs, slices, nh, [x_next, hist_next, z_next, status, y_next], d0
+
+    def _history(self, L):
+        """``(hist symbol, slices, length, one register view per delay)`` (the layout of the module docstring)."""
+        s = self.s
+        nh = (1 if s.nd else 0) + s.nz + sum(L.values())
+        Hs = ca.SX.sym("hist", nh)
+        off = 0
+        slices = {}
+        if s.nd:
+            slices["t_start"] = slice(0, 1)
+            off = 1
+        if s.nz:
+            slices["z"] = slice(off, off + s.nz)
+            off += s.nz
+        bufs = []
+        for k, dn in enumerate(s.d_names):
+            slices[dn] = slice(off, off + L[k])
+            bufs.append(Hs[off:off + L[k]])
+            off += L[k]
+        return Hs, slices, nh, bufs
+
+    def _stage_rhs(self, cscale, coffset, group_idx, x_hold):
+        """``(rhs, calls)`` for :func:`explicit_step`: stage i is the i-th call (explicit_step calls in stage
+        order); the states outside ``group_idx`` are held at ``x_hold``."""
+        calls = [0]
+
+        def rhs(t_i, x_i):
+            i = calls[0]
+            calls[0] += 1
+            cf = coffset + cscale * self.c[i]
+            xf = x_hold
+            if group_idx is not None:
+                xf = _with(x_hold, group_idx, x_i)
+            d = self.B.delays_at(cf, self.bufs, self.nstep)
+            u_i = self.ucol(cf)
+            z = self.B.solve_z(xf, self.z_run, self.z_prev, u_i, self.P, d)
+            self.z_run = z
+            fval = self.B.Ff(xf, z, u_i, self.P, d)
+            return fval[group_idx] if group_idx is not None else fval
+        return rhs, calls
+
+    def _integrate(self):
+        """``(x_next clamped, the unclamped values to check for finiteness)``: one step of h for the slow
+        states, k steps of h/k per multirate group."""
+        s, tab, h, X, T = self.s, self.tab, self.h, self.X, self.T
+        x_new = [None] * s.nx
+        raw = []
+        if self.slow:
+            rhs, calls = self._stage_rhs(1.0, 0.0, self.slow, X)
+            xs = explicit_step(tab, rhs, T, X[self.slow], h)
+            if calls[0] != tab.stages:  # pragma: no cover - guards the stage-order assumption
+                raise RuntimeError("explicit_step did not evaluate the stages in order")
+            for a, j in enumerate(self.slow):
+                x_new[j] = xs[a]
+        for prefix, k, idx in self.groups:
+            xg = X[idx]
+            hk = h / k
+            for jsub in range(k):
+                rhs, calls = self._stage_rhs(1.0 / k, jsub / k, idx, X)
+                xg = explicit_step(tab, rhs, T + jsub * hk, xg, hk)
+                raw.append(xg)  # checked before the limits: fmax/fmin would hide a NaN
+                pos = {j: a for a, j in enumerate(idx)}
+                xg = _clamp(xg, [(pos[i], lo, hi) for i, lo, hi in s.limits if i in pos])
+            for a, j in enumerate(idx):
+                x_new[j] = xg[a]
+        x_next = ca.vertcat(*x_new) if s.nx else ca.SX(0, 1)
+        raw.append(x_next)
+        return _clamp(x_next, s.limits), raw
+
+    def _end_point(self, x_next):
+        """``(z, y, e)`` at t + h: delays there (stencils may use the new point), algebraics, outputs."""
+        s, B, bufs, nstep = self.s, self.B, self.bufs, self.nstep
+        u_end = self.ucol(1.0)
+        d_end = []
+        e_pre = []
+        for k in range(s.nd):
+            dk_partial = ca.vertcat(*(d_end + [ca.SX(0)] * (s.nd - k)))
+            e_pre.append(B.Fe(x_next, self.z_run, u_end, self.P, dk_partial)[k])
+            d_end.append(B.delay_value(k, 1.0, bufs, nstep, jmax=1, extra=e_pre))
+        d_end = ca.vertcat(*d_end) if s.nd else ca.SX(0, 1)
+        z_next = B.solve_z(x_next, self.z_run, self.z_prev, u_end, self.P, d_end, final=True)
+        y_next = B.Fy(x_next, z_next, u_end, self.P, d_end)
+        e_next = B.Fe(x_next, z_next, u_end, self.P, d_end)
+        return z_next, y_next, e_next
+
+    def _next_history(self, Hs, z_next, e_next, L):
+        """``hist_next``: the start time, the new algebraics, each register shifted with ``e_k(t + h)`` in front."""
+        s = self.s
+        parts = []
+        if s.nd:
+            parts.append(Hs[0])
+        if s.nz:
+            parts.append(z_next)
+        for k in range(s.nd):
+            parts.append(e_next[k])
+            if L[k] > 1:
+                parts.append(self.bufs[k][: L[k] - 1])
+        return ca.vertcat(*parts) if parts else ca.SX(0, 1)
+
+    def _status(self, raw, z_next, y_next):
+        """2 where a value of the new point is not finite, else 1 where a Newton solve did not converge, else 0."""
+        newton_bad = ca.SX(0)
+        for fl in self.B.flags:
+            newton_bad = ca.fmax(newton_bad, fl)
+        allv = ca.vertcat(*raw, z_next, y_next)
+        n_all = allv.numel()
+        finite = (ca.sum1(ca.fabs(allv) < _INF) >= n_all) if n_all else ca.SX(1)
+        return ca.if_else(finite, newton_bad, 2)
+
+
+def _sized_assembly(asm: _StepAssembly, tau_v):
+    """``(L, asm.assemble(L))`` with each delay register just long enough for the points its stencils use
+    (found by a first pass with generous registers)."""
+    s, B, h = asm.s, asm.B, asm.h
+    if s.nd:
+        L0 = {k: int(math.ceil(tau_v[k] / h)) + 3 * B.q + 4 for k in range(s.nd)}
+        asm.assemble(L0)
+        L = {k: max(1, -B.needed_lo[k] + 1) for k in range(s.nd)}
+        B.needed_lo = {k: 0 for k in range(s.nd)}
+    else:
+        L = {}
+    parts = asm.assemble(L)
+    if s.nd:
+        used = {k: -B.needed_lo[k] + 1 for k in range(s.nd)}
+        if any(used[k] > L[k] for k in L):  # pragma: no cover - the first pass bounds the second
+            raise RuntimeError("delay register sizing failed")
+    return L, parts
+
+
 def build_stepper(model_or_system, method="rk4", h=1e-3, *, delays="exact", step_lag=(), substeps=None,
                   newton_iters: int = 4, newton_tol: float = 1e-8, input_mode: str = "hold",
                   tau=None, name: Optional[str] = None) -> Stepper:
@@ -508,216 +785,28 @@ def build_stepper(model_or_system, method="rk4", h=1e-3, *, delays="exact", step
     (['x', 'hist', 'u', 'p', 't'], 0)
     """
     s = as_system(model_or_system, "build_stepper")
-    tab = _method(method)
-    if not hasattr(tab, "A"):  # a linear multistep method: its own stepper, no C code yet
-        raise SpecError(f"{tab.name!r} is a multistep method: lpre_sym.simulate runs it "
-                        "(lpre_sym.integrate.multistep); C code and jit take the Runge–Kutta methods "
-                        "(euler, rk2, heun, rk4, merson, rk2-pc)")
-    try:
-        h = float(h)
-    except (TypeError, ValueError):
-        raise SpecError(f"`h` must be a positive number; got {h!r}") from None
-    if not (math.isfinite(h) and h > 0):
-        raise SpecError(f"`h` must be positive and finite; got {h!r}")
-    if input_mode not in ("hold", "stages"):
-        raise SpecError(f"input_mode must be 'hold' or 'stages'; got {input_mode!r}")
-    if delays not in ("exact", None):
-        raise SpecError(f"delays must be 'exact' or None for a stepper; got {delays!r} (to use an approximant, "
-                        "pass the model through lpre_sym.approximate first)")
-    if s.nd and delays is None:
-        raise DelayError(f"model {s.name!r} has delays ({', '.join(s.d_names)}) but delays=None; use "
-                         "delays='exact' or approximate them first (lpre_sym.approximate)")
-    newton_iters = int(newton_iters)
-    if newton_iters < 1:
-        raise SpecError(f"newton_iters must be at least 1; got {newton_iters}")
-    tau_v = np.asarray(s.tau0 if tau is None else tau, float).ravel()
-    if tau_v.size != s.nd:
-        raise DelayError(f"tau: expected {s.nd} values (delays {', '.join(s.d_names)}), got {tau_v.size}")
-    for k in range(s.nd):
-        if not (math.isfinite(tau_v[k]) and tau_v[k] > 0):
-            raise DelayError(f"delay {s.d_names[k]!r}: tau = {tau_v[k]} must be positive and finite")
-
-    # multirate groups
-    groups: List[Tuple[str, int, List[int]]] = []
-    taken = set()
-    for prefix, k in (substeps or {}).items():
-        if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or k < 1:
-            raise SpecError(f"substeps[{prefix!r}] must be a positive integer; got {k!r}")
-        idx = [i for i, n in enumerate(s.x_names) if n.startswith(prefix) and i not in taken]
-        if not idx:
-            raise ModelError(f"substeps: no state of model {s.name!r} starts with {prefix!r} "
-                             f"(states: {', '.join(s.x_names)})")
-        taken.update(idx)
-        groups.append((prefix, int(k), idx))
-    slow = [i for i in range(s.nx) if i not in taken]
-
+    tab, h, newton_iters, tau_v = _checked_options(s, method, h, delays, input_mode, newton_iters, tau)
+    groups, slow = _multirate_groups(s, substeps)
     lag = lag_partition(s, step_lag) if step_lag else (list(range(s.nz)), list(range(s.nz)), [], [])
     lag_names = tuple(s.z_names[i] for i in lag[2])
     lag_eqs = tuple(s.g_names[i] for i in lag[3])
-
-    # breaking points of the delay solution on the grid (step indices)
-    breaks = [0] if s.nd else []
-    for k in range(s.nd):
-        r = tau_v[k] / h
-        if abs(r - round(r)) < 1e-9 * max(1.0, r) and round(r) not in breaks:
-            breaks.append(int(round(r)))
-
-    B = _Builder(s, tab, h, order=max(1, int(tab.order)), tau=tau_v, breaks=breaks,
+    B = _Builder(s, tab, h, order=max(1, int(tab.order)), tau=tau_v, breaks=_grid_breaks(s, tau_v, h),
                  newton_iters=newton_iters, newton_tol=float(newton_tol), lag=lag)
-
-    # the stage times (fractions of h) at which the right-hand side is evaluated
-    c = [float(ci) for ci in tab.c]
-    stage_times = set(c) if slow else set()
-    for _, k, _ in groups:
-        for j in range(k):
-            stage_times.update((j + ci) / k for ci in c)
-    if input_mode == "hold":
-        u_times = np.array([0.0])
-    else:
-        u_times = np.array(sorted(stage_times | {0.0, 1.0}))
-    ncol = len(u_times)
-
-    # buffer lengths: a first pass with generous registers to find the points used
-    X = ca.SX.sym("x", s.nx)
-    U = ca.SX.sym("u", s.nu, ncol)
-    P = ca.SX.sym("p", s.np_)
-    T = ca.SX.sym("t")
-
-    def ucol(cf):
-        if input_mode == "hold":
-            return U[:, 0]
-        j = int(np.argmin(np.abs(u_times - cf)))
-        return U[:, j]
-
-    def assemble(L):
-        """The step's expressions for registers of lengths L (dict k -> L_k)."""
-        nh = (1 if s.nd else 0) + s.nz + sum(L.values())
-        Hs = ca.SX.sym("hist", nh)
-        off = 0
-        slices = {}
-        if s.nd:
-            slices["t_start"] = slice(0, 1)
-            off = 1
-        if s.nz:
-            slices["z"] = slice(off, off + s.nz)
-            off += s.nz
-        bufs = []
-        for k, dn in enumerate(s.d_names):
-            slices[dn] = slice(off, off + L[k])
-            bufs.append(Hs[off:off + L[k]])
-            off += L[k]
-        B.flags = []
-        nstep = (T - Hs[0]) / h if s.nd else 0
-        z_prev = Hs[slices["z"]] if s.nz else ca.SX(0, 1)
-        zrun = [z_prev]
-
-        def make_rhs(cscale, coffset, group_idx, x_hold):
-            """rhs for explicit_step: stage i is the i-th call (explicit_step calls in stage order)."""
-            calls = [0]
-
-            def rhs(t_i, x_i):
-                i = calls[0]
-                calls[0] += 1
-                cf = coffset + cscale * c[i]
-                xf = x_hold
-                if group_idx is not None:
-                    xf = _with(x_hold, group_idx, x_i)
-                d = B.delays_at(cf, bufs, nstep)
-                u_i = ucol(cf)
-                z = B.solve_z(xf, zrun[0], z_prev, u_i, P, d)
-                zrun[0] = z
-                fval = B.Ff(xf, z, u_i, P, d)
-                return fval[group_idx] if group_idx is not None else fval
-            return rhs, calls
-
-        x_new = [None] * s.nx
-        raw = []
-        if slow:
-            rhs, calls = make_rhs(1.0, 0.0, slow, X)
-            xs = explicit_step(tab, rhs, T, X[slow], h)
-            if calls[0] != tab.stages:  # pragma: no cover - guards the stage-order assumption
-                raise RuntimeError("explicit_step did not evaluate the stages in order")
-            for a, j in enumerate(slow):
-                x_new[j] = xs[a]
-        for prefix, k, idx in groups:
-            xg = X[idx]
-            hk = h / k
-            for jsub in range(k):
-                rhs, calls = make_rhs(1.0 / k, jsub / k, idx, X)
-                xg = explicit_step(tab, rhs, T + jsub * hk, xg, hk)
-                raw.append(xg)  # checked before the limits: fmax/fmin would hide a NaN
-                pos = {j: a for a, j in enumerate(idx)}
-                xg = _clamp(xg, [(pos[i], lo, hi) for i, lo, hi in s.limits if i in pos])
-            for a, j in enumerate(idx):
-                x_new[j] = xg[a]
-        x_next = ca.vertcat(*x_new) if s.nx else ca.SX(0, 1)
-        raw.append(x_next)
-        x_next = _clamp(x_next, s.limits)
-        # end of step: delays at t + h (stencils may use the new point), algebraics, outputs
-        u_end = ucol(1.0)
-        d_end = []
-        e_pre = []
-        for k in range(s.nd):
-            dk_partial = ca.vertcat(*(d_end + [ca.SX(0)] * (s.nd - k)))
-            e_pre.append(B.Fe(x_next, zrun[0], u_end, P, dk_partial)[k])
-            d_end.append(B.delay_value(k, 1.0, bufs, nstep, jmax=1, extra=e_pre))
-        d_end = ca.vertcat(*d_end) if s.nd else ca.SX(0, 1)
-        z_next = B.solve_z(x_next, zrun[0], z_prev, u_end, P, d_end, final=True)
-        y_next = B.Fy(x_next, z_next, u_end, P, d_end)
-        e_next = B.Fe(x_next, z_next, u_end, P, d_end)
-        parts = []
-        if s.nd:
-            parts.append(Hs[0])
-        if s.nz:
-            parts.append(z_next)
-        for k in range(s.nd):
-            parts.append(e_next[k])
-            if L[k] > 1:
-                parts.append(bufs[k][: L[k] - 1])
-        hist_next = ca.vertcat(*parts) if parts else ca.SX(0, 1)
-        newton_bad = ca.SX(0)
-        for fl in B.flags:
-            newton_bad = ca.fmax(newton_bad, fl)
-        allv = ca.vertcat(*raw, z_next, y_next)
-        n_all = allv.numel()
-        finite = (ca.sum1(ca.fabs(allv) < _INF) >= n_all) if n_all else ca.SX(1)
-        status = ca.if_else(finite, newton_bad, 2)
-        d0 = B.delays_at(0.0, bufs, nstep)
-        return Hs, slices, nh, [x_next, hist_next, z_next, status, y_next], d0
-
-    if s.nd:
-        L0 = {k: int(math.ceil(tau_v[k] / h)) + 3 * B.q + 4 for k in range(s.nd)}
-        assemble(L0)
-        L = {k: max(1, -B.needed_lo[k] + 1) for k in range(s.nd)}
-        B.needed_lo = {k: 0 for k in range(s.nd)}
-    else:
-        L = {}
-    Hs, slices, nh, outs, d0 = assemble(L)
-    if s.nd:
-        used = {k: -B.needed_lo[k] + 1 for k in range(s.nd)}
-        if any(used[k] > L[k] for k in L):  # pragma: no cover - the first pass bounds the second
-            raise RuntimeError("delay register sizing failed")
+    u_times = _input_times([float(ci) for ci in tab.c], slow, groups, input_mode)
+    asm = _StepAssembly(s, tab, h, B, slow, groups, u_times, input_mode)
+    L, (Hs, slices, nh, outs, d0) = _sized_assembly(asm, tau_v)
     fname = name or f"{s.name}_step"
-    step = ca.Function(fname, [X, Hs, U, P, T], outs, ["x", "hist", "u", "p", "t"],
+    step = ca.Function(fname, [asm.X, Hs, asm.U, asm.P, asm.T], outs, ["x", "hist", "u", "p", "t"],
                        ["x_next", "hist_next", "z_next", "status", "y_next"])
     nst = tab.stages * ((1 if slow else 0) + sum(k for _, k, _ in groups))
-    notes = []
-    if s.nd:
-        off = [s.d_names[k] for k in range(s.nd) if tau_v[k] / h % 1 > 1e-9 and 1 - tau_v[k] / h % 1 > 1e-9]
-        if off:
-            notes.append(f"delay(s) {', '.join(off)} are not multiples of h: breaking points fall inside steps, "
-                         "which limits the global order to 2; choose h dividing the delays")
-        short = [s.d_names[k] for k in range(s.nd) if tau_v[k] < (B.q // 2 + 1) * h]
-        if short:
-            notes.append(f"delay(s) {', '.join(short)} span less than the interpolation stencil: their values "
-                         "are extrapolated from past points (explicit coupling)")
+    notes = _delay_notes(s, tau_v, h, B.q)
     st = Stepper(step=step, method=tab, h=h, system=s, nhist=nh, hist_slices=slices,
                  hist_len={s.d_names[k]: L[k] for k in range(s.nd)}, tau=tau_v, u_times=u_times,
                  input_mode=input_mode, rhs_evals_per_step=nst, step_lag=lag_names, lag_equations=lag_eqs,
                  substeps={p: k for p, k, _ in groups}, newton_iters=newton_iters,
                  newton_tol=float(newton_tol), notes=tuple(notes))
     if s.nd:
-        st._d0 = ca.Function("d0", [Hs, T], [d0])
+        st._d0 = ca.Function("d0", [Hs, asm.T], [d0])
     return st
 
 

@@ -136,71 +136,108 @@ class MultistepStepper(Stepper):
                 f"h={self.h:g}, nx={self.nx}, nz={self.nz}, nu={self.nu}, nhist={self.nhist}>")
 
 
-def _build(s, lmm: LinearMultistep, starter: ButcherTableau, h: float, newton_iters: int, newton_tol: float,
-           input_mode: str) -> MultistepStepper:
-    k, nx, nz, nu = lmm.steps, s.nx, s.nz, s.nu
-    ncol = 3 if input_mode == "stages" else 1
-    Ff = ca.Function("f", [s.x, s.z, s.u, s.p], [s.f])
-    Fy_core = kernels(s).outputs            # (x, z, u, p, d): no delays here, d is empty
+class _Kernels:
+    """The model's Functions a multistep step calls, and the unrolled Newton solve of its algebraic variables."""
 
-    def Fy(x, z, u, p_):
-        return Fy_core(x, z, u, p_, ca.MX(0, 1))
-    G = ca.Function("g", [s.x, s.z, s.u, s.p], [s.g, ca.jacobian(s.g, s.z)]) if nz else None
+    def __init__(self, s, newton_iters: int, newton_tol: float):
+        self.nz = s.nz
+        self.iters, self.tol = newton_iters, newton_tol
+        self.Ff = ca.Function("f", [s.x, s.z, s.u, s.p], [s.f])
+        self.Fy_core = kernels(s).outputs            # (x, z, u, p, d): no delays here, d is empty
+        self.G = ca.Function("g", [s.x, s.z, s.u, s.p], [s.g, ca.jacobian(s.g, s.z)]) if s.nz else None
 
-    def solve_z(x, zg, u, p, flags):
-        if not nz:
+    def outputs(self, x, z, u, p):
+        """The outputs at ``(x, z, u, p)``."""
+        return self.Fy_core(x, z, u, p, ca.MX(0, 1))
+
+    def solve_z(self, x, zg, u, p, flags):
+        """The algebraic variables at ``x`` by Newton from ``zg``; the iteration's flag goes to ``flags``."""
+        if not self.nz:
             return zg
-        z, flag = unrolled_newton(G, zg, range(nz), lambda zk: (x, zk, u, p), newton_iters, newton_tol)
+        z, flag = unrolled_newton(self.G, zg, range(self.nz), lambda zk: (x, zk, u, p), self.iters, self.tol)
         flags.append(flag)
         return z
 
-    # history layout (module docstring)
+
+def _history_layout(k: int, nx: int, nz: int):
+    """``(slices by name, offset of z, length)`` of the history (module docstring)."""
     sl = {"x_past": slice(0, (k - 1) * nx), "f_past": slice((k - 1) * nx, 2 * (k - 1) * nx)}
     o = 2 * (k - 1) * nx
     sl["z"] = slice(o, o + nz)
     for i, key in enumerate(("count", "starter_steps", "starts")):
         sl[key] = slice(o + nz + i, o + nz + i + 1)
-    nhist = o + nz + 3
+    return sl, o, o + nz + 3
+
+
+@dataclass
+class _StepSymbols:
+    """The step's MX inputs and what is read from them at the current point ``x_n``."""
+
+    xn: Any
+    hist: Any
+    U: Any
+    p: Any
+    t: Any
+    X: List       # x_n, x_{n-1}, …
+    Fp: List      # f_{n-1}, …
+    zn: Any
+    c: Any        # the valid points, 1 when a state leaves its stop in this step
+    n_st: Any
+    n_starts: Any
+    ucol: Dict    # the inputs by stage time (fraction of h)
+    fn: Any       # f_n, 0 for the states resting at a stop
+
+
+def _step_symbols(s, kern: _Kernels, k: int, ncol: int, sl, o: int, nhist: int) -> _StepSymbols:
+    """The step's inputs, the history's parts and the derivative at the current point."""
+    nx = s.nx
     xn = ca.MX.sym("x", nx)
     hist = ca.MX.sym("hist", nhist)
-    U = ca.MX.sym("u", nu, ncol)
+    U = ca.MX.sym("u", s.nu, ncol)
     p = ca.MX.sym("p", s.np_)
     t = ca.MX.sym("t")
-    X = [xn] + [hist[j * nx:(j + 1) * nx] for j in range(k - 1)]           # x_n, x_{n-1}, …
-    Fp = [hist[o // 2 + j * nx: o // 2 + (j + 1) * nx] for j in range(k - 1)]  # f_{n-1}, …
-    zn = hist[sl["z"]] if nz else ca.MX(0, 1)
+    X = [xn] + [hist[j * nx:(j + 1) * nx] for j in range(k - 1)]
+    Fp = [hist[o // 2 + j * nx: o // 2 + (j + 1) * nx] for j in range(k - 1)]
+    zn = hist[sl["z"]] if s.nz else ca.MX(0, 1)
     c_in, n_st, n_starts = hist[sl["count"]], hist[sl["starter_steps"]], hist[sl["starts"]]
     u0, uh, u1 = (U[:, 0], U[:, 1], U[:, 2]) if ncol == 3 else (U[:, 0],) * 3
-    fn = Ff(xn, zn, u0, p)
+    fn = kern.Ff(xn, zn, u0, p)
     # at a stop the trajectory rests: its derivative there is 0, not f; leaving a stop is a kink
     # in the solution, so that step is the starter's (paper 2: a start from a steady state)
     fn, departing = _at_stops(xn, fn, s.limits)
     c = ca.if_else(departing, 1, c_in)
+    return _StepSymbols(xn, hist, U, p, t, X, Fp, zn, c, n_st, n_starts, {0.0: u0, 0.5: uh, 1.0: u1}, fn)
 
-    # the starter: one explicit Runge–Kutta step
-    ucol = {0.0: u0, 0.5: uh, 1.0: u1}
+
+def _starter_step(kern: _Kernels, starter: ButcherTableau, h: float, v: _StepSymbols):
+    """``(x, z, Newton flags)`` at the new point by one explicit Runge–Kutta step of the starter."""
     start_flags: List = []
-    stages = [fn]
-    zi = zn
+    stages = [v.fn]
+    zi = v.zn
     for i in range(1, starter.stages):
-        xi = xn
+        xi = v.xn
         for j in range(i):
             aij = float(starter.A[i, j])
             if aij != 0.0:
                 xi = xi + (aij * h) * stages[j]
-        ui = ucol[float(starter.c[i])]
-        zi = solve_z(xi, zi, ui, p, start_flags)
-        stages.append(Ff(xi, zi, ui, p))
-    x_start = xn
+        ui = v.ucol[float(starter.c[i])]
+        zi = kern.solve_z(xi, zi, ui, v.p, start_flags)
+        stages.append(kern.Ff(xi, zi, ui, v.p))
+    x_start = v.xn
     for bi, Ki in zip(starter.b, stages):
         if float(bi) != 0.0:
             x_start = x_start + (float(bi) * h) * Ki
-    z_start = solve_z(x_start, zi, u1, p, start_flags)
+    z_start = kern.solve_z(x_start, zi, v.ucol[1.0], v.p, start_flags)
+    return x_start, z_start, start_flags
 
-    # the multistep formula
+
+def _formula_step(s, kern: _Kernels, lmm: LinearMultistep, h: float, v: _StepSymbols):
+    """``(x, z, Newton flags)`` at the new point by the multistep formula (Newton on an implicit one)."""
+    k, nx, nz = lmm.steps, s.nx, s.nz
+    u1 = v.ucol[1.0]
     al, be = lmm.alpha, lmm.beta
-    xs = [X[k - 1 - j] for j in range(k)]          # x_{n-k+1+j}, j = 0 … k-1
-    fs = [Fp[k - 2 - j] for j in range(k - 1)] + [fn]
+    xs = [v.X[k - 1 - j] for j in range(k)]          # x_{n-k+1+j}, j = 0 … k-1
+    fs = [v.Fp[k - 2 - j] for j in range(k - 1)] + [v.fn]
     known = ca.MX.zeros(nx)
     for j in range(k):
         if al[j] != 0.0:
@@ -210,39 +247,55 @@ def _build(s, lmm: LinearMultistep, starter: ButcherTableau, h: float, newton_it
     lmm_flags: List = []
     if lmm.implicit:
         Fr = _newton_residual(s, float(be[k]) * h)
-        wv = ca.vertcat(xn + h * fn, zn)               # Euler predictor
-        wv, flag = unrolled_newton(Fr, wv, range(nx + nz), lambda wk: (wk, known, u1, p), newton_iters, newton_tol)
+        wv = ca.vertcat(v.xn + h * v.fn, v.zn)               # Euler predictor
+        wv, flag = unrolled_newton(Fr, wv, range(nx + nz), lambda wk: (wk, known, u1, v.p), kern.iters, kern.tol)
         lmm_flags.append(flag)
         x_lmm, z_lmm = wv[:nx], (wv[nx:] if nz else ca.MX(0, 1))
     else:
         x_lmm = known
-        z_lmm = solve_z(x_lmm, zn, u1, p, lmm_flags)
+        z_lmm = kern.solve_z(x_lmm, v.zn, u1, v.p, lmm_flags)
+    return x_lmm, z_lmm, lmm_flags
 
-    def branch(name, x_new, z_new, fl, is_start):
-        y_new = Fy(x_new, z_new, u1, p)
-        allv = ca.vertcat(*[v for v in (x_new, z_new, y_new) if v.numel()])
-        finite = (ca.sum1(ca.fabs(allv) < _INF) >= allv.numel()) if allv.numel() else ca.MX(1)
-        bad = ca.MX(0)
-        for f in fl:
-            bad = ca.fmax(bad, f)
-        status = ca.if_else(finite, bad, 2)
-        # limits after the finiteness check; reaching a stop restarts the history, and so does leaving
-        # one inside a step of the formula (an implicit formula can, from the derivative at the new point)
-        x_cl, arrived = _clamp(x_new, xn, s.limits)
-        if x_cl is not x_new:
-            y_new = Fy(x_cl, z_new, u1, p)
-        if not is_start:
-            arrived = ca.logic_or(arrived, _left(xn, x_cl, s.limits))
-        c_new = ca.if_else(arrived, 1, ca.fmin(c + 1, k))
-        counters = [n_st + 1, n_starts + (c < 1.5)] if is_start else [n_st, n_starts]
-        parts = X[:k - 1] + ([fn] + Fp[:k - 2] if k > 1 else []) + [z_new, c_new] + counters
-        return ca.Function(name, [xn, hist, U, p], [x_cl, ca.vertcat(*parts), z_new, status, y_new])
 
-    f_start = branch("starter", x_start, z_start, start_flags, True)
-    f_lmm = branch(lmm.name.replace("-", "_"), x_lmm, z_lmm, lmm_flags, False)
+def _branch(name: str, s, kern: _Kernels, k: int, v: _StepSymbols, x_new, z_new, fl, is_start: bool):
+    """One branch of the step, ``(x, hist, u, p) -> (x_next, hist_next, z_next, status, y_next)``, from its new
+    point: status, limits, the shifted history and the counters (``is_start``: the starter's branch)."""
+    u1, p, xn, c = v.ucol[1.0], v.p, v.xn, v.c
+    y_new = kern.outputs(x_new, z_new, u1, p)
+    allv = ca.vertcat(*[w for w in (x_new, z_new, y_new) if w.numel()])
+    finite = (ca.sum1(ca.fabs(allv) < _INF) >= allv.numel()) if allv.numel() else ca.MX(1)
+    bad = ca.MX(0)
+    for f in fl:
+        bad = ca.fmax(bad, f)
+    status = ca.if_else(finite, bad, 2)
+    # limits after the finiteness check; reaching a stop restarts the history, and so does leaving
+    # one inside a step of the formula (an implicit formula can, from the derivative at the new point)
+    x_cl, arrived = _clamp(x_new, xn, s.limits)
+    if x_cl is not x_new:
+        y_new = kern.outputs(x_cl, z_new, u1, p)
+    if not is_start:
+        arrived = ca.logic_or(arrived, _left(xn, x_cl, s.limits))
+    c_new = ca.if_else(arrived, 1, ca.fmin(c + 1, k))
+    counters = [v.n_st + 1, v.n_starts + (c < 1.5)] if is_start else [v.n_st, v.n_starts]
+    parts = v.X[:k - 1] + ([v.fn] + v.Fp[:k - 2] if k > 1 else []) + [z_new, c_new] + counters
+    return ca.Function(name, [xn, v.hist, v.U, p], [x_cl, ca.vertcat(*parts), z_new, status, y_new])
+
+
+def _build(s, lmm: LinearMultistep, starter: ButcherTableau, h: float, newton_iters: int, newton_tol: float,
+           input_mode: str) -> MultistepStepper:
+    """The step of ``lmm`` with its ``starter`` (the arguments checked by :func:`multistep_stepper`)."""
+    k = lmm.steps
+    ncol = 3 if input_mode == "stages" else 1
+    kern = _Kernels(s, newton_iters, newton_tol)
+    sl, o, nhist = _history_layout(k, s.nx, s.nz)
+    v = _step_symbols(s, kern, k, ncol, sl, o, nhist)
+    x_start, z_start, start_flags = _starter_step(kern, starter, h, v)
+    x_lmm, z_lmm, lmm_flags = _formula_step(s, kern, lmm, h, v)
+    f_start = _branch("starter", s, kern, k, v, x_start, z_start, start_flags, True)
+    f_lmm = _branch(lmm.name.replace("-", "_"), s, kern, k, v, x_lmm, z_lmm, lmm_flags, False)
     sw = ca.Function.conditional("switch", [f_start], f_lmm)
-    outs = sw(ca.if_else(c < k - 0.5, 0, 1), xn, hist, U, p)
-    step = ca.Function(f"{s.name}_{lmm.name.replace('-', '_')}_step", [xn, hist, U, p, t], outs,
+    outs = sw(ca.if_else(v.c < k - 0.5, 0, 1), v.xn, v.hist, v.U, v.p)
+    step = ca.Function(f"{s.name}_{lmm.name.replace('-', '_')}_step", [v.xn, v.hist, v.U, v.p, v.t], outs,
                        ["x", "hist", "u", "p", "t"], ["x_next", "hist_next", "z_next", "status", "y_next"])
     return MultistepStepper(
         step=step, method=lmm, h=h, system=s, nhist=nhist, hist_slices=sl, hist_len={}, tau=np.zeros(0),

@@ -79,6 +79,192 @@ def _frozen_array(values, what, name, ndim):
     return arr
 
 
+def _explicit_stage_matrix(values, s, name):
+    """``A`` as a frozen array, checked to be (s, s) and strictly lower triangular.
+
+    Raises
+    ------
+    SpecError
+        Wrong shape, or an entry on or above the diagonal.
+    """
+    A = _frozen_array(values, "A", name, 2)
+    if A.shape != (s, s):
+        raise SpecError(
+            f"tableau {name!r}: `A` has the wrong shape; expected {(s, s)} "
+            f"(from len(b) = {s}) instead of {A.shape}"
+        )
+    upper = np.triu(A)
+    if np.any(upper != 0.0):
+        i, j = map(int, np.argwhere(upper != 0.0)[0])
+        raise SpecError(
+            f"tableau {name!r} is not explicit: A[{i}][{j}] = {A[i, j]:g} lies on or above "
+            "the diagonal (only explicit methods, strictly lower-triangular A, are supported)"
+        )
+    return A
+
+
+def _nodes(values, A, s, name):
+    """The nodes ``c``: the row sums of ``A`` when not given, else checked against them.
+
+    Raises
+    ------
+    SpecError
+        ``c`` of the wrong size, or a row of ``A`` not summing to its node.
+    """
+    rows = A.sum(axis=1)
+    if values is None:
+        c = rows.copy()
+        c.setflags(write=False)
+        return c
+    c = _frozen_array(values, "c", name, 1)
+    if c.size != s:
+        raise SpecError(
+            f"tableau {name!r}: `c` has {c.size} entries; expected {s} (len(b))"
+        )
+    bad = np.flatnonzero(np.abs(rows - c) > _COND_TOL * max(1.0, np.abs(c).max()))
+    if bad.size:
+        i = int(bad[0])
+        raise SpecError(
+            f"tableau {name!r}: row sum of A in row {i} is {rows[i]:.15g} but "
+            f"c[{i}] = {c[i]:.15g}; every row of A must sum to its node c"
+        )
+    return c
+
+
+def _achieved_order(A, b, c):
+    """The highest order (at most 4) whose conditions all hold, and the first failure above it.
+
+    Returns
+    -------
+    achieved : int
+    first_fail : (order, (label, got, expected)) or None
+        None when every checked condition holds.
+
+    Raises
+    ------
+    SpecError
+        Not even the consistency condition ``b·1 = 1`` holds.
+    """
+    achieved = 0
+    first_fail = None
+    for p in range(1, _MAX_CHECKED_ORDER + 1):
+        fails = [
+            (label, float(f(A, b, c)), v)
+            for (o, label, f, v) in ORDER_CONDITIONS
+            if o == p and abs(f(A, b, c) - v) > _COND_TOL * max(1.0, np.abs(b).sum())
+        ]
+        if fails:
+            first_fail = (p, fails[0])
+            break
+        achieved = p
+    return achieved, first_fail
+
+
+def _stated_order(order, achieved, first_fail, name):
+    """The order of the tableau: the stated one, checked against the achieved one, or the achieved one.
+
+    Raises
+    ------
+    SpecError
+        The tableau is inconsistent, or the stated order is not a positive integer, above 4, or above
+        the achieved order.
+    """
+    if achieved < 1:
+        (_, (label, got, want)) = first_fail
+        raise SpecError(
+            f"tableau {name!r} is not consistent: {label} fails (b·1 = {got:.15g})"
+        )
+    if order is None:
+        return achieved
+    if isinstance(order, bool) or not isinstance(order, numbers.Integral) or order < 1:
+        raise SpecError(f"tableau {name!r}: `order` must be a positive integer; got {order!r}")
+    order = int(order)
+    if order > _MAX_CHECKED_ORDER:
+        raise SpecError(
+            f"tableau {name!r}: stated order {order} cannot be verified "
+            f"(order conditions are checked up to order {_MAX_CHECKED_ORDER})"
+        )
+    if order > achieved:
+        (p, (label, got, want)) = first_fail
+        raise SpecError(
+            f"tableau {name!r}: stated order {order} but the order-{p} condition "
+            f"{label} fails (got {got:.15g}, expected {want:.15g}); achieved order "
+            f"is {achieved}"
+        )
+    return order
+
+
+def _embedded_estimate(b_hat, err, b, s, name):
+    """``(b_hat, error_weights)`` completed from whichever is given (both None without an estimate).
+
+    Raises
+    ------
+    SpecError
+        A size other than s, the two given and disagreeing, or error weights not summing to 0.
+    """
+    if b_hat is not None:
+        b_hat = _frozen_array(b_hat, "b_hat", name, 1)
+        if b_hat.size != s:
+            raise SpecError(f"tableau {name!r}: `b_hat` has {b_hat.size} entries; expected {s}")
+    if err is not None:
+        err = _frozen_array(err, "error_weights", name, 1)
+        if err.size != s:
+            raise SpecError(
+                f"tableau {name!r}: `error_weights` has {err.size} entries; expected {s}"
+            )
+    if b_hat is not None and err is not None:
+        if np.any(np.abs((b - b_hat) - err) > _COND_TOL):
+            raise SpecError(
+                f"tableau {name!r}: `error_weights` must equal b - b_hat; "
+                f"got {err.tolist()} against {(b - b_hat).tolist()}"
+            )
+    elif b_hat is not None:
+        err = b - b_hat
+        err.setflags(write=False)
+    elif err is not None:
+        b_hat = b - err
+        b_hat.setflags(write=False)
+    if err is not None and abs(err.sum()) > _COND_TOL:
+        raise SpecError(
+            f"tableau {name!r}: the error weights must sum to 0 (the embedded solution "
+            f"must be consistent); they sum to {err.sum():.3g}"
+        )
+    return b_hat, err
+
+
+def _cost_weight(cw, s, name):
+    """The cost weight as a positive float; the number of stages s when None.
+
+    Raises
+    ------
+    SpecError
+        Not a number, or not positive and finite.
+    """
+    if cw is None:
+        return float(s)
+    try:
+        cw = float(cw)
+    except (TypeError, ValueError):
+        raise SpecError(f"tableau {name!r}: `cost_weight` must be a number; got {cw!r}") from None
+    if not (math.isfinite(cw) and cw > 0):
+        raise SpecError(f"tableau {name!r}: `cost_weight` must be positive and finite; got {cw!r}")
+    return cw
+
+
+def _stability_coefficients(A, b, s):
+    """Ascending coefficients of R(z) = 1 + Σ_k (b^T A^{k-1} 1) z^k, trailing exact zeros dropped (frozen)."""
+    coeffs = [1.0]
+    v = np.ones(s)
+    for _ in range(s):
+        coeffs.append(float(b @ v))
+        v = A @ v
+    coeffs = np.array(coeffs)
+    while coeffs.size > 2 and coeffs[-1] == 0.0:
+        coeffs = coeffs[:-1]
+    coeffs.setflags(write=False)
+    return coeffs
+
+
 @dataclass(frozen=True, eq=False)
 class ButcherTableau:
     """An explicit Runge–Kutta method as data, validated when built.
@@ -155,134 +341,21 @@ class ButcherTableau:
         s = b.size
         if s == 0:
             raise SpecError(f"tableau {name!r}: `b` is empty; a method needs at least one stage")
-        A = _frozen_array(self.A, "A", name, 2)
-        if A.shape != (s, s):
-            raise SpecError(
-                f"tableau {name!r}: `A` has the wrong shape; expected {(s, s)} "
-                f"(from len(b) = {s}) instead of {A.shape}"
-            )
-        upper = np.triu(A)
-        if np.any(upper != 0.0):
-            i, j = map(int, np.argwhere(upper != 0.0)[0])
-            raise SpecError(
-                f"tableau {name!r} is not explicit: A[{i}][{j}] = {A[i, j]:g} lies on or above "
-                "the diagonal (only explicit methods, strictly lower-triangular A, are supported)"
-            )
-        rows = A.sum(axis=1)
-        if self.c is None:
-            c = rows.copy()
-            c.setflags(write=False)
-        else:
-            c = _frozen_array(self.c, "c", name, 1)
-            if c.size != s:
-                raise SpecError(
-                    f"tableau {name!r}: `c` has {c.size} entries; expected {s} (len(b))"
-                )
-            bad = np.flatnonzero(np.abs(rows - c) > _COND_TOL * max(1.0, np.abs(c).max()))
-            if bad.size:
-                i = int(bad[0])
-                raise SpecError(
-                    f"tableau {name!r}: row sum of A in row {i} is {rows[i]:.15g} but "
-                    f"c[{i}] = {c[i]:.15g}; every row of A must sum to its node c"
-                )
+        A = _explicit_stage_matrix(self.A, s, name)
+        c = _nodes(self.c, A, s, name)
         set_("A", A)
         set_("b", b)
         set_("c", c)
-
-        achieved = 0
-        first_fail = None
-        for p in range(1, _MAX_CHECKED_ORDER + 1):
-            fails = [
-                (label, float(f(A, b, c)), v)
-                for (o, label, f, v) in ORDER_CONDITIONS
-                if o == p and abs(f(A, b, c) - v) > _COND_TOL * max(1.0, np.abs(b).sum())
-            ]
-            if fails:
-                first_fail = (p, fails[0])
-                break
-            achieved = p
+        achieved, first_fail = _achieved_order(A, b, c)
         set_("_achieved", achieved)
-        if achieved < 1:
-            (_, (label, got, want)) = first_fail
-            raise SpecError(
-                f"tableau {name!r} is not consistent: {label} fails (b·1 = {got:.15g})"
-            )
-        order = self.order
-        if order is None:
-            order = achieved
-        else:
-            if isinstance(order, bool) or not isinstance(order, numbers.Integral) or order < 1:
-                raise SpecError(f"tableau {name!r}: `order` must be a positive integer; got {order!r}")
-            order = int(order)
-            if order > _MAX_CHECKED_ORDER:
-                raise SpecError(
-                    f"tableau {name!r}: stated order {order} cannot be verified "
-                    f"(order conditions are checked up to order {_MAX_CHECKED_ORDER})"
-                )
-            if order > achieved:
-                (p, (label, got, want)) = first_fail
-                raise SpecError(
-                    f"tableau {name!r}: stated order {order} but the order-{p} condition "
-                    f"{label} fails (got {got:.15g}, expected {want:.15g}); achieved order "
-                    f"is {achieved}"
-                )
-        set_("order", order)
-
-        b_hat, err = self.b_hat, self.error_weights
-        if b_hat is not None:
-            b_hat = _frozen_array(b_hat, "b_hat", name, 1)
-            if b_hat.size != s:
-                raise SpecError(f"tableau {name!r}: `b_hat` has {b_hat.size} entries; expected {s}")
-        if err is not None:
-            err = _frozen_array(err, "error_weights", name, 1)
-            if err.size != s:
-                raise SpecError(
-                    f"tableau {name!r}: `error_weights` has {err.size} entries; expected {s}"
-                )
-        if b_hat is not None and err is not None:
-            if np.any(np.abs((b - b_hat) - err) > _COND_TOL):
-                raise SpecError(
-                    f"tableau {name!r}: `error_weights` must equal b - b_hat; "
-                    f"got {err.tolist()} against {(b - b_hat).tolist()}"
-                )
-        elif b_hat is not None:
-            err = b - b_hat
-            err.setflags(write=False)
-        elif err is not None:
-            b_hat = b - err
-            b_hat.setflags(write=False)
-        if err is not None and abs(err.sum()) > _COND_TOL:
-            raise SpecError(
-                f"tableau {name!r}: the error weights must sum to 0 (the embedded solution "
-                f"must be consistent); they sum to {err.sum():.3g}"
-            )
+        set_("order", _stated_order(self.order, achieved, first_fail, name))
+        b_hat, err = _embedded_estimate(self.b_hat, self.error_weights, b, s, name)
         set_("b_hat", b_hat)
         set_("error_weights", err)
-
-        cw = self.cost_weight
-        if cw is None:
-            cw = float(s)
-        else:
-            try:
-                cw = float(cw)
-            except (TypeError, ValueError):
-                raise SpecError(f"tableau {name!r}: `cost_weight` must be a number; got {cw!r}") from None
-            if not (math.isfinite(cw) and cw > 0):
-                raise SpecError(f"tableau {name!r}: `cost_weight` must be positive and finite; got {cw!r}")
-        set_("cost_weight", cw)
+        set_("cost_weight", _cost_weight(self.cost_weight, s, name))
         if not self.label:
             set_("label", name)
-
-        # stability polynomial: R(z) = 1 + Σ_k (b^T A^{k-1} 1) z^k
-        coeffs = [1.0]
-        v = np.ones(s)
-        for _ in range(s):
-            coeffs.append(float(b @ v))
-            v = A @ v
-        coeffs = np.array(coeffs)
-        while coeffs.size > 2 and coeffs[-1] == 0.0:
-            coeffs = coeffs[:-1]
-        coeffs.setflags(write=False)
+        coeffs = _stability_coefficients(A, b, s)
         set_("_poly", coeffs)
         roots = np.roots(coeffs[::-1]).astype(complex)
         roots.setflags(write=False)
