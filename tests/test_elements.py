@@ -4,7 +4,6 @@ pre-library numbers, and the new model built only from the library."""
 import json
 import math
 import sys
-import warnings
 from pathlib import Path
 
 import casadi as ca

@@ -14,7 +14,6 @@ import pytest
 
 import lpre_sym as ls
 import lpre_sym.core.validate as validate
-import lpre_sym.errors as errors
 from lpre_sym import cli
 from lpre_sym.errors import ModelError, SimulationError, SpecError
 from lpre_sym import sweep_cli_args

@@ -7,13 +7,10 @@ parameter is checked the day it is added.
 """
 
 import ast
-import importlib
 import inspect
-import io
 import os
 import subprocess
 import sys
-import tokenize
 from pathlib import Path
 
 import pytest

@@ -1,8 +1,6 @@
 """Graph-level replacement, steady state and linearisation against hand-derived references."""
 
-import warnings
 
-import casadi as ca
 import numpy as np
 import pytest
 import sympy as sp

@@ -4,7 +4,6 @@ import math
 import textwrap
 
 import casadi as ca
-import numpy as np
 import pytest
 
 import lpre_sym as ls

@@ -13,8 +13,7 @@ from lpre_sym.core.kernels import consistent_z
 from lpre_sym import codegen
 from lpre_sym import simulate
 from lpre_sym.errors import DelayError, SimulationError, SpecError, StepSizeWarning
-from lpre_sym.methods import (LinearMultistep, boundary_along_ray, intervals_along_ray, method,
-                              stability_region, step_advice)
+from lpre_sym.methods import (LinearMultistep, boundary_along_ray, intervals_along_ray, stability_region, step_advice)
 
 LMM = ("ab2", "ab3", "ab4", "implicit-euler", "trapezoid", "bdf2")
 

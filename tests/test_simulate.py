@@ -2,7 +2,6 @@
 import math
 import warnings
 
-import casadi as ca
 import numpy as np
 import pytest
 import sympy as sp

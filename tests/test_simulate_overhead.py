@@ -6,8 +6,6 @@ equation x' = -k x(t - tau) with a unit past, a piecewise polynomial that RK4 ov
 integrates exactly up to 3 tau). No timings here: the speed is printed by ``python -m benchmarks simulate``
 and ``python -m benchmarks dde``.
 """
-import math
-import warnings
 
 import casadi as ca
 import numpy as np

@@ -12,7 +12,7 @@ from scipy.optimize import brentq
 
 import lpre_sym as ls
 from lpre_sym.errors import ConvergenceError, DelayError, ModelError, SpecError
-from lpre_sym import SweepResult, sweep, sweep_cli_args
+from lpre_sym import sweep, sweep_cli_args
 from lpre_sym import approximate
 
 

@@ -25,21 +25,18 @@ from .base import Transient, _mat
 from .dde_fixed import _cached_few, _dde_step, _start_point
 from .dde_native import _ADAPT_DRIVER, _AdaptFrame, _compiled_start, _Driver, _run_adaptive_driver
 from .history import DenseHistory, breaking_points, effective_delays
-from .registry import method as _method
 
 __all__ = ["run_adaptive"]
 
 
-def run_adaptive(s, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol, past, newton_iters,
+def run_adaptive(s, mname, tab, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol, past, newton_iters,
                  newton_tol, max_steps, h_min, notes, names, jit=False):
     """An embedded pair with step control over the Hermite history; steps land on breaking points
     and are at most the shortest delay (every delayed value is then known). ``jit=False``: one CasADi call
     per step in a Python loop; ``jit=True``: the same loop in C (:func:`_run_adaptive_driver`)."""
-    tab = _method(mname.replace("-adaptive", ""))
-    ds = _dde_step(s, tab.name, (), newton_iters, newton_tol)
+    ds = _dde_step(s, tab, (), newton_iters, newton_tol)
     c, nc = ds.c, ds.ncol
-    est_order = int(tab.order) if tab.name == "merson" else int(tab.order) - 1
-    expo = 1.0 / (est_order + 1)
+    expo = 1.0 / (int(tab.error_order) + 1)
     if jit:
         return _run_adaptive_jit(s, ds, tab, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol, past,
                                  max_steps, h_min, expo, notes, names)

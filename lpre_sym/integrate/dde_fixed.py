@@ -23,7 +23,7 @@ from .dde_native import _Driver, _run_driver
 from .dde_step import build_dde_step
 from .history import DenseHistory, breaking_points, check_memory, effective_delays, fixed_grid, past_function
 from .inputs import _sample
-from .registry import method as _method
+from .registry import METHODS, method as _method
 from .step_check import _step_check
 
 __all__ = ["run_fixed", "simulate_fixed"]
@@ -73,7 +73,10 @@ def _memo_start(s, ds, H, x0, z0, u0, udot0, p, t0, tau):
 
 
 def _dde_step(s, mname, step_lag, newton_iters, newton_tol):
-    key = ("dde_step", str(mname), repr(step_lag), int(newton_iters), float(newton_tol))
+    # a registered tableau is known by its name; any other by its full coefficients
+    tab = _method(mname)
+    label = tab.name if METHODS.get(tab.name) is tab else repr(tab)
+    key = ("dde_step", label, repr(step_lag), int(newton_iters), float(newton_tol))
     return s.cached(key, lambda: build_dde_step(s, mname, step_lag=step_lag, newton_iters=newton_iters,
                                                 newton_tol=newton_tol))
 

@@ -228,7 +228,7 @@ class EmbeddedPair(Integrator):
 
     def run(self, run: Run) -> Transient:
         ufun = _input_function(run)
-        return run_adaptive(run.system, self.name, run.h, ufun, run.x0, run.z0, run.u0, run.p, run.t0, run.t_end,
+        return run_adaptive(run.system, self.name, self.coefficients, run.h, ufun, run.x0, run.z0, run.u0, run.p, run.t0, run.t_end,
                             run.t_out, run.rtol, run.atol, run.past, run.newton_iters, run.newton_tol,
                             run.max_steps, run.h_min, run.notes, run.names, jit=run.jit)
 

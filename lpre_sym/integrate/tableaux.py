@@ -232,6 +232,20 @@ def _embedded_estimate(b_hat, err, b, s, name):
     return b_hat, err
 
 
+def _error_order(stated, A, b_hat, c, order, name):
+    """The order the step control assumes for the embedded solution (None without one)."""
+    if b_hat is None:
+        if stated is not None:
+            raise SpecError(f"tableau {name!r}: `error_order` needs an embedded estimate (b_hat or error_weights)")
+        return None
+    if stated is None:
+        return _achieved_order(A, b_hat, c)[0]
+    if isinstance(stated, bool) or not isinstance(stated, numbers.Integral) or not 1 <= stated <= order:
+        raise SpecError(f"tableau {name!r}: `error_order` must be an integer from 1 to the order {order}; "
+                        f"got {stated!r}")
+    return int(stated)
+
+
 def _cost_weight(cw, s, name):
     """The cost weight as a positive float; the number of stages s when None.
 
@@ -289,6 +303,11 @@ class ButcherTableau:
         ``e`` with local error estimate ``E = h·Σ e_i F_i`` (``e = b - b_hat``).
         Either of ``b_hat`` / ``error_weights`` determines the other; both
         given must agree.
+    error_order : int, optional
+        The order ``q`` the step control assumes for the embedded solution:
+        the estimate is taken to be O(h^(q+1)) and the step factor is
+        ``(1/err)^(1/(q+1))`` (SciPy's ``error_estimator_order``). Default: the
+        achieved order of ``b_hat``.
     description : str
         One line for tables and plots.
     cost_weight : float, optional
@@ -322,6 +341,7 @@ class ButcherTableau:
     order: Optional[int] = None
     b_hat: Any = None
     error_weights: Any = None
+    error_order: Optional[int] = None
     description: str = ""
     cost_weight: Optional[float] = None
     operations: str = ""
@@ -352,6 +372,7 @@ class ButcherTableau:
         b_hat, err = _embedded_estimate(self.b_hat, self.error_weights, b, s, name)
         set_("b_hat", b_hat)
         set_("error_weights", err)
+        set_("error_order", _error_order(self.error_order, A, b_hat, c, self.order, name))
         set_("cost_weight", _cost_weight(self.cost_weight, s, name))
         if not self.label:
             set_("label", name)
@@ -664,7 +685,8 @@ RUNGE_KUTTA = (
         b=[1 / 6, 0, 0, 2 / 3, 1 / 6],
         c=[0, _T, _T, 0.5, 1],
         error_weights=[2 / 30, 0, -9 / 30, 8 / 30, -1 / 30],
-        order=4, cost_weight=6,
+        # Merson's classical step control: estimate O(h^5) for linear problems, O(h^4) nonlinear
+        order=4, cost_weight=6, error_order=4,
         description="Kutta–Merson, 5 stages, error estimate E = h(2F1 - 9F3 + 8F4 - F5)/30",
         operations="18…42", memory="(4+7)n", label="Merson",
     ),

@@ -283,7 +283,7 @@ def _dense_header_text(t: _Target) -> str:
             f" * {t.method} keeps its {order_word} order with tau off the step grid (measured by step halving in the\n"
             f" * tests; the shift registers of delay_history='register' give second order there).\n"
             + ("" if rt else f" * A step costs at most {D.parts} evaluation(s) of the step (its parts, for t0 = 0).\n") +
-            f" * Inputs are held over each step (their slope is taken as zero). Delays and the points each reads back:\n")
+            " * Inputs are held over each step (their slope is taken as zero). Delays and the points each reads back:\n")
     rtd = dict(D.tau_max)
     for k, (dn, tau, L_) in enumerate(t.delays):
         text += (f" *   {dn}: tau = {tau!r} s = {tau / t.h:.6g} h -> {L_} points"

@@ -149,7 +149,7 @@ def _header_notes(t: _Target, lay: _Layout) -> str:
              + (f"allocate their {N}_instance\n * with malloc ({U}_WORK_SIZE bytes; code {U}_NOMEM if that fails).\n"
                 if lay.heap_inst else
                 f"keep their {N}_instance\n * ({U}_WORK_SIZE bytes) on the stack (counted in {U}_STACK_BYTES).\n") +
-             f" */\n")
+             " */\n")
     return "".join(c)
 
 
@@ -281,7 +281,7 @@ def _source_data(t: _Target, kern: _Kernel, lay: _Layout) -> str:
              f"size_t {N}_work_size(void) {{ return sizeof({N}_instance); }}\n\n"
              f"const char *{N}_strerror(int code) {{\n  switch (code) {{\n"
              + "".join(f"    case {k}: return {_cstr(v.replace('NAME_', N + '_'))};\n" for k, v in STATUS_CODES.items()) +
-             f"    default: return \"unknown return code\";\n  }}\n}}\n\n")
+             "    default: return \"unknown return code\";\n  }\n}\n\n")
     return "".join(c)
 
 

@@ -180,7 +180,7 @@ def _ms_formula(t: _Target, b: _Bodies) -> str:
             f" newton_bad = 1;\n"
             f"    for (i = 0; i < {U}_NX; ++i) x_next[i] = w[i];\n"
             + (f"    for (i = 0; i < {U}_NZ; ++i) z[i] = w[{U}_NX + i];\n" if nz else "") +
-            f"    arg[1] = " + ("z" if nz else "0") + ";\n  }\n")
+            "    arg[1] = " + ("z" if nz else "0") + ";\n  }\n")
 
 
 def _ms_checks(t: _Target, b: _Bodies) -> str:

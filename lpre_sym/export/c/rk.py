@@ -211,9 +211,9 @@ def _graph_kernel(t: _Target) -> _Kernel:
           f"    taps[i] = inst->hist[{N}_blk_off[b] + j];\n  }}\n"
           f"  arg[1] = taps; res[1] = fresh;\n")
     elif t.nhist:
-        a(f"  arg[1] = inst->hist; res[1] = inst->hist_next;\n")
+        a("  arg[1] = inst->hist; res[1] = inst->hist_next;\n")
     else:
-        a(f"  arg[1] = 0; res[1] = 0;\n")
+        a("  arg[1] = 0; res[1] = 0;\n")
     a(f"  arg[0] = inst->x; arg[2] = u; arg[3] = p; arg[4] = &t;\n"
       f"  res[0] = x_next; res[2] = inst->z; res[3] = &status; res[4] = inst->y;\n"
       f"  {f_step}(arg, res, {iw}, {w}, 0);\n")
@@ -223,7 +223,7 @@ def _graph_kernel(t: _Target) -> _Kernel:
           f"    inst->head[i] = inst->head[i] == 0 ? {N}_blk_len[i] - 1 : inst->head[i] - 1;\n"
           f"    inst->hist[{N}_blk_off[i] + inst->head[i]] = fresh[k++];\n  }}\n")
     elif t.nhist:
-        a(f"  memcpy(inst->hist, inst->hist_next, sizeof inst->hist);\n")
+        a("  memcpy(inst->hist, inst->hist_next, sizeof inst->hist);\n")
     a(f"  memcpy(inst->x, x_next, sizeof(double) * {U}_DIM({U}_NX));\n"
       f"  inst->steps += 1;\n  inst->t = inst->t0 + (double)inst->steps * {U}_H;\n"
       f"  if (status != status || status >= 2.0) return {U}_NONFINITE;\n"
