@@ -566,3 +566,32 @@ def test_implicit_formula_leaving_a_stop_restarts_the_history(jit, tmp_path, mon
     late = r.t > 1.6
     assert np.max(np.abs(r["x"][late] - 0.3 * np.exp(-(r.t[late] - 1.5)))) < 2e-3
     assert np.max(np.abs(r["x"] - ref["x"])) < 2e-3
+
+
+def _static():
+    """No states, no algebraic variables: outputs of the inputs only (a selector's logic)."""
+    m = ls.Model("static_sel")
+    a, b = m.input("a", 0.3), m.input("b", 0.7)
+    m.output("lo", ca.fmin(a, b))
+    m.output("mix", 2.0 * a - b * b)
+    return m
+
+
+@needs_cc
+@pytest.mark.parametrize("name", LMM)
+def test_model_without_unknowns_steps_in_python_and_c(name, tmp_path):
+    """Nothing to solve in an implicit formula: the outputs are those of the inputs, in Python and in C."""
+    m = _static()
+    s = m.system()
+    h, n = 0.01, 40
+    t = h * np.arange(1, n + 1)
+    res = simulate(m, t_end=h * n, h=h, method=name, inputs={"a": lambda tt: 0.3 + 0.5 * np.sin(3 * tt)})
+    a = 0.3 + 0.5 * np.sin(3 * t)
+    np.testing.assert_allclose(np.asarray(res["lo"])[1:], np.minimum(a, 0.7), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(np.asarray(res["mix"])[1:], 2 * a - 0.49, rtol=0, atol=1e-15)
+    lib = _CLib(m, name, h, tmp_path)
+    lib.system = s
+    U = np.column_stack([0.3 + 0.5 * np.sin(3 * t), np.full(n, 0.7)])
+    _, _, Yc, Sc, _ = lib.simulate(s.x0, U, s.p0)
+    _, _, Yp, Sp, _ = _python_run(multistep_stepper(m, name, h), s.x0, s.z0, U, s.p0)
+    assert np.array_equal(Yc, Yp) and not Sc.any() and not Sp.any()

@@ -327,3 +327,15 @@ def test_atomic_write_no_clobber_and_path_writers(tmp_path):
         atomic_write(p, "two", overwrite=False)
     atomic_write(p, "two")
     assert p.read_text() == "two" and [q.name for q in tmp_path.iterdir()] == ["fig.txt"]
+
+
+def test_dense_newton_singular_row_after_condition_screen(monkeypatch):
+    """A matrix whose condition estimate passes the screen but whose LU meets an exact zero pivot gives a
+    NaN row, not a LinAlgError; the other rows keep their exact Newton step."""
+    monkeypatch.setattr(core_newton, "_nonsingular", lambda J: np.ones(len(J), bool))
+    J = np.array([[[2.0, 0.0], [0.0, 4.0]], [[0.0, 0.0], [0.0, 0.0]], [[1.0, 1.0], [0.0, 1.0]]])
+    R = np.array([[2.0, 4.0], [1.0, 1.0], [3.0, 1.0]])
+    step = core_newton._Dense(J).newton(R)
+    np.testing.assert_array_equal(step[0], [-1.0, -1.0])
+    assert np.isnan(step[1]).all()
+    np.testing.assert_array_equal(step[2], [-2.0, -1.0])

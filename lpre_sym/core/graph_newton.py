@@ -59,6 +59,8 @@ def unrolled_newton(blk, z, idx, args, iters: int, tol: float):
     Returns ``(z, flag)``, flag > 0 when the last increment is above ``tol·(1 + |z|)``.
     """
     idx = list(idx)
+    if not idx:   # nothing to solve (a model without states or algebraic variables): converged
+        return z, type(z)(0)
     whole = len(idx) == int(z.numel())
     dz = zv = None
     for _ in range(iters):

@@ -58,9 +58,13 @@ class _Dense:
                 return np.linalg.solve(self.J, -R[..., None])[..., 0]
         except np.linalg.LinAlgError:
             out = np.full(R.shape, np.nan)
-            ok = _nonsingular(self.J)
-            if ok.any():
-                out[ok] = np.linalg.solve(self.J[ok], -R[ok][..., None])[..., 0]
+            ok = np.flatnonzero(_nonsingular(self.J))
+            try:
+                with np.errstate(all="ignore"):
+                    out[ok] = np.linalg.solve(self.J[ok], -R[ok][..., None])[..., 0]
+            except np.linalg.LinAlgError:  # a well-conditioned estimate, yet an exact zero pivot: one by one
+                for k in ok:
+                    out[k] = _solve_or_nan(self.J[k], -R[k])
             return out
 
     def lm(self, R, rs, cs):
@@ -78,6 +82,15 @@ class _Dense:
         """The least singular direction of each scaled Jacobian (unscaled back)."""
         Jh = self.J / rs[:, :, None] * cs[:, None, :]
         return np.linalg.svd(Jh)[2][:, -1, :] * cs
+
+
+def _solve_or_nan(J, rhs):
+    """``J \\ rhs``, NaN where J is singular."""
+    try:
+        with np.errstate(all="ignore"):
+            return np.linalg.solve(J, rhs)
+    except np.linalg.LinAlgError:
+        return np.full(rhs.shape, np.nan)
 
 
 def _nonsingular(J):

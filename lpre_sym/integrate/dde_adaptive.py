@@ -11,6 +11,7 @@ taking the same steps.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 from typing import List
@@ -19,6 +20,7 @@ import casadi as ca
 import numpy as np
 
 from ..core.kernels import kernels
+from ..core.memo import memo
 
 from .adaptive import _adaptive_failure, _adaptive_notes, _why
 from .base import Transient, _mat
@@ -240,13 +242,9 @@ def _adaptive_step(s, ds, ufun, record=False):
     ``record``: for the C loop, ``w`` with the time the step's end is recorded at (the landing point it
     snaps to) appended and the outputs and inputs there appended to the results (``[...; y; u]``), as
     :func:`_adaptive_result` computes them; a third Function ``(t, x, z, p, d) -> [y; u]`` for the first point."""
-    import hashlib
-
     ukey = None
     if s.nu:   # (simulate memoises u(t) by the inputs' structure: hashed once per Function)
-        ukey = getattr(ufun, "_lpre_ukey", None)
-        if ukey is None:
-            ukey = ufun._lpre_ukey = hashlib.sha256(ufun.serialize().encode()).hexdigest()
+        ukey = memo(ufun, "structure_hash", None, lambda: hashlib.sha256(ufun.serialize().encode()).hexdigest())
 
     def build_record():
         step, Udf = _cached_few(s, "dde_adaptive_step", (id(ds), ukey), build)

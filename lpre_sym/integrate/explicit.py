@@ -95,7 +95,7 @@ from ..core.graph_newton import unrolled_newton
 from ..errors import DelayError, ModelError, SpecError
 from ..model import System, as_system
 from .history import past_reader
-from .registry import method as _method
+from .registry import METHODS, method as _method
 from .step_lag import lag_partition
 from .tableaux import ButcherTableau
 
@@ -384,7 +384,6 @@ class _Builder:
                 self.blocks.append(None)
         self.needed_lo = {k: 0 for k in range(s.nd)}  # most negative point used per delay
         self.flags = []
-        self.u_times_used = set()
 
     # -- algebraic variables --------------------------------------------------
     def _newton(self, blk, vi, x, z, u, p, d):
@@ -466,9 +465,10 @@ def _checked_options(s: System, method, h, delays, input_mode, newton_iters, tau
     """
     tab = _method(method)
     if not hasattr(tab, "A"):  # a linear multistep method: its own stepper, no C code yet
-        raise SpecError(f"{tab.name!r} is a multistep method: lpre_sym.simulate runs it "
-                        "(lpre_sym.integrate.multistep); C code and jit take the Runge–Kutta methods "
-                        "(euler, rk2, heun, rk4, merson, rk2-pc)")
+        raise SpecError(f"{tab.name!r} is a multistep method: build_stepper builds one-step Runge–Kutta "
+                        f"steps ({', '.join(n for n, m in METHODS.items() if hasattr(m, 'A'))}); "
+                        "simulate, jit, codegen and fmu run multistep methods through their integrator "
+                        "(lpre_sym.integrate.integrators.integrator)")
     try:
         h = float(h)
     except (TypeError, ValueError):

@@ -39,6 +39,12 @@ def _z_by_newton(t: _Target) -> bool:
     return bool(t.nz) and (int(lmm.steps) > 1 or not lmm.implicit)
 
 
+def _newton_formula(t: _Target) -> bool:
+    """Whether the formula is solved by Newton iterations: an implicit one with unknowns (a model without
+    states or algebraic variables has nothing to solve, and ISO C has no empty arrays)."""
+    return bool(t.stepper.method.implicit) and t.nx + t.nz > 0
+
+
 def _input_column(t: _Target, cf) -> int:
     """The input column of the stage time t + cf h (0 when the inputs are held over the step)."""
     return 0 if t.nucol == 1 else {0.0: 0, 0.5: 1, 1.0: 2}[float(cf)]
@@ -55,7 +61,7 @@ def _ms_functions(t: _Target) -> list:
         funs.append(_z_newton_function(s, st.newton_tol))
     if t.ny:
         funs.append(ca.Function("out", args, [s.y], ["x", "z", "u", "p"], ["y"]))
-    if lmm.implicit:
+    if _newton_formula(t):
         R = _newton_residual(s, float(lmm.beta[int(lmm.steps)]) * float(t.h))
         w_, kn_, u_, p_ = R.sx_in()
         r_, J_ = R.call([w_, kn_, u_, p_])
@@ -163,7 +169,7 @@ def _ms_formula(t: _Target, b: _Bodies) -> str:
     N, U = t.name, t.name.upper()
     st = t.stepper
     nz, expr, uend = t.nz, _ms_known_part(t), _input_column(t, 1.0)
-    if not st.method.implicit:
+    if not _newton_formula(t):
         return (f"    for (i = 0; i < {U}_NX; ++i) x_next[i] = {expr};\n"
                 + (_ms_newton(t, b, "x_next", uend) if nz else "") + "  }\n")
     nw = t.nx + nz
@@ -253,7 +259,7 @@ def _multistep_kernel(t: _Target) -> _Kernel:
     f_rhs = next(it_names)
     f_newton = next(it_names) if _z_by_newton(t) else ""
     f_out = next(it_names) if t.ny else ""
-    f_implicit = next(it_names) if lmm.implicit else ""
+    f_implicit = next(it_names) if _newton_formula(t) else ""
     roles = {}
     if t.zsolve is not None:
         roles["zsolve"] = next(it_names)
@@ -261,20 +267,20 @@ def _multistep_kernel(t: _Target) -> _Kernel:
         roles["hist0"] = next(it_names)
     decl, iw, w, wbytes = _work_decl(funs, U)
     b = _Bodies(f_rhs=f_rhs, f_newton=f_newton, f_out=f_out, f_implicit=f_implicit, iw=iw, w=w)
-    advance = ((_lu_solve_c(f"{N}_lu_solve") if lmm.implicit else "") + _ms_advance_head(t, decl)
+    advance = ((_lu_solve_c(f"{N}_lu_solve") if _newton_formula(t) else "") + _ms_advance_head(t, decl)
                + _ms_derivative(t, b) + _ms_starter(t, b) + _ms_formula(t, b) + _ms_checks(t, b)
                + _ms_history_update(t))
     nw = nx + nz
     fields, fbytes = "", 0
-    if lmm.implicit:
+    if _newton_formula(t):
         fields = (f"  double ms_w[{nw}], ms_r[{nw}], ms_kn[{U}_DIM({U}_NX)];  /* Newton of the implicit step */\n"
                   f"  double ms_J[{nw * nw}];\n")
         fbytes = 8 * (2 * nw + max(nx, 1) + nw * nw)
     frame = (8 * (max(nx, 1) * (int(tab.stages) + 1) + 3 * max(nz, 1) + 2) + 64 + wbytes + 256
-             + max(8 * _body_scalars(code, f) + 256 for f in names[:len(funs)]) + (256 if lmm.implicit else 0))
+             + max(8 * _body_scalars(code, f) + 256 for f in names[:len(funs)]) + (256 if _newton_formula(t) else 0))
     kind = (f"the {lmm.label} formula" + (f" and its {tab.name} starter" if k > 1 else "")
             + " as C loops around CasADi's right-hand side"
-            + ("\n * (Newton iterations with a dense LU for the implicit step)" if lmm.implicit else ""))
+            + ("\n * (Newton iterations with a dense LU for the implicit step)" if _newton_formula(t) else ""))
     return _Kernel(code=code, advance=advance, bodies=roles, ring=None, hist_next=False, frame=frame,
                    storage="", kind=kind, fields=fields, fields_bytes=fbytes)
 
@@ -291,7 +297,7 @@ def _multistep_header(t: _Target) -> str:
     text = (f" * Each step: the linear {k}-step method {lmm.label} (order {lmm.order}),\n"
             f" *   {combo(lmm.exact_alpha, 'x')} = h ({combo(lmm.exact_beta, 'f')}),\n"
             + (f" * solved for x_{{n+1}} by {st.newton_iters} Newton iterations (dense LU) from the Euler predictor;\n"
-               if lmm.implicit else ""))
+               if _newton_formula(t) else ""))
     if k == 1:
         return text + (f" * then the physical limits, the algebraic variables and outputs. A one-step formula needs\n"
                        f" * no past points and no starter; {t.name}_step takes one step of it.\n"
