@@ -1,7 +1,10 @@
-"""The lpre-sym command driven as a user would: subprocesses on good and broken model files.
+"""The lpre-sym command driven as a user would: processes on good and broken model files.
 
-Every run of the module is started once, two at a time, by a module fixture
-(each costs about a second of imports); the tests then read the results.
+Every run of the module is started once by a module fixture, two at a time, and
+the tests then read the results. A few runs are plain ``python -m lpre_sym``
+subprocesses; the others are forked from one interpreter that imported the
+package once (``tests/cli_forks.py``: each still its own process, exit code and
+streams, without the imports' second each).
 """
 
 import json
@@ -193,10 +196,27 @@ def runs(tmp_path_factory):
         (d / name).write_text("the user's own file\n")
     jobs = {("bad", k): v[0] for k, v in _cases(d).items()}
     jobs.update({("good", k): v for k, v in _good_runs(d).items()})
+    plain = {key: jobs.pop(key) for key in _PLAIN}
     with ThreadPoolExecutor(max_workers=2) as pool:
-        futs = {key: pool.submit(_run, argv, d) for key, argv in jobs.items()}
+        forked = pool.submit(_run_forked, jobs, d)
+        futs = {key: pool.submit(_run, argv, d) for key, argv in plain.items()}
         results = {key: f.result() for key, f in futs.items()}
+        results.update(forked.result())
     return d, results
+
+
+#: The runs made as plain ``python -m lpre_sym`` subprocesses (the entry point itself, imports included).
+_PLAIN = (("good", "help"), ("good", "debug"), ("good", "simulate"), ("bad", "unknown command"))
+
+
+def _run_forked(jobs, cwd):
+    """Every job of ``jobs`` ({key: argv}) by tests/cli_forks.py: {key: (exit code, stdout, stderr)}."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    payload = json.dumps([[list(key), argv, str(cwd)] for key, argv in jobs.items()])
+    r = subprocess.run([sys.executable, str(Path(__file__).with_name("cli_forks.py"))], input=payload, cwd=cwd,
+                       capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr
+    return {tuple(key): (code, out, err) for key, code, out, err in json.loads(r.stdout)}
 
 
 def test_help_documents_the_exit_codes(runs):

@@ -459,6 +459,18 @@ def sweep_cli_args(specs: Sequence[str], *, max_points: int = MAX_POINTS) -> Dic
     included); a comma list gives the values themselves; a single number is a
     one-value axis.
 
+    Parameters
+    ----------
+    specs : str or sequence of str
+        One spec per swept parameter (``--param`` of ``lpre_sym sweep``).
+    max_points : int, optional
+        The largest grid accepted (the product of the axes' lengths).
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        Each parameter's values, in the order given.
+
     Raises
     ------
     SpecError
