@@ -43,6 +43,12 @@ Nothing else of the package defines an exception or a warning class.
 from __future__ import annotations
 
 import difflib
+import importlib
+import os
+import sys
+import types
+import warnings
+from typing import Optional
 
 __all__ = [
     "LpreError", "ModelError", "UnbalancedModelError", "StructuralSingularityError",
@@ -186,8 +192,6 @@ def require(module: str, extra: str, feature: str):
     >>> require("math", "none", "a test").pi > 3
     True
     """
-    import importlib
-
     try:
         return importlib.import_module(module)
     except ImportError:
@@ -227,12 +231,9 @@ def warn(message: str, category=LpreWarning) -> None:
     >>> caught[0].category.__name__, caught[0].message.args[0]
     ('StepSizeWarning', 'a note')
     """
-    import os
-    import sys
-    import warnings
-
     here = os.path.dirname(os.path.abspath(__file__)) + os.sep
-    level, frame = 2, sys._getframe(1)
+    level = 2
+    frame: Optional[types.FrameType] = sys._getframe(1)
     while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(here):
         frame, level = frame.f_back, level + 1
     warnings.warn(message, category, stacklevel=level)

@@ -7,6 +7,7 @@ parameter is checked the day it is added.
 """
 
 import ast
+import importlib
 import inspect
 import os
 import subprocess
@@ -260,6 +261,45 @@ def test_every_public_parameter_is_in_its_docstring_and_every_documented_one_exi
         if missing or extra:
             problems.append(f"{name}: missing {missing}, documented but not in the signature {extra}")
     assert not problems, "\n".join(problems)
+
+
+def _public_methods():
+    """The public methods of the public classes and the functions of the facade modules (lpre_sym.methods,
+    lpre_sym.elements), each once."""
+    out, seen = [], set()
+    for name, obj in _public_callables():
+        if inspect.isclass(obj):
+            for attr, member in vars(obj).items():
+                fn = member.__func__ if isinstance(member, (staticmethod, classmethod)) else member
+                if not attr.startswith("_") and inspect.isfunction(fn) and id(fn) not in seen:
+                    seen.add(id(fn))
+                    out.append((f"{name}.{attr}", fn))
+    for facade in ("lpre_sym.methods", "lpre_sym.elements"):
+        mod = importlib.import_module(facade)
+        for name in mod.__all__:
+            obj = getattr(mod, name)
+            if inspect.isclass(obj) and not issubclass(obj, BaseException):
+                for attr, member in vars(obj).items():
+                    if not attr.startswith("_") and inspect.isfunction(member) and id(member) not in seen:
+                        seen.add(id(member))
+                        out.append((f"{facade}.{name}.{attr}", member))
+            elif inspect.isfunction(obj) and id(obj) not in seen and obj not in vars(ls).values():
+                seen.add(id(obj))
+                out.append((f"{facade}.{name}", obj))
+    return out
+
+
+def test_every_public_method_documents_its_parameters():
+    problems = []
+    for name, fn in _public_methods():
+        params = {p.name for p in _signature_parameters(fn) or ()}
+        if not params:
+            continue
+        documented = _documented_parameters(fn.__doc__ or "")
+        missing, extra = sorted(params - documented), sorted(documented - params)
+        if missing or extra:
+            problems.append(f"{name}: missing {missing}, documented but not in the signature {extra}")
+    assert not problems, f"{len(problems)} methods:\n" + "\n".join(problems)
 
 
 def test_every_public_function_rejects_an_unknown_keyword():

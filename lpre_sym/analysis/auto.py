@@ -10,7 +10,7 @@ delay that moves the worst failing mode most.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Dict, Optional, Sequence
+from typing import Any, Dict, Optional, Sequence
 
 import casadi as ca
 import numpy as np
@@ -225,7 +225,7 @@ class AutoReport:
     worst_decrement_error: float
     steps: list
     op: object = field(default=None, repr=False)
-    link: np.ndarray = field(default=None, repr=False)
+    link: Optional[np.ndarray] = field(default=None, repr=False)
 
     @property
     def ok(self) -> bool:
@@ -266,7 +266,7 @@ def _ladder(tau: float, f_max: float, start: str, candidates) -> list:
     """The start spec, then per larger order the candidate with the least phase error over the band."""
     wt = 2 * np.pi * f_max * tau
     a0 = approximant(start)
-    best = {}
+    best: Dict[Any, Any] = {}
     for c in candidates:
         a = approximant(c)
         if not a.is_stable or a.order <= a0.order:

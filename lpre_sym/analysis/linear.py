@@ -190,7 +190,15 @@ class LinearModel:
     poles = eigenvalues
 
     def modes(self, f_max: float = 50.0, **kw) -> List[Mode]:
-        """The modes with 0 ≤ f ≤ f_max (see :func:`modes`)."""
+        """The modes with 0 ≤ f ≤ f_max (see :func:`modes`).
+
+        Parameters
+        ----------
+        f_max : float
+            Upper frequency in Hz.
+        **kw
+            The keywords of :func:`modes` (``oscillatory``, ``exact``, ``match_tol``, ``re_min``).
+        """
         return modes(self.eigenvalues(), f_max, **kw)
 
     @property
@@ -221,8 +229,14 @@ class LinearModel:
     def response(self, lam, inputs=None, outputs=None) -> np.ndarray:
         """W(λ) = C (λI − A)⁻¹ B + D as the full matrix, batched: shape (…, ny, nu).
 
-        ``inputs``/``outputs`` (lists of names or indices; outputs may be
-        states) select rows and columns; default all inputs and outputs.
+        Parameters
+        ----------
+        lam : complex or array_like
+            The point(s) λ of the complex plane.
+        inputs : list of str or int, optional
+            The columns: input names or indices (default all inputs).
+        outputs : list of str or int, optional
+            The rows: output names or indices, or state names (default all outputs).
         """
         lam = np.asarray(lam, dtype=complex)
         shp = lam.shape
@@ -240,10 +254,18 @@ class LinearModel:
     def freqresp(self, freqs_hz, input=0, output=0) -> np.ndarray:
         """W(j 2π f), batched over f.
 
-        One input and one output (name or index; the output may be a state)
-        give the SISO response, shape (N,); lists of them give the MIMO
-        response, shape (n_outputs, n_inputs, N), of which a SISO response is
-        a slice (python-control's layout).
+        One input and one output give the SISO response, shape (N,); lists of
+        them give the MIMO response, shape (n_outputs, n_inputs, N), of which a
+        SISO response is a slice (python-control's layout).
+
+        Parameters
+        ----------
+        freqs_hz : float or array_like
+            The N frequencies f, Hz.
+        input : str, int, list of them or None
+            Input name(s) or index(es) (default the first input; None: all inputs).
+        output : str, int, list of them or None
+            Output name(s) or index(es), or state names (default the first output; None: all outputs).
         """
         f = np.atleast_1d(np.asarray(freqs_hz, dtype=float))
         ins, one_in = _names(input, "input")
@@ -327,7 +349,13 @@ class DelayedLinearization:
         return s.nx + s.nz + s.nd
 
     def char_matrix(self, lam) -> np.ndarray:
-        """M(λ), batched: shape (..., n, n) for an array of λ."""
+        """M(λ), batched: shape (..., n, n) for an array of λ.
+
+        Parameters
+        ----------
+        lam : complex or array_like
+            The point(s) λ of the complex plane.
+        """
         s = self.system
         lam = np.asarray(lam, dtype=complex)
         shp = lam.shape
@@ -374,7 +402,13 @@ class DelayedLinearization:
         M[:, r:, :] = -F[:, :, None] * np.concatenate([B["ex"], B["ez"], B["ed"]], axis=1)[None]
 
     def char_matrix_derivative(self, lam) -> np.ndarray:
-        """dM/dλ, batched like :meth:`char_matrix`."""
+        """dM/dλ, batched like :meth:`char_matrix`.
+
+        Parameters
+        ----------
+        lam : complex or array_like
+            The point(s) λ of the complex plane.
+        """
         s = self.system
         lam = np.asarray(lam, dtype=complex)
         shp = lam.shape
@@ -388,7 +422,13 @@ class DelayedLinearization:
         return dM.reshape(shp + (n, n))
 
     def input_matrix(self, lam) -> np.ndarray:
-        """The right-hand side columns for the inputs, batched: (..., n, nu)."""
+        """The right-hand side columns for the inputs, batched: (..., n, nu).
+
+        Parameters
+        ----------
+        lam : complex or array_like
+            The point(s) λ of the complex plane.
+        """
         s, B = self.system, self.blocks
         lam = np.asarray(lam, dtype=complex)
         shp = lam.shape
@@ -426,8 +466,14 @@ class DelayedLinearization:
     def response(self, lam, inputs=None, outputs=None) -> np.ndarray:
         """W(λ) = C M(λ)⁻¹ R(λ) + D as the full matrix, batched: shape (…, ny, nu).
 
-        ``inputs``/``outputs`` are lists of names (outputs may be states or
-        algebraic variables); default all inputs and outputs.
+        Parameters
+        ----------
+        lam : complex or array_like
+            The point(s) λ of the complex plane.
+        inputs : list of str, optional
+            Input names (default all inputs).
+        outputs : list of str, optional
+            Names of outputs, states or algebraic variables (default all outputs).
         """
         s = self.system
         lam = np.asarray(lam, dtype=complex)
@@ -442,7 +488,17 @@ class DelayedLinearization:
         return W.reshape(shp + W.shape[1:])
 
     def transfer(self, lam, input, output) -> np.ndarray:
-        """W(λ) from an input to an output (or state / algebraic variable), batched over λ."""
+        """W(λ) from an input to an output, batched over λ.
+
+        Parameters
+        ----------
+        lam : complex or array_like
+            The point(s) λ of the complex plane.
+        input : str
+            The input's name.
+        output : str
+            The name of an output, a state or an algebraic variable.
+        """
         lam = np.atleast_1d(np.asarray(lam, dtype=complex))
         return self.response(lam, [input], [output])[..., 0, 0]
 

@@ -11,7 +11,7 @@ generated C).
 
 from __future__ import annotations
 
-from typing import Tuple
+from typing import Any, Tuple
 
 import casadi as ca
 
@@ -36,7 +36,7 @@ def not_converged(dz, z_new, tol: float, scale: float = 1.0):
     return ca.mmax(ca.fabs(dz) - scale * tol * (1 + ca.fabs(z_new)))
 
 
-def newton_update(g, z, tol: float, scale: float = 1.0) -> Tuple[object, object]:
+def newton_update(g, z, tol: float, scale: float = 1.0) -> Tuple[Any, Any]:
     """One Newton iteration of g(z) = 0 as expressions: ``(z − (∂g/∂z)⁻¹ g, not_converged(...))``.
 
     Examples

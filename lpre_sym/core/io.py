@@ -13,7 +13,7 @@ import os
 import stat
 import tempfile
 from pathlib import Path
-from typing import Callable, List, Optional, Tuple, Union
+from typing import IO, Any, Callable, List, Optional, Tuple, Union
 
 from ..errors import OutputExistsError
 
@@ -78,9 +78,12 @@ def atomic_write(path, write: Union[Callable, str, bytes], *, binary: bool = Fal
     try:
         if to_path:
             os.close(fd)
+            if not callable(write):
+                raise TypeError("atomic_write(to_path=True) needs a callable that writes the path it is given")
             write(tmp)
         else:
-            with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": ""})) as f:
+            handle: IO[Any] = os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="")
+            with handle as f:
                 if isinstance(write, (str, bytes)):
                     f.write(write)
                 else:

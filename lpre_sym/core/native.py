@@ -37,7 +37,7 @@ def compiled(F: ca.Function, model_name: str) -> "CFunction":
     """
     cc = c_compiler()
     flags = ["-O2", "-ffp-contract=off", "-shared", "-fPIC"]   # no fused multiply-adds: the same rounding as numpy
-    key = hashlib.sha256("\0".join([ca.__version__, F.serialize(), compiler_identity(tuple(cc)), " ".join(cc),
+    key = hashlib.sha256("\0".join([ca.CasadiMeta.version(), F.serialize(), compiler_identity(tuple(cc)), " ".join(cc),
                                      " ".join(flags)]).encode()).hexdigest()[:24]
     base = re.sub(r"[^A-Za-z0-9_]", "_", model_name) or "model"
 

@@ -467,10 +467,9 @@ class Approximant:
     order : int
         Degree of the denominator = states added per delay.
     num, den : numpy.ndarray
-        Float coefficients in ascending powers of ``z``, ``den[0] == 1`` (for
-        chains those of the expanded product; informational only — at very
-        high chain orders the top coefficients underflow. Nothing numerical in
-        this module uses them).
+        Float coefficients in ascending powers of ``z``, ``den[0] == 1`` (for chains those of the expanded
+        product; informational only — at very high chain orders the top coefficients underflow. Nothing
+        numerical in this module uses them).
     num_exact, den_exact : sympy.Poly
         Exact polynomials in :data:`Z` (rationals, ``sympy.pi`` symbolic),
         constant term of ``den_exact`` equal to 1.
@@ -676,6 +675,11 @@ class Approximant:
         Evaluated per link as ``g * prod(1 - z/z_i) / prod(1 - z/p_i)`` and
         raised to the chain count — never through an expanded polynomial.
 
+        Parameters
+        ----------
+        wt : float or array_like
+            Dimensionless frequency ``ω·τ`` (rad): a real number or array (else a :class:`SpecError`).
+
         Examples
         --------
         >>> import numpy as np
@@ -708,6 +712,13 @@ class Approximant:
     def phase_error(self, wt, *, deg: bool = True):
         """Phase error ``Δφ = arg W(j wt) + wt`` (unwrapped), degrees by default.
 
+        Parameters
+        ----------
+        wt : float or array_like
+            Dimensionless frequency ``ω·τ`` (rad).
+        deg : bool, optional
+            Degrees if true (default), radians otherwise.
+
         Examples
         --------
         >>> from lpre_sym.delays.approximants import approximant
@@ -721,6 +732,11 @@ class Approximant:
     def amplitude_error(self, wt):
         """Amplitude error ``ΔA = |W(j wt)| - 1``.
 
+        Parameters
+        ----------
+        wt : float or array_like
+            Dimensionless frequency ``ω·τ`` (rad).
+
         Examples
         --------
         >>> from lpre_sym.delays.approximants import approximant
@@ -731,6 +747,13 @@ class Approximant:
 
     def errors(self, wt_max: float, n: int = 2001) -> Tuple[float, float]:
         """Maximum errors over ``0 <= wt <= wt_max`` (``n`` equally spaced samples).
+
+        Parameters
+        ----------
+        wt_max : float
+            Upper end of the dimensionless frequency range ``ω·τ`` (rad), non-negative.
+        n : int, optional
+            Number of equally spaced samples, both ends included (default 2001).
 
         Returns
         -------
@@ -756,16 +779,13 @@ class Approximant:
         With a delay ``tau``: ``dxi/dt = (A xi + B u)/tau``, ``y = C xi + D u``.
         Shapes ``(n, n), (n, 1), (1, n), (1, 1)``, ``n = order``.
 
-        Built to stay well conditioned at high order: the companion
-        (controllable canonical) form of one expanded polynomial, as in the
-        paper's eq. (11), has coefficients spanning tens of orders of
-        magnitude (``z^n/n!``, ``(1 + z/k)^k``) and its eigenvalues are
-        catastrophically sensitive to rounding. Instead a single link of
-        degree n is a cascade of first- and second-order real sections built
-        from its (high-precision) poles and zeros — complex pairs in modal
-        form ``[[σ, ω], [-ω, σ]]``, real poles as first-order lags, each
-        section with unit DC gain and balanced ``B``/``C`` — and a chain is
-        its links in series, giving a block lower-triangular ``A``.
+        Built to stay well conditioned at high order: the companion (controllable canonical) form of one
+        expanded polynomial, as in the paper's eq. (11), has coefficients spanning tens of orders of magnitude
+        (``z^n/n!``, ``(1 + z/k)^k``) and its eigenvalues are catastrophically sensitive to rounding. Instead a
+        single link of degree n is a cascade of first- and second-order real sections built from its
+        (high-precision) poles and zeros — complex pairs in modal form ``[[σ, ω], [-ω, σ]]``, real poles as
+        first-order lags, each section with unit DC gain and balanced ``B``/``C`` — and a chain is its links in
+        series, giving a block lower-triangular ``A``.
 
         Examples
         --------

@@ -16,7 +16,7 @@ layer's: :func:`lpre_sym.approximate`.
 
 from __future__ import annotations
 
-from typing import Dict, List, Mapping, Tuple, Union
+from typing import Any, Dict, List, Mapping, Tuple, Union
 
 import casadi as ca
 import numpy as np
@@ -98,7 +98,8 @@ def replace_delays(model: Model, specs: Mapping[str, str]) -> Model:
     start_env = _start_values(s)
 
     kept = []
-    repl_syms, repl_exprs = [], []
+    repl_syms: List[Any] = []
+    repl_exprs: List[Any] = []
     new_states = []  # (name, sym, rhs_expr_before_subst, start)
     for k, d in enumerate(delays):
         spec = specs[d.name]

@@ -113,7 +113,19 @@ class JitStepper:
         return inst, rc, p
 
     def initial_history(self, x0=None, u0=None, p=None, t0: float = 0.0) -> np.ndarray:
-        """The history of a constant past at ``x0``, ``u0``, ``p`` (defaults: the model's), as ``NAME_init`` makes it."""
+        """The history of a constant past, as ``NAME_init`` makes it.
+
+        Parameters
+        ----------
+        x0 : array_like (nx,), optional
+            The start states (default :attr:`x0`, the model's).
+        u0 : array_like (nu,), optional
+            The inputs of the past (default :attr:`u0`).
+        p : array_like (np,), optional
+            The library's parameters (default :attr:`p0`; frozen parameters excluded).
+        t0 : float
+            The start time.
+        """
         inst, _, _ = self._instance(self.x0 if x0 is None else x0, None, self.u0 if u0 is None else u0,
                                     self.p0 if p is None else p, t0)
         out = np.zeros(self.nhist, dtype=self._dtype)
@@ -280,7 +292,21 @@ class JitStepper:
         return raw[: self.nx].copy(), raw[o1:o1 + self.nz].copy(), raw[o2:o2 + self.ny].copy()
 
     def step(self, x, hist, u, p, t=0.0):
-        """One step: ``(x_next, hist_next, z_next, status, y_next)`` like the Stepper's ``step`` Function."""
+        """One step: ``(x_next, hist_next, z_next, status, y_next)`` like the Stepper's ``step`` Function.
+
+        Parameters
+        ----------
+        x : array_like (nx,)
+            The states at ``t``.
+        hist : array_like (nhist,)
+            The history at ``t`` (the Stepper's layout).
+        u : array_like (nu * nucol,)
+            The step's ``u`` matrix, column-major (a row of ``U`` in :meth:`simulate`).
+        p : array_like (np,)
+            The library's parameters.
+        t : float
+            The time of ``x``.
+        """
         u = self._vec(u, self.nu * self.nucol, "u")
         X, Z, Y, st = self.simulate(x, hist, u.reshape(1, -1), p, t, outputs=True)
         # the history after the step: rerun with the instance kept
@@ -292,14 +318,36 @@ class JitStepper:
         return X[0], hn, Z[0], int(st[0]), Y[0]
 
     def c_step(self, x, u, p):
-        """``NAME_step`` itself (constant past): ``(x_next, return code)``."""
+        """``NAME_step`` itself (constant past): ``(x_next, return code)``.
+
+        Parameters
+        ----------
+        x : array_like (nx,)
+            The states; the past is constant at ``x``, ``u``, ``p``.
+        u : array_like (nu,)
+            The inputs, held in every input column of the step.
+        p : array_like (np,)
+            The library's parameters.
+        """
         xn = np.zeros(self.nx, self._dtype)
         rc = self._c["step"](self._ptr(self._vec(x, self.nx, "x")), self._ptr(self._vec(u, self.nu, "u")),
                              self._ptr(self._vec(p, self.np, "p")), self._ptr(xn))
         return xn, int(rc)
 
     def c_simulate(self, x0, u, p, n_steps):
-        """``NAME_simulate`` itself (u held, constant past at x0): ``(x_out (n_steps, nx), return code)``."""
+        """``NAME_simulate`` itself: ``(x_out (n_steps, nx), return code)``.
+
+        Parameters
+        ----------
+        x0 : array_like (nx,)
+            The start states; the past is constant at ``x0``.
+        u : array_like (nu,)
+            The inputs, held over the whole run.
+        p : array_like (np,)
+            The library's parameters.
+        n_steps : int
+            The number of steps; row k of ``x_out`` is the state after k+1 steps.
+        """
         out = np.full((int(n_steps), self.nx), np.nan, dtype=self._dtype)
         rc = self._c["simulate"](self._ptr(self._vec(x0, self.nx, "x0")), self._ptr(self._vec(u, self.nu, "u")),
                                  self._ptr(self._vec(p, self.np, "p")), int(n_steps), self._ptr(out))
@@ -311,7 +359,7 @@ class JitStepper:
 
 def _cache_key(t: _Target, cc: List[str], flags: Sequence[str]) -> str:
     hsh = hashlib.sha256()
-    for part in (_CODEGEN_VERSION, ca.__version__, t.fingerprint, t.name, t.method, repr(t.h), t.real,
+    for part in (_CODEGEN_VERSION, ca.CasadiMeta.version(), t.fingerprint, t.name, t.method, repr(t.h), t.real,
                  t.fn.serialize(), *(f.serialize() if f is not None else "" for f in (t.zsolve, t.hist0)),
                  repr((t.x_names, t.z_names, t.u_names, t.p_names, t.delays, t.limits)),
                  t.dense.key() if t.dense is not None else "",

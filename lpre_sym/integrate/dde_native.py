@@ -12,6 +12,7 @@ import ctypes
 import hashlib
 import os
 import re
+from typing import Any, List
 
 import casadi as ca
 import numpy as np
@@ -123,7 +124,7 @@ class _Driver:
         cc = c_compiler()
         flags = ["-O2", "-ffp-contract=off", "-shared", "-fPIC"]   # no fused multiply-adds: the same rounding as numpy
         funs = [one, *extra]
-        key = hashlib.sha256("\0".join([ca.__version__, *[F.serialize() for F in funs], source,
+        key = hashlib.sha256("\0".join([ca.CasadiMeta.version(), *[F.serialize() for F in funs], source,
                                          compiler_identity(tuple(cc)), " ".join(cc), " ".join(flags)]
                                         ).encode()).hexdigest()[:24]
         base = re.sub(r"[^A-Za-z0-9_]", "_", model_name) or "model"
@@ -153,7 +154,7 @@ class _Driver:
         self.iw = np.zeros(max(1, *[F.sz_iw() for F in funs]), dtype=np.int64)
         self.wk = np.zeros(max(1, *[F.sz_w() for F in funs]))
         self.path = so
-        self._spare = []   # workspaces of finished runs (see workspace)
+        self._spare: List[Any] = []   # workspaces of finished runs (see workspace)
 
     def workspace(self):
         """Work arrays and argument tables for one run: ``(iw, w, arg, res)`` as addresses, and the objects to

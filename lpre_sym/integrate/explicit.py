@@ -101,6 +101,8 @@ from .tableaux import ButcherTableau
 
 __all__ = ["Stepper", "build_stepper", "explicit_step", "StepResult"]
 
+_Array = np.ndarray   # (the Stepper has an attribute named np: its parameter count)
+
 _INF = float("inf")
 
 
@@ -154,7 +156,7 @@ def explicit_step(tableau, rhs: Callable, t, x, h, *, return_stages=False):
     if isinstance(x, (list, tuple)):
         x = np.asarray(x, dtype=float)
     A, b, c = tab.A, tab.b, tab.c
-    stages = []
+    stages: List[Any] = []
     for i in range(tab.stages):
         xi = x
         for j in range(i):
@@ -255,7 +257,7 @@ class Stepper:
         """Number of input columns the step takes."""
         return len(self.u_times)
 
-    def initial_history(self, x0, z0, u0, p, past=None, *, t0: float = 0.0) -> np.ndarray:
+    def initial_history(self, x0, z0, u0, p, past=None, *, t0: float = 0.0) -> _Array:
         """The ``hist`` vector at the start of a run.
 
         Parameters
@@ -317,16 +319,39 @@ class Stepper:
         return hist
 
     def run_cost(self, n_steps: int, hist_last=None) -> Dict[str, int]:
-        """Steps, right-hand-side evaluations and rejected steps of a run of ``n_steps`` steps (a
-        multistep stepper also reads its starter's counters from the last history)."""
+        """Steps, right-hand-side evaluations and rejected steps of a run.
+
+        Parameters
+        ----------
+        n_steps : int
+            The steps the run took.
+        hist_last : array_like (nhist,), optional
+            The history after the run's last step: not read by a Runge–Kutta step; a multistep
+            stepper reads its starter's counters from it.
+        """
         return {"steps": int(n_steps), "rhs_evals": int(n_steps) * self.rhs_evals_per_step, "rejected": 0}
 
     def run_notes(self, hist_last=None) -> List[str]:
-        """Notes a run adds from its last history (none for a Runge–Kutta step)."""
+        """Notes a run adds from its last history (none for a Runge–Kutta step).
+
+        Parameters
+        ----------
+        hist_last : array_like (nhist,), optional
+            The history after the run's last step (not read by a Runge–Kutta step).
+        """
         return []
 
-    def delays_at(self, hist, t) -> np.ndarray:
-        """The delay values ``d(t)`` a step starting at ``t`` with memory ``hist`` uses at its first stage."""
+    def delays_at(self, hist, t) -> _Array:
+        """The delay values ``d(t)`` a step uses at its first stage (empty without delays).
+
+        Parameters
+        ----------
+        hist : array_like (nhist,)
+            The memory at the step's start, laid out as :attr:`hist_slices` (e.g. from
+            :meth:`initial_history`).
+        t : float
+            The time at the step's start.
+        """
         if self.nd == 0:
             return np.zeros(0)
         return np.array(self._d0(hist, t)).ravel()
@@ -373,7 +398,7 @@ class _Builder:
         self.Fe = ca.Function("e", args, [s.e])
         self.Fg = ca.Function("g", args, [s.g])
         self.lag = lag  # (ia, ea, ib, eb)
-        self.blocks = []
+        self.blocks: List[Optional[ca.Function]] = []
         ia, ea, ib, eb = lag
         for vi, ei in ((ia, ea), (ib, eb)):
             if vi:
@@ -383,7 +408,7 @@ class _Builder:
             else:
                 self.blocks.append(None)
         self.needed_lo = {k: 0 for k in range(s.nd)}  # most negative point used per delay
-        self.flags = []
+        self.flags: List[Any] = []
 
     # -- algebraic variables --------------------------------------------------
     def _newton(self, blk, vi, x, z, u, p, d):

@@ -132,10 +132,12 @@ def _sample(inp: _Input, times: np.ndarray) -> np.ndarray:
     if inp.fn is not None:
         return _eval_scalar(inp.fn, times)
     f = inp.sampled
+    if f is None:
+        raise ModelError(f"input {inp.name!r} has no value: a constant, a CasADi expression or a callable is needed")
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            vals = np.asarray(f(times), float)
+            vals = np.asarray(f(times), dtype=float)
         if vals.shape != times.shape:
             raise ValueError
     except Exception:  # noqa: BLE001 - a scalar-only callable: evaluate point by point

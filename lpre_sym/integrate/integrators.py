@@ -99,13 +99,28 @@ class Integrator:
         return getattr(self.coefficients, "order", None)
 
     def supports(self, feature: str) -> bool:
-        """True iff the integrator supports ``feature`` (a key of :data:`FEATURES`)."""
+        """True iff the integrator supports ``feature``.
+
+        Parameters
+        ----------
+        feature : str
+            A key of :data:`FEATURES`, e.g. ``"jit"`` (any other string gives False).
+        """
         return feature in self.features
 
     def require(self, feature: str, what: str, error=SpecError) -> None:
-        """Refuse ``what`` (the request, as the message starts) unless ``feature`` is supported.
+        """Refuse a request unless the integrator supports ``feature``.
 
         The message lists the methods that support it, read from the registry.
+
+        Parameters
+        ----------
+        feature : str
+            A key of :data:`FEATURES`; its phrase ends the message.
+        what : str
+            The request, as the message starts (e.g. ``"simulate: step_lag"``).
+        error : type
+            The exception class raised (default :class:`SpecError`).
         """
         if feature not in self.features:
             others = integrator_names(feature)
@@ -114,12 +129,40 @@ class Integrator:
 
     def stepper(self, system, h: float, *, step_lag=(), substeps=None, newton_iters: int = 4,
                 newton_tol: float = 1e-8, input_mode: str = "hold") -> Stepper:
-        """The fixed step as a pure CasADi Function (fixed-step families only)."""
+        """The fixed step as a pure CasADi Function (fixed-step families only).
+
+        Parameters
+        ----------
+        system : Model or System
+            The model to step.
+        h : float
+            The step, s.
+        step_lag : sequence of str or dict, keyword-only
+            Algebraic variables that take the previous step's value during the step (Runge–Kutta only;
+            see :func:`lpre_sym.integrate.explicit.build_stepper`).
+        substeps : dict, optional, keyword-only
+            ``{prefix: k}`` multirate groups (Runge–Kutta only; see
+            :func:`lpre_sym.integrate.explicit.build_stepper`).
+        newton_iters : int, keyword-only
+            Newton iterations per algebraic solve (and implicit formula), unrolled in the graph.
+        newton_tol : float, keyword-only
+            Tolerance on the last Newton increment behind ``status == 1``.
+        input_mode : {"hold", "stages"}, keyword-only
+            Layout of the step's ``u``: one column held over the step, or one column per input time
+            of the step (:attr:`Stepper.u_times`).
+        """
         raise SpecError(f"method {self.name!r} has no fixed step to build: it is not a fixed-step method; "
                         f"the fixed-step methods: {', '.join(integrator_names('fixed_step'))}")
 
     def run(self, run: Run) -> Transient:
-        """Compute the transient ``run`` asks for."""
+        """Compute the transient ``run`` asks for.
+
+        Parameters
+        ----------
+        run : Run
+            The checked request (:class:`lpre_sym.integrate.base.Run`): model, span, step, start
+            values, inputs and options.
+        """
         raise NotImplementedError  # pragma: no cover - every family implements it
 
     def __repr__(self):

@@ -188,7 +188,14 @@ class LinearMultistep:
         return float(c / math.factorial(self.order + 1) / sum(self.exact_beta))
 
     def cost(self, weight="stages") -> float:
-        """Normalisation weight (as :meth:`ButcherTableau.cost`)."""
+        """Normalisation weight (as :meth:`ButcherTableau.cost`).
+
+        Parameters
+        ----------
+        weight : {"stages", "paper"}, float or None
+            ``"stages"``: ``N_f`` (:attr:`stages`); ``"paper"``: :attr:`cost_weight`; a positive float is
+            returned as given; None: no normalisation (unit weight).
+        """
         return _weight(self, weight)
 
     # ---- roots of ρ(ζ) − zσ(ζ) --------------------------------------------
@@ -197,6 +204,11 @@ class LinearMultistep:
 
         Where ``α_k − zβ_k = 0`` (an implicit method at ``z = 1/β_k``) one root
         is infinite.
+
+        Parameters
+        ----------
+        z : complex or array_like
+            The point(s) ``hλ`` of the complex plane.
 
         Examples
         --------
@@ -260,6 +272,11 @@ class LinearMultistep:
     def stability(self, z):
         """The principal root ``ζ_1(z)`` (the one approximating ``e^z``), vectorised.
 
+        Parameters
+        ----------
+        z : complex or array_like
+            The point(s) ``hλ`` of the complex plane.
+
         Examples
         --------
         >>> from lpre_sym.methods import method
@@ -273,6 +290,11 @@ class LinearMultistep:
 
     def parasitic(self, z):
         """The other ``k − 1`` roots (shape ``z.shape + (k−1,)``): Adams' ones start at ζ = 0.
+
+        Parameters
+        ----------
+        z : complex or array_like
+            The point(s) ``hλ`` of the complex plane.
 
         Examples
         --------
@@ -289,6 +311,11 @@ class LinearMultistep:
 
     def spectral_radius(self, z):
         """``max_i |ζ_i(z)|`` (a level set of 1 is the boundary of the stability region).
+
+        Parameters
+        ----------
+        z : complex or array_like
+            The point(s) ``hλ`` of the complex plane.
 
         Examples
         --------
@@ -307,6 +334,11 @@ class LinearMultistep:
         The principal root is tested as ``Re ln ζ_1 <= 0`` (to rounding), the
         parasitic ones as ``|ζ| <= 1`` within a relative 1e-12; points on the
         boundary count as inside.
+
+        Parameters
+        ----------
+        z : complex or array_like
+            The point(s) ``hλ`` of the complex plane.
 
         Examples
         --------
@@ -341,6 +373,11 @@ class LinearMultistep:
     def distorted(self, hlam):
         """``h·λ_D = ln ζ_1(hλ)``, the principal root's logarithm (full relative accuracy).
 
+        Parameters
+        ----------
+        hlam : complex or array_like
+            The point(s) ``hλ`` of the complex plane.
+
         Examples
         --------
         >>> from lpre_sym.methods import method
@@ -351,8 +388,21 @@ class LinearMultistep:
         return complex(w) if np.ndim(w) == 0 else w
 
     def accuracy_margin(self, z, tol=0.10, damping_tol=0.01):
-        """As :meth:`ButcherTableau.accuracy_margin`, on the principal root; a real ``z`` whose
-        principal root is complex or not positive is inaccurate."""
+        """Normalised distortion of the principal root: ``<= 1`` inside the accuracy region.
+
+        As :meth:`ButcherTableau.accuracy_margin`, on the principal root; a real ``z`` whose
+        principal root is complex or not positive is inaccurate.
+
+        Parameters
+        ----------
+        z : complex or array_like
+            The point(s) ``hλ``; a point with ``Im z == 0`` exactly is judged by the real criterion.
+        tol : float
+            Relative tolerance on the time constant (real ``z``) and on the natural frequency
+            (complex ``z``); positive.
+        damping_tol : float
+            Absolute tolerance on the damping ratio (complex ``z``); positive.
+        """
         z = np.asarray(z, dtype=complex)
         w = np.asarray(self.distorted(z), dtype=complex)
         _, _, wr = self._split(z.real)
@@ -361,6 +411,14 @@ class LinearMultistep:
 
     def accurate(self, z, tol=0.10, damping_tol=0.01):
         """Boolean mask of the accuracy region (paper 2's criteria, on the principal root).
+
+        Parameters
+        ----------
+        z : complex or array_like
+            The point(s) ``hλ`` of the complex plane.
+        tol, damping_tol : float
+            The relative and absolute tolerances of :meth:`accuracy_margin`; the mask is
+            ``accuracy_margin(z, tol, damping_tol) <= 1``.
 
         Examples
         --------

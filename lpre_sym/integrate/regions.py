@@ -240,6 +240,24 @@ def intervals_along_ray(method, direction, kind="stability", *, tol=0.10, dampin
     refined by bisection.  An interval starting at the origin has
     ``r_lo = 0.0``; an interval still open at ``r_max`` ends with ``inf``.
 
+    Parameters
+    ----------
+    method : str, ButcherTableau or LinearMultistep
+        A registered method name or the method's coefficients.
+    direction : complex
+        Direction of the ray (only its argument matters), e.g. ``λ`` itself.
+    kind : {"stability", "accuracy"}
+        The region whose intervals are returned.
+    tol, damping_tol : float, keyword-only
+        Accuracy criteria (``kind="accuracy"``): relative tolerance on time constants and natural
+        frequencies, absolute tolerance on the damping ratio.
+    normalize : None, "stages", "paper" or float, keyword-only
+        Return radii ``|hλ|/w`` in the cost-normalised plane (as :func:`boundary_along_ray`).
+    r_max : float, optional, keyword-only
+        Scan limit (in the returned units); default a bound beyond which ``|R| > 1``.
+    n_scan : int, keyword-only
+        Resolution of the scan (``2·n_scan`` points up to ``r_max``).
+
     Examples
     --------
     >>> from lpre_sym.methods import intervals_along_ray
@@ -388,7 +406,13 @@ class StepAdvice:
         return min(self.h_stable, self.h_accurate)
 
     def check(self, h) -> StepCheck:
-        """Classify the eigenvalues for a chosen step ``h`` (same units as the advice).
+        """Classify the eigenvalues for a chosen step ``h``.
+
+        Parameters
+        ----------
+        h : float
+            The step, positive, in the units of the advice (with ``normalize``, the step per unit
+            cost: the step divided by :attr:`weight`).
 
         Examples
         --------
@@ -415,6 +439,14 @@ class StepAdvice:
         ``ρ*`` is :func:`rounding_limit` along the direction of the fastest
         eigenvalue; ``ρ`` the ratio of the largest to the smallest ``|λ|``
         (zero eigenvalues ignored).
+
+        Parameters
+        ----------
+        h : float
+            The step, positive, in the units of the advice (as for :meth:`check`).
+        precision : {"single", "double"} or float
+            The relative rounding error δ: the paper's value for single or double precision
+            (:data:`ROUNDING_ERROR`), or δ itself (positive).
 
         Examples
         --------

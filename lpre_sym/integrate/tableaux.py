@@ -449,6 +449,11 @@ class ButcherTableau:
     def stability(self, z):
         """The stability function ``R(z)``, vectorised over (complex) arrays.
 
+        Parameters
+        ----------
+        z : complex or array_like
+            The point(s) ``hλ`` of the complex plane.
+
         Examples
         --------
         >>> from lpre_sym.methods import method
@@ -498,6 +503,11 @@ class ButcherTableau:
         depend on the direction of ``z`` (see the source), so that points near
         the origin are classified correctly: Euler and RK2 on the imaginary
         axis are unstable for every ``h > 0``.
+
+        Parameters
+        ----------
+        z : complex or array_like
+            The point(s) ``hλ`` of the complex plane.
 
         Examples
         --------
@@ -557,6 +567,16 @@ class ButcherTableau:
         complex ``z``: ``max(|ω_D/ω - 1| / tol, |ζ_D - ζ| / damping_tol)``.
         A smooth function for contour plots; see the module docstring.
 
+        Parameters
+        ----------
+        z : complex or array_like
+            The point(s) ``hλ``; a point with ``Im z == 0`` exactly is judged by the real criterion.
+        tol : float
+            Relative tolerance on the time constant (real ``z``) and on the natural frequency
+            (complex ``z``); positive.
+        damping_tol : float
+            Absolute tolerance on the damping ratio (complex ``z``); positive.
+
         Examples
         --------
         >>> from lpre_sym.methods import method
@@ -570,6 +590,14 @@ class ButcherTableau:
 
     def accurate(self, z, tol=0.10, damping_tol=0.01):
         """Boolean mask of the accuracy region (paper 2's criteria).
+
+        Parameters
+        ----------
+        z : complex or array_like
+            The point(s) ``hλ`` of the complex plane.
+        tol, damping_tol : float
+            The relative and absolute tolerances of :meth:`accuracy_margin`; the mask is
+            ``accuracy_margin(z, tol, damping_tol) <= 1``.
 
         Examples
         --------

@@ -506,7 +506,24 @@ class Model(_Declarations):
         return out
 
     def info(self, name: str) -> dict:
-        """Kind, value/start, unit and doc of a declared name."""
+        """Kind, value/start, unit and doc of a declared name.
+
+        Parameters
+        ----------
+        name : str
+            A declared variable (parameter, state, algebraic, input, delay) or output, by its full name
+            (``"comp.x"`` inside a component).
+
+        Returns
+        -------
+        dict
+            ``kind``, ``name``, ``value`` (``None`` for an output), ``unit`` and ``doc``.
+
+        Raises
+        ------
+        UnknownNameError
+            If ``name`` is not declared in the model.
+        """
         if name in self._vars:
             v = self._vars[name]
             return dict(kind=v.kind, name=name, value=v.value, unit=v.unit, doc=v.doc)
@@ -525,7 +542,13 @@ class Model(_Declarations):
 
     # -- copies -----------------------------------------------------------------
     def copy(self, name: Optional[str] = None) -> "Model":
-        """An independent copy sharing the (immutable) symbols and expressions."""
+        """An independent copy sharing the (immutable) symbols and expressions.
+
+        Parameters
+        ----------
+        name : str, optional
+            Name of the copy (an identifier, as for :class:`Model`); default: this model's name.
+        """
         m = Model.__new__(Model)
         m.name = self.name if name is None else name
         m._vars = {n: _Var(v.kind, v.name, v.sym, v.value, v.unit, v.doc) for n, v in self._vars.items()}
@@ -546,6 +569,12 @@ class Model(_Declarations):
     def with_parameters(self, **values) -> "Model":
         """A copy with some parameter values changed.
 
+        Parameters
+        ----------
+        **values
+            New values by name, numbers; set on the copy with :meth:`set_values` (which also
+            accepts start and input values).
+
         Examples
         --------
         >>> m = Model("m"); k = m.parameter("k", 1.0)
@@ -557,13 +586,31 @@ class Model(_Declarations):
         return m
 
     def with_start(self, **values) -> "Model":
-        """A copy with some start values (states, algebraic guesses) or input values changed."""
+        """A copy with some start values (states, algebraic guesses) or input values changed.
+
+        Parameters
+        ----------
+        **values
+            New values by name, numbers; set on the copy with :meth:`set_values`.
+        """
         m = self.copy()
         m.set_values(**values)
         return m
 
     def set_values(self, **values) -> "Model":
-        """Change parameter values, start values or input values in place; returns the model."""
+        """Change parameter values, start values or input values in place; returns the model.
+
+        Parameters
+        ----------
+        **values
+            New finite values by the name of a parameter, state, algebraic variable or input (not a
+            delay); delays depending on changed parameters are checked again.
+
+        Raises
+        ------
+        ModelError
+            For a name that is not such a variable, or a value that is not a finite number.
+        """
         for name, value in values.items():
             if name not in self._vars or self._vars[name].kind == "delay":
                 raise ModelError(f"{name!r} is not a parameter, state, algebraic variable or input of model "

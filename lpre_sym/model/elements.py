@@ -70,6 +70,18 @@ __all__ = [
 def quadratic_loss(G, xi):
     """Pressure loss of a line, injector or valve: ``Δp = ξ G|G|`` (MPa for ξ in MPa s^2/kg^2).
 
+    Parameters
+    ----------
+    G : float or casadi.SX or casadi.MX
+        Mass flow (kg/s); the loss takes its sign (``G|G|``).
+    xi : float or symbol
+        Loss coefficient (MPa s^2/kg^2).
+
+    Returns
+    -------
+    float or casadi expression
+        The pressure loss (MPa).
+
     Examples
     --------
     >>> quadratic_loss(-10.0, 0.01)
@@ -101,6 +113,7 @@ class Line:
     G0 : float
         Start value of the flow (kg/s).
     doc : str, optional
+        Description of the state ``G``.
 
     Examples
     --------
@@ -116,7 +129,13 @@ class Line:
         self.G = c.state("G", start=G0, unit="kg/s", doc=doc)
 
     def connect(self, p_in, p_out):
-        """Write ``L dG/dt = 1e6 (p_in − p_out − ξ G|G|)``."""
+        """Write ``L dG/dt = 1e6 (p_in − p_out − ξ G|G|)``.
+
+        Parameters
+        ----------
+        p_in, p_out : float or expression
+            Pressures at the line's inlet and outlet (MPa).
+        """
         self.c.ode(self.G, 1e6 * (p_in - p_out - self.xi * self.G * ca.fabs(self.G)) / self.L)
 
 
@@ -152,6 +171,8 @@ class DistributedLine:
         Loss coefficient of the whole line (MPa s^2/kg^2).
     G0 : float
         Start value of both flows (kg/s).
+    doc : str, optional
+        Description of ``G_in`` (default: "flow at the line's inlet").
 
     Notes
     -----
@@ -175,7 +196,16 @@ class DistributedLine:
         self.G_out = c.algebraic("G_out", start=G0, unit="kg/s", doc="flow at the line's outlet")
 
     def connect(self, p_in, p_out):
-        """Write the two characteristic equations between the end pressures ``p_in``, ``p_out``."""
+        """Write the two characteristic equations between the end pressures.
+
+        Declares the delays ``fwd`` and ``bwd`` (of ``T``) and the algebraic
+        equations ``C_plus`` and ``C_minus``.
+
+        Parameters
+        ----------
+        p_in, p_out : float or expression
+            Pressures of the elements at the line's inlet and outlet (MPa).
+        """
         c, Z, xi = self.c, self.Z, self.xi
         fwd = c.delay(p_in + Z * self.G_in - xi * self.G_in * ca.fabs(self.G_in), self.T, name="fwd",
                       doc="forward wave p + Z G leaving the inlet, arriving T later")
@@ -216,7 +246,13 @@ class LiquidVolume:
         self.p = c.state(state_name or self.state_name, start=p0, unit="MPa", doc=doc)
 
     def connect(self, G_in, G_out):
-        """Write ``ρ C dp/dt = G_in − G_out``."""
+        """Write ``ρ C dp/dt = G_in − G_out``.
+
+        Parameters
+        ----------
+        G_in, G_out : float or expression
+            Mass flows into and out of the volume (kg/s).
+        """
         self.c.ode(self.p, (G_in - G_out) / (self.rho * self.C))
 
 
@@ -243,6 +279,26 @@ def pump_rise(w, G, *, dp_n, G_n, w_n, h0):
     head ``h0 Δp_n`` at nominal speed; head scales with ``w^2`` at similar
     flows.
 
+    Parameters
+    ----------
+    w : float or expression
+        Rotor speed (rad/s).
+    G : float or expression
+        Mass flow through the pump (kg/s).
+    dp_n : float or symbol
+        Nominal pressure rise ``Δp_n`` (MPa).
+    G_n : float or symbol
+        Nominal mass flow (kg/s).
+    w_n : float or symbol
+        Nominal rotor speed (rad/s).
+    h0 : float or symbol
+        Shut-off head at nominal speed relative to ``Δp_n`` (dimensionless).
+
+    Returns
+    -------
+    float or expression
+        The pressure rise ``Δp`` (MPa).
+
     Examples
     --------
     >>> pump_rise(1800.0, 300.0, dp_n=25.0, G_n=300.0, w_n=1800.0, h0=1.2)
@@ -254,6 +310,22 @@ def pump_rise(w, G, *, dp_n, G_n, w_n, h0):
 def pump_power(G, dp, *, rho, eta):
     """Shaft power of a pump (MW): ``G Δp / (ρ η)`` with Δp in MPa.
 
+    Parameters
+    ----------
+    G : float or expression
+        Mass flow through the pump (kg/s).
+    dp : float or expression
+        Pressure rise of the pump (MPa).
+    rho : float or symbol
+        Liquid density (kg/m^3).
+    eta : float or symbol
+        Pump efficiency (dimensionless).
+
+    Returns
+    -------
+    float or expression
+        The shaft power (MW).
+
     Examples
     --------
     >>> pump_power(1000.0, 10.0, rho=1000.0, eta=0.5)
@@ -264,6 +336,24 @@ def pump_power(G, dp, *, rho, eta):
 
 def pump_torque(w, G, dp, *, rho, eta):
     """Shaft torque of a pump (N m): ``1e6 G Δp / (ρ η w)``.
+
+    Parameters
+    ----------
+    w : float or expression
+        Rotor speed (rad/s).
+    G : float or expression
+        Mass flow through the pump (kg/s).
+    dp : float or expression
+        Pressure rise of the pump (MPa).
+    rho : float or symbol
+        Liquid density (kg/m^3).
+    eta : float or symbol
+        Pump efficiency (dimensionless).
+
+    Returns
+    -------
+    float or expression
+        The shaft torque (N m).
 
     Examples
     --------
@@ -280,6 +370,18 @@ def pump_torque(w, G, dp, *, rho, eta):
 def subsonic_flow_function(pi, kap):
     """``ψ(π) = sqrt(2κ/(κ−1) (π^(−2/κ) − π^(−(κ+1)/κ)))`` of a subcritical nozzle, ``π = p_in/p_out``.
 
+    Parameters
+    ----------
+    pi : float or expression
+        Pressure ratio ``π = p_in/p_out`` across the nozzle (dimensionless).
+    kap : float or symbol
+        Adiabatic index ``κ`` of the gas.
+
+    Returns
+    -------
+    casadi expression
+        The flow function ``ψ(π)`` (dimensionless).
+
     Examples
     --------
     >>> round(float(subsonic_flow_function(1.0, 1.4)), 12)
@@ -293,6 +395,22 @@ def turbine_flow(p_in, p_out, RT, *, A_T, kap):
 
     Paper 1's eq. (3) before linearisation. ``A_T`` in m^2 (with MPa and
     MJ/kg the units cancel to kg/s).
+
+    Parameters
+    ----------
+    p_in, p_out : float or expression
+        Pressures upstream and downstream of the turbine nozzle (MPa).
+    RT : float or expression
+        Work capacity ``R T`` of the gas entering the turbine (MJ/kg).
+    A_T : float or symbol
+        Turbine nozzle area (m^2).
+    kap : float or symbol
+        Adiabatic index ``κ`` of the gas.
+
+    Returns
+    -------
+    casadi expression
+        The mass flow through the turbine (kg/s).
     """
     return A_T * p_in / ca.sqrt(RT) * subsonic_flow_function(p_in / p_out, kap)
 
@@ -301,6 +419,24 @@ def turbine_work(p_in, p_out, RT, *, kap, eta_T):
     """Specific work of a turbine (MJ/kg) and the ``RT`` of the gas leaving it.
 
     ``L_T = η_T κ/(κ−1) RT (1 − π^(−(κ−1)/κ))``, ``RT_out = RT (1 − η_T (1 − π^(−(κ−1)/κ)))``.
+
+    Parameters
+    ----------
+    p_in, p_out : float or expression
+        Pressures at the turbine inlet and outlet (MPa); ``π = p_in/p_out``.
+    RT : float or expression
+        Work capacity ``R T`` of the gas entering the turbine (MJ/kg).
+    kap : float or symbol
+        Adiabatic index ``κ`` of the gas.
+    eta_T : float or symbol
+        Turbine efficiency ``η_T`` (dimensionless).
+
+    Returns
+    -------
+    L_T : float or expression
+        Specific work of the turbine (MJ/kg).
+    RT_out : float or expression
+        Work capacity of the gas leaving it (MJ/kg).
 
     Examples
     --------
@@ -315,6 +451,16 @@ def turbine_work(p_in, p_out, RT, *, kap, eta_T):
 def nozzle_gamma(kap):
     """``Γ(κ) = sqrt(κ) (2/(κ+1))^((κ+1)/(2(κ−1)))`` of a choked throat.
 
+    Parameters
+    ----------
+    kap : float
+        Adiabatic index ``κ`` of the gas (a number: computed with :mod:`math`).
+
+    Returns
+    -------
+    float
+        ``Γ(κ)``, the factor of :func:`nozzle_flow`.
+
     Examples
     --------
     >>> round(nozzle_gamma(1.4), 6)
@@ -324,7 +470,24 @@ def nozzle_gamma(kap):
 
 
 def nozzle_flow(p, RT, *, A_t, gamma):
-    """Choked nozzle throat flow (kg/s): ``A_t Γ p / sqrt(RT)`` (m^2, MPa, MJ/kg)."""
+    """Choked nozzle throat flow (kg/s): ``A_t Γ p / sqrt(RT)`` (m^2, MPa, MJ/kg).
+
+    Parameters
+    ----------
+    p : float or expression
+        Pressure upstream of the throat (MPa).
+    RT : float or expression
+        Work capacity ``R T`` of the gas (MJ/kg).
+    A_t : float or symbol
+        Throat area (m^2).
+    gamma : float or symbol
+        ``Γ(κ)`` of the gas, from :func:`nozzle_gamma`.
+
+    Returns
+    -------
+    casadi expression
+        The mass flow through the throat (kg/s).
+    """
     return A_t * gamma * p / ca.sqrt(RT)
 
 
@@ -349,7 +512,15 @@ class GasVolume:
         self.p = c.state("p", start=p0, unit="MPa", doc=doc)
 
     def connect(self, G_in, G_out, RT):
-        """Write ``dp/dt = κ RT / V (G_in − G_out)``."""
+        """Write ``dp/dt = κ RT / V (G_in − G_out)``.
+
+        Parameters
+        ----------
+        G_in, G_out : float or expression
+            Mass flows into and out of the volume (kg/s).
+        RT : float or expression
+            Work capacity ``R T`` of the gas in the volume (MJ/kg).
+        """
         self.c.ode(self.p, self.kap * RT / self.V * (G_in - G_out))
 
 
@@ -361,7 +532,13 @@ class Rotor:
         self.w = c.state("w", start=w0, unit="rad/s", doc=doc)
 
     def connect(self, torque):
-        """Write ``J dw/dt = torque``."""
+        """Write ``J dw/dt = torque``.
+
+        Parameters
+        ----------
+        torque : float or expression
+            Sum of the torques on the rotor (N m), e.g. the turbine's minus the pumps'.
+        """
         self.c.ode(self.w, torque / self.J)
 
 
@@ -399,7 +576,21 @@ class GasGenerator:
         self.GT = c.algebraic("GT", start=GT0, unit="kg/s", doc="GG outflow through the turbine, eq (3)")
 
     def connect(self, G_o, G_f, G_T_expr):
-        """Write (1)–(3) for the injected flows ``G_o``, ``G_f`` and the outflow expression ``G_T_expr``."""
+        """Write (1)–(3) and declare the delays ``tau_o``, ``tau_f``.
+
+        Parameters
+        ----------
+        G_o, G_f : float or expression
+            Oxidizer and fuel mass flows injected into the generator (kg/s).
+        G_T_expr : expression
+            Outflow ``G_T(p, RT, p_out)`` through the turbine (kg/s), e.g. :func:`turbine_flow`
+            of ``self.p`` and ``self.RT``; the algebraic variable ``GT`` is set equal to it.
+
+        Returns
+        -------
+        G_od, G_fd : expression
+            The delayed flows ``G_o(t − τ)`` and ``G_f(t − τ′)`` (kg/s).
+        """
         c = self.c
         G_od = c.delay(G_o, self.tau_o, name="tau_o", doc="oxidizer converted in the GG: G_o(t - tau)")
         G_fd = c.delay(G_f, self.tau_f, name="tau_f", doc="fuel converted in the GG: G_f(t - tau')")
@@ -446,7 +637,18 @@ class CombustionChamber(GasVolume):
         self.k_c = self.RT_c = self.G_noz = None
 
     def connect(self, *inflows: Inflow):
-        """Write the chamber for the injected streams; sets ``k_c``, ``RT_c``, ``G_noz`` (expressions)."""
+        """Write the chamber for the injected streams; sets ``k_c``, ``RT_c``, ``G_noz`` (expressions).
+
+        Parameters
+        ----------
+        *inflows : Inflow
+            The injected streams; each one's flow is delayed by its ``tau`` under its ``name``.
+
+        Returns
+        -------
+        list of expression
+            The burnt flows ``G_i(t − τ_i)`` (kg/s), in the order of ``inflows``.
+        """
         burnt = [self.c.delay(s.G, s.tau, name=s.name, doc=s.doc) for s in inflows]
         ox_b = 0
         for s, b in zip(inflows, burnt):
@@ -469,6 +671,18 @@ def ssqrt(x, eps):
     """Smooth signed square root ``x / (x^2 + eps^2)^(1/4)``: ``sign(x) sqrt|x|`` for ``|x| >> eps``,
     slope ``1/sqrt(eps)`` at 0, so that Jacobians exist at zero pressure drop.
 
+    Parameters
+    ----------
+    x : float or expression
+        The argument (a pressure drop for :func:`orifice_flow`).
+    eps : float
+        Smoothing scale, in the unit of ``x``.
+
+    Returns
+    -------
+    float or expression
+        The smoothed ``sign(x) sqrt|x|``.
+
     Examples
     --------
     >>> round(ssqrt(4.0, 1e-9), 9), ssqrt(0.0, 1e-3)
@@ -480,6 +694,20 @@ def ssqrt(x, eps):
 def orifice_coefficient(mu, f, rho):
     """``k = μ f sqrt(2/ρ)`` of an orifice (m^3/s per Pa^(1/2)).
 
+    Parameters
+    ----------
+    mu : float or symbol
+        Discharge coefficient ``μ`` (dimensionless).
+    f : float or symbol
+        Orifice area (m^2).
+    rho : float or symbol
+        Liquid density (kg/m^3).
+
+    Returns
+    -------
+    casadi expression
+        The coefficient ``k`` (m^3/s per Pa^(1/2)).
+
     Examples
     --------
     >>> round(orifice_coefficient(0.7, 1e-6, 800.0) * 1e9, 6)
@@ -489,8 +717,21 @@ def orifice_coefficient(mu, f, rho):
 
 
 def orifice_flow(dp, *, k, eps):
-    """Orifice volume flow (m^3/s): ``Q = k sqrt(Δp)`` with the smooth signed root :func:`ssqrt`;
-    ``Δp`` and ``eps`` in Pa, ``k`` from :func:`orifice_coefficient`.
+    """Orifice volume flow (m^3/s): ``Q = k sqrt(Δp)`` with the smooth signed root :func:`ssqrt`.
+
+    Parameters
+    ----------
+    dp : float or expression
+        Pressure drop across the orifice (Pa); the flow takes its sign.
+    k : float or expression
+        Orifice coefficient (m^3/s per Pa^(1/2)), from :func:`orifice_coefficient`.
+    eps : float
+        Smoothing scale of :func:`ssqrt` (Pa).
+
+    Returns
+    -------
+    float or expression
+        The volume flow ``Q`` (m^3/s).
 
     Examples
     --------
@@ -515,7 +756,32 @@ class Cavity:
         self.p = c.state(name, start=p0, unit="MPa", doc=doc)
 
     def connect(self, Q_net, *, E, V0, F, x, v, sign=+1, x_scale=1.0, inflation=1.0):
-        """Write the cavity's balance for the net inflow ``Q_net`` (m^3/s) and the piston (x, v)."""
+        """Write the cavity's balance for the net inflow and the piston's motion.
+
+        ``dp/dt = 1e-6 E / (inflation (V0 + sign F x x_scale)) (Q_net − sign F v)`` (p in MPa).
+
+        Parameters
+        ----------
+        Q_net : float or expression
+            Net volume inflow ``Q_in − Q_out`` (m^3/s).
+        E : float or symbol
+            Bulk modulus of the liquid (Pa).
+        V0 : float or symbol
+            Cavity volume at ``x = 0`` (m^3).
+        F : float or symbol
+            Piston area (m^2).
+        x : float or expression
+            Piston position, in the caller's unit (converted by ``x_scale``).
+        v : float or expression
+            Piston velocity (m/s).
+        sign : {+1, -1}, optional
+            ``+1`` (default): positive motion enlarges the cavity; ``-1``: it shrinks it.
+        x_scale : float, optional
+            Metres per unit of ``x`` (default 1.0; 1e-3 for mm).
+        inflation : float, optional
+            Factor multiplying the cavity's volume (paper 2's artificial inflation of small factors;
+            default 1.0, none).
+        """
         self.c.ode(self.p, E / (inflation * (V0 + sign * F * x * x_scale)) * (Q_net - sign * F * v) * 1e-6)
 
 
@@ -537,7 +803,23 @@ class SpoolPiston:
             c.limit(self.x, *stops)
 
     def connect(self, dp, *, F, C_spring, mass, b=0.0, inflation=1.0):
-        """Write the two ODEs for the pressure difference ``dp`` (MPa) across the piston area ``F``."""
+        """Write the two ODEs ``dx/dt = v / x_scale`` and ``m dv/dt = F Δp − C x − b v``.
+
+        Parameters
+        ----------
+        dp : float or expression
+            Pressure difference across the piston (MPa).
+        F : float or symbol
+            Piston area (m^2).
+        C_spring : float or symbol
+            Spring stiffness (N/m).
+        mass : float or symbol
+            Mass of the spool (kg).
+        b : float or symbol, optional
+            Viscous damping coefficient (N s/m); default 0.
+        inflation : float, optional
+            Factor multiplying the mass (paper 2's artificial inflation of small factors; default 1.0, none).
+        """
         xm = self.x * self.x_scale
         self.c.ode(self.x, self.v / self.x_scale)
         self.c.ode(self.v, (F * dp * 1e6 - C_spring * xm - b * self.v) / (inflation * mass))
@@ -555,7 +837,20 @@ class Spool:
         self.n = c.state("n", start=start, unit="1", doc=doc)
 
     def drive(self, torque_excess, T):
-        """Write ``T n′ = torque_excess`` (relative torques); returns the speed."""
+        """Write ``T n′ = torque_excess`` (relative torques); returns the speed.
+
+        Parameters
+        ----------
+        torque_excess : float or expression
+            Excess of the turbine torque over the load, in relative units.
+        T : float or symbol
+            Time constant of the rotor (s).
+
+        Returns
+        -------
+        symbol
+            The speed state ``n``.
+        """
         self.c.ode(self.n, torque_excess / T)
         return self.n
 

@@ -110,13 +110,27 @@ class System:
     def ny(self): return len(self.y_names)
 
     def function(self, name: str = "F") -> ca.Function:
-        """``F(x, z, u, p, d) -> (f, g, y, e)`` as a CasADi Function."""
+        """``F(x, z, u, p, d) -> (f, g, y, e)`` as a CasADi Function.
+
+        Parameters
+        ----------
+        name : str, optional
+            Name of the CasADi Function (default ``"F"``).
+        """
         return ca.Function(name, [self.x, self.z, self.u, self.p, self.d], [self.f, self.g, self.y, self.e],
                            ["x", "z", "u", "p", "d"], ["f", "g", "y", "e"])
 
     def cached(self, key, build):
         """``build()`` once per System and ``key``: the one memo rule (:func:`lpre_sym.core.memo.memo`)
-        with a table of its own for each key."""
+        with a table of its own for each key.
+
+        Parameters
+        ----------
+        key : hashable
+            The kind of value; it names the memo table.
+        build : callable
+            ``build()`` computes the value on the first call.
+        """
         return memo(self, key, None, build)
 
     def delay_parameters(self):
@@ -145,7 +159,18 @@ class System:
         return self.cached("undelayed_e", build)
 
     def delay_values(self, x, z, u, p) -> np.ndarray:
-        """Numeric value of every delay under a constant past at (x, z, u, p)."""
+        """Numeric value of every delay under a constant past at (x, z, u, p).
+
+        Parameters
+        ----------
+        x, z, u, p : array_like
+            Values of the states, algebraic variables, inputs and parameters, in declaration order.
+
+        Returns
+        -------
+        numpy.ndarray
+            One value per delay (empty when the model has none).
+        """
         fn = self.cached("delay_values", lambda: ca.Function(
             "delay_values", [self.x, self.z, self.u, self.p], [self.undelayed_e()]))
         return np.array(fn(x, z, u, p)).ravel() if self.nd else np.zeros(0)
@@ -161,7 +186,15 @@ class System:
 
     def by_name(self, X, Z, Y, U, upto=None) -> Dict[str, np.ndarray]:
         """name -> trajectory from the (n, N) arrays of states, algebraic variables, outputs and
-        inputs (rows in declaration order), the first ``upto`` columns."""
+        inputs (rows in declaration order), the first ``upto`` columns.
+
+        Parameters
+        ----------
+        X, Z, Y, U : numpy.ndarray
+            Trajectories of the states, algebraic variables, outputs and inputs, one row per name.
+        upto : int, optional
+            Number of columns kept (default: all).
+        """
         out = {}
         for names, arr in ((self.x_names, X), (self.z_names, Z), (self.y_names, Y), (self.u_names, U)):
             for i, n in enumerate(names):
@@ -169,7 +202,18 @@ class System:
         return out
 
     def index(self, name: str) -> Tuple[str, int]:
-        """(kind, position) of a name among x, z, u, p, d, y."""
+        """(kind, position) of a name among x, z, u, p, d, y.
+
+        Parameters
+        ----------
+        name : str
+            A variable, delay or output name of the model.
+
+        Raises
+        ------
+        UnknownNameError
+            If ``name`` is none of them.
+        """
         for kind, names in (("x", self.x_names), ("z", self.z_names), ("u", self.u_names),
                             ("p", self.p_names), ("d", self.d_names), ("y", self.y_names)):
             if name in names:
@@ -178,7 +222,18 @@ class System:
         raise UnknownNameError(f"{name!r} is not a variable of model {self.name!r}" + suggest(name, pool))
 
     def fingerprint(self, *extra) -> str:
-        """A hash of the equations, names and values (for caches of generated code)."""
+        """A hash of the equations, names and values (for caches of generated code).
+
+        Parameters
+        ----------
+        *extra
+            Further values (with a stable ``repr``) to include in the hash.
+
+        Returns
+        -------
+        str
+            The SHA-256 hex digest.
+        """
         h = hashlib.sha256()
         fn = ca.Function("fp", [self.x, self.z, self.u, self.p, self.d], [self.f, self.g, self.y, self.e, ])
         h.update(fn.serialize().encode())

@@ -11,7 +11,7 @@ pandas.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import List, Optional
+from typing import List, Optional, Tuple
 
 import numpy as np
 
@@ -63,35 +63,43 @@ class Mode:
     def stable(self) -> bool:
         return self.eigenvalue.real < 0
 
-    @property
-    def match_freq(self) -> Optional[float]:
-        """Frequency (Hz) of the matched exact root, or None."""
-        return None if self.match is None else abs(self.match.imag) / (2 * np.pi)
-
-    @property
-    def match_decrement(self) -> Optional[float]:
-        """Decrement of the matched exact root (±inf if it is real), or None."""
+    def _matched(self) -> Optional[Tuple[float, float]]:
+        """(frequency in Hz, decrement) of the matched exact root (the decrement ±inf if it is real), or None."""
         if self.match is None:
             return None
         f = abs(self.match.imag) / (2 * np.pi)
         if f == 0:
-            return np.inf if self.match.real < 0 else (-np.inf if self.match.real > 0 else 0.0)
-        return -self.match.real / f
+            return f, (np.inf if self.match.real < 0 else (-np.inf if self.match.real > 0 else 0.0))
+        return f, -self.match.real / f
+
+    @property
+    def match_freq(self) -> Optional[float]:
+        """Frequency (Hz) of the matched exact root, or None."""
+        m = self._matched()
+        return None if m is None else m[0]
+
+    @property
+    def match_decrement(self) -> Optional[float]:
+        """Decrement of the matched exact root (±inf if it is real), or None."""
+        m = self._matched()
+        return None if m is None else m[1]
 
     @property
     def freq_error(self) -> Optional[float]:
         """Relative frequency error (f − f_exact) / f_exact against the match (None without one)."""
-        if self.match is None:
+        m = self._matched()
+        if m is None:
             return None
-        fe = self.match_freq
+        fe = m[0]
         return (self.freq - fe) / fe if fe > 0 else (0.0 if self.freq == 0 else np.inf)
 
     @property
     def decrement_error(self) -> Optional[float]:
         """Decrement error δ − δ_exact against the match (None without one; nan for real roots)."""
-        if self.match is None:
+        m = self._matched()
+        if m is None:
             return None
-        de = self.match_decrement
+        de = m[1]
         if not (np.isfinite(de) and np.isfinite(self.decrement)):
             return float("nan")
         return self.decrement - de

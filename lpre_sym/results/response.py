@@ -43,15 +43,55 @@ class FrequencyResponse:
         return _ratio_unit(self.output_unit, self.input_unit)
 
     def magnitude_db(self, label="exact"):
-        """20 log10 |W| of one response."""
+        """20 log10 |W| of one response.
+
+        Parameters
+        ----------
+        label : str, optional
+            Key of :attr:`responses` (default ``"exact"``, the exact delays).
+
+        Returns
+        -------
+        numpy.ndarray
+            The gain in dB over :attr:`freqs`.
+        """
         return 20.0 * np.log10(np.abs(self.responses[label]))
 
     def phase_deg(self, label="exact"):
-        """The unwrapped phase of one response, degrees."""
+        """The unwrapped phase of one response, degrees.
+
+        Parameters
+        ----------
+        label : str, optional
+            Key of :attr:`responses` (default ``"exact"``, the exact delays).
+
+        Returns
+        -------
+        numpy.ndarray
+            The phase in degrees over :attr:`freqs`.
+        """
         return np.degrees(np.unwrap(np.angle(self.responses[label])))
 
     def plot(self, kind="bode", **kwargs):
-        """:func:`plot_bode` (``kind="bode"``) or :func:`plot_nyquist` (``kind="nyquist"``)."""
+        """:func:`plot_bode` (``kind="bode"``) or :func:`plot_nyquist` (``kind="nyquist"``).
+
+        Parameters
+        ----------
+        kind : {"bode", "nyquist"}, optional
+            Which diagram (default ``"bode"``).
+        **kwargs
+            Passed on to the plotting function (``ax``, ``figsize``, ``title``; ``margins`` for Bode,
+            ``mirror`` for Nyquist).
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+
+        Raises
+        ------
+        SpecError
+            For another ``kind``.
+        """
         if kind == "bode":
             return plot_bode(self, **kwargs)
         if kind == "nyquist":

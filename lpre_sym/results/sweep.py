@@ -154,18 +154,38 @@ class SweepResult:
         return self.npoints
 
     def reason(self, i: int) -> str:
-        """Why point ``i`` failed ('ok' if it did not)."""
+        """Why point ``i`` failed ('ok' if it did not).
+
+        Parameters
+        ----------
+        i : int
+            Index of the point (row of :attr:`points`).
+        """
         return _REASONS[int(self.status[i])]
 
     def point(self, i: int) -> Dict[str, float]:
-        """Point ``i`` as {name: value}."""
+        """Point ``i`` as {name: value}.
+
+        Parameters
+        ----------
+        i : int
+            Index of the point (row of :attr:`points`).
+        """
         return {n: float(v) for n, v in zip(self.names, self.points[i])}
 
     def modes(self, i: int, f_max: Optional[float] = None):
-        """The modes of point ``i`` with 0 ≤ f ≤ f_max (default: the sweep's f_max): a
-        :class:`lpre_sym.ModeTable` sorted by frequency. With ``exact=True`` the modes of
-        the approximated model are checked against the point's exact roots: each has ``.match``
-        and ``.artefact``, and the table lists the exact roots it misses."""
+        """The modes of point ``i`` with 0 ≤ f ≤ f_max: a :class:`lpre_sym.ModeTable` sorted by frequency.
+
+        With ``exact=True`` the modes of the approximated model are checked against the point's exact
+        roots: each has ``.match`` and ``.artefact``, and the table lists the exact roots it misses.
+
+        Parameters
+        ----------
+        i : int
+            Index of the point (row of :attr:`points`).
+        f_max : float, optional
+            Upper end of the frequency band (Hz); default: the sweep's ``f_max``.
+        """
         ev = self.eigenvalues[i]
         fm = self.f_max if f_max is None else f_max
         if self.exact_eigenvalues is None:
@@ -185,14 +205,41 @@ class SweepResult:
         return out
 
     def exact_roots(self, i: int) -> np.ndarray:
-        """The exact roots of point ``i`` (``exact=True`` only), without padding."""
+        """The exact roots of point ``i`` (``exact=True`` only), without padding.
+
+        Parameters
+        ----------
+        i : int
+            Index of the point (row of :attr:`points`).
+
+        Raises
+        ------
+        SpecError
+            If the sweep was run without ``exact=True``.
+        """
         if self.exact_eigenvalues is None:
             raise SpecError("this sweep was run without exact=True; rerun with exact=True for exact roots")
         ev = self.exact_eigenvalues[i]
         return ev[np.isfinite(ev)]
 
     def grid(self, values) -> np.ndarray:
-        """Per-point ``values`` reshaped to the grid (axes in key order)."""
+        """Per-point ``values`` reshaped to the grid (axes in key order).
+
+        Parameters
+        ----------
+        values : array_like
+            One entry (or row) per point, in the order of :attr:`points`; trailing dimensions are kept.
+
+        Returns
+        -------
+        numpy.ndarray
+            Of shape ``self.shape + values.shape[1:]``.
+
+        Raises
+        ------
+        SpecError
+            If the sweep was run on ``points=``, not a grid.
+        """
         if self.axes is None:
             raise SpecError("this sweep was run on points=, not a grid; it has no grid shape")
         values = np.asarray(values)
@@ -300,9 +347,22 @@ class SweepResult:
              levels: Optional[Sequence[float]] = None, path=None, overwrite: bool = False):
         """The map as a figure: stable / unstable regions, decrement contours, the boundary.
 
-        See :func:`lpre_sym.plots.plot_sweep` (which draws it); ``path`` also
-        writes the figure there (atomically, replacing a file only with
-        ``overwrite=True``).
+        See :func:`lpre_sym.plots.plot_sweep`, which draws it.
+
+        Parameters
+        ----------
+        ax : matplotlib Axes, optional
+            Draw into existing axes (default: a new figure).
+        param_x, param_y : str, optional
+            The swept names on the axes of a map (default: the first two that vary).
+        boundary : bool, optional
+            Refine and draw the stability boundary (default True; needs the result's model).
+        levels : sequence of float, optional
+            Contour levels of the decrement (default: round numbers inside the data).
+        path : str or os.PathLike, optional
+            Also write the figure there, atomically (format by suffix).
+        overwrite : bool, optional
+            Replace an existing file at ``path`` (default False: an existing file is an error).
 
         Returns
         -------
@@ -339,6 +399,15 @@ class SweepResult:
         and inf as null and "inf"/"-inf". An existing file is kept unless
         ``overwrite=True`` (then it is replaced atomically).
 
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file to write.
+        format : {"npz", "csv", "json"}, optional
+            The file format (case-insensitive); default: from the suffix of ``path``.
+        overwrite : bool, optional
+            Replace an existing file (default False).
+
         Returns
         -------
         str
@@ -348,6 +417,8 @@ class SweepResult:
         ------
         OutputExistsError
             ``path`` exists and ``overwrite`` is false (also a ``FileExistsError``).
+        SpecError
+            The format is not npz, csv or json.
 
         Examples
         --------
@@ -459,6 +530,11 @@ class SweepResult:
         ones) but no model attached, so :meth:`boundary` needs a new
         :func:`sweep`. A ``.csv`` holds only the summary columns and cannot be
         loaded back.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            A ``.npz`` or ``.json`` file written by :meth:`save`.
 
         Raises
         ------

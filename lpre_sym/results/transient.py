@@ -103,6 +103,15 @@ class SimulationResult(Transient):
     def plot(self, names=None, ax=None, **kwargs):
         """Plot variables against time (see :func:`lpre_sym.plots.plot_transient`).
 
+        Parameters
+        ----------
+        names : str or sequence of str, optional
+            The variables to plot (default: the states and outputs).
+        ax : Axes or sequence of Axes, optional
+            Existing axes, one per unit group (variables of one unit share a panel).
+        **kwargs
+            Passed on to :func:`~lpre_sym.plots.plot_transient` (``figsize``, ``title``).
+
         Returns
         -------
         matplotlib.figure.Figure

@@ -53,7 +53,7 @@ def _parameter_vector(s: System, delay_system: System, params, notes):
                          f"{'is' if len(unknown) == 1 else 'are'} not parameter(s) of model {s.name!r} "
                          f"(parameters: {', '.join(s.p_names) or 'none'})" + _suggest(unknown[0], s.p_names))
     ds = delay_system
-    sets_delay = {}
+    sets_delay: Dict[str, List[str]] = {}
     for k, idx in enumerate(ds.delay_parameters()):
         for j in sorted(idx):
             sets_delay.setdefault(ds.p_names[j], []).append(ds.d_names[k])

@@ -48,7 +48,7 @@ def _casadi_code(funs: Sequence[ca.Function], prefix: str) -> Tuple[str, List[st
     for f in funs:
         cg.add(_cse(f))
     text = cg.dump()
-    layout_error = CompilerError(f"unexpected layout of CasADi {ca.__version__}'s generated code; "
+    layout_error = CompilerError(f"unexpected layout of CasADi {ca.CasadiMeta.version()}'s generated code; "
                                  "this version is not supported by lpre_sym's code generator")
     cut = text.find("/* Configuration this file was compiled with */")
     if cut < 0:
@@ -58,7 +58,7 @@ def _casadi_code(funs: Sequence[ca.Function], prefix: str) -> Tuple[str, List[st
     bodies = [(m.group(1), m.group(0)) for m in re.finditer("^" + head + r".*?^\}\n", text, flags=re.M | re.S)]
     if len(bodies) != len(funs):
         raise layout_error
-    code = [preamble]
+    parts = [preamble]
     for nm, body in bodies:
         if re.search(r"\bcasadi_s\d+\b", body):
             raise layout_error
@@ -68,8 +68,8 @@ def _casadi_code(funs: Sequence[ca.Function], prefix: str) -> Tuple[str, List[st
         # no NULL test per element
         body = re.sub(r"arg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0", r"arg[\1][\2]", body)
         body = re.sub(r"if \(res\[(\d+)\]!=0\) (res\[\1\]\[\d+\]=)", r"\2", body)
-        code.append(body + "\n")
-    code = "".join(code)
+        parts.append(body + "\n")
+    code = "".join(parts)
     code = re.sub(r"^#define casadi_s\d+ CASADI_PREFIX\(s\d+\)\n", "", code, flags=re.M)
     # CasADi's helpers (casadi_sq, casadi_fmax, ...) become file-local
     code = re.sub(r"^(casadi_real|casadi_int|void|int) (casadi_[a-z0-9_]+)\(", r"static \1 \2(", code, flags=re.M)

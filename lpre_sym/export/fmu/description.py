@@ -9,7 +9,7 @@ structural and conservative. ``lpre_fmu_config.h`` gives the C wrapper
 
 from __future__ import annotations
 
-from typing import Dict, List
+from typing import Dict, List, Set
 from xml.sax.saxutils import escape, quoteattr
 
 import casadi as ca
@@ -55,7 +55,7 @@ def _z_dependencies(g, z, known) -> List[set]:
 def _dependencies(expr, z, known, zdeps) -> List[List[int]]:
     """Per row of ``expr``, the sorted indices of ``known`` it depends on (directly or through z)."""
     n = int(expr.numel())
-    out = [set() for _ in range(n)]
+    out: List[Set[int]] = [set() for _ in range(n)]
     if n == 0:
         return []
     if int(known.numel()):
