@@ -38,4 +38,4 @@ docs: $(VENV)/.installed-docs
 	$(BIN)/python -m sphinx -W --keep-going -b html docs docs/_build/html
 
 clean:
-	rm -rf $(VENV) out build *.egg-info docs/_build
+	rm -rf $(VENV) out build *.egg-info docs/_build .mypy_cache

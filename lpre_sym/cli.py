@@ -42,7 +42,7 @@ import os
 import re
 import sys
 import warnings
-from typing import Dict, List, Optional
+from typing import Callable, Dict, List, Optional, Tuple, Union
 
 import numpy as np
 
@@ -842,7 +842,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # library hints in Python syntax, as the command line spells them
-_HINTS = [
+_HINTS: List[Tuple[re.Pattern, Union[str, Callable[[re.Match], str]]]] = [
     (re.compile(r"\boverwrite=True\b"), "--force"),
     (re.compile(r"\bexact=True\b"), "--exact"),
     (re.compile(r"\bon_error='(\w+)'"), r"--on-error \1"),

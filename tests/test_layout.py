@@ -332,5 +332,6 @@ def test_no_mutable_default_arguments():
 
 def test_mypy_is_clean():
     mypy = pytest.importorskip("mypy.api")
-    out, err, code = mypy.run([str(PKG), "--no-error-summary", "--cache-dir", str(ROOT / ".mypy_cache")])
+    out, err, code = mypy.run([str(PKG), "--config-file", str(ROOT / "pyproject.toml"), "--no-error-summary",
+                               "--cache-dir", str(ROOT / ".mypy_cache")])
     assert code == 0, out + err

@@ -96,6 +96,7 @@ def _region(cm: "_Det", mu: float, *, shifts: bool = True) -> dict:
         cost = (r[0] - re_lo) + 2 * r[1]
         if best is None or cost < best[0]:
             best = (cost, c, R, r)
+    assert best is not None   # the first candidate either returned or set it
     _, c, R, (re_hi, w) = best
     return dict(ok=True, empty=False, rho_neutral=rho_n, c=c, R=R, re_lo=re_lo, re_hi=re_hi, w=w,
                 bound=math.hypot(max(abs(re_lo), abs(re_hi)), w), eps=eps)

@@ -78,7 +78,7 @@ def re_bound(dl: DelayedLinearization) -> float:
 
 
 def _norm_bound(A0, Fd, Ex, Ed, taus) -> float:
-    nA = np.linalg.norm(A0, 2) if A0.size else 0.0
+    nA = float(np.linalg.norm(A0, 2)) if A0.size else 0.0
     if not Ed.shape[0]:
         return nA
     nF = np.linalg.norm(Fd, 2) if Fd.size else 0.0

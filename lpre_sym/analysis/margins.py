@@ -264,13 +264,13 @@ def margins(model, u: str, y: str, op=None, *, f_min: Optional[float] = None, f_
     # phase crossovers: Im L changes sign with Re L < 0 (not a pole: |Im L| small at the root)
     im = Lw.imag
     pi_ = np.flatnonzero((np.sign(im[:-1]) * np.sign(im[1:]) < 0) & ((Lw.real[:-1] < 0) | (Lw.real[1:] < 0)))
-    w180 = []
+    found = []
     for i in pi_:
         r = refine(lambda v: float(L(v)[0].imag), w[i], w[i + 1])
         Lr = L(r)[0]
         if Lr.real < 0 and abs(Lr.imag) <= 1e-6 * abs(Lr):
-            w180.append(r)
-    w180 = np.array(w180)
+            found.append(r)
+    w180 = np.array(found)
     with np.errstate(divide="ignore"):
         gms = 1.0 / np.abs(L(w180)) if w180.size else np.zeros(0)
     pms = (np.remainder(np.degrees(np.angle(L(wc))), 360.0) - 180.0) if wc.size else np.zeros(0)

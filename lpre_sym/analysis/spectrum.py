@@ -413,15 +413,19 @@ def characteristic_function(model, op=None) -> Callable:
     True
     """
     dl = model if isinstance(model, DelayedLinearization) else delayed_linearization(model, op)
-    cm = _Det(dl)
-    gz = dl.blocks["gz"]
-    const = float(np.linalg.det(-gz)) if dl.system.nz else 1.0     # det M = det(−g_z)·Δ
+    return _CharacteristicFunction(dl)
 
-    def det(lam):
+
+class _CharacteristicFunction:
+    """λ ↦ det M(λ) (see :func:`characteristic_function`), with the linearisation it is of."""
+
+    def __init__(self, dl: DelayedLinearization):
+        self.linearization = dl
+        self._det = _Det(dl)
+        self._const = float(np.linalg.det(-dl.blocks["gz"])) if dl.system.nz else 1.0   # det M = det(−g_z)·Δ
+
+    def __call__(self, lam):
         lam_arr = np.asarray(lam, dtype=complex)
-        sign, logabs = cm.slogdet(lam_arr)
-        val = const * sign * np.exp(logabs)
+        sign, logabs = self._det.slogdet(lam_arr)
+        val = self._const * sign * np.exp(logabs)
         return val.reshape(lam_arr.shape) if lam_arr.ndim else complex(val[0])
-
-    det.linearization = dl
-    return det

@@ -11,7 +11,7 @@
 from __future__ import annotations
 
 from functools import cached_property
-from typing import Dict, Tuple
+from typing import Any, Dict, Tuple
 
 import casadi as ca
 import numpy as np
@@ -150,7 +150,7 @@ class Kernels:
         r, J, y = self.steady(w, u, p)
         return np.asarray(r.full()).ravel(), J.sparse().tocsc(), np.asarray(y.full()).ravel()
 
-    def block_values(self, x, z, u, p, d, *, sparse: bool = False) -> Dict[str, object]:
+    def block_values(self, x, z, u, p, d, *, sparse: bool = False) -> Dict[str, Any]:
         """The Jacobian blocks by key ``"fx"``, ``"gz"``, … (dense arrays, or scipy CSC)."""
         keys = [f"{a}{b}" for a in "fghe" for b in "xzud"]
         vals = self.blocks(x, z, u, p, d)

@@ -109,7 +109,7 @@ def address(a: np.ndarray) -> int:
     ``a.ctypes.data``, which builds a ctypes object per call); empty and read-only arrays through ``.ctypes``."""
     if a.size and a.flags.writeable:
         try:
-            return ctypes.addressof(ctypes.c_char.from_buffer(a))
+            return ctypes.addressof(ctypes.c_char.from_buffer(a.data))
         except (ValueError, TypeError, BufferError):   # pragma: no cover - not C-contiguous
             pass
     return a.ctypes.data

@@ -156,7 +156,7 @@ class NewtonResult:
     worst: np.ndarray      # (N,) largest scaled residual (inf where not finite)
     scaled: np.ndarray     # (N, n) scaled residuals
     iterations: np.ndarray  # (N,) accepted Newton steps
-    evaluations: Optional[np.ndarray] = None  # (N,) residual/Jacobian evaluations spent on each point
+    evaluations: np.ndarray  # (N,) residual/Jacobian evaluations spent on each point
 
 
 def _size(W, floor):

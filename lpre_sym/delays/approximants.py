@@ -37,13 +37,15 @@ from __future__ import annotations
 import functools
 import math
 import re
-from typing import Dict, Iterable, List, Optional, Sequence, Tuple
+from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 import sympy
 
 from ..core.validate import check_real
 from ..errors import DelayError, SpecError, UnstableApproximantWarning, warn
+from .polynomials import ascending_floats, is_hurwitz, polynomial_roots
+from .sections import cascade, series
 
 __all__ = [
     "Approximant",
@@ -217,229 +219,9 @@ def _normalised_pair(num, den):
             sympy.Poly(sympy.expand(pd.as_expr() / c0), Z))
 
 
-def _to_float(poly: sympy.Poly) -> np.ndarray:
-    """Ascending float coefficients of an exact polynomial."""
-    coeffs = poly.all_coeffs()[::-1]
-    return np.array([float(sympy.N(c, 30)) for c in coeffs], dtype=float)
-
-
-_PI = sympy.Symbol("_pi_indeterminate")
-
-
-def _is_hurwitz(den: sympy.Poly) -> bool:
-    """Exact Routh–Hurwitz test: every root strictly in the open left half-plane.
-
-    ``pi`` is transcendental, so arithmetic in Q(pi) is arithmetic of rational
-    functions of an indeterminate: zero tests are exact, and the sign of a
-    nonzero element is certified by sympy's numerical evaluation.
-    """
-    coeffs = [sympy.sympify(c).subs(sympy.pi, _PI) for c in den.all_coeffs()]  # descending
-    dom = sympy.QQ.frac_field(_PI)
-    c = [dom.from_sympy(ci) for ci in coeffs]
-    degree = len(c) - 1
-    if degree == 0:
-        return True
-
-    def sign(x) -> int:
-        if x == dom.zero:
-            return 0
-        e = dom.to_sympy(x).subs(_PI, sympy.pi)
-        pos = e.is_positive
-        if pos is None:  # pragma: no cover - sympy could not certify; x != 0 exactly
-            val = sympy.N(e, 200)
-            return 1 if val > 0 else -1
-        return 1 if pos else -1
-
-    s0 = sign(c[0])
-    # A necessary condition first: all coefficients of one strict sign.
-    if any(sign(ci) != s0 for ci in c):
-        return False
-    row0 = c[0::2]
-    row1 = c[1::2]
-    for _ in range(degree - 1):
-        if not row1 or row1[0] == dom.zero:
-            return False
-        piv = row1[0]
-        nxt = []
-        for j in range(len(row0) - 1):
-            b = row1[j + 1] if j + 1 < len(row1) else dom.zero
-            nxt.append(row0[j + 1] - row0[0] * b / piv)
-        row0, row1 = row1, nxt
-        if sign(row0[0]) != s0:
-            return False
-    return bool(row1) and sign(row1[0]) == s0
-
-
-def _aberth(coeffs, init, eps, maxiter=40):
-    """Aberth–Ehrlich simultaneous iteration (mpmath numbers, descending coeffs);
-    None if it has not converged in ``maxiter`` sweeps."""
-    import mpmath
-
-    n = len(coeffs) - 1
-    zs = list(init)
-    for _ in range(maxiter):
-        worst = 0
-        for i in range(n):
-            x = zs[i]
-            p, dp = coeffs[0], 0
-            for a in coeffs[1:]:
-                dp = dp * x + p
-                p = p * x + a
-            if p == 0:
-                continue
-            ratio = p / dp
-            s = mpmath.fsum(1 / (x - zs[j]) for j in range(n) if j != i)
-            step = ratio / (1 - ratio * s)
-            zs[i] = x - step
-            worst = max(worst, abs(step) / max(abs(zs[i]), eps))
-        if worst < eps:
-            return zs
-    return None
-
-
-def _roots(poly: sympy.Poly) -> np.ndarray:
-    """Roots of an exact polynomial, found in high precision, returned with
-    exact conjugate symmetry (real roots real, complex roots in pairs).
-
-    Float roots of the (scaled) float polynomial seed an Aberth iteration run
-    at ``30 + degree`` digits on the exact coefficients: Padé denominators of
-    degree 40 have float roots wrong in the first digit, so the polishing is
-    not optional.
-    """
-    import mpmath
-
-    deg = poly.degree()
-    if deg <= 0:
-        return np.zeros(0, dtype=complex)
-    dps = 30 + deg
-    with mpmath.workdps(dps):
-        coeffs = [mpmath.mpmathify(sympy.N(c, dps)) for c in poly.all_coeffs()]  # descending
-        if deg == 1:
-            roots = np.array([complex(-coeffs[1] / coeffs[0])])
-        else:
-            c = np.array([float(x) for x in coeffs])  # descending
-            scale = abs(c[-1] / c[0]) ** (1.0 / deg)
-            seed = np.roots(c * scale ** np.arange(deg, -1, -1.0)) * scale  # z = scale*w
-            # distinct seeds (with a slight asymmetric spread) for the simultaneous iteration
-            init = [mpmath.mpc(x) * (1 + mpmath.mpf(10) ** -6 * mpmath.mpc(0.3 + i, 0.7 * i))
-                    for i, x in enumerate(seed)]
-            eps = mpmath.mpf(10) ** -25  # far below double precision, far above the noise
-            r = _aberth(coeffs, init, eps)
-            if r is None:
-                # float seeds too poor (ill-conditioned monomial basis, e.g. pade:n, n > 25):
-                # seed from the eigenvalues of the companion matrix in high precision
-                M = mpmath.matrix(deg, deg)
-                for j in range(deg):
-                    M[0, j] = -coeffs[j + 1] / coeffs[0]
-                for i in range(1, deg):
-                    M[i, i - 1] = 1
-                r = _aberth(coeffs, list(mpmath.eig(M, left=False, right=False)), eps)
-            if r is None:  # pragma: no cover - last resort: mpmath's own solver
-                r = mpmath.polyroots(coeffs, maxsteps=2000, extraprec=3 * dps)
-            roots = np.array([complex(x) for x in r], dtype=complex)
-    out = []
-    tol = 1e-12
-    for x in roots:
-        if abs(x.imag) <= tol * abs(x):
-            out.append(complex(x.real, 0.0))
-        elif x.imag > 0:
-            out.extend([x, x.conjugate()])
-    out = np.array(out, dtype=complex)
-    if len(out) != deg:  # pragma: no cover - conjugate classification failed
-        out = roots
-    return out[np.lexsort((out.imag, np.abs(out)))]
-
-
 # ---------------------------------------------------------------------------
 # realisation: cascade of first- and second-order real sections
 # ---------------------------------------------------------------------------
-
-def _section_ss(poles: List[complex], zeros: List[complex]):
-    """(A, B, C, D) of the unit-DC-gain section prod(1 - z/z_i)/prod(1 - z/p_i)."""
-    np_, nz = len(poles), len(zeros)
-    # prod(1 - z/q) = prod(-(z - q)/q): W = K * prod(z - z_i)/prod(z - p_i)
-    K = (-1.0) ** (nz - np_) * np.prod(poles).real / (np.prod(zeros).real if nz else 1.0)
-    K = float(np.real(K))
-    if np_ == 1:
-        p = poles[0].real
-        if nz == 1:
-            d, r = K, K * (p - zeros[0].real)
-        else:
-            d, r = 0.0, K
-        b = math.sqrt(abs(r)) if r != 0 else 1.0
-        return (np.array([[p]]), np.array([[b]]), np.array([[r / b]]), np.array([[d]]))
-    # second order: monic den z^2 + a1 z + a0, strictly proper part beta1 z + beta0
-    p1, p2 = poles
-    a1 = float(-(p1 + p2).real)
-    a0 = float((p1 * p2).real)
-    if nz == 2:
-        n1 = float(-(zeros[0] + zeros[1]).real)
-        n0 = float((zeros[0] * zeros[1]).real)
-        d, beta1, beta0 = K, K * (n1 - a1), K * (n0 - a0)
-    elif nz == 1:
-        d, beta1, beta0 = 0.0, K, -K * zeros[0].real
-    else:
-        d, beta1, beta0 = 0.0, 0.0, K
-    if abs(p1.imag) > 0:
-        # modal (real Jordan) form: A is normal, so perfectly conditioned in itself
-        sigma, omega = p1.real, abs(p1.imag)
-        A = np.array([[sigma, omega], [-omega, sigma]])
-        g = (beta0 + sigma * beta1) / omega
-        b = math.sqrt(math.hypot(beta1, g)) or 1.0
-        B = np.array([[0.0], [b]])
-        C = np.array([[g / b, beta1 / b]])
-    else:
-        # two real poles: two first-order lags in series, coupling scaled to the poles
-        q1, q2 = p1.real, p2.real
-        s = math.sqrt(abs(q1 * q2)) or 1.0
-        A = np.array([[q1, 0.0], [s, q2]])
-        g = (beta0 + beta1 * q2) / s
-        b = math.sqrt(math.hypot(beta1, g)) or 1.0
-        B = np.array([[b], [0.0]])
-        C = np.array([[beta1 / b, g / b]])
-    return A, B, C, np.array([[d]])
-
-
-def _series(systems):
-    """Series connection u -> S1 -> S2 -> ... -> y (block lower-triangular A)."""
-    A, B, C, D = systems[0]
-    for A2, B2, C2, D2 in systems[1:]:
-        n1, n2 = A.shape[0], A2.shape[0]
-        A = np.block([[A, np.zeros((n1, n2))], [B2 @ C, A2]])
-        B = np.vstack([B, B2 @ D])
-        C = np.hstack([D2 @ C, C2])
-        D = D2 @ D
-    return A, B, C, D
-
-
-def _cascade(poles: np.ndarray, zeros: np.ndarray, gain: float):
-    """Split a link into real first/second-order sections and connect them in series."""
-    pc = [p for p in poles if p.imag > 0]
-    pr = [p for p in poles if p.imag == 0]
-    zc = [q for q in zeros if q.imag > 0]
-    zr = [q for q in zeros if q.imag == 0]
-    sections = [{"poles": [p, p.conjugate()], "zeros": []} for p in pc]
-    extra = max(0, len(zc) - len(pc))  # complex zero pairs need second-order homes
-    pr = sorted(pr, key=abs)
-    for _ in range(extra):
-        sections.append({"poles": [pr.pop(0), pr.pop(0)], "zeros": []})
-    sections += [{"poles": [p], "zeros": []} for p in pr]
-
-    def place(q, need):
-        free = [s for s in sections if len(s["poles"]) - len(s["zeros"]) >= need]
-        best = min(free, key=lambda s: abs(abs(s["poles"][0]) - abs(q)))
-        best["zeros"].extend([q, q.conjugate()] if need == 2 else [q])
-
-    for q in zc:
-        place(q, 2)
-    for q in zr:
-        place(q, 1)
-    sections.sort(key=lambda s: abs(s["poles"][0]))
-    systems = [_section_ss(s["poles"], s["zeros"]) for s in sections]
-    A, B, C, D = systems[-1]
-    systems[-1] = (A, B, C * gain, D * gain)
-    return _series(systems)
-
 
 # ---------------------------------------------------------------------------
 # the Approximant object
@@ -496,6 +278,13 @@ class Approximant:
     """
 
     __slots__ = ("_spec", "_family", "_order", "_link", "_k", "_mn", "_cache")
+    _spec: str
+    _family: str
+    _order: int
+    _link: Tuple[str, int, int]
+    _k: int
+    _mn: Tuple[int, int]
+    _cache: Dict[str, Any]
 
     def __init__(self, link: Tuple[str, int, int], k: int, _parent: Optional["Approximant"] = None):
         set_ = object.__setattr__
@@ -580,11 +369,11 @@ class Approximant:
 
     @property
     def num(self) -> np.ndarray:
-        return self._cached("num", lambda: _readonly(_to_float(self.num_exact)))
+        return self._cached("num", lambda: _readonly(ascending_floats(self.num_exact)))
 
     @property
     def den(self) -> np.ndarray:
-        return self._cached("den", lambda: _readonly(_to_float(self.den_exact)))
+        return self._cached("den", lambda: _readonly(ascending_floats(self.den_exact)))
 
     # -- poles, zeros, stability -------------------------------------------
     def _link_roots(self):
@@ -594,7 +383,7 @@ class Approximant:
         def build():
             num, den = link._exact_pair()
             gain = float(sympy.N(num.coeff_monomial(1) / den.coeff_monomial(1), 30))
-            return _roots(den), _roots(num), gain
+            return polynomial_roots(den), polynomial_roots(num), gain
         return link._cached("roots", build)
 
     @property
@@ -614,7 +403,7 @@ class Approximant:
     @property
     def is_stable(self) -> bool:
         link, _ = self.links
-        return link._cached("stable", lambda: _is_hurwitz(link.den_exact))
+        return link._cached("stable", lambda: is_hurwitz(link.den_exact))
 
     def check_stable(self, name: str = "?") -> bool:
         """Warn with :class:`~lpre_sym.errors.UnstableApproximantWarning` if unstable.
@@ -801,12 +590,12 @@ class Approximant:
         def build():
             link, k = self.links
             p, q, g = self._link_roots()
-            A, B, C, D = link._cached("ss", lambda: _cascade(p, q, g))
+            A, B, C, D = link._cached("ss", lambda: cascade(p, q, g))
             if k == 1:
                 return A, B, C, D
             r = math.sqrt(k)
             one = (A * k, B * r, C * r, D)
-            return _series([one] * k)
+            return series([one] * k)
         A, B, C, D = self._cached("realization", build)
         return A.copy(), B.copy(), C.copy(), D.copy()
 

@@ -86,7 +86,7 @@ def _edot_function(s: System) -> ca.Function:
     ed = ca.mtimes(ed0, two)
     if s.nd:
         ed += ca.mtimes(ca.jacobian(s.e, s.d), ddot)
-    ez = ca.jacobian(s.e, s.z) if s.nz else None
+    ez = ca.jacobian(s.e, s.z) if s.nz else ca.SX(s.nd, 0)
     if s.nz and ez.nnz():
         rz = ca.mtimes(ca.jacobian(s.g, s.x), f)
         if s.nu:

@@ -175,7 +175,7 @@ def _nonfinite(run: Run, arrays, cost, done, last, n_steps) -> SimulationError:
 
 def _status_per_output(run: Run, S, pts, n_steps) -> np.ndarray:
     """Each step's status, or per output time the largest code of the steps since the previous one."""
-    if pts is None:
+    if pts is None or run.t_out is None:
         return S[1:].astype(float)
     pos = (run.t_out - run.t0) / run.h
     ceil_pt = np.minimum(np.ceil(pos - 1e-9), n_steps).astype(np.int64)
@@ -190,7 +190,8 @@ def _newton_notes(run: Run, stepper: Stepper, status, t_pts, pts) -> None:
     nb = int(np.count_nonzero(status == 1))
     if not nb:
         return
-    first_t = float((t_pts[1:] if pts is None else run.t_out)[int(np.flatnonzero(status == 1)[0])])
+    times = t_pts[1:] if pts is None or run.t_out is None else run.t_out
+    first_t = float(times[int(np.flatnonzero(status == 1)[0])])
     where = "step(s)" if pts is None else "output interval(s)"
     what = (f"of {stepper.method.label} (its step equations and algebraic variables)"
             if getattr(stepper.method, "implicit", False) else "for the algebraic variables")
@@ -264,9 +265,10 @@ def _run_mapaccum(run: Run, stepper: Stepper, hist0, n, keep, u_const, u_block, 
 
 def _run_jit(run: Run, stepper: Stepper, hist0, n, keep, u_const, u_block, out):
     """The steps in the stepper's compiled library (built, or loaded from the disk cache, once per stepper)."""
-    if run.compile_stepper is None:
+    compile_stepper = run.compile_stepper
+    if compile_stepper is None:
         raise CompilerError("jit=True needs the C code generator (lpre_sym.jit_stepper); run with jit=False")
-    compiled = memo(stepper, "jit", None, lambda: run.compile_stepper(stepper))
+    compiled = memo(stepper, "jit", None, lambda: compile_stepper(stepper))
     p = np.asarray(run.p, float)
     for name, val in compiled.frozen.items():
         if p[list(stepper.p_names).index(name)] != val:

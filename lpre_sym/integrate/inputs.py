@@ -111,8 +111,8 @@ def _eval_scalar(fn, times: np.ndarray) -> np.ndarray:
     out = np.empty(a.size)
     if a.size:
         buf, run = _mapped(fn, a.size).buffer()
-        buf.set_arg(0, memoryview(a))
-        buf.set_res(0, memoryview(out))
+        buf.set_arg(0, a.data)
+        buf.set_res(0, out.data)
         run()
     return out.reshape(np.shape(times))
 

@@ -116,18 +116,22 @@ class MultistepStepper(Stepper):
         x, z = col(x), col(z)[: s.nz]
         return ca.vertcat(*([x] * (k - 1)), ca.DM.zeros((k - 1) * s.nx), z, ca.DM([1.0, 0.0, 0.0]))
 
-    def run_cost(self, n_steps: int, hist_last) -> Dict[str, int]:
+    def _counter(self, hist_last, key: str) -> int:
+        """A counter of the history after a run's last step (``"starter_steps"`` or ``"starts"``)."""
+        if hist_last is None:
+            raise SpecError(f"{self.method.name}: a multistep run's counters are read from the history after its "
+                            "last step; pass hist_last")
+        return int(round(float(np.asarray(hist_last, float).ravel()[self.hist_slices[key]][0])))
+
+    def run_cost(self, n_steps: int, hist_last=None) -> Dict[str, int]:
         """Steps, right-hand-side evaluations and starter steps of a run from its last history."""
-        hist_last = np.asarray(hist_last, float).ravel()
-        n_start = int(round(float(hist_last[self.hist_slices["starter_steps"]][0])))
+        n_start = self._counter(hist_last, "starter_steps")
         return {"steps": int(n_steps), "rejected": 0, "starter_steps": n_start,
                 "rhs_evals": n_start * int(self.starter.stages) + (int(n_steps) - n_start) * self.lmm_evals}
 
-    def run_notes(self, hist_last) -> List[str]:
+    def run_notes(self, hist_last=None) -> List[str]:
         """What a run's counters say: the starter steps and the starts."""
-        hist_last = np.asarray(hist_last, float).ravel()
-        n_start = int(round(float(hist_last[self.hist_slices["starter_steps"]][0])))
-        starts = int(round(float(hist_last[self.hist_slices["starts"]][0])))
+        n_start, starts = self._counter(hist_last, "starter_steps"), self._counter(hist_last, "starts")
         return [f"{self.method.label}: {n_start} starter step(s) with {self.starter.label}"
                 + (f" ({starts} start(s): the first, then after a stop was reached or left)" if starts > 1 else "")]
 

@@ -81,10 +81,10 @@ def _integrator(s, mname, h, ufun, x0, z0, p, t0, t_end, t_out, rtol, atol, note
             return pts, None, None, None, ""
         try:
             I = ca.integrator("I", mname, dae, float(t0), pts.tolist(), opts)
-        except RuntimeError as exc:
-            msg = str(exc).strip().splitlines()
-            raise SimulationError(f"model {s.name!r}: {mname} could not be set up ({msg[-1] if msg else exc}); "
-                                  "check the model's equations") from None
+        except RuntimeError as setup_error:
+            msg = str(setup_error).strip().splitlines()
+            raise SimulationError(f"model {s.name!r}: {mname} could not be set up "
+                                  f"({msg[-1] if msg else setup_error}); check the model's equations") from None
         sol, exc, said = _quiet(lambda: I(x0=x0, z0=z0, p=p))
         return pts, I, sol, exc, said
 

@@ -729,6 +729,9 @@ class Model(_Declarations):
 class Description(str):
     """The text of :meth:`Model.describe`; prints as itself and renders as tables in notebooks."""
 
+    rows: List[Tuple[str, str, str, str, str]]
+    equations: List[str]
+
     def __new__(cls, text, *, rows=(), equations=()):
         obj = super().__new__(cls, text)
         obj.rows = list(rows)

@@ -193,7 +193,7 @@ class SweepResult:
         return modes(ev[np.isfinite(ev)], fm, exact=self.exact_roots(i), re_min=-10.0 * self.f_max)
 
     @property
-    def artefacts(self) -> np.ndarray:
+    def artefacts(self) -> Optional[np.ndarray]:
         """With ``exact=True``: per point, the number of the approximated model's oscillatory modes in
         0..f_max that no exact root reproduces (artefacts of the approximation); −1 where the point
         did not converge. None without exact roots."""
@@ -307,7 +307,7 @@ class SweepResult:
         if self._evaluator is None:
             raise SpecError("this result has no model attached (loaded from a file?); rerun sweep() to refine")
         st, cv = self.stable, self.converged
-        pairs = []
+        pairs: List[Tuple[int, int]] = []
         for axis in (0, 1):
             a = idx[:-1, :] if axis == 0 else idx[:, :-1]
             b = idx[1:, :] if axis == 0 else idx[:, 1:]
@@ -325,7 +325,7 @@ class SweepResult:
         lo[swap], hi[swap] = self.points[ib[swap]], self.points[ia[swap]]
         W_lo = np.where(swap[:, None], self.steady[ib], self.steady[ia])
         W_hi = np.where(swap[:, None], self.steady[ia], self.steady[ib])
-        alive = np.ones(len(pairs), dtype=bool)
+        alive = np.ones(len(pairs), dtype=np.bool_)
         length0 = np.linalg.norm(hi - lo, axis=1)
         for _ in range(max_bisect):
             length = np.linalg.norm(hi - lo, axis=1)
@@ -622,7 +622,7 @@ class SweepResult:
             u = self.units.get(n) or ""
             rows.append(f"<tr><td>{html.escape(n)}</td><td>{html.escape(u)}</td><td>{col.min():.6g}</td>"
                         f"<td>{col.max():.6g}</td><td>{len(np.unique(col))}</td></tr>")
-        shape = "points" if self.axes is None else "grid " + " × ".join(str(k) for k in self.shape)
+        shape = "points" if self.axes is None else "grid " + " × ".join(str(k) for k in self.shape or ())
         return (f"<div><b>SweepResult</b> {html.escape(self.model_name)}: {self.npoints} points ({shape}), "
                 f"{int(self.stable.sum())} stable, {int((~self.stable & self.converged).sum())} unstable, "
                 f"{int((~self.converged).sum())} failed; band 0…{self.f_max:g} Hz, approximation "

@@ -138,14 +138,15 @@ def inflation_check(build, t_end, *, factor=5, inflated=(), params=None, f_cut=5
         names = base.names["states"] + base.names["outputs"]
         names = [n for n in names if n in ref.values]
     t = base.t
-    diffs, rel = {}, {}
+    diffs: Dict[str, float] = {}
+    rel: Dict[str, float] = {}
     for n in names:
         a = _lowpass(t, base[n], f_cut)
         b = _lowpass(t, np.interp(t, ref.t, ref[n]), f_cut)
         dmax = float(np.max(np.abs(a - b)))
         span = float(np.ptp(b)) or max(float(np.max(np.abs(b))), 1e-300)
         diffs[n], rel[n] = dmax, dmax / span
-    worst = max(rel, key=rel.get) if rel else ""
+    worst = max(rel, key=lambda n: rel[n]) if rel else ""
     mr = rel.get(worst, 0.0)
     return InflationReport(diffs, rel, worst, mr, mr <= tol, base, ref, factor, float(f_cut), float(tol))
 

@@ -270,7 +270,7 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
     t0 = opts["t0"]
     u0 = np.array([i.const if i.const is not None else _sample(i, np.array([t0]))[0] for i in ins]) if ins \
         else np.zeros(0)
-    p = _parameter_vector(s, delay_system, params, notes) if params else s.p0.copy()
+    p = _parameter_vector(s, delay_system, params, notes) if params and delay_system is not None else s.p0.copy()
     run = Run(system=s, method=integ.name, t0=t0, t_end=opts["t_end"], h=opts["h"], x0=x0, z0=z0, u0=u0, p=p,
               inputs=ins, tsym=tsym, t_out=_checked_t_out(t_out, t0, opts["t_end"]), past=past, step_lag=step_lag,
               substeps=substeps, newton_iters=opts["newton_iters"], newton_tol=opts["newton_tol"],

@@ -67,7 +67,7 @@ def _layout(t: _Target, kern: _Kernel) -> _Layout:
     f_z, f_h0 = kern.bodies.get("zsolve"), kern.bodies.get("hist0")
     init_frame = (8 * (max(t.nz, 1) + 12) + 256
                   + max([8 * _body_scalars(kern.code, b) + 256 + 8 * int(f.sz_w()) + 4 * int(f.sz_iw())
-                         for b, f in [(f_z, t.zsolve), (f_h0, t.hist0), *kern.init_funs] if b] + [0]))
+                         for b, f in [(f_z, t.zsolve), (f_h0, t.hist0), *kern.init_funs] if b and f is not None] + [0]))
     api_frame = 8 * (max(t.nx, 1) + max(t.nu * t.nucol, 1)) + 256 + (0 if heap_inst else inst_bytes)
     return _Layout(nblk=nblk, nnew=sum(1 for b in ring.blocks if b[2]) if ring else 0,
                    ntap=len(ring.taps) if ring else 0, heap_inst=heap_inst,

@@ -108,7 +108,7 @@ def _target_from_stepper(st, name: Optional[str] = None) -> _Target:
     hist0 = None
     if st.nhist:
         t0 = ca.SX.sym("t0")
-        parts = [None] * st.nhist
+        parts: List[Any] = [None] * st.nhist
         sl = st.hist_slices
         if "t_start" in sl:
             for i in range(*sl["t_start"].indices(st.nhist)):
@@ -138,8 +138,9 @@ def _target_from_stepper(st, name: Optional[str] = None) -> _Target:
     keep = [i for i in range(s.np_) if i not in frozen_idx]
     p0 = np.asarray(s.p0, float)
     if frozen_idx:
-        fn, zsolve, hist0 = (_freeze(f, 3, s.np_, keep, p0) if f is not None else None
-                             for f in (fn, zsolve, hist0))
+        fn = _freeze(fn, 3, s.np_, keep, p0)
+        zsolve = _freeze(zsolve, 3, s.np_, keep, p0) if zsolve is not None else None
+        hist0 = _freeze(hist0, 3, s.np_, keep, p0) if hist0 is not None else None
     return _Target(name=str(model_name), fn=fn, zsolve=zsolve, hist0=hist0, method=str(meth),
                    h=float(st.h), x_names=tuple(s.x_names), z_names=tuple(s.z_names), u_names=tuple(s.u_names),
                    p_names=tuple(s.p_names[i] for i in keep), y_names=y_names, x0=np.asarray(s.x0, float),
