@@ -116,6 +116,18 @@ class Kernels:
                            [ca.jacobian(ex, v) for ex in (s.f, s.g, s.y, s.e) for v in (s.x, s.z, s.u, s.d)])
 
     @cached_property
+    def delayed(self) -> ca.Function:
+        """(x, z, u, p, d) -> e, the delayed expressions."""
+        s = self.system
+        return ca.Function("e", [s.x, s.z, s.u, s.p, s.d], [s.e])
+
+    @cached_property
+    def delayed_at_rest(self) -> ca.Function:
+        """(x, z, u, p) -> e under a constant past (each delay equal to its undelayed expression)."""
+        s = self.system
+        return ca.Function("e_undelayed", [s.x, s.z, s.u, s.p], [s.undelayed_e()])
+
+    @cached_property
     def taus(self) -> ca.Function:
         """p -> tau."""
         return ca.Function("tau", [self.system.p], [self.system.tau])

@@ -92,6 +92,7 @@ import casadi as ca
 import numpy as np
 
 from ..core.graph_newton import unrolled_newton
+from ..core.kernels import kernels
 from ..errors import DelayError, ModelError, SpecError
 from ..model import System, as_system
 from .history import past_reader
@@ -235,8 +236,7 @@ class Stepper:
     newton_iters: int = 4
     newton_tol: float = 1e-8
     notes: Tuple[str, ...] = ()
-    _eu: Any = None
-    _d0: Any = None
+    _d0: Any = None   # (hist, t) -> the delays at the first stage (delays_at); None without delays
 
     # sizes and names --------------------------------------------------------
     nx = property(lambda self: self.system.nx)
@@ -294,10 +294,7 @@ class Stepper:
             hist[self.hist_slices["z"]] = z0
         if s.nd == 0:
             return hist
-        if self._eu is None:
-            self._eu = ca.Function("e_undelayed", [s.x, s.z, s.u, s.p], [s.undelayed_e()])
-            self._e = ca.Function("e", [s.x, s.z, s.u, s.p, s.d], [s.e])
-        eu, fe = self._eu, self._e
+        eu, fe = kernels(s).delayed_at_rest, kernels(s).delayed
 
         values_at = past_reader(s, x0, z0, u0, past)
 
@@ -829,9 +826,8 @@ def build_stepper(model_or_system, method="rk4", h=1e-3, *, delays="exact", step
                  hist_len={s.d_names[k]: L[k] for k in range(s.nd)}, tau=tau_v, u_times=u_times,
                  input_mode=input_mode, rhs_evals_per_step=nst, step_lag=lag_names, lag_equations=lag_eqs,
                  substeps={p: k for p, k, _ in groups}, newton_iters=newton_iters,
-                 newton_tol=float(newton_tol), notes=tuple(notes))
-    if s.nd:
-        st._d0 = ca.Function("d0", [Hs, asm.T], [d0])
+                 newton_tol=float(newton_tol), notes=tuple(notes),
+                 _d0=ca.Function("d0", [Hs, asm.T], [d0]) if s.nd else None)
     return st
 
 

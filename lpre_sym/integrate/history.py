@@ -42,6 +42,7 @@ import casadi as ca
 import numpy as np
 
 from ..core import validate
+from ..core.kernels import kernels
 from ..errors import DelayError, ModelError, SimulationError, suggest as _suggest
 
 __all__ = ["breaking_points", "effective_delays", "DenseHistory", "check_memory", "history_points", "past_function",
@@ -338,7 +339,7 @@ def past_function(s, x0, z0, u0, p, past) -> Callable:
             return np.repeat(e0[:, None], m, 1), np.zeros((s.nd, m))
         return const
     values_at = past_reader(s, np.asarray(x0, float), np.asarray(z0, float), np.asarray(u0, float), past)
-    eu = s.cached("dde_eu", lambda: ca.Function("e_undelayed", [s.x, s.z, s.u, s.p], [s.undelayed_e()]))
+    eu = kernels(s).delayed_at_rest
 
     def at(times):
         pts = [values_at(float(t)) for t in times]

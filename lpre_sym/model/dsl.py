@@ -282,6 +282,7 @@ class Model(_Declarations):
         self._odes: Dict[str, Any] = {}
         self._algs: List[Tuple[str, Any]] = []
         self._outputs: Dict[str, Any] = {}
+        self._output_meta: Dict[str, Tuple[Optional[str], Optional[str]]] = {}   # name -> (unit, doc)
         self._delays: List[dict] = []
         self._limits: Dict[str, Tuple[float, float]] = {}
         self._version = 0
@@ -426,7 +427,6 @@ class Model(_Declarations):
         expr = _as_sx(expr, f"output {name!r}")
         self._symbols_of(expr, f"output {name!r}", ("state", "algebraic", "input", "parameter", "delay"))
         self._outputs[name] = expr
-        self._output_meta = getattr(self, "_output_meta", {})
         self._output_meta[name] = (unit, doc)
         self._touch()
         return expr
@@ -556,7 +556,7 @@ class Model(_Declarations):
         m._odes = dict(self._odes)
         m._algs = list(self._algs)
         m._outputs = dict(self._outputs)
-        m._output_meta = dict(getattr(self, "_output_meta", {}))
+        m._output_meta = dict(self._output_meta)
         m._delays = [dict(d) for d in self._delays]
         m._limits = dict(self._limits)
         m._version = 0
@@ -718,7 +718,7 @@ class Model(_Declarations):
         if eqs:
             lines.append("equations")
             lines.extend(f"  {e}" for e in eqs)
-        meta = getattr(self, "_output_meta", {})
+        meta = self._output_meta
         section("outputs", [(k, str(e), *meta.get(k, (None, None))) for k, e in self._outputs.items()])
         if self._limits:
             lines.append("limits")
