@@ -18,6 +18,7 @@ import numpy as np
 
 from ..errors import ConvergenceError
 from .linalg import schur
+from .memo import memo
 from .newton import OK, failure_report, newton
 
 __all__ = ["kernels", "Kernels", "ResidualKernel", "consistent_z"]
@@ -79,7 +80,6 @@ class Kernels:
         self.system = s
         #: the names of the residual's rows, for reports
         self.equations = [f"ODE of {n}" for n in s.x_names] + [f"equation {n}" for n in s.g_names]
-        self._maps: Dict[Tuple[str, int], ca.Function] = {}
 
     @cached_property
     def _residual(self):
@@ -149,10 +149,7 @@ class Kernels:
 
     def mapped(self, name: str, N: int) -> ca.Function:
         """``getattr(self, name).map(N)``, built once."""
-        key = (name, int(N))
-        if key not in self._maps:
-            self._maps[key] = getattr(self, name).map(int(N))
-        return self._maps[key]
+        return memo(self, "maps", (name, int(N)), lambda: getattr(self, name).map(int(N)))
 
     def residual_kernel(self, n_threads: int = 1) -> ResidualKernel:
         return ResidualKernel(self.steady_dense, self.system.nx, self.system.nz, n_threads)

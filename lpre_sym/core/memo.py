@@ -4,7 +4,9 @@ Every CasADi Function, stepper, map, plan, step check and compiled library
 derived from a model is kept on that model's frozen
 :class:`~lpre_sym.model.System` (in its ``__dict__``; a frozen dataclass still
 has one), or on an object memoised there (a stepper's compiled library and
-mapaccum chunks live on the stepper), through :func:`memo`. A model that is edited freezes into a new
+mapaccum chunks live on the stepper; the model's Functions are cached
+properties of its :class:`~lpre_sym.core.kernels.Kernels`, memoised on the
+System), through :func:`memo`. A model that is edited freezes into a new
 System, so an edited model never sees a value built for its old equations or
 values, and nothing derived outlives the System it came from. Tables that key
 on call values (start points, spans, inputs) keep only their ``keep`` most
