@@ -8,6 +8,8 @@
 
 from __future__ import annotations
 
+from typing import Union
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -18,7 +20,7 @@ __all__ = ["schur", "index1_condition", "transfer_matrix", "COND_MAX"]
 COND_MAX = 1e14
 
 
-def index1_condition(S) -> np.ndarray:
+def index1_condition(S) -> Union[float, np.ndarray]:
     """Condition numbers of dg/dz (batched dense: 2-norm; scipy.sparse: a 1-norm estimate)."""
     if sp.issparse(S):
         n = S.shape[0]
@@ -66,7 +68,7 @@ def schur(P, Q, R, S, *, cond_max: float = COND_MAX):
     P, Q, R, S = (np.asarray(a) for a in (P, Q, R, S))
     if S.shape[-1] == 0:
         return P.copy(), np.ones(P.shape[:-2], dtype=bool)
-    ok = index1_condition(S) <= cond_max
+    ok = np.asarray(index1_condition(S) <= cond_max)
     X = np.full(np.broadcast_shapes(P.shape, (Q @ R).shape), np.nan, dtype=np.result_type(P, Q, R, S))
     if np.ndim(ok) == 0:
         if ok:
