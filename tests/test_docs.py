@@ -121,3 +121,12 @@ def test_documented_commands_run(tmp_path):
         results = list(pool.map(lambda a: run(*a), enumerate(commands)))
     failed = [f"{cmd}: exit {r.returncode}: {r.stderr.strip()[-300:]}" for cmd, r in results if r.returncode != 0]
     assert not failed, failed
+
+
+def test_docs_notebooks_and_readme_teach_the_current_vocabulary():
+    """``delays=`` takes an approximant spec everywhere; the deprecated ``approx=`` keyword and ``--approx``
+    option are kept for old scripts, never taught."""
+    texts = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.rst")), *sorted((ROOT / "notebooks").glob("*.ipynb"))]
+    found = [f"{p.relative_to(ROOT)}: {m.group(0)}" for p in texts
+             for m in re.finditer(r"\bapprox=|--approx\b", p.read_text(encoding="utf-8"))]
+    assert not found, found
