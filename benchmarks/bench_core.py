@@ -61,7 +61,8 @@ def measure(n, repeat=3, peer=True):
     systems = [fresh() for _ in range(repeat)]
     ops = [ls.steady_state(s) for s in systems]
     for s in systems:  # linearize from scratch: its own Functions not built yet
-        s.__dict__.get("_derived", {}).pop("_numerics.kernels", None)
+        if s.__dict__.get("_lpre_memo", {}).pop("core.kernels", None) is None:   # the memo rule's table
+            raise RuntimeError("the System's Kernels were not memoised where lpre_sym.core.kernels keeps them")
     it = iter(zip(systems, ops))
     t_lin = best(lambda: ls.linearize(*next(it)), repeat)
 

@@ -163,7 +163,7 @@ def ours(build, t_end, h, t_eval, jit, method="rk4", c_loop=None, **kw):
 
 
 def _c_loop_clock(m):
-    """A clock of the compiled DDE loops (lpre_sym.integrate.history._Driver) memoised on the model's System: each loop's
+    """A clock of the compiled DDE loops (lpre_sym.integrate.dde_native._Driver) memoised on the model's System: each loop's
     C function wrapped to add its time; ``clock()`` reads and resets the total."""
     from lpre_sym.integrate.dde_native import _Driver
 
@@ -180,13 +180,21 @@ def _c_loop_clock(m):
                 spent[0] += time.perf_counter() - t0
         drv.run = timed
 
+    found = []
+
     def walk(v):
         if isinstance(v, _Driver):
             wrap(v)
+            found.append(v)
         elif isinstance(v, dict):
             for w in v.values():
                 walk(w)
-    walk(m.system().__dict__.get("_derived", {}))
+        elif isinstance(v, (tuple, list)):
+            for w in v:
+                walk(w)
+    walk(m.system().__dict__.get("_lpre_memo", {}))   # the memo rule's tables (lpre_sym.core.memo)
+    if not found:
+        raise RuntimeError("no compiled DDE loop memoised on the model's System: the C loop cannot be timed")
 
     def clock():
         t, spent[0] = spent[0], 0.0
