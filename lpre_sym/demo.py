@@ -100,16 +100,63 @@ def mode_errors(model="lpre_engine", f_max=50.0, schemes=SCHEMES):
     import lpre_sym as ls
     m = ls.load_model(model) if isinstance(model, str) else model
     op = ls.steady_state(m)
-    re_min = -10.0 * f_max
-    exact_ext = np.asarray(ls.exact_spectrum(m, f_max=1.1 * f_max, op=op, re_min=1.1 * re_min))
-    exact = exact_ext[(exact_ext.imag <= 2 * np.pi * f_max) & (exact_ext.real >= re_min)]
-    exact_modes = ls.modes(exact, f_max, oscillatory=True)
+    re_min, exact_ext, _, exact_modes = _exact_band(m, op, f_max)
     tables, nstates = {}, {}
     for spec in schemes:
         ma = ls.approximate(m, spec, f_max=f_max)
         tables[spec] = ls.modes(ls.linearize(ma), f_max, oscillatory=True, exact=exact_ext, re_min=1.1 * re_min)
         nstates[spec] = len(ma.states) - len(m.states)
     return _fmt_errors(exact_modes, tables, nstates, f_max, re_min)
+
+
+def _exact_band(m, op, f_max):
+    """``(re_min, the exact roots of a slightly larger window, those in the window, its oscillatory modes)``:
+    the larger window lets band-edge modes of an approximated model find their exact root."""
+    import lpre_sym as ls
+    re_min = -10.0 * f_max
+    exact_ext = np.asarray(ls.exact_spectrum(m, f_max=1.1 * f_max, op=op, re_min=1.1 * re_min))
+    exact = exact_ext[(exact_ext.imag <= 2 * np.pi * f_max) & (exact_ext.real >= re_min)]
+    return re_min, exact_ext, exact, ls.modes(exact, f_max, oscillatory=True)
+
+
+def _freqresp_errors(m, op, models, f_max):
+    """``(input, output, freqs, W by scheme with "exact", largest error relative to max|W| by scheme)`` of the
+    transfer P1 -> p_c (else the first input -> the first output) over 0…f_max."""
+    import lpre_sym as ls
+    inp = "P1" if "P1" in m.inputs else m.inputs[0]
+    outp = "p_c" if "p_c" in m.outputs else m.outputs[0]
+    freqs = np.linspace(0.0, f_max, 201)
+    W = {"exact": ls.freqresp(m, inp, outp, freqs, op=op)}
+    for spec, ma in models.items():
+        W[spec] = ls.freqresp(ma, inp, outp, freqs)
+    ref = float(np.max(np.abs(W["exact"])))
+    return inp, outp, freqs, W, {spec: float(np.max(np.abs(W[spec] - W["exact"]))) / ref for spec in models}
+
+
+def _cz(z):
+    return {"re": float(z.real), "im": float(z.imag)}
+
+
+def _report(m, f_max, exact, exact_modes, results, approx_modes, matched, err_table, cert, t0):
+    """The study's report (written to ``report.json``)."""
+    def mode(mo, **extra):
+        return {"freq_hz": mo.freq, "decrement": mo.decrement, **extra}
+    return {
+        "generated_by": "lpre_sym demo",
+        "model": m.name, "f_max_hz": f_max,
+        "delays": [{"name": d.name, "tau_s": d.tau} for d in m.delays],
+        "exact": {"modes": [mode(mo, eigenvalue=_cz(mo.eigenvalue)) for mo in exact_modes],
+                  "roots_in_box": [_cz(z) for z in exact]},
+        "schemes": {spec: {"approximation": r["approx"], "states": r["nstates"],
+                           "modes": [mode(mo, artefact=mo.artefact) for mo in approx_modes[spec]],
+                           "matched_to_exact": [None if mm is None else mode(mm) for mm in matched[spec]],
+                           "freqresp_max_rel_error": err_table[spec]}
+                    for spec, r in results.items()},
+        "stability": {"stable": cert.stable, "text": str(cert), "bound": cert.bound, "count": cert.count,
+                      "kind": cert.kind, "roots": [_cz(z) for z in cert.roots]},
+        "figures": ["delta_f.png", "freqresp.png"],
+        "seconds": time.perf_counter() - t0,
+    }
 
 
 def run(out="out", f_max=50.0, model="lpre_engine", schemes=SCHEMES, quiet=False):
@@ -123,11 +170,7 @@ def run(out="out", f_max=50.0, model="lpre_engine", schemes=SCHEMES, quiet=False
     say(f"model {m.name}: {len(m.states)} states, {len(m.algebraics)} algebraic, {len(m.delays)} delays "
         f"({', '.join(f'{d.name}={d.tau:g} s' for d in m.delays)})")
     op = ls.steady_state(m)
-    # the exact roots of a slightly larger window, so that band-edge modes find theirs
-    re_min = -10.0 * f_max
-    exact_ext = np.asarray(ls.exact_spectrum(m, f_max=1.1 * f_max, op=op, re_min=1.1 * re_min))
-    exact = exact_ext[(exact_ext.imag <= 2 * np.pi * f_max) & (exact_ext.real >= re_min)]
-    exact_modes = ls.modes(exact, f_max, oscillatory=True)
+    re_min, exact_ext, exact, exact_modes = _exact_band(m, op, f_max)
     cert = ls.stability(m, op=op)      # the verdict: whole half-plane, certified
 
     results = {}
@@ -163,17 +206,8 @@ def run(out="out", f_max=50.0, model="lpre_engine", schemes=SCHEMES, quiet=False
     say("automatic choice per delay: " + ", ".join(f"{k}={v}" for k, v in results["auto"]["approx"].items())
         if "auto" in results else "")
 
-    inp, outp = (m.inputs[0], m.outputs[0])
-    if "P1" in m.inputs:
-        inp = "P1"
-    if "p_c" in m.outputs:
-        outp = "p_c"
-    freqs = np.linspace(0.0, f_max, 201)
-    W = {"exact": ls.freqresp(m, inp, outp, freqs, op=op)}
-    for spec in schemes:
-        W[spec] = ls.freqresp(results[spec]["model"], inp, outp, freqs)
-    ref = np.abs(W["exact"])
-    err_table = {spec: float(np.max(np.abs(W[spec] - W["exact"])) / float(np.max(ref))) for spec in schemes}
+    inp, outp, freqs, W, err_table = _freqresp_errors(m, op, {spec: results[spec]["model"] for spec in schemes},
+                                                      f_max)
     say(f"\nW(jω) = δ{outp}/δ{inp}: largest error over 0…{f_max:g} Hz relative to max|W|")
     for spec, e in err_table.items():
         say(f"  {spec:<16} {100 * e:7.2f} %")
@@ -185,28 +219,7 @@ def run(out="out", f_max=50.0, model="lpre_engine", schemes=SCHEMES, quiet=False
     fig2 = plot_freqresp(freqs, W, title=f"{m.name}: W(jω) = δ{outp}/δ{inp}")
     o.commit("freqresp.png", lambda p: fig2.savefig(p, format="png", dpi=120, bbox_inches="tight"))
 
-    def cz(z):
-        return {"re": float(z.real), "im": float(z.imag)}
-
-    report = {
-        "generated_by": "lpre_sym demo",
-        "model": m.name, "f_max_hz": f_max,
-        "delays": [{"name": d.name, "tau_s": d.tau} for d in m.delays],
-        "exact": {"modes": [{"freq_hz": mo.freq, "decrement": mo.decrement, "eigenvalue": cz(mo.eigenvalue)}
-                            for mo in exact_modes],
-                  "roots_in_box": [cz(z) for z in exact]},
-        "schemes": {spec: {"approximation": r["approx"], "states": r["nstates"],
-                           "modes": [{"freq_hz": mo.freq, "decrement": mo.decrement, "artefact": mo.artefact}
-                                     for mo in approx_modes[spec]],
-                           "matched_to_exact": [None if mm is None else {"freq_hz": mm.freq, "decrement": mm.decrement}
-                                                for mm in matched[spec]],
-                           "freqresp_max_rel_error": err_table[spec]}
-                    for spec, r in results.items()},
-        "stability": {"stable": cert.stable, "text": str(cert), "bound": cert.bound, "count": cert.count,
-                      "kind": cert.kind, "roots": [cz(z) for z in cert.roots]},
-        "figures": ["delta_f.png", "freqresp.png"],
-        "seconds": time.perf_counter() - t0,
-    }
+    report = _report(m, f_max, exact, exact_modes, results, approx_modes, matched, err_table, cert, t0)
 
     def wj(p):
         with open(p, "w") as fh:

@@ -129,7 +129,8 @@ def test_the_import_graph_has_no_cycle():
 
 
 def _statement_lines(path: Path):
-    """(qualified name, line, statement lines) of every function: its non-blank lines without the docstring."""
+    """(qualified name, line, statement lines) of every function: its lines without the docstring (blank lines
+    inside count: a function is read as long as it is)."""
     src = path.read_text(encoding="utf-8")
     lines = src.splitlines()
     out = []
@@ -142,7 +143,7 @@ def _statement_lines(path: Path):
                 if b and isinstance(b[0], ast.Expr) and isinstance(getattr(b[0], "value", None), ast.Constant) \
                         and isinstance(b[0].value.value, str):
                     doc = set(range(b[0].lineno, b[0].end_lineno + 1))
-                count = sum(1 for k in range(n.lineno, n.end_lineno + 1) if k not in doc and lines[k - 1].strip())
+                count = sum(1 for k in range(n.lineno, n.end_lineno + 1) if k not in doc)
                 out.append((prefix + n.name, n.lineno, count))
                 walk(n, prefix + n.name + ".")
             elif isinstance(n, ast.ClassDef):

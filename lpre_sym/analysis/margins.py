@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import List, Optional
 
 import numpy as np
 
@@ -154,6 +154,74 @@ def _around_roots(w, roots, w_lo, w_hi):
     return np.union1d(w, add), len(extra)
 
 
+def _band(dl, f_min, f_max):
+    """The searched band (rad/s): given, or from 10⁻³ of the slowest to 10² of the fastest characteristic rate
+    (|eigenvalues| of the delay-free part, 1/τ of the delays)."""
+    s, B = dl.system, dl.blocks
+    rates = []
+    if s.nx:
+        A0 = B["fx"] - B["fz"] @ np.linalg.solve(B["gz"], B["gx"]) if s.nz else B["fx"]
+        rates = [abs(v) for v in np.linalg.eigvals(A0) if abs(v) > 1e-12]
+    rates += [1.0 / t for t in np.asarray(dl.taus, dtype=float) if t > 0]
+    if not rates:
+        rates = [1.0]
+    w_lo = 2 * np.pi * f_min if f_min is not None else 1e-3 * min(rates)
+    w_hi = 2 * np.pi * f_max if f_max is not None else 1e2 * max(rates)
+    if not w_lo < w_hi:
+        raise SpecError(f"margins: need f_min < f_max; got {w_lo / (2 * np.pi):g} and {w_hi / (2 * np.pi):g} Hz")
+    return w_lo, w_hi
+
+
+def _loop_grid(dl, w_lo, w_hi, ppd, notes):
+    """The frequency grid of the search, refined around the lightly damped roots it would not resolve."""
+    taus = np.asarray(dl.taus, dtype=float)
+    w = _grid(w_lo, w_hi, ppd, float(taus.max()) if taus.size else 0.0)
+    # the roots whose resonance the grid may not resolve: |Re λ| below a quarter of its spacing there
+    # (the box reaches four times further left, well clear of them)
+    try:
+        roots = exact_spectrum(dl, f_max=w_hi / (2 * np.pi), re_min=-float(np.max(np.diff(w))))
+    except LpreError as exc:
+        notes.append(f"the characteristic roots near the axis could not be located ({type(exc).__name__}: "
+                     f"{str(exc)[:160]}...): a resonance narrower than the grid's spacing (1/{ppd} decade) may "
+                     "hide crossings")
+        return w
+    w, n_refined = _around_roots(w, roots, w_lo, w_hi)
+    if n_refined:
+        notes.append(f"the grid was refined around {n_refined} lightly damped root"
+                     f"{'s' if n_refined != 1 else ''} (resonances narrower than its spacing)")
+    return w
+
+
+def _crossovers(L, w, Lw, lw, refine):
+    """The gain crossovers (log|L| changes sign) and the phase crossovers (Im L changes sign with Re L < 0, not
+    at a pole: |Im L| small at the root), refined, in rad/s."""
+    gi = np.flatnonzero(np.sign(lw[:-1]) * np.sign(lw[1:]) < 0)
+    wc = np.array([refine(lambda v: float(np.log(np.abs(L(v)[0]))), w[i], w[i + 1]) for i in gi])
+    im = Lw.imag
+    pi_ = np.flatnonzero((np.sign(im[:-1]) * np.sign(im[1:]) < 0) & ((Lw.real[:-1] < 0) | (Lw.real[1:] < 0)))
+    found = []
+    for i in pi_:
+        r = refine(lambda v: float(L(v)[0].imag), w[i], w[i + 1])
+        Lr = L(r)[0]
+        if Lr.real < 0 and abs(Lr.imag) <= 1e-6 * abs(Lr):
+            found.append(r)
+    return wc, np.array(found)
+
+
+def _stability_margin(L, w, Lw, xtol) -> float:
+    """min |1 + L(jω)|: the grid's smallest, polished between its neighbours."""
+    from scipy.optimize import minimize_scalar
+
+    d1 = np.abs(Lw + 1.0)
+    j = int(np.argmin(d1))
+    sm = float(d1[j])
+    if 0 < j < len(w) - 1:
+        r = minimize_scalar(lambda v: float(np.abs(L(v)[0] + 1.0)), bounds=(w[j - 1], w[j + 1]), method="bounded",
+                            options={"xatol": xtol * w[j]})
+        sm = min(sm, float(r.fun))
+    return sm
+
+
 def margins(model, u: str, y: str, op=None, *, f_min: Optional[float] = None, f_max: Optional[float] = None,
             points_per_decade: int = 200, xtol: float = 1e-13, delays=None) -> Margins:
     """Gain and phase margins and crossover frequencies of the loop u -> y, delays exact (or approximated).
@@ -198,7 +266,7 @@ def margins(model, u: str, y: str, op=None, *, f_min: Optional[float] = None, f_
     >>> abs(mg.phase_margin - (180 - math.degrees(math.atan(wc)) - math.degrees(0.1 * wc))) < 1e-7
     True
     """
-    from scipy.optimize import brentq, minimize_scalar
+    from scipy.optimize import brentq
 
     if not isinstance(model, Model):
         raise ModelError(f"margins expects an lpre_sym Model, got {type(model).__name__}")
@@ -218,36 +286,9 @@ def margins(model, u: str, y: str, op=None, *, f_min: Optional[float] = None, f_
     def L(w):
         return dl.transfer(1j * np.atleast_1d(np.asarray(w, dtype=float)), u, y)
 
-    B = dl.blocks
-    rates = []
-    if s.nx:
-        A0 = B["fx"] - B["fz"] @ np.linalg.solve(B["gz"], B["gx"]) if s.nz else B["fx"]
-        rates = [abs(v) for v in np.linalg.eigvals(A0) if abs(v) > 1e-12]
-    taus = np.asarray(dl.taus, dtype=float)
-    rates += [1.0 / t for t in taus if t > 0]
-    if not rates:
-        rates = [1.0]
-    w_lo = 2 * np.pi * f_min if f_min is not None else 1e-3 * min(rates)
-    w_hi = 2 * np.pi * f_max if f_max is not None else 1e2 * max(rates)
-    if not w_lo < w_hi:
-        raise SpecError(f"margins: need f_min < f_max; got {w_lo / (2 * np.pi):g} and {w_hi / (2 * np.pi):g} Hz")
-    tau_max = float(taus.max()) if taus.size else 0.0
-    w = _grid(w_lo, w_hi, ppd, tau_max)
-    notes = []
-    # the roots whose resonance the grid may not resolve: |Re λ| below a quarter of its spacing there
-    # (the box reaches four times further left, well clear of them)
-    try:
-        roots = exact_spectrum(dl, f_max=w_hi / (2 * np.pi), re_min=-float(np.max(np.diff(w))))
-    except LpreError as exc:
-        roots = None
-        notes.append(f"the characteristic roots near the axis could not be located ({type(exc).__name__}: "
-                     f"{str(exc)[:160]}...): a resonance narrower than the grid's spacing (1/{ppd} decade) may "
-                     "hide crossings")
-    if roots is not None:
-        w, n_refined = _around_roots(w, roots, w_lo, w_hi)
-        if n_refined:
-            notes.append(f"the grid was refined around {n_refined} lightly damped root"
-                         f"{'s' if n_refined != 1 else ''} (resonances narrower than its spacing)")
+    w_lo, w_hi = _band(dl, f_min, f_max)
+    notes: List[str] = []
+    w = _loop_grid(dl, w_lo, w_hi, ppd, notes)
     Lw = L(w)
     if not np.all(np.isfinite(Lw)):
         bad = w[~np.isfinite(Lw)][0] / (2 * np.pi)
@@ -258,19 +299,7 @@ def margins(model, u: str, y: str, op=None, *, f_min: Optional[float] = None, f_
     def refine(fun, a, b):
         return brentq(fun, a, b, xtol=xtol * a, rtol=4 * np.finfo(float).eps, maxiter=200)
 
-    # gain crossovers: log|L| changes sign
-    gi = np.flatnonzero(np.sign(lw[:-1]) * np.sign(lw[1:]) < 0)
-    wc = np.array([refine(lambda v: float(np.log(np.abs(L(v)[0]))), w[i], w[i + 1]) for i in gi])
-    # phase crossovers: Im L changes sign with Re L < 0 (not a pole: |Im L| small at the root)
-    im = Lw.imag
-    pi_ = np.flatnonzero((np.sign(im[:-1]) * np.sign(im[1:]) < 0) & ((Lw.real[:-1] < 0) | (Lw.real[1:] < 0)))
-    found = []
-    for i in pi_:
-        r = refine(lambda v: float(L(v)[0].imag), w[i], w[i + 1])
-        Lr = L(r)[0]
-        if Lr.real < 0 and abs(Lr.imag) <= 1e-6 * abs(Lr):
-            found.append(r)
-    w180 = np.array(found)
+    wc, w180 = _crossovers(L, w, Lw, lw, refine)
     with np.errstate(divide="ignore"):
         gms = 1.0 / np.abs(L(w180)) if w180.size else np.zeros(0)
     pms = (np.remainder(np.degrees(np.angle(L(wc))), 360.0) - 180.0) if wc.size else np.zeros(0)
@@ -286,13 +315,7 @@ def margins(model, u: str, y: str, op=None, *, f_min: Optional[float] = None, f_
         pm, fc = math.inf, math.nan
     pos = pms > 0
     dm = float(np.min(np.radians(pms[pos]) / wc[pos])) if np.any(pos) else math.inf
-    d1 = np.abs(Lw + 1.0)
-    j = int(np.argmin(d1))
-    sm = float(d1[j])
-    if 0 < j < len(w) - 1:
-        r = minimize_scalar(lambda v: float(np.abs(L(v)[0] + 1.0)), bounds=(w[j - 1], w[j + 1]), method="bounded",
-                            options={"xatol": xtol * w[j]})
-        sm = min(sm, float(r.fun))
+    sm = _stability_margin(L, w, Lw, xtol)
     if lw[-1] > 0:
         notes.append(f"|L| > 1 at the top of the band ({w_hi / (2 * np.pi):.4g} Hz): crossovers may lie above it")
     return Margins(gain_margin=gm, phase_margin=pm, gain_crossover=fc, phase_crossover=f180, delay_margin=dm,

@@ -35,6 +35,61 @@ def _extent(tabs, kinds, weights, tol, damping_tol):
     return (-1.15 * left, 0.35 * left), (-1.15 * left, 1.15 * left)
 
 
+def _overlay(eigenvalues, h):
+    """``(λ_j as an array or None, the steps)`` of the eigenvalue overlay, checked."""
+    if eigenvalues is None:
+        if h is not None:
+            raise SpecError("`h` is only used with `eigenvalues`")
+        return None, ()
+    lam = _eigs(eigenvalues)
+    if h is None:
+        raise SpecError("`h` is needed to overlay the eigenvalues (h·λ_j)")
+    hs = tuple(np.atleast_1d(np.asarray(h, dtype=float)).ravel())
+    for hv in hs:
+        if not (np.isfinite(hv) and hv > 0):
+            raise SpecError(f"`h` must be positive and finite; got {hv!r}")
+    return lam, hs
+
+
+def _draw_regions(axk, knd, X, Y, tabs, weights, chosen, tol, damping_tol) -> list:
+    """Each method's region of kind ``knd`` on the grid (X, Y), filled and outlined; the legend handles."""
+    from matplotlib.lines import Line2D
+
+    U = X + 1j * Y
+    handles = []
+    for i, (tab, w) in enumerate(zip(tabs, weights)):
+        color = f"C{i % 10}"
+        z = w * U
+        if knd == "stability":
+            F = tab.spectral_radius(z) if hasattr(tab, "spectral_radius") else np.abs(tab.stability(z))
+        else:
+            F = np.minimum(tab.accuracy_margin(z, tol, damping_tol), 1e6)
+        label = tab.label if w == 1.0 else f"{tab.label} (÷{w:g})"
+        bold = chosen is not None and tab.name == chosen.name
+        if bold:
+            label += " (chosen)"
+        axk.contourf(X, Y, F, levels=[0.0, 1.0], colors=[color], alpha=0.25 if bold else 0.08)
+        axk.contour(X, Y, F, levels=[1.0], colors=[color],
+                    linestyles=_STYLES[i % len(_STYLES)], linewidths=3.0 if bold else 1.5)
+        handles.append(Line2D([], [], color=color, ls=_STYLES[i % len(_STYLES)], lw=3.0 if bold else 1.5,
+                              label=label))
+    return handles
+
+
+def _draw_overlay(axk, lam, hs, tabs, weights, normalize) -> list:
+    """The points h·λ_j per step (per method when normalised: h·λ_j/w); their legend handles."""
+    markers = "oxs^vd+*"
+    per_method = [(tabs[0], weights[0])] if normalize is None else list(zip(tabs, weights))
+    handles = []
+    for k, hv in enumerate(hs):
+        for i, (tab, w) in enumerate(per_method):
+            pts = hv * lam / w
+            lbl = f"h·λ_j, h = {hv:g}" + ("" if normalize is None else f" ({tab.label})")
+            handles.append(axk.plot(pts.real, pts.imag, ls="none", marker=markers[k % len(markers)],
+                                    color="k" if normalize is None else f"C{i % 10}", label=lbl, zorder=5)[0])
+    return handles
+
+
 def plot_regions(methods=("euler", "rk2", "rk4", "merson"), kind="stability", normalize=None,
                  eigenvalues=None, h=None, ax=None, *, tol=0.10, damping_tol=0.01,
                  re=None, im=None, resolution=301, title=None, legend=True, figsize=None, highlight=None):
@@ -93,19 +148,7 @@ def plot_regions(methods=("euler", "rk2", "rk4", "merson"), kind="stability", no
             tabs.append(chosen)
     weights = [_weight(t, normalize) for t in tabs]
     kinds = ("stability", "accuracy") if kind == "both" else (kind,)
-    lam = None
-    hs = ()
-    if eigenvalues is not None:
-
-        lam = _eigs(eigenvalues)
-        if h is None:
-            raise SpecError("`h` is needed to overlay the eigenvalues (h·λ_j)")
-        hs = tuple(np.atleast_1d(np.asarray(h, dtype=float)).ravel())
-        for hv in hs:
-            if not (np.isfinite(hv) and hv > 0):
-                raise SpecError(f"`h` must be positive and finite; got {hv!r}")
-    elif h is not None:
-        raise SpecError("`h` is only used with `eigenvalues`")
+    lam, hs = _overlay(eigenvalues, h)
     resolution = int(resolution)
     if resolution < 11:
         raise SpecError(f"`resolution` must be at least 11; got {resolution}")
@@ -126,37 +169,9 @@ def plot_regions(methods=("euler", "rk2", "rk4", "merson"), kind="stability", no
         x = np.linspace(xr[0], xr[1], resolution)
         y = np.linspace(yr[0], yr[1], resolution)
         X, Y = np.meshgrid(x, y)
-        U = X + 1j * Y
-        handles = []
-        for i, (tab, w) in enumerate(zip(tabs, weights)):
-            color = f"C{i % 10}"
-            z = w * U
-            if knd == "stability":
-                F = tab.spectral_radius(z) if hasattr(tab, "spectral_radius") else np.abs(tab.stability(z))
-            else:
-                F = np.minimum(tab.accuracy_margin(z, tol, damping_tol), 1e6)
-            label = tab.label if w == 1.0 else f"{tab.label} (÷{w:g})"
-            bold = chosen is not None and tab.name == chosen.name
-            if bold:
-                label += " (chosen)"
-            axk.contourf(X, Y, F, levels=[0.0, 1.0], colors=[color], alpha=0.25 if bold else 0.08)
-            axk.contour(X, Y, F, levels=[1.0], colors=[color],
-                        linestyles=_STYLES[i % len(_STYLES)], linewidths=3.0 if bold else 1.5)
-            from matplotlib.lines import Line2D
-
-            handles.append(Line2D([], [], color=color, ls=_STYLES[i % len(_STYLES)], lw=3.0 if bold else 1.5,
-                                  label=label))
+        handles = _draw_regions(axk, knd, X, Y, tabs, weights, chosen, tol, damping_tol)
         if lam is not None:
-            markers = "oxs^vd+*"
-            per_method = [(tabs[0], weights[0])] if normalize is None else list(zip(tabs, weights))
-            for k, hv in enumerate(hs):
-                for i, (tab, w) in enumerate(per_method):
-                    pts = hv * lam / w
-                    lbl = f"h·λ_j, h = {hv:g}" + ("" if normalize is None else f" ({tab.label})")
-                    hnd = axk.plot(pts.real, pts.imag, ls="none", marker=markers[k % len(markers)],
-                                   color="k" if normalize is None else f"C{i % 10}",
-                                   label=lbl, zorder=5)[0]
-                    handles.append(hnd)
+            handles += _draw_overlay(axk, lam, hs, tabs, weights, normalize)
         axk.axhline(0.0, color="0.6", lw=0.6)
         axk.axvline(0.0, color="0.6", lw=0.6)
         axk.set_xlim(xr)
