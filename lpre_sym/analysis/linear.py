@@ -397,9 +397,8 @@ class DelayedLinearization:
 
     def _delay_rows(self, M, F):
         """Fill the delay rows of M with −F_k·[e_x, e_z, e_d] (F: (N, nd) factors per delay)."""
-        s, B = self.system, self.blocks
-        r = s.nx + s.nz
-        M[:, r:, :] = -F[:, :, None] * np.concatenate([B["ex"], B["ez"], B["ed"]], axis=1)[None]
+        r = self.system.nx + self.system.nz
+        M[:, r:, :] = -F[:, :, None] * self.static_part()[1][None]
 
     def char_matrix_derivative(self, lam) -> np.ndarray:
         """dM/dλ, batched like :meth:`char_matrix`.

@@ -22,29 +22,10 @@ __all__ = ["Transient", "Run"]
 
 @dataclass
 class Transient:
-    """A computed transient.
+    """The arrays of a computed transient, as the integrators return them.
 
-    Attributes
-    ----------
-    t : numpy.ndarray
-        Output times.
-    values : dict
-        name -> numpy array over ``t``, for states, algebraic variables,
-        outputs and inputs.
-    names : dict
-        ``{"states": [...], "algebraics": [...], "outputs": [...], "inputs": [...]}``.
-    cost : dict
-        ``steps`` (accepted), ``rhs_evals``, ``rejected``.
-    method : str
-    h : float or None
-        The fixed step (the first step for adaptive methods, None for integrators).
-    notes : list of str
-        What the run did that the caller should know (sampled inputs, …).
-    status : numpy.ndarray or None
-        Per-step status of a fixed-step run (0 clean, 1 Newton not converged);
-        with ``t_out``, per output time the largest code since the previous one.
-    model : str
-        The model's name.
+    The fields are those of :class:`lpre_sym.SimulationResult`, which
+    documents them and adds the units and the user's access by name.
     """
 
     t: np.ndarray

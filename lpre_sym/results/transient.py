@@ -37,6 +37,10 @@ class SimulationResult(Transient):
     status : numpy.ndarray or None
         Per-step status of a fixed-step run (0 clean, 1 Newton not converged);
         with ``t_out``, per output time the largest code since the previous one.
+    model : str
+        The model's name.
+    units : dict
+        name -> unit string (or None) of each variable.
     """
 
     units: Dict[str, Optional[str]] = field(default_factory=dict)
