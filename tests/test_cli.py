@@ -536,3 +536,18 @@ def test_cli_hint_rewrites_python_syntax():
     assert cli_hint("pass delays=SPEC (e.g. delays='pade:4')") == "pass --delays SPEC (e.g. --delays pade:4)"
     assert cli_hint("Pass on_error='mask' to get them") == "Pass --on-error mask to get them"
     assert cli_hint("`f_max` must be finite") == "--f-max must be finite"
+
+
+def test_forked_runs_equal_plain_python_m_runs(tmp_path):
+    """The fork server is a faster way to run ``python -m lpre_sym``, not another program: a few runs of each
+    kind (an error, a warning, a table, JSON) give the same exit code, stdout and stderr both ways."""
+    for name, text in FILES.items():
+        (tmp_path / name).write_text(text)
+    g = str(tmp_path / "good.py")
+    jobs = {("cmp", "error"): ["modes", g, "--param", "kay=1"],
+            ("cmp", "warning"): ["modes", g, "--delays", "taylor0:9"],
+            ("cmp", "table"): ["simulate", g, "--t-end", "0.01"],
+            ("cmp", "json"): ["modes", g, "--delays", "pade:2", "--json"]}
+    forked = _run_forked(jobs, tmp_path)
+    for key, argv in jobs.items():
+        assert forked[key] == _run(argv, tmp_path), key
