@@ -48,6 +48,7 @@ def wheel(tmp_path_factory):
         cmd.insert(cmd.index("-w"), "--no-build-isolation")
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=work)
     assert r.returncode == 0, r.stdout + r.stderr
+    assert "would be ignored" not in r.stdout + r.stderr, r.stdout + r.stderr   # every folder is declared
     wheels = sorted((work / "dist").glob("lpre_sym-*.whl"))
     assert len(wheels) == 1, wheels
     return wheels[0]
@@ -62,6 +63,9 @@ def test_wheel_contents(wheel):
     for m in BUNDLED:
         assert f"lpre_sym/models/{m}.py" in names
     assert "lpre_sym/models/__init__.py" in names
+    sources = {p.relative_to(ROOT).as_posix() for p in (ROOT / "lpre_sym").rglob("*")
+               if p.is_file() and "__pycache__" not in p.parts and p.suffix in (".py", ".h", ".c", ".txt", ".typed")}
+    assert not sources - names, f"not in the wheel: {sorted(sources - names)}"
     assert not any(n.startswith("models/") for n in names), "models/ must live inside the package"
     licenses = [n for n in names if ".dist-info/" in n and n.rsplit("/", 1)[-1] == "LICENSE"]
     assert licenses, "LICENSE is not in the wheel"
