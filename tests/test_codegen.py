@@ -91,8 +91,8 @@ CASES = {
     "ode": (ode_model, dict(method="rk4", h=1e-2)),
     "dae": (dae_model, dict(method="rk2", h=5e-3)),
     "approx": (delay_model, dict(method="rk4", h=1e-3, delays="pade:3")),
-    "exact": (delay_model, dict(method="rk4", h=1e-3, delays="exact")),
-    "exact_dae": (delay_dae_model, dict(method="rk4", h=1e-3, delays="exact")),
+    "exact": (delay_model, dict(method="rk4", h=1e-3, delays="exact", delay_history="register")),
+    "exact_dae": (delay_dae_model, dict(method="rk4", h=1e-3, delays="exact", delay_history="register")),
 }
 
 

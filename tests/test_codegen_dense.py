@@ -259,7 +259,7 @@ def test_header_says_which_history_and_order(tmp_path):
     ring = int(re.search(r"#define DDE1_RING (\d+)", Path(dense.files["c"]).read_text()).group(1))
     assert ring >= math.ceil(0.37 / 0.05) + 2
     (tmp_path / "r").mkdir()
-    reg = codegen(scalar_model(), tmp_path / "r", method="rk4", h=0.05, delays="exact")   # the default
+    reg = codegen(scalar_model(), tmp_path / "r", method="rk4", h=0.05, delays="exact", delay_history="register")
     text = Path(reg["h"]).read_text()
     assert "one register per" in text and "second" in text and "delay_history='dense'" in text
 
@@ -368,8 +368,15 @@ def test_cli_codegen_delay_history(tmp_path):
                     "    m.ode(x, -x - 2 * m.delay(x, 0.37, name='d'))\n    return m\n")
     assert main(["codegen", str(path), "--out", str(tmp_path / "d"), "--h", "0.05", "--delay-history", "dense"]) == 0
     assert "a dense history" in (tmp_path / "d" / "dde1.h").read_text()
+    # the default is simulate's: dense where it can run, else the registers with a note saying why
     assert main(["codegen", str(path), "--out", str(tmp_path / "r"), "--h", "0.05"]) == 0
-    assert "a dense history" not in (tmp_path / "r" / "dde1.h").read_text()
+    assert "a dense history" in (tmp_path / "r" / "dde1.h").read_text()
+    assert main(["codegen", str(path), "--out", str(tmp_path / "l"), "--h", "0.5"]) == 0
+    header = (tmp_path / "l" / "dde1.h").read_text()
+    assert "a dense history" not in header and "longer than the shortest delay" in header
+    assert main(["codegen", str(path), "--out", str(tmp_path / "r2"), "--h", "0.05", "--delay-history",
+                 "register"]) == 0
+    assert "a dense history" not in (tmp_path / "r2" / "dde1.h").read_text()
     assert main(["codegen", str(path), "--out", str(tmp_path / "x"), "--h", "0.5", "--delay-history", "dense"]) != 0
 
 

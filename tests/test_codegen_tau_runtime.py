@@ -216,7 +216,7 @@ def test_bad_tau_max_raises_our_errors(tmp_path):
     with pytest.raises(SpecError, match="positive, finite"):
         codegen(multi_model(), tmp_path, h=1e-3, delays="exact", delay_history="dense", tau_max={"d1": -0.1})
     with pytest.raises(SpecError, match="delay_history='dense'"):
-        codegen(multi_model(), tmp_path, h=1e-3, delays="exact", tau_max={"d1": 0.1})
+        codegen(multi_model(), tmp_path, h=1e-3, delays="exact", delay_history="register", tau_max={"d1": 0.1})
     with pytest.raises(SpecError, match="must be a dict"):
         codegen(multi_model(), tmp_path, h=1e-3, delays="exact", delay_history="dense", tau_max=0.1)
     m = Model("shared")
@@ -274,7 +274,8 @@ def test_fmu_tau_set_before_initialization_equals_simulate(tmp_path):
 
 def test_fmu_bad_tau_max(tmp_path):
     with pytest.raises(SpecError, match="tau_max"):
-        ls.fmu(scalar_model(), str(tmp_path / "a.fmu"), kind="cs", h=0.01, delays="exact", tau_max={"d": 0.5})
+        ls.fmu(scalar_model(), str(tmp_path / "a.fmu"), kind="cs", h=0.01, delays="exact", delay_history="register",
+               tau_max={"d": 0.5})
     with pytest.raises(UnknownNameError, match="did you mean"):
         ls.fmu(scalar_model(), str(tmp_path / "a.fmu"), kind="cs", h=0.01, delays="exact",
                delay_history="dense", tau_max={"dd": 0.5})

@@ -101,7 +101,7 @@ def test_every_fmu_validates(fmus):
 def test_cs_delay_loop_equals_simulate(fmus):
     m = loop_model()
     r = _run(fmus["loop"], 1.0, 5 * H, ["x", "y"])
-    ref = simulate(m, 1.0, method="rk4", h=H, delay_history="register")
+    ref = simulate(m, 1.0, method="rk4", h=H)
     _assert_close(r, ref, ["x", "y"], 1e-9, stride=5)
     assert ref["x"].min() == pytest.approx(0.4)  # the limit is active: the FMU applies it too
     md = fmpy.read_model_description(fmus["loop"])
@@ -113,14 +113,13 @@ def test_cs_delay_loop_equals_simulate(fmus):
 def test_cs_input_start_value(fmus):
     m = loop_model()
     r = _run(fmus["loop"], 0.3, H, ["x", "y"], start_values={"u": 0.8, "x": 0.9})
-    ref = simulate(m, 0.3, method="rk4", h=H, inputs={"u": 0.8}, start={"x": 0.9},
-                   delay_history="register")
+    ref = simulate(m, 0.3, method="rk4", h=H, inputs={"u": 0.8}, start={"x": 0.9})
     _assert_close(r, ref, ["x", "y"], 1e-9)
 
 
 def test_cs_dae_equals_simulate(fmus):
     r = _run(fmus["dae"], 0.5, 2 * H, ["x", "z", "y"])
-    ref = simulate(dae_model(), 0.5, method="rk4", h=H, delay_history="register")
+    ref = simulate(dae_model(), 0.5, method="rk4", h=H)
     _assert_close(r, ref, ["x", "z", "y"], 1e-9, stride=2)
 
 
@@ -133,7 +132,7 @@ def test_cs_lpre_engine_five_delays(tmp_path):
     P1 = m.info("P1")["value"]
     names = m.outputs + m.states[:4]
     r = _run(p, 0.05, 10 * h, names, start_values={"P1": 1.05 * P1})
-    ref = simulate(m, 0.05, method="rk4", h=h, inputs={"P1": 1.05 * P1}, delay_history="register")
+    ref = simulate(m, 0.05, method="rk4", h=h, inputs={"P1": 1.05 * P1})
     _assert_close(r, ref, names, 1e-9, stride=10)
     assert np.ptp(ref["p_c"]) > 1e-3 * abs(ref["p_c"][0])  # a real transient, not a steady state
     md = fmpy.read_model_description(p)
@@ -214,8 +213,8 @@ def test_two_instances_alternately(fmus, tmp_path):
         b.doStep(i * H, H)
         xa.append(a.getReal([vr["x"]])[0])
         xb.append(b.getReal([vr["x"]])[0])
-    ra = simulate(loop_model(k=2.0), n * H, method="rk4", h=H, delay_history="register")["x"][1:]
-    rb = simulate(loop_model(k=3.0), n * H, method="rk4", h=H, delay_history="register")["x"][1:]
+    ra = simulate(loop_model(k=2.0), n * H, method="rk4", h=H)["x"][1:]
+    rb = simulate(loop_model(k=3.0), n * H, method="rk4", h=H)["x"][1:]
     np.testing.assert_allclose(xa, ra, rtol=1e-9)
     np.testing.assert_allclose(xb, rb, rtol=1e-9)
     assert np.max(np.abs(ra - rb)) > 1e-2
@@ -238,7 +237,7 @@ def test_two_instances_alternately(fmus, tmp_path):
     a.enterInitializationMode()
     a.exitInitializationMode()
     a.doStep(0.0, 10 * H)
-    ref = simulate(loop_model(), 10 * H, method="rk4", h=H, delay_history="register")["x"][-1]  # default k again
+    ref = simulate(loop_model(), 10 * H, method="rk4", h=H)["x"][-1]  # default k again
     assert a.getReal([vr["x"]])[0] == pytest.approx(ref, rel=1e-12)
     for s in (a, b):
         s.terminate()
@@ -313,7 +312,8 @@ def test_inputs_set_between_steps_are_held_over_each_step(fmus, tmp_path):
     for k in range(n):
         x, hist, _, _, y = st.step(x, hist, uk[k], s.p0, k * H)
         want.append((float(x[0]), float(y[0])))
-    got = _step_with_inputs(fmus["loop"], tmp_path, "d", uk, ["x", "y"])
+    reg = write_fmu(m, tmp_path / "loop_register.fmu", kind="cs", method="rk4", h=H, delay_history="register")
+    got = _step_with_inputs(reg, tmp_path, "d", uk, ["x", "y"])
     np.testing.assert_allclose(got, want, rtol=1e-9)
 
 

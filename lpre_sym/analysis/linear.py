@@ -21,14 +21,15 @@ Two linear forms of a model at an operating point:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import List, Optional
+from typing import List, Mapping, Optional
 
 import numpy as np
 import scipy.sparse as sp
 
-from ..core.kernels import kernels
+from ..core.kernels import consistent_z, kernels
 from ..core.linalg import COND_MAX, index1_condition, schur, transfer_matrix
 from ..core.memo import memo
+from ..core.start import start_at_rest
 from ..core.newton import newton_dense_or_sparse
 from ..errors import DelayError, ModelError, ConvergenceError, suggest
 from ..model import System, as_system
@@ -74,6 +75,7 @@ def _check_foreign_op(s: System, op: OperatingPoint) -> None:
 
 
 def _as_op(model_system: System, op, inputs=None) -> OperatingPoint:
+    """The one operating-point resolution of the analyses (see :func:`linearize`'s ``op``)."""
     s = model_system
     if op is None:
         return steady_state(s, inputs=inputs)
@@ -83,29 +85,38 @@ def _as_op(model_system: System, op, inputs=None) -> OperatingPoint:
         _check_foreign_op(s, op)
         # an operating point of a related model (e.g. before approximation): take values by name
         op = op.as_dict()
-    if isinstance(op, dict):
-        vals = dict(op)
-
-        def pick(names, default):
-            arr = default.copy()
-            for i, n in enumerate(names):
-                if n in vals:
-                    arr[i] = _value(vals[n], f"op[{n!r}]")
-            return arr
-        x = pick(s.x_names, s.x0)
-        z = pick(s.z_names, s.z0)
-        u = pick(s.u_names, s.u0)
-        p = pick(s.p_names, s.p0)
-        # approximant states missing from the dict: their equilibrium for the given point
-        missing = [n for n in s.x_names if n not in vals]
-        if missing:
-            guess = {n: x[i] for i, n in enumerate(s.x_names) if n in vals}
-            guess.update({n: z[i] for i, n in enumerate(s.z_names) if n in vals})
-            return steady_state(s, inputs={n: u[i] for i, n in enumerate(s.u_names)}, guess=guess)
-        d = s.delay_values(x, z, u, p)
-        y = np.asarray(kernels(s).outputs(x, z, u, p, d).full()).ravel()
-        return OperatingPoint(x, z, u, p, d, y, s)
+    if isinstance(op, Mapping):
+        return _op_from_values(s, dict(op), inputs)
     raise ModelError(f"op must be an OperatingPoint, a dict of values by name or None, got {type(op).__name__}")
+
+
+def _op_from_values(s: System, vals: dict, inputs) -> OperatingPoint:
+    """A dict of values as an operating point: complete (every state but the approximants') it is used
+    as given, the approximant states at rest and missing algebraic variables solved; partial it is the
+    guess of a steady-state solve."""
+    for n, v in (inputs or {}).items():
+        if n in vals and _value(vals[n], f"op[{n!r}]") != _value(v, f"inputs[{n!r}]"):
+            raise ModelError(f"input {n!r} is {vals[n]!r} in op and {v!r} in inputs; give it once")
+        vals.setdefault(n, v)
+
+    def pick(names, default):
+        arr = default.copy()
+        for i, n in enumerate(names):
+            if n in vals:
+                arr[i] = _value(vals[n], f"op[{n!r}]")
+        return arr
+    x, z, u, p = pick(s.x_names, s.x0), pick(s.z_names, s.z0), pick(s.u_names, s.u0), pick(s.p_names, s.p0)
+    at_rest = {s.x_names[i] for i in s.rest_index}
+    if any(n not in vals and n not in at_rest for n in s.x_names):   # a partial point: a Newton guess
+        guess = {n: x[i] for i, n in enumerate(s.x_names) if n in vals}
+        guess.update({n: z[i] for i, n in enumerate(s.z_names) if n in vals})
+        return steady_state(s, inputs={n: u[i] for i, n in enumerate(s.u_names)}, guess=guess)
+    x, z_rest = start_at_rest(s, x, z, u, p, given=vals)
+    if any(n not in vals for n in s.z_names):
+        z = consistent_z(s, x, z_rest, u, p, s.delay_values(x, z_rest, u, p))
+    d = s.delay_values(x, z, u, p)
+    y = np.asarray(kernels(s).outputs(x, z, u, p, d).full()).ravel()
+    return OperatingPoint(x, z, u, p, d, y, s)
 
 
 def _blocks(s: System, op: OperatingPoint, *, sparse: bool = False):
@@ -302,9 +313,17 @@ def linearize(model, op=None, *, inputs=None) -> LinearModel:
     model : Model
         A model without delays (use :func:`lpre_sym.approximate` first).
     op : OperatingPoint or dict, optional
-        Default: ``steady_state(model)``.
+        Default: ``steady_state(model)``. An operating point of this model is
+        used as it is; one of a related model (the model before its delays
+        were approximated) and a dict are taken by name: a dict that gives
+        every state (the approximants' states may be left out) is used as
+        given — the approximant states at rest for its constant past
+        (:func:`lpre_sym.core.start.start_at_rest`), missing algebraic
+        variables solved for that point; a dict that leaves out a state is only
+        the guess of ``steady_state``.
     inputs : dict, optional
-        Input values for the default steady state.
+        Input values: of the default steady state, or added to a dict ``op``
+        (an input given in both must agree).
 
     Returns
     -------
@@ -510,9 +529,10 @@ def delayed_linearization(model, op=None, *, inputs=None) -> DelayedLinearizatio
     model : Model or System
         The model, with or without delays; ODEs or index-1 DAEs.
     op : OperatingPoint or dict, optional
-        Where to linearise (a dict: values by name). Default: ``steady_state(model, inputs=inputs)``.
+        Where to linearise; default ``steady_state(model, inputs=inputs)``; a
+        dict or a related model's point as for :func:`linearize`.
     inputs : dict, optional
-        Input values for the default steady state (used only when ``op`` is None).
+        Input values of the default steady state, or added to a dict ``op``.
 
     Returns
     -------

@@ -128,6 +128,37 @@ class Kernels:
         return ca.Function("e_undelayed", [s.x, s.z, s.u, s.p], [s.undelayed_e()])
 
     @cached_property
+    def rest(self) -> ca.Function:
+        """(x, z, u, p) -> the values at rest of the states that start at rest (approximant states)."""
+        s = self.system
+        return ca.Function("rest", [s.x, s.z, s.u, s.p], [s.rest if s.rest is not None else ca.SX(0, 1)])
+
+    @cached_property
+    def rest_uses_z(self) -> bool:
+        """Whether a value at rest depends on the algebraic variables."""
+        s = self.system
+        return bool(s.nz and s.rest is not None and s.rest.numel() and ca.depends_on(s.rest, s.z))
+
+    @cached_property
+    def x_at_rest(self):
+        """The states as an expression of (x, z, u, p) with those that start at rest (approximant states) at rest."""
+        s = self.system
+        x = ca.SX(s.x)
+        for k, i in enumerate(s.rest_index):
+            x[i] = s.rest[k]
+        return x
+
+    @cached_property
+    def algebraic_at_rest(self) -> ca.Function:
+        """(x, z, u, p) -> (g, dg/dz) at rest: every delay equal to its undelayed expression and the
+        approximant states at rest (the start rule of :mod:`lpre_sym.core.start`)."""
+        s = self.system
+        g = s.undelayed()[1]
+        if s.rest_index:
+            g = ca.substitute(g, s.x, self.x_at_rest)
+        return ca.Function("g_at_rest", [s.x, s.z, s.u, s.p], [g, ca.jacobian(g, s.z)])
+
+    @cached_property
     def taus(self) -> ca.Function:
         """p -> tau."""
         return ca.Function("tau", [self.system.p], [self.system.tau])
@@ -173,8 +204,13 @@ def kernels(s) -> Kernels:
     return s.cached("core.kernels", lambda: Kernels(s))
 
 
-def consistent_z(s, x, z_guess, u, p, d=None, *, tol: float = 1e-10, max_iter: int = 50) -> np.ndarray:
+def consistent_z(s, x, z_guess, u, p, d=None, *, at_rest: bool = False, tol: float = 1e-10,
+                 max_iter: int = 50) -> np.ndarray:
     """Solve g(x, z, u, p, d) = 0 for z with :func:`newton` (the delays ``d`` given, default 0).
+
+    ``at_rest=True``: the algebraic values of a constant past instead, every delay equal to its
+    undelayed expression and the approximant states at rest (``d`` is not used): the start rule of
+    :mod:`lpre_sym.core.start`.
 
     Raises
     ------
@@ -194,10 +230,11 @@ def consistent_z(s, x, z_guess, u, p, d=None, *, tol: float = 1e-10, max_iter: i
     if s.nz == 0:
         return z
     d = np.zeros(s.nd) if d is None else np.asarray(d, dtype=float).ravel()
-    G = kernels(s).algebraic
+    G = kernels(s).algebraic_at_rest if at_rest else kernels(s).algebraic
+    extra = () if at_rest else (d,)
 
     def evaluate(Z, rows):
-        out = [G(x, zk, u, p, d) for zk in Z]
+        out = [G(x, zk, u, p, *extra) for zk in Z]
         return (np.stack([np.asarray(r.full()).ravel() for r, _ in out]),
                 np.stack([np.asarray(J.full()) for _, J in out]))
 

@@ -8,8 +8,10 @@ e^{−sτ_k} driven by e_k:
 
 with (A, B, C, D) the approximant's well-conditioned realisation in the
 variable z = sτ (see :meth:`lpre_sym.Approximant.realization`).
-The new states are named ``<delay>.x1 … <delay>.xn`` and start at the
-equilibrium of the link for the start value of e_k (a constant past).
+The new states are named ``<delay>.x1 … <delay>.xn`` and start at rest: at the
+equilibrium of the link for the value of e_k at the start point (a constant
+past), by the start rule of :func:`lpre_sym.core.start.start_at_rest`, which
+every run, export and operating point applies.
 The choice ``"auto"`` (approximants chosen by the modes) is the analysis
 layer's: :func:`lpre_sym.approximate`.
 """
@@ -123,10 +125,18 @@ def replace_delays(model: Model, specs: Mapping[str, str]) -> Model:
         xi = ca.vertcat(*syms)
         rhs = (ca.mtimes(ca.DM(A), xi) + ca.DM(B).reshape((n, 1)) * ek) / d.tau_expr
         out = ca.mtimes(ca.DM(C).reshape((1, n)), xi) + float(np.ravel(D)[0]) * ek
-        e0 = start_env[k]
-        xi0 = np.linalg.lstsq(A, -B.reshape(n) * e0, rcond=None)[0] if n else np.zeros(0)
+        # at rest the link holds xi = -A^-1 B e for its constant input e (its gain at s = 0 is 1)
+        xi_unit = np.linalg.lstsq(A, -B.reshape(n), rcond=None)[0] if n else np.zeros(0)
+        xi0 = xi_unit * start_env[k]
+        e_rest = s.undelayed_e()[k]
+        if model._rest:   # links of an earlier approximation inside e_k: at rest too
+            earlier = [n for n in model._rest if ca.depends_on(e_rest, model._vars[n].sym)]
+            if earlier:
+                e_rest = ca.substitute(e_rest, ca.vertcat(*[model._vars[n].sym for n in earlier]),
+                                       ca.vertcat(*[model._rest[n] for n in earlier]))
         for i in range(n):
             new_states.append((syms[i].name(), syms[i], rhs[i], float(xi0[i])))
+            new._rest[syms[i].name()] = float(xi_unit[i]) * e_rest
         repl_syms.append(d.symbol)
         repl_exprs.append(out)
 

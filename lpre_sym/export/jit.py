@@ -80,9 +80,11 @@ class JitStepper:
             "step": ([dp, dp, dp, dp], ctypes.c_int),
             "simulate": ([dp, dp, dp, ctypes.c_int, dp], ctypes.c_int),
         }
+        # a model with approximant states: the caller (simulate) has started them by the start rule
+        init = "init_as_given" if hasattr(lib, f"{N}_init_as_given") else "init"
         self._c = {}
         for key, (args, ret) in sig.items():
-            f = getattr(lib, f"{N}_{key}")
+            f = getattr(lib, f"{N}_{init if key == 'init' else key}")
             f.argtypes, f.restype = args, ret
             self._c[key] = f
         self._size = int(self._c["work_size"]())
@@ -374,7 +376,7 @@ def _cache_key(t: _Target, cc: List[str], flags: Sequence[str]) -> str:
 def jit_stepper(stepper_or_model, *, method: str = "rk4", h: float = 1e-3, delays=None,
                 newton_iters: int = 4, name: Optional[str] = None, cache: Optional[os.PathLike] = None,
                 flags: Sequence[str] = _JIT_FLAGS, real: str = "double",
-                delay_history: str = "register") -> JitStepper:
+                delay_history: Optional[str] = None) -> JitStepper:
     """Generate, compile and load a model's stepper as a shared library (``simulate(..., jit=True)``).
 
     The library is cached in :func:`cache_dir` (or ``cache``) under a hash of
@@ -409,8 +411,9 @@ def jit_stepper(stepper_or_model, *, method: str = "rk4", h: float = 1e-3, delay
     real : {"double", "float"}, keyword-only
         The C type (see :func:`codegen`); with ``"float"`` the arrays passed
         and returned are ``float32``.
-    delay_history : {"register", "dense"}, keyword-only
-        As for :func:`codegen` (``"dense"``: a model, not a stepper; the
+    delay_history : {None, "dense", "register"}, keyword-only
+        As for :func:`codegen`: None (default) the dense history where it can
+        run, as :func:`lpre_sym.simulate` (``"dense"``: a model, not a stepper; the
         library's ``stepper`` is None and its history has ``nhist = 0``
         values, the dense ring living in the instance).
 

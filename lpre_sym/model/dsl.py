@@ -285,6 +285,8 @@ class Model(_Declarations):
         self._output_meta: Dict[str, Tuple[Optional[str], Optional[str]]] = {}   # name -> (unit, doc)
         self._delays: List[dict] = []
         self._limits: Dict[str, Tuple[float, float]] = {}
+        # approximant states -> their value at rest (a constant past) as an expression of the other variables
+        self._rest: Dict[str, Any] = {}
         self._version = 0
         self._frozen: Optional[Tuple[int, "System"]] = None
         self.meta: Dict[str, Any] = {}
@@ -559,6 +561,7 @@ class Model(_Declarations):
         m._output_meta = dict(self._output_meta)
         m._delays = [dict(d) for d in self._delays]
         m._limits = dict(self._limits)
+        m._rest = dict(self._rest)
         m._version = 0
         m._frozen = None
         m.meta = dict(self.meta)
@@ -618,6 +621,7 @@ class Model(_Declarations):
                                                                     if v.kind != "delay"]))
             v = self._vars[name]
             v.value = _finite(value, f"{v.kind} {name!r}")
+            self._rest.pop(name, None)   # a start value the user wrote is used as written
         self._touch()
         for d in self.delays:  # re-check delays that depend on parameters
             self._check_tau(d.name, d.tau)

@@ -62,6 +62,10 @@ class System:
     tau0: np.ndarray
     limits: Tuple[Tuple[int, float, float], ...]
     units: Dict[str, Optional[str]] = field(default_factory=dict)
+    #: indices of the states that start at rest (approximant states) and their rest values, an
+    #: expression of (x, z, u, p) (see :func:`lpre_sym.core.start.start_at_rest`)
+    rest_index: Tuple[int, ...] = ()
+    rest: Any = None
 
     @staticmethod
     def _build(m: Any) -> "System":
@@ -93,6 +97,8 @@ class System:
             p0=p0, tau0=tau0,
             limits=tuple((idx[n], lo, hi) for n, (lo, hi) in m._limits.items()),
             units={n: v.unit for n, v in V.items()},
+            rest_index=tuple(idx[n] for n in m._rest if n in idx),
+            rest=_vec([r for n, r in m._rest.items() if n in idx]),
         )
 
     # sizes

@@ -25,6 +25,7 @@ from typing import Dict, List, Mapping, Optional
 import numpy as np
 
 from ..analysis.auto import approximate
+from ..core.start import start_at_rest
 from ..core.validate import _as_real, check_int, check_mapping, check_real
 from ..errors import DelayError, LpreError, ModelError, SimulationError, SpecError, suggest as _suggest
 from ..export.jit import jit_stepper
@@ -78,9 +79,10 @@ def _parameter_vector(s: System, delay_system: System, params, notes):
 
 
 def _start(s: System, start):
+    """(x0, z0, held inputs, the names whose start was given) from ``start``."""
     x0, z0, u0 = s.x0.copy(), s.z0.copy(), s.u0.copy()
     if start is None:
-        return x0, z0, u0
+        return x0, z0, u0, frozenset()
     if hasattr(start, "x") and hasattr(start, "z") and hasattr(start, "system"):
         vals = start.as_dict() if hasattr(start, "as_dict") else dict(start.values)
     elif isinstance(start, Mapping):
@@ -96,7 +98,7 @@ def _start(s: System, start):
         for i, n in enumerate(names):
             if n in vals:
                 arr[i] = check_real(vals[n], f"start[{n!r}]", "simulate", error=ModelError)
-    return x0, z0, u0
+    return x0, z0, u0, frozenset(vals)
 
 
 def _real(v, name, *, positive=False, nonneg=False, allow_none=False):
@@ -117,7 +119,7 @@ def _int(v, name, minimum):
 def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, step_lag=(), substeps=None,
              t_out=None, start=None, past=None, t0=0.0, jit=False, rtol=1e-6, atol=1e-8, warn=True,
              newton_iters=4, newton_tol=1e-8, max_steps=1_000_000, h_min=None, f_max=50.0,
-             delay_history="dense", params=None) -> SimulationResult:
+             delay_history=None, params=None) -> SimulationResult:
     """Simulate a transient.
 
     Parameters
@@ -130,8 +132,12 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         the multistep methods ``"ab2"``, ``"ab3"``, ``"ab4"``, ``"implicit-euler"``,
         ``"trapezoid"``, ``"bdf2"`` (fixed step, delay-free models, ``jit=True`` too; see
         :mod:`lpre_sym.integrate.multistep`),
-        ``"bs32"`` (fixed step), ``"merson-adaptive"`` (Merson with error control), ``"bs32-adaptive"``
-        (Bogacki–Shampine 3(2) with error control), ``"cvodes"`` (ODEs),
+        ``"bs32"``, ``"dopri5"`` (fixed step), ``"dopri5-adaptive"`` (Dormand–Prince 5(4), the pair of
+        SciPy's RK45, with error control: the recommended adaptive method, whose global error follows
+        ``rtol`` on nonlinear problems, exact delays included), ``"merson-adaptive"`` (Merson with error
+        control; its estimate is right only for linear problems, so its error drifts from the
+        tolerance as the tolerance tightens), ``"bs32-adaptive"`` (Bogacki–Shampine 3(2), many times
+        the steps at tight tolerances; both measured by ``tests/test_dopri5.py``), ``"cvodes"`` (ODEs),
         ``"idas"`` (DAEs and ODEs).
     h : float, keyword-only
         The fixed step; the first step of the adaptive methods; the default
@@ -143,6 +149,11 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         (at the stage times for fixed-step methods, on a grid of spacing
         ``h/10`` linearly interpolated otherwise) with an
         :class:`~lpre_sym.errors.InputSamplingWarning` and a note.
+        An input that jumps, ``ls.steps(v0, [(T1, v1), ...])``
+        (:func:`lpre_sym.steps`), is integrated exactly: every method
+        splits its steps at the jump times, where a callable is sampled
+        across the jump (first order); a jump at or before ``t0`` sets the
+        start value, one after ``t_end`` does nothing.
     delays : None or approximant spec, keyword-only
         None: exact delays, simulated as a delay differential equation
         (:mod:`lpre_sym.integrate.history`: a numeric Hermite history, steps landing on the
@@ -165,6 +176,12 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
         time, the largest code of the steps since the previous one.
     start : dict or OperatingPoint, keyword-only
         Start values by name (states, algebraic guesses, inputs' held values).
+        The states of approximated delays (``delays=SPEC``, or a model from
+        :func:`lpre_sym.approximate`) that ``start`` does not name start at
+        rest for the constant past of the start point — the given states, the
+        inputs at t0, the run's parameters — the rule of
+        :func:`lpre_sym.core.start.start_at_rest`, so that a model started at
+        its equilibrium stays there with exact and with approximated delays.
     past : callable or dict, keyword-only
         The past of the delayed expressions (see
         :meth:`lpre_sym.Stepper.initial_history`); default constant.
@@ -196,14 +213,16 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
     f_max : float, keyword-only
         With ``delays="auto"``: the band (Hz) whose modes the approximants
         must reproduce (see :func:`lpre_sym.approximate`).
-    delay_history : "dense" or "register", keyword-only
-        Exact delays in a fixed-step run: ``"dense"`` (default) the delay
-        differential equation of :mod:`lpre_sym.integrate.history`; ``"register"`` the
-        shift registers inside the step (:func:`lpre_sym.build_stepper`),
-        which the C code and co-simulation FMUs compile by default, to
-        compare with them; it loses order when a delay is not a multiple of
-        h. ``codegen``/``fmu`` with ``delay_history="dense"`` compile the
-        dense one, step for step.
+    delay_history : None, "dense" or "register", keyword-only
+        Exact delays in a fixed-step run, by the rule codegen, fmu and
+        jit_stepper follow (:func:`lpre_sym.integrate.integrators.choose_delay_history`):
+        None (default) ``"dense"`` wherever it can run — a Runge–Kutta method,
+        ``h`` at most the shortest delay — else ``"register"`` with a note.
+        ``"dense"``: the delay differential equation of
+        :mod:`lpre_sym.integrate.history`; ``"register"``: the shift registers
+        inside the step (:func:`lpre_sym.build_stepper`), which lose order when
+        a delay is not a multiple of h. The generated C and the FMUs compile
+        the same history, step for step.
     params : dict, keyword-only
         ``name -> number``: parameter values for this run in place of the
         model's, without rebuilding it (the step, its compiled library and
@@ -247,8 +266,9 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
     """
     if not isinstance(model, Model):
         raise ModelError(f"simulate expects an lpre_sym Model, got {type(model).__name__}")
-    if delay_history not in ("dense", "register"):
-        raise SpecError(f"delay_history must be 'dense' or 'register'; got {delay_history!r}")
+    if delay_history not in (None, "dense", "register"):
+        raise SpecError(f"delay_history must be None (dense where it can run), 'dense' or 'register'; got "
+                        f"{delay_history!r}")
     integ = integrator(method)
     opts = _checked_options(t0=t0, t_end=t_end, h=h, rtol=rtol, atol=atol, newton_iters=newton_iters,
                             newton_tol=newton_tol, max_steps=max_steps, h_min=h_min, f_max=f_max, jit=jit, warn=warn)
@@ -265,12 +285,13 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
             notes.append("delays= ignored: the model has no delays")
     s = model.system()
     _check_features(integ, s, step_lag, substeps)
-    x0, z0, u_start = _start(s, start)
+    x0, z0, u_start, given = _start(s, start)
     ins, tsym = _parse_inputs(s, inputs, u_start)
     t0 = opts["t0"]
     u0 = np.array([i.const if i.const is not None else _sample(i, np.array([t0]))[0] for i in ins]) if ins \
         else np.zeros(0)
     p = _parameter_vector(s, delay_system, params, notes) if params and delay_system is not None else s.p0.copy()
+    x0, z0 = start_at_rest(s, x0, z0, u0, p, given)
     run = Run(system=s, method=integ.name, t0=t0, t_end=opts["t_end"], h=opts["h"], x0=x0, z0=z0, u0=u0, p=p,
               inputs=ins, tsym=tsym, t_out=_checked_t_out(t_out, t0, opts["t_end"]), past=past, step_lag=step_lag,
               substeps=substeps, newton_iters=opts["newton_iters"], newton_tol=opts["newton_tol"],

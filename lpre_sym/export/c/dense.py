@@ -115,8 +115,8 @@ def _dense_ring_c(N: str, U: str) -> str:
         f"  base = W->lo % {U}_RING;\n"
         f"  W->T = inst->ring_t + base;\n  W->E = inst->ring_e + base * {U}_NDELAY;\n"
         f"  W->Dl = inst->ring_dl + base * {U}_NDELAY;\n  W->Dr = inst->ring_dr + base * {U}_NDELAY;\n}}\n\n"
-        f"/* e_k and its slope at tq from the ring (lpre_sym.dde.DenseHistory): the constant past before t0, else the\n"
-        f"   Hermite cubic of the points around tq (right: the piece after a stored point, else the one before).\n"
+        f"/* e_k and its slope at tq from the ring (lpre_sym.integrate.history.DenseHistory): the constant past\n"
+        f"   before t0, else the Hermite cubic of the points around tq (right: the piece after a stored point, else the one before).\n"
         f"   *hint: the point this read found last time (logical); the reads move forward with the steps */\n"
         f"static void {N}_read(const {N}_instance *inst, const {N}_window *W, int k, double tq, int right,\n"
         f"                     long long *hint, double *v, double *dv) {{\n"
@@ -271,8 +271,8 @@ def _dense_header_text(t: _Target) -> str:
     N, U, D = t.name, t.name.upper(), t.dense
     rt, cap = bool(D.tau_max), D.cap
     order_word = {1: "first", 2: "second", 3: "third", 4: "fourth"}.get(D.order, f"order-{D.order}")
-    text = (f" * Exact delays: a dense history, the method of steps of lpre_sym.dde (what lpre_sym.simulate runs by\n"
-            f" * default, delay_history='dense'): a ring of {cap} points (t, e, de/dt from the left and from the right)\n"
+    text = (f" * Exact delays: a dense history, the method of steps of lpre_sym.integrate.history (what\n"
+            f" * lpre_sym.simulate runs by default, delay_history='dense'): a ring of {cap} points (t, e, de/dt from the left and from the right)\n"
             f" * of the delayed expressions, sized at generation for the longest delay (tau/h points, the breaking\n"
             f" * points within it and two more), read by cubic Hermite interpolation at every stage time t + c h - tau.\n"
             f" * Each step writes one point. Breaking points t0 + sum k_i tau_i (1 <= sum k_i <= {D.levels}, the\n"
@@ -293,7 +293,7 @@ def _dense_header_text(t: _Target) -> str:
                  f" * (read there only: a later p does not move a delay) and refuses, with {U}_DELAY and the\n"
                  f" * delay's index in inst->bad_delay, a tau that is not finite, shorter than h or longer than\n"
                  f" * {N}_tau_max; then it computes the breaking points from those tau ({N}_break_table, the\n"
-                 f" * rule of lpre_sym.dde.breaking_points over the effective delays). Table bound {U}_NBREAK:\n"
+                 f" * rule of lpre_sym.integrate.history.breaking_points over the effective delays). Table bound {U}_NBREAK:\n"
                  f" * every sum of 1..{D.levels} of the {len(D.paths)} effective delays distinct; the ring's {cap}\n"
                  f" * points hold the longest tau_max, those breaking points and two more. {N}_delay_tau are the\n"
                  f" * defaults; a step costs at most {U}_MAX_PARTS = {D.parts} evaluations (the table's bound).\n")

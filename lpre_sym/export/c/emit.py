@@ -121,6 +121,10 @@ def _header_delays(t: _Target, kern: _Kernel) -> str:
     elif t.nz:
         c.append(f" * {N}_init, {N}_step and {N}_simulate start the algebraic variables by Newton from {N}_z0 at the\n"
                  f" * start state (code {U}_NEWTON if that fails); the instance keeps them between steps.\n *\n")
+    if _has_rest(t):
+        c.append(f" * Approximated delays: {N}_init and {N}_simulate set their states at rest for a constant past at\n"
+                 f" * x0, u0, p (the entries of x0 for them are not read); {N}_init_as_given and {N}_step take x0 as\n"
+                 f" * given.\n *\n")
     if t.frozen:
         c.append(" * Frozen parameters (they set delay times; the ring buffers and interpolation weights are fixed at\n"
                  " * generation, so they are NOT in the parameter vector p; regenerate to change them):\n")
@@ -213,14 +217,18 @@ def _header_instance(t: _Target, kern: _Kernel, lay: _Layout) -> str:
             f"#define {U}_STACK_BYTES {lay.stack_bytes}  /* upper bound of the stack one call uses, bytes */\n\n")
 
 
-def _header_api(N: str, U: str) -> str:
+def _header_api(N: str, U: str, at_rest: bool = False) -> str:
     """The header's prototypes of the API, each with its comment (NAME_work_size ... NAME_strerror), and
     the close of the guard."""
+    given = (f"/* {N}_init with x0 as given: the approximant states too (chained runs, a saved state). */\n"
+             f"int {N}_init_as_given({N}_instance *inst, const double *x0, const double *u0, const double *p, "
+             "double t0);\n\n") if at_rest else ""
     return (f"/* Bytes of a {N}_instance (= {U}_WORK_SIZE), for callers that allocate it themselves. */\n"
             f"size_t {N}_work_size(void);\n\n"
             f"/* Start at x0 (NULL: {N}_x0) at time t0; the algebraic variables by Newton from {N}_z0; a constant\n"
             f" * past: every delay register holds the delayed expression at x0, u0 (NULL: {N}_u0), p (NULL: {N}_p0). */\n"
             f"int {N}_init({N}_instance *inst, const double *x0, const double *u0, const double *p, double t0);\n\n"
+            + given +
             f"/* Replace the history by hist ({U}_NHIST doubles in the layout of lpre_sym's Stepper.hist). */\n"
             f"int {N}_set_history({N}_instance *inst, const double *hist);\n"
             f"/* Write the current history in that layout. */\n"
@@ -308,10 +316,13 @@ def _source_init(t: _Target, kern: _Kernel) -> str:
     by Newton, the history's start, the kernel's init code, the finiteness checks."""
     N, U = t.name, t.name.upper()
     f_z, f_h0 = kern.bodies.get("zsolve"), kern.bodies.get("hist0")
-    c = [f"int {N}_init({N}_instance *inst, const double *x0, const double *u0, const double *p, double t0) {{\n"
+    at_rest = _has_rest(t)
+    c = [f"static int {N}_init_at({N}_instance *inst, const double *x0, const double *u0, const double *p, "
+         f"double t0, int at_rest) {{\n" if at_rest else
+         f"int {N}_init({N}_instance *inst, const double *x0, const double *u0, const double *p, double t0) {{\n",
          f"  int i, rc = {U}_OK;\n"]
     if f_z or f_h0 or kern.init_funs:
-        c.append("  const double *in[5];\n  double *out[2];\n")
+        c.append(f"  const double *in[5];\n  double *out[{3 if at_rest else 2}];\n")
     c.append(f"  if (!inst || !(t0 == t0)) return {U}_ARGS;\n"
              f"  memset(inst, 0, sizeof *inst);\n"
              f"  if (!x0) x0 = {N}_x0;\n  if (!u0) u0 = {N}_u0;\n  if (!p) p = {N}_p0;\n"
@@ -319,7 +330,17 @@ def _source_init(t: _Target, kern: _Kernel) -> str:
              f"  for (i = 0; i < {U}_NZ; ++i) inst->z[i] = {N}_z0[i];\n"
              f"  for (i = 0; i < {U}_NY; ++i) inst->y[i] = NAN;\n"
              f"  inst->t = t0;\n  inst->t0 = t0;\n")
-    if f_z:
+    if at_rest:   # approximant states at rest: x_rest comes with each iteration
+        c.append(f"  {{\n    double znew[{U}_DIM({U}_NZ)] = {{0.0}}, xrest[{U}_DIM({U}_NX)], err = 1.0;\n    int it;\n"
+                 f"    in[0] = inst->x; in[1] = inst->z; in[2] = u0; in[3] = p; out[0] = znew; out[1] = &err;\n"
+                 f"    out[2] = xrest;\n"
+                 f"    for (it = 0; it < {U}_ZITER; ++it) {{\n"
+                 f"      {N}_call({f_z}, in, 4, out, 3);\n"
+                 f"      memcpy(inst->z, znew, sizeof znew);\n"
+                 f"      if (at_rest) memcpy(inst->x, xrest, sizeof xrest);\n"
+                 f"      if (err <= 0.0) break;\n    }}\n"
+                 f"    if (!(err <= 0.0)) rc = {U}_NEWTON;\n  }}\n")
+    elif f_z:
         c.append(f"  {{\n    double znew[{U}_DIM({U}_NZ)], err = 1.0;\n    int it;\n"
                  f"    in[0] = inst->x; in[1] = inst->z; in[2] = u0; in[3] = p; out[0] = znew; out[1] = &err;\n"
                  f"    for (it = 0; it < {U}_ZITER; ++it) {{\n"
@@ -335,7 +356,16 @@ def _source_init(t: _Target, kern: _Kernel) -> str:
              f"  for (i = 0; i < {U}_NZ; ++i) if (!isfinite(inst->z[i])) return {U}_NONFINITE;\n"
              f"  for (i = 0; i < {U}_NHIST; ++i) if (!isfinite(inst->hist[i])) return {U}_NONFINITE;\n"
              f"  return rc;\n}}\n\n")
+    if at_rest:
+        args = f"{N}_instance *inst, const double *x0, const double *u0, const double *p, double t0"
+        c.append(f"int {N}_init({args}) {{\n  return {N}_init_at(inst, x0, u0, p, t0, 1);\n}}\n\n"
+                 f"int {N}_init_as_given({args}) {{\n  return {N}_init_at(inst, x0, u0, p, t0, 0);\n}}\n\n")
     return "".join(c)
+
+
+def _has_rest(t: _Target) -> bool:
+    """Whether the model has approximant states, which NAME_init starts at rest (and NAME_init_as_given not)."""
+    return t.zsolve is not None and t.zsolve.n_out() == 3
 
 
 def _source_history(t: _Target, ring) -> str:
@@ -407,7 +437,7 @@ def _source_instance_runs(N: str, U: str) -> str:
             f"    if (rc == {U}_NONFINITE) break;\n  }}\n  return worst;\n}}\n\n")
 
 
-def _source_one_shot(N: str, U: str, heap_inst: bool) -> str:
+def _source_one_shot(N: str, U: str, heap_inst: bool, at_rest: bool = False) -> str:
     """The C of NAME_step and NAME_simulate: an instance of their own (malloc'ed with ``heap_inst``, else
     on the stack) started by NAME_init with the inputs held over the step's columns."""
     held = (f"  double uu[{U}_DIM({U}_NU * {U}_NUCOL)];\n  int i;\n"
@@ -422,7 +452,8 @@ def _source_one_shot(N: str, U: str, heap_inst: bool) -> str:
         done = "  return rc;\n}\n"
     return (f"int {N}_step(const double *x, const double *u, const double *p, double *x_next) {{\n{alloc}"
             f"  if (!x || !x_next) rc = {U}_ARGS;\n"
-            f"  else if ((rc = {N}_init(inst, x, u, p, 0.0)) == {U}_OK) rc = {N}_instance_step(inst, uu, p, x_next);\n"
+            f"  else if ((rc = {N}_init{'_as_given' if at_rest else ''}(inst, x, u, p, 0.0)) == {U}_OK)"
+            + (" " if not at_rest else "\n   ") + f" rc = {N}_instance_step(inst, uu, p, x_next);\n"
             + done + "\n"
             f"int {N}_simulate(const double *x0, const double *u, const double *p, int n_steps, double *x_out) {{\n{alloc}"
             f"  if (!x_out || n_steps < 0) rc = {U}_ARGS;\n"
@@ -469,9 +500,9 @@ def _emit(t: _Target) -> Tuple[str, str, str]:
     kern = _choose_kernel(t)
     lay = _layout(t, kern)
     header = (_header_summary(t, kern) + _header_delays(t, kern) + _header_notes(t, lay) + _header_data(t)
-              + _header_instance(t, kern, lay) + _header_api(N, U))
+              + _header_instance(t, kern, lay) + _header_api(N, U, _has_rest(t)))
     source = (_source_data(t, kern, lay) + _source_call(t, kern) + kern.advance + _source_init(t, kern)
-              + _source_history(t, kern.ring) + _source_instance_runs(N, U) + _source_one_shot(N, U, lay.heap_inst))
+              + _source_history(t, kern.ring) + _source_instance_runs(N, U) + _source_one_shot(N, U, lay.heap_inst, _has_rest(t)))
     ex = _example(N, U)
     if t.real == "float":
         source, header, ex = _single(source), _single(header), _single(ex)

@@ -60,7 +60,7 @@ from ...core.kernels import consistent_z
 from ...core.validate import check_int, check_real
 from ...errors import ArgumentTypeError, DelayError, LpreError, ModelError, SpecError, StepSizeWarning, warn
 from ...integrate.explicit import Stepper
-from ...integrate.integrators import integrator
+from ...integrate.integrators import choose_delay_history, integrator
 from ...integrate.regions import step_advice
 from ...integrate.step_check import _jacobian_eigs, _step_check
 from ...model import Model, System, as_system
@@ -73,12 +73,12 @@ __all__ = ["codegen"]
 _FLOAT_NEWTON_TOL = 1e-5   # about 100 float ulps: the convergence test of single-precision builds
 
 
-def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double", delay_history="register",
+def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double", delay_history=None,
              tau_max=None):
     """(target, stepper) from a Model, System or Stepper, approximating or keeping delays as asked
     (``delay_history="dense"``: the target of :func:`_dense_target` and no stepper)."""
     _check_options(model, real, delay_history, tau_max)
-    if isinstance(model, Stepper):
+    if isinstance(model, Stepper):   # its history is the shift registers it was built with
         if name is not None:
             _check_identifier(name)
         t = _target_from_stepper(model, name)
@@ -93,6 +93,10 @@ def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double"
     model, mode, notes = _resolved_delays(model, delays)
     # single precision cannot resolve the default Newton tolerance (1e-8 < float epsilon 1.2e-7)
     tol = {} if real == "double" else {"newton_tol": _FLOAT_NEWTON_TOL}
+    if mode == "exact" and delay_history is None:
+        delay_history, note = choose_delay_history(as_system(model, "codegen"), integ, float(h),
+                                                   "dense" if tau_max else None, what="codegen")
+        notes += [note] if note else []
     if delay_history == "dense" and mode == "exact":
         t = _dense_target(model, integ.coefficients, float(h), newton_iters, tol, name, tau_max)
         t.real = real
@@ -116,16 +120,16 @@ def _check_options(model, real, delay_history, tau_max):
     """The options of codegen that do not depend on the model, checked before any work."""
     if real not in ("double", "float"):
         raise SpecError(f"real must be 'double' or 'float' (single precision); got {real!r}")
-    if delay_history not in ("register", "dense"):
-        raise SpecError(f"delay_history must be 'register' (shift registers) or 'dense' (the method of steps' "
-                        f"Hermite history); got {delay_history!r}")
-    if tau_max is not None and delay_history != "dense":
+    if delay_history not in (None, "register", "dense"):
+        raise SpecError(f"delay_history must be None (dense where it can run), 'register' (shift registers) or "
+                        f"'dense' (the method of steps' Hermite history); got {delay_history!r}")
+    if tau_max is not None and delay_history == "register":
         raise SpecError("tau_max (delays set at run time) needs delay_history='dense' and delays='exact'; "
                         f"got delay_history={delay_history!r}")
     if tau_max and real == "float":
         raise SpecError("tau_max (delays set at run time) needs real='double': the breaking-point table computed "
                         "in C merges sums within 1e-12, beyond single precision")
-    if isinstance(model, Stepper) and delay_history == "dense":
+    if isinstance(model, Stepper) and delay_history == "dense":   # (None: the Stepper's own registers)
         raise SpecError("delay_history='dense' builds its own delay step: pass the Model or System, not a Stepper "
                         "(whose history is a shift register)")
 
@@ -154,7 +158,7 @@ def _resolved_delays(model, delays):
 
 def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=None, name: Optional[str] = None,
             newton_iters: int = 4, overwrite: bool = True, real: str = "double",
-            delay_history: str = "register", tau_max=None) -> Dict[str, str]:
+            delay_history: Optional[str] = None, tau_max=None) -> Dict[str, str]:
     """Write self-contained C code of a model's fixed-step stepper.
 
     Writes ``NAME.c``, ``NAME.h`` and ``example_main.c`` into ``directory``
@@ -194,12 +198,17 @@ def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=No
         float versions of the math functions are called); the header then
         states paper 2's rounding limit ρ* of the method for δ = 1e-6 and the
         model's stiffness at its defaults.
-    delay_history : {"register", "dense"}, keyword-only
-        The history of exact delays (``delays="exact"``). ``"register"``
-        (default): the stepper's shift registers as ring buffers (any h; with
-        τ off the step grid the interpolated stencil costs order, second order
-        for RK4). ``"dense"``: the method of steps of :mod:`lpre_sym.integrate.history`, as
-        :func:`lpre_sym.simulate` runs it by default: a ring of ``(t, e, de/dt)``
+    delay_history : {None, "dense", "register"}, keyword-only
+        The history of exact delays (``delays="exact"``), by the rule
+        :func:`lpre_sym.simulate` follows
+        (:func:`lpre_sym.integrate.integrators.choose_delay_history`): None
+        (default) the dense one wherever it can run (a Runge–Kutta method,
+        ``h`` at most the shortest delay), else the shift registers, with a
+        note in the header. ``"register"``: the stepper's shift registers as
+        ring buffers (any h; with τ off the step grid the interpolated stencil
+        costs order, second order for RK4). ``"dense"``: the method of steps of
+        :mod:`lpre_sym.integrate.history`, as :func:`lpre_sym.simulate` runs
+        it by default, step for step: a ring of ``(t, e, de/dt)``
         sized at generation from τ and h, read by cubic Hermite interpolation
         at every stage time, each step split at the breaking points it
         contains, so a Runge–Kutta method keeps its order (constant past,

@@ -103,7 +103,7 @@ def _target_from_stepper(st, name: Optional[str] = None) -> _Target:
     # the algebraic start (constant past: delays equal their undelayed expressions) and the history
     zsolve = None
     f_und, g_und, _ = s.undelayed()
-    if s.nz:
+    if s.nz or s.rest_index:
         zsolve = _zsolve_function(s, float(getattr(st, "newton_tol", 1e-8)))
     hist0 = None
     if st.nhist:
@@ -151,12 +151,24 @@ def _target_from_stepper(st, name: Optional[str] = None) -> _Target:
 
 
 def _zsolve_function(s, newton_tol: float) -> ca.Function:
-    """The algebraic start at rest, one Newton iteration ``(x, z, u, p) -> (z_new, err)`` of the undelayed
-    g (a constant past: each delay equals its undelayed expression); NAME_init iterates it until err <= 0,
-    a thousandth of the steps' tolerance."""
+    """The start at rest, one Newton iteration ``(x, z, u, p) -> (z_new, err)`` of the undelayed g (a
+    constant past: each delay equals its undelayed expression); NAME_init iterates it until err <= 0, a
+    thousandth of the steps' tolerance. With approximant states (``s.rest_index``) it also returns ``x_rest``,
+    the states with those at rest at (x, z, u, p) (the rule of :func:`lpre_sym.core.start.start_at_rest`),
+    where g is evaluated, so that the iteration reaches the same fixed point."""
     _, g_und, _ = s.undelayed()
-    z_new, err = newton_update(g_und, s.z, newton_tol, 1e-3)
-    return ca.Function("zsolve", [s.x, s.z, s.u, s.p], [z_new, err], ["x", "z", "u", "p"], ["z_new", "err"])
+    if not s.rest_index:
+        z_new, err = newton_update(g_und, s.z, newton_tol, 1e-3)
+        return ca.Function("zsolve", [s.x, s.z, s.u, s.p], [z_new, err], ["x", "z", "u", "p"], ["z_new", "err"])
+    x_rest = ca.SX(s.x)
+    for k, i in enumerate(s.rest_index):
+        x_rest[i] = s.rest[k]
+    if s.nz:
+        z_new, err = newton_update(ca.substitute(g_und, s.x, x_rest), s.z, newton_tol, 1e-3)
+    else:
+        z_new, err = ca.SX(0, 1), ca.SX(0)
+    return ca.Function("zsolve", [s.x, s.z, s.u, s.p], [z_new, err, x_rest], ["x", "z", "u", "p"],
+                       ["z_new", "err", "x_rest"])
 
 
 def _is_multistep(st) -> bool:
@@ -225,7 +237,7 @@ def _tau_runtime(s, tau_max, tau) -> Dict[int, float]:
             raise SpecError(f"codegen: tau_max[{dn!r}] = {v!r} s is below the delay's default tau = {tau[k]!r} s; "
                             "give a bound at least the default")
         if not s.delay_parameters()[k]:
-            raise SpecError(f"codegen: tau_max[{dn!r}]: no parameter sets the delay {dn!r} (tau = {tau[k]!r} s is "
+            raise SpecError(f"codegen: tau_max[{dn!r}]: no parameter sets the delay {dn!r} (tau = {float(tau[k])!r} s is "
                             "a constant); declare tau with m.parameter(...) to change it at run time")
         out[k] = v
     if out:
@@ -277,7 +289,7 @@ def _dense_target(model, tab, h: float, newton_iters: int, tol: dict, name: Opti
                         ["e"])
     # the algebraic start at rest (a constant past: each delay equals its undelayed expression)
     zsolve = None
-    if s.nz:
+    if s.nz or s.rest_index:
         zsolve = _zsolve_function(s, float(tol.get("newton_tol", 1e-8)))
     fixed_k = [k for k in range(s.nd) if k not in rt]
     frozen_idx = sorted(set().union(*[s.delay_parameters()[k] for k in fixed_k]))

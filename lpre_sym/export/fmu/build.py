@@ -24,7 +24,9 @@ this platform under ``binaries/`` (compiled with the system C compiler).
   ``(t, e, de/dt)`` read by cubic Hermite interpolation, steps split at the
   breaking points inside ``fmi2DoStep``'s steps, the method's order kept with
   τ off the step grid), the results those of :func:`lpre_sym.simulate`'s
-  default ``delay_history="dense"``; it needs ``h`` at most the shortest delay.
+  default; it needs ``h`` at most the shortest delay, and is the default
+  wherever it can run (the rule of
+  :func:`lpre_sym.integrate.integrators.choose_delay_history`).
   With ``tau_max={delay: bound}`` too, the parameters that set those delays
   are tunable before initialization (the ring sized for the bound, the
   breaking points computed at ``fmi2ExitInitializationMode``), not fixed.
@@ -88,7 +90,7 @@ from ...core.compiler import c_compiler
 from ...core.io import atomic_write
 from ...core.validate import check_real
 from ...errors import CompilerError, DelayError, FmuOverwriteError, LpreWarning, ModelError, SpecError, warn
-from ...integrate.integrators import integrator, integrator_names
+from ...integrate.integrators import choose_delay_history, integrator, integrator_names
 from ...model import Model
 from ..c.generate import _check_args, codegen
 from ..c.target import _tau_runtime
@@ -177,9 +179,10 @@ def _checked_options(path, kind, method, h, f_max, newton_iters, name, delay_his
     if not isinstance(kind, str) or kind.strip().lower() not in _KINDS:
         raise SpecError(f"kind must be 'cs' (co-simulation) or 'me' (model exchange); got {kind!r}")
     kind = kind.strip().lower()
-    if delay_history not in ("register", "dense"):
-        raise SpecError(f"delay_history must be 'register' or 'dense'; got {delay_history!r}")
-    if tau_max is not None and (kind != "cs" or delay_history != "dense"):
+    if delay_history not in (None, "register", "dense"):
+        raise SpecError(f"delay_history must be None (dense where it can run), 'register' or 'dense'; got "
+                        f"{delay_history!r}")
+    if tau_max is not None and (kind != "cs" or delay_history == "register"):
         raise SpecError("tau_max (delays set at initialization) needs a co-simulation FMU with the dense history "
                         f"(kind='cs', delay_history='dense'); got kind={kind!r}, delay_history={delay_history!r}")
     if kind == "me" and delay_history == "dense":
@@ -289,7 +292,7 @@ def _write_zip(path: Path, overwrite: bool, md: str, binary: Path, binary_name: 
 
 def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float = 1e-3, delays=None,
         f_max: float = 50.0, name: Optional[str] = None, newton_iters: int = 4,
-        overwrite: bool = False, delay_history: str = "register", tau_max=None) -> str:
+        overwrite: bool = False, delay_history: Optional[str] = None, tau_max=None) -> str:
     """Write an FMI 2.0 FMU of a model (co-simulation or model exchange).
 
     Parameters
@@ -327,11 +330,13 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
         Fixed Newton iterations per stage of a co-simulation FMU (DAEs).
     overwrite : bool, keyword-only
         Replace an existing file that lpre_sym did not write.
-    delay_history : {"register", "dense"}, keyword-only
+    delay_history : {None, "dense", "register"}, keyword-only
         The exact delays' history in a co-simulation FMU, as for
-        :func:`lpre_sym.codegen`: ``"register"`` (default) ring buffers
-        of the shift registers, ``"dense"`` the method of steps (the order of
-        ``method`` kept with τ off the step grid; h at most the shortest delay).
+        :func:`lpre_sym.codegen` and :func:`lpre_sym.simulate`: None
+        (default) the dense one where it can run, else the shift registers
+        (said in the FMU's description); ``"dense"`` the method of steps (the
+        order of ``method`` kept with τ off the step grid; h at most the
+        shortest delay); ``"register"`` ring buffers of the shift registers.
         A model-exchange FMU has no delay history (its delays are approximated).
     tau_max : dict, keyword-only
         ``{delay name: bound, s}`` with ``delay_history="dense"``: these delays
@@ -389,6 +394,10 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
                          f"buffers ({', '.join(n for n in integrator_names('exact_delays') if n in integrator_names('codegen'))})")
     mid = _model_identifier(name or m.name)
     s = m.system()
+    history_note = None
+    if kind == "cs" and exact and delay_history is None:
+        delay_history, history_note = choose_delay_history(s, integrator(meth), h, "dense" if tau_max else None,
+                                                           what="fmu")
     plat, ext = _platform()
     cc = c_compiler()
     if kind == "me":
@@ -408,6 +417,7 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
         else:
             model_c, funs = [], _me_functions(s, mid)
         desc = _fmu_description_text(m, s, kind, meth, h, exact, delay_history, rt_p)
+        desc += f" ({history_note})" if history_note else ""
         sizes = _write_wrapper_sources(src, mid, funs)
         c_files = model_c + [f"{mid}_fx.c", f"fmu_{mid}.c"]
         mname = meth.name if kind == "cs" else "none (model exchange)"
@@ -425,7 +435,7 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
 
 
 def fmu_cli(model, out, *, kind="cs", approx=None, method=None, h=1e-3, force=False,
-            delay_history="register", tau_max=None) -> str:
+            delay_history=None, tau_max=None) -> str:
     """What ``lpre-sym fmu MODEL --out FILE [--kind cs|me] [--approx SPEC] [--method M] [--h H] [--force]
     [--delay-history register|dense]`` does.
 

@@ -221,6 +221,7 @@ def _config_header(s, kind, rows, *, guid, h, method, description, fixed_p, size
         f"#define LPREFMU_CS {int(kind == 'cs')}",
         f"#define LPREFMU_NX {s.nx}", f"#define LPREFMU_NZ {s.nz}", f"#define LPREFMU_NU {s.nu}", f"#define LPREFMU_NP {s.np_}",
         f"#define LPREFMU_NY {s.ny}",
+        *([f"#define LPREFMU_NREST {len(s.rest_index)}"] if s.rest_index else []),
         "#define LPREFMU_OX 0", "#define LPREFMU_OZ (LPREFMU_OX + LPREFMU_NX)", "#define LPREFMU_OU (LPREFMU_OZ + LPREFMU_NZ)",
         "#define LPREFMU_OP (LPREFMU_OU + LPREFMU_NU)", "#define LPREFMU_OY (LPREFMU_OP + LPREFMU_NP)", "#define LPREFMU_ODX (LPREFMU_OY + LPREFMU_NY)",
         f"#define LPREFMU_NV {nv}",

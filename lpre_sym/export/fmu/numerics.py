@@ -35,7 +35,8 @@ def _me_functions(s, mid: str) -> List[ca.Function]:
     the FMU's memory and work grow with the Jacobian's nonzeros and their fill, not with nz².
     ``_fx_fwd``: forward-mode AD of (g, f, y) along the seeds (dx, dz, du, dp) -- the wrapper calls
     it with dz = 0 for dg, solves g_z dz = -dg with ``_fx_zsolve`` ((dg/dz)⁻¹ v, the same QR) and
-    calls it again with dz for df, dy.
+    calls it again with dz for df, dy. ``_fx_rest`` (models with approximated delays): the states with
+    the approximants' at rest, which ``fmi2ExitInitializationMode`` applies (the start rule).
     """
     v = [s.x, s.z, s.u, s.p]
     names = ["x", "z", "u", "p"]
@@ -52,5 +53,10 @@ def _me_functions(s, mid: str) -> List[ca.Function]:
     fwd = [ca.jtimes(e, w, dw) if int(e.numel()) else ca.SX(0, 1) for e in (s.g, s.f, s.y)]
     funs.append(ca.Function(f"{mid}_fx_fwd", v + seeds, fwd, names + [f"d{n}" for n in names],
                             ["dg", "df", "dy"]))
+    if s.rest_index:   # the approximant states at rest (lpre_sym.core.start.start_at_rest), at initialization
+        x_rest = ca.SX(s.x)
+        for k, i in enumerate(s.rest_index):
+            x_rest[i] = s.rest[k]
+        funs.append(ca.Function(f"{mid}_fx_rest", v, [x_rest], names, ["x_rest"]))
     return funs
 

@@ -32,6 +32,9 @@ int @M@_fx_alg(const double **arg, double **res, int *iw, double *w, int mem);
 int @M@_fx_zsolve(const double **arg, double **res, int *iw, double *w, int mem);
 #endif
 int @M@_fx_fwd(const double **arg, double **res, int *iw, double *w, int mem);
+#if LPREFMU_NREST > 0
+int @M@_fx_rest(const double **arg, double **res, int *iw, double *w, int mem);
+#endif
 #endif
 
 #if LPREFMU_CS
@@ -221,6 +224,28 @@ static fmi2Status lprefmu_eval(lprefmu_comp *c, const char *fn, fmi2Status bad) 
   return fmi2OK;
 }
 
+#if !LPREFMU_CS && LPREFMU_NREST > 0
+/* The approximant states at rest for a constant past at the start point (the inputs and parameters set
+ * in initialization mode); with algebraic variables in their delayed expressions, a short fixed point. */
+static fmi2Status lprefmu_me_rest(lprefmu_comp *c, const char *fn) {
+  lprefmu_state *s = &c->s;
+  const double *in[4];
+  double *out[1], xr[LPREFMU_NX];
+  fmi2Status st = fmi2OK;
+  int it, same = 0;
+  for (it = 0; it < 8 && !same && st != fmi2Error; ++it) {
+    in[0] = s->v + LPREFMU_OX; in[1] = s->v + LPREFMU_OZ; in[2] = s->v + LPREFMU_OU; in[3] = s->v + LPREFMU_OP;
+    out[0] = xr;
+    lprefmu_call(c, @M@_fx_rest, in, 4, out, 1);
+    same = memcmp(xr, s->v + LPREFMU_OX, sizeof xr) == 0;
+    memcpy(s->v + LPREFMU_OX, xr, sizeof xr);
+    s->dirty = 1;
+    st = lprefmu_eval(c, fn, fmi2Error);
+  }
+  return st;
+}
+#endif
+
 /* d(every variable) along a direction of (x, u, p), with dz = -(dg/dz)^-1 (dg/dx dx + dg/du du + dg/dp dp)
  * at the current point (implicit function theorem), then df and dy by forward-mode AD */
 static fmi2Status lprefmu_directional(lprefmu_comp *c, const double *seed, double *dv) {
@@ -278,6 +303,7 @@ static fmi2Status lprefmu_cs_start(lprefmu_comp *c, const char *fn) {
     lprefmu_log(c, fmi2Error, "logStatusError", "%s: cannot start the model: %s", fn, @M@_strerror(rc));
     return fmi2Error;
   }
+  memcpy(s->v + LPREFMU_OX, s->inst.x, sizeof(double) * LPREFMU_NX);   /* approximant states at rest */
   memcpy(s->v + LPREFMU_OZ, s->inst.z, sizeof(double) * LPREFMU_NZ);
   in[0] = s->v + LPREFMU_OX; in[1] = s->v + LPREFMU_OZ; in[2] = s->v + LPREFMU_OU; in[3] = s->v + LPREFMU_OP;
   out[0] = s->v + LPREFMU_OY;
@@ -409,7 +435,11 @@ FMI2_Export fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
   c->s.phase = st == fmi2Error ? LPREFMU_ERROR : LPREFMU_STEPMODE;
 #else
   c->s.dirty = 1;
+#if LPREFMU_NREST > 0
+  st = lprefmu_me_rest(c, "fmi2ExitInitializationMode");
+#else
   st = lprefmu_eval(c, "fmi2ExitInitializationMode", fmi2Error);
+#endif
   c->s.phase = st == fmi2Error ? LPREFMU_ERROR : LPREFMU_EVENTMODE;
 #endif
   return st;
