@@ -67,6 +67,7 @@ _LAZY = {
     "explicit_step": "integrate.explicit", "build_stepper": "integrate.explicit", "Stepper": "integrate.explicit",
     "multistep_stepper": "integrate.multistep",
     "integrator": "integrate.integrators", "Integrator": "integrate.integrators",
+    "steps": "integrate.piecewise", "Steps": "integrate.piecewise",
     "simulate": "run.simulate", "SimulationResult": "results.transient", "inflation_check": "run.inflation",
     "sweep": "run.sweep", "sweep_cli_args": "run.sweep", "SweepResult": "results.sweep",
     "codegen": "export.c.generate", "jit_stepper": "export.jit", "JitStepper": "export.jit",

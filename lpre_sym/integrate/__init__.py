@@ -19,8 +19,10 @@ module                 concept
 ``dde_native``         the compiled C loops of both
 ``adaptive``           what error-controlled runs report
 ``fixed``              fixed-step runs of a stepper (mapaccum, compiled)
+``fixed_pieces``       those runs through the jumps of step inputs, piece by piece
 ``sundials``           CVODES and IDAS
 ``inputs``             inputs traced or sampled
+``piecewise``          inputs given as steps (:func:`lpre_sym.steps`), integrated exactly
 ``step_check``         the step check before fixed-step runs
 =====================  ====================================================================
 """

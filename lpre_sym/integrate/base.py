@@ -68,8 +68,9 @@ class Run:
         The error control of the adaptive methods and the integrators.
     jit, warn : bool
         Compile the loop; run the step check.
-    delay_history : str
-        ``"dense"`` or ``"register"`` (fixed-step Runge–Kutta with exact delays).
+    delay_history : str or None
+        ``"dense"``, ``"register"`` or None (the rule of
+        :func:`lpre_sym.integrate.integrators.choose_delay_history`).
     notes : list of str
         Filled by the run.
     names : dict
@@ -102,7 +103,7 @@ class Run:
     h_min: Optional[float] = None
     jit: bool = False
     warn: bool = True
-    delay_history: str = "dense"
+    delay_history: Optional[str] = None
     notes: List[str] = field(default_factory=list)
     names: Dict[str, List[str]] = field(default_factory=dict)
     compile_stepper: Optional[Callable] = None
@@ -111,6 +112,11 @@ class Run:
     def varying(self) -> bool:
         """Some input is not a constant."""
         return any(i.const is None for i in self.inputs)
+
+    @property
+    def smooth_varying(self) -> bool:
+        """Some input varies other than by steps (:func:`lpre_sym.steps`): the stages need their own times."""
+        return any(i.const is None and i.steps is None for i in self.inputs)
 
 
 def _on_grid(t_out, t0, h) -> bool:

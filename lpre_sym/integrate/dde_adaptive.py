@@ -7,6 +7,20 @@ delay, so every delayed value is known. ``jit=False``: one CasADi call per
 step in a Python loop (step control needs the error first), the reference;
 ``jit=True``: the same loop in C (:mod:`lpre_sym.integrate.dde_native`),
 taking the same steps.
+
+The history's accuracy follows the method's order. Up to order 4 it is the
+cubic Hermite interpolant of the steps' ends (error O(h⁴)). A method of
+order 5 (``"dopri5-adaptive"``) with the cubic one would be as accurate as
+the history, not as its tolerance (measured by ``tests/test_dopri5.py``);
+the same call then also takes the half step from the step's start, and the
+history reads each step by the quintic Hermite interpolant of its start,
+midpoint and end (:class:`~lpre_sym.integrate.history.DenseHistory` with
+``degree=5``), at twice the evaluations of a step. The tableau's continuous
+extension (:attr:`~lpre_sym.integrate.tableaux.ButcherTableau.dense`) is not
+used: the history is never read inside the step being taken (steps are at
+most the shortest delay), its stages stay inside the step's Function, and
+on past steps it is measured less accurate than the half step's quintic
+(``tests/test_dopri5.py``).
 """
 
 from __future__ import annotations
@@ -21,35 +35,129 @@ import numpy as np
 
 from ..core.kernels import kernels
 from ..core.memo import memo
+from ..errors import SpecError
 
-from .adaptive import _adaptive_failure, _adaptive_notes, _why
+from .adaptive import _adaptive_failure, _adaptive_notes, _step_exponent, _why
 from .base import Transient, _mat
 from .dde_fixed import _cached_few, _dde_step, _start_point
 from .dde_native import _ADAPT_DRIVER, _AdaptFrame, _compiled_start, _Driver, _run_adaptive_driver
-from .history import DenseHistory, breaking_points, effective_delays
+from .history import DenseHistory, breaking_points, effective_delays, jump_breaks
+from .piecewise import jumping_delays, snap_tolerance
 
 __all__ = ["run_adaptive"]
 
 
 def run_adaptive(s, mname, tab, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol, past, newton_iters,
-                 newton_tol, max_steps, h_min, notes, names, jit=False):
-    """An embedded pair with step control over the Hermite history; steps land on breaking points
-    and are at most the shortest delay (every delayed value is then known). ``jit=False``: one CasADi call
-    per step in a Python loop; ``jit=True``: the same loop in C (:func:`_run_adaptive_driver`)."""
+                 newton_tol, max_steps, h_min, notes, names, jit=False, jumps=None, ustage=None, stepped=()):
+    """Run an embedded pair with step control, with or without exact delays (``"NAME-adaptive"``).
+
+    ``"dopri5-adaptive"`` (Dormand–Prince 5(4)) is the recommended method: its
+    global error follows ``rtol`` on nonlinear problems, exact delays included
+    (measured by ``tests/test_dopri5.py``). Merson's estimate is O(h⁵) only for
+    linear problems with constant coefficients (O(h⁴) otherwise: its embedded
+    solution is of order 3) while its step control assumes O(h⁵), so on a
+    nonlinear problem its error drifts away from the tolerance as the
+    tolerance tightens, far from it at the tight ones. Bogacki–Shampine
+    3(2) controls a 2nd-order estimate: its error ratio grows as the
+    tolerance tightens, and it needs many times the steps. Both measured on
+    Hutchinson's equation by ``tests/test_dopri5.py``.
+
+    The step is accepted when the error norm
+    ``max_i |err_i| / (atol + rtol·max(|x_i|, |x_next,i|))`` (a max norm over
+    the states) is at most 1. The next step is the last one times a safety
+    factor times ``norm^(-1/(q+1))``, ``q`` the tableau's
+    :attr:`~lpre_sym.integrate.tableaux.ButcherTableau.error_order` (at most its
+    order ``p``: the exponent is ``1/(min(p, q)+1)``), within a growth limit
+    (only when the step was not shortened by a landing) and cut limits, a
+    rejected step retried shorter, a non-finite one shorter still (the
+    constants: :func:`_new_step_size`). Steps land on the output times and the
+    breaking points and are at most the shortest delay (every delayed value is
+    then known); the history is cubic, or quintic with the steps' midpoints
+    for a method of order 5 (the module docstring). ``jit=False``: one CasADi
+    call per step in a Python loop; ``jit=True``: the same loop in C
+    (:func:`_run_adaptive_driver`), taking the same steps.
+
+    Parameters
+    ----------
+    s : System
+        The model.
+    mname : str
+        The method's name, for results and messages.
+    tab : ButcherTableau
+        The pair (with an embedded estimate).
+    h : float
+        The first step tried, s.
+    ufun : casadi.Function
+        ``u(t)``.
+    x0, z0, u0, p : numpy.ndarray
+        Start values and parameters.
+    t0, t_end : float
+        The span.
+    t_out : array_like or None
+        Output times (the steps land on them); None: every accepted step.
+    rtol, atol : float
+        The tolerances of the error norm.
+    past : None, callable or dict
+        The past of the delays (None: constant).
+    newton_iters, newton_tol
+        The algebraic solve of the step.
+    max_steps : int
+        Steps (accepted and rejected) at most.
+    h_min : float or None
+        The smallest step (default relative to ``t_end``).
+    notes : list of str
+        Appended to.
+    names : dict
+        The result's names.
+    jit : bool
+        The loop in C.
+    jumps : numpy.ndarray, optional
+        The jump times of the inputs given as steps (:func:`lpre_sym.steps`) in ``(t0, t_end]``:
+        breaking points (with those they make through the delays); at each (and where a delayed
+        expression jumps with them) a step of zero length takes the values right of the jump (the
+        algebraic variables, the history's second point there).
+    ustage : casadi.Function, optional
+        ``u(t, tm)`` (:func:`lpre_sym.integrate.inputs._stage_function`): the step inputs at the
+        midpoint ``tm`` of the step a stage belongs to.
+    stepped : sequence of int
+        The indices of the step inputs.
+
+    Returns
+    -------
+    Transient
+
+    Raises
+    ------
+    SimulationError
+        The step collapsed below ``h_min`` or ``max_steps`` was used up (with the partial result).
+
+    Examples
+    --------
+    >>> import lpre_sym as ls
+    >>> m = ls.Model("hutchinson"); x = m.state("x", 0.5); m.ode(x, 1.2 * x * (1 - m.delay(x, 1.0)))
+    >>> r = ls.simulate(m, 5.0, method="dopri5-adaptive", h=0.01, rtol=1e-8, atol=1e-10)
+    >>> float(r.t[-1]), r.cost["rejected"] < r.cost["steps"]
+    (5.0, True)
+    """
     ds = _dde_step(s, tab, (), newton_iters, newton_tol)
     c, nc = ds.c, ds.ncol
-    expo = 1.0 / (int(tab.error_order) + 1)
+    expo = _step_exponent(tab)
+    jumps = np.zeros(0) if jumps is None else np.asarray(jumps, float)
     if jit:
         return _run_adaptive_jit(s, ds, tab, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol, past,
-                                 max_steps, h_min, expo, notes, names)
-    step, Udf, ukey = _adaptive_step(s, ds, ufun)
+                                 max_steps, h_min, expo, notes, names, (jumps, ustage, stepped))
+    step, Udf, ukey = _adaptive_step(s, ds, ufun, ustage=ustage)
 
     def call(v):
         return step(ca.DM(v)).full().ravel()
     nx, nz, nd = s.nx, s.nz, s.nd
-    H = _new_history(s, t0, h)
+    H = _new_history(s, tab, t0, h)
+    mid = H.degree == 5
+    o_st, per_step = nx + nz + 3 * nd + nx, ds.rhs_evals_per_step * (2 if mid else 1)
     h_min, eps = _step_floors(h_min, t_end)
     tau, tau_min, breaks = _delay_parts(s, tab, t0, t_end)
+    breaks, vjumps, H.snap = _with_jumps(s, tab, breaks, jumps, t0, t_end)
+    _jump_note(s, jumps, notes)
     udot0 = np.array(Udf(t0)).ravel() if s.nu else np.zeros(0)
     z0, d0 = _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past)
     kk = np.repeat(np.arange(nd), nc)
@@ -57,17 +165,27 @@ def run_adaptive(s, mname, tab, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, 
     run = _LoopState(t0, x0.copy(), z0.copy(), h, [t0], [x0.copy()], [z0.copy()], [d0])
     while targets and run.ti < len(targets) and targets[run.ti] <= t0 + 1e-15:
         run.ti += 1
-    while run.t < t_end - eps:
+    while run.t < t_end - eps or _jump_due(run, vjumps, eps):
+        if _jump_due(run, vjumps, eps):   # a step of zero length: the values right of the jump
+            _zero_step(run, H, call, p, c, tau, kk, (nx, nz, nd, nc), mid)
+            continue
         h_try, land = _landing(run, t_end, targets, breaks, eps, tau_min)
         D, Dd = _delays_over_step(H, run.t, h_try, c, tau, kk, nd, nc)
-        out = call(np.concatenate([run.x, run.z, D.ravel(order="F"), Dd, p, (run.t, h_try)]))
+        w = [run.x, run.z, D.ravel(order="F"), Dd, p, (run.t, h_try)]
+        if mid:   # the half step's delays
+            Dm, Ddm = _delays_over_step(H, run.t, 0.5 * h_try, c, tau, kk, nd, nc)
+            w += [Dm.ravel(order="F"), Ddm]
+        out = call(np.concatenate(w))
         xn, zn = out[:nx], out[nx:nx + nz]
-        en, edl, edr = out[nx + nz:nx + nz + nd], out[nx + nz + nd:nx + nz + 2 * nd], \
-            out[nx + nz + 2 * nd:nx + nz + 3 * nd]
-        errv, fl = out[nx + nz + 3 * nd:-1], out[-1]
+        en, edl, edr = (out[nx + nz + k * nd:nx + nz + (k + 1) * nd] for k in range(3))
+        errv, fl = out[nx + nz + 3 * nd:o_st], out[o_st]
         e_norm = _error_norm(errv, run.x, xn, fl, rtol, atol, nx)
         if e_norm <= 1.0:
+            t_start = run.t
             _advance(run, h_try, land, xn, zn, fl)
+            if mid:   # (e, its slopes) at the half step's end
+                H.append1(t_start + 0.5 * h_try, *(out[o_st + 1 + k * nd:o_st + 1 + (k + 1) * nd] for k in range(3)),
+                          mid=True)
             if nd:
                 H.append1(run.t, en, edl, edr)
             _record(run, targets, D)
@@ -76,11 +194,11 @@ def run_adaptive(s, mname, tab, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, 
         run.hc = _new_step_size(e_norm, h_try, run.hc, expo)
         if run.steps + run.rejected >= max_steps or run.hc < h_min:
             part = _adaptive_result(s, mname, run.ts, run.xs, run.zs, run.ds, ufun, p, run.steps, run.rejected,
-                                    ds.rhs_evals_per_step, h, notes, names)
+                                    per_step, h, notes, names)
             raise _adaptive_failure(s, mname, _why(run.hc, h_min, max_steps), run.t, run.steps, run.rejected, part)
-    _adaptive_notes(notes, run.newton_bad, nd, breaks, tau_min)
+    _adaptive_notes(notes, run.newton_bad, nd, breaks, tau_min, H.degree)
     return _adaptive_result(s, mname, run.ts, run.xs, run.zs, run.ds, ufun, p, run.steps, run.rejected,
-                            ds.rhs_evals_per_step, h, notes, names)
+                            per_step, h, notes, names)
 
 
 @dataclass
@@ -100,12 +218,20 @@ class _LoopState:
     newton_bad: int = 0        # accepted steps whose Newton solve did not converge
     ti: int = 0                # the next output time
     bi: int = 0                # the next breaking point
+    ji: int = 0                # the next jump of a step input (a step of zero length there)
 
 
-def _new_history(s, t0, h):
-    """An empty Hermite history for a run from ``t0`` with steps up to about ``h``."""
+def _midpoints(s, tab) -> bool:
+    """True when a run of ``tab`` keeps the steps' midpoints in a quintic history: delays and a method of order
+    5 or more (see the module docstring)."""
+    return bool(s.nd) and int(tab.order) >= 5
+
+
+def _new_history(s, tab, t0, h):
+    """An empty Hermite history for a run of ``tab`` from ``t0`` with steps up to about ``h`` (quintic with the
+    midpoints, :func:`_midpoints`, else cubic)."""
     tau_max = float(s.tau0.max()) if s.nd else 0.0
-    return DenseHistory(s.nd, t0, None, 1024, tau_max + 2 * h)
+    return DenseHistory(s.nd, t0, None, 1024, tau_max + 2 * h, degree=5 if _midpoints(s, tab) else 3)
 
 
 def _step_floors(h_min, t_end):
@@ -142,12 +268,62 @@ def _landing(run: _LoopState, t_end, targets, breaks, eps, tau_min):
     return h_try, land
 
 
+def _with_jumps(s, tab, breaks, jumps, t0, t_end):
+    """``(breaks, value jumps, tolerance)``: the run's breaking points with those of the jumps of step inputs
+    (:func:`~lpre_sym.integrate.history.jump_breaks`), the times of its steps of zero length, and the time
+    within which a history read counts as at a stored point (``DenseHistory.snap``)."""
+    if not jumps.size:
+        return breaks, np.zeros(0), 0.0
+    tau = np.asarray(s.tau0, float) if s.nd else np.zeros(0)
+    jb, vj = jump_breaks(s, tau, jumps, t_end, int(tab.order) + 1)
+    snap = snap_tolerance(t0, t_end, float(tau.max()) if tau.size else 0.0)
+    allb = np.sort(np.concatenate([breaks, jb]))
+    keep = np.concatenate([[True], np.diff(allb) > snap]) if allb.size else np.zeros(0, bool)
+    return allb[keep], vj, snap
+
+
+def _jump_note(s, jumps, notes) -> None:
+    if len(jumps):
+        notes.append(f"step inputs: {len(jumps)} jump(s) integrated exactly (the steps land on them"
+                     + (" and on the breaking points they make through the delays" if s.nd else "") + ")")
+
+
+def _jump_due(run: _LoopState, vjumps, eps) -> bool:
+    """Whether the run stands at the next jump time (those passed are skipped)."""
+    while run.ji < vjumps.size and vjumps[run.ji] < run.t - eps:
+        run.ji += 1
+    return run.ji < vjumps.size and vjumps[run.ji] <= run.t + eps
+
+
+def _zero_step(run: _LoopState, H, call, p, c, tau, kk, dims, mid):
+    """A step of zero length at a jump time: the algebraic variables solved with the inputs right of it, the
+    history's second point there (the limits of a delayed expression that jumps), the recorded point's values
+    right of the jump."""
+    nx, nz, nd, nc = dims
+    D, Dd = _delays_over_step(H, run.t, 0.0, c, tau, kk, nd, nc)
+    w = [run.x, run.z, D.ravel(order="F"), Dd, p, (run.t, 0.0)] + ([D.ravel(order="F"), Dd] if mid else [])
+    out = call(np.concatenate(w))
+    run.z = out[nx:nx + nz]
+    if nd:
+        H.append1(run.t, *(out[nx + nz + k * nd:nx + nz + (k + 1) * nd] for k in range(3)))
+    if run.ts[-1] == run.t:
+        run.zs[-1], run.ds[-1] = run.z, D[:, -1]
+    run.ji += 1
+
+
 def _delays_over_step(H, t, h_try, c, tau, kk, nd, nc):
     """``(D, Dd)``: the delays at the step's stage times (nd, nc) and their slopes at its end, from the left
-    and from the right (read from the history ``H``)."""
+    and from the right (read from the history ``H``). With jumps of step inputs (``H.snap``) a stage after the
+    step's start reads from the left (the step ends at a breaking point at most), the start and a step of
+    zero length from the right."""
     if not nd:
         return np.zeros((0, nc)), np.zeros(0)
     tq = (t + h_try * c[None, :] - tau[:, None]).ravel()
+    if H.snap:
+        left = np.broadcast_to((c[None, :] > 0) & (h_try > 0), (nd, nc)).ravel()
+        end, ke = tq[nc - 1::nc], kk[nc - 1::nc]
+        v = H(tq, kk, left)[0]
+        return v.reshape(nd, nc), np.concatenate([H(end, ke, np.ones(nd, bool))[1], H(end, ke, np.zeros(nd, bool))[1]])
     v, dv = H(tq, kk)
     dl = H(tq[nc - 1::nc], kk[nc - 1::nc], "left")[1]
     return v.reshape(nd, nc), np.concatenate([dl, dv[nc - 1::nc]])
@@ -194,22 +370,29 @@ def _new_step_size(e_norm, h_try, hc, expo):
 
 
 def _run_adaptive_jit(s, ds, tab, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_out, rtol, atol, past, max_steps,
-                      h_min, expo, notes, names):
+                      h_min, expo, notes, names, steps_info=(np.zeros(0), None, ())):
     """:func:`run_adaptive`'s loop in C (:func:`_run_adaptive_driver`) with the start point and fixed part of
-    the run (:class:`_AdaptFrame`) computed here, memoised for a constant past."""
-    step, Udf, first, start, ukey = _adaptive_step(s, ds, ufun, record=True)
+    the run (:class:`_AdaptFrame`) computed here, memoised for a constant past. ``steps_info``: the jumps, the
+    stage inputs and the indices of the step inputs (:func:`run_adaptive`); the C loop lands on the jumps and
+    their breaking points, and records the values right of a jump (:func:`_adaptive_step`); it keeps no second
+    point in the history, so a delayed expression that jumps with a step input is refused."""
+    jumps, ustage, stepped = steps_info
+    _refuse_jumping_delays(s, stepped, jumps)
+    _jump_note(s, jumps, notes)
+    step, Udf, first, start, ukey = _adaptive_step(s, ds, ufun, record=True, ustage=ustage)
     drv = _cached_few(s, "dde_adapt_driver", (id(ds), ukey),
                       lambda: _Driver(step, s.name, _ADAPT_DRIVER, "lpre_dde_adapt", extra=(start,)))
     notes.append("jit: the adaptive loop (step control, landing, the Hermite history, the output) in C "
                  "around the CasADi-generated step")
     nd = s.nd
-    H = _new_history(s, t0, h)
+    H = _new_history(s, tab, t0, h)
     h_min, eps = _step_floors(h_min, t_end)
     work, keep = drv.workspace()
     try:
         def frame(Hb):
             """The run's fixed part from its values (start point, output times, the C loop's arguments)."""
             tau, tau_min, breaks = _delay_parts(s, tab, t0, t_end)
+            breaks = _with_jumps(s, tab, breaks, jumps, t0, t_end)[0]   # (no delayed expression jumps)
             if past is None and not s.nz:   # the start point in one compiled call
                 z_0, d_0, yu0 = _compiled_start(drv, work, s, Hb, x0, z0, u0, p, t0)
             else:
@@ -226,7 +409,8 @@ def _run_adaptive_jit(s, ds, tab, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_ou
             key = (id(ds), ukey, mname, float(h), float(t0), float(t_end), float(rtol), float(atol),
                    float(h_min), int(max_steps), f(x0), f(z0), f(u0), f(p),
                    None if t_out is None else f(t_out))
-            fr = _cached_few(s, "dde_adapt_frame", key, lambda: frame(DenseHistory(nd, t0, None, 4, H.window)))
+            fr = _cached_few(s, "dde_adapt_frame", key,
+                             lambda: frame(DenseHistory(nd, t0, None, 4, H.window, degree=H.degree)))
             H.append(fr.T0, fr.E0, fr.dE0)
         else:
             fr = frame(H)
@@ -235,16 +419,57 @@ def _run_adaptive_jit(s, ds, tab, mname, h, ufun, x0, z0, u0, p, t0, t_end, t_ou
         drv.release(work, keep)
 
 
-def _adaptive_step(s, ds, ufun, record=False):
+def _refuse_jumping_delays(s, stepped, jumps) -> None:
+    """The compiled adaptive loop keeps one point per time in its history: refuse a run in which a delayed
+    expression jumps with a step input (it depends on one, directly or through the algebraic variables)."""
+    found = jumping_delays(s, stepped) if s.nd and len(jumps) else []
+    if found:
+        d, u = found[0]
+        raise SpecError(f"simulate(jit=True): the delayed expression {d!r} jumps with the input {u!r} (given as "
+                        f"steps, first jump at t = {float(jumps[0]):g}); the compiled adaptive loop cannot keep "
+                        "both limits of a jump in its history: run with jit=False (the same steps in Python, "
+                        "exact), or with a fixed-step Runge–Kutta method (jit=True)")
+
+
+def _right_of_end(step, w, out, s, nc, nw):
+    """The record of a step with step inputs (:func:`_adaptive_step`): a step of zero length at the step's end
+    (the inputs right of it) gives the algebraic variables recorded and carried, and the history's slope from
+    the right there; the rest of ``out`` is the step's own. The compiled loop keeps one point per time, so at a
+    jump the history then has the slopes from both sides (what the Python loop's two points there hold)."""
+    nx, nz, nd = s.nx, s.nz, s.nd
+    iD = nx + nz
+    ip = iD + nd * nc + 2 * nd
+    xn, zn = out[:nx], out[nx:nx + nz]
+    ends, dd = ca.vec(ca.repmat(w[iD + (nc - 1) * nd:iD + nc * nd], 1, nc)), w[iD + nd * nc:ip]
+    w0 = [xn, zn, ends, dd, w[ip:ip + s.np_], w[nw], 0] + ([ends, dd] if nw > ip + s.np_ + 2 else [])
+    out0 = step(ca.vertcat(*w0))
+    zr = out0[nx:nx + nz]
+    edr = out0[iD + 2 * nd:iD + 3 * nd]   # (the history's [e; left slope; right slope] start at iD)
+    return xn, zr, ca.vertcat(xn, zr, out[iD:iD + 2 * nd], edr, out[iD + 3 * nd:])
+
+
+def _adaptive_step(s, ds, ufun, record=False, ustage=None):
     """The adaptive step with the inputs inside, all results in one vector (fewer conversions per step):
     ``(w = [x; z; vec(d); vec(ddot); p; t; h]) -> [x_next; z_next; e; vec(edot); err; status]``, and the
-    inputs' slope ``udot(t)``; SX unless an input is interpolated (MX). Cached per step and input.
+    inputs' slope ``udot(t)``; SX unless an input is interpolated (MX). Cached per step and input. With the
+    midpoints (:func:`_midpoints`) ``w`` ends with the half step's ``[vec(d); vec(ddot)]`` and the results with
+    its ``[e; vec(edot)]`` (the status is the worse of the two steps').
     ``record``: for the C loop, ``w`` with the time the step's end is recorded at (the landing point it
     snaps to) appended and the outputs and inputs there appended to the results (``[...; y; u]``), as
-    :func:`_adaptive_result` computes them; a third Function ``(t, x, z, p, d) -> [y; u]`` for the first point."""
+    :func:`_adaptive_result` computes them; a third Function ``(t, x, z, p, d) -> [y; u]`` for the first point.
+    ``ustage``: the inputs at the stages with the step inputs at the step's midpoint
+    (:func:`lpre_sym.integrate.inputs._stage_function`); the recorded algebraic variables and outputs are
+    then those of a step of zero length at the step's end (the values right of a jump there)."""
     ukey = None
     if s.nu:   # (simulate memoises u(t) by the inputs' structure: hashed once per Function)
         ukey = memo(ufun, "structure_hash", None, lambda: hashlib.sha256(ufun.serialize().encode()).hexdigest())
+    if ustage is not None:
+        ukey += "/" + memo(ustage, "structure_hash", None,
+                           lambda: hashlib.sha256(ustage.serialize().encode()).hexdigest())
+
+    def uat(t, tm):
+        """The inputs at the stage time ``t`` of a step with midpoint ``tm``."""
+        return ufun(t) if ustage is None else ustage(t, tm)
 
     def build_record():
         step, Udf = _cached_few(s, "dde_adaptive_step", (id(ds), ukey), build)
@@ -258,6 +483,8 @@ def _adaptive_step(s, ds, ufun, record=False):
         u_end = ufun(w[nw]) if s.nu else SYM(0, 1)
         out = step(w[:nw])
         xn, zn = out[:s.nx], out[s.nx:s.nx + s.nz]
+        if ustage is not None and (s.nz or s.nd):
+            xn, zn, out = _right_of_end(step, w, out, s, nc, nw)
         Fy = kernels(s).outputs
         y_end = Fy(xn, zn, u_end, w[ip:ip + s.np_], D[:, nc - 1]) if s.ny else SYM(0, 1)
         rec = ca.Function("dde_adaptive", [w], [ca.vertcat(out, y_end, u_end)])
@@ -283,7 +510,7 @@ def _adaptive_step(s, ds, ufun, record=False):
         Dm, Ddm = SYM.sym("d", s.nd, nc), SYM.sym("ddot", s.nd, 2)
         pm, tm, hm = SYM.sym("p", s.np_), SYM.sym("t"), SYM.sym("h")
         if s.nu:
-            Um = ca.horzcat(*[ufun(tm + float(ci) * hm) for ci in ds.c])
+            Um = ca.horzcat(*[uat(tm + float(ci) * hm, tm + 0.5 * hm) for ci in ds.c])
             te = SYM.sym("te")
             Udf = ca.Function("udot", [te], [ca.jacobian(ufun(te), te)])
             Udm = Udf(tm + hm)
@@ -291,7 +518,17 @@ def _adaptive_step(s, ds, ufun, record=False):
             Um, Udm, Udf = SYM(0, nc), SYM(0, 1), None
         xn_, zn_, en_, edn_, err_, fl_, _ = ds.step(xm, zm, Dm, Ddm, Um, Udm, pm, tm, hm)
         w = ca.vertcat(xm, zm, ca.vec(Dm), ca.vec(Ddm), pm, tm, hm)
-        return ca.Function("dde_adaptive", [w], [ca.vertcat(xn_, zn_, en_, ca.vec(edn_), err_, fl_)]), Udf
+        out = [xn_, zn_, en_, ca.vec(edn_), err_, fl_]
+        if _midpoints(s, ds.method):   # the half step from the same start: the history's midpoint
+            hh = 0.5 * hm
+            Dh, Ddh = SYM.sym("dh", s.nd, nc), SYM.sym("ddoth", s.nd, 2)
+            Uh = ca.horzcat(*[uat(tm + float(ci) * hh, tm + 0.5 * hm) for ci in ds.c]) if s.nu else SYM(0, nc)
+            Udh = Udf(tm + hh) if s.nu else SYM(0, 1)
+            _, _, eh_, edh_, _, flh_, _ = ds.step(xm, zm, Dh, Ddh, Uh, Udh, pm, tm, hh)
+            w = ca.vertcat(w, ca.vec(Dh), ca.vec(Ddh))
+            out[5] = ca.fmax(fl_, flh_)
+            out += [eh_, ca.vec(edh_)]
+        return ca.Function("dde_adaptive", [w], [ca.vertcat(*out)]), Udf
     if record:
         return _cached_few(s, "dde_adaptive_record", (id(ds), ukey), build_record) + (ukey,)
     return _cached_few(s, "dde_adaptive_step", (id(ds), ukey), build) + (ukey,)

@@ -21,8 +21,10 @@ from ..errors import LpreWarning, SimulationError, warn
 from .base import Run, Transient, _mat, _on_grid, _outputs_at
 from .dde_native import _Driver, _run_driver
 from .dde_step import build_dde_step
-from .history import DenseHistory, breaking_points, check_memory, effective_delays, fixed_grid, past_function
-from .inputs import _sample
+from .history import (DenseHistory, breaking_points, check_memory, effective_delays, fixed_grid, jump_breaks,
+                      past_function)
+from .inputs import _sample, _sample_pieces
+from .piecewise import run_jumps, snap_tolerance
 from .registry import METHODS, method as _method
 from .step_check import _step_check
 
@@ -33,10 +35,14 @@ _CHUNK_STEPS = 2000
 
 
 def _start_point(s, ds, H, x0, z0, u0, udot0, p, t0, tau, past):
-    """Consistent z0 and the history's first point (e, de/dt at t0+). The past of the algebraic
-    variables defaults to their start values, which depend on the delays' values: a short fixed point."""
+    """Consistent z0 and the history's first point (e, de/dt at t0+). A constant past is the start rule of
+    :mod:`lpre_sym.core.start`: z0 at rest, Newton on g with every delay equal to its undelayed
+    expression (as the generated C's NAME_init). With a given past the past of the algebraic variables
+    defaults to their start values, which depend on the delays' values: a short fixed point."""
     kk = np.arange(s.nd)
-    for _ in range(8):
+    if past is None and s.nz:
+        z0 = consistent_z(s, x0, z0, u0, p, at_rest=True)
+    for _ in range(8 if past is not None else 1):
         H.past = past_function(s, x0, z0, u0, p, past)
         d0, dd0 = H(t0 - tau, kk)
         z_new = consistent_z(s, x0, z0, u0, p, d0)
@@ -81,18 +87,27 @@ def _dde_step(s, mname, step_lag, newton_iters, newton_tol):
                                                 newton_tol=newton_tol))
 
 
-def _udot(sample_u, times, nu):
-    """Input slopes by central differences (the inputs are callables of t)."""
+def _udot(sample_u, times, nu, stepped=None):
+    """Input slopes by central differences (the inputs are callables of t); 0 for the inputs given as steps
+    (``stepped``, a mask: constant on each step)."""
     dt = 1e-6 * np.maximum(1.0, np.abs(times))
-    return (sample_u(times + dt) - sample_u(times - dt)) / (2 * dt) if nu else np.zeros((0,) + times.shape)
+    if not nu:
+        return np.zeros((0,) + times.shape)
+    out = (sample_u(times + dt) - sample_u(times - dt)) / (2 * dt)
+    if stepped is not None and np.any(stepped):
+        out[np.asarray(stepped, bool)] = 0.0
+    return out
 
 
 def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, step_lag, newton_iters,
-              newton_tol, jit=False):
+              newton_tol, jit=False, jumps=None, stepped=None):
     """A fixed-step run with exact delays over a numeric history (see the module docstring).
 
-    ``sample_u(times) -> (nu, *times.shape)``. Returns ``(X, Z, Y, status, z0, d0, steps, rhs_evals)`` on
-    the uniform grid ``t0 + k h`` (k = 1 … n_steps; status per uniform step, the worst of its parts).
+    ``sample_u(times, starts=None, lengths=None) -> (nu, *times.shape)`` (with the steps' starts and lengths:
+    a step input at the midpoint of its step). ``jumps``: the jump times of the step inputs (``stepped``,
+    their mask), breaking points like the start, each with a step of zero length (the values right of it).
+    Returns ``(X, Z, Y, status, z0, d0, steps, rhs_evals)`` on the uniform grid ``t0 + k h`` (k = 1 … n_steps;
+    status per uniform step, the worst of its parts).
     """
     tab = _method(mname)
     tau = np.asarray(s.tau0, float)
@@ -101,19 +116,24 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
     npts = check_memory(s.name, s.nd, tau_max, h, span, n_out=n_steps + 1,
                         per_out=2 * (s.nx + s.nz + s.ny) + s.nu + 2 + 6 * s.nd)   # results + the C loop's history
     ds = _dde_step(s, mname, step_lag, newton_iters, newton_tol)
+    jumps = np.zeros(0) if jumps is None else np.asarray(jumps, float)
     breaks, grid, ipos, ts, hs, starts, M = _cached_few(
-        s, "dde_fixed_plan", (int(tab.order), float(t0), float(h), int(n_steps)),
-        lambda: _fixed_plan(s, tau, int(tab.order), t0, h, n_steps))
+        s, "dde_fixed_plan", (int(tab.order), float(t0), float(h), int(n_steps), jumps.tobytes()),
+        lambda: _fixed_plan(s, tau, int(tab.order), t0, h, n_steps, jumps))
     N, c, nc = hs.size, ds.c, ds.ncol
+    n_zero = int(np.count_nonzero(hs == 0.0)) if jumps.size else 0
     F = s.cached(("dde_chunk", id(ds), M, bool(jit)), lambda: _chunk_function(ds, M, jit))
     H = DenseHistory(s.nd, t0, None, 2 * (npts + breaks.size) + M + 4, tau_max + 2 * h)
+    if jumps.size:
+        H.snap = snap_tolerance(t0, t0 + n_steps * h, tau_max)
     nd, nu = s.nd, s.nu
     if nu:
-        Uall = sample_u(ts[None, :] + hs[None, :] * c[:, None]).transpose(2, 1, 0).reshape(N, nc * nu)
-        Udall = _udot(sample_u, grid[1:], nu).T if varying else np.zeros((N, nu))
+        Uall = sample_u(ts[None, :] + hs[None, :] * c[:, None], ts[None, :], hs[None, :]).transpose(2, 1, 0) \
+            .reshape(N, nc * nu)
+        Udall = _udot(sample_u, grid[1:], nu, stepped).T if varying else np.zeros((N, nu))
     else:
         Uall, Udall = np.zeros((N, 0)), np.zeros((N, 0))
-    udot0 = _udot(sample_u, np.array([t0]), nu)[:, 0] if (nu and varying) else np.zeros(nu)
+    udot0 = _udot(sample_u, np.array([t0]), nu, stepped)[:, 0] if (nu and varying) else np.zeros(nu)
     epast = None
     if past is None:
         z0, d0, epast = _memo_start(s, ds, H, x0, z0, u0, udot0, p, t0, tau)
@@ -122,10 +142,10 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
     if jit and past is None:  # the whole loop in C
         drv = s.cached(("dde_driver", id(ds)), lambda: _Driver(_packed_step(ds), s.name))
         Xd, Zd, Od, _ = _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0,
-                                    H.E[H.lo], H.dEr[H.lo], t0)
+                                    H.E[H.lo], H.dEr[H.lo], t0, H.snap)
         S = Od[3 * nd].copy()
         S[~np.isfinite(S)] = 2.0
-        return _finish(Xd, Zd, Od[3 * nd + 1:], S, ipos, z0, d0, N, ds)
+        return _finish(Xd, Zd, Od[3 * nd + 1:], S, ipos, z0, d0, N, ds, n_zero)
     kk = np.broadcast_to(np.arange(nd)[None, None, :], (M, nc, nd)).ravel()
     kend = np.broadcast_to(np.arange(nd)[None, :], (M, nd)).ravel()
     X = np.full((s.nx, N), np.nan)
@@ -137,12 +157,10 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
     for i, j in starts:
         n = j - i
         st = np.arange(i, i + M).clip(max=j - 1)                          # padded with the last step
-        tq = ts[st][:, None, None] + hs[st][:, None, None] * c[None, :, None] - tau[None, None, :]
-        v, dv = H(tq.ravel(), kk)                                        # (M, nc, nd) flattened
-        dl = H(tq[:, -1, :].ravel(), kend, "left")[1]                    # slopes at the steps' ends, from before
+        v, dl, dr = _chunk_reads(H, ts[st], hs[st], c, tau, kk, kend)
         hpad = hs[st].copy()
         hpad[n:] = 0.0                                                    # padding steps do nothing
-        W = np.hstack([v.reshape(M, nc * nd), dl.reshape(M, nd), dv.reshape(M, nc, nd)[:, -1, :],
+        W = np.hstack([v.reshape(M, nc * nd), dl.reshape(M, nd), dr.reshape(M, nd),
                        Uall[st], Udall[st], ts[st][:, None], hpad[:, None]])
         with np.errstate(all="ignore"):
             Xc, Zc, Oc = F(x, z, W.T, p)
@@ -154,16 +172,39 @@ def run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying, past, 
         H.append(grid[i + 1:j + 1], Oc[:o_e, :n].T, Oc[o_e:o_e + nd, :n].T, Oc[o_e + nd:o_st, :n].T)
         x = Xc[:, n - 1]
         z = Zc[:, n - 1] if s.nz else z
-    return _finish(X, Z, Y, S, ipos, z0, d0, N, ds)
+    return _finish(X, Z, Y, S, ipos, z0, d0, N, ds, n_zero)
 
 
-def _fixed_plan(s, tau, order, t0, h, n_steps):
-    """What a fixed-step run's grid depends on (the delays, the method's order, t0, h, the steps), memoised:
-    the breaking points, the grid with them inserted, the uniform points' positions, the step starts and
-    lengths, and the chunks (the steps whose delayed values are all known at the chunk's start)."""
+def _chunk_reads(H, ts, hs, c, tau, kk, kend):
+    """The delays a chunk of steps (starts ``ts``, lengths ``hs``) reads at its stage times, (M, nc, nd)
+    flattened, and their slopes at the steps' ends from before and from after. With jumps of step inputs
+    (``H.snap``) a stage after a step's start reads from the left (the step ends at a breaking point at most),
+    the start and a step of zero length from the right."""
+    tq = ts[:, None, None] + hs[:, None, None] * c[None, :, None] - tau[None, None, :]
+    end = tq[:, -1, :].ravel()
+    if not H.snap:
+        v, dv = H(tq.ravel(), kk)                                        # (M, nc, nd) flattened
+        dl = H(end, kend, "left")[1]                                     # slopes at the steps' ends, from before
+        return v, dl, dv.reshape(tq.shape)[:, -1, :]
+    left = np.broadcast_to((c[None, :, None] > 0) & (hs[:, None, None] > 0), tq.shape).ravel()
+    v = H(tq.ravel(), kk, left)[0]
+    dl = H(end, kend, np.ones(end.size, bool))[1]
+    dr = H(end, kend, np.zeros(end.size, bool))[1]
+    return v, dl, dr
+
+
+def _fixed_plan(s, tau, order, t0, h, n_steps, jumps=None):
+    """What a fixed-step run's grid depends on (the delays, the method's order, t0, h, the steps, the jumps of
+    step inputs), memoised: the breaking points, the grid with them inserted, the uniform points' positions,
+    the step starts and lengths, and the chunks (the steps whose delayed values are all known at the chunk's
+    start)."""
     tau_min = float(np.min(tau))
-    breaks = breaking_points(effective_delays(s, tau), t0, t0 + n_steps * h, order + 1)
-    grid, ipos = fixed_grid(t0, h, n_steps, breaks)
+    t_last = t0 + n_steps * h
+    breaks = breaking_points(effective_delays(s, tau), t0, t_last, order + 1)
+    jb = jump_breaks(s, tau, jumps, t_last, order + 1) if jumps is not None and jumps.size else None
+    grid, ipos = fixed_grid(t0, h, n_steps, breaks, jb)
+    if jb is not None:
+        breaks = np.concatenate([breaks, jb[0]])
     ts, hs = grid[:-1], np.diff(grid)
     N = hs.size
     starts = []
@@ -179,14 +220,16 @@ def _fixed_plan(s, tau, order, t0, h, n_steps):
     return breaks, grid, ipos, ts, hs, tuple(starts), M
 
 
-def _finish(X, Z, Y, S, ipos, z0, d0, N, ds):
-    """The split steps' results on the uniform grid; status per uniform step, the worst of its parts."""
+def _finish(X, Z, Y, S, ipos, z0, d0, N, ds, n_zero=0):
+    """The split steps' results on the uniform grid; status per uniform step, the worst of its parts. The steps
+    counted without the ``n_zero`` of zero length (at the jumps of step inputs)."""
     cols = ipos[1:] - 1
     status = np.maximum.reduceat(S, ipos[:-1]) if N else S
     bad = np.flatnonzero(status >= 2)
     if bad.size:
         status[bad[0]:] = 2.0
-    return _columns(X, cols), _columns(Z, cols), _columns(Y, cols), status, z0, d0, N, N * ds.rhs_evals_per_step
+    return (_columns(X, cols), _columns(Z, cols), _columns(Y, cols), status, z0, d0, N - n_zero,
+            N * ds.rhs_evals_per_step)
 
 
 def _columns(A, cols):
@@ -241,18 +284,28 @@ def simulate_fixed(run: Run) -> Transient:
     jit, newton_iters = run.jit, run.newton_iters
     n_steps = int(math.ceil((t_end - t0) / h - 1e-9))   # (the caller notes a t_end off the grid)
     varying = any(i.const is None for i in ins)
+    jumps = run_jumps(ins, t0, t0 + n_steps * h, 1e-9 * h)
 
-    def sample_u(times):
-        return np.stack([_sample(inp, times) for inp in ins]) if ins else np.zeros((0,) + np.shape(times))
+    def sample_u(times, starts=None, lengths=None):
+        if not ins:
+            return np.zeros((0,) + np.shape(times))
+        if starts is None:
+            return np.stack([_sample(inp, times) for inp in ins])
+        return np.stack([_sample_pieces(inp, times, starts, lengths) for inp in ins])
 
     X, Z, Y, status, z0, d0, nst, nrhs = run_fixed(s, mname, h, t0, n_steps, x0, z0, u0, p, sample_u, varying,
-                                                   run.past, run.step_lag, newton_iters, run.newton_tol, jit)
+                                                   run.past, run.step_lag, newton_iters, run.newton_tol, jit,
+                                                   jumps, [i.steps is not None for i in ins])
     if jit:
         notes.append("jit: the DDE step compiled to C (CasADi code generation)")
     if run.warn:
         _step_check(s, mname, h, x0, z0, u0, p, notes, None)
     if nst > n_steps:
-        notes.append(f"exact delays: {nst - n_steps} step(s) split at breaking points of the delay solution")
+        notes.append(f"exact delays: {nst - n_steps} step(s) split at breaking points of the delay solution"
+                     + (" (and of the jumps of step inputs)" if jumps.size else ""))
+    if jumps.size:
+        notes.append(f"step inputs: {jumps.size} jump(s) integrated exactly (breaking points, the history "
+                     "keeping both limits)")
     t = t0 + h * np.arange(n_steps + 1)
     y0 = _outputs_at(s, x0, z0, u0, p, d0)
     X, Z, Y = _prepend(x0, X), _prepend(z0, Z), _prepend(y0, Y)

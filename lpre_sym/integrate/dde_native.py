@@ -56,12 +56,30 @@ static long long lpre_count(const double *T, long long n, double tq, int right) 
 _DRIVER = _HERMITE_C + r"""
 /* lpre_sym DDE driver: the fixed-step loop with the cubic Hermite history, around dde_packed. */
 
-CASADI_SYMBOL_EXPORT long long lpre_dde_run(long long N, int nx, int nz, int nd, int nu, int nc, int ny,
+/* a read of a history with jumps of step inputs (DenseHistory._mixed): the last point at or before tq + snap
+   (from the right) or before tq - snap (from the left), the zero-length piece of a jump read as its right
+   point; *q: where this read was the step before */
+static void lpre_jread(const double *HT, const double *HE, const double *HDl, const double *HDr, int nd, long long n,
+                       int k, double tq, int left, double snap, long long *q, double *v, double *dv) {
+  long long i = *q;
+  if (left) {
+    while (i > 0 && !(HT[i] < tq - snap)) --i;
+    while (i < n - 2 && HT[i + 1] < tq - snap) ++i;
+  } else {
+    while (i > 0 && HT[i] > tq + snap) --i;
+    while (i < n - 2 && HT[i + 1] <= tq + snap) ++i;
+  }
+  *q = i;
+  if (HT[i + 1] == HT[i]) { *v = HE[(i + 1) * nd + k]; *dv = HDr[(i + 1) * nd + k]; }
+  else lpre_herm(HT, HE, HDl, HDr, nd, i, k, tq, v, dv);
+}
+
+CASADI_SYMBOL_EXPORT long long lpre_dde_run(long long N, int nx, int nz, int nd, int nu, int nc, int ny, double snap,
     const double *ts, const double *hs, const double *UU, const double *p, const double *tau, const double *c,
     const double *epast, double *x, double *z, double *HT, double *HE, double *HDl, double *HDr,
     double *X, double *Z, double *O, casadi_int *iw, casadi_real *wk, double *wv, long long *ptr) {
   long long n = 1, i, *q;
-  int j, k, nw = nd * nc + 2 * nd + nu * nc + nu + 2, no = 3 * nd + 1 + ny, nuu = nu * nc + nu;
+  int j, k, left, nw = nd * nc + 2 * nd + nu * nc + nu + 2, no = 3 * nd + 1 + ny, nuu = nu * nc + nu, np2 = nc + 2;
   double t0 = HT[0], t, h, tq, v, dv;
   const casadi_real *arg[4];
   casadi_real *res[3];
@@ -69,25 +87,36 @@ CASADI_SYMBOL_EXPORT long long lpre_dde_run(long long N, int nx, int nz, int nd,
     t = ts[i];
     h = hs[i];
     for (j = 0; j < nc; ++j) {
+      /* with jumps (snap > 0): a stage after the step's start reads from the left */
+      left = snap > 0 && c[j] > 0 && h > 0;
       for (k = 0; k < nd; ++k) {
         tq = t + c[j] * h - tau[k];
-        if (tq < t0) { v = epast[k]; dv = 0.0; }
+        if (left ? tq <= t0 : tq < t0) { v = epast[k]; dv = 0.0; }
         else if (n == 1) { v = HE[k]; dv = HDr[k]; }
+        else if (snap > 0) lpre_jread(HT, HE, HDl, HDr, nd, n, k, tq, left, snap, &ptr[k * np2 + j], &v, &dv);
         else {
-          q = &ptr[k * (nc + 1) + j];
+          q = &ptr[k * np2 + j];
           while (*q < n - 2 && HT[*q + 1] <= tq) ++*q;
           lpre_herm(HT, HE, HDl, HDr, nd, *q, k, tq, &v, &dv);
         }
         wv[j * nd + k] = v;
-        if (j == nc - 1) wv[nd * nc + nd + k] = dv;
+        if (j == nc - 1) {
+          if (left) {                        /* the slope at the step's end, from after */
+            if (tq < t0) dv = 0.0;
+            else if (n == 1) dv = HDr[k];
+            else lpre_jread(HT, HE, HDl, HDr, nd, n, k, tq, 0, snap, &ptr[k * np2 + nc + 1], &v, &dv);
+          }
+          wv[nd * nc + nd + k] = dv;
+        }
       }
     }
     for (k = 0; k < nd; ++k) {               /* the slope at the step's end, from before */
       tq = t + h - tau[k];
       if (tq <= t0) dv = 0.0;
       else if (n == 1) dv = HDr[k];
+      else if (snap > 0) lpre_jread(HT, HE, HDl, HDr, nd, n, k, tq, 1, snap, &ptr[k * np2 + nc], &v, &dv);
       else {
-        q = &ptr[k * (nc + 1) + nc];
+        q = &ptr[k * np2 + nc];
         while (*q < n - 2 && HT[*q + 1] < tq) ++*q;
         lpre_herm(HT, HE, HDl, HDr, nd, *q, k, tq, &v, &dv);
       }
@@ -143,11 +172,11 @@ class _Driver:
         self.run = getattr(self.lib, symbol)
         self.run.restype = ctypes.c_longlong if symbol == "lpre_dde_run" else ctypes.c_int
         if symbol == "lpre_dde_run":   # the pointers as numpy's .ctypes.data (an int)
-            self.run.argtypes = [ctypes.c_longlong] + [ctypes.c_int] * 6 + [ctypes.c_void_p] * 20
+            self.run.argtypes = [ctypes.c_longlong] + [ctypes.c_int] * 6 + [ctypes.c_double] + [ctypes.c_void_p] * 20
         self.sz_arg = max(1, *[F.sz_arg() for F in funs])
         self.sz_res = max(1, *[F.sz_res() for F in funs])
         if symbol == "lpre_dde_adapt":  # every argument a pointer (numpy's .ctypes.data, an int)
-            self.run.argtypes = [ctypes.c_void_p] * 31
+            self.run.argtypes = [ctypes.c_void_p] * 32
             self.start = self.lib.lpre_dde_start
             self.start.argtypes = [ctypes.c_void_p] * 6
             self.start.restype = ctypes.c_int
@@ -176,8 +205,9 @@ class _Driver:
             self._spare.append((work, keep))
 
 
-def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0):
-    """Run the compiled loop; returns (X, Z, O) as (rows, N) arrays (O: e, edot left/right, status, y)."""
+def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0, snap=0.0):
+    """Run the compiled loop; returns (X, Z, O) as (rows, N) arrays (O: e, edot left/right, status, y).
+    ``snap``: the history's read tolerance with jumps of step inputs (0: none)."""
     s = ds.system
     N, nc = hs.size, ds.ncol
     nd, nu, ny = s.nd, s.nu, s.ny
@@ -190,11 +220,11 @@ def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0
     X, Z, O = np.empty((N, s.nx)), np.empty((N, s.nz)), np.empty((N, no))   # (rows the loop did not reach: NaN)
     x, z = f64(x0).copy(), f64(z0).copy()
     wv = np.zeros(nd * nc + 2 * nd + nu * nc + nu + 2)
-    ptr = np.zeros(nd * (nc + 1), dtype=np.int64)
+    ptr = np.zeros(nd * (nc + 2), dtype=np.int64)
     iw, wk = np.zeros_like(drv.iw), np.zeros_like(drv.wk)   # per run: runs in threads overlap
     arrays = [f64(ts), f64(hs), UU, f64(p), f64(tau), f64(ds.c), f64(epast), x, z, HT, HE, HDl, HDr, X, Z, O]
     ptrs = [_addr(a) for a in arrays]
-    done = drv.run(N, s.nx, s.nz, nd, nu, nc, ny, *ptrs, _addr(iw), _addr(wk), _addr(wv), _addr(ptr))
+    done = drv.run(N, s.nx, s.nz, nd, nu, nc, ny, float(snap), *ptrs, _addr(iw), _addr(wk), _addr(wv), _addr(ptr))
     if done < 0:  # pragma: no cover - generated code returns 0
         raise RuntimeError("the compiled DDE step failed")
     for A in (X, Z, O):   # the loop writes every row of the steps it did
@@ -204,8 +234,35 @@ def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0
 
 _ADAPT_CHUNK = 1 << 18   # steps (accepted or not) per call of the C loop: Python sees Ctrl-C between calls
 
+# the adaptive driver's integer block: its dimensions, then its state, then the history reads' hints
+_NDIMS, _NIST = 14, 9
 
-_ADAPT_DRIVER = "#include <string.h>\n" + _HERMITE_C + _COUNT_C + r"""
+
+# the quintic Hermite interpolant of three points (DenseHistory's degree 5): the operations of _quintic_hermite
+_QUINTIC_C = r"""
+static void lpre_quint(double x0, double x1, double x2, double y0, double y1, double y2, double d0, double d1,
+                       double d2, double t, double *v, double *dv) {
+  double h1 = x1 - x0, h2 = x2 - x1, h02 = x2 - x0, f01 = (y1 - y0) / h1, f12 = (y2 - y1) / h2;
+  double f001 = (f01 - d0) / h1, f011 = (d1 - f01) / h1, f112 = (f12 - d1) / h2, f122 = (d2 - f12) / h2;
+  double c3 = (f011 - f001) / h1, f0112 = (f112 - f011) / h02, f1122 = (f122 - f112) / h2;
+  double c4 = (f0112 - c3) / h02, c5 = ((f1122 - f0112) / h02 - c4) / h02;
+  double u0 = t - x0, u1 = t - x1, u2 = t - x2, q, dq;
+  q = c4 + u2 * c5;
+  dq = c5;
+  dq = q + u1 * dq;
+  q = c3 + u1 * q;
+  dq = q + u1 * dq;
+  q = f001 + u1 * q;
+  dq = q + u0 * dq;
+  q = d0 + u0 * q;
+  dq = q + u0 * dq;
+  *v = y0 + u0 * q;
+  *dv = dq;
+}
+"""
+
+
+_ADAPT_DRIVER = "#include <string.h>\n" + _HERMITE_C + _COUNT_C + _QUINTIC_C + r"""
 /* lpre_sym DDE adaptive driver: run_adaptive's loop (step control, landing, the sliding Hermite history,
    the output) around dde_adaptive. Resumable: it returns to Python when the output or the history needs
    more room (1, 2), when the run failed (3), for the values of a callable past (4), after a chunk of steps
@@ -215,15 +272,15 @@ _ADAPT_DRIVER = "#include <string.h>\n" + _HERMITE_C + _COUNT_C + r"""
    Python: a first pass collects the step's times in the past (collect = 1), the run returns to Python,
    which evaluates them in one call, and the step is taken again, reading them back in the same order. */
 typedef struct {
-  const double *HT, *HE, *HDl, *HDr, *epast, *qv, *qdv;
+  const double *HT, *HE, *HDl, *HDr, *HM, *epast, *qv, *qdv;
   double t0, *qt, *qk;
   long long n, nq;
-  int nd, past, collect;
+  int nd, past, collect, mid;
 } lpre_hist;
 
 /* *cur: where this (delay, column) read last time, a hint (the reads move forward with the steps) */
 static void lpre_look(lpre_hist *H, int k, double tq, int right, long long *cur, double *v, double *dv) {
-  long long i = *cur, n = H->n;
+  long long i = *cur, n = H->n, a;
   const double *T = H->HT;
   if (right ? tq < H->t0 : tq <= H->t0) {
     if (!H->past) { *v = H->epast[k]; *dv = 0.0; }
@@ -238,7 +295,13 @@ static void lpre_look(lpre_hist *H, int k, double tq, int right, long long *cur,
     *cur = i;
     if (i < 0) i = 0;
     if (i > n - 2) i = n - 2;
-    lpre_herm(H->HT, H->HE, H->HDl, H->HDr, H->nd, i, k, tq, v, dv);
+    /* degree 5: the quintic over the interval's step (from the point before its midpoint), else the cubic */
+    a = H->HM[i + 1] != 0.0 ? i : i - 1;
+    if (H->mid && n >= 3 && (H->HM[i + 1] != 0.0 || H->HM[i] != 0.0) && a >= 0 && a + 2 < n)
+      lpre_quint(T[a], T[a + 1], T[a + 2], H->HE[a * H->nd + k], H->HE[(a + 1) * H->nd + k],
+                 H->HE[(a + 2) * H->nd + k], H->HDr[a * H->nd + k], H->HDl[(a + 1) * H->nd + k],
+                 H->HDl[(a + 2) * H->nd + k], tq, v, dv);
+    else lpre_herm(H->HT, H->HE, H->HDl, H->HDr, H->nd, i, k, tq, v, dv);
   }
 }
 
@@ -252,7 +315,7 @@ CASADI_SYMBOL_EXPORT int lpre_dde_start(const double *in, double *out, casadi_in
 
 CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm, double *st, long long *ist,
     double *x, double *z, const double *p, const double *tau, const double *c, const double *epast,
-    const double *tgt, const double *brk, double *HT, double *HE, double *HDl, double *HDr,
+    const double *tgt, const double *brk, double *HT, double *HE, double *HDl, double *HDr, double *HM,
     double *OT, double *OX, double *OZ, double *OYU, casadi_int *iw, casadi_real *wk, double *wv, double *ov,
     double *qt, double *qk, const double *qv, const double *qdv, long long *cur, const casadi_real **arg,
     casadi_real **res) {
@@ -264,26 +327,30 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
   long long steps = ist[0], rejected = ist[1], newton_bad = ist[2], ti = ist[3], bi = ist[4], nh = ist[5];
   long long nout = ist[6], keep, live, chunk = dims[12], iters = 0;
   int j, k, i, has_land, bad, rc = 0, iD = nx + nz, iDd = nx + nz + nd * nc, ip = iDd + 2 * nd;
-  int nyu = (int)dims[11];
-  const double *xn, *zn, *en, *edl, *edr, *errv, *yu;
+  int nyu = (int)dims[11], mid = (int)dims[13], iDm = ip + np + 2, iDdm = iDm + nd * nc, nrd = nd * (nc + 1);
+  const double *xn, *zn, *en, *edl, *edr, *errv, *em, *yu;
+  double hh;
   lpre_hist Hs;
-  Hs.HT = HT; Hs.HE = HE; Hs.HDl = HDl; Hs.HDr = HDr; Hs.epast = epast; Hs.qv = qv; Hs.qdv = qdv;
-  Hs.t0 = t0; Hs.qt = qt; Hs.qk = qk; Hs.nd = nd; Hs.past = (int)dims[10];
-  xn = ov; zn = ov + nx; en = zn + nz; edl = en + nd; edr = edl + nd; errv = edr + nd; yu = errv + nx + 1;
+  Hs.HT = HT; Hs.HE = HE; Hs.HDl = HDl; Hs.HDr = HDr; Hs.HM = HM; Hs.epast = epast; Hs.qv = qv; Hs.qdv = qdv;
+  Hs.t0 = t0; Hs.qt = qt; Hs.qk = qk; Hs.nd = nd; Hs.past = (int)dims[10]; Hs.mid = mid;
+  xn = ov; zn = ov + nx; en = zn + nz; edl = en + nd; edr = edl + nd; errv = edr + nd; em = errv + nx + 1;
+  yu = em + 3 * nd * mid;
   while (t < t_end - eps) {
     if (++iters > chunk) { rc = 5; break; }
     if (nout >= ocap) { rc = 1; break; }
-    if (nd && nh + 1 > hcap) {             /* compact: drop the points older than the window */
+    if (nd && nh + 1 + mid > hcap) {       /* compact: drop the points older than the window */
       keep = lpre_count(HT, nh, HT[nh - 1] - window, 1) - 1;
       if (keep < 0) keep = 0;
+      if (keep > 0 && HM[keep] != 0.0) --keep;   /* a midpoint keeps its step's start */
       live = nh - keep;
-      if (live + 1 > hcap) { rc = 2; break; }
+      if (live + 1 + mid > hcap) { rc = 2; break; }
       memmove(HT, HT + keep, (size_t)live * sizeof(double));
       memmove(HE, HE + keep * nd, (size_t)(live * nd) * sizeof(double));
       memmove(HDl, HDl + keep * nd, (size_t)(live * nd) * sizeof(double));
       memmove(HDr, HDr + keep * nd, (size_t)(live * nd) * sizeof(double));
+      memmove(HM, HM + keep, (size_t)live * sizeof(double));
       nh = live;
-      for (i = 0; i < nd * (nc + 1); ++i) cur[i] -= keep;
+      for (i = 0; i < nrd * (1 + mid); ++i) cur[i] -= keep;
     }
     h_try = hc < t_end - t ? hc : t_end - t;
     land = t_end;
@@ -307,6 +374,19 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
         }
       }
     }
+    hh = 0.5 * h_try;                       /* the half step's delays (the history's midpoint) */
+    for (k = 0; k < nd * mid; ++k) {
+      for (j = 0; j < nc; ++j) {
+        tq = t + hh * c[j] - tau[k];
+        lpre_look(&Hs, k, tq, 1, cur + nrd + k * (nc + 1) + j, &v, &dv);
+        wv[iDm + j * nd + k] = v;
+        if (j == nc - 1) {
+          wv[iDdm + nd + k] = dv;
+          lpre_look(&Hs, k, tq, 0, cur + nrd + k * (nc + 1) + nc, &v, &dv);
+          wv[iDdm + k] = dv;
+        }
+      }
+    }
     if (Hs.collect && Hs.nq) { ist[8] = Hs.nq; rc = 4; break; }   /* Python reads the past; then again */
     ist[7] = 0;
     for (i = 0; i < nx; ++i) wv[i] = x[i];
@@ -316,7 +396,7 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
     wv[ip + np + 1] = h_try;
     tn = t + h_try;                         /* where the step's end is recorded if accepted */
     if (has_land && fabs(t + h_try - land) <= 1e-12 * (fabs(land) > 1.0 ? fabs(land) : 1.0)) tn = land;
-    wv[ip + np + 2] = tn;
+    wv[iDm + mid * (nd * nc + 2 * nd)] = tn;
     arg[0] = wv;
     res[0] = ov;
     if (dde_adaptive(arg, res, iw, wk, 0)) { rc = -1; break; }
@@ -334,12 +414,21 @@ CASADI_SYMBOL_EXPORT int lpre_dde_adapt(const long long *dims, const double *prm
     if (bad || !isfinite(e_norm) || fl >= 2) e_norm = INFINITY;
     if (e_norm <= 1.0) {
       ++steps;
+      if (mid) {                            /* the half step's end, before the step's */
+        HT[nh] = t + hh;
+        HM[nh] = 1.0;
+        for (k = 0; k < nd; ++k) {
+          HE[nh * nd + k] = em[k]; HDl[nh * nd + k] = em[nd + k]; HDr[nh * nd + k] = em[2 * nd + k];
+        }
+        ++nh;
+      }
       t = tn;
       for (i = 0; i < nx; ++i) x[i] = xn[i];
       for (i = 0; i < nz; ++i) z[i] = zn[i];
       if (fl > 0) ++newton_bad;
       if (nd) {
         HT[nh] = t;
+        HM[nh] = 0.0;
         for (k = 0; k < nd; ++k) {
           HE[nh * nd + k] = en[k]; HDl[nh * nd + k] = edl[k]; HDr[nh * nd + k] = edr[k];
         }
@@ -409,12 +498,15 @@ class _AdaptFrame:
         self.t0, self.x0, self.z0, self.yu0 = t0, np.array(x0, float), np.array(z0, float), np.array(yu0, float)
         self.h_min, self.max_steps, self.breaks, self.tau_min = h_min, max_steps, breaks, tau_min
         self.T0, self.E0, self.dE0 = H.T[H.n - 1:H.n].copy(), H.E[H.n - 1:H.n].copy(), H.dE[H.n - 1:H.n].copy()
-        nw = nx + nz + nd * nc + 2 * nd + s.np_ + 3
-        nq = max(1, nd * (nc + 1))               # the past's values a step reads at most
+        self.mid = mid = int(H.degree == 5)      # the steps' midpoints (the half step's delays and e)
+        self.degree, self.per_step = H.degree, ds.rhs_evals_per_step * (1 + mid)
+        nw = nx + nz + nd * nc + 2 * nd + s.np_ + 3 + mid * (nd * nc + 2 * nd)
+        nq = max(1, nd * (nc + 1) * (1 + mid))   # the past's values a step reads at most
         # the small arguments as views of one float and one integer block: two pointers to take from numpy
         # (each .ctypes costs a µs), the others at their offsets
         parts = (("prm", 9), ("st", 2), ("x", nx), ("z", nz), ("p", s.np_), ("tau", nd), ("c", nc), ("epast", nd),
-                 ("tgt", len(targets)), ("brk", len(breaks)), ("wv", nw), ("ov", nx + nz + 3 * nd + nx + 1 + ny + nu),
+                 ("tgt", len(targets)), ("brk", len(breaks)), ("wv", nw),
+                 ("ov", nx + nz + 3 * nd + nx + 1 + 3 * nd * mid + ny + nu),
                  ("qt", nq), ("qk", nq), ("qv", nq), ("qdv", nq))
         fb = np.zeros(sum(n for _, n in parts))
         F, off, o = {}, {}, 0
@@ -427,11 +519,11 @@ class _AdaptFrame:
         if past is None:
             F["epast"][:] = d0                   # a constant past: the delays' start values
         F["tgt"][:], F["brk"][:] = targets, breaks
-        ncur = max(1, nd * (nc + 1))             # the history reads' hints (C)
-        ib = np.zeros(13 + 9 + ncur, dtype=np.int64)
-        ib[:13] = (nx, nz, nd, s.np_, nc, max_steps, len(targets), len(breaks), 0, self.cap,
-                   int(past is not None and nd > 0), ny + nu, _ADAPT_CHUNK)   # (8: the history's size, per run)
-        ib[13:22] = (0, 0, 0, ti, 0, 0, 1, 0, 0)                              # (18: its points, per run)
+        ncur = max(1, nd * (nc + 1) * (1 + mid))   # the history reads' hints (C)
+        ib = np.zeros(_NDIMS + _NIST + ncur, dtype=np.int64)
+        ib[:_NDIMS] = (nx, nz, nd, s.np_, nc, max_steps, len(targets), len(breaks), 0, self.cap,
+                       int(past is not None and nd > 0), ny + nu, _ADAPT_CHUNK, mid)   # (8: the history's size)
+        ib[_NDIMS:_NDIMS + _NIST] = (0, 0, 0, ti, 0, 0, 1, 0, 0)                 # (5: its points, per run)
         self.fb, self.ib = fb, ib
         self.off = off
         self.head = [off[n] for n in ("prm", "st")], [off[n] for n in ("x", "z", "p", "tau", "c", "epast", "tgt",
@@ -451,27 +543,27 @@ def _run_adaptive_driver(drv, work, fr, H, s, ds, mname, h, notes, names):
     OYU[0] = fr.yu0
     fb, ib = fr.fb.copy(), fr.ib.copy()          # (the loop writes into them)
     fbase, ibase = _addr(fb), _addr(ib)
-    dims, ist, cur = ib[:13], ib[13:22], ib[22:]
+    dims, ist, cur = ib[:_NDIMS], ib[_NDIMS:_NDIMS + _NIST], ib[_NDIMS + _NIST:]
     dims[8], ist[5] = H.T.size, H.n
     st = fb[fr.off["st"] // 8:fr.off["st"] // 8 + 2]
     (a_prm, a_st), mid = fr.head
-    ptrs = [ibase, fbase + a_prm, fbase + a_st, ibase + 8 * 13] + [fbase + o for o in mid] \
-        + [_addr(a) for a in (H.T, H.E, H.dE, H.dEr, OT, OX, OZ, OYU)] + list(work[:2]) \
-        + [fbase + o for o in fr.tail] + [ibase + 8 * 22] + list(work[2:])
+    ptrs = [ibase, fbase + a_prm, fbase + a_st, ibase + 8 * _NDIMS] + [fbase + o for o in mid] \
+        + [_addr(a) for a in (H.T, H.E, H.dE, H.dEr, H.M, OT, OX, OZ, OYU)] + list(work[:2]) \
+        + [fbase + o for o in fr.tail] + [ibase + 8 * (_NDIMS + _NIST)] + list(work[2:])
     while True:
         rc = drv.run(*ptrs)
         H.n = int(ist[5])
         if rc == 1:                              # more room for the output
             OT, OX, OZ, OYU = (np.concatenate([a, np.empty_like(a)]) for a in (OT, OX, OZ, OYU))
             dims[9] = OT.size
-            ptrs[16:20] = [_addr(a) for a in (OT, OX, OZ, OYU)]
+            ptrs[17:21] = [_addr(a) for a in (OT, OX, OZ, OYU)]
         elif rc == 2:                            # the history grows (or the memory error of DenseHistory)
-            H._compact(1)
+            H._compact(1 + fr.mid)
             if H.lo:  # pragma: no cover - DenseHistory keeps lo = 0
                 raise RuntimeError("the DDE history is not compact")
             cur[:] = -1                          # (the hints start again with a search)
             dims[8] = H.T.size
-            ptrs[12:16] = [_addr(a) for a in (H.T, H.E, H.dE, H.dEr)]
+            ptrs[12:17] = [_addr(a) for a in (H.T, H.E, H.dE, H.dEr, H.M)]
         elif rc == 4:                            # the step's times in a callable past, in one call
             qt, qk, qv, qdv = (fb[o:o + n] for o, n in fr.q)
             m = int(ist[8])
@@ -490,13 +582,13 @@ def _run_adaptive_driver(drv, work, fr, H, s, ds, mname, h, notes, names):
     YU = OYU[:nout].T.copy()
     vals.update(zip(s.y_names, YU[:ny]))
     vals.update(zip(s.u_names, YU[ny:]))
-    cost = {"steps": steps, "rhs_evals": ds.rhs_evals_per_step * (steps + rejected), "rejected": rejected}
+    cost = {"steps": steps, "rhs_evals": fr.per_step * (steps + rejected), "rejected": rejected}
 
     def result():
         return Transient(OT[:nout].copy(), vals, names, cost, mname, h, notes, None, s.name)
     if rc == 3:
         raise _adaptive_failure(s, mname, _why(float(st[1]), fr.h_min, fr.max_steps), float(st[0]), steps, rejected,
                                 result())
-    _adaptive_notes(notes, newton_bad, nd, fr.breaks, fr.tau_min)
+    _adaptive_notes(notes, newton_bad, nd, fr.breaks, fr.tau_min, fr.degree)
     return result()
 

@@ -5,6 +5,13 @@ The stepper's step (:func:`lpre_sym.integrate.explicit.build_stepper` or
 ``mapaccum`` in chunks for long runs with long delay registers; a run stores
 only the steps next to the output times it returns, so its memory does not
 grow with the number of steps.
+
+Inputs given as steps (:func:`lpre_sym.steps`): the run goes piece by piece
+(:func:`_run_pieces`). A jump on the step grid is taken between two steps; a
+step that contains one is split in two, each part a step of its own length
+(a stepper of that length, called once); at the jump the algebraic variables
+are solved with the new input and a multistep method restarts with its
+starter (after the split step too).
 """
 
 from __future__ import annotations
@@ -19,7 +26,9 @@ from ..core.validate import size_text
 from ..errors import CompilerError, LpreWarning, SimulationError, SpecError, warn
 from .base import Run, Transient, _mat, _on_grid, _outputs_at
 from .explicit import Stepper
-from .inputs import _sample
+from .fixed_pieces import _run_pieces
+from .inputs import _sample, _sample_pieces
+from .piecewise import run_jumps
 from .registry import pair_names
 from .step_check import _step_check
 
@@ -86,13 +95,17 @@ def run_stepper(run: Run, stepper: Stepper) -> Transient:
         run.notes.append(f"t_end - t0 = {run.t_end - t0:g} is not a multiple of h = {h:g}: the run ends at "
                          f"t = {t0 + n_steps * h:.12g}")
     run.notes.extend(stepper.notes)
-    # consistent start: algebraic variables solved with the delays' values at t0
-    hist_tmp = stepper.initial_history(run.x0, run.z0, run.u0, run.p, run.past, t0=t0)
-    d0 = stepper.delays_at(hist_tmp, t0)
-    z0 = consistent_z(s, run.x0, run.z0, run.u0, run.p, d0)
+    # consistent start: a constant past at rest (lpre_sym.core.start, as NAME_init); else the algebraic
+    # variables solved with the delays' values at t0 of the given past
+    if s.nd and run.past is None:
+        z0 = consistent_z(s, run.x0, run.z0, run.u0, run.p, at_rest=True)
+    else:
+        hist_tmp = stepper.initial_history(run.x0, run.z0, run.u0, run.p, run.past, t0=t0)
+        z0 = consistent_z(s, run.x0, run.z0, run.u0, run.p, stepper.delays_at(hist_tmp, t0))
     if run.warn:
         _step_check(s, run.method, h, run.x0, z0, run.u0, run.p, run.notes, run.substeps)
     hist0 = stepper.initial_history(run.x0, z0, run.u0, run.p, run.past, t0=t0)
+    d0 = stepper.delays_at(hist0, t0)
     # the stored points: every step, or only those t_out needs (decimation while running)
     pts = _stored_points(n_steps, t0, h, run.t_out)
     n_pts = n_steps + 1 if pts is None else pts.size
@@ -105,9 +118,14 @@ def run_stepper(run: Run, stepper: Stepper) -> Transient:
     out = (X[first:], Z[first:], Y[first:], S[first:])
     uc, ub = (None, _u_block(run, stepper)) if run.varying else (run.u0, None)
     loop = _run_jit if run.jit else _run_mapaccum
-    done, last, hist_end = loop(run, stepper, hist0, n_steps, keep, uc, ub, out)
+    jumps = run_jumps(run.inputs, t0, t0 + n_steps * h, 1e-9 * h)
+    if jumps.size:
+        done, last, hist_end, extra = _run_pieces(run, stepper, loop, hist0, n_steps, keep, ub, out, jumps,
+                                                  _chunk_steps(n_steps, stepper))
+    else:
+        (done, last, hist_end), extra = loop(run, stepper, hist0, n_steps, keep, uc, ub, out), 0
     t_pts = t0 + h * (np.arange(n_steps + 1) if pts is None else pts)
-    cost = stepper.run_cost(done, hist_end)   # a multistep stepper counts its starter steps in the history
+    cost = stepper.run_cost(done + extra, hist_end)   # a multistep stepper counts its starter steps in the history
     run.notes.extend(stepper.run_notes(hist_end))
     arrays = (X, Z, Y, S, t_pts, pts)
     if last is not None:
@@ -130,10 +148,11 @@ def _u_block(run: Run, stepper: Stepper):
     s, ncol = run.system, stepper.n_ucols
 
     def u_block(a, b):
-        times = run.t0 + run.h * np.arange(a, b)[None, :] + run.h * stepper.u_times[:, None]   # ncol x (b - a)
+        starts = run.t0 + run.h * np.arange(a, b)[None, :]
+        times = starts + run.h * stepper.u_times[:, None]   # ncol x (b - a)
         blk = np.zeros((b - a, ncol, s.nu))
         for i, inp in enumerate(run.inputs):
-            blk[:, :, i] = _sample(inp, times).T
+            blk[:, :, i] = _sample_pieces(inp, times, starts, run.h).T
         return blk.reshape(b - a, ncol * s.nu)
     return u_block
 
@@ -227,11 +246,17 @@ def _store(keep, a, stop, src, dst, S, So):
     np.maximum.at(So, seg[ok], S[:stop][ok].astype(So.dtype))
 
 
-def _run_mapaccum(run: Run, stepper: Stepper, hist0, n, keep, u_const, u_block, out):
+def _chunk_steps(n: int, stepper: Stepper) -> int:
+    """The steps of one mapaccum chunk of a run of ``n`` steps."""
+    return max(1, min(n, _CHUNK_STEPS, _CHUNK_DOUBLES // max(1, stepper.nhist)))
+
+
+def _run_mapaccum(run: Run, stepper: Stepper, hist0, n, keep, u_const, u_block, out, chunk=None):
     """Step with CasADi's mapaccum in chunks, storing only ``keep`` (see :func:`run_stepper`); returns
-    (steps done, (x, z, y) of the failing step or None, the history after the last step done)."""
+    (steps done, (x, z, y) of the failing step or None, the history after the last step done). ``chunk``: the
+    steps per chunk (default :func:`_chunk_steps`)."""
     x0, p, t0 = run.x0, run.p, run.t0
-    n_in = max(1, min(n, _CHUNK_STEPS, _CHUNK_DOUBLES // max(1, stepper.nhist)))
+    n_in = chunk or _chunk_steps(n, stepper)
     F = _chunk_fun(stepper, n_in)
     nu, ncol = stepper.nu, stepper.n_ucols
     Xo, Zo, Yo, So = out
@@ -263,8 +288,9 @@ def _run_mapaccum(run: Run, stepper: Stepper, hist0, n, keep, u_const, u_block, 
     return n, None, np.asarray(hist, float).ravel()
 
 
-def _run_jit(run: Run, stepper: Stepper, hist0, n, keep, u_const, u_block, out):
-    """The steps in the stepper's compiled library (built, or loaded from the disk cache, once per stepper)."""
+def _run_jit(run: Run, stepper: Stepper, hist0, n, keep, u_const, u_block, out, chunk=None):
+    """The steps in the stepper's compiled library (built, or loaded from the disk cache, once per stepper;
+    ``chunk`` is for the mapaccum loop's signature)."""
     compile_stepper = run.compile_stepper
     if compile_stepper is None:
         raise CompilerError("jit=True needs the C code generator (lpre_sym.jit_stepper); run with jit=False")
@@ -277,5 +303,7 @@ def _run_jit(run: Run, stepper: Stepper, hist0, n, keep, u_const, u_block, out):
     hist_end = np.zeros(compiled.nhist)
     _, _, _, _, done, last = compiled.run_sampled(run.x0, hist0, p[compiled.p_index], run.t0, n, keep, u=u_const,
                                                   u_block=u_block, out=out, history_out=hist_end)
-    run.notes.append("jit: compiled step (lpre_sym.codegen)")
+    note = "jit: compiled step (lpre_sym.codegen)"
+    if note not in run.notes:   # (a run through the jumps of step inputs calls it once per piece)
+        run.notes.append(note)
     return done, last, hist_end

@@ -17,6 +17,12 @@ methods). The organisation is the method of steps:
   step that contains one is split there, and the adaptive step is cut to
   reach it. With that, and the Hermite history (error O(h⁴)), RK4 keeps
   order 4 with τ off the step grid;
+* a jump of an input given as steps (:func:`lpre_sym.steps`) at ``T`` is a
+  discontinuity source like the start: ``T + Σ k_i τ_i`` are breaking points
+  too (:func:`jump_breaks`), and where a delayed expression, a delay or its
+  slope jumps with it a step of zero length adds the limit from the right as
+  a second point at the same time (reads then take a side: a step's start from
+  the right, its later stages from the left);
 * fixed-step runs advance in chunks of the steps whose delayed values are all
   known (those within the shortest delay of the chunk's start): one
   ``mapaccum`` call per chunk, so there is no Python per step. Adaptive runs
@@ -45,8 +51,8 @@ from ..core import validate
 from ..core.kernels import kernels
 from ..errors import DelayError, ModelError, SimulationError, suggest as _suggest
 
-__all__ = ["breaking_points", "effective_delays", "DenseHistory", "check_memory", "history_points", "past_function",
-           "past_reader", "fixed_grid"]
+__all__ = ["breaking_points", "effective_delays", "jump_breaks", "DenseHistory", "check_memory", "history_points",
+           "past_function", "past_reader", "fixed_grid"]
 
 # a breaking point closer than this fraction of h to a grid point is taken as on it
 _SNAP = 1e-6
@@ -102,6 +108,12 @@ def effective_delays(s, tau) -> np.ndarray:
     """The delays through which a jump reaches the states in one pass: each τ_k, and for a delayed
     expression that uses another delay's value, the sums along that chain (a jump travels through
     ``e_k`` unchanged in order, so the chain acts as one delay for the breaking points)."""
+    eff = _effective_sets(s, tau)
+    return np.array(sorted(set().union(*eff))) if eff else np.zeros(0)
+
+
+def _effective_sets(s, tau) -> List[set]:
+    """Per delay k, the delays (sums along chains) through which a jump reaches ``d_k``."""
     tau = np.asarray(tau, float)
     eff: List[set] = []
     for k in range(s.nd):
@@ -110,7 +122,32 @@ def effective_delays(s, tau) -> np.ndarray:
             if ca.depends_on(s.e[k], s.d[j]):
                 mine |= {float(tau[k]) + t for t in eff[j]}
         eff.append(mine)
-    return np.array(sorted(set().union(*eff))) if eff else np.zeros(0)
+    return eff
+
+
+def jump_breaks(s, tau, jumps: np.ndarray, t_end: float, levels: int):
+    """``(breaks, value_jumps)`` of the jumps of step inputs at times ``jumps``: every jump time ``T`` and
+    ``T + Σ k_i τ_i`` (``1 <= Σ k_i <= levels``, effective delays) inside ``(T, t_end)``, where the solution
+    is not smooth; and the times where the inputs or the delays may jump in value (``T`` and ``T`` plus each
+    effective delay), where the history keeps both limits of the delayed expressions and their slopes (the
+    right one from the right-hand side with the values right of the jump).
+
+    Examples
+    --------
+    >>> from lpre_sym.model import Model
+    >>> m = Model("d"); x = m.state("x", 0.0); u = m.input("u", 0.0)
+    >>> m.ode(x, m.delay(u, 0.25, name="du") - x)
+    >>> b, v = jump_breaks(m.system(), [0.25], np.array([0.5]), 1.2, levels=2)
+    >>> b.tolist(), v.tolist()
+    ([0.5, 0.75, 1.0], [0.5, 0.75])
+    """
+    jumps = np.asarray(jumps, float)
+    if not jumps.size:
+        return np.zeros(0), np.zeros(0)
+    allv = effective_delays(s, tau) if s.nd else np.zeros(0)
+    parts = [jumps] + ([breaking_points(allv, T, t_end, levels) for T in jumps] if allv.size else [])
+    vj = _unique(np.concatenate([jumps] + [T + allv for T in jumps]))
+    return _unique(np.concatenate(parts)), vj[vj <= t_end + 1e-12 * max(1.0, abs(t_end))]
 
 
 def _unique(v: np.ndarray) -> np.ndarray:
@@ -160,12 +197,21 @@ def check_memory(model_name: str, nd: int, tau_max: float, h: float, span: float
 
 
 class DenseHistory:
-    """The delayed expressions' history: ``(t, e, de/dt)`` read by cubic Hermite interpolation.
+    """The delayed expressions' history: ``(t, e, de/dt)`` read by Hermite interpolation.
 
     Points are appended in time order; points older than ``window`` before
     the newest are dropped when the store is compacted (a sliding buffer of
     fixed capacity, contiguous so that lookups are one ``searchsorted``).
     Targets before ``t0`` are read from ``past(times) -> (e, de/dt)``.
+
+    ``degree=3``: the cubic Hermite interpolant of the interval's two ends
+    (error O(h⁴), enough for methods up to order 4). ``degree=5``: each step
+    appends its midpoint (``mid=True``) before its end, and an interval is read
+    by the quintic Hermite interpolant of its step's three points (start,
+    midpoint, end; error O(h⁶), what a 5th-order method needs). A step never
+    straddles a breaking point (steps land on them), so neither does a
+    stencil; an interval without a midpoint next to it (points appended
+    without) is read by the cubic one.
 
     Parameters
     ----------
@@ -177,6 +223,8 @@ class DenseHistory:
         Points kept at most (grown when a run needs more, adaptive steps).
     window : float
         Time span that must stay readable behind the newest point.
+    degree : {3, 5}, keyword-only
+        The interpolant's degree.
 
     Examples
     --------
@@ -188,15 +236,20 @@ class DenseHistory:
     (0.29552, 0.0)
     """
 
-    def __init__(self, nd: int, t0: float, past: Callable, capacity: int, window: float):
+    def __init__(self, nd: int, t0: float, past: Callable, capacity: int, window: float, *, degree: int = 3):
+        if degree not in (3, 5):
+            raise SimulationError(f"DenseHistory: degree must be 3 or 5; got {degree!r}")
         cap = max(4, int(capacity))
-        self.nd, self.t0, self.past, self.window = nd, float(t0), past, float(window)
+        self.nd, self.t0, self.past, self.window, self.degree = nd, float(t0), past, float(window), degree
         self.T = np.empty(cap)
         self.E = np.empty((cap, nd))
         self.dE = np.empty((cap, nd))    # slope from the left at each point
         self.dEr = np.empty((cap, nd))   # slope from the right (differs at a kink of e itself)
+        self.M = np.zeros(cap)           # 1 at a step's midpoint (degree 5): the quintic stencils' centres
         self.lo = 0
         self.n = 0
+        #: a run with jumps of step inputs: the time within which a read counts as at a stored point (0: none)
+        self.snap = 0.0
 
     def __len__(self):
         return self.n - self.lo
@@ -215,16 +268,18 @@ class DenseHistory:
         self.E[self.n:self.n + m] = E
         self.dE[self.n:self.n + m] = dE
         self.dEr[self.n:self.n + m] = dE if dEr is None else dEr
+        self.M[self.n:self.n + m] = 0.0
         self.n += m
 
-    def append1(self, t, e, de, der):
-        """Add one point."""
+    def append1(self, t, e, de, der, mid=False):
+        """Add one point (``mid``: a step's midpoint, see the class docstring)."""
         if self.n + 1 > self.T.size:
             self._compact(1)
         self.T[self.n] = t
         self.E[self.n] = e
         self.dE[self.n] = de
         self.dEr[self.n] = der
+        self.M[self.n] = float(bool(mid))
         self.n += 1
 
     def _compact(self, m):
@@ -232,6 +287,8 @@ class DenseHistory:
             newest = self.T[self.n - 1]
             keep = int(np.searchsorted(self.T[self.lo:self.n], newest - self.window, "right")) - 1 + self.lo
             keep = max(self.lo, keep)
+            if keep > self.lo and self.M[keep]:   # (a midpoint keeps its step's start: the stencil)
+                keep -= 1
         else:
             keep = self.lo
         live = self.n - keep
@@ -242,7 +299,7 @@ class DenseHistory:
                     f"the delay history needs {cap:.3g} points within {self.window:g} s, more than the memory "
                     "available: the steps are too small for the delays; use a larger h_min or rtol, or "
                     "approximate the long delays (delays='auto' with f_max)")
-            for name in ("T", "E", "dE", "dEr"):
+            for name in ("T", "E", "dE", "dEr", "M"):
                 old = getattr(self, name)
                 new = np.empty((cap,) + old.shape[1:])
                 new[:live] = old[keep:self.n]
@@ -252,15 +309,20 @@ class DenseHistory:
             self.E[:live] = self.E[keep:self.n]
             self.dE[:live] = self.dE[keep:self.n]
             self.dEr[:live] = self.dEr[keep:self.n]
+            self.M[:live] = self.M[keep:self.n]
         self.lo, self.n = 0, live
 
-    def __call__(self, tq: np.ndarray, k: np.ndarray, side: str = "right"):
+    def __call__(self, tq: np.ndarray, k: np.ndarray, side="right"):
         """Values and derivatives of ``e_k`` at times ``tq`` (flat arrays of equal length); at a stored
-        point, ``side`` says which limit of the slope (the piece after it, or before it)."""
+        point, ``side`` says which limit of the slope (the piece after it, or before it). ``side`` may be
+        a boolean array, True for the reads from the left: the reads of a run with jumps of step inputs
+        (:meth:`_mixed`)."""
+        if not isinstance(side, str):
+            return self._mixed(tq, k, np.asarray(side, bool))
         T = self.T[self.lo:self.n]
         right = side == "right"
         if T.size >= 2 and (tq.min() >= self.t0 if right else tq.min() > self.t0):
-            return self._hermite(T, tq, k, side)
+            return self._read(T, tq, k, side)
         v = np.empty(tq.size)
         dv = np.empty(tq.size)
         pastm = tq < self.t0 if right else tq <= self.t0
@@ -278,8 +340,64 @@ class DenseHistory:
             v[now] = self.E[self.lo, kn]
             dv[now] = self.dEr[self.lo, kn]
             return v, dv
-        v[now], dv[now] = self._hermite(T, tn, kn, side)
+        v[now], dv[now] = self._read(T, tn, kn, side)
         return v, dv
+
+    def _read(self, T, tn, kn, side):
+        return self._quintic(T, tn, kn, side) if self.degree == 5 and T.size >= 3 else \
+            self._hermite(T, tn, kn, side)
+
+    def _mixed(self, tq, k, left):
+        """The reads of a history with jumps (two points at one time, the limits from the left and from the
+        right): a side per target (``left`` True: from the left), a stored point within :attr:`snap` of a
+        target taken as at it (the targets are sums of rounded times), the zero-length piece between the two
+        points of a jump read as its right point. The compiled loops read the same way."""
+        T = self.T[self.lo:self.n]
+        v = np.empty(tq.size)
+        dv = np.empty(tq.size)
+        pastm = np.where(left, tq <= self.t0, tq < self.t0)
+        if np.any(pastm):
+            Ep, dEp = self.past(tq[pastm])
+            cols = np.arange(int(np.count_nonzero(pastm)))
+            v[pastm], dv[pastm] = Ep[k[pastm], cols], dEp[k[pastm], cols]
+        now = ~pastm
+        if not np.any(now):
+            return v, dv
+        tn, kn, ln = tq[now], k[now], left[now]
+        if T.size == 1:
+            v[now], dv[now] = self.E[self.lo, kn], self.dEr[self.lo, kn]
+            return v, dv
+        snap = self.snap
+        i = np.where(ln, np.searchsorted(T, tn - snap, "left"), np.searchsorted(T, tn + snap, "right")) - 1
+        i = np.minimum(np.maximum(i, 0), T.size - 2)
+        hh = T[i + 1] - T[i]
+        zero = hh == 0.0
+        vv, dd = self._piece(T, i, np.where(zero, 1.0, hh), tn, kn)
+        if self.degree == 5 and T.size >= 3:   # the quintic over the interval's step, as _quintic chooses it
+            M = self.M[self.lo:self.n]
+            a = np.where(M[i + 1] != 0.0, i, i - 1)
+            ok = (a >= 0) & (a + 2 < T.size) & ((M[i + 1] != 0.0) | (M[i] != 0.0)) & ~zero
+            if np.any(ok):
+                a, io = np.minimum(np.maximum(a[ok], 0), T.size - 3), kn[ok]
+                ja = a + self.lo
+                vv[ok], dd[ok] = _quintic_hermite(T[a], T[a + 1], T[a + 2], self.E[ja, io], self.E[ja + 1, io],
+                                                  self.E[ja + 2, io], self.dEr[ja, io], self.dE[ja + 1, io],
+                                                  self.dE[ja + 2, io], tn[ok])
+        j = i + 1 + self.lo
+        v[now] = np.where(zero, self.E[j, kn], vv)
+        dv[now] = np.where(zero, self.dEr[j, kn], dd)
+        return v, dv
+
+    def _piece(self, T, i, hh, tn, kn):
+        """The cubic Hermite value and slope on piece ``i`` (of length ``hh``) at ``tn``."""
+        s = (tn - T[i]) / hh
+        j = i + self.lo
+        y0, y1 = self.E[j, kn], self.E[j + 1, kn]
+        d0, d1 = self.dEr[j, kn] * hh, self.dE[j + 1, kn] * hh
+        s2 = s * s
+        s3 = s2 * s
+        return ((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * d0 + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * d1,
+                ((6 * s2 - 6 * s) * (y0 - y1) + (3 * s2 - 4 * s + 1) * d0 + (3 * s2 - 2 * s) * d1) / hh)
 
     def _hermite(self, T, tn, kn, side="right"):
         i = np.minimum(np.maximum(np.searchsorted(T, tn, side) - 1, 0), T.size - 2)   # (np.clip is slow)
@@ -293,6 +411,48 @@ class DenseHistory:
         s3 = s2 * s
         return ((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * d0 + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * d1,
                 ((6 * s2 - 6 * s) * (y0 - y1) + (3 * s2 - 4 * s + 1) * d0 + (3 * s2 - 2 * s) * d1) / hh)
+
+    def _quintic(self, T, tn, kn, side):
+        """The quintic Hermite read (``degree=5``; see the class docstring): the stencil is the interval's step,
+        from the point before the midpoint; the cubic read where the interval has no midpoint at an end. The
+        same arithmetic as the C twin, ``lpre_quint`` of :mod:`lpre_sym.integrate.dde_native`."""
+        i = np.minimum(np.maximum(np.searchsorted(T, tn, side) - 1, 0), T.size - 2)
+        M = self.M[self.lo:self.n]
+        a = np.where(M[i + 1] != 0.0, i, i - 1)
+        ok = (a >= 0) & (a + 2 < T.size) & ((M[i + 1] != 0.0) | (M[i] != 0.0))
+        a = np.minimum(np.maximum(a, 0), T.size - 3)
+        j = a + self.lo
+        v, dv = _quintic_hermite(T[a], T[a + 1], T[a + 2], self.E[j, kn], self.E[j + 1, kn], self.E[j + 2, kn],
+                                 self.dEr[j, kn], self.dE[j + 1, kn], self.dE[j + 2, kn], tn)
+        if not np.all(ok):
+            cubic = ~ok
+            v[cubic], dv[cubic] = self._hermite(T, tn[cubic], kn[cubic], side)
+        return v, dv
+
+
+def _quintic_hermite(x0, x1, x2, y0, y1, y2, d0, d1, d2, t):
+    """Value and slope at ``t`` of the quintic with values ``y`` and slopes ``d`` at ``x0 < x1 < x2``: the Newton
+    form on the doubled nodes (x0, x0, x1, x1, x2, x2), by Horner (the C twin does the same operations)."""
+    h1, h2, h02 = x1 - x0, x2 - x1, x2 - x0
+    f01, f12 = (y1 - y0) / h1, (y2 - y1) / h2
+    f001, f011 = (f01 - d0) / h1, (d1 - f01) / h1
+    f112, f122 = (f12 - d1) / h2, (d2 - f12) / h2
+    c3 = (f011 - f001) / h1
+    f0112 = (f112 - f011) / h02
+    f1122 = (f122 - f112) / h2
+    c4 = (f0112 - c3) / h02
+    c5 = ((f1122 - f0112) / h02 - c4) / h02
+    u0, u1, u2 = t - x0, t - x1, t - x2
+    q = c4 + u2 * c5
+    dq = c5
+    dq = q + u1 * dq
+    q = c3 + u1 * q
+    dq = q + u1 * dq
+    q = f001 + u1 * q
+    dq = q + u0 * dq
+    q = d0 + u0 * q
+    dq = q + u0 * dq
+    return y0 + u0 * q, dq
 
 
 
@@ -358,9 +518,16 @@ def past_function(s, x0, z0, u0, p, past) -> Callable:
     return fun
 
 
-def fixed_grid(t0: float, h: float, n_steps: int, breaks: np.ndarray):
-    """The uniform grid with the breaking points inserted; returns (grid, index of each uniform point)."""
+def fixed_grid(t0: float, h: float, n_steps: int, breaks: np.ndarray, jumps=None):
+    """The uniform grid with the breaking points inserted; returns (grid, index of each uniform point).
+
+    ``jumps``: ``(breaks, value_jumps)`` of step inputs (:func:`jump_breaks`), inserted unless within
+    ``1e-9 h`` of a grid point (then they are on it); each value jump's point is there twice (a step of
+    zero length between them takes the values right of the jump), and a uniform point's index is its
+    last copy (the values right of a jump there)."""
     uni = t0 + h * np.arange(n_steps + 1)
+    if jumps is not None and jumps[0].size:
+        return _grid_with_jumps(uni, h, n_steps, breaks, *jumps)
     if breaks.size:
         j = np.clip(np.searchsorted(uni, breaks), 1, n_steps)
         near = np.minimum(np.abs(uni[j] - breaks), np.abs(uni[j - 1] - breaks))
@@ -376,3 +543,30 @@ def fixed_grid(t0: float, h: float, n_steps: int, breaks: np.ndarray):
     pos[order] = np.arange(order.size)
     return grid, pos[: n_steps + 1]
 
+
+
+def _grid_with_jumps(uni, h, n_steps, breaks, jbreaks, vjumps):
+    """:func:`fixed_grid` with the breaking points and value jumps of step inputs."""
+    t0 = uni[0]
+
+    def snapped(v):
+        k = np.rint((v - t0) / h)
+        on = (np.abs(v - (t0 + h * k)) <= 1e-9 * h) & (k >= 0) & (k <= n_steps)
+        return np.where(on, uni[np.clip(k, 0, n_steps).astype(np.int64)], v), on
+
+    jb, jb_on = snapped(np.asarray(jbreaks, float))
+    extra = np.zeros(0)
+    if breaks.size:   # the start's breaking points: on the grid within _SNAP h, and not where a jump's one is
+        j = np.clip(np.searchsorted(uni, breaks), 1, n_steps)
+        near = np.minimum(np.abs(uni[j] - breaks), np.abs(uni[j - 1] - breaks))
+        extra = breaks[near > _SNAP * h]
+        if extra.size:
+            i = np.clip(np.searchsorted(jb, extra), 1, max(1, jb.size - 1))
+            close = np.minimum(np.abs(jb[np.minimum(i, jb.size - 1)] - extra), np.abs(jb[i - 1] - extra))
+            extra = extra[close > 1e-9 * h]
+    grid0 = np.sort(np.concatenate([uni, extra, jb[~jb_on]]))
+    vj = np.asarray(vjumps, float)
+    i = np.clip(np.searchsorted(grid0, vj), 1, grid0.size - 1)
+    nearest = np.where(np.abs(grid0[i] - vj) <= np.abs(grid0[i - 1] - vj), i, i - 1)
+    grid = np.sort(np.concatenate([grid0, grid0[nearest]]))
+    return grid, np.searchsorted(grid, uni, "right") - 1

@@ -3,7 +3,11 @@
 A callable is traced with a CasADi symbol when it accepts one (``np.sin``,
 ``lambda t: 1 + 0.1*ca.sin(t)``), so that the integrators see the exact
 input; otherwise it is sampled. The traced inputs' Functions are memoised on
-the frozen system by their structure.
+the frozen system by their structure. An input given as
+:func:`lpre_sym.steps` is traced too, and keeps its jump times
+(``_Input.steps``): the runs split their steps there
+(:mod:`lpre_sym.integrate.piecewise`), and each step takes the value of the
+piece it lies in (:func:`_sample_pieces`).
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from ..core.memo import memo
 from ..core.validate import _as_real, _shown
 from ..errors import ModelError, suggest as _suggest
 from ..model import System
+from .piecewise import Steps
 
 __all__ = []
 
@@ -32,6 +37,7 @@ class _Input:
     sampled: Optional[Callable] = None
     fn: Any = None
     key: Any = None          # the traced expression's serialisation (the memo key of its Function)
+    steps: Any = None        # (times, values) of an input given as ls.steps: values[0] before times[0]
 
 
 def _trace(fun, tsym):
@@ -70,7 +76,9 @@ def _parse_inputs(s: System, inputs, start_u):
     out = []
     for i, n in enumerate(s.u_names):
         v = items.get(n, start_u[i])
-        if callable(v):
+        if isinstance(v, Steps):
+            out.append(_steps_input(s, i, n, v, tsym))
+        elif callable(v):
             ex = _trace(v, tsym)
             if ex is not None and ex.is_constant():
                 out.append(_Input(n, const=_finite(float(ca.DM(ex)), f"input {n!r}")))
@@ -86,6 +94,18 @@ def _parse_inputs(s: System, inputs, start_u):
 
 
 _T_NAME = "t@lpre_sym"
+
+
+def _steps_input(s: System, i: int, name: str, v: Steps, tsym) -> _Input:
+    """The :class:`_Input` of an input given as steps: checked (the message names it), traced as a chain of
+    ``if_else`` (the integrators' u(t) and the outputs), with its jump times; a constant without jumps."""
+    times, values = v.checked(f"input {name!r}")
+    if not times.size:
+        return _Input(name, const=float(values[0]))
+    ex = v(tsym)
+    key = ex.serialize()
+    fn = memo(s, "input_fn", (i, key), lambda: _input_function(i, name, tsym, ex), 32)
+    return _Input(name, traced=ex, fn=fn, key=key, steps=(times, values))
 
 
 def _input_function(i, name, tsym, ex):
@@ -129,6 +149,9 @@ def _finite(v, what):
 def _sample(inp: _Input, times: np.ndarray) -> np.ndarray:
     if inp.const is not None:
         return np.full(times.shape, inp.const)
+    if inp.steps is not None:   # (right-continuous, as its if_else chain)
+        times_k, values = inp.steps
+        return values[np.searchsorted(times_k, np.asarray(times, float), "right")]
     if inp.fn is not None:
         return _eval_scalar(inp.fn, times)
     f = inp.sampled
@@ -147,6 +170,33 @@ def _sample(inp: _Input, times: np.ndarray) -> np.ndarray:
         raise ModelError(f"input {inp.name!r} is {vals.ravel()[i]} at t = {times.ravel()[i]:g}; "
                          "give a finite input")
     return vals
+
+
+def _sample_pieces(inp: _Input, stage_times: np.ndarray, t_start: Any, h: Any) -> np.ndarray:
+    """An input at the stage times of steps that start at ``t_start`` with lengths ``h`` (broadcast against
+    ``stage_times``): a step input takes, at every stage, the value of the piece its step lies in (at the
+    step's midpoint: right of a jump for the step that starts there, left of it for the step that ends there;
+    a step of zero length takes the value right of its time); any other input its value at the stage time."""
+    if inp.steps is None:
+        return _sample(inp, stage_times)
+    mid = np.asarray(t_start, float) + 0.5 * np.asarray(h, float)
+    return np.broadcast_to(_sample(inp, mid), np.broadcast(stage_times, mid).shape)
+
+
+def _stage_function(ufun, ins: List[_Input]):
+    """``u(t, tm)``: the inputs at ``t`` with the step inputs at ``tm`` instead (the midpoint of the step that
+    ``t`` is a stage of, :func:`_sample_pieces`), for the steps of the adaptive methods and the pieces of the
+    integrators; None when no input is given as steps."""
+    which = [k for k, inp in enumerate(ins) if inp.steps is not None]
+    if not which:
+        return None
+
+    def build():
+        SYM = ca.SX if ufun.is_a("SXFunction") else ca.MX
+        t, tm = SYM.sym("t"), SYM.sym("tm")
+        a, b = ufun(t), ufun(tm)
+        return ca.Function("u_stage", [t, tm], [ca.vertcat(*[b[k] if k in which else a[k] for k in range(len(ins))])])
+    return memo(ufun, "stage_function", tuple(which), build, 4)
 
 
 def _u_function(s: System, ins: List[_Input], tsym, t0, t_end, dt):

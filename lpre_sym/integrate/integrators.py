@@ -35,14 +35,15 @@ from .dde_adaptive import run_adaptive
 from .dde_fixed import simulate_fixed
 from .explicit import Stepper, build_stepper
 from .fixed import check_run_size, run_stepper
-from .inputs import _u_function
+from .inputs import _stage_function, _u_function
 from .linear_multistep import LinearMultistep
 from .multistep import delays_refused, multistep_stepper
+from .piecewise import run_jumps, snap_tolerance
 from .registry import ADAPTIVE_SUFFIX, METHODS, pair_names
-from .sundials import _integrator
+from .sundials import _integrator, _integrator_pieces
 from .tableaux import ButcherTableau
 
-__all__ = ["Integrator", "integrator", "integrator_names", "FEATURES"]
+__all__ = ["Integrator", "integrator", "integrator_names", "choose_delay_history", "FEATURES"]
 
 #: What an integrator may support, as the phrase a message uses ("the methods that ...").
 FEATURES: Dict[str, str] = {
@@ -169,6 +170,68 @@ class Integrator:
         return f"<Integrator {self.name!r} ({self.family})>"
 
 
+def choose_delay_history(s, integ: "Integrator", h: float, requested: Optional[str] = None, *,
+                         substeps=None, what: str = "simulate") -> Tuple[str, Optional[str]]:
+    """The history of a fixed-step run's exact delays, and the note that says why when it is not the dense one.
+
+    One rule for :func:`lpre_sym.simulate`, :func:`lpre_sym.codegen`, :func:`lpre_sym.fmu` and
+    :func:`lpre_sym.jit_stepper`: ``requested`` None chooses ``"dense"`` (the method of steps of
+    :mod:`lpre_sym.integrate.history`, which keeps the method's order) wherever it can run — a
+    Runge–Kutta method, no substeps, ``h`` at most the shortest delay — and otherwise ``"register"``
+    (shift registers) with a note; ``"dense"`` asked where it cannot run is an error naming the reason;
+    ``"register"`` is taken as asked.
+
+    Parameters
+    ----------
+    s : System
+        The model to run (its exact delays).
+    integ : Integrator
+        The method.
+    h : float
+        The step, s.
+    requested : {None, "dense", "register"}, optional
+        The caller's ``delay_history``.
+    substeps : dict, keyword-only
+        Multirate substeps of the run (they need the shift registers).
+    what : str, keyword-only
+        The caller's name, for the error.
+
+    Returns
+    -------
+    (str, str or None)
+
+    Examples
+    --------
+    >>> import lpre_sym as ls
+    >>> m = ls.Model("m"); x = m.state("x", 1.0); m.ode(x, -m.delay(x, 0.01, name="d"))
+    >>> choose_delay_history(m.system(), integrator("rk4"), 1e-3)
+    ('dense', None)
+    >>> choose_delay_history(m.system(), integrator("rk4"), 0.05)[0]
+    'register'
+    """
+    if requested not in (None, "dense", "register"):
+        raise SpecError(f"{what}: delay_history must be None (the dense history where it can run), 'dense' or "
+                        f"'register'; got {requested!r}")
+    if requested == "register" or not s.nd:
+        return requested or "dense", None
+    tau_min = float(np.min(s.tau0))
+    why = None
+    if integ.family != "runge-kutta":
+        why = f"the method {integ.name!r} is not a fixed-step Runge–Kutta method"
+    elif substeps:
+        why = "substeps (multirate steps) read the shift registers"
+    elif not h <= tau_min * (1 + 1e-12):
+        why = f"h = {h:g} is longer than the shortest delay ({tau_min:g} s)"
+    if why is None:
+        return "dense", None
+    if requested == "dense":
+        raise DelayError(f"{what}: delay_history='dense' cannot run here: {why}; use h <= {tau_min:g} with a "
+                         "Runge–Kutta method, or delay_history='register'")
+    return "register", (f"{why}: shift-register history (its stencils lose order with τ off the step grid); "
+                        "with h at most the shortest delay and a Runge–Kutta method the run is a delay "
+                        "differential equation that keeps the method's order")
+
+
 def _fixed_prelude(run: Run, exact_delays: bool) -> None:
     """What every fixed-step run does first: refuse a run too long for memory, note sampled inputs."""
     check_run_size(run.system, run.method, run.h, run.t0, run.t_end, run.t_out, exact_delays)
@@ -206,20 +269,17 @@ class RungeKutta(Integrator):
 
     def dense_history(self, run: Run) -> bool:
         """True when ``run``'s exact delays go by the method of steps (the dense history)."""
-        s = run.system
-        return bool(s.nd and run.delay_history == "dense" and not run.substeps
-                    and run.h <= float(np.min(s.tau0)) * (1 + 1e-12))
+        return bool(run.system.nd) and choose_delay_history(run.system, self, run.h, run.delay_history,
+                                                             substeps=run.substeps)[0] == "dense"
 
     def run(self, run: Run) -> Transient:
-        dense = self.dense_history(run)
+        history, note = choose_delay_history(run.system, self, run.h, run.delay_history, substeps=run.substeps)
+        dense = bool(run.system.nd) and history == "dense"
         _fixed_prelude(run, dense)
         if dense:
             return simulate_fixed(run)
-        s = run.system
-        if s.nd and run.delay_history == "dense" and not run.substeps:
-            run.notes.append(f"h = {run.h:g} is longer than the shortest delay ({float(np.min(s.tau0)):g} s): "
-                             "shift-register history with extrapolated stencils; with h at most the shortest "
-                             "delay the run is a delay differential equation that keeps the method's order")
+        if note:
+            run.notes.append(note)
         return run_stepper(run, _memo_stepper(self, run))
 
 
@@ -255,7 +315,7 @@ def _memo_stepper(integ: Integrator, run: Run) -> Stepper:
     """The integrator's stepper for ``run``, memoised on the system by its options."""
     from ..core.memo import memo
 
-    input_mode = "stages" if run.varying else "hold"
+    input_mode = "stages" if run.smooth_varying else "hold"   # (a step input is constant over each step)
     key = (integ.name, float(run.h), repr(run.step_lag), repr(sorted((run.substeps or {}).items())),
            int(run.newton_iters), float(run.newton_tol), input_mode)
     return memo(run.system, "stepper", key, lambda: integ.stepper(
@@ -264,16 +324,25 @@ def _memo_stepper(integ: Integrator, run: Run) -> Stepper:
 
 
 class EmbeddedPair(Integrator):
-    """A Runge–Kutta pair with an embedded error estimate and step control (``NAME-adaptive``)."""
+    """A Runge–Kutta pair with an embedded error estimate and step control (``NAME-adaptive``).
+
+    ``"dopri5-adaptive"`` is the recommended one; the step control and where
+    Merson's and Bogacki–Shampine's estimates fall short (measured by
+    ``tests/test_dopri5.py``) are described by
+    :func:`lpre_sym.integrate.dde_adaptive.run_adaptive`.
+    """
 
     family = "embedded-pair"
     features = frozenset({"exact_delays", "dae", "limits", "past", "jit", "error_control"})
 
     def run(self, run: Run) -> Transient:
         ufun = _input_function(run)
+        jumps = run_jumps(run.inputs, run.t0, run.t_end, snap_tolerance(run.t0, run.t_end))
         return run_adaptive(run.system, self.name, self.coefficients, run.h, ufun, run.x0, run.z0, run.u0, run.p, run.t0, run.t_end,
                             run.t_out, run.rtol, run.atol, run.past, run.newton_iters, run.newton_tol,
-                            run.max_steps, run.h_min, run.notes, run.names, jit=run.jit)
+                            run.max_steps, run.h_min, run.notes, run.names, jit=run.jit, jumps=jumps,
+                            ustage=_stage_function(ufun, run.inputs) if jumps.size else None,
+                            stepped=[i for i, inp in enumerate(run.inputs) if inp.steps is not None])
 
 
 class Sundials(Integrator):
@@ -291,6 +360,11 @@ class Sundials(Integrator):
         ufun = _input_function(run)
         s = run.system
         z0 = consistent_z(s, run.x0, run.z0, run.u0, run.p)
+        jumps = run_jumps(run.inputs, run.t0, run.t_end, snap_tolerance(run.t0, run.t_end))
+        if jumps.size:   # one integrator per piece between the jumps of step inputs
+            return _integrator_pieces(s, self.name, run.h, ufun, _stage_function(ufun, run.inputs), jumps, run.x0,
+                                      z0, run.p, run.t0, run.t_end, run.t_out, run.rtol, run.atol, run.notes,
+                                      run.names)
         return _integrator(s, self.name, run.h, ufun, run.x0, z0, run.p, run.t0, run.t_end, run.t_out, run.rtol,
                            run.atol, run.notes, run.names)
 
@@ -318,7 +392,7 @@ def integrator_names(feature: Optional[str] = None) -> Tuple[str, ...]:
     Examples
     --------
     >>> integrator_names("error_control")
-    ('merson-adaptive', 'bs32-adaptive', 'cvodes', 'idas')
+    ('merson-adaptive', 'bs32-adaptive', 'dopri5-adaptive', 'cvodes', 'idas')
     """
     names = list(METHODS) + list(pair_names()) + list(SUNDIALS)
     if feature is None:
@@ -342,10 +416,21 @@ def integrator(name: Any) -> Integrator:
     SpecError
         Unknown name; the message repeats it and lists every name.
 
+    Notes
+    -----
+    For error control ``"dopri5-adaptive"`` (Dormand–Prince 5(4), the pair of
+    SciPy's RK45) is the recommended method: its global error follows
+    ``rtol`` on nonlinear problems, exact delays included. Merson's estimate
+    is O(h⁵) only for linear problems with constant coefficients, and its
+    error drifts past the tolerance as it tightens; Bogacki–Shampine 3(2)
+    needs many times the steps. Both measured by ``tests/test_dopri5.py``.
+
     Examples
     --------
     >>> integrator("RK4").family, integrator("merson-adaptive").supports("error_control")
     ('runge-kutta', True)
+    >>> integrator("dopri5-adaptive").family, integrator("dopri5-adaptive").order
+    ('embedded-pair', 5)
     """
     if isinstance(name, Integrator):
         return name

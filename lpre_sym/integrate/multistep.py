@@ -133,7 +133,8 @@ class MultistepStepper(Stepper):
         """What a run's counters say: the starter steps and the starts."""
         n_start, starts = self._counter(hist_last, "starter_steps"), self._counter(hist_last, "starts")
         return [f"{self.method.label}: {n_start} starter step(s) with {self.starter.label}"
-                + (f" ({starts} start(s): the first, then after a stop was reached or left)" if starts > 1 else "")]
+                + (f" ({starts} start(s): the first, then after a stop was reached or left, or at a jump of an "
+                   "input given as steps)" if starts > 1 else "")]
 
     def __repr__(self):
         return (f"<MultistepStepper {self.system.name!r}: {self.method.name} (starter {self.starter.name}), "

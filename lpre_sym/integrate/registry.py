@@ -23,7 +23,7 @@ __all__ = ["METHODS", "method", "method_names", "runge_kutta_names", "pair_names
 Coefficients = Union[ButcherTableau, LinearMultistep]
 
 #: The registry of methods by name (``euler``, ``rk2``, ``heun``, ``rk4``, ``merson``, ``bs32``, ``rk2-pc``,
-#: then the multistep methods ``ab2`` … ``bdf2``).
+#: ``dopri5``, then the multistep methods ``ab2`` … ``bdf2``).
 METHODS: Dict[str, Coefficients] = {m.name: m for m in RUNGE_KUTTA + LINEAR_MULTISTEP}
 
 #: The name of a tableau's error-controlled variant is the tableau's name with this suffix.
@@ -72,7 +72,7 @@ def runge_kutta_names():
     --------
     >>> from lpre_sym.methods import runge_kutta_names
     >>> runge_kutta_names()
-    ('euler', 'rk2', 'heun', 'rk4', 'merson', 'bs32', 'rk2-pc')
+    ('euler', 'rk2', 'heun', 'rk4', 'merson', 'bs32', 'rk2-pc', 'dopri5')
     """
     return tuple(n for n, m in METHODS.items() if isinstance(m, ButcherTableau))
 
@@ -127,10 +127,21 @@ def method(name):
 def pair_names():
     """The error-controlled methods: ``NAME-adaptive`` for every registered tableau with an embedded estimate.
 
+    Registering a tableau (:func:`register`, or an entry of
+    :data:`~lpre_sym.integrate.tableaux.RUNGE_KUTTA`) gives its fixed-step
+    method ``NAME`` and, with an embedded estimate, ``NAME-adaptive``.
+    ``"dopri5-adaptive"`` (Dormand–Prince 5(4)) is the recommended one: its
+    global error follows ``rtol`` on nonlinear problems with exact delays,
+    where Merson's does not (its estimate is O(h⁵) only for linear problems
+    with constant coefficients) and Bogacki–Shampine 3(2) needs many times
+    the steps, its error ratio growing as the tolerance tightens; measured by
+    ``tests/test_dopri5.py`` (see
+    :func:`lpre_sym.integrate.dde_adaptive.run_adaptive`).
+
     Examples
     --------
     >>> pair_names()
-    ('merson-adaptive', 'bs32-adaptive')
+    ('merson-adaptive', 'bs32-adaptive', 'dopri5-adaptive')
     """
     return tuple(f"{n}{ADAPTIVE_SUFFIX}" for n, m in METHODS.items()
                  if isinstance(m, ButcherTableau) and m.has_error_estimate)

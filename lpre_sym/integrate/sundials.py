@@ -3,7 +3,8 @@
 SUNDIALS and CasADi print their own warnings (hundreds of lines when a run
 fails): the evaluation warnings are switched off, the rest is captured and
 the essential line reported; a failed run keeps the transient up to the
-time it reached.
+time it reached. Inputs given as steps (:func:`lpre_sym.steps`): one
+integrator per piece between their jumps (:func:`_integrator_pieces`).
 """
 
 from __future__ import annotations
@@ -149,3 +150,93 @@ def _as_float(text):
     except ValueError:
         return None
 
+
+
+def _integrator_pieces(s, mname, h, ufun, ustage, jumps, x0, z0, p, t0, t_end, t_out, rtol, atol, notes, names):
+    """:func:`_integrator` piece by piece between the jump times of step inputs (:func:`lpre_sym.steps`).
+
+    Each piece is a ``casadi.integrator`` of its own with the step inputs at
+    their value there (``ustage(t, tm)`` at the piece's midpoint: a constant,
+    also where SUNDIALS looks past the piece's end), restarted at the jump
+    from the point reached, the algebraic variables solved with the new
+    inputs. A point of the output at a jump time has the values right of it.
+    """
+    from ..core.kernels import consistent_z
+
+    grid = _output_grid(h, t0, t_end, t_out)
+    tol = 1e-13 * max(1.0, abs(t0), abs(t_end))
+    inner = [float(J) for J in jumps if t0 + tol < J < t_end - tol]
+    bounds = [t0] + inner + [t_end]
+    T = ca.MX.sym("t")
+    pieces, x, z = [], np.asarray(x0, float), np.asarray(z0, float)
+    cost = {"steps": 0, "rhs_evals": 0, "rejected": 0}
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        uf = ca.Function("u_piece", [T], [ustage(T, a + 0.5 * (b - a))])
+        if a > t0:   # restarted at the jump: the algebraic variables with the new inputs
+            z = consistent_z(s, x, z, np.array(ufun(a)).ravel(), p) if s.nz else z
+        pts = np.concatenate([[a], grid[(grid > a + tol) & (grid < b - tol)], [b]])
+        try:
+            tr = _integrator(s, mname, h, uf, x, z, p, a, b, pts, rtol, atol, notes, names)
+        except SimulationError as exc:
+            part = _joined(pieces + ([(exc.result, True)] if exc.result is not None else []), grid, tol, names,
+                           mname, notes, s, cost)
+            raise SimulationError(str(exc), part) from None
+        pieces.append((tr, b >= t_end))
+        for key in cost:
+            cost[key] += int(tr.cost.get(key, 0))
+        x = np.array([tr.values[n][-1] for n in s.x_names])
+        z = np.array([tr.values[n][-1] for n in s.z_names])
+    out = _joined(pieces, grid, tol, names, mname, notes, s, cost)
+    if jumps.size and abs(float(jumps[-1]) - t_end) <= tol and out.t.size and abs(out.t[-1] - t_end) <= tol:
+        _right_of_jump(s, out, ufun, p, t_end)   # (a jump at the end: the last point right of it)
+    notes.append(f"step inputs: {jumps.size} jump(s) integrated exactly ({len(bounds) - 1} {mname} piece(s), "
+                 "restarted at each jump)")
+    return out
+
+
+def _output_grid(h, t0, t_end, t_out):
+    """The output times of :func:`_integrator`: ``t_out``, or every ``h`` from ``t0`` (the last at ``t_end``)."""
+    if t_out is not None:
+        return np.asarray(t_out, float)
+    n = int(math.ceil((t_end - t0) / h - 1e-9))
+    grid = t0 + h * np.arange(n + 1)
+    grid[-1] = min(grid[-1], t_end) if n else t_end
+    return grid
+
+
+def _joined(pieces, grid, tol, names, mname, notes, s, cost):
+    """The pieces' transients as one on ``grid``: a piece's first point where it is an output time (at a jump:
+    the values right of it), its inner points, and the last piece's end."""
+    ts, vals = [], {n: [] for n in _names_of(s)}
+    for tr, last in pieces:
+        t = np.asarray(tr.t, float)
+        on = np.abs(grid[np.clip(np.searchsorted(grid, t), 0, grid.size - 1)] - t) <= tol
+        on |= np.abs(grid[np.clip(np.searchsorted(grid, t) - 1, 0, grid.size - 1)] - t) <= tol
+        keep = on.copy()
+        if t.size > 1 and not last:
+            keep[-1] = False   # (the next piece's first point, right of the jump)
+        ts.append(t[keep])
+        for n in vals:
+            vals[n].append(np.asarray(tr.values[n], float)[keep])
+    t = np.concatenate(ts) if ts else np.zeros(0)
+    return Transient(t, {n: np.concatenate(v) if v else np.zeros(0) for n, v in vals.items()}, names, dict(cost),
+                     mname, None, notes, None, s.name)
+
+
+def _names_of(s):
+    """Every name of a transient of ``s``: states, algebraic variables, outputs, inputs."""
+    return list(s.x_names) + list(s.z_names) + list(s.y_names) + list(s.u_names)
+
+
+def _right_of_jump(s, tr, ufun, p, t):
+    """The last point of ``tr`` (at ``t``, a jump time) given the values right of the jump."""
+    from ..core.kernels import consistent_z
+
+    x = np.array([tr.values[n][-1] for n in s.x_names])
+    z = np.array([tr.values[n][-1] for n in s.z_names])
+    u = np.array(ufun(t)).ravel()
+    z = consistent_z(s, x, z, u, p) if s.nz else z
+    y = np.array(kernels(s).outputs(x, z, u, p, np.zeros(0))).ravel() if s.ny else np.zeros(0)
+    for names_, arr in ((s.z_names, z), (s.y_names, y), (s.u_names, u)):
+        for i, n in enumerate(names_):
+            tr.values[n][-1] = arr[i]

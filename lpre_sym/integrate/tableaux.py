@@ -3,10 +3,12 @@
 Paper 2 (A. V. Nei, "Features of modelling GTE controllers on digital
 computers", CIAM, 2022) compares Euler, RK2 (modified Euler) and its trapezoid
 variant Heun, the classic RK4 and Kutta–Merson; :data:`RUNGE_KUTTA` holds them
-(and Bogacki–Shampine 3(2), the paper's predictor–corrector RK2) as tableaux.
+(and Bogacki–Shampine 3(2), the paper's predictor–corrector RK2, and the
+Dormand–Prince 5(4) pair, kept as exact rationals in :data:`EXACT`) as tableaux.
 A tableau is checked when built: explicit, consistent nodes, the order
-conditions of its stated order (rooted trees to order 4), a consistent
-embedded estimate. The stability function ``R(z)``, the distorted eigenvalue
+conditions of its stated order (rooted trees to order 5), a consistent
+embedded estimate, a continuous extension (dense output) that reproduces
+``b`` at θ = 1. The stability function ``R(z)``, the distorted eigenvalue
 ``h·λ_D = ln R(hλ)`` and the paper's accuracy criteria are methods of the
 tableau (see :mod:`lpre_sym.integrate.regions` for the regions and the step
 advice built on them).
@@ -29,13 +31,14 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass, field
+from fractions import Fraction
 from typing import Any, Optional
 
 import numpy as np
 
 from ..errors import SpecError
 
-__all__ = ["ButcherTableau", "ORDER_CONDITIONS", "RUNGE_KUTTA"]
+__all__ = ["ButcherTableau", "ORDER_CONDITIONS", "RUNGE_KUTTA", "EXACT"]
 
 _EPS = np.finfo(float).eps
 
@@ -44,7 +47,7 @@ def _oc(order, label, fun, value):
     return (order, label, fun, value)
 
 
-#: The order conditions for all rooted trees up to order 4, as
+#: The order conditions for all rooted trees up to order 5 (17 trees), as
 #: ``(order, label, f(A, b, c) -> float, exact value)``.
 ORDER_CONDITIONS = (
     _oc(1, "b·1 = 1", lambda A, b, c: b.sum(), 1.0),
@@ -55,10 +58,19 @@ ORDER_CONDITIONS = (
     _oc(4, "b·(c∘Ac) = 1/8", lambda A, b, c: b @ (c * (A @ c)), 1.0 / 8.0),
     _oc(4, "b·Ac² = 1/12", lambda A, b, c: b @ (A @ c**2), 1.0 / 12.0),
     _oc(4, "b·A²c = 1/24", lambda A, b, c: b @ (A @ (A @ c)), 1.0 / 24.0),
+    _oc(5, "b·c⁴ = 1/5", lambda A, b, c: b @ c**4, 1.0 / 5.0),
+    _oc(5, "b·(c²∘Ac) = 1/10", lambda A, b, c: b @ (c**2 * (A @ c)), 1.0 / 10.0),
+    _oc(5, "b·(c∘Ac²) = 1/15", lambda A, b, c: b @ (c * (A @ c**2)), 1.0 / 15.0),
+    _oc(5, "b·(c∘A²c) = 1/30", lambda A, b, c: b @ (c * (A @ (A @ c))), 1.0 / 30.0),
+    _oc(5, "b·(Ac)² = 1/20", lambda A, b, c: b @ ((A @ c) * (A @ c)), 1.0 / 20.0),
+    _oc(5, "b·Ac³ = 1/20", lambda A, b, c: b @ (A @ c**3), 1.0 / 20.0),
+    _oc(5, "b·A(c∘Ac) = 1/40", lambda A, b, c: b @ (A @ (c * (A @ c))), 1.0 / 40.0),
+    _oc(5, "b·A²c² = 1/60", lambda A, b, c: b @ (A @ (A @ c**2)), 1.0 / 60.0),
+    _oc(5, "b·A³c = 1/120", lambda A, b, c: b @ (A @ (A @ (A @ c))), 1.0 / 120.0),
 )
 
 
-_MAX_CHECKED_ORDER = 4
+_MAX_CHECKED_ORDER = 5
 
 
 _COND_TOL = 1e-12
@@ -132,7 +144,7 @@ def _nodes(values, A, s, name):
 
 
 def _achieved_order(A, b, c):
-    """The highest order (at most 4) whose conditions all hold, and the first failure above it.
+    """The highest order (at most 5) whose conditions all hold, and the first failure above it.
 
     Returns
     -------
@@ -166,7 +178,7 @@ def _stated_order(order, achieved, first_fail, name):
     Raises
     ------
     SpecError
-        The tableau is inconsistent, or the stated order is not a positive integer, above 4, or above
+        The tableau is inconsistent, or the stated order is not a positive integer, above 5, or above
         the achieved order.
     """
     if achieved < 1:
@@ -246,6 +258,34 @@ def _error_order(stated, A, b_hat, c, order, name):
     return int(stated)
 
 
+def _dense_output(values, A, b, c, s, name):
+    """``(dense, order)``: the continuous extension as a frozen (s, m) array and the order its weights
+    ``b_i(θ) = Σ_k dense[i, k] θ^(k+1)`` satisfy (``(None, None)`` without one).
+
+    Raises
+    ------
+    SpecError
+        Not (s, m), non-finite, or ``b(1) != b``.
+    """
+    if values is None:
+        return None, None
+    D = _frozen_array(values, "dense", name, 2)
+    if D.shape[0] != s or D.shape[1] < 1:
+        raise SpecError(f"tableau {name!r}: `dense` must have shape ({s}, m) (a row per stage, a column per "
+                        f"power θ^1 … θ^m); got {D.shape}")
+    if np.any(np.abs(D.sum(axis=1) - b) > _COND_TOL * max(1.0, np.abs(D).sum())):
+        raise SpecError(f"tableau {name!r}: the continuous extension must give b at θ = 1; its row sums are "
+                        f"{D.sum(axis=1).tolist()} against b = {b.tolist()}")
+    achieved, tol = 0, _COND_TOL * max(1.0, np.abs(D).sum())
+    for p in range(1, min(D.shape[1], _MAX_CHECKED_ORDER) + 1):
+        # the θ^k coefficient of Σ b_i(θ) Φ_i(tree) must be 1/γ for k = |tree| and 0 otherwise
+        if any(abs(f(A, D[:, k], c) - (v if k + 1 == o else 0.0)) > tol
+               for (o, _, f, v) in ORDER_CONDITIONS if o == p for k in range(D.shape[1])):
+            break
+        achieved = p
+    return D, achieved
+
+
 def _cost_weight(cw, s, name):
     """The cost weight as a positive float; the number of stages s when None.
 
@@ -295,8 +335,8 @@ class ButcherTableau:
         Nodes; default ``A @ 1``.  When given, the row sums of ``A`` must equal it.
     order : int, optional
         Stated order.  Default: the achieved order (derived from the order
-        conditions, at most 4).  A stated order above the achieved one, or
-        above 4 (not verifiable here), is rejected.
+        conditions, at most 5).  A stated order above the achieved one, or
+        above 5 (not verifiable here), is rejected.
     b_hat : array_like, shape (s,), optional
         Weights of an embedded lower-order solution.
     error_weights : array_like, shape (s,), optional
@@ -306,8 +346,11 @@ class ButcherTableau:
     error_order : int, optional
         The order ``q`` the step control assumes for the embedded solution:
         the estimate is taken to be O(h^(q+1)) and the step factor is
-        ``(1/err)^(1/(q+1))`` (SciPy's ``error_estimator_order``). Default: the
-        achieved order of ``b_hat``.
+        ``(1/err)^(1/(q+1))`` (SciPy's ``error_estimator_order``; ``q`` is at
+        most the order ``p``, so the exponent is ``1/(min(p, q)+1)``). Default:
+        the achieved order of ``b_hat``. Merson states 4, the classical choice,
+        although its embedded solution is of order 3: its estimate is O(h⁵)
+        for linear problems with constant coefficients only.
     description : str
         One line for tables and plots.
     cost_weight : float, optional
@@ -317,14 +360,21 @@ class ButcherTableau:
         The paper's table entries (operation count ``N_y``, memory) as quoted.
     label : str
         Display name for plots and tables; default ``name``.
+    dense : array_like, shape (s, m), optional
+        The continuous extension (dense output) as data: the solution inside a
+        step is ``x(t + θh) ≈ x + h Σ_i b_i(θ) F_i`` with the weights
+        ``b_i(θ) = Σ_k dense[i][k] θ^(k+1)`` (column ``k`` holds the coefficient
+        of ``θ^(k+1)``); the row sums must be ``b`` (θ = 1). Its order, derived
+        from the order conditions in θ, is :attr:`dense_order`.
 
     Raises
     ------
     SpecError
         If the tableau is malformed: shapes, non-finite entries, row sums of
         ``A`` not equal to ``c``, entries on or above the diagonal, the order
-        conditions of the stated order violated, or an inconsistent embedded
-        estimate.  The message names the tableau and the failing condition.
+        conditions of the stated order violated, an inconsistent embedded
+        estimate, or a continuous extension that does not end at ``b``.  The
+        message names the tableau and the failing condition.
 
     Examples
     --------
@@ -347,6 +397,8 @@ class ButcherTableau:
     operations: str = ""
     memory: str = ""
     label: str = ""
+    dense: Any = None
+    _dense_order: Optional[int] = field(default=None, init=False, repr=False)
     _poly: Any = field(default=None, init=False, repr=False)
     _roots: Any = field(default=None, init=False, repr=False)
     _achieved: int = field(default=0, init=False, repr=False)
@@ -374,6 +426,9 @@ class ButcherTableau:
         set_("error_weights", err)
         set_("error_order", _error_order(self.error_order, A, b_hat, c, self.order, name))
         set_("cost_weight", _cost_weight(self.cost_weight, s, name))
+        dense, dense_order = _dense_output(self.dense, A, b, c, s, name)
+        set_("dense", dense)
+        set_("_dense_order", dense_order)
         if not self.label:
             set_("label", name)
         coeffs = _stability_coefficients(A, b, s)
@@ -390,8 +445,44 @@ class ButcherTableau:
 
     @property
     def achieved_order(self) -> int:
-        """The order the coefficients satisfy (checked up to 4)."""
+        """The order the coefficients satisfy (checked up to 5)."""
         return self._achieved
+
+    @property
+    def dense_order(self) -> Optional[int]:
+        """The order of the continuous extension (checked up to 5; None without one)."""
+        return self._dense_order
+
+    def dense_weights(self, theta):
+        """The weights ``b_i(θ)`` of the continuous extension at ``θ`` (fractions of the step).
+
+        Parameters
+        ----------
+        theta : float or array_like
+            Points of the step, 0 at its start and 1 at its end.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(s,)`` for a scalar ``θ``, else ``θ.shape + (s,)``.
+
+        Raises
+        ------
+        SpecError
+            The tableau has no continuous extension.
+
+        Examples
+        --------
+        >>> from lpre_sym.methods import method
+        >>> dp = method("dopri5")
+        >>> bool(np.allclose(dp.dense_weights(1.0), dp.b)), float(dp.dense_weights(0.0).sum())
+        (True, 0.0)
+        """
+        if self.dense is None:
+            raise SpecError(f"tableau {self.name!r} has no continuous extension (`dense`)")
+        th = np.asarray(theta, dtype=float)
+        powers = th[..., None] ** np.arange(1, self.dense.shape[1] + 1)
+        return powers @ self.dense.T
 
     @property
     def has_error_estimate(self) -> bool:
@@ -412,7 +503,7 @@ class ButcherTableau:
         return self._roots
 
     def order_residuals(self):
-        """Residuals of the order conditions up to order 4.
+        """Residuals of the order conditions up to order 5.
 
         Returns
         -------
@@ -672,12 +763,51 @@ def _weight(tab, normalize):
 
 
 
+def _rationals(rows):
+    """Rows of space-separated rationals ("1/5 -3/40 0") as tuples of :class:`fractions.Fraction`."""
+    return tuple(tuple(Fraction(v) for v in row.split()) for row in rows)
+
+
+def _lower(rows, s):
+    """The strictly lower-triangular (s, s) stage matrix of the rows below the diagonal (row i has i entries)."""
+    return tuple(row + (Fraction(0),) * (s - len(row)) for row in ((),) + _rationals(rows))
+
+
+#: Coefficients kept as exact rationals, by tableau name (``A``, ``b``, ``b_hat``, ``c``, ``dense``: tuples of
+#: :class:`fractions.Fraction`); the tableaux of :data:`RUNGE_KUTTA` are their float values.
+#: Dormand–Prince 5(4) (J. R. Dormand, P. J. Prince, J. Comput. Appl. Math. 6, 1980; the pair of SciPy's RK45 and
+#: Hairer's DOPRI5): 7 stages, FSAL (A's last row is b), the 5th-order solution propagated, the 4th-order one
+#: embedded; its continuous extension of order 4 is Shampine's (Math. Comp. 46, 1986), as in DOPRI5 and RK45.
+EXACT = {
+    "dopri5": dict(
+        c=_rationals(["0 1/5 3/10 4/5 8/9 1 1"])[0],
+        A=_lower(["1/5",
+                  "3/40 9/40",
+                  "44/45 -56/15 32/9",
+                  "19372/6561 -25360/2187 64448/6561 -212/729",
+                  "9017/3168 -355/33 46732/5247 49/176 -5103/18656",
+                  "35/384 0 500/1113 125/192 -2187/6784 11/84"], 7),
+        b=_rationals(["35/384 0 500/1113 125/192 -2187/6784 11/84 0"])[0],
+        b_hat=_rationals(["5179/57600 0 7571/16695 393/640 -92097/339200 187/2100 1/40"])[0],
+        dense=_rationals([
+            "1 -8048581381/2820520608 8663915743/2820520608 -12715105075/11282082432",
+            "0 0 0 0",
+            "0 131558114200/32700410799 -68118460800/10900136933 87487479700/32700410799",
+            "0 -1754552775/470086768 14199869525/1410260304 -10690763975/1880347072",
+            "0 127303824393/49829197408 -318862633887/49829197408 701980252875/199316789632",
+            "0 -282668133/205662961 2019193451/616988883 -1453857185/822651844",
+            "0 40617522/29380423 -110615467/29380423 69997945/29380423"]),
+    ),
+}
+
+
 _T = 1.0 / 3.0
 
 #: The Runge–Kutta methods, in registry order: paper 2's table (Euler, RK2, RK4, Merson) with Heun (the
-#: trapezoid variant of its RK2 row), Bogacki–Shampine 3(2), and the paper's predictor–corrector RK2
+#: trapezoid variant of its RK2 row), Bogacki–Shampine 3(2), the paper's predictor–corrector RK2
 #: (Euler predictor, one trapezoid correction: Heun's coefficients under its own name, so that the claim
-#: "the predictor–corrector version loses the implicit method's stability" can be checked). Adding a
+#: "the predictor–corrector version loses the implicit method's stability" can be checked), and
+#: Dormand–Prince 5(4), the pair recommended for error control (``"dopri5-adaptive"``). Adding a
 #: tableau here (or :func:`lpre_sym.integrate.registry.register`) makes it a method of ``simulate``,
 #: ``jit=True``, ``codegen`` and ``fmu``; one with an embedded estimate also ``NAME-adaptive``.
 RUNGE_KUTTA = (
@@ -732,5 +862,11 @@ RUNGE_KUTTA = (
         "rk2-pc", A=[[0, 0], [1, 0]], b=[0.5, 0.5], order=2, cost_weight=2,
         description="RK2 as predictor–corrector: Euler predictor, one trapezoid corrector",
         operations="5…6", memory="(2+3)n", label="RK2-PC",
+    ),
+    ButcherTableau(
+        "dopri5", **EXACT["dopri5"], order=5, error_order=4,
+        description="Dormand–Prince 5(4), 7 stages, FSAL (F7 = f at the new point); advances the 5th-order "
+                    "solution, error from the embedded 4th-order one; continuous extension of order 4",
+        label="DP5(4)",
     ),
 )
