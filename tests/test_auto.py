@@ -64,7 +64,8 @@ def test_auto_on_lpre_engine_reproduces_the_five_exact_modes(engine):
     added = len(ma.states) - len(engine.states)
     assert added == rep.states_added and added <= 24
     assert rep.ok and rep.specs == ma.meta["approximation"] and ma.meta["auto_report"] is rep
-    assert len(rep.modes) == 5 and all(mo.match is not None for mo in rep.modes)
+    # the judged region holds the five oscillatory modes and two real ones, every one matched
+    assert len([mo for mo in rep.modes if mo.freq > 0]) == 5 and all(mo.match is not None for mo in rep.modes)
     assert rep.worst_freq_error <= 0.01 and rep.worst_decrement_error <= 0.05 * 2.5
     # the phase rule's start failed, and the search went on from it
     assert rep.steps[0][0] == rep.start and rep.steps[0][2] != "ok" and rep.steps[-1][2] == "ok"
@@ -279,3 +280,76 @@ def test_demo_table_pairs_only_near_roots(measured, engine):
     assert rows["auto"].split()[1] == str(approximate(engine, "auto", return_report=True)[1].states_added)
     arts = {ln.split()[0]: ln.split(None, 1)[1] for ln in artefacts.splitlines()[1:]}
     assert arts["auto"] == "none" and "24.63 Hz" in arts["pade:4"]
+
+
+# -- the auto check and the mode table judge one region ---------------------------------------
+
+def _hayes():
+    """x' = −x(t − 0.01): two real exact roots, W₀(−τ)/τ and W₋₁(−τ)/τ, and complex ones."""
+    m = ls.Model("hayes")
+    x = m.state("x", 1.0)
+    m.ode(x, -m.delay(x, 0.01, name="d1"))
+    return m
+
+
+def _table(m, ma, f_max):
+    """What a user prints: the approximated model's modes against exact_spectrum over the same band."""
+    return ls.modes(ls.linearize(ma).eigenvalues(), f_max=f_max, exact=ls.exact_spectrum(m, f_max=f_max))
+
+
+@pytest.mark.parametrize("f_max, old, artefact", [(20.0, "pade:1", -198.0), (50.0, "pade:3", -452.1)])
+def test_auto_no_longer_accepts_a_real_artefact_the_table_shows(f_max, old, artefact):
+    """The old check judged oscillatory modes (0 < f) only: its choice kept a spurious real mode inside the
+    region (Re λ ≥ −10 f_max) the table judges, and the table printed ARTEFACT for it."""
+    m = _hayes()
+    arts = _table(m, approximate(m, old), f_max).artefacts
+    assert [round(mo.eigenvalue.real, 1) for mo in arts] == [artefact] and arts[0].freq == 0
+    assert "ARTEFACT" in str(_table(m, approximate(m, old), f_max))
+    ma, rep = approximate(m, "auto", f_max=f_max, return_report=True)
+    assert rep.specs != {"d1": old} and rep.ok
+    tab = _table(m, ma, f_max)
+    assert not tab.artefacts and not tab.missed and "ARTEFACT" not in str(tab)
+
+
+def test_modes_outside_the_judged_region_are_not_artefacts(engine):
+    """The table once judged every mode of 0 ≤ f ≤ f_max, whatever its real part, against exact roots
+    searched only down to −10 f_max: a heavily damped mode just left of the window was an ARTEFACT."""
+    from lpre_sym.results.modes import RE_MIN_PER_HZ, in_region, judged_region
+    ma, rep = approximate(engine, "auto", f_max=20.0, return_report=True)
+    tab = _table(engine, ma, 20.0)
+    assert judged_region(20.0) == (rep.f_max, rep.re_min) == (20.0, RE_MIN_PER_HZ * 20.0) == (20.0, tab.re_min)
+    left = [mo for mo in tab if mo.eigenvalue.real < rep.re_min]
+    assert left and all(mo.artefact is None and mo.match is None for mo in left)
+    assert all(mo.artefact is not None for mo in tab if in_region([mo.eigenvalue], 20.0, rep.re_min)[0])
+    assert "outside the judged region" in str(tab) and "ARTEFACT" not in str(tab)
+    # the report's table is the user's, mode for mode
+    judged = [mo for mo in tab if mo.artefact is not None]
+    assert [mo.match for mo in judged] == [mo.match for mo in rep.modes]
+    np.testing.assert_allclose([mo.eigenvalue for mo in judged], [mo.eigenvalue for mo in rep.modes], rtol=1e-9)
+
+
+def _models():
+    return {"lpre_engine": ls.load_model("lpre_engine"), "pressure_fed": ls.load_model("pressure_fed"),
+            "two": _two_delays(), "hayes": _hayes()}
+
+
+@pytest.fixture(scope="module")
+def bundled():
+    return _models()
+
+
+@pytest.mark.parametrize("name", ["lpre_engine", "pressure_fed", "two", "hayes"])
+@pytest.mark.parametrize("f_max", [15.0, 40.0, 90.0])
+def test_an_auto_choice_has_a_clean_mode_table(bundled, name, f_max):
+    """Property: whatever the model and band, the auto-chosen model's table (against exact_spectrum over the
+    same band) has no ARTEFACT, misses no exact root of the region, and each mode of the region matches."""
+    m = bundled[name]
+    ma, rep = approximate(m, "auto", f_max=f_max, return_report=True)
+    assert rep.ok
+    tab = _table(m, ma, f_max)
+    assert not tab.artefacts, str(tab)
+    assert not tab.missed, str(tab)
+    exact = np.asarray(ls.exact_spectrum(m, f_max=f_max))
+    matched = np.array([mo.match for mo in tab if mo.match is not None], dtype=complex)
+    region = exact[(exact.imag >= 0) & (exact.real >= rep.re_min)]
+    assert region.size and all(np.min(np.abs(matched - mu)) <= 1e-9 * abs(mu) for mu in region)

@@ -183,7 +183,7 @@ def test_modes_match_exact_roots_one_to_one():
     far = _lam(2.1, 404.0)                        # pade:1's heavily damped mode: far from everything
     eigs = np.array([good, near21, rival21, spurious, far, -12.3])
     eigs = np.concatenate([eigs, eigs[:5].conj()])
-    ms = ls.modes(eigs, 50.0, exact=exact)
+    ms = ls.modes(eigs, 50.0, exact=exact, re_min=-1000.0)   # (the far mode inside the judged region)
     by_f = {round(mo.freq, 1): mo for mo in ms}
     assert by_f[8.0].match == pytest.approx(exact[0]) and not by_f[8.0].artefact
     assert by_f[8.0].freq_error == pytest.approx(0.002, rel=1e-9)

@@ -232,8 +232,9 @@ def test_failed_points_are_reported_or_masked():
     np.testing.assert_allclose(sw.eigenvalues[2:, 0], [-2.0, -4.0], rtol=1e-12)  # -2 sqrt(c)
 
 
-def test_neighbour_warm_start_rescues_points():
-    # the equation is not finite at the start x = 0 when c > 1.5; each solved neighbour gives a start
+def test_no_neighbour_rescues_a_point_steady_state_cannot_solve():
+    # the equation is not finite at the start x = 0 when c > 1.5: steady_state fails there, and so does the
+    # sweep, whatever its solved neighbours (it once warm-started such points from them)
     m = ls.Model("warm")
     c = m.parameter("c", 1.0)
     x = m.state("x", 0.0)
@@ -241,9 +242,14 @@ def test_neighbour_warm_start_rescues_points():
     with pytest.raises(ConvergenceError, match="not finite at the start"):
         ls.steady_state(m.with_parameters(c=3.0))
     cs = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
-    sw = sweep(m, {"c": cs})
-    np.testing.assert_allclose(sw.steady[:, 0], cs, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(sw.eigenvalues[:, 0], -(1 + 0.1 * np.log(1.5)), rtol=1e-12)
+    sw = sweep(m, {"c": cs}, on_error="mask")
+    assert sw.converged.tolist() == [True, True, False, False, False]
+    assert sw.verdict.tolist() == ["stable", "stable", "failed", "failed", "failed"]
+    assert all(sw.reason(i) == "failed: the equations are not finite at the start values" for i in (2, 3, 4))
+    np.testing.assert_allclose(sw.steady[:2, 0], cs[:2], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(sw.eigenvalues[:2, 0], -(1 + 0.1 * np.log(1.5)), rtol=1e-12)
+    with pytest.raises(ConvergenceError, match="3 of 5 point"):
+        sweep(m, {"c": cs})
 
 
 def test_save_npz_csv_json_and_plot(tmp_path):

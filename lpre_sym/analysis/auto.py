@@ -4,7 +4,10 @@
 the graph-level replacement itself is :func:`lpre_sym.delays.replace.replace_delays`.
 ``"auto"`` compares the approximated model's modes with the exact roots of the
 delay system (:func:`lpre_sym.exact_spectrum`) and raises the order of the
-delay that moves the worst failing mode most.
+delay that moves the worst failing mode most. It judges the region, and by the
+matching rule, of the mode table (:mod:`lpre_sym.results.modes`: 0 ≤ f ≤ f_max,
+Re λ ≥ re_min, a match within ``MATCH_TOL``), so that the table of an accepted
+model shows no ARTEFACT there.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from ..delays.replace import Scheme, parse_scheme, replace_delays
 from ..errors import ModelError, SpecError, SpectrumError
 from ..model import Model
 from .linear import _as_op, _blocks, linearize
-from ..results.modes import modes
+from ..results.modes import MATCH_TOL, in_region, judged_region, modes, reproduces
 from .spectrum import exact_spectrum
 
 __all__ = ["approximate", "resolve_scheme", "AutoReport"]
@@ -96,8 +99,10 @@ def approximate(model: Model, scheme: Scheme = "pade:4", *, f_max: float = 50.0,
         ``|Δf| ≤ freq_tol·f`` and ``|Δδ| ≤ max(decrement_tol, decrement_rtol·δ)``
         (defaults 1 %, 0.05, 3 %).
     re_min : float, optional
-        For ``"auto"``: the left edge of the checked window (default
-        ``-10·f_max`` s⁻¹: every mode in the band with decrement up to 10).
+        For ``"auto"``: the left edge of the judged region (default
+        ``RE_MIN_PER_HZ · f_max`` = −10·f_max s⁻¹, that of
+        :func:`lpre_sym.exact_spectrum`'s default window: every mode in the
+        band with a decrement up to 10).
     max_states : int, optional
         For ``"auto"``: the most approximant states allowed in all
         (default 40 per auto-chosen delay).
@@ -114,15 +119,22 @@ def approximate(model: Model, scheme: Scheme = "pade:4", *, f_max: float = 50.0,
 
     Notes
     -----
-    ``"auto"`` is chosen by the modes. The exact roots of the delay system
-    are computed once (:func:`lpre_sym.exact_spectrum` over 0 … 1.1 f_max,
-    Re λ ≥ 1.1 re_min); the approximated model's linearisation is formed
-    from the same Jacobian blocks and the approximants' realisations. It
-    starts from the per-delay phase rule; while a mode fails — an
-    oscillatory mode in 0 < f ≤ f_max, Re λ ≥ re_min that matches no exact
-    root (:func:`lpre_sym.modes`, relative distance ≤ 10 %) or matches one
-    outside the tolerances, or an exact oscillatory root there that nothing
-    reproduces — it raises by one state the order of the delay whose
+    ``"auto"`` is chosen by the modes, judged as the mode table judges them:
+    in the region of :func:`lpre_sym.results.modes.judged_region`,
+    0 ≤ f ≤ f_max and Re λ ≥ re_min (real modes included), against the
+    exact roots of that region (:func:`lpre_sym.exact_spectrum`, computed
+    once), by the table's matching rule (one-to-one, relative distance
+    |λ − μ| ≤ ``MATCH_TOL`` · |μ|, 10 %). So where ``"auto"`` succeeds,
+    ``modes(linearize(model_out).eigenvalues(), f_max,
+    exact=exact_spectrum(model, f_max))`` (at the same ``re_min``) has no
+    ARTEFACT (but the feedforward poles below) and misses no exact root.
+    The approximated model's linearisation is formed from the same Jacobian
+    blocks and the approximants' realisations. The search starts from the
+    per-delay phase rule; while a mode fails — a mode of the region that
+    matches no exact root, or matches one it does not reproduce
+    (:func:`lpre_sym.results.modes.reproduces` with the tolerances above;
+    a real mode must match a real root), or an exact root of the region
+    that nothing matches — it raises by one state the order of the delay whose
     increase moves the worst failing mode most (the error of an exact root
     reduced most, a spurious mode displaced farthest), the cheapest
     candidate of that order by phase error. The search is greedy: each
@@ -150,7 +162,7 @@ def approximate(model: Model, scheme: Scheme = "pade:4", *, f_max: float = 50.0,
     >>> rep.start, rep.specs          # the phase rule's pade:8 leaves a spurious mode at 162 Hz
     ({'d1': 'pade:8'}, {'d1': 'pade:10'})
     >>> [(round(mo.freq, 1), round(mo.match_freq, 1)) for mo in rep.modes]   # λτ = W₁(−τ): 112.7 Hz
-    [(112.7, 112.7)]
+    [(0.0, 0.0), (0.0, 0.0), (112.7, 112.7)]
     """
     if not isinstance(model, Model):
         raise ModelError(f"approximate: `model` must be an lpre_sym Model, got {type(model).__name__}")
@@ -182,17 +194,20 @@ class AutoReport:
         The per-delay phase rule's choice the search started from.
     states_added : int
     f_max, re_min : float
-        The band 0 < f ≤ f_max, Re λ ≥ re_min in which modes are checked.
+        The judged region 0 ≤ f ≤ f_max, Re λ ≥ re_min
+        (:func:`lpre_sym.results.modes.judged_region`, the mode table's).
     tolerances : dict
         ``freq_tol``, ``decrement_tol``, ``decrement_rtol``.
     exact : numpy.ndarray
-        The exact roots (upper half-plane, 0 … 1.1 f_max, Re λ ≥ 1.1 re_min).
+        The exact roots of a slightly larger window (upper half-plane,
+        0 … 1.1 f_max, Re λ ≥ 1.1 re_min); those of the judged region are
+        what the modes are matched against.
     modes : ModeTable
-        The approximated model's oscillatory modes in the band, each with
-        its ``.match`` (computed from the returned model's linearisation).
+        The approximated model's modes in the judged region (real and
+        oscillatory), each with its ``.match`` (computed from the returned
+        model's linearisation).
     missed : list of Mode
-        Exact oscillatory roots in the band that no mode reproduces (empty
-        on success).
+        Exact roots of the region that no mode matches (empty on success).
     feedforward : list of Mode
         Band modes that are poles of an approximant on its own: a delay
         outside every loop (of an input, of an output) keeps its
@@ -255,7 +270,9 @@ class AutoReport:
     def _verify(self, model):
         """Recompute the table from the returned model's own linearisation."""
         eig = linearize(model, op=self.op).eigenvalues()
-        for k, v in _assess(eig, self.exact, self.f_max, self.re_min, self.tolerances, self.link).items():
+        res = _assess(eig, self.exact, self.f_max, self.re_min, self.tolerances, self.link)
+        res.pop("spurious")
+        for k, v in res.items():
             setattr(self, k, v)
         if self.failures:
             raise SpecError(f"approximate(..., 'auto'): the built model does not reproduce the modes the search "
@@ -320,52 +337,51 @@ def _link_poles(specs, names, taus):
 
 
 def _assess(eig, exact, f_max, re_min, tol, link):
-    """Match the oscillatory modes of ``eig`` in the band against the exact roots; list what fails.
+    """The table of ``eig`` against the exact roots (:func:`lpre_sym.modes` over the judged region, the one a
+    user's ``modes(eig, f_max, exact=exact_spectrum(m, f_max))`` judges), and what fails in it: an artefact,
+    a matched mode that does not reproduce its root (:func:`lpre_sym.results.modes.reproduces`), a missed root.
 
-    A mode that is a pole of an approximant on its own (to 1e-6) belongs to a link outside every loop
+    An artefact that is a pole of an approximant on its own (to 1e-6) belongs to a link outside every loop
     (a delayed input, a delayed output): no order removes it, so it is reported, not failed.
     """
-    table = modes(eig, 1.1 * f_max, oscillatory=True, exact=exact, re_min=1.1 * re_min)
-
-    def in_band(mo):
-        return 0 < mo.freq <= f_max and mo.eigenvalue.real >= re_min
+    table = modes(eig, f_max, exact=exact[in_region(exact, f_max, re_min)], re_min=re_min)
 
     def of_link(lam):
         return link.size and np.min(np.abs(link - lam)) <= 1e-6 * abs(lam)
 
-    band = [mo for mo in table if in_band(mo)]
-    failures, feedforward = [], []
+    band = [mo for mo in table if mo.artefact is not None]          # the modes of the judged region
+    failures, feedforward, spurious = [], [], []
     worst_f = worst_d = 0.0
     for mo in band:
-        if mo.match is None and of_link(mo.eigenvalue):
+        what = f"{mo.freq:.4g} Hz δ {mo.decrement:.4g}" if mo.freq > 0 else f"real {mo.eigenvalue.real:.4g} 1/s"
+        if mo.artefact and of_link(mo.eigenvalue):
             feedforward.append(mo)
-            continue
-        if mo.match is None:
-            failures.append(f"spurious mode {mo.freq:.4g} Hz δ {mo.decrement:.4g}")
-            continue
-        fe = mo.match_freq
-        if fe == 0:
-            failures.append(f"mode {mo.freq:.4g} Hz δ {mo.decrement:.4g} where the exact root is real "
-                            f"({mo.match.real:.4g})")
-            continue
-        df = abs(mo.freq_error)
-        dd = abs(mo.decrement_error)
-        worst_f, worst_d = max(worst_f, df), max(worst_d, dd)
-        dtol = max(tol["decrement_tol"], tol["decrement_rtol"] * abs(mo.match_decrement))
-        if df > tol["freq_tol"] or dd > dtol:
-            failures.append(f"exact {fe:.4g} Hz δ {mo.match_decrement:.4g} reproduced as {mo.freq:.4g} Hz "
-                            f"δ {mo.decrement:.4g}")
-    missed = [mo for mo in table.missed if in_band(mo)]
-    for mo in missed:
-        failures.append(f"exact {mo.freq:.4g} Hz δ {mo.decrement:.4g} not reproduced")
-    table_band = type(table)(band, f_max=f_max, exact=table.exact, missed=missed, match_tol=table.match_tol,
+        elif mo.artefact:
+            spurious.append(mo)
+            failures.append(f"spurious mode {what}")
+        elif (mo.match_freq == 0) != (mo.freq == 0):
+            spurious.append(mo)
+            failures.append(f"mode {what} where the exact root is "
+                            + (f"real ({mo.match.real:.4g})" if mo.match_freq == 0 else
+                               f"oscillatory ({mo.match_freq:.4g} Hz)"))
+        elif mo.freq > 0:
+            worst_f, worst_d = max(worst_f, abs(mo.freq_error)), max(worst_d, abs(mo.decrement_error))
+            if not reproduces(mo, **tol):
+                failures.append(f"exact {mo.match_freq:.4g} Hz δ {mo.match_decrement:.4g} reproduced as {what}")
+    for mo in table.missed:
+        failures.append(f"exact {mo.freq:.4g} Hz δ {mo.decrement:.4g} not reproduced" if mo.freq > 0 else
+                        f"exact real root {mo.eigenvalue.real:.4g} 1/s not reproduced")
+    table_band = type(table)(band, f_max=f_max, exact=table.exact, missed=table.missed, match_tol=table.match_tol,
                              re_min=re_min)
-    return dict(modes=table_band, missed=missed, failures=failures, worst_freq_error=worst_f,
-                worst_decrement_error=worst_d, feedforward=feedforward)
+    return dict(modes=table_band, missed=list(table.missed), failures=failures, worst_freq_error=worst_f,
+                worst_decrement_error=worst_d, feedforward=feedforward, spurious=spurious)
 
 
 def _exact_error(mu, eig, tol):
-    """How far the nearest eigenvalue is from reproducing the exact root μ, in units of the tolerances."""
+    """How far the nearest eigenvalue is from reproducing the exact root μ, in units of the tolerances
+    (for a real root: of the matching distance)."""
+    if mu.imag == 0:
+        return float(np.min(np.abs(eig - mu), initial=np.inf)) / (MATCH_TOL * abs(mu))
     up = eig[eig.imag >= 0]
     if up.size == 0:
         return np.inf
@@ -384,13 +400,11 @@ def _auto_options(n_auto, f_max, freq_tol, decrement_tol, decrement_rtol, re_min
                     ("decrement_rtol", decrement_rtol)):
         if not (isinstance(v, (int, float, np.floating, np.integer)) and np.isfinite(v) and v > 0):
             raise SpecError(f"approximate(..., 'auto'): `{name}` must be a finite positive number, got {v!r}")
-    f_max = float(f_max)
-    if re_min is None:
-        re_min = -10.0 * f_max
-    if not (isinstance(re_min, (int, float, np.floating, np.integer)) and np.isfinite(re_min) and re_min < 0):
+    if re_min is not None and not (isinstance(re_min, (int, float, np.floating, np.integer))
+                                   and np.isfinite(re_min) and re_min < 0):
         raise SpecError(f"approximate(..., 'auto'): `re_min` must be a finite negative real part (1/s), "
                         f"got {re_min!r}")
-    re_min = float(re_min)
+    f_max, re_min = judged_region(f_max, re_min)   # the table's region: exact_spectrum's default window
     if max_states is None:
         max_states = 40 * n_auto
     if not (isinstance(max_states, (int, np.integer)) and max_states > 0):
@@ -400,7 +414,8 @@ def _auto_options(n_auto, f_max, freq_tol, decrement_tol, decrement_rtol, re_min
 
 
 def _exact_roots(model, op, f_max, re_min):
-    """The exact roots the modes are checked against (a little beyond the band)."""
+    """The exact roots of a window a little larger than the judged region (those of the region are the ones
+    the modes are matched against; the report keeps all)."""
     try:
         return np.asarray(exact_spectrum(model, f_max=1.1 * f_max, op=op, re_min=1.1 * re_min), dtype=complex)
     except SpectrumError as exc:
@@ -453,12 +468,11 @@ def _next_rung(lad, level, movable, res, exact, eig, f_max, re_min, tol):
     """The delay to raise one order, and the eigenvalues of every movable delay raised: the one that moves
     the worst failing mode most — a spurious one (the least damped), else the exact root farthest from
     reproduced; when that does not move, the step that leaves the fewest failures."""
-    spurious = [mo for mo in res["modes"] if (mo.match is None or mo.match_freq == 0)
-                and mo not in res["feedforward"]]
-    exact_band = [mu for mu in exact if 0 < mu.imag <= 2 * np.pi * f_max and mu.real >= re_min]
+    spurious = res["spurious"]
+    exact_band = [mu for mu in exact[in_region(exact, f_max, re_min)] if mu.imag >= 0]
     trials = {n: lad.eig_of(lad.specs_of({**level, n: level[n] + 1})) for n in movable}
     if spurious:
-        lam = min(spurious, key=lambda mo: mo.decrement).eigenvalue
+        lam = min(spurious, key=lambda mo: (mo.decrement, -mo.eigenvalue.real)).eigenvalue
         gain = {n: float(np.min(np.abs(ev - lam))) / abs(lam) for n, ev in trials.items()}
     else:
         mu = max(exact_band, key=lambda z: _exact_error(z, eig, tol))
@@ -519,6 +533,7 @@ def _auto_by_modes(model, fixed, auto_names, *, f_max, phase_tol, amp_tol, candi
         level[pick] += 1
         sp = lad.specs_of(level)
         eig = trials[pick]
+    res.pop("spurious")
     rep = AutoReport(specs=sp, start={n: start[n] for n in names}, states_added=lad.n_states(sp), f_max=f_max,
                      re_min=re_min, tolerances=tol, exact=exact, steps=steps, op=op,
                      link=lad.link(sp), **res)

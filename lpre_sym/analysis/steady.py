@@ -2,14 +2,16 @@
 
 The unknowns are the states and algebraic variables; the equations are
 f = 0 and g = 0 with every delay symbol replaced by its own expression.
-The damped Newton iteration of the numerical core (:func:`lpre_sym.core.newton.newton`,
-shared with :func:`lpre_sym.sweep`) on CasADi's exact Jacobian solves them; the
-convergence test is scale-free (each residual against the size of the
-terms of its equation), so that pressures in Pa and flows in kg/s mix. Where
-Newton's method fails from the start values, pseudo-transient continuation
-(:func:`lpre_sym.core.newton.pseudo_transient`: the transient itself, in linearly implicit
-Euler steps whose length grows into Newton's) takes the model toward the
-operating point its dynamics settle to, and Newton finishes from there.
+The steady-state procedure of the numerical core (:func:`lpre_sym.core.newton.steady`,
+the same one :func:`lpre_sym.sweep` runs on every point of a grid) solves them:
+the damped Newton iteration (:func:`lpre_sym.core.newton.newton`) on CasADi's
+exact Jacobian, with a scale-free convergence test (each residual against the
+size of the terms of its equation), so that pressures in Pa and flows in kg/s
+mix. Where Newton's method fails from the start values, pseudo-transient
+continuation (:func:`lpre_sym.core.newton.pseudo_transient`: the transient itself, in
+linearly implicit Euler steps whose length grows into Newton's) takes the
+model toward the operating point its dynamics settle to, and Newton finishes
+from there.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from typing import Mapping, Optional
 import numpy as np
 
 from ..core.kernels import kernels
-from ..core.newton import NONFINITE_START, OK, failure_report, newton, newton_dense_or_sparse, pseudo_transient
+from ..core.newton import NONFINITE_START, OK, failure_report, newton_dense_or_sparse, steady
 from ..core.validate import _as_real, _shown, check_budget, check_mapping, check_tolerance
 from ..errors import ConvergenceError, ModelError, suggest
 from ..model import System, as_system
@@ -51,8 +53,10 @@ def steady_state(model, *, inputs: Optional[Mapping[str, float]] = None, guess: 
                  tol: float = 1e-10, max_iter: int = 100, method: str = "auto") -> OperatingPoint:
     """The steady state of ``model`` with its inputs held at their values.
 
-    The damped Newton iteration of :func:`lpre_sym.core.newton.newton` (the
-    one :func:`lpre_sym.sweep` runs on many points) on CasADi's exact
+    The procedure of :func:`lpre_sym.core.newton.steady` (the one
+    :func:`lpre_sym.sweep` runs on every point, so a sweep point's steady
+    state is this one's): the damped Newton iteration of
+    :func:`lpre_sym.core.newton.newton` on CasADi's exact
     Jacobian, sparse for large models; a singular Jacobian (e.g. at a start
     where a derivative vanishes) gets a Levenberg–Marquardt step instead of
     stalling. Where it fails from the start values (``method="auto"``),
@@ -138,50 +142,19 @@ def steady_state(model, *, inputs: Optional[Mapping[str, float]] = None, guess: 
         return R, np.stack([o[1].toarray() for o in out])
 
     floor = np.where(w != 0, np.abs(w), 1.0)   # the sizes of the user's start values, for both methods
-
-    def transient():
-        tr = pseudo_transient(lambda v: k.steady_sparse(v, u, p)[:2], w, s.nx, handover=max(tol, 1e-6),
-                              max_iter=20 * max_iter, floor=floor)
-        if not tr.reached:      # a transient that does not settle gives Newton nothing to start from
-            return tr, None
-        return tr, newton(evaluate, tr.w[None, :], tol=tol, max_iter=max_iter, sparse=sparse, floor=floor)
-
-    def not_finite_at_start(r):
-        bad = [k.equations[i] for i in np.flatnonzero(~np.isfinite(r))] or ["the Jacobian"]
-        return ConvergenceError(f"steady state of {s.name!r}: the equations are not finite at the start "
-                                f"values ({', '.join(bad[:5])}); give start values where the model can be "
-                                "evaluated")
-
-    used, tr, status, hows = "newton", None, -1, []
     if method == "transient":
         r0, J0, _ = k.steady_sparse(w, u, p)
         if not (np.all(np.isfinite(r0)) and np.all(np.isfinite(J0.data))):
-            raise not_finite_at_start(r0)
-    else:
-        res = newton(evaluate, w[None, :], tol=tol, max_iter=max_iter, sparse=sparse, floor=floor)
-        status, it = int(res.status[0]), int(res.iterations[0])
-        r = res.R[0]
-        if status == NONFINITE_START:
-            raise not_finite_at_start(r)
-        hows.append(f"after {it} Newton iterations: largest scaled residual {float(res.worst[0]):.3e}, largest "
-                    f"residual {np.max(np.abs(r)):.3e}; worst: {failure_report(k.equations, res.scaled[0], r)}")
-    if status != OK and method != "newton":
-        tr, res2 = transient()
-        if res2 is not None and int(res2.status[0]) == OK:
-            res, status, used = res2, OK, "transient+newton"
-        elif tr.reached:
-            hows.append(f"the pseudo-transient continuation settled within {tr.worst:.3e} (scaled) in "
-                        f"{tr.iterations} steps, but Newton's method did not converge from there")
-        else:
-            hows.append(f"the pseudo-transient continuation from the same start took {tr.iterations} steps over "
-                        f"{tr.pseudo_time:.3g} s of pseudo-time and stopped at a largest scaled residual of "
-                        f"{tr.worst:.3g}: the transient from the start values does not settle (the operating "
-                        "point may be unstable, or not exist)")
-    if status != OK:
+            raise _not_finite_at_start(s, k, r0)
+    res = steady(evaluate, w[None, :], s.nx, tol=tol, max_iter=max_iter, floor=floor, sparse=sparse, method=method)
+    if res.first is not None and int(res.first.status[0]) == NONFINITE_START:
+        raise _not_finite_at_start(s, k, res.first.R[0])
+    if int(res.status[0]) != OK:
         raise ConvergenceError(
-            f"steady state of model {s.name!r} not found {'; '.join(hows)}. Give start values closer to "
-            "the operating point (start= of the states and algebraic variables, or guess=)")
-    it = int(res.iterations[0]) + (tr.iterations if tr is not None and used != "newton" else 0)
+            f"steady state of model {s.name!r} not found {'; '.join(_attempts(k, res))}. Give start values "
+            "closer to the operating point (start= of the states and algebraic variables, or guess=)")
+    used = "transient+newton" if res.by_transient[0] else "newton"
+    it = int(res.iterations[0])
     w = res.W[0]
     nx = s.nx
     x, z = w[:nx], w[nx:]
@@ -192,3 +165,29 @@ def steady_state(model, *, inputs: Optional[Mapping[str, float]] = None, guess: 
 
 
 _METHODS = ("auto", "newton", "transient")
+
+
+def _not_finite_at_start(s, k, r) -> ConvergenceError:
+    bad = [k.equations[i] for i in np.flatnonzero(~np.isfinite(r))] or ["the Jacobian"]
+    return ConvergenceError(f"steady state of {s.name!r}: the equations are not finite at the start "
+                            f"values ({', '.join(bad[:5])}); give start values where the model can be evaluated")
+
+
+def _attempts(k, res) -> list:
+    """What each attempt of a failed :func:`lpre_sym.core.newton.steady` (one point) did, for the message."""
+    hows = []
+    first, tr = res.first, res.transient
+    if first is not None:
+        r = first.R[0]
+        hows.append(f"after {int(first.iterations[0])} Newton iterations: largest scaled residual "
+                    f"{float(first.worst[0]):.3e}, largest residual {np.max(np.abs(r)):.3e}; worst: "
+                    f"{failure_report(k.equations, first.scaled[0], r)}")
+    if tr is not None and bool(tr.reached[0]):
+        hows.append(f"the pseudo-transient continuation settled within {float(tr.worst[0]):.3e} (scaled) in "
+                    f"{int(tr.iterations[0])} steps, but Newton's method did not converge from there")
+    elif tr is not None:
+        hows.append(f"the pseudo-transient continuation from the same start took {int(tr.iterations[0])} steps "
+                    f"over {float(tr.pseudo_time[0]):.3g} s of pseudo-time and stopped at a largest scaled "
+                    f"residual of {float(tr.worst[0]):.3g}: the transient from the start values does not settle "
+                    "(the operating point may be unstable, or not exist)")
+    return hows

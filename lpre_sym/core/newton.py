@@ -6,20 +6,23 @@
   Levenberg–Marquardt step (and a null-direction probe) where the Jacobian is
   singular, a bounded budget of evaluations per point, one failure report.
 * :func:`pseudo_transient` — pseudo-transient continuation (linearly implicit
-  Euler in pseudo-time), the fallback of :func:`lpre_sym.steady_state` where
-  Newton's method from the start values fails.
+  Euler in pseudo-time), batched over N points like :func:`newton`.
+* :func:`steady` — the steady-state procedure: Newton from the start values,
+  and where it fails the pseudo-transient continuation and Newton from where
+  it settles; the one procedure of :func:`lpre_sym.steady_state` (N = 1) and
+  :func:`lpre_sym.sweep` (N points), each point independent of the others.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Optional, Sequence, Union
+from typing import Any, Callable, Dict, Optional, Sequence, Union
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-__all__ = ["newton", "NewtonResult", "pseudo_transient", "TransientResult", "failure_report",
+__all__ = ["newton", "NewtonResult", "pseudo_transient", "TransientResult", "steady", "SteadyResult", "failure_report",
            "newton_dense_or_sparse", "OK", "NONFINITE_START", "NEWTON_FAILED", "NOT_CONVERGED"]
 
 # status of a point after newton()
@@ -50,6 +53,13 @@ class _Dense:
 
     def abs_dot(self, size):
         return np.einsum("kij,kj->ki", np.abs(self.J), size)
+
+    def shifted(self, nx, inv_delta):
+        """The matrices D/δ − J of pseudo-transient steps (D = 1 on the nx state rows), one δ per point."""
+        M = -self.J
+        i = np.arange(nx)
+        M[:, i, i] += np.asarray(inv_delta, dtype=float)[:, None]
+        return _Dense(M)
 
     def newton(self, R):
         """Newton steps, NaN rows where a matrix is singular."""
@@ -118,6 +128,14 @@ class _Sparse:
     def abs_dot(self, size):
         return np.stack([abs(m) @ sz for m, sz in zip(self.mats, size)]) if self.mats else size.copy()
 
+    def shifted(self, nx, inv_delta):
+        out = []
+        for m, c in zip(self.mats, np.asarray(inv_delta, dtype=float)):
+            d = np.zeros(m.shape[0])
+            d[:nx] = c
+            out.append((sp.diags(d) - m).tocsc())
+        return _Sparse(out)
+
     def newton(self, R):
         out = np.full(R.shape, np.nan)
         for k, m in enumerate(self.mats):
@@ -151,7 +169,7 @@ class NewtonResult:
 
     W: np.ndarray          # (N, n) final iterates
     R: np.ndarray          # (N, n) residuals there
-    J: object              # the Jacobians there (dense (N, n, n) array or list of sparse)
+    J: Any                 # the Jacobians there (dense (N, n, n) array or list of sparse)
     status: np.ndarray     # (N,) OK, NONFINITE_START, NEWTON_FAILED or NOT_CONVERGED
     worst: np.ndarray      # (N,) largest scaled residual (inf where not finite)
     scaled: np.ndarray     # (N, n) scaled residuals
@@ -169,7 +187,7 @@ def _row_scale(J, W, floor):
 
 
 def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, sparse: bool = False,
-           polish: bool = True, max_evals: Optional[int] = None) -> NewtonResult:
+           polish: bool = True) -> NewtonResult:
     """The damped Newton iteration on N independent systems r(w) = 0 at once.
 
     Parameters
@@ -196,17 +214,15 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
         The Jacobians are scipy.sparse matrices (N = 1 on a large model).
     polish : bool
         After convergence, up to two more Newton steps while they lower the
-        residual (to rounding level; a sweep that only needs the tolerance
-        leaves them out).
-    max_evals : int, optional
-        A point still iterating after ``max(max_evals, 3 × e)`` evaluations
-        (line-search tries included), e the most any point of this call
-        needed to converge, is given up (NOT_CONVERGED): a batch of failing
-        points then costs a few times what converging ones do (a sweep sets
-        it from the cost of the model's nominal point). Default: no cap.
+        residual (to rounding level: :func:`steady` polishes, so the steady
+        state of a sweep point equals ``steady_state``'s to rounding).
 
     Notes
     -----
+    The points are independent: each point's iterates, status and cost are
+    what the same call on that point alone gives (no budget, tolerance or
+    start is shared across the batch).
+
     The step is Newton's where the Jacobian is regular and its step passes
     the line search. Otherwise it is the Levenberg–Marquardt step of the
     scaled system (μ = ‖r̂‖); where that vanishes too (a stationary point
@@ -218,18 +234,11 @@ def newton(evaluate: Callable, W0, *, tol: float, max_iter: int, floor=None, spa
         act = np.flatnonzero(~b.done)
         if act.size == 0:
             break
-        cap = None
-        if max_evals is not None:
-            cap = max(int(max_evals), 3 * int(b.evals[b.done & (b.status == OK)].max(initial=0)))
         it = _active(b, act)
         dw, probe = _steps(it, b.mode)
-        accepted, lam = _line_search(b, it, dw, probe, cap)
+        accepted, lam = _line_search(b, it, dw, probe)
         _after_failed_steps(b, it, accepted)
         _after_accepted_steps(b, it, accepted, lam, dw, probe, tol)
-        if cap is not None:
-            over = np.flatnonzero(~b.done & (b.evals >= cap))
-            b.status[over] = NOT_CONVERGED
-            b.done[over] = True
     if polish:
         _polish(b, tol)
     return _result(b, tol)
@@ -355,7 +364,7 @@ def _probe_steps(it: _Active, ma, dw):
         dw[sel] = 0.5 * it.J.take(sel).null(it.rs[sel], it.size[sel])
 
 
-def _line_search(b: _Batch, it: _Active, dw, probe, cap):
+def _line_search(b: _Batch, it: _Active, dw, probe):
     """The line search on the merit ‖r / rs‖ (row weights of the current iterate); accepted points are
     moved in ``b``. Returns ``(accepted, lam)``; ``dw`` holds the probes' final signs."""
     act = it.act
@@ -370,8 +379,6 @@ def _line_search(b: _Batch, it: _Active, dw, probe, cap):
         Wt = it.W[idx] + lam[idx, None] * dw[idx]
         Rt, Jt = b.ev(Wt, act[idx])
         b.evals[act[idx]] += 1
-        if cap is not None:
-            pending[idx[b.evals[act[idx]] >= cap]] = False  # the cap ends the line search too
         ok = np.isfinite(Rt).all(1) & Jt.finite()
         with np.errstate(all="ignore"):
             mt = np.linalg.norm(Rt / it.rs[idx], axis=1)
@@ -520,18 +527,21 @@ def _result(b: _Batch, tol) -> NewtonResult:
 
 @dataclass
 class TransientResult:
-    """What :func:`pseudo_transient` returns (one point)."""
+    """What :func:`pseudo_transient` returns, per point (arrays over the N points)."""
 
-    w: np.ndarray          # the last iterate
-    worst: float           # its largest scaled residual
-    iterations: int        # accepted pseudo-time steps
-    reached: bool          # worst <= the hand-over level
-    pseudo_time: float     # the pseudo-time covered (s)
+    W: np.ndarray           # (N, n) the last iterates
+    R: np.ndarray           # (N, n) the residuals there
+    J: Any                  # the Jacobians there (dense (N, n, n) array or list of sparse)
+    worst: np.ndarray       # (N,) the largest scaled residual there
+    iterations: np.ndarray  # (N,) accepted pseudo-time steps
+    reached: np.ndarray     # (N,) worst <= the hand-over level
+    pseudo_time: np.ndarray  # (N,) the pseudo-time covered (s)
 
 
-def pseudo_transient(evaluate: Callable, w0, nx: int, *, handover: float = 1e-6, max_iter: int = 2000,
-                     floor=None) -> TransientResult:
-    """Pseudo-transient continuation toward the steady state that the dynamics approach from ``w0``.
+def pseudo_transient(evaluate: Callable, W0, nx: int, *, handover: float = 1e-6, max_iter: int = 2000,
+                     floor=None, sparse: bool = False) -> TransientResult:
+    """Pseudo-transient continuation toward the steady state that the dynamics approach from ``W0``, on N
+    independent points at once.
 
     Linearly implicit Euler steps in pseudo-time of x' = f(x, z), 0 = g(x, z):
     (D/δ − J) Δw = r, with D = diag(1 on the nx state rows, 0 on the algebraic
@@ -546,13 +556,17 @@ def pseudo_transient(evaluate: Callable, w0, nx: int, *, handover: float = 1e-6,
     transient, which a stable operating point attracts even where Newton's
     method from the same start diverges (C. T. Kelley and D. E. Keyes,
     "Convergence analysis of pseudo-transient continuation", SIAM J. Numer.
-    Anal. 35, 1998).
+    Anal. 35, 1998). A point stops (not reached) when its pseudo-time no
+    longer advances (t + δ = t in floating point: the transient blows up in
+    finite time, as x' = −1 − x² does, or cannot move). Each point has its
+    own δ and budget: its result is what the same call on that point alone
+    gives.
 
     Parameters
     ----------
     evaluate : callable
-        ``evaluate(w) -> (r, J)`` with J a scipy.sparse matrix.
-    w0 : (n,) array
+        ``evaluate(W, rows) -> (R, J)`` as for :func:`newton`.
+    W0 : (N, n) array
         Start values, states first.
     nx : int
         The number of state rows (the rest are algebraic).
@@ -560,59 +574,177 @@ def pseudo_transient(evaluate: Callable, w0, nx: int, *, handover: float = 1e-6,
         Stop once the largest scaled residual |r_i| / Σ_j |J_ij| size_j is
         below this (the caller finishes with :func:`newton`).
     max_iter : int
-        Pseudo-time steps allowed.
-    floor : (n,) array, optional
+        Pseudo-time steps allowed per point (and twice as many tries).
+    floor : (N, n) or (n,) array, optional
         Absolute sizes as in :func:`newton` (default: |w0|, 1 where w0 = 0).
+    sparse : bool
+        The Jacobians are scipy.sparse matrices.
 
     Examples
     --------
-    >>> import numpy as np, scipy.sparse as sp
-    >>> ev = lambda w: (np.array([1.0 - w[0] ** 3]), sp.csc_matrix([[-3.0 * w[0] ** 2]]))
-    >>> res = pseudo_transient(ev, np.array([0.0]), 1, handover=1e-12)
-    >>> res.reached, round(float(res.w[0]), 9)
-    (True, 1.0)
+    >>> import numpy as np
+    >>> ev = lambda W, rows: (1.0 - W ** 3, (-3.0 * W ** 2)[:, :, None])
+    >>> res = pseudo_transient(ev, np.array([[0.0], [5.0]]), 1, handover=1e-12)
+    >>> res.reached.tolist(), np.round(res.W[:, 0], 9).tolist()
+    ([True, True], [1.0, 1.0])
     """
-    w = np.array(w0, dtype=float)
-    n = w.size
-    floor = np.where(w != 0, np.abs(w), 1.0) if floor is None else np.asarray(floor, dtype=float)
-    floor = np.where(floor > 0, floor, 1.0)
-    D = sp.diags(np.r_[np.ones(nx), np.zeros(n - nx)]).tocsc()
-
-    def worst_scaled(r, J, w):
-        rs = abs(J) @ np.maximum(np.abs(w), floor)
-        rs = np.where(np.isfinite(rs) & (rs > 0), rs, 1.0)
-        return float(np.max(np.abs(r) / rs, initial=0.0))
-
+    W = np.array(W0, dtype=float)
+    N, n = W.shape
+    floor = np.where(W != 0, np.abs(W), 1.0) if floor is None else np.asarray(floor, dtype=float)
+    floor = np.broadcast_to(np.where(floor > 0, floor, 1.0), (N, n)).copy()
     # a transient that runs away meets non-finite values: those steps are refused, not warned about
     with np.errstate(all="ignore"):
-        r, J = evaluate(w)
-        J = sp.csc_matrix(J)
-        worst = worst_scaled(r, J, w)
-        size = np.maximum(np.abs(w), floor)
-        rate = (abs(J[:nx]) @ size) / size[:nx] if nx else np.zeros(0)
-        rate = rate[np.isfinite(rate)]
-        delta = 0.1 / float(np.max(rate)) if rate.size and np.max(rate) > 0 else 1e-3
-        t, it, tries = 0.0, 0, 0
-        while it < max_iter and tries < 2 * max_iter and worst > handover and np.isfinite(worst) and delta > 1e-300:
-            tries += 1
-            try:
-                dw = spla.splu((D / delta - J).tocsc()).solve(r)
-            except RuntimeError:        # exactly singular (a step too long at a fold): a shorter one
-                dw = np.full(n, np.nan)
-            change = float(np.max(np.abs(dw) / np.maximum(np.abs(w), floor), initial=0.0))
-            ok = bool(np.isfinite(change) and change <= 1.0)
-            if ok:
-                rt, Jt = evaluate(w + dw)
-                Jt = sp.csc_matrix(Jt)
-                ok = bool(np.all(np.isfinite(rt)) and np.all(np.isfinite(Jt.data)))
-            if not ok:
-                delta *= 0.25
-                continue
-            w, r, J, t, it = w + dw, rt, Jt, t + delta, it + 1
-            worst = worst_scaled(r, J, w)
-            if change < 0.1:
-                delta *= 2.0
-    return TransientResult(w, worst, it, bool(worst <= handover), t)
+        R, J = _evaluated(evaluate, sparse, W, np.arange(N))
+        worst = np.max(_scaled(R, J, W, floor), axis=1, initial=0.0)
+        size = _size(W, floor)
+        rate = J.abs_dot(size)[:, :nx] / size[:, :nx]
+        rate = np.where(np.isfinite(rate), rate, -np.inf)
+        top = np.max(rate, axis=1, initial=-np.inf)
+        delta = np.where(top > 0, 0.1 / np.where(top > 0, top, 1.0), 1e-3)
+        t, it, tries = np.zeros(N), np.zeros(N, dtype=int), np.zeros(N, dtype=int)
+        while True:
+            # a pseudo-time that no longer advances (t + δ == t: a transient that blows up in finite
+            # time, or cannot move) ends the point's continuation
+            act = np.flatnonzero((it < max_iter) & (tries < 2 * max_iter) & (worst > handover)
+                                 & np.isfinite(worst) & (delta > 1e-300) & (t + delta > t))
+            if act.size == 0:
+                break
+            tries[act] += 1
+            dw = J.take(act).shifted(nx, 1.0 / delta[act]).newton(-R[act])
+            change = np.max(np.abs(dw) / _size(W[act], floor[act]), axis=1, initial=0.0)
+            ok = np.isfinite(change) & (change <= 1.0)
+            tried = np.flatnonzero(ok)
+            if tried.size:
+                Wt = W[act[tried]] + dw[tried]
+                Rt, Jt = _evaluated(evaluate, sparse, Wt, act[tried])
+                fin = np.isfinite(Rt).all(1) & Jt.finite()
+                ok[tried[~fin]] = False
+                rows, keep = act[tried[fin]], np.flatnonzero(fin)
+                W[rows], R[rows] = Wt[keep], Rt[keep]
+                J.put(rows, Jt.take(keep))
+                t[rows] += delta[rows]
+                it[rows] += 1
+                worst[rows] = np.max(_scaled(R[rows], J.take(rows), W[rows], floor[rows]), axis=1, initial=0.0)
+                delta[rows[change[tried[fin]] < 0.1]] *= 2.0
+            delta[act[~ok]] *= 0.25
+    return TransientResult(W, R, J.J if isinstance(J, _Dense) else J.mats, worst, it, worst <= handover, t)
+
+
+@dataclass
+class SteadyResult:
+    """What :func:`steady` returns, per point: the final iterates (as in :class:`NewtonResult`), how they
+    were found, and the attempts (for a failure report)."""
+
+    W: np.ndarray
+    R: np.ndarray
+    J: Any
+    status: np.ndarray        # OK, NONFINITE_START, NEWTON_FAILED or NOT_CONVERGED
+    worst: np.ndarray
+    scaled: np.ndarray
+    iterations: np.ndarray    # Newton iterations (and, where the transient found the point, its steps)
+    by_transient: np.ndarray  # (N,) bool: found by the pseudo-transient continuation and Newton from there
+    first: Optional[NewtonResult]        # Newton from the start values (None with method="transient")
+    tried: np.ndarray                    # the points the pseudo-transient continuation ran on
+    transient: Optional[TransientResult]  # its result on them (None if it ran on none)
+    after: Optional[NewtonResult]        # Newton from where it settled (on tried[transient.reached])
+
+
+def steady(evaluate: Callable, W0, nx: int, *, tol: float, max_iter: int, floor=None, sparse: bool = False,
+           method: str = "auto") -> SteadyResult:
+    """The steady state of N independent points: the one procedure of :func:`lpre_sym.steady_state` (N = 1)
+    and :func:`lpre_sym.sweep` (a chunk of points).
+
+    ``method="auto"``: :func:`newton` (polished) from ``W0``; where it fails (not where the start is not
+    finite), :func:`pseudo_transient` from ``W0`` (hand-over at max(tol, 1e-6), 20 × max_iter steps) and
+    Newton from where it settles. ``"newton"``: Newton only; ``"transient"``: the continuation first. Every
+    point is independent of the others (its result is that of the same call on it alone).
+
+    Parameters
+    ----------
+    evaluate : callable
+        ``evaluate(W, rows) -> (R, J)`` as for :func:`newton`.
+    W0 : (N, n) array
+        Start values, states first.
+    nx : int
+        The number of state rows.
+    tol, max_iter, floor, sparse
+        As for :func:`newton`.
+    method : {"auto", "newton", "transient"}
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> ev = lambda W, rows: (W - W ** 3, (1.0 - 3.0 * W ** 2)[:, :, None])   # roots -1, 0, 1
+    >>> res = steady(ev, np.array([[0.5], [0.5]]), 1, tol=1e-12, max_iter=50, method="transient")
+    >>> res.W[:, 0].round(12).tolist(), res.by_transient.tolist()
+    ([1.0, 1.0], [True, True])
+    """
+    W0 = np.array(W0, dtype=float)
+    N, n = W0.shape
+    floor = np.where(W0 != 0, np.abs(W0), 1.0) if floor is None else np.asarray(floor, dtype=float)
+    floor = np.broadcast_to(floor, (N, n))
+    first: Optional[NewtonResult] = None
+    tr: Optional[TransientResult] = None
+    after: Optional[NewtonResult] = None
+    out: Optional[Dict[str, Any]] = None
+    if method == "transient":
+        tried = np.arange(N)
+    else:
+        first = newton(evaluate, W0, tol=tol, max_iter=max_iter, floor=floor, sparse=sparse)
+        out = _copy_result(first)
+        retry = (first.status != OK) & (first.status != NONFINITE_START) if method == "auto" else np.zeros(N, bool)
+        tried = np.flatnonzero(retry)
+    by_tr = np.zeros(N, dtype=bool)
+    if tried.size:
+        sub = lambda Wk, rows: evaluate(Wk, tried[rows])  # noqa: E731
+        tr = pseudo_transient(sub, W0[tried], nx, handover=max(tol, 1e-6), max_iter=20 * max_iter,
+                              floor=floor[tried], sparse=sparse)
+        if out is None:   # method="transient": where it does not settle, its last iterate
+            out = _from_transient(tr, floor, tol)
+        reached = np.flatnonzero(tr.reached)
+        if reached.size:
+            sub2 = lambda Wk, rows: evaluate(Wk, tried[reached][rows])  # noqa: E731
+            after = newton(sub2, tr.W[reached], tol=tol, max_iter=max_iter, floor=floor[tried[reached]],
+                           sparse=sparse)
+            good = np.flatnonzero(after.status == OK)
+            rows = tried[reached[good]]
+            _put(out, rows, after, good)
+            out["iterations"][rows] = after.iterations[good] + tr.iterations[reached[good]]
+            by_tr[rows] = True
+    assert out is not None
+    return SteadyResult(by_transient=by_tr, first=first, tried=tried, transient=tr, after=after, **out)
+
+
+def _copy_result(res: NewtonResult) -> dict:
+    """The per-point fields of a :class:`NewtonResult`, copied (for :func:`_put`)."""
+    J = res.J.copy() if isinstance(res.J, np.ndarray) else list(res.J)
+    return dict(W=res.W.copy(), R=res.R.copy(), J=J, status=res.status.copy(), worst=res.worst.copy(),
+                scaled=res.scaled.copy(), iterations=res.iterations.copy())
+
+
+def _from_transient(tr: TransientResult, floor, tol) -> dict:
+    """The per-point fields at the transient's last iterates (NOT_CONVERGED where they are not a root)."""
+    wrapped = _Dense(tr.J) if isinstance(tr.J, np.ndarray) else _Sparse(tr.J)
+    with np.errstate(all="ignore"):
+        sc = _scaled(tr.R, wrapped, tr.W, floor)
+    sc = np.where(np.isfinite(sc), sc, np.inf)
+    worst = np.max(sc, axis=1, initial=0.0)
+    status = np.where(worst <= tol, OK, NOT_CONVERGED)
+    J = tr.J.copy() if isinstance(tr.J, np.ndarray) else list(tr.J)
+    return dict(W=tr.W.copy(), R=tr.R.copy(), J=J, status=status, worst=worst, scaled=sc,
+                iterations=tr.iterations.copy())
+
+
+def _put(out: dict, rows, res: NewtonResult, sel):
+    """Rows ``rows`` of ``out`` from rows ``sel`` of ``res``."""
+    for key, src in (("W", res.W), ("R", res.R), ("status", res.status), ("worst", res.worst),
+                     ("scaled", res.scaled), ("iterations", res.iterations)):
+        out[key][rows] = src[sel]
+    if isinstance(out["J"], np.ndarray):
+        out["J"][rows] = res.J[sel]
+    else:
+        for r, k in zip(rows, sel):
+            out["J"][r] = res.J[k]
 
 
 def newton_dense_or_sparse(n: int) -> bool:

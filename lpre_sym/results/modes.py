@@ -6,6 +6,22 @@ with 0 ≤ f ≤ f_max; given the exact roots of the delay system
 reproduces, flags the artefacts of an approximation and lists the roots
 nothing reproduces. A :class:`ModeTable` prints as a table and converts to
 pandas.
+
+The judged region and the matching rule are defined here once, for the table
+and for ``approximate(m, "auto")`` (:mod:`lpre_sym.analysis.auto`), which
+accepts an approximation only where this table has nothing to object:
+
+* the region (:func:`judged_region`, :func:`in_region`): 0 ≤ f ≤ f_max and
+  Re λ ≥ re_min, re_min = :data:`RE_MIN_PER_HZ` · f_max by default — the
+  default window of :func:`lpre_sym.exact_spectrum`, so that the roots it
+  returns for ``f_max`` are every exact root of the region;
+* matched: paired one-to-one, nearest first, with an exact root within the
+  relative distance |λ − μ| ≤ :data:`MATCH_TOL` · |μ|; an ARTEFACT is a mode
+  of the region without a pair, a missed root an exact root of the region
+  without one;
+* reproduced (:func:`reproduces`): matched, and |Δf| ≤ :data:`FREQ_TOL` · f,
+  |Δδ| ≤ max(:data:`DECREMENT_TOL`, :data:`DECREMENT_RTOL` · δ) (a real mode:
+  matched with a real root).
 """
 
 from __future__ import annotations
@@ -18,7 +34,8 @@ import numpy as np
 from ..core.validate import _as_real, _shown, check_real
 from ..errors import SpecError, require
 
-__all__ = ["Mode", "ModeTable", "modes", "MATCH_TOL", "FREQ_TOL", "DECREMENT_TOL", "DECREMENT_RTOL", "CLUSTER_EPS"]
+__all__ = ["Mode", "ModeTable", "modes", "judged_region", "in_region", "reproduces", "MATCH_TOL", "FREQ_TOL",
+           "DECREMENT_TOL", "DECREMENT_RTOL", "CLUSTER_EPS", "RE_MIN_PER_HZ"]
 
 
 @dataclass(frozen=True)
@@ -40,8 +57,8 @@ class Mode:
     artefact : bool or None
         With ``exact=``: True when no exact root is within the matching
         distance (a product of the approximation), False when one is, None
-        when not checked (no ``exact=``, or the mode lies outside the exact
-        window given by ``re_min``).
+        when not judged (no ``exact=``, or the mode lies outside the judged
+        region, Re λ < ``re_min``: see :func:`judged_region`).
     multiplicity : int
         How many computed eigenvalues this mode stands for (a numerically
         split defective eigenvalue counts once, with its multiplicity).
@@ -120,9 +137,100 @@ class Mode:
 MATCH_TOL = 0.1
 
 
+#: The left edge of the judged region per Hz of band: re_min = RE_MIN_PER_HZ · f_max (s⁻¹), the default
+#: window of :func:`lpre_sym.exact_spectrum` (every mode of the band with a decrement up to 10).
+RE_MIN_PER_HZ = -10.0
+
+
+def judged_region(f_max: float, re_min: Optional[float] = None) -> Tuple[float, float]:
+    """``(f_max, re_min)`` of the region whose modes are judged against exact roots: 0 ≤ f ≤ f_max and
+    Re λ ≥ re_min.
+
+    The one definition of :func:`modes` (the table's ARTEFACT and missed roots) and of
+    ``approximate(m, "auto")``; ``re_min`` defaults to ``RE_MIN_PER_HZ · f_max``, the left edge of
+    :func:`lpre_sym.exact_spectrum`'s default window for the same ``f_max``.
+
+    Parameters
+    ----------
+    f_max : float
+        The band's upper end (Hz).
+    re_min : float, optional
+        The left edge (s⁻¹); default ``RE_MIN_PER_HZ * f_max``.
+
+    Returns
+    -------
+    (float, float)
+
+    Examples
+    --------
+    >>> judged_region(50.0)
+    (50.0, -500.0)
+    >>> judged_region(50.0, -200.0)
+    (50.0, -200.0)
+    """
+    f_max = float(f_max)
+    return f_max, (RE_MIN_PER_HZ * f_max if re_min is None else float(re_min))
+
+
+def in_region(lam, f_max: float, re_min: float) -> np.ndarray:
+    """Which of the eigenvalues ``lam`` lie in the judged region 0 ≤ |Im λ|/2π ≤ f_max, Re λ ≥ re_min.
+
+    Parameters
+    ----------
+    lam : array_like of complex
+    f_max, re_min : float
+        The region (:func:`judged_region`).
+
+    Returns
+    -------
+    numpy.ndarray of bool
+
+    Examples
+    --------
+    >>> in_region([-1 + 2j * np.pi * 10, -600.0, -1 + 2j * np.pi * 60], 50.0, -500.0).tolist()
+    [True, False, False]
+    """
+    lam = np.asarray(lam, dtype=complex)
+    return (np.abs(lam.imag) / (2 * np.pi) <= f_max) & (lam.real >= re_min)
+
+
 #: Accuracy that makes a matched mode "reproduced" in the table of :func:`modes` (and the
 #: default of ``approximate(m, "auto")``): |Δf| ≤ FREQ_TOL·f and |Δδ| ≤ max(DECREMENT_TOL, DECREMENT_RTOL·δ).
 FREQ_TOL, DECREMENT_TOL, DECREMENT_RTOL = 0.01, 0.05, 0.03
+
+
+def reproduces(mode: "Mode", *, freq_tol: float = FREQ_TOL, decrement_tol: float = DECREMENT_TOL,
+               decrement_rtol: float = DECREMENT_RTOL) -> bool:
+    """Whether a matched mode reproduces its exact root: the "reproduced" of the table and of ``"auto"``.
+
+    An oscillatory mode matched with an oscillatory root: |Δf| ≤ freq_tol·f and |Δδ| ≤ max(decrement_tol,
+    decrement_rtol·|δ|); a real mode matched with a real root: always; a real mode with an oscillatory
+    root or the reverse, or no match: never.
+
+    Parameters
+    ----------
+    mode : Mode
+        A mode of :func:`modes` with ``exact=``.
+    freq_tol, decrement_tol, decrement_rtol : float, keyword-only
+        The tolerances (defaults :data:`FREQ_TOL`, :data:`DECREMENT_TOL`, :data:`DECREMENT_RTOL`).
+
+    Returns
+    -------
+    bool
+
+    Examples
+    --------
+    >>> lam = -1 + 2j * np.pi * 10
+    >>> mo = modes([lam * 1.002], 50.0, exact=[lam])[0]
+    >>> reproduces(mo), reproduces(mo, freq_tol=0.001)
+    (True, False)
+    """
+    if mode.match is None:
+        return False
+    fe, de, fr, dm = mode.match_freq, mode.decrement_error, mode.freq_error, mode.match_decrement
+    if fe == 0 or mode.freq == 0 or de is None or fr is None or dm is None:
+        return fe == mode.freq == 0
+    return bool(abs(fr) <= freq_tol and abs(de) <= max(decrement_tol, decrement_rtol * abs(dm)))
 
 
 #: A cluster of k ≥ 2 computed eigenvalues within |c|·(CLUSTER_EPS)^(1/k) of
@@ -192,10 +300,12 @@ class ModeTable(list):
     exact : numpy.ndarray or None
         The exact roots given to :func:`modes`.
     missed : list of Mode
-        With ``exact=``: the exact roots with 0 ≤ f ≤ f_max (oscillatory
-        only when ``oscillatory=True``) that no mode reproduces; each
-        ``Mode`` is the exact root itself.
+        With ``exact=``: the exact roots of the judged region, 0 ≤ f ≤ f_max
+        and Re λ ≥ re_min (oscillatory only when ``oscillatory=True``), that
+        no mode matches; each ``Mode`` is the exact root itself.
     match_tol : float
+    re_min : float or None
+        With ``exact=``: the left edge of the judged region (:func:`judged_region`).
     """
 
     def __init__(self, items=(), *, f_max=None, exact=None, missed=(), match_tol=MATCH_TOL, re_min=None):
@@ -250,8 +360,8 @@ class ModeTable(list):
 
     def __str__(self):
         """One row per mode; with exact roots: the match, the errors and a status — "reproduced"
-        (|Δf| ≤ 1 %, |Δδ| ≤ max(0.05, 3 %)), "matched, inaccurate", "ARTEFACT" (no exact root within
-        the matching distance) or "outside the exact window"."""
+        (:func:`reproduces`), "matched, inaccurate", "ARTEFACT" (a mode of the judged region with no
+        exact root within the matching distance) or "outside the judged region" (Re λ < re_min)."""
         checked = self.exact is not None
         head = f"  {'f, Hz':>9} {'δ':>9} {'Re λ':>11} {'Im λ':>11}"
         if checked:
@@ -263,9 +373,7 @@ class ModeTable(list):
             if checked:
                 if mo.match is not None:
                     de = mo.decrement_error
-                    ok = (mo.match_freq == mo.freq == 0) or (
-                        mo.match_freq > 0 and abs(mo.freq_error) <= FREQ_TOL
-                        and abs(de) <= max(DECREMENT_TOL, DECREMENT_RTOL * abs(mo.match_decrement)))
+                    ok = reproduces(mo)
                     ln += (f"  {mo.match_freq:>9.3f} {mo.match_decrement:>9.4f} "
                            f"{100 * mo.freq_error:>7.2f} {(f'{de:.4f}' if np.isfinite(de) else '—'):>8}  "
                            + ("reproduced" if ok else "matched, inaccurate"))
@@ -273,7 +381,7 @@ class ModeTable(list):
                     ln += (f"  {'—':>9} {'—':>9} {'':>7} {'':>8}  "
                            f"ARTEFACT (no exact root within {self.match_tol:.0%})")
                 else:
-                    ln += f"  {'—':>9} {'—':>9} {'':>7} {'':>8}  outside the exact window"
+                    ln += f"  {'—':>9} {'—':>9} {'':>7} {'':>8}  outside the judged region"
             if mo.multiplicity > 1:
                 ln += f"  (×{mo.multiplicity})"
             lines.append(ln)
@@ -303,19 +411,22 @@ def modes(lin_or_eigs, f_max: float = 50.0, *, oscillatory: bool = False, exact=
     oscillatory : bool
         Leave out real roots (f = 0).
     exact : array_like of complex, optional
-        The exact roots (e.g. :func:`lpre_sym.exact_spectrum`). Each mode
-        then gets ``.match``: modes and exact roots (upper half-plane) are
-        paired one-to-one, nearest pairs first, when the relative distance
-        ``|λ − μ| / |μ|`` is at most ``match_tol``; a mode without a pair
-        is an ``.artefact``. Exact roots in 0..f_max that no mode
-        reproduces are in ``.missed``. Give the exact roots of a slightly
-        larger band than ``f_max`` so that modes at the band edge find
-        theirs.
+        The exact roots (e.g. :func:`lpre_sym.exact_spectrum` with the same
+        ``f_max``). The modes of the judged region (:func:`judged_region`:
+        0 ≤ f ≤ f_max, Re λ ≥ re_min) are then judged: modes and exact roots
+        (upper half-plane) are paired one-to-one, nearest pairs first, when
+        the relative distance ``|λ − μ| / |μ|`` is at most ``match_tol``
+        (``.match``); a mode of the region without a pair is an
+        ``.artefact``. Exact roots of the region that no mode reproduces
+        are in ``.missed``. This is the check ``approximate(m, "auto")``
+        passes.
     match_tol : float
         The matching distance, relative to |μ| (default :data:`MATCH_TOL`).
     re_min : float, optional
-        The left edge of the window the exact roots were searched in: modes
-        with Re λ < re_min are not checked (``artefact`` None).
+        The left edge of the judged region, that of the window the exact
+        roots were searched in (default ``RE_MIN_PER_HZ · f_max``, the
+        default of :func:`lpre_sym.exact_spectrum`): modes with
+        Re λ < re_min are not judged (``artefact`` None).
 
     Returns
     -------
@@ -374,10 +485,12 @@ def modes(lin_or_eigs, f_max: float = 50.0, *, oscillatory: bool = False, exact=
         exs = max(1.0, float(np.max(np.abs(ex)))) if ex.size else 1.0
         ref = _upper(ex, exs)
         ref = np.unique(np.where(ref.imag < 0, ref.conj(), ref))
-        out, used = _match(out, ref, match_tol, re_min)
+        f_max, re_min = judged_region(f_max, re_min)
+        out, used = _match(out, ref, match_tol, f_max, re_min)
+        judged = in_region(ref, f_max, re_min)
         for j, mu in enumerate(ref):
             fm = mu.imag / (2 * np.pi)
-            if j in used or fm > f_max or (oscillatory and fm == 0):
+            if j in used or not judged[j] or (oscillatory and fm == 0):
                 continue
             dec = -mu.real / fm if fm > 0 else (np.inf if mu.real < 0 else -np.inf)
             missed.append(Mode(complex(mu), float(fm), float(dec)))
@@ -386,10 +499,11 @@ def modes(lin_or_eigs, f_max: float = 50.0, *, oscillatory: bool = False, exact=
     return ModeTable(out, f_max=f_max, exact=ex, missed=missed, match_tol=match_tol, re_min=re_min)
 
 
-def _match(ms: List[Mode], ref: np.ndarray, tol: float, re_min):
-    """Pair modes with exact roots one-to-one, nearest first, within the relative distance tol."""
+def _match(ms: List[Mode], ref: np.ndarray, tol: float, f_max: float, re_min: float):
+    """Pair modes with exact roots one-to-one, nearest first, within the relative distance tol; the modes of
+    the judged region without a pair are artefacts."""
     lam = np.array([mo.eigenvalue for mo in ms], dtype=complex)
-    checked = np.ones(len(ms), dtype=bool) if re_min is None else lam.real >= re_min
+    checked = in_region(lam, f_max, re_min)
     pair = {}
     used = set()
     if len(ms) and ref.size:

@@ -25,7 +25,7 @@ from ..core.newton import NEWTON_FAILED, NONFINITE_START, NOT_CONVERGED, OK
 from ..errors import ModelError, OutputExistsError, SpecError, require, suggest
 from ..plots.figure import savefig_atomic
 from ..plots.sweep import plot_sweep
-from .modes import modes
+from .modes import judged_region, modes
 
 __all__ = ["SweepResult", "REASONS"]
 
@@ -71,7 +71,13 @@ class SweepResult:
         (npoints,) bool: converged and every eigenvalue with Re λ < 0; with
         ``exact=True`` the certified verdict of :func:`lpre_sym.stability`
         per point (no root of the exact system in the whole half-plane
-        Re λ ≥ 0, not only in the window).
+        Re λ ≥ 0, not only in the window). At a failed point (``converged``
+        False) it is False, meaning "not shown stable", not "unstable":
+        :attr:`verdict` tells the three apart.
+    verdict : numpy.ndarray
+        (npoints,) str: ``"stable"``, ``"unstable"`` (converged and not
+        stable) or ``"failed"`` (no steady state, linearisation or exact
+        spectrum there: :meth:`reason` says why).
     converged : numpy.ndarray
         (npoints,) bool: the steady state, linearisation (and exact spectrum)
         succeeded there.
@@ -86,12 +92,16 @@ class SweepResult:
     least_damped : numpy.ndarray
         That mode's eigenvalue per point (complex, NaN where none).
     steady : numpy.ndarray
-        (npoints, nx + nz) steady states, columns ``steady_names``.
+        (npoints, nx + nz) steady states, columns ``steady_names``; NaN rows
+        where the steady state failed.
     residual, iterations : numpy.ndarray
         Final scaled residual and Newton iterations per point.
     exact_eigenvalues : numpy.ndarray or None
         With ``exact=True``: (npoints, kmax) complex exact roots per point,
         padded with NaN (:meth:`exact_roots` gives row i without padding).
+    exact_stable : numpy.ma.MaskedArray or None
+        With ``exact=True``: the certified verdict per point, masked where
+        the point failed (no verdict there).
     axes : dict or None
         For a grid: the values of each axis, by name.
     notes : list of str
@@ -127,8 +137,12 @@ class SweepResult:
                 self.rightmost = np.where(self.converged, -np.inf, np.nan)
         self.stable = self.converged & (np.nan_to_num(self.rightmost, nan=np.inf) < 0)
         if self.exact_stable is not None:
-            # exact=True: the certified verdict on the whole half-plane (lpre_sym.stability), not the window
-            self.stable = self.converged & np.asarray(self.exact_stable, dtype=bool)
+            # exact=True: the certified verdict on the whole half-plane (lpre_sym.stability), not the window;
+            # masked where the point failed, so that a failed point never reads as certified-unstable
+            ex = np.ma.filled(np.ma.asarray(self.exact_stable), False).astype(bool)
+            self.exact_stable = np.ma.masked_array(ex & self.converged, mask=~self.converged)
+            self.stable = self.converged & ex
+        self.verdict = np.where(~self.converged, "failed", np.where(self.stable, "stable", "unstable"))
         self.margin, self.least_damped = _band_metrics(ev, self.f_max)
         self.margin = np.where(self.converged, self.margin, np.nan)
 
@@ -154,14 +168,25 @@ class SweepResult:
         return self.npoints
 
     def reason(self, i: int) -> str:
-        """Why point ``i`` failed ('ok' if it did not).
+        """Why point ``i`` failed (``"failed: …"``), or ``"ok"`` if it did not.
 
         Parameters
         ----------
         i : int
             Index of the point (row of :attr:`points`).
+
+        Examples
+        --------
+        >>> import lpre_sym as ls
+        >>> m = ls.Model("m"); c = m.parameter("c", 1.0); x = m.state("x", 1.0); m.ode(x, c - x**2)
+        >>> sw = ls.sweep(m, {"c": [1.0, -1.0]}, on_error="mask")     # no steady state for c < 0
+        >>> sw.verdict.tolist(), sw.stable.tolist()
+        (['stable', 'failed'], [True, False])
+        >>> sw.reason(1).startswith("failed: ")
+        True
         """
-        return _REASONS[int(self.status[i])]
+        code = int(self.status[i])
+        return _REASONS[code] if code == _OK else "failed: " + _REASONS[code]
 
     def point(self, i: int) -> Dict[str, float]:
         """Point ``i`` as {name: value}.
@@ -190,7 +215,8 @@ class SweepResult:
         fm = self.f_max if f_max is None else f_max
         if self.exact_eigenvalues is None:
             return modes(ev[np.isfinite(ev)], fm)
-        return modes(ev[np.isfinite(ev)], fm, exact=self.exact_roots(i), re_min=-10.0 * self.f_max)
+        # judged where the exact roots were searched: exact_spectrum's default window for the sweep's f_max
+        return modes(ev[np.isfinite(ev)], fm, exact=self.exact_roots(i), re_min=judged_region(self.f_max)[1])
 
     @property
     def artefacts(self) -> Optional[np.ndarray]:
@@ -272,10 +298,11 @@ class SweepResult:
     def boundary(self, param_x: str, param_y: str, *, xtol: float = 1e-9, max_bisect: int = 60) -> np.ndarray:
         """The points where the rightmost root crosses the imaginary axis, in the (x, y) plane.
 
-        For every pair of grid neighbours (along either axis) whose stability
-        differs, the segment between them is bisected: each step is a steady
-        state and the eigenvalues at the midpoint, all segments at once. The
-        bracket shrinks to ``xtol`` times the segment's length.
+        For every pair of converged grid neighbours (along either axis) whose
+        stability differs, the segment between them is bisected: each step is
+        a steady state (solved as the grid's points are, from the model's
+        start values) and the eigenvalues at the midpoint, all segments at
+        once. The bracket shrinks to ``xtol`` times the segment's length.
 
         Parameters
         ----------
@@ -323,8 +350,6 @@ class SweepResult:
         hi = self.points[ib].copy()
         swap = ~st[ia]
         lo[swap], hi[swap] = self.points[ib[swap]], self.points[ia[swap]]
-        W_lo = np.where(swap[:, None], self.steady[ib], self.steady[ia])
-        W_hi = np.where(swap[:, None], self.steady[ia], self.steady[ib])
         alive = np.ones(len(pairs), dtype=np.bool_)
         length0 = np.linalg.norm(hi - lo, axis=1)
         for _ in range(max_bisect):
@@ -333,12 +358,10 @@ class SweepResult:
             if todo.size == 0:
                 break
             mid = 0.5 * (lo[todo] + hi[todo])
-            stable_mid, conv_mid, W_mid = self._evaluator(mid, W_lo[todo])
+            stable_mid, conv_mid, _ = self._evaluator(mid)   # each midpoint solved as the grid's points are
             alive[todo[~conv_mid]] = False
-            s_ = todo[conv_mid & stable_mid]
-            u_ = todo[conv_mid & ~stable_mid]
-            lo[s_], W_lo[s_] = mid[conv_mid & stable_mid], W_mid[conv_mid & stable_mid]
-            hi[u_], W_hi[u_] = mid[conv_mid & ~stable_mid], W_mid[conv_mid & ~stable_mid]
+            lo[todo[conv_mid & stable_mid]] = mid[conv_mid & stable_mid]
+            hi[todo[conv_mid & ~stable_mid]] = mid[conv_mid & ~stable_mid]
         out = 0.5 * (lo + hi)[alive]
         return out[:, [cx, cy]]
 
@@ -347,7 +370,9 @@ class SweepResult:
              levels: Optional[Sequence[float]] = None, path=None, overwrite: bool = False):
         """The map as a figure: stable / unstable regions, decrement contours, the boundary.
 
-        See :func:`lpre_sym.plots.plot_sweep`, which draws it.
+        See :func:`lpre_sym.plots.plot_sweep`, which draws it; the failed points (no steady state,
+        :attr:`verdict` ``"failed"``) are drawn over it in grey, labelled "failed", so that they never
+        read as unstable.
 
         Parameters
         ----------
@@ -369,9 +394,40 @@ class SweepResult:
         matplotlib.axes.Axes
         """
         ax = plot_sweep(self, ax=ax, param_x=param_x, param_y=param_y, boundary=boundary, levels=levels)
+        self._mark_failed(ax, param_x, param_y)
         if path is not None:
             savefig_atomic(ax.figure, path, overwrite=overwrite)
         return ax
+
+    def _mark_failed(self, ax, param_x, param_y):
+        """Grey over the failed points of the figure :func:`lpre_sym.plots.plot_sweep` drew (its layout)."""
+        from matplotlib.colors import ListedColormap
+        from matplotlib.patches import Patch
+
+        bad = ~np.asarray(self.converged, dtype=bool)
+        if not bad.any():
+            return
+        grey, label = "0.6", f"failed ({int(bad.sum())} point(s): no steady state or spectrum)"
+        varying = [n for n in (self.axes or {}) if len(self.axes[n]) > 1]
+        if self.axes is not None and (len(varying) >= 2 or (param_x and param_y)):
+            px = param_x or varying[0]
+            py = param_y or (varying[1] if varying[1] != px else varying[0])
+            idx, _, _ = self._plane(px, py)
+            cells = np.ma.masked_array(np.ones(idx.shape), mask=~bad[idx]).T
+            ax.pcolormesh(self.axes[px], self.axes[py], cells, cmap=ListedColormap([grey]), shading="nearest")
+            handles = ax.get_legend().legend_handles if ax.get_legend() else []
+            ax.legend(handles=list(handles) + [Patch(color=grey, label=label)], loc="best", fontsize=8)
+            ax.set_title(ax.get_title().replace("unstable (red)", "unstable (red) / failed (grey)"), fontsize=9)
+        elif self.axes is not None and len(varying) == 1:
+            j = self.names.index(varying[0])
+            ax.fill_between(self.points[:, j], 0, 1, where=bad, color=grey, transform=ax.get_xaxis_transform(),
+                            label=label)
+            ax.legend(loc="best", fontsize=8)
+        else:
+            x = self.points[:, 0]
+            y = self.points[:, 1] if self.points.shape[1] > 1 else np.zeros(self.npoints)
+            ax.scatter(x[bad], y[bad], marker="x", color=grey, s=12, label=label)
+            ax.legend(loc="best", fontsize=8)
 
     def as_dict(self) -> Dict[str, Any]:
         """Plain arrays by name (what :meth:`save` writes)."""
@@ -383,8 +439,11 @@ class SweepResult:
         if self.axes is not None:
             for n, v in self.axes.items():
                 d[f"axis:{n}"] = v
+        d["verdict"] = np.asarray(self.verdict, dtype=str)
         if self.exact_eigenvalues is not None:
             d["exact_eigenvalues"] = self.exact_eigenvalues
+        if self.exact_stable is not None:   # False where masked (a failed point): converged says which
+            d["exact_stable"] = np.ma.filled(self.exact_stable, False).astype(bool)
         d["model_name"] = np.array(self.model_name)
         d["approx"] = np.array(json.dumps(self.approx, default=str))
         d["units"] = np.array(json.dumps(self.units))
@@ -394,7 +453,8 @@ class SweepResult:
         """Write the map to ``.npz``, ``.csv`` or ``.json`` (by suffix), atomically.
 
         CSV: one row per point — the swept values, converged, stable,
-        rightmost, margin, then ``re_k``/``im_k`` of each eigenvalue. JSON: the
+        rightmost, margin, then ``re_k``/``im_k`` of each eigenvalue, and the
+        :attr:`verdict` (stable, unstable or failed) last. JSON: the
         arrays of :meth:`as_dict` as lists, complex numbers as [re, im], NaN
         and inf as null and "inf"/"-inf". An existing file is kept unless
         ``overwrite=True`` (then it is replaced atomically).
@@ -437,13 +497,13 @@ class SweepResult:
             w = csv.writer(buf)
             ncol = self.eigenvalues.shape[1]
             w.writerow(list(self.names) + ["converged", "stable", "rightmost", "margin"]
-                       + [f"{p}_{k + 1}" for k in range(ncol) for p in ("re", "im")])
+                       + [f"{p}_{k + 1}" for k in range(ncol) for p in ("re", "im")] + ["verdict"])
             for i in range(self.npoints):
                 ev = self.eigenvalues[i]
                 w.writerow([repr(float(v)) for v in self.points[i]]
                            + [int(self.converged[i]), int(self.stable[i]), repr(float(self.rightmost[i])),
                               repr(float(self.margin[i]))]
-                           + [repr(float(x)) for e in ev for x in (e.real, e.imag)])
+                           + [repr(float(x)) for e in ev for x in (e.real, e.imag)] + [str(self.verdict[i])])
             _atomic_write(path, lambda f: f.write(buf.getvalue()), binary=False, overwrite=overwrite)
         elif fmt == "json":
             text = json.dumps({k: _jsonable(v) for k, v in self.as_dict().items()}, allow_nan=False)
@@ -464,7 +524,7 @@ class SweepResult:
         For a grid the dimensions are the swept names (the grid's axes, in key
         order) and every per-point quantity is reshaped onto them; for
         ``points=`` the dimension is ``point`` and each swept name is a
-        coordinate along it. Data variables: ``stable``, ``converged``,
+        coordinate along it. Data variables: ``stable``, ``verdict``, ``converged``,
         ``status``, ``rightmost``, ``margin``, ``least_damped``, ``residual``,
         ``iterations``, ``eigenvalues`` (with a ``mode`` dimension), ``steady``
         (with a ``variable`` dimension named by :attr:`steady_names`) and, with
@@ -503,7 +563,8 @@ class SweepResult:
             def shaped(v):
                 return np.asarray(v)
         data = {k: (dims, shaped(getattr(self, k))) for k in
-                ("stable", "converged", "status", "rightmost", "margin", "least_damped", "residual", "iterations")}
+                ("stable", "verdict", "converged", "status", "rightmost", "margin", "least_damped", "residual",
+                 "iterations")}
         data["eigenvalues"] = (dims + ["mode"], shaped(self.eigenvalues))
         data["steady"] = (dims + ["variable"], shaped(self.steady))
         coords["mode"] = ("mode", np.arange(self.eigenvalues.shape[1]))
@@ -519,6 +580,7 @@ class SweepResult:
         ds["rightmost"].attrs["units"] = "1/s"
         ds["margin"].attrs["long_name"] = "decrement of the least-damped mode in the band"
         ds["status"].attrs["meaning"] = "; ".join(f"{k}: {v}" for k, v in _REASONS.items())
+        ds["stable"].attrs["meaning"] = "False at a failed point too: see verdict (stable, unstable, failed)"
         return ds
 
     @classmethod
@@ -605,13 +667,15 @@ class SweepResult:
         if all(f"axis:{n}" in d for n in names) and names:
             axes = {n: np.atleast_1d(real(f"axis:{n}")) for n in names}
         exact = cplx("exact_eigenvalues", 2).reshape(N, -1) if "exact_eigenvalues" in d else None
+        exact_stable = real("exact_stable", bool).reshape(N) if "exact_stable" in d else None
         approx = json.loads(text("approx", "null"))
         units = json.loads(text("units", "{}"))
         return cls(names=names, points=points, eigenvalues=eig, converged=real("converged", bool).reshape(N),
                    status=real("status", int).reshape(N), steady=steady, steady_names=names_of("steady_names"),
                    states=names_of("states"), residual=real("residual").reshape(N),
                    iterations=real("iterations", int).reshape(N), f_max=float(real("f_max")), approx=approx,
-                   axes=axes, exact_eigenvalues=exact, model_name=text("model_name"), units=units)
+                   axes=axes, exact_eigenvalues=exact, model_name=text("model_name"), units=units,
+                   exact_stable=exact_stable)
 
     def _repr_html_(self) -> str:
         import html

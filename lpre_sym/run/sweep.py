@@ -5,16 +5,21 @@ explicit list of points) without a Python loop per point:
 
 1. the delays are replaced once, symbolically (:func:`lpre_sym.approximate`),
    so a delay given as a parameter expression stays a parameter;
-2. one CasADi Function gives the steady-state residual [f; g] and its
-   Jacobian as functions of (w = [x; z], u, p); ``Function.map(N, "thread")``
-   evaluates it over a chunk of points, and the damped Newton iteration of
-   the numerical core (``_numerics.newton``, the one ``steady_state`` runs
-   with N = 1) runs on all the chunk's points at once. Points that fail from
-   the model's start values are retried from the solution of their nearest
-   solved neighbour;
-3. the Jacobian at the solution holds the blocks f_x, f_z, g_x, g_z: the
-   core's index-1 elimination A = f_x − f_z g_z⁻¹ g_x (``_numerics.schur``)
-   and the eigenvalues are batched numpy on stacked (N, n, n) arrays.
+2. one CasADi Function gives the model's steady-state residual [f; g]
+   (delays equal to their expressions) and its Jacobian as functions of
+   (w = [x; z], u, p); ``Function.map(N, "thread")`` evaluates it over a
+   chunk of points, and the steady-state procedure of the numerical core
+   (:func:`lpre_sym.core.newton.steady`, the one ``steady_state`` runs with
+   N = 1: Newton from the model's start values, the pseudo-transient
+   continuation where it fails, the same tolerance and budget) runs on all
+   the chunk's points at once. Every point starts from the model's start
+   values, never from a neighbour's solution, so its status and steady state
+   are ``steady_state``'s there (to rounding) whatever the grid around it;
+3. with approximated delays the approximants' states are set at rest there;
+   the Jacobian of the (approximated) model holds the blocks f_x, f_z, g_x,
+   g_z: the core's index-1 elimination A = f_x − f_z g_z⁻¹ g_x
+   (:func:`lpre_sym.core.linalg.schur`) and the eigenvalues are batched
+   numpy on stacked (N, n, n) arrays.
 
 Chunks of points are independent tasks, so ``executor=`` can spread them over
 a ``concurrent.futures`` executor or a ``dask.distributed.Client``; the CasADi
@@ -44,9 +49,8 @@ from .sweep_kernel import _cached_kernel, _lost_chunk, _run_chunk, _sort_rows
 
 __all__ = ["sweep", "sweep_cli_args", "DEFAULT_CHUNK_SIZE"]
 
-#: Points per task. Fixed (not derived from the machine) so that a sweep's
-#: result does not depend on where it runs: the neighbour warm start stays
-#: within a chunk.
+#: Points per task. The result does not depend on it (every point is solved
+#: on its own, from the model's start values); it only sets the work of one task.
 DEFAULT_CHUNK_SIZE = 1024
 
 _MAX_ITER = 100
@@ -213,21 +217,24 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
         with ``"mask"`` it is returned. The executor's own exception is never
         raised.
     chunk_size : int, keyword-only
-        Points per task (default :data:`DEFAULT_CHUNK_SIZE`). Results depend
-        on it only through the neighbour warm start of failed points.
+        Points per task (default :data:`DEFAULT_CHUNK_SIZE`). Results do not
+        depend on it.
     progress : bool, keyword-only
         A tqdm bar: True always, False never, None when stderr is a terminal
         and the sweep has more than two chunks (or is exact).
     inputs : dict, keyword-only
         Input values held at every point (unless swept).
     tol : float, keyword-only
-        Scaled residual tolerance of the steady state.
+        Scaled residual tolerance of the steady state (as ``steady_state``'s).
     max_iter : int, keyword-only
-        Newton iterations per point.
+        Newton iterations per point (as ``steady_state``'s, whose
+        pseudo-transient fallback has 20× as many steps).
     on_error : {"raise", "mask"}, keyword-only
         Points where the steady state (or linearisation) fails raise
         :class:`ConvergenceError` listing them; ``"mask"`` returns them with
-        ``converged`` False, ``stable`` False and NaN eigenvalues instead.
+        ``converged`` False, ``stable`` False, :attr:`SweepResult.verdict`
+        ``"failed"`` and NaN eigenvalues instead (``stable`` False there
+        means "not shown stable", not "unstable").
     n_threads : int, keyword-only
         CasADi map threads for local runs (default: the machine's cores).
     exact_options : dict, keyword-only
@@ -283,9 +290,7 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
                                 linear=linear, inputs=inputs, n_threads=opts["threads"])
     cs = int(opts["chunk_size"] or DEFAULT_CHUNK_SIZE)
     chunks = [Q[i:i + cs] for i in range(0, Q.shape[0], cs)]
-    span = np.ptp(Q, axis=0)
-    scale = np.where(span > 0, span, np.maximum(np.abs(Q).max(axis=0), 1.0))
-    job = _Job(model, names, cols, Q, sw, s0, kernel, f_max, dict(exact_options or {}), scale, linear, bool(exact))
+    job = _Job(model, names, cols, Q, sw, s0, kernel, f_max, dict(exact_options or {}), linear, bool(exact))
     res, exact_eigs, ex_stable, lost = _compute(job, chunks, executor, progress)
     status = res["status"]
     if not linear:
@@ -298,6 +303,7 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
     if exact_eigs is not None:
         exact_eigs = exact_eigs.copy()
         exact_eigs[~converged] = np.nan + 1j * np.nan
+        ex_stable = np.ma.masked_array(ex_stable & converged, mask=~converged)   # no verdict where it failed
     out = SweepResult(
         names=list(names), points=Q, eigenvalues=eig, converged=converged, status=status, steady=res["W"],
         steady_names=list(sw.x_names) + list(sw.z_names), states=list(sw.x_names), residual=res["residual"],
@@ -338,19 +344,19 @@ def _checked_options(model, on_error, executor, f_max, chunk_size, n_threads, pr
 class _Job:
     """What a sweep computes at its points, and at points between them (the boundary refinement)."""
 
-    def __init__(self, model, names, cols, Q, sw, s0, kernel, f_max, exact_options, scale, linear, exact):
+    def __init__(self, model, names, cols, Q, sw, s0, kernel, f_max, exact_options, linear, exact):
         self.model, self.names, self.cols, self.Q, self.sw, self.s0 = model, names, cols, Q, sw, s0
         self.kernel, self.f_max, self.exact_options = kernel, f_max, exact_options
-        self.scale, self.linear, self.exact = scale, linear, exact
+        self.linear, self.exact = linear, exact
 
     def exact_spectra(self, Qm, r, bar):
         """:func:`_exact_spectra` of the points ``Qm`` with their chunk result ``r``."""
         return _exact_spectra(self.model, self.names, self.cols, Qm, r, self.sw, self.s0, self.kernel, self.f_max,
                               self.exact_options, bar)
 
-    def evaluate(self, Qm, W0):
-        """(stable, converged, steady states) at the points ``Qm``, warm-started from ``W0``."""
-        r = _run_chunk(self.kernel, Qm, self.scale, W0)
+    def evaluate(self, Qm):
+        """(stable, converged, steady states) at the points ``Qm``, each solved as the grid's points are."""
+        r = _run_chunk(self.kernel, Qm)
         ok = r["status"] == _OK
         if self.linear:
             ev = r["eigenvalues"]
@@ -373,7 +379,7 @@ def _compute(job: _Job, chunks, executor, progress):
     bar = _progress_bar(progress, Q.shape[0] * (2 if job.exact else 1), long=len(chunks) > 2 or job.exact,
                         desc=f"sweep {job.s0.name}")
     try:
-        parts, lost = _dispatch(job.kernel, chunks, job.scale, executor, bar)
+        parts, lost = _dispatch(job.kernel, chunks, None, executor, bar)
         parts = [p if p is not None else _lost_chunk(job.kernel, len(c)) for p, c in zip(parts, chunks)]
         res = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
         exact_eigs = ex_stable = None
@@ -391,7 +397,7 @@ def _failed_points(job: _Job, res, converged) -> ConvergenceError:
     Q, names, status = job.Q, job.names, res["status"]
     bad = np.flatnonzero(~converged)
     lines = "; ".join(f"point {i} ({', '.join(f'{n}={Q[i, j]:g}' for j, n in enumerate(names))}): "
-                      f"{_REASONS[int(status[i])]}{_worst(job.sw, res, i)}" for i in bad[:5])
+                      f"{_REASONS[int(status[i])]}{_worst(job.s0, res, i)}" for i in bad[:5])
     more = f" (and {bad.size - 5} more)" if bad.size > 5 else ""
     return ConvergenceError(f"sweep of model {job.s0.name!r}: {bad.size} of {Q.shape[0]} point(s) failed — {lines}"
                             f"{more}. Pass on_error='mask' to get them as NaN rows with converged=False, or give "
@@ -408,11 +414,12 @@ def _executor_note(lost, chunks, cs) -> List[str]:
             f"the {len(chunks) - len(lost)} other chunk(s) are kept"]
 
 
-def _worst(sw, res, i) -> str:
-    """' (worst: ODE of x, scaled residual …)' for a point where Newton failed, else ''."""
-    if int(res["status"][i]) not in (_NEWTON_FAILED, _NOT_CONVERGED) or not (sw.nx + sw.nz):
+def _worst(s0, res, i) -> str:
+    """' (worst: ODE of x, scaled residual …)' for a point where Newton failed, else '' (the model's equations:
+    the steady state is solved on them)."""
+    if int(res["status"][i]) not in (_NEWTON_FAILED, _NOT_CONVERGED) or not (s0.nx + s0.nz):
         return ""
-    return (f" (worst: {kernels(sw).equations[int(res['worst_eq'][i])]}, largest scaled residual "
+    return (f" (worst: {kernels(s0).equations[int(res['worst_eq'][i])]}, largest scaled residual "
             f"{res['residual'][i]:.2e})")
 
 
@@ -539,9 +546,6 @@ def _with_units(run):
         return res
 
     return sweep
-
-
-sweep = _with_units(sweep)
 
 
 sweep = _with_units(sweep)

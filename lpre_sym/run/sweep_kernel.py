@@ -1,11 +1,17 @@
 """The picklable numerical kernel of a sweep: a chunk of points to steady states, eigenvalues and status.
 
 Everything a chunk needs travels without the model: the core's residual
-kernel (:class:`lpre_sym.core.kernels.ResidualKernel`, CasADi Functions as
-``serialize()`` strings) and arrays. The damped Newton of the numerical core
-(:func:`lpre_sym.core.newton.newton`, the one ``steady_state`` runs with N = 1)
-runs on all of a chunk's points at once; the state matrices come from the
-core's index-1 elimination, their eigenvalues from batched numpy.
+kernels (:class:`lpre_sym.core.kernels.ResidualKernel`, CasADi Functions as
+``serialize()`` strings) and arrays. Every point's steady state is what
+:func:`lpre_sym.steady_state` computes there: the core's steady-state
+procedure (:func:`lpre_sym.core.newton.steady`: Newton from the model's start
+values, the pseudo-transient fallback where it fails), on the model's own
+equations (delays equal to their expressions), run on all of a chunk's
+points at once, each point independent of the others. With approximated
+delays the approximants' states are then set at rest (ξ = −A⁻¹B e of the
+delayed expression e there, the start rule of the delay replacement), and
+the approximated model's Jacobian there gives the state matrix: the core's
+index-1 elimination, its eigenvalues from batched numpy.
 """
 
 from __future__ import annotations
@@ -21,24 +27,72 @@ from ..analysis.steady import _input_vector
 from ..core.kernels import ResidualKernel, kernels
 from ..core.linalg import schur
 from ..core.memo import memo
-from ..core.newton import newton
+from ..core.newton import steady
+from ..delays.approximants import approximant
 from ..errors import DelayError
 from ..results.sweep import _EXECUTOR_FAILED, _NONFINITE_JAC, _OK, _SINGULAR_GZ
 
 __all__ = []
 
-_MIN_EVALS = 16  # the floor of the per-point evaluation cap: more than an iteration with a full line search
+
+class _Rest:
+    """The approximated system's unknowns from the model's steady state: where each of the model's unknowns
+    goes, and each approximant state as ξ_unit · e_k (its link at rest for the delayed expression e_k)."""
+
+    def __init__(self, s0, sw, specs):
+        names = list(sw.x_names) + list(sw.z_names)
+        self.n = len(names)
+        self.nx = sw.nx
+        self.model_pos = np.array([names.index(n) for n in list(s0.x_names) + list(s0.z_names)], dtype=int)
+        pos, delay, unit = [], [], []
+        for k, d in enumerate(s0.d_names):
+            A, B, _, _ = (np.asarray(v, dtype=float) for v in approximant(specs[d]).realization())
+            nk = A.shape[0]
+            xi_unit = np.linalg.lstsq(A, -B.reshape(nk), rcond=None)[0] if nk else np.zeros(0)
+            for i in range(nk):
+                pos.append(names.index(f"{d}.x{i + 1}"))
+                delay.append(k)
+                unit.append(float(xi_unit[i]))
+        self.pos, self.delay, self.unit = np.array(pos, int), np.array(delay, int), np.array(unit)
+        missing = sorted(set(range(self.n)) - set(self.model_pos) - set(self.pos))
+        if missing:
+            raise DelayError(f"sweep: the approximated model has unknowns {[names[i] for i in missing]} that are "
+                             "neither the model's nor an approximant's states")
+        self.E = kernels(s0).delayed_at_rest   # (x, z, u, p) -> the delayed expressions, every delay at rest
+        self.nx0 = s0.nx
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state["E"] = self.E.serialize()
+        return state
+
+    def __setstate__(self, state):
+        state = dict(state)
+        state["E"] = ca.Function.deserialize(state["E"])
+        self.__dict__.update(state)
+
+    def unknowns(self, W, U, P) -> np.ndarray:
+        """(N, n) unknowns of the approximated system at the model's steady states W (N, nx0 + nz0)."""
+        N = W.shape[0]
+        Wa = np.zeros((N, self.n))
+        Wa[:, self.model_pos] = W
+        if self.pos.size and N:
+            e = np.asarray(self.E.map(N)(W[:, :self.nx0].T, W[:, self.nx0:].T, U.T, P.T)).reshape(-1, N).T
+            Wa[:, self.pos] = e[:, self.delay] * self.unit
+        return Wa
 
 
 class _Kernel(ResidualKernel):
-    """Everything a chunk needs, without the model: the core's residual kernel and arrays.
+    """Everything a chunk needs, without the model: the model's residual kernel (the steady state), the
+    approximated model's (its linearisation) and the approximants' states at rest.
 
     Pickles as ``Function.serialize()`` strings (:class:`lpre_sym.core.kernels.ResidualKernel`);
     the mapped Functions are rebuilt lazily in the process that evaluates them.
     """
 
     def __init__(self, F: ca.Function, *, nx: int, nz: int, w0, u0, p0, cols, tol: float,
-                 max_iter: int, linear: bool, n_threads: int):
+                 max_iter: int, linear: bool, n_threads: int, approx: Optional[ResidualKernel] = None,
+                 rest: Optional[_Rest] = None):
         super().__init__(F, nx, nz, n_threads)
         self.w0 = np.asarray(w0, dtype=float)
         self.u0 = np.asarray(u0, dtype=float)
@@ -47,22 +101,23 @@ class _Kernel(ResidualKernel):
         self.tol = float(tol)
         self.max_iter = int(max_iter)
         self.linear = bool(linear)
-        self.max_evals = self._nominal_cost()
-
-    def _nominal_cost(self) -> Optional[int]:
-        """The Newton evaluation cap per point: 3 × what the model's nominal point (its start
-        values, default parameters and inputs) needs to converge, at least _MIN_EVALS
-        evaluations; None (no cap) if the nominal point does not converge."""
-        floor = np.where(self.w0 != 0, np.abs(self.w0), 1.0)
-        res = newton(lambda Wk, rows: self.evaluate(Wk, self.u0[None], self.p0[None]), self.w0[None],
-                     tol=self.tol, max_iter=self.max_iter, floor=floor, polish=False)
-        return max(3 * int(res.evaluations[0]), _MIN_EVALS) if res.status[0] == _OK else None
+        self.approx = approx    # the approximated model's residual kernel (None: the model's own)
+        self.rest = rest
 
     def single_threaded(self) -> "_Kernel":
         k = copy.copy(self)
         k.n_threads = 1
         k._maps = {}
+        if k.approx is not None:
+            k.approx = copy.copy(k.approx)
+            k.approx.n_threads = 1
+            k.approx._maps = {}
         return k
+
+    @property
+    def n_out(self) -> Tuple[int, int]:
+        """(states, unknowns) of the system whose eigenvalues and steady states the sweep reports."""
+        return (self.approx.nx, self.approx.n) if self.approx is not None else (self.nx, self.n)
 
     def full_inputs(self, Q: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """(U, P) rows for points Q (npoints, ncols)."""
@@ -74,55 +129,38 @@ class _Kernel(ResidualKernel):
         return U, P
 
 
-def _newton(k: _Kernel, W, U, P):
-    """The core's damped Newton (:func:`lpre_sym.core.newton.newton`) on every row at once; the
-    size floor of each unknown comes from the model's start values, as in steady_state."""
-    floor = np.where(k.w0 != 0, np.abs(k.w0), 1.0)
-    res = newton(lambda Wk, rows: k.evaluate(Wk, U[rows], P[rows]), W, tol=k.tol, max_iter=k.max_iter,
-                 floor=floor, polish=False, max_evals=getattr(k, "max_evals", None))
-    worst_eq = np.argmax(np.nan_to_num(res.scaled, nan=np.inf), axis=1) if W.shape[1] else np.zeros(len(W), int)
-    return res.W, res.R, res.J, res.status, res.worst, res.iterations, worst_eq
-
-
-def _nearest(Qn, solved, targets):
-    """Index (into rows of Qn) of the nearest solved row for each target row."""
-    S = Qn[solved]
-    best = np.empty(targets.size, dtype=int)
-    for lo in range(0, targets.size, 512):  # bounded memory, vectorised per block
-        T = Qn[targets[lo:lo + 512]]
-        d = ((T[:, None, :] - S[None, :, :]) ** 2).sum(-1)
-        best[lo:lo + 512] = solved[np.argmin(d, axis=1)]
-    return best
-
-
 def _sort_rows(ev):
     order = np.lexsort((-ev.imag, -ev.real), axis=-1)
     return np.take_along_axis(ev, order, axis=-1)
 
 
-def _run_chunk(k: _Kernel, Q: np.ndarray, scale: np.ndarray, W0: Optional[np.ndarray] = None) -> dict:
-    """Steady states, state matrices' eigenvalues and status for the points Q of one chunk."""
+def _run_chunk(k: _Kernel, Q: np.ndarray, scale=None, W0=None) -> dict:
+    """Steady states, state matrices' eigenvalues and status for the points Q of one chunk.
+
+    Every point starts from the model's start values (``scale`` and ``W0`` are accepted for the
+    executors' calling convention and not used: no point's answer depends on another's).
+    """
+    if W0 is not None:
+        raise TypeError("_run_chunk: every point starts from the model's start values; W0 is not accepted")
     Q = np.asarray(Q, dtype=float)
     N = Q.shape[0]
     U, P = k.full_inputs(Q)
-    W = np.tile(k.w0, (N, 1)) if W0 is None else np.array(W0, dtype=float)
-    W, R, J, status, worst, iters, worst_eq = _newton(k, W, U, P)
-    # retry failures from the nearest solved point, while that helps
-    Qn = Q / scale
-    for _ in range(8):
-        failed = np.flatnonzero(status != _OK)
-        solved = np.flatnonzero(status == _OK)
-        if failed.size == 0 or solved.size == 0:
-            break
-        src = _nearest(Qn, solved, failed)
-        W2, R2, J2, st2, wo2, it2, _ = _newton(k, W[src], U[failed], P[failed])
-        fixed = st2 == _OK
-        if not fixed.any():
-            break
-        rows = failed[fixed]
-        W[rows], R[rows], J[rows], status[rows] = W2[fixed], R2[fixed], J2[fixed], _OK
-        worst[rows], iters[rows] = wo2[fixed], iters[rows] + it2[fixed]
-    nx = k.nx
+    floor = np.where(k.w0 != 0, np.abs(k.w0), 1.0)   # as steady_state: the sizes of the start values
+    res = steady(lambda Wk, rows: k.evaluate(Wk, U[rows], P[rows]), np.tile(k.w0, (N, 1)), k.nx, tol=k.tol,
+                 max_iter=k.max_iter, floor=floor)
+    status, J = res.status.copy(), res.J
+    W = np.where((status == _OK)[:, None], res.W, np.nan)   # no steady state: no values (the residual says how far)
+    worst_eq = np.argmax(np.nan_to_num(res.scaled, nan=np.inf), axis=1) if W.shape[1] else np.zeros(N, int)
+    if k.approx is not None and k.rest is not None:
+        Wa = np.full((N, k.approx.n), np.nan)
+        ok = np.flatnonzero(status == _OK)
+        if ok.size:
+            Wa[ok] = k.rest.unknowns(W[ok], U[ok], P[ok])
+            Ja = np.full((N, k.approx.n, k.approx.n), np.nan)
+            Ja[ok] = k.approx.evaluate(Wa[ok], U[ok], P[ok])[1]
+            J = Ja
+        W = Wa
+    nx = k.n_out[0]
     eig = np.full((N, nx), np.nan + 1j * np.nan)
     ok = np.flatnonzero(status == _OK)
     if k.linear and ok.size and nx:
@@ -137,15 +175,22 @@ def _run_chunk(k: _Kernel, Q: np.ndarray, scale: np.ndarray, W0: Optional[np.nda
             eig[ok] = _sort_rows(np.linalg.eigvals(A).astype(complex))
     elif k.linear and nx == 0:
         eig = np.zeros((N, 0), dtype=complex)
-    return dict(W=W, status=status, residual=worst, iterations=iters, eigenvalues=eig, worst_eq=worst_eq)
+    return dict(W=W, status=status, residual=res.worst, iterations=res.iterations, eigenvalues=eig,
+                worst_eq=worst_eq)
 
 
-def _build_kernel(system, cols, *, tol, max_iter, linear, inputs, n_threads):
-
+def _build_kernel(system, cols, *, tol, max_iter, linear, inputs, n_threads, approx_system=None, specs=None):
+    """The kernel of the model's steady state (``system``) and, given, of the linearisation of the
+    approximated model (``approx_system``, its spec per delay ``specs``)."""
     F = kernels(system).steady_dense
     u0 = _input_vector(system, inputs)
+    approx = rest = None
+    if approx_system is not None:
+        approx = kernels(approx_system).residual_kernel(n_threads)
+        rest = _Rest(system, approx_system, specs)
     return _Kernel(F, nx=system.nx, nz=system.nz, w0=np.concatenate([system.x0, system.z0]), u0=u0,
-                   p0=system.p0, cols=cols, tol=tol, max_iter=max_iter, linear=linear, n_threads=n_threads)
+                   p0=system.p0, cols=cols, tol=tol, max_iter=max_iter, linear=linear, n_threads=n_threads,
+                   approx=approx, rest=rest)
 
 
 def _cached_kernel(model, s0, approx, f_max, cols, *, tol, max_iter, linear, inputs, n_threads):
@@ -169,22 +214,23 @@ def _cached_kernel(model, s0, approx, f_max, cols, *, tol, max_iter, linear, inp
 
 def _new_kernel(model, s0, approx, f_max, cols, *, tol, max_iter, linear, inputs, n_threads):
     """(the kernel, the approximated system) of a sweep."""
+    work = model
     if approx is not None and s0.nd:
         work = approximate(model, approx, f_max=f_max)
         if work.system().nd:
             raise DelayError(f"sweep: the scheme {approx!r} keeps delay(s) {', '.join(work.system().d_names)} "
                              "exact; approximate every delay (or use exact=True without approx)")
-    else:
-        work = model
     sw = work.system()
-    kernel = _build_kernel(sw, cols, tol=tol, max_iter=max_iter, linear=linear, inputs=inputs, n_threads=n_threads)
+    approximated = work is not model
+    kernel = _build_kernel(s0, cols, tol=tol, max_iter=max_iter, linear=linear, inputs=inputs, n_threads=n_threads,
+                           approx_system=sw if approximated else None,
+                           specs=dict(work.meta["approximation"]) if approximated else None)
     return kernel, sw
 
 
 def _lost_chunk(kernel, n: int) -> dict:
     """A chunk's result for n points the executor lost: NaN rows, status 'executor failed'."""
-    nw = kernel.nx + kernel.nz
+    nx, nw = kernel.n_out
     return dict(W=np.full((n, nw), np.nan), status=np.full(n, _EXECUTOR_FAILED, dtype=int),
                 residual=np.full(n, np.nan), iterations=np.zeros(n, dtype=int),
-                eigenvalues=np.full((n, kernel.nx), np.nan + 1j * np.nan), worst_eq=np.zeros(n, dtype=int))
-
+                eigenvalues=np.full((n, nx), np.nan + 1j * np.nan), worst_eq=np.zeros(n, dtype=int))
