@@ -24,7 +24,7 @@ def _child(argv, cwd, out_path, err_path):
         for fd, path in ((1, out_path), (2, err_path)):
             os.dup2(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600), fd)
         sys.path[0] = cwd
-        sys.argv = [os.path.join(os.path.dirname(lpre_sym.cli.__file__), "__main__.py"), *argv]
+        sys.argv = [os.path.join(os.path.dirname(lpre_sym.__file__), "__main__.py"), *argv]
         try:
             runpy.run_module("lpre_sym", run_name="__main__", alter_sys=True)
             code = 0

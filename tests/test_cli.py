@@ -77,6 +77,36 @@ FILES = {
             m.ode(x, x ** 2 + c)      # steady x = -sqrt(-c) for c <= 0, none for c > 0
             return m
         """),
+    "loop.py": textwrap.dedent("""
+        import lpre_sym as ls
+        def build(k=2.0, tau=0.1, **params):
+            m = ls.Model("loop")              # L(s) = k e^{-s tau} / (s + 1) from e to y
+            x = m.state("x", 0.0, unit="K")
+            e = m.input("e", 0.0, unit="W")
+            m.ode(x, -x + k * m.delay(e, tau, name="d"))
+            m.output("y", x, unit="K")
+            return m
+        """),
+    "ring.py": textwrap.dedent("""
+        import lpre_sym as ls
+        def build(**params):
+            m = ls.Model("ring")              # y' = a y - 2 y(t - 1): one unstable pair for a = 0.2
+            a = m.parameter("a", 0.2)
+            y = m.state("y", 0.0)
+            m.ode(y, a * y - 2.0 * m.delay(y, 1.0, name="d"))
+            m.output("v", y)
+            return m
+        """),
+    "integ.py": textwrap.dedent("""
+        import lpre_sym as ls
+        def build(**params):
+            m = ls.Model("integ")             # W(s) = e^{-0.1 s}/s: a pole at f = 0
+            x = m.state("x", 0.0)
+            u = m.input("u", 0.0)
+            m.ode(x, m.delay(u, 0.1, name="d"))
+            m.output("y", x)
+            return m
+        """),
     "slow.py": textwrap.dedent("""
         import os, time
         import lpre_sym as ls
@@ -89,6 +119,7 @@ FILES = {
 
 def _cases(d):
     g = str(d / "good.py")
+    lp = str(d / "loop.py")
     return {
         # name: (argv, expected exit code, words on stderr)
         "missing file": (["modes", str(d / "missing_engine.py")], 3, ["missing_engine.py", "not found"]),
@@ -133,6 +164,36 @@ def _cases(d):
         "hint in CLI syntax": (["simulate", g, "--t-end", "0.01", "--method", "cvodes"], 3,
                                ["--delays", "pade:4"]),
         "sweep failed points": (["sweep", str(d / "fold.py"), "--param", "c=-1:1:2"], 4, ["--on-error mask"]),
+        "sweep --exact --delays": (["sweep", g, "--param", "k=1:2:2", "--exact", "--delays", "pade:2"], 2,
+                                   ["--exact", "--delays"]),
+        "stability --set unknown": (["stability", g, "--set", "kay=1"], 3, ["kay"]),
+        "stability --margin nan": (["stability", g, "--margin", "nan"], 2, ["--margin", "nan"]),
+        "stability --out suffix": (["stability", g, "--out", str(d / "cert.txt")], 2, ["cert.txt", ".json"]),
+        "stability --out exists": (["stability", g, "--out", str(d / "user.json")], 6, ["user.json", "--force"]),
+        "margins unknown input": (["margins", lp, "ee", "y"], 3, ["'ee'", "input", "did you mean 'e'"]),
+        "margins unknown output": (["margins", lp, "e", "yy"], 3, ["'yy'", "output", "did you mean 'y'"]),
+        "margins f-min above f-max": (["margins", lp, "e", "y", "--f-min", "10", "--f-max", "1"], 2,
+                                      ["--f-min", "--f-max"]),
+        "margins --out suffix": (["margins", lp, "e", "y", "--out", str(d / "m.csv")], 2, ["m.csv", ".json"]),
+        "freqresp unknown input": (["freqresp", lp, "ee", "y"], 3, ["'ee'", "input", "did you mean 'e'"]),
+        "freqresp unknown output": (["freqresp", lp, "e", "yy"], 3, ["'yy'", "output", "did you mean 'y'"]),
+        "freqresp unknown input pade": (["freqresp", lp, "ee", "y", "--delays", "pade:2"], 3,
+                                        ["'ee'", "input", "did you mean 'e'"]),
+        "freqresp --points 0": (["freqresp", lp, "e", "y", "--points", "0"], 2, ["--points 0"]),
+        "freqresp --points abc": (["freqresp", lp, "e", "y", "--points", "abc"], 2, ["--points", "abc"]),
+        "freqresp negative freqs": (["freqresp", lp, "e", "y", "--freqs", "1,-2"], 2, ["--freqs", "negative"]),
+        "freqresp nan freqs": (["freqresp", lp, "e", "y", "--freqs", "1,nan"], 2, ["--freqs", "finite"]),
+        "freqresp decreasing freqs": (["freqresp", lp, "e", "y", "--freqs", "2,1"], 2, ["--freqs", "increasing"]),
+        "freqresp --freqs and --points": (["freqresp", lp, "e", "y", "--freqs", "1,2", "--points", "5"], 2,
+                                          ["--freqs", "--points"]),
+        "freqresp negative f-min": (["freqresp", lp, "e", "y", "--f-min", "-1"], 2, ["--f-min", "positive"]),
+        "freqresp f-min above f-max": (["freqresp", lp, "e", "y", "--f-min", "10", "--f-max", "1"], 2,
+                                       ["--f-min 10", "--f-max 1"]),
+        "freqresp --out suffix": (["freqresp", lp, "e", "y", "--out", str(d / "fr.xlsx")], 2, ["fr.xlsx", ".csv"]),
+        "freqresp pole at f = 0": (["freqresp", str(d / "integ.py"), "u", "y", "--freqs", "0,1"], 3,
+                                   ["'u' -> 'y'", "integ", "pole"]),
+        "freqresp --out exists": (["freqresp", lp, "e", "y", "--out", str(d / "user.csv")], 6,
+                                  ["user.csv", "--force"]),
     }
 
 
@@ -175,6 +236,34 @@ def _good_runs(d):
         "modes real json": ["modes", g, "--approx", "pade:2", "--real", "--json"],
         "regions out": ["regions", g, "--method", "rk4", "--approx", "pade:2", "--out", str(d / "regions.png")],
         "warning": ["modes", g, "--approx", "taylor0:9"],
+        **_analysis_runs(d),
+    }
+
+
+def _analysis_runs(d):
+    """The runs of stability, margins, freqresp and sweep --exact."""
+    g, lp, ring = str(d / "good.py"), str(d / "loop.py"), str(d / "ring.py")
+    return {
+        "stability help": ["stability", "--help"],
+        "margins help": ["margins", "--help"],
+        "freqresp help": ["freqresp", "--help"],
+        "stability engine json": ["stability", "lpre_engine", "--margin", "20", "--json"],
+        "stability ring out": ["stability", ring, "--out", str(d / "ring_cert.json")],
+        "stability ring set": ["stability", ring, "--set", "a=-0.5", "--json"],
+        "stability turbofan": ["stability", "gte_turbofan"],
+        "margins loop json": ["margins", lp, "e", "y", "--json"],
+        "margins loop table": ["margins", lp, "e", "y"],
+        "margins loop out": ["margins", lp, "e", "y", "--set", "k=5", "--set", "tau=0.05", "--f-max", "20", "--delays",
+                             "pade:4", "--out", str(d / "margins.json")],
+        "margins low gain": ["margins", lp, "e", "y", "--set", "k=0.5", "--json"],
+        "freqresp csv": ["freqresp", lp, "e", "y", "--f-min", "0.5", "--f-max", "20", "--points", "50", "--out",
+                         str(d / "fr.csv")],
+        "freqresp json": ["freqresp", lp, "e", "y", "--freqs", "0,0.5,1,2.5", "--set", "tau=0.2", "--json"],
+        "freqresp engine": ["freqresp", "lpre_engine", "P1", "p_c", "--delays", "pade:4", "--points", "30", "--out",
+                            str(d / "fr_engine.json")],
+        "freqresp table": ["freqresp", lp, "e", "y", "--rows", "5"],
+        "sweep exact json": ["sweep", g, "--param", "k=0:3:4", "--exact", "--json"],
+        "sweep exact table": ["sweep", g, "--param", "k=0:3:4", "--exact", "--out", str(d / "sweep_exact.csv")],
     }
 
 
@@ -551,3 +640,227 @@ def test_forked_runs_equal_plain_python_m_runs(tmp_path):
     forked = _run_forked(jobs, tmp_path)
     for key, argv in jobs.items():
         assert forked[key] == _run(argv, tmp_path), key
+
+
+# -- stability, margins, freqresp, sweep --exact: the CLI prints and writes what the API returns -------------
+
+def _model(d, name, **params):
+    import lpre_sym as ls
+    return ls.load_model(str(d / name) if name.endswith(".py") else name, **params)
+
+
+def _roots(items):
+    return [complex(z["re"], z["im"]) for z in items]
+
+
+def _num(v):
+    """A strict-JSON number back as a float (null is NaN, "inf"/"-inf" infinity)."""
+    return math.nan if v is None else float(v)
+
+
+def _same(a, b):
+    """Equal to the last digit (NaN equal to NaN)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return a.shape == b.shape and bool(np.all((a == b) | (np.isnan(a) & np.isnan(b))))
+
+
+def _check_certificate(data, cert):
+    assert data["stable"] is bool(cert.stable) and data["count"] == cert.count and data["kind"] == cert.kind
+    assert data["margin"] == cert.margin and _num(data["bound"]) == cert.bound
+    assert _roots(data["roots"]) == list(cert.roots)
+    assert data["complete"] is bool(cert.complete) and data["region"] == cert.region and data["model"] == cert.model
+    assert data["text"] == str(cert)
+    assert data["details"]["validated"] == cert.details["validated"]
+    assert data["details"]["segments"] == cert.details["segments"]
+
+
+def test_new_commands_have_help(runs):
+    _, res = runs
+    code, out, err = res[("good", "help")]
+    for sub in ("stability", "margins", "freqresp"):
+        assert sub in out
+    for sub, words in (("stability", ["--margin M", "--set NAME=VALUE", "--out FILE", "--json", "certified"]),
+                       ("margins", ["model U Y", "--f-min F", "--delays SPEC", "phase margins", "crossover"]),
+                       ("freqresp", ["model U Y", "--f-min F", "--f-max F", "--points N", "--freqs", "--rows N",
+                                     "FILE.csv"])):
+        code, out, err = res[("good", f"{sub} help")]
+        assert code == 0 and out.startswith(f"usage: lpre-sym {sub}"), err
+        for w in words:
+            assert w in out, (sub, w)
+
+
+def test_stability_json_is_the_certificate(runs):
+    import lpre_sym as ls
+    d, res = runs
+    code, out, err = res[("good", "stability engine json")]
+    assert code == 0, err
+    data = _strict_json(out)
+    cert = ls.stability(_model(d, "lpre_engine"), margin=20.0)
+    assert not cert.stable and cert.roots.size == 2      # the least-damped pair has Re λ ≈ -13 > -20
+    _check_certificate(data, cert)
+    assert data["region_edge"] == "Re λ ≥ -20"
+    code, out, err = res[("good", "stability ring set")]
+    assert code == 0, err
+    cert = ls.stability(_model(d, "ring.py", a=-0.5))
+    _check_certificate(_strict_json(out), cert)
+
+
+def test_stability_out_file_and_table_of_an_unstable_model(runs):
+    import lpre_sym as ls
+    d, res = runs
+    code, out, err = res[("good", "stability ring out")]
+    assert code == 0, err      # unstable is an answer, not a failure
+    cert = ls.stability(_model(d, "ring.py"))
+    assert not cert.stable and cert.roots.size == 2
+    _check_certificate(_strict_json((d / "ring_cert.json").read_text()), cert)
+    lines = out.splitlines()
+    assert lines[0].startswith("model ring: UNSTABLE — 2 roots of the exact delay system with Re λ ≥ 0")
+    assert f"|λ| ≤ {cert.bound:.6g}" in out and "count:   2 roots" in out
+    for z in cert.roots:
+        assert any(f"{z.real:.8g}" in ln and f"{z.imag:.8g}" in ln for ln in lines), z
+    assert f"wrote {d / 'ring_cert.json'}" in out
+    code, out, err = res[("good", "stability turbofan")]
+    assert code == 0, err
+    cert = ls.stability(_model(d, "gte_turbofan"))
+    assert out.startswith("model gte_turbofan: stable — no characteristic root") and cert.region in out
+    assert f"Re λ ≥ 0 and |λ| ≤ {cert.bound:.6g}" in out
+
+
+def _check_margins(data, mg):
+    for k in ("gain_margin", "gain_margin_db", "phase_margin", "gain_crossover", "phase_crossover", "delay_margin",
+              "stability_margin"):
+        assert _same(_num(data[k]), getattr(mg, k)), k
+    for k in ("gain_crossovers", "phase_margins", "phase_crossovers", "gain_margins"):
+        assert _same([_num(v) for v in data[k]], getattr(mg, k)), k
+    assert tuple(data["band"]) == mg.band and data["notes"] == mg.notes
+    assert (data["model"], data["input"], data["output"]) == (mg.model, mg.input, mg.output)
+
+
+def test_margins_json_is_the_api_result(runs):
+    import lpre_sym as ls
+    d, res = runs
+    code, out, err = res[("good", "margins loop json")]
+    assert code == 0, err
+    data = _strict_json(out)
+    mg = ls.margins(_model(d, "loop.py"), "e", "y")
+    _check_margins(data, mg)
+    wc = math.sqrt(3.0)        # |2/(jω + 1)| = 1; PM = 180° - atan ω - 0.1 ω
+    assert math.isclose(data["gain_crossover"], wc / (2 * math.pi), rel_tol=1e-10)
+    assert math.isclose(data["phase_margin"], 180 - math.degrees(math.atan(wc) + 0.1 * wc), rel_tol=1e-10)
+    code, out, err = res[("good", "margins loop out")]
+    assert code == 0, err
+    mg = ls.margins(_model(d, "loop.py", k=5, tau=0.05), "e", "y", f_max=20.0, delays="pade:4")
+    data = _strict_json((d / "margins.json").read_text())
+    _check_margins(data, mg)
+    assert data["delays"] == "pade:4" and data["band"][1] == 20.0
+    code, out, err = res[("good", "margins low gain")]
+    assert code == 0, err
+    data = _strict_json(out)          # |L| < 1 everywhere: no gain crossover, PM infinite
+    _check_margins(data, ls.margins(_model(d, "loop.py", k=0.5), "e", "y"))
+    assert data["phase_margin"] == "inf" and data["gain_crossover"] is None and data["gain_crossovers"] == []
+
+
+def test_margins_table(runs):
+    import lpre_sym as ls
+    d, res = runs
+    code, out, err = res[("good", "margins loop table")]
+    assert code == 0, err
+    mg = ls.margins(_model(d, "loop.py"), "e", "y")
+    assert out.startswith("model loop: loop e -> y closed by e = -y (exact delays)")
+    assert f"gain margin       {mg.gain_margin:.6g} ({mg.gain_margin_db:.4g} dB) at phase crossover " \
+           f"{mg.phase_crossover:.6g} Hz" in out
+    assert f"phase margin      {mg.phase_margin:.6g}° at gain crossover {mg.gain_crossover:.6g} Hz" in out
+    assert f"delay margin      {mg.delay_margin:.6g} s" in out
+    assert f"crossovers: {mg.gain_crossovers.size} gain, {mg.phase_crossovers.size} phase" in out
+    assert f"{mg.gain_crossovers[0]:>14.8g}  gain   PM = {mg.phase_margins[0]:.6g}°" in out
+    assert f"{mg.phase_crossovers[0]:>14.8g}  phase  GM = {mg.gain_margins[0]:.6g}" in out
+
+
+def _response(W):
+    """The columns freqresp writes, computed here from the API's W."""
+    with np.errstate(divide="ignore"):
+        db = 20 * np.log10(np.abs(W))
+    return {"mag": np.abs(W), "mag_db": db, "phase_deg": np.degrees(np.unwrap(np.angle(W))), "re": W.real,
+            "im": W.imag}
+
+
+def test_freqresp_csv_is_the_api_response(runs):
+    import csv
+    import lpre_sym as ls
+    d, res = runs
+    code, out, err = res[("good", "freqresp csv")]
+    assert code == 0, err
+    rows = list(csv.reader((d / "fr.csv").open()))
+    assert rows[0] == ["f_hz", "mag", "mag_db", "phase_deg", "re", "im"] and len(rows) == 51
+    got = np.array([[float(v) for v in r] for r in rows[1:]])
+    f = np.logspace(np.log10(0.5), np.log10(20.0), 50)
+    assert _same(got[:, 0], f)
+    W = ls.freqresp(_model(d, "loop.py"), "e", "y", f)
+    for j, (k, v) in enumerate(_response(W).items(), start=1):
+        assert _same(got[:, j], v), k
+    s = 2j * np.pi * f          # and the closed form 2 e^{-0.1 s}/(s + 1)
+    assert np.allclose(got[:, 4] + 1j * got[:, 5], 2 * np.exp(-0.1 * s) / (s + 1), rtol=1e-12, atol=0)
+    assert np.allclose(np.radians(got[:, 3]), -np.arctan(2 * np.pi * f) - 0.1 * 2 * np.pi * f, rtol=1e-12)
+    assert f"wrote {d / 'fr.csv'}" in out
+
+
+def test_freqresp_json_is_the_api_response(runs):
+    import lpre_sym as ls
+    d, res = runs
+    code, out, err = res[("good", "freqresp json")]
+    assert code == 0, err
+    data = _strict_json(out)
+    f = np.array([0.0, 0.5, 1.0, 2.5])
+    W = ls.freqresp(_model(d, "loop.py", tau=0.2), "e", "y", f)
+    assert data["f_hz"] == f.tolist() and _roots(data["W"]) == list(W)
+    for k, v in _response(W).items():
+        assert _same([_num(x) for x in data[k]], v), k
+    assert data["unit"] == "K/W" and data["delays"] is None and (data["input"], data["output"]) == ("e", "y")
+    code, out, err = res[("good", "freqresp engine")]
+    assert code == 0, err
+    data = _strict_json((d / "fr_engine.json").read_text())
+    f = np.logspace(np.log10(0.1), np.log10(100.0), 30)
+    W = ls.freqresp(_model(d, "lpre_engine"), "P1", "p_c", f, delays="pade:4")
+    assert _same(data["f_hz"], f) and _roots(data["W"]) == list(W) and data["delays"] == "pade:4"
+    for k, v in _response(W).items():
+        assert _same([_num(x) for x in data[k]], v), k
+
+
+def test_freqresp_table_rows(runs):
+    import lpre_sym as ls
+    d, res = runs
+    code, out, err = res[("good", "freqresp table")]
+    assert code == 0, err
+    lines = out.splitlines()
+    assert lines[0] == "model loop: W = y/e [K/W] (exact delays), 400 frequencies 0.1…100 Hz"
+    body = lines[2:-1]
+    assert len(body) == 5 and lines[-1] == "  (395 more rows: use --json or --out FILE.csv)"
+    f = np.logspace(-1, 2, 400)
+    W = ls.freqresp(_model(d, "loop.py"), "e", "y", f)
+    cols = _response(W)
+    for ln, i in zip(body, np.unique(np.linspace(0, 399, 5).astype(int))):
+        vals = [float(v) for v in ln.split()]
+        assert math.isclose(vals[0], f[i], rel_tol=1e-5) and math.isclose(vals[1], cols["mag"][i], rel_tol=1e-5)
+        assert math.isclose(vals[3], cols["phase_deg"][i], rel_tol=1e-4)
+
+
+def test_sweep_exact_is_the_api_sweep(runs):
+    import csv
+    import lpre_sym as ls
+    from lpre_sym.results.sweep import _jsonable
+    d, res = runs
+    code, out, err = res[("good", "sweep exact json")]
+    assert code == 0, err
+    data = _strict_json(out)
+    sw = ls.sweep(_model(d, "good.py"), {"k": np.linspace(0, 3, 4)}, exact=True)
+    assert data == json.loads(json.dumps({k: _jsonable(v) for k, v in sw.as_dict().items()}))
+    # x' = -k x + 0.5 x(t - 0.05) + u: a root λ > 0 for k < 0.5, certified stable above
+    assert data["stable"] == [False, True, True, True] and "exact_eigenvalues" in data
+    assert data["approx"] == "null"
+    code, out, err = res[("good", "sweep exact table")]
+    assert code == 0, err
+    assert out.startswith("model good: 4 points over k; 3 stable, 1 unstable, 0 failed "
+                          "(band 0…50 Hz, exact delays, certified)")
+    rows = list(csv.reader((d / "sweep_exact.csv").open()))
+    assert [int(r[2]) for r in rows[1:]] == [0, 1, 1, 1]
+    assert _same([float(r[3]) for r in rows[1:]], sw.rightmost)
