@@ -453,7 +453,7 @@ def _source_one_shot(N: str, U: str, heap_inst: bool, at_rest: bool = False) -> 
     return (f"int {N}_step(const double *x, const double *u, const double *p, double *x_next) {{\n{alloc}"
             f"  if (!x || !x_next) rc = {U}_ARGS;\n"
             f"  else if ((rc = {N}_init{'_as_given' if at_rest else ''}(inst, x, u, p, 0.0)) == {U}_OK)"
-            + (" " if not at_rest else "\n   ") + f" rc = {N}_instance_step(inst, uu, p, x_next);\n"
+            + (" " if not at_rest else "\n    ") + f"rc = {N}_instance_step(inst, uu, p, x_next);\n"
             + done + "\n"
             f"int {N}_simulate(const double *x0, const double *u, const double *p, int n_steps, double *x_out) {{\n{alloc}"
             f"  if (!x_out || n_steps < 0) rc = {U}_ARGS;\n"
