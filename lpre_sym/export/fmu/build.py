@@ -27,6 +27,11 @@ this platform under ``binaries/`` (compiled with the system C compiler).
   default; it needs ``h`` at most the shortest delay, and is the default
   wherever it can run (the rule of
   :func:`lpre_sym.integrate.integrators.choose_delay_history`).
+  Approximated delays (``delays=SPEC``): their states start at rest for the
+  constant past of the start point (the states, inputs and parameters set in
+  initialization mode) by :func:`lpre_sym.core.start.start_at_rest`, in both
+  kinds, at ``fmi2ExitInitializationMode``; a start value the importer sets
+  for such a state is replaced there.
   With ``tau_max={delay: bound}`` too, the parameters that set those delays
   are tunable before initialization (the ring sized for the bound, the
   breaking points computed at ``fmi2ExitInitializationMode``), not fixed.
