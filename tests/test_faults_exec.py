@@ -1,9 +1,11 @@
 """Faults of sweeps and transients (issue 17, items 5, 6 and 10 (executors)).
 
 * a sweep whose executor fails (a killed ``ProcessPoolExecutor`` worker, killed Dask workers) keeps
-  the chunks already computed: ``on_error="mask"`` returns them with the lost points masked
-  (status "executor failed"), ``on_error="raise"`` raises :class:`lpre_sym.errors.ExecutorError`
-  with ``.partial`` holding that result -- never the executor's own exception;
+  the chunks already computed and resubmits the lost ones (tests/test_sweep_workers.py has a single
+  kill, recomputed); a chunk that kills every worker it runs on is still lost after the retries:
+  ``on_error="mask"`` returns the result with its points masked (status "executor failed"),
+  ``on_error="raise"`` raises :class:`lpre_sym.errors.ExecutorError` with ``.partial`` holding that
+  result -- never the executor's own exception;
 * a batch of failing sweep points costs about what a batch of succeeding ones does (Newton
   iterations and wall time measured in the same test) and stores nothing per point beyond the
   result's arrays;
@@ -133,7 +135,7 @@ def relax():
 KS = np.arange(1.0, 9.0)  # chunk_size 2: chunks [1 2] [3 4] [5 6] [7 8], the last two kill their worker
 
 
-def _check_partial(sw, why, *, strict=True):
+def _check_partial(sw, why, *, strict=True, rounds=3):
     """The killing chunks are masked, the computed ones kept with x = 1, λ = -k. A Dask scheduler may
     have queued a healthy chunk on a worker that then died (not ``strict``): it is lost, not wrong."""
     killer = KS >= KILL_FROM
@@ -149,7 +151,9 @@ def _check_partial(sw, why, *, strict=True):
     assert np.isnan(sw.eigenvalues[~kept]).all() and np.isnan(sw.steady[~kept]).all()
     assert "executor failed" in sw.reason(int(np.flatnonzero(~kept)[0]))
     lost = (KS.size - kept.sum()) // 2
-    assert sw.notes and f"{lost} of 4 chunk(s)" in sw.notes[0] and why in sw.notes[0]
+    notes = " ".join(sw.notes)
+    assert f"the executor failed on {lost} of 4 chunk(s) after {rounds} retry round(s)" in notes, sw.notes
+    assert why in notes and f"resubmitted in {rounds} retry round(s)" in notes, sw.notes
 
 
 @pytest.fixture
@@ -177,11 +181,12 @@ def test_process_pool_killed_worker_masked(killing):
     with _pool() as ex:
         sw = ls.sweep(relax(), {"k": KS}, executor=ex, chunk_size=2, on_error="mask")
     _check_partial(sw, "BrokenProcessPool")
-    # a broken pool refuses new work: the next sweep loses every chunk, cleanly
+    assert "new ProcessPoolExecutor(max_workers=2)" in " ".join(sw.notes)
+    # a broken pool refuses new work: the next sweep runs on a pool of its own, and says so
     with pytest.raises(ExecutorError) as ei:
         ls.sweep(relax(), {"k": KS}, executor=ex, chunk_size=2)
-    _clean(ei.value, "4 of 4 chunk(s)")
-    assert (ei.value.partial.status == 7).all()
+    _clean(ei.value, "2 of 4 chunk(s)", "the executor given broke", "make a new one")
+    _check_partial(ei.value.partial, "BrokenProcessPool")
 
 
 def test_process_pool_healthy_equals_local():
@@ -212,14 +217,15 @@ def dask_client():
 
 def test_dask_killed_workers(dask_client, monkeypatch):
     monkeypatch.setattr(sweep_mod, "_run_chunk", _killing_chunk)
+    monkeypatch.setattr(sweep_mod, "MAX_RETRY_ROUNDS", 1)   # every round costs the nannies' restarts
     t0 = time.perf_counter()
     with pytest.raises(ExecutorError) as ei:
         ls.sweep(relax(), {"k": KS}, executor=dask_client, chunk_size=2)
     _clean(ei.value, "relax", "ExecutorError.partial")
-    _check_partial(ei.value.partial, "KilledWorker", strict=False)
+    _check_partial(ei.value.partial, "KilledWorker", strict=False, rounds=1)
     dask_client.wait_for_workers(2, timeout=30)  # the nannies restart the killed workers
     sw = ls.sweep(relax(), {"k": KS}, executor=dask_client, chunk_size=2, on_error="mask")
-    _check_partial(sw, "KilledWorker", strict=False)
+    _check_partial(sw, "KilledWorker", strict=False, rounds=1)
     assert time.perf_counter() - t0 < 60
 
 

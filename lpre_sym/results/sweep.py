@@ -9,10 +9,15 @@ the stability boundary between grid points (:meth:`SweepResult.boundary`).
 from __future__ import annotations
 
 import csv
+import errno
 import io
 import json
 import math
 import os
+import stat
+import struct
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
@@ -22,7 +27,8 @@ import numpy as np
 from ..core.io import atomic_write
 from ..core.modal import band_metrics
 from ..core.newton import NEWTON_FAILED, NONFINITE_START, NOT_CONVERGED, OK
-from ..errors import ModelError, OutputExistsError, SpecError, require, suggest
+from ..errors import ArgumentTypeError, LpreError, ModelError, OutputExistsError, OutputWriteError, SpecError, \
+    require, suggest
 from ..plots.figure import savefig_atomic
 from ..plots.sweep import plot_sweep
 from .modes import judged_region, modes
@@ -33,7 +39,7 @@ __all__ = ["SweepResult", "REASONS"]
 _OK, _NONFINITE_START, _NEWTON_FAILED, _NOT_CONVERGED = OK, NONFINITE_START, NEWTON_FAILED, NOT_CONVERGED
 
 
-_SINGULAR_GZ, _NONFINITE_JAC, _EXACT_FAILED, _EXECUTOR_FAILED = 4, 5, 6, 7
+_SINGULAR_GZ, _NONFINITE_JAC, _EXACT_FAILED, _EXECUTOR_FAILED, _TASK_FAILED = 4, 5, 6, 7, 8
 
 
 _REASONS = {
@@ -44,7 +50,8 @@ _REASONS = {
     _SINGULAR_GZ: "the algebraic Jacobian dg/dz is singular at the steady state (not index 1 there)",
     _NONFINITE_JAC: "the Jacobian is not finite at the steady state",
     _EXACT_FAILED: "the exact spectrum could not be computed",
-    _EXECUTOR_FAILED: "the executor failed on this point's chunk (a worker died or the task was lost)",
+    _EXECUTOR_FAILED: "the executor failed on this point's chunk, never computed (a worker died or the task was lost)",
+    _TASK_FAILED: "the task of this point's chunk raised an error on the executor, never computed (notes say which)",
 }
 
 
@@ -77,7 +84,8 @@ class SweepResult:
     verdict : numpy.ndarray
         (npoints,) str: ``"stable"``, ``"unstable"`` (converged and not
         stable) or ``"failed"`` (no steady state, linearisation or exact
-        spectrum there: :meth:`reason` says why).
+        spectrum there, or never computed: the executor lost the point's
+        chunk, status 7 or 8; :meth:`reason` says why).
     converged : numpy.ndarray
         (npoints,) bool: the steady state, linearisation (and exact spectrum)
         succeeded there.
@@ -105,7 +113,8 @@ class SweepResult:
     axes : dict or None
         For a grid: the values of each axis, by name.
     notes : list of str
-        What the run should tell the caller (chunks an executor lost).
+        What the run should tell the caller (chunks an executor lost, and
+        those it lost and computed again).
     """
 
     names: List[str]
@@ -477,6 +486,11 @@ class SweepResult:
         ------
         OutputExistsError
             ``path`` exists and ``overwrite`` is false (also a ``FileExistsError``).
+        OutputWriteError
+            ``path`` cannot be written (also an ``OSError`` with its
+            ``errno``): its directory does not exist or is read-only, the disk
+            is full. The message names ``path`` and says why; nothing is left
+            at ``path`` (nor a temporary beside it).
         SpecError
             The format is not npz, csv or json.
 
@@ -484,38 +498,52 @@ class SweepResult:
         --------
         >>> sw.save("map.npz")   # doctest: +SKIP
         """
-        path = str(path)
+        path = _path_arg(path, "SweepResult.save")
         fmt = (format or Path(path).suffix.lstrip(".")).lower()
         if not overwrite and os.path.lexists(path):   # before the work of formatting
             raise OutputExistsError(f"SweepResult.save: {path!r} exists; pass overwrite=True to replace it, "
                                     "or choose another path")
-        if fmt == "npz":
-            d = self.as_dict()
-            _atomic_write(path, lambda f: np.savez(f, **d), binary=True, overwrite=overwrite)
-        elif fmt == "csv":
-            buf = io.StringIO()
-            w = csv.writer(buf)
-            ncol = self.eigenvalues.shape[1]
-            w.writerow(list(self.names) + ["converged", "stable", "rightmost", "margin"]
-                       + [f"{p}_{k + 1}" for k in range(ncol) for p in ("re", "im")] + ["verdict"])
-            for i in range(self.npoints):
-                ev = self.eigenvalues[i]
-                w.writerow([repr(float(v)) for v in self.points[i]]
-                           + [int(self.converged[i]), int(self.stable[i]), repr(float(self.rightmost[i])),
-                              repr(float(self.margin[i]))]
-                           + [repr(float(x)) for e in ev for x in (e.real, e.imag)] + [str(self.verdict[i])])
-            _atomic_write(path, lambda f: f.write(buf.getvalue()), binary=False, overwrite=overwrite)
-        elif fmt == "json":
-            text = json.dumps({k: _jsonable(v) for k, v in self.as_dict().items()}, allow_nan=False)
-            _atomic_write(path, lambda f: f.write(text), binary=False, overwrite=overwrite)
-        else:
+        if fmt not in ("npz", "csv", "json"):
             raise SpecError(f"cannot save a sweep as {fmt!r} ({path!r}): use a path ending in .npz, .csv or .json "
                             "(or format='npz' | 'csv' | 'json')")
+        where = os.path.dirname(os.path.abspath(path))
+        if not os.path.isdir(where):   # before the work of formatting too
+            code = errno.ENOTDIR if os.path.exists(where) else errno.ENOENT
+            raise _save_error(path, OSError(code, os.strerror(code), where))
+        if fmt == "npz":
+            d = self.as_dict()
+            _save_file(path, lambda f: np.savez(f, **d), binary=True, overwrite=overwrite)
+        elif fmt == "csv":
+            _save_file(path, self._csv_text(), binary=False, overwrite=overwrite)
+        else:
+            text = json.dumps({k: _jsonable(v) for k, v in self.as_dict().items()}, allow_nan=False)
+            _save_file(path, text, binary=False, overwrite=overwrite)
         return path
+
+    def _csv_text(self) -> str:
+        """The CSV of :meth:`save`: a row per point."""
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        ncol = self.eigenvalues.shape[1]
+        w.writerow(list(self.names) + ["converged", "stable", "rightmost", "margin"]
+                   + [f"{p}_{k + 1}" for k in range(ncol) for p in ("re", "im")] + ["verdict"])
+        for i in range(self.npoints):
+            ev = self.eigenvalues[i]
+            w.writerow([repr(float(v)) for v in self.points[i]]
+                       + [int(self.converged[i]), int(self.stable[i]), repr(float(self.rightmost[i])),
+                          repr(float(self.margin[i]))]
+                       + [repr(float(x)) for e in ev for x in (e.real, e.imag)] + [str(self.verdict[i])])
+        return buf.getvalue()
 
     def __repr__(self):
         return (f"<SweepResult {self.model_name!r}: {self.npoints} points over {', '.join(self.names)}; "
-                f"{int(self.stable.sum())} stable, {int((~self.converged).sum())} failed>")
+                f"{int(self.stable.sum())} stable, {self._failed_text()}>")
+
+    def _failed_text(self) -> str:
+        """'k failed' and, apart, the points an executor never computed (not failed steady states)."""
+        never = int(np.isin(self.status, (_EXECUTOR_FAILED, _TASK_FAILED)).sum())
+        text = f"{int((~self.converged).sum()) - never} failed"
+        return text + (f", {never} never computed (executor failed: see notes)" if never else "")
 
     # -- labelled arrays, files, notebooks ------------------------------------------------
     def to_xarray(self):
@@ -601,7 +629,10 @@ class SweepResult:
         Raises
         ------
         SpecError
-            An unknown suffix, a CSV file, or a file that is not a saved sweep.
+            An unknown suffix, a CSV file, or a file that is not a saved
+            sweep: missing, a directory, unreadable, empty, truncated, of
+            another format, or with fields of the wrong kind or shape. The
+            message names ``path`` and what is wrong with it.
 
         Examples
         --------
@@ -613,69 +644,14 @@ class SweepResult:
         >>> SweepResult.load(path).stable.tolist()
         [True, False]
         """
-        path = os.fspath(path)
+        path = _path_arg(path, "SweepResult.load")
         fmt = Path(path).suffix.lstrip(".").lower()
         if fmt == "csv":
             raise SpecError(f"{path!r}: a CSV sweep holds only the summary columns and cannot be loaded back; "
                             "save as .npz or .json to load it again")
         if fmt not in ("npz", "json"):
             raise SpecError(f"cannot load a sweep from {path!r}: use a .npz or .json file written by save()")
-        try:
-            if fmt == "npz":
-                with np.load(path, allow_pickle=False) as f:
-                    d = {k: f[k] for k in f.files}
-            else:
-                with open(path) as fh:
-                    d = json.load(fh)
-        except (OSError, ValueError) as exc:
-            if isinstance(exc, FileNotFoundError):
-                raise
-            raise SpecError(f"{path!r} is not a saved sweep ({type(exc).__name__}: {exc})") from None
-        need = ("names", "points", "eigenvalues", "converged", "status", "steady", "steady_names", "states",
-                "residual", "iterations", "f_max")
-        missing = [k for k in need if k not in d]
-        if missing:
-            raise SpecError(f"{path!r} is not a saved sweep: it lacks {', '.join(missing)}")
-        names = [str(v) for v in np.atleast_1d(np.asarray(d["names"]))] if len(d["names"]) else []
-        N = int(np.asarray(d["converged"]).shape[0])
-
-        def real(k, dtype=float):
-            return np.array(d[k], dtype=dtype) if fmt == "npz" else np.array(_unjson(d[k]), dtype=dtype)
-
-        def cplx(k, ndim):
-            if fmt == "npz":
-                return np.array(d[k], dtype=complex)
-            a = np.array(_unjson(d[k]), dtype=float)
-            if a.ndim == ndim:  # no columns at all
-                return np.zeros(a.shape, dtype=complex)
-            return a[..., 0] + 1j * a[..., 1]
-
-        def text(k, default=""):
-            if k not in d:
-                return default
-            v = d[k]
-            return str(v.item() if hasattr(v, "item") else v)
-
-        def names_of(k):
-            v = d[k]
-            return [str(x) for x in (v.tolist() if hasattr(v, "tolist") else v)]
-
-        points = real("points").reshape(N, len(names))
-        eig = cplx("eigenvalues", 2).reshape(N, -1)
-        steady = real("steady").reshape(N, len(names_of("steady_names")))
-        axes = None
-        if all(f"axis:{n}" in d for n in names) and names:
-            axes = {n: np.atleast_1d(real(f"axis:{n}")) for n in names}
-        exact = cplx("exact_eigenvalues", 2).reshape(N, -1) if "exact_eigenvalues" in d else None
-        exact_stable = real("exact_stable", bool).reshape(N) if "exact_stable" in d else None
-        approx = json.loads(text("approx", "null"))
-        units = json.loads(text("units", "{}"))
-        return cls(names=names, points=points, eigenvalues=eig, converged=real("converged", bool).reshape(N),
-                   status=real("status", int).reshape(N), steady=steady, steady_names=names_of("steady_names"),
-                   states=names_of("states"), residual=real("residual").reshape(N),
-                   iterations=real("iterations", int).reshape(N), f_max=float(real("f_max")), approx=approx,
-                   axes=axes, exact_eigenvalues=exact, model_name=text("model_name"), units=units,
-                   exact_stable=exact_stable)
+        return cls(**_Saved(path, fmt, _read_saved(path, fmt)).fields())
 
     def _repr_html_(self) -> str:
         import html
@@ -689,7 +665,7 @@ class SweepResult:
         shape = "points" if self.axes is None else "grid " + " × ".join(str(k) for k in self.shape or ())
         return (f"<div><b>SweepResult</b> {html.escape(self.model_name)}: {self.npoints} points ({shape}), "
                 f"{int(self.stable.sum())} stable, {int((~self.stable & self.converged).sum())} unstable, "
-                f"{int((~self.converged).sum())} failed; band 0…{self.f_max:g} Hz, approximation "
+                f"{html.escape(self._failed_text())}; band 0…{self.f_max:g} Hz, approximation "
                 f"{html.escape(str(self.approx))}<table><thead><tr><th>parameter</th><th>unit</th><th>min</th>"
                 f"<th>max</th><th>values</th></tr></thead><tbody>{''.join(rows)}</tbody></table></div>")
 
@@ -728,3 +704,210 @@ def _unjson(v):
 _atomic_write = atomic_write
 
 REASONS = _REASONS
+
+
+# -- files: the user's path in every message, nothing half-written, no library error ----------------------
+
+def _path_arg(path, who: str) -> str:
+    """``path`` as a str, or an :class:`ArgumentTypeError` naming the argument."""
+    try:
+        out = os.fspath(path)
+    except TypeError:
+        raise ArgumentTypeError(f"{who}: `path` must be a str or os.PathLike, got {type(path).__name__}") from None
+    return os.fsdecode(out)
+
+
+def _save_file(path: str, write, *, binary: bool, overwrite: bool) -> None:
+    """:func:`lpre_sym.core.io.atomic_write`, its failures as :class:`OutputWriteError` naming ``path``."""
+    try:
+        _atomic_write(path, write, binary=binary, overwrite=overwrite)
+    except OutputExistsError:
+        raise
+    except OSError as exc:
+        raise _save_error(path, exc) from None
+
+
+def _save_error(path: str, exc: OSError) -> OutputWriteError:
+    """Why ``path`` could not be written, and what to do (the path given, never a temporary)."""
+    code: Optional[int] = getattr(exc, "errno", None)
+    if isinstance(exc, LpreError) and repr(path) in str(exc):   # the core's message already names it
+        return OutputWriteError(f"SweepResult.save: {exc}", code, path, getattr(exc, "strerror", None))
+    where = os.path.dirname(path) or "."
+    why = {
+        errno.ENOENT: f"the directory {where!r} does not exist; create it, or give a path in an existing directory",
+        errno.ENOTDIR: f"{where!r} is not a directory; give a path in a directory",
+        errno.EACCES: f"the directory {where!r} is not writable (permission denied); give a writable directory",
+        errno.EPERM: f"the directory {where!r} is not writable (operation not permitted); give a writable directory",
+        errno.EROFS: f"{where!r} is on a read-only file system; give a path on a writable one",
+        errno.ENOSPC: f"the disk holding {where!r} is full; free some space, or give a path on another disk",
+        errno.EISDIR: f"{path!r} is a directory; give a file name",
+    }.get(code if code is not None else -1, f"{getattr(exc, 'strerror', None) or exc}; give another path")
+    return OutputWriteError(f"SweepResult.save: cannot write {path!r}: {why} (nothing was written there)", code,
+                            path, getattr(exc, "strerror", None))
+
+
+_READ_ERRORS = (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, KeyError, struct.error,
+                NotImplementedError, RuntimeError, MemoryError, TypeError, OverflowError, IndexError)
+
+
+def _sniff(head: bytes) -> str:
+    """What a file's first bytes look like, for a message."""
+    if head.startswith(b"\x93NUMPY"):
+        return "a single .npy array (numpy.save), not the .npz archive of SweepResult.save"
+    if head.lstrip()[:1] in (b"{", b"["):
+        return "JSON text (give it a .json suffix if SweepResult.save wrote it)"
+    if head.startswith((b"PK\x03\x04", b"PK\x05\x06")):
+        return "a zip archive (give it a .npz suffix if SweepResult.save wrote it)"
+    for magic, kind in ((b"\x89PNG", "a PNG image"), (b"%PDF", "a PDF document"), (b"\x1f\x8b", "gzip data"),
+                        (b"\x80", "a pickle")):
+        if head.startswith(magic):
+            return kind
+    try:
+        head.decode("utf-8")
+    except UnicodeDecodeError:
+        return "binary data"
+    return "text"
+
+
+def _read_saved(path: str, fmt: str):
+    """The raw content of a saved sweep: npz arrays or parsed JSON (a house error for every broken file)."""
+    who = f"SweepResult.load: {path!r}"
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise SpecError(f"{who} does not exist; give the path of a .npz or .json file written by "
+                        "SweepResult.save()") from None
+    except OSError as exc:
+        raise SpecError(f"{who} cannot be read ({exc.strerror or exc}); check the path and its permissions") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise SpecError(f"{who} is a directory; give the path of a .npz or .json file written by SweepResult.save()")
+    if st.st_size == 0:
+        raise SpecError(f"{who} is empty (0 bytes), not a saved sweep (an interrupted copy?); save the sweep again")
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(16)
+        if fmt == "npz":
+            if not head.startswith((b"PK\x03\x04", b"PK\x05\x06")):
+                raise SpecError(f"{who} is not a .npz archive written by SweepResult.save(): it holds {_sniff(head)}")
+            with np.load(path, allow_pickle=False) as f:
+                return {k: f[k] for k in f.files}
+        with open(path, encoding="utf-8") as fh:
+            return json.load(fh)
+    except SpecError:
+        raise
+    except RecursionError:
+        raise SpecError(f"{who} is not a saved sweep: its JSON is nested too deeply to read") from None
+    except UnicodeDecodeError:
+        raise SpecError(f"{who} is not a .json file written by SweepResult.save(): it holds {_sniff(head)}") from None
+    except _READ_ERRORS as exc:
+        if isinstance(exc, ValueError) and "allow_pickle" in str(exc):
+            raise SpecError(f"{who} is not a saved sweep: it holds pickled Python objects, which are not loaded "
+                            "(a saved sweep holds plain arrays only)") from None
+        state = "truncated or damaged" if fmt == "npz" else "not valid JSON"
+        raise SpecError(f"{who} cannot be read as a saved sweep: it is {state} ({_one_line(exc)}); save the sweep "
+                        "again, or give another file") from None
+
+
+def _one_line(exc: BaseException) -> str:
+    text = (str(exc).strip().splitlines() or [""])[0][:160]
+    return type(exc).__name__ + (f": {text}" if text else "")
+
+
+_NEED = ("names", "points", "eigenvalues", "converged", "status", "steady", "steady_names", "states", "residual",
+         "iterations", "f_max")
+
+
+class _Saved:
+    """The fields of a saved sweep, each checked for its kind and shape (the message names the field)."""
+
+    def __init__(self, path: str, fmt: str, d):
+        self.who, self.fmt, self.d = f"SweepResult.load: {path!r}", fmt, d
+        if not isinstance(d, dict):
+            raise SpecError(f"{self.who} is not a saved sweep: it holds a JSON {type(d).__name__}, not an object "
+                            "of named arrays")
+        missing = [k for k in _NEED if k not in d]
+        if missing:
+            raise SpecError(f"{self.who} is not a saved sweep: it lacks {', '.join(missing)}")
+
+    def bad(self, key: str, what: str) -> SpecError:
+        return SpecError(f"{self.who} is not a saved sweep: its field {key!r} {what}; save the sweep again")
+
+    def array(self, key: str, dtype, shape: Optional[Tuple[Optional[int], ...]] = None) -> np.ndarray:
+        """Field ``key`` as an array of ``dtype``, of ``shape`` (None: any length on that axis)."""
+        try:
+            a = np.array(self.d[key] if self.fmt == "npz" else _unjson(self.d[key]), dtype=dtype)
+        except (ValueError, TypeError, OverflowError, RecursionError) as exc:
+            raise self.bad(key, f"is not an array of {np.dtype(dtype).name} ({_one_line(exc)})") from None
+        if shape is not None and (a.ndim != len(shape) or any(n is not None and m != n
+                                                               for m, n in zip(a.shape, shape))):
+            want = "(" + ", ".join("k" if n is None else str(n) for n in shape) + ("," * (len(shape) == 1)) + ")"
+            raise self.bad(key, f"has shape {a.shape}, expected {want}")
+        return a
+
+    def complex(self, key: str, N: int) -> np.ndarray:
+        """A complex (N, k) field: npz as it is, JSON as [re, im] pairs (an (N, 0) one as empty rows)."""
+        if self.fmt == "npz":
+            return self.array(key, complex, (N, None))
+        a = self.array(key, float)
+        if a.ndim == 2 and a.shape == (N, 0):
+            return np.zeros((N, 0), dtype=complex)
+        if a.ndim != 3 or a.shape[0] != N or a.shape[2] != 2:
+            raise self.bad(key, f"has shape {a.shape}, expected ({N}, k, 2): [re, im] pairs per point")
+        return a[..., 0] + 1j * a[..., 1]
+
+    def names(self, key: str) -> List[str]:
+        v = self.d[key]
+        items = np.asarray(v).tolist() if self.fmt == "npz" else v
+        if not isinstance(items, list) or not all(isinstance(x, str) for x in items):
+            raise self.bad(key, "is not a list of names")
+        return list(items)
+
+    def text(self, key: str, default: str = "") -> str:
+        if key not in self.d:
+            return default
+        v = self.d[key]
+        v = v.item() if isinstance(v, np.ndarray) and v.shape == () else v
+        if not isinstance(v, str):
+            raise self.bad(key, "is not a text")
+        return v
+
+    def json_text(self, key: str, default: str, kind: tuple, expected: str):
+        try:
+            v = json.loads(self.text(key, default))
+        except (ValueError, RecursionError) as exc:
+            raise self.bad(key, f"is not valid JSON ({_one_line(exc)})") from None
+        if not isinstance(v, kind):
+            raise self.bad(key, f"holds a {type(v).__name__}, expected {expected}")
+        return v
+
+    def fields(self) -> Dict[str, Any]:
+        """The keyword arguments of :class:`SweepResult`."""
+        names, steady_names = self.names("names"), self.names("steady_names")
+        converged = self.array("converged", bool, (None,))
+        N = converged.shape[0]
+        status = self.array("status", int, (N,))
+        unknown = sorted(set(np.unique(status).tolist()) - set(_REASONS))
+        if unknown:
+            raise self.bad("status", f"holds the code(s) {unknown}, which no sweep gives (known: "
+                                     f"{', '.join(map(str, sorted(_REASONS)))})")
+        if not np.array_equal(converged, status == _OK):
+            raise self.bad("converged", "disagrees with 'status' (converged exactly where the status is 0)")
+        f_max = self.array("f_max", float, ())
+        if not (np.isfinite(f_max) and f_max >= 0):
+            raise self.bad("f_max", f"is {float(f_max)}, not a band in Hz (a finite number >= 0)")
+        axes = None
+        if names and all(f"axis:{n}" in self.d for n in names):
+            axes = {n: self.array(f"axis:{n}", float, (None,)) for n in names}
+            if math.prod(a.size for a in axes.values()) != N:
+                raise self.bad(f"axis:{names[0]}", f"and the other axes make a grid of "
+                                                   f"{math.prod(a.size for a in axes.values())} points, not {N}")
+        return dict(
+            names=names, points=self.array("points", float, (N, len(names))),
+            eigenvalues=self.complex("eigenvalues", N),
+            converged=converged, status=status, steady=self.array("steady", float, (N, len(steady_names))),
+            steady_names=steady_names, states=self.names("states"), residual=self.array("residual", float, (N,)),
+            iterations=self.array("iterations", int, (N,)), f_max=float(f_max), axes=axes,
+            exact_eigenvalues=self.complex("exact_eigenvalues", N) if "exact_eigenvalues" in self.d else None,
+            exact_stable=self.array("exact_stable", bool, (N,)) if "exact_stable" in self.d else None,
+            approx=self.json_text("approx", "null", (str, dict, type(None)), "a scheme (a text or a dict)"),
+            model_name=self.text("model_name"), units=self.json_text("units", "{}", (dict,), "a dict of units"))

@@ -43,8 +43,9 @@ from ..core.validate import check_budget, check_int, check_real, check_tolerance
 from ..errors import ArgumentTypeError, ConvergenceError, DelayError, ExecutorError, ModelError, SpecError, \
     SpectrumError, suggest
 from ..model import Model
-from ..results.sweep import _EXACT_FAILED, _EXECUTOR_FAILED, _NEWTON_FAILED, _NOT_CONVERGED, _OK, _REASONS, SweepResult
-from .executors import _dispatch, _is_dask_client, _progress_bar
+from ..results.sweep import _EXACT_FAILED, _EXECUTOR_FAILED, _NEWTON_FAILED, _NOT_CONVERGED, _OK, _REASONS, \
+    _TASK_FAILED, SweepResult
+from .executors import Dispatched, _dispatch, _is_dask_client, _progress_bar
 from .sweep_kernel import _cached_kernel, _lost_chunk, _run_chunk, _sort_rows
 
 __all__ = ["sweep", "sweep_cli_args", "DEFAULT_CHUNK_SIZE"]
@@ -208,14 +209,23 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
         roots are the eigenvalues.
     executor : concurrent.futures.Executor or dask.distributed.Client, keyword-only
         Runs the chunks (default: here, CasADi ``map`` threads over the cores).
-        If it fails on some chunks (a killed worker, a broken pool, a lost
-        task), the chunks it completed are kept: their points are in the
-        result as computed, the lost ones have status 7 ("executor failed",
-        :meth:`SweepResult.reason`), ``converged`` False and NaN eigenvalues,
-        and ``notes`` says which chunks were lost and why. With
-        ``on_error="raise"`` that result comes as ``ExecutorError.partial``;
-        with ``"mask"`` it is returned. The executor's own exception is never
-        raised.
+        Chunks lost with a worker are computed again, only those: a broken
+        ``ProcessPoolExecutor`` is replaced by a new one of the same size (one
+        of the sweep's own if the pool was given: it cannot be repaired, and
+        the notes say so), a Dask cluster gets the kernel with each
+        resubmitted task (the scattered copy may have died with its
+        workers), for at most ``MAX_RETRY_ROUNDS`` rounds
+        (``lpre_sym.run.executors``);
+        ``notes`` says how many chunks were resubmitted and in how many
+        rounds. A chunk whose task raised an ordinary exception is not
+        resubmitted: its points have status 8. Chunks still lost after the
+        last round have status 7 ("executor failed", never computed,
+        :meth:`SweepResult.reason`); such points have ``converged`` False,
+        :attr:`SweepResult.verdict` ``"failed"`` and NaN eigenvalues, the
+        chunks computed are kept as computed, and ``notes`` says which chunks
+        were lost and why. With ``on_error="raise"`` that result comes as
+        ``ExecutorError.partial``; with ``"mask"`` it is returned. The
+        executor's own exception is never raised.
     chunk_size : int, keyword-only
         Points per task (default :data:`DEFAULT_CHUNK_SIZE`). Results do not
         depend on it.
@@ -257,8 +267,9 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
     ConvergenceError
         Failed points (unless ``on_error="mask"``).
     ExecutorError
-        The executor lost chunks (unless ``on_error="mask"``); ``.partial``
-        holds the result of the others.
+        The executor lost chunks even after the retries, or a chunk's task
+        raised (unless ``on_error="mask"``); ``.partial`` holds the result of
+        the others.
 
     Examples
     --------
@@ -291,7 +302,8 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
     cs = int(opts["chunk_size"] or DEFAULT_CHUNK_SIZE)
     chunks = [Q[i:i + cs] for i in range(0, Q.shape[0], cs)]
     job = _Job(model, names, cols, Q, sw, s0, kernel, f_max, dict(exact_options or {}), linear, bool(exact))
-    res, exact_eigs, ex_stable, lost = _compute(job, chunks, executor, progress)
+    res, exact_eigs, ex_stable, done = _compute(job, chunks, executor, progress)
+    lost = {**done.lost, **done.raised}
     status = res["status"]
     if not linear:
         res["eigenvalues"] = exact_eigs
@@ -309,14 +321,13 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
         steady_names=list(sw.x_names) + list(sw.z_names), states=list(sw.x_names), residual=res["residual"],
         iterations=res["iterations"], f_max=float(f_max), approx=approx, axes=axes, exact_eigenvalues=exact_eigs,
         model_name=s0.name, _evaluator=job.evaluate, exact_stable=ex_stable)
-    if lost:
-        out.notes = _executor_note(lost, chunks, cs)
-        if on_error == "raise":
-            raise ExecutorError(f"sweep of model {s0.name!r}: {out.notes[0]}. ExecutorError.partial holds the "
-                                f"result with those points masked (status {_EXECUTOR_FAILED}, converged False, NaN "
-                                "eigenvalues); rerun them (partial.points[partial.status == "
-                                f"{_EXECUTOR_FAILED}]) on a working executor, or pass on_error='mask' to get the "
-                                "masked result returned", out)
+    out.notes = list(done.notes) + _executor_note(done, chunks, cs)
+    if lost and on_error == "raise":
+        raise ExecutorError(f"sweep of model {s0.name!r}: {'; '.join(out.notes)}. ExecutorError.partial holds the "
+                            f"result with those points masked (status {_EXECUTOR_FAILED} or {_TASK_FAILED}, "
+                            "converged False, NaN eigenvalues, verdict 'failed'); rerun them (partial.points["
+                            f"partial.status >= {_EXECUTOR_FAILED}]) on a working executor, or pass on_error='mask' "
+                            "to get the masked result returned", out)
     return out
 
 
@@ -374,13 +385,15 @@ class _Job:
 
 
 def _compute(job: _Job, chunks, executor, progress):
-    """(the chunks' results joined, exact roots, certified verdicts, lost chunks): the sweep's work."""
+    """(the chunks' results joined, exact roots, certified verdicts, what the executor did): the sweep's work."""
     Q = job.Q
     bar = _progress_bar(progress, Q.shape[0] * (2 if job.exact else 1), long=len(chunks) > 2 or job.exact,
                         desc=f"sweep {job.s0.name}")
     try:
-        parts, lost = _dispatch(job.kernel, chunks, None, executor, bar)
-        parts = [p if p is not None else _lost_chunk(job.kernel, len(c)) for p, c in zip(parts, chunks)]
+        done = _dispatch(job.kernel, chunks, None, executor, bar)
+        parts = [p if p is not None else _lost_chunk(job.kernel, len(c)) for p, c in zip(done.parts, chunks)]
+        for i in done.raised:   # computed nowhere: its task raised
+            parts[i]["status"][:] = _TASK_FAILED
         res = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
         exact_eigs = ex_stable = None
         if job.exact:
@@ -389,7 +402,7 @@ def _compute(job: _Job, chunks, executor, progress):
     finally:
         if bar is not None:
             bar.close()
-    return res, exact_eigs, ex_stable, lost
+    return res, exact_eigs, ex_stable, done
 
 
 def _failed_points(job: _Job, res, converged) -> ConvergenceError:
@@ -404,14 +417,28 @@ def _failed_points(job: _Job, res, converged) -> ConvergenceError:
                             "start values closer to the operating points")
 
 
-def _executor_note(lost, chunks, cs) -> List[str]:
-    """'the executor failed on k of n chunk(s) (m points: …)' and the first failures, per chunk."""
-    npts = sum(len(chunks[i]) for i in lost)
-    first = sorted(lost)[:3]
-    where = "; ".join(f"points {i * cs}–{i * cs + len(chunks[i]) - 1}: {lost[i]}" for i in first)
-    more = f"; and {len(lost) - 3} more chunk(s)" if len(lost) > 3 else ""
-    return [f"the executor failed on {len(lost)} of {len(chunks)} chunk(s) ({npts} point(s) lost — {where}{more}); "
-            f"the {len(chunks) - len(lost)} other chunk(s) are kept"]
+def _executor_note(done: Dispatched, chunks, cs) -> List[str]:
+    """'the executor failed on k of n chunk(s) (m points: …)' and the first failures, per chunk; the same for
+    chunks whose task raised."""
+    notes = []
+    for failed, what, code in ((done.lost, "the executor failed on", _EXECUTOR_FAILED),
+                               (done.raised, "the task raised on", _TASK_FAILED)):
+        if not failed:
+            continue
+        npts = sum(len(chunks[i]) for i in failed)
+        why: Dict[str, List[str]] = {}   # the first three chunks, grouped by their failure
+        for i in sorted(failed)[:3]:
+            why.setdefault(failed[i], []).append(f"{i * cs}–{i * cs + len(chunks[i]) - 1}")
+        where = "; ".join(f"points {', '.join(spans)}: {w}" for w, spans in why.items())
+        more = f"; and {len(failed) - 3} more chunk(s)" if len(failed) > 3 else ""
+        after = (f" after {done.rounds} retry round(s)" if code == _EXECUTOR_FAILED and done.rounds else
+                 " (not resubmitted: it would raise again)" if code == _TASK_FAILED else "")
+        notes.append(f"{what} {len(failed)} of {len(chunks)} chunk(s){after} ({npts} point(s) never computed, "
+                     f"status {code} — {where}{more})")
+    if notes:
+        kept = len(chunks) - len(done.lost) - len(done.raised)
+        notes[-1] += f"; the {kept} other chunk(s) are kept"
+    return notes
 
 
 def _worst(s0, res, i) -> str:
