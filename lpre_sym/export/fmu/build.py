@@ -8,8 +8,10 @@ this platform under ``binaries/`` (compiled with the system C compiler).
   method and step ``h`` of :func:`lpre_sym.codegen`'s C (its instance API),
   so exact delays are ring buffers, DAEs are solved by its Newton at every stage
   and the physical limits apply. ``fmi2DoStep`` accepts any communication step
-  that is a whole number of ``h`` (to 1e-6 of a step) and refuses any other with
-  ``fmi2Error`` and a logged message: the FMU never takes a shorter step, so its
+  that is a whole number (at least one) of ``h`` (to 1e-6 of a step) and refuses
+  any other with ``fmi2Error`` and a logged message, a step that is not finite or
+  not positive too (FMI 2.0, 4.2.2: the step "must be > 0.0", so a zero step is
+  no event iteration): the FMU never takes a shorter step, so its
   results are those of :func:`lpre_sym.simulate` with the same method and ``h``.
   A linear multistep method (``"ab2"``, ``"ab3"``, ``"ab4"``, ``"implicit-euler"``,
   ``"trapezoid"``, ``"bdf2"``; delay-free models only) keeps its past points and
@@ -19,7 +21,14 @@ this platform under ``binaries/`` (compiled with the system C compiler).
   Inputs are held over each communication step; the outputs are those at the end
   of the last step (no direct feedthrough). ``fmi2GetFMUstate`` /
   ``fmi2SetFMUstate`` and serialization copy the instance (ring buffers and
-  multistep history included). With ``delay_history="dense"`` the exact delays
+  multistep history included). A serialized state carries a head (a mark, its
+  layout's version and sizes, the FMU's GUID) and a 64-bit FNV-1a checksum of its
+  bytes; ``fmi2DeSerializeFMUstate`` and ``fmi2SetFMUstate`` refuse with
+  ``fmi2Error`` and a message saying what is wrong, the instance unchanged, a
+  state that is damaged, of another FMU, or whose indices are out of range (the
+  ring heads within their registers, the dense history's point count, breaking
+  point and read positions, the multistep counters, the step count and time, the
+  phase), so that no state the importer hands back can crash the FMU. With ``delay_history="dense"`` the exact delays
   are codegen's dense history instead (the method of steps: a ring of
   ``(t, e, de/dt)`` read by cubic Hermite interpolation, steps split at the
   breaking points inside ``fmi2DoStep``'s steps, the method's order kept with
@@ -57,6 +66,16 @@ this platform under ``binaries/`` (compiled with the system C compiler).
   integrator integrates: a ``method`` given for it is checked and warned about
   (``LpreWarning``), and the FMU names no method.
 
+Calls out of FMI 2.0's state machine (its tables in 3.2.3 and 4.2.4) are
+``fmi2Error`` with a message: ``fmi2GetReal`` before initialization mode,
+``fmi2GetDerivatives`` and ``fmi2GetContinuousStates`` before it, ``fmi2DoStep``
+outside step mode, ``fmi2SetContinuousStates`` outside continuous-time mode, a
+NULL FMU state, any step or input after ``fmi2Terminate`` or an error (then
+``fmi2Reset`` or ``fmi2SetFMUstate``); ``fmi2SetTime`` needs a finite time. Allowed
+beyond the tables, as harmless: ``fmi2GetReal`` of every variable in
+initialization mode (computed from the current start values), ``fmi2SetTime`` in
+event mode, ``fmi2Terminate`` in any state.
+
 A co-simulation FMU does not provide directional derivatives
 (``providesDirectionalDerivative="false"``): its outputs have no direct
 feedthrough, so the derivatives FMI 2.0 defines for co-simulation (outputs with
@@ -91,11 +110,14 @@ import casadi as ca
 import numpy as np
 
 from ...analysis.auto import approximate
-from ...core.compiler import c_compiler
+from ...core.compiler import c_compiler, os_advice, os_reason
 from ...core.io import atomic_write
 from ...core.validate import check_real
-from ...errors import CompilerError, DelayError, FmuOverwriteError, LpreWarning, ModelError, SpecError, warn
+from ...errors import (CodegenWriteError, CompilerError, DelayError, FmuOverwriteError, LpreError, LpreWarning,
+                      ModelError, SpecError, warn)
 from ...integrate.integrators import choose_delay_history, integrator, integrator_names
+from ...integrate.linear_multistep import LinearMultistep
+from ...integrate.multistep import _history_layout
 from ...model import Model
 from ..c.generate import _check_args, codegen
 from ..c.target import _tau_runtime
@@ -162,6 +184,16 @@ def _prepare_model(model, kind, delays, f_max):
             "model-exchange FMU needs them approximated; pass delays=SPEC (e.g. delays='pade:4', or 'auto'; "
             "--delays SPEC on the command line), or export a co-simulation FMU (kind='cs'), which keeps them exact")
     return model, bool(model.delays)
+
+
+def _check_keeps_delays(m, meth):
+    """A DelayError if the fixed-step method of a co-simulation FMU cannot keep ``m``'s exact delays."""
+    if not integrator(meth).supports("exact_delays"):
+        keep = [n for n in integrator_names("exact_delays") if n in integrator_names("codegen")]
+        raise DelayError(f"model {m.name!r} has exact delays ({', '.join(repr(d.name) for d in m.delays)}): the "
+                         f"method {meth.name!r} does not keep exact delays; pass delays=SPEC (e.g. "
+                         "delays='pade:4') to approximate them, or use a method that keeps them exact as ring "
+                         f"buffers ({', '.join(keep)})")
 
 
 def _compile(cc: List[str], src: Path, files: Sequence[str], out: Path):
@@ -259,6 +291,31 @@ def _cs_model_sources(m, src: Path, meth, h, exact, mid, newton_iters, delay_his
     return sorted(Path(v).name for v in written.values() if str(v).endswith(".c"))
 
 
+def _state_checks(src: Path, mid: str, meth, s, dense: bool) -> Dict[str, object]:
+    """What the wrapper range-checks in a co-simulation FMU state besides its own fields, read from
+    codegen's C in ``src`` (its tables are static there): the lengths of the ring buffers' registers,
+    the dense history's breaking-point bound, the places of a multistep method's counters in the history."""
+    c_text, h_text = (src / f"{mid}.c").read_text(), (src / f"{mid}.h").read_text()
+
+    def define(text, key):
+        found = re.search(rf"^#define {mid.upper()}_{key} (\d+)\b", text, re.M)
+        return int(found.group(1)) if found else None
+
+    nhist, nblk = define(h_text, "NHIST"), define(c_text, "NBLK")
+    found = re.search(rf"static const int {mid}_blk_len\[\] = \{{([0-9, ]*)\}};", c_text)
+    blk = [int(v) for v in found.group(1).split(",")] if found and nblk else []
+    nbreak = define(c_text, "NBREAK") if dense else 0
+    ms, ms_ok = None, True
+    if isinstance(meth, LinearMultistep):
+        sl, _, n = _history_layout(int(meth.steps), s.nx, s.nz)
+        ms = (int(meth.steps), sl["count"].start, sl["starter_steps"].start, sl["starts"].start)
+        ms_ok = n == nhist
+    if nhist is None or nblk is None or len(blk) != nblk or sum(blk) > nhist or nbreak is None or not ms_ok:
+        raise CompilerError(f"the C that codegen wrote for {mid!r} does not have the history layout the FMU's "
+                            "checks of its states read (a bug of lpre_sym: please report it, with the model)")
+    return {"blk_len": blk, "dense": dense, "nbreak": nbreak, "ms": ms}
+
+
 def _write_wrapper_sources(src: Path, mid: str, funs) -> Dict[str, int]:
     """CasADi's C of ``funs`` (MID_fx.c), the FMI headers and their license, and the wrapper (fmu_MID.c)
     written into ``src``; returns the sizes of the CasADi calls' arrays."""
@@ -281,6 +338,25 @@ def _guid(src: Path, config) -> str:
     return "{" + str(uuid.UUID(bytes=hsh.digest()[:16])) + "}"
 
 
+def _write_error(exc: OSError, path: Path, what: str) -> CodegenWriteError:
+    """The house error of a failed write of the FMU ``path`` (``what`` failed), naming it and what to do."""
+    err = CodegenWriteError(f"cannot write the FMU {str(path)!r}: {what} ({os_reason(exc)}); "
+                            f"{os_advice(exc, 'choose another file (path=...) or make its directory writable')}; "
+                            "nothing was written")
+    err.errno = exc.errno
+    return err
+
+
+def _work_dir(path: Path) -> Path:
+    """The build's temporary directory beside ``path`` (in its directory, made first), so that the FMU is
+    moved into place at the end; a directory that cannot be written is a CodegenWriteError naming ``path``."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return Path(tempfile.mkdtemp(prefix=".lpre_fmu_", dir=str(path.parent)))
+    except OSError as exc:
+        raise _write_error(exc, path, f"its directory {str(path.parent)!r} cannot be written to") from None
+
+
 def _write_zip(path: Path, overwrite: bool, md: str, binary: Path, binary_name: str, src: Path):
     """The FMU's zip (the model description, the binary as ``binary_name``, the files of ``src`` under
     sources/) written beside ``path`` and moved into place."""
@@ -292,7 +368,12 @@ def _write_zip(path: Path, overwrite: bool, md: str, binary: Path, binary_name: 
                 z.write(src / f, f"sources/{f}")
         _check_target(path, overwrite)  # again: the file may have appeared meanwhile
 
-    atomic_write(path, write, to_path=True)
+    try:
+        atomic_write(path, write, to_path=True)
+    except LpreError:
+        raise
+    except OSError as exc:
+        raise _write_error(exc, path, "the file cannot be written") from None
 
 
 def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float = 1e-3, delays=None,
@@ -371,6 +452,9 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
         or a multistep method for a model with exact delays.
     FmuOverwriteError
         ``path`` exists and is not an FMU written by lpre_sym.
+    CodegenWriteError
+        ``path``'s directory cannot be written (no permission, a read-only or
+        full disk); checked before the model is prepared, nothing is written.
     CompilerError
         No C compiler, or the sources failed to compile.
 
@@ -390,33 +474,30 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
     kind, meth, h = _checked_options(path, kind, method, h, f_max, newton_iters, name, delay_history, tau_max)
     path = Path(os.fspath(path))
     _check_target(path, overwrite)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    m, exact = _prepare_model(model, kind, delays, f_max)
-    if kind == "cs" and exact and not integrator(meth).supports("exact_delays"):
-        raise DelayError(f"model {m.name!r} has exact delays ({', '.join(repr(d.name) for d in m.delays)}): the "
-                         f"method {meth.name!r} does not keep exact delays; pass delays=SPEC (e.g. "
-                         "delays='pade:4') to approximate them, or use a method that keeps them exact as ring "
-                         f"buffers ({', '.join(n for n in integrator_names('exact_delays') if n in integrator_names('codegen'))})")
-    mid = _model_identifier(name or m.name)
-    s = m.system()
-    history_note = None
-    if kind == "cs" and exact and delay_history is None:
-        delay_history, history_note = choose_delay_history(s, integrator(meth), h, "dense" if tau_max else None,
-                                                           what="fmu")
-    plat, ext = _platform()
-    cc = c_compiler()
-    if kind == "me":
-        _warn_unused_by_model_exchange(m, s, method)
-    rows = _variables(m, s, kind)
-    deps = _model_structure(s, kind, rows)
-    fixed_p, rt_p = _delay_parameters(s, exact, tau_max)
-
-    work = Path(tempfile.mkdtemp(prefix=".lpre_fmu_", dir=str(path.parent)))
+    work = _work_dir(path)   # before any numerics: an unwritable directory fails at once
     try:
+        m, exact = _prepare_model(model, kind, delays, f_max)
+        if kind == "cs" and exact:
+            _check_keeps_delays(m, meth)
+        mid = _model_identifier(name or m.name)
+        s = m.system()
+        history_note = None
+        if kind == "cs" and exact and delay_history is None:
+            delay_history, history_note = choose_delay_history(s, integrator(meth), h, "dense" if tau_max else None,
+                                                               what="fmu")
+        plat, ext = _platform()
+        cc = c_compiler()
+        if kind == "me":
+            _warn_unused_by_model_exchange(m, s, method)
+        rows = _variables(m, s, kind)
+        deps = _model_structure(s, kind, rows)
+        fixed_p, rt_p = _delay_parameters(s, exact, tau_max)
         src = work / "sources"
         src.mkdir()
+        checks = None
         if kind == "cs":
             model_c = _cs_model_sources(m, src, meth, h, exact, mid, newton_iters, delay_history, tau_max)
+            checks = _state_checks(src, mid, meth, s, exact and delay_history == "dense")
             y_u = s.undelayed()[2]   # the outputs at initialization, under a constant past
             funs = [ca.Function(f"{mid}_fx_yinit", [s.x, s.z, s.u, s.p], [y_u], ["x", "z", "u", "p"], ["y"])]
         else:
@@ -428,7 +509,8 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
         mname = meth.name if kind == "cs" else "none (model exchange)"
         guid = _guid(src, (kind, mname, h, sorted(fixed_p), sorted(rt_p.items())))
         (src / "lpre_fmu_config.h").write_text(_config_header(s, kind, rows, guid=guid, h=h, method=mname,
-                                                                description=desc, fixed_p=fixed_p, sizes=sizes))
+                                                                description=desc, fixed_p=fixed_p, sizes=sizes,
+                                                                checks=checks))
         md = _model_description(m, s, kind, rows, guid=guid, method=mname, h=h, mid=mid, description=desc,
                                 deps=deps, fixed_p=fixed_p, sources=c_files, rt_p=rt_p)
         binary = work / f"{mid}{ext}"

@@ -210,7 +210,22 @@ def _model_description(model, s, kind, rows, *, guid, method, h, mid, descriptio
     return "\n".join(out) + "\n"
 
 
-def _config_header(s, kind, rows, *, guid, h, method, description, fixed_p, sizes):
+def _state_check_lines(checks) -> List[str]:
+    """The config's account of the stepper's history, for the wrapper's checks of an FMU state: the
+    lengths of the ring buffers' registers, the dense ring's breaking-point table, the places of a
+    multistep method's counters (``checks`` from the FMU's build; None: no stepper)."""
+    checks = checks or {}
+    blk = list(checks.get("blk_len", []))
+    ms = checks.get("ms") or (0, 0, 0, 0)
+    return [f"#define LPREFMU_NBLK {len(blk)}", f"#define LPREFMU_RING_TOTAL {sum(blk)}",
+            "static const int lprefmu_blk_len[] = {" + (", ".join(map(str, blk)) or "1") + "};",
+            f"#define LPREFMU_DENSE {int(bool(checks.get('dense')))}",
+            f"#define LPREFMU_NBREAK {checks.get('nbreak', 0)}",
+            f"#define LPREFMU_MS_K {ms[0]}", f"#define LPREFMU_MS_COUNT {ms[1]}", f"#define LPREFMU_MS_STARTER {ms[2]}",
+            f"#define LPREFMU_MS_STARTS {ms[3]}"]
+
+
+def _config_header(s, kind, rows, *, guid, h, method, description, fixed_p, sizes, checks=None):
     nv = len(rows)
     start = []
     for n, grp, i, _, _ in rows:
@@ -237,6 +252,7 @@ def _config_header(s, kind, rows, *, guid, h, method, description, fixed_p, size
         "static const char *const lprefmu_names[] = {" + ", ".join([_cstr(r[0]) for r in rows] + ["0"]) + "};",
         "static const char *const lprefmu_g_names[] = {" + ", ".join([_cstr(n) for n in s.g_names] + ["0"]) + "};",
         "static const int lprefmu_p_fixed[] = {" + (", ".join(map(str, pf)) or "0") + "};",
+        *_state_check_lines(checks),
     ]
     return "\n".join(lines) + "\n"
 

@@ -7,6 +7,9 @@
  * right-hand side (@M@_fx.c): f, y, the residual g of a DAE with its Jacobian dg/dz (the algebraic
  * variables are solved here by Newton's method with a dense LU), and their forward-mode derivatives
  * for fmi2GetDirectionalDerivative. Every function works on its own instance: no global mutable state.
+ * Nothing the importer passes can crash it: an FMU state (set or deserialized) is checked before it is
+ * accepted (a serialized one by its head and checksum first), and calls out of FMI 2.0's state machine,
+ * bad steps and non-finite times are fmi2Error with a logged message.
  */
 #include <math.h>
 #include <stdarg.h>
@@ -46,6 +49,12 @@ typedef char lprefmu_check_nu[(@U@_NU == LPREFMU_NU) ? 1 : -1];
 #define LPREFMU_CNP @U@_NP
 typedef char lprefmu_check_ny[(@U@_NY == LPREFMU_NY) ? 1 : -1];
 #define LPREFMU_NUCOL @U@_NUCOL
+/* the history's layout the state checks assume (lpre_fmu_config.h, read from the C at export) */
+typedef char lprefmu_check_nblk[(sizeof(((@M@_instance *)0)->head) == sizeof(int) * LPREFMU_DIM(LPREFMU_NBLK)) ? 1 : -1];
+typedef char lprefmu_check_ring[(LPREFMU_RING_TOTAL <= @U@_NHIST) ? 1 : -1];
+#if LPREFMU_MS_K > 0
+typedef char lprefmu_check_ms[(LPREFMU_MS_STARTS < @U@_NHIST) ? 1 : -1];
+#endif
 #endif
 
 enum { LPREFMU_INSTANTIATED = 1, LPREFMU_INITMODE = 2, LPREFMU_STEPMODE = 3, LPREFMU_EVENTMODE = 4, LPREFMU_CONTMODE = 5,
@@ -84,12 +93,28 @@ typedef struct {
   double w[LPREFMU_SZ_W];
 } lprefmu_comp;
 
-#define LPREFMU_MAGIC 0x6c707265u  /* "lpre": the head of a serialized state */
+/* An fmi2FMUstate: a copy of the instance's lprefmu_state behind a tag (a hash of the FMU's GUID, 0 once
+ * freed), so that a pointer of another FMU, or a freed one, is refused before anything else is read. */
 typedef struct {
-  unsigned magic;
-  unsigned size;
-  char guid[64];
+  unsigned long long tag;
+  lprefmu_state s;
+} lprefmu_saved;
+
+/* A serialized state: this head, then the bytes of an lprefmu_state (the payload). */
+#define LPREFMU_SER_MAGIC "lpreFMUs"  /* 8 bytes */
+#define LPREFMU_SER_VERSION 2u        /* of this layout (1: magic, size and GUID only, no checksum) */
+typedef struct {
+  char magic[8];
+  unsigned version;
+  unsigned head_size;               /* sizeof(lprefmu_ser_head) */
+  unsigned long long state_size;    /* sizeof(lprefmu_state) */
+  unsigned long long checksum;      /* 64-bit FNV-1a of the payload */
+  char guid[64];                    /* the FMU's GUID */
 } lprefmu_ser_head;
+
+/* 2^53: the largest step count for which t0 + n h is a whole number of steps in double */
+#define LPREFMU_MAX_STEPS 9007199254740992LL
+#define LPREFMU_WHY 320  /* bytes of a state check's message */
 
 static void lprefmu_log(lprefmu_comp *c, fmi2Status status, const char *category, const char *fmt, ...) {
   char msg[1024], esc[2048];
@@ -114,6 +139,19 @@ static fmi2Status lprefmu_fail(lprefmu_comp *c, const char *fn, const char *fmt,
   return fmi2Error;
 }
 
+/* where a phase is, for the messages of calls out of the state machine */
+static const char *lprefmu_phase_name(int phase) {
+  switch (phase) {
+    case LPREFMU_INSTANTIATED: return "after fmi2Instantiate or fmi2Reset (before fmi2EnterInitializationMode)";
+    case LPREFMU_INITMODE: return "in initialization mode";
+    case LPREFMU_STEPMODE: return "in step mode";
+    case LPREFMU_EVENTMODE: return "in event mode";
+    case LPREFMU_CONTMODE: return "in continuous-time mode";
+    case LPREFMU_TERMINATED: return "after fmi2Terminate";
+    default: return "after an error (fmi2Reset or fmi2SetFMUstate to go on)";
+  }
+}
+
 static void lprefmu_call(lprefmu_comp *c, lprefmu_cfun f, const double **in, int n_in, double **out, int n_out) {
   const double *arg[LPREFMU_SZ_ARG];
   double *res[LPREFMU_SZ_RES];
@@ -128,6 +166,124 @@ static void lprefmu_reset(lprefmu_state *s) {
   memcpy(s->v, lprefmu_start, sizeof(double) * LPREFMU_DIM(LPREFMU_NV));
   s->phase = LPREFMU_INSTANTIATED;
   s->dirty = 1;
+}
+
+/* ---- what a state must satisfy to become the instance's (fmi2SetFMUstate, fmi2DeSerializeFMUstate) ---- */
+
+static unsigned long long lprefmu_fnv1a(const void *data, size_t n) {
+  const unsigned char *b = (const unsigned char *)data;
+  unsigned long long h = 14695981039346656037ULL;
+  size_t i;
+  for (i = 0; i < n; ++i) {
+    h ^= b[i];
+    h *= 1099511628211ULL;
+  }
+  return h;
+}
+
+static unsigned long long lprefmu_tag(void) { return lprefmu_fnv1a(LPREFMU_GUID, sizeof LPREFMU_GUID - 1); }
+
+static int lprefmu_bad(char *why, const char *fmt, ...) {
+  va_list ap;
+  va_start(ap, fmt);
+  vsnprintf(why, LPREFMU_WHY, fmt, ap);
+  va_end(ap);
+  return 0;
+}
+
+/* the wrapper's own fields: a phase of this kind's state machine, finite times, inputs and parameters, the
+ * parameters fixed at export at their values */
+static int lprefmu_check_common(const lprefmu_comp *c, const lprefmu_state *s, char *why) {
+  int i, ph = s->phase;
+  int phase_ok = ph == LPREFMU_INSTANTIATED || ph == LPREFMU_INITMODE || ph == LPREFMU_TERMINATED || ph == LPREFMU_ERROR ||
+                 (LPREFMU_CS ? ph == LPREFMU_STEPMODE : (ph == LPREFMU_EVENTMODE || ph == LPREFMU_CONTMODE));
+  if (!phase_ok) return lprefmu_bad(why, "its phase %d is none of this FMU's states", ph);
+  if ((s->dirty != 0 && s->dirty != 1) || (s->newton_failed != 0 && s->newton_failed != 1))
+    return lprefmu_bad(why, "its flags (%d, %d) are not 0 or 1", s->dirty, s->newton_failed);
+  if (!isfinite(s->t) || !isfinite(s->t_start))
+    return lprefmu_bad(why, "its time %g or start time %g is not finite", s->t, s->t_start);
+  for (i = 0; i < LPREFMU_NU; ++i)
+    if (!isfinite(s->v[LPREFMU_OU + i])) return lprefmu_bad(why, "its input %s is not finite", lprefmu_names[LPREFMU_OU + i]);
+  for (i = 0; i < LPREFMU_NP; ++i) {
+    double p = s->v[LPREFMU_OP + i];
+    if (!isfinite(p)) return lprefmu_bad(why, "its parameter %s is not finite", lprefmu_names[LPREFMU_OP + i]);
+    if (c->p_fixed[i] && p != lprefmu_start[LPREFMU_OP + i])
+      return lprefmu_bad(why, "its parameter %s is %.17g, not the value %.17g fixed at export", lprefmu_names[LPREFMU_OP + i],
+                         p, lprefmu_start[LPREFMU_OP + i]);
+  }
+  return 1;
+}
+
+#if LPREFMU_CS && LPREFMU_DENSE
+/* the dense history: the breaking points within their table, the ring's point count within what the steps
+ * and their parts wrote, the read hints at written points (the delays in range when set at initialization) */
+static int lprefmu_check_dense(const @M@_instance *in, char *why) {
+  int i, nbrk = LPREFMU_NBREAK;
+#ifdef @U@_TAU_RUNTIME
+  int k;
+  if (in->nbreak < 0 || in->nbreak > (int)(sizeof in->brk / sizeof in->brk[0]))
+    return lprefmu_bad(why, "its breaking-point count %d is outside the table of %d", in->nbreak,
+                       (int)(sizeof in->brk / sizeof in->brk[0]));
+  nbrk = in->nbreak;
+  if (in->bad_delay != -1) return lprefmu_bad(why, "it records a failed start (delay %d out of range)", in->bad_delay);
+  for (k = 0; k < @U@_NDELAY; ++k)
+    if (!(isfinite(in->tau[k]) && in->tau[k] > 0.0 && in->tau[k] <= @M@_tau_max[k] && LPREFMU_H <= in->tau[k] * (1.0 + 1e-12)))
+      return lprefmu_bad(why, "its delay %s = %g s is outside h = %g s .. tau_max = %g s", @M@_delay_names[k], in->tau[k],
+                         LPREFMU_H, @M@_tau_max[k]);
+#endif
+  if (in->next_break < 0 || in->next_break > nbrk)
+    return lprefmu_bad(why, "its next breaking point %d is outside 0..%d", in->next_break, nbrk);
+  if (in->count < in->steps + 1 || in->count > in->steps + 1 + in->next_break)
+    return lprefmu_bad(why, "its dense history has %lld points after %lld steps and %d breaking points (%lld..%lld expected)",
+                       in->count, in->steps, in->next_break, in->steps + 1, in->steps + 1 + in->next_break);
+  for (i = 0; i < (int)(sizeof in->hint / sizeof in->hint[0]); ++i)
+    if (in->hint[i] < -1 || in->hint[i] >= in->count)
+      return lprefmu_bad(why, "its read position %d is %lld, outside -1..%lld", i, in->hint[i], in->count - 1);
+  return 1;
+}
+#endif
+
+#if LPREFMU_CS
+/* the stepper's instance, when it steps (in the other phases NAME_init starts it again before a step): the
+ * step count and time, the ring heads within their registers, the dense ring, the multistep counters */
+static int lprefmu_check_inst(const lprefmu_state *s, char *why) {
+  const @M@_instance *in = &s->inst;
+  double tk;
+  int i;
+  if (s->phase != LPREFMU_STEPMODE) return 1;
+  if (in->steps < 0 || in->steps > LPREFMU_MAX_STEPS)
+    return lprefmu_bad(why, "its step count %lld is negative or beyond 2^53", in->steps);
+  tk = in->t0 + (double)in->steps * LPREFMU_H;
+  if (!(in->t0 == s->t_start && s->t == in->t && fabs(in->t - tk) <= 1e-12 * (fabs(tk) > 1.0 ? fabs(tk) : 1.0)))
+    return lprefmu_bad(why, "its time %.17g is not the start %.17g plus its %lld steps of h = %g s", in->t, s->t_start,
+                       in->steps, LPREFMU_H);
+  for (i = 0; i < LPREFMU_NBLK; ++i)
+    if (in->head[i] < 0 || in->head[i] >= lprefmu_blk_len[i])
+      return lprefmu_bad(why, "the head of its delay register %d is %d, outside 0..%d", i, in->head[i], lprefmu_blk_len[i] - 1);
+#if LPREFMU_DENSE
+  if (!lprefmu_check_dense(in, why)) return 0;
+#endif
+#if LPREFMU_MS_K > 0
+  {
+    double cnt = in->hist[LPREFMU_MS_COUNT], ns = in->hist[LPREFMU_MS_STARTER], nr = in->hist[LPREFMU_MS_STARTS];
+    if (!(cnt >= 1.0 && cnt <= LPREFMU_MS_K && cnt == floor(cnt)))
+      return lprefmu_bad(why, "its multistep history counts %g valid points, not a whole number in 1..%d", cnt, LPREFMU_MS_K);
+    if (!(nr >= 0.0 && nr == floor(nr) && ns >= nr && ns == floor(ns) && ns <= (double)in->steps))
+      return lprefmu_bad(why, "its starter counters (%g steps, %g starts) are not whole numbers with starts <= steps <= %lld",
+                         ns, nr, in->steps);
+  }
+#endif
+  return 1;
+}
+#endif
+
+/* 1 if s can be this instance's state; else 0 with what is wrong in why (LPREFMU_WHY bytes) */
+static int lprefmu_state_ok(const lprefmu_comp *c, const lprefmu_state *s, char *why) {
+  if (!lprefmu_check_common(c, s, why)) return 0;
+#if LPREFMU_CS
+  if (!lprefmu_check_inst(s, why)) return 0;
+#endif
+  return 1;
 }
 
 /* ---- model exchange: z by Newton, then the derivatives and outputs ---- */
@@ -470,6 +626,12 @@ FMI2_Export fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference 
       lprefmu_log(c, fmi2Error, "logStatusError", "fmi2GetReal: no variable has value reference %u", (unsigned)vr[i]);
       return fmi2Error;
     }
+  if (c->s.phase == LPREFMU_INSTANTIATED) {
+    /* FMI 2.0 (3.2.3, 4.2.4): no fmi2GetReal before initialization mode; every variable can be read in it */
+    lprefmu_log(c, fmi2Error, "logStatusError", "fmi2GetReal: not allowed %s; call fmi2EnterInitializationMode first "
+                "(FMI 2.0 allows fmi2GetReal from initialization mode on)", lprefmu_phase_name(c->s.phase));
+    return fmi2Error;
+  }
   if (c->s.phase == LPREFMU_INITMODE) {
     /* initial unknowns: computed from the current start values, parameters and inputs */
 #if LPREFMU_CS
@@ -569,41 +731,87 @@ FMI2_Export fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReferenc
 
 /* ---- FMU state: a copy of lprefmu_state (plain data: the ring buffers are arrays inside it) ---- */
 
+/* the saved state behind FMUstate, or NULL (logged) if it is NULL or not one of this FMU's */
+static lprefmu_saved *lprefmu_saved_of(lprefmu_comp *c, const char *fn, fmi2FMUstate FMUstate) {
+  lprefmu_saved *sv = (lprefmu_saved *)FMUstate;
+  if (!sv) {
+    lprefmu_log(c, fmi2Error, "logStatusError", "%s: the FMU state is NULL; pass one from fmi2GetFMUstate or "
+                "fmi2DeSerializeFMUstate", fn);
+    return NULL;
+  }
+  if (sv->tag != lprefmu_tag()) {
+    lprefmu_log(c, fmi2Error, "logStatusError", "%s: this is not an FMU state of this FMU (model @M@, GUID %s): it is of "
+                "another FMU, freed already, or overwritten; pass one from this FMU's fmi2GetFMUstate", fn, LPREFMU_GUID);
+    return NULL;
+  }
+  return sv;
+}
+
+static lprefmu_saved *lprefmu_saved_new(lprefmu_comp *c, const char *fn) {
+  lprefmu_saved *sv = (lprefmu_saved *)(c->cb.allocateMemory ? c->cb.allocateMemory(1, sizeof(lprefmu_saved))
+                                                              : calloc(1, sizeof(lprefmu_saved)));
+  if (!sv) lprefmu_log(c, fmi2Error, "logStatusError", "%s: out of memory", fn);
+  else sv->tag = lprefmu_tag();
+  return sv;
+}
+
+static void lprefmu_saved_free(lprefmu_comp *c, lprefmu_saved *sv) {
+  sv->tag = 0;  /* a freed state is refused if it is passed again */
+  if (c->cb.freeMemory) c->cb.freeMemory(sv);
+  else free(sv);
+}
+
 FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
   lprefmu_comp *c = (lprefmu_comp *)comp;
-  lprefmu_state *copy;
-  if (!c || !FMUstate) return fmi2Error;
-  copy = (lprefmu_state *)*FMUstate;
-  if (!copy) {
-    copy = (lprefmu_state *)(c->cb.allocateMemory ? c->cb.allocateMemory(1, sizeof(lprefmu_state)) : calloc(1, sizeof(lprefmu_state)));
-    if (!copy) return lprefmu_fail(c, "fmi2GetFMUstate", "%s: %s", "out of memory");
+  lprefmu_saved *sv;
+  if (!c) return fmi2Error;
+  if (!FMUstate) return lprefmu_fail(c, "fmi2GetFMUstate", "%s: %s", "FMUstate is NULL (pass the address of an fmi2FMUstate)");
+  if (*FMUstate) {  /* the importer's state to overwrite */
+    sv = lprefmu_saved_of(c, "fmi2GetFMUstate", *FMUstate);
+    if (!sv) return fmi2Error;
+  } else {
+    sv = lprefmu_saved_new(c, "fmi2GetFMUstate");
+    if (!sv) return fmi2Error;
   }
-  *copy = c->s;
-  *FMUstate = copy;
+  sv->s = c->s;
+  *FMUstate = sv;
   return fmi2OK;
 }
 
 FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate) {
   lprefmu_comp *c = (lprefmu_comp *)comp;
-  if (!c || !FMUstate) return fmi2Error;
-  c->s = *(const lprefmu_state *)FMUstate;
+  lprefmu_saved *sv;
+  char why[LPREFMU_WHY];
+  if (!c) return fmi2Error;
+  sv = lprefmu_saved_of(c, "fmi2SetFMUstate", FMUstate);
+  if (!sv) return fmi2Error;
+  if (!lprefmu_state_ok(c, &sv->s, why)) {
+    lprefmu_log(c, fmi2Error, "logStatusError", "fmi2SetFMUstate: the FMU state is not valid (%s); it was not set, the "
+                "instance is unchanged", why);
+    return fmi2Error;
+  }
+  c->s = sv->s;
   return fmi2OK;
 }
 
 FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
   lprefmu_comp *c = (lprefmu_comp *)comp;
-  if (!c || !FMUstate) return fmi2Error;
-  if (*FMUstate) {
-    if (c->cb.freeMemory) c->cb.freeMemory(*FMUstate);
-    else free(*FMUstate);
-  }
+  lprefmu_saved *sv;
+  if (!c) return fmi2Error;
+  if (!FMUstate) return lprefmu_fail(c, "fmi2FreeFMUstate", "%s: %s", "FMUstate is NULL (pass the address of an fmi2FMUstate)");
+  if (!*FMUstate) return fmi2OK;
+  sv = lprefmu_saved_of(c, "fmi2FreeFMUstate", *FMUstate);
+  if (!sv) return fmi2Error;
+  lprefmu_saved_free(c, sv);
   *FMUstate = NULL;
   return fmi2OK;
 }
 
 FMI2_Export fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate, size_t *size) {
-  (void)FMUstate;
-  if (!comp || !size) return fmi2Error;
+  lprefmu_comp *c = (lprefmu_comp *)comp;
+  if (!c) return fmi2Error;
+  if (!size) return lprefmu_fail(c, "fmi2SerializedFMUstateSize", "%s: %s", "size is NULL");
+  if (!lprefmu_saved_of(c, "fmi2SerializedFMUstateSize", FMUstate)) return fmi2Error;
   *size = sizeof(lprefmu_ser_head) + sizeof(lprefmu_state);
   return fmi2OK;
 }
@@ -611,33 +819,72 @@ FMI2_Export fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUsta
 FMI2_Export fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate, fmi2Byte serializedState[],
                                              size_t size) {
   lprefmu_comp *c = (lprefmu_comp *)comp;
+  lprefmu_saved *sv;
   lprefmu_ser_head head;
-  if (!c || !FMUstate || !serializedState) return fmi2Error;
+  if (!c) return fmi2Error;
+  sv = lprefmu_saved_of(c, "fmi2SerializeFMUstate", FMUstate);
+  if (!sv) return fmi2Error;
+  if (!serializedState) return lprefmu_fail(c, "fmi2SerializeFMUstate", "%s: %s", "serializedState is NULL");
   if (size < sizeof head + sizeof(lprefmu_state))
-    return lprefmu_fail(c, "fmi2SerializeFMUstate", "%s: %s", "the buffer is too small");
+    return lprefmu_fail(c, "fmi2SerializeFMUstate", "%s: %s", "the buffer is smaller than fmi2SerializedFMUstateSize");
   memset(&head, 0, sizeof head);
-  head.magic = LPREFMU_MAGIC;
-  head.size = (unsigned)sizeof(lprefmu_state);
+  memcpy(head.magic, LPREFMU_SER_MAGIC, sizeof head.magic);
+  head.version = LPREFMU_SER_VERSION;
+  head.head_size = (unsigned)sizeof head;
+  head.state_size = sizeof(lprefmu_state);
   snprintf(head.guid, sizeof head.guid, "%s", LPREFMU_GUID);
+  memcpy(serializedState + sizeof head, &sv->s, sizeof(lprefmu_state));
+  head.checksum = lprefmu_fnv1a(serializedState + sizeof head, sizeof(lprefmu_state));
   memcpy(serializedState, &head, sizeof head);
-  memcpy(serializedState + sizeof head, FMUstate, sizeof(lprefmu_state));
   return fmi2OK;
+}
+
+/* NULL if the serialized bytes are a state of this FMU, intact and valid (copied into *out), else what is
+ * wrong (into why) */
+static const char *lprefmu_unpack(lprefmu_comp *c, const fmi2Byte *b, size_t size, lprefmu_state *out, char *why) {
+  lprefmu_ser_head head;
+  if (size != sizeof head + sizeof(lprefmu_state)) {
+    snprintf(why, LPREFMU_WHY, "it has %lu bytes, not the %lu of this FMU's states (cut short, or of another FMU)",
+             (unsigned long)size, (unsigned long)(sizeof head + sizeof(lprefmu_state)));
+    return why;
+  }
+  memcpy(&head, b, sizeof head);
+  if (memcmp(head.magic, LPREFMU_SER_MAGIC, sizeof head.magic) != 0)
+    return "its head is not that of an lpre_sym FMU state (damaged, or not an FMU state)";
+  if (head.version != LPREFMU_SER_VERSION || head.head_size != sizeof head || head.state_size != sizeof(lprefmu_state))
+    return "its head is of another layout (another version of lpre_sym, or damaged)";
+  if (!memchr(head.guid, 0, sizeof head.guid) || strcmp(head.guid, LPREFMU_GUID) != 0)
+    return "it is a state of another FMU (its GUID is not this FMU's)";
+  if (lprefmu_fnv1a(b + sizeof head, sizeof(lprefmu_state)) != head.checksum)
+    return "its checksum does not match: the bytes were changed after fmi2SerializeFMUstate wrote them";
+  memcpy(out, b + sizeof head, sizeof(lprefmu_state));
+  return lprefmu_state_ok(c, out, why) ? NULL : why;
 }
 
 FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serializedState[], size_t size,
                                                fmi2FMUstate *FMUstate) {
   lprefmu_comp *c = (lprefmu_comp *)comp;
-  lprefmu_ser_head head;
-  fmi2FMUstate st = NULL;
-  if (!c || !serializedState || !FMUstate) return fmi2Error;
-  if (size != sizeof head + sizeof(lprefmu_state))
-    return lprefmu_fail(c, "fmi2DeSerializeFMUstate", "%s: %s", "the serialized state has the wrong size");
-  memcpy(&head, serializedState, sizeof head);
-  if (head.magic != LPREFMU_MAGIC || head.size != sizeof(lprefmu_state) || strncmp(head.guid, LPREFMU_GUID, sizeof head.guid))
-    return lprefmu_fail(c, "fmi2DeSerializeFMUstate", "%s: %s", "the serialized state is not one of this FMU");
-  if (fmi2GetFMUstate(comp, &st) != fmi2OK) return fmi2Error;
-  memcpy(st, serializedState + sizeof head, sizeof(lprefmu_state));
-  *FMUstate = st;
+  lprefmu_saved *sv, *into = NULL;
+  const char *bad;
+  char why[LPREFMU_WHY];
+  if (!c) return fmi2Error;
+  if (!serializedState || !FMUstate)
+    return lprefmu_fail(c, "fmi2DeSerializeFMUstate", "%s: %s", "serializedState or FMUstate is NULL");
+  if (*FMUstate && !(into = lprefmu_saved_of(c, "fmi2DeSerializeFMUstate", *FMUstate))) return fmi2Error;
+  sv = lprefmu_saved_new(c, "fmi2DeSerializeFMUstate");
+  if (!sv) return fmi2Error;
+  bad = lprefmu_unpack(c, serializedState, size, &sv->s, why);
+  if (bad) {
+    lprefmu_saved_free(c, sv);
+    lprefmu_log(c, fmi2Error, "logStatusError", "fmi2DeSerializeFMUstate: the serialized state is not accepted: %s", bad);
+    return fmi2Error;
+  }
+  if (into) {  /* the importer's state to overwrite */
+    into->s = sv->s;
+    lprefmu_saved_free(c, sv);
+    sv = into;
+  }
+  *FMUstate = sv;
   return fmi2OK;
 }
 
@@ -707,26 +954,37 @@ FMI2_Export fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fm
 
 /* ---------------------------------------------------------------- model exchange */
 
-static fmi2Status lprefmu_me_only(lprefmu_comp *c, const char *fn) {
+/* the phases of the model-exchange state machine (FMI 2.0, 3.2.3, its table of the functions allowed in
+ * each state) in which a function may be called */
+#define LPREFMU_IN(ph) (1 << (ph))
+#define LPREFMU_EVAL_PHASES (LPREFMU_IN(LPREFMU_INITMODE) | LPREFMU_IN(LPREFMU_EVENTMODE) | LPREFMU_IN(LPREFMU_CONTMODE) | \
+                             LPREFMU_IN(LPREFMU_TERMINATED) | LPREFMU_IN(LPREFMU_ERROR))
+
+static fmi2Status lprefmu_me_only(lprefmu_comp *c, const char *fn, int allowed, const char *where) {
 #if LPREFMU_CS
+  (void)allowed; (void)where;
   return lprefmu_fail(c, fn, "%s: %s", "this is a co-simulation FMU");
 #else
   if (!c) return fmi2Error;
-  (void)fn;
+  if (!(allowed & LPREFMU_IN(c->s.phase))) {
+    lprefmu_log(c, fmi2Error, "logStatusError", "%s: not allowed %s; FMI 2.0 (3.2.3) allows it %s", fn,
+                lprefmu_phase_name(c->s.phase), where);
+    return fmi2Error;
+  }
   return fmi2OK;
 #endif
 }
 
 FMI2_Export fmi2Status fmi2EnterEventMode(fmi2Component comp) {
   lprefmu_comp *c = (lprefmu_comp *)comp;
-  fmi2Status st = lprefmu_me_only(c, "fmi2EnterEventMode");
+  fmi2Status st = lprefmu_me_only(c, "fmi2EnterEventMode", LPREFMU_IN(LPREFMU_EVENTMODE) | LPREFMU_IN(LPREFMU_CONTMODE), "in event or continuous-time mode");
   if (st == fmi2OK) c->s.phase = LPREFMU_EVENTMODE;
   return st;
 }
 
 FMI2_Export fmi2Status fmi2NewDiscreteStates(fmi2Component comp, fmi2EventInfo *info) {
   lprefmu_comp *c = (lprefmu_comp *)comp;
-  fmi2Status st = lprefmu_me_only(c, "fmi2NewDiscreteStates");
+  fmi2Status st = lprefmu_me_only(c, "fmi2NewDiscreteStates", LPREFMU_IN(LPREFMU_EVENTMODE), "in event mode");
   if (st != fmi2OK) return st;
   if (!info) return fmi2Error;
   info->newDiscreteStatesNeeded = fmi2False;
@@ -740,7 +998,7 @@ FMI2_Export fmi2Status fmi2NewDiscreteStates(fmi2Component comp, fmi2EventInfo *
 
 FMI2_Export fmi2Status fmi2EnterContinuousTimeMode(fmi2Component comp) {
   lprefmu_comp *c = (lprefmu_comp *)comp;
-  fmi2Status st = lprefmu_me_only(c, "fmi2EnterContinuousTimeMode");
+  fmi2Status st = lprefmu_me_only(c, "fmi2EnterContinuousTimeMode", LPREFMU_IN(LPREFMU_EVENTMODE), "in event mode");
   if (st == fmi2OK) c->s.phase = LPREFMU_CONTMODE;
   return st;
 }
@@ -748,7 +1006,7 @@ FMI2_Export fmi2Status fmi2EnterContinuousTimeMode(fmi2Component comp) {
 FMI2_Export fmi2Status fmi2CompletedIntegratorStep(fmi2Component comp, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
                                                    fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
   lprefmu_comp *c = (lprefmu_comp *)comp;
-  fmi2Status st = lprefmu_me_only(c, "fmi2CompletedIntegratorStep");
+  fmi2Status st = lprefmu_me_only(c, "fmi2CompletedIntegratorStep", LPREFMU_IN(LPREFMU_CONTMODE), "in continuous-time mode");
   (void)noSetFMUStatePriorToCurrentPoint;
   if (st != fmi2OK) return st;
   if (enterEventMode) *enterEventMode = fmi2False;
@@ -758,15 +1016,18 @@ FMI2_Export fmi2Status fmi2CompletedIntegratorStep(fmi2Component comp, fmi2Boole
 
 FMI2_Export fmi2Status fmi2SetTime(fmi2Component comp, fmi2Real time) {
   lprefmu_comp *c = (lprefmu_comp *)comp;
-  fmi2Status st = lprefmu_me_only(c, "fmi2SetTime");
+  /* FMI 2.0 (3.2.3) allows fmi2SetTime in event mode only for a pure discrete-time FMU; accepted there too,
+   * since time enters no equation of this FMU (it is autonomous apart from its inputs) */
+  fmi2Status st = lprefmu_me_only(c, "fmi2SetTime", LPREFMU_IN(LPREFMU_EVENTMODE) | LPREFMU_IN(LPREFMU_CONTMODE), "in continuous-time mode");
   if (st != fmi2OK) return st;
-  c->s.t = time;  /* the model is autonomous apart from its inputs */
+  if (!isfinite(time)) return lprefmu_fail(c, "fmi2SetTime", "%s: %s", "the time is not finite (NaN or infinite)");
+  c->s.t = time;
   return fmi2OK;
 }
 
 FMI2_Export fmi2Status fmi2SetContinuousStates(fmi2Component comp, const fmi2Real x[], size_t nx) {
   lprefmu_comp *c = (lprefmu_comp *)comp;
-  fmi2Status st = lprefmu_me_only(c, "fmi2SetContinuousStates");
+  fmi2Status st = lprefmu_me_only(c, "fmi2SetContinuousStates", LPREFMU_IN(LPREFMU_CONTMODE), "in continuous-time mode");
   if (st != fmi2OK) return st;
   if (nx != (size_t)LPREFMU_NX || (nx > 0 && !x))
     return lprefmu_fail(c, "fmi2SetContinuousStates", "%s: %s", "wrong number of states");
@@ -777,7 +1038,7 @@ FMI2_Export fmi2Status fmi2SetContinuousStates(fmi2Component comp, const fmi2Rea
 
 FMI2_Export fmi2Status fmi2GetDerivatives(fmi2Component comp, fmi2Real derivatives[], size_t nx) {
   lprefmu_comp *c = (lprefmu_comp *)comp;
-  fmi2Status st = lprefmu_me_only(c, "fmi2GetDerivatives");
+  fmi2Status st = lprefmu_me_only(c, "fmi2GetDerivatives", LPREFMU_EVAL_PHASES, "from initialization mode on");
   if (st != fmi2OK) return st;
   if (nx != (size_t)LPREFMU_NX || (nx > 0 && !derivatives))
     return lprefmu_fail(c, "fmi2GetDerivatives", "%s: %s", "wrong number of states");
@@ -791,7 +1052,7 @@ FMI2_Export fmi2Status fmi2GetDerivatives(fmi2Component comp, fmi2Real derivativ
 
 FMI2_Export fmi2Status fmi2GetEventIndicators(fmi2Component comp, fmi2Real eventIndicators[], size_t ni) {
   lprefmu_comp *c = (lprefmu_comp *)comp;
-  fmi2Status st = lprefmu_me_only(c, "fmi2GetEventIndicators");
+  fmi2Status st = lprefmu_me_only(c, "fmi2GetEventIndicators", LPREFMU_EVAL_PHASES, "from initialization mode on");
   (void)eventIndicators;
   if (st != fmi2OK) return st;
   if (ni != 0) return lprefmu_fail(c, "fmi2GetEventIndicators", "%s: %s", "this FMU has no event indicators");
@@ -800,7 +1061,7 @@ FMI2_Export fmi2Status fmi2GetEventIndicators(fmi2Component comp, fmi2Real event
 
 FMI2_Export fmi2Status fmi2GetContinuousStates(fmi2Component comp, fmi2Real x[], size_t nx) {
   lprefmu_comp *c = (lprefmu_comp *)comp;
-  fmi2Status st = lprefmu_me_only(c, "fmi2GetContinuousStates");
+  fmi2Status st = lprefmu_me_only(c, "fmi2GetContinuousStates", LPREFMU_EVAL_PHASES, "from initialization mode on");
   if (st != fmi2OK) return st;
   if (nx != (size_t)LPREFMU_NX || (nx > 0 && !x))
     return lprefmu_fail(c, "fmi2GetContinuousStates", "%s: %s", "wrong number of states");
@@ -810,7 +1071,7 @@ FMI2_Export fmi2Status fmi2GetContinuousStates(fmi2Component comp, fmi2Real x[],
 
 FMI2_Export fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component comp, fmi2Real x_nominal[], size_t nx) {
   lprefmu_comp *c = (lprefmu_comp *)comp;
-  fmi2Status st = lprefmu_me_only(c, "fmi2GetNominalsOfContinuousStates");
+  fmi2Status st = lprefmu_me_only(c, "fmi2GetNominalsOfContinuousStates", ~0, "always");
   size_t i;
   if (st != fmi2OK) return st;
   if (nx != (size_t)LPREFMU_NX || (nx > 0 && !x_nominal))
@@ -847,6 +1108,50 @@ FMI2_Export fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fm
                  "not provided (maxOutputDerivativeOrder is 0)");
 }
 
+#if LPREFMU_CS
+/* The number of fixed steps h in a communication step, or -1 (logged) for a call fmi2DoStep must refuse:
+ * outside step mode, a communication point that is not the FMU's time, a step that is not finite, not
+ * positive (FMI 2.0, 4.2.2 Computation: "communicationStepSize ... must be > 0.0"; 4.1: "The communication
+ * step size has to be greater than zero", so a zero step is no event iteration but an error), or not a
+ * whole number of h to 1e-6 of a step (shorter than h included). */
+static long long lprefmu_step_count(lprefmu_comp *c, double tc, double hc) {
+  lprefmu_state *s = &c->s;
+  double ratio = hc / LPREFMU_H, tol = 1e-9 * (fabs(s->t) > 1.0 ? fabs(s->t) : 1.0), n;
+  if (s->phase != LPREFMU_STEPMODE) {
+    lprefmu_log(c, fmi2Error, "logStatusError", "fmi2DoStep: %s", s->phase == LPREFMU_ERROR ?
+           "the FMU is in an error state (fmi2Reset or fmi2SetFMUstate to go on)" : s->phase == LPREFMU_TERMINATED ?
+           "the FMU was terminated (fmi2Reset to simulate again)" :
+           "not in step mode (call fmi2ExitInitializationMode first)");
+    return -1;
+  }
+  if (!isfinite(hc) || !(hc > 0.0)) {
+    lprefmu_log(c, fmi2Error, "logStatusError", "fmi2DoStep: the communication step %g s is not %s; FMI 2.0 (4.2.2) "
+           "requires a communication step > 0: give a positive multiple of h = %.17g s", hc,
+           isfinite(hc) ? "positive" : "finite", LPREFMU_H);
+    return -1;
+  }
+  n = floor(ratio + 0.5);
+  if (n < 1.0 || fabs(ratio - n) > 1e-6 + 1e-12 * ratio) {
+    lprefmu_log(c, fmi2Error, "logStatusError",
+           "fmi2DoStep: the communication step %.17g s is %s the FMU's fixed step h = %.17g s "
+           "(method %s); use a multiple of h, or export again with a step that divides it",
+           hc, n < 1.0 ? "shorter than" : "not a multiple of", LPREFMU_H, LPREFMU_METHOD);
+    return -1;
+  }
+  if (n > (double)(LPREFMU_MAX_STEPS - s->inst.steps)) {
+    lprefmu_log(c, fmi2Error, "logStatusError", "fmi2DoStep: the communication step %g s is %g steps of h, more than "
+           "this FMU counts (2^53 in all); take shorter communication steps", hc, n);
+    return -1;
+  }
+  if (!isfinite(tc) || !(fabs(tc - s->t) <= tol + 1e-6 * LPREFMU_H)) {
+    lprefmu_log(c, fmi2Error, "logStatusError",
+           "fmi2DoStep: the communication point %.17g s is not the FMU's time %.17g s", tc, s->t);
+    return -1;
+  }
+  return (long long)n;
+}
+#endif
+
 FMI2_Export fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
                                   fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
   lprefmu_comp *c = (lprefmu_comp *)comp;
@@ -856,29 +1161,10 @@ FMI2_Export fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicat
 #if LPREFMU_CS
   {
     lprefmu_state *s = &c->s;
-    double ratio = communicationStepSize / LPREFMU_H, tol = 1e-9 * (fabs(s->t) > 1.0 ? fabs(s->t) : 1.0);
-    long n = (long)floor(ratio + 0.5), k;
+    long long n = lprefmu_step_count(c, currentCommunicationPoint, communicationStepSize), k;
     int i, j, rc, worst = @U@_OK;
     double pc[LPREFMU_DIM(LPREFMU_CNP)] = {0.0};
-    if (s->phase != LPREFMU_STEPMODE) {
-      lprefmu_log(c, fmi2Error, "logStatusError", "fmi2DoStep: %s", s->phase == LPREFMU_ERROR ?
-             "the FMU is in an error state (fmi2Reset or fmi2SetFMUstate to go on)" :
-             "not in step mode (call fmi2ExitInitializationMode first)");
-      return fmi2Error;
-    }
-    if (!(communicationStepSize >= 0.0) || fabs(ratio - (double)n) > 1e-6 + 1e-12 * ratio) {
-      lprefmu_log(c, fmi2Error, "logStatusError",
-             "fmi2DoStep: the communication step %.17g s is not a multiple of the FMU's fixed step h = %.17g s "
-             "(method %s); use a multiple of h, or export again with a step that divides it",
-             communicationStepSize, LPREFMU_H, LPREFMU_METHOD);
-      return fmi2Error;
-    }
-    if (fabs(currentCommunicationPoint - s->t) > tol + 1e-6 * LPREFMU_H) {
-      lprefmu_log(c, fmi2Error, "logStatusError",
-             "fmi2DoStep: the communication point %.17g s is not the FMU's time %.17g s", currentCommunicationPoint,
-             s->t);
-      return fmi2Error;
-    }
+    if (n < 0) return fmi2Error;
     for (j = 0; j < LPREFMU_NUCOL; ++j)
       for (i = 0; i < LPREFMU_NU; ++i) s->ucol[j * LPREFMU_NU + i] = s->v[LPREFMU_OU + i];
     lprefmu_cs_params(c, pc);
@@ -889,7 +1175,7 @@ FMI2_Export fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicat
     }
     memcpy(s->v + LPREFMU_OX, s->inst.x, sizeof(double) * LPREFMU_NX);
     memcpy(s->v + LPREFMU_OZ, s->inst.z, sizeof(double) * LPREFMU_NZ);
-    if (n > 0) memcpy(s->v + LPREFMU_OY, s->inst.y, sizeof(double) * LPREFMU_NY);
+    memcpy(s->v + LPREFMU_OY, s->inst.y, sizeof(double) * LPREFMU_NY);
     s->t = s->inst.t;
     if (worst != @U@_OK && worst != @U@_NEWTON) {
       s->phase = LPREFMU_ERROR;
