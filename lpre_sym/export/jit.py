@@ -26,7 +26,7 @@ from .c.target import _Target
 
 __all__ = ["jit_stepper", "JitStepper"]
 
-_CODEGEN_VERSION = "4"  # bump when the generated C changes, to invalidate JIT caches
+_CODEGEN_VERSION = "5"  # bump when the generated C changes, to invalidate JIT caches
 
 
 class JitStepper:
@@ -70,7 +70,7 @@ class JitStepper:
         vp = ctypes.c_void_p
         sig = {
             "work_size": ([], ctypes.c_size_t),
-            "init": ([vp, dp, dp, dp, self._ctype], ctypes.c_int),
+            "init": ([vp, dp, dp, dp, ctypes.c_double], ctypes.c_int),   # t0: NAME_time, double in every build
             "set_history": ([vp, dp], ctypes.c_int),
             "get_history": ([vp, dp], ctypes.c_int),
             "instance_run": ([vp, dp, ctypes.c_int, dp, ctypes.c_int, dp, dp, dp, ip, ip], ctypes.c_int),
@@ -387,7 +387,10 @@ def jit_stepper(stepper_or_model, *, method: str = "rk4", h: float = 1e-3, delay
     never loaded (loading it could crash the process). Two processes
     building the same model at once both succeed (each compiles in a build
     directory of its own and renames the result into place); the build
-    directories of killed runs are removed by the next build.
+    directories of killed runs are removed by the next build. A cache
+    directory or cached file that another user could have written is never
+    used (an :class:`~lpre_sym.errors.UntrustedCacheWarning` says why, and a
+    private directory is used or the library rebuilt; see :func:`cache_dir`).
 
     Parameters
     ----------
@@ -409,8 +412,8 @@ def jit_stepper(stepper_or_model, *, method: str = "rk4", h: float = 1e-3, delay
     flags : sequence of str, keyword-only
         Compiler flags (default ``-std=c99 -O2 -fno-math-errno -fPIC -shared``).
     real : {"double", "float"}, keyword-only
-        The C type (see :func:`codegen`); with ``"float"`` the arrays passed
-        and returned are ``float32``.
+        The C type (see :func:`lpre_sym.codegen`); with ``"float"`` the arrays
+        passed and returned are ``float32``, the times (``t0``) double.
     delay_history : {None, "dense", "register"}, keyword-only
         As for :func:`codegen`: None (default) the dense history where it can
         run, as :func:`lpre_sym.simulate` (``"dense"``: a model, not a stepper; the
@@ -429,6 +432,9 @@ def jit_stepper(stepper_or_model, *, method: str = "rk4", h: float = 1e-3, delay
         cannot be parsed, runs no compiler or writes no library, compilation
         failed, or the cache directory cannot be written (full disk,
         read-only: the message says to set ``LPRE_SYM_CACHE``).
+    DelayError, ModelError
+        As for :func:`lpre_sym.codegen`, before any work: a delay history too
+        large for the generated code, a name too long for the cache's files.
 
     Examples
     --------

@@ -1,4 +1,4 @@
-"""CasADi's generated C made embeddable: file-local bodies, C literals, single precision.
+"""CasADi's generated C made embeddable: file-local bodies, C literals, single precision (times kept double).
 
 :func:`_casadi_code` reduces CasADi's code of a list of Functions to its
 helpers and static bodies (its exported API would clash between two models
@@ -97,23 +97,53 @@ def _array(ctype: str, name: str, items: Sequence[str], pad: str) -> str:
     return f"{ctype} {name}[] = {{{body}}};\n"
 
 
-_C_TOKENS = re.compile(r'(/\*.*?\*/|"(?:\\.|[^"\\])*"|//[^\n]*)', re.S)
+#: The brackets of C text a single-precision build keeps as written (:func:`_keep`): times stay double.
+_KEEP_OPEN, _KEEP_CLOSE = "@t", "@"
+
+_C_TOKENS = re.compile(r'(/\*.*?\*/|"(?:\\.|[^"\\])*"|//[^\n]*|@t[^@\n]*@)', re.S)
 
 
 _C_FLOAT_LITERAL = re.compile(r"(?<![\w.])((?:\d+\.\d*|\.\d+)(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+)(?![\w.])")
 
 
+def _keep(text: str) -> str:
+    """C text that :func:`_single` leaves as written (a time's ``double``, a time's literal); every
+    emitted file goes through :func:`_unkeep`, which drops the brackets."""
+    return f"{_KEEP_OPEN}{text}{_KEEP_CLOSE}"
+
+
+def _tnum(v: float) -> str:
+    """A C literal of a time, s (or of a fraction of a step): double in every build."""
+    return _keep(_cnum(v))
+
+
+def _unkeep(text: str) -> str:
+    """The C text with the brackets of :func:`_keep` removed (comments and strings left alone)."""
+    parts = _C_TOKENS.split(text)
+    for i in range(1, len(parts), 2):
+        tok = parts[i]
+        if tok.startswith(_KEEP_OPEN) and tok.endswith(_KEEP_CLOSE):
+            parts[i] = tok[len(_KEEP_OPEN):-len(_KEEP_CLOSE)]
+    return "".join(parts)
+
+
 def _single(text: str) -> str:
     """The generated C in single precision: every ``double`` a ``float``, every floating literal an
-    ``f`` literal (no silent promotion to double), ``<tgmath.h>`` so that sqrt, pow, sin, fmax, ...
-    take their float versions, ``HUGE_VALF``. Comments and string literals are left alone."""
+    ``f`` literal (no silent promotion to double), ``<tgmath.h>`` (C++: ``<math.h>``, overloaded) so
+    that sqrt, pow, sin, fmax, ... take their float versions, ``HUGE_VALF``. Comments, string literals
+    and the text of :func:`_keep` (the times, double in every build) are left alone."""
     parts = _C_TOKENS.split(text)
     for i in range(0, len(parts), 2):
         seg = re.sub(r"\bdouble\b", "float", parts[i])
         seg = _C_FLOAT_LITERAL.sub(r"\1f", seg)
         seg = re.sub(r"\bHUGE_VAL\b", "HUGE_VALF", seg)
-        parts[i] = seg.replace("#include <math.h>", "#include <tgmath.h>")
+        parts[i] = seg.replace("#include <math.h>", _FLOAT_MATH)
     return "".join(parts)
+
+
+#: The math header of a single-precision build: C's type-generic one; a C++ compiler's <math.h> has the
+#: float overloads already (and its <tgmath.h> would take isfinite out of the global namespace).
+_FLOAT_MATH = "#ifdef __cplusplus\n#include <math.h>\n#else\n#include <tgmath.h>\n#endif"
 
 
 def _work_decl(funs, U):

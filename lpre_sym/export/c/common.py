@@ -38,6 +38,7 @@ class _Kernel:
     init: str = ""             # C at the end of NAME_init (after the algebraic start), before its checks
     init_funs: Tuple = ()      # ((body, Function), ...) the init calls through NAME_call
     delay_text: str = ""       # the header's paragraph on the exact delays (default: the shift registers')
+    history_set: str = ""      # C at the end of NAME_set_history (after the history is replaced)
 
 
 def _z_newton_function(s, newton_tol: float) -> ca.Function:
@@ -47,13 +48,19 @@ def _z_newton_function(s, newton_tol: float) -> ca.Function:
     return ca.Function("newton", [s.x, s.z, s.u, s.p], [zn, err], ["x", "z", "u", "p"], ["z_new", "err"])
 
 
-def _c_nonfinite_exit(U: str, nz: int) -> str:
+def _c_clock(N: str, indent: str = "  ") -> str:
+    """The C that counts the step and sets the time from the count (in NAME_time: double in every build)."""
+    return f"{indent}inst->steps += 1;\n{indent}inst->t = inst->t0 + ({N}_time)inst->steps * {N.upper()}_H;\n"
+
+
+def _c_nonfinite_exit(N: str, nz: int) -> str:
     """The C that stores a non-finite step (before the limits: fmax/fmin would turn a NaN into a bound)
     and returns NONFINITE."""
+    U = N.upper()
     return (f"  if (bad) {{  /* before the limits: fmax/fmin would turn a NaN into a bound */\n"
             f"    for (i = 0; i < {U}_NX; ++i) inst->x[i] = x_next[i];\n"
-            + (f"    for (i = 0; i < {U}_NZ; ++i) inst->z[i] = z[i];\n" if nz else "") +
-            f"    inst->steps += 1;\n    inst->t = inst->t0 + (double)inst->steps * {U}_H;\n"
+            + (f"    for (i = 0; i < {U}_NZ; ++i) inst->z[i] = z[i];\n" if nz else "")
+            + _c_clock(N, "    ") +
             f"    return {U}_NONFINITE;\n  }}\n")
 
 

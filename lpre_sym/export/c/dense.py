@@ -11,9 +11,9 @@ breaking points computed there (:func:`_tau_runtime_c`).
 
 from __future__ import annotations
 
-from ...integrate.dde_native import _COUNT_C, _HERMITE_C
+from ...integrate.dde_native import _COUNT_C
 from ...integrate.history import _SNAP
-from .casadi_code import _array, _body_scalars, _casadi_code, _cnum, _work_decl
+from .casadi_code import _array, _body_scalars, _casadi_code, _tnum, _work_decl
 from .common import _Kernel
 from .target import _Target
 
@@ -38,36 +38,38 @@ def _tau_runtime_c(t: _Target) -> str:
     nd = len(t.delays)
     ne = len(D.paths)
     c = [_array("static const int", f"{N}_tau_runtime", [str(int(k in rt)) for k in range(nd)], "0"),
-         _array("const double", f"{N}_tau_max", [_cnum(rt.get(k, t.delays[k][1])) for k in range(nd)], "0.0"),
+         _array(f"const {N}_time", f"{N}_tau_max", [_tnum(rt.get(k, t.delays[k][1])) for k in range(nd)],
+                _tnum(0.0)),
          _array("static const int", f"{N}_level_cap", [str(v) for v in D.level_cap], "0")]
 
     def chain(q):
         return f"tau[{q[0]}]" if len(q) == 1 else f"tau[{q[0]}] + ({chain(q[1:])})"
     effs = "".join(f"  eff[{i}] = {chain(q)};\n" for i, q in enumerate(D.paths))
+    one, tol = _tnum(1.0), _tnum(1e-12)
     c.append(
         f"\n/* increasing order (insertion: the tables are short) */\n"
-        f"static void {N}_bsort(double *v, int n) {{\n  int i, j;\n"
-        f"  for (i = 1; i < n; ++i) {{\n    double a = v[i];\n"
+        f"static void {N}_bsort({N}_time *v, int n) {{\n  int i, j;\n"
+        f"  for (i = 1; i < n; ++i) {{\n    {N}_time a = v[i];\n"
         f"    for (j = i; j > 0 && v[j - 1] > a; --j) v[j] = v[j - 1];\n    v[j] = a;\n  }}\n}}\n\n"
         f"/* drop each value within tol (relative to max(1, |v|)) of the one before it in the sorted list */\n"
-        f"static int {N}_bmerge(double *v, int n, double tol) {{\n  int i, m = 1;\n  double prev;\n"
+        f"static int {N}_bmerge({N}_time *v, int n, {N}_time tol) {{\n  int i, m = 1;\n  {N}_time prev;\n"
         f"  if (n < 2) return n;\n  prev = v[0];\n"
-        f"  for (i = 1; i < n; ++i) {{\n    double sc = fabs(v[i]) > 1.0 ? fabs(v[i]) : 1.0;\n"
+        f"  for (i = 1; i < n; ++i) {{\n    {N}_time sc = fabs(v[i]) > {one} ? fabs(v[i]) : {one};\n"
         f"    if (v[i] - prev > tol * sc) v[m++] = v[i];\n    prev = v[i];\n  }}\n  return m;\n}}\n\n"
         f"/* the breaking points t - t0 = sum k_i tau_i of the effective delays, 1 <= sum k_i <= {D.levels}, "
         f"increasing;\n   the count, or -1 if a level has more points than the table was sized for */\n"
-        f"static int {N}_break_table(const double *tau, double *out, double *work) {{\n"
-        f"  double *eff = work, *pts = work + {ne}, *nxt = work + {ne + max(D.level_cap)};\n"
+        f"static int {N}_break_table(const {N}_time *tau, {N}_time *out, {N}_time *work) {{\n"
+        f"  {N}_time *eff = work, *pts = work + {ne}, *nxt = work + {ne + max(D.level_cap)};\n"
         f"  int ne, np = 1, nn, nf = 0, i, j, lv;\n"
         f"{effs}"
-        f"  {N}_bsort(eff, {ne});\n  ne = {N}_bmerge(eff, {ne}, 0.0);\n"
-        f"  pts[0] = 0.0;\n"
+        f"  {N}_bsort(eff, {ne});\n  ne = {N}_bmerge(eff, {ne}, {_tnum(0.0)});\n"
+        f"  pts[0] = {_tnum(0.0)};\n"
         f"  for (lv = 0; lv < {D.levels}; ++lv) {{\n    nn = 0;\n"
         f"    for (i = 0; i < np; ++i)\n      for (j = 0; j < ne; ++j) nxt[nn++] = pts[i] + eff[j];\n"
-        f"    {N}_bsort(nxt, nn);\n    nn = {N}_bmerge(nxt, nn, 1e-12);\n"
+        f"    {N}_bsort(nxt, nn);\n    nn = {N}_bmerge(nxt, nn, {tol});\n"
         f"    if (nn > {N}_level_cap[lv]) return -1;\n"
         f"    for (i = 0; i < nn; ++i) {{ out[nf++] = nxt[i]; pts[i] = nxt[i]; }}\n    np = nn;\n  }}\n"
-        f"  {N}_bsort(out, nf);\n  return {N}_bmerge(out, nf, 1e-12);\n}}\n\n")
+        f"  {N}_bsort(out, nf);\n  return {N}_bmerge(out, nf, {tol});\n}}\n\n")
     return "".join(c)
 
 
@@ -94,9 +96,9 @@ def _dense_tables(t: _Target) -> str:
          f"#define {U}_NO {_packed_out(t)}\n"
          f"#define {U}_MAX_PARTS {D.parts}  /* the most parts a step is split into ("
          f"{'any t0 and tau: the bound of the table' if rt else 't0 = 0'}) */\n",
-         _array("static const double", f"{N}_col", [_cnum(v) for v in D.c], "0.0")]
+         _array(f"static const {N}_time", f"{N}_col", [_tnum(v) for v in D.c], _tnum(0.0))]
     if not rt:
-        c.append(_array("static const double", f"{N}_breaks", [_cnum(v) for v in D.breaks], "0.0"))
+        c.append(_array(f"static const {N}_time", f"{N}_breaks", [_tnum(v) for v in D.breaks], _tnum(0.0)))
     else:
         c.append(_tau_runtime_c(t))
     return "".join(c)
@@ -108,7 +110,7 @@ def _dense_ring_c(N: str, U: str) -> str:
     (NAME_push)."""
     return (
         f"\n/* the ring's newest n points, contiguous: logical point lo + i at T[i] */\n"
-        f"typedef struct {{\n  const double *T, *E, *Dl, *Dr;\n  long long n, lo;\n}} {N}_window;\n\n"
+        f"typedef struct {{\n  const {N}_time *T;\n  const double *E, *Dl, *Dr;\n  long long n, lo;\n}} {N}_window;\n\n"
         f"static void {N}_view(const {N}_instance *inst, {N}_window *W) {{\n"
         f"  long long base;\n"
         f"  W->n = inst->count < {U}_RING ? inst->count : {U}_RING;\n  W->lo = inst->count - W->n;\n"
@@ -118,9 +120,9 @@ def _dense_ring_c(N: str, U: str) -> str:
         f"/* e_k and its slope at tq from the ring (lpre_sym.integrate.history.DenseHistory): the constant past\n"
         f"   before t0, else the Hermite cubic of the points around tq (right: the piece after a stored point, else the one before).\n"
         f"   *hint: the point this read found last time (logical); the reads move forward with the steps */\n"
-        f"static void {N}_read(const {N}_instance *inst, const {N}_window *W, int k, double tq, int right,\n"
+        f"static void {N}_read(const {N}_instance *inst, const {N}_window *W, int k, {N}_time tq, int right,\n"
         f"                     long long *hint, double *v, double *dv) {{\n"
-        f"  const double *T = W->T;\n  long long n = W->n, i = *hint - W->lo;\n"
+        f"  const {N}_time *T = W->T;\n  long long n = W->n, i = *hint - W->lo;\n"
         f"  if (right ? tq < inst->t0 : tq <= inst->t0) {{ *v = inst->epast[k]; *dv = 0.0; return; }}\n"
         f"  if (n == 1) {{ *v = W->E[k]; *dv = W->Dr[k]; return; }}\n"
         f"  /* the last point at or before tq (right) or before it (left), -1 if none: numpy's searchsorted - 1 */\n"
@@ -131,7 +133,7 @@ def _dense_ring_c(N: str, U: str) -> str:
         f"  if (i < 0) i = 0;\n  if (i > n - 2) i = n - 2;\n"
         f"  lpre_herm(T, W->E, W->Dl, W->Dr, {U}_NDELAY, i, k, tq, v, dv);\n}}\n\n"
         f"/* append the point (tn, e, de/dt left, right) at m % RING and m % RING + RING */\n"
-        f"static void {N}_push({N}_instance *inst, double tn, const double *o) {{\n"
+        f"static void {N}_push({N}_instance *inst, {N}_time tn, const double *o) {{\n"
         f"  long long j = inst->count % {U}_RING;\n  int k, r;\n"
         f"  for (r = 0; r < 2; ++r, j += {U}_RING) {{\n"
         f"    inst->ring_t[j] = tn;\n"
@@ -153,9 +155,9 @@ def _dense_part_c(t: _Target, f_step: str) -> str:
     return (
         f"/* one step of the delay equation from (inst->x, inst->z) at t over hh to tn = t + hh (a grid point or a\n"
         f"   breaking point, recorded exactly); inputs held; returns the step's status (0, 1 Newton, 2 non-finite) */\n"
-        f"static double {N}_part({N}_instance *inst, const double *u, const double *p, double t, double hh,\n"
-        f"                      double tn, double *x_next) {{\n"
-        f"  double wv[{U}_NW], o[{U}_NO], zn[{U}_DIM({U}_NZ)], tq, v, dv;\n  {N}_window W;\n"
+        f"static double {N}_part({N}_instance *inst, const double *u, const double *p, {N}_time t, {N}_time hh,\n"
+        f"                      {N}_time tn, double *x_next) {{\n"
+        f"  double wv[{U}_NW], o[{U}_NO], zn[{U}_DIM({U}_NZ)], v, dv;\n  {N}_time tq;\n  {N}_window W;\n"
         f"  const casadi_real *arg[{max(4, int(t.fn.sz_arg()))}];\n  casadi_real *res[{max(3, int(t.fn.sz_res()))}];\n"
         f"{decl}  int j, k;\n"
         f"  {N}_view(inst, &W);\n"
@@ -170,7 +172,8 @@ def _dense_part_c(t: _Target, f_step: str) -> str:
         f"    wv[{nd * nc} + k] = dv;\n  }}\n"
         f"  for (j = 0; j < {nc * nu}; ++j) wv[{nd * nc + 2 * nd} + j] = u[j % {U}_DIM({U}_NU)];\n"
         f"  for (j = 0; j < {U}_NU; ++j) wv[{nd * nc + 2 * nd + nu * nc} + j] = 0.0;  /* held: no slope */\n"
-        f"  wv[{U}_NW - 2] = t;\n  wv[{U}_NW - 1] = hh;\n"
+        f"  wv[{U}_NW - 2] = (double)t;  /* (the step does not read its time) */\n"
+        f"  wv[{U}_NW - 1] = (double)hh;\n"
         f"  arg[0] = inst->x; arg[1] = inst->z; arg[2] = wv; arg[3] = p;\n"
         f"  res[0] = x_next; res[1] = zn; res[2] = o;\n"
         f"  {f_step}(arg, res, {iw}, {w}, 0);\n"
@@ -187,13 +190,14 @@ def _dense_advance_c(t: _Target) -> str:
     brk_ref, nbrk_ref = ("inst->brk", "inst->nbreak") if t.dense.tau_max else (f"{N}_breaks", f"{U}_NBREAK")
     return (
         f"static int {N}_advance({N}_instance *inst, const double *u, const double *p, double *x_next) {{\n"
-        f"  double ta = inst->t, tb = inst->t0 + (double)(inst->steps + 1) * {U}_H, b, status, worst = 0.0;\n"
+        f"  {N}_time ta = inst->t, tb = inst->t0 + ({N}_time)(inst->steps + 1) * {U}_H, b;\n"
+        f"  double status, worst = 0.0;\n"
         f"  for (;;) {{  /* the breaking points inside (ta, tb): a part of the step ends on each */\n"
         f"    if (inst->next_break >= {nbrk_ref}) break;\n"
         f"    b = inst->t0 + {brk_ref}[inst->next_break];\n"
         f"    if (b > tb) break;\n"
         f"    inst->next_break += 1;\n"
-        f"    if (b - ta <= {_cnum(_SNAP)} * {U}_H || tb - b <= {_cnum(_SNAP)} * {U}_H) continue;\n"
+        f"    if (b - ta <= {_tnum(_SNAP)} * {U}_H || tb - b <= {_tnum(_SNAP)} * {U}_H) continue;\n"
         f"    status = {N}_part(inst, u, p, ta, b - ta, b, x_next);\n"
         f"    if (!(status < 2.0)) {{ worst = 2.0; break; }}\n"
         f"    if (status > worst) worst = status;\n"
@@ -220,9 +224,9 @@ def _dense_init_c(t: _Target, f_start: str, f_tau) -> str:
                 f"    {N}_call({f_tau}, in, 1, out, 1);\n"
                 f"    inst->bad_delay = -1;\n"
                 f"    for (k = 0; k < {U}_NDELAY; ++k) {{\n"
-                f"      double tk = {N}_tau_runtime[k] ? tv[k] : {N}_delay_tau[k];\n"
+                f"      {N}_time tk = {N}_tau_runtime[k] ? ({N}_time)tv[k] : {N}_delay_tau[k];\n"
                 f"      inst->tau[k] = tk;\n"
-                f"      if (!(isfinite(tk) && tk > 0.0 && tk <= {N}_tau_max[k] && {U}_H <= tk * (1.0 + 1e-12))) {{\n"
+                f"      if (!(isfinite(tk) && tk > {_tnum(0.0)} && tk <= {N}_tau_max[k] && {U}_H <= tk * {_tnum(1.0 + 1e-12)})) {{\n"
                 f"        inst->bad_delay = k;\n        return {U}_DELAY;\n      }}\n    }}\n"
                 f"    inst->nbreak = {N}_break_table(inst->tau, inst->brk, inst->bwork);\n"
                 f"    if (inst->nbreak < 0) {{ inst->bad_delay = 0; return {U}_DELAY; }}\n  }}\n")
@@ -244,7 +248,7 @@ def _dense_fields(t: _Target):
     their bytes."""
     N, U, D = t.name, t.name.upper(), t.dense
     nd, nc, cap = len(t.delays), len(D.c), D.cap
-    fields = (f"  double ring_t[{2 * cap}];  /* the dense history (a ring, each point twice): times */\n"
+    fields = (f"  {N}_time ring_t[{2 * cap}];  /* the dense history (a ring, each point twice): times */\n"
               f"  double ring_e[{2 * cap * nd}];  /* the delayed expressions there */\n"
               f"  double ring_dl[{2 * cap * nd}];  /* their slopes from the left */\n"
               f"  double ring_dr[{2 * cap * nd}];  /* and from the right */\n"
@@ -255,9 +259,9 @@ def _dense_fields(t: _Target):
     fields_bytes = 8 * (2 * cap * (1 + 3 * nd) + nd + nd * (nc + 1) + 2)
     if D.tau_max:
         nwork = _break_work(D)
-        fields += (f"  double tau[{nd}];  /* the delays, s, from the parameters at {N}_init */\n"
-                   f"  double brk[{D.nbreak_max}];  /* their breaking points t - t0, increasing */\n"
-                   f"  double bwork[{nwork}];  /* work of the breaking-point table */\n"
+        fields += (f"  {N}_time tau[{nd}];  /* the delays, s, from the parameters at {N}_init */\n"
+                   f"  {N}_time brk[{D.nbreak_max}];  /* their breaking points t - t0, increasing */\n"
+                   f"  {N}_time bwork[{nwork}];  /* work of the breaking-point table */\n"
                    f"  int nbreak;  /* breaking points in brk */\n"
                    f"  int bad_delay;  /* after {U}_DELAY from {N}_init: the delay out of range (else -1) */\n")
         fields_bytes += 8 * (nd + D.nbreak_max + nwork + 2)
@@ -306,6 +310,21 @@ def _dense_header_text(t: _Target) -> str:
         f" * save it; {N}_set_history / {N}_get_history move {U}_NHIST = 0 doubles).\n *\n")
 
 
+def _hermite_c(N: str) -> str:
+    """The cubic Hermite read of :data:`lpre_sym.integrate.dde_native._HERMITE_C` (the same operations in the
+    same order, so a double build's values are its values) with the times in NAME_time, double in every
+    build: the position s in the interval is computed in double and then taken in the values' type."""
+    return (
+        f"\nstatic void lpre_herm(const {N}_time *T, const double *E, const double *Dl, const double *Dr, int nd,\n"
+        f"                      long long i, int k, {N}_time tq, double *v, double *dv) {{\n"
+        f"  {N}_time ta = T[i], hh = T[i + 1] - ta;\n"
+        f"  double s = (double)((tq - ta) / hh), hv = (double)hh, s2 = s * s, s3 = s2 * s;\n"
+        f"  double y0 = E[i * nd + k], y1 = E[(i + 1) * nd + k], d0 = Dr[i * nd + k] * hv, d1 = Dl[(i + 1) * nd + k] * hv;\n"
+        f"  *v = (2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * d0 + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * d1;\n"
+        f"  *dv = ((6 * s2 - 6 * s) * (y0 - y1) + (3 * s2 - 4 * s + 1) * d0 + (3 * s2 - 2 * s) * d1) / hv;\n"
+        f"}}\n")
+
+
 def _dense_kernel(t: _Target) -> _Kernel:
     """The step of the method of steps around CasADi's code of the delay step: each stage time's delayed
     values from the ring by cubic Hermite interpolation (the C of :mod:`lpre_sym.integrate.history`), one ring point per
@@ -317,7 +336,7 @@ def _dense_kernel(t: _Target) -> _Kernel:
     f_step, f_start = names[0], names[1]
     f_tau = names[-1] if rt else None
     roles = {"zsolve": names[2]} if t.zsolve is not None else {}
-    code = code + _HERMITE_C + _COUNT_C
+    code = code + _hermite_c(N) + _COUNT_C.replace("double", f"{N}_time")   # (lpre_count reads times only)
     advance = _dense_tables(t) + _dense_ring_c(N, U) + _dense_part_c(t, f_step) + _dense_advance_c(t)
     fields, fields_bytes = _dense_fields(t)
     wbytes = _work_decl([t.fn], U)[3]

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Tuple
 
 from ...errors import ModelError
-from .casadi_code import _array, _body_scalars, _cnum, _cstr, _single, _work_decl
+from .casadi_code import _array, _body_scalars, _cnum, _cstr, _keep, _single, _tnum, _unkeep, _work_decl
 from .common import _Kernel
 from .dense import _dense_kernel
 from .multistep import _multistep_header, _multistep_kernel
@@ -84,8 +84,7 @@ def _header_summary(t: _Target, kern: _Kernel) -> str:
             f" *\n"
             f" * Model {N}: fixed-step {t.method}, h = {t.h!r} s; {t.nx} states, {t.nz} algebraic variables,\n"
             f" * {t.nu} inputs, {t.np_} parameters, {t.ny} outputs. Self-contained C99: only the C library and <math.h>.\n"
-            + (" * SINGLE PRECISION: every value is a C float (IEEE binary32), float literals, <tgmath.h>.\n"
-               if t.real == "float" else "")
+            + (_single_text(N) if t.real == "float" else "")
             + (_multistep_header(t) if _is_multistep(t.stepper) else
                f" * Each step: the {t.method} stages (algebraic variables by a fixed number of Newton iterations at\n"
                f" * every stage), then the physical limits, then the algebraic variables and outputs at the new state.\n") +
@@ -171,9 +170,11 @@ def _header_data(t: _Target) -> str:
             f"#define {U}_NY {t.ny}  /* outputs */\n"
             f"#define {U}_NHIST {t.nhist}  /* history doubles (exact delays; algebraic start values) */\n"
             f"#define {U}_NDELAY {len(t.delays)}  /* exact delays */\n"
-            f"#define {U}_H {_cnum(t.h)}  /* step, s */\n"
+            f"#define {U}_H {_tnum(t.h)}  /* step, s (a time: double in every build) */\n"
             f"#define {U}_METHOD {_cstr(t.method)}\n"
             + "".join(f"#define {U}_{v.split(':')[0]} {k}\n" for k, v in STATUS_CODES.items()) +
+            f"/* times, s: a C double in every build (see the header's opening comment) */\n"
+            f"typedef {_keep('double')} {N}_time;\n"
             f"/* dimension of a possibly empty array (ISO C has no zero-length arrays) */\n"
             f"#define {U}_DIM(n) ((n) > 0 ? (n) : 1)\n\n"
             f"/* names in vector order, each list ended by NULL */\n"
@@ -188,11 +189,11 @@ def _header_data(t: _Target) -> str:
             f"extern const double {N}_z0[];  /* {U}_NZ */\n"
             f"extern const double {N}_u0[];  /* {U}_NU */\n"
             f"extern const double {N}_p0[];  /* {U}_NP */\n"
-            f"extern const double {N}_delay_tau[];  /* {U}_NDELAY delays, s */\n"
+            f"extern const {N}_time {N}_delay_tau[];  /* {U}_NDELAY delays, s */\n"
             f"extern const int {N}_delay_length[];  /* {U}_NDELAY "
             f"{'history points each delay reads back' if t.dense else 'register lengths, samples'} */\n"
             + (f"#define {U}_TAU_RUNTIME 1  /* some delays are set by the parameters at {N}_init */\n"
-               f"extern const double {N}_tau_max[];  /* {U}_NDELAY bounds of the delays, s (the ring is sized for them) */\n"
+               f"extern const {N}_time {N}_tau_max[];  /* {U}_NDELAY bounds of the delays, s (the ring is sized for them) */\n"
                if t.dense is not None and t.dense.tau_max else "") + "\n")
 
 
@@ -209,8 +210,8 @@ def _header_instance(t: _Target, kern: _Kernel, lay: _Layout) -> str:
             + (f"  double hist_next[{U}_DIM({U}_NHIST)];\n" if kern.hist_next else "")
             + kern.fields +
             f"  int head[{U}_DIM({lay.nblk})];  /* ring heads (the most recent sample) */\n"
-            f"  double t;  /* time of x, s */\n"
-            f"  double t0;  /* start time, s */\n"
+            f"  {N}_time t;  /* time of x, s */\n"
+            f"  {N}_time t0;  /* start time, s */\n"
             f"  long long steps;  /* steps since {N}_init (64-bit) */\n"
             f"}} {N}_instance;\n\n"
             f"#define {U}_WORK_SIZE (sizeof({N}_instance))  /* bytes per simulation */\n"
@@ -222,12 +223,12 @@ def _header_api(N: str, U: str, at_rest: bool = False) -> str:
     the close of the guard."""
     given = (f"/* {N}_init with x0 as given: the approximant states too (chained runs, a saved state). */\n"
              f"int {N}_init_as_given({N}_instance *inst, const double *x0, const double *u0, const double *p, "
-             "double t0);\n\n") if at_rest else ""
+             f"{N}_time t0);\n\n") if at_rest else ""
     return (f"/* Bytes of a {N}_instance (= {U}_WORK_SIZE), for callers that allocate it themselves. */\n"
             f"size_t {N}_work_size(void);\n\n"
             f"/* Start at x0 (NULL: {N}_x0) at time t0; the algebraic variables by Newton from {N}_z0; a constant\n"
             f" * past: every delay register holds the delayed expression at x0, u0 (NULL: {N}_u0), p (NULL: {N}_p0). */\n"
-            f"int {N}_init({N}_instance *inst, const double *x0, const double *u0, const double *p, double t0);\n\n"
+            f"int {N}_init({N}_instance *inst, const double *x0, const double *u0, const double *p, {N}_time t0);\n\n"
             + given +
             f"/* Replace the history by hist ({U}_NHIST doubles in the layout of lpre_sym's Stepper.hist). */\n"
             f"int {N}_set_history({N}_instance *inst, const double *hist);\n"
@@ -273,9 +274,9 @@ def _source_data(t: _Target, kern: _Kernel, lay: _Layout) -> str:
     for cname, names in (("state", t.x_names), ("algebraic", t.z_names), ("input", t.u_names),
                          ("parameter", t.p_names), ("output", t.y_names), ("delay", [d[0] for d in t.delays])):
         c.append(_array("const char *const", f"{N}_{cname}_names", [_cstr(n) for n in names] + ["NULL"], "NULL"))
-    for cname, vals in (("x0", t.x0), ("z0", t.z0), ("u0", t.u0), ("p0", t.p0),
-                        ("delay_tau", [d[1] for d in t.delays])):
+    for cname, vals in (("x0", t.x0), ("z0", t.z0), ("u0", t.u0), ("p0", t.p0)):
         c.append(_array("const double", f"{N}_{cname}", [_cnum(v) for v in vals], "0.0"))
+    c.append(_array(f"const {N}_time", f"{N}_delay_tau", [_tnum(d[1]) for d in t.delays], _tnum(0.0)))
     c.append(_array("const int", f"{N}_delay_length", [str(int(d[2])) for d in t.delays], "0"))
     ring = kern.ring
     if ring:
@@ -318,8 +319,8 @@ def _source_init(t: _Target, kern: _Kernel) -> str:
     f_z, f_h0 = kern.bodies.get("zsolve"), kern.bodies.get("hist0")
     at_rest = _has_rest(t)
     c = [f"static int {N}_init_at({N}_instance *inst, const double *x0, const double *u0, const double *p, "
-         f"double t0, int at_rest) {{\n" if at_rest else
-         f"int {N}_init({N}_instance *inst, const double *x0, const double *u0, const double *p, double t0) {{\n",
+         f"{N}_time t0, int at_rest) {{\n" if at_rest else
+         f"int {N}_init({N}_instance *inst, const double *x0, const double *u0, const double *p, {N}_time t0) {{\n",
          f"  int i, rc = {U}_OK;\n"]
     if f_z or f_h0 or kern.init_funs:
         c.append(f"  const double *in[5];\n  double *out[{3 if at_rest else 2}];\n")
@@ -348,16 +349,17 @@ def _source_init(t: _Target, kern: _Kernel) -> str:
                  f"      memcpy(inst->z, znew, sizeof znew);\n"
                  f"      if (err <= 0.0) break;\n    }}\n"
                  f"    if (!(err <= 0.0)) rc = {U}_NEWTON;\n  }}\n")
-    if f_h0:
-        c.append(f"  in[0] = inst->x; in[1] = inst->z; in[2] = u0; in[3] = p; in[4] = &t0; out[0] = inst->hist;\n"
-                 f"  {N}_call({f_h0}, in, 5, out, 1);\n")
+    if f_h0:   # (the history's t_start entry is a value of its layout: float in a single build)
+        c.append(f"  {{\n    double t0v = (double)t0;\n"
+                 f"    in[0] = inst->x; in[1] = inst->z; in[2] = u0; in[3] = p; in[4] = &t0v; out[0] = inst->hist;\n"
+                 f"    {N}_call({f_h0}, in, 5, out, 1);\n  }}\n")
     c.append(kern.init)
     c.append(f"  for (i = 0; i < {U}_NX; ++i) if (!isfinite(inst->x[i])) return {U}_NONFINITE;\n"
              f"  for (i = 0; i < {U}_NZ; ++i) if (!isfinite(inst->z[i])) return {U}_NONFINITE;\n"
              f"  for (i = 0; i < {U}_NHIST; ++i) if (!isfinite(inst->hist[i])) return {U}_NONFINITE;\n"
              f"  return rc;\n}}\n\n")
     if at_rest:
-        args = f"{N}_instance *inst, const double *x0, const double *u0, const double *p, double t0"
+        args = f"{N}_instance *inst, const double *x0, const double *u0, const double *p, {N}_time t0"
         c.append(f"int {N}_init({args}) {{\n  return {N}_init_at(inst, x0, u0, p, t0, 1);\n}}\n\n"
                  f"int {N}_init_as_given({args}) {{\n  return {N}_init_at(inst, x0, u0, p, t0, 0);\n}}\n\n")
     return "".join(c)
@@ -368,10 +370,11 @@ def _has_rest(t: _Target) -> bool:
     return t.zsolve is not None and t.zsolve.n_out() == 3
 
 
-def _source_history(t: _Target, ring) -> str:
+def _source_history(t: _Target, kern: _Kernel) -> str:
     """The C of NAME_set_history and NAME_get_history: the history in the Stepper's layout (the ring
-    buffers unrolled from their heads)."""
+    buffers unrolled from their heads; the kernel's own C after a replacement)."""
     N, U = t.name, t.name.upper()
+    ring = kern.ring
     if ring:
         get = (f"  for (i = 0; i < {U}_NBLK; ++i) {{\n    int j;\n"
                f"    for (j = 0; j < {N}_blk_len[i]; ++j) {{\n"
@@ -382,7 +385,7 @@ def _source_history(t: _Target, ring) -> str:
     return (f"int {N}_set_history({N}_instance *inst, const double *hist) {{\n  int i;\n"
             f"  if (!inst || (!hist && {U}_NHIST > 0)) return {U}_ARGS;\n"
             f"  for (i = 0; i < {U}_NHIST; ++i) inst->hist[i] = hist[i];\n"
-            f"  for (i = 0; i < {U}_DIM({U}_NBLK); ++i) inst->head[i] = 0;\n  return {U}_OK;\n}}\n\n"
+            f"  for (i = 0; i < {U}_DIM({U}_NBLK); ++i) inst->head[i] = 0;\n{kern.history_set}  return {U}_OK;\n}}\n\n"
             f"int {N}_get_history(const {N}_instance *inst, double *hist) {{\n  int i;\n"
             f"  if (!inst || (!hist && {U}_NHIST > 0)) return {U}_ARGS;\n"
             + get + f"  return {U}_OK;\n}}\n\n")
@@ -452,17 +455,18 @@ def _source_one_shot(N: str, U: str, heap_inst: bool, at_rest: bool = False) -> 
         done = "  return rc;\n}\n"
     return (f"int {N}_step(const double *x, const double *u, const double *p, double *x_next) {{\n{alloc}"
             f"  if (!x || !x_next) rc = {U}_ARGS;\n"
-            f"  else if ((rc = {N}_init{'_as_given' if at_rest else ''}(inst, x, u, p, 0.0)) == {U}_OK)"
+            f"  else if ((rc = {N}_init{'_as_given' if at_rest else ''}(inst, x, u, p, {_tnum(0.0)})) == {U}_OK)"
             + (" " if not at_rest else "\n    ") + f"rc = {N}_instance_step(inst, uu, p, x_next);\n"
             + done + "\n"
             f"int {N}_simulate(const double *x0, const double *u, const double *p, int n_steps, double *x_out) {{\n{alloc}"
             f"  if (!x_out || n_steps < 0) rc = {U}_ARGS;\n"
-            f"  else if ((rc = {N}_init(inst, x0, u, p, 0.0)) == {U}_OK)\n"
+            f"  else if ((rc = {N}_init(inst, x0, u, p, {_tnum(0.0)})) == {U}_OK)\n"
             f"    rc = {N}_instance_run(inst, uu, 0, p, n_steps, x_out, NULL, NULL, NULL, NULL);\n" + done)
 
 
 def _example(N: str, U: str) -> str:
     """The C of example_main.c: a program that runs the model from its defaults and prints the trajectory."""
+    dbl = f"({_keep('double')})"   # printf's %g takes a double: converted explicitly in a single build
     return (f"/* example_main.c -- {MARKER}; do not edit (regenerate instead).\n"
             f" * Runs model {N} from its default start with the default inputs and parameters and prints the\n"
             f" * trajectory: time, then the states in order.\n"
@@ -478,16 +482,16 @@ def _example(N: str, U: str) -> str:
             f"  if (n < 0 || every < 1) {{\n"
             f"    fprintf(stderr, \"usage: %s [n_steps [print_every]]\\n\", argv[0]);\n    return 2;\n  }}\n"
             f"  for (i = 0; i < {U}_NU * {U}_NUCOL; ++i) u[i] = {N}_u0[i % {U}_DIM({U}_NU)];\n"
-            f"  rc = {N}_init(&inst, {N}_x0, {N}_u0, {N}_p0, 0.0);\n"
+            f"  rc = {N}_init(&inst, {N}_x0, {N}_u0, {N}_p0, {_tnum(0.0)});\n"
             f"  if (rc) {{\n    fprintf(stderr, \"{N}_init: %s\\n\", {N}_strerror(rc));\n    return 1;\n  }}\n"
             f"  printf(\"t\");\n  for (i = 0; i < {U}_NX; ++i) printf(\" %s\", {N}_state_names[i]);\n"
-            f"  printf(\"\\n%.17g\", inst.t);\n  for (i = 0; i < {U}_NX; ++i) printf(\" %.17g\", inst.x[i]);\n"
+            f"  printf(\"\\n%.17g\", inst.t);\n  for (i = 0; i < {U}_NX; ++i) printf(\" %.17g\", {dbl}inst.x[i]);\n"
             f"  printf(\"\\n\");\n"
             f"  for (k = 1; k <= n; ++k) {{\n"
             f"    rc = {N}_instance_step(&inst, u, {N}_p0, x);\n"
             f"    if (rc) {{\n      fprintf(stderr, \"step %ld: %s\\n\", k, {N}_strerror(rc));\n      return 1;\n    }}\n"
             f"    if (k % every == 0 || k == n) {{\n"
-            f"      printf(\"%.17g\", inst.t);\n      for (i = 0; i < {U}_NX; ++i) printf(\" %.17g\", x[i]);\n"
+            f"      printf(\"%.17g\", inst.t);\n      for (i = 0; i < {U}_NX; ++i) printf(\" %.17g\", {dbl}x[i]);\n"
             f"      printf(\"\\n\");\n    }}\n  }}\n  return 0;\n}}\n")
 
 
@@ -502,11 +506,21 @@ def _emit(t: _Target) -> Tuple[str, str, str]:
     header = (_header_summary(t, kern) + _header_delays(t, kern) + _header_notes(t, lay) + _header_data(t)
               + _header_instance(t, kern, lay) + _header_api(N, U, _has_rest(t)))
     source = (_source_data(t, kern, lay) + _source_call(t, kern) + kern.advance + _source_init(t, kern)
-              + _source_history(t, kern.ring) + _source_instance_runs(N, U) + _source_one_shot(N, U, lay.heap_inst, _has_rest(t)))
+              + _source_history(t, kern) + _source_instance_runs(N, U) + _source_one_shot(N, U, lay.heap_inst, _has_rest(t)))
     ex = _example(N, U)
     if t.real == "float":
         source, header, ex = _single(source), _single(header), _single(ex)
-    return source, header, ex
+    return _unkeep(source), _unkeep(header), _unkeep(ex)
+
+
+def _single_text(N: str) -> str:
+    """The header's paragraph of a single-precision build: what is float, what stays double and why."""
+    return (" * SINGLE PRECISION: every value is a C float (IEEE binary32), float literals, <tgmath.h>; the\n"
+            f" * times are {N}_time, a C double in every build: t0, inst->t and inst->t0, the step {N.upper()}_H,\n"
+            " * the delays, the history's times and breaking points, the times counted from the steps. A float\n"
+            " * has 24 bits: at t = 16384 s it resolves 2 ms, and a time kept in float would merge the history's\n"
+            " * points and stall the clock for long runs or a late t0. Keeping them relative to t0 in float would\n"
+            " * only move the fault to long runs, so they are double; the state arithmetic stays float.\n")
 
 
 def _stamp(N: str, header: str, source: str) -> Tuple[str, str]:

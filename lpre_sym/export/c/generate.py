@@ -50,6 +50,7 @@ only if it matches the size and sha256 recorded when it was built); it backs
 """
 from __future__ import annotations
 
+import math
 import os
 from typing import Dict, List, Optional
 
@@ -66,11 +67,17 @@ from ...integrate.step_check import _jacobian_eigs, _step_check
 from ...model import Model, System, as_system
 from ...model.dsl import _check_model_name
 from .files import _check_identifier, _write
-from .target import _dense_target, _target_from_stepper, _Target
+from .target import MAX_RING_DOUBLES, _dense_target, _ring_doubles, _target_from_stepper, _Target
 
 __all__ = ["codegen"]
 
 _FLOAT_NEWTON_TOL = 1e-5   # about 100 float ulps: the convergence test of single-precision builds
+
+#: The most samples the shift registers of ``delay_history="register"`` may hold, all delays together
+#: (about τ/h each): every sample is a symbol of the step graph built at generation and a value of the
+#: instance, and the graph's memory and the generator's time grow with them (about 0.3 GB and a second
+#: per million samples to build the stepper, ten times that to emit its C).
+MAX_REGISTER_SAMPLES = 10**6
 
 
 def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double", delay_history=None,
@@ -78,42 +85,68 @@ def _prepare(model, *, method, h, delays, newton_iters, name=None, real="double"
     """(target, stepper) from a Model, System or Stepper, approximating or keeping delays as asked
     (``delay_history="dense"``: the target of :func:`_dense_target` and no stepper)."""
     _check_options(model, real, delay_history, tau_max)
+    if name is not None:
+        _check_identifier(name, "name=")
     if isinstance(model, Stepper):   # its history is the shift registers it was built with
-        if name is not None:
-            _check_identifier(name)
+        _check_identifier(model.system.name if name is None else name, "the model's name")
+        hl = dict(getattr(model, "hist_len", {}) or {})
+        tau = np.ravel(np.asarray(getattr(model, "tau", model.system.tau0), float))
+        _check_register_size(model.system.name, {dn: (tau[k], int(hl.get(dn, 0)))
+                                                  for k, dn in enumerate(model.system.d_names)}, float(model.h))
         t = _target_from_stepper(model, name)
         t.real = real
-        _check_identifier(t.name)
         return t, model
     if not isinstance(model, (Model, System)):
         raise ArgumentTypeError(f"expected an lpre_sym Model, System or Stepper, got {type(model).__name__}")
-    _check_identifier(model.name if name is None else name)
+    if name is None:
+        _check_identifier(model.name, "the model's name")
     integ = integrator(method)
     integ.require("codegen", "codegen")
     model, mode, notes = _resolved_delays(model, delays)
     # single precision cannot resolve the default Newton tolerance (1e-8 < float epsilon 1.2e-7)
     tol = {} if real == "double" else {"newton_tol": _FLOAT_NEWTON_TOL}
+    s = as_system(model, "codegen")
     if mode == "exact" and delay_history is None:
-        delay_history, note = choose_delay_history(as_system(model, "codegen"), integ, float(h),
-                                                   "dense" if tau_max else None, what="codegen")
+        delay_history, note = choose_delay_history(s, integ, float(h), "dense" if tau_max else None,
+                                                   what="codegen")
         notes += [note] if note else []
+    if real == "float" and s.nz:
+        notes.append(f"single precision: Newton tolerance {_FLOAT_NEWTON_TOL:g} (relative increment)")
     if delay_history == "dense" and mode == "exact":
         t = _dense_target(model, integ.coefficients, float(h), newton_iters, tol, name, tau_max)
         t.real = real
         t.notes = tuple(notes)
-        _check_identifier(t.name)
         return t, None
     if tau_max:
         raise SpecError("tau_max (delays set at run time) needs the exact delays of the dense history "
                         "(delays='exact', delay_history='dense'); this model has no exact delay left")
-    st = integ.stepper(as_system(model, "codegen"), h, newton_iters=newton_iters, **tol)
+    if mode == "exact":   # before the graph: it holds a symbol per sample
+        tau = np.asarray(s.tau0, float).ravel()
+        _check_register_size(s.name, {dn: (tau[k], float(tau[k]) / h + 1.0) for k, dn in enumerate(s.d_names)
+                                      if math.isfinite(tau[k]) and tau[k] > 0}, float(h))
+    st = integ.stepper(s, h, newton_iters=newton_iters, **tol)
     t = _target_from_stepper(st, name)
     t.real = real
-    if real == "float" and st.nz:
-        notes.append(f"single precision: Newton tolerance {_FLOAT_NEWTON_TOL:g} (relative increment)")
     t.notes = tuple(notes) + t.notes
-    _check_identifier(t.name)
     return t, st
+
+
+def _check_register_size(model_name: str, samples: Dict[str, tuple], h: float):
+    """Refuse shift registers of more than :data:`MAX_REGISTER_SAMPLES` samples in all (``samples``: delay
+    name -> (τ, samples)), naming the longest delay, with the dense history's size as the way out."""
+    total = sum(n for _, n in samples.values())
+    if total <= MAX_REGISTER_SAMPLES:
+        return
+    dn, (tau, n) = max(samples.items(), key=lambda kv: kv[1][1])
+    ring = _ring_doubles(float(tau), h, len(samples))
+    way = (f"use delay_history='dense' (its ring holds {ring:.3g} values and the step graph does not grow with "
+           f"tau/h; it needs h <= the shortest delay)" if ring <= MAX_RING_DOUBLES else
+           f"use a larger h, or approximate the delay: delays={{{dn!r}: 'pade:4'}} (the dense history's ring "
+           f"would hold {ring:.3g} values, above its cap of {MAX_RING_DOUBLES:.3g} as well)")
+    raise DelayError(f"model {model_name!r}: the shift registers of delay_history='register' would hold "
+                     f"{total:.4g} samples, above the cap of {MAX_REGISTER_SAMPLES:.3g} "
+                     f"(lpre_sym.export.c.generate.MAX_REGISTER_SAMPLES: each is a symbol of the step graph); "
+                     f"the delay {dn!r} (tau = {float(tau):g} s at h = {h:g} s) alone needs {n:.4g}: {way}")
 
 
 def _check_options(model, real, delay_history, tau_max):
@@ -186,7 +219,14 @@ def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=No
         in C, each sized from τ/h. A spec (``"pade:4"``) or a dict by delay
         name: approximate the delays first (their states become ordinary states).
     name : str, keyword-only
-        C prefix and file name (default the model's name).
+        C prefix and file name (default the model's name), at most
+        :data:`lpre_sym.export.c.files.MAX_NAME_LENGTH` characters so that the
+        file names fit the file system's (with the temporaries and the JIT
+        cache's suffixes). Every identifier of the generated code is NAME plus
+        a suffix, the longest :data:`lpre_sym.export.c.files.LONGEST_SUFFIX`:
+        gcc, clang and MSVC tell such identifiers apart, but a compiler that
+        keeps only the significant initial characters C99 guarantees for
+        internal identifiers needs NAME shorter by that suffix.
     newton_iters : int, keyword-only
         Fixed Newton iterations of the algebraic solve (DAE models).
     overwrite : bool, keyword-only
@@ -195,9 +235,13 @@ def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=No
     real : {"double", "float"}, keyword-only
         The C type of every value. ``"float"``: single precision for chips with
         a single-precision FPU (float literals, ``<tgmath.h>`` so that the
-        float versions of the math functions are called); the header then
-        states paper 2's rounding limit ρ* of the method for δ = 1e-6 and the
-        model's stiffness at its defaults.
+        float versions of the math functions are called, a looser Newton
+        tolerance noted in the header); the times stay double (``NAME_time``:
+        ``t0``, ``inst->t``, the step, the delays, the history's times and
+        breaking points), so that a late ``t0`` or a long run keeps them to
+        the step. The header then states paper 2's rounding limit ρ* of the
+        method and the model's stiffness at its defaults. Run-time delays
+        (``tau_max``) need ``"double"``.
     delay_history : {None, "dense", "register"}, keyword-only
         The history of exact delays (``delays="exact"``), by the rule
         :func:`lpre_sym.simulate` follows
@@ -237,9 +281,19 @@ def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=No
     ------
     CodegenOverwriteError
         An output file exists and was not written by codegen.
+    CodegenWriteError
+        The files could not be written (a full disk, no permission): the
+        message names the directory and the file; no file was changed.
     DelayError
         ``delay_history="dense"`` with a step longer than the shortest delay, or
-        a delay that is not positive (the message names it).
+        a delay that is not positive (the message names it); before any work, a
+        history too large for the generated code: shift registers of more than
+        :data:`MAX_REGISTER_SAMPLES` samples in all, or a dense ring of more than
+        :data:`lpre_sym.export.c.target.MAX_RING_DOUBLES` values (the message
+        names the longest delay, its τ, h and the size, and what to change).
+    ModelError
+        A name that is not a C identifier, shadows a C header or is too long
+        for a file name (pass ``name=``).
 
     Warns
     -----

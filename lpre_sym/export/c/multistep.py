@@ -10,7 +10,7 @@ import numpy as np
 
 from ...integrate.multistep import _newton_residual
 from .casadi_code import _body_scalars, _casadi_code, _cnum, _work_decl
-from .common import _c_limits, _c_newton, _c_nonfinite_exit, _Kernel, _lu_solve_c, _z_newton_function
+from .common import _c_clock, _c_limits, _c_newton, _c_nonfinite_exit, _Kernel, _lu_solve_c, _z_newton_function
 from .target import _Target
 
 __all__ = []
@@ -201,7 +201,7 @@ def _ms_checks(t: _Target, b: _Bodies) -> str:
     if t.ny:
         c.append(f"  arg[0] = x_next; arg[1] = {'z' if nz else '0'}; arg[2] = u + {U}_NU * {uend}; res[0] = inst->y;\n"
                  + b.call(b.f_out) + f"  for (i = 0; i < {U}_NY; ++i) bad |= !isfinite(inst->y[i]);\n")
-    c.append(_c_nonfinite_exit(U, nz))
+    c.append(_c_nonfinite_exit(t.name, nz))
     c.append(_c_limits(t.limits, arrived=True))
     if t.limits and t.ny:
         c.append("  arg[0] = x_next; res[0] = inst->y;\n" + b.call(b.f_out))
@@ -219,7 +219,7 @@ def _ms_checks(t: _Target, b: _Bodies) -> str:
 def _ms_history_update(t: _Target) -> str:
     """The C that closes NAME_advance: the history shifted by one step (x_{n-1} <- x_n, f_{n-1} <- f_n,
     ...), z, the valid-point count and the starter counters stored, the new state and time."""
-    U = t.name.upper()
+    N, U = t.name, t.name.upper()
     sl = t.stepper.hist_slices
     k, nx = int(t.stepper.method.steps), t.nx
     o_x, o_f, o_z = sl["x_past"].start, sl["f_past"].start, sl["z"].start
@@ -235,7 +235,7 @@ def _ms_history_update(t: _Target) -> str:
              f"  if (start) {{\n    hist[{sl['starter_steps'].start}] += 1.0;\n"
              f"    if (c < 1.5) hist[{sl['starts'].start}] += 1.0;\n  }}\n"
              f"  for (i = 0; i < {U}_NX; ++i) inst->x[i] = x_next[i];\n"
-             f"  inst->steps += 1;\n  inst->t = inst->t0 + (double)inst->steps * {U}_H;\n"
+             + _c_clock(N) +
              f"  return newton_bad ? {U}_NEWTON : {U}_OK;\n}}\n\n")
     return "".join(c)
 

@@ -16,7 +16,7 @@ import casadi as ca
 import numpy as np
 
 from .casadi_code import _body_scalars, _casadi_code, _cnum, _work_decl
-from .common import _c_limits, _c_newton, _c_nonfinite_exit, _Kernel, _z_newton_function
+from .common import _c_clock, _c_limits, _c_newton, _c_nonfinite_exit, _Kernel, _z_newton_function
 from .target import _Target
 
 __all__ = []
@@ -158,7 +158,7 @@ def _loop_kernel(t: _Target) -> _Kernel:
     a(f"  for (i = 0; i < {U}_NX; ++i) {{\n"
       f"    x_next[i] = x[i] + {_cnum(h)} * ({' + '.join(comb) if comb else '0.0'});\n"
       f"    bad |= !isfinite(x_next[i]);\n  }}\n")
-    a(_c_nonfinite_exit(U, 0))
+    a(_c_nonfinite_exit(N, 0))
     a(_c_limits(t.limits))
     uend = col(1.0)
     if t.nz:
@@ -170,8 +170,7 @@ def _loop_kernel(t: _Target) -> _Kernel:
           f"    bad |= !isfinite(z[i]);\n  }}\n")
     if t.ny:
         a(f"  for (i = 0; i < {U}_NY; ++i) bad |= !isfinite(inst->y[i]);\n")
-    a(f"  for (i = 0; i < {U}_NX; ++i) inst->x[i] = x_next[i];\n"
-      f"  inst->steps += 1;\n  inst->t = inst->t0 + (double)inst->steps * {U}_H;\n"
+    a(f"  for (i = 0; i < {U}_NX; ++i) inst->x[i] = x_next[i];\n" + _c_clock(N) +
       f"  if (bad) return {U}_NONFINITE;\n")
     a(f"  return {'newton_bad ? ' + U + '_NEWTON : ' if t.nz else ''}{U}_OK;\n}}\n\n")
     frame = (8 * (max(t.nx, 1) * (ns + (1 if needs_xs else 0)) + 3 * max(t.nz, 1) + 1) + 48 + wbytes + 256
@@ -180,11 +179,33 @@ def _loop_kernel(t: _Target) -> _Kernel:
                    storage="", kind=f"C loops over the {ns} {t.method} stages around CasADi's right-hand side")
 
 
+def _relative_time(t: _Target):
+    """``(step, i0)``: the step graph reading its time as ``t - t_start``, and the index of t_start in the
+    history (None, and the graph as it is, without one).
+
+    The shift registers' graph uses its time only as the steps since the history's start,
+    ``(t - hist[i0]) / h`` (which breaking-point stencil to use). Given ``t - t_start`` (computed in C in
+    NAME_time, double in every build) and 0 for ``hist[i0]``, it computes the same count without
+    subtracting two large times in the floating type of the values (float in a single-precision build)."""
+    sl = getattr(t.stepper, "hist_slices", {}) or {}
+    if "t_start" not in sl:
+        return t.fn, None
+    i0 = sl["t_start"].start
+    x, hist, u, p, trel = t.fn.sx_in()
+    outs = t.fn.call([x, hist, u, p, trel])
+    if not ca.is_equal(outs[1][i0], hist[i0]):   # not a pass-through: keep the graph as it is
+        return t.fn, None
+    new = [ca.substitute(o, hist[i0], ca.SX(0)) for o in outs]
+    new[1][i0] = hist[i0]
+    return ca.Function(t.fn.name(), [x, hist, u, p, trel], new, t.fn.name_in(), t.fn.name_out()), i0
+
+
 def _graph_kernel(t: _Target) -> _Kernel:
     """The stepper's whole step graph (exact delays, multirate, step-lagging), called directly."""
     N, U = t.name, t.name.upper()
-    ring = _ring_structure(t.fn)
-    step_fn = ring.fn if ring is not None else t.fn
+    fn, i0 = _relative_time(t)
+    ring = _ring_structure(fn)
+    step_fn = ring.fn if ring is not None else fn
     extra = [f for f in (t.zsolve, t.hist0) if f is not None]
     code, names = _casadi_code([step_fn] + extra, f"{N}_cs_")
     f_step = names[0]
@@ -200,7 +221,7 @@ def _graph_kernel(t: _Target) -> _Kernel:
     L: List[str] = []
     a = L.append
     a(f"static int {N}_advance({N}_instance *inst, const double *u, const double *p, double *x_next) {{\n"
-      f"  double status = 0.0, t = inst->t;\n"
+      f"  double status = 0.0, t = (double)({'inst->t - inst->t_start' if i0 is not None else 'inst->t'});\n"
       f"  const casadi_real *arg[{max(5, int(step_fn.sz_arg()))}];\n  casadi_real *res[{max(5, int(step_fn.sz_res()))}];\n"
       f"{decl}")
     if ring:
@@ -224,14 +245,20 @@ def _graph_kernel(t: _Target) -> _Kernel:
           f"    inst->hist[{N}_blk_off[i] + inst->head[i]] = fresh[k++];\n  }}\n")
     elif t.nhist:
         a("  memcpy(inst->hist, inst->hist_next, sizeof inst->hist);\n")
-    a(f"  memcpy(inst->x, x_next, sizeof(double) * {U}_DIM({U}_NX));\n"
-      f"  inst->steps += 1;\n  inst->t = inst->t0 + (double)inst->steps * {U}_H;\n"
+    a(f"  memcpy(inst->x, x_next, sizeof(double) * {U}_DIM({U}_NX));\n" + _c_clock(N) +
       f"  if (status != status || status >= 2.0) return {U}_NONFINITE;\n"
       f"  return status != 0.0 ? {U}_NEWTON : {U}_OK;\n}}\n\n")
     frame = (8 * (max(ntap, 1) + max(nnew, 1) + 2) + 8 * 10 + wbytes + 256
              + 8 * _body_scalars(code, f_step) + 256)
     storage = ("ring buffers (a head index per register; one step reads only the samples it uses and "
                "writes one)" if ring else "a double-buffered shift register")
+    fields, init, reset = "", "", ""
+    if i0 is not None:   # the history's start time, kept in NAME_time (the graph reads t - t_start)
+        fields = f"  {N}_time t_start;  /* the history's start time, s (its t_start entry, kept in {N}_time) */\n"
+        init = "  inst->t_start = t0;\n"
+        # a history whose t_start is NAME_init's t0 in the values' type keeps the exact t0
+        reset = f"  if ((double)inst->t_start != hist[{i0}]) inst->t_start = ({N}_time)hist[{i0}];\n"
     return _Kernel(code=code, advance="".join(L), bodies=roles, ring=ring, hist_next=bool(t.nhist and not ring),
-                   frame=frame, storage=storage, kind="CasADi's code of the whole step graph")
+                   frame=frame, storage=storage, kind="CasADi's code of the whole step graph", fields=fields,
+                   fields_bytes=8 if fields else 0, init=init, history_set=reset)
 
