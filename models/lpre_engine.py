@@ -38,7 +38,9 @@ State variables (13) and algebraic variables (3)::
 
 Input ``P1``: the oxidizer feed pressure (MPa); output ``p_c`` (MPa), so that
 W(jw) = dp_c/dP1 as in paper 1. Units: MPa, kg/s, rad/s, MJ/kg (for RT),
-m^3; line inertances l/A in 1/m.
+m^3; line inertances l/A in 1/m; the flow areas of the gas paths (A_T,
+A_t, K_gi) in 10^-3 m^2, the unit in which A p / sqrt(RT) is kg/s with MPa
+and MJ/kg (the example below prints the throat in m^2).
 
 How the values were obtained: a consistent nominal steady state is chosen
 (``NOMINAL``: flows, pressures, speed, temperatures typical of a 15 MPa
@@ -92,6 +94,8 @@ Example
 >>> m = load_model("lpre_engine")
 >>> sorted(round(d.tau, 4) for d in m.delays)
 [0.0019, 0.0023, 0.0049, 0.011, 0.032]
+>>> m.info("A_t")["unit"], round(m.parameters["A_t"] * 1e-3, 4)     # the throat area, m^2
+('1e-3 m^2', 0.0477)
 """
 
 from __future__ import annotations
@@ -188,7 +192,7 @@ def derive(nominal: Dict[str, float] = NOMINAL) -> Dict[str, float]:
     d["RT_cn"] = n["RT_c"]
     d["kap_c"] = kap_c = n["kap_c"]
     gam = nozzle_gamma(kap_c)
-    d["A_t"] = (G_o + G_f) * math.sqrt(n["RT_c"]) / (n["p_c"] * gam)    # m^2 (with MPa, MJ/kg)
+    d["A_t"] = (G_o + G_f) * math.sqrt(n["RT_c"]) / (n["p_c"] * gam)    # 1e-3 m^2 (with MPa, MJ/kg)
     d["Gam_c"] = gam
     return d
 
@@ -220,6 +224,14 @@ _DYNAMIC = dict(
 )
 
 _DERIVED_DOC = "derived from the nominal steady state (NOMINAL) by derive()"
+# the units of the derived values; the flow areas of A p / sqrt(RT) (A_T, A_t, K_gi) are in 1e-3 m^2, the unit
+# that makes the formula kg/s with MPa and MJ/kg (see lpre_sym.elements.nozzle_flow)
+_DERIVED_UNITS = dict(
+    **{k: "MPa s^2/kg^2" for k in ("xi_os", "xi_fs", "xi_ol", "xi_oi", "xi_fl", "xi_jk", "xi_fi", "xi_gl", "xi_gi")},
+    dp_on="MPa", dp_fn="MPa", dp_kn="MPa", G_on="kg/s", G_fn="kg/s", G_kn="kg/s", w_n="rad/s", h0="1",
+    eta_o="1", eta_f="1", rho_o="kg/m^3", rho_f="kg/m^3", k_gn="1", RT_gn="MJ/kg", kap_g="1", A_T="1e-3 m^2",
+    eta_T="1", K_gi="1e-3 m^2", k_cn="1", RT_cn="MJ/kg", kap_c="1", A_t="1e-3 m^2", Gam_c="1",
+)
 
 
 # -- elements ----------------------------------------------------------------------------
@@ -258,7 +270,7 @@ def build(**params) -> Model:
     m = Model("lpre_engine")
     P = {}
     for k, v in d.items():
-        P[k] = m.parameter(k, params.get(k, v), doc=_DERIVED_DOC)
+        P[k] = m.parameter(k, params.get(k, v), unit=_DERIVED_UNITS.get(k), doc=_DERIVED_DOC)
     for k, (v, unit, doc) in _DYNAMIC.items():
         P[k] = m.parameter(k, params.get(k, v), unit=unit, doc=doc)
     P["P_f"] = m.parameter("P_f", params.get("P_f", n["P_f"]), unit="MPa", doc="fuel feed pressure (tank)")

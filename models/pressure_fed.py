@@ -80,8 +80,14 @@ DYNAMIC = dict(
 )
 
 
+#: units of the derived values (the throat area in 1e-3 m^2: A p / sqrt(RT) is kg/s with MPa and MJ/kg)
+_DERIVED_UNITS = dict(xi_ol="MPa s^2/kg^2", xi_oi="MPa s^2/kg^2", xi_fl="MPa s^2/kg^2", xi_fi="MPa s^2/kg^2",
+                      k_n="1", RT_n="MJ/kg", kap_c="1", Gam_c="1", A_t="1e-3 m^2", P_f="MPa")
+
+
 def derive(nominal: Dict[str, float] = NOMINAL) -> Dict[str, float]:
-    """Loss coefficients (MPa s^2/kg^2) and throat area (m^2) that make ``nominal`` a steady state.
+    """Loss coefficients (MPa s^2/kg^2) and throat area (10^-3 m^2, see nozzle_flow) that make ``nominal`` a
+    steady state.
 
     Examples
     --------
@@ -131,8 +137,8 @@ def build(**params) -> Model:
     n = NOMINAL
     m = Model("pressure_fed")
     geometry = ("l_o", "A_o", "a_o")
-    P = {k: m.parameter(k, vals[k], doc="derived from the nominal steady state (NOMINAL) by derive()")
-         for k in d}
+    P = {k: m.parameter(k, vals[k], unit=_DERIVED_UNITS.get(k),
+                        doc="derived from the nominal steady state (NOMINAL) by derive()") for k in d}
     for k, (_, unit, doc) in DYNAMIC.items():
         if k not in geometry:
             P[k] = m.parameter(k, vals[k], unit=unit, doc=doc)

@@ -110,15 +110,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.validate import check_int
+from ..core.validate import check_bool, check_int, check_range
 from ..errors import SpecError, SpectrumError
 from . import validated as _validated
-from .contour import _check_box_budget, _check_float, _region, _seeds
+from .contour import _check_box_budget, _region, _seeds
 from .determinant import _Det, re_bound
 from .linear import DelayedLinearization, delayed_linearization
-from .spectrum import _Search
+from .spectrum import MAX_POINTS_CAP, _Search
 
 __all__ = ["stability", "StabilityCertificate"]
+
+#: margin·τ_max may not exceed this: e^{margin·τ} bounds the delayed terms on the half-plane, and beyond
+#: e^{50} ≈ 5e21 the region holding the roots is too large for any count (see :func:`stability`).
+MARGIN_TAU_MAX = 50.0
 
 
 @dataclass(frozen=True)
@@ -215,11 +219,17 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
     op : OperatingPoint or dict, optional
         Default: ``steady_state(model)``.
     margin : float
-        The half-plane is Re λ ≥ −margin (s⁻¹); 0: asymptotic stability.
+        The half-plane is Re λ ≥ −margin (s⁻¹); 0: asymptotic stability, a
+        negative margin a half-plane right of the axis. A finite number with
+        ``margin·τ_max ≤ 50`` (:data:`MARGIN_TAU_MAX`, τ_max the longest
+        delay): the delayed terms grow like e^{margin·τ} on the half-plane,
+        and so does the region that must hold its roots.
     tol : float
-        Newton tolerance for the roots found (relative step).
+        Newton tolerance for the roots found (relative step), in (0, 1e-3).
     max_points : int
-        Budget of contour points per count (verified segments included).
+        Budget of contour points per count (verified segments included), in
+        [1000, 10⁸]; a region whose roots need more is refused before the
+        count.
     validate : bool
         Prove every contour segment root-free and its phase change exact
         (see the module docstring; models with more than 60 unknowns
@@ -239,7 +249,10 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
         and no root was found in Re λ ≥ −margin, or the count and the roots
         found differ (the message says which and what to change).
     SpecError
-        For a bad ``margin`` or ``tol``.
+        For a bad ``margin``, ``tol``, ``max_points`` or ``validate`` (the
+        message names it and its range), before any evaluation; for a
+        region whose roots need more than ``max_points`` contour points,
+        before the count.
 
     Examples
     --------
@@ -254,14 +267,9 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
     >>> print(ls.stability(m2).roots.size)                   # one unstable pair
     2
     """
-    margin = _check_float(margin, "margin")
-    tol = _check_float(tol, "tol")
-    if not (0 < tol < 1e-3):
-        raise SpecError(f"`tol` must be in (0, 1e-3), got {tol!r}")
-    max_points = check_int(max_points, "max_points", "stability", minimum=1000)
-    if not isinstance(validate, (bool, np.bool_)):
-        raise SpecError(f"`validate` must be True or False, got {validate!r}")
+    margin, tol, max_points, validate = _check_arguments(margin, tol, max_points, validate)
     dl = model if isinstance(model, DelayedLinearization) else delayed_linearization(model, op)
+    _check_margin_delays(margin, dl)
     if dl.system.nx == 0 and (dl.system.nz == 0 or dl.system.nd == 0):
         # no state and no delayed algebraic loop: det M(λ) does not depend on λ (index 1: the algebraic
         # block is regular), so there is no root at all
@@ -293,6 +301,8 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
         details.update(box=None, contour_points=0, seeds=0, validated=True, segments=0)
         return StabilityCertificate(True, np.zeros(0, complex), float(abs(reg["c"]) + reg["R"]), 0, margin, kind, why + f", a disc that does not reach {edge}",
                                     True, name, details)
+    _check_box_budget(dl, "stability", reg["w"], reg["re_lo"], max_points,
+                      "lower the margin, or raise max_points")
     re_lo = reg["re_lo"]
     re_hi = reg["re_hi"] * (1 + 1e-6) + 1e-6 * max(1.0, reg["R"]) if reg["re_hi"] > 0 else \
         reg["re_hi"] + 1e-6 * max(1.0, reg["R"])
@@ -332,6 +342,26 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
         how = f" (argument principle on its boundary by adaptive sampling, not validated: {why_not})"
     return StabilityCertificate(roots.size == 0, roots, float(bound), int(roots.size), margin, kind,
                                 why + how, True, name, details)
+
+
+def _check_arguments(margin, tol, max_points, validate):
+    """The arguments of :func:`stability`, checked before any evaluation."""
+    margin = check_range(margin, "margin", "stability", lo=-math.inf, hi=math.inf, lo_open=True, hi_open=True,
+                         unit="s^-1", why="the half-plane is Re λ ≥ −margin")
+    tol = check_range(tol, "tol", "stability", lo=0.0, hi=1e-3, lo_open=True, hi_open=True,
+                      why="the relative Newton step of the roots")
+    max_points = check_int(max_points, "max_points", "stability", minimum=1000, maximum=MAX_POINTS_CAP)
+    return margin, tol, max_points, check_bool(validate, "validate", "stability")
+
+
+def _check_margin_delays(margin, dl):
+    """Refuse a margin whose e^{margin·τ} no contour can follow (before the region is computed)."""
+    taus = np.asarray(dl.taus, dtype=float) if dl.system.nd else np.zeros(0)
+    tau_max = float(taus.max()) if taus.size else 0.0
+    if margin * tau_max > MARGIN_TAU_MAX:
+        raise SpecError(f"stability of model {dl.system.name!r}: `margin` must be at most {MARGIN_TAU_MAX:g}/τ_max "
+                        f"= {MARGIN_TAU_MAX / tau_max:.6g} s^-1 for its longest delay τ_max = {tau_max:.6g} s "
+                        f"(the delayed terms grow like e^(margin·τ) on the half-plane); got {margin!r}")
 
 
 def _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge, validate):

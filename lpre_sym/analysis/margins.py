@@ -36,7 +36,7 @@ from typing import List, Optional
 
 import numpy as np
 
-from ..core.validate import check_int, check_real
+from ..core.validate import check_int, check_range
 from ..errors import LpreError, ModelError, SpecError, suggest as _suggest
 from ..model import Model
 from .auto import approximate
@@ -46,6 +46,12 @@ from .spectrum import exact_spectrum
 __all__ = ["margins", "Margins"]
 
 _MAX_POINTS = 400_000
+#: Densest logarithmic grid: 10⁴ points per decade are frequencies 0.023 % apart.
+MAX_POINTS_PER_DECADE = 10_000
+#: The band's frequencies lie in [F_LOW, F_HIGH] Hz (2π f stays finite and far from underflow).
+F_LOW, F_HIGH = 1e-12, 1e12
+#: xtol above 1 % would refine nothing: the grid's brackets are already about that narrow.
+XTOL_MAX = 1e-2
 
 
 @dataclass
@@ -116,6 +122,10 @@ class Margins:
 def _grid(w_lo, w_hi, per_decade, tau_max):
     """Angular frequencies: log spaced, and no coarser than π/8 of phase per step for the longest delay."""
     n = max(int(np.ceil(np.log10(w_hi / w_lo) * per_decade)) + 1, 16)
+    if n > _MAX_POINTS:
+        raise SpecError(f"margins: {np.log10(w_hi / w_lo):.3g} decades at {per_decade} points per decade need {n} "
+                        f"frequencies, more than {_MAX_POINTS}: lower points_per_decade or narrow the band "
+                        "(f_min, f_max)")
     w = np.logspace(np.log10(w_lo), np.log10(w_hi), n)
     if tau_max > 0:
         step = (np.pi / 8) / tau_max
@@ -203,6 +213,11 @@ def _crossovers(L, w, Lw, lw, refine):
     for i in pi_:
         r = refine(lambda v: float(L(v)[0].imag), w[i], w[i + 1])
         Lr = L(r)[0]
+        if abs(Lr.imag) > 1e-6 * abs(Lr):
+            # a loose xtol leaves phase error there: polish, so that the test below tells a zero of Im L
+            # from a pole, whatever tolerance was asked
+            r = refine(lambda v: float(L(v)[0].imag), w[i], w[i + 1], tight=True)
+            Lr = L(r)[0]
         if Lr.real < 0 and abs(Lr.imag) <= 1e-6 * abs(Lr):
             found.append(r)
     return wc, np.array(found)
@@ -235,13 +250,17 @@ def margins(model, u: str, y: str, op=None, *, f_min: Optional[float] = None, f_
     op : OperatingPoint or dict, optional
         Where the loop is linearised (default: the steady state).
     f_min, f_max : float, keyword-only
-        The searched band in Hz. Default: from 10⁻³ of the slowest to 10² of
-        the fastest characteristic rate (|eigenvalues| of the delay-free part,
-        1/τ of the delays), over 2π.
+        The searched band in Hz, each in [1e-12, 1e12] and ``f_min < f_max``.
+        Default: from 10⁻³ of the slowest to 10² of the fastest
+        characteristic rate (|eigenvalues| of the delay-free part, 1/τ of the
+        delays), over 2π.
     points_per_decade : int, keyword-only
-        Density of the logarithmic grid.
+        Density of the logarithmic grid, in [10, 10⁴] (:data:`MAX_POINTS_PER_DECADE`);
+        the whole grid holds at most 400 000 frequencies.
     xtol : float, keyword-only
-        Relative tolerance of the refined crossover frequencies.
+        Relative tolerance of the refined crossover frequencies, in (0, 0.01].
+        A phase crossover is always polished until arg L is −180° to 10⁻⁶
+        rad, so that a coarse ``xtol`` cannot lose one.
     delays : str or dict, keyword-only
         None (default): the loop's delays exact; a scheme for
         :func:`lpre_sym.approximate`: the margins of the approximated loop.
@@ -249,6 +268,12 @@ def margins(model, u: str, y: str, op=None, *, f_min: Optional[float] = None, f_
     Returns
     -------
     Margins
+
+    Raises
+    ------
+    SpecError
+        Before any evaluation, for an argument of the wrong type, not
+        finite or out of its range (the message names it and the range).
 
     Examples
     --------
@@ -270,10 +295,16 @@ def margins(model, u: str, y: str, op=None, *, f_min: Optional[float] = None, f_
 
     if not isinstance(model, Model):
         raise ModelError(f"margins expects an lpre_sym Model, got {type(model).__name__}")
-    f_min = check_real(f_min, "f_min", "margins", positive=True, allow_none=True)
-    f_max = check_real(f_max, "f_max", "margins", positive=True, allow_none=True)
-    ppd = check_int(points_per_decade, "points_per_decade", "margins", minimum=10)
-    xtol = check_real(xtol, "xtol", "margins", positive=True)
+    f_min = check_range(f_min, "f_min", "margins", lo=F_LOW, hi=F_HIGH, unit="Hz", allow_none=True)
+    f_max = check_range(f_max, "f_max", "margins", lo=F_LOW, hi=F_HIGH, unit="Hz", allow_none=True)
+    if f_min is not None and f_max is not None and not f_min < f_max:
+        raise SpecError(f"margins: need f_min < f_max; got f_min={f_min:g} and f_max={f_max:g} Hz")
+    ppd = check_int(points_per_decade, "points_per_decade", "margins", minimum=10, maximum=MAX_POINTS_PER_DECADE)
+    xtol = check_range(xtol, "xtol", "margins", lo=0.0, hi=XTOL_MAX, lo_open=True,
+                       why="a relative tolerance of the crossover frequencies")
+    for name, value, what in (("u", u, "an input"), ("y", y, "an output")):
+        if not isinstance(value, str):
+            raise ModelError(f"margins: `{name}` must be the name of {what} of the model (a str); got {value!r}")
     if delays is not None and model.delays:
         model = approximate(model, delays)
     s = model.system()
@@ -296,8 +327,8 @@ def margins(model, u: str, y: str, op=None, *, f_min: Optional[float] = None, f_
                          "imaginary axis); move the band with f_min/f_max")
     lw = np.log(np.abs(Lw) + 1e-300)
 
-    def refine(fun, a, b):
-        return brentq(fun, a, b, xtol=xtol * a, rtol=4 * np.finfo(float).eps, maxiter=200)
+    def refine(fun, a, b, tight=False):
+        return brentq(fun, a, b, xtol=(1e-14 if tight else xtol) * a, rtol=4 * np.finfo(float).eps, maxiter=200)
 
     wc, w180 = _crossovers(L, w, Lw, lw, refine)
     with np.errstate(divide="ignore"):

@@ -68,9 +68,9 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from ..core.validate import check_int
+from ..core.validate import MAX_FREQUENCIES, _shown, check_bool, check_int, check_range
 from ..errors import SpecError, SpectrumError
-from .contour import (_check_box_budget, _check_float, _count_box, _dedupe, _multiplicity, _newton, _region,
+from .contour import (_check_box_budget, _count_box, _dedupe, _multiplicity, _newton, _region,
                       _seeds, _snap_real)
 from .determinant import _Det, re_bound
 from .linear import DelayedLinearization, delayed_linearization
@@ -103,7 +103,8 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
         With or without delays (without: the eigenvalues in the box); ODEs
         or index-1 DAEs.
     f_max : float
-        Upper frequency in Hz (> 0).
+        Upper frequency in Hz (a finite number > 0; the box it sets must be
+        countable within ``max_points``).
     op : OperatingPoint or dict, optional
         Default: ``steady_state(model)``.
     re_min : float, optional
@@ -115,7 +116,7 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
         lies to its right) plus a margin, so no root is left out on the
         right.
     tol : float
-        Newton stops at a relative step ``|Δλ| ≤ tol·max(1, |λ|)``.
+        Newton stops at a relative step ``|Δλ| ≤ tol·max(1, |λ|)``; in (0, 1e-3).
     seeds : array_like of complex, optional
         Newton starts to use *instead of* the automatic seeding (and with no
         retries); the completeness certificate still applies, so too few
@@ -132,7 +133,7 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
         size of its terms), ``re_bound``, ``validated`` and ``segments``
         (see ``validate``).
     max_points : int
-        Budget of contour points per count.
+        Budget of contour points per count, in [1000, 10⁸].
     validate : bool
         Validate each count segment by segment (models of up to 60 unknowns
         n_x + n_d; ``info["validated"]`` says whether it was done, and
@@ -173,30 +174,9 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
     >>> complex(lam[0].round(6))
     (-0.318132+1.337236j)
     """
-    f_max = _check_float(f_max, "f_max")
-    if f_max <= 0:
-        raise SpecError(f"`f_max` must be a positive frequency in Hz, got {f_max!r}")
-    re_min = -10.0 * f_max if re_min is None else _check_float(re_min, "re_min")
-    if re_min >= 0:
-        raise SpecError(f"`re_min` must be negative (the left edge of the window, s^-1), got {re_min!r}; "
-                        "the roots with Re λ >= 0 are all found by the default window — for a verdict on the "
-                        "whole half-plane use ls.stability(model)")
-    re_max = _check_float(re_max, "re_max", allow_none=True)
-    if re_max is not None and re_max <= re_min:
-        raise SpecError(f"`re_max` ({re_max}) must be larger than `re_min` ({re_min})")
-    tol = _check_float(tol, "tol")
-    if not (0 < tol < 1e-3):
-        raise SpecError(f"`tol` must be in (0, 1e-3), got {tol!r}")
-    max_points = check_int(max_points, "max_points", "exact_spectrum", minimum=1000)
-    if not isinstance(validate, (bool, np.bool_)):
-        raise SpecError(f"exact_spectrum: `validate` must be True or False, got {validate!r}")
-    if seeds is not None:
-        try:
-            seeds = np.asarray(seeds, dtype=complex).ravel()
-        except (TypeError, ValueError):
-            raise SpecError("`seeds` must be an array of complex numbers") from None
-        if not np.all(np.isfinite(seeds)):
-            raise SpecError("`seeds` must be finite")
+    f_max, re_min, re_max, tol, max_points, validate, seeds = _check_arguments(
+        f_max, re_min, re_max, tol, max_points, validate, seeds)
+    check_bool(return_info, "return_info", "exact_spectrum")
 
     dl = model if isinstance(model, DelayedLinearization) else delayed_linearization(model, op)
     w_max = 2 * np.pi * f_max
@@ -254,6 +234,43 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
                 window=dict(re_min=re_min, re_max=re_hi_user if re_max is None else re_max,
                             im_min=0.0, im_max=w_max, f_max=f_max))
     return roots, info
+
+
+#: The largest ``max_points`` (contour points per count).
+MAX_POINTS_CAP = 10 ** 8
+
+
+def _check_arguments(f_max, re_min, re_max, tol, max_points, validate, seeds):
+    """The numeric arguments of :func:`exact_spectrum`, checked before any evaluation."""
+    who = "exact_spectrum"
+    # no cap on f_max and re_min here: _check_box_budget refuses a box too large to count (or not finite)
+    f_max = check_range(f_max, "f_max", who, lo=0.0, hi=math.inf, lo_open=True, hi_open=True, unit="Hz")
+    if re_min is None:
+        re_min = -10.0 * f_max
+    else:
+        re_min = check_range(re_min, "re_min", who, lo=-math.inf, hi=0.0, lo_open=True, hi_open=True, unit="s^-1",
+                             why="the left edge of the window: the roots with Re λ >= 0 are all found by the "
+                                 "default window, and for a verdict on the whole half-plane use ls.stability(model)")
+    re_max = check_range(re_max, "re_max", who, lo=re_min, hi=math.inf, lo_open=True, hi_open=True, unit="s^-1",
+                         why="the right edge of the window, above re_min", allow_none=True)
+    tol = check_range(tol, "tol", who, lo=0.0, hi=1e-3, lo_open=True, hi_open=True,
+                      why="the relative Newton step of the roots")
+    max_points = check_int(max_points, "max_points", who, minimum=1000, maximum=MAX_POINTS_CAP)
+    validate = check_bool(validate, "validate", who)
+    if seeds is not None:
+        given = seeds
+        try:
+            arr = np.asarray(seeds)
+            seeds = arr.astype(complex).ravel() if arr.dtype.kind in "iufc" else None
+        except (TypeError, ValueError):
+            seeds = None
+        if seeds is None:
+            raise SpecError(f"{who}: `seeds` must be an array of complex numbers; got {_shown(given)}")
+        if not np.all(np.isfinite(seeds)):
+            raise SpecError(f"{who}: `seeds` must be finite; got {seeds[~np.isfinite(seeds)][0]!r} among them")
+        if seeds.size > MAX_FREQUENCIES:
+            raise SpecError(f"{who}: `seeds` holds {seeds.size} Newton starts, more than {MAX_FREQUENCIES}: give fewer")
+    return f_max, re_min, re_max, tol, max_points, validate, seeds
 
 
 class _Search:

@@ -8,10 +8,15 @@ for another class of the family (``error=``).
 
 from __future__ import annotations
 
+from typing import Optional
+
 from ..errors import ArgumentTypeError, LpreDeprecationWarning, ModelError, SpecError, warn
 
-__all__ = ["check_real", "check_int", "check_mapping", "check_tolerance", "check_budget", "memory_budget",
-           "size_text", "renamed"]
+__all__ = ["check_real", "check_int", "check_range", "check_bool", "check_frequencies", "check_mapping",
+           "check_tolerance", "check_budget", "memory_budget", "size_text", "renamed", "MAX_FREQUENCIES"]
+
+#: The most frequencies one response or grid may hold (a (ny, nu) complex matrix per frequency).
+MAX_FREQUENCIES = 1_000_000
 
 _UNSET = object()
 
@@ -94,8 +99,9 @@ def check_real(value, name: str, who: str = "", *, positive: bool = False, nonne
     return v
 
 
-def check_int(value, name: str, who: str = "", *, minimum: int = 1, allow_none: bool = False, error=None):
-    """``value`` as an int ``>= minimum``, else an error (``SpecError`` unless ``error=``) naming ``name``.
+def check_int(value, name: str, who: str = "", *, minimum: int = 1, maximum: Optional[int] = None,
+              allow_none: bool = False, error=None):
+    """``value`` as an int in ``[minimum, maximum]``, else an error (``SpecError`` unless ``error=``) naming ``name``.
 
     An integral float (``3.0``) is accepted; ``2.5``, ``nan``, strings and bools are not.
 
@@ -107,12 +113,17 @@ def check_int(value, name: str, who: str = "", *, minimum: int = 1, allow_none: 
     Traceback (most recent call last):
     ...
     lpre_sym.errors.SpecError: sweep: `chunk_size` must be an integer >= 1; got 2.5
+    >>> check_int(10**8, "points_per_decade", "margins", minimum=10, maximum=10**4)
+    Traceback (most recent call last):
+    ...
+    lpre_sym.errors.SpecError: margins: `points_per_decade` must be an integer in [10, 10000]; got 100000000
     """
     if value is None and allow_none:
         return None
     error = SpecError if error is None else error
     where = f"{who}: `{name}`" if who else f"`{name}`"
-    need = f"an integer >= {minimum}" + (" (or None)" if allow_none else "")
+    need = (f"an integer >= {minimum}" if maximum is None else f"an integer in [{minimum}, {maximum}]") + (
+        " (or None)" if allow_none else "")
     import numbers
 
     if isinstance(value, numbers.Integral) and not isinstance(value, bool):
@@ -122,9 +133,98 @@ def check_int(value, name: str, who: str = "", *, minimum: int = 1, allow_none: 
         if v is None or not v.is_integer():
             raise error(f"{where} must be {need}; got {_shown(value)}")
         n = int(v)
-    if n < minimum:
+    if n < minimum or (maximum is not None and n > maximum):
         raise error(f"{where} must be {need}; got {n}")
     return n
+
+
+def check_range(value, name: str, who: str = "", *, lo: float, hi: float, lo_open: bool = False,
+                hi_open: bool = False, unit: str = "", why: str = "", allow_none: bool = False, error=None):
+    """``value`` as a float in the interval from ``lo`` to ``hi``, else an error naming ``name`` and the interval.
+
+    ``lo_open``/``hi_open`` leave the ends out; ``unit`` follows the interval
+    in the message and ``why`` (a clause) explains it.
+
+    Examples
+    --------
+    >>> check_range(1e-8, "xtol", "margins", lo=0.0, hi=1e-2, lo_open=True)
+    1e-08
+    >>> check_range(1e300, "xtol", "margins", lo=0.0, hi=1e-2, lo_open=True)
+    Traceback (most recent call last):
+    ...
+    lpre_sym.errors.SpecError: margins: `xtol` must be a number in (0, 0.01]; got 1e+300
+    """
+    if value is None and allow_none:
+        return None
+    error = SpecError if error is None else error
+    where = f"{who}: `{name}`" if who else f"`{name}`"
+    interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}" + (f" {unit}" if unit else "")
+    need = f"a number in {interval}" + (" (or None)" if allow_none else "") + (f" ({why})" if why else "")
+    v = _as_real(value)
+    if v is None:
+        raise error(f"{where} must be {need}; got {_shown(value)}")
+    above = v > lo if lo_open else v >= lo
+    below = v < hi if hi_open else v <= hi
+    if not (above and below):   # nan fails both
+        raise error(f"{where} must be {need}; got {v!r}")
+    return v
+
+
+def check_bool(value, name: str, who: str = "", *, error=None) -> bool:
+    """``value`` as a bool (True, False or a numpy bool), else an error naming ``name``.
+
+    Examples
+    --------
+    >>> check_bool(False, "validate")
+    False
+    >>> check_bool("yes", "validate", "stability")
+    Traceback (most recent call last):
+    ...
+    lpre_sym.errors.SpecError: stability: `validate` must be True or False; got 'yes'
+    """
+    import numpy as np
+
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    where = f"{who}: `{name}`" if who else f"`{name}`"
+    raise (SpecError if error is None else error)(f"{where} must be True or False; got {_shown(value)}")
+
+
+def check_frequencies(value, name: str, who: str = "", *, hi: float = 1e12, max_count: int = MAX_FREQUENCIES,
+                      error=None):
+    """``value`` (a frequency or a 1-D sequence of them, Hz) as a float array, else an error naming ``name``.
+
+    Every frequency must be a finite number in [0, ``hi``] Hz (not a bool, not
+    a string), and there may be at most ``max_count`` of them.
+
+    Examples
+    --------
+    >>> check_frequencies([0.0, 1.5], "freqs_hz")
+    array([0. , 1.5])
+    >>> check_frequencies([1.0, -2.0], "freqs_hz", "freqresp")
+    Traceback (most recent call last):
+    ...
+    lpre_sym.errors.SpecError: freqresp: `freqs_hz` must be finite frequencies in [0, 1e+12] Hz; got -2.0 among them
+    """
+    import numpy as np
+
+    error = SpecError if error is None else error
+    where = f"{who}: `{name}`" if who else f"`{name}`"
+    need = f"finite frequencies in [0, {hi:g}] Hz"
+    try:
+        raw = np.asarray(value)
+        ok = raw.dtype.kind in "iuf" and raw.ndim <= 1
+        f = np.atleast_1d(raw.astype(float)) if ok else None
+    except (TypeError, ValueError):
+        ok, f = False, None
+    if not ok or f is None:
+        raise error(f"{where} must be {need} (a number or a 1-D sequence of numbers); got {_shown(value)}")
+    if f.size > max_count:
+        raise error(f"{where} holds {f.size} frequencies, more than {max_count}: give fewer")
+    bad = f[~(np.isfinite(f) & (f >= 0) & (f <= hi))]
+    if bad.size:
+        raise error(f"{where} must be {need}; got {float(bad[0])!r} among them")
+    return f
 
 
 def check_mapping(value, name: str, who: str = "", *, error=None) -> dict:

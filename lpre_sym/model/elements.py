@@ -15,14 +15,37 @@ equation is written::
 
 Functions (:func:`pump_rise`, :func:`turbine_flow`, :func:`nozzle_flow`,
 :func:`orifice_flow`, …) are the algebraic relations between port values.
+The hydromechanical elements of the controllers are defined in
+:mod:`lpre_sym.model.controllers` and exported from here too.
 
 Units of the liquid and gas paths (those of the bundled LPRE model):
 pressure MPa, mass flow kg/s, density kg/m^3, volume m^3, line inertance
 ``l/A`` 1/m, compliance ``C = V/E`` m^3/MPa, gas work capacity ``RT`` MJ/kg,
-rotor speed rad/s, torque N m, power MW. The hydromechanical elements
+rotor speed rad/s, torque N m, power MW, and the areas of the gas-flow
+formulas (:func:`turbine_flow`, :func:`nozzle_flow`) in **10⁻³ m²**: with p
+in MPa (10⁶ Pa) and RT in MJ/kg (√RT in 10³ m/s), ``A p/√RT`` with A in m²
+is 10⁶/10³ = 10³ times the flow in kg/s, so A is written in units of
+10⁻³ m² (:data:`AREA_UNIT`). The hydromechanical elements
 (:class:`Cavity`, :class:`SpoolPiston`, :func:`orifice_flow`) use the units of
 the selector model: pressure MPa, volume flow m^3/s, position in the unit the
 caller chooses through ``x_scale`` (m per unit, e.g. 1e-3 for mm).
+
+**Checked parameters and units.** Every element checks its parameters when it is created (and those of
+``connect`` when it is connected): a number must be finite, and positive
+where the physics says so (inertances, compliances, densities, volumes,
+inertias, areas, lengths, wave speeds, time constants, delays), non-negative
+where zero makes sense (loss coefficients, damping); a parameter symbol of
+the model (or an expression of parameters) is checked through its value.
+Anything else is a :class:`~lpre_sym.errors.ModelError` that names the
+element, the parameter and the value. Each port and parameter has a unit;
+a declared symbol (``m.input("P1", 5e5, unit="Pa")``) whose ``unit=``
+differs from it is refused, naming both units and the element, unless the
+element was created with ``convert=True``, which multiplies it by the
+factor (pint's: the optional extra ``units``). Expressions (``p + dp``) and
+undeclared units are not checked. How units are compared, with pint and
+without it, is in :mod:`lpre_sym.model.units`. The element functions
+(:func:`pump_rise`, …) check their numeric keywords; they do not know the
+model, so a symbol passed to them is taken as it is.
 
 The elements come from the two source papers: the delayed gas-generator
 equations (1)–(3) of "Accounting for delays in LPRE low-frequency stability
@@ -55,12 +78,23 @@ import math
 
 import casadi as ca
 
+from ..core.validate import _shown
+from ..errors import ModelError
+from .controllers import Cavity, IsodromicGovernor, Spool, SpoolPiston, orifice_coefficient, orifice_flow, ssqrt
+from .units import Element, check_number
+
 __all__ = [
     "Line", "DistributedLine", "LiquidVolume", "CavitatingInlet", "GasVolume", "Rotor",
     "GasGenerator", "CombustionChamber", "Inflow", "pump_rise", "pump_torque", "pump_power",
     "turbine_flow", "turbine_work", "subsonic_flow_function", "nozzle_gamma", "nozzle_flow",
     "quadratic_loss", "ssqrt", "orifice_coefficient", "orifice_flow", "Cavity", "SpoolPiston", "Spool", "IsodromicGovernor",
+    "AREA_UNIT",
 ]
+
+
+#: The unit of the flow areas of :func:`turbine_flow` and :func:`nozzle_flow` (10⁻³ m²; see the module docstring),
+#: to declare them with: ``m.parameter("A_t", 47.7, unit=AREA_UNIT)``.
+AREA_UNIT = "1e-3 m^2"
 
 
 # ---------------------------------------------------------------------------
@@ -87,10 +121,11 @@ def quadratic_loss(G, xi):
     >>> quadratic_loss(-10.0, 0.01)
     -1.0
     """
+    check_number(xi, "xi", "quadratic_loss", unit="MPa s^2/kg^2", rule="nonneg")
     return xi * G * (ca.fabs(G) if isinstance(G, (ca.SX, ca.MX)) else abs(G))
 
 
-class Line:
+class Line(Element):
     """Incompressible liquid line (or pump + line) with inertance and quadratic loss.
 
     Equation (``G`` in kg/s, pressures in MPa, ``L = l/A`` in 1/m)::
@@ -107,13 +142,16 @@ class Line:
     c : Model or Component
         Where the state ``G`` is declared.
     L : float or symbol
-        Inertance ``l/A`` (1/m).
+        Inertance ``l/A`` (1/m), > 0.
     xi : float or symbol
-        Loss coefficient (MPa s^2/kg^2).
+        Loss coefficient (MPa s^2/kg^2), >= 0.
     G0 : float
         Start value of the flow (kg/s).
     doc : str, optional
         Description of the state ``G``.
+    convert : bool, optional
+        Convert a declared symbol of another unit (a pressure in Pa at a port
+        in MPa) instead of refusing it (default False; see the module docstring).
 
     Examples
     --------
@@ -124,9 +162,10 @@ class Line:
     10.0
     """
 
-    def __init__(self, c, *, L, xi, G0, doc=None):
-        self.c, self.L, self.xi = c, L, xi
-        self.G = c.state("G", start=G0, unit="kg/s", doc=doc)
+    def __init__(self, c, *, L, xi, G0, doc=None, convert=False):
+        self._place(c, convert)
+        self.L, self.xi = self._par(L, "L", "1/m"), self._par(xi, "xi", "MPa s^2/kg^2", "nonneg")
+        self.G = c.state("G", start=self._par(G0, "G0", "kg/s", "finite"), unit="kg/s", doc=doc)
 
     def connect(self, p_in, p_out):
         """Write ``L dG/dt = 1e6 (p_in − p_out − ξ G|G|)``.
@@ -136,10 +175,11 @@ class Line:
         p_in, p_out : float or expression
             Pressures at the line's inlet and outlet (MPa).
         """
+        p_in, p_out = self._port(p_in, "p_in", "MPa"), self._port(p_out, "p_out", "MPa")
         self.c.ode(self.G, 1e6 * (p_in - p_out - self.xi * self.G * ca.fabs(self.G)) / self.L)
 
 
-class DistributedLine:
+class DistributedLine(Element):
     """A long liquid line by the method of characteristics: two transport delays with reflection.
 
     Along the characteristics ``dx/dt = ±a`` of the water-hammer equations the
@@ -162,17 +202,19 @@ class DistributedLine:
     ----------
     c : Model or Component
     length : float
-        Line length (m).
+        Line length (m), > 0.
     area : float
-        Flow area (m^2).
+        Flow area (m^2), > 0.
     a : float
-        Wave speed (m/s), including the wall compliance.
+        Wave speed (m/s), including the wall compliance, > 0.
     xi : float
-        Loss coefficient of the whole line (MPa s^2/kg^2).
+        Loss coefficient of the whole line (MPa s^2/kg^2), >= 0.
     G0 : float
         Start value of both flows (kg/s).
     doc : str, optional
         Description of ``G_in`` (default: "flow at the line's inlet").
+    convert : bool, optional
+        Convert declared symbols of other units instead of refusing them (default False).
 
     Notes
     -----
@@ -188,8 +230,11 @@ class DistributedLine:
     (0.01, 0.1)
     """
 
-    def __init__(self, c, *, length, area, a, xi=0.0, G0=0.0, doc=None):
-        self.c, self.xi = c, xi
+    def __init__(self, c, *, length, area, a, xi=0.0, G0=0.0, doc=None, convert=False):
+        self._place(c, convert)
+        length, area, a = self._par(length, "length", "m"), self._par(area, "area", "m^2"), self._par(a, "a", "m/s")
+        self.xi = self._par(xi, "xi", "MPa s^2/kg^2", "nonneg")
+        G0 = self._par(G0, "G0", "kg/s", "finite")
         self.T = length / a
         self.Z = 1e-6 * a / area
         self.G_in = c.algebraic("G_in", start=G0, unit="kg/s", doc=doc or "flow at the line's inlet")
@@ -207,6 +252,7 @@ class DistributedLine:
             Pressures of the elements at the line's inlet and outlet (MPa).
         """
         c, Z, xi = self.c, self.Z, self.xi
+        p_in, p_out = self._port(p_in, "p_in", "MPa"), self._port(p_out, "p_out", "MPa")
         fwd = c.delay(p_in + Z * self.G_in - xi * self.G_in * ca.fabs(self.G_in), self.T, name="fwd",
                       doc="forward wave p + Z G leaving the inlet, arriving T later")
         bwd = c.delay(p_out - Z * self.G_out + xi * self.G_out * ca.fabs(self.G_out), self.T, name="bwd",
@@ -215,7 +261,7 @@ class DistributedLine:
         c.alg(p_in - Z * self.G_in - bwd, name="C_minus")
 
 
-class LiquidVolume:
+class LiquidVolume(Element):
     """Liquid volume with compliance ``C = V/E`` (m^3/MPa): ``ρ C dp/dt = G_in − G_out``.
 
     Assumptions: one pressure for the whole volume (its size is small
@@ -225,11 +271,18 @@ class LiquidVolume:
     Parameters
     ----------
     c : Model or Component
-    C : compliance (m^3/MPa)
-    rho : density (kg/m^3)
-    p0 : start pressure (MPa)
+    C : float or symbol
+        Compliance (m^3/MPa), > 0.
+    rho : float or symbol
+        Density (kg/m^3), > 0.
+    p0 : float
+        Start pressure (MPa).
+    doc : str, optional
+        Description of the pressure state.
     state_name : str
         Name of the pressure state (default ``"p"``).
+    convert : bool, optional
+        Convert declared symbols of other units instead of refusing them (default False).
 
     Examples
     --------
@@ -241,9 +294,11 @@ class LiquidVolume:
 
     state_name = "p"
 
-    def __init__(self, c, *, C, rho, p0, doc=None, state_name=None):
-        self.c, self.C, self.rho = c, C, rho
-        self.p = c.state(state_name or self.state_name, start=p0, unit="MPa", doc=doc)
+    def __init__(self, c, *, C, rho, p0, doc=None, state_name=None, convert=False):
+        self._place(c, convert)
+        self.C, self.rho = self._par(C, "C", "m^3/MPa"), self._par(rho, "rho", "kg/m^3")
+        self.p = c.state(state_name or self.state_name, start=self._par(p0, "p0", "MPa", "finite"), unit="MPa",
+                         doc=doc)
 
     def connect(self, G_in, G_out):
         """Write ``ρ C dp/dt = G_in − G_out``.
@@ -253,6 +308,7 @@ class LiquidVolume:
         G_in, G_out : float or expression
             Mass flows into and out of the volume (kg/s).
         """
+        G_in, G_out = self._port(G_in, "G_in", "kg/s"), self._port(G_out, "G_out", "kg/s")
         self.c.ode(self.p, (G_in - G_out) / (self.rho * self.C))
 
 
@@ -267,8 +323,8 @@ class CavitatingInlet(LiquidVolume):
 
     state_name = "pin"
 
-    def __init__(self, c, *, C, rho, p0, doc="pump inlet pressure"):
-        super().__init__(c, C=C, rho=rho, p0=p0, doc=doc)
+    def __init__(self, c, *, C, rho, p0, doc="pump inlet pressure", convert=False):
+        super().__init__(c, C=C, rho=rho, p0=p0, doc=doc, convert=convert)
 
 
 def pump_rise(w, G, *, dp_n, G_n, w_n, h0):
@@ -304,6 +360,8 @@ def pump_rise(w, G, *, dp_n, G_n, w_n, h0):
     >>> pump_rise(1800.0, 300.0, dp_n=25.0, G_n=300.0, w_n=1800.0, h0=1.2)
     25.0
     """
+    for value, name, unit in ((dp_n, "dp_n", "MPa"), (G_n, "G_n", "kg/s"), (w_n, "w_n", "rad/s"), (h0, "h0", "1")):
+        check_number(value, name, "pump_rise", unit=unit)
     return dp_n * (h0 * (w / w_n) ** 2 - (h0 - 1) * (G / G_n) ** 2)
 
 
@@ -331,6 +389,8 @@ def pump_power(G, dp, *, rho, eta):
     >>> pump_power(1000.0, 10.0, rho=1000.0, eta=0.5)
     20.0
     """
+    check_number(rho, "rho", "pump_power", unit="kg/m^3")
+    check_number(eta, "eta", "pump_power", rule="efficiency")
     return G * dp / (rho * eta)
 
 
@@ -360,6 +420,8 @@ def pump_torque(w, G, dp, *, rho, eta):
     >>> pump_torque(1000.0, 1000.0, 10.0, rho=1000.0, eta=0.5)
     20000.0
     """
+    check_number(rho, "rho", "pump_torque", unit="kg/m^3")
+    check_number(eta, "eta", "pump_torque", rule="efficiency")
     return 1e6 * G * dp / (rho * eta * w)
 
 
@@ -375,7 +437,7 @@ def subsonic_flow_function(pi, kap):
     pi : float or expression
         Pressure ratio ``π = p_in/p_out`` across the nozzle (dimensionless).
     kap : float or symbol
-        Adiabatic index ``κ`` of the gas.
+        Adiabatic index ``κ`` of the gas, > 1.
 
     Returns
     -------
@@ -387,14 +449,17 @@ def subsonic_flow_function(pi, kap):
     >>> round(float(subsonic_flow_function(1.0, 1.4)), 12)
     0.0
     """
+    check_number(kap, "kap", "subsonic_flow_function", rule="kappa")
     return ca.sqrt(2 * kap / (kap - 1) * (pi ** (-2 / kap) - pi ** (-(kap + 1) / kap)))
 
 
 def turbine_flow(p_in, p_out, RT, *, A_T, kap):
     """Subcritical turbine nozzle flow (kg/s): ``A_T p_in / sqrt(RT) ψ(p_in/p_out)``.
 
-    Paper 1's eq. (3) before linearisation. ``A_T`` in m^2 (with MPa and
-    MJ/kg the units cancel to kg/s).
+    Paper 1's eq. (3) before linearisation. ``A_T`` is in 10⁻³ m²: in SI,
+    ``G = A p ψ/√(RT)`` with A in m², p in Pa and RT in J/kg; with p in MPa
+    (10⁶ Pa) and RT in MJ/kg (√RT in 10³ m/s) the same G needs
+    ``10³ A[m²] p ψ/√RT``, and the factor 10³ is the unit of ``A_T``.
 
     Parameters
     ----------
@@ -403,15 +468,24 @@ def turbine_flow(p_in, p_out, RT, *, A_T, kap):
     RT : float or expression
         Work capacity ``R T`` of the gas entering the turbine (MJ/kg).
     A_T : float or symbol
-        Turbine nozzle area (m^2).
+        Turbine nozzle area (10⁻³ m², :data:`AREA_UNIT`), > 0.
     kap : float or symbol
-        Adiabatic index ``κ`` of the gas.
+        Adiabatic index ``κ`` of the gas, > 1.
 
     Returns
     -------
     casadi expression
         The mass flow through the turbine (kg/s).
+
+    Examples
+    --------
+    A nozzle of 0.01 m² (10 in units of 10⁻³ m²) at 28 → 19 MPa, RT = 0.19 MJ/kg:
+
+    >>> round(float(turbine_flow(28.0, 19.0, 0.19, A_T=10.0, kap=1.33)), 1)
+    412.7
     """
+    check_number(A_T, "A_T", "turbine_flow", unit=AREA_UNIT)
+    check_number(kap, "kap", "turbine_flow", rule="kappa")
     return A_T * p_in / ca.sqrt(RT) * subsonic_flow_function(p_in / p_out, kap)
 
 
@@ -444,6 +518,8 @@ def turbine_work(p_in, p_out, RT, *, kap, eta_T):
     >>> round(float(L + RT_out * 1.4 / 0.4), 12) == round(1.4 / 0.4, 12)   # energy: cp T_in = L + cp T_out
     True
     """
+    check_number(kap, "kap", "turbine_work", rule="kappa")
+    check_number(eta_T, "eta_T", "turbine_work", rule="efficiency")
     x = 1 - (p_in / p_out) ** (-(kap - 1) / kap)
     return eta_T * kap / (kap - 1) * RT * x, RT * (1 - eta_T * x)
 
@@ -454,7 +530,7 @@ def nozzle_gamma(kap):
     Parameters
     ----------
     kap : float
-        Adiabatic index ``κ`` of the gas (a number: computed with :mod:`math`).
+        Adiabatic index ``κ`` of the gas, > 1 (a number: computed with :mod:`math`).
 
     Returns
     -------
@@ -466,11 +542,17 @@ def nozzle_gamma(kap):
     >>> round(nozzle_gamma(1.4), 6)
     0.684731
     """
+    if isinstance(kap, (ca.SX, ca.MX)):
+        raise ModelError(f"nozzle_gamma: `kap` must be a number (it is computed with math); got {_shown(kap)}")
+    check_number(kap, "kap", "nozzle_gamma", rule="kappa")
     return math.sqrt(kap) * (2 / (kap + 1)) ** ((kap + 1) / (2 * (kap - 1)))
 
 
 def nozzle_flow(p, RT, *, A_t, gamma):
-    """Choked nozzle throat flow (kg/s): ``A_t Γ p / sqrt(RT)`` (m^2, MPa, MJ/kg).
+    """Choked nozzle throat flow (kg/s): ``A_t Γ p / sqrt(RT)`` (A_t in 10⁻³ m², p in MPa, RT in MJ/kg).
+
+    In SI ``G = A Γ p/√(RT)`` (m², Pa, J/kg); with MPa and MJ/kg the factor
+    10⁶/10³ = 10³ is taken into the unit of ``A_t`` (see :func:`turbine_flow`).
 
     Parameters
     ----------
@@ -479,25 +561,48 @@ def nozzle_flow(p, RT, *, A_t, gamma):
     RT : float or expression
         Work capacity ``R T`` of the gas (MJ/kg).
     A_t : float or symbol
-        Throat area (m^2).
+        Throat area (10⁻³ m², :data:`AREA_UNIT`), > 0.
     gamma : float or symbol
-        ``Γ(κ)`` of the gas, from :func:`nozzle_gamma`.
+        ``Γ(κ)`` of the gas, from :func:`nozzle_gamma`, > 0.
 
     Returns
     -------
     casadi expression
         The mass flow through the throat (kg/s).
+
+    Examples
+    --------
+    A throat of 0.05 m² (50 in units of 10⁻³ m²) at 15 MPa, RT = 1.25 MJ/kg, κ = 1.2:
+
+    >>> round(float(nozzle_flow(15.0, 1.25, A_t=50.0, gamma=nozzle_gamma(1.2))), 1)
+    435.0
     """
+    check_number(A_t, "A_t", "nozzle_flow", unit=AREA_UNIT)
+    check_number(gamma, "gamma", "nozzle_flow", unit="1")
     return A_t * gamma * p / ca.sqrt(RT)
 
 
-class GasVolume:
+class GasVolume(Element):
     """Gas volume (manifold, duct, chamber) with a given work capacity:
     ``dp/dt = κ RT / V (G_in − G_out)``.
 
     Assumptions: isentropic filling and emptying at the gas state ``RT`` of
     the volume (its energy equation reduced to that), one pressure in the
     volume.
+
+    Parameters
+    ----------
+    c : Model or Component
+    kap : float or symbol
+        Adiabatic index, >= 1 (1: isothermal filling).
+    V : float or symbol
+        Volume (m^3), > 0.
+    p0 : float
+        Start pressure (MPa).
+    doc : str, optional
+        Description of the pressure state ``p``.
+    convert : bool, optional
+        Convert declared symbols of other units instead of refusing them (default False).
 
     Examples
     --------
@@ -507,9 +612,10 @@ class GasVolume:
     ['p']
     """
 
-    def __init__(self, c, *, kap, V, p0, doc=None):
-        self.c, self.kap, self.V = c, kap, V
-        self.p = c.state("p", start=p0, unit="MPa", doc=doc)
+    def __init__(self, c, *, kap, V, p0, doc=None, convert=False):
+        self._place(c, convert)
+        self.kap, self.V = self._par(kap, "kap", "1", "kappa_iso"), self._par(V, "V", "m^3")
+        self.p = c.state("p", start=self._par(p0, "p0", "MPa", "finite"), unit="MPa", doc=doc)
 
     def connect(self, G_in, G_out, RT):
         """Write ``dp/dt = κ RT / V (G_in − G_out)``.
@@ -521,15 +627,31 @@ class GasVolume:
         RT : float or expression
             Work capacity ``R T`` of the gas in the volume (MJ/kg).
         """
+        G_in, G_out = self._port(G_in, "G_in", "kg/s"), self._port(G_out, "G_out", "kg/s")
+        RT = self._port(RT, "RT", "MJ/kg")
         self.c.ode(self.p, self.kap * RT / self.V * (G_in - G_out))
 
 
-class Rotor:
-    """Turbopump (or spool) rotor: ``J dw/dt = Σ torques`` (kg m^2, rad/s, N m)."""
+class Rotor(Element):
+    """Turbopump (or spool) rotor: ``J dw/dt = Σ torques`` (kg m^2, rad/s, N m).
 
-    def __init__(self, c, *, J, w0, doc="TPU rotor speed"):
-        self.c, self.J = c, J
-        self.w = c.state("w", start=w0, unit="rad/s", doc=doc)
+    Parameters
+    ----------
+    c : Model or Component
+    J : float or symbol
+        Polar moment of inertia (kg m^2), > 0.
+    w0 : float
+        Start speed (rad/s).
+    doc : str, optional
+        Description of the speed state ``w``.
+    convert : bool, optional
+        Convert declared symbols of other units instead of refusing them (default False).
+    """
+
+    def __init__(self, c, *, J, w0, doc="TPU rotor speed", convert=False):
+        self._place(c, convert)
+        self.J = self._par(J, "J", "kg m^2")
+        self.w = c.state("w", start=self._par(w0, "w0", "rad/s", "finite"), unit="rad/s", doc=doc)
 
     def connect(self, torque):
         """Write ``J dw/dt = torque``.
@@ -539,10 +661,10 @@ class Rotor:
         torque : float or expression
             Sum of the torques on the rotor (N m), e.g. the turbine's minus the pumps'.
         """
-        self.c.ode(self.w, torque / self.J)
+        self.c.ode(self.w, self._port(torque, "torque", "N m") / self.J)
 
 
-class GasGenerator:
+class GasGenerator(Element):
     """Gas generator with the conversion lags of both components: paper 1's eqs. (1)–(3).
 
     Equations (the delays: ``τ`` of the oxidizer, ``τ′`` of the fuel)::
@@ -560,20 +682,30 @@ class GasGenerator:
     Parameters
     ----------
     c : Model or Component
-    p0, k0, RT0, GT0 : start values (MPa, 1, MJ/kg, kg/s)
-    kap, V : adiabatic index and volume (m^3)
-    RT_n, k_n, nu : the ``RT(k)`` law
-    tau_o, tau_f : the conversion lags (s)
+    p0, k0, RT0, GT0 : float
+        Start values (MPa, 1, MJ/kg, kg/s).
+    kap, V : float or symbol
+        Adiabatic index (>= 1) and volume (m^3, > 0).
+    RT_n, k_n, nu : float or symbol
+        The ``RT(k)`` law: ``RT_n`` (MJ/kg) and ``k_n`` (1) > 0, the exponent ``nu`` (1) finite.
+    tau_o, tau_f : float or symbol
+        The conversion lags (s), > 0.
+    convert : bool, optional
+        Convert declared symbols of other units instead of refusing them (default False).
     """
 
-    def __init__(self, c, *, p0, k0, RT0, GT0, kap, V, RT_n, k_n, nu, tau_o, tau_f):
-        self.c = c
-        self.kap, self.V, self.RT_n, self.k_n, self.nu = kap, V, RT_n, k_n, nu
-        self.tau_o, self.tau_f = tau_o, tau_f
-        self.p = c.state("p", start=p0, unit="MPa", doc="GG pressure")
-        self.k = c.algebraic("k", start=k0, unit="1", doc="GG mixture ratio of the gas formed (delayed flows)")
-        self.RT = c.algebraic("RT", start=RT0, unit="MJ/kg", doc="GG gas work capacity R*T, eq (2)")
-        self.GT = c.algebraic("GT", start=GT0, unit="kg/s", doc="GG outflow through the turbine, eq (3)")
+    def __init__(self, c, *, p0, k0, RT0, GT0, kap, V, RT_n, k_n, nu, tau_o, tau_f, convert=False):
+        self._place(c, convert)
+        self.kap, self.V = self._par(kap, "kap", "1", "kappa_iso"), self._par(V, "V", "m^3")
+        self.RT_n, self.k_n = self._par(RT_n, "RT_n", "MJ/kg"), self._par(k_n, "k_n", "1")
+        self.nu = self._par(nu, "nu", "1", "finite")
+        self.tau_o, self.tau_f = self._par(tau_o, "tau_o", "s"), self._par(tau_f, "tau_f", "s")
+        start = {k: self._par(v, k, u, "finite") for k, v, u in
+                 (("p0", p0, "MPa"), ("k0", k0, "1"), ("RT0", RT0, "MJ/kg"), ("GT0", GT0, "kg/s"))}
+        self.p = c.state("p", start=start["p0"], unit="MPa", doc="GG pressure")
+        self.k = c.algebraic("k", start=start["k0"], unit="1", doc="GG mixture ratio of the gas formed (delayed flows)")
+        self.RT = c.algebraic("RT", start=start["RT0"], unit="MJ/kg", doc="GG gas work capacity R*T, eq (2)")
+        self.GT = c.algebraic("GT", start=start["GT0"], unit="kg/s", doc="GG outflow through the turbine, eq (3)")
 
     def connect(self, G_o, G_f, G_T_expr):
         """Write (1)–(3) and declare the delays ``tau_o``, ``tau_f``.
@@ -592,6 +724,8 @@ class GasGenerator:
             The delayed flows ``G_o(t − τ)`` and ``G_f(t − τ′)`` (kg/s).
         """
         c = self.c
+        G_o, G_f = self._port(G_o, "G_o", "kg/s"), self._port(G_f, "G_f", "kg/s")
+        G_T_expr = self._port(G_T_expr, "G_T_expr", "kg/s")
         G_od = c.delay(G_o, self.tau_o, name="tau_o", doc="oxidizer converted in the GG: G_o(t - tau)")
         G_fd = c.delay(G_f, self.tau_f, name="tau_f", doc="fuel converted in the GG: G_f(t - tau')")
         c.alg(self.k * G_fd - G_od, name="mixture")
@@ -603,9 +737,27 @@ class GasGenerator:
 
 class Inflow:
     """One injected stream of a :class:`CombustionChamber`: its flow, the oxidizer fraction of it,
-    its combustion lag and the name of that delay."""
+    its combustion lag and the name of that delay.
+
+    Parameters
+    ----------
+    G : float or expression
+        The injected mass flow (kg/s).
+    ox_fraction : float or expression
+        The oxidizer fraction of the stream, in [0, 1].
+    tau : float or symbol
+        Its combustion lag (s), > 0.
+    name : str
+        The name of the delay.
+    doc : str, optional
+        Its description.
+    """
 
     def __init__(self, G, ox_fraction, tau, name, doc=None):
+        check_number(ox_fraction, "ox_fraction", "Inflow", rule="fraction")
+        check_number(tau, "tau", "Inflow", unit="s")
+        if not isinstance(name, str):
+            raise ModelError(f"Inflow: `name` must be the name of its delay (a str); got {_shown(name)}")
         self.G, self.ox_fraction, self.tau, self.name, self.doc = G, ox_fraction, tau, name, doc
 
 
@@ -626,14 +778,23 @@ class CombustionChamber(GasVolume):
     Parameters
     ----------
     c : Model or Component
-    kap, V, p0 : adiabatic index, volume (m^3), start pressure (MPa)
-    RT_n, k_n, eps : the ``RT_c(k)`` law
-    A_t, gamma : throat area (m^2) and :func:`nozzle_gamma` of the products
+    kap, V, p0 : float or symbol
+        Adiabatic index (>= 1), volume (m^3, > 0), start pressure (MPa).
+    RT_n, k_n, eps : float or symbol
+        The ``RT_c(k)`` law: ``RT_n`` (MJ/kg) and ``k_n`` (1) > 0, the exponent ``eps`` (1) finite.
+    A_t, gamma : float or symbol
+        Throat area (10⁻³ m², see :func:`nozzle_flow`; > 0) and :func:`nozzle_gamma` of the products (> 0).
+    doc : str, optional
+        Description of the pressure state ``p``.
+    convert : bool, optional
+        Convert declared symbols of other units instead of refusing them (default False).
     """
 
-    def __init__(self, c, *, kap, V, p0, RT_n, k_n, eps, A_t, gamma, doc="chamber pressure"):
-        super().__init__(c, kap=kap, V=V, p0=p0, doc=doc)
-        self.RT_n, self.k_n, self.eps, self.A_t, self.gamma = RT_n, k_n, eps, A_t, gamma
+    def __init__(self, c, *, kap, V, p0, RT_n, k_n, eps, A_t, gamma, doc="chamber pressure", convert=False):
+        super().__init__(c, kap=kap, V=V, p0=p0, doc=doc, convert=convert)
+        self.RT_n, self.k_n = self._par(RT_n, "RT_n", "MJ/kg"), self._par(k_n, "k_n", "1")
+        self.eps = self._par(eps, "eps", "1", "finite")
+        self.A_t, self.gamma = self._par(A_t, "A_t", AREA_UNIT), self._par(gamma, "gamma", "1")
         self.k_c = self.RT_c = self.G_noz = None
 
     def connect(self, *inflows: Inflow):
@@ -649,10 +810,15 @@ class CombustionChamber(GasVolume):
         list of expression
             The burnt flows ``G_i(t − τ_i)`` (kg/s), in the order of ``inflows``.
         """
-        burnt = [self.c.delay(s.G, s.tau, name=s.name, doc=s.doc) for s in inflows]
-        ox_b = 0
-        for s, b in zip(inflows, burnt):
-            ox_b = ox_b + b * s.ox_fraction
+        if not inflows or not all(isinstance(s, Inflow) for s in inflows):
+            raise ModelError(f"{self._where}: connect takes one or more Inflow(G, ox_fraction, tau, name); got "
+                             f"{', '.join(_shown(s) for s in inflows) or 'none'}")
+        burnt, ox_b = [], 0
+        for s in inflows:
+            G = self._port(s.G, f"G of inflow {s.name!r}", "kg/s")
+            tau = self._par(s.tau, f"tau of inflow {s.name!r}", "s")
+            burnt.append(self.c.delay(G, tau, name=s.name, doc=s.doc))
+            ox_b = ox_b + burnt[-1] * self._par(s.ox_fraction, f"ox_fraction of inflow {s.name!r}", "1", "fraction")
         total = burnt[0]
         for b in burnt[1:]:
             total = total + b
@@ -661,216 +827,3 @@ class CombustionChamber(GasVolume):
         self.G_noz = nozzle_flow(self.p, self.RT_c, A_t=self.A_t, gamma=self.gamma)
         super().connect(total, self.G_noz, self.RT_c)
         return burnt
-
-
-# ---------------------------------------------------------------------------
-# hydromechanical elements (controllers)
-# ---------------------------------------------------------------------------
-
-def ssqrt(x, eps):
-    """Smooth signed square root ``x / (x^2 + eps^2)^(1/4)``: ``sign(x) sqrt|x|`` for ``|x| >> eps``,
-    slope ``1/sqrt(eps)`` at 0, so that Jacobians exist at zero pressure drop.
-
-    Parameters
-    ----------
-    x : float or expression
-        The argument (a pressure drop for :func:`orifice_flow`).
-    eps : float
-        Smoothing scale, in the unit of ``x``.
-
-    Returns
-    -------
-    float or expression
-        The smoothed ``sign(x) sqrt|x|``.
-
-    Examples
-    --------
-    >>> round(ssqrt(4.0, 1e-9), 9), ssqrt(0.0, 1e-3)
-    (2.0, 0.0)
-    """
-    return x / (x ** 2 + eps ** 2) ** 0.25
-
-
-def orifice_coefficient(mu, f, rho):
-    """``k = μ f sqrt(2/ρ)`` of an orifice (m^3/s per Pa^(1/2)).
-
-    Parameters
-    ----------
-    mu : float or symbol
-        Discharge coefficient ``μ`` (dimensionless).
-    f : float or symbol
-        Orifice area (m^2).
-    rho : float or symbol
-        Liquid density (kg/m^3).
-
-    Returns
-    -------
-    casadi expression
-        The coefficient ``k`` (m^3/s per Pa^(1/2)).
-
-    Examples
-    --------
-    >>> round(orifice_coefficient(0.7, 1e-6, 800.0) * 1e9, 6)
-    35.0
-    """
-    return mu * f * ca.sqrt(2 / rho)
-
-
-def orifice_flow(dp, *, k, eps):
-    """Orifice volume flow (m^3/s): ``Q = k sqrt(Δp)`` with the smooth signed root :func:`ssqrt`.
-
-    Parameters
-    ----------
-    dp : float or expression
-        Pressure drop across the orifice (Pa); the flow takes its sign.
-    k : float or expression
-        Orifice coefficient (m^3/s per Pa^(1/2)), from :func:`orifice_coefficient`.
-    eps : float
-        Smoothing scale of :func:`ssqrt` (Pa).
-
-    Returns
-    -------
-    float or expression
-        The volume flow ``Q`` (m^3/s).
-
-    Examples
-    --------
-    >>> k = orifice_coefficient(0.7, 1e-6, 800.0)
-    >>> round(orifice_flow(2e5, k=k, eps=1.0) * 1e6, 6)   # cm^3/s
-    15.652476
-    """
-    return k * ssqrt(dp, eps)
-
-
-class Cavity:
-    """A compressible cavity of a hydraulic device whose wall is a moving piston:
-    ``(V0 ± F x)/E dp/dt = Q_in − Q_out ∓ F v`` (pressure in MPa).
-
-    ``sign = +1``: the piston's motion (``x``, ``v`` positive) enlarges the
-    cavity; ``−1``: it shrinks it. ``x_scale`` converts the caller's position
-    unit to m (1e-3 for mm).
-    """
-
-    def __init__(self, c, name, *, p0, doc=None):
-        self.c = c
-        self.p = c.state(name, start=p0, unit="MPa", doc=doc)
-
-    def connect(self, Q_net, *, E, V0, F, x, v, sign=+1, x_scale=1.0, inflation=1.0):
-        """Write the cavity's balance for the net inflow and the piston's motion.
-
-        ``dp/dt = 1e-6 E / (inflation (V0 + sign F x x_scale)) (Q_net − sign F v)`` (p in MPa).
-
-        Parameters
-        ----------
-        Q_net : float or expression
-            Net volume inflow ``Q_in − Q_out`` (m^3/s).
-        E : float or symbol
-            Bulk modulus of the liquid (Pa).
-        V0 : float or symbol
-            Cavity volume at ``x = 0`` (m^3).
-        F : float or symbol
-            Piston area (m^2).
-        x : float or expression
-            Piston position, in the caller's unit (converted by ``x_scale``).
-        v : float or expression
-            Piston velocity (m/s).
-        sign : {+1, -1}, optional
-            ``+1`` (default): positive motion enlarges the cavity; ``-1``: it shrinks it.
-        x_scale : float, optional
-            Metres per unit of ``x`` (default 1.0; 1e-3 for mm).
-        inflation : float, optional
-            Factor multiplying the cavity's volume (paper 2's artificial inflation of small factors;
-            default 1.0, none).
-        """
-        self.c.ode(self.p, E / (inflation * (V0 + sign * F * x * x_scale)) * (Q_net - sign * F * v) * 1e-6)
-
-
-class SpoolPiston:
-    """A spool (or piston) of mass ``m`` on a spring, driven by a pressure difference:
-    ``dx/dt = v / x_scale``, ``m dv/dt = F Δp − C x − b v`` (SI; Δp in MPa).
-
-    Declares the states ``name`` (position, unit ``x_unit``) and ``v`` (m/s);
-    ``stops`` (lo, hi) in the position unit become limits of the position
-    (mechanical stops: paper 2's step organisation checks them right after
-    each step).
-    """
-
-    def __init__(self, c, name="X", *, x0, x_unit="mm", x_scale=1e-3, stops=None, doc=None):
-        self.c, self.x_scale = c, x_scale
-        self.x = c.state(name, start=x0, unit=x_unit, doc=doc)
-        self.v = c.state("v", start=0.0, unit="m/s", doc="spool velocity")
-        if stops is not None:
-            c.limit(self.x, *stops)
-
-    def connect(self, dp, *, F, C_spring, mass, b=0.0, inflation=1.0):
-        """Write the two ODEs ``dx/dt = v / x_scale`` and ``m dv/dt = F Δp − C x − b v``.
-
-        Parameters
-        ----------
-        dp : float or expression
-            Pressure difference across the piston (MPa).
-        F : float or symbol
-            Piston area (m^2).
-        C_spring : float or symbol
-            Spring stiffness (N/m).
-        mass : float or symbol
-            Mass of the spool (kg).
-        b : float or symbol, optional
-            Viscous damping coefficient (N s/m); default 0.
-        inflation : float, optional
-            Factor multiplying the mass (paper 2's artificial inflation of small factors; default 1.0, none).
-        """
-        xm = self.x * self.x_scale
-        self.c.ode(self.x, self.v / self.x_scale)
-        self.c.ode(self.v, (F * dp * 1e6 - C_spring * xm - b * self.v) / (inflation * mass))
-
-
-class Spool:
-    """A gas-turbine rotor in relative units: ``T n′ = torque excess``.
-
-    The governor needs the speed and the rotor needs the governor's fuel
-    flow, so the state is declared first and the ODE in :meth:`drive`.
-    """
-
-    def __init__(self, c, start, doc):
-        self.c = c
-        self.n = c.state("n", start=start, unit="1", doc=doc)
-
-    def drive(self, torque_excess, T):
-        """Write ``T n′ = torque_excess`` (relative torques); returns the speed.
-
-        Parameters
-        ----------
-        torque_excess : float or expression
-            Excess of the turbine torque over the load, in relative units.
-        T : float or symbol
-            Time constant of the rotor (s).
-
-        Returns
-        -------
-        symbol
-            The speed state ``n``.
-        """
-        self.c.ode(self.n, torque_excess / T)
-        return self.n
-
-
-class IsodromicGovernor:
-    """Centrifugal speed sensor + pilot valve + servo piston with isodromic (PI) feedback::
-
-        σ = k_n (n_dem² − n²)/2 − ζ        pilot-valve opening
-        y′ = K_s σ                         servo piston (integrator), stops y_lim
-        ζ′ = k_i K_s σ − ζ / T_i           isodrome (dashpot + spring) feedback
-
-    The isodrome makes the governor isochronous (``n = n_dem`` in steady
-    state, ``ζ = 0``). Declares ``y`` and ``zeta``; :attr:`sigma` is the
-    opening expression.
-    """
-
-    def __init__(self, c, n, n_dem, *, K_s, k_n, k_i, T_i, y0, y_lim=(0.2, 1.1)):
-        self.y = c.state("y", start=y0, unit="1", doc="metering-needle servo piston position (1 = max regime)")
-        self.zeta = c.state("zeta", start=0.0, unit="1", doc="isodromic feedback (pilot-valve units)")
-        self.sigma = k_n * (n_dem ** 2 - n ** 2) / 2 - self.zeta
-        c.ode(self.y, K_s * self.sigma)
-        c.ode(self.zeta, k_i * K_s * self.sigma - self.zeta / T_i)
-        c.limit(self.y, *y_lim)
