@@ -40,7 +40,7 @@ from .errors import (ArgumentTypeError, CodegenOverwriteError, CodegenWriteError
                      LpreWarning, MissingDependencyError, ModelError, ModelFileError, OutputExistsError,
                      SimulationError, SpecError, SpectrumError, StepChoiceError, StepSizeWarning,
                      StructuralSingularityError, UnbalancedModelError, UndeclaredSymbolError, UnknownNameError,
-                     UnstableApproximantWarning, UsageError)
+                     UnstableApproximantWarning, UntrustedCacheWarning, UsageError, OutputWriteError)
 from .model import Component, Delay, Model, System, bundled_models, load_model  # noqa: F401
 
 from .version import __version__  # noqa: F401
@@ -97,5 +97,6 @@ __all__ = sorted([
     "CompilerError", "LpreWarning", "UnstableApproximantWarning", "StepSizeWarning", "InputSamplingWarning",
     "MissingDependencyError", "ArgumentTypeError", "ExecutorError", "OutputExistsError", "UnknownNameError",
     "CodegenOverwriteError", "CodegenWriteError", "FmuOverwriteError", "UsageError", "StepChoiceError",
+    "OutputWriteError", "UntrustedCacheWarning",
     "Model", "Component", "System", "Delay", "load_model", "bundled_models",
 ] + list(_LAZY))

@@ -31,11 +31,13 @@ class                          built-in base               raised when
 ``CodegenWriteError``          ``OSError``                 the generated files could not be written
 ``UsageError``                 ``ValueError``              a bad ``lpre-sym`` command line
 ``StepChoiceError``            ``RuntimeError``            a fixed step that would give a wrong transient
+``OutputWriteError``           ``OSError``                 a file could not be written (names the path)
 =============================  ==========================  =========================================
 
 Warnings: ``LpreWarning`` (base, ``UserWarning``), ``UnstableApproximantWarning``,
-``StepSizeWarning``, ``InputSamplingWarning``, ``LpreDeprecationWarning`` (also a ``FutureWarning``: an
-earlier name of a keyword, shown to users by default).
+``StepSizeWarning``, ``InputSamplingWarning``, ``UntrustedCacheWarning`` (a cache another user could
+write, not used), ``LpreDeprecationWarning`` (also a ``FutureWarning``: an earlier name of a keyword, shown
+to users by default).
 
 Nothing else of the package defines an exception or a warning class.
 """
@@ -57,7 +59,7 @@ __all__ = [
     "LpreWarning", "UnstableApproximantWarning", "StepSizeWarning", "InputSamplingWarning",
     "MissingDependencyError", "ExecutorError", "OutputExistsError", "UnknownNameError",
     "UsageError", "StepChoiceError", "CodegenOverwriteError", "CodegenWriteError", "FmuOverwriteError",
-    "LpreDeprecationWarning",
+    "LpreDeprecationWarning", "OutputWriteError", "UntrustedCacheWarning",
     "suggest", "require", "warn",
 ]
 
@@ -237,3 +239,25 @@ def warn(message: str, category=LpreWarning) -> None:
     while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(here):
         frame, level = frame.f_back, level + 1
     warnings.warn(message, category, stacklevel=level)
+
+
+class OutputWriteError(LpreError, OSError):
+    """A file could not be written (missing or read-only directory, full disk): the message names the path
+    given and says what to do; ``errno`` and ``filename`` (that path) are set, no temporary is left."""
+
+    def __init__(self, message, errno=None, filename=None, strerror=None):
+        super().__init__(message)
+        self.errno, self.filename, self.strerror = errno, filename, strerror
+
+    def __str__(self):   # the message itself, not OSError's "[Errno n] strerror: filename"
+        return str(self.args[0]) if self.args else ""
+
+    def __reduce__(self):   # across processes with its errno and path
+        return type(self), (str(self), self.errno, self.filename, self.strerror)
+
+
+
+class UntrustedCacheWarning(LpreWarning):
+    """A cache directory or cached file that another user could have written is not used: the message names
+    it, its owner and mode, and how to make it private (``chmod 700``, or ``LPRE_SYM_CACHE``)."""
+

@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lpre_sym.cli import EXIT_CODES
+import lpre_sym as ls
+from lpre_sym.cli import EXIT_CODES, main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -190,8 +191,6 @@ def _cases(d):
         "freqresp f-min above f-max": (["freqresp", lp, "e", "y", "--f-min", "10", "--f-max", "1"], 2,
                                        ["--f-min 10", "--f-max 1"]),
         "freqresp --out suffix": (["freqresp", lp, "e", "y", "--out", str(d / "fr.xlsx")], 2, ["fr.xlsx", ".csv"]),
-        "freqresp pole at f = 0": (["freqresp", str(d / "integ.py"), "u", "y", "--freqs", "0,1"], 3,
-                                   ["'u' -> 'y'", "integ", "pole"]),
         "freqresp --out exists": (["freqresp", lp, "e", "y", "--out", str(d / "user.csv")], 6,
                                   ["user.csv", "--force"]),
     }
@@ -864,3 +863,19 @@ def test_sweep_exact_is_the_api_sweep(runs):
     rows = list(csv.reader((d / "sweep_exact.csv").open()))
     assert [int(r[2]) for r in rows[1:]] == [0, 1, 1, 1]
     assert _same([float(r[3]) for r in rows[1:]], sw.rightmost)
+
+
+def test_freqresp_at_a_pole_is_infinite_with_a_one_line_warning(runs, capsys):
+    """W at a pole on the imaginary axis (an integrator at f = 0) is complex infinity, as ls.freqresp returns
+    it with its warning; the other frequencies are the API's values."""
+    d, _ = runs
+    code = main(["freqresp", str(d / "integ.py"), "u", "y", "--freqs", "0,1", "--json"])
+    out, err = capsys.readouterr()
+    assert code == 0
+    warn_lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(warn_lines) == 1 and "'u'" in warn_lines[0] and "'y'" in warn_lines[0], err
+    data = json.loads(out)
+    with pytest.warns(ls.LpreWarning):
+        W = ls.freqresp(ls.load_model(str(d / "integ.py")), "u", "y", [0.0, 1.0])
+    assert np.isinf(abs(W[0])) and np.isfinite(W[1])
+    assert json.dumps(data).count("Infinity") >= 1 or data["mag"][0] in (None, "inf", float("inf")), data

@@ -21,7 +21,7 @@ from typing import Mapping, Optional
 import numpy as np
 
 from ..core.kernels import kernels
-from ..core.newton import NONFINITE_START, OK, failure_report, newton_dense_or_sparse, steady
+from ..core.newton import NONFINITE_START, OK, failure_report, newton_dense_or_sparse, singular_directions, steady
 from ..core.validate import _as_real, _shown, check_budget, check_mapping, check_tolerance
 from ..errors import ConvergenceError, ModelError, suggest
 from ..model import System, as_system
@@ -88,7 +88,12 @@ def steady_state(model, *, inputs: Optional[Mapping[str, float]] = None, guess: 
     Raises
     ------
     ConvergenceError
-        With the residual norm and the worst equations by name.
+        With the residual norm and the worst equations by name. Where the
+        Jacobian is singular at the start values and where the iterations
+        stopped (a state whose derivative does not depend on it, as a free
+        integrator x' = u or a rotor whose torques do not depend on its
+        speed), the message names the free variables and the equations
+        that do not constrain them, and says what to fix.
     ModelError
         A bad ``tol``, ``max_iter``, input or guess (the message names it).
 
@@ -150,9 +155,7 @@ def steady_state(model, *, inputs: Optional[Mapping[str, float]] = None, guess: 
     if res.first is not None and int(res.first.status[0]) == NONFINITE_START:
         raise _not_finite_at_start(s, k, res.first.R[0])
     if int(res.status[0]) != OK:
-        raise ConvergenceError(
-            f"steady state of model {s.name!r} not found {'; '.join(_attempts(k, res))}. Give start values "
-            "closer to the operating point (start= of the states and algebraic variables, or guess=)")
+        raise _not_found(s, k, res, w, u, p, floor)
     used = "transient+newton" if res.by_transient[0] else "newton"
     it = int(res.iterations[0])
     w = res.W[0]
@@ -191,3 +194,101 @@ def _attempts(k, res) -> list:
                     f"residual of {float(tr.worst[0]):.3g}: the transient from the start values does not settle "
                     "(the operating point may be unstable, or not exist)")
     return hows
+
+
+def _not_found(s, k, res, w0, u, p, floor) -> ConvergenceError:
+    """The error of a failed steady state: the attempts and, where the Jacobian is singular, the free
+    variables and the equations that do not constrain them (:func:`_free`), computed only here."""
+    attempts = "; ".join(_attempts(k, res))
+    free, regular_end = _free(s, k, res, w0, u, p, floor)
+    if free and not regular_end:
+        return ConvergenceError(f"steady state of model {s.name!r} not found: {free} ({attempts})")
+    return ConvergenceError(
+        f"steady state of model {s.name!r} not found {attempts}{'; ' + free if free else ''}. Give start values "
+        "closer to the operating point (start= of the states and algebraic variables, or guess=)")
+
+
+def _free(s, k, res, w0, u, p, floor):
+    """``(text, regular_end)``: what a singular Jacobian says about the failure ("" where it is regular at
+    the start and where Newton's method stopped); ``regular_end`` where it is regular at some final iterate
+    (so the singularity is the start's or a stationary point's, not a free variable's)."""
+    r0, J0, _ = k.steady_sparse(w0, u, p)
+    ends = [(res.first.W[0], res.first.J[0])] if res.first is not None else []
+    if res.transient is not None:
+        ends.append((res.transient.W[0], res.transient.J[0]))
+    at_start = singular_directions(J0, w0, floor)
+    at_ends = [singular_directions(J, W, floor) for W, J in ends]
+    if at_start is None:
+        sv = at_ends[0] if at_ends and res.first is not None else None
+        if sv is None:
+            return "", True
+        return (f"Newton's method stopped where the Jacobian is singular ({_directions(s, k, sv)}): a stationary "
+                "point of the residual, so the operating point may not exist, or lie beyond it", True)
+    if any(sv is None for sv in at_ends):
+        return (f"the Jacobian is singular at the start values ({_directions(s, k, at_start)}): start where the "
+                "equations depend on those variables", True)
+    return _free_text(s, k, at_start, r0, J0, w0, u, p, floor), False
+
+
+def _directions(s, k, sv) -> str:
+    """'free: a, b; unconstrained: ODE of a' for a :class:`~lpre_sym.core.newton.Singular`."""
+    free = ", ".join(_largest(_names(s), sv.right)) or "?"
+    return f"free: {free}; unconstrained: {', '.join(_largest(k.equations, sv.left)) or '?'}"
+
+
+def _names(s) -> list:
+    return list(s.x_names) + list(s.z_names)
+
+
+def _largest(names, vectors, k: int = 4) -> list:
+    """The names of the largest components of a set of null vectors (their root sum of squares)."""
+    weight = np.sqrt(np.sum(np.abs(np.atleast_2d(vectors)) ** 2, axis=0))
+    if not weight.size or not np.max(weight) > 0:
+        return []
+    order = [i for i in np.argsort(-weight, kind="stable") if weight[i] >= 0.3 * np.max(weight)]
+    return [names[i] for i in order[:k]]
+
+
+def _free_text(s, k, sv, r0, J0, w0, u, p, floor) -> str:
+    """"'x' has no steady state: its ODE does not depend on 'x' …; give 'x' a reference value …" for a
+    Jacobian singular at the start values and wherever the iterations went."""
+    free = _largest(_names(s), sv.right)
+    eqs = _largest(k.equations, sv.left)
+    one = len(free) == 1
+    who = ", ".join(repr(n) for n in free) or "the unknowns"   # (no zero column found above the SVD's size)
+    rank = f"rank {sv.rank} of {sv.n}" if sv.rank is not None else f"{sv.n} unknowns: {sv.checked}"
+    size = np.maximum(np.abs(w0), floor)
+    rs = np.abs(J0) @ size
+    rs = np.where(np.isfinite(rs) & (rs > 0), rs, 1.0)
+    # (the first) combination of the equations that no unknown moves
+    comb = sv.left[0] / rs if len(sv.left) else np.zeros(len(r0))
+    stuck = float(comb @ r0)
+    at = f"{float(r0[k.equations.index(eqs[0])]):.3g}" if len(eqs) == 1 else f"{stuck:.3g} (scaled)"
+    if one and eqs == [f"ODE of {free[0]}"]:
+        why = f"its ODE does not depend on {who}" + (f" and stays at {at} whatever {who} is" if stuck else "")
+    else:
+        why = (f"the equations do not depend on {who}"
+               + (f", and no unknown changes {' and '.join(eqs)}" if eqs else "")
+               + (f", which {'stays' if len(eqs) == 1 else 'together stay'} at {at}" if stuck else ""))
+    return (f"{who} {'has' if one else 'have'} no steady state: {why} (the Jacobian is singular, {rank}, at the "
+            f"start values and where the iterations stopped); give {who} a reference value (an input or equation "
+            f"that closes a loop on {'it' if one else 'them'}), {_balance(s, comb, stuck, w0, u, p)}or fix {who} "
+            "as a parameter")
+
+
+def _balance(s, comb, stuck, w0, u, p) -> str:
+    """'make the input u steady (u = 0 balances it), ' for the input that moves the unconstrained
+    combination most (one linear step from its value), or '' where no input moves it."""
+    if not s.nu or not stuck:
+        return ""
+    import casadi as ca
+
+    f, g, _ = s.undelayed()
+    ru = ca.Function("r_u", [s.x, s.z, s.u, s.p], [ca.jacobian(ca.vertcat(f, g), s.u)])
+    du = comb @ np.asarray(ru(w0[:s.nx], w0[s.nx:], u, p).full())
+    effect = np.abs(du) * np.maximum(np.abs(u), 1.0)
+    if not np.isfinite(effect).all() or not np.max(effect) > 0:
+        return ""
+    j = int(np.argmax(effect))
+    value = float(u[j] - stuck / du[j])
+    return f"make the input {s.u_names[j]!r} steady ({s.u_names[j]} = {value:.6g} balances it), "

@@ -257,12 +257,8 @@ def cmd_freqresp(args):
         raise UsageError(f"--rows {args.rows}: give at least 1")
     f = _freqs(args)
     m = _load_set(args)
-    try:
-        W = np.asarray(freqresp(m, args.input, args.output, f, delays=args.delays), dtype=complex)
-    except np.linalg.LinAlgError as exc:
-        raise ModelError(f"freqresp: W(j2πf) of {args.input!r} -> {args.output!r} of model {m.name!r} cannot be "
-                         f"evaluated at one of the frequencies ({exc}: a pole on the imaginary axis, e.g. an "
-                         "integrator at f = 0); leave that frequency out") from None
+    # (at a pole on the imaginary axis W is complex infinity, with the API's warning printed in one line)
+    W = np.asarray(freqresp(m, args.input, args.output, f, delays=args.delays), dtype=complex)
     cols = _response_columns(W)
     unit = _ratio_unit(_unit(m, args.output), _unit(m, args.input))
     data = {"model": m.name, "input": args.input, "output": args.output, "delays": args.delays, "unit": unit,

@@ -130,8 +130,8 @@ def main(argv=None) -> int:
             traceback.print_exc()
         code = _exit_code(exc)
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        if isinstance(exc, OSError) and not isinstance(exc, LpreError) and exc.strerror and exc.filename:
-            msg = f"{exc.filename!r}: {exc.strerror}" if msg.startswith("[Errno") else msg
+        if isinstance(exc, OSError) and not isinstance(exc, LpreError) and exc.strerror and msg.startswith("[Errno"):
+            msg = f"{exc.filename!r}: {exc.strerror}" if exc.filename else exc.strerror   # not "[Errno 28] ..."
         if code == 1:
             msg = f"internal error ({type(exc).__name__}: {msg}); rerun with --debug and report it"
         print(f"lpre-sym: error: {cli_hint(msg)}", file=sys.stderr)

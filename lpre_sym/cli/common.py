@@ -4,6 +4,7 @@ loading the model, strict JSON, and writing an output file (:func:`_publish`).""
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import math
 import os
@@ -13,7 +14,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from ..errors import LpreError, ModelError, OutputExistsError, UsageError
+from ..errors import LpreError, ModelError, OutputExistsError, OutputWriteError, UsageError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -169,19 +170,28 @@ def _run(args) -> int:
 
 
 def _publish(path: str, write, *, force: bool, binary: bool = False) -> str:
-    """Write a file atomically; an existing file is replaced only with ``force``."""
+    """Write a file atomically; an existing file is replaced only with ``force``. A write that fails is an
+    :class:`OutputWriteError` naming ``--out`` and the path given (exit code 6), no temporary left."""
     path = os.fspath(path)
     if os.path.isdir(path):
-        raise IsADirectoryError(f"--out {path!r} is a directory; give a file name")
+        raise OutputWriteError(f"--out {path!r} is a directory; give a file name", errno.EISDIR, path)
     if not force and os.path.lexists(path):
         raise OutputExistsError(f"{path!r} exists and this command did not write it; pass --force to replace it")
+    import io
+
     from ..core.io import atomic_write
 
+    if callable(write):   # rendered first, so that a full disk is reported as "wrote N of M bytes"
+        buf = io.BytesIO() if binary else io.StringIO(newline="")
+        write(buf)
+        write = buf.getvalue()
     try:
         return atomic_write(path, write, binary=binary, overwrite=force)
     except FileExistsError:
         raise OutputExistsError(f"{path!r} exists and this command did not write it; pass --force to "
                               "replace it") from None
+    except OutputWriteError as exc:
+        raise OutputWriteError(f"--out: {exc}", exc.errno, exc.filename, exc.strerror) from None
 
 
 _FIGURES = ("png", "pdf", "svg")

@@ -9,13 +9,14 @@ give (0666 minus the user's umask), or keeps an existing file's mode.
 
 from __future__ import annotations
 
+import errno
 import os
 import stat
 import tempfile
 from pathlib import Path
 from typing import IO, Any, Callable, List, Optional, Tuple, Union
 
-from ..errors import OutputExistsError
+from ..errors import ArgumentTypeError, LpreError, OutputExistsError, OutputWriteError
 
 __all__ = ["atomic_write", "atomic_write_set", "default_mode"]
 
@@ -51,6 +52,12 @@ def atomic_write(path, write: Union[Callable, str, bytes], *, binary: bool = Fal
     ------
     OutputExistsError
         ``path`` exists and ``overwrite`` is false (also a ``FileExistsError``).
+    OutputWriteError
+        ``path`` cannot be written (also an ``OSError`` with its ``errno``):
+        the message names ``path`` as given, not the temporary, and says why
+        — the directory does not exist, is not writable or is read-only, the
+        disk is full (with the bytes written of those to write) — and what to
+        do. The temporary is removed on every failure.
 
     Examples
     --------
@@ -61,49 +68,136 @@ def atomic_write(path, write: Union[Callable, str, bytes], *, binary: bool = Fal
     'hello\\n'
     >>> oct(os.stat(p).st_mode & 0o777) == oct(default_mode())
     True
+
+    A directory that does not exist is named as the caller gave it:
+
+    >>> try:
+    ...     atomic_write(os.path.join(d, "no", "b.txt"), "x")
+    ... except OutputWriteError as exc:
+    ...     print(str(exc).replace(d, "D"))
+    cannot write 'D/no/b.txt': the directory 'D/no' does not exist; create it, or give a path in an existing directory
     """
     path = os.fspath(path)
     if isinstance(write, bytes):
         binary = True
+    if to_path and not callable(write):
+        raise ArgumentTypeError("atomic_write(to_path=True) needs a callable that writes the path it is given")
     d = os.path.dirname(os.path.abspath(path))
     if not os.path.basename(path):
-        raise IsADirectoryError(f"{path!r} names a directory, not a file")
+        raise OutputWriteError(f"{path!r} names a directory, not a file; give a file name", errno.EISDIR, path)
     if not overwrite and os.path.lexists(path):
         raise OutputExistsError(f"{path!r} exists; pass overwrite=True to replace it")
     try:
         mode = stat.S_IMODE(os.stat(path).st_mode)
     except OSError:
         mode = default_mode()
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=f".{Path(path).name}.", suffix=".tmp")
     try:
-        if to_path:
+        fd, tmp = tempfile.mkstemp(dir=d, prefix=f".{Path(path).name}.", suffix=".tmp")
+    except OSError as exc:
+        raise _write_error(path, exc, None, write) from None
+    encoding = None
+    try:
+        if to_path and callable(write):   # (checked above: to_path comes with a callable)
             os.close(fd)
-            if not callable(write):
-                raise TypeError("atomic_write(to_path=True) needs a callable that writes the path it is given")
             write(tmp)
         else:
             handle: IO[Any] = os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="")
+            encoding = getattr(handle, "encoding", None)
             with handle as f:
                 if isinstance(write, (str, bytes)):
                     f.write(write)
                 else:
                     write(f)
         os.chmod(tmp, mode)
-        if overwrite:
-            os.replace(tmp, path)
-        else:
-            try:
-                os.link(tmp, path)
-            except FileExistsError:
-                raise OutputExistsError(f"{path!r} exists; pass overwrite=True to replace it") from None
-            except OSError:  # no hard links on this file system
-                if os.path.lexists(path):
-                    raise OutputExistsError(f"{path!r} exists; pass overwrite=True to replace it") from None
-                os.replace(tmp, path)
+        _into_place(tmp, path, overwrite)
+    except OSError as exc:
+        if isinstance(exc, LpreError) or not _about(exc, path, tmp, d):
+            raise
+        raise _write_error(path, exc, tmp, write, encoding) from None
     finally:
         if os.path.lexists(tmp):
             os.unlink(tmp)
     return path
+
+
+def _into_place(tmp: str, path: str, overwrite: bool) -> None:
+    """The written temporary under its final name: replacing ``path``, or only where it is free."""
+    if overwrite:
+        os.replace(tmp, path)
+        return
+    try:
+        os.link(tmp, path)
+    except FileExistsError:
+        raise OutputExistsError(f"{path!r} exists; pass overwrite=True to replace it") from None
+    except OSError:  # no hard links on this file system
+        if os.path.lexists(path):
+            raise OutputExistsError(f"{path!r} exists; pass overwrite=True to replace it") from None
+        os.replace(tmp, path)
+
+
+def _about(exc: OSError, path: str, tmp: str, d: str) -> bool:
+    """Whether a failure is the write's own (no file named, or the target, its temporary or directory):
+    an OSError of a writer about some other file it reads is its own business."""
+    named = [os.path.abspath(os.fspath(n)) for n in (exc.filename, getattr(exc, "filename2", None))
+             if isinstance(n, (str, bytes, os.PathLike))]
+    return not named or any(n in (os.path.abspath(path), os.path.abspath(tmp), d) for n in named)
+
+
+def _write_error(path: str, exc: OSError, tmp, write, encoding=None) -> OutputWriteError:
+    """The :class:`OutputWriteError` of a failed write of ``path``: why (by errno), what to do."""
+    code = exc.errno
+    where = os.path.dirname(path) or "."
+    if code == errno.ENOENT and _missing(where):
+        why = f"the directory {_missing(where)!r} does not exist; create it, or give a path in an existing directory"
+    elif code == errno.ENOTDIR:
+        why = f"{_not_a_dir(where)!r} is a file, not a directory; give a path in a directory"
+    elif code in (errno.EACCES, errno.EPERM):
+        why = f"the directory {where!r} is not writable (permissions); give a path in a writable directory"
+    elif code == errno.EROFS:
+        why = f"{where!r} is on a read-only file system; give a path on a writable one"
+    elif code in (errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC)):
+        what = "disk quota" if code != errno.ENOSPC else "disk"
+        why = (f"the {what} holding {where!r} is full ({_written(tmp, write, encoding)}); free some space, or "
+               "give a path on another disk")
+    elif code == errno.EISDIR:
+        why = f"{path!r} is a directory; give a file name"
+    else:   # (e.g. ENOENT in a directory that exists but takes no files, as /proc)
+        why = f"no file can be created in {where!r} ({exc.strerror or exc}); give a path in another directory"
+    return OutputWriteError(f"cannot write {path!r}: {why}", code, path, exc.strerror)
+
+
+def _missing(where: str) -> Optional[str]:
+    """The first directory of ``where`` (from the root) that does not exist (None: all do)."""
+    parts = Path(where)
+    for anc in list(reversed(parts.parents)) + [parts]:
+        if not os.path.lexists(anc):
+            return str(anc)
+    return None
+
+
+def _not_a_dir(where: str) -> str:
+    """The first component of ``where`` that exists and is not a directory."""
+    parts = Path(where)
+    for anc in list(reversed(parts.parents)) + [parts]:
+        if os.path.lexists(anc) and not os.path.isdir(anc):
+            return str(anc)
+    return where
+
+
+def _written(tmp, write, encoding) -> str:
+    """'wrote N of M bytes' (M where the content was given as it is), from the temporary's size."""
+    try:
+        n = os.path.getsize(tmp) if tmp else 0
+    except OSError:
+        n = 0
+    if isinstance(write, bytes):
+        return f"wrote {n} of {len(write)} bytes"
+    if isinstance(write, str):
+        try:
+            return f"wrote {n} of {len(write.encode(encoding or 'utf-8'))} bytes"
+        except (LookupError, UnicodeError):
+            pass
+    return f"wrote {n} bytes before it filled up"
 
 
 def atomic_write_set(files, *, write_temp: Optional[Callable] = None) -> List[str]:
@@ -128,6 +222,12 @@ def atomic_write_set(files, *, write_temp: Optional[Callable] = None) -> List[st
     list of str
         The paths, in the order given.
 
+    Raises
+    ------
+    OutputWriteError
+        As for :func:`atomic_write`, naming the target whose temporary or
+        rename failed.
+
     Examples
     --------
     >>> import os, tempfile
@@ -142,10 +242,13 @@ def atomic_write_set(files, *, write_temp: Optional[Callable] = None) -> List[st
     write_temp = write_temp or _write_temp
     temps: List[Tuple[str, str]] = []
     backups: List[Tuple[str, Optional[str]]] = []
+    at: List[Any] = [None, None, None]   # the file being written or renamed (path, temporary, content)
     try:
         for path, content in items:
             if not os.path.basename(path):
-                raise IsADirectoryError(f"{path!r} names a directory, not a file")
+                raise OutputWriteError(f"{path!r} names a directory, not a file; give a file name", errno.EISDIR,
+                                       path)
+            at[:] = [path, None, content]
             try:
                 mode = stat.S_IMODE(os.stat(path).st_mode)
             except OSError:
@@ -154,6 +257,7 @@ def atomic_write_set(files, *, write_temp: Optional[Callable] = None) -> List[st
                                        prefix=f".{Path(path).name}.", suffix=".tmp")
             os.close(fd)
             temps.append((path, tmp))
+            at[1] = tmp
             write_temp(path, tmp, content)
             os.chmod(tmp, mode)
         for path, tmp in temps:  # keep the old content reachable until every rename succeeded
@@ -168,6 +272,7 @@ def atomic_write_set(files, *, write_temp: Optional[Callable] = None) -> List[st
         done: List[str] = []
         try:
             for path, tmp in temps:
+                at[:] = [path, None, None]
                 os.replace(tmp, path)
                 done.append(path)
         except BaseException:
@@ -182,6 +287,12 @@ def atomic_write_set(files, *, write_temp: Optional[Callable] = None) -> List[st
                 except OSError:
                     pass
             raise
+    except OSError as exc:
+        path, tmp, content = at
+        if path is None or isinstance(exc, LpreError) or not _about(exc, path, tmp or path,
+                                                                    os.path.dirname(os.path.abspath(path))):
+            raise
+        raise _write_error(path, exc, tmp, content) from None
     finally:
         for _, tmp in temps:
             if os.path.lexists(tmp):

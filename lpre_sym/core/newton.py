@@ -23,7 +23,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 __all__ = ["newton", "NewtonResult", "pseudo_transient", "TransientResult", "steady", "SteadyResult", "failure_report",
-           "newton_dense_or_sparse", "OK", "NONFINITE_START", "NEWTON_FAILED", "NOT_CONVERGED"]
+           "newton_dense_or_sparse", "singular_directions", "Singular", "OK", "NONFINITE_START", "NEWTON_FAILED",
+           "NOT_CONVERGED"]
 
 # status of a point after newton()
 OK, NONFINITE_START, NEWTON_FAILED, NOT_CONVERGED = 0, 1, 2, 3
@@ -34,6 +35,8 @@ _STALL = 6             # iterations without a 1 % decrease of the worst scaled r
 _NEWTON, _LM, _PROBE = 0, 1, 2
 _ESCAPES = 2          # nonmonotone jumps out of a local minimum of the merit, per point
 _ACCEPT = 1e-8         # a stopped iteration still counts as converged below max(tol, this)
+_SVD_MAX = 1000        # unknowns up to which a failure report checks the Jacobian's rank by a dense SVD
+_RANK_RTOL = 1e-10     # singular values below this times the largest count as zero (scaled Jacobian)
 
 
 class _Dense:
@@ -758,3 +761,89 @@ def failure_report(equations: Sequence[str], scaled: np.ndarray, residual: np.nd
     order = np.argsort(-res, kind="stable")[:k]
     return ", ".join(f"{equations[i]} (scaled residual {res[i]:.2e}, residual {residual[i]:.2e})" for i in order)
 
+
+@dataclass
+class Singular:
+    """What :func:`singular_directions` finds: the rank of the scaled Jacobian and its null vectors."""
+
+    rank: Optional[int]    # None where only exactly zero rows and columns were looked for
+    n: int
+    right: np.ndarray      # (k, n) unit null vectors over the unknowns, each relative to its size
+    left: np.ndarray       # (k, n) unit left null vectors over the scaled equations
+    checked: str           # how: "svd", or why only zero rows and columns were looked for
+
+
+def singular_directions(J, w, floor=None, *, rtol: float = _RANK_RTOL) -> Optional[Singular]:
+    """The null directions of a singular Jacobian, for a failure report (not run on the normal path).
+
+    The Jacobian is scaled as :func:`newton` scales it (each unknown by its
+    size max(|w_j|, floor_j), each equation by Σ_j |J_ij| size_j) and its
+    singular values below ``rtol`` times the largest count as zero: their
+    right vectors are the free directions of the unknowns (the equations do
+    not change along them), the left ones the combinations of equations
+    that no unknown moves. Above ``_SVD_MAX`` unknowns no SVD is made: only the
+    exactly zero columns (unknowns no equation depends on) and rows
+    (equations that depend on no unknown) are found, and ``checked`` says so.
+
+    Parameters
+    ----------
+    J : (n, n) array or scipy.sparse matrix
+    w : (n,) array
+        Where J was evaluated.
+    floor : (n,) array, optional
+        The unknowns' absolute sizes (default: 1).
+    rtol : float
+        The relative threshold of a zero singular value.
+
+    Returns
+    -------
+    Singular or None
+        None where J is regular (or no zero row or column was found above
+        the SVD's size).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> J = np.array([[0.0, 0.0], [1.0, 2.0]])      # the first equation depends on nothing
+    >>> sv = singular_directions(J, np.array([1.0, 1.0]))
+    >>> sv.rank, np.round(np.abs(sv.left[0]), 6).tolist()
+    (1, [1.0, 0.0])
+    >>> singular_directions(np.eye(2), np.ones(2)) is None
+    True
+    """
+    w = np.asarray(w, dtype=float)
+    n = w.size
+    cs = _size(w, np.ones(n) if floor is None else np.where(np.asarray(floor, float) > 0, floor, 1.0))
+    big = n > _SVD_MAX
+    if sp.issparse(J):
+        Js = sp.csr_matrix(J)
+        if big:
+            return _zero_lines(Js, n)
+        J = Js.toarray()
+    J = np.asarray(J, dtype=float)
+    if big:
+        return _zero_lines(sp.csr_matrix(J), n)
+    rs = np.abs(J) @ cs
+    rs = np.where(np.isfinite(rs) & (rs > 0), rs, 1.0)
+    Jh = J / rs[:, None] * cs[None, :]
+    if not np.all(np.isfinite(Jh)):
+        return None
+    U, S, Vt = np.linalg.svd(Jh)
+    zero = S <= rtol * S[0] if n and S[0] > 0 else np.ones(n, dtype=bool)
+    if not zero.any():
+        return None
+    return Singular(int(n - zero.sum()), n, Vt[zero], U[:, zero].T, "svd")
+
+
+def _zero_lines(J, n) -> Optional[Singular]:
+    """:class:`Singular` of the exactly zero columns and rows of a large sparse J (no SVD)."""
+    A = abs(J)
+    cols = np.flatnonzero(np.asarray(A.sum(axis=0)).ravel() == 0)
+    rows = np.flatnonzero(np.asarray(A.sum(axis=1)).ravel() == 0)
+    if not (cols.size or rows.size):
+        return None
+    right, left = np.zeros((cols.size, n)), np.zeros((rows.size, n))
+    right[np.arange(cols.size), cols] = 1.0
+    left[np.arange(rows.size), rows] = 1.0
+    return Singular(None, n, right, left,
+                    f"zero rows and columns only, no SVD above {_SVD_MAX} unknowns")

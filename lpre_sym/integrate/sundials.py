@@ -16,7 +16,7 @@ import casadi as ca
 import numpy as np
 
 from ..core.kernels import kernels
-from ..errors import SimulationError
+from ..errors import SimulationError, SpecError
 from .base import Transient, _mat
 
 __all__ = []
@@ -54,12 +54,7 @@ _SUNDIALS_T = re.compile(r"\bt\s*=\s*([-+0-9.eE]+)")
 
 
 def _integrator(s, mname, h, ufun, x0, z0, p, t0, t_end, t_out, rtol, atol, notes, names):
-    if t_out is None:
-        n = int(math.ceil((t_end - t0) / h - 1e-9))
-        grid = t0 + h * np.arange(n + 1)
-        grid[-1] = min(grid[-1], t_end) if n else t_end
-    else:
-        grid = t_out
+    grid = _output_grid(s, mname, h, t0, t_end, t_out)
     X = ca.MX.sym("x", s.nx)
     Z = ca.MX.sym("z", s.nz)
     P = ca.MX.sym("p", s.np_)
@@ -163,7 +158,7 @@ def _integrator_pieces(s, mname, h, ufun, ustage, jumps, x0, z0, p, t0, t_end, t
     """
     from ..core.kernels import consistent_z
 
-    grid = _output_grid(h, t0, t_end, t_out)
+    grid = _output_grid(s, mname, h, t0, t_end, t_out)
     tol = 1e-13 * max(1.0, abs(t0), abs(t_end))
     inner = [float(J) for J in jumps if t0 + tol < J < t_end - tol]
     bounds = [t0] + inner + [t_end]
@@ -194,14 +189,56 @@ def _integrator_pieces(s, mname, h, ufun, ustage, jumps, x0, z0, p, t0, t_end, t
     return out
 
 
-def _output_grid(h, t0, t_end, t_out):
-    """The output times of :func:`_integrator`: ``t_out``, or every ``h`` from ``t0`` (the last at ``t_end``)."""
+#: The most output times of one CVODES / IDAS run (each is a stop of the integrator and a column of
+#: the result); below it the memory they take is checked against what is available.
+MAX_OUTPUT_POINTS = 10**8
+
+#: Time resolution of the output grid, relative to the largest |t|: an ``h`` below it gives output times
+#: that round together (and that the integrator's grid drops next to ``t0``).
+_TIME_RESOLUTION = 1e-12
+
+
+def _output_grid(s, mname, h, t0, t_end, t_out):
+    """The output times of :func:`_integrator`: ``t_out``, or every ``h`` from ``t0`` (the last at ``t_end``),
+    checked first (:func:`_check_grid`)."""
+    _check_grid(s, mname, h, t0, t_end, t_out)
     if t_out is not None:
         return np.asarray(t_out, float)
     n = int(math.ceil((t_end - t0) / h - 1e-9))
     grid = t0 + h * np.arange(n + 1)
     grid[-1] = min(grid[-1], t_end) if n else t_end
     return grid
+
+
+def _check_grid(s, mname, h, t0, t_end, t_out):
+    """Refuse, before any work, an output grid whose times round together (``h`` below the time's
+    resolution) or that has too many points: at most :data:`MAX_OUTPUT_POINTS`, and no more than
+    the available memory holds (:func:`lpre_sym.core.validate.memory_budget`)."""
+    from ..core import validate
+
+    if t_out is None:
+        fix = (f"give a larger `h`, or t_out= with the times you need (with method {mname!r}, h only spaces the "
+               "output times; the integrator chooses its own steps by rtol and atol)")
+        scale = max(1.0, abs(t0), abs(t_end))
+        if not h >= _TIME_RESOLUTION * scale:
+            raise SpecError(f"simulate: h = {h:g} s is below the time's resolution near t = {scale:g} s "
+                            f"({_TIME_RESOLUTION * scale:g} s): the output times t0 + k h are not resolved; {fix}")
+        n = math.ceil((t_end - t0) / h - 1e-9) + 1
+        what = f"t_end - t0 = {t_end - t0:g} s at h = {h:g} s is {n:.3g} output times"
+    else:
+        n = int(np.size(t_out))
+        what = f"t_out has {n:.3g} output times"
+        fix = "give fewer output times in t_out"
+    if n > MAX_OUTPUT_POINTS:
+        raise SpecError(f"simulate: {what}, more than the {MAX_OUTPUT_POINTS:.0e} a {mname} run takes; {fix}")
+    per_point = 8.0 * (3 * (s.nx + s.nz) + 2 * (s.ny + s.nu) + 2) + 40   # results, CasADi's copies, the grid
+    if n * per_point <= 2.0 ** 20:   # (no probe of the memory for a small output)
+        return
+    budget = validate.memory_budget()
+    if n * per_point > budget:
+        raise SpecError(f"simulate: {what}, which take {validate.size_text(n * per_point)} with model "
+                        f"{s.name!r}'s {s.nx + s.nz + s.ny + s.nu} values each, more than the "
+                        f"{validate.size_text(budget)} available; {fix}")
 
 
 def _joined(pieces, grid, tol, names, mname, notes, s, cost):
