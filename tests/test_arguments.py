@@ -126,11 +126,10 @@ def test_bad_argument_is_refused_before_any_numerics(no_numerics, fn, name, call
     assert _shows(msg, value), msg
 
 
-@pytest.mark.xfail(reason="results/modes.py (not part of this change) accepts these: see the report")
-@pytest.mark.parametrize("kw", [dict(match_tol=1e300), dict(match_tol=True), dict(oscillatory="yes"),
-                                dict(oscillatory=None)], ids=repr)
-def test_modes_keywords_not_yet_checked(kw):
-    with pytest.raises(SpecError):
+@pytest.mark.parametrize("kw", [dict(match_tol=1e300), dict(match_tol=True), dict(match_tol=0.0),
+                                dict(oscillatory="yes"), dict(oscillatory=None)], ids=repr)
+def test_modes_keywords_are_checked(kw):
+    with pytest.raises(SpecError, match=f"`{next(iter(kw))}`"):
         ls.modes([-1.0 + 60j], **kw)
 
 

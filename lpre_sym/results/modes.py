@@ -31,7 +31,7 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 
-from ..core.validate import _as_real, _shown, check_real
+from ..core.validate import _as_real, _shown, check_bool, check_range, check_real
 from ..errors import SpecError, require
 
 __all__ = ["Mode", "ModeTable", "modes", "judged_region", "in_region", "reproduces", "MATCH_TOL", "FREQ_TOL",
@@ -456,8 +456,9 @@ def modes(lin_or_eigs, f_max: float = 50.0, *, oscillatory: bool = False, exact=
     if not np.all(np.isfinite(eigs)):
         raise SpecError(f"modes: an eigenvalue is not finite ({eigs[~np.isfinite(eigs)][0]}); "
                         "check the linear model's matrices")
-    if not (isinstance(match_tol, (int, float, np.floating)) and np.isfinite(match_tol) and match_tol > 0):
-        raise SpecError(f"modes: `match_tol` must be a positive relative distance, got {match_tol!r}")
+    match_tol = check_range(match_tol, "match_tol", "modes", lo=0.0, hi=1.0, lo_open=True,
+                            why="a relative distance between a mode and its exact root")
+    oscillatory = check_bool(oscillatory, "oscillatory", "modes")
     re_min = check_real(re_min, "re_min", "modes", allow_none=True)
     scale = max(1.0, float(np.max(np.abs(eigs)))) if eigs.size else 1.0
     vals, mult = _merge_defective(_upper(eigs, scale))
