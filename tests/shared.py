@@ -7,11 +7,19 @@ repository root is on ``sys.path`` through its ``conftest.py``, and the benchmar
 * :func:`cascade_model` / :func:`cascade_rhs` — the 40-state stiff cascade of oscillators and
   lags (``bench_simulate``), as an lpre_sym model and as a numpy right-hand side;
 * :func:`fmpy_callbacks` / :func:`fmpy_slave` — FMPy callbacks whose logger appends (status,
-  message) to a list, and a co-simulation FMU instantiated with them.
+  message) to a list, and a co-simulation FMU instantiated with them;
+* :func:`mount_tmpfs` / :func:`fill_file_system` / :class:`Tmpfs` — a small tmpfs for one test
+  (skipped where mounting is not allowed), filled to its last byte on request.
 """
+
+import errno
+import os
+import subprocess
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
+import pytest
 import sympy as sp
 
 import lpre_sym as ls
@@ -116,3 +124,52 @@ def fmpy_slave(path, tmp_path, label, log=None):
     s.instantiate(callbacks=cb)
     s._lpre_callbacks = cb   # the ctypes callbacks live as long as the instance
     return s, {v.name: v.valueReference for v in md.modelVariables}
+
+
+def mount_tmpfs(path: Path, opts: str) -> Path:
+    """Mount a tmpfs with mount options ``opts`` (e.g. ``"size=64k,mode=0700"``) at ``path`` (made if
+    needed); the test is skipped where mounting is not allowed."""
+    path.mkdir(parents=True, exist_ok=True)
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", opts, "tmpfs", str(path)], capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here ({(r.stderr or r.stdout).strip()[:200]})")
+    return path
+
+
+def unmount(path: Path) -> None:
+    """Lazily unmount what :func:`mount_tmpfs` mounted at ``path``."""
+    subprocess.run(["umount", "-l", str(path)], capture_output=True)
+
+
+def fill_file_system(path: Path) -> None:
+    """Fill the file system holding the directory ``path`` to its last byte (a file ``filler`` in it)."""
+    fd = os.open(path / "filler", os.O_WRONLY | os.O_CREAT, 0o644)
+    try:
+        for chunk in (65536, 4096, 1):
+            while True:
+                try:
+                    os.write(fd, b"\0" * chunk)
+                except OSError as exc:
+                    assert exc.errno == errno.ENOSPC
+                    break
+    finally:
+        os.close(fd)
+
+
+class Tmpfs:
+    """A small tmpfs mounted for one test (skipped where mounting is not allowed)."""
+
+    def __init__(self, path: Path, size: str, mode: str = "0700"):
+        self.path = mount_tmpfs(path, f"size={size},mode={mode}")
+
+    def remount(self, opts: str):
+        r = subprocess.run(["mount", "-o", f"remount,{opts}", str(self.path)], capture_output=True, text=True)
+        if r.returncode != 0:
+            pytest.skip(f"cannot remount the tmpfs {opts} ({r.stderr.strip()[:200]})")
+
+    def fill(self):
+        """Fill the file system to its last byte."""
+        fill_file_system(self.path)
+
+    def close(self):
+        unmount(self.path)

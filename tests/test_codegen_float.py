@@ -35,6 +35,7 @@ from lpre_sym.export.c import generate as cgen
 from lpre_sym.export.c.target import MAX_RING_DOUBLES
 from lpre_sym.model import Model
 from tests.shared import dde_method_of_steps
+from tests.test_codegen_dense import dae_model as ddae
 
 GCC, GXX = shutil.which("gcc"), shutil.which("g++")
 C99 = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-Wdouble-promotion"]
@@ -48,17 +49,6 @@ def dde1(tau=0.37):
     m = Model("dde1")
     x = m.state("x", 1.0)
     m.ode(x, -x - 2.0 * m.delay(x, tau, name="d"))
-    return m
-
-
-def ddae():
-    m = Model("ddae")
-    x = m.state("x", 1.0)
-    z = m.algebraic("z", 0.5)
-    u = m.input("u", 0.2)
-    m.ode(x, -2.0 * m.delay(x + z, 0.0032, name="d1") + u)
-    m.alg(z**3 + z - x)
-    m.output("y", z)
     return m
 
 

@@ -37,6 +37,7 @@ from lpre_sym.integrate.history import DenseHistory
 from lpre_sym.integrate.integrators import integrator, integrator_names
 from lpre_sym.integrate.registry import pair_names, runge_kutta_names
 from lpre_sym.integrate.tableaux import EXACT
+from tests.test_dde import _need_cc, _same_run
 
 #: The tolerances of the promise, and the tighter one where Merson's drift shows most.
 RTOLS = (1e-4, 1e-6, 1e-8, 1e-10)
@@ -364,24 +365,6 @@ def test_the_quintic_history_reads_the_hermite_quintic_of_each_step():
 # ---------------------------------------------------------------------------------------------------------------
 # compiled runs
 # ---------------------------------------------------------------------------------------------------------------
-
-def _need_cc():
-    from lpre_sym.core.compiler import c_compiler
-    from lpre_sym.errors import CompilerError
-
-    try:
-        c_compiler()
-    except CompilerError:
-        pytest.skip("no C compiler")
-
-
-def _same_run(a, b):
-    """The compiled loop took the Python loop's steps: counts equal, times to 1e-12, values to 1e-10."""
-    assert b.cost == a.cost
-    np.testing.assert_allclose(b.t, a.t, rtol=0, atol=1e-12)
-    for n in a.names["states"] + a.names["algebraics"] + a.names["outputs"] + a.names["inputs"]:
-        np.testing.assert_allclose(b[n], a[n], rtol=1e-10, atol=1e-300, err_msg=n)
-
 
 def two_delays():
     """A short delay (the steps are at most it) and a long one (the history holds many steps): the C loop's

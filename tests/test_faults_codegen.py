@@ -29,6 +29,7 @@ import lpre_sym.export.c.generate as generate_mod
 from lpre_sym import CodegenWriteError, codegen, jit_stepper
 from lpre_sym.errors import CompilerError, LpreError, ModelError
 from lpre_sym.model import Model
+from tests.shared import Tmpfs
 
 ROOT = str(Path(__file__).resolve().parents[1])
 GCC = shutil.which("gcc")
@@ -228,46 +229,12 @@ def test_cache_without_write_permission(tmp_path, monkeypatch):
         d.chmod(0o755)
 
 
-class _Tmpfs:
-    """A small tmpfs mounted for one test (skipped where mounting is not allowed)."""
-
-    def __init__(self, path: Path, size: str):
-        self.path = path
-        path.mkdir(parents=True, exist_ok=True)
-        r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size},mode=0700", "tmpfs", str(path)],
-                           capture_output=True, text=True)
-        if r.returncode != 0:
-            pytest.skip(f"cannot mount a tmpfs here ({(r.stderr or r.stdout).strip()[:200]})")
-
-    def remount(self, opts: str):
-        r = subprocess.run(["mount", "-o", f"remount,{opts}", str(self.path)], capture_output=True, text=True)
-        if r.returncode != 0:
-            pytest.skip(f"cannot remount the tmpfs {opts} ({r.stderr.strip()[:200]})")
-
-    def fill(self):
-        """Fill the file system to its last byte."""
-        fd = os.open(self.path / "filler", os.O_WRONLY | os.O_CREAT, 0o644)
-        try:
-            for chunk in (65536, 4096, 1):
-                while True:
-                    try:
-                        os.write(fd, b"\0" * chunk)
-                    except OSError as exc:
-                        assert exc.errno == errno.ENOSPC
-                        break
-        finally:
-            os.close(fd)
-
-    def close(self):
-        subprocess.run(["umount", "-l", str(self.path)], capture_output=True)
-
-
 @pytest.fixture
 def tmpfs(tmp_path):
     made = []
 
     def make(size="64k"):
-        t = _Tmpfs(tmp_path / f"mnt{len(made)}", size)
+        t = Tmpfs(tmp_path / f"mnt{len(made)}", size)
         made.append(t)
         return t
     yield make

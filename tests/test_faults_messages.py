@@ -32,6 +32,7 @@ from lpre_sym.core import io as lio
 from lpre_sym.core.newton import singular_directions
 from lpre_sym.elements import Rotor
 from lpre_sym.errors import ConvergenceError, LpreError, LpreWarning, OutputWriteError, SpecError
+from tests.shared import fill_file_system, mount_tmpfs, unmount
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -98,40 +99,18 @@ def _no_temporaries(d):
     return [p.name for p in Path(d).iterdir() if p.name.endswith(".tmp")] if Path(d).is_dir() else []
 
 
-def _mount_tmpfs(path: Path, size: str):
-    path.mkdir(parents=True, exist_ok=True)
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size},mode=0777", "tmpfs", str(path)],
-                       capture_output=True, text=True)
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here ({(r.stderr or r.stdout).strip()[:200]})")
-
-
 @pytest.fixture
 def tmpfs(tmp_path):
     made = []
 
     def make(size="64k"):
         p = tmp_path / f"mnt{len(made)}"
-        _mount_tmpfs(p, size)
+        mount_tmpfs(p, f"size={size},mode=0777")
         made.append(p)
         return p
     yield make
     for p in made:
-        subprocess.run(["umount", "-l", str(p)], capture_output=True)
-
-
-def _fill(path: Path):
-    fd = os.open(path / "filler", os.O_WRONLY | os.O_CREAT, 0o644)
-    try:
-        for chunk in (65536, 4096, 1):
-            while True:
-                try:
-                    os.write(fd, b"\0" * chunk)
-                except OSError as exc:
-                    assert exc.errno == errno.ENOSPC
-                    break
-    finally:
-        os.close(fd)
+        unmount(p)
 
 
 class _FullDisk:
@@ -235,7 +214,7 @@ def test_a_full_disk_says_how_much_was_written(tmp_path, monkeypatch):
 
 def test_a_really_full_disk(tmpfs):
     fs = tmpfs("64k")
-    _fill(fs)
+    fill_file_system(fs)
     with pytest.raises(OutputWriteError) as ei:
         lio.atomic_write(fs / "out.csv", "x" * 10000)
     _clean(ei.value)
@@ -321,7 +300,7 @@ def test_cli_out_on_a_full_disk(model_file, tmp_path, capsys, monkeypatch):
 
 def test_cli_out_on_a_really_full_disk(model_file, tmpfs, capsys):
     fs = tmpfs("64k")
-    _fill(fs)
+    fill_file_system(fs)
     line = _one_line(capsys, cli.main(_simulate_to(model_file, fs / "x.csv")), 6)
     assert repr(str(fs / "x.csv")) in line and "full" in line and "bytes" in line
     assert sorted(p.name for p in fs.iterdir()) == ["filler"]

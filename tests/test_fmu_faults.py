@@ -30,6 +30,8 @@ from lpre_sym.errors import CodegenWriteError
 fmpy = pytest.importorskip("fmpy")
 import fmpy.validation  # noqa: E402
 
+from tests.test_fmu import dae_model  # noqa: E402 - an exact delay in a loop with an algebraic variable
+
 ROOT = Path(__file__).resolve().parents[1]
 H_ENGINE = 1e-4
 H = 1e-3
@@ -46,20 +48,6 @@ def _ab3_model(name="osc"):
     m.ode(x, v)
     m.ode(v, -4.0 * x - 0.3 * v + u)
     m.output("y", x + 0.5 * v)
-    return m
-
-
-def _dae_model(name="dae"):
-    """An exact delay in a loop with an algebraic variable (z^3 + z = x)."""
-    m = ls.Model(name)
-    k = m.parameter("k", 2.0)
-    x = m.state("x", 1.0)
-    u = m.input("u", 0.5)
-    z = m.algebraic("z", 0.0)
-    d = m.delay(x, 0.0105, name="d1")
-    m.ode(x, -k * d + u - 0.1 * z)
-    m.alg(z ** 3 + z - x)
-    m.output("y", x + d + z)
     return m
 
 
@@ -82,8 +70,8 @@ def fmus(tmp_path_factory):
         "dense": ls.fmu(eng, d / "eng_dense.fmu", kind="cs", h=H_ENGINE),   # the default: dense
         "ab3": ls.fmu(_ab3_model(), d / "osc.fmu", kind="cs", method="ab3", h=H),
         "ab3_h2": ls.fmu(_ab3_model(), d / "osc_h2.fmu", kind="cs", method="ab3", h=2 * H),
-        "dae": ls.fmu(_dae_model(), d / "dae.fmu", kind="cs", h=H),
-        "me": ls.fmu(_dae_model("dae_me"), d / "dae_me.fmu", kind="me", delays="pade:2"),
+        "dae": ls.fmu(dae_model(), d / "dae.fmu", kind="cs", h=H),
+        "me": ls.fmu(dae_model("dae_me"), d / "dae_me.fmu", kind="me", delays="pade:2"),
         "blowup": ls.fmu(_blowup_model(), d / "blowup.fmu", kind="cs", method="euler", h=H),
     }
 

@@ -22,7 +22,6 @@ import json
 import os
 import re
 import signal
-import subprocess
 import tempfile
 from pathlib import Path
 
@@ -33,6 +32,7 @@ import lpre_sym as ls
 import lpre_sym.run.executors as executors
 from lpre_sym.errors import ExecutorError, LpreError, OutputExistsError, OutputWriteError, SpecError
 from lpre_sym.results.sweep import SweepResult
+from tests.shared import mount_tmpfs, unmount
 
 ROOT = Path(__file__).resolve().parents[1]
 KILLS = "LPRE_TEST_SWEEP_KILLS"
@@ -493,24 +493,17 @@ def test_save_on_a_full_disk_leaves_nothing_half_written(tmp_path, small, monkey
         small.save(old)
 
 
-def _mount(path: Path, opts: str):
-    path.mkdir()
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", opts, "tmpfs", str(path)], capture_output=True, text=True)
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here ({(r.stderr or r.stdout).strip()[:200]})")
-
-
 def test_save_on_a_real_full_or_read_only_file_system(tmp_path, small):
     big = ls.sweep(relax(), {"k": KS[:3000]})
     full, ro = tmp_path / "full", tmp_path / "ro"
-    _mount(full, "size=16k,mode=0777")
+    mount_tmpfs(full, "size=16k,mode=0777")
     try:
-        _mount(ro, "size=64k,mode=0777,ro")
+        mount_tmpfs(ro, "size=64k,mode=0777,ro")
         try:
             e = _save_fails(big, full / "map.json", "full")
             assert e.errno == errno.ENOSPC and list(full.iterdir()) == []
             _save_fails(small, ro / "map.npz", "read-only")
         finally:
-            subprocess.run(["umount", "-l", str(ro)], capture_output=True)
+            unmount(ro)
     finally:
-        subprocess.run(["umount", "-l", str(full)], capture_output=True)
+        unmount(full)

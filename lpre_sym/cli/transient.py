@@ -75,16 +75,18 @@ def _fmt_eig(lam) -> str:
 
 def _choose_step(model, method, h_given, start, inputs0, t_end, allow_unstable):
     """(h, how) for a fixed-step method: the step advice at the start point (see the module docstring)."""
+    from ..core.start import start_at_rest
     from ..integrate.regions import step_advice
     from ..integrate.step_check import _jacobian_eigs
     from ..run.simulate import _start
 
     s = model.system()
     try:
-        x0, z0, u0 = _start(s, start)[:3]   # (x0, z0, u0, ...): the start point
+        x0, z0, u0, given = _start(s, start)
         for n, v in inputs0.items():
             if n in s.u_names:
                 u0[s.u_names.index(n)] = v
+        x0, z0 = start_at_rest(s, x0, z0, u0, s.p0, given)   # the start point simulate will take
         eigs = _jacobian_eigs(s, x0, z0, u0, s.p0)
     except np.linalg.LinAlgError:
         eigs = None

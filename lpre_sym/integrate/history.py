@@ -401,16 +401,7 @@ class DenseHistory:
 
     def _hermite(self, T, tn, kn, side="right"):
         i = np.minimum(np.maximum(np.searchsorted(T, tn, side) - 1, 0), T.size - 2)   # (np.clip is slow)
-        t_a, t_b = T[i], T[i + 1]
-        hh = t_b - t_a
-        s = (tn - t_a) / hh
-        j = i + self.lo
-        y0, y1 = self.E[j, kn], self.E[j + 1, kn]
-        d0, d1 = self.dEr[j, kn] * hh, self.dE[j + 1, kn] * hh
-        s2 = s * s
-        s3 = s2 * s
-        return ((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * d0 + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * d1,
-                ((6 * s2 - 6 * s) * (y0 - y1) + (3 * s2 - 4 * s + 1) * d0 + (3 * s2 - 2 * s) * d1) / hh)
+        return self._piece(T, i, T[i + 1] - T[i], tn, kn)
 
     def _quintic(self, T, tn, kn, side):
         """The quintic Hermite read (``degree=5``; see the class docstring): the stencil is the interval's step,

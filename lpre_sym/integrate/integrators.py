@@ -267,11 +267,6 @@ class RungeKutta(Integrator):
         return build_stepper(system, self.coefficients, h, delays="exact", step_lag=step_lag, substeps=substeps,
                              newton_iters=newton_iters, newton_tol=newton_tol, input_mode=input_mode)
 
-    def dense_history(self, run: Run) -> bool:
-        """True when ``run``'s exact delays go by the method of steps (the dense history)."""
-        return bool(run.system.nd) and choose_delay_history(run.system, self, run.h, run.delay_history,
-                                                             substeps=run.substeps)[0] == "dense"
-
     def run(self, run: Run) -> Transient:
         history, note = choose_delay_history(run.system, self, run.h, run.delay_history, substeps=run.substeps)
         dense = bool(run.system.nd) and history == "dense"

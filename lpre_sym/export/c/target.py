@@ -16,6 +16,7 @@ import casadi as ca
 import numpy as np
 
 from ...core.graph_newton import newton_update
+from ...core.kernels import kernels
 from ...core.validate import check_mapping, check_real
 from ...errors import ArgumentTypeError, DelayError, SpecError, UnknownNameError, suggest
 from ...integrate.dde_fixed import _packed_step
@@ -165,9 +166,7 @@ def _zsolve_function(s, newton_tol: float) -> ca.Function:
     if not s.rest_index:
         z_new, err = newton_update(g_und, s.z, newton_tol, 1e-3)
         return ca.Function("zsolve", [s.x, s.z, s.u, s.p], [z_new, err], ["x", "z", "u", "p"], ["z_new", "err"])
-    x_rest = ca.SX(s.x)
-    for k, i in enumerate(s.rest_index):
-        x_rest[i] = s.rest[k]
+    x_rest = kernels(s).x_at_rest
     if s.nz:
         z_new, err = newton_update(ca.substitute(g_und, s.x, x_rest), s.z, newton_tol, 1e-3)
     else:

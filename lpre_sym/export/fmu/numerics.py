@@ -11,6 +11,8 @@ from typing import Dict, List, Sequence, Tuple
 
 import casadi as ca
 
+from ...core.kernels import kernels
+
 __all__ = []
 
 
@@ -54,9 +56,6 @@ def _me_functions(s, mid: str) -> List[ca.Function]:
     funs.append(ca.Function(f"{mid}_fx_fwd", v + seeds, fwd, names + [f"d{n}" for n in names],
                             ["dg", "df", "dy"]))
     if s.rest_index:   # the approximant states at rest (lpre_sym.core.start.start_at_rest), at initialization
-        x_rest = ca.SX(s.x)
-        for k, i in enumerate(s.rest_index):
-            x_rest[i] = s.rest[k]
-        funs.append(ca.Function(f"{mid}_fx_rest", v, [x_rest], names, ["x_rest"]))
+        funs.append(ca.Function(f"{mid}_fx_rest", v, [kernels(s).x_at_rest], names, ["x_rest"]))
     return funs
 
