@@ -879,3 +879,13 @@ def test_freqresp_at_a_pole_is_infinite_with_a_one_line_warning(runs, capsys):
         W = ls.freqresp(ls.load_model(str(d / "integ.py")), "u", "y", [0.0, 1.0])
     assert np.isinf(abs(W[0])) and np.isfinite(W[1])
     assert json.dumps(data).count("Infinity") >= 1 or data["mag"][0] in (None, "inf", float("inf")), data
+
+
+def test_python_m_lpre_sym_cli_is_the_same_command_line(tmp_path):
+    """``python -m lpre_sym.cli`` runs the command line ``python -m lpre_sym`` runs, output for output."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    argv = ["approximants", "--spec", "pade:2", "--json"]
+    outs = [subprocess.run([sys.executable, "-m", module, *argv], cwd=tmp_path, capture_output=True, text=True,
+                           timeout=300, env=env) for module in ("lpre_sym", "lpre_sym.cli")]
+    assert [o.returncode for o in outs] == [0, 0], [o.stderr for o in outs]
+    assert outs[0].stdout == outs[1].stdout and json.loads(outs[1].stdout)

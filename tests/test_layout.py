@@ -183,7 +183,7 @@ _SHADOW_CHECK = r"""
 import importlib, pkgutil, types, inspect
 import lpre_sym as ls
 for m in pkgutil.walk_packages(ls.__path__, "lpre_sym."):   # every module loaded the ordinary way first
-    if m.name != "lpre_sym.__main__":
+    if not m.name.endswith("__main__"):
         importlib.import_module(m.name)
 bad = [n for n in ls.__all__ if isinstance(getattr(ls, n), types.ModuleType)]
 bad += [n for n in dir(ls) if not n.startswith("_") and isinstance(getattr(ls, n), types.ModuleType)
