@@ -170,13 +170,15 @@ def test_neutral_margin_beyond_the_chain():
     assert np.any(np.abs(cert.roots.real - math.log(0.5) / 0.1) < 0.3)
 
 
-def test_neutral_loop_that_cannot_be_certified_raises():
-    # z = x + 0.6 z(t-τ) - 0.6 z(t-2τ): ρ(|Ed|) = 1.2, the chain itself is stable (|w| = 1.29 > 1)
-    m = neutral(0.6, 0.1, c2=-0.6)
-    with pytest.raises(SpectrumError) as info:
-        ls.stability(m)
-    msg = str(info.value)
-    assert "neutral" in msg and "strong-stability" in msg and "1.2" in msg
+def test_neutral_loop_strongly_stable_by_the_exact_condition():
+    # z = x + 0.6 z(t-τ) - 0.6 z(t-2τ): ρ(|Ed|) = 1.2 (once refused), but the difference operator is strongly
+    # stable: its chain lies at Re λ = -ln|w|/τ for the roots w of 1 - 0.6w + 0.6w², |w| = 1.29 > 1
+    tau = 0.1
+    cert = ls.stability(neutral(0.6, tau, c2=-0.6))
+    chain = max(-np.log(abs(w)) / tau for w in np.roots([0.6, -0.6, 1.0]))
+    assert cert.details["difference_operator"].abscissa == pytest.approx(chain, rel=1e-9) and chain < 0
+    q = lambda lam: (lam + 3.0) * (1.0 - 0.6 * np.exp(-lam * tau) + 0.6 * np.exp(-2 * lam * tau)) - 1.0
+    assert cert.stable and cert.count == 0 == brute_count(q, -1e-7, 20.0, 2000.0, n_per_unit=100)
 
 
 # -- the left edge, margins, bad input -------------------------------------------------

@@ -12,28 +12,34 @@ model shows no ARTEFACT there.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
-from typing import Any, Dict, Optional, Sequence
+from typing import Dict, Optional, Sequence
 
 import casadi as ca
 import numpy as np
 
 from ..core.validate import check_real
-from ..delays.approximants import DEFAULT_CANDIDATES, approximant, select
+from ..delays.approximants import DEFAULT_CANDIDATES, MAX_ORDER, approximant
 from ..delays.replace import Scheme, parse_scheme, replace_delays
 from ..errors import ModelError, SpecError, SpectrumError
 from ..model import Model
-from .linear import _as_op, _blocks, linearize
+from .equilibrate import equilibrated
+from .linear import DelayedLinearization, _as_op, _blocks, linearize
 from ..results.modes import MATCH_TOL, in_region, judged_region, modes, reproduces
 from .spectrum import exact_spectrum
 
-__all__ = ["approximate", "resolve_scheme", "AutoReport"]
+__all__ = ["approximate", "resolve_scheme", "AutoReport", "DEFAULT_TIME_BUDGET"]
+
+#: The default ``time_budget`` of ``"auto"`` (seconds): the search stops there with its report.
+DEFAULT_TIME_BUDGET = 60.0
 
 
 def resolve_scheme(model: Model, scheme: Scheme, *, f_max: float = 50.0, phase_tol: float = 10.0,
                    amp_tol: float = 0.05, candidates: Optional[Sequence[str]] = None, freq_tol: float = 0.01,
                    decrement_tol: float = 0.05, decrement_rtol: float = 0.03, re_min: Optional[float] = None,
-                   max_states: Optional[int] = None, op=None) -> Dict[str, str]:
+                   max_states: Optional[int] = None, op=None,
+                   time_budget: Optional[float] = DEFAULT_TIME_BUDGET) -> Dict[str, str]:
     """The approximant spec chosen for each delay of ``model``, by delay name.
 
     ``scheme`` is one spec for every delay, ``"auto"`` (chosen by the modes,
@@ -51,7 +57,7 @@ def resolve_scheme(model: Model, scheme: Scheme, *, f_max: float = 50.0, phase_t
     """
     return _resolve(model, scheme, f_max=f_max, phase_tol=phase_tol, amp_tol=amp_tol, candidates=candidates,
                     freq_tol=freq_tol, decrement_tol=decrement_tol, decrement_rtol=decrement_rtol, re_min=re_min,
-                    max_states=max_states, op=op)[0]
+                    max_states=max_states, op=op, time_budget=time_budget)[0]
 
 
 def _resolve(model: Model, scheme: Scheme, *, f_max, phase_tol, amp_tol, candidates, **auto_options):
@@ -73,7 +79,8 @@ def _resolve(model: Model, scheme: Scheme, *, f_max, phase_tol, amp_tol, candida
 def approximate(model: Model, scheme: Scheme = "pade:4", *, f_max: float = 50.0, phase_tol: float = 10.0,
                 amp_tol: float = 0.05, candidates: Optional[Sequence[str]] = None, freq_tol: float = 0.01,
                 decrement_tol: float = 0.05, decrement_rtol: float = 0.03, re_min: Optional[float] = None,
-                max_states: Optional[int] = None, op=None, return_report: bool = False):
+                max_states: Optional[int] = None, op=None, return_report: bool = False,
+                time_budget: Optional[float] = DEFAULT_TIME_BUDGET):
     """Replace the delays of a model by rational approximants, in the graph.
 
     Parameters
@@ -110,6 +117,12 @@ def approximate(model: Model, scheme: Scheme = "pade:4", *, f_max: float = 50.0,
         For ``"auto"``: where the modes are compared (default the steady state).
     return_report : bool
         Also return the :class:`AutoReport` (None for a fixed scheme).
+    time_budget : float or None
+        For ``"auto"``: seconds the search may take (default
+        :data:`DEFAULT_TIME_BUDGET`, 60 s; None: no limit). It is checked
+        between steps; when it runs out the search stops with a
+        :class:`SpecError` whose ``report`` is the :class:`AutoReport` of
+        what it reached (``stopped`` says why).
 
     Returns
     -------
@@ -134,13 +147,32 @@ def approximate(model: Model, scheme: Scheme = "pade:4", *, f_max: float = 50.0,
     matches no exact root, or matches one it does not reproduce
     (:func:`lpre_sym.results.modes.reproduces` with the tolerances above;
     a real mode must match a real root), or an exact root of the region
-    that nothing matches — it raises by one state the order of the delay whose
+    that nothing matches — it moves one rung up the ladder of the delay whose
     increase moves the worst failing mode most (the error of an exact root
-    reduced most, a spurious mode displaced farthest), the cheapest
-    candidate of that order by phase error. The search is greedy: each
-    step adds one state, so the result is cheap but not proven the cheapest
-    possible. The report gives the choice, the residual errors and the
-    steps taken. Modes are compared at one operating point (``op``).
+    reduced most, a spurious mode displaced farthest). A delay's ladder is
+    its start, then per larger order the candidate with the least phase
+    error over the band, kept only when it is more accurate than the rung
+    below (a higher order never buys a worse approximant; the default
+    candidates add the chains chain:k*pade:n, n = 4…20, accurate for long
+    delays). The search is greedy, so the result is cheap but not proven
+    the cheapest possible. A pole of an approximant of a delay inside a
+    loop that stays in the region (a high-order Padé pole has so small a
+    residue that the loop hardly moves it) is a spurious mode like any
+    other. The report gives
+    the choice, the residual errors and the steps taken. Modes are
+    compared at one operating point (``op``).
+
+    Before any exact root is computed, the search checks that the band can
+    be reached at all: a delay of τ inside a loop of the model (one whose
+    output feeds back to its input) needs an approximant that follows
+    e^{−jωτ} up to ωτ = 2π·f_max·τ, and a proper rational approximant of
+    order n turns the phase by at most n·π; so when no order within
+    ``max_states`` (and no candidate) meets ``phase_tol`` at that ωτ, or
+    the per-delay phase rule alone needs more than ``max_states`` states,
+    the request is refused at once, naming the delay. A delay outside every
+    loop (of an input, of an output) is not held to that rule. The exact
+    roots are those of the window the user's ``f_max`` and ``re_min`` set
+    (widened by 10 %).
 
     Raises
     ------
@@ -148,8 +180,12 @@ def approximate(model: Model, scheme: Scheme = "pade:4", *, f_max: float = 50.0,
         ``"auto"`` on a model whose exact spectrum cannot be computed (then
         give a fixed scheme).
     SpecError
-        No choice within ``max_states`` meets the tolerances (the message
-        gives the best one found and what failed).
+        A delay in a loop whose band no approximant within ``max_states``
+        reaches (refused before the exact roots are computed; the message
+        names the delay, τ, f_max and what to do); no choice within
+        ``max_states`` meets the tolerances, or ``time_budget`` ran out
+        (the message gives the best one found and what failed; the
+        exception's ``report`` attribute is the :class:`AutoReport` of it).
 
     Examples
     --------
@@ -172,7 +208,8 @@ def approximate(model: Model, scheme: Scheme = "pade:4", *, f_max: float = 50.0,
     model.check()
     specs, report = _resolve(model, scheme, f_max=f_max, phase_tol=phase_tol, amp_tol=amp_tol,
                              candidates=candidates, freq_tol=freq_tol, decrement_tol=decrement_tol,
-                             decrement_rtol=decrement_rtol, re_min=re_min, max_states=max_states, op=op)
+                             decrement_rtol=decrement_rtol, re_min=re_min, max_states=max_states, op=op,
+                             time_budget=time_budget)
     new = replace_delays(model, specs)
     if report is not None:
         new.meta["auto_report"] = report
@@ -209,10 +246,12 @@ class AutoReport:
     missed : list of Mode
         Exact roots of the region that no mode matches (empty on success).
     feedforward : list of Mode
-        Band modes that are poles of an approximant on its own: a delay
-        outside every loop (of an input, of an output) keeps its
-        approximant's poles whatever the order; they are artefacts, listed
-        here and not counted as failures.
+        Band modes that are poles of an approximant on its own of a delay
+        outside every loop (of an input, of an output), which keeps its
+        approximant's poles whatever the order, or of a delay whose spec
+        was given; they are artefacts, listed here and not counted as
+        failures (a delay inside a loop whose approximant's poles stay put
+        is raised until they leave the region).
     worst_freq_error, worst_decrement_error : float
         The largest |Δf|/f and |Δδ| over the band's matched modes.
     failures : list of str
@@ -222,7 +261,14 @@ class AutoReport:
     op : OperatingPoint
         Where the modes were compared.
     link : numpy.ndarray
-        The poles of the chosen approximants on their own (s = z/τ).
+        The poles of the chosen approximants on their own (s = z/τ) of the
+        delays outside every loop and of those with a fixed spec (the
+        poles ``feedforward`` is judged by).
+    elapsed : float
+        Seconds the search took (the exact roots included).
+    stopped : str or None
+        Why the search stopped short of success (``"max_states"``,
+        ``"time_budget"``, ``"ladder"``: no larger candidate), None on success.
     """
 
     specs: Dict[str, str]
@@ -241,6 +287,8 @@ class AutoReport:
     steps: list
     op: object = field(default=None, repr=False)
     link: Optional[np.ndarray] = field(default=None, repr=False)
+    elapsed: float = 0.0
+    stopped: Optional[str] = None
 
     @property
     def ok(self) -> bool:
@@ -265,6 +313,8 @@ class AutoReport:
                          + ", ".join(f"{mo.freq:.4g} Hz δ {mo.decrement:.4g}" for mo in self.feedforward))
         if self.failures:
             lines.append("  FAILED: " + "; ".join(self.failures))
+        if self.stopped:
+            lines.append(f"  stopped ({self.stopped}) after {len(self.steps)} steps, {self.elapsed:.3g} s")
         return "\n".join(lines)
 
     def _verify(self, model):
@@ -279,24 +329,119 @@ class AutoReport:
                             f"accepted ({'; '.join(self.failures)}); please report this")
 
 
-def _ladder(tau: float, f_max: float, start: str, candidates) -> list:
-    """The start spec, then per larger order the candidate with the least phase error over the band."""
-    wt = 2 * np.pi * f_max * tau
-    a0 = approximant(start)
-    best: Dict[Any, Any] = {}
-    for c in candidates:
-        a = approximant(c)
-        if not a.is_stable or a.order <= a0.order:
-            continue
-        err = a.errors(wt, n=401)
-        key = (err[1] + 100 * err[0], a.spec)
-        if a.order not in best or key < best[a.order][0]:
-            best[a.order] = (key, a.spec)
-    return [a0.spec] + [best[n][1] for n in sorted(best)]
+#: The Padé links of the chains the default ``"auto"`` candidates add for long delays (chain:k*pade:n).
+CHAIN_LINKS = tuple(range(4, 21))
+
+
+class _Ladder:
+    """The rungs of one delay, built lazily: the start spec, then per larger order the candidate with the
+    least phase error over the band, kept only when it is more accurate than the rung below (a larger order
+    never buys a worse approximant). A rung is computed when the search asks for it, so the approximants of
+    orders it never reaches are never built."""
+
+    def __init__(self, tau: float, f_max: float, start: str, by_order: Dict[int, list]):
+        self.wt = 2 * np.pi * f_max * tau
+        a0 = approximant(start)
+        self.rungs = [a0.spec]
+        self.best = self._key(a0)[0]
+        self.orders = sorted(n for n in by_order if n > a0.order)
+        self.by_order = by_order
+
+    def _key(self, a):
+        err = a.errors(self.wt, n=401)
+        return (err[1] + 100 * err[0], a.spec)
+
+    def has(self, i: int) -> bool:
+        """True when rung ``i`` exists (computing the rungs up to it)."""
+        while len(self.rungs) <= i and self.orders:
+            cands = [a for a in self.by_order[self.orders.pop(0)] if a.is_stable]
+            if not cands:
+                continue
+            k, spec = min(self._key(a) for a in cands)
+            if k < self.best * (1 - 1e-9):
+                self.rungs.append(spec)
+                self.best = k
+        return len(self.rungs) > i
+
+    def __getitem__(self, i: int) -> str:
+        if not self.has(i):
+            raise IndexError(i)
+        return self.rungs[i]
 
 
 def _default_auto_candidates():
     return tuple(DEFAULT_CANDIDATES) + tuple(f"pade:{n}" for n in range(9, 21))
+
+
+def _pool(cands, max_order: int, chains: bool) -> Dict[int, list]:
+    """The candidates of at most ``max_order`` states by order (with ``chains``, also chain:k*pade:n for the
+    links of :data:`CHAIN_LINKS`, the accurate ones for a long delay); nothing is built yet."""
+    seen: set = set()
+    out: Dict[int, list] = {}
+    specs = list(cands)
+    if chains:
+        specs += [f"chain:{k}*pade:{n}" for n in CHAIN_LINKS for k in range(2, max_order // n + 1)]
+    for c in specs:
+        a = approximant(c)
+        if a.spec in seen or a.order > max_order:
+            continue
+        seen.add(a.spec)
+        out.setdefault(a.order, []).append(a)
+    return out
+
+
+def _phase_rule(tau, f_max, phase_tol, amp_tol, by_order):
+    """The per-delay phase rule (:func:`lpre_sym.select`'s: the fewest states among the stable candidates with
+    max |Δφ| ≤ phase_tol and max |ΔA| ≤ amp_tol over 0 ≤ ωτ ≤ 2π f_max τ, ties to the smaller phase error),
+    scanning the orders upwards from the least one that can turn the phase that far (order n turns it by at
+    most n·π), so no approximant of a lower order is built. None when no candidate qualifies."""
+    wt = 2.0 * np.pi * f_max * float(tau)
+    n_lo = (wt - np.radians(phase_tol)) / np.pi
+    for order in sorted(by_order):
+        if order < n_lo:
+            continue
+        best = None
+        for a in by_order[order]:
+            if not a.is_stable:
+                continue
+            dA, dphi = a.errors(wt)
+            if dA <= amp_tol and dphi <= phase_tol and (best is None or dphi < best[0]):
+                best = (dphi, a.spec)
+        if best is not None:
+            return best[1]
+    return None
+
+
+def _in_loops(dl) -> np.ndarray:
+    """Per delay: True when it lies in a loop of the model — on a cycle of the reduced system's graph (the
+    algebraic variables eliminated, in equilibrated variables), so its output feeds back to its input."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+    s = dl.system
+    nx, nd = s.nx, s.nd
+    if not nd:
+        return np.zeros(0, bool)
+    A0, F, Ex, Ed = equilibrated(dl).reduced()
+    K = np.abs(np.block([[A0, F], [Ex, Ed]]))
+    G = K > 1e-12 * max(float(np.max(K)), 1e-300)
+    _, lab = connected_components(csr_matrix(G), directed=True, connection="strong")
+    on = (np.bincount(lab)[lab] > 1) | np.diag(G)
+    return on[nx:]
+
+
+def _refuse_band(model, name, tau, f_max, phase_tol, cap, reason):
+    """The SpecError of a delay in a loop whose band no approximant within the budget can follow."""
+    wt = 2 * np.pi * f_max * tau
+    need = max(1, int(np.ceil((wt - np.radians(phase_tol)) / np.pi)))
+    f_lim = (cap * np.pi + np.radians(phase_tol)) / (2 * np.pi * tau)
+    return SpecError(
+        f"approximate(model {model.name!r}, 'auto'): delay {name!r} (τ = {tau:.6g} s) lies in a loop of the model, "
+        f"so its approximant must follow e^(−jωτ) over the whole band, up to ωτ = 2π·f_max·τ = {wt:.4g} rad at "
+        f"f_max = {f_max:g} Hz (the band holds about {f_max * tau:.3g} periods 1/τ of its modes); {reason}. "
+        f"Lower f_max (an approximant of {cap} states follows this delay to at most {f_lim:.3g} Hz), raise "
+        f"max_states (this delay alone needs at least {need} states: an approximant of order n turns the phase by "
+        f"at most n·π), or keep the delay exact: ls.exact_spectrum(model, f_max) and ls.stability(model) give "
+        f"its modes and verdict, simulate(model, ...) without delays= integrates it exactly")
 
 
 def _approx_state_matrix(B, taus, reals):
@@ -330,10 +475,12 @@ def _approx_state_matrix(B, taus, reals):
     return np.vstack([top, bot])
 
 
-def _link_poles(specs, names, taus):
-    """The poles of every approximant on its own, s = z/τ."""
+def _link_poles(specs, names, taus, excused=None):
+    """The poles of the approximants on their own, s = z/τ: of every delay, or of those ``excused`` (a mask by
+    delay: outside every loop, or of a fixed spec)."""
     return np.concatenate([np.asarray(approximant(specs[n]).poles, dtype=complex) / taus[k]
-                           for k, n in enumerate(names)] or [np.zeros(0, complex)])
+                           for k, n in enumerate(names) if excused is None or excused[k]]
+                          or [np.zeros(0, complex)])
 
 
 def _assess(eig, exact, f_max, re_min, tol, link):
@@ -341,8 +488,11 @@ def _assess(eig, exact, f_max, re_min, tol, link):
     user's ``modes(eig, f_max, exact=exact_spectrum(m, f_max))`` judges), and what fails in it: an artefact,
     a matched mode that does not reproduce its root (:func:`lpre_sym.results.modes.reproduces`), a missed root.
 
-    An artefact that is a pole of an approximant on its own (to 1e-6) belongs to a link outside every loop
-    (a delayed input, a delayed output): no order removes it, so it is reported, not failed.
+    An artefact that is a pole of an approximant on its own (to 1e-6) of a delay outside every loop (a delayed
+    input, a delayed output; ``link`` holds only those, and those of fixed specs) stays whatever the order:
+    it is reported, not failed. The poles of an approximant inside a loop can also stay put — the
+    high-order Padé poles have residues so small that the loop hardly moves them — and those are failures:
+    a larger order moves them out of the region.
     """
     table = modes(eig, f_max, exact=exact[in_region(exact, f_max, re_min)], re_min=re_min)
 
@@ -394,8 +544,8 @@ def _exact_error(mu, eig, tol):
     return float(np.min(e))
 
 
-def _auto_options(n_auto, f_max, freq_tol, decrement_tol, decrement_rtol, re_min, max_states):
-    """The checked options of the search: (f_max, re_min, max_states, tolerances)."""
+def _auto_options(n_auto, f_max, freq_tol, decrement_tol, decrement_rtol, re_min, max_states, time_budget=None):
+    """The checked options of the search: (f_max, re_min, max_states, tolerances, time budget or inf)."""
     for name, v in (("f_max", f_max), ("freq_tol", freq_tol), ("decrement_tol", decrement_tol),
                     ("decrement_rtol", decrement_rtol)):
         if not (isinstance(v, (int, float, np.floating, np.integer)) and np.isfinite(v) and v > 0):
@@ -409,8 +559,13 @@ def _auto_options(n_auto, f_max, freq_tol, decrement_tol, decrement_rtol, re_min
         max_states = 40 * n_auto
     if not (isinstance(max_states, (int, np.integer)) and max_states > 0):
         raise SpecError(f"approximate(..., 'auto'): `max_states` must be a positive integer, got {max_states!r}")
+    if time_budget is not None and not (isinstance(time_budget, (int, float, np.floating, np.integer))
+                                        and not isinstance(time_budget, bool) and time_budget > 0):
+        raise SpecError(f"approximate(..., 'auto'): `time_budget` must be a positive number of seconds or None "
+                        f"(no limit), got {time_budget!r}")
+    budget = np.inf if time_budget is None else float(time_budget)
     tol = dict(freq_tol=float(freq_tol), decrement_tol=float(decrement_tol), decrement_rtol=float(decrement_rtol))
-    return f_max, re_min, max_states, tol
+    return f_max, re_min, max_states, tol, budget
 
 
 def _exact_roots(model, op, f_max, re_min):
@@ -424,27 +579,61 @@ def _exact_roots(model, op, f_max, re_min):
                             "Give a fixed scheme instead (e.g. 'pade:4', or a dict by delay name)") from exc
 
 
-def _start_and_ladders(delays, fixed, auto_names, taus, f_max, phase_tol, amp_tol, cands):
-    """The start: the per-delay phase rule; then one ladder of orders per auto delay."""
-    ladders = {}
+def _start_and_ladders(model, dl, fixed, auto_names, f_max, phase_tol, amp_tol, cands, chains, max_states):
+    """The start (the per-delay phase rule) and one ladder of orders per auto delay — after the feasibility
+    check: a delay in a loop whose band no approximant within the budget can follow is refused here, before
+    any exact root is computed (see :func:`approximate`)."""
+    delays, taus = model.delays, np.asarray(dl.taus, dtype=float)
+    loops = _in_loops(dl)
+    fixed_states = sum(approximant(v).order for n, v in fixed.items() if n not in auto_names)
+    cap = int(min(MAX_ORDER, max_states - fixed_states - (len(auto_names) - 1)))
+    tol_rad = np.radians(phase_tol)
+    auto_k = [k for k, d in enumerate(delays) if d.name in auto_names]
+    if cap < 1:
+        raise SpecError(f"approximate(model {model.name!r}, 'auto'): max_states = {max_states} leaves no state for "
+                        f"the {len(auto_names)} delays chosen by 'auto' (the fixed specs take {fixed_states}); "
+                        "raise max_states")
+    # 1. the phase bound, before any candidate is built: order n turns the phase by at most n·π
+    for k in sorted(auto_k, key=lambda k: -taus[k]):
+        wt = 2 * np.pi * f_max * taus[k]
+        if loops[k] and wt - cap * np.pi > tol_rad:
+            raise _refuse_band(model, delays[k].name, taus[k], f_max, phase_tol, cap,
+                               f"no rational approximant of at most {cap} states (max_states = {max_states}) turns "
+                               f"the phase by more than {cap}·π = {cap * np.pi:.4g} rad")
+    # 2. the candidates: the phase rule's start, then the ladders
+    pool = _pool(cands, MAX_ORDER, chains)
     start = dict(fixed)
-    for k, d in enumerate(delays):
-        if d.name not in auto_names:
-            continue
-        try:
-            first = select([taus[k]], f_max, phase_tol=phase_tol, amp_tol=amp_tol, candidates=cands)[0]
-        except SpecError:   # no candidate meets the phase rule: start from the cheapest
-            first = min((approximant(c) for c in cands if approximant(c).is_stable), key=lambda a: a.order).spec
+    ladders = {}
+    for k in auto_k:
+        d = delays[k]
+        first = _phase_rule(taus[k], f_max, phase_tol, amp_tol, pool)
+        if first is None:
+            if loops[k]:
+                stable = [a for n in sorted(pool) for a in pool[n] if a.is_stable]
+                wt = 2 * np.pi * f_max * taus[k]
+                best = min(stable, key=lambda a: a.errors(wt, n=401)[1])
+                raise _refuse_band(model, d.name, taus[k], f_max, phase_tol, cap,
+                                   f"no candidate (of at most {MAX_ORDER} states) meets phase_tol = {phase_tol:g}° "
+                                   f"there (the best, {best.spec}, is {best.errors(wt, n=401)[1]:.3g}° off)")
+            # outside every loop the phase rule is not needed: start from the cheapest
+            first = next(a.spec for n in sorted(pool) for a in pool[n] if a.is_stable)
         start[d.name] = first
-        ladders[d.name] = _ladder(taus[k], f_max, first, cands)
-    return start, ladders
+        ladders[d.name] = _Ladder(taus[k], f_max, first, pool)
+    need = sum(approximant(start[delays[k].name]).order for k in auto_k) + fixed_states
+    if need > max_states:
+        raise SpecError(f"approximate(model {model.name!r}, 'auto'): the per-delay phase rule (phase_tol = "
+                        f"{phase_tol:g}° up to f_max = {f_max:g} Hz), where the search starts, already needs {need} "
+                        f"states (" + ", ".join(f"{delays[k].name}: {start[delays[k].name]}" for k in auto_k)
+                        + f") > max_states = {max_states}; raise max_states, lower f_max or relax phase_tol")
+    return start, ladders, loops
 
 
 class _Ladders:
     """The specs at a level of the ladders (one rung per auto delay), and what they build."""
 
-    def __init__(self, start, ladders, names, B, taus):
+    def __init__(self, start, ladders, names, B, taus, excused):
         self.start, self.ladders, self.names, self.B, self.taus = start, ladders, names, B, taus
+        self.excused = excused
 
     def specs_of(self, lv):
         sp = dict(self.start)
@@ -461,7 +650,7 @@ class _Ladders:
         return sum(approximant(sp[n]).order for n in self.names)
 
     def link(self, sp):
-        return _link_poles(sp, self.names, self.taus)
+        return _link_poles(sp, self.names, self.taus, self.excused)
 
 
 def _next_rung(lad, level, movable, res, exact, eig, f_max, re_min, tol):
@@ -489,11 +678,15 @@ def _next_rung(lad, level, movable, res, exact, eig, f_max, re_min, tol):
 
 
 def _auto_by_modes(model, fixed, auto_names, *, f_max, phase_tol, amp_tol, candidates, freq_tol=0.01,
-                   decrement_tol=0.05, decrement_rtol=0.03, re_min=None, max_states=None, op=None):
-    """The ``"auto"`` delays' approximants: from the phase rule, one order up at a time (:func:`_next_rung`)
-    until the modes in the band reproduce the exact roots (an :class:`AutoReport`)."""
-    f_max, re_min, max_states, tol = _auto_options(len(auto_names), f_max, freq_tol, decrement_tol, decrement_rtol,
-                                                   re_min, max_states)
+                   decrement_tol=0.05, decrement_rtol=0.03, re_min=None, max_states=None, op=None,
+                   time_budget=DEFAULT_TIME_BUDGET):
+    """The ``"auto"`` delays' approximants: after the feasibility check, from the phase rule, one rung up at
+    a time (:func:`_next_rung`) until the modes in the band reproduce the exact roots (an
+    :class:`AutoReport`), within ``max_states`` and ``time_budget``."""
+    t0 = time.perf_counter()
+    f_max, re_min, max_states, tol, budget = _auto_options(len(auto_names), f_max, freq_tol, decrement_tol,
+                                                           decrement_rtol, re_min, max_states, time_budget)
+    chains = candidates is None
     cands = tuple(candidates) if candidates is not None else _default_auto_candidates()
 
     for c in cands + tuple(v for v in fixed.values() if v != "auto"):
@@ -501,34 +694,34 @@ def _auto_by_modes(model, fixed, auto_names, *, f_max, phase_tol, amp_tol, candi
     s = model.system()
     op = _as_op(s, op)
     delays = model.delays
-    exact = _exact_roots(model, op, f_max, re_min)
     B = _blocks(s, op)
     taus = s.tau0.copy()
     if s.np_ and s.nd:
         taus = np.array(ca.Function("tau", [s.p], [s.tau])(op.p)).ravel()
-
-    start, ladders = _start_and_ladders(delays, fixed, auto_names, taus, f_max, phase_tol, amp_tol, cands)
+    dl = DelayedLinearization(B, taus, s, op)
+    start, ladders, loops = _start_and_ladders(model, dl, fixed, auto_names, f_max, phase_tol, amp_tol, cands, chains,
+                                        max_states)
+    exact = _exact_roots(model, op, f_max, re_min)
     level = {n: 0 for n in ladders}
     names = [d.name for d in delays]
-    lad = _Ladders(start, ladders, names, B, taus)
+    excused = ~loops | np.array([n not in ladders for n in names], dtype=bool)
+    lad = _Ladders(start, ladders, names, B, taus, excused)
 
     steps = []
     sp = lad.specs_of(level)
     eig = lad.eig_of(sp)
+    stopped = None
     while True:
         res = _assess(eig, exact, f_max, re_min, tol, lad.link(sp))
         steps.append((dict(sp), lad.n_states(sp), "; ".join(res["failures"]) or "ok"))
         if not res["failures"]:
             break
-        movable = [n for n in ladders if level[n] + 1 < len(ladders[n])
-                   and lad.n_states(lad.specs_of({**level, n: level[n] + 1})) <= max_states]
-        if not movable:
-            raise SpecError(
-                f"approximate(model {model.name!r}, 'auto'): no choice within max_states = {max_states} "
-                f"reproduces the exact modes in 0…{f_max:g} Hz; the last tried is "
-                + ", ".join(f"{k}={v}" for k, v in sp.items()) + f" ({lad.n_states(sp)} states), where: "
-                + "; ".join(res["failures"]) + ". Raise max_states, relax freq_tol/decrement_tol, "
-                "or give larger candidates")
+        higher = [n for n in ladders if ladders[n].has(level[n] + 1)]
+        movable = [n for n in higher if lad.n_states(lad.specs_of({**level, n: level[n] + 1})) <= max_states]
+        elapsed = time.perf_counter() - t0
+        if not movable or elapsed > budget:
+            stopped = "time_budget" if movable else ("max_states" if higher else "ladder")
+            break
         pick, trials = _next_rung(lad, level, movable, res, exact, eig, f_max, re_min, tol)
         level[pick] += 1
         sp = lad.specs_of(level)
@@ -536,5 +729,20 @@ def _auto_by_modes(model, fixed, auto_names, *, f_max, phase_tol, amp_tol, candi
     res.pop("spurious")
     rep = AutoReport(specs=sp, start={n: start[n] for n in names}, states_added=lad.n_states(sp), f_max=f_max,
                      re_min=re_min, tolerances=tol, exact=exact, steps=steps, op=op,
-                     link=lad.link(sp), **res)
+                     link=lad.link(sp), elapsed=time.perf_counter() - t0, stopped=stopped, **res)
+    if stopped is not None:
+        why = {"time_budget": f"the time_budget of {budget:g} s ran out after {len(steps)} steps",
+               "max_states": f"no choice within max_states = {max_states} reproduces them",
+               "ladder": "no larger candidate is more accurate over the band"}[stopped]
+        hint = {"time_budget": "raise time_budget (None: no limit), lower f_max, or relax freq_tol/decrement_tol",
+                "max_states": "raise max_states, relax freq_tol/decrement_tol, or give larger candidates",
+                "ladder": "relax freq_tol/decrement_tol, or give other candidates"}[stopped]
+        err = SpecError(
+            f"approximate(model {model.name!r}, 'auto'): the exact modes in 0…{f_max:g} Hz, Re λ ≥ {re_min:g} 1/s "
+            f"are not reproduced — {why}; the last tried is "
+            + ", ".join(f"{k}={v}" for k, v in sp.items()) + f" ({lad.n_states(sp)} states), where: "
+            + "; ".join(rep.failures) + f". {hint[0].upper() + hint[1:]} (the exception's `report` is the "
+            "AutoReport of what was reached)")
+        err.report = rep
+        raise err
     return rep

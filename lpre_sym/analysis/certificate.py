@@ -37,9 +37,21 @@ margin) |E(λ)| ≤ Q = diag(e^{μτ_k}) entrywise.
   condition ρ(|Ed|) < 1, sufficient for the strong stability of the
   difference operator d(t) = Σ Ed_k d(t − τ_k) — keeps every chain left of
   Re λ = −μ and gives the bound above: a "neutral" certificate. When
-  ρ(Q|Ed|) ≥ 1 no finite contour covers the half-plane; the roots of a box
-  reaching several chain periods high are searched, and a root found there
-  is a certified instability; if none is found, :class:`SpectrumError`.
+  ρ(Q|Ed|) ≥ 1 the exact condition on the difference operator is used
+  (:mod:`lpre_sym.analysis.neutral`): for commensurate delays the chains
+  are the lines Re λ = −ln|z_j|/h of the roots z_j of det(I − Σ E_k z^{n_k}),
+  otherwise Hale's strong stability sup_θ ρ(Σ E_k e^{iθ_k}) < 1. When the
+  loop has no zero in Re λ ≥ −μ, the entrywise maximum N of
+  |(I − E(λ)Ed)⁻¹E(λ)| on the torus (maximum principle) replaces
+  (I − Q|Ed|)⁻¹Q in the bound and the count proceeds as above. A
+  commensurate chain right of the line is a certified instability (the
+  roots approach it). Otherwise no finite contour covers the half-plane;
+  the roots of a box reaching several chain periods high are searched, and
+  a root found there is a certified instability; if none is found,
+  :class:`SpectrumError`.
+
+With ``proof=True`` every step is re-done in ball arithmetic
+(:mod:`lpre_sym.analysis.proof`).
 
 The count
 ---------
@@ -106,16 +118,19 @@ raises.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from ..core.validate import check_bool, check_int, check_range
 from ..errors import SpecError, SpectrumError
+from . import proof as _proof
 from . import validated as _validated
 from .contour import _check_box_budget, _region, _seeds
 from .determinant import _Det, re_bound
+from .equilibrate import equilibrated
 from .linear import DelayedLinearization, delayed_linearization
+from .neutral import difference_operator, strong_region
 from .spectrum import MAX_POINTS_CAP, _Search
 
 __all__ = ["stability", "StabilityCertificate"]
@@ -159,7 +174,15 @@ class StabilityCertificate:
         verified segments), ``seeds``, ``validated`` (True when every count
         the verdict rests on was validated segment by segment, or none was
         needed; see the module docstring) and ``segments`` (how many
-        contour segments were verified).
+        contour segments were verified); ``difference_operator`` (a
+        :class:`lpre_sym.analysis.neutral.DifferenceOperator`) for a neutral
+        loop whose essential chain was needed; ``proof`` (with
+        ``proof=True``: what was proved, or why not).
+    proved : bool
+        True when the verdict was proved in ball arithmetic (``proof=True``;
+        see :mod:`lpre_sym.analysis.proof`): the bound, the count and the
+        root enclosures, for the linearisation with the floating-point
+        Jacobian entries as given.
     """
 
     stable: bool
@@ -172,6 +195,7 @@ class StabilityCertificate:
     complete: bool = True
     model: str = ""
     details: dict = field(default_factory=dict, compare=False)
+    proved: bool = False
 
     def __bool__(self):
         return bool(self.stable)
@@ -180,9 +204,13 @@ class StabilityCertificate:
         return f"Re λ ≥ {-self.margin:g}" if self.margin else "Re λ ≥ 0"
 
     def __str__(self):
+        pr = self.details.get("proof") if self.details else None
+        tail = ""
+        if pr is not None:
+            tail = ("\n  " + pr["text"]) if self.proved else f"\n  not proved in ball arithmetic: {pr['reason']}"
         if self.stable:
-            return (f"stable: no root with {self._edge()} (certified, |λ| ≤ {self.bound:.6g}; {self.kind} "
-                    f"certificate: {self.region})")
+            return (f"stable: no root with {self._edge()} ({'proved' if self.proved else 'certified'}, "
+                    f"|λ| ≤ {self.bound:.6g}; {self.kind} certificate: {self.region})" + tail)
         n = self.roots.size
         head = (f"UNSTABLE: {n} root{'s' if n != 1 else ''} with {self._edge()}"
                 + ("" if self.complete else " found (more lie higher: a neutral chain)"))
@@ -195,7 +223,7 @@ class StabilityCertificate:
             lines.append(f"  λ = {z.real:.6g}{pm}{im}{f}")
         if len(shown) > 12:
             lines.append(f"  ... and {len(shown) - 12} more")
-        return "\n".join([head + f" ({self.kind} certificate: {self.region})"] + lines)
+        return "\n".join([head + f" ({self.kind} certificate: {self.region})"] + lines) + tail
 
     def __repr__(self):
         return (f"StabilityCertificate(stable={self.stable}, count={self.count}, bound={self.bound:.6g}, "
@@ -203,7 +231,7 @@ class StabilityCertificate:
 
 
 def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
-              max_points: int = 200_000, validate: bool = True) -> StabilityCertificate:
+              max_points: int = 200_000, validate: bool = True, proof: bool = False) -> StabilityCertificate:
     """Whether any characteristic root of the exact delay system has Re λ ≥ −margin — certified.
 
     A verdict on the whole half-plane, not on a frequency band: every root
@@ -235,6 +263,16 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
         (see the module docstring; models with more than 60 unknowns
         n_x + n_d are not validated either). False: the adaptive-sampling
         count only, faster; ``details["validated"]`` and the text say so.
+    proof : bool
+        Also prove the verdict in ball arithmetic (python-flint, the
+        ``[proof]`` extra; :mod:`lpre_sym.analysis.proof`): the bound on the
+        roots, the count on a contour whose left edge is exactly
+        Re λ = −margin (so the ε rule is replaced by what is proved: a root
+        enclosed strictly left of the line does not count), and a ball
+        around every root counted. ``.proved`` says whether it succeeded;
+        ``details["proof"]`` lists what was proved, or why not. Proved is
+        the verdict of the linearisation with the floating-point Jacobian
+        entries as given.
 
     Returns
     -------
@@ -248,8 +286,10 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
         When nothing can be certified: the neutral part has ρ(e^{μτ}|Ed|) ≥ 1
         and no root was found in Re λ ≥ −margin, or the count and the roots
         found differ (the message says which and what to change).
+    MissingDependencyError
+        ``proof=True`` without python-flint (``pip install lpre_sym[proof]``).
     SpecError
-        For a bad ``margin``, ``tol``, ``max_points`` or ``validate`` (the
+        For a bad ``margin``, ``tol``, ``max_points``, ``validate`` or ``proof`` (the
         message names it and its range), before any evaluation; for a
         region whose roots need more than ``max_points`` contour points,
         before the count.
@@ -266,10 +306,62 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
     >>> m2.ode(y, 0.2 * y - 2.0 * m2.delay(y, 1.0, name="d"))
     >>> print(ls.stability(m2).roots.size)                   # one unstable pair
     2
+    >>> ls.stability(m, proof=True).proved                  # needs python-flint
+    True
     """
     margin, tol, max_points, validate = _check_arguments(margin, tol, max_points, validate)
+    proof = check_bool(proof, "proof", "stability")
+    if proof:
+        _proof._flint()
     dl = model if isinstance(model, DelayedLinearization) else delayed_linearization(model, op)
     _check_margin_delays(margin, dl)
+    dl = equilibrated(dl)   # counted (and proved) in equilibrated variables: the units change no verdict
+    cert = _certify(dl, margin, tol, max_points, validate)
+    return _proved(cert, dl, margin, max_points) if proof else cert
+
+
+def _proved(cert, dl, margin, max_points):
+    """The certificate with the ball-arithmetic proof (see :mod:`lpre_sym.analysis.proof`)."""
+    d = dict(cert.details)
+    if not cert.complete or not math.isfinite(cert.bound):
+        d["proof"] = dict(proved=False, reason="the floating-point certificate is not complete (a neutral "
+                          "chain right of the line): there is no finite region to prove", text="")
+        return replace(cert, details=d, proved=False)
+    res = _proof.prove(dl, margin, float(d.get("center") or 0.0), d.get("box"), cert.roots, max_points,
+                       d.get("difference_operator"))
+    if not res["proved"]:
+        res["text"] = ""
+        d["proof"] = res
+        return replace(cert, details=d, proved=False)
+    k = int(res["count"])
+    inside = cert.roots[cert.roots.real > -margin] if cert.roots.size else cert.roots
+    what = [f"the bound |λ| ≤ {res['bound']:.6g} on every root with Re λ ≥ {-margin + 0.0:g}"]
+    if res.get("loop"):
+        what.insert(0, "the delayed algebraic loop free of zeros in Re λ ≥ " + f"{-margin + 0.0:g} (its "
+                    "polynomial in z = e^(−λh) has none in the disc |z| ≤ e^(margin·h)) and its resolvent bounded")
+    if res["box"] is not None:
+        what.append(f"the count {k} of roots with Re λ > {-margin + 0.0:g} on the boundary of the box "
+                    f"{res['box'][0]:g} ≤ Re λ ≤ {res['box'][1]:.6g}, |Im λ| ≤ {res['box'][2]:.6g} "
+                    f"({res['segments']} segments enclosed away from zero)")
+    else:
+        what.append(f"no root there: {res['reason']}")
+    if res["roots"]:
+        what.append("every root in a square: " + ", ".join(
+            f"{z.real:.6g}{'+' if z.imag >= 0 else '-'}{abs(z.imag):.6g}j ± {r:.2g}"
+            + (f" (multiplicity {m})" if m > 1 else "") for z, r, m in res["roots"]))
+    near = cert.roots[(cert.roots.real <= -margin)] if cert.roots.size else cert.roots
+    if near.size:
+        what.append(f"{near.size} root(s) within ε of Re λ = {-margin + 0.0:g} lie strictly left of it")
+    res["text"] = ("proved in ball arithmetic (python-flint; for the linearisation with the floating-point "
+                   "Jacobian entries as given): " + "; ".join(what))
+    d["proof"] = res
+    region = cert.region if not near.size else cert.region + "; the proof counts Re λ > −margin exactly"
+    return replace(cert, stable=(k == 0), roots=inside, count=k, details=d, proved=True, region=region,
+                   bound=float(res["bound"]))
+
+
+def _certify(dl, margin, tol, max_points, validate):
+    """The floating-point certificate (the body of :func:`stability`)."""
     if dl.system.nx == 0 and (dl.system.nz == 0 or dl.system.nd == 0):
         # no state and no delayed algebraic loop: det M(λ) does not depend on λ (index 1: the algebraic
         # block is regular), so there is no root at all
@@ -286,13 +378,22 @@ def stability(model, op=None, margin: float = 0.0, *, tol: float = 1e-12,
     reg = _region(cm, margin)
     edge = f"Re λ ≥ {-margin:g}" if margin else "Re λ ≥ 0"
     tau_sum = float(np.sum(cm.taus)) if cm.nd else 0.0
+    dop = None
     if not reg["ok"]:
-        return _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge, bool(validate))
-    details = dict(rho_neutral=reg["rho_neutral"], center=reg["c"], radius=reg["R"])
+        # the exact condition: the difference operator's essential chain left of the line
+        dop = difference_operator(cm.Ed, cm.taus)
+        sreg = strong_region(cm, margin, dop)
+        if not sreg["ok"]:
+            return _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge, bool(validate), dop)
+        reg = sreg
+    details = dict(rho_neutral=reg["rho_neutral"], center=reg["c"], radius=reg["R"], difference_operator=dop)
     c = reg["c"]
     disc = (f"|λ| ≤ {reg['R']:.6g}" if c == 0 else
             f"|λ {'+' if c < 0 else '−'} {abs(c):.4g}| ≤ {reg['R']:.6g}")
-    if kind == "neutral":
+    if dop is not None:
+        why = (f"the delayed algebraic loop has ρ(e^{{μτ}}|Ed|) ≥ 1 but its {dop}, so no neutral chain "
+               f"reaches {edge}; every root there lies in {disc}")
+    elif kind == "neutral":
         why = (f"the delayed algebraic loop has ρ(e^{{μτ}}|Ed|) = {reg['rho_neutral']:.4g} < 1, so no neutral "
                f"chain reaches {edge}; every root there lies in {disc}")
     else:
@@ -364,9 +465,13 @@ def _check_margin_delays(margin, dl):
                         f"(the delayed terms grow like e^(margin·τ) on the half-plane); got {margin!r}")
 
 
-def _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge, validate):
-    """ρ(e^{μτ}|Ed|) ≥ 1: look for roots in a box several chain periods high."""
+def _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge, validate, dop=None):
+    """ρ(e^{μτ}|Ed|) ≥ 1 and the difference operator not proved free of zeros in Re λ ≥ −margin: look
+    for roots in a box several chain periods high; a commensurate chain right of the line is itself a
+    certified instability (the roots approach it: infinitely many lie in the half-plane)."""
     rho = reg["rho_neutral"]
+    chain_right = (dop is not None and dop.commensurate
+                   and dop.abscissa > -margin + 1e-9 * max(1.0, abs(margin)))
     tau_min = float(np.min(cm.taus))
     tau_max = float(np.max(cm.taus))
     eps = 1e-9 * max(1.0, abs(margin))
@@ -391,6 +496,13 @@ def _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge, validat
     if verified.size:
         res = cm.residuals(verified)
         verified = verified[res < 1e-8]
+    if not verified.size and chain_right:
+        why = (f"the delayed algebraic loop's {dop}: right of Re λ = {-margin:g}, so infinitely many roots "
+               f"approach it there; no root was found in {re_lo:.4g} ≤ Re λ, |Im λ| ≤ {w:.4g}")
+        return StabilityCertificate(False, verified, math.inf, 0, margin, "neutral", why, False, name,
+                                    dict(rho_neutral=rho, box=tuple(st.box), contour_points=st.points,
+                                         seeds=st.n_seeds, validated=False, segments=0,
+                                         difference_operator=dop))
     if not verified.size:
         raise SpectrumError(
             f"stability of model {name!r}: nothing can be certified — the delayed algebraic loop (a neutral "
@@ -400,11 +512,13 @@ def _neutral_unbounded(dl, cm, margin, reg, tol, max_points, name, edge, validat
             "or study the band with exact_spectrum")
     roots = np.concatenate([verified, verified[verified.imag > 0].conj()])
     roots = roots[np.lexsort((-roots.imag, -roots.real))]
-    why = (f"the delayed algebraic loop has ρ(e^{{μτ}}|Ed|) = {rho:.4g} ≥ 1 (the difference operator is not "
-           f"strongly stable); the roots listed were found and verified in {re_lo:.4g} ≤ Re λ, |Im λ| ≤ {w:.4g}")
+    why = (f"the delayed algebraic loop has ρ(e^{{μτ}}|Ed|) = {rho:.4g} ≥ 1"
+           + (f" and its {dop}" if dop is not None else "")
+           + f"; the roots listed were found and verified in {re_lo:.4g} ≤ Re λ, |Im λ| ≤ {w:.4g}")
     return StabilityCertificate(False, roots, math.inf, int(count if count >= 0 else roots.size), margin,
                                 "neutral", why, False, name,
                                 dict(rho_neutral=rho, box=tuple(st.box), contour_points=st.points,
                                      seeds=st.n_seeds,
                                      validated=bool(count >= 0 and st.vstats and st.vstats["validated"]),
-                                     segments=int(st.vstats["segments"]) if st.vstats else 0))
+                                     segments=int(st.vstats["segments"]) if st.vstats else 0,
+                                     difference_operator=dop))
