@@ -15,8 +15,18 @@ Three ratios, each measured in this run:
    also printed: the validated count against the sampled one
    (``validate=False``), the price of the proof per contour segment.
 
+4. Engineering scale (issue 28): the same line with 1,000 segments (2,000 states), once with the
+   delay in the feedback loop and once with the delay on the inlet only (``p_in = P(t − τ)``: no
+   loop through the delay, the characteristic equation has no transcendental factor).
+   ``exact_spectrum(f_max=50)`` and ``stability`` (sparse LU of M(λ), see
+   :mod:`lpre_sym.analysis.sparse_det`) against one dense ``numpy.linalg.eigvals`` of the pade:4
+   model's A (aims: exact ≤ 1×, stability ≤ 3×). ``BENCH_SPECTRUM_STATES`` (environment) sets the
+   size (default 2000); one run each, the eigvals of 2,004 states being the slow part.
+
 Run: ``.venv/bin/python benchmarks/bench_spectrum.py`` (or ``python -m benchmarks spectrum``).
 """
+
+import os
 
 import time
 
@@ -53,17 +63,17 @@ def build(n_sections=10):
     return m
 
 
-def build_line(n=100, tau=0.01):
+def build_line(n=100, tau=0.01, inlet=False):
     """A liquid line of n segments (inertance L, compliance C, resistance r per
     segment), closed by an orifice of impedance 5 (a mismatch, so it rings);
-    the inlet pressure is P + 0.3 p_out(t - tau)."""
-    m = ls.Model("line100")
+    the inlet pressure is P + 0.3 p_out(t - tau) (``inlet``: P(t - tau), the delay on the inlet only)."""
+    m = ls.Model(f"line{n}" + ("_inlet" if inlet else ""))
     P = m.input("P", 1.0)
     L = C = 2e-4
     r, Z, g = 20 * L, 5.0, 0.3
     p = [m.state(f"p{i}", 0.0) for i in range(n)]
     G = [m.state(f"G{i}", 0.0) for i in range(n)]
-    p_in = P + g * m.delay(p[-1], tau, name="fb")
+    p_in = m.delay(P, tau, name="inlet") if inlet else P + g * m.delay(p[-1], tau, name="fb")
     for i in range(n):
         up = p_in if i == 0 else p[i - 1]
         m.ode(G[i], (up - p[i] - r * G[i]) / L)
@@ -106,6 +116,27 @@ def _versus(m, repeat):
     return t_exact / t_pade
 
 
+def _large(states, inlet):
+    """exact_spectrum(f_max=50) and stability of a 2-states-per-segment line against one dense
+    numpy.linalg.eigvals of its pade:4 model; returns the two ratios."""
+    m = build_line(states // 2, inlet=inlet)
+    dl = ls.delayed_linearization(m)
+    A = linearize(approximate(m, "pade:4")).A
+    A = A.toarray() if hasattr(A, "toarray") else np.asarray(A)       # the dense peer, whatever linearize keeps
+    t_eig, ev = best_of(lambda: np.linalg.eigvals(A), 1)
+    t_ex, (roots, info) = best_of(lambda: exact_spectrum(dl, 50.0, return_info=True), 1)
+    t_st, cert = best_of(lambda: ls.stability(dl), 1)
+    band = ev[(ev.imag >= 0) & (ev.imag <= 2 * np.pi * 50) & (ev.real >= info["window"]["re_min"])]
+    where = "inlet only" if inlet else "feedback loop"
+    print(f"model {m.name}: {len(m.states)} states, delay in the {where}")
+    print(f"  numpy.linalg.eigvals, pade:4 A ({A.shape[0]} states): {t_eig:8.2f} s ({band.size} in the window)")
+    print(f"  exact_spectrum(f_max=50)               : {t_ex:8.2f} s ({roots.size} roots, count {info['count']}, "
+          f"{info['contour_points']} contour points, {info['seeds']} Newton starts)")
+    print(f"  stability                              : {t_st:8.2f} s ({'stable' if cert.stable else 'UNSTABLE'}, "
+          f"count {cert.count}, {cert.details.get('contour_points')} contour points)")
+    return t_ex / t_eig, t_st / t_eig
+
+
 def main(repeat=5):
     m = build()
     assert len(m.states) == 20 and len(m.delays) == 5
@@ -130,6 +161,12 @@ def main(repeat=5):
     print(f"ratio exact / pade:4, 20 states, 5 delays      : {r20:8.1f}x   (aim <= 50x)")
     print(f"ratio exact / pade:4, 200-state line, 1 delay  : {rline:8.1f}x   (aim <= 20x)")
     print(f"ratio stability / exact_spectrum, lpre_engine  : {t_st / t_ex:8.1f}x   (aim <= 10x)")
+    states = int(os.environ.get("BENCH_SPECTRUM_STATES", "2000"))
+    rows = [(inlet, _large(states, inlet)) for inlet in (False, True)]
+    for inlet, (r_ex, r_st) in rows:
+        where = "inlet only  " if inlet else "feedback loop"
+        print(f"ratio exact_spectrum / eigvals(pade:4), {states}-state line, {where}: {r_ex:6.2f}x   (aim <= 1x)")
+        print(f"ratio stability / eigvals(pade:4),      {states}-state line, {where}: {r_st:6.2f}x   (aim <= 3x)")
 
 
 if __name__ == "__main__":

@@ -21,8 +21,15 @@ made of, each working on a characteristic determinant
   length exceeds π/2 — and, on request, validated segment by segment
   (:mod:`lpre_sym.analysis.validated`);
 * **budget** (:func:`_check_box_budget`): a box whose roots need more
-  contour points, or dense matrices larger than the memory available, is
-  refused before any evaluation.
+  contour points, or dense matrices larger than the memory available, or
+  whose estimated work (:func:`_work_estimate`: unknowns, nonzeros and LU
+  fill of M(λ), contour points) exceeds the work budget
+  (:data:`WORK_BUDGET`, ``exact_spectrum(budget=)``), is refused before any
+  evaluation.
+
+Large systems (:mod:`lpre_sym.analysis.sparse_det`) take Newton starts from
+sparse shift-invert eigen-solves (:func:`_sparse_seed_eigenvalues`) and are
+refined by their determinant's own ``newton``.
 """
 
 from __future__ import annotations
@@ -30,11 +37,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..core import validate as core_validate
 from ..core.validate import check_real, size_text
 from ..delays.approximants import approximant
-from ..errors import SpecError
+from ..errors import SpecError, SpectrumError
+from . import sparse_det
 from .determinant import _Det, _spectral_radius
 from .linear import DelayedLinearization
 from .validated import _validatable, _validated_phase
@@ -59,20 +68,27 @@ def _region(cm: "_Det", mu: float, *, shifts: bool = True) -> dict:
     nx, nd = cm.nx, cm.nd
     Q = np.exp(mu * cm.taus) if nd else np.zeros(0)
     rho_n = 0.0
+    sparse = sp.issparse(cm.A0)         # the sparse path of a large system (lpre_sym.analysis.sparse_det)
+    eye = (lambda m: sp.identity(m, format="csr")) if sparse else np.eye
     if cm.terms is not None:
         th, Ap = cm.terms
-        S = np.einsum("p,pij->ij", np.exp(mu * th), np.abs(Ap)) if th.size else np.zeros((nx, nx))
+        if sparse:
+            S = sp.csr_matrix((nx, nx))
+            for t, A_p in zip(th, Ap):
+                S = S + math.exp(mu * t) * abs(A_p)
+        else:
+            S = np.einsum("p,pij->ij", np.exp(mu * th), np.abs(Ap)) if th.size else np.zeros((nx, nx))
     else:
         QE = Q[:, None] * np.abs(cm.Ed)
         rho_n = _spectral_radius(QE)
         if rho_n >= 1.0:
             return dict(ok=False, rho_neutral=rho_n)
         N = np.maximum(np.linalg.solve(np.eye(nd) - QE, np.diag(Q)), 0.0)   # Σ (Q|Ed|)^j Q ≥ 0
-        S = np.abs(cm.F) @ N @ np.abs(cm.Ex)
+        S = (abs(cm.F) @ sp.csr_matrix(N) @ abs(cm.Ex)) if sparse else np.abs(cm.F) @ N @ np.abs(cm.Ex)
     if nd and not cm.neutral:
         rho_n = 0.0
     A = cm.A0
-    R0 = _spectral_radius(np.abs(A) + S)
+    R0 = _spectral_radius(abs(A) + S)
     eps = 1e-9 * max(1.0, abs(mu))
     re_lo = -mu - eps
 
@@ -88,7 +104,7 @@ def _region(cm: "_Det", mu: float, *, shifts: bool = True) -> dict:
     if shifts and nx:
         cands += [-q * max(R0, 1e-300) for q in (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0, 2.0)]
     for c in cands:
-        R = R0 if c == 0.0 else _spectral_radius(np.abs(A - c * np.eye(nx)) + S)
+        R = R0 if c == 0.0 else _spectral_radius(abs(A - c * eye(nx)) + S)
         r = rect(c, R)
         if r is None:
             return dict(ok=True, empty=True, rho_neutral=rho_n, c=c, R=R, re_lo=re_lo, re_hi=c + R, w=0.0,
@@ -105,12 +121,16 @@ def _region(cm: "_Det", mu: float, *, shifts: bool = True) -> dict:
 def _seeds(dl: DelayedLinearization, cm: "_Det", box) -> np.ndarray:
     """Newton starts for the box (re_lo, re_hi, ω).
 
-    Small systems: the eigenvalues of the Padé-chain approximation
+    Large systems on the sparse path (:mod:`lpre_sym.analysis.sparse_det`):
+    shift-invert eigenvalues of the sparse Padé-chain pencil
+    (:func:`_sparse_seed_eigenvalues`). Small systems: the eigenvalues of the Padé-chain approximation
     (:func:`_seed_eigenvalues`). Large ones (n_x > 40, where that eigenproblem
     would cost several eigen-analyses of the model) whose delay form is
     available (each evaluation O(n_x n_d²)): the eigenvalues of A0 near the
     box and a grid over it; the count finds what they miss.
     """
+    if getattr(cm, "sparse", False):
+        return _sparse_seed_eigenvalues(dl, cm, box)
     if cm.b_ok and cm.nx > 40:
         L = 0.25 * max(1.0, box[2], abs(box[0]))
         lam = cm.lamA[(cm.lamA.real > box[0] - L) & (cm.lamA.real < box[1] + L) & (np.abs(cm.lamA.imag) < box[2] + L)]
@@ -126,6 +146,25 @@ def _seeds(dl: DelayedLinearization, cm: "_Det", box) -> np.ndarray:
     return _seed_eigenvalues(dl, np.asarray(dl.taus, dtype=float) * zr, _RHO)
 
 
+def _seed_links(dl: DelayedLinearization, zmax: np.ndarray, rho: float, budget: int) -> np.ndarray:
+    """Padé links per delay: ceil(zmax_k/rho), scaled down to at most ``budget`` approximant states."""
+    links = np.maximum(1, np.ceil(np.asarray(zmax, dtype=float) / rho)).astype(int)
+    if links.size and links.sum() * _LINK > budget:
+        # too large a box for one eigenproblem: cover what fits, the count finds the rest
+        links = np.maximum(1, np.floor(links * (budget / _LINK) / links.sum())).astype(int)
+    return links
+
+
+def _sparse_seed_eigenvalues(dl: DelayedLinearization, cm, box) -> np.ndarray:
+    """Newton starts of a large system: the eigenvalues of the sparse Padé-chain pencil near the box
+    (shift-invert, :func:`lpre_sym.analysis.sparse_det.sparse_seeds`); when no delay lies in a loop
+    they are the roots themselves (the eigenvalues of the delay-free pencil)."""
+    zr = math.hypot(max(-box[0], min(box[1], max(-box[0], box[2]))), box[2])
+    taus = np.asarray(dl.taus, dtype=float) if dl.system.nd else np.zeros(0)
+    links = _seed_links(dl, taus * zr, _RHO, 4 * _SEED_BUDGET)
+    return sparse_det.sparse_seeds(dl, cm, box, links, _LINK)
+
+
 def _seed_eigenvalues(dl: DelayedLinearization, zmax: np.ndarray, rho: float) -> np.ndarray:
     """Eigenvalues of the linear system with delay k replaced by a chain of
     Padé links, ceil(zmax_k/rho) of them (block-sparse descriptor form)."""
@@ -133,10 +172,7 @@ def _seed_eigenvalues(dl: DelayedLinearization, zmax: np.ndarray, rho: float) ->
 
     s, B = dl.system, dl.blocks
     nx, nz, nd = s.nx, s.nz, s.nd
-    links = np.maximum(1, np.ceil(np.asarray(zmax, dtype=float) / rho)).astype(int)
-    if links.size and links.sum() * _LINK > _SEED_BUDGET:
-        # too large a box for one eigenproblem: cover what fits, the count finds the rest
-        links = np.maximum(1, np.floor(links * (_SEED_BUDGET / _LINK) / links.sum())).astype(int)
+    links = _seed_links(dl, zmax, rho, _SEED_BUDGET)
     reals = []
     for k in range(nd):
         spec = f"chain:{links[k]}*pade:{_LINK}" if links[k] > 1 else f"pade:{_LINK}"
@@ -192,6 +228,8 @@ def _newton(cm, lam0, box, tol: float, maxit: int = 60, form=None):
     lam = np.asarray(lam0, dtype=complex).ravel().copy()
     if lam.size == 0:
         return lam
+    if hasattr(cm, "newton"):          # the sparse path: Rayleigh-functional iteration, one LU a step
+        return cm.newton(lam, box, tol, maxit)
     re_lo, re_hi, w = box
     diam = math.hypot(re_hi - re_lo, 2 * w)
     max_step = 0.25 * diam
@@ -229,12 +267,26 @@ def _snap_real(cm, roots, box, tol):
         return roots
     r = roots[near].real.copy()
     ok = np.zeros(r.size, bool)
-    for _ in range(40):
+    if hasattr(cm, "newton"):          # the sparse path: real Rayleigh-functional steps
+        rr = np.full(r.size, np.nan)
+        for i, x in enumerate(r):
+            got = cm.newton(np.array([x + 0j]), box, tol, 40, real=True)
+            if got.size:
+                rr[i] = got[0].real
+        ok = np.isfinite(rr)
+        r = np.where(ok, rr, r)
+    prev = np.zeros(r.size)
+    for _ in range(0 if hasattr(cm, "newton") else 40):
         with np.errstate(divide="ignore", invalid="ignore"):
             step = (1.0 / cm.dlog(r.astype(complex))).real     # real on the real axis, up to rounding
         step[~np.isfinite(step)] = 0.0
         r = r - np.where(ok, 0.0, step)
-        ok |= np.abs(step) <= tol * np.maximum(1.0, np.abs(r))
+        small = np.abs(step) <= tol * np.maximum(1.0, np.abs(r))
+        # a 2-cycle straddling the root at the rounding level of Δ: the root is bracketed within |step|
+        cycle = ((step * prev < 0) & (np.abs(step) >= 0.5 * np.abs(prev))
+                 & (np.abs(step) <= 1e-9 * np.maximum(1.0, np.abs(r))))
+        ok |= small | cycle
+        prev = step
         if ok.all():
             break
     ok &= np.abs(r - roots[near]) <= 1e-5 * np.maximum(1.0, np.abs(roots[near]))
@@ -403,13 +455,81 @@ def _multiplicity(cm, roots, max_points, validate=False):
 _POINTS_PER_ROOT = 16   # contour points the phase of Δ needs per root it winds around (at least)
 
 
-def _check_box_budget(dl, who, w, re_lo, max_points, hint):
-    """Refuse, before any evaluation, a box whose roots cannot be counted within ``max_points``.
+#: The default work budget of :func:`lpre_sym.exact_spectrum` (its ``budget=``) and of
+#: :func:`lpre_sym.stability`: estimated seconds of computation (see :func:`_work_estimate`).
+WORK_BUDGET = 600.0
+
+# the cost model of _work_estimate (seconds), calibrated on the 2-core reference machine
+_T_LU0, _T_LU_NNZ, _T_FLOP = 5e-5, 1.5e-7, 1e-9     # one sparse LU: fixed, per nonzero, per fill flop
+_T_EIG = 5e-9                                        # dense eig with vectors: seconds per n³
+_BASE_POINTS = 2000                                  # contour points of a box with few roots
+_NEWTON_EVALS = 1500                                 # LUs of the root refinement (seeds × steps)
+
+
+def _pattern_cost(dl):
+    """(unknowns n, nonzeros of M(λ), fill flops of one LU) of the augmented characteristic
+    matrix, from its pattern alone: the LU is bounded by the envelope of the reverse
+    Cuthill–McKee ordering of the symmetrised pattern, Σ_i w_i² flops for row envelope widths w_i,
+    and Σ_i w_i entries (returned fourth)."""
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+    s = dl.system
+    n = s.nx + s.nz + s.nd
+    if n == 0:
+        return 0, 0, 0.0, 0.0
+    pat = sparse_det._Pattern(s.nx, s.nz, s.nd, sparse_det._sparse_blocks(dl), np.zeros(s.nd))
+    P = sp.csc_matrix((np.ones(pat.nnz), pat.indices, pat.indptr), shape=(n, n))
+    S = (P + P.T).tocsr()
+    perm = reverse_cuthill_mckee(S, symmetric_mode=True)
+    Sp = S[perm][:, perm].tocsr()
+    rows = np.repeat(np.arange(n), np.diff(Sp.indptr))
+    first = np.full(n, n, dtype=np.int64)
+    np.minimum.at(first, rows, Sp.indices)
+    width = np.maximum(0, np.arange(n) - np.minimum(first, np.arange(n))).astype(float)
+    return n, int(pat.nnz), float(np.sum((width + 1.0) ** 2)), float(np.sum(width + 1.0))
+
+
+def _work_estimate(dl, w, max_points) -> dict:
+    """The estimated cost of counting and finding the roots of a box |Im λ| ≤ w, before any work.
+
+    Sparse path (n_x + n_z + n_d above
+    :data:`lpre_sym.analysis.sparse_det.SPARSE_MIN`): about two sparse LUs
+    per contour point (the point and its difference step) and
+    ``_NEWTON_EVALS`` for the refinement, each costing
+    ``_T_LU0 + _T_LU_NNZ·nnz + _T_FLOP·fill`` seconds (:func:`_pattern_cost`).
+    Dense path: one eigen-decomposition of A0, ``_T_EIG·n_x³``, and as much
+    again per root for the residuals. Contour points: ``_BASE_POINTS`` plus
+    ``_POINTS_PER_ROOT`` per chain root (``w Στ/π`` of them), at most
+    ``max_points``. Returns a dict: ``seconds``, ``sparse``, ``n``, ``nnz``,
+    ``fill`` (flops of one LU), ``envelope`` (entries of its factors, at most), ``points``,
+    ``evaluations``.
+    """
+    sy = dl.system
+    n = sy.nx + sy.nz + sy.nd
+    tau_sum = float(np.sum(dl.taus)) if sy.nd else 0.0
+    points = min(float(max_points), _BASE_POINTS + _POINTS_PER_ROOT * w * tau_sum / math.pi)
+    sparse_path = n > sparse_det.SPARSE_MIN
+    if sparse_path:
+        n, nnz, fill, env = _pattern_cost(dl)
+        evals = 2.0 * points + _NEWTON_EVALS
+        secs = evals * (_T_LU0 + _T_LU_NNZ * nnz + _T_FLOP * fill)
+    else:
+        nnz, fill, env = n * n, n ** 3 / 3.0, float(n * n)
+        evals = 2.0 * points + _NEWTON_EVALS
+        secs = _T_EIG * sy.nx ** 3 * 3 + evals * 1e-6 * (1 + sy.nx * max(1, sy.nd) ** 2 / 100.0)
+    return dict(seconds=float(secs), sparse=sparse_path, n=n, nnz=nnz, fill=fill, envelope=env, points=points,
+                evaluations=evals)
+
+
+def _check_box_budget(dl, who, w, re_lo, max_points, hint, budget=None):
+    """Refuse, before any evaluation, a box whose roots cannot be counted within ``max_points``,
+    or whose estimated work exceeds ``budget`` (seconds; default :data:`WORK_BUDGET`).
 
     A retarded chain of delay τ has one root per 2π/τ of Im λ, so the box
     |Im λ| ≤ w holds about ``w Στ / π`` chain roots; the argument principle
     needs several contour points per root. The dense matrices of the search
-    are sized against :func:`lpre_sym.core.validate.memory_budget` as well.
+    are sized against :func:`lpre_sym.core.validate.memory_budget` as well,
+    and the whole search is costed by :func:`_work_estimate` (a
+    :class:`SpectrumError` naming the options that make it feasible).
     """
     name = dl.system.name
     if not (math.isfinite(w) and math.isfinite(re_lo) and math.isfinite(math.hypot(w, re_lo))):
@@ -417,14 +537,15 @@ def _check_box_budget(dl, who, w, re_lo, max_points, hint):
                         "is not finite in floating point: give a finite f_max and re_min of at most about 1e300")
 
     sy = dl.system
-    # the dense arrays of the search: eig of A0 with its eigenvectors and their LU (complex), and the
-    # seed eigenproblem with its approximant states (real, with a copy)
-    nbytes = 16.0 * 4 * sy.nx ** 2 + 8.0 * 3 * (sy.nx + sy.nz + sy.nd + _SEED_BUDGET * (sy.nd > 0)) ** 2
-    budget = core_validate.memory_budget()
-    if nbytes > budget:
-        raise SpecError(f"{who} of model {name!r}: {sy.nx} states, {sy.nz} algebraic variables and {sy.nd} "
-                        f"delays need dense matrices of about {size_text(nbytes)}, more than the "
-                        f"{size_text(budget)} available: reduce the model (fewer states or delays)")
+    mem = core_validate.memory_budget()
+    if sy.nx + sy.nz + sy.nd <= sparse_det.SPARSE_MIN:
+        # the dense arrays of the search: eig of A0 with its eigenvectors and their LU (complex), and the
+        # seed eigenproblem with its approximant states (real, with a copy)
+        nbytes = 16.0 * 4 * sy.nx ** 2 + 8.0 * 3 * (sy.nx + sy.nz + sy.nd + _SEED_BUDGET * (sy.nd > 0)) ** 2
+        if nbytes > mem:
+            raise SpecError(f"{who} of model {name!r}: {sy.nx} states, {sy.nz} algebraic variables and {sy.nd} "
+                            f"delays need dense matrices of about {size_text(nbytes)}, more than the "
+                            f"{size_text(mem)} available: reduce the model (fewer states or delays)")
     tau_sum = float(np.sum(dl.taus)) if sy.nd else 0.0
     roots = w * tau_sum / math.pi
     need = _POINTS_PER_ROOT * roots
@@ -432,6 +553,23 @@ def _check_box_budget(dl, who, w, re_lo, max_points, hint):
         raise SpecError(f"{who} of model {name!r}: the box |Im λ| ≤ {w:.4g} rad/s ({w / (2 * math.pi):.4g} Hz) "
                         f"with delays summing to {tau_sum:.4g} s holds about {roots:.3g} roots, whose count needs "
                         f"about {need:.3g} contour points, more than max_points = {max_points}: {hint}")
+    budget = WORK_BUDGET if budget is None else float(budget)
+    est = _work_estimate(dl, w, max_points)
+    if est["sparse"] and 16.0 * 2 * est["envelope"] > mem:
+        raise SpecError(f"{who} of model {name!r}: a sparse LU of its {est['n']} unknowns may fill to about "
+                        f"{size_text(32.0 * est['envelope'])}, more than the {size_text(mem)} available: reduce "
+                        "the model (its variables are coupled nearly densely)")
+    if est["seconds"] > budget:
+        how = ("each a sparse LU" if est["sparse"] else "after a dense eigen-decomposition")
+        opt = ("lower f_max or give re_min closer to 0 (fewer contour points), or raise budget= (estimated "
+               "seconds)" if who == "exact_spectrum" else
+               "give a smaller margin, or raise lpre_sym.analysis.contour.WORK_BUDGET (estimated seconds)")
+        raise SpectrumError(
+            f"{who} of model {name!r}: refused before the work — {est['n']} unknowns with {est['nnz']} "
+            f"nonzeros in M(λ) (one LU about {est['fill']:.3g} flops), about {est['evaluations']:.3g} "
+            f"evaluations of det M(λ) ({how}) over about {est['points']:.3g} contour points are estimated "
+            f"at {est['seconds']:.3g} s, more than the budget of {budget:g} s: {opt}; a model whose "
+            "variables are coupled nearly densely is costly at any window — reduce it")
 
 
 def _check_float(value, name, *, allow_none=False):

@@ -18,6 +18,12 @@ behind one variable make the augmented matrix cancel to e^{−700} of its
 entries. A neutral system (a cycle of delayed algebraic variables) keeps the
 (x, d) matrix with scaled delay rows.
 
+Above :data:`lpre_sym.analysis.sparse_det.SPARSE_MIN` unknowns
+n_x + n_z + n_d, ``_Det(dl)`` returns a
+:class:`lpre_sym.analysis.sparse_det._SparseDet` instead (the same methods):
+Δ through a sparse LU of the augmented matrix, no dense matrix and no
+eigen-decomposition.
+
 The a-priori bounds work on the same reduced matrices: :func:`re_bound`
 bounds Re λ of every root by norms, and :func:`_spectral_radius` bounds the
 spectral radius of a nonnegative matrix, on which the region of
@@ -27,10 +33,14 @@ spectral radius of a nonnegative matrix, on which the region of
 from __future__ import annotations
 
 import math
+from typing import Any, Optional
 
 import numpy as np
+import scipy.sparse as sp
 
+from . import sparse_det
 from .linear import DelayedLinearization
+from .retarded import _acyclic, _expand
 
 __all__ = ["re_bound"]
 
@@ -94,57 +104,6 @@ def _norm_bound(A0, Fd, Ex, Ed, taus) -> float:
 # the reduced characteristic function: what is counted and refined
 # ---------------------------------------------------------------------------
 
-def _acyclic(pattern: np.ndarray) -> bool:
-    """True when the directed graph of a boolean square matrix has no cycle
-    (the matrix is nilpotent for any values on its pattern)."""
-    n = pattern.shape[0]
-    if n == 0 or not pattern.any():
-        return True
-    p = pattern.astype(np.int64)
-    q = p.copy()
-    for _ in range(n):
-        q = np.minimum(q @ p, 1)
-        if not q.any():
-            return True
-    return False
-
-
-def _expand(F, Ex, Ed, taus, max_terms=64):
-    """The retarded form Σ_p e^{−λθ_p} A_p of F (I − E Ed)^{−1} E Ex for an
-    acyclic Ed: the finite sum over chains of delays (a delay of a delay ...),
-    terms of equal total delay θ merged. None when there are too many."""
-    nd = taus.size
-    terms = {}
-    frontier = []
-    for k in range(nd):
-        G = np.zeros((nd, nd))
-        G[k, k] = 1.0
-        frontier.append((float(taus[k]), G))
-    for _ in range(nd + 1):
-        nxt = []
-        for th, G in frontier:
-            key = round(th, 12)
-            terms[key] = terms.get(key, 0.0) + G
-            if len(terms) > max_terms:
-                return None
-            H = Ed @ G                       # one more delay in front of the chain
-            for k in np.flatnonzero(np.any(H != 0, axis=1)):
-                Gk = np.zeros((nd, nd))
-                Gk[k] = H[k]
-                nxt.append((th + float(taus[k]), Gk))
-        if not nxt:
-            break
-        frontier = nxt
-    thetas, mats = [], []
-    for th in sorted(terms):
-        A = F @ terms[th] @ Ex
-        if np.any(A != 0):
-            thetas.append(th)
-            mats.append(A)
-    nx = F.shape[0]
-    return np.array(thetas, dtype=float), (np.array(mats) if mats else np.zeros((0, nx, nx)))
-
-
 class _Det:
     """det of the reduced characteristic matrix, evaluated so that it
     survives the whole complex plane (batched over λ).
@@ -170,9 +129,22 @@ class _Det:
       term overflows and e^{−λθ} terms are never cancelled against each other
       in a factorisation; for a neutral system the (x, d) matrix above with
       scaled delay rows.
+
+    For more than :data:`lpre_sym.analysis.sparse_det.SPARSE_MIN` unknowns
+    the constructor returns a :class:`lpre_sym.analysis.sparse_det._SparseDet`
+    (``eig=False``: no eigen-decomposition, the state form only — the sparse
+    path's fallback).
     """
 
-    def __init__(self, dl: DelayedLinearization):
+    def __new__(cls, dl: Optional[DelayedLinearization] = None, eig: bool = True):
+        # large systems: the sparse LU path (same face), see lpre_sym.analysis.sparse_det
+        if cls is _Det and dl is not None:
+            s = dl.system
+            if s.nx + s.nz + s.nd > sparse_det.SPARSE_MIN:
+                return sparse_det._SparseDet(dl, dense=_dense_state_form)
+        return super().__new__(cls)
+
+    def __init__(self, dl: DelayedLinearization, eig: bool = True):
         s = dl.system
         self.name = s.name
         A0, F, Ex, Ed = dl.reduced()
@@ -192,8 +164,8 @@ class _Det:
             for t, A in zip(th, Ap):
                 reach = np.where(np.any(A != 0, axis=1), np.maximum(reach, t), reach)
             self.reach = reach
-        self.b_ok, self.v_cond = True, 1.0
-        if nx:
+        self.b_ok, self.v_cond = bool(eig), 1.0
+        if nx and eig:
             lamA, V = np.linalg.eig(A0)
             import scipy.linalg as sla
             from scipy.linalg.lapack import zgecon
@@ -208,6 +180,7 @@ class _Det:
                 self.P, self.Q = Ex @ V, sla.lu_solve((lu, piv), F.astype(complex), check_finite=False)
         else:
             self.lamA, self.P, self.Q = np.zeros(0, complex), np.zeros((nd, 0)), np.zeros((0, nd))
+            self.b_ok = self.b_ok and not nx
         self.s_th = 10.0 ** (-10.0 / (nd - 1)) if nd > 1 else 0.0
         # the delay form's rounding grows with cond(V): then polish roots in the state form
         self.polish = self.b_ok and self.v_cond > 1e4
@@ -370,7 +343,10 @@ class _Det:
             M /= cs
             T /= cs
         if M.shape[1] <= 60:
-            return np.linalg.svd(M, compute_uv=False)[:, -1] / np.linalg.svd(T, compute_uv=False)[:, 0]
+            smin, smax = np.linalg.svd(M, compute_uv=False)[:, -1], np.linalg.svd(T, compute_uv=False)[:, 0]
+            # every term zero at the root (e.g. λ = 0 of a state no equation depends on): an exact root
+            with np.errstate(invalid="ignore", divide="ignore"):
+                return np.where(smax == 0, np.where(smin == 0, 0.0, np.inf), smin / smax)
         # large: σ_min by inverse iteration, σ_max(T) by power iteration
         import scipy.linalg as sla
         out = np.empty(roots.size)
@@ -412,7 +388,7 @@ def _trace_solve(M, dM):
         return out
 
 
-def _spectral_radius(P: np.ndarray) -> float:
+def _spectral_radius(P: Any) -> float:
     """An upper bound on ρ of a nonnegative matrix (so the bounds built on it hold).
 
     Small matrices: the eigenvalues, rounded up. Large ones: the
@@ -424,9 +400,13 @@ def _spectral_radius(P: np.ndarray) -> float:
     if n == 0:
         return 0.0
     if n <= 60:
+        if sp.issparse(P):
+            P = P.toarray()
         rho = float(np.max(np.abs(np.linalg.eigvals(P))))
         return rho + 1e-10 * float(np.max(np.sum(P, axis=1))) + 1e-300
-    alpha = float(np.mean(np.sum(P, axis=1))) + 1e-300
+    if sp.issparse(P):
+        P = P.tocsr()
+    alpha = float(np.mean(np.asarray(P.sum(axis=1)).ravel())) + 1e-300
     v = np.ones(n)
     best = np.inf
     for it in range(300):
@@ -436,3 +416,11 @@ def _spectral_radius(P: np.ndarray) -> float:
         w += alpha * v
         v = w / np.max(w) + 1e-12
     return best * (1 + 1e-12) + 1e-300
+
+
+def _dense_state_form(dl: DelayedLinearization) -> _Det:
+    """A dense :class:`_Det` without the eigen-decomposition (its state form only): the fallback of the
+    sparse path where the scaled augmented matrix is not accurate."""
+    d = object.__new__(_Det)
+    _Det.__init__(d, dl, eig=False)
+    return d

@@ -50,6 +50,15 @@ the one that stays exact far in the left half-plane, where several delays
 behind one variable make the augmented matrix cancel to e^{−700} of its
 entries.
 
+Large models (more than :data:`lpre_sym.analysis.sparse_det.SPARSE_MIN`
+unknowns n_x + n_z + n_d) take the sparse path of
+:mod:`lpre_sym.analysis.sparse_det`: Δ from a sparse LU of the augmented
+matrix M(λ) (no dense matrix, no eigen-decomposition), roots refined by a
+Rayleigh-functional iteration, Newton starts from shift-invert eigen-solves
+of the sparse Padé-chain model. Before any evaluation the search is costed
+(:func:`lpre_sym.analysis.contour._work_estimate`) and refused above
+``budget``.
+
 The pieces live in :mod:`lpre_sym.analysis.determinant` (Δ and the a-priori
 bounds), :mod:`lpre_sym.analysis.contour` (region, seeds, Newton, counts) and
 :mod:`lpre_sym.analysis.validated` (the validated count); this module holds
@@ -73,6 +82,7 @@ from ..errors import SpecError, SpectrumError
 from .contour import (_check_box_budget, _count_box, _dedupe, _multiplicity, _newton, _region,
                       _seeds, _snap_real)
 from .determinant import _Det, re_bound
+from .equilibrate import equilibrated
 from .linear import DelayedLinearization, delayed_linearization
 
 __all__ = ["exact_spectrum", "characteristic_function", "re_bound"]
@@ -84,7 +94,8 @@ __all__ = ["exact_spectrum", "characteristic_function", "re_bound"]
 
 def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[float] = None,
                    re_max: Optional[float] = None, tol: float = 1e-12, seeds=None,
-                   return_info: bool = False, max_points: int = 200_000, validate: bool = False):
+                   return_info: bool = False, max_points: int = 200_000, validate: bool = False,
+                   budget: Optional[float] = None):
     """All characteristic roots of the exact (unapproximated) delay system in a box.
 
     Finds every root λ of det M(λ) = 0 — equivalently of
@@ -140,6 +151,15 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
         ``info["segments"]`` on how many segments). Slower (``python -m benchmarks
         spectrum`` prints the ratio on the bundled LPRE model); a count that cannot be validated raises
         :class:`SpectrumError` as a failed count does.
+    budget : float, optional
+        Work budget in estimated seconds (> 0, ``math.inf`` for none; default
+        :data:`lpre_sym.analysis.contour.WORK_BUDGET`). Before any evaluation the
+        search is costed from the size of the model (unknowns, nonzeros of
+        M(λ) and the fill of its sparse LU) and the contour points the box
+        needs; a search estimated above the budget raises
+        :class:`SpectrumError` naming what to change. Models above
+        :data:`lpre_sym.analysis.sparse_det.SPARSE_MIN` unknowns are evaluated
+        through a sparse LU of M(λ) (:mod:`lpre_sym.analysis.sparse_det`).
 
     Returns
     -------
@@ -154,9 +174,10 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
         every retry (the message gives both counts), or when the phase of Δ
         cannot be followed along an edge of the box (the message names the
         edge and what to change).
+        Before any evaluation, when the estimated work exceeds ``budget``.
     SpecError
         For a bad ``f_max``, ``re_min`` (it must be negative), ``re_max``
-        (it must exceed ``re_min``) or ``tol``; before any evaluation, for a
+        (it must exceed ``re_min``), ``tol`` or ``budget``; before any evaluation, for a
         box whose roots (about ``2 f_max Στ`` chain roots) need more than
         ``max_points`` contour points, or dense matrices beyond the memory
         available (the message gives the size).
@@ -177,11 +198,14 @@ def exact_spectrum(model, f_max: float = 50.0, op=None, *, re_min: Optional[floa
     f_max, re_min, re_max, tol, max_points, validate, seeds = _check_arguments(
         f_max, re_min, re_max, tol, max_points, validate, seeds)
     check_bool(return_info, "return_info", "exact_spectrum")
+    budget = check_range(budget, "budget", "exact_spectrum", lo=0.0, hi=math.inf, lo_open=True, hi_open=False,
+                         unit="s", why="the work budget in estimated seconds", allow_none=True)
 
     dl = model if isinstance(model, DelayedLinearization) else delayed_linearization(model, op)
     w_max = 2 * np.pi * f_max
     _check_box_budget(dl, "exact_spectrum", w_max, re_min, max_points,
-                      "lower f_max, or raise max_points")
+                      "lower f_max, or raise max_points", budget)
+    dl = equilibrated(dl)   # counted in equilibrated variables: the units change no count
     cm = _Det(dl)
     rb = _region(cm, 0.0, shifts=False)
     if rb["ok"]:

@@ -36,7 +36,8 @@ _EPS = float(np.finfo(float).eps)
 
 def _validatable(cm) -> bool:
     """Whether counts on ``cm`` are validated (n_x + n_d ≤ _VALIDATE_MAX_N)."""
-    return cm.nx + cm.nd <= _VALIDATE_MAX_N
+    # (the sparse path keeps dense reduced matrices up to far more unknowns; sparse ones are not validated)
+    return cm.nx + cm.nd <= _VALIDATE_MAX_N and isinstance(cm.A0, np.ndarray)
 
 
 def _n_scaled(cm, lam, l1, l2):

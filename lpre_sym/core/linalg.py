@@ -4,6 +4,8 @@
   ``P − Q S⁻¹ R`` (dense and batched, or scipy.sparse).
 * :func:`transfer_matrix` — the response protocol: W(λ) = C M(λ)⁻¹ R(λ) + D as
   a full (…, ny, nu) matrix, batched over λ; a SISO response is a slice.
+* :func:`sparse_slogdet` — sign (phase factor) and log|det| of a scipy.sparse
+  matrix through one sparse LU.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-__all__ = ["schur", "index1_condition", "transfer_matrix", "COND_MAX"]
+__all__ = ["schur", "index1_condition", "transfer_matrix", "sparse_slogdet", "COND_MAX"]
 
 #: Above this condition number dg/dz counts as singular (the DAE is not index 1 there).
 COND_MAX = 1e14
@@ -92,3 +94,60 @@ def transfer_matrix(M, Rin, C, D) -> np.ndarray:
     X = np.linalg.solve(M, np.broadcast_to(Rin, (N, n, nu)))
     return np.einsum("on,knu->kou", C, X) + D[None]
 
+
+def _parity(p: np.ndarray) -> int:
+    """The sign of a permutation, (−1)^(n − number of cycles); the cycles are counted by pointer
+    jumping (each index takes the smallest index on its cycle in ⌈log₂(n + 1)⌉ steps)."""
+    n = p.size
+    if n == 0:
+        return 1
+    lab = np.arange(n)
+    q = np.asarray(p, dtype=np.int64)
+    for _ in range(max(1, int(n).bit_length())):
+        lab = np.minimum(lab, lab[q])
+        q = q[q]
+    cycles = int(np.count_nonzero(lab == np.arange(n)))
+    return -1 if (n - cycles) % 2 else 1
+
+
+def _u_diagonal(lu) -> np.ndarray:
+    """The diagonal of the U factor of a SuperLU object (read off its CSC arrays)."""
+    U = lu.U
+    n = U.shape[0]
+    cols = np.repeat(np.arange(n), np.diff(U.indptr))
+    on = U.indices == cols
+    d = np.zeros(n, dtype=U.dtype)
+    d[cols[on]] = U.data[on]
+    return d
+
+
+def sparse_slogdet(M):
+    """(sign, log|det M|, lu) of a square scipy.sparse matrix through one sparse LU.
+
+    ``scipy.sparse.linalg.splu`` (COLAMD ordering) factors P_r M P_c = L U with
+    a unit-diagonal L, so det M = sign(P_r)·sign(P_c)·Π U_ii: the sign (the
+    phase factor, of modulus 1, for a complex M) and log|det M| come from the
+    diagonal of U and the parities of the two permutations, without forming
+    the product (no overflow). An exactly singular M gives ``(0, -inf, None)``.
+
+    Examples
+    --------
+    >>> import scipy.sparse as sp
+    >>> M = sp.csc_matrix(np.array([[0.0, 2.0], [3.0, 1.0]]))      # det = -6
+    >>> sign, logabs, _ = sparse_slogdet(M)
+    >>> print(sign.real, round(float(np.exp(logabs)), 12))
+    -1.0 6.0
+    """
+    M = sp.csc_matrix(M)
+    if M.shape[0] == 0:
+        return np.complex128(1.0), 0.0, None
+    try:
+        lu = spla.splu(M, permc_spec="COLAMD")
+    except RuntimeError:            # "Factor is exactly singular"
+        return np.complex128(0.0), -np.inf, None
+    d = _u_diagonal(lu)
+    with np.errstate(divide="ignore"):
+        la = float(np.sum(np.log(np.abs(d))))
+    ph = float(np.sum(np.angle(d)))
+    sg = _parity(lu.perm_r) * _parity(lu.perm_c) * np.exp(1j * ph)
+    return np.complex128(sg), la, lu
