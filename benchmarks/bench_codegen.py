@@ -22,7 +22,17 @@ Times are the best CPU time of the calling thread (``time.thread_time``) over
 repeated calls, so that other processes on a loaded machine do not enter the
 ratios.
 
-Run: ``.venv/bin/python benchmarks/bench_codegen.py [--steps N]``
+First, the scaling target of issue 28: ``linearize`` and ``codegen``'s generation
+(the C files written, no compiler run) on the hydraulic line of
+``bench_core.line`` (2 states and 1 algebraic variable per segment), 100 and 1,000
+segments (200 and 2,000 states): 10× the states must cost at most 15× the time
+(process CPU time, best of 3, each on a freshly built model so the CasADi
+Functions' construction counts). ``--before`` also times the old paths at both
+sizes (``linearize(sparse=False)``, ``codegen(check=True)``: the dense step check,
+tens of seconds at 2,000 states).
+
+Run: ``python -m benchmarks codegen [-- --scaling-only --before]`` or
+``.venv/bin/python benchmarks/bench_codegen.py [--steps N] [--scaling-only] [--before]``
 """
 
 import argparse
@@ -156,12 +166,61 @@ def load_generated(work, files, cc, flags):
     return lib
 
 
+SCALING_SEGMENTS = (100, 1000)   # 200 and 2,000 states
+SCALING_AIM = 15.0
+
+
+def _cpu_best(fn, repeat=3):
+    best = np.inf
+    for _ in range(repeat):
+        t = time.process_time()
+        fn()
+        best = min(best, time.process_time() - t)
+    return best
+
+
+def scaling(before=False):
+    """linearize and codegen (generation only) at 200 and 2,000 states; prints the ratios against the aim."""
+    import warnings
+    from benchmarks.bench_core import line
+    from lpre_sym import linearize
+    work = tempfile.mkdtemp(prefix="bench_codegen_scaling_")
+    print(f"scaling on the line of bench_core (3 unknowns per segment, {SCALING_SEGMENTS} segments); process CPU "
+          f"time, best of 3; aim: 10x the states <= {SCALING_AIM:g}x the time")
+    rows = {}
+    variants = [("linearize", lambda m: linearize(m)),
+                ("codegen rk4 (generation)", lambda m: codegen(m, work, method="rk4", h=1e-4, overwrite=True))]
+    if before:
+        variants += [("linearize(sparse=False)", lambda m: linearize(m, sparse=False)),
+                     ("codegen rk4 check=True", lambda m: codegen(m, work, method="rk4", h=1e-4, overwrite=True,
+                                                                  check=True))]
+    for label, fn in variants:
+        ts = []
+        for nseg in SCALING_SEGMENTS:
+            models = iter([line(nseg) for _ in range(3)])
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                ts.append(_cpu_best(lambda: fn(next(models)), 3 if not label.endswith("True") else 1))
+        rows[label] = ts
+        ratio = ts[1] / ts[0]
+        ok = "meets" if ratio <= SCALING_AIM else "MISSES"
+        print(f"  {label:28s} {2 * SCALING_SEGMENTS[0]:>5d} states {ts[0]:8.3f} s   {2 * SCALING_SEGMENTS[1]:>5d} "
+              f"states {ts[1]:8.3f} s   ratio {ratio:6.1f}x  ({ok} the aim)")
+    shutil.rmtree(work, ignore_errors=True)
+    return rows
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=100_000)
     ap.add_argument("--h", type=float, default=1e-3)
     ap.add_argument("--repeat", type=int, default=9)
-    a = ap.parse_args()
+    ap.add_argument("--scaling-only", action="store_true", help="only the linearize/codegen scaling target")
+    ap.add_argument("--before", action="store_true", help="also time the dense paths (slow)")
+    a, _ = ap.parse_known_args()     # (python -m benchmarks codegen passes its own arguments through)
+    scaling(a.before)
+    if a.scaling_only:
+        return
     n, h = a.steps, a.h
     t_end = n * h
     m = build_model()

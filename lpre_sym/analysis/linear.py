@@ -29,16 +29,24 @@ import scipy.sparse as sp
 from ..core.kernels import consistent_z, kernels
 from ..core.linalg import COND_MAX, index1_condition, schur, transfer_matrix
 from ..core.memo import memo
+from ..core.spectral import eliminate_sparse
 from ..core.start import start_at_rest
 from ..core.newton import newton_dense_or_sparse
-from ..errors import DelayError, ModelError, ConvergenceError, suggest
+from ..core.validate import check_bool
+from ..errors import DelayError, ModelError, ConvergenceError, SpectrumError, suggest, warn
 from ..model import System, as_system
-from ..results.modes import Mode, modes
+from ..results.modes import DENSE_EIG_MAX, Mode, modes
 from ..results.operating_point import OperatingPoint
 from .steady import _value, steady_state
 
 __all__ = ["linearize", "LinearModel", "delayed_linearization", "DelayedLinearization",
-           "check_index1"]
+           "check_index1", "SPARSE_MIN_STATES", "DENSE_EIG_MAX"]
+
+#: ``linearize(sparse=None)`` keeps A, B, C, D sparse from this many states (x + z) on: measured on the line
+#: of ``benchmarks/bench_core.py`` (``python -m benchmarks codegen`` prints both paths), the sparse
+#: elimination is as fast as the dense one at a few hundred unknowns and the dense one grows as n² (memory)
+#: to n³ (the Schur complement's solve) above.
+SPARSE_MIN_STATES = 400
 
 
 def _check_foreign_op(s: System, op: OperatingPoint) -> None:
@@ -138,6 +146,18 @@ def check_index1(s: System, gz) -> None:
                          f"{', '.join(s.g_names)}")
 
 
+def _eliminate_sparse(s: System, B):
+    """(A, B, C, D) as scipy CSR: z eliminated by a sparse LU of g_z (:func:`eliminate_sparse`)."""
+    nx, nu = s.nx, s.nu
+    if s.nz:
+        check_index1(s, B["gz"])
+    P = sp.bmat([[B["fx"], B["fu"]], [B["hx"], B["hu"]]], format="csr")
+    X = eliminate_sparse(P, sp.vstack([B["fz"], B["hz"]], format="csc"), sp.hstack([B["gx"], B["gu"]], format="csc"),
+                         B["gz"]).tocsc()
+    top, bot = X[:nx].tocsc(), X[nx:].tocsc()
+    return (top[:, :nx].tocsr(), top[:, nx:nx + nu].tocsr(), bot[:, :nx].tocsr(), bot[:, nx:nx + nu].tocsr())
+
+
 def _eliminate(s: System, B):
     """(A, B, C, D): the core's index-1 elimination of z from the blocks (dense or sparse)."""
     nx, nu = s.nx, s.nu
@@ -174,7 +194,9 @@ class LinearModel:
 
     Attributes
     ----------
-    A, B, C, D : numpy.ndarray
+    A, B, C, D : numpy.ndarray or scipy.sparse.csr_matrix
+        Dense, or sparse from ``linearize(..., sparse=True)`` (and by default
+        from :data:`SPARSE_MIN_STATES` unknowns on); every method takes both.
     states, inputs, outputs : list of str
         Names in matrix order.
     op : OperatingPoint
@@ -191,11 +213,31 @@ class LinearModel:
     op: Optional[OperatingPoint] = None
     name: str = ""
 
+    @property
+    def sparse(self) -> bool:
+        """Whether A is a scipy.sparse matrix."""
+        return sp.issparse(self.A)
+
     def eigenvalues(self) -> np.ndarray:
-        """Eigenvalues of A, sorted by descending real part."""
-        if self.A.size == 0:
+        """Every eigenvalue of A, sorted by descending real part.
+
+        A full dense eigenvalue solve: refused (SpectrumError, before any
+        work) above :data:`DENSE_EIG_MAX` states, dense or sparse; the modes
+        of a band of a large model come from ``modes(lin, f_max=...)``
+        (a sparse shift-invert solve of the band on a sparse model).
+        """
+        n = self.A.shape[0]
+        if n == 0:
             return np.zeros(0, dtype=complex)
-        ev = np.linalg.eigvals(self.A).astype(complex)
+        if n > DENSE_EIG_MAX:
+            how = ("ls.modes(lin, f_max=...) (the band's modes by sparse shift-invert)" if self.sparse else
+                   "ls.linearize(model, sparse=True) and then ls.modes(lin, f_max=...) (the band's modes by "
+                   "sparse shift-invert)")
+            raise SpectrumError(f"linear model {self.name!r}: every eigenvalue of its {n} states is a dense "
+                                f"eigenvalue solve of order n³ (more than DENSE_EIG_MAX = {DENSE_EIG_MAX} states: "
+                                f"minutes to hours); use {how}")
+        A = sp.csr_matrix(self.A).toarray() if self.sparse else np.asarray(self.A)
+        ev = np.linalg.eigvals(A).astype(complex)
         return ev[np.lexsort((-ev.imag, -ev.real))]
 
     poles = eigenvalues
@@ -210,7 +252,7 @@ class LinearModel:
         **kw
             The keywords of :func:`modes` (``oscillatory``, ``exact``, ``match_tol``, ``re_min``).
         """
-        return modes(self.eigenvalues(), f_max, **kw)
+        return modes(self, f_max, **kw)
 
     @property
     def is_stable(self) -> bool:
@@ -227,18 +269,24 @@ class LinearModel:
     def _out_row(self, output):
         """(C row, D row) of an output (or state) name or output index."""
         if not isinstance(output, str):
-            o = int(output)
-            return self.C[o], self.D[o]
+            return self._cd_row(int(output))
         if output in self.outputs:
-            o = self.outputs.index(output)
-            return self.C[o], self.D[o]
+            return self._cd_row(self.outputs.index(output))
         if output in self.states:
             return np.eye(len(self.states))[self.states.index(output)], np.zeros(len(self.inputs))
         raise ModelError(f"{output!r} is not an output or state of the linear model"
                          + suggest(output, self.outputs + self.states))
 
+    def _cd_row(self, o: int):
+        """(row o of C, row o of D) as dense vectors."""
+        if self.sparse:
+            return np.asarray(self.C[o].toarray()).ravel(), np.asarray(sp.csr_matrix(self.D)[o].toarray()).ravel()
+        return self.C[o], self.D[o]
+
     def response(self, lam, inputs=None, outputs=None) -> np.ndarray:
         """W(λ) = C (λI − A)⁻¹ B + D as the full matrix, batched: shape (…, ny, nu).
+
+        A sparse model: one sparse LU of λI − A per λ (``splu``), never a dense matrix.
 
         Parameters
         ----------
@@ -258,6 +306,9 @@ class LinearModel:
         n = self.A.shape[0]
         C = np.array([r[0] for r in rows]).reshape(len(rows), n)
         D = np.array([r[1] for r in rows]).reshape(len(rows), len(self.inputs))[:, ins]
+        if self.sparse:
+            W = _sparse_response(self.A, sp.csc_matrix(self.B)[:, ins].toarray(), C, D, lam)
+            return W.reshape(shp + W.shape[1:])
         M = lam[:, None, None] * np.eye(n)[None] - self.A[None]
         W = transfer_matrix(M, self.B[:, ins][None], C, D)
         return W.reshape(shp + W.shape[1:])
@@ -286,26 +337,65 @@ class LinearModel:
             return W[:, 0, 0]
         return np.moveaxis(W, 0, -1)
 
+    def dense(self) -> "LinearModel":
+        """The same model with dense matrices (refused, SpectrumError, above :data:`DENSE_EIG_MAX` states)."""
+        if not self.sparse:
+            return self
+        n = self.A.shape[0]
+        if n > DENSE_EIG_MAX:
+            raise SpectrumError(f"linear model {self.name!r}: {n} states as dense matrices is more than "
+                                f"DENSE_EIG_MAX = {DENSE_EIG_MAX} ({8 * n * n / 2**20:.0f} MiB for A alone and every "
+                                "dense operation of order n³); keep it sparse: ls.modes(lin, f_max=...), "
+                                "lin.freqresp(...), lpre_sym.methods.step_advice(lin) take sparse models")
+        A, B, C, D = (np.asarray(sp.csr_matrix(M).toarray()) for M in (self.A, self.B, self.C, self.D))
+        return LinearModel(A, B, C, D, self.states, self.inputs, self.outputs, self.op, self.name)
+
+    def _dense_for(self, who: str) -> "LinearModel":
+        if self.sparse:
+            warn(f"{who}: linear model {self.name!r} is sparse ({self.A.shape[0]} states); its matrices are "
+                 "converted to dense arrays (linearize(..., sparse=False) to get them dense at once)")
+        return self.dense()
+
     def to_control(self):
-        """A ``control.StateSpace`` (python-control must be installed)."""
+        """A ``control.StateSpace`` (python-control must be installed); a sparse model is densified
+        with a warning (refused above :data:`DENSE_EIG_MAX` states)."""
         try:
             import control
         except ImportError:  # pragma: no cover
             raise ImportError("python-control is needed: pip install 'lpre_sym[control]'") from None
-        return control.ss(self.A, self.B, self.C, self.D, states=self.states, inputs=self.inputs,
-                          outputs=self.outputs)
+        d = self._dense_for("to_control")
+        return control.ss(d.A, d.B, d.C, d.D, states=self.states, inputs=self.inputs, outputs=self.outputs)
 
     def to_scipy(self):
-        """A ``scipy.signal.StateSpace``."""
+        """A ``scipy.signal.StateSpace``; a sparse model is densified with a warning (refused above
+        :data:`DENSE_EIG_MAX` states)."""
         from scipy.signal import StateSpace
-        return StateSpace(self.A, self.B, self.C, self.D)
+        d = self._dense_for("to_scipy")
+        return StateSpace(d.A, d.B, d.C, d.D)
 
     def __repr__(self):
         return (f"<LinearModel {self.name!r}: {len(self.states)} states, {len(self.inputs)} inputs, "
                 f"{len(self.outputs)} outputs>")
 
 
-def linearize(model, op=None, *, inputs=None) -> LinearModel:
+def _sparse_response(A, Bd, C, D, lam) -> np.ndarray:
+    """W(λ) = C (λI − A)⁻¹ B + D for a sparse A: one splu per λ; (N, ny, nu). A singular λI − A raises
+    numpy's LinAlgError (as the dense path), so :func:`lpre_sym.freqresp`'s pole handling applies."""
+    import scipy.sparse.linalg as spla
+    n = A.shape[0]
+    I = sp.identity(n, dtype=complex, format="csc")
+    Ac = sp.csc_matrix(A, dtype=complex)
+    out = np.empty((lam.size, C.shape[0], Bd.shape[1]), dtype=complex)
+    for i, l in enumerate(lam):
+        try:
+            X = spla.splu(l * I - Ac).solve(Bd.astype(complex))
+        except RuntimeError:
+            raise np.linalg.LinAlgError(f"λI − A is singular at λ = {l}") from None
+        out[i] = C @ X.reshape(n, -1) + D
+    return out
+
+
+def linearize(model, op=None, *, inputs=None, sparse=None) -> LinearModel:
     """Linearise a delay-free model at an operating point.
 
     Parameters
@@ -324,6 +414,11 @@ def linearize(model, op=None, *, inputs=None) -> LinearModel:
     inputs : dict, optional
         Input values: of the default steady state, or added to a dict ``op``
         (an input given in both must agree).
+    sparse : bool or None, keyword-only
+        True: A, B, C, D as scipy CSR matrices, the algebraic variables
+        eliminated by a sparse LU of g_z (no dense matrix is formed); False:
+        dense arrays; None (default): sparse from :data:`SPARSE_MIN_STATES`
+        states plus algebraic variables on. The two agree to rounding.
 
     Returns
     -------
@@ -336,15 +431,23 @@ def linearize(model, op=None, *, inputs=None) -> LinearModel:
     >>> m.ode(x, -2 * x + u); y = m.output("y", x)
     >>> ls.linearize(m).A
     array([[-2.]])
+    >>> ls.linearize(m, sparse=True).A.toarray()
+    array([[-2.]])
     """
     s = as_system(model, "linearize")
     if s.nd:
         raise DelayError(f"model {s.name!r} still has {s.nd} delay(s) ({', '.join(s.d_names)}): approximate "
                          "them first with ls.approximate(model, 'pade:4') (or 'auto'), or use "
                          "ls.exact_spectrum / ls.freqresp for the exact delay system")
+    if sparse is not None:
+        sparse = check_bool(sparse, "sparse", "linearize")
     op = _as_op(s, op, inputs)
-    B = _blocks(s, op, sparse=newton_dense_or_sparse(s.nx + s.nz))
-    A, Bm, C, D = _eliminate(s, B)
+    if sparse is None:
+        sparse = s.nx + s.nz >= SPARSE_MIN_STATES
+    if sparse:
+        A, Bm, C, D = _eliminate_sparse(s, _blocks(s, op, sparse=True))
+    else:
+        A, Bm, C, D = _eliminate(s, _blocks(s, op, sparse=newton_dense_or_sparse(s.nx + s.nz)))
     return LinearModel(A, Bm, C, D, list(s.x_names), list(s.u_names), list(s.y_names), op, s.name)
 
 

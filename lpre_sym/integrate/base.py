@@ -68,6 +68,8 @@ class Run:
         The error control of the adaptive methods and the integrators.
     jit, warn : bool
         Compile the loop; run the step check.
+    check : True, False or "auto"
+        How the step check runs (:mod:`lpre_sym.integrate.step_check`).
     delay_history : str or None
         ``"dense"``, ``"register"`` or None (the rule of
         :func:`lpre_sym.integrate.integrators.choose_delay_history`).
@@ -103,6 +105,7 @@ class Run:
     h_min: Optional[float] = None
     jit: bool = False
     warn: bool = True
+    check: Any = "auto"
     delay_history: Optional[str] = None
     notes: List[str] = field(default_factory=list)
     names: Dict[str, List[str]] = field(default_factory=dict)

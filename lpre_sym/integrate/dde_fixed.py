@@ -299,7 +299,7 @@ def simulate_fixed(run: Run) -> Transient:
     if jit:
         notes.append("jit: the DDE step compiled to C (CasADi code generation)")
     if run.warn:
-        _step_check(s, mname, h, x0, z0, u0, p, notes, None)
+        _step_check(s, mname, h, x0, z0, u0, p, notes, None, check=run.check)
     if nst > n_steps:
         notes.append(f"exact delays: {nst - n_steps} step(s) split at breaking points of the delay solution"
                      + (" (and of the jumps of step inputs)" if jumps.size else ""))

@@ -103,7 +103,7 @@ def run_stepper(run: Run, stepper: Stepper) -> Transient:
         hist_tmp = stepper.initial_history(run.x0, run.z0, run.u0, run.p, run.past, t0=t0)
         z0 = consistent_z(s, run.x0, run.z0, run.u0, run.p, stepper.delays_at(hist_tmp, t0))
     if run.warn:
-        _step_check(s, run.method, h, run.x0, z0, run.u0, run.p, run.notes, run.substeps)
+        _step_check(s, run.method, h, run.x0, z0, run.u0, run.p, run.notes, run.substeps, check=run.check)
     hist0 = stepper.initial_history(run.x0, z0, run.u0, run.p, run.past, t0=t0)
     d0 = stepper.delays_at(hist0, t0)
     # the stored points: every step, or only those t_out needs (decimation while running)

@@ -600,6 +600,28 @@ def _boundaries(tab, dirs, kind, tol, damping_tol, w, n_scan):
     return out
 
 
+def _advice_input(eigenvalues, notes):
+    """The eigenvalues :func:`step_advice` works on: as given, or of a linear model, or the representatives of
+    spectral bounds (a note says so)."""
+    import scipy.sparse as sp
+    from ..core.spectral import spectral_bounds
+    if hasattr(eigenvalues, "A") and hasattr(eigenvalues, "states"):          # a LinearModel (duck-typed)
+        A = eigenvalues.A
+        n = A.shape[0]
+        if n <= _EXACT_ADVICE_MAX:
+            return np.linalg.eigvals(sp.csr_matrix(A).toarray() if sp.issparse(A) else np.asarray(A))
+        eigenvalues = spectral_bounds(A)
+    if hasattr(eigenvalues, "representatives"):
+        b = eigenvalues
+        notes.append(f"from spectral bounds of {b.n} states: the {b.ritz.size} largest Ritz values' directions at "
+                     f"the proven radius bound {b.radius:.4g} (a safe, possibly small, step)")
+        return b.representatives()
+    return eigenvalues
+
+
+_EXACT_ADVICE_MAX = 400   # step_advice(lin): every eigenvalue up to this many states (step_check.EXACT_CHECK_MAX)
+
+
 def step_advice(eigenvalues, method="euler", tol=0.10, damping_tol=0.01, *, normalize=None,
                 ignore_zero=True, n_scan=2000):
     """Largest stable and accurate fixed steps for the eigenvalues ``λ_j``.
@@ -610,8 +632,16 @@ def step_advice(eigenvalues, method="euler", tol=0.10, damping_tol=0.01, *, norm
 
     Parameters
     ----------
-    eigenvalues : array_like of complex
-        Jacobian eigenvalues; conjugate pairs are counted once.
+    eigenvalues : array_like of complex, SpectralBounds or LinearModel
+        Jacobian eigenvalues; conjugate pairs are counted once. Or the
+        spectral bounds of a large matrix
+        (:func:`lpre_sym.core.spectral.spectral_bounds`): the advice is then
+        for its Ritz values' directions moved out to the proven radius bound
+        (:meth:`~lpre_sym.core.spectral.SpectralBounds.representatives`: a
+        step no larger than the true advice along those directions), with a
+        note. Or a linear model (dense or sparse): its eigenvalues up to
+        :data:`lpre_sym.integrate.step_check.EXACT_CHECK_MAX` states, its
+        spectral bounds above.
     method : str or ButcherTableau
     tol : float
         Relative tolerance on time constants (real λ) and natural frequencies.
@@ -641,12 +671,21 @@ def step_advice(eigenvalues, method="euler", tol=0.10, damping_tol=0.01, *, norm
     >>> adv = step_advice([-17.0, -0.9], method="euler")
     >>> round(adv.h_accurate, 4), adv.limiting, round(adv.h_stable, 4)
     (0.0114, -17.0, 0.1176)
+
+    From spectral bounds (a sparse matrix too large for every eigenvalue):
+
+    >>> import scipy.sparse as sp
+    >>> from lpre_sym.core.spectral import spectral_bounds
+    >>> b = spectral_bounds(sp.diags([-17.0, -0.9]).tocsr())
+    >>> bool(step_advice(b, method="euler").h_stable <= adv.h_stable)
+    True
     """
     tab = _lookup(method)
     tol, damping_tol = _check_tols(tol, damping_tol)
     w = _weight(tab, normalize)
-    lam = _eigs(eigenvalues)
     notes = []
+    eigenvalues = _advice_input(eigenvalues, notes)
+    lam = _eigs(eigenvalues)
     zero = lam == 0
     if ignore_zero and zero.any():
         notes.append(f"{int(zero.sum())} zero eigenvalue(s) ignored")

@@ -30,12 +30,26 @@ from dataclasses import dataclass
 from typing import List, Optional, Tuple
 
 import numpy as np
+import scipy.sparse as sp
 
+from ..core.spectral import band_eigenvalues, spectral_bounds
 from ..core.validate import _as_real, _shown, check_bool, check_range, check_real
-from ..errors import SpecError, require
+from ..errors import SpecError, SpectrumError, require
 
 __all__ = ["Mode", "ModeTable", "modes", "judged_region", "in_region", "reproduces", "MATCH_TOL", "FREQ_TOL",
-           "DECREMENT_TOL", "DECREMENT_RTOL", "CLUSTER_EPS", "RE_MIN_PER_HZ"]
+           "DECREMENT_TOL", "DECREMENT_RTOL", "CLUSTER_EPS", "RE_MIN_PER_HZ", "DENSE_EIG_MAX", "BAND_MIN_STATES"]
+
+#: The most states of a full dense eigenvalue solve (:func:`modes` of a dense linear model,
+#: ``LinearModel.eigenvalues``): a dense ``eigvals`` of this size takes of order a minute; above it the
+#: request is refused at once, naming ``linearize(model, sparse=True)``.
+DENSE_EIG_MAX = 3000
+
+#: From this many states a sparse linear model's modes come from the band's shift-invert solve
+#: (:func:`lpre_sym.core.spectral.band_eigenvalues`) instead of every eigenvalue.
+BAND_MIN_STATES = 600
+
+#: Most shift-invert solves of one :func:`modes` call before it stops (SpectrumError naming f_max, re_min).
+MAX_SHIFTS = 400
 
 
 @dataclass(frozen=True)
@@ -240,8 +254,11 @@ def reproduces(mode: "Mode", *, freq_tol: float = FREQ_TOL, decrement_tol: float
 CLUSTER_EPS = 1e6 * np.finfo(float).eps
 
 
-def _merge_defective(eigs: np.ndarray):
-    """Clusters of a numerically split defective eigenvalue -> (values, multiplicities)."""
+def _merge_defective(eigs: np.ndarray, known=None):
+    """Clusters of a numerically split defective eigenvalue -> (values, multiplicities).
+
+    ``known``: (re_lo, re_hi, im_hi) of the rectangle (and its mirror image) outside which eigenvalues were
+    not computed (the band path): a cluster whose isolation reaches outside it is not merged."""
     n = eigs.size
     if n < 2:
         return eigs.copy(), np.ones(n, dtype=int)
@@ -267,6 +284,9 @@ def _merge_defective(eigs: np.ndarray):
             # the nearest eigenvalue outside the group of k, seen from its mean
             nxt = np.abs(np.append(grp[1:], eigs[order[K]] if order.size > K else np.inf) - c)
             ok = (ks >= 2) & (spread <= ref * CLUSTER_EPS ** (1.0 / ks)) & (nxt > 3 * spread)
+            if known is not None:
+                ok &= ((c.real - 3 * spread >= known[0]) & (c.real + 3 * spread <= known[1])
+                       & (np.abs(c.imag) + 3 * spread <= known[2]))
             if ok.any():
                 k = int(np.argmax(ok)) + 1
                 taken = (near[:k], complex(c[k - 1]))
@@ -325,6 +345,34 @@ class ModeTable(list):
     def confirmed(self) -> List[Mode]:
         """The modes that reproduce an exact root."""
         return [mo for mo in self if mo.match is not None]
+
+    def with_sensitivity(self, S, names):
+        """The table of :meth:`to_pandas` with a sensitivity column ``d_<name>`` (complex dλ/dp) per parameter.
+
+        Parameters
+        ----------
+        S : array_like
+            (number of modes, number of names) complex dλ/dp of the modes' eigenvalues in table order,
+            e.g. ``ls.sensitivity(model, [mo.eigenvalue for mo in table], names)``.
+        names : list of str
+            The parameters, in the order of the columns of ``S``.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> t = modes([-1.0 + 2j * np.pi * 10.0], 50.0)
+        >>> t.with_sensitivity([[0.5 - 1j]], ["k"])["d_k"].tolist()
+        [(0.5-1j)]
+        """
+        names = [names] if isinstance(names, str) else list(names)
+        S = np.asarray(S, dtype=complex)
+        if S.shape != (len(self), len(names)):
+            raise SpecError(f"ModeTable.with_sensitivity: `S` must have shape ({len(self)}, {len(names)}) (modes, "
+                            f"names); got {S.shape}")
+        df = self.to_pandas()
+        for j, n in enumerate(names):
+            df["d_" + n] = S[:, j]
+        return df
 
     def to_pandas(self):
         """A pandas DataFrame, one row per mode: ``freq`` (Hz), ``decrement``, ``re``, ``im`` (1/s),
@@ -392,7 +440,7 @@ class ModeTable(list):
 
 
 def modes(lin_or_eigs, f_max: float = 50.0, *, oscillatory: bool = False, exact=None,
-          match_tol: float = MATCH_TOL, re_min: Optional[float] = None) -> ModeTable:
+          match_tol: float = MATCH_TOL, re_min: Optional[float] = None, re_max: Optional[float] = None) -> ModeTable:
     """The modes with 0 ≤ f ≤ f_max, sorted by frequency.
 
     Oscillatory or real: a cluster of k ≥ 2 eigenvalues that lie within
@@ -402,10 +450,20 @@ def modes(lin_or_eigs, f_max: float = 50.0, *, oscillatory: bool = False, exact=
     parts of order ε^(1/k)·|c| — and is reported once, as its mean, with
     ``multiplicity`` k; a real mean makes it a real mode (f = 0).
 
+    A sparse linear model (``linearize(model, sparse=True)``) of
+    :data:`BAND_MIN_STATES` states or more is not solved whole: sparse
+    shift-invert Arnoldi solves (:func:`lpre_sym.core.spectral.band_eigenvalues`)
+    find every eigenvalue of the judged region 0 ≤ f ≤ f_max,
+    ``re_min`` ≤ Re λ ≤ a proven bound of the spectral abscissa, so the
+    table holds the modes of that region only (a dense model's table also
+    lists the band's modes left of ``re_min``). A dense model of more than
+    :data:`DENSE_EIG_MAX` states is refused before any work.
+
     Parameters
     ----------
     lin_or_eigs : LinearModel or array_like of complex
-        A linear model (its eigenvalues are used) or eigenvalues.
+        A linear model (its eigenvalues, or those of the judged region when
+        it is large and sparse, are used) or eigenvalues.
     f_max : float
         Upper frequency in Hz.
     oscillatory : bool
@@ -427,6 +485,13 @@ def modes(lin_or_eigs, f_max: float = 50.0, *, oscillatory: bool = False, exact=
         roots were searched in (default ``RE_MIN_PER_HZ · f_max``, the
         default of :func:`lpre_sym.exact_spectrum`): modes with
         Re λ < re_min are not judged (``artefact`` None).
+    re_max : float, optional
+        Only for the band solve of a large sparse model: the right edge of
+        the region searched (default the proven bound of the spectral
+        abscissa, :func:`lpre_sym.core.spectral.spectral_bounds`). A smaller
+        value saves the shifts far right of the spectrum that the bound
+        leaves; eigenvalues right of it are not looked for (unproven: give
+        it only when the abscissa is known).
 
     Returns
     -------
@@ -443,8 +508,9 @@ def modes(lin_or_eigs, f_max: float = 50.0, *, oscillatory: bool = False, exact=
     >>> round(100 * ms[0].freq_error, 3), round(ms[0].decrement_error, 4)
     (-0.1, -0.0049)
     """
+    scale, band, known = None, None, None
     if hasattr(lin_or_eigs, "eigenvalues"):
-        eigs = lin_or_eigs.eigenvalues()
+        eigs, scale, band, known = _model_eigs(lin_or_eigs, f_max, re_min, re_max)
     else:
         try:
             eigs = np.asarray(lin_or_eigs, dtype=complex).ravel()
@@ -460,8 +526,9 @@ def modes(lin_or_eigs, f_max: float = 50.0, *, oscillatory: bool = False, exact=
                             why="a relative distance between a mode and its exact root")
     oscillatory = check_bool(oscillatory, "oscillatory", "modes")
     re_min = check_real(re_min, "re_min", "modes", allow_none=True)
-    scale = max(1.0, float(np.max(np.abs(eigs)))) if eigs.size else 1.0
-    vals, mult = _merge_defective(_upper(eigs, scale))
+    if scale is None:
+        scale = max(1.0, float(np.max(np.abs(eigs)))) if eigs.size else 1.0
+    vals, mult = _merge_defective(_upper(eigs, scale), known)
     out = []
     for lam, k in zip(vals, mult):
         lam = complex(lam)
@@ -476,6 +543,8 @@ def modes(lin_or_eigs, f_max: float = 50.0, *, oscillatory: bool = False, exact=
             dec = np.inf if lam.real < 0 else (-np.inf if lam.real > 0 else 0.0)
         else:
             dec = -lam.real / f
+        if band is not None and not in_region([lam], *band)[0]:
+            continue          # (found around the region only to judge its clusters as the dense path does)
         out.append(Mode(lam, float(f), float(dec), multiplicity=int(k)))
     missed = []
     ex = None
@@ -498,6 +567,43 @@ def modes(lin_or_eigs, f_max: float = 50.0, *, oscillatory: bool = False, exact=
     out.sort(key=lambda mo: (mo.freq, mo.eigenvalue.real))
     missed.sort(key=lambda mo: (mo.freq, mo.eigenvalue.real))
     return ModeTable(out, f_max=f_max, exact=ex, missed=missed, match_tol=match_tol, re_min=re_min)
+
+
+def _model_eigs(lin, f_max, re_min, re_max=None):
+    """(eigenvalues, scale or None) of a linear model for :func:`modes`: the judged region's by sparse
+    shift-invert for a large sparse model, every eigenvalue otherwise (a large dense model refused)."""
+    A = getattr(lin, "A", None)
+    n = 0 if A is None else A.shape[0]
+    name = getattr(lin, "name", "")
+    if A is not None and not sp.issparse(A) and n > DENSE_EIG_MAX:
+        raise SpectrumError(f"modes: linear model {name!r} has {n} states as dense matrices: every eigenvalue "
+                            f"is a dense solve of order n³ (more than DENSE_EIG_MAX = {DENSE_EIG_MAX} states: "
+                            "minutes to hours); linearize with sparse=True (ls.linearize(model, sparse=True)) "
+                            "so that modes solves only the band 0 ≤ f ≤ f_max by sparse shift-invert")
+    if A is None or not sp.issparse(A) or n < BAND_MIN_STATES:
+        return lin.eigenvalues(), None, None, None
+    if _as_real(f_max) is None or not np.isfinite(f_max) or f_max < 0:
+        raise SpecError(f"modes: `f_max` must be a non-negative finite frequency in Hz, got {_shown(f_max)}")
+    re_min = check_real(re_min, "re_min", "modes", allow_none=True)
+    f_max, lo = judged_region(f_max, re_min)
+    re_max = check_real(re_max, "re_max", "modes", allow_none=True)
+    b = spectral_bounds(A, k=2)
+    scale = max(1.0, float(np.max(np.abs(b.ritz), initial=0.0)))
+    hi = b.abscissa if re_max is None else min(float(re_max), b.abscissa)
+    if hi < lo:
+        return np.zeros(0, complex), scale, (f_max, lo), None
+    # a margin around the region: the defective-cluster rule (_merge_defective) sees the neighbours there
+    lo_m, im_m = lo - 0.25 * max(abs(lo), 1.0), 2 * np.pi * f_max * 1.25 + 1.0
+    try:
+        ev = band_eigenvalues(A, lo_m, max(hi, lo), im_m, max_shifts=MAX_SHIFTS)
+    except RuntimeError as exc:
+        raise SpectrumError(f"modes: linear model {name!r}: the band solve of the region 0 ≤ f ≤ {f_max:g} Hz, "
+                            f"{lo:g} ≤ Re λ ≤ {hi:g} (the right edge the proven abscissa bound) stopped: {exc}; "
+                            f"ask for less: a smaller f_max, a larger re_min, or re_max= at the known abscissa "
+                            "(modes(lin, f_max=..., re_min=..., re_max=...))") from None
+    eta = 1e-8 * max(1.0, abs(lo_m), abs(hi), im_m)
+    ev = np.concatenate([ev, np.conj(ev[ev.imag > eta])])          # both halves, as the dense path has them
+    return ev, scale, (f_max, lo), (lo_m, max(hi, lo), im_m)
 
 
 def _match(ms: List[Mode], ref: np.ndarray, tol: float, f_max: float, re_min: float):

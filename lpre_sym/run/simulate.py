@@ -32,6 +32,7 @@ from ..export.jit import jit_stepper
 from ..integrate.base import Run, Transient
 from ..integrate.inputs import _parse_inputs, _sample
 from ..integrate.integrators import integrator, refuse_exact_delays
+from ..integrate.step_check import check_mode
 from ..model import Model, System
 from ..results.transient import SimulationResult
 
@@ -119,7 +120,7 @@ def _int(v, name, minimum):
 def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, step_lag=(), substeps=None,
              t_out=None, start=None, past=None, t0=0.0, jit=False, rtol=1e-6, atol=1e-8, warn=True,
              newton_iters=4, newton_tol=1e-8, max_steps=1_000_000, h_min=None, f_max=50.0,
-             delay_history=None, params=None) -> SimulationResult:
+             delay_history=None, params=None, check="auto") -> SimulationResult:
     """Simulate a transient.
 
     Parameters
@@ -203,7 +204,13 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
     rtol, atol : float, keyword-only
         Tolerances of the adaptive methods and the integrators.
     warn : bool, keyword-only
-        Run the step-size check before a fixed-step run.
+        Run the step-size check before a fixed-step run (False: none, whatever ``check``).
+    check : True, False or "auto", keyword-only
+        How the step check runs: ``"auto"`` exact (every eigenvalue) up to
+        :data:`lpre_sym.integrate.step_check.EXACT_CHECK_MAX` states and by
+        spectral bounds (Gershgorin discs, Arnoldi estimates; about the cost of
+        a few steps) above; ``True`` exact at any size; ``False`` none (see
+        :mod:`lpre_sym.integrate.step_check`).
     newton_iters, newton_tol : keyword-only
         The unrolled Newton iterations for the algebraic variables.
     max_steps : int, keyword-only
@@ -272,6 +279,7 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
     integ = integrator(method)
     opts = _checked_options(t0=t0, t_end=t_end, h=h, rtol=rtol, atol=atol, newton_iters=newton_iters,
                             newton_tol=newton_tol, max_steps=max_steps, h_min=h_min, f_max=f_max, jit=jit, warn=warn)
+    check = check_mode(check, "simulate")
     inputs = check_mapping(inputs, "inputs", "simulate", error=ModelError) or None
     params = check_mapping(params, "params", "simulate", error=ModelError) or None
     notes: List[str] = []
@@ -296,7 +304,8 @@ def simulate(model, t_end, *, method="euler", h=1e-3, inputs=None, delays=None, 
               inputs=ins, tsym=tsym, t_out=_checked_t_out(t_out, t0, opts["t_end"]), past=past, step_lag=step_lag,
               substeps=substeps, newton_iters=opts["newton_iters"], newton_tol=opts["newton_tol"],
               rtol=opts["rtol"], atol=opts["atol"], max_steps=opts["max_steps"], h_min=opts["h_min"],
-              jit=bool(opts["jit"]), warn=bool(opts["warn"]), delay_history=delay_history, notes=notes,
+              jit=bool(opts["jit"]), warn=bool(opts["warn"]) and check is not False, check=check,
+              delay_history=delay_history, notes=notes,
               names={kind: list(ns) for kind, ns in _names(s)}, compile_stepper=jit_stepper)
     try:
         transient = integ.run(run)

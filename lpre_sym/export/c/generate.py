@@ -63,7 +63,7 @@ from ...errors import ArgumentTypeError, DelayError, LpreError, ModelError, Spec
 from ...integrate.explicit import Stepper
 from ...integrate.integrators import choose_delay_history, integrator
 from ...integrate.regions import step_advice
-from ...integrate.step_check import _jacobian_eigs, _step_check
+from ...integrate.step_check import EXACT_CHECK_MAX, _jacobian_eigs, _step_check, check_mode
 from ...model import Model, System, as_system
 from ...model.dsl import _check_model_name
 from .files import _check_identifier, _write
@@ -191,7 +191,7 @@ def _resolved_delays(model, delays):
 
 def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=None, name: Optional[str] = None,
             newton_iters: int = 4, overwrite: bool = True, real: str = "double",
-            delay_history: Optional[str] = None, tau_max=None) -> Dict[str, str]:
+            delay_history: Optional[str] = None, tau_max=None, check="auto") -> Dict[str, str]:
     """Write self-contained C code of a model's fixed-step stepper.
 
     Writes ``NAME.c``, ``NAME.h`` and ``example_main.c`` into ``directory``
@@ -271,6 +271,9 @@ def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=No
         ``inst->bad_delay`` its index) and computes the breaking points from
         the τ (the rule of :func:`lpre_sym.integrate.history.breaking_points`). A delay
         without an entry keeps its value at generation.
+    check : True, False or "auto", keyword-only
+        The step check at the model's defaults, as :func:`lpre_sym.simulate`'s ``check``
+        (see Warns below).
 
     Returns
     -------
@@ -300,6 +303,9 @@ def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=No
     StepSizeWarning
         The same step check as :func:`lpre_sym.simulate`, at the model's default start:
         an eigenvalue whose ``hλ`` lies outside the method's stability region (also noted in the header).
+        ``check`` chooses it as in :func:`lpre_sym.simulate`: ``"auto"`` exact up to
+        :data:`lpre_sym.integrate.step_check.EXACT_CHECK_MAX` states, by spectral bounds above;
+        ``False`` skips it (and ``real="float"``'s rounding check).
 
     Examples
     --------
@@ -310,9 +316,10 @@ def codegen(model, directory, *, method: str = "rk4", h: float = 1e-3, delays=No
     ['c', 'example', 'h']
     """
     _check_args("codegen", directory, "directory", h, newton_iters, name)
+    check = check_mode(check, "codegen")
     t, st = _prepare(model, method=method, h=h, delays=delays, newton_iters=newton_iters, name=name, real=real,
                      delay_history=delay_history, tau_max=tau_max)
-    _generation_step_check(t, st)
+    _generation_step_check(t, st, check)
     return _write(t, directory, overwrite=overwrite)
 
 
@@ -330,9 +337,12 @@ def _check_args(who, path, path_name, h, newton_iters, name):
             raise ModelError(f"{who}: {exc}; pass another name='...'") from None
 
 
-def _generation_step_check(t: _Target, st):
+def _generation_step_check(t: _Target, st, check="auto"):
     """simulate's step check at the model's defaults: warns (StepSizeWarning) and notes it in the header."""
 
+    if check is False:
+        t.notes = t.notes + ("step check off (check=False)",)
+        return
     s = st.system if st is not None else t.dense.system   # (no stepper: the dense history's target)
     x0, z0, u0, p = s.x0, s.z0, s.u0, s.p0
     notes: List[str] = []
@@ -342,9 +352,13 @@ def _generation_step_check(t: _Target, st):
     except LpreError as exc:
         t.notes = t.notes + (f"step check skipped: no consistent start at the defaults ({exc})",)
         return
-    _step_check(s, t.method, t.h, x0, z0, u0, p, notes, (st.substeps or None) if st is not None else None)
+    _step_check(s, t.method, t.h, x0, z0, u0, p, notes, (st.substeps or None) if st is not None else None,
+                check=check)
     t.notes = t.notes + tuple(f"step check at the defaults: {n}" for n in notes)
-    if t.real == "float":
+    if t.real == "float" and check == "auto" and s.nx > EXACT_CHECK_MAX:
+        t.notes = t.notes + (f"single precision: rounding check skipped ({s.nx} states > EXACT_CHECK_MAX; "
+                             "check=True runs it)",)
+    elif t.real == "float":
         try:
             eigs = _jacobian_eigs(s, x0, z0, u0, p)
         except np.linalg.LinAlgError:

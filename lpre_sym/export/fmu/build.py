@@ -120,6 +120,7 @@ from ...integrate.linear_multistep import LinearMultistep
 from ...integrate.multistep import _history_layout
 from ...model import Model
 from ..c.generate import _check_args, codegen
+from ...integrate.step_check import check_mode
 from ..c.target import _tau_runtime
 from .description import GENERATION_TOOL, _config_header, _fmu_description_text, _model_description, \
     _model_structure, _variables
@@ -279,12 +280,13 @@ def _delay_parameters(s, exact: bool, tau_max) -> Tuple[set, Dict[int, str]]:
     return fixed_p, rt_p
 
 
-def _cs_model_sources(m, src: Path, meth, h, exact, mid, newton_iters, delay_history, tau_max) -> List[str]:
+def _cs_model_sources(m, src: Path, meth, h, exact, mid, newton_iters, delay_history, tau_max,
+                      check="auto") -> List[str]:
     """The numerics of a co-simulation FMU: codegen's C of the model written into ``src`` (without its
     example program, which has a main() of its own); returns the names of its .c files."""
     written = codegen(m, src, method=meth, h=h, delays="exact" if exact else None, name=mid,
                       newton_iters=newton_iters, overwrite=True,
-                      delay_history=delay_history if exact else "register", tau_max=tau_max)
+                      delay_history=delay_history if exact else "register", tau_max=tau_max, check=check)
     example = written.pop("example", None)
     if example:
         Path(example).unlink(missing_ok=True)
@@ -378,7 +380,7 @@ def _write_zip(path: Path, overwrite: bool, md: str, binary: Path, binary_name: 
 
 def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float = 1e-3, delays=None,
         f_max: float = 50.0, name: Optional[str] = None, newton_iters: int = 4,
-        overwrite: bool = False, delay_history: Optional[str] = None, tau_max=None) -> str:
+        overwrite: bool = False, delay_history: Optional[str] = None, tau_max=None, check="auto") -> str:
     """Write an FMI 2.0 FMU of a model (co-simulation or model exchange).
 
     Parameters
@@ -432,6 +434,8 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
         "fixed") instead of fixed at export; a τ that is not finite, shorter
         than ``h`` or longer than its bound fails the initialization
         (fmi2Error, the message naming the delay).
+    check : True, False or "auto", keyword-only
+        The step check of a co-simulation FMU's C (:func:`lpre_sym.codegen`'s ``check``).
 
     Returns
     -------
@@ -472,6 +476,7 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
     True
     """
     kind, meth, h = _checked_options(path, kind, method, h, f_max, newton_iters, name, delay_history, tau_max)
+    check = check_mode(check, "fmu")
     path = Path(os.fspath(path))
     _check_target(path, overwrite)
     work = _work_dir(path)   # before any numerics: an unwritable directory fails at once
@@ -496,7 +501,7 @@ def fmu(model, path, *, kind: str = "cs", method: Optional[str] = None, h: float
         src.mkdir()
         checks = None
         if kind == "cs":
-            model_c = _cs_model_sources(m, src, meth, h, exact, mid, newton_iters, delay_history, tau_max)
+            model_c = _cs_model_sources(m, src, meth, h, exact, mid, newton_iters, delay_history, tau_max, check)
             checks = _state_checks(src, mid, meth, s, exact and delay_history == "dense")
             y_u = s.undelayed()[2]   # the outputs at initialization, under a constant past
             funs = [ca.Function(f"{mid}_fx_yinit", [s.x, s.z, s.u, s.p], [y_u], ["x", "z", "u", "p"], ["y"])]
