@@ -26,7 +26,12 @@ test: $(VENV)/.installed-test
 explore: $(VENV)/.installed-test
 	LPRE_SYM_EXPLORE=1 $(BIN)/python -m pytest -q -p no:cacheprovider tests/test_properties.py
 
-bench: $(VENV)/.installed-test
+# the benchmarks' peers too (JiTCDDE for bench_dde, Dask for bench_sweep's memory rows): the bench extra
+$(VENV)/.installed-bench: $(BIN)/python pyproject.toml
+	$(BIN)/python -m pip install -e ".[test,bench]"
+	touch $@ $(VENV)/.installed $(VENV)/.installed-test
+
+bench: $(VENV)/.installed-bench
 	$(BIN)/python -m benchmarks
 
 # the documentation site, warnings as errors (tests/test_docs.py builds the same pages in `make test`)

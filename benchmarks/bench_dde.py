@@ -240,7 +240,15 @@ def jitc(f_of, n, x0, t_eval, tol):
 
     t0 = time.perf_counter()
     dde = jitcdde(f_of(y, t), n=n, verbose=False)
-    dde.compile_C(verbose=False)
+    # JiTCDDE builds its module with setuptools, which reads the pyproject.toml of the working directory
+    # (this repository's: its newer metadata fails an older setuptools' check): build in a directory of its own
+    with tempfile.TemporaryDirectory() as work:
+        here = os.getcwd()
+        os.chdir(work)
+        try:
+            dde.compile_C(verbose=False)
+        finally:
+            os.chdir(here)
 
     def run():
         dde.purge_past()

@@ -72,10 +72,9 @@ class CFunction:
         self.n_arg, self.n_res = max(n[0].value, F.n_in()), max(n[1].value, F.n_out())
         self.iw = np.zeros(max(1, n[2].value), dtype=np.int64)
         self.w = np.zeros(max(1, n[3].value))
-        P = ctypes.POINTER(ctypes.c_double)
-        self.fn.argtypes = [ctypes.POINTER(P), ctypes.POINTER(P), ctypes.POINTER(ll), P, ctypes.c_int]
+        vp = ctypes.c_void_p   # the argument and result tables (arrays of addresses), iw, w: as addresses
+        self.fn.argtypes = [ctypes.POINTER(vp), ctypes.POINTER(vp), vp, vp, ctypes.c_int]
         self.fn.restype = ctypes.c_int
-        self._P, self._ct = P, ctypes
         self.shapes_in = [(F.size1_in(i), F.size2_in(i)) for i in range(F.n_in())]
         self.shapes_out = [(F.size1_out(i), F.size2_out(i)) for i in range(F.n_out())]
         for i in range(F.n_in()):
@@ -83,22 +82,24 @@ class CFunction:
                 raise TypeError("CFunction needs dense inputs")
 
     def __call__(self, *args):
-        ct, P = self._ct, self._P
+        """The Function's outputs at ``args`` (one per input, reshaped to its (rows, columns), column-major)."""
+        argv = (ctypes.c_void_p * self.n_arg)()   # per call: calls in threads overlap
         keep = []
-        argv = (P * self.n_arg)()
         for i, (a, (r, c)) in enumerate(zip(args, self.shapes_in)):
             a = np.asarray(a, dtype=float)
-            a = np.asfortranarray(a.reshape(r, c, order="F") if a.size == r * c and a.shape != (r, c) else a)
             if a.shape != (r, c):
-                raise ValueError(f"argument {i}: shape {a.shape}, expected {(r, c)}")
+                if a.size != r * c:
+                    raise ValueError(f"argument {i}: shape {a.shape}, expected {(r, c)}")
+                a = a.reshape(r, c, order="F")
+            a = np.asfortranarray(a)
             keep.append(a)
-            argv[i] = a.ctypes.data_as(P) if a.size else None
+            argv[i] = a.ctypes.data if a.size else None   # (read-only inputs too: .ctypes, not the buffer)
         outs = [np.empty((c, r)) for r, c in self.shapes_out]  # C order (c, r) = column-major (r, c)
-        resv = (P * self.n_res)()
+        resv = (ctypes.c_void_p * self.n_res)()
         for i, o in enumerate(outs):
-            resv[i] = o.ctypes.data_as(P) if o.size else None
+            resv[i] = address(o) if o.size else None
         iw, w = np.zeros_like(self.iw), np.zeros_like(self.w)   # per call: calls in threads overlap
-        rc = self.fn(argv, resv, iw.ctypes.data_as(ct.POINTER(ct.c_longlong)), w.ctypes.data_as(P), 0)
+        rc = self.fn(argv, resv, address(iw), address(w), 0)
         if rc:  # pragma: no cover - generated code returns 0
             raise RuntimeError(f"the compiled function {self.F.name()} returned {rc}")
         return [o.T for o in outs]

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..core.cache import JIT_FLAGS as _JIT_FLAGS, cached_library
 from ..core.compiler import c_compiler, compiler_identity as _compiler_identity
+from ..core.native import address as _address
 from ..errors import ArgumentTypeError, SpecError
 from .c.emit import _emit
 from .c.generate import _prepare
@@ -65,18 +66,17 @@ class JitStepper:
         self._dtype = np.float32 if target.real == "float" else np.float64
         self._ctype = ctypes.c_float if target.real == "float" else ctypes.c_double
         N = target.name
-        dp = ctypes.POINTER(self._ctype)
-        ip = ctypes.POINTER(ctypes.c_int)
-        vp = ctypes.c_void_p
+        # every pointer a c_void_p, passed as an int (the data address of a numpy array, taken once per array
+        # and call through the buffer protocol: no ctypes pointer object per argument and call)
+        dp = ip = vp = ctypes.c_void_p
         sig = {
             "work_size": ([], ctypes.c_size_t),
             "init": ([vp, dp, dp, dp, ctypes.c_double], ctypes.c_int),   # t0: NAME_time, double in every build
             "set_history": ([vp, dp], ctypes.c_int),
             "get_history": ([vp, dp], ctypes.c_int),
             "instance_run": ([vp, dp, ctypes.c_int, dp, ctypes.c_int, dp, dp, dp, ip, ip], ctypes.c_int),
-            "instance_run_sampled": ([vp, dp, ctypes.c_longlong, dp, ctypes.c_longlong,
-                                      ctypes.POINTER(ctypes.c_longlong), ctypes.c_longlong, dp, dp, dp, ip,
-                                      ctypes.POINTER(ctypes.c_longlong)], ctypes.c_int),
+            "instance_run_sampled": ([vp, dp, ctypes.c_longlong, dp, ctypes.c_longlong, vp, ctypes.c_longlong, dp,
+                                      dp, dp, ip, vp], ctypes.c_int),
             "step": ([dp, dp, dp, dp], ctypes.c_int),
             "simulate": ([dp, dp, dp, ctypes.c_int, dp], ctypes.c_int),
         }
@@ -88,28 +88,39 @@ class JitStepper:
             f.argtypes, f.restype = args, ret
             self._c[key] = f
         self._size = int(self._c["work_size"]())
+        # an empty vector's pointer: any valid one (C has no zero-length arrays), made once
+        self._empty = np.zeros(1, dtype=self._dtype)
+        self._empty_ll = np.zeros(1, dtype=np.int64)
+        self._empty_addr = _address(self._empty)
+        self._empty_ll_addr = _address(self._empty_ll)
+        self._init, self._run_s, self._get_h = self._c["init"], self._c["instance_run_sampled"], self._c["get_history"]
+        self._ncols = self.nu * self.nucol
 
     def _vec(self, v, n, what):
+        if type(v) is np.ndarray and v.dtype == self._dtype and v.ndim == 1 and v.size == n \
+                and v.flags.c_contiguous:
+            return v   # already what the C takes: no conversion
         a = np.ascontiguousarray(np.asarray(v, dtype=self._dtype).ravel())
         if a.size != n:
             raise SpecError(f"model {self.name!r} (compiled): `{what}` needs {n} values, got {a.size}")
         return a
 
     def _ptr(self, a):
+        """The address of a C-contiguous array of the library's type, as an int (None for None)."""
         if a is None:
             return None
         if a.size == 0:  # an empty vector: any valid pointer (C has no zero-length arrays)
-            return ctypes.cast((self._ctype * 1)(), ctypes.POINTER(self._ctype))
+            return self._empty_addr
         if a.dtype != self._dtype:
             raise ArgumentTypeError(f"expected a {self.real} array, got {a.dtype}")
-        return a.ctypes.data_as(ctypes.POINTER(self._ctype))
+        return _address(a)
 
     def _instance(self, x0, hist0, u0, p, t0):
         inst = ctypes.create_string_buffer(self._size)
         x0 = self._vec(x0, self.nx, "x0")
         p = self._vec(p, self.np, "p")
         u0 = self._vec(u0, self.nu, "u0")
-        rc = self._c["init"](inst, self._ptr(x0), self._ptr(u0), self._ptr(p), float(t0))
+        rc = self._init(inst, self._ptr(x0), self._ptr(u0), self._ptr(p), float(t0))
         if hist0 is not None and self.nhist:
             self._c["set_history"](inst, self._ptr(self._vec(hist0, self.nhist, "hist0")))
         return inst, rc, p
@@ -161,7 +172,7 @@ class JitStepper:
             the run stops at a non-finite step (code 2), which is also given to the rows after it
             (their values are NaN).
         """
-        ncols = self.nu * self.nucol
+        ncols = self._ncols
         U = np.asarray(U, dtype=self._dtype)
         n = int(U.shape[0]) if U.ndim else 0
         U = np.ascontiguousarray(U.reshape(n, ncols))
@@ -169,14 +180,12 @@ class JitStepper:
             raise SpecError("too many steps for one call (at most 2**31 - 1)")
         first = U[0, : self.nu] if n and self.nu else self.u0
         inst, _, p = self._instance(x0, hist0, first, p, t0)
-        X = np.empty((n, self.nx), dtype=self._dtype)
-        Z = np.empty((n, self.nz), dtype=self._dtype)
-        Y = np.empty((n, self.ny), dtype=self._dtype)
+        dt = self._dtype
+        X, Z, Y = np.empty((n, self.nx), dt), np.empty((n, self.nz), dt), np.empty((n, self.ny), dt)
         status = np.zeros(max(n, 1), dtype=np.intc)
         done = ctypes.c_int(0)
         rc = self._c["instance_run"](inst, self._ptr(U), ncols, self._ptr(p), n, self._ptr(X), self._ptr(Z),
-                                     self._ptr(Y), status.ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
-                                     ctypes.byref(done))
+                                     self._ptr(Y), _address(status), ctypes.byref(done))
         if rc == 3:
             raise SpecError("the compiled stepper rejected its arguments")
         status = status[:n].astype(float)
@@ -221,57 +230,63 @@ class JitStepper:
             ``(x, z, y)`` of the failing step (the run stopped at a non-finite value), else None.
         """
         n_steps = int(n_steps)
-        ncols = self.nu * self.nucol
+        ncols, dt = self._ncols, self._dtype
         if keep is None:
             keep_a, n_keep = None, n_steps
         else:
             keep_a = np.ascontiguousarray(np.asarray(keep, dtype=np.int64).ravel())
             n_keep = keep_a.size
-            if n_keep and (np.any(np.diff(keep_a) <= 0) or keep_a[0] < 0 or keep_a[-1] >= n_steps):
+            if n_keep and (keep_a[0] < 0 or keep_a[-1] >= n_steps or (n_keep > 1 and
+                                                                      np.any(keep_a[1:] <= keep_a[:-1]))):
                 raise SpecError("keep must be increasing step indices within [0, n_steps)")
-        first = None
         if u_block is None:
-            uu = self._vec(self.u0 if u is None else u, ncols, "u") if ncols else np.zeros(0, self._dtype)
+            uu = self._vec(self.u0 if u is None else u, ncols, "u") if ncols else self._empty[:0]
             first = uu[: self.nu]
         else:
             first = np.asarray(u_block(0, 1), float).reshape(1, ncols)[0, : self.nu] if n_steps and ncols \
                 else self.u0
         inst, _, pp = self._instance(x0, hist0, first, p, t0)
         if out is None:
-            dt = self._dtype
             out = (np.empty((n_keep, self.nx), dt), np.empty((n_keep, self.nz), dt), np.empty((n_keep, self.ny), dt),
                    np.zeros(n_keep, dtype=np.intc))
         X, Z, Y, S = out
         for A, n_c in ((X, self.nx), (Z, self.nz), (Y, self.ny)):
-            if A.shape != (n_keep, n_c) or A.dtype != self._dtype or not A.flags.c_contiguous:
+            if A.shape != (n_keep, n_c) or A.dtype != dt or not A.flags.c_contiguous:
                 raise SpecError(f"out: expected C-contiguous {self.real} arrays of shape ({n_keep}, {n_c})")
         if S.shape != (n_keep,) or S.dtype != np.intc or not S.flags.c_contiguous:
             raise SpecError(f"out: expected a C-contiguous intc status array of shape ({n_keep},)")
-        run = self._c["instance_run_sampled"]
-        llp = ctypes.POINTER(ctypes.c_longlong)
+        if history_out is not None and (history_out.shape != (self.nhist,) or not history_out.flags.c_contiguous):
+            raise SpecError(f"history_out: expected a C-contiguous array of shape ({self.nhist},)")
+        run = self._run_s
         done = ctypes.c_longlong(0)
+        pdone = ctypes.addressof(done)
+        ip = ctypes.addressof(inst)
+        pp_a = self._ptr(pp)
+        # the outputs' addresses once; a span of steps writes from row r0 on (a row is n_c values)
+        base = [(_address(A) if A.shape[1] and n_keep else None, A.shape[1] * A.itemsize) for A in (X, Z, Y)]
+        s_base = _address(S) if n_keep else None
         total = 0
         failed = False
-        spans = [(0, n_steps)] if u_block is None else [(a, min(a + int(chunk), n_steps))
+        spans = ((0, n_steps),) if u_block is None else [(a, min(a + int(chunk), n_steps))
                                                           for a in range(0, n_steps, int(chunk))]
         for a, b in spans:
             if keep_a is None:
                 ka, nk, r0 = None, b - a, a
             else:
                 lo, hi = np.searchsorted(keep_a, [a, b])
-                ka, nk, r0 = np.ascontiguousarray(keep_a[lo:hi] - a), int(hi - lo), int(lo)
+                ka, nk, r0 = (keep_a[lo:hi] - a if a else keep_a[lo:hi]), int(hi - lo), int(lo)
             if u_block is None:
-                ublk, stride = uu, 0
+                pu, stride = self._ptr(uu), 0
             else:
-                ublk = np.ascontiguousarray(np.asarray(u_block(a, b), self._dtype).reshape(b - a, ncols))
-                stride = ncols
-            off = lambda A: (A[r0:].ctypes.data_as(ctypes.POINTER(self._ctype))  # noqa: E731
-                             if A.shape[1] and nk else None)
-            rc = run(inst, self._ptr(ublk), stride, self._ptr(pp), b - a,
-                     ka.ctypes.data_as(llp) if ka is not None and ka.size else
-                     (None if ka is None else ctypes.cast((ctypes.c_longlong * 1)(), llp)),
-                     nk, off(X), off(Z), off(Y),
-                     S[r0:].ctypes.data_as(ctypes.POINTER(ctypes.c_int)) if nk else None, ctypes.byref(done))
+                ublk = np.ascontiguousarray(np.asarray(u_block(a, b), dt).reshape(b - a, ncols))
+                pu, stride = self._ptr(ublk), ncols
+            pk = None if ka is None else (_address(ka) if ka.size else self._empty_ll_addr)
+            if nk:
+                pX, pZ, pY = (None if b0 is None else b0 + r0 * rb for b0, rb in base)
+                pS = s_base + r0 * S.itemsize
+            else:
+                pX = pZ = pY = pS = None
+            rc = run(ip, pu, stride, pp_a, b - a, pk, nk, pX, pZ, pY, pS, pdone)
             if rc == 3:
                 raise SpecError("the compiled stepper rejected its arguments")
             total += int(done.value)
@@ -279,11 +294,12 @@ class JitStepper:
                 failed = True
                 break
         if history_out is not None:
-            if history_out.shape != (self.nhist,) or not history_out.flags.c_contiguous:
-                raise SpecError(f"history_out: expected a C-contiguous array of shape ({self.nhist},)")
-            hn = np.zeros(self.nhist, self._dtype)
-            self._c["get_history"](inst, self._ptr(hn))
-            history_out[:] = hn
+            if history_out.dtype == dt:   # written in place
+                self._get_h(ip, self._ptr(history_out))
+            else:
+                hn = np.zeros(self.nhist, dt)
+                self._get_h(ip, self._ptr(hn))
+                history_out[:] = hn
         return X, Z, Y, S, total, (self._state(inst) if failed else None)
 
     def _state(self, inst):

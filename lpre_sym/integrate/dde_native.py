@@ -12,7 +12,7 @@ import ctypes
 import hashlib
 import os
 import re
-from typing import Any, List
+from typing import Any, Dict, List
 
 import casadi as ca
 import numpy as np
@@ -184,6 +184,19 @@ class _Driver:
         self.wk = np.zeros(max(1, *[F.sz_w() for F in funs]))
         self.path = so
         self._spare: List[Any] = []   # workspaces of finished runs (see workspace)
+        self._addrs: Dict[int, Any] = {}   # a few arrays the runs pass again (the memoised plan's): their addresses
+
+    def address(self, a: np.ndarray) -> int:
+        """The data address of a C-contiguous array that runs pass again and again (a memoised step plan), taken
+        once: the array is held with its address, so that its id cannot be reused for another (a few are kept)."""
+        hit = self._addrs.get(id(a))
+        if hit is not None and hit[0] is a:
+            return hit[1]
+        v = _addr(a)
+        if len(self._addrs) >= 8:
+            self._addrs.pop(next(iter(self._addrs)), None)
+        self._addrs[id(a)] = (a, v)
+        return v
 
     def workspace(self):
         """Work arrays and argument tables for one run: ``(iw, w, arg, res)`` as addresses, and the objects to
@@ -207,24 +220,46 @@ class _Driver:
 
 def _run_driver(drv, ds, ts, hs, Uall, Udall, p, tau, epast, x0, z0, e0, ed0, t0, snap=0.0):
     """Run the compiled loop; returns (X, Z, O) as (rows, N) arrays (O: e, edot left/right, status, y).
-    ``snap``: the history's read tolerance with jumps of step inputs (0: none)."""
+    ``snap``: the history's read tolerance with jumps of step inputs (0: none).
+
+    The loop's small arrays and its history live in one block (one allocation, one address, the others at
+    their offsets); the step plan's arrays (``ts``, ``hs``) are the memoised plan's, their addresses kept by
+    the driver; the work arrays are a spare of the driver's (:meth:`_Driver.workspace`)."""
     s = ds.system
     N, nc = hs.size, ds.ncol
-    nd, nu, ny = s.nd, s.nu, s.ny
+    nx, nz, nd, nu, ny = s.nx, s.nz, s.nd, s.nu, s.ny
     no = 3 * nd + 1 + ny
     f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
-    UU = f64(np.hstack([Uall, Udall]) if nu else np.zeros((N, 0)))
-    HT = np.empty(N + 1)
-    HE, HDl, HDr = np.empty((N + 1, nd)), np.empty((N + 1, nd)), np.empty((N + 1, nd))
-    HT[0], HE[0], HDl[0], HDr[0] = t0, e0, ed0, ed0
-    X, Z, O = np.empty((N, s.nx)), np.empty((N, s.nz)), np.empty((N, no))   # (rows the loop did not reach: NaN)
-    x, z = f64(x0).copy(), f64(z0).copy()
-    wv = np.zeros(nd * nc + 2 * nd + nu * nc + nu + 2)
-    ptr = np.zeros(nd * (nc + 2), dtype=np.int64)
-    iw, wk = np.zeros_like(drv.iw), np.zeros_like(drv.wk)   # per run: runs in threads overlap
-    arrays = [f64(ts), f64(hs), UU, f64(p), f64(tau), f64(ds.c), f64(epast), x, z, HT, HE, HDl, HDr, X, Z, O]
-    ptrs = [_addr(a) for a in arrays]
-    done = drv.run(N, s.nx, s.nz, nd, nu, nc, ny, float(snap), *ptrs, _addr(iw), _addr(wk), _addr(wv), _addr(ptr))
+    ts, hs = f64(ts), f64(hs)
+    nw = nd * nc + 2 * nd + nu * nc + nu + 2
+    p, tau, c, epast = (np.asarray(a, dtype=float).ravel() for a in (p, tau, ds.c, epast))
+    # the block: x, z, p, tau, c, epast, wv (zeros), the history's T, E, dE left, dE right (N + 1 points each)
+    sizes = (nx, nz, p.size, tau.size, c.size, epast.size, nw, N + 1, (N + 1) * nd, (N + 1) * nd, (N + 1) * nd)
+    offs = np.cumsum((0,) + sizes).tolist()
+    fb = np.empty(offs[-1] + 1)
+    x, z, pb, taub, cb, eb, wv, HT = (fb[offs[i]:offs[i + 1]] for i in range(8))
+    x[:], z[:], pb[:], taub[:], cb[:], eb[:] = x0, z0, p, tau, c, epast
+    wv[:] = 0.0
+    HT[0] = t0
+    for i, v in ((8, e0), (9, ed0), (10, ed0)):
+        fb[offs[i]:offs[i] + nd] = v
+    base = _addr(fb)
+    X, Z, O = np.empty((N, nx)), np.empty((N, nz)), np.empty((N, no))   # (rows the loop did not reach: NaN)
+    if nu:
+        UU = f64(np.hstack([Uall, Udall]))
+        a_uu = _addr(UU)
+    else:
+        a_uu = base      # no inputs: any valid pointer
+    ptr = np.zeros(max(1, nd * (nc + 2)), dtype=np.int64)
+    work, keep = drv.workspace()
+    try:
+        small = [base + 8 * o for o in offs[2:6]]          # p, tau, c, epast
+        hist = [base + 8 * o for o in offs[7:11]]          # T, E, dE left, dE right
+        done = drv.run(N, nx, nz, nd, nu, nc, ny, float(snap), drv.address(ts), drv.address(hs), a_uu, *small,
+                       base, base + 8 * offs[1], *hist, _addr(X) if X.size else base, _addr(Z) if Z.size else base,
+                       _addr(O), work[0], work[1], base + 8 * offs[6], _addr(ptr))
+    finally:
+        drv.release(work, keep)
     if done < 0:  # pragma: no cover - generated code returns 0
         raise RuntimeError("the compiled DDE step failed")
     for A in (X, Z, O):   # the loop writes every row of the steps it did
@@ -538,17 +573,23 @@ def _run_adaptive_driver(drv, work, fr, H, s, ds, mname, h, notes, names):
     each step that reads a callable past (its values in one vectorised call, as the Python loop does)."""
     nx, nz, nd, ny, nu = s.nx, s.nz, s.nd, s.ny, s.nu
     cap = fr.cap
-    OT, OX, OZ, OYU = np.empty(cap), np.empty((cap, nx)), np.empty((cap, nz)), np.empty((cap, ny + nu))
+    # the output's four arrays (t, x, z, [y; u]) in one block: one allocation and one address (they become arrays
+    # of their own if the output grows)
+    widths = (1, nx, nz, ny + nu)
+    ob = np.empty(cap * sum(widths) + 1)
+    starts = [cap * sum(widths[:i]) for i in range(4)]
+    OT = ob[:cap]
+    OX, OZ, OYU = (ob[a:a + cap * w].reshape(cap, w) for a, w in zip(starts[1:], widths[1:]))
     OT[0], OX[0], OZ[0] = fr.t0, fr.x0, fr.z0
     OYU[0] = fr.yu0
     fb, ib = fr.fb.copy(), fr.ib.copy()          # (the loop writes into them)
-    fbase, ibase = _addr(fb), _addr(ib)
+    fbase, ibase, obase = _addr(fb), _addr(ib), _addr(ob)
     dims, ist, cur = ib[:_NDIMS], ib[_NDIMS:_NDIMS + _NIST], ib[_NDIMS + _NIST:]
     dims[8], ist[5] = H.T.size, H.n
     st = fb[fr.off["st"] // 8:fr.off["st"] // 8 + 2]
     (a_prm, a_st), mid = fr.head
     ptrs = [ibase, fbase + a_prm, fbase + a_st, ibase + 8 * _NDIMS] + [fbase + o for o in mid] \
-        + [_addr(a) for a in (H.T, H.E, H.dE, H.dEr, H.M, OT, OX, OZ, OYU)] + list(work[:2]) \
+        + [_addr(a) for a in (H.T, H.E, H.dE, H.dEr, H.M)] + [obase + 8 * a for a in starts] + list(work[:2]) \
         + [fbase + o for o in fr.tail] + [ibase + 8 * (_NDIMS + _NIST)] + list(work[2:])
     while True:
         rc = drv.run(*ptrs)

@@ -56,6 +56,7 @@ _REASONS = {
 
 
 _band_metrics = band_metrics  # the core's: the smallest decrement over the modes in the band, per row
+_BLOCK_BYTES = 1 << 20   # rows of eigenvalues per block of the summaries (SweepResult.__post_init__)
 
 
 @dataclass
@@ -139,11 +140,19 @@ class SweepResult:
 
     def __post_init__(self):
         ev = self.eigenvalues
-        with np.errstate(invalid="ignore"):
-            re = np.where(np.isfinite(ev), ev.real, -np.inf)
-            self.rightmost = np.where(self.converged, re.max(axis=1, initial=-np.inf), np.nan)
-            if ev.shape[1] == 0:
-                self.rightmost = np.where(self.converged, -np.inf, np.nan)
+        N = ev.shape[0]
+        self.rightmost = np.empty(N)
+        self.margin, self.least_damped = np.empty(N), np.empty(N, dtype=complex)
+        # row by row in blocks: the summaries' temporaries are a few of the eigenvalue array's size each,
+        # so a block of rows bounds them (the peak memory of a large sweep is its result's)
+        step = max(1, _BLOCK_BYTES // max(1, 16 * ev.shape[1]))
+        for a in range(0, N, step):
+            blk, ok = ev[a:a + step], self.converged[a:a + step]
+            with np.errstate(invalid="ignore"):
+                re = np.where(np.isfinite(blk), blk.real, -np.inf)
+                self.rightmost[a:a + step] = np.where(ok, re.max(axis=1, initial=-np.inf), np.nan)
+            del re
+            self.margin[a:a + step], self.least_damped[a:a + step] = _band_metrics(blk, self.f_max)
         self.stable = self.converged & (np.nan_to_num(self.rightmost, nan=np.inf) < 0)
         if self.exact_stable is not None:
             # exact=True: the certified verdict on the whole half-plane (lpre_sym.stability), not the window;
@@ -152,8 +161,7 @@ class SweepResult:
             self.exact_stable = np.ma.masked_array(ex & self.converged, mask=~self.converged)
             self.stable = self.converged & ex
         self.verdict = np.where(~self.converged, "failed", np.where(self.stable, "stable", "unstable"))
-        self.margin, self.least_damped = _band_metrics(ev, self.f_max)
-        self.margin = np.where(self.converged, self.margin, np.nan)
+        self.margin[~self.converged] = np.nan
 
     def __getstate__(self):
         # the boundary refiner holds the model (CasADi SX does not pickle): a pickled result drops it

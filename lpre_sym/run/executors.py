@@ -41,7 +41,8 @@ _RETRY, _SUSPECT, _LOST, _RAISED = "retry", "suspect", "lost", "raised"
 class Dispatched:
     """What the executor made of the chunks.
 
-    ``parts[i]`` is chunk i's result, None where it was not computed; ``lost``
+    ``parts[i]`` is chunk i's result (True when it went to the caller's ``sink``), None where it was not
+    computed; ``lost``
     maps a chunk the executor lost (after the retries) and ``raised`` a chunk
     whose task raised, to one line saying why; ``notes`` tells the caller
     about the retries, ``rounds`` how many there were.
@@ -100,25 +101,43 @@ def _dask_kind(exc: BaseException) -> str:
     return _RAISED
 
 
-def _dispatch(kernel, chunks, scale, executor, bar) -> Dispatched:
-    """Run the chunks here or on ``executor``, resubmitting those lost with a worker."""
+def _keeper(sink: Optional[Callable[[int, dict], None]]) -> Callable[[int, dict], Any]:
+    """What a round keeps of chunk i's result r: r itself, or True once ``sink(i, r)`` took it (the caller's
+    preallocated arrays), so that no round holds more than one chunk's result at a time."""
+    if sink is None:
+        return lambda i, r: r
+
+    def keep(i, r):
+        sink(i, r)
+        return True
+    return keep
+
+
+def _dispatch(kernel, chunks, scale, executor, bar, sink=None) -> Dispatched:
+    """Run the chunks here or on ``executor``, resubmitting those lost with a worker.
+
+    With ``sink``, each chunk's result is handed to ``sink(i, result)`` as soon as it arrives and not kept
+    (``parts[i]`` is then True): the caller fills its result arrays in place, chunk by chunk.
+    """
+    keep = _keeper(sink)
     if executor is None:
-        out: List[Optional[dict]] = []
-        for c in chunks:
-            out.append(_run_chunk(kernel, c, scale))
+        out: List[Optional[Any]] = []
+        for i, c in enumerate(chunks):
+            out.append(keep(i, _run_chunk(kernel, c, scale)))
             if bar is not None:
                 bar.update(len(c))
         return Dispatched(out)
     remote = kernel.single_threaded()  # the executor provides the parallelism
     if _is_dask_client(executor):
-        return _rounds(chunks, lambda todo, retry: _dask_round(executor, remote, chunks, todo, scale, bar, retry),
-                       None)
+        return _rounds(chunks, lambda todo, retry: _dask_round(executor, remote, chunks, todo, scale, bar, retry,
+                                                               keep), None)
     if not hasattr(executor, "submit"):
         raise ArgumentTypeError(f"executor= must be a concurrent.futures executor or a dask.distributed.Client, "
                                 f"got {type(executor).__name__}")
     pools = _Pools(executor)
     try:
-        return _rounds(chunks, lambda todo, retry: _pool_round(pools, remote, chunks, todo, scale, bar), pools)
+        return _rounds(chunks, lambda todo, retry: _pool_round(pools, remote, chunks, todo, scale, bar, keep),
+                       pools)
     finally:
         pools.close()
 
@@ -210,11 +229,11 @@ def _retry_note(retried: Dict[int, str], rounds: int, out: Dispatched, pools: Op
 _Failures = Dict[int, Tuple[str, str]]
 
 
-def _pool_round(pools: _Pools, remote, chunks, phases, scale, bar) -> Tuple[Dict[int, dict], _Failures]:
-    """One round on a ``concurrent.futures`` executor, phase after phase: ({chunk: result}, {chunk: (kind,
-    why)})."""
+def _pool_round(pools: _Pools, remote, chunks, phases, scale, bar, keep) -> Tuple[Dict[int, Any], _Failures]:
+    """One round on a ``concurrent.futures`` executor, phase after phase: ({chunk: what ``keep`` kept of its
+    result}, {chunk: (kind, why)}). A future is dropped once read, so that it does not hold its result."""
     from concurrent.futures import as_completed
-    got: Dict[int, dict] = {}
+    got: Dict[int, Any] = {}
     failed: _Failures = {}
     for todo in phases:
         futs = {}
@@ -225,30 +244,35 @@ def _pool_round(pools: _Pools, remote, chunks, phases, scale, bar) -> Tuple[Dict
                 kind = _RETRY if _pool_kind(exc) == _RETRY else _LOST
                 failed.update({j: (kind, _lost(exc)) for j in todo[n:]})
                 break
-        for f in as_completed(futs):
-            i = futs[f]
+        submitted = list(futs.values())
+        for f in as_completed(list(futs)):
+            i = futs.pop(f)
             try:
-                got[i] = f.result()
+                r = f.result()
             except (KeyboardInterrupt, SystemExit):
                 raise
             except BaseException as exc:  # the executor's own, or the task's: kept as data
                 failed[i] = (_pool_kind(exc), _lost(exc))
                 continue
+            finally:
+                del f
+            got[i] = keep(i, r)
+            del r
             if bar is not None:
                 bar.update(len(chunks[i]))
         # a pool hands out its tasks in order: only the first ones lost (running, or queued for a worker; a few
         # more, whose results were unread when it broke) can have killed a worker
-        broken = [i for i in futs.values() if i in failed and failed[i][0] == _RETRY]
+        broken = [i for i in submitted if i in failed and failed[i][0] == _RETRY]
         failed.update({i: (_SUSPECT, failed[i][1]) for i in broken[:2 * pools.size + 1]})
     return got, failed
 
 
-def _dask_round(client, remote, chunks, phases, scale, bar, retry) -> Tuple[Dict[int, dict], _Failures]:
+def _dask_round(client, remote, chunks, phases, scale, bar, retry, keep) -> Tuple[Dict[int, Any], _Failures]:
     """One round on a Dask cluster, phase after phase. The first round scatters the kernel to every worker
     (once); a retry round passes it with each task, since the workers that held it may all have died and a
     scattered copy cannot be made again: each resubmitted task then runs wherever a worker is."""
     from distributed import as_completed as dask_completed
-    got: Dict[int, dict] = {}
+    got: Dict[int, Any] = {}
     failed: _Failures = {}
     for todo in phases:
         try:
@@ -267,12 +291,18 @@ def _dask_round(client, remote, chunks, phases, scale, bar, retry) -> Tuple[Dict
             for f in dask_completed(futs):
                 i = where[f.key]
                 try:
-                    got[i] = f.result()
+                    r = f.result()
                 except (KeyboardInterrupt, SystemExit):
                     raise
                 except BaseException as exc:  # the cluster's own, whatever its library: kept as data
                     failed[i] = (_dask_kind(exc), _lost(exc))
                     continue
+                got[i] = keep(i, r)
+                del r
+                try:   # read: the workers need not hold it any longer (their memory: a chunk at a time too)
+                    f.release()
+                except Exception:  # noqa: BLE001 - a cluster that cannot release it keeps it until the round ends
+                    pass
                 if bar is not None:
                     bar.update(len(chunks[i]))
         except BaseException:

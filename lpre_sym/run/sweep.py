@@ -26,6 +26,12 @@ a ``concurrent.futures`` executor or a ``dask.distributed.Client``; the CasADi
 Functions travel as ``Function.serialize()`` strings (SX expressions do not
 pickle), the model itself is never shipped. A chunk's result does not depend
 on where it runs, so a distributed sweep equals the local one.
+
+The result's arrays are allocated once, for all the points, and each chunk's
+result is written into them as soon as it arrives (here, from a pool or from
+Dask alike) and then dropped; the summaries (margins, verdicts) are made by
+blocks of rows. So a sweep's memory peaks at about its result's own, plus one
+chunk's work (``python -m benchmarks sweep`` measures it on a large sweep of the bundled engine).
 """
 from __future__ import annotations
 
@@ -56,6 +62,7 @@ DEFAULT_CHUNK_SIZE = 1024
 
 _MAX_ITER = 100
 MAX_POINTS = 10**7   # default most points of one sweep (max_points=, --max-points)
+_TAU_BLOCK = 8192    # points per evaluation of the delays' taus (their check before the work)
 
 
 def _check_points(n, max_points, what, option):
@@ -159,17 +166,28 @@ def _check_taus(model: Model, names, cols, Q):
     if not s.nd or not any(kind == "p" for kind, _ in cols):
         return
     ftau = kernels(s).taus
-    P = np.tile(s.p0, (Q.shape[0], 1))
-    for j, (kind, i) in enumerate(cols):
-        if kind == "p":
-            P[:, i] = Q[:, j]
-    taus = np.asarray(ftau.map(Q.shape[0])(P.T)).reshape(s.nd, -1).T
-    bad = ~(np.isfinite(taus) & (taus > 0))
-    if bad.any():
-        i, kd = np.argwhere(bad)[0]
+    N = Q.shape[0]
+    block = min(N, _TAU_BLOCK)
+    fmap = ftau.map(block)
+    first, nbad = None, 0
+    for a in range(0, N, block):   # by blocks: the parameter rows of all points at once would be N x np
+        b = min(a + block, N)
+        P = np.tile(s.p0, (block, 1))
+        for j, (kind, i) in enumerate(cols):
+            if kind == "p":
+                P[:b - a, i] = Q[a:b, j]
+        taus = np.asarray(fmap(P.T)).reshape(s.nd, -1).T[:b - a]
+        bad = ~(np.isfinite(taus) & (taus > 0))
+        if bad.any():
+            nbad += int(bad.any(1).sum())
+            if first is None:
+                i, kd = np.argwhere(bad)[0]
+                first = (a + i, kd, taus[i, kd])
+    if first is not None:
+        i, kd, tau = first
         where = ", ".join(f"{n}={Q[i, j]:g}" for j, n in enumerate(names))
-        raise DelayError(f"sweep: delay {s.d_names[kd]!r} has tau = {taus[i, kd]:g} s at point {i} ({where}); "
-                         f"{int(bad.any(1).sum())} point(s) give a non-positive or non-finite delay — keep the "
+        raise DelayError(f"sweep: delay {s.d_names[kd]!r} has tau = {tau:g} s at point {i} ({where}); "
+                         f"{nbad} point(s) give a non-positive or non-finite delay — keep the "
                          "swept parameters where every delay is positive")
 
 
@@ -310,10 +328,11 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
     converged = status == _OK
     if on_error == "raise" and not converged.all() and not lost:
         raise _failed_points(job, res, converged)
-    eig = res["eigenvalues"].copy()
+    eig = res["eigenvalues"]   # the sweep's own arrays (filled chunk by chunk): masked in place, not copied
+    if eig is exact_eigs:
+        eig = eig.copy()
     eig[~converged] = np.nan + 1j * np.nan
     if exact_eigs is not None:
-        exact_eigs = exact_eigs.copy()
         exact_eigs[~converged] = np.nan + 1j * np.nan
         ex_stable = np.ma.masked_array(ex_stable & converged, mask=~converged)   # no verdict where it failed
     out = SweepResult(
@@ -389,12 +408,19 @@ def _compute(job: _Job, chunks, executor, progress):
     Q = job.Q
     bar = _progress_bar(progress, Q.shape[0] * (2 if job.exact else 1), long=len(chunks) > 2 or job.exact,
                         desc=f"sweep {job.s0.name}")
+    # the result arrays, allocated once as "never computed" (status 7, NaN) and filled in place chunk by chunk
+    # as the results arrive: no list of chunk results, no concatenation (peak memory ~ the result's own)
+    res = _lost_chunk(job.kernel, Q.shape[0])
+    starts = np.cumsum([0] + [len(c) for c in chunks])
+
+    def sink(i, r):
+        a, b = starts[i], starts[i + 1]
+        for key, arr in res.items():
+            arr[a:b] = r[key]
     try:
-        done = _dispatch(job.kernel, chunks, None, executor, bar)
-        parts = [p if p is not None else _lost_chunk(job.kernel, len(c)) for p, c in zip(done.parts, chunks)]
+        done = _dispatch(job.kernel, chunks, None, executor, bar, sink=sink)
         for i in done.raised:   # computed nowhere: its task raised
-            parts[i]["status"][:] = _TASK_FAILED
-        res = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+            res["status"][starts[i]:starts[i + 1]] = _TASK_FAILED
         exact_eigs = ex_stable = None
         if job.exact:
             exact_eigs, ex_ok, ex_stable = job.exact_spectra(Q, res, bar)

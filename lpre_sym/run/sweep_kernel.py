@@ -134,6 +134,25 @@ def _sort_rows(ev):
     return np.take_along_axis(ev, order, axis=-1)
 
 
+_EIG_BLOCK = 256   # points per block of the state matrices' elimination and eigenvalues (each point on its own)
+
+
+def _eigen_block(Jo, rows, nx, status, eig) -> None:
+    """The state matrices' eigenvalues at the points ``rows`` (converged) from their Jacobians ``Jo`` (one per
+    row), into ``eig``; a non-finite Jacobian or a singular dg/dz marks its point's ``status``."""
+    finite = np.isfinite(Jo).all((1, 2))
+    if not finite.all():
+        status[rows[~finite]] = _NONFINITE_JAC
+        rows, Jo = rows[finite], Jo[finite]
+    A, regular = schur(Jo[:, :nx, :nx], Jo[:, :nx, nx:], Jo[:, nx:, :nx], Jo[:, nx:, nx:])
+    del Jo
+    if not np.all(regular):
+        status[rows[~regular]] = _SINGULAR_GZ
+        rows, A = rows[regular], A[regular]
+    if rows.size:
+        eig[rows] = _sort_rows(np.linalg.eigvals(A).astype(complex))
+
+
 def _run_chunk(k: _Kernel, Q: np.ndarray, scale=None, W0=None) -> dict:
     """Steady states, state matrices' eigenvalues and status for the points Q of one chunk.
 
@@ -154,25 +173,24 @@ def _run_chunk(k: _Kernel, Q: np.ndarray, scale=None, W0=None) -> dict:
     if k.approx is not None and k.rest is not None:
         Wa = np.full((N, k.approx.n), np.nan)
         ok = np.flatnonzero(status == _OK)
-        if ok.size:
+        if ok.size == N:   # every point converged (the usual case): no copies of the rows
+            Wa = k.rest.unknowns(W, U, P)
+        elif ok.size:
             Wa[ok] = k.rest.unknowns(W[ok], U[ok], P[ok])
-            Ja = np.full((N, k.approx.n, k.approx.n), np.nan)
-            Ja[ok] = k.approx.evaluate(Wa[ok], U[ok], P[ok])[1]
-            J = Ja
         W = Wa
+
+        def jac(rows):   # the approximated model's Jacobians at these points, block by block
+            return k.approx.evaluate(Wa[rows], U[rows], P[rows])[1]
+    else:
+        def jac(rows):
+            return J[rows]
     nx = k.n_out[0]
     eig = np.full((N, nx), np.nan + 1j * np.nan)
     ok = np.flatnonzero(status == _OK)
     if k.linear and ok.size and nx:
-        Jo = J[ok]
-        finite = np.isfinite(Jo).all((1, 2))
-        status[ok[~finite]] = _NONFINITE_JAC
-        ok, Jo = ok[finite], Jo[finite]
-        A, regular = schur(Jo[:, :nx, :nx], Jo[:, :nx, nx:], Jo[:, nx:, :nx], Jo[:, nx:, nx:])
-        status[ok[~regular]] = _SINGULAR_GZ
-        ok, A = ok[regular], A[regular]
-        if ok.size:
-            eig[ok] = _sort_rows(np.linalg.eigvals(A).astype(complex))
+        for a in range(0, ok.size, _EIG_BLOCK):   # by blocks of rows: the Jacobians' and the elimination's
+            rows = ok[a:a + _EIG_BLOCK]            # temporaries stay those of a block (each point on its own)
+            _eigen_block(jac(rows), rows, nx, status, eig)
     elif k.linear and nx == 0:
         eig = np.zeros((N, 0), dtype=complex)
     return dict(W=W, status=status, residual=res.worst, iterations=res.iterations, eigenvalues=eig,
