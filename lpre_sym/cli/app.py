@@ -13,6 +13,7 @@ from ..errors import (CompilerError, ConvergenceError, LpreError, MissingDepende
 from ..version import __version__
 from .analysis import _add_freqresp, _add_margins, _add_stability
 from .approximants import _add_approximants
+from .bifurcation import _add_chart, _add_continuation
 from .common import _Parser, _run
 from .export import _add_codegen, _add_fmu
 from .modes import _add_modes
@@ -49,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version="lpre_sym " + __version__)
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for add in (_add_approximants, _add_modes, _add_simulate, _add_regions, _add_codegen, _add_sweep, _add_fmu,
-                _add_stability, _add_margins, _add_freqresp):
+                _add_stability, _add_margins, _add_freqresp, _add_chart, _add_continuation):
         add(sub)
     return p
 
