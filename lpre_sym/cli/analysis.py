@@ -5,13 +5,12 @@ table and written as JSON (and CSV for the response) from the API's results, dig
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 
-from ..errors import ModelError, OutputExistsError, UsageError
-from .common import (_c, _delays_option, _finite_float, _json_text, _load_params, _num, _out_path, _params,
-                     _print_json, _publish, _suffix)
+from ..errors import UsageError
+from .common import (_c, _checked_out, _delays_option, _finite_float, _json_text, _load_params, _num, _out_path,
+                     _params, _print_json, _publish, _suffix)
 
 #: The default band and number of frequencies of ``freqresp`` (those of ``lpre_sym.frequency_response``).
 _F_MIN, _F_MAX, _POINTS = 0.1, 100.0, 400
@@ -26,20 +25,6 @@ _ROWS = 20
 def _load_set(args):
     """The model with its ``--set NAME=VALUE`` build arguments and parameter values."""
     return _load_params(args.model, _params(args.set, flag="--set"))
-
-
-def _json_out(path, force: bool, suffixes=("json",)):
-    """Refuse a bad --out before any work: a suffix this command does not write, a directory, or a file that
-    exists without --force."""
-    if path is None:
-        return None
-    if _suffix(path) not in suffixes:
-        raise UsageError(f"--out {path!r}: write " + " or ".join(f".{s}" for s in suffixes))
-    if os.path.isdir(path):
-        raise IsADirectoryError(f"--out {path!r} is a directory; give a file name")
-    if os.path.lexists(path) and not force:
-        raise OutputExistsError(f"{path!r} exists and this command did not write it; pass --force to replace it")
-    return path
 
 
 def _edge(margin: float) -> str:
@@ -75,7 +60,7 @@ def cmd_stability(args):
     """
     from ..analysis.certificate import stability
 
-    out = _json_out(args.out, args.force)
+    out = _checked_out(args.out, args.force)
     m = _load_set(args)
     cert = stability(m, margin=args.margin)
     data = _certificate_json(cert)
@@ -136,7 +121,7 @@ def cmd_margins(args):
     """
     from ..analysis.margins import margins
 
-    out = _json_out(args.out, args.force)
+    out = _checked_out(args.out, args.force)
     if args.f_min is not None and args.f_max is not None and not args.f_min < args.f_max:
         raise UsageError(f"--f-min {args.f_min:g} must be below --f-max {args.f_max:g}")
     m = _load_set(args)
@@ -252,7 +237,7 @@ def cmd_freqresp(args):
     from ..analysis.response import freqresp
     from ..plots.figure import _ratio_unit
 
-    out = _json_out(args.out, args.force, ("csv", "json"))
+    out = _checked_out(args.out, args.force, ("csv", "json"))
     if args.rows < 1:
         raise UsageError(f"--rows {args.rows}: give at least 1")
     f = _freqs(args)

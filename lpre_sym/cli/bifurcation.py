@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from ..errors import UsageError
-from .common import (_FIGURES, _finite_float, _json_text, _load_params, _num, _out_path, _params, _print_json,
+from .common import (_FIGURES, _checked_out, _finite_float, _json_text, _load_params, _num, _out_path, _params, _print_json,
                      _publish, _suffix)
 
 
@@ -17,18 +17,6 @@ def _interval(text: str, flag: str):
     if not name:
         raise UsageError(f"{flag} {text!r}: empty name")
     return name, _finite_float(a, f"{flag} {name} (start)"), _finite_float(b, f"{flag} {name} (stop)")
-
-
-def _check_out(path, force, suffixes):
-    import os
-    if path is None:
-        return None
-    if _suffix(path) not in suffixes:
-        raise UsageError(f"--out {path!r}: write " + " or ".join(f".{s}" for s in suffixes))
-    if os.path.lexists(path) and not force:
-        from ..errors import OutputExistsError
-        raise OutputExistsError(f"{path!r} exists and this command did not write it; pass --force to replace it")
-    return path
 
 
 def cmd_continuation(args):
@@ -47,7 +35,7 @@ def cmd_continuation(args):
     from ..analysis.continuation import continuation
 
     name, a, b = _interval(args.param, "--param")
-    out = _check_out(args.out, args.force, ("json",))
+    out = _checked_out(args.out, args.force, ("json",))
     m = _load_params(args.model, _params(args.set, flag="--set"))
     br = continuation(m, name, a, b, f_max=args.f_max)
     data = br.to_dict()
@@ -87,7 +75,7 @@ def cmd_chart(args):
     ny, y0, y1 = _interval(args.y, "--y")
     if nx == ny:
         raise UsageError(f"--x and --y name the same parameter {nx!r}; give two")
-    out = _check_out(args.out, args.force, ("json",) + _FIGURES)
+    out = _checked_out(args.out, args.force, ("json",) + _FIGURES)
     m = _load_params(args.model, _params(args.set, flag="--param"))
     ch = stability_chart(m, {nx: (x0, x1), ny: (y0, y1)}, f_max=args.f_max, scan=args.scan)
     data = ch.to_dict()

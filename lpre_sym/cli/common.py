@@ -197,6 +197,20 @@ def _publish(path: str, write, *, force: bool, binary: bool = False) -> str:
 _FIGURES = ("png", "pdf", "svg")
 
 
+def _checked_out(path, force: bool, suffixes=("json",)):
+    """Refuse a bad --out before any work: a suffix this command does not write, a directory, or a file that
+    exists without --force."""
+    if path is None:
+        return None
+    if _suffix(path) not in suffixes:
+        raise UsageError(f"--out {path!r}: write " + " or ".join(f".{s}" for s in suffixes))
+    if os.path.isdir(path):
+        raise IsADirectoryError(f"--out {path!r} is a directory; give a file name")
+    if os.path.lexists(path) and not force:
+        raise OutputExistsError(f"{path!r} exists and this command did not write it; pass --force to replace it")
+    return path
+
+
 def _suffix(path: str) -> str:
     return os.path.splitext(path)[1].lstrip(".").lower()
 
