@@ -26,7 +26,7 @@ from ..errors import ModelError, SpecError, SpectrumError
 from ..model import Model
 from .equilibrate import equilibrated
 from .linear import DelayedLinearization, _as_op, _blocks, linearize
-from ..results.modes import MATCH_TOL, in_region, judged_region, modes, reproduces
+from ..results.modes import MATCH_TOL, check_window, in_region, judged_region, modes, reproduces
 from .spectrum import exact_spectrum
 
 __all__ = ["approximate", "resolve_scheme", "AutoReport", "DEFAULT_TIME_BUDGET"]
@@ -237,7 +237,7 @@ class AutoReport:
         ``freq_tol``, ``decrement_tol``, ``decrement_rtol``.
     exact : numpy.ndarray
         The exact roots of a slightly larger window (upper half-plane,
-        0 … 1.1 f_max, Re λ ≥ 1.1 re_min); those of the judged region are
+        :func:`lpre_sym.results.modes.check_window`); those of the judged region are
         what the modes are matched against.
     modes : ModeTable
         The approximated model's modes in the judged region (real and
@@ -572,7 +572,8 @@ def _exact_roots(model, op, f_max, re_min):
     """The exact roots of a window a little larger than the judged region (those of the region are the ones
     the modes are matched against; the report keeps all)."""
     try:
-        return np.asarray(exact_spectrum(model, f_max=1.1 * f_max, op=op, re_min=1.1 * re_min), dtype=complex)
+        f_chk, re_chk = check_window(f_max, re_min)
+        return np.asarray(exact_spectrum(model, f_max=f_chk, op=op, re_min=re_chk), dtype=complex)
     except SpectrumError as exc:
         raise SpectrumError(f"approximate(model {model.name!r}, 'auto'): the approximants are chosen by checking "
                             f"the modes against the exact spectrum, which could not be computed ({exc}). "

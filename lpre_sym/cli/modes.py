@@ -21,7 +21,7 @@ def cmd_modes(args):
     """
     from ..analysis.auto import approximate
     from ..analysis.linear import linearize
-    from ..results.modes import modes
+    from ..results.modes import check_window, modes
     m = _load(args)
     f_max = _finite_float(str(args.f_max), "--f-max", positive=True)
     window = None
@@ -58,7 +58,7 @@ def cmd_modes(args):
         print(f"  window searched: {window['re_min']:.6g} <= Re λ <= {window['re_max']:.6g} 1/s, "
               f"0 <= f <= {f_max:g} Hz (every root there, certified complete)")
     if exact is not None:
-        print(f"  checked against the exact roots in 0…{1.1 * f_max:g} Hz, Re λ ≥ {re_chk:g} 1/s: "
+        print(f"  checked against the exact roots in 0…{check_window(f_max)[0]:g} Hz, Re λ ≥ {re_chk:g} 1/s: "
               f"a mode matches an exact root within {ms.match_tol:.0%} (relative distance in λ); "
               "reproduced = |Δf| ≤ 1 %, |Δδ| ≤ max(0.05, 3 %)")
         print(ms)
@@ -80,13 +80,14 @@ def _exact_for_check(m, mo, f_max):
     """(exact roots, their window's left edge, why not) to check an approximated model's modes against."""
     if not m.delays:
         return None, None, None
+    from ..results.modes import check_window
     rep = mo.meta.get("auto_report")
     if rep is not None:
-        return rep.exact, 1.1 * rep.re_min, None
+        return rep.exact, check_window(rep.f_max, rep.re_min)[1], None
     from ..analysis.spectrum import exact_spectrum
-    re_chk = -11.0 * f_max
+    f_chk, re_chk = check_window(f_max)
     try:
-        return exact_spectrum(m, f_max=1.1 * f_max, re_min=re_chk), re_chk, None
+        return exact_spectrum(m, f_max=f_chk, re_min=re_chk), re_chk, None
     except SpectrumError as exc:
         return None, None, str(exc)
 

@@ -36,7 +36,7 @@ from ..core.spectral import band_eigenvalues, spectral_bounds
 from ..core.validate import _as_real, _shown, check_bool, check_range, check_real
 from ..errors import SpecError, SpectrumError, require
 
-__all__ = ["Mode", "ModeTable", "modes", "judged_region", "in_region", "reproduces", "MATCH_TOL", "FREQ_TOL",
+__all__ = ["Mode", "ModeTable", "modes", "judged_region", "check_window", "CHECK_WIDENING", "in_region", "reproduces", "MATCH_TOL", "FREQ_TOL",
            "DECREMENT_TOL", "DECREMENT_RTOL", "CLUSTER_EPS", "RE_MIN_PER_HZ", "DENSE_EIG_MAX", "BAND_MIN_STATES"]
 
 #: The most states of a full dense eigenvalue solve (:func:`modes` of a dense linear model,
@@ -184,6 +184,38 @@ def judged_region(f_max: float, re_min: Optional[float] = None) -> Tuple[float, 
     """
     f_max = float(f_max)
     return f_max, (RE_MIN_PER_HZ * f_max if re_min is None else float(re_min))
+
+
+#: How much wider than the judged region the exact roots a table is checked against are computed: a mode
+#: just inside the region may reproduce a root just outside it.
+CHECK_WIDENING = 1.1
+
+
+def check_window(f_max: float, re_min: Optional[float] = None) -> Tuple[float, float]:
+    """``(f_max, re_min)`` of the window whose exact roots the modes of the judged region are checked against:
+    the judged region (:func:`judged_region`) widened by :data:`CHECK_WIDENING` on both sides.
+
+    The one window of ``approximate(m, "auto")`` and ``lpre-sym modes``.
+
+    Parameters
+    ----------
+    f_max : float
+        The band's upper end (Hz).
+    re_min : float, optional
+        The judged region's left edge (s⁻¹); default ``RE_MIN_PER_HZ * f_max``.
+
+    Returns
+    -------
+    (float, float)
+
+    Examples
+    --------
+    >>> f, r = check_window(50.0)
+    >>> round(f, 9), round(r, 9)
+    (55.0, -550.0)
+    """
+    f_max, re_min = judged_region(f_max, re_min)
+    return CHECK_WIDENING * f_max, CHECK_WIDENING * re_min
 
 
 def in_region(lam, f_max: float, re_min: float) -> np.ndarray:

@@ -45,7 +45,7 @@ import numpy as np
 from ..analysis.certificate import stability
 from ..analysis.spectrum import exact_spectrum
 from ..core.kernels import kernels
-from ..core.validate import check_budget, check_int, check_real, check_tolerance, renamed
+from ..core.validate import check_budget, check_int, check_real, check_tolerance, memory_budget, renamed, size_text
 from ..errors import ArgumentTypeError, ConvergenceError, DelayError, ExecutorError, ModelError, SpecError, \
     SpectrumError, suggest
 from ..model import Model
@@ -63,6 +63,31 @@ DEFAULT_CHUNK_SIZE = 1024
 _MAX_ITER = 100
 MAX_POINTS = 10**7   # default most points of one sweep (max_points=, --max-points)
 _TAU_BLOCK = 8192    # points per evaluation of the delays' taus (their check before the work)
+
+
+#: Default estimated seconds of one sweep (``budget=``): more is refused before the work.
+SWEEP_BUDGET = 3600.0
+#: Seconds per n³ of one dense eigenvalue computation without vectors (the reference 2-core machine).
+_T_EIGVALS = 2e-9
+#: Bytes the result keeps per point and state (complex eigenvalues) and per unknown (steady values).
+_BYTES_PER_STATE, _BYTES_PER_UNKNOWN = 16 + 8, 8
+
+
+def _check_work(name, n_out, npoints, threads, budget):
+    """Refuse, before any point is computed, a sweep whose result does not fit in memory or whose eigenvalue
+    work is estimated beyond ``budget`` seconds."""
+    nx, n = n_out
+    nbytes = npoints * (nx * _BYTES_PER_STATE + n * _BYTES_PER_UNKNOWN)
+    mem = memory_budget()
+    if nbytes > mem:
+        raise SpecError(f"sweep of model {name!r}: {npoints:.4g} points of {nx} states need about "
+                        f"{size_text(nbytes)} for the result alone, more than the {size_text(mem)} available: "
+                        "sweep fewer points (or in parts)")
+    seconds = npoints * _T_EIGVALS * float(nx) ** 3 / max(1, threads)
+    if seconds > budget:
+        raise SpecError(f"sweep of model {name!r}: {npoints:.4g} eigenvalue problems of {nx} states are estimated "
+                        f"at {seconds:.3g} s, more than the budget of {budget:g} s: sweep fewer points, spread "
+                        "them with executor=, or raise budget= (estimated seconds; math.inf for none)")
 
 
 def _check_points(n, max_points, what, option):
@@ -196,7 +221,7 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
           progress: Optional[bool] = None, inputs: Optional[Mapping[str, float]] = None, tol: float = 1e-10,
           max_iter: int = _MAX_ITER, on_error: str = "raise", n_threads: Optional[int] = None,
           exact_options: Optional[Mapping[str, Any]] = None, max_points: int = MAX_POINTS,
-          approx=None) -> SweepResult:
+          budget: Optional[float] = None, approx=None) -> SweepResult:
     """Steady state, linearisation and eigenvalues at every point of a parameter grid.
 
     Parameters
@@ -270,6 +295,13 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
     max_points : int, keyword-only
         Most points of the sweep (default ``MAX_POINTS``, 10⁷): a larger grid
         is refused before anything is allocated.
+    budget : float, keyword-only
+        Estimated seconds the sweep may take (default :data:`SWEEP_BUDGET`;
+        ``math.inf`` for none). Before any point is computed, the result's
+        arrays are sized against the memory available and the eigenvalue
+        work (``_T_EIGVALS · n³`` per point for ``n`` states, over the
+        threads) is estimated; a sweep beyond either is refused with a
+        :class:`SpecError` naming what to change.
 
     Returns
     -------
@@ -304,6 +336,7 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
     approx = renamed(delays, approx, "delays", "approx", "sweep")
     opts = _checked_options(model, on_error, executor, f_max, chunk_size, n_threads, progress, tol, max_iter,
                             max_points)
+    budget = SWEEP_BUDGET if budget is None else check_real(budget, "budget", "sweep", positive=True, finite=False)
     names, Q, axes = _parse_points(grid, points, names, opts["max_points"])
     _check_points(Q.shape[0], opts["max_points"], "points=", "max_points=")
     cols = _columns(model, names)
@@ -312,11 +345,12 @@ def sweep(model: Model, grid: Optional[Mapping[str, Sequence[float]]] = None, *,
         raise DelayError(f"sweep: model {s0.name!r} has {s0.nd} delay(s) ({', '.join(s0.d_names)}): pass "
                          "delays='pade:4' (or another scheme) to map the approximated model, or exact=True for "
                          "the exact spectrum")
-    _check_taus(model, names, cols, Q)
     linear = approx is not None or s0.nd == 0
     f_max = opts["f_max"]
     kernel, sw = _cached_kernel(model, s0, approx, f_max, cols, tol=opts["tol"], max_iter=opts["max_iter"],
                                 linear=linear, inputs=inputs, n_threads=opts["threads"])
+    _check_work(model.name, kernel.n_out, Q.shape[0], opts["threads"], budget)
+    _check_taus(model, names, cols, Q)
     cs = int(opts["chunk_size"] or DEFAULT_CHUNK_SIZE)
     chunks = [Q[i:i + cs] for i in range(0, Q.shape[0], cs)]
     job = _Job(model, names, cols, Q, sw, s0, kernel, f_max, dict(exact_options or {}), linear, bool(exact))
