@@ -405,10 +405,12 @@ def _regions(pl, xs, ys, W, curves, edges):
     for pts in members.values():
         # labelled at its scan point farthest from every curve (a point on a curve has a root on the axis);
         # a "region" of scan points that all lie on curves is none
-        clear = [_clearance(np.array([xs[i], ys[j]]), curves, span) for j, i in pts]
-        if max(clear) <= 1e-9:
+        clear = np.array([_clearance(np.array([xs[i], ys[j]]), curves, span) for j, i in pts])
+        if clear.max() <= 1e-9:
             continue
-        j, i = pts[int(np.argmax(clear))]
+        # inside the rectangle too where the region allows (a label on the border is hard to read)
+        inner = np.minimum(clear, [min(i, len(xs) - 1 - i, j, len(ys) - 1 - j) / (len(xs) - 1) for j, i in pts])
+        j, i = pts[int(np.argmax(inner if inner.max() > 1e-9 else clear))]
         q = np.array([xs[i], ys[j]])
         cert = stability(point_linearization(pl.s, W[j, i], pl.u, pl.params(q)))
         for jj, ii in pts:
