@@ -24,6 +24,7 @@ import numpy as np
 
 from .core.io import atomic_write
 from .errors import OutputExistsError
+from .results.modes import check_window, in_region, judged_region
 
 SCHEMES = ("auto", "taylor0:1", "pade:1", "pade:2", "chain:4*pade:1", "pade:4")
 MANIFEST = ".lpre_sym-generated"
@@ -113,9 +114,10 @@ def _exact_band(m, op, f_max):
     """``(re_min, the exact roots of a slightly larger window, those in the window, its oscillatory modes)``:
     the larger window lets band-edge modes of an approximated model find their exact root."""
     import lpre_sym as ls
-    re_min = -10.0 * f_max
-    exact_ext = np.asarray(ls.exact_spectrum(m, f_max=1.1 * f_max, op=op, re_min=1.1 * re_min))
-    exact = exact_ext[(exact_ext.imag <= 2 * np.pi * f_max) & (exact_ext.real >= re_min)]
+    f_max, re_min = judged_region(f_max)
+    f_chk, re_chk = check_window(f_max, re_min)
+    exact_ext = np.asarray(ls.exact_spectrum(m, f_max=f_chk, op=op, re_min=re_chk))
+    exact = exact_ext[in_region(exact_ext, f_max, re_min) & (exact_ext.imag >= 0)]
     return re_min, exact_ext, exact, ls.modes(exact, f_max, oscillatory=True)
 
 
@@ -191,7 +193,8 @@ def run(out="out", f_max=50.0, model="lpre_engine", schemes=SCHEMES, quiet=False
     for spec in schemes:
         header += f" | {spec[:14]:>14} f     δ"
     say(header)
-    approx_modes = {spec: ls.modes(r["eig"], f_max, oscillatory=True, exact=exact_ext, re_min=1.1 * re_min)
+    approx_modes = {spec: ls.modes(r["eig"], f_max, oscillatory=True, exact=exact_ext,
+                                   re_min=check_window(f_max, re_min)[1])
                     for spec, r in results.items()}
     matched = {spec: match(approx_modes[spec], exact_modes) for spec in schemes}
     for i, em in enumerate(exact_modes):
