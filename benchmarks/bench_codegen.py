@@ -48,7 +48,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from lpre_sym.export.fmu.build import _compile  # noqa: E402
+from lpre_sym.core.compiler import compile_c  # noqa: E402
 from lpre_sym import codegen
 from lpre_sym.model import Model  # noqa: E402
 from lpre_sym import simulate  # noqa: E402
@@ -145,7 +145,7 @@ def load_hand(work, cc, flags, h):
     tag = (cc + flags).replace(" ", "").replace("-", "_").replace("=", "")
     Path(work, f"hand{tag}.c").write_text(src)
     lib_path = os.path.join(work, f"libhand{tag}.so")
-    _compile([cc], [f"hand{tag}.c"], lib_path, ["-std=c99", *flags.split(), "-fno-math-errno", "-fPIC", "-shared"],
+    compile_c([cc], [f"hand{tag}.c"], lib_path, ["-std=c99", *flags.split(), "-fno-math-errno", "-fPIC", "-shared"],
              work)
     lib = ctypes.CDLL(lib_path)
     dp = ctypes.POINTER(ctypes.c_double)
@@ -156,7 +156,7 @@ def load_hand(work, cc, flags, h):
 def load_generated(work, files, cc, flags):
     tag = (cc + flags).replace(" ", "").replace("-", "_").replace("=", "")
     lib_path = os.path.join(work, f"libgen{tag}.so")
-    _compile([cc], [files["c"]], lib_path, ["-std=c99", *flags.split(), "-fno-math-errno", "-fPIC", "-shared"], work)
+    compile_c([cc], [files["c"]], lib_path, ["-std=c99", *flags.split(), "-fno-math-errno", "-fPIC", "-shared"], work)
     lib = ctypes.CDLL(lib_path)
     dp = ctypes.POINTER(ctypes.c_double)
     lib.chain40_work_size.restype = ctypes.c_size_t

@@ -327,3 +327,31 @@ def test_shift_invert_seeds_are_the_eigenvalues_of_the_pencil(monkeypatch):
     monkeypatch.setattr(sparse_det, "_DENSE_SEED_MAX", 10 ** 6)      # and the dense branch gives them too
     dense_seeds = contour._seeds(dl, cm, box)
     assert np.max(np.min(np.abs(ev[:, None] - dense_seeds[None, :]), axis=1)) < 1e-6 * max(1.0, np.max(np.abs(ev)))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_banded_slogdet_against_numpy(seed):
+    from lpre_sym.core.linalg import BandedSlogdet
+    rng = np.random.default_rng(seed)
+    n, kl, ku = 60, 1 + seed % 3, 2
+    A = np.zeros((n, n), complex)
+    for i in range(n):
+        for j in range(max(0, i - kl), min(n, i + ku + 1)):
+            A[i, j] = rng.normal() + 1j * rng.normal()
+    p = rng.permutation(n)
+    M = sp.csc_matrix(A[np.ix_(p, p)])                       # the band hidden by a symmetric permutation
+    band = BandedSlogdet.of_pattern(M.indices, M.indptr, n)
+    assert band is not None and band.kl + band.ku <= 2 * (kl + ku)
+    sign, logabs = band.slogdet(M.data)
+    ref_sign, ref_log = np.linalg.slogdet(A)
+    assert logabs == pytest.approx(ref_log, rel=1e-12, abs=1e-10) and abs(sign - ref_sign) < 1e-10
+    A[:, 7] = 0.0                                           # exactly singular
+    M0 = sp.csc_matrix(A[np.ix_(p, p)])
+    band0 = BandedSlogdet.of_pattern(M0.indices, M0.indptr, n)
+    assert band0.slogdet(M0.data) == (0.0, -np.inf)
+
+
+def test_banded_slogdet_refuses_a_wide_pattern():
+    from lpre_sym.core.linalg import BandedSlogdet
+    M = sp.csc_matrix(np.ones((BandedSlogdet.MAX_BAND + 2,) * 2))
+    assert BandedSlogdet.of_pattern(M.indices, M.indptr, M.shape[0]) is None

@@ -53,7 +53,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components, maximum_bipartite_matching
 
-from ..core.linalg import sparse_slogdet
+from ..core.linalg import BandedSlogdet, sparse_slogdet
 from .linear import DelayedLinearization, check_index1
 from .retarded import _acyclic, _expand, _expand_sparse
 
@@ -277,6 +277,7 @@ class _SparseDet:
             self._gz_log, self._gz_sign = 0.0, 1.0
         self._dense = None
         self._coupling = None
+        self._band = False      # the banded LU of the pattern: False until looked at, None when too wide
 
     # -- the dense state form where the scaled augmented matrix is not accurate --------------
     def _dense_det(self):
@@ -316,9 +317,15 @@ class _SparseDet:
         return lu, logs, ex
 
     def _logdet(self, lam):
-        """(phase factor, log|Δ|) at one λ through one LU."""
+        """(phase factor, log|Δ|) at one λ through one LU (banded where the pattern is narrow-banded)."""
         logs, ex = self.pat.factors(lam)
-        sg, la, _ = sparse_slogdet(self.pat.matrix(self.pat.data(lam, logs, ex)))
+        data = self.pat.data(lam, logs, ex)
+        if self._band is False:
+            self._band = BandedSlogdet.of_pattern(self.pat.indices, self.pat.indptr, self.pat.n)
+        if self._band is not None:
+            sg, la = self._band.slogdet(data)
+        else:
+            sg, la, _ = sparse_slogdet(self.pat.matrix(data))
         if sg == 0:
             return 0.0 + 0j, -np.inf
         return sg * self._gz_sign, la - float(np.sum(logs)) - self._gz_log

@@ -16,7 +16,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-__all__ = ["schur", "index1_condition", "transfer_matrix", "sparse_slogdet", "COND_MAX"]
+__all__ = ["schur", "index1_condition", "transfer_matrix", "sparse_slogdet", "BandedSlogdet", "COND_MAX"]
 
 #: Above this condition number dg/dz counts as singular (the DAE is not index 1 there).
 COND_MAX = 1e14
@@ -151,3 +151,76 @@ def sparse_slogdet(M):
     ph = float(np.sum(np.angle(d)))
     sg = _parity(lu.perm_r) * _parity(lu.perm_c) * np.exp(1j * ph)
     return np.complex128(sg), la, lu
+
+
+class BandedSlogdet:
+    """``(sign, log|det M|)`` of matrices of one sparsity pattern through a banded LU, when the pattern is
+    narrow-banded after a reverse Cuthill–McKee ordering (distributed lines and chains are).
+
+    A symmetric permutation P M Pᵀ keeps the determinant; LAPACK's ``zgbtrf``
+    (partial pivoting inside the band) then costs O(n·kl·(kl + ku)) with no
+    symbolic analysis per matrix, where a general sparse LU re-analyses the
+    pattern each time. ``of_pattern`` returns None for a pattern whose band
+    is wider than :attr:`MAX_BAND` (the general sparse LU is the better tool).
+
+    Parameters
+    ----------
+    indices, indptr : numpy.ndarray
+        The CSC pattern (row indices, column pointers) the data will come in.
+    n : int
+        The order of the matrices.
+
+    Examples
+    --------
+    >>> import scipy.sparse as sp
+    >>> M = sp.csc_matrix(np.array([[2.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 4.0]]))   # det = 18
+    >>> band = BandedSlogdet.of_pattern(M.indices, M.indptr, 3)
+    >>> sign, logabs = band.slogdet(M.data)
+    >>> print(sign.real, round(float(np.exp(logabs)), 12))
+    1.0 18.0
+    """
+
+    #: The widest band (kl + ku) taken by the banded LU.
+    MAX_BAND = 64
+
+    def __init__(self, indices, indptr, n: int):
+        from scipy.sparse.csgraph import reverse_cuthill_mckee
+        rows = np.asarray(indices, dtype=np.int64)
+        cols = np.repeat(np.arange(n), np.diff(np.asarray(indptr, dtype=np.int64)))
+        P = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
+        order = np.asarray(reverse_cuthill_mckee((P + P.T).tocsr(), symmetric_mode=True), dtype=np.int64)
+        where = np.empty(n, dtype=np.int64)
+        where[order] = np.arange(n)
+        pi, pj = where[rows], where[cols]
+        self.n = n
+        self.kl = int(max(0, np.max(pi - pj, initial=0)))
+        self.ku = int(max(0, np.max(pj - pi, initial=0)))
+        self._rows = self.kl + self.ku + pi - pj           # LAPACK band storage with kl extra rows for the fill
+        self._cols = pj
+
+    @classmethod
+    def of_pattern(cls, indices, indptr, n: int):
+        """The banded determinant of this pattern, or None when its band is wider than ``MAX_BAND``."""
+        band = cls(indices, indptr, n) if n else None
+        return band if band is not None and band.kl + band.ku <= cls.MAX_BAND else None
+
+    def slogdet(self, data):
+        """``(sign, log|det|)`` of the matrix with these entries (in the pattern's order); an exactly singular
+        one gives ``(0, -inf)``.
+
+        Parameters
+        ----------
+        data : numpy.ndarray
+            The entries, in the order of the pattern's ``indices``.
+        """
+        from scipy.linalg.lapack import zgbtrf
+        kl, ku = self.kl, self.ku
+        ab = np.zeros((2 * kl + ku + 1, self.n), dtype=complex)
+        ab[self._rows, self._cols] = data
+        lu, ipiv, info = zgbtrf(ab, kl, ku, overwrite_ab=1)
+        if info > 0:
+            return np.complex128(0.0), -np.inf
+        d = lu[kl + ku]
+        flips = int(np.count_nonzero(ipiv != np.arange(self.n)))
+        sign = (-1.0 if flips % 2 else 1.0) * np.exp(1j * float(np.sum(np.angle(d))))
+        return np.complex128(sign), float(np.sum(np.log(np.abs(d))))
