@@ -12,8 +12,11 @@ with delay row k scaled by s_k = min(1, e^{Re λ τ_k}) so that no entry
 overflows (a positive factor: neither the zeros nor the phase change), and
 det M = det(−g_z)·Δ(λ), Δ the determinant of the reduced matrix
 (:mod:`lpre_sym.analysis.determinant`). At each λ one sparse LU
-(``scipy.sparse.linalg.splu``, COLAMD ordering) gives log|Δ| and the phase of
-Δ from the diagonal of U and the signs of the two permutations; the
+(``scipy.sparse.linalg.splu``, COLAMD ordering; or, where the pattern is
+narrow-banded after a reverse Cuthill–McKee ordering — lines and chains —
+LAPACK's banded ``zgbtrf``, :class:`lpre_sym.core.linalg.BandedSlogdet`)
+gives log|Δ| and the phase of Δ from the diagonal of U and the signs of the
+permutations; the
 logarithmic derivative d log Δ/dλ (used to pace the contour sampling) is a
 forward difference of log Δ over h = 10⁻⁷·max(1, |λ|), one more LU (near a
 root, where h·|d log Δ/dλ| > 10⁻², a central one over 10⁻³/|d log Δ/dλ|).

@@ -6,7 +6,9 @@ module             concept
 ``validate``       argument checks (type, finiteness, range) shared by the public functions
 ``io``             every file write: atomic, no half files, the user's files never overwritten
 ``memo``           the one memo rule: what is derived from a frozen system lives on it
-``linalg``         the one index-1 elimination (Schur complement) and the response protocol
+``linalg``         the one index-1 elimination (Schur complement), the response protocol, sparse and
+                   banded log-determinants
+``spectral``       large sparse state matrices: the sparse elimination, proved spectral bounds, band eigenvalues
 ``modal``          frequencies and logarithmic decrements of eigenvalues
 ``newton``         the one numeric Newton (batched) and pseudo-transient continuation
 ``graph_newton``   the one builder of Newton iterations inside CasADi graphs
