@@ -186,7 +186,8 @@ class BandedSlogdet:
     def __init__(self, indices, indptr, n: int):
         from scipy.sparse.csgraph import reverse_cuthill_mckee
         rows = np.asarray(indices, dtype=np.int64)
-        cols = np.repeat(np.arange(n), np.diff(np.asarray(indptr, dtype=np.int64)))
+        ptr = np.asarray(indptr, dtype=np.int64)
+        cols = np.repeat(np.arange(n), ptr[1:] - ptr[:-1])
         P = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
         order = np.asarray(reverse_cuthill_mckee((P + P.T).tocsr(), symmetric_mode=True), dtype=np.int64)
         where = np.empty(n, dtype=np.int64)
