@@ -35,19 +35,14 @@ from lpre_sym.model import Model  # noqa: E402
 import lpre_sym.integrate.dde_adaptive as dde_adaptive  # noqa: E402
 import lpre_sym.integrate.dde_fixed as dde_fixed  # noqa: E402
 from tests.shared import cascade_model  # noqa: E402
+from bench_simulate import per_call  # noqa: E402
 
 AIM_US = 30.0
 
 
 def best(fun, seconds=0.5, at_least=200):
-    """The shortest wall time of one call, over at least ``at_least`` calls and ``seconds`` of calls."""
-    t_best, n, t_all = np.inf, 0, time.perf_counter()
-    while n < at_least or time.perf_counter() - t_all < seconds:
-        t0 = time.perf_counter()
-        fun()
-        t_best = min(t_best, time.perf_counter() - t0)
-        n += 1
-    return t_best
+    """The shortest wall time of one call (``bench_simulate.per_call``, over half a second of calls)."""
+    return per_call(fun, seconds=seconds, at_least=at_least)
 
 
 def osc2():

@@ -25,6 +25,22 @@ import sympy as sp
 import lpre_sym as ls
 
 
+def winding_count(f, re_lo, re_hi, w, n=40000):
+    """Roots of the analytic ``f`` in the rectangle re_lo ≤ Re λ ≤ re_hi, |Im λ| ≤ w, by the phase of f sampled
+    on its boundary (every step must turn the phase by less than π/4, else the sampling is refined): a
+    reference for counts that shares nothing with the package's contour code."""
+    for _ in range(6):
+        t = np.linspace(0, 1, n, endpoint=False)
+        edges = [re_lo + (re_hi - re_lo) * t - 1j * w, re_hi + 1j * (-w + 2 * w * t),
+                 re_hi - (re_hi - re_lo) * t + 1j * w, re_lo + 1j * (w - 2 * w * t)]
+        z = np.concatenate(edges + [edges[0][:1]])
+        ph = np.diff(np.unwrap(np.angle(f(z))))
+        if np.max(np.abs(ph)) < np.pi / 4:
+            return int(round(np.sum(ph) / (2 * np.pi)))
+        n *= 4
+    raise AssertionError("the boundary sampling did not resolve the phase")
+
+
 def dde_method_of_steps(a, b, tau, t_end):
     """x(t_end) of x' = a x + b x(t − τ), x = 1 for t ≤ 0: the method of steps in exact arithmetic
     (sympy numbers a, b, τ, t_end), rounded to a float at the end."""

@@ -18,6 +18,7 @@ import lpre_sym as ls
 import lpre_sym.analysis.auto as auto
 from lpre_sym import approximate, approximant
 from lpre_sym.errors import SpecError
+from tests.shared import winding_count as winding
 
 F_MAX = 50.0
 
@@ -60,20 +61,6 @@ def neutral(c, tau):
     m.ode(x, -3.0 * x + z)
     m.alg(z - (x + c * m.delay(z, tau, name="dz")), name="zdef")
     return m
-
-
-def winding(f, re_lo, re_hi, w, n=40000):
-    """Roots of the analytic f in the rectangle, by the phase of f sampled densely on its boundary."""
-    for _ in range(6):
-        t = np.linspace(0, 1, n, endpoint=False)
-        edges = [re_lo + (re_hi - re_lo) * t - 1j * w, re_hi + 1j * (-w + 2 * w * t),
-                 re_hi - (re_hi - re_lo) * t + 1j * w, re_lo + 1j * (w - 2 * w * t)]
-        z = np.concatenate(edges + [edges[0][:1]])
-        ph = np.diff(np.unwrap(np.angle(f(z))))
-        if np.max(np.abs(ph)) < np.pi / 4:
-            return int(round(np.sum(ph) / (2 * np.pi)))
-        n *= 4
-    raise AssertionError("the boundary sampling did not resolve the phase")
 
 
 def check_exact(m, q_np, q_mp, f_max, re_min, re_hi):

@@ -10,16 +10,7 @@ import pytest
 import lpre_sym as ls
 from lpre_sym.analysis.neutral import difference_operator
 from lpre_sym.errors import LpreError
-
-
-def brute_count(q, re_lo, re_hi, w, n=20000):
-    """Roots of q in the rectangle by the winding number on a fine uniform polyline (checked fine enough)."""
-    c = [complex(re_hi, -w), complex(re_hi, w), complex(re_lo, w), complex(re_lo, -w)]
-    pts = np.concatenate([np.linspace(c0, c1, n, endpoint=False) for c0, c1 in zip(c, c[1:] + c[:1])] + [c[:1]])
-    v = q(pts)
-    d = np.angle(v[1:] / v[:-1])
-    assert np.max(np.abs(d)) < 0.5, "reference contour too coarse"
-    return int(round(np.sum(d) / (2 * np.pi)))
+from tests.shared import winding_count as brute_count
 
 
 def two_delay_loop(k, c1, c2, a=2.0):

@@ -12,6 +12,7 @@ from scipy.special import lambertw
 
 import lpre_sym as ls
 from lpre_sym.errors import MissingDependencyError, SpecError
+from tests.shared import winding_count as brute_count
 
 pytest.importorskip("flint")
 
@@ -32,16 +33,6 @@ def placed(sigma, omega=1.5):
 def lambert_roots(a, b, kmax=30):
     """The roots λ = a + W_k(b e^{−a}) (τ = 1), every branch |k| ≤ kmax."""
     return np.array([a + lambertw(b * math.exp(-a), k) for k in range(-kmax, kmax + 1)], dtype=complex)
-
-
-def brute_count(q, re_lo, re_hi, w, n=20000):
-    """Roots of q in the rectangle by the winding number on a fine uniform polyline (checked fine enough)."""
-    c = [complex(re_hi, -w), complex(re_hi, w), complex(re_lo, w), complex(re_lo, -w)]
-    pts = np.concatenate([np.linspace(c0, c1, n, endpoint=False) for c0, c1 in zip(c, c[1:] + c[:1])] + [c[:1]])
-    v = q(pts)
-    d = np.angle(v[1:] / v[:-1])
-    assert np.max(np.abs(d)) < 0.5, "reference contour too coarse"
-    return int(round(np.sum(d) / (2 * np.pi)))
 
 
 @pytest.mark.parametrize("sigma", [1e-7, -1e-7, 1e-9, -1e-9, 7e-13, -7e-13])

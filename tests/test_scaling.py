@@ -15,6 +15,7 @@ from scipy.special import lambertw
 import lpre_sym as ls
 from lpre_sym.analysis.equilibrate import Scaling, equilibrated
 from lpre_sym.errors import ModelError
+from tests.shared import winding_count as winding
 
 T1, T2 = 0.1, 0.05
 
@@ -36,21 +37,6 @@ def coupled(a, g1=1.5, c=0.75):
 
 def q_coupled(g1, c):
     return lambda z: (z + 1) * (z + 2) + g1 * mpmath.exp(-z * (T1 + T2)) + c * mpmath.exp(-z * T2)
-
-
-def winding(f, re_lo, re_hi, w, n=40000):
-    """Roots of the analytic f inside the rectangle, by the phase change of f sampled densely on its
-    boundary (every step must turn the phase by less than π/4, else the sampling is refined)."""
-    for _ in range(6):
-        t = np.linspace(0, 1, n, endpoint=False)
-        edges = [re_lo + (re_hi - re_lo) * t - 1j * w, re_hi + 1j * (-w + 2 * w * t),
-                 re_hi - (re_hi - re_lo) * t + 1j * w, re_lo + 1j * (w - 2 * w * t)]
-        z = np.concatenate(edges + [edges[0][:1]])
-        ph = np.diff(np.unwrap(np.angle(f(z))))
-        if np.max(np.abs(ph)) < np.pi / 4:
-            return int(round(np.sum(ph) / (2 * np.pi)))
-        n *= 4
-    raise AssertionError("the boundary sampling did not resolve the phase")
 
 
 def polished(f, roots, digits=30):
