@@ -25,6 +25,24 @@ import sympy as sp
 import lpre_sym as ls
 
 
+def assert_clean(exc: BaseException, *culprits: str) -> None:
+    """Our exception family, no raw library error chained to it, and the message names every culprit."""
+    assert isinstance(exc, ls.LpreError), f"{type(exc).__name__}: {exc}"
+    assert exc.__cause__ is None and (exc.__context__ is None or exc.__suppress_context__), \
+        f"a library error is chained to {exc!r}"
+    for c in culprits:
+        assert c in str(exc), (c, str(exc))
+
+
+def relax():
+    """x' = k (1 - x): steady state x = 1, eigenvalue -k exactly."""
+    m = ls.Model("relax")
+    k = m.parameter("k", 1.0)
+    x = m.state("x", 0.5)
+    m.ode(x, k * (1.0 - x))
+    return m
+
+
 def winding_count(f, re_lo, re_hi, w, n=40000):
     """Roots of the analytic ``f`` in the rectangle re_lo ≤ Re λ ≤ re_hi, |Im λ| ≤ w, by the phase of f sampled
     on its boundary (every step must turn the phase by less than π/4, else the sampling is refined): a

@@ -29,12 +29,12 @@ import sympy as sp
 
 import lpre_sym as ls
 from lpre_sym import codegen, jit_stepper
-from lpre_sym.errors import CodegenWriteError, DelayError, LpreError, ModelError
+from lpre_sym.errors import CodegenWriteError, DelayError, ModelError
 from lpre_sym.export.c import files as cfiles
 from lpre_sym.export.c import generate as cgen
 from lpre_sym.export.c.target import MAX_RING_DOUBLES
 from lpre_sym.model import Model
-from tests.shared import dde_method_of_steps
+from tests.shared import dde_method_of_steps, assert_clean as _clean
 from tests.test_codegen_dense import dae_model as ddae
 
 GCC, GXX = shutil.which("gcc"), shutil.which("g++")
@@ -57,14 +57,6 @@ def decay():
     x = m.state("x", 1.0)
     m.ode(x, -2.0 * x)
     return m
-
-
-def _clean(exc, *words):
-    """Our family, nothing of a library chained to it, every word in the message."""
-    assert isinstance(exc, LpreError), f"{type(exc).__name__}: {exc}"
-    assert exc.__cause__ is None and (exc.__context__ is None or exc.__suppress_context__)
-    for w in words:
-        assert w in str(exc), (w, str(exc))
 
 
 def _fast(fn, error, limit=1.0):

@@ -27,9 +27,9 @@ import lpre_sym.core.cache as cache_mod
 import lpre_sym.export.c.emit as emit_mod
 import lpre_sym.export.c.generate as generate_mod
 from lpre_sym import CodegenWriteError, codegen, jit_stepper
-from lpre_sym.errors import CompilerError, LpreError, ModelError
+from lpre_sym.errors import CompilerError, ModelError
 from lpre_sym.model import Model
-from tests.shared import Tmpfs
+from tests.shared import Tmpfs, assert_clean as _clean
 
 ROOT = str(Path(__file__).resolve().parents[1])
 GCC = shutil.which("gcc")
@@ -47,15 +47,6 @@ def osc(name="osc", n=2):
         m.ode(x, -k * x + (xs[i - 1] if i else u))
     m.output("y", xs[-1] * xs[0])
     return m
-
-
-def _clean(exc: BaseException, *culprits: str):
-    """Our family, no raw library error chained to it, and the message names every culprit."""
-    assert isinstance(exc, LpreError), f"{type(exc).__name__}: {exc}"
-    assert exc.__cause__ is None and (exc.__context__ is None or exc.__suppress_context__), \
-        f"a library error is chained to {exc!r}"
-    for c in culprits:
-        assert c in str(exc), (c, str(exc))
 
 
 @pytest.fixture

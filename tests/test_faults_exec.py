@@ -25,18 +25,10 @@ import numpy as np
 import pytest
 
 import lpre_sym as ls
-from lpre_sym.errors import LpreError, SimulationError
+from lpre_sym.errors import SimulationError
+from tests.shared import assert_clean as _clean, relax
 
 ROOT = str(Path(__file__).resolve().parents[1])
-
-
-def _clean(exc: BaseException, *culprits: str):
-    """Our family, no raw library error chained to it, and the message names every culprit."""
-    assert isinstance(exc, LpreError), f"{type(exc).__name__}: {exc}"
-    assert exc.__cause__ is None and (exc.__context__ is None or exc.__suppress_context__), \
-        f"a library error is chained to {exc!r}"
-    for c in culprits:
-        assert c in str(exc), (c, str(exc))
 
 
 # -- item 6: CVODES / IDAS keep the transient up to the failure ------------------------
@@ -121,15 +113,6 @@ def _killing_chunk(k, Q, scale, W0=None):
         time.sleep(0.5)  # the chunks before have been handed back
         os._exit(1)
     return _real_run_chunk(k, Q, scale, W0)
-
-
-def relax():
-    """x' = k (1 - x): steady state x = 1, eigenvalue -k exactly."""
-    m = ls.Model("relax")
-    k = m.parameter("k", 1.0)
-    x = m.state("x", 0.5)
-    m.ode(x, k * (1.0 - x))
-    return m
 
 
 KS = np.arange(1.0, 9.0)  # chunk_size 2: chunks [1 2] [3 4] [5 6] [7 8], the last two kill their worker

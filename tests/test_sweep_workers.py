@@ -30,9 +30,9 @@ import pytest
 
 import lpre_sym as ls
 import lpre_sym.run.executors as executors
-from lpre_sym.errors import ExecutorError, LpreError, OutputExistsError, OutputWriteError, SpecError
+from lpre_sym.errors import ExecutorError, OutputExistsError, OutputWriteError, SpecError
 from lpre_sym.results.sweep import SweepResult
-from tests.shared import mount_tmpfs, unmount
+from tests.shared import mount_tmpfs, unmount, assert_clean as _clean, relax
 
 ROOT = Path(__file__).resolve().parents[1]
 KILLS = "LPRE_TEST_SWEEP_KILLS"
@@ -92,15 +92,6 @@ class _Kills:
         return len(list(self.dir.iterdir()))
 
 
-def relax():
-    """x' = k (1 - x): steady state x = 1, eigenvalue -k."""
-    m = ls.Model("relax")
-    k = m.parameter("k", 1.0)
-    x = m.state("x", 0.5)
-    m.ode(x, k * (1.0 - x))
-    return m
-
-
 @pytest.fixture(scope="module")
 def serial():
     return ls.sweep(relax(), {"k": KS}, chunk_size=CHUNK)
@@ -113,15 +104,6 @@ def kills(tmp_path, monkeypatch):
     monkeypatch.setattr(executors, "_run_chunk", _killing_chunk)
     yield k
     k.disarm()
-
-
-def _clean(exc: BaseException, *culprits: str):
-    """Our family, no raw library error chained to it, and the message names every culprit."""
-    assert isinstance(exc, LpreError), f"{type(exc).__name__}: {exc}"
-    assert exc.__cause__ is None and (exc.__context__ is None or exc.__suppress_context__), \
-        f"a library error is chained to {exc!r}"
-    for c in culprits:
-        assert c in str(exc), (c, str(exc))
 
 
 def _same(sw, ref):

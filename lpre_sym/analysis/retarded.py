@@ -28,12 +28,13 @@ def _acyclic(pattern: np.ndarray) -> bool:
     return False
 
 
-def _expand(F, Ex, Ed, taus, max_terms=64):
-    """The retarded form Σ_p e^{−λθ_p} A_p of F (I − E Ed)^{−1} E Ex for an
-    acyclic Ed: the finite sum over chains of delays (a delay of a delay ...),
-    terms of equal total delay θ merged. None when there are too many."""
+def _chains(Ed, taus, max_terms):
+    """{θ: G} over the chains of delays (a delay of a delay ...) of an acyclic Ed, G the nd × nd selector of
+    the chains of total delay θ (equal totals merged), so that F (I − E Ed)^{−1} E Ex = Σ e^{−λθ} F G Ex.
+    None when there are more than ``max_terms`` totals. Dense: nd, the number of delays, is small."""
     nd = taus.size
-    terms = {}
+    Ed = Ed.toarray() if sp.issparse(Ed) else np.asarray(Ed)
+    terms: dict = {}
     frontier = []
     for k in range(nd):
         G = np.zeros((nd, nd))
@@ -54,6 +55,16 @@ def _expand(F, Ex, Ed, taus, max_terms=64):
         if not nxt:
             break
         frontier = nxt
+    return terms
+
+
+def _expand(F, Ex, Ed, taus, max_terms=64):
+    """The retarded form Σ_p e^{−λθ_p} A_p of F (I − E Ed)^{−1} E Ex for an
+    acyclic Ed: the finite sum over chains of delays (:func:`_chains`). None
+    when there are too many terms."""
+    terms = _chains(Ed, taus, max_terms)
+    if terms is None:
+        return None
     thetas, mats = [], []
     for th in sorted(terms):
         A = F @ terms[th] @ Ex
@@ -65,28 +76,13 @@ def _expand(F, Ex, Ed, taus, max_terms=64):
 
 
 def _expand_sparse(F, Ex, Ed, taus, max_terms=64):
-    """:func:`lpre_sym.analysis.determinant._expand` with sparse F, Ex (terms as a list of CSR)."""
-    nd = taus.size
-    terms = {}
-    frontier = [(float(taus[k]), sp.csr_matrix(([1.0], ([k], [k])), shape=(nd, nd))) for k in range(nd)]
-    Eds = sp.csr_matrix(Ed)
-    for _ in range(nd + 1):
-        nxt = []
-        for th, G in frontier:
-            key = round(th, 12)
-            terms[key] = (terms[key] + G) if key in terms else G
-            if len(terms) > max_terms:
-                return None
-            H = (Eds @ G).tocsr()
-            for k in np.flatnonzero(np.diff(H.indptr)):
-                Gk = sp.csr_matrix(H[k].toarray().reshape(1, -1) * (np.arange(nd) == k)[:, None])
-                nxt.append((th + float(taus[k]), Gk))
-        if not nxt:
-            break
-        frontier = nxt
+    """:func:`_expand` with sparse F, Ex (terms as a list of CSR)."""
+    terms = _chains(Ed, taus, max_terms)
+    if terms is None:
+        return None
     thetas, mats = [], []
     for th in sorted(terms):
-        A = (F @ terms[th] @ Ex).tocsr()
+        A = (sp.csr_matrix(F) @ sp.csr_matrix(terms[th]) @ Ex).tocsr()
         A.eliminate_zeros()
         if A.nnz:
             thetas.append(th)

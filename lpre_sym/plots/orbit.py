@@ -43,8 +43,7 @@ def plot_orbit(orbit, names=None, *, ax=None, figsize=None, title=None):
     a.grid(True, alpha=0.3)
     if len(names) > 1:
         a.legend(fontsize=8, loc="best")
-    a.set_title(title or f"{orbit.model}: periodic orbit, T = {orbit.period:.6g}, "
-                f"{'stable' if orbit.stable else 'unstable'}")
+    a.set_title(title or f"{orbit.model}: periodic orbit, T = {orbit.period:.6g}, {orbit.verdict.split(' (')[0]}")
     return fig
 
 

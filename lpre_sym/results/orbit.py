@@ -67,6 +67,8 @@ class PeriodicOrbit:
         accuracy of the discretisation. False otherwise — unstable, or not decided (a multiplier within
         ``tolerance`` of the unit circle, or a mesh so coarse that the trivial multiplier is far from 1,
         which ``notes`` then says).
+    verdict : str
+        "stable", "unstable" or "undecided" in words, with the multiplier margin it rests on.
     tolerance : float
         The margin of that verdict: 10 × the distance of the trivial multiplier from 1 (a measure of the
         discretisation error), at least 1e-8.
@@ -113,6 +115,17 @@ class PeriodicOrbit:
     def stable(self) -> bool:
         mu = self.nontrivial
         return bool(len(mu) == 0 or np.max(np.abs(mu)) < 1 - self.tolerance)
+
+    @property
+    def verdict(self) -> str:
+        """The orbit's stability in words, with what it rests on: "stable", "unstable" or "undecided", to
+        the multipliers' accuracy ``tolerance`` (a discretisation estimate, not a certificate)."""
+        if self.stable:
+            return f"stable (nontrivial Floquet multipliers inside |μ| < 1 − {self.tolerance:.1g})"
+        k = self.unstable_count
+        if k:
+            return f"unstable ({k} Floquet multiplier{'s' if k > 1 else ''} outside |μ| > 1 + {self.tolerance:.1g})"
+        return f"undecided (a Floquet multiplier within {self.tolerance:.1g} of the unit circle)"
 
     @property
     def unstable_count(self) -> int:
@@ -238,7 +251,7 @@ class PeriodicOrbit:
 
     def __repr__(self):
         return (f"<PeriodicOrbit of {self.model!r}: period {self.period:.6g}, "
-                f"{'stable' if self.stable else 'unstable'}, {len(self.mesh) - 1} intervals of degree {self.degree}>")
+                f"{self.verdict}, {len(self.mesh) - 1} intervals of degree {self.degree}>")
 
 
 @dataclass(frozen=True)
