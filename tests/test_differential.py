@@ -7,7 +7,8 @@ ctypes, the co-simulation FMU through FMPy, the CLI) must agree: paths that run 
 discretisation (method and step) to rounding (``SAME``), and every other path — other method
 families, the model-exchange FMU under FMPy's CVODE — with the tight reference of the same model to
 the tolerance of its own discretisation (``TOLERANCE``). Steady states and verdicts likewise:
-``steady_state``, one-point and grid ``sweep``, ``sweep(exact=True)``, ``stability`` and the CLI.
+``steady_state``, one-point and grid ``sweep``, ``sweep(exact=True)``, ``stability`` and the CLI; a
+``continuation`` branch point and a ``stability_chart`` region against the same single-point answers.
 """
 
 import csv
@@ -206,3 +207,40 @@ def test_cli_step_input_against_the_closed_form(tmp_path, jump):
     assert np.max(np.abs(x - exact)) < 1e-9
     api = ls.simulate(ls.load_model(str(path)), 1.0, method="rk4", h=1e-3, inputs={"u": ls.steps(0.0, [(jump, 1.0)])})
     assert np.array_equal(api["x"], x)
+
+
+def test_branch_agrees_with_single_points(model_file):
+    """continuation against the single-point answers, at a non-default input and start values: every
+    certified branch point's equilibrium is steady_state's there, its verdict ls.stability's (count too),
+    and its rightmost tracked root one of exact_spectrum's."""
+    m = ls.load_model(str(model_file)).set_values(u=1.3, x=0.9, z=0.8)
+    br = ls.continuation(m, "k", 2.0, 9.0, f_max=50.0)
+    names = list(br.states)
+    checked = np.flatnonzero(br.certified)
+    assert checked.size >= 2
+    for i in checked:
+        mk = m.with_parameters(k=float(br.parameter[i]))
+        op = ls.steady_state(mk)
+        assert np.allclose([br.states[nm][i] for nm in names], [op[nm] for nm in names], rtol=1e-9, atol=1e-12)
+        cert = ls.stability(mk)
+        assert bool(br.stable[i]) == bool(cert.stable) and int(br.unstable[i]) == cert.count
+        lam = ls.exact_spectrum(mk, f_max=50.0)
+        top = br.rightmost[i][np.isfinite(br.rightmost[i])][0]
+        assert np.min(np.abs(lam - top)) <= 1e-8 * max(1.0, abs(top))
+
+
+def test_chart_agrees_with_single_points():
+    """stability_chart against the single-point answers: each region's count is ls.stability's at its point,
+    and every curve point has an exact root on the imaginary axis at the curve's ω."""
+    m = ls.Model("chamber")
+    n, tau = m.parameter("n", 1.0), m.parameter("tau", 1.0)
+    phi = m.state("phi", 0.0)
+    m.ode(phi, -phi + n * (phi - m.delay(phi, tau, name="lag")))       # θ = 1
+    ch = ls.stability_chart(m, {"n": (0.6, 2.0), "tau": (0.5, 3.0)}, f_max=1.0, scan=5)
+    assert ch.curves and ch.regions
+    for r in ch.regions:
+        assert r.certified and r.unstable == ls.stability(m.with_parameters(**dict(zip(ch.names, r.point)))).count
+    for c in ch.curves:
+        for q, w in list(zip(c.points, c.omega))[::max(1, len(c.omega) // 4)]:
+            M = ls.delayed_linearization(m.with_parameters(**dict(zip(ch.names, q)))).char_matrix(1j * w)
+            assert abs(np.linalg.det(M)) <= 1e-8 * max(1.0, abs(w))
