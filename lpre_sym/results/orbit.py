@@ -251,7 +251,7 @@ class PeriodicOrbit:
 
     def __repr__(self):
         return (f"<PeriodicOrbit of {self.model!r}: period {self.period:.6g}, "
-                f"{self.verdict}, {len(self.mesh) - 1} intervals of degree {self.degree}>")
+                f"{self.verdict.split(' (')[0]}, {len(self.mesh) - 1} intervals of degree {self.degree}>")
 
 
 @dataclass(frozen=True)
